@@ -1,0 +1,1 @@
+"""The ``shoal`` command line (typer + rich); it orchestrates and owns no logic."""

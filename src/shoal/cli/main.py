@@ -1,0 +1,235 @@
+"""``shoal`` command line: list, run, check."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from shoal import __version__
+from shoal.errors import ShoalError
+
+app = typer.Typer(
+    name="shoal",
+    help="Cooperative control and fault recovery of fleets of heterogeneous AUVs.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+EXIT_INPUT = 2
+EXIT_DIVERGED = 3
+EXIT_INTERRUPTED = 130
+
+
+def _console() -> Console:
+    return Console(stderr=False, highlight=False)
+
+
+def _fail(message: str, code: int = EXIT_INPUT) -> typer.Exit:
+    Console(stderr=True, highlight=False).print(f"[bold red]error:[/] {message}", soft_wrap=True)
+    return typer.Exit(code)
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"shoal {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def main(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")] = False,
+) -> None:
+    """Simulate, compare and check cooperative AUV control schemes."""
+
+
+@app.command("list")
+def list_cmd() -> None:
+    """List the bundled scenarios with a one-line description each."""
+    from shoal.scenarios.loader import bundled_names, load_scenario
+
+    table = Table(title="Bundled scenarios (run with `shoal run NAME`)", show_lines=False)
+    table.add_column("name", style="bold")
+    table.add_column("cases", justify="right")
+    table.add_column("schemes")
+    table.add_column("description")
+    for name in bundled_names():
+        s = load_scenario(name)
+        table.add_row(name, str(len(s.cases)), ", ".join(e.id for e in s.spec.schemes), s.spec.scenario.description)
+    _console().print(table)
+
+
+def _default_out(name: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{name.replace('/', '-')}-{stamp}"
+
+
+def _fmt(x: float) -> str:
+    if x != x:  # NaN
+        return "—"
+    if x == 0:
+        return "0"
+    if abs(x) < 1e-2 or abs(x) >= 1e4:
+        return f"{x:.3e}"
+    return f"{x:.4g}"
+
+
+@app.command("run")
+def run_cmd(
+    scenario: Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default runs/<name>-<timestamp>)")] = None,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
+) -> None:
+    """Run every case and scheme of SCENARIO and write metrics, time series, figures.
+
+    Exit codes: 0 all runs finished, 2 invalid input, 3 a run diverged
+    (its status and time are in runs.csv), 130 interrupted (finished runs kept).
+    """
+    from shoal.io.outputs import write_csv, write_resolved_scenario, write_timeseries
+    from shoal.scenarios.loader import load_scenario
+    from shoal.study.runner import RunOutcome, all_runs, run_built
+    from shoal.study.tables import METRICS_COLUMNS, metrics_rows, run_rows, team_table
+
+    try:
+        loaded = load_scenario(scenario)
+        runs = all_runs(loaded)
+    except ShoalError as exc:
+        raise _fail(str(exc)) from None
+    out_dir = out if out is not None else _default_out(loaded.name)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _fail(f"cannot create output directory {out_dir}: {exc.strerror}") from None
+    write_resolved_scenario(out_dir / "scenario.toml", _resolved(loaded))
+    console = _console()
+    outcomes: list[RunOutcome] = []
+    run_cols = ("case", "scheme", "label", "status", "t_diverged", "message", "wall_s")
+
+    def save() -> None:
+        write_csv(out_dir / "metrics.csv", metrics_rows(outcomes), METRICS_COLUMNS)
+        write_csv(out_dir / "runs.csv", run_rows(outcomes), run_cols)
+
+    interrupted = False
+    progress = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=quiet,
+        transient=True,
+    )
+    try:
+        with progress:
+            task = progress.add_task(f"{loaded.name}", total=len(runs))
+            for k, run in enumerate(runs):
+                name = f"case {run.case} · {run.label}" if run.case else run.label
+                progress.update(task, description=f"{loaded.name}: {name}")
+
+                def advance(f: float, k: int = k) -> None:
+                    progress.update(task, completed=k + f)
+
+                outcomes.append(run_built(run, advance))
+                progress.update(task, completed=k + 1)
+                save()
+    except KeyboardInterrupt:
+        interrupted = True
+    save()
+    if outcomes:
+        write_timeseries(out_dir / "timeseries.nc", outcomes)
+    if figures and outcomes and not interrupted:
+        from shoal.plots.figures import plot_case
+
+        for case in dict.fromkeys(o.case for o in outcomes):
+            group = [o for o in outcomes if o.case == case]
+            plot_case(group, runs[0].metrics, out_dir / "figures", case)
+    _print_summary(console, loaded.name, outcomes, team_table(outcomes))
+    console.print(
+        f"\nwrote [bold]{out_dir}[/]: metrics.csv, runs.csv, timeseries.nc, scenario.toml"
+        + (", figures/" if figures and not interrupted else "")
+    )
+    if interrupted:
+        console.print(f"[yellow]interrupted:[/] {len(outcomes)} of {len(runs)} runs finished and were saved")
+        raise typer.Exit(EXIT_INTERRUPTED)
+    if any(not o.ok for o in outcomes):
+        raise typer.Exit(EXIT_DIVERGED)
+
+
+def _resolved(loaded: Any) -> dict[str, Any]:
+    data = loaded.spec.model_dump(mode="json")
+    data["cases"] = [c.model_dump(mode="json") for c in _case_entries(loaded.raw)]
+    if not data["cases"]:
+        data.pop("cases")
+    return data
+
+
+def _case_entries(raw: dict[str, Any]) -> list[Any]:
+    from shoal.scenarios.schema import CaseEntry
+
+    return [CaseEntry.model_validate(c) for c in raw.get("cases", [])]
+
+
+def _print_summary(console: Console, name: str, outcomes: list[Any], team: list[dict[str, Any]]) -> None:
+    table = Table(title=f"{name}: team RMS over agents and dofs (per-agent values in metrics.csv)")
+    for col in ("case", "scheme", "status", "settling time (s)", "steady-state error", "max error", "max |control effort|"):
+        table.add_column(col, justify="right" if col not in ("case", "scheme", "status") else "left")
+    by_key = {(r["case"], r["scheme"]): r for r in team}
+    for o in outcomes:
+        r = by_key.get((o.case, o.scheme))
+        status = "ok" if o.ok else f"[red]{o.result.status} at t={o.result.t_diverged:.2f} s[/]"
+        if r is None:
+            table.add_row(o.case, o.label, status, "—", "—", "—", "—")
+        else:
+            table.add_row(
+                o.case,
+                o.label,
+                status,
+                _fmt(r["settling_time"]),
+                _fmt(r["steady_state_error"]),
+                _fmt(r["max_error"]),
+                _fmt(r["max_abs_control_effort"]),
+            )
+    console.print(table)
+
+
+@app.command("check")
+def check_cmd(
+    scenarios: Annotated[bool, typer.Option("--scenarios/--no-scenarios", help="Also check every bundled scenario")] = True,
+) -> None:
+    """Run the shipped conformance checks over catalog vehicles, controllers and bundled scenarios."""
+    from shoal.conformance import run_checks
+
+    results = run_checks(include_scenarios=scenarios)
+    table = Table(title="shoal conformance checks")
+    for col in ("subject", "check", "result", "detail"):
+        table.add_column(col)
+    for r in results:
+        table.add_row(r.subject, r.check, "[green]pass[/]" if r.passed else "[red]FAIL[/]", r.detail)
+    console = _console()
+    console.print(table)
+    failed = [r for r in results if not r.passed]
+    console.print(f"{len(results) - len(failed)} passed, {len(failed)} failed")
+    if failed:
+        raise typer.Exit(1)
+
+
+def run() -> None:
+    """Console-script entry point; turns stray shoal errors into exit code 2."""
+    try:
+        app()
+    except ShoalError as exc:  # pragma: no cover - commands catch their own
+        Console(stderr=True).print(f"[bold red]error:[/] {exc}")
+        sys.exit(EXIT_INPUT)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    run()

@@ -1,0 +1,119 @@
+"""Dynamic surface control of one vehicle, vectorised over agents (thesis 2.3.3).
+
+With ``z1 = eta``, ``z2 = eta_dot`` (earth frame) the law is (eqs. 2.3.13-2.3.19,
+3.4.3)::
+
+    S1 = z1 - z1d,   z2bar = z1d_dot - lambda1 S1,   S2 = z2 - z2bar
+    z2bar_dot = z1d_ddot - lambda1 (z2 - z1d_dot)
+    u = z2bar_dot - lambda2 S2 - (S2 o P) / (2 epsilon),   P = rho o rho
+    tau_eta = M_eta u + C_eta z2 + D_eta z2
+
+and the body-frame thrust is ``tau = R^T tau_eta``.  Because
+``R^T tau_eta = M (R^T u - R^T R_dot nu) + C(nu) nu + D(nu) nu`` the law is
+evaluated without forming the earth-fixed matrices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.math.rotation import body_to_earth, earth_to_body
+from shoal.vehicles.model import FleetModel
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class DSCGains:
+    """DSC gains, each broadcastable to (N, 3).
+
+    Parameters
+    ----------
+    lambda1, lambda2
+        Positive diagonal gains of the first and second surfaces (eqs. 2.3.15, 2.3.19).
+    epsilon
+        The nonlinear-damping constant epsilon > 0 of eq. (2.3.19).
+    """
+
+    lambda1: FloatArray
+    lambda2: FloatArray
+    epsilon: float
+
+    @staticmethod
+    def uniform(lambda1: float, lambda2: float, epsilon: float, n_agents: int) -> DSCGains:
+        """The same scalar gains for every agent and dof."""
+        return DSCGains(np.full((n_agents, 3), float(lambda1)), np.full((n_agents, 3), float(lambda2)), float(epsilon))
+
+
+@dataclass(frozen=True)
+class DSCOutput:
+    """What the DSC law computes for every agent (arrays (..., N, 3))."""
+
+    tau: FloatArray  # body-frame thrust
+    u: FloatArray  # auxiliary (acceleration-level) control of eq. (2.2.16)
+    S1: FloatArray
+    S2: FloatArray
+
+
+def rotational_term(nu: FloatArray) -> FloatArray:
+    """R^T R_dot nu = r [-v, u, 0] (body frame)."""
+    out = np.empty_like(nu)
+    out[..., 0] = -nu[..., 2] * nu[..., 1]
+    out[..., 1] = nu[..., 2] * nu[..., 0]
+    out[..., 2] = 0.0
+    return out
+
+
+def dsc_law(
+    fleet: FleetModel,
+    gains: DSCGains,
+    eta: FloatArray,
+    nu: FloatArray,
+    z1d: FloatArray,
+    z1d_dot: FloatArray,
+    z1d_ddot: FloatArray,
+    rho: FloatArray,
+) -> DSCOutput:
+    """Evaluate the healthy DSC control tau_H for every agent.
+
+    Parameters
+    ----------
+    fleet
+        Nominal vehicle models (exact model knowledge, as in the thesis).
+    gains
+        DSC gains.
+    eta, nu
+        Plant state, earth pose and body velocity, (..., N, 3).
+    z1d, z1d_dot, z1d_ddot
+        Desired trajectory and its first two derivatives, earth frame.
+    rho
+        Uncertainty bound rho_eta (..., N, 3).
+    """
+    psi = eta[..., 2]
+    z2 = body_to_earth(psi, nu)
+    lam1, lam2 = gains.lambda1, gains.lambda2
+    S1 = eta - z1d
+    S2 = z2 - (z1d_dot - lam1 * S1)
+    z2bar_dot = z1d_ddot - lam1 * (z2 - z1d_dot)
+    u = z2bar_dot - lam2 * S2 - S2 * (rho * rho) / (2.0 * gains.epsilon)
+    acc_body = earth_to_body(psi, u) - rotational_term(nu)
+    tau = fleet.mass_times(acc_body) + fleet.coriolis_times_nu(nu) + fleet.damping_times(nu, nu)
+    return DSCOutput(tau=tau, u=u, S1=S1, S2=S2)
+
+
+def earth_force_to_body(psi: FloatArray, tau_eta: FloatArray) -> FloatArray:
+    """tau = R^T tau_eta (eq. 2.2.14 with R orthogonal)."""
+    return earth_to_body(psi, tau_eta)
+
+
+def body_force_to_earth(psi: FloatArray, tau: FloatArray) -> FloatArray:
+    """tau_eta = R tau."""
+    return body_to_earth(psi, tau)
+
+
+def zeros_like_agents(eta: FloatArray) -> FloatArray:
+    """Zero array of the per-agent 3-vector shape."""
+    return np.zeros_like(eta)

@@ -1,0 +1,302 @@
+"""Safe arithmetic expressions with exact first and second time derivatives.
+
+Scenario files give reference trajectories and uncertainties as text such as
+``"15*sin(t/8)"``.  The text is parsed with :mod:`ast` and only a white list
+of nodes is accepted (numbers, the declared variable names, ``pi`` and ``e``,
+``+ - * / **``, unary minus and a fixed set of functions).  Nothing is passed
+to ``eval``.  The accepted tree is evaluated either on plain NumPy arrays or
+on second-order *jets* (value, first and second derivative with respect to
+``t``), which gives exact derivatives of the reference for the DSC law
+(which needs the second derivative of z_1d, thesis eq. 2.3.18).
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.errors import ExpressionError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Jet:
+    """Truncated Taylor expansion ``(f, f', f'')`` of a function of time."""
+
+    v: FloatArray
+    d1: FloatArray
+    d2: FloatArray
+
+    @staticmethod
+    def const(value: float | FloatArray, like: FloatArray) -> Jet:
+        """A constant broadcast to the shape of ``like``."""
+        v = np.broadcast_to(np.asarray(value, dtype=float), like.shape).astype(float)
+        z = np.zeros_like(v)
+        return Jet(v, z, z)
+
+    def _lift(self, other: Value) -> Jet:
+        if isinstance(other, Jet):
+            return other
+        return Jet.const(other, self.v)
+
+    def __add__(self, other: Value) -> Jet:
+        o = self._lift(other)
+        return Jet(self.v + o.v, self.d1 + o.d1, self.d2 + o.d2)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> Jet:
+        return Jet(-self.v, -self.d1, -self.d2)
+
+    def __sub__(self, other: Value) -> Jet:
+        return self + (-self._lift(other))
+
+    def __rsub__(self, other: Value) -> Jet:
+        return self._lift(other) - self
+
+    def __mul__(self, other: Value) -> Jet:
+        o = self._lift(other)
+        return Jet(
+            self.v * o.v,
+            self.d1 * o.v + self.v * o.d1,
+            self.d2 * o.v + 2.0 * self.d1 * o.d1 + self.v * o.d2,
+        )
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, other: Value) -> Jet:
+        o = self._lift(other)
+        q0 = self.v / o.v
+        q1 = (self.d1 - q0 * o.d1) / o.v
+        q2 = (self.d2 - 2.0 * q1 * o.d1 - q0 * o.d2) / o.v
+        return Jet(q0, q1, q2)
+
+    def __rtruediv__(self, other: Value) -> Jet:
+        return self._lift(other) / self
+
+    def __pow__(self, other: Value) -> Jet:
+        if isinstance(other, Jet):
+            if np.any(other.d1) or np.any(other.d2):
+                return jet_exp(other * jet_log(self))
+            n: float | FloatArray = other.v
+        else:
+            n = other
+        n_arr = np.asarray(n, dtype=float)
+        f0 = self.v**n_arr
+        f1 = n_arr * self.v ** (n_arr - 1.0)
+        f2 = n_arr * (n_arr - 1.0) * self.v ** (n_arr - 2.0)
+        return _chain(self, f0, f1, f2)
+
+    def __rpow__(self, other: Value) -> Jet:
+        return self._lift(other) ** self
+
+
+Value = Jet | float | FloatArray
+
+
+def _chain(g: Jet, f0: FloatArray, f1: FloatArray, f2: FloatArray) -> Jet:
+    """Compose a scalar function with derivatives ``f0, f1, f2`` (at g.v) with jet g."""
+    return Jet(f0, f1 * g.d1, f2 * g.d1 * g.d1 + f1 * g.d2)
+
+
+def jet_sin(g: Jet) -> Jet:
+    s, c = np.sin(g.v), np.cos(g.v)
+    return _chain(g, s, c, -s)
+
+
+def jet_cos(g: Jet) -> Jet:
+    s, c = np.sin(g.v), np.cos(g.v)
+    return _chain(g, c, -s, -c)
+
+
+def jet_tan(g: Jet) -> Jet:
+    t = np.tan(g.v)
+    sec2 = 1.0 + t * t
+    return _chain(g, t, sec2, 2.0 * t * sec2)
+
+
+def jet_exp(g: Jet) -> Jet:
+    e = np.exp(g.v)
+    return _chain(g, e, e, e)
+
+
+def jet_log(g: Jet) -> Jet:
+    return _chain(g, np.log(g.v), 1.0 / g.v, -1.0 / (g.v * g.v))
+
+
+def jet_sqrt(g: Jet) -> Jet:
+    s = np.sqrt(g.v)
+    return _chain(g, s, 0.5 / s, -0.25 / (s * g.v))
+
+
+def jet_tanh(g: Jet) -> Jet:
+    th = np.tanh(g.v)
+    d = 1.0 - th * th
+    return _chain(g, th, d, -2.0 * th * d)
+
+
+def jet_atan(g: Jet) -> Jet:
+    d = 1.0 / (1.0 + g.v * g.v)
+    return _chain(g, np.arctan(g.v), d, -2.0 * g.v * d * d)
+
+
+def jet_abs(g: Jet) -> Jet:
+    sg = np.sign(g.v)
+    return _chain(g, np.abs(g.v), sg, np.zeros_like(g.v))
+
+
+_JET_FUNCS: dict[str, Callable[[Jet], Jet]] = {
+    "sin": jet_sin,
+    "cos": jet_cos,
+    "tan": jet_tan,
+    "exp": jet_exp,
+    "log": jet_log,
+    "sqrt": jet_sqrt,
+    "tanh": jet_tanh,
+    "atan": jet_atan,
+    "abs": jet_abs,
+}
+
+_NP_FUNCS: dict[str, Callable[[FloatArray], FloatArray]] = {
+    "sin": np.sin,
+    "cos": np.cos,
+    "tan": np.tan,
+    "exp": np.exp,
+    "log": np.log,
+    "sqrt": np.sqrt,
+    "tanh": np.tanh,
+    "atan": np.arctan,
+    "abs": np.abs,
+}
+
+_CONSTANTS = {"pi": math.pi, "e": math.e}
+
+ALLOWED_FUNCTIONS = tuple(sorted(_NP_FUNCS))
+
+_BINOPS = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow)
+
+
+def _validate(node: ast.AST, variables: frozenset[str], text: str) -> None:
+    """Raise :class:`ExpressionError` unless every node of the tree is allowed."""
+    for sub in ast.walk(node):
+        if isinstance(sub, ast.Expression | ast.Load | ast.operator | ast.unaryop):
+            continue  # operators are checked at their BinOp / UnaryOp parent
+        if isinstance(sub, ast.BinOp):
+            if not isinstance(sub.op, _BINOPS):
+                raise ExpressionError(f"operator {type(sub.op).__name__} is not allowed in {text!r}; use + - * / ** only")
+            continue
+        if isinstance(sub, ast.UnaryOp):
+            if not isinstance(sub.op, ast.USub | ast.UAdd):
+                raise ExpressionError(f"unary operator not allowed in {text!r}")
+            continue
+        if isinstance(sub, ast.Constant):
+            if not isinstance(sub.value, int | float) or isinstance(sub.value, bool):
+                raise ExpressionError(f"only numeric constants are allowed in {text!r}")
+            continue
+        if isinstance(sub, ast.Name):
+            if sub.id not in variables and sub.id not in _CONSTANTS and sub.id not in _NP_FUNCS:
+                allowed = ", ".join(sorted(variables | set(_CONSTANTS)))
+                raise ExpressionError(
+                    f"unknown name {sub.id!r} in {text!r}; allowed names are {allowed} "
+                    f"and the functions {', '.join(ALLOWED_FUNCTIONS)}"
+                )
+            continue
+        if isinstance(sub, ast.Call):
+            if not isinstance(sub.func, ast.Name) or sub.func.id not in _NP_FUNCS:
+                raise ExpressionError(f"only the functions {', '.join(ALLOWED_FUNCTIONS)} may be called in {text!r}")
+            if len(sub.args) != 1 or sub.keywords:
+                raise ExpressionError(f"function {sub.func.id} takes exactly one argument in {text!r}")
+            continue
+        raise ExpressionError(f"syntax {type(sub).__name__} is not allowed in {text!r}")
+
+
+@dataclass(frozen=True)
+class Expression:
+    """A validated arithmetic expression of a few named variables.
+
+    Parameters
+    ----------
+    text
+        The expression, e.g. ``"15*sin(t/8)"``.
+    variables
+        Names the expression may use (besides ``pi`` and ``e``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> ex = Expression("9*cos(t/9)", ("t",))
+    >>> j = ex.jet(np.array([0.0]))
+    >>> float(j.v[0]), float(j.d1[0]), round(float(j.d2[0]), 6)
+    (9.0, -0.0, -0.111111)
+    """
+
+    text: str
+    variables: tuple[str, ...] = ("t",)
+    _tree: ast.Expression = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.text, str) or not self.text.strip():
+            raise ExpressionError("an expression must be a non-empty string such as '15*sin(t/8)'")
+        try:
+            tree = ast.parse(self.text.strip(), mode="eval")
+        except SyntaxError as exc:
+            raise ExpressionError(f"cannot parse {self.text!r}: {exc.msg}") from None
+        _validate(tree, frozenset(self.variables), self.text)
+        object.__setattr__(self, "_tree", tree)
+
+    def evaluate(self, **values: FloatArray | float) -> FloatArray:
+        """Evaluate on plain arrays; every declared variable must be given."""
+        arrays = {k: np.asarray(v, dtype=float) for k, v in values.items()}
+        shape = np.broadcast_shapes(*(a.shape for a in arrays.values())) if arrays else ()
+        out = _eval(self._tree.body, arrays, jets=False)
+        return np.broadcast_to(np.asarray(out, dtype=float), shape).astype(float)
+
+    def jet(self, t: FloatArray, **others: FloatArray | float) -> Jet:
+        """Evaluate value, d/dt and d2/dt2 at times ``t`` (other variables constant)."""
+        tt = np.asarray(t, dtype=float)
+        env: dict[str, object] = {"t": Jet(tt, np.ones_like(tt), np.zeros_like(tt))}
+        for k, v in others.items():
+            env[k] = Jet.const(v, tt)
+        out = _eval(self._tree.body, env, jets=True)
+        if isinstance(out, Jet):
+            return out
+        return Jet.const(np.asarray(out, dtype=float), tt)
+
+
+def _eval(node: ast.AST, env: Mapping[str, object], *, jets: bool) -> object:
+    if isinstance(node, ast.Constant):
+        return float(node.value)  # type: ignore[arg-type]  # validated numeric
+    if isinstance(node, ast.Name):
+        if node.id in env:
+            return env[node.id]
+        if node.id in _CONSTANTS:
+            return _CONSTANTS[node.id]
+        raise ExpressionError(f"no value given for variable {node.id!r}")
+    if isinstance(node, ast.UnaryOp):
+        operand = _eval(node.operand, env, jets=jets)
+        return -operand if isinstance(node.op, ast.USub) else operand  # type: ignore[operator]
+    if isinstance(node, ast.BinOp):
+        a = _eval(node.left, env, jets=jets)
+        b = _eval(node.right, env, jets=jets)
+        if isinstance(node.op, ast.Add):
+            return a + b  # type: ignore[operator]
+        if isinstance(node.op, ast.Sub):
+            return a - b  # type: ignore[operator]
+        if isinstance(node.op, ast.Mult):
+            return a * b  # type: ignore[operator]
+        if isinstance(node.op, ast.Div):
+            return a / b  # type: ignore[operator]
+        return a**b  # type: ignore[operator]
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
+        arg = _eval(node.args[0], env, jets=jets)
+        name = node.func.id
+        if isinstance(arg, Jet):
+            return _JET_FUNCS[name](arg)
+        return _NP_FUNCS[name](np.asarray(arg, dtype=float))
+    raise ExpressionError(f"cannot evaluate node {type(node).__name__}")  # pragma: no cover

@@ -1,0 +1,23 @@
+"""Metrics of thesis 3.7 (and 4.3) as pure functions of a Result."""
+
+from shoal.metrics.definitions import (
+    METRIC_NAMES,
+    MetricSpec,
+    compute_metrics,
+    max_abs_control_effort,
+    max_error,
+    settling_time,
+    steady_state_error,
+    team_rms,
+)
+
+__all__ = [
+    "METRIC_NAMES",
+    "MetricSpec",
+    "compute_metrics",
+    "max_abs_control_effort",
+    "max_error",
+    "settling_time",
+    "steady_state_error",
+    "team_rms",
+]

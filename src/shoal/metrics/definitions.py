@@ -1,0 +1,149 @@
+"""Metric definitions of thesis 3.7 as pure functions of a Result.
+
+The thesis names the metrics (settling time, steady-state error, maximum
+error, maximum absolute control effort, team-level RMS) but not their exact
+definitions; every choice is a field of :class:`MetricSpec` with a
+documented default (docs/thesis-notes.md, "Metric definitions").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.sim.result import Result
+
+FloatArray = NDArray[np.float64]
+
+ErrorReference = Literal["desired", "formation"]
+SteadyStatistic = Literal["max", "mean", "rms", "final"]
+EffortSignal = Literal["tau_body", "tau_earth", "u"]
+
+METRIC_NAMES = ("settling_time", "steady_state_error", "max_error", "max_abs_control_effort")
+
+
+@dataclass(frozen=True)
+class MetricSpec:
+    """How the metrics are computed.
+
+    Parameters
+    ----------
+    error_reference
+        ``"desired"``: e = z1 - z1d; ``"formation"``: e = z1 - (z0 + sigma_i).
+    steady_window
+        Length (s) of the final window over which the steady-state error is taken.
+    steady_statistic
+        Statistic of |e| over that window.
+    settling_reference
+        ``"final"`` (MATLAB ``stepinfo`` style): the error is settled once
+        ``|e(t) - e(T)|`` stays within ``rel * max_t |e(t) - e(T)|``;
+        ``"zero"``: once ``|e(t)|`` stays within ``rel * max_t |e(t)|``.
+    settling_band_relative, settling_band_absolute
+        The band is ``max(rel * peak deviation, abs)``; the settling time is
+        the first time after which the error never leaves it.
+    effort_signal
+        Which control signal "control effort" means: the body thrust tau
+        (N, N m), the earth-frame tau_eta, or the auxiliary acceleration u.
+    """
+
+    error_reference: ErrorReference = "desired"
+    steady_window: float = 10.0
+    steady_statistic: SteadyStatistic = "max"
+    settling_reference: Literal["final", "zero"] = "final"
+    settling_band_relative: float = 0.02
+    settling_band_absolute: float = 0.0
+    effort_signal: EffortSignal = "tau_body"
+
+
+def error_signal(result: Result, spec: MetricSpec) -> FloatArray:
+    """|e| (T, N, 3) under the chosen reference."""
+    return np.abs(result.error(spec.error_reference))
+
+
+def effort(result: Result, spec: MetricSpec) -> FloatArray:
+    """The control-effort signal (T, N, 3)."""
+    if spec.effort_signal == "tau_body":
+        return result.tau
+    if spec.effort_signal == "tau_earth":
+        return result.tau_earth
+    return result.u
+
+
+def max_error(result: Result, spec: MetricSpec, t_from: float | None = None) -> FloatArray:
+    """max |e| per agent and dof (N, 3), optionally only for t >= t_from."""
+    e = error_signal(result, spec)
+    if t_from is not None:
+        e = e[result.t >= t_from]
+    return e.max(axis=0) if e.size else np.full(e.shape[1:], np.nan)
+
+
+def steady_state_error(result: Result, spec: MetricSpec) -> FloatArray:
+    """Statistic of |e| over the final ``steady_window`` seconds (N, 3)."""
+    e = error_signal(result, spec)
+    w = result.t >= result.t[-1] - spec.steady_window - 1e-12
+    ew = e[w]
+    if spec.steady_statistic == "max":
+        return ew.max(axis=0)
+    if spec.steady_statistic == "mean":
+        return ew.mean(axis=0)
+    if spec.steady_statistic == "rms":
+        return np.sqrt((ew * ew).mean(axis=0))
+    return e[-1]
+
+
+def settling_time(result: Result, spec: MetricSpec, t_from: float | None = None) -> FloatArray:
+    """First time after which the error stays inside the band (N, 3), counted from ``t_from``.
+
+    NaN where the error never settles.
+    """
+    t = result.t
+    e = result.error(spec.error_reference)
+    t0 = t[0] if t_from is None else t_from
+    sel = t >= t0
+    t, e = t[sel], e[sel]
+    dev = np.abs(e - e[-1][None]) if spec.settling_reference == "final" else np.abs(e)
+    band = np.maximum(spec.settling_band_relative * dev.max(axis=0), spec.settling_band_absolute)
+    outside = dev > band[None]
+    out = np.full(e.shape[1:], np.nan)
+    for idx in np.ndindex(*e.shape[1:]):
+        col = outside[(slice(None), *idx)]
+        if not col[-1]:
+            hits = np.flatnonzero(col)
+            out[idx] = (t[hits[-1] + 1] if hits.size else t[0]) - t0
+    return out
+
+
+def max_abs_control_effort(result: Result, spec: MetricSpec, t_from: float | None = None) -> FloatArray:
+    """max |control effort| per agent and dof (N, 3)."""
+    u = np.abs(effort(result, spec))
+    if t_from is not None:
+        u = u[result.t >= t_from]
+    return u.max(axis=0)
+
+
+def team_rms(values: FloatArray, axis: int | tuple[int, ...] = 0) -> FloatArray:
+    """Root mean square over agents (axis 0) or over agents and dofs.
+
+    Table 3.16's team values are the RMS over all agents *and* dofs of the
+    per-agent tables (e.g. case 1: sqrt(mean of the nine max errors^2) =
+    3.2708, as printed).
+    """
+    v = np.asarray(values, dtype=float)
+    sq = v * v
+    count = np.sum(np.isfinite(sq), axis=axis)
+    total = np.nansum(sq, axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(np.where(count > 0, total / np.maximum(count, 1), np.nan))
+
+
+def compute_metrics(result: Result, spec: MetricSpec) -> dict[str, FloatArray]:
+    """Every chapter-3 metric, each (N, 3)."""
+    return {
+        "settling_time": settling_time(result, spec),
+        "steady_state_error": steady_state_error(result, spec),
+        "max_error": max_error(result, spec),
+        "max_abs_control_effort": max_abs_control_effort(result, spec),
+    }

@@ -1,0 +1,114 @@
+"""Figures of one case: tracking errors, control efforts, trajectories in the plane.
+
+Colours are fixed per scheme (errors/efforts) and per agent (trajectories),
+so figures of different runs compare at a glance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from shoal.metrics.definitions import MetricSpec, effort
+from shoal.sim.result import DOF_EARTH, DOF_FORCE, UNITS_EARTH
+from shoal.study.runner import RunOutcome
+
+SCHEME_COLOURS = {
+    "semi_desired": "#1f77b4",
+    "centralized": "#d62728",
+    "decentralized": "#2ca02c",
+    "semi_states": "#ff7f0e",
+    "md_centralized": "#9467bd",
+    "md_decentralized": "#8c564b",
+    "md_semi": "#e377c2",
+}
+SCHEME_LABELS = {
+    "semi_desired": "Semi-decentralized (desired)",
+    "centralized": "Centralized",
+    "decentralized": "Decentralized",
+    "semi_states": "Semi-decentralized (states)",
+    "md_centralized": "MD centralized",
+    "md_decentralized": "MD decentralized",
+    "md_semi": "MD semi-decentralized",
+}
+EFFORT_UNITS = {"tau_body": ("N", "N", "N m"), "tau_earth": ("N", "N", "N m"), "u": ("m/s²", "m/s²", "rad/s²")}
+
+
+def _plt():  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"font.size": 9, "axes.grid": True, "grid.alpha": 0.3, "figure.dpi": 110})
+    return plt
+
+
+def _label(o: RunOutcome) -> str:
+    return o.label if o.label and o.label != o.scheme else SCHEME_LABELS.get(o.scheme, o.scheme)
+
+
+def plot_case(outcomes: Sequence[RunOutcome], spec: MetricSpec, out_dir: Path, case: str = "") -> list[Path]:
+    """Write the error, effort and trajectory figures of one case; return the paths."""
+    plt = _plt()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tag = f"case{case}_" if case else ""
+    paths: list[Path] = []
+    n = max(o.result.n_agents for o in outcomes)
+    for kind in ("errors", "efforts"):
+        fig, axes = plt.subplots(n, 3, figsize=(10, 1.7 * n + 0.8), sharex=True, squeeze=False)
+        for o in outcomes:
+            r = o.result
+            data = r.error(spec.error_reference) if kind == "errors" else effort(r, spec)
+            colour = SCHEME_COLOURS.get(o.scheme)
+            for a in range(r.n_agents):
+                for d in range(3):
+                    axes[a, d].plot(r.t, data[:, a, d], color=colour, lw=1.0, label=_label(o))
+        for a in range(n):
+            for d in range(3):
+                ax = axes[a, d]
+                if kind == "errors":
+                    ax.set_ylabel(f"agent {a + 1}\ne_{DOF_EARTH[d]} ({UNITS_EARTH[d]})")
+                else:
+                    unit = EFFORT_UNITS[spec.effort_signal][d]
+                    ax.set_ylabel(f"agent {a + 1}\n{DOF_FORCE[d]} ({unit})")
+        for d in range(3):
+            axes[-1, d].set_xlabel("time (s)")
+        handles, labels = axes[0, 0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="upper center", ncol=min(4, len(labels)), frameon=False)
+        what = "Tracking errors" if kind == "errors" else "Control efforts"
+        ref = "z1 - z1d" if spec.error_reference == "desired" else "z1 - (z0 + sigma)"
+        fig.suptitle(f"{what}{' (' + ref + ')' if kind == 'errors' else ''}{' — case ' + case if case else ''}", y=0.995)
+        fig.tight_layout(rect=(0, 0, 1, 0.96))
+        p = out_dir / f"{tag}{kind}.png"
+        fig.savefig(p)
+        plt.close(fig)
+        paths.append(p)
+    cols = len(outcomes)
+    fig, axes = plt.subplots(1, cols, figsize=(4.2 * cols, 4.2), squeeze=False)
+    cmap = plt.get_cmap("tab10")
+    for k, o in enumerate(outcomes):
+        ax = axes[0, k]
+        r = o.result
+        ax.plot(r.leader[:, 1], r.leader[:, 0], "k--", lw=1.0, label="virtual leader")
+        for a in range(r.n_agents):
+            ax.plot(r.eta[:, a, 1], r.eta[:, a, 0], color=cmap(a % 10), lw=1.0, label=f"agent {a + 1}")
+            ax.plot(r.eta[-1, a, 1], r.eta[-1, a, 0], "o", color=cmap(a % 10), ms=4)
+        ax.set_xlabel("y, east (m)")
+        ax.set_ylabel("x, north (m)")
+        ax.set_title(_label(o) + ("" if r.status == "ok" else f" [{r.status} at t={r.t_diverged:.1f} s]"))
+        ax.set_aspect("equal", adjustable="datalim")
+    axes[0, 0].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    p = out_dir / f"{tag}trajectories.png"
+    fig.savefig(p)
+    plt.close(fig)
+    paths.append(p)
+    return paths
+
+
+def finite_or_none(x: float) -> float | None:
+    """x, or None when not finite (for JSON-friendly summaries)."""
+    return float(x) if np.isfinite(x) else None

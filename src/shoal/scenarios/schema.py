@@ -1,0 +1,212 @@
+"""The scenario schema (TOML), validated with pydantic.
+
+A scenario file has the sections below; every key is documented in
+``docs/scenarios.md``.  Unknown keys are errors (so a typo never silently
+falls back to a default).  ``[[cases]]`` hold dotted-key overrides of the
+base scenario and ``[[schemes]]`` the schemes to compare, each with optional
+controller overrides.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from shoal.control.base import SCHEME_IDS
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ScenarioInfo(_Strict):
+    """[scenario]: name and description."""
+
+    name: str = Field(description="Scenario name, e.g. 'thesis/3.7.2'")
+    title: str = ""
+    description: str = Field("", description="One-line description shown by `shoal list`")
+    thesis_section: str = ""
+    thesis_tables: list[str] = Field(default_factory=list)
+    notes: str = ""
+
+
+class SimulationSpec(_Strict):
+    """[simulation]: time span and integrator."""
+
+    t_final: float = Field(100.0, gt=0, description="End time (s)")
+    dt: float = Field(0.01, gt=0, description="Integration step (s); output spacing for adaptive solvers")
+    integrator: Literal["rk4", "heun", "euler", "DOP853", "RK45", "LSODA"] = "rk4"
+    rtol: float = Field(1e-8, gt=0)
+    atol: float = Field(1e-10, gt=0)
+    record_every: int = Field(5, ge=1, description="Keep one sample every N steps")
+    divergence_threshold: float = Field(1e6, gt=0)
+
+
+class VehicleSpec(_Strict):
+    """An inline vehicle definition ([vehicles.NAME])."""
+
+    description: str = ""
+    provenance: str = ""
+    mass_matrix: list[list[float]] | None = None
+    damping: list[list[float]] | None = None
+    hydrodynamics: dict[str, float] | None = None
+    quadratic: dict[str, float] = Field(default_factory=dict)
+
+
+class FleetSpec(_Strict):
+    """[fleet]: vehicles and initial conditions."""
+
+    vehicles: list[str] = Field(min_length=1, description="Vehicle names, one per agent (catalog or [vehicles.*])")
+    initial_eta: list[list[float]] | Literal["zero", "thesis-table-3.1"] = "zero"
+    initial_nu: list[list[float]] | Literal["zero", "thesis-table-3.1"] = "zero"
+    initial_scale_eta: float = Field(1.0, description="Factor on x, y of initial_eta (Table 3.30)")
+    initial_scale_nu: float = Field(1.0, description="Factor on initial_nu (Table 3.30)")
+
+
+class UncertaintySpec(_Strict):
+    """[uncertainty]: the true Delta f and the bound the controller may use."""
+
+    model: Literal["thesis", "none", "expression"] = "thesis"
+    frame: Literal["earth_acceleration", "body_force"] = "earth_acceleration"
+    scale: float = 1.0
+    components: list[str] | None = None
+    bounds: list[str] | None = None
+
+    @model_validator(mode="after")
+    def _expressions(self) -> UncertaintySpec:
+        if self.model == "expression":
+            if self.components is None or len(self.components) != 3:
+                raise ValueError("model = 'expression' needs components = [three expressions of x, y, psi, u, v, r]")
+            if self.bounds is None or len(self.bounds) != 3:
+                raise ValueError("model = 'expression' needs bounds = [three expressions] with |component| <= bound")
+        return self
+
+
+class GraphSpec(_Strict):
+    """[graph]: a named thesis graph or an edge list."""
+
+    thesis: str | None = Field(None, description="Named thesis graph: fig3.2, G1..G7, 3.2-case1..3")
+    edges: list[list[float]] | None = Field(None, description="[[from, to], ...] 1-based; to receives from from")
+    pinned: list[int] | None = Field(None, description="Agents that receive from the virtual leader")
+    undirected: bool = True
+    weight: float = Field(1.0, gt=0)
+    pinning_weight: float = Field(1.0, gt=0)
+
+    @model_validator(mode="after")
+    def _one_source(self) -> GraphSpec:
+        if self.thesis is None and self.edges is None:
+            raise ValueError("give either thesis = '<name>' or edges = [[from, to], ...] with pinned = [...]")
+        if self.thesis is not None and self.edges is not None:
+            raise ValueError("give thesis or edges, not both")
+        if self.edges is not None and not self.pinned:
+            raise ValueError("an edge-list graph needs pinned = [agents that hear the leader]")
+        return self
+
+
+class FormationSpec(_Strict):
+    """[formation]: offsets sigma_i from the leader."""
+
+    shape: Literal["thesis", "polygon", "offsets"] = "thesis"
+    radius: float = Field(6.0, gt=0)
+    offsets: list[list[float]] | None = None
+
+    @model_validator(mode="after")
+    def _offsets(self) -> FormationSpec:
+        if self.shape == "offsets" and self.offsets is None:
+            raise ValueError("shape = 'offsets' needs offsets = [[dx, dy(, dpsi)], ...]")
+        return self
+
+
+class ReferenceSpec(_Strict):
+    """[reference]: virtual-leader trajectory, expressions of t."""
+
+    x: str | float = "0"
+    y: str | float = "0"
+    psi: str | float = "0"
+
+
+class MDGains(_Strict):
+    """Weights of the model-dependent baseline graphs (a_ij, b_ij, c_ij of 2.6)."""
+
+    a: float = Field(15.0, gt=0)
+    b: float = Field(30.0, gt=0)
+    c: float = Field(30.0, gt=0)
+    a0: float | None = Field(None, gt=0, description="Leader weight a_i0 (default: a)")
+    b0: float | None = Field(None, gt=0)
+    c0: float | None = Field(None, gt=0)
+    damping_compensation: bool = True
+    initial_estimate: Literal["zero", "leader"] = "zero"
+
+
+class ControllerSpec(_Strict):
+    """[controller]: gains and the open numerical choices (see docs/thesis-notes.md)."""
+
+    lambda1: float = Field(1.8, gt=0)
+    lambda2: float = Field(2.9, gt=0)
+    epsilon: float = Field(10.0, gt=0, description="DSC nonlinear-damping constant")
+    xi1: float = Field(2.0, gt=0)
+    xi2: float = Field(4.0, ge=0)
+    consensus_smoothing: float = Field(0.5, gt=0, description="Constant in e/(||e||+c) of eq. 3.2.2")
+    consensus_norm: Literal["vector", "component"] = "vector"
+    second_derivative: Literal["analytic", "filter", "zero"] = "analytic"
+    filter_time_constant: float = Field(0.05, gt=0)
+    initial_desired: Literal["formation", "state", "zero"] = "state"
+    alpha1: float = Field(7.0, gt=0)
+    alpha2: float = Field(7.0, gt=0)
+    centralized_pinning: Literal["graph", "all"] = "graph"
+    md: MDGains = Field(default_factory=MDGains)
+
+
+class MetricsSpec(_Strict):
+    """[metrics]: metric definitions."""
+
+    error_reference: Literal["desired", "formation"] = "desired"
+    steady_window: float = Field(10.0, gt=0)
+    steady_statistic: Literal["max", "mean", "rms", "final"] = "max"
+    settling_reference: Literal["final", "zero"] = "final"
+    settling_band_relative: float = Field(0.02, ge=0)
+    settling_band_absolute: float = Field(0.0, ge=0)
+    effort_signal: Literal["tau_body", "tau_earth", "u"] = "tau_body"
+
+
+class SchemeEntry(_Strict):
+    """One [[schemes]] entry."""
+
+    id: str
+    label: str = ""
+    controller: dict[str, Any] = Field(default_factory=dict, description="Overrides of [controller] keys")
+    graph: dict[str, Any] | None = Field(None, description="Replaces [graph] for this scheme")
+    md: dict[str, Any] | None = None
+
+    @field_validator("id")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in SCHEME_IDS:
+            raise ValueError(f"unknown scheme {v!r}; schemes are {', '.join(SCHEME_IDS)}")
+        return v
+
+
+class CaseEntry(_Strict):
+    """One [[cases]] entry: a label and dotted-key overrides of the base scenario."""
+
+    label: str
+    description: str = ""
+    set: dict[str, Any] = Field(default_factory=dict, description="Dotted keys, e.g. 'reference.x' = '2*t'")
+
+
+class ScenarioSpec(_Strict):
+    """A whole scenario file (before case expansion)."""
+
+    scenario: ScenarioInfo
+    simulation: SimulationSpec = Field(default_factory=SimulationSpec)
+    vehicles: dict[str, VehicleSpec] = Field(default_factory=dict)
+    fleet: FleetSpec
+    uncertainty: UncertaintySpec = Field(default_factory=UncertaintySpec)
+    graph: GraphSpec = Field(default_factory=lambda: GraphSpec(thesis="fig3.2"))
+    formation: FormationSpec = Field(default_factory=FormationSpec)
+    reference: ReferenceSpec = Field(default_factory=ReferenceSpec)
+    controller: ControllerSpec = Field(default_factory=ControllerSpec)
+    metrics: MetricsSpec = Field(default_factory=MetricsSpec)
+    schemes: list[SchemeEntry] = Field(default_factory=lambda: [SchemeEntry(id="semi_desired")], min_length=1)
+    cases: list[CaseEntry] = Field(default_factory=list)

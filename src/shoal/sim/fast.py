@@ -1,0 +1,995 @@
+"""Compiled (numba) fast path of the fixed-step simulation.
+
+:func:`simulate_fast` runs exactly the closed loop of
+:func:`shoal.sim.simulate._simulate_fixed` -- same Butcher-tableau stages,
+same controller and plant arithmetic up to the order of a few floating-point
+operations -- but with the whole time loop inside one ``numba.njit`` kernel
+written with scalar loops, so the per-step numpy overhead on (N, 3) arrays
+disappears.
+
+The controller dataclass is translated once into plain arrays and scalars
+(gains, adjacency/Laplacian, pinning, offsets, mass matrices, damping,
+quadratic coefficients) plus integer mode flags; the kernel is one generic
+function switching on those flags.  The reference trajectory is sampled
+beforehand, vectorised, exactly as the numpy path does.
+
+numba is optional: without it :func:`supports` is ``False`` and
+:func:`simulate_fast` returns ``None``, and the caller uses the numpy path.
+
+Supported: :class:`~shoal.control.schemes.DecentralizedDSC`,
+:class:`~shoal.control.schemes.ConsensusDSC` (every ``second_derivative``,
+``norm``, ``initial`` and scheme name), :class:`~shoal.control.schemes.StateConsensusDSC`,
+:class:`~shoal.control.model_dependent.ModelDependentTracking` (both
+``damping_compensation`` values, every ``initial_estimate``);
+:class:`~shoal.vehicles.uncertainty.NoUncertainty` and
+:class:`~shoal.vehicles.uncertainty.ThesisUncertainty` (either frame) as the
+plant uncertainty and as the controller's bound; linear and quadratic
+damping; any explicit Runge-Kutta tableau.  Not supported (``None``):
+actuator stages (the caller must not dispatch here when one is given),
+:class:`~shoal.vehicles.uncertainty.ExpressionUncertainty`, adaptive
+integrators, and any other controller class (including subclasses).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.control.model_dependent import ModelDependentTracking
+from shoal.control.schemes import ConsensusDSC, DecentralizedDSC, StateConsensusDSC
+from shoal.errors import SimulationError
+from shoal.graphs.graph import CommGraph
+from shoal.sim.integrators import ExplicitRK
+from shoal.sim.result import Result
+from shoal.sim.simulate import FleetProblem
+from shoal.vehicles.model import FleetModel
+from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+__all__ = ["numba_available", "simulate_fast", "supports"]
+
+# ---------------------------------------------------------------- mode flags
+CTRL_DECENTRALIZED = 0
+CTRL_CONSENSUS = 1
+CTRL_STATE_CONSENSUS = 2
+CTRL_MODEL_DEPENDENT = 3
+
+SECOND_ANALYTIC = 0
+SECOND_FILTER = 1
+SECOND_ZERO = 2
+
+NORM_VECTOR = 0
+NORM_COMPONENT = 1
+
+UNC_NONE = 0
+UNC_THESIS = 1
+
+FRAME_EARTH_ACCELERATION = 0
+FRAME_BODY_FORCE = 1
+
+_SECOND = {"analytic": SECOND_ANALYTIC, "filter": SECOND_FILTER, "zero": SECOND_ZERO}
+_NORM = {"vector": NORM_VECTOR, "component": NORM_COMPONENT}
+_FRAME = {"earth_acceleration": FRAME_EARTH_ACCELERATION, "body_force": FRAME_BODY_FORCE}
+
+# indices into the int parameter vector
+_I_CTRL, _I_SECOND, _I_NORM, _I_DAMPCOMP, _I_BOUND, _I_UNC, _I_FRAME, _I_HASQ_C, _I_HASQ_P = range(9)
+_N_IPAR = 9
+# indices into the float parameter vector
+_F_EPS, _F_XI1, _F_XI2, _F_SMOOTH, _F_GAMMA, _F_ALPHA1, _F_ALPHA2, _F_BOUND_SCALE, _F_UNC_SCALE = range(9)
+_N_FPAR = 9
+
+_KERNEL: Callable[..., Any] | None = None
+
+
+def numba_available() -> bool:
+    """True if numba can be imported (without importing it)."""
+    return importlib.util.find_spec("numba") is not None
+
+
+# ---------------------------------------------------------------- translation
+def _uncertainty_code(model: object) -> tuple[int, int, float] | None:
+    """(kind, frame, scale) of a supported uncertainty model, else None."""
+    frame = _FRAME.get(str(getattr(model, "frame", "")))
+    if frame is None:
+        return None
+    if type(model) is NoUncertainty:
+        return UNC_NONE, frame, 0.0
+    if type(model) is ThesisUncertainty:
+        return UNC_THESIS, frame, float(model.scale)
+    return None
+
+
+def _fleet_arrays(fleet: FleetModel, n: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool] | None:
+    if fleet.n_agents != n:
+        return None
+    return (
+        np.ascontiguousarray(fleet.M, dtype=np.float64),
+        np.ascontiguousarray(fleet.M_inv, dtype=np.float64),
+        np.ascontiguousarray(fleet.D, dtype=np.float64),
+        np.ascontiguousarray(fleet.quadratic, dtype=np.float64),
+        bool(fleet.has_quadratic),
+    )
+
+
+def _per_agent(x: object, n: int) -> FloatArray | None:
+    try:
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=np.float64), (n, 3)))
+    except (ValueError, TypeError):
+        return None
+
+
+def _graph_ok(g: object, n: int) -> bool:
+    return isinstance(g, CommGraph) and g.n_agents == n
+
+
+class _Params:
+    """The controller and plant translated into arrays for the kernel."""
+
+    def __init__(self, n: int) -> None:
+        self.ipar: IntArray = np.zeros(_N_IPAR, dtype=np.int64)
+        self.fpar: FloatArray = np.zeros(_N_FPAR)
+        self.lam1: FloatArray = np.zeros((n, 3))
+        self.lam2: FloatArray = np.zeros((n, 3))
+        self.sigma: FloatArray = np.zeros((n, 3))
+        self.beta: FloatArray = np.zeros(n)
+        self.alpha: FloatArray = np.zeros(n)
+        # graph slots: 0 = consensus graph / graph_a, 1 = graph_b, 2 = graph_c
+        self.lap: FloatArray = np.zeros((3, n, n))
+        self.pin: FloatArray = np.zeros((3, n))
+        self.n_xc = 0
+
+
+def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[Any, ...]] | None:
+    """Controller/plant parameters, or None if something is not supported."""
+    plant, ctrl = problem.plant, problem.controller
+    n = plant.fleet.n_agents
+    prm = _Params(n)
+    unc = _uncertainty_code(plant.uncertainty)
+    if unc is None:
+        return None
+    prm.ipar[_I_UNC], prm.ipar[_I_FRAME], prm.fpar[_F_UNC_SCALE] = unc[0], unc[1], unc[2]
+    pf = _fleet_arrays(plant.fleet, n)
+    if pf is None:
+        return None
+    prm.ipar[_I_HASQ_P] = int(pf[4])
+
+    def set_graph(slot: int, g: CommGraph) -> None:
+        prm.lap[slot] = g.laplacian
+        prm.pin[slot] = g.pinning
+
+    kind = type(ctrl)
+    if kind in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC):
+        fleet = ctrl.fleet  # type: ignore[attr-defined]
+        gains = ctrl.gains  # type: ignore[attr-defined]
+        b = _uncertainty_code(ctrl.bound)  # type: ignore[attr-defined]
+        lam1, lam2 = _per_agent(gains.lambda1, n), _per_agent(gains.lambda2, n)
+        if b is None or lam1 is None or lam2 is None:
+            return None
+        prm.ipar[_I_BOUND], prm.fpar[_F_BOUND_SCALE] = b[0], b[2]
+        prm.lam1, prm.lam2 = lam1, lam2
+        prm.fpar[_F_EPS] = float(gains.epsilon)
+        if isinstance(ctrl, DecentralizedDSC):
+            prm.ipar[_I_CTRL] = CTRL_DECENTRALIZED
+            try:
+                prm.beta = np.ascontiguousarray(np.broadcast_to(np.asarray(ctrl.beta, dtype=np.float64), (n,)))
+                prm.alpha = np.ascontiguousarray(np.broadcast_to(np.asarray(ctrl.alpha, dtype=np.float64), (n,)))
+            except (ValueError, TypeError):
+                return None
+            prm.n_xc = 0
+        elif isinstance(ctrl, ConsensusDSC):
+            second = _SECOND.get(str(ctrl.second_derivative))
+            norm = _NORM.get(str(ctrl.consensus.norm))
+            sigma = _per_agent(ctrl.sigma, n)
+            if second is None or norm is None or sigma is None or not _graph_ok(ctrl.graph, n):
+                return None
+            prm.ipar[_I_CTRL] = CTRL_CONSENSUS
+            prm.ipar[_I_SECOND], prm.ipar[_I_NORM] = second, norm
+            prm.fpar[_F_XI1] = float(ctrl.consensus.xi1)
+            prm.fpar[_F_XI2] = float(ctrl.consensus.xi2)
+            prm.fpar[_F_SMOOTH] = float(ctrl.consensus.smoothing)
+            prm.fpar[_F_GAMMA] = float(ctrl.filter_time_constant)
+            prm.sigma = sigma
+            set_graph(0, ctrl.graph)
+            prm.n_xc = 6 if second == SECOND_FILTER else 3
+        else:
+            assert isinstance(ctrl, StateConsensusDSC)
+            sigma = _per_agent(ctrl.sigma, n)
+            if sigma is None or not _graph_ok(ctrl.graph, n):
+                return None
+            prm.ipar[_I_CTRL] = CTRL_STATE_CONSENSUS
+            prm.fpar[_F_ALPHA1] = float(ctrl.alpha1)
+            prm.fpar[_F_ALPHA2] = float(ctrl.alpha2)
+            prm.sigma = sigma
+            set_graph(0, ctrl.graph)
+            prm.n_xc = 3
+    elif kind is ModelDependentTracking:
+        assert isinstance(ctrl, ModelDependentTracking)
+        fleet = ctrl.fleet
+        sigma = _per_agent(ctrl.sigma, n)
+        graphs = (ctrl.graph_a, ctrl.graph_b, ctrl.graph_c)
+        if sigma is None or not all(_graph_ok(g, n) for g in graphs):
+            return None
+        prm.ipar[_I_CTRL] = CTRL_MODEL_DEPENDENT
+        prm.ipar[_I_DAMPCOMP] = int(bool(ctrl.damping_compensation))
+        prm.sigma = sigma
+        for slot, g in enumerate(graphs):
+            set_graph(slot, g)
+        prm.n_xc = 3
+    else:
+        return None
+    if not isinstance(fleet, FleetModel):
+        return None
+    cf = _fleet_arrays(fleet, n)
+    if cf is None:
+        return None
+    prm.ipar[_I_HASQ_C] = int(cf[4])
+    for arr in (prm.lam1, prm.lam2, prm.sigma, prm.beta, prm.alpha, prm.fpar):
+        if not np.all(np.isfinite(arr)):
+            return None
+    return prm, cf[:4], pf[:4]
+
+
+def _integrator_ok(integrator: object) -> bool:
+    if not isinstance(integrator, ExplicitRK):
+        return False
+    s = len(integrator.c)
+    if s < 1 or len(integrator.b) != s or len(integrator.a) != s:
+        return False
+    return all(len(row) <= i for i, row in enumerate(integrator.a))
+
+
+def supports(problem: FleetProblem, integrator: object | None = None) -> bool:
+    """True if :func:`simulate_fast` can run ``problem`` (and ``integrator``, if given).
+
+    False whenever numba is not installed.  Actuator stages are not part of
+    the problem: the caller must use the numpy path when it has one.
+    """
+    if not numba_available():
+        return False
+    if integrator is not None and not _integrator_ok(integrator):
+        return False
+    try:
+        return _translate(problem) is not None
+    except (AttributeError, TypeError, ValueError):
+        return False
+
+
+# ---------------------------------------------------------------- the kernel
+# Plain Python functions at module level.  ``_build_kernel`` imports numba
+# (lazily: importing this module does not) and replaces each of these names
+# in the module namespace by its ``numba.njit(cache=True)`` dispatcher, so
+# that the kernels call each other compiled and are cached on disk.
+# Closures are avoided on purpose: numba cannot cache them.
+
+
+def _k_damp(D: Any, q: Any, hasq: Any, i: Any, n0: Any, n1: Any, n2: Any, w0: Any, w1: Any, w2: Any) -> Any:
+    """D(nu) w of agent i (FleetModel.damping_times)."""
+    o0 = D[i, 0, 0] * w0 + D[i, 0, 1] * w1 + D[i, 0, 2] * w2
+    o1 = D[i, 1, 0] * w0 + D[i, 1, 1] * w1 + D[i, 1, 2] * w2
+    o2 = D[i, 2, 0] * w0 + D[i, 2, 1] * w1 + D[i, 2, 2] * w2
+    if hasq:
+        au, av, ar = abs(n0), abs(n1), abs(n2)
+        o0 -= q[i, 0] * au * w0
+        o1 -= (q[i, 1] * av + q[i, 2] * ar) * w1 + (q[i, 3] * av + q[i, 4] * ar) * w2
+        o2 -= (q[i, 5] * av + q[i, 6] * ar) * w1 + (q[i, 7] * av + q[i, 8] * ar) * w2
+    return o0, o1, o2
+
+
+def _k_matvec(M: Any, i: Any, w0: Any, w1: Any, w2: Any) -> Any:
+    """M[i] w."""
+    return (
+        M[i, 0, 0] * w0 + M[i, 0, 1] * w1 + M[i, 0, 2] * w2,
+        M[i, 1, 0] * w0 + M[i, 1, 1] * w1 + M[i, 1, 2] * w2,
+        M[i, 2, 0] * w0 + M[i, 2, 1] * w1 + M[i, 2, 2] * w2,
+    )
+
+
+def _k_coriolis(M: Any, i: Any, n0: Any, n1: Any, n2: Any, w0: Any, w1: Any, w2: Any) -> Any:
+    """C(nu) w of agent i."""
+    a = M[i, 1, 1] * n1 + M[i, 1, 2] * n2
+    b = M[i, 0, 0] * n0
+    return -a * w2, b * w2, a * w0 - b * w1
+
+
+def _k_disagree(lap: Any, pin: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, out: Any) -> None:
+    """out_i = sum_j L_ij x_j + a_i0 (x_i - x_0)  (CommGraph.disagreement).
+
+    Dense O(N^2) loops; a CSR adjacency (row pointers, column indices,
+    weights, plus the degree) would make this linear in the number of
+    edges for large sparse fleets.
+    """
+    n = vals.shape[0]
+    for i in range(n):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for j in range(n):
+            lij = lap[slot, i, j]
+            s0 += lij * vals[j, 0]
+            s1 += lij * vals[j, 1]
+            s2 += lij * vals[j, 2]
+        p = pin[slot, i]
+        out[i, 0] = s0 + p * (vals[i, 0] - l0)
+        out[i, 1] = s1 + p * (vals[i, 1] - l1)
+        out[i, 2] = s2 + p * (vals[i, 2] - l2)
+
+
+def _k_bound_rho(kind: Any, scale: Any, psi: Any) -> Any:
+    if kind == 1:
+        a = abs(scale) * abs(psi)
+        return a, a, 0.0
+    return 0.0, 0.0, 0.0
+
+
+def _k_control(
+    X: Any,
+    lp: Any,
+    lv: Any,
+    la: Any,
+    ipar: Any,
+    fpar: Any,
+    lam1: Any,
+    lam2: Any,
+    sigma: Any,
+    beta: Any,
+    alpha: Any,
+    lap: Any,
+    pin: Any,
+    Mc: Any,
+    Mci: Any,
+    Dc: Any,
+    qc: Any,
+    tau: Any,
+    xcd: Any,
+    z1d: Any,
+    z1dd: Any,
+    u: Any,
+    zdd: Any,
+    w1: Any,
+    w2: Any,
+    w3: Any,
+) -> None:
+    """Controller output at state X (ControlOutput without S2) into the given buffers."""
+    n = X.shape[0]
+    ctrl = ipar[0]
+    hasq = ipar[7] != 0
+    if ctrl == 3:  # ---------------- ModelDependentTracking
+        # w1 = eta - sigma, w2 = q_dot - vhat; xcd = vhat_dot; w3 = tau1; zdd = tau2
+        for i in range(n):
+            c = np.cos(X[i, 2])
+            s = np.sin(X[i, 2])
+            qd0 = c * X[i, 3] - s * X[i, 4]
+            qd1 = s * X[i, 3] + c * X[i, 4]
+            qd2 = X[i, 5]
+            for d in range(3):
+                w1[i, d] = X[i, d] - sigma[i, d]
+            w2[i, 0] = qd0 - X[i, 6]
+            w2[i, 1] = qd1 - X[i, 7]
+            w2[i, 2] = qd2 - X[i, 8]
+            for d in range(3):
+                u[i, d] = X[i, 6 + d]  # vhat, scratch
+        _k_disagree(lap, pin, 1, u, lv[0], lv[1], lv[2], xcd)
+        _k_disagree(lap, pin, 0, w1, lp[0], lp[1], lp[2], w3)
+        _k_disagree(lap, pin, 2, w2, 0.0, 0.0, 0.0, zdd)
+        for i in range(n):
+            psi = X[i, 2]
+            c = np.cos(psi)
+            s = np.sin(psi)
+            n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
+            for d in range(3):
+                xcd[i, d] = -xcd[i, d]
+            v0, v1, v2 = X[i, 6], X[i, 7], X[i, 8]
+            ww0 = c * v0 + s * v1
+            ww1 = -s * v0 + c * v1
+            ww2 = v2
+            wd0 = c * xcd[i, 0] + s * xcd[i, 1]
+            wd1 = -s * xcd[i, 0] + c * xcd[i, 1]
+            wd2 = xcd[i, 2]
+            r0 = -n2 * ww1
+            r1 = n2 * ww0
+            m0, m1, m2 = _k_matvec(Mc, i, wd0 - r0, wd1 - r1, wd2 - 0.0)
+            k0, k1, k2 = _k_coriolis(Mc, i, n0, n1, n2, ww0, ww1, ww2)
+            t30, t31, t32 = m0 + k0, m1 + k1, m2 + k2
+            if ipar[3] != 0:
+                e0, e1, e2 = _k_damp(Dc, qc, hasq, i, n0, n1, n2, ww0, ww1, ww2)
+                t30, t31, t32 = t30 + e0, t31 + e1, t32 + e2
+            te0 = -w3[i, 0] + -zdd[i, 0]
+            te1 = -w3[i, 1] + -zdd[i, 1]
+            te2 = -w3[i, 2] + -zdd[i, 2]
+            ta0 = (c * te0 + s * te1) + t30
+            ta1 = (-s * te0 + c * te1) + t31
+            ta2 = te2 + t32
+            tau[i, 0], tau[i, 1], tau[i, 2] = ta0, ta1, ta2
+            k0, k1, k2 = _k_coriolis(Mc, i, n0, n1, n2, n0, n1, n2)
+            e0, e1, e2 = _k_damp(Dc, qc, hasq, i, n0, n1, n2, n0, n1, n2)
+            a0, a1, a2 = _k_matvec(Mci, i, ta0 - k0 - e0, ta1 - k1 - e1, ta2 - k2 - e2)
+            a0 += -n2 * n1
+            a1 += n2 * n0
+            u[i, 0] = c * a0 - s * a1
+            u[i, 1] = s * a0 + c * a1
+            u[i, 2] = a2
+            for d in range(3):
+                z1d[i, d] = lp[d] + sigma[i, d]
+                z1dd[i, d] = lv[d]
+        return
+    # ---------------- DSC-based schemes: desired trajectory first
+    if ctrl == 0:
+        w = lv[2]
+        wd = la[2]
+        for i in range(n):
+            th = lp[2] + alpha[i]
+            c = np.cos(th)
+            s = np.sin(th)
+            b = beta[i]
+            z1d[i, 0] = lp[0] + b * c
+            z1d[i, 1] = lp[1] + b * s
+            z1d[i, 2] = lp[2]
+            z1dd[i, 0] = lv[0] - b * s * w
+            z1dd[i, 1] = lv[1] + b * c * w
+            z1dd[i, 2] = w
+            zdd[i, 0] = la[0] - b * c * w * w - b * s * wd
+            zdd[i, 1] = la[1] - b * s * w * w + b * c * wd
+            zdd[i, 2] = wd
+    elif ctrl == 1:
+        xi1 = fpar[1]
+        xi2 = fpar[2]
+        sm = fpar[3]
+        vec = ipar[2] == 0
+        for i in range(n):
+            for d in range(3):
+                z1d[i, d] = X[i, 6 + d]
+                w1[i, d] = z1d[i, d] - sigma[i, d]
+        _k_disagree(lap, pin, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
+        for i in range(n):
+            if vec:
+                nrm = np.sqrt(w2[i, 0] * w2[i, 0] + w2[i, 1] * w2[i, 1] + w2[i, 2] * w2[i, 2])
+                for d in range(3):
+                    z1dd[i, d] = -xi1 * w2[i, d] - xi2 * (w2[i, d] / (nrm + sm))
+            else:
+                for d in range(3):
+                    z1dd[i, d] = -xi1 * w2[i, d] - xi2 * (w2[i, d] / (abs(w2[i, d]) + sm))
+        second = ipar[1]
+        if second == 0:
+            _k_disagree(lap, pin, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
+            for i in range(n):
+                if vec:
+                    e0, e1, e2 = w2[i, 0], w2[i, 1], w2[i, 2]
+                    nrm = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                    den = nrm + sm
+                    ndot = (e0 * w3[i, 0] + e1 * w3[i, 1] + e2 * w3[i, 2]) / (nrm if nrm > 0.0 else 1.0)
+                    for d in range(3):
+                        rate = w3[i, d] / den - w2[i, d] * ndot / (den * den)
+                        zdd[i, d] = -xi1 * w3[i, d] - xi2 * rate
+                else:
+                    for d in range(3):
+                        a = abs(w2[i, d]) + sm
+                        rate = w3[i, d] * sm / (a * a)
+                        zdd[i, d] = -xi1 * w3[i, d] - xi2 * rate
+                for d in range(3):
+                    xcd[i, d] = z1dd[i, d]
+        elif second == 1:
+            gam = fpar[4]
+            for i in range(n):
+                for d in range(3):
+                    zdd[i, d] = (z1dd[i, d] - X[i, 9 + d]) / gam
+                    xcd[i, d] = z1dd[i, d]
+                    xcd[i, 3 + d] = zdd[i, d]
+        else:
+            for i in range(n):
+                for d in range(3):
+                    zdd[i, d] = 0.0
+                    xcd[i, d] = z1dd[i, d]
+    else:  # ctrl == 2, StateConsensusDSC
+        a1 = fpar[5]
+        a2 = fpar[6]
+        for i in range(n):
+            c = np.cos(X[i, 2])
+            s = np.sin(X[i, 2])
+            w3[i, 0] = c * X[i, 3] - s * X[i, 4]
+            w3[i, 1] = s * X[i, 3] + c * X[i, 4]
+            w3[i, 2] = X[i, 5]
+            for d in range(3):
+                z1d[i, d] = X[i, 6 + d]
+                w1[i, d] = X[i, d] - sigma[i, d]
+        _k_disagree(lap, pin, 0, w1, lp[0], lp[1], lp[2], z1dd)
+        _k_disagree(lap, pin, 0, w3, lv[0], lv[1], lv[2], zdd)
+        for i in range(n):
+            for d in range(3):
+                z1dd[i, d] = -a1 * z1dd[i, d]
+                zdd[i, d] = -a2 * zdd[i, d]
+                xcd[i, d] = z1dd[i, d]
+    # ---------------- the DSC law (dsc_law)
+    eps2 = 2.0 * fpar[0]
+    bkind = ipar[4]
+    bscale = fpar[7]
+    for i in range(n):
+        psi = X[i, 2]
+        c = np.cos(psi)
+        s = np.sin(psi)
+        n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
+        zz0 = c * n0 - s * n1
+        zz1 = s * n0 + c * n1
+        zz2 = n2
+        rho0, rho1, rho2 = _k_bound_rho(bkind, bscale, psi)
+        uu0 = _k_dsc_u(X[i, 0], zz0, z1d[i, 0], z1dd[i, 0], zdd[i, 0], lam1[i, 0], lam2[i, 0], rho0, eps2)
+        uu1 = _k_dsc_u(X[i, 1], zz1, z1d[i, 1], z1dd[i, 1], zdd[i, 1], lam1[i, 1], lam2[i, 1], rho1, eps2)
+        uu2 = _k_dsc_u(X[i, 2], zz2, z1d[i, 2], z1dd[i, 2], zdd[i, 2], lam1[i, 2], lam2[i, 2], rho2, eps2)
+        u[i, 0], u[i, 1], u[i, 2] = uu0, uu1, uu2
+        ab0 = (c * uu0 + s * uu1) - -n2 * n1
+        ab1 = (-s * uu0 + c * uu1) - n2 * n0
+        ab2 = uu2 - 0.0
+        m0, m1, m2 = _k_matvec(Mc, i, ab0, ab1, ab2)
+        k0, k1, k2 = _k_coriolis(Mc, i, n0, n1, n2, n0, n1, n2)
+        e0, e1, e2 = _k_damp(Dc, qc, hasq, i, n0, n1, n2, n0, n1, n2)
+        tau[i, 0] = m0 + k0 + e0
+        tau[i, 1] = m1 + k1 + e1
+        tau[i, 2] = m2 + k2 + e2
+
+
+def _k_dsc_u(eta: Any, z2: Any, zd: Any, zdot: Any, zddot: Any, l1: Any, l2: Any, rho: Any, eps2: Any) -> Any:
+    S1 = eta - zd
+    S2 = z2 - (zdot - l1 * S1)
+    z2bar_dot = zddot - l1 * (z2 - zdot)
+    return z2bar_dot - l2 * S2 - S2 * (rho * rho) / eps2
+
+
+def _k_deriv(
+    X: Any,
+    lp: Any,
+    lv: Any,
+    la: Any,
+    out: Any,
+    ipar: Any,
+    fpar: Any,
+    lam1: Any,
+    lam2: Any,
+    sigma: Any,
+    beta: Any,
+    alpha: Any,
+    lap: Any,
+    pin: Any,
+    Mc: Any,
+    Mci: Any,
+    Dc: Any,
+    qc: Any,
+    Mp: Any,
+    Mpi: Any,
+    Dp: Any,
+    qp: Any,
+    tau: Any,
+    xcd: Any,
+    z1d: Any,
+    z1dd: Any,
+    u: Any,
+    zdd: Any,
+    w1: Any,
+    w2: Any,
+    w3: Any,
+) -> None:
+    """Closed-loop derivative (simulate._closed_loop without actuator) into ``out``."""
+    _k_control(
+        X,
+        lp,
+        lv,
+        la,
+        ipar,
+        fpar,
+        lam1,
+        lam2,
+        sigma,
+        beta,
+        alpha,
+        lap,
+        pin,
+        Mc,
+        Mci,
+        Dc,
+        qc,
+        tau,
+        xcd,
+        z1d,
+        z1dd,
+        u,
+        zdd,
+        w1,
+        w2,
+        w3,
+    )
+    n = X.shape[0]
+    nx = X.shape[1]
+    hasq = ipar[8] != 0
+    ukind = ipar[5]
+    earth = ipar[6] == 0
+    uscale = fpar[8]
+    for i in range(n):
+        psi = X[i, 2]
+        c = np.cos(psi)
+        s = np.sin(psi)
+        n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
+        out[i, 0] = c * n0 - s * n1
+        out[i, 1] = s * n0 + c * n1
+        out[i, 2] = n2
+        k0, k1, k2 = _k_coriolis(Mp, i, n0, n1, n2, n0, n1, n2)
+        e0, e1, e2 = _k_damp(Dp, qp, hasq, i, n0, n1, n2, n0, n1, n2)
+        a0, a1, a2 = _k_matvec(Mpi, i, tau[i, 0] - k0 - e0, tau[i, 1] - k1 - e1, tau[i, 2] - k2 - e2)
+        if ukind == 1:
+            f0 = uscale * psi * np.sin(psi)
+            f1 = uscale * psi * np.cos(psi * psi)
+        else:
+            f0 = 0.0
+            f1 = 0.0
+        if earth:
+            a0 += c * f0 + s * f1
+            a1 += -s * f0 + c * f1
+            a2 += 0.0
+        else:
+            g0, g1, g2 = _k_matvec(Mpi, i, f0, f1, 0.0)
+            a0 -= g0
+            a1 -= g1
+            a2 -= g2
+        out[i, 3] = a0
+        out[i, 4] = a1
+        out[i, 5] = a2
+        for d in range(6, nx):
+            out[i, d] = xcd[i, d - 6]
+
+
+def _k_run(
+    X0: Any,
+    times: Any,
+    h: Any,
+    a_tab: Any,
+    b_tab: Any,
+    P: Any,
+    V: Any,
+    A: Any,
+    LP: Any,
+    LV: Any,
+    LA: Any,
+    record_every: Any,
+    threshold: Any,
+    ipar: Any,
+    fpar: Any,
+    lam1: Any,
+    lam2: Any,
+    sigma: Any,
+    beta: Any,
+    alpha: Any,
+    lap: Any,
+    pin: Any,
+    Mc: Any,
+    Mci: Any,
+    Dc: Any,
+    qc: Any,
+    Mp: Any,
+    Mpi: Any,
+    Dp: Any,
+    qp: Any,
+    r_eta: Any,
+    r_nu: Any,
+    r_tau: Any,
+    r_z1d: Any,
+    r_z1dd: Any,
+    r_u: Any,
+    r_t: Any,
+    r_leader: Any,
+) -> Any:
+    """The whole fixed-step time loop. Returns (records written, diverged step index or -1)."""
+    n, nx = X0.shape
+    ns = b_tab.shape[0]
+    n_steps = P.shape[0]
+    X = X0.copy()
+    Xi = np.empty_like(X)
+    K = np.empty((ns, n, nx))
+    tau = np.empty((n, 3))
+    xcd = np.zeros((n, max(nx - 6, 1)))
+    z1d = np.empty((n, 3))
+    z1dd = np.empty((n, 3))
+    u = np.empty((n, 3))
+    zdd = np.empty((n, 3))
+    w1 = np.empty((n, 3))
+    w2 = np.empty((n, 3))
+    w3 = np.empty((n, 3))
+    rec = 0
+
+    # initial record
+    _k_control(
+        X,
+        LP[0],
+        LV[0],
+        LA[0],
+        ipar,
+        fpar,
+        lam1,
+        lam2,
+        sigma,
+        beta,
+        alpha,
+        lap,
+        pin,
+        Mc,
+        Mci,
+        Dc,
+        qc,
+        r_tau[rec],
+        xcd,
+        r_z1d[rec],
+        r_z1dd[rec],
+        r_u[rec],
+        zdd,
+        w1,
+        w2,
+        w3,
+    )
+    r_t[rec] = times[0]
+    for i in range(n):
+        for d in range(3):
+            r_eta[rec, i, d] = X[i, d]
+            r_nu[rec, i, d] = X[i, 3 + d]
+    for d in range(3):
+        r_leader[rec, d] = LP[0, d]
+    rec += 1
+    for k in range(n_steps):
+        for st in range(ns):
+            for i in range(n):
+                for m in range(nx):
+                    acc = X[i, m]
+                    for j in range(st):
+                        aij = a_tab[st, j]
+                        if aij != 0.0:
+                            acc = acc + (h * aij) * K[j, i, m]
+                    Xi[i, m] = acc
+            _k_deriv(
+                Xi,
+                P[k, st],
+                V[k, st],
+                A[k, st],
+                K[st],
+                ipar,
+                fpar,
+                lam1,
+                lam2,
+                sigma,
+                beta,
+                alpha,
+                lap,
+                pin,
+                Mc,
+                Mci,
+                Dc,
+                qc,
+                Mp,
+                Mpi,
+                Dp,
+                qp,
+                tau,
+                xcd,
+                z1d,
+                z1dd,
+                u,
+                zdd,
+                w1,
+                w2,
+                w3,
+            )
+        ok = True
+        for i in range(n):
+            for m in range(nx):
+                acc = X[i, m] + (h * b_tab[0]) * K[0, i, m]
+                for st in range(1, ns):
+                    acc = acc + (h * b_tab[st]) * K[st, i, m]
+                X[i, m] = acc
+                if not (abs(acc) < threshold):
+                    ok = False
+        if not ok:
+            return rec, k
+        if (k + 1) % record_every == 0:
+            _k_control(
+                X,
+                LP[k + 1],
+                LV[k + 1],
+                LA[k + 1],
+                ipar,
+                fpar,
+                lam1,
+                lam2,
+                sigma,
+                beta,
+                alpha,
+                lap,
+                pin,
+                Mc,
+                Mci,
+                Dc,
+                qc,
+                r_tau[rec],
+                xcd,
+                r_z1d[rec],
+                r_z1dd[rec],
+                r_u[rec],
+                zdd,
+                w1,
+                w2,
+                w3,
+            )
+            r_t[rec] = times[k + 1]
+            for i in range(n):
+                for d in range(3):
+                    r_eta[rec, i, d] = X[i, d]
+                    r_nu[rec, i, d] = X[i, 3 + d]
+            for d in range(3):
+                r_leader[rec, d] = LP[k + 1, d]
+            rec += 1
+    return rec, -1
+
+
+_JITTED = (
+    "_k_damp",
+    "_k_matvec",
+    "_k_coriolis",
+    "_k_disagree",
+    "_k_bound_rho",
+    "_k_dsc_u",
+    "_k_control",
+    "_k_deriv",
+    "_k_run",
+)
+
+
+def _build_kernel() -> Callable[..., Any]:
+    """Compile (or load from numba's on-disk cache) the kernel; imports numba lazily."""
+    global _KERNEL
+    if _KERNEL is not None:
+        return _KERNEL
+    import numba
+
+    jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
+    g = globals()
+    for name in _JITTED:
+        g[name] = jit(g[name])
+    _KERNEL = g["_k_run"]
+    return _KERNEL
+
+
+# ---------------------------------------------------------------- driver
+def simulate_fast(
+    problem: FleetProblem,
+    integrator: ExplicitRK,
+    record_every: int,
+    divergence_threshold: float,
+) -> Result | None:
+    """Run ``problem`` with the compiled kernel; ``None`` if it is not supported.
+
+    The result equals that of the numpy fixed-step path (no actuator) to
+    round-off: same recorded samples, status, ``t_diverged``, message and
+    metadata.  The first call in a fresh environment compiles the kernel
+    (seconds); later calls load it from numba's on-disk cache.
+    """
+    if not numba_available() or not _integrator_ok(integrator):
+        return None
+    tr = _translate(problem)
+    if tr is None:
+        return None
+    prm, cf, pf = tr
+    if record_every < 1:
+        raise SimulationError(f"record_every must be >= 1, got {record_every}")
+    h = integrator.dt
+    if not (h > 0 and np.isfinite(h)):
+        raise SimulationError(f"integration step dt must be positive, got {h}")
+    n_steps = int(np.rint((problem.t_final - problem.t0) / h))  # == int(round(.)) of the numpy path
+    if n_steps < 1:
+        raise SimulationError(f"t_final - t0 = {problem.t_final - problem.t0} s is shorter than one step dt={h}")
+    kernel = _build_kernel()
+
+    # reference samples, exactly as _simulate_fixed takes them
+    c = np.asarray(integrator.c, dtype=np.float64)
+    s = c.size
+    times = problem.t0 + h * np.arange(n_steps + 1)
+    ref = problem.reference
+    nodes = ref.sample((times[:-1, None] + c[None, :] * h).ravel())
+    P = np.ascontiguousarray(nodes.p.reshape(n_steps, s, 3))
+    V = np.ascontiguousarray(nodes.v.reshape(n_steps, s, 3))
+    A = np.ascontiguousarray(nodes.a.reshape(n_steps, s, 3))
+    start = ref.sample([times[0]])
+    end = ref.sample([times[-1]])
+    # leader at the recording instants: start, first-stage nodes, end
+    LP = np.empty((n_steps + 1, 3))
+    LV = np.empty((n_steps + 1, 3))
+    LA = np.empty((n_steps + 1, 3))
+    for dst, first, a, b in ((LP, start.p, P, end.p), (LV, start.v, V, end.v), (LA, start.a, A, end.a)):
+        dst[0] = first[0]
+        dst[1:n_steps] = a[1:, 0]
+        dst[n_steps] = b[0]
+
+    a_tab = np.zeros((s, s))
+    for i, row in enumerate(integrator.a):
+        a_tab[i, : len(row)] = row
+    b_tab = np.asarray(integrator.b, dtype=np.float64)
+
+    n = problem.plant.fleet.n_agents
+    xc0 = np.asarray(problem.controller.initial_state(problem.eta0, problem.nu0, start.p[0], start.v[0]), dtype=float)
+    if xc0.shape != (n, prm.n_xc):
+        return None
+    X0 = np.ascontiguousarray(np.concatenate([problem.eta0, problem.nu0, xc0], axis=1), dtype=np.float64)
+
+    n_rec = n_steps // record_every + 1 + 1
+    shape = (n_rec, n, 3)
+    r_eta, r_nu, r_tau = np.empty(shape), np.empty(shape), np.empty(shape)
+    r_z1d, r_z1dd, r_u = np.empty(shape), np.empty(shape), np.empty(shape)
+    r_t = np.empty(n_rec)
+    r_leader = np.empty((n_rec, 3))
+
+    k_rec, k_div = kernel(
+        X0,
+        times,
+        float(h),
+        a_tab,
+        b_tab,
+        P,
+        V,
+        A,
+        LP,
+        LV,
+        LA,
+        int(record_every),
+        float(divergence_threshold),
+        prm.ipar,
+        prm.fpar,
+        prm.lam1,
+        prm.lam2,
+        prm.sigma,
+        prm.beta,
+        prm.alpha,
+        prm.lap,
+        prm.pin,
+        cf[0],
+        cf[1],
+        cf[2],
+        cf[3],
+        pf[0],
+        pf[1],
+        pf[2],
+        pf[3],
+        r_eta,
+        r_nu,
+        r_tau,
+        r_z1d,
+        r_z1dd,
+        r_u,
+        r_t,
+        r_leader,
+    )
+    k_rec, k_div = int(k_rec), int(k_div)
+    status, t_div, message = "ok", None, ""
+    if k_div >= 0:
+        status = "diverged"
+        t_div = float(times[k_div + 1])
+        message = (
+            f"state left |x| < {divergence_threshold:g} (or became NaN) at t = {t_div:.3f} s; "
+            "the closed loop is unstable for these gains/faults, or dt is too large"
+        )
+    meta = {"integrator": integrator.name, "dt": h, "record_every": record_every}
+    tau = r_tau[:k_rec].copy()
+    return Result(
+        scheme=str(problem.controller.scheme),
+        t=r_t[:k_rec].copy(),
+        eta=r_eta[:k_rec].copy(),
+        nu=r_nu[:k_rec].copy(),
+        tau=tau,
+        tau_applied=tau.copy(),
+        z1d=r_z1d[:k_rec].copy(),
+        z1d_dot=r_z1dd[:k_rec].copy(),
+        u=r_u[:k_rec].copy(),
+        leader=r_leader[:k_rec].copy(),
+        sigma=np.asarray(problem.sigma, dtype=float),
+        status=status,  # type: ignore[arg-type]
+        t_diverged=t_div,
+        message=message,
+        metadata={**problem.metadata, **meta},
+    )

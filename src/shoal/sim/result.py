@@ -1,0 +1,145 @@
+"""The result of a simulation: labelled arrays that export themselves.
+
+Plotting and metrics live elsewhere (:mod:`shoal.plots`, :mod:`shoal.metrics`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    import xarray as xr
+
+FloatArray = NDArray[np.float64]
+
+Status = Literal["ok", "diverged", "failed"]
+
+DOF_EARTH = ("x", "y", "psi")
+DOF_BODY = ("u", "v", "r")
+DOF_FORCE = ("surge", "sway", "yaw")
+UNITS_EARTH = ("m", "m", "rad")
+UNITS_BODY = ("m/s", "m/s", "rad/s")
+UNITS_FORCE = ("N", "N", "N m")
+
+
+@dataclass(frozen=True)
+class Result:
+    """Recorded trajectories of one run.
+
+    Attributes
+    ----------
+    scheme
+        Scheme id.
+    t
+        Recorded times (T,), s.
+    eta, nu
+        Earth pose (T, N, 3) and body velocity (T, N, 3).
+    tau
+        Body-frame thrust commanded by the controller (T, N, 3).
+    tau_applied
+        Body-frame thrust the actuators delivered (differs under faults).
+    z1d, z1d_dot
+        Desired trajectory and rate each agent tracked (T, N, 3).
+    u
+        Auxiliary (acceleration-level) control (T, N, 3).
+    leader
+        Leader pose (T, 3).
+    sigma
+        Formation offsets (N, 3).
+    status
+        ``"ok"``, ``"diverged"`` (see ``t_diverged``) or ``"failed"``.
+    """
+
+    scheme: str
+    t: FloatArray
+    eta: FloatArray
+    nu: FloatArray
+    tau: FloatArray
+    tau_applied: FloatArray
+    z1d: FloatArray
+    z1d_dot: FloatArray
+    u: FloatArray
+    leader: FloatArray
+    sigma: FloatArray
+    status: Status = "ok"
+    t_diverged: float | None = None
+    message: str = ""
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_agents(self) -> int:
+        """Number of agents."""
+        return int(self.eta.shape[1])
+
+    @property
+    def agent_ids(self) -> list[int]:
+        """1-based agent ids."""
+        return list(range(1, self.n_agents + 1))
+
+    @property
+    def tau_earth(self) -> FloatArray:
+        """Commanded thrust in the earth frame, tau_eta = R(psi) tau."""
+        from shoal.math.rotation import body_to_earth
+
+        return body_to_earth(self.eta[..., 2], self.tau)
+
+    def error(self, reference: Literal["desired", "formation"] = "desired") -> FloatArray:
+        """Tracking error (T, N, 3).
+
+        ``"desired"``: ``z1 - z1d``, the agent's error to its own desired
+        trajectory (the DSC surface S1); ``"formation"``: ``z1 - (z0 + sigma_i)``,
+        the error to the formation point of the virtual leader.
+        """
+        if reference == "desired":
+            return self.eta - self.z1d
+        return self.eta - (self.leader[:, None, :] + self.sigma[None, :, :])
+
+    def to_xarray(self) -> xr.Dataset:
+        """Export to an :class:`xarray.Dataset` with labelled dims and units."""
+        import xarray as xr
+
+        agents = np.array(self.agent_ids)
+        dims3 = ("time", "agent", "dof")
+        ds = xr.Dataset(
+            {
+                "eta": (dims3, self.eta, {"long_name": "earth-frame pose", "units": "m, m, rad"}),
+                "nu": (("time", "agent", "dof_body"), self.nu, {"long_name": "body-frame velocity", "units": "m/s, m/s, rad/s"}),
+                "tau": (
+                    ("time", "agent", "dof_force"),
+                    self.tau,
+                    {"long_name": "commanded body-frame thrust", "units": "N, N, N m"},
+                ),
+                "tau_applied": (
+                    ("time", "agent", "dof_force"),
+                    self.tau_applied,
+                    {"long_name": "delivered body-frame thrust", "units": "N, N, N m"},
+                ),
+                "tau_earth": (dims3, self.tau_earth, {"long_name": "commanded earth-frame thrust tau_eta", "units": "N, N, N m"}),
+                "z1d": (dims3, self.z1d, {"long_name": "desired trajectory", "units": "m, m, rad"}),
+                "z1d_dot": (dims3, self.z1d_dot, {"long_name": "desired trajectory rate", "units": "m/s, m/s, rad/s"}),
+                "u": (dims3, self.u, {"long_name": "auxiliary control (acceleration)", "units": "m/s2, m/s2, rad/s2"}),
+                "error_desired": (dims3, self.error("desired"), {"long_name": "z1 - z1d", "units": "m, m, rad"}),
+                "error_formation": (dims3, self.error("formation"), {"long_name": "z1 - (z0 + sigma)", "units": "m, m, rad"}),
+                "leader": (("time", "dof"), self.leader, {"long_name": "virtual leader pose", "units": "m, m, rad"}),
+                "sigma": (("agent", "dof"), self.sigma, {"long_name": "formation offset", "units": "m, m, rad"}),
+            },
+            coords={
+                "time": ("time", self.t, {"units": "s"}),
+                "agent": ("agent", agents),
+                "dof": ("dof", list(DOF_EARTH)),
+                "dof_body": ("dof_body", list(DOF_BODY)),
+                "dof_force": ("dof_force", list(DOF_FORCE)),
+            },
+            attrs={
+                "scheme": self.scheme,
+                "status": self.status,
+                "t_diverged": float("nan") if self.t_diverged is None else float(self.t_diverged),
+                "message": self.message,
+                **{k: str(v) for k, v in self.metadata.items()},
+            },
+        )
+        return ds

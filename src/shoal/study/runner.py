@@ -1,0 +1,71 @@
+"""Run every (case, scheme) of a scenario and compute its metrics."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.metrics.definitions import compute_metrics
+from shoal.scenarios.build import BuiltRun, build_runs
+from shoal.scenarios.loader import LoadedScenario
+from shoal.sim.result import Result
+from shoal.sim.simulate import simulate
+
+FloatArray = NDArray[np.float64]
+
+#: progress(done_fraction_of_this_run, run_index, n_runs, label)
+Progress = Callable[[float, int, int, str], None]
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """A finished run and its metrics (empty when the run diverged)."""
+
+    case: str
+    scheme: str
+    label: str
+    result: Result
+    metrics: dict[str, FloatArray] = field(default_factory=dict)
+    elapsed: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """True when the run finished without diverging."""
+        return self.result.status == "ok"
+
+
+def run_built(run: BuiltRun, progress: Callable[[float], None] | None = None) -> RunOutcome:
+    """Simulate one built run and compute its metrics."""
+    t0 = time.perf_counter()
+    result = simulate(
+        run.problem,
+        integrator=run.integrator,
+        record_every=run.record_every,
+        divergence_threshold=run.divergence_threshold,
+        progress=progress,
+    )
+    metrics = compute_metrics(result, run.metrics) if result.status == "ok" else {}
+    return RunOutcome(run.case, run.scheme, run.label, result, metrics, time.perf_counter() - t0)
+
+
+def all_runs(loaded: LoadedScenario) -> list[BuiltRun]:
+    """Every (case, scheme) of a loaded scenario, in file order."""
+    runs: list[BuiltRun] = []
+    for case in loaded.cases:
+        runs.extend(build_runs(case.spec, loaded.source, case.label))
+    return runs
+
+
+def run_scenario(loaded: LoadedScenario, progress: Progress | None = None) -> list[RunOutcome]:
+    """Run all cases and schemes of a scenario, sequentially."""
+    runs = all_runs(loaded)
+    out = []
+    for k, run in enumerate(runs):
+        name = f"case {run.case} / {run.label}" if run.case else run.label
+        cb = None if progress is None else (lambda f, k=k, name=name: progress(f, k, len(runs), name))
+        out.append(run_built(run, cb))
+    return out

@@ -1,0 +1,123 @@
+"""Shared fixtures: small closed-loop fleet problems and scenario-file writers."""
+
+from __future__ import annotations
+
+import textwrap
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shoal.control.consensus import ConsensusGains
+from shoal.control.dsc import DSCGains
+from shoal.control.schemes import ConsensusDSC, DecentralizedDSC
+from shoal.formation.offsets import Formation
+from shoal.formation.reference import Reference
+from shoal.graphs.graph import ring
+from shoal.sim.plant import FleetPlant
+from shoal.sim.simulate import FleetProblem
+from shoal.vehicles.catalog import get_vehicle
+from shoal.vehicles.model import FleetModel
+from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
+
+ETA0 = np.array([[0.3, 1.0, np.pi / 3], [0.4, 1.2, np.pi / 6], [-1.0, -0.5, np.pi / 2]])
+NU0 = np.array([[0.1, 0.04, 0.4], [0.02, 0.12, 0.03], [0.1, 0.3, 0.04]])
+SIGMA3 = np.array([[6.0, 0.0, 0.0], [-3.0, 3.0, 0.0], [-3.0, -3.0, 0.0]])
+
+
+def _make_problem(
+    scheme: str = "semi_desired",
+    *,
+    t_final: float = 2.0,
+    uncertainty: bool = True,
+    reference: tuple[str, str, str] = ("9*cos(t/9)", "t/3", "pi/6"),
+    lambda1: float = 1.8,
+    lambda2: float = 2.9,
+    second_derivative: str = "analytic",
+) -> FleetProblem:
+    """A three-agent heterogeneous closed loop (models 1, 2 and CyberShip II)."""
+    fleet = FleetModel((get_vehicle("thesis-model-1"), get_vehicle("thesis-model-2"), get_vehicle("cybership2")))
+    unc = ThesisUncertainty() if uncertainty else NoUncertainty()
+    gains = DSCGains.uniform(lambda1, lambda2, 10.0, 3)
+    ref = Reference.from_text(*reference)
+    if scheme == "decentralized":
+        psi0 = float(ref.sample([0.0]).p[0, 2])
+        beta, alpha = Formation(SIGMA3).polar(psi0)
+        ctrl = DecentralizedDSC(fleet, gains, unc, beta, alpha)
+    else:
+        ctrl = ConsensusDSC(
+            fleet,
+            gains,
+            unc,
+            ring(3),
+            ConsensusGains(2.0, 4.0, 0.5),
+            SIGMA3,
+            second_derivative=second_derivative,  # type: ignore[arg-type]
+        )
+    return FleetProblem(FleetPlant(fleet, unc), ctrl, ref, ETA0, NU0, t_final, SIGMA3)
+
+
+@pytest.fixture
+def make_problem() -> Callable[..., FleetProblem]:
+    """Factory of small closed-loop problems."""
+    return _make_problem
+
+
+SMALL_SCENARIO = """
+[scenario]
+name = "test/small"
+description = "three agents, two seconds"
+
+[simulation]
+t_final = 2.0
+dt = 0.02
+record_every = 1
+
+[fleet]
+vehicles = ["thesis-model-1", "thesis-model-2", "thesis-model-2"]
+initial_eta = [[0.3, 1.0, 1.0], [0.4, 1.2, 0.5], [0.3, 0.1, 1.0]]
+initial_nu = [[0.1, 0.04, 0.4], [0.02, 0.12, 0.03], [0.05, 0.02, 0.15]]
+
+[uncertainty]
+model = "thesis"
+
+[graph]
+thesis = "G1"
+
+[formation]
+shape = "polygon"
+radius = 6.0
+
+[reference]
+x = "9*cos(t/9)"
+y = "t/3"
+psi = "pi/6"
+
+[metrics]
+steady_window = 1.0
+
+[[schemes]]
+id = "semi_desired"
+
+[[schemes]]
+id = "decentralized"
+"""
+
+
+@pytest.fixture
+def small_scenario_text() -> str:
+    """TOML text of a valid, quick three-agent scenario."""
+    return textwrap.dedent(SMALL_SCENARIO)
+
+
+@pytest.fixture
+def write_scenario(tmp_path: Path) -> Callable[[str, str], Path]:
+    """Write TOML text to ``tmp_path/name`` and return the path."""
+
+    def _write(text: str, name: str = "scenario.toml") -> Path:
+        p = tmp_path / name
+        p.write_text(textwrap.dedent(text), encoding="utf-8")
+        return p
+
+    return _write

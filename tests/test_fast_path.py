@@ -1,0 +1,320 @@
+"""The compiled fast path (shoal.sim.fast) reproduces the numpy fixed-step path.
+
+Both paths do the same arithmetic up to the order of a few operations, so
+every recorded array must agree to ~1e-9 relative; status, divergence time,
+message and metadata must be identical.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shoal.control import ConsensusDSC, ConsensusGains, DSCGains, ModelDependentTracking
+from shoal.control.schemes import DecentralizedDSC, StateConsensusDSC
+from shoal.errors import SimulationError
+from shoal.formation.offsets import thesis_formation
+from shoal.formation.reference import Reference
+from shoal.graphs import complete, leader_only, ring
+from shoal.graphs.thesis import fig_3_2
+from shoal.sim import Adaptive, ExplicitRK, FleetPlant, FleetProblem, Result, euler, heun, rk4, simulate
+from shoal.sim import fast
+from shoal.vehicles import ExpressionUncertainty, FleetModel, NoUncertainty, ThesisUncertainty, get_vehicle
+
+pytest.importorskip("numba")
+
+N = 6
+FIELDS = ("t", "eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader", "sigma")
+RTOL = 1e-9
+SIGMA = np.array(thesis_formation(N).offsets)
+REF = Reference.from_text("15*sin(t/8)", "t/3", "pi/6")
+
+
+def fleet_of(*names: str) -> FleetModel:
+    return FleetModel(tuple(get_vehicle(names[k % len(names)]) for k in range(N)))
+
+
+FLEET = fleet_of("thesis-model-1")
+MIXED = fleet_of("thesis-model-1", "thesis-model-2", "cybership2")
+GAINS = DSCGains.uniform(1.8, 2.9, 10.0, N)
+CONS = ConsensusGains(2.0, 4.0, 0.1)
+
+
+def initial(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    eta0 = SIGMA + rng.normal(scale=2.0, size=(N, 3))
+    nu0 = rng.normal(scale=0.3, size=(N, 3))
+    return eta0, nu0
+
+
+def problem(ctrl: object, *, plant_fleet: FleetModel = FLEET, uncertainty: object | None = None,
+            t_final: float = 3.0, t0: float = 0.0, seed: int = 0, reference: Reference = REF) -> FleetProblem:
+    unc = ThesisUncertainty() if uncertainty is None else uncertainty
+    eta0, nu0 = initial(seed)
+    return FleetProblem(
+        FleetPlant(plant_fleet, unc),  # type: ignore[arg-type]
+        ctrl,  # type: ignore[arg-type]
+        reference, eta0, nu0, t_final, SIGMA, t0=t0, metadata={"case": "fast-path-test"},
+    )
+
+
+def consensus(**kw: object) -> ConsensusDSC:
+    args: dict[str, object] = {
+        "fleet": FLEET, "gains": GAINS, "bound": ThesisUncertainty(), "graph": fig_3_2(),
+        "consensus": CONS, "sigma": SIGMA,
+    }
+    args.update(kw)
+    return ConsensusDSC(**args)  # type: ignore[arg-type]
+
+
+def decentralized(**kw: object) -> DecentralizedDSC:
+    beta, alpha = thesis_formation(N).polar(np.pi / 6)
+    args: dict[str, object] = {"fleet": FLEET, "gains": GAINS, "bound": ThesisUncertainty(), "beta": beta, "alpha": alpha}
+    args.update(kw)
+    return DecentralizedDSC(**args)  # type: ignore[arg-type]
+
+
+def state_consensus(**kw: object) -> StateConsensusDSC:
+    args: dict[str, object] = {
+        "fleet": FLEET, "gains": DSCGains.uniform(6.0, 11.0, 10.0, N), "bound": ThesisUncertainty(),
+        "graph": fig_3_2(), "alpha1": 7.0, "alpha2": 7.0, "sigma": SIGMA,
+    }
+    args.update(kw)
+    return StateConsensusDSC(**args)  # type: ignore[arg-type]
+
+
+def model_dependent(**kw: object) -> ModelDependentTracking:
+    g = fig_3_2()
+    args: dict[str, object] = {
+        "fleet": FLEET, "graph_a": g.scaled(40.0, 40.0), "graph_b": g.scaled(2.0, 2.0),
+        "graph_c": g.scaled(30.0, 30.0), "sigma": SIGMA,
+    }
+    args.update(kw)
+    return ModelDependentTracking(**args)  # type: ignore[arg-type]
+
+
+def assert_same(ref: Result, got: Result | None) -> None:
+    assert got is not None, "fast path refused a supported problem"
+    assert got.status == ref.status
+    assert got.t_diverged == ref.t_diverged
+    assert got.message == ref.message
+    assert got.metadata == ref.metadata
+    assert got.scheme == ref.scheme
+    for name in FIELDS:
+        a, b = getattr(ref, name), getattr(got, name)
+        assert a.shape == b.shape, name
+        assert np.all(np.isfinite(b)), name
+        scale = max(1.0, float(np.max(np.abs(a)))) if a.size else 1.0
+        np.testing.assert_allclose(b, a, rtol=RTOL, atol=RTOL * scale, err_msg=name)
+
+
+def check(prob: FleetProblem, integrator: ExplicitRK | None = None, record_every: int = 1,
+          threshold: float = 1e6) -> Result:
+    integ = rk4(0.01) if integrator is None else integrator
+    assert fast.supports(prob, integ)
+    ref = simulate(prob, integrator=integ, record_every=record_every, divergence_threshold=threshold)
+    got = fast.simulate_fast(prob, integ, record_every, threshold)
+    assert_same(ref, got)
+    assert got is not None
+    return got
+
+
+# ---------------------------------------------------------------- controllers
+def test_decentralized() -> None:
+    check(problem(decentralized()))
+
+
+def test_decentralized_turning_leader() -> None:
+    ref = Reference.from_text("10*cos(t/5)", "10*sin(t/5)", "t/5 + pi/2")
+    check(problem(decentralized(), reference=ref))
+
+
+@pytest.mark.parametrize("second", ["analytic", "filter", "zero"])
+@pytest.mark.parametrize("norm", ["vector", "component"])
+@pytest.mark.parametrize("init", ["formation", "state", "zero"])
+def test_consensus_options(second: str, norm: str, init: str) -> None:
+    ctrl = consensus(second_derivative=second, consensus=dataclasses.replace(CONS, norm=norm), initial=init)
+    check(problem(ctrl, t_final=2.0))
+
+
+def test_consensus_filter_time_constant() -> None:
+    check(problem(consensus(second_derivative="filter", filter_time_constant=0.2)))
+
+
+def test_consensus_centralized_complete_graph() -> None:
+    ctrl = consensus(graph=complete(N, pinned=(1, 4)), scheme="centralized")
+    assert check(problem(ctrl)).scheme == "centralized"
+
+
+def test_consensus_directed_weighted_graph() -> None:
+    g = fig_3_2()
+    A = np.array(g.adjacency) * np.linspace(0.5, 2.0, N)[:, None]
+    A[0, 1] = 0.0  # make it directed
+    from shoal.graphs import CommGraph
+
+    check(problem(consensus(graph=CommGraph(A, np.array(g.pinning) * 1.5, "weighted"))))
+
+
+def test_state_consensus() -> None:
+    check(problem(state_consensus()))
+
+
+@pytest.mark.parametrize("init", ["formation", "state", "zero"])
+def test_state_consensus_initial(init: str) -> None:
+    check(problem(state_consensus(initial=init), t_final=2.0))
+
+
+@pytest.mark.parametrize("damping", [True, False])
+@pytest.mark.parametrize("estimate", ["zero", "leader"])
+def test_model_dependent(damping: bool, estimate: str) -> None:
+    ctrl = model_dependent(damping_compensation=damping, initial_estimate=estimate)
+    check(problem(ctrl))
+
+
+def test_model_dependent_decentralized_graphs() -> None:
+    g = leader_only(N)
+    ctrl = model_dependent(graph_a=g.scaled(0, 40.0), graph_b=g, graph_c=g.scaled(0, 30.0), scheme="md_decentralized")
+    check(problem(ctrl))
+
+
+# ---------------------------------------------------------------- uncertainty and vehicles
+@pytest.mark.parametrize("frame", ["earth_acceleration", "body_force"])
+@pytest.mark.parametrize("kind", ["none", "thesis", "thesis-scaled"])
+def test_uncertainty(frame: str, kind: str) -> None:
+    unc: object
+    if kind == "none":
+        unc = NoUncertainty(frame=frame)  # type: ignore[arg-type]
+    else:
+        unc = ThesisUncertainty(frame=frame, scale=1.0 if kind == "thesis" else -2.5)  # type: ignore[arg-type]
+    for ctrl in (consensus(bound=unc), decentralized(bound=NoUncertainty()), model_dependent()):
+        check(problem(ctrl, uncertainty=unc, t_final=2.0))
+
+
+def test_quadratic_damping_cybership2() -> None:
+    cs2 = fleet_of("cybership2")
+    assert cs2.has_quadratic
+    for ctrl in (consensus(fleet=cs2), decentralized(fleet=cs2), state_consensus(fleet=cs2), model_dependent(fleet=cs2)):
+        check(problem(ctrl, plant_fleet=cs2))
+
+
+def test_model_mismatch_and_mixed_fleet() -> None:
+    # controller's nominal fleet differs from the true plant; heterogeneous vehicles
+    check(problem(consensus(fleet=MIXED), plant_fleet=FLEET))
+    check(problem(model_dependent(fleet=FLEET), plant_fleet=MIXED))
+    check(problem(decentralized(fleet=MIXED), plant_fleet=MIXED))
+
+
+def test_per_agent_gains() -> None:
+    lam1 = np.linspace(1.0, 3.0, 3 * N).reshape(N, 3)
+    gains = DSCGains(lam1, lam1[::-1] + 1.0, 4.0)
+    check(problem(consensus(gains=gains)))
+
+
+# ---------------------------------------------------------------- integrators and recording
+RALSTON3 = ExplicitRK("ralston3", 3, ((), (0.5,), (0.0, 0.75)), (2 / 9, 1 / 3, 4 / 9), (0.0, 0.5, 0.75), 0.02)
+RK38 = ExplicitRK(
+    "rk38", 4, ((), (1 / 3,), (-1 / 3, 1.0), (1.0, -1.0, 1.0)), (1 / 8, 3 / 8, 3 / 8, 1 / 8), (0.0, 1 / 3, 2 / 3, 1.0), 0.01
+)
+
+
+@pytest.mark.parametrize("integ", [rk4(0.02), heun(0.005), euler(0.002), RALSTON3, RK38], ids=lambda i: i.name)
+def test_integrators(integ: ExplicitRK) -> None:
+    check(problem(consensus(), t_final=2.0), integrator=integ)
+
+
+@pytest.mark.parametrize("record_every", [1, 7, 10, 300, 1000])
+def test_record_every(record_every: int) -> None:
+    # 300 steps: 10 and 300 divide it (last sample at t_final), 7 does not, 1000 only records t0
+    got = check(problem(consensus(), t_final=3.0), record_every=record_every)
+    assert got.t[0] == 0.0
+
+
+def test_nonzero_start_time() -> None:
+    check(problem(consensus(), t0=5.0, t_final=7.5))
+
+
+# ---------------------------------------------------------------- divergence
+def test_divergence_same_step() -> None:
+    ctrl = consensus(gains=DSCGains.uniform(500.0, 800.0, 10.0, N))
+    prob = problem(ctrl, t_final=5.0)
+    got = check(prob, integrator=rk4(0.05))
+    assert got.status == "diverged"
+    assert got.t_diverged is not None and got.t_diverged < 5.0
+
+
+def test_divergence_threshold() -> None:
+    # a stable run stopped by a small threshold (the leader leaves |x| < 3)
+    got = check(problem(decentralized(), t_final=5.0), threshold=10.0)
+    assert got.status == "diverged"
+
+
+def test_divergence_model_dependent() -> None:
+    got = check(problem(model_dependent(graph_a=fig_3_2().scaled(5e4, 5e4)), t_final=3.0), integrator=euler(0.1))
+    assert got.status == "diverged"
+
+
+# ---------------------------------------------------------------- what is not supported
+def test_unsupported_expression_uncertainty() -> None:
+    unc = ExpressionUncertainty.from_text(["0.1*sin(psi)", "0", "0"], ["0.1", "0", "0"])
+    prob = problem(consensus(), uncertainty=unc)
+    assert not fast.supports(prob)
+    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+    assert not fast.supports(problem(consensus(bound=unc)))
+
+
+def test_unsupported_controller_subclass() -> None:
+    @dataclasses.dataclass(frozen=True)
+    class Tweaked(DecentralizedDSC):
+        pass
+
+    beta, alpha = thesis_formation(N).polar()
+    prob = problem(Tweaked(FLEET, GAINS, ThesisUncertainty(), beta, alpha))
+    assert not fast.supports(prob)
+    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+
+
+def test_unsupported_integrator() -> None:
+    prob = problem(consensus())
+    assert fast.supports(prob)
+    assert not fast.supports(prob, Adaptive())
+    assert fast.simulate_fast(prob, Adaptive(), 1, 1e6) is None  # type: ignore[arg-type]
+
+
+def test_without_numba(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(fast, "numba_available", lambda: False)
+    prob = problem(consensus())
+    assert not fast.supports(prob)
+    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+
+
+def test_same_errors() -> None:
+    prob = problem(consensus(), t_final=0.001)
+    with pytest.raises(SimulationError):
+        fast.simulate_fast(prob, rk4(0.01), 1, 1e6)
+    with pytest.raises(SimulationError):
+        fast.simulate_fast(problem(consensus()), rk4(0.01), 0, 1e6)
+
+
+def test_import_is_lazy() -> None:
+    src = Path(fast.__file__).resolve().parents[2]
+    code = "import sys, shoal.sim.fast; assert 'numba' not in sys.modules, 'numba imported eagerly'"
+    subprocess.run([sys.executable, "-c", code], check=True, env={"PYTHONPATH": str(src)})
+
+
+def test_ring_sizes() -> None:
+    # other fleet sizes go through the same kernel
+    for n in (1, 3):
+        fl = FleetModel(tuple(get_vehicle("thesis-model-2") for _ in range(n)))
+        sig = np.array(thesis_formation(n).offsets) if n > 1 else np.zeros((1, 3))
+        g = ring(n) if n > 1 else leader_only(1)
+        ctrl = ConsensusDSC(fl, DSCGains.uniform(1.8, 2.9, 10.0, n), ThesisUncertainty(), g, CONS, sig)
+        rng = np.random.default_rng(n)
+        prob = FleetProblem(FleetPlant(fl, ThesisUncertainty()), ctrl, REF, rng.normal(size=(n, 3)),
+                            np.zeros((n, 3)), 2.0, sig)
+        ref = simulate(prob, integrator=rk4(0.01))
+        assert_same(ref, fast.simulate_fast(prob, rk4(0.01), 1, 1e6))
