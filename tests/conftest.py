@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from shoal.control.consensus import ConsensusGains
 from shoal.control.dsc import DSCGains
@@ -20,6 +21,10 @@ from shoal.sim.simulate import FleetProblem
 from shoal.vehicles.catalog import get_vehicle
 from shoal.vehicles.model import FleetModel
 from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
+
+# Deterministic property tests: a fixed example sequence, no wall-clock deadline, no example database.
+settings.register_profile("shoal", derandomize=True, deadline=None, database=None)
+settings.load_profile("shoal")
 
 ETA0 = np.array([[0.3, 1.0, np.pi / 3], [0.4, 1.2, np.pi / 6], [-1.0, -0.5, np.pi / 2]])
 NU0 = np.array([[0.1, 0.04, 0.4], [0.02, 0.12, 0.03], [0.1, 0.3, 0.04]])
@@ -35,9 +40,10 @@ def _make_problem(
     lambda1: float = 1.8,
     lambda2: float = 2.9,
     second_derivative: str = "analytic",
+    vehicles: tuple[str, str, str] = ("thesis-model-1", "thesis-model-2", "cybership2"),
 ) -> FleetProblem:
-    """A three-agent heterogeneous closed loop (models 1, 2 and CyberShip II)."""
-    fleet = FleetModel((get_vehicle("thesis-model-1"), get_vehicle("thesis-model-2"), get_vehicle("cybership2")))
+    """A three-agent heterogeneous closed loop (by default models 1, 2 and CyberShip II)."""
+    fleet = FleetModel(tuple(get_vehicle(v) for v in vehicles))
     unc = ThesisUncertainty() if uncertainty else NoUncertainty()
     gains = DSCGains.uniform(lambda1, lambda2, 10.0, 3)
     ref = Reference.from_text(*reference)
@@ -105,7 +111,7 @@ id = "decentralized"
 """
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def small_scenario_text() -> str:
     """TOML text of a valid, quick three-agent scenario."""
     return textwrap.dedent(SMALL_SCENARIO)

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 
 from shoal.control import ConsensusDSC, ConsensusGains, DSCGains, ModelDependentTracking
+from shoal.control.consensus import NormKind
 from shoal.control.schemes import DecentralizedDSC, StateConsensusDSC
 from shoal.errors import SimulationError
 from shoal.formation.offsets import thesis_formation
 from shoal.formation.reference import Reference
 from shoal.graphs import complete, leader_only, ring
 from shoal.graphs.thesis import fig_3_2
-from shoal.sim import Adaptive, ExplicitRK, FleetPlant, FleetProblem, Result, euler, heun, rk4, simulate
-from shoal.sim import fast
+from shoal.sim import Adaptive, ExplicitRK, FleetPlant, FleetProblem, Result, euler, fast, heun, rk4, simulate
 from shoal.vehicles import ExpressionUncertainty, FleetModel, NoUncertainty, ThesisUncertainty, get_vehicle
 
 pytest.importorskip("numba")
@@ -52,21 +52,39 @@ def initial(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return eta0, nu0
 
 
-def problem(ctrl: object, *, plant_fleet: FleetModel = FLEET, uncertainty: object | None = None,
-            t_final: float = 3.0, t0: float = 0.0, seed: int = 0, reference: Reference = REF) -> FleetProblem:
+def problem(
+    ctrl: object,
+    *,
+    plant_fleet: FleetModel = FLEET,
+    uncertainty: object | None = None,
+    t_final: float = 3.0,
+    t0: float = 0.0,
+    seed: int = 0,
+    reference: Reference = REF,
+) -> FleetProblem:
     unc = ThesisUncertainty() if uncertainty is None else uncertainty
     eta0, nu0 = initial(seed)
     return FleetProblem(
         FleetPlant(plant_fleet, unc),  # type: ignore[arg-type]
         ctrl,  # type: ignore[arg-type]
-        reference, eta0, nu0, t_final, SIGMA, t0=t0, metadata={"case": "fast-path-test"},
+        reference,
+        eta0,
+        nu0,
+        t_final,
+        SIGMA,
+        t0=t0,
+        metadata={"case": "fast-path-test"},
     )
 
 
 def consensus(**kw: object) -> ConsensusDSC:
     args: dict[str, object] = {
-        "fleet": FLEET, "gains": GAINS, "bound": ThesisUncertainty(), "graph": fig_3_2(),
-        "consensus": CONS, "sigma": SIGMA,
+        "fleet": FLEET,
+        "gains": GAINS,
+        "bound": ThesisUncertainty(),
+        "graph": fig_3_2(),
+        "consensus": CONS,
+        "sigma": SIGMA,
     }
     args.update(kw)
     return ConsensusDSC(**args)  # type: ignore[arg-type]
@@ -74,15 +92,26 @@ def consensus(**kw: object) -> ConsensusDSC:
 
 def decentralized(**kw: object) -> DecentralizedDSC:
     beta, alpha = thesis_formation(N).polar(np.pi / 6)
-    args: dict[str, object] = {"fleet": FLEET, "gains": GAINS, "bound": ThesisUncertainty(), "beta": beta, "alpha": alpha}
+    args: dict[str, object] = {
+        "fleet": FLEET,
+        "gains": GAINS,
+        "bound": ThesisUncertainty(),
+        "beta": beta,
+        "alpha": alpha,
+    }
     args.update(kw)
     return DecentralizedDSC(**args)  # type: ignore[arg-type]
 
 
 def state_consensus(**kw: object) -> StateConsensusDSC:
     args: dict[str, object] = {
-        "fleet": FLEET, "gains": DSCGains.uniform(6.0, 11.0, 10.0, N), "bound": ThesisUncertainty(),
-        "graph": fig_3_2(), "alpha1": 7.0, "alpha2": 7.0, "sigma": SIGMA,
+        "fleet": FLEET,
+        "gains": DSCGains.uniform(6.0, 11.0, 10.0, N),
+        "bound": ThesisUncertainty(),
+        "graph": fig_3_2(),
+        "alpha1": 7.0,
+        "alpha2": 7.0,
+        "sigma": SIGMA,
     }
     args.update(kw)
     return StateConsensusDSC(**args)  # type: ignore[arg-type]
@@ -91,8 +120,11 @@ def state_consensus(**kw: object) -> StateConsensusDSC:
 def model_dependent(**kw: object) -> ModelDependentTracking:
     g = fig_3_2()
     args: dict[str, object] = {
-        "fleet": FLEET, "graph_a": g.scaled(40.0, 40.0), "graph_b": g.scaled(2.0, 2.0),
-        "graph_c": g.scaled(30.0, 30.0), "sigma": SIGMA,
+        "fleet": FLEET,
+        "graph_a": g.scaled(40.0, 40.0),
+        "graph_b": g.scaled(2.0, 2.0),
+        "graph_c": g.scaled(30.0, 30.0),
+        "sigma": SIGMA,
     }
     args.update(kw)
     return ModelDependentTracking(**args)  # type: ignore[arg-type]
@@ -113,8 +145,9 @@ def assert_same(ref: Result, got: Result | None) -> None:
         np.testing.assert_allclose(b, a, rtol=RTOL, atol=RTOL * scale, err_msg=name)
 
 
-def check(prob: FleetProblem, integrator: ExplicitRK | None = None, record_every: int = 1,
-          threshold: float = 1e6) -> Result:
+def check(
+    prob: FleetProblem, integrator: ExplicitRK | None = None, record_every: int = 1, threshold: float = 1e6
+) -> Result:
     integ = rk4(0.01) if integrator is None else integrator
     assert fast.supports(prob, integ)
     ref = simulate(prob, integrator=integ, record_every=record_every, divergence_threshold=threshold)
@@ -137,7 +170,7 @@ def test_decentralized_turning_leader() -> None:
 @pytest.mark.parametrize("second", ["analytic", "filter", "zero"])
 @pytest.mark.parametrize("norm", ["vector", "component"])
 @pytest.mark.parametrize("init", ["formation", "state", "zero"])
-def test_consensus_options(second: str, norm: str, init: str) -> None:
+def test_consensus_options(second: str, norm: NormKind, init: str) -> None:
     ctrl = consensus(second_derivative=second, consensus=dataclasses.replace(CONS, norm=norm), initial=init)
     check(problem(ctrl, t_final=2.0))
 
@@ -198,7 +231,8 @@ def test_uncertainty(frame: str, kind: str) -> None:
 def test_quadratic_damping_cybership2() -> None:
     cs2 = fleet_of("cybership2")
     assert cs2.has_quadratic
-    for ctrl in (consensus(fleet=cs2), decentralized(fleet=cs2), state_consensus(fleet=cs2), model_dependent(fleet=cs2)):
+    ctrls = (consensus(fleet=cs2), decentralized(fleet=cs2), state_consensus(fleet=cs2), model_dependent(fleet=cs2))
+    for ctrl in ctrls:
         check(problem(ctrl, plant_fleet=cs2))
 
 
@@ -218,7 +252,12 @@ def test_per_agent_gains() -> None:
 # ---------------------------------------------------------------- integrators and recording
 RALSTON3 = ExplicitRK("ralston3", 3, ((), (0.5,), (0.0, 0.75)), (2 / 9, 1 / 3, 4 / 9), (0.0, 0.5, 0.75), 0.02)
 RK38 = ExplicitRK(
-    "rk38", 4, ((), (1 / 3,), (-1 / 3, 1.0), (1.0, -1.0, 1.0)), (1 / 8, 3 / 8, 3 / 8, 1 / 8), (0.0, 1 / 3, 2 / 3, 1.0), 0.01
+    "rk38",
+    4,
+    ((), (1 / 3,), (-1 / 3, 1.0), (1.0, -1.0, 1.0)),
+    (1 / 8, 3 / 8, 3 / 8, 1 / 8),
+    (0.0, 1 / 3, 2 / 3, 1.0),
+    0.01,
 )
 
 
@@ -240,22 +279,29 @@ def test_nonzero_start_time() -> None:
 
 # ---------------------------------------------------------------- divergence
 def test_divergence_same_step() -> None:
-    ctrl = consensus(gains=DSCGains.uniform(500.0, 800.0, 10.0, N))
-    prob = problem(ctrl, t_final=5.0)
-    got = check(prob, integrator=rk4(0.05))
+    # marginally unstable gains for rk4 at dt=0.05: grows for ~45 steps, then leaves |x| < 1e6
+    ctrl = consensus(gains=DSCGains.uniform(30.0, 51.0, 10.0, N))
+    got = check(problem(ctrl, t_final=5.0), integrator=rk4(0.05))
     assert got.status == "diverged"
-    assert got.t_diverged is not None and got.t_diverged < 5.0
+    assert got.t_diverged is not None and 1.0 < got.t_diverged < 5.0
+
+
+def test_divergence_huge_gains_first_step() -> None:
+    got = check(problem(consensus(gains=DSCGains.uniform(500.0, 800.0, 10.0, N)), t_final=5.0), integrator=rk4(0.05))
+    assert got.status == "diverged" and got.t.size == 1
 
 
 def test_divergence_threshold() -> None:
-    # a stable run stopped by a small threshold (the leader leaves |x| < 3)
+    # a stable run stopped by a small threshold: agent 1 leaves |x| < 10 while following the leader
     got = check(problem(decentralized(), t_final=5.0), threshold=10.0)
     assert got.status == "diverged"
+    assert got.t_diverged is not None and 1.0 < got.t_diverged < 5.0
 
 
 def test_divergence_model_dependent() -> None:
-    got = check(problem(model_dependent(graph_a=fig_3_2().scaled(5e4, 5e4)), t_final=3.0), integrator=euler(0.1))
+    got = check(problem(model_dependent(graph_a=fig_3_2().scaled(600.0, 600.0)), t_final=3.0), integrator=euler(0.05))
     assert got.status == "diverged"
+    assert got.t_diverged is not None and got.t_diverged > 1.0
 
 
 # ---------------------------------------------------------------- what is not supported
@@ -265,6 +311,9 @@ def test_unsupported_expression_uncertainty() -> None:
     assert not fast.supports(prob)
     assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
     assert not fast.supports(problem(consensus(bound=unc)))
+    reason = fast.unsupported_reason(prob)
+    assert reason is not None and "ExpressionUncertainty" in reason
+    assert fast.unsupported_reason(problem(consensus())) is None
 
 
 def test_unsupported_controller_subclass() -> None:
@@ -276,6 +325,7 @@ def test_unsupported_controller_subclass() -> None:
     prob = problem(Tweaked(FLEET, GAINS, ThesisUncertainty(), beta, alpha))
     assert not fast.supports(prob)
     assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+    assert "Tweaked" in str(fast.unsupported_reason(prob))
 
 
 def test_unsupported_integrator() -> None:
@@ -285,11 +335,34 @@ def test_unsupported_integrator() -> None:
     assert fast.simulate_fast(prob, Adaptive(), 1, 1e6) is None  # type: ignore[arg-type]
 
 
+class _HalfThrust:
+    """A minimal actuator stage: every actuator delivers half the command."""
+
+    def __call__(self, t: float, tau: np.ndarray, eta: np.ndarray | None = None) -> np.ndarray:
+        return 0.5 * tau
+
+    def event_times(self) -> list[float]:
+        return []
+
+    def at_event(self, t: float, tau_cmd: np.ndarray) -> _HalfThrust:
+        return self
+
+
+def test_unsupported_actuator() -> None:
+    if "actuator" not in {f.name for f in dataclasses.fields(FleetProblem)}:
+        pytest.skip("FleetProblem has no actuator field in this version")
+    prob = dataclasses.replace(problem(consensus()), actuator=_HalfThrust())
+    assert not fast.supports(prob)
+    assert "actuator" in str(fast.unsupported_reason(prob))
+    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+
+
 def test_without_numba(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(fast, "numba_available", lambda: False)
     prob = problem(consensus())
     assert not fast.supports(prob)
     assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+    assert "numba" in str(fast.unsupported_reason(prob))
 
 
 def test_same_errors() -> None:
@@ -314,7 +387,8 @@ def test_ring_sizes() -> None:
         g = ring(n) if n > 1 else leader_only(1)
         ctrl = ConsensusDSC(fl, DSCGains.uniform(1.8, 2.9, 10.0, n), ThesisUncertainty(), g, CONS, sig)
         rng = np.random.default_rng(n)
-        prob = FleetProblem(FleetPlant(fl, ThesisUncertainty()), ctrl, REF, rng.normal(size=(n, 3)),
-                            np.zeros((n, 3)), 2.0, sig)
+        prob = FleetProblem(
+            FleetPlant(fl, ThesisUncertainty()), ctrl, REF, rng.normal(size=(n, 3)), np.zeros((n, 3)), 2.0, sig
+        )
         ref = simulate(prob, integrator=rk4(0.01))
         assert_same(ref, fast.simulate_fast(prob, rk4(0.01), 1, 1e6))

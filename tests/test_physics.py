@@ -128,8 +128,20 @@ def test_earth_fixed_form_matches_body_dynamics(name: str) -> None:
 
 def test_hydrodynamic_derivatives_reproduce_thesis_model_2_inertia() -> None:
     v = from_hydrodynamic_derivatives(
-        "cs2", m=23.8, Iz=1.76, xg=0.0425, Xudot=-2.0, Yvdot=-10.0, Yrdot=0.0, Nvdot=0.0, Nrdot=-1.0,
-        Xu=-0.72, Yv=-0.8896, Yr=-7.25, Nv=0.0313, Nr=-1.9,
+        "cs2",
+        m=23.8,
+        Iz=1.76,
+        xg=0.0425,
+        Xudot=-2.0,
+        Yvdot=-10.0,
+        Yrdot=0.0,
+        Nvdot=0.0,
+        Nrdot=-1.0,
+        Xu=-0.72,
+        Yv=-0.8896,
+        Yr=-7.25,
+        Nv=0.0313,
+        Nr=-1.9,
     )
     np.testing.assert_allclose(v.mass_matrix, get_vehicle("thesis-model-2").mass_matrix, rtol=1e-12, atol=1e-12)
     # the damping is D = -[[Xu,0,0],[0,Yv,Yr],[0,Nv,Nr]]
@@ -139,8 +151,20 @@ def test_hydrodynamic_derivatives_reproduce_thesis_model_2_inertia() -> None:
 
 def test_hydrodynamic_derivatives_symmetrise_cross_added_mass() -> None:
     v = from_hydrodynamic_derivatives(
-        "x", m=10.0, Iz=2.0, xg=0.0, Xudot=0.0, Yvdot=0.0, Yrdot=-1.0, Nvdot=-3.0, Nrdot=0.0,
-        Xu=-1.0, Yv=-1.0, Yr=0.0, Nv=0.0, Nr=-1.0,
+        "x",
+        m=10.0,
+        Iz=2.0,
+        xg=0.0,
+        Xudot=0.0,
+        Yvdot=0.0,
+        Yrdot=-1.0,
+        Nvdot=-3.0,
+        Nrdot=0.0,
+        Xu=-1.0,
+        Yv=-1.0,
+        Yr=0.0,
+        Nv=0.0,
+        Nr=-1.0,
     )
     assert v.mass_matrix[1, 2] == v.mass_matrix[2, 1] == pytest.approx(2.0)
     assert "symmetrised" in v.provenance

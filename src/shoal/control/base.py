@@ -90,8 +90,9 @@ class Controller(Protocol):
         leader_p: FloatArray,
         leader_v: FloatArray,
         leader_a: FloatArray,
+        t: float = 0.0,
     ) -> ControlOutput:
-        """Evaluate the control law."""
+        """Evaluate the control law at time ``t`` (used by fault-tolerant laws)."""
         ...
 
 

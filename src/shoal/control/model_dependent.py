@@ -76,6 +76,7 @@ class ModelDependentTracking:
         leader_p: FloatArray,
         leader_v: FloatArray,
         leader_a: FloatArray,
+        t: float = 0.0,
     ) -> ControlOutput:
         vhat = xc
         psi = eta[:, 2]

@@ -93,6 +93,7 @@ class DecentralizedDSC:
         leader_p: FloatArray,
         leader_v: FloatArray,
         leader_a: FloatArray,
+        t: float = 0.0,
     ) -> ControlOutput:
         z, zd, zdd = self.desired(leader_p, leader_v, leader_a)
         out = dsc_law(self.fleet, self.gains, eta, nu, z, zd, zdd, self.bound.bound(eta, nu))
@@ -161,6 +162,7 @@ class ConsensusDSC:
         leader_p: FloatArray,
         leader_v: FloatArray,
         leader_a: FloatArray,
+        t: float = 0.0,
     ) -> ControlOutput:
         z1d = xc[:, 0:3]
         z1d_dot, e = desired_consensus(self.graph, self.consensus, z1d, self.sigma, leader_p)
@@ -212,6 +214,7 @@ class StateConsensusDSC:
         leader_p: FloatArray,
         leader_v: FloatArray,
         leader_a: FloatArray,
+        t: float = 0.0,
     ) -> ControlOutput:
         z1d = xc
         z2 = body_to_earth(eta[:, 2], nu)

@@ -54,24 +54,32 @@ def scenario_3_2_case_3() -> CommGraph:
 
 
 def g6() -> CommGraph:
-    """G6 of Table 4.9: six agents; agents 1 and 4 hear only the leader.
+    """G6 of Table 4.9: six agents; agents 2 and 3 hear only the leader.
 
     The text: "two of them are directly connected to the virtual leader and
-    they do not receive information from other vehicles".  Assumed: the ring
-    of Fig. 3.2 made directed at agents 1 and 4 (they send to their ring
-    neighbours but receive nothing from them).
+    they do not receive information from other vehicles".  Which two follows
+    from Table 4.9: case 2 ("all vehicles faulty except the ones directly
+    connected to the virtual leader") lists agents 1, 4, 5, 6 and case 3
+    ("only the vehicles directly connected to the leader") lists agents 2
+    and 3.  Assumed edges: the ring 1-2-3-4-5-6-1 of Fig. 3.2 made directed
+    at agents 2 and 3 (they send to their ring neighbours but receive from
+    nobody but the leader).
     """
     edges: list[tuple[int, int]] = []
     ring_edges = [(1, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 1)]
     for a, b in ring_edges:
         for j, i in ((a, b), (b, a)):
-            if i not in (1, 4):  # agents 1 and 4 receive from nobody but the leader
+            if i not in (2, 3):  # agents 2 and 3 receive from nobody but the leader
                 edges.append((j, i))
-    return from_edges(6, edges, (1, 4), undirected=False, name="G6")
+    return from_edges(6, edges, (2, 3), undirected=False, name="G6")
 
 
 def g7() -> CommGraph:
-    """G7 of Table 4.9: four agents in a ring, only agent 1 pinned, receiving from its neighbours."""
+    """G7 of Table 4.9: four agents in a ring, only agent 1 pinned, receiving from its neighbours.
+
+    Table 4.9 case 5 ("all faulty except the one connected to the leader")
+    lists agents 2, 3, 4 and case 6 lists agent 1, so agent 1 is the pinned one.
+    """
     g = ring(4, pinned=(1,))
     return CommGraph(g.adjacency, g.pinning, "G7")
 

@@ -23,6 +23,7 @@ SteadyStatistic = Literal["max", "mean", "rms", "final"]
 EffortSignal = Literal["tau_body", "tau_earth", "u"]
 
 METRIC_NAMES = ("settling_time", "steady_state_error", "max_error", "max_abs_control_effort")
+FAULT_METRIC_NAMES = ("max_error_after_fault", "recovery_time", "max_abs_control_effort_after_fault")
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,9 @@ class MetricSpec:
     effort_signal
         Which control signal "control effort" means: the body thrust tau
         (N, N m), the earth-frame tau_eta, or the auxiliary acceleration u.
+    recovery_band_relative, recovery_band_absolute
+        Recovery after a fault: the error is recovered once ``|e|`` stays
+        within ``max(rel * max_{t >= t_f} |e|, abs)``.
     """
 
     error_reference: ErrorReference = "desired"
@@ -56,6 +60,8 @@ class MetricSpec:
     settling_band_relative: float = 0.02
     settling_band_absolute: float = 0.0
     effort_signal: EffortSignal = "tau_body"
+    recovery_band_relative: float = 0.05
+    recovery_band_absolute: float = 0.01
 
 
 def error_signal(result: Result, spec: MetricSpec) -> FloatArray:
@@ -139,11 +145,51 @@ def team_rms(values: FloatArray, axis: int | tuple[int, ...] = 0) -> FloatArray:
         return np.sqrt(np.where(count > 0, total / np.maximum(count, 1), np.nan))
 
 
+def recovery_time(result: Result, spec: MetricSpec, t_fault: float, t_detect: float) -> FloatArray:
+    """Time from the activation of tau_C (t_c) until the error stays in the recovery band (N, 3).
+
+    The thesis' "time to e_ss -> 0 after activation of tau_c".  The band is
+    ``max(recovery_band_relative * max_{t >= t_f} |e|, recovery_band_absolute)``;
+    0 where the error is already inside the band at t_c, NaN where it never
+    settles inside it.
+    """
+    t = result.t
+    e = error_signal(result, spec)
+    after_f = e[t >= t_fault]
+    band = np.maximum(spec.recovery_band_relative * after_f.max(axis=0), spec.recovery_band_absolute)
+    sel = t >= t_detect
+    ts, es = t[sel], e[sel]
+    out = np.full(e.shape[1:], np.nan)
+    outside = es > band[None]
+    for idx in np.ndindex(*e.shape[1:]):
+        col = outside[(slice(None), *idx)]
+        if not col[-1]:
+            hits = np.flatnonzero(col)
+            out[idx] = (ts[hits[-1] + 1] - t_detect) if hits.size else 0.0
+    return out
+
+
 def compute_metrics(result: Result, spec: MetricSpec) -> dict[str, FloatArray]:
-    """Every chapter-3 metric, each (N, 3)."""
-    return {
+    """Every chapter-3 metric, each (N, 3), plus the fault metrics when the run has a fault.
+
+    The fault metrics need ``result.metadata["t_fault"]`` (first fault onset)
+    and ``result.metadata["t_detect"]`` (first FDI report; recovery time is
+    NaN without one).
+    """
+    out = {
         "settling_time": settling_time(result, spec),
         "steady_state_error": steady_state_error(result, spec),
         "max_error": max_error(result, spec),
         "max_abs_control_effort": max_abs_control_effort(result, spec),
     }
+    t_fault = result.metadata.get("t_fault")
+    if t_fault is not None:
+        tf = float(t_fault)
+        out["max_error_after_fault"] = max_error(result, spec, t_from=tf)
+        t_detect = result.metadata.get("t_detect")
+        if t_detect is not None:
+            out["recovery_time"] = recovery_time(result, spec, tf, float(t_detect))
+        else:
+            out["recovery_time"] = np.full((result.n_agents, 3), np.nan)
+        out["max_abs_control_effort_after_fault"] = max_abs_control_effort(result, spec, t_from=tf)
+    return out

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -112,3 +113,27 @@ def plot_case(outcomes: Sequence[RunOutcome], spec: MetricSpec, out_dir: Path, c
 def finite_or_none(x: float) -> float | None:
     """x, or None when not finite (for JSON-friendly summaries)."""
     return float(x) if np.isfinite(x) else None
+
+
+def plot_tolerance(rows: Sequence[Any], path: Path, title: str) -> Path:
+    """Bar chart of tolerance boundaries per condition, one bar per integration setting."""
+    plt = _plt()
+    conds = list(dict.fromkeys(r.condition for r in rows))
+    res = list(dict.fromkeys(r.dt for r in rows))
+    fig, ax = plt.subplots(figsize=(1.6 * len(conds) + 3, 3.6))
+    width = 0.8 / max(1, len(res))
+    for k, lab in enumerate(res):
+        vals = []
+        for c in conds:
+            match = [r for r in rows if r.condition == c and r.dt == lab]
+            vals.append(match[0].boundary if match and match[0].recovered_at_boundary else 0.0)
+        ax.bar(np.arange(len(conds)) + k * width, vals, width, label=lab)
+    ax.set_xticks(np.arange(len(conds)) + width * (len(res) - 1) / 2)
+    ax.set_xticklabels(conds, rotation=15)
+    ax.set_ylabel(rows[0].parameter if rows else "")
+    ax.set_title(title)
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

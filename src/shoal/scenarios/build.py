@@ -16,15 +16,19 @@ from numpy.typing import NDArray
 from shoal.control.base import Controller
 from shoal.control.consensus import ConsensusGains
 from shoal.control.dsc import DSCGains
+from shoal.control.fault_tolerant import FaultTolerantDSC
 from shoal.control.model_dependent import ModelDependentTracking
 from shoal.control.schemes import ConsensusDSC, DecentralizedDSC, StateConsensusDSC
 from shoal.errors import ExpressionError, GraphError, ModelError, ScenarioError, ShoalError, SimulationError
+from shoal.faults.actuator import ActuatorFault, ActuatorLimits, FaultyActuators, parse_actuators
+from shoal.faults.fdi import FDIModel, FDIReport
 from shoal.formation.offsets import Formation, regular_polygon, thesis_formation
 from shoal.formation.reference import Reference
 from shoal.graphs.graph import CommGraph, complete, from_edges, leader_only
 from shoal.graphs.thesis import thesis_graph
+from shoal.math.expr import Expression
 from shoal.metrics.definitions import MetricSpec
-from shoal.scenarios.schema import ControllerSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
+from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.sim.integrators import Integrator, make_integrator
 from shoal.sim.plant import FleetPlant
 from shoal.sim.simulate import FleetProblem
@@ -65,6 +69,7 @@ class BuiltRun:
     record_every: int
     divergence_threshold: float
     metrics: MetricSpec
+    engine: str = "auto"
 
 
 def _wrap(exc: Exception, source: str, key: str) -> ScenarioError:
@@ -276,6 +281,85 @@ def build_controller(
     )
 
 
+def build_faults(spec: ScenarioSpec, n: int, source: str) -> FaultyActuators | None:
+    """The plant-side actuator stage, or None when there are no faults and no limits."""
+    if not spec.faults and spec.fault_model.limits is None:
+        return None
+    faults = []
+    for k, f in enumerate(spec.faults):
+        key = f"faults[{k}]"
+        if f.agent > n:
+            raise ScenarioError(f"agent {f.agent} does not exist (agents are 1..{n})", source=source, key=f"{key}.agent")
+        try:
+            acts = parse_actuators(f.actuator)
+            eff = Expression(f.effectiveness) if f.effectiveness is not None else None
+            faults.append(ActuatorFault(f.agent, acts, f.kind, f.onset, f.severity, eff, f.min_effectiveness, f.hard_over))
+        except (ScenarioError, ExpressionError) as exc:
+            raise ScenarioError(getattr(exc, "reason", str(exc)), source=source, key=key) from None
+    limits = None
+    if spec.fault_model.limits is not None:
+        lim = np.asarray(spec.fault_model.limits, dtype=float)
+        if lim.shape != (3, 2):
+            raise ScenarioError(
+                "limits must be [[lo, hi] surge, [lo, hi] sway, [lo, hi] yaw]", source=source, key="fault_model.limits"
+            )
+        try:
+            limits = ActuatorLimits(np.tile(lim[:, 0], (n, 1)), np.tile(lim[:, 1], (n, 1)))
+        except ScenarioError as exc:
+            raise ScenarioError(exc.reason, source=source, key="fault_model.limits") from None
+    try:
+        return FaultyActuators(n, tuple(faults), spec.fault_model.frame, limits)
+    except ScenarioError as exc:
+        raise ScenarioError(exc.reason, source=source, key="faults") from None
+
+
+def build_fdi(spec: ScenarioSpec, n: int, source: str) -> FDIModel:
+    """The FDI model: what the fault-tolerant controller is told."""
+    fdi = spec.fdi
+    reports: list[FDIReport] = []
+    first_onset = min((f.onset for f in spec.faults), default=0.0)
+    try:
+        if fdi.mode == "perfect":
+            by_agent: dict[int, tuple[float, list[float]]] = {}
+            for f in spec.faults:
+                if f.kind != "loe":
+                    continue
+                onset, sev = by_agent.get(f.agent, (f.onset, [0.0, 0.0, 0.0]))
+                for a in parse_actuators(f.actuator):
+                    sev[a] = min(fdi.severity_scale * f.severity, 0.999999) if f.effectiveness is None else sev[a]
+                by_agent[f.agent] = (min(onset, f.onset), sev)
+            for agent, (onset, sev) in sorted(by_agent.items()):
+                reports.append(FDIReport(agent, onset + fdi.delay, (sev[0], sev[1], sev[2])))
+        elif fdi.mode == "reports":
+            for k, r in enumerate(fdi.reports):
+                sev_list = [float(r.severity)] * 3 if isinstance(r.severity, float | int) else [float(x) for x in r.severity]
+                if len(sev_list) != 3:
+                    raise ScenarioError("severity needs 1 or 3 values", source=source, key=f"fdi.reports[{k}].severity")
+                when = r.detected_at if r.detected_at is not None else first_onset + fdi.delay
+                try:
+                    reports.append(FDIReport(r.agent, when, (sev_list[0], sev_list[1], sev_list[2])))
+                except ScenarioError as exc:
+                    raise ScenarioError(exc.reason, source=source, key=f"fdi.reports[{k}]") from None
+        return FDIModel(n, tuple(reports))
+    except ScenarioError as exc:
+        if exc.source is not None:
+            raise
+        raise ScenarioError(exc.reason, source=source, key="fdi") from None
+
+
+def _ftc_spec(base: FTCSpec, scheme: SchemeEntry, source: str, k: int) -> FTCSpec:
+    if scheme.ftc is None:
+        return base
+    from pydantic import ValidationError
+
+    from shoal.scenarios.loader import validation_to_error
+
+    try:
+        return FTCSpec.model_validate({**base.model_dump(), **scheme.ftc})
+    except ValidationError as exc:
+        raise validation_to_error(exc, source, f"schemes[{k}].ftc") from None
+
+
 def spec_t0() -> float:
     """Start time of every run (s)."""
     return 0.0
@@ -302,11 +386,31 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
         settling_band_relative=m.settling_band_relative,
         settling_band_absolute=m.settling_band_absolute,
         effort_signal=m.effort_signal,
+        recovery_band_relative=m.recovery_band_relative,
+        recovery_band_absolute=m.recovery_band_absolute,
     )
     plant = FleetPlant(fleet, uncertainty)
+    actuator = build_faults(spec, n, source)
+    fdi = build_fdi(spec, n, source)
+    meta: dict[str, object] = {"scenario": spec.scenario.name, "case": case}
+    if spec.faults:
+        meta["t_fault"] = min(f.onset for f in spec.faults)
     runs = []
     for k, scheme in enumerate(spec.schemes):
         ctrl = build_controller(spec, scheme, k, fleet, uncertainty, formation, reference, source)
+        ftc = _ftc_spec(spec.ftc, scheme, source, k)
+        run_meta = {**meta, "scheme": scheme.id, "ftc": ftc.enabled}
+        if ftc.enabled:
+            if scheme.id.startswith("md_"):
+                raise ScenarioError(
+                    f"the fault-tolerant compensation is defined for the DSC schemes only, not {scheme.id}; "
+                    "set ftc = { enabled = false } for this scheme",
+                    source=source,
+                    key=f"schemes[{k}]",
+                )
+            ctrl = FaultTolerantDSC(ctrl, fdi, ftc.delta1, ftc.delta2, stacked=scheme.id == "centralized")
+            if fdi.reports:
+                run_meta["t_detect"] = min(r.detected_at for r in fdi.reports)
         try:
             problem = FleetProblem(
                 plant,
@@ -316,7 +420,8 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
                 nu0,
                 sim.t_final,
                 formation.offsets,
-                metadata={"scenario": spec.scenario.name, "case": case, "scheme": scheme.id},
+                metadata=run_meta,
+                actuator=actuator,
             )
         except SimulationError as exc:
             raise _wrap(exc, source, "fleet") from None

@@ -41,6 +41,7 @@ class SimulationSpec(_Strict):
     atol: float = Field(1e-10, gt=0)
     record_every: int = Field(5, ge=1, description="Keep one sample every N steps")
     divergence_threshold: float = Field(1e6, gt=0)
+    engine: Literal["auto", "numpy", "numba"] = Field("auto", description="Compiled fast path or numpy reference")
 
 
 class VehicleSpec(_Strict):
@@ -168,6 +169,64 @@ class MetricsSpec(_Strict):
     settling_band_relative: float = Field(0.02, ge=0)
     settling_band_absolute: float = Field(0.0, ge=0)
     effort_signal: Literal["tau_body", "tau_earth", "u"] = "tau_body"
+    recovery_band_relative: float = Field(0.05, ge=0, description="recovery band: rel * max error after t_f")
+    recovery_band_absolute: float = Field(0.01, ge=0, description="recovery band floor (m or rad)")
+
+
+class FaultEntry(_Strict):
+    """One [[faults]] entry: a plant-side actuator fault (Table 2.2)."""
+
+    agent: int = Field(ge=1, description="1-based agent id")
+    actuator: str | list[str] = Field("all", description="'all', 'surge', 'sway', 'yaw' or a list")
+    kind: Literal["loe", "float", "lock", "hard_over"] = "loe"
+    severity: float = Field(0.0, description="LOE: fraction of effectiveness lost, in [0, 1)")
+    onset: float = Field(ge=0, description="Fault time t_F (s)")
+    effectiveness: str | None = Field(None, description="LOE: time-varying effectiveness k(t), expression of t")
+    min_effectiveness: float = Field(0.01, gt=0, le=1)
+    hard_over: Literal["max", "min"] = "max"
+
+    @field_validator("severity")
+    @classmethod
+    def _severity(cls, v: float) -> float:
+        if not 0.0 <= v < 1.0:
+            raise ValueError("severity is the fraction of effectiveness lost and must be in [0, 1); 1 is a float fault")
+        return v
+
+
+class FaultModelSpec(_Strict):
+    """[fault_model]: where faults act and the actuator limits."""
+
+    frame: Literal["body", "earth"] = Field("body", description="body: physical thrusters; earth: eq. 4.1.1 literally")
+    limits: list[list[float]] | None = Field(
+        None, description="[[lo, hi] surge, [lo, hi] sway, [lo, hi] yaw] for every agent (saturation, hard-over)"
+    )
+
+
+class FDIReportEntry(_Strict):
+    """One [[fdi.reports]] entry: what the FDI module tells the controller."""
+
+    agent: int = Field(ge=1)
+    detected_at: float | None = Field(None, ge=0, description="t_c (default: first fault onset + fdi.delay)")
+    severity: float | list[float] = Field(description="Estimated loss f_hat (scalar or [surge, sway, yaw]), in [0, 1)")
+
+
+class FDISpec(_Strict):
+    """[fdi]: the FDI model."""
+
+    mode: Literal["perfect", "reports", "none"] = Field(
+        "perfect", description="perfect: derived from the LOE faults; reports: as listed; none: nothing reported"
+    )
+    delay: float = Field(0.0, ge=0, description="Detection delay t_c - t_f (s)")
+    severity_scale: float = Field(1.0, ge=0, description="perfect mode: f_hat = scale * f (estimation error)")
+    reports: list[FDIReportEntry] = Field(default_factory=list)
+
+
+class FTCSpec(_Strict):
+    """[ftc]: the active fault-tolerant compensation tau_C (4.1.14)."""
+
+    enabled: bool = False
+    delta1: float = Field(4.0, gt=0)
+    delta2: float = Field(1.5, gt=0)
 
 
 class SchemeEntry(_Strict):
@@ -176,6 +235,7 @@ class SchemeEntry(_Strict):
     id: str
     label: str = ""
     controller: dict[str, Any] = Field(default_factory=dict, description="Overrides of [controller] keys")
+    ftc: dict[str, Any] | None = Field(None, description="Overrides of [ftc] keys for this scheme")
     graph: dict[str, Any] | None = Field(None, description="Replaces [graph] for this scheme")
     md: dict[str, Any] | None = None
 
@@ -208,5 +268,20 @@ class ScenarioSpec(_Strict):
     reference: ReferenceSpec = Field(default_factory=ReferenceSpec)
     controller: ControllerSpec = Field(default_factory=ControllerSpec)
     metrics: MetricsSpec = Field(default_factory=MetricsSpec)
+    faults: list[FaultEntry] = Field(default_factory=list)
+    fault_model: FaultModelSpec = Field(default_factory=FaultModelSpec)
+    fdi: FDISpec = Field(default_factory=FDISpec)
+    ftc: FTCSpec = Field(default_factory=FTCSpec)
     schemes: list[SchemeEntry] = Field(default_factory=lambda: [SchemeEntry(id="semi_desired")], min_length=1)
     cases: list[CaseEntry] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _unique_schemes(self) -> ScenarioSpec:
+        ids = [s.id for s in self.schemes]
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ValueError(
+                f"scheme {dup[0]!r} is listed twice; each scheme may appear once per scenario "
+                "(metrics.csv is keyed by scheme); compare variants of one scheme with [[cases]]"
+            )
+        return self

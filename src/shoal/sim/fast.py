@@ -25,7 +25,7 @@ Supported: :class:`~shoal.control.schemes.DecentralizedDSC`,
 :class:`~shoal.vehicles.uncertainty.ThesisUncertainty` (either frame) as the
 plant uncertainty and as the controller's bound; linear and quadratic
 damping; any explicit Runge-Kutta tableau.  Not supported (``None``):
-actuator stages (the caller must not dispatch here when one is given),
+actuator stages (``FleetProblem.actuator``) and switching events,
 :class:`~shoal.vehicles.uncertainty.ExpressionUncertainty`, adaptive
 integrators, and any other controller class (including subclasses).
 """
@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import importlib.util
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,14 +45,16 @@ from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.result import Result
-from shoal.sim.simulate import FleetProblem
 from shoal.vehicles.model import FleetModel
 from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
+
+if TYPE_CHECKING:  # pragma: no cover - no runtime import, so simulate.py may import this module at top level
+    from shoal.sim.simulate import FleetProblem
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["numba_available", "simulate_fast", "supports"]
+__all__ = ["numba_available", "simulate_fast", "supports", "unsupported_reason"]
 
 # ---------------------------------------------------------------- mode flags
 CTRL_DECENTRALIZED = 0
@@ -244,20 +246,45 @@ def _integrator_ok(integrator: object) -> bool:
     return all(len(row) <= i for i, row in enumerate(integrator.a))
 
 
+def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
+    """Why :func:`simulate_fast` cannot run ``problem`` (and ``integrator``), or None if it can.
+
+    Problems with an actuator stage (faults) or switching events are not
+    supported.
+    """
+    if not numba_available():
+        return "numba is not installed (pip install 'shoal[fast]')"
+    if integrator is not None and not _integrator_ok(integrator):
+        return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
+    if getattr(problem, "actuator", None) is not None:
+        return "actuator stages (faults) have no compiled implementation"
+    events = getattr(problem, "event_times", None)
+    if callable(events) and events():
+        return "switching events (fault onsets, FDI detections) have no compiled implementation"
+    ctrl = problem.controller
+    if type(ctrl) not in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC, ModelDependentTracking):
+        return f"controller {type(ctrl).__name__} has no compiled implementation"
+    models = (("plant uncertainty", problem.plant.uncertainty), ("controller bound", getattr(ctrl, "bound", None)))
+    for what, model in models:
+        if model is not None and _uncertainty_code(model) is None:
+            name = type(model).__name__
+            return f"{what} {name} has no compiled implementation (only NoUncertainty and ThesisUncertainty)"
+    try:
+        ok = _translate(problem) is not None
+    except (AttributeError, TypeError, ValueError) as exc:
+        return f"controller parameters could not be translated: {exc}"
+    if not ok:
+        return "controller options or parameter shapes are not supported by the compiled kernel"
+    return None
+
+
 def supports(problem: FleetProblem, integrator: object | None = None) -> bool:
     """True if :func:`simulate_fast` can run ``problem`` (and ``integrator``, if given).
 
-    False whenever numba is not installed.  Actuator stages are not part of
-    the problem: the caller must use the numpy path when it has one.
+    False whenever numba is not installed, and for problems with an actuator
+    stage (faults) or switching events.
     """
-    if not numba_available():
-        return False
-    if integrator is not None and not _integrator_ok(integrator):
-        return False
-    try:
-        return _translate(problem) is not None
-    except (AttributeError, TypeError, ValueError):
-        return False
+    return unsupported_reason(problem, integrator) is None
 
 
 # ---------------------------------------------------------------- the kernel
@@ -871,7 +898,7 @@ def simulate_fast(
     metadata.  The first call in a fresh environment compiles the kernel
     (seconds); later calls load it from numba's on-disk cache.
     """
-    if not numba_available() or not _integrator_ok(integrator):
+    if unsupported_reason(problem, integrator) is not None:
         return None
     tr = _translate(problem)
     if tr is None:
@@ -885,7 +912,10 @@ def simulate_fast(
     n_steps = int(np.rint((problem.t_final - problem.t0) / h))  # == int(round(.)) of the numpy path
     if n_steps < 1:
         raise SimulationError(f"t_final - t0 = {problem.t_final - problem.t0} s is shorter than one step dt={h}")
-    kernel = _build_kernel()
+    try:
+        kernel = _build_kernel()
+    except ImportError:  # numba present but not importable (e.g. too new a numpy for it)
+        return None
 
     # reference samples, exactly as _simulate_fixed takes them
     c = np.asarray(integrator.c, dtype=np.float64)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,8 +19,21 @@ from shoal.sim.result import Result
 
 FloatArray = NDArray[np.float64]
 
-#: An actuator stage maps (t, commanded tau (N,3)) to delivered tau; identity when healthy.
-Actuator = Callable[[float, FloatArray], FloatArray]
+
+class Actuator(Protocol):
+    """A plant-side actuator stage (e.g. :class:`shoal.faults.FaultyActuators`)."""
+
+    def __call__(self, t: float, tau: FloatArray, eta: FloatArray) -> FloatArray:
+        """Delivered body thrust for the commanded body thrust ``tau``."""
+        ...
+
+    def event_times(self) -> list[float]:
+        """Times at which the stage switches (fault onsets)."""
+        ...
+
+    def at_event(self, t: float, tau_cmd: FloatArray) -> Actuator:
+        """The stage after the switch at ``t`` (e.g. capturing a locked value)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -41,6 +56,8 @@ class FleetProblem:
         Formation offsets (N, 3), for error reporting.
     t0
         Start time (s).
+    actuator
+        Plant-side actuator stage (faults); ``None`` means healthy actuators.
     """
 
     plant: FleetPlant
@@ -52,6 +69,7 @@ class FleetProblem:
     sigma: FloatArray
     t0: float = 0.0
     metadata: dict[str, object] = field(default_factory=dict)
+    actuator: Actuator | None = None
 
     def __post_init__(self) -> None:
         n = self.plant.fleet.n_agents
@@ -66,18 +84,29 @@ class FleetProblem:
         if not (np.isfinite(self.t_final) and self.t_final > self.t0):
             raise SimulationError(f"t_final must be a finite time after t0={self.t0}, got {self.t_final}")
 
+    def event_times(self) -> list[float]:
+        """Switching times inside (t0, t_final): fault onsets and FDI detections."""
+        times: set[float] = set()
+        if self.actuator is not None:
+            times.update(self.actuator.event_times())
+        ctrl_events = getattr(self.controller, "event_times", None)
+        if callable(ctrl_events):
+            times.update(ctrl_events())
+        return sorted(t for t in times if self.t0 < t < self.t_final)
+
 
 class _Divergence(Exception):
     pass
 
 
-def _closed_loop(problem: FleetProblem, actuator: Actuator | None) -> Callable[..., FloatArray]:
+def _closed_loop(problem: FleetProblem) -> Callable[..., FloatArray]:
+    """The right-hand side; ``hold["actuator"]`` is swapped at events."""
     plant, ctrl = problem.plant, problem.controller
 
-    def deriv(t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray) -> FloatArray:
+    def deriv(t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray, act: Actuator | None) -> FloatArray:
         eta, nu, xc = X[:, 0:3], X[:, 3:6], X[:, 6:]
-        out = ctrl.control(eta, nu, xc, lp, lv, la)
-        tau = out.tau if actuator is None else actuator(t, out.tau)
+        out = ctrl.control(eta, nu, xc, lp, lv, la, t=t)
+        tau = out.tau if act is None else act(t, out.tau, eta)
         eta_dot, nu_dot = plant.derivatives(eta, nu, tau)
         Xd = np.empty_like(X)
         Xd[:, 0:3] = eta_dot
@@ -88,14 +117,21 @@ def _closed_loop(problem: FleetProblem, actuator: Actuator | None) -> Callable[.
     return deriv
 
 
+Engine = Literal["auto", "numpy", "numba"]
+
+#: Below this many agent-steps ``engine="auto"`` keeps the numpy path: loading the
+#: compiled kernel costs ~0.5-0.9 s per process, more than numpy needs for short runs.
+AUTO_FAST_MIN_AGENT_STEPS = 20_000
+
+
 def simulate(
     problem: FleetProblem,
     *,
     integrator: Integrator | None = None,
     record_every: int = 1,
-    actuator: Actuator | None = None,
     divergence_threshold: float = 1e6,
     progress: Callable[[float], None] | None = None,
+    engine: Engine = "auto",
 ) -> Result:
     """Simulate the closed loop and return a :class:`Result`.
 
@@ -107,20 +143,43 @@ def simulate(
         ``rk4(dt)`` (default ``rk4(0.01)``), ``heun``, ``euler`` or :class:`Adaptive`.
     record_every
         Keep one sample every ``record_every`` steps (memory stays bounded on long runs).
-    actuator
-        Optional plant-side actuator stage (faults); identity if omitted.
     divergence_threshold
         A run whose state leaves ``|x| < divergence_threshold`` or becomes
         non-finite stops with ``status="diverged"`` and the time it happened.
     progress
         Called with the fraction done from time to time.
+    engine
+        ``"numba"``: the compiled fast path (:mod:`shoal.sim.fast`; an error if
+        it does not support the problem); ``"numpy"``: the reference path;
+        ``"auto"`` (default): the fast path when numba is installed, the
+        problem is supported and the run is long enough to pay for loading
+        the kernel, else numpy.  Both give the same results (tested to 1e-9).
     """
     integ = integrator if integrator is not None else rk4(0.01)
     if record_every < 1:
         raise SimulationError(f"record_every must be >= 1, got {record_every}")
+    if engine not in ("auto", "numpy", "numba"):
+        raise SimulationError(f"engine must be 'auto', 'numpy' or 'numba', got {engine!r}")
+    if engine != "numpy":
+        from shoal.sim import fast  # lazy: numba is imported only when the kernel is first built
+
+        reason = fast.unsupported_reason(problem, integ)
+        if reason is None and engine == "auto" and isinstance(integ, ExplicitRK):
+            steps = (problem.t_final - problem.t0) / integ.dt * problem.plant.fleet.n_agents
+            if steps < AUTO_FAST_MIN_AGENT_STEPS:
+                reason = "short run"
+        if reason is None:
+            res = fast.simulate_fast(problem, integ, record_every, divergence_threshold)  # type: ignore[arg-type]
+            if res is not None:
+                if progress is not None:
+                    progress(1.0)
+                return res
+            reason = "numba could not be imported"
+        if engine == "numba":
+            raise SimulationError(f"engine='numba' cannot run this problem: {reason}; use engine='auto' or 'numpy'")
     if isinstance(integ, Adaptive):
-        return _simulate_adaptive(problem, integ, record_every, actuator, divergence_threshold)
-    return _simulate_fixed(problem, integ, record_every, actuator, divergence_threshold, progress)
+        return _simulate_adaptive(problem, integ, record_every, divergence_threshold)
+    return _simulate_fixed(problem, integ, record_every, divergence_threshold, progress)
 
 
 def _initial(problem: FleetProblem) -> FloatArray:
@@ -130,10 +189,9 @@ def _initial(problem: FleetProblem) -> FloatArray:
 
 
 class _Recorder:
-    def __init__(self, problem: FleetProblem, n_rec: int, actuator: Actuator | None) -> None:
+    def __init__(self, problem: FleetProblem, n_rec: int) -> None:
         n = problem.plant.fleet.n_agents
         self.problem = problem
-        self.actuator = actuator
         self.t = np.empty(n_rec)
         shape = (n_rec, n, 3)
         self.eta = np.empty(shape)
@@ -146,15 +204,17 @@ class _Recorder:
         self.leader = np.empty((n_rec, 3))
         self.k = 0
 
-    def record(self, t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray) -> None:
+    def record(
+        self, t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray, act: Actuator | None, t_sw: float
+    ) -> None:
         k = self.k
         eta, nu, xc = X[:, 0:3], X[:, 3:6], X[:, 6:]
-        out = self.problem.controller.control(eta, nu, xc, lp, lv, la)
+        out = self.problem.controller.control(eta, nu, xc, lp, lv, la, t=t_sw)
         self.t[k] = t
         self.eta[k] = eta
         self.nu[k] = nu
         self.tau[k] = out.tau
-        self.tau_applied[k] = out.tau if self.actuator is None else self.actuator(t, out.tau)
+        self.tau_applied[k] = out.tau if act is None else act(t_sw, out.tau, eta)
         self.z1d[k] = out.z1d
         self.z1d_dot[k] = out.z1d_dot
         self.u[k] = out.u
@@ -186,17 +246,24 @@ def _simulate_fixed(
     problem: FleetProblem,
     integ: ExplicitRK,
     record_every: int,
-    actuator: Actuator | None,
     threshold: float,
     progress: Callable[[float], None] | None,
 ) -> Result:
+    """Fixed-step explicit RK with switching events on the step grid.
+
+    Switching signals (fault onsets, FDI reports) are evaluated from the left
+    at the end of a step (stage time ``t_k + c h`` minus a tiny fraction of
+    h), so an event at a grid time takes effect exactly in the step that
+    starts there; events off the grid are moved to the nearest step and the
+    move is recorded in ``Result.metadata["events_snapped"]``.
+    """
     h = integ.dt
     if not (h > 0 and np.isfinite(h)):
         raise SimulationError(f"integration step dt must be positive, got {h}")
     n_steps = round((problem.t_final - problem.t0) / h)
     if n_steps < 1:
         raise SimulationError(f"t_final - t0 = {problem.t_final - problem.t0} s is shorter than one step dt={h}")
-    deriv = _closed_loop(problem, actuator)
+    deriv = _closed_loop(problem)
     c = np.asarray(integ.c)
     times = problem.t0 + h * np.arange(n_steps + 1)
     nodes = problem.reference.sample((times[:-1, None] + c[None, :] * h).ravel())
@@ -206,22 +273,36 @@ def _simulate_fixed(
     A = nodes.a.reshape(n_steps, s, 3)
     end = problem.reference.sample([times[-1]])
     a_tab, b_tab = integ.a, integ.b
+    event_steps: dict[int, float] = {}
+    snapped = []
+    for te in problem.event_times():
+        k_e = round((te - problem.t0) / h)
+        if abs(problem.t0 + k_e * h - te) > 1e-9 * max(1.0, abs(te)):
+            snapped.append(f"{te:g}->{problem.t0 + k_e * h:g}")
+        event_steps[k_e] = te
+    left = 1.0 - 1e-9  # evaluate switching signals from the left at stage ends
+    c_sw = np.where(c > 0, c * left, 0.0)
     n_rec = n_steps // record_every + 1
-    rec = _Recorder(problem, n_rec + 1, actuator)
+    rec = _Recorder(problem, n_rec + 1)
+    act = problem.actuator
     X = _initial(problem)
     start = problem.reference.sample([times[0]])
-    rec.record(times[0], X, start.p[0], start.v[0], start.a[0])
+    rec.record(times[0], X, start.p[0], start.v[0], start.a[0], act, times[0])
     status, t_div, message = "ok", None, ""
     K: list[FloatArray] = [X] * s
     report_every = max(1, n_steps // 100)
     for k in range(n_steps):
         t = times[k]
+        if act is not None and k in event_steps:
+            eta, nu, xc = X[:, 0:3], X[:, 3:6], X[:, 6:]
+            cmd = problem.controller.control(eta, nu, xc, P[k, 0], V[k, 0], A[k, 0], t=t).tau
+            act = act.at_event(t, cmd)
         for i in range(s):
             Xi = X
             for j, aij in enumerate(a_tab[i]):
                 if aij != 0.0:
                     Xi = Xi + (h * aij) * K[j]
-            K[i] = deriv(t + c[i] * h, Xi, P[k, i], V[k, i], A[k, i])
+            K[i] = deriv(t + c_sw[i] * h, Xi, P[k, i], V[k, i], A[k, i], act)
         Xn = X + h * b_tab[0] * K[0]
         for i in range(1, s):
             Xn = Xn + (h * b_tab[i]) * K[i]
@@ -235,13 +316,16 @@ def _simulate_fixed(
             )
             break
         if (k + 1) % record_every == 0:
+            t_sw = times[k] + h * left
             if k + 1 < n_steps:
-                rec.record(times[k + 1], X, P[k + 1, 0], V[k + 1, 0], A[k + 1, 0])
+                rec.record(times[k + 1], X, P[k + 1, 0], V[k + 1, 0], A[k + 1, 0], act, t_sw)
             else:
-                rec.record(times[k + 1], X, end.p[0], end.v[0], end.a[0])
+                rec.record(times[k + 1], X, end.p[0], end.v[0], end.a[0], act, t_sw)
         if progress is not None and (k + 1) % report_every == 0:
             progress((k + 1) / n_steps)
-    meta = {"integrator": integ.name, "dt": h, "record_every": record_every}
+    meta: dict[str, object] = {"integrator": integ.name, "dt": h, "record_every": record_every}
+    if snapped:
+        meta["events_snapped"] = ", ".join(snapped)
     return rec.result(status, t_div, message, meta)
 
 
@@ -249,59 +333,76 @@ def _simulate_adaptive(
     problem: FleetProblem,
     integ: Adaptive,
     record_every: int,
-    actuator: Actuator | None,
     threshold: float,
 ) -> Result:
+    """Adaptive stepping with :func:`scipy.integrate.solve_ivp`, restarted at every event."""
     from scipy.integrate import solve_ivp
 
-    deriv = _closed_loop(problem, actuator)
+    deriv = _closed_loop(problem)
     X0 = _initial(problem)
     shape = X0.shape
     ref = problem.reference
-
-    check = {"on": True}
-
-    def f(t: float, y: FloatArray) -> FloatArray:
-        s = ref.sample([t])
-        X = y.reshape(shape)
-        if check["on"] and not np.all(np.abs(X) < threshold):
-            raise _Divergence(t)
-        return deriv(t, X, s.p[0], s.v[0], s.a[0]).ravel()
-
     dt_rec = integ.dt * record_every
     n_rec = round((problem.t_final - problem.t0) / dt_rec) + 1
-    t_eval: FloatArray = np.asarray(problem.t0 + dt_rec * np.arange(n_rec), dtype=float)
-    t_eval = t_eval[t_eval <= problem.t_final + 1e-12]
+    t_eval_all: FloatArray = np.asarray(problem.t0 + dt_rec * np.arange(n_rec), dtype=float)
+    t_eval_all = t_eval_all[t_eval_all <= problem.t_final + 1e-12]
+    bounds = [problem.t0, *problem.event_times(), float(t_eval_all[-1])]
+    act = problem.actuator
     status, t_div, message = "ok", None, ""
+    ts_parts: list[FloatArray] = []
+    ys_parts: list[FloatArray] = []
+    acts: list[Actuator | None] = []
+    x_start = X0.ravel()
+    for seg, (ta, tb) in enumerate(itertools.pairwise(bounds)):
+        if act is not None and seg > 0:
+            s0 = ref.sample([ta])
+            Xa = x_start.reshape(shape)
+            cmd = problem.controller.control(Xa[:, 0:3], Xa[:, 3:6], Xa[:, 6:], s0.p[0], s0.v[0], s0.a[0], t=ta).tau
+            act = act.at_event(ta, cmd)
+        seg_act = act
+        t_left = tb - 1e-9 * (tb - ta)  # switching signals seen from the left at the segment end
 
-    def solve(t_end: float, te: FloatArray) -> tuple[FloatArray, FloatArray, bool, str]:
-        sol = solve_ivp(
-            f,
-            (problem.t0, t_end),
-            X0.ravel(),
-            method=integ.method,
-            t_eval=te,
-            rtol=integ.rtol,
-            atol=integ.atol,
-            max_step=integ.max_step,
-        )
-        return sol.t, sol.y.T, bool(sol.success), str(sol.message)
+        def f(t: float, y: FloatArray, seg_act: Actuator | None = seg_act, t_left: float = t_left) -> FloatArray:
+            X = y.reshape(shape)
+            if not np.all(np.abs(X) < threshold):
+                raise _Divergence(t)
+            smp = ref.sample([t])
+            return deriv(min(t, t_left), X, smp.p[0], smp.v[0], smp.a[0], seg_act).ravel()
 
-    try:
-        ts, ys, ok, msg = solve(float(t_eval[-1]), t_eval)
-        if not ok:
-            status, message = "failed", f"adaptive solver failed: {msg}"
-    except _Divergence as exc:
-        t_div = float(exc.args[0])
-        status = "diverged"
-        message = f"state left |x| < {threshold:g} (or became NaN) near t = {t_div:.3f} s"
-        check["on"] = False
-        keep: FloatArray = t_eval[t_eval < t_div]
-        ts, ys, _, _ = solve(float(keep[-1]) if keep.size else problem.t0, keep)
-    rec = _Recorder(problem, len(ts), actuator)
-    S = ref.sample(ts) if len(ts) else None
-    for k in range(len(ts)):
-        assert S is not None
-        rec.record(float(ts[k]), ys[k].reshape(shape), S.p[k], S.v[k], S.a[k])
-    meta = {"integrator": f"adaptive-{integ.method}", "rtol": integ.rtol, "atol": integ.atol}
+        last = seg == len(bounds) - 2
+        mask = (t_eval_all >= ta) & ((t_eval_all <= tb) if last else (t_eval_all < tb))
+        te = t_eval_all[mask]
+        try:
+            sol = solve_ivp(
+                f,
+                (ta, tb),
+                x_start,
+                method=integ.method,
+                t_eval=te if te.size else None,
+                rtol=integ.rtol,
+                atol=integ.atol,
+                max_step=integ.max_step,
+                dense_output=True,
+            )
+        except _Divergence as exc:
+            t_div = float(exc.args[0])
+            status = "diverged"
+            message = f"state left |x| < {threshold:g} (or became NaN) near t = {t_div:.3f} s"
+            break
+        if not sol.success:
+            status, message = "failed", f"adaptive solver failed: {sol.message}"
+            break
+        if te.size:
+            ts_parts.append(sol.t)
+            ys_parts.append(sol.y.T)
+            acts.extend([seg_act] * sol.t.size)
+        x_start = sol.sol(tb)
+    ts = np.concatenate(ts_parts) if ts_parts else np.zeros(0)
+    ys = np.concatenate(ys_parts) if ys_parts else np.zeros((0, X0.size))
+    rec = _Recorder(problem, max(len(ts), 1))
+    if len(ts):
+        S = ref.sample(ts)
+        for k in range(len(ts)):
+            rec.record(float(ts[k]), ys[k].reshape(shape), S.p[k], S.v[k], S.a[k], acts[k], float(ts[k]))
+    meta: dict[str, object] = {"integrator": f"adaptive-{integ.method}", "rtol": integ.rtol, "atol": integ.atol}
     return rec.result(status, t_div, message, meta)

@@ -47,6 +47,7 @@ def run_built(run: BuiltRun, progress: Callable[[float], None] | None = None) ->
         record_every=run.record_every,
         divergence_threshold=run.divergence_threshold,
         progress=progress,
+        engine=run.engine,  # type: ignore[arg-type]
     )
     metrics = compute_metrics(result, run.metrics) if result.status == "ok" else {}
     return RunOutcome(run.case, run.scheme, run.label, result, metrics, time.perf_counter() - t0)

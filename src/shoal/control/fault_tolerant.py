@@ -1,0 +1,101 @@
+"""Active fault-tolerant DSC (thesis 4.1-4.2): tau_F = tau_H + tau_C.
+
+The compensation of eq. (4.1.14), per agent (decentralized 4.2.2 and
+semi-decentralized 4.2.3 schemes)::
+
+    tau_C = - S2 / (||S2|| + delta2) * (||tau_H|| + delta1 ||tau_H|| / varsigma),
+    varsigma = 1 - max_j f_hat_j
+
+and, for the centralized scheme (4.2.1), the same law on the stacked vectors
+with ``varsigma_bar = min_i varsigma_i``.  tau_H and S2 are earth-frame
+quantities (tau_eta, eq. 2.2.14); tau_C is converted to body thrust with R^T.
+tau_C is zero until the FDI model reports a fault (t < t_c) and is applied
+only to the agents the FDI reports (all agents, for the stacked centralized
+law).  The controller sees only the :class:`~shoal.faults.fdi.FDIModel`,
+never the true faults.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.control.base import Controller, ControlOutput
+from shoal.faults.fdi import FDIModel
+from shoal.math.rotation import earth_to_body
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FaultTolerantDSC:
+    """Wrap a DSC controller with the compensation tau_C.
+
+    Parameters
+    ----------
+    base
+        The healthy DSC controller (tau_H).
+    fdi
+        What the FDI module reports.
+    delta1, delta2
+        Positive gains of eq. (4.1.14).
+    stacked
+        Use the centralized (stacked) law of 4.2.1.
+    """
+
+    base: Controller
+    fdi: FDIModel
+    delta1: float = 4.0
+    delta2: float = 1.5
+    stacked: bool = False
+
+    @property
+    def scheme(self) -> str:
+        return self.base.scheme
+
+    @property
+    def n_states(self) -> int:
+        return self.base.n_states
+
+    def initial_state(self, eta0: FloatArray, nu0: FloatArray, leader_p: FloatArray, leader_v: FloatArray) -> FloatArray:
+        return self.base.initial_state(eta0, nu0, leader_p, leader_v)
+
+    def event_times(self) -> list[float]:
+        """Times at which the FDI output (and so tau_C) switches."""
+        return self.fdi.detection_times()
+
+    def compensation(self, t: float, tau_h_body: FloatArray, S2: FloatArray, psi: FloatArray) -> FloatArray:
+        """tau_C in the body frame (N, 3); zero where no fault is reported."""
+        active, f_hat = self.fdi.status(t)
+        out = np.zeros_like(tau_h_body)
+        if not active.any():
+            return out
+        varsigma = 1.0 - f_hat.max(axis=1)
+        if self.stacked:
+            s_norm = float(np.sqrt(np.sum(S2 * S2)))
+            t_norm = float(np.sqrt(np.sum(tau_h_body * tau_h_body)))
+            vs = float(varsigma.min())
+            tau_c = -S2 / (s_norm + self.delta2) * (t_norm + self.delta1 * t_norm / vs)
+            return earth_to_body(psi, tau_c)
+        s_norm_i = np.sqrt(np.sum(S2 * S2, axis=1, keepdims=True))
+        t_norm_i = np.sqrt(np.sum(tau_h_body * tau_h_body, axis=1, keepdims=True))
+        gain = (t_norm_i + self.delta1 * t_norm_i / varsigma[:, None]) / (s_norm_i + self.delta2)
+        tau_c = -S2 * gain
+        out[active] = earth_to_body(psi[active], tau_c[active])
+        return out
+
+    def control(
+        self,
+        eta: FloatArray,
+        nu: FloatArray,
+        xc: FloatArray,
+        leader_p: FloatArray,
+        leader_v: FloatArray,
+        leader_a: FloatArray,
+        t: float = 0.0,
+    ) -> ControlOutput:
+        out = self.base.control(eta, nu, xc, leader_p, leader_v, leader_a, t=t)
+        tau_c = self.compensation(t, out.tau, out.S2, eta[:, 2])
+        return ControlOutput(out.tau + tau_c, out.xc_dot, out.z1d, out.z1d_dot, out.u, out.S2)

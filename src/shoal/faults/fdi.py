@@ -1,0 +1,85 @@
+"""The fault detection and isolation (FDI) model: what the controller is told.
+
+An :class:`FDIModel` is a list of reports "agent i is faulty from time t_c
+with estimated loss f_hat (per actuator)".  It is built from the scenario's
+``[fdi]`` section (possibly derived from the true faults with a delay and an
+estimation error, which is how an *imperfect* FDI is modelled) and is the
+only fault information a fault-tolerant controller receives.  A perfect FDI
+is the special case with zero delay, exact severities and correct isolation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.errors import ScenarioError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FDIReport:
+    """One FDI decision.
+
+    Parameters
+    ----------
+    agent
+        1-based agent reported faulty (may be a healthy agent: an isolation error).
+    detected_at
+        t_c, when the report is issued (s).
+    severity
+        Estimated loss of effectiveness f_hat per actuator (surge, sway, yaw), each in [0, 1).
+    """
+
+    agent: int
+    detected_at: float
+    severity: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        f = np.asarray(self.severity, dtype=float)
+        if f.shape != (3,):
+            raise ScenarioError(f"FDI report for agent {self.agent}: severity needs 3 values (surge, sway, yaw)")
+        if np.any(f < 0) or np.any(~np.isfinite(f)):
+            raise ScenarioError(f"FDI report for agent {self.agent}: estimated severity must be in [0, 1)")
+        if np.any(f >= 1.0):
+            raise ScenarioError(
+                f"FDI report for agent {self.agent}: an estimated severity of 100% makes "
+                "varsigma = 1 - max(f_hat) = 0 and the compensation of eq. (4.1.14) undefined; "
+                "give an estimate below 1 (e.g. 0.99)"
+            )
+        if not np.isfinite(self.detected_at) or self.detected_at < 0:
+            raise ScenarioError(f"FDI report for agent {self.agent}: detected_at must be a time >= 0")
+
+
+@dataclass(frozen=True)
+class FDIModel:
+    """All FDI reports for a fleet of ``n_agents``."""
+
+    n_agents: int
+    reports: tuple[FDIReport, ...] = ()
+
+    def __post_init__(self) -> None:
+        seen = set()
+        for r in self.reports:
+            if not 1 <= r.agent <= self.n_agents:
+                raise ScenarioError(f"FDI report names agent {r.agent}, but agents are 1..{self.n_agents}")
+            if r.agent in seen:
+                raise ScenarioError(f"FDI reports agent {r.agent} twice; give one report per agent")
+            seen.add(r.agent)
+
+    def detection_times(self) -> list[float]:
+        """Times at which the FDI output changes, sorted."""
+        return sorted({r.detected_at for r in self.reports})
+
+    def status(self, t: float) -> tuple[NDArray[np.bool_], FloatArray]:
+        """(reported faulty (N,), estimated severities f_hat (N, 3)) at time t."""
+        active = np.zeros(self.n_agents, dtype=bool)
+        f_hat = np.zeros((self.n_agents, 3))
+        for r in self.reports:
+            if t >= r.detected_at:
+                active[r.agent - 1] = True
+                f_hat[r.agent - 1] = r.severity
+        return active, f_hat

@@ -1,0 +1,274 @@
+"""Tolerance analyses of the fault-tolerant schemes (thesis 4.3.3.2-4.3.3.4).
+
+Each analysis searches, by a coarse sweep refined by bisection, for the
+boundary between "recovered" and "not recovered" runs of a scenario case:
+
+* ``detection_delay``: for each fault severity, the largest detection delay
+  t_c - t_f after which the fleet still recovers (Table 4.18);
+* ``severity_error``: the largest relative over- and under-estimation of
+  the severity the fleet tolerates (4.3.3.3 claims 50 % and 70 %);
+* ``isolation``: the estimated severity above which a *healthy* agent
+  wrongly reported faulty destabilizes the fleet (4.3.3.4 claims 50 %).
+
+"Recovered" is a stated criterion (:class:`RecoveryCriterion`): the run does
+not diverge, and from ``t_c + settle_within`` to the end every agent's
+error stays below ``band`` (m for x, y; rad for psi).  Each boundary is
+computed at the scenario's step dt and at dt/2 (or with the adaptive
+solver), so a result that depends on the integration is visible.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from shoal.scenarios.build import build_runs
+from shoal.scenarios.loader import load_raw
+from shoal.sim.result import Result
+from shoal.sim.simulate import simulate
+
+Vary = Literal["detection_delay", "severity_error", "isolation"]
+
+
+@dataclass(frozen=True)
+class RecoveryCriterion:
+    """When a faulty run counts as recovered.
+
+    Parameters
+    ----------
+    band
+        Largest |error| allowed at the end (m for x, y; rad for psi).
+    settle_within
+        Time after t_c by which the error must be inside the band and stay there (s).
+    error_reference
+        ``"formation"`` (z1 - (z0 + sigma)) or ``"desired"`` (z1 - z1d).
+    """
+
+    band: float = 0.5
+    settle_within: float = 30.0
+    error_reference: Literal["formation", "desired"] = "formation"
+
+    def recovered(self, result: Result, t_detect: float) -> bool:
+        """Apply the criterion to a run."""
+        if result.status != "ok":
+            return False
+        t_from = t_detect + self.settle_within
+        if result.t[-1] < t_from:
+            raise ValueError(
+                f"the run ends at {result.t[-1]:g} s, before t_c + settle_within = {t_from:g} s; "
+                "lengthen simulation.t_final or shorten --within"
+            )
+        e = np.abs(result.error(self.error_reference)[result.t >= t_from])
+        return bool(np.all(np.isfinite(e)) and e.max() <= self.band)
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """One row of a tolerance table."""
+
+    analysis: str
+    parameter: str
+    condition: str
+    dt: str
+    boundary: float
+    recovered_at_boundary: bool
+    searched_range: tuple[float, float]
+    runs: int
+    note: str = ""
+
+
+def _case_raw(raw: dict[str, Any], case: str | None) -> dict[str, Any]:
+    base = {k: copy.deepcopy(v) for k, v in raw.items() if k != "cases"}
+    cases = raw.get("cases") or []
+    if case is None:
+        if cases:
+            case = str(cases[0]["label"])
+        else:
+            return base
+    for c in cases:
+        if str(c["label"]) == case:
+            from shoal.scenarios.loader import set_dotted
+
+            for k, v in c.get("set", {}).items():
+                set_dotted(base, k, v, source="tolerance", where=f"cases.{case}")
+            return base
+    raise ValueError(f"case {case!r} not found; cases are {', '.join(str(c['label']) for c in cases)}")
+
+
+def _run_one(raw: dict[str, Any], crit: RecoveryCriterion, dt: float | None, integrator: str | None) -> tuple[bool, Result]:
+    data = copy.deepcopy(raw)
+    data.setdefault("simulation", {})
+    if dt is not None:
+        data["simulation"]["dt"] = dt
+    if integrator is not None:
+        data["simulation"]["integrator"] = integrator
+    data["schemes"] = data.get("schemes", [{"id": "semi_desired"}])[:1]
+    loaded = load_raw(data, "tolerance")
+    run = build_runs(loaded.cases[0].spec, loaded.source)[0]
+    res = simulate(run.problem, integrator=run.integrator, record_every=max(1, run.record_every), divergence_threshold=1e4)
+    t_detect = run.problem.metadata.get("t_detect")
+    if t_detect is None:
+        t_detect = run.problem.metadata.get("t_fault", 0.0)
+    return crit.recovered(res, float(t_detect)), res  # type: ignore[arg-type]
+
+
+def _search(ok: Callable[[float], bool], lo: float, hi: float, grid: int, tol: float) -> tuple[float, bool, int]:
+    """Largest x in [lo, hi] with ok(x), assuming ok holds below one boundary.
+
+    A sweep over ``grid`` points finds the first failure; bisection between
+    it and the last success refines the boundary to ``tol``.  Returns
+    ``(boundary, any_success, runs)``.
+    """
+    last_ok: float | None = None
+    n = 0
+    for x in np.linspace(lo, hi, grid):
+        n += 1
+        if ok(float(x)):
+            last_ok = float(x)
+            continue
+        if last_ok is None:
+            return lo, False, n
+        a, b = last_ok, float(x)
+        while b - a > tol:
+            m = 0.5 * (a + b)
+            n += 1
+            if ok(m):
+                a = m
+            else:
+                b = m
+        return a, True, n
+    return hi, True, n
+
+
+def analyse(
+    raw: dict[str, Any],
+    vary: Vary,
+    *,
+    case: str | None = None,
+    criterion: RecoveryCriterion | None = None,
+    severities: Sequence[float] = (0.80, 0.85, 0.90, 0.95),
+    max_delay: float = 20.0,
+    grid: int = 6,
+    tol: float = 0.1,
+    refine: Literal["half_dt", "adaptive"] = "half_dt",
+    progress: Callable[[str], None] | None = None,
+) -> list[Boundary]:
+    """Run one tolerance analysis on a scenario case; return the boundaries found."""
+    crit = criterion or RecoveryCriterion()
+    base = _case_raw(raw, case)
+    dt0 = float(base.get("simulation", {}).get("dt", 0.01))
+    resolutions: list[tuple[str, float | None, str | None]] = [(f"dt={dt0:g}", dt0, "rk4")]
+    if refine == "half_dt":
+        resolutions.append((f"dt={dt0 / 2:g}", dt0 / 2, "rk4"))
+    else:
+        resolutions.append(("adaptive DOP853", dt0, "DOP853"))
+    out: list[Boundary] = []
+    faults0 = base.get("faults", [])
+    if not faults0:
+        raise ValueError("the scenario case has no [[faults]]; a tolerance analysis needs faulty agents")
+
+    def say(msg: str) -> None:
+        if progress is not None:
+            progress(msg)
+
+    for label, dt, integ in resolutions:
+        if vary == "detection_delay":
+            for sev in severities:
+                b, found, n = _search(_probe(base, crit, dt, integ, say, label, "delay", sev), 0.0, max_delay, grid, tol)
+                note = "" if found else "not recovered even with zero delay"
+                if found and b >= max_delay:
+                    note = f"recovered for every delay up to {max_delay:g} s (no limit found)"
+                out.append(
+                    Boundary(vary, "max detection delay (s)", f"severity {sev:.0%}", label, b, found, (0.0, max_delay), n, note)
+                )
+        elif vary == "severity_error":
+            for direction in ("over", "under"):
+                b, found, n = _search(_probe(base, crit, dt, integ, say, label, direction, 0.0), 0.0, 0.99, grid, tol / 10)
+                out.append(
+                    Boundary(
+                        vary, f"largest relative {direction}-estimation", "all faulty agents", label, b, found, (0.0, 0.99), n
+                    )
+                )
+        else:
+            faulty = {int(f["agent"]) for f in faults0}
+            n_agents = len(base["fleet"]["vehicles"])
+            healthy = [a for a in range(1, n_agents + 1) if a not in faulty]
+            if not healthy:
+                raise ValueError("every agent is faulty; an isolation analysis needs a healthy agent to misreport")
+            wrong = healthy[0]
+            b, found, n = _search(_probe(base, crit, dt, integ, say, label, "isolation", float(wrong)), 0.0, 0.99, grid, tol / 10)
+            out.append(
+                Boundary(
+                    vary,
+                    "largest tolerated false-alarm severity",
+                    f"healthy agent {wrong} reported faulty",
+                    label,
+                    b,
+                    found,
+                    (0.0, 0.99),
+                    n,
+                )
+            )
+    return out
+
+
+def _probe(
+    base: dict[str, Any],
+    crit: RecoveryCriterion,
+    dt: float | None,
+    integ: str | None,
+    say: Callable[[str], None],
+    label: str,
+    mode: str,
+    arg: float,
+) -> Callable[[float], bool]:
+    """A predicate x -> recovered, for one analysis mode.
+
+    ``mode``: ``"delay"`` (x = detection delay, arg = severity), ``"over"`` /
+    ``"under"`` (x = relative estimation error), ``"isolation"`` (x = the
+    severity reported for the healthy agent ``arg``).
+    """
+
+    def ok(x: float) -> bool:
+        data = copy.deepcopy(base)
+        delay0 = float(dict(data.get("fdi", {})).get("delay", 0.0))
+        if mode == "delay":
+            for f in data["faults"]:
+                f["severity"] = arg
+            data["fdi"] = {"mode": "perfect", "delay": x}
+            say(f"{label}: severity {arg:.0%}, delay {x:.2f} s")
+        elif mode in ("over", "under"):
+            reps = []
+            for f in data["faults"]:
+                sev = float(f.get("severity", 0.0))
+                est = sev * (1 + x) if mode == "over" else sev * (1 - x)
+                reps.append({"agent": f["agent"], "severity": min(est, 0.99)})
+            data["fdi"] = {"mode": "reports", "delay": delay0, "reports": reps}
+            say(f"{label}: {mode}-estimation by {x:.0%}")
+        else:
+            reps = [{"agent": f["agent"], "severity": float(f.get("severity", 0.0))} for f in data["faults"]]
+            reps.append({"agent": int(arg), "severity": x})
+            data["fdi"] = {"mode": "reports", "delay": delay0, "reports": reps}
+            say(f"{label}: healthy agent {int(arg)} reported {x:.0%} faulty")
+        return _run_one(data, crit, dt, integ)[0]
+
+    return ok
+
+
+def boundaries_markdown(rows: Sequence[Boundary], criterion: RecoveryCriterion) -> str:
+    """A Markdown table of the boundaries, with the criterion stated."""
+    lines = [
+        f"Recovered: no divergence and every agent's |error| <= {criterion.band:g} from t_c + {criterion.settle_within:g} s "
+        f"to the end (error reference: {criterion.error_reference}).",
+        "",
+        "| analysis | parameter | condition | integration | boundary | runs | note |",
+        "| --- | --- | --- | --- | ---: | ---: | --- |",
+    ]
+    for r in rows:
+        val = f"{r.boundary:.3g}" if r.recovered_at_boundary else "—"
+        lines.append(f"| {r.analysis} | {r.parameter} | {r.condition} | {r.dt} | {val} | {r.runs} | {r.note} |")
+    return "\n".join(lines) + "\n"

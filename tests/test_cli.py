@@ -1,0 +1,246 @@
+"""The ``shoal`` command line: list, run (outputs, exit codes), invalid input."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from typer.testing import CliRunner
+
+from shoal.cli.main import app
+from shoal.metrics import METRIC_NAMES
+from shoal.scenarios.loader import bundled_names, load_scenario
+
+Writer = Callable[..., Path]
+runner = CliRunner()
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    with path.open(newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        rows = list(reader)
+        return list(reader.fieldnames or []), rows
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory, small_scenario_text: str) -> tuple[Path, Path, object]:
+    """Run the small scenario once for the whole module: (scenario file, output dir, click result)."""
+    base = tmp_path_factory.mktemp("cli")
+    scen = base / "small.toml"
+    scen.write_text(small_scenario_text, encoding="utf-8")
+    out = base / "out"
+    result = runner.invoke(app, ["run", str(scen), "--out", str(out), "--quiet"])
+    return scen, out, result
+
+
+def test_list_shows_every_bundled_scenario() -> None:
+    result = runner.invoke(app, ["list"], env={"COLUMNS": "250"})
+    assert result.exit_code == 0, result.output
+    for name in bundled_names():
+        assert name in result.output
+
+
+def test_version() -> None:
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert result.output.startswith("shoal ")
+
+
+def test_run_exit_code_and_files(small_run: tuple[Path, Path, object]) -> None:
+    _, out, result = small_run
+    assert result.exit_code == 0, result.output  # type: ignore[attr-defined]
+    for f in ("metrics.csv", "runs.csv", "timeseries.nc", "scenario.toml"):
+        assert (out / f).is_file(), f
+    pngs = sorted((out / "figures").glob("*.png"))
+    assert pngs
+    for p in pngs:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_metrics_csv_layout(small_run: tuple[Path, Path, object]) -> None:
+    _, out, _ = small_run
+    assert (out / "metrics.csv").read_text(encoding="utf-8").splitlines()[0] == "case,scheme,agent,dof,metric,value"
+    header, rows = _read_csv(out / "metrics.csv")
+    assert header == ["case", "scheme", "agent", "dof", "metric", "value"]
+    assert {r["metric"] for r in rows} == set(METRIC_NAMES)
+    assert {r["scheme"] for r in rows} == {"semi_desired", "decentralized"}
+    assert {r["dof"] for r in rows} == {"x", "y", "psi"}
+    assert {r["agent"] for r in rows} == {"1", "2", "3", "team"}
+    # 2 schemes x 4 metrics x (3 agents + team) x 3 dofs
+    assert len(rows) == 2 * 4 * 4 * 3
+    for r in rows:
+        float(r["value"])  # parseable (NaN allowed for a never-settling error)
+    # the team row is the RMS over agents of each dof
+    for scheme in ("semi_desired", "decentralized"):
+        for dof in ("x", "y", "psi"):
+            sel = [r for r in rows if r["scheme"] == scheme and r["dof"] == dof and r["metric"] == "max_error"]
+            agents = np.array([float(r["value"]) for r in sel if r["agent"] != "team"])
+            (team,) = [float(r["value"]) for r in sel if r["agent"] == "team"]
+            assert team == pytest.approx(np.sqrt(np.mean(agents**2)))
+
+
+def test_runs_csv(small_run: tuple[Path, Path, object]) -> None:
+    _, out, _ = small_run
+    header, rows = _read_csv(out / "runs.csv")
+    assert {"case", "scheme", "status", "t_diverged"} <= set(header)
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert all(r["t_diverged"] == "" for r in rows)
+
+
+def test_timeseries_netcdf(small_run: tuple[Path, Path, object]) -> None:
+    _, out, _ = small_run
+    with xr.open_dataset(out / "timeseries.nc", engine="scipy") as ds:
+        assert ds["eta"].dims == ("run", "time", "agent", "dof")
+        assert ds.sizes["run"] == 2 and ds.sizes["agent"] == 3 and ds.sizes["dof"] == 3
+        assert ds.sizes["time"] == 101  # t_final 2 s, dt 0.02, record_every 1
+        assert list(ds["scheme"].values) == ["semi_desired", "decentralized"]
+        assert list(ds["status"].values) == ["ok", "ok"]
+        assert float(ds["time"].values[-1]) == pytest.approx(2.0)
+        assert np.all(np.isfinite(ds["eta"].values))
+        for var in ("nu", "tau", "z1d", "u", "error_desired", "error_formation", "leader"):
+            assert var in ds
+
+
+def test_resolved_scenario_reloads_and_reproduces_metrics(small_run: tuple[Path, Path, object], tmp_path: Path) -> None:
+    _, out, _ = small_run
+    resolved = out / "scenario.toml"
+    loaded = load_scenario(resolved)
+    assert loaded.spec.simulation.t_final == 2.0
+    assert [s.id for s in loaded.spec.schemes] == ["semi_desired", "decentralized"]
+    out2 = tmp_path / "again"
+    result = runner.invoke(app, ["run", str(resolved), "--out", str(out2), "--quiet", "--no-figures"])
+    assert result.exit_code == 0, result.output
+    assert not (out2 / "figures").exists()
+    _, a = _read_csv(out / "metrics.csv")
+    _, b = _read_csv(out2 / "metrics.csv")
+    assert a == b
+
+
+def test_run_with_cases(tmp_path: Path, small_scenario_text: str) -> None:
+    text = small_scenario_text.replace('[[schemes]]\nid = "decentralized"\n', "") + (
+        '\n[[cases]]\nlabel = "slow"\nset = { "controller.lambda1" = 1.0 }\n'
+        '\n[[cases]]\nlabel = "fast"\nset = { "controller.lambda1" = 4.0 }\n'
+    )
+    scen = tmp_path / "cases.toml"
+    scen.write_text(text, encoding="utf-8")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q", "--no-figures"])
+    assert result.exit_code == 0, result.output
+    _, rows = _read_csv(out / "metrics.csv")
+    assert {r["case"] for r in rows} == {"slow", "fast"}
+    # the resolved file keeps the cases
+    assert [c.label for c in load_scenario(out / "scenario.toml").cases] == ["slow", "fast"]
+
+
+@pytest.mark.parametrize(
+    ("transform", "key"),
+    [
+        (lambda s: s.replace("dt = 0.02", "dt = 0.02\ndtt = 1"), "simulation.dtt"),
+        (lambda s: s.replace('x = "9*cos(t/9)"', 'x = "__import__(1)"'), "reference.x"),
+        (lambda s: s.replace('thesis = "G1"', "edges = [[1, 2]]\npinned = [1]"), "graph"),
+        (lambda s: s.replace("[0.3, 1.0, 1.0]", "[nan, 1.0, 1.0]"), "fleet.initial_eta"),
+    ],
+    ids=["unknown-key", "reference", "unreachable", "nan"],
+)
+def test_invalid_input_exits_2_with_one_paragraph(
+    tmp_path: Path, small_scenario_text: str, transform: Callable[[str], str], key: str
+) -> None:
+    scen = tmp_path / "broken_input.toml"
+    scen.write_text(transform(small_scenario_text), encoding="utf-8")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q"], env={"COLUMNS": "400"})
+    assert result.exit_code == 2, result.output
+    text = result.output
+    assert "Traceback" not in text
+    assert "broken_input.toml" in text and key in text
+    assert text.strip().startswith("error:")
+    assert len([line for line in text.strip().splitlines() if line.strip()]) == 1
+    assert not (out / "metrics.csv").exists()
+
+
+def test_nonexistent_bundled_name_exits_2() -> None:
+    result = runner.invoke(app, ["run", "thesis/9.9", "-q"])
+    assert result.exit_code == 2
+    assert "thesis/9.9" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_diverging_run_exits_3_and_records_status(tmp_path: Path, small_scenario_text: str) -> None:
+    text = (
+        small_scenario_text.replace("[metrics]", "[controller]\nlambda1 = 400.0\nlambda2 = 400.0\n\n[metrics]")
+        .replace("record_every = 1", 'record_every = 1\nintegrator = "euler"')
+        .replace("dt = 0.02", "dt = 0.05")
+    )
+    scen = tmp_path / "diverge.toml"
+    scen.write_text(text, encoding="utf-8")
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q", "--no-figures"])
+    assert result.exit_code == 3, result.output
+    assert "Traceback" not in result.output
+    _, rows = _read_csv(out / "runs.csv")
+    assert len(rows) == 2
+    for r in rows:
+        assert r["status"] == "diverged"
+        t_div = float(r["t_diverged"])
+        assert 0.0 < t_div < 2.0
+        assert r["message"]
+    header, metric_rows = _read_csv(out / "metrics.csv")
+    assert header == ["case", "scheme", "agent", "dof", "metric", "value"]
+    assert metric_rows == []  # diverged runs contribute no metrics
+    with xr.open_dataset(out / "timeseries.nc", engine="scipy") as ds:
+        assert list(ds["status"].values) == ["diverged", "diverged"]
+        assert np.all(np.isfinite(ds["t_diverged"].values))
+
+
+@pytest.mark.skipif(
+    shutil.which("shoal") is None and not Path(sys.executable).with_name("shoal").exists(), reason="console script not installed"
+)
+def test_console_script_invalid_input(tmp_path: Path, small_scenario_text: str) -> None:
+    exe = shutil.which("shoal") or str(Path(sys.executable).with_name("shoal"))
+    scen = tmp_path / "typo.toml"
+    scen.write_text(small_scenario_text.replace("t_final = 2.0", 't_final = "soon"'), encoding="utf-8")
+    proc = subprocess.run([exe, "run", str(scen), "-q", "-o", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stdout + proc.stderr
+    assert "typo.toml" in proc.stderr and "simulation.t_final" in proc.stderr
+
+
+def _unstable_text(small: str, integrator: str) -> str:
+    """Unmodelled destabilising uncertainty (the bound the controller sees is zero)."""
+    return small.replace(
+        'model = "thesis"', 'model = "expression"\ncomponents = ["50*x", "50*y", "0"]\nbounds = ["0", "0", "0"]'
+    ).replace("record_every = 1", f'record_every = 1\ndivergence_threshold = 1000.0\nintegrator = "{integrator}"')
+
+
+def test_unstable_setup_exits_3(tmp_path: Path, small_scenario_text: str) -> None:
+    scen = tmp_path / "unstable.toml"
+    scen.write_text(_unstable_text(small_scenario_text, "rk4"), encoding="utf-8")
+    result = runner.invoke(app, ["run", str(scen), "-o", str(tmp_path / "out"), "-q"])
+    assert result.exit_code == 3, result.output
+    _, rows = _read_csv(tmp_path / "out" / "runs.csv")
+    assert [r["status"] for r in rows] == ["diverged", "diverged"]
+    assert all(0.0 < float(r["t_diverged"]) < 2.0 for r in rows)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "adaptive integrator + divergence: simulate() returns a Result with zero samples, and "
+        "shoal.plots.figures.plot_case then raises IndexError (r.eta[-1]) so `shoal run` exits 1 with a traceback"
+    ),
+)
+def test_unstable_setup_with_adaptive_integrator_exits_3(tmp_path: Path, small_scenario_text: str) -> None:
+    scen = tmp_path / "unstable_adaptive.toml"
+    scen.write_text(_unstable_text(small_scenario_text, "DOP853"), encoding="utf-8")
+    result = runner.invoke(app, ["run", str(scen), "-o", str(tmp_path / "out"), "-q"])
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert result.exit_code == 3, result.output
+    _, rows = _read_csv(tmp_path / "out" / "runs.csv")
+    assert [r["status"] for r in rows] == ["diverged", "diverged"]

@@ -1,0 +1,220 @@
+"""Metrics on synthetic Result objects with known signals (thesis 3.7 metric definitions)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shoal.metrics import (
+    METRIC_NAMES,
+    MetricSpec,
+    compute_metrics,
+    max_abs_control_effort,
+    max_error,
+    settling_time,
+    steady_state_error,
+    team_rms,
+)
+from shoal.sim.result import Result
+
+DT = 0.01
+T = np.round(np.arange(0.0, 10.0 + DT / 2, DT), 10)
+
+
+def make_result(
+    error: np.ndarray,
+    *,
+    tau: np.ndarray | None = None,
+    u: np.ndarray | None = None,
+    psi: np.ndarray | None = None,
+    leader: np.ndarray | None = None,
+    sigma: np.ndarray | None = None,
+    t: np.ndarray = T,
+) -> Result:
+    """A Result whose desired-trajectory error z1 - z1d equals ``error`` (T, N, 3)."""
+    n_t, n = error.shape[:2]
+    z1d = np.zeros((n_t, n, 3))
+    z1d[..., 0] = 1.0 + t[:, None]  # some non-trivial desired trajectory
+    eta = z1d + error
+    if psi is not None:  # override the heading (and keep the error definition consistent)
+        eta[..., 2] = psi
+        z1d[..., 2] = psi - error[..., 2]
+    zeros = np.zeros((n_t, n, 3))
+    return Result(
+        scheme="semi_desired",
+        t=t,
+        eta=eta,
+        nu=zeros,
+        tau=zeros if tau is None else tau,
+        tau_applied=zeros if tau is None else tau,
+        z1d=z1d,
+        z1d_dot=zeros,
+        u=zeros if u is None else u,
+        leader=np.zeros((n_t, 3)) if leader is None else leader,
+        sigma=np.zeros((n, 3)) if sigma is None else sigma,
+    )
+
+
+def decays(rates: np.ndarray) -> np.ndarray:
+    """Errors exp(-rate t) for rates (N, 3)."""
+    return np.exp(-T[:, None, None] * rates[None])
+
+
+RATES = np.array([[1.0, 2.0, 0.5], [1.5, 3.0, 0.8]])
+
+
+def first_grid_time_at_or_after(x: np.ndarray) -> np.ndarray:
+    idx = np.searchsorted(T, x - 1e-12)
+    return T[idx]
+
+
+def test_settling_time_zero_reference_exponential() -> None:
+    r = make_result(decays(RATES))
+    spec = MetricSpec(settling_reference="zero", settling_band_relative=0.02)
+    ts = settling_time(r, spec)
+    expected = first_grid_time_at_or_after(np.log(50.0) / RATES)  # exp(-a t) = 0.02
+    np.testing.assert_allclose(ts, expected, atol=1e-9)
+
+
+def test_settling_time_final_reference_exponential() -> None:
+    r = make_result(decays(RATES))
+    spec = MetricSpec(settling_reference="final", settling_band_relative=0.05)
+    ts = settling_time(r, spec)
+    eT = np.exp(-10.0 * RATES)
+    # |e - e(T)| = exp(-a t) - e(T) <= 0.05 (1 - e(T))
+    expected = first_grid_time_at_or_after(-np.log(0.05 * (1 - eT) + eT) / RATES)
+    np.testing.assert_allclose(ts, expected, atol=1e-9)
+
+
+def test_settling_time_final_reference_ignores_offset() -> None:
+    """A constant steady-state offset settles under 'final' but not under 'zero'."""
+    e = 3.0 + decays(RATES)
+    r = make_result(e)
+    ts_final = settling_time(r, MetricSpec(settling_reference="final", settling_band_relative=0.02))
+    assert np.all(np.isfinite(ts_final)) and np.all(ts_final < 10.0)
+    ts_zero = settling_time(r, MetricSpec(settling_reference="zero", settling_band_relative=0.02))
+    assert np.all(np.isnan(ts_zero))
+
+
+def test_settling_time_late_excursion_and_absolute_band() -> None:
+    e = np.zeros((T.size, 1, 3))
+    e[:, 0, 0] = np.where(T < 1.0, 1.0, 0.0)
+    e[(T >= 6.0) & (T < 6.5), 0, 0] = 0.5  # leaves the band again at t = 6
+    e[:, 0, 1] = np.where(T < 2.0, 1.0, 0.0)
+    e[:, 0, 2] = 0.001 * np.sin(T)  # small wiggle: inside a 0.01 absolute band throughout
+    spec = MetricSpec(settling_reference="zero", settling_band_relative=0.0, settling_band_absolute=0.01)
+    ts = settling_time(r := make_result(e), spec)
+    assert ts[0, 0] == pytest.approx(6.5)
+    assert ts[0, 1] == pytest.approx(2.0)
+    assert ts[0, 2] == pytest.approx(0.0)
+    # counted from t_from
+    ts2 = settling_time(r, spec, t_from=1.5)
+    assert ts2[0, 1] == pytest.approx(0.5)
+    assert ts2[0, 0] == pytest.approx(5.0)
+
+
+def test_steady_state_error_statistics() -> None:
+    e = np.zeros((T.size, 2, 3))
+    e[:, 0, 0] = np.where(T >= 8.0, 2.0, 100.0)  # constant 2 in the last 2 s
+    e[:, 1, 1] = np.where(T >= 8.0, T - 8.0, 100.0)  # ramp 0..2 in the last 2 s
+    e[:, 1, 2] = -np.where(T >= 8.0, 1.0, 100.0)  # sign does not matter
+    r = make_result(e)
+    ramp = T[T >= 8.0 - 1e-9] - 8.0
+
+    def sse(stat: str) -> np.ndarray:
+        return steady_state_error(r, MetricSpec(steady_window=2.0, steady_statistic=stat))  # type: ignore[arg-type]
+
+    mx, mean, rms, final = sse("max"), sse("mean"), sse("rms"), sse("final")
+    assert mx[0, 0] == mean[0, 0] == rms[0, 0] == final[0, 0] == pytest.approx(2.0)
+    assert mx[1, 1] == pytest.approx(2.0)
+    assert mean[1, 1] == pytest.approx(ramp.mean())
+    assert rms[1, 1] == pytest.approx(np.sqrt(np.mean(ramp**2)))
+    assert final[1, 1] == pytest.approx(2.0)
+    assert mx[1, 2] == pytest.approx(1.0)
+    assert mean[1, 1] == pytest.approx(1.0, abs=1e-9)
+    assert rms[1, 1] == pytest.approx(np.sqrt(4.0 / 3.0), rel=3e-3)
+    np.testing.assert_array_equal(mx[0, 1:], 0.0)
+    # a longer window reaches the large early values
+    assert steady_state_error(r, MetricSpec(steady_window=9.0))[0, 0] == 100.0
+
+
+def test_max_error() -> None:
+    e = np.zeros((T.size, 2, 3))
+    e[:, 0, 0] = np.sin(T)
+    e[:, 1, 2] = -5.0 * np.exp(-T)
+    r = make_result(e)
+    m = max_error(r, MetricSpec())
+    assert m.shape == (2, 3)
+    assert m[0, 0] == pytest.approx(1.0, abs=1e-4)
+    assert m[1, 2] == pytest.approx(5.0)
+    assert m[0, 1] == 0.0
+    late = max_error(r, MetricSpec(), t_from=5.0)
+    assert late[1, 2] == pytest.approx(5.0 * np.exp(-5.0))
+
+
+def test_max_abs_control_effort_signals() -> None:
+    n = 2
+    tau = np.zeros((T.size, n, 3))
+    tau[:, 0, 0] = 3.0 * np.cos(T)
+    tau[:, 1, 1] = -7.0
+    tau[:, 1, 2] = 2.0 * T
+    u = np.zeros((T.size, n, 3))
+    u[:, 0, 2] = -0.25
+    psi = np.full((T.size, n), np.pi / 2)  # heading north: body surge is earth y
+    r = make_result(np.zeros((T.size, n, 3)), tau=tau, u=u, psi=psi)
+    body = max_abs_control_effort(r, MetricSpec(effort_signal="tau_body"))
+    assert body[0, 0] == pytest.approx(3.0)
+    assert body[1, 1] == pytest.approx(7.0)
+    assert body[1, 2] == pytest.approx(20.0)
+    earth = max_abs_control_effort(r, MetricSpec(effort_signal="tau_earth"))
+    assert earth[0, 0] == pytest.approx(0.0, abs=1e-12)
+    assert earth[0, 1] == pytest.approx(3.0)
+    assert earth[1, 0] == pytest.approx(7.0)
+    assert earth[1, 2] == pytest.approx(20.0)
+    acc = max_abs_control_effort(r, MetricSpec(effort_signal="u"))
+    assert acc[0, 2] == 0.25 and acc[1].sum() == 0.0
+    assert max_abs_control_effort(r, MetricSpec(), t_from=5.0)[1, 2] == pytest.approx(20.0)
+    assert max_abs_control_effort(r, MetricSpec(), t_from=0.0)[0, 0] == pytest.approx(3.0)
+
+
+def test_team_rms() -> None:
+    v = np.array([[3.0, 1.0, 0.0], [4.0, 1.0, 2.0]])
+    np.testing.assert_allclose(team_rms(v, axis=0), [np.sqrt(12.5), 1.0, np.sqrt(2.0)])
+    assert float(team_rms(v.reshape(-1), axis=0)) == pytest.approx(np.sqrt((9 + 1 + 16 + 1 + 4) / 6))
+    assert float(team_rms(v, axis=(0, 1))) == pytest.approx(np.sqrt(31 / 6))
+    # NaN entries (never settled) are left out
+    w = np.array([[np.nan, 2.0], [4.0, np.nan]])
+    np.testing.assert_allclose(team_rms(w, axis=0), [4.0, 2.0])
+    assert np.isnan(team_rms(np.array([[np.nan], [np.nan]]), axis=0)[0])
+
+
+def test_team_rms_reproduces_thesis_table_3_16_style_value() -> None:
+    # three agents x three dofs: the RMS of nine values
+    vals = np.arange(1.0, 10.0).reshape(3, 3)
+    assert float(team_rms(vals.reshape(-1))) == pytest.approx(np.sqrt(np.mean(vals**2)))
+
+
+def test_error_reference_desired_vs_formation() -> None:
+    n = 2
+    e = 0.1 * np.ones((T.size, n, 3))
+    leader = np.stack([T, 2 * T, np.zeros_like(T)], axis=1)
+    sigma = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    r = make_result(e, leader=leader, sigma=sigma)
+    np.testing.assert_allclose(r.error("desired"), e, atol=1e-12)
+    np.testing.assert_allclose(r.error("formation"), r.eta - leader[:, None] - sigma[None], atol=1e-12)
+    md = max_error(r, MetricSpec(error_reference="desired"))
+    mf = max_error(r, MetricSpec(error_reference="formation"))
+    np.testing.assert_allclose(md, 0.1)
+    expected_f = np.abs(r.eta - leader[:, None] - sigma[None]).max(axis=0)
+    np.testing.assert_allclose(mf, expected_f)
+    assert not np.allclose(md, mf)
+
+
+def test_compute_metrics_keys_and_shapes() -> None:
+    r = make_result(decays(RATES))
+    m = compute_metrics(r, MetricSpec(steady_window=1.0))
+    assert tuple(m) == METRIC_NAMES
+    for v in m.values():
+        assert v.shape == (2, 3)
+    np.testing.assert_allclose(m["max_error"], 1.0)
+    np.testing.assert_allclose(m["steady_state_error"], np.exp(-9.0 * RATES))
