@@ -229,13 +229,6 @@ def test_unstable_setup_exits_3(tmp_path: Path, small_scenario_text: str) -> Non
     assert all(0.0 < float(r["t_diverged"]) < 2.0 for r in rows)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "adaptive integrator + divergence: simulate() returns a Result with zero samples, and "
-        "shoal.plots.figures.plot_case then raises IndexError (r.eta[-1]) so `shoal run` exits 1 with a traceback"
-    ),
-)
 def test_unstable_setup_with_adaptive_integrator_exits_3(tmp_path: Path, small_scenario_text: str) -> None:
     scen = tmp_path / "unstable_adaptive.toml"
     scen.write_text(_unstable_text(small_scenario_text, "DOP853"), encoding="utf-8")

@@ -108,11 +108,6 @@ def _unstable(make_problem: Callable[..., FleetProblem]) -> FleetProblem:
     return dataclasses.replace(p, controller=dataclasses.replace(p.controller, gains=gains))
 
 
-ADAPTIVE_DIVERGENCE_BUG = (
-    "src/shoal/sim/simulate.py _simulate_adaptive: when _Divergence is raised inside solve_ivp the whole segment's "
-    "samples are dropped, so a run that diverges before the first event returns a Result with zero samples "
-    "(the fixed-step path keeps every sample up to t_diverged)"
-)
 
 
 @pytest.mark.parametrize(
@@ -120,9 +115,7 @@ ADAPTIVE_DIVERGENCE_BUG = (
     [
         euler(0.05),
         rk4(0.05),
-        pytest.param(
-            Adaptive(dt=0.05, rtol=1e-6, atol=1e-8), marks=pytest.mark.xfail(strict=True, reason=ADAPTIVE_DIVERGENCE_BUG)
-        ),
+        Adaptive(dt=0.05, rtol=1e-6, atol=1e-8),
     ],
     ids=["euler", "rk4", "adaptive"],
 )

@@ -266,6 +266,84 @@ def tolerance_cmd(
     console.print(f"wrote [bold]{out_dir}[/]: tolerance.csv, tolerance.md, tolerance.png")
 
 
+@app.command("reproduce")
+def reproduce_cmd(
+    sections: Annotated[
+        list[str] | None, typer.Argument(help="Thesis sections, e.g. 3.7.2 4.3.2 (default: all with tables)")
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
+) -> None:
+    """Run the thesis experiments and compare every published number with shoal's.
+
+    Writes comparison.csv (table,row,column,thesis,shoal,rel_diff,status,note),
+    summary.csv and REPRODUCTION.md.
+    """
+    from shoal.io.outputs import write_csv
+    from shoal.reproduce.compare import compare_scenario, load_thesis_tables, summarize
+    from shoal.reproduce.report import reproduction_markdown
+    from shoal.scenarios.loader import bundled_names, load_scenario
+    from shoal.study.runner import all_runs, run_built
+
+    values = load_thesis_tables()
+    scenarios = sorted({v.scenario for v in values})
+    if sections:
+        wanted = {f"thesis/{s.removeprefix('thesis/')}" for s in sections}
+        unknown = sorted(w for w in wanted if w not in bundled_names())
+        if unknown:
+            raise _fail(f"unknown section(s) {', '.join(unknown)}; bundled thesis scenarios are listed by `shoal list`")
+        scenarios = sorted(wanted)
+    out_dir = out if out is not None else _default_out("reproduce")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    console = _console()
+    rows = []
+    progress = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=quiet,
+        transient=True,
+    )
+    with progress:
+        runs_by = {name: all_runs(load_scenario(name)) for name in scenarios}
+        task = progress.add_task("reproduce", total=sum(len(r) for r in runs_by.values()))
+        for name, runs in runs_by.items():
+            outcomes = []
+            for run in runs:
+                progress.update(task, description=f"{name} case {run.case} {run.scheme}".strip())
+                outcomes.append(run_built(run))
+                progress.advance(task)
+            rows.extend(compare_scenario([v for v in values if v.scenario == name], outcomes))
+    cols = ("table", "row", "column", "thesis", "shoal", "rel_diff", "status", "note")
+    write_csv(out_dir / "comparison.csv", [r.__dict__ for r in rows], cols)
+    summary = summarize(rows)
+    write_csv(
+        out_dir / "summary.csv",
+        summary,
+        ("table", "metric", "numbers", "match", "differs", "not_comparable", "median_abs_rel_diff"),
+    )
+    (out_dir / "REPRODUCTION.md").write_text(reproduction_markdown(rows, summary), encoding="utf-8")
+    table = Table(title="Reproduction of the thesis tables (see REPRODUCTION.md)")
+    for c in ("table", "metric", "numbers", "match", "differs", "n/c", "median |rel diff|"):
+        table.add_column(c, justify="right" if c not in ("table", "metric") else "left")
+    for srow in summary:
+        table.add_row(
+            str(srow["table"]),
+            str(srow["metric"]),
+            str(srow["numbers"]),
+            str(srow["match"]),
+            str(srow["differs"]),
+            str(srow["not_comparable"]),
+            f"{srow['median_abs_rel_diff']:.1%}",
+        )
+    console.print(table)
+    n_match = sum(r.status == "match" for r in rows)
+    console.print(f"{n_match} of {len(rows)} published numbers match; wrote [bold]{out_dir}[/]")
+
+
 @app.command("check")
 def check_cmd(
     scenarios: Annotated[bool, typer.Option("--scenarios/--no-scenarios", help="Also check every bundled scenario")] = True,

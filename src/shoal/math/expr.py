@@ -233,7 +233,7 @@ class Expression:
     >>> ex = Expression("9*cos(t/9)", ("t",))
     >>> j = ex.jet(np.array([0.0]))
     >>> float(j.v[0]), float(j.d1[0]), round(float(j.d2[0]), 6)
-    (9.0, -0.0, -0.111111)
+    (9.0, 0.0, -0.111111)
     """
 
     text: str

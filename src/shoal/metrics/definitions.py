@@ -53,9 +53,9 @@ class MetricSpec:
         within ``max(rel * max_{t >= t_f} |e|, abs)``.
     """
 
-    error_reference: ErrorReference = "desired"
+    error_reference: ErrorReference = "formation"
     steady_window: float = 10.0
-    steady_statistic: SteadyStatistic = "max"
+    steady_statistic: SteadyStatistic = "rms"
     settling_reference: Literal["final", "zero"] = "final"
     settling_band_relative: float = 0.02
     settling_band_absolute: float = 0.0

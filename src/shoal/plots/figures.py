@@ -57,6 +57,9 @@ def plot_case(outcomes: Sequence[RunOutcome], spec: MetricSpec, out_dir: Path, c
     out_dir.mkdir(parents=True, exist_ok=True)
     tag = f"case{case}_" if case else ""
     paths: list[Path] = []
+    outcomes = [o for o in outcomes if o.result.t.size > 0]
+    if not outcomes:
+        return paths
     n = max(o.result.n_agents for o in outcomes)
     for kind in ("errors", "efforts"):
         fig, axes = plt.subplots(n, 3, figsize=(10, 1.7 * n + 0.8), sharex=True, squeeze=False)

@@ -125,6 +125,15 @@ def build_graph(g: GraphSpec, n: int, source: str, key: str = "graph") -> CommGr
     try:
         if g.thesis is not None:
             graph = thesis_graph(g.thesis)
+            if g.pinned is not None:
+                m = graph.n_agents
+                chosen = list(range(1, m + 1)) if g.pinned == "all" else list(g.pinned)
+                bad = [p for p in chosen if not 1 <= p <= m]
+                if bad:
+                    raise GraphError(f"pinned agent {bad[0]} does not exist (graph {g.thesis} has agents 1..{m})")
+                a0 = np.zeros(m)
+                a0[[p - 1 for p in chosen]] = 1.0
+                graph = CommGraph(graph.adjacency, a0, f"{graph.name}+pinned-{'all' if g.pinned == 'all' else chosen}")
             if g.weight != 1.0 or g.pinning_weight != 1.0:
                 graph = graph.scaled(g.weight, g.pinning_weight)
         else:
@@ -133,7 +142,7 @@ def build_graph(g: GraphSpec, n: int, source: str, key: str = "graph") -> CommGr
             graph = from_edges(
                 n,
                 edges,  # type: ignore[arg-type]
-                g.pinned,
+                range(1, n + 1) if g.pinned == "all" else g.pinned,
                 undirected=g.undirected,
                 weight=g.weight,
                 pinning_weight=g.pinning_weight,

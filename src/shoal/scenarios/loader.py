@@ -94,6 +94,8 @@ def parse_toml(text: str, source: str) -> dict[str, Any]:
 def _loc(loc: tuple[Any, ...]) -> str:
     out = ""
     for part in loc:
+        if isinstance(part, str) and ("[" in part or part.startswith(("literal", "function-"))):
+            continue  # pydantic's tag of a union member, not a key
         if isinstance(part, int):
             out += f"[{part}]"
         else:
@@ -107,7 +109,8 @@ def validation_to_error(exc: ValidationError, source: str, prefix: str = "") -> 
     first = errs[0]
     key = _loc(tuple(first["loc"]))
     if prefix:
-        key = f"{prefix}.{key}" if key else prefix
+        sep = " " if prefix.endswith(":") else "."
+        key = f"{prefix}{sep}{key}" if key else prefix.rstrip(":")
     msg = str(first["msg"])
     if first["type"] == "extra_forbidden":
         msg = "unknown key (misspelt?); remove it or check docs/scenarios.md for the allowed keys"
@@ -164,7 +167,7 @@ def expand_cases(raw: dict[str, Any], source: str) -> tuple[CaseSpec, ...]:
         try:
             spec = ScenarioSpec.model_validate(data)
         except ValidationError as exc:
-            raise validation_to_error(exc, source, f"cases[{k}] ({case.label}) ->") from None
+            raise validation_to_error(exc, source, f"cases[{k}] (label {case.label!r}) sets a bad value:") from None
         out.append(CaseSpec(case.label, case.description, spec))
     labels = [c.label for c in out]
     if len(set(labels)) != len(labels):

@@ -89,7 +89,9 @@ class GraphSpec(_Strict):
 
     thesis: str | None = Field(None, description="Named thesis graph: fig3.2, G1..G7, 3.2-case1..3")
     edges: list[list[float]] | None = Field(None, description="[[from, to], ...] 1-based; to receives from from")
-    pinned: list[int] | None = Field(None, description="Agents that receive from the virtual leader")
+    pinned: list[int] | Literal["all"] | None = Field(
+        None, description="Agents that receive from the virtual leader; with a thesis graph it overrides the graph's pinning"
+    )
     undirected: bool = True
     weight: float = Field(1.0, gt=0)
     pinning_weight: float = Field(1.0, gt=0)
@@ -101,7 +103,7 @@ class GraphSpec(_Strict):
         if self.thesis is not None and self.edges is not None:
             raise ValueError("give thesis or edges, not both")
         if self.edges is not None and not self.pinned:
-            raise ValueError("an edge-list graph needs pinned = [agents that hear the leader]")
+            raise ValueError("an edge-list graph needs pinned = [agents that hear the leader] (or 'all')")
         return self
 
 
@@ -148,7 +150,7 @@ class ControllerSpec(_Strict):
     epsilon: float = Field(10.0, gt=0, description="DSC nonlinear-damping constant")
     xi1: float = Field(2.0, gt=0)
     xi2: float = Field(4.0, ge=0)
-    consensus_smoothing: float = Field(0.5, gt=0, description="Constant in e/(||e||+c) of eq. 3.2.2")
+    consensus_smoothing: float = Field(1.0, gt=0, description="Constant in e/(||e||+c) of eq. 3.2.2 (calibrated)")
     consensus_norm: Literal["vector", "component"] = "vector"
     second_derivative: Literal["analytic", "filter", "zero"] = "analytic"
     filter_time_constant: float = Field(0.05, gt=0)
@@ -162,9 +164,9 @@ class ControllerSpec(_Strict):
 class MetricsSpec(_Strict):
     """[metrics]: metric definitions."""
 
-    error_reference: Literal["desired", "formation"] = "desired"
+    error_reference: Literal["desired", "formation"] = "formation"
     steady_window: float = Field(10.0, gt=0)
-    steady_statistic: Literal["max", "mean", "rms", "final"] = "max"
+    steady_statistic: Literal["max", "mean", "rms", "final"] = "rms"
     settling_reference: Literal["final", "zero"] = "final"
     settling_band_relative: float = Field(0.02, ge=0)
     settling_band_absolute: float = Field(0.0, ge=0)

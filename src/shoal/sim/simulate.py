@@ -388,6 +388,26 @@ def _simulate_adaptive(
             t_div = float(exc.args[0])
             status = "diverged"
             message = f"state left |x| < {threshold:g} (or became NaN) near t = {t_div:.3f} s"
+            keep = te[te < t_div]
+            if keep.size:  # keep the samples before the divergence, as the fixed-step path does
+
+                def g(t: float, y: FloatArray, seg_act: Actuator | None = seg_act, t_left: float = t_left) -> FloatArray:
+                    smp = ref.sample([t])
+                    return deriv(min(t, t_left), y.reshape(shape), smp.p[0], smp.v[0], smp.a[0], seg_act).ravel()
+
+                part = solve_ivp(
+                    g,
+                    (ta, float(keep[-1])),
+                    x_start,
+                    method=integ.method,
+                    t_eval=keep,
+                    rtol=integ.rtol,
+                    atol=integ.atol,
+                    max_step=integ.max_step,
+                )
+                ts_parts.append(part.t)
+                ys_parts.append(part.y.T)
+                acts.extend([seg_act] * part.t.size)
             break
         if not sol.success:
             status, message = "failed", f"adaptive solver failed: {sol.message}"
