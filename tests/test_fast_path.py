@@ -17,12 +17,15 @@ import pytest
 
 from shoal.control import ConsensusDSC, ConsensusGains, DSCGains, ModelDependentTracking
 from shoal.control.consensus import NormKind
+from shoal.control.fault_tolerant import FaultTolerantDSC
 from shoal.control.schemes import DecentralizedDSC, StateConsensusDSC
 from shoal.errors import SimulationError
+from shoal.faults import ActuatorFault, ActuatorLimits, FaultyActuators, FDIModel, FDIReport
 from shoal.formation.offsets import thesis_formation
 from shoal.formation.reference import Reference
 from shoal.graphs import complete, leader_only, ring
 from shoal.graphs.thesis import fig_3_2
+from shoal.math.expr import Expression
 from shoal.sim import Adaptive, ExplicitRK, FleetPlant, FleetProblem, Result, euler, fast, heun, rk4, simulate
 from shoal.vehicles import ExpressionUncertainty, FleetModel, NoUncertainty, ThesisUncertainty, get_vehicle
 
@@ -145,9 +148,7 @@ def assert_same(ref: Result, got: Result | None) -> None:
         np.testing.assert_allclose(b, a, rtol=RTOL, atol=RTOL * scale, err_msg=name)
 
 
-def check(
-    prob: FleetProblem, integrator: ExplicitRK | None = None, record_every: int = 1, threshold: float = 1e6
-) -> Result:
+def check(prob: FleetProblem, integrator: ExplicitRK | None = None, record_every: int = 1, threshold: float = 1e6) -> Result:
     integ = rk4(0.01) if integrator is None else integrator
     assert fast.supports(prob, integ)
     ref = simulate(prob, integrator=integ, record_every=record_every, divergence_threshold=threshold)
@@ -387,8 +388,233 @@ def test_ring_sizes() -> None:
         g = ring(n) if n > 1 else leader_only(1)
         ctrl = ConsensusDSC(fl, DSCGains.uniform(1.8, 2.9, 10.0, n), ThesisUncertainty(), g, CONS, sig)
         rng = np.random.default_rng(n)
-        prob = FleetProblem(
-            FleetPlant(fl, ThesisUncertainty()), ctrl, REF, rng.normal(size=(n, 3)), np.zeros((n, 3)), 2.0, sig
-        )
+        prob = FleetProblem(FleetPlant(fl, ThesisUncertainty()), ctrl, REF, rng.normal(size=(n, 3)), np.zeros((n, 3)), 2.0, sig)
         ref = simulate(prob, integrator=rk4(0.01))
         assert_same(ref, fast.simulate_fast(prob, rk4(0.01), 1, 1e6))
+
+
+# ---------------------------------------------------------------- faults: actuator stage, FDI, fault-tolerant DSC
+
+LIMITS = ActuatorLimits(np.tile([-60.0, -40.0, -15.0], (N, 1)), np.tile([60.0, 40.0, 15.0], (N, 1)))
+
+
+def ftc(base: object, reports: tuple[FDIReport, ...], *, stacked: bool = False, **kw: float) -> FaultTolerantDSC:
+    return FaultTolerantDSC(base, FDIModel(N, reports), stacked=stacked, **kw)  # type: ignore[arg-type]
+
+
+def with_faults(
+    prob: FleetProblem, *faults: ActuatorFault, frame: str = "body", limits: ActuatorLimits | None = None
+) -> FleetProblem:
+    return dataclasses.replace(prob, actuator=FaultyActuators(N, tuple(faults), frame, limits))  # type: ignore[arg-type]
+
+
+def check_engines(prob: FleetProblem, integrator: ExplicitRK | None = None, record_every: int = 1) -> Result:
+    """engine='numba' against engine='numpy' through simulate()."""
+    integ = rk4(0.01) if integrator is None else integrator
+    assert fast.unsupported_reason(prob, integ) is None
+    ref = simulate(prob, integrator=integ, record_every=record_every, engine="numpy")
+    got = simulate(prob, integrator=integ, record_every=record_every, engine="numba")
+    assert_same(ref, got)
+    return got
+
+
+def loe(agent: int, severity: float, onset: float = 1.0, acts: tuple[int, ...] = (0, 1, 2)) -> ActuatorFault:
+    return ActuatorFault(agent, acts, "loe", onset, severity)
+
+
+REPORTS = (FDIReport(1, 1.5, (0.6, 0.6, 0.6)), FDIReport(4, 1.5, (0.5, 0.65, 0.5)))
+FAULTS = (loe(1, 0.6), loe(4, 0.65, acts=(1,)), loe(4, 0.5, acts=(0, 2)))
+
+
+@pytest.mark.parametrize("frame", ["body", "earth"])
+@pytest.mark.parametrize("kind", ["loe", "float", "lock", "hard_over"])
+def test_fault_kinds(kind: str, frame: str) -> None:
+    extra = ActuatorFault(2, (0, 2), kind, 1.2, 0.7 if kind == "loe" else 0.0, hard_over="min")  # type: ignore[arg-type]
+    more = ActuatorFault(5, (1,), kind, 0.8, 0.3 if kind == "loe" else 0.0)  # type: ignore[arg-type]
+    limits = LIMITS if kind == "hard_over" else None
+    prob = with_faults(problem(ftc(consensus(), REPORTS), t_final=2.5), *FAULTS, extra, more, frame=frame, limits=limits)
+    got = check_engines(prob)
+    assert not np.array_equal(got.tau, got.tau_applied)
+    i = np.searchsorted(got.t, 1.3)
+    if kind == "float":
+        assert np.all(got.tau_applied[i:, 1, [0, 2]] == 0.0)
+    if kind == "hard_over":
+        assert np.all(got.tau_applied[i:, 1, 0] == -60.0)
+        assert np.all(got.tau_applied[i:, 4, 1] == 40.0)
+
+
+@pytest.mark.parametrize("frame", ["body", "earth"])
+def test_limits_saturation(frame: str) -> None:
+    tight = ActuatorLimits(np.full((N, 3), -3.0), np.full((N, 3), 4.0))
+    got = check_engines(with_faults(problem(consensus(), t_final=2.0), loe(3, 0.4), frame=frame, limits=tight))
+    assert got.tau_applied.max() == 4.0 and got.tau_applied.min() == -3.0
+    # limits alone: an actuator stage without faults and without events
+    check_engines(with_faults(problem(decentralized(), t_final=2.0), frame=frame, limits=tight))
+
+
+def test_lock_captures_command_at_onset() -> None:
+    lock = ActuatorFault(3, (0, 1), "lock", 1.0)
+    got = check_engines(with_faults(problem(ftc(consensus(), REPORTS), t_final=2.0), lock))
+    i = int(np.searchsorted(got.t, 1.0))
+    assert np.all(got.tau_applied[i + 1 :, 2, 0] == got.tau_applied[i + 1, 2, 0])
+    # locked at the FDI detection instant: the captured command contains tau_C; a second lock on the same actuator later
+    locks = (ActuatorFault(1, (2,), "lock", 1.5), ActuatorFault(1, (2,), "lock", 2.0))
+    check_engines(with_faults(problem(ftc(consensus(), REPORTS), t_final=2.5), *locks, loe(1, 0.3)))
+    # a stage that already holds values (at_event applied before the run)
+    held = FaultyActuators(N, (ActuatorFault(2, (1,), "lock", 0.0),)).at_event(0.0, np.full((N, 3), 7.0))
+    assert held.held is not None
+    got = check_engines(dataclasses.replace(problem(consensus(), t_final=1.0), actuator=held))
+    assert np.all(got.tau_applied[:, 1, 1] == 7.0)
+
+
+@pytest.mark.parametrize("stacked", [False, True])
+@pytest.mark.parametrize("base", ["consensus", "centralized", "decentralized", "state_consensus"])
+def test_ftc_bases(base: str, stacked: bool) -> None:
+    ctrl: object = {
+        "consensus": consensus(),
+        "centralized": consensus(graph=complete(N, pinned=(1, 2)), scheme="centralized"),
+        "decentralized": decentralized(),
+        "state_consensus": state_consensus(),
+    }[base]
+    prob = with_faults(problem(ftc(ctrl, REPORTS, stacked=stacked, delta1=3.0, delta2=0.7), t_final=2.5), *FAULTS)
+    got = check_engines(prob)
+    assert got.scheme == prob.controller.scheme
+
+
+def test_ftc_consensus_options() -> None:
+    for second in ("analytic", "filter", "zero"):
+        for norm in ("vector", "component"):
+            base = consensus(second_derivative=second, consensus=dataclasses.replace(CONS, norm=norm))
+            for stacked in (False, True):
+                check_engines(with_faults(problem(ftc(base, REPORTS, stacked=stacked), t_final=2.0), *FAULTS))
+
+
+def test_ftc_without_actuator_stage() -> None:
+    # FDI events only (a false alarm on a healthy fleet), per-agent and stacked; mixed fleet with quadratic damping
+    for stacked in (False, True):
+        check_engines(problem(ftc(consensus(fleet=MIXED), REPORTS, stacked=stacked), plant_fleet=MIXED, t_final=2.5))
+
+
+def test_isolation_errors() -> None:
+    # report on a healthy agent (2), the faulty agents 1 and 4 are missed / only 4 is reported
+    wrong = (FDIReport(2, 1.5, (0.6, 0.6, 0.6)), FDIReport(4, 1.5, (0.5, 0.5, 0.5)))
+    for stacked in (False, True):
+        check_engines(with_faults(problem(ftc(consensus(), wrong, stacked=stacked), t_final=2.5), *FAULTS))
+    # no report at all: tau_C stays zero, the run equals tau_H under faults
+    got = check_engines(with_faults(problem(ftc(consensus(), ()), t_final=2.5), *FAULTS))
+    plain = simulate(with_faults(problem(consensus(), t_final=2.5), *FAULTS), integrator=rk4(0.01), engine="numba")
+    np.testing.assert_array_equal(got.eta, plain.eta)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.37, 1.0])
+def test_detection_delay(delay: float) -> None:
+    reports = tuple(FDIReport(r.agent, 1.0 + delay, r.severity) for r in REPORTS)
+    check_engines(with_faults(problem(ftc(consensus(), reports), t_final=2.5), *FAULTS))
+
+
+def test_events_off_grid() -> None:
+    # onsets and detections between grid points: moved to the nearest step, recorded in events_snapped
+    faults = (loe(1, 0.6, onset=1.004), ActuatorFault(3, (0,), "lock", 1.2371), ActuatorFault(5, (2,), "float", 0.9949))
+    reports = (FDIReport(1, 1.4449, (0.6, 0.6, 0.6)), FDIReport(3, 1.5, (0.2, 0.0, 0.0)))
+    for integ in (rk4(0.01), heun(0.02), RALSTON3):
+        prob = with_faults(problem(ftc(consensus(), reports), t_final=2.0), *faults, limits=LIMITS)
+        got = check_engines(prob, integ)
+        assert "events_snapped" in got.metadata
+    # events on the grid: no events_snapped
+    got = check_engines(with_faults(problem(ftc(consensus(), REPORTS), t_final=2.0), *FAULTS))
+    assert "events_snapped" not in got.metadata
+
+
+def test_faults_record_every_and_divergence() -> None:
+    prob = with_faults(problem(ftc(consensus(), REPORTS, stacked=True), t_final=3.0), *FAULTS, frame="earth")
+    for every in (7, 50, 1000):
+        check_engines(prob, record_every=every)
+    # a fault that makes an already marginal loop diverge
+    ctrl = consensus(gains=DSCGains.uniform(30.0, 51.0, 10.0, N))
+    bad = with_faults(problem(ftc(ctrl, REPORTS), t_final=5.0), ActuatorFault(2, (0, 1), "lock", 0.5), *FAULTS)
+    got = check_engines(bad, rk4(0.05))
+    assert got.status == "diverged"
+
+
+def test_scenario_toml_faults() -> None:
+    from shoal.scenarios import build_runs, load_raw
+
+    raw = {
+        "scenario": {"name": "fast-faults", "title": "fast path faults", "description": "small FTC scenario"},
+        "simulation": {"t_final": 2.5, "dt": 0.01},
+        "fleet": {"vehicles": ["thesis-model-1"] * 3 + ["thesis-model-2"] * 3, "initial_eta": "thesis-table-3.1"},
+        "uncertainty": {"model": "thesis"},
+        "graph": {"thesis": "fig3.2"},
+        "formation": {"shape": "thesis"},
+        "reference": {"x": "15*sin(t/8)", "y": "t/3", "psi": "0"},
+        "faults": [
+            {"agent": 1, "kind": "loe", "severity": 0.6, "onset": 1.0},
+            {"agent": 4, "kind": "hard_over", "actuator": "yaw", "onset": 1.2, "hard_over": "min"},
+            {"agent": 5, "kind": "lock", "actuator": ["surge", "sway"], "onset": 1.0},
+        ],
+        "fault_model": {"frame": "earth", "limits": [[-80, 80], [-60, 60], [-20, 20]]},
+        "fdi": {
+            "mode": "reports",
+            "reports": [{"agent": 1, "detected_at": 1.3, "severity": 0.55}, {"agent": 2, "severity": 0.3}],
+        },
+        "ftc": {"enabled": True, "delta1": 4.0, "delta2": 1.5},
+        "schemes": [{"id": "semi_desired"}, {"id": "centralized"}, {"id": "decentralized"}, {"id": "semi_states"}],
+    }
+    sc = load_raw(raw)
+    for case in sc.cases:
+        for run in build_runs(case.spec, sc.source, case.label):
+            check_engines(run.problem, run.integrator)  # type: ignore[arg-type]
+
+
+def test_auto_engine_runs_faults_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
+    sim_mod = sys.modules["shoal.sim.simulate"]  # the module (shoal.sim.simulate is also the function)
+    calls: list[object] = []
+    real = fast.simulate_fast
+
+    def spy(*args: object) -> Result | None:
+        res = real(*args)  # type: ignore[arg-type]
+        calls.append(res)
+        return res
+
+    monkeypatch.setattr(sim_mod, "AUTO_FAST_MIN_AGENT_STEPS", 0)
+    monkeypatch.setattr(fast, "simulate_fast", spy)
+    prob = with_faults(problem(ftc(consensus(), REPORTS), t_final=2.0), *FAULTS)
+    got = simulate(prob, integrator=rk4(0.01))
+    assert len(calls) == 1 and calls[0] is got
+    assert_same(simulate(prob, integrator=rk4(0.01), engine="numpy"), got)
+
+
+def test_unsupported_faults() -> None:
+    base = problem(consensus(), t_final=1.0)
+    varying = ActuatorFault(1, (0,), "loe", 0.5, effectiveness=Expression("1 - 0.1*t"))
+    prob = with_faults(base, varying)
+    reason = fast.unsupported_reason(prob)
+    assert reason is not None and "effectiveness" in reason
+    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+    with pytest.raises(SimulationError):
+        simulate(prob, engine="numba")
+    assert simulate(prob, integrator=rk4(0.01)).status == "ok"  # auto falls back to numpy
+
+    md = dataclasses.replace(base, controller=ftc(model_dependent(), REPORTS))
+    assert "ModelDependentTracking" in str(fast.unsupported_reason(md))
+
+    @dataclasses.dataclass(frozen=True)
+    class MyFTC(FaultTolerantDSC):
+        pass
+
+    sub = dataclasses.replace(base, controller=MyFTC(consensus(), FDIModel(N, REPORTS)))
+    assert "MyFTC" in str(fast.unsupported_reason(sub))
+    # the actuator stage alone is supported with every controller, the model-dependent one included
+    assert fast.unsupported_reason(with_faults(problem(model_dependent(), t_final=1.0), *FAULTS)) is None
+
+
+def test_model_dependent_under_faults() -> None:
+    check_engines(with_faults(problem(model_dependent(), t_final=2.0), *FAULTS, ActuatorFault(2, (1,), "lock", 1.0)))
+
+
+def test_sumsq_matches_numpy_pairwise() -> None:
+    kernel_sumsq = fast._k_sumsq
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 5, 6, 11, 42, 43, 44, 90, 200):
+        a = rng.normal(size=(n, 3))
+        assert kernel_sumsq(a, 0, 3 * n) == np.sum(a * a), n

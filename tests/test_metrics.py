@@ -21,6 +21,13 @@ DT = 0.01
 T = np.round(np.arange(0.0, 10.0 + DT / 2, DT), 10)
 
 
+def _spec(**kw: object) -> MetricSpec:
+    """The metric spec these tests were written for: error z1 - z1d, max over the window."""
+    base: dict[str, object] = {"error_reference": "desired", "steady_statistic": "max"}
+    base.update(kw)
+    return MetricSpec(**base)  # type: ignore[arg-type]
+
+
 def make_result(
     error: np.ndarray,
     *,
@@ -70,7 +77,7 @@ def first_grid_time_at_or_after(x: np.ndarray) -> np.ndarray:
 
 def test_settling_time_zero_reference_exponential() -> None:
     r = make_result(decays(RATES))
-    spec = MetricSpec(settling_reference="zero", settling_band_relative=0.02)
+    spec = _spec(settling_reference="zero", settling_band_relative=0.02)
     ts = settling_time(r, spec)
     expected = first_grid_time_at_or_after(np.log(50.0) / RATES)  # exp(-a t) = 0.02
     np.testing.assert_allclose(ts, expected, atol=1e-9)
@@ -78,7 +85,7 @@ def test_settling_time_zero_reference_exponential() -> None:
 
 def test_settling_time_final_reference_exponential() -> None:
     r = make_result(decays(RATES))
-    spec = MetricSpec(settling_reference="final", settling_band_relative=0.05)
+    spec = _spec(settling_reference="final", settling_band_relative=0.05)
     ts = settling_time(r, spec)
     eT = np.exp(-10.0 * RATES)
     # |e - e(T)| = exp(-a t) - e(T) <= 0.05 (1 - e(T))
@@ -90,9 +97,9 @@ def test_settling_time_final_reference_ignores_offset() -> None:
     """A constant steady-state offset settles under 'final' but not under 'zero'."""
     e = 3.0 + decays(RATES)
     r = make_result(e)
-    ts_final = settling_time(r, MetricSpec(settling_reference="final", settling_band_relative=0.02))
+    ts_final = settling_time(r, _spec(settling_reference="final", settling_band_relative=0.02))
     assert np.all(np.isfinite(ts_final)) and np.all(ts_final < 10.0)
-    ts_zero = settling_time(r, MetricSpec(settling_reference="zero", settling_band_relative=0.02))
+    ts_zero = settling_time(r, _spec(settling_reference="zero", settling_band_relative=0.02))
     assert np.all(np.isnan(ts_zero))
 
 
@@ -102,7 +109,7 @@ def test_settling_time_late_excursion_and_absolute_band() -> None:
     e[(T >= 6.0) & (T < 6.5), 0, 0] = 0.5  # leaves the band again at t = 6
     e[:, 0, 1] = np.where(T < 2.0, 1.0, 0.0)
     e[:, 0, 2] = 0.001 * np.sin(T)  # small wiggle: inside a 0.01 absolute band throughout
-    spec = MetricSpec(settling_reference="zero", settling_band_relative=0.0, settling_band_absolute=0.01)
+    spec = _spec(settling_reference="zero", settling_band_relative=0.0, settling_band_absolute=0.01)
     ts = settling_time(r := make_result(e), spec)
     assert ts[0, 0] == pytest.approx(6.5)
     assert ts[0, 1] == pytest.approx(2.0)
@@ -122,7 +129,7 @@ def test_steady_state_error_statistics() -> None:
     ramp = T[T >= 8.0 - 1e-9] - 8.0
 
     def sse(stat: str) -> np.ndarray:
-        return steady_state_error(r, MetricSpec(steady_window=2.0, steady_statistic=stat))  # type: ignore[arg-type]
+        return steady_state_error(r, _spec(steady_window=2.0, steady_statistic=stat))  # type: ignore[arg-type]
 
     mx, mean, rms, final = sse("max"), sse("mean"), sse("rms"), sse("final")
     assert mx[0, 0] == mean[0, 0] == rms[0, 0] == final[0, 0] == pytest.approx(2.0)
@@ -135,7 +142,7 @@ def test_steady_state_error_statistics() -> None:
     assert rms[1, 1] == pytest.approx(np.sqrt(4.0 / 3.0), rel=3e-3)
     np.testing.assert_array_equal(mx[0, 1:], 0.0)
     # a longer window reaches the large early values
-    assert steady_state_error(r, MetricSpec(steady_window=9.0))[0, 0] == 100.0
+    assert steady_state_error(r, _spec(steady_window=9.0))[0, 0] == 100.0
 
 
 def test_max_error() -> None:
@@ -143,12 +150,12 @@ def test_max_error() -> None:
     e[:, 0, 0] = np.sin(T)
     e[:, 1, 2] = -5.0 * np.exp(-T)
     r = make_result(e)
-    m = max_error(r, MetricSpec())
+    m = max_error(r, _spec())
     assert m.shape == (2, 3)
     assert m[0, 0] == pytest.approx(1.0, abs=1e-4)
     assert m[1, 2] == pytest.approx(5.0)
     assert m[0, 1] == 0.0
-    late = max_error(r, MetricSpec(), t_from=5.0)
+    late = max_error(r, _spec(), t_from=5.0)
     assert late[1, 2] == pytest.approx(5.0 * np.exp(-5.0))
 
 
@@ -162,19 +169,19 @@ def test_max_abs_control_effort_signals() -> None:
     u[:, 0, 2] = -0.25
     psi = np.full((T.size, n), np.pi / 2)  # heading north: body surge is earth y
     r = make_result(np.zeros((T.size, n, 3)), tau=tau, u=u, psi=psi)
-    body = max_abs_control_effort(r, MetricSpec(effort_signal="tau_body"))
+    body = max_abs_control_effort(r, _spec(effort_signal="tau_body"))
     assert body[0, 0] == pytest.approx(3.0)
     assert body[1, 1] == pytest.approx(7.0)
     assert body[1, 2] == pytest.approx(20.0)
-    earth = max_abs_control_effort(r, MetricSpec(effort_signal="tau_earth"))
+    earth = max_abs_control_effort(r, _spec(effort_signal="tau_earth"))
     assert earth[0, 0] == pytest.approx(0.0, abs=1e-12)
     assert earth[0, 1] == pytest.approx(3.0)
     assert earth[1, 0] == pytest.approx(7.0)
     assert earth[1, 2] == pytest.approx(20.0)
-    acc = max_abs_control_effort(r, MetricSpec(effort_signal="u"))
+    acc = max_abs_control_effort(r, _spec(effort_signal="u"))
     assert acc[0, 2] == 0.25 and acc[1].sum() == 0.0
-    assert max_abs_control_effort(r, MetricSpec(), t_from=5.0)[1, 2] == pytest.approx(20.0)
-    assert max_abs_control_effort(r, MetricSpec(), t_from=0.0)[0, 0] == pytest.approx(3.0)
+    assert max_abs_control_effort(r, _spec(), t_from=5.0)[1, 2] == pytest.approx(20.0)
+    assert max_abs_control_effort(r, _spec(), t_from=0.0)[0, 0] == pytest.approx(3.0)
 
 
 def test_team_rms() -> None:
@@ -212,9 +219,33 @@ def test_error_reference_desired_vs_formation() -> None:
 
 def test_compute_metrics_keys_and_shapes() -> None:
     r = make_result(decays(RATES))
-    m = compute_metrics(r, MetricSpec(steady_window=1.0))
+    m = compute_metrics(r, _spec(steady_window=1.0))
     assert tuple(m) == METRIC_NAMES
     for v in m.values():
         assert v.shape == (2, 3)
     np.testing.assert_allclose(m["max_error"], 1.0)
     np.testing.assert_allclose(m["steady_state_error"], np.exp(-9.0 * RATES))
+
+
+def test_envelope_settling_handles_an_oscillating_steady_state() -> None:
+    """A decaying transient onto a sinusoid of amplitude 0.2: settled once inside 0.2 + 2 % of the peak."""
+    from shoal.metrics.definitions import MetricSpec, settling_time
+    from shoal.sim.result import Result
+
+    t = np.linspace(0.0, 60.0, 6001)
+    e = 5.0 * np.exp(-t) + 0.2 * np.sin(t)
+    n = t.size
+    eta = np.zeros((n, 1, 3))
+    eta[:, 0, 0] = e
+    z = np.zeros((n, 1, 3))
+    r = Result("semi_desired", t, eta, z, z, z, z, z, z, np.zeros((n, 3)), np.zeros((1, 3)))
+    ts = settling_time(
+        r,
+        MetricSpec(
+            error_reference="desired", settling_reference="envelope", settling_band_relative=0.02, settling_envelope_fraction=0.5
+        ),
+    )
+    band = 0.2 + 0.02 * np.abs(e).max()
+    expected = t[np.flatnonzero(np.abs(e) > band)[-1] + 1]
+    assert ts[0, 0] == pytest.approx(expected)
+    assert 1.0 < ts[0, 0] < 5.0

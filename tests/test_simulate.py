@@ -108,8 +108,6 @@ def _unstable(make_problem: Callable[..., FleetProblem]) -> FleetProblem:
     return dataclasses.replace(p, controller=dataclasses.replace(p.controller, gains=gains))
 
 
-
-
 @pytest.mark.parametrize(
     "integ",
     [

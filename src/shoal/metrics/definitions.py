@@ -39,9 +39,13 @@ class MetricSpec:
     steady_statistic
         Statistic of |e| over that window.
     settling_reference
-        ``"final"`` (MATLAB ``stepinfo`` style): the error is settled once
-        ``|e(t) - e(T)|`` stays within ``rel * max_t |e(t) - e(T)|``;
-        ``"zero"``: once ``|e(t)|`` stays within ``rel * max_t |e(t)|``.
+        ``"envelope"`` (default): the error is settled once ``|e(t)|`` stays
+        below its steady-state envelope (the max of ``|e|`` over the last
+        ``settling_envelope_fraction`` of the run) plus ``rel * max_t |e(t)|``;
+        this also works when the steady state oscillates (a sinusoidal leader).  ``"final"`` (MATLAB
+        ``stepinfo`` style): once ``|e(t) - e(T)|`` stays within
+        ``rel * max_t |e(t) - e(T)|``.  ``"zero"``: once ``|e(t)|`` stays within
+        ``rel * max_t |e(t)|``.
     settling_band_relative, settling_band_absolute
         The band is ``max(rel * peak deviation, abs)``; the settling time is
         the first time after which the error never leaves it.
@@ -56,7 +60,8 @@ class MetricSpec:
     error_reference: ErrorReference = "formation"
     steady_window: float = 10.0
     steady_statistic: SteadyStatistic = "rms"
-    settling_reference: Literal["final", "zero"] = "final"
+    settling_reference: Literal["envelope", "final", "zero"] = "envelope"
+    settling_envelope_fraction: float = 0.5
     settling_band_relative: float = 0.02
     settling_band_absolute: float = 0.0
     effort_signal: EffortSignal = "tau_body"
@@ -112,6 +117,9 @@ def settling_time(result: Result, spec: MetricSpec, t_from: float | None = None)
     t, e = t[sel], e[sel]
     dev = np.abs(e - e[-1][None]) if spec.settling_reference == "final" else np.abs(e)
     band = np.maximum(spec.settling_band_relative * dev.max(axis=0), spec.settling_band_absolute)
+    if spec.settling_reference == "envelope":
+        final = t >= t[-1] - spec.settling_envelope_fraction * (t[-1] - t[0]) - 1e-12
+        band = band + dev[final].max(axis=0)
     outside = dev > band[None]
     out = np.full(e.shape[1:], np.nan)
     for idx in np.ndindex(*e.shape[1:]):

@@ -392,6 +392,7 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
         steady_window=m.steady_window,
         steady_statistic=m.steady_statistic,
         settling_reference=m.settling_reference,
+        settling_envelope_fraction=m.settling_envelope_fraction,
         settling_band_relative=m.settling_band_relative,
         settling_band_absolute=m.settling_band_absolute,
         effort_signal=m.effort_signal,

@@ -167,7 +167,8 @@ class MetricsSpec(_Strict):
     error_reference: Literal["desired", "formation"] = "formation"
     steady_window: float = Field(10.0, gt=0)
     steady_statistic: Literal["max", "mean", "rms", "final"] = "rms"
-    settling_reference: Literal["final", "zero"] = "final"
+    settling_reference: Literal["envelope", "final", "zero"] = "envelope"
+    settling_envelope_fraction: float = Field(0.5, gt=0, le=1, description="envelope: last fraction of the run")
     settling_band_relative: float = Field(0.02, ge=0)
     settling_band_absolute: float = Field(0.0, ge=0)
     effort_signal: Literal["tau_body", "tau_earth", "u"] = "tau_body"

@@ -24,8 +24,23 @@ Supported: :class:`~shoal.control.schemes.DecentralizedDSC`,
 :class:`~shoal.vehicles.uncertainty.NoUncertainty` and
 :class:`~shoal.vehicles.uncertainty.ThesisUncertainty` (either frame) as the
 plant uncertainty and as the controller's bound; linear and quadratic
-damping; any explicit Runge-Kutta tableau.  Not supported (``None``):
-actuator stages (``FleetProblem.actuator``) and switching events,
+damping; any explicit Runge-Kutta tableau.
+
+Faults: :class:`~shoal.control.fault_tolerant.FaultTolerantDSC` wrapping any
+of the DSC schemes above (per-agent and stacked compensation; the
+:class:`~shoal.faults.fdi.FDIModel` reports become per-agent arrays of
+detection time and varsigma), and :class:`~shoal.faults.actuator.FaultyActuators`
+as the actuator stage (any controller) with constant-severity LOE, float,
+lock-in-place and hard-over faults, actuator limits, body or earth frame.
+Switching events are handled exactly as in ``_simulate_fixed``: on the step
+grid (``events_snapped`` in the metadata when moved), lock-in-place values
+captured at the start of the event step, switching signals evaluated at the
+stage times ``t_k + c_i h (1 - 1e-9)``.
+
+Not supported (``None``): LOE faults with a time-varying ``effectiveness``
+expression, any other actuator stage or fault-tolerant wrapper (including
+subclasses), :class:`FaultTolerantDSC` around
+:class:`~shoal.control.model_dependent.ModelDependentTracking`,
 :class:`~shoal.vehicles.uncertainty.ExpressionUncertainty`, adaptive
 integrators, and any other controller class (including subclasses).
 """
@@ -39,9 +54,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.control.fault_tolerant import FaultTolerantDSC
 from shoal.control.model_dependent import ModelDependentTracking
 from shoal.control.schemes import ConsensusDSC, DecentralizedDSC, StateConsensusDSC
 from shoal.errors import SimulationError
+from shoal.faults.actuator import FaultyActuators
+from shoal.faults.fdi import FDIModel
 from shoal.graphs.graph import CommGraph
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.result import Result
@@ -79,12 +97,36 @@ _SECOND = {"analytic": SECOND_ANALYTIC, "filter": SECOND_FILTER, "zero": SECOND_
 _NORM = {"vector": NORM_VECTOR, "component": NORM_COMPONENT}
 _FRAME = {"earth_acceleration": FRAME_EARTH_ACCELERATION, "body_force": FRAME_BODY_FORCE}
 
+FTC_NONE = 0
+FTC_PER_AGENT = 1
+FTC_STACKED = 2
+
+ACT_NONE = 0
+ACT_BODY = 1
+ACT_EARTH = 2
+
+FAULT_LOE = 0
+FAULT_FLOAT = 1
+FAULT_LOCK = 2
+FAULT_HARD_OVER = 3
+
+_FAULT_KIND = {"loe": FAULT_LOE, "float": FAULT_FLOAT, "lock": FAULT_LOCK, "hard_over": FAULT_HARD_OVER}
+_ACT_FRAME = {"body": ACT_BODY, "earth": ACT_EARTH}
+
 # indices into the int parameter vector
 _I_CTRL, _I_SECOND, _I_NORM, _I_DAMPCOMP, _I_BOUND, _I_UNC, _I_FRAME, _I_HASQ_C, _I_HASQ_P = range(9)
-_N_IPAR = 9
+_I_FTC, _I_ACT, _I_LIMITS = 9, 10, 11
+_N_IPAR = 12
 # indices into the float parameter vector
 _F_EPS, _F_XI1, _F_XI2, _F_SMOOTH, _F_GAMMA, _F_ALPHA1, _F_ALPHA2, _F_BOUND_SCALE, _F_UNC_SCALE = range(9)
-_N_FPAR = 9
+_F_DELTA1, _F_DELTA2 = 9, 10
+_N_FPAR = 11
+# columns of the per-fault int table: agent (0-based), kind, hard-over to the upper limit, actuator mask (3)
+_FI_AGENT, _FI_KIND, _FI_MAX, _FI_ACT = 0, 1, 2, 3
+_N_FINT = 6
+# columns of the per-fault float table: onset, LOE effectiveness 1 - severity
+_FF_ONSET, _FF_EFF = 0, 1
+_N_FFL = 2
 
 _KERNEL: Callable[..., Any] | None = None
 
@@ -145,13 +187,24 @@ class _Params:
         self.lap: FloatArray = np.zeros((3, n, n))
         self.pin: FloatArray = np.zeros((3, n))
         self.n_xc = 0
+        # fault-tolerant compensation: FDI detection time (inf: never reported) and varsigma_i
+        self.det_at: FloatArray = np.full(n, np.inf)
+        self.vsig: FloatArray = np.ones(n)
+        # actuator stage: limits, held (lock-in-place) values, fault tables
+        self.lim_lo: FloatArray = np.full((n, 3), -np.inf)
+        self.lim_hi: FloatArray = np.full((n, 3), np.inf)
+        self.held: FloatArray = np.full((n, 3), np.nan)
+        self.fint: IntArray = np.zeros((0, _N_FINT), dtype=np.int64)
+        self.ffl: FloatArray = np.zeros((0, _N_FFL))
 
 
 def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[Any, ...]] | None:
     """Controller/plant parameters, or None if something is not supported."""
-    plant, ctrl = problem.plant, problem.controller
+    plant, ctrl = problem.plant, _base_controller(problem.controller)
     n = plant.fleet.n_agents
     prm = _Params(n)
+    if not _translate_faults(problem, prm):
+        return None
     unc = _uncertainty_code(plant.uncertainty)
     if unc is None:
         return None
@@ -231,10 +284,81 @@ def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[A
     if cf is None:
         return None
     prm.ipar[_I_HASQ_C] = int(cf[4])
-    for arr in (prm.lam1, prm.lam2, prm.sigma, prm.beta, prm.alpha, prm.fpar):
+    for arr in (prm.lam1, prm.lam2, prm.sigma, prm.beta, prm.alpha, prm.fpar, prm.vsig, prm.ffl):
         if not np.all(np.isfinite(arr)):
             return None
     return prm, cf[:4], pf[:4]
+
+
+def _base_controller(ctrl: object) -> object:
+    """The healthy controller tau_H (the base of a fault-tolerant wrapper)."""
+    return ctrl.base if type(ctrl) is FaultTolerantDSC else ctrl
+
+
+def _fault_reason(problem: FleetProblem) -> str | None:
+    """Why the fault-tolerant wrapper or the actuator stage of ``problem`` is not supported, or None."""
+    n = problem.plant.fleet.n_agents
+    ctrl = problem.controller
+    if type(ctrl) is FaultTolerantDSC:
+        base = ctrl.base
+        if type(base) not in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC):
+            return f"FaultTolerantDSC around {type(base).__name__} has no compiled implementation"
+        if type(ctrl.fdi) is not FDIModel or ctrl.fdi.n_agents != n:
+            return f"FDI model {type(ctrl.fdi).__name__} is not supported by the compiled kernel"
+    act = getattr(problem, "actuator", None)
+    if act is not None:
+        if type(act) is not FaultyActuators:
+            return f"actuator stage {type(act).__name__} has no compiled implementation (only FaultyActuators)"
+        if act.n_agents != n or act.frame not in _ACT_FRAME:
+            return "actuator stage options are not supported by the compiled kernel"
+        for f in act.faults:
+            if f.kind not in _FAULT_KIND:
+                return f"actuator fault kind {f.kind!r} has no compiled implementation"
+            if f.kind == "loe" and f.effectiveness is not None:
+                return "time-varying LOE effectiveness expressions (actuator stage) have no compiled implementation"
+    return None
+
+
+def _translate_faults(problem: FleetProblem, prm: _Params) -> bool:
+    """Fill the fault-tolerant and actuator-stage parts of ``prm``; False if not supported."""
+    if _fault_reason(problem) is not None:
+        return False
+    n = problem.plant.fleet.n_agents
+    ctrl = problem.controller
+    if isinstance(ctrl, FaultTolerantDSC):
+        prm.ipar[_I_FTC] = FTC_STACKED if ctrl.stacked else FTC_PER_AGENT
+        prm.fpar[_F_DELTA1] = float(ctrl.delta1)
+        prm.fpar[_F_DELTA2] = float(ctrl.delta2)
+        for r in ctrl.fdi.reports:
+            f_hat = np.asarray(r.severity, dtype=np.float64)
+            prm.det_at[r.agent - 1] = float(r.detected_at)
+            prm.vsig[r.agent - 1] = 1.0 - f_hat.max()  # FaultTolerantDSC.compensation: 1 - f_hat.max(axis=1)
+    act = problem.actuator
+    if isinstance(act, FaultyActuators):
+        prm.ipar[_I_ACT] = _ACT_FRAME[act.frame]
+        if act.limits is not None:
+            prm.ipar[_I_LIMITS] = 1
+            prm.lim_lo = np.ascontiguousarray(act.limits.lower, dtype=np.float64)
+            prm.lim_hi = np.ascontiguousarray(act.limits.upper, dtype=np.float64)
+            if prm.lim_lo.shape != (n, 3) or prm.lim_hi.shape != (n, 3):
+                return False
+        if act.held is not None:
+            held = np.asarray(act.held, dtype=np.float64)
+            if held.shape != (n, 3):
+                return False
+            prm.held = np.ascontiguousarray(held)
+        nf = len(act.faults)
+        prm.fint = np.zeros((nf, _N_FINT), dtype=np.int64)
+        prm.ffl = np.zeros((nf, _N_FFL))
+        for j, f in enumerate(act.faults):
+            prm.fint[j, _FI_AGENT] = f.agent - 1
+            prm.fint[j, _FI_KIND] = _FAULT_KIND[f.kind]
+            prm.fint[j, _FI_MAX] = int(f.hard_over == "max")
+            for a in f.actuators:
+                prm.fint[j, _FI_ACT + a] = 1
+            prm.ffl[j, _FF_ONSET] = float(f.onset)
+            prm.ffl[j, _FF_EFF] = 1.0 - f.severity if f.kind == "loe" else 1.0
+    return True
 
 
 def _integrator_ok(integrator: object) -> bool:
@@ -249,21 +373,23 @@ def _integrator_ok(integrator: object) -> bool:
 def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
     """Why :func:`simulate_fast` cannot run ``problem`` (and ``integrator``), or None if it can.
 
-    Problems with an actuator stage (faults) or switching events are not
-    supported.
+    Fault-tolerant wrappers and actuator stages other than
+    :class:`FaultTolerantDSC` (around a DSC scheme) and :class:`FaultyActuators`
+    (without time-varying effectiveness) are not supported.
     """
     if not numba_available():
         return "numba is not installed (pip install 'shoal[fast]')"
     if integrator is not None and not _integrator_ok(integrator):
         return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
-    if getattr(problem, "actuator", None) is not None:
-        return "actuator stages (faults) have no compiled implementation"
-    events = getattr(problem, "event_times", None)
-    if callable(events) and events():
-        return "switching events (fault onsets, FDI detections) have no compiled implementation"
-    ctrl = problem.controller
+    why = _fault_reason(problem)
+    if why is not None:
+        return why
+    ctrl = _base_controller(problem.controller)
     if type(ctrl) not in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC, ModelDependentTracking):
         return f"controller {type(ctrl).__name__} has no compiled implementation"
+    own_events = getattr(ctrl, "event_times", None)
+    if callable(own_events) and own_events():  # pragma: no cover - none of the supported base controllers switches
+        return "switching events of the base controller have no compiled implementation"
     models = (("plant uncertainty", problem.plant.uncertainty), ("controller bound", getattr(ctrl, "bound", None)))
     for what, model in models:
         if model is not None and _uncertainty_code(model) is None:
@@ -281,8 +407,7 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
 def supports(problem: FleetProblem, integrator: object | None = None) -> bool:
     """True if :func:`simulate_fast` can run ``problem`` (and ``integrator``, if given).
 
-    False whenever numba is not installed, and for problems with an actuator
-    stage (faults) or switching events.
+    False whenever numba is not installed; see :func:`unsupported_reason`.
     """
     return unsupported_reason(problem, integrator) is None
 
@@ -566,68 +691,233 @@ def _k_dsc_u(eta: Any, z2: Any, zd: Any, zdot: Any, zddot: Any, l1: Any, l2: Any
     return z2bar_dot - l2 * S2 - S2 * (rho * rho) / eps2
 
 
-def _k_deriv(
-    X: Any,
-    lp: Any,
-    lv: Any,
-    la: Any,
-    out: Any,
-    ipar: Any,
-    fpar: Any,
-    lam1: Any,
-    lam2: Any,
-    sigma: Any,
-    beta: Any,
-    alpha: Any,
-    lap: Any,
-    pin: Any,
-    Mc: Any,
-    Mci: Any,
-    Dc: Any,
-    qc: Any,
-    Mp: Any,
-    Mpi: Any,
-    Dp: Any,
-    qp: Any,
-    tau: Any,
-    xcd: Any,
-    z1d: Any,
-    z1dd: Any,
-    u: Any,
-    zdd: Any,
-    w1: Any,
-    w2: Any,
-    w3: Any,
+def _k_sumsq_block(A: Any, start: Any, m: Any) -> Any:
+    """sum of A.ravel()[start:start+m] ** 2 for m <= 128, in numpy's pairwise order (see _k_sumsq)."""
+    if m < 8:
+        res = 0.0
+        for j in range(start, start + m):
+            v = A[j // 3, j % 3]
+            res += v * v
+        return res
+    if m <= 128:
+        r0 = r1 = r2 = r3 = r4 = r5 = r6 = r7 = 0.0
+        stop = start + m - (m % 8)
+        for j in range(start, stop, 8):
+            v0 = A[j // 3, j % 3]
+            v1 = A[(j + 1) // 3, (j + 1) % 3]
+            v2 = A[(j + 2) // 3, (j + 2) % 3]
+            v3 = A[(j + 3) // 3, (j + 3) % 3]
+            v4 = A[(j + 4) // 3, (j + 4) % 3]
+            v5 = A[(j + 5) // 3, (j + 5) % 3]
+            v6 = A[(j + 6) // 3, (j + 6) % 3]
+            v7 = A[(j + 7) // 3, (j + 7) % 3]
+            if j == start:
+                r0, r1, r2, r3 = v0 * v0, v1 * v1, v2 * v2, v3 * v3
+                r4, r5, r6, r7 = v4 * v4, v5 * v5, v6 * v6, v7 * v7
+            else:
+                r0 += v0 * v0
+                r1 += v1 * v1
+                r2 += v2 * v2
+                r3 += v3 * v3
+                r4 += v4 * v4
+                r5 += v5 * v5
+                r6 += v6 * v6
+                r7 += v7 * v7
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        for j in range(stop, start + m):
+            v = A[j // 3, j % 3]
+            res += v * v
+        return res
+
+
+def _k_sumsq(A: Any, start: Any, m: Any) -> Any:
+    """sum of A.ravel()[start:start+m] ** 2 for a C-contiguous (N, 3) ``A``, in numpy's pairwise order.
+
+    ``np.sum(A * A)`` over the whole array is ``_k_sumsq(A, 0, A.size)``: numpy
+    sums blocks of fewer than 8 elements left to right, blocks of up to 128
+    with 8 interleaved accumulators, and halves (at multiples of 8) above.
+    """
+    if m <= 128:
+        return _k_sumsq_block(A, start, m)
+    # above 128: numpy halves (at multiples of 8) recursively; an explicit stack of
+    # (start, length, partial) frames, since numba cannot cache recursive functions
+    f_start = np.empty(64, dtype=np.int64)
+    f_len = np.empty(64, dtype=np.int64)
+    f_part = np.empty(64)
+    f_stage = np.zeros(64, dtype=np.int64)
+    top = 0
+    f_start[0], f_len[0], f_stage[0] = start, m, 0
+    result = 0.0
+    while top >= 0:
+        ln = f_len[top]
+        if ln <= 128 or f_stage[top] == 2:
+            val = _k_sumsq_block(A, f_start[top], ln) if ln <= 128 else f_part[top]
+            top -= 1
+            if top < 0:
+                result = val
+            elif f_stage[top] == 1:  # the first half is done: keep it, descend into the second
+                f_part[top] = val
+            else:  # the second half is done
+                f_part[top] = f_part[top] + val
+                f_stage[top] = 2
+            continue
+        n2 = ln // 2
+        n2 -= n2 % 8
+        if f_stage[top] == 0:
+            f_stage[top] = 1
+            nxt_start, nxt_len = f_start[top], n2
+        else:
+            f_stage[top] = 3
+            nxt_start, nxt_len = f_start[top] + n2, ln - n2
+        top += 1
+        f_start[top], f_len[top], f_stage[top] = nxt_start, nxt_len, 0
+    return result
+
+
+def _k_ftc(
+    X: Any, t: Any, ipar: Any, fpar: Any, lam1: Any, det_at: Any, vsig: Any, z1d: Any, z1dd: Any, tau: Any, s2: Any
 ) -> None:
-    """Closed-loop derivative (simulate._closed_loop without actuator) into ``out``."""
-    _k_control(
-        X,
-        lp,
-        lv,
-        la,
-        ipar,
-        fpar,
-        lam1,
-        lam2,
-        sigma,
-        beta,
-        alpha,
-        lap,
-        pin,
-        Mc,
-        Mci,
-        Dc,
-        qc,
-        tau,
-        xcd,
-        z1d,
-        z1dd,
-        u,
-        zdd,
-        w1,
-        w2,
-        w3,
-    )
+    """Add the fault-tolerant compensation tau_C at time t to the body thrust ``tau`` (FaultTolerantDSC).
+
+    ``z1d``, ``z1dd`` are the desired trajectory and its rate the DSC law
+    used; S2 is recomputed from them into the scratch ``s2``.
+    """
+    mode = ipar[9]
+    if mode == 0:
+        return
+    n = X.shape[0]
+    active = False
+    for i in range(n):
+        if t >= det_at[i]:
+            active = True
+    if not active:
+        return
+    d1 = fpar[9]
+    d2 = fpar[10]
+    for i in range(n):
+        c = np.cos(X[i, 2])
+        s = np.sin(X[i, 2])
+        n0, n1 = X[i, 3], X[i, 4]
+        zz0 = c * n0 - s * n1
+        zz1 = s * n0 + c * n1
+        zz2 = X[i, 5]
+        s2[i, 0] = zz0 - (z1dd[i, 0] - lam1[i, 0] * (X[i, 0] - z1d[i, 0]))
+        s2[i, 1] = zz1 - (z1dd[i, 1] - lam1[i, 1] * (X[i, 1] - z1d[i, 1]))
+        s2[i, 2] = zz2 - (z1dd[i, 2] - lam1[i, 2] * (X[i, 2] - z1d[i, 2]))
+    if mode == 2:  # stacked (centralized) law on the whole fleet
+        s_norm = np.sqrt(_k_sumsq(s2, 0, 3 * n))
+        t_norm = np.sqrt(_k_sumsq(tau, 0, 3 * n))
+        vs = 1.0
+        for i in range(n):
+            v = vsig[i] if t >= det_at[i] else 1.0
+            if i == 0 or v < vs:
+                vs = v
+        g = t_norm + d1 * t_norm / vs
+        den = s_norm + d2
+        for i in range(n):
+            c = np.cos(X[i, 2])
+            s = np.sin(X[i, 2])
+            e0 = -s2[i, 0] / den * g
+            e1 = -s2[i, 1] / den * g
+            e2 = -s2[i, 2] / den * g
+            tau[i, 0] = tau[i, 0] + (c * e0 + s * e1)
+            tau[i, 1] = tau[i, 1] + (-s * e0 + c * e1)
+            tau[i, 2] = tau[i, 2] + e2
+        return
+    for i in range(n):  # per agent, only where a fault is reported
+        if not (t >= det_at[i]):
+            continue
+        sn = np.sqrt((s2[i, 0] * s2[i, 0] + s2[i, 1] * s2[i, 1]) + s2[i, 2] * s2[i, 2])
+        tn = np.sqrt((tau[i, 0] * tau[i, 0] + tau[i, 1] * tau[i, 1]) + tau[i, 2] * tau[i, 2])
+        gain = (tn + d1 * tn / vsig[i]) / (sn + d2)
+        c = np.cos(X[i, 2])
+        s = np.sin(X[i, 2])
+        e0 = -s2[i, 0] * gain
+        e1 = -s2[i, 1] * gain
+        e2 = -s2[i, 2] * gain
+        tau[i, 0] = tau[i, 0] + (c * e0 + s * e1)
+        tau[i, 1] = tau[i, 1] + (-s * e0 + c * e1)
+        tau[i, 2] = tau[i, 2] + e2
+
+
+def _k_actuate(X: Any, t: Any, ipar: Any, lim_lo: Any, lim_hi: Any, held: Any, fint: Any, ffl: Any, tau: Any, out: Any) -> None:
+    """Delivered body thrust ``out`` for the commanded ``tau`` at time t (FaultyActuators.__call__)."""
+    mode = ipar[10]
+    n = X.shape[0]
+    if mode == 0:
+        for i in range(n):
+            for d in range(3):
+                out[i, d] = tau[i, d]
+        return
+    nf = fint.shape[0]
+    limits = ipar[11] != 0
+    for i in range(n):
+        k0 = 1.0
+        k1 = 1.0
+        k2 = 1.0
+        for j in range(nf):
+            if fint[j, 0] != i or fint[j, 1] != 0 or t < ffl[j, 0]:
+                continue
+            v = ffl[j, 1]
+            if fint[j, 3] != 0:
+                k0 *= v
+            if fint[j, 4] != 0:
+                k1 *= v
+            if fint[j, 5] != 0:
+                k2 *= v
+        t0, t1, t2 = tau[i, 0], tau[i, 1], tau[i, 2]
+        if mode == 2:  # earth frame: R^T K R tau
+            c = np.cos(X[i, 2])
+            s = np.sin(X[i, 2])
+            b0 = k0 * (c * t0 - s * t1)
+            b1 = k1 * (s * t0 + c * t1)
+            b2 = k2 * t2
+            o0 = c * b0 + s * b1
+            o1 = -s * b0 + c * b1
+            o2 = b2
+        else:
+            o0 = k0 * t0
+            o1 = k1 * t1
+            o2 = k2 * t2
+        out[i, 0], out[i, 1], out[i, 2] = o0, o1, o2
+        if limits:
+            for d in range(3):
+                v = out[i, d]
+                if v < lim_lo[i, d]:
+                    v = lim_lo[i, d]
+                if v > lim_hi[i, d]:
+                    v = lim_hi[i, d]
+                out[i, d] = v
+        for j in range(nf):
+            kind = fint[j, 1]
+            if fint[j, 0] != i or kind == 0 or t < ffl[j, 0]:
+                continue
+            for d in range(3):
+                if fint[j, 3 + d] == 0:
+                    continue
+                if kind == 1:
+                    out[i, d] = 0.0
+                elif kind == 2:
+                    h = held[i, d]
+                    out[i, d] = tau[i, d] if np.isnan(h) else h
+                elif fint[j, 2] != 0:
+                    out[i, d] = lim_hi[i, d]
+                else:
+                    out[i, d] = lim_lo[i, d]
+
+
+def _k_capture(t: Any, cmd: Any, fint: Any, ffl: Any, held: Any) -> None:
+    """Capture the commanded values of lock-in-place faults starting at t (FaultyActuators.at_event)."""
+    for j in range(fint.shape[0]):
+        if fint[j, 1] == 2 and abs(ffl[j, 0] - t) < 1e-9:
+            i = fint[j, 0]
+            for d in range(3):
+                if fint[j, 3 + d] != 0:
+                    held[i, d] = cmd[i, d]
+
+
+def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any) -> None:
+    """Plant derivative for the delivered thrust ``tau`` plus the controller states' ``xcd`` into ``out``."""
     n = X.shape[0]
     nx = X.shape[1]
     hasq = ipar[8] != 0
@@ -667,12 +957,79 @@ def _k_deriv(
             out[i, d] = xcd[i, d - 6]
 
 
+def _k_command(
+    X: Any,
+    t: Any,
+    lp: Any,
+    lv: Any,
+    la: Any,
+    ipar: Any,
+    fpar: Any,
+    lam1: Any,
+    lam2: Any,
+    sigma: Any,
+    beta: Any,
+    alpha: Any,
+    lap: Any,
+    pin: Any,
+    Mc: Any,
+    Mci: Any,
+    Dc: Any,
+    qc: Any,
+    det_at: Any,
+    vsig: Any,
+    tau: Any,
+    xcd: Any,
+    z1d: Any,
+    z1dd: Any,
+    u: Any,
+    zdd: Any,
+    w1: Any,
+    w2: Any,
+    w3: Any,
+    s2: Any,
+) -> None:
+    """Commanded thrust tau_H (+ tau_C at time t) and the other controller outputs into the buffers."""
+    _k_control(
+        X,
+        lp,
+        lv,
+        la,
+        ipar,
+        fpar,
+        lam1,
+        lam2,
+        sigma,
+        beta,
+        alpha,
+        lap,
+        pin,
+        Mc,
+        Mci,
+        Dc,
+        qc,
+        tau,
+        xcd,
+        z1d,
+        z1dd,
+        u,
+        zdd,
+        w1,
+        w2,
+        w3,
+    )
+    _k_ftc(X, t, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
+
+
 def _k_run(
     X0: Any,
     times: Any,
     h: Any,
     a_tab: Any,
     b_tab: Any,
+    c_sw: Any,
+    left: Any,
+    is_event: Any,
     P: Any,
     V: Any,
     A: Any,
@@ -698,23 +1055,37 @@ def _k_run(
     Mpi: Any,
     Dp: Any,
     qp: Any,
+    det_at: Any,
+    vsig: Any,
+    lim_lo: Any,
+    lim_hi: Any,
+    held: Any,
+    fint: Any,
+    ffl: Any,
     r_eta: Any,
     r_nu: Any,
     r_tau: Any,
+    r_tau_app: Any,
     r_z1d: Any,
     r_z1dd: Any,
     r_u: Any,
     r_t: Any,
     r_leader: Any,
 ) -> Any:
-    """The whole fixed-step time loop. Returns (records written, diverged step index or -1)."""
+    """The whole fixed-step time loop. Returns (records written, diverged step index or -1).
+
+    ``held`` (lock-in-place values) is updated in place at the event steps.
+    """
     n, nx = X0.shape
     ns = b_tab.shape[0]
     n_steps = P.shape[0]
+    has_act = ipar[10] != 0
     X = X0.copy()
     Xi = np.empty_like(X)
     K = np.empty((ns, n, nx))
     tau = np.empty((n, 3))
+    ta = np.empty((n, 3))
+    s2 = np.empty((n, 3))
     xcd = np.zeros((n, max(nx - 6, 1)))
     z1d = np.empty((n, 3))
     z1dd = np.empty((n, 3))
@@ -725,134 +1096,63 @@ def _k_run(
     w3 = np.empty((n, 3))
     rec = 0
 
-    # initial record
-    _k_control(
-        X,
-        LP[0],
-        LV[0],
-        LA[0],
-        ipar,
-        fpar,
-        lam1,
-        lam2,
-        sigma,
-        beta,
-        alpha,
-        lap,
-        pin,
-        Mc,
-        Mci,
-        Dc,
-        qc,
-        r_tau[rec],
-        xcd,
-        r_z1d[rec],
-        r_z1dd[rec],
-        r_u[rec],
-        zdd,
-        w1,
-        w2,
-        w3,
-    )
-    r_t[rec] = times[0]
-    for i in range(n):
-        for d in range(3):
-            r_eta[rec, i, d] = X[i, d]
-            r_nu[rec, i, d] = X[i, 3 + d]
-    for d in range(3):
-        r_leader[rec, d] = LP[0, d]
-    rec += 1
-    for k in range(n_steps):
-        for st in range(ns):
+    for k in range(-1, n_steps):
+        if k >= 0:
+            if has_act and is_event[k] != 0:
+                # the stage switches at t_k: capture lock-in-place values of the command at t_k
+                _k_command(
+                    X, times[k], P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin,
+                    Mc, Mci, Dc, qc, det_at, vsig, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, s2,
+                )  # fmt: skip
+                _k_capture(times[k], tau, fint, ffl, held)
+            for st in range(ns):
+                for i in range(n):
+                    for m in range(nx):
+                        acc = X[i, m]
+                        for j in range(st):
+                            aij = a_tab[st, j]
+                            if aij != 0.0:
+                                acc = acc + (h * aij) * K[j, i, m]
+                        Xi[i, m] = acc
+                ts = times[k] + c_sw[st] * h
+                _k_command(
+                    Xi, ts, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin,
+                    Mc, Mci, Dc, qc, det_at, vsig, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, s2,
+                )  # fmt: skip
+                if has_act:
+                    _k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
+                    _k_plant(Xi, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
+                else:
+                    _k_plant(Xi, tau, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
+            ok = True
             for i in range(n):
                 for m in range(nx):
-                    acc = X[i, m]
-                    for j in range(st):
-                        aij = a_tab[st, j]
-                        if aij != 0.0:
-                            acc = acc + (h * aij) * K[j, i, m]
-                    Xi[i, m] = acc
-            _k_deriv(
-                Xi,
-                P[k, st],
-                V[k, st],
-                A[k, st],
-                K[st],
-                ipar,
-                fpar,
-                lam1,
-                lam2,
-                sigma,
-                beta,
-                alpha,
-                lap,
-                pin,
-                Mc,
-                Mci,
-                Dc,
-                qc,
-                Mp,
-                Mpi,
-                Dp,
-                qp,
-                tau,
-                xcd,
-                z1d,
-                z1dd,
-                u,
-                zdd,
-                w1,
-                w2,
-                w3,
-            )
-        ok = True
+                    acc = X[i, m] + (h * b_tab[0]) * K[0, i, m]
+                    for st in range(1, ns):
+                        acc = acc + (h * b_tab[st]) * K[st, i, m]
+                    X[i, m] = acc
+                    if not (abs(acc) < threshold):
+                        ok = False
+            if not ok:
+                return rec, k
+            if (k + 1) % record_every != 0:
+                continue
+            t_sw = times[k] + h * left
+        else:
+            t_sw = times[0]  # the initial record
+        _k_command(
+            X, t_sw, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin,
+            Mc, Mci, Dc, qc, det_at, vsig, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3, s2,
+        )  # fmt: skip
+        _k_actuate(X, t_sw, ipar, lim_lo, lim_hi, held, fint, ffl, r_tau[rec], r_tau_app[rec])
+        r_t[rec] = times[k + 1]
         for i in range(n):
-            for m in range(nx):
-                acc = X[i, m] + (h * b_tab[0]) * K[0, i, m]
-                for st in range(1, ns):
-                    acc = acc + (h * b_tab[st]) * K[st, i, m]
-                X[i, m] = acc
-                if not (abs(acc) < threshold):
-                    ok = False
-        if not ok:
-            return rec, k
-        if (k + 1) % record_every == 0:
-            _k_control(
-                X,
-                LP[k + 1],
-                LV[k + 1],
-                LA[k + 1],
-                ipar,
-                fpar,
-                lam1,
-                lam2,
-                sigma,
-                beta,
-                alpha,
-                lap,
-                pin,
-                Mc,
-                Mci,
-                Dc,
-                qc,
-                r_tau[rec],
-                xcd,
-                r_z1d[rec],
-                r_z1dd[rec],
-                r_u[rec],
-                zdd,
-                w1,
-                w2,
-                w3,
-            )
-            r_t[rec] = times[k + 1]
-            for i in range(n):
-                for d in range(3):
-                    r_eta[rec, i, d] = X[i, d]
-                    r_nu[rec, i, d] = X[i, 3 + d]
             for d in range(3):
-                r_leader[rec, d] = LP[k + 1, d]
-            rec += 1
+                r_eta[rec, i, d] = X[i, d]
+                r_nu[rec, i, d] = X[i, 3 + d]
+        for d in range(3):
+            r_leader[rec, d] = LP[k + 1, d]
+        rec += 1
     return rec, -1
 
 
@@ -864,7 +1164,13 @@ _JITTED = (
     "_k_bound_rho",
     "_k_dsc_u",
     "_k_control",
-    "_k_deriv",
+    "_k_sumsq_block",
+    "_k_sumsq",
+    "_k_ftc",
+    "_k_actuate",
+    "_k_capture",
+    "_k_plant",
+    "_k_command",
     "_k_run",
 )
 
@@ -893,7 +1199,7 @@ def simulate_fast(
 ) -> Result | None:
     """Run ``problem`` with the compiled kernel; ``None`` if it is not supported.
 
-    The result equals that of the numpy fixed-step path (no actuator) to
+    The result equals that of the numpy fixed-step path to
     round-off: same recorded samples, status, ``t_diverged``, message and
     metadata.  The first call in a fresh environment compiles the kernel
     (seconds); later calls load it from numba's on-disk cache.
@@ -942,6 +1248,18 @@ def simulate_fast(
         a_tab[i, : len(row)] = row
     b_tab = np.asarray(integrator.b, dtype=np.float64)
 
+    # switching events on the step grid, exactly as _simulate_fixed places them
+    is_event = np.zeros(n_steps, dtype=np.int64)
+    snapped = []
+    for te in problem.event_times():
+        k_e = round((te - problem.t0) / h)
+        if abs(problem.t0 + k_e * h - te) > 1e-9 * max(1.0, abs(te)):
+            snapped.append(f"{te:g}->{problem.t0 + k_e * h:g}")
+        if 0 <= k_e < n_steps:
+            is_event[k_e] = 1
+    left = 1.0 - 1e-9  # switching signals from the left at stage ends
+    c_sw = np.ascontiguousarray(np.where(c > 0, c * left, 0.0), dtype=np.float64)
+
     n = problem.plant.fleet.n_agents
     xc0 = np.asarray(problem.controller.initial_state(problem.eta0, problem.nu0, start.p[0], start.v[0]), dtype=float)
     if xc0.shape != (n, prm.n_xc):
@@ -952,6 +1270,7 @@ def simulate_fast(
     shape = (n_rec, n, 3)
     r_eta, r_nu, r_tau = np.empty(shape), np.empty(shape), np.empty(shape)
     r_z1d, r_z1dd, r_u = np.empty(shape), np.empty(shape), np.empty(shape)
+    r_tau_app = np.empty(shape)
     r_t = np.empty(n_rec)
     r_leader = np.empty((n_rec, 3))
 
@@ -961,6 +1280,9 @@ def simulate_fast(
         float(h),
         a_tab,
         b_tab,
+        c_sw,
+        float(left),
+        is_event,
         P,
         V,
         A,
@@ -986,9 +1308,17 @@ def simulate_fast(
         pf[1],
         pf[2],
         pf[3],
+        prm.det_at,
+        prm.vsig,
+        prm.lim_lo,
+        prm.lim_hi,
+        prm.held.copy(),
+        prm.fint,
+        prm.ffl,
         r_eta,
         r_nu,
         r_tau,
+        r_tau_app,
         r_z1d,
         r_z1dd,
         r_u,
@@ -1004,15 +1334,16 @@ def simulate_fast(
             f"state left |x| < {divergence_threshold:g} (or became NaN) at t = {t_div:.3f} s; "
             "the closed loop is unstable for these gains/faults, or dt is too large"
         )
-    meta = {"integrator": integrator.name, "dt": h, "record_every": record_every}
-    tau = r_tau[:k_rec].copy()
+    meta: dict[str, object] = {"integrator": integrator.name, "dt": h, "record_every": record_every}
+    if snapped:
+        meta["events_snapped"] = ", ".join(snapped)
     return Result(
         scheme=str(problem.controller.scheme),
         t=r_t[:k_rec].copy(),
         eta=r_eta[:k_rec].copy(),
         nu=r_nu[:k_rec].copy(),
-        tau=tau,
-        tau_applied=tau.copy(),
+        tau=r_tau[:k_rec].copy(),
+        tau_applied=r_tau_app[:k_rec].copy(),
         z1d=r_z1d[:k_rec].copy(),
         z1d_dot=r_z1dd[:k_rec].copy(),
         u=r_u[:k_rec].copy(),

@@ -280,6 +280,14 @@ def _simulate_fixed(
         if abs(problem.t0 + k_e * h - te) > 1e-9 * max(1.0, abs(te)):
             snapped.append(f"{te:g}->{problem.t0 + k_e * h:g}")
         event_steps[k_e] = te
+    for f in getattr(problem.actuator, "faults", ()):
+        if getattr(f, "kind", "") == "lock":
+            k_f = round((f.onset - problem.t0) / h)
+            if abs(problem.t0 + k_f * h - f.onset) > 1e-9 * max(1.0, abs(f.onset)):
+                raise SimulationError(
+                    f"the lock-in-place fault of agent {f.agent} starts at t = {f.onset:g} s, between two steps of "
+                    f"dt = {h:g} s; choose a dt that divides the onset time so the locked value can be captured"
+                )
     left = 1.0 - 1e-9  # evaluate switching signals from the left at stage ends
     c_sw = np.where(c > 0, c * left, 0.0)
     n_rec = n_steps // record_every + 1
