@@ -514,12 +514,17 @@ def test_detection_delay(delay: float) -> None:
 
 def test_events_off_grid() -> None:
     # onsets and detections between grid points: moved to the nearest step, recorded in events_snapped
-    faults = (loe(1, 0.6, onset=1.004), ActuatorFault(3, (0,), "lock", 1.2371), ActuatorFault(5, (2,), "float", 0.9949))
+    faults = (loe(1, 0.6, onset=1.004), ActuatorFault(3, (0,), "lock", 1.24), ActuatorFault(5, (2,), "float", 0.9949))
     reports = (FDIReport(1, 1.4449, (0.6, 0.6, 0.6)), FDIReport(3, 1.5, (0.2, 0.0, 0.0)))
     for integ in (rk4(0.01), heun(0.02), RALSTON3):
         prob = with_faults(problem(ftc(consensus(), reports), t_final=2.0), *faults, limits=LIMITS)
         got = check_engines(prob, integ)
         assert "events_snapped" in got.metadata
+    # a lock-in-place fault off the grid cannot capture its value: both engines refuse it
+    off = with_faults(problem(ftc(consensus(), reports), t_final=2.0), ActuatorFault(3, (0,), "lock", 1.2371))
+    for engine in ("numpy", "numba"):
+        with pytest.raises(SimulationError, match="lock-in-place"):
+            simulate(off, integrator=rk4(0.01), engine=engine)
     # events on the grid: no events_snapped
     got = check_engines(with_faults(problem(ftc(consensus(), REPORTS), t_final=2.0), *FAULTS))
     assert "events_snapped" not in got.metadata

@@ -119,3 +119,34 @@ def test_qualitative_orderings_chapter_3(scenario: str) -> None:
         dsc = team(outs["semi_desired"], "settling_time")
         for md in ("md_semi", "md_decentralized", "md_centralized"):
             assert dsc < team(outs[md], "settling_time"), md
+
+
+def _delay_run(severity: float, delay: float, dt: float) -> tuple[str, bool]:
+    import copy
+
+    from shoal.scenarios.build import build_runs
+    from shoal.scenarios.loader import load_raw
+    from shoal.sim.simulate import simulate
+    from shoal.study.tolerance import RecoveryCriterion
+
+    raw = copy.deepcopy({k: v for k, v in load_scenario("thesis/4.3.3.2").raw.items() if k != "cases"})
+    for f in raw["faults"]:
+        f["severity"] = severity
+    raw["fdi"] = {"mode": "perfect", "delay": delay}
+    raw["simulation"]["dt"] = dt
+    run = build_runs(load_raw(raw, "t").cases[0].spec, "t")[0]
+    res = simulate(run.problem, integrator=run.integrator, record_every=5, divergence_threshold=1e4)
+    ok = RecoveryCriterion().recovered(res, 20.0 + delay)
+    return res.status, ok
+
+
+def test_table_4_18_delay_limits_are_an_integration_artefact() -> None:
+    """Table 4.18: 95 % LOE recovers only if detected within 1 s.  The control law recovers from any
+    delay; the limit appears only with a coarse explicit step (dt = 0.05 s), where the high-gain
+    compensation (1 + delta1/varsigma = 81 at 95 %) makes the integration unstable."""
+    for delay in (1.0, 5.0, 9.0):
+        assert _delay_run(0.95, delay, 0.005) == ("ok", True)
+        assert _delay_run(0.95, delay, 0.01) == ("ok", True)
+    for dt in (0.025, 0.05):
+        assert _delay_run(0.95, 5.0, dt)[0] == "diverged"
+    assert _delay_run(0.95, 1.0, 0.05) == ("ok", True)  # short delays survive even the coarse step

@@ -212,6 +212,7 @@ def tolerance_cmd(
     band: Annotated[float, typer.Option("--band", help="Recovered: |error| below this at the end (m, rad)")] = 0.5,
     within: Annotated[float, typer.Option("--within", help="... from t_c + this many seconds (s)")] = 30.0,
     refine: Annotated[str, typer.Option("--refine", help="half_dt (rk4 at dt and dt/2) or adaptive (DOP853)")] = "half_dt",
+    dt: Annotated[float | None, typer.Option("--dt", help="Integration step to search at (default: the scenario's)")] = None,
 ) -> None:
     """Search the tolerance boundary of a fault-tolerant scheme (Table 4.18, 4.3.3.3, 4.3.3.4).
 
@@ -238,13 +239,18 @@ def tolerance_cmd(
     except ShoalError as exc:
         raise _fail(str(exc)) from None
     crit = RecoveryCriterion(band=band, settle_within=within)
+    raw = loaded.raw
+    if dt is not None:
+        if not dt > 0:
+            raise _fail(f"--dt must be positive, got {dt}")
+        raw = {**raw, "simulation": {**raw.get("simulation", {}), "dt": dt}}
     out_dir = out if out is not None else _default_out(loaded.name + "-tolerance")
     out_dir.mkdir(parents=True, exist_ok=True)
     console = _console()
     try:
         with console.status("searching ...") as status:
             rows = analyse(
-                loaded.raw,
+                raw,
                 vary,  # type: ignore[arg-type]
                 case=case,
                 criterion=crit,

@@ -160,6 +160,8 @@ def simulate(
         raise SimulationError(f"record_every must be >= 1, got {record_every}")
     if engine not in ("auto", "numpy", "numba"):
         raise SimulationError(f"engine must be 'auto', 'numpy' or 'numba', got {engine!r}")
+    if isinstance(integ, ExplicitRK) and integ.dt > 0:
+        _check_lock_onsets(problem, integ.dt)
     if engine != "numpy":
         from shoal.sim import fast  # lazy: numba is imported only when the kernel is first built
 
@@ -180,6 +182,18 @@ def simulate(
     if isinstance(integ, Adaptive):
         return _simulate_adaptive(problem, integ, record_every, divergence_threshold)
     return _simulate_fixed(problem, integ, record_every, divergence_threshold, progress)
+
+
+def _check_lock_onsets(problem: FleetProblem, h: float) -> None:
+    """A lock-in-place fault must start on the step grid, where its held value is captured."""
+    for f in getattr(problem.actuator, "faults", ()):
+        if getattr(f, "kind", "") == "lock":
+            k_f = round((f.onset - problem.t0) / h)
+            if abs(problem.t0 + k_f * h - f.onset) > 1e-9 * max(1.0, abs(f.onset)):
+                raise SimulationError(
+                    f"the lock-in-place fault of agent {f.agent} starts at t = {f.onset:g} s, between two steps of "
+                    f"dt = {h:g} s; choose a dt that divides the onset time so the locked value can be captured"
+                )
 
 
 def _initial(problem: FleetProblem) -> FloatArray:
@@ -280,14 +294,6 @@ def _simulate_fixed(
         if abs(problem.t0 + k_e * h - te) > 1e-9 * max(1.0, abs(te)):
             snapped.append(f"{te:g}->{problem.t0 + k_e * h:g}")
         event_steps[k_e] = te
-    for f in getattr(problem.actuator, "faults", ()):
-        if getattr(f, "kind", "") == "lock":
-            k_f = round((f.onset - problem.t0) / h)
-            if abs(problem.t0 + k_f * h - f.onset) > 1e-9 * max(1.0, abs(f.onset)):
-                raise SimulationError(
-                    f"the lock-in-place fault of agent {f.agent} starts at t = {f.onset:g} s, between two steps of "
-                    f"dt = {h:g} s; choose a dt that divides the onset time so the locked value can be captured"
-                )
     left = 1.0 - 1e-9  # evaluate switching signals from the left at stage ends
     c_sw = np.where(c > 0, c * left, 0.0)
     n_rec = n_steps // record_every + 1

@@ -116,32 +116,35 @@ def _run_one(raw: dict[str, Any], crit: RecoveryCriterion, dt: float | None, int
     return crit.recovered(res, float(t_detect)), res  # type: ignore[arg-type]
 
 
-def _search(ok: Callable[[float], bool], lo: float, hi: float, grid: int, tol: float) -> tuple[float, bool, int]:
-    """Largest x in [lo, hi] with ok(x), assuming ok holds below one boundary.
+def _search(ok: Callable[[float], bool], lo: float, hi: float, grid: int, tol: float) -> tuple[float, bool, int, str]:
+    """Largest x such that ok holds on every grid point from lo up to x, refined by bisection.
 
-    A sweep over ``grid`` points finds the first failure; bisection between
-    it and the last success refines the boundary to ``tol``.  Returns
-    ``(boundary, any_success, runs)``.
+    The whole grid is swept (the outcome need not be monotone: a fault-tolerant
+    run can fail at one delay and recover at a longer one); bisection then
+    refines the boundary between the last success of the initial run of
+    successes and the first failure.  Returns ``(boundary, any_success, runs,
+    note)``; the note reports non-monotone outcomes.
     """
-    last_ok: float | None = None
-    n = 0
-    for x in np.linspace(lo, hi, grid):
+    xs = [float(x) for x in np.linspace(lo, hi, grid)]
+    res = [ok(x) for x in xs]
+    n = len(xs)
+    if not res[0]:
+        later = [x for x, r in zip(xs, res, strict=True) if r]
+        return lo, False, n, (f"recovers again at {', '.join(f'{x:g}' for x in later)}" if later else "")
+    k = next((i for i, r in enumerate(res) if not r), None)
+    if k is None:
+        return hi, True, n, ""
+    a, b = xs[k - 1], xs[k]
+    while b - a > tol:
+        m = 0.5 * (a + b)
         n += 1
-        if ok(float(x)):
-            last_ok = float(x)
-            continue
-        if last_ok is None:
-            return lo, False, n
-        a, b = last_ok, float(x)
-        while b - a > tol:
-            m = 0.5 * (a + b)
-            n += 1
-            if ok(m):
-                a = m
-            else:
-                b = m
-        return a, True, n
-    return hi, True, n
+        if ok(m):
+            a = m
+        else:
+            b = m
+    later = [x for x, r in zip(xs[k:], res[k:], strict=True) if r]
+    note = f"non-monotone: recovers again at {', '.join(f'{x:g}' for x in later)}" if later else ""
+    return a, True, n, note
 
 
 def analyse(
@@ -152,7 +155,7 @@ def analyse(
     criterion: RecoveryCriterion | None = None,
     severities: Sequence[float] = (0.80, 0.85, 0.90, 0.95),
     max_delay: float = 20.0,
-    grid: int = 6,
+    grid: int = 21,
     tol: float = 0.1,
     refine: Literal["half_dt", "adaptive"] = "half_dt",
     progress: Callable[[str], None] | None = None,
@@ -178,19 +181,28 @@ def analyse(
     for label, dt, integ in resolutions:
         if vary == "detection_delay":
             for sev in severities:
-                b, found, n = _search(_probe(base, crit, dt, integ, say, label, "delay", sev), 0.0, max_delay, grid, tol)
-                note = "" if found else "not recovered even with zero delay"
-                if found and b >= max_delay:
+                b, found, n, note = _search(_probe(base, crit, dt, integ, say, label, "delay", sev), 0.0, max_delay, grid, tol)
+                if not found:
+                    note = "; ".join(x for x in ("not recovered even with zero delay", note) if x)
+                elif b >= max_delay:
                     note = f"recovered for every delay up to {max_delay:g} s (no limit found)"
                 out.append(
                     Boundary(vary, "max detection delay (s)", f"severity {sev:.0%}", label, b, found, (0.0, max_delay), n, note)
                 )
         elif vary == "severity_error":
             for direction in ("over", "under"):
-                b, found, n = _search(_probe(base, crit, dt, integ, say, label, direction, 0.0), 0.0, 0.99, grid, tol / 10)
+                b, found, n, note = _search(_probe(base, crit, dt, integ, say, label, direction, 0.0), 0.0, 0.99, grid, tol / 10)
                 out.append(
                     Boundary(
-                        vary, f"largest relative {direction}-estimation", "all faulty agents", label, b, found, (0.0, 0.99), n
+                        vary,
+                        f"largest relative {direction}-estimation",
+                        "all faulty agents",
+                        label,
+                        b,
+                        found,
+                        (0.0, 0.99),
+                        n,
+                        note,
                     )
                 )
         else:
@@ -200,7 +212,9 @@ def analyse(
             if not healthy:
                 raise ValueError("every agent is faulty; an isolation analysis needs a healthy agent to misreport")
             wrong = healthy[0]
-            b, found, n = _search(_probe(base, crit, dt, integ, say, label, "isolation", float(wrong)), 0.0, 0.99, grid, tol / 10)
+            b, found, n, note = _search(
+                _probe(base, crit, dt, integ, say, label, "isolation", float(wrong)), 0.0, 0.99, grid, tol / 10
+            )
             out.append(
                 Boundary(
                     vary,
