@@ -8,7 +8,8 @@ Every scenario uses the *calibrated reading* (docs/thesis-notes.md, "The
 calibrated reading"): all agents hear the virtual leader (a_i0 = 1), the
 errors are measured against the formation point z0 + sigma_i, consensus
 smoothing 1.0, steady-state error = RMS of |e| over the last 10 s of a 60 s
-run, control effort = the auxiliary acceleration u.  ``-literal`` variants
+run, control effort = the auxiliary acceleration u in chapter 3 and the earth-frame
+thrust tau_eta in chapter 4.  ``-literal`` variants
 keep the set-up exactly as printed where the two readings differ.
 """
 
@@ -247,6 +248,9 @@ def base(name: str, title: str, description: str, section: str, tables: list[str
     d["reference"] = {"x": "15*sin(t/8)", "y": "t/3", "psi": "0"}
     d["fdi"] = {"mode": "perfect", "delay": 5.0}
     d["ftc"] = {"enabled": True, "delta1": 4.0, "delta2": 1.5}
+    # Chapter 4's efforts are force-sized (tens of N, Tables 4.2-4.8), unlike chapter 3's
+    # (acceleration-sized, see docs/thesis-notes.md): report the earth-frame tau_eta.
+    d["metrics"]["effort_signal"] = "tau_earth"
     return d
 
 
