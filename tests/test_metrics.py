@@ -249,3 +249,21 @@ def test_envelope_settling_handles_an_oscillating_steady_state() -> None:
     expected = t[np.flatnonzero(np.abs(e) > band)[-1] + 1]
     assert ts[0, 0] == pytest.approx(expected)
     assert 1.0 < ts[0, 0] < 5.0
+
+
+def test_formation_distance_error_is_zero_in_formation_and_measures_shape() -> None:
+    from shoal.metrics import formation_distance_error
+
+    sigma = np.array([[6.0, 0.0, 0.0], [3.0, 3.0, 0.0], [-3.0, 3.0, 0.0]])
+    t = np.array([0.0, 1.0])
+    eta = np.stack([sigma + np.array([10.0, -4.0, 0.3]), sigma * np.array([1.0, 1.0, 0.0])])  # translated, then exact
+    eta[1, 2, 0] += 1.0  # agent 3 one metre out of shape at t = 1
+    z = np.zeros_like(eta)
+    r = Result("semi_desired", t, eta, z, z, z, z, z, z, np.zeros((2, 3)), sigma)
+    ring3 = np.ones((3, 3)) - np.eye(3)
+    fe = formation_distance_error(r, ring3)
+    assert np.allclose(fe[0], 0.0)  # a translated formation has no shape error
+    d23 = np.hypot(-2.0 - 3.0, 0.0)
+    d13 = np.hypot(-2.0 - 6.0, 3.0)
+    assert fe[1, 2] == pytest.approx(0.5 * (abs(d13 - np.hypot(9.0, 3.0)) + abs(d23 - 6.0)))
+    assert fe[1, 0] == pytest.approx(0.5 * abs(d13 - np.hypot(9.0, 3.0)))

@@ -286,13 +286,14 @@ def reproduce_cmd(
     summary.csv and REPRODUCTION.md.
     """
     from shoal.io.outputs import write_csv
+    from shoal.reproduce.claims import CLAIMS, check_claims
     from shoal.reproduce.compare import compare_scenario, load_thesis_tables, summarize
     from shoal.reproduce.report import reproduction_markdown
     from shoal.scenarios.loader import bundled_names, load_scenario
     from shoal.study.runner import all_runs, run_built
 
     values = load_thesis_tables()
-    scenarios = sorted({v.scenario for v in values})
+    scenarios = sorted({v.scenario for v in values} | set(CLAIMS))
     if sections:
         wanted = {f"thesis/{s.removeprefix('thesis/')}" for s in sections}
         unknown = sorted(w for w in wanted if w not in bundled_names())
@@ -303,6 +304,7 @@ def reproduce_cmd(
     out_dir.mkdir(parents=True, exist_ok=True)
     console = _console()
     rows = []
+    claims = []
     progress = Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -323,6 +325,7 @@ def reproduce_cmd(
                 outcomes.append(run_built(run))
                 progress.advance(task)
             rows.extend(compare_scenario([v for v in values if v.scenario == name], outcomes))
+            claims.extend(check_claims(name, outcomes))
     cols = ("table", "row", "column", "thesis", "shoal", "rel_diff", "status", "note")
     write_csv(out_dir / "comparison.csv", [r.__dict__ for r in rows], cols)
     summary = summarize(rows)
@@ -331,7 +334,7 @@ def reproduce_cmd(
         summary,
         ("table", "metric", "numbers", "match", "differs", "not_comparable", "median_abs_rel_diff"),
     )
-    (out_dir / "REPRODUCTION.md").write_text(reproduction_markdown(rows, summary), encoding="utf-8")
+    (out_dir / "REPRODUCTION.md").write_text(reproduction_markdown(rows, summary, claims), encoding="utf-8")
     table = Table(title="Reproduction of the thesis tables (see REPRODUCTION.md)")
     for c in ("table", "metric", "numbers", "match", "differs", "n/c", "median |rel diff|"):
         table.add_column(c, justify="right" if c not in ("table", "metric") else "left")
@@ -347,7 +350,9 @@ def reproduce_cmd(
         )
     console.print(table)
     n_match = sum(r.status == "match" for r in rows)
-    console.print(f"{n_match} of {len(rows)} published numbers match; wrote [bold]{out_dir}[/]")
+    n_hold = sum(c.holds is True for c in claims)
+    console.print(f"{n_match} of {len(rows)} published numbers match; {n_hold} of {len(claims)} qualitative claims hold")
+    console.print(f"wrote [bold]{out_dir}[/]")
 
 
 @app.command("check")

@@ -48,6 +48,12 @@ def write_timeseries(path: Path, outcomes: Sequence[RunOutcome]) -> None:
     for o in outcomes:
         ds = o.result.to_xarray()
         ds.attrs = {}
+        if o.formation_error is not None:
+            ds["formation_error"] = (
+                ("time", "agent"),
+                o.formation_error,
+                {"long_name": "mean | |p_i - p_j| - |sigma_i - sigma_j| | over the scenario-graph neighbours", "units": "m"},
+            )
         datasets.append(ds)
     combined = xr.concat(
         datasets, dim="run", join="outer", fill_value=np.nan, combine_attrs="drop", coords="minimal", compat="override"

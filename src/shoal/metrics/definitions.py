@@ -201,3 +201,21 @@ def compute_metrics(result: Result, spec: MetricSpec) -> dict[str, FloatArray]:
             out["recovery_time"] = np.full((result.n_agents, 3), np.nan)
         out["max_abs_control_effort_after_fault"] = max_abs_control_effort(result, spec, t_from=tf)
     return out
+
+
+def formation_distance_error(result: Result, adjacency: FloatArray) -> FloatArray:
+    """Formation error (T, N): mean over each agent's neighbours of | ||p_i - p_j|| - ||sigma_i - sigma_j|| |.
+
+    ``p`` are the planar positions (x, y) and ``adjacency[i, j] > 0`` marks the
+    neighbours j of agent i; agents without neighbours get NaN.  This measures
+    the *shape* of the fleet independently of where the leader is.
+    """
+    p = result.eta[:, :, :2]
+    s = result.sigma[:, :2]
+    d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=-1)
+    d0 = np.linalg.norm(s[:, None, :] - s[None, :, :], axis=-1)
+    mask = (np.asarray(adjacency) > 0).astype(float)
+    count = mask.sum(axis=1)
+    err = (np.abs(d - d0[None]) * mask[None]).sum(axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count[None] > 0, err / np.where(count > 0, count, 1.0)[None], np.nan)

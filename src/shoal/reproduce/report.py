@@ -5,10 +5,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from shoal.reproduce.claims import ClaimResult
 from shoal.reproduce.compare import TOLERANCE, ComparisonRow
 
 
-def reproduction_markdown(rows: Sequence[ComparisonRow], summary: Sequence[dict[str, object]]) -> str:
+def reproduction_markdown(
+    rows: Sequence[ComparisonRow], summary: Sequence[dict[str, object]], claims: Sequence[ClaimResult] = ()
+) -> str:
     """Summary per table, then the numbers that differ the most, with the notes."""
     n = len(rows)
     n_match = sum(r.status == "match" for r in rows)
@@ -29,6 +32,20 @@ def reproduction_markdown(rows: Sequence[ComparisonRow], summary: Sequence[dict[
         lines.append(
             f"| {s['table']} | {s['metric']} | {s['numbers']} | {s['match']} | {s['differs']} | {s['not_comparable']} | {med_s} |"
         )
+    if claims:
+        n_hold = sum(c.holds is True for c in claims)
+        lines += [
+            "",
+            "## Qualitative claims",
+            "",
+            f"{n_hold} of {len(claims)} claims hold.",
+            "",
+            "| section | claim | verdict | evidence |",
+            "| --- | --- | --- | --- |",
+        ]
+        for c in claims:
+            verdict = "holds" if c.holds else ("not evaluated" if c.holds is None else "does not hold")
+            lines.append(f"| {c.section} | {c.claim} | {verdict} | {c.evidence} |")
     worst = sorted((r for r in rows if r.status == "differs"), key=lambda r: -abs(r.rel_diff))[:25]
     if worst:
         lines += [

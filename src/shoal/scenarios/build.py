@@ -70,6 +70,7 @@ class BuiltRun:
     divergence_threshold: float
     metrics: MetricSpec
     engine: str = "auto"
+    adjacency: FloatArray | None = None
 
 
 def _wrap(exc: Exception, source: str, key: str) -> ScenarioError:
@@ -383,7 +384,7 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
     uncertainty = build_uncertainty(spec, source)
     formation = build_formation(spec, n, source)
     reference = build_reference(spec, source)
-    build_graph(spec.graph, n, source)
+    scenario_graph = build_graph(spec.graph, n, source)
     sim = spec.simulation
     integ = make_integrator(sim.integrator, sim.dt, rtol=sim.rtol, atol=sim.atol)
     m = spec.metrics
@@ -437,7 +438,16 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
             raise _wrap(exc, source, "fleet") from None
         runs.append(
             BuiltRun(
-                case, scheme.id, scheme.label or scheme.id, problem, integ, sim.record_every, sim.divergence_threshold, mspec
+                case,
+                scheme.id,
+                scheme.label or scheme.id,
+                problem,
+                integ,
+                sim.record_every,
+                sim.divergence_threshold,
+                mspec,
+                sim.engine,
+                np.asarray(scenario_graph.adjacency),
             )
         )
     return runs

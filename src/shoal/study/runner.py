@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.metrics.definitions import compute_metrics
+from shoal.metrics.definitions import compute_metrics, formation_distance_error
 from shoal.scenarios.build import BuiltRun, build_runs
 from shoal.scenarios.loader import LoadedScenario
 from shoal.sim.result import Result
@@ -31,6 +31,7 @@ class RunOutcome:
     result: Result
     metrics: dict[str, FloatArray] = field(default_factory=dict)
     elapsed: float = 0.0
+    formation_error: FloatArray | None = None
 
     @property
     def ok(self) -> bool:
@@ -50,7 +51,8 @@ def run_built(run: BuiltRun, progress: Callable[[float], None] | None = None) ->
         engine=run.engine,  # type: ignore[arg-type]
     )
     metrics = compute_metrics(result, run.metrics) if result.status == "ok" else {}
-    return RunOutcome(run.case, run.scheme, run.label, result, metrics, time.perf_counter() - t0)
+    shape = formation_distance_error(result, run.adjacency) if run.adjacency is not None and result.t.size else None
+    return RunOutcome(run.case, run.scheme, run.label, result, metrics, time.perf_counter() - t0, shape)
 
 
 def all_runs(loaded: LoadedScenario) -> list[BuiltRun]:

@@ -1,0 +1,214 @@
+"""The thesis' qualitative claims (3.7, 4.3), checked on shoal's runs.
+
+Each claim is a sentence paraphrased from the thesis with the section it
+comes from, and a test on the metrics of the bundled scenario; it reports
+whether it holds and the numbers behind the verdict.  "Team" values are the
+RMS over agents (and dofs where stated), as in the thesis' team tables.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from shoal.metrics.definitions import team_rms
+from shoal.study.runner import RunOutcome
+
+Outcomes = dict[tuple[str, str], RunOutcome]
+
+
+@dataclass(frozen=True)
+class ClaimResult:
+    """One checked claim."""
+
+    section: str
+    claim: str
+    holds: bool | None  # None: could not be evaluated (a run diverged or is missing)
+    evidence: str
+
+
+def _team(o: RunOutcome, metric: str, dofs: slice | list[int] = slice(None)) -> float:
+    v = o.metrics[metric][:, dofs]
+    return float(team_rms(np.asarray(v).reshape(-1), axis=0))
+
+
+def _fmt(d: dict[str, float]) -> str:
+    return ", ".join(f"{k} {v:.3g}" for k, v in d.items())
+
+
+def _order(
+    outs: Outcomes, case: str, schemes: Sequence[str], metric: str, dofs: slice | list[int] = slice(None)
+) -> tuple[bool, str]:
+    vals = {s: _team(outs[(case, s)], metric, dofs) for s in schemes}
+    ok = all(vals[a] < vals[b] for a, b in itertools.pairwise(schemes))
+    return ok, f"{metric} (team RMS): {_fmt(vals)}"
+
+
+def _c372(outs: Outcomes) -> list[ClaimResult]:
+    cen, dec, semi = "centralized", "decentralized", "semi_desired"
+    out = []
+    ok, ev = _order(outs, "", [cen, dec, semi], "settling_time")
+    out.append(ClaimResult("3.7.2", "settling times: centralized < decentralized < semi-decentralized", ok, ev))
+    ok, ev = _order(outs, "", [cen, dec, semi], "steady_state_error", [0, 1])
+    out.append(ClaimResult("3.7.2", "x, y steady-state errors: centralized < decentralized < semi-decentralized", ok, ev))
+    ok, ev = _order(outs, "", [cen, semi, dec], "max_error", [0, 1])
+    out.append(ClaimResult("3.7.2", "max position errors: centralized < semi-decentralized < decentralized", ok, ev))
+    vals = {s: _team(outs[("", s)], "max_abs_control_effort") for s in (cen, semi, dec)}
+    ok = vals[cen] > vals[semi] > vals[dec]
+    out.append(
+        ClaimResult(
+            "3.7.2",
+            "max control effort: centralized > semi-decentralized > decentralized",
+            ok,
+            f"max_abs_control_effort: {_fmt(vals)}",
+        )
+    )
+    return out
+
+
+def _c371(outs: Outcomes) -> list[ClaimResult]:
+    d, s = ("", "semi_desired"), ("", "semi_states")
+    ev_ss = {k[1]: _team(outs[k], "steady_state_error") for k in (d, s)}
+    ev_ce = {k[1]: _team(outs[k], "max_abs_control_effort") for k in (d, s)}
+    return [
+        ClaimResult(
+            "3.7.1",
+            "steady-state errors lower with consensus on desired trajectories than on actual states",
+            ev_ss["semi_desired"] < ev_ss["semi_states"],
+            f"steady_state_error: {_fmt(ev_ss)}",
+        ),
+        ClaimResult(
+            "3.7.1",
+            "consensus on actual states needs much more control effort",
+            ev_ce["semi_states"] > 1.5 * ev_ce["semi_desired"],
+            f"max_abs_control_effort: {_fmt(ev_ce)}",
+        ),
+    ]
+
+
+def _c373(outs: Outcomes) -> list[ClaimResult]:
+    mds = ("md_semi", "md_decentralized", "md_centralized")
+    ts = {s: _team(outs[("", s)], "settling_time") for s in ("semi_desired", *mds)}
+    ce = {s: _team(outs[("", s)], "max_abs_control_effort") for s in ("semi_desired", *mds)}
+    return [
+        ClaimResult(
+            "3.7.3",
+            "the DSC semi-decentralized scheme settles faster than every model-dependent scheme",
+            all(ts["semi_desired"] < ts[m] for m in mds),
+            f"settling_time: {_fmt(ts)}",
+        ),
+        ClaimResult(
+            "3.7.3",
+            "the DSC semi-decentralized scheme needs less control effort than every model-dependent scheme",
+            all(ce["semi_desired"] < ce[m] for m in mds),
+            f"max_abs_control_effort: {_fmt(ce)}",
+        ),
+        ClaimResult(
+            "3.7.3",
+            "among the MD schemes the centralized one settles fastest, the semi-decentralized one slowest",
+            ts["md_centralized"] < ts["md_decentralized"] < ts["md_semi"],
+            f"settling_time: {_fmt(ts)}",
+        ),
+    ]
+
+
+def _c3741(outs: Outcomes) -> list[ClaimResult]:
+    cases = sorted({c for c, _ in outs})
+    me = {c: (_team(outs[(c, "semi_desired")], "max_error"), _team(outs[(c, "centralized")], "max_error")) for c in cases}
+    ok = all(s >= c for s, c in me.values())
+    ev = "; ".join(f"case {k}: semi {s:.3g} vs centralized {c:.3g}" for k, (s, c) in me.items())
+    return [
+        ClaimResult(
+            "3.7.4.1",
+            "max errors of the semi-decentralized scheme are (slightly) higher than the centralized ones in every case",
+            ok,
+            ev,
+        )
+    ]
+
+
+def _c432(outs: Outcomes) -> list[ClaimResult]:
+    cen, dec, semi = "centralized", "decentralized", "semi_desired"
+    me = {s: _team(outs[("", s)], "max_error_after_fault") for s in (cen, semi, dec)}
+    rt = {s: _team(outs[("", s)], "recovery_time") for s in (cen, semi, dec)}
+    out = [
+        ClaimResult(
+            "4.3.2",
+            "max error after the fault: centralized < semi-decentralized < decentralized",
+            me[cen] < me[semi] < me[dec],
+            f"max_error_after_fault: {_fmt(me)}",
+        ),
+        ClaimResult(
+            "4.3.2",
+            "recovery after tau_C: centralized fastest, then semi-decentralized, then decentralized",
+            rt[cen] < rt[semi] < rt[dec],
+            f"recovery_time: {_fmt(rt)}",
+        ),
+    ]
+    faulty = [0, 3, 4]  # agents 1, 4, 5
+    healthy = [1, 2, 5]
+    for s in (semi,):
+        m = outs[("", s)].metrics["max_error_after_fault"]
+        y_least = bool(np.all(m[faulty, 1] < m[faulty, 0]) and np.all(m[faulty, 1] < m[faulty, 2]))
+        out.append(
+            ClaimResult(
+                "4.3.2",
+                "y is the channel least affected by the faults (faulty agents)",
+                y_least,
+                "max_error_after_fault x/y/psi of agents 1, 4, 5: "
+                + "; ".join(f"{a + 1}: {m[a, 0]:.3g}/{m[a, 1]:.3g}/{m[a, 2]:.3g}" for a in faulty),
+            )
+        )
+        hm, fm = float(np.max(m[healthy, :2])), float(np.max(m[faulty, :2]))
+        out.append(
+            ClaimResult(
+                "4.3.2",
+                "fault-free agents are barely affected (their errors after t_f stay well below the faulty agents')",
+                hm < 0.5 * fm,
+                f"max position error after t_f: fault-free agents {hm:.3g} m, faulty agents {fm:.3g} m",
+            )
+        )
+    return out
+
+
+def _c431(outs: Outcomes) -> list[ClaimResult]:
+    st = {c: outs[(c, "semi_desired")].result.status for c in ("1", "2", "3", "4", "5", "6")}
+    return [
+        ClaimResult(
+            "4.3.1",
+            "tau_H alone with low gains and high severities (case 4) goes unstable",
+            st["4"] != "ok",
+            f"status per case: {st}",
+        ),
+        ClaimResult(
+            "4.3.1",
+            "with medium severities (cases 1-3) tau_H alone keeps the fleet bounded",
+            all(st[c] == "ok" for c in ("1", "2", "3")),
+            f"status per case: {st}",
+        ),
+    ]
+
+
+CLAIMS: dict[str, Callable[[Outcomes], list[ClaimResult]]] = {
+    "thesis/3.7.1": _c371,
+    "thesis/3.7.2": _c372,
+    "thesis/3.7.3": _c373,
+    "thesis/3.7.4.1": _c3741,
+    "thesis/4.3.1": _c431,
+    "thesis/4.3.2": _c432,
+}
+
+
+def check_claims(scenario: str, outcomes: Sequence[RunOutcome]) -> list[ClaimResult]:
+    """Evaluate the claims of one bundled thesis scenario (none for others)."""
+    fn = CLAIMS.get(scenario)
+    if fn is None:
+        return []
+    outs = {(o.case, o.scheme): o for o in outcomes}
+    try:
+        return fn(outs)
+    except KeyError as exc:  # a diverged run has no metrics
+        return [ClaimResult(scenario.removeprefix("thesis/"), "claims of this section", None, f"not evaluated: missing {exc}")]
