@@ -81,11 +81,12 @@ def plot_case(outcomes: Sequence[RunOutcome], spec: MetricSpec, out_dir: Path, c
         for d in range(3):
             axes[-1, d].set_xlabel("time (s)")
         handles, labels = axes[0, 0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="upper center", ncol=min(4, len(labels)), frameon=False)
+        top = 1.0 - 0.6 / (1.7 * n + 0.8)
+        fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, top), ncol=min(4, len(labels)), frameon=False)
         what = "Tracking errors" if kind == "errors" else "Control efforts"
         ref = "z1 - z1d" if spec.error_reference == "desired" else "z1 - (z0 + sigma)"
-        fig.suptitle(f"{what}{' (' + ref + ')' if kind == 'errors' else ''}{' — case ' + case if case else ''}", y=0.995)
-        fig.tight_layout(rect=(0, 0, 1, 0.96))
+        fig.suptitle(f"{what}{' (' + ref + ')' if kind == 'errors' else ''}{' — case ' + case if case else ''}", y=0.998)
+        fig.tight_layout(rect=(0, 0, 1, top - 0.005))
         p = out_dir / f"{tag}{kind}.png"
         fig.savefig(p)
         plt.close(fig)
