@@ -372,31 +372,40 @@ S433 = [
 ]
 
 
-def s4333() -> None:
-    d = base(
-        "thesis/4.3.3.3",
-        "Scenario 4.3: error in the estimated fault severity",
-        "4.3.3.3 (scenario 4.3): under- and over-estimated severities (Table 4.19), semi_desired vs centralized FTC",
-        "4.3.3.3",
-        ["4.20", "4.21", "4.22", "4.23", "4.24", "4.25", "4.26", "4.27"],
-    )
+def fdi_error_scenario(
+    name: str, title: str, description: str, tables: list[str], rows: list[Any], word: str, header: str
+) -> None:
+    """A scenario whose cases pair actual faults with what the FDI reports (Tables 4.19, 4.28)."""
+    d = base(name, title, description, name.removeprefix("thesis/"), tables)
     d["schemes"] = [{"id": "semi_desired", "label": "Semi-decentralized"}, {"id": "centralized", "label": "Centralized"}]
-    d["fdi"] = {"mode": "reports", "delay": 5.0, "reports": reports(S433[0][4])}
-    d["faults"] = faults(S433[0][3])
+    d["fdi"] = {"mode": "reports", "delay": 5.0, "reports": reports(rows[0][4])}
+    d["faults"] = faults(rows[0][3])
     d["graph"] = {"thesis": "G6", "pinned": "all"}
+
+    def pct(spec: dict[int, float]) -> str:
+        return ", ".join(f"{a}: {int(s * 100)}%" for a, s in spec.items())
+
     d["cases"] = [
         {
             "label": c,
-            "description": "actual "
-            + ", ".join(f"{a}: {int(s * 100)}%" for a, s in act.items())
-            + "; estimated "
-            + ", ".join(f"{a}: {int(s * 100)}%" for a, s in est.items())
-            + f" ({g})",
+            "description": f"actual {pct(act)}; {word} {pct(est)} ({g})",
             "set": {"fleet.vehicles": fleet(n), "graph.thesis": g, "faults": faults(act), "fdi.reports": reports(est)},
         }
-        for c, n, g, act, est in S433
+        for c, n, g, act, est in rows
     ]
-    write("4.3.3.3", d, "Thesis 4.3.3.3 (scenario 4.3): error in the estimation of the fault severity (Table 4.19).")
+    write(name.removeprefix("thesis/"), d, header)
+
+
+def s4333() -> None:
+    fdi_error_scenario(
+        "thesis/4.3.3.3",
+        "Scenario 4.3: error in the estimated fault severity",
+        "4.3.3.3 (scenario 4.3): under- and over-estimated severities (Table 4.19), semi_desired vs centralized FTC",
+        ["4.20", "4.21", "4.22", "4.23", "4.24", "4.25", "4.26", "4.27"],
+        S433,
+        "estimated",
+        "Thesis 4.3.3.3 (scenario 4.3): error in the estimation of the fault severity (Table 4.19).",
+    )
 
 
 S434 = [
@@ -409,30 +418,15 @@ S434 = [
 
 
 def s4334() -> None:
-    d = base(
+    fdi_error_scenario(
         "thesis/4.3.3.4",
         "Scenario 4.4: error in the fault isolation decision",
         "4.3.3.4 (scenario 4.4): healthy agents reported faulty and faulty ones missed (Table 4.28)",
-        "4.3.3.4",
         ["4.29", "4.30", "4.31", "4.32", "4.33"],
+        S434,
+        "reported",
+        "Thesis 4.3.3.4 (scenario 4.4): error in the fault isolation decision (Table 4.28).",
     )
-    d["schemes"] = [{"id": "semi_desired", "label": "Semi-decentralized"}, {"id": "centralized", "label": "Centralized"}]
-    d["fdi"] = {"mode": "reports", "delay": 5.0, "reports": reports(S434[0][4])}
-    d["faults"] = faults(S434[0][3])
-    d["graph"] = {"thesis": "G6", "pinned": "all"}
-    d["cases"] = [
-        {
-            "label": c,
-            "description": "actual "
-            + ", ".join(f"{a}: {int(s * 100)}%" for a, s in act.items())
-            + "; reported "
-            + ", ".join(f"{a}: {int(s * 100)}%" for a, s in est.items())
-            + f" ({g})",
-            "set": {"fleet.vehicles": fleet(n), "graph.thesis": g, "faults": faults(act), "fdi.reports": reports(est)},
-        }
-        for c, n, g, act, est in S434
-    ]
-    write("4.3.3.4", d, "Thesis 4.3.3.4 (scenario 4.4): error in the fault isolation decision (Table 4.28).")
 
 
 if __name__ == "__main__":

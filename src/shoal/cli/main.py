@@ -66,6 +66,20 @@ def list_cmd() -> None:
     _console().print(table)
 
 
+def _progress(console: Console, quiet: bool) -> Progress:
+    """The progress bar of long commands: description, bar, count, elapsed and remaining time."""
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=quiet,
+        transient=True,
+    )
+
+
 def _default_out(name: str) -> Path:
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     return Path("runs") / f"{name.replace('/', '-')}-{stamp}"
@@ -118,16 +132,7 @@ def run_cmd(
         write_csv(out_dir / "runs.csv", run_rows(outcomes), run_cols)
 
     interrupted = False
-    progress = Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        disable=quiet,
-        transient=True,
-    )
+    progress = _progress(console, quiet)
     try:
         with progress:
             task = progress.add_task(f"{loaded.name}", total=len(runs))
@@ -305,16 +310,7 @@ def reproduce_cmd(
     console = _console()
     rows = []
     claims = []
-    progress = Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        disable=quiet,
-        transient=True,
-    )
+    progress = _progress(console, quiet)
     with progress:
         runs_by = {name: all_runs(load_scenario(name)) for name in scenarios}
         task = progress.add_task("reproduce", total=sum(len(r) for r in runs_by.values()))

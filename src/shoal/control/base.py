@@ -9,7 +9,7 @@ with the plant, so a run is fully described by its state vector.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Literal, Protocol, get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,15 +26,7 @@ SchemeId = Literal[
     "md_semi",
 ]
 
-SCHEME_IDS: tuple[str, ...] = (
-    "centralized",
-    "decentralized",
-    "semi_states",
-    "semi_desired",
-    "md_centralized",
-    "md_decentralized",
-    "md_semi",
-)
+SCHEME_IDS: tuple[str, ...] = get_args(SchemeId)
 
 InitialDesired = Literal["formation", "state", "zero"]
 

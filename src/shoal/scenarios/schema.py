@@ -9,7 +9,7 @@ controller overrides.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -258,6 +258,145 @@ class CaseEntry(_Strict):
     set: dict[str, Any] = Field(default_factory=dict, description="Dotted keys, e.g. 'reference.x' = '2*t'")
 
 
+# --- [monte_carlo]: distributions of Monte-Carlo studies (`shoal sweep --monte-carlo N`) -------------------------
+
+Triple = float | list[float]
+
+
+def _triple(v: Triple, name: str) -> Triple:
+    if isinstance(v, list) and len(v) != 3:
+        raise ValueError(f"{name} is one number or three numbers [x, y, psi] / [u, v, r], got {len(v)}")
+    return v
+
+
+class NormalPerturbation(_Strict):
+    """Gaussian perturbation added to each agent's nominal initial state."""
+
+    distribution: Literal["normal"]
+    mean: Triple = Field(0.0, description="Mean offset: a number or [three numbers] per dof")
+    std: Triple = Field(description="Standard deviation: a number or [three numbers] per dof, >= 0")
+
+    @model_validator(mode="after")
+    def _check(self) -> NormalPerturbation:
+        _triple(self.mean, "mean")
+        _triple(self.std, "std")
+        if min(self.std if isinstance(self.std, list) else [self.std]) < 0:
+            raise ValueError("std must be >= 0")
+        return self
+
+
+class UniformPerturbation(_Strict):
+    """Uniform perturbation in [low, high) added to each agent's nominal initial state."""
+
+    distribution: Literal["uniform"]
+    low: Triple = Field(description="a number or [three numbers] per dof")
+    high: Triple = Field(description="a number or [three numbers] per dof, >= low")
+
+    @model_validator(mode="after")
+    def _check(self) -> UniformPerturbation:
+        lo = _triple(self.low, "low")
+        hi = _triple(self.high, "high")
+        lo3 = lo if isinstance(lo, list) else [lo] * 3
+        hi3 = hi if isinstance(hi, list) else [hi] * 3
+        if any(a > b for a, b in zip(lo3, hi3, strict=True)):
+            raise ValueError("low must be <= high")
+        return self
+
+
+StatePerturbation = Annotated[NormalPerturbation | UniformPerturbation, Field(discriminator="distribution")]
+
+
+class UniformParam(_Strict):
+    """A parameter drawn uniformly from [low, high)."""
+
+    distribution: Literal["uniform"]
+    low: float
+    high: float
+
+    @model_validator(mode="after")
+    def _check(self) -> UniformParam:
+        if self.low > self.high:
+            raise ValueError("low must be <= high")
+        return self
+
+
+class NormalParam(_Strict):
+    """A parameter drawn from N(mean, std^2), optionally clipped to [low, high]."""
+
+    distribution: Literal["normal"]
+    mean: float
+    std: float = Field(ge=0)
+    low: float | None = Field(None, description="clip draws below this")
+    high: float | None = Field(None, description="clip draws above this")
+
+    @model_validator(mode="after")
+    def _check(self) -> NormalParam:
+        if self.low is not None and self.high is not None and self.low > self.high:
+            raise ValueError("low must be <= high")
+        return self
+
+
+class LogUniformParam(_Strict):
+    """A parameter whose logarithm is uniform in [log low, log high)."""
+
+    distribution: Literal["loguniform"]
+    low: float = Field(gt=0)
+    high: float = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _check(self) -> LogUniformParam:
+        if self.low > self.high:
+            raise ValueError("low must be <= high")
+        return self
+
+
+class ChoiceParam(_Strict):
+    """A parameter drawn from a list of values (equally likely unless weights are given)."""
+
+    distribution: Literal["choice"]
+    values: list[Any] = Field(min_length=1)
+    weights: list[float] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> ChoiceParam:
+        if self.weights is not None:
+            if len(self.weights) != len(self.values):
+                raise ValueError("weights needs one number per value")
+            if min(self.weights) < 0 or sum(self.weights) <= 0:
+                raise ValueError("weights must be >= 0 and not all zero")
+        return self
+
+
+ParamDistribution = Annotated[UniformParam | NormalParam | LogUniformParam | ChoiceParam, Field(discriminator="distribution")]
+
+#: Top-level tables a Monte-Carlo parameter (or a sweep grid key) may not set.
+NOT_SWEEPABLE = ("scenario", "schemes", "cases", "monte_carlo")
+
+
+class MonteCarloSpec(_Strict):
+    """[monte_carlo]: what `shoal sweep --monte-carlo N` draws for each run.
+
+    ``initial_eta`` / ``initial_nu`` perturb the nominal initial states (after
+    ``fleet.initial_scale_*``) of every agent; ``params`` draw any dotted
+    scenario key (e.g. ``"controller.lambda1"``, ``"uncertainty.scale"``).
+    """
+
+    initial_eta: StatePerturbation | None = Field(None, description="Perturbation of [x, y, psi](0) (m, m, rad)")
+    initial_nu: StatePerturbation | None = Field(None, description="Perturbation of [u, v, r](0)")
+    params: dict[str, ParamDistribution] = Field(default_factory=dict, description="Dotted key -> distribution")
+
+    @field_validator("params")
+    @classmethod
+    def _keys(cls, v: dict[str, Any]) -> dict[str, Any]:
+        for key in v:
+            parts = key.split(".")
+            if not all(parts) or len(parts) < 2:
+                raise ValueError(f"parameter {key!r} is not a dotted scenario key such as 'controller.lambda1'")
+            if parts[0] in NOT_SWEEPABLE:
+                raise ValueError(f"parameter {key!r}: the [{parts[0]}] table cannot be drawn")
+        return v
+
+
 class ScenarioSpec(_Strict):
     """A whole scenario file (before case expansion)."""
 
@@ -277,6 +416,7 @@ class ScenarioSpec(_Strict):
     ftc: FTCSpec = Field(default_factory=FTCSpec)
     schemes: list[SchemeEntry] = Field(default_factory=lambda: [SchemeEntry(id="semi_desired")], min_length=1)
     cases: list[CaseEntry] = Field(default_factory=list)
+    monte_carlo: MonteCarloSpec | None = Field(None, description="Distributions for `shoal sweep --monte-carlo N`")
 
     @model_validator(mode="after")
     def _unique_schemes(self) -> ScenarioSpec:

@@ -449,23 +449,37 @@ def _k_coriolis(M: Any, i: Any, n0: Any, n1: Any, n2: Any, w0: Any, w1: Any, w2:
     return -a * w2, b * w2, a * w0 - b * w1
 
 
-def _k_disagree(lap: Any, pin: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, out: Any) -> None:
+def _k_disagree(
+    lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, out: Any
+) -> None:
     """out_i = sum_j L_ij x_j + a_i0 (x_i - x_0)  (CommGraph.disagreement).
 
-    Dense O(N^2) loops; a CSR adjacency (row pointers, column indices,
-    weights, plus the degree) would make this linear in the number of
-    edges for large sparse fleets.
+    Two storages of the Laplacian of graph ``slot``: dense ``lap[slot]``
+    (O(N^2) per call), or CSR (``rp.shape[1] > 0``: row pointers ``rp[slot]``,
+    column indices ``ci[slot]``, values ``cv[slot]`` of the nonzero entries,
+    diagonal included, columns ascending), linear in the number of edges.
+    Both add the nonzero products in the same (column) order, so they agree
+    to the bit up to the sign of a zero.
     """
     n = vals.shape[0]
+    csr = rp.shape[1] > 0
     for i in range(n):
         s0 = 0.0
         s1 = 0.0
         s2 = 0.0
-        for j in range(n):
-            lij = lap[slot, i, j]
-            s0 += lij * vals[j, 0]
-            s1 += lij * vals[j, 1]
-            s2 += lij * vals[j, 2]
+        if csr:
+            for k in range(rp[slot, i], rp[slot, i + 1]):
+                j = ci[slot, k]
+                lij = cv[slot, k]
+                s0 += lij * vals[j, 0]
+                s1 += lij * vals[j, 1]
+                s2 += lij * vals[j, 2]
+        else:
+            for j in range(n):
+                lij = lap[slot, i, j]
+                s0 += lij * vals[j, 0]
+                s1 += lij * vals[j, 1]
+                s2 += lij * vals[j, 2]
         p = pin[slot, i]
         out[i, 0] = s0 + p * (vals[i, 0] - l0)
         out[i, 1] = s1 + p * (vals[i, 1] - l1)
@@ -493,6 +507,9 @@ def _k_control(
     alpha: Any,
     lap: Any,
     pin: Any,
+    rp: Any,
+    ci: Any,
+    cv: Any,
     Mc: Any,
     Mci: Any,
     Dc: Any,
@@ -526,9 +543,9 @@ def _k_control(
             w2[i, 2] = qd2 - X[i, 8]
             for d in range(3):
                 u[i, d] = X[i, 6 + d]  # vhat, scratch
-        _k_disagree(lap, pin, 1, u, lv[0], lv[1], lv[2], xcd)
-        _k_disagree(lap, pin, 0, w1, lp[0], lp[1], lp[2], w3)
-        _k_disagree(lap, pin, 2, w2, 0.0, 0.0, 0.0, zdd)
+        _k_disagree(lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], xcd)
+        _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w3)
+        _k_disagree(lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, zdd)
         for i in range(n):
             psi = X[i, 2]
             c = np.cos(psi)
@@ -597,7 +614,7 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = z1d[i, d] - sigma[i, d]
-        _k_disagree(lap, pin, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
+        _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
         for i in range(n):
             if vec:
                 nrm = np.sqrt(w2[i, 0] * w2[i, 0] + w2[i, 1] * w2[i, 1] + w2[i, 2] * w2[i, 2])
@@ -608,7 +625,7 @@ def _k_control(
                     z1dd[i, d] = -xi1 * w2[i, d] - xi2 * (w2[i, d] / (abs(w2[i, d]) + sm))
         second = ipar[1]
         if second == 0:
-            _k_disagree(lap, pin, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
+            _k_disagree(lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
             for i in range(n):
                 if vec:
                     e0, e1, e2 = w2[i, 0], w2[i, 1], w2[i, 2]
@@ -649,8 +666,8 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = X[i, d] - sigma[i, d]
-        _k_disagree(lap, pin, 0, w1, lp[0], lp[1], lp[2], z1dd)
-        _k_disagree(lap, pin, 0, w3, lv[0], lv[1], lv[2], zdd)
+        _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], z1dd)
+        _k_disagree(lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], zdd)
         for i in range(n):
             for d in range(3):
                 z1dd[i, d] = -a1 * z1dd[i, d]
@@ -972,6 +989,9 @@ def _k_command(
     alpha: Any,
     lap: Any,
     pin: Any,
+    rp: Any,
+    ci: Any,
+    cv: Any,
     Mc: Any,
     Mci: Any,
     Dc: Any,
@@ -1004,6 +1024,9 @@ def _k_command(
         alpha,
         lap,
         pin,
+        rp,
+        ci,
+        cv,
         Mc,
         Mci,
         Dc,
@@ -1047,6 +1070,9 @@ def _k_run(
     alpha: Any,
     lap: Any,
     pin: Any,
+    rp: Any,
+    ci: Any,
+    cv: Any,
     Mc: Any,
     Mci: Any,
     Dc: Any,
@@ -1101,7 +1127,7 @@ def _k_run(
             if has_act and is_event[k] != 0:
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
                 _k_command(
-                    X, times[k], P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin,
+                    X, times[k], P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
                     Mc, Mci, Dc, qc, det_at, vsig, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, s2,
                 )  # fmt: skip
                 _k_capture(times[k], tau, fint, ffl, held)
@@ -1116,7 +1142,7 @@ def _k_run(
                         Xi[i, m] = acc
                 ts = times[k] + c_sw[st] * h
                 _k_command(
-                    Xi, ts, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin,
+                    Xi, ts, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
                     Mc, Mci, Dc, qc, det_at, vsig, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, s2,
                 )  # fmt: skip
                 if has_act:
@@ -1141,7 +1167,7 @@ def _k_run(
         else:
             t_sw = times[0]  # the initial record
         _k_command(
-            X, t_sw, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin,
+            X, t_sw, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
             Mc, Mci, Dc, qc, det_at, vsig, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3, s2,
         )  # fmt: skip
         _k_actuate(X, t_sw, ipar, lim_lo, lim_hi, held, fint, ffl, r_tau[rec], r_tau_app[rec])

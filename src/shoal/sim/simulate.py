@@ -100,7 +100,7 @@ class _Divergence(Exception):
 
 
 def _closed_loop(problem: FleetProblem) -> Callable[..., FloatArray]:
-    """The right-hand side; ``hold["actuator"]`` is swapped at events."""
+    """The closed-loop right-hand side; the actuator stage in effect is passed per call (it changes at events)."""
     plant, ctrl = problem.plant, problem.controller
 
     def deriv(t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray, act: Actuator | None) -> FloatArray:
