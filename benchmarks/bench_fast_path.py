@@ -79,10 +79,7 @@ def main() -> None:
     t = time.perf_counter()
     res_fast = simulate_fast(prob, integ, 1, 1e6)
     first = time.perf_counter() - t
-    print(
-        f"fast path, first call ({'compile' if args.cold else 'compile or cache load'}, incl. numba import): "
-        f"{first:8.3f} s"
-    )
+    print(f"fast path, first call ({'compile' if args.cold else 'compile or cache load'}, incl. numba import): {first:8.3f} s")
 
     fast_times = []
     for _ in range(args.repeat):

@@ -13,6 +13,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from shoal import __version__
+from shoal.cli.report_cmd import register as register_report
+from shoal.cli.sweep_cmd import register as register_sweep
 from shoal.errors import ShoalError
 
 app = typer.Typer(
@@ -100,9 +102,10 @@ def run_cmd(
     scenario: Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")],
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default runs/<name>-<timestamp>)")] = None,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")] = True,
+    report: Annotated[bool, typer.Option("--report/--no-report", help="Write report.html (self-contained, offline)")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
 ) -> None:
-    """Run every case and scheme of SCENARIO and write metrics, time series, figures.
+    """Run every case and scheme of SCENARIO and write metrics, time series, figures and report.html.
 
     Exit codes: 0 all runs finished, 2 invalid input, 3 a run diverged
     (its status and time are in runs.csv), 130 interrupted (finished runs kept).
@@ -157,11 +160,14 @@ def run_cmd(
         for case in dict.fromkeys(o.case for o in outcomes):
             group = [o for o in outcomes if o.case == case]
             plot_case(group, runs[0].metrics, out_dir / "figures", case)
+    wrote_report = report and bool(outcomes) and not interrupted
+    if wrote_report:
+        from shoal.report.html import write_report
+
+        write_report(out_dir)
     _print_summary(console, loaded.name, outcomes, team_table(outcomes))
-    console.print(
-        f"\nwrote [bold]{out_dir}[/]: metrics.csv, runs.csv, timeseries.nc, scenario.toml"
-        + (", figures/" if figures and not interrupted else "")
-    )
+    extras = (", figures/" if figures and not interrupted else "") + (", report.html" if wrote_report else "")
+    console.print(f"\nwrote [bold]{out_dir}[/]: metrics.csv, runs.csv, timeseries.nc, scenario.toml" + extras)
     if interrupted:
         console.print(f"[yellow]interrupted:[/] {len(outcomes)} of {len(runs)} runs finished and were saved")
         raise typer.Exit(EXIT_INTERRUPTED)
@@ -283,6 +289,9 @@ def reproduce_cmd(
         list[str] | None, typer.Argument(help="Thesis sections, e.g. 3.7.2 4.3.2 (default: all with tables)")
     ] = None,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory")] = None,
+    figures: Annotated[
+        bool, typer.Option("--figures/--no-figures", help="Redraw the thesis figures (figures/figure-N.png)")
+    ] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
 ) -> None:
     """Run the thesis experiments and compare every published number with shoal's.
@@ -311,6 +320,7 @@ def reproduce_cmd(
     rows = []
     claims = []
     progress = _progress(console, quiet)
+    outcomes_by: dict[str, list[Any]] = {}
     with progress:
         runs_by = {name: all_runs(load_scenario(name)) for name in scenarios}
         task = progress.add_task("reproduce", total=sum(len(r) for r in runs_by.values()))
@@ -320,6 +330,7 @@ def reproduce_cmd(
                 progress.update(task, description=f"{name} case {run.case} {run.scheme}".strip())
                 outcomes.append(run_built(run))
                 progress.advance(task)
+            outcomes_by[name] = outcomes
             rows.extend(compare_scenario([v for v in values if v.scenario == name], outcomes))
             claims.extend(check_claims(name, outcomes))
     cols = ("table", "row", "column", "thesis", "shoal", "rel_diff", "status", "note")
@@ -331,6 +342,11 @@ def reproduce_cmd(
         ("table", "metric", "numbers", "match", "differs", "not_comparable", "median_abs_rel_diff"),
     )
     (out_dir / "REPRODUCTION.md").write_text(reproduction_markdown(rows, summary, claims), encoding="utf-8")
+    if figures:
+        from shoal.report.thesis_figures import render_thesis_figures
+
+        figs = render_thesis_figures(outcomes_by, out_dir / "figures")
+        console.print(f"{len(figs)} thesis figures in {out_dir / 'figures'}")
     table = Table(title="Reproduction of the thesis tables (see REPRODUCTION.md)")
     for c in ("table", "metric", "numbers", "match", "differs", "n/c", "median |rel diff|"):
         table.add_column(c, justify="right" if c not in ("table", "metric") else "left")
@@ -370,6 +386,10 @@ def check_cmd(
     console.print(f"{len(results) - len(failed)} passed, {len(failed)} failed")
     if failed:
         raise typer.Exit(1)
+
+
+register_sweep(app)
+register_report(app)
 
 
 def run() -> None:

@@ -88,7 +88,7 @@ def max_error(result: Result, spec: MetricSpec, t_from: float | None = None) -> 
     e = error_signal(result, spec)
     if t_from is not None:
         e = e[result.t >= t_from]
-    return e.max(axis=0) if e.size else np.full(e.shape[1:], np.nan)
+    return e.max(axis=0) if e.shape[0] else np.full(e.shape[1:], np.nan)
 
 
 def steady_state_error(result: Result, spec: MetricSpec) -> FloatArray:
@@ -135,7 +135,7 @@ def max_abs_control_effort(result: Result, spec: MetricSpec, t_from: float | Non
     u = np.abs(effort(result, spec))
     if t_from is not None:
         u = u[result.t >= t_from]
-    return u.max(axis=0)
+    return u.max(axis=0) if u.shape[0] else np.full(u.shape[1:], np.nan)
 
 
 def team_rms(values: FloatArray, axis: int | tuple[int, ...] = 0) -> FloatArray:
@@ -164,6 +164,8 @@ def recovery_time(result: Result, spec: MetricSpec, t_fault: float, t_detect: fl
     t = result.t
     e = error_signal(result, spec)
     after_f = e[t >= t_fault]
+    if after_f.shape[0] == 0 or not np.any(t >= t_detect):
+        return np.full(e.shape[1:], np.nan)  # the run ends before the fault or its detection
     band = np.maximum(spec.recovery_band_relative * after_f.max(axis=0), spec.recovery_band_absolute)
     sel = t >= t_detect
     ts, es = t[sel], e[sel]

@@ -189,9 +189,7 @@ def load_run_dir(path: Path | str) -> RunDir:
     root = Path(path)
     scen = root / "scenario.toml"
     if not scen.is_file():
-        raise ScenarioError(
-            "not a run directory (no scenario.toml); give a directory written by `shoal run`", source=str(root)
-        )
+        raise ScenarioError("not a run directory (no scenario.toml); give a directory written by `shoal run`", source=str(root))
     raw = tomllib.loads(scen.read_text(encoding="utf-8"))
     loaded = load_raw(raw, str(scen))
     cases = {c.label: _case_info(c, str(scen)) for c in loaded.cases}
@@ -221,3 +219,40 @@ def load_run_dir(path: Path | str) -> RunDir:
         n_ts = ts.sizes.get("run", 0)
         runs = [r for r in runs if r.index < n_ts]
     return RunDir(root, loaded, cases, tuple(runs), read_metrics(root / "metrics.csv"), ts)
+
+
+def outcomes_from_run_dir(run_dir: RunDir | Path | str) -> list[Any]:
+    """The runs of a run directory as :class:`~shoal.study.runner.RunOutcome` (results rebuilt from
+    ``timeseries.nc``; metrics left empty), e.g. to draw the thesis figures without simulating again."""
+    from shoal.sim.result import Result
+    from shoal.study.runner import RunOutcome
+
+    rd = run_dir if isinstance(run_dir, RunDir) else load_run_dir(run_dir)
+    if rd.timeseries is None:
+        return []
+    out = []
+    for r in rd.runs:
+        info = rd.cases.get(r.case)
+        meta: dict[str, Any] = {"scenario": rd.name, "case": r.case, "scheme": r.scheme}
+        if info is not None and info.faults:
+            meta["t_fault"] = min(float(f["onset"]) for f in info.faults)
+        status = r.status if r.status in ("ok", "diverged", "failed") else "failed"
+        res = Result(
+            scheme=r.scheme,
+            t=rd.time(r),
+            eta=rd.series(r, "eta"),
+            nu=rd.series(r, "nu"),
+            tau=rd.series(r, "tau"),
+            tau_applied=rd.series(r, "tau_applied"),
+            z1d=rd.series(r, "z1d"),
+            z1d_dot=rd.series(r, "z1d_dot"),
+            u=rd.series(r, "u"),
+            leader=rd.series(r, "leader"),
+            sigma=rd.series(r, "sigma"),
+            status=status,  # type: ignore[arg-type]
+            t_diverged=r.t_diverged,
+            message=r.message,
+            metadata=meta,
+        )
+        out.append(RunOutcome(r.case, r.scheme, r.label, res))
+    return out

@@ -9,7 +9,7 @@ controller overrides.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -262,115 +262,117 @@ class CaseEntry(_Strict):
 
 Triple = float | list[float]
 
+#: Keys each distribution needs and allows (besides ``distribution``).
+_PARAM_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "uniform": (("low", "high"), ()),
+    "normal": (("mean", "std"), ("low", "high")),
+    "loguniform": (("low", "high"), ()),
+    "choice": (("values",), ("weights",)),
+}
+_STATE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "normal": (("std",), ("mean",)),
+    "uniform": (("low", "high"), ()),
+}
 
-def _triple(v: Triple, name: str) -> Triple:
-    if isinstance(v, list) and len(v) != 3:
-        raise ValueError(f"{name} is one number or three numbers [x, y, psi] / [u, v, r], got {len(v)}")
-    return v
+
+def _check_keys(dist: str, given: dict[str, Any], table: dict[str, tuple[tuple[str, ...], tuple[str, ...]]]) -> None:
+    need, may = table[dist]
+    missing = [k for k in need if given.get(k) is None]
+    if missing:
+        raise ValueError(f"distribution = {dist!r} needs {' and '.join(need)}; {', '.join(missing)} missing")
+    extra = [k for k, v in given.items() if v is not None and k not in need and k not in may]
+    if extra:
+        allowed = ", ".join(need + may)
+        raise ValueError(f"distribution = {dist!r} takes {allowed}, not {', '.join(extra)}")
 
 
-class NormalPerturbation(_Strict):
-    """Gaussian perturbation added to each agent's nominal initial state."""
+def _three(v: Triple | None, name: str) -> list[float]:
+    if v is None:
+        return [0.0, 0.0, 0.0]
+    if isinstance(v, list):
+        if len(v) != 3:
+            raise ValueError(f"{name} is one number or three numbers (one per dof), got {len(v)}")
+        return list(v)
+    return [float(v)] * 3
 
-    distribution: Literal["normal"]
-    mean: Triple = Field(0.0, description="Mean offset: a number or [three numbers] per dof")
-    std: Triple = Field(description="Standard deviation: a number or [three numbers] per dof, >= 0")
+
+class StatePerturbation(_Strict):
+    """[monte_carlo.initial_eta] / [monte_carlo.initial_nu]: a random offset added to every agent's nominal state.
+
+    ``normal``: ``std`` (and optional ``mean``, default 0); ``uniform``: ``low``, ``high``.
+    Each is one number or three (per dof: x, y, psi or u, v, r).
+    """
+
+    distribution: Literal["normal", "uniform"]
+    mean: Triple | None = None
+    std: Triple | None = None
+    low: Triple | None = None
+    high: Triple | None = None
 
     @model_validator(mode="after")
-    def _check(self) -> NormalPerturbation:
-        _triple(self.mean, "mean")
-        _triple(self.std, "std")
-        if min(self.std if isinstance(self.std, list) else [self.std]) < 0:
+    def _check(self) -> StatePerturbation:
+        given = {"mean": self.mean, "std": self.std, "low": self.low, "high": self.high}
+        _check_keys(self.distribution, given, _STATE_KEYS)
+        for name, value in given.items():
+            _three(value, name)
+        if self.distribution == "normal" and min(_three(self.std, "std")) < 0:
             raise ValueError("std must be >= 0")
-        return self
-
-
-class UniformPerturbation(_Strict):
-    """Uniform perturbation in [low, high) added to each agent's nominal initial state."""
-
-    distribution: Literal["uniform"]
-    low: Triple = Field(description="a number or [three numbers] per dof")
-    high: Triple = Field(description="a number or [three numbers] per dof, >= low")
-
-    @model_validator(mode="after")
-    def _check(self) -> UniformPerturbation:
-        lo = _triple(self.low, "low")
-        hi = _triple(self.high, "high")
-        lo3 = lo if isinstance(lo, list) else [lo] * 3
-        hi3 = hi if isinstance(hi, list) else [hi] * 3
-        if any(a > b for a, b in zip(lo3, hi3, strict=True)):
+        if self.distribution == "uniform" and any(
+            a > b for a, b in zip(_three(self.low, "low"), _three(self.high, "high"), strict=True)
+        ):
             raise ValueError("low must be <= high")
         return self
 
-
-StatePerturbation = Annotated[NormalPerturbation | UniformPerturbation, Field(discriminator="distribution")]
-
-
-class UniformParam(_Strict):
-    """A parameter drawn uniformly from [low, high)."""
-
-    distribution: Literal["uniform"]
-    low: float
-    high: float
-
-    @model_validator(mode="after")
-    def _check(self) -> UniformParam:
-        if self.low > self.high:
-            raise ValueError("low must be <= high")
-        return self
+    def loc_scale(self) -> tuple[list[float], list[float]]:
+        """(mean, std) for normal or (low, high) for uniform, each per dof."""
+        if self.distribution == "normal":
+            return _three(self.mean, "mean"), _three(self.std, "std")
+        return _three(self.low, "low"), _three(self.high, "high")
 
 
-class NormalParam(_Strict):
-    """A parameter drawn from N(mean, std^2), optionally clipped to [low, high]."""
+class ParamDistribution(_Strict):
+    """One entry of [monte_carlo.params]: the distribution of a scenario value.
 
-    distribution: Literal["normal"]
-    mean: float
-    std: float = Field(ge=0)
-    low: float | None = Field(None, description="clip draws below this")
-    high: float | None = Field(None, description="clip draws above this")
+    ``uniform``: ``low``, ``high``; ``normal``: ``mean``, ``std`` (optional ``low``/``high`` clip);
+    ``loguniform``: ``low``, ``high`` > 0; ``choice``: ``values`` (optional ``weights``).
+    """
 
-    @model_validator(mode="after")
-    def _check(self) -> NormalParam:
-        if self.low is not None and self.high is not None and self.low > self.high:
-            raise ValueError("low must be <= high")
-        return self
-
-
-class LogUniformParam(_Strict):
-    """A parameter whose logarithm is uniform in [log low, log high)."""
-
-    distribution: Literal["loguniform"]
-    low: float = Field(gt=0)
-    high: float = Field(gt=0)
-
-    @model_validator(mode="after")
-    def _check(self) -> LogUniformParam:
-        if self.low > self.high:
-            raise ValueError("low must be <= high")
-        return self
-
-
-class ChoiceParam(_Strict):
-    """A parameter drawn from a list of values (equally likely unless weights are given)."""
-
-    distribution: Literal["choice"]
-    values: list[Any] = Field(min_length=1)
+    distribution: Literal["uniform", "normal", "loguniform", "choice"]
+    low: float | None = None
+    high: float | None = None
+    mean: float | None = None
+    std: float | None = Field(None, ge=0)
+    values: list[Any] | None = Field(None, min_length=1)
     weights: list[float] | None = None
 
     @model_validator(mode="after")
-    def _check(self) -> ChoiceParam:
+    def _check(self) -> ParamDistribution:
+        given = {k: getattr(self, k) for k in ("low", "high", "mean", "std", "values", "weights")}
+        _check_keys(self.distribution, given, _PARAM_KEYS)
+        if self.low is not None and self.high is not None and self.low > self.high:
+            raise ValueError("low must be <= high")
+        if self.distribution == "loguniform" and self.low is not None and self.low <= 0:
+            raise ValueError("loguniform needs low > 0")
         if self.weights is not None:
-            if len(self.weights) != len(self.values):
+            if self.values is None or len(self.weights) != len(self.values):
                 raise ValueError("weights needs one number per value")
             if min(self.weights) < 0 or sum(self.weights) <= 0:
                 raise ValueError("weights must be >= 0 and not all zero")
         return self
 
+    def typical(self) -> Any:
+        """A representative value (used to check the key before drawing)."""
+        if self.distribution == "choice":
+            assert self.values is not None
+            return self.values[0]
+        if self.distribution == "normal":
+            return self.mean
+        assert self.low is not None and self.high is not None
+        return 0.5 * (self.low + self.high)
 
-ParamDistribution = Annotated[UniformParam | NormalParam | LogUniformParam | ChoiceParam, Field(discriminator="distribution")]
 
 #: Top-level tables a Monte-Carlo parameter (or a sweep grid key) may not set.
-NOT_SWEEPABLE = ("scenario", "schemes", "cases", "monte_carlo")
+NOT_SWEEPABLE = ("scenario", "cases", "monte_carlo")
 
 
 class MonteCarloSpec(_Strict):
@@ -392,7 +394,7 @@ class MonteCarloSpec(_Strict):
             parts = key.split(".")
             if not all(parts) or len(parts) < 2:
                 raise ValueError(f"parameter {key!r} is not a dotted scenario key such as 'controller.lambda1'")
-            if parts[0] in NOT_SWEEPABLE:
+            if parts[0].split("[")[0] in NOT_SWEEPABLE:
                 raise ValueError(f"parameter {key!r}: the [{parts[0]}] table cannot be drawn")
         return v
 

@@ -183,9 +183,8 @@ class _Params:
         self.sigma: FloatArray = np.zeros((n, 3))
         self.beta: FloatArray = np.zeros(n)
         self.alpha: FloatArray = np.zeros(n)
-        # graph slots: 0 = consensus graph / graph_a, 1 = graph_b, 2 = graph_c
-        self.lap: FloatArray = np.zeros((3, n, n))
-        self.pin: FloatArray = np.zeros((3, n))
+        # graph slots: 0 = consensus graph / graph_a, 1 = graph_b, 2 = graph_c (see _graph_arrays)
+        self.graphs: list[CommGraph | None] = [None, None, None]
         self.n_xc = 0
         # fault-tolerant compensation: FDI detection time (inf: never reported) and varsigma_i
         self.det_at: FloatArray = np.full(n, np.inf)
@@ -215,8 +214,7 @@ def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[A
     prm.ipar[_I_HASQ_P] = int(pf[4])
 
     def set_graph(slot: int, g: CommGraph) -> None:
-        prm.lap[slot] = g.laplacian
-        prm.pin[slot] = g.pinning
+        prm.graphs[slot] = g
 
     kind = type(ctrl)
     if kind in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC):
@@ -370,13 +368,8 @@ def _integrator_ok(integrator: object) -> bool:
     return all(len(row) <= i for i, row in enumerate(integrator.a))
 
 
-def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
-    """Why :func:`simulate_fast` cannot run ``problem`` (and ``integrator``), or None if it can.
-
-    Fault-tolerant wrappers and actuator stages other than
-    :class:`FaultTolerantDSC` (around a DSC scheme) and :class:`FaultyActuators`
-    (without time-varying effectiveness) are not supported.
-    """
+def _static_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
+    """The checks of :func:`unsupported_reason` before the parameter translation."""
     if not numba_available():
         return "numba is not installed (pip install 'shoal[fast]')"
     if integrator is not None and not _integrator_ok(integrator):
@@ -395,6 +388,19 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
         if model is not None and _uncertainty_code(model) is None:
             name = type(model).__name__
             return f"{what} {name} has no compiled implementation (only NoUncertainty and ThesisUncertainty)"
+    return None
+
+
+def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
+    """Why :func:`simulate_fast` cannot run ``problem`` (and ``integrator``), or None if it can.
+
+    Fault-tolerant wrappers and actuator stages other than
+    :class:`FaultTolerantDSC` (around a DSC scheme) and :class:`FaultyActuators`
+    (without time-varying effectiveness) are not supported.
+    """
+    why = _static_reason(problem, integrator)
+    if why is not None:
+        return why
     try:
         ok = _translate(problem) is not None
     except (AttributeError, TypeError, ValueError) as exc:
@@ -449,9 +455,7 @@ def _k_coriolis(M: Any, i: Any, n0: Any, n1: Any, n2: Any, w0: Any, w1: Any, w2:
     return -a * w2, b * w2, a * w0 - b * w1
 
 
-def _k_disagree(
-    lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, out: Any
-) -> None:
+def _k_disagree(lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, out: Any) -> None:
     """out_i = sum_j L_ij x_j + a_i0 (x_i - x_0)  (CommGraph.disagreement).
 
     Two storages of the Laplacian of graph ``slot``: dense ``lap[slot]``
@@ -1126,10 +1130,11 @@ def _k_run(
         if k >= 0:
             if has_act and is_event[k] != 0:
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
-                _k_command(
-                    X, times[k], P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-                    Mc, Mci, Dc, qc, det_at, vsig, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, s2,
+                _k_control(
+                    X, P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
+                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3,
                 )  # fmt: skip
+                _k_ftc(X, times[k], ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
                 _k_capture(times[k], tau, fint, ffl, held)
             for st in range(ns):
                 for i in range(n):
@@ -1141,10 +1146,11 @@ def _k_run(
                                 acc = acc + (h * aij) * K[j, i, m]
                         Xi[i, m] = acc
                 ts = times[k] + c_sw[st] * h
-                _k_command(
-                    Xi, ts, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-                    Mc, Mci, Dc, qc, det_at, vsig, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, s2,
+                _k_control(
+                    Xi, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
+                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3,
                 )  # fmt: skip
+                _k_ftc(Xi, ts, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
                 if has_act:
                     _k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
                     _k_plant(Xi, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
@@ -1166,10 +1172,11 @@ def _k_run(
             t_sw = times[k] + h * left
         else:
             t_sw = times[0]  # the initial record
-        _k_command(
-            X, t_sw, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-            Mc, Mci, Dc, qc, det_at, vsig, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3, s2,
+        _k_control(
+            X, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
+            Mc, Mci, Dc, qc, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3,
         )  # fmt: skip
+        _k_ftc(X, t_sw, ipar, fpar, lam1, det_at, vsig, r_z1d[rec], r_z1dd[rec], r_tau[rec], s2)
         _k_actuate(X, t_sw, ipar, lim_lo, lim_hi, held, fint, ffl, r_tau[rec], r_tau_app[rec])
         r_t[rec] = times[k + 1]
         for i in range(n):
@@ -1181,6 +1188,115 @@ def _k_run(
         rec += 1
     return rec, -1
 
+
+def _k_batch(
+    X0: Any,
+    times: Any,
+    h: Any,
+    a_tab: Any,
+    b_tab: Any,
+    c_sw: Any,
+    left: Any,
+    is_event: Any,
+    ref_idx: Any,
+    P: Any,
+    V: Any,
+    A: Any,
+    LP: Any,
+    LV: Any,
+    LA: Any,
+    record_every: Any,
+    threshold: Any,
+    ipar: Any,
+    fpar: Any,
+    lam1: Any,
+    lam2: Any,
+    sigma: Any,
+    beta: Any,
+    alpha: Any,
+    lap: Any,
+    pin: Any,
+    rp: Any,
+    ci: Any,
+    cv: Any,
+    Mc: Any,
+    Mci: Any,
+    Dc: Any,
+    qc: Any,
+    Mp: Any,
+    Mpi: Any,
+    Dp: Any,
+    qp: Any,
+    det_at: Any,
+    vsig: Any,
+    lim_lo: Any,
+    lim_hi: Any,
+    held: Any,
+    fint: Any,
+    ffl: Any,
+    r_eta: Any,
+    r_nu: Any,
+    r_tau: Any,
+    r_tau_app: Any,
+    r_z1d: Any,
+    r_z1dd: Any,
+    r_u: Any,
+    r_t: Any,
+    r_leader: Any,
+    out_rec: Any,
+    out_div: Any,
+    n_chunks: Any,
+) -> None:
+    """B independent problems of one structure: ``_k_run`` on slice b of every stacked array, in parallel.
+
+    Every per-problem array has a leading batch axis; the reference samples
+    have a leading axis over the distinct references, chosen by ``ref_idx``.
+    Compiled with ``parallel=True``: ``prange`` hands ``n_chunks`` contiguous
+    chunks of problems to numba's threads, each running the sequential kernel
+    problem after problem.
+    """
+    B = X0.shape[0]
+    n_chunks = min(B, max(1, n_chunks))
+    for ch in prange(n_chunks):
+        # Private copies of every array the sequential kernel touches: slices of a stacked
+        # array share its reference count, and the atomic NRT_incref/decref on a shared
+        # count from every thread would serialise the threads.
+        tm, at, bt, cs = times.copy(), a_tab.copy(), b_tab.copy(), c_sw.copy()
+        last = -1
+        Pr, Vr, Ar, LPr, LVr, LAr = P[0].copy(), V[0].copy(), A[0].copy(), LP[0].copy(), LV[0].copy(), LA[0].copy()
+        re_eta, re_nu, re_tau = np.empty_like(r_eta[0]), np.empty_like(r_nu[0]), np.empty_like(r_tau[0])
+        re_ta, re_z1d, re_z1dd = np.empty_like(r_tau_app[0]), np.empty_like(r_z1d[0]), np.empty_like(r_z1dd[0])
+        re_u, re_t, re_l = np.empty_like(r_u[0]), np.empty_like(r_t[0]), np.empty_like(r_leader[0])
+        for b in range(ch * B // n_chunks, (ch + 1) * B // n_chunks):
+            r = ref_idx[b]
+            if r != last:
+                Pr, Vr, Ar, LPr, LVr, LAr = P[r].copy(), V[r].copy(), A[r].copy(), LP[r].copy(), LV[r].copy(), LA[r].copy()
+                last = r
+            hb = held[b].copy()
+            k_rec, k_div = _k_run(
+                X0[b].copy(), tm, h, at, bt, cs, left, is_event[b].copy(), Pr, Vr, Ar, LPr, LVr, LAr,
+                record_every, threshold, ipar[b].copy(), fpar[b].copy(), lam1[b].copy(), lam2[b].copy(),
+                sigma[b].copy(), beta[b].copy(), alpha[b].copy(), lap[b].copy(), pin[b].copy(), rp[b].copy(),
+                ci[b].copy(), cv[b].copy(), Mc[b].copy(), Mci[b].copy(), Dc[b].copy(), qc[b].copy(), Mp[b].copy(),
+                Mpi[b].copy(), Dp[b].copy(), qp[b].copy(), det_at[b].copy(), vsig[b].copy(), lim_lo[b].copy(),
+                lim_hi[b].copy(), hb, fint[b].copy(), ffl[b].copy(),
+                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l,
+            )  # fmt: skip
+            r_eta[b] = re_eta
+            r_nu[b] = re_nu
+            r_tau[b] = re_tau
+            r_tau_app[b] = re_ta
+            r_z1d[b] = re_z1d
+            r_z1dd[b] = re_z1dd
+            r_u[b] = re_u
+            r_t[b] = re_t
+            r_leader[b] = re_l
+            held[b] = hb
+            out_rec[b] = k_rec
+            out_div[b] = k_div
+
+
+prange = range  # replaced by numba.prange when the batch kernel is built
 
 _JITTED = (
     "_k_damp",
@@ -1201,6 +1317,11 @@ _JITTED = (
 )
 
 
+#: inlined at numba-IR level into their callers: no call boundary, so no reference-count
+#: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
+_INLINED: frozenset[str] = frozenset({"_k_plant", "_k_actuate", "_k_capture"})
+
+
 def _build_kernel() -> Callable[..., Any]:
     """Compile (or load from numba's on-disk cache) the kernel; imports numba lazily."""
     global _KERNEL
@@ -1209,33 +1330,80 @@ def _build_kernel() -> Callable[..., Any]:
     import numba
 
     jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
+    inline = numba.njit(cache=True, error_model="numpy", fastmath=False, inline="always")
     g = globals()
     for name in _JITTED:
-        g[name] = jit(g[name])
+        g[name] = (inline if name in _INLINED else jit)(g[name])
     _KERNEL = g["_k_run"]
     return _KERNEL
 
 
-# ---------------------------------------------------------------- driver
-def simulate_fast(
-    problem: FleetProblem,
-    integrator: ExplicitRK,
-    record_every: int,
-    divergence_threshold: float,
-) -> Result | None:
-    """Run ``problem`` with the compiled kernel; ``None`` if it is not supported.
+def _build_batch_kernel() -> Callable[..., Any]:
+    """The parallel batch kernel ``_k_batch`` (compiled or loaded from cache on first use)."""
+    global _BATCH_KERNEL
+    if _BATCH_KERNEL is not None:
+        return _BATCH_KERNEL
+    _build_kernel()
+    import numba
 
-    The result equals that of the numpy fixed-step path to
-    round-off: same recorded samples, status, ``t_diverged``, message and
-    metadata.  The first call in a fresh environment compiles the kernel
-    (seconds); later calls load it from numba's on-disk cache.
+    g = globals()
+    g["prange"] = numba.prange
+    _BATCH_KERNEL = numba.njit(cache=True, error_model="numpy", fastmath=False, parallel=True)(g["_k_batch"])
+    return _BATCH_KERNEL
+
+
+_BATCH_KERNEL: Callable[..., Any] | None = None
+
+
+# ---------------------------------------------------------------- driver
+Storage = str  # "auto", "dense" or "csr"
+
+
+def _graph_arrays(
+    graphs: list[CommGraph | None], n: int, storage: Storage = "auto"
+) -> tuple[FloatArray, FloatArray, IntArray, IntArray, FloatArray]:
+    """(lap, pin, rp, ci, cv): the graph slots in dense or CSR storage for ``_k_disagree``.
+
+    ``"auto"`` uses CSR when the average number of neighbours over the
+    graphs in use is below N / 4, else dense.  Dense: ``lap`` (3, N, N) and
+    ``rp``, ``ci``, ``cv`` empty (3, 0); CSR: ``lap`` empty (3, 0, 0), the
+    nonzero Laplacian entries (diagonal included) row by row.
     """
-    if unsupported_reason(problem, integrator) is not None:
-        return None
-    tr = _translate(problem)
-    if tr is None:
-        return None
-    prm, cf, pf = tr
+    if storage not in ("auto", "dense", "csr"):
+        raise SimulationError(f"graph storage must be 'auto', 'dense' or 'csr', got {storage!r}")
+    pin = np.zeros((3, n))
+    used = [(k, g) for k, g in enumerate(graphs) if g is not None]
+    for k, g in used:
+        pin[k] = g.pinning
+    if storage == "auto":
+        if used:
+            off = sum(int(np.count_nonzero(g.laplacian)) - int(np.count_nonzero(np.diag(g.laplacian))) for _, g in used)
+            storage = "csr" if off / (n * len(used)) < n / 4 else "dense"
+        else:
+            storage = "dense"
+    if storage == "dense":
+        lap = np.zeros((3, n, n))
+        for k, g in used:
+            lap[k] = g.laplacian
+        return lap, pin, np.zeros((3, 0), dtype=np.int64), np.zeros((3, 0), dtype=np.int64), np.zeros((3, 0))
+    rows_cols = [np.nonzero(np.asarray(g.laplacian)) if g is not None else None for g in graphs]
+    nnz = max([1] + [rc[0].size for rc in rows_cols if rc is not None])
+    rp = np.zeros((3, n + 1), dtype=np.int64)
+    ci = np.zeros((3, nnz), dtype=np.int64)
+    cv = np.zeros((3, nnz))
+    for k, gk in enumerate(graphs):
+        rc = rows_cols[k]
+        if gk is None or rc is None:
+            continue
+        rows, cols = rc  # row-major order: rows ascending, columns ascending within a row
+        rp[k, 1:] = np.cumsum(np.bincount(rows, minlength=n))
+        ci[k, : cols.size] = cols
+        cv[k, : cols.size] = np.asarray(gk.laplacian)[rows, cols]
+    return np.zeros((3, 0, 0)), pin, rp, ci, cv
+
+
+def _steps(problem: FleetProblem, integrator: ExplicitRK, record_every: int) -> tuple[float, int]:
+    """(dt, number of steps), validated as the numpy path does."""
     if record_every < 1:
         raise SimulationError(f"record_every must be >= 1, got {record_every}")
     h = integrator.dt
@@ -1244,16 +1412,26 @@ def simulate_fast(
     n_steps = int(np.rint((problem.t_final - problem.t0) / h))  # == int(round(.)) of the numpy path
     if n_steps < 1:
         raise SimulationError(f"t_final - t0 = {problem.t_final - problem.t0} s is shorter than one step dt={h}")
-    try:
-        kernel = _build_kernel()
-    except ImportError:  # numba present but not importable (e.g. too new a numpy for it)
-        return None
+    return float(h), n_steps
 
-    # reference samples, exactly as _simulate_fixed takes them
+
+def _tableau(integrator: ExplicitRK) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float]:
+    """(a, b, c, c_sw, left) of the Butcher tableau; switching signals from the left at stage ends."""
     c = np.asarray(integrator.c, dtype=np.float64)
     s = c.size
-    times = problem.t0 + h * np.arange(n_steps + 1)
-    ref = problem.reference
+    a_tab = np.zeros((s, s))
+    for i, row in enumerate(integrator.a):
+        a_tab[i, : len(row)] = row
+    b_tab = np.asarray(integrator.b, dtype=np.float64)
+    left = 1.0 - 1e-9
+    c_sw = np.ascontiguousarray(np.where(c > 0, c * left, 0.0), dtype=np.float64)
+    return a_tab, b_tab, c, c_sw, left
+
+
+def _reference_samples(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[FloatArray, ...]:
+    """(P, V, A) at every RK node (n_steps, s, 3) and (LP, LV, LA) at the recording instants (n_steps + 1, 3)."""
+    n_steps = times.size - 1
+    s = c.size
     nodes = ref.sample((times[:-1, None] + c[None, :] * h).ravel())
     P = np.ascontiguousarray(nodes.p.reshape(n_steps, s, 3))
     V = np.ascontiguousarray(nodes.v.reshape(n_steps, s, 3))
@@ -1268,13 +1446,11 @@ def simulate_fast(
         dst[0] = first[0]
         dst[1:n_steps] = a[1:, 0]
         dst[n_steps] = b[0]
+    return P, V, A, LP, LV, LA
 
-    a_tab = np.zeros((s, s))
-    for i, row in enumerate(integrator.a):
-        a_tab[i, : len(row)] = row
-    b_tab = np.asarray(integrator.b, dtype=np.float64)
 
-    # switching events on the step grid, exactly as _simulate_fixed places them
+def _events(problem: FleetProblem, h: float, n_steps: int) -> tuple[IntArray, list[str]]:
+    """Switching events on the step grid, exactly as _simulate_fixed places them."""
     is_event = np.zeros(n_steps, dtype=np.int64)
     snapped = []
     for te in problem.event_times():
@@ -1283,75 +1459,36 @@ def simulate_fast(
             snapped.append(f"{te:g}->{problem.t0 + k_e * h:g}")
         if 0 <= k_e < n_steps:
             is_event[k_e] = 1
-    left = 1.0 - 1e-9  # switching signals from the left at stage ends
-    c_sw = np.ascontiguousarray(np.where(c > 0, c * left, 0.0), dtype=np.float64)
+    return is_event, snapped
 
+
+def _initial_state(problem: FleetProblem, n_xc: int, lp0: FloatArray, lv0: FloatArray) -> FloatArray | None:
+    """X0 = [eta0, nu0, xc0] (N, 6 + n_xc), or None if the controller state has an unexpected shape."""
     n = problem.plant.fleet.n_agents
-    xc0 = np.asarray(problem.controller.initial_state(problem.eta0, problem.nu0, start.p[0], start.v[0]), dtype=float)
-    if xc0.shape != (n, prm.n_xc):
+    xc0 = np.asarray(problem.controller.initial_state(problem.eta0, problem.nu0, lp0, lv0), dtype=float)
+    if xc0.shape != (n, n_xc):
         return None
-    X0 = np.ascontiguousarray(np.concatenate([problem.eta0, problem.nu0, xc0], axis=1), dtype=np.float64)
+    return np.ascontiguousarray(np.concatenate([problem.eta0, problem.nu0, xc0], axis=1), dtype=np.float64)
 
-    n_rec = n_steps // record_every + 1 + 1
-    shape = (n_rec, n, 3)
-    r_eta, r_nu, r_tau = np.empty(shape), np.empty(shape), np.empty(shape)
-    r_z1d, r_z1dd, r_u = np.empty(shape), np.empty(shape), np.empty(shape)
-    r_tau_app = np.empty(shape)
-    r_t = np.empty(n_rec)
-    r_leader = np.empty((n_rec, 3))
 
-    k_rec, k_div = kernel(
-        X0,
-        times,
-        float(h),
-        a_tab,
-        b_tab,
-        c_sw,
-        float(left),
-        is_event,
-        P,
-        V,
-        A,
-        LP,
-        LV,
-        LA,
-        int(record_every),
-        float(divergence_threshold),
-        prm.ipar,
-        prm.fpar,
-        prm.lam1,
-        prm.lam2,
-        prm.sigma,
-        prm.beta,
-        prm.alpha,
-        prm.lap,
-        prm.pin,
-        cf[0],
-        cf[1],
-        cf[2],
-        cf[3],
-        pf[0],
-        pf[1],
-        pf[2],
-        pf[3],
-        prm.det_at,
-        prm.vsig,
-        prm.lim_lo,
-        prm.lim_hi,
-        prm.held.copy(),
-        prm.fint,
-        prm.ffl,
-        r_eta,
-        r_nu,
-        r_tau,
-        r_tau_app,
-        r_z1d,
-        r_z1dd,
-        r_u,
-        r_t,
-        r_leader,
-    )
-    k_rec, k_div = int(k_rec), int(k_div)
+def _n_records(n_steps: int, record_every: int) -> int:
+    """Preallocated record slots: the initial sample, every record_every-th step, one spare."""
+    return n_steps // record_every + 1 + 1
+
+
+def _make_result(
+    problem: FleetProblem,
+    integrator: ExplicitRK,
+    record_every: int,
+    divergence_threshold: float,
+    times: FloatArray,
+    snapped: list[str],
+    k_rec: int,
+    k_div: int,
+    rec: tuple[FloatArray, ...],
+) -> Result:
+    """The Result of one kernel run; ``rec`` = (eta, nu, tau, tau_applied, z1d, z1dd, u, t, leader) records."""
+    r_eta, r_nu, r_tau, r_tau_app, r_z1d, r_z1dd, r_u, r_t, r_leader = rec
     status, t_div, message = "ok", None, ""
     if k_div >= 0:
         status = "diverged"
@@ -1360,7 +1497,7 @@ def simulate_fast(
             f"state left |x| < {divergence_threshold:g} (or became NaN) at t = {t_div:.3f} s; "
             "the closed loop is unstable for these gains/faults, or dt is too large"
         )
-    meta: dict[str, object] = {"integrator": integrator.name, "dt": h, "record_every": record_every}
+    meta: dict[str, object] = {"integrator": integrator.name, "dt": integrator.dt, "record_every": record_every}
     if snapped:
         meta["events_snapped"] = ", ".join(snapped)
     return Result(
@@ -1380,3 +1517,56 @@ def simulate_fast(
         message=message,
         metadata={**problem.metadata, **meta},
     )
+
+
+def simulate_fast(
+    problem: FleetProblem,
+    integrator: ExplicitRK,
+    record_every: int,
+    divergence_threshold: float,
+    *,
+    storage: Storage = "auto",
+) -> Result | None:
+    """Run ``problem`` with the compiled kernel; ``None`` if it is not supported.
+
+    The result equals that of the numpy fixed-step path to
+    round-off: same recorded samples, status, ``t_diverged``, message and
+    metadata.  The first call in a fresh environment compiles the kernel
+    (seconds); later calls load it from numba's on-disk cache.
+    ``storage`` picks the graph storage of the kernel (``"auto"``: CSR when
+    the graphs are sparse, see :func:`_graph_arrays`); results agree either way.
+    """
+    if unsupported_reason(problem, integrator) is not None:
+        return None
+    tr = _translate(problem)
+    if tr is None:
+        return None
+    prm, cf, pf = tr
+    h, n_steps = _steps(problem, integrator, record_every)
+    try:
+        kernel = _build_kernel()
+    except ImportError:  # numba present but not importable (e.g. too new a numpy for it)
+        return None
+
+    # reference samples, exactly as _simulate_fixed takes them
+    a_tab, b_tab, c, c_sw, left = _tableau(integrator)
+    times = np.asarray(problem.t0 + h * np.arange(n_steps + 1), dtype=np.float64)
+    P, V, A, LP, LV, LA = _reference_samples(problem.reference, times, c, h)
+    is_event, snapped = _events(problem, h, n_steps)
+    n = problem.plant.fleet.n_agents
+    X0 = _initial_state(problem, prm.n_xc, LP[0], LV[0])
+    if X0 is None:
+        return None
+    lap, pin, rp, ci, cv = _graph_arrays(prm.graphs, n, storage)
+
+    n_rec = _n_records(n_steps, record_every)
+    shape = (n_rec, n, 3)
+    rec = (*(np.empty(shape) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, 3)))
+
+    k_rec, k_div = kernel(
+        X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, P, V, A, LP, LV, LA,
+        int(record_every), float(divergence_threshold), prm.ipar, prm.fpar, prm.lam1, prm.lam2, prm.sigma,
+        prm.beta, prm.alpha, lap, pin, rp, ci, cv, cf[0], cf[1], cf[2], cf[3], pf[0], pf[1], pf[2], pf[3],
+        prm.det_at, prm.vsig, prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec,
+    )  # fmt: skip
+    return _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)

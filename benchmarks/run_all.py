@@ -1,0 +1,221 @@
+"""All performance benchmarks of the issue "speed and scale", side by side in one run.
+
+Usage::
+
+    python benchmarks/run_all.py [--quick]
+
+(a) agent-steps/s of the semi-decentralized DSC against B*N (1 and 2 threads),
+(b) thesis 3.7.2 end to end (cold in a fresh process, warm in this one),
+(c) a 1000-run Monte-Carlo (6 agents x 100 s) via simulate_batch,
+(d) pure-Python per-agent loop and python-control baselines (checked first),
+(e) fraction of the machine's measured FMA peak.
+Not part of the unit tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from shoal.control import ConsensusDSC, ConsensusGains, DSCGains
+from shoal.formation.offsets import thesis_formation
+from shoal.formation.reference import Reference
+from shoal.graphs import from_edges
+from shoal.graphs.thesis import fig_3_2
+from shoal.sim import FleetPlant, FleetProblem, rk4, simulate
+from shoal.sim.batch import simulate_batch
+from shoal.vehicles import FleetModel, ThesisUncertainty, get_vehicle
+
+REF = Reference.from_text("15*sin(t/8)", "t/3", "pi/6")
+#: hand count of the floating-point operations of one agent-step (rk4, semi-decentralized
+#: consensus DSC, N = 6 on the Fig. 3.2 graph, dense storage), from the kernel source:
+#: per stage: formation error + 2 disagreements (2 x (6 x 6 mul+add + 9)) = 3 + 90; consensus rate with
+#: vector norm 22; analytic second derivative 40; DSC law (rotations 8, 3 x 11, rho 2, M, C, D products 45,
+#: sums 6) 94; plant (kinematics 6, C 6, D 15, M^-1 15, sums 9, uncertainty 10) 61; RK stage sums 9 x 2;
+#: i.e. ~328 per stage, x 4 stages + RK update 9 x 8 = ~1384 flops; 24 sin/cos calls per agent-step not counted.
+FLOPS_PER_AGENT_STEP = 1384
+
+
+def fleet_problem(n: int, t_final: float, seed: int = 0, graph: object | None = None) -> FleetProblem:
+    fl = FleetModel(tuple(get_vehicle("thesis-model-1") for _ in range(n)))
+    sig = np.array(thesis_formation(n).offsets)
+    g = fig_3_2() if graph is None else graph
+    ctrl = ConsensusDSC(fl, DSCGains.uniform(1.8, 2.9, 10.0, n), ThesisUncertainty(), g, ConsensusGains(2.0, 4.0, 0.1), sig,
+                        scheme="semi_desired")  # type: ignore[arg-type]  # fmt: skip
+    rng = np.random.default_rng(seed)
+    return FleetProblem(FleetPlant(fl, ThesisUncertainty()), ctrl, REF, sig + rng.normal(scale=2.0, size=(n, 3)),
+                        np.zeros((n, 3)), t_final, sig)  # fmt: skip
+
+
+def sparse_graph(n: int, seed: int = 0) -> object:
+    rng = np.random.default_rng(seed)
+    edges = [(i, i % n + 1, 1.0) for i in range(1, n + 1)]
+    edges += [(int(a), int(b), 0.5) for a, b in rng.integers(1, n + 1, size=(n // 2, 2)) if a != b]
+    return from_edges(n, edges, pinned=range(1, n + 1, 50))  # ~3-4 neighbours each
+
+
+def best(f: object, repeat: int = 3) -> float:
+    out = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        f()  # type: ignore[operator]
+        out.append(time.perf_counter() - t)
+    return min(out)
+
+
+def bench_throughput(quick: bool) -> None:
+    print("\n(a) agent-steps/s, semi-decentralized DSC, rk4 dt=0.01, record only start/end (wall time of simulate_batch)")
+    print(f"{'N':>5} {'B':>6} {'B*N':>7} {'steps':>6} {'1 thread':>12} {'2 threads':>12} {'ratio':>6}  kernel-only 1T / 2T")
+    cases = [(6, 1), (6, 10), (6, 100), (6, 600), (6, 2000), (6, 16000), (1000, 1), (1000, 2), (1000, 100)]
+    if quick:
+        cases = [(6, 1), (6, 100), (6, 600), (1000, 1)]
+    for n, b in cases:
+        steps = int(max(20, min(2000, 4e6 / (n * b))))
+        g = None if n == 6 else sparse_graph(n)
+        probs = [fleet_problem(n, steps * 0.01, seed=k, graph=g) for k in range(min(b, 50))]
+        probs = [probs[k % len(probs)] for k in range(b)]
+        rates, krates = [], []
+        for th in (1, 2):
+            st: dict[str, float] = {}
+            w = best(lambda th=th, st=st: simulate_batch(probs, rk4(0.01), steps, 1e6, n_threads=th, stats=st), 2)  # noqa: B023
+            rates.append(n * b * steps / w)
+            krates.append(n * b * steps / st["kernel"])
+        print(f"{n:5d} {b:6d} {n * b:7d} {steps:6d} {rates[0] / 1e6:10.2f} M {rates[1] / 1e6:10.2f} M {rates[1] / rates[0]:6.2f}"
+              f"  {krates[0] / 1e6:.2f} M / {krates[1] / 1e6:.2f} M")  # fmt: skip
+
+
+def bench_thesis(quick: bool) -> None:
+    print("\n(b) thesis 3.7.2 end to end: load_scenario('thesis/3.7.2') -> run_scenario (3 schemes x 6 agents x 60 s)")
+    code = (
+        "import time; t=time.perf_counter(); from shoal.scenarios.loader import load_scenario; "
+        "from shoal.study.runner import run_scenario; r = run_scenario(load_scenario('thesis/3.7.2')); "
+        "print(time.perf_counter()-t)"
+    )
+    env = dict(os.environ)
+    cold = float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout)
+    print(f"  fresh process, numba disk cache warm (imports + cache load + run): {cold:8.3f} s")
+    from shoal.scenarios.loader import load_scenario
+    from shoal.study.runner import run_scenario
+
+    run_scenario(load_scenario("thesis/3.7.2"))
+    warm = best(lambda: run_scenario(load_scenario("thesis/3.7.2")), 3)
+    print(f"  warm (same process, best of 3):                                    {warm * 1e3:8.1f} ms")
+    p = fleet_problem(6, 100.0)
+    simulate(p, integrator=rk4(0.01))
+    w1 = best(lambda: simulate(p, integrator=rk4(0.01)), 5)
+    w2 = best(lambda: simulate(p, integrator=rk4(0.01), record_every=100), 5)
+    print(f"  six agents x 100 s, simulate() warm: record_every=1 {w1 * 1e3:.1f} ms, record_every=100 {w2 * 1e3:.1f} ms"
+          "  (target < 20 ms)")  # fmt: skip
+
+
+def bench_monte_carlo(quick: bool) -> None:
+    runs = 200 if quick else 1000
+    print(f"\n(c) Monte-Carlo: {runs} runs x 6 agents x 100 s, random initial states, simulate_batch, record_every=100")
+    probs = [fleet_problem(6, 100.0, seed=k) for k in range(runs)]
+    for th in (1, 2):
+        st: dict[str, float] = {}
+        t = time.perf_counter()
+        res = simulate_batch(probs, rk4(0.01), 100, 1e6, n_threads=th, stats=st)
+        w = time.perf_counter() - t
+        ok = sum(r.status == "ok" for r in res)
+        print(f"  {th} thread(s): {w:7.2f} s total (prepare {st['prepare']:.2f}, kernel {st['kernel']:.2f}), {ok}/{runs} ok"
+              f"  (target < 5 s for 1000)")  # fmt: skip
+
+
+def bench_baselines(quick: bool) -> None:
+    from baseline_python_loop import PythonLoopFleet
+
+    t_final = 10.0 if quick else 100.0
+    print(f"\n(d) baselines on the same 6-agent {t_final:g} s scenario (rk4 dt=0.01 for shoal and the Python loop)")
+    p = fleet_problem(6, t_final)
+    res = simulate(p, integrator=rk4(0.01), engine="numba")
+    base = PythonLoopFleet(p)
+    t = time.perf_counter()
+    ts, xs = base.run_rk4(t_final, 0.01)
+    t_loop = time.perf_counter() - t
+    X = np.asarray(xs).reshape(len(xs), 6, 9)
+    err_loop = float(np.max(np.abs(X[:, :, 0:3] - res.eta)))
+    print(f"  check: max |eta_loop - eta_shoal| = {err_loop:.2e} (tolerance 1e-9)")
+    assert err_loop < 1e-9
+    t_shoal = best(lambda: simulate(p, integrator=rk4(0.01), engine="numba"), 5)
+    print(f"  pure-Python per-agent loop: {t_loop:8.2f} s   shoal warm: {t_shoal * 1e3:.1f} ms   ratio {t_loop / t_shoal:8.0f} x")
+    try:
+        import control
+    except ImportError:
+        print("  python-control not installed (pip install control): skipped")
+        return
+    sys_ = control.NonlinearIOSystem(lambda t, x, u, params: np.asarray(base.rhs(t, list(x))), None,
+                                     inputs=0, outputs=54, states=54, name="fleet")  # fmt: skip
+    T = np.asarray(ts)
+    t = time.perf_counter()
+    resp = control.input_output_response(sys_, T, 0, X0=np.asarray(base.x0),
+                                         solve_ivp_method="RK45", solve_ivp_kwargs={"rtol": 1e-9, "atol": 1e-9})  # fmt: skip
+    t_ctl = time.perf_counter() - t
+    Xc = np.asarray(resp.states).T.reshape(len(T), 6, 9)
+    err_ctl = float(np.max(np.abs(Xc[:, :, 0:3] - res.eta)))
+    print(f"  check: max |eta_control - eta_shoal| = {err_ctl:.2e}")
+    print("  (tolerance 2e-4: the rk4 dt=0.01 truncation error of shoal against RK45 at rtol=atol=1e-9)")
+    assert err_ctl < 2e-4
+    print(f"  python-control input_output_response: {t_ctl:8.2f} s   ratio to shoal {t_ctl / t_shoal:8.0f} x  (target >= 1000 x)")
+
+
+def bench_peak() -> None:
+    import numba
+
+    print("\n(e) fraction of the floating-point peak")
+
+    @numba.njit(fastmath=True)
+    def fma_loop(acc: np.ndarray, a: float, b: float, m: int) -> float:
+        for _ in range(m):
+            for k in range(acc.size):
+                acc[k] = acc[k] * a + b
+        return acc.sum()
+
+    acc = np.ones(64)
+    fma_loop(acc, 0.999999, 1e-7, 10)
+    m = 2_000_000
+    w = best(lambda: fma_loop(acc, 0.999999, 1e-7, m), 3)
+    peak = 2.0 * acc.size * m / w
+    print(
+        f"  measured FMA peak, one core (numba fastmath loop, 64 accumulators in L1, 2 flops per FMA): {peak / 1e9:.1f} GFLOP/s"
+    )
+    p = fleet_problem(6, 1.0)
+    probs = [fleet_problem(6, 10.0, seed=k) for k in range(600)]
+    st: dict[str, float] = {}
+    simulate_batch(probs[:2], rk4(0.01), 1000, 1e6, n_threads=1)
+    simulate_batch(probs, rk4(0.01), 1000, 1e6, n_threads=1, stats=st)
+    rate = 600 * 6 * 1000 / st["kernel"]
+    del p
+    print(f"  kernel, 600 x 6 agents, 1 thread: {rate / 1e6:.2f} M agent-steps/s x {FLOPS_PER_AGENT_STEP} flops = "
+          f"{rate * FLOPS_PER_AGENT_STEP / 1e9:.2f} GFLOP/s")  # fmt: skip
+    print(f"  = {100 * rate * FLOPS_PER_AGENT_STEP / peak:.1f} % of the measured peak")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
+    args = ap.parse_args()
+    lines = subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()
+    model = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("Model name")), platform.processor())
+    print(f"{time.strftime('%Y-%m-%d %H:%M')}  {model}, {os.cpu_count()} cores, python {platform.python_version()}")
+    t = time.perf_counter()
+    simulate_batch([fleet_problem(6, 0.1)], rk4(0.01), 1, 1e6)
+    print(f"batch kernel compile or cache load: {time.perf_counter() - t:.2f} s")
+    bench_throughput(args.quick)
+    bench_thesis(args.quick)
+    bench_monte_carlo(args.quick)
+    bench_baselines(args.quick)
+    bench_peak()
+
+
+if __name__ == "__main__":
+    main()

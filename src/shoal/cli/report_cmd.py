@@ -1,0 +1,60 @@
+"""``shoal report`` and ``shoal animate``: registered on the main app by :func:`register`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from shoal.errors import ShoalError
+
+EXIT_INPUT = 2
+
+
+def _fail(message: str) -> typer.Exit:
+    Console(stderr=True, highlight=False).print(f"[bold red]error:[/] {message}", soft_wrap=True)
+    return typer.Exit(EXIT_INPUT)
+
+
+def report_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="A directory written by `shoal run` (or a sweep store with manifest.json)")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output file (default RUN_DIR/report.html)")] = None,
+) -> None:
+    """Write RUN_DIR/report.html: one self-contained, offline page with the scenario, interactive plots and metrics."""
+    from shoal.report.html import write_report
+
+    if not run_dir.is_dir():
+        raise _fail(f"{run_dir} is not a directory; give the output directory of `shoal run`")
+    try:
+        path = write_report(run_dir, out)
+    except ShoalError as exc:
+        raise _fail(str(exc)) from None
+    Console(highlight=False).print(f"wrote [bold]{path}[/]")
+
+
+def animate_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="A directory written by `shoal run`")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="fleet.gif or fleet.mp4 (default RUN_DIR/fleet.gif)")] = None,
+    case: Annotated[str | None, typer.Option("--case", help="Case label (default: the first)")] = None,
+    scheme: Annotated[str | None, typer.Option("--scheme", help="Scheme id or label (default: the first)")] = None,
+    fps: Annotated[int, typer.Option("--fps", min=1, max=60, help="Frames per second")] = 20,
+    frames: Annotated[int, typer.Option("--frames", min=2, help="At most this many frames")] = 150,
+) -> None:
+    """Animate the fleet in the plane: virtual leader, formation links coloured by distance error, faulty vehicles marked."""
+    from shoal.report.animate import animate
+
+    if not run_dir.is_dir():
+        raise _fail(f"{run_dir} is not a directory; give the output directory of `shoal run`")
+    try:
+        path = animate(run_dir, out, case, scheme, fps=fps, max_frames=frames)
+    except ShoalError as exc:
+        raise _fail(str(exc)) from None
+    Console(highlight=False).print(f"wrote [bold]{path}[/]")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``report`` and ``animate`` commands to ``app``."""
+    app.command("report")(report_cmd)
+    app.command("animate")(animate_cmd)

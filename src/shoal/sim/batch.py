@@ -1,0 +1,327 @@
+"""Compiled batched engine: many problems of one structure in one parallel numba call.
+
+:func:`simulate_batch` translates every problem with the same code as the
+single-problem fast path (:mod:`shoal.sim.fast`), stacks the per-problem
+arrays (initial states, controller and plant parameters, gains, graph
+weights, pinning, FDI reports, actuator faults, uncertainty scales) along a
+leading batch axis, and runs the sequential kernel ``fast._k_run`` on every
+slice inside one ``numba.njit(parallel=True)`` loop (``prange`` over the
+batch).  Each problem therefore gives exactly the result
+:func:`shoal.sim.fast.simulate_fast` gives for it, which equals the numpy
+reference path to round-off.
+
+Problems are *grouped by structure*: the stacked arrays need the same number
+of agents, controller-state width, number of steps, start time and graph
+storage (dense or CSR).  Controller classes and mode flags may differ inside
+a group (they are per-problem integer flags of the kernel).  Each group is
+one kernel call; problems the compiled kernel does not support fall back to
+:func:`shoal.sim.simulate.simulate`, one by one.  Results come back in input
+order.
+
+Reference trajectories are sampled once per distinct :class:`Reference`
+object of a group (share one object among the problems of a Monte-Carlo
+study); memory for the recorded samples is preallocated for
+``n_steps // record_every + 2`` samples per problem only.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shoal.errors import SimulationError
+from shoal.sim import fast
+from shoal.sim.integrators import ExplicitRK, Integrator, rk4
+from shoal.sim.result import Result
+from shoal.sim.simulate import FleetProblem, _check_lock_onsets, simulate
+
+__all__ = ["BatchPlan", "plan_batch", "simulate_batch"]
+
+FloatArray = fast.FloatArray
+IntArray = fast.IntArray
+
+GroupKey = tuple[int, int, int, float, bool]
+
+
+@dataclass
+class _Item:
+    """One translated problem, ready to be stacked."""
+
+    index: int
+    prm: Any
+    cf: tuple[FloatArray, ...]
+    pf: tuple[FloatArray, ...]
+    graph: tuple[FloatArray, FloatArray, IntArray, IntArray, FloatArray]
+    n_steps: int
+
+
+@dataclass
+class BatchPlan:
+    """How :func:`simulate_batch` splits a list of problems.
+
+    ``groups``: the indices of the problems run together in one kernel call,
+    per structure key ``(n_agents, controller states per agent, n_steps, t0,
+    csr)``; ``fallback``: indices run by :func:`simulate` one by one, with
+    the reason.
+    """
+
+    groups: dict[GroupKey, list[int]] = field(default_factory=dict)
+    fallback: dict[int, str] = field(default_factory=dict)
+    items: dict[int, _Item] = field(default_factory=dict, repr=False)
+
+
+def plan_batch(
+    problems: Sequence[FleetProblem],
+    integrator: Integrator | None = None,
+    record_every: int = 1,
+    *,
+    storage: fast.Storage = "auto",
+) -> BatchPlan:
+    """Translate ``problems`` and group them by structure (see :class:`BatchPlan`)."""
+    integ = integrator if integrator is not None else rk4(0.01)
+    plan = BatchPlan()
+    for k, p in enumerate(problems):
+        why = fast._static_reason(p, integ)
+        tr = None
+        if why is None:
+            try:
+                tr = fast._translate(p)
+            except (AttributeError, TypeError, ValueError) as exc:
+                why = f"controller parameters could not be translated: {exc}"
+            if tr is None and why is None:
+                why = "controller options or parameter shapes are not supported by the compiled kernel"
+        if tr is None:
+            plan.fallback[k] = why or "not supported"
+            continue
+        assert isinstance(integ, ExplicitRK)
+        prm, cf, pf = tr
+        _, n_steps = fast._steps(p, integ, record_every)
+        n = p.plant.fleet.n_agents
+        graph = fast._graph_arrays(prm.graphs, n, storage)
+        key: GroupKey = (n, int(prm.n_xc), n_steps, float(p.t0), bool(graph[2].shape[1] > 0))
+        plan.groups.setdefault(key, []).append(k)
+        plan.items[k] = _Item(k, prm, cf, pf, graph, n_steps)
+    return plan
+
+
+def _set_threads(n_threads: int | None) -> int | None:
+    """Set numba's thread count for this call; returns the previous count (None: unchanged)."""
+    if n_threads is None:
+        return None
+    import numba
+
+    top = int(getattr(numba.config, "NUMBA_NUM_THREADS"))  # noqa: B009
+    if not 1 <= n_threads <= top:
+        raise SimulationError(f"n_threads must be between 1 and {top} (NUMBA_NUM_THREADS), got {n_threads}")
+    prev = int(numba.get_num_threads())
+    numba.set_num_threads(int(n_threads))
+    return prev
+
+
+def simulate_batch(
+    problems: Sequence[FleetProblem],
+    integrator: Integrator | None = None,
+    record_every: int = 1,
+    divergence_threshold: float = 1e6,
+    n_threads: int | None = None,
+    *,
+    storage: fast.Storage = "auto",
+    stats: dict[str, float] | None = None,
+) -> list[Result]:
+    """Simulate many problems; one parallel compiled call per group of equal structure.
+
+    Parameters
+    ----------
+    problems
+        The runs; their order is kept in the returned list.
+    integrator, record_every, divergence_threshold
+        As in :func:`~shoal.sim.simulate.simulate`, the same for every problem
+        (``integrator=None`` means ``rk4(0.01)``).
+    n_threads
+        numba threads for the parallel loop over the batch (default: numba's
+        current setting, normally every core).
+    storage
+        Graph storage in the kernel: ``"auto"`` (CSR when the average degree is
+        below N/4), ``"dense"`` or ``"csr"``.
+    stats
+        If given, filled with wall times in seconds: ``prepare`` (translation,
+        reference sampling, stacking), ``kernel`` (compiled calls, including
+        the first call's compilation or cache load), ``results`` (building the
+        Result objects) and ``fallback`` (problems run by ``simulate``).
+
+    Returns
+    -------
+    list of Result
+        ``simulate_batch(ps)[k]`` equals ``simulate(ps[k], engine="numpy")`` to
+        ~1e-9 relative (the numba fast path's result, to the bit).
+    """
+    integ = integrator if integrator is not None else rk4(0.01)
+    if record_every < 1:
+        raise SimulationError(f"record_every must be >= 1, got {record_every}")
+    if storage not in ("auto", "dense", "csr"):
+        raise SimulationError(f"graph storage must be 'auto', 'dense' or 'csr', got {storage!r}")
+    timings = {"prepare": 0.0, "kernel": 0.0, "results": 0.0, "fallback": 0.0}
+    t_start = time.perf_counter()
+    if isinstance(integ, ExplicitRK) and integ.dt > 0:
+        for p in problems:
+            _check_lock_onsets(p, integ.dt)
+    plan = plan_batch(problems, integ, record_every, storage=storage)
+    results: list[Result | None] = [None] * len(problems)
+    kernel = None
+    if plan.groups:
+        try:
+            kernel = fast._build_batch_kernel()
+        except ImportError:  # numba present but not importable
+            for idx in plan.groups.values():
+                for k in idx:
+                    plan.fallback[k] = "numba could not be imported"
+            plan.groups = {}
+    timings["prepare"] += time.perf_counter() - t_start
+    if plan.groups:
+        assert isinstance(integ, ExplicitRK) and kernel is not None
+        prev = _set_threads(n_threads)
+        try:
+            for key, idx in plan.groups.items():
+                _run_group(kernel, problems, plan, key, idx, integ, record_every, divergence_threshold, results, timings)
+        finally:
+            if prev is not None:
+                import numba
+
+                numba.set_num_threads(prev)
+    t0 = time.perf_counter()
+    for k in sorted(plan.fallback):
+        results[k] = simulate(problems[k], integrator=integ, record_every=record_every, divergence_threshold=divergence_threshold)
+    timings["fallback"] += time.perf_counter() - t0
+    if stats is not None:
+        stats.update(timings)
+    out = [r for r in results if r is not None]
+    assert len(out) == len(problems)
+    return out
+
+
+def _run_group(
+    kernel: Any,
+    problems: Sequence[FleetProblem],
+    plan: BatchPlan,
+    key: GroupKey,
+    idx: list[int],
+    integ: ExplicitRK,
+    record_every: int,
+    divergence_threshold: float,
+    results: list[Result | None],
+    timings: dict[str, float],
+) -> None:
+    """Stack the problems ``idx`` of one structure, run the batch kernel, fill ``results``."""
+    t_prep = time.perf_counter()
+    n, n_xc, n_steps, t0, _ = key
+    h = float(integ.dt)
+    a_tab, b_tab, c, c_sw, left = fast._tableau(integ)
+    times = np.asarray(t0 + h * np.arange(n_steps + 1), dtype=np.float64)
+    items = [plan.items[k] for k in idx]
+
+    # reference samples once per distinct reference object
+    ref_slot: dict[int, int] = {}
+    samples: list[tuple[FloatArray, ...]] = []
+    ref_idx = np.empty(len(idx), dtype=np.int64)
+    for b, k in enumerate(idx):
+        ref = problems[k].reference
+        slot = ref_slot.get(id(ref))
+        if slot is None:
+            slot = ref_slot[id(ref)] = len(samples)
+            samples.append(fast._reference_samples(ref, times, c, h))
+        ref_idx[b] = slot
+    P, V, A, LP, LV, LA = (np.stack([s[j] for s in samples]) for j in range(6))
+
+    X0s, events, snapped_all, keep = [], [], [], []
+    for b, k in enumerate(idx):
+        X0 = fast._initial_state(problems[k], n_xc, LP[ref_idx[b], 0], LV[ref_idx[b], 0])
+        if X0 is None:
+            plan.fallback[k] = "controller initial state has an unexpected shape"
+            continue
+        ev, snapped = fast._events(problems[k], h, n_steps)
+        X0s.append(X0)
+        events.append(ev)
+        snapped_all.append(snapped)
+        keep.append(b)
+    if not keep:
+        timings["prepare"] += time.perf_counter() - t_prep
+        return
+    items = [items[b] for b in keep]
+    idx = [idx[b] for b in keep]
+    ref_idx = np.ascontiguousarray(ref_idx[keep])
+    B = len(idx)
+    has_act = any(it.prm.ipar[fast._I_ACT] != 0 for it in items)
+    is_event = np.stack(events) if has_act else np.zeros((B, 1), dtype=np.int64)
+
+    def stack(get: Any) -> Any:
+        return np.ascontiguousarray(np.stack([get(it) for it in items]))
+
+    ipar = stack(lambda it: it.prm.ipar)
+    fpar = stack(lambda it: it.prm.fpar)
+    lam1, lam2 = stack(lambda it: it.prm.lam1), stack(lambda it: it.prm.lam2)
+    sigma, beta, alpha = stack(lambda it: it.prm.sigma), stack(lambda it: it.prm.beta), stack(lambda it: it.prm.alpha)
+    det_at, vsig = stack(lambda it: it.prm.det_at), stack(lambda it: it.prm.vsig)
+    lim_lo, lim_hi = stack(lambda it: it.prm.lim_lo), stack(lambda it: it.prm.lim_hi)
+    held = stack(lambda it: it.prm.held.copy())
+    # fault tables padded with rows that never match an agent (agent -1, LOE, never starting)
+    pad_int = np.zeros(fast._N_FINT, dtype=np.int64)
+    pad_int[fast._FI_AGENT] = -1
+    nf = max(1, max(it.prm.fint.shape[0] for it in items))
+    fint = np.tile(pad_int, (B, nf, 1))
+    ffl = np.zeros((B, nf, fast._N_FFL))
+    ffl[:, :, fast._FF_ONSET] = np.inf
+    for b, it in enumerate(items):
+        m = it.prm.fint.shape[0]
+        fint[b, :m] = it.prm.fint
+        ffl[b, :m] = it.prm.ffl
+    Mc, Mci, Dc, qc = (stack(lambda it, j=j: it.cf[j]) for j in range(4))
+    Mp, Mpi, Dp, qp = (stack(lambda it, j=j: it.pf[j]) for j in range(4))
+    lap = stack(lambda it: it.graph[0])
+    pin = stack(lambda it: it.graph[1])
+    rp = stack(lambda it: it.graph[2])
+    nnz = max(it.graph[3].shape[1] for it in items)
+    ci = np.zeros((B, 3, nnz), dtype=np.int64)
+    cv = np.zeros((B, 3, nnz))
+    for b, it in enumerate(items):
+        m = it.graph[3].shape[1]
+        ci[b, :, :m] = it.graph[3]
+        cv[b, :, :m] = it.graph[4]
+    X0 = np.ascontiguousarray(np.stack(X0s))
+
+    n_rec = fast._n_records(n_steps, record_every)
+    shape = (B, n_rec, n, 3)
+    rec = (*(np.empty(shape) for _ in range(7)), np.empty((B, n_rec)), np.empty((B, n_rec, 3)))
+    out_rec = np.zeros(B, dtype=np.int64)
+    out_div = np.full(B, -1, dtype=np.int64)
+    timings["prepare"] += time.perf_counter() - t_prep
+
+    import numba
+
+    n_chunks = min(B, 4 * int(numba.get_num_threads()))
+    t_k = time.perf_counter()
+    kernel(
+        X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, ref_idx, P, V, A, LP, LV, LA,
+        int(record_every), float(divergence_threshold), ipar, fpar, lam1, lam2, sigma, beta, alpha,
+        lap, pin, rp, ci, cv, Mc, Mci, Dc, qc, Mp, Mpi, Dp, qp, det_at, vsig, lim_lo, lim_hi, held, fint, ffl,
+        *rec, out_rec, out_div, int(n_chunks),
+    )  # fmt: skip
+    timings["kernel"] += time.perf_counter() - t_k
+
+    t_r = time.perf_counter()
+    for b, k in enumerate(idx):
+        results[k] = fast._make_result(
+            problems[k],
+            integ,
+            record_every,
+            divergence_threshold,
+            times,
+            snapped_all[b],
+            int(out_rec[b]),
+            int(out_div[b]),
+            tuple(r[b] for r in rec),
+        )
+    timings["results"] += time.perf_counter() - t_r

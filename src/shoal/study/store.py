@@ -1,0 +1,234 @@
+"""The results store of a sweep: a directory of Parquet files and a ``manifest.json``.
+
+Layout::
+
+    STORE/
+      manifest.json              scenario (name, source, sha256, content), grid, Monte-Carlo N and seed,
+                                 the planned runs (run_id, parameters, seed), column types, schema version
+      results/part-00000.parquet one row per (run_id, case, scheme, agent, dof, metric): run_id, the
+                                 parameter columns (named by their dotted key), seed, case, scheme,
+                                 agent, dof, metric, value  (the metrics.csv layout plus the swept keys)
+      runs/part-00000.parquet    one row per (run_id, case, scheme): run_id, parameters, seed, case,
+                                 scheme, label, status (ok | diverged | failed | error), t_diverged,
+                                 message, wall_s
+
+Every chunk is written as ``results/part-K`` first and ``runs/part-K`` second,
+each to a temporary file renamed into place, so a ``runs`` part is the commit
+marker of its chunk: a run is finished exactly when its rows are in a
+``runs`` part.  Opening a store removes temporary files and ``results`` parts
+whose ``runs`` part never appeared (a crash between the two renames).
+
+Read it with anything that reads Parquet, e.g. ``pandas.read_parquet("STORE/results")``,
+``pyarrow.dataset.dataset("STORE/runs")`` or DuckDB
+``SELECT * FROM 'STORE/results/*.parquet'``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from shoal.errors import ShoalError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+    import pyarrow as pa
+
+SCHEMA_VERSION = 1
+STORE_FORMAT = "shoal-sweep"
+MANIFEST = "manifest.json"
+RESULT_COLUMNS = ("case", "scheme", "agent", "dof", "metric", "value")
+RUN_COLUMNS = ("case", "scheme", "label", "status", "t_diverged", "message", "wall_s")
+_PART = re.compile(r"^part-(\d{5,})\.parquet$")
+
+
+class StoreError(ShoalError, ValueError):
+    """A results store cannot be used (made by another command, unreadable, not a store)."""
+
+
+def _pa() -> Any:
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet  # registers pa.parquet
+    except ImportError as exc:  # pragma: no cover - pyarrow is a core dependency
+        raise StoreError("the sweep store needs pyarrow; install it with `pip install pyarrow`") from exc
+    return pa
+
+
+def arrow_type(kind: str) -> pa.DataType:
+    """Arrow type of a parameter column kind (``bool``, ``int``, ``float``, ``str``)."""
+    pa = _pa()
+    return {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(), "str": pa.string()}[kind]
+
+
+def results_schema(param_types: dict[str, str]) -> pa.Schema:
+    """Schema of every ``results`` part."""
+    pa = _pa()
+    fields = [pa.field("run_id", pa.int64(), nullable=False)]
+    fields += [pa.field(k, arrow_type(t)) for k, t in param_types.items()]
+    fields += [pa.field("seed", pa.int64())]
+    fields += [pa.field(c, pa.string()) for c in ("case", "scheme", "agent", "dof", "metric")]
+    fields += [pa.field("value", pa.float64())]
+    return pa.schema(fields)
+
+
+def runs_schema(param_types: dict[str, str]) -> pa.Schema:
+    """Schema of every ``runs`` part."""
+    pa = _pa()
+    fields = [pa.field("run_id", pa.int64(), nullable=False)]
+    fields += [pa.field(k, arrow_type(t)) for k, t in param_types.items()]
+    fields += [pa.field("seed", pa.int64())]
+    fields += [pa.field(c, pa.string()) for c in ("case", "scheme", "label", "status")]
+    fields += [pa.field("t_diverged", pa.float64()), pa.field("message", pa.string()), pa.field("wall_s", pa.float64())]
+    return pa.schema(fields)
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _atomic_write_table(path: Path, table: pa.Table) -> None:
+    pa = _pa()
+    sink = pa.BufferOutputStream()
+    pa.parquet.write_table(table, sink, compression="zstd")
+    _atomic_write_bytes(path, sink.getvalue().to_pybytes())
+
+
+class SweepStore:
+    """A results store directory (see the module docstring for the layout)."""
+
+    def __init__(self, path: Path, manifest: dict[str, Any]) -> None:
+        self.path = Path(path)
+        self.manifest = manifest
+        self.param_types: dict[str, str] = dict(manifest["param_types"])
+
+    # -- opening -----------------------------------------------------------------------------------------------
+    @staticmethod
+    def read_manifest(path: Path) -> dict[str, Any]:
+        """The manifest of an existing store (StoreError if there is none)."""
+        mf = Path(path) / MANIFEST
+        if not mf.is_file():
+            raise StoreError(f"{path} is not a sweep store (it has no {MANIFEST}); give the --out directory of a sweep")
+        try:
+            data = json.loads(mf.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise StoreError(f"{mf} cannot be read ({exc}); it is not a valid sweep manifest") from None
+        if not isinstance(data, dict) or data.get("format") != STORE_FORMAT:
+            raise StoreError(f"{mf} is not a shoal sweep manifest")
+        if data.get("schema_version") != SCHEMA_VERSION:
+            raise StoreError(
+                f"{path} was written with store schema version {data.get('schema_version')}, this shoal reads "
+                f"version {SCHEMA_VERSION}; use a new --out directory"
+            )
+        return data
+
+    @classmethod
+    def open(cls, path: Path) -> SweepStore:
+        """Open an existing store for reading."""
+        return cls(Path(path), cls.read_manifest(Path(path)))
+
+    @classmethod
+    def create_or_resume(cls, path: Path, manifest: dict[str, Any], describe_difference: Any = None) -> SweepStore:
+        """Create a store, or reopen one made by the same command (same ``fingerprint``).
+
+        ``describe_difference(old, new) -> str`` explains a mismatch in the error message.
+        """
+        path = Path(path)
+        if path.exists() and not path.is_dir():
+            raise StoreError(f"{path} exists and is not a directory; give a new or existing store directory as --out")
+        if (path / MANIFEST).is_file():
+            old = cls.read_manifest(path)
+            if old.get("fingerprint") != manifest["fingerprint"]:
+                why = describe_difference(old, manifest) if describe_difference is not None else "the inputs differ"
+                raise StoreError(
+                    f"{path} holds a sweep made by a different command ({why}); it is not resumed. "
+                    "Run the original command to resume it, or give a new --out directory."
+                )
+            store = cls(path, old)
+        else:
+            if path.is_dir() and any(path.iterdir()):
+                raise StoreError(f"{path} is a non-empty directory without {MANIFEST}; give a new or empty --out directory")
+            try:
+                (path / "results").mkdir(parents=True, exist_ok=True)
+                (path / "runs").mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise StoreError(f"cannot create the store directory {path}: {exc.strerror}") from None
+            _atomic_write_bytes(path / MANIFEST, (json.dumps(manifest, indent=1, sort_keys=False) + "\n").encode())
+            store = cls(path, manifest)
+        store._clean()
+        return store
+
+    def _clean(self) -> None:
+        for sub in ("results", "runs"):
+            d = self.path / sub
+            d.mkdir(exist_ok=True)
+            for f in d.iterdir():
+                if f.name.startswith(".") and f.name.endswith(".tmp"):
+                    f.unlink(missing_ok=True)
+        committed = {p.name for p in self._parts("runs")}
+        for p in self._parts("results"):
+            if p.name not in committed:
+                p.unlink(missing_ok=True)
+
+    # -- parts -------------------------------------------------------------------------------------------------
+    def _parts(self, sub: str) -> list[Path]:
+        d = self.path / sub
+        if not d.is_dir():
+            return []
+        return sorted(p for p in d.iterdir() if _PART.match(p.name))
+
+    def _next_part(self) -> int:
+        nums = [int(m.group(1)) for sub in ("results", "runs") for p in self._parts(sub) if (m := _PART.match(p.name))]
+        return max(nums, default=-1) + 1
+
+    def finished_run_ids(self) -> set[int]:
+        """Run ids whose rows are committed."""
+        pa = _pa()
+        done: set[int] = set()
+        for p in self._parts("runs"):
+            col = pa.parquet.read_table(p, columns=["run_id"]).column("run_id")
+            done.update(int(x) for x in col.to_pylist())
+        return done
+
+    def write_chunk(self, result_rows: Sequence[dict[str, Any]], run_rows: Sequence[dict[str, Any]]) -> Path:
+        """Write one chunk (results part, then its runs part); returns the runs part."""
+        pa = _pa()
+        k = self._next_part()
+        name = f"part-{k:05d}.parquet"
+        rs = results_schema(self.param_types)
+        us = runs_schema(self.param_types)
+        res = pa.Table.from_pylist([{c: r.get(c) for c in rs.names} for r in result_rows], schema=rs)
+        runs = pa.Table.from_pylist([{c: r.get(c) for c in us.names} for r in run_rows], schema=us)
+        _atomic_write_table(self.path / "results" / name, res)
+        _atomic_write_table(self.path / "runs" / name, runs)
+        return self.path / "runs" / name
+
+    # -- reading -----------------------------------------------------------------------------------------------
+    def _read(self, sub: str, schema: pa.Schema) -> pd.DataFrame:
+        pa = _pa()
+        committed = {p.name for p in self._parts("runs")}
+        tables = [pa.parquet.read_table(p, schema=schema) for p in self._parts(sub) if p.name in committed]
+        table = pa.concat_tables(tables) if tables else schema.empty_table()
+        return table.to_pandas()
+
+    def results(self) -> pd.DataFrame:
+        """All committed metric rows (long format)."""
+        return self._read("results", results_schema(self.param_types))
+
+    def runs(self) -> pd.DataFrame:
+        """All committed run rows."""
+        return self._read("runs", runs_schema(self.param_types))

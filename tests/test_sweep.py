@@ -1,0 +1,426 @@
+"""``shoal sweep``: grids, Monte-Carlo draws, the Parquet store, resume after a crash, Dask, summary, bad input."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from shoal.cli.sweep_cmd import register
+from shoal.errors import ScenarioError
+from shoal.scenarios.loader import parse_toml
+from shoal.scenarios.schema import MonteCarloSpec
+from shoal.study.store import SweepStore
+from shoal.study.sweep import (
+    SweepError,
+    apply_values,
+    draw_params,
+    execute_run,
+    parse_grid,
+    plan_sweep,
+    replay_run,
+    run_seeds,
+    run_sweep,
+)
+from shoal.study.tables import metrics_rows
+
+pytest.importorskip("pyarrow")
+
+app = typer.Typer(pretty_exceptions_enable=False)
+
+
+@app.callback()
+def _main() -> None:
+    """Test app holding only the sweep command."""
+
+
+register(app)
+runner = CliRunner()
+
+TINY = """
+[scenario]
+name = "test/sweep"
+
+[simulation]
+t_final = 1.0
+dt = 0.02
+record_every = 1
+
+[fleet]
+vehicles = ["thesis-model-1", "thesis-model-2", "thesis-model-2"]
+initial_eta = [[0.3, 1.0, 1.0], [0.4, 1.2, 0.5], [0.3, 0.1, 1.0]]
+
+[graph]
+thesis = "G1"
+
+[formation]
+shape = "polygon"
+
+[reference]
+x = "9*cos(t/9)"
+y = "t/3"
+
+[metrics]
+steady_window = 0.5
+
+[[schemes]]
+id = "semi_desired"
+
+[[schemes]]
+id = "decentralized"
+controller = { lambda1 = 3.0 }
+
+[monte_carlo]
+initial_eta = { distribution = "normal", std = [0.5, 0.5, 0.1] }
+initial_nu = { distribution = "uniform", low = -0.05, high = 0.05 }
+
+[monte_carlo.params]
+"uncertainty.scale" = { distribution = "uniform", low = 0.5, high = 1.5 }
+"controller.xi1" = { distribution = "choice", values = [1.0, 2.0, 3.0] }
+"""
+
+N_AGENT_ROWS = (3 + 1) * 3  # (agents + team) x dofs
+
+
+def _raw(text: str = TINY) -> dict[str, Any]:
+    return parse_toml(textwrap.dedent(text), "tiny.toml")
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> Path:
+    p = tmp_path / "tiny.toml"
+    p.write_text(textwrap.dedent(TINY), encoding="utf-8")
+    return p
+
+
+def _frames(store: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    st = SweepStore.open(store)
+    res = st.results()
+    runs = st.runs().drop(columns=["wall_s"])
+    res = res.sort_values(["run_id", "case", "scheme", "agent", "dof", "metric"]).reset_index(drop=True)
+    runs = runs.sort_values(["run_id", "case", "scheme"]).reset_index(drop=True)
+    return res, runs
+
+
+def _assert_same_store(a: Path, b: Path) -> None:
+    ra, ua = _frames(a)
+    rb, ub = _frames(b)
+    pd.testing.assert_frame_equal(ra, rb, check_exact=True)
+    pd.testing.assert_frame_equal(ua, ub, check_exact=True)
+    assert not ra.duplicated(["run_id", "case", "scheme", "agent", "dof", "metric"]).any()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# grid parsing and planning
+# ---------------------------------------------------------------------------------------------------------------
+def test_grid_values_are_toml_scalars() -> None:
+    (a,) = parse_grid(["controller.lambda1=1.8,4,12"])
+    assert a.key == "controller.lambda1" and a.values == (1.8, 4, 12)
+    (b,) = parse_grid(['simulation.integrator="rk4",heun'])
+    assert b.values == ("rk4", "heun")
+    (c,) = parse_grid(["ftc.enabled=true,false"])
+    assert c.values == (True, False)
+    (d,) = parse_grid(["formation.offsets=[[6, 0], [3, 3], [-3, 3]],[[1, 0], [2, 0], [3, 0]]"])
+    assert d.values[1] == [[1, 0], [2, 0], [3, 0]]
+
+
+@pytest.mark.parametrize(
+    ("option", "needle"),
+    [
+        ("controller.lambda1", "expected key=value1"),
+        ("=1,2", "expected key=value1"),
+        ("controller.lambda1=1,,2", "empty value"),
+        ("controller.lambda1=[1", "not a TOML value"),
+        ("controller.lambda1=1,1", "listed twice"),
+        ("lambda1=1", "inside a table"),
+        ("cases.label=1", "cannot be swept"),
+        ("schemes.controller=1", "by index"),
+    ],
+)
+def test_bad_grid_syntax(option: str, needle: str) -> None:
+    with pytest.raises(SweepError, match=needle):
+        parse_grid([option])
+
+
+def test_plan_is_the_cartesian_product_with_spawned_seeds() -> None:
+    plan = plan_sweep(_raw(), "tiny.toml", ["controller.lambda1=1.8,4", "fdi.delay=0,1,2"], monte_carlo=3, seed=7)
+    assert len(plan.tasks) == 2 * 3 * 3
+    assert [t.run_id for t in plan.tasks] == list(range(18))
+    seeds = run_seeds(7, 3)
+    children = np.random.SeedSequence(7).spawn(3)
+    assert seeds == [int(c.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1)) for c in children]
+    # draw m is the same at every grid point (common random numbers)
+    assert [t.seed for t in plan.tasks[:3]] == seeds == [t.seed for t in plan.tasks[-3:]]
+    assert plan.tasks[4].params["controller.lambda1"] == 1.8 and plan.tasks[4].params["fdi.delay"] == 1
+    assert plan.param_types == {
+        "controller.lambda1": "float",
+        "fdi.delay": "int",
+        "uncertainty.scale": "float",
+        "controller.xi1": "float",
+    }
+    mc = MonteCarloSpec.model_validate(plan.raw["monte_carlo"])
+    assert plan.tasks[0].params["uncertainty.scale"] == draw_params(mc, seeds[0])["uncertainty.scale"]
+
+
+def test_grid_value_wins_over_case_and_scheme_overrides() -> None:
+    raw = _raw(TINY + '\n[[cases]]\nlabel = "a"\nset = { "controller.lambda1" = 9.0 }\n')
+    data, notes = apply_values(raw, {"controller.lambda1": 2.5}, "tiny.toml")
+    assert data["controller"]["lambda1"] == 2.5
+    assert data["cases"][0]["set"]["controller.lambda1"] == 2.5
+    assert data["schemes"][1]["controller"]["lambda1"] == 2.5
+    assert any("cases[0]" in n for n in notes) and any("schemes[1]" in n for n in notes)
+    assert raw["schemes"][1]["controller"]["lambda1"] == 3.0  # the input is not modified
+
+
+def test_indexed_keys() -> None:
+    data, _ = apply_values(_raw(), {"schemes[1].controller.lambda1": 5.0}, "t")
+    assert data["schemes"][1]["controller"]["lambda1"] == 5.0
+    with pytest.raises(ScenarioError, match="out of range"):
+        apply_values(_raw(), {"schemes[4].controller.lambda1": 5.0}, "t")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the [monte_carlo] section
+# ---------------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("section", "needle"),
+    [
+        ('[monte_carlo]\ninitial_eta = { distribution = "gauss", std = 1.0 }', "monte_carlo.initial_eta.distribution"),
+        ('[monte_carlo]\ninitial_eta = { distribution = "normal", std = [1.0, 2.0] }', "three numbers"),
+        ('[monte_carlo]\ninitial_eta = { distribution = "normal" }', "needs std"),
+        ('[monte_carlo]\ninitial_eta = { distribution = "uniform", low = 1, high = 0 }', "low must be <= high"),
+        ('[monte_carlo.params]\n"controller.lambda1" = { distribution = "uniform", low = 1 }', "controller.lambda1"),
+        ('[monte_carlo.params]\n"controller.lambda1" = { distribution = "uniform", low = 1, high = 2, std = 1 }', "not std"),
+        ('[monte_carlo.params]\n"controller.lambda1" = { distribution = "normal", mean = 1, std = -1 }', "std"),
+        ('[monte_carlo.params]\n"lambda1" = { distribution = "uniform", low = 1, high = 2 }', "dotted scenario key"),
+        ('[monte_carlo.params]\n"cases.x" = { distribution = "uniform", low = 1, high = 2 }', "cannot be drawn"),
+        ("[monte_carlo]\nsamples = 3", "monte_carlo.samples: unknown key"),
+    ],
+)
+def test_monte_carlo_section_errors(section: str, needle: str) -> None:
+    from shoal.scenarios.loader import load_raw
+
+    text = TINY.split("[monte_carlo]")[0] + section + "\n"
+    with pytest.raises(ScenarioError, match=needle.replace("[", r"\[")) as info:
+        load_raw(_raw(text), "tiny.toml")
+    assert "monte_carlo" in str(info.value)
+
+
+def test_monte_carlo_unknown_or_invalid_param_key_is_named() -> None:
+    text = TINY.replace('"controller.xi1"', '"controller.xi9"')
+    with pytest.raises(SweepError, match=r"monte_carlo.params.'controller.xi9'.*unknown key"):
+        plan_sweep(_raw(text), "tiny.toml", monte_carlo=2)
+    with pytest.raises(SweepError, match=r"\[monte_carlo\] section"):
+        plan_sweep(_raw(TINY.split("[monte_carlo]")[0]), "tiny.toml", monte_carlo=2)
+
+
+def test_perturbation_and_replay_are_deterministic(tmp_path: Path) -> None:
+    plan = plan_sweep(_raw(), "tiny.toml", monte_carlo=3, seed=11)
+    rec_a = execute_run(plan.tasks[1])
+    rec_b = execute_run(plan.tasks[1])
+    assert rec_a.result_rows == rec_b.result_rows
+    other = execute_run(plan.tasks[2])
+    assert [r["value"] for r in other.result_rows] != [r["value"] for r in rec_a.result_rows]
+    run_sweep(plan, tmp_path / "s", backend="sequential")
+    st = SweepStore.open(tmp_path / "s")
+    stored = st.results()
+    stored = stored[stored["run_id"] == 1]
+    replayed = metrics_rows(replay_run(tmp_path / "s", 1))
+    assert sorted(r["value"] for r in replayed) == sorted(stored["value"].tolist())  # bit for bit
+    assert stored["seed"].iloc[0] == plan.tasks[1].seed
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the store
+# ---------------------------------------------------------------------------------------------------------------
+def test_store_layout_and_rows(tmp_path: Path) -> None:
+    plan = plan_sweep(_raw(), "tiny.toml", ["controller.lambda1=1.8,4"], monte_carlo=2, seed=1)
+    report = run_sweep(plan, tmp_path / "s", chunk_size=3, backend="sequential")
+    assert report.status_counts == {"ok": 8} and report.executed == 4
+    m = json.loads((tmp_path / "s" / "manifest.json").read_text())
+    assert m["format"] == "shoal-sweep" and m["schema_version"] == 1
+    assert m["grid"] == {"controller.lambda1": [1.8, 4]} and m["monte_carlo"] == {"n": 2, "seed": 1}
+    assert m["run_ids"] == [0, 1, 2, 3] and m["scenario"]["name"] == "test/sweep"
+    assert sorted(p.name for p in (tmp_path / "s" / "results").iterdir()) == ["part-00000.parquet", "part-00001.parquet"]
+    # ordinary tools read the directories
+    res = pd.read_parquet(tmp_path / "s" / "results")
+    runs = pd.read_parquet(tmp_path / "s" / "runs")
+    n_metrics = res["metric"].nunique()
+    assert len(res) == 4 * 2 * N_AGENT_ROWS * n_metrics
+    for col in ("run_id", "controller.lambda1", "uncertainty.scale", "controller.xi1", "seed", "case", "scheme"):
+        assert col in res.columns and col in runs.columns
+    assert set(runs.columns) >= {"status", "t_diverged", "message", "wall_s", "label"}
+    assert len(runs) == 4 * 2
+    assert set(res["agent"]) == {"1", "2", "3", "team"}
+
+
+def test_failures_are_recorded_and_do_not_stop_the_sweep(tmp_path: Path) -> None:
+    text = TINY.replace(
+        '"controller.xi1" = { distribution = "choice", values = [1.0, 2.0, 3.0] }',
+        '"controller.lambda2" = { distribution = "normal", mean = 0.5, std = 2.0 }',
+    )
+    plan = plan_sweep(_raw(text), "tiny.toml", ["simulation.divergence_threshold=1e6,1.5"], monte_carlo=6, seed=2)
+    report = run_sweep(plan, tmp_path / "s", backend="sequential")
+    runs = SweepStore.open(tmp_path / "s").runs()
+    assert report.executed == 12 and len(runs) == 24
+    err = runs[runs["status"] == "error"]
+    assert len(err) > 0 and err["message"].str.contains("lambda2").all()
+    div = runs[runs["status"] == "diverged"]
+    assert len(div) > 0 and (div["simulation.divergence_threshold"] == 1.5).all() and div["t_diverged"].notna().all()
+    assert (runs["status"] == "ok").any()
+
+
+def test_interrupted_sweep_resumes_to_the_same_store(tmp_path: Path) -> None:
+    grid = ["controller.lambda1=1.8,4,12"]
+    full = plan_sweep(_raw(), "tiny.toml", grid, monte_carlo=3, seed=5)
+    run_sweep(full, tmp_path / "full", chunk_size=2, backend="sequential")
+
+    def boom(n: int) -> None:
+        if n == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(full, tmp_path / "cut", chunk_size=2, after_chunk=boom, backend="sequential")
+    st = SweepStore.open(tmp_path / "cut")
+    assert len(st.finished_run_ids()) == 4
+    # a crash between the two renames of a chunk leaves a results part without its runs part
+    orphan = tmp_path / "cut" / "results" / "part-00099.parquet"
+    orphan.write_bytes((tmp_path / "cut" / "results" / "part-00000.parquet").read_bytes())
+    report = run_sweep(full, tmp_path / "cut", chunk_size=2, backend="process", workers=2)
+    assert report.skipped == 4 and report.executed == 5
+    assert not orphan.exists()
+    _assert_same_store(tmp_path / "full", tmp_path / "cut")
+    again = run_sweep(full, tmp_path / "cut", backend="sequential")
+    assert again.executed == 0 and again.skipped == 9
+    _assert_same_store(tmp_path / "full", tmp_path / "cut")
+
+
+KILL_SCRIPT = """
+import sys
+from shoal.scenarios.loader import parse_toml
+from shoal.scenarios.schema import MonteCarloSpec
+from shoal.study.sweep import plan_sweep, run_sweep
+raw = parse_toml(open(sys.argv[1]).read(), sys.argv[1])
+plan = plan_sweep(raw, sys.argv[1], ["controller.lambda1=1.8,2.5,4,6"], monte_carlo=4, seed=3)
+run_sweep(plan, sys.argv[2], chunk_size=1, backend=sys.argv[3])
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_killed_subprocess_resumes_to_the_same_store(tmp_path: Path, sig: signal.Signals) -> None:
+    text = TINY.replace("dt = 0.02", "dt = 0.01")
+    scen = tmp_path / "tiny.toml"
+    scen.write_text(textwrap.dedent(text), encoding="utf-8")
+    script = tmp_path / "sweep.py"
+    script.write_text(KILL_SCRIPT, encoding="utf-8")
+    cut = tmp_path / "cut"
+    backend = "sequential" if sig == signal.SIGKILL else "process"
+    proc = subprocess.Popen([sys.executable, str(script), str(scen), str(cut), backend], stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (cut / "runs").is_dir() and len(list((cut / "runs").glob("part-*.parquet"))) >= 2:
+            break
+        time.sleep(0.02)
+    finished_early = proc.poll() is not None
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    st = SweepStore.open(cut)
+    n_before = len(st.finished_run_ids())
+    print(f"killed with {n_before} of 16 runs finished (finished early: {finished_early})")
+    if not finished_early:
+        assert 2 <= n_before < 16
+    raw = parse_toml(textwrap.dedent(text), str(scen))
+    plan = plan_sweep(raw, str(scen), ["controller.lambda1=1.8,2.5,4,6"], monte_carlo=4, seed=3)
+    report = run_sweep(plan, cut, backend="sequential")
+    assert report.skipped == n_before and report.skipped + report.executed == 16
+    run_sweep(plan, tmp_path / "full", backend="sequential")
+    _assert_same_store(tmp_path / "full", cut)
+
+
+def test_process_pool_matches_sequential(tmp_path: Path) -> None:
+    plan = plan_sweep(_raw(), "tiny.toml", ["fdi.delay=0,1"], monte_carlo=3, seed=9)
+    run_sweep(plan, tmp_path / "a", backend="sequential")
+    run_sweep(plan, tmp_path / "b", backend="process", workers=2, chunk_size=1)
+    _assert_same_store(tmp_path / "a", tmp_path / "b")
+
+
+def test_dask_cluster(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    plan = plan_sweep(_raw(), "tiny.toml", ["controller.lambda1=1.8,4"], monte_carlo=2, seed=4)
+    run_sweep(plan, tmp_path / "local", backend="sequential")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        report = run_sweep(plan, tmp_path / "dask", cluster=cluster.scheduler_address, chunk_size=3)
+    assert report.executed == 4 and not report.lost
+    _assert_same_store(tmp_path / "local", tmp_path / "dask")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the command line
+# ---------------------------------------------------------------------------------------------------------------
+def test_cli_sweep_resume_refuse_and_summary(tiny: Path, tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    args = ["sweep", str(tiny), "--grid", "controller.lambda1=1.8,4", "--monte-carlo", "2", "--seed", "1", "--out", str(store)]
+    r = runner.invoke(app, [*args, "-q", "-j", "1"])
+    assert r.exit_code == 0, r.output
+    assert "4 runs (0 already in the store, 4 run now)" in r.output
+    r = runner.invoke(app, [*args, "-q"])
+    assert r.exit_code == 0 and "4 already in the store, 0 run now" in r.output
+    r = runner.invoke(app, [*args[:-4], "--seed", "2", "--out", str(store)])
+    assert r.exit_code == 2 and "different command" in r.output and "seed" in r.output
+    assert not isinstance(r.exception, Exception) or isinstance(r.exception, SystemExit)
+    changed = tmp_path / "changed.toml"
+    changed.write_text(tiny.read_text().replace("t_final = 1.0", "t_final = 1.5"), encoding="utf-8")
+    r = runner.invoke(app, ["sweep", str(changed), *args[2:]])
+    assert r.exit_code == 2 and "scenario content differs" in r.output
+    r = runner.invoke(app, ["sweep", "--summary", str(store)], env={"COLUMNS": "200"})
+    assert r.exit_code == 0, r.output
+    for needle in ("controller.lambda1", "steady_state_error", "mean", "std", "worst", "semi_desired", "4 of 4 runs"):
+        assert needle in r.output
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        (["--grid", "controller.lamda1=1,2"], "controller.lamda1"),
+        (["--grid", "controller.lambda1=-1,2"], "controller.lambda1"),
+        (["--grid", "controller.lambda1"], "key=value1"),
+        (["--grid", "simulation.integrator=rk5"], "simulation.integrator"),
+        (["--grid", "faults[0].severity=0.5"], "faults"),
+        (["--monte-carlo", "2", "--grid", "uncertainty.scale=1,2"], "uncertainty.scale"),
+        ([], "nothing to sweep"),
+    ],
+)
+def test_cli_invalid_input_exits_2_without_traceback(tiny: Path, tmp_path: Path, extra: list[str], needle: str) -> None:
+    r = runner.invoke(app, ["sweep", str(tiny), *extra, "--out", str(tmp_path / "s")])
+    assert r.exit_code == 2, r.output
+    assert needle in r.output and "Traceback" not in r.output
+    assert isinstance(r.exception, SystemExit)
+
+
+def test_cli_failed_runs_exit_3(tiny: Path, tmp_path: Path) -> None:
+    r = runner.invoke(app, ["sweep", str(tiny), "--grid", "simulation.divergence_threshold=1.5", "--out", str(tmp_path / "s")])
+    assert r.exit_code == 3, r.output
+    assert "diverged" in r.output
+
+
+def test_cli_summary_of_missing_store(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["sweep", "--summary", str(tmp_path / "nope")])
+    assert r.exit_code == 2 and "not a sweep store" in r.output
+
+
+def test_non_empty_foreign_directory_is_refused(tiny: Path, tmp_path: Path) -> None:
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "file.txt").write_text("x")
+    r = runner.invoke(app, ["sweep", str(tiny), "--grid", "fdi.delay=0", "--out", str(tmp_path / "busy")])
+    assert r.exit_code == 2 and "non-empty" in r.output
