@@ -153,7 +153,6 @@ def _is_num(col: Any) -> bool:
 
 def read_sweep_store(root: Path) -> tuple[pd.DataFrame, pd.DataFrame | None, dict[str, Any]]:
     """(metrics, runs, manifest) of a sweep store directory."""
-    import pandas as pd
 
     manifest = json.loads((root / "manifest.json").read_text(encoding="utf-8"))
     try:
@@ -161,16 +160,14 @@ def read_sweep_store(root: Path) -> tuple[pd.DataFrame, pd.DataFrame | None, dic
     except ImportError:
         raise ShoalError("reading a sweep store needs pyarrow; install it with `pip install pyarrow`") from None
 
-    def read(sub: str) -> pd.DataFrame | None:
-        files = sorted((root / sub).glob("part-*.parquet")) if (root / sub).is_dir() else sorted(root.glob(f"{sub}*.parquet"))
-        if not files:
-            return None
-        return pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    from shoal.study.store import SweepStore
 
-    metrics = read("results")
-    if metrics is None:
+    store = SweepStore.open(root)  # reads only committed chunks (a half-written one is ignored)
+    metrics = store.results()
+    if metrics.empty:
         raise ShoalError(f"{root}: the sweep store has no results yet (results/part-*.parquet)")
-    return metrics, read("runs"), manifest
+    runs = store.runs()
+    return metrics, (runs if not runs.empty else None), manifest
 
 
 def write_sweep_report(root: Path, out: Path | None = None, drop: Sequence[str] = ("run_id", "seed")) -> Path:
