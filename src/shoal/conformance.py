@@ -72,6 +72,10 @@ def _controller_checks() -> Iterator[CheckResult]:
         """
 [scenario]
 name = "check/equilibrium"
+[simulation]
+t_final = 10.0
+dt = 0.01
+engine = "numpy"
 [fleet]
 vehicles = ["thesis-model-1", "thesis-model-1", "thesis-model-1", "thesis-model-2", "thesis-model-2", "thesis-model-2"]
 [uncertainty]

@@ -300,14 +300,15 @@ def reproduce_cmd(
     summary.csv and REPRODUCTION.md.
     """
     from shoal.io.outputs import write_csv
-    from shoal.reproduce.claims import CLAIMS, check_claims
+    from shoal.reproduce.claims import check_claims
     from shoal.reproduce.compare import compare_scenario, load_thesis_tables, summarize
     from shoal.reproduce.report import reproduction_markdown
     from shoal.scenarios.loader import bundled_names, load_scenario
     from shoal.study.runner import all_runs, run_built
 
     values = load_thesis_tables()
-    scenarios = sorted({v.scenario for v in values} | set(CLAIMS))
+    # every bundled thesis experiment (so every thesis figure with data is redrawn), not the -literal variants
+    scenarios = sorted(n for n in bundled_names() if n.startswith("thesis/") and not n.endswith("-literal"))
     if sections:
         wanted = {f"thesis/{s.removeprefix('thesis/')}" for s in sections}
         unknown = sorted(w for w in wanted if w not in bundled_names())
@@ -341,7 +342,8 @@ def reproduce_cmd(
         summary,
         ("table", "metric", "numbers", "match", "differs", "not_comparable", "median_abs_rel_diff"),
     )
-    (out_dir / "REPRODUCTION.md").write_text(reproduction_markdown(rows, summary, claims), encoding="utf-8")
+    table_sections = {v.table: v.scenario.removeprefix("thesis/") for v in values}
+    (out_dir / "REPRODUCTION.md").write_text(reproduction_markdown(rows, summary, claims, table_sections), encoding="utf-8")
     if figures:
         from shoal.report.thesis_figures import render_thesis_figures
 

@@ -1,4 +1,4 @@
-"""The REPRODUCTION.md report of ``shoal reproduce``."""
+"""The REPRODUCTION.md report of ``shoal reproduce``: per thesis section, numbers and claims."""
 
 from __future__ import annotations
 
@@ -8,44 +8,76 @@ from collections.abc import Sequence
 from shoal.reproduce.claims import ClaimResult
 from shoal.reproduce.compare import TOLERANCE, ComparisonRow
 
+#: Which thesis section each table belongs to (its first number: 3.x -> 3.7.*, 4.x -> 4.3.*).
+SECTION_TITLES = {
+    "3.7.1": "3.7.1 Consensus on actual states vs desired trajectories",
+    "3.7.2": "3.7.2 Centralized vs decentralized vs semi-decentralized DSC",
+    "3.7.3": "3.7.3 DSC vs model-dependent coordinated tracking",
+    "3.7.4.1": "3.7.4.1 Scenario 3.1: group size",
+    "3.7.4.2": "3.7.4.2 Scenario 3.2: network topology",
+    "4.3.1": "4.3.1 Faults without compensation",
+    "4.3.2": "4.3.2 Fault-tolerant schemes compared",
+    "4.3.3.1": "4.3.3.1 Scenario 4.1: number of faulty agents",
+    "4.3.3.2": "4.3.3.2 Scenario 4.2: detection delay",
+}
+
+
+def _fmt(x: object) -> str:
+    return f"{x:.1%}" if isinstance(x, float) and math.isfinite(x) else "—"
+
 
 def reproduction_markdown(
-    rows: Sequence[ComparisonRow], summary: Sequence[dict[str, object]], claims: Sequence[ClaimResult] = ()
+    rows: Sequence[ComparisonRow],
+    summary: Sequence[dict[str, object]],
+    claims: Sequence[ClaimResult] = (),
+    table_sections: dict[str, str] | None = None,
 ) -> str:
-    """Summary per table, then the numbers that differ the most, with the notes."""
+    """The report: headline counts, then per section its tables' match counts and its claims.
+
+    ``table_sections`` maps a table number to its section (``"3.5" -> "3.7.2"``);
+    tables without a known section are listed under "Other tables".
+    """
+    sections = table_sections or {}
     n = len(rows)
     n_match = sum(r.status == "match" for r in rows)
     n_nc = sum(r.status == "not_comparable" for r in rows)
+    n_hold = sum(c.holds is True for c in claims)
     lines = [
-        "# Reproduction of the thesis' published tables",
+        "# Reproduction of the thesis",
         "",
-        f"{n_match} of {n} published numbers match ({n_nc} not comparable). Tolerances per metric: "
-        + ", ".join(f"{k} {v:.0%}" for k, v in TOLERANCE.items())
-        + ". Every number is in `comparison.csv`; the reasons for what differs are in docs/thesis-notes.md.",
+        f"**{n_match} of {n} published numbers match** ({n_nc} not comparable) and **{n_hold} of {len(claims)} "
+        "qualitative claims hold**. Tolerances per metric: " + ", ".join(f"{k} {v:.0%}" for k, v in TOLERANCE.items()) + ".",
         "",
-        "| table | metric | numbers | match | differs | not comparable | median abs rel diff |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: |",
+        "Every number is in `comparison.csv` (thesis value, shoal value, relative difference, status, the transcriber's "
+        "note). Why numbers differ — several thesis tables contradict each other or its stated set-up — is explained in "
+        "docs/thesis-notes.md. The redrawn thesis figures are in `figures/figure-N.png`.",
     ]
-    for s in summary:
-        med = s["median_abs_rel_diff"]
-        med_s = f"{med:.1%}" if isinstance(med, float) and math.isfinite(med) else "—"
-        lines.append(
-            f"| {s['table']} | {s['metric']} | {s['numbers']} | {s['match']} | {s['differs']} | {s['not_comparable']} | {med_s} |"
-        )
-    if claims:
-        n_hold = sum(c.holds is True for c in claims)
-        lines += [
-            "",
-            "## Qualitative claims",
-            "",
-            f"{n_hold} of {len(claims)} claims hold.",
-            "",
-            "| section | claim | verdict | evidence |",
-            "| --- | --- | --- | --- |",
-        ]
-        for c in claims:
-            verdict = "holds" if c.holds else ("not evaluated" if c.holds is None else "does not hold")
-            lines.append(f"| {c.section} | {c.claim} | {verdict} | {c.evidence} |")
+    order = list(SECTION_TITLES) + sorted({sections.get(str(s["table"]), "other") for s in summary} - set(SECTION_TITLES))
+    for sec in order:
+        sec_rows = [s for s in summary if sections.get(str(s["table"]), "other") == sec]
+        sec_claims = [c for c in claims if c.section == sec]
+        if not sec_rows and not sec_claims:
+            continue
+        lines += ["", f"## {SECTION_TITLES.get(sec, 'Other tables' if sec == 'other' else sec)}", ""]
+        if sec_rows:
+            m = sum(int(str(s["match"])) for s in sec_rows)
+            tot = sum(int(str(s["numbers"])) for s in sec_rows)
+            lines += [
+                f"{m} of {tot} numbers match.",
+                "",
+                "| table | metric | numbers | match | differs | not comparable | median abs rel diff |",
+                "| --- | --- | ---: | ---: | ---: | ---: | ---: |",
+            ]
+            lines += [
+                f"| {s['table']} | {s['metric']} | {s['numbers']} | {s['match']} | {s['differs']} | {s['not_comparable']} "
+                f"| {_fmt(s['median_abs_rel_diff'])} |"
+                for s in sec_rows
+            ]
+        if sec_claims:
+            lines += ["", "| claim | verdict | evidence |", "| --- | --- | --- |"]
+            for c in sec_claims:
+                verdict = "**holds**" if c.holds else ("not evaluated" if c.holds is None else "**does not hold**")
+                lines.append(f"| {c.claim} | {verdict} | {c.evidence} |")
     worst = sorted((r for r in rows if r.status == "differs"), key=lambda r: -abs(r.rel_diff))[:25]
     if worst:
         lines += [
