@@ -267,3 +267,40 @@ def test_formation_distance_error_is_zero_in_formation_and_measures_shape() -> N
     d13 = np.hypot(-2.0 - 6.0, 3.0)
     assert fe[1, 2] == pytest.approx(0.5 * (abs(d13 - np.hypot(9.0, 3.0)) + abs(d23 - 6.0)))
     assert fe[1, 0] == pytest.approx(0.5 * abs(d13 - np.hypot(9.0, 3.0)))
+
+
+def test_recovery_time_counts_from_detection_inside_the_steady_envelope() -> None:
+    """A fault bump on top of a steady 0.2 oscillation: recovered once back inside 0.2 + 5 % of the bump."""
+    from shoal.metrics.definitions import recovery_time
+
+    t = np.linspace(0.0, 60.0, 60001)
+    bump = np.where(t >= 20.0, 2.0 * (1.0 - np.exp(-(t - 20.0))), 0.0)
+    bump = np.where(t >= 25.0, bump[np.searchsorted(t, 25.0)] * np.exp(-(t - 25.0)), bump)
+    e = 0.2 * np.sin(t / 3.0) + bump
+    n = t.size
+    eta = np.zeros((n, 1, 3))
+    eta[:, 0, 0] = e
+    z = np.zeros((n, 1, 3))
+    r = Result("semi_desired", t, eta, z, z, z, z, z, z, np.zeros((n, 3)), np.zeros((1, 3)))
+    spec = MetricSpec(error_reference="desired", recovery_band_relative=0.05, recovery_band_absolute=0.01)
+    rt = recovery_time(r, spec, t_fault=20.0, t_detect=25.0)
+    band = 0.05 * np.abs(e[t >= 20.0]).max() + np.abs(e[t >= 30.0]).max()
+    expected = t[np.flatnonzero(np.abs(e) > band)[-1] + 1] - 25.0
+    assert rt[0, 0] == pytest.approx(expected, abs=2e-3)
+    assert 1.0 < rt[0, 0] < 5.0
+    assert rt[0, 1] == 0.0  # never left the band
+    # a run that ends before detection has no recovery time
+    early = Result(
+        "semi_desired",
+        t[:20000],
+        eta[:20000],
+        z[:20000],
+        z[:20000],
+        z[:20000],
+        z[:20000],
+        z[:20000],
+        z[:20000],
+        np.zeros((20000, 3)),
+        np.zeros((1, 3)),
+    )
+    assert np.isnan(recovery_time(early, spec, t_fault=20.0, t_detect=25.0)).all()

@@ -54,7 +54,8 @@ class MetricSpec:
         (N, N m), the earth-frame tau_eta, or the auxiliary acceleration u.
     recovery_band_relative, recovery_band_absolute
         Recovery after a fault: the error is recovered once ``|e|`` stays
-        within ``max(rel * max_{t >= t_f} |e|, abs)``.
+        within its steady-state envelope plus ``max(rel * max_{t >= t_f} |e|, abs)``
+        (see :func:`recovery_time`).
     """
 
     error_reference: ErrorReference = "formation"
@@ -157,9 +158,13 @@ def recovery_time(result: Result, spec: MetricSpec, t_fault: float, t_detect: fl
     """Time from the activation of tau_C (t_c) until the error stays in the recovery band (N, 3).
 
     The thesis' "time to e_ss -> 0 after activation of tau_c".  The band is
-    ``max(recovery_band_relative * max_{t >= t_f} |e|, recovery_band_absolute)``;
-    0 where the error is already inside the band at t_c, NaN where it never
-    settles inside it.
+    the error's steady-state envelope (the max of ``|e|`` over the last
+    ``settling_envelope_fraction`` of the run, which must lie after t_c; zero
+    when ``settling_reference = "zero"``) plus
+    ``max(recovery_band_relative * max_{t >= t_f} |e|, recovery_band_absolute)``,
+    so a steady oscillation (a consensus lag behind a sinusoidal leader) does
+    not count as "not recovered".  0 where the error is inside the band from
+    t_c on; NaN where it never settles inside it or the run ends too early.
     """
     t = result.t
     e = error_signal(result, spec)
@@ -167,6 +172,9 @@ def recovery_time(result: Result, spec: MetricSpec, t_fault: float, t_detect: fl
     if after_f.shape[0] == 0 or not np.any(t >= t_detect):
         return np.full(e.shape[1:], np.nan)  # the run ends before the fault or its detection
     band = np.maximum(spec.recovery_band_relative * after_f.max(axis=0), spec.recovery_band_absolute)
+    if spec.settling_reference != "zero":
+        t_env = max(t_detect, t[-1] - spec.settling_envelope_fraction * (t[-1] - t[0]))
+        band = band + e[t >= t_env].max(axis=0)
     sel = t >= t_detect
     ts, es = t[sel], e[sel]
     out = np.full(e.shape[1:], np.nan)
