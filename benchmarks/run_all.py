@@ -4,9 +4,9 @@ Usage::
 
     python benchmarks/run_all.py [--quick]
 
-(a) agent-steps/s of the semi-decentralized DSC against B*N (1 and 2 threads),
+(a) agent-steps/s of the semi-decentralized DSC against B*N (1 and 2 threads, old and new SIMD path),
 (b) thesis 3.7.2 end to end (cold in a fresh process, warm in this one),
-(c) a 1000-run Monte-Carlo (6 agents x 100 s) via simulate_batch,
+(c) a 1000-run Monte-Carlo (6 agents x 100 s) via simulate_batch (old and new SIMD path),
 (d) pure-Python per-agent loop and python-control baselines (checked first),
 (e) fraction of the machine's measured FMA peak.
 Not part of the unit tests.
@@ -63,6 +63,15 @@ def sparse_graph(n: int, seed: int = 0) -> object:
     return from_edges(n, edges, pinned=range(1, n + 1, 50))  # ~3-4 neighbours each
 
 
+def median(f: object, repeat: int = 3) -> float:
+    out = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        f()  # type: ignore[operator]
+        out.append(time.perf_counter() - t)
+    return float(np.median(out))
+
+
 def best(f: object, repeat: int = 3) -> float:
     out = []
     for _ in range(repeat):
@@ -73,8 +82,10 @@ def best(f: object, repeat: int = 3) -> float:
 
 
 def bench_throughput(quick: bool) -> None:
-    print("\n(a) agent-steps/s, semi-decentralized DSC, rk4 dt=0.01, record only start/end (wall time of simulate_batch)")
-    print(f"{'N':>5} {'B':>6} {'B*N':>7} {'steps':>6} {'1 thread':>12} {'2 threads':>12} {'ratio':>6}  kernel-only 1T / 2T")
+    print("\n(a) agent-steps/s, semi-decentralized DSC, rk4 dt=0.01, record only start/end (wall time of simulate_batch,")
+    print("    median of 3); old = sequential per-problem kernel (throughput=False), new = SIMD kernel shoal.sim.throughput")
+    print(f"{'N':>5} {'B':>6} {'B*N':>7} {'steps':>6} {'old 1T':>9} {'old 2T':>9} {'new 1T':>9} {'new 2T':>9} {'new 2T/1T':>9}"
+          "  new kernel-only 1T / 2T")  # fmt: skip
     cases = [(6, 1), (6, 10), (6, 100), (6, 600), (6, 2000), (6, 16000), (1000, 1), (1000, 2), (1000, 100)]
     if quick:
         cases = [(6, 1), (6, 100), (6, 600), (1000, 1)]
@@ -83,14 +94,19 @@ def bench_throughput(quick: bool) -> None:
         g = None if n == 6 else sparse_graph(n)
         probs = [fleet_problem(n, steps * 0.01, seed=k, graph=g) for k in range(min(b, 50))]
         probs = [probs[k % len(probs)] for k in range(b)]
-        rates, krates = [], []
-        for th in (1, 2):
-            st: dict[str, float] = {}
-            w = best(lambda th=th, st=st: simulate_batch(probs, rk4(0.01), steps, 1e6, n_threads=th, stats=st), 2)  # noqa: B023
-            rates.append(n * b * steps / w)
-            krates.append(n * b * steps / st["kernel"])
-        print(f"{n:5d} {b:6d} {n * b:7d} {steps:6d} {rates[0] / 1e6:10.2f} M {rates[1] / 1e6:10.2f} M {rates[1] / rates[0]:6.2f}"
-              f"  {krates[0] / 1e6:.2f} M / {krates[1] / 1e6:.2f} M")  # fmt: skip
+        rates: dict[tuple[bool, int], float] = {}
+        krates: dict[int, float] = {}
+        for new in (False, True):
+            for th in (1, 2):
+                st: dict[str, float] = {}
+                w = median(lambda th=th, st=st, new=new: simulate_batch(probs, rk4(0.01), steps, 1e6, n_threads=th, stats=st,  # noqa: B023
+                                                                        throughput=new), 3)  # fmt: skip
+                rates[new, th] = n * b * steps / w
+                if new:
+                    krates[th] = n * b * steps / st["kernel"]
+        r = {k: v / 1e6 for k, v in rates.items()}
+        print(f"{n:5d} {b:6d} {n * b:7d} {steps:6d} {r[False, 1]:7.2f} M {r[False, 2]:7.2f} M {r[True, 1]:7.2f} M"
+              f" {r[True, 2]:7.2f} M {r[True, 2] / r[True, 1]:9.2f}  {krates[1] / 1e6:.2f}/{krates[2] / 1e6:.2f} M")  # fmt: skip
 
 
 def bench_thesis(quick: bool) -> None:
@@ -121,14 +137,16 @@ def bench_monte_carlo(quick: bool) -> None:
     runs = 200 if quick else 1000
     print(f"\n(c) Monte-Carlo: {runs} runs x 6 agents x 100 s, random initial states, simulate_batch, record_every=100")
     probs = [fleet_problem(6, 100.0, seed=k) for k in range(runs)]
-    for th in (1, 2):
-        st: dict[str, float] = {}
-        t = time.perf_counter()
-        res = simulate_batch(probs, rk4(0.01), 100, 1e6, n_threads=th, stats=st)
-        w = time.perf_counter() - t
-        ok = sum(r.status == "ok" for r in res)
-        print(f"  {th} thread(s): {w:7.2f} s total (prepare {st['prepare']:.2f}, kernel {st['kernel']:.2f}), {ok}/{runs} ok"
-              f"  (target < 5 s for 1000)")  # fmt: skip
+    for new in (False, True):
+        for th in (1, 2):
+            st: dict[str, float] = {}
+            t = time.perf_counter()
+            res = simulate_batch(probs, rk4(0.01), 100, 1e6, n_threads=th, stats=st, throughput=new)
+            w = time.perf_counter() - t
+            ok = sum(r.status == "ok" for r in res)
+            print(f"  {'new (SIMD)' if new else 'old (per-problem)'}, {th} thread(s): {w:7.2f} s total"
+                  f" (prepare {st['prepare']:.2f}, kernel {st['kernel']:.2f}, results {st['results']:.2f}),"
+                  f" {ok}/{runs} ok  (target < 5 s for 1000)")  # fmt: skip
 
 
 def bench_baselines(quick: bool) -> None:
@@ -191,8 +209,8 @@ def bench_peak() -> None:
     p = fleet_problem(6, 1.0)
     probs = [fleet_problem(6, 10.0, seed=k) for k in range(600)]
     st: dict[str, float] = {}
-    simulate_batch(probs[:2], rk4(0.01), 1000, 1e6, n_threads=1)
-    simulate_batch(probs, rk4(0.01), 1000, 1e6, n_threads=1, stats=st)
+    simulate_batch(probs[:2], rk4(0.01), 1000, 1e6, n_threads=1, throughput=False)
+    simulate_batch(probs, rk4(0.01), 1000, 1e6, n_threads=1, stats=st, throughput=False)
     rate = 600 * 6 * 1000 / st["kernel"]
     del p
     print(f"  kernel, 600 x 6 agents, 1 thread: {rate / 1e6:.2f} M agent-steps/s x {FLOPS_PER_AGENT_STEP} flops = "
@@ -203,18 +221,23 @@ def bench_peak() -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
+    ap.add_argument("--parts", default="abcde", help="which parts to run, e.g. 'ac' (default: all)")
     args = ap.parse_args()
     lines = subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()
     model = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("Model name")), platform.processor())
     print(f"{time.strftime('%Y-%m-%d %H:%M')}  {model}, {os.cpu_count()} cores, python {platform.python_version()}")
     t = time.perf_counter()
-    simulate_batch([fleet_problem(6, 0.1)], rk4(0.01), 1, 1e6)
+    simulate_batch([fleet_problem(6, 0.1)], rk4(0.01), 1, 1e6, throughput=False)
     print(f"batch kernel compile or cache load: {time.perf_counter() - t:.2f} s")
-    bench_throughput(args.quick)
-    bench_thesis(args.quick)
-    bench_monte_carlo(args.quick)
-    bench_baselines(args.quick)
-    bench_peak()
+    t = time.perf_counter()
+    simulate_batch([fleet_problem(6, 0.1)], rk4(0.01), 1, 1e6)
+    print(f"SIMD throughput kernel compile or cache load: {time.perf_counter() - t:.2f} s")
+    parts = {"a": bench_throughput, "b": bench_thesis, "c": bench_monte_carlo, "d": bench_baselines}
+    for key, fn in parts.items():
+        if key in args.parts:
+            fn(args.quick)
+    if "e" in args.parts:
+        bench_peak()
 
 
 if __name__ == "__main__":

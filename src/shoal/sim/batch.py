@@ -131,6 +131,7 @@ def simulate_batch(
     *,
     storage: fast.Storage = "auto",
     stats: dict[str, float] | None = None,
+    throughput: bool = True,
 ) -> list[Result]:
     """Simulate many problems; one parallel compiled call per group of equal structure.
 
@@ -151,7 +152,13 @@ def simulate_batch(
         If given, filled with wall times in seconds: ``prepare`` (translation,
         reference sampling, stacking), ``kernel`` (compiled calls, including
         the first call's compilation or cache load), ``results`` (building the
-        Result objects) and ``fallback`` (problems run by ``simulate``).
+        Result objects), ``fallback`` (problems run by ``simulate``) and
+        ``throughput`` (the *number* of problems run by the SIMD kernel of
+        :mod:`shoal.sim.throughput`, which is tried first for every group of
+        at least ``throughput.MIN_BATCH`` problems unless ``storage="csr"``).
+    throughput
+        ``False`` skips the SIMD kernel (every group runs the sequential
+        per-problem kernel ``fast._k_run``, bit-identical to ``simulate``).
 
     Returns
     -------
@@ -171,6 +178,12 @@ def simulate_batch(
             _check_lock_onsets(p, integ.dt)
     plan = plan_batch(problems, integ, record_every, storage=storage)
     results: list[Result | None] = [None] * len(problems)
+    timings["throughput"] = 0.0
+    if throughput and plan.groups and storage != "csr":
+        # the SIMD kernel of shoal.sim.throughput first, for the groups it supports
+        timings["prepare"] += time.perf_counter() - t_start
+        _run_throughput(problems, plan, integ, record_every, divergence_threshold, n_threads, results, timings)
+        t_start = time.perf_counter()
     kernel = None
     if plan.groups:
         try:
@@ -201,6 +214,34 @@ def simulate_batch(
     out = [r for r in results if r is not None]
     assert len(out) == len(problems)
     return out
+
+
+def _run_throughput(
+    problems: Sequence[FleetProblem],
+    plan: BatchPlan,
+    integ: Integrator,
+    record_every: int,
+    divergence_threshold: float,
+    n_threads: int | None,
+    results: list[Result | None],
+    timings: dict[str, float],
+) -> None:
+    """Run the groups of ``plan`` that :mod:`shoal.sim.throughput` supports there; drop them from the plan."""
+    from shoal.sim import throughput
+
+    for key in list(plan.groups):
+        group = [problems[k] for k in plan.groups[key]]
+        if len(group) < throughput.MIN_BATCH or not throughput.supports_many(group, integ):
+            continue
+        st: dict[str, float] = {}
+        out = throughput.simulate_many(group, integ, record_every, divergence_threshold, n_threads, stats=st)
+        if out is None:
+            continue
+        for k, r in zip(plan.groups.pop(key), out, strict=True):
+            results[k] = r
+        for name in ("prepare", "kernel", "results"):
+            timings[name] += st.get(name, 0.0)
+        timings["throughput"] += len(out)
 
 
 def _run_group(
