@@ -9,6 +9,7 @@ RMS over agents (and dofs where stated), as in the thesis' team tables.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -192,6 +193,64 @@ def _c431(outs: Outcomes) -> list[ClaimResult]:
     ]
 
 
+def _semi_vs_central(section: str, outs: Outcomes, metric: str, what: str) -> ClaimResult:
+    cases = sorted({c for c, _ in outs})
+    vals = {c: (_team(outs[(c, "semi_desired")], metric), _team(outs[(c, "centralized")], metric)) for c in cases}
+    ok = all(cen <= semi for semi, cen in vals.values())
+    ev = "; ".join(f"case {k}: semi {a:.3g} vs centralized {b:.3g}" for k, (a, b) in vals.items())
+    return ClaimResult(
+        section, f"{what}: the centralized scheme is (slightly) lower than the semi-decentralized one in every case", ok, ev
+    )
+
+
+def _recovers_everywhere(section: str, outs: Outcomes, band: float = 0.5) -> ClaimResult:
+    finals = {}
+    for (case, scheme), o in outs.items():
+        if scheme != "semi_desired":
+            continue
+        if not o.ok:
+            finals[case] = math.inf
+            continue
+        r = o.result
+        e = np.abs(r.error("formation")[r.t >= r.t[-1] - 10.0])
+        finals[case] = float(e.max())
+    ok = all(v <= band for v in finals.values())
+    ev = "max |formation error| over the last 10 s: " + ", ".join(f"case {c}: {v:.3g}" for c, v in sorted(finals.items()))
+    return ClaimResult(
+        section, f"the semi-decentralized scheme recovers / keeps formation in every case (error < {band:g} at the end)", ok, ev
+    )
+
+
+def _c3742(outs: Outcomes) -> list[ClaimResult]:
+    return [_semi_vs_central("3.7.4.2", outs, "max_error", "max errors")]
+
+
+def _c3743(outs: Outcomes) -> list[ClaimResult]:
+    return [
+        _semi_vs_central("3.7.4.3", outs, "steady_state_error", "steady-state errors"),
+        _recovers_everywhere("3.7.4.3", outs),
+    ]
+
+
+def _c3744(outs: Outcomes) -> list[ClaimResult]:
+    return [_recovers_everywhere("3.7.4.4", outs)]
+
+
+def _c4331(outs: Outcomes) -> list[ClaimResult]:
+    return [
+        _semi_vs_central("4.3.3.1", outs, "max_error_after_fault", "max errors after the fault"),
+        _recovers_everywhere("4.3.3.1", outs),
+    ]
+
+
+def _c4333(outs: Outcomes) -> list[ClaimResult]:
+    return [_recovers_everywhere("4.3.3.3", outs)]
+
+
+def _c4334(outs: Outcomes) -> list[ClaimResult]:
+    return [_recovers_everywhere("4.3.3.4", outs)]
+
+
 CLAIMS: dict[str, Callable[[Outcomes], list[ClaimResult]]] = {
     "thesis/3.7.1": _c371,
     "thesis/3.7.2": _c372,
@@ -199,6 +258,12 @@ CLAIMS: dict[str, Callable[[Outcomes], list[ClaimResult]]] = {
     "thesis/3.7.4.1": _c3741,
     "thesis/4.3.1": _c431,
     "thesis/4.3.2": _c432,
+    "thesis/3.7.4.2": _c3742,
+    "thesis/3.7.4.3": _c3743,
+    "thesis/3.7.4.4": _c3744,
+    "thesis/4.3.3.1": _c4331,
+    "thesis/4.3.3.3": _c4333,
+    "thesis/4.3.3.4": _c4334,
 }
 
 

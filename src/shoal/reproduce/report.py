@@ -19,6 +19,10 @@ SECTION_TITLES = {
     "4.3.2": "4.3.2 Fault-tolerant schemes compared",
     "4.3.3.1": "4.3.3.1 Scenario 4.1: number of faulty agents",
     "4.3.3.2": "4.3.3.2 Scenario 4.2: detection delay",
+    "3.7.4.3": "3.7.4.3 Scenario 3.3: reference trajectories",
+    "3.7.4.4": "3.7.4.4 Scenario 3.4: initial values",
+    "4.3.3.3": "4.3.3.3 Scenario 4.3: error in the estimated severity",
+    "4.3.3.4": "4.3.3.4 Scenario 4.4: error in the isolation",
 }
 
 
