@@ -97,7 +97,7 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def report(run_dir: Path) -> str:
-    from shoal.report.html import write_report
+    from shoal.report.writer import write_report
 
     return write_report(run_dir).read_text(encoding="utf-8")
 

@@ -86,7 +86,7 @@ def _chromium(tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
 @pytest.fixture(scope="module")
 def report_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from shoal.cli.main import app
-    from shoal.report.html import write_report
+    from shoal.report.writer import write_report
 
     root = tmp_path_factory.mktemp("browser")
     toml = root / "s.toml"

@@ -162,7 +162,7 @@ def run_cmd(
             plot_case(group, runs[0].metrics, out_dir / "figures", case)
     wrote_report = report and bool(outcomes) and not interrupted
     if wrote_report:
-        from shoal.report.html import write_report
+        from shoal.report.writer import write_report
 
         write_report(out_dir)
     _print_summary(console, loaded.name, outcomes, team_table(outcomes))

@@ -23,7 +23,7 @@ def report_cmd(
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output file (default RUN_DIR/report.html)")] = None,
 ) -> None:
     """Write RUN_DIR/report.html: one self-contained, offline page with the scenario, interactive plots and metrics."""
-    from shoal.report.html import write_report
+    from shoal.report.writer import write_report
 
     if not run_dir.is_dir():
         raise _fail(f"{run_dir} is not a directory; give the output directory of `shoal run`")

@@ -590,13 +590,9 @@ def render_report(run_dir: RunDir) -> str:
     return _page(f"shoal report: {run_dir.name}", "".join(parts))
 
 
-def write_report(run_dir: Path | str, out: Path | None = None) -> Path:
-    """Write ``RUN_DIR/report.html`` (or ``out``) for a ``shoal run`` directory, or a sweep store; return its path."""
+def write_run_report(run_dir: Path | str, out: Path | None = None) -> Path:
+    """Write ``RUN_DIR/report.html`` (or ``out``) for a ``shoal run`` directory; return its path."""
     root = Path(run_dir)
-    if (root / "manifest.json").is_file() and not (root / "scenario.toml").is_file():
-        from shoal.report.sweep import write_sweep_report
-
-        return write_sweep_report(root, out)
     text = render_report(load_run_dir(root))
     path = out if out is not None else root / "report.html"
     _atomic_write(path, text)
@@ -615,4 +611,4 @@ def _atomic_write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-__all__ = ["SCHEME_COLOURS", "fmt", "render_report", "sortable_table", "write_report"]
+__all__ = ["SCHEME_COLOURS", "fmt", "render_report", "sortable_table", "write_run_report"]

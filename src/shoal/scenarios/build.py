@@ -29,6 +29,7 @@ from shoal.graphs.thesis import thesis_graph
 from shoal.math.expr import Expression
 from shoal.metrics.definitions import MetricSpec
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
+from shoal.scenarios.validation import validation_to_error
 from shoal.sim.integrators import Integrator, make_integrator
 from shoal.sim.plant import FleetPlant
 from shoal.sim.simulate import FleetProblem
@@ -215,8 +216,6 @@ def _controller_spec(base: ControllerSpec, scheme: SchemeEntry, source: str, k: 
         data["md"] = {**data["md"], **scheme.md}
     from pydantic import ValidationError
 
-    from shoal.scenarios.loader import validation_to_error
-
     try:
         return ControllerSpec.model_validate(data)
     except ValidationError as exc:
@@ -361,8 +360,6 @@ def _ftc_spec(base: FTCSpec, scheme: SchemeEntry, source: str, k: int) -> FTCSpe
     if scheme.ftc is None:
         return base
     from pydantic import ValidationError
-
-    from shoal.scenarios.loader import validation_to_error
 
     try:
         return FTCSpec.model_validate({**base.model_dump(), **scheme.ftc})

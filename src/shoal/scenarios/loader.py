@@ -18,6 +18,7 @@ from pydantic import ValidationError
 
 from shoal.errors import ScenarioError
 from shoal.scenarios.schema import CaseEntry, ScenarioSpec
+from shoal.scenarios.validation import validation_to_error
 
 BUNDLED_PACKAGE = "shoal.scenarios.data"
 
@@ -89,39 +90,6 @@ def parse_toml(text: str, source: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"not valid TOML: {exc}; fix the syntax at that line", source=source) from None
-
-
-def _loc(loc: tuple[Any, ...]) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, str) and ("[" in part or part.startswith(("literal", "function-"))):
-            continue  # pydantic's tag of a union member, not a key
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out
-
-
-def validation_to_error(exc: ValidationError, source: str, prefix: str = "") -> ScenarioError:
-    """Turn the first pydantic error into a one-paragraph :class:`ScenarioError`."""
-    errs = exc.errors()
-    first = errs[0]
-    key = _loc(tuple(first["loc"]))
-    if prefix:
-        sep = " " if prefix.endswith(":") else "."
-        key = f"{prefix}{sep}{key}" if key else prefix.rstrip(":")
-    msg = str(first["msg"])
-    if first["type"] == "extra_forbidden":
-        msg = "unknown key (misspelt?); remove it or check docs/scenarios.md for the allowed keys"
-    elif first["type"] == "missing":
-        msg = "required key is missing; add it"
-    else:
-        given = first.get("input")
-        if given is not None and not isinstance(given, dict):
-            msg += f" (got {given!r})"
-    more = f" (and {len(errs) - 1} more problem(s))" if len(errs) > 1 else ""
-    return ScenarioError(msg + more, source=source, key=key or None)
 
 
 def set_dotted(data: dict[str, Any], dotted: str, value: Any, *, source: str, where: str) -> None:

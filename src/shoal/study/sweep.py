@@ -48,8 +48,9 @@ from pydantic import ValidationError
 from shoal import __version__
 from shoal.errors import ScenarioError, ShoalError
 from shoal.scenarios.build import TABLE_3_1_ETA, TABLE_3_1_NU, build_runs
-from shoal.scenarios.loader import LoadedScenario, load_raw, set_dotted, validation_to_error
+from shoal.scenarios.loader import LoadedScenario, load_raw, set_dotted
 from shoal.scenarios.schema import NOT_SWEEPABLE, MonteCarloSpec, ParamDistribution, ScenarioSpec, StatePerturbation
+from shoal.scenarios.validation import validation_to_error
 from shoal.study.runner import RunOutcome, run_built
 from shoal.study.store import SCHEMA_VERSION, STORE_FORMAT, SweepStore
 from shoal.study.tables import metrics_rows
