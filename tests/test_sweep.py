@@ -424,3 +424,27 @@ def test_non_empty_foreign_directory_is_refused(tiny: Path, tmp_path: Path) -> N
     (tmp_path / "busy" / "file.txt").write_text("x")
     r = runner.invoke(app, ["sweep", str(tiny), "--grid", "fdi.delay=0", "--out", str(tmp_path / "busy")])
     assert r.exit_code == 2 and "non-empty" in r.output
+
+
+def test_interrupt_after_a_commit_inside_flush_writes_no_run_twice(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C arriving just after a chunk was committed (before the buffer is cleared) must not duplicate it."""
+    from shoal.study import store as store_mod
+
+    plan = plan_sweep(_raw(), "tiny.toml", ["fdi.delay=0,1"], monte_carlo=2, seed=5)
+    real = store_mod.SweepStore.write_chunk
+    calls = {"n": 0}
+
+    def write_then_interrupt(self, result_rows, run_rows):  # type: ignore[no-untyped-def]
+        path = real(self, result_rows, run_rows)
+        calls["n"] += 1
+        if calls["n"] == 1:
+            raise KeyboardInterrupt  # the chunk is committed, the buffer not yet cleared
+        return path
+
+    monkeypatch.setattr(store_mod.SweepStore, "write_chunk", write_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(plan, tmp_path / "cut", backend="sequential", chunk_size=2)
+    monkeypatch.setattr(store_mod.SweepStore, "write_chunk", real)
+    run_sweep(plan, tmp_path / "cut", backend="sequential")
+    run_sweep(plan, tmp_path / "full", backend="sequential")
+    _assert_same_store(tmp_path / "full", tmp_path / "cut")

@@ -772,6 +772,10 @@ def run_sweep(
         flush()
     except KeyboardInterrupt:
         interrupted = True
+        # The interrupt may have landed inside flush(), after its chunk was committed but before the
+        # buffer was cleared: drop what is already committed so no run is written twice.
+        committed = store.finished_run_ids()
+        buffer = [rec for rec in buffer if rec.run_id not in committed]
         flush()
         raise
     finally:
