@@ -106,6 +106,20 @@ def steady_state_error(result: Result, spec: MetricSpec) -> FloatArray:
     return e[-1]
 
 
+def _time_inside_for_good(t: FloatArray, outside: NDArray[np.bool_], t_ref: float, never_outside: float) -> FloatArray:
+    """Per column of ``outside`` (T, ...): the time, counted from ``t_ref``, after which it stays False.
+
+    ``never_outside`` where it is False throughout; NaN where it is still True at the end.
+    """
+    out = np.full(outside.shape[1:], np.nan)
+    for idx in np.ndindex(*outside.shape[1:]):
+        col = outside[(slice(None), *idx)]
+        if not col[-1]:
+            hits = np.flatnonzero(col)
+            out[idx] = (t[hits[-1] + 1] - t_ref) if hits.size else never_outside
+    return out
+
+
 def settling_time(result: Result, spec: MetricSpec, t_from: float | None = None) -> FloatArray:
     """First time after which the error stays inside the band (N, 3), counted from ``t_from``.
 
@@ -121,14 +135,7 @@ def settling_time(result: Result, spec: MetricSpec, t_from: float | None = None)
     if spec.settling_reference == "envelope":
         final = t >= t[-1] - spec.settling_envelope_fraction * (t[-1] - t[0]) - 1e-12
         band = band + dev[final].max(axis=0)
-    outside = dev > band[None]
-    out = np.full(e.shape[1:], np.nan)
-    for idx in np.ndindex(*e.shape[1:]):
-        col = outside[(slice(None), *idx)]
-        if not col[-1]:
-            hits = np.flatnonzero(col)
-            out[idx] = (t[hits[-1] + 1] if hits.size else t[0]) - t0
-    return out
+    return _time_inside_for_good(t, dev > band[None], t0, t[0] - t0)
 
 
 def max_abs_control_effort(result: Result, spec: MetricSpec, t_from: float | None = None) -> FloatArray:
@@ -177,14 +184,7 @@ def recovery_time(result: Result, spec: MetricSpec, t_fault: float, t_detect: fl
         band = band + e[t >= t_env].max(axis=0)
     sel = t >= t_detect
     ts, es = t[sel], e[sel]
-    out = np.full(e.shape[1:], np.nan)
-    outside = es > band[None]
-    for idx in np.ndindex(*e.shape[1:]):
-        col = outside[(slice(None), *idx)]
-        if not col[-1]:
-            hits = np.flatnonzero(col)
-            out[idx] = (ts[hits[-1] + 1] - t_detect) if hits.size else 0.0
-    return out
+    return _time_inside_for_good(ts, es > band[None], t_detect, 0.0)
 
 
 def compute_metrics(result: Result, spec: MetricSpec) -> dict[str, FloatArray]:
