@@ -4,11 +4,12 @@ Usage::
 
     python benchmarks/run_all.py [--quick]
 
-(a) agent-steps/s of the semi-decentralized DSC against B*N (1 and 2 threads, old and new SIMD path),
-(b) thesis 3.7.2 end to end (cold in a fresh process, warm in this one),
-(c) a 1000-run Monte-Carlo (6 agents x 100 s) via simulate_batch (old and new SIMD path),
+(a) agent-steps/s of the semi-decentralized DSC against B*N = 6 .. 96000 (1 and 2 threads, old and new path),
+(b) thesis 3.7.2 end to end (fresh process, warm) and the six-agent 100 s single run,
+(c) a 1000-run Monte-Carlo (6 agents x 100 s) via simulate_batch,
 (d) pure-Python per-agent loop and python-control baselines (checked first),
-(e) fraction of the machine's measured FMA peak.
+(e) fraction of the machine's measured FMA peak,
+(f) cost against N = 10 .. 3000 on a sparse graph (linear in agents + edges).
 Not part of the unit tests.
 """
 
@@ -81,32 +82,56 @@ def best(f: object, repeat: int = 3) -> float:
     return min(out)
 
 
+def _batch_rate(probs: list[FleetProblem], steps: int, n: int, threads: int, new: bool, repeat: int = 3) -> tuple[float, float]:
+    """(wall, kernel-only) agent-steps/s of simulate_batch, best of ``repeat``."""
+    wall, kern = [], []
+    for _ in range(repeat):
+        st: dict[str, float] = {}
+        t = time.perf_counter()
+        simulate_batch(probs, rk4(0.01), steps, 1e6, n_threads=threads, stats=st, throughput=new)
+        wall.append(time.perf_counter() - t)
+        kern.append(st["kernel"])
+    work = n * len(probs) * steps
+    return work / min(wall), work / min(kern)
+
+
 def bench_throughput(quick: bool) -> None:
-    print("\n(a) agent-steps/s, semi-decentralized DSC, rk4 dt=0.01, record only start/end (wall time of simulate_batch,")
-    print("    median of 3); old = sequential per-problem kernel (throughput=False), new = SIMD kernel shoal.sim.throughput")
-    print(f"{'N':>5} {'B':>6} {'B*N':>7} {'steps':>6} {'old 1T':>9} {'old 2T':>9} {'new 1T':>9} {'new 2T':>9} {'new 2T/1T':>9}"
-          "  new kernel-only 1T / 2T")  # fmt: skip
-    cases = [(6, 1), (6, 10), (6, 100), (6, 600), (6, 2000), (6, 16000), (1000, 1), (1000, 2), (1000, 100)]
+    print("\n(a) agent-steps/s against B*N, semi-decentralized DSC, rk4 dt=0.01, record only start/end, best of 3")
+    print("    old = per-problem scalar kernel (shoal.sim.fast, throughput=False); new = SIMD kernel (shoal.sim.throughput);")
+    print("    wall = whole simulate_batch call, kernel = compiled call only")
+    print(f"{'N':>5} {'B':>6} {'B*N':>7} {'steps':>6} {'old 1T':>8} {'new 1T':>8} {'new 2T':>8} {'2T/1T':>6}"
+          f"  {'new kernel 1T / 2T':>20} {'new/old':>8}")  # fmt: skip
+    cases = [(6, 1), (6, 10), (6, 100), (6, 600), (6, 2000), (6, 16000)]
     if quick:
-        cases = [(6, 1), (6, 100), (6, 600), (1000, 1)]
+        cases = [(6, 1), (6, 100), (6, 600)]
     for n, b in cases:
-        steps = int(max(20, min(2000, 4e6 / (n * b))))
-        g = None if n == 6 else sparse_graph(n)
-        probs = [fleet_problem(n, steps * 0.01, seed=k, graph=g) for k in range(min(b, 50))]
+        steps = int(max(40, min(2000, 8e6 / (n * b))))
+        probs = [fleet_problem(n, steps * 0.01, seed=k) for k in range(min(b, 50))]
         probs = [probs[k % len(probs)] for k in range(b)]
-        rates: dict[tuple[bool, int], float] = {}
-        krates: dict[int, float] = {}
-        for new in (False, True):
-            for th in (1, 2):
-                st: dict[str, float] = {}
-                w = median(lambda th=th, st=st, new=new: simulate_batch(probs, rk4(0.01), steps, 1e6, n_threads=th, stats=st,  # noqa: B023
-                                                                        throughput=new), 3)  # fmt: skip
-                rates[new, th] = n * b * steps / w
-                if new:
-                    krates[th] = n * b * steps / st["kernel"]
-        r = {k: v / 1e6 for k, v in rates.items()}
-        print(f"{n:5d} {b:6d} {n * b:7d} {steps:6d} {r[False, 1]:7.2f} M {r[False, 2]:7.2f} M {r[True, 1]:7.2f} M"
-              f" {r[True, 2]:7.2f} M {r[True, 2] / r[True, 1]:9.2f}  {krates[1] / 1e6:.2f}/{krates[2] / 1e6:.2f} M")  # fmt: skip
+        old_steps = max(20, steps // 10)
+        old = _batch_rate(probs, old_steps, n, 1, False, 1)[0]
+        w1, k1 = _batch_rate(probs, steps, n, 1, True)
+        w2, k2 = _batch_rate(probs, steps, n, 2, True)
+        print(f"{n:5d} {b:6d} {n * b:7d} {steps:6d} {old / 1e6:6.2f} M {w1 / 1e6:6.2f} M {w2 / 1e6:6.2f} M {w2 / w1:6.2f}"
+              f"  {k1 / 1e6:8.2f} / {k2 / 1e6:6.2f} M {w1 / old:7.1f}x")  # fmt: skip
+
+
+def bench_scaling(quick: bool) -> None:
+    print("\n(f) scale in N: ring + random chords (~3.5 neighbours), semi-decentralized DSC, 1 thread, kernel time")
+    print("    B = 1 (agents in lanes) and B = 8 (problems in lanes); ns per agent-step and per (agent + edge)-step")
+    print(f"{'N':>6} {'edges':>7} {'B':>3} {'steps':>6} {'kernel s':>9} {'ns/agent-step':>14} {'ns/(agent+edge)-step':>21}")
+    sizes = [10, 30, 100, 300, 1000, 3000] if not quick else [10, 100, 1000]
+    for n in sizes:
+        g = sparse_graph(n)
+        edges = int(np.count_nonzero(np.asarray(g.laplacian)) - n) // 2  # type: ignore[attr-defined]
+        for b in (1, 8):
+            steps = int(max(20, min(2000, 2e6 / (n * b))))
+            probs = [fleet_problem(n, steps * 0.01, seed=k, graph=g) for k in range(b)]
+            _, k1 = _batch_rate(probs, steps, n, 1, True, 2)
+            t = n * b * steps / k1
+            print(f"{n:6d} {edges:7d} {b:3d} {steps:6d} {t:9.3f} {1e9 / k1:14.1f} {1e9 * t / ((n + edges) * b * steps):21.1f}")
+    print("    memory: a Result holds n_records x N x 3 doubles x 8 fields; record_every=k keeps n_steps/k + 2 records")
+    print("    (e.g. N = 1000, 1 h at dt = 0.01 with record_every=100: 3602 x 1000 x 3 x 8 x 8 B = 0.69 GB, vs 69 GB)")
 
 
 def bench_thesis(quick: bool) -> None:
@@ -126,27 +151,28 @@ def bench_thesis(quick: bool) -> None:
     warm = best(lambda: run_scenario(load_scenario("thesis/3.7.2")), 3)
     print(f"  warm (same process, best of 3):                                    {warm * 1e3:8.1f} ms")
     p = fleet_problem(6, 100.0)
-    simulate(p, integrator=rk4(0.01))
-    w1 = best(lambda: simulate(p, integrator=rk4(0.01)), 5)
-    w2 = best(lambda: simulate(p, integrator=rk4(0.01), record_every=100), 5)
-    print(f"  six agents x 100 s, simulate() warm: record_every=1 {w1 * 1e3:.1f} ms, record_every=100 {w2 * 1e3:.1f} ms"
-          "  (target < 20 ms)")  # fmt: skip
+    print("  six agents x 100 s (10000 rk4 steps), simulate() warm, best of 7 (target < 20 ms):")
+    for engine in ("auto", "numba"):
+        simulate(p, integrator=rk4(0.01), engine=engine)  # type: ignore[arg-type]
+        w1 = best(lambda e=engine: simulate(p, integrator=rk4(0.01), engine=e), 7)  # type: ignore[misc]
+        w2 = best(lambda e=engine: simulate(p, integrator=rk4(0.01), record_every=100, engine=e), 7)  # type: ignore[misc]
+        name = "auto (SIMD, agents in lanes)" if engine == "auto" else "numba (scalar, numpy to the bit)"
+        print(f"    engine={name:34s} record_every=1 {w1 * 1e3:6.1f} ms, record_every=100 {w2 * 1e3:6.1f} ms")
 
 
 def bench_monte_carlo(quick: bool) -> None:
     runs = 200 if quick else 1000
     print(f"\n(c) Monte-Carlo: {runs} runs x 6 agents x 100 s, random initial states, simulate_batch, record_every=100")
     probs = [fleet_problem(6, 100.0, seed=k) for k in range(runs)]
-    for new in (False, True):
-        for th in (1, 2):
-            st: dict[str, float] = {}
-            t = time.perf_counter()
-            res = simulate_batch(probs, rk4(0.01), 100, 1e6, n_threads=th, stats=st, throughput=new)
-            w = time.perf_counter() - t
-            ok = sum(r.status == "ok" for r in res)
-            print(f"  {'new (SIMD)' if new else 'old (per-problem)'}, {th} thread(s): {w:7.2f} s total"
-                  f" (prepare {st['prepare']:.2f}, kernel {st['kernel']:.2f}, results {st['results']:.2f}),"
-                  f" {ok}/{runs} ok  (target < 5 s for 1000)")  # fmt: skip
+    for th in (1, 2):
+        st: dict[str, float] = {}
+        t = time.perf_counter()
+        res = simulate_batch(probs, rk4(0.01), 100, 1e6, n_threads=th, stats=st)
+        w = time.perf_counter() - t
+        ok = sum(r.status == "ok" for r in res)
+        print(f"  {th} thread(s): {w:7.2f} s total (prepare {st['prepare']:.2f}, kernel {st['kernel']:.2f}, results"
+              f" {st['results']:.2f}), {ok}/{runs} ok, {runs * 6e4 / w / 1e6:.1f} M agent-steps/s"
+              "  (target < 5 s for 1000)")  # fmt: skip
 
 
 def bench_baselines(quick: bool) -> None:
@@ -155,7 +181,7 @@ def bench_baselines(quick: bool) -> None:
     t_final = 10.0 if quick else 100.0
     print(f"\n(d) baselines on the same 6-agent {t_final:g} s scenario (rk4 dt=0.01 for shoal and the Python loop)")
     p = fleet_problem(6, t_final)
-    res = simulate(p, integrator=rk4(0.01), engine="numba")
+    res = simulate(p, integrator=rk4(0.01))
     base = PythonLoopFleet(p)
     t = time.perf_counter()
     ts, xs = base.run_rk4(t_final, 0.01)
@@ -164,7 +190,7 @@ def bench_baselines(quick: bool) -> None:
     err_loop = float(np.max(np.abs(X[:, :, 0:3] - res.eta)))
     print(f"  check: max |eta_loop - eta_shoal| = {err_loop:.2e} (tolerance 1e-9)")
     assert err_loop < 1e-9
-    t_shoal = best(lambda: simulate(p, integrator=rk4(0.01), engine="numba"), 5)
+    t_shoal = best(lambda: simulate(p, integrator=rk4(0.01)), 7)
     print(f"  pure-Python per-agent loop: {t_loop:8.2f} s   shoal warm: {t_shoal * 1e3:.1f} ms   ratio {t_loop / t_shoal:8.0f} x")
     try:
         import control
@@ -206,14 +232,9 @@ def bench_peak() -> None:
     print(
         f"  measured FMA peak, one core (numba fastmath loop, 64 accumulators in L1, 2 flops per FMA): {peak / 1e9:.1f} GFLOP/s"
     )
-    p = fleet_problem(6, 1.0)
     probs = [fleet_problem(6, 10.0, seed=k) for k in range(600)]
-    st: dict[str, float] = {}
-    simulate_batch(probs[:2], rk4(0.01), 1000, 1e6, n_threads=1, throughput=False)
-    simulate_batch(probs, rk4(0.01), 1000, 1e6, n_threads=1, stats=st, throughput=False)
-    rate = 600 * 6 * 1000 / st["kernel"]
-    del p
-    print(f"  kernel, 600 x 6 agents, 1 thread: {rate / 1e6:.2f} M agent-steps/s x {FLOPS_PER_AGENT_STEP} flops = "
+    _, rate = _batch_rate(probs, 1000, 6, 1, True)
+    print(f"  SIMD kernel, 600 x 6 agents, 1 thread: {rate / 1e6:.2f} M agent-steps/s x {FLOPS_PER_AGENT_STEP} flops = "
           f"{rate * FLOPS_PER_AGENT_STEP / 1e9:.2f} GFLOP/s")  # fmt: skip
     print(f"  = {100 * rate * FLOPS_PER_AGENT_STEP / peak:.1f} % of the measured peak")
 
@@ -221,7 +242,7 @@ def bench_peak() -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
-    ap.add_argument("--parts", default="abcde", help="which parts to run, e.g. 'ac' (default: all)")
+    ap.add_argument("--parts", default="abcdef", help="which parts to run, e.g. 'ac' (default: all)")
     args = ap.parse_args()
     lines = subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines()
     model = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("Model name")), platform.processor())
@@ -232,7 +253,7 @@ def main() -> None:
     t = time.perf_counter()
     simulate_batch([fleet_problem(6, 0.1)], rk4(0.01), 1, 1e6)
     print(f"SIMD throughput kernel compile or cache load: {time.perf_counter() - t:.2f} s")
-    parts = {"a": bench_throughput, "b": bench_thesis, "c": bench_monte_carlo, "d": bench_baselines}
+    parts = {"a": bench_throughput, "b": bench_thesis, "c": bench_monte_carlo, "d": bench_baselines, "f": bench_scaling}
     for key, fn in parts.items():
         if key in args.parts:
             fn(args.quick)

@@ -165,11 +165,13 @@ def test_sparse_smoke_n200() -> None:
     g = from_edges(n, edges, pinned=(1, 50, 100, 150))  # ring plus random chords, ~4 neighbours each
     prob = make(n, seed=1, graph=g, t_final=0.5)
     assert all(key[4] for key in plan_batch([prob], rk4(0.01)).groups)
-    (res,) = simulate_batch([prob], rk4(0.01), record_every=10)
+    (res,) = simulate_batch([prob], rk4(0.01), record_every=10, throughput=False)  # the per-problem CSR kernel
     assert res.status == "ok"
     assert res.eta.shape == (6, n, 3)
     assert np.all(np.isfinite(res.tau))
     assert_equal(res, fast.simulate_fast(prob, rk4(0.01), 10, 1e6, storage="dense"))  # type: ignore[arg-type]
+    (simd,) = simulate_batch([prob], rk4(0.01), record_every=10)  # default: the SIMD kernel, agents in lanes
+    assert_same(res, simd)
 
 
 def test_deterministic_across_threads_and_repeats() -> None:
@@ -185,7 +187,7 @@ def test_deterministic_across_threads_and_repeats() -> None:
 
 def test_recording_preallocates_only_recorded_samples() -> None:
     prob = make(seed=0, t_final=2.0)
-    (res,) = simulate_batch([prob], rk4(0.01), record_every=50)
+    (res,) = simulate_batch([prob], rk4(0.01), record_every=50, throughput=False)
     assert res.t.tolist() == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
     assert fast._n_records(200, 50) == 6
     single = fast.simulate_fast(prob, rk4(0.01), 50, 1e6)

@@ -188,6 +188,94 @@ def test_simulate_batch_uses_throughput_path() -> None:
     st: dict[str, float] = {}
     res = simulate_batch(ps, rk4(0.01), 5, 1e6, stats=st)
     assert st.get("throughput", 0.0) == tp.MIN_BATCH
-    assert simulate_batch(ps[:1], rk4(0.01), 5, 1e6, stats=st) and st["throughput"] == 0
+    assert simulate_batch(ps[:1], rk4(0.01), 5, 1e6, stats=st) and st["throughput"] == 1  # slots layout
+    assert simulate_batch(ps[:1], rk4(0.01), 5, 1e6, stats=st, throughput=False) and st["throughput"] == 0
     for p, r in zip(ps, res, strict=True):
         assert_close(simulate(p, integrator=rk4(0.01), record_every=5, engine="numpy"), r)
+
+
+def _run_layout(
+    problems: list[FleetProblem], layout: str, record_every: int = 1, chunk: int | None = None, threshold: float = 1e6
+) -> list[Result]:
+    """simulate_many with a forced layout (the public entry point picks it by group size)."""
+    from shoal.sim import fast
+
+    tp._build()
+    results: list[Result | None] = [None] * len(problems)
+    integ = rk4(0.01)
+    timings = {"prepare": 0.0, "kernel": 0.0, "results": 0.0}
+    _, n_steps = fast._steps(problems[0], integ, record_every)
+    key = tp._group_key(problems[0], n_steps)
+    assert tp._run_group(tp._build(), problems, key, list(range(len(problems))), integ, record_every, threshold, chunk,
+                         results, timings, layout=layout)  # fmt: skip
+    return [r for r in results if r is not None]
+
+
+@pytest.mark.parametrize("kind", ["consensus", "decentralized"])
+def test_layouts_agree_to_the_bit(kind: str) -> None:
+    """One problem per lane, every agent in a lane (with shadow lanes), any chunking: identical numbers."""
+    ps = [make(k, kind=kind, t_final=3.0, n=5) for k in range(3)]  # 5 agents: slot chunks get shadow lanes
+    lanes = _run_layout(ps, "lanes")
+    for chunk in (None, 5, 10):
+        slots = _run_layout(ps, "slots", chunk=chunk)
+        for a, b in zip(lanes, slots, strict=True):
+            for f in FIELDS:
+                np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    for p, r in zip(ps, lanes, strict=True):
+        assert_close(simulate(p, integrator=rk4(0.01), engine="numpy"), r)
+
+
+def test_single_run_takes_the_simd_path_and_matches_numpy() -> None:
+    p = make(1, t_final=40.0)  # 24000 agent-steps: long enough for 'auto' to use a compiled kernel
+    auto = simulate(p, integrator=rk4(0.01))
+    simd = simulate(p, integrator=rk4(0.01), engine="simd")
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(auto, f), getattr(simd, f), err_msg=f)
+    assert_close(simulate(p, integrator=rk4(0.01), engine="numpy"), simd)
+    scalar = simulate(p, integrator=rk4(0.01), engine="numba")
+    assert not np.array_equal(scalar.eta, simd.eta)  # a different kernel (numba is numpy to the bit) ...
+    np.testing.assert_allclose(simd.eta, scalar.eta, rtol=1e-9, atol=1e-9)  # ... with the same trajectory
+
+
+def test_simd_engine_names_what_it_cannot_run() -> None:
+    from shoal.errors import SimulationError
+
+    p = make(0, second="filter", t_final=1.0)
+    with pytest.raises(SimulationError, match="engine='simd' cannot run this problem: second_derivative"):
+        simulate(p, integrator=rk4(0.01), engine="simd")
+    with pytest.raises(SimulationError, match="classical rk4"):
+        simulate(make(0, t_final=1.0), integrator=heun(0.01), engine="simd")
+
+
+def test_large_sparse_fleet() -> None:
+    """N = 120 on a ring with chords (beyond any dense storage): both layouts equal numpy."""
+    from shoal.graphs import from_edges
+
+    n = 120
+    rng = np.random.default_rng(3)
+    edges = [(i, i % n + 1, 1.0) for i in range(1, n + 1)]
+    edges += [(int(a), int(b), 0.5) for a, b in rng.integers(1, n + 1, size=(n // 4, 2)) if a != b]
+    g = from_edges(n, edges, pinned=range(1, n + 1, 30))
+    base = make(0, n=n, t_final=1.0)
+    ctrl = base.controller
+    assert isinstance(ctrl, ConsensusDSC)
+    import dataclasses
+
+    p = dataclasses.replace(base, controller=dataclasses.replace(ctrl, graph=g))
+    ref = simulate(p, integrator=rk4(0.01), record_every=10, engine="numpy")
+    single = simulate(p, integrator=rk4(0.01), record_every=10, engine="simd")
+    assert_close(ref, single)
+    two = _run_layout([p, p], "lanes", record_every=10)
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(two[1], f), getattr(single, f), err_msg=f)
+
+
+@pytest.mark.parametrize("layout", ["lanes", "slots"])
+def test_divergence_in_both_layouts(layout: str) -> None:
+    """A diverging problem stops (in slots: all its lanes together); the others of its chunk go on."""
+    ps = [make(0, t_final=20.0), make(1, t_final=20.0, gains=(-3.0, 2.0)), make(2, t_final=20.0)]
+    res = _run_layout(ps, layout, record_every=10, threshold=1e3)
+    for p, r in zip(ps, res, strict=True):
+        ref = simulate(p, integrator=rk4(0.01), record_every=10, divergence_threshold=1e3, engine="numpy")
+        assert_close(ref, r)
+    assert res[1].status == "diverged" and res[0].status == "ok" and res[2].status == "ok"

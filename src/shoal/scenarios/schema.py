@@ -41,7 +41,9 @@ class SimulationSpec(_Strict):
     atol: float = Field(1e-10, gt=0)
     record_every: int = Field(5, ge=1, description="Keep one sample every N steps")
     divergence_threshold: float = Field(1e6, gt=0)
-    engine: Literal["auto", "numpy", "numba"] = Field("auto", description="Compiled fast path or numpy reference")
+    engine: Literal["auto", "simd", "numba", "numpy"] = Field(
+        "auto", description="simd (vectorised kernel), numba (scalar kernel) or numpy (reference); auto picks"
+    )
 
 
 class VehicleSpec(_Strict):

@@ -154,8 +154,8 @@ def simulate_batch(
         the first call's compilation or cache load), ``results`` (building the
         Result objects), ``fallback`` (problems run by ``simulate``) and
         ``throughput`` (the *number* of problems run by the SIMD kernel of
-        :mod:`shoal.sim.throughput`, which is tried first for every group of
-        at least ``throughput.MIN_BATCH`` problems unless ``storage="csr"``).
+        :mod:`shoal.sim.throughput`, which is tried first for every group
+        unless ``storage="csr"`` asks for the per-problem kernel's CSR storage).
     throughput
         ``False`` skips the SIMD kernel (every group runs the sequential
         per-problem kernel ``fast._k_run``, bit-identical to ``simulate``).
@@ -171,6 +171,12 @@ def simulate_batch(
         raise SimulationError(f"record_every must be >= 1, got {record_every}")
     if storage not in ("auto", "dense", "csr"):
         raise SimulationError(f"graph storage must be 'auto', 'dense' or 'csr', got {storage!r}")
+    if n_threads is not None and problems and fast.numba_available():
+        import numba
+
+        top = int(getattr(numba.config, "NUMBA_NUM_THREADS"))  # noqa: B009
+        if not 1 <= n_threads <= top:
+            raise SimulationError(f"n_threads must be between 1 and {top} (NUMBA_NUM_THREADS), got {n_threads}")
     timings = {"prepare": 0.0, "kernel": 0.0, "results": 0.0, "fallback": 0.0}
     t_start = time.perf_counter()
     if isinstance(integ, ExplicitRK) and integ.dt > 0:
@@ -231,7 +237,7 @@ def _run_throughput(
 
     for key in list(plan.groups):
         group = [problems[k] for k in plan.groups[key]]
-        if len(group) < throughput.MIN_BATCH or not throughput.supports_many(group, integ):
+        if not throughput.supports_many(group, integ):
             continue
         st: dict[str, float] = {}
         out = throughput.simulate_many(group, integ, record_every, divergence_threshold, n_threads, stats=st)

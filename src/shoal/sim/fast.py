@@ -1431,11 +1431,11 @@ def _tableau(integrator: ExplicitRK) -> tuple[FloatArray, FloatArray, FloatArray
 def _reference_samples(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[FloatArray, ...]:
     """(P, V, A) at every RK node (n_steps, s, 3) and (LP, LV, LA) at the recording instants (n_steps + 1, 3)."""
     n_steps = times.size - 1
-    s = c.size
-    nodes = ref.sample((times[:-1, None] + c[None, :] * h).ravel())
-    P = np.ascontiguousarray(nodes.p.reshape(n_steps, s, 3))
-    V = np.ascontiguousarray(nodes.v.reshape(n_steps, s, 3))
-    A = np.ascontiguousarray(nodes.a.reshape(n_steps, s, 3))
+    cu, inv = np.unique(c, return_inverse=True)  # rk4's two c = 1/2 nodes are the same instant: sample once
+    nodes = ref.sample((times[:-1, None] + cu[None, :] * h).ravel())
+    P = np.ascontiguousarray(nodes.p.reshape(n_steps, cu.size, 3)[:, inv])
+    V = np.ascontiguousarray(nodes.v.reshape(n_steps, cu.size, 3)[:, inv])
+    A = np.ascontiguousarray(nodes.a.reshape(n_steps, cu.size, 3)[:, inv])
     start = ref.sample([times[0]])
     end = ref.sample([times[-1]])
     # leader at the recording instants: start, first-stage nodes, end

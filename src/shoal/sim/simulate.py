@@ -117,7 +117,7 @@ def _closed_loop(problem: FleetProblem) -> Callable[..., FloatArray]:
     return deriv
 
 
-Engine = Literal["auto", "numpy", "numba"]
+Engine = Literal["auto", "numpy", "numba", "simd"]
 
 #: Below this many agent-steps ``engine="auto"`` keeps the numpy path: loading the
 #: compiled kernel costs ~0.5-0.9 s per process, more than numpy needs for short runs.
@@ -149,27 +149,48 @@ def simulate(
     progress
         Called with the fraction done from time to time.
     engine
-        ``"numba"``: the compiled fast path (:mod:`shoal.sim.fast`; an error if
-        it does not support the problem); ``"numpy"``: the reference path;
-        ``"auto"`` (default): the fast path when numba is installed, the
-        problem is supported and the run is long enough to pay for loading
-        the kernel, else numpy.  Both give the same results (tested to 1e-9).
+        ``"simd"``: the vectorised kernel (:mod:`shoal.sim.throughput`: healthy
+        DSC schemes, rk4; agents in SIMD lanes; agrees with numpy to ~1e-12);
+        ``"numba"``: the compiled scalar kernel (:mod:`shoal.sim.fast`: every
+        scheme, faults, FDI and FTC; the numpy result to the bit); ``"numpy"``:
+        the reference path.  ``"simd"``/``"numba"`` raise an error naming the
+        reason if they cannot run the problem.  ``"auto"`` (default): the first
+        of simd, numba, numpy that supports the problem, the compiled ones only
+        for runs long enough to pay for loading a kernel.  All agree to 1e-9
+        (tested on every bundled scenario).
     """
     integ = integrator if integrator is not None else rk4(0.01)
     if record_every < 1:
         raise SimulationError(f"record_every must be >= 1, got {record_every}")
-    if engine not in ("auto", "numpy", "numba"):
-        raise SimulationError(f"engine must be 'auto', 'numpy' or 'numba', got {engine!r}")
+    if engine not in ("auto", "numpy", "numba", "simd"):
+        raise SimulationError(f"engine must be 'auto', 'simd', 'numba' or 'numpy', got {engine!r}")
     if isinstance(integ, ExplicitRK) and integ.dt > 0:
         _check_lock_onsets(problem, integ.dt)
-    if engine != "numpy":
-        from shoal.sim import fast  # lazy: numba is imported only when the kernel is first built
+    short = (
+        engine == "auto"
+        and isinstance(integ, ExplicitRK)
+        and (problem.t_final - problem.t0) / integ.dt * problem.plant.fleet.n_agents < AUTO_FAST_MIN_AGENT_STEPS
+    )
+    if engine in ("auto", "simd") and not short:
+        from shoal.sim import throughput  # lazy: numba is imported only when the kernel is first built
+
+        why = throughput.unsupported_reason_many([problem], integ)
+        if why is None:
+            many = throughput.simulate_many([problem], integ, record_every, divergence_threshold)
+            if many is not None:
+                if progress is not None:
+                    progress(1.0)
+                return many[0]
+            why = "numba could not be imported"
+        if engine == "simd":
+            raise SimulationError(f"engine='simd' cannot run this problem: {why.removeprefix('problem 0: ')}; "
+                                  "use engine='auto', 'numba' or 'numpy'")  # fmt: skip
+    if engine in ("auto", "numba"):
+        from shoal.sim import fast
 
         reason = fast.unsupported_reason(problem, integ)
-        if reason is None and engine == "auto" and isinstance(integ, ExplicitRK):
-            steps = (problem.t_final - problem.t0) / integ.dt * problem.plant.fleet.n_agents
-            if steps < AUTO_FAST_MIN_AGENT_STEPS:
-                reason = "short run"
+        if reason is None and short:
+            reason = "short run"
         if reason is None:
             res = fast.simulate_fast(problem, integ, record_every, divergence_threshold)  # type: ignore[arg-type]
             if res is not None:

@@ -1,15 +1,19 @@
-"""High-throughput batched kernel for the common case: many DSC problems in SIMD lanes.
+"""The SIMD engine: healthy DSC fleets with the batch (or the agents) in vector lanes.
 
 :func:`simulate_many` runs B problems of the same structure (agents, steps,
 start time, scheme options) in *one* compiled time loop whose state is a
-structure of arrays with the batch index innermost: every array is shaped
-``[component, agent, lane]``, so the innermost loop of every formula runs over
-the lanes of a chunk of problems and LLVM vectorises it (AVX2/AVX-512).  The
-whole right-hand side (consensus generator, DSC law, plant) is written inline
-in one function; ``sin``/``cos`` are evaluated by an inlined polynomial
-(Cody-Waite reduction by pi/2, cephes minimax coefficients, ~1 ulp), because
-calls into libm cannot be vectorised.  ``prange`` hands chunks of lanes to
-numba's threads.
+structure of arrays ``[component, agent, lane]``: the innermost loop of every
+formula runs over lanes and LLVM vectorises it (AVX2/AVX-512).  Two layouts
+(:class:`_Layout`): ``"lanes"`` puts one problem in each lane (groups of at
+least :data:`MIN_BATCH`; the graph coupling runs along the agent axis, one CSR
+pattern for the group, so cost is linear in the edges), ``"slots"`` puts every
+agent of a problem in a lane of its own (single runs and small groups; coupling
+by an edge list between lanes).  Per agent and RK stage the kernel makes three
+fused lane loops plus one per graph neighbour; ``sin``/``cos`` are an inlined
+polynomial (Cody-Waite reduction by pi/2, cephes minimax coefficients, ~1 ulp),
+because calls into libm cannot be vectorised; the kernel is compiled with
+numba's ``noalias`` flag so that no runtime alias checks are needed;
+``prange`` hands chunks of lanes (:data:`CHUNK`) to numba's threads.
 
 Supported (:func:`supports_many`): :class:`~shoal.control.schemes.ConsensusDSC`
 (``scheme`` ``"semi_desired"`` or ``"centralized"``, ``second_derivative``
@@ -18,10 +22,10 @@ Supported (:func:`supports_many`): :class:`~shoal.control.schemes.ConsensusDSC`
 :class:`~shoal.vehicles.uncertainty.NoUncertainty` /
 :class:`~shoal.vehicles.uncertainty.ThesisUncertainty` (both frames) as the
 plant uncertainty and as the controller's bound; linear and quadratic
-damping; any graph (stored dense, at most :data:`MAX_AGENTS` agents); the
-classical ``rk4`` tableau.  No actuator stage, faults or fault-tolerant
-wrappers.  Every per-problem parameter may differ across the batch
-(gains, models, graphs, offsets, uncertainty scales and frames).
+damping; any graph and fleet size; the classical ``rk4`` tableau.  No actuator
+stage, faults or fault-tolerant wrappers (those run in :mod:`shoal.sim.fast`).
+Every per-problem parameter may differ across the batch (gains, models,
+graphs, offsets, uncertainty scales and frames).
 
 Accuracy.  The kernel is compiled with the fast-math flags ``contract``
 (FMA), ``arcp``, ``nsz`` and ``afn`` -- not ``fastmath=True``: ``nnan``/``ninf``
@@ -29,7 +33,8 @@ would let LLVM delete the NaN test of the divergence check, and ``reassoc``
 would fold the three-part range reduction of the polynomial ``sin``/``cos``.
 Results agree with ``simulate(p, engine="numpy")`` to about 1e-12 relative on
 100 s runs (tested to rtol = atol = 1e-9 in ``tests/test_throughput.py``); they
-are not bit-identical.
+are not bit-identical to it, but they are the same to the bit whatever the
+layout, chunking or thread count.
 """
 
 from __future__ import annotations
@@ -56,15 +61,14 @@ if TYPE_CHECKING:  # pragma: no cover
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["MAX_AGENTS", "MIN_BATCH", "simulate_many", "supports_many", "unsupported_reason_many"]
+__all__ = ["CHUNK", "MIN_BATCH", "simulate_many", "supports_many", "unsupported_reason_many"]
 
-#: Largest fleet the dense per-lane graph storage accepts (N^2 weights per problem).
-MAX_AGENTS = 64
-#: Smallest group :func:`shoal.sim.batch.simulate_batch` hands to this kernel (fewer problems leave
-#: most SIMD lanes of a chunk as padding; the sequential per-problem kernel is faster there).
+#: Smallest group laid out one problem per lane (``"lanes"``); smaller groups, single runs
+#: included, put every agent in a lane of its own (``"slots"``) so the SIMD lanes stay full.
 MIN_BATCH = 8
-#: Lanes per chunk handed to one thread (a multiple of 8: one AVX-512 register of float64).
-CHUNK = 128
+#: Lanes per chunk handed to one thread in the ``"lanes"`` layout (a multiple of 8; 32-64 measured
+#: best here: the chunk's state and parameters stay in L1/L2).
+CHUNK = 32
 
 _FLAGS = frozenset({"contract", "arcp", "nsz", "afn"})
 _RK4 = rk4(0.01)
@@ -94,8 +98,6 @@ def _fleet_ok(fl: object, n: int) -> bool:
 def _problem_reason(p: FleetProblem) -> str | None:
     ctrl = p.controller
     n = p.plant.fleet.n_agents
-    if n > MAX_AGENTS:
-        return f"more than {MAX_AGENTS} agents (dense per-lane graph storage)"
     if getattr(p, "actuator", None) is not None:
         return "actuator stages are not supported by the throughput kernel"
     if type(ctrl) is ConsensusDSC:
@@ -175,31 +177,67 @@ def _k_sincos(x: Any) -> Any:
     return s, c
 
 
+def _k_cd(M: Any, D: Any, q: Any, n0: Any, n1: Any, n2: Any, i: Any, b: Any) -> Any:
+    """C(nu) nu and D(nu) nu (linear + quadratic damping) of agent i, lane b; xz-symmetric M."""
+    ca = M[1, i, b] * n1 + M[2, i, b] * n2
+    cb = M[0, i, b] * n0
+    au, av, ar = abs(n0), abs(n1), abs(n2)
+    f0 = D[0, i, b] * n0 + D[1, i, b] * n1 + D[2, i, b] * n2
+    f1 = D[3, i, b] * n0 + D[4, i, b] * n1 + D[5, i, b] * n2
+    f2 = D[6, i, b] * n0 + D[7, i, b] * n1 + D[8, i, b] * n2
+    f0 -= q[0, i, b] * au * n0
+    f1 -= (q[1, i, b] * av + q[2, i, b] * ar) * n1 + (q[3, i, b] * av + q[4, i, b] * ar) * n2
+    f2 -= (q[5, i, b] * av + q[6, i, b] * ar) * n1 + (q[7, i, b] * av + q[8, i, b] * ar) * n2
+    return -ca * n2, cb * n2, ca * n0 - cb * n1, f0, f1, f2
+
+
+def _k_dsc(
+    Xi: Any, z1: Any, zd: Any, zdd: Any, lam1: Any, lam2: Any, Mc: Any, Dc: Any, qc: Any, bsc: Any, ie2: Any,
+    i: Any, b: Any,
+) -> Any:  # fmt: skip
+    """DSC law (dsc_law) of agent i, lane b: tau, u, sin psi, cos psi, C nu, D nu of the controller's model."""
+    psi = Xi[2, i, b]
+    sn, cs = _k_sincos(psi)
+    n0, n1, n2 = Xi[3, i, b], Xi[4, i, b], Xi[5, i, b]
+    zz0 = cs * n0 - sn * n1
+    zz1 = sn * n0 + cs * n1
+    rho = bsc * abs(psi)
+    rr = rho * rho
+    s1 = Xi[0, i, b] - z1[0, i, b]
+    s2 = zz0 - (zd[0, i, b] - lam1[0, i, b] * s1)
+    u0 = (zdd[0, i, b] - lam1[0, i, b] * (zz0 - zd[0, i, b])) - lam2[0, i, b] * s2 - s2 * rr * ie2
+    s1 = Xi[1, i, b] - z1[1, i, b]
+    s2 = zz1 - (zd[1, i, b] - lam1[1, i, b] * s1)
+    u1 = (zdd[1, i, b] - lam1[1, i, b] * (zz1 - zd[1, i, b])) - lam2[1, i, b] * s2 - s2 * rr * ie2
+    s1 = psi - z1[2, i, b]
+    s2 = n2 - (zd[2, i, b] - lam1[2, i, b] * s1)
+    u2 = (zdd[2, i, b] - lam1[2, i, b] * (n2 - zd[2, i, b])) - lam2[2, i, b] * s2
+    ab0 = (cs * u0 + sn * u1) + n2 * n1
+    ab1 = (-sn * u0 + cs * u1) - n2 * n0
+    k0, k1, k2, f0, f1, f2 = _k_cd(Mc, Dc, qc, n0, n1, n2, i, b)
+    t0 = Mc[0, i, b] * ab0 + k0 + f0
+    t1 = (Mc[1, i, b] * ab1 + Mc[2, i, b] * u2) + k1 + f1
+    t2 = (Mc[3, i, b] * ab1 + Mc[4, i, b] * u2) + k2 + f2
+    return t0, t1, t2, u0, u1, u2, sn, cs, k0, k1, k2, f0, f1, f2
+
+
 def _k_chunk(
-    X0: Any, rix: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any,
-    ctrl: Any, second: Any, vec: Any, lam1: Any, lam2: Any, eps2: Any, xi1: Any, xi2: Any, sm: Any, sigma: Any,
-    beta: Any, alpha: Any, lap: Any, nzm: Any, pin: Any, bsc: Any, usc: Any, fe: Any, Mc: Any, Dc: Any, qc: Any,
-    Mp: Any, Mpi: Any, Dp: Any, qp: Any, same: Any,
+    X: Any, Xi: Any, Xn: Any, z1: Any, e: Any, w: Any, ed: Any, zd: Any, zdd: Any, nd: Any, lp: Any, lv: Any, la: Any,
+    bad: Any, badp: Any, alive: Any, pid: Any, ne: Any, esrc: Any, edst: Any, ewt: Any, rix: Any, P: Any, V: Any,
+    A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any,
+    ctrl: Any, second: Any, vec: Any, lam1: Any, lam2: Any, ie2: Any, xi1: Any, xi2: Any, sm: Any, sigma: Any,
+    beta: Any, alpha: Any, ptr: Any, nbr: Any, lapv: Any, pin: Any, bsc: Any, usc: Any, fe: Any, Mc: Any, Dc: Any,
+    qc: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, same: Any,
     r_eta: Any, r_nu: Any, r_tau: Any, r_z1d: Any, r_z1dd: Any, r_u: Any, r_t: Any, r_lead: Any, out_rec: Any, out_div: Any,
 ) -> None:  # fmt: skip
-    """The whole rk4 time loop of one chunk of W lanes; arrays ``[component, agent, lane]``."""
-    nx, n, W = X0.shape
+    """The whole rk4 time loop of one chunk of W lanes; arrays ``[component, agent, lane]``.
+
+    Every formula is one loop over the lanes; per agent and stage there are
+    three fused loops plus one per graph neighbour (CSR pattern ``ptr``/``nbr``
+    shared by the chunk, weights ``lapv[edge, lane]``).
+    """
+    nx, n, W = X.shape
     n_steps = P.shape[1]
-    X = X0.copy()
-    Xi = X0.copy()
-    Xn = np.empty_like(X0)
-    z1 = np.zeros((3, n, W))
-    e = np.zeros((3, n, W))
-    w = np.zeros((3, n, W))
-    zd = np.zeros((3, n, W))
-    zdd = np.zeros((3, n, W))
-    lp = np.empty((3, W))
-    lv = np.empty((3, W))
-    la = np.empty((3, W))
-    T = np.empty((14, W))
-    Dv = np.empty((6, W))
-    bad = np.zeros(W, dtype=np.int64)
-    alive = np.ones(W, dtype=np.int64)
     hb0, hb1 = h / 6.0, h / 3.0
     n_alive = W
     rec = 0
@@ -208,34 +246,28 @@ def _k_chunk(
             if st < 4:
                 if k < 0:
                     continue
-                if st == 0:
-                    for m in range(nx):
-                        for i in range(n):
-                            for b in range(W):
-                                Xn[m, i, b] = X[m, i, b]
-                                Xi[m, i, b] = X[m, i, b]
                 for b in range(W):
                     r = rix[b]
-                    for d in range(3):
-                        lp[d, b] = P[r, k, st, d]
-                        lv[d, b] = V[r, k, st, d]
-                        la[d, b] = A[r, k, st, d]
+                    lp[0, b], lp[1, b], lp[2, b] = P[r, k, st, 0], P[r, k, st, 1], P[r, k, st, 2]
+                    lv[0, b], lv[1, b], lv[2, b] = V[r, k, st, 0], V[r, k, st, 1], V[r, k, st, 2]
+                    la[0, b], la[1, b], la[2, b] = A[r, k, st, 0], A[r, k, st, 1], A[r, k, st, 2]
                 hb = hb0 if (st == 0 or st == 3) else hb1
                 ha = h if st == 2 else 0.5 * h
             else:
-                if k >= 0:
-                    # end of the step: X <- Xn, divergence check
+                if k >= 0:  # end of the step: X <- Xn, divergence check
                     for m in range(nx):
                         for i in range(n):
                             for b in range(W):
                                 v = Xn[m, i, b]
                                 X[m, i, b] = v
                                 Xi[m, i, b] = v
-                    for m in range(nx):
-                        for i in range(n):
-                            for b in range(W):
-                                if not (abs(X[m, i, b]) < thr):
-                                    bad[b] = 1
+                                bad[b] = bad[b] | (0 if abs(v) < thr else 1)
+                    for b in range(W):  # the lanes of one problem (slot layout) diverge together
+                        badp[b] = 0
+                    for b in range(W):
+                        badp[pid[b]] |= bad[b]
+                    for b in range(W):
+                        bad[b] = badp[pid[b]]
                     for b in range(W):
                         if bad[b] != 0:
                             bad[b] = 0
@@ -248,16 +280,16 @@ def _k_chunk(
                                 for i in range(n):
                                     X[m, i, b] = 0.0
                                     Xi[m, i, b] = 0.0
+                                    Xn[m, i, b] = 0.0
                     if n_alive == 0:
                         return
                     if (k + 1) % rec_every != 0:
                         break
                 for b in range(W):
                     r = rix[b]
-                    for d in range(3):
-                        lp[d, b] = LP[r, k + 1, d]
-                        lv[d, b] = LV[r, k + 1, d]
-                        la[d, b] = LA[r, k + 1, d]
+                    lp[0, b], lp[1, b], lp[2, b] = LP[r, k + 1, 0], LP[r, k + 1, 1], LP[r, k + 1, 2]
+                    lv[0, b], lv[1, b], lv[2, b] = LV[r, k + 1, 0], LV[r, k + 1, 1], LV[r, k + 1, 2]
+                    la[0, b], la[1, b], la[2, b] = LA[r, k + 1, 0], LA[r, k + 1, 1], LA[r, k + 1, 2]
                 hb = 0.0
                 ha = 0.0
             # ---------------- desired trajectory z1, zd, zdd for every agent
@@ -277,153 +309,109 @@ def _k_chunk(
                         zdd[0, i, b] = la[0, b] - bb * cs * wl * wl - bb * sn * wd
                         zdd[1, i, b] = la[1, b] - bb * sn * wl * wl + bb * cs * wd
                         zdd[2, i, b] = wd
-            else:  # consensus generator (3.2.6)
-                for d in range(3):
-                    for i in range(n):
-                        for b in range(W):
-                            v = Xi[6 + d, i, b]
-                            z1[d, i, b] = v
-                            w[d, i, b] = v - sigma[d, i, b]
+            else:  # consensus generator (3.2.6): e_i = sum_j L_ij w_j + p_i (w_i - leader)
                 for i in range(n):
-                    for d in range(3):
+                    for b in range(W):
+                        v0, v1, v2 = Xi[6, i, b], Xi[7, i, b], Xi[8, i, b]
+                        z1[0, i, b], z1[1, i, b], z1[2, i, b] = v0, v1, v2
+                        w0, w1, w2 = v0 - sigma[0, i, b], v1 - sigma[1, i, b], v2 - sigma[2, i, b]
+                        w[0, i, b], w[1, i, b], w[2, i, b] = w0, w1, w2
+                        pi = pin[i, b]
+                        e[0, i, b] = pi * (w0 - lp[0, b])
+                        e[1, i, b] = pi * (w1 - lp[1, b])
+                        e[2, i, b] = pi * (w2 - lp[2, b])
+                for i in range(n):
+                    for q in range(ptr[i], ptr[i + 1]):
+                        j = nbr[q]
                         for b in range(W):
-                            e[d, i, b] = 0.0
-                    for j in range(n):
-                        if nzm[i, j] == 0:
-                            continue
-                        for d in range(3):
-                            for b in range(W):
-                                e[d, i, b] += lap[i, j, b] * w[d, j, b]
-                    for d in range(3):
-                        for b in range(W):
-                            e[d, i, b] = e[d, i, b] + pin[i, b] * (w[d, i, b] - lp[d, b])
+                            lw = lapv[q, b]
+                            e[0, i, b] += lw * w[0, j, b]
+                            e[1, i, b] += lw * w[1, j, b]
+                            e[2, i, b] += lw * w[2, j, b]
+                for q in range(ne):  # slot layout: agents of one problem in lanes, coupled lane to lane
+                    bd, bs, lw = edst[q], esrc[q], ewt[q]
+                    e[0, 0, bd] += lw * w[0, 0, bs]
+                    e[1, 0, bd] += lw * w[1, 0, bs]
+                    e[2, 0, bd] += lw * w[2, 0, bs]
                 for i in range(n):
                     if vec:
                         for b in range(W):
                             e0, e1, e2 = e[0, i, b], e[1, i, b], e[2, i, b]
-                            den = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + sm[b]
-                            zd[0, i, b] = -xi1[b] * e0 - xi2[b] * (e0 / den)
-                            zd[1, i, b] = -xi1[b] * e1 - xi2[b] * (e1 / den)
-                            zd[2, i, b] = -xi1[b] * e2 - xi2[b] * (e2 / den)
+                            nrm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                            iden = 1.0 / (nrm + sm[b])
+                            nd[0, i, b] = iden
+                            nd[1, i, b] = 1.0 / (nrm if nrm > 0.0 else 1.0)
+                            zd[0, i, b] = -xi1[b] * e0 - xi2[b] * (e0 * iden)
+                            zd[1, i, b] = -xi1[b] * e1 - xi2[b] * (e1 * iden)
+                            zd[2, i, b] = -xi1[b] * e2 - xi2[b] * (e2 * iden)
                     else:
-                        for d in range(3):
-                            for b in range(W):
-                                ed = e[d, i, b]
-                                zd[d, i, b] = -xi1[b] * ed - xi2[b] * (ed / (abs(ed) + sm[b]))
-                if second == 0:  # analytic z1d_ddot: e_dot = disagreement of zd with the leader velocity
+                        for b in range(W):
+                            e0, e1, e2 = e[0, i, b], e[1, i, b], e[2, i, b]
+                            zd[0, i, b] = -xi1[b] * e0 - xi2[b] * (e0 / (abs(e0) + sm[b]))
+                            zd[1, i, b] = -xi1[b] * e1 - xi2[b] * (e1 / (abs(e1) + sm[b]))
+                            zd[2, i, b] = -xi1[b] * e2 - xi2[b] * (e2 / (abs(e2) + sm[b]))
+                if second == 0:  # analytic z1d_ddot from e_dot = disagreement of zd with the leader velocity
                     for i in range(n):
-                        for d in range(3):
+                        for b in range(W):
+                            pi = pin[i, b]
+                            ed[0, i, b] = pi * (zd[0, i, b] - lv[0, b])
+                            ed[1, i, b] = pi * (zd[1, i, b] - lv[1, b])
+                            ed[2, i, b] = pi * (zd[2, i, b] - lv[2, b])
+                        for q in range(ptr[i], ptr[i + 1]):
+                            j = nbr[q]
                             for b in range(W):
-                                w[d, i, b] = 0.0
-                        for j in range(n):
-                            if nzm[i, j] == 0:
-                                continue
-                            for d in range(3):
-                                for b in range(W):
-                                    w[d, i, b] += lap[i, j, b] * zd[d, j, b]
-                        for d in range(3):
-                            for b in range(W):
-                                w[d, i, b] = w[d, i, b] + pin[i, b] * (zd[d, i, b] - lv[d, b])
+                                lw = lapv[q, b]
+                                ed[0, i, b] += lw * zd[0, j, b]
+                                ed[1, i, b] += lw * zd[1, j, b]
+                                ed[2, i, b] += lw * zd[2, j, b]
+                    for q in range(ne):
+                        bd, bs, lw = edst[q], esrc[q], ewt[q]
+                        ed[0, 0, bd] += lw * zd[0, 0, bs]
+                        ed[1, 0, bd] += lw * zd[1, 0, bs]
+                        ed[2, 0, bd] += lw * zd[2, 0, bs]
                     for i in range(n):
                         if vec:
                             for b in range(W):
                                 e0, e1, e2 = e[0, i, b], e[1, i, b], e[2, i, b]
-                                d0, d1, d2 = w[0, i, b], w[1, i, b], w[2, i, b]
-                                nrm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-                                den = nrm + sm[b]
-                                ndot = (e0 * d0 + e1 * d1 + e2 * d2) / (nrm if nrm > 0.0 else 1.0)
-                                q = ndot / (den * den)
-                                zdd[0, i, b] = -xi1[b] * d0 - xi2[b] * (d0 / den - e0 * q)
-                                zdd[1, i, b] = -xi1[b] * d1 - xi2[b] * (d1 / den - e1 * q)
-                                zdd[2, i, b] = -xi1[b] * d2 - xi2[b] * (d2 / den - e2 * q)
+                                d0, d1, d2 = ed[0, i, b], ed[1, i, b], ed[2, i, b]
+                                iden = nd[0, i, b]
+                                qq = (e0 * d0 + e1 * d1 + e2 * d2) * nd[1, i, b] * (iden * iden)
+                                zdd[0, i, b] = -xi1[b] * d0 - xi2[b] * (d0 * iden - e0 * qq)
+                                zdd[1, i, b] = -xi1[b] * d1 - xi2[b] * (d1 * iden - e1 * qq)
+                                zdd[2, i, b] = -xi1[b] * d2 - xi2[b] * (d2 * iden - e2 * qq)
                         else:
-                            for d in range(3):
-                                for b in range(W):
-                                    a = abs(e[d, i, b]) + sm[b]
-                                    dd = w[d, i, b]
-                                    zdd[d, i, b] = -xi1[b] * dd - xi2[b] * (dd * sm[b] / (a * a))
-            # ---------------- DSC law (dsc_law) and plant, agent by agent; branch-free lane loops
+                            for b in range(W):
+                                s = sm[b]
+                                a0, a1, a2 = abs(e[0, i, b]) + s, abs(e[1, i, b]) + s, abs(e[2, i, b]) + s
+                                d0, d1, d2 = ed[0, i, b], ed[1, i, b], ed[2, i, b]
+                                zdd[0, i, b] = -xi1[b] * d0 - xi2[b] * (d0 * s / (a0 * a0))
+                                zdd[1, i, b] = -xi1[b] * d1 - xi2[b] * (d1 * s / (a1 * a1))
+                                zdd[2, i, b] = -xi1[b] * d2 - xi2[b] * (d2 * s / (a2 * a2))
+            # ---------------- DSC law, plant and rk4 stage sums: one fused lane loop per agent
             for i in range(n):
-                for b in range(W):  # controller: T = tau (0-2), u (3-5), sin, cos (6, 7), C nu (8-10), D nu (11-13)
-                    psi = Xi[2, i, b]
-                    sn, cs = _k_sincos(psi)
-                    n0, n1, n2 = Xi[3, i, b], Xi[4, i, b], Xi[5, i, b]
-                    zz0 = cs * n0 - sn * n1
-                    zz1 = sn * n0 + cs * n1
-                    rho = bsc[b] * abs(psi)
-                    rr = rho * rho
-                    e2s = eps2[b]
-                    s1 = Xi[0, i, b] - z1[0, i, b]
-                    s2 = zz0 - (zd[0, i, b] - lam1[0, i, b] * s1)
-                    u0 = (zdd[0, i, b] - lam1[0, i, b] * (zz0 - zd[0, i, b])) - lam2[0, i, b] * s2 - s2 * rr / e2s
-                    s1 = Xi[1, i, b] - z1[1, i, b]
-                    s2 = zz1 - (zd[1, i, b] - lam1[1, i, b] * s1)
-                    u1 = (zdd[1, i, b] - lam1[1, i, b] * (zz1 - zd[1, i, b])) - lam2[1, i, b] * s2 - s2 * rr / e2s
-                    s1 = psi - z1[2, i, b]
-                    s2 = n2 - (zd[2, i, b] - lam1[2, i, b] * s1)
-                    u2 = (zdd[2, i, b] - lam1[2, i, b] * (n2 - zd[2, i, b])) - lam2[2, i, b] * s2
-                    ab0 = (cs * u0 + sn * u1) + n2 * n1
-                    ab1 = (-sn * u0 + cs * u1) - n2 * n0
-                    ca = Mc[1, i, b] * n1 + Mc[2, i, b] * n2
-                    cb = Mc[0, i, b] * n0
-                    k0, k1, k2 = -ca * n2, cb * n2, ca * n0 - cb * n1
-                    au, av, ar = abs(n0), abs(n1), abs(n2)
-                    f0 = Dc[0, i, b] * n0 + Dc[1, i, b] * n1 + Dc[2, i, b] * n2
-                    f1 = Dc[3, i, b] * n0 + Dc[4, i, b] * n1 + Dc[5, i, b] * n2
-                    f2 = Dc[6, i, b] * n0 + Dc[7, i, b] * n1 + Dc[8, i, b] * n2
-                    f0 -= qc[0, i, b] * au * n0
-                    f1 -= (qc[1, i, b] * av + qc[2, i, b] * ar) * n1 + (qc[3, i, b] * av + qc[4, i, b] * ar) * n2
-                    f2 -= (qc[5, i, b] * av + qc[6, i, b] * ar) * n1 + (qc[7, i, b] * av + qc[8, i, b] * ar) * n2
-                    T[0, b] = Mc[0, i, b] * ab0 + k0 + f0
-                    T[1, b] = (Mc[1, i, b] * ab1 + Mc[2, i, b] * u2) + k1 + f1
-                    T[2, b] = (Mc[3, i, b] * ab1 + Mc[4, i, b] * u2) + k2 + f2
-                    T[3, b] = u0
-                    T[4, b] = u1
-                    T[5, b] = u2
-                    T[6, b] = sn
-                    T[7, b] = cs
-                    T[8, b] = k0
-                    T[9, b] = k1
-                    T[10, b] = k2
-                    T[11, b] = f0
-                    T[12, b] = f1
-                    T[13, b] = f2
-                if st == 4:
+                if st == 4:  # record (dead lanes too: their records past out_rec are never read)
                     for b in range(W):
-                        if alive[b] != 0:
-                            for d in range(3):
-                                r_eta[b, rec, i, d] = Xi[d, i, b]
-                                r_nu[b, rec, i, d] = Xi[3 + d, i, b]
-                                r_z1d[b, rec, i, d] = z1[d, i, b]
-                                r_z1dd[b, rec, i, d] = zd[d, i, b]
-                                r_tau[b, rec, i, d] = T[d, b]
-                                r_u[b, rec, i, d] = T[3 + d, b]
+                        t0, t1, t2, u0, u1, u2, sn, cs, k0, k1, k2, f0, f1, f2 = _k_dsc(
+                            Xi, z1, zd, zdd, lam1, lam2, Mc, Dc, qc, bsc[b], ie2[b], i, b
+                        )
+                        r_tau[rec, i, 0, b], r_tau[rec, i, 1, b], r_tau[rec, i, 2, b] = t0, t1, t2
+                        r_u[rec, i, 0, b], r_u[rec, i, 1, b], r_u[rec, i, 2, b] = u0, u1, u2
+                        r_eta[rec, i, 0, b], r_eta[rec, i, 1, b], r_eta[rec, i, 2, b] = Xi[0, i, b], Xi[1, i, b], Xi[2, i, b]
+                        r_nu[rec, i, 0, b], r_nu[rec, i, 1, b], r_nu[rec, i, 2, b] = Xi[3, i, b], Xi[4, i, b], Xi[5, i, b]
+                        r_z1d[rec, i, 0, b], r_z1d[rec, i, 1, b], r_z1d[rec, i, 2, b] = z1[0, i, b], z1[1, i, b], z1[2, i, b]
+                        r_z1dd[rec, i, 0, b], r_z1dd[rec, i, 1, b], r_z1dd[rec, i, 2, b] = zd[0, i, b], zd[1, i, b], zd[2, i, b]
                     continue
-                if same == 0:  # C(nu) nu, D(nu) nu of the true model (else the controller's values are reused)
-                    for b in range(W):
-                        n0, n1, n2 = Xi[3, i, b], Xi[4, i, b], Xi[5, i, b]
-                        ca = Mp[1, i, b] * n1 + Mp[2, i, b] * n2
-                        cb = Mp[0, i, b] * n0
-                        au, av, ar = abs(n0), abs(n1), abs(n2)
-                        f0 = Dp[0, i, b] * n0 + Dp[1, i, b] * n1 + Dp[2, i, b] * n2
-                        f1 = Dp[3, i, b] * n0 + Dp[4, i, b] * n1 + Dp[5, i, b] * n2
-                        f2 = Dp[6, i, b] * n0 + Dp[7, i, b] * n1 + Dp[8, i, b] * n2
-                        f0 -= qp[0, i, b] * au * n0
-                        f1 -= (qp[1, i, b] * av + qp[2, i, b] * ar) * n1 + (qp[3, i, b] * av + qp[4, i, b] * ar) * n2
-                        f2 -= (qp[5, i, b] * av + qp[6, i, b] * ar) * n1 + (qp[7, i, b] * av + qp[8, i, b] * ar) * n2
-                        T[8, b] = -ca * n2
-                        T[9, b] = cb * n2
-                        T[10, b] = ca * n0 - cb * n1
-                        T[11, b] = f0
-                        T[12, b] = f1
-                        T[13, b] = f2
-                for b in range(W):  # plant: Dv = (eta_dot, nu_dot)
+                for b in range(W):
+                    t0, t1, t2, u0, u1, u2, sn, cs, k0, k1, k2, f0, f1, f2 = _k_dsc(
+                        Xi, z1, zd, zdd, lam1, lam2, Mc, Dc, qc, bsc[b], ie2[b], i, b
+                    )
                     psi = Xi[2, i, b]
                     n0, n1, n2 = Xi[3, i, b], Xi[4, i, b], Xi[5, i, b]
-                    sn, cs = T[6, b], T[7, b]
-                    g0 = T[0, b] - T[8, b] - T[11, b]
-                    g1 = T[1, b] - T[9, b] - T[12, b]
-                    g2 = T[2, b] - T[10, b] - T[13, b]
+                    if same == 0:  # C(nu) nu, D(nu) nu of the true model (else the controller's are reused)
+                        k0, k1, k2, f0, f1, f2 = _k_cd(Mp, Dp, qp, n0, n1, n2, i, b)
+                    g0 = t0 - k0 - f0
+                    g1 = t1 - k1 - f1
+                    g2 = t2 - k2 - f2
                     a0 = Mpi[0, i, b] * g0
                     a1 = Mpi[1, i, b] * g1 + Mpi[2, i, b] * g2
                     a2 = Mpi[3, i, b] * g1 + Mpi[4, i, b] * g2
@@ -432,34 +420,38 @@ def _k_chunk(
                     d0 = us * sn
                     d1 = us * cq
                     fb = fe[b]
-                    Dv[0, b] = cs * n0 - sn * n1
-                    Dv[1, b] = sn * n0 + cs * n1
-                    Dv[2, b] = n2
-                    Dv[3, b] = a0 + fb * (cs * d0 + sn * d1) - (1.0 - fb) * (Mpi[0, i, b] * d0)
-                    Dv[4, b] = a1 + fb * (-sn * d0 + cs * d1) - (1.0 - fb) * (Mpi[1, i, b] * d1)
-                    Dv[5, b] = a2 - (1.0 - fb) * (Mpi[3, i, b] * d1)
-                # rk4 stage sums: Xn += hb * Xdot, next stage input Xi = X + ha * Xdot
-                for m in range(6):
-                    for b in range(W):
-                        Xn[m, i, b] += hb * Dv[m, b]
+                    x0 = cs * n0 - sn * n1
+                    x1 = sn * n0 + cs * n1
+                    x3 = a0 + fb * (cs * d0 + sn * d1) - (1.0 - fb) * (Mpi[0, i, b] * d0)
+                    x4 = a1 + fb * (-sn * d0 + cs * d1) - (1.0 - fb) * (Mpi[1, i, b] * d1)
+                    x5 = a2 - (1.0 - fb) * (Mpi[3, i, b] * d1)
+                    # rk4 stage sums: Xn += hb * Xdot, next stage input Xi = X + ha * Xdot
+                    Xn[0, i, b] += hb * x0
+                    Xn[1, i, b] += hb * x1
+                    Xn[2, i, b] += hb * n2
+                    Xn[3, i, b] += hb * x3
+                    Xn[4, i, b] += hb * x4
+                    Xn[5, i, b] += hb * x5
+                    Xi[0, i, b] = X[0, i, b] + ha * x0
+                    Xi[1, i, b] = X[1, i, b] + ha * x1
+                    Xi[2, i, b] = X[2, i, b] + ha * n2
+                    Xi[3, i, b] = X[3, i, b] + ha * x3
+                    Xi[4, i, b] = X[4, i, b] + ha * x4
+                    Xi[5, i, b] = X[5, i, b] + ha * x5
                 if ctrl != 0:
-                    for d in range(3):
-                        for b in range(W):
-                            Xn[6 + d, i, b] += hb * zd[d, i, b]
-                if st < 3:
-                    for m in range(6):
-                        for b in range(W):
-                            Xi[m, i, b] = X[m, i, b] + ha * Dv[m, b]
-                    if ctrl != 0:
-                        for d in range(3):
-                            for b in range(W):
-                                Xi[6 + d, i, b] = X[6 + d, i, b] + ha * zd[d, i, b]
+                    for b in range(W):
+                        v0, v1, v2 = zd[0, i, b], zd[1, i, b], zd[2, i, b]
+                        Xn[6, i, b] += hb * v0
+                        Xn[7, i, b] += hb * v1
+                        Xn[8, i, b] += hb * v2
+                        Xi[6, i, b] = X[6, i, b] + ha * v0
+                        Xi[7, i, b] = X[7, i, b] + ha * v1
+                        Xi[8, i, b] = X[8, i, b] + ha * v2
             if st == 4:
+                tk = times[k + 1]
                 for b in range(W):
-                    if alive[b] != 0:
-                        r_t[b, rec] = times[k + 1]
-                        for d in range(3):
-                            r_lead[b, rec, d] = lp[d, b]
+                    r_t[rec, b] = tk
+                    r_lead[rec, 0, b], r_lead[rec, 1, b], r_lead[rec, 2, b] = lp[0, b], lp[1, b], lp[2, b]
                 rec += 1
     for b in range(W):
         if alive[b] != 0:
@@ -467,23 +459,55 @@ def _k_chunk(
 
 
 def _k_many(
-    X0: Any, rix: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any,
-    ctrl: Any, second: Any, vec: Any, lam1: Any, lam2: Any, eps2: Any, xi1: Any, xi2: Any, sm: Any, sigma: Any,
-    beta: Any, alpha: Any, lap: Any, nzm: Any, pin: Any, bsc: Any, usc: Any, fe: Any, Mc: Any, Dc: Any, qc: Any,
-    Mp: Any, Mpi: Any, Dp: Any, qp: Any, same: Any,
+    X0: Any, pid: Any, ne: Any, esrc: Any, edst: Any, ewt: Any, rix: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any,
+    LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, lam1: Any, lam2: Any,
+    ie2: Any, xi1: Any, xi2: Any, sm: Any, sigma: Any, beta: Any, alpha: Any, ptr: Any, nbr: Any, lapv: Any, pin: Any,
+    bsc: Any, usc: Any, fe: Any, Mc: Any, Dc: Any, qc: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, same: Any,
     r_eta: Any, r_nu: Any, r_tau: Any, r_z1d: Any, r_z1dd: Any, r_u: Any, r_t: Any, r_lead: Any, out_rec: Any, out_div: Any,
 ) -> None:  # fmt: skip
-    """Every chunk (leading axis of the per-lane arrays) in parallel: one ``_k_chunk`` call each."""
+    """Every chunk (leading axis of the per-lane arrays) in parallel: one ``_k_chunk`` call each.
+
+    The work arrays are allocated here and passed in, so that ``_k_chunk`` (compiled with
+    ``noalias`` arguments) needs no runtime alias checks in its lane loops.
+    """
     for c in prange(X0.shape[0]):
+        _, n, W = X0[c].shape
         _k_chunk(
-            X0[c], rix[c], P, V, A, LP, LV, LA, times, h, rec_every, thr, ctrl, second, vec, lam1[c], lam2[c], eps2[c],
-            xi1[c], xi2[c], sm[c], sigma[c], beta[c], alpha[c], lap[c], nzm, pin[c], bsc[c], usc[c], fe[c], Mc[c], Dc[c],
-            qc[c], Mp[c], Mpi[c], Dp[c], qp[c], same, r_eta[c], r_nu[c], r_tau[c], r_z1d[c], r_z1dd[c], r_u[c], r_t[c],
-            r_lead[c], out_rec[c], out_div[c],
+            X0[c].copy(), X0[c].copy(), X0[c].copy(), np.zeros((3, n, W)), np.zeros((3, n, W)), np.zeros((3, n, W)),
+            np.zeros((3, n, W)), np.zeros((3, n, W)), np.zeros((3, n, W)), np.zeros((2, n, W)), np.zeros((3, W)),
+            np.zeros((3, W)), np.zeros((3, W)), np.zeros(W, dtype=np.int64), np.zeros(W, dtype=np.int64),
+            np.ones(W, dtype=np.int64), pid[c], ne[c], esrc[c], edst[c], ewt[c], rix[c], P, V, A, LP, LV, LA, times, h,
+            rec_every, thr, ctrl, second, vec, lam1[c], lam2[c], ie2[c], xi1[c], xi2[c], sm[c], sigma[c], beta[c],
+            alpha[c], ptr, nbr, lapv[c], pin[c], bsc[c], usc[c], fe[c], Mc[c], Dc[c], qc[c], Mp[c], Mpi[c], Dp[c], qp[c],
+            same, r_eta[c], r_nu[c], r_tau[c], r_z1d[c], r_z1dd[c], r_u[c], r_t[c], r_lead[c], out_rec[c],
+            out_div[c],
         )  # fmt: skip
 
 
 prange = range  # replaced by numba.prange when the kernel is built
+
+
+def _compile_noalias(dispatcher: Any) -> bool:
+    """Compile ``dispatcher`` with numba's ``noalias`` flag: every array argument is marked ``noalias``.
+
+    numba has the flag (``Flags.noalias``) but no public option for it; the dispatcher's
+    flag hook is used instead.  ``_k_many`` passes each chunk's own work and output arrays
+    and only reads the shared ones, so the promise holds, and LLVM vectorises the lane loops
+    without runtime alias checks (which otherwise cost more than the loop at small chunks).
+    Returns False (slower code, same results) where the hook does not exist.
+    """
+    compiler = getattr(dispatcher, "_compiler", None)
+    base = getattr(compiler, "_customize_flags", None)
+    if base is None:
+        return False
+
+    def customize(flags: Any) -> Any:
+        flags = base(flags)
+        flags.noalias = True
+        return flags
+
+    compiler._customize_flags = customize  # type: ignore[union-attr]
+    return True
 
 
 def _build() -> Callable[..., Any]:
@@ -491,34 +515,21 @@ def _build() -> Callable[..., Any]:
     global _KERNEL
     if _KERNEL is not None:
         return _KERNEL
-    import llvmlite.binding as llvm
     import numba
 
-    # The fused loops read ~20 per-lane arrays and write 2-3: allow the vectoriser the runtime
-    # no-alias checks (a few compares per loop entry) instead of giving up at its default of 8.
-    llvm.set_option("", "-runtime-memory-check-threshold=1024")
-    llvm.set_option("", "-vectorize-memory-check-threshold=4096")
-    llvm.set_option("", "-vectorize-scev-check-threshold=1024")
     flags = set(_FLAGS)
     g = globals()
-    g["_k_sincos"] = numba.njit(cache=True, error_model="numpy", fastmath=flags, inline="always")(g["_k_sincos"])
-    g["_k_chunk"] = numba.njit(cache=True, error_model="numpy", fastmath=flags)(g["_k_chunk"])
+    for name in ("_k_sincos", "_k_cd", "_k_dsc"):
+        g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, inline="always")(g[name])
+    chunk = numba.njit(cache=True, error_model="numpy", fastmath=flags)(g["_k_chunk"])
+    _compile_noalias(chunk)
+    g["_k_chunk"] = chunk
     g["prange"] = numba.prange
     _KERNEL = numba.njit(cache=True, error_model="numpy", fastmath=flags, parallel=True)(g["_k_many"])
     return _KERNEL
 
 
 # ---------------------------------------------------------------- driver
-def _lanes(rows: list[FloatArray], n_chunks: int, width: int) -> FloatArray:
-    """Stack per-problem arrays along a last lane axis, pad by repeating the last problem, split into chunks."""
-    arr = np.stack(rows, axis=-1)
-    pad = n_chunks * width - arr.shape[-1]
-    if pad:
-        arr = np.concatenate([arr, np.repeat(arr[..., -1:], pad, axis=-1)], axis=-1)
-    arr = arr.reshape(*arr.shape[:-1], n_chunks, width)
-    return np.ascontiguousarray(np.moveaxis(arr, -2, 0))
-
-
 def _mass5(M: FloatArray) -> FloatArray:
     """(5, N): M[0,0], M[1,1], M[1,2], M[2,1], M[2,2] of (N, 3, 3) xz-symmetric matrices."""
     return np.stack([M[:, 0, 0], M[:, 1, 1], M[:, 1, 2], M[:, 2, 1], M[:, 2, 2]])
@@ -604,6 +615,157 @@ def simulate_many(
     return out if len(out) == len(problems) else None
 
 
+#: Per-problem kernel inputs whose last axis is the agent; the others are one number per problem.
+_PER_AGENT = ("X0", "lam1", "lam2", "sigma", "beta", "alpha", "pin", "Mc", "Dc", "qc", "Mp", "Mpi", "Dp", "qp")
+_PER_PROBLEM = ("ie2", "xi1", "xi2", "sm", "bsc", "usc", "fe")
+
+
+def _columns(p: FleetProblem, n: int, n_xc: int, lp0: FloatArray, lv0: FloatArray) -> dict[str, FloatArray] | None:
+    """The kernel inputs of one problem (agent axis last), its Laplacian under ``"L"``; None if unsupported."""
+    ct = p.controller
+    assert isinstance(ct, ConsensusDSC | DecentralizedDSC)
+    X0 = fast._initial_state(p, n_xc, lp0, lv0)
+    if X0 is None:
+        return None
+    g = ct.gains
+    col: dict[str, FloatArray] = {
+        "X0": X0.T,
+        "lam1": np.broadcast_to(np.asarray(g.lambda1, dtype=float), (n, 3)).T,
+        "lam2": np.broadcast_to(np.asarray(g.lambda2, dtype=float), (n, 3)).T,
+        "ie2": np.asarray(1.0 / (2.0 * float(g.epsilon))),
+    }
+    if isinstance(ct, ConsensusDSC):
+        cg = ct.consensus
+        col.update(xi1=np.asarray(float(cg.xi1)), xi2=np.asarray(float(cg.xi2)), sm=np.asarray(float(cg.smoothing)))
+        col["sigma"] = np.broadcast_to(np.asarray(ct.sigma, dtype=float), (n, 3)).T
+        col["L"] = np.asarray(ct.graph.laplacian, dtype=float)
+        col["pin"] = np.asarray(ct.graph.pinning, dtype=float)
+        col["beta"] = col["alpha"] = np.zeros(n)
+    else:
+        col.update(xi1=np.asarray(0.0), xi2=np.asarray(0.0), sm=np.asarray(0.0), sigma=np.zeros((3, n)))
+        col.update(L=np.zeros((n, n)), pin=np.zeros(n))
+        col["beta"] = np.broadcast_to(np.asarray(ct.beta, dtype=float), (n,))
+        col["alpha"] = np.broadcast_to(np.asarray(ct.alpha, dtype=float), (n,))
+    col["bsc"] = np.asarray(_unc(ct.bound)[0])
+    unc = p.plant.uncertainty
+    col["usc"] = np.asarray(_unc(unc)[1])
+    col["fe"] = np.asarray(1.0 if unc.frame == "earth_acceleration" else 0.0)
+    fc, fp = ct.fleet, p.plant.fleet
+    col.update(Mc=_mass5(fc.M), Dc=fc.D.reshape(n, 9).T, qc=fc.quadratic.T)
+    col.update(Mp=_mass5(fp.M), Mpi=_mass5(fp.M_inv), Dp=fp.D.reshape(n, 9).T, qp=fp.quadratic.T)
+    same = fc is fp or (np.array_equal(fc.M, fp.M) and np.array_equal(fc.D, fp.D) and np.array_equal(fc.quadratic, fp.quadratic))
+    col["same"] = np.asarray(1.0 if same else 0.0)
+    return col
+
+
+class _Layout:
+    """Where each problem's agents sit in the kernel's ``[component, agent, lane]`` arrays.
+
+    ``"lanes"``: one problem per lane, agents on the agent axis (every formula is a loop
+    over problems; graph coupling along the agent axis, one CSR pattern for the group).
+    ``"slots"``: every agent of a problem in a lane of its own (agent axis of length 1), so
+    that a single problem still fills the SIMD lanes; coupling by an edge list between
+    lanes.  Lanes left over in a chunk are *shadows* of the chunk's last agent (same
+    parameters, state and neighbours, hence the same trajectory; their output is dropped).
+    """
+
+    def __init__(self, cols: list[dict[str, FloatArray]], rix: IntArray, n: int, mode: str, threads: int,
+                 chunk: int | None) -> None:  # fmt: skip
+        self.mode = mode
+        B = len(cols)
+        if mode == "lanes":
+            width = int(chunk) if chunk is not None else CHUNK
+            per_thread = -(-B // max(1, threads))
+            width = max(8, min(width, -(-per_thread // 8) * 8))
+            groups = [list(range(c, min(B, c + width))) for c in range(0, B, width)]
+            self.n_k, slots = n, 1
+        else:
+            per = max(1, int(chunk) // n) if chunk is not None else -(-B // max(1, threads))
+            groups = [list(range(c, min(B, c + per))) for c in range(0, B, per)]
+            slots = n
+            width = -(-(max(len(g) for g in groups) * n) // 8) * 8
+            self.n_k = 1
+        self.width, self.n_chunks = width, len(groups)
+        #: (chunk, first lane) of every problem
+        self.where = [(c, j * slots) for c, g in enumerate(groups) for j in range(len(g))]
+        self.arrays = {name: self._stack([cols[b][name] for b in range(B)], groups, name in _PER_AGENT, n)
+                       for name in _PER_AGENT + _PER_PROBLEM}  # fmt: skip
+        self.rix = self._stack([np.asarray(r) for r in rix], groups, False, n).astype(np.int64)
+        self._graph([c["L"] for c in cols], groups, n)
+
+    def _stack(self, rows: list[FloatArray], groups: list[list[int]], per_agent: bool, n: int) -> FloatArray:
+        """Per-problem rows -> ``[chunk, ..., lane]`` (``[chunk, ..., 1, lane]`` for agent arrays in slots)."""
+        W = self.width
+        out = []
+        for g in groups:
+            if self.mode == "lanes":
+                arr = np.stack([rows[b] for b in g], axis=-1)
+            elif per_agent:
+                arr = np.concatenate([rows[b] for b in g], axis=-1)[..., None, :]
+            else:
+                arr = np.repeat(np.stack([rows[b] for b in g], axis=-1), n, axis=-1)
+            pad = W - arr.shape[-1]
+            if pad:
+                arr = np.concatenate([arr, np.repeat(arr[..., -1:], pad, axis=-1)], axis=-1)
+            out.append(arr)
+        return np.ascontiguousarray(np.stack(out))
+
+    def _graph(self, laps: list[FloatArray], groups: list[list[int]], n: int) -> None:
+        W, nc = self.width, self.n_chunks
+        self.pid = np.empty((nc, W), dtype=np.int64)
+        if self.mode == "lanes":
+            nz = np.zeros((n, n), dtype=bool)
+            for L in laps:
+                nz |= L != 0.0
+            rows_i, cols_j = np.nonzero(nz)  # one pattern (the group's union, CSR) shared by every lane
+            ptr = np.zeros(n + 1, dtype=np.int64)
+            np.add.at(ptr, rows_i + 1, 1)
+            self.ptr, self.nbr = np.cumsum(ptr), np.ascontiguousarray(cols_j, dtype=np.int64)
+            self.lapv = self._stack([L[rows_i, cols_j] for L in laps], groups, False, n)
+            self.pid[:] = np.arange(W)
+            self.ne = np.zeros(nc, dtype=np.int64)
+            self.esrc = np.zeros((nc, 1), dtype=np.int64)
+            self.edst = np.zeros((nc, 1), dtype=np.int64)
+            self.ewt = np.zeros((nc, 1))
+            return
+        self.ptr, self.nbr = np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int64)
+        self.lapv = np.zeros((nc, 0, W))
+        edges: list[tuple[IntArray, IntArray, FloatArray]] = []
+        for c, g in enumerate(groups):
+            src, dst, wt, pids = [], [], [], []
+            for j, b in enumerate(g):
+                ii, jj = np.nonzero(laps[b])
+                dst.append(ii + j * n)
+                src.append(jj + j * n)
+                wt.append(laps[b][ii, jj])
+                pids.append(np.full(n, j))
+            d, s_, w_ = np.concatenate(dst), np.concatenate(src), np.concatenate(wt)
+            last = len(g) * n - 1
+            into_last = d == last
+            n_shadow = W - len(g) * n
+            for k in range(n_shadow):  # shadows hear what the last agent hears
+                d = np.concatenate([d, np.full(int(into_last.sum()), last + 1 + k)])
+                s_ = np.concatenate([s_, s_[: into_last.size][into_last]])
+                w_ = np.concatenate([w_, w_[: into_last.size][into_last]])
+            pid = np.concatenate([*pids, np.full(n_shadow, len(g) - 1)])
+            self.pid[c] = pid
+            edges.append((s_, d, w_))
+        e_max = max(1, max(len(e[0]) for e in edges))
+        self.ne = np.array([len(e[0]) for e in edges], dtype=np.int64)
+        self.esrc = np.zeros((nc, e_max), dtype=np.int64)
+        self.edst = np.zeros((nc, e_max), dtype=np.int64)
+        self.ewt = np.zeros((nc, e_max))
+        for c, (s_, d, w_) in enumerate(edges):
+            self.esrc[c, : len(s_)], self.edst[c, : len(d)], self.ewt[c, : len(w_)] = s_, d, w_
+
+    def take(self, arr: FloatArray, b: int, n: int, m: int) -> FloatArray:
+        """Problem b's first m records of a ``[chunk, record, agent, 3, lane]`` output as ``(m, n, 3)``."""
+        c, off = self.where[b]
+        if self.mode == "lanes":
+            return np.ascontiguousarray(arr[c, :m, :, :, off])
+        return np.ascontiguousarray(arr[c, :m, 0, :, off : off + n].transpose(0, 2, 1))
+
+
 def _run_group(
     kernel: Any,
     problems: Sequence[FleetProblem],
@@ -615,6 +777,7 @@ def _run_group(
     chunk: int | None,
     results: list[Result | None],
     timings: dict[str, float],
+    layout: str | None = None,
 ) -> bool:
     t_prep = time.perf_counter()
     n, n_steps, t0, ctrl, second, vec = key
@@ -622,10 +785,6 @@ def _run_group(
     _, _, c, _, _ = fast._tableau(integ)
     times = np.asarray(t0 + h * np.arange(n_steps + 1), dtype=np.float64)
     B = len(idx)
-    width = int(chunk) if chunk is not None else CHUNK
-    per_thread = -(-B // max(1, _threads()))
-    width = max(8, min(width, -(-per_thread // 8) * 8))
-    n_chunks = -(-B // width)
 
     ref_slot: dict[int, int] = {}
     samples: list[tuple[FloatArray, ...]] = []
@@ -640,108 +799,61 @@ def _run_group(
     P, V, A, LP, LV, LA = (np.ascontiguousarray(np.stack([s[j] for s in samples])) for j in range(6))
 
     n_xc = 3 if ctrl == 1 else 0
-    cols: dict[str, list[FloatArray]] = {name: [] for name in (
-        "X0", "lam1", "lam2", "eps2", "xi1", "xi2", "sm", "sigma", "beta", "alpha", "lap", "pin", "bsc", "usc", "fe",
-        "Mc", "Dc", "qc", "Mp", "Mpi", "Dp", "qp")}  # fmt: skip
-    same = 1
-    nz = np.zeros((n, n), dtype=bool)
+    cols = []
     for b, k in enumerate(idx):
-        p = problems[k]
-        ct = p.controller
-        assert isinstance(ct, ConsensusDSC | DecentralizedDSC)
-        X0 = fast._initial_state(p, n_xc, LP[rix[b], 0], LV[rix[b], 0])
-        if X0 is None:
+        col = _columns(problems[k], n, n_xc, LP[rix[b], 0], LV[rix[b], 0])
+        if col is None:
             return False
-        cols["X0"].append(X0.T)
-        g = ct.gains
-        cols["lam1"].append(np.broadcast_to(np.asarray(g.lambda1, dtype=float), (n, 3)).T)
-        cols["lam2"].append(np.broadcast_to(np.asarray(g.lambda2, dtype=float), (n, 3)).T)
-        cols["eps2"].append(np.asarray(2.0 * float(g.epsilon)))
-        if isinstance(ct, ConsensusDSC):
-            cg = ct.consensus
-            cols["xi1"].append(np.asarray(float(cg.xi1)))
-            cols["xi2"].append(np.asarray(float(cg.xi2)))
-            cols["sm"].append(np.asarray(float(cg.smoothing)))
-            cols["sigma"].append(np.broadcast_to(np.asarray(ct.sigma, dtype=float), (n, 3)).T)
-            L = np.asarray(ct.graph.laplacian, dtype=float)
-            nz |= L != 0.0
-            cols["lap"].append(L)
-            cols["pin"].append(np.asarray(ct.graph.pinning, dtype=float))
-            cols["beta"].append(np.zeros(n))
-            cols["alpha"].append(np.zeros(n))
-        else:
-            for name in ("xi1", "xi2", "sm"):
-                cols[name].append(np.asarray(0.0))
-            cols["sigma"].append(np.zeros((3, n)))
-            cols["lap"].append(np.zeros((n, n)))
-            cols["pin"].append(np.zeros(n))
-            cols["beta"].append(np.broadcast_to(np.asarray(ct.beta, dtype=float), (n,)))
-            cols["alpha"].append(np.broadcast_to(np.asarray(ct.alpha, dtype=float), (n,)))
-        cols["bsc"].append(np.asarray(_unc(ct.bound)[0]))
-        unc = p.plant.uncertainty
-        cols["usc"].append(np.asarray(_unc(unc)[1]))
-        cols["fe"].append(np.asarray(1.0 if unc.frame == "earth_acceleration" else 0.0))
-        fc, fp = ct.fleet, p.plant.fleet
-        cols["Mc"].append(_mass5(fc.M))
-        cols["Dc"].append(fc.D.reshape(n, 9).T)
-        cols["qc"].append(fc.quadratic.T)
-        cols["Mp"].append(_mass5(fp.M))
-        cols["Mpi"].append(_mass5(fp.M_inv))
-        cols["Dp"].append(fp.D.reshape(n, 9).T)
-        cols["qp"].append(fp.quadratic.T)
-        if fc is not fp and not (
-            np.array_equal(fc.M, fp.M) and np.array_equal(fc.D, fp.D) and np.array_equal(fc.quadratic, fp.quadratic)
-        ):
-            same = 0
-    arrs = {name: _lanes(rows, n_chunks, width) for name, rows in cols.items()}
-    rixs = _lanes([np.asarray(r) for r in rix], n_chunks, width).astype(np.int64)
-    nzm = np.ascontiguousarray(nz.astype(np.int64))
+        cols.append(col)
+    same = int(all(col["same"] for col in cols))
+    mode = layout if layout is not None else ("slots" if B < MIN_BATCH else "lanes")
+    lay = _Layout(cols, rix, n, mode, _threads(), chunk)
+    arrs, nc, W, nk = lay.arrays, lay.n_chunks, lay.width, lay.n_k
     n_rec = fast._n_records(n_steps, record_every)
-    rshape = (n_chunks, width, n_rec, n, 3)
+    rshape = (nc, n_rec, nk, 3, W)
     r_eta, r_nu, r_tau, r_z1d, r_z1dd, r_u = (np.empty(rshape) for _ in range(6))
-    r_t = np.empty((n_chunks, width, n_rec))
-    r_lead = np.empty((n_chunks, width, n_rec, 3))
-    out_rec = np.zeros((n_chunks, width), dtype=np.int64)
-    out_div = np.full((n_chunks, width), -1, dtype=np.int64)
+    r_t = np.empty((nc, n_rec, W))
+    r_lead = np.empty((nc, n_rec, 3, W))
+    out_rec = np.zeros((nc, W), dtype=np.int64)
+    out_div = np.full((nc, W), -1, dtype=np.int64)
     timings["prepare"] += time.perf_counter() - t_prep
 
     t_k = time.perf_counter()
     kernel(
-        arrs["X0"], rixs, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl), int(second),
-        int(vec), arrs["lam1"], arrs["lam2"], arrs["eps2"], arrs["xi1"], arrs["xi2"], arrs["sm"], arrs["sigma"],
-        arrs["beta"], arrs["alpha"], arrs["lap"], nzm, arrs["pin"], arrs["bsc"], arrs["usc"], arrs["fe"], arrs["Mc"],
-        arrs["Dc"], arrs["qc"], arrs["Mp"], arrs["Mpi"], arrs["Dp"], arrs["qp"], int(same),
-        r_eta, r_nu, r_tau, r_z1d, r_z1dd, r_u, r_t, r_lead, out_rec, out_div,
+        arrs["X0"], lay.pid, lay.ne, lay.esrc, lay.edst, lay.ewt, lay.rix, P, V, A, LP, LV, LA, times, h,
+        int(record_every), float(threshold), int(ctrl), int(second), int(vec), arrs["lam1"], arrs["lam2"], arrs["ie2"],
+        arrs["xi1"], arrs["xi2"], arrs["sm"], arrs["sigma"], arrs["beta"], arrs["alpha"], lay.ptr, lay.nbr, lay.lapv,
+        arrs["pin"], arrs["bsc"], arrs["usc"], arrs["fe"], arrs["Mc"], arrs["Dc"], arrs["qc"], arrs["Mp"], arrs["Mpi"],
+        arrs["Dp"], arrs["qp"], same, r_eta, r_nu, r_tau, r_z1d, r_z1dd, r_u, r_t, r_lead, out_rec, out_div,
     )  # fmt: skip
     timings["kernel"] += time.perf_counter() - t_k
 
     t_r = time.perf_counter()
-    flat = [a.reshape(n_chunks * width, *a.shape[2:]) for a in (r_eta, r_nu, r_tau, r_z1d, r_z1dd, r_u, r_t, r_lead)]
-    f_rec, f_div = out_rec.reshape(-1), out_div.reshape(-1)
     meta: dict[str, object] = {"integrator": integ.name, "dt": integ.dt, "record_every": record_every}
     for b, k in enumerate(idx):
         p = problems[k]
-        m = int(f_rec[b])
+        cc, off = lay.where[b]
+        m = int(out_rec[cc, off])
         status, t_div, message = "ok", None, ""
-        if f_div[b] >= 0:
+        if out_div[cc, off] >= 0:
             status = "diverged"
-            t_div = float(times[f_div[b] + 1])
+            t_div = float(times[out_div[cc, off] + 1])
             message = (
                 f"state left |x| < {threshold:g} (or became NaN) at t = {t_div:.3f} s; "
                 "the closed loop is unstable for these gains/faults, or dt is too large"
             )
-        tau = flat[2][b, :m]
+        tau = lay.take(r_tau, b, n, m)
         results[k] = Result(
             scheme=str(p.controller.scheme),
-            t=flat[6][b, :m],
-            eta=flat[0][b, :m],
-            nu=flat[1][b, :m],
+            t=r_t[cc, :m, off].copy(),
+            eta=lay.take(r_eta, b, n, m),
+            nu=lay.take(r_nu, b, n, m),
             tau=tau,
             tau_applied=tau.copy(),
-            z1d=flat[3][b, :m],
-            z1d_dot=flat[4][b, :m],
-            u=flat[5][b, :m],
-            leader=flat[7][b, :m],
+            z1d=lay.take(r_z1d, b, n, m),
+            z1d_dot=lay.take(r_z1dd, b, n, m),
+            u=lay.take(r_u, b, n, m),
+            leader=np.ascontiguousarray(r_lead[cc, :m, :, off]),
             sigma=np.asarray(p.sigma, dtype=float),
             status=status,  # type: ignore[arg-type]
             t_diverged=t_div,
