@@ -108,8 +108,9 @@ def bench_throughput(quick: bool) -> None:
         steps = int(max(40, min(2000, 8e6 / (n * b))))
         probs = [fleet_problem(n, steps * 0.01, seed=k) for k in range(min(b, 50))]
         probs = [probs[k % len(probs)] for k in range(b)]
-        old_steps = max(20, steps // 10)
-        old = _batch_rate(probs, old_steps, n, 1, False, 1)[0]
+        old_steps = max(20, steps // 10)  # the old path is ~10x slower: a shorter run of the same problems
+        short = [fleet_problem(n, old_steps * 0.01, seed=k) for k in range(min(b, 50))]
+        old = _batch_rate([short[k % len(short)] for k in range(b)], old_steps, n, 1, False, 1)[0]
         w1, k1 = _batch_rate(probs, steps, n, 1, True)
         w2, k2 = _batch_rate(probs, steps, n, 2, True)
         print(f"{n:5d} {b:6d} {n * b:7d} {steps:6d} {old / 1e6:6.2f} M {w1 / 1e6:6.2f} M {w2 / 1e6:6.2f} M {w2 / w1:6.2f}"

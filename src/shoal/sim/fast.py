@@ -1428,25 +1428,31 @@ def _tableau(integrator: ExplicitRK) -> tuple[FloatArray, FloatArray, FloatArray
     return a_tab, b_tab, c, c_sw, left
 
 
-def _reference_samples(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[FloatArray, ...]:
-    """(P, V, A) at every RK node (n_steps, s, 3) and (LP, LV, LA) at the recording instants (n_steps + 1, 3)."""
+def _reference_nodes(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[Any, ...]:
+    """Leader samples at the distinct RK nodes: (P, V, A) (n_steps, n_distinct, 3), the node of each
+    stage (s,), and (LP, LV, LA) at the recording instants (n_steps + 1, 3)."""
     n_steps = times.size - 1
     cu, inv = np.unique(c, return_inverse=True)  # rk4's two c = 1/2 nodes are the same instant: sample once
     nodes = ref.sample((times[:-1, None] + cu[None, :] * h).ravel())
-    P = np.ascontiguousarray(nodes.p.reshape(n_steps, cu.size, 3)[:, inv])
-    V = np.ascontiguousarray(nodes.v.reshape(n_steps, cu.size, 3)[:, inv])
-    A = np.ascontiguousarray(nodes.a.reshape(n_steps, cu.size, 3)[:, inv])
+    P, V, A = (x.reshape(n_steps, cu.size, 3) for x in (nodes.p, nodes.v, nodes.a))
     start = ref.sample([times[0]])
     end = ref.sample([times[-1]])
+    first = int(inv[0])  # the first stage's node (c = 0)
     # leader at the recording instants: start, first-stage nodes, end
     LP = np.empty((n_steps + 1, 3))
     LV = np.empty((n_steps + 1, 3))
     LA = np.empty((n_steps + 1, 3))
-    for dst, first, a, b in ((LP, start.p, P, end.p), (LV, start.v, V, end.v), (LA, start.a, A, end.a)):
-        dst[0] = first[0]
-        dst[1:n_steps] = a[1:, 0]
+    for dst, s0, a, b in ((LP, start.p, P, end.p), (LV, start.v, V, end.v), (LA, start.a, A, end.a)):
+        dst[0] = s0[0]
+        dst[1:n_steps] = a[1:, first]
         dst[n_steps] = b[0]
-    return P, V, A, LP, LV, LA
+    return P, V, A, np.ascontiguousarray(inv, dtype=np.int64), LP, LV, LA
+
+
+def _reference_samples(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[FloatArray, ...]:
+    """(P, V, A) at every RK node (n_steps, s, 3) and (LP, LV, LA) at the recording instants (n_steps + 1, 3)."""
+    P, V, A, inv, LP, LV, LA = _reference_nodes(ref, times, c, h)
+    return (*(np.ascontiguousarray(x[:, inv]) for x in (P, V, A)), LP, LV, LA)
 
 
 def _events(problem: FleetProblem, h: float, n_steps: int) -> tuple[IntArray, list[str]]:

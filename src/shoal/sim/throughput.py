@@ -69,6 +69,8 @@ MIN_BATCH = 8
 #: Lanes per chunk handed to one thread in the ``"lanes"`` layout (a multiple of 8; 32-64 measured
 #: best here: the chunk's state and parameters stay in L1/L2).
 CHUNK = 32
+#: Lanes of a ``"slots"`` chunk are rounded up to a multiple of this (spare lanes hold shadows).
+SLOT_ROUND = 8
 
 _FLAGS = frozenset({"contract", "arcp", "nsz", "afn"})
 _RK4 = rk4(0.01)
@@ -223,7 +225,7 @@ def _k_dsc(
 
 def _k_chunk(
     X: Any, Xi: Any, Xn: Any, z1: Any, e: Any, w: Any, ed: Any, zd: Any, zdd: Any, nd: Any, lp: Any, lv: Any, la: Any,
-    bad: Any, badp: Any, alive: Any, pid: Any, ne: Any, esrc: Any, edst: Any, ewt: Any, rix: Any, P: Any, V: Any,
+    bad: Any, badp: Any, alive: Any, pid: Any, eidx: Any, ewt: Any, cmap: Any, rix: Any, P: Any, V: Any,
     A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any,
     ctrl: Any, second: Any, vec: Any, lam1: Any, lam2: Any, ie2: Any, xi1: Any, xi2: Any, sm: Any, sigma: Any,
     beta: Any, alpha: Any, ptr: Any, nbr: Any, lapv: Any, pin: Any, bsc: Any, usc: Any, fe: Any, Mc: Any, Dc: Any,
@@ -246,11 +248,12 @@ def _k_chunk(
             if st < 4:
                 if k < 0:
                     continue
+                cs_ = cmap[st]
                 for b in range(W):
                     r = rix[b]
-                    lp[0, b], lp[1, b], lp[2, b] = P[r, k, st, 0], P[r, k, st, 1], P[r, k, st, 2]
-                    lv[0, b], lv[1, b], lv[2, b] = V[r, k, st, 0], V[r, k, st, 1], V[r, k, st, 2]
-                    la[0, b], la[1, b], la[2, b] = A[r, k, st, 0], A[r, k, st, 1], A[r, k, st, 2]
+                    lp[0, b], lp[1, b], lp[2, b] = P[r, k, cs_, 0], P[r, k, cs_, 1], P[r, k, cs_, 2]
+                    lv[0, b], lv[1, b], lv[2, b] = V[r, k, cs_, 0], V[r, k, cs_, 1], V[r, k, cs_, 2]
+                    la[0, b], la[1, b], la[2, b] = A[r, k, cs_, 0], A[r, k, cs_, 1], A[r, k, cs_, 2]
                 hb = hb0 if (st == 0 or st == 3) else hb1
                 ha = h if st == 2 else 0.5 * h
             else:
@@ -328,11 +331,12 @@ def _k_chunk(
                             e[0, i, b] += lw * w[0, j, b]
                             e[1, i, b] += lw * w[1, j, b]
                             e[2, i, b] += lw * w[2, j, b]
-                for q in range(ne):  # slot layout: agents of one problem in lanes, coupled lane to lane
-                    bd, bs, lw = edst[q], esrc[q], ewt[q]
-                    e[0, 0, bd] += lw * w[0, 0, bs]
-                    e[1, 0, bd] += lw * w[1, 0, bs]
-                    e[2, 0, bd] += lw * w[2, 0, bs]
+                for q in range(eidx.shape[0]):  # slot layout: lane b's q-th neighbour is lane eidx[q, b] (ELL)
+                    for b in range(W):
+                        j, lw = eidx[q, b], ewt[q, b]
+                        e[0, 0, b] += lw * w[0, 0, j]
+                        e[1, 0, b] += lw * w[1, 0, j]
+                        e[2, 0, b] += lw * w[2, 0, j]
                 for i in range(n):
                     if vec:
                         for b in range(W):
@@ -364,11 +368,12 @@ def _k_chunk(
                                 ed[0, i, b] += lw * zd[0, j, b]
                                 ed[1, i, b] += lw * zd[1, j, b]
                                 ed[2, i, b] += lw * zd[2, j, b]
-                    for q in range(ne):
-                        bd, bs, lw = edst[q], esrc[q], ewt[q]
-                        ed[0, 0, bd] += lw * zd[0, 0, bs]
-                        ed[1, 0, bd] += lw * zd[1, 0, bs]
-                        ed[2, 0, bd] += lw * zd[2, 0, bs]
+                    for q in range(eidx.shape[0]):
+                        for b in range(W):
+                            j, lw = eidx[q, b], ewt[q, b]
+                            ed[0, 0, b] += lw * zd[0, 0, j]
+                            ed[1, 0, b] += lw * zd[1, 0, j]
+                            ed[2, 0, b] += lw * zd[2, 0, j]
                     for i in range(n):
                         if vec:
                             for b in range(W):
@@ -459,7 +464,7 @@ def _k_chunk(
 
 
 def _k_many(
-    X0: Any, pid: Any, ne: Any, esrc: Any, edst: Any, ewt: Any, rix: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any,
+    X0: Any, pid: Any, eidx: Any, ewt: Any, cmap: Any, rix: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any,
     LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, lam1: Any, lam2: Any,
     ie2: Any, xi1: Any, xi2: Any, sm: Any, sigma: Any, beta: Any, alpha: Any, ptr: Any, nbr: Any, lapv: Any, pin: Any,
     bsc: Any, usc: Any, fe: Any, Mc: Any, Dc: Any, qc: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, same: Any,
@@ -476,7 +481,7 @@ def _k_many(
             X0[c].copy(), X0[c].copy(), X0[c].copy(), np.zeros((3, n, W)), np.zeros((3, n, W)), np.zeros((3, n, W)),
             np.zeros((3, n, W)), np.zeros((3, n, W)), np.zeros((3, n, W)), np.zeros((2, n, W)), np.zeros((3, W)),
             np.zeros((3, W)), np.zeros((3, W)), np.zeros(W, dtype=np.int64), np.zeros(W, dtype=np.int64),
-            np.ones(W, dtype=np.int64), pid[c], ne[c], esrc[c], edst[c], ewt[c], rix[c], P, V, A, LP, LV, LA, times, h,
+            np.ones(W, dtype=np.int64), pid[c], eidx[c], ewt[c], cmap, rix[c], P, V, A, LP, LV, LA, times, h,
             rec_every, thr, ctrl, second, vec, lam1[c], lam2[c], ie2[c], xi1[c], xi2[c], sm[c], sigma[c], beta[c],
             alpha[c], ptr, nbr, lapv[c], pin[c], bsc[c], usc[c], fe[c], Mc[c], Dc[c], qc[c], Mp[c], Mpi[c], Dp[c], qp[c],
             same, r_eta[c], r_nu[c], r_tau[c], r_z1d[c], r_z1dd[c], r_u[c], r_t[c], r_lead[c], out_rec[c],
@@ -683,7 +688,7 @@ class _Layout:
             per = max(1, int(chunk) // n) if chunk is not None else -(-B // max(1, threads))
             groups = [list(range(c, min(B, c + per))) for c in range(0, B, per)]
             slots = n
-            width = -(-(max(len(g) for g in groups) * n) // 8) * 8
+            width = -(-(max(len(g) for g in groups) * n) // SLOT_ROUND) * SLOT_ROUND
             self.n_k = 1
         self.width, self.n_chunks = width, len(groups)
         #: (chunk, first lane) of every problem
@@ -723,40 +728,33 @@ class _Layout:
             self.ptr, self.nbr = np.cumsum(ptr), np.ascontiguousarray(cols_j, dtype=np.int64)
             self.lapv = self._stack([L[rows_i, cols_j] for L in laps], groups, False, n)
             self.pid[:] = np.arange(W)
-            self.ne = np.zeros(nc, dtype=np.int64)
-            self.esrc = np.zeros((nc, 1), dtype=np.int64)
-            self.edst = np.zeros((nc, 1), dtype=np.int64)
-            self.ewt = np.zeros((nc, 1))
+            self.eidx = np.zeros((nc, 0, W), dtype=np.int64)
+            self.ewt = np.zeros((nc, 0, W))
             return
         self.ptr, self.nbr = np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int64)
         self.lapv = np.zeros((nc, 0, W))
-        edges: list[tuple[IntArray, IntArray, FloatArray]] = []
+        # ELL: lane b's neighbours (its Laplacian row, in column order) in slots q = 0..k_max-1,
+        # padded with weight 0 on the lane itself
+        rows: list[list[list[tuple[int, float]]]] = []
         for c, g in enumerate(groups):
-            src, dst, wt, pids = [], [], [], []
+            lanes: list[list[tuple[int, float]]] = []
             for j, b in enumerate(g):
-                ii, jj = np.nonzero(laps[b])
-                dst.append(ii + j * n)
-                src.append(jj + j * n)
-                wt.append(laps[b][ii, jj])
-                pids.append(np.full(n, j))
-            d, s_, w_ = np.concatenate(dst), np.concatenate(src), np.concatenate(wt)
-            last = len(g) * n - 1
-            into_last = d == last
-            n_shadow = W - len(g) * n
-            for k in range(n_shadow):  # shadows hear what the last agent hears
-                d = np.concatenate([d, np.full(int(into_last.sum()), last + 1 + k)])
-                s_ = np.concatenate([s_, s_[: into_last.size][into_last]])
-                w_ = np.concatenate([w_, w_[: into_last.size][into_last]])
-            pid = np.concatenate([*pids, np.full(n_shadow, len(g) - 1)])
-            self.pid[c] = pid
-            edges.append((s_, d, w_))
-        e_max = max(1, max(len(e[0]) for e in edges))
-        self.ne = np.array([len(e[0]) for e in edges], dtype=np.int64)
-        self.esrc = np.zeros((nc, e_max), dtype=np.int64)
-        self.edst = np.zeros((nc, e_max), dtype=np.int64)
-        self.ewt = np.zeros((nc, e_max))
-        for c, (s_, d, w_) in enumerate(edges):
-            self.esrc[c, : len(s_)], self.edst[c, : len(d)], self.ewt[c, : len(w_)] = s_, d, w_
+                L = laps[b]
+                for i in range(n):
+                    nzj = np.nonzero(L[i])[0]
+                    lanes.append([(int(jj) + j * n, float(L[i, jj])) for jj in nzj])
+            n_real = len(lanes)
+            lanes += [lanes[-1]] * (W - n_real)  # shadows hear what the last agent hears
+            self.pid[c] = np.concatenate([np.repeat(np.arange(len(g)), n), np.full(W - n_real, len(g) - 1)])
+            rows.append(lanes)
+        k_max = max(len(lane) for lanes in rows for lane in lanes)
+        self.eidx = np.empty((nc, k_max, W), dtype=np.int64)
+        self.ewt = np.zeros((nc, k_max, W))
+        self.eidx[:] = np.arange(W)
+        for c, lanes in enumerate(rows):
+            for b, lane in enumerate(lanes):
+                for q, (jj, wt) in enumerate(lane):
+                    self.eidx[c, q, b], self.ewt[c, q, b] = jj, wt
 
     def take(self, arr: FloatArray, b: int, n: int, m: int) -> FloatArray:
         """Problem b's first m records of a ``[chunk, record, agent, 3, lane]`` output as ``(m, n, 3)``."""
@@ -787,16 +785,20 @@ def _run_group(
     B = len(idx)
 
     ref_slot: dict[int, int] = {}
-    samples: list[tuple[FloatArray, ...]] = []
+    samples: list[tuple[Any, ...]] = []
     rix = np.empty(B, dtype=np.int64)
     for b, k in enumerate(idx):
         ref = problems[k].reference
         slot = ref_slot.get(id(ref))
         if slot is None:
             slot = ref_slot[id(ref)] = len(samples)
-            samples.append(fast._reference_samples(ref, times, c, h))
+            samples.append(fast._reference_nodes(ref, times, c, h))
         rix[b] = slot
-    P, V, A, LP, LV, LA = (np.ascontiguousarray(np.stack([s[j] for s in samples])) for j in range(6))
+    cmap = np.concatenate([samples[0][3], samples[0][3][:1]])  # node of stages 0-3 (4: recording, unused)
+    P, V, A, LP, LV, LA = (
+        np.ascontiguousarray(samples[0][j][None] if len(samples) == 1 else np.stack([s[j] for s in samples]))
+        for j in (0, 1, 2, 4, 5, 6)
+    )
 
     n_xc = 3 if ctrl == 1 else 0
     cols = []
@@ -820,7 +822,7 @@ def _run_group(
 
     t_k = time.perf_counter()
     kernel(
-        arrs["X0"], lay.pid, lay.ne, lay.esrc, lay.edst, lay.ewt, lay.rix, P, V, A, LP, LV, LA, times, h,
+        arrs["X0"], lay.pid, lay.eidx, lay.ewt, cmap, lay.rix, P, V, A, LP, LV, LA, times, h,
         int(record_every), float(threshold), int(ctrl), int(second), int(vec), arrs["lam1"], arrs["lam2"], arrs["ie2"],
         arrs["xi1"], arrs["xi2"], arrs["sm"], arrs["sigma"], arrs["beta"], arrs["alpha"], lay.ptr, lay.nbr, lay.lapv,
         arrs["pin"], arrs["bsc"], arrs["usc"], arrs["fe"], arrs["Mc"], arrs["Dc"], arrs["qc"], arrs["Mp"], arrs["Mpi"],
