@@ -192,7 +192,9 @@ def bench_baselines(quick: bool) -> None:
     print(f"  check: max |eta_loop - eta_shoal| = {err_loop:.2e} (tolerance 1e-9)")
     assert err_loop < 1e-9
     t_shoal = best(lambda: simulate(p, integrator=rk4(0.01)), 7)
-    print(f"  pure-Python per-agent loop: {t_loop:8.2f} s   shoal warm: {t_shoal * 1e3:.1f} ms   ratio {t_loop / t_shoal:8.0f} x")
+    t_dec = best(lambda: simulate(p, integrator=rk4(0.01), record_every=100), 7)
+    print(f"  shoal warm, best of 7: every step recorded {t_shoal * 1e3:.1f} ms, every 100th step {t_dec * 1e3:.1f} ms")
+    print(f"  pure-Python per-agent loop: {t_loop:8.2f} s   ratio {t_loop / t_shoal:8.0f} x (every step recorded by both)")
     try:
         import control
     except ImportError:
@@ -201,43 +203,45 @@ def bench_baselines(quick: bool) -> None:
     sys_ = control.NonlinearIOSystem(lambda t, x, u, params: np.asarray(base.rhs(t, list(x))), None,
                                      inputs=0, outputs=54, states=54, name="fleet")  # fmt: skip
     T = np.asarray(ts)
-    t = time.perf_counter()
-    resp = control.input_output_response(sys_, T, 0, X0=np.asarray(base.x0),
-                                         solve_ivp_method="RK45", solve_ivp_kwargs={"rtol": 1e-9, "atol": 1e-9})  # fmt: skip
-    t_ctl = time.perf_counter() - t
-    Xc = np.asarray(resp.states).T.reshape(len(T), 6, 9)
-    err_ctl = float(np.max(np.abs(Xc[:, :, 0:3] - res.eta)))
-    print(f"  check: max |eta_control - eta_shoal| = {err_ctl:.2e}")
-    print("  (tolerance 2e-4: the rk4 dt=0.01 truncation error of shoal against RK45 at rtol=atol=1e-9)")
-    assert err_ctl < 2e-4
-    print(f"  python-control input_output_response: {t_ctl:8.2f} s   ratio to shoal {t_ctl / t_shoal:8.0f} x  (target >= 1000 x)")
+    for stride, t_ref in ((1, t_shoal), (100, t_dec)):
+        t = time.perf_counter()
+        resp = control.input_output_response(sys_, T[::stride], 0, X0=np.asarray(base.x0), solve_ivp_method="RK45",
+                                             solve_ivp_kwargs={"rtol": 1e-9, "atol": 1e-9})  # fmt: skip
+        t_ctl = time.perf_counter() - t
+        Xc = np.asarray(resp.states).T.reshape(len(T[::stride]), 6, 9)
+        err_ctl = float(np.max(np.abs(Xc[:, :, 0:3] - res.eta[::stride])))
+        print(f"  python-control input_output_response, {len(T[::stride])} output times: {t_ctl:6.2f} s, ratio to shoal"
+              f" with the same output {t_ctl / t_ref:6.0f} x (target >= 1000 x); check max |d eta| = {err_ctl:.1e}")  # fmt: skip
+        assert err_ctl < 2e-4
+    print("  (check tolerance 2e-4: the rk4 dt=0.01 truncation error of shoal against RK45 at rtol=atol=1e-9)")
 
 
 def bench_peak() -> None:
     import numba
 
     print("\n(e) fraction of the floating-point peak")
-
-    @numba.njit(fastmath=True)
-    def fma_loop(acc: np.ndarray, a: float, b: float, m: int) -> float:
-        for _ in range(m):
-            for k in range(acc.size):
-                acc[k] = acc[k] * a + b
-        return acc.sum()
-
-    acc = np.ones(64)
-    fma_loop(acc, 0.999999, 1e-7, 10)
-    m = 2_000_000
-    w = best(lambda: fma_loop(acc, 0.999999, 1e-7, m), 3)
-    peak = 2.0 * acc.size * m / w
-    print(
-        f"  measured FMA peak, one core (numba fastmath loop, 64 accumulators in L1, 2 flops per FMA): {peak / 1e9:.1f} GFLOP/s"
-    )
+    # peak: 4 x 16 chained FMAs per lane on 32 lanes, vectorised by LLVM (AVX2 here), registers only
+    lines = ["def fma_peak(acc, m, a, c):", "    for _ in range(m):", "        for b in range(acc.shape[1]):"]
+    lines += [f"            x{j} = acc[{j}, b]" for j in range(4)]
+    lines += [f"            x{j} = x{j} * a + c" for _ in range(16) for j in range(4)]
+    lines += [f"            acc[{j}, b] = x{j}" for j in range(4)]
+    src = "\n".join(lines) + "\n"
+    ns: dict[str, object] = {}
+    exec(src, ns)  # a generated benchmark loop, no user input
+    fma_peak = numba.njit(fastmath=True)(ns["fma_peak"])
+    acc = np.ones((4, 32))
+    fma_peak(acc, 10, 0.999999, 1e-7)
+    m = 200_000
+    w = best(lambda: fma_peak(acc, m, 0.999999, 1e-7), 5)
+    peak = 2.0 * 4 * 16 * acc.shape[1] * m / w
+    print(f"  measured FMA peak, one core (numba, 128 independent FMA chains in registers, LLVM-vectorised, 2 flops per"
+          f" FMA): {peak / 1e9:.1f} GFLOP/s")  # fmt: skip
     probs = [fleet_problem(6, 10.0, seed=k) for k in range(600)]
     _, rate = _batch_rate(probs, 1000, 6, 1, True)
     print(f"  SIMD kernel, 600 x 6 agents, 1 thread: {rate / 1e6:.2f} M agent-steps/s x {FLOPS_PER_AGENT_STEP} flops = "
           f"{rate * FLOPS_PER_AGENT_STEP / 1e9:.2f} GFLOP/s")  # fmt: skip
     print(f"  = {100 * rate * FLOPS_PER_AGENT_STEP / peak:.1f} % of the measured peak")
+    print(f"  the issue's estimate of 60 M agent-steps/s corresponds to {60e6 * FLOPS_PER_AGENT_STEP / 1e9:.0f} GFLOP/s")
 
 
 def main() -> None:
