@@ -571,14 +571,18 @@ def simulate_many(
     chunk: int | None = None,
     stats: dict[str, float] | None = None,
 ) -> list[Result] | None:
-    """Run ``problems`` in the SIMD batch kernel; ``None`` if any of them is not supported.
+    """Run ``problems`` in the SIMD kernel; ``None`` if any of them is not supported.
 
-    Parameters are those of :func:`shoal.sim.batch.simulate_batch`; ``chunk``
-    is the number of lanes per thread task (default :data:`CHUNK`, reduced so
-    small batches still give every thread work); ``stats`` gets wall times
-    ``prepare``, ``kernel`` (including the first compilation or cache load) and
-    ``results``.  Problems are grouped by (agents, steps, start time, scheme
-    options), one kernel call per group; results come back in input order.
+    Parameters are those of :func:`shoal.sim.batch.simulate_batch`.  Problems are
+    grouped by (agents, steps, start time, scheme options), one kernel call per
+    group; results come back in input order.  A group of at least
+    :data:`MIN_BATCH` problems runs one problem per lane, a smaller one (a single
+    run included) one agent per lane (:class:`_Layout`); the numbers are the same
+    either way.  ``chunk`` is the number of lanes per thread task (default
+    :data:`CHUNK` for the lanes layout, all of a thread's share of the group for
+    the slots layout; reduced so small groups still give every thread work);
+    ``stats`` gets wall times ``prepare``, ``kernel`` (including the first
+    compilation or cache load) and ``results``.
     """
     from shoal.errors import SimulationError
 
