@@ -148,8 +148,9 @@ def test_csr_equals_dense() -> None:
     g = ring(n, pinned=(1, 7, 13))
     probs = [make(n, seed=s, graph=g) for s in range(3)] + [with_faults(make(n, seed=9, graph=g), onset=0.5)]
     assert all(key[4] for key in plan_batch(probs, rk4(0.01)).groups)  # auto: CSR (degree 2 < N/4)
-    dense = simulate_batch(probs, rk4(0.01), record_every=4, storage="dense")
-    csr = simulate_batch(probs, rk4(0.01), record_every=4, storage="csr")
+    # graph storage of the per-problem kernel (the SIMD kernel, the default, always uses CSR patterns)
+    dense = simulate_batch(probs, rk4(0.01), record_every=4, storage="dense", throughput=False)
+    csr = simulate_batch(probs, rk4(0.01), record_every=4, storage="csr", throughput=False)
     for a, b in zip(dense, csr, strict=True):
         assert_equal(a, b)
     assert_same(simulate(probs[0], integrator=rk4(0.01), record_every=4, engine="numpy"), csr[0])

@@ -146,8 +146,9 @@ def simulate_batch(
         numba threads for the parallel loop over the batch (default: numba's
         current setting, normally every core).
     storage
-        Graph storage in the kernel: ``"auto"`` (CSR when the average degree is
-        below N/4), ``"dense"`` or ``"csr"``.
+        Graph storage of the per-problem scalar kernel: ``"auto"`` (CSR when the
+        average degree is below N/4), ``"dense"`` or ``"csr"`` (which also keeps
+        every problem in that kernel). The SIMD kernel always uses CSR patterns.
     stats
         If given, filled with wall times in seconds: ``prepare`` (translation,
         reference sampling, stacking), ``kernel`` (compiled calls, including
@@ -182,14 +183,17 @@ def simulate_batch(
     if isinstance(integ, ExplicitRK) and integ.dt > 0:
         for p in problems:
             _check_lock_onsets(p, integ.dt)
-    plan = plan_batch(problems, integ, record_every, storage=storage)
     results: list[Result | None] = [None] * len(problems)
     timings["throughput"] = 0.0
-    if throughput and plan.groups and storage != "csr":
-        # the SIMD kernel of shoal.sim.throughput first, for the groups it supports
+    if throughput and storage != "csr" and problems:
+        # the SIMD kernel of shoal.sim.throughput first, for every problem it supports
         timings["prepare"] += time.perf_counter() - t_start
-        _run_throughput(problems, plan, integ, record_every, divergence_threshold, n_threads, results, timings)
+        _run_throughput(problems, integ, record_every, divergence_threshold, n_threads, results, timings)
         t_start = time.perf_counter()
+    rest = [k for k, r in enumerate(results) if r is None]
+    sub = [problems[k] for k in rest]
+    plan = plan_batch(sub, integ, record_every, storage=storage)
+    sub_results: list[Result | None] = [None] * len(sub)
     kernel = None
     if plan.groups:
         try:
@@ -205,7 +209,7 @@ def simulate_batch(
         prev = _set_threads(n_threads)
         try:
             for key, idx in plan.groups.items():
-                _run_group(kernel, problems, plan, key, idx, integ, record_every, divergence_threshold, results, timings)
+                _run_group(kernel, sub, plan, key, idx, integ, record_every, divergence_threshold, sub_results, timings)
         finally:
             if prev is not None:
                 import numba
@@ -213,8 +217,10 @@ def simulate_batch(
                 numba.set_num_threads(prev)
     t0 = time.perf_counter()
     for k in sorted(plan.fallback):
-        results[k] = simulate(problems[k], integrator=integ, record_every=record_every, divergence_threshold=divergence_threshold)
+        sub_results[k] = simulate(sub[k], integrator=integ, record_every=record_every, divergence_threshold=divergence_threshold)
     timings["fallback"] += time.perf_counter() - t0
+    for k, r in zip(rest, sub_results, strict=True):
+        results[k] = r
     if stats is not None:
         stats.update(timings)
     out = [r for r in results if r is not None]
@@ -224,7 +230,6 @@ def simulate_batch(
 
 def _run_throughput(
     problems: Sequence[FleetProblem],
-    plan: BatchPlan,
     integ: Integrator,
     record_every: int,
     divergence_threshold: float,
@@ -232,22 +237,22 @@ def _run_throughput(
     results: list[Result | None],
     timings: dict[str, float],
 ) -> None:
-    """Run the groups of ``plan`` that :mod:`shoal.sim.throughput` supports there; drop them from the plan."""
+    """Run the problems :mod:`shoal.sim.throughput` supports there (one call; it groups them itself)."""
     from shoal.sim import throughput
 
-    for key in list(plan.groups):
-        group = [problems[k] for k in plan.groups[key]]
-        if not throughput.supports_many(group, integ):
-            continue
-        st: dict[str, float] = {}
-        out = throughput.simulate_many(group, integ, record_every, divergence_threshold, n_threads, stats=st)
-        if out is None:
-            continue
-        for k, r in zip(plan.groups.pop(key), out, strict=True):
-            results[k] = r
-        for name in ("prepare", "kernel", "results"):
-            timings[name] += st.get(name, 0.0)
-        timings["throughput"] += len(out)
+    idx = throughput.supported_indices(problems, integ)
+    if not idx:
+        return
+    st: dict[str, float] = {}
+    out = throughput.simulate_many([problems[k] for k in idx], integ, record_every, divergence_threshold, n_threads,
+                                   stats=st, check=False)  # fmt: skip
+    if out is None:
+        return
+    for k, r in zip(idx, out, strict=True):
+        results[k] = r
+    for name in ("prepare", "kernel", "results"):
+        timings[name] += st.get(name, 0.0)
+    timings["throughput"] += len(out)
 
 
 def _run_group(

@@ -176,7 +176,7 @@ def simulate(
 
         why = throughput.unsupported_reason_many([problem], integ)
         if why is None:
-            many = throughput.simulate_many([problem], integ, record_every, divergence_threshold)
+            many = throughput.simulate_many([problem], integ, record_every, divergence_threshold, check=False)
             if many is not None:
                 if progress is not None:
                     progress(1.0)

@@ -61,7 +61,7 @@ if TYPE_CHECKING:  # pragma: no cover
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["CHUNK", "MIN_BATCH", "simulate_many", "supports_many", "unsupported_reason_many"]
+__all__ = ["CHUNK", "MIN_BATCH", "simulate_many", "supported_indices", "supports_many", "unsupported_reason_many"]
 
 #: Smallest group laid out one problem per lane (``"lanes"``); smaller groups, single runs
 #: included, put every agent in a lane of its own (``"slots"``) so the SIMD lanes stay full.
@@ -97,7 +97,8 @@ def _fleet_ok(fl: object, n: int) -> bool:
     return not any(fl.M[:, i, j].any() or fl.M_inv[:, i, j].any() for i, j in off)
 
 
-def _problem_reason(p: FleetProblem) -> str | None:
+def _problem_reason(p: FleetProblem, memo: dict[int, bool] | None = None) -> str | None:
+    """Why the kernel cannot run problem ``p`` (None: it can); ``memo`` caches fleet checks by object."""
     ctrl = p.controller
     n = p.plant.fleet.n_agents
     if getattr(p, "actuator", None) is not None:
@@ -121,7 +122,11 @@ def _problem_reason(p: FleetProblem) -> str | None:
         return f"controller {type(ctrl).__name__} is not supported by the throughput kernel"
     if not (_unc_ok(p.plant.uncertainty) and _unc_ok(ctrl.bound)):
         return "only NoUncertainty and ThesisUncertainty are supported by the throughput kernel"
-    if not (_fleet_ok(ctrl.fleet, n) and _fleet_ok(p.plant.fleet, n)):
+    memo = {} if memo is None else memo
+    for fl in (ctrl.fleet, p.plant.fleet):
+        if id(fl) not in memo:
+            memo[id(fl)] = _fleet_ok(fl, n)
+    if not (memo[id(ctrl.fleet)] and memo[id(p.plant.fleet)]):
         return "vehicle models do not have the xz-symmetric mass-matrix pattern"
     g = ctrl.gains
     if fast._per_agent(g.lambda1, n) is None or fast._per_agent(g.lambda2, n) is None:
@@ -136,11 +141,27 @@ def unsupported_reason_many(problems: Sequence[FleetProblem], integrator: Integr
     integ = integrator if integrator is not None else _RK4
     if not _is_rk4(integ):
         return "the throughput kernel runs the classical rk4 tableau only"
+    memo: dict[int, bool] = {}
     for k, p in enumerate(problems):
-        why = _problem_reason(p)
+        why = _problem_reason(p, memo)
         if why is not None:
             return f"problem {k}: {why}"
     return None
+
+
+def supported_indices(problems: Sequence[FleetProblem], integrator: Integrator | None = None) -> list[int]:
+    """Indices of the problems :func:`simulate_many` can run (all with ``integrator``)."""
+    if unsupported_reason_many([], integrator) is not None:
+        return []
+    memo: dict[int, bool] = {}
+    out = []
+    for k, p in enumerate(problems):
+        try:
+            if _problem_reason(p, memo) is None:
+                out.append(k)
+        except (AttributeError, TypeError, ValueError):
+            continue
+    return out
 
 
 def supports_many(problems: Sequence[FleetProblem], integrator: Integrator | None = None) -> bool:
@@ -570,6 +591,7 @@ def simulate_many(
     *,
     chunk: int | None = None,
     stats: dict[str, float] | None = None,
+    check: bool = True,
 ) -> list[Result] | None:
     """Run ``problems`` in the SIMD kernel; ``None`` if any of them is not supported.
 
@@ -582,14 +604,15 @@ def simulate_many(
     :data:`CHUNK` for the lanes layout, all of a thread's share of the group for
     the slots layout; reduced so small groups still give every thread work);
     ``stats`` gets wall times ``prepare``, ``kernel`` (including the first
-    compilation or cache load) and ``results``.
+    compilation or cache load) and ``results``.  ``check=False`` skips the support
+    check for callers that made it (:func:`supported_indices`).
     """
     from shoal.errors import SimulationError
 
     integ = integrator if integrator is not None else _RK4
     if record_every < 1:
         raise SimulationError(f"record_every must be >= 1, got {record_every}")
-    if not problems or not supports_many(problems, integ):
+    if not problems or (check and not supports_many(problems, integ)):
         return None
     assert isinstance(integ, ExplicitRK)
     try:
