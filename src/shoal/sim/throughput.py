@@ -788,7 +788,8 @@ class _Layout:
         c, off = self.where[b]
         if self.mode == "lanes":
             return np.ascontiguousarray(arr[c, :m, :, :, off])
-        return np.ascontiguousarray(arr[c, :m, 0, :, off : off + n].transpose(0, 2, 1))
+        # a strided view, not a copy: the records of a single run are ~11 MB at every-step recording
+        return arr[c, :m, 0, :, off : off + n].transpose(0, 2, 1)
 
 
 def _run_group(
