@@ -64,15 +64,6 @@ def sparse_graph(n: int, seed: int = 0) -> object:
     return from_edges(n, edges, pinned=range(1, n + 1, 50))  # ~3-4 neighbours each
 
 
-def median(f: object, repeat: int = 3) -> float:
-    out = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        f()  # type: ignore[operator]
-        out.append(time.perf_counter() - t)
-    return float(np.median(out))
-
-
 def best(f: object, repeat: int = 3) -> float:
     out = []
     for _ in range(repeat):

@@ -276,16 +276,9 @@ def _run_group(
     items = [plan.items[k] for k in idx]
 
     # reference samples once per distinct reference object
-    ref_slot: dict[int, int] = {}
-    samples: list[tuple[FloatArray, ...]] = []
-    ref_idx = np.empty(len(idx), dtype=np.int64)
-    for b, k in enumerate(idx):
-        ref = problems[k].reference
-        slot = ref_slot.get(id(ref))
-        if slot is None:
-            slot = ref_slot[id(ref)] = len(samples)
-            samples.append(fast._reference_samples(ref, times, c, h))
-        ref_idx[b] = slot
+    samples, ref_idx = fast._per_distinct_reference(
+        [problems[k] for k in idx], lambda ref: fast._reference_samples(ref, times, c, h)
+    )
     P, V, A, LP, LV, LA = (np.stack([s[j] for s in samples]) for j in range(6))
 
     X0s, events, snapped_all, keep = [], [], [], []

@@ -48,7 +48,7 @@ integrators, and any other controller class (including subclasses).
 from __future__ import annotations
 
 import importlib.util
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -1447,6 +1447,22 @@ def _reference_nodes(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tu
         dst[1:n_steps] = a[1:, first]
         dst[n_steps] = b[0]
     return P, V, A, np.ascontiguousarray(inv, dtype=np.int64), LP, LV, LA
+
+
+def _per_distinct_reference(
+    problems: Sequence[Any], sample: Callable[[Any], tuple[Any, ...]]
+) -> tuple[list[tuple[Any, ...]], IntArray]:
+    """``sample(reference)`` once per distinct reference object of ``problems``; each problem's slot."""
+    slot_of: dict[int, int] = {}
+    samples: list[tuple[Any, ...]] = []
+    slots = np.empty(len(problems), dtype=np.int64)
+    for b, p in enumerate(problems):
+        slot = slot_of.get(id(p.reference))
+        if slot is None:
+            slot = slot_of[id(p.reference)] = len(samples)
+            samples.append(sample(p.reference))
+        slots[b] = slot
+    return samples, slots
 
 
 def _reference_samples(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[FloatArray, ...]:

@@ -244,6 +244,25 @@ def _k_dsc(
     return t0, t1, t2, u0, u1, u2, sn, cs, k0, k1, k2, f0, f1, f2
 
 
+def _k_laplacian_add(acc: Any, x: Any, ptr: Any, nbr: Any, lapv: Any, eidx: Any, ewt: Any, n: Any, W: Any) -> None:
+    """acc += L x for every agent and lane: along the agent axis (CSR ``ptr``/``nbr``, weights
+    ``lapv[edge, lane]``; lanes layout) and between lanes (ELL ``eidx``/``ewt``; slots layout)."""
+    for i in range(n):
+        for q in range(ptr[i], ptr[i + 1]):
+            j = nbr[q]
+            for b in range(W):
+                lw = lapv[q, b]
+                acc[0, i, b] += lw * x[0, j, b]
+                acc[1, i, b] += lw * x[1, j, b]
+                acc[2, i, b] += lw * x[2, j, b]
+    for q in range(eidx.shape[0]):  # slot layout: lane b's q-th neighbour is lane eidx[q, b]
+        for b in range(W):
+            j, lw = eidx[q, b], ewt[q, b]
+            acc[0, 0, b] += lw * x[0, 0, j]
+            acc[1, 0, b] += lw * x[1, 0, j]
+            acc[2, 0, b] += lw * x[2, 0, j]
+
+
 def _k_chunk(
     X: Any, Xi: Any, Xn: Any, z1: Any, e: Any, w: Any, ed: Any, zd: Any, zdd: Any, nd: Any, lp: Any, lv: Any, la: Any,
     bad: Any, badp: Any, alive: Any, pid: Any, eidx: Any, ewt: Any, cmap: Any, rix: Any, P: Any, V: Any,
@@ -344,20 +363,7 @@ def _k_chunk(
                         e[0, i, b] = pi * (w0 - lp[0, b])
                         e[1, i, b] = pi * (w1 - lp[1, b])
                         e[2, i, b] = pi * (w2 - lp[2, b])
-                for i in range(n):
-                    for q in range(ptr[i], ptr[i + 1]):
-                        j = nbr[q]
-                        for b in range(W):
-                            lw = lapv[q, b]
-                            e[0, i, b] += lw * w[0, j, b]
-                            e[1, i, b] += lw * w[1, j, b]
-                            e[2, i, b] += lw * w[2, j, b]
-                for q in range(eidx.shape[0]):  # slot layout: lane b's q-th neighbour is lane eidx[q, b] (ELL)
-                    for b in range(W):
-                        j, lw = eidx[q, b], ewt[q, b]
-                        e[0, 0, b] += lw * w[0, 0, j]
-                        e[1, 0, b] += lw * w[1, 0, j]
-                        e[2, 0, b] += lw * w[2, 0, j]
+                _k_laplacian_add(e, w, ptr, nbr, lapv, eidx, ewt, n, W)
                 for i in range(n):
                     if vec:
                         for b in range(W):
@@ -382,19 +388,7 @@ def _k_chunk(
                             ed[0, i, b] = pi * (zd[0, i, b] - lv[0, b])
                             ed[1, i, b] = pi * (zd[1, i, b] - lv[1, b])
                             ed[2, i, b] = pi * (zd[2, i, b] - lv[2, b])
-                        for q in range(ptr[i], ptr[i + 1]):
-                            j = nbr[q]
-                            for b in range(W):
-                                lw = lapv[q, b]
-                                ed[0, i, b] += lw * zd[0, j, b]
-                                ed[1, i, b] += lw * zd[1, j, b]
-                                ed[2, i, b] += lw * zd[2, j, b]
-                    for q in range(eidx.shape[0]):
-                        for b in range(W):
-                            j, lw = eidx[q, b], ewt[q, b]
-                            ed[0, 0, b] += lw * zd[0, 0, j]
-                            ed[1, 0, b] += lw * zd[1, 0, j]
-                            ed[2, 0, b] += lw * zd[2, 0, j]
+                    _k_laplacian_add(ed, zd, ptr, nbr, lapv, eidx, ewt, n, W)
                     for i in range(n):
                         if vec:
                             for b in range(W):
@@ -545,7 +539,7 @@ def _build() -> Callable[..., Any]:
 
     flags = set(_FLAGS)
     g = globals()
-    for name in ("_k_sincos", "_k_cd", "_k_dsc"):
+    for name in ("_k_sincos", "_k_cd", "_k_dsc", "_k_laplacian_add"):
         g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, inline="always")(g[name])
     chunk = numba.njit(cache=True, error_model="numpy", fastmath=flags)(g["_k_chunk"])
     _compile_noalias(chunk)
@@ -812,16 +806,7 @@ def _run_group(
     times = np.asarray(t0 + h * np.arange(n_steps + 1), dtype=np.float64)
     B = len(idx)
 
-    ref_slot: dict[int, int] = {}
-    samples: list[tuple[Any, ...]] = []
-    rix = np.empty(B, dtype=np.int64)
-    for b, k in enumerate(idx):
-        ref = problems[k].reference
-        slot = ref_slot.get(id(ref))
-        if slot is None:
-            slot = ref_slot[id(ref)] = len(samples)
-            samples.append(fast._reference_nodes(ref, times, c, h))
-        rix[b] = slot
+    samples, rix = fast._per_distinct_reference([problems[k] for k in idx], lambda ref: fast._reference_nodes(ref, times, c, h))
     cmap = np.concatenate([samples[0][3], samples[0][3][:1]])  # node of stages 0-3 (4: recording, unused)
     P, V, A, LP, LV, LA = (
         np.ascontiguousarray(samples[0][j][None] if len(samples) == 1 else np.stack([s[j] for s in samples]))
