@@ -61,16 +61,14 @@ if TYPE_CHECKING:  # pragma: no cover
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["CHUNK", "MIN_BATCH", "simulate_many", "supported_indices", "supports_many", "unsupported_reason_many"]
+__all__ = ["LW", "MIN_BATCH", "simulate_many", "supported_indices", "supports_many", "unsupported_reason_many"]
 
 #: Smallest group laid out one problem per lane (``"lanes"``); smaller groups, single runs
 #: included, put every agent in a lane of its own (``"slots"``) so the SIMD lanes stay full.
 MIN_BATCH = 8
-#: Lanes per chunk handed to one thread in the ``"lanes"`` layout (a multiple of 8; 32-64 measured
-#: best here: the chunk's state and parameters stay in L1/L2).
-CHUNK = 32
-#: Lanes of a ``"slots"`` chunk are rounded up to a multiple of this (spare lanes hold shadows).
-SLOT_ROUND = 8
+#: Lanes per row of the packed kernel arrays, a compile-time constant: every field of a row sits at
+#: a constant offset from one base pointer, so the lane loops need one address register per array.
+LW = 8
 
 _FLAGS = frozenset({"contract", "arcp", "nsz", "afn"})
 _RK4 = rk4(0.01)
@@ -173,6 +171,31 @@ def supports_many(problems: Sequence[FleetProblem], integrator: Integrator | Non
 
 
 # ---------------------------------------------------------------- the kernel (compiled lazily)
+
+# Fields of a row of the state array S (each LW lanes wide).
+_X = 0  # state eta, nu (0-5) and consensus states (6-8)
+_XI = 9  # input of the current rk4 stage; its 6-8 are z1 (consensus) or z1 (decentralized, written)
+_XN = 18  # rk4 accumulator of the next state
+_ZD = 27  # z1 dot
+_ZDD = 30  # z1 ddot
+_ND = 33  # 1 / (|e| + smoothing), 1 / (|e| (|e| + smoothing)^2)
+_W = 35  # w = z1 - sigma, what the neighbours see
+_TRIG = 38  # sin psi, cos psi, cos psi^2 of the stage input (a loop of their own: fewer live registers)
+NS = 41
+# Fields of a row of the graph-sum array G (apart from S, so that the sums over neighbours,
+# which read S, do not alias what they write).
+_GE, _GED = 0, 3  # formation disagreement e, its derivative e dot
+NG = 6
+# Fields of a row of the parameter array PAR.
+_LAM1, _LAM2, _SIG, _BETA, _ALPHA, _PIN = 0, 3, 6, 9, 10, 11
+_MC = 12  # controller model: M (5: M00 M11 M12 M21 M22), D (9), quadratic damping (9)
+_MP = 35  # true model, same pattern
+_MPI = 58  # true M^-1 (5)
+_IE2, _XI1, _XI2, _SM, _BSC, _USC, _FE, _LDIAG = 63, 64, 65, 66, 67, 68, 69, 70
+NPAR = 71
+#: Recorded fields per row: eta, nu, tau, z1d, z1d_dot, u (3 each).
+NREC = 18
+
 _PIO2_1 = 1.57079625129699707031e00  # pi/2 in three parts (cephes DP1..DP3 doubled); k * _PIO2_1 exact
 _PIO2_2 = 7.54978941586159635335e-08
 _PIO2_3 = 5.39030285815811905290e-15
@@ -200,88 +223,188 @@ def _k_sincos(x: Any) -> Any:
     return s, c
 
 
-def _k_cd(M: Any, D: Any, q: Any, n0: Any, n1: Any, n2: Any, i: Any, b: Any) -> Any:
-    """C(nu) nu and D(nu) nu (linear + quadratic damping) of agent i, lane b; xz-symmetric M."""
-    ca = M[1, i, b] * n1 + M[2, i, b] * n2
-    cb = M[0, i, b] * n0
+def _ix(i: Any) -> Any:
+    """A flat index as unsigned: numba then emits no negative-index wraparound, so LLVM sees
+    affine addresses (row base + constant + lane) and vectorises the lane loops."""
+    return np.uint64(i)
+
+
+def _s(r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of row r in the state array S."""
+    return np.uint64(r * (NS * LW) + f * LW + b)
+
+
+def _g(r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of row r in the graph-sum array G."""
+    return np.uint64(r * (NG * LW) + f * LW + b)
+
+
+def _p(r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of row r in the parameter array PAR."""
+    return np.uint64(r * (NPAR * LW) + f * LW + b)
+
+
+def _rc(rec: Any, R: Any, r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of row r (of R) in record ``rec`` of the record array REC."""
+    return np.uint64((rec * R + r) * (NREC * LW) + f * LW + b)
+
+
+def _l(r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of leader row r in LD (position 0-2, velocity 3-5, acceleration 6-8)."""
+    return np.uint64(r * (9 * LW) + f * LW + b)
+
+
+def _k_cd(A: Any, r: Any, o: Any, b: Any, n0: Any, n1: Any, n2: Any) -> Any:
+    """C(nu) nu and D(nu) nu (linear + quadratic damping) of the model block at field ``o`` of row r, lane b."""
+    ca = A[_p(r, o + 1, b)] * n1 + A[_p(r, o + 2, b)] * n2
+    cb = A[_p(r, o, b)] * n0
     au, av, ar = abs(n0), abs(n1), abs(n2)
-    f0 = D[0, i, b] * n0 + D[1, i, b] * n1 + D[2, i, b] * n2
-    f1 = D[3, i, b] * n0 + D[4, i, b] * n1 + D[5, i, b] * n2
-    f2 = D[6, i, b] * n0 + D[7, i, b] * n1 + D[8, i, b] * n2
-    f0 -= q[0, i, b] * au * n0
-    f1 -= (q[1, i, b] * av + q[2, i, b] * ar) * n1 + (q[3, i, b] * av + q[4, i, b] * ar) * n2
-    f2 -= (q[5, i, b] * av + q[6, i, b] * ar) * n1 + (q[7, i, b] * av + q[8, i, b] * ar) * n2
+    f0 = A[_p(r, o + 5, b)] * n0 + A[_p(r, o + 6, b)] * n1 + A[_p(r, o + 7, b)] * n2
+    f1 = A[_p(r, o + 8, b)] * n0 + A[_p(r, o + 9, b)] * n1 + A[_p(r, o + 10, b)] * n2
+    f2 = A[_p(r, o + 11, b)] * n0 + A[_p(r, o + 12, b)] * n1 + A[_p(r, o + 13, b)] * n2
+    f0 -= A[_p(r, o + 14, b)] * au * n0
+    f1 -= (A[_p(r, o + 15, b)] * av + A[_p(r, o + 16, b)] * ar) * n1 + (A[_p(r, o + 17, b)] * av + A[_p(r, o + 18, b)] * ar) * n2
+    f2 -= (A[_p(r, o + 19, b)] * av + A[_p(r, o + 20, b)] * ar) * n1 + (A[_p(r, o + 21, b)] * av + A[_p(r, o + 22, b)] * ar) * n2
     return -ca * n2, cb * n2, ca * n0 - cb * n1, f0, f1, f2
 
 
-def _k_dsc(
-    Xi: Any, z1: Any, zd: Any, zdd: Any, lam1: Any, lam2: Any, Mc: Any, Dc: Any, qc: Any, bsc: Any, ie2: Any,
-    i: Any, b: Any,
-) -> Any:  # fmt: skip
-    """DSC law (dsc_law) of agent i, lane b: tau, u, sin psi, cos psi, C nu, D nu of the controller's model."""
-    psi = Xi[2, i, b]
-    sn, cs = _k_sincos(psi)
-    n0, n1, n2 = Xi[3, i, b], Xi[4, i, b], Xi[5, i, b]
+def _k_law(S: Any, PAR: Any, r: Any, b: Any) -> Any:
+    """DSC law (dsc_law) of row r, lane b up to the model: u (earth frame) and the body-frame
+    acceleration command ``[ab0, ab1, u2]`` that tau = M [ab0, ab1, u2] + C(nu) nu + D(nu) nu realises."""
+    psi = S[_s(r, _XI + 2, b)]
+    sn, cs = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)]
+    n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
     zz0 = cs * n0 - sn * n1
     zz1 = sn * n0 + cs * n1
-    rho = bsc * abs(psi)
+    rho = PAR[_p(r, _BSC, b)] * abs(psi)
     rr = rho * rho
-    s1 = Xi[0, i, b] - z1[0, i, b]
-    s2 = zz0 - (zd[0, i, b] - lam1[0, i, b] * s1)
-    u0 = (zdd[0, i, b] - lam1[0, i, b] * (zz0 - zd[0, i, b])) - lam2[0, i, b] * s2 - s2 * rr * ie2
-    s1 = Xi[1, i, b] - z1[1, i, b]
-    s2 = zz1 - (zd[1, i, b] - lam1[1, i, b] * s1)
-    u1 = (zdd[1, i, b] - lam1[1, i, b] * (zz1 - zd[1, i, b])) - lam2[1, i, b] * s2 - s2 * rr * ie2
-    s1 = psi - z1[2, i, b]
-    s2 = n2 - (zd[2, i, b] - lam1[2, i, b] * s1)
-    u2 = (zdd[2, i, b] - lam1[2, i, b] * (n2 - zd[2, i, b])) - lam2[2, i, b] * s2
+    ie2 = PAR[_p(r, _IE2, b)]
+    l10, l11, l12 = PAR[_p(r, _LAM1, b)], PAR[_p(r, _LAM1 + 1, b)], PAR[_p(r, _LAM1 + 2, b)]
+    l20, l21, l22 = PAR[_p(r, _LAM2, b)], PAR[_p(r, _LAM2 + 1, b)], PAR[_p(r, _LAM2 + 2, b)]
+    zd0, zd1, zd2 = S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)]
+    s1 = S[_s(r, _XI, b)] - S[_s(r, _XI + 6, b)]
+    s2 = zz0 - (zd0 - l10 * s1)
+    u0 = (S[_s(r, _ZDD, b)] - l10 * (zz0 - zd0)) - l20 * s2 - s2 * rr * ie2
+    s1 = S[_s(r, _XI + 1, b)] - S[_s(r, _XI + 7, b)]
+    s2 = zz1 - (zd1 - l11 * s1)
+    u1 = (S[_s(r, _ZDD + 1, b)] - l11 * (zz1 - zd1)) - l21 * s2 - s2 * rr * ie2
+    s1 = psi - S[_s(r, _XI + 8, b)]
+    s2 = n2 - (zd2 - l12 * s1)
+    u2 = (S[_s(r, _ZDD + 2, b)] - l12 * (n2 - zd2)) - l22 * s2
     ab0 = (cs * u0 + sn * u1) + n2 * n1
     ab1 = (-sn * u0 + cs * u1) - n2 * n0
-    k0, k1, k2, f0, f1, f2 = _k_cd(Mc, Dc, qc, n0, n1, n2, i, b)
-    t0 = Mc[0, i, b] * ab0 + k0 + f0
-    t1 = (Mc[1, i, b] * ab1 + Mc[2, i, b] * u2) + k1 + f1
-    t2 = (Mc[3, i, b] * ab1 + Mc[4, i, b] * u2) + k2 + f2
-    return t0, t1, t2, u0, u1, u2, sn, cs, k0, k1, k2, f0, f1, f2
+    return u0, u1, u2, ab0, ab1
 
 
-def _k_laplacian_add(acc: Any, x: Any, ptr: Any, nbr: Any, lapv: Any, eidx: Any, ewt: Any, n: Any, W: Any) -> None:
-    """acc += L x for every agent and lane: along the agent axis (CSR ``ptr``/``nbr``, weights
-    ``lapv[edge, lane]``; lanes layout) and between lanes (ELL ``eidx``/``ewt``; slots layout)."""
-    for i in range(n):
-        for q in range(ptr[i], ptr[i + 1]):
-            j = nbr[q]
-            for b in range(W):
-                lw = lapv[q, b]
-                acc[0, i, b] += lw * x[0, j, b]
-                acc[1, i, b] += lw * x[1, j, b]
-                acc[2, i, b] += lw * x[2, j, b]
-    for q in range(eidx.shape[0]):  # slot layout: lane b's q-th neighbour is lane eidx[q, b]
+def _k_dsc(S: Any, PAR: Any, r: Any, b: Any) -> Any:
+    """DSC law (dsc_law) of row r, lane b: tau, u, C nu, D nu of the controller's model."""
+    u0, u1, u2, ab0, ab1 = _k_law(S, PAR, r, b)
+    n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+    k0, k1, k2, f0, f1, f2 = _k_cd(PAR, r, _MC, b, n0, n1, n2)
+    t0 = PAR[_p(r, _MC, b)] * ab0 + k0 + f0
+    t1 = (PAR[_p(r, _MC + 1, b)] * ab1 + PAR[_p(r, _MC + 2, b)] * u2) + k1 + f1
+    t2 = (PAR[_p(r, _MC + 3, b)] * ab1 + PAR[_p(r, _MC + 4, b)] * u2) + k2 + f2
+    return t0, t1, t2, u0, u1, u2, k0, k1, k2, f0, f1, f2
+
+
+def _k_stage(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, hb: Any, ha: Any) -> None:
+    """Plant and rk4 stage sums of row r, lane b, given the model acceleration ``a`` = M^-1 (tau - C nu - D nu):
+    kinematics, uncertainty, Xn += hb * Xdot, next stage input Xi = X + ha * Xdot, what the neighbours see."""
+    psi = S[_s(r, _XI + 2, b)]
+    sn, cs, cq = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)]
+    n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+    mi0, mi1, mi3 = PAR[_p(r, _MPI, b)], PAR[_p(r, _MPI + 1, b)], PAR[_p(r, _MPI + 3, b)]
+    us = PAR[_p(r, _USC, b)] * psi
+    d0 = us * sn
+    d1 = us * cq
+    fb = PAR[_p(r, _FE, b)]
+    x0 = cs * n0 - sn * n1
+    x1 = sn * n0 + cs * n1
+    x3 = a0 + fb * (cs * d0 + sn * d1) - (1.0 - fb) * (mi0 * d0)
+    x4 = a1 + fb * (-sn * d0 + cs * d1) - (1.0 - fb) * (mi1 * d1)
+    x5 = a2 - (1.0 - fb) * (mi3 * d1)
+    S[_s(r, _XN, b)] += hb * x0
+    S[_s(r, _XN + 1, b)] += hb * x1
+    S[_s(r, _XN + 2, b)] += hb * n2
+    S[_s(r, _XN + 3, b)] += hb * x3
+    S[_s(r, _XN + 4, b)] += hb * x4
+    S[_s(r, _XN + 5, b)] += hb * x5
+    S[_s(r, _XI, b)] = S[_s(r, _X, b)] + ha * x0
+    S[_s(r, _XI + 1, b)] = S[_s(r, _X + 1, b)] + ha * x1
+    S[_s(r, _XI + 2, b)] = S[_s(r, _X + 2, b)] + ha * n2
+    S[_s(r, _XI + 3, b)] = S[_s(r, _X + 3, b)] + ha * x3
+    S[_s(r, _XI + 4, b)] = S[_s(r, _X + 4, b)] + ha * x4
+    S[_s(r, _XI + 5, b)] = S[_s(r, _X + 5, b)] + ha * x5
+    # consensus states (decentralized: unused fields, finite, overwritten before use)
+    v0, v1, v2 = S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)]
+    S[_s(r, _XN + 6, b)] += hb * v0
+    S[_s(r, _XN + 7, b)] += hb * v1
+    S[_s(r, _XN + 8, b)] += hb * v2
+    y0 = S[_s(r, _X + 6, b)] + ha * v0
+    y1 = S[_s(r, _X + 7, b)] + ha * v1
+    y2 = S[_s(r, _X + 8, b)] + ha * v2
+    S[_s(r, _XI + 6, b)], S[_s(r, _XI + 7, b)], S[_s(r, _XI + 8, b)] = y0, y1, y2
+    S[_s(r, _W, b)] = y0 - PAR[_p(r, _SIG, b)]
+    S[_s(r, _W + 1, b)] = y1 - PAR[_p(r, _SIG + 1, b)]
+    S[_s(r, _W + 2, b)] = y2 - PAR[_p(r, _SIG + 2, b)]
+
+
+def _k_laplacian(G: Any, acc: Any, S: Any, src: Any, r: Any, ptr: Any, nbr: Any, lapv: Any, erow: Any, elane: Any,
+                 ewt: Any, K: Any, W: Any) -> None:  # fmt: skip
+    """G[r, acc:acc+3] += sum over the off-diagonal entries of row r of L of L_rj S[j, src:src+3].
+
+    Lanes layout: between rows (CSR ``ptr``/``nbr``, weights ``lapv[edge, lane]``).  Slots
+    layout: by gathers, ELL slot q of lane b naming lane ``elane[r, q, b]`` of row
+    ``erow[r, q, b]`` with weight ``ewt[r, q, b]`` (flat arrays, LW lanes per (r, q)).
+    """
+    for q in range(ptr[r], ptr[r + 1]):
+        j = nbr[q]
         for b in range(W):
-            j, lw = eidx[q, b], ewt[q, b]
-            acc[0, 0, b] += lw * x[0, 0, j]
-            acc[1, 0, b] += lw * x[1, 0, j]
-            acc[2, 0, b] += lw * x[2, 0, j]
+            lw = lapv[_ix(q * LW + b)]
+            G[_g(r, acc, b)] += lw * S[_s(j, src, b)]
+            G[_g(r, acc + 1, b)] += lw * S[_s(j, src + 1, b)]
+            G[_g(r, acc + 2, b)] += lw * S[_s(j, src + 2, b)]
+    for q in range(K):
+        for b in range(W):
+            j, c, lw = erow[_ix((r * K + q) * LW + b)], elane[_ix((r * K + q) * LW + b)], ewt[_ix((r * K + q) * LW + b)]
+            G[_g(r, acc, b)] += lw * S[_s(j, src, c)]
+            G[_g(r, acc + 1, b)] += lw * S[_s(j, src + 1, c)]
+            G[_g(r, acc + 2, b)] += lw * S[_s(j, src + 2, c)]
+
+
+def _k_leader(LD: Any, rix: Any, P: Any, V: Any, A: Any, nl: Any, W: Any) -> None:
+    """LD[_l(row, 0:9, lane)] = position, velocity, acceleration of the lane's reference (``P[x]`` etc.)."""
+    for lr in range(nl):
+        for b in range(W):
+            x = rix[_ix(lr * LW + b)]
+            LD[_l(lr, 0, b)], LD[_l(lr, 1, b)], LD[_l(lr, 2, b)] = P[x, 0], P[x, 1], P[x, 2]
+            LD[_l(lr, 3, b)], LD[_l(lr, 4, b)], LD[_l(lr, 5, b)] = V[x, 0], V[x, 1], V[x, 2]
+            LD[_l(lr, 6, b)], LD[_l(lr, 7, b)], LD[_l(lr, 8, b)] = A[x, 0], A[x, 1], A[x, 2]
 
 
 def _k_chunk(
-    X: Any, Xi: Any, Xn: Any, z1: Any, e: Any, w: Any, ed: Any, zd: Any, zdd: Any, nd: Any, lp: Any, lv: Any, la: Any,
-    bad: Any, badp: Any, alive: Any, pid: Any, eidx: Any, ewt: Any, cmap: Any, rix: Any, P: Any, V: Any,
-    A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any,
-    ctrl: Any, second: Any, vec: Any, lam1: Any, lam2: Any, ie2: Any, xi1: Any, xi2: Any, sm: Any, sigma: Any,
-    beta: Any, alpha: Any, ptr: Any, nbr: Any, lapv: Any, pin: Any, bsc: Any, usc: Any, fe: Any, Mc: Any, Dc: Any,
-    qc: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, same: Any,
-    r_eta: Any, r_nu: Any, r_tau: Any, r_z1d: Any, r_z1dd: Any, r_u: Any, r_t: Any, r_lead: Any, out_rec: Any, out_div: Any,
+    S: Any, G: Any, PAR: Any, LD: Any, nx: Any, bad: Any, badp: Any, alive: Any, pid: Any, lrow: Any, rix: Any,
+    ptr: Any, nbr: Any, lapv: Any, erow: Any, elane: Any, ewt: Any, W: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any,
+    LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any,
+    REC: Any, RT: Any, RL: Any, out_rec: Any, out_div: Any,
 ) -> None:  # fmt: skip
-    """The whole rk4 time loop of one chunk of W lanes; arrays ``[component, agent, lane]``.
+    """The whole rk4 time loop of one chunk: ``S[_s(row, field, lane)]``, ``PAR[_p(row, field, lane)]``.
 
-    Every formula is one loop over the lanes; per agent and stage there are
-    three fused loops plus one per graph neighbour (CSR pattern ``ptr``/``nbr``
-    shared by the chunk, weights ``lapv[edge, lane]``).
+    The lane axis is :data:`LW` wide (a compile-time constant), so every lane loop below is
+    straight-line SIMD code.  Per row and stage: one lane loop for the disagreement's start,
+    one per graph neighbour, one for the consensus rate, the same again for its derivative,
+    and one fused loop for the DSC law, the plant, the rk4 stage sums and what the
+    neighbours see next (``w = z1 - sigma``).
     """
-    nx, n, W = X.shape
+    R = S.shape[0] // (NS * LW)
+    nl = LD.shape[0] // (9 * LW)
+    K = ewt.shape[0] // (R * LW)
     n_steps = P.shape[1]
     hb0, hb1 = h / 6.0, h / 3.0
-    n_alive = W
+    n_alive = 0
+    for r in range(R):
+        for b in range(W):
+            n_alive += alive[_ix(r * LW + b)]
     rec = 0
     for k in range(-1, n_steps):
         for st in range(5):
@@ -289,218 +412,229 @@ def _k_chunk(
                 if k < 0:
                     continue
                 cs_ = cmap[st]
-                for b in range(W):
-                    r = rix[b]
-                    lp[0, b], lp[1, b], lp[2, b] = P[r, k, cs_, 0], P[r, k, cs_, 1], P[r, k, cs_, 2]
-                    lv[0, b], lv[1, b], lv[2, b] = V[r, k, cs_, 0], V[r, k, cs_, 1], V[r, k, cs_, 2]
-                    la[0, b], la[1, b], la[2, b] = A[r, k, cs_, 0], A[r, k, cs_, 1], A[r, k, cs_, 2]
+                _k_leader(LD, rix, P[:, k, cs_], V[:, k, cs_], A[:, k, cs_], nl, W)
                 hb = hb0 if (st == 0 or st == 3) else hb1
                 ha = h if st == 2 else 0.5 * h
             else:
-                if k >= 0:  # end of the step: X <- Xn, divergence check
-                    for m in range(nx):
-                        for i in range(n):
+                if k >= 0:  # end of the step: X <- Xn, divergence check, what the neighbours see
+                    for r in range(R):
+                        for b in range(W):
+                            flag = 0
+                            for m in range(6):
+                                v = S[_s(r, _XN + m, b)]
+                                S[_s(r, _X + m, b)] = v
+                                S[_s(r, _XI + m, b)] = v
+                                flag |= 0 if abs(v) < thr else 1
+                            bad[_ix(r * LW + b)] |= flag
+                        if nx > 6:
                             for b in range(W):
-                                v = Xn[m, i, b]
-                                X[m, i, b] = v
-                                Xi[m, i, b] = v
-                                bad[b] = bad[b] | (0 if abs(v) < thr else 1)
-                    for b in range(W):  # the lanes of one problem (slot layout) diverge together
-                        badp[b] = 0
-                    for b in range(W):
-                        badp[pid[b]] |= bad[b]
-                    for b in range(W):
-                        bad[b] = badp[pid[b]]
-                    for b in range(W):
-                        if bad[b] != 0:
-                            bad[b] = 0
-                            if alive[b] != 0:
-                                alive[b] = 0
-                                n_alive -= 1
-                                out_div[b] = k
-                                out_rec[b] = rec
-                            for m in range(nx):  # a dead lane continues on zeros (finite, cheap)
-                                for i in range(n):
-                                    X[m, i, b] = 0.0
-                                    Xi[m, i, b] = 0.0
-                                    Xn[m, i, b] = 0.0
+                                flag = 0
+                                for m in range(6, 9):
+                                    v = S[_s(r, _XN + m, b)]
+                                    S[_s(r, _X + m, b)] = v
+                                    S[_s(r, _XI + m, b)] = v
+                                    S[_s(r, _W + m - 6, b)] = v - PAR[_p(r, _SIG + m - 6, b)]
+                                    flag |= 0 if abs(v) < thr else 1
+                                bad[_ix(r * LW + b)] |= flag
+                    for r in range(R):  # the lanes of one problem (slot layout) diverge together
+                        for b in range(W):
+                            badp[r * LW + b] = 0
+                    for r in range(R):
+                        for b in range(W):
+                            badp[pid[_ix(r * LW + b)]] |= bad[_ix(r * LW + b)]
+                    for r in range(R):
+                        for b in range(W):
+                            bad[_ix(r * LW + b)] = badp[pid[_ix(r * LW + b)]]
+                    for r in range(R):
+                        for b in range(W):
+                            if bad[_ix(r * LW + b)] != 0:
+                                bad[_ix(r * LW + b)] = 0
+                                if alive[_ix(r * LW + b)] != 0:
+                                    alive[_ix(r * LW + b)] = 0
+                                    n_alive -= 1
+                                    out_div[_ix(r * LW + b)] = k
+                                    out_rec[_ix(r * LW + b)] = rec
+                                for m in range(nx):  # a dead lane continues on zeros (finite, cheap)
+                                    S[_s(r, _X + m, b)] = 0.0
+                                    S[_s(r, _XI + m, b)] = 0.0
+                                    S[_s(r, _XN + m, b)] = 0.0
+                                if ctrl != 0:
+                                    for m in range(3):
+                                        S[_s(r, _W + m, b)] = -PAR[_p(r, _SIG + m, b)]
                     if n_alive == 0:
                         return
                     if (k + 1) % rec_every != 0:
                         break
-                for b in range(W):
-                    r = rix[b]
-                    lp[0, b], lp[1, b], lp[2, b] = LP[r, k + 1, 0], LP[r, k + 1, 1], LP[r, k + 1, 2]
-                    lv[0, b], lv[1, b], lv[2, b] = LV[r, k + 1, 0], LV[r, k + 1, 1], LV[r, k + 1, 2]
-                    la[0, b], la[1, b], la[2, b] = LA[r, k + 1, 0], LA[r, k + 1, 1], LA[r, k + 1, 2]
+                _k_leader(LD, rix, LP[:, k + 1], LV[:, k + 1], LA[:, k + 1], nl, W)
                 hb = 0.0
                 ha = 0.0
-            # ---------------- desired trajectory z1, zd, zdd for every agent
+            # ---------------- desired trajectory z1 (into Xi 6-8), zd, zdd for every row
             if ctrl == 0:  # decentralized: polar offsets from the leader (eq. 3.2.3)
-                for i in range(n):
+                for r in range(R):
+                    lr = lrow[r]
                     for b in range(W):
-                        sn, cs = _k_sincos(lp[2, b] + alpha[i, b])
-                        bb = beta[i, b]
-                        wl = lv[2, b]
-                        wd = la[2, b]
-                        z1[0, i, b] = lp[0, b] + bb * cs
-                        z1[1, i, b] = lp[1, b] + bb * sn
-                        z1[2, i, b] = lp[2, b]
-                        zd[0, i, b] = lv[0, b] - bb * sn * wl
-                        zd[1, i, b] = lv[1, b] + bb * cs * wl
-                        zd[2, i, b] = wl
-                        zdd[0, i, b] = la[0, b] - bb * cs * wl * wl - bb * sn * wd
-                        zdd[1, i, b] = la[1, b] - bb * sn * wl * wl + bb * cs * wd
-                        zdd[2, i, b] = wd
-            else:  # consensus generator (3.2.6): e_i = sum_j L_ij w_j + p_i (w_i - leader)
-                for i in range(n):
+                        lp0, lp1, lp2 = LD[_l(lr, 0, b)], LD[_l(lr, 1, b)], LD[_l(lr, 2, b)]
+                        sn, cs = _k_sincos(lp2 + PAR[_p(r, _ALPHA, b)])
+                        bb = PAR[_p(r, _BETA, b)]
+                        wl, wd = LD[_l(lr, 5, b)], LD[_l(lr, 8, b)]
+                        S[_s(r, _XI + 6, b)] = lp0 + bb * cs
+                        S[_s(r, _XI + 7, b)] = lp1 + bb * sn
+                        S[_s(r, _XI + 8, b)] = lp2
+                        S[_s(r, _ZD, b)] = LD[_l(lr, 3, b)] - bb * sn * wl
+                        S[_s(r, _ZD + 1, b)] = LD[_l(lr, 4, b)] + bb * cs * wl
+                        S[_s(r, _ZD + 2, b)] = wl
+                        S[_s(r, _ZDD, b)] = LD[_l(lr, 6, b)] - bb * cs * wl * wl - bb * sn * wd
+                        S[_s(r, _ZDD + 1, b)] = LD[_l(lr, 7, b)] - bb * sn * wl * wl + bb * cs * wd
+                        S[_s(r, _ZDD + 2, b)] = wd
+            else:  # consensus generator (3.2.6): e_i = p_i (w_i - leader) + L_ii w_i + sum_{j != i} L_ij w_j
+                for r in range(R):
+                    lr = lrow[r]
                     for b in range(W):
-                        v0, v1, v2 = Xi[6, i, b], Xi[7, i, b], Xi[8, i, b]
-                        z1[0, i, b], z1[1, i, b], z1[2, i, b] = v0, v1, v2
-                        w0, w1, w2 = v0 - sigma[0, i, b], v1 - sigma[1, i, b], v2 - sigma[2, i, b]
-                        w[0, i, b], w[1, i, b], w[2, i, b] = w0, w1, w2
-                        pi = pin[i, b]
-                        e[0, i, b] = pi * (w0 - lp[0, b])
-                        e[1, i, b] = pi * (w1 - lp[1, b])
-                        e[2, i, b] = pi * (w2 - lp[2, b])
-                _k_laplacian_add(e, w, ptr, nbr, lapv, eidx, ewt, n, W)
-                for i in range(n):
+                        pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+                        for m in range(3):
+                            w_ = S[_s(r, _W + m, b)]
+                            G[_g(r, _GE + m, b)] = pi * (w_ - LD[_l(lr, m, b)]) + ld * w_
+                    _k_laplacian(G, _GE, S, _W, r, ptr, nbr, lapv, erow, elane, ewt, K, W)
+                    # consensus rate zd = -xi1 e - xi2 e / (|e| + smoothing), and the own-row part of
+                    # e_dot = p_i (zd_i - leader velocity) + L_ii zd_i (the neighbours' part follows)
                     if vec:
                         for b in range(W):
-                            e0, e1, e2 = e[0, i, b], e[1, i, b], e[2, i, b]
+                            e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
                             nrm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-                            iden = 1.0 / (nrm + sm[b])
-                            nd[0, i, b] = iden
-                            nd[1, i, b] = 1.0 / (nrm if nrm > 0.0 else 1.0)
-                            zd[0, i, b] = -xi1[b] * e0 - xi2[b] * (e0 * iden)
-                            zd[1, i, b] = -xi1[b] * e1 - xi2[b] * (e1 * iden)
-                            zd[2, i, b] = -xi1[b] * e2 - xi2[b] * (e2 * iden)
+                            den = nrm + PAR[_p(r, _SM, b)]
+                            ns = nrm if nrm > 0.0 else 1.0
+                            inv = 1.0 / (den * ns)  # one division for 1 / den and 1 / |e|
+                            iden = ns * inv
+                            S[_s(r, _ND, b)] = iden
+                            S[_s(r, _ND + 1, b)] = (den * inv) * (iden * iden)
+                            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+                            pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+                            for m, e_ in ((0, e0), (1, e1), (2, e2)):
+                                z = -x1 * e_ - x2 * (e_ * iden)
+                                S[_s(r, _ZD + m, b)] = z
+                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, 3 + m, b)]) + ld * z
                     else:
                         for b in range(W):
-                            e0, e1, e2 = e[0, i, b], e[1, i, b], e[2, i, b]
-                            zd[0, i, b] = -xi1[b] * e0 - xi2[b] * (e0 / (abs(e0) + sm[b]))
-                            zd[1, i, b] = -xi1[b] * e1 - xi2[b] * (e1 / (abs(e1) + sm[b]))
-                            zd[2, i, b] = -xi1[b] * e2 - xi2[b] * (e2 / (abs(e2) + sm[b]))
-                if second == 0:  # analytic z1d_ddot from e_dot = disagreement of zd with the leader velocity
-                    for i in range(n):
+                            x1, x2, sm = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)], PAR[_p(r, _SM, b)]
+                            pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+                            for m in range(3):
+                                e_ = G[_g(r, _GE + m, b)]
+                                z = -x1 * e_ - x2 * (e_ / (abs(e_) + sm))
+                                S[_s(r, _ZD + m, b)] = z
+                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, 3 + m, b)]) + ld * z
+                for r in range(R):
+                    if second != 0:
                         for b in range(W):
-                            pi = pin[i, b]
-                            ed[0, i, b] = pi * (zd[0, i, b] - lv[0, b])
-                            ed[1, i, b] = pi * (zd[1, i, b] - lv[1, b])
-                            ed[2, i, b] = pi * (zd[2, i, b] - lv[2, b])
-                    _k_laplacian_add(ed, zd, ptr, nbr, lapv, eidx, ewt, n, W)
-                    for i in range(n):
-                        if vec:
-                            for b in range(W):
-                                e0, e1, e2 = e[0, i, b], e[1, i, b], e[2, i, b]
-                                d0, d1, d2 = ed[0, i, b], ed[1, i, b], ed[2, i, b]
-                                iden = nd[0, i, b]
-                                qq = (e0 * d0 + e1 * d1 + e2 * d2) * nd[1, i, b] * (iden * iden)
-                                zdd[0, i, b] = -xi1[b] * d0 - xi2[b] * (d0 * iden - e0 * qq)
-                                zdd[1, i, b] = -xi1[b] * d1 - xi2[b] * (d1 * iden - e1 * qq)
-                                zdd[2, i, b] = -xi1[b] * d2 - xi2[b] * (d2 * iden - e2 * qq)
-                        else:
-                            for b in range(W):
-                                s = sm[b]
-                                a0, a1, a2 = abs(e[0, i, b]) + s, abs(e[1, i, b]) + s, abs(e[2, i, b]) + s
-                                d0, d1, d2 = ed[0, i, b], ed[1, i, b], ed[2, i, b]
-                                zdd[0, i, b] = -xi1[b] * d0 - xi2[b] * (d0 * s / (a0 * a0))
-                                zdd[1, i, b] = -xi1[b] * d1 - xi2[b] * (d1 * s / (a1 * a1))
-                                zdd[2, i, b] = -xi1[b] * d2 - xi2[b] * (d2 * s / (a2 * a2))
-            # ---------------- DSC law, plant and rk4 stage sums: one fused lane loop per agent
-            for i in range(n):
-                if st == 4:  # record (dead lanes too: their records past out_rec are never read)
-                    for b in range(W):
-                        t0, t1, t2, u0, u1, u2, sn, cs, k0, k1, k2, f0, f1, f2 = _k_dsc(
-                            Xi, z1, zd, zdd, lam1, lam2, Mc, Dc, qc, bsc[b], ie2[b], i, b
-                        )
-                        r_tau[rec, i, 0, b], r_tau[rec, i, 1, b], r_tau[rec, i, 2, b] = t0, t1, t2
-                        r_u[rec, i, 0, b], r_u[rec, i, 1, b], r_u[rec, i, 2, b] = u0, u1, u2
-                        r_eta[rec, i, 0, b], r_eta[rec, i, 1, b], r_eta[rec, i, 2, b] = Xi[0, i, b], Xi[1, i, b], Xi[2, i, b]
-                        r_nu[rec, i, 0, b], r_nu[rec, i, 1, b], r_nu[rec, i, 2, b] = Xi[3, i, b], Xi[4, i, b], Xi[5, i, b]
-                        r_z1d[rec, i, 0, b], r_z1d[rec, i, 1, b], r_z1d[rec, i, 2, b] = z1[0, i, b], z1[1, i, b], z1[2, i, b]
-                        r_z1dd[rec, i, 0, b], r_z1dd[rec, i, 1, b], r_z1dd[rec, i, 2, b] = zd[0, i, b], zd[1, i, b], zd[2, i, b]
-                    continue
+                            for m in range(3):
+                                S[_s(r, _ZDD + m, b)] = 0.0
+                        continue
+                    # analytic z1d_ddot from e_dot = disagreement of zd with the leader velocity
+                    _k_laplacian(G, _GED, S, _ZD, r, ptr, nbr, lapv, erow, elane, ewt, K, W)
+                    if vec:
+                        for b in range(W):
+                            e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
+                            d0, d1, d2 = G[_g(r, _GED, b)], G[_g(r, _GED + 1, b)], G[_g(r, _GED + 2, b)]
+                            iden = S[_s(r, _ND, b)]
+                            qq = (e0 * d0 + e1 * d1 + e2 * d2) * S[_s(r, _ND + 1, b)]
+                            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+                            S[_s(r, _ZDD, b)] = -x1 * d0 - x2 * (d0 * iden - e0 * qq)
+                            S[_s(r, _ZDD + 1, b)] = -x1 * d1 - x2 * (d1 * iden - e1 * qq)
+                            S[_s(r, _ZDD + 2, b)] = -x1 * d2 - x2 * (d2 * iden - e2 * qq)
+                    else:
+                        for b in range(W):
+                            sm = PAR[_p(r, _SM, b)]
+                            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+                            for m in range(3):
+                                a_ = abs(G[_g(r, _GE + m, b)]) + sm
+                                d_ = G[_g(r, _GED + m, b)]
+                                S[_s(r, _ZDD + m, b)] = -x1 * d_ - x2 * (d_ * sm / (a_ * a_))
+            # ---------------- DSC law, plant, rk4 stage sums: one fused lane loop per row
+            for r in range(R):
                 for b in range(W):
-                    t0, t1, t2, u0, u1, u2, sn, cs, k0, k1, k2, f0, f1, f2 = _k_dsc(
-                        Xi, z1, zd, zdd, lam1, lam2, Mc, Dc, qc, bsc[b], ie2[b], i, b
-                    )
-                    psi = Xi[2, i, b]
-                    n0, n1, n2 = Xi[3, i, b], Xi[4, i, b], Xi[5, i, b]
-                    if same == 0:  # C(nu) nu, D(nu) nu of the true model (else the controller's are reused)
-                        k0, k1, k2, f0, f1, f2 = _k_cd(Mp, Dp, qp, n0, n1, n2, i, b)
-                    g0 = t0 - k0 - f0
-                    g1 = t1 - k1 - f1
-                    g2 = t2 - k2 - f2
-                    a0 = Mpi[0, i, b] * g0
-                    a1 = Mpi[1, i, b] * g1 + Mpi[2, i, b] * g2
-                    a2 = Mpi[3, i, b] * g1 + Mpi[4, i, b] * g2
-                    us = usc[b] * psi
+                    psi = S[_s(r, _XI + 2, b)]
+                    sn, cs = _k_sincos(psi)
                     _, cq = _k_sincos(psi * psi)
-                    d0 = us * sn
-                    d1 = us * cq
-                    fb = fe[b]
-                    x0 = cs * n0 - sn * n1
-                    x1 = sn * n0 + cs * n1
-                    x3 = a0 + fb * (cs * d0 + sn * d1) - (1.0 - fb) * (Mpi[0, i, b] * d0)
-                    x4 = a1 + fb * (-sn * d0 + cs * d1) - (1.0 - fb) * (Mpi[1, i, b] * d1)
-                    x5 = a2 - (1.0 - fb) * (Mpi[3, i, b] * d1)
-                    # rk4 stage sums: Xn += hb * Xdot, next stage input Xi = X + ha * Xdot
-                    Xn[0, i, b] += hb * x0
-                    Xn[1, i, b] += hb * x1
-                    Xn[2, i, b] += hb * n2
-                    Xn[3, i, b] += hb * x3
-                    Xn[4, i, b] += hb * x4
-                    Xn[5, i, b] += hb * x5
-                    Xi[0, i, b] = X[0, i, b] + ha * x0
-                    Xi[1, i, b] = X[1, i, b] + ha * x1
-                    Xi[2, i, b] = X[2, i, b] + ha * n2
-                    Xi[3, i, b] = X[3, i, b] + ha * x3
-                    Xi[4, i, b] = X[4, i, b] + ha * x4
-                    Xi[5, i, b] = X[5, i, b] + ha * x5
-                if ctrl != 0:
+                    S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)] = sn, cs, cq
+            if st == 4:  # record (dead lanes too: their records past out_rec are never read)
+                for r in range(R):
                     for b in range(W):
-                        v0, v1, v2 = zd[0, i, b], zd[1, i, b], zd[2, i, b]
-                        Xn[6, i, b] += hb * v0
-                        Xn[7, i, b] += hb * v1
-                        Xn[8, i, b] += hb * v2
-                        Xi[6, i, b] = X[6, i, b] + ha * v0
-                        Xi[7, i, b] = X[7, i, b] + ha * v1
-                        Xi[8, i, b] = X[8, i, b] + ha * v2
-            if st == 4:
-                tk = times[k + 1]
-                for b in range(W):
-                    r_t[rec, b] = tk
-                    r_lead[rec, 0, b], r_lead[rec, 1, b], r_lead[rec, 2, b] = lp[0, b], lp[1, b], lp[2, b]
+                        t0, t1, t2, u0, u1, u2, k0, k1, k2, f0, f1, f2 = _k_dsc(S, PAR, r, b)
+                        for m in range(6):
+                            REC[_rc(rec, R, r, m, b)] = S[_s(r, _XI + m, b)]
+                        REC[_rc(rec, R, r, 6, b)], REC[_rc(rec, R, r, 7, b)], REC[_rc(rec, R, r, 8, b)] = t0, t1, t2
+                        for m in range(3):
+                            REC[_rc(rec, R, r, 9 + m, b)] = S[_s(r, _XI + 6 + m, b)]
+                            REC[_rc(rec, R, r, 12 + m, b)] = S[_s(r, _ZD + m, b)]
+                        REC[_rc(rec, R, r, 15, b)], REC[_rc(rec, R, r, 16, b)], REC[_rc(rec, R, r, 17, b)] = u0, u1, u2
+                RT[rec] = times[k + 1]
+                for lr in range(nl):
+                    for m in range(3):
+                        for b in range(W):
+                            RL[_ix((rec * nl + lr) * (3 * LW) + m * LW + b)] = LD[_l(lr, m, b)]
                 rec += 1
-    for b in range(W):
-        if alive[b] != 0:
-            out_rec[b] = rec
+                continue
+            for r in range(R):
+                if same != 0:
+                    # the controller's model is the plant's: M^-1 (tau - C nu - D nu) = [ab0, ab1, u2]
+                    # exactly, so tau itself is only evaluated where it is recorded
+                    for b in range(W):
+                        u0, u1, u2, ab0, ab1 = _k_law(S, PAR, r, b)
+                        _k_stage(S, PAR, r, b, ab0, ab1, u2, hb, ha)
+                else:
+                    for b in range(W):
+                        t0, t1, t2, u0, u1, u2, k0, k1, k2, f0, f1, f2 = _k_dsc(S, PAR, r, b)
+                        n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+                        k0, k1, k2, f0, f1, f2 = _k_cd(PAR, r, _MP, b, n0, n1, n2)  # C nu, D nu of the true model
+                        g0, g1, g2 = t0 - k0 - f0, t1 - k1 - f1, t2 - k2 - f2
+                        a0 = PAR[_p(r, _MPI, b)] * g0
+                        a1 = PAR[_p(r, _MPI + 1, b)] * g1 + PAR[_p(r, _MPI + 2, b)] * g2
+                        a2 = PAR[_p(r, _MPI + 3, b)] * g1 + PAR[_p(r, _MPI + 4, b)] * g2
+                        _k_stage(S, PAR, r, b, a0, a1, a2, hb, ha)
+    for r in range(R):
+        for b in range(W):
+            if alive[_ix(r * LW + b)] != 0:
+                out_rec[_ix(r * LW + b)] = rec
 
 
 def _k_many(
-    X0: Any, pid: Any, eidx: Any, ewt: Any, cmap: Any, rix: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any,
-    LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, lam1: Any, lam2: Any,
-    ie2: Any, xi1: Any, xi2: Any, sm: Any, sigma: Any, beta: Any, alpha: Any, ptr: Any, nbr: Any, lapv: Any, pin: Any,
-    bsc: Any, usc: Any, fe: Any, Mc: Any, Dc: Any, qc: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, same: Any,
-    r_eta: Any, r_nu: Any, r_tau: Any, r_z1d: Any, r_z1dd: Any, r_u: Any, r_t: Any, r_lead: Any, out_rec: Any, out_div: Any,
+    X0: Any, nrows: Any, pid: Any, lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any, K: Any, erow: Any,
+    elane: Any, ewt: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any,
+    rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any,
+    RL: Any, out_rec: Any, out_div: Any, W: Any,
 ) -> None:  # fmt: skip
-    """Every chunk (leading axis of the per-lane arrays) in parallel: one ``_k_chunk`` call each.
+    """Every chunk (leading axis of the flat per-chunk arrays) in parallel: one ``_k_chunk`` call each.
 
-    The work arrays are allocated here and passed in, so that ``_k_chunk`` (compiled with
-    ``noalias`` arguments) needs no runtime alias checks in its lane loops.
+    ``W`` is :data:`LW`, passed in at run time: the lane loops then keep an unknown trip count
+    (LLVM vectorises them with a 4-wide body instead of unrolling them into scalar code).
+
+    The work arrays are allocated here and every array is passed as its own copy or slice,
+    so that ``_k_chunk`` (compiled with ``noalias`` arguments) needs no runtime alias checks.
     """
+    n_rec = RT.shape[1]
     for c in prange(X0.shape[0]):
-        _, n, W = X0[c].shape
+        R = nrows[c]
+        nl = n_lr[c]
+        S = np.zeros(R * NS * LW)
+        par = PAR[c, : R * NPAR * LW].copy()
+        x0 = X0[c]
+        for r in range(R):
+            for m in range(nx):
+                for b in range(LW):
+                    v = x0[(r * nx + m) * LW + b]
+                    S[_s(r, _X + m, b)] = v
+                    S[_s(r, _XI + m, b)] = v
+                    S[_s(r, _XN + m, b)] = v
+            if ctrl != 0:
+                for m in range(3):
+                    for b in range(LW):
+                        S[_s(r, _W + m, b)] = S[_s(r, _XI + 6 + m, b)] - par[_p(r, _SIG + m, b)]
         _k_chunk(
-            X0[c].copy(), X0[c].copy(), X0[c].copy(), np.zeros((3, n, W)), np.zeros((3, n, W)), np.zeros((3, n, W)),
-            np.zeros((3, n, W)), np.zeros((3, n, W)), np.zeros((3, n, W)), np.zeros((2, n, W)), np.zeros((3, W)),
-            np.zeros((3, W)), np.zeros((3, W)), np.zeros(W, dtype=np.int64), np.zeros(W, dtype=np.int64),
-            np.ones(W, dtype=np.int64), pid[c], eidx[c], ewt[c], cmap, rix[c], P, V, A, LP, LV, LA, times, h,
-            rec_every, thr, ctrl, second, vec, lam1[c], lam2[c], ie2[c], xi1[c], xi2[c], sm[c], sigma[c], beta[c],
-            alpha[c], ptr, nbr, lapv[c], pin[c], bsc[c], usc[c], fe[c], Mc[c], Dc[c], qc[c], Mp[c], Mpi[c], Dp[c], qp[c],
-            same, r_eta[c], r_nu[c], r_tau[c], r_z1d[c], r_z1dd[c], r_u[c], r_t[c], r_lead[c], out_rec[c],
-            out_div[c],
+            S, np.zeros(R * NG * LW), par, np.zeros(nl * 9 * LW), nx, np.zeros(R * LW, dtype=np.int64),
+            np.zeros(R * LW, dtype=np.int64), np.ones(R * LW, dtype=np.int64), pid[c, : R * LW].copy(), lrow[c, :R].copy(),
+            rix[c, : nl * LW].copy(), ptr, nbr, lapv[c].copy(), erow[c, : R * K * LW].copy(),
+            elane[c, : R * K * LW].copy(), ewt[c, : R * K * LW].copy(), W, cmap, P, V, A, LP, LV, LA, times, h,
+            rec_every, thr, ctrl, second, vec, same, REC[c, : n_rec * R * NREC * LW], RT[c],
+            RL[c, : n_rec * nl * 3 * LW], out_rec[c, : R * LW], out_div[c, : R * LW],
         )  # fmt: skip
 
 
@@ -539,7 +673,8 @@ def _build() -> Callable[..., Any]:
 
     flags = set(_FLAGS)
     g = globals()
-    for name in ("_k_sincos", "_k_cd", "_k_dsc", "_k_laplacian_add"):
+    helpers = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_sincos", "_k_cd", "_k_law", "_k_dsc", "_k_stage", "_k_laplacian")
+    for name in (*helpers, "_k_leader"):
         g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, inline="always")(g[name])
     chunk = numba.njit(cache=True, error_model="numpy", fastmath=flags)(g["_k_chunk"])
     _compile_noalias(chunk)
@@ -684,106 +819,137 @@ def _columns(p: FleetProblem, n: int, n_xc: int, lp0: FloatArray, lv0: FloatArra
     return col
 
 
-class _Layout:
-    """Where each problem's agents sit in the kernel's ``[component, agent, lane]`` arrays.
+def _params(col: dict[str, FloatArray], n: int) -> FloatArray:
+    """One problem's kernel parameters as an ``(n, NPAR)`` matrix (agent, field)."""
+    out = np.empty((n, NPAR))
+    blocks = [(_LAM1, "lam1"), (_LAM2, "lam2"), (_SIG, "sigma"), (_MPI, "Mpi")]
+    blocks += [(off + d, name + m) for off, m in ((_MC, "c"), (_MP, "p")) for d, name in ((0, "M"), (5, "D"), (14, "q"))]
+    for f, name in blocks:  # per-agent blocks, stored (component, agent)
+        v = np.asarray(col[name])
+        out[:, f : f + v.shape[0]] = v.T
+    for f, name in ((_BETA, "beta"), (_ALPHA, "alpha"), (_PIN, "pin"), (_IE2, "ie2"), (_XI1, "xi1"), (_XI2, "xi2"),
+                    (_SM, "sm"), (_BSC, "bsc"), (_USC, "usc"), (_FE, "fe")):  # fmt: skip
+        out[:, f] = col[name]
+    out[:, _LDIAG] = np.diag(col["L"])  # the kernel adds the diagonal of L itself; the graph arrays hold the rest
+    return out
 
-    ``"lanes"``: one problem per lane, agents on the agent axis (every formula is a loop
-    over problems; graph coupling along the agent axis, one CSR pattern for the group).
-    ``"slots"``: every agent of a problem in a lane of its own (agent axis of length 1), so
-    that a single problem still fills the SIMD lanes; coupling by an edge list between
-    lanes.  Lanes left over in a chunk are *shadows* of the chunk's last agent (same
-    parameters, state and neighbours, hence the same trajectory; their output is dropped).
+
+class _Layout:
+    """Where each problem's agents sit in the kernel's packed ``[row, field, lane]`` chunks.
+
+    Every chunk is ``R`` rows of :data:`LW` lanes.  ``"lanes"``: one problem per lane,
+    row i = agent i (every formula is a loop over problems; graph coupling between rows,
+    one CSR pattern for the group).  ``"slots"``: every agent of a problem in a lane of its
+    own, a problem taking ``ceil(n / LW)`` whole rows, so that a single problem still
+    fills the SIMD lanes; coupling by gathers between lanes.  Lanes left over are *shadows*
+    (the last problem of a lanes chunk, the last agent of a slots problem: same parameters,
+    state and neighbours, hence the same trajectory; their output is dropped).
     """
 
-    def __init__(self, cols: list[dict[str, FloatArray]], rix: IntArray, n: int, mode: str, threads: int,
+    def __init__(self, cols: list[dict[str, FloatArray]], rix: IntArray, n: int, nx: int, mode: str, threads: int,
                  chunk: int | None) -> None:  # fmt: skip
-        self.mode = mode
+        self.mode, self.n = mode, n
         B = len(cols)
+        pars = [_params(c, n) for c in cols]
+        x0s = [np.asarray(c["X0"]).T[:, :nx] for c in cols]  # (n, nx)
         if mode == "lanes":
-            width = int(chunk) if chunk is not None else CHUNK
-            per_thread = -(-B // max(1, threads))
-            width = max(8, min(width, -(-per_thread // 8) * 8))
-            groups = [list(range(c, min(B, c + width))) for c in range(0, B, width)]
-            self.n_k, slots = n, 1
+            groups = [list(range(c, min(B, c + LW))) for c in range(0, B, LW)]
+            rows = [n] * len(groups)
         else:
-            per = max(1, int(chunk) // n) if chunk is not None else -(-B // max(1, threads))
+            rp = -(-n // LW)  # rows per problem
+            per = max(1, int(chunk) // (rp * LW)) if chunk is not None else -(-B // max(1, threads))
             groups = [list(range(c, min(B, c + per))) for c in range(0, B, per)]
-            slots = n
-            width = -(-(max(len(g) for g in groups) * n) // SLOT_ROUND) * SLOT_ROUND
-            self.n_k = 1
-        self.width, self.n_chunks = width, len(groups)
-        #: (chunk, first lane) of every problem
-        self.where = [(c, j * slots) for c, g in enumerate(groups) for j in range(len(g))]
-        self.arrays = {name: self._stack([cols[b][name] for b in range(B)], groups, name in _PER_AGENT, n)
-                       for name in _PER_AGENT + _PER_PROBLEM}  # fmt: skip
-        self.rix = self._stack([np.asarray(r) for r in rix], groups, False, n).astype(np.int64)
-        self._graph([c["L"] for c in cols], groups, n)
+            rows = [rp * len(g) for g in groups]
+        self.groups, self.rows, self.n_chunks = groups, rows, len(groups)
+        R, nc = max(rows), len(groups)
+        self.nrows = np.asarray(rows, dtype=np.int64)
+        self.PAR = np.zeros((nc, R * NPAR * LW))
+        self.X0 = np.zeros((nc, R * nx * LW))
+        self.pid = np.zeros((nc, R * LW), dtype=np.int64)
+        self.lrow = np.zeros((nc, R), dtype=np.int64)
+        self.n_lr = np.ones(nc, dtype=np.int64)
+        self.rix = np.zeros((nc, R * LW), dtype=np.int64)
+        #: (chunk, row, lane) of every problem's first agent
+        self.where: list[tuple[int, int, int]] = []
+        for c, g in enumerate(groups):
+            if mode == "lanes":
+                lanes = [g[min(b, len(g) - 1)] for b in range(LW)]  # padded with shadows of the last problem
+                self.PAR[c, : n * NPAR * LW] = np.stack([pars[b] for b in lanes], axis=-1).ravel()
+                self.X0[c, : n * nx * LW] = np.stack([x0s[b] for b in lanes], axis=-1).ravel()
+                self.pid[c, : n * LW] = np.tile(np.arange(LW), n)
+                self.rix[c, :LW] = [int(rix[b]) for b in lanes]
+                self.where += [(c, 0, b) for b in range(len(g))]
+                continue
+            rp = rows[c] // len(g)
+            agent = np.minimum(np.arange(rp * LW), n - 1)  # lane -> agent (shadows: the last agent)
+            self.PAR[c, : rows[c] * NPAR * LW] = np.concatenate(
+                [pars[b][agent].reshape(rp, LW, NPAR).transpose(0, 2, 1).ravel() for b in g]
+            )
+            self.X0[c, : rows[c] * nx * LW] = np.concatenate(
+                [x0s[b][agent].reshape(rp, LW, nx).transpose(0, 2, 1).ravel() for b in g]
+            )
+            self.pid[c, : rows[c] * LW] = np.repeat(np.arange(len(g)), rp * LW)
+            self.lrow[c, : rows[c]] = np.arange(rows[c])
+            self.n_lr[c] = rows[c]
+            self.rix[c, : rows[c] * LW] = np.repeat([int(rix[b]) for b in g], rp * LW)
+            self.where += [(c, j * rp, 0) for j in range(len(g))]
+        self._graph([c["L"] for c in cols], n)
 
-    def _stack(self, rows: list[FloatArray], groups: list[list[int]], per_agent: bool, n: int) -> FloatArray:
-        """Per-problem rows -> ``[chunk, ..., lane]`` (``[chunk, ..., 1, lane]`` for agent arrays in slots)."""
-        W = self.width
-        out = []
-        for g in groups:
-            if self.mode == "lanes":
-                arr = np.stack([rows[b] for b in g], axis=-1)
-            elif per_agent:
-                arr = np.concatenate([rows[b] for b in g], axis=-1)[..., None, :]
-            else:
-                arr = np.repeat(np.stack([rows[b] for b in g], axis=-1), n, axis=-1)
-            pad = W - arr.shape[-1]
-            if pad:
-                arr = np.concatenate([arr, np.repeat(arr[..., -1:], pad, axis=-1)], axis=-1)
-            out.append(arr)
-        return np.ascontiguousarray(np.stack(out))
-
-    def _graph(self, laps: list[FloatArray], groups: list[list[int]], n: int) -> None:
-        W, nc = self.width, self.n_chunks
-        self.pid = np.empty((nc, W), dtype=np.int64)
+    def _graph(self, laps: list[FloatArray], n: int) -> None:
+        nc, R = self.n_chunks, max(self.rows)
         if self.mode == "lanes":
             nz = np.zeros((n, n), dtype=bool)
             for L in laps:
                 nz |= L != 0.0
-            rows_i, cols_j = np.nonzero(nz)  # one pattern (the group's union, CSR) shared by every lane
+            np.fill_diagonal(nz, False)
+            rows_i, cols_j = np.nonzero(nz)  # one off-diagonal pattern (the group's union, CSR) for every lane
             ptr = np.zeros(n + 1, dtype=np.int64)
             np.add.at(ptr, rows_i + 1, 1)
             self.ptr, self.nbr = np.cumsum(ptr), np.ascontiguousarray(cols_j, dtype=np.int64)
-            self.lapv = self._stack([L[rows_i, cols_j] for L in laps], groups, False, n)
-            self.pid[:] = np.arange(W)
-            self.eidx = np.zeros((nc, 0, W), dtype=np.int64)
-            self.ewt = np.zeros((nc, 0, W))
+            self.lapv = np.zeros((nc, max(1, len(rows_i)) * LW))
+            for c, g in enumerate(self.groups):
+                lanes = [g[min(b, len(g) - 1)] for b in range(LW)]
+                self.lapv[c, : len(rows_i) * LW] = np.stack([laps[b][rows_i, cols_j] for b in lanes], axis=-1).ravel()
+            self.K = 0
+            self.erow = np.zeros((nc, 1), dtype=np.int64)
+            self.elane = np.zeros((nc, 1), dtype=np.int64)
+            self.ewt = np.zeros((nc, 1))
             return
-        self.ptr, self.nbr = np.zeros(2, dtype=np.int64), np.zeros(1, dtype=np.int64)
-        self.lapv = np.zeros((nc, 0, W))
-        # ELL: lane b's neighbours (its Laplacian row, in column order) in slots q = 0..k_max-1,
-        # padded with weight 0 on the lane itself
-        rows: list[list[list[tuple[int, float]]]] = []
-        for c, g in enumerate(groups):
-            lanes: list[list[tuple[int, float]]] = []
+        self.ptr, self.nbr = np.zeros(R + 1, dtype=np.int64), np.zeros(1, dtype=np.int64)
+        self.lapv = np.zeros((nc, LW))
+        # ELL: a lane's neighbours (its off-diagonal Laplacian row, in column order) in slots q = 0..K-1 as
+        # (row, lane) in the chunk; padded with weight 0 on the lane itself
+        nbrs = [[np.array([j for j in np.nonzero(L[i])[0] if j != i], dtype=np.int64) for i in range(n)] for L in laps]
+        self.K = K = max(1, max(len(j) for rows in nbrs for j in rows))
+        self.erow = np.zeros((nc, R, K, LW), dtype=np.int64)
+        self.elane = np.zeros((nc, R, K, LW), dtype=np.int64)
+        self.ewt = np.zeros((nc, R, K, LW))
+        for c, g in enumerate(self.groups):
+            rp = self.rows[c] // len(g)
             for j, b in enumerate(g):
-                L = laps[b]
-                for i in range(n):
-                    nzj = np.nonzero(L[i])[0]
-                    lanes.append([(int(jj) + j * n, float(L[i, jj])) for jj in nzj])
-            n_real = len(lanes)
-            lanes += [lanes[-1]] * (W - n_real)  # shadows hear what the last agent hears
-            self.pid[c] = np.concatenate([np.repeat(np.arange(len(g)), n), np.full(W - n_real, len(g) - 1)])
-            rows.append(lanes)
-        k_max = max(len(lane) for lanes in rows for lane in lanes)
-        self.eidx = np.empty((nc, k_max, W), dtype=np.int64)
-        self.ewt = np.zeros((nc, k_max, W))
-        self.eidx[:] = np.arange(W)
-        for c, lanes in enumerate(rows):
-            for b, lane in enumerate(lanes):
-                for q, (jj, wt) in enumerate(lane):
-                    self.eidx[c, q, b], self.ewt[c, q, b] = jj, wt
+                for lane in range(rp * LW):
+                    i = min(lane, n - 1)
+                    r, lb = j * rp + lane // LW, lane % LW
+                    for q in range(K):
+                        if q < len(nbrs[b][i]):
+                            jj = int(nbrs[b][i][q])
+                            self.erow[c, r, q, lb], self.elane[c, r, q, lb] = j * rp + jj // LW, jj % LW
+                            self.ewt[c, r, q, lb] = laps[b][i, jj]
+                        else:
+                            self.erow[c, r, q, lb], self.elane[c, r, q, lb] = r, lb
+        self.erow, self.elane = self.erow.reshape(nc, -1), self.elane.reshape(nc, -1)
+        self.ewt = self.ewt.reshape(nc, -1)
 
-    def take(self, arr: FloatArray, b: int, n: int, m: int) -> FloatArray:
-        """Problem b's first m records of a ``[chunk, record, agent, 3, lane]`` output as ``(m, n, 3)``."""
-        c, off = self.where[b]
+    def take(self, rec: list[FloatArray], b: int, field: int) -> FloatArray:
+        """Problem b's records of ``field`` (0 eta, 1 nu, 2 tau, 3 z1d, 4 z1d_dot, 5 u) as ``(m, n, 3)``."""
+        c, r0, lane = self.where[b]
+        arr = rec[c][:, :, 3 * field : 3 * field + 3, :]  # (m, R, 3, LW)
         if self.mode == "lanes":
-            return np.ascontiguousarray(arr[c, :m, :, :, off])
-        # a strided view, not a copy: the records of a single run are ~11 MB at every-step recording
-        return arr[c, :m, 0, :, off : off + n].transpose(0, 2, 1)
+            return np.ascontiguousarray(arr[:, :, :, lane])
+        rp = -(-self.n // LW)
+        if rp == 1:  # a strided view, not a copy: the records of a single run are ~11 MB at every-step recording
+            return arr[:, r0, :, : self.n].transpose(0, 2, 1)
+        return arr[:, r0 : r0 + rp].transpose(0, 1, 3, 2).reshape(arr.shape[0], rp * LW, 3)[:, : self.n]
 
 
 def _run_group(
@@ -814,6 +980,7 @@ def _run_group(
     )
 
     n_xc = 3 if ctrl == 1 else 0
+    nx = 6 + n_xc
     cols = []
     for b, k in enumerate(idx):
         col = _columns(problems[k], n, n_xc, LP[rix[b], 0], LV[rix[b], 0])
@@ -822,53 +989,54 @@ def _run_group(
         cols.append(col)
     same = int(all(col["same"] for col in cols))
     mode = layout if layout is not None else ("slots" if B < MIN_BATCH else "lanes")
-    lay = _Layout(cols, rix, n, mode, _threads(), chunk)
-    arrs, nc, W, nk = lay.arrays, lay.n_chunks, lay.width, lay.n_k
+    lay = _Layout(cols, rix, n, nx, mode, _threads(), chunk)
+    nc, R, n_lr = lay.n_chunks, max(lay.rows), int(lay.n_lr.max())
     n_rec = fast._n_records(n_steps, record_every)
-    rshape = (nc, n_rec, nk, 3, W)
-    r_eta, r_nu, r_tau, r_z1d, r_z1dd, r_u = (np.empty(rshape) for _ in range(6))
-    r_t = np.empty((nc, n_rec, W))
-    r_lead = np.empty((nc, n_rec, 3, W))
-    out_rec = np.zeros((nc, W), dtype=np.int64)
-    out_div = np.full((nc, W), -1, dtype=np.int64)
+    REC = np.empty((nc, n_rec * R * NREC * LW))
+    RT = np.empty((nc, n_rec))
+    RL = np.empty((nc, n_rec * n_lr * 3 * LW))
+    out_rec = np.zeros((nc, R * LW), dtype=np.int64)
+    out_div = np.full((nc, R * LW), -1, dtype=np.int64)
     timings["prepare"] += time.perf_counter() - t_prep
 
     t_k = time.perf_counter()
     kernel(
-        arrs["X0"], lay.pid, lay.eidx, lay.ewt, cmap, lay.rix, P, V, A, LP, LV, LA, times, h,
-        int(record_every), float(threshold), int(ctrl), int(second), int(vec), arrs["lam1"], arrs["lam2"], arrs["ie2"],
-        arrs["xi1"], arrs["xi2"], arrs["sm"], arrs["sigma"], arrs["beta"], arrs["alpha"], lay.ptr, lay.nbr, lay.lapv,
-        arrs["pin"], arrs["bsc"], arrs["usc"], arrs["fe"], arrs["Mc"], arrs["Dc"], arrs["qc"], arrs["Mp"], arrs["Mpi"],
-        arrs["Dp"], arrs["qp"], same, r_eta, r_nu, r_tau, r_z1d, r_z1dd, r_u, r_t, r_lead, out_rec, out_div,
+        lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, int(lay.K), lay.erow,
+        lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
+        int(second), int(vec), same, lay.PAR, nx, REC, RT, RL, out_rec, out_div, LW,
     )  # fmt: skip
     timings["kernel"] += time.perf_counter() - t_k
 
     t_r = time.perf_counter()
+    recs = [REC[cc, : n_rec * lay.rows[cc] * NREC * LW].reshape(n_rec, lay.rows[cc], NREC, LW) for cc in range(nc)]
+    leads = [RL[cc, : n_rec * lay.n_lr[cc] * 3 * LW].reshape(n_rec, int(lay.n_lr[cc]), 3, LW) for cc in range(nc)]
     meta: dict[str, object] = {"integrator": integ.name, "dt": integ.dt, "record_every": record_every}
     for b, k in enumerate(idx):
         p = problems[k]
-        cc, off = lay.where[b]
-        m = int(out_rec[cc, off])
+        cc, r0, lane = lay.where[b]
+        q = r0 * LW + lane
+        m = int(out_rec[cc, q])
         status, t_div, message = "ok", None, ""
-        if out_div[cc, off] >= 0:
+        if out_div[cc, q] >= 0:
             status = "diverged"
-            t_div = float(times[out_div[cc, off] + 1])
+            t_div = float(times[out_div[cc, q] + 1])
             message = (
                 f"state left |x| < {threshold:g} (or became NaN) at t = {t_div:.3f} s; "
                 "the closed loop is unstable for these gains/faults, or dt is too large"
             )
-        tau = lay.take(r_tau, b, n, m)
+        rec = [a[:m] for a in recs]
+        tau = lay.take(rec, b, 2)
         results[k] = Result(
             scheme=str(p.controller.scheme),
-            t=r_t[cc, :m, off].copy(),
-            eta=lay.take(r_eta, b, n, m),
-            nu=lay.take(r_nu, b, n, m),
+            t=RT[cc, :m].copy(),
+            eta=lay.take(rec, b, 0),
+            nu=lay.take(rec, b, 1),
             tau=tau,
             tau_applied=tau.copy(),
-            z1d=lay.take(r_z1d, b, n, m),
-            z1d_dot=lay.take(r_z1dd, b, n, m),
-            u=lay.take(r_u, b, n, m),
-            leader=np.ascontiguousarray(r_lead[cc, :m, :, off]),
+            z1d=lay.take(rec, b, 3),
+            z1d_dot=lay.take(rec, b, 4),
+            u=lay.take(rec, b, 5),
+            leader=np.ascontiguousarray(leads[cc][:m, 0 if lay.mode == "lanes" else r0, :, lane]),
             sigma=np.asarray(p.sigma, dtype=float),
             status=status,  # type: ignore[arg-type]
             t_diverged=t_div,
