@@ -95,12 +95,21 @@ def _fleet_ok(fl: object, n: int) -> bool:
     return not any(fl.M[:, i, j].any() or fl.M_inv[:, i, j].any() for i, j in off)
 
 
-def _problem_reason(p: FleetProblem, memo: dict[int, bool] | None = None) -> str | None:
-    """Why the kernel cannot run problem ``p`` (None: it can); ``memo`` caches fleet checks by object."""
-    ctrl = p.controller
-    n = p.plant.fleet.n_agents
+def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str | None:
+    """Why the kernel cannot run problem ``p`` (None: it can); ``memo`` caches the checks by object
+    (controller and plant, and fleets), so problems that share them are checked once."""
     if getattr(p, "actuator", None) is not None:
         return "actuator stages are not supported by the throughput kernel"
+    memo = {} if memo is None else memo
+    key = ("problem", id(p.controller), id(p.plant))
+    if key not in memo:
+        memo[key] = _controller_reason(p, memo)
+    return memo[key]
+
+
+def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
+    ctrl = p.controller
+    n = p.plant.fleet.n_agents
     if type(ctrl) is ConsensusDSC:
         if ctrl.second_derivative not in ("analytic", "zero"):
             return f"second_derivative {ctrl.second_derivative!r} is not supported by the throughput kernel"
@@ -120,7 +129,6 @@ def _problem_reason(p: FleetProblem, memo: dict[int, bool] | None = None) -> str
         return f"controller {type(ctrl).__name__} is not supported by the throughput kernel"
     if not (_unc_ok(p.plant.uncertainty) and _unc_ok(ctrl.bound)):
         return "only NoUncertainty and ThesisUncertainty are supported by the throughput kernel"
-    memo = {} if memo is None else memo
     for fl in (ctrl.fleet, p.plant.fleet):
         if id(fl) not in memo:
             memo[id(fl)] = _fleet_ok(fl, n)
@@ -139,7 +147,7 @@ def unsupported_reason_many(problems: Sequence[FleetProblem], integrator: Integr
     integ = integrator if integrator is not None else _RK4
     if not _is_rk4(integ):
         return "the throughput kernel runs the classical rk4 tableau only"
-    memo: dict[int, bool] = {}
+    memo: dict[Any, Any] = {}
     for k, p in enumerate(problems):
         why = _problem_reason(p, memo)
         if why is not None:
@@ -151,7 +159,7 @@ def supported_indices(problems: Sequence[FleetProblem], integrator: Integrator |
     """Indices of the problems :func:`simulate_many` can run (all with ``integrator``)."""
     if unsupported_reason_many([], integrator) is not None:
         return []
-    memo: dict[int, bool] = {}
+    memo: dict[Any, Any] = {}
     out = []
     for k, p in enumerate(problems):
         try:
@@ -776,62 +784,53 @@ def simulate_many(
     return out if len(out) == len(problems) else None
 
 
-#: Per-problem kernel inputs whose last axis is the agent; the others are one number per problem.
-_PER_AGENT = ("X0", "lam1", "lam2", "sigma", "beta", "alpha", "pin", "Mc", "Dc", "qc", "Mp", "Mpi", "Dp", "qp")
-_PER_PROBLEM = ("ie2", "xi1", "xi2", "sm", "bsc", "usc", "fe")
+def _fleet_blocks(fc: FleetModel, fp: FleetModel, n: int) -> tuple[FloatArray, bool]:
+    """(n, NPAR) matrix holding the model blocks of controller fleet ``fc`` and plant fleet ``fp``;
+    and whether the two models are the same."""
+    out = np.zeros((n, NPAR))
+    for off, fl in ((_MC, fc), (_MP, fp)):
+        out[:, off : off + 5] = _mass5(fl.M).T
+        out[:, off + 5 : off + 14] = fl.D.reshape(n, 9)
+        out[:, off + 14 : off + 23] = fl.quadratic
+    out[:, _MPI : _MPI + 5] = _mass5(fp.M_inv).T
+    same = fc is fp or (np.array_equal(fc.M, fp.M) and np.array_equal(fc.D, fp.D) and np.array_equal(fc.quadratic, fp.quadratic))
+    return out, bool(same)
 
 
-def _columns(p: FleetProblem, n: int, n_xc: int, lp0: FloatArray, lv0: FloatArray) -> dict[str, FloatArray] | None:
-    """The kernel inputs of one problem (agent axis last), its Laplacian under ``"L"``; None if unsupported."""
-    ct = p.controller
+def _controller_params(p: FleetProblem, n: int, memo: dict[Any, Any]) -> tuple[FloatArray, FloatArray, bool]:
+    """One problem's kernel parameters as an ``(n, NPAR)`` matrix (agent, field), its Laplacian, and
+    whether controller and plant models are the same.  ``memo`` shares the work between problems
+    that share their controller and plant objects (or their fleets)."""
+    ct, plant = p.controller, p.plant
+    key = (id(ct), id(plant))
+    if key in memo:
+        return memo[key]
     assert isinstance(ct, ConsensusDSC | DecentralizedDSC)
-    X0 = fast._initial_state(p, n_xc, lp0, lv0)
-    if X0 is None:
-        return None
+    fkey = ("fleet", id(ct.fleet), id(plant.fleet))
+    if fkey not in memo:
+        memo[fkey] = _fleet_blocks(ct.fleet, plant.fleet, n)
+    blocks, same = memo[fkey]
+    out = blocks.copy()
     g = ct.gains
-    col: dict[str, FloatArray] = {
-        "X0": X0.T,
-        "lam1": np.broadcast_to(np.asarray(g.lambda1, dtype=float), (n, 3)).T,
-        "lam2": np.broadcast_to(np.asarray(g.lambda2, dtype=float), (n, 3)).T,
-        "ie2": np.asarray(1.0 / (2.0 * float(g.epsilon))),
-    }
+    out[:, _LAM1 : _LAM1 + 3] = np.broadcast_to(np.asarray(g.lambda1, dtype=float), (n, 3))
+    out[:, _LAM2 : _LAM2 + 3] = np.broadcast_to(np.asarray(g.lambda2, dtype=float), (n, 3))
+    out[:, _IE2] = 1.0 / (2.0 * float(g.epsilon))
     if isinstance(ct, ConsensusDSC):
         cg = ct.consensus
-        col.update(xi1=np.asarray(float(cg.xi1)), xi2=np.asarray(float(cg.xi2)), sm=np.asarray(float(cg.smoothing)))
-        col["sigma"] = np.broadcast_to(np.asarray(ct.sigma, dtype=float), (n, 3)).T
-        col["L"] = np.asarray(ct.graph.laplacian, dtype=float)
-        col["pin"] = np.asarray(ct.graph.pinning, dtype=float)
-        col["beta"] = col["alpha"] = np.zeros(n)
+        out[:, _XI1], out[:, _XI2], out[:, _SM] = float(cg.xi1), float(cg.xi2), float(cg.smoothing)
+        out[:, _SIG : _SIG + 3] = np.broadcast_to(np.asarray(ct.sigma, dtype=float), (n, 3))
+        L = np.asarray(ct.graph.laplacian, dtype=float)
+        out[:, _PIN] = np.asarray(ct.graph.pinning, dtype=float)
+        out[:, _LDIAG] = np.diag(L)  # the kernel adds the diagonal of L itself; the graph arrays hold the rest
     else:
-        col.update(xi1=np.asarray(0.0), xi2=np.asarray(0.0), sm=np.asarray(0.0), sigma=np.zeros((3, n)))
-        col.update(L=np.zeros((n, n)), pin=np.zeros(n))
-        col["beta"] = np.broadcast_to(np.asarray(ct.beta, dtype=float), (n,))
-        col["alpha"] = np.broadcast_to(np.asarray(ct.alpha, dtype=float), (n,))
-    col["bsc"] = np.asarray(_unc(ct.bound)[0])
-    unc = p.plant.uncertainty
-    col["usc"] = np.asarray(_unc(unc)[1])
-    col["fe"] = np.asarray(1.0 if unc.frame == "earth_acceleration" else 0.0)
-    fc, fp = ct.fleet, p.plant.fleet
-    col.update(Mc=_mass5(fc.M), Dc=fc.D.reshape(n, 9).T, qc=fc.quadratic.T)
-    col.update(Mp=_mass5(fp.M), Mpi=_mass5(fp.M_inv), Dp=fp.D.reshape(n, 9).T, qp=fp.quadratic.T)
-    same = fc is fp or (np.array_equal(fc.M, fp.M) and np.array_equal(fc.D, fp.D) and np.array_equal(fc.quadratic, fp.quadratic))
-    col["same"] = np.asarray(1.0 if same else 0.0)
-    return col
-
-
-def _params(col: dict[str, FloatArray], n: int) -> FloatArray:
-    """One problem's kernel parameters as an ``(n, NPAR)`` matrix (agent, field)."""
-    out = np.empty((n, NPAR))
-    blocks = [(_LAM1, "lam1"), (_LAM2, "lam2"), (_SIG, "sigma"), (_MPI, "Mpi")]
-    blocks += [(off + d, name + m) for off, m in ((_MC, "c"), (_MP, "p")) for d, name in ((0, "M"), (5, "D"), (14, "q"))]
-    for f, name in blocks:  # per-agent blocks, stored (component, agent)
-        v = np.asarray(col[name])
-        out[:, f : f + v.shape[0]] = v.T
-    for f, name in ((_BETA, "beta"), (_ALPHA, "alpha"), (_PIN, "pin"), (_IE2, "ie2"), (_XI1, "xi1"), (_XI2, "xi2"),
-                    (_SM, "sm"), (_BSC, "bsc"), (_USC, "usc"), (_FE, "fe")):  # fmt: skip
-        out[:, f] = col[name]
-    out[:, _LDIAG] = np.diag(col["L"])  # the kernel adds the diagonal of L itself; the graph arrays hold the rest
-    return out
+        L = np.zeros((n, n))
+        out[:, _BETA] = np.broadcast_to(np.asarray(ct.beta, dtype=float), (n,))
+        out[:, _ALPHA] = np.broadcast_to(np.asarray(ct.alpha, dtype=float), (n,))
+    out[:, _BSC] = _unc(ct.bound)[0]
+    out[:, _USC] = _unc(plant.uncertainty)[1]
+    out[:, _FE] = 1.0 if plant.uncertainty.frame == "earth_acceleration" else 0.0
+    memo[key] = (out, L, same)
+    return out, L, same
 
 
 class _Layout:
@@ -846,12 +845,10 @@ class _Layout:
     state and neighbours, hence the same trajectory; their output is dropped).
     """
 
-    def __init__(self, cols: list[dict[str, FloatArray]], rix: IntArray, n: int, nx: int, mode: str, threads: int,
-                 chunk: int | None) -> None:  # fmt: skip
+    def __init__(self, pars: list[FloatArray], x0s: list[FloatArray], laps: list[FloatArray], rix: IntArray, n: int,
+                 nx: int, mode: str, threads: int, chunk: int | None) -> None:  # fmt: skip
         self.mode, self.n = mode, n
-        B = len(cols)
-        pars = [_params(c, n) for c in cols]
-        x0s = [np.asarray(c["X0"]).T[:, :nx] for c in cols]  # (n, nx)
+        B = len(pars)
         if mode == "lanes":
             groups = [list(range(c, min(B, c + LW))) for c in range(0, B, LW)]
             rows = [n] * len(groups)
@@ -893,7 +890,7 @@ class _Layout:
             self.n_lr[c] = rows[c]
             self.rix[c, : rows[c] * LW] = np.repeat([int(rix[b]) for b in g], rp * LW)
             self.where += [(c, j * rp, 0) for j in range(len(g))]
-        self._graph([c["L"] for c in cols], n)
+        self._graph(laps, n)
 
     def _graph(self, laps: list[FloatArray], n: int) -> None:
         nc, R = self.n_chunks, max(self.rows)
@@ -940,16 +937,21 @@ class _Layout:
         self.erow, self.elane = self.erow.reshape(nc, -1), self.elane.reshape(nc, -1)
         self.ewt = self.ewt.reshape(nc, -1)
 
-    def take(self, rec: list[FloatArray], b: int, field: int) -> FloatArray:
-        """Problem b's records of ``field`` (0 eta, 1 nu, 2 tau, 3 z1d, 4 z1d_dot, 5 u) as ``(m, n, 3)``."""
-        c, r0, lane = self.where[b]
-        arr = rec[c][:, :, 3 * field : 3 * field + 3, :]  # (m, R, 3, LW)
+    def take(self, rec: FloatArray, b: int) -> list[FloatArray]:
+        """Problem b's records (0 eta, 1 nu, 2 tau, 3 z1d, 4 z1d_dot, 5 u), each ``(m, n, 3)``, from its
+        chunk's ``(m, R, NREC, LW)`` record array ``rec``."""
+        _, r0, lane = self.where[b]
         if self.mode == "lanes":
-            return np.ascontiguousarray(arr[:, :, :, lane])
+            blk = np.ascontiguousarray(rec[:, :, :, lane])  # (m, n, NREC): one copy for all fields
+            return [blk[:, :, 3 * f : 3 * f + 3] for f in range(NREC // 3)]
         rp = -(-self.n // LW)
-        if rp == 1:  # a strided view, not a copy: the records of a single run are ~11 MB at every-step recording
-            return arr[:, r0, :, : self.n].transpose(0, 2, 1)
-        return arr[:, r0 : r0 + rp].transpose(0, 1, 3, 2).reshape(arr.shape[0], rp * LW, 3)[:, : self.n]
+        if rp == 1:  # strided views, not copies: the records of a single run are ~11 MB at every-step recording
+            return [rec[:, r0, 3 * f : 3 * f + 3, : self.n].transpose(0, 2, 1) for f in range(NREC // 3)]
+        m = rec.shape[0]
+        return [
+            rec[:, r0 : r0 + rp, 3 * f : 3 * f + 3].transpose(0, 1, 3, 2).reshape(m, rp * LW, 3)[:, : self.n]
+            for f in range(NREC // 3)
+        ]
 
 
 def _run_group(
@@ -981,15 +983,20 @@ def _run_group(
 
     n_xc = 3 if ctrl == 1 else 0
     nx = 6 + n_xc
-    cols = []
+    memo: dict[Any, Any] = {}
+    pars, x0s, laps = [], [], []
+    same = 1
     for b, k in enumerate(idx):
-        col = _columns(problems[k], n, n_xc, LP[rix[b], 0], LV[rix[b], 0])
-        if col is None:
+        x0 = fast._initial_state(problems[k], n_xc, LP[rix[b], 0], LV[rix[b], 0])
+        if x0 is None:
             return False
-        cols.append(col)
-    same = int(all(col["same"] for col in cols))
+        par, L, same_b = _controller_params(problems[k], n, memo)
+        pars.append(par)
+        laps.append(L)
+        x0s.append(x0)
+        same &= int(same_b)
     mode = layout if layout is not None else ("slots" if B < MIN_BATCH else "lanes")
-    lay = _Layout(cols, rix, n, nx, mode, _threads(), chunk)
+    lay = _Layout(pars, x0s, laps, rix, n, nx, mode, _threads(), chunk)
     nc, R, n_lr = lay.n_chunks, max(lay.rows), int(lay.n_lr.max())
     n_rec = fast._n_records(n_steps, record_every)
     REC = np.empty((nc, n_rec * R * NREC * LW))
@@ -1024,18 +1031,17 @@ def _run_group(
                 f"state left |x| < {threshold:g} (or became NaN) at t = {t_div:.3f} s; "
                 "the closed loop is unstable for these gains/faults, or dt is too large"
             )
-        rec = [a[:m] for a in recs]
-        tau = lay.take(rec, b, 2)
+        eta, nu, tau, z1d, z1d_dot, u = lay.take(recs[cc][:m], b)
         results[k] = Result(
             scheme=str(p.controller.scheme),
             t=RT[cc, :m].copy(),
-            eta=lay.take(rec, b, 0),
-            nu=lay.take(rec, b, 1),
+            eta=eta,
+            nu=nu,
             tau=tau,
             tau_applied=tau.copy(),
-            z1d=lay.take(rec, b, 3),
-            z1d_dot=lay.take(rec, b, 4),
-            u=lay.take(rec, b, 5),
+            z1d=z1d,
+            z1d_dot=z1d_dot,
+            u=u,
             leader=np.ascontiguousarray(leads[cc][:m, 0 if lay.mode == "lanes" else r0, :, lane]),
             sigma=np.asarray(p.sigma, dtype=float),
             status=status,  # type: ignore[arg-type]
