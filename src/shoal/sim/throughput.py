@@ -61,11 +61,26 @@ if TYPE_CHECKING:  # pragma: no cover
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["LW", "MIN_BATCH", "simulate_many", "supported_indices", "supports_many", "unsupported_reason_many"]
+__all__ = [
+    "LANES_MAX_AGENTS",
+    "LW",
+    "MIN_BATCH",
+    "simulate_many",
+    "supported_indices",
+    "supports_many",
+    "unsupported_reason_many",
+]
 
 #: Smallest group laid out one problem per lane (``"lanes"``); smaller groups, single runs
 #: included, put every agent in a lane of its own (``"slots"``) so the SIMD lanes stay full.
 MIN_BATCH = 8
+#: Largest fleet laid out one problem per lane: a lanes chunk holds every agent of 8 problems
+#: (about 6 kB per agent), and beyond ~500 agents it no longer fits the L2 cache, so larger
+#: fleets run agents-in-lanes whatever the group size (measured: N = 300 lanes 77 vs slots 118 ns
+#: per agent-step, N = 1000 lanes 190 vs slots 118).
+LANES_MAX_AGENTS = 500
+#: Rows (of LW agents) per ``"slots"`` chunk at most, so that a chunk's state stays in L2.
+SLOT_ROWS = 256
 #: Lanes per row of the packed kernel arrays, a compile-time constant: every field of a row sits at
 #: a constant offset from one base pointer, so the lane loops need one address register per array.
 LW = 8
@@ -854,7 +869,10 @@ class _Layout:
             rows = [n] * len(groups)
         else:
             rp = -(-n // LW)  # rows per problem
-            per = max(1, int(chunk) // (rp * LW)) if chunk is not None else -(-B // max(1, threads))
+            if chunk is not None:
+                per = max(1, int(chunk) // (rp * LW))
+            else:
+                per = max(1, min(-(-B // max(1, threads)), SLOT_ROWS // rp))
             groups = [list(range(c, min(B, c + per))) for c in range(0, B, per)]
             rows = [rp * len(g) for g in groups]
         self.groups, self.rows, self.n_chunks = groups, rows, len(groups)
@@ -995,7 +1013,10 @@ def _run_group(
         laps.append(L)
         x0s.append(x0)
         same &= int(same_b)
-    mode = layout if layout is not None else ("slots" if B < MIN_BATCH else "lanes")
+    if layout is not None:
+        mode = layout
+    else:
+        mode = "lanes" if B >= MIN_BATCH and n <= LANES_MAX_AGENTS else "slots"
     lay = _Layout(pars, x0s, laps, rix, n, nx, mode, _threads(), chunk)
     nc, R, n_lr = lay.n_chunks, max(lay.rows), int(lay.n_lr.max())
     n_rec = fast._n_records(n_steps, record_every)
