@@ -37,13 +37,14 @@ from shoal.sim.batch import simulate_batch
 from shoal.vehicles import FleetModel, ThesisUncertainty, get_vehicle
 
 REF = Reference.from_text("15*sin(t/8)", "t/3", "pi/6")
-#: hand count of the floating-point operations of one agent-step (rk4, semi-decentralized
-#: consensus DSC, N = 6 on the Fig. 3.2 graph, dense storage), from the kernel source:
-#: per stage: formation error + 2 disagreements (2 x (6 x 6 mul+add + 9)) = 3 + 90; consensus rate with
-#: vector norm 22; analytic second derivative 40; DSC law (rotations 8, 3 x 11, rho 2, M, C, D products 45,
-#: sums 6) 94; plant (kinematics 6, C 6, D 15, M^-1 15, sums 9, uncertainty 10) 61; RK stage sums 9 x 2;
-#: i.e. ~328 per stage, x 4 stages + RK update 9 x 8 = ~1384 flops; 24 sin/cos calls per agent-step not counted.
-FLOPS_PER_AGENT_STEP = 1384
+#: hand count of the floating-point operations the SIMD kernel executes for one agent-step (rk4,
+#: semi-decentralized consensus DSC, vector norm, analytic z1d_ddot, Fig. 3.2 graph: 2 off-diagonal
+#: neighbours per agent; add/mul/sqrt/div 1, FMA 2), from shoal/sim/throughput.py, per stage:
+#: disagreement start 12 + neighbour sums 2 x 6 x 2 + rate, norm and e-dot start 38 + z1d_ddot 24 +
+#: two sin/cos 79 + DSC law 51 + plant and rk4 stage sums 70 = 298; x 4 stages + end of step 3 = 1195.
+#: (The plant's M^-1 (tau - C nu - D nu) is the law's [ab0, ab1, u2] exactly when controller and
+#: plant share the model, so C, D and M are evaluated only where tau is recorded.)
+FLOPS_PER_AGENT_STEP = 1195
 
 
 def fleet_problem(n: int, t_final: float, seed: int = 0, graph: object | None = None) -> FleetProblem:
@@ -232,7 +233,9 @@ def bench_peak() -> None:
     print(f"  SIMD kernel, 600 x 6 agents, 1 thread: {rate / 1e6:.2f} M agent-steps/s x {FLOPS_PER_AGENT_STEP} flops = "
           f"{rate * FLOPS_PER_AGENT_STEP / 1e9:.2f} GFLOP/s")  # fmt: skip
     print(f"  = {100 * rate * FLOPS_PER_AGENT_STEP / peak:.1f} % of the measured peak")
-    print(f"  the issue's estimate of 60 M agent-steps/s corresponds to {60e6 * FLOPS_PER_AGENT_STEP / 1e9:.0f} GFLOP/s")
+    at_peak = peak / FLOPS_PER_AGENT_STEP / 1e6
+    print(f"  at the measured peak, {FLOPS_PER_AGENT_STEP} flops per agent-step would be {at_peak:.0f} M agent-steps/s"
+          " (the issue estimates 1.7 thousand flops and 60 M)")  # fmt: skip
 
 
 def main() -> None:

@@ -1,19 +1,34 @@
 """The SIMD engine: healthy DSC fleets with the batch (or the agents) in vector lanes.
 
 :func:`simulate_many` runs B problems of the same structure (agents, steps,
-start time, scheme options) in *one* compiled time loop whose state is a
-structure of arrays ``[component, agent, lane]``: the innermost loop of every
-formula runs over lanes and LLVM vectorises it (AVX2/AVX-512).  Two layouts
-(:class:`_Layout`): ``"lanes"`` puts one problem in each lane (groups of at
-least :data:`MIN_BATCH`; the graph coupling runs along the agent axis, one CSR
-pattern for the group, so cost is linear in the edges), ``"slots"`` puts every
-agent of a problem in a lane of its own (single runs and small groups; coupling
-by an edge list between lanes).  Per agent and RK stage the kernel makes three
-fused lane loops plus one per graph neighbour; ``sin``/``cos`` are an inlined
-polynomial (Cody-Waite reduction by pi/2, cephes minimax coefficients, ~1 ulp),
-because calls into libm cannot be vectorised; the kernel is compiled with
-numba's ``noalias`` flag so that no runtime alias checks are needed;
-``prange`` hands chunks of lanes (:data:`CHUNK`) to numba's threads.
+start time, scheme options) in *one* compiled time loop.  Its arrays are packed
+in *rows* of :data:`LW` (8) lanes: the state ``S[row, field, lane]``, the
+parameters ``PAR[row, field, lane]``, the graph sums ``G[row, field, lane]``,
+each a flat array indexed through unsigned helpers (``_s``, ``_p``, ``_g``), so
+every field of a row is at a constant offset from one base pointer and numba
+emits no negative-index wraparound; LLVM then sees affine addresses and
+vectorises every lane loop (AVX2, 4 doubles; the trip count ``W`` = LW is
+passed in at run time, otherwise LLVM unrolls the loops into scalar code).
+Two layouts (:class:`_Layout`): ``"lanes"`` puts one problem in each lane
+(groups of at least :data:`MIN_BATCH` problems of at most
+:data:`LANES_MAX_AGENTS` agents; row i is agent i; graph coupling between rows,
+one CSR pattern for the group, so cost is linear in the edges), ``"slots"`` puts
+every agent of a problem in a lane of its own (single runs, small groups, large
+fleets; coupling by gathers between lanes).  Per row and RK stage the kernel runs
+the disagreement start, one loop per graph neighbour, the consensus rate (which
+also starts the derivative's disagreement), the neighbour loops again, the
+rate's derivative, the sin/cos loop, and one fused loop for the DSC law, the
+plant and the rk4 stage sums.  ``sin``/``cos`` are an inlined polynomial
+(Cody-Waite reduction by pi/2, cephes minimax coefficients, ~1 ulp), because
+calls into libm cannot be vectorised; the kernel is compiled with numba's
+``noalias`` flag so that no runtime alias checks are needed; ``prange`` hands
+chunks (8 problems, or a few slots problems) to numba's threads.
+
+Exact model cancellation.  When the controller's model (M, C, D) is the plant's
+(every problem of the group), the plant's ``M^-1 (tau - C(nu) nu - D(nu) nu)``
+is the law's body-frame command ``[ab0, ab1, u2]`` exactly, so the stage loop
+uses it and evaluates tau, C and D only where tau is recorded.  The result
+differs from evaluating tau and inverting it by rounding only (~1e-13).
 
 Supported (:func:`supports_many`): :class:`~shoal.control.schemes.ConsensusDSC`
 (``scheme`` ``"semi_desired"`` or ``"centralized"``, ``second_derivative``
@@ -750,12 +765,12 @@ def simulate_many(
     Parameters are those of :func:`shoal.sim.batch.simulate_batch`.  Problems are
     grouped by (agents, steps, start time, scheme options), one kernel call per
     group; results come back in input order.  A group of at least
-    :data:`MIN_BATCH` problems runs one problem per lane, a smaller one (a single
-    run included) one agent per lane (:class:`_Layout`); the numbers are the same
-    either way.  ``chunk`` is the number of lanes per thread task (default
-    :data:`CHUNK` for the lanes layout, all of a thread's share of the group for
-    the slots layout; reduced so small groups still give every thread work);
-    ``stats`` gets wall times ``prepare``, ``kernel`` (including the first
+    :data:`MIN_BATCH` problems of at most :data:`LANES_MAX_AGENTS` agents runs one
+    problem per lane, any other group (a single run included) one agent per lane
+    (:class:`_Layout`); the numbers are the same either way.  ``chunk`` is the
+    number of lanes per thread task of the slots layout (default: a thread's share
+    of the group, at most :data:`SLOT_ROWS` rows; the lanes layout always hands out
+    :data:`LW` problems per task); ``stats`` gets wall times ``prepare``, ``kernel`` (including the first
     compilation or cache load) and ``results``.  ``check=False`` skips the support
     check for callers that made it (:func:`supported_indices`).
     """
