@@ -121,8 +121,8 @@ def _fleet_ok(fl: object, n: int) -> bool:
     """A FleetModel of n agents whose M and M^-1 have the xz-symmetry zeros the kernel skips."""
     if not isinstance(fl, FleetModel) or fl.n_agents != n:
         return False
-    off = ((0, 1), (0, 2), (1, 0), (2, 0))
-    return not any(fl.M[:, i, j].any() or fl.M_inv[:, i, j].any() for i, j in off)
+    rows, cols = (0, 0, 1, 2), (1, 2, 0, 0)  # the entries the kernel takes as zero
+    return not (fl.M[:, rows, cols].any() or fl.M_inv[:, rows, cols].any())
 
 
 def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str | None:
@@ -725,7 +725,7 @@ def _build() -> Callable[..., Any]:
 # ---------------------------------------------------------------- driver
 def _mass5(M: FloatArray) -> FloatArray:
     """(5, N): M[0,0], M[1,1], M[1,2], M[2,1], M[2,2] of (N, 3, 3) xz-symmetric matrices."""
-    return np.stack([M[:, 0, 0], M[:, 1, 1], M[:, 1, 2], M[:, 2, 1], M[:, 2, 2]])
+    return M[:, (0, 1, 1, 2, 2), (0, 1, 2, 1, 2)].T
 
 
 def _group_key(p: FleetProblem, n_steps: int) -> tuple[int, int, float, int, int, int]:
@@ -770,8 +770,8 @@ def simulate_many(
     (:class:`_Layout`); the numbers are the same either way.  ``chunk`` is the
     number of lanes per thread task of the slots layout (default: a thread's share
     of the group, at most :data:`SLOT_ROWS` rows; the lanes layout always hands out
-    :data:`LW` problems per task); ``stats`` gets wall times ``prepare``, ``kernel`` (including the first
-    compilation or cache load) and ``results``.  ``check=False`` skips the support
+    :data:`LW` problems per task); ``stats`` gets wall times ``prepare``,
+    ``kernel`` (including the first compilation or cache load) and ``results``.  ``check=False`` skips the support
     check for callers that made it (:func:`supported_indices`).
     """
     from shoal.errors import SimulationError
