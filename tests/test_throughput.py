@@ -160,13 +160,25 @@ def test_divergence_like_numpy() -> None:
 
 def test_many_lanes_several_chunks_and_threads() -> None:
     ps = [make(k % 7, t_final=2.0) for k in range(70)]
-    a = tp.simulate_many(ps, rk4(0.01), 10, 1e6, n_threads=1, chunk=16)
-    b = tp.simulate_many(ps, rk4(0.01), 10, 1e6, chunk=8)
+    a = tp.simulate_many(ps, rk4(0.01), 10, 1e6, n_threads=1)
+    b = tp.simulate_many(ps, rk4(0.01), 10, 1e6, n_threads=2)
     assert a is not None and b is not None
     for k in (0, 33, 69):
         assert_close(simulate(ps[k], integrator=rk4(0.01), record_every=10, engine="numpy"), a[k])
     for ra, rb in zip(a, b, strict=True):
-        np.testing.assert_array_equal(ra.eta, rb.eta)  # the lanes are independent of the chunking
+        np.testing.assert_array_equal(ra.eta, rb.eta)  # the lanes are independent of the thread count
+
+
+def test_a_problem_does_not_depend_on_its_batch() -> None:
+    """A problem run alone and in a group with others (with and without a model mismatch, which
+    selects another plant evaluation) gives the same numbers to the bit."""
+    p = make(1, t_final=3.0)
+    alone = tp.simulate_many([p], rk4(0.01), 10, 1e6)
+    mixed = tp.simulate_many([make(2, t_final=3.0, mismatch=True), p] + [make(k, t_final=3.0) for k in range(8)],
+                             rk4(0.01), 10, 1e6)  # fmt: skip
+    assert alone is not None and mixed is not None
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(alone[0], f), getattr(mixed[1], f), err_msg=f)
 
 
 def test_unsupported_returns_none() -> None:
@@ -211,18 +223,39 @@ def _run_layout(
     return [r for r in results if r is not None]
 
 
-@pytest.mark.parametrize("kind", ["consensus", "decentralized"])
-def test_layouts_agree_to_the_bit(kind: str) -> None:
-    """One problem per lane, every agent in a lane (with shadow lanes), any chunking: identical numbers."""
-    ps = [make(k, kind=kind, t_final=3.0, n=5) for k in range(3)]  # 5 agents: slot chunks get shadow lanes
+@pytest.mark.parametrize(("kind", "n"), [("consensus", 5), ("decentralized", 5), ("consensus", 11)])
+def test_layouts_agree_to_the_bit(kind: str, n: int) -> None:
+    """One problem per lane, every agent in a lane (with shadow lanes; n = 11 spans two rows),
+    any chunking (one or several problems per slots chunk): identical numbers."""
+    ps = [make(k, kind=kind, t_final=3.0, n=n) for k in range(3)]
     lanes = _run_layout(ps, "lanes")
-    for chunk in (None, 5, 10):
+    for chunk in (None, 8, 16, 48):
         slots = _run_layout(ps, "slots", chunk=chunk)
         for a, b in zip(lanes, slots, strict=True):
             for f in FIELDS:
                 np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
     for p, r in zip(ps, lanes, strict=True):
         assert_close(simulate(p, integrator=rk4(0.01), engine="numpy"), r)
+
+
+def test_star_graph_in_both_layouts() -> None:
+    """A hub with every other agent as neighbour (one row of wide ELL slots, the others narrow)."""
+    import dataclasses
+
+    from shoal.graphs import from_edges
+
+    n = 13
+    g = from_edges(n, [(1, j, 1.0) for j in range(2, n + 1)], pinned=[1])
+    ps = []
+    for k in range(2):
+        base = make(k, n=n, t_final=2.0)
+        assert isinstance(base.controller, ConsensusDSC)
+        ps.append(dataclasses.replace(base, controller=dataclasses.replace(base.controller, graph=g)))
+    lanes, slots = _run_layout(ps, "lanes"), _run_layout(ps, "slots")
+    for p, a, b in zip(ps, lanes, slots, strict=True):
+        for f in FIELDS:
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+        assert_close(simulate(p, integrator=rk4(0.01), engine="numpy"), a)
 
 
 def test_single_run_takes_the_simd_path_and_matches_numpy() -> None:

@@ -75,6 +75,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+#: (agents, steps, t0, controller, second derivative, vector norm, models match): one kernel call each
+GroupKey = tuple[int, int, float, int, int, int, int]
 
 __all__ = [
     "LANES_MAX_AGENTS",
@@ -87,10 +89,10 @@ __all__ = [
 ]
 
 #: Smallest group laid out one problem per lane (``"lanes"``); smaller groups, single runs
-#: included, put every agent in a lane of its own (``"slots"``) so the SIMD lanes stay full.
+#: included, put every agent in a lane of its own (``"slots"``; a problem takes whole rows of LW).
 MIN_BATCH = 8
 #: Largest fleet laid out one problem per lane: a lanes chunk holds every agent of 8 problems
-#: (about 6 kB per agent), and beyond ~500 agents it no longer fits the L2 cache, so larger
+#: (about 7.5 kB per agent), and beyond ~500 agents it no longer fits the L2 cache, so larger
 #: fleets run agents-in-lanes whatever the group size (measured: N = 300 lanes 77 vs slots 118 ns
 #: per agent-step, N = 1000 lanes 190 vs slots 118).
 LANES_MAX_AGENTS = 500
@@ -212,7 +214,7 @@ def supports_many(problems: Sequence[FleetProblem], integrator: Integrator | Non
 
 # Fields of a row of the state array S (each LW lanes wide).
 _X = 0  # state eta, nu (0-5) and consensus states (6-8)
-_XI = 9  # input of the current rk4 stage; its 6-8 are z1 (consensus) or z1 (decentralized, written)
+_XI = 9  # input of the current rk4 stage; its 6-8 are z1 (the consensus state, or written by the decentralized law)
 _XN = 18  # rk4 accumulator of the next state
 _ZD = 27  # z1 dot
 _ZDD = 30  # z1 ddot
@@ -387,13 +389,14 @@ def _k_stage(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, hb: An
     S[_s(r, _W + 2, b)] = y2 - PAR[_p(r, _SIG + 2, b)]
 
 
-def _k_laplacian(G: Any, acc: Any, S: Any, src: Any, r: Any, ptr: Any, nbr: Any, lapv: Any, erow: Any, elane: Any,
-                 ewt: Any, K: Any, W: Any) -> None:  # fmt: skip
+def _k_laplacian(G: Any, acc: Any, S: Any, src: Any, r: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any,
+                 elane: Any, ewt: Any, W: Any) -> None:  # fmt: skip
     """G[r, acc:acc+3] += sum over the off-diagonal entries of row r of L of L_rj S[j, src:src+3].
 
     Lanes layout: between rows (CSR ``ptr``/``nbr``, weights ``lapv[edge, lane]``).  Slots
-    layout: by gathers, ELL slot q of lane b naming lane ``elane[r, q, b]`` of row
-    ``erow[r, q, b]`` with weight ``ewt[r, q, b]`` (flat arrays, LW lanes per (r, q)).
+    layout: by gathers, row r's ELL slots ``q = eptr[r] .. eptr[r + 1] - 1``, slot q of lane b
+    naming lane ``elane[q, b]`` of row ``erow[q, b]`` with weight ``ewt[q, b]`` (flat arrays,
+    LW lanes per slot).
     """
     for q in range(ptr[r], ptr[r + 1]):
         j = nbr[q]
@@ -402,9 +405,9 @@ def _k_laplacian(G: Any, acc: Any, S: Any, src: Any, r: Any, ptr: Any, nbr: Any,
             G[_g(r, acc, b)] += lw * S[_s(j, src, b)]
             G[_g(r, acc + 1, b)] += lw * S[_s(j, src + 1, b)]
             G[_g(r, acc + 2, b)] += lw * S[_s(j, src + 2, b)]
-    for q in range(K):
+    for q in range(eptr[r], eptr[r + 1]):
         for b in range(W):
-            j, c, lw = erow[_ix((r * K + q) * LW + b)], elane[_ix((r * K + q) * LW + b)], ewt[_ix((r * K + q) * LW + b)]
+            j, c, lw = erow[_ix(q * LW + b)], elane[_ix(q * LW + b)], ewt[_ix(q * LW + b)]
             G[_g(r, acc, b)] += lw * S[_s(j, src, c)]
             G[_g(r, acc + 1, b)] += lw * S[_s(j, src + 1, c)]
             G[_g(r, acc + 2, b)] += lw * S[_s(j, src + 2, c)]
@@ -422,21 +425,21 @@ def _k_leader(LD: Any, rix: Any, P: Any, V: Any, A: Any, nl: Any, W: Any) -> Non
 
 def _k_chunk(
     S: Any, G: Any, PAR: Any, LD: Any, nx: Any, bad: Any, badp: Any, alive: Any, pid: Any, lrow: Any, rix: Any,
-    ptr: Any, nbr: Any, lapv: Any, erow: Any, elane: Any, ewt: Any, W: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any,
-    LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any,
+    ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any, W: Any, cmap: Any, P: Any, V: Any,
+    A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any,
     REC: Any, RT: Any, RL: Any, out_rec: Any, out_div: Any,
 ) -> None:  # fmt: skip
     """The whole rk4 time loop of one chunk: ``S[_s(row, field, lane)]``, ``PAR[_p(row, field, lane)]``.
 
-    The lane axis is :data:`LW` wide (a compile-time constant), so every lane loop below is
-    straight-line SIMD code.  Per row and stage: one lane loop for the disagreement's start,
-    one per graph neighbour, one for the consensus rate, the same again for its derivative,
-    and one fused loop for the DSC law, the plant, the rk4 stage sums and what the
-    neighbours see next (``w = z1 - sigma``).
+    Rows are :data:`LW` lanes wide; every lane loop runs ``W`` (= LW, passed in at run time so
+    that LLVM vectorises the loops instead of unrolling them).  Per row and stage: the
+    disagreement's start, one loop per graph neighbour, the consensus rate (which starts
+    e-dot), the neighbour loops for e-dot, the rate's derivative, sin/cos, and one fused loop
+    for the DSC law, the plant, the rk4 stage sums and what the neighbours see next
+    (``w = z1 - sigma``); the end of a step is one loop per row.
     """
     R = S.shape[0] // (NS * LW)
     nl = LD.shape[0] // (9 * LW)
-    K = ewt.shape[0] // (R * LW)
     n_steps = P.shape[1]
     hb0, hb1 = h / 6.0, h / 3.0
     n_alive = 0
@@ -532,7 +535,7 @@ def _k_chunk(
                         for m in range(3):
                             w_ = S[_s(r, _W + m, b)]
                             G[_g(r, _GE + m, b)] = pi * (w_ - LD[_l(lr, m, b)]) + ld * w_
-                    _k_laplacian(G, _GE, S, _W, r, ptr, nbr, lapv, erow, elane, ewt, K, W)
+                    _k_laplacian(G, _GE, S, _W, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
                     # consensus rate zd = -xi1 e - xi2 e / (|e| + smoothing), and the own-row part of
                     # e_dot = p_i (zd_i - leader velocity) + L_ii zd_i (the neighbours' part follows)
                     if vec:
@@ -541,7 +544,8 @@ def _k_chunk(
                             nrm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
                             den = nrm + PAR[_p(r, _SM, b)]
                             ns = nrm if nrm > 0.0 else 1.0
-                            inv = 1.0 / (den * ns)  # one division for 1 / den and 1 / |e|
+                            # one division for 1 / den and 1 / |e| (finite while |e| (|e| + smoothing) > 1e-308)
+                            inv = 1.0 / (den * ns)
                             iden = ns * inv
                             S[_s(r, _ND, b)] = iden
                             S[_s(r, _ND + 1, b)] = (den * inv) * (iden * iden)
@@ -567,7 +571,7 @@ def _k_chunk(
                                 S[_s(r, _ZDD + m, b)] = 0.0
                         continue
                     # analytic z1d_ddot from e_dot = disagreement of zd with the leader velocity
-                    _k_laplacian(G, _GED, S, _ZD, r, ptr, nbr, lapv, erow, elane, ewt, K, W)
+                    _k_laplacian(G, _GED, S, _ZD, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
                     if vec:
                         for b in range(W):
                             e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
@@ -586,7 +590,7 @@ def _k_chunk(
                                 a_ = abs(G[_g(r, _GE + m, b)]) + sm
                                 d_ = G[_g(r, _GED + m, b)]
                                 S[_s(r, _ZDD + m, b)] = -x1 * d_ - x2 * (d_ * sm / (a_ * a_))
-            # ---------------- DSC law, plant, rk4 stage sums: one fused lane loop per row
+            # ---------------- sin/cos of the stage input, then the DSC law, plant and rk4 stage sums
             for r in range(R):
                 for b in range(W):
                     psi = S[_s(r, _XI + 2, b)]
@@ -635,7 +639,7 @@ def _k_chunk(
 
 
 def _k_many(
-    X0: Any, nrows: Any, pid: Any, lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any, K: Any, erow: Any,
+    X0: Any, nrows: Any, pid: Any, lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any,
     elane: Any, ewt: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any,
     rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any,
     RL: Any, out_rec: Any, out_div: Any, W: Any,
@@ -652,6 +656,7 @@ def _k_many(
     for c in prange(X0.shape[0]):
         R = nrows[c]
         nl = n_lr[c]
+        ne = eptr[c, R]  # ELL slots of the chunk (slots layout)
         S = np.zeros(R * NS * LW)
         par = PAR[c, : R * NPAR * LW].copy()
         x0 = X0[c]
@@ -669,8 +674,8 @@ def _k_many(
         _k_chunk(
             S, np.zeros(R * NG * LW), par, np.zeros(nl * 9 * LW), nx, np.zeros(R * LW, dtype=np.int64),
             np.zeros(R * LW, dtype=np.int64), np.ones(R * LW, dtype=np.int64), pid[c, : R * LW].copy(), lrow[c, :R].copy(),
-            rix[c, : nl * LW].copy(), ptr, nbr, lapv[c].copy(), erow[c, : R * K * LW].copy(),
-            elane[c, : R * K * LW].copy(), ewt[c, : R * K * LW].copy(), W, cmap, P, V, A, LP, LV, LA, times, h,
+            rix[c, : nl * LW].copy(), ptr, nbr, lapv[c].copy(), eptr[c, : R + 1].copy(), erow[c, : ne * LW].copy(),
+            elane[c, : ne * LW].copy(), ewt[c, : ne * LW].copy(), W, cmap, P, V, A, LP, LV, LA, times, h,
             rec_every, thr, ctrl, second, vec, same, REC[c, : n_rec * R * NREC * LW], RT[c],
             RL[c, : n_rec * nl * 3 * LW], out_rec[c, : R * LW], out_div[c, : R * LW],
         )  # fmt: skip
@@ -728,12 +733,28 @@ def _mass5(M: FloatArray) -> FloatArray:
     return M[:, (0, 1, 1, 2, 2), (0, 1, 2, 1, 2)].T
 
 
-def _group_key(p: FleetProblem, n_steps: int) -> tuple[int, int, float, int, int, int]:
+def _models_match(fc: FleetModel, fp: FleetModel) -> bool:
+    """True if the controller's fleet model ``fc`` is the plant's ``fp`` (M, D, quadratic damping)."""
+    return fc is fp or bool(
+        np.array_equal(fc.M, fp.M) and np.array_equal(fc.D, fp.D) and np.array_equal(fc.quadratic, fp.quadratic)
+    )
+
+
+def _group_key(p: FleetProblem, n_steps: int, memo: dict[Any, Any] | None = None) -> GroupKey:
+    """(agents, steps, t0, controller, second derivative, vector norm, models match): problems with
+    the same key run in one kernel call.  The model match is part of it so that a problem's numbers
+    never depend on which other problems share its batch (it selects the exact cancellation)."""
     ctrl = p.controller
+    assert isinstance(ctrl, ConsensusDSC | DecentralizedDSC)
+    memo = {} if memo is None else memo
+    fkey = ("match", id(ctrl.fleet), id(p.plant.fleet))
+    if fkey not in memo:
+        memo[fkey] = _models_match(ctrl.fleet, p.plant.fleet)
+    same = int(memo[fkey])
     if isinstance(ctrl, ConsensusDSC):
         return (p.plant.fleet.n_agents, n_steps, float(p.t0), 1, 0 if ctrl.second_derivative == "analytic" else 2,
-                int(ctrl.consensus.norm == "vector"))  # fmt: skip
-    return (p.plant.fleet.n_agents, n_steps, float(p.t0), 0, 0, 1)
+                int(ctrl.consensus.norm == "vector"), same)  # fmt: skip
+    return (p.plant.fleet.n_agents, n_steps, float(p.t0), 0, 0, 1, same)
 
 
 def _unc(model: object) -> tuple[float, float]:
@@ -787,10 +808,11 @@ def simulate_many(
     except ImportError:
         return None
     timings = {"prepare": 0.0, "kernel": 0.0, "results": 0.0}
-    groups: dict[tuple[int, int, float, int, int, int], list[int]] = {}
+    groups: dict[GroupKey, list[int]] = {}
+    memo: dict[Any, Any] = {}
     for k, p in enumerate(problems):
         _, n_steps = fast._steps(p, integ, record_every)
-        groups.setdefault(_group_key(p, n_steps), []).append(k)
+        groups.setdefault(_group_key(p, n_steps, memo), []).append(k)
     results: list[Result | None] = [None] * len(problems)
     prev = None
     if n_threads is not None:
@@ -814,23 +836,21 @@ def simulate_many(
     return out if len(out) == len(problems) else None
 
 
-def _fleet_blocks(fc: FleetModel, fp: FleetModel, n: int) -> tuple[FloatArray, bool]:
-    """(n, NPAR) matrix holding the model blocks of controller fleet ``fc`` and plant fleet ``fp``;
-    and whether the two models are the same."""
+def _fleet_blocks(fc: FleetModel, fp: FleetModel, n: int) -> FloatArray:
+    """(n, NPAR) matrix holding the model blocks of controller fleet ``fc`` and plant fleet ``fp``."""
     out = np.zeros((n, NPAR))
     for off, fl in ((_MC, fc), (_MP, fp)):
         out[:, off : off + 5] = _mass5(fl.M).T
         out[:, off + 5 : off + 14] = fl.D.reshape(n, 9)
         out[:, off + 14 : off + 23] = fl.quadratic
     out[:, _MPI : _MPI + 5] = _mass5(fp.M_inv).T
-    same = fc is fp or (np.array_equal(fc.M, fp.M) and np.array_equal(fc.D, fp.D) and np.array_equal(fc.quadratic, fp.quadratic))
-    return out, bool(same)
+    return out
 
 
-def _controller_params(p: FleetProblem, n: int, memo: dict[Any, Any]) -> tuple[FloatArray, FloatArray, bool]:
-    """One problem's kernel parameters as an ``(n, NPAR)`` matrix (agent, field), its Laplacian, and
-    whether controller and plant models are the same.  ``memo`` shares the work between problems
-    that share their controller and plant objects (or their fleets)."""
+def _controller_params(p: FleetProblem, n: int, memo: dict[Any, Any]) -> tuple[FloatArray, FloatArray]:
+    """One problem's kernel parameters as an ``(n, NPAR)`` matrix (agent, field) and its Laplacian.
+    ``memo`` shares the work between problems that share their controller and plant objects (or
+    their fleets)."""
     ct, plant = p.controller, p.plant
     key = (id(ct), id(plant))
     if key in memo:
@@ -839,8 +859,7 @@ def _controller_params(p: FleetProblem, n: int, memo: dict[Any, Any]) -> tuple[F
     fkey = ("fleet", id(ct.fleet), id(plant.fleet))
     if fkey not in memo:
         memo[fkey] = _fleet_blocks(ct.fleet, plant.fleet, n)
-    blocks, same = memo[fkey]
-    out = blocks.copy()
+    out = memo[fkey].copy()
     g = ct.gains
     out[:, _LAM1 : _LAM1 + 3] = np.broadcast_to(np.asarray(g.lambda1, dtype=float), (n, 3))
     out[:, _LAM2 : _LAM2 + 3] = np.broadcast_to(np.asarray(g.lambda2, dtype=float), (n, 3))
@@ -859,8 +878,8 @@ def _controller_params(p: FleetProblem, n: int, memo: dict[Any, Any]) -> tuple[F
     out[:, _BSC] = _unc(ct.bound)[0]
     out[:, _USC] = _unc(plant.uncertainty)[1]
     out[:, _FE] = 1.0 if plant.uncertainty.frame == "earth_acceleration" else 0.0
-    memo[key] = (out, L, same)
-    return out, L, same
+    memo[key] = (out, L)
+    return out, L
 
 
 class _Layout:
@@ -940,35 +959,47 @@ class _Layout:
             for c, g in enumerate(self.groups):
                 lanes = [g[min(b, len(g) - 1)] for b in range(LW)]
                 self.lapv[c, : len(rows_i) * LW] = np.stack([laps[b][rows_i, cols_j] for b in lanes], axis=-1).ravel()
-            self.K = 0
+            self.eptr = np.zeros((nc, R + 1), dtype=np.int64)
             self.erow = np.zeros((nc, 1), dtype=np.int64)
             self.elane = np.zeros((nc, 1), dtype=np.int64)
             self.ewt = np.zeros((nc, 1))
             return
         self.ptr, self.nbr = np.zeros(R + 1, dtype=np.int64), np.zeros(1, dtype=np.int64)
         self.lapv = np.zeros((nc, LW))
-        # ELL: a lane's neighbours (its off-diagonal Laplacian row, in column order) in slots q = 0..K-1 as
-        # (row, lane) in the chunk; padded with weight 0 on the lane itself
+        # ELL per row: row r's slots eptr[r] .. eptr[r + 1] - 1 hold, for each of its lanes, the lane's
+        # neighbours (its off-diagonal Laplacian row, in column order) as (row, lane) in the chunk,
+        # padded with weight 0 on the lane itself; a row has as many slots as its largest degree, so
+        # the cost follows the edges even for skewed degree distributions
         nbrs = [[np.array([j for j in np.nonzero(L[i])[0] if j != i], dtype=np.int64) for i in range(n)] for L in laps]
-        self.K = K = max(1, max(len(j) for rows in nbrs for j in rows))
-        self.erow = np.zeros((nc, R, K, LW), dtype=np.int64)
-        self.elane = np.zeros((nc, R, K, LW), dtype=np.int64)
-        self.ewt = np.zeros((nc, R, K, LW))
+        self.eptr = np.zeros((nc, R + 1), dtype=np.int64)
+        blocks: list[tuple[list[IntArray], list[IntArray], list[FloatArray]]] = []
         for c, g in enumerate(self.groups):
             rp = self.rows[c] // len(g)
+            rows_r, rows_l, rows_w = [], [], []
             for j, b in enumerate(g):
-                for lane in range(rp * LW):
-                    i = min(lane, n - 1)
-                    r, lb = j * rp + lane // LW, lane % LW
-                    for q in range(K):
-                        if q < len(nbrs[b][i]):
-                            jj = int(nbrs[b][i][q])
-                            self.erow[c, r, q, lb], self.elane[c, r, q, lb] = j * rp + jj // LW, jj % LW
-                            self.ewt[c, r, q, lb] = laps[b][i, jj]
-                        else:
-                            self.erow[c, r, q, lb], self.elane[c, r, q, lb] = r, lb
-        self.erow, self.elane = self.erow.reshape(nc, -1), self.elane.reshape(nc, -1)
-        self.ewt = self.ewt.reshape(nc, -1)
+                for rr in range(rp):
+                    r = j * rp + rr
+                    agents = [min(rr * LW + lb, n - 1) for lb in range(LW)]  # shadows: the last agent
+                    k_r = max(len(nbrs[b][i]) for i in agents)
+                    er = np.full((k_r, LW), r, dtype=np.int64)
+                    el = np.tile(np.arange(LW, dtype=np.int64), (k_r, 1))
+                    ew = np.zeros((k_r, LW))
+                    for lb, i in enumerate(agents):
+                        nb = nbrs[b][i]
+                        er[: len(nb), lb], el[: len(nb), lb] = j * rp + nb // LW, nb % LW
+                        ew[: len(nb), lb] = laps[b][i, nb]
+                    self.eptr[c, r + 1] = self.eptr[c, r] + k_r
+                    rows_r.append(er.ravel())
+                    rows_l.append(el.ravel())
+                    rows_w.append(ew.ravel())
+            blocks.append((rows_r, rows_l, rows_w))
+        width = max(1, int(self.eptr[:, -1].max())) * LW
+        self.erow = np.zeros((nc, width), dtype=np.int64)
+        self.elane = np.zeros((nc, width), dtype=np.int64)
+        self.ewt = np.zeros((nc, width))
+        for c, (rows_r, rows_l, rows_w) in enumerate(blocks):
+            m = int(self.eptr[c, self.rows[c]]) * LW
+            self.erow[c, :m], self.elane[c, :m], self.ewt[c, :m] = (np.concatenate(x) for x in (rows_r, rows_l, rows_w))
 
     def take(self, rec: FloatArray, b: int) -> list[FloatArray]:
         """Problem b's records (0 eta, 1 nu, 2 tau, 3 z1d, 4 z1d_dot, 5 u), each ``(m, n, 3)``, from its
@@ -990,7 +1021,7 @@ class _Layout:
 def _run_group(
     kernel: Any,
     problems: Sequence[FleetProblem],
-    key: tuple[int, int, float, int, int, int],
+    key: GroupKey,
     idx: list[int],
     integ: ExplicitRK,
     record_every: int,
@@ -1001,7 +1032,7 @@ def _run_group(
     layout: str | None = None,
 ) -> bool:
     t_prep = time.perf_counter()
-    n, n_steps, t0, ctrl, second, vec = key
+    n, n_steps, t0, ctrl, second, vec, same = key
     h = float(integ.dt)
     _, _, c, _, _ = fast._tableau(integ)
     times = np.asarray(t0 + h * np.arange(n_steps + 1), dtype=np.float64)
@@ -1018,16 +1049,14 @@ def _run_group(
     nx = 6 + n_xc
     memo: dict[Any, Any] = {}
     pars, x0s, laps = [], [], []
-    same = 1
     for b, k in enumerate(idx):
         x0 = fast._initial_state(problems[k], n_xc, LP[rix[b], 0], LV[rix[b], 0])
         if x0 is None:
             return False
-        par, L, same_b = _controller_params(problems[k], n, memo)
+        par, L = _controller_params(problems[k], n, memo)
         pars.append(par)
         laps.append(L)
         x0s.append(x0)
-        same &= int(same_b)
     if layout is not None:
         mode = layout
     else:
@@ -1044,7 +1073,7 @@ def _run_group(
 
     t_k = time.perf_counter()
     kernel(
-        lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, int(lay.K), lay.erow,
+        lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
         lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
         int(second), int(vec), same, lay.PAR, nx, REC, RT, RL, out_rec, out_div, LW,
     )  # fmt: skip
