@@ -1,0 +1,547 @@
+"""The compiled part of the SIMD engine (:mod:`shoal.sim.throughput` is its driver).
+
+Arrays are packed in rows of :data:`LW` lanes: the state ``S[row, field, lane]``
+(fields ``_X`` .. ``_TRIG``), the parameters ``PAR[row, field, lane]`` (``_LAM1``
+.. ``_LDIAG``), the graph sums ``G[row, field, lane]``, the leader
+``LD[row, field, lane]`` and the records ``REC[record, row, field, lane]``.  They
+are flat arrays indexed through the unsigned helpers ``_s``, ``_p``, ``_g``,
+``_l`` and ``_rc``: every field of a row is a constant offset from one base
+pointer, and numba emits no negative-index wraparound, so LLVM sees affine
+addresses and vectorises every lane loop.  The lane-loop trip count ``W``
+(= LW) is passed in at run time; with the constant, LLVM unrolls the short loops
+into scalar code before its vectoriser sees them.
+
+:func:`build` compiles the kernel lazily (or loads it from numba's disk cache):
+``_k_many`` runs every chunk in parallel (``prange``), ``_k_chunk`` the whole rk4
+time loop of one chunk; the ``_k_*`` helpers are inlined into it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+#: Lanes per row of the packed kernel arrays, a compile-time constant: every field of a row sits at
+#: a constant offset from one base pointer, so the lane loops need one address register per array.
+LW = 8
+
+_FLAGS = frozenset({"contract", "arcp", "nsz", "afn"})
+_KERNEL: Callable[..., Any] | None = None
+
+
+# Fields of a row of the state array S (each LW lanes wide).
+_X = 0  # state eta, nu (0-5) and consensus states (6-8)
+_XI = 9  # input of the current rk4 stage; its 6-8 are z1 (the consensus state, or written by the decentralized law)
+_XN = 18  # rk4 accumulator of the next state
+_ZD = 27  # z1 dot
+_ZDD = 30  # z1 ddot
+_ND = 33  # 1 / (|e| + smoothing), 1 / (|e| (|e| + smoothing)^2)
+_W = 35  # w = z1 - sigma, what the neighbours see
+_TRIG = 38  # sin psi, cos psi, cos psi^2 of the stage input (a loop of their own: fewer live registers)
+NS = 41
+# Fields of a row of the graph-sum array G (apart from S, so that the sums over neighbours,
+# which read S, do not alias what they write).
+_GE, _GED = 0, 3  # formation disagreement e, its derivative e dot
+NG = 6
+# Fields of a row of the parameter array PAR.
+_LAM1, _LAM2, _SIG, _BETA, _ALPHA, _PIN = 0, 3, 6, 9, 10, 11
+_MC = 12  # controller model: M (5: M00 M11 M12 M21 M22), D (9), quadratic damping (9)
+_MP = 35  # true model, same pattern
+_MPI = 58  # true M^-1 (5)
+_IE2, _XI1, _XI2, _SM, _BSC, _USC, _FE, _LDIAG = 63, 64, 65, 66, 67, 68, 69, 70
+NPAR = 71
+#: Recorded fields per row: eta, nu, tau, z1d, z1d_dot, u (3 each).
+NREC = 18
+
+_PIO2_1 = 1.57079625129699707031e00  # pi/2 in three parts (cephes DP1..DP3 doubled); k * _PIO2_1 exact
+_PIO2_2 = 7.54978941586159635335e-08
+_PIO2_3 = 5.39030285815811905290e-15
+_TWO_OVER_PI = 0.63661977236758134308
+
+
+def _k_sincos(x: Any) -> Any:
+    """(sin x, cos x): reduction to [-pi/4, pi/4] by multiples of pi/2, cephes polynomials (~1 ulp)."""
+    kf = math.floor(x * _TWO_OVER_PI + 0.5)
+    r = ((x - kf * _PIO2_1) - kf * _PIO2_2) - kf * _PIO2_3
+    z = r * r
+    sp = r + r * z * (
+        ((((1.58962301576546568060e-10 * z - 2.50507477628578072866e-8) * z + 2.75573136213857245213e-6) * z
+            - 1.98412698295895385996e-4) * z + 8.33333333332211858878e-3) * z - 1.66666666666666307295e-1
+    )  # fmt: skip
+    cp = 1.0 - 0.5 * z + z * z * (
+        ((((-1.13585365213876817300e-11 * z + 2.08757008419747316778e-9) * z - 2.75573141792967388112e-7) * z
+            + 2.48015872888517045348e-5) * z - 1.38888888888730564116e-3) * z + 4.16666666666665929218e-2
+    )  # fmt: skip
+    q = np.int64(kf) & 3
+    s = cp if (q & 1) != 0 else sp
+    c = sp if (q & 1) != 0 else cp
+    s = -s if (q & 2) != 0 else s
+    c = -c if ((q + 1) & 2) != 0 else c
+    return s, c
+
+
+def _ix(i: Any) -> Any:
+    """A flat index as unsigned: numba then emits no negative-index wraparound, so LLVM sees
+    affine addresses (row base + constant + lane) and vectorises the lane loops."""
+    return np.uint64(i)
+
+
+def _s(r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of row r in the state array S."""
+    return np.uint64(r * (NS * LW) + f * LW + b)
+
+
+def _g(r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of row r in the graph-sum array G."""
+    return np.uint64(r * (NG * LW) + f * LW + b)
+
+
+def _p(r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of row r in the parameter array PAR."""
+    return np.uint64(r * (NPAR * LW) + f * LW + b)
+
+
+def _rc(rec: Any, R: Any, r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of row r (of R) in record ``rec`` of the record array REC."""
+    return np.uint64((rec * R + r) * (NREC * LW) + f * LW + b)
+
+
+def _l(r: Any, f: Any, b: Any) -> Any:
+    """Flat index of field f, lane b of leader row r in LD (position 0-2, velocity 3-5, acceleration 6-8)."""
+    return np.uint64(r * (9 * LW) + f * LW + b)
+
+
+def _k_cd(A: Any, r: Any, o: Any, b: Any, n0: Any, n1: Any, n2: Any) -> Any:
+    """C(nu) nu and D(nu) nu (linear + quadratic damping) of the model block at field ``o`` of row r, lane b."""
+    ca = A[_p(r, o + 1, b)] * n1 + A[_p(r, o + 2, b)] * n2
+    cb = A[_p(r, o, b)] * n0
+    au, av, ar = abs(n0), abs(n1), abs(n2)
+    f0 = A[_p(r, o + 5, b)] * n0 + A[_p(r, o + 6, b)] * n1 + A[_p(r, o + 7, b)] * n2
+    f1 = A[_p(r, o + 8, b)] * n0 + A[_p(r, o + 9, b)] * n1 + A[_p(r, o + 10, b)] * n2
+    f2 = A[_p(r, o + 11, b)] * n0 + A[_p(r, o + 12, b)] * n1 + A[_p(r, o + 13, b)] * n2
+    f0 -= A[_p(r, o + 14, b)] * au * n0
+    f1 -= (A[_p(r, o + 15, b)] * av + A[_p(r, o + 16, b)] * ar) * n1 + (A[_p(r, o + 17, b)] * av + A[_p(r, o + 18, b)] * ar) * n2
+    f2 -= (A[_p(r, o + 19, b)] * av + A[_p(r, o + 20, b)] * ar) * n1 + (A[_p(r, o + 21, b)] * av + A[_p(r, o + 22, b)] * ar) * n2
+    return -ca * n2, cb * n2, ca * n0 - cb * n1, f0, f1, f2
+
+
+def _k_law(S: Any, PAR: Any, r: Any, b: Any) -> Any:
+    """DSC law (dsc_law) of row r, lane b up to the model: u (earth frame) and the body-frame
+    acceleration command ``[ab0, ab1, u2]`` that tau = M [ab0, ab1, u2] + C(nu) nu + D(nu) nu realises."""
+    psi = S[_s(r, _XI + 2, b)]
+    sn, cs = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)]
+    n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+    zz0 = cs * n0 - sn * n1
+    zz1 = sn * n0 + cs * n1
+    rho = PAR[_p(r, _BSC, b)] * abs(psi)
+    rr = rho * rho
+    ie2 = PAR[_p(r, _IE2, b)]
+    l10, l11, l12 = PAR[_p(r, _LAM1, b)], PAR[_p(r, _LAM1 + 1, b)], PAR[_p(r, _LAM1 + 2, b)]
+    l20, l21, l22 = PAR[_p(r, _LAM2, b)], PAR[_p(r, _LAM2 + 1, b)], PAR[_p(r, _LAM2 + 2, b)]
+    zd0, zd1, zd2 = S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)]
+    s1 = S[_s(r, _XI, b)] - S[_s(r, _XI + 6, b)]
+    s2 = zz0 - (zd0 - l10 * s1)
+    u0 = (S[_s(r, _ZDD, b)] - l10 * (zz0 - zd0)) - l20 * s2 - s2 * rr * ie2
+    s1 = S[_s(r, _XI + 1, b)] - S[_s(r, _XI + 7, b)]
+    s2 = zz1 - (zd1 - l11 * s1)
+    u1 = (S[_s(r, _ZDD + 1, b)] - l11 * (zz1 - zd1)) - l21 * s2 - s2 * rr * ie2
+    s1 = psi - S[_s(r, _XI + 8, b)]
+    s2 = n2 - (zd2 - l12 * s1)
+    u2 = (S[_s(r, _ZDD + 2, b)] - l12 * (n2 - zd2)) - l22 * s2
+    ab0 = (cs * u0 + sn * u1) + n2 * n1
+    ab1 = (-sn * u0 + cs * u1) - n2 * n0
+    return u0, u1, u2, ab0, ab1
+
+
+def _k_dsc(S: Any, PAR: Any, r: Any, b: Any) -> Any:
+    """DSC law (dsc_law) of row r, lane b: tau, u, C nu, D nu of the controller's model."""
+    u0, u1, u2, ab0, ab1 = _k_law(S, PAR, r, b)
+    n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+    k0, k1, k2, f0, f1, f2 = _k_cd(PAR, r, _MC, b, n0, n1, n2)
+    t0 = PAR[_p(r, _MC, b)] * ab0 + k0 + f0
+    t1 = (PAR[_p(r, _MC + 1, b)] * ab1 + PAR[_p(r, _MC + 2, b)] * u2) + k1 + f1
+    t2 = (PAR[_p(r, _MC + 3, b)] * ab1 + PAR[_p(r, _MC + 4, b)] * u2) + k2 + f2
+    return t0, t1, t2, u0, u1, u2, k0, k1, k2, f0, f1, f2
+
+
+def _k_stage(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, hb: Any, ha: Any) -> None:
+    """Plant and rk4 stage sums of row r, lane b, given the model acceleration ``a`` = M^-1 (tau - C nu - D nu):
+    kinematics, uncertainty, Xn += hb * Xdot, next stage input Xi = X + ha * Xdot, what the neighbours see."""
+    psi = S[_s(r, _XI + 2, b)]
+    sn, cs, cq = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)]
+    n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+    mi0, mi1, mi3 = PAR[_p(r, _MPI, b)], PAR[_p(r, _MPI + 1, b)], PAR[_p(r, _MPI + 3, b)]
+    us = PAR[_p(r, _USC, b)] * psi
+    d0 = us * sn
+    d1 = us * cq
+    fb = PAR[_p(r, _FE, b)]
+    x0 = cs * n0 - sn * n1
+    x1 = sn * n0 + cs * n1
+    x3 = a0 + fb * (cs * d0 + sn * d1) - (1.0 - fb) * (mi0 * d0)
+    x4 = a1 + fb * (-sn * d0 + cs * d1) - (1.0 - fb) * (mi1 * d1)
+    x5 = a2 - (1.0 - fb) * (mi3 * d1)
+    S[_s(r, _XN, b)] += hb * x0
+    S[_s(r, _XN + 1, b)] += hb * x1
+    S[_s(r, _XN + 2, b)] += hb * n2
+    S[_s(r, _XN + 3, b)] += hb * x3
+    S[_s(r, _XN + 4, b)] += hb * x4
+    S[_s(r, _XN + 5, b)] += hb * x5
+    S[_s(r, _XI, b)] = S[_s(r, _X, b)] + ha * x0
+    S[_s(r, _XI + 1, b)] = S[_s(r, _X + 1, b)] + ha * x1
+    S[_s(r, _XI + 2, b)] = S[_s(r, _X + 2, b)] + ha * n2
+    S[_s(r, _XI + 3, b)] = S[_s(r, _X + 3, b)] + ha * x3
+    S[_s(r, _XI + 4, b)] = S[_s(r, _X + 4, b)] + ha * x4
+    S[_s(r, _XI + 5, b)] = S[_s(r, _X + 5, b)] + ha * x5
+    # consensus states (decentralized: unused fields, finite, overwritten before use)
+    v0, v1, v2 = S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)]
+    S[_s(r, _XN + 6, b)] += hb * v0
+    S[_s(r, _XN + 7, b)] += hb * v1
+    S[_s(r, _XN + 8, b)] += hb * v2
+    y0 = S[_s(r, _X + 6, b)] + ha * v0
+    y1 = S[_s(r, _X + 7, b)] + ha * v1
+    y2 = S[_s(r, _X + 8, b)] + ha * v2
+    S[_s(r, _XI + 6, b)], S[_s(r, _XI + 7, b)], S[_s(r, _XI + 8, b)] = y0, y1, y2
+    S[_s(r, _W, b)] = y0 - PAR[_p(r, _SIG, b)]
+    S[_s(r, _W + 1, b)] = y1 - PAR[_p(r, _SIG + 1, b)]
+    S[_s(r, _W + 2, b)] = y2 - PAR[_p(r, _SIG + 2, b)]
+
+
+def _k_laplacian(G: Any, acc: Any, S: Any, src: Any, r: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any,
+                 elane: Any, ewt: Any, W: Any) -> None:  # fmt: skip
+    """G[r, acc:acc+3] += sum over the off-diagonal entries of row r of L of L_rj S[j, src:src+3].
+
+    Lanes layout: between rows (CSR ``ptr``/``nbr``, weights ``lapv[edge, lane]``).  Slots
+    layout: by gathers, row r's ELL slots ``q = eptr[r] .. eptr[r + 1] - 1``, slot q of lane b
+    naming lane ``elane[q, b]`` of row ``erow[q, b]`` with weight ``ewt[q, b]`` (flat arrays,
+    LW lanes per slot).
+    """
+    for q in range(ptr[r], ptr[r + 1]):
+        j = nbr[q]
+        for b in range(W):
+            lw = lapv[_ix(q * LW + b)]
+            G[_g(r, acc, b)] += lw * S[_s(j, src, b)]
+            G[_g(r, acc + 1, b)] += lw * S[_s(j, src + 1, b)]
+            G[_g(r, acc + 2, b)] += lw * S[_s(j, src + 2, b)]
+    for q in range(eptr[r], eptr[r + 1]):
+        for b in range(W):
+            j, c, lw = erow[_ix(q * LW + b)], elane[_ix(q * LW + b)], ewt[_ix(q * LW + b)]
+            G[_g(r, acc, b)] += lw * S[_s(j, src, c)]
+            G[_g(r, acc + 1, b)] += lw * S[_s(j, src + 1, c)]
+            G[_g(r, acc + 2, b)] += lw * S[_s(j, src + 2, c)]
+
+
+def _k_leader(LD: Any, rix: Any, P: Any, V: Any, A: Any, nl: Any, W: Any) -> None:
+    """LD[_l(row, 0:9, lane)] = position, velocity, acceleration of the lane's reference (``P[x]`` etc.)."""
+    for lr in range(nl):
+        for b in range(W):
+            x = rix[_ix(lr * LW + b)]
+            LD[_l(lr, 0, b)], LD[_l(lr, 1, b)], LD[_l(lr, 2, b)] = P[x, 0], P[x, 1], P[x, 2]
+            LD[_l(lr, 3, b)], LD[_l(lr, 4, b)], LD[_l(lr, 5, b)] = V[x, 0], V[x, 1], V[x, 2]
+            LD[_l(lr, 6, b)], LD[_l(lr, 7, b)], LD[_l(lr, 8, b)] = A[x, 0], A[x, 1], A[x, 2]
+
+
+def _k_chunk(
+    S: Any, G: Any, PAR: Any, LD: Any, nx: Any, bad: Any, badp: Any, alive: Any, pid: Any, lrow: Any, rix: Any,
+    ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any, W: Any, cmap: Any, P: Any, V: Any,
+    A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any,
+    REC: Any, RT: Any, RL: Any, out_rec: Any, out_div: Any,
+) -> None:  # fmt: skip
+    """The whole rk4 time loop of one chunk: ``S[_s(row, field, lane)]``, ``PAR[_p(row, field, lane)]``.
+
+    Rows are :data:`LW` lanes wide; every lane loop runs ``W`` (= LW, passed in at run time so
+    that LLVM vectorises the loops instead of unrolling them).  Per row and stage: the
+    disagreement's start, one loop per graph neighbour, the consensus rate (which starts
+    e-dot), the neighbour loops for e-dot, the rate's derivative, sin/cos, and one fused loop
+    for the DSC law, the plant, the rk4 stage sums and what the neighbours see next
+    (``w = z1 - sigma``); the end of a step is one loop per row.
+    """
+    R = S.shape[0] // (NS * LW)
+    nl = LD.shape[0] // (9 * LW)
+    n_steps = P.shape[1]
+    hb0, hb1 = h / 6.0, h / 3.0
+    n_alive = 0
+    for r in range(R):
+        for b in range(W):
+            n_alive += alive[_ix(r * LW + b)]
+    rec = 0
+    for k in range(-1, n_steps):
+        for st in range(5):
+            if st < 4:
+                if k < 0:
+                    continue
+                cs_ = cmap[st]
+                _k_leader(LD, rix, P[:, k, cs_], V[:, k, cs_], A[:, k, cs_], nl, W)
+                hb = hb0 if (st == 0 or st == 3) else hb1
+                ha = h if st == 2 else 0.5 * h
+            else:
+                if k >= 0:  # end of the step: X <- Xn, divergence check, what the neighbours see
+                    for r in range(R):
+                        for b in range(W):
+                            flag = 0
+                            for m in range(6):
+                                v = S[_s(r, _XN + m, b)]
+                                S[_s(r, _X + m, b)] = v
+                                S[_s(r, _XI + m, b)] = v
+                                flag |= 0 if abs(v) < thr else 1
+                            bad[_ix(r * LW + b)] |= flag
+                        if nx > 6:
+                            for b in range(W):
+                                flag = 0
+                                for m in range(6, 9):
+                                    v = S[_s(r, _XN + m, b)]
+                                    S[_s(r, _X + m, b)] = v
+                                    S[_s(r, _XI + m, b)] = v
+                                    S[_s(r, _W + m - 6, b)] = v - PAR[_p(r, _SIG + m - 6, b)]
+                                    flag |= 0 if abs(v) < thr else 1
+                                bad[_ix(r * LW + b)] |= flag
+                    for r in range(R):  # the lanes of one problem (slot layout) diverge together
+                        for b in range(W):
+                            badp[r * LW + b] = 0
+                    for r in range(R):
+                        for b in range(W):
+                            badp[pid[_ix(r * LW + b)]] |= bad[_ix(r * LW + b)]
+                    for r in range(R):
+                        for b in range(W):
+                            bad[_ix(r * LW + b)] = badp[pid[_ix(r * LW + b)]]
+                    for r in range(R):
+                        for b in range(W):
+                            if bad[_ix(r * LW + b)] != 0:
+                                bad[_ix(r * LW + b)] = 0
+                                if alive[_ix(r * LW + b)] != 0:
+                                    alive[_ix(r * LW + b)] = 0
+                                    n_alive -= 1
+                                    out_div[_ix(r * LW + b)] = k
+                                    out_rec[_ix(r * LW + b)] = rec
+                                for m in range(nx):  # a dead lane continues on zeros (finite, cheap)
+                                    S[_s(r, _X + m, b)] = 0.0
+                                    S[_s(r, _XI + m, b)] = 0.0
+                                    S[_s(r, _XN + m, b)] = 0.0
+                                if ctrl != 0:
+                                    for m in range(3):
+                                        S[_s(r, _W + m, b)] = -PAR[_p(r, _SIG + m, b)]
+                    if n_alive == 0:
+                        return
+                    if (k + 1) % rec_every != 0:
+                        break
+                _k_leader(LD, rix, LP[:, k + 1], LV[:, k + 1], LA[:, k + 1], nl, W)
+                hb = 0.0
+                ha = 0.0
+            # ---------------- desired trajectory z1 (into Xi 6-8), zd, zdd for every row
+            if ctrl == 0:  # decentralized: polar offsets from the leader (eq. 3.2.3)
+                for r in range(R):
+                    lr = lrow[r]
+                    for b in range(W):
+                        lp0, lp1, lp2 = LD[_l(lr, 0, b)], LD[_l(lr, 1, b)], LD[_l(lr, 2, b)]
+                        sn, cs = _k_sincos(lp2 + PAR[_p(r, _ALPHA, b)])
+                        bb = PAR[_p(r, _BETA, b)]
+                        wl, wd = LD[_l(lr, 5, b)], LD[_l(lr, 8, b)]
+                        S[_s(r, _XI + 6, b)] = lp0 + bb * cs
+                        S[_s(r, _XI + 7, b)] = lp1 + bb * sn
+                        S[_s(r, _XI + 8, b)] = lp2
+                        S[_s(r, _ZD, b)] = LD[_l(lr, 3, b)] - bb * sn * wl
+                        S[_s(r, _ZD + 1, b)] = LD[_l(lr, 4, b)] + bb * cs * wl
+                        S[_s(r, _ZD + 2, b)] = wl
+                        S[_s(r, _ZDD, b)] = LD[_l(lr, 6, b)] - bb * cs * wl * wl - bb * sn * wd
+                        S[_s(r, _ZDD + 1, b)] = LD[_l(lr, 7, b)] - bb * sn * wl * wl + bb * cs * wd
+                        S[_s(r, _ZDD + 2, b)] = wd
+            else:  # consensus generator (3.2.6): e_i = p_i (w_i - leader) + L_ii w_i + sum_{j != i} L_ij w_j
+                for r in range(R):
+                    lr = lrow[r]
+                    for b in range(W):
+                        pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+                        for m in range(3):
+                            w_ = S[_s(r, _W + m, b)]
+                            G[_g(r, _GE + m, b)] = pi * (w_ - LD[_l(lr, m, b)]) + ld * w_
+                    _k_laplacian(G, _GE, S, _W, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
+                    # consensus rate zd = -xi1 e - xi2 e / (|e| + smoothing), and the own-row part of
+                    # e_dot = p_i (zd_i - leader velocity) + L_ii zd_i (the neighbours' part follows)
+                    if vec:
+                        for b in range(W):
+                            e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
+                            nrm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                            den = nrm + PAR[_p(r, _SM, b)]
+                            ns = nrm if nrm > 0.0 else 1.0
+                            # one division for 1 / den and 1 / |e| (finite while |e| (|e| + smoothing) > 1e-308)
+                            inv = 1.0 / (den * ns)
+                            iden = ns * inv
+                            S[_s(r, _ND, b)] = iden
+                            S[_s(r, _ND + 1, b)] = (den * inv) * (iden * iden)
+                            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+                            pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+                            for m, e_ in ((0, e0), (1, e1), (2, e2)):
+                                z = -x1 * e_ - x2 * (e_ * iden)
+                                S[_s(r, _ZD + m, b)] = z
+                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, 3 + m, b)]) + ld * z
+                    else:
+                        for b in range(W):
+                            x1, x2, sm = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)], PAR[_p(r, _SM, b)]
+                            pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+                            for m in range(3):
+                                e_ = G[_g(r, _GE + m, b)]
+                                z = -x1 * e_ - x2 * (e_ / (abs(e_) + sm))
+                                S[_s(r, _ZD + m, b)] = z
+                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, 3 + m, b)]) + ld * z
+                for r in range(R):
+                    if second != 0:
+                        for b in range(W):
+                            for m in range(3):
+                                S[_s(r, _ZDD + m, b)] = 0.0
+                        continue
+                    # analytic z1d_ddot from e_dot = disagreement of zd with the leader velocity
+                    _k_laplacian(G, _GED, S, _ZD, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
+                    if vec:
+                        for b in range(W):
+                            e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
+                            d0, d1, d2 = G[_g(r, _GED, b)], G[_g(r, _GED + 1, b)], G[_g(r, _GED + 2, b)]
+                            iden = S[_s(r, _ND, b)]
+                            qq = (e0 * d0 + e1 * d1 + e2 * d2) * S[_s(r, _ND + 1, b)]
+                            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+                            S[_s(r, _ZDD, b)] = -x1 * d0 - x2 * (d0 * iden - e0 * qq)
+                            S[_s(r, _ZDD + 1, b)] = -x1 * d1 - x2 * (d1 * iden - e1 * qq)
+                            S[_s(r, _ZDD + 2, b)] = -x1 * d2 - x2 * (d2 * iden - e2 * qq)
+                    else:
+                        for b in range(W):
+                            sm = PAR[_p(r, _SM, b)]
+                            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+                            for m in range(3):
+                                a_ = abs(G[_g(r, _GE + m, b)]) + sm
+                                d_ = G[_g(r, _GED + m, b)]
+                                S[_s(r, _ZDD + m, b)] = -x1 * d_ - x2 * (d_ * sm / (a_ * a_))
+            # ---------------- sin/cos of the stage input, then the DSC law, plant and rk4 stage sums
+            for r in range(R):
+                for b in range(W):
+                    psi = S[_s(r, _XI + 2, b)]
+                    sn, cs = _k_sincos(psi)
+                    _, cq = _k_sincos(psi * psi)
+                    S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)] = sn, cs, cq
+            if st == 4:  # record (dead lanes too: their records past out_rec are never read)
+                for r in range(R):
+                    for b in range(W):
+                        t0, t1, t2, u0, u1, u2, k0, k1, k2, f0, f1, f2 = _k_dsc(S, PAR, r, b)
+                        for m in range(6):
+                            REC[_rc(rec, R, r, m, b)] = S[_s(r, _XI + m, b)]
+                        REC[_rc(rec, R, r, 6, b)], REC[_rc(rec, R, r, 7, b)], REC[_rc(rec, R, r, 8, b)] = t0, t1, t2
+                        for m in range(3):
+                            REC[_rc(rec, R, r, 9 + m, b)] = S[_s(r, _XI + 6 + m, b)]
+                            REC[_rc(rec, R, r, 12 + m, b)] = S[_s(r, _ZD + m, b)]
+                        REC[_rc(rec, R, r, 15, b)], REC[_rc(rec, R, r, 16, b)], REC[_rc(rec, R, r, 17, b)] = u0, u1, u2
+                RT[rec] = times[k + 1]
+                for lr in range(nl):
+                    for m in range(3):
+                        for b in range(W):
+                            RL[_ix((rec * nl + lr) * (3 * LW) + m * LW + b)] = LD[_l(lr, m, b)]
+                rec += 1
+                continue
+            for r in range(R):
+                if same != 0:
+                    # the controller's model is the plant's: M^-1 (tau - C nu - D nu) = [ab0, ab1, u2]
+                    # exactly, so tau itself is only evaluated where it is recorded
+                    for b in range(W):
+                        u0, u1, u2, ab0, ab1 = _k_law(S, PAR, r, b)
+                        _k_stage(S, PAR, r, b, ab0, ab1, u2, hb, ha)
+                else:
+                    for b in range(W):
+                        t0, t1, t2, u0, u1, u2, k0, k1, k2, f0, f1, f2 = _k_dsc(S, PAR, r, b)
+                        n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+                        k0, k1, k2, f0, f1, f2 = _k_cd(PAR, r, _MP, b, n0, n1, n2)  # C nu, D nu of the true model
+                        g0, g1, g2 = t0 - k0 - f0, t1 - k1 - f1, t2 - k2 - f2
+                        a0 = PAR[_p(r, _MPI, b)] * g0
+                        a1 = PAR[_p(r, _MPI + 1, b)] * g1 + PAR[_p(r, _MPI + 2, b)] * g2
+                        a2 = PAR[_p(r, _MPI + 3, b)] * g1 + PAR[_p(r, _MPI + 4, b)] * g2
+                        _k_stage(S, PAR, r, b, a0, a1, a2, hb, ha)
+    for r in range(R):
+        for b in range(W):
+            if alive[_ix(r * LW + b)] != 0:
+                out_rec[_ix(r * LW + b)] = rec
+
+
+def _k_many(
+    X0: Any, nrows: Any, pid: Any, lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any,
+    elane: Any, ewt: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any,
+    rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any,
+    RL: Any, out_rec: Any, out_div: Any, W: Any,
+) -> None:  # fmt: skip
+    """Every chunk (leading axis of the flat per-chunk arrays) in parallel: one ``_k_chunk`` call each.
+
+    ``W`` is :data:`LW`, passed in at run time: the lane loops then keep an unknown trip count
+    (LLVM vectorises them with a 4-wide body instead of unrolling them into scalar code).
+
+    The work arrays are allocated here and every array is passed as its own copy or slice,
+    so that ``_k_chunk`` (compiled with ``noalias`` arguments) needs no runtime alias checks.
+    """
+    n_rec = RT.shape[1]
+    for c in prange(X0.shape[0]):
+        R = nrows[c]
+        nl = n_lr[c]
+        ne = eptr[c, R]  # ELL slots of the chunk (slots layout)
+        S = np.zeros(R * NS * LW)
+        par = PAR[c, : R * NPAR * LW].copy()
+        x0 = X0[c]
+        for r in range(R):
+            for m in range(nx):
+                for b in range(LW):
+                    v = x0[(r * nx + m) * LW + b]
+                    S[_s(r, _X + m, b)] = v
+                    S[_s(r, _XI + m, b)] = v
+                    S[_s(r, _XN + m, b)] = v
+            if ctrl != 0:
+                for m in range(3):
+                    for b in range(LW):
+                        S[_s(r, _W + m, b)] = S[_s(r, _XI + 6 + m, b)] - par[_p(r, _SIG + m, b)]
+        _k_chunk(
+            S, np.zeros(R * NG * LW), par, np.zeros(nl * 9 * LW), nx, np.zeros(R * LW, dtype=np.int64),
+            np.zeros(R * LW, dtype=np.int64), np.ones(R * LW, dtype=np.int64), pid[c, : R * LW].copy(), lrow[c, :R].copy(),
+            rix[c, : nl * LW].copy(), ptr, nbr, lapv[c].copy(), eptr[c, : R + 1].copy(), erow[c, : ne * LW].copy(),
+            elane[c, : ne * LW].copy(), ewt[c, : ne * LW].copy(), W, cmap, P, V, A, LP, LV, LA, times, h,
+            rec_every, thr, ctrl, second, vec, same, REC[c, : n_rec * R * NREC * LW], RT[c],
+            RL[c, : n_rec * nl * 3 * LW], out_rec[c, : R * LW], out_div[c, : R * LW],
+        )  # fmt: skip
+
+
+prange = range  # replaced by numba.prange when the kernel is built
+
+
+def _compile_noalias(dispatcher: Any) -> bool:
+    """Compile ``dispatcher`` with numba's ``noalias`` flag: every array argument is marked ``noalias``.
+
+    numba has the flag (``Flags.noalias``) but no public option for it; the dispatcher's
+    flag hook is used instead.  ``_k_many`` passes each chunk's own work and output arrays
+    and only reads the shared ones, so the promise holds, and LLVM vectorises the lane loops
+    without runtime alias checks (which otherwise cost more than the loop at small chunks).
+    Returns False (slower code, same results) where the hook does not exist.
+    """
+    compiler = getattr(dispatcher, "_compiler", None)
+    base = getattr(compiler, "_customize_flags", None)
+    if base is None:
+        return False
+
+    def customize(flags: Any) -> Any:
+        flags = base(flags)
+        flags.noalias = True
+        return flags
+
+    compiler._customize_flags = customize  # type: ignore[union-attr]
+    return True
+
+
+def build() -> Callable[..., Any]:
+    """Compile (or load from numba's disk cache) the parallel kernel; imports numba lazily."""
+    global _KERNEL
+    if _KERNEL is not None:
+        return _KERNEL
+    import numba
+
+    flags = set(_FLAGS)
+    g = globals()
+    helpers = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_sincos", "_k_cd", "_k_law", "_k_dsc", "_k_stage", "_k_laplacian")
+    for name in (*helpers, "_k_leader"):
+        g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, inline="always")(g[name])
+    chunk = numba.njit(cache=True, error_model="numpy", fastmath=flags)(g["_k_chunk"])
+    _compile_noalias(chunk)
+    g["_k_chunk"] = chunk
+    g["prange"] = numba.prange
+    _KERNEL = numba.njit(cache=True, error_model="numpy", fastmath=flags, parallel=True)(g["_k_many"])
+    return _KERNEL
