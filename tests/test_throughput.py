@@ -312,3 +312,19 @@ def test_divergence_in_both_layouts(layout: str) -> None:
         ref = simulate(p, integrator=rk4(0.01), record_every=10, divergence_threshold=1e3, engine="numpy")
         assert_close(ref, r)
     assert res[1].status == "diverged" and res[0].status == "ok" and res[2].status == "ok"
+
+
+@pytest.mark.parametrize(
+    ("x", "shape", "ok"),
+    [(1.0, (6, 3), True), ([1.0, 2.0, 3.0], (6, 3), True), (np.ones((6, 1)), (6, 3), True), (np.ones((6, 3)), (6, 3), True),
+     (np.ones((5, 3)), (6, 3), False), (np.ones((6, 2)), (6, 3), False), (np.ones((2, 6, 3)), (6, 3), False),
+     (np.ones(6), (6,), True), (np.ones(7), (6,), False), ("a", (6,), False)],
+)  # fmt: skip
+def test_parameter_shape_check_matches_numpy_broadcasting(x: object, shape: tuple[int, ...], ok: bool) -> None:
+    assert tp._fits(x, shape) is ok
+    try:
+        np.broadcast_to(np.asarray(x, dtype=float), shape)
+        fits = True
+    except (ValueError, TypeError):
+        fits = False
+    assert fits is ok

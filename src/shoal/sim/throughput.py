@@ -141,6 +141,16 @@ def _fleet_ok(fl: object, n: int) -> bool:
     return not (fl.M[:, rows, cols].any() or fl.M_inv[:, rows, cols].any())
 
 
+def _fits(x: object, shape: tuple[int, ...]) -> bool:
+    """True if ``x`` (a number or array of numbers) broadcasts to ``shape`` (a cheap test:
+    ``np.broadcast_to`` costs ~8 µs a call, and a batch makes several per problem)."""
+    try:
+        s = np.shape(np.asarray(x, dtype=float))
+    except (TypeError, ValueError):
+        return False
+    return len(s) <= len(shape) and all(a in (1, b) for a, b in zip(s[::-1], shape[::-1], strict=False))
+
+
 def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str | None:
     """Why the kernel cannot run problem ``p`` (None: it can); ``memo`` caches the checks by object
     (controller and plant, and fleets), so problems that share them are checked once."""
@@ -163,13 +173,10 @@ def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
             return "consensus norm not supported"
         if not isinstance(ctrl.graph, CommGraph) or ctrl.graph.n_agents != n:
             return "graph does not match the fleet"
-        if fast._per_agent(ctrl.sigma, n) is None:
+        if not _fits(ctrl.sigma, (n, 3)):
             return "sigma shape"
     elif type(ctrl) is DecentralizedDSC:
-        try:
-            np.broadcast_to(np.asarray(ctrl.beta, dtype=float), (n,))
-            np.broadcast_to(np.asarray(ctrl.alpha, dtype=float), (n,))
-        except (ValueError, TypeError):
+        if not (_fits(ctrl.beta, (n,)) and _fits(ctrl.alpha, (n,))):
             return "beta/alpha shape"
     else:
         return f"controller {type(ctrl).__name__} is not supported by the throughput kernel"
@@ -181,7 +188,7 @@ def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
     if not (memo[id(ctrl.fleet)] and memo[id(p.plant.fleet)]):
         return "vehicle models do not have the xz-symmetric mass-matrix pattern"
     g = ctrl.gains
-    if fast._per_agent(g.lambda1, n) is None or fast._per_agent(g.lambda2, n) is None:
+    if not (_fits(g.lambda1, (n, 3)) and _fits(g.lambda2, (n, 3))):
         return "gain shapes"
     return None
 
@@ -358,20 +365,20 @@ def _controller_params(p: FleetProblem, n: int, memo: dict[Any, Any]) -> tuple[F
         memo[fkey] = _fleet_blocks(ct.fleet, plant.fleet, n)
     out = memo[fkey].copy()
     g = ct.gains
-    out[:, _LAM1 : _LAM1 + 3] = np.broadcast_to(np.asarray(g.lambda1, dtype=float), (n, 3))
-    out[:, _LAM2 : _LAM2 + 3] = np.broadcast_to(np.asarray(g.lambda2, dtype=float), (n, 3))
+    out[:, _LAM1 : _LAM1 + 3] = np.asarray(g.lambda1, dtype=float)
+    out[:, _LAM2 : _LAM2 + 3] = np.asarray(g.lambda2, dtype=float)
     out[:, _IE2] = 1.0 / (2.0 * float(g.epsilon))
     if isinstance(ct, ConsensusDSC):
         cg = ct.consensus
         out[:, _XI1], out[:, _XI2], out[:, _SM] = float(cg.xi1), float(cg.xi2), float(cg.smoothing)
-        out[:, _SIG : _SIG + 3] = np.broadcast_to(np.asarray(ct.sigma, dtype=float), (n, 3))
+        out[:, _SIG : _SIG + 3] = np.asarray(ct.sigma, dtype=float)
         L = np.asarray(ct.graph.laplacian, dtype=float)
         out[:, _PIN] = np.asarray(ct.graph.pinning, dtype=float)
         out[:, _LDIAG] = np.diag(L)  # the kernel adds the diagonal of L itself; the graph arrays hold the rest
     else:
         L = np.zeros((n, n))
-        out[:, _BETA] = np.broadcast_to(np.asarray(ct.beta, dtype=float), (n,))
-        out[:, _ALPHA] = np.broadcast_to(np.asarray(ct.alpha, dtype=float), (n,))
+        out[:, _BETA] = np.asarray(ct.beta, dtype=float)
+        out[:, _ALPHA] = np.asarray(ct.alpha, dtype=float)
     out[:, _BSC] = _unc(ct.bound)[0]
     out[:, _USC] = _unc(plant.uncertainty)[1]
     out[:, _FE] = 1.0 if plant.uncertainty.frame == "earth_acceleration" else 0.0
