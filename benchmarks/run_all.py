@@ -39,7 +39,7 @@ from shoal.vehicles import FleetModel, ThesisUncertainty, get_vehicle
 REF = Reference.from_text("15*sin(t/8)", "t/3", "pi/6")
 #: hand count of the floating-point operations the SIMD kernel executes for one agent-step (rk4,
 #: semi-decentralized consensus DSC, vector norm, analytic z1d_ddot, Fig. 3.2 graph: 2 off-diagonal
-#: neighbours per agent; add/mul/sqrt/div 1, FMA 2), from shoal/sim/throughput.py, per stage:
+#: neighbours per agent; add/mul/sqrt/div 1, FMA 2), from shoal/sim/simd_kernel.py, per stage:
 #: disagreement start 12 + neighbour sums 2 x 6 x 2 + rate, norm and e-dot start 38 + z1d_ddot 24 +
 #: two sin/cos 79 + DSC law 51 + plant and rk4 stage sums 70 = 298; x 4 stages + end of step 3 = 1195.
 #: (The plant's M^-1 (tau - C nu - D nu) is the law's [ab0, ab1, u2] exactly when controller and

@@ -62,7 +62,7 @@ from shoal.faults.actuator import FaultyActuators
 from shoal.faults.fdi import FDIModel
 from shoal.graphs.graph import CommGraph
 from shoal.sim.integrators import ExplicitRK
-from shoal.sim.result import Result
+from shoal.sim.result import Result, divergence_message
 from shoal.vehicles.model import FleetModel
 from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
 
@@ -1515,10 +1515,7 @@ def _make_result(
     if k_div >= 0:
         status = "diverged"
         t_div = float(times[k_div + 1])
-        message = (
-            f"state left |x| < {divergence_threshold:g} (or became NaN) at t = {t_div:.3f} s; "
-            "the closed loop is unstable for these gains/faults, or dt is too large"
-        )
+        message = divergence_message(divergence_threshold, t_div)
     meta: dict[str, object] = {"integrator": integrator.name, "dt": integrator.dt, "record_every": record_every}
     if snapped:
         meta["events_snapped"] = ", ".join(snapped)

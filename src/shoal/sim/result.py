@@ -26,6 +26,14 @@ UNITS_BODY = ("m/s", "m/s", "rad/s")
 UNITS_FORCE = ("N", "N", "N m")
 
 
+def divergence_message(threshold: float, t_diverged: float) -> str:
+    """The message of a fixed-step run that left ``|x| < threshold`` at ``t_diverged`` (every engine's)."""
+    return (
+        f"state left |x| < {threshold:g} (or became NaN) at t = {t_diverged:.3f} s; "
+        "the closed loop is unstable for these gains/faults, or dt is too large"
+    )
+
+
 @dataclass(frozen=True)
 class Result:
     """Recorded trajectories of one run.

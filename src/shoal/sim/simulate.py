@@ -15,7 +15,7 @@ from shoal.errors import SimulationError
 from shoal.formation.reference import Reference
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
 from shoal.sim.plant import FleetPlant
-from shoal.sim.result import Result
+from shoal.sim.result import Result, divergence_message
 
 FloatArray = NDArray[np.float64]
 
@@ -345,10 +345,7 @@ def _simulate_fixed(
         if not np.all(np.abs(X) < threshold):  # also catches NaN
             status = "diverged"
             t_div = float(times[k + 1])
-            message = (
-                f"state left |x| < {threshold:g} (or became NaN) at t = {t_div:.3f} s; "
-                "the closed loop is unstable for these gains/faults, or dt is too large"
-            )
+            message = divergence_message(threshold, t_div)
             break
         if (k + 1) % record_every == 0:
             t_sw = times[k] + h * left

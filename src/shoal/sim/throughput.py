@@ -62,7 +62,7 @@ from shoal.control.schemes import ConsensusDSC, DecentralizedDSC
 from shoal.graphs.graph import CommGraph
 from shoal.sim import fast
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
-from shoal.sim.result import Result
+from shoal.sim.result import Result, divergence_message
 from shoal.sim.simd_kernel import (
     _ALPHA,
     _BETA,
@@ -233,8 +233,8 @@ def supports_many(problems: Sequence[FleetProblem], integrator: Integrator | Non
 
 # ---------------------------------------------------------------- driver
 def _mass5(M: FloatArray) -> FloatArray:
-    """(5, N): M[0,0], M[1,1], M[1,2], M[2,1], M[2,2] of (N, 3, 3) xz-symmetric matrices."""
-    return M[:, (0, 1, 1, 2, 2), (0, 1, 2, 1, 2)].T
+    """(N, 5): M[0,0], M[1,1], M[1,2], M[2,1], M[2,2] of (N, 3, 3) xz-symmetric matrices."""
+    return M[:, (0, 1, 1, 2, 2), (0, 1, 2, 1, 2)]
 
 
 def _models_match(fc: FleetModel, fp: FleetModel) -> bool:
@@ -288,16 +288,17 @@ def simulate_many(
     """Run ``problems`` in the SIMD kernel; ``None`` if any of them is not supported.
 
     Parameters are those of :func:`shoal.sim.batch.simulate_batch`.  Problems are
-    grouped by (agents, steps, start time, scheme options), one kernel call per
-    group; results come back in input order.  A group of at least
+    grouped by (agents, steps, start time, scheme options, whether the controller's
+    model is the plant's), one kernel call per group; results come back in input order.  A group of at least
     :data:`MIN_BATCH` problems of at most :data:`LANES_MAX_AGENTS` agents runs one
     problem per lane, any other group (a single run included) one agent per lane
     (:class:`_Layout`); the numbers are the same either way.  ``chunk`` is the
     number of lanes per thread task of the slots layout (default: a thread's share
     of the group, at most :data:`SLOT_ROWS` rows; the lanes layout always hands out
     :data:`LW` problems per task); ``stats`` gets wall times ``prepare``,
-    ``kernel`` (including the first compilation or cache load) and ``results``.  ``check=False`` skips the support
-    check for callers that made it (:func:`supported_indices`).
+    ``kernel`` (including the first compilation or cache load) and ``results``.
+    ``check=False`` skips the support check for callers that made it
+    (:func:`supported_indices`).
     """
     from shoal.errors import SimulationError
 
@@ -344,10 +345,10 @@ def _fleet_blocks(fc: FleetModel, fp: FleetModel, n: int) -> FloatArray:
     """(n, NPAR) matrix holding the model blocks of controller fleet ``fc`` and plant fleet ``fp``."""
     out = np.zeros((n, NPAR))
     for off, fl in ((_MC, fc), (_MP, fp)):
-        out[:, off : off + 5] = _mass5(fl.M).T
+        out[:, off : off + 5] = _mass5(fl.M)
         out[:, off + 5 : off + 14] = fl.D.reshape(n, 9)
         out[:, off + 14 : off + 23] = fl.quadratic
-    out[:, _MPI : _MPI + 5] = _mass5(fp.M_inv).T
+    out[:, _MPI : _MPI + 5] = _mass5(fp.M_inv)
     return out
 
 
@@ -393,7 +394,7 @@ class _Layout:
     row i = agent i (every formula is a loop over problems; graph coupling between rows,
     one CSR pattern for the group).  ``"slots"``: every agent of a problem in a lane of its
     own, a problem taking ``ceil(n / LW)`` whole rows, so that a single problem still
-    fills the SIMD lanes; coupling by gathers between lanes.  Lanes left over are *shadows*
+    runs vectorised; coupling by gathers between lanes.  Lanes left over are *shadows*
     (the last problem of a lanes chunk, the last agent of a slots problem: same parameters,
     state and neighbours, hence the same trajectory; their output is dropped).
     """
@@ -596,10 +597,7 @@ def _run_group(
         if out_div[cc, q] >= 0:
             status = "diverged"
             t_div = float(times[out_div[cc, q] + 1])
-            message = (
-                f"state left |x| < {threshold:g} (or became NaN) at t = {t_div:.3f} s; "
-                "the closed loop is unstable for these gains/faults, or dt is too large"
-            )
+            message = divergence_message(threshold, t_div)
         eta, nu, tau, z1d, z1d_dot, u = lay.take(recs[cc][:m], b)
         results[k] = Result(
             scheme=str(p.controller.scheme),
