@@ -1,0 +1,632 @@
+"""The network block: what each receiver holds from each sender, at any time of a run.
+
+The engine drives it with three calls, all on explicit state:
+
+* :meth:`Network.start` at the initial time, with every sender's first message;
+* :meth:`Network.received` at every stage time ``tau`` of the integrator: per link, the
+  value the receiver holds from the sender, its own value to compare it with, and the
+  weight the link carries now (0 while nothing usable has arrived, the link is out of
+  range, stale, or absent from the graph in force).  It changes nothing;
+* :meth:`Network.commit` at the end of every step: packets that have arrived are taken
+  into the receivers' holds, and the senders whose schedule fires send their next message.
+
+Two regimes (:attr:`NetworkParams.is_continuous`):
+
+* **continuous** - no loss, no jitter, no packet schedule: a receiver sees
+  ``x_j(tau - d_ij)``, a delay-differential system.  The value is interpolated in the
+  senders' history, kept at the step times in a ring buffer sized by the largest delay,
+  with the cubic Lagrange polynomial through the four samples around ``tau - d``
+  (error O(h^4), matching rk4); a delay shorter than the time since the last step is
+  interpolated linearly towards the current value.  A zero delay gives the current value
+  exactly, so an all-zero network equals the ideal exchange to the bit.
+* **packetised** - messages leave at the senders' schedule (every step, every
+  ``broadcast_period``, or in their TDMA slot), each with its send time; each packet takes
+  its link's delay (fixed + jitter + packet duration + range / sound speed at send time)
+  or is lost (Bernoulli, Gilbert-Elliott, range-dependent, range cutoff); the receiver
+  holds the freshest packet that has arrived (``zoh``, or ``extrapolate``: moved on by the
+  packet's rate).  Packets in flight live in a ring buffer per link sized by the largest
+  delay over the send interval.
+
+Senders are the agents ``0..N-1`` and the virtual leader, index ``N`` in the value arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.graphs.graph import CommGraph
+from shoal.network.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, uniform
+from shoal.network.params import LinkParams, NetworkError, NetworkParams
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+_LOSS_BERNOULLI, _LOSS_GE, _LOSS_RANGE = 0, 1, 2
+_LOSS_CODE = {"bernoulli": _LOSS_BERNOULLI, "gilbert-elliott": _LOSS_GE, "range": _LOSS_RANGE}
+#: Tolerance on schedule comparisons (s): a send time within this of a step time fires there.
+_TIME_EPS = 1e-9
+
+
+@dataclass
+class NetworkState:
+    """Everything the network remembers during a run (explicit, owned by the engine loop).
+
+    Arrays over links (E), ring-buffer slots (K), channels (C), senders (N + 1) and
+    history samples (H).
+    """
+
+    # packets in flight
+    pk_send: FloatArray  # (E, K) send time
+    pk_arrive: FloatArray  # (E, K) arrival time
+    pk_value: FloatArray  # (E, K, C) payload (quantized)
+    pk_rate: FloatArray  # (E, K, C) the payload's rate, for extrapolation
+    pk_own: FloatArray  # (E, K, C) the receiver's own value at the send time (delay_self)
+    pk_live: BoolArray  # (E, K) in flight
+    # what each receiver holds
+    held_send: FloatArray  # (E,)
+    held_value: FloatArray  # (E, C)
+    held_rate: FloatArray  # (E, C)
+    held_own: FloatArray  # (E, C)
+    has: BoolArray  # (E,) something was received
+    # schedules and loss chains
+    n_packets: IntArray  # (E,) packets sent so far on the link
+    bad: BoolArray  # (E,) Gilbert-Elliott state
+    next_send: FloatArray  # (N + 1,)
+    # continuous-mode history of every sender's value at the step times
+    hist: FloatArray  # (H, N + 1, C)
+    hist_count: int
+    t0: float
+    # statistics
+    sent: IntArray
+    lost: IntArray
+    delivered: IntArray
+    overflow: IntArray
+    latency_sum: FloatArray
+    latency_max: FloatArray
+
+
+@dataclass(frozen=True)
+class Network:
+    """A network built for one fleet, graph and step: link tables and buffer sizes.
+
+    Build it with :func:`build_network`.  Attributes are arrays over the links ``E``.
+    """
+
+    params: NetworkParams
+    n_agents: int
+    n_channels: int
+    dt: float
+    receiver: IntArray  # 0-based receiving agent
+    sender: IntArray  # 0..N-1 agents, N the leader
+    key: IntArray  # stable link number for the draws
+    weights: FloatArray  # (S, E) link weight per topology entry
+    t_starts: FloatArray  # (S,)
+    is_agent_link: BoolArray
+    delay: FloatArray
+    sound_speed: FloatArray
+    packet_duration: FloatArray
+    jitter: FloatArray
+    loss: FloatArray
+    loss_model: IntArray
+    p_gb: FloatArray
+    p_bg: FloatArray
+    range: FloatArray
+    range_reliable: FloatArray
+    q_step: FloatArray  # 0: no quantization
+    q_span: FloatArray
+    capacity: int
+    history: int
+    slot_of: FloatArray  # (N + 1,) TDMA slot index of each sender (NaN: no slot)
+    fixed_delays: tuple[tuple[float, IntArray], ...] | None  # delays independent of range: (delay, links)
+    has_range_cutoff: bool
+
+    @property
+    def n_links(self) -> int:
+        """Number of directed links E (graph edges plus leader links)."""
+        return int(self.receiver.shape[0])
+
+    # ------------------------------------------------------------------ run
+    def start(self, t0: float, values: FloatArray, rates: FloatArray, positions: FloatArray) -> NetworkState:
+        """The state at ``t0``: every receiver holds its senders' first message, and they send it.
+
+        Parameters
+        ----------
+        t0
+            Initial time (s).
+        values, rates
+            Every sender's message and its rate, (N + 1, C); row N is the leader.
+        positions
+            Every sender's horizontal position (x, y), (N + 1, 2), for ranges and delays.
+        """
+        E, K, C, N1 = self.n_links, self.capacity, self.n_channels, self.n_agents + 1
+        shape = (E, K)
+        st = NetworkState(
+            pk_send=np.full(shape, -np.inf),
+            pk_arrive=np.full(shape, np.inf),
+            pk_value=np.zeros((E, K, C)),
+            pk_rate=np.zeros((E, K, C)),
+            pk_own=np.zeros((E, K, C)),
+            pk_live=np.zeros(shape, dtype=bool),
+            held_send=np.full(E, t0),
+            held_value=self._quantize(values[self.sender]),
+            held_rate=np.array(rates[self.sender], dtype=float),
+            held_own=np.array(values[self.receiver], dtype=float),
+            has=np.ones(E, dtype=bool),
+            n_packets=np.zeros(E, dtype=np.int64),
+            bad=np.zeros(E, dtype=bool),
+            next_send=self._first_send(t0),
+            hist=np.zeros((self.history, N1, C)),
+            hist_count=0,
+            t0=float(t0),
+            sent=np.zeros(E, dtype=np.int64),
+            lost=np.zeros(E, dtype=np.int64),
+            delivered=np.zeros(E, dtype=np.int64),
+            overflow=np.zeros(E, dtype=np.int64),
+            latency_sum=np.zeros(E),
+            latency_max=np.zeros(E),
+        )
+        self._record(st, values)
+        if not self.params.is_continuous:
+            self._send(st, t0, values, rates, positions)
+        return st
+
+    def commit(self, st: NetworkState, t: float, values: FloatArray, rates: FloatArray, positions: FloatArray) -> None:
+        """End of a step at time ``t``: take in what has arrived, then send what is scheduled."""
+        self._record(st, values)
+        if self.params.is_continuous:
+            return
+        arrived = st.pk_live & (st.pk_arrive <= t + _TIME_EPS)
+        if np.any(arrived):
+            self._take_in(st, arrived)
+        self._send(st, t, values, rates, positions)
+
+    def received(
+        self, st: NetworkState, tau: float, values: FloatArray, positions: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """What each receiver holds at time ``tau`` (nothing is changed).
+
+        Parameters
+        ----------
+        st
+            The network state after the last :meth:`commit`.
+        tau
+            The stage time (s), at or after the last step time.
+        values
+            Every sender's current message (N + 1, C): used for links without delay.
+        positions
+            Current horizontal positions (N + 1, 2).
+
+        Returns
+        -------
+        sent, own, weight
+            Per link: the sender's value as received (E, C); the receiver's own value to
+            compare it with (E, C; its current value unless ``delay_self``); the weight
+            the link carries now (E,), zero where nothing usable is held.
+        """
+        if self.params.is_continuous:
+            return self._received_continuous(st, tau, values, positions)
+        return self._received_packets(st, tau, values, positions)
+
+    def disagreement(self, sent: FloatArray, own: FloatArray, weight: FloatArray) -> FloatArray:
+        """``e_i = sum_l w_l (own_l - sent_l)`` over the links received by agent i, (N, C).
+
+        With every link instant this is :meth:`shoal.graphs.graph.CommGraph.disagreement`
+        up to the order of the additions.
+        """
+        e = np.zeros((self.n_agents, self.n_channels))
+        np.add.at(e, self.receiver, weight[:, None] * (own - sent))
+        return e
+
+    def weights_at(self, tau: float, positions: FloatArray) -> FloatArray:
+        """The graph's link weights in force at ``tau`` (schedule of graphs, proximity), (E,)."""
+        k = int(np.searchsorted(self.t_starts, tau + _TIME_EPS, side="right")) - 1
+        w = self.weights[max(k, 0)]
+        if math.isfinite(self.params.proximity_range):
+            d = self._distance(positions)
+            w = np.where(self.is_agent_link & (d > self.params.proximity_range), 0.0, w)
+        return w
+
+    # ------------------------------------------------------------------ internals
+    def _distance(self, positions: FloatArray) -> FloatArray:
+        dp = positions[self.sender] - positions[self.receiver]
+        return np.sqrt(dp[:, 0] * dp[:, 0] + dp[:, 1] * dp[:, 1])
+
+    def _quantize(self, v: FloatArray) -> FloatArray:
+        out = np.array(v, dtype=float)
+        q = self.q_step > 0
+        if np.any(q):
+            step = self.q_step[q][:, None]
+            span = self.q_span[q][:, None]
+            out[q] = np.clip(np.round(out[q] / step) * step, -span, span)
+        return out
+
+    def _first_send(self, t0: float) -> FloatArray:
+        p = self.params
+        N1 = self.n_agents + 1
+        if p.tdma_slot > 0:
+            return t0 + np.where(np.isnan(self.slot_of), np.inf, np.nan_to_num(self.slot_of) * p.tdma_slot)
+        return np.full(N1, float(t0))
+
+    def _interval(self) -> float:
+        p = self.params
+        if p.tdma_slot > 0:
+            n_slots = int(np.nanmax(self.slot_of)) + 1
+            return n_slots * p.tdma_slot
+        if p.broadcast_period > 0:
+            return p.broadcast_period
+        return 0.0
+
+    def _record(self, st: NetworkState, values: FloatArray) -> None:
+        st.hist[st.hist_count % self.history] = values
+        st.hist_count += 1
+
+    def _history_at(self, st: NetworkState, t_d: FloatArray, rows: IntArray, now: FloatArray, tau: float) -> FloatArray:
+        """Senders' (``rows``) values at the past times ``t_d`` (E,), interpolated in the step history.
+
+        Cubic Lagrange through four consecutive samples around ``t_d`` (fewer at the very
+        start); before ``t0`` the history is the initial value; between the last step and
+        ``tau`` the value moves linearly towards the current one ``now``.
+        """
+        h, H = self.dt, self.history
+        k = st.hist_count - 1  # latest sample: time t0 + k h
+        first = max(0, st.hist_count - H)
+        a = -1 if first == 0 else first  # node -1 is the constant initial history
+        t_last = st.t0 + k * h
+        p = np.clip((t_d - st.t0) / h, 0.0, float(k))
+        if k - a + 1 >= 4:
+            lo = np.clip(np.floor(p).astype(np.int64) - 1, a, k - 3)
+            x = p - lo
+            w = np.stack(
+                [
+                    -(x - 1.0) * (x - 2.0) * (x - 3.0) / 6.0,
+                    x * (x - 2.0) * (x - 3.0) / 2.0,
+                    -x * (x - 1.0) * (x - 3.0) / 2.0,
+                    x * (x - 1.0) * (x - 2.0) / 6.0,
+                ],
+                axis=1,
+            )
+            nodes = lo[:, None] + np.arange(4)[None, :]
+        else:
+            lo = np.clip(np.floor(p).astype(np.int64), max(a, 0), max(k - 1, 0))
+            x = p - lo
+            w = np.stack([1.0 - x, x], axis=1)
+            nodes = np.minimum(lo[:, None] + np.arange(2)[None, :], k)
+        samples = st.hist[np.maximum(nodes, 0) % H, rows[:, None]]  # (E, q, C)
+        out = np.einsum("eq,eqc->ec", w, samples)
+        exact = p == np.floor(p)
+        if np.any(exact):
+            e = np.flatnonzero(exact)
+            out[e] = st.hist[p[e].astype(np.int64) % H, rows[e]]
+        ahead = t_d > t_last
+        if np.any(ahead):
+            span = tau - t_last
+            e = np.flatnonzero(ahead)
+            s = (t_d[e] - t_last) / span if span > 0 else np.ones(e.size)
+            out[e] = (1.0 - s)[:, None] * st.hist[k % H, rows[e]] + s[:, None] * now[e]
+        return out
+
+    def _delays(self, positions: FloatArray) -> FloatArray:
+        d = self.delay + self.packet_duration
+        if np.any(self.sound_speed > 0):
+            dist = self._distance(positions)
+            d = d + np.where(self.sound_speed > 0, dist / np.where(self.sound_speed > 0, self.sound_speed, 1.0), 0.0)
+        return np.minimum(d, self.params.max_delay)
+
+    def _all_at(self, st: NetworkState, t_d: float, now: FloatArray, tau: float) -> FloatArray:
+        """Every sender's value at one past time ``t_d``, (N + 1, C): the uniform-delay fast path.
+
+        The same interpolation as :meth:`_history_at`, with the weights computed once.
+        """
+        h, H = self.dt, self.history
+        k = st.hist_count - 1
+        first = max(0, st.hist_count - H)
+        a = -1 if first == 0 else first
+        t_last = st.t0 + k * h
+        if t_d > t_last:
+            span = tau - t_last
+            s = (t_d - t_last) / span if span > 0 else 1.0
+            return (1.0 - s) * st.hist[k % H] + s * now
+        p = min(max((t_d - st.t0) / h, 0.0), float(k))
+        if p == math.floor(p):
+            return st.hist[int(p) % H].copy()
+        if k - a + 1 >= 4:
+            lo = min(max(math.floor(p) - 1, a), k - 3)
+            x = p - lo
+            w: tuple[float, ...] = (
+                -(x - 1.0) * (x - 2.0) * (x - 3.0) / 6.0,
+                x * (x - 2.0) * (x - 3.0) / 2.0,
+                -x * (x - 1.0) * (x - 3.0) / 2.0,
+                x * (x - 1.0) * (x - 2.0) / 6.0,
+            )
+        else:
+            lo = min(max(math.floor(p), max(a, 0)), max(k - 1, 0))
+            x = p - lo
+            w = (1.0 - x, x)
+        out = w[0] * st.hist[max(lo, 0) % H]
+        for q in range(1, len(w)):
+            out = out + w[q] * st.hist[max(min(lo + q, k), 0) % H]
+        return out
+
+    def _received_continuous(
+        self, st: NetworkState, tau: float, values: FloatArray, positions: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        sent = values[self.sender]
+        own = values[self.receiver]
+        if self.fixed_delays is not None:
+            for d, idx in self.fixed_delays:
+                past = self._all_at(st, tau - d, values, tau)
+                sent[idx] = past[self.sender[idx]]
+                if self.params.delay_self:
+                    own[idx] = past[self.receiver[idx]]
+        else:
+            dl = self._delays(positions)
+            delayed = dl > 0
+            if np.any(delayed):
+                idx = np.flatnonzero(delayed)
+                t_d = tau - dl[idx]
+                sent[idx] = self._history_at(st, t_d, self.sender[idx], values[self.sender[idx]], tau)
+                if self.params.delay_self:
+                    own[idx] = self._history_at(st, t_d, self.receiver[idx], values[self.receiver[idx]], tau)
+        w = self.weights_at(tau, positions)
+        if self.has_range_cutoff:
+            w = np.where(self._distance(positions) > self.range, 0.0, w)
+        return sent, own, w
+
+    def _received_packets(
+        self, st: NetworkState, tau: float, values: FloatArray, positions: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        cand = st.pk_live & (st.pk_arrive <= tau + _TIME_EPS) & (st.pk_send > st.held_send[:, None])
+        send = st.held_send.copy()
+        value = st.held_value.copy()
+        rate = st.held_rate.copy()
+        own_s = st.held_own.copy()
+        if np.any(cand):
+            masked = np.where(cand, st.pk_send, -np.inf)
+            best = np.argmax(masked, axis=1)
+            rows = np.flatnonzero(cand.any(axis=1))
+            b = best[rows]
+            send[rows] = st.pk_send[rows, b]
+            value[rows] = st.pk_value[rows, b]
+            rate[rows] = st.pk_rate[rows, b]
+            own_s[rows] = st.pk_own[rows, b]
+        if self.params.hold == "extrapolate":
+            value = value + rate * (tau - send)[:, None]
+        own = own_s if self.params.delay_self else np.array(values[self.receiver], dtype=float)
+        age = tau - send
+        usable = st.has & (age <= self.params.stale_after + _TIME_EPS)
+        w = self.weights_at(tau, positions)
+        return value, own, np.where(usable, w, 0.0)
+
+    def _take_in(self, st: NetworkState, arrived: BoolArray) -> None:
+        newer = arrived & (st.pk_send > st.held_send[:, None])
+        rows = np.flatnonzero(newer.any(axis=1))
+        if rows.size:
+            masked = np.where(newer[rows], st.pk_send[rows], -np.inf)
+            b = np.argmax(masked, axis=1)
+            st.held_send[rows] = st.pk_send[rows, b]
+            st.held_value[rows] = st.pk_value[rows, b]
+            st.held_rate[rows] = st.pk_rate[rows, b]
+            st.held_own[rows] = st.pk_own[rows, b]
+            st.has[rows] = True
+        lat = np.where(arrived, st.pk_arrive - st.pk_send, 0.0)
+        st.delivered += arrived.sum(axis=1)
+        st.latency_sum += lat.sum(axis=1)
+        st.latency_max = np.maximum(st.latency_max, lat.max(axis=1))
+        st.pk_live &= ~arrived
+
+    def _firing(self, st: NetworkState, t: float) -> BoolArray:
+        p = self.params
+        if p.tdma_slot == 0 and p.broadcast_period == 0:
+            return np.ones(self.n_agents + 1, dtype=bool)
+        fire = st.next_send <= t + _TIME_EPS
+        interval = self._interval()
+        while True:
+            late = st.next_send <= t + _TIME_EPS
+            if not np.any(late):
+                break
+            st.next_send[late] += interval
+        return fire
+
+    def _send(self, st: NetworkState, t: float, values: FloatArray, rates: FloatArray, positions: FloatArray) -> None:
+        fire = self._firing(st, t)
+        links = np.flatnonzero(fire[self.sender])
+        if links.size == 0:
+            return
+        k = st.n_packets[links]
+        key = self.key[links]
+        seed = self.params.seed
+        dist = self._distance(positions)[links]
+        delay = self.delay[links] + self.packet_duration[links]
+        jit = self.jitter[links]
+        if np.any(jit > 0):
+            delay = delay + jit * uniform(seed, STREAM_JITTER, key, k)
+        c = self.sound_speed[links]
+        delay = delay + np.where(c > 0, dist / np.where(c > 0, c, 1.0), 0.0)
+        u = uniform(seed, STREAM_LOSS, key, k)
+        model = self.loss_model[links]
+        p_loss = self.loss[links].copy()
+        ge = model == _LOSS_GE
+        if np.any(ge):
+            g = links[ge]
+            v = uniform(seed, STREAM_BURST, key[ge], k[ge])
+            was_bad = st.bad[g]
+            now_bad = np.where(was_bad, v >= self.p_bg[g], v < self.p_gb[g])
+            st.bad[g] = now_bad
+            p_loss[ge] = np.where(now_bad, 1.0, 0.0)
+        rng = model == _LOSS_RANGE
+        if np.any(rng):
+            r0, r1 = self.range_reliable[links][rng], self.range[links][rng]
+            frac = np.clip((dist[rng] - r0) / (r1 - r0), 0.0, 1.0)
+            p_loss[rng] = p_loss[rng] + (1.0 - p_loss[rng]) * frac
+        lost = (u < p_loss) | (dist > self.range[links])
+        too_late = delay > self.params.max_delay
+        st.sent[links] += 1
+        st.lost[links] += lost | too_late
+        st.n_packets[links] += 1
+        ok = ~(lost | too_late)
+        if not np.any(ok):
+            return
+        L = links[ok]
+        slot = (k[ok] % self.capacity).astype(np.int64)
+        st.overflow[L] += st.pk_live[L, slot]
+        st.pk_send[L, slot] = t
+        st.pk_arrive[L, slot] = t + delay[ok]
+        st.pk_value[L, slot] = self._quantize_rows(values[self.sender[L]], L)
+        st.pk_rate[L, slot] = rates[self.sender[L]]
+        st.pk_own[L, slot] = values[self.receiver[L]]
+        st.pk_live[L, slot] = True
+
+    def _quantize_rows(self, v: FloatArray, links: IntArray) -> FloatArray:
+        out = np.array(v, dtype=float)
+        step = self.q_step[links]
+        q = step > 0
+        if np.any(q):
+            s = step[q][:, None]
+            span = self.q_span[links][q][:, None]
+            out[q] = np.clip(np.round(out[q] / s) * s, -span, span)
+        return out
+
+
+def build_network(
+    params: NetworkParams,
+    graph: CommGraph | tuple[FloatArray, FloatArray],
+    dt: float,
+    n_channels: int,
+    *,
+    max_distance: float = math.inf,
+) -> Network:
+    """Resolve a :class:`NetworkParams` for a graph into link tables and buffer sizes.
+
+    Parameters
+    ----------
+    params
+        The network (validated here against the graph's agent count).
+    graph
+        The scenario's communication graph, or ``(adjacency, pinning)`` arrays (for
+        leaderless consensus, which a :class:`CommGraph` does not allow); its edges and
+        pinned agents are the links.  With a schedule of graphs, the links are the union
+        over the schedule.
+    dt
+        The integration step (s): the history's spacing and the send grid.
+    n_channels
+        Numbers per message.
+    max_distance
+        An upper bound of any sender-receiver distance (m), to size buffers when the
+        delay depends on range; by default the links' ``range`` or ``max_delay`` bound it.
+
+    Raises
+    ------
+    NetworkError
+        For any parameter out of range (the message names the ``[network]`` key).
+    """
+    if isinstance(graph, CommGraph):
+        adjacency, pinning = graph.adjacency, graph.pinning
+    else:
+        adjacency, pinning = (np.asarray(a, dtype=float) for a in graph)
+    n = int(adjacency.shape[0])
+    params.validate(n)
+    if params.broadcast_period > 0 and params.tdma_slot > 0:
+        raise NetworkError("network: give broadcast_period or tdma_slot, not both (a TDMA cycle is the broadcast period)")
+    if not (math.isfinite(dt) and dt > 0):
+        raise NetworkError(f"network: the integration step must be > 0, got {dt!r}")
+    entries = [(params.topology[0].t_start if params.topology else 0.0, adjacency, pinning)]
+    if params.topology:
+        entries = [(e.t_start, np.asarray(e.adjacency, dtype=float), np.asarray(e.pinning, dtype=float)) for e in params.topology]
+        if entries[0][0] > -math.inf:
+            entries.insert(0, (-math.inf, adjacency, pinning))
+    union_a = np.zeros((n, n), dtype=bool)
+    union_p = np.zeros(n, dtype=bool)
+    for _, A, a0 in entries:
+        union_a |= A > 0
+        union_p |= a0 > 0
+    recv: list[int] = []
+    send: list[int] = []
+    for i in range(n):
+        for j in range(n):
+            if union_a[i, j]:
+                recv.append(i)
+                send.append(j)
+        if union_p[i]:
+            recv.append(i)
+            send.append(n)
+    receiver = np.asarray(recv, dtype=np.int64)
+    sender = np.asarray(send, dtype=np.int64)
+    E = receiver.shape[0]
+    weights = np.zeros((len(entries), E))
+    for s, (_, A, a0) in enumerate(entries):
+        for e in range(E):
+            weights[s, e] = a0[receiver[e]] if sender[e] == n else A[receiver[e], sender[e]]
+    t_starts = np.asarray([t for t, _, _ in entries], dtype=float)
+    ids_sender = np.where(sender == n, 0, sender + 1)
+    key = (receiver + 1) * (n + 1) + ids_sender
+    links: list[LinkParams] = [params.link(int(ids_sender[e]), int(receiver[e]) + 1) for e in range(E)]
+
+    def col(name: str) -> FloatArray:
+        return np.asarray([float(getattr(p, name)) for p in links], dtype=float)
+
+    p_gb = np.zeros(E)
+    p_bg = np.ones(E)
+    for e, p in enumerate(links):
+        if p.loss_model == "gilbert-elliott":
+            p_gb[e], p_bg[e] = p.gilbert_elliott()
+    q_bits = np.asarray([p.quantization_bits for p in links], dtype=float)
+    q_span = col("quantization_span")
+    q_step = np.where(q_bits > 0, 2.0 * q_span / np.exp2(q_bits), 0.0)
+
+    slot_of = np.full(n + 1, np.nan)
+    if params.tdma_slot > 0:
+        offset = 1 if params.tdma_leader_slot else 0
+        slot_of[:n] = np.arange(n) + offset
+        if params.tdma_leader_slot:
+            slot_of[n] = 0.0
+    if params.tdma_slot > 0 and not params.tdma_leader_slot:
+        # the leader's messages then come with every vehicle's cycle start, outside the channel
+        slot_of[n] = 0.0
+    max_d = max((p.max_delay(max_distance) for p in links), default=0.0)
+    max_d = min(max_d, params.max_delay)
+    if params.tdma_slot > 0:
+        interval = (int(np.nanmax(slot_of)) + 1) * params.tdma_slot
+    elif params.broadcast_period > 0:
+        interval = params.broadcast_period
+    else:
+        interval = dt
+    capacity = math.ceil(max_d / max(interval, dt)) + 2
+    fixed: tuple[tuple[float, IntArray], ...] | None = None
+    if not any(p.sound_speed > 0 for p in links):
+        base = np.minimum(col("delay") + np.asarray([p.packet_duration for p in links], dtype=float), params.max_delay)
+        fixed = tuple((float(d), np.flatnonzero(base == d)) for d in np.unique(base) if d > 0)
+    history = math.ceil(max_d / dt) + 6
+    return Network(
+        params=params,
+        n_agents=n,
+        n_channels=n_channels,
+        dt=float(dt),
+        receiver=receiver,
+        sender=sender,
+        key=key.astype(np.int64),
+        weights=weights,
+        t_starts=t_starts,
+        is_agent_link=sender < n,
+        delay=col("delay"),
+        sound_speed=col("sound_speed"),
+        packet_duration=np.asarray([p.packet_duration for p in links], dtype=float),
+        jitter=col("jitter"),
+        loss=col("loss"),
+        loss_model=np.asarray([_LOSS_CODE[p.loss_model] for p in links], dtype=np.int64),
+        p_gb=p_gb,
+        p_bg=p_bg,
+        range=col("range"),
+        range_reliable=col("range_reliable"),
+        q_step=q_step,
+        q_span=q_span,
+        capacity=capacity,
+        history=history,
+        slot_of=slot_of,
+        fixed_delays=fixed,
+        has_range_cutoff=bool(np.isfinite(col("range")).any()),
+    )

@@ -1,0 +1,64 @@
+"""Counter-based random draws of the network: a pure function of (seed, stream, link, packet).
+
+A network draw (does packet k on link l get lost? how much jitter does it take?) must be
+the same whichever engine runs the simulation, however a sweep cuts its runs into chunks,
+and whatever order the links are visited in.  A sequential generator cannot promise that;
+a counter-based one can: every uniform number is the SplitMix64 hash of its coordinates.
+The arithmetic is plain 64-bit integer arithmetic, so a compiled engine computes the same
+bits (SplitMix64: Steele, Lea and Flood, "Fast splittable pseudorandom number generators",
+OOPSLA 2014; the finaliser is the one of Java's SplittableRandom).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+U64 = NDArray[np.uint64]
+
+#: Independent streams of draws.
+STREAM_LOSS = 1
+STREAM_JITTER = 2
+STREAM_BURST = 3
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_TO_UNIT = 2.0**-53
+
+
+def _mix(z: U64) -> U64:
+    """SplitMix64's finaliser (bijective on 64-bit words)."""
+    z = (z ^ (z >> np.uint64(30))) * _M1
+    z = (z ^ (z >> np.uint64(27))) * _M2
+    return z ^ (z >> np.uint64(31))
+
+
+def uniform(seed: int, stream: int, link_key: NDArray[np.int64], packet: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Uniform numbers in [0, 1), one per (link, packet) pair (broadcast together).
+
+    Parameters
+    ----------
+    seed
+        The network's seed (any non-negative integer below 2**63).
+    stream
+        Which kind of draw (``STREAM_LOSS``, ``STREAM_JITTER``, ``STREAM_BURST``).
+    link_key
+        A stable number of the link, e.g. ``receiver * (N + 1) + sender`` with 1-based ids.
+    packet
+        The packet's number on its link (0, 1, ...).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = uniform(7, STREAM_LOSS, np.array([3, 4]), np.array([0, 0]))
+    >>> b = uniform(7, STREAM_LOSS, np.array([4, 3]), np.array([0, 0]))
+    >>> bool(a[0] == b[1] and a[1] == b[0]) and bool(np.all((a >= 0) & (a < 1)))
+    True
+    """
+    with np.errstate(over="ignore"):
+        s = np.asarray([seed], dtype=np.uint64) * _GOLDEN + np.uint64(stream)
+        z = _mix(s + _GOLDEN)
+        z = _mix(z + np.asarray(link_key, dtype=np.int64).astype(np.uint64) * _GOLDEN)
+        z = _mix(z + np.asarray(packet, dtype=np.int64).astype(np.uint64) * _GOLDEN + _GOLDEN)
+    return (z >> np.uint64(11)).astype(np.float64) * _TO_UNIT
