@@ -306,3 +306,46 @@ def test_proximity_graph_drops_far_links() -> None:
     w = net.weights_at(0.0, pos)
     far = net.is_agent_link & ((net.sender == 2) | (net.receiver == 2))
     assert np.all(w[far] == 0) and np.all(w[~far] == 1)
+
+
+# ---------------------------------------------------------------- the [network] section
+
+
+def test_network_section_builds_params_with_overrides_and_schedule() -> None:
+    from shoal.scenarios.network_section import NetworkSection, network_params
+
+    sec = NetworkSection.model_validate(
+        {
+            "model": "acoustic",
+            "delay": 0.5,
+            "loss": 0.1,
+            "broadcast_period": 1.0,
+            "links": [{"from": 0, "to": 1, "loss": 0.0}, {"from": 2, "to": 3, "delay": 2.0}],
+            "topology": [{"t": 30.0, "edges": [[1, 2], [2, 3]], "pinned": [1]}],
+        }
+    )
+    p = network_params(sec, 3)
+    assert p.link(0, 1).loss == 0.0 and p.link(0, 1).delay == 0.5
+    assert p.link(2, 3).delay == 2.0 and p.link(2, 3).loss == 0.1
+    assert p.link(1, 2) == p.default and p.topology[0].t_start == 30.0
+    assert p.topology[0].adjacency[1][0] == 1.0 and p.topology[0].pinning == (1.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("data", "key"),
+    [
+        ({"model": "acoustic", "delay": -1.0}, "network.delay"),
+        ({"model": "acoustic", "loss": 2.0}, "network.loss"),
+        ({"model": "acoustic", "links": [{"from": 9, "to": 1}]}, "network.links[0].from"),
+        ({"model": "acoustic", "topology": [{"t": 1.0, "edges": [[1, 7]]}]}, "network.topology[0].edges[0]"),
+        ({"model": "acoustic", "tdma_slot": 0.1, "bit_rate": 100.0, "packet_bits": 100.0}, "network.tdma_slot"),
+        ({"model": "acoustic", "tdma_slot": 1.0, "broadcast_period": 1.0}, "network.tdma_slot"),
+    ],
+)
+def test_network_section_errors_name_file_and_key(data: dict, key: str) -> None:
+    from shoal.errors import ScenarioError
+    from shoal.scenarios.network_section import NetworkSection, network_params
+
+    with pytest.raises(ScenarioError) as info:
+        network_params(NetworkSection.model_validate(data), 3, source="s.toml")
+    assert str(info.value).startswith(f"s.toml: {key}: ")

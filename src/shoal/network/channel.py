@@ -530,8 +530,6 @@ def build_network(
         adjacency, pinning = (np.asarray(a, dtype=float) for a in graph)
     n = int(adjacency.shape[0])
     params.validate(n)
-    if params.broadcast_period > 0 and params.tdma_slot > 0:
-        raise NetworkError("network: give broadcast_period or tdma_slot, not both (a TDMA cycle is the broadcast period)")
     if not (math.isfinite(dt) and dt > 0):
         raise NetworkError(f"network: the integration step must be > 0, got {dt!r}")
     entries = [(params.topology[0].t_start if params.topology else 0.0, adjacency, pinning)]

@@ -27,7 +27,29 @@ LEADER = -1
 
 
 class NetworkError(ShoalError, ValueError):
-    """A network parameter is invalid; the message names the ``[network]`` key and the fix."""
+    """A network parameter is invalid; the message names the ``[network]`` key and the fix.
+
+    Parameters
+    ----------
+    message
+        ``"<key>: <what is wrong and how to fix it>"`` or ``"<key> = <value>: ..."``.
+    """
+
+    @property
+    def key(self) -> str:
+        """The dotted key the message names (``network.delay``, ``network.links[1->2]``, ...)."""
+        head = str(self).split(":", 1)[0]
+        return head.split(" = ", 1)[0].strip()
+
+    @property
+    def reason(self) -> str:
+        """The message without its key."""
+        msg = str(self)
+        head, sep, rest = msg.partition(":")
+        if not sep:
+            return msg
+        value = head.split(" = ", 1)
+        return (f"{value[1].strip()} is invalid: " if len(value) == 2 else "") + rest.strip()
 
 
 @dataclass(frozen=True)
@@ -242,6 +264,10 @@ class NetworkParams:
             if s == r:
                 raise NetworkError(f"{where}: a link from an agent to itself; remove it")
             p.validate(where)
+        if self.broadcast_period > 0 and self.tdma_slot > 0:
+            raise NetworkError(
+                "network.tdma_slot: give broadcast_period or tdma_slot, not both (a TDMA cycle is the broadcast period)"
+            )
         for name in ("broadcast_period", "tdma_slot"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -259,7 +285,7 @@ class NetworkParams:
                 need = p.packet_duration + guard
                 if self.tdma_slot < need:
                     raise NetworkError(
-                        f"network.tdma_slot = {self.tdma_slot} s is shorter than a packet plus its guard time "
+                        f"network.tdma_slot = {self.tdma_slot}: a slot is shorter than a packet plus its guard time "
                         f"({p.packet_duration:.4g} s + {guard:.4g} s = range / sound_speed); "
                         f"use tdma_slot >= {need:.4g} s or shorten packet_bits"
                     )
