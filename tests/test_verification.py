@@ -1,0 +1,50 @@
+"""Verification scenarios: the network block's stability limits through the scenario path."""
+
+from __future__ import annotations
+
+import pytest
+
+from shoal.errors import ScenarioError
+from shoal.network.theory import consensus_delay_bound
+from shoal.scenarios.verification import is_verification, load_check, verification_names
+from shoal.study.comm_tolerance import comm_tolerance, theory_limit
+
+
+def test_the_bundled_verification_scenario_loads() -> None:
+    assert "verify/consensus-delay" in verification_names()
+    assert is_verification("verify/consensus-delay") and not is_verification("thesis/3.7.2")
+    c = load_check("verify/consensus-delay")
+    assert c.adjacency.shape == (6, 6) and c.network.delay_self
+    assert theory_limit(c, "comm_delay") == pytest.approx(0.39269908, rel=1e-7)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "key"),
+    [
+        ({"network.delay": -1.0}, "network.delay"),
+        ({"graph.shape": "torus"}, "graph.shape"),
+        ({"graph.edges": [[1, 1]], "graph.shape": None}, "graph.edges[0]"),
+        ({"simulation.dt": 0.0}, "simulation.dt"),
+        ({"network.loss": 3.0}, "network.loss"),
+        ({"bogus": 1}, "bogus"),
+    ],
+)
+def test_bad_verification_keys_are_named(overrides: dict, key: str) -> None:
+    with pytest.raises(ScenarioError) as info:
+        load_check("verify/consensus-delay", overrides)
+    assert key in str(info.value) and "verify/consensus-delay" in str(info.value)
+
+
+def test_star_delay_limit_through_the_scenario() -> None:
+    """A star of 4 leaves: lambda_max = 5, limit pi/10 s; found within 2 %."""
+    c = load_check("verify/consensus-delay", {"graph.shape": "star", "graph.n": 5, "simulation.dt": 0.02})
+    (row,) = comm_tolerance(c, "comm_delay", half_dt=False)
+    assert row.boundary == pytest.approx(consensus_delay_bound(c.laplacian), rel=0.02)
+    assert "theory" in row.note
+
+
+def test_sampling_period_limit_through_the_scenario() -> None:
+    """Zero-order-hold consensus on the ring of 6: limit 2 / lambda_max = 0.5 s."""
+    c = load_check("verify/consensus-delay", {"simulation.dt": 0.01})
+    (row,) = comm_tolerance(c, "broadcast_period", half_dt=False)
+    assert row.boundary == pytest.approx(0.5, rel=0.02)
