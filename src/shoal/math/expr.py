@@ -4,7 +4,10 @@ Scenario files give reference trajectories and uncertainties as text such as
 ``"15*sin(t/8)"``.  The text is parsed with :mod:`ast` and only a white list
 of nodes is accepted (numbers, the declared variable names, ``pi`` and ``e``,
 ``+ - * / **``, unary minus and a fixed set of functions).  Nothing is passed
-to ``eval``.  The accepted tree is evaluated either on plain NumPy arrays or
+to ``eval``.  Texts longer than :data:`MAX_LENGTH` characters or nested deeper
+than :data:`MAX_DEPTH` levels are refused, numbers are IEEE doubles (an
+overflow gives ``inf``, never an exception) and an expression without
+variables must evaluate to a finite number.  The accepted tree is evaluated either on plain NumPy arrays or
 on second-order *jets* (value, first and second derivative with respect to
 ``t``), which gives exact derivatives of the reference for the DSC law
 (which needs the second derivative of z_1d, thesis eq. 2.3.18).
@@ -33,6 +36,9 @@ class Jet:
     v: FloatArray
     d1: FloatArray
     d2: FloatArray
+
+    #: NumPy scalars and arrays defer to the Jet operators (``np.float64(2) * jet`` is a Jet).
+    __array_ufunc__ = None
 
     @staticmethod
     def const(value: float | FloatArray, like: FloatArray) -> Jet:
@@ -102,8 +108,8 @@ class Jet:
             n = other
         n_arr = np.asarray(n, dtype=float)
         f0 = self.v**n_arr
-        f1 = n_arr * self.v ** (n_arr - 1.0)
-        f2 = n_arr * (n_arr - 1.0) * self.v ** (n_arr - 2.0)
+        f1 = _scaled_power(n_arr, self.v, n_arr - 1.0)
+        f2 = _scaled_power(n_arr * (n_arr - 1.0), self.v, n_arr - 2.0)
         return _chain(self, f0, f1, f2)
 
     def __rpow__(self, other: Value) -> Jet:
@@ -116,6 +122,11 @@ Value = Jet | float | FloatArray
 def _is_scalar(x: object) -> TypeGuard[float]:
     """A plain number (not a Jet, not an array of several values)."""
     return isinstance(x, float | int) and not isinstance(x, bool)
+
+
+def _scaled_power(coef: FloatArray, v: FloatArray, p: FloatArray) -> FloatArray:
+    """``coef * v**p``, exactly 0 where ``coef`` is 0 (``t**1`` has f'' = 0 at t = 0, not 0 * inf)."""
+    return np.asarray(np.where(coef == 0.0, 0.0, coef * v**p), dtype=float)
 
 
 def _chain(g: Jet, f0: FloatArray, f1: FloatArray, f2: FloatArray) -> Jet:
@@ -199,6 +210,22 @@ ALLOWED_FUNCTIONS = tuple(sorted(_NP_FUNCS))
 
 _BINOPS = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow)
 
+#: Longest expression text accepted (characters).
+MAX_LENGTH = 2000
+#: Deepest nesting of operators and calls accepted (``-(-(-t))`` has depth 4).
+MAX_DEPTH = 64
+
+
+def _depth(node: ast.AST) -> int:
+    """Nesting depth of a tree, without recursion."""
+    deepest = 0
+    stack = [(node, 1)]
+    while stack:
+        sub, d = stack.pop()
+        deepest = max(deepest, d)
+        stack.extend((child, d + 1) for child in ast.iter_child_nodes(sub) if not isinstance(child, ast.expr_context))
+    return deepest
+
 
 def _validate(node: ast.AST, variables: frozenset[str], text: str) -> None:
     """Raise :class:`ExpressionError` unless every node of the tree is allowed."""
@@ -216,6 +243,12 @@ def _validate(node: ast.AST, variables: frozenset[str], text: str) -> None:
         if isinstance(sub, ast.Constant):
             if not isinstance(sub.value, int | float) or isinstance(sub.value, bool):
                 raise ExpressionError(f"only numeric constants are allowed in {text!r}")
+            try:
+                finite = math.isfinite(float(sub.value))
+            except OverflowError:
+                finite = False
+            if not finite:
+                raise ExpressionError(f"a number in {text!r} is too large for a double (above 1.8e308)")
             continue
         if isinstance(sub, ast.Name):
             if sub.id not in variables and sub.id not in _CONSTANTS and sub.id not in _NP_FUNCS:
@@ -261,40 +294,73 @@ class Expression:
     def __post_init__(self) -> None:
         if not isinstance(self.text, str) or not self.text.strip():
             raise ExpressionError("an expression must be a non-empty string such as '15*sin(t/8)'")
+        if len(self.text) > MAX_LENGTH:
+            raise ExpressionError(
+                f"expression {_short(self.text)!r} is {len(self.text)} characters long; at most {MAX_LENGTH} are allowed"
+            )
         try:
             tree = ast.parse(self.text.strip(), mode="eval")
         except SyntaxError as exc:
-            raise ExpressionError(f"cannot parse {self.text!r}: {exc.msg}") from None
-        _validate(tree, frozenset(self.variables), self.text)
+            raise ExpressionError(f"cannot parse {_short(self.text)!r}: {exc.msg}") from None
+        except (RecursionError, MemoryError):
+            raise ExpressionError(
+                f"expression {_short(self.text)!r} is nested too deeply; at most {MAX_DEPTH} levels are allowed"
+            ) from None
+        if _depth(tree.body) > MAX_DEPTH:
+            raise ExpressionError(
+                f"expression {_short(self.text)!r} is nested too deeply; at most {MAX_DEPTH} levels are allowed"
+            )
+        _validate(tree, frozenset(self.variables), _short(self.text))
         object.__setattr__(self, "_tree", tree)
+        if not any(isinstance(n, ast.Name) and n.id in self.variables for n in ast.walk(tree)):
+            value = float(self.evaluate())
+            if not math.isfinite(value):
+                raise ExpressionError(
+                    f"{_short(self.text)!r} evaluates to {value} (an overflow, a division by zero or a value outside "
+                    "a function's domain); give an expression with a finite value"
+                )
 
     def evaluate(self, **values: FloatArray | float) -> FloatArray:
-        """Evaluate on plain arrays; every declared variable must be given."""
+        """Evaluate on plain arrays; every declared variable must be given.
+
+        Overflows and values outside a function's domain give ``inf`` or
+        ``nan`` silently; callers check finiteness where it matters.
+        """
         arrays = {k: np.asarray(v, dtype=float) for k, v in values.items()}
         shape = np.broadcast_shapes(*(a.shape for a in arrays.values())) if arrays else ()
-        out = _eval(self._tree.body, arrays, jets=False)
+        with np.errstate(all="ignore"):
+            out = _eval(self._tree.body, arrays, jets=False)
         return np.broadcast_to(np.asarray(out, dtype=float), shape).astype(float)
 
     def jet(self, t: FloatArray, **others: FloatArray | float) -> Jet:
-        """Evaluate value, d/dt and d2/dt2 at times ``t`` (other variables constant)."""
+        """Evaluate value, d/dt and d2/dt2 at times ``t`` (other variables constant).
+
+        As :meth:`evaluate`, non-finite results are returned, not raised.
+        """
         tt = np.asarray(t, dtype=float)
         env: dict[str, object] = {"t": Jet(tt, np.ones_like(tt), np.zeros_like(tt))}
         for k, v in others.items():
             env[k] = Jet.const(v, tt)
-        out = _eval(self._tree.body, env, jets=True)
+        with np.errstate(all="ignore"):
+            out = _eval(self._tree.body, env, jets=True)
         if isinstance(out, Jet):
             return out
         return Jet.const(np.asarray(out, dtype=float), tt)
 
 
+def _short(text: str, limit: int = 60) -> str:
+    """The text itself, or its start and length when it is long (for messages)."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 def _eval(node: ast.AST, env: Mapping[str, object], *, jets: bool) -> object:
     if isinstance(node, ast.Constant):
-        return float(node.value)  # type: ignore[arg-type]  # validated numeric
+        return np.float64(node.value)  # type: ignore[arg-type]  # validated numeric; numpy: overflow gives inf
     if isinstance(node, ast.Name):
         if node.id in env:
             return env[node.id]
         if node.id in _CONSTANTS:
-            return _CONSTANTS[node.id]
+            return np.float64(_CONSTANTS[node.id])
         raise ExpressionError(f"no value given for variable {node.id!r}")
     if isinstance(node, ast.UnaryOp):
         operand = _eval(node.operand, env, jets=jets)

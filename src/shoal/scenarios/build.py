@@ -28,6 +28,7 @@ from shoal.graphs.graph import CommGraph, complete, from_edges, leader_only
 from shoal.graphs.thesis import thesis_graph
 from shoal.math.expr import Expression
 from shoal.metrics.definitions import MetricSpec
+from shoal.scenarios.preflight import check_steps, check_time_expressions, check_uncertainty
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.scenarios.validation import validation_to_error
 from shoal.sim.integrators import Integrator, make_integrator
@@ -330,12 +331,21 @@ def build_fdi(spec: ScenarioSpec, n: int, source: str) -> FDIModel:
     try:
         if fdi.mode == "perfect":
             by_agent: dict[int, tuple[float, list[float]]] = {}
-            for f in spec.faults:
+            for k, f in enumerate(spec.faults):
                 if f.kind != "loe":
                     continue
                 onset, sev = by_agent.get(f.agent, (f.onset, [0.0, 0.0, 0.0]))
+                estimate = fdi.severity_scale * f.severity
+                if f.effectiveness is None and estimate >= 1.0:
+                    raise ScenarioError(
+                        f"severity_scale = {fdi.severity_scale:g} estimates the severity {f.severity:g} of faults[{k}] "
+                        f"as {estimate:g}, at or above 1 (a total loss: the compensation of eq. 4.1.14 divides by "
+                        f"1 - f_hat); give a scale below {1.0 / f.severity:.4g}",
+                        source=source,
+                        key="fdi.severity_scale",
+                    )
                 for a in parse_actuators(f.actuator):
-                    sev[a] = min(fdi.severity_scale * f.severity, 0.999999) if f.effectiveness is None else sev[a]
+                    sev[a] = estimate if f.effectiveness is None else sev[a]
                 by_agent[f.agent] = (min(onset, f.onset), sev)
             for agent, (onset, sev) in sorted(by_agent.items()):
                 reports.append(FDIReport(agent, onset + fdi.delay, (sev[0], sev[1], sev[2])))
@@ -451,9 +461,18 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
 
 
 def check_buildable(spec: ScenarioSpec, source: str, case: str = "") -> None:
-    """Build every scheme once so semantic errors surface at load time."""
+    """Build every scheme once and run the pre-flight checks, so semantic errors surface at load time.
+
+    The step, time-expression and uncertainty checks are those of
+    :mod:`shoal.scenarios.preflight`; the memory check is made by the loader
+    over all cases first.
+    """
     try:
+        check_steps(spec, source)
         build_runs(spec, source, case)
+        check_time_expressions(spec, source)
+        eta0, nu0 = build_initial(spec, len(spec.fleet.vehicles), source)
+        check_uncertainty(spec, eta0, nu0, source)
     except ScenarioError as exc:
         if case:
             raise ScenarioError(f"(case {case}) {exc.reason}", source=exc.source, key=exc.key) from None

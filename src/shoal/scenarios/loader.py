@@ -148,7 +148,9 @@ def load_raw(raw: dict[str, Any], source: str = "<scenario>") -> LoadedScenario:
     spec = validate(raw, source)
     cases = expand_cases(raw, source)
     from shoal.scenarios.build import check_buildable
+    from shoal.scenarios.preflight import check_memory
 
+    check_memory([(c.label, c.spec) for c in cases], source)
     for case in cases:
         check_buildable(case.spec, source, case.label)
     return LoadedScenario(source, raw, spec, cases)

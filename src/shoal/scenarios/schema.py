@@ -17,7 +17,8 @@ from shoal.control.base import SCHEME_IDS
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # inf and nan are valid TOML floats but no valid scenario value: refuse them at the key that gives them
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class ScenarioInfo(_Strict):

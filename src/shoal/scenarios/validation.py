@@ -38,5 +38,8 @@ def validation_to_error(exc: ValidationError, source: str, prefix: str = "") -> 
         given = first.get("input")
         if given is not None and not isinstance(given, dict):
             msg += f" (got {given!r})"
-    more = f" (and {len(errs) - 1} more problem(s))" if len(errs) > 1 else ""
+    # the other members of a union (e.g. a list or "zero") fail at a key above the first: not more problems
+    first_key = _loc(tuple(first["loc"]))
+    others = [e for e in errs[1:] if not first_key.startswith(_loc(tuple(e["loc"])))]
+    more = f" (and {len(others)} more problem(s))" if others else ""
     return ScenarioError(msg + more, source=source, key=key or None)
