@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
+from shoal.cli.common import add_command, esc
 from shoal.cli.common import console as _console
 
 
@@ -21,7 +22,9 @@ def list_cmd() -> None:
     table.add_column("description")
     for name in bundled_names():
         s = load_scenario(name)
-        table.add_row(name, str(len(s.cases)), ", ".join(e.id for e in s.spec.schemes), s.spec.scenario.description)
+        table.add_row(
+            esc(name), str(len(s.cases)), esc(", ".join(e.id for e in s.spec.schemes)), esc(s.spec.scenario.description)
+        )
     _console().print(table)
 
 
@@ -36,7 +39,7 @@ def check_cmd(
     for col in ("subject", "check", "result", "detail"):
         table.add_column(col)
     for r in results:
-        table.add_row(r.subject, r.check, "[green]pass[/]" if r.passed else "[red]FAIL[/]", r.detail)
+        table.add_row(esc(r.subject), esc(r.check), "[green]pass[/]" if r.passed else "[red]FAIL[/]", esc(r.detail))
     console = _console()
     console.print(table)
     failed = [r for r in results if not r.passed]
@@ -47,5 +50,5 @@ def check_cmd(
 
 def register(app: typer.Typer) -> None:
     """Add the command(s) of this module to ``app``."""
-    app.command("list")(list_cmd)
-    app.command("check")(check_cmd)
+    add_command(app, "list", list_cmd)
+    add_command(app, "check", check_cmd)

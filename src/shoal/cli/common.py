@@ -1,13 +1,28 @@
-"""What every ``shoal`` command shares: the console, errors, exit codes, progress bars, output names."""
+"""What every ``shoal`` command shares: the console, errors, exit codes, progress bars, output names.
+
+Text that comes from the user or from files (messages, paths, names, table
+cells, help strings) goes through rich, which reads ``[...]`` as markup and
+drops it: ``[[faults]]``, ``[monte_carlo]`` or ``pinned = [...]`` would
+vanish.  Every such text is passed through :func:`esc` (inside markup) or
+printed as a :class:`rich.text.Text` (:func:`fail`); commands are added with
+:func:`add_command`, which escapes their help.
+"""
 
 from __future__ import annotations
 
 import datetime as _dt
+import inspect
+import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, get_type_hints
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.text import Text
+from typer.models import ParameterInfo
 
 EXIT_INPUT = 2
 EXIT_DIVERGED = 3
@@ -15,12 +30,73 @@ EXIT_INTERRUPTED = 130
 
 
 def console() -> Console:
+    """The standard-output console of the commands (markup on: data goes through :func:`esc`)."""
     return Console(stderr=False, highlight=False)
 
 
+def esc(value: object) -> str:
+    """``str(value)`` with rich markup escaped, for interpolation into markup strings and table cells."""
+    return escape(str(value))
+
+
 def fail(message: str, code: int = EXIT_INPUT) -> typer.Exit:
-    Console(stderr=True, highlight=False).print(f"[bold red]error:[/] {message}", soft_wrap=True)
+    """Print ``error: message`` (literally, brackets kept) to standard error; return the Exit to raise."""
+    Console(stderr=True, highlight=False).print(Text("error: ", style="bold red") + Text(message), soft_wrap=True)
     return typer.Exit(code)
+
+
+def os_error_reason(exc: OSError) -> str:
+    """The reason of an OSError in words (``Permission denied``), without the errno."""
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
+def writable_dir(path: Path, option: str = "--out") -> Path:
+    """Create ``path`` (with parents) if needed and check that files can be written in it.
+
+    Raises the :func:`fail` exit (code 2) with one line naming the directory,
+    the reason and the option to change.
+    """
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        reason = "it exists and is not a directory"
+    except OSError as exc:
+        reason = os_error_reason(exc)
+    else:
+        if not path.is_dir():  # pragma: no cover - mkdir raised for a file
+            reason = "it is not a directory"
+        elif not os.access(path, os.W_OK | os.X_OK):
+            reason = "permission denied"
+        else:
+            return path
+    raise fail(f"cannot write the output directory {path}: {reason}; give {option} a directory you can write")
+
+
+def write_failed(exc: OSError, what: str = "the outputs") -> typer.Exit:
+    """The :func:`fail` exit for an OSError met while writing ``what``."""
+    where = f" {exc.filename}" if exc.filename else ""
+    return fail(f"cannot write {what}{where}: {os_error_reason(exc)}; check the disk space and permissions of --out")
+
+
+def add_command(app: typer.Typer, name: str, command: Callable[..., Any]) -> None:
+    """Register ``command`` as ``shoal NAME`` with its help shown literally.
+
+    typer renders help through rich markup, which would drop ``[monte_carlo]``
+    from "the scenario's [monte_carlo] section"; the docstring and every
+    parameter's help are escaped here.  The (string) annotations are resolved
+    once and stored back on ``command``, so typer reads the escaped
+    :class:`typer.models.ParameterInfo` objects instead of evaluating new ones.
+    """
+    if not getattr(command, "_shoal_help_escaped", False):
+        hints = get_type_hints(command, include_extras=True)
+        for hint in hints.values():
+            for info in getattr(hint, "__metadata__", ()):
+                if isinstance(info, ParameterInfo) and info.help:
+                    info.help = escape(info.help)
+        command.__annotations__ = hints
+        command._shoal_help_escaped = True  # type: ignore[attr-defined]
+    doc = inspect.getdoc(command)
+    app.command(name, help=escape(doc) if doc else None)(command)
 
 
 def progress(console: Console, quiet: bool) -> Progress:

@@ -6,16 +6,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
+from shoal.cli.common import add_command, console, esc, fail, writable_dir, write_failed
 from shoal.errors import ShoalError
-
-EXIT_INPUT = 2
-
-
-def _fail(message: str) -> typer.Exit:
-    Console(stderr=True, highlight=False).print(f"[bold red]error:[/] {message}", soft_wrap=True)
-    return typer.Exit(EXIT_INPUT)
 
 
 def report_cmd(
@@ -26,12 +19,15 @@ def report_cmd(
     from shoal.report.writer import write_report
 
     if not run_dir.is_dir():
-        raise _fail(f"{run_dir} is not a directory; give the output directory of `shoal run`")
+        raise fail(f"{run_dir} is not a directory; give the output directory of `shoal run`")
+    writable_dir(run_dir if out is None else out.parent)
     try:
         path = write_report(run_dir, out)
     except ShoalError as exc:
-        raise _fail(str(exc)) from None
-    Console(highlight=False).print(f"wrote [bold]{path}[/]")
+        raise fail(str(exc)) from None
+    except OSError as exc:
+        raise write_failed(exc, "the report") from None
+    console().print(f"wrote [bold]{esc(path)}[/]")
 
 
 def animate_cmd(
@@ -46,15 +42,18 @@ def animate_cmd(
     from shoal.report.animate import animate
 
     if not run_dir.is_dir():
-        raise _fail(f"{run_dir} is not a directory; give the output directory of `shoal run`")
+        raise fail(f"{run_dir} is not a directory; give the output directory of `shoal run`")
+    writable_dir(run_dir if out is None else out.parent)
     try:
         path = animate(run_dir, out, case, scheme, fps=fps, max_frames=frames)
     except ShoalError as exc:
-        raise _fail(str(exc)) from None
-    Console(highlight=False).print(f"wrote [bold]{path}[/]")
+        raise fail(str(exc)) from None
+    except OSError as exc:
+        raise write_failed(exc, "the animation") from None
+    console().print(f"wrote [bold]{esc(path)}[/]")
 
 
 def register(app: typer.Typer) -> None:
     """Add the ``report`` and ``animate`` commands to ``app``."""
-    app.command("report")(report_cmd)
-    app.command("animate")(animate_cmd)
+    add_command(app, "report", report_cmd)
+    add_command(app, "animate", animate_cmd)

@@ -8,8 +8,8 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
+from shoal.cli.common import add_command, default_out, esc, fail, progress, writable_dir
 from shoal.cli.common import console as _console
-from shoal.cli.common import default_out, fail, progress
 
 
 def reproduce_cmd(
@@ -44,7 +44,7 @@ def reproduce_cmd(
             raise fail(f"unknown section(s) {', '.join(unknown)}; bundled thesis scenarios are listed by `shoal list`")
         scenarios = sorted(wanted)
     out_dir = out if out is not None else default_out("reproduce")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    writable_dir(out_dir)
     console = _console()
     rows = []
     claims = []
@@ -56,7 +56,7 @@ def reproduce_cmd(
         for name, runs in runs_by.items():
             outcomes = []
             for run in runs:
-                bar.update(task, description=f"{name} case {run.case} {run.scheme}".strip())
+                bar.update(task, description=esc(f"{name} case {run.case} {run.scheme}".strip()))
                 outcomes.append(run_built(run))
                 bar.advance(task)
             outcomes_by[name] = outcomes
@@ -76,14 +76,14 @@ def reproduce_cmd(
         from shoal.report.thesis_figures import render_thesis_figures
 
         figs = render_thesis_figures(outcomes_by, out_dir / "figures")
-        console.print(f"{len(figs)} thesis figures in {out_dir / 'figures'}")
+        console.print(f"{len(figs)} thesis figures in {esc(out_dir / 'figures')}")
     table = Table(title="Reproduction of the thesis tables (see REPRODUCTION.md)")
     for c in ("table", "metric", "numbers", "match", "differs", "n/c", "median |rel diff|"):
         table.add_column(c, justify="right" if c not in ("table", "metric") else "left")
     for srow in summary:
         table.add_row(
-            str(srow["table"]),
-            str(srow["metric"]),
+            esc(srow["table"]),
+            esc(srow["metric"]),
             str(srow["numbers"]),
             str(srow["match"]),
             str(srow["differs"]),
@@ -94,9 +94,9 @@ def reproduce_cmd(
     n_match = sum(r.status == "match" for r in rows)
     n_hold = sum(c.holds is True for c in claims)
     console.print(f"{n_match} of {len(rows)} published numbers match; {n_hold} of {len(claims)} qualitative claims hold")
-    console.print(f"wrote [bold]{out_dir}[/]")
+    console.print(f"wrote [bold]{esc(out_dir)}[/]")
 
 
 def register(app: typer.Typer) -> None:
     """Add the command(s) of this module to ``app``."""
-    app.command("reproduce")(reproduce_cmd)
+    add_command(app, "reproduce", reproduce_cmd)

@@ -9,7 +9,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, default_out, fail, fmt, progress
+from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, add_command, default_out, esc, fail, fmt, progress, writable_dir
 from shoal.cli.common import console as _console
 from shoal.errors import ShoalError
 
@@ -37,10 +37,7 @@ def run_cmd(
     except ShoalError as exc:
         raise fail(str(exc)) from None
     out_dir = out if out is not None else default_out(loaded.name)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise fail(f"cannot create output directory {out_dir}: {exc.strerror}") from None
+    writable_dir(out_dir)
     write_resolved_scenario(out_dir / "scenario.toml", _resolved(loaded))
     console = _console()
     outcomes: list[RunOutcome] = []
@@ -54,10 +51,10 @@ def run_cmd(
     bar = progress(console, quiet)
     try:
         with bar:
-            task = bar.add_task(f"{loaded.name}", total=len(runs))
+            task = bar.add_task(esc(loaded.name), total=len(runs))
             for k, run in enumerate(runs):
                 name = f"case {run.case} · {run.label}" if run.case else run.label
-                bar.update(task, description=f"{loaded.name}: {name}")
+                bar.update(task, description=esc(f"{loaded.name}: {name}"))
 
                 def advance(f: float, k: int = k) -> None:
                     bar.update(task, completed=k + f)
@@ -83,7 +80,7 @@ def run_cmd(
         write_report(out_dir)
     _print_summary(console, loaded.name, outcomes, team_table(outcomes))
     extras = (", figures/" if figures and not interrupted else "") + (", report.html" if wrote_report else "")
-    console.print(f"\nwrote [bold]{out_dir}[/]: metrics.csv, runs.csv, timeseries.nc, scenario.toml" + extras)
+    console.print(f"\nwrote [bold]{esc(out_dir)}[/]: metrics.csv, runs.csv, timeseries.nc, scenario.toml" + extras)
     if interrupted:
         console.print(f"[yellow]interrupted:[/] {len(outcomes)} of {len(runs)} runs finished and were saved")
         raise typer.Exit(EXIT_INTERRUPTED)
@@ -106,19 +103,19 @@ def _case_entries(raw: dict[str, Any]) -> list[Any]:
 
 
 def _print_summary(console: Console, name: str, outcomes: list[Any], team: list[dict[str, Any]]) -> None:
-    table = Table(title=f"{name}: team RMS over agents and dofs (per-agent values in metrics.csv)")
+    table = Table(title=f"{esc(name)}: team RMS over agents and dofs (per-agent values in metrics.csv)")
     for col in ("case", "scheme", "status", "settling time (s)", "steady-state error", "max error", "max |control effort|"):
         table.add_column(col, justify="right" if col not in ("case", "scheme", "status") else "left")
     by_key = {(r["case"], r["scheme"]): r for r in team}
     for o in outcomes:
         r = by_key.get((o.case, o.scheme))
-        status = "ok" if o.ok else f"[red]{o.result.status} at t={o.result.t_diverged:.2f} s[/]"
+        status = "ok" if o.ok else f"[red]{esc(o.result.status)} at t={o.result.t_diverged:.2f} s[/]"
         if r is None:
-            table.add_row(o.case, o.label, status, "—", "—", "—", "—")
+            table.add_row(esc(o.case), esc(o.label), status, "—", "—", "—", "—")
         else:
             table.add_row(
-                o.case,
-                o.label,
+                esc(o.case),
+                esc(o.label),
                 status,
                 fmt(r["settling_time"]),
                 fmt(r["steady_state_error"]),
@@ -130,4 +127,4 @@ def _print_summary(console: Console, name: str, outcomes: list[Any], team: list[
 
 def register(app: typer.Typer) -> None:
     """Add the command(s) of this module to ``app``."""
-    app.command("run")(run_cmd)
+    add_command(app, "run", run_cmd)

@@ -24,16 +24,8 @@ from rich.progress import (
 from rich.table import Table
 from rich.text import Text
 
+from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, add_command, esc, fail, writable_dir, write_failed
 from shoal.errors import ShoalError
-
-EXIT_INPUT = 2
-EXIT_FAILED = 3
-EXIT_INTERRUPTED = 130
-
-
-def _fail(message: str, code: int = EXIT_INPUT) -> typer.Exit:
-    Console(stderr=True, highlight=False).print(Text("error: ", style="bold red") + Text(message), soft_wrap=True)
-    return typer.Exit(code)
 
 
 class _RateColumn(ProgressColumn):
@@ -73,38 +65,40 @@ def print_summary(console: Console, store: Path) -> None:
     mc = m.get("monte_carlo")
     n_done = len(st.finished_run_ids())
     console.print(
-        f"[bold]{m['scenario']['name']}[/]: {n_done} of {m['n_runs']} runs finished"
+        f"[bold]{esc(m['scenario']['name'])}[/]: {n_done} of {m['n_runs']} runs finished"
         + (f"; Monte-Carlo N={mc['n']} seed={mc['seed']}" if mc else "")
-        + (f"; grid {', '.join(f'{k} ({len(v)})' for k, v in m['grid'].items())}" if m.get("grid") else "")
+        + (esc(f"; grid {', '.join(f'{k} ({len(v)})' for k, v in m['grid'].items())}") if m.get("grid") else "")
     )
     show = [g for g in groups if not (g == "case" and set(stats.get("case", [])) <= {""})]
     if len(status):
         t = Table(title="run status per group (one per run, case and scheme)")
         cols = [c for c in status.columns if c not in groups]
         for c in [*show, *cols]:
-            t.add_column(str(c), justify="left" if c in show else "right")
+            t.add_column(esc(c), justify="left" if c in show else "right")
         for _, row in status.iterrows():
-            t.add_row(*[_fmt(row[c]) for c in show], *[str(int(row[c])) for c in cols])
+            t.add_row(*[esc(_fmt(row[c])) for c in show], *[str(int(row[c])) for c in cols])
         console.print(t)
     for metric in dict.fromkeys(stats["metric"]):
         part = stats[stats["metric"] == metric]
-        t = Table(title=f"{metric}: team RMS over agents and dofs, statistics over runs (worst = max)")
+        t = Table(title=f"{esc(metric)}: team RMS over agents and dofs, statistics over runs (worst = max)")
         for c in [*show, "n", "mean", "std", "worst", "worst run"]:
-            t.add_column(c, justify="left" if c in show else "right")
+            t.add_column(esc(c), justify="left" if c in show else "right")
         nan = int(part["nan"].sum())
         for _, row in part.iterrows():
             t.add_row(
-                *[_fmt(row[c]) for c in show],
+                *[esc(_fmt(row[c])) for c in show],
                 str(int(row["n"])) + (f" (+{int(row['nan'])} NaN)" if row["nan"] else ""),
                 _fmt(row["mean"]),
                 _fmt(row["std"]),
                 _fmt(row["worst"]),
-                _fmt(row["worst_run"]),
+                esc(_fmt(row["worst_run"])),
             )
         if nan:
             t.caption = "NaN: the metric is undefined for that run (e.g. the error never settles)"
         console.print(t)
-    console.print(f"per-agent rows: [bold]{store}/results/*.parquet[/]; runs: [bold]{store}/runs/*.parquet[/]", soft_wrap=True)
+    console.print(
+        f"per-agent rows: [bold]{esc(store)}/results/*.parquet[/]; runs: [bold]{esc(store)}/runs/*.parquet[/]", soft_wrap=True
+    )
 
 
 def sweep_cmd(
@@ -129,31 +123,40 @@ def sweep_cmd(
     diverged or raised (recorded in runs/), 130 interrupted (finished runs kept).
     """
     from shoal.scenarios.loader import load_scenario
+    from shoal.scenarios.preflight import check_memory
     from shoal.study.store import StoreError
     from shoal.study.sweep import plan_sweep, run_sweep
 
     console = Console(highlight=False)
     if summary is not None:
         if scenario is not None or grid or monte_carlo or out is not None:
-            raise _fail("--summary STORE prints an existing store and takes no scenario, --grid, --monte-carlo or --out")
+            raise fail("--summary STORE prints an existing store and takes no scenario, --grid, --monte-carlo or --out")
         try:
             print_summary(console, summary)
         except ShoalError as exc:
-            raise _fail(str(exc)) from None
+            raise fail(str(exc)) from None
         return
     if scenario is None:
-        raise _fail("give a SCENARIO (a .toml file or a bundled name) to sweep, or --summary STORE to print a store")
+        raise fail("give a SCENARIO (a .toml file or a bundled name) to sweep, or --summary STORE to print a store")
     if out is None:
-        raise _fail("give the store directory with --out STORE (run the same command again to resume it)")
+        raise fail("give the store directory with --out STORE (run the same command again to resume it)")
     if not grid and not monte_carlo:
-        raise _fail("nothing to sweep: give --grid key=v1,v2,... and/or --monte-carlo N")
+        raise fail("nothing to sweep: give --grid key=v1,v2,... and/or --monte-carlo N")
     try:
         loaded = load_scenario(scenario)
         plan = plan_sweep(loaded.raw, loaded.source, grid or [], monte_carlo, seed)
+        if cluster is None and workers > 1:  # each local worker holds one run's whole scenario at a time
+            check_memory(
+                [(c.label, c.spec) for c in loaded.cases],
+                loaded.source,
+                concurrent=min(workers, len(plan.tasks)),
+                what="--workers",
+            )
     except ShoalError as exc:
-        raise _fail(str(exc)) from None
+        raise fail(str(exc)) from None
+    writable_dir(out)
     for note in plan.notes:
-        console.print(f"[dim]note: {note}[/]")
+        console.print(f"[dim]note: {esc(note)}[/]")
     progress = Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -166,7 +169,7 @@ def sweep_cmd(
         disable=quiet,
         transient=True,
     )
-    task_id = progress.add_task(f"sweep {plan.name}", total=len(plan.tasks))
+    task_id = progress.add_task(esc(f"sweep {plan.name}"), total=len(plan.tasks))
     failed_now = 0
 
     def on_progress(done: int, total: int, rec: Any) -> None:
@@ -175,33 +178,37 @@ def sweep_cmd(
             progress.reset(task_id, total=total, completed=done)
             return
         failed_now += sum(s != "ok" for s in rec.statuses)
-        desc = f"sweep {plan.name}" + (f" [red]({failed_now} failed)[/]" if failed_now else "")
+        desc = esc(f"sweep {plan.name}") + (f" [red]({failed_now} failed)[/]" if failed_now else "")
         progress.update(task_id, completed=done, description=desc)
 
     try:
         with progress:
             report = run_sweep(plan, out, workers=workers, cluster=cluster, chunk_size=chunk_size, progress=on_progress)
     except KeyboardInterrupt:
-        console.print(f"[yellow]interrupted:[/] finished runs are in {out}; run the same command again to resume")
+        console.print(f"[yellow]interrupted:[/] finished runs are in {esc(out)}; run the same command again to resume")
         raise typer.Exit(EXIT_INTERRUPTED) from None
     except (StoreError, ShoalError) as exc:
-        raise _fail(str(exc)) from None
+        raise fail(str(exc)) from None
+    except OSError as exc:
+        raise write_failed(exc, "the store") from None
     counts = ", ".join(f"{v} {k}" for k, v in sorted(report.status_counts.items()))
     console.print(
         f"{report.n_runs} runs ({report.skipped} already in the store, {report.executed} run now); "
         f"per case and scheme: {counts or 'none'}"
     )
-    console.print(f"wrote [bold]{out}[/] (manifest.json, results/, runs/); tables: shoal sweep --summary {out}", soft_wrap=True)
+    console.print(
+        f"wrote [bold]{esc(out)}[/] (manifest.json, results/, runs/); tables: shoal sweep --summary {esc(out)}", soft_wrap=True
+    )
     if report.lost:
         console.print(
             f"[yellow]{len(report.lost)} run(s) could not be executed[/] (first: run {report.lost[0][0]}: "
-            f"{report.lost[0][1]}); run the same command again to retry them"
+            f"{esc(report.lost[0][1])}); run the same command again to retry them"
         )
-        raise typer.Exit(EXIT_FAILED)
+        raise typer.Exit(EXIT_DIVERGED)
     if report.n_failed:
-        raise typer.Exit(EXIT_FAILED)
+        raise typer.Exit(EXIT_DIVERGED)
 
 
 def register(app: typer.Typer) -> None:
     """Add the ``sweep`` command to ``app``."""
-    app.command("sweep")(sweep_cmd)
+    add_command(app, "sweep", sweep_cmd)

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
+from shoal.cli.common import add_command, default_out, esc, fail, writable_dir
 from shoal.cli.common import console as _console
-from shoal.cli.common import default_out, fail
 from shoal.errors import ShoalError
 
 
@@ -55,7 +55,7 @@ def tolerance_cmd(
             raise fail(f"--dt must be positive, got {dt}")
         raw = {**raw, "simulation": {**raw.get("simulation", {}), "dt": dt}}
     out_dir = out if out is not None else default_out(loaded.name + "-tolerance")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    writable_dir(out_dir)
     console = _console()
     try:
         with console.status("searching ...") as status:
@@ -67,7 +67,7 @@ def tolerance_cmd(
                 severities=sev,
                 max_delay=max_delay,
                 refine=refine,  # type: ignore[arg-type]
-                progress=lambda msg: status.update(msg),
+                progress=lambda msg: status.update(esc(msg)),
             )
     except (ShoalError, ValueError) as exc:
         raise fail(str(exc)) from None
@@ -78,10 +78,10 @@ def tolerance_cmd(
     from shoal.plots.figures import plot_tolerance
 
     plot_tolerance(rows, out_dir / "tolerance.png", f"{loaded.name}: {vary}")
-    console.print(md)
-    console.print(f"wrote [bold]{out_dir}[/]: tolerance.csv, tolerance.md, tolerance.png")
+    console.print(esc(md))
+    console.print(f"wrote [bold]{esc(out_dir)}[/]: tolerance.csv, tolerance.md, tolerance.png")
 
 
 def register(app: typer.Typer) -> None:
     """Add the command(s) of this module to ``app``."""
-    app.command("tolerance")(tolerance_cmd)
+    add_command(app, "tolerance", tolerance_cmd)
