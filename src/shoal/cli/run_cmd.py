@@ -59,7 +59,10 @@ def run_cmd(
                 def advance(f: float, k: int = k) -> None:
                     bar.update(task, completed=k + f)
 
-                outcomes.append(run_built(run, advance))
+                try:
+                    outcomes.append(run_built(run, advance))
+                except ShoalError as exc:  # an input only the engine can judge (e.g. simulation.engine)
+                    raise fail(f"{loaded.source}: {name}: {exc}") from None
                 bar.update(task, completed=k + 1)
                 save()
     except KeyboardInterrupt:

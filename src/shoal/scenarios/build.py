@@ -28,7 +28,7 @@ from shoal.graphs.graph import CommGraph, complete, from_edges, leader_only
 from shoal.graphs.thesis import thesis_graph
 from shoal.math.expr import Expression
 from shoal.metrics.definitions import MetricSpec
-from shoal.scenarios.preflight import check_steps, check_time_expressions, check_uncertainty
+from shoal.scenarios.preflight import check_lock_onsets, check_steps, check_time_expressions, check_uncertainty
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.scenarios.validation import validation_to_error
 from shoal.sim.integrators import Integrator, make_integrator
@@ -36,7 +36,7 @@ from shoal.sim.plant import FleetPlant
 from shoal.sim.simulate import FleetProblem
 from shoal.vehicles.catalog import get_vehicle, vehicle_from_mapping
 from shoal.vehicles.model import FleetModel, VehicleModel
-from shoal.vehicles.uncertainty import ExpressionUncertainty, NoUncertainty, ThesisUncertainty, UncertaintyModel
+from shoal.vehicles.uncertainty import STATE_VARIABLES, ExpressionUncertainty, NoUncertainty, ThesisUncertainty, UncertaintyModel
 
 FloatArray = NDArray[np.float64]
 
@@ -79,6 +79,19 @@ def _wrap(exc: Exception, source: str, key: str) -> ScenarioError:
     return ScenarioError(str(exc), source=source, key=key)
 
 
+def _table(value: Any, source: str, key: str) -> FloatArray:
+    """A list of equally long rows of numbers as a 2-D array; a ragged list is an error naming the row."""
+    lengths = [len(row) for row in value]
+    if lengths and any(n != lengths[0] for n in lengths):
+        k = next(i for i, n in enumerate(lengths) if n != lengths[0])
+        raise ScenarioError(
+            f"row {k} has {lengths[k]} numbers but row 0 has {lengths[0]}; give rows of equal length",
+            source=source,
+            key=key,
+        )
+    return np.array(value, dtype=float).reshape(len(lengths), lengths[0] if lengths else 0)
+
+
 def build_vehicles(spec: ScenarioSpec, source: str) -> list[VehicleModel]:
     """Vehicles of the fleet, from the catalog or the scenario's [vehicles.*]."""
     out = []
@@ -86,6 +99,9 @@ def build_vehicles(spec: ScenarioSpec, source: str) -> list[VehicleModel]:
         try:
             if name in spec.vehicles:
                 entry = spec.vehicles[name].model_dump(exclude_none=True)
+                for m in ("mass_matrix", "damping"):
+                    if m in entry and _table(entry[m], source, f"vehicles.{name}.{m}").shape != (3, 3):
+                        raise ScenarioError("needs 3 rows of 3 numbers (a 3x3 matrix)", source=source, key=f"vehicles.{name}.{m}")
                 out.append(vehicle_from_mapping(name, entry))
             else:
                 out.append(get_vehicle(name))
@@ -105,7 +121,7 @@ def _initial(value: Any, n: int, table: tuple[tuple[float, ...], ...], key: str,
                 key=key,
             )
         return np.array(table[:n], dtype=float)
-    arr = np.array(value, dtype=float)
+    arr = _table(value, source, key)
     if arr.shape != (n, 3):
         raise ScenarioError(f"needs {n} rows of 3 numbers (one per agent), got shape {arr.shape}", source=source, key=key)
     if not np.all(np.isfinite(arr)):
@@ -170,7 +186,7 @@ def build_formation(spec: ScenarioSpec, n: int, source: str) -> Formation:
         elif f.shape == "polygon":
             form = regular_polygon(n, f.radius)
         else:
-            form = Formation(np.array(f.offsets, dtype=float))
+            form = Formation(_table(f.offsets, source, "formation.offsets"))
     except ScenarioError as exc:
         raise ScenarioError(exc.reason, source=source, key="formation.offsets") from None
     if form.n_agents != n:
@@ -201,11 +217,14 @@ def build_uncertainty(spec: ScenarioSpec, source: str) -> UncertaintyModel:
         return NoUncertainty(frame=u.frame)
     if u.model == "thesis":
         return ThesisUncertainty(frame=u.frame, scale=u.scale)
-    try:
-        assert u.components is not None and u.bounds is not None
-        return ExpressionUncertainty.from_text(u.components, u.bounds, frame=u.frame)
-    except ExpressionError as exc:
-        raise _wrap(exc, source, "uncertainty.components") from None
+    assert u.components is not None and u.bounds is not None
+    for name, texts in (("components", u.components), ("bounds", u.bounds)):
+        for i, text in enumerate(texts):
+            try:
+                Expression(text, STATE_VARIABLES)
+            except ExpressionError as exc:
+                raise _wrap(exc, source, f"uncertainty.{name}[{i}]") from None
+    return ExpressionUncertainty.from_text(u.components, u.bounds, frame=u.frame)
 
 
 def _controller_spec(base: ControllerSpec, scheme: SchemeEntry, source: str, k: int) -> ControllerSpec:
@@ -308,7 +327,7 @@ def build_faults(spec: ScenarioSpec, n: int, source: str) -> FaultyActuators | N
             raise ScenarioError(getattr(exc, "reason", str(exc)), source=source, key=key) from None
     limits = None
     if spec.fault_model.limits is not None:
-        lim = np.asarray(spec.fault_model.limits, dtype=float)
+        lim = _table(spec.fault_model.limits, source, "fault_model.limits")
         if lim.shape != (3, 2):
             raise ScenarioError(
                 "limits must be [[lo, hi] surge, [lo, hi] sway, [lo, hi] yaw]", source=source, key="fault_model.limits"
@@ -469,6 +488,7 @@ def check_buildable(spec: ScenarioSpec, source: str, case: str = "") -> None:
     """
     try:
         check_steps(spec, source)
+        check_lock_onsets(spec, source)
         build_runs(spec, source, case)
         check_time_expressions(spec, source)
         eta0, nu0 = build_initial(spec, len(spec.fleet.vehicles), source)

@@ -160,6 +160,23 @@ def check_steps(spec: ScenarioSpec, source: str) -> None:
         )
 
 
+def check_lock_onsets(spec: ScenarioSpec, source: str) -> None:
+    """A lock-in-place fault must start on the step grid of a fixed-step run (its held value is captured there)."""
+    sim = spec.simulation
+    if not isinstance(make_integrator(sim.integrator, sim.dt), ExplicitRK):
+        return  # adaptive: no step grid
+    for k, f in enumerate(spec.faults):
+        if f.kind == "lock":
+            on_grid = round(f.onset / sim.dt) * sim.dt
+            if abs(on_grid - f.onset) > 1e-9 * max(1.0, abs(f.onset)):
+                raise ScenarioError(
+                    f"a lock-in-place fault must start on a step, but t = {f.onset:g} s lies between two steps of "
+                    f"simulation.dt = {sim.dt:g} s; give an onset that is a multiple of dt, or a dt that divides it",
+                    source=source,
+                    key=f"faults[{k}].onset",
+                )
+
+
 def check_memory(
     cases: Sequence[tuple[str, ScenarioSpec]],
     source: str,
