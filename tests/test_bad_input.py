@@ -19,7 +19,7 @@ from shoal.cli.main import app
 from shoal.errors import ExpressionError, ScenarioError
 from shoal.math.expr import MAX_DEPTH, Expression
 from shoal.scenarios.loader import load_scenario
-from shoal.scenarios.preflight import MEMORY_LIMIT_ENV, estimate_run_memory, memory_limit, parse_bytes
+from shoal.scenarios.preflight import MEMORY_LIMIT_ENV, RECORDING_COPIES, estimate_run_memory, memory_limit, parse_bytes
 
 Writer = Callable[..., Path]
 runner = CliRunner()
@@ -156,7 +156,7 @@ def test_memory_limit_setting(monkeypatch: pytest.MonkeyPatch, write_scenario: W
     # the small scenario (3 agents, 100 steps) needs a few hundred KiB: refused under a 1 KiB limit, accepted with none
     est = estimate_run_memory(load_scenario(write_scenario(small_scenario_text)).spec.simulation, 3)
     assert est.n_steps == 100 and est.n_recorded == 102
-    assert est.recording == 102 * (7 * 3 * 3 + 4) * 8 * 2
+    assert est.recording == 102 * (7 * 3 * 3 + 4) * 8 * RECORDING_COPIES
     monkeypatch.setenv(MEMORY_LIMIT_ENV, "1KiB")
     with pytest.raises(ScenarioError, match="above the limit of 1 KiB"):
         load_scenario(write_scenario(small_scenario_text))

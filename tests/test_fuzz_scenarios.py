@@ -25,7 +25,7 @@ from typing import Any
 
 import pytest
 import tomli_w
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -109,8 +109,19 @@ def mutated(draw: st.DrawFn) -> tuple[str, dict[str, Any], list[str]]:
         paths = _paths(doc)
         path = draw(st.sampled_from(paths))
         parent = _parent(doc, path)
-        op = draw(st.sampled_from(["replace", "replace", "delete", "extra", "expression"]))
-        if op == "extra":
+        op = draw(st.sampled_from(["perturb", "perturb", "replace", "delete", "extra", "expression"]))
+        value = parent[path[-1]]
+        if op == "perturb" and isinstance(value, int | float) and not isinstance(value, bool):
+            parent[path[-1]] = value * draw(st.sampled_from([0, -1, 0.5, 2, 10, 1e3])) + draw(st.sampled_from([0, 0.01, 1]))
+        elif op == "perturb" and isinstance(value, list) and value:
+            k = draw(st.integers(0, len(value) - 1))
+            if draw(st.booleans()):
+                del value[k]
+            else:
+                value.insert(k, copy.deepcopy(value[k]))
+        elif op == "perturb" and isinstance(value, str):
+            parent[path[-1]] = draw(st.sampled_from([*ODD_EXPRESSIONS, value + "*2", value.upper(), value[:-1]]))
+        elif op == "extra":
             table = parent if isinstance(parent, dict) else doc
             table[draw(st.sampled_from(["dtt", "lambda9", "severity", "pinned", "extra_key"]))] = draw(VALUES)
         elif op == "delete":
@@ -153,6 +164,7 @@ def test_mutated_scenarios_exit_0_2_or_3_without_traceback(
     path.write_text(text, encoding="utf-8")
     out = work / "out"
     result = runner.invoke(app, ["run", str(path), "--out", str(out), "--no-figures", "--no-report", "-q"])
+    event(f"exit code {result.exit_code}")  # the spread of outcomes: pytest --hypothesis-show-statistics
     where = f"{name} mutated at {touched}:\n{text[:2000]}\n--- output:\n{result.output[-3000:]}"
     assert result.exception is None or isinstance(result.exception, SystemExit), f"{result.exception!r}\n{where}"
     assert result.exit_code in (0, 2, 3), where

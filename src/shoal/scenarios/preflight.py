@@ -46,8 +46,9 @@ DEFAULT_MEMORY_FRACTION = 0.5
 FALLBACK_MEMORY_LIMIT = 8 * 2**30
 #: Arrays recorded per sample and agent (eta, nu, tau, tau_applied, z1d, z1d_dot, u; 3 values each).
 RECORDED_FIELDS = 7
-#: Recorded buffers exist twice at the end of a run (the recorder's and the Result's copy).
-RECORDING_COPIES = 2
+#: Copies of the recorded samples alive at the peak of ``shoal run``: the recorder's, the Result's,
+#: the metric temporaries and the netCDF writer's (measured: about 6x the raw samples).
+RECORDING_COPIES = 6
 #: Leader samples per stage time: position, velocity, acceleration (3 each), and the
 #: sampling's temporaries (the per-component jets before they are stacked), as a factor.
 REFERENCE_VALUES = 9
