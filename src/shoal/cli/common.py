@@ -89,10 +89,11 @@ def add_command(app: typer.Typer, name: str, command: Callable[..., Any]) -> Non
     """
     if not getattr(command, "_shoal_help_escaped", False):
         hints = get_type_hints(command, include_extras=True)
-        for hint in hints.values():
-            for info in getattr(hint, "__metadata__", ()):
-                if isinstance(info, ParameterInfo) and info.help:
-                    info.help = escape(info.help)
+        infos = [info for hint in hints.values() for info in getattr(hint, "__metadata__", ())]
+        infos += [p.default for p in inspect.signature(command).parameters.values()]  # `x: int = typer.Option(...)`
+        for info in infos:
+            if isinstance(info, ParameterInfo) and info.help:
+                info.help = escape(info.help)
         command.__annotations__ = hints
         command._shoal_help_escaped = True  # type: ignore[attr-defined]
     doc = inspect.getdoc(command)

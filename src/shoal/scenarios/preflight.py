@@ -27,6 +27,7 @@ import os
 import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -101,13 +102,24 @@ def estimate_run_memory(sim: SimulationSpec, n_agents: int) -> MemoryEstimate:
     return MemoryEstimate(steps, n_rec, n_rec * per_sample * RECORDING_COPIES, reference)
 
 
+#: The memory limit of this process' control group (cgroup v2), where containers set it.
+CGROUP_MEMORY_MAX = Path("/sys/fs/cgroup/memory.max")
+
+
 def physical_memory() -> int | None:
-    """The machine's physical memory (bytes), or None where it cannot be read."""
+    """The machine's physical memory (bytes; the container's limit if lower), or None where it cannot be read."""
     try:
         pages, size = os.sysconf("SC_PHYS_PAGES"), os.sysconf("SC_PAGE_SIZE")
+        phys = int(pages) * int(size) if pages > 0 and size > 0 else None
     except (AttributeError, ValueError, OSError):
-        return None
-    return int(pages) * int(size) if pages > 0 and size > 0 else None
+        phys = None
+    try:
+        text = CGROUP_MEMORY_MAX.read_text(encoding="ascii").strip()
+        group = int(text) if text.isdigit() else None
+    except OSError:
+        group = None
+    known = [m for m in (phys, group) if m]
+    return min(known) if known else None
 
 
 def parse_bytes(text: str) -> int | None:
@@ -126,7 +138,7 @@ def memory_limit(environ: Mapping[str, str] | None = None) -> int | None:
     """Largest memory one command may plan to use (bytes), or None for no limit.
 
     :data:`MEMORY_LIMIT_ENV` (``SHOAL_MEMORY_LIMIT``) sets it; the default is
-    :data:`DEFAULT_MEMORY_FRACTION` of the physical memory, or
+    :data:`DEFAULT_MEMORY_FRACTION` of the physical memory (:func:`physical_memory`), or
     :data:`FALLBACK_MEMORY_LIMIT` (8 GiB) where that cannot be read.
     """
     env = os.environ if environ is None else environ
