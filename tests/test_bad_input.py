@@ -11,13 +11,11 @@ import re
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from shoal.cli.main import app
-from shoal.errors import ExpressionError, ScenarioError
-from shoal.math.expr import MAX_DEPTH, Expression
+from shoal.errors import ScenarioError
 from shoal.scenarios.loader import load_scenario
 from shoal.scenarios.preflight import MEMORY_LIMIT_ENV, RECORDING_COPIES, estimate_run_memory, memory_limit, parse_bytes
 
@@ -250,35 +248,3 @@ def test_help_keeps_square_brackets() -> None:
             found += 1
     assert found >= 1  # sweep's "[monte_carlo]" at least
     assert "[monte_carlo]" in runner.invoke(app, ["sweep", "--help"], env={"COLUMNS": "200"}).output
-
-
-# ----------------------------------------------------------------------------------------------- expressions
-
-
-@pytest.mark.parametrize(
-    "text", ["9**9**9", "10**400", "1/0", "exp(1000)", "log(-1)", "sqrt(-1)", "0*exp(1000)", "1e400", "9" * 400]
-)
-def test_constant_expressions_must_be_finite(text: str) -> None:
-    with pytest.raises(ExpressionError):
-        Expression(text)
-
-
-def test_depth_and_length_are_bounded() -> None:
-    Expression("-" * (MAX_DEPTH - 2) + "t")
-    with pytest.raises(ExpressionError, match="nested too deeply"):
-        Expression("-" * (MAX_DEPTH + 1) + "t")
-    with pytest.raises(ExpressionError, match="characters long"):
-        Expression("t+" * 2000 + "t")
-
-
-def test_overflow_during_evaluation_is_inf_not_an_exception() -> None:
-    ex = Expression("exp(t)**t")
-    j = ex.jet(np.array([0.0, 1.0, 100.0]))
-    assert np.isfinite(j.v[:2]).all() and np.isinf(j.v[2])
-    assert np.isinf(Expression("1/t").evaluate(t=np.array([0.0])))[0]
-
-
-def test_integer_powers_have_exact_derivatives_at_zero() -> None:
-    for text, d1, d2 in (("t**1", 1.0, 0.0), ("t**0", 0.0, 0.0), ("t**2", 0.0, 2.0)):
-        j = Expression(text).jet(np.array([0.0]))
-        assert (float(j.d1[0]), float(j.d2[0])) == (d1, d2), text

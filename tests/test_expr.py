@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from shoal.errors import ExpressionError
 from shoal.formation.reference import Reference
-from shoal.math.expr import ALLOWED_FUNCTIONS, Expression
+from shoal.math.expr import ALLOWED_FUNCTIONS, MAX_DEPTH, Expression
 
 # (expression, numpy reference, domain of t)
 FUNCTIONS = [
@@ -163,3 +163,35 @@ def test_non_string_rejected() -> None:
 def test_expression_error_is_value_error() -> None:
     with pytest.raises(ValueError):
         Expression("a.b")
+
+
+# ----------------------------------------------------------------------------- bounds: overflow, depth, length
+
+
+@pytest.mark.parametrize(
+    "text", ["9**9**9", "10**400", "1/0", "exp(1000)", "log(-1)", "sqrt(-1)", "0*exp(1000)", "1e400", "9" * 400]
+)
+def test_constant_expressions_must_be_finite(text: str) -> None:
+    with pytest.raises(ExpressionError):
+        Expression(text)
+
+
+def test_depth_and_length_are_bounded() -> None:
+    Expression("-" * (MAX_DEPTH - 2) + "t")
+    with pytest.raises(ExpressionError, match="nested too deeply"):
+        Expression("-" * (MAX_DEPTH + 1) + "t")
+    with pytest.raises(ExpressionError, match="characters long"):
+        Expression("t+" * 2000 + "t")
+
+
+def test_overflow_during_evaluation_is_inf_not_an_exception() -> None:
+    ex = Expression("exp(t)**t")
+    j = ex.jet(np.array([0.0, 1.0, 100.0]))
+    assert np.isfinite(j.v[:2]).all() and np.isinf(j.v[2])
+    assert np.isinf(Expression("1/t").evaluate(t=np.array([0.0])))[0]
+
+
+def test_integer_powers_have_exact_derivatives_at_zero() -> None:
+    for text, d1, d2 in (("t**1", 1.0, 0.0), ("t**0", 0.0, 0.0), ("t**2", 0.0, 2.0)):
+        j = Expression(text).jet(np.array([0.0]))
+        assert (float(j.d1[0]), float(j.d2[0])) == (d1, d2), text

@@ -11,7 +11,10 @@ To keep each example fast the runs are shortened (``t_final = 1``,
 ``dt = 0.05``, the numpy engine) unless a mutation touches those keys, and
 the memory limit is lowered to 64 MiB so that a mutated ``t_final`` or ``dt``
 is refused by the memory check rather than simulated for minutes.  CI cost:
-50 examples (``max_examples``), about half a minute; no deadline.
+50 examples (``max_examples``), no deadline; about 10 s on a 2-core machine
+once the kernels are compiled (a mutation that selects ``engine = "simd"`` or
+``"numba"`` compiles them on a fresh cache, ~30 s once).  Run it with
+``--hypothesis-show-statistics`` to see the spread of exit codes.
 """
 
 from __future__ import annotations

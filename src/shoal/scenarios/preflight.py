@@ -123,7 +123,13 @@ def physical_memory() -> int | None:
 
 
 def parse_bytes(text: str) -> int | None:
-    """``"16GiB"``, ``"500 MB"``, ``"2e9"`` -> bytes (K, M, G, T are binary units); ``"off"``/``"none"``/``"0"`` -> None."""
+    """``"16GiB"``, ``"500 MB"``, ``"2e9"`` -> bytes (K, M, G, T are binary units); ``"off"``/``"none"``/``"0"`` -> None.
+
+    Examples
+    --------
+    >>> parse_bytes("16GiB") == 16 * 2**30, parse_bytes("1.5k"), parse_bytes("off")
+    (True, 1536, None)
+    """
     t = text.strip().lower()
     if t in ("off", "none", "0"):
         return None
