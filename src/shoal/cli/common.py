@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 import typer
+import typer.core
 from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -87,7 +88,8 @@ def add_command(app: typer.Typer, name: str, command: Callable[..., Any]) -> Non
     once and stored back on ``command``, so typer reads the escaped
     :class:`typer.models.ParameterInfo` objects instead of evaluating new ones.
     """
-    if not getattr(command, "_shoal_help_escaped", False):
+    rich_help = bool(getattr(typer.core, "HAS_RICH", True))  # TYPER_USE_RICH=0: plain click help, nothing to escape
+    if rich_help and not getattr(command, "_shoal_help_escaped", False):
         hints = get_type_hints(command, include_extras=True)
         infos = [info for hint in hints.values() for info in getattr(hint, "__metadata__", ())]
         infos += [p.default for p in inspect.signature(command).parameters.values()]  # `x: int = typer.Option(...)`
@@ -97,7 +99,7 @@ def add_command(app: typer.Typer, name: str, command: Callable[..., Any]) -> Non
         command.__annotations__ = hints
         command._shoal_help_escaped = True  # type: ignore[attr-defined]
     doc = inspect.getdoc(command)
-    app.command(name, help=escape(doc) if doc else None)(command)
+    app.command(name, help=(escape(doc) if rich_help else doc) if doc else None)(command)
 
 
 def progress(console: Console, quiet: bool) -> Progress:
