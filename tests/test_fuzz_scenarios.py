@@ -76,7 +76,7 @@ VALUES: st.SearchStrategy[Any] = st.one_of(
     ),
     st.lists(st.sampled_from([0, 1, 2, -1, 0.5, "a"]), max_size=4),
     st.lists(st.lists(st.sampled_from([0, 1, 3, 7]), min_size=1, max_size=3), max_size=4),
-    st.just({}),
+    st.builds(dict),  # a fresh empty table each time (st.just({}) would be shared and mutated)
     st.dictionaries(st.sampled_from(["a", "lambda1", "enabled", "x"]), st.sampled_from([1, "x", True]), max_size=2),
 )
 
