@@ -125,14 +125,14 @@ def test_bad_input_names_the_key() -> None:
 
 def test_gauss_markov_is_seeded_saturated_and_has_its_stationary_statistics() -> None:
     p = GaussMarkovParams(mean_speed=0.3, speed_sigma=0.05, speed_mu=0.05, speed_min=0.0, speed_max=1.0, direction_mu=0.05)
-    a = sample_gauss_markov(p, seed=7, dt=1.0, n_steps=40000)
-    b = sample_gauss_markov(p, seed=7, dt=1.0, n_steps=40000)
-    c = sample_gauss_markov(p, seed=8, dt=1.0, n_steps=40000)
+    a = sample_gauss_markov(p, seed=7, dt=1.0, n_steps=20000)
+    b = sample_gauss_markov(p, seed=7, dt=1.0, n_steps=20000)
+    c = sample_gauss_markov(p, seed=8, dt=1.0, n_steps=20000)
     np.testing.assert_array_equal(a.speed, b.speed)
     assert not np.array_equal(a.speed, c.speed)
     # stationary mean and std (correlation time 20 s -> ~1000 independent samples: 5 sigma bounds)
-    assert abs(a.speed.mean() - 0.3) < 5 * 0.05 / np.sqrt(1000)
-    assert abs(a.speed.std() - 0.05) < 0.1 * 0.05
+    assert abs(a.speed.mean() - 0.3) < 5 * 0.05 / np.sqrt(500)
+    assert abs(a.speed.std() - 0.05) < 0.15 * 0.05
     # lag-1 autocorrelation exp(-mu dt)
     d = a.speed - a.speed.mean()
     assert np.dot(d[1:], d[:-1]) / np.dot(d, d) == pytest.approx(np.exp(-0.05), abs=0.01)

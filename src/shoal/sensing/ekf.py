@@ -1,0 +1,267 @@
+"""Extended Kalman filter on the 3-DOF kinematics, vectorised over agents.
+
+State ``x = [x, y, psi, u, v, r]`` (earth position, heading, body velocity over ground and
+yaw rate), covariance ``P`` (N, 6, 6).
+
+Prediction (choice).  A constant-velocity kinematic model with an optional known body
+acceleration input ``a``::
+
+    x_{k+1} = x_k + dt [R(psi) (u, v), r, a_u, a_v, a_r]
+
+``a = 0`` is the constant-velocity model (the default; it needs nothing from the vehicle
+model, so a thruster fault or a current cannot bias the prediction and the FDI of
+:mod:`shoal.diagnosis` sees the fault in the measurements, not hidden in the estimate).  A
+caller that trusts the nominal model passes ``a = M^-1 (tau_cmd - C(nu_hat) nu_hat -
+D(nu_hat) nu_hat)`` evaluated at the prior estimate; it is treated as an input (its
+Jacobian is not added to ``F``).  ``F = I + dt df/dx`` at the prior; the process noise is
+white acceleration on ``u, v, r``: ``Q = diag(0, 0, 0, q_u, q_v, q_r) dt``.
+
+Measurements.  Every sensor of :mod:`shoal.sensing.sensors` measures states directly, so
+each update has a selection matrix ``H``: position fix ``(x, y)``, heading ``psi`` (the
+innovation wrapped to [-pi, pi)), DVL ``(u, v)`` and gyro ``r``, applied one after another
+in that order.  The update is the Joseph form ``P = (I - KH) P (I - KH)^T + K R K^T``
+(as in ``filterpy``, the test oracle).  Gating: an innovation whose normalised squared
+value ``y^T S^-1 y`` exceeds the chi-square quantile of its dimension is rejected.
+
+Only ``+ - * /``, ``cos``, ``sin`` and batched matrix products: no scipy, no Python objects
+in the arithmetic, so a numba port replaces the ``@`` by loops.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.errors import ScenarioError
+from shoal.sensing.params import SensorSuite
+from shoal.sensing.sensors import Measurement
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: chi-square quantiles at 0.999 for 1 and 2 degrees of freedom (scipy.stats.chi2.ppf(0.999, k)).
+CHI2_999 = (10.827566170662733, 13.815510557964274)
+
+IDX_POSITION = (0, 1)
+IDX_HEADING = (2,)
+IDX_VELOCITY = (3, 4)
+IDX_RATE = (5,)
+
+
+def wrap_angle(a: FloatArray) -> FloatArray:
+    """Wrap to [-pi, pi)."""
+    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class EkfParams:
+    """Tuning of the navigation filter.
+
+    Parameters
+    ----------
+    accel_psd
+        Spectral densities of the white body accelerations driving ``u, v, r``
+        (m^2/s^3, m^2/s^3, rad^2/s^3).
+    position_sigma, heading_sigma, velocity_sigma, rate_sigma
+        Measurement standard deviations the filter assumes (m, rad, m/s, rad/s).
+    gate_1dof, gate_2dof
+        Chi-square gates on the normalised innovation (default: the 0.999 quantiles).
+    """
+
+    accel_psd: tuple[float, float, float] = (1e-4, 1e-4, 1e-5)
+    position_sigma: float = 1.0
+    heading_sigma: float = float(np.deg2rad(1.0))
+    velocity_sigma: float = 0.01
+    rate_sigma: float = 0.002
+    gate_1dof: float = CHI2_999[0]
+    gate_2dof: float = CHI2_999[1]
+
+    def __post_init__(self) -> None:
+        if len(self.accel_psd) != 3 or any(not (np.isfinite(q) and q >= 0) for q in self.accel_psd):
+            raise ScenarioError(f"must be three numbers >= 0, got {self.accel_psd!r}", key="navigation.accel_psd")
+        for name in ("position_sigma", "heading_sigma", "velocity_sigma", "rate_sigma", "gate_1dof", "gate_2dof"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ScenarioError(f"must be a finite number > 0, got {v!r}", key=f"navigation.{name}")
+
+    @staticmethod
+    def matching(suite: SensorSuite, accel_psd: tuple[float, float, float] = (1e-4, 1e-4, 1e-5)) -> EkfParams:
+        """A filter whose measurement noise is that of the sensor suite (outliers left to the gate)."""
+        return EkfParams(
+            accel_psd=accel_psd,
+            position_sigma=suite.position.sigma_m,
+            heading_sigma=suite.heading.sigma_rad,
+            velocity_sigma=suite.dvl.sigma_mps,
+            rate_sigma=suite.heading.rate_sigma_rad_s,
+        )
+
+
+def ekf_init(x0: FloatArray, sigma0: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Initial ``(x, P)`` from a state (N, 6) and standard deviations (6,) or (N, 6)."""
+    x = np.array(x0, dtype=float)
+    s = np.broadcast_to(np.asarray(sigma0, dtype=float), x.shape)
+    P = np.zeros((*x.shape, 6))
+    idx = np.arange(6)
+    P[:, idx, idx] = s * s
+    return x, P
+
+
+def transition_jacobian(x: FloatArray, dt: float) -> FloatArray:
+    """``F = I + dt df/dx`` at ``x`` (N, 6) -> (N, 6, 6)."""
+    n = x.shape[0]
+    c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+    u, v = x[:, 3], x[:, 4]
+    F = np.zeros((n, 6, 6))
+    for i in range(6):
+        F[:, i, i] = 1.0
+    F[:, 0, 2] = dt * (-u * s - v * c)
+    F[:, 0, 3] = dt * c
+    F[:, 0, 4] = -dt * s
+    F[:, 1, 2] = dt * (u * c - v * s)
+    F[:, 1, 3] = dt * s
+    F[:, 1, 4] = dt * c
+    F[:, 2, 5] = dt
+    return F
+
+
+def transition(x: FloatArray, dt: float, accel: FloatArray | None = None) -> FloatArray:
+    """``f(x)``: one Euler step of the kinematics (N, 6)."""
+    c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+    u, v, r = x[:, 3], x[:, 4], x[:, 5]
+    out = x.copy()
+    out[:, 0] += dt * (u * c - v * s)
+    out[:, 1] += dt * (u * s + v * c)
+    out[:, 2] += dt * r
+    if accel is not None:
+        out[:, 3:] += dt * accel
+    return out
+
+
+def process_noise(params: EkfParams, n: int, dt: float) -> FloatArray:
+    """``Q`` (N, 6, 6)."""
+    Q = np.zeros((n, 6, 6))
+    for j, q in enumerate(params.accel_psd):
+        Q[:, 3 + j, 3 + j] = q * dt
+    return Q
+
+
+def ekf_predict(
+    params: EkfParams, x: FloatArray, P: FloatArray, dt: float, accel: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Prior ``(x, P)`` after one step of ``dt``."""
+    F = transition_jacobian(x, dt)
+    x_new = transition(x, dt, accel)
+    P_new = F @ P @ np.swapaxes(F, -1, -2) + process_noise(params, x.shape[0], dt)
+    return x_new, P_new
+
+
+def _inverse(S: FloatArray) -> FloatArray:
+    """Inverse of a batch of 1x1 or 2x2 symmetric matrices in closed form."""
+    m = S.shape[-1]
+    if m == 1:
+        return 1.0 / S
+    a, b, c, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1]
+    det = a * d - b * c
+    out = np.empty_like(S)
+    out[:, 0, 0] = d / det
+    out[:, 0, 1] = -b / det
+    out[:, 1, 0] = -c / det
+    out[:, 1, 1] = a / det
+    return out
+
+
+def ekf_update(
+    x: FloatArray,
+    P: FloatArray,
+    z: FloatArray,
+    states: tuple[int, ...],
+    sigma: float,
+    valid: BoolArray,
+    gate: float,
+    angle: bool = False,
+) -> tuple[FloatArray, FloatArray, FloatArray, BoolArray]:
+    """Update with a direct measurement of ``states`` (``H`` selects them).
+
+    Parameters
+    ----------
+    x, P
+        Prior (N, 6) and (N, 6, 6).
+    z
+        Measurements (N, m).
+    states
+        The measured state indices (m of them; m = 1 or 2).
+    sigma
+        Measurement standard deviation (``R = sigma^2 I``).
+    valid
+        (N,) which agents have a measurement.
+    gate
+        Chi-square gate on ``y^T S^-1 y``.
+    angle
+        Wrap the innovation to [-pi, pi).
+
+    Returns
+    -------
+    ``(x, P, nis, accepted)``: posterior, the normalised innovation squared (N,) and which
+    agents' measurements were used.
+    """
+    n = x.shape[0]
+    m = len(states)
+    idx = np.array(states)
+    H = np.zeros((n, m, 6))
+    for row, col in enumerate(states):
+        H[:, row, col] = 1.0
+    R = np.zeros((n, m, m))
+    for row in range(m):
+        R[:, row, row] = sigma * sigma
+    y = z - x[:, idx]
+    if angle:
+        y = wrap_angle(y)
+    Ht = np.swapaxes(H, -1, -2)
+    PHt = P @ Ht
+    S = H @ PHt + R
+    Si = _inverse(S)
+    nis = np.einsum("ni,nij,nj->n", y, Si, y)
+    accepted = valid & (nis <= gate)
+    K = PHt @ Si
+    x_post = x + (K @ y[:, :, None])[:, :, 0]
+    I_KH = np.eye(6)[None, :, :] - K @ H
+    P_post = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+    use = accepted[:, None]
+    return np.where(use, x_post, x), np.where(use[:, :, None], P_post, P), nis, accepted
+
+
+@dataclass(frozen=True)
+class EkfDiagnostics:
+    """Per-step filter bookkeeping: NIS (N, 4) and accepted (N, 4) for position, heading, velocity, rate."""
+
+    nis: FloatArray
+    accepted: BoolArray
+
+
+def ekf_step(
+    params: EkfParams,
+    x: FloatArray,
+    P: FloatArray,
+    meas: Measurement,
+    dt: float,
+    accel: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, EkfDiagnostics]:
+    """Predict over ``dt`` and update with this step's measurements."""
+    x, P = ekf_predict(params, x, P, dt, accel)
+    nis = np.zeros((x.shape[0], 4))
+    acc = np.zeros((x.shape[0], 4), dtype=bool)
+    x, P, nis[:, 0], acc[:, 0] = ekf_update(
+        x, P, meas.position, IDX_POSITION, params.position_sigma, meas.position_valid, params.gate_2dof
+    )
+    x, P, nis[:, 1], acc[:, 1] = ekf_update(
+        x, P, meas.heading[:, None], IDX_HEADING, params.heading_sigma, meas.heading_valid, params.gate_1dof, angle=True
+    )
+    x, P, nis[:, 2], acc[:, 2] = ekf_update(
+        x, P, meas.velocity, IDX_VELOCITY, params.velocity_sigma, meas.velocity_valid, params.gate_2dof
+    )
+    x, P, nis[:, 3], acc[:, 3] = ekf_update(
+        x, P, meas.yaw_rate[:, None], IDX_RATE, params.rate_sigma, meas.yaw_rate_valid, params.gate_1dof
+    )
+    return x, P, EkfDiagnostics(nis=nis, accepted=acc)

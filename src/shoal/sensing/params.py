@@ -1,0 +1,134 @@
+"""Parameters of the navigation sensors, with defaults and where they come from.
+
+The defaults describe a small survey AUV with a ship- or buoy-based acoustic position fix, a
+fluxgate / MEMS-AHRS heading, a fibre-free rate gyro and a 600 kHz-class DVL.  They are
+orders of magnitude from the survey literature, not the data sheet of one product:
+
+* acoustic position fixes (USBL/LBL): updates every 1-5 s, accuracy of about 0.1-1 % of the
+  slant range (a metre-level error at a few hundred metres), outliers from multipath and
+  dropouts from blocked paths are common -- Kinsey, Eustice & Whitcomb, "A survey of
+  underwater vehicle navigation: recent advances and new challenges", IFAC MCMC 2006;
+  Paull, Saeedi, Seto & Li, "AUV navigation and localization: a review", IEEE J. Oceanic
+  Eng. 39(1), 2014, sec. III;
+* heading: magnetic compasses and low-cost AHRS reach about 0.5-2 degrees, with a slowly
+  drifting bias (local magnetic disturbance, sensor drift) -- Paull et al. 2014, sec. II-A;
+* DVL: single-ping velocity noise of a few mm/s to 1 cm/s, bottom lock lost over steep or
+  soft bottoms and beyond the altitude limit -- Kinsey et al. 2006, sec. 2.
+
+Every value is a named field; validation errors name the dotted key ``sensing.<group>.<field>``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shoal.errors import ScenarioError
+
+
+def _check(value: float, key: str, *, lower: float = 0.0, upper: float = np.inf, open_lower: bool = False) -> None:
+    ok = np.isfinite(value) and (value > lower if open_lower else value >= lower) and value <= upper
+    if not ok:
+        bound = f"{'>' if open_lower else '>='} {lower}" + (f" and <= {upper}" if np.isfinite(upper) else "")
+        raise ScenarioError(f"must be a finite number {bound}, got {value!r}", key=f"sensing.{key}")
+
+
+@dataclass(frozen=True)
+class PositionFixParams:
+    """Acoustic position fix (USBL/LBL-like) in the earth frame.
+
+    Parameters
+    ----------
+    rate_hz
+        Fix rate (Hz); the fix arrives on the step grid every ``round(1 / (rate_hz dt))`` steps.
+    sigma_m
+        Standard deviation of each horizontal coordinate (m).
+    outlier_probability
+        Probability that a fix is an outlier.
+    outlier_sigma_m
+        Standard deviation of an outlier's extra error (m).
+    dropout_probability
+        Probability that a due fix does not arrive.
+    """
+
+    rate_hz: float = 0.5
+    sigma_m: float = 1.0
+    outlier_probability: float = 0.02
+    outlier_sigma_m: float = 20.0
+    dropout_probability: float = 0.1
+
+    def __post_init__(self) -> None:
+        _check(self.rate_hz, "position.rate_hz", open_lower=True)
+        _check(self.sigma_m, "position.sigma_m", open_lower=True)
+        _check(self.outlier_probability, "position.outlier_probability", upper=1.0)
+        _check(self.outlier_sigma_m, "position.outlier_sigma_m")
+        _check(self.dropout_probability, "position.dropout_probability", upper=1.0)
+
+
+@dataclass(frozen=True)
+class HeadingParams:
+    """Compass / AHRS heading and rate gyro.
+
+    Parameters
+    ----------
+    sigma_rad
+        White noise of the heading (rad); default 1 degree.
+    bias_walk_rad_per_sqrt_s
+        Random-walk intensity of the heading bias (rad / sqrt(s)); default 0.5 degree per
+        sqrt(hour).
+    initial_bias_rad
+        Bias at t = 0 (rad).
+    rate_sigma_rad_s
+        White noise of the yaw-rate gyro (rad/s).
+    """
+
+    sigma_rad: float = float(np.deg2rad(1.0))
+    bias_walk_rad_per_sqrt_s: float = float(np.deg2rad(0.5) / 60.0)
+    initial_bias_rad: float = 0.0
+    rate_sigma_rad_s: float = 0.002
+
+    def __post_init__(self) -> None:
+        _check(self.sigma_rad, "heading.sigma_rad", open_lower=True)
+        _check(self.bias_walk_rad_per_sqrt_s, "heading.bias_walk_rad_per_sqrt_s")
+        _check(self.initial_bias_rad, "heading.initial_bias_rad", lower=-np.pi, upper=np.pi)
+        _check(self.rate_sigma_rad_s, "heading.rate_sigma_rad_s", open_lower=True)
+
+
+@dataclass(frozen=True)
+class DvlParams:
+    """Doppler velocity log in bottom lock: body-frame velocity over ground ``(u, v)``.
+
+    Parameters
+    ----------
+    sigma_mps
+        White noise of each component (m/s).
+    loss_rate_per_s
+        Rate of bottom-lock loss episodes while locked (1/s); default one per 10 minutes.
+    mean_loss_duration_s
+        Mean duration of an episode (s); episodes end with probability ``dt / mean`` per step.
+    """
+
+    sigma_mps: float = 0.01
+    loss_rate_per_s: float = 1.0 / 600.0
+    mean_loss_duration_s: float = 20.0
+
+    def __post_init__(self) -> None:
+        _check(self.sigma_mps, "dvl.sigma_mps", open_lower=True)
+        _check(self.loss_rate_per_s, "dvl.loss_rate_per_s")
+        _check(self.mean_loss_duration_s, "dvl.mean_loss_duration_s", open_lower=True)
+
+
+@dataclass(frozen=True)
+class SensorSuite:
+    """The sensors of one vehicle (the same suite for every vehicle of a fleet)."""
+
+    position: PositionFixParams = field(default_factory=PositionFixParams)
+    heading: HeadingParams = field(default_factory=HeadingParams)
+    dvl: DvlParams = field(default_factory=DvlParams)
+
+    def fix_period_steps(self, dt: float) -> int:
+        """Steps between position fixes on a grid of step ``dt``."""
+        if not (np.isfinite(dt) and dt > 0):
+            raise ScenarioError(f"must be a step > 0 s, got {dt}", key="sensing.dt")
+        return max(1, round(1.0 / (self.position.rate_hz * dt)))

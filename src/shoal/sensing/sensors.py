@@ -1,0 +1,158 @@
+"""Seeded sensor models: a pure step ``(suite, state, truth, draws) -> (state, measurement)``.
+
+Draws.  Every vehicle has its own stream, ``SeedSequence(seed, spawn_key=(STREAM_SENSING,
+agent))``, drawn up front for the whole run (:func:`draw_sensor_noise`), so a vehicle's
+measurements do not depend on how many vehicles the fleet has or on the engine; the step
+function only reads its row of draws.
+
+Models (agent axis first; ``k`` is the step index, ``dt`` the step):
+
+* position fix, due when ``k % period == 0``: ``z = [x, y] + sigma n``; with probability
+  ``outlier_probability`` an extra ``outlier_sigma n'`` error; with probability
+  ``dropout_probability`` no fix;
+* heading, every step: ``z = wrap(psi + b + sigma n)``, bias random walk
+  ``b_{k+1} = b_k + q sqrt(dt) n``;
+* yaw rate, every step: ``z = r + sigma_r n``;
+* DVL, every step while in bottom lock: ``z = [u, v] + sigma n`` with ``(u, v)`` the velocity
+  *over ground*; lock is a two-state Markov chain, lost with probability
+  ``loss_rate dt`` per step, regained with probability ``dt / mean_loss_duration``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.errors import ScenarioError
+from shoal.sensing.params import SensorSuite
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: Spawn key of the sensors' streams.
+STREAM_SENSING = 12
+
+#: Columns of :attr:`SensorDraws.normal`.
+N_POS_X, N_POS_Y, N_OUT_X, N_OUT_Y, N_HEADING, N_BIAS, N_RATE, N_DVL_U, N_DVL_V = range(9)
+#: Columns of :attr:`SensorDraws.uniform`.
+U_DROPOUT, U_OUTLIER, U_LOCK = range(3)
+
+
+@dataclass(frozen=True)
+class SensorDraws:
+    """Pre-drawn randomness: ``normal`` (n_steps, N, 9) and ``uniform`` (n_steps, N, 3)."""
+
+    normal: FloatArray
+    uniform: FloatArray
+
+
+def draw_sensor_noise(seed: int, n_steps: int, n_agents: int) -> SensorDraws:
+    """Draw every sensor's randomness for ``n_steps`` steps of ``n_agents`` vehicles."""
+    if n_steps < 0 or n_agents < 1:
+        raise ScenarioError(f"need n_steps >= 0 and n_agents >= 1, got {n_steps} and {n_agents}", key="sensing")
+    normal = np.empty((n_steps, n_agents, 9))
+    uniform = np.empty((n_steps, n_agents, 3))
+    for i in range(n_agents):
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(STREAM_SENSING, i))))
+        normal[:, i, :] = rng.standard_normal((n_steps, 9))
+        uniform[:, i, :] = rng.random((n_steps, 3))
+    return SensorDraws(normal=normal, uniform=uniform)
+
+
+@dataclass(frozen=True)
+class SensorState:
+    """Explicit sensor state: heading bias (N,) rad and DVL bottom lock (N,) bool."""
+
+    heading_bias: FloatArray
+    dvl_locked: BoolArray
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One step's measurements; ``*_valid`` says which arrived.
+
+    ``position_outlier`` is ground truth for tests and metrics (a filter must not read it).
+    """
+
+    position: FloatArray
+    position_valid: BoolArray
+    position_outlier: BoolArray
+    heading: FloatArray
+    heading_valid: BoolArray
+    yaw_rate: FloatArray
+    yaw_rate_valid: BoolArray
+    velocity: FloatArray
+    velocity_valid: BoolArray
+
+
+def sensor_init(suite: SensorSuite, n_agents: int) -> SensorState:
+    """Initial bias and a locked DVL for every agent."""
+    return SensorState(
+        heading_bias=np.full(n_agents, suite.heading.initial_bias_rad),
+        dvl_locked=np.ones(n_agents, dtype=bool),
+    )
+
+
+def _wrap(a: FloatArray) -> FloatArray:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def sense(
+    suite: SensorSuite,
+    state: SensorState,
+    eta: FloatArray,
+    nu: FloatArray,
+    k: int,
+    dt: float,
+    normal: FloatArray,
+    uniform: FloatArray,
+) -> tuple[SensorState, Measurement]:
+    """One sensor step.
+
+    Parameters
+    ----------
+    suite
+        Sensor parameters.
+    state
+        Sensor state before the step.
+    eta, nu
+        True pose and true body velocity over ground, (N, 3).
+    k, dt
+        Step index and step (s).
+    normal, uniform
+        This step's draws, ``draws.normal[k]`` (N, 9) and ``draws.uniform[k]`` (N, 3).
+    """
+    n = eta.shape[0]
+    pos_p, head_p, dvl_p = suite.position, suite.heading, suite.dvl
+    due = k % suite.fix_period_steps(dt) == 0
+    outlier = (uniform[:, U_OUTLIER] < pos_p.outlier_probability) & due
+    position = eta[:, :2] + pos_p.sigma_m * normal[:, N_POS_X : N_POS_Y + 1]
+    position = position + np.where(outlier[:, None], pos_p.outlier_sigma_m * normal[:, N_OUT_X : N_OUT_Y + 1], 0.0)
+    position_valid = np.full(n, due) & (uniform[:, U_DROPOUT] >= pos_p.dropout_probability)
+
+    heading = _wrap(eta[:, 2] + state.heading_bias + head_p.sigma_rad * normal[:, N_HEADING])
+    yaw_rate = nu[:, 2] + head_p.rate_sigma_rad_s * normal[:, N_RATE]
+    velocity = nu[:, :2] + dvl_p.sigma_mps * normal[:, N_DVL_U : N_DVL_V + 1]
+
+    locked = state.dvl_locked
+    lose = uniform[:, U_LOCK] < dvl_p.loss_rate_per_s * dt
+    regain = uniform[:, U_LOCK] < dt / dvl_p.mean_loss_duration_s
+    new_locked = np.where(locked, ~lose, regain)
+    new_state = SensorState(
+        heading_bias=state.heading_bias + head_p.bias_walk_rad_per_sqrt_s * np.sqrt(dt) * normal[:, N_BIAS],
+        dvl_locked=new_locked,
+    )
+    meas = Measurement(
+        position=position,
+        position_valid=position_valid,
+        position_outlier=outlier & position_valid,
+        heading=heading,
+        heading_valid=np.ones(n, dtype=bool),
+        yaw_rate=yaw_rate,
+        yaw_rate_valid=np.ones(n, dtype=bool),
+        velocity=velocity,
+        velocity_valid=locked.copy(),
+    )
+    return new_state, meas
