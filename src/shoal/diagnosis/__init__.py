@@ -16,7 +16,10 @@ See docs/fdi.md for the derivation and for what it detects of each fault type of
 from shoal.diagnosis.observer import FdiParams, FdiState, FdiSummary, fdi_init, fdi_step, summarize
 from shoal.diagnosis.thresholds import (
     current_bound_body,
+    discretisation_bound,
+    hessian_bound,
     implied_detection_time,
+    jacobian_bound,
     noise_sigma,
     uncertainty_bound_body,
 )
@@ -26,9 +29,12 @@ __all__ = [
     "FdiState",
     "FdiSummary",
     "current_bound_body",
+    "discretisation_bound",
     "fdi_init",
     "fdi_step",
+    "hessian_bound",
     "implied_detection_time",
+    "jacobian_bound",
     "noise_sigma",
     "summarize",
     "uncertainty_bound_body",

@@ -71,6 +71,11 @@ class FdiParams:
         RLS forgetting factor ``lambda`` in (0, 1].
     min_excitation
         RLS updates only where ``|phi_j|`` exceeds this (N or N m).
+    warmup
+        Seconds after :func:`fdi_init` without decisions: the first measurement's noise
+        ``n_0`` enters the residual once, as ``-K M n_0``, not as a difference of two
+        samples, and decays with ``exp(-K t)``; the default waits about five time
+        constants of both filters.
     """
 
     dt: float
@@ -81,6 +86,7 @@ class FdiParams:
     confirm_steps: int = 5
     forgetting: float = 0.995
     min_excitation: float = 0.1
+    warmup: float = 10.0
 
     def __post_init__(self) -> None:
         def bad(key: str, msg: str) -> ScenarioError:
@@ -102,6 +108,8 @@ class FdiParams:
             raise bad("forgetting", f"must be in (0, 1], got {self.forgetting!r}")
         if not (np.isfinite(self.min_excitation) and self.min_excitation >= 0):
             raise bad("min_excitation", f"must be >= 0, got {self.min_excitation!r}")
+        if not (np.isfinite(self.warmup) and self.warmup >= 0):
+            raise bad("warmup", f"must be >= 0 s, got {self.warmup!r}")
 
     @property
     def tustin(self) -> tuple[FloatArray, FloatArray]:
@@ -123,7 +131,8 @@ class FdiState:
     smoothed residual; ``phi1``/``phi``: the command through the first / both filters;
     ``b1``/``b``: the deterministic bound likewise; ``k_hat``/``p``: RLS estimate and
     covariance; ``count`` (int): consecutive exceedances; ``detected_at``: alarm time
-    (NaN before); ``t`` (scalar array): time of the last update.
+    (NaN before); ``t`` and ``t_start`` (scalar arrays): time of the last update and of
+    the initialisation.
     """
 
     nu: FloatArray
@@ -139,6 +148,7 @@ class FdiState:
     count: IntArray
     detected_at: FloatArray
     t: FloatArray
+    t_start: FloatArray
 
 
 def _model_force(fleet: FleetModel, nu: FloatArray) -> FloatArray:
@@ -164,6 +174,7 @@ def fdi_init(fleet: FleetModel, nu0: FloatArray, bound0: FloatArray | None = Non
         count=np.zeros(nu0.shape, dtype=np.int64),
         detected_at=np.full_like(nu0, np.nan),
         t=np.array(t0),
+        t_start=np.array(t0),
     )
 
 
@@ -226,10 +237,11 @@ def fdi_step(
 
     threshold = b + np.asarray(noise_threshold, dtype=float) + np.asarray(params.floor)
     ok = np.ones(nu.shape[0], dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    t1 = state.t + dt
+    ok = ok & bool(t1 - state.t_start >= params.warmup - 1e-9)
     exceed = (np.abs(r_s) > threshold) & ok[:, None]
     count = np.where(exceed, state.count + 1, 0)
     alarm = count >= params.confirm_steps
-    t1 = state.t + dt
     detected_at = np.where(alarm & np.isnan(state.detected_at), t1, state.detected_at)
 
     y = r_s + phi

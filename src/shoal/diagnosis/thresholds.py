@@ -22,17 +22,24 @@ smoothing low-pass ``1/(T_s s + 1)``, and the discrepancy ``e`` has three parts:
      ``sum_j |M_ij| r_max V_c`` over j = u, v
 
    (:func:`current_bound_body`);
-3. sensor noise: white noise ``n`` of standard deviation ``sigma_j`` on the measured
-   ``nu`` enters the discrete residual as ``K (M (n_{k+1} - n_k) + dt/2 D (n_k + n_{k+1}))``
-   (linearised; the Coriolis Jacobian is left out) and leaves ``r_s`` with a stationary
+3. discretisation: the observer integrates ``c(nu) = C(nu) nu + D(nu) nu`` with the
+   trapezoidal rule, whose error per step is ``dt^3 / 12 |c''|``; within a step the thrust
+   is constant, so ``nu'' = -M^-1 J nu'`` and ``|c''| <= |J| |M^-1| |J| |a| + h |a|^2`` with
+   ``J`` the Jacobian of ``c`` bounded at the speed bounds, ``h`` its Hessian bound and
+   ``a = M^-1 (tau_cmd - c(nu))`` the acceleration.  The bound on the drive is
+   ``dt^2 / 12`` times that, computed each step from known signals
+   (:func:`discretisation_bound`);
+4. sensor noise: white noise ``n`` of standard deviation ``sigma_j`` on the measured
+   ``nu`` enters the discrete residual as ``K (M (n_{k+1} - n_k) + dt/2 J (n_k + n_{k+1}))``
+   (linearised, ``J`` bounded entry-wise as above) and leaves ``r_s`` with a stationary
    standard deviation ``sigma_r,i = sqrt(sum_j sigma_j^2 sum_k h_ij[k]^2)``, ``h`` the impulse
    response of the two discrete filters (:func:`noise_sigma`).
 
-Parts 1 and 2 are deterministic bounds; ``F`` has a non-negative impulse response of unit
+Parts 1 to 3 are deterministic bounds; ``F`` has a non-negative impulse response of unit
 area, so ``|F(e_1 + e_2)| <= F(b_1 + b_2)``: the observer filters the bound with the same
 filters.  Part 3 is Gaussian: ``J_noise = n_sigma sigma_r`` (5 sigma: a per-sample tail
 probability of 5.7e-7, before the confirmation counter).  The threshold is
-``J = F(b_1 + b_2) + n_sigma sigma_r + floor``.
+``J = F(b_1 + b_2 + b_3) + n_sigma sigma_r + floor``.
 
 Implied detection time.  A step fault force ``f`` on actuator j at ``t_F`` (e.g. a loss of
 effectiveness ``s`` under a constant command ``tau``: ``f = -s tau``) drives
@@ -88,7 +95,51 @@ def current_bound_body(fleet: FleetModel, current_max: float, speed_max: float, 
     return out
 
 
-def _impulse_responses(params: FdiParams, fleet: FleetModel, n_steps: int) -> FloatArray:
+def jacobian_bound(fleet: FleetModel, speed_max: float, yaw_rate_max: float) -> FloatArray:
+    """Entry-wise bound (N, 3, 3) on ``d(C(nu) nu + D(nu) nu)/d nu`` for ``|u|, |v| <= U``, ``|r| <= r_max``."""
+    U, rm = float(speed_max), float(yaw_rate_max)
+    M = fleet.M
+    m11, m22, m23 = M[:, 0, 0], M[:, 1, 1], np.abs(M[:, 1, 2])
+    dm = np.abs(m22 - m11)
+    J = np.abs(fleet.D).copy()
+    J[:, 0, 1] += m22 * rm
+    J[:, 0, 2] += m22 * U + 2 * m23 * rm
+    J[:, 1, 0] += m11 * rm
+    J[:, 1, 2] += m11 * U
+    J[:, 2, 0] += dm * U + m23 * rm
+    J[:, 2, 1] += dm * U
+    J[:, 2, 2] += m23 * U
+    size = (U, U, rm)
+    q = np.abs(fleet.quadratic)
+    for idx, row, fa, fb in _QUADRATIC_TERMS:
+        J[:, row, fa] += q[:, idx] * size[fb]
+        J[:, row, fb] += q[:, idx] * size[fa]
+    return J
+
+
+def hessian_bound(fleet: FleetModel) -> FloatArray:
+    """Per-row bound (N, 3) on the second derivatives of ``C(nu) nu + D(nu) nu`` (sum of |entries|)."""
+    M = fleet.M
+    m11, m22, m23 = M[:, 0, 0], M[:, 1, 1], np.abs(M[:, 1, 2])
+    h = np.stack([2 * m22 + 2 * m23, 2 * m11, 2 * np.abs(m22 - m11) + 2 * m23], axis=-1)
+    q = np.abs(fleet.quadratic)
+    for idx, row, _fa, _fb in _QUADRATIC_TERMS:
+        h[:, row] += 2 * q[:, idx]
+    return h
+
+
+def discretisation_bound(
+    params: FdiParams, fleet: FleetModel, jacobian: FloatArray, hessian: FloatArray, nu: FloatArray, tau_cmd: FloatArray
+) -> FloatArray:
+    """Bound (N, 3) on the trapezoidal-rule error of the observer's drive over one step."""
+    c = fleet.coriolis_times_nu(nu) + fleet.damping_times(nu, nu)
+    acc = np.abs(fleet.mass_inv_times(np.asarray(tau_cmd, dtype=float) - c))
+    JMinv = np.einsum("nij,njk->nik", jacobian, np.abs(fleet.M_inv))
+    second = np.einsum("nij,njk,nk->ni", JMinv, jacobian, acc) + hessian * np.sum(acc, axis=-1, keepdims=True) ** 2
+    return params.dt**2 / 12.0 * second
+
+
+def _impulse_responses(params: FdiParams, fleet: FleetModel, n_steps: int, jacobian: FloatArray) -> FloatArray:
     """h[k, n, i, j]: response of r_s component i of agent n to a unit noise sample on nu_j at step 0."""
     a, bgain = params.tustin
     beta = params.beta
@@ -97,7 +148,7 @@ def _impulse_responses(params: FdiParams, fleet: FleetModel, n_steps: int) -> Fl
     h = np.zeros((n_steps, N, 3, 3))
     r = np.zeros((N, 3, 3))
     rs = np.zeros((N, 3, 3))
-    M, D = fleet.M, fleet.D
+    M, D = fleet.M, jacobian
     for k in range(n_steps):
         # noise n_0 = e_j enters the steps 0 -> 1 (as n_{k+1}) and 1 -> 2 (as n_k)
         if k == 0:
@@ -112,15 +163,22 @@ def _impulse_responses(params: FdiParams, fleet: FleetModel, n_steps: int) -> Fl
     return h
 
 
-def noise_sigma(params: FdiParams, fleet: FleetModel, sigma_nu: FloatArray) -> FloatArray:
-    """Stationary standard deviation (N, 3) of the smoothed residual for white noise ``sigma_nu`` (3,) or (N, 3)."""
+def noise_sigma(
+    params: FdiParams, fleet: FleetModel, sigma_nu: FloatArray, speed_max: float = 0.0, yaw_rate_max: float = 0.0
+) -> FloatArray:
+    """Stationary standard deviation (N, 3) of the smoothed residual for white noise ``sigma_nu`` (3,) or (N, 3).
+
+    ``speed_max`` and ``yaw_rate_max`` bound the Jacobian of the model force (0: linear damping only).
+    """
     horizon = int(np.ceil(20.0 * (1.0 / min(params.gain) + params.smoothing_time) / params.dt)) + 2
-    h = _impulse_responses(params, fleet, horizon)
+    h = _impulse_responses(params, fleet, horizon, jacobian_bound(fleet, speed_max, yaw_rate_max))
     s2 = np.broadcast_to(np.asarray(sigma_nu, dtype=float) ** 2, (fleet.n_agents, 3))
     return np.sqrt(np.einsum("knij,nj->ni", h * h, s2))
 
 
-def implied_detection_time(params: FdiParams, fault_force: FloatArray, threshold: FloatArray, horizon: float = 600.0) -> FloatArray:
+def implied_detection_time(
+    params: FdiParams, fault_force: FloatArray, threshold: FloatArray, horizon: float = 600.0
+) -> FloatArray:
     """Time (s) after onset at which a step fault force is confirmed, per DOF; inf if never.
 
     Parameters
