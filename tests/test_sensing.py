@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
-from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
 from shoal.errors import ScenarioError
@@ -91,18 +92,18 @@ def test_chi2_gates_are_the_quantiles() -> None:
     assert CHI2_999[1] == pytest.approx(chi2.ppf(0.999, 2), rel=1e-12)
 
 
-class _Oracle(ExtendedKalmanFilter):  # type: ignore[misc]
+def _oracle(dt: float) -> Any:
     """filterpy's EKF with the same transition (predict_x overridden, F set each step)."""
+    kalman = pytest.importorskip("filterpy.kalman")
 
-    def __init__(self, dt: float) -> None:
-        super().__init__(dim_x=6, dim_z=2)
-        self.dt = dt
+    class Oracle(kalman.ExtendedKalmanFilter):  # type: ignore[misc,name-defined]
+        def predict_x(self, u: object = 0) -> None:
+            self.x = transition(self.x.T, dt).T
 
-    def predict_x(self, u: object = 0) -> None:
-        self.x = transition(self.x.T, self.dt).T
+    return Oracle(dim_x=6, dim_z=2)
 
 
-def _oracle_update(f: _Oracle, z: np.ndarray, states: tuple[int, ...], sigma: float, gate: float, angle: bool) -> None:
+def _oracle_update(f: Any, z: np.ndarray, states: tuple[int, ...], sigma: float, gate: float, angle: bool) -> None:
     m = len(states)
     H = np.zeros((m, 6))
     for row, col in enumerate(states):
@@ -129,7 +130,7 @@ def test_ekf_matches_filterpy() -> None:
     x, P = ekf_init(x0, sig0)
     oracles = []
     for i in range(n):
-        f = _Oracle(dt)
+        f = _oracle(dt)
         f.x = x0[i][:, None].copy()
         f.P = P[i].copy()
         f.Q = process_noise(params, 1, dt)[0]
