@@ -1,31 +1,155 @@
-"""Writers for the files of a run directory."""
+"""Writers for the files of a run directory, and the output directories themselves.
+
+Every file is written atomically and follows the umask
+(:mod:`shoal.study.atomic`).  :func:`prepare_output_dir` makes sure a
+command never mixes its results with another run's: it refuses a directory
+that already holds shoal results unless told to replace them, and then
+removes shoal's own files only.
+"""
 
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
+import io
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from shoal.errors import ShoalError
+from shoal.study.atomic import TEMP_PREFIX, TEMP_SUFFIX, atomic_write_bytes, atomic_write_text
 from shoal.study.runner import RunOutcome
+
+#: Files shoal writes at the top of an output directory (``shoal run``, ``report``, ``animate``,
+#: ``tolerance``, ``reproduce``); a directory holding any of them holds results.
+OUTPUT_FILES = (
+    "scenario.toml",
+    "metrics.csv",
+    "runs.csv",
+    "timeseries.nc",
+    "report.html",
+    "fleet.gif",
+    "fleet.mp4",
+    "tolerance.csv",
+    "tolerance.md",
+    "tolerance.png",
+    "comparison.csv",
+    "summary.csv",
+    "REPRODUCTION.md",
+)
+#: Sub-directories shoal writes, with the file patterns it writes in them.
+OUTPUT_DIRS = {"figures": ("*.png",)}
+#: The marker file of a sweep store (never cleared by :func:`prepare_output_dir`).
+SWEEP_MANIFEST = "manifest.json"
+
+_SHOWN = 4
+
+
+class OutputDirError(ShoalError, ValueError):
+    """An output directory cannot be used (it holds other results, is a file, or cannot be created)."""
+
+
+def shoal_outputs(path: Path) -> list[Path]:
+    """The files (and left-over temporary files) of earlier shoal results directly in ``path``."""
+    if not path.is_dir():
+        return []
+    names = set(OUTPUT_FILES)
+    found = []
+    for p in sorted(path.iterdir()):
+        if p.is_file() and (p.name in names or _is_temp_of(p.name, names)):
+            found.append(p)
+    for sub, patterns in OUTPUT_DIRS.items():
+        d = path / sub
+        if d.is_dir():
+            found.extend(sorted({f for pat in patterns for f in d.glob(pat) if f.is_file()}))
+    return found
+
+
+def _is_temp_of(name: str, names: set[str]) -> bool:
+    if not (name.startswith(TEMP_PREFIX) and name.endswith(TEMP_SUFFIX)):
+        return False
+    stem = name[len(TEMP_PREFIX) : -len(TEMP_SUFFIX)]
+    return stem.rsplit(".", 1)[0] in names
+
+
+def prepare_output_dir(path: Path, *, force: bool, option: str = "--out") -> list[Path]:
+    """Create ``path`` for new results; refuse (or with ``force`` clear) earlier shoal results in it.
+
+    Unrelated files in the directory are left alone and do not count as
+    results.  A sweep store is never cleared.  Returns the files removed.
+
+    Raises
+    ------
+    OutputDirError
+        ``path`` is a file or a sweep store, holds shoal results and ``force``
+        is false, or cannot be created; the message says what to do.
+    """
+    if path.exists() and not path.is_dir():
+        raise OutputDirError(f"{path} is a file, not a directory; give a directory with {option}")
+    if (path / SWEEP_MANIFEST).is_file():
+        raise OutputDirError(
+            f"{path} is a sweep store ({SWEEP_MANIFEST}); give a new or empty directory with {option} "
+            "(a store is removed only by hand)"
+        )
+    found = shoal_outputs(path)
+    if found and not force:
+        names = [str(p.relative_to(path)) for p in found]
+        more = f" and {len(names) - _SHOWN} more" if len(names) > _SHOWN else ""
+        raise OutputDirError(
+            f"{path} already holds results ({', '.join(names[:_SHOWN])}{more}); give a new or empty directory "
+            f"with {option}, or add --force to replace them (only shoal's own files are removed)"
+        )
+    for p in found:
+        p.unlink(missing_ok=True)
+    for sub in OUTPUT_DIRS:
+        d = path / sub
+        if d.is_dir() and not any(d.iterdir()):
+            d.rmdir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputDirError(f"cannot create output directory {path}: {exc.strerror}; give a writable {option}") from None
+    return found
+
+
+def unique_dir(path: Path) -> Path:
+    """``path`` if it does not exist yet, else ``path-2``, ``path-3``, ... (the first free one)."""
+    if not path.exists():
+        return path
+    k = 2
+    while path.with_name(f"{path.name}-{k}").exists():
+        k += 1
+    return path.with_name(f"{path.name}-{k}")
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def safe_name(name: str, *, fallback: str = "run", max_length: int = 80) -> str:
+    """A file-name-safe slug of ``name``: ASCII letters, digits, ``.``, ``_`` and ``-`` only.
+
+    Examples
+    --------
+    >>> safe_name("thesis/3.7.2")
+    'thesis-3.7.2'
+    >>> safe_name("<script>alert(1)</script> ../../etc")
+    'script-alert-1-script-..-..-etc'
+    >>> safe_name("..")
+    'run'
+    """
+    slug = _UNSAFE.sub("-", name).strip("-.")
+    slug = slug[:max_length].strip("-.")
+    return slug or fallback
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    atomic_write_text(path, text)
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> None:
     """Write rows with exactly ``columns`` (atomically)."""
-    import io
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="ignore", lineterminator="\n")
     w.writeheader()
@@ -34,17 +158,32 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str]
     _atomic_write_text(path, buf.getvalue())
 
 
-def write_timeseries(path: Path, outcomes: Sequence[RunOutcome]) -> None:
-    """All runs in one NetCDF file, stacked along a ``run`` dimension.
+#: CF standard names of the variables that have one (the others are shoal's own quantities).
+_STANDARD_NAMES = {"time": "time"}
+#: Per-dof units of the dof coordinates, as auxiliary coordinates (CF units are one per variable).
+_DOF_UNITS = {
+    "dof": ("dof_units", ("m", "m", "rad")),
+    "dof_body": ("dof_body_units", ("m/s", "m/s", "rad/s")),
+    "dof_force": ("dof_force_units", ("N", "N", "N m")),
+}
+
+
+def timeseries_dataset(outcomes: Sequence[RunOutcome]) -> Any:
+    """All runs as one :class:`xarray.Dataset`, stacked along a ``run`` dimension (CF-1.8 attributes).
 
     Runs with fewer agents or samples (a diverged run) are padded with NaN;
-    ``case``, ``scheme`` and ``status`` are coordinates of ``run``.
+    ``case``, ``scheme``, ``status`` and ``t_diverged`` are coordinates of
+    ``run``.  Every variable keeps the ``long_name`` and ``units`` of
+    :meth:`~shoal.sim.result.Result.to_xarray`; time is in ``s``.  Variables
+    along a ``dof`` dimension mix units (x, y in m, psi in rad): their
+    ``units`` attribute lists them per dof, and the auxiliary coordinates
+    ``dof_units``, ``dof_body_units`` and ``dof_force_units`` give them one
+    per entry.
     """
     import xarray as xr
 
-    if not outcomes:
-        return
     datasets = []
+    attrs: dict[str, dict[str, Any]] = {}
     for o in outcomes:
         ds = o.result.to_xarray()
         ds.attrs = {}
@@ -54,27 +193,61 @@ def write_timeseries(path: Path, outcomes: Sequence[RunOutcome]) -> None:
                 o.formation_error,
                 {"long_name": "mean | |p_i - p_j| - |sigma_i - sigma_j| | over the scenario-graph neighbours", "units": "m"},
             )
+        for name, var in ds.variables.items():
+            attrs.setdefault(str(name), dict(var.attrs))
         datasets.append(ds)
     combined = xr.concat(
         datasets, dim="run", join="outer", fill_value=np.nan, combine_attrs="drop", coords="minimal", compat="override"
     )
     combined = combined.assign_coords(
-        run=np.arange(len(outcomes)),
-        case=("run", [o.case for o in outcomes]),
-        scheme=("run", [o.scheme for o in outcomes]),
-        status=("run", [o.result.status for o in outcomes]),
-        t_diverged=("run", [np.nan if o.result.t_diverged is None else o.result.t_diverged for o in outcomes]),
+        run=("run", np.arange(len(outcomes)), {"long_name": "run index (one per case and scheme)"}),
+        case=("run", [o.case for o in outcomes], {"long_name": "scenario case label"}),
+        scheme=("run", [o.scheme for o in outcomes], {"long_name": "control scheme id"}),
+        status=("run", [o.result.status for o in outcomes], {"long_name": "run status (ok, diverged, failed)"}),
+        t_diverged=(
+            "run",
+            [np.nan if o.result.t_diverged is None else o.result.t_diverged for o in outcomes],
+            {"long_name": "time the run diverged (NaN: it did not)", "units": "s"},
+        ),
     )
+    for name, a in attrs.items():
+        if name in combined.variables:
+            combined[name].attrs = {**a, **combined[name].attrs}
+    combined["time"].attrs.update({"standard_name": _STANDARD_NAMES["time"], "long_name": "simulation time", "axis": "T"})
+    combined["agent"].attrs.update({"long_name": "agent id (1-based)"})
+    for dim, (coord, units) in _DOF_UNITS.items():
+        if dim in combined.dims:
+            combined[dim].attrs.update({"long_name": f"degree of freedom ({', '.join(units)})"})
+            combined = combined.assign_coords({coord: (dim, list(units), {"long_name": f"unit of each {dim}"})})
     first = outcomes[0].result.metadata
     combined.attrs = {
+        "Conventions": "CF-1.8",
         "title": "shoal simulation output",
+        "source": _source(),
         "scenario": str(first.get("scenario", "")),
-        "conventions": "CF-1.8 (partial)",
+        "comment": (
+            "variables along dof, dof_body or dof_force mix units per entry (their units attribute lists them, "
+            "and the coordinates dof_units, dof_body_units, dof_force_units give one per entry)"
+        ),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    combined.to_netcdf(tmp, engine="scipy")
-    os.replace(tmp, path)
+    return combined
+
+
+def _source() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"shoal {version('shoal')}"
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree without installing
+        return "shoal"
+
+
+def write_timeseries(path: Path, outcomes: Sequence[RunOutcome]) -> None:
+    """All runs in one NetCDF file (atomically); the layout is :func:`timeseries_dataset`'s."""
+    if not outcomes:
+        return
+    data = timeseries_dataset(outcomes).to_netcdf(engine="scipy")
+    atomic_write_bytes(path, bytes(data))
 
 
 def write_resolved_scenario(path: Path, raw: dict[str, Any]) -> None:

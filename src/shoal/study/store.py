@@ -26,14 +26,13 @@ Read it with anything that reads Parquet, e.g. ``pandas.read_parquet("STORE/resu
 from __future__ import annotations
 
 import json
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from shoal.errors import ShoalError
+from shoal.study.atomic import atomic_write_bytes
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -89,16 +88,7 @@ def runs_schema(param_types: dict[str, str]) -> pa.Schema:
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_bytes(path, data, fsync=True)  # follows the umask (mkstemp would give 0600)
 
 
 def _atomic_write_table(path: Path, table: pa.Table) -> None:
