@@ -205,7 +205,7 @@ def load_run_dir(path: Path | str) -> RunDir:
                         row["scheme"],
                         row.get("label", "") or row["scheme"],
                         row.get("status", "ok") or "ok",
-                        _float_or_none(row.get("t_diverged", "")),
+                        _float_or_none(row.get("t_diverged_s", row.get("t_diverged", ""))),  # t_diverged before units
                         row.get("message", "") or "",
                     )
                 )

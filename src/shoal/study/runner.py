@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.metrics.definitions import compute_metrics, formation_distance_error
+from shoal.metrics.definitions import MetricSpec, compute_metrics, formation_distance_error
 from shoal.scenarios.build import BuiltRun, build_runs
 from shoal.scenarios.loader import LoadedScenario
 from shoal.sim.result import Result
@@ -23,7 +23,11 @@ Progress = Callable[[float, int, int, str], None]
 
 @dataclass(frozen=True)
 class RunOutcome:
-    """A finished run and its metrics (empty when the run diverged)."""
+    """A finished run and its metrics (empty when the run diverged).
+
+    ``metric_spec`` is how the metrics were computed (it says which signal the
+    control effort is, and so its unit).
+    """
 
     case: str
     scheme: str
@@ -32,6 +36,7 @@ class RunOutcome:
     metrics: dict[str, FloatArray] = field(default_factory=dict)
     elapsed: float = 0.0
     formation_error: FloatArray | None = None
+    metric_spec: MetricSpec = field(default_factory=MetricSpec)
 
     @property
     def ok(self) -> bool:
@@ -52,7 +57,7 @@ def run_built(run: BuiltRun, progress: Callable[[float], None] | None = None) ->
     )
     metrics = compute_metrics(result, run.metrics) if result.status == "ok" else {}
     shape = formation_distance_error(result, run.adjacency) if run.adjacency is not None and result.t.size else None
-    return RunOutcome(run.case, run.scheme, run.label, result, metrics, time.perf_counter() - t0, shape)
+    return RunOutcome(run.case, run.scheme, run.label, result, metrics, time.perf_counter() - t0, shape, run.metrics)
 
 
 def all_runs(loaded: LoadedScenario) -> list[BuiltRun]:

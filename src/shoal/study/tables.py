@@ -1,4 +1,4 @@
-"""Long-format tables of metrics (the ``metrics.csv`` layout)."""
+"""Long-format tables of metrics (the ``metrics.csv`` layout), their units, and the team summary."""
 
 from __future__ import annotations
 
@@ -8,26 +8,76 @@ from typing import Any
 import numpy as np
 
 from shoal.metrics.definitions import team_rms
-from shoal.sim.result import DOF_EARTH
+from shoal.sim.result import DOF_EARTH, UNITS_EARTH
 from shoal.study.runner import RunOutcome
 
-METRICS_COLUMNS = ("case", "scheme", "agent", "dof", "metric", "value")
+METRICS_COLUMNS = ("case", "scheme", "agent", "dof", "metric", "value", "unit")
+RUNS_COLUMNS = ("case", "scheme", "label", "status", "t_diverged_s", "message", "wall_s")
+
+#: The symbol of each control-effort signal (``metrics.effort_signal``): what "control effort" measures.
+EFFORT_SYMBOLS = {"tau_body": "tau", "tau_earth": "tau_eta", "u": "u"}
+#: Units of each control-effort signal per dof (x/surge, y/sway, psi/yaw).
+EFFORT_UNITS = {"tau_body": ("N", "N", "N m"), "tau_earth": ("N", "N", "N m"), "u": ("m/s^2", "m/s^2", "rad/s^2")}
+TIME_METRICS = ("settling_time", "recovery_time")
+EFFORT_METRICS = ("max_abs_control_effort", "max_abs_control_effort_after_fault")
+
+#: The dof groups of the team summary: position (x, y; m) and heading (psi; rad) are never pooled.
+DOF_GROUPS = (("position", (0, 1)), ("heading", (2,)))
+
+
+def metric_unit(metric: str, dof: int, effort_signal: str = "tau_body") -> str:
+    """The unit of ``metric`` for dof index ``dof`` (0 x, 1 y, 2 psi).
+
+    Examples
+    --------
+    >>> metric_unit("max_error", 2), metric_unit("settling_time", 0), metric_unit("max_abs_control_effort", 0, "u")
+    ('rad', 's', 'm/s^2')
+    """
+    if metric in TIME_METRICS:
+        return "s"
+    if metric in EFFORT_METRICS:
+        return EFFORT_UNITS.get(effort_signal, ("", "", ""))[dof]
+    return UNITS_EARTH[dof]
+
+
+def metric_label(metric: str, effort_signal: str = "tau_body") -> str:
+    """A short human-readable name of ``metric``; the control effort names its signal (``max |u|``).
+
+    Examples
+    --------
+    >>> metric_label("max_abs_control_effort", "tau_earth"), metric_label("recovery_time")
+    ('max |tau_eta|', 'recovery time')
+    """
+    symbol = EFFORT_SYMBOLS.get(effort_signal, "control effort")
+    labels = {
+        "settling_time": "settling time",
+        "steady_state_error": "steady-state error",
+        "max_error": "max error",
+        "max_abs_control_effort": f"max |{symbol}|",
+        "max_error_after_fault": "max error after fault",
+        "recovery_time": "recovery time",
+        "max_abs_control_effort_after_fault": f"max |{symbol}| after fault",
+    }
+    return labels.get(metric, metric.replace("_", " "))
 
 
 def metrics_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
-    """Rows ``case, scheme, agent, dof, metric, value``.
+    """Rows ``case, scheme, agent, dof, metric, value, unit``.
 
     ``agent`` is 1-based, or ``team`` for the RMS over agents of each dof (as
     the thesis' team-level tables; NaN entries, e.g. an error that never
-    settles, are left out of the RMS).  Diverged runs contribute no rows:
-    their status is in ``runs.csv``.
+    settles, are left out of the RMS).  ``unit`` is the value's unit (the
+    control effort's follows ``metrics.effort_signal``).  Diverged runs
+    contribute no rows: their status is in ``runs.csv``.
     """
     rows: list[dict[str, Any]] = []
     for o in outcomes:
         if not o.ok:
             continue
+        signal = o.metric_spec.effort_signal
         for metric, values in o.metrics.items():
             n = values.shape[0]
+            units = [metric_unit(metric, d, signal) for d in range(len(DOF_EARTH))]
             for a in range(n):
                 for d, dof in enumerate(DOF_EARTH):
                     rows.append(
@@ -38,25 +88,34 @@ def metrics_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
                             "dof": dof,
                             "metric": metric,
                             "value": float(values[a, d]),
+                            "unit": units[d],
                         }
                     )
             team = team_rms(values, axis=0)
             for d, dof in enumerate(DOF_EARTH):
                 rows.append(
-                    {"case": o.case, "scheme": o.scheme, "agent": "team", "dof": dof, "metric": metric, "value": float(team[d])}
+                    {
+                        "case": o.case,
+                        "scheme": o.scheme,
+                        "agent": "team",
+                        "dof": dof,
+                        "metric": metric,
+                        "value": float(team[d]),
+                        "unit": units[d],
+                    }
                 )
     return rows
 
 
 def run_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
-    """One row per run: status, divergence time, wall time."""
+    """One row per run (``RUNS_COLUMNS``): status, divergence time (s), wall time (s)."""
     return [
         {
             "case": o.case,
             "scheme": o.scheme,
             "label": o.label,
             "status": o.result.status,
-            "t_diverged": "" if o.result.t_diverged is None else f"{o.result.t_diverged:.4f}",
+            "t_diverged_s": "" if o.result.t_diverged is None else f"{o.result.t_diverged:.4f}",
             "message": o.result.message,
             "wall_s": f"{o.elapsed:.3f}",
         }
@@ -65,13 +124,31 @@ def run_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
 
 
 def team_table(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
-    """Team RMS over agents *and* dofs, per (case, scheme, metric): the thesis' team tables."""
+    """The team summary: per run and dof group, each metric's RMS over agents and the group's dofs.
+
+    One row per (case, scheme, group) with ``group`` ``"position"`` (x and y,
+    lengths in m) or ``"heading"`` (psi, in rad), so no value pools metres
+    with radians.  Every row has ``case, scheme, label, status, t_diverged,
+    group, dofs, effort_signal`` and one value per metric (NaN where the metric
+    is undefined, e.g. an error that never settles); diverged runs have no
+    metric values.
+    """
     out = []
     for o in outcomes:
-        if not o.ok:
-            continue
-        row: dict[str, Any] = {"case": o.case, "scheme": o.scheme, "label": o.label}
-        for metric, values in o.metrics.items():
-            row[metric] = float(team_rms(values.reshape(-1), axis=0)) if np.isfinite(values).any() else float("nan")
-        out.append(row)
+        for group, dofs in DOF_GROUPS:
+            row: dict[str, Any] = {
+                "case": o.case,
+                "scheme": o.scheme,
+                "label": o.label,
+                "status": o.result.status,
+                "t_diverged": o.result.t_diverged,
+                "group": group,
+                "dofs": ", ".join(DOF_EARTH[d] for d in dofs),
+                "effort_signal": o.metric_spec.effort_signal,
+            }
+            if o.ok:
+                for metric, values in o.metrics.items():
+                    part = np.asarray(values)[:, list(dofs)].reshape(-1)
+                    row[metric] = float(team_rms(part, axis=0)) if np.isfinite(part).any() else float("nan")
+            out.append(row)
     return out

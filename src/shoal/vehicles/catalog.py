@@ -7,6 +7,7 @@ module only reads them.  ``list_vehicles()`` names them and
 
 from __future__ import annotations
 
+import copy
 import tomllib
 from functools import cache
 from importlib import resources
@@ -28,6 +29,20 @@ def _catalog() -> dict[str, dict[str, Any]]:
 def list_vehicles() -> dict[str, str]:
     """Return ``{name: one-line description}`` of every catalog vehicle."""
     return {name: str(entry.get("description", "")) for name, entry in _catalog().items()}
+
+
+def catalog_entry(name: str) -> dict[str, Any]:
+    """A copy of the catalog table of vehicle ``name`` as stored (description, provenance, matrices or derivatives).
+
+    Raises
+    ------
+    ModelError
+        If the name is unknown; the message lists the known names.
+    """
+    cat = _catalog()
+    if name not in cat:
+        raise ModelError(f"unknown vehicle {name!r}; catalog vehicles are: {', '.join(sorted(cat))}")
+    return copy.deepcopy(cat[name])
 
 
 def vehicle_from_mapping(name: str, entry: dict[str, Any]) -> VehicleModel:
