@@ -38,8 +38,11 @@ def progress(console: Console, quiet: bool) -> Progress:
 
 
 def default_out(name: str) -> Path:
+    """``runs/<name>-<timestamp>`` with ``name`` made a safe file name, and not an existing directory."""
+    from shoal.io.outputs import safe_name, unique_dir
+
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{name.replace('/', '-')}-{stamp}"
+    return unique_dir(Path("runs") / f"{safe_name(name)}-{stamp}")
 
 
 def fmt(x: float) -> str:

@@ -12,7 +12,7 @@ of raw values) once and :func:`emit` renders it:
   rows, numbers in full precision (``nan`` where undefined);
 * ``--json``: one JSON object on stdout, ``{..., "tables": {name: {"title",
   "columns": [{"key", "header", "unit"}], "rows": [{key: value}]}}}``, NaN
-  as ``null``.
+  as ``null``; the rows carry every field (ids as well as the labels shown).
 
 Columns whose every value is empty are dropped in every mode.
 """
@@ -88,25 +88,33 @@ def _cell(v: Any) -> str:
 FOLD_MIN_WIDTH = 12
 
 
-def to_rich(table: TableData) -> tuple[Table, int]:
-    """The rich rendering of ``table`` and the least width it needs (see the module docstring).
+def to_rich(table: TableData, max_width: int = 80) -> tuple[Table, int]:
+    """The rich rendering of ``table`` and the width it needs (see the module docstring).
 
-    Every name and number column is exactly as wide as its widest cell (or
-    header word); only the free-text columns shrink, down to
+    Every name and number column is as wide as its header when the table
+    then fits in ``max_width``, else as its widest cell (or header word, the
+    header wrapping); only the free-text columns shrink, down to
     :data:`FOLD_MIN_WIDTH`.
     """
     t = Table(title=Text(table.title), caption=Text(table.caption) if table.caption else None)
     cells = [[_cell(r.get(c.key)) for c in table.columns] for r in table.rows]
-    needed = len(table.columns) + 1  # vertical borders
+    least: list[int] = []
+    natural: list[int] = []
     for j, c in enumerate(table.columns):
         if c.fold:
-            t.add_column(Text(c.header), overflow="fold", min_width=FOLD_MIN_WIDTH)
-            needed += FOLD_MIN_WIDTH + 2
+            least.append(FOLD_MIN_WIDTH)
+            natural.append(FOLD_MIN_WIDTH)
             continue
-        header_word = max((len(w) for w in c.header.split()), default=0)
-        width = max([header_word, *(len(row[j]) for row in cells)])
-        t.add_column(Text(c.header), justify="right" if c.numeric else "left", width=width, overflow="fold")
-        needed += width + 2
+        widest_cell = max((len(row[j]) for row in cells), default=0)
+        least.append(max([widest_cell, *(len(w) for w in c.header.split())]))
+        natural.append(max(widest_cell, len(c.header)))
+    frame = 3 * len(table.columns) + 1  # padding and vertical borders
+    widths = natural if sum(natural) + frame <= max_width else least
+    for c, width in zip(table.columns, widths, strict=True):
+        if c.fold:
+            t.add_column(Text(c.header), overflow="fold", min_width=FOLD_MIN_WIDTH)
+        else:
+            t.add_column(Text(c.header), justify="right" if c.numeric else "left", width=width, overflow="fold")
     for i, row in enumerate(cells):
         t.add_row(
             *[
@@ -114,7 +122,7 @@ def to_rich(table: TableData) -> tuple[Table, int]:
                 for v, c in zip(row, table.columns, strict=True)
             ]
         )
-    return t, needed
+    return t, sum(widths) + frame
 
 
 def _plain_value(v: Any) -> str:
@@ -150,7 +158,7 @@ def to_json(table: TableData) -> dict[str, Any]:
     return {
         "title": table.title,
         "columns": [{"key": c.key, "header": c.header, "unit": c.unit} for c in table.columns],
-        "rows": [{c.key: json_value(r.get(c.key)) for c in table.columns} for r in table.rows],
+        "rows": [json_value(dict(r)) for r in table.rows],
     }
 
 
@@ -164,7 +172,7 @@ def emit(console: Console, tables: Sequence[TableData], mode: OutputMode, extra:
         console.file.write("\n\n".join(to_plain(t) for t in shown) + "\n")
     else:
         for t in shown:
-            rich_table, needed = to_rich(t)
+            rich_table, needed = to_rich(t, console.width)
             if needed <= console.width:
                 console.print(rich_table)
             else:  # wider than the terminal: let the lines run on rather than cut a name or a number

@@ -6,11 +6,11 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
+from rich.text import Text
 
-from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, default_out, fail, fmt, progress
+from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, default_out, fail, progress
 from shoal.cli.common import console as _console
+from shoal.cli.output import Column, TableData, emit, output_mode
 from shoal.errors import ShoalError
 
 
@@ -20,17 +20,27 @@ def run_cmd(
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")] = True,
     report: Annotated[bool, typer.Option("--report/--no-report", help="Write report.html (self-contained, offline)")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
+    ] = False,
+    plain: Annotated[bool, typer.Option("--plain", help="Summary as tab-separated text for scripts (no progress bar)")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Summary as one JSON object on stdout (no progress bar)")] = False,
 ) -> None:
     """Run every case and scheme of SCENARIO and write metrics, time series, figures and report.html.
 
+    An --out directory that already holds results is refused unless --force.
     Exit codes: 0 all runs finished, 2 invalid input, 3 a run diverged
     (its status and time are in runs.csv), 130 interrupted (finished runs kept).
     """
-    from shoal.io.outputs import write_csv, write_resolved_scenario, write_timeseries
+    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_resolved_scenario, write_timeseries
     from shoal.scenarios.loader import load_scenario
     from shoal.study.runner import RunOutcome, all_runs, run_built
-    from shoal.study.tables import METRICS_COLUMNS, metrics_rows, run_rows, team_table
+    from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
 
+    try:
+        mode = output_mode(plain, as_json)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
     try:
         loaded = load_scenario(scenario)
         runs = all_runs(loaded)
@@ -38,21 +48,24 @@ def run_cmd(
         raise fail(str(exc)) from None
     out_dir = out if out is not None else default_out(loaded.name)
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise fail(f"cannot create output directory {out_dir}: {exc.strerror}") from None
-    write_resolved_scenario(out_dir / "scenario.toml", _resolved(loaded))
+        prepare_output_dir(out_dir, force=force)
+    except OutputDirError as exc:
+        raise fail(str(exc)) from None
     console = _console()
     outcomes: list[RunOutcome] = []
-    run_cols = ("case", "scheme", "label", "status", "t_diverged", "message", "wall_s")
+    written: dict[str, None] = {}  # what this command wrote, in order (the final "wrote" line lists exactly these)
 
     def save() -> None:
         write_csv(out_dir / "metrics.csv", metrics_rows(outcomes), METRICS_COLUMNS)
-        write_csv(out_dir / "runs.csv", run_rows(outcomes), run_cols)
+        written["metrics.csv"] = None
+        write_csv(out_dir / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
+        written["runs.csv"] = None
 
     interrupted = False
-    bar = progress(console, quiet)
+    bar = progress(console, quiet or mode != "rich")
     try:
+        write_resolved_scenario(out_dir / "scenario.toml", _resolved(loaded))
+        written["scenario.toml"] = None
         with bar:
             task = bar.add_task(f"{loaded.name}", total=len(runs))
             for k, run in enumerate(runs):
@@ -67,28 +80,65 @@ def run_cmd(
                 save()
     except KeyboardInterrupt:
         interrupted = True
-    save()
-    if outcomes:
-        write_timeseries(out_dir / "timeseries.nc", outcomes)
-    if figures and outcomes and not interrupted:
-        from shoal.plots.figures import plot_case
+    try:
+        save()
+        if outcomes:
+            write_timeseries(out_dir / "timeseries.nc", outcomes)
+            written["timeseries.nc"] = None
+        if figures and outcomes and not interrupted:
+            from shoal.plots.figures import plot_case
 
-        for case in dict.fromkeys(o.case for o in outcomes):
-            group = [o for o in outcomes if o.case == case]
-            plot_case(group, runs[0].metrics, out_dir / "figures", case)
-    wrote_report = report and bool(outcomes) and not interrupted
-    if wrote_report:
-        from shoal.report.writer import write_report
+            for case in dict.fromkeys(o.case for o in outcomes):
+                group = [o for o in outcomes if o.case == case]
+                plot_case(group, runs[0].metrics, out_dir / "figures", case)
+            written["figures/"] = None
+        if report and outcomes and not interrupted:
+            from shoal.report.writer import write_report
 
-        write_report(out_dir)
-    _print_summary(console, loaded.name, outcomes, team_table(outcomes))
-    extras = (", figures/" if figures and not interrupted else "") + (", report.html" if wrote_report else "")
-    console.print(f"\nwrote [bold]{out_dir}[/]: metrics.csv, runs.csv, timeseries.nc, scenario.toml" + extras)
+            write_report(out_dir)
+            written["report.html"] = None
+    except KeyboardInterrupt:
+        interrupted = True
+    files = _existing(out_dir, written)
+    tables = summary_tables(loaded.name, outcomes)
+    if mode == "json":
+        extra = {
+            "scenario": loaded.name,
+            "out": str(out_dir),
+            "files": files,
+            "interrupted": interrupted,
+            "runs_finished": len(outcomes),
+            "runs_total": len(runs),
+            "runs": run_rows(outcomes),
+        }
+        emit(console, tables, mode, extra)
+    else:
+        emit(console, tables, mode)
+        where = f"{out_dir}: {', '.join(files)}" if files else f"nothing to {out_dir}"
+        if mode == "plain":
+            console.file.write(f"# wrote {where}\n")
+        else:
+            console.print(Text("\nwrote ") + Text(where, style="bold"))
     if interrupted:
-        console.print(f"[yellow]interrupted:[/] {len(outcomes)} of {len(runs)} runs finished and were saved")
+        if mode == "rich":
+            saved = "were saved" if "runs.csv" in files else "could not be saved"
+            console.print(f"[yellow]interrupted:[/] {len(outcomes)} of {len(runs)} runs finished and {saved}")
         raise typer.Exit(EXIT_INTERRUPTED)
     if any(not o.ok for o in outcomes):
         raise typer.Exit(EXIT_DIVERGED)
+
+
+def _existing(out_dir: Path, written: dict[str, None]) -> list[str]:
+    """The names in ``written`` that exist in ``out_dir`` (``figures/`` with its count of files)."""
+    files = []
+    for name in written:
+        if name == "figures/":
+            n = len(list((out_dir / "figures").glob("*.png"))) if (out_dir / "figures").is_dir() else 0
+            if n:
+                files.append(f"figures/ ({n} PNG)")
+        elif (out_dir / name).is_file():
+            files.append(name)
+    return files
 
 
 def _resolved(loaded: Any) -> dict[str, Any]:
@@ -105,27 +155,53 @@ def _case_entries(raw: dict[str, Any]) -> list[Any]:
     return [CaseEntry.model_validate(c) for c in raw.get("cases", [])]
 
 
-def _print_summary(console: Console, name: str, outcomes: list[Any], team: list[dict[str, Any]]) -> None:
-    table = Table(title=f"{name}: team RMS over agents and dofs (per-agent values in metrics.csv)")
-    for col in ("case", "scheme", "status", "settling time (s)", "steady-state error", "max error", "max |control effort|"):
-        table.add_column(col, justify="right" if col not in ("case", "scheme", "status") else "left")
-    by_key = {(r["case"], r["scheme"]): r for r in team}
-    for o in outcomes:
-        r = by_key.get((o.case, o.scheme))
-        status = "ok" if o.ok else f"[red]{o.result.status} at t={o.result.t_diverged:.2f} s[/]"
-        if r is None:
-            table.add_row(o.case, o.label, status, "—", "—", "—", "—")
-        else:
-            table.add_row(
-                o.case,
-                o.label,
-                status,
-                fmt(r["settling_time"]),
-                fmt(r["steady_state_error"]),
-                fmt(r["max_error"]),
-                fmt(r["max_abs_control_effort"]),
+def summary_tables(name: str, outcomes: list[Any]) -> list[TableData]:
+    """The team summary of a run: one table for position (x, y; m) and one for heading (psi; rad).
+
+    Each value is the RMS over agents (and, for position, over x and y) of
+    the per-agent metric; fault metrics (error after the fault, recovery
+    time) appear when a run has faults.  The control-effort columns name the
+    signal they measure (``u``, ``tau`` or ``tau_eta``).
+    """
+    from shoal.study.tables import DOF_GROUPS, EFFORT_METRICS, metric_label, metric_unit, team_table
+
+    team = team_table(outcomes)
+    signals = list(dict.fromkeys(r["effort_signal"] for r in team))
+    metrics = list(dict.fromkeys(m for o in outcomes for m in o.metrics))
+    out = []
+    for group, dofs in DOF_GROUPS:
+        rows = [dict(r) for r in team if r["group"] == group]
+        for r in rows:
+            r["status"] = "ok" if r["status"] == "ok" else f"{r['status']} at t = {r['t_diverged']:.2f} s"
+        cols = [Column("case", "case"), Column("label", "scheme"), Column("status", "status")]
+        for m in metrics:
+            if m in EFFORT_METRICS and len(signals) > 1:  # cases measure different signals: say which per row
+                header = metric_label(m, "").replace("|control effort|", "|effort|")
+                cols.append(Column(m, header, numeric=True))
+                continue
+            unit = metric_unit(m, dofs[0], signals[0] if signals else "tau_body")
+            cols.append(Column(m, f"{metric_label(m, signals[0] if signals else 'tau_body')} ({unit})", unit, numeric=True))
+        if len(signals) > 1:
+            from shoal.study.tables import EFFORT_SYMBOLS
+
+            for r in rows:
+                sig = r["effort_signal"]
+                r["effort"] = f"{EFFORT_SYMBOLS.get(sig, sig)} ({metric_unit(EFFORT_METRICS[0], dofs[0], sig)})"
+            cols.append(Column("effort", "effort signal"))
+        what = "position x, y" if group == "position" else "heading psi"
+        over = "agents and x, y" if group == "position" else "agents"
+        styles = {(i, "status"): "red" for i, r in enumerate(rows) if r["status"] != "ok"}
+        out.append(
+            TableData(
+                group,
+                f"{name}: {what}, team RMS over {over}",
+                cols,
+                rows,
+                caption="per-agent and per-dof values: metrics.csv" if group == "heading" else "",
+                styles=styles,
             )
-    console.print(table)
+        )
+    return out
 
 
 def register(app: typer.Typer) -> None:

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from rich.console import Console
+from rich.text import Text
 
 from shoal.cli.common import console as _console
 from shoal.cli.common import default_out, fail
+from shoal.cli.output import Column, TableData, emit, output_mode
 from shoal.errors import ShoalError
 
 
@@ -23,17 +27,27 @@ def tolerance_cmd(
     within: Annotated[float, typer.Option("--within", help="... from t_c + this many seconds (s)")] = 30.0,
     refine: Annotated[str, typer.Option("--refine", help="half_dt (rk4 at dt and dt/2) or adaptive (DOP853)")] = "half_dt",
     dt: Annotated[float | None, typer.Option("--dt", help="Integration step to search at (default: the scenario's)")] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
+    ] = False,
+    plain: Annotated[bool, typer.Option("--plain", help="The table as tab-separated text for scripts")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="The table as one JSON object on stdout")] = False,
 ) -> None:
     """Search the tolerance boundary of a fault-tolerant scheme (Table 4.18, 4.3.3.3, 4.3.3.4).
 
-    Writes tolerance.csv, tolerance.md and tolerance.png; every boundary is
+    Writes tolerance.csv, tolerance.md and tolerance.png and prints the
+    boundaries beside the thesis' published limits; every boundary is
     computed at dt and dt/2 (or with the adaptive solver) to show whether it
-    depends on the integration.
+    depends on the integration.  An --out holding results is refused unless --force.
     """
-    from shoal.io.outputs import write_csv
+    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_text
     from shoal.scenarios.loader import load_scenario
-    from shoal.study.tolerance import RecoveryCriterion, analyse, boundaries_markdown
+    from shoal.study.tolerance import TOLERANCE_COLUMNS, RecoveryCriterion, analyse, boundaries_markdown, boundary_rows
 
+    try:
+        mode = output_mode(plain, as_json)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
     if vary not in ("detection_delay", "severity_error", "isolation"):
         raise fail(f"--vary must be detection_delay, severity_error or isolation, got {vary!r}")
     if refine not in ("half_dt", "adaptive"):
@@ -55,10 +69,14 @@ def tolerance_cmd(
             raise fail(f"--dt must be positive, got {dt}")
         raw = {**raw, "simulation": {**raw.get("simulation", {}), "dt": dt}}
     out_dir = out if out is not None else default_out(loaded.name + "-tolerance")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    console = _console()
     try:
-        with console.status("searching ...") as status:
+        prepare_output_dir(out_dir, force=force)
+    except OutputDirError as exc:
+        raise fail(str(exc)) from None
+    console = _console()
+    status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
+    try:
+        with status_console.status("searching ...") as status:
             rows = analyse(
                 raw,
                 vary,  # type: ignore[arg-type]
@@ -71,15 +89,61 @@ def tolerance_cmd(
             )
     except (ShoalError, ValueError) as exc:
         raise fail(str(exc)) from None
-    cols = ("analysis", "parameter", "condition", "dt", "boundary", "recovered_at_boundary", "runs", "note")
-    write_csv(out_dir / "tolerance.csv", [r.__dict__ for r in rows], cols)
+    write_csv(out_dir / "tolerance.csv", boundary_rows(rows), TOLERANCE_COLUMNS)
     md = boundaries_markdown(rows, crit)
-    (out_dir / "tolerance.md").write_text(f"# Tolerance analysis: {loaded.name} ({vary})\n\n" + md, encoding="utf-8")
+    write_text(out_dir / "tolerance.md", f"# Tolerance analysis: {loaded.name} ({vary})\n\n" + md)
     from shoal.plots.figures import plot_tolerance
 
     plot_tolerance(rows, out_dir / "tolerance.png", f"{loaded.name}: {vary}")
-    console.print(md)
-    console.print(f"wrote [bold]{out_dir}[/]: tolerance.csv, tolerance.md, tolerance.png")
+    table = tolerance_table(rows, f"{loaded.name}: tolerance to {vary.replace('_', ' ')}, shoal beside the thesis")
+    criterion = (
+        f"recovered: no divergence and every agent's |error| <= {crit.band:g} (m for x, y; rad for psi) "
+        f"from t_c + {crit.settle_within:g} s to the end"
+    )
+    files = ["tolerance.csv", "tolerance.md", "tolerance.png"]
+    if mode == "json":
+        emit(
+            console,
+            [table],
+            mode,
+            {"scenario": loaded.name, "vary": vary, "criterion": criterion, "out": str(out_dir), "files": files},
+        )
+        return
+    emit(console, [table], mode)
+    if mode == "plain":
+        console.file.write(f"# {criterion}\n# wrote {out_dir}: {', '.join(files)}\n")
+        return
+    console.print(Text(criterion, style="dim"))
+    console.print(Text("wrote ") + Text(str(out_dir), style="bold") + Text(f": {', '.join(files)}"))
+
+
+def tolerance_table(rows: Sequence[Any], title: str) -> TableData:
+    """The boundaries found beside the thesis' published limits ("no limit found" spelled out)."""
+    from shoal.study.tolerance import boundary_rows
+
+    data = [
+        {
+            **r,
+            "shoal": b.text(),
+            "thesis": "—" if b.thesis is None else b.thesis.text(),
+            "thesis_printed": None if b.thesis is None else b.thesis.printed,
+        }
+        for r, b in zip(boundary_rows(rows), rows, strict=True)
+    ]
+    parameters = list(dict.fromkeys(b.parameter for b in rows))
+    if len(parameters) == 1:  # one quantity: name it in the title, not on every row
+        title = f"{title}: {parameters[0]}"
+    cols = [
+        *([Column("parameter", "parameter", fold=True)] if len(parameters) > 1 else []),
+        Column("condition", "condition"),
+        Column("dt", "integration"),
+        Column("shoal", "shoal"),
+        Column("thesis", "thesis"),
+        Column("runs", "runs", numeric=True),
+        Column("note", "note", fold=True),
+    ]
+    styles = {(i, "shoal"): "yellow" for i, b in enumerate(rows) if b.result != "limit"}
+    return TableData("tolerance", title, cols, data, styles=styles)
 
 
 def register(app: typer.Typer) -> None:

@@ -144,8 +144,12 @@ def safe_name(name: str, *, fallback: str = "run", max_length: int = 80) -> str:
     return slug or fallback
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
+def write_text(path: Path, text: str) -> None:
+    """Write a text file (UTF-8) atomically, with the permissions the umask gives."""
     atomic_write_text(path, text)
+
+
+_atomic_write_text = write_text
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> None:

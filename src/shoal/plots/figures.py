@@ -120,23 +120,52 @@ def finite_or_none(x: float) -> float | None:
 
 
 def plot_tolerance(rows: Sequence[Any], path: Path, title: str) -> Path:
-    """Bar chart of tolerance boundaries per condition, one bar per integration setting."""
+    """Bar chart of tolerance boundaries per condition, one bar per integration setting.
+
+    A boundary at the end of the searched range is drawn hatched up to that
+    end and labelled "no limit found"; a run that does not recover even at
+    the start is labelled "not recovered"; the thesis' published limit, where
+    there is one, is a black tick (an arrow for "no limit").
+    """
     plt = _plt()
     conds = list(dict.fromkeys(r.condition for r in rows))
     res = list(dict.fromkeys(r.dt for r in rows))
     fig, ax = plt.subplots(figsize=(1.6 * len(conds) + 3, 3.6))
     width = 0.8 / max(1, len(res))
+    top = max((float(r.searched_range[1]) for r in rows), default=1.0)
     for k, lab in enumerate(res):
-        vals = []
-        for c in conds:
+        for i, c in enumerate(conds):
             match = [r for r in rows if r.condition == c and r.dt == lab]
-            vals.append(match[0].boundary if match and match[0].recovered_at_boundary else 0.0)
-        ax.bar(np.arange(len(conds)) + k * width, vals, width, label=lab)
+            if not match:
+                continue
+            r = match[0]
+            x = i + k * width
+            result = getattr(r, "result", "limit" if r.recovered_at_boundary else "not recovered")
+            colour = f"C{k}"
+            if result == "no limit found":
+                ax.bar(x, r.searched_range[1], width, color="none", edgecolor=colour, hatch="//", label=lab if i == 0 else None)
+                ax.text(x, r.searched_range[1], "no limit\nfound", ha="center", va="bottom", fontsize=7)
+            elif result == "not recovered":
+                ax.bar(x, 0.0, width, color=colour, label=lab if i == 0 else None)
+                ax.text(x, 0.0, "not\nrecovered", ha="center", va="bottom", fontsize=7)
+            else:
+                ax.bar(x, r.boundary, width, color=colour, label=lab if i == 0 else None)
+    for i, c in enumerate(conds):
+        thesis = next((r.thesis for r in rows if r.condition == c and getattr(r, "thesis", None) is not None), None)
+        if thesis is None:
+            continue
+        span = (i - width / 2, i + width * (len(res) - 0.5))
+        if np.isfinite(thesis.value):
+            ax.hlines(thesis.value, *span, colors="k", linewidth=2, label="thesis" if i == 0 else None)
+        else:
+            ax.annotate("thesis: no limit", (sum(span) / 2, top), xytext=(sum(span) / 2, 0.75 * top), ha="center",
+                        fontsize=7, arrowprops={"arrowstyle": "->"}, bbox={"fc": "white", "ec": "none"})  # fmt: skip
+    ax.set_ylim(0, 1.2 * top)
     ax.set_xticks(np.arange(len(conds)) + width * (len(res) - 1) / 2)
     ax.set_xticklabels(conds, rotation=15)
     ax.set_ylabel(rows[0].parameter if rows else "")
     ax.set_title(title)
-    ax.legend(frameon=False)
+    ax.legend(frameon=False, fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

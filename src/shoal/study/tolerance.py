@@ -67,8 +67,49 @@ class RecoveryCriterion:
 
 
 @dataclass(frozen=True)
+class PublishedLimit:
+    """A tolerance limit as the thesis publishes it.
+
+    ``value`` is ``inf`` where the thesis reports no limit; ``unit`` is
+    ``"s"`` or ``""`` (a fraction).
+    """
+
+    value: float
+    unit: str
+    printed: str
+    source: str
+
+    def text(self) -> str:
+        """``"1 s (Table 4.18)"``, ``"no limit (Table 4.18)"``, ``"50 % (4.3.3.3)"``."""
+        if not np.isfinite(self.value):
+            return f"no limit ({self.source})"
+        val = f"{self.value:g} s" if self.unit == "s" else f"{self.value:.0%}"
+        return f"{val} ({self.source})"
+
+
+#: Published limits: Table 4.18 (also in ``reproduce/thesis_tables.csv``, which a test checks against this),
+#: 4.3.3.3 ("up to 50 % error ... overestimated ... up to 70 % ... underestimated") and
+#: 4.3.3.4 ("a fault-free agent diagnosed as faulty with faults higher than 50 %: unstable").
+THESIS_DELAY_LIMITS = {
+    0.95: PublishedLimit(1.0, "s", "up to 1 sec", "Table 4.18"),
+    0.90: PublishedLimit(2.0, "s", "up to 2 sec", "Table 4.18"),
+    0.85: PublishedLimit(9.0, "s", "up to 9 sec", "Table 4.18"),
+    0.80: PublishedLimit(float("inf"), "s", "No limit", "Table 4.18"),
+}
+THESIS_SEVERITY_LIMITS = {
+    "over": PublishedLimit(0.5, "", "up to 50% error when overestimated", "4.3.3.3"),
+    "under": PublishedLimit(0.7, "", "up to 70% of error when underestimated", "4.3.3.3"),
+}
+THESIS_ISOLATION_LIMIT = PublishedLimit(0.5, "", "unstable above 50% for a fault-free agent diagnosed faulty", "4.3.3.4")
+
+
+@dataclass(frozen=True)
 class Boundary:
-    """One row of a tolerance table."""
+    """One row of a tolerance table.
+
+    ``boundary`` is in ``unit`` (``"s"`` for a delay, ``""`` for a fraction);
+    ``thesis`` is the published limit of the same quantity, if any.
+    """
 
     analysis: str
     parameter: str
@@ -79,6 +120,30 @@ class Boundary:
     searched_range: tuple[float, float]
     runs: int
     note: str = ""
+    unit: str = ""
+    thesis: PublishedLimit | None = None
+
+    @property
+    def result(self) -> str:
+        """``"limit"``, ``"no limit found"`` (recovered over the whole searched range) or ``"not recovered"``.
+
+        ``"not recovered"``: not even at the start of the searched range.
+        """
+        if not self.recovered_at_boundary:
+            return "not recovered"
+        return "no limit found" if self.boundary >= self.searched_range[1] else "limit"
+
+    def text(self) -> str:
+        """The boundary as read: ``"2.75 s"``, ``"38 %"``, ``"no limit found (up to 20 s searched)"``."""
+
+        def val(x: float) -> str:
+            return f"{x:.3g} s" if self.unit == "s" else f"{x:.1%}"
+
+        if self.result == "no limit found":
+            return f"no limit found (up to {val(self.searched_range[1])} searched)"
+        if self.result == "not recovered":
+            return f"not recovered even at {val(self.searched_range[0])}"
+        return val(self.boundary)
 
 
 def _case_raw(raw: dict[str, Any], case: str | None) -> dict[str, Any]:
@@ -187,7 +252,19 @@ def analyse(
                 elif b >= max_delay:
                     note = f"recovered for every delay up to {max_delay:g} s (no limit found)"
                 out.append(
-                    Boundary(vary, "max detection delay (s)", f"severity {sev:.0%}", label, b, found, (0.0, max_delay), n, note)
+                    Boundary(
+                        vary,
+                        "max detection delay (s)",
+                        f"severity {sev:.0%}",
+                        label,
+                        b,
+                        found,
+                        (0.0, max_delay),
+                        n,
+                        note,
+                        "s",
+                        THESIS_DELAY_LIMITS.get(round(sev, 4)),
+                    )
                 )
         elif vary == "severity_error":
             for direction in ("over", "under"):
@@ -203,6 +280,8 @@ def analyse(
                         (0.0, 0.99),
                         n,
                         note,
+                        "",
+                        THESIS_SEVERITY_LIMITS[direction],
                     )
                 )
         else:
@@ -225,6 +304,9 @@ def analyse(
                     found,
                     (0.0, 0.99),
                     n,
+                    note,
+                    "",
+                    THESIS_ISOLATION_LIMIT,
                 )
             )
     return out
@@ -273,16 +355,57 @@ def _probe(
     return ok
 
 
+TOLERANCE_COLUMNS = (
+    "analysis",
+    "parameter",
+    "condition",
+    "dt",
+    "boundary",
+    "unit",
+    "result",
+    "recovered_at_boundary",
+    "searched_from",
+    "searched_to",
+    "thesis_limit",
+    "thesis_source",
+    "runs",
+    "note",
+)
+
+
+def boundary_rows(rows: Sequence[Boundary]) -> list[dict[str, Any]]:
+    """The rows of ``tolerance.csv`` (:data:`TOLERANCE_COLUMNS`); ``thesis_limit`` is ``inf`` for "no limit"."""
+    return [
+        {
+            "analysis": r.analysis,
+            "parameter": r.parameter,
+            "condition": r.condition,
+            "dt": r.dt,
+            "boundary": r.boundary,
+            "unit": r.unit,
+            "result": r.result,
+            "recovered_at_boundary": r.recovered_at_boundary,
+            "searched_from": r.searched_range[0],
+            "searched_to": r.searched_range[1],
+            "thesis_limit": "" if r.thesis is None else r.thesis.value,
+            "thesis_source": "" if r.thesis is None else r.thesis.source,
+            "runs": r.runs,
+            "note": r.note,
+        }
+        for r in rows
+    ]
+
+
 def boundaries_markdown(rows: Sequence[Boundary], criterion: RecoveryCriterion) -> str:
-    """A Markdown table of the boundaries, with the criterion stated."""
+    """A Markdown table of the boundaries beside the thesis' published limits, with the criterion stated."""
     lines = [
-        f"Recovered: no divergence and every agent's |error| <= {criterion.band:g} from t_c + {criterion.settle_within:g} s "
-        f"to the end (error reference: {criterion.error_reference}).",
+        f"Recovered: no divergence and every agent's |error| <= {criterion.band:g} (m for x, y; rad for psi) "
+        f"from t_c + {criterion.settle_within:g} s to the end (error reference: {criterion.error_reference}).",
         "",
-        "| analysis | parameter | condition | integration | boundary | runs | note |",
-        "| --- | --- | --- | --- | ---: | ---: | --- |",
+        "| parameter | condition | integration | shoal | thesis | runs | note |",
+        "| --- | --- | --- | ---: | ---: | ---: | --- |",
     ]
     for r in rows:
-        val = f"{r.boundary:.3g}" if r.recovered_at_boundary else "—"
-        lines.append(f"| {r.analysis} | {r.parameter} | {r.condition} | {r.dt} | {val} | {r.runs} | {r.note} |")
+        thesis = "—" if r.thesis is None else r.thesis.text()
+        lines.append(f"| {r.parameter} | {r.condition} | {r.dt} | {r.text()} | {thesis} | {r.runs} | {r.note} |")
     return "\n".join(lines) + "\n"
