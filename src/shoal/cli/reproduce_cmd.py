@@ -21,13 +21,16 @@ def reproduce_cmd(
         bool, typer.Option("--figures/--no-figures", help="Redraw the thesis figures (figures/figure-N.png)")
     ] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
+    ] = False,
 ) -> None:
     """Run the thesis experiments and compare every published number with shoal's.
 
     Writes comparison.csv (table,row,column,thesis,shoal,rel_diff,status,note),
-    summary.csv and REPRODUCTION.md.
+    summary.csv and REPRODUCTION.md.  An --out holding results is refused unless --force.
     """
-    from shoal.io.outputs import write_csv
+    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv
     from shoal.reproduce.claims import check_claims
     from shoal.reproduce.compare import compare_scenario, load_thesis_tables, summarize
     from shoal.reproduce.report import reproduction_markdown
@@ -44,7 +47,10 @@ def reproduce_cmd(
             raise fail(f"unknown section(s) {', '.join(unknown)}; bundled thesis scenarios are listed by `shoal list`")
         scenarios = sorted(wanted)
     out_dir = out if out is not None else default_out("reproduce")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        prepare_output_dir(out_dir, force=force)
+    except OutputDirError as exc:
+        raise fail(str(exc)) from None
     console = _console()
     rows = []
     claims = []

@@ -120,6 +120,8 @@ def sweep_cmd(
     chunk_size: Annotated[int, typer.Option("--chunk-size", help="Runs per Parquet part")] = 10,
     summary: Annotated[Path | None, typer.Option("--summary", help="Print the tables of an existing STORE and exit")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
+    plain: Annotated[bool, typer.Option("--plain", help="With --summary: tab-separated tables for scripts")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="With --summary: one JSON object on stdout")] = False,
 ) -> None:
     """Sweep scenario keys over a grid and/or Monte-Carlo draws; results go to a resumable Parquet store.
 
@@ -137,10 +139,18 @@ def sweep_cmd(
         if scenario is not None or grid or monte_carlo or out is not None:
             raise _fail("--summary STORE prints an existing store and takes no scenario, --grid, --monte-carlo or --out")
         try:
-            print_summary(console, summary)
-        except ShoalError as exc:
+            if plain or as_json:
+                from shoal.cli.output import output_mode
+                from shoal.cli.sweep_tables import emit_sweep_summary
+
+                emit_sweep_summary(console, summary, output_mode(plain, as_json))
+            else:
+                print_summary(console, summary)
+        except (ShoalError, ValueError) as exc:
             raise _fail(str(exc)) from None
         return
+    if plain or as_json:
+        raise _fail("--plain and --json go with --summary STORE")
     if scenario is None:
         raise _fail("give a SCENARIO (a .toml file or a bundled name) to sweep, or --summary STORE to print a store")
     if out is None:

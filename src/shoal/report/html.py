@@ -600,15 +600,9 @@ def write_run_report(run_dir: Path | str, out: Path | None = None) -> Path:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    import os
-    import tempfile
+    from shoal.io.outputs import write_text
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    write_text(path, text)  # atomic, follows the umask
 
 
 __all__ = ["SCHEME_COLOURS", "fmt", "render_report", "sortable_table", "write_run_report"]
