@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import json
+import re
 import shutil
 import subprocess
 import sys
@@ -40,11 +42,43 @@ def small_run(tmp_path_factory: pytest.TempPathFactory, small_scenario_text: str
     return scen, out, result
 
 
-def test_list_shows_every_bundled_scenario() -> None:
-    result = runner.invoke(app, ["list"], env={"COLUMNS": "250"})
+@pytest.mark.parametrize("columns", ["80", "250"])
+def test_list_shows_every_bundled_scenario_name_whole(columns: str) -> None:
+    result = runner.invoke(app, ["list"], env={"COLUMNS": columns})
     assert result.exit_code == 0, result.output
     for name in bundled_names():
-        assert name in result.output
+        assert re.search(rf"│ {re.escape(name)} +│", result.output), name  # on one line, not cut or folded
+
+
+def test_list_for_scripts() -> None:
+    res = runner.invoke(app, ["list", "--json"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)["tables"]["scenarios"]["rows"]
+    assert [r["name"] for r in rows] == bundled_names()
+    assert all(r["description"] for r in rows)
+    plain = runner.invoke(app, ["list", "--plain"]).stdout.splitlines()
+    assert plain[1] == "name\tcases\tschemes\tdescription"
+    assert [line.split("\t")[0] for line in plain[2:]] == bundled_names()
+    both = runner.invoke(app, ["list", "--plain", "--json"])
+    assert both.exit_code == 2 and "Traceback" not in both.output
+
+
+def test_vehicles_lists_the_catalog() -> None:
+    from shoal.vehicles.catalog import get_vehicle, list_vehicles
+
+    res = runner.invoke(app, ["vehicles"], env={"COLUMNS": "80"})
+    assert res.exit_code == 0, res.output
+    for name in list_vehicles():
+        assert re.search(rf"│ {re.escape(name)} +│", res.output), name
+    assert "80.03" in res.output  # thesis-model-1's M11, not cut to fit
+    data = json.loads(runner.invoke(app, ["vehicles", "--json"]).stdout)
+    assert [v["name"] for v in data["vehicles"]] == list(list_vehicles())
+    for v in data["vehicles"]:
+        assert np.array_equal(np.array(v["mass_matrix"]), get_vehicle(v["name"]).mass_matrix)
+        assert v["provenance"]
+    by_name = {r["name"]: r for r in data["tables"]["vehicles"]["rows"]}
+    assert by_name["cybership2"]["rigid_body_mass"] == 23.8
+    assert by_name["thesis-model-1"]["rigid_body_mass"] is None
 
 
 def test_version() -> None:
@@ -66,9 +100,13 @@ def test_run_exit_code_and_files(small_run: tuple[Path, Path, object]) -> None:
 
 def test_metrics_csv_layout(small_run: tuple[Path, Path, object]) -> None:
     _, out, _ = small_run
-    assert (out / "metrics.csv").read_text(encoding="utf-8").splitlines()[0] == "case,scheme,agent,dof,metric,value"
+    assert (out / "metrics.csv").read_text(encoding="utf-8").splitlines()[0] == "case,scheme,agent,dof,metric,value,unit"
     header, rows = _read_csv(out / "metrics.csv")
-    assert header == ["case", "scheme", "agent", "dof", "metric", "value"]
+    assert header == ["case", "scheme", "agent", "dof", "metric", "value", "unit"]
+    units = {(r["metric"], r["dof"]): r["unit"] for r in rows}
+    assert units[("max_error", "x")] == "m" and units[("max_error", "psi")] == "rad"
+    assert units[("settling_time", "psi")] == "s"
+    assert units[("max_abs_control_effort", "y")] == "N" and units[("max_abs_control_effort", "psi")] == "N m"  # tau_body
     assert {r["metric"] for r in rows} == set(METRIC_NAMES)
     assert {r["scheme"] for r in rows} == {"semi_desired", "decentralized"}
     assert {r["dof"] for r in rows} == {"x", "y", "psi"}
@@ -89,9 +127,9 @@ def test_metrics_csv_layout(small_run: tuple[Path, Path, object]) -> None:
 def test_runs_csv(small_run: tuple[Path, Path, object]) -> None:
     _, out, _ = small_run
     header, rows = _read_csv(out / "runs.csv")
-    assert {"case", "scheme", "status", "t_diverged"} <= set(header)
+    assert {"case", "scheme", "status", "t_diverged_s", "wall_s"} <= set(header)
     assert [r["status"] for r in rows] == ["ok", "ok"]
-    assert all(r["t_diverged"] == "" for r in rows)
+    assert all(r["t_diverged_s"] == "" for r in rows)
 
 
 def test_timeseries_netcdf(small_run: tuple[Path, Path, object]) -> None:
@@ -188,11 +226,11 @@ def test_diverging_run_exits_3_and_records_status(tmp_path: Path, small_scenario
     assert len(rows) == 2
     for r in rows:
         assert r["status"] == "diverged"
-        t_div = float(r["t_diverged"])
+        t_div = float(r["t_diverged_s"])
         assert 0.0 < t_div < 2.0
         assert r["message"]
     header, metric_rows = _read_csv(out / "metrics.csv")
-    assert header == ["case", "scheme", "agent", "dof", "metric", "value"]
+    assert header == ["case", "scheme", "agent", "dof", "metric", "value", "unit"]
     assert metric_rows == []  # diverged runs contribute no metrics
     with xr.open_dataset(out / "timeseries.nc", engine="scipy") as ds:
         assert list(ds["status"].values) == ["diverged", "diverged"]
@@ -226,7 +264,7 @@ def test_unstable_setup_exits_3(tmp_path: Path, small_scenario_text: str) -> Non
     assert result.exit_code == 3, result.output
     _, rows = _read_csv(tmp_path / "out" / "runs.csv")
     assert [r["status"] for r in rows] == ["diverged", "diverged"]
-    assert all(0.0 < float(r["t_diverged"]) < 2.0 for r in rows)
+    assert all(0.0 < float(r["t_diverged_s"]) < 2.0 for r in rows)
 
 
 def test_unstable_setup_with_adaptive_integrator_exits_3(tmp_path: Path, small_scenario_text: str) -> None:
@@ -237,3 +275,116 @@ def test_unstable_setup_with_adaptive_integrator_exits_3(tmp_path: Path, small_s
     assert result.exit_code == 3, result.output
     _, rows = _read_csv(tmp_path / "out" / "runs.csv")
     assert [r["status"] for r in rows] == ["diverged", "diverged"]
+
+
+def _write_small(tmp_path: Path, text: str, name: str = "small.toml") -> Path:
+    scen = tmp_path / name
+    scen.write_text(text, encoding="utf-8")
+    return scen
+
+
+def test_run_refuses_an_out_with_results_and_force_replaces_them(tmp_path: Path, small_scenario_text: str) -> None:
+    scen = _write_small(tmp_path, small_scenario_text)
+    out = tmp_path / "out"
+    assert runner.invoke(app, ["run", str(scen), "-o", str(out), "-q", "--no-figures"]).exit_code == 0
+    before = (out / "metrics.csv").read_bytes()
+    (out / "fleet.gif").write_bytes(b"GIF89a old animation")
+    (out / "figures").mkdir()
+    (out / "figures" / "errors.png").write_bytes(b"old figure")
+    (out / "notes.txt").write_text("my notes")
+    again = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q", "--no-figures"], env={"COLUMNS": "300"})
+    assert again.exit_code == 2, again.output
+    assert "already holds results" in again.output and "--force" in again.output and "Traceback" not in again.output
+    assert (out / "metrics.csv").read_bytes() == before and (out / "fleet.gif").exists()
+    forced = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q", "--no-figures", "--no-report", "--force"])
+    assert forced.exit_code == 0, forced.output
+    assert not (out / "fleet.gif").exists() and not (out / "figures").exists() and not (out / "report.html").exists()
+    assert (out / "notes.txt").read_text() == "my notes"
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.csv", "notes.txt", "runs.csv", "scenario.toml", "timeseries.nc"]
+
+
+def test_run_for_scripts(small_run: tuple[Path, Path, object], tmp_path: Path) -> None:
+    scen, _, _ = small_run
+    out = tmp_path / "json"
+    res = runner.invoke(app, ["run", str(scen), "-o", str(out), "--no-report", "--json"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.stdout)
+    assert data["files"] == ["scenario.toml", "metrics.csv", "runs.csv", "timeseries.nc", "figures/ (3 PNG)"]
+    assert data["runs_finished"] == data["runs_total"] == 2 and data["interrupted"] is False
+    pos, head = data["tables"]["position"], data["tables"]["heading"]
+    assert {c["key"]: c["unit"] for c in pos["columns"]}["max_error"] == "m"
+    assert {c["key"]: c["unit"] for c in head["columns"]}["max_error"] == "rad"
+    assert [r["scheme"] for r in pos["rows"]] == ["semi_desired", "decentralized"]
+    plain = runner.invoke(app, ["run", str(scen), "-o", str(tmp_path / "plain"), "--no-figures", "--no-report", "--plain"])
+    assert plain.exit_code == 0, plain.output
+    lines = plain.stdout.splitlines()
+    assert lines[0].startswith("# ") and "position x, y" in lines[0]
+    assert lines[1].split("\t")[:3] == ["scheme", "status", "settling time (s)"]
+    assert "max error (m)" in lines[1].split("\t") and "max |tau| (N)" in lines[1].split("\t")
+    assert any(line.startswith("# wrote ") for line in lines)
+
+
+def test_run_summary_separates_position_and_heading_and_shows_fault_metrics(tmp_path: Path, small_scenario_text: str) -> None:
+    text = small_scenario_text.replace("t_final = 2.0", "t_final = 3.0").replace(
+        "[metrics]",
+        '[[faults]]\nagent = 1\nactuator = ["surge"]\nkind = "loe"\nseverity = 0.5\nonset = 1.0\n\n'
+        '[fdi]\nmode = "perfect"\ndelay = 0.2\n\n[metrics]\neffort_signal = "u"',
+    )
+    scen = _write_small(tmp_path, text, "fault.toml")
+    res = runner.invoke(app, ["run", str(scen), "-o", str(tmp_path / "o"), "--no-figures", "--no-report"], env={"COLUMNS": "250"})
+    assert res.exit_code == 0, res.output
+    out = res.output
+    assert "position x, y, team RMS over agents and x, y" in out and "heading psi, team RMS over agents" in out
+    for header in ("max error after fault (m)", "recovery time (s)", "max |u| (m/s^2)", "max |u| after fault (rad/s^2)"):
+        assert header in out, header
+    assert "case" not in out.split("\n")[2]  # no empty column: the scenario has no cases
+    _, rows = _read_csv(tmp_path / "o" / "metrics.csv")
+    assert {r["unit"] for r in rows if r["metric"] == "max_abs_control_effort"} == {"m/s^2", "rad/s^2"}
+
+
+def _interrupt_on_call(monkeypatch: pytest.MonkeyPatch, module: object, name: str, call: int) -> None:
+    real = getattr(module, name)
+    calls = {"n": 0}
+
+    def fake(*args: object, **kwargs: object) -> object:
+        calls["n"] += 1
+        if calls["n"] == call:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, fake)
+
+
+def _wrote_line(output: str) -> str:
+    (line,) = [line for line in output.splitlines() if line.startswith("wrote ")]
+    return line
+
+
+def test_interrupted_run_lists_exactly_the_files_it_wrote(
+    tmp_path: Path, small_scenario_text: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shoal.study.runner as runner_module
+
+    scen = _write_small(tmp_path, small_scenario_text)
+    out = tmp_path / "out"
+    _interrupt_on_call(monkeypatch, runner_module, "run_built", 2)
+    res = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q"], env={"COLUMNS": "300"})
+    assert res.exit_code == 130, res.output
+    line = _wrote_line(res.output)
+    assert line == f"wrote {out}: scenario.toml, metrics.csv, runs.csv, timeseries.nc"
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.csv", "runs.csv", "scenario.toml", "timeseries.nc"]
+    assert "1 of 2 runs finished and were saved" in res.output
+
+
+def test_interrupt_while_writing_is_not_reported_as_written(
+    tmp_path: Path, small_scenario_text: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shoal.io.outputs as outputs
+
+    scen = _write_small(tmp_path, small_scenario_text)
+    out = tmp_path / "out"
+    _interrupt_on_call(monkeypatch, outputs, "write_timeseries", 1)
+    res = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q"], env={"COLUMNS": "300"})
+    assert res.exit_code == 130, res.output
+    assert _wrote_line(res.output) == f"wrote {out}: scenario.toml, metrics.csv, runs.csv"
+    assert not (out / "timeseries.nc").exists() and not (out / "report.html").exists() and not (out / "figures").exists()

@@ -171,7 +171,7 @@ def _table() -> TableData:
         "t",
         "title [not markup]",
         [Column("name", "name"), Column("v", "value (m)", "m", numeric=True), Column("empty", "empty", numeric=True)],
-        [{"name": "thesis/3.7.4.1-literal", "v": 1.25, "empty": math.nan}, {"name": "[[faults]]", "v": math.nan, "empty": None}],
+        [{"name": "thesis/3.7.4.1-literal", "v": 1.25, "empty": ""}, {"name": "[[faults]]", "v": math.nan, "empty": None}],
     )
 
 

@@ -14,7 +14,8 @@ of raw values) once and :func:`emit` renders it:
   "columns": [{"key", "header", "unit"}], "rows": [{key: value}]}}}``, NaN
   as ``null``; the rows carry every field (ids as well as the labels shown).
 
-Columns whose every value is empty are dropped in every mode.
+Columns with no value in any row (``None`` or ``""``) are dropped in every
+mode; NaN is a value ("undefined", shown as ``—``) and keeps its column.
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ def output_mode(plain: bool, as_json: bool) -> OutputMode:
 
 
 def _empty(v: Any) -> bool:
-    return v is None or v == "" or (isinstance(v, float) and math.isnan(v))
+    return v is None or v == ""  # NaN is a value: the metric is undefined (an error that never settles)
 
 
 def without_empty_columns(table: TableData) -> TableData:

@@ -191,13 +191,17 @@ def summary_tables(name: str, outcomes: list[Any]) -> list[TableData]:
         what = "position x, y" if group == "position" else "heading psi"
         over = "agents and x, y" if group == "position" else "agents"
         styles = {(i, "status"): "red" for i, r in enumerate(rows) if r["status"] != "ok"}
+        undefined = any(isinstance(r.get(m), float) and r[m] != r[m] for r in rows for m in metrics)
+        notes = ["— : undefined (the error never settles, or does not recover after the fault)"] if undefined else []
+        if group == "heading":
+            notes.append("per-agent and per-dof values: metrics.csv")
         out.append(
             TableData(
                 group,
                 f"{name}: {what}, team RMS over {over}",
                 cols,
                 rows,
-                caption="per-agent and per-dof values: metrics.csv" if group == "heading" else "",
+                caption="; ".join(notes),
                 styles=styles,
             )
         )
