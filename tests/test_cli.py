@@ -388,3 +388,38 @@ def test_interrupt_while_writing_is_not_reported_as_written(
     assert res.exit_code == 130, res.output
     assert _wrote_line(res.output) == f"wrote {out}: scenario.toml, metrics.csv, runs.csv"
     assert not (out / "timeseries.nc").exists() and not (out / "report.html").exists() and not (out / "figures").exists()
+
+
+def test_sweep_summary_for_scripts(tmp_path: Path, small_scenario_text: str) -> None:
+    scen = _write_small(tmp_path, small_scenario_text.replace("t_final = 2.0", "t_final = 0.5"))
+    store = tmp_path / "store"
+    r = runner.invoke(app, ["sweep", str(scen), "--grid", "controller.lambda1=1.8,4", "--out", str(store), "-q", "-j", "1"])
+    assert r.exit_code == 0, r.output
+    res = runner.invoke(app, ["sweep", "--summary", str(store), "--json"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.stdout)
+    assert data["n_runs"] == data["finished"] == 2 and data["grid"] == {"controller.lambda1": [1.8, 4]}
+    stats = data["tables"]["statistics"]["rows"]
+    assert {r["metric"] for r in stats} >= {"max_error", "settling_time"}
+    assert {r["controller.lambda1"] for r in stats} == {1.8, 4}
+    plain = runner.invoke(app, ["sweep", "--summary", str(store), "--plain"])
+    assert plain.exit_code == 0 and "\tmean\t" in plain.stdout
+    misplaced = runner.invoke(app, ["sweep", str(scen), "--grid", "controller.lambda1=1", "--out", str(tmp_path / "s"), "--json"])
+    assert misplaced.exit_code == 2 and "--summary" in misplaced.output
+
+
+def test_summary_names_the_effort_signal_of_each_case(tmp_path: Path, small_scenario_text: str) -> None:
+    text = small_scenario_text.replace('[[schemes]]\nid = "decentralized"\n', "") + (
+        '\n[[cases]]\nlabel = "thrust"\nset = { "metrics.effort_signal" = "tau_body" }\n'
+        '\n[[cases]]\nlabel = "acceleration"\nset = { "metrics.effort_signal" = "u" }\n'
+    )
+    scen = _write_small(tmp_path, text, "signals.toml")
+    res = runner.invoke(app, ["run", str(scen), "-o", str(tmp_path / "o"), "--no-figures", "--no-report", "--json"])
+    assert res.exit_code == 0, res.output
+    table = json.loads(res.stdout)["tables"]["position"]
+    headers = {c["key"]: c["header"] for c in table["columns"]}
+    assert headers["max_abs_control_effort"] == "max |effort|" and headers["effort"] == "effort signal"
+    assert [r["effort"] for r in table["rows"]] == ["tau (N)", "u (m/s^2)"]
+    _, rows = _read_csv(tmp_path / "o" / "metrics.csv")
+    units = {(r["case"], r["dof"]): r["unit"] for r in rows if r["metric"] == "max_abs_control_effort" and r["agent"] == "team"}
+    assert units[("thrust", "psi")] == "N m" and units[("acceleration", "psi")] == "rad/s^2"

@@ -163,27 +163,25 @@ def summary_tables(name: str, outcomes: list[Any]) -> list[TableData]:
     time) appear when a run has faults.  The control-effort columns name the
     signal they measure (``u``, ``tau`` or ``tau_eta``).
     """
-    from shoal.study.tables import DOF_GROUPS, EFFORT_METRICS, metric_label, metric_unit, team_table
+    from shoal.study.tables import DOF_GROUPS, EFFORT_METRICS, EFFORT_SYMBOLS, metric_label, metric_unit, team_table
 
     team = team_table(outcomes)
-    signals = list(dict.fromkeys(r["effort_signal"] for r in team))
+    signals = list(dict.fromkeys(r["effort_signal"] for r in team)) or ["tau_body"]
     metrics = list(dict.fromkeys(m for o in outcomes for m in o.metrics))
     out = []
     for group, dofs in DOF_GROUPS:
         rows = [dict(r) for r in team if r["group"] == group]
         for r in rows:
-            r["status"] = "ok" if r["status"] == "ok" else f"{r['status']} at t = {r['t_diverged']:.2f} s"
+            if r["status"] != "ok" and r["t_diverged"] is not None:
+                r["status"] = f"{r['status']} at t = {r['t_diverged']:.2f} s"
         cols = [Column("case", "case"), Column("label", "scheme"), Column("status", "status")]
         for m in metrics:
             if m in EFFORT_METRICS and len(signals) > 1:  # cases measure different signals: say which per row
-                header = metric_label(m, "").replace("|control effort|", "|effort|")
-                cols.append(Column(m, header, numeric=True))
+                cols.append(Column(m, metric_label(m, "").replace("|control effort|", "|effort|"), numeric=True))
                 continue
-            unit = metric_unit(m, dofs[0], signals[0] if signals else "tau_body")
-            cols.append(Column(m, f"{metric_label(m, signals[0] if signals else 'tau_body')} ({unit})", unit, numeric=True))
+            unit = metric_unit(m, dofs[0], signals[0])
+            cols.append(Column(m, f"{metric_label(m, signals[0])} ({unit})", unit, numeric=True))
         if len(signals) > 1:
-            from shoal.study.tables import EFFORT_SYMBOLS
-
             for r in rows:
                 sig = r["effort_signal"]
                 r["effort"] = f"{EFFORT_SYMBOLS.get(sig, sig)} ({metric_unit(EFFORT_METRICS[0], dofs[0], sig)})"
