@@ -423,3 +423,22 @@ def test_summary_names_the_effort_signal_of_each_case(tmp_path: Path, small_scen
     _, rows = _read_csv(tmp_path / "o" / "metrics.csv")
     units = {(r["case"], r["dof"]): r["unit"] for r in rows if r["metric"] == "max_abs_control_effort" and r["agent"] == "team"}
     assert units[("thrust", "psi")] == "N m" and units[("acceleration", "psi")] == "rad/s^2"
+
+
+def test_interrupt_while_drawing_lists_the_figures_that_exist(
+    tmp_path: Path, small_scenario_text: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shoal.plots.figures as figures
+
+    def one_figure_then_interrupt(outcomes: object, spec: object, out_dir: Path, case: str = "") -> list[Path]:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "errors.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(figures, "plot_case", one_figure_then_interrupt)
+    scen = _write_small(tmp_path, small_scenario_text)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q"], env={"COLUMNS": "300"})
+    assert res.exit_code == 130, res.output
+    assert _wrote_line(res.output) == f"wrote {out}: scenario.toml, metrics.csv, runs.csv, timeseries.nc, figures/ (1 PNG)"
+    assert not (out / "report.html").exists()

@@ -88,10 +88,10 @@ def run_cmd(
         if figures and outcomes and not interrupted:
             from shoal.plots.figures import plot_case
 
+            written["figures/"] = None  # listed with the count of PNGs that exist (some, if interrupted)
             for case in dict.fromkeys(o.case for o in outcomes):
                 group = [o for o in outcomes if o.case == case]
                 plot_case(group, runs[0].metrics, out_dir / "figures", case)
-            written["figures/"] = None
         if report and outcomes and not interrupted:
             from shoal.report.writer import write_report
 
@@ -117,6 +117,8 @@ def run_cmd(
         where = f"{out_dir}: {', '.join(files)}" if files else f"nothing to {out_dir}"
         if mode == "plain":
             console.file.write(f"# wrote {where}\n")
+            if interrupted:
+                console.file.write(f"# interrupted: {len(outcomes)} of {len(runs)} runs finished\n")
         else:
             console.print(Text("\nwrote ") + Text(where, style="bold"))
     if interrupted:
