@@ -149,9 +149,6 @@ def write_text(path: Path, text: str) -> None:
     atomic_write_text(path, text)
 
 
-_atomic_write_text = write_text
-
-
 def write_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> None:
     """Write rows with exactly ``columns`` (atomically)."""
     buf = io.StringIO()
@@ -159,7 +156,7 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str]
     w.writeheader()
     for r in rows:
         w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
-    _atomic_write_text(path, buf.getvalue())
+    write_text(path, buf.getvalue())
 
 
 #: CF standard names of the variables that have one (the others are shoal's own quantities).
@@ -258,7 +255,7 @@ def write_resolved_scenario(path: Path, raw: dict[str, Any]) -> None:
     """Write the scenario as run (defaults filled in), so the run can be repeated."""
     import tomli_w
 
-    _atomic_write_text(path, tomli_w.dumps(_drop_none(raw)))
+    write_text(path, tomli_w.dumps(_drop_none(raw)))
 
 
 def _drop_none(obj: Any) -> Any:
