@@ -263,3 +263,20 @@ def test_tolerance_command_table_csv_and_json(tmp_path: Path, monkeypatch: pytes
     data = json.loads(res.stdout)
     assert [r["result"] for r in data["tables"]["tolerance"]["rows"]] == ["limit", "no limit found"]
     assert data["tables"]["tolerance"]["rows"][1]["thesis_limit"] is None  # inf is not JSON
+
+
+def test_unwritable_output_directories_are_named(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, small_scenario_text: str
+) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(OutputDirError, match=r"cannot create output directory .*file/sub"):
+        prepare_output_dir(blocker / "sub", force=False)
+    scen = tmp_path / "small.toml"
+    scen.write_text(small_scenario_text, encoding="utf-8")
+    res = runner.invoke(app, ["run", str(scen), "-o", str(blocker / "sub"), "-q"], env={"COLUMNS": "300"})
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert res.output.strip().startswith("error:") and len(res.output.strip().splitlines()) == 1
+    monkeypatch.setattr(os, "access", lambda *a, **k: False)  # as root, permissions cannot be taken away
+    with pytest.raises(OutputDirError, match="cannot write to output directory"):
+        prepare_output_dir(tmp_path / "ro", force=False)

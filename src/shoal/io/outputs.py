@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -101,16 +102,21 @@ def prepare_output_dir(path: Path, *, force: bool, option: str = "--out") -> lis
             f"{path} already holds results ({', '.join(names[:_SHOWN])}{more}); give a new or empty directory "
             f"with {option}, or add --force to replace them (only shoal's own files are removed)"
         )
-    for p in found:
-        p.unlink(missing_ok=True)
-    for sub in OUTPUT_DIRS:
-        d = path / sub
-        if d.is_dir() and not any(d.iterdir()):
-            d.rmdir()
+    try:
+        for p in found:
+            p.unlink(missing_ok=True)
+        for sub in OUTPUT_DIRS:
+            d = path / sub
+            if d.is_dir() and not any(d.iterdir()):
+                d.rmdir()
+    except OSError as exc:
+        raise OutputDirError(f"cannot remove the earlier results in {path}: {exc.strerror}; give another {option}") from None
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputDirError(f"cannot create output directory {path}: {exc.strerror}; give a writable {option}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise OutputDirError(f"cannot write to output directory {path} (permission denied); give a writable {option}")
     return found
 
 
