@@ -1,40 +1,78 @@
-"""Figures of one case: tracking errors, control efforts, trajectories in the plane.
+"""Figures of one case: errors, efforts, paths with headings, transients, distances, FDI, saturation.
 
-Colours are fixed per scheme (errors/efforts) and per agent (trajectories),
-so figures of different runs compare at a glance.
+Every time-series figure has one row per dof and one column per scheme, the
+agents coloured as in the paths figure (matplotlib's tab10), so the static
+figures read like the report's interactive ones; fault onsets t_F and FDI
+detections t_c are marked in every time axis.  Drawing is tuned for speed
+(:mod:`shoal.plots.canvas`): no pyplot, fixed layouts, one figure reused for
+the panels of the same shape, lines decimated to the axes' pixel width.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
+from numpy.typing import NDArray
 
 from shoal.metrics.definitions import MetricSpec, effort
-from shoal.sim.result import DOF_EARTH, DOF_FORCE, UNITS_EARTH
+from shoal.plots.canvas import clear_data, grid_figure, plot_decimated, save, style
+from shoal.plots.context import CaseContext, event_lines
+from shoal.plots.parallel import run_jobs
+from shoal.plots.style import (
+    DETECT_COLOUR,
+    EFFORT_NAMES,
+    EFFORT_UNITS,
+    ERROR_NAMES,
+    ERROR_UNITS,
+    FAULT_COLOUR,
+    SCHEME_COLOURS,
+    SCHEME_LABELS,
+    THRUST_NAMES,
+    THRUST_UNITS,
+    agent_colour,
+    effort_title,
+    scheme_label,
+)
 from shoal.study.runner import RunOutcome
 
-SCHEME_COLOURS = {
-    "semi_desired": "#1f77b4",
-    "centralized": "#d62728",
-    "decentralized": "#2ca02c",
-    "semi_states": "#ff7f0e",
-    "md_centralized": "#9467bd",
-    "md_decentralized": "#8c564b",
-    "md_semi": "#e377c2",
+__all__ = [
+    "EFFORT_UNITS",
+    "SCHEME_COLOURS",
+    "SCHEME_LABELS",
+    "CaseContext",
+    "plot_case",
+    "plot_tolerance",
+    "transient_windows",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Heading arrows drawn along each path (evenly spaced in time).
+HEADING_MARKS: Final = 12
+#: At most this many points of a path are drawn (evenly strided; paths are not monotonic in x).
+MAX_PATH_POINTS: Final = 1500
+#: Length of a heading arrow, as a fraction of the larger side of the plotted area.
+HEADING_ARROW_FRACTION: Final = 0.045
+#: The start-up transient window ends at this multiple of the latest settling time ...
+TRANSIENT_SETTLING_FACTOR: Final = 1.5
+#: ... or, when no run settled, after this fraction of the run; after a fault, the window
+#: starts this fraction of the run before t_F and lasts as long.
+TRANSIENT_FRACTION: Final = 0.25
+#: Pairs drawn in the distances figure when the graph is unknown (above it: the closest pair only).
+MAX_PAIRS_WITHOUT_GRAPH: Final = 10
+
+
+def _NOTHING() -> None:
+    """Placeholder job of a figure that another job writes."""
+
+
+_EVENT_STYLE: dict[str, dict[str, Any]] = {
+    "fault": {"color": FAULT_COLOUR, "ls": ":", "lw": 1.2},
+    "detect": {"color": DETECT_COLOUR, "ls": "-.", "lw": 1.1},
 }
-SCHEME_LABELS = {
-    "semi_desired": "Semi-decentralized (desired)",
-    "centralized": "Centralized",
-    "decentralized": "Decentralized",
-    "semi_states": "Semi-decentralized (states)",
-    "md_centralized": "MD centralized",
-    "md_decentralized": "MD decentralized",
-    "md_semi": "MD semi-decentralized",
-}
-EFFORT_UNITS = {"tau_body": ("N", "N", "N m"), "tau_earth": ("N", "N", "N m"), "u": ("m/s²", "m/s²", "rad/s²")}
 
 
 def _plt():  # type: ignore[no-untyped-def]
@@ -48,70 +86,404 @@ def _plt():  # type: ignore[no-untyped-def]
 
 
 def _label(o: RunOutcome) -> str:
-    return o.label if o.label and o.label != o.scheme else SCHEME_LABELS.get(o.scheme, o.scheme)
+    return scheme_label(o.scheme, o.label)
 
 
-def plot_case(outcomes: Sequence[RunOutcome], spec: MetricSpec, out_dir: Path, case: str = "") -> list[Path]:
-    """Write the error, effort and trajectory figures of one case; return the paths."""
-    plt = _plt()
+def _column_title(o: RunOutcome) -> str:
+    r = o.result
+    return _label(o) + ("" if r.status == "ok" else f" [{r.status} at t = {r.t_diverged:.1f} s]")
+
+
+def _mark_events(ax: Any, events: list[tuple[float, str, str]]) -> None:
+    for when, _, kind in events:
+        ax.axvline(when, **_EVENT_STYLE[kind], zorder=1)
+
+
+def _legend(
+    fig: Any, n_agents: int, events: list[tuple[float, str, str]], extra: Sequence[tuple[str, dict[str, Any]]] = ()
+) -> None:
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=agent_colour(a + 1), lw=1.4) for a in range(n_agents)]
+    labels = [f"agent {a + 1}" for a in range(n_agents)]
+    for _, label, kind in events:
+        handles.append(Line2D([], [], **_EVENT_STYLE[kind]))
+        labels.append(label)
+    for label, kw in extra:
+        handles.append(Line2D([], [], **kw))
+        labels.append(label)
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 1 - 0.28 / fig.get_figheight()),
+        ncol=min(8, len(labels)),
+        frameon=False,
+    )
+
+
+def _time_panels(
+    axes: Any,
+    outcomes: Sequence[RunOutcome],
+    signal: Any,
+    names: Sequence[str],
+    units: Sequence[str],
+    events: list[tuple[float, str, str]],
+) -> None:
+    """Rows = dofs, columns = runs; one line per agent."""
+    for s, o in enumerate(outcomes):
+        r = o.result
+        data = signal(o)
+        for d in range(3):
+            ax = axes[d, s]
+            for a in range(r.n_agents):
+                plot_decimated(ax, r.t, data[:, a, d], color=agent_colour(a + 1))
+            _mark_events(ax, events)
+        axes[0, s].set_title(_column_title(o))
+        axes[-1, s].set_xlabel("time (s)")
+    for d in range(3):
+        axes[d, 0].set_ylabel(f"{names[d]} ({units[d]})")
+
+
+def _grid_for(outcomes: Sequence[RunOutcome]) -> tuple[Any, Any]:
+    cols = len(outcomes)
+    return grid_figure(3, cols, width=max(5.0, 3.3 * cols + 0.9), row_height=1.75, top=0.85)
+
+
+def _suptitle(fig: Any, text: str) -> None:
+    fig.suptitle(text, y=1 - 0.06 / fig.get_figheight(), va="top", fontsize=10)
+
+
+def plot_case(
+    outcomes: Sequence[RunOutcome],
+    spec: MetricSpec,
+    out_dir: Path,
+    case: str = "",
+    context: CaseContext | None = None,
+    workers: int | None = None,
+) -> list[Path]:
+    """Write the figures of one case; return their paths.
+
+    ``errors``, ``efforts``, ``trajectories`` (paths with heading arrows),
+    ``transient`` (zoom on the start-up transient and, in a fault run, on the
+    fault), ``distances`` (inter-vehicle distances of the graph's linked
+    pairs), and, with a ``context`` that holds them, ``fdi`` (FDI estimate vs
+    true effectiveness) and ``saturation`` (commanded thrust against the
+    actuator limits).  The figures are drawn by up to ``workers`` processes
+    (default: one per figure, at most one per available core; see
+    :func:`shoal.plots.parallel.run_jobs`).
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     tag = f"case{case}_" if case else ""
-    paths: list[Path] = []
     outcomes = [o for o in outcomes if o.result.t.size > 0]
     if not outcomes:
-        return paths
-    n = max(o.result.n_agents for o in outcomes)
-    for kind in ("errors", "efforts"):
-        fig, axes = plt.subplots(n, 3, figsize=(10, 1.7 * n + 0.8), sharex=True, squeeze=False)
-        for o in outcomes:
-            r = o.result
-            data = r.error(spec.error_reference) if kind == "errors" else effort(r, spec)
-            colour = SCHEME_COLOURS.get(o.scheme)
-            for a in range(r.n_agents):
-                for d in range(3):
-                    axes[a, d].plot(r.t, data[:, a, d], color=colour, lw=1.0, label=_label(o))
-        for a in range(n):
-            for d in range(3):
-                ax = axes[a, d]
-                if kind == "errors":
-                    ax.set_ylabel(f"agent {a + 1}\ne_{DOF_EARTH[d]} ({UNITS_EARTH[d]})")
-                else:
-                    unit = EFFORT_UNITS[spec.effort_signal][d]
-                    ax.set_ylabel(f"agent {a + 1}\n{DOF_FORCE[d]} ({unit})")
+        return []
+    events = event_lines(outcomes, context)
+    where = f" — case {case}" if case else ""
+    limits = context.limits if context is not None else None
+    jobs: list[tuple[Path, Callable[[], object]]] = []
+
+    def job(name: str, fn: Callable[..., object], *args: object) -> None:
+        path = out_dir / f"{tag}{name}.png"
+        jobs.append((path, lambda: _styled(fn, *args, path)))
+
+    grid_names = ["errors", "efforts", *(["saturation"] if limits is not None else [])]
+    grid_paths = [out_dir / f"{tag}{name}.png" for name in grid_names]
+    jobs.append((grid_paths[0], lambda: _styled(_time_grids, outcomes, spec, limits, events, where, grid_paths)))
+    jobs.extend((p, _NOTHING) for p in grid_paths[1:])  # written by the job above
+    job("trajectories", _trajectories, outcomes, where)
+    job("transient", _transient, outcomes, spec, events, where)
+    job("distances", _distances, outcomes, context, events, where)
+    if context is not None and context.has_faults:
+        job("fdi", _fdi, outcomes, context, events, where)
+    import matplotlib.figure  # noqa: F401  (once, before any worker starts)
+
+    run_jobs([j for _, j in jobs if j is not _NOTHING], workers)
+    return [p for p, _ in jobs]
+
+
+def _time_grids(
+    outcomes: Sequence[RunOutcome],
+    spec: MetricSpec,
+    limits: tuple[FloatArray, FloatArray] | None,
+    events: Any,
+    where: str,
+    paths: Sequence[Path],
+) -> None:
+    """Errors, efforts and (with limits) saturation: one figure, drawn, saved, cleared and reused."""
+    fig, axes = _grid_for(outcomes)
+    n = _n_agents(outcomes)
+    ref = "z1 − z1d" if spec.error_reference == "desired" else "z1 − (z0 + σ)"
+    _time_panels(axes, outcomes, lambda o: o.result.error(spec.error_reference), ERROR_NAMES, ERROR_UNITS, events)
+    _suptitle(fig, f"Tracking errors e = {ref}{where}")
+    _legend(fig, n, events)
+    save(fig, paths[0])
+    clear_data(fig, axes)
+    _, _, names, units = EFFORT_NAMES[spec.effort_signal]
+    _time_panels(axes, outcomes, lambda o: effort(o.result, spec), names, units, events)
+    _suptitle(fig, f"{effort_title(spec.effort_signal)}{where}")
+    _legend(fig, n, events)
+    save(fig, paths[1])
+    if limits is not None:
+        clear_data(fig, axes)
+        _saturation_panels(axes, outcomes, limits, events)
+        _suptitle(fig, f"Commanded thrust τ against the actuator limits{where}")
+        _legend(fig, n, events, [("limit", {"color": "k", "ls": "--", "lw": 1.0})])
+        save(fig, paths[2])
+
+
+def _styled(fn: Callable[..., object], *args: object) -> object:
+    with style():
+        return fn(*args)
+
+
+def _n_agents(outcomes: Sequence[RunOutcome]) -> int:
+    return max(o.result.n_agents for o in outcomes)
+
+
+def saturation_fraction(tau: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatArray:
+    """Fraction of the samples (per agent and actuator, (N, 3)) at which the command is outside the limits."""
+    n = tau.shape[1]
+    out = (tau < lower[None, :n]) | (tau > upper[None, :n])
+    return np.asarray(out.mean(axis=0), dtype=float) if tau.shape[0] else np.zeros(tau.shape[1:])
+
+
+def _saturation_panels(axes: Any, outcomes: Sequence[RunOutcome], limits: tuple[FloatArray, FloatArray], events: Any) -> None:
+    lower, upper = limits
+    for s, o in enumerate(outcomes):
+        r = o.result
+        frac = saturation_fraction(r.tau, lower, upper)
         for d in range(3):
-            axes[-1, d].set_xlabel("time (s)")
-        handles, labels = axes[0, 0].get_legend_handles_labels()
-        top = 1.0 - 0.6 / (1.7 * n + 0.8)
-        fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, top), ncol=min(4, len(labels)), frameon=False)
-        what = "Tracking errors" if kind == "errors" else "Control efforts"
-        ref = "z1 - z1d" if spec.error_reference == "desired" else "z1 - (z0 + sigma)"
-        fig.suptitle(f"{what}{' (' + ref + ')' if kind == 'errors' else ''}{' — case ' + case if case else ''}", y=0.998)
-        fig.tight_layout(rect=(0, 0, 1, top - 0.005))
-        p = out_dir / f"{tag}{kind}.png"
-        fig.savefig(p)
-        plt.close(fig)
-        paths.append(p)
+            ax = axes[d, s]
+            for a in range(r.n_agents):
+                plot_decimated(ax, r.t, r.tau[:, a, d], color=agent_colour(a + 1))
+            for lim in (lower[: r.n_agents, d], upper[: r.n_agents, d]):
+                for v in np.unique(lim):
+                    ax.axhline(float(v), color="k", ls="--", lw=1.0)
+            _mark_events(ax, events)
+            ax.text(
+                0.99,
+                0.95,
+                f"outside limits: {100 * frac[:, d].max():.1f} % of t (worst agent)",
+                transform=ax.transAxes,
+                ha="right",
+                va="top",
+                fontsize=7,
+            )
+        axes[0, s].set_title(_column_title(o))
+    for d in range(3):
+        axes[d, 0].set_ylabel(f"{THRUST_NAMES[d]} ({THRUST_UNITS[d]})")
+
+
+def _trajectories(outcomes: Sequence[RunOutcome], where: str, path: Path) -> Path:
     cols = len(outcomes)
-    fig, axes = plt.subplots(1, cols, figsize=(4.2 * cols, 4.2), squeeze=False)
-    cmap = plt.get_cmap("tab10")
+    fig, axes = grid_figure(
+        1, cols, width=max(4.6, 3.9 * cols + 0.9), row_height=3.9, top=0.75, wspace=0.6, sharex=False, sharey=False
+    )
     for k, o in enumerate(outcomes):
         ax = axes[0, k]
         r = o.result
-        ax.plot(r.leader[:, 1], r.leader[:, 0], "k--", lw=1.0, label="virtual leader")
+        ax.plot(r.leader[:, 1], r.leader[:, 0], "k--", lw=1.0)
+        span = max(float(np.ptp(r.eta[:, :, 1])), float(np.ptp(r.eta[:, :, 0])), 1e-9)
+        step = max(1, r.t.size // MAX_PATH_POINTS)
         for a in range(r.n_agents):
-            ax.plot(r.eta[:, a, 1], r.eta[:, a, 0], color=cmap(a % 10), lw=1.0, label=f"agent {a + 1}")
-            ax.plot(r.eta[-1, a, 1], r.eta[-1, a, 0], "o", color=cmap(a % 10), ms=4)
+            c = agent_colour(a + 1)
+            ax.plot(r.eta[::step, a, 1], r.eta[::step, a, 0], color=c)
+            marks = heading_marks(r.eta[:, a, :2], HEADING_MARKS)
+            psi = r.eta[marks, a, 2]
+            ax.quiver(
+                r.eta[marks, a, 1],
+                r.eta[marks, a, 0],
+                np.sin(psi),
+                np.cos(psi),
+                color=c,
+                angles="xy",
+                scale_units="xy",
+                scale=1 / (HEADING_ARROW_FRACTION * span),
+                width=0.006,
+                pivot="mid",
+                zorder=3,
+            )
+            ax.plot(r.eta[-1, a, 1], r.eta[-1, a, 0], "o", color=c, ms=4)
+        t_f = o.result.metadata.get("t_fault")
+        if t_f is not None and float(t_f) <= r.t[-1]:
+            j = int(np.searchsorted(r.t, float(t_f)))
+            ax.plot(r.eta[j, :, 1], r.eta[j, :, 0], "x", color=FAULT_COLOUR, ms=6, mew=1.5, ls="none")
         ax.set_xlabel("y, east (m)")
         ax.set_ylabel("x, north (m)")
-        ax.set_title(_label(o) + ("" if r.status == "ok" else f" [{r.status} at t={r.t_diverged:.1f} s]"))
+        ax.set_title(_column_title(o))
         ax.set_aspect("equal", adjustable="datalim")
-    axes[0, 0].legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    p = out_dir / f"{tag}trajectories.png"
-    fig.savefig(p)
-    plt.close(fig)
-    paths.append(p)
-    return paths
+    extra = [("virtual leader", {"color": "k", "ls": "--", "lw": 1.0}), ("→ heading ψ", {"color": "0.4", "lw": 0, "marker": ">"})]
+    if any(o.result.metadata.get("t_fault") is not None for o in outcomes):
+        extra.append(("× fleet at first t_F", {"color": FAULT_COLOUR, "lw": 0, "marker": "x"}))
+    _legend(fig, max(o.result.n_agents for o in outcomes), [], extra)
+    _suptitle(fig, f"Paths in the plane (arrows: heading ψ){where}")
+    return save(fig, path)
+
+
+def heading_marks(p: FloatArray, count: int) -> NDArray[np.intp]:
+    """Sample indices ``count`` equal arc lengths apart along the path ``p`` (T, 2), ends included.
+
+    A vehicle that stops gets no pile of arrows at its resting point; one that
+    never moves gets a single arrow at its start.
+    """
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(np.where(np.isfinite(step), step, 0.0))])
+    if s[-1] <= 0:
+        return np.array([0], dtype=np.intp)
+    idx = np.searchsorted(s, np.linspace(0.0, s[-1], count), side="left")
+    return np.unique(np.clip(idx, 0, p.shape[0] - 1))
+
+
+def transient_windows(outcomes: Sequence[RunOutcome], t_fault: float | None) -> list[tuple[str, float, float]]:
+    """The zoom windows (title, t0, t1): the start-up transient, and the transient after t_F.
+
+    The start-up window ends at :data:`TRANSIENT_SETTLING_FACTOR` times the
+    latest finite settling time of the runs (or after :data:`TRANSIENT_FRACTION`
+    of the run); the fault window spans :data:`TRANSIENT_FRACTION` of the run
+    before and after t_F.
+    """
+    t0 = min(float(o.result.t[0]) for o in outcomes)
+    t1 = max(float(o.result.t[-1]) for o in outcomes)
+    span = t1 - t0
+    settle = [
+        np.nanmax(o.metrics["settling_time"]) for o in outcomes if np.isfinite(o.metrics.get("settling_time", np.nan)).any()
+    ]
+    end = TRANSIENT_SETTLING_FACTOR * max(settle) if settle else TRANSIENT_FRACTION * span
+    end = float(np.clip(end, 0.05 * span, span))
+    if t_fault is not None:
+        end = min(end, t_fault - t0) if t_fault - t0 > 0.05 * span else end
+    out = [("start-up transient", t0, t0 + end)]
+    if t_fault is not None and t0 <= t_fault <= t1:
+        half = TRANSIENT_FRACTION * span
+        out.append(("after the fault", max(t0, t_fault - 0.25 * half), min(t1, t_fault + half)))
+    return out
+
+
+def _transient(outcomes: Sequence[RunOutcome], spec: MetricSpec, events: Any, where: str, path: Path) -> Path:
+    faults = [float(o.result.metadata["t_fault"]) for o in outcomes if o.result.metadata.get("t_fault") is not None]
+    windows = transient_windows(outcomes, min(faults) if faults else None)
+    fig, axes = grid_figure(3, len(windows), width=4.2 * len(windows) + 1.0, row_height=1.6, top=0.85, sharex="col", sharey=False)
+    for w, (title, a, b) in enumerate(windows):
+        for o in outcomes:
+            r = o.result
+            sel = (r.t >= a) & (r.t <= b)
+            e = r.error(spec.error_reference)[sel]
+            rms = np.sqrt(np.mean(e * e, axis=1))  # over agents, per dof: positions and heading apart
+            for d in range(3):
+                plot_decimated(axes[d, w], r.t[sel], rms[:, d], color=SCHEME_COLOURS.get(o.scheme), lw=1.3)
+        for d in range(3):
+            axes[d, w].set_xlim(a, b)
+            _mark_events(axes[d, w], [ev for ev in events if a <= ev[0] <= b])
+        axes[0, w].set_title(f"{title}: {a:.3g}–{b:.3g} s")
+        axes[-1, w].set_xlabel("time (s)")
+    for d in range(3):
+        axes[d, 0].set_ylabel(f"RMS {ERROR_NAMES[d]} ({ERROR_UNITS[d]})")
+    extra = [(_label(o), {"color": SCHEME_COLOURS.get(o.scheme), "lw": 1.3}) for o in outcomes]
+    _legend(fig, 0, [ev for ev in events if any(a <= ev[0] <= b for _, a, b in windows)], extra)
+    _suptitle(fig, f"Transients: RMS over the agents of each error component{where}")
+    return save(fig, path)
+
+
+def linked_pairs(n: int, adjacency: FloatArray | None) -> list[tuple[int, int]]:
+    """0-based pairs (i < j) linked in either direction; every pair when the graph is unknown and small."""
+    if adjacency is not None:
+        a = np.asarray(adjacency)[:n, :n]
+        return [(i, j) for i in range(n) for j in range(i + 1, n) if a[i, j] > 0 or a[j, i] > 0]
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    return pairs if len(pairs) <= MAX_PAIRS_WITHOUT_GRAPH else []
+
+
+def pair_distances(eta: FloatArray, pairs: Sequence[tuple[int, int]]) -> FloatArray:
+    """Planar distances |p_i - p_j| (T, P) of the 0-based pairs (m)."""
+    if not pairs:
+        return np.zeros((eta.shape[0], 0))
+    i = np.array([p[0] for p in pairs])
+    j = np.array([p[1] for p in pairs])
+    return np.asarray(np.linalg.norm(eta[:, i, :2] - eta[:, j, :2], axis=-1), dtype=float)
+
+
+def closest_distance(eta: FloatArray) -> FloatArray:
+    """Distance of the closest pair of vehicles at every sample (T,), m (NaN for one vehicle)."""
+    n = eta.shape[1]
+    if n < 2:
+        return np.full(eta.shape[0], np.nan)
+    d = pair_distances(eta, [(i, j) for i in range(n) for j in range(i + 1, n)])
+    return np.asarray(d.min(axis=1), dtype=float)
+
+
+def _distances(outcomes: Sequence[RunOutcome], context: CaseContext | None, events: Any, where: str, path: Path) -> Path:
+    from matplotlib.lines import Line2D
+
+    cols = len(outcomes)
+    fig, axes = grid_figure(1, cols, width=max(5.0, 3.3 * cols + 0.9), row_height=2.6, top=0.95, sharey=True)
+    adjacency = context.adjacency if context is not None else None
+    legend: dict[str, Any] = {}
+    for s, o in enumerate(outcomes):
+        r = o.result
+        ax = axes[0, s]
+        pairs = linked_pairs(r.n_agents, adjacency)
+        d = pair_distances(r.eta, pairs)
+        d0 = pair_distances(r.sigma[None], pairs)[0] if pairs else np.zeros(0)
+        for k, (i, j) in enumerate(pairs):
+            c = f"C{k % 10}"
+            plot_decimated(ax, r.t, d[:, k], color=c, lw=1.0)
+            ax.axhline(float(d0[k]), color=c, ls="--", lw=0.7)
+            legend.setdefault(f"|p{i + 1} − p{j + 1}|", Line2D([], [], color=c))
+        plot_decimated(ax, r.t, closest_distance(r.eta), color="k", lw=1.6)
+        _mark_events(ax, events)
+        ax.set_title(_column_title(o))
+        ax.set_xlabel("time (s)")
+    axes[0, 0].set_ylabel("distance (m)")
+    handles = [Line2D([], [], color="k", lw=1.6), Line2D([], [], color="0.4", ls="--", lw=0.7), *legend.values()]
+    labels = ["closest pair", "desired |σi − σj|", *legend]
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 1 - 0.28 / fig.get_figheight()),
+        ncol=min(8, len(labels)),
+        frameon=False,
+    )
+    what = "linked pairs of the graph" if adjacency is not None else "pairs"
+    _suptitle(fig, f"Inter-vehicle distances ({what}; dashed: desired){where}")
+    return save(fig, path)
+
+
+def _fdi(outcomes: Sequence[RunOutcome], context: CaseContext, events: Any, where: str, path: Path) -> Path:
+    from matplotlib.lines import Line2D
+
+    n = max(o.result.n_agents for o in outcomes)
+    t_all = max((o.result.t for o in outcomes), key=lambda t: t.size)
+    marks = sorted({*context.fault_onsets().values(), *context.detections().values()})
+    t = np.unique(np.concatenate([np.linspace(t_all[0], t_all[-1], 400), marks, np.nextafter(marks, -np.inf)]))
+    t = t[(t >= t_all[0]) & (t <= t_all[-1])]
+    agents = sorted({*context.fault_onsets(), *context.detections()})
+    true = context.true_effectiveness(t)
+    est = context.estimated_effectiveness(t, n)
+    fig, axes = grid_figure(len(agents), 1, width=7.0, row_height=1.5, top=0.85, sharey=True)
+    for k, a in enumerate(agents):
+        ax = axes[k, 0]
+        for d in range(3):
+            c = f"C{d}"
+            if true.shape[1] >= a:
+                ax.plot(t, true[:, a - 1, d], color=c, lw=1.6, drawstyle="steps-post")
+            ax.plot(t, est[:, a - 1, d], color=c, lw=1.1, ls="--", drawstyle="steps-post")
+        _mark_events(ax, events)
+        ax.set_ylabel(f"agent {a}\nk (–)")
+        ax.set_ylim(-0.05, 1.05)
+    axes[-1, 0].set_xlabel("time (s)")
+    handles = [Line2D([], [], color=f"C{d}") for d in range(3)] + [
+        Line2D([], [], color="0.3", lw=1.6),
+        Line2D([], [], color="0.3", ls="--"),
+    ]
+    labels = ["surge", "sway", "yaw", "true k(t) (plant)", "FDI estimate 1 − f̂ (controller)"]
+    for _, label, kind in events:
+        handles.append(Line2D([], [], **_EVENT_STYLE[kind]))
+        labels.append(label)
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1 - 0.28 / fig.get_figheight()), ncol=4, frameon=False)
+    _suptitle(fig, f"Actuator effectiveness: FDI estimate vs truth{where}")
+    return save(fig, path)
 
 
 def finite_or_none(x: float) -> float | None:

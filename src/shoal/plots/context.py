@@ -1,0 +1,135 @@
+"""What the figures of a case need besides the recorded runs: faults, FDI reports, limits, graph.
+
+A :class:`CaseContext` is made from the built runs (``shoal run`` has them) or
+from a scenario spec (the report, which reads a run directory back).  Without
+one, the figures fall back on what a :class:`~shoal.sim.result.Result` carries:
+the first fault onset and the first detection time of its metadata.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.faults.actuator import FaultyActuators
+from shoal.faults.fdi import FDIModel
+
+if TYPE_CHECKING:  # pragma: no cover
+    from shoal.scenarios.build import BuiltRun
+    from shoal.study.runner import RunOutcome
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CaseContext:
+    """Faults (plant truth), the FDI model (what the controller is told), limits and graph of one case.
+
+    Parameters
+    ----------
+    actuator
+        The plant's actuator stage (faults and limits), or None when healthy and unlimited.
+    fdi
+        The FDI model, or None when the case has no fault-tolerant scheme and no reports.
+    adjacency
+        The scenario graph's adjacency (N, N), for the inter-vehicle distances of linked pairs.
+    """
+
+    actuator: FaultyActuators | None = None
+    fdi: FDIModel | None = None
+    adjacency: FloatArray | None = None
+
+    @classmethod
+    def from_runs(cls, runs: Sequence[BuiltRun]) -> CaseContext:
+        """The context of the built runs of one case (all share faults, FDI model and graph)."""
+        from shoal.control.fault_tolerant import FaultTolerantDSC
+
+        if not runs:
+            return cls()
+        fdi = next((r.problem.controller.fdi for r in runs if isinstance(r.problem.controller, FaultTolerantDSC)), None)
+        actuator = runs[0].problem.actuator
+        return cls(actuator if isinstance(actuator, FaultyActuators) else None, fdi, runs[0].adjacency)
+
+    @classmethod
+    def from_spec(cls, spec: Any, source: str) -> CaseContext:
+        """The context of a case's ``ScenarioSpec`` (rebuilt exactly as ``shoal run`` builds it)."""
+        from shoal.scenarios.build import build_faults, build_fdi, build_graph
+
+        n = len(spec.fleet.vehicles)
+        fdi = build_fdi(spec, n, source) if spec.faults or spec.fdi.mode == "reports" else None
+        graph = build_graph(spec.graph, n, source)
+        return cls(build_faults(spec, n, source), fdi, np.asarray(graph.adjacency, dtype=float))
+
+    def fault_onsets(self) -> dict[int, float]:
+        """Earliest fault onset t_F per faulty (1-based) agent."""
+        out: dict[int, float] = {}
+        for f in self.actuator.faults if self.actuator is not None else ():
+            out[f.agent] = min(out.get(f.agent, np.inf), f.onset)
+        return out
+
+    def detections(self) -> dict[int, float]:
+        """Detection time t_c per agent the FDI module reports."""
+        return {r.agent: r.detected_at for r in self.fdi.reports} if self.fdi is not None else {}
+
+    @property
+    def has_faults(self) -> bool:
+        """True when the plant has at least one fault or the FDI module reports one."""
+        return bool(self.fault_onsets() or self.detections())
+
+    @property
+    def limits(self) -> tuple[FloatArray, FloatArray] | None:
+        """Actuator limits (lower (N, 3), upper (N, 3)) on the body thrust, or None."""
+        if self.actuator is None or self.actuator.limits is None:
+            return None
+        return self.actuator.limits.lower, self.actuator.limits.upper
+
+    def true_effectiveness(self, t: FloatArray) -> FloatArray:
+        """Loss-of-effectiveness factor k(t) of every actuator (T, N, 3); 1 where healthy.
+
+        Float faults count as k = 0 from their onset; lock-in-place and
+        hard-over faults have no effectiveness factor and are left at 1.
+        """
+        if self.actuator is None:
+            return np.ones((t.size, 0, 3))
+        k = np.stack([self.actuator.effectiveness(float(x)) for x in t])
+        for f in self.actuator.faults:
+            if f.kind == "float":
+                for a in f.actuators:
+                    k[t >= f.onset, f.agent - 1, a] = 0.0
+        return k
+
+    def estimated_effectiveness(self, t: FloatArray, n_agents: int) -> FloatArray:
+        """What the controller is told: 1 - f̂ from the detection time t_c on, else 1 (T, N, 3)."""
+        k = np.ones((t.size, n_agents, 3))
+        for r in self.fdi.reports if self.fdi is not None else ():
+            if r.agent <= n_agents:
+                k[t >= r.detected_at, r.agent - 1] = 1.0 - np.asarray(r.severity)
+        return k
+
+
+def event_lines(outcomes: Sequence[RunOutcome], context: CaseContext | None) -> list[tuple[float, str, str]]:
+    """Vertical markers (time, label, kind) of a case: fault onsets t_F and detections t_c.
+
+    Agents sharing a time share a marker ("t_F = 20 s (agents 1, 4, 5)").
+    ``kind`` is ``"fault"`` or ``"detect"``.  Without a context, the first
+    onset and detection recorded in the runs' metadata are used.
+    """
+    if context is not None and context.has_faults:
+        groups = [("t_F", "fault", context.fault_onsets()), ("t_c", "detect", context.detections())]
+        out = []
+        for sym, kind, by_agent in groups:
+            for when in sorted(set(by_agent.values())):
+                agents = [a for a, x in sorted(by_agent.items()) if x == when]
+                who = f"agent {agents[0]}" if len(agents) == 1 else "agents " + ", ".join(map(str, agents))
+                out.append((float(when), f"{sym} = {when:g} s ({who})", kind))
+        return out
+    out = []
+    meta = [o.result.metadata for o in outcomes]
+    for key, sym, kind in (("t_fault", "t_F", "fault"), ("t_detect", "t_c", "detect")):
+        times = sorted({float(m[key]) for m in meta if m.get(key) is not None})
+        out.extend((x, f"{sym} = {x:g} s", kind) for x in times[:1])
+    return out
