@@ -304,3 +304,63 @@ def test_recovery_time_counts_from_detection_inside_the_steady_envelope() -> Non
         np.zeros((1, 3)),
     )
     assert np.isnan(recovery_time(early, spec, t_fault=20.0, t_detect=25.0)).all()
+
+
+# ---------------------------------------------------------------------------- integral indices (IAE, ISE, energy)
+
+
+def test_iae_ise_of_known_signals() -> None:
+    from shoal.metrics import iae, ise
+
+    e = np.zeros((T.size, 2, 3))
+    e[:, 0, 0] = -2.0  # constant: IAE = 2 * 10 s, ISE = 4 * 10 s
+    e[:, 1, 1] = np.exp(-T)  # IAE = 1 - exp(-10), ISE = (1 - exp(-20)) / 2
+    e[:, 1, 2] = np.sin(T)  # |sin| over [0, 10]: three half-periods (2 each) + the rest
+    r = make_result(e)
+    got_iae, got_ise = iae(r, _spec()), ise(r, _spec())
+    assert got_iae[0, 0] == pytest.approx(20.0, rel=1e-12)
+    assert got_ise[0, 0] == pytest.approx(40.0, rel=1e-12)
+    assert got_iae[1, 1] == pytest.approx(1 - np.exp(-10.0), rel=1e-4)  # trapezoid, dt = 0.01
+    assert got_ise[1, 1] == pytest.approx((1 - np.exp(-20.0)) / 2, rel=1e-4)
+    assert got_iae[1, 2] == pytest.approx(3 * 2 + (1 - np.cos(10.0 - 3 * np.pi)), rel=1e-4)
+    assert got_iae[0, 1] == 0.0 and got_ise[1, 0] == 0.0
+    # from t_from on: the constant error integrates over the last 4 s only
+    assert iae(r, _spec(), t_from=6.0)[0, 0] == pytest.approx(8.0, rel=1e-9)
+
+
+def test_control_energy_uses_the_chosen_effort_signal() -> None:
+    from shoal.metrics import control_energy
+
+    e = np.zeros((T.size, 1, 3))
+    tau = np.zeros_like(e)
+    tau[:, 0, 0] = 3.0
+    u = np.zeros_like(e)
+    u[:, 0, 2] = T  # integral of t^2 over [0, 10] = 1000 / 3
+    r = make_result(e, tau=tau, u=u)
+    body = control_energy(r, _spec(effort_signal="tau_body"))
+    assert body[0, 0] == pytest.approx(9.0 * 10.0, rel=1e-12) and body[0, 2] == 0.0
+    acc = control_energy(r, _spec(effort_signal="u"))
+    assert acc[0, 2] == pytest.approx(1000.0 / 3.0, rel=1e-5) and acc[0, 0] == 0.0
+
+
+def test_integral_metrics_units_and_short_runs() -> None:
+    from shoal.metrics import INTEGRAL_METRIC_NAMES, integral_metrics
+    from shoal.metrics.integral import integral_units
+
+    assert integral_units("iae", _spec()) == ("m s", "m s", "rad s")
+    assert integral_units("control_energy", _spec(effort_signal="tau_body")) == ("N² s", "N² s", "(N m)² s")
+    assert integral_units("control_energy", _spec(effort_signal="u"))[2] == "(rad/s²)² s"
+    with pytest.raises(KeyError, match="unknown integral metric"):
+        integral_units("nope", _spec())
+    one = make_result(np.ones((1, 2, 3)), t=np.array([0.0]))
+    out = integral_metrics(one, _spec())
+    assert tuple(out) == INTEGRAL_METRIC_NAMES
+    assert all(v.shape == (2, 3) and np.isnan(v).all() for v in out.values())  # one sample: no integral
+
+
+def test_integral_metrics_stay_out_of_the_default_metric_list() -> None:
+    from shoal.metrics import INTEGRAL_METRIC_NAMES
+
+    r = make_result(np.ones((T.size, 1, 3)))
+    assert set(compute_metrics(r, _spec())) == set(METRIC_NAMES)
+    assert not set(INTEGRAL_METRIC_NAMES) & set(METRIC_NAMES)
