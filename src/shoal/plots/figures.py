@@ -195,7 +195,7 @@ def plot_case(
     job("transient", _transient, outcomes, spec, events, where)
     job("distances", _distances, outcomes, context, events, where)
     if context is not None and context.has_faults:
-        job("fdi", _fdi, outcomes, context, events, where)
+        job("fdi", fdi_figure, outcomes, context, events, where)
     import matplotlib.figure  # noqa: F401  (once, before any worker starts)
 
     run_jobs([j for _, j in jobs if j is not _NOTHING], workers)
@@ -226,10 +226,25 @@ def _time_grids(
     save(fig, paths[1])
     if limits is not None:
         clear_data(fig, axes)
-        _saturation_panels(axes, outcomes, limits, events)
-        _suptitle(fig, f"Commanded thrust τ against the actuator limits{where}")
-        _legend(fig, n, events, [("limit", {"color": "k", "ls": "--", "lw": 1.0})])
+        _draw_saturation(fig, axes, outcomes, limits, events, where)
         save(fig, paths[2])
+
+
+def saturation_figure(
+    outcomes: Sequence[RunOutcome], limits: tuple[FloatArray, FloatArray], events: Any, where: str, path: Path
+) -> Path:
+    """Commanded body thrust τ of every agent against the actuator limits (rows = actuators, columns = runs)."""
+    fig, axes = _grid_for(outcomes)
+    _draw_saturation(fig, axes, outcomes, limits, events, where)
+    return save(fig, path)
+
+
+def _draw_saturation(
+    fig: Any, axes: Any, outcomes: Sequence[RunOutcome], limits: tuple[FloatArray, FloatArray], events: Any, where: str
+) -> None:
+    _saturation_panels(axes, outcomes, limits, events)
+    _suptitle(fig, f"Commanded thrust τ against the actuator limits{where}")
+    _legend(fig, _n_agents(outcomes), events, [("limit", {"color": "k", "ls": "--", "lw": 1.0})])
 
 
 def _styled(fn: Callable[..., object], *args: object) -> object:
@@ -450,7 +465,8 @@ def _distances(outcomes: Sequence[RunOutcome], context: CaseContext | None, even
     return save(fig, path)
 
 
-def _fdi(outcomes: Sequence[RunOutcome], context: CaseContext, events: Any, where: str, path: Path) -> Path:
+def fdi_figure(outcomes: Sequence[RunOutcome], context: CaseContext, events: Any, where: str, path: Path) -> Path:
+    """True effectiveness k(t) of the faulty agents' actuators (plant) and the FDI estimate 1 - f̂ (controller)."""
     from matplotlib.lines import Line2D
 
     n = max(o.result.n_agents for o in outcomes)

@@ -95,6 +95,7 @@ h3 { margin-top: 1.4em; }
 table { border-collapse: collapse; margin: 0.6em 0; font-size: 0.86em; }
 th, td { border: 1px solid #ddd; padding: 3px 7px; text-align: left; vertical-align: top; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
+table.sortable { display: block; max-width: 100%; overflow-x: auto; }
 table.sortable th { cursor: pointer; background: #f4f4f4; user-select: none; }
 table.sortable th::after { content: " \2195"; color: #aaa; }
 table.sortable th[aria-sort="ascending"]::after { content: " \2191"; color: #333; }

@@ -18,15 +18,29 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from shoal.plots.figures import EFFORT_UNITS, SCHEME_COLOURS, SCHEME_LABELS
+from shoal.errors import ShoalError
+from shoal.plots.canvas import minmax_indices
+from shoal.plots.context import CaseContext, event_lines
+from shoal.plots.figures import HEADING_MARKS, SCHEME_COLOURS, heading_marks
+from shoal.plots.interactive import figure_html, plotly_js, themed
+from shoal.plots.style import (
+    AGENT_COLOURS,
+    DETECT_COLOUR,
+    EFFORT_NAMES,
+    ERROR_NAMES,
+    ERROR_UNITS,
+    FAULT_COLOUR,
+    agent_colour,
+    effort_title,
+    scheme_label,
+)
 from shoal.report.assets import CSS, ERROR_TRAP_JS, SORTER_JS
-from shoal.report.data import CaseInfo, RunDir, RunRecord, load_run_dir
+from shoal.report.data import CaseInfo, RunDir, RunRecord, load_run_dir, outcomes_from_run_dir
 from shoal.report.graph_svg import graph_svg
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-AGENT_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 SCHEME_DASHES = ("solid", "dash", "dot", "dashdot", "longdash", "longdashdot")
 METRIC_ORDER = (
     "settling_time",
@@ -39,11 +53,6 @@ METRIC_ORDER = (
 )
 MAX_POINTS = 800
 PLOTLY_CONFIG = {"displaylogo": False, "responsive": True, "toImageButtonOptions": {"format": "png", "scale": 2}}
-
-
-def agent_colour(agent: int) -> str:
-    """Colour of 1-based ``agent`` (matplotlib's tab10, as the trajectory figures)."""
-    return AGENT_COLOURS[(agent - 1) % len(AGENT_COLOURS)]
 
 
 def fmt(x: Any) -> str:
@@ -103,7 +112,7 @@ class _Raw(str):
 
 
 def _scheme_label(run: RunRecord) -> str:
-    return run.label if run.label and run.label != run.scheme else SCHEME_LABELS.get(run.scheme, run.scheme)
+    return scheme_label(run.scheme, run.label)
 
 
 def _status_cell(run: RunRecord) -> _Raw:
@@ -116,13 +125,10 @@ def _status_cell(run: RunRecord) -> _Raw:
 # ---------------------------------------------------------------------------- plots
 
 
-def _decimate(n: int) -> slice:
-    return slice(None, None, max(1, math.ceil(n / MAX_POINTS)))
-
-
-def _round(a: np.ndarray) -> np.ndarray:
-    """float32 copy: plotly >= 6 embeds it as base64 binary, about half the size of JSON text."""
-    return np.ascontiguousarray(a, dtype=np.float32)
+def _decimated(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) with min-max decimation to :data:`MAX_POINTS` samples (peaks kept)."""
+    idx = minmax_indices(y, max(1, MAX_POINTS // 2))
+    return t[idx], y[idx]
 
 
 def _scheme_menu(groups: list[list[int]], n_traces: int, labels: list[str], always: Sequence[int] = ()) -> list[dict[str, Any]]:
@@ -147,106 +153,170 @@ def _scheme_menu(groups: list[list[int]], n_traces: int, labels: list[str], alwa
     ]
 
 
-def time_series_figure(run_dir: RunDir, runs: Sequence[RunRecord], kind: str) -> Any:
-    """Interactive errors (``kind="errors"``) or control efforts (``"efforts"``) of one case.
+def _events(info: CaseInfo | None, context: CaseContext | None) -> list[tuple[float, str, str]]:
+    """Fault onsets t_F and detections t_c of a case, as (time, label, kind)."""
+    if context is None or info is None:
+        return []
+    return event_lines([], context)
+
+
+def _event_shapes(events: list[tuple[float, str, str]], rows: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Vertical lines in every subplot and a label above the top one, per event."""
+    shapes, notes = [], []
+    for k, (when, label, kind) in enumerate(events):
+        colour = FAULT_COLOUR if kind == "fault" else DETECT_COLOUR
+        for d in range(rows):
+            suffix = "" if d == 0 else str(d + 1)
+            shapes.append(
+                {
+                    "type": "line",
+                    "xref": f"x{suffix}",
+                    "yref": f"y{suffix} domain",
+                    "x0": when,
+                    "x1": when,
+                    "y0": 0,
+                    "y1": 1,
+                    "line": {"color": colour, "width": 1.2, "dash": "dot" if kind == "fault" else "dashdot"},
+                }
+            )
+        notes.append(
+            {
+                "x": when,
+                "xref": "x",
+                "y": 1.0,
+                "yref": "y domain",
+                "yshift": 4 + 13 * (k % 2),
+                "text": escape(label),
+                "showarrow": False,
+                "xanchor": "left",
+                "yanchor": "bottom",
+                "font": {"size": 10, "color": colour},
+            }
+        )
+    return shapes, notes
+
+
+def _stacked_axes(rows: int, gap: float = 0.05) -> dict[str, Any]:
+    """Layout of ``rows`` subplots stacked vertically with one shared x axis (as make_subplots)."""
+    h = (1.0 - gap * (rows - 1)) / rows
+    lay: dict[str, Any] = {}
+    for d in range(rows):
+        top = 1.0 - d * (h + gap)
+        suffix = "" if d == 0 else str(d + 1)
+        lay[f"yaxis{suffix}"] = {"domain": [max(0.0, top - h), top], "anchor": f"x{suffix}"}
+        lay[f"xaxis{suffix}"] = {"anchor": f"y{suffix}", "domain": [0.0, 1.0]}
+        if d:
+            lay[f"xaxis{suffix}"]["matches"] = "x"
+        if d < rows - 1:
+            lay[f"xaxis{suffix}"]["showticklabels"] = False
+    return lay
+
+
+def time_series_figure(
+    run_dir: RunDir, runs: Sequence[RunRecord], kind: str, context: CaseContext | None = None
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Interactive errors (``kind="errors"``) or control efforts (``"efforts"``) of one case: (data, layout).
 
     Rows are the dofs; one trace per (scheme, agent), coloured by agent and dashed by
     scheme; the legend toggles an agent (all its traces), the dropdown picks the scheme.
+    Fault onsets t_F and detections t_c are vertical lines; the actuator limits are
+    horizontal lines when the effort is the body thrust and limits exist.
     """
-    from plotly.subplots import make_subplots
-
     case = runs[0].case
     info = run_dir.cases.get(case)
     spec = info.spec if info is not None else run_dir.scenario.spec
     mspec = spec.metrics
     if kind == "errors":
         var = "error_formation" if mspec.error_reference == "formation" else "error_desired"
-        units = ("m", "m", "rad")
-        names = ("e_x", "e_y", "e_psi")
-        title = "Tracking errors " + ("z1 - (z0 + sigma)" if mspec.error_reference == "formation" else "z1 - z1d")
+        units, names = ERROR_UNITS, ERROR_NAMES
+        title = "Tracking errors e = " + ("z1 − (z0 + σ)" if mspec.error_reference == "formation" else "z1 − z1d")
     else:
         var = {"tau_body": "tau", "tau_earth": "tau_earth", "u": "u"}[mspec.effort_signal]
-        units = EFFORT_UNITS[mspec.effort_signal]
-        names = ("surge", "sway", "yaw") if var != "u" else ("u_x", "u_y", "u_psi")
-        title = f"Control efforts ({mspec.effort_signal})"
-    fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.05)
+        _, _, names, units = EFFORT_NAMES[mspec.effort_signal]
+        title = effort_title(mspec.effort_signal)
+    data: list[dict[str, Any]] = []
     groups: list[list[int]] = []
-    k = 0
-    onsets = info.fault_onsets() if info is not None else {}
     for s, run in enumerate(runs):
         idx: list[int] = []
         t = run_dir.time(run)
         if t.size == 0:
             groups.append(idx)
             continue
-        data = run_dir.series(run, var)
-        sl = _decimate(t.size)
+        values = run_dir.series(run, var)
         label = _scheme_label(run)
-        for a in range(data.shape[1]):
+        for a in range(values.shape[1]):
             agent = a + 1
             for d in range(3):
-                fig.add_trace(
+                x, y = _decimated(t, values[:, a, d])
+                data.append(
                     {
                         "type": "scatter",
                         "mode": "lines",
-                        "x": _round(t[sl]),
-                        "y": _round(data[sl, a, d]),
+                        "x": x,
+                        "y": y,
+                        "xaxis": "x" if d == 0 else f"x{d + 1}",
+                        "yaxis": "y" if d == 0 else f"y{d + 1}",
                         "name": f"agent {agent} · {label}",
                         "legendgroup": f"agent{agent}",
                         "showlegend": d == 0,
                         "line": {"color": agent_colour(agent), "dash": SCHEME_DASHES[s % len(SCHEME_DASHES)], "width": 1.3},
                         "hovertemplate": f"agent {agent} ({escape(label)})<br>t = %{{x:.2f}} s<br>"
-                        f"{names[d]} = %{{y:.4g}} {units[d]}"
-                        "<extra></extra>",
+                        f"{names[d]} = %{{y:.4g}} {units[d]}<extra></extra>",
                         "visible": s == 0 or len(runs) == 1,
-                    },
-                    row=d + 1,
-                    col=1,
+                    }
                 )
-                idx.append(k)
-                k += 1
+                idx.append(len(data) - 1)
         groups.append(idx)
+    layout = _stacked_axes(3)
     for d in range(3):
-        fig.update_yaxes(title_text=f"{names[d]} ({units[d]})", row=d + 1, col=1)
-    fig.update_xaxes(title_text="time (s)", row=3, col=1)
-    shapes = []
-    for t_f in sorted(set(onsets.values())):
+        layout["yaxis" if d == 0 else f"yaxis{d + 1}"]["title"] = {"text": f"{names[d]} ({units[d]})"}
+    layout["xaxis3"]["title"] = {"text": "time (s)"}
+    shapes, notes = _event_shapes(_events(info, context), 3)
+    limits = context.limits if context is not None else None
+    if kind == "efforts" and limits is not None and mspec.effort_signal == "tau_body":
         for d in range(3):
-            shapes.append(
-                {
-                    "type": "line",
-                    "xref": f"x{'' if d == 0 else d + 1}",
-                    "yref": f"y{'' if d == 0 else d + 1} domain",
-                    "x0": t_f,
-                    "x1": t_f,
-                    "y0": 0,
-                    "y1": 1,
-                    "line": {"color": "#c62828", "width": 1, "dash": "dot"},
-                }
-            )
-    fig.update_layout(
+            for v in sorted({*np.unique(limits[0][:, d]).tolist(), *np.unique(limits[1][:, d]).tolist()}):
+                suffix = "" if d == 0 else str(d + 1)
+                shapes.append(
+                    {
+                        "type": "line",
+                        "xref": f"x{suffix} domain",
+                        "yref": f"y{suffix}",
+                        "x0": 0,
+                        "x1": 1,
+                        "y0": v,
+                        "y1": v,
+                        "line": {"color": "black", "width": 1, "dash": "dash"},
+                    }
+                )
+        title += " (dashed: actuator limits)"
+    layout.update(
         title={"text": title, "x": 0.5},
         height=640,
-        margin={"l": 70, "r": 20, "t": 90, "b": 50},
+        margin={"l": 70, "r": 20, "t": 110, "b": 50},
         legend={"groupclick": "togglegroup", "font": {"size": 10}},
         hovermode="closest",
-        template="plotly_white",
         shapes=shapes,
-        updatemenus=_scheme_menu(groups, k, [_scheme_label(r) for r in runs]) if len(runs) > 1 else [],
+        annotations=notes,
+        updatemenus=_scheme_menu(groups, len(data), [_scheme_label(r) for r in runs]) if len(runs) > 1 else [],
     )
-    return fig
+    return data, themed(layout, [f"{a}axis{'' if d == 0 else d + 1}" for a in "xy" for d in range(3)])
 
 
-def paths_figure(run_dir: RunDir, runs: Sequence[RunRecord]) -> Any:
-    """The fleet's paths in the plane (y east horizontal, x north vertical), with the leader."""
-    import plotly.graph_objects as go
+def paths_figure(
+    run_dir: RunDir, runs: Sequence[RunRecord], context: CaseContext | None = None
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The fleet's paths in the plane (y east horizontal, x north vertical) with the leader: (data, layout).
 
-    fig = go.Figure()
+    Arrows along each path (equal arc lengths apart) show the heading ψ; × marks the
+    fault onset, ◆ the detection t_c on the faulty agents' paths.
+    """
+    data: list[dict[str, Any]] = []
     groups: list[list[int]] = []
-    k = 0
     case = runs[0].case
     info = run_dir.cases.get(case)
     onsets = info.fault_onsets() if info is not None else {}
+    detected = context.detections() if context is not None else {}
     for s, run in enumerate(runs):
         idx: list[int] = []
         t = run_dir.time(run)
@@ -255,78 +325,103 @@ def paths_figure(run_dir: RunDir, runs: Sequence[RunRecord]) -> Any:
             continue
         eta = run_dir.series(run, "eta")
         lead = run_dir.series(run, "leader")
-        sl = _decimate(t.size)
+        sl = slice(None, None, max(1, math.ceil(t.size / MAX_POINTS)))
         label = _scheme_label(run)
         vis = s == 0 or len(runs) == 1
-        fig.add_trace(
-            go.Scatter(
-                x=_round(lead[sl, 1]),
-                y=_round(lead[sl, 0]),
-                mode="lines",
-                name=f"virtual leader · {label}",
-                legendgroup="leader",
-                line={"color": "black", "dash": "dash", "width": 1.2},
-                visible=vis,
-                customdata=_round(t[sl]),
-                hovertemplate="leader<br>t = %{customdata:.2f} s<br>x = %{y:.2f} m, y = %{x:.2f} m<extra></extra>",
-            )
+
+        def add(trace: dict[str, Any], idx: list[int] = idx, vis: bool = vis) -> None:
+            data.append({"type": "scatter", "visible": vis, **trace})
+            idx.append(len(data) - 1)
+
+        add(
+            {
+                "x": lead[sl, 1],
+                "y": lead[sl, 0],
+                "mode": "lines",
+                "name": f"virtual leader · {label}",
+                "legendgroup": "leader",
+                "line": {"color": "black", "dash": "dash", "width": 1.2},
+                "customdata": t[sl],
+                "hovertemplate": "leader<br>t = %{customdata:.2f} s<br>x = %{y:.2f} m, y = %{x:.2f} m<extra></extra>",
+            }
         )
-        idx.append(k)
-        k += 1
         for a in range(eta.shape[1]):
             agent = a + 1
-            fig.add_trace(
-                go.Scatter(
-                    x=_round(eta[sl, a, 1]),
-                    y=_round(eta[sl, a, 0]),
-                    mode="lines",
-                    name=f"agent {agent} · {label}",
-                    legendgroup=f"agent{agent}",
-                    line={"color": agent_colour(agent), "dash": SCHEME_DASHES[s % len(SCHEME_DASHES)], "width": 1.3},
-                    customdata=_round(t[sl]),
-                    hovertemplate=f"agent {agent} ({escape(label)})<br>t = %{{customdata:.2f}} s<br>x = %{{y:.2f}} m, "
+            colour = agent_colour(agent)
+            add(
+                {
+                    "x": eta[sl, a, 1],
+                    "y": eta[sl, a, 0],
+                    "mode": "lines",
+                    "name": f"agent {agent} · {label}",
+                    "legendgroup": f"agent{agent}",
+                    "line": {"color": colour, "dash": SCHEME_DASHES[s % len(SCHEME_DASHES)], "width": 1.3},
+                    "customdata": t[sl],
+                    "hovertemplate": f"agent {agent} ({escape(label)})<br>t = %{{customdata:.2f}} s<br>x = %{{y:.2f}} m, "
                     "y = %{x:.2f} m<extra></extra>",
-                    visible=vis,
-                )
+                }
             )
-            idx.append(k)
-            k += 1
-            if agent in onsets:
-                j = int(np.searchsorted(t, onsets[agent]))
+            marks = heading_marks(eta[:, a, :2], HEADING_MARKS)
+            add(
+                {
+                    "x": eta[marks, a, 1],
+                    "y": eta[marks, a, 0],
+                    "mode": "markers",
+                    "name": f"heading agent {agent}",
+                    "legendgroup": f"agent{agent}",
+                    "showlegend": False,
+                    "marker": {
+                        "symbol": "arrow",
+                        "size": 11,
+                        "color": colour,
+                        "angle": np.degrees(eta[marks, a, 2]),
+                        "angleref": "up",
+                    },
+                    "customdata": np.stack([t[marks], eta[marks, a, 2]], axis=1),
+                    "hovertemplate": f"agent {agent}: heading ψ = %{{customdata[1]:.3f}} rad<br>t = %{{customdata[0]:.2f}} s"
+                    "<extra></extra>",
+                }
+            )
+            for when, symbol, what in (
+                (onsets.get(agent), "x", "fault onset t_F"),
+                (detected.get(agent), "diamond", "detection t_c"),
+            ):
+                if when is None:
+                    continue
+                j = int(np.searchsorted(t, when))
                 if j < t.size:
-                    fig.add_trace(
-                        go.Scatter(
-                            x=[float(eta[j, a, 1])],
-                            y=[float(eta[j, a, 0])],
-                            mode="markers",
-                            legendgroup=f"agent{agent}",
-                            showlegend=False,
-                            marker={"symbol": "x", "size": 11, "color": "#c62828"},
-                            visible=vis,
-                            name=f"fault onset agent {agent}",
-                            hovertemplate=f"fault onset, agent {agent}, t = {onsets[agent]:g} s<extra></extra>",
-                        )
+                    add(
+                        {
+                            "x": [float(eta[j, a, 1])],
+                            "y": [float(eta[j, a, 0])],
+                            "mode": "markers",
+                            "legendgroup": f"agent{agent}",
+                            "showlegend": False,
+                            "marker": {
+                                "symbol": symbol,
+                                "size": 11 if symbol == "x" else 9,
+                                "color": FAULT_COLOUR if symbol == "x" else DETECT_COLOUR,
+                            },
+                            "name": f"{what} agent {agent}",
+                            "hovertemplate": f"{what}, agent {agent}, t = {when:g} s<extra></extra>",
+                        }
                     )
-                    idx.append(k)
-                    k += 1
         groups.append(idx)
-    fig.update_layout(
-        title={"text": "Paths in the plane (× = fault onset)", "x": 0.5},
-        xaxis_title="y, east (m)",
-        yaxis_title="x, north (m)",
-        yaxis={"scaleanchor": "x", "scaleratio": 1},
-        height=620,
-        margin={"l": 70, "r": 20, "t": 90, "b": 50},
-        legend={"groupclick": "togglegroup", "font": {"size": 10}},
-        template="plotly_white",
-        updatemenus=_scheme_menu(groups, k, [_scheme_label(r) for r in runs]) if len(runs) > 1 else [],
-    )
-    return fig
+    layout = {
+        "title": {"text": "Paths in the plane (arrows: heading ψ; × fault onset t_F; ◆ detection t_c)", "x": 0.5},
+        "xaxis": {"title": {"text": "y, east (m)"}},
+        "yaxis": {"title": {"text": "x, north (m)"}, "scaleanchor": "x", "scaleratio": 1},
+        "height": 620,
+        "margin": {"l": 70, "r": 20, "t": 90, "b": 50},
+        "legend": {"groupclick": "togglegroup", "font": {"size": 10}},
+        "hovermode": "closest",
+        "updatemenus": _scheme_menu(groups, len(data), [_scheme_label(r) for r in runs]) if len(runs) > 1 else [],
+    }
+    return data, themed(layout, ["xaxis", "yaxis"])
 
 
-def _fig_html(fig: Any, div_id: str) -> str:
-    html: str = fig.to_html(full_html=False, include_plotlyjs=False, div_id=div_id, config=PLOTLY_CONFIG)
-    return f'<div class="plot">{html}</div>'
+def _fig_html(fig: tuple[list[dict[str, Any]], dict[str, Any]], div_id: str) -> str:
+    return f'<div class="plot">{figure_html(fig[0], fig[1], div_id, PLOTLY_CONFIG)}</div>'
 
 
 # ---------------------------------------------------------------------------- scenario in words
@@ -363,7 +458,7 @@ def _fault_words(f: dict[str, Any]) -> str:
     return what
 
 
-def scenario_section(run_dir: RunDir, case: str, info: CaseInfo) -> str:
+def scenario_section(run_dir: RunDir, case: str, info: CaseInfo, context: CaseContext | None = None) -> str:
     """The scenario of one case in words: fleet, graph picture, offsets, reference, faults, FDI, gains."""
     spec = info.spec
     faulty = sorted(info.fault_onsets())
@@ -413,21 +508,42 @@ def scenario_section(run_dir: RunDir, case: str, info: CaseInfo) -> str:
     if info.faults or info.fdi_reports:
         out.append(f"<h4>FDI model (what the controller is told): mode <code>{escape(info.fdi_mode)}</code></h4>")
         if info.fdi_reports:
-            fdi_rows = [
-                [
-                    str(r["agent"]),
-                    float(r["detected_at"]),
-                    *(100 * float(x) for x in r["severity"]),
-                    "yes" if r["agent"] in faulty else "no (false alarm)",
-                ]
-                for r in info.fdi_reports
-            ]
+            fdi_rows = []
+            for r in info.fdi_reports:
+                t_c = float(r["detected_at"])
+                truth = context.true_effectiveness(np.array([t_c])) if context is not None else np.ones((1, 0, 3))
+                a = int(r["agent"])
+                f_true = (1.0 - truth[0, a - 1]) if truth.shape[1] >= a else np.full(3, np.nan)
+                fdi_rows.append(
+                    [
+                        str(a),
+                        t_c,
+                        *(100 * float(x) for x in r["severity"]),
+                        *(100 * float(x) for x in f_true),
+                        "yes" if a in faulty else "no (false alarm)",
+                    ]
+                )
             out.append(
                 sortable_table(
-                    ("agent reported", "detected at t_c (s)", "f̂ surge (%)", "f̂ sway (%)", "f̂ yaw (%)", "faulty"),
+                    (
+                        "agent reported",
+                        "detected at t_c (s)",
+                        "f̂ surge (%)",
+                        "f̂ sway (%)",
+                        "f̂ yaw (%)",
+                        "true f surge at t_c (%)",
+                        "true f sway at t_c (%)",
+                        "true f yaw at t_c (%)",
+                        "faulty",
+                    ),
                     fdi_rows,
-                    numeric=(True, True, True, True, True, False),
+                    numeric=(True, *([True] * 7), False),
                 )
+            )
+            out.append(
+                "<p class='small muted'>f̂: the loss of effectiveness the FDI module reports (the controller "
+                "compensates 1 − f̂); true f: the plant's loss at t_c (1 − k(t_c)); "
+                "figures/fdi.png draws both over time.</p>"
             )
             missed = [a for a in faulty if a not in {int(r["agent"]) for r in info.fdi_reports}]
             if missed:
@@ -455,19 +571,53 @@ def scenario_section(run_dir: RunDir, case: str, info: CaseInfo) -> str:
 # ---------------------------------------------------------------------------- metric tables
 
 
-def team_rows(metrics: pd.DataFrame, case: str) -> tuple[list[str], list[list[Any]]]:
-    """Team RMS over agents and dofs per scheme (as the thesis' team tables)."""
+#: Metrics measured in seconds: one team value over every dof.
+TIME_METRICS = ("settling_time", "recovery_time")
+#: Metrics of the control effort (their units follow ``[metrics] effort_signal``).
+EFFORT_METRICS = ("max_abs_control_effort", "max_abs_control_effort_after_fault")
+
+
+def metric_columns(metric: str, effort_signal: str) -> list[tuple[str, tuple[str, ...]]]:
+    """(header with unit, dofs pooled) per column of a metric in the team table.
+
+    Times pool every dof; other metrics get one column for the linear dofs and one
+    for the heading / yaw, so metres never mix with radians (nor N with N m).
+    """
+    if metric in TIME_METRICS:
+        return [(f"{metric} (s)", ("x", "y", "psi"))]
+    if metric in EFFORT_METRICS:
+        _, _, names, units = EFFORT_NAMES.get(effort_signal, EFFORT_NAMES["tau_body"])
+        return [(f"{metric}, {names[0]} & {names[1]} ({units[0]})", ("x", "y")), (f"{metric}, {names[2]} ({units[2]})", ("psi",))]
+    return [(f"{metric}, x & y (m)", ("x", "y")), (f"{metric}, ψ (rad)", ("psi",))]
+
+
+def _rms(v: np.ndarray) -> float:
+    v = v[np.isfinite(v)]
+    return float(np.sqrt(np.mean(v**2))) if v.size else float("nan")
+
+
+def team_rows(metrics: pd.DataFrame, case: str, effort_signal: str = "tau_body") -> tuple[list[str], list[list[Any]]]:
+    """Team RMS over agents (and the pooled dofs of each column) per scheme, headers with units."""
     df = metrics[(metrics["case"] == case) & (metrics["agent"] != "team")]
     present = [m for m in METRIC_ORDER if m in set(df["metric"])] + sorted(set(df["metric"]) - set(METRIC_ORDER))
+    cols = [(m, header, dofs) for m in present for header, dofs in metric_columns(m, effort_signal)]
     rows = []
     for scheme in dict.fromkeys(df["scheme"]):
         row: list[Any] = [scheme]
-        for m in present:
-            v = df[(df["scheme"] == scheme) & (df["metric"] == m)]["value"].to_numpy(dtype=float)
-            v = v[np.isfinite(v)]
-            row.append(float(np.sqrt(np.mean(v**2))) if v.size else float("nan"))
+        sub = df[df["scheme"] == scheme]
+        for m, _, dofs in cols:
+            row.append(_rms(sub[(sub["metric"] == m) & sub["dof"].isin(dofs)]["value"].to_numpy(dtype=float)))
         rows.append(row)
-    return present, rows
+    return [h for _, h, _ in cols], rows
+
+
+def _unit_of(metric: str, dof: str, effort_signal: str) -> str:
+    if metric in TIME_METRICS:
+        return "s"
+    k = ("x", "y", "psi").index(dof) if dof in ("x", "y", "psi") else 0
+    if metric in EFFORT_METRICS:
+        return EFFORT_NAMES.get(effort_signal, EFFORT_NAMES["tau_body"])[3][k]
+    return ERROR_UNITS[k]
 
 
 def metric_tables(run_dir: RunDir, case: str) -> str:
@@ -475,50 +625,151 @@ def metric_tables(run_dir: RunDir, case: str) -> str:
     df = run_dir.metrics
     if df.empty or case not in set(df["case"]):
         return "<p class='muted'>No metrics for this case (every run diverged or none finished).</p>"
-    present, trows = team_rows(df, case)
-    team = sortable_table(("scheme", *present), trows, numeric=(False, *([True] * len(present))), table_id=f"team-{case}")
+    info = run_dir.cases.get(case)
+    effort_signal = (info.spec if info is not None else run_dir.scenario.spec).metrics.effort_signal
+    headers, trows = team_rows(df, case, effort_signal)
+    team = sortable_table(("scheme", *headers), trows, numeric=(False, *([True] * len(headers))), table_id=f"team-{case}")
     sub = df[df["case"] == case]
     piv = sub.pivot_table(index=["scheme", "agent", "dof"], columns="metric", values="value", aggfunc="first", sort=False)
-    cols = [m for m in present if m in piv.columns]
-    rows = [[s, a, d, *(piv.loc[(s, a, d), m] for m in cols)] for (s, a, d) in piv.index]
+    present = [m for m in METRIC_ORDER if m in piv.columns] + sorted(set(piv.columns) - set(METRIC_ORDER))
+    rows = [
+        [s, a, d, _unit_of("max_error", d, effort_signal), _unit_of(EFFORT_METRICS[0], d, effort_signal)]
+        + [piv.loc[(s, a, d), m] for m in present]
+        for (s, a, d) in piv.index
+    ]
+    heads = [f"{m} (s)" if m in TIME_METRICS else m for m in present]
     per_agent = sortable_table(
-        ("scheme", "agent", "dof", *cols), rows, numeric=(False, True, False, *([True] * len(cols))), table_id=f"metrics-{case}"
+        ("scheme", "agent", "dof", "error unit", "effort unit", *heads),
+        rows,
+        numeric=(False, True, False, False, False, *([True] * len(present))),
+        table_id=f"metrics-{case}",
     )
     return (
-        "<h4>Team (RMS over agents and dofs)</h4>"
+        "<h4>Team (RMS over agents; x and y pooled, ψ apart)</h4>"
         + team
         + "<details><summary>Per agent and dof (agent = team: RMS over agents) — click a header to sort</summary>"
-        + per_agent
-        + "</details>"
+        + "<p class='small muted'>Each row's error and effort metrics are in the row's units (columns error unit, "
+        "effort unit).</p>" + per_agent + "</details>"
+    )
+
+
+def integral_table(outcomes: Sequence[Any], effort_signal: str, mspec: Any) -> str:
+    """IAE, ISE and control energy per scheme (team RMS over agents, x & y pooled, ψ apart), with units."""
+    from shoal.metrics.integral import integral_metrics, integral_units
+
+    ok = [o for o in outcomes if o.result.status == "ok" and o.result.t.size > 1]
+    if not ok:
+        return ""
+    _, _, names, _ = EFFORT_NAMES.get(effort_signal, EFFORT_NAMES["tau_body"])
+    headers: list[str] = []
+    rows: list[list[Any]] = []
+    for o in ok:
+        vals = integral_metrics(o.result, mspec)
+        row: list[Any] = [scheme_label(o.scheme, o.label)]
+        head: list[str] = []
+        for key, title in (("iae", "IAE"), ("ise", "ISE"), ("control_energy", "energy")):
+            u = integral_units(key, mspec)
+            lin = f"{names[0]} & {names[1]}" if key == "control_energy" else "x & y"
+            ang = names[2] if key == "control_energy" else "ψ"
+            head += [f"{title}, {lin} ({u[0]})", f"{title}, {ang} ({u[2]})"]
+            row += [_rms(vals[key][:, :2].ravel()), _rms(vals[key][:, 2])]
+        headers = head
+        rows.append(row)
+    return (
+        "<h4>Integral indices (team RMS over agents)</h4>"
+        + sortable_table(("scheme", *headers), rows, numeric=(False, *([True] * len(headers))))
+        + "<p class='small muted'>IAE = ∫|e| dt, ISE = ∫e² dt (e as in the tables above), control energy = ∫w² dt of "
+        f"the effort signal w = {escape(effort_signal)} (an L2 signal energy, not joules); trapezoid over the recorded "
+        "samples of the whole run (shoal.metrics.integral). Not part of metrics.csv.</p>"
+    )
+
+
+def saturation_table(outcomes: Sequence[Any], context: CaseContext | None) -> str:
+    """Share of the run each actuator was commanded beyond its limits (worst agent per scheme)."""
+    from shoal.plots.figures import saturation_fraction
+
+    limits = context.limits if context is not None else None
+    if limits is None:
+        return ""
+    rows = []
+    for o in outcomes:
+        if o.result.t.size:
+            frac = saturation_fraction(o.result.tau, *limits)
+            rows.append([scheme_label(o.scheme, o.label), *(100 * float(frac[:, d].max()) for d in range(3))])
+    return "<h4>Actuator saturation (commanded τ outside the limits)</h4>" + sortable_table(
+        ("scheme", "surge: worst agent (% of t)", "sway: worst agent (% of t)", "yaw: worst agent (% of t)"),
+        rows,
+        numeric=(False, True, True, True),
     )
 
 
 # ---------------------------------------------------------------------------- page
 
 
-def _static_figures(run_dir: RunDir, case: str) -> str:
+#: Static figures shown open in the report (the others repeat the interactive plots).
+OPEN_FIGURES = ("transient", "distances", "fdi", "saturation")
+FOLDED_FIGURES = ("errors", "efforts", "trajectories")
+
+
+def _img(name: str, png: bytes) -> str:
+    b64 = base64.b64encode(png).decode("ascii")
+    return f'<p><img class="static" alt="{escape(name)}" src="data:image/png;base64,{b64}"></p>'
+
+
+def _drawn_here(kind: str, outcomes: Sequence[Any], context: CaseContext, case: str) -> bytes | None:
+    """Draw the FDI or saturation figure of a case that ``figures/`` lacks (e.g. ``--no-figures``)."""
+    import tempfile
+
+    from shoal.plots.canvas import style
+    from shoal.plots.context import event_lines as events_of
+    from shoal.plots.figures import fdi_figure, saturation_figure
+
+    runs = [o for o in outcomes if o.result.t.size > 0]
+    if not runs or (kind == "fdi" and not context.has_faults) or (kind == "saturation" and context.limits is None):
+        return None
+    events = events_of(runs, context)
+    where = f" — case {case}" if case else ""
+    with tempfile.TemporaryDirectory() as tmp, style():
+        path = Path(tmp) / f"{kind}.png"
+        if kind == "fdi":
+            fdi_figure(runs, context, events, where, path)
+        else:
+            assert context.limits is not None
+            saturation_figure(runs, context.limits, events, where, path)
+        return path.read_bytes()
+
+
+def _static_figures(run_dir: RunDir, case: str, outcomes: Sequence[Any] = (), context: CaseContext | None = None) -> str:
     fig_dir = run_dir.path / "figures"
     tag = f"case{case}_" if case else ""
-    imgs = []
-    for kind in ("errors", "efforts", "trajectories"):
+    shown, folded = [], []
+    for kind in OPEN_FIGURES:
+        p = fig_dir / f"{tag}{kind}.png"
+        png = p.read_bytes() if p.is_file() else None
+        if png is None and context is not None and kind in ("fdi", "saturation"):
+            png = _drawn_here(kind, outcomes, context, case)
+        if png is not None:
+            shown.append(_img(p.name, png))
+    for kind in FOLDED_FIGURES:
         p = fig_dir / f"{tag}{kind}.png"
         if p.is_file():
-            b64 = base64.b64encode(p.read_bytes()).decode("ascii")
-            imgs.append(f'<p><img class="static" alt="{escape(p.name)}" src="data:image/png;base64,{b64}"></p>')
-    if not imgs:
-        return ""
-    return "<details><summary>Static figures (figures/*.png)</summary>" + "".join(imgs) + "</details>"
+            folded.append(_img(p.name, p.read_bytes()))
+    out = ""
+    if shown:
+        out += "<h3>Figures</h3><p class='small muted'>Transients zoomed (RMS over the agents of each error component), "
+        out += "inter-vehicle distances, FDI estimate vs the plant's true effectiveness, saturation.</p>" + "".join(shown)
+    if folded:
+        out += "<details><summary>Static figures of the plots above (figures/*.png)</summary>" + "".join(folded) + "</details>"
+    return out
 
 
 def _page(title: str, body: str) -> str:
-    from plotly.offline import get_plotlyjs
-
     return (
         "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
         "<meta name='viewport' content='width=device-width, initial-scale=1'>"
         f"<title>{escape(title)}</title><style>{CSS}</style>"
         f"<script>{ERROR_TRAP_JS}</script><script>{SORTER_JS}</script>"
-        f"<script type='text/javascript'>{get_plotlyjs()}</script></head><body>"
+        f"<script type='text/javascript'>{plotly_js()}</script></head><body>"
         f"{body}"
         "<p id='shoal-status' class='small muted' data-plots-rendered='0'></p>"
         "<pre id='shoal-errors' data-count='-1' hidden></pre>"
@@ -567,14 +818,20 @@ def render_report(run_dir: RunDir) -> str:
             table_id="runs",
         )
     )
+    all_outcomes = outcomes_from_run_dir(run_dir)
     for ci, case in enumerate(cases):
         info = run_dir.cases.get(case)
         runs = run_dir.runs_of(case)
+        context = _context(run_dir, info)
+        outcomes = [o for o in all_outcomes if o.case == case]
+        spec = info.spec if info is not None else run_dir.scenario.spec
         head = f"Case {escape(case)}" if case else "Scenario"
         parts.append(f"<h2 id='case-{escape(case)}'>{head}</h2>")
         if info is not None:
-            parts.append(scenario_section(run_dir, case, info))
+            parts.append(scenario_section(run_dir, case, info, context))
         parts.append("<h3>Metrics</h3>" + metric_tables(run_dir, case))
+        parts.append(integral_table(outcomes, spec.metrics.effort_signal, _metric_spec(spec)))
+        parts.append(saturation_table(outcomes, context))
         if runs and run_dir.timeseries is not None:
             parts.append(
                 "<h3>Interactive plots</h3><p class='small muted'>Drag to zoom, double-click to reset, hover for values; "
@@ -583,11 +840,29 @@ def render_report(run_dir: RunDir) -> str:
                 + ", ".join(f"{SCHEME_DASHES[k % len(SCHEME_DASHES)]} = {escape(_scheme_label(r))}" for k, r in enumerate(runs))
                 + ".</p>"
             )
-            parts.append(_fig_html(time_series_figure(run_dir, runs, "errors"), f"errors-{ci}"))
-            parts.append(_fig_html(time_series_figure(run_dir, runs, "efforts"), f"efforts-{ci}"))
-            parts.append(_fig_html(paths_figure(run_dir, runs), f"paths-{ci}"))
-        parts.append(_static_figures(run_dir, case))
+            parts.append(_fig_html(time_series_figure(run_dir, runs, "errors", context), f"errors-{ci}"))
+            parts.append(_fig_html(time_series_figure(run_dir, runs, "efforts", context), f"efforts-{ci}"))
+            parts.append(_fig_html(paths_figure(run_dir, runs, context), f"paths-{ci}"))
+        parts.append(_static_figures(run_dir, case, outcomes, context))
     return _page(f"shoal report: {run_dir.name}", "".join(parts))
+
+
+def _context(run_dir: RunDir, info: CaseInfo | None) -> CaseContext | None:
+    """Faults, FDI model, limits and graph of a case, rebuilt from its spec (None if that fails)."""
+    if info is None:
+        return None
+    try:
+        return CaseContext.from_spec(info.spec, str(run_dir.path / "scenario.toml"))
+    except ShoalError:
+        return None
+
+
+def _metric_spec(spec: Any) -> Any:
+    """The MetricSpec of a ScenarioSpec's [metrics] table."""
+    from shoal.metrics.definitions import MetricSpec
+
+    fields = set(MetricSpec.__dataclass_fields__)
+    return MetricSpec(**{k: v for k, v in spec.metrics.model_dump().items() if k in fields})
 
 
 def write_run_report(run_dir: Path | str, out: Path | None = None) -> Path:
@@ -607,8 +882,10 @@ def _atomic_write(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     with os.fdopen(fd, "w", encoding="utf-8") as fh:
         fh.write(text)
-    os.chmod(tmp, 0o644)
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)  # as open() would create it: follow the umask
     os.replace(tmp, path)
 
 
-__all__ = ["SCHEME_COLOURS", "fmt", "render_report", "sortable_table", "write_run_report"]
+__all__ = ["AGENT_COLOURS", "SCHEME_COLOURS", "agent_colour", "fmt", "render_report", "sortable_table", "write_run_report"]
