@@ -96,3 +96,27 @@ def test_animate_cli_errors(run_dir: Path, tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["animate", str(run_dir), "--out", str(tmp_path / "a.gif"), "--frames", "3"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "a.gif").is_file()
+
+
+def test_animate_reports_progress_per_frame(run_dir: Path, tmp_path: Path) -> None:
+    from shoal.report.animate import animate
+
+    seen: list[tuple[int, int]] = []
+    animate(run_dir, tmp_path / "p.gif", max_frames=5, dpi=30, progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(k, 5) for k in range(1, 6)]
+
+
+def test_hull_points_along_the_heading() -> None:
+    import numpy as np
+
+    from shoal.report.animate import HULL_OUTLINE, hull_polygon
+
+    bow = int(np.argmax([p[0] for p in HULL_OUTLINE]))
+    # heading 0: bow due north of the centre (plot y = north); pi/2: due east (plot x = east)
+    north = hull_polygon(10.0, 20.0, 0.0, 2.0)
+    assert north[bow] == pytest.approx([20.0, 11.0])
+    east = hull_polygon(10.0, 20.0, np.pi / 2, 2.0)
+    assert east[bow] == pytest.approx([21.0, 10.0])
+    # the outline keeps its size under rotation
+    np.testing.assert_allclose(np.ptp(north[:, 1]), 2.0)
+    np.testing.assert_allclose(np.ptp(east[:, 0]), 2.0)

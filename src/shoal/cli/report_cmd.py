@@ -41,14 +41,23 @@ def animate_cmd(
     scheme: Annotated[str | None, typer.Option("--scheme", help="Scheme id or label (default: the first)")] = None,
     fps: Annotated[int, typer.Option("--fps", min=1, max=60, help="Frames per second")] = 20,
     frames: Annotated[int, typer.Option("--frames", min=2, help="At most this many frames")] = 150,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
 ) -> None:
     """Animate the fleet in the plane: virtual leader, formation links coloured by distance error, faulty vehicles marked."""
+    from shoal.cli.common import progress
     from shoal.report.animate import animate
 
     if not run_dir.is_dir():
         raise _fail(f"{run_dir} is not a directory; give the output directory of `shoal run`")
+    bar = progress(Console(highlight=False), quiet)
     try:
-        path = animate(run_dir, out, case, scheme, fps=fps, max_frames=frames)
+        with bar:
+            task = bar.add_task("drawing frames", total=None)
+
+            def advance(done: int, total: int) -> None:
+                bar.update(task, completed=done, total=total)
+
+            path = animate(run_dir, out, case, scheme, fps=fps, max_frames=frames, progress=advance)
     except ShoalError as exc:
         raise _fail(str(exc)) from None
     Console(highlight=False).print(f"wrote [bold]{path}[/]")
