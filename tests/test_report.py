@@ -259,3 +259,50 @@ def test_sweep_report_from_dataframe() -> None:
     html = render_sweep_report(df, runs, title="lambda sweep")
     assert "Worst" in html and "diverged-alert" in html and "Plotly.newPlot" in html
     assert external_refs(html) == []
+
+
+def test_report_shows_fault_timing_integrals_units_and_headings(report: str) -> None:
+    # t_F and t_c marked (lines + labels) in the interactive time series, t_c next to the onset
+    assert "t_F = 0.5 s (agent 2)" in report and "t_c = 0.75 s (agent 2)" in report
+    # heading arrows along the paths, detection marker on the faulty agent's path
+    assert '"symbol":"arrow"' in report and '"angleref":"up"' in report and "detection t_c" in report
+    # FDI estimate beside the plant's truth (table) and the FDI figure, drawn although the run had --no-figures
+    assert "true f surge at t_c (%)" in report and 'alt="casea_fdi.png"' in report
+    # integral indices with units; x & y never pooled with psi in the team table
+    assert "IAE, x &amp; y (m s)" in report and "ISE, ψ (rad² s)" in report and "energy, τ_yaw ((N m)² s)" in report
+    assert "max_error, x &amp; y (m)" in report and "max_error, ψ (rad)" in report
+    assert "settling_time (s)" in report and "error unit" in report
+    # one name per signal: the body thrust is tau with its dofs and units
+    assert "Control effort τ: body-frame thrust" in report and "τ_surge (N)" in report
+
+
+def test_team_rows_keep_positions_and_heading_apart() -> None:
+    from shoal.report.html import team_rows
+
+    df = pd.DataFrame(
+        [
+            {"case": "", "scheme": "s", "agent": a, "dof": d, "metric": m, "value": v}
+            for a in ("1", "2")
+            for d, v in (("x", 3.0), ("y", 4.0), ("psi", 0.1))
+            for m in ("max_error", "settling_time")
+        ]
+    )
+    headers, rows = team_rows(df, "", "u")
+    assert headers == ["settling_time (s)", "max_error, x & y (m)", "max_error, ψ (rad)"]  # METRIC_ORDER
+    values = dict(zip(headers, rows[0][1:], strict=True))
+    assert values["max_error, x & y (m)"] == pytest.approx(np.sqrt((9 + 16) / 2))
+    assert values["max_error, ψ (rad)"] == pytest.approx(0.1)
+    assert values["settling_time (s)"] == pytest.approx(np.sqrt((9 + 16 + 0.01) / 3))
+
+
+def test_report_file_follows_the_umask(run_dir: Path, tmp_path: Path) -> None:
+    import os
+
+    from shoal.report.writer import write_report
+
+    old = os.umask(0o027)
+    try:
+        path = write_report(run_dir, tmp_path / "r.html")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o640

@@ -123,17 +123,18 @@ def minmax_indices(y: FloatArray, columns: int) -> NDArray[np.intp]:
     n = y2.shape[0]
     if n <= POINTS_PER_PIXEL * columns or columns < 1:
         return np.arange(n)
-    size = n // columns
-    body = y2[: size * columns].reshape(columns, size, y2.shape[1])
-    with np.errstate(invalid="ignore"):
-        filled_lo = np.where(np.isnan(body), np.inf, body)
-        filled_hi = np.where(np.isnan(body), -np.inf, body)
-    base = (np.arange(columns) * size)[:, None]
-    lo = filled_lo.argmin(axis=1) + base
-    hi = filled_hi.argmax(axis=1) + base
+    size = math.ceil(n / columns)
+    m = n // size  # full buckets; the rest (< size samples) is one more bucket
+    lo_parts, hi_parts = [], []
+    for start, count, width in ((0, m, size), (m * size, 1 if n > m * size else 0, n - m * size)):
+        if count == 0:
+            continue
+        body = y2[start : start + count * width].reshape(count, width, y2.shape[1])
+        base = start + (np.arange(count) * width)[:, None]
+        lo_parts.append((np.where(np.isnan(body), np.inf, body).argmin(axis=1) + base).ravel())
+        hi_parts.append((np.where(np.isnan(body), -np.inf, body).argmax(axis=1) + base).ravel())
     nan_at = np.flatnonzero(np.isnan(y2).any(axis=1))  # keep gaps visible
-    tail = np.arange(size * columns, n)
-    return np.unique(np.concatenate([[0, n - 1], lo.ravel(), hi.ravel(), tail, nan_at]))
+    return np.unique(np.concatenate([[0, n - 1], *lo_parts, *hi_parts, nan_at]))
 
 
 def plot_decimated(ax: Axes, t: FloatArray, y: FloatArray, **kwargs: Any) -> None:

@@ -10,6 +10,7 @@ the panels of the same shape, lines decimated to the axes' pixel width.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Final
@@ -20,7 +21,7 @@ from numpy.typing import NDArray
 from shoal.metrics.definitions import MetricSpec, effort
 from shoal.plots.canvas import clear_data, grid_figure, plot_decimated, save, style
 from shoal.plots.context import CaseContext, event_lines
-from shoal.plots.parallel import run_jobs
+from shoal.plots.parallel import default_workers, run_jobs
 from shoal.plots.style import (
     DETECT_COLOUR,
     EFFORT_NAMES,
@@ -189,8 +190,13 @@ def plot_case(
 
     grid_names = ["errors", "efforts", *(["saturation"] if limits is not None else [])]
     grid_paths = [out_dir / f"{tag}{name}.png" for name in grid_names]
-    jobs.append((grid_paths[0], lambda: _styled(_time_grids, outcomes, spec, limits, events, where, grid_paths)))
-    jobs.extend((p, _NOTHING) for p in grid_paths[1:])  # written by the job above
+    n_split = len(grid_names) + 3 + int(context is not None and context.has_faults)
+    if (default_workers(n_split) if workers is None else workers) >= n_split:
+        for name, path in zip(grid_names, grid_paths, strict=True):  # enough cores: one process per figure
+            jobs.append((path, functools.partial(_styled, _time_grids, outcomes, spec, limits, events, where, [name], [path])))
+    else:  # one process draws them all on one reused figure
+        jobs.append((grid_paths[0], lambda: _styled(_time_grids, outcomes, spec, limits, events, where, grid_names, grid_paths)))
+        jobs.extend((p, _NOTHING) for p in grid_paths[1:])
     job("trajectories", _trajectories, outcomes, where)
     job("transient", _transient, outcomes, spec, events, where)
     job("distances", _distances, outcomes, context, events, where)
@@ -208,26 +214,29 @@ def _time_grids(
     limits: tuple[FloatArray, FloatArray] | None,
     events: Any,
     where: str,
+    panels: Sequence[str],
     paths: Sequence[Path],
 ) -> None:
-    """Errors, efforts and (with limits) saturation: one figure, drawn, saved, cleared and reused."""
+    """Errors, efforts and saturation (``panels``, in order) on one figure, cleared and reused between them."""
     fig, axes = _grid_for(outcomes)
     n = _n_agents(outcomes)
-    ref = "z1 − z1d" if spec.error_reference == "desired" else "z1 − (z0 + σ)"
-    _time_panels(axes, outcomes, lambda o: o.result.error(spec.error_reference), ERROR_NAMES, ERROR_UNITS, events)
-    _suptitle(fig, f"Tracking errors e = {ref}{where}")
-    _legend(fig, n, events)
-    save(fig, paths[0])
-    clear_data(fig, axes)
-    _, _, names, units = EFFORT_NAMES[spec.effort_signal]
-    _time_panels(axes, outcomes, lambda o: effort(o.result, spec), names, units, events)
-    _suptitle(fig, f"{effort_title(spec.effort_signal)}{where}")
-    _legend(fig, n, events)
-    save(fig, paths[1])
-    if limits is not None:
-        clear_data(fig, axes)
-        _draw_saturation(fig, axes, outcomes, limits, events, where)
-        save(fig, paths[2])
+    for k, (panel, path) in enumerate(zip(panels, paths, strict=True)):
+        if k:
+            clear_data(fig, axes)
+        if panel == "errors":
+            ref = "z1 − z1d" if spec.error_reference == "desired" else "z1 − (z0 + σ)"
+            _time_panels(axes, outcomes, lambda o: o.result.error(spec.error_reference), ERROR_NAMES, ERROR_UNITS, events)
+            _suptitle(fig, f"Tracking errors e = {ref}{where}")
+            _legend(fig, n, events)
+        elif panel == "efforts":
+            _, _, names, units = EFFORT_NAMES[spec.effort_signal]
+            _time_panels(axes, outcomes, lambda o: effort(o.result, spec), names, units, events)
+            _suptitle(fig, f"{effort_title(spec.effort_signal)}{where}")
+            _legend(fig, n, events)
+        else:
+            assert limits is not None
+            _draw_saturation(fig, axes, outcomes, limits, events, where)
+        save(fig, path)
 
 
 def saturation_figure(

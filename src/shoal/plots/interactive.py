@@ -50,7 +50,7 @@ def figure_json(data: list[dict[str, Any]], layout: dict[str, Any]) -> tuple[str
     """(data, layout) as JSON text, numpy arrays as typed arrays; ``</`` escaped for inline scripts."""
 
     def dump(x: Any) -> str:
-        return json.dumps(x, default=_default, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+        return json.dumps(x, default=_default, separators=(",", ":"), allow_nan=False, ensure_ascii=False).replace("</", "<\\/")
 
     return dump(data), dump(layout)
 

@@ -1,0 +1,187 @@
+"""Static figures (shoal.plots): every figure of a case, decimation that keeps peaks, heading marks,
+fault context (t_F, t_c, FDI estimate vs truth, limits), parallel drawing, interactive JSON."""
+
+from __future__ import annotations
+
+import base64
+import json
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+SCENARIO = """
+[scenario]
+name = "test/figures"
+
+[simulation]
+t_final = 2.0
+dt = 0.01
+record_every = 2
+engine = "numpy"
+
+[fleet]
+vehicles = ["thesis-model-1", "thesis-model-1", "thesis-model-2"]
+
+[graph]
+edges = [[1, 2], [2, 3]]
+pinned = [1]
+
+[formation]
+shape = "polygon"
+radius = 4.0
+
+[reference]
+x = "t"
+y = "0"
+psi = "0"
+
+[fault_model]
+limits = [[-400, 400], [-400, 400], [-300, 300]]
+
+[[faults]]
+agent = 2
+severity = 0.5
+onset = 0.8
+
+[fdi]
+delay = 0.3
+severity_scale = 0.8
+
+[ftc]
+enabled = true
+
+[[schemes]]
+id = "semi_desired"
+
+[[schemes]]
+id = "decentralized"
+"""
+
+
+@pytest.fixture(scope="module")
+def case(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[object], object, object]:
+    from shoal.plots.context import CaseContext
+    from shoal.scenarios.loader import load_scenario
+    from shoal.study.runner import all_runs, run_built
+
+    toml = tmp_path_factory.mktemp("fig") / "s.toml"
+    toml.write_text(textwrap.dedent(SCENARIO), encoding="utf-8")
+    runs = all_runs(load_scenario(str(toml)))
+    outcomes = [run_built(r) for r in runs]
+    return outcomes, runs[0].metrics, CaseContext.from_runs(runs)
+
+
+def test_plot_case_writes_every_figure(case: tuple[list[object], object, object], tmp_path: Path) -> None:
+    from shoal.plots.figures import plot_case
+
+    outcomes, spec, context = case
+    paths = plot_case(outcomes, spec, tmp_path / "a", "1", context=context, workers=1)  # type: ignore[arg-type]
+    names = sorted(p.name for p in paths)
+    kinds = ("distances", "efforts", "errors", "fdi", "saturation", "trajectories", "transient")
+    assert names == [f"case1_{k}.png" for k in kinds]
+    for p in paths:
+        assert p.read_bytes()[:8] == PNG and p.stat().st_size > 5_000, p
+    # forked workers write the same set of files; without a context there is no FDI or saturation figure
+    par = plot_case(outcomes, spec, tmp_path / "b", "1", context=context, workers=4)  # type: ignore[arg-type]
+    assert sorted(p.name for p in par) == names and all(p.is_file() for p in par)
+    bare = plot_case(outcomes, spec, tmp_path / "c", workers=2)  # type: ignore[arg-type]
+    assert sorted(p.name for p in bare) == [f"{k}.png" for k in kinds if k not in ("fdi", "saturation")]
+
+
+def test_context_of_a_fault_run(case: tuple[list[object], object, object]) -> None:
+    from shoal.plots.context import event_lines
+
+    outcomes, _, context = case
+    assert context.fault_onsets() == {2: 0.8}  # type: ignore[attr-defined]
+    assert context.detections() == {2: pytest.approx(1.1)}  # type: ignore[attr-defined]
+    lower, upper = context.limits  # type: ignore[attr-defined]
+    assert lower.shape == (3, 3) and upper[0, 2] == 300
+    t = np.array([0.0, 0.79, 0.8, 1.0, 1.1, 2.0])
+    k = context.true_effectiveness(t)  # type: ignore[attr-defined]
+    np.testing.assert_allclose(k[:, 1, 0], [1, 1, 0.5, 0.5, 0.5, 0.5])
+    np.testing.assert_allclose(k[:, 0], 1.0)
+    est = context.estimated_effectiveness(t, 3)  # type: ignore[attr-defined]
+    np.testing.assert_allclose(est[:, 1, 0], [1, 1, 1, 1, 1 - 0.8 * 0.5, 1 - 0.8 * 0.5])  # f_hat = 0.8 f from t_c
+    labels = [(round(w, 6), lab, kind) for w, lab, kind in event_lines(outcomes, context)]  # type: ignore[arg-type]
+    assert labels == [(0.8, "t_F = 0.8 s (agent 2)", "fault"), (1.1, "t_c = 1.1 s (agent 2)", "detect")]
+    # without a context: the first onset and detection of the runs' metadata
+    assert [x[2] for x in event_lines(outcomes, None)] == ["fault", "detect"]  # type: ignore[arg-type]
+
+
+def test_minmax_decimation_keeps_peaks_and_gaps() -> None:
+    from shoal.plots.canvas import minmax_indices
+
+    t = np.linspace(0, 10, 10_001)
+    y = np.sin(t)
+    y[4321] = 7.0  # a one-sample spike
+    y[7000] = -5.0
+    y[9000] = np.nan
+    idx = minmax_indices(y, 300)
+    assert idx.size <= 2 * 300 + 40 and np.all(np.diff(idx) > 0)
+    assert 4321 in idx and 7000 in idx and 9000 in idx and idx[0] == 0 and idx[-1] == t.size - 1
+    assert np.nanmax(y[idx]) == 7.0 and np.nanmin(y[idx]) == -5.0
+    np.testing.assert_array_equal(minmax_indices(y[:500], 300), np.arange(500))  # short: untouched
+    two = np.stack([y, -y], axis=1)  # several lines share one index set holding each one's extremes
+    both = minmax_indices(two, 300)
+    assert 4321 in both and 7000 in both
+
+
+def test_heading_marks_are_equal_arc_lengths_apart() -> None:
+    from shoal.plots.figures import heading_marks
+
+    s = np.concatenate([np.linspace(0, 10, 101), np.full(400, 10.0)])  # moves 10 m, then rests
+    p = np.stack([s, np.zeros_like(s)], axis=1)
+    marks = heading_marks(p, 6)
+    np.testing.assert_allclose(s[marks], [0, 2, 4, 6, 8, 10])  # no pile of arrows at the resting point
+    assert heading_marks(np.zeros((50, 2)), 6).tolist() == [0]
+
+
+def test_transient_windows(case: tuple[list[object], object, object]) -> None:
+    from shoal.plots.figures import transient_windows
+
+    outcomes, _, _ = case
+    start, fault = transient_windows(outcomes, 0.8)  # type: ignore[arg-type]
+    assert start[0] == "start-up transient" and start[1] == 0.0 and 0.0 < start[2] <= 0.8
+    assert fault[0] == "after the fault" and fault[1] < 0.8 < fault[2] <= 2.0
+    assert len(transient_windows(outcomes, None)) == 1  # type: ignore[arg-type]
+
+
+def test_saturation_fraction() -> None:
+    from shoal.plots.figures import saturation_fraction
+
+    tau = np.zeros((4, 1, 3))
+    tau[:, 0, 0] = [0, 500, -500, 10]
+    frac = saturation_fraction(tau, np.full((1, 3), -400.0), np.full((1, 3), 400.0))
+    np.testing.assert_allclose(frac, [[0.5, 0.0, 0.0]])
+
+
+def _boom() -> None:
+    raise ValueError("drawing failed")
+
+
+def test_failed_worker_raises_the_real_error_here(tmp_path: Path) -> None:
+    from shoal.plots.parallel import run_jobs
+
+    out = tmp_path / "ok.txt"
+    with pytest.raises(ValueError, match="drawing failed"):
+        run_jobs([lambda: out.write_text("ok"), _boom], workers=2)
+    assert out.read_text() == "ok"
+
+
+def test_interactive_json_is_typed_and_safe_inline() -> None:
+    from shoal.plots.interactive import array, figure_html, plotly_js
+
+    a = np.array([0.5, -1.25, 3.0])
+    enc = array(a)
+    assert enc["dtype"] == "f4"
+    np.testing.assert_array_equal(np.frombuffer(base64.b64decode(enc["bdata"]), dtype=np.float32), a)
+    html = figure_html([{"type": "scatter", "x": a, "name": "</script><b>"}], {"height": 300}, "p-1", {"responsive": True})
+    assert 'Plotly.newPlot("p-1"' in html and "height:300px" in html
+    assert "</script><b>" not in html.split("<script>", 1)[1][:-9]  # "</" escaped inside the script
+    data = json.loads(html.split('Plotly.newPlot("p-1", ', 1)[1].rsplit(", {", 2)[0])
+    assert data[0]["x"] == enc
+    assert plotly_js().lstrip().startswith("/**") and "plotly.js v" in plotly_js()[:200]
