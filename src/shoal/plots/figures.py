@@ -387,7 +387,9 @@ def transient_windows(outcomes: Sequence[RunOutcome], t_fault: float | None) -> 
 def _transient(outcomes: Sequence[RunOutcome], spec: MetricSpec, events: Any, where: str, path: Path) -> Path:
     faults = [float(o.result.metadata["t_fault"]) for o in outcomes if o.result.metadata.get("t_fault") is not None]
     windows = transient_windows(outcomes, min(faults) if faults else None)
-    fig, axes = grid_figure(3, len(windows), width=4.2 * len(windows) + 1.0, row_height=1.6, top=0.85, sharex="col", sharey=False)
+    fig, axes = grid_figure(
+        3, len(windows), width=4.6 * len(windows) + 1.0, row_height=1.6, top=0.85, wspace=0.75, sharex="col", sharey=False
+    )
     for w, (title, a, b) in enumerate(windows):
         for o in outcomes:
             r = o.result
