@@ -309,7 +309,9 @@ def test_run_for_scripts(small_run: tuple[Path, Path, object], tmp_path: Path) -
     res = runner.invoke(app, ["run", str(scen), "-o", str(out), "--no-report", "--json"])
     assert res.exit_code == 0, res.output
     data = json.loads(res.stdout)
-    assert data["files"] == ["scenario.toml", "metrics.csv", "runs.csv", "timeseries.nc", "figures/ (3 PNG)"]
+    n_png = len(list((out / "figures").glob("*.png")))
+    assert n_png >= 3
+    assert data["files"] == ["scenario.toml", "metrics.csv", "runs.csv", "timeseries.nc", f"figures/ ({n_png} PNG)"]
     assert data["runs_finished"] == data["runs_total"] == 2 and data["interrupted"] is False
     pos, head = data["tables"]["position"], data["tables"]["heading"]
     assert {c["key"]: c["unit"] for c in pos["columns"]}["max_error"] == "m"

@@ -89,12 +89,13 @@ def run_cmd(
             write_timeseries(out_dir / "timeseries.nc", outcomes)
             written["timeseries.nc"] = None
         if figures and outcomes and not interrupted:
-            from shoal.plots.figures import plot_case
+            from shoal.plots import CaseContext, plot_case
 
             written["figures/"] = None  # listed with the count of PNGs that exist (some, if interrupted)
             for case in dict.fromkeys(o.case for o in outcomes):
                 group = [o for o in outcomes if o.case == case]
-                plot_case(group, runs[0].metrics, out_dir / "figures", case)
+                context = CaseContext.from_runs([r for r in runs if r.case == case])
+                plot_case(group, runs[0].metrics, out_dir / "figures", case, context=context)
         if report and outcomes and not interrupted:
             from shoal.report.writer import write_report
 
