@@ -432,7 +432,7 @@ def test_interrupt_while_drawing_lists_the_figures_that_exist(
 ) -> None:
     import shoal.plots.figures as figures
 
-    def one_figure_then_interrupt(outcomes: object, spec: object, out_dir: Path, case: str = "") -> list[Path]:
+    def one_figure_then_interrupt(outcomes: object, spec: object, out_dir: Path, case: str = "", **_: object) -> list[Path]:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "errors.png").write_bytes(b"\x89PNG\r\n\x1a\n")
         raise KeyboardInterrupt

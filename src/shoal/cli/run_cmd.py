@@ -89,7 +89,8 @@ def run_cmd(
             write_timeseries(out_dir / "timeseries.nc", outcomes)
             written["timeseries.nc"] = None
         if figures and outcomes and not interrupted:
-            from shoal.plots import CaseContext, plot_case
+            from shoal.plots.context import CaseContext
+            from shoal.plots.figures import plot_case
 
             written["figures/"] = None  # listed with the count of PNGs that exist (some, if interrupted)
             for case in dict.fromkeys(o.case for o in outcomes):
