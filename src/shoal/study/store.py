@@ -29,9 +29,13 @@ import json
 import os
 import re
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from shoal.errors import ShoalError
 
@@ -86,6 +90,57 @@ def runs_schema(param_types: dict[str, str]) -> pa.Schema:
     fields += [pa.field(c, pa.string()) for c in ("case", "scheme", "label", "status")]
     fields += [pa.field("t_diverged", pa.float64()), pa.field("message", pa.string()), pa.field("wall_s", pa.float64())]
     return pa.schema(fields)
+
+
+@dataclass(frozen=True)
+class Coded:
+    """A column given as codes into a table of values: row ``j`` holds ``labels[codes[j]]``.
+
+    The sweep passes its repetitive columns (parameters, seed, case, scheme,
+    agent, dof, metric) this way; the store turns them into Arrow columns
+    without a Python object per row.
+    """
+
+    codes: NDArray[np.int32]
+    labels: tuple[Any, ...]
+
+    def values(self) -> list[Any]:
+        """The column as a list (one Python object per row)."""
+        return [self.labels[int(c)] for c in self.codes]
+
+
+def column_value(value: Any, kind: str) -> Any:
+    """A parameter value as stored in a column of ``kind`` (``str`` columns hold non-strings as JSON)."""
+    if value is None:
+        return None
+    if kind == "float":
+        return float(value)
+    if kind == "str" and not isinstance(value, str):
+        return json.dumps(value)
+    return value
+
+
+def _column(values: Any, typ: pa.DataType, n: int) -> pa.Array:
+    """One Arrow column of ``n`` rows from an array, a list or a :class:`Coded` column."""
+    pa = _pa()
+    if isinstance(values, Coded):
+        table = pa.array(list(values.labels), type=typ)
+        out = table.take(pa.array(np.asarray(values.codes, dtype=np.int32)))
+    else:
+        out = pa.array(values, type=typ)
+    if len(out) != n:
+        raise ValueError(f"column of {len(out)} rows in a table of {n}")
+    return out
+
+
+def columns_table(columns: Mapping[str, Any], schema: pa.Schema) -> pa.Table:
+    """An Arrow table of ``schema`` from columns (arrays, lists or :class:`Coded`); missing columns are null."""
+    pa = _pa()
+    n = len(columns["value"]) if "value" in columns else (len(next(iter(columns.values()))) if columns else 0)
+    if isinstance(columns.get("value"), Coded):
+        n = len(columns["value"].codes)
+    arrays = [_column(columns[f.name], f.type, n) if f.name in columns else pa.nulls(n, type=f.type) for f in schema]
+    return pa.Table.from_arrays(arrays, schema=schema)
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -204,15 +259,35 @@ class SweepStore:
             done.update(int(x) for x in col.to_pylist())
         return done
 
-    def write_chunk(self, result_rows: Sequence[dict[str, Any]], run_rows: Sequence[dict[str, Any]]) -> Path:
-        """Write one chunk (results part, then its runs part); returns the runs part."""
+    def write_chunk(self, result_rows: Sequence[dict[str, Any]] | Mapping[str, Any], run_rows: Sequence[dict[str, Any]]) -> Path:
+        """Write one chunk (results part, then its runs part); returns the runs part.
+
+        ``result_rows`` is a list of row dicts, or a mapping of columns (see
+        :func:`columns_table`; an empty mapping writes no metric rows).
+        """
         pa = _pa()
         k = self._next_part()
         name = f"part-{k:05d}.parquet"
         rs = results_schema(self.param_types)
         us = runs_schema(self.param_types)
-        res = pa.Table.from_pylist([{c: r.get(c) for c in rs.names} for r in result_rows], schema=rs)
-        runs = pa.Table.from_pylist([{c: r.get(c) for c in us.names} for r in run_rows], schema=us)
+        kinds = self.param_types
+        if isinstance(result_rows, Mapping):
+            cols = dict(result_rows)
+            for key, kind in kinds.items():
+                col = cols.get(key)
+                if isinstance(col, Coded):
+                    cols[key] = Coded(col.codes, tuple(column_value(v, kind) for v in col.labels))
+                elif col is not None:
+                    cols[key] = [column_value(v, kind) for v in col]
+            res = columns_table(cols, rs) if cols else rs.empty_table()
+        else:
+            res = pa.Table.from_pylist(
+                [{c: column_value(r.get(c), kinds[c]) if c in kinds else r.get(c) for c in rs.names} for r in result_rows],
+                schema=rs,
+            )
+        runs = pa.Table.from_pylist(
+            [{c: column_value(r.get(c), kinds[c]) if c in kinds else r.get(c) for c in us.names} for r in run_rows], schema=us
+        )
         _atomic_write_table(self.path / "results" / name, res)
         _atomic_write_table(self.path / "runs" / name, runs)
         return self.path / "runs" / name

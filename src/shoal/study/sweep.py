@@ -37,7 +37,7 @@ import time
 import tomllib
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,14 +46,19 @@ from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from shoal import __version__
-from shoal.errors import ScenarioError, ShoalError
-from shoal.scenarios.build import TABLE_3_1_ETA, TABLE_3_1_NU, build_runs
+from shoal.errors import ScenarioError, ShoalError, SimulationError
+from shoal.metrics.batched import batched_metrics, team_rms_stacked
+from shoal.metrics.definitions import MetricSpec
+from shoal.scenarios.build import TABLE_3_1_ETA, TABLE_3_1_NU, BuiltRun, build_initial, build_runs
 from shoal.scenarios.loader import LoadedScenario, load_raw, set_dotted
 from shoal.scenarios.schema import NOT_SWEEPABLE, MonteCarloSpec, ParamDistribution, ScenarioSpec, StatePerturbation
 from shoal.scenarios.validation import validation_to_error
-from shoal.study.runner import RunOutcome, run_built
-from shoal.study.store import SCHEMA_VERSION, STORE_FORMAT, SweepStore
-from shoal.study.tables import metrics_rows
+from shoal.sim.batch import simulate_batch
+from shoal.sim.result import DOF_EARTH, Result
+from shoal.sim.simulate import simulate
+from shoal.study.runner import RunOutcome
+from shoal.study.store import SCHEMA_VERSION, STORE_FORMAT, Coded, SweepStore
+from shoal.study.store import column_value as column_value  # re-exported (it lived here)
 
 FloatArray = NDArray[np.float64]
 
@@ -356,20 +361,6 @@ class RunTask:
 
 
 @dataclass
-class RunRecord:
-    """A finished run: its metric rows and one run row per (case, scheme)."""
-
-    run_id: int
-    result_rows: list[dict[str, Any]]
-    run_rows: list[dict[str, Any]]
-
-    @property
-    def statuses(self) -> list[str]:
-        """Status of each (case, scheme)."""
-        return [str(r["status"]) for r in self.run_rows]
-
-
-@dataclass
 class SweepPlan:
     """A validated sweep: the runs and the manifest that identifies it."""
 
@@ -450,15 +441,6 @@ def _kind(values: Sequence[Any]) -> str:
     return "str"
 
 
-def column_value(value: Any, kind: str) -> Any:
-    """A parameter value as stored in a column of ``kind``."""
-    if kind == "float":
-        return float(value)
-    if kind == "str" and not isinstance(value, str):
-        return json.dumps(value)
-    return value
-
-
 def _check_values(raw: dict[str, Any], source: str, values: dict[str, Any], what: str) -> list[str]:
     try:
         data, notes = apply_values(raw, values, source)
@@ -531,7 +513,7 @@ def plan_sweep(
 
 
 # --------------------------------------------------------------------------------------------------------------
-# executing one run (in a worker)
+# executing runs (in a worker): a chunk of runs at a time, through the batched engine
 # --------------------------------------------------------------------------------------------------------------
 def _reason(exc: BaseException) -> str:
     if isinstance(exc, ScenarioError):
@@ -548,65 +530,300 @@ def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[0] if text else ''}{where}".strip()
 
 
-def run_outcomes(task: RunTask, on_error: Callable[[str, str, str, str, float], None] | None = None) -> list[RunOutcome]:
-    """Simulate every (case, scheme) of one run; errors of a case or scheme go to ``on_error``."""
-    t0 = time.perf_counter()
+@dataclass
+class _Prepared:
+    """The built (case, scheme) runs of one task and the (case, scheme, label, message) its preparation failed on."""
 
-    def fail(pairs: Sequence[tuple[str, str, str]], exc: BaseException) -> None:
-        if on_error is None:
-            raise exc
-        for case, scheme, label in pairs:
-            on_error(case, scheme, label, _reason(exc), time.perf_counter() - t0)
+    task: RunTask
+    runs: list[BuiltRun] = field(default_factory=list)
+    errors: list[tuple[str, str, str, str]] = field(default_factory=list)
 
+
+def _with_initial(run: BuiltRun, spec: ScenarioSpec, source: str) -> BuiltRun:
+    """``run`` with the initial states of ``spec`` (the rest of the built run does not depend on them)."""
+    eta0, nu0 = build_initial(spec, run.problem.plant.fleet.n_agents, source)
     try:
-        data, _ = apply_values(task.raw, task.params, task.source)
-        loaded = load_raw(data, task.source)
-    except Exception as exc:
-        fail(task.pairs, exc)
-        return []
-    mc = loaded.spec.monte_carlo
-    out: list[RunOutcome] = []
-    for case in loaded.cases:
-        pairs = [p for p in task.pairs if p[0] == case.label]
-        try:
-            spec = case.spec if (mc is None or task.seed is None) else perturb_initial(case.spec, mc, task.seed)
-            built = build_runs(spec, task.source, case.label)
-        except Exception as exc:
-            fail(pairs, exc)
-            continue
-        for run in built:
-            t1 = time.perf_counter()
+        problem = replace(run.problem, eta0=eta0, nu0=nu0, metadata=dict(run.problem.metadata))
+    except SimulationError as exc:
+        raise ScenarioError(str(exc), source=source, key="fleet") from None
+    return replace(run, problem=problem)
+
+
+def _prepare(tasks: Sequence[RunTask]) -> list[_Prepared]:
+    """Load and build every task, once per distinct parameter set.
+
+    Tasks with the same parameters (the Monte-Carlo draws of a grid point
+    that draw only initial states) share the loaded scenario and the built
+    controllers, graphs and reference (so the batched engine samples the
+    reference once); only the perturbed initial states differ.
+    """
+    loaded_by_key: dict[str, LoadedScenario | BaseException] = {}
+    built: dict[tuple[str, str], list[BuiltRun] | BaseException] = {}
+    out = []
+    for task in tasks:
+        prep = _Prepared(task)
+        out.append(prep)
+        key = json.dumps(task.params, sort_keys=True, default=str)
+        if key not in loaded_by_key:
             try:
-                out.append(run_built(run))
+                data, _ = apply_values(task.raw, task.params, task.source)
+                loaded_by_key[key] = load_raw(data, task.source)
             except Exception as exc:
-                if on_error is None:
-                    raise
-                on_error(run.case, run.scheme, run.label, _reason(exc), time.perf_counter() - t1)
+                loaded_by_key[key] = exc
+        loaded = loaded_by_key[key]
+        if isinstance(loaded, BaseException):
+            prep.errors += [(c, s, lab, _reason(loaded)) for c, s, lab in task.pairs]
+            continue
+        mc = loaded.spec.monte_carlo
+        perturbs = mc is not None and task.seed is not None and (mc.initial_eta is not None or mc.initial_nu is not None)
+        for case in loaded.cases:
+            pairs = [p for p in task.pairs if p[0] == case.label]
+            if (key, case.label) not in built:
+                try:
+                    built[(key, case.label)] = build_runs(case.spec, task.source, case.label)
+                except Exception as exc:
+                    built[(key, case.label)] = exc
+            base = built[(key, case.label)]
+            if isinstance(base, BaseException):
+                prep.errors += [(c, s, lab, _reason(base)) for c, s, lab in pairs]
+                continue
+            if not perturbs:
+                prep.runs.extend(base)
+                continue
+            assert mc is not None and task.seed is not None
+            try:
+                spec = perturb_initial(case.spec, mc, task.seed)
+                prep.runs.extend(_with_initial(r, spec, task.source) for r in base)
+            except Exception as exc:
+                prep.errors += [(c, s, lab, _reason(exc)) for c, s, lab in pairs]
     return out
 
 
-def execute_run(task: RunTask) -> RunRecord:
-    """Run one task and turn it into store rows; never raises for a failing run."""
-    base = {"run_id": task.run_id, **task.params, "seed": task.seed}
+def _simulate_all(runs: Sequence[BuiltRun], n_threads: int | None) -> list[tuple[Result | BaseException, float]]:
+    """(result or the exception it raised, wall seconds) of every run, in order.
+
+    Runs with ``simulation.engine = "auto"`` and the same integrator,
+    decimation and divergence threshold go through one
+    :func:`~shoal.sim.batch.simulate_batch` call (the SIMD kernel for the
+    problems it supports, the compiled per-problem kernel for the rest); a
+    problem's numbers do not depend on its batch mates.  If the call raises,
+    each of its problems is run alone so that only the bad one fails.  Runs
+    that ask for a particular engine run alone through
+    :func:`~shoal.sim.simulate.simulate`.
+    """
+    out: list[tuple[Result | BaseException, float] | None] = [None] * len(runs)
+    groups: dict[tuple[str, int, float], list[int]] = {}
+    for k, run in enumerate(runs):
+        if run.engine == "auto":
+            groups.setdefault((repr(run.integrator), run.record_every, run.divergence_threshold), []).append(k)
+            continue
+        t0 = time.perf_counter()
+        try:
+            res: Result | BaseException = simulate(
+                run.problem,
+                integrator=run.integrator,
+                record_every=run.record_every,
+                divergence_threshold=run.divergence_threshold,
+                engine=run.engine,  # type: ignore[arg-type]
+            )
+        except Exception as exc:
+            res = exc
+        out[k] = (res, time.perf_counter() - t0)
+    for idx in groups.values():
+        first = runs[idx[0]]
+        t0 = time.perf_counter()
+
+        def batch(ks: Sequence[int], first: BuiltRun = first) -> list[Result]:
+            return simulate_batch(
+                [runs[k].problem for k in ks], first.integrator, first.record_every, first.divergence_threshold, n_threads
+            )
+
+        results: list[Result | BaseException]
+        try:
+            results = list(batch(idx))
+        except Exception:
+            results = []
+            for k in idx:
+                try:
+                    results.append(batch([k])[0])
+                except Exception as exc:
+                    results.append(exc)
+        share = (time.perf_counter() - t0) / len(idx)
+        for k, res in zip(idx, results, strict=True):
+            out[k] = (res, share)
+    return [o for o in out if o is not None]
+
+
+def _metrics_all(runs: Sequence[BuiltRun], results: Sequence[Result]) -> list[dict[str, FloatArray] | BaseException]:
+    """Metrics of every finished run, on stacked arrays per metric definition (:mod:`shoal.metrics.batched`)."""
+    out: list[dict[str, FloatArray] | BaseException | None] = [None] * len(runs)
+    by_spec: dict[MetricSpec, list[int]] = {}
+    for k, run in enumerate(runs):
+        by_spec.setdefault(run.metrics, []).append(k)
+    for spec, idx in by_spec.items():
+        try:
+            for k, m in zip(idx, batched_metrics([results[k] for k in idx], spec), strict=True):
+                out[k] = m
+        except Exception:
+            for k in idx:  # find the run that fails
+                try:
+                    out[k] = batched_metrics([results[k]], spec)[0]
+                except Exception as exc:
+                    out[k] = exc
+    return [o for o in out if o is not None]
+
+
+def _execute(
+    tasks: Sequence[RunTask], n_threads: int | None = None
+) -> tuple[list[list[RunOutcome]], list[list[tuple[str, str, str, str, float]]]]:
+    """Run ``tasks`` together: per task its outcomes and its errors (case, scheme, label, message, wall_s)."""
+    t0 = time.perf_counter()
+    prepared = _prepare(tasks)
+    flat = [(i, run) for i, p in enumerate(prepared) for run in p.runs]
+    prep_share = (time.perf_counter() - t0) / max(len(flat), 1)
+    sims = _simulate_all([r for _, r in flat], n_threads)
+    ok = [k for k, (res, _) in enumerate(sims) if isinstance(res, Result) and res.status == "ok"]
+    t1 = time.perf_counter()
+    metrics = _metrics_all([flat[k][1] for k in ok], [sims[k][0] for k in ok])  # type: ignore[misc]
+    metric_share = (time.perf_counter() - t1) / max(len(ok), 1)
+    metrics_of = dict(zip(ok, metrics, strict=True))
+    outcomes: list[list[RunOutcome]] = [[] for _ in tasks]
+    errors: list[list[tuple[str, str, str, str, float]]] = [[(*e, prep_share) for e in p.errors] for p in prepared]
+    for k, ((i, run), (res, wall)) in enumerate(zip(flat, sims, strict=True)):
+        m = metrics_of.get(k, {})
+        wall += prep_share + (metric_share if k in metrics_of else 0.0)
+        if isinstance(res, BaseException):
+            errors[i].append((run.case, run.scheme, run.label, _reason(res), wall))
+        elif isinstance(m, BaseException):
+            errors[i].append((run.case, run.scheme, run.label, _reason(m), wall))
+        else:
+            outcomes[i].append(RunOutcome(run.case, run.scheme, run.label, res, m, wall))
+    return outcomes, errors
+
+
+@dataclass
+class RunRecord:
+    """The finished runs of one chunk: metric rows as columns, and one run row per (run, case, scheme).
+
+    ``results`` maps every column of the ``results`` parts to an array with one
+    entry per row (string columns as :class:`~shoal.study.store.Coded`).
+    """
+
+    run_ids: list[int]
+    results: dict[str, Any]
+    run_rows: list[dict[str, Any]]
+
+    @property
+    def statuses(self) -> list[str]:
+        """Status of each (run, case, scheme)."""
+        return [str(r["status"]) for r in self.run_rows]
+
+    @property
+    def n_rows(self) -> int:
+        """Number of metric rows."""
+        return len(self.results["value"]) if self.results else 0
+
+    @property
+    def result_rows(self) -> list[dict[str, Any]]:
+        """The metric rows as dicts (slow for big chunks; the store takes the columns)."""
+        cols = {k: (v.values() if isinstance(v, Coded) else list(v)) for k, v in self.results.items()}
+        return [{k: cols[k][j] for k in cols} for j in range(self.n_rows)]
+
+
+class _Columns:
+    """Accumulates the metric rows of a chunk as columns (see :class:`RunRecord`)."""
+
+    def __init__(self, param_keys: Sequence[str]) -> None:
+        self.param_keys = list(param_keys)
+        self.values: list[FloatArray] = []
+        self.row_task: list[NDArray[np.int64]] = []
+        self.case: list[NDArray[np.int32]] = []
+        self.scheme: list[NDArray[np.int32]] = []
+        self.agent: list[NDArray[np.int32]] = []
+        self.metric: list[NDArray[np.int32]] = []
+        self.labels: dict[str, dict[str, int]] = {c: {} for c in ("case", "scheme", "agent", "metric")}
+
+    def _code(self, column: str, label: str) -> int:
+        table = self.labels[column]
+        return table.setdefault(label, len(table))
+
+    def add(self, task_index: int, o: RunOutcome) -> None:
+        """The rows of one finished (case, scheme): per metric, agents 1..N then ``team``, each x, y, psi."""
+        if not o.metrics:
+            return
+        names = list(o.metrics)
+        per = np.stack([o.metrics[m] for m in names])  # (M, N, 3)
+        m, n = per.shape[0], per.shape[1]
+        block = np.concatenate([per, team_rms_stacked(per)[:, None, :]], axis=1)  # (M, N + 1, 3)
+        rows = block.size
+        self.values.append(block.reshape(-1).astype(float))
+        self.row_task.append(np.full(rows, task_index, dtype=np.int64))
+        self.case.append(np.full(rows, self._code("case", o.case), dtype=np.int32))
+        self.scheme.append(np.full(rows, self._code("scheme", o.scheme), dtype=np.int32))
+        agents = np.array([self._code("agent", str(a + 1)) for a in range(n)] + [self._code("agent", "team")], dtype=np.int32)
+        self.agent.append(np.tile(np.repeat(agents, 3), m))
+        self.metric.append(np.repeat(np.array([self._code("metric", x) for x in names], dtype=np.int32), (n + 1) * 3))
+
+    def columns(self, tasks: Sequence[RunTask]) -> dict[str, Any]:
+        """Every column of the ``results`` parts."""
+        if not self.values:
+            return {}
+        ti = np.concatenate(self.row_task)
+        cols: dict[str, Any] = {"run_id": np.array([t.run_id for t in tasks], dtype=np.int64)[ti]}
+        for key in self.param_keys:
+            cols[key] = Coded(np.asarray(ti, dtype=np.int32), tuple(t.params[key] for t in tasks))
+        cols["seed"] = Coded(np.asarray(ti, dtype=np.int32), tuple(t.seed for t in tasks))
+        for name, parts in (("case", self.case), ("scheme", self.scheme), ("agent", self.agent)):
+            cols[name] = Coded(np.concatenate(parts), tuple(self.labels[name]))
+        cols["dof"] = Coded(np.tile(np.arange(3, dtype=np.int32), len(ti) // 3), DOF_EARTH)
+        cols["metric"] = Coded(np.concatenate(self.metric), tuple(self.labels["metric"]))
+        cols["value"] = np.concatenate(self.values)
+        return cols
+
+
+def execute_chunk(tasks: Sequence[RunTask], n_threads: int | None = None) -> RunRecord:
+    """Run the tasks of one chunk together and turn them into store rows; never raises for a failing run.
+
+    ``n_threads``: numba threads of the batched engine (default: all).  The
+    numbers of a run do not depend on the chunk it is run in.
+    """
+    outcomes, errors = _execute(tasks, _thread_count(n_threads))
+    cols = _Columns(list(tasks[0].params) if tasks else [])
     run_rows: list[dict[str, Any]] = []
+    for i, task in enumerate(tasks):
+        base = {"run_id": task.run_id, **task.params, "seed": task.seed}
+        rows = [
+            {**base, "case": c, "scheme": s, "label": lab, "status": STATUS_ERROR, "t_diverged": math.nan}
+            | {"message": msg, "wall_s": wall}
+            for c, s, lab, msg, wall in errors[i]
+        ]
+        for o in outcomes[i]:
+            td = o.result.t_diverged
+            rows.append(
+                {**base, "case": o.case, "scheme": o.scheme, "label": o.label, "status": o.result.status}
+                | {"t_diverged": math.nan if td is None else float(td), "message": o.result.message, "wall_s": o.elapsed}
+            )
+            cols.add(i, o)
+        order = {(c, s): k for k, (c, s, _) in enumerate(task.pairs)}
+        rows.sort(key=lambda r: order.get((r["case"], r["scheme"]), len(order)))
+        run_rows += rows
+    return RunRecord([t.run_id for t in tasks], cols.columns(tasks), run_rows)
 
-    def on_error(case: str, scheme: str, label: str, message: str, wall: float) -> None:
-        run_rows.append(
-            {**base, "case": case, "scheme": scheme, "label": label, "status": STATUS_ERROR}
-            | {"t_diverged": math.nan, "message": message, "wall_s": wall}
-        )
 
-    outcomes = run_outcomes(task, on_error)
-    for o in outcomes:
-        td = o.result.t_diverged
-        run_rows.append(
-            {**base, "case": o.case, "scheme": o.scheme, "label": o.label, "status": o.result.status}
-            | {"t_diverged": math.nan if td is None else float(td), "message": o.result.message, "wall_s": o.elapsed}
-        )
-    order = {(c, s): k for k, (c, s, _) in enumerate(task.pairs)}
-    run_rows.sort(key=lambda r: order.get((r["case"], r["scheme"]), len(order)))
-    result_rows = [{**base, **r} for r in metrics_rows(outcomes)]
-    return RunRecord(task.run_id, result_rows, run_rows)
+def execute_run(task: RunTask) -> RunRecord:
+    """Run one task and turn it into store rows (:func:`execute_chunk` of one task)."""
+    return execute_chunk([task])
+
+
+def _thread_count(n_threads: int | None) -> int | None:
+    """``n_threads`` clipped to numba's thread pool (None: numba's current setting)."""
+    if n_threads is None:
+        return None
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a core dependency
+        return None
+    return max(1, min(int(n_threads), int(getattr(numba.config, "NUMBA_NUM_THREADS"))))  # noqa: B009
 
 
 def replay_run(store: Path | SweepStore, run_id: int) -> list[RunOutcome]:
@@ -619,14 +836,18 @@ def replay_run(store: Path | SweepStore, run_id: int) -> list[RunOutcome]:
     raw = m["scenario"]["content"]
     loaded = load_raw(raw, m["scenario"]["source"])
     task = RunTask(run_id, entry["params"], entry["seed"], raw, m["scenario"]["source"], _pairs(loaded))
-    return run_outcomes(task)
+    outcomes, errors = _execute([task])
+    if errors[0]:
+        case, scheme, _, message, _ = errors[0][0]
+        raise SweepError(f"run {run_id} (case {case!r}, scheme {scheme}) failed: {message}")
+    return outcomes[0]
 
 
 # --------------------------------------------------------------------------------------------------------------
 # executing a sweep
 # --------------------------------------------------------------------------------------------------------------
 class _Backend:
-    """Runs tasks and yields records as they finish; ``close`` stops what is left."""
+    """Runs chunks of tasks and yields one record per chunk as they finish; ``close`` stops what is left."""
 
     def __init__(self, kind: str, workers: int, cluster: str | None) -> None:
         self.kind = kind
@@ -636,26 +857,31 @@ class _Backend:
         self._executor: Any = None
         self._client: Any = None
 
-    def run(self, tasks: Sequence[RunTask]) -> Iterator[RunRecord]:
+    def run(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
         if self.kind == "sequential":
-            for t in tasks:
-                yield execute_run(t)
+            for c in chunks:
+                yield execute_chunk(c)
             return
         if self.kind == "dask":
-            yield from self._run_dask(tasks)
+            yield from self._run_dask(chunks)
             return
+        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        self._executor = ProcessPoolExecutor(max_workers=self.workers)
-        futures = {self._executor.submit(execute_run, t): t.run_id for t in tasks}
+        # each process gets its share of the cores for the batched engine's threads; "spawn", because the
+        # engine's OpenMP threads in this process make fork() unsafe
+        threads = max(1, (os.cpu_count() or 1) // self.workers)
+        ctx = multiprocessing.get_context("spawn")
+        self._executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+        futures = {self._executor.submit(execute_chunk, list(c), threads): c for c in chunks}
         for fut in as_completed(futures):
             exc = fut.exception()
             if exc is not None:
-                self.failures.append((futures[fut], f"{type(exc).__name__}: {exc}"))
+                self.failures += [(t.run_id, f"{type(exc).__name__}: {exc}") for t in futures[fut]]
                 continue
             yield fut.result()
 
-    def _run_dask(self, tasks: Sequence[RunTask]) -> Iterator[RunRecord]:
+    def _run_dask(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
         try:
             from distributed import Client, as_completed
         except ImportError:
@@ -666,11 +892,11 @@ class _Backend:
             self._client = Client(self.cluster, timeout="20s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise SweepError(f"--cluster {self.cluster}: cannot connect to the Dask scheduler ({exc})") from None
-        futures = self._client.map(execute_run, list(tasks), pure=False)
-        ids = {f.key: t.run_id for f, t in zip(futures, tasks, strict=True)}
+        futures = self._client.map(execute_chunk, [list(c) for c in chunks], pure=False)
+        ids = {f.key: c for f, c in zip(futures, chunks, strict=True)}
         for fut in as_completed(futures):
             if fut.status != "finished":
-                self.failures.append((ids[fut.key], f"dask task {fut.status}: {fut.exception()}"))
+                self.failures += [(t.run_id, f"dask task {fut.status}: {fut.exception()}") for t in ids[fut.key]]
                 continue
             yield fut.result()
 
@@ -697,6 +923,7 @@ class SweepReport:
     status_counts: dict[str, int]
     lost: list[tuple[int, str]]
     interrupted: bool = False
+    chunk_size: int = 0
 
     @property
     def n_failed(self) -> int:
@@ -704,31 +931,64 @@ class SweepReport:
         return sum(v for k, v in self.status_counts.items() if k != "ok")
 
 
-#: progress(runs finished (incl. resumed), total runs, latest record or None)
+#: progress(runs finished (incl. resumed), total runs, latest chunk's record or None)
 SweepProgress = Callable[[int, int, RunRecord | None], None]
+
+#: Simulations per chunk that ``chunk_size=None`` aims at (enough to fill the batched engine's lanes and threads).
+AUTO_CHUNK_PROBLEMS = 128
+#: Memory for one chunk's recorded trajectories that ``chunk_size=None`` stays within (bytes).
+AUTO_CHUNK_BYTES = 1 << 30
+_RECORDED_ARRAYS = 9  # (T, N, 3) arrays of a Result (eta, nu, tau, tau_applied, z1d, z1d_dot, u, and kernel buffers)
+
+
+def auto_chunk_size(plan: SweepPlan, n_todo: int, workers: int = 1) -> int:
+    """Runs per chunk: about :data:`AUTO_CHUNK_PROBLEMS` simulations, within :data:`AUTO_CHUNK_BYTES`.
+
+    Each worker gets at least one chunk; the recorded size of a run is
+    estimated from the base scenario (``t_final / dt / record_every`` samples
+    of every agent, per (case, scheme)).
+    """
+    per_run = max(len(plan.tasks[0].pairs), 1) if plan.tasks else 1
+    runs = max(1, AUTO_CHUNK_PROBLEMS // per_run)
+    try:
+        spec = load_raw(plan.raw, plan.source).spec
+        sim = spec.simulation
+        samples = (sim.t_final / sim.dt) / sim.record_every + 2
+        run_bytes = per_run * samples * len(spec.fleet.vehicles) * 3 * 8 * _RECORDED_ARRAYS
+        runs = min(runs, max(1, int(AUTO_CHUNK_BYTES // max(run_bytes, 1.0))))
+    except (ShoalError, ValidationError, TypeError, ValueError, AttributeError):
+        pass
+    return max(1, min(runs, math.ceil(n_todo / max(workers, 1)) if n_todo else runs))
 
 
 def run_sweep(
     plan: SweepPlan,
     out: Path,
     *,
-    workers: int = 2,
+    workers: int = 1,
     cluster: str | None = None,
-    chunk_size: int = 10,
-    flush_seconds: float = 30.0,
+    chunk_size: int | None = None,
     progress: SweepProgress | None = None,
     after_chunk: Callable[[int], None] | None = None,
     backend: str = "auto",
 ) -> SweepReport:
     """Run (or resume) a sweep into the store ``out``.
 
-    ``backend``: ``auto`` (sequential for one worker or a few runs, else a
-    process pool of ``workers``), ``sequential``, ``process`` or ``dask``
-    (implied by ``cluster``).  ``after_chunk(n_chunks_written)`` is called
-    after each chunk (a test hook).  On ``KeyboardInterrupt`` the finished runs
-    are written before it propagates.
+    The runs still to do are cut into chunks of ``chunk_size`` runs (None:
+    :func:`auto_chunk_size`); the runs of a chunk are simulated together by
+    the batched engine (:func:`~shoal.sim.batch.simulate_batch`), their
+    metrics computed on stacked arrays (:mod:`shoal.metrics.batched`), and
+    the chunk is committed as one part of the store.  A run's numbers do not
+    depend on the chunking, the backend or the thread count.
+
+    ``backend``: ``auto`` (``sequential`` for one worker, else ``process``),
+    ``sequential`` (this process; the engine uses every core through its
+    threads), ``process`` (``workers`` local processes, each with its share
+    of the cores) or ``dask`` (implied by ``cluster``).
+    ``after_chunk(n_chunks_written)`` is called after each chunk (a test hook).
+    On ``KeyboardInterrupt`` the finished chunks are written before it propagates.
     """
-    if chunk_size < 1:
+    if chunk_size is not None and chunk_size < 1:
         raise SweepError(f"--chunk-size must be >= 1, got {chunk_size}")
     if workers < 1:
         raise SweepError(f"--workers must be >= 1, got {workers}")
@@ -738,51 +998,47 @@ def run_sweep(
     if cluster is not None:
         backend = "dask"
     if backend == "auto":
-        backend = "sequential" if workers == 1 or len(todo) * max(len(plan.tasks[0].pairs), 1) <= 4 else "process"
+        backend = "sequential" if workers == 1 else "process"
+    size = chunk_size if chunk_size is not None else auto_chunk_size(plan, len(todo), workers if backend != "sequential" else 1)
+    chunks = [todo[k : k + size] for k in range(0, len(todo), size)]
     engine = _Backend(backend, workers, cluster)
-    buffer: list[RunRecord] = []
-    chunks = 0
+    pending: list[RunRecord] = []
+    written = 0
     n_done = len(done)
-    last_flush = time.monotonic()
 
-    def flush() -> None:
-        nonlocal buffer, chunks, last_flush
-        if not buffer:
-            return
-        store.write_chunk([r for rec in buffer for r in rec.result_rows], [r for rec in buffer for r in rec.run_rows])
-        buffer = []
-        chunks += 1
-        last_flush = time.monotonic()
+    def commit(rec: RunRecord) -> None:
+        nonlocal written
+        store.write_chunk(rec.results, rec.run_rows)
+        pending.remove(rec)
+        written += 1
         if after_chunk is not None:
-            after_chunk(chunks)
+            after_chunk(written)
 
     if progress is not None:
         progress(n_done, len(plan.tasks), None)
     interrupted = False
     executed = 0
     try:
-        for rec in engine.run(todo):
-            buffer.append(rec)
-            executed += 1
-            n_done += 1
+        for rec in engine.run(chunks):
+            pending.append(rec)
+            commit(rec)
+            executed += len(rec.run_ids)
+            n_done += len(rec.run_ids)
             if progress is not None:
                 progress(n_done, len(plan.tasks), rec)
-            if len(buffer) >= chunk_size or time.monotonic() - last_flush >= flush_seconds:
-                flush()
-        flush()
     except KeyboardInterrupt:
         interrupted = True
-        # The interrupt may have landed inside flush(), after its chunk was committed but before the
-        # buffer was cleared: drop what is already committed so no run is written twice.
+        # The interrupt may have landed inside commit(), after its chunk was committed but before it left
+        # the pending list: drop what is already committed so no run is written twice.
         committed = store.finished_run_ids()
-        buffer = [rec for rec in buffer if rec.run_id not in committed]
-        flush()
+        for rec in [r for r in pending if not set(r.run_ids) & committed]:
+            store.write_chunk(rec.results, rec.run_rows)
         raise
     finally:
         engine.close(interrupted)
     runs = store.runs()
     counts = {str(k): int(v) for k, v in runs["status"].value_counts().items()} if len(runs) else {}
-    return SweepReport(store.path, len(plan.tasks), len(done), executed, counts, engine.failures)
+    return SweepReport(store.path, len(plan.tasks), len(done), executed, counts, engine.failures, chunk_size=size)
 
 
 # --------------------------------------------------------------------------------------------------------------
