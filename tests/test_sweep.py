@@ -448,3 +448,55 @@ def test_interrupt_after_a_commit_inside_flush_writes_no_run_twice(tmp_path: Pat
     run_sweep(plan, tmp_path / "cut", backend="sequential")
     run_sweep(plan, tmp_path / "full", backend="sequential")
     _assert_same_store(tmp_path / "full", tmp_path / "cut")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# batched execution
+# ---------------------------------------------------------------------------------------------------------------
+def test_same_numbers_whatever_the_chunking(tmp_path: Path) -> None:
+    """Chunks of 1 run (SIMD 'slots' layout), 3 runs and all 12 runs (24 problems, 'lanes' layout): the same store."""
+    plan = plan_sweep(_raw(), "tiny.toml", ["controller.lambda1=1.8,4"], monte_carlo=6, seed=21)
+    reports = [run_sweep(plan, tmp_path / f"c{c}", chunk_size=c, backend="sequential") for c in (1, 3, 12)]
+    assert [r.chunk_size for r in reports] == [1, 3, 12]
+    assert [len(list((tmp_path / f"c{c}" / "runs").glob("part-*.parquet"))) for c in (1, 3, 12)] == [12, 4, 1]
+    _assert_same_store(tmp_path / "c1", tmp_path / "c3")
+    _assert_same_store(tmp_path / "c1", tmp_path / "c12")
+    # and the same as a run replayed alone
+    res = SweepStore.open(tmp_path / "c12").results()
+    for run_id in (0, 7):
+        stored = res[res["run_id"] == run_id]
+        replayed = metrics_rows(replay_run(tmp_path / "c12", run_id))
+        assert [r["value"] for r in replayed] == stored["value"].tolist()
+
+
+def test_batched_sweep_equals_the_per_run_reference_path(tmp_path: Path) -> None:
+    """Shared preparation + simulate_batch + stacked metrics give the numbers of building and simulating each run alone."""
+    from shoal.scenarios.build import build_runs
+    from shoal.scenarios.loader import load_raw
+    from shoal.study.runner import run_built
+    from shoal.study.sweep import perturb_initial
+
+    plan = plan_sweep(_raw(), "tiny.toml", ["controller.lambda1=1.8,4"], monte_carlo=3, seed=8)
+    run_sweep(plan, tmp_path / "s", backend="sequential")
+    res = SweepStore.open(tmp_path / "s").results()
+    for task in plan.tasks:
+        data, _ = apply_values(task.raw, task.params, task.source)
+        loaded = load_raw(data, task.source)
+        mc = loaded.spec.monte_carlo
+        assert mc is not None and task.seed is not None
+        outcomes = []
+        for case in loaded.cases:
+            outcomes += [run_built(r) for r in build_runs(perturb_initial(case.spec, mc, task.seed), task.source, case.label)]
+        want = np.array([r["value"] for r in metrics_rows(outcomes)])
+        got = res[res["run_id"] == task.run_id]["value"].to_numpy()
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9, equal_nan=True)
+
+
+def test_auto_chunk_size_fills_the_engine_and_every_worker() -> None:
+    from shoal.study.sweep import AUTO_CHUNK_PROBLEMS, auto_chunk_size
+
+    plan = plan_sweep(_raw(), "tiny.toml", monte_carlo=1000, seed=1)
+    per_run = len(plan.tasks[0].pairs)
+    assert auto_chunk_size(plan, 1000) == AUTO_CHUNK_PROBLEMS // per_run
+    assert auto_chunk_size(plan, 10, workers=2) == 5
+    assert auto_chunk_size(plan, 0) >= 1

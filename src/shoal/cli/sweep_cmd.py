@@ -115,9 +115,17 @@ def sweep_cmd(
     monte_carlo: Annotated[int, typer.Option("--monte-carlo", help="N draws from the scenario's [monte_carlo] section")] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Root seed of the Monte-Carlo draws")] = 0,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Store directory (resumed when it exists)")] = None,
-    workers: Annotated[int, typer.Option("--workers", "-j", help="Local worker processes")] = 2,
+    workers: Annotated[
+        int,
+        typer.Option("--workers", "-j", help="Local processes (1: this process, the batched engine's threads use every core)"),
+    ] = 1,
     cluster: Annotated[str | None, typer.Option("--cluster", help="Dask scheduler address, e.g. tcp://host:8786")] = None,
-    chunk_size: Annotated[int, typer.Option("--chunk-size", help="Runs per Parquet part")] = 10,
+    chunk_size: Annotated[
+        int | None,
+        typer.Option(
+            "--chunk-size", help="Runs simulated together and committed as one Parquet part (default: ~128 simulations)"
+        ),
+    ] = None,
     summary: Annotated[Path | None, typer.Option("--summary", help="Print the tables of an existing STORE and exit")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
 ) -> None:

@@ -18,6 +18,7 @@ windows ``t >= t_fault`` and ``t >= t_detect`` are per-run masks.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,14 +57,21 @@ def _masked_max(x: FloatArray, mask: BoolArray) -> FloatArray:
     return np.where(some[:, None, None], picked, np.nan)
 
 
-def settling_time(t: FloatArray, err: FloatArray, spec: MetricSpec) -> FloatArray:
-    """Stacked :func:`~shoal.metrics.definitions.settling_time` (from the first sample); ``err`` signed (R, T, N, 3)."""
-    dev = np.abs(err - err[:, -1:]) if spec.settling_reference == "final" else np.abs(err)
+def settling_deviation(err: FloatArray, spec: MetricSpec) -> FloatArray:
+    """The deviation the settling band applies to: ``|e - e(T)|`` (``"final"``) or ``|e|``, from the signed error."""
+    return np.abs(err - err[:, -1:]) if spec.settling_reference == "final" else np.abs(err)
+
+
+def settling_time(t: FloatArray, dev: FloatArray, spec: MetricSpec) -> FloatArray:
+    """Stacked :func:`~shoal.metrics.definitions.settling_time` (from the first sample).
+
+    ``dev`` (R, T, N, 3) is :func:`settling_deviation` of the signed error.
+    """
     band = np.maximum(spec.settling_band_relative * dev.max(axis=1), spec.settling_band_absolute)
     if spec.settling_reference == "envelope":
         final = t >= t[-1] - spec.settling_envelope_fraction * (t[-1] - t[0]) - 1e-12
         band = band + dev[:, final].max(axis=1)
-    r = err.shape[0]
+    r = dev.shape[0]
     return _time_inside_for_good(t, dev > band[:, None], np.full(r, t[0]), np.zeros(r))
 
 
@@ -111,27 +119,32 @@ def _effort(stack: Sequence[Result], spec: MetricSpec) -> FloatArray:
 
 
 def _error(stack: Sequence[Result], spec: MetricSpec) -> FloatArray:
+    """The signed error (R, T, N, 3), with the operations of :meth:`Result.error` in the same order."""
     eta = np.stack([r.eta for r in stack])
     if spec.error_reference == "desired":
-        return eta - np.stack([r.z1d for r in stack])
-    leader = np.stack([r.leader for r in stack])
-    sigma = np.stack([r.sigma for r in stack])
-    return eta - (leader[:, :, None, :] + sigma[:, None, :, :])
+        return np.subtract(eta, np.stack([r.z1d for r in stack]), out=eta)
+    point = np.empty_like(eta)
+    for j, r in enumerate(stack):
+        np.add(r.leader[:, None, :], r.sigma[None, :, :], out=point[j])
+    return np.subtract(eta, point, out=point)
 
 
 def _block_metrics(stack: Sequence[Result], spec: MetricSpec) -> list[dict[str, FloatArray]]:
     """Metrics of runs on one time grid with the same fleet size and fault flags."""
     t = stack[0].t
     err = _error(stack, spec)
-    abs_err = np.abs(err)
-    u = np.abs(_effort(stack, spec))
+    final_dev = settling_deviation(err, spec) if spec.settling_reference == "final" else None
+    abs_err = np.abs(err, out=err)
+    settling = settling_time(t, abs_err if final_dev is None else final_dev, spec)
+    del final_dev
+    u = _effort(stack, spec)
+    u = np.abs(u, out=u)
     out: dict[str, FloatArray] = {
-        "settling_time": settling_time(t, err, spec),
+        "settling_time": settling,
         "steady_state_error": steady_state_error(t, abs_err, spec),
         "max_error": max_after(t, abs_err),
         "max_abs_control_effort": max_after(t, u),
     }
-    del err
     if stack[0].metadata.get("t_fault") is not None:
         tf = np.array([float(r.metadata["t_fault"]) for r in stack])
         out["max_error_after_fault"] = max_after(t, abs_err, tf)
@@ -149,7 +162,9 @@ def _group_key(r: Result) -> tuple[int, int, bytes, bool, bool]:
     return (r.t.shape[0], r.n_agents, r.t.tobytes(), has_fault, has_fault and r.metadata.get("t_detect") is not None)
 
 
-def batched_metrics(results: Sequence[Result], spec: MetricSpec, block: int = DEFAULT_BLOCK) -> list[dict[str, FloatArray]]:
+def batched_metrics(
+    results: Sequence[Result], spec: MetricSpec, block: int = DEFAULT_BLOCK, threads: int = 1
+) -> list[dict[str, FloatArray]]:
     """:func:`~shoal.metrics.definitions.compute_metrics` of every result, evaluated on stacked arrays.
 
     Parameters
@@ -161,8 +176,11 @@ def batched_metrics(results: Sequence[Result], spec: MetricSpec, block: int = DE
     spec
         How the metrics are computed, the same for every run.
     block
-        At most this many runs are stacked at once (memory: about ten arrays
-        of ``block x time x agents x 3`` doubles).
+        At most this many runs are stacked at once (memory: about six arrays
+        of ``block x time x agents x 3`` doubles per thread).
+    threads
+        Blocks evaluated at once in a thread pool (numpy releases the GIL in
+        its array loops); the numbers do not depend on it.
 
     Returns
     -------
@@ -190,11 +208,18 @@ def batched_metrics(results: Sequence[Result], spec: MetricSpec, block: int = DE
         if r.t.shape[0] == 0:
             raise ValueError(f"result {k} has no recorded samples; its metrics are undefined")
         groups.setdefault(_group_key(r), []).append(k)
-    for idx in groups.values():
-        for start in range(0, len(idx), block):
-            part = idx[start : start + block]
-            for k, m in zip(part, _block_metrics([results[j] for j in part], spec), strict=True):
-                out[k] = m
+    parts = [idx[s : s + block] for idx in groups.values() for s in range(0, len(idx), block)]
+
+    def one(part: list[int]) -> None:
+        for k, m in zip(part, _block_metrics([results[j] for j in part], spec), strict=True):
+            out[k] = m
+
+    if threads > 1 and len(parts) > 1:
+        with ThreadPoolExecutor(max_workers=min(threads, len(parts))) as pool:
+            list(pool.map(one, parts))
+    else:
+        for part in parts:
+            one(part)
     return [m for m in out if m is not None]
 
 

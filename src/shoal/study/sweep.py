@@ -654,7 +654,9 @@ def _simulate_all(runs: Sequence[BuiltRun], n_threads: int | None) -> list[tuple
     return [o for o in out if o is not None]
 
 
-def _metrics_all(runs: Sequence[BuiltRun], results: Sequence[Result]) -> list[dict[str, FloatArray] | BaseException]:
+def _metrics_all(
+    runs: Sequence[BuiltRun], results: Sequence[Result], threads: int
+) -> list[dict[str, FloatArray] | BaseException]:
     """Metrics of every finished run, on stacked arrays per metric definition (:mod:`shoal.metrics.batched`)."""
     out: list[dict[str, FloatArray] | BaseException | None] = [None] * len(runs)
     by_spec: dict[MetricSpec, list[int]] = {}
@@ -662,7 +664,7 @@ def _metrics_all(runs: Sequence[BuiltRun], results: Sequence[Result]) -> list[di
         by_spec.setdefault(run.metrics, []).append(k)
     for spec, idx in by_spec.items():
         try:
-            for k, m in zip(idx, batched_metrics([results[k] for k in idx], spec), strict=True):
+            for k, m in zip(idx, batched_metrics([results[k] for k in idx], spec, threads=threads), strict=True):
                 out[k] = m
         except Exception:
             for k in idx:  # find the run that fails
@@ -684,7 +686,8 @@ def _execute(
     sims = _simulate_all([r for _, r in flat], n_threads)
     ok = [k for k, (res, _) in enumerate(sims) if isinstance(res, Result) and res.status == "ok"]
     t1 = time.perf_counter()
-    metrics = _metrics_all([flat[k][1] for k in ok], [sims[k][0] for k in ok])  # type: ignore[misc]
+    threads = n_threads if n_threads is not None else (os.cpu_count() or 1)
+    metrics = _metrics_all([flat[k][1] for k in ok], [sims[k][0] for k in ok], threads)  # type: ignore[misc]
     metric_share = (time.perf_counter() - t1) / max(len(ok), 1)
     metrics_of = dict(zip(ok, metrics, strict=True))
     outcomes: list[list[RunOutcome]] = [[] for _ in tasks]
