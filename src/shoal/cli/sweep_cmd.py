@@ -64,12 +64,18 @@ def _fmt(x: Any) -> str:
 
 def print_summary(console: Console, store: Path) -> None:
     """Aggregated tables of a store: mean, std and worst case per metric, per swept parameters and scheme."""
+    from shoal.report.sweep import scheme_labels
     from shoal.study.store import SweepStore
     from shoal.study.sweep import summary_tables
 
     st = SweepStore.open(store)
     groups, stats, status = summary_tables(st)
     m = st.manifest
+    labels = scheme_labels(m)
+
+    def cell(row: Any, c: str) -> str:
+        return labels.get(str(row[c]), str(row[c])) if c == "scheme" else _fmt(row[c])
+
     mc = m.get("monte_carlo")
     n_done = len(st.finished_run_ids())
     console.print(
@@ -82,19 +88,19 @@ def print_summary(console: Console, store: Path) -> None:
         t = Table(title="run status per group (one per run, case and scheme)")
         cols = [c for c in status.columns if c not in groups]
         for c in [*show, *cols]:
-            t.add_column(str(c), justify="left" if c in show else "right")
+            t.add_column(str(c), justify="left" if c in show else "right", min_width=len(str(c)))
         for _, row in status.iterrows():
-            t.add_row(*[_fmt(row[c]) for c in show], *[str(int(row[c])) for c in cols])
+            t.add_row(*[cell(row, c) for c in show], *[str(int(row[c])) for c in cols])
         console.print(t)
     for metric in dict.fromkeys(stats["metric"]):
         part = stats[stats["metric"] == metric]
         t = Table(title=f"{metric}: team RMS over agents and dofs, statistics over runs (worst = max)")
         for c in [*show, "n", "mean", "std", "worst", "worst run"]:
-            t.add_column(c, justify="left" if c in show else "right")
+            t.add_column(c, justify="left" if c in show else "right", min_width=len(c) if c in show else None)
         nan = int(part["nan"].sum())
         for _, row in part.iterrows():
             t.add_row(
-                *[_fmt(row[c]) for c in show],
+                *[cell(row, c) for c in show],
                 str(int(row["n"])) + (f" (+{int(row['nan'])} NaN)" if row["nan"] else ""),
                 _fmt(row["mean"]),
                 _fmt(row["std"]),

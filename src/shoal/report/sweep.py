@@ -48,22 +48,172 @@ def team_values(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def _box_figure(team: pd.DataFrame, metric: str) -> Any:
+#: A parameter with at most this many distinct values is drawn as categories (a box per value), else as a scatter.
+MAX_CATEGORIES = 12
+#: At most this many combinations of the other grid axes get traces of their own in a figure against one axis.
+MAX_SERIES_SPLIT = 6
+_ID_COLUMNS = ("run_id", "seed")
+
+
+def scheme_labels(manifest: dict[str, Any] | None, runs: pd.DataFrame | None = None) -> dict[str, str]:
+    """Scheme id -> the scenario's own label (its ``[[schemes]]`` ``label``, else the store's run rows)."""
+    out: dict[str, str] = {}
+    scen = (manifest or {}).get("scenario")
+    content = scen.get("content") if isinstance(scen, dict) else None
+    for entry in (content or {}).get("schemes") or []:
+        if isinstance(entry, dict) and entry.get("id") is not None and entry.get("label"):
+            out[str(entry["id"])] = str(entry["label"])
+    if runs is not None and "label" in runs.columns:
+        for sid, lab in zip(runs["scheme"].astype(str), runs["label"].astype(str), strict=True):
+            if lab and lab != sid:
+                out.setdefault(sid, lab)
+    return out
+
+
+def _label(scheme: Any, labels: dict[str, str]) -> str:
+    return labels.get(str(scheme), SCHEME_LABELS.get(str(scheme), str(scheme)))
+
+
+def _cell(value: Any) -> Any:
+    """Integers (run ids, seeds, integer parameters) as integers, never as floats in exponent notation."""
+    if isinstance(value, bool | np.bool_):
+        return str(bool(value)).lower()
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float) and value.is_integer() and abs(value) >= 1e5:
+        return str(int(value))
+    return value
+
+
+def _int_like(col: Any) -> bool:
+    import pandas as pd
+
+    return bool(pd.api.types.is_integer_dtype(col))
+
+
+def swept_columns(team: pd.DataFrame, manifest: dict[str, Any] | None = None) -> list[str]:
+    """The swept and drawn keys (parameter columns without run id and seed): grid keys first."""
+    params = [c for c in parameter_columns(team) if c not in _ID_COLUMNS]
+    grid = [k for k in ((manifest or {}).get("grid") or {}) if k in params]
+    return grid + [c for c in params if c not in grid]
+
+
+def _categorical(team: pd.DataFrame, key: str, grid: Sequence[str]) -> bool:
+    return key in grid or int(team[key].nunique(dropna=False)) <= MAX_CATEGORIES
+
+
+def _sort_values(values: Sequence[Any]) -> list[Any]:
+    vals = list(dict.fromkeys(values))
+    try:
+        return sorted(vals)
+    except TypeError:
+        return sorted(vals, key=str)
+
+
+def _series(sub: pd.DataFrame, others: list[str]) -> list[tuple[str, pd.DataFrame]]:
+    """(name suffix, rows) per combination of the other grid axes (pooled, and said so, when there are many)."""
+    if not others:
+        return [("", sub)]
+    combos = sub.groupby(others, dropna=False, sort=True)
+    if combos.ngroups > MAX_SERIES_SPLIT:
+        return [(f" (pooled over {', '.join(others)})", sub)]
+    out = []
+    for key, frame in combos:
+        values = key if isinstance(key, tuple) else (key,)
+        out.append((" · " + ", ".join(f"{k} = {_cell(v)}" for k, v in zip(others, values, strict=True)), frame))
+    return out
+
+
+def _against_figure(team: pd.DataFrame, metric: str, key: str, grid: Sequence[str], labels: dict[str, str]) -> Any:
+    """``metric`` against the swept or drawn ``key``: a box (or point) per value, or a scatter, per scheme."""
     import plotly.graph_objects as go
 
     fig = go.Figure()
     sub = team[team["metric"] == metric]
-    params = [c for c in parameter_columns(team) if c != "value"]
+    categorical = _categorical(sub, key, grid)
+    others = [g for g in grid if g != key]
+    cases = [c for c in dict.fromkeys(sub["case"]) if c]
+    order = [str(_cell(v)) for v in _sort_values(sub[key].tolist())]
+    for scheme in dict.fromkeys(sub["scheme"]):
+        colour = SCHEME_COLOURS.get(str(scheme))
+        for case in cases or [""]:
+            s = sub[(sub["scheme"] == scheme) & (sub["case"] == case)]
+            for suffix, frame in _series(s, others):
+                name = _label(scheme, labels) + (f" · case {case}" if case else "") + suffix
+                y = frame["value"].astype(float).tolist()
+                text = [f"run {_cell(r)}" for r in frame["run_id"]] if "run_id" in frame.columns else None
+                if not categorical:
+                    fig.add_trace(
+                        go.Scatter(
+                            x=frame[key].astype(float).tolist(),
+                            y=y,
+                            name=name,
+                            mode="markers",
+                            text=text,
+                            marker={"color": colour, "size": 5, "opacity": 0.7},
+                            hovertemplate="%{x:.4g}: %{y:.4g} %{text}<extra>%{fullData.name}</extra>",
+                        )
+                    )
+                    continue
+                x = [str(_cell(v)) for v in frame[key].tolist()]
+                if len(x) > len(set(x)):  # several runs per value (Monte-Carlo draws): a box per value
+                    fig.add_trace(
+                        go.Box(
+                            x=x,
+                            y=y,
+                            name=name,
+                            boxpoints="all",
+                            jitter=0.3,
+                            pointpos=0,
+                            text=text,
+                            marker_color=colour,
+                            hovertemplate="%{x}: %{y:.4g} %{text}<extra>%{fullData.name}</extra>",
+                        )
+                    )
+                else:
+                    pos = sorted(range(len(x)), key=lambda j: order.index(x[j]))
+                    fig.add_trace(
+                        go.Scatter(
+                            x=[x[j] for j in pos],
+                            y=[y[j] for j in pos],
+                            name=name,
+                            mode="lines+markers",
+                            marker_color=colour,
+                        )
+                    )
+    xaxis: dict[str, Any] = {"title": key}
+    if categorical:
+        xaxis.update(type="category", categoryorder="array", categoryarray=order)
+    fig.update_layout(
+        title={"text": f"{metric} against {key} (team RMS over agents and dofs, one point per run)", "x": 0.5},
+        xaxis=xaxis,
+        yaxis_title=metric,
+        boxmode="group",
+        height=440,
+        template="plotly_white",
+        margin={"l": 70, "r": 20, "t": 60, "b": 60},
+        legend={"orientation": "h", "y": -0.2},
+    )
+    return fig
+
+
+def _box_figure(team: pd.DataFrame, metric: str, labels: dict[str, str] | None = None) -> Any:
+    """Distribution of ``metric`` over the runs, per scheme (a sweep that draws initial states only)."""
+    import plotly.graph_objects as go
+
+    labels = labels or {}
+    fig = go.Figure()
+    sub = team[team["metric"] == metric]
     for scheme in dict.fromkeys(sub["scheme"]):
         s = sub[sub["scheme"] == scheme]
         text = [
-            ", ".join(f"{p} = {row[p]}" for p in params) + (f", case {row['case']}" if row["case"] else "")
+            (f"run {_cell(row['run_id'])}" if "run_id" in s.columns else "") + (f", case {row['case']}" if row["case"] else "")
             for _, row in s.iterrows()
         ]
         fig.add_trace(
             go.Box(
                 y=s["value"].astype(float).tolist(),
-                name=SCHEME_LABELS.get(str(scheme), str(scheme)),
+                name=_label(scheme, labels),
                 marker_color=SCHEME_COLOURS.get(str(scheme)),
                 boxpoints="all",
                 jitter=0.4,
@@ -73,7 +223,7 @@ def _box_figure(team: pd.DataFrame, metric: str) -> Any:
             )
         )
     fig.update_layout(
-        title={"text": f"{metric}: team RMS over agents and dofs, distribution over the sweep", "x": 0.5},
+        title={"text": f"{metric}: team RMS over agents and dofs, distribution over the runs", "x": 0.5},
         yaxis_title=metric,
         height=420,
         template="plotly_white",
@@ -81,6 +231,33 @@ def _box_figure(team: pd.DataFrame, metric: str) -> Any:
         margin={"l": 70, "r": 20, "t": 60, "b": 60},
     )
     return fig
+
+
+def _relabel(rows: list[list[Any]], cols: Sequence[str], labels: dict[str, str]) -> list[list[Any]]:
+    """Cells as :func:`_cell`, the ``scheme`` column with the scenario's labels."""
+    j = list(cols).index("scheme") if "scheme" in cols else -1
+    return [[_label(v, labels) if i == j else _cell(v) for i, v in enumerate(r)] for r in rows]
+
+
+def _status_section(runs: pd.DataFrame, manifest: dict[str, Any] | None, labels: dict[str, str]) -> list[str]:
+    """Run counts as ``shoal sweep`` gives them (a run = the whole scenario) and what did not finish."""
+    has_id = "run_id" in runs.columns
+    n_runs = int(runs["run_id"].nunique()) if has_id else len(runs)
+    planned = int((manifest or {}).get("n_runs", n_runs))
+    status = runs["status"].astype(str)
+    bad = runs[status != "ok"]
+    bad_runs = int(bad["run_id"].nunique()) if has_id else len(bad)
+    counts = ", ".join(f"{int(v)} {k}" for k, v in status.value_counts().sort_index().items())
+    parts = [
+        f"<h2>Run status</h2><p>{n_runs} of {planned} runs in the store; {n_runs - bad_runs} with every case and scheme "
+        f"ok. Per (run, case, scheme): {escape(counts)} ({len(runs)} simulations).</p>"
+    ]
+    if len(bad):
+        cols = [c for c in (*parameter_columns(runs), "case", "scheme", "status", "t_diverged", "message") if c in bad.columns]
+        rows = _relabel(bad[cols].astype(object).where(bad[cols].notna(), "").values.tolist(), cols, labels)
+        parts.append("<div class='alert' id='diverged-alert'><b>Runs that did not finish</b></div>")
+        parts.append(sortable_table(cols, rows, numeric=[c == "t_diverged" for c in cols], row_classes=["diverged"] * len(bad)))
+    return parts
 
 
 def render_sweep_report(
@@ -92,56 +269,67 @@ def render_sweep_report(
 ) -> str:
     """HTML of a sweep report from long-format metrics with parameter columns.
 
-    Per metric: a box plot of the team value (RMS over agents and dofs) per scheme
-    across the sweep points (hover a point for its parameters), and a sortable
-    table of the ``worst`` sweep points (largest value).  Runs that did not finish
-    (``runs.status != "ok"``) are listed first.
+    Per metric: the team value (RMS over agents and dofs) of every run against
+    each swept or drawn key (a box per grid value, one trace per scheme and,
+    when there are few, per combination of the other grid axes; a scatter for
+    a continuously drawn key), or its distribution per scheme when only
+    initial states are drawn; a sortable table of the ``worst`` runs (largest
+    value) and statistics per grid point and scheme.  Schemes carry the
+    scenario's own labels; run ids and seeds are shown as integers.  The run
+    count is that of whole runs, as ``shoal sweep`` prints it; the
+    (run, case, scheme) that did not finish are listed first.
     """
     missing = [c for c in LONG_COLUMNS if c not in metrics.columns]
     if missing:
         raise ShoalError(f"sweep metrics need the columns {', '.join(LONG_COLUMNS)}; missing {', '.join(missing)}")
     metrics = metrics.copy()
     metrics["case"] = metrics["case"].fillna("").astype(str)
+    labels = scheme_labels(manifest, runs)
     params = parameter_columns(metrics)
+    team = team_values(metrics)
+    swept = swept_columns(team, manifest)
+    if manifest:
+        grid = [k for k in (manifest.get("grid") or {}) if k in swept]
+    else:
+        grid = [k for k in swept if _categorical(team, k, ())]
     parts = [f"<h1>Sweep report: {escape(title)}</h1>"]
     if manifest:
         scen = manifest.get("scenario", {})
         name = scen.get("name", "") if isinstance(scen, dict) else str(scen)
-        parts.append(f"<p class='small muted'>scenario {escape(str(name))} · parameters: {escape(', '.join(params) or '—')}</p>")
+        mc = manifest.get("monte_carlo")
+        what = f" · Monte-Carlo N = {mc.get('n')}, seed {mc.get('seed')}" if isinstance(mc, dict) else ""
+        parts.append(
+            f"<p class='small muted'>scenario {escape(str(name))}{escape(what)} · swept or drawn keys: "
+            f"{escape(', '.join(swept) or '—')}</p>"
+        )
     if runs is not None and len(runs):
-        bad = runs[runs["status"].astype(str) != "ok"]
-        parts.append(f"<h2>Run status</h2><p>{len(runs) - len(bad)} of {len(runs)} runs finished.</p>")
-        if len(bad):
-            cols = [
-                c for c in (*parameter_columns(runs), "case", "scheme", "status", "t_diverged", "message") if c in bad.columns
-            ]
-            parts.append("<div class='alert' id='diverged-alert'><b>Runs that did not finish</b></div>")
-            parts.append(
-                sortable_table(
-                    cols,
-                    bad[cols].astype(object).where(bad[cols].notna(), "").values.tolist(),
-                    numeric=[c in ("t_diverged",) for c in cols],
-                    row_classes=["diverged"] * len(bad),
-                )
-            )
-    team = team_values(metrics)
+        parts += _status_section(runs, manifest, labels)
     present = [m for m in METRIC_ORDER if m in set(team["metric"])] + sorted(set(team["metric"]) - set(METRIC_ORDER))
+    fig_id = 0
     for k, metric in enumerate(present):
         parts.append(f"<h2>{escape(metric)}</h2>")
-        fig = _box_figure(team, metric)
-        parts.append(fig.to_html(full_html=False, include_plotlyjs=False, div_id=f"sweep-{k}", config=PLOTLY_CONFIG))
+        figures = [_against_figure(team, metric, key, grid, labels) for key in swept] or [_box_figure(team, metric, labels)]
+        for fig in figures:
+            parts.append(fig.to_html(full_html=False, include_plotlyjs=False, div_id=f"sweep-{fig_id}", config=PLOTLY_CONFIG))
+            fig_id += 1
         sub = team[team["metric"] == metric].copy()
         sub = sub[np.isfinite(sub["value"].astype(float))].sort_values("value", ascending=False).head(worst)
         cols = [*params, "case", "scheme", "value"]
+        rows = _relabel(sub[cols].astype(object).values.tolist(), cols, labels)
+        numeric = [c == "value" or (_is_num(sub[c]) and not _int_like(sub[c]) and c not in _ID_COLUMNS) for c in cols]
         parts.append(f"<h4>Worst {len(sub)} (largest team value)</h4>")
+        parts.append(sortable_table(cols, rows, numeric=numeric, table_id=f"worst-{k}"))
+        by = [*grid, "case", "scheme"]
+        desc = team[team["metric"] == metric].groupby(by, sort=True, dropna=False)["value"].describe()
+        drows = []
+        for key, row in desc.iterrows():
+            cells = list(key) if isinstance(key, tuple) else [key]
+            drows.append([*_relabel([cells], by, labels)[0], *row.tolist()])
+        heads = (*by, *(f"{c} (n)" if c == "count" else c for c in desc.columns))
+        parts.append(f"<h4>Statistics over the runs of each {'grid point and ' if grid else ''}scheme</h4>")
         parts.append(
-            sortable_table(
-                cols, sub[cols].values.tolist(), numeric=[c == "value" or _is_num(sub[c]) for c in cols], table_id=f"worst-{k}"
-            )
+            sortable_table(heads, drows, numeric=(*([False] * len(by)), *([True] * len(desc.columns))), table_id=f"stats-{k}")
         )
-        desc = team[team["metric"] == metric].groupby("scheme", sort=False)["value"].describe()
-        rows = [[s, *desc.loc[s].tolist()] for s in desc.index]
-        parts.append(sortable_table(("scheme", *desc.columns), rows, numeric=(False, *([True] * len(desc.columns)))))
     return _page(f"shoal sweep report: {title}", "".join(parts))
 
 
