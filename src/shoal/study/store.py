@@ -259,6 +259,15 @@ class SweepStore:
             done.update(int(x) for x in col.to_pylist())
         return done
 
+    def status_counts(self) -> dict[str, int]:
+        """Committed (run, case, scheme) rows per status (read with pyarrow alone: no pandas import)."""
+        pa = _pa()
+        counts: dict[str, int] = {}
+        for p in self._parts("runs"):
+            for status in pa.parquet.read_table(p, columns=["status"]).column("status").to_pylist():
+                counts[str(status)] = counts.get(str(status), 0) + 1
+        return dict(sorted(counts.items()))
+
     def write_chunk(self, result_rows: Sequence[dict[str, Any]] | Mapping[str, Any], run_rows: Sequence[dict[str, Any]]) -> Path:
         """Write one chunk (results part, then its runs part); returns the runs part.
 

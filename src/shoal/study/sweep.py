@@ -1039,8 +1039,7 @@ def run_sweep(
         raise
     finally:
         engine.close(interrupted)
-    runs = store.runs()
-    counts = {str(k): int(v) for k, v in runs["status"].value_counts().items()} if len(runs) else {}
+    counts = store.status_counts()
     return SweepReport(store.path, len(plan.tasks), len(done), executed, counts, engine.failures, chunk_size=size)
 
 
