@@ -500,3 +500,34 @@ def test_auto_chunk_size_fills_the_engine_and_every_worker() -> None:
     assert auto_chunk_size(plan, 1000) == AUTO_CHUNK_PROBLEMS // per_run
     assert auto_chunk_size(plan, 10, workers=2) == 5
     assert auto_chunk_size(plan, 0) >= 1
+
+
+def test_a_batch_that_raises_is_rerun_problem_by_problem(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """If simulate_batch raises for one bad problem, only that (run, case, scheme) is recorded as an error."""
+    from shoal.study import sweep as sweep_mod
+
+    plan = plan_sweep(_raw(), "tiny.toml", monte_carlo=4, seed=3)
+    run_sweep(plan, tmp_path / "good", backend="sequential")
+    real = sweep_mod.simulate_batch
+    bad_eta = {}
+
+    def flaky(problems, *args, **kwargs):  # type: ignore[no-untyped-def]
+        if not bad_eta:
+            bad_eta["eta0"] = problems[5].eta0.copy()  # run 2, scheme decentralized
+        if any(
+            np.array_equal(p.eta0, bad_eta["eta0"]) and p.controller.__class__.__name__ == "DecentralizedDSC" for p in problems
+        ):
+            raise RuntimeError("engine trouble")
+        return real(problems, *args, **kwargs)
+
+    monkeypatch.setattr(sweep_mod, "simulate_batch", flaky)
+    report = run_sweep(plan, tmp_path / "flaky", backend="sequential")
+    assert report.status_counts == {"error": 1, "ok": 7}
+    runs = SweepStore.open(tmp_path / "flaky").runs()
+    err = runs[runs["status"] == "error"]
+    assert err["run_id"].tolist() == [2] and err["scheme"].tolist() == ["decentralized"]
+    assert "RuntimeError: engine trouble" in err["message"].iloc[0]
+    ok_good, _ = _frames(tmp_path / "good")
+    ok_flaky, _ = _frames(tmp_path / "flaky")
+    keep = ~((ok_good["run_id"] == 2) & (ok_good["scheme"] == "decentralized"))
+    pd.testing.assert_frame_equal(ok_good[keep].reset_index(drop=True), ok_flaky, check_exact=True)
