@@ -56,12 +56,18 @@ def _fmt(x: Any) -> str:
 
 def print_summary(console: Console, store: Path) -> None:
     """Aggregated tables of a store: mean, std and worst case per metric, per swept parameters and scheme."""
+    from shoal.report.sweep import scheme_labels
     from shoal.study.store import SweepStore
     from shoal.study.sweep import summary_tables
 
     st = SweepStore.open(store)
     groups, stats, status = summary_tables(st)
     m = st.manifest
+    labels = scheme_labels(m)
+
+    def cell(row: Any, c: str) -> str:
+        return labels.get(str(row[c]), str(row[c])) if c == "scheme" else _fmt(row[c])
+
     mc = m.get("monte_carlo")
     n_done = len(st.finished_run_ids())
     console.print(
@@ -74,19 +80,19 @@ def print_summary(console: Console, store: Path) -> None:
         t = Table(title="run status per group (one per run, case and scheme)")
         cols = [c for c in status.columns if c not in groups]
         for c in [*show, *cols]:
-            t.add_column(esc(c), justify="left" if c in show else "right")
+            t.add_column(esc(c), justify="left" if c in show else "right", min_width=len(str(c)))
         for _, row in status.iterrows():
-            t.add_row(*[esc(_fmt(row[c])) for c in show], *[str(int(row[c])) for c in cols])
+            t.add_row(*[esc(cell(row, c)) for c in show], *[str(int(row[c])) for c in cols])
         console.print(t)
     for metric in dict.fromkeys(stats["metric"]):
         part = stats[stats["metric"] == metric]
         t = Table(title=f"{esc(metric)}: team RMS over agents and dofs, statistics over runs (worst = max)")
         for c in [*show, "n", "mean", "std", "worst", "worst run"]:
-            t.add_column(esc(c), justify="left" if c in show else "right")
+            t.add_column(esc(c), justify="left" if c in show else "right", min_width=len(c) if c in show else None)
         nan = int(part["nan"].sum())
         for _, row in part.iterrows():
             t.add_row(
-                *[esc(_fmt(row[c])) for c in show],
+                *[esc(cell(row, c)) for c in show],
                 str(int(row["n"])) + (f" (+{int(row['nan'])} NaN)" if row["nan"] else ""),
                 _fmt(row["mean"]),
                 _fmt(row["std"]),
@@ -109,9 +115,17 @@ def sweep_cmd(
     monte_carlo: Annotated[int, typer.Option("--monte-carlo", help="N draws from the scenario's [monte_carlo] section")] = 0,
     seed: Annotated[int, typer.Option("--seed", help="Root seed of the Monte-Carlo draws")] = 0,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Store directory (resumed when it exists)")] = None,
-    workers: Annotated[int, typer.Option("--workers", "-j", help="Local worker processes")] = 2,
+    workers: Annotated[
+        int,
+        typer.Option("--workers", "-j", help="Local processes (1: this process, the batched engine's threads use every core)"),
+    ] = 1,
     cluster: Annotated[str | None, typer.Option("--cluster", help="Dask scheduler address, e.g. tcp://host:8786")] = None,
-    chunk_size: Annotated[int, typer.Option("--chunk-size", help="Runs per Parquet part")] = 10,
+    chunk_size: Annotated[
+        int | None,
+        typer.Option(
+            "--chunk-size", help="Runs simulated together and committed as one Parquet part (default: ~128 simulations)"
+        ),
+    ] = None,
     summary: Annotated[Path | None, typer.Option("--summary", help="Print the tables of an existing STORE and exit")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
     plain: Annotated[bool, typer.Option("--plain", help="With --summary: tab-separated tables for scripts")] = False,
