@@ -20,6 +20,10 @@ def run_cmd(
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")] = True,
     report: Annotated[bool, typer.Option("--report/--no-report", help="Write report.html (self-contained, offline)")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", "-s", help="key=value: set a dotted scenario key (TOML value), as sweep --grid; repeatable"),
+    ] = None,
 ) -> None:
     """Run every case and scheme of SCENARIO and write metrics, time series, figures and report.html.
 
@@ -33,6 +37,8 @@ def run_cmd(
 
     try:
         loaded = load_scenario(scenario)
+        if set_:
+            loaded = _with_set(loaded, set_)
         runs = all_runs(loaded)
     except ShoalError as exc:
         raise fail(str(exc)) from None
@@ -89,6 +95,17 @@ def run_cmd(
         raise typer.Exit(EXIT_INTERRUPTED)
     if any(not o.ok for o in outcomes):
         raise typer.Exit(EXIT_DIVERGED)
+
+
+def _with_set(loaded: Any, options: list[str]) -> Any:
+    """``--set key=value`` options applied as ``shoal sweep --grid`` applies a grid point (shoal.api)."""
+    from shoal.api import set_options
+    from shoal.study.sweep import set_values
+
+    changed, notes = set_values(loaded.raw, loaded.source, set_options(options), option="--set")
+    for note in notes:
+        _console().print(f"note: {note}", markup=False, highlight=False)
+    return changed
 
 
 def _resolved(loaded: Any) -> dict[str, Any]:

@@ -104,16 +104,17 @@ def _split_values(text: str) -> list[str]:
     return out
 
 
-def parse_value(token: str, key: str) -> Any:
+def parse_value(token: str, key: str, option: str = "--grid") -> Any:
     """A TOML scalar (``1.8``, ``4``, ``true``, ``"rk4"``, ``[1, 2]``); a bare word is taken as a string."""
     try:
         return tomllib.loads(f"v = {token}")["v"]
     except tomllib.TOMLDecodeError:
         if _BARE.match(token):
             return token
+        example = '"rk4","heun"' if option == "--grid" else '"heun"'
         raise SweepError(
-            f"--grid {key}: {token!r} is not a TOML value; write numbers as 1.8 or 4, booleans as true, "
-            'and strings in quotes, e.g. --grid \'simulation.integrator="rk4","heun"\''
+            f"{option} {key}: {token!r} is not a TOML value; write numbers as 1.8 or 4, booleans as true, "
+            f"and strings in quotes, e.g. {option} 'simulation.integrator={example}'"
         ) from None
 
 
@@ -131,6 +132,96 @@ def check_key(key: str, option: str) -> None:
         raise SweepError(f"{option} {key!r}: give the scheme by index, e.g. schemes[0].controller.lambda1")
     if len(parts) < 2:
         raise SweepError(f"{option} {key!r}: give a key inside a table, e.g. {key}.<key> (see docs/scenarios.md)")
+
+
+def parse_assignment(text: str, option: str = "--set") -> tuple[str, Any]:
+    """Parse one ``key=value`` option (``shoal run --set``): a checked dotted key and one TOML value.
+
+    Examples
+    --------
+    >>> parse_assignment("controller.consensus_smoothing=0.5")
+    ('controller.consensus_smoothing', 0.5)
+    >>> parse_assignment('simulation.integrator="heun"')
+    ('simulation.integrator', 'heun')
+    """
+    key, sep, rest = text.partition("=")
+    key = key.strip()
+    if not sep or not key or not rest.strip():
+        raise SweepError(
+            f"{option} {text!r}: expected key=value (e.g. {option} controller.lambda1=4); "
+            "quote the option if the value contains spaces"
+        )
+    check_key(key, option)
+    return key, parse_value(rest.strip(), key, option)
+
+
+def _schema_model(annotation: Any) -> Any:
+    """The one pydantic model inside ``annotation`` (``X``, ``X | None``, ``list[X]``), or None."""
+    import typing
+
+    from pydantic import BaseModel
+
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    models = {m for a in typing.get_args(annotation) if (m := _schema_model(a)) is not None}
+    return models.pop() if len(models) == 1 and typing.get_origin(annotation) is not dict else None
+
+
+def unknown_key_message(key: str) -> str | None:
+    """Why ``key`` names no scenario key, listing the valid keys of its table; None when it is known.
+
+    Tables whose keys are free (``[vehicles.NAME]``, expressions) are not checked here;
+    validation still catches what they cannot hold.
+
+    Examples
+    --------
+    >>> unknown_key_message("controller.lambda1") is None
+    True
+    >>> print(unknown_key_message("controller.md.a1"))
+    unknown key 'a1' in the controller.md table; its keys are: a, a0, b, b0, c, c0, damping_compensation, initial_estimate
+    """
+    model: Any = ScenarioSpec
+    path: list[str] = []
+    for name in (t for t in _tokens(key) if isinstance(t, str)):
+        fields = model.model_fields
+        if name not in fields:
+            table = f"the {'.'.join(path)} table" if path else "the scenario"
+            valid = ", ".join(sorted(k for k in fields if not (not path and k in NOT_SWEEPABLE)))
+            return f"unknown key {name!r} in {table}; its keys are: {valid}"
+        path.append(name)
+        model = _schema_model(fields[name].annotation)
+        if model is None:
+            return None
+    return None
+
+
+def set_values(
+    raw: dict[str, Any], source: str, values: dict[str, Any], what: str = "", option: str = ""
+) -> tuple[LoadedScenario, list[str]]:
+    """The scenario ``raw`` with every dotted ``key = value`` set where it takes effect, validated.
+
+    This is the key setting of ``shoal sweep --grid``, ``shoal run --set`` and
+    :meth:`shoal.Scenario.with_values` (:func:`apply_values`, then the whole
+    scenario is validated).  Errors are :class:`SweepError`: a malformed or
+    unknown key (listing the valid keys of its table) is prefixed by ``what``
+    if it names the key, else by ``"{option} key=value"``; a value the scenario
+    cannot take by ``what`` (default: every ``key=value``).  Returns the validated scenario and notes on
+    where keys also took effect (cases, scheme overrides).
+    """
+    labels = {k: (f"{option} " if option else "") + f"{k}={json.dumps(v, default=str)}" for k, v in values.items()}
+    for key in values:
+        check_key(key, option or "key")
+        why = unknown_key_message(key)
+        if why is not None:
+            raise SweepError(f"{what if key in what else labels[key]}: {why}")
+    what = what or ", ".join(labels.values())
+    try:
+        data, notes = apply_values(raw, values, source)
+        loaded = load_raw(data, source)
+    except ScenarioError as exc:
+        prefix = f"{what}: " if what else ""
+        raise SweepError(prefix + exc.reason + (f" (at {exc.key})" if exc.key and exc.key not in what else "")) from None
+    return loaded, notes
 
 
 def parse_grid(options: Sequence[str]) -> list[GridAxis]:
@@ -460,12 +551,7 @@ def column_value(value: Any, kind: str) -> Any:
 
 
 def _check_values(raw: dict[str, Any], source: str, values: dict[str, Any], what: str) -> list[str]:
-    try:
-        data, notes = apply_values(raw, values, source)
-        load_raw(data, source)
-    except ScenarioError as exc:
-        raise SweepError(f"{what}: {exc.reason}" + (f" (at {exc.key})" if exc.key and exc.key not in what else "")) from None
-    return notes
+    return set_values(raw, source, values, what, option="--grid")[1]
 
 
 def _pairs(loaded: LoadedScenario) -> tuple[tuple[str, str, str], ...]:

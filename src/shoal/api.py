@@ -1,0 +1,388 @@
+"""The Python face of shoal: load a scenario, change its keys, run it, write its outputs.
+
+Everything ``shoal run`` does is available from Python, re-exported by the
+package (``shoal.load``, ``shoal.run``, ...)::
+
+    import shoal
+
+    s = shoal.load("thesis/3.7.2")                                   # a bundled name or a .toml path
+    s = s.with_values({"controller.consensus_smoothing": 0.5})       # dotted keys, as `shoal run --set`
+    res = shoal.run(s)                                               # every case and scheme
+    res.team                                                         # team RMS table (pandas)
+    res.write("out/")                                                # metrics.csv, runs.csv, timeseries.nc, ...
+
+Keys are set with the code of ``shoal sweep --grid`` and ``shoal run --set``
+(:func:`shoal.study.sweep.set_values`): a key set in the base scenario also
+replaces the value a ``[[cases]]`` entry or a scheme override sets for it, and
+an unknown key is an error that lists the valid keys of its table.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from shoal.errors import ShoalError
+from shoal.metrics.definitions import MetricSpec
+from shoal.scenarios.loader import LoadedScenario, bundled_names, load_scenario
+from shoal.study.runner import RunOutcome, all_runs, run_built
+from shoal.study.sweep import set_values
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+#: progress(fraction of this run done, run index, number of runs, run label)
+Progress = Callable[[float, int, int, str], None]
+
+#: the columns of ``runs.csv``
+RUNS_COLUMNS = ("case", "scheme", "label", "status", "t_diverged", "message", "wall_s")
+
+
+class OutputError(ShoalError, OSError):
+    """An output directory or file cannot be written."""
+
+
+def scenarios() -> list[str]:
+    """Names of the bundled scenarios (``shoal list``).
+
+    Examples
+    --------
+    >>> "thesis/3.7.2" in scenarios()
+    True
+    """
+    return bundled_names()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: every case and scheme, ready to :func:`run`.
+
+    Make one with :func:`load`; :meth:`with_values` returns a changed copy (a
+    ``Scenario`` never changes in place).
+
+    Attributes
+    ----------
+    loaded
+        The validated scenario (:class:`shoal.scenarios.LoadedScenario`): file, raw
+        mapping, spec and expanded cases.
+    values
+        The dotted keys set since :func:`load`, in the order they were set.
+    notes
+        Where a set key also took effect (a case's or a scheme's own value it replaced).
+
+    Examples
+    --------
+    >>> s = load("thesis/3.7.2")
+    >>> s.name, s.schemes
+    ('thesis/3.7.2', ('semi_desired', 'centralized', 'decentralized'))
+    >>> s.get("controller.lambda1")
+    1.8
+    """
+
+    loaded: LoadedScenario
+    values: Mapping[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        """The scenario's name (``[scenario] name``)."""
+        return self.loaded.name
+
+    @property
+    def source(self) -> str:
+        """The file or bundled name it was loaded from."""
+        return self.loaded.source
+
+    @property
+    def cases(self) -> tuple[str, ...]:
+        """Labels of the ``[[cases]]`` (one empty label when the scenario has none)."""
+        return tuple(c.label for c in self.loaded.cases)
+
+    @property
+    def schemes(self) -> tuple[str, ...]:
+        """Ids of the schemes every case runs."""
+        return tuple(s.id for s in self.loaded.spec.schemes)
+
+    @property
+    def raw(self) -> dict[str, Any]:
+        """A copy of the scenario mapping as written (with the set values), e.g. to save as TOML."""
+        return copy.deepcopy(self.loaded.raw)
+
+    def get(self, key: str) -> Any:
+        """The value of a dotted key in the base scenario, defaults filled in.
+
+        Parameters
+        ----------
+        key
+            A dotted key as in ``shoal sweep --grid``: ``controller.lambda1``,
+            ``faults[0].severity``.
+
+        Examples
+        --------
+        >>> load("thesis/3.7.2").get("simulation.t_final")
+        60.0
+        """
+        from shoal.study.sweep import _tokens, check_key
+
+        check_key(key, "key")
+        node: Any = self.loaded.spec.model_dump(mode="json")
+        for tok in _tokens(key):
+            try:
+                node = node[tok]
+            except (KeyError, IndexError, TypeError):
+                raise ShoalError(f"{self.source}: {key}: the scenario has no such key") from None
+        return node
+
+    def with_values(self, values: Mapping[str, Any]) -> Scenario:
+        """A copy with every dotted ``key: value`` set, validated.
+
+        The same keys and the same rules as ``shoal sweep --grid`` and ``shoal run
+        --set``: a key set here wins over the value a ``[[cases]]`` entry or a
+        scheme override gives it; list entries are indexed (``faults[0].severity``);
+        ``[scenario]``, ``[[cases]]`` and ``[monte_carlo]`` cannot be set.
+
+        Parameters
+        ----------
+        values
+            Dotted keys and their values (Python values: numbers, strings, lists).
+
+        Returns
+        -------
+        Scenario
+            A new scenario; ``self`` is unchanged.
+
+        Raises
+        ------
+        shoal.study.sweep.SweepError
+            A malformed or unknown key (the message lists the valid keys of its
+            table) or a value the scenario cannot take.
+
+        Examples
+        --------
+        >>> s = load("thesis/3.7.2").with_values({"controller.consensus_smoothing": 0.5, "simulation.t_final": 20})
+        >>> s.get("controller.consensus_smoothing"), s.values
+        (0.5, {'controller.consensus_smoothing': 0.5, 'simulation.t_final': 20})
+        >>> load("thesis/3.7.2").with_values({"controller.lambda": 2})
+        Traceback (most recent call last):
+        ...
+        shoal.study.sweep.SweepError: controller.lambda=2: unknown key 'lambda' in the controller table; its keys are: alpha1, ...
+        """
+        new = dict(values)
+        loaded, notes = set_values(self.loaded.raw, self.source, new)
+        merged = {**{k: v for k, v in self.values.items() if k not in new}, **new}
+        return Scenario(loaded, merged, (*self.notes, *notes))
+
+
+def load(scenario: str | Path) -> Scenario:
+    """Load and validate a scenario file or a bundled scenario.
+
+    Parameters
+    ----------
+    scenario
+        A ``.toml`` path or a bundled name (:func:`scenarios`), e.g. ``"thesis/3.7.2"``.
+
+    Raises
+    ------
+    shoal.errors.ScenarioError
+        The file is missing or invalid; the message names the file, the key and the fix.
+
+    Examples
+    --------
+    >>> s = load("thesis/3.7.4.1")
+    >>> s.cases, s.schemes
+    (('1', '2', '3', '4', '5'), ('semi_desired', 'centralized'))
+    """
+    return Scenario(load_scenario(scenario))
+
+
+@dataclass(frozen=True)
+class Results:
+    """Every run of a scenario, its metrics, and the writer of the ``shoal run`` files.
+
+    Attributes
+    ----------
+    scenario
+        The scenario that was run.
+    outcomes
+        One :class:`shoal.study.RunOutcome` per (case, scheme), in file order: its
+        ``result`` (:class:`shoal.sim.Result`, time series, ``.to_xarray()``) and
+        ``metrics`` (per agent and dof).
+    metric_spec
+        The metric definitions the runs were measured with (used by the figures).
+    """
+
+    scenario: Scenario
+    outcomes: tuple[RunOutcome, ...]
+    metric_spec: MetricSpec | None = None
+
+    def __len__(self) -> int:
+        return len(self.outcomes)
+
+    def __iter__(self) -> Iterator[RunOutcome]:
+        return iter(self.outcomes)
+
+    @property
+    def ok(self) -> bool:
+        """True when no run diverged."""
+        return all(o.ok for o in self.outcomes)
+
+    def outcome(self, scheme: str, case: str | None = None) -> RunOutcome:
+        """The run of ``scheme`` (in ``case``, default the first case)."""
+        case = self.scenario.cases[0] if case is None else case
+        for o in self.outcomes:
+            if o.scheme == scheme and o.case == case:
+                return o
+        have = ", ".join(f"{o.case or '-'}/{o.scheme}" for o in self.outcomes)
+        raise KeyError(f"no run of scheme {scheme!r} in case {case!r}; runs are (case/scheme): {have}")
+
+    @property
+    def metrics(self) -> pd.DataFrame:
+        """``metrics.csv`` as a DataFrame: ``case, scheme, agent, dof, metric, value`` (long format)."""
+        import pandas as pd
+
+        from shoal.study.tables import METRICS_COLUMNS, metrics_rows
+
+        return pd.DataFrame(metrics_rows(self.outcomes), columns=list(METRICS_COLUMNS))
+
+    @property
+    def runs(self) -> pd.DataFrame:
+        """``runs.csv`` as a DataFrame: one row per run with its status, divergence time and wall time."""
+        import pandas as pd
+
+        from shoal.study.tables import run_rows
+
+        return pd.DataFrame(run_rows(self.outcomes), columns=list(RUNS_COLUMNS))
+
+    @property
+    def team(self) -> pd.DataFrame:
+        """The summary of ``shoal run``: team RMS over agents and dofs per (case, scheme) and metric."""
+        import pandas as pd
+
+        from shoal.study.tables import team_table
+
+        return pd.DataFrame(team_table(self.outcomes))
+
+    def write(self, out: str | Path, *, figures: bool = True, report: bool = True) -> Path:
+        """Write the files of ``shoal run`` into ``out`` and return its path.
+
+        ``metrics.csv``, ``runs.csv``, ``timeseries.nc``, ``scenario.toml`` (the
+        scenario as run, with the set values: ``shoal run out/scenario.toml``
+        repeats it), ``figures/*.png`` and ``report.html``.
+
+        Parameters
+        ----------
+        out
+            The directory (created if needed).
+        figures, report
+            Also draw the figures and write the report.
+
+        Raises
+        ------
+        OutputError
+            ``out`` cannot be created or written.
+
+        Examples
+        --------
+        >>> import tempfile
+        >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 5}))
+        >>> out = res.write(tempfile.mkdtemp(), figures=False, report=False)
+        >>> sorted(p.name for p in out.iterdir())
+        ['metrics.csv', 'runs.csv', 'scenario.toml', 'timeseries.nc']
+        """
+        from shoal.io.outputs import write_csv, write_resolved_scenario, write_timeseries
+        from shoal.study.tables import METRICS_COLUMNS, metrics_rows, run_rows
+
+        out_dir = Path(out)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            write_resolved_scenario(out_dir / "scenario.toml", resolved_scenario(self.scenario.loaded))
+            write_csv(out_dir / "metrics.csv", metrics_rows(self.outcomes), METRICS_COLUMNS)
+            write_csv(out_dir / "runs.csv", run_rows(self.outcomes), RUNS_COLUMNS)
+            write_timeseries(out_dir / "timeseries.nc", self.outcomes)
+            if figures and self.outcomes:
+                from shoal.plots.figures import plot_case
+
+                spec = self.metric_spec if self.metric_spec is not None else all_runs(self.scenario.loaded)[0].metrics
+                for case in dict.fromkeys(o.case for o in self.outcomes):
+                    group = [o for o in self.outcomes if o.case == case]
+                    plot_case(group, spec, out_dir / "figures", case)
+            if report and self.outcomes:
+                from shoal.report.writer import write_report
+
+                write_report(out_dir)
+        except OSError as exc:
+            raise OutputError(f"cannot write {exc.filename or out_dir}: {exc.strerror}; choose a writable directory") from None
+        return out_dir
+
+
+def resolved_scenario(loaded: LoadedScenario) -> dict[str, Any]:
+    """The scenario as run: the validated spec with defaults filled in, and its ``[[cases]]``."""
+    from shoal.scenarios.schema import CaseEntry
+
+    data = loaded.spec.model_dump(mode="json")
+    cases = [CaseEntry.model_validate(c).model_dump(mode="json") for c in loaded.raw.get("cases", [])]
+    if cases:
+        data["cases"] = cases
+    else:
+        data.pop("cases", None)
+    return data
+
+
+def run(scenario: Scenario | str | Path, *, progress: Progress | None = None) -> Results:
+    """Run every case and scheme of a scenario, in file order.
+
+    Parameters
+    ----------
+    scenario
+        A :class:`Scenario`, or what :func:`load` takes.
+    progress
+        Called as ``progress(fraction_of_this_run, run_index, n_runs, label)``.
+
+    Returns
+    -------
+    Results
+        The runs, their metrics and :meth:`Results.write`.  A run that diverges is
+        kept, with ``status`` and ``t_diverged`` (``Results.ok`` is False).
+
+    Examples
+    --------
+    >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 5}))
+    >>> len(res), res.ok
+    (3, True)
+    >>> list(res.team.columns[:3])
+    ['case', 'scheme', 'label']
+    >>> res.outcome("semi_desired").result.eta.shape[1:]     # (time, agents, dofs)
+    (6, 3)
+    """
+    s = scenario if isinstance(scenario, Scenario) else load(scenario)
+    runs = all_runs(s.loaded)
+    outcomes: list[RunOutcome] = []
+    for k, built in enumerate(runs):
+        name = f"case {built.case} / {built.label}" if built.case else built.label
+        cb = None if progress is None else (lambda f, k=k, name=name: progress(f, k, len(runs), name))
+        outcomes.append(run_built(built, cb))
+    return Results(s, tuple(outcomes), runs[0].metrics if runs else None)
+
+
+def set_options(options: Sequence[str], option: str = "--set") -> dict[str, Any]:
+    """Parse ``key=value`` options (``shoal run --set``) into the mapping :meth:`Scenario.with_values` takes.
+
+    Values are TOML (``0.5``, ``true``, ``"heun"``, ``[1, 2]``; a bare word is a string).
+
+    Examples
+    --------
+    >>> set_options(["controller.lambda1=4", 'simulation.integrator="heun"'])
+    {'controller.lambda1': 4, 'simulation.integrator': 'heun'}
+    """
+    from shoal.study.sweep import SweepError, parse_assignment
+
+    values: dict[str, Any] = {}
+    for text in options:
+        key, value = parse_assignment(text, option)
+        if key in values:
+            raise SweepError(f"{option} {key}: given twice; give each key once")
+        values[key] = value
+    return values
