@@ -32,6 +32,7 @@ def reproduce_cmd(
     from shoal.reproduce.compare import compare_scenario, load_thesis_tables, summarize
     from shoal.reproduce.report import reproduction_markdown
     from shoal.scenarios.loader import bundled_names, load_scenario
+    from shoal.sim.kernel_cache import cold_start_notice
     from shoal.study.runner import all_runs, run_built
 
     values = load_thesis_tables()
@@ -50,8 +51,10 @@ def reproduce_cmd(
     claims = []
     bar = progress(console, quiet)
     outcomes_by: dict[str, list[Any]] = {}
+    runs_by = {name: all_runs(load_scenario(name)) for name in scenarios}
+    if notice := cold_start_notice(r for runs in runs_by.values() for r in runs):
+        console.print(notice, markup=False)
     with bar:
-        runs_by = {name: all_runs(load_scenario(name)) for name in scenarios}
         task = bar.add_task("reproduce", total=sum(len(r) for r in runs_by.values()))
         for name, runs in runs_by.items():
             outcomes = []

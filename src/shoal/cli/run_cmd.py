@@ -32,6 +32,7 @@ def run_cmd(
     """
     from shoal.io.outputs import write_csv, write_resolved_scenario, write_timeseries
     from shoal.scenarios.loader import load_scenario
+    from shoal.sim.kernel_cache import cold_start_notice
     from shoal.study.runner import RunOutcome, all_runs, run_built
     from shoal.study.tables import METRICS_COLUMNS, metrics_rows, run_rows, team_table
 
@@ -56,6 +57,8 @@ def run_cmd(
         write_csv(out_dir / "metrics.csv", metrics_rows(outcomes), METRICS_COLUMNS)
         write_csv(out_dir / "runs.csv", run_rows(outcomes), run_cols)
 
+    if notice := cold_start_notice(runs):
+        console.print(notice, markup=False)
     interrupted = False
     bar = progress(console, quiet)
     try:

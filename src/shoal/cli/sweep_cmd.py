@@ -129,6 +129,8 @@ def sweep_cmd(
     diverged or raised (recorded in runs/), 130 interrupted (finished runs kept).
     """
     from shoal.scenarios.loader import load_scenario
+    from shoal.sim.kernel_cache import cold_start_notice
+    from shoal.study.runner import all_runs
     from shoal.study.store import StoreError
     from shoal.study.sweep import plan_sweep, run_sweep
 
@@ -154,6 +156,8 @@ def sweep_cmd(
         raise _fail(str(exc)) from None
     for note in plan.notes:
         console.print(f"[dim]note: {note}[/]")
+    if notice := cold_start_notice(all_runs(loaded)):
+        console.print(notice, markup=False)
     progress = Progress(
         TextColumn("{task.description}"),
         BarColumn(),

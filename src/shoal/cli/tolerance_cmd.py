@@ -32,6 +32,8 @@ def tolerance_cmd(
     """
     from shoal.io.outputs import write_csv
     from shoal.scenarios.loader import load_scenario
+    from shoal.sim.kernel_cache import cold_start_notice
+    from shoal.study.runner import all_runs
     from shoal.study.tolerance import RecoveryCriterion, analyse, boundaries_markdown
 
     if vary not in ("detection_delay", "severity_error", "isolation"):
@@ -57,6 +59,8 @@ def tolerance_cmd(
     out_dir = out if out is not None else default_out(loaded.name + "-tolerance")
     out_dir.mkdir(parents=True, exist_ok=True)
     console = _console()
+    if notice := cold_start_notice(all_runs(loaded)):
+        console.print(notice, markup=False)
     try:
         with console.status("searching ...") as status:
             rows = analyse(

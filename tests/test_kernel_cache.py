@@ -1,0 +1,63 @@
+"""The cold-start notice: which kernel a run needs, and the cache check that compiles nothing."""
+
+from __future__ import annotations
+
+import importlib
+
+import pytest
+
+from shoal.scenarios.loader import bundled_names, load_scenario
+from shoal.sim import fast, kernel_cache, simulate, throughput
+from shoal.study.runner import all_runs
+
+simulate_module = importlib.import_module("shoal.sim.simulate")  # the module, not the function of that name
+
+pytest.importorskip("numba")
+
+
+class _Used(Exception):
+    pass
+
+
+def _engine_used(run: object, monkeypatch: pytest.MonkeyPatch) -> str | None:
+    """The engine ``simulate`` picks for a built run (each path replaced by a raise: nothing is simulated)."""
+
+    def raiser(name: str):  # type: ignore[no-untyped-def]
+        def f(*args: object, **kwargs: object) -> None:
+            raise _Used(name)
+
+        return f
+
+    monkeypatch.setattr(throughput, "simulate_many", raiser("simd"))
+    monkeypatch.setattr(fast, "simulate_fast", raiser("scalar"))
+    monkeypatch.setattr(simulate_module, "_simulate_fixed", raiser("numpy"))
+    monkeypatch.setattr(simulate_module, "_simulate_adaptive", raiser("numpy"))
+    try:
+        simulate(run.problem, integrator=run.integrator, engine=run.engine)  # type: ignore[attr-defined]
+    except _Used as used:
+        return None if str(used) == "numpy" else str(used)
+    raise AssertionError("simulate ran no engine")
+
+
+@pytest.mark.parametrize("name", bundled_names())
+def test_planned_kernel_is_the_one_simulate_uses(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    for run in all_runs(load_scenario(name)):
+        planned = kernel_cache.planned_kernel(run.problem, run.integrator, run.engine)
+        with monkeypatch.context() as m:
+            assert _engine_used(run, m) == planned, run.label
+
+
+def test_the_cache_check_compiles_nothing() -> None:
+    before = dict(fast._build_kernel().overloads)
+    assert isinstance(kernel_cache.is_cached("scalar"), bool)
+    assert dict(fast._build_kernel().overloads) == before
+
+
+def test_the_notice_names_the_cold_kernels(monkeypatch: pytest.MonkeyPatch) -> None:
+    runs = all_runs(load_scenario("thesis/3.7.2")) + all_runs(load_scenario("thesis/4.3.2"))
+    monkeypatch.setattr(kernel_cache, "is_cached", lambda k: k == "simd")
+    assert kernel_cache.cold_start_notice(runs) == ("compiling the simulation kernel (scalar; first run only, about 30 s) ...")
+    monkeypatch.setattr(kernel_cache, "is_cached", lambda k: False)
+    assert "(simd, scalar; first run only, about 60 s)" in str(kernel_cache.cold_start_notice(runs))
+    monkeypatch.setattr(kernel_cache, "is_cached", lambda k: True)
+    assert kernel_cache.cold_start_notice(runs) is None
