@@ -22,7 +22,9 @@ def run_cmd(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
     set_: Annotated[
         list[str] | None,
-        typer.Option("--set", "-s", help="key=value: set a dotted scenario key (TOML value), as sweep --grid; repeatable"),
+        typer.Option(
+            "--set", "-s", metavar="KEY=VALUE", help="Set a dotted scenario key to a TOML value, as sweep --grid; repeatable"
+        ),
     ] = None,
 ) -> None:
     """Run every case and scheme of SCENARIO and write metrics, time series, figures and report.html.
