@@ -5,7 +5,7 @@ dotted keys as ``shoal run --set`` / ``shoal sweep --grid`` do, run every case
 and scheme, write the outputs.
 
 >>> import shoal
->>> s = shoal.load("thesis/3.7.2").with_values({"controller.consensus_smoothing": 0.5, "simulation.t_final": 5})
+>>> s = shoal.load("thesis/3.7.2").with_values({"controller.consensus_smoothing": 0.5, "simulation.t_final": 2})
 >>> res = shoal.run(s)
 >>> res.ok, sorted(res.team["scheme"])
 (True, ['centralized', 'decentralized', 'semi_desired'])

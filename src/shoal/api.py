@@ -287,7 +287,7 @@ class Results:
         Examples
         --------
         >>> import tempfile
-        >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 5}))
+        >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 2}))
         >>> out = res.write(tempfile.mkdtemp(), figures=False, report=False)
         >>> sorted(p.name for p in out.iterdir())
         ['metrics.csv', 'runs.csv', 'scenario.toml', 'timeseries.nc']
@@ -349,7 +349,7 @@ def run(scenario: Scenario | str | Path, *, progress: Progress | None = None) ->
 
     Examples
     --------
-    >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 5}))
+    >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 2}))
     >>> len(res), res.ok
     (3, True)
     >>> list(res.team.columns[:3])
