@@ -125,11 +125,11 @@ class Scenario:
         >>> load("thesis/3.7.2").get("simulation.t_final")
         60.0
         """
-        from shoal.study.sweep import _tokens, check_key
+        from shoal.study.sweep import check_key, key_path
 
         check_key(key, "key")
         node: Any = self.loaded.spec.model_dump(mode="json")
-        for tok in _tokens(key):
+        for tok in key_path(key):
             try:
                 node = node[tok]
             except (KeyError, IndexError, TypeError):

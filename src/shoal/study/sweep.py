@@ -182,7 +182,7 @@ def unknown_key_message(key: str) -> str | None:
     """
     model: Any = ScenarioSpec
     path: list[str] = []
-    for name in (t for t in _tokens(key) if isinstance(t, str)):
+    for name in (t for t in key_path(key) if isinstance(t, str)):
         fields = model.model_fields
         if name not in fields:
             table = f"the {'.'.join(path)} table" if path else "the scenario"
@@ -253,7 +253,14 @@ def parse_grid(options: Sequence[str]) -> list[GridAxis]:
 # --------------------------------------------------------------------------------------------------------------
 # applying values to a raw scenario
 # --------------------------------------------------------------------------------------------------------------
-def _tokens(key: str) -> list[str | int]:
+def key_path(key: str) -> list[str | int]:
+    """The table names and list indices of a dotted key that passed :func:`check_key`.
+
+    Examples
+    --------
+    >>> key_path("schemes[1].controller.lambda1")
+    ['schemes', 1, 'controller', 'lambda1']
+    """
     out: list[str | int] = []
     for part in key.split("."):
         m = _SEGMENT.match(part)
@@ -268,7 +275,7 @@ def _set_path(data: dict[str, Any], key: str, value: Any, source: str) -> None:
     if "[" not in key:
         set_dotted(data, key, value, source=source, where=key)
         return
-    tokens = _tokens(key)
+    tokens = key_path(key)
     node: Any = data
     for k, tok in enumerate(tokens):
         last = k == len(tokens) - 1
