@@ -25,6 +25,12 @@ def run_cmd(
     ] = False,
     plain: Annotated[bool, typer.Option("--plain", help="Summary as tab-separated text for scripts (no progress bar)")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Summary as one JSON object on stdout (no progress bar)")] = False,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set", "-s", metavar="KEY=VALUE", help="Set a dotted scenario key to a TOML value, as sweep --grid; repeatable"
+        ),
+    ] = None,
 ) -> None:
     """Run every case and scheme of SCENARIO and write metrics, time series, figures and report.html.
 
@@ -34,6 +40,7 @@ def run_cmd(
     """
     from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_resolved_scenario, write_timeseries
     from shoal.scenarios.loader import load_scenario
+    from shoal.sim.kernel_cache import cold_start_notice
     from shoal.study.runner import RunOutcome, all_runs, run_built
     from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
 
@@ -43,6 +50,8 @@ def run_cmd(
         raise fail(str(exc)) from None
     try:
         loaded = load_scenario(scenario)
+        if set_:
+            loaded = _with_set(loaded, set_)
         runs = all_runs(loaded)
     except ShoalError as exc:
         raise fail(str(exc)) from None
@@ -61,6 +70,8 @@ def run_cmd(
         write_csv(out_dir / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
         written["runs.csv"] = None
 
+    if notice := cold_start_notice(runs):
+        console.print(notice, markup=False)
     interrupted = False
     bar = progress(console, quiet or mode != "rich")
     try:
@@ -146,6 +157,17 @@ def _existing(out_dir: Path, written: dict[str, None]) -> list[str]:
         elif (out_dir / name).is_file():
             files.append(name)
     return files
+
+
+def _with_set(loaded: Any, options: list[str]) -> Any:
+    """``--set key=value`` options applied as ``shoal sweep --grid`` applies a grid point (shoal.api)."""
+    from shoal.api import set_options
+    from shoal.study.sweep import set_values
+
+    changed, notes = set_values(loaded.raw, loaded.source, set_options(options), option="--set")
+    for note in notes:
+        _console().print(f"note: {note}", markup=False, highlight=False)
+    return changed
 
 
 def _resolved(loaded: Any) -> dict[str, Any]:

@@ -140,6 +140,8 @@ def sweep_cmd(
     """
     from shoal.scenarios.loader import load_scenario
     from shoal.scenarios.preflight import check_memory
+    from shoal.sim.kernel_cache import cold_start_notice
+    from shoal.study.runner import all_runs
     from shoal.study.store import StoreError
     from shoal.study.sweep import plan_sweep, run_sweep
 
@@ -181,6 +183,8 @@ def sweep_cmd(
     writable_dir(out)
     for note in plan.notes:
         console.print(f"[dim]note: {esc(note)}[/]")
+    if notice := cold_start_notice(all_runs(loaded)):
+        console.print(notice, markup=False)
     progress = Progress(
         TextColumn("{task.description}"),
         BarColumn(),

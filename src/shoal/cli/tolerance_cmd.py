@@ -42,6 +42,8 @@ def tolerance_cmd(
     """
     from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_text
     from shoal.scenarios.loader import load_scenario
+    from shoal.sim.kernel_cache import cold_start_notice
+    from shoal.study.runner import all_runs
     from shoal.study.tolerance import TOLERANCE_COLUMNS, RecoveryCriterion, analyse, boundaries_markdown, boundary_rows
 
     try:
@@ -75,6 +77,8 @@ def tolerance_cmd(
         raise fail(str(exc)) from None
     console = _console()
     status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
+    if notice := cold_start_notice(all_runs(loaded)):
+        status_console.print(notice, markup=False)
     try:
         with status_console.status("searching ...") as status:
             rows = analyse(
