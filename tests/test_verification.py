@@ -48,3 +48,32 @@ def test_sampling_period_limit_through_the_scenario() -> None:
     c = load_check("verify/consensus-delay", {"simulation.dt": 0.01})
     (row,) = comm_tolerance(c, "broadcast_period", half_dt=False)
     assert row.boundary == pytest.approx(0.5, rel=0.02)
+
+
+def test_tolerance_command_on_a_verification_file(tmp_path) -> None:
+    """``shoal tolerance FILE --vary comm_delay`` writes the usual outputs with theory beside the limit."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from shoal.cli.main import app
+
+    text = (
+        '[scenario]\nname = "verify/ring4"\n[model]\nkind = "first-order-consensus"\n'
+        '[graph]\nshape = "ring"\nn = 4\n[network]\nmodel = "acoustic"\ndelay_self = true\n'
+        "[simulation]\nt_final = 50.0\ndt = 0.02\n[tolerance]\ncomm_delay = [0.3, 0.5]\nrelative_tolerance = 0.01\n"
+    )
+    scen = tmp_path / "ring4.toml"
+    scen.write_text(text, encoding="utf-8")
+    out = tmp_path / "tol"
+    res = CliRunner().invoke(app, ["tolerance", str(scen), "--vary", "comm_delay", "--out", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.stdout)
+    assert data["files"] == ["tolerance.csv", "tolerance.md", "tolerance.png"]
+    assert all((out / f).is_file() for f in data["files"])
+    rows = data["tables"]["tolerance"]["rows"]
+    assert len(rows) == 2 and all("Olfati-Saber" in r["thesis"] for r in rows)
+    for r in rows:
+        assert r["boundary"] == pytest.approx(consensus_delay_bound(load_check(str(scen)).laplacian), rel=0.02)
+    bad = CliRunner().invoke(app, ["tolerance", "thesis/4.3.3.2", "--vary", "comm_delay"])
+    assert bad.exit_code == 2 and "verification scenarios" in bad.output

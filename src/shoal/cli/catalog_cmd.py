@@ -51,7 +51,16 @@ def list_cmd(
         ],
         rows,
     )
-    emit(_console(), [table], mode)
+    from shoal.scenarios.verification import load_check, verification_names
+
+    checks = [load_check(name) for name in verification_names()]
+    verify = TableData(
+        "verification",
+        "Verification scenarios: a block against theory (run with `shoal tolerance NAME --vary comm_delay`)",
+        [Column("name", "name"), Column("model", "model"), Column("description", "description", fold=True)],
+        [{"name": c.name, "model": c.spec.model.kind, "description": c.spec.scenario.description} for c in checks],
+    )
+    emit(_console(), [table, verify], mode)
 
 
 def vehicles_table() -> tuple[TableData, list[dict[str, Any]]]:

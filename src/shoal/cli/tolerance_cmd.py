@@ -18,7 +18,10 @@ from shoal.errors import ShoalError
 
 def tolerance_cmd(
     scenario: Annotated[str, typer.Argument(help="A fault scenario file or bundled name, e.g. thesis/4.3.3.2")],
-    vary: Annotated[str, typer.Option("--vary", help="detection_delay | severity_error | isolation")],
+    vary: Annotated[
+        str,
+        typer.Option("--vary", help="detection_delay | severity_error | isolation; verify/...: comm_delay | broadcast_period"),
+    ],
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory")] = None,
     case: Annotated[str | None, typer.Option("--case", help="Scenario case label (default: the first)")] = None,
     severities: Annotated[str, typer.Option("--severities", help="detection_delay: severities to test")] = "0.8,0.85,0.9,0.95",
@@ -42,6 +45,7 @@ def tolerance_cmd(
     """
     from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_text
     from shoal.scenarios.loader import load_scenario
+    from shoal.scenarios.verification import is_verification
     from shoal.sim.kernel_cache import cold_start_notice
     from shoal.study.runner import all_runs
     from shoal.study.tolerance import TOLERANCE_COLUMNS, RecoveryCriterion, analyse, boundaries_markdown, boundary_rows
@@ -50,8 +54,19 @@ def tolerance_cmd(
         mode = output_mode(plain, as_json)
     except ValueError as exc:
         raise fail(str(exc)) from None
+    if is_verification(scenario):
+        _verification(scenario, vary, out, force, mode)
+        return
+    if vary in COMM_VARY:
+        raise fail(
+            f"--vary {vary} applies to the verification scenarios (verify/..., `shoal list`) for now: "
+            "the network block is not yet part of the closed loop of the AUV schemes"
+        )
     if vary not in ("detection_delay", "severity_error", "isolation"):
-        raise fail(f"--vary must be detection_delay, severity_error or isolation, got {vary!r}")
+        raise fail(
+            f"--vary must be detection_delay, severity_error or isolation "
+            f"(comm_delay or broadcast_period for verify/...), got {vary!r}"
+        )
     if refine not in ("half_dt", "adaptive"):
         raise fail(f"--refine must be half_dt or adaptive, got {refine!r}")
     try:
@@ -111,6 +126,69 @@ def tolerance_cmd(
             [table],
             mode,
             {"scenario": loaded.name, "vary": vary, "criterion": criterion, "out": str(out_dir), "files": files},
+        )
+        return
+    emit(console, [table], mode)
+    if mode == "plain":
+        console.file.write(f"# {criterion}\n# wrote {out_dir}: {', '.join(files)}\n")
+        return
+    console.print(Text(criterion, style="dim"))
+    console.print(Text("wrote ") + Text(str(out_dir), style="bold") + Text(f": {', '.join(files)}"))
+
+
+COMM_VARY = ("comm_delay", "broadcast_period")
+
+
+def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode: Any) -> None:
+    """``shoal tolerance verify/...``: the communication limits of a verification scenario beside theory."""
+    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_text
+    from shoal.scenarios.verification import load_check
+    from shoal.study.comm_tolerance import comm_tolerance
+    from shoal.study.tolerance import TOLERANCE_COLUMNS, boundary_rows
+
+    if vary not in COMM_VARY:
+        raise fail(f"a verification scenario varies comm_delay or broadcast_period, got --vary {vary!r}")
+    try:
+        check = load_check(scenario)
+    except ShoalError as exc:
+        raise fail(str(exc)) from None
+    out_dir = out if out is not None else default_out(check.name + "-tolerance")
+    try:
+        prepare_output_dir(out_dir, force=force)
+    except OutputDirError as exc:
+        raise fail(str(exc)) from None
+    console = _console()
+    status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
+    with status_console.status("searching ...") as status:
+        rows = comm_tolerance(check, vary, progress=lambda msg: status.update(esc(msg)))  # type: ignore[arg-type]
+    criterion = (
+        "converges: the envelope of the largest distance from the fleet mean decays "
+        f"(fitted exponential rate < 0 over the last 70 % of a {check.spec.simulation.t_final:g} s run)"
+    )
+    write_csv(out_dir / "tolerance.csv", boundary_rows(rows), TOLERANCE_COLUMNS)
+    lines = [
+        f"# Tolerance analysis: {check.name} ({vary})",
+        "",
+        criterion,
+        "",
+        "| integration | limit found (s) | theory (s) | note |",
+    ]
+    lines.append("| --- | --- | --- | --- |")
+    for r in rows:
+        theory = "—" if r.thesis is None else f"{r.thesis.value:.5g} ({r.thesis.printed})"
+        lines.append(f"| {r.dt} | {r.boundary:.5g} | {theory} | {r.note} |")
+    write_text(out_dir / "tolerance.md", "\n".join(lines) + "\n")
+    from shoal.plots.figures import plot_tolerance
+
+    plot_tolerance(rows, out_dir / "tolerance.png", f"{check.name}: {vary}")
+    table = tolerance_table(rows, f"{check.name}: tolerance to {vary.replace('_', ' ')}, shoal beside theory")
+    files = ["tolerance.csv", "tolerance.md", "tolerance.png"]
+    if mode == "json":
+        emit(
+            console,
+            [table],
+            mode,
+            {"scenario": check.name, "vary": vary, "criterion": criterion, "out": str(out_dir), "files": files},
         )
         return
     emit(console, [table], mode)

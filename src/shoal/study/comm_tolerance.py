@@ -16,7 +16,7 @@ from shoal.network.params import NetworkParams
 from shoal.network.theory import consensus_delay_bound, sampled_consensus_bound
 from shoal.network.verify import stability_limit
 from shoal.scenarios.verification import LoadedCheck
-from shoal.study.tolerance import Boundary
+from shoal.study.tolerance import Boundary, PublishedLimit
 
 CommVary = Literal["comm_delay", "broadcast_period"]
 
@@ -87,7 +87,11 @@ def comm_tolerance(
             rel_tol=check.spec.tolerance.relative_tolerance,
             seed=check.spec.initial.seed,
         )
-        note = "" if theory is None else f"theory {theory:.5g} s ({(found - theory) / theory:+.2%})"
+        note = "" if theory is None else f"{(found - theory) / theory:+.2%} from theory"
+        limit = None
+        if theory is not None:
+            formula = "pi / (2 lambda_max)" if vary == "comm_delay" else "2 / lambda_max"
+            limit = PublishedLimit(theory, "s", formula, "Olfati-Saber & Murray 2004" if vary == "comm_delay" else "ZOH theory")
         rows.append(
             Boundary(
                 analysis=vary,
@@ -99,6 +103,8 @@ def comm_tolerance(
                 searched_range=(lo, hi),
                 runs=counter["runs"],
                 note=note,
+                unit="s",
+                thesis=limit,
             )
         )
     return rows
