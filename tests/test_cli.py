@@ -56,9 +56,13 @@ def test_list_for_scripts() -> None:
     rows = json.loads(res.stdout)["tables"]["scenarios"]["rows"]
     assert [r["name"] for r in rows] == bundled_names()
     assert all(r["description"] for r in rows)
+    from shoal.scenarios.verification import verification_names
+
+    assert [r["name"] for r in json.loads(res.stdout)["tables"]["verification"]["rows"]] == verification_names()
     plain = runner.invoke(app, ["list", "--plain"]).stdout.splitlines()
     assert plain[1] == "name\tcases\tschemes\tdescription"
-    assert [line.split("\t")[0] for line in plain[2:]] == bundled_names()
+    n = len(bundled_names())
+    assert [line.split("\t")[0] for line in plain[2 : 2 + n]] == bundled_names()
     both = runner.invoke(app, ["list", "--plain", "--json"])
     assert both.exit_code == 2 and "Traceback" not in both.output
 
