@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.text import Text
 
 from shoal import __version__
-from shoal.cli import catalog_cmd, report_cmd, reproduce_cmd, run_cmd, sweep_cmd, tolerance_cmd
+from shoal.cli import calibrate_cmd, catalog_cmd, report_cmd, reproduce_cmd, run_cmd, sweep_cmd, tolerance_cmd
 from shoal.cli.common import EXIT_INPUT
 from shoal.errors import ShoalError
 
@@ -42,6 +42,7 @@ tolerance_cmd.register(app)
 reproduce_cmd.register(app)
 sweep_cmd.register(app)
 report_cmd.register(app)
+calibrate_cmd.register(app)
 
 
 def run() -> None:

@@ -18,6 +18,7 @@ from importlib import resources
 
 import numpy as np
 
+from shoal.errors import ScenarioError
 from shoal.metrics.definitions import team_rms
 from shoal.sim.result import DOF_EARTH
 from shoal.study.runner import RunOutcome
@@ -69,16 +70,30 @@ class ComparisonRow:
     note: str
 
 
+TABLE_COLUMNS = ("table", "scenario", "case", "scheme", "agent", "dof", "metric", "value", "note")
+
+
+def read_tables(text: str, source: str = "thesis_tables.csv") -> list[ThesisValue]:
+    """Published numbers from CSV text in the ``thesis_tables.csv`` layout (any paper's tables)."""
+    rows = list(csv.DictReader(text.splitlines()))
+    if rows and set(TABLE_COLUMNS) - set(rows[0]):
+        missing = ", ".join(sorted(set(TABLE_COLUMNS) - set(rows[0])))
+        raise ScenarioError(f"missing column(s) {missing}; the header is {','.join(TABLE_COLUMNS)}", source=source)
+    out = []
+    for k, r in enumerate(rows, start=2):
+        try:
+            value = float(r["value"])
+        except (TypeError, ValueError):
+            raise ScenarioError(f"line {k}: value {r['value']!r} is not a number", source=source) from None
+        keys = (r["table"], r["scenario"], r["case"], r["scheme"], r["agent"], r["dof"], r["metric"])
+        out.append(ThesisValue(*keys, value, r["note"]))
+    return out
+
+
 def load_thesis_tables() -> list[ThesisValue]:
     """Every transcribed number of the thesis' result tables."""
     text = resources.files("shoal.reproduce").joinpath("thesis_tables.csv").read_text(encoding="utf-8")
-    rows = csv.DictReader(text.splitlines())
-    return [
-        ThesisValue(
-            r["table"], r["scenario"], r["case"], r["scheme"], r["agent"], r["dof"], r["metric"], float(r["value"]), r["note"]
-        )
-        for r in rows
-    ]
+    return read_tables(text)
 
 
 def _shoal_value(outcome: RunOutcome, agent: str, dof: str, metric: str) -> float:

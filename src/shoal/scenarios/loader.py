@@ -3,12 +3,18 @@
 ``load_scenario("thesis/3.7.2")`` reads a bundled scenario,
 ``load_scenario("my.toml")`` a file.  Errors become :class:`ScenarioError`
 naming the file, the dotted key and the fix.
+
+A scenario may ``include = ["overlay.toml", "overlays/reading-2026-12"]``
+scenario *overlays*: partial scenarios whose tables are merged over the
+scenario's own (see :func:`apply_overlay`); ``load_scenario(..., overlays=...)``
+adds more after the file's own includes.
 """
 
 from __future__ import annotations
 
 import copy
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -21,6 +27,25 @@ from shoal.scenarios.schema import CaseEntry, ScenarioSpec
 from shoal.scenarios.validation import validation_to_error
 
 BUNDLED_PACKAGE = "shoal.scenarios.data"
+#: Folder of the bundled overlays (``include = ["overlays/NAME"]``); not scenarios.
+OVERLAY_GROUP = "overlays"
+#: Top-level key of a scenario that lists the overlays it includes.
+INCLUDE_KEY = "include"
+#: Tables an overlay may set (``[overlay]`` holds its description only).
+OVERLAY_TABLES = (
+    "simulation",
+    "uncertainty",
+    "graph",
+    "formation",
+    "reference",
+    "controller",
+    "metrics",
+    "fault_model",
+    "fdi",
+    "ftc",
+    "schemes",
+    "overlay",
+)
 
 
 @dataclass(frozen=True)
@@ -52,7 +77,7 @@ def bundled_names() -> list[str]:
     root = resources.files(BUNDLED_PACKAGE)
     names: list[str] = []
     for group in sorted(root.iterdir(), key=lambda p: p.name):
-        if group.is_dir() and not group.name.startswith("_"):
+        if group.is_dir() and not group.name.startswith("_") and group.name != OVERLAY_GROUP:
             for f in sorted(group.iterdir(), key=lambda p: p.name):
                 if f.name.endswith(".toml"):
                     names.append(f"{group.name}/{f.name[:-5]}")
@@ -143,8 +168,112 @@ def expand_cases(raw: dict[str, Any], source: str) -> tuple[CaseSpec, ...]:
     return tuple(out)
 
 
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def read_overlay(ref: str, including: str | None = None) -> tuple[dict[str, Any], str]:
+    """Read an overlay: a bundled name (``overlays/NAME``) or a ``.toml`` path.
+
+    A relative path is taken relative to the directory of the ``including``
+    scenario file (when it is a file), else to the working directory.
+    """
+    if not ref.endswith(".toml"):
+        group, _, name = ref.partition("/")
+        res = resources.files(BUNDLED_PACKAGE).joinpath(group, f"{name}.toml")
+        if group != OVERLAY_GROUP or not name or not res.is_file():
+            raise ScenarioError(
+                f"unknown overlay {ref!r}; give a .toml path or a bundled overlay name 'overlays/NAME'",
+                source=including or ref,
+                key=INCLUDE_KEY,
+            )
+        text, origin = res.read_text(encoding="utf-8"), ref
+    else:
+        path = Path(ref)
+        if not path.is_absolute() and including is not None and Path(including).is_file():
+            path = Path(including).parent / path
+        if not path.is_file():
+            raise ScenarioError(
+                f"no such overlay file {str(path)!r}; give an existing .toml path (relative to the scenario file)",
+                source=including or ref,
+                key=INCLUDE_KEY,
+            )
+        text, origin = path.read_text(encoding="utf-8"), str(path)
+    data = parse_toml(text, origin)
+    bad = sorted(k for k in data if k not in OVERLAY_TABLES)
+    if bad:
+        raise ScenarioError(
+            f"an overlay may set only {', '.join(OVERLAY_TABLES)}, not {bad[0]!r}; move it to the scenario file",
+            source=origin,
+            key=bad[0],
+        )
+    for k, v in data.items():
+        if not isinstance(v, dict):
+            raise ScenarioError(f"{k!r} must be a table ([{k}])", source=origin, key=k)
+    for sid, table in (data.get("schemes") or {}).items():
+        if not isinstance(table, dict):
+            raise ScenarioError(
+                f"schemes.{sid} must be a table of that scheme's overrides, e.g. [schemes.{sid}.controller]",
+                source=origin,
+                key=f"schemes.{sid}",
+            )
+    return data, origin
+
+
+def apply_overlay(raw: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
+    """``raw`` with an overlay merged over it (a new mapping).
+
+    Each table of the overlay is merged key by key over the scenario's table
+    of the same name (nested tables recursively): the overlay replaces the
+    scenario's *base* values; ``[[cases]]`` and per-scheme overrides of the
+    scenario still apply on top.  ``[schemes.ID]`` tables (e.g.
+    ``[schemes.centralized.controller]``) are merged into the ``[[schemes]]``
+    entry with that id, so they win over that scheme's own overrides; an id
+    the scenario does not run is ignored, which lets one overlay serve every
+    scenario.
+    """
+    out = copy.deepcopy(raw)
+    for table, values in overlay.items():
+        if table == "overlay":
+            continue
+        if table == "schemes":
+            for entry in out.get("schemes") or []:
+                if isinstance(entry, dict) and entry.get("id") in values:
+                    entry.update(_merge(entry, values[entry["id"]]))
+            continue
+        base = out.get(table)
+        out[table] = _merge(base, values) if isinstance(base, dict) else copy.deepcopy(values)
+    return out
+
+
+def resolve_includes(raw: dict[str, Any], source: str, overlays: Sequence[str] = ()) -> dict[str, Any]:
+    """Merge the scenario's ``include`` overlays, in order, then ``overlays``; drop the key."""
+    refs = raw.get(INCLUDE_KEY, [])
+    if isinstance(refs, str):
+        refs = [refs]
+    if not isinstance(refs, list) or not all(isinstance(r, str) for r in refs):
+        raise ScenarioError(
+            'include must be a list of overlay files or names, e.g. include = ["overlays/reading-2026-12"]',
+            source=source,
+            key=INCLUDE_KEY,
+        )
+    out = {k: v for k, v in raw.items() if k != INCLUDE_KEY}
+    for ref in [*refs, *overlays]:
+        data, _ = read_overlay(ref, source)
+        out = apply_overlay(out, data)
+    return out
+
+
 def load_raw(raw: dict[str, Any], source: str = "<scenario>") -> LoadedScenario:
-    """Validate an already-parsed scenario mapping (also used by sweeps)."""
+    """Validate an already-parsed scenario mapping (also used by sweeps); resolves its ``include``."""
+    if INCLUDE_KEY in raw:
+        raw = resolve_includes(raw, source)
     spec = validate(raw, source)
     cases = expand_cases(raw, source)
     from shoal.scenarios.build import check_buildable
@@ -154,8 +283,19 @@ def load_raw(raw: dict[str, Any], source: str = "<scenario>") -> LoadedScenario:
     return LoadedScenario(source, raw, spec, cases)
 
 
-def load_scenario(source: str | Path) -> LoadedScenario:
-    """Load a scenario file or bundled scenario by name and validate every case."""
+def read_raw(source: str | Path, overlays: Sequence[str] = ()) -> tuple[dict[str, Any], str]:
+    """The parsed scenario with its includes and ``overlays`` merged, and its origin."""
     text, origin = _read_text(str(source))
     raw = parse_toml(text, origin)
+    return resolve_includes(raw, origin, overlays), origin
+
+
+def load_scenario(source: str | Path, overlays: Sequence[str] = ()) -> LoadedScenario:
+    """Load a scenario file or bundled scenario by name and validate every case.
+
+    ``overlays`` (files or bundled overlay names) are merged after the
+    scenario's own ``include`` list; ``LoadedScenario.raw`` is the merged
+    mapping, so sweeps vary the scenario as it is run.
+    """
+    raw, origin = read_raw(source, overlays)
     return load_raw(raw, origin)
