@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from functools import partial
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -108,7 +109,7 @@ def calibrate_cmd(
                 sources,
                 targets,
                 params,
-                compare_scenario,
+                partial(compare_scenario, reference=values),
                 fixed=fixed,
                 cv=cv,  # type: ignore[arg-type]
                 folds=folds,

@@ -4,6 +4,10 @@ Each claim is a sentence paraphrased from the thesis with the section it
 comes from, and a test on the metrics of the bundled scenario; it reports
 whether it holds and the numbers behind the verdict.  "Team" values are the
 RMS over agents (and dofs where stated), as in the thesis' team tables.
+
+"A is lower than B" holds only when A is lower by more than
+:data:`CLAIM_MARGIN` of B (never within rounding); the evidence prints the
+margin found, ``(B - A) / |B|``, for every comparison.
 """
 
 from __future__ import annotations
@@ -16,9 +20,33 @@ from dataclasses import dataclass
 import numpy as np
 
 from shoal.metrics.definitions import team_rms
+from shoal.reproduce.compare import ABS_FLOOR
 from shoal.study.runner import RunOutcome
 
 Outcomes = dict[tuple[str, str], RunOutcome]
+
+#: Relative margin by which A must be below B for "A is lower than B" to hold.
+CLAIM_MARGIN = 0.01
+
+
+def margin(a: float, b: float) -> float:
+    """How much lower ``a`` is than ``b``, relative to ``b``: (b - a) / |b| (NaN if undefined)."""
+    if not (math.isfinite(a) and math.isfinite(b)) or b == 0:
+        return math.nan
+    return (b - a) / abs(b)
+
+
+def lower(a: float, b: float) -> bool:
+    """``a`` is lower than ``b`` by more than :data:`CLAIM_MARGIN`."""
+    m = margin(a, b)
+    return math.isfinite(m) and m > CLAIM_MARGIN
+
+
+def _chain(vals: dict[str, float], order: Sequence[str]) -> tuple[bool, str]:
+    """Does ``vals[order[0]] < vals[order[1]] < ...`` hold with the margin; and the margins found."""
+    pairs = list(itertools.pairwise(order))
+    ok = all(lower(vals[a], vals[b]) for a, b in pairs)
+    return ok, "; margins " + ", ".join(f"{a} < {b}: {margin(vals[a], vals[b]):+.1%}" for a, b in pairs)
 
 
 @dataclass(frozen=True)
@@ -36,6 +64,13 @@ def _team(o: RunOutcome, metric: str, dofs: slice | list[int] = slice(None)) -> 
     return float(team_rms(np.asarray(v).reshape(-1), axis=0))
 
 
+def _team_recovery(o: RunOutcome, faulty: list[int]) -> float:
+    """The thesis' team recovery time: RMS over the faulty agents' cells, its "~0" cells left out (Table 4.11)."""
+    v = np.asarray(o.metrics["recovery_time"][faulty], dtype=float).reshape(-1)
+    v = v[~(np.abs(v) <= ABS_FLOOR["recovery_time"])]
+    return float(team_rms(v, axis=0)) if v.size else math.nan
+
+
 def _fmt(d: dict[str, float]) -> str:
     return ", ".join(f"{k} {v:.3g}" for k, v in d.items())
 
@@ -44,8 +79,8 @@ def _order(
     outs: Outcomes, case: str, schemes: Sequence[str], metric: str, dofs: slice | list[int] = slice(None)
 ) -> tuple[bool, str]:
     vals = {s: _team(outs[(case, s)], metric, dofs) for s in schemes}
-    ok = all(vals[a] < vals[b] for a, b in itertools.pairwise(schemes))
-    return ok, f"{metric} (team RMS): {_fmt(vals)}"
+    ok, ms = _chain(vals, schemes)
+    return ok, f"{metric} (team RMS): {_fmt(vals)}{ms}"
 
 
 def _c372(outs: Outcomes) -> list[ClaimResult]:
@@ -58,13 +93,13 @@ def _c372(outs: Outcomes) -> list[ClaimResult]:
     ok, ev = _order(outs, "", [cen, semi, dec], "max_error", [0, 1])
     out.append(ClaimResult("3.7.2", "max position errors: centralized < semi-decentralized < decentralized", ok, ev))
     vals = {s: _team(outs[("", s)], "max_abs_control_effort") for s in (cen, semi, dec)}
-    ok = vals[cen] > vals[semi] > vals[dec]
+    ok, ms = _chain(vals, [dec, semi, cen])
     out.append(
         ClaimResult(
             "3.7.2",
             "max control effort: centralized > semi-decentralized > decentralized",
             ok,
-            f"max_abs_control_effort: {_fmt(vals)}",
+            f"max_abs_control_effort: {_fmt(vals)}{ms}",
         )
     )
     return out
@@ -78,8 +113,8 @@ def _c371(outs: Outcomes) -> list[ClaimResult]:
         ClaimResult(
             "3.7.1",
             "steady-state errors lower with consensus on desired trajectories than on actual states",
-            ev_ss["semi_desired"] < ev_ss["semi_states"],
-            f"steady_state_error: {_fmt(ev_ss)}",
+            lower(ev_ss["semi_desired"], ev_ss["semi_states"]),
+            f"steady_state_error: {_fmt(ev_ss)}; margin {margin(ev_ss['semi_desired'], ev_ss['semi_states']):+.1%}",
         ),
         ClaimResult(
             "3.7.1",
@@ -94,24 +129,32 @@ def _c373(outs: Outcomes) -> list[ClaimResult]:
     mds = ("md_semi", "md_decentralized", "md_centralized")
     ts = {s: _team(outs[("", s)], "settling_time") for s in ("semi_desired", *mds)}
     ce = {s: _team(outs[("", s)], "max_abs_control_effort") for s in ("semi_desired", *mds)}
+
+    def vs_all(d: dict[str, float]) -> tuple[bool, str]:
+        ok = all(lower(d["semi_desired"], d[m]) for m in mds)
+        return ok, "; margins " + ", ".join(f"vs {m}: {margin(d['semi_desired'], d[m]):+.1%}" for m in mds)
+
+    ok_ts, m_ts = vs_all(ts)
+    ok_ce, m_ce = vs_all(ce)
+    ok_md, m_md = _chain(ts, ["md_centralized", "md_decentralized", "md_semi"])
     return [
         ClaimResult(
             "3.7.3",
             "the DSC semi-decentralized scheme settles faster than every model-dependent scheme",
-            all(ts["semi_desired"] < ts[m] for m in mds),
-            f"settling_time: {_fmt(ts)}",
+            ok_ts,
+            f"settling_time: {_fmt(ts)}{m_ts}",
         ),
         ClaimResult(
             "3.7.3",
             "the DSC semi-decentralized scheme needs less control effort than every model-dependent scheme",
-            all(ce["semi_desired"] < ce[m] for m in mds),
-            f"max_abs_control_effort: {_fmt(ce)}",
+            ok_ce,
+            f"max_abs_control_effort: {_fmt(ce)}{m_ce}",
         ),
         ClaimResult(
             "3.7.3",
             "among the MD schemes the centralized one settles fastest, the semi-decentralized one slowest",
-            ts["md_centralized"] < ts["md_decentralized"] < ts["md_semi"],
-            f"settling_time: {_fmt(ts)}",
+            ok_md,
+            f"settling_time: {_fmt(ts)}{m_md}",
         ),
     ]
 
@@ -119,8 +162,8 @@ def _c373(outs: Outcomes) -> list[ClaimResult]:
 def _c3741(outs: Outcomes) -> list[ClaimResult]:
     cases = sorted({c for c, _ in outs})
     me = {c: (_team(outs[(c, "semi_desired")], "max_error"), _team(outs[(c, "centralized")], "max_error")) for c in cases}
-    ok = all(s >= c for s, c in me.values())
-    ev = "; ".join(f"case {k}: semi {s:.3g} vs centralized {c:.3g}" for k, (s, c) in me.items())
+    ok = all(lower(c, s) for s, c in me.values())
+    ev = "; ".join(f"case {k}: semi {s:.3g} vs centralized {c:.3g} (margin {margin(c, s):+.1%})" for k, (s, c) in me.items())
     return [
         ClaimResult(
             "3.7.4.1",
@@ -134,26 +177,28 @@ def _c3741(outs: Outcomes) -> list[ClaimResult]:
 def _c432(outs: Outcomes) -> list[ClaimResult]:
     cen, dec, semi = "centralized", "decentralized", "semi_desired"
     me = {s: _team(outs[("", s)], "max_error_after_fault") for s in (cen, semi, dec)}
-    rt = {s: _team(outs[("", s)], "recovery_time") for s in (cen, semi, dec)}
+    rt = {s: _team_recovery(outs[("", s)], [0, 3, 4]) for s in (cen, semi, dec)}
+    ok_me, m_me = _chain(me, [cen, semi, dec])
+    ok_rt, m_rt = _chain(rt, [cen, semi, dec])
     out = [
         ClaimResult(
             "4.3.2",
             "max error after the fault: centralized < semi-decentralized < decentralized",
-            me[cen] < me[semi] < me[dec],
-            f"max_error_after_fault: {_fmt(me)}",
+            ok_me,
+            f"max_error_after_fault: {_fmt(me)}{m_me}",
         ),
         ClaimResult(
             "4.3.2",
             "recovery after tau_C: centralized fastest, then semi-decentralized, then decentralized",
-            rt[cen] < rt[semi] < rt[dec],
-            f"recovery_time: {_fmt(rt)}",
+            ok_rt,
+            f"recovery_time (team RMS over the faulty agents' cells, '~0' cells left out): {_fmt(rt)}{m_rt}",
         ),
     ]
     faulty = [0, 3, 4]  # agents 1, 4, 5
     healthy = [1, 2, 5]
     for s in (semi,):
         m = outs[("", s)].metrics["max_error_after_fault"]
-        y_least = bool(np.all(m[faulty, 1] < m[faulty, 0]) and np.all(m[faulty, 1] < m[faulty, 2]))
+        y_least = all(lower(m[a, 1], m[a, 0]) and lower(m[a, 1], m[a, 2]) for a in faulty)
         out.append(
             ClaimResult(
                 "4.3.2",
@@ -196,8 +241,8 @@ def _c431(outs: Outcomes) -> list[ClaimResult]:
 def _semi_vs_central(section: str, outs: Outcomes, metric: str, what: str) -> ClaimResult:
     cases = sorted({c for c, _ in outs})
     vals = {c: (_team(outs[(c, "semi_desired")], metric), _team(outs[(c, "centralized")], metric)) for c in cases}
-    ok = all(cen <= semi for semi, cen in vals.values())
-    ev = "; ".join(f"case {k}: semi {a:.3g} vs centralized {b:.3g}" for k, (a, b) in vals.items())
+    ok = all(lower(cen, semi) for semi, cen in vals.values())
+    ev = "; ".join(f"case {k}: semi {a:.3g} vs centralized {b:.3g} (margin {margin(b, a):+.1%})" for k, (a, b) in vals.items())
     return ClaimResult(
         section, f"{what}: the centralized scheme is (slightly) lower than the semi-decentralized one in every case", ok, ev
     )

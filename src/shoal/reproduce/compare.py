@@ -6,6 +6,15 @@ tables that the text copy contains, one row each, keyed like ``metrics.csv``
 note where a cell was garbled or looks wrong.  Team rows (``agent = team``,
 ``dof = all``) are the thesis' team-level values: the RMS over agents *and*
 dofs of the per-agent table.
+
+Counted the thesis' way (checked on its own numbers, see
+``team_cells``): a chapter-4 team row is the RMS over the cells its per-agent
+table prints -- all agents for the maximum error after t_f (Table 4.10 from
+Tables 4.12-4.17), the faulty agents only for the recovery time, whose "~0"
+cells the tables leave blank (Table 4.11: case 1 is 1.50946 = RMS of the nine
+printed cells; over all 18 cells it would be 1.067).  shoal's team value is
+the RMS over the same cells, leaving out its own "~0" recovery cells (at most
+``ABS_FLOOR["recovery_time"]``).
 """
 
 from __future__ import annotations
@@ -17,11 +26,14 @@ from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
+from numpy.typing import NDArray
 
 from shoal.errors import ScenarioError
 from shoal.metrics.definitions import team_rms
 from shoal.sim.result import DOF_EARTH
 from shoal.study.runner import RunOutcome
+
+FloatArray = NDArray[np.float64]
 
 #: Relative tolerance under which a number "matches", per kind of metric.  The
 #: steady-state errors are the calibration target (5 %, the project's goal);
@@ -96,10 +108,35 @@ def load_thesis_tables() -> list[ThesisValue]:
     return read_tables(text)
 
 
-def _shoal_value(outcome: RunOutcome, agent: str, dof: str, metric: str) -> float:
+#: Chapters whose team rows are the RMS over the cells the per-agent tables print (module docstring).
+LISTED_CELL_CHAPTERS = ("4",)
+
+Cells = dict[tuple[str, str, str, str], list[tuple[int, int]]]
+
+
+def team_cells(values: Iterable[ThesisValue]) -> Cells:
+    """(scenario, case, scheme, metric) -> the (agent index, dof index) cells its per-agent tables print."""
+    out: Cells = {}
+    for v in values:
+        if v.agent == "team" or v.dof not in DOF_EARTH or v.table.split(".")[0] not in LISTED_CELL_CHAPTERS:
+            continue
+        out.setdefault((v.scenario, v.case, v.scheme, v.metric), []).append((int(v.agent) - 1, DOF_EARTH.index(v.dof)))
+    return out
+
+
+def _listed_team(values: FloatArray, cells: list[tuple[int, int]], metric: str) -> float:
+    sel = np.array([values[a, d] for a, d in cells if a < values.shape[0]], dtype=float)
+    if metric == "recovery_time":
+        sel = sel[~(np.abs(sel) <= ABS_FLOOR["recovery_time"])]  # the thesis prints no "~0" cells
+    return float(team_rms(sel, axis=0)) if sel.size else math.nan
+
+
+def _shoal_value(outcome: RunOutcome, agent: str, dof: str, metric: str, cells: list[tuple[int, int]] | None = None) -> float:
     values = outcome.metrics.get(metric)
     if values is None:
         return math.nan
+    if agent == "team" and dof == "all" and cells:
+        return _listed_team(values, cells, metric)
     if agent == "team":
         if dof == "all":
             return float(team_rms(values.reshape(-1), axis=0))
@@ -126,9 +163,17 @@ def _status(thesis: float, ours: float, metric: str, note: str) -> tuple[float, 
     return float(rel), status, note
 
 
-def compare_scenario(values: Iterable[ThesisValue], outcomes: Sequence[RunOutcome]) -> list[ComparisonRow]:
-    """Compare the published values of one scenario with its shoal outcomes."""
+def compare_scenario(
+    values: Iterable[ThesisValue], outcomes: Sequence[RunOutcome], reference: Iterable[ThesisValue] | None = None
+) -> list[ComparisonRow]:
+    """Compare the published values of one scenario with its shoal outcomes.
+
+    ``reference``: every published value (default: ``values``), from which the
+    cells a team row counts are taken when only some tables are compared.
+    """
     by_key = {(o.case, o.scheme): o for o in outcomes}
+    values = list(values)
+    cells = team_cells(values if reference is None else reference)
     out: list[ComparisonRow] = []
     for v in values:
         o = by_key.get((v.case, v.scheme))
@@ -137,7 +182,8 @@ def compare_scenario(values: Iterable[ThesisValue], outcomes: Sequence[RunOutcom
         if o is None:
             out.append(ComparisonRow(v.table, row, column, v.value, math.nan, math.nan, "not_comparable", "no such run in shoal"))
             continue
-        ours = _shoal_value(o, v.agent, v.dof, v.metric)
+        listed = cells.get((v.scenario, v.case, v.scheme, v.metric)) if v.table.split(".")[0] in LISTED_CELL_CHAPTERS else None
+        ours = _shoal_value(o, v.agent, v.dof, v.metric, listed)
         rel, status, note = _status(v.value, ours, v.metric, v.note)
         out.append(ComparisonRow(v.table, row, column, v.value, ours, rel, status, note))
     return out

@@ -26,6 +26,54 @@ SECTION_TITLES = {
 }
 
 
+#: What no reading of the thesis can reproduce, each with the reason (proofs in docs/thesis-notes.md, section 4).
+IMPOSSIBLE = (
+    "**Centralized vs semi-decentralized steady state, scenario 3.1 (Tables 3.16-3.21)**: in case 1 the ring G1 of "
+    "three agents *is* the complete graph K3, so any reading in which the two schemes differ only by their graph "
+    "gives identical numbers there, yet Table 3.17 prints centralized / semi = 0.89. The thesis' centralized runs "
+    "used some other constant (shoal's reading: a per-scheme smoothing constant).",
+    "**Table 3.20 vs Table 3.25**: the same simulation (scenario 3.1 case 4 = scenario 3.2 case 1 on G4) is printed "
+    "with centralized x steady state 0.1259 for every agent (3.20) and 0.1259 / 0.2347 (3.25): no single run gives both.",
+    "**Table 3.25's pattern**: agent 1 at half the error of agents 2-6, which are equal; a steady consensus lag is "
+    "uniform exactly when every agent has the same leader weight and grows along the ring otherwise; neither gives it.",
+    "**Maxima below the error at t = 0** (decentralized psi, Tables 3.5-3.10: 0.48-0.49 < pi/6 = 0.5236 at t = 0): "
+    "the tables' maximum is not the maximum of the error they tabulate.",
+    "**Misprints**: Table 3.21 (agent 2 psi 5.178 > pi; agents 6, 7 y 3x and 10x their neighbours) and Table 3.23's "
+    "case-3 RMS (not the RMS of Table 3.25's column).",
+)
+#: What depends on the reading of the unstated choices (evaluated by tools/compare_readings.py).
+READING_DEPENDENT = (
+    "the fault-free steady-state errors of chapter 3 (consensus smoothing constant, per scheme; steady-state "
+    "statistic and run length; error reference)",
+    "Table 3.4's steady-state errors (about 1e-3 with the uncertainty as a body-frame force, 0.06 as an earth-frame "
+    "acceleration)",
+    "chapter 4's fault-free agents' errors after t_f (a pure consensus lag: the smoothing constant alone)",
+    "the control efforts (which signal each chapter tabulates)",
+)
+
+
+def verdict_lines(
+    rows: Sequence[ComparisonRow], summary: Sequence[dict[str, object]], claims: Sequence[ClaimResult]
+) -> list[str]:
+    """The one-screen verdict that opens REPRODUCTION.md."""
+    good = [s for s in summary if int(str(s["numbers"])) and int(str(s["match"])) >= 0.8 * int(str(s["numbers"]))]
+    by_metric: dict[str, list[str]] = {}
+    for s in good:
+        by_metric.setdefault(str(s["metric"]), []).append(str(s["table"]))
+    held = [c for c in claims if c.holds is True]
+    lines = ["## Verdict", "", "**Reproduces** (at least 80 % of a table's numbers within tolerance):"]
+    if by_metric:
+        lines += [f"- {m}: Tables {', '.join(t)}" for m, t in sorted(by_metric.items())]
+    else:
+        lines.append("- no table as a whole")
+    lines.append(f"- {len(held)} of {len(claims)} qualitative claims, each by more than its 1 % margin")
+    lines += ["", "**Cannot be reproduced by any reading**, and why:"]
+    lines += [f"- {x}" for x in IMPOSSIBLE]
+    lines += ["", "**Depends on the reading** (docs/thesis-notes.md, section 1; `python tools/compare_readings.py`):"]
+    lines += [f"- {x}" for x in READING_DEPENDENT]
+    return lines
+
+
 def _fmt(x: object) -> str:
     return f"{x:.1%}" if isinstance(x, float) and math.isfinite(x) else "—"
 
@@ -55,6 +103,8 @@ def reproduction_markdown(
         "Every number is in `comparison.csv` (thesis value, shoal value, relative difference, status, the transcriber's "
         "note). Why numbers differ — several thesis tables contradict each other or its stated set-up — is explained in "
         "docs/thesis-notes.md. The redrawn thesis figures are in `figures/figure-N.png`.",
+        "",
+        *verdict_lines(rows, summary, claims),
     ]
     order = list(SECTION_TITLES) + sorted({sections.get(str(s["table"]), "other") for s in summary} - set(SECTION_TITLES))
     for sec in order:
