@@ -45,6 +45,7 @@ OVERLAY_TABLES = (
     "ftc",
     "schemes",
     "overlay",
+    "for_scenario",
 )
 
 
@@ -216,6 +217,14 @@ def read_overlay(ref: str, including: str | None = None) -> tuple[dict[str, Any]
     for k, v in data.items():
         if not isinstance(v, dict):
             raise ScenarioError(f"{k!r} must be a table ([{k}])", source=origin, key=k)
+    for sname, tables in (data.get("for_scenario") or {}).items():
+        bad = sorted(k for k in (tables if isinstance(tables, dict) else {"?": 0}) if k not in OVERLAY_TABLES[:-2])
+        if bad:
+            raise ScenarioError(
+                f"for_scenario.{sname!r} may set only the tables of an overlay, not {bad[0]!r}",
+                source=origin,
+                key=f"for_scenario.{sname}",
+            )
     for sid, table in (data.get("schemes") or {}).items():
         if not isinstance(table, dict):
             raise ScenarioError(
@@ -236,11 +245,18 @@ def apply_overlay(raw: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any
     ``[schemes.centralized.controller]``) are merged into the ``[[schemes]]``
     entry with that id, so they win over that scheme's own overrides; an id
     the scenario does not run is ignored, which lets one overlay serve every
-    scenario.
+    scenario.  ``[for_scenario."NAME".TABLE]`` tables apply, after the rest,
+    only to the scenario whose ``scenario.name`` is NAME (a reading that runs
+    one experiment longer than the others).
     """
     out = copy.deepcopy(raw)
+    name = (raw.get("scenario") or {}).get("name") if isinstance(raw.get("scenario"), dict) else None
+    specific = (overlay.get("for_scenario") or {}).get(name)
+    if isinstance(specific, dict):
+        general = {k: v for k, v in overlay.items() if k != "for_scenario"}
+        return apply_overlay(apply_overlay(out, general), specific)
     for table, values in overlay.items():
-        if table == "overlay":
+        if table in ("overlay", "for_scenario"):
             continue
         if table == "schemes":
             for entry in out.get("schemes") or []:
