@@ -61,6 +61,7 @@ def calibrate_cmd(
         CalibrationError,
         calibrate,
         calibration_markdown,
+        expand_values,
         load_sources,
         overlay_toml,
         parse_parameter,
@@ -123,7 +124,8 @@ def calibrate_cmd(
     except KeyboardInterrupt:
         raise fail("interrupted; rerun the same command to continue from the cache", code=130) from None
     desc = f"shoal calibrate --tables {tables or 'all'}" + (f" --metrics {metrics}" if metrics else "")
-    (out_dir / "overlay.toml").write_text(overlay_toml(result.fit.values, desc), encoding="utf-8")
+    written = expand_values(result.fit.values, [src.raw for src in sources.values()])
+    (out_dir / "overlay.toml").write_text(overlay_toml(written, desc), encoding="utf-8")
     write_csv(
         out_dir / "calibration.csv",
         [s.__dict__ for s in result.tables],

@@ -194,6 +194,31 @@ def overlay_from_values(values: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: Scheme override tables a base key of the same table also replaces (as ``shoal sweep`` does).
+SCHEME_TABLES = ("controller", "ftc")
+
+
+def expand_values(values: dict[str, Any], raws: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """``values`` plus ``schemes.ID.KEY`` for every scheme of ``raws`` that overrides a base ``KEY`` itself.
+
+    A base value then takes effect in every scheme, as a sweep's does; an
+    explicit per-scheme value wins.
+    """
+    out = dict(values)
+    for key, value in values.items():
+        parts = key.split(".")
+        if parts[0] not in SCHEME_TABLES or len(parts) < 2:
+            continue
+        for raw in raws:
+            for entry in raw.get("schemes") or []:
+                node: Any = entry.get(parts[0]) if isinstance(entry, dict) else None
+                for p in parts[1:]:
+                    node = node.get(p) if isinstance(node, dict) and p in node else None
+                if node is not None:
+                    out.setdefault(f"schemes.{entry['id']}.{key}", value)
+    return out
+
+
 def overlay_toml(values: dict[str, Any], description: str = "") -> str:
     """The overlay as TOML text, for ``include = ["this.toml"]``."""
     import tomli_w
@@ -287,8 +312,8 @@ class Evaluator:
         out: list[dict[str, list[RunOutcome]]] = [{} for _ in points]
         pending: list[tuple[int, str, str, list[BuiltRun]]] = []
         for p, values in enumerate(points):
-            overlay = overlay_from_values(values)
             for name in names:
+                overlay = overlay_from_values(expand_values(values, [self.scenarios[name].raw]))
                 key = self._key(name, values)
                 if key in self._memo:
                     out[p][name] = self._memo[key]
