@@ -88,7 +88,12 @@ def main() -> None:
             max_iterations=15,
         )
         ev = Evaluator(sources, compare, args.out / "cache")
-        m_all, med_all, n_all = score(ev.rows([c.fit.values], every)[0])
+        all_rows = ev.rows([c.fit.values], every)[0]
+        m_all, med_all, n_all = score(all_rows)
+        groups: dict[str, list[Any]] = {}
+        for t, r in zip(every, all_rows, strict=True):
+            groups.setdefault(f"ch{t.table.split('.')[0]} {t.metric}", []).append(r)
+        by_group = {g: score(rs) for g, rs in sorted(groups.items())}
         fitted = {k: v for k, v in c.fit.values.items() if k not in fixed}
         row = {
             "candidate": name,
@@ -103,6 +108,8 @@ def main() -> None:
             "all_median": med_all,
             "all_numbers": n_all,
             "wall_s": time.perf_counter() - t0,
+            **{f"{g} match": v[0] for g, v in by_group.items()},
+            **{f"{g} median": v[1] for g, v in by_group.items()},
         }
         rows_out.append(row)
         print(
@@ -125,6 +132,18 @@ def main() -> None:
     lines += [
         f"| {r['candidate']} | {r['knobs']} | {r['fitted']} | {_pct(r['in_match'])} | {_pct(r['in_median'])} | "
         f"{_pct(r['out_match'])} | {_pct(r['out_median'])} | {_pct(r['all_match'])} | {_pct(r['all_median'])} |"
+        for r in rows_out
+    ]
+    groups = [k.removesuffix(" match") for k in rows_out[0] if k.endswith(" match") and k.startswith("ch")]
+    lines += [
+        "",
+        "Every published number at the in-sample fit, per chapter and metric (match rate / median |rel|):",
+        "",
+        "| candidate | " + " | ".join(groups) + " |",
+        "| --- |" + " ---: |" * len(groups),
+    ]
+    lines += [
+        f"| {r['candidate'][:1]} | " + " | ".join(f"{_pct(r[g + ' match'])} / {_pct(r[g + ' median'])}" for g in groups) + " |"
         for r in rows_out
     ]
     (args.out / "readings.md").write_text("\n".join(lines) + "\n", encoding="utf-8")

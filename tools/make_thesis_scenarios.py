@@ -64,8 +64,21 @@ READINGS: dict[str, tuple[str, dict[str, Any]]] = {
             },
         },
     ),
+    "reading-cv": (
+        "The default reading: the candidate with the best cross-validated match over chapters 3 and 4 "
+        "(tools/compare_readings.py): uncertainty as a body-frame force, consensus smoothing 0.49 "
+        "(centralized scheme 0.41), steady-state error = max over the last quarter (25 s) of a 100 s run.",
+        {
+            "uncertainty": {"frame": "body_force"},
+            "controller": {"consensus_smoothing": 0.49},
+            "schemes": {"centralized": {"controller": {"consensus_smoothing": 0.41}}},
+            "metrics": {"steady_statistic": "max", "steady_window": 25.0},
+            "simulation": {"t_final": 100.0},
+            "for_scenario": {"thesis/4.3.3.2": {"simulation": {"t_final": 80.0}}},
+        },
+    ),
 }
-DEFAULT_READING = "reading-2026-12"
+DEFAULT_READING = "reading-cv"
 
 
 def ch3(
