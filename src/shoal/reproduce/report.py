@@ -26,25 +26,30 @@ SECTION_TITLES = {
 }
 
 
-#: What no reading of the thesis can reproduce, each with the reason (proofs in docs/thesis-notes.md, section 4).
+#: What no reading of the thesis can reproduce, each with the reason (proofs in docs/thesis-notes.md, section 1).
 IMPOSSIBLE = (
-    "**Centralized vs semi-decentralized steady state, scenario 3.1 (Tables 3.16-3.21)**: in case 1 the ring G1 of "
-    "three agents *is* the complete graph K3, so any reading in which the two schemes differ only by their graph "
-    "gives identical numbers there, yet Table 3.17 prints centralized / semi = 0.89. The thesis' centralized runs "
-    "used some other constant (shoal's reading: a per-scheme smoothing constant).",
-    "**Table 3.20 vs Table 3.25**: the same simulation (scenario 3.1 case 4 = scenario 3.2 case 1 on G4) is printed "
+    "**Chapter 3's y steady state together with Table 3.4**: the y lag of Tables 3.17-3.21 (0.030 m, psi_ref = pi/6) "
+    "is 0.018 m below chapter 4's lag for the same leader (0.0479 m, Table 4.12, psi_ref = 0); only the uncertainty "
+    "as an earth-frame acceleration offsets it, and that form makes Table 3.4's steady states 0.06 instead of 1e-3.",
+    "**Table 3.4's ordering** (centralized < decentralized < semi-decentralized): with a constant leader the "
+    "consensus converges exactly and what remains is the DSC offset of the shared inner loop, the same for every scheme.",
+    "**Table 3.20 vs Table 3.25**: the same simulation (scenario 3.1 case 4 = scenario 3.2 case 1) is printed "
     "with centralized x steady state 0.1259 for every agent (3.20) and 0.1259 / 0.2347 (3.25): no single run gives both.",
     "**Table 3.25's pattern**: agent 1 at half the error of agents 2-6, which are equal; a steady consensus lag is "
-    "uniform exactly when every agent has the same leader weight and grows along the ring otherwise; neither gives it.",
-    "**Maxima below the error at t = 0** (decentralized psi, Tables 3.5-3.10: 0.48-0.49 < pi/6 = 0.5236 at t = 0): "
+    "uniform exactly when every agent has the same leader weight and grows along the graph otherwise.",
+    "**Maxima below the error at t = 0** (decentralized psi, Tables 3.5-3.10: 0.48-0.49 < pi/6, the error at t = 0): "
     "the tables' maximum is not the maximum of the error they tabulate.",
+    "**Table 4.18's delay limits**: the control law recovers from every delay searched; only a coarse integration "
+    "step with the earth-frame reading diverges.",
     "**Misprints**: Table 3.21 (agent 2 psi 5.178 > pi; agents 6, 7 y 3x and 10x their neighbours) and Table 3.23's "
     "case-3 RMS (not the RMS of Table 3.25's column).",
 )
 #: What depends on the reading of the unstated choices (evaluated by tools/compare_readings.py).
 READING_DEPENDENT = (
-    "the fault-free steady-state errors of chapter 3 (consensus smoothing constant, per scheme; steady-state "
-    "statistic and run length; error reference)",
+    "the centralized steady states (0.89x the semi-decentralized ones): by the K3 argument (scenario 3.1 case 1's "
+    "ring of three is the complete graph K3) they need a smoothing constant of their own; the default reading has one",
+    "the fault-free steady-state errors of chapter 3 (smoothing constant, steady-state statistic and run length, "
+    "error reference)",
     "Table 3.4's steady-state errors (about 1e-3 with the uncertainty as a body-frame force, 0.06 as an earth-frame "
     "acceleration)",
     "chapter 4's fault-free agents' errors after t_f (a pure consensus lag: the smoothing constant alone)",
@@ -61,11 +66,18 @@ def verdict_lines(
     for s in good:
         by_metric.setdefault(str(s["metric"]), []).append(str(s["table"]))
     held = [c for c in claims if c.holds is True]
+    half: dict[str, list[str]] = {}
+    for s in summary:
+        n, m = int(str(s["numbers"])), int(str(s["match"]))
+        if n and 0.5 * n <= m < 0.8 * n:
+            half.setdefault(str(s["metric"]), []).append(str(s["table"]))
     lines = ["## Verdict", "", "**Reproduces** (at least 80 % of a table's numbers within tolerance):"]
     if by_metric:
         lines += [f"- {m}: Tables {', '.join(t)}" for m, t in sorted(by_metric.items())]
     else:
         lines.append("- no table as a whole")
+    if half:
+        lines.append("- half to 80 % of the numbers: " + "; ".join(f"{m}: {', '.join(t)}" for m, t in sorted(half.items())))
     lines.append(f"- {len(held)} of {len(claims)} qualitative claims, each by more than its 1 % margin")
     lines += ["", "**Cannot be reproduced by any reading**, and why:"]
     lines += [f"- {x}" for x in IMPOSSIBLE]
