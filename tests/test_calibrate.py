@@ -130,6 +130,14 @@ def test_bundled_overlay_and_errors(write_scenario: Writer) -> None:
     data, origin = read_overlay("overlays/reading-2026-12")
     assert origin == "overlays/reading-2026-12" and "controller" in data
     assert not any(n.startswith("overlays/") for n in bundled_names())
+    # the previous reading restored on the new default, including its per-scenario run lengths
+    old = [load_scenario(n, overlays=["overlays/reading-2026-12"]).spec for n in ("thesis/3.7.4.1", "thesis/3.7.3")]
+    assert [s.simulation.t_final for s in old] == [60.0, 100.0]
+    assert old[0].uncertainty.frame == "earth_acceleration" and old[0].metrics.steady_statistic == "rms"
+    assert {s.id: s.controller.get("consensus_smoothing") for s in old[0].schemes} == {"semi_desired": None, "centralized": 1.0}
+    assert old[0].controller.consensus_smoothing == 1.0
+    new = load_scenario("thesis/3.7.4.1").spec
+    assert new.uncertainty.frame == "body_force" and new.simulation.t_final == 100.0
     with pytest.raises(ScenarioError, match="unknown overlay"):
         read_overlay("overlays/no-such-reading")
     bad = write_scenario("[cases]\nx = 1\n", "bad.toml")
