@@ -4,13 +4,15 @@ Run ``python tools/make_thesis_scenarios.py``; the output is committed under
 ``src/shoal/scenarios/data/thesis/``.  Keeping the set-ups here as Python
 data makes the transcription reviewable in one place.
 
-Every scenario uses the *calibrated reading* (docs/thesis-notes.md, "The
-calibrated reading"): all agents hear the virtual leader (a_i0 = 1), the
-errors are measured against the formation point z0 + sigma_i, consensus
-smoothing 1.0, steady-state error = RMS of |e| over the last 10 s of a 60 s
-run, control effort = the auxiliary acceleration u in chapter 3 and the earth-frame
-thrust tau_eta in chapter 4.  ``-literal`` variants
-keep the set-up exactly as printed where the two readings differ.
+Every scenario uses the *default reading* (docs/thesis-notes.md, section 1):
+all agents hear the virtual leader (a_i0 = 1), the errors are measured against
+the formation point z0 + sigma_i, control effort = the auxiliary acceleration
+u in chapter 3 and the earth-frame thrust tau_eta in chapter 4, and the
+choices of ``DEFAULT_READING`` (the candidate with the best cross-validated
+match, ``python tools/compare_readings.py``).  Every reading of ``READINGS``
+is also written as an overlay, ``src/shoal/scenarios/data/overlays/NAME.toml``,
+that any scenario can ``include = ["overlays/NAME"]``.  ``-literal`` variants
+keep the set-up exactly as printed where the readings differ.
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ from typing import Any
 
 import tomli_w
 
-OUT = Path(__file__).resolve().parents[1] / "src" / "shoal" / "scenarios" / "data" / "thesis"
+DATA = Path(__file__).resolve().parents[1] / "src" / "shoal" / "scenarios" / "data"
+OUT = DATA / "thesis"
+OVERLAYS = DATA / "overlays"
 M1, M2 = "thesis-model-1", "thesis-model-2"
 
 
@@ -39,11 +43,42 @@ def reports(spec: dict[int, float]) -> list[dict[str, Any]]:
 
 CALIBRATED_METRICS = {
     "error_reference": "formation",
-    "steady_window": 10.0,
-    "steady_statistic": "rms",
     "effort_signal": "u",
 }
-CONTROLLER = {"lambda1": 1.8, "lambda2": 2.9, "epsilon": 10.0, "xi1": 2.0, "xi2": 4.0, "consensus_smoothing": 1.0}
+CONTROLLER = {"lambda1": 1.8, "lambda2": 2.9, "epsilon": 10.0, "xi1": 2.0, "xi2": 4.0}
+
+#: The readings of the unstated choices, as overlays (docs/thesis-notes.md, section 1).
+READINGS: dict[str, tuple[str, dict[str, Any]]] = {
+    "reading-2026-12": (
+        "The reading of December 2026, fitted by hand on Tables 3.16-3.21: uncertainty as an earth-frame "
+        "acceleration, one smoothing constant 1.0, steady-state error = RMS over the last 10 s of a 60 s run.",
+        {
+            "uncertainty": {"frame": "earth_acceleration"},
+            "controller": {"consensus_smoothing": 1.0},
+            "schemes": {"centralized": {"controller": {"consensus_smoothing": 1.0}}},
+            "metrics": {"steady_statistic": "rms", "steady_window": 10.0},
+            "simulation": {"t_final": 60.0},
+            "for_scenario": {
+                "thesis/3.7.3": {"simulation": {"t_final": 100.0}},
+                "thesis/4.3.3.2": {"simulation": {"t_final": 80.0}},
+            },
+        },
+    ),
+    "reading-cv": (
+        "The default reading: the candidate with the best cross-validated match over chapters 3 and 4 "
+        "(tools/compare_readings.py): uncertainty as a body-frame force, consensus smoothing 0.49 "
+        "(centralized scheme 0.41), steady-state error = max over the last quarter (25 s) of a 100 s run.",
+        {
+            "uncertainty": {"frame": "body_force"},
+            "controller": {"consensus_smoothing": 0.49},
+            "schemes": {"centralized": {"controller": {"consensus_smoothing": 0.41}}},
+            "metrics": {"steady_statistic": "max", "steady_window": 25.0},
+            "simulation": {"t_final": 100.0},
+            "for_scenario": {"thesis/4.3.3.2": {"simulation": {"t_final": 80.0}}},
+        },
+    ),
+}
+DEFAULT_READING = "reading-cv"
 
 
 def ch3(
@@ -57,7 +92,7 @@ def ch3(
             "thesis_section": section,
             "thesis_tables": tables,
         },
-        "simulation": {"t_final": 60.0, "dt": 0.01},
+        "simulation": {"dt": 0.01},
         "fleet": {"vehicles": fleet(6), "initial_eta": "thesis-table-3.1", "initial_nu": "thesis-table-3.1"},
         "uncertainty": {"model": "thesis"},
         "graph": {"thesis": graph} if literal else {"thesis": graph, "pinned": "all"},
@@ -127,7 +162,6 @@ def s373() -> None:
         " MD gains: centralized a=15, b=30, c=30 on the Fig. 3.2 topology; decentralized the same on the leader-only "
         "graph; semi a=30, b=60, c=60 (leader weights not stated: taken equal to the neighbour weights)."
     )
-    d["simulation"]["t_final"] = 100.0
     d["schemes"] = [
         {"id": "semi_desired", "label": "Semi-decentralized DSC-based"},
         {"id": "md_semi", "label": "Semi-decentralized MD-based", "md": {"a": 30.0, "b": 60.0, "c": 60.0}},
@@ -255,9 +289,28 @@ def base(name: str, title: str, description: str, section: str, tables: list[str
 
 
 def write(name: str, data: dict[str, Any], header: str) -> None:
+    """Write one scenario with the default reading merged in (the same merge an ``include`` does)."""
+    from shoal.scenarios.loader import apply_overlay
+
+    data = apply_overlay(data, READINGS[DEFAULT_READING][1])
+    data["scenario"]["notes"] = (data["scenario"].get("notes", "") + f" Reading: {DEFAULT_READING}.").strip()
     path = OUT / f"{name}.toml"
     path.write_text(f"# {header}\n# Generated by tools/make_thesis_scenarios.py.\n" + tomli_w.dumps(data))
     print("wrote", path.name)
+
+
+def write_overlays() -> None:
+    """Every reading as an overlay file."""
+    OVERLAYS.mkdir(exist_ok=True)
+    for name, (description, overlay) in READINGS.items():
+        data = {"overlay": {"description": description}, **overlay}
+        path = OVERLAYS / f"{name}.toml"
+        path.write_text(
+            f"# Reading {name!r} of the thesis' unstated choices (docs/thesis-notes.md, section 1).\n"
+            '# Include it in a scenario with include = ["overlays/' + name + '"].\n'
+            "# Generated by tools/make_thesis_scenarios.py.\n" + tomli_w.dumps(data)
+        )
+        print("wrote", f"overlays/{path.name}")
 
 
 def s431() -> None:
@@ -358,7 +411,6 @@ def s4332() -> None:
         }
         for lab, sev, delay in claims
     ]
-    d["simulation"]["t_final"] = 80.0
     write("4.3.3.2", d, "Thesis 4.3.3.2 (scenario 4.2): detection delay; see `shoal tolerance` for the search.")
 
 
@@ -430,6 +482,7 @@ def s4334() -> None:
 
 
 if __name__ == "__main__":
+    write_overlays()
     s371()
     s372()
     s373()
