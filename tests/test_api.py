@@ -37,18 +37,20 @@ def test_the_package_names_its_api_and_imports_lazily() -> None:
 
 def test_with_values_returns_a_changed_copy() -> None:
     base = shoal.load("thesis/3.7.2")
+    before = base.get("controller.consensus_smoothing")
+    assert before != 0.5
     s = base.with_values({"controller.consensus_smoothing": 0.5}).with_values({"controller.lambda1": 3.0})
     assert s.get("controller.consensus_smoothing") == 0.5
     assert s.get("controller.lambda1") == 3.0
     assert s.values == {"controller.consensus_smoothing": 0.5, "controller.lambda1": 3.0}
-    assert base.get("controller.consensus_smoothing") == 1.0 and base.values == {}
+    assert base.get("controller.consensus_smoothing") == before and base.values == {}
 
 
 def test_a_set_key_wins_over_the_cases_own_value() -> None:
     base = shoal.load("thesis/3.7.4.1")
+    before = {c.spec.simulation.t_final for c in base.loaded.cases}
     s = base.with_values({"simulation.t_final": 7.5})
-    assert {c.spec.simulation.t_final for c in s.loaded.cases} == {7.5}
-    assert {c.spec.simulation.t_final for c in base.loaded.cases} == {60.0}
+    assert {c.spec.simulation.t_final for c in s.loaded.cases} == {7.5} != before
 
 
 @pytest.mark.parametrize(

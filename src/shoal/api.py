@@ -123,7 +123,7 @@ class Scenario:
         Examples
         --------
         >>> load("thesis/3.7.2").get("simulation.t_final")
-        60.0
+        100.0
         """
         from shoal.study.sweep import check_key, key_path
 
