@@ -7,7 +7,7 @@ and scheme, write the outputs.
 >>> import shoal
 >>> s = shoal.load("thesis/3.7.2").with_values({"controller.consensus_smoothing": 0.5, "simulation.t_final": 2})
 >>> res = shoal.run(s)
->>> res.ok, sorted(res.team["scheme"])
+>>> res.ok, sorted(set(res.team["scheme"]))
 (True, ['centralized', 'decentralized', 'semi_desired'])
 
 ``res.write("out/")`` writes metrics.csv, runs.csv, timeseries.nc,
