@@ -119,20 +119,20 @@ def tolerance_cmd(
         f"recovered: no divergence and every agent's |error| <= {crit.band:g} (m for x, y; rad for psi) "
         f"from t_c + {crit.settle_within:g} s to the end"
     )
+    _report(console, mode, table, {"scenario": loaded.name, "vary": vary, "criterion": criterion}, out_dir)
+
+
+def _report(console: Console, mode: Any, table: TableData, meta: dict[str, str], out_dir: Path) -> None:
+    """Print the table, the criterion and what was written, for people or scripts."""
     files = ["tolerance.csv", "tolerance.md", "tolerance.png"]
     if mode == "json":
-        emit(
-            console,
-            [table],
-            mode,
-            {"scenario": loaded.name, "vary": vary, "criterion": criterion, "out": str(out_dir), "files": files},
-        )
+        emit(console, [table], mode, {**meta, "out": str(out_dir), "files": files})
         return
     emit(console, [table], mode)
     if mode == "plain":
-        console.file.write(f"# {criterion}\n# wrote {out_dir}: {', '.join(files)}\n")
+        console.file.write(f"# {meta['criterion']}\n# wrote {out_dir}: {', '.join(files)}\n")
         return
-    console.print(Text(criterion, style="dim"))
+    console.print(Text(meta["criterion"], style="dim"))
     console.print(Text("wrote ") + Text(str(out_dir), style="bold") + Text(f": {', '.join(files)}"))
 
 
@@ -182,21 +182,7 @@ def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode:
 
     plot_tolerance(rows, out_dir / "tolerance.png", f"{check.name}: {vary}")
     table = tolerance_table(rows, f"{check.name}: tolerance to {vary.replace('_', ' ')}, shoal beside theory")
-    files = ["tolerance.csv", "tolerance.md", "tolerance.png"]
-    if mode == "json":
-        emit(
-            console,
-            [table],
-            mode,
-            {"scenario": check.name, "vary": vary, "criterion": criterion, "out": str(out_dir), "files": files},
-        )
-        return
-    emit(console, [table], mode)
-    if mode == "plain":
-        console.file.write(f"# {criterion}\n# wrote {out_dir}: {', '.join(files)}\n")
-        return
-    console.print(Text(criterion, style="dim"))
-    console.print(Text("wrote ") + Text(str(out_dir), style="bold") + Text(f": {', '.join(files)}"))
+    _report(console, mode, table, {"scenario": check.name, "vary": vary, "criterion": criterion}, out_dir)
 
 
 def tolerance_table(rows: Sequence[Any], title: str) -> TableData:

@@ -115,6 +115,12 @@ def _vec(v: Any) -> dict[str, float]:
     return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
 
 
+def _wrench(header: dict[str, Any], tau: Any) -> dict[str, Any]:
+    """A WrenchStamped of a body thrust (X, Y, N): surge and sway force, yaw moment."""
+    force = {"x": float(tau[0]), "y": float(tau[1]), "z": 0.0}
+    return {"header": header, "wrench": {"force": force, "torque": {"x": 0.0, "y": 0.0, "z": float(tau[2])}}}
+
+
 def write_mcap(path: Path, outcomes: Sequence[Any], *, prefix: str = "/shoal") -> Path:
     """Write every run of ``outcomes`` (objects with ``case``, ``label`` and ``result``) to an MCAP file.
 
@@ -179,28 +185,8 @@ def write_mcap(path: Path, outcomes: Sequence[Any], *, prefix: str = "/shoal") -
                                 },
                             },
                         ),
-                        (
-                            "thrust",
-                            "geometry_msgs/msg/WrenchStamped",
-                            {
-                                "header": hdr,
-                                "wrench": {
-                                    "force": {"x": float(r.tau[k, i, 0]), "y": float(r.tau[k, i, 1]), "z": 0.0},
-                                    "torque": {"x": 0.0, "y": 0.0, "z": float(r.tau[k, i, 2])},
-                                },
-                            },
-                        ),
-                        (
-                            "thrust_applied",
-                            "geometry_msgs/msg/WrenchStamped",
-                            {
-                                "header": hdr,
-                                "wrench": {
-                                    "force": {"x": float(r.tau_applied[k, i, 0]), "y": float(r.tau_applied[k, i, 1]), "z": 0.0},
-                                    "torque": {"x": 0.0, "y": 0.0, "z": float(r.tau_applied[k, i, 2])},
-                                },
-                            },
-                        ),
+                        ("thrust", "geometry_msgs/msg/WrenchStamped", _wrench(hdr, r.tau[k, i])),
+                        ("thrust_applied", "geometry_msgs/msg/WrenchStamped", _wrench(hdr, r.tau_applied[k, i])),
                         (
                             "error",
                             "geometry_msgs/msg/Vector3Stamped",
