@@ -23,6 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.graphs.graph import CommGraph
+from shoal.math.components import split, stack
+from shoal.models import consensus as mc
 
 FloatArray = NDArray[np.float64]
 
@@ -53,21 +55,24 @@ class ConsensusGains:
 
 def smoothed_sign(e: FloatArray, smoothing: float, norm: NormKind) -> FloatArray:
     """e / (||e|| + smoothing) (vector) or element-wise e / (|e| + smoothing)."""
+    return e * _factors(e, smoothing, norm)[0]
+
+
+def _factors(e: FloatArray, smoothing: float, norm: NormKind) -> tuple[FloatArray, FloatArray]:
+    """``(g, h)`` of :mod:`shoal.models.consensus`, broadcastable against ``e``."""
     if norm == "vector":
-        n = np.sqrt(np.sum(e * e, axis=-1, keepdims=True))
-        return e / (n + smoothing)
-    return e / (np.abs(e) + smoothing)
+        g, h = mc.vector_factors(*split(e), smoothing=smoothing)
+        return g[..., None], h[..., None]
+    g = mc.component_factor(e, smoothing)
+    return g, g
 
 
 def smoothed_sign_rate(e: FloatArray, e_dot: FloatArray, smoothing: float, norm: NormKind) -> FloatArray:
     """Time derivative of :func:`smoothed_sign` along ``e_dot``."""
+    g, h = _factors(e, smoothing, norm)
     if norm == "vector":
-        n = np.sqrt(np.sum(e * e, axis=-1, keepdims=True))
-        d = n + smoothing
-        n_dot = np.sum(e * e_dot, axis=-1, keepdims=True) / np.where(n > 0.0, n, 1.0)
-        return e_dot / d - e * n_dot / (d * d)
-    a = np.abs(e) + smoothing
-    return e_dot * smoothing / (a * a)
+        return stack(*mc.desired_accel_vector(0.0, -1.0, split(e), split(e_dot), g[..., 0], h[..., 0]))
+    return np.asarray(-mc.desired_accel_component(0.0, 1.0, smoothing, e_dot, g))
 
 
 def desired_consensus(
@@ -79,7 +84,8 @@ def desired_consensus(
 ) -> tuple[FloatArray, FloatArray]:
     """Return ``(z1d_dot, e)`` of eq. (3.2.6) for every agent."""
     e = graph.disagreement(z1d - sigma, leader_p)
-    return -gains.xi1 * e - gains.xi2 * smoothed_sign(e, gains.smoothing, gains.norm), e
+    g, _ = _factors(e, gains.smoothing, gains.norm)
+    return np.asarray(mc.desired_rate(gains.xi1, gains.xi2, e, g)), e
 
 
 def desired_consensus_rate(
@@ -95,4 +101,7 @@ def desired_consensus_rate(
     neighbours already send, so it is one more 3-vector per message).
     """
     e_dot = graph.disagreement(z1d_dot, leader_v)
-    return -gains.xi1 * e_dot - gains.xi2 * smoothed_sign_rate(e, e_dot, gains.smoothing, gains.norm)
+    g, h = _factors(e, gains.smoothing, gains.norm)
+    if gains.norm == "vector":
+        return stack(*mc.desired_accel_vector(gains.xi1, gains.xi2, split(e), split(e_dot), g[..., 0], h[..., 0]))
+    return np.asarray(mc.desired_accel_component(gains.xi1, gains.xi2, gains.smoothing, e_dot, g))

@@ -20,7 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.math.components import split, stack
 from shoal.math.rotation import body_to_earth, earth_to_body
+from shoal.models import dsc, fossen3
 from shoal.vehicles.model import FleetModel
 
 FloatArray = NDArray[np.float64]
@@ -60,11 +62,8 @@ class DSCOutput:
 
 def rotational_term(nu: FloatArray) -> FloatArray:
     """R^T R_dot nu = r [-v, u, 0] (body frame)."""
-    out = np.empty_like(nu)
-    out[..., 0] = -nu[..., 2] * nu[..., 1]
-    out[..., 1] = nu[..., 2] * nu[..., 0]
-    out[..., 2] = 0.0
-    return out
+    n = split(nu)
+    return stack(*fossen3.rotation_rate_term(*n, w0=n[0], w1=n[1]))
 
 
 def dsc_law(
@@ -93,14 +92,21 @@ def dsc_law(
         Uncertainty bound rho_eta (..., N, 3).
     """
     psi = eta[..., 2]
-    z2 = body_to_earth(psi, nu)
-    lam1, lam2 = gains.lambda1, gains.lambda2
+    c, s = np.cos(psi), np.sin(psi)
+    n = split(nu)
+    z2 = fossen3.to_earth(c, s, *n)
+    z1, zd, zdot, zddot = split(eta), split(z1d), split(z1d_dot), split(z1d_ddot)
+    lam1, lam2 = np.broadcast_to(gains.lambda1, eta.shape), np.broadcast_to(gains.lambda2, eta.shape)
+    r = split(np.broadcast_to(rho, eta.shape))
+    inv_2eps = 1.0 / (2.0 * gains.epsilon)
+    u_c = tuple(
+        dsc.dsc_u(z1[k], z2[k], zd[k], zdot[k], zddot[k], lam1[..., k], lam2[..., k], r[k], inv_2eps) for k in range(fossen3.DOF)
+    )
+    acc_body = dsc.body_command(c, s, *n, *u_c)
+    tau = stack(*fossen3.inverse_dynamics(fleet.params, n[0], n[1], n[2], *acc_body))
     S1 = eta - z1d
-    S2 = z2 - (z1d_dot - lam1 * S1)
-    z2bar_dot = z1d_ddot - lam1 * (z2 - z1d_dot)
-    u = z2bar_dot - lam2 * S2 - S2 * (rho * rho) / (2.0 * gains.epsilon)
-    acc_body = earth_to_body(psi, u) - rotational_term(nu)
-    tau = fleet.mass_times(acc_body) + fleet.coriolis_times_nu(nu) + fleet.damping_times(nu, nu)
+    S2 = stack(*(dsc.surface(z1[k], z2[k], zd[k], zdot[k], lam1[..., k]) for k in range(fossen3.DOF)))
+    u = stack(*u_c)
     return DSCOutput(tau=tau, u=u, S1=S1, S2=S2)
 
 

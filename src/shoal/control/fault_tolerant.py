@@ -24,7 +24,9 @@ from numpy.typing import NDArray
 
 from shoal.control.base import Controller, ControlOutput
 from shoal.faults.fdi import FDIModel
+from shoal.math.components import split
 from shoal.math.rotation import earth_to_body
+from shoal.models import faults as mf
 
 FloatArray = NDArray[np.float64]
 
@@ -76,13 +78,12 @@ class FaultTolerantDSC:
         if self.stacked:
             s_norm = float(np.sqrt(np.sum(S2 * S2)))
             t_norm = float(np.sqrt(np.sum(tau_h_body * tau_h_body)))
-            vs = float(varsigma.min())
-            tau_c = -S2 / (s_norm + self.delta2) * (t_norm + self.delta1 * t_norm / vs)
-            return earth_to_body(psi, tau_c)
-        s_norm_i = np.sqrt(np.sum(S2 * S2, axis=1, keepdims=True))
-        t_norm_i = np.sqrt(np.sum(tau_h_body * tau_h_body, axis=1, keepdims=True))
-        gain = (t_norm_i + self.delta1 * t_norm_i / varsigma[:, None]) / (s_norm_i + self.delta2)
-        tau_c = -S2 * gain
+            gain = mf.compensation_gain(t_norm, s_norm, float(varsigma.min()), self.delta1, self.delta2)
+            return earth_to_body(psi, -S2 * gain)
+        s_norm_i = mf.norm3(*split(S2))
+        t_norm_i = mf.norm3(*split(tau_h_body))
+        gain_i = mf.compensation_gain(t_norm_i, s_norm_i, varsigma, self.delta1, self.delta2)
+        tau_c = -S2 * gain_i[:, None]
         out[active] = earth_to_body(psi[active], tau_c[active])
         return out
 

@@ -22,9 +22,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.control.base import ControlOutput
-from shoal.control.dsc import rotational_term
 from shoal.graphs.graph import CommGraph
-from shoal.math.rotation import body_to_earth, earth_to_body
+from shoal.math.components import split, stack
+from shoal.models import fossen3, tracking
 from shoal.vehicles.model import FleetModel
 
 FloatArray = NDArray[np.float64]
@@ -80,25 +80,17 @@ class ModelDependentTracking:
     ) -> ControlOutput:
         vhat = xc
         psi = eta[:, 2]
-        q_dot = body_to_earth(psi, nu)
+        c, s = np.cos(psi), np.sin(psi)
+        n = split(nu)
+        q_dot = stack(*fossen3.to_earth(c, s, *n))
         vhat_dot = -self.graph_b.disagreement(vhat, leader_v)
         tau1 = -self.graph_a.disagreement(eta - self.sigma, leader_p)
         tau2 = -self.graph_c.disagreement(q_dot - vhat, np.zeros(3))
-        # tau_3 in the body frame: R^T (M_eta vdot + C_eta v + D_eta v)
-        #   = M (R^T vdot - r S R^T v) + C(nu) R^T v + D R^T v
-        w = earth_to_body(psi, vhat)
-        wd = earth_to_body(psi, vhat_dot)
-        rot = np.empty_like(w)
-        rot[:, 0] = -nu[:, 2] * w[:, 1]
-        rot[:, 1] = nu[:, 2] * w[:, 0]
-        rot[:, 2] = 0.0
-        tau3 = self.fleet.mass_times(wd - rot) + self.fleet.coriolis_times(nu, w)
-        if self.damping_compensation:
-            tau3 = tau3 + self.fleet.damping_times(nu, w)
-        tau = earth_to_body(psi, tau1 + tau2) + tau3
-        # auxiliary acceleration actually commanded, for reporting: u = M_eta^-1 (tau_eta - C z2 - D z2)
-        acc_body = self.fleet.mass_inv_times(tau - self.fleet.coriolis_times_nu(nu) - self.fleet.damping_times(nu, nu))
-        u = body_to_earth(psi, acc_body + rotational_term(nu))
+        p = self.fleet.params
+        dcomp = 1.0 if self.damping_compensation else 0.0
+        tau_c = tracking.ren_cao_thrust(p, dcomp, c, s, n, split(vhat), split(vhat_dot), split(tau1 + tau2))
+        tau = stack(*tau_c)
+        u = stack(*tracking.commanded_acceleration(p, c, s, n, tau_c))
         z1d = leader_p[None, :] + self.sigma
         z1d_dot = np.repeat(leader_v[None, :], eta.shape[0], axis=0)
         return ControlOutput(tau, vhat_dot, z1d, z1d_dot, u, q_dot - vhat)

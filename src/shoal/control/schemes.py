@@ -25,7 +25,9 @@ from shoal.control.base import ControlOutput, InitialDesired, initial_desired
 from shoal.control.consensus import ConsensusGains, desired_consensus, desired_consensus_rate
 from shoal.control.dsc import DSCGains, dsc_law
 from shoal.graphs.graph import CommGraph
+from shoal.math.components import split, stack
 from shoal.math.rotation import body_to_earth
+from shoal.models import tracking
 from shoal.vehicles.model import FleetModel
 from shoal.vehicles.uncertainty import UncertaintyModel
 
@@ -67,22 +69,10 @@ class DecentralizedDSC:
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """z1d, z1d_dot, z1d_ddot of eq. (3.2.3), exact."""
         th = leader_p[2] + self.alpha
-        c, s = np.cos(th), np.sin(th)
-        w, wd = leader_v[2], leader_a[2]
-        b = self.beta
-        n = b.shape[0]
-        z = np.empty((n, 3))
-        zd = np.empty((n, 3))
-        zdd = np.empty((n, 3))
-        z[:, 0] = leader_p[0] + b * c
-        z[:, 1] = leader_p[1] + b * s
-        z[:, 2] = leader_p[2]
-        zd[:, 0] = leader_v[0] - b * s * w
-        zd[:, 1] = leader_v[1] + b * c * w
-        zd[:, 2] = w
-        zdd[:, 0] = leader_a[0] - b * c * w * w - b * s * wd
-        zdd[:, 1] = leader_a[1] - b * s * w * w + b * c * wd
-        zdd[:, 2] = wd
+        p, v, a = split(leader_p), split(leader_v), split(leader_a)
+        comps = tracking.polar_offset(*p, *v, *a, beta=self.beta, c=np.cos(th), s=np.sin(th))
+        n = self.beta.shape[0]
+        z, zd, zdd = (stack(*(np.broadcast_to(x, (n,)) for x in comps[k : k + 3])) for k in (0, 3, 6))
         return z, zd, zdd
 
     def control(

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.math.rotation import body_to_earth, earth_to_body
+from shoal.math.components import split, stack
+from shoal.models import fossen3
+from shoal.models import uncertainty as unc
 from shoal.vehicles.model import FleetModel
 from shoal.vehicles.uncertainty import UncertaintyModel
 
@@ -32,15 +34,16 @@ class FleetPlant:
     def derivatives(self, eta: FloatArray, nu: FloatArray, tau: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Return ``(eta_dot, nu_dot)`` for body-frame thrust ``tau`` (N, 3)."""
         psi = eta[..., 2]
-        eta_dot = body_to_earth(psi, nu)
-        f = self.fleet
-        rhs = tau - f.coriolis_times_nu(nu) - f.damping_times(nu, nu)
-        nu_dot = f.mass_inv_times(rhs)
-        df = self.uncertainty.value(eta, nu)
+        c, s = np.cos(psi), np.sin(psi)
+        p = self.fleet.params
+        n = split(nu)
+        eta_dot = stack(*fossen3.to_earth(c, s, *n))
+        a = fossen3.body_acceleration(p, *n, *split(tau))
+        df = split(self.uncertainty.value(eta, nu))
         if self.uncertainty.frame == "earth_acceleration":
-            nu_dot = nu_dot + earth_to_body(psi, df)
+            nu_dot = stack(*unc.earth_acceleration(c, s, *a, *df))
         else:
-            nu_dot = nu_dot - f.mass_inv_times(df)
+            nu_dot = stack(*unc.body_force(p, *a, *df))
         return eta_dot, nu_dot
 
     def kinetic_energy(self, nu: FloatArray) -> FloatArray:

@@ -24,7 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import ModelError
+from shoal.math.components import split, stack
 from shoal.math.rotation import rotation, rotation_dot
+from shoal.models import fossen3
+from shoal.models.fossen3 import Fossen3
 
 FloatArray = NDArray[np.float64]
 
@@ -212,6 +215,7 @@ class FleetModel:
     D: FloatArray = field(init=False, repr=False)
     quadratic: FloatArray = field(init=False, repr=False)
     has_quadratic: bool = field(init=False, repr=False)
+    _params: Fossen3 = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if len(self.vehicles) == 0:
@@ -223,51 +227,47 @@ class FleetModel:
         q = np.stack([v.quadratic for v in self.vehicles])
         object.__setattr__(self, "quadratic", q)
         object.__setattr__(self, "has_quadratic", bool(np.any(q != 0.0)))
+        object.__setattr__(self, "_params", fossen3_params(self.M, self.M_inv, self.D, q))
 
     @property
     def n_agents(self) -> int:
         """Number of vehicles N."""
         return len(self.vehicles)
 
+    @property
+    def params(self) -> Fossen3:
+        """The parameter record of :mod:`shoal.models.fossen3`, each field an (N,) array."""
+        return self._params
+
     def coriolis_times_nu(self, nu: FloatArray) -> FloatArray:
         """C(nu) nu for every agent, ``nu`` of shape (..., N, 3)."""
-        M = self.M
-        u, v, r = nu[..., 0], nu[..., 1], nu[..., 2]
-        a = M[:, 1, 1] * v + M[:, 1, 2] * r
-        b = M[:, 0, 0] * u
-        out = np.empty_like(nu)
-        out[..., 0] = -a * r
-        out[..., 1] = b * r
-        out[..., 2] = a * u - b * v
-        return out
+        n = split(nu)
+        return stack(*fossen3.coriolis_times(self.params, *n, *n))
 
     def coriolis_times(self, nu: FloatArray, w: FloatArray) -> FloatArray:
         """C(nu) w for every agent (used by the model-dependent baseline)."""
-        M = self.M
-        u, v, r = nu[..., 0], nu[..., 1], nu[..., 2]
-        a = M[:, 1, 1] * v + M[:, 1, 2] * r
-        b = M[:, 0, 0] * u
-        out = np.empty_like(w)
-        out[..., 0] = -a * w[..., 2]
-        out[..., 1] = b * w[..., 2]
-        out[..., 2] = a * w[..., 0] - b * w[..., 1]
-        return out
+        return stack(*fossen3.coriolis_times(self.params, *split(nu), *split(w)))
 
     def damping_times(self, nu: FloatArray, w: FloatArray) -> FloatArray:
         """D(nu) w for every agent."""
-        out = np.einsum("nij,...nj->...ni", self.D, w)
-        if self.has_quadratic:
-            q = self.quadratic
-            au, av, ar = np.abs(nu[..., 0]), np.abs(nu[..., 1]), np.abs(nu[..., 2])
-            out[..., 0] -= q[:, 0] * au * w[..., 0]
-            out[..., 1] -= (q[:, 1] * av + q[:, 2] * ar) * w[..., 1] + (q[:, 3] * av + q[:, 4] * ar) * w[..., 2]
-            out[..., 2] -= (q[:, 5] * av + q[:, 6] * ar) * w[..., 1] + (q[:, 7] * av + q[:, 8] * ar) * w[..., 2]
-        return out
+        return stack(*fossen3.damping_times(self.params, *split(nu), *split(w)))
 
     def mass_times(self, w: FloatArray) -> FloatArray:
         """M w for every agent."""
-        return np.einsum("nij,...nj->...ni", self.M, w)
+        return stack(*fossen3.mass_times(self.params, *split(w)))
 
     def mass_inv_times(self, w: FloatArray) -> FloatArray:
         """M^-1 w for every agent."""
-        return np.einsum("nij,...nj->...ni", self.M_inv, w)
+        return stack(*fossen3.mass_inv_times(self.params, *split(w)))
+
+
+def fossen3_params(M: FloatArray, M_inv: FloatArray, D: FloatArray, quadratic: FloatArray) -> Fossen3:
+    """A :class:`~shoal.models.fossen3.Fossen3` record from stacked (..., 3, 3) M, M^-1, D and (..., 9) quadratic.
+
+    M and M^-1 must have the xz-symmetry pattern (checked by :class:`VehicleModel`).
+    """
+    mass = (M[..., 0, 0], M[..., 1, 1], M[..., 1, 2], M[..., 2, 1], M[..., 2, 2])
+    inv = (M_inv[..., 0, 0], M_inv[..., 1, 1], M_inv[..., 1, 2], M_inv[..., 2, 1], M_inv[..., 2, 2])
+    lin = tuple(D[..., i, j] for i in range(3) for j in range(3))
+    quad = tuple(quadratic[..., k] for k in range(9))
+    return Fossen3(*mass, *inv, *lin, *quad)

@@ -1,0 +1,22 @@
+"""Physics and control laws written once, as small pure elementwise functions.
+
+Every function here takes and returns scalars or tuples of components (a vector
+``x`` of a model with ``DOF`` degrees of freedom is the tuple ``(x0, x1, x2)``)
+and uses nothing but arithmetic, ``abs`` and ``math.sqrt``-free square roots
+through ``** 0.5``-free :func:`sqrt` (see :mod:`shoal.models.ops`).  Trigonometry is
+an input: a function that needs ``cos psi`` / ``sin psi`` takes them as arguments,
+so each engine feeds its own (numpy's, libm's, or the SIMD engine's polynomial).
+
+So the same definition runs in every engine:
+
+* the numpy engine calls the plain functions with component *arrays* of shape
+  (N,) or (B, N): the functions are vectorised over agents and problems for free;
+* the scalar numba kernel and the SIMD lane loops call ``numba.njit(inline="always")``
+  versions of the same functions (made by the kernel modules when they are built),
+  on scalars: the engines differ in memory layout and loop order, not in the physics.
+
+Modules: :mod:`~shoal.models.fossen3` (the 3-DOF Fossen plant: M, C(nu), D(nu),
+rotation), :mod:`~shoal.models.uncertainty` (Delta f of thesis 3.7 and its bound),
+:mod:`~shoal.models.dsc` (the DSC law), :mod:`~shoal.models.consensus`
+(consensus generators), :mod:`~shoal.models.faults` (fault-tolerant compensation).
+"""
