@@ -2,8 +2,8 @@
 
 Every function here takes and returns scalars or tuples of components (a vector
 ``x`` of a model with ``DOF`` degrees of freedom is the tuple ``(x0, x1, x2)``)
-and uses nothing but arithmetic, ``abs`` and ``math.sqrt``-free square roots
-through ``** 0.5``-free :func:`sqrt` (see :mod:`shoal.models.ops`).  Trigonometry is
+and uses nothing but arithmetic, ``abs`` and :func:`~shoal.models.ops.sqrt`; no
+``*args`` (numba cannot inline them), no numpy array functions.  Trigonometry is
 an input: a function that needs ``cos psi`` / ``sin psi`` takes them as arguments,
 so each engine feeds its own (numpy's, libm's, or the SIMD engine's polynomial).
 

@@ -59,3 +59,8 @@ def desired_accel_component(xi1: Any, xi2: Any, smoothing: Any, e_dot: Any, g: A
 def state_rates(alpha: Any, e: Any) -> Any:
     """Actual-state consensus (3.2.4)-(3.2.5): ``-alpha e``."""
     return -alpha * e
+
+
+def filter_rate(x: Any, w: Any, gamma: Any) -> Any:
+    """Rate of the DSC first-order filter ``gamma w_dot + w = x`` (eq. 2.3.7): ``(x - w) / gamma``."""
+    return (x - w) / gamma

@@ -35,19 +35,19 @@ def ren_cao_thrust(p: Fossen3, damping_compensation: Any, c: Any, s: Any, nu: Ve
     ``damping_compensation`` is 1.0 to add ``D_eta v`` to tau_3, 0.0 not to.
     """
     n0, n1, n2 = nu
-    w0, w1, w2 = fossen3.to_body(c, s, *vhat)
-    d0, d1, d2 = fossen3.to_body(c, s, *vhat_dot)
+    w0, w1, w2 = fossen3.to_body(c, s, vhat[0], vhat[1], vhat[2])
+    d0, d1, d2 = fossen3.to_body(c, s, vhat_dot[0], vhat_dot[1], vhat_dot[2])
     r0, r1, r2 = fossen3.rotation_rate_term(n0, n1, n2, w0, w1)
     m0, m1, m2 = fossen3.mass_times(p, d0 - r0, d1 - r1, d2 - r2)
     k0, k1, k2 = fossen3.coriolis_times(p, n0, n1, n2, w0, w1, w2)
     e0, e1, e2 = fossen3.damping_times(p, n0, n1, n2, w0, w1, w2)
-    t0, t1, t2 = fossen3.to_body(c, s, *tau12)
+    t0, t1, t2 = fossen3.to_body(c, s, tau12[0], tau12[1], tau12[2])
     f = damping_compensation
     return t0 + ((m0 + k0) + f * e0), t1 + ((m1 + k1) + f * e1), t2 + ((m2 + k2) + f * e2)
 
 
 def commanded_acceleration(p: Fossen3, c: Any, s: Any, nu: Vec, tau: Vec) -> Vec:
     """The earth-frame acceleration ``u`` a body thrust commands on the model (for reporting)."""
-    a0, a1, a2 = fossen3.body_acceleration(p, *nu, *tau)
+    a0, a1, a2 = fossen3.body_acceleration(p, nu[0], nu[1], nu[2], tau[0], tau[1], tau[2])
     r0, r1, r2 = fossen3.rotation_rate_term(nu[0], nu[1], nu[2], nu[0], nu[1])
     return fossen3.to_earth(c, s, a0 + r0, a1 + r1, a2 + r2)

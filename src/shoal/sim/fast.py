@@ -61,6 +61,9 @@ from shoal.errors import SimulationError
 from shoal.faults.actuator import FaultyActuators
 from shoal.faults.fdi import FDIModel
 from shoal.graphs.graph import CommGraph
+from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
+from shoal.models.compiled import register_models
+from shoal.models.fossen3 import Fossen3
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.result import Result, divergence_message
 from shoal.vehicles.model import FleetModel
@@ -426,33 +429,14 @@ def supports(problem: FleetProblem, integrator: object | None = None) -> bool:
 # Closures are avoided on purpose: numba cannot cache them.
 
 
-def _k_damp(D: Any, q: Any, hasq: Any, i: Any, n0: Any, n1: Any, n2: Any, w0: Any, w1: Any, w2: Any) -> Any:
-    """D(nu) w of agent i (FleetModel.damping_times)."""
-    o0 = D[i, 0, 0] * w0 + D[i, 0, 1] * w1 + D[i, 0, 2] * w2
-    o1 = D[i, 1, 0] * w0 + D[i, 1, 1] * w1 + D[i, 1, 2] * w2
-    o2 = D[i, 2, 0] * w0 + D[i, 2, 1] * w1 + D[i, 2, 2] * w2
-    if hasq:
-        au, av, ar = abs(n0), abs(n1), abs(n2)
-        o0 -= q[i, 0] * au * w0
-        o1 -= (q[i, 1] * av + q[i, 2] * ar) * w1 + (q[i, 3] * av + q[i, 4] * ar) * w2
-        o2 -= (q[i, 5] * av + q[i, 6] * ar) * w1 + (q[i, 7] * av + q[i, 8] * ar) * w2
-    return o0, o1, o2
-
-
-def _k_matvec(M: Any, i: Any, w0: Any, w1: Any, w2: Any) -> Any:
-    """M[i] w."""
-    return (
-        M[i, 0, 0] * w0 + M[i, 0, 1] * w1 + M[i, 0, 2] * w2,
-        M[i, 1, 0] * w0 + M[i, 1, 1] * w1 + M[i, 1, 2] * w2,
-        M[i, 2, 0] * w0 + M[i, 2, 1] * w1 + M[i, 2, 2] * w2,
-    )
-
-
-def _k_coriolis(M: Any, i: Any, n0: Any, n1: Any, n2: Any, w0: Any, w1: Any, w2: Any) -> Any:
-    """C(nu) w of agent i."""
-    a = M[i, 1, 1] * n1 + M[i, 1, 2] * n2
-    b = M[i, 0, 0] * n0
-    return -a * w2, b * w2, a * w0 - b * w1
+def _k_model(M: Any, Mi: Any, D: Any, q: Any, i: Any) -> Any:
+    """The :class:`~shoal.models.fossen3.Fossen3` record of agent i (FleetModel.params)."""
+    return Fossen3(
+        M[i, 0, 0], M[i, 1, 1], M[i, 1, 2], M[i, 2, 1], M[i, 2, 2],
+        Mi[i, 0, 0], Mi[i, 1, 1], Mi[i, 1, 2], Mi[i, 2, 1], Mi[i, 2, 2],
+        D[i, 0, 0], D[i, 0, 1], D[i, 0, 2], D[i, 1, 0], D[i, 1, 1], D[i, 1, 2], D[i, 2, 0], D[i, 2, 1], D[i, 2, 2],
+        q[i, 0], q[i, 1], q[i, 2], q[i, 3], q[i, 4], q[i, 5], q[i, 6], q[i, 7], q[i, 8],
+    )  # fmt: skip
 
 
 def _k_disagree(lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, out: Any) -> None:
@@ -490,126 +474,60 @@ def _k_disagree(lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: 
         out[i, 2] = s2 + p * (vals[i, 2] - l2)
 
 
-def _k_bound_rho(kind: Any, scale: Any, psi: Any) -> Any:
-    if kind == 1:
-        a = abs(scale) * abs(psi)
-        return a, a, 0.0
-    return 0.0, 0.0, 0.0
-
-
 def _k_control(
-    X: Any,
-    lp: Any,
-    lv: Any,
-    la: Any,
-    ipar: Any,
-    fpar: Any,
-    lam1: Any,
-    lam2: Any,
-    sigma: Any,
-    beta: Any,
-    alpha: Any,
-    lap: Any,
-    pin: Any,
-    rp: Any,
-    ci: Any,
-    cv: Any,
-    Mc: Any,
-    Mci: Any,
-    Dc: Any,
-    qc: Any,
-    tau: Any,
-    xcd: Any,
-    z1d: Any,
-    z1dd: Any,
-    u: Any,
-    zdd: Any,
-    w1: Any,
-    w2: Any,
-    w3: Any,
-) -> None:
-    """Controller output at state X (ControlOutput without S2) into the given buffers."""
+    X: Any, lp: Any, lv: Any, la: Any, ipar: Any, fpar: Any, lam1: Any, lam2: Any, sigma: Any, beta: Any, alpha: Any,
+    lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, Mc: Any, Mci: Any, Dc: Any, qc: Any,
+    tau: Any, xcd: Any, z1d: Any, z1dd: Any, u: Any, zdd: Any, w1: Any, w2: Any, w3: Any,
+) -> None:  # fmt: skip
+    """Controller output at state X (ControlOutput without S2) into the given buffers.
+
+    The laws are those of :mod:`shoal.models`; this function only gathers each agent's
+    inputs (own state, the graph sums of what it receives) and stores the outputs.
+    """
     n = X.shape[0]
     ctrl = ipar[0]
-    hasq = ipar[7] != 0
-    if ctrl == 3:  # ---------------- ModelDependentTracking
-        # w1 = eta - sigma, w2 = q_dot - vhat; xcd = vhat_dot; w3 = tau1; zdd = tau2
+    if ctrl == 3:  # ---------------- ModelDependentTracking (tracking.ren_cao_thrust)
+        # w1 = eta - sigma, w2 = q_dot - vhat, u = vhat (scratch); xcd = vhat_dot; w3 = -tau1; zdd = -tau2
         for i in range(n):
             c = np.cos(X[i, 2])
             s = np.sin(X[i, 2])
-            qd0 = c * X[i, 3] - s * X[i, 4]
-            qd1 = s * X[i, 3] + c * X[i, 4]
-            qd2 = X[i, 5]
+            qd0, qd1, qd2 = fossen3.to_earth(c, s, X[i, 3], X[i, 4], X[i, 5])
             for d in range(3):
                 w1[i, d] = X[i, d] - sigma[i, d]
             w2[i, 0] = qd0 - X[i, 6]
             w2[i, 1] = qd1 - X[i, 7]
             w2[i, 2] = qd2 - X[i, 8]
             for d in range(3):
-                u[i, d] = X[i, 6 + d]  # vhat, scratch
+                u[i, d] = X[i, 6 + d]
         _k_disagree(lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], xcd)
         _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w3)
         _k_disagree(lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, zdd)
+        dcomp = 1.0 if ipar[3] != 0 else 0.0
         for i in range(n):
-            psi = X[i, 2]
-            c = np.cos(psi)
-            s = np.sin(psi)
-            n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
+            c = np.cos(X[i, 2])
+            s = np.sin(X[i, 2])
+            p = _k_model(Mc, Mci, Dc, qc, i)
+            nu = (X[i, 3], X[i, 4], X[i, 5])
             for d in range(3):
                 xcd[i, d] = -xcd[i, d]
-            v0, v1, v2 = X[i, 6], X[i, 7], X[i, 8]
-            ww0 = c * v0 + s * v1
-            ww1 = -s * v0 + c * v1
-            ww2 = v2
-            wd0 = c * xcd[i, 0] + s * xcd[i, 1]
-            wd1 = -s * xcd[i, 0] + c * xcd[i, 1]
-            wd2 = xcd[i, 2]
-            r0 = -n2 * ww1
-            r1 = n2 * ww0
-            m0, m1, m2 = _k_matvec(Mc, i, wd0 - r0, wd1 - r1, wd2 - 0.0)
-            k0, k1, k2 = _k_coriolis(Mc, i, n0, n1, n2, ww0, ww1, ww2)
-            t30, t31, t32 = m0 + k0, m1 + k1, m2 + k2
-            if ipar[3] != 0:
-                e0, e1, e2 = _k_damp(Dc, qc, hasq, i, n0, n1, n2, ww0, ww1, ww2)
-                t30, t31, t32 = t30 + e0, t31 + e1, t32 + e2
-            te0 = -w3[i, 0] + -zdd[i, 0]
-            te1 = -w3[i, 1] + -zdd[i, 1]
-            te2 = -w3[i, 2] + -zdd[i, 2]
-            ta0 = (c * te0 + s * te1) + t30
-            ta1 = (-s * te0 + c * te1) + t31
-            ta2 = te2 + t32
-            tau[i, 0], tau[i, 1], tau[i, 2] = ta0, ta1, ta2
-            k0, k1, k2 = _k_coriolis(Mc, i, n0, n1, n2, n0, n1, n2)
-            e0, e1, e2 = _k_damp(Dc, qc, hasq, i, n0, n1, n2, n0, n1, n2)
-            a0, a1, a2 = _k_matvec(Mci, i, ta0 - k0 - e0, ta1 - k1 - e1, ta2 - k2 - e2)
-            a0 += -n2 * n1
-            a1 += n2 * n0
-            u[i, 0] = c * a0 - s * a1
-            u[i, 1] = s * a0 + c * a1
-            u[i, 2] = a2
+            t12 = (-w3[i, 0] + -zdd[i, 0], -w3[i, 1] + -zdd[i, 1], -w3[i, 2] + -zdd[i, 2])
+            ta = tracking.ren_cao_thrust(p, dcomp, c, s, nu, (X[i, 6], X[i, 7], X[i, 8]), (xcd[i, 0], xcd[i, 1], xcd[i, 2]), t12)
+            tau[i, 0], tau[i, 1], tau[i, 2] = ta
+            u[i, 0], u[i, 1], u[i, 2] = tracking.commanded_acceleration(p, c, s, nu, ta)
             for d in range(3):
                 z1d[i, d] = lp[d] + sigma[i, d]
                 z1dd[i, d] = lv[d]
         return
     # ---------------- DSC-based schemes: desired trajectory first
-    if ctrl == 0:
-        w = lv[2]
-        wd = la[2]
+    if ctrl == 0:  # tracking.polar_offset
         for i in range(n):
             th = lp[2] + alpha[i]
-            c = np.cos(th)
-            s = np.sin(th)
-            b = beta[i]
-            z1d[i, 0] = lp[0] + b * c
-            z1d[i, 1] = lp[1] + b * s
-            z1d[i, 2] = lp[2]
-            z1dd[i, 0] = lv[0] - b * s * w
-            z1dd[i, 1] = lv[1] + b * c * w
-            z1dd[i, 2] = w
-            zdd[i, 0] = la[0] - b * c * w * w - b * s * wd
-            zdd[i, 1] = la[1] - b * s * w * w + b * c * wd
-            zdd[i, 2] = wd
-    elif ctrl == 1:
+            z = tracking.polar_offset(lp[0], lp[1], lp[2], lv[0], lv[1], lv[2], la[0], la[1], la[2],
+                                      beta[i], np.cos(th), np.sin(th))  # fmt: skip
+            z1d[i, 0], z1d[i, 1], z1d[i, 2] = z[0], z[1], z[2]
+            z1dd[i, 0], z1dd[i, 1], z1dd[i, 2] = z[3], z[4], z[5]
+            zdd[i, 0], zdd[i, 1], zdd[i, 2] = z[6], z[7], z[8]
+    elif ctrl == 1:  # consensus generator (3.2.6)
         xi1 = fpar[1]
         xi2 = fpar[2]
         sm = fpar[3]
@@ -621,36 +539,32 @@ def _k_control(
         _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
         for i in range(n):
             if vec:
-                nrm = np.sqrt(w2[i, 0] * w2[i, 0] + w2[i, 1] * w2[i, 1] + w2[i, 2] * w2[i, 2])
+                g, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
                 for d in range(3):
-                    z1dd[i, d] = -xi1 * w2[i, d] - xi2 * (w2[i, d] / (nrm + sm))
+                    z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], g)
             else:
                 for d in range(3):
-                    z1dd[i, d] = -xi1 * w2[i, d] - xi2 * (w2[i, d] / (abs(w2[i, d]) + sm))
+                    z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
         second = ipar[1]
         if second == 0:
             _k_disagree(lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
             for i in range(n):
                 if vec:
-                    e0, e1, e2 = w2[i, 0], w2[i, 1], w2[i, 2]
-                    nrm = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-                    den = nrm + sm
-                    ndot = (e0 * w3[i, 0] + e1 * w3[i, 1] + e2 * w3[i, 2]) / (nrm if nrm > 0.0 else 1.0)
-                    for d in range(3):
-                        rate = w3[i, d] / den - w2[i, d] * ndot / (den * den)
-                        zdd[i, d] = -xi1 * w3[i, d] - xi2 * rate
+                    e = (w2[i, 0], w2[i, 1], w2[i, 2])
+                    g, hh = consensus.vector_factors(e[0], e[1], e[2], sm)
+                    a = consensus.desired_accel_vector(xi1, xi2, e, (w3[i, 0], w3[i, 1], w3[i, 2]), g, hh)
+                    zdd[i, 0], zdd[i, 1], zdd[i, 2] = a
                 else:
                     for d in range(3):
-                        a = abs(w2[i, d]) + sm
-                        rate = w3[i, d] * sm / (a * a)
-                        zdd[i, d] = -xi1 * w3[i, d] - xi2 * rate
+                        g = consensus.component_factor(w2[i, d], sm)
+                        zdd[i, d] = consensus.desired_accel_component(xi1, xi2, sm, w3[i, d], g)
                 for d in range(3):
                     xcd[i, d] = z1dd[i, d]
         elif second == 1:
             gam = fpar[4]
             for i in range(n):
                 for d in range(3):
-                    zdd[i, d] = (z1dd[i, d] - X[i, 9 + d]) / gam
+                    zdd[i, d] = consensus.filter_rate(z1dd[i, d], X[i, 9 + d], gam)
                     xcd[i, d] = z1dd[i, d]
                     xcd[i, 3 + d] = zdd[i, d]
         else:
@@ -664,9 +578,7 @@ def _k_control(
         for i in range(n):
             c = np.cos(X[i, 2])
             s = np.sin(X[i, 2])
-            w3[i, 0] = c * X[i, 3] - s * X[i, 4]
-            w3[i, 1] = s * X[i, 3] + c * X[i, 4]
-            w3[i, 2] = X[i, 5]
+            w3[i, 0], w3[i, 1], w3[i, 2] = fossen3.to_earth(c, s, X[i, 3], X[i, 4], X[i, 5])
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = X[i, d] - sigma[i, d]
@@ -674,42 +586,23 @@ def _k_control(
         _k_disagree(lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], zdd)
         for i in range(n):
             for d in range(3):
-                z1dd[i, d] = -a1 * z1dd[i, d]
-                zdd[i, d] = -a2 * zdd[i, d]
+                z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
+                zdd[i, d] = consensus.state_rates(a2, zdd[i, d])
                 xcd[i, d] = z1dd[i, d]
-    # ---------------- the DSC law (dsc_law)
-    eps2 = 2.0 * fpar[0]
-    bkind = ipar[4]
+    # ---------------- the DSC law (dsc.dsc_u, dsc.body_command, fossen3.inverse_dynamics)
+    inv_2eps = 1.0 / (2.0 * fpar[0])
     bscale = fpar[7]
     for i in range(n):
         psi = X[i, 2]
         c = np.cos(psi)
         s = np.sin(psi)
         n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
-        zz0 = c * n0 - s * n1
-        zz1 = s * n0 + c * n1
-        zz2 = n2
-        rho0, rho1, rho2 = _k_bound_rho(bkind, bscale, psi)
-        uu0 = _k_dsc_u(X[i, 0], zz0, z1d[i, 0], z1dd[i, 0], zdd[i, 0], lam1[i, 0], lam2[i, 0], rho0, eps2)
-        uu1 = _k_dsc_u(X[i, 1], zz1, z1d[i, 1], z1dd[i, 1], zdd[i, 1], lam1[i, 1], lam2[i, 1], rho1, eps2)
-        uu2 = _k_dsc_u(X[i, 2], zz2, z1d[i, 2], z1dd[i, 2], zdd[i, 2], lam1[i, 2], lam2[i, 2], rho2, eps2)
-        u[i, 0], u[i, 1], u[i, 2] = uu0, uu1, uu2
-        ab0 = (c * uu0 + s * uu1) - -n2 * n1
-        ab1 = (-s * uu0 + c * uu1) - n2 * n0
-        ab2 = uu2 - 0.0
-        m0, m1, m2 = _k_matvec(Mc, i, ab0, ab1, ab2)
-        k0, k1, k2 = _k_coriolis(Mc, i, n0, n1, n2, n0, n1, n2)
-        e0, e1, e2 = _k_damp(Dc, qc, hasq, i, n0, n1, n2, n0, n1, n2)
-        tau[i, 0] = m0 + k0 + e0
-        tau[i, 1] = m1 + k1 + e1
-        tau[i, 2] = m2 + k2 + e2
-
-
-def _k_dsc_u(eta: Any, z2: Any, zd: Any, zdot: Any, zddot: Any, l1: Any, l2: Any, rho: Any, eps2: Any) -> Any:
-    S1 = eta - zd
-    S2 = z2 - (zdot - l1 * S1)
-    z2bar_dot = zddot - l1 * (z2 - zdot)
-    return z2bar_dot - l2 * S2 - S2 * (rho * rho) / eps2
+        z2 = fossen3.to_earth(c, s, n0, n1, n2)
+        rho = uncertainty.thesis_bound(bscale, psi)
+        for d in range(3):
+            u[i, d] = dsc.dsc_u(X[i, d], z2[d], z1d[i, d], z1dd[i, d], zdd[i, d], lam1[i, d], lam2[i, d], rho[d], inv_2eps)
+        ab0, ab1, ab2 = dsc.body_command(c, s, n0, n1, n2, u[i, 0], u[i, 1], u[i, 2])
+        tau[i, 0], tau[i, 1], tau[i, 2] = fossen3.inverse_dynamics(_k_model(Mc, Mci, Dc, qc, i), n0, n1, n2, ab0, ab1, ab2)
 
 
 def _k_sumsq_block(A: Any, start: Any, m: Any) -> Any:
@@ -818,13 +711,9 @@ def _k_ftc(
     for i in range(n):
         c = np.cos(X[i, 2])
         s = np.sin(X[i, 2])
-        n0, n1 = X[i, 3], X[i, 4]
-        zz0 = c * n0 - s * n1
-        zz1 = s * n0 + c * n1
-        zz2 = X[i, 5]
-        s2[i, 0] = zz0 - (z1dd[i, 0] - lam1[i, 0] * (X[i, 0] - z1d[i, 0]))
-        s2[i, 1] = zz1 - (z1dd[i, 1] - lam1[i, 1] * (X[i, 1] - z1d[i, 1]))
-        s2[i, 2] = zz2 - (z1dd[i, 2] - lam1[i, 2] * (X[i, 2] - z1d[i, 2]))
+        z2 = fossen3.to_earth(c, s, X[i, 3], X[i, 4], X[i, 5])
+        for d in range(3):
+            s2[i, d] = dsc.surface(X[i, d], z2[d], z1d[i, d], z1dd[i, d], lam1[i, d])
     if mode == 2:  # stacked (centralized) law on the whole fleet
         s_norm = np.sqrt(_k_sumsq(s2, 0, 3 * n))
         t_norm = np.sqrt(_k_sumsq(tau, 0, 3 * n))
@@ -833,31 +722,26 @@ def _k_ftc(
             v = vsig[i] if t >= det_at[i] else 1.0
             if i == 0 or v < vs:
                 vs = v
-        g = t_norm + d1 * t_norm / vs
-        den = s_norm + d2
+        gain = faults.compensation_gain(t_norm, s_norm, vs, d1, d2)
         for i in range(n):
             c = np.cos(X[i, 2])
             s = np.sin(X[i, 2])
-            e0 = -s2[i, 0] / den * g
-            e1 = -s2[i, 1] / den * g
-            e2 = -s2[i, 2] / den * g
-            tau[i, 0] = tau[i, 0] + (c * e0 + s * e1)
-            tau[i, 1] = tau[i, 1] + (-s * e0 + c * e1)
+            e0, e1, e2 = fossen3.to_body(c, s, -s2[i, 0] * gain, -s2[i, 1] * gain, -s2[i, 2] * gain)
+            tau[i, 0] = tau[i, 0] + e0
+            tau[i, 1] = tau[i, 1] + e1
             tau[i, 2] = tau[i, 2] + e2
         return
     for i in range(n):  # per agent, only where a fault is reported
         if not (t >= det_at[i]):
             continue
-        sn = np.sqrt((s2[i, 0] * s2[i, 0] + s2[i, 1] * s2[i, 1]) + s2[i, 2] * s2[i, 2])
-        tn = np.sqrt((tau[i, 0] * tau[i, 0] + tau[i, 1] * tau[i, 1]) + tau[i, 2] * tau[i, 2])
-        gain = (tn + d1 * tn / vsig[i]) / (sn + d2)
+        sn = faults.norm3(s2[i, 0], s2[i, 1], s2[i, 2])
+        tn = faults.norm3(tau[i, 0], tau[i, 1], tau[i, 2])
+        gain = faults.compensation_gain(tn, sn, vsig[i], d1, d2)
         c = np.cos(X[i, 2])
         s = np.sin(X[i, 2])
-        e0 = -s2[i, 0] * gain
-        e1 = -s2[i, 1] * gain
-        e2 = -s2[i, 2] * gain
-        tau[i, 0] = tau[i, 0] + (c * e0 + s * e1)
-        tau[i, 1] = tau[i, 1] + (-s * e0 + c * e1)
+        e0, e1, e2 = fossen3.to_body(c, s, -s2[i, 0] * gain, -s2[i, 1] * gain, -s2[i, 2] * gain)
+        tau[i, 0] = tau[i, 0] + e0
+        tau[i, 1] = tau[i, 1] + e1
         tau[i, 2] = tau[i, 2] + e2
 
 
@@ -938,11 +822,10 @@ def _k_capture(t: Any, cmd: Any, fint: Any, ffl: Any, held: Any) -> None:
 
 
 def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any) -> None:
-    """Plant derivative for the delivered thrust ``tau`` plus the controller states' ``xcd`` into ``out``."""
+    """Plant derivative for the delivered thrust ``tau`` plus the controller states' ``xcd`` into ``out``
+    (FleetPlant.derivatives: fossen3.to_earth, fossen3.body_acceleration, the uncertainty)."""
     n = X.shape[0]
     nx = X.shape[1]
-    hasq = ipar[8] != 0
-    ukind = ipar[5]
     earth = ipar[6] == 0
     uscale = fpar[8]
     for i in range(n):
@@ -950,30 +833,14 @@ def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any
         c = np.cos(psi)
         s = np.sin(psi)
         n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
-        out[i, 0] = c * n0 - s * n1
-        out[i, 1] = s * n0 + c * n1
-        out[i, 2] = n2
-        k0, k1, k2 = _k_coriolis(Mp, i, n0, n1, n2, n0, n1, n2)
-        e0, e1, e2 = _k_damp(Dp, qp, hasq, i, n0, n1, n2, n0, n1, n2)
-        a0, a1, a2 = _k_matvec(Mpi, i, tau[i, 0] - k0 - e0, tau[i, 1] - k1 - e1, tau[i, 2] - k2 - e2)
-        if ukind == 1:
-            f0 = uscale * psi * np.sin(psi)
-            f1 = uscale * psi * np.cos(psi * psi)
-        else:
-            f0 = 0.0
-            f1 = 0.0
+        p = _k_model(Mp, Mpi, Dp, qp, i)
+        out[i, 0], out[i, 1], out[i, 2] = fossen3.to_earth(c, s, n0, n1, n2)
+        a0, a1, a2 = fossen3.body_acceleration(p, n0, n1, n2, tau[i, 0], tau[i, 1], tau[i, 2])
+        f0, f1, f2 = uncertainty.thesis_value(uscale, psi, np.sin(psi), np.cos(psi * psi))
         if earth:
-            a0 += c * f0 + s * f1
-            a1 += -s * f0 + c * f1
-            a2 += 0.0
+            out[i, 3], out[i, 4], out[i, 5] = uncertainty.earth_acceleration(c, s, a0, a1, a2, f0, f1, f2)
         else:
-            g0, g1, g2 = _k_matvec(Mpi, i, f0, f1, 0.0)
-            a0 -= g0
-            a1 -= g1
-            a2 -= g2
-        out[i, 3] = a0
-        out[i, 4] = a1
-        out[i, 5] = a2
+            out[i, 3], out[i, 4], out[i, 5] = uncertainty.body_force(p, a0, a1, a2, f0, f1, f2)
         for d in range(6, nx):
             out[i, d] = xcd[i, d - 6]
 
@@ -1299,12 +1166,8 @@ def _k_batch(
 prange = range  # replaced by numba.prange when the batch kernel is built
 
 _JITTED = (
-    "_k_damp",
-    "_k_matvec",
-    "_k_coriolis",
+    "_k_model",
     "_k_disagree",
-    "_k_bound_rho",
-    "_k_dsc_u",
     "_k_control",
     "_k_sumsq_block",
     "_k_sumsq",
@@ -1319,7 +1182,7 @@ _JITTED = (
 
 #: inlined at numba-IR level into their callers: no call boundary, so no reference-count
 #: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
-_INLINED: frozenset[str] = frozenset({"_k_plant", "_k_actuate", "_k_capture"})
+_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture"})
 
 
 def _build_kernel() -> Callable[..., Any]:
@@ -1329,6 +1192,7 @@ def _build_kernel() -> Callable[..., Any]:
         return _KERNEL
     import numba
 
+    register_models()
     jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
     inline = numba.njit(cache=True, error_model="numpy", fastmath=False, inline="always")
     g = globals()

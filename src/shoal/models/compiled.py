@@ -1,0 +1,57 @@
+"""Make the model functions callable from numba-compiled code (imports numba lazily).
+
+:func:`register_models` registers every function of the model modules with
+``numba.extending.register_jitable(inline="always")``: the plain Python function is
+left as it is (the numpy engine calls it), and a compiled kernel that calls it gets
+the function's body inlined at numba-IR level, compiled with the kernel's own flags.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+from importlib import import_module
+from pathlib import Path
+from types import ModuleType
+
+#: The modules whose functions compiled engines may call.
+MODEL_MODULES = (
+    "shoal.models.ops",
+    "shoal.models.fossen3",
+    "shoal.models.uncertainty",
+    "shoal.models.dsc",
+    "shoal.models.consensus",
+    "shoal.models.tracking",
+    "shoal.models.faults",
+)
+
+_REGISTERED: set[str] = set()
+
+
+def _functions(module: ModuleType) -> list[object]:
+    return [f for f in vars(module).values() if inspect.isfunction(f) and f.__module__ == module.__name__]
+
+
+def register_modules(names: tuple[str, ...] | list[str]) -> None:
+    """Register the functions of the modules ``names`` for inlining into compiled kernels (idempotent)."""
+    from numba.extending import register_jitable
+
+    for name in names:
+        if name in _REGISTERED:
+            continue
+        for fn in _functions(import_module(name)):
+            register_jitable(inline="always")(fn)
+        _REGISTERED.add(name)
+
+
+def register_models() -> None:
+    """Register every function of :data:`MODEL_MODULES` (idempotent)."""
+    register_modules(MODEL_MODULES)
+
+
+def source_fingerprint(names: tuple[str, ...] | list[str] = MODEL_MODULES) -> str:
+    """A hash of the source files of the modules ``names`` (numba's cache does not see inlined callees)."""
+    h = hashlib.sha256()
+    for name in names:
+        h.update(Path(str(import_module(name).__file__)).read_bytes())
+    return h.hexdigest()[:16]
