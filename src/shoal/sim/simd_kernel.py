@@ -24,6 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from shoal.models import consensus, dsc, fossen3, tracking, uncertainty
+from shoal.models.compiled import register_models
+from shoal.models.fossen3 import Fossen3
+
 #: Lanes per row of the packed kernel arrays, a compile-time constant: every field of a row sits at
 #: a constant offset from one base pointer, so the lane loops need one address register per array.
 LW = 8
@@ -114,84 +118,71 @@ def _l(r: Any, f: Any, b: Any) -> Any:
     return np.uint64(r * (9 * LW) + f * LW + b)
 
 
-def _k_cd(A: Any, r: Any, o: Any, b: Any, n0: Any, n1: Any, n2: Any) -> Any:
-    """C(nu) nu and D(nu) nu (linear + quadratic damping) of the model block at field ``o`` of row r, lane b."""
-    ca = A[_p(r, o + 1, b)] * n1 + A[_p(r, o + 2, b)] * n2
-    cb = A[_p(r, o, b)] * n0
-    au, av, ar = abs(n0), abs(n1), abs(n2)
-    f0 = A[_p(r, o + 5, b)] * n0 + A[_p(r, o + 6, b)] * n1 + A[_p(r, o + 7, b)] * n2
-    f1 = A[_p(r, o + 8, b)] * n0 + A[_p(r, o + 9, b)] * n1 + A[_p(r, o + 10, b)] * n2
-    f2 = A[_p(r, o + 11, b)] * n0 + A[_p(r, o + 12, b)] * n1 + A[_p(r, o + 13, b)] * n2
-    f0 -= A[_p(r, o + 14, b)] * au * n0
-    f1 -= (A[_p(r, o + 15, b)] * av + A[_p(r, o + 16, b)] * ar) * n1 + (A[_p(r, o + 17, b)] * av + A[_p(r, o + 18, b)] * ar) * n2
-    f2 -= (A[_p(r, o + 19, b)] * av + A[_p(r, o + 20, b)] * ar) * n1 + (A[_p(r, o + 21, b)] * av + A[_p(r, o + 22, b)] * ar) * n2
-    return -ca * n2, cb * n2, ca * n0 - cb * n1, f0, f1, f2
+def _k_model(A: Any, r: Any, o: Any, b: Any) -> Any:
+    """The :class:`~shoal.models.fossen3.Fossen3` record of the model block at field ``o`` of row r, lane b
+    (M^-1 from the plant block: the controller's laws never use it)."""
+    return Fossen3(
+        A[_p(r, o, b)], A[_p(r, o + 1, b)], A[_p(r, o + 2, b)], A[_p(r, o + 3, b)], A[_p(r, o + 4, b)],
+        A[_p(r, _MPI, b)], A[_p(r, _MPI + 1, b)], A[_p(r, _MPI + 2, b)], A[_p(r, _MPI + 3, b)], A[_p(r, _MPI + 4, b)],
+        A[_p(r, o + 5, b)], A[_p(r, o + 6, b)], A[_p(r, o + 7, b)], A[_p(r, o + 8, b)], A[_p(r, o + 9, b)],
+        A[_p(r, o + 10, b)], A[_p(r, o + 11, b)], A[_p(r, o + 12, b)], A[_p(r, o + 13, b)],
+        A[_p(r, o + 14, b)], A[_p(r, o + 15, b)], A[_p(r, o + 16, b)], A[_p(r, o + 17, b)], A[_p(r, o + 18, b)],
+        A[_p(r, o + 19, b)], A[_p(r, o + 20, b)], A[_p(r, o + 21, b)], A[_p(r, o + 22, b)],
+    )  # fmt: skip
 
 
 def _k_law(S: Any, PAR: Any, r: Any, b: Any) -> Any:
-    """DSC law (dsc_law) of row r, lane b up to the model: u (earth frame) and the body-frame
-    acceleration command ``[ab0, ab1, u2]`` that tau = M [ab0, ab1, u2] + C(nu) nu + D(nu) nu realises."""
+    """DSC law (dsc.dsc_u, dsc.body_command) of row r, lane b up to the model: u (earth frame) and the
+    body acceleration command ``a`` that tau = M a + C(nu) nu + D(nu) nu realises."""
     psi = S[_s(r, _XI + 2, b)]
     sn, cs = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)]
     n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
-    zz0 = cs * n0 - sn * n1
-    zz1 = sn * n0 + cs * n1
-    rho = PAR[_p(r, _BSC, b)] * abs(psi)
-    rr = rho * rho
+    z2 = fossen3.to_earth(cs, sn, n0, n1, n2)
+    rho = uncertainty.thesis_bound(PAR[_p(r, _BSC, b)], psi)
     ie2 = PAR[_p(r, _IE2, b)]
-    l10, l11, l12 = PAR[_p(r, _LAM1, b)], PAR[_p(r, _LAM1 + 1, b)], PAR[_p(r, _LAM1 + 2, b)]
-    l20, l21, l22 = PAR[_p(r, _LAM2, b)], PAR[_p(r, _LAM2 + 1, b)], PAR[_p(r, _LAM2 + 2, b)]
-    zd0, zd1, zd2 = S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)]
-    s1 = S[_s(r, _XI, b)] - S[_s(r, _XI + 6, b)]
-    s2 = zz0 - (zd0 - l10 * s1)
-    u0 = (S[_s(r, _ZDD, b)] - l10 * (zz0 - zd0)) - l20 * s2 - s2 * rr * ie2
-    s1 = S[_s(r, _XI + 1, b)] - S[_s(r, _XI + 7, b)]
-    s2 = zz1 - (zd1 - l11 * s1)
-    u1 = (S[_s(r, _ZDD + 1, b)] - l11 * (zz1 - zd1)) - l21 * s2 - s2 * rr * ie2
-    s1 = psi - S[_s(r, _XI + 8, b)]
-    s2 = n2 - (zd2 - l12 * s1)
-    u2 = (S[_s(r, _ZDD + 2, b)] - l12 * (n2 - zd2)) - l22 * s2
-    ab0 = (cs * u0 + sn * u1) + n2 * n1
-    ab1 = (-sn * u0 + cs * u1) - n2 * n0
-    return u0, u1, u2, ab0, ab1
+    u0 = dsc.dsc_u(S[_s(r, _XI, b)], z2[0], S[_s(r, _XI + 6, b)], S[_s(r, _ZD, b)], S[_s(r, _ZDD, b)],
+                   PAR[_p(r, _LAM1, b)], PAR[_p(r, _LAM2, b)], rho[0], ie2)  # fmt: skip
+    u1 = dsc.dsc_u(S[_s(r, _XI + 1, b)], z2[1], S[_s(r, _XI + 7, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZDD + 1, b)],
+                   PAR[_p(r, _LAM1 + 1, b)], PAR[_p(r, _LAM2 + 1, b)], rho[1], ie2)  # fmt: skip
+    u2 = dsc.dsc_u(psi, z2[2], S[_s(r, _XI + 8, b)], S[_s(r, _ZD + 2, b)], S[_s(r, _ZDD + 2, b)],
+                   PAR[_p(r, _LAM1 + 2, b)], PAR[_p(r, _LAM2 + 2, b)], rho[2], ie2)  # fmt: skip
+    ab0, ab1, ab2 = dsc.body_command(cs, sn, n0, n1, n2, u0, u1, u2)
+    return u0, u1, u2, ab0, ab1, ab2
 
 
 def _k_dsc(S: Any, PAR: Any, r: Any, b: Any) -> Any:
-    """DSC law (dsc_law) of row r, lane b: tau, u, C nu, D nu of the controller's model."""
-    u0, u1, u2, ab0, ab1 = _k_law(S, PAR, r, b)
+    """DSC law of row r, lane b: tau (fossen3.inverse_dynamics on the controller's model) and u."""
+    u0, u1, u2, ab0, ab1, ab2 = _k_law(S, PAR, r, b)
     n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
-    k0, k1, k2, f0, f1, f2 = _k_cd(PAR, r, _MC, b, n0, n1, n2)
-    t0 = PAR[_p(r, _MC, b)] * ab0 + k0 + f0
-    t1 = (PAR[_p(r, _MC + 1, b)] * ab1 + PAR[_p(r, _MC + 2, b)] * u2) + k1 + f1
-    t2 = (PAR[_p(r, _MC + 3, b)] * ab1 + PAR[_p(r, _MC + 4, b)] * u2) + k2 + f2
-    return t0, t1, t2, u0, u1, u2, k0, k1, k2, f0, f1, f2
+    t0, t1, t2 = fossen3.inverse_dynamics(_k_model(PAR, r, _MC, b), n0, n1, n2, ab0, ab1, ab2)
+    return t0, t1, t2, u0, u1, u2
 
 
 def _k_stage(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, hb: Any, ha: Any) -> None:
     """Plant and rk4 stage sums of row r, lane b, given the model acceleration ``a`` = M^-1 (tau - C nu - D nu):
-    kinematics, uncertainty, Xn += hb * Xdot, next stage input Xi = X + ha * Xdot, what the neighbours see."""
+    kinematics, uncertainty, Xn += hb * Xdot, next stage input Xi = X + ha * Xdot, what the neighbours see.
+
+    The uncertainty's frame is a 0/1 blend (``_FE``) of the two frames' formulas, exact for either."""
     psi = S[_s(r, _XI + 2, b)]
     sn, cs, cq = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)]
     n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
-    mi0, mi1, mi3 = PAR[_p(r, _MPI, b)], PAR[_p(r, _MPI + 1, b)], PAR[_p(r, _MPI + 3, b)]
-    us = PAR[_p(r, _USC, b)] * psi
-    d0 = us * sn
-    d1 = us * cq
+    d0, d1, d2 = uncertainty.thesis_value(PAR[_p(r, _USC, b)], psi, sn, cq)
     fb = PAR[_p(r, _FE, b)]
-    x0 = cs * n0 - sn * n1
-    x1 = sn * n0 + cs * n1
-    x3 = a0 + fb * (cs * d0 + sn * d1) - (1.0 - fb) * (mi0 * d0)
-    x4 = a1 + fb * (-sn * d0 + cs * d1) - (1.0 - fb) * (mi1 * d1)
-    x5 = a2 - (1.0 - fb) * (mi3 * d1)
+    x0, x1, x2 = fossen3.to_earth(cs, sn, n0, n1, n2)
+    e0, e1, e2 = uncertainty.earth_acceleration(cs, sn, a0, a1, a2, d0, d1, d2)
+    g0, g1, g2 = uncertainty.body_force(_k_model(PAR, r, _MP, b), a0, a1, a2, d0, d1, d2)
+    x3 = fb * e0 + (1.0 - fb) * g0
+    x4 = fb * e1 + (1.0 - fb) * g1
+    x5 = fb * e2 + (1.0 - fb) * g2
     S[_s(r, _XN, b)] += hb * x0
     S[_s(r, _XN + 1, b)] += hb * x1
-    S[_s(r, _XN + 2, b)] += hb * n2
+    S[_s(r, _XN + 2, b)] += hb * x2
     S[_s(r, _XN + 3, b)] += hb * x3
     S[_s(r, _XN + 4, b)] += hb * x4
     S[_s(r, _XN + 5, b)] += hb * x5
     S[_s(r, _XI, b)] = S[_s(r, _X, b)] + ha * x0
     S[_s(r, _XI + 1, b)] = S[_s(r, _X + 1, b)] + ha * x1
-    S[_s(r, _XI + 2, b)] = S[_s(r, _X + 2, b)] + ha * n2
+    S[_s(r, _XI + 2, b)] = S[_s(r, _X + 2, b)] + ha * x2
     S[_s(r, _XI + 3, b)] = S[_s(r, _X + 3, b)] + ha * x3
     S[_s(r, _XI + 4, b)] = S[_s(r, _X + 4, b)] + ha * x4
     S[_s(r, _XI + 5, b)] = S[_s(r, _X + 5, b)] + ha * x5
@@ -334,19 +325,15 @@ def _k_chunk(
                 for r in range(R):
                     lr = lrow[r]
                     for b in range(W):
-                        lp0, lp1, lp2 = LD[_l(lr, 0, b)], LD[_l(lr, 1, b)], LD[_l(lr, 2, b)]
+                        lp2 = LD[_l(lr, 2, b)]
                         sn, cs = _k_sincos(lp2 + PAR[_p(r, _ALPHA, b)])
-                        bb = PAR[_p(r, _BETA, b)]
-                        wl, wd = LD[_l(lr, 5, b)], LD[_l(lr, 8, b)]
-                        S[_s(r, _XI + 6, b)] = lp0 + bb * cs
-                        S[_s(r, _XI + 7, b)] = lp1 + bb * sn
-                        S[_s(r, _XI + 8, b)] = lp2
-                        S[_s(r, _ZD, b)] = LD[_l(lr, 3, b)] - bb * sn * wl
-                        S[_s(r, _ZD + 1, b)] = LD[_l(lr, 4, b)] + bb * cs * wl
-                        S[_s(r, _ZD + 2, b)] = wl
-                        S[_s(r, _ZDD, b)] = LD[_l(lr, 6, b)] - bb * cs * wl * wl - bb * sn * wd
-                        S[_s(r, _ZDD + 1, b)] = LD[_l(lr, 7, b)] - bb * sn * wl * wl + bb * cs * wd
-                        S[_s(r, _ZDD + 2, b)] = wd
+                        z = tracking.polar_offset(
+                            LD[_l(lr, 0, b)], LD[_l(lr, 1, b)], lp2, LD[_l(lr, 3, b)], LD[_l(lr, 4, b)], LD[_l(lr, 5, b)],
+                            LD[_l(lr, 6, b)], LD[_l(lr, 7, b)], LD[_l(lr, 8, b)], PAR[_p(r, _BETA, b)], cs, sn,
+                        )  # fmt: skip
+                        S[_s(r, _XI + 6, b)], S[_s(r, _XI + 7, b)], S[_s(r, _XI + 8, b)] = z[0], z[1], z[2]
+                        S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)] = z[3], z[4], z[5]
+                        S[_s(r, _ZDD, b)], S[_s(r, _ZDD + 1, b)], S[_s(r, _ZDD + 2, b)] = z[6], z[7], z[8]
             else:  # consensus generator (3.2.6): e_i = p_i (w_i - leader) + L_ii w_i + sum_{j != i} L_ij w_j
                 for r in range(R):
                     lr = lrow[r]
@@ -361,18 +348,13 @@ def _k_chunk(
                     if vec:
                         for b in range(W):
                             e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
-                            nrm = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-                            den = nrm + PAR[_p(r, _SM, b)]
-                            ns = nrm if nrm > 0.0 else 1.0
-                            # one division for 1 / den and 1 / |e| (finite while |e| (|e| + smoothing) > 1e-308)
-                            inv = 1.0 / (den * ns)
-                            iden = ns * inv
+                            iden, hh = consensus.vector_factors(e0, e1, e2, PAR[_p(r, _SM, b)])
                             S[_s(r, _ND, b)] = iden
-                            S[_s(r, _ND + 1, b)] = (den * inv) * (iden * iden)
+                            S[_s(r, _ND + 1, b)] = hh
                             x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
                             pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
                             for m, e_ in ((0, e0), (1, e1), (2, e2)):
-                                z = -x1 * e_ - x2 * (e_ * iden)
+                                z = consensus.desired_rate(x1, x2, e_, iden)
                                 S[_s(r, _ZD + m, b)] = z
                                 G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, 3 + m, b)]) + ld * z
                     else:
@@ -381,7 +363,7 @@ def _k_chunk(
                             pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
                             for m in range(3):
                                 e_ = G[_g(r, _GE + m, b)]
-                                z = -x1 * e_ - x2 * (e_ / (abs(e_) + sm))
+                                z = consensus.desired_rate(x1, x2, e_, consensus.component_factor(e_, sm))
                                 S[_s(r, _ZD + m, b)] = z
                                 G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, 3 + m, b)]) + ld * z
                 for r in range(R):
@@ -396,20 +378,18 @@ def _k_chunk(
                         for b in range(W):
                             e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
                             d0, d1, d2 = G[_g(r, _GED, b)], G[_g(r, _GED + 1, b)], G[_g(r, _GED + 2, b)]
-                            iden = S[_s(r, _ND, b)]
-                            qq = (e0 * d0 + e1 * d1 + e2 * d2) * S[_s(r, _ND + 1, b)]
                             x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
-                            S[_s(r, _ZDD, b)] = -x1 * d0 - x2 * (d0 * iden - e0 * qq)
-                            S[_s(r, _ZDD + 1, b)] = -x1 * d1 - x2 * (d1 * iden - e1 * qq)
-                            S[_s(r, _ZDD + 2, b)] = -x1 * d2 - x2 * (d2 * iden - e2 * qq)
+                            a = consensus.desired_accel_vector(
+                                x1, x2, (e0, e1, e2), (d0, d1, d2), S[_s(r, _ND, b)], S[_s(r, _ND + 1, b)]
+                            )
+                            S[_s(r, _ZDD, b)], S[_s(r, _ZDD + 1, b)], S[_s(r, _ZDD + 2, b)] = a
                     else:
                         for b in range(W):
                             sm = PAR[_p(r, _SM, b)]
                             x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
                             for m in range(3):
-                                a_ = abs(G[_g(r, _GE + m, b)]) + sm
-                                d_ = G[_g(r, _GED + m, b)]
-                                S[_s(r, _ZDD + m, b)] = -x1 * d_ - x2 * (d_ * sm / (a_ * a_))
+                                g_ = consensus.component_factor(G[_g(r, _GE + m, b)], sm)
+                                S[_s(r, _ZDD + m, b)] = consensus.desired_accel_component(x1, x2, sm, G[_g(r, _GED + m, b)], g_)
             # ---------------- sin/cos of the stage input, then the DSC law, plant and rk4 stage sums
             for r in range(R):
                 for b in range(W):
@@ -420,7 +400,7 @@ def _k_chunk(
             if st == 4:  # record (dead lanes too: their records past out_rec are never read)
                 for r in range(R):
                     for b in range(W):
-                        t0, t1, t2, u0, u1, u2, k0, k1, k2, f0, f1, f2 = _k_dsc(S, PAR, r, b)
+                        t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
                         for m in range(6):
                             REC[_rc(rec, R, r, m, b)] = S[_s(r, _XI + m, b)]
                         REC[_rc(rec, R, r, 6, b)], REC[_rc(rec, R, r, 7, b)], REC[_rc(rec, R, r, 8, b)] = t0, t1, t2
@@ -440,17 +420,13 @@ def _k_chunk(
                     # the controller's model is the plant's: M^-1 (tau - C nu - D nu) = [ab0, ab1, u2]
                     # exactly, so tau itself is only evaluated where it is recorded
                     for b in range(W):
-                        u0, u1, u2, ab0, ab1 = _k_law(S, PAR, r, b)
-                        _k_stage(S, PAR, r, b, ab0, ab1, u2, hb, ha)
+                        u0, u1, u2, ab0, ab1, ab2 = _k_law(S, PAR, r, b)
+                        _k_stage(S, PAR, r, b, ab0, ab1, ab2, hb, ha)
                 else:
                     for b in range(W):
-                        t0, t1, t2, u0, u1, u2, k0, k1, k2, f0, f1, f2 = _k_dsc(S, PAR, r, b)
+                        t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
                         n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
-                        k0, k1, k2, f0, f1, f2 = _k_cd(PAR, r, _MP, b, n0, n1, n2)  # C nu, D nu of the true model
-                        g0, g1, g2 = t0 - k0 - f0, t1 - k1 - f1, t2 - k2 - f2
-                        a0 = PAR[_p(r, _MPI, b)] * g0
-                        a1 = PAR[_p(r, _MPI + 1, b)] * g1 + PAR[_p(r, _MPI + 2, b)] * g2
-                        a2 = PAR[_p(r, _MPI + 3, b)] * g1 + PAR[_p(r, _MPI + 4, b)] * g2
+                        a0, a1, a2 = fossen3.body_acceleration(_k_model(PAR, r, _MP, b), n0, n1, n2, t0, t1, t2)
                         _k_stage(S, PAR, r, b, a0, a1, a2, hb, ha)
     for r in range(R):
         for b in range(W):
@@ -536,7 +512,8 @@ def build() -> Callable[..., Any]:
 
     flags = set(_FLAGS)
     g = globals()
-    helpers = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_sincos", "_k_cd", "_k_law", "_k_dsc", "_k_stage", "_k_laplacian")
+    register_models()
+    helpers = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_sincos", "_k_model", "_k_law", "_k_dsc", "_k_stage", "_k_laplacian")
     for name in (*helpers, "_k_leader"):
         g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, inline="always")(g[name])
     chunk = numba.njit(cache=True, error_model="numpy", fastmath=flags)(g["_k_chunk"])
