@@ -61,7 +61,8 @@ def smoothed_sign(e: FloatArray, smoothing: float, norm: NormKind) -> FloatArray
 def _factors(e: FloatArray, smoothing: float, norm: NormKind) -> tuple[FloatArray, FloatArray]:
     """``(g, h)`` of :mod:`shoal.models.consensus`, broadcastable against ``e``."""
     if norm == "vector":
-        g, h = mc.vector_factors(*split(e), smoothing=smoothing)
+        e0, e1, e2 = split(e)
+        g, h = mc.vector_factors(e0, e1, e2, smoothing)
         return g[..., None], h[..., None]
     g = mc.component_factor(e, smoothing)
     return g, g

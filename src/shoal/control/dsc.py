@@ -62,8 +62,8 @@ class DSCOutput:
 
 def rotational_term(nu: FloatArray) -> FloatArray:
     """R^T R_dot nu = r [-v, u, 0] (body frame)."""
-    n = split(nu)
-    return stack(*fossen3.rotation_rate_term(*n, w0=n[0], w1=n[1]))
+    n0, n1, n2 = split(nu)
+    return stack(*fossen3.rotation_rate_term(n0, n1, n2, n0, n1))
 
 
 def dsc_law(

@@ -69,8 +69,8 @@ class DecentralizedDSC:
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """z1d, z1d_dot, z1d_ddot of eq. (3.2.3), exact."""
         th = leader_p[2] + self.alpha
-        p, v, a = split(leader_p), split(leader_v), split(leader_a)
-        comps = tracking.polar_offset(*p, *v, *a, beta=self.beta, c=np.cos(th), s=np.sin(th))
+        (p0, p1, p2), (v0, v1, v2), (a0, a1, a2) = split(leader_p), split(leader_v), split(leader_a)
+        comps = tracking.polar_offset(p0, p1, p2, v0, v1, v2, a0, a1, a2, self.beta, np.cos(th), np.sin(th))
         n = self.beta.shape[0]
         z, zd, zdd = (stack(*(np.broadcast_to(x, (n,)) for x in comps[k : k + 3])) for k in (0, 3, 6))
         return z, zd, zdd

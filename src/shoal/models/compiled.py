@@ -13,6 +13,7 @@ import inspect
 from importlib import import_module
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 #: The modules whose functions compiled engines may call.
 MODEL_MODULES = (
@@ -28,7 +29,7 @@ MODEL_MODULES = (
 _REGISTERED: set[str] = set()
 
 
-def _functions(module: ModuleType) -> list[object]:
+def _functions(module: ModuleType) -> list[Any]:
     return [f for f in vars(module).values() if inspect.isfunction(f) and f.__module__ == module.__name__]
 
 

@@ -34,10 +34,11 @@ from typing import Any
 import numpy as np
 
 from shoal.errors import SimulationError
-from shoal.sim import fast
+from shoal.sim import fast, throughput
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
+from shoal.sim.problem import FleetProblem, check_lock_onsets
 from shoal.sim.result import Result
-from shoal.sim.simulate import FleetProblem, _check_lock_onsets, simulate
+from shoal.sim.simulate import simulate
 
 __all__ = ["BatchPlan", "plan_batch", "simulate_batch"]
 
@@ -182,7 +183,7 @@ def simulate_batch(
     t_start = time.perf_counter()
     if isinstance(integ, ExplicitRK) and integ.dt > 0:
         for p in problems:
-            _check_lock_onsets(p, integ.dt)
+            check_lock_onsets(p, integ.dt)
     results: list[Result | None] = [None] * len(problems)
     timings["throughput"] = 0.0
     if throughput and storage != "csr" and problems:
@@ -238,8 +239,6 @@ def _run_throughput(
     timings: dict[str, float],
 ) -> None:
     """Run the problems :mod:`shoal.sim.throughput` supports there (one call; it groups them itself)."""
-    from shoal.sim import throughput
-
     idx = throughput.supported_indices(problems, integ)
     if not idx:
         return

@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import importlib.util
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,12 +65,11 @@ from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import Fossen3
 from shoal.sim.integrators import ExplicitRK
+from shoal.sim.kernel_cache import drop_if_models_changed
+from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result, divergence_message
 from shoal.vehicles.model import FleetModel
 from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
-
-if TYPE_CHECKING:  # pragma: no cover - no runtime import, so simulate.py may import this module at top level
-    from shoal.sim.simulate import FleetProblem
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -1193,6 +1192,7 @@ def _build_kernel() -> Callable[..., Any]:
     import numba
 
     register_models()
+    drop_if_models_changed(_k_run)
     jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
     inline = numba.njit(cache=True, error_model="numpy", fastmath=False, inline="always")
     g = globals()

@@ -27,6 +27,7 @@ import numpy as np
 from shoal.models import consensus, dsc, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import Fossen3
+from shoal.sim.kernel_cache import drop_if_models_changed
 
 #: Lanes per row of the packed kernel arrays, a compile-time constant: every field of a row sits at
 #: a constant offset from one base pointer, so the lane loops need one address register per array.
@@ -513,6 +514,7 @@ def build() -> Callable[..., Any]:
     flags = set(_FLAGS)
     g = globals()
     register_models()
+    drop_if_models_changed(_k_many)
     helpers = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_sincos", "_k_model", "_k_law", "_k_dsc", "_k_stage", "_k_laplacian")
     for name in (*helpers, "_k_leader"):
         g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, inline="always")(g[name])

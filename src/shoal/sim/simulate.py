@@ -1,98 +1,29 @@
-"""The single simulation entry point :func:`simulate`."""
+"""The single simulation entry point :func:`simulate` and the numpy reference engine.
+
+Modules of :mod:`shoal.sim` (no import circle; numba is imported only when a kernel is built):
+:mod:`~shoal.sim.problem` (FleetProblem, Actuator) <- :mod:`~shoal.sim.fast` (scalar kernel and
+its preparation) <- :mod:`~shoal.sim.throughput` (SIMD driver; kernel in
+:mod:`~shoal.sim.simd_kernel`) <- this module (entry point, numpy engine) <- :mod:`~shoal.sim.batch`.
+"""
 
 from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.control.base import Controller
 from shoal.errors import SimulationError
-from shoal.formation.reference import Reference
+from shoal.sim import fast, throughput
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
-from shoal.sim.plant import FleetPlant
+from shoal.sim.problem import Actuator, FleetProblem, check_lock_onsets
 from shoal.sim.result import Result, divergence_message
 
+__all__ = ["Actuator", "Engine", "FleetProblem", "simulate"]
+
 FloatArray = NDArray[np.float64]
-
-
-class Actuator(Protocol):
-    """A plant-side actuator stage (e.g. :class:`shoal.faults.FaultyActuators`)."""
-
-    def __call__(self, t: float, tau: FloatArray, eta: FloatArray) -> FloatArray:
-        """Delivered body thrust for the commanded body thrust ``tau``."""
-        ...
-
-    def event_times(self) -> list[float]:
-        """Times at which the stage switches (fault onsets)."""
-        ...
-
-    def at_event(self, t: float, tau_cmd: FloatArray) -> Actuator:
-        """The stage after the switch at ``t`` (e.g. capturing a locked value)."""
-        ...
-
-
-@dataclass(frozen=True)
-class FleetProblem:
-    """Everything that defines one closed-loop run, validated once.
-
-    Parameters
-    ----------
-    plant
-        True vehicles and uncertainty.
-    controller
-        The fleet controller (scheme).
-    reference
-        Virtual-leader trajectory.
-    eta0, nu0
-        Initial earth pose and body velocity, (N, 3).
-    t_final
-        End time (s).
-    sigma
-        Formation offsets (N, 3), for error reporting.
-    t0
-        Start time (s).
-    actuator
-        Plant-side actuator stage (faults); ``None`` means healthy actuators.
-    """
-
-    plant: FleetPlant
-    controller: Controller
-    reference: Reference
-    eta0: FloatArray
-    nu0: FloatArray
-    t_final: float
-    sigma: FloatArray
-    t0: float = 0.0
-    metadata: dict[str, object] = field(default_factory=dict)
-    actuator: Actuator | None = None
-
-    def __post_init__(self) -> None:
-        n = self.plant.fleet.n_agents
-        for name in ("eta0", "nu0", "sigma"):
-            arr = np.asarray(getattr(self, name), dtype=float)
-            if arr.shape != (n, 3):
-                raise SimulationError(f"{name} must have shape ({n}, 3) for {n} agents, got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
-                bad = int(np.argwhere(~np.isfinite(arr))[0][0]) + 1
-                raise SimulationError(f"{name} of agent {bad} is not a finite number; give finite initial values")
-            object.__setattr__(self, name, arr)
-        if not (np.isfinite(self.t_final) and self.t_final > self.t0):
-            raise SimulationError(f"t_final must be a finite time after t0={self.t0}, got {self.t_final}")
-
-    def event_times(self) -> list[float]:
-        """Switching times inside (t0, t_final): fault onsets and FDI detections."""
-        times: set[float] = set()
-        if self.actuator is not None:
-            times.update(self.actuator.event_times())
-        ctrl_events = getattr(self.controller, "event_times", None)
-        if callable(ctrl_events):
-            times.update(ctrl_events())
-        return sorted(t for t in times if self.t0 < t < self.t_final)
 
 
 class _Divergence(Exception):
@@ -102,16 +33,17 @@ class _Divergence(Exception):
 def _closed_loop(problem: FleetProblem) -> Callable[..., FloatArray]:
     """The closed-loop right-hand side; the actuator stage in effect is passed per call (it changes at events)."""
     plant, ctrl = problem.plant, problem.controller
+    d = plant.fleet.dof
 
     def deriv(t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray, act: Actuator | None) -> FloatArray:
-        eta, nu, xc = X[:, 0:3], X[:, 3:6], X[:, 6:]
+        eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
         out = ctrl.control(eta, nu, xc, lp, lv, la, t=t)
         tau = out.tau if act is None else act(t, out.tau, eta)
         eta_dot, nu_dot = plant.derivatives(eta, nu, tau)
         Xd = np.empty_like(X)
-        Xd[:, 0:3] = eta_dot
-        Xd[:, 3:6] = nu_dot
-        Xd[:, 6:] = out.xc_dot
+        Xd[:, 0:d] = eta_dot
+        Xd[:, d : 2 * d] = nu_dot
+        Xd[:, 2 * d :] = out.xc_dot
         return Xd
 
     return deriv
@@ -165,15 +97,13 @@ def simulate(
     if engine not in ("auto", "numpy", "numba", "simd"):
         raise SimulationError(f"engine must be 'auto', 'simd', 'numba' or 'numpy', got {engine!r}")
     if isinstance(integ, ExplicitRK) and integ.dt > 0:
-        _check_lock_onsets(problem, integ.dt)
+        check_lock_onsets(problem, integ.dt)
     short = (
         engine == "auto"
         and isinstance(integ, ExplicitRK)
         and (problem.t_final - problem.t0) / integ.dt * problem.plant.fleet.n_agents < AUTO_FAST_MIN_AGENT_STEPS
     )
     if engine in ("auto", "simd") and not short:
-        from shoal.sim import throughput  # lazy: numba is imported only when the kernel is first built
-
         why = throughput.unsupported_reason_many([problem], integ)
         if why is None:
             many = throughput.simulate_many([problem], integ, record_every, divergence_threshold, check=False)
@@ -186,8 +116,6 @@ def simulate(
             raise SimulationError(f"engine='simd' cannot run this problem: {why.removeprefix('problem 0: ')}; "
                                   "use engine='auto', 'numba' or 'numpy'")  # fmt: skip
     if engine in ("auto", "numba"):
-        from shoal.sim import fast
-
         reason = fast.unsupported_reason(problem, integ)
         if reason is None and short:
             reason = "short run"
@@ -205,18 +133,6 @@ def simulate(
     return _simulate_fixed(problem, integ, record_every, divergence_threshold, progress)
 
 
-def _check_lock_onsets(problem: FleetProblem, h: float) -> None:
-    """A lock-in-place fault must start on the step grid, where its held value is captured."""
-    for f in getattr(problem.actuator, "faults", ()):
-        if getattr(f, "kind", "") == "lock":
-            k_f = round((f.onset - problem.t0) / h)
-            if abs(problem.t0 + k_f * h - f.onset) > 1e-9 * max(1.0, abs(f.onset)):
-                raise SimulationError(
-                    f"the lock-in-place fault of agent {f.agent} starts at t = {f.onset:g} s, between two steps of "
-                    f"dt = {h:g} s; choose a dt that divides the onset time so the locked value can be captured"
-                )
-
-
 def _initial(problem: FleetProblem) -> FloatArray:
     s0 = problem.reference.sample([problem.t0])
     xc0 = problem.controller.initial_state(problem.eta0, problem.nu0, s0.p[0], s0.v[0])
@@ -225,10 +141,10 @@ def _initial(problem: FleetProblem) -> FloatArray:
 
 class _Recorder:
     def __init__(self, problem: FleetProblem, n_rec: int) -> None:
-        n = problem.plant.fleet.n_agents
+        n, self.dof = problem.plant.fleet.n_agents, problem.plant.fleet.dof
         self.problem = problem
         self.t = np.empty(n_rec)
-        shape = (n_rec, n, 3)
+        shape = (n_rec, n, self.dof)
         self.eta = np.empty(shape)
         self.nu = np.empty(shape)
         self.tau = np.empty(shape)
@@ -242,8 +158,8 @@ class _Recorder:
     def record(
         self, t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray, act: Actuator | None, t_sw: float
     ) -> None:
-        k = self.k
-        eta, nu, xc = X[:, 0:3], X[:, 3:6], X[:, 6:]
+        k, d = self.k, self.dof
+        eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
         out = self.problem.controller.control(eta, nu, xc, lp, lv, la, t=t_sw)
         self.t[k] = t
         self.eta[k] = eta
@@ -329,7 +245,8 @@ def _simulate_fixed(
     for k in range(n_steps):
         t = times[k]
         if act is not None and k in event_steps:
-            eta, nu, xc = X[:, 0:3], X[:, 3:6], X[:, 6:]
+            d = problem.plant.fleet.dof
+            eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
             cmd = problem.controller.control(eta, nu, xc, P[k, 0], V[k, 0], A[k, 0], t=t).tau
             act = act.at_event(t, cmd)
         for i in range(s):
@@ -389,7 +306,8 @@ def _simulate_adaptive(
         if act is not None and seg > 0:
             s0 = ref.sample([ta])
             Xa = x_start.reshape(shape)
-            cmd = problem.controller.control(Xa[:, 0:3], Xa[:, 3:6], Xa[:, 6:], s0.p[0], s0.v[0], s0.a[0], t=ta).tau
+            d = problem.plant.fleet.dof
+            cmd = problem.controller.control(Xa[:, 0:d], Xa[:, d : 2 * d], Xa[:, 2 * d :], s0.p[0], s0.v[0], s0.a[0], t=ta).tau
             act = act.at_event(ta, cmd)
         seg_act = act
         t_left = tb - 1e-9 * (tb - ta)  # switching signals seen from the left at the segment end

@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,6 +62,7 @@ from shoal.control.schemes import ConsensusDSC, DecentralizedDSC
 from shoal.graphs.graph import CommGraph
 from shoal.sim import fast
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
+from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result, divergence_message
 from shoal.sim.simd_kernel import (
     _ALPHA,
@@ -88,9 +89,6 @@ from shoal.sim.simd_kernel import (
 from shoal.sim.simd_kernel import build as _build
 from shoal.vehicles.model import FleetModel
 from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
-
-if TYPE_CHECKING:  # pragma: no cover
-    from shoal.sim.simulate import FleetProblem
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

@@ -235,6 +235,11 @@ class FleetModel:
         return len(self.vehicles)
 
     @property
+    def dof(self) -> int:
+        """Degrees of freedom per vehicle (of the vehicle model, :data:`shoal.models.fossen3.DOF`)."""
+        return fossen3.DOF
+
+    @property
     def params(self) -> Fossen3:
         """The parameter record of :mod:`shoal.models.fossen3`, each field an (N,) array."""
         return self._params

@@ -19,7 +19,9 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.math.components import stack
 from shoal.math.expr import Expression
+from shoal.models import uncertainty as models_uncertainty
 
 FloatArray = NDArray[np.float64]
 
@@ -71,17 +73,10 @@ class ThesisUncertainty:
 
     def value(self, eta: FloatArray, nu: FloatArray) -> FloatArray:
         psi = eta[..., 2]
-        out = np.zeros_like(eta)
-        out[..., 0] = self.scale * psi * np.sin(psi)
-        out[..., 1] = self.scale * psi * np.cos(psi * psi)
-        return out
+        return stack(*models_uncertainty.thesis_value(self.scale, psi, np.sin(psi), np.cos(psi * psi)))
 
     def bound(self, eta: FloatArray, nu: FloatArray) -> FloatArray:
-        out = np.zeros_like(eta)
-        a = abs(self.scale) * np.abs(eta[..., 2])
-        out[..., 0] = a
-        out[..., 1] = a
-        return out
+        return stack(*models_uncertainty.thesis_bound(self.scale, eta[..., 2]))
 
 
 @dataclass(frozen=True)

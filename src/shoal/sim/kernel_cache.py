@@ -1,0 +1,78 @@
+"""numba's on-disk cache of the compiled kernels: is it warm, and is it still valid.
+
+numba keys a cached kernel on its own source file only; the :mod:`shoal.models`
+functions inlined into it are not seen.  :func:`drop_if_models_changed` keeps a
+fingerprint of the model sources next to the cache and deletes the cached kernels
+of a module when the fingerprint changes, so an edited model function is never run
+from a stale compiled copy.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+#: The default kernels: (module, entry function) of the scalar and SIMD engines.
+DEFAULT_KERNELS = (("shoal.sim.fast", "_k_run"), ("shoal.sim.simd_kernel", "_k_many"))
+
+
+def _cache_file(fn: Callable[..., Any]) -> Any:
+    from numba.core.caching import FunctionCache
+
+    return FunctionCache(fn)._cache_file
+
+
+def kernels_cached() -> bool:
+    """True if numba's disk cache holds the default kernels (the next run loads, not compiles, them).
+
+    False when numba is not installed.  Imports numba (about 0.3 s), compiles nothing.
+    """
+    if importlib.util.find_spec("numba") is None:
+        return False
+    from importlib import import_module
+
+    for module, name in DEFAULT_KERNELS:
+        mod = import_module(module)
+        fn = getattr(mod, name)
+        fn = getattr(fn, "py_func", fn)
+        if stamp_stale(fn):
+            return False
+        if not Path(_cache_file(fn)._index_path).exists():
+            return False
+    return True
+
+
+def _stamp_path(fn: Callable[..., Any]) -> Path:
+    cf = _cache_file(fn)
+    return Path(cf._cache_path) / f"{Path(cf._index_name).name.split('.')[0]}.shoal-models.stamp"
+
+
+def stamp_stale(fn: Callable[..., Any]) -> bool:
+    """True if the model sources changed since the cached kernels of ``fn``'s module were compiled."""
+    from shoal.models.compiled import source_fingerprint
+
+    path = _stamp_path(fn)
+    return not path.exists() or path.read_text().strip() != source_fingerprint()
+
+
+def drop_if_models_changed(fn: Callable[..., Any]) -> None:
+    """Delete the cached kernels of ``fn``'s module if the model sources changed; record the fingerprint."""
+    from shoal.models.compiled import source_fingerprint
+
+    if not stamp_stale(fn):
+        return
+    cf = _cache_file(fn)
+    cache_dir = Path(cf._cache_path)
+    stem = Path(cf._index_name).name.split(".")[0]  # the module's name, e.g. "fast"
+    for f in cache_dir.glob(f"{stem}.*.nb[ic]"):
+        try:
+            f.unlink()
+        except OSError:  # pragma: no cover - another process removed it
+            pass
+    try:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        _stamp_path(fn).write_text(source_fingerprint())
+    except OSError:  # pragma: no cover - read-only cache dir: numba does not cache there either
+        pass
