@@ -3,7 +3,7 @@
 Delta f = ``scale * (psi sin psi, psi cos(psi^2), 0)`` with the bound
 ``rho = |scale| (|psi|, |psi|, 0)`` (thesis 3.7); ``sin psi`` and ``cos(psi^2)`` are inputs.
 Frame (docs/thesis-notes.md): ``earth_acceleration`` (eq. 2.2.15) adds ``R^T Delta f``
-to ``nu_dot``; ``body_force`` (eq. 2.2.6) subtracts ``M^-1 Delta f``.
+to ``nu_dot``; ``body_force`` (eq. 2.2.6) subtracts ``M^-1 Delta f`` (:func:`with_uncertainty`).
 """
 
 from __future__ import annotations
@@ -25,13 +25,14 @@ def thesis_bound(scale: Any, psi: Any) -> Vec:
     return a, a, 0.0 * psi
 
 
-def earth_acceleration(c: Any, s: Any, a0: Any, a1: Any, a2: Any, f0: Any, f1: Any, f2: Any) -> Vec:
-    """Body acceleration ``a`` plus an earth-frame acceleration ``f``: ``a + R^T f``."""
-    b0, b1, b2 = to_body(c, s, f0, f1, f2)
-    return a0 + b0, a1 + b1, a2 + b2
+def with_uncertainty(p: Fossen3, earth: Any, c: Any, s: Any, a0: Any, a1: Any, a2: Any, f0: Any, f1: Any, f2: Any) -> Vec:
+    """Body acceleration ``a`` with the uncertainty ``f`` in its frame: ``a + w R^T f - (1 - w) M^-1 f``.
 
-
-def body_force(p: Fossen3, a0: Any, a1: Any, a2: Any, f0: Any, f1: Any, f2: Any) -> Vec:
-    """Body acceleration ``a`` with a body-frame force ``f`` on the left-hand side: ``a - M^-1 f``."""
+    ``earth = 1.0``: an earth-frame acceleration (eq. 2.2.15); ``earth = 0.0``: a body-frame
+    force on the left-hand side (eq. 2.2.6).  Exact for either (a weight, not a branch, so the
+    SIMD lanes need none).
+    """
+    e0, e1, e2 = to_body(c, s, f0, f1, f2)
     g0, g1, g2 = mass_inv_times(p, f0, f1, f2)
-    return a0 - g0, a1 - g1, a2 - g2
+    w = 1.0 - earth
+    return (a0 + earth * e0) - w * g0, (a1 + earth * e1) - w * g1, (a2 + earth * e2) - w * g2

@@ -825,7 +825,7 @@ def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any
     (FleetPlant.derivatives: fossen3.to_earth, fossen3.body_acceleration, the uncertainty)."""
     n = X.shape[0]
     nx = X.shape[1]
-    earth = ipar[6] == 0
+    earth = 1.0 if ipar[6] == 0 else 0.0
     uscale = fpar[8]
     for i in range(n):
         psi = X[i, 2]
@@ -836,10 +836,7 @@ def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any
         out[i, 0], out[i, 1], out[i, 2] = fossen3.to_earth(c, s, n0, n1, n2)
         a0, a1, a2 = fossen3.body_acceleration(p, n0, n1, n2, tau[i, 0], tau[i, 1], tau[i, 2])
         f0, f1, f2 = uncertainty.thesis_value(uscale, psi, np.sin(psi), np.cos(psi * psi))
-        if earth:
-            out[i, 3], out[i, 4], out[i, 5] = uncertainty.earth_acceleration(c, s, a0, a1, a2, f0, f1, f2)
-        else:
-            out[i, 3], out[i, 4], out[i, 5] = uncertainty.body_force(p, a0, a1, a2, f0, f1, f2)
+        out[i, 3], out[i, 4], out[i, 5] = uncertainty.with_uncertainty(p, earth, c, s, a0, a1, a2, f0, f1, f2)
         for d in range(6, nx):
             out[i, d] = xcd[i, d - 6]
 

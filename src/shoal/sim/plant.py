@@ -40,11 +40,8 @@ class FleetPlant:
         eta_dot = stack(*fossen3.to_earth(c, s, *n))
         a = fossen3.body_acceleration(p, *n, *split(tau))
         df = split(self.uncertainty.value(eta, nu))
-        if self.uncertainty.frame == "earth_acceleration":
-            nu_dot = stack(*unc.earth_acceleration(c, s, *a, *df))
-        else:
-            nu_dot = stack(*unc.body_force(p, *a, *df))
-        return eta_dot, nu_dot
+        earth = 1.0 if self.uncertainty.frame == "earth_acceleration" else 0.0
+        return eta_dot, stack(*unc.with_uncertainty(p, earth, c, s, *a, *df))
 
     def kinetic_energy(self, nu: FloatArray) -> FloatArray:
         """0.5 nu^T M nu per agent (J)."""

@@ -163,18 +163,14 @@ def _k_stage(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, hb: An
     """Plant and rk4 stage sums of row r, lane b, given the model acceleration ``a`` = M^-1 (tau - C nu - D nu):
     kinematics, uncertainty, Xn += hb * Xdot, next stage input Xi = X + ha * Xdot, what the neighbours see.
 
-    The uncertainty's frame is a 0/1 blend (``_FE``) of the two frames' formulas, exact for either."""
+    The uncertainty's frame is the 0/1 weight ``_FE`` of :func:`shoal.models.uncertainty.with_uncertainty`."""
     psi = S[_s(r, _XI + 2, b)]
     sn, cs, cq = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)]
     n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
     d0, d1, d2 = uncertainty.thesis_value(PAR[_p(r, _USC, b)], psi, sn, cq)
     fb = PAR[_p(r, _FE, b)]
     x0, x1, x2 = fossen3.to_earth(cs, sn, n0, n1, n2)
-    e0, e1, e2 = uncertainty.earth_acceleration(cs, sn, a0, a1, a2, d0, d1, d2)
-    g0, g1, g2 = uncertainty.body_force(_k_model(PAR, r, _MP, b), a0, a1, a2, d0, d1, d2)
-    x3 = fb * e0 + (1.0 - fb) * g0
-    x4 = fb * e1 + (1.0 - fb) * g1
-    x5 = fb * e2 + (1.0 - fb) * g2
+    x3, x4, x5 = uncertainty.with_uncertainty(_k_model(PAR, r, _MP, b), fb, cs, sn, a0, a1, a2, d0, d1, d2)
     S[_s(r, _XN, b)] += hb * x0
     S[_s(r, _XN + 1, b)] += hb * x1
     S[_s(r, _XN + 2, b)] += hb * x2
