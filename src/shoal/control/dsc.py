@@ -21,7 +21,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.math.components import split, stack
-from shoal.math.rotation import body_to_earth, earth_to_body
 from shoal.models import dsc, fossen3
 from shoal.vehicles.model import FleetModel
 
@@ -108,18 +107,3 @@ def dsc_law(
     S2 = stack(*(dsc.surface(z1[k], z2[k], zd[k], zdot[k], lam1[..., k]) for k in range(fossen3.DOF)))
     u = stack(*u_c)
     return DSCOutput(tau=tau, u=u, S1=S1, S2=S2)
-
-
-def earth_force_to_body(psi: FloatArray, tau_eta: FloatArray) -> FloatArray:
-    """tau = R^T tau_eta (eq. 2.2.14 with R orthogonal)."""
-    return earth_to_body(psi, tau_eta)
-
-
-def body_force_to_earth(psi: FloatArray, tau: FloatArray) -> FloatArray:
-    """tau_eta = R tau."""
-    return body_to_earth(psi, tau)
-
-
-def zeros_like_agents(eta: FloatArray) -> FloatArray:
-    """Zero array of the per-agent 3-vector shape."""
-    return np.zeros_like(eta)

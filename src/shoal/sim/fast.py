@@ -115,7 +115,8 @@ FAULT_HARD_OVER = 3
 _FAULT_KIND = {"loe": FAULT_LOE, "float": FAULT_FLOAT, "lock": FAULT_LOCK, "hard_over": FAULT_HARD_OVER}
 _ACT_FRAME = {"body": ACT_BODY, "earth": ACT_EARTH}
 
-# indices into the int parameter vector
+# indices into the int parameter vector (_I_BOUND, _I_UNC, _I_HASQ_C, _I_HASQ_P are informational: the kernel
+# evaluates the thesis bound / uncertainty with its scale, 0 for none, and always the quadratic damping)
 _I_CTRL, _I_SECOND, _I_NORM, _I_DAMPCOMP, _I_BOUND, _I_UNC, _I_FRAME, _I_HASQ_C, _I_HASQ_P = range(9)
 _I_FTC, _I_ACT, _I_LIMITS = 9, 10, 11
 _N_IPAR = 12
