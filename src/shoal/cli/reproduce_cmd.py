@@ -35,7 +35,7 @@ def reproduce_cmd(
     from shoal.reproduce.compare import compare_scenario, load_thesis_tables, summarize
     from shoal.reproduce.report import reproduction_markdown
     from shoal.scenarios.loader import bundled_names, load_scenario
-    from shoal.sim.kernel_cache import cold_start_notice
+    from shoal.sim.cold_start import cold_start_notice
     from shoal.study.runner import all_runs, run_built
 
     values = load_thesis_tables()

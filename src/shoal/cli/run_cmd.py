@@ -40,7 +40,7 @@ def run_cmd(
     """
     from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_resolved_scenario, write_timeseries
     from shoal.scenarios.loader import load_scenario
-    from shoal.sim.kernel_cache import cold_start_notice
+    from shoal.sim.cold_start import cold_start_notice
     from shoal.study.runner import RunOutcome, all_runs, run_built
     from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
 

@@ -140,7 +140,7 @@ def sweep_cmd(
     """
     from shoal.scenarios.loader import load_scenario
     from shoal.scenarios.preflight import check_memory
-    from shoal.sim.kernel_cache import cold_start_notice
+    from shoal.sim.cold_start import cold_start_notice
     from shoal.study.runner import all_runs
     from shoal.study.store import StoreError
     from shoal.study.sweep import plan_sweep, run_sweep

@@ -46,7 +46,7 @@ def tolerance_cmd(
     from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_text
     from shoal.scenarios.loader import load_scenario
     from shoal.scenarios.verification import is_verification
-    from shoal.sim.kernel_cache import cold_start_notice
+    from shoal.sim.cold_start import cold_start_notice
     from shoal.study.runner import all_runs
     from shoal.study.tolerance import TOLERANCE_COLUMNS, RecoveryCriterion, analyse, boundaries_markdown, boundary_rows
 

@@ -7,7 +7,7 @@ import importlib
 import pytest
 
 from shoal.scenarios.loader import bundled_names, load_scenario
-from shoal.sim import fast, kernel_cache, simulate, throughput
+from shoal.sim import cold_start, fast, simulate, throughput
 from shoal.study.runner import all_runs
 
 simulate_module = importlib.import_module("shoal.sim.simulate")  # the module, not the function of that name
@@ -42,22 +42,22 @@ def _engine_used(run: object, monkeypatch: pytest.MonkeyPatch) -> str | None:
 @pytest.mark.parametrize("name", bundled_names())
 def test_planned_kernel_is_the_one_simulate_uses(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     for run in all_runs(load_scenario(name)):
-        planned = kernel_cache.planned_kernel(run.problem, run.integrator, run.engine)
+        planned = cold_start.planned_kernel(run.problem, run.integrator, run.engine)
         with monkeypatch.context() as m:
             assert _engine_used(run, m) == planned, run.label
 
 
 def test_the_cache_check_compiles_nothing() -> None:
     before = dict(fast._build_kernel().overloads)
-    assert isinstance(kernel_cache.is_cached("scalar"), bool)
+    assert isinstance(cold_start.is_cached("scalar"), bool)
     assert dict(fast._build_kernel().overloads) == before
 
 
 def test_the_notice_names_the_cold_kernels(monkeypatch: pytest.MonkeyPatch) -> None:
     runs = all_runs(load_scenario("thesis/3.7.2")) + all_runs(load_scenario("thesis/4.3.2"))
-    monkeypatch.setattr(kernel_cache, "is_cached", lambda k: k == "simd")
-    assert kernel_cache.cold_start_notice(runs) == ("compiling the simulation kernel (scalar; first run only, about 30 s) ...")
-    monkeypatch.setattr(kernel_cache, "is_cached", lambda k: False)
-    assert "(simd, scalar; first run only, about 60 s)" in str(kernel_cache.cold_start_notice(runs))
-    monkeypatch.setattr(kernel_cache, "is_cached", lambda k: True)
-    assert kernel_cache.cold_start_notice(runs) is None
+    monkeypatch.setattr(cold_start, "is_cached", lambda k: k == "simd")
+    assert cold_start.cold_start_notice(runs) == ("compiling the simulation kernel (scalar; first run only, about 30 s) ...")
+    monkeypatch.setattr(cold_start, "is_cached", lambda k: False)
+    assert "(simd, scalar; first run only, about 60 s)" in str(cold_start.cold_start_notice(runs))
+    monkeypatch.setattr(cold_start, "is_cached", lambda k: True)
+    assert cold_start.cold_start_notice(runs) is None
