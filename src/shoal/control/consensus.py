@@ -84,7 +84,7 @@ def desired_consensus(
     leader_p: FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """Return ``(z1d_dot, e)`` of eq. (3.2.6) for every agent."""
-    e = graph.disagreement(z1d - sigma, leader_p)
+    e = graph.disagreement(z1d - sigma, leader_p, channel="z1d")
     g, _ = _factors(e, gains.smoothing, gains.norm)
     return np.asarray(mc.desired_rate(gains.xi1, gains.xi2, e, g)), e
 
@@ -101,7 +101,7 @@ def desired_consensus_rate(
     Needs the neighbours' ``z1d_dot`` (they are functions of what the
     neighbours already send, so it is one more 3-vector per message).
     """
-    e_dot = graph.disagreement(z1d_dot, leader_v)
+    e_dot = graph.disagreement(z1d_dot, leader_v, channel="z1d_dot")
     g, h = _factors(e, gains.smoothing, gains.norm)
     if gains.norm == "vector":
         return stack(*mc.desired_accel_vector(gains.xi1, gains.xi2, split(e), split(e_dot), g[..., 0], h[..., 0]))

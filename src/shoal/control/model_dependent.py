@@ -83,9 +83,9 @@ class ModelDependentTracking:
         c, s = np.cos(psi), np.sin(psi)
         n = split(nu)
         q_dot = stack(*fossen3.to_earth(c, s, *n))
-        vhat_dot = -self.graph_b.disagreement(vhat, leader_v)
-        tau1 = -self.graph_a.disagreement(eta - self.sigma, leader_p)
-        tau2 = -self.graph_c.disagreement(q_dot - vhat, np.zeros(3))
+        vhat_dot = -self.graph_b.disagreement(vhat, leader_v, channel="vhat")
+        tau1 = -self.graph_a.disagreement(eta - self.sigma, leader_p, channel="eta")
+        tau2 = -self.graph_c.disagreement(q_dot - vhat, np.zeros(3), channel="q_dot_error")
         p = self.fleet.params
         dcomp = 1.0 if self.damping_compensation else 0.0
         tau_c = tracking.ren_cao_thrust(p, dcomp, c, s, n, split(vhat), split(vhat_dot), split(tau1 + tau2))

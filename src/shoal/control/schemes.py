@@ -208,7 +208,7 @@ class StateConsensusDSC:
     ) -> ControlOutput:
         z1d = xc
         z2 = body_to_earth(eta[:, 2], nu)
-        z1d_dot = -self.alpha1 * self.graph.disagreement(eta - self.sigma, leader_p)
-        z1d_ddot = -self.alpha2 * self.graph.disagreement(z2, leader_v)
+        z1d_dot = -self.alpha1 * self.graph.disagreement(eta - self.sigma, leader_p, channel="eta")
+        z1d_ddot = -self.alpha2 * self.graph.disagreement(z2, leader_v, channel="z2")
         out = dsc_law(self.fleet, self.gains, eta, nu, z1d, z1d_dot, z1d_ddot, self.bound.bound(eta, nu))
         return ControlOutput(out.tau, z1d_dot, z1d, z1d_dot, out.u, out.S2)

@@ -110,12 +110,15 @@ class CommGraph:
         a0 = np.where(self.pinning > 0, pinning_weight, 0.0)
         return CommGraph(A, a0, name or self.name)
 
-    def disagreement(self, values: FloatArray, leader: FloatArray) -> FloatArray:
+    def disagreement(self, values: FloatArray, leader: FloatArray, channel: str = "") -> FloatArray:
         """Return ``sum_j a_ij (x_i - x_j) + a_i0 (x_i - x_0)`` for each agent.
 
         ``values`` has shape (..., N, d) and ``leader`` shape (..., d).
         This is the only place where the whole graph is used: each row only
         combines what agent i receives from its neighbours and the leader.
+        ``channel`` names the message the values are (``"z1d"``, ``"eta"``, ...):
+        ignored here, where every agent sees every neighbour's current value; a
+        network (:class:`shoal.network.exchange.ExchangeGraph`) uses it.
         """
         Lx = np.einsum("ij,...jd->...id", self.laplacian, values)
         return Lx + self.pinning[:, None] * (values - leader[..., None, :])

@@ -124,6 +124,7 @@ class Network:
     slot_of: FloatArray  # (N + 1,) TDMA slot index of each sender (NaN: no slot)
     fixed_delays: tuple[tuple[float, IntArray], ...] | None  # delays independent of range: (delay, links)
     has_range_cutoff: bool
+    incidence: FloatArray  # (N, E): 1 where agent i receives link e
 
     @property
     def n_links(self) -> int:
@@ -218,9 +219,7 @@ class Network:
         With every link instant this is :meth:`shoal.graphs.graph.CommGraph.disagreement`
         up to the order of the additions.
         """
-        e = np.zeros((self.n_agents, self.n_channels))
-        np.add.at(e, self.receiver, weight[:, None] * (own - sent))
-        return e
+        return self.incidence @ (weight[:, None] * (own - sent))
 
     def weights_at(self, tau: float, positions: FloatArray) -> FloatArray:
         """The graph's link weights in force at ``tau`` (schedule of graphs, proximity), (E,)."""
@@ -627,4 +626,5 @@ def build_network(
         slot_of=slot_of,
         fixed_delays=fixed,
         has_range_cutoff=bool(np.isfinite(col("range")).any()),
+        incidence=(receiver[None, :] == np.arange(n)[:, None]).astype(float),
     )

@@ -28,6 +28,8 @@ from shoal.graphs.graph import CommGraph, complete, from_edges, leader_only
 from shoal.graphs.thesis import thesis_graph
 from shoal.math.expr import Expression
 from shoal.metrics.definitions import MetricSpec
+from shoal.network.params import NetworkParams
+from shoal.scenarios.network_section import network_params
 from shoal.scenarios.preflight import check_lock_onsets, check_steps, check_time_expressions, check_uncertainty
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.scenarios.validation import validation_to_error
@@ -401,6 +403,30 @@ def spec_t0() -> float:
     return 0.0
 
 
+def build_network_params(spec: ScenarioSpec, n: int, source: str) -> NetworkParams | None:
+    """The ``[network]`` section as :class:`NetworkParams` (None for the ideal exchange), checked against the run."""
+    if spec.network.model == "ideal":
+        return None
+    params = network_params(spec.network, n, source=source)
+    if params.is_ideal:
+        return params
+    if spec.simulation.engine in ("simd", "numba"):
+        raise ScenarioError(
+            f"engine {spec.simulation.engine!r} cannot run a communication network (the network block runs in the numpy "
+            "engine for now); use engine = 'auto' or 'numpy'",
+            source=source,
+            key="simulation.engine",
+        )
+    if spec.simulation.integrator not in ("rk4", "heun", "euler"):
+        raise ScenarioError(
+            "a communication network needs a fixed-step integrator (packets and delays live on the step grid); "
+            "use integrator = 'rk4'",
+            source=source,
+            key="simulation.integrator",
+        )
+    return params
+
+
 def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun]:
     """One :class:`BuiltRun` per scheme of the (already case-resolved) spec."""
     vehicles = build_vehicles(spec, source)
@@ -428,6 +454,7 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
     )
     plant = FleetPlant(fleet, uncertainty)
     actuator = build_faults(spec, n, source)
+    network = build_network_params(spec, n, source)
     fdi = build_fdi(spec, n, source)
     meta: dict[str, object] = {"scenario": spec.scenario.name, "case": case}
     if spec.faults:
@@ -459,6 +486,7 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
                 formation.offsets,
                 metadata=run_meta,
                 actuator=actuator,
+                network=network,
             )
         except SimulationError as exc:
             raise _wrap(exc, source, "fleet") from None

@@ -14,6 +14,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from shoal.control.base import SCHEME_IDS
+from shoal.scenarios.network_section import NetworkSection
 
 
 class _Strict(BaseModel):
@@ -422,6 +423,9 @@ class ScenarioSpec(_Strict):
     schemes: list[SchemeEntry] = Field(default_factory=lambda: [SchemeEntry(id="semi_desired")], min_length=1)
     cases: list[CaseEntry] = Field(default_factory=list)
     monte_carlo: MonteCarloSpec | None = Field(None, description="Distributions for `shoal sweep --monte-carlo N`")
+    network: NetworkSection = Field(
+        default_factory=NetworkSection, description="The communication network (docs/network.md); ideal by default"
+    )
 
     @model_validator(mode="after")
     def _unique_schemes(self) -> ScenarioSpec:

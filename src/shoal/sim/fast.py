@@ -377,6 +377,8 @@ def _static_reason(problem: FleetProblem, integrator: object | None = None) -> s
         return "numba is not installed (pip install 'shoal[fast]')"
     if integrator is not None and not _integrator_ok(integrator):
         return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
+    if problem.has_network:
+        return "the communication network block runs in the numpy engine only (for now)"
     why = _fault_reason(problem)
     if why is not None:
         return why

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from shoal.control.base import Controller
 from shoal.errors import SimulationError
 from shoal.formation.reference import Reference
+from shoal.network.params import NetworkParams
 from shoal.sim.plant import FleetPlant
 
 FloatArray = NDArray[np.float64]
@@ -59,6 +60,9 @@ class FleetProblem:
         Start time (s).
     actuator
         Plant-side actuator stage (faults); ``None`` means healthy actuators.
+    network
+        The communication network between the controllers (:mod:`shoal.network`);
+        ``None`` or an ideal one means every agent sees its neighbours' current values.
     """
 
     plant: FleetPlant
@@ -71,6 +75,12 @@ class FleetProblem:
     t0: float = 0.0
     metadata: dict[str, object] = field(default_factory=dict)
     actuator: Actuator | None = None
+    network: NetworkParams | None = None
+
+    @property
+    def has_network(self) -> bool:
+        """True when a network changes what the controllers receive (not ideal)."""
+        return self.network is not None and not self.network.is_ideal
 
     def __post_init__(self) -> None:
         n, dof = self.plant.fleet.n_agents, self.plant.fleet.dof

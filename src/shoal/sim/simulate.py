@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
+from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim import fast, throughput
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
 from shoal.sim.problem import Actuator, FleetProblem, check_lock_onsets
@@ -30,9 +31,13 @@ class _Divergence(Exception):
     pass
 
 
-def _closed_loop(problem: FleetProblem) -> Callable[..., FloatArray]:
-    """The closed-loop right-hand side; the actuator stage in effect is passed per call (it changes at events)."""
-    plant, ctrl = problem.plant, problem.controller
+def _closed_loop(problem: FleetProblem, ctrl: Any | None = None) -> Callable[..., FloatArray]:
+    """The closed-loop right-hand side; the actuator stage in effect is passed per call (it changes at events).
+
+    ``ctrl`` replaces the problem's controller (the same controller seen through the network).
+    """
+    plant = problem.plant
+    ctrl = problem.controller if ctrl is None else ctrl
     d = plant.fleet.dof
 
     def deriv(t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray, act: Actuator | None) -> FloatArray:
@@ -129,6 +134,11 @@ def simulate(
         if engine == "numba":
             raise SimulationError(f"engine='numba' cannot run this problem: {reason}; use engine='auto' or 'numpy'")
     if isinstance(integ, Adaptive):
+        if problem.has_network:
+            raise SimulationError(
+                "a communication network needs a fixed-step integrator (its packets and delays live on the step grid); "
+                "use simulation.integrator = 'rk4'"
+            )
         return _simulate_adaptive(problem, integ, record_every, divergence_threshold)
     return _simulate_fixed(problem, integ, record_every, divergence_threshold, progress)
 
@@ -140,9 +150,11 @@ def _initial(problem: FleetProblem) -> FloatArray:
 
 
 class _Recorder:
-    def __init__(self, problem: FleetProblem, n_rec: int) -> None:
+    def __init__(self, problem: FleetProblem, n_rec: int, ctrl: Any | None = None, ctx: Any | None = None) -> None:
         n, self.dof = problem.plant.fleet.n_agents, problem.plant.fleet.dof
         self.problem = problem
+        self.ctrl = problem.controller if ctrl is None else ctrl
+        self.ctx = ctx
         self.t = np.empty(n_rec)
         shape = (n_rec, n, self.dof)
         self.eta = np.empty(shape)
@@ -160,7 +172,9 @@ class _Recorder:
     ) -> None:
         k, d = self.k, self.dof
         eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
-        out = self.problem.controller.control(eta, nu, xc, lp, lv, la, t=t_sw)
+        if self.ctx is not None:  # a step time: the network commits here if no stage has yet
+            self.ctx.update(t, eta, lp, at_step=True)
+        out = self.ctrl.control(eta, nu, xc, lp, lv, la, t=t_sw)
         self.t[k] = t
         self.eta[k] = eta
         self.nu[k] = nu
@@ -214,7 +228,22 @@ def _simulate_fixed(
     n_steps = round((problem.t_final - problem.t0) / h)
     if n_steps < 1:
         raise SimulationError(f"t_final - t0 = {problem.t_final - problem.t0} s is shorter than one step dt={h}")
-    deriv = _closed_loop(problem)
+    ctrl: Any = problem.controller
+    ctx: NetworkContext | None = None
+    if problem.has_network:
+        assert problem.network is not None
+        ctx = NetworkContext(problem.network, h, problem.plant.fleet.n_agents)
+        ctrl = through_network(problem.controller, ctx)
+    closed = _closed_loop(problem, ctrl)
+    dof = problem.plant.fleet.dof
+
+    def deriv(
+        t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray, act: Actuator | None, at_step: bool
+    ) -> FloatArray:
+        if ctx is not None:
+            ctx.update(t, X[:, 0:dof], lp, at_step=at_step)
+        return closed(t, X, lp, lv, la, act)
+
     c = np.asarray(integ.c)
     times = problem.t0 + h * np.arange(n_steps + 1)
     nodes = problem.reference.sample((times[:-1, None] + c[None, :] * h).ravel())
@@ -234,7 +263,7 @@ def _simulate_fixed(
     left = 1.0 - 1e-9  # evaluate switching signals from the left at stage ends
     c_sw = np.where(c > 0, c * left, 0.0)
     n_rec = n_steps // record_every + 1
-    rec = _Recorder(problem, n_rec + 1)
+    rec = _Recorder(problem, n_rec + 1, ctrl, ctx)
     act = problem.actuator
     X = _initial(problem)
     start = problem.reference.sample([times[0]])
@@ -247,14 +276,16 @@ def _simulate_fixed(
         if act is not None and k in event_steps:
             d = problem.plant.fleet.dof
             eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
-            cmd = problem.controller.control(eta, nu, xc, P[k, 0], V[k, 0], A[k, 0], t=t).tau
+            if ctx is not None:
+                ctx.update(t, eta, P[k, 0], at_step=True)
+            cmd = ctrl.control(eta, nu, xc, P[k, 0], V[k, 0], A[k, 0], t=t).tau
             act = act.at_event(t, cmd)
         for i in range(s):
             Xi = X
             for j, aij in enumerate(a_tab[i]):
                 if aij != 0.0:
                     Xi = Xi + (h * aij) * K[j]
-            K[i] = deriv(t + c_sw[i] * h, Xi, P[k, i], V[k, i], A[k, i], act)
+            K[i] = deriv(t + c_sw[i] * h, Xi, P[k, i], V[k, i], A[k, i], act, i == 0)
         Xn = X + h * b_tab[0] * K[0]
         for i in range(1, s):
             Xn = Xn + (h * b_tab[i]) * K[i]
@@ -273,6 +304,8 @@ def _simulate_fixed(
         if progress is not None and (k + 1) % report_every == 0:
             progress((k + 1) / n_steps)
     meta: dict[str, object] = {"integrator": integ.name, "dt": h, "record_every": record_every}
+    if ctx is not None:
+        meta.update(ctx.statistics())
     if snapped:
         meta["events_snapped"] = ", ".join(snapped)
     return rec.result(status, t_div, message, meta)

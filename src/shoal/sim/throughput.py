@@ -149,11 +149,17 @@ def _fits(x: object, shape: tuple[int, ...]) -> bool:
     return len(s) <= len(shape) and all(a in (1, b) for a, b in zip(s[::-1], shape[::-1], strict=False))
 
 
+#: Why the compiled engines refuse a problem with a communication network (for now).
+NETWORK_NUMPY_ONLY = "the communication network block runs in the numpy engine only (for now)"
+
+
 def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str | None:
     """Why the kernel cannot run problem ``p`` (None: it can); ``memo`` caches the checks by object
     (controller and plant, and fleets), so problems that share them are checked once."""
     if getattr(p, "actuator", None) is not None:
         return "actuator stages are not supported by the throughput kernel"
+    if p.has_network:
+        return NETWORK_NUMPY_ONLY
     memo = {} if memo is None else memo
     key = ("problem", id(p.controller), id(p.plant))
     if key not in memo:
