@@ -103,3 +103,24 @@ def test_through_network_replaces_every_graph_at_any_depth() -> None:
     found = graphs(wrapped)
     assert found and all(isinstance(g, ExchangeGraph) for g in found)
     assert all(isinstance(g, CommGraph) for g in graphs(run.problem.controller))
+
+
+def test_tolerance_per_scheme_through_the_cli(tmp_path, small_scenario_text: str) -> None:
+    """``shoal tolerance FILE --vary comm_delay``: one row per scheme, the decentralized one unaffected."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from shoal.cli.main import app
+
+    text = small_scenario_text.replace("t_final = 2.0", "t_final = 6.0").replace("dt = 0.02", "dt = 0.05")
+    scen = tmp_path / "small.toml"
+    scen.write_text(text, encoding="utf-8")
+    out = tmp_path / "tol"
+    args = ["tolerance", str(scen), "--vary", "comm_delay", "--max-delay", "2", "--band", "30", "--out", str(out), "--json"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    rows = {r["condition"]: r for r in json.loads(res.stdout)["tables"]["tolerance"]["rows"]}
+    assert set(rows) == {"semi_desired", "decentralized"}
+    assert rows["decentralized"]["result"] == "no limit found"  # it exchanges no messages
+    assert all((out / f).is_file() for f in ("tolerance.csv", "tolerance.md", "tolerance.png"))

@@ -20,7 +20,10 @@ def tolerance_cmd(
     scenario: Annotated[str, typer.Argument(help="A fault scenario file or bundled name, e.g. thesis/4.3.3.2")],
     vary: Annotated[
         str,
-        typer.Option("--vary", help="detection_delay | severity_error | isolation; verify/...: comm_delay | broadcast_period"),
+        typer.Option(
+            "--vary",
+            help="detection_delay | severity_error | isolation (faults); comm_delay | packet_loss | broadcast_period (network)",
+        ),
     ],
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory")] = None,
     case: Annotated[str | None, typer.Option("--case", help="Scenario case label (default: the first)")] = None,
@@ -57,15 +60,13 @@ def tolerance_cmd(
     if is_verification(scenario):
         _verification(scenario, vary, out, force, mode)
         return
-    if vary in COMM_VARY:
-        raise fail(
-            f"--vary {vary} applies to the verification scenarios (verify/..., `shoal list`) for now: "
-            "the network block is not yet part of the closed loop of the AUV schemes"
-        )
+    if vary in SCHEME_COMM_VARY:
+        _schemes_comm(scenario, vary, out, case, band, max_delay, force, mode)
+        return
     if vary not in ("detection_delay", "severity_error", "isolation"):
         raise fail(
-            f"--vary must be detection_delay, severity_error or isolation "
-            f"(comm_delay or broadcast_period for verify/...), got {vary!r}"
+            "--vary must be detection_delay, severity_error, isolation, comm_delay, packet_loss or broadcast_period, "
+            f"got {vary!r}"
         )
     if refine not in ("half_dt", "adaptive"):
         raise fail(f"--refine must be half_dt or adaptive, got {refine!r}")
@@ -137,6 +138,51 @@ def _report(console: Console, mode: Any, table: TableData, meta: dict[str, str],
 
 
 COMM_VARY = ("comm_delay", "broadcast_period")
+SCHEME_COMM_VARY = ("comm_delay", "packet_loss", "broadcast_period")
+
+
+def _schemes_comm(
+    scenario: str, vary: str, out: Path | None, case: str | None, band: float, max_delay: float, force: bool, mode: Any
+) -> None:
+    """``shoal tolerance SCENARIO --vary comm_delay|packet_loss|broadcast_period``: what each scheme survives."""
+    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_text
+    from shoal.scenarios.loader import load_scenario
+    from shoal.study.comm_tolerance import scheme_comm_tolerance
+    from shoal.study.tolerance import TOLERANCE_COLUMNS, boundary_rows
+
+    try:
+        loaded = load_scenario(scenario)
+    except ShoalError as exc:
+        raise fail(str(exc)) from None
+    out_dir = out if out is not None else default_out(loaded.name + "-tolerance")
+    try:
+        prepare_output_dir(out_dir, force=force)
+    except OutputDirError as exc:
+        raise fail(str(exc)) from None
+    console = _console()
+    status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
+    hi = max_delay if vary == "comm_delay" else None
+    try:
+        with status_console.status("searching ...") as status:
+            rows = scheme_comm_tolerance(
+                loaded.raw, vary, case=case, bound=band, hi=hi, progress=lambda msg: status.update(esc(msg))
+            )
+    except (ShoalError, ValueError) as exc:
+        raise fail(str(exc)) from None
+    criterion = (
+        f"survives: no divergence and every agent's position error to its formation point <= {band:g} m "
+        "over the last quarter of the run"
+    )
+    write_csv(out_dir / "tolerance.csv", boundary_rows(rows), TOLERANCE_COLUMNS)
+    lines = [f"# Tolerance analysis: {loaded.name} ({vary})", "", criterion, ""]
+    lines += ["| scheme | largest value survived | runs | note |", "| --- | --- | --- | --- |"]
+    lines += [f"| {r.condition} | {r.text()} | {r.runs} | {r.note} |" for r in rows]
+    write_text(out_dir / "tolerance.md", "\n".join(lines) + "\n")
+    from shoal.plots.figures import plot_tolerance
+
+    plot_tolerance(rows, out_dir / "tolerance.png", f"{loaded.name}: {vary}")
+    table = tolerance_table(rows, f"{loaded.name}: tolerance to {vary.replace('_', ' ')} per scheme")
+    _report(console, mode, table, {"scenario": loaded.name, "vary": vary, "criterion": criterion}, out_dir)
 
 
 def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode: Any) -> None:

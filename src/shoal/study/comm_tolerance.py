@@ -8,14 +8,18 @@ half of it, so a limit that depends on the integration shows.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Literal
+from typing import Any, Literal
+
+import numpy as np
 
 from shoal.network.params import NetworkParams
 from shoal.network.theory import consensus_delay_bound, sampled_consensus_bound
 from shoal.network.verify import stability_limit
 from shoal.scenarios.verification import LoadedCheck
+from shoal.sim.result import Result
 from shoal.study.tolerance import Boundary, PublishedLimit
 
 CommVary = Literal["comm_delay", "broadcast_period"]
@@ -105,6 +109,89 @@ def comm_tolerance(
                 note=note,
                 unit="s",
                 thesis=limit,
+            )
+        )
+    return rows
+
+
+#: What ``--vary`` sets for the AUV schemes: the scenario key, its unit and the default upper end of the search.
+SCHEME_VARY = {
+    "comm_delay": ("network.delay", "s", 5.0),
+    "packet_loss": ("network.loss", "", 0.9),
+    "broadcast_period": ("network.broadcast_period", "s", 10.0),
+}
+
+
+def formation_kept(result: Result, bound: float, last_fraction: float = 0.25) -> bool:
+    """Not diverged, and every agent's position error to its formation point stays within ``bound`` (m) over the last part."""
+    if result.status != "ok":
+        return False
+    t = result.t
+    e = result.error("formation")[t >= t[0] + (1.0 - last_fraction) * (t[-1] - t[0])][..., 0:2]
+    return bool(e.size and np.all(np.isfinite(e)) and np.max(np.abs(e)) <= bound)
+
+
+def scheme_comm_tolerance(
+    raw: dict[str, Any],
+    vary: str,
+    *,
+    case: str | None = None,
+    bound: float = 1.0,
+    hi: float | None = None,
+    grid: int = 5,
+    progress: Callable[[str], None] | None = None,
+) -> list[Boundary]:
+    """The largest delay, loss or broadcast period each scheme of a scenario survives.
+
+    A scheme survives a value when its run does not diverge and every agent's position
+    error to its formation point stays within ``bound`` metres over the last quarter of
+    the run.  The search sweeps ``grid`` values from 0 to ``hi`` and refines the first
+    failure by bisection (:func:`shoal.study.tolerance._search`; a non-monotone outcome is
+    noted).  The rest of the scenario's ``[network]`` applies as written (``model`` is set
+    to ``"acoustic"``).
+    """
+    from shoal.scenarios.loader import load_raw, set_dotted
+    from shoal.sim.simulate import simulate
+    from shoal.study.runner import all_runs
+    from shoal.study.tolerance import _case_raw, _search
+
+    if vary not in SCHEME_VARY:
+        raise ValueError(f"--vary must be one of {', '.join(SCHEME_VARY)}, got {vary!r}")
+    key, unit, default_hi = SCHEME_VARY[vary]
+    top = default_hi if hi is None else hi
+    base = _case_raw(raw, case)
+    set_dotted(base, "network.model", "acoustic", source="tolerance", where="network.model")
+    schemes = list(base.get("schemes") or [{"id": "semi_desired"}])
+    lo = 0.0 if vary != "broadcast_period" else float(base.get("simulation", {}).get("dt", 0.01))
+    rows: list[Boundary] = []
+    for entry in schemes:
+        label = str(entry.get("label") or entry["id"])
+
+        def ok(x: float, entry: dict[str, Any] = entry, label: str = label) -> bool:
+            data = copy.deepcopy(base)
+            data["schemes"] = [entry]
+            set_dotted(data, key, float(x), source="tolerance", where=key)
+            if progress is not None:
+                progress(f"{label}: {vary} = {x:.4g}")
+            run = all_runs(load_raw(data, "tolerance"))[0]
+            res = simulate(
+                run.problem, integrator=run.integrator, record_every=max(1, run.record_every), divergence_threshold=1e4
+            )
+            return formation_kept(res, bound)
+
+        value, any_ok, runs, note = _search(ok, lo, top, grid, max(1e-3, 0.01 * top))
+        rows.append(
+            Boundary(
+                analysis=vary,
+                parameter=f"{key} ({unit})" if unit else key,
+                condition=label,
+                dt=f"dt={base.get('simulation', {}).get('dt', 0.01):g}",
+                boundary=value,
+                recovered_at_boundary=any_ok,
+                searched_range=(lo, top),
+                runs=runs,
+                note=note,
+                unit=unit,
             )
         )
     return rows
