@@ -75,5 +75,5 @@ def test_tolerance_command_on_a_verification_file(tmp_path) -> None:
     assert len(rows) == 2 and all("Olfati-Saber" in r["thesis"] for r in rows)
     for r in rows:
         assert r["boundary"] == pytest.approx(consensus_delay_bound(load_check(str(scen)).laplacian), rel=0.02)
-    bad = CliRunner().invoke(app, ["tolerance", "thesis/4.3.3.2", "--vary", "comm_delay"])
-    assert bad.exit_code == 2 and "verification scenarios" in bad.output
+    bad = CliRunner().invoke(app, ["tolerance", str(scen), "--vary", "detection_delay", "--out", str(tmp_path / "x")])
+    assert bad.exit_code == 2 and "comm_delay or broadcast_period" in bad.output
