@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
-from shoal.sim import fast, throughput
+from shoal.sim import blocks, throughput
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
 from shoal.sim.problem import Actuator, FleetProblem, check_lock_onsets
 from shoal.sim.result import Result, divergence_message
@@ -116,11 +116,11 @@ def simulate(
             raise SimulationError(f"engine='simd' cannot run this problem: {why.removeprefix('problem 0: ')}; "
                                   "use engine='auto', 'numba' or 'numpy'")  # fmt: skip
     if engine in ("auto", "numba"):
-        reason = fast.unsupported_reason(problem, integ)
+        reason = blocks.unsupported_reason(problem, integ)  # a block: its generated kernel
         if reason is None and short:
             reason = "short run"
         if reason is None:
-            res = fast.simulate_fast(problem, integ, record_every, divergence_threshold)  # type: ignore[arg-type]
+            res = blocks.simulate_compiled(problem, integ, record_every, divergence_threshold)  # type: ignore[arg-type]
             if res is not None:
                 if progress is not None:
                     progress(1.0)

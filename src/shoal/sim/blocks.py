@@ -1,0 +1,228 @@
+"""The open-world path of the compiled scalar engine: any controller written to the block contract.
+
+A controller that implements :class:`~shoal.control.base.CompiledBlock` (a
+``kernel_spec()`` returning a :class:`~shoal.control.base.KernelSpec`) runs compiled
+without the engine knowing its type: :mod:`shoal.sim.codegen` generates a kernel module
+for the block (cached on disk by numba), and this module prepares the arrays exactly as
+:func:`shoal.sim.fast.simulate_fast` does (reference samples, tableau, events, plant,
+uncertainty, actuator stage) and runs it.  The built-in schemes keep their specialised
+kernels (:mod:`shoal.sim.fast`, :mod:`shoal.sim.throughput`).
+
+:func:`unsupported_reason` and :func:`simulate_compiled` are the scalar engine's entry
+points for every controller: they send a block to the generated kernel and everything
+else to :mod:`shoal.sim.fast`.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+import numpy as np
+
+from shoal.control.base import CompiledBlock, KernelSpec
+from shoal.errors import SimulationError
+from shoal.graphs.graph import CommGraph
+from shoal.sim import codegen, fast
+from shoal.sim.integrators import ExplicitRK
+from shoal.sim.problem import FleetProblem
+from shoal.sim.result import Result
+
+FloatArray = fast.FloatArray
+IntArray = fast.IntArray
+
+__all__ = ["is_block", "simulate_block", "simulate_compiled", "unsupported_reason"]
+
+
+def is_block(controller: object) -> bool:
+    """True if ``controller`` implements the block contract (has ``kernel_spec``)."""
+    return isinstance(controller, CompiledBlock)
+
+
+def _spec(problem: FleetProblem) -> KernelSpec:
+    spec = problem.controller.kernel_spec()  # type: ignore[attr-defined]
+    if not isinstance(spec, KernelSpec):
+        raise SimulationError(
+            f"{type(problem.controller).__name__}.kernel_spec() must return a KernelSpec, got {type(spec).__name__}"
+        )
+    return spec
+
+
+def _flat_params(params: Any, n: int, block: str, out: list[FloatArray]) -> None:
+    for name, v in zip(type(params)._fields, params, strict=True):
+        if isinstance(v, tuple):
+            _flat_params(v, n, block, out)
+            continue
+        try:
+            arr = np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))
+        except (ValueError, TypeError):
+            raise SimulationError(
+                f"block {block}: parameter {type(params).__name__}.{name} must be a number or an array of shape ({n},)"
+            ) from None
+        if not np.all(np.isfinite(arr)):
+            raise SimulationError(f"block {block}: parameter {type(params).__name__}.{name} is not finite")
+        out.append(arr)
+
+
+def param_table(spec: KernelSpec, n: int) -> FloatArray:
+    """The parameter record as a (K, N) table, fields in depth-first order (row k = field k of every agent)."""
+    rows: list[FloatArray] = []
+    block = codegen.block_name(spec)
+    codegen.param_structure(spec.params, block)
+    _flat_params(spec.params, n, block, rows)
+    return np.ascontiguousarray(np.stack(rows) if rows else np.zeros((0, n)))
+
+
+def _agent_record(params: Any, i: int) -> Any:
+    """The parameter record of agent i (numbers), as the compiled engine passes it."""
+    vals = []
+    for v in params:
+        if isinstance(v, tuple):
+            vals.append(_agent_record(v, i))
+        else:
+            a = np.asarray(v, dtype=np.float64)
+            vals.append(float(a) if a.ndim == 0 else float(a.reshape(-1)[i]))
+    return type(params)(*vals)
+
+
+def _check_shape(block: str, what: str, value: Any, length: int) -> None:
+    if not isinstance(value, tuple) or len(value) != length:
+        got = f"{len(value)} components" if isinstance(value, tuple) else type(value).__name__
+        raise SimulationError(f"block {block}: {what} must be a tuple of {length} numbers, got {got}")
+    for v in value:
+        if not isinstance(v, (int, float, np.floating, np.integer)):
+            raise SimulationError(f"block {block}: {what} must hold numbers, got {type(v).__name__}")
+
+
+def check_block(problem: FleetProblem, spec: KernelSpec) -> None:
+    """Run the block's functions once in Python on agent 0 and check what they return (clear errors)."""
+    block = codegen.block_name(spec)
+    n = problem.plant.fleet.n_agents
+    if spec.n_states < 0:
+        raise SimulationError(f"block {block}: n_states must be >= 0, got {spec.n_states}")
+    for k, ch in enumerate(spec.channels):
+        if not isinstance(ch.graph, CommGraph) or ch.graph.n_agents != n:
+            raise SimulationError(f"block {block}: channel {k} needs a CommGraph of {n} agents")
+        if ch.leader not in ("p", "v", "a", "zero"):
+            raise SimulationError(f"block {block}: channel {k} leader must be 'p', 'v', 'a' or 'zero', got {ch.leader!r}")
+    p = _agent_record(spec.params, 0)
+    eta, nu = tuple(float(x) for x in problem.eta0[0]), tuple(float(x) for x in problem.nu0[0])
+    xc = tuple(0.0 for _ in range(spec.n_states))
+    c, s = float(np.cos(eta[2])), float(np.sin(eta[2]))
+    zero = (0.0, 0.0, 0.0)
+    try:
+        es = []
+        for k, ch in enumerate(spec.channels):
+            w = ch.send(p, 0.0, c, s, eta, nu, xc)
+            _check_shape(block, f"channel {k} send()", w, 3)
+            es.append(zero)
+        out = spec.step(p, 0.0, c, s, eta, nu, xc, tuple(es), zero, zero, zero)
+    except SimulationError:
+        raise
+    except Exception as exc:
+        raise SimulationError(f"block {block}: evaluating it on agent 1 raised {type(exc).__name__}: {exc}") from None
+    if not isinstance(out, tuple) or len(out) != 5:
+        raise SimulationError(f"block {block}: step must return (tau, xc_dot, z1d, z1d_dot, u), got {type(out).__name__}"
+                              + (f" of {len(out)} items" if isinstance(out, tuple) else ""))  # fmt: skip
+    for what, value, length in zip(("tau", "xc_dot", "z1d", "z1d_dot", "u"), out, (3, spec.n_states, 3, 3, 3), strict=True):
+        _check_shape(block, f"step's {what}", value, length)
+
+
+def _block_reason(problem: FleetProblem, integrator: object | None) -> str | None:
+    if not fast.numba_available():
+        return "numba is not installed (pip install 'shoal[fast]')"
+    if integrator is not None and not fast._integrator_ok(integrator):
+        return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
+    why = fast._fault_reason(problem)
+    if why is not None:
+        return why
+    if fast._uncertainty_code(problem.plant.uncertainty) is None:
+        name = type(problem.plant.uncertainty).__name__
+        return f"plant uncertainty {name} has no compiled implementation (only NoUncertainty and ThesisUncertainty)"
+    own_events = getattr(problem.controller, "event_times", None)
+    if callable(own_events) and own_events():
+        return "switching events of the controller have no compiled implementation"
+    try:
+        codegen.layout_of(_spec(problem))
+    except SimulationError as exc:
+        return str(exc)
+    return None
+
+
+def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
+    """Why the compiled scalar engine cannot run ``problem``, or None (blocks and built-in schemes)."""
+    if is_block(problem.controller):
+        return _block_reason(problem, integrator)
+    return fast.unsupported_reason(problem, integrator)
+
+
+def _graph_tables(graphs: list[CommGraph], n: int) -> tuple[FloatArray, FloatArray, IntArray, IntArray, FloatArray]:
+    """(lap, pin, rp, ci, cv) of the channels' graphs for ``fast._k_disagree``, dense storage, one slot each."""
+    k = max(1, len(graphs))
+    lap = np.zeros((k, n, n))
+    pin = np.zeros((k, n))
+    for j, g in enumerate(graphs):
+        lap[j] = g.laplacian
+        pin[j] = g.pinning
+    empty_i = np.zeros((k, 0), dtype=np.int64)
+    return lap, pin, empty_i, empty_i.copy(), np.zeros((k, 0))
+
+
+def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float) -> Result:
+    """Run a :class:`~shoal.control.base.CompiledBlock` controller with its generated kernel.
+
+    Raises :class:`SimulationError` naming the block if it is malformed or numba cannot
+    compile it (never numba's traceback).
+    """
+    why = _block_reason(problem, integrator)
+    if why is not None:
+        raise SimulationError(f"the compiled engine cannot run this problem: {why}")
+    spec = _spec(problem)
+    block = codegen.block_name(spec)
+    check_block(problem, spec)
+    n = problem.plant.fleet.n_agents
+    par = param_table(spec, n)
+    prm = fast._Params(n)
+    if not fast._translate_faults(problem, prm):  # pragma: no cover - _fault_reason said it is supported
+        raise SimulationError("actuator stage options are not supported by the compiled kernel")
+    unc = fast._uncertainty_code(problem.plant.uncertainty)
+    assert unc is not None
+    prm.ipar[fast._I_UNC], prm.ipar[fast._I_FRAME], prm.fpar[fast._F_UNC_SCALE] = unc
+    pf = fast._fleet_arrays(problem.plant.fleet, n)
+    assert pf is not None
+    h, n_steps = fast._steps(problem, integrator, record_every)
+    a_tab, b_tab, c, c_sw, left = fast._tableau(integrator)
+    times = np.asarray(problem.t0 + h * np.arange(n_steps + 1), dtype=np.float64)
+    P, V, A, LP, LV, LA = fast._reference_samples(problem.reference, times, c, h)
+    is_event, snapped = fast._events(problem, h, n_steps)
+    X0 = fast._initial_state(problem, spec.n_states, LP[0], LV[0])
+    if X0 is None:
+        raise SimulationError(f"block {block}: initial_state must return an array of shape ({n}, {spec.n_states})")
+    lap, pin, rp, ci, cv = _graph_tables([ch.graph for ch in spec.channels], n)
+    n_rec = fast._n_records(n_steps, record_every)
+    rec = (*(np.empty((n_rec, n, 3)) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, 3)))
+    from numba.core.errors import NumbaError
+
+    kernel, _, _ = codegen.load_kernel(spec)
+    try:
+        k_rec, k_div = kernel(
+            X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, P, V, A, LP, LV, LA,
+            int(record_every), float(divergence_threshold), prm.ipar, prm.fpar, par, lap, pin, rp, ci, cv,
+            pf[0], pf[1], pf[2], pf[3], prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec,
+        )  # fmt: skip
+    except NumbaError as exc:
+        raise SimulationError(
+            f"the compiled engine cannot compile block {block} (defined at {codegen.source_line(spec.step)}): "
+            f"{codegen.numba_message(exc, inspect.getsourcefile(spec.step))}; write it in the shoal.models style "
+            "(numbers, tuples, arithmetic, np.cos/np.sin of numbers) or use engine='numpy'"
+        ) from None
+    return fast._make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
+
+
+def simulate_compiled(
+    problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float
+) -> Result | None:
+    """The compiled scalar engine for any controller: a block's generated kernel, else :func:`fast.simulate_fast`."""
+    if is_block(problem.controller):
+        return simulate_block(problem, integrator, record_every, divergence_threshold)
+    return fast.simulate_fast(problem, integrator, record_every, divergence_threshold)

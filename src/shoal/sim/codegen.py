@@ -1,0 +1,392 @@
+"""Generated kernel modules: one small importable file per block combination, cached by numba.
+
+A kernel that takes a jitted function as an argument is recompiled in every process
+(numba cannot cache it), so the scalar engine composes plant + a user's
+:class:`~shoal.control.base.KernelSpec` by *generating source*: a module whose
+control function calls the user's ``step`` and ``send`` functions (imported by module
+and qualified name, inlined at numba-IR level) and whose time loop is the scalar
+kernel's (:func:`shoal.sim.fast._k_run`, with the block's control in place of the
+built-in laws).  The file is written once into :func:`kernel_dir`, named after a hash of
+everything compiled into it (the user's source files, :mod:`shoal.models`,
+:mod:`shoal.sim.fast`, this generator, the block's layout), so numba's ``cache=True``
+works on it: a second process imports the same file and loads the machine code.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import inspect
+import os
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from shoal.control.base import KernelSpec
+from shoal.errors import SimulationError
+from shoal.models.compiled import MODEL_MODULES, source_fingerprint
+
+__all__ = ["BlockLayout", "block_name", "kernel_dir", "load_kernel", "module_source"]
+
+#: Environment variable naming the directory of the generated kernel modules.
+KERNEL_DIR_ENV = "SHOAL_KERNEL_DIR"
+
+
+def kernel_dir() -> Path:
+    """Where generated kernels live: ``$SHOAL_KERNEL_DIR``, else ``$XDG_CACHE_HOME/shoal/kernels`` (~/.cache)."""
+    env = os.environ.get(KERNEL_DIR_ENV)
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "shoal" / "kernels"
+
+
+def block_name(spec: KernelSpec) -> str:
+    """``module.qualname`` of the block's step function (for messages)."""
+    f = spec.step
+    return f"{getattr(f, '__module__', '?')}.{getattr(f, '__qualname__', repr(f))}"
+
+
+@dataclass(frozen=True)
+class BlockLayout:
+    """The shape of a block the generated code is specialised on.
+
+    ``params``: the nested structure of the parameter record, a tuple
+    ``(module, qualname, fields)`` where each field is ``None`` (a number, one row of the
+    flat parameter table) or a nested structure; ``n_states``; ``leaders`` of the channels.
+    """
+
+    step: tuple[str, str]
+    sends: tuple[tuple[str, str], ...]
+    params: Any
+    n_states: int
+    leaders: tuple[str, ...]
+
+
+def _where(obj: Any, what: str, block: str) -> tuple[str, str]:
+    mod, qual = getattr(obj, "__module__", None), getattr(obj, "__qualname__", None)
+    if not mod or not qual or "<" in qual or "." in qual:
+        raise SimulationError(
+            f"block {block}: its {what} {qual or obj!r} must be defined at module level (the compiled engine imports "
+            "it by name); move it out of the function or class, or use engine='numpy'"
+        )
+    return str(mod), str(qual)
+
+
+def param_structure(params: Any, block: str) -> Any:
+    """The :class:`BlockLayout` ``params`` structure of a parameter record."""
+    fields = getattr(type(params), "_fields", None)
+    if not isinstance(params, tuple) or fields is None:
+        raise SimulationError(
+            f"block {block}: params must be a NamedTuple (fields: numbers, arrays (N,) or NamedTuples), "
+            f"got {type(params).__name__}"
+        )
+    mod, qual = _where(type(params), "params class", block)
+    sub = tuple(param_structure(v, block) if isinstance(v, tuple) else None for v in params)
+    return mod, qual, sub
+
+
+def layout_of(spec: KernelSpec) -> BlockLayout:
+    """The layout of ``spec`` (checks that everything the kernel imports is importable by name)."""
+    name = block_name(spec)
+    return BlockLayout(
+        step=_where(spec.step, "step function", name),
+        sends=tuple(_where(ch.send, "send function", name) for ch in spec.channels),
+        params=param_structure(spec.params, name),
+        n_states=int(spec.n_states),
+        leaders=tuple(ch.leader for ch in spec.channels),
+    )
+
+
+# ---------------------------------------------------------------- source
+def _param_expr(structure: Any, classes: dict[tuple[str, str], str], row: list[int]) -> str:
+    mod, qual, sub = structure
+    alias = classes.setdefault((mod, qual), f"_P{len(classes)}")
+    args = []
+    for s in sub:
+        if s is None:
+            args.append(f"par[{row[0]}, i]")
+            row[0] += 1
+        else:
+            args.append(_param_expr(s, classes, row))
+    return f"{alias}({', '.join(args)})"
+
+
+def _tup(items: list[str]) -> str:
+    return "(" + ", ".join(items) + ("," if len(items) == 1 else "") + ")"
+
+
+_LEADER = {"p": "lp[0], lp[1], lp[2]", "v": "lv[0], lv[1], lv[2]", "a": "la[0], la[1], la[2]", "zero": "0.0, 0.0, 0.0"}
+
+_HEADER = '''"""Generated by shoal.sim.codegen for block {block}; do not edit (regenerated when any source changes)."""
+
+import numba
+import numpy as np
+
+from shoal.models.compiled import register_modules
+
+register_modules({modules!r})
+
+from shoal.sim import fast as _fast  # noqa: E402
+{imports}
+
+'''
+
+_CONTROL = """
+@numba.njit(cache=True, inline="always")
+def _params(par, i):
+    return {param_expr}
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=False)
+def _k_block_control(X, t, lp, lv, la, par, lap, pin, rp, ci, cv, W, E, tau, xcd, z1d, z1dd, u):
+    n = X.shape[0]
+{channels}
+    for i in range(n):
+        p = _params(par, i)
+        c = np.cos(X[i, 2])
+        s = np.sin(X[i, 2])
+        out = _step(
+            p, t, c, s, (X[i, 0], X[i, 1], X[i, 2]), (X[i, 3], X[i, 4], X[i, 5]), {xc}, {es},
+            (lp[0], lp[1], lp[2]), (lv[0], lv[1], lv[2]), (la[0], la[1], la[2]),
+        )
+        ta, xd, zd, zdd, uu = out
+        tau[i, 0], tau[i, 1], tau[i, 2] = ta[0], ta[1], ta[2]
+        z1d[i, 0], z1d[i, 1], z1d[i, 2] = zd[0], zd[1], zd[2]
+        z1dd[i, 0], z1dd[i, 1], z1dd[i, 2] = zdd[0], zdd[1], zdd[2]
+        u[i, 0], u[i, 1], u[i, 2] = uu[0], uu[1], uu[2]
+{xcd}
+"""
+
+_CHANNEL = """    for i in range(n):
+        p = _params(par, i)
+        c = np.cos(X[i, 2])
+        s = np.sin(X[i, 2])
+        w = _send{k}(p, t, c, s, (X[i, 0], X[i, 1], X[i, 2]), (X[i, 3], X[i, 4], X[i, 5]), {xc})
+        W[{k}, i, 0], W[{k}, i, 1], W[{k}, i, 2] = w[0], w[1], w[2]
+    _fast._k_disagree(lap, pin, rp, ci, cv, {k}, W[{k}], {leader}, E[{k}])
+"""
+
+# The time loop of shoal.sim.fast._k_run with the block's control (no fault-tolerant compensation).
+_LOOP = """
+
+@numba.njit(cache=True, error_model="numpy", fastmath=False)
+def _k_run_block(
+    X0, times, h, a_tab, b_tab, c_sw, left, is_event, P, V, A, LP, LV, LA, record_every, threshold, ipar, fpar,
+    par, lap, pin, rp, ci, cv, Mp, Mpi, Dp, qp, lim_lo, lim_hi, held, fint, ffl,
+    r_eta, r_nu, r_tau, r_tau_app, r_z1d, r_z1dd, r_u, r_t, r_leader,
+):
+    n, nx = X0.shape
+    ns = b_tab.shape[0]
+    n_steps = P.shape[0]
+    has_act = ipar[10] != 0
+    X = X0.copy()
+    Xi = np.empty_like(X)
+    K = np.empty((ns, n, nx))
+    tau = np.empty((n, 3))
+    ta = np.empty((n, 3))
+    xcd = np.zeros((n, max(nx - 6, 1)))
+    z1d = np.empty((n, 3))
+    z1dd = np.empty((n, 3))
+    u = np.empty((n, 3))
+    nch = max(lap.shape[0], pin.shape[0])
+    W = np.zeros((nch, n, 3))
+    E = np.zeros((nch, n, 3))
+    rec = 0
+    for k in range(-1, n_steps):
+        if k >= 0:
+            if has_act and is_event[k] != 0:
+                _k_block_control(X, times[k], P[k, 0], V[k, 0], A[k, 0], par, lap, pin, rp, ci, cv, W, E,
+                                 tau, xcd, z1d, z1dd, u)
+                _fast._k_capture(times[k], tau, fint, ffl, held)
+            for st in range(ns):
+                for i in range(n):
+                    for m in range(nx):
+                        acc = X[i, m]
+                        for j in range(st):
+                            aij = a_tab[st, j]
+                            if aij != 0.0:
+                                acc = acc + (h * aij) * K[j, i, m]
+                        Xi[i, m] = acc
+                ts = times[k] + c_sw[st] * h
+                _k_block_control(Xi, ts, P[k, st], V[k, st], A[k, st], par, lap, pin, rp, ci, cv, W, E,
+                                 tau, xcd, z1d, z1dd, u)
+                if has_act:
+                    _fast._k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
+                    _fast._k_plant(Xi, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
+                else:
+                    _fast._k_plant(Xi, tau, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
+            ok = True
+            for i in range(n):
+                for m in range(nx):
+                    acc = X[i, m] + (h * b_tab[0]) * K[0, i, m]
+                    for st in range(1, ns):
+                        acc = acc + (h * b_tab[st]) * K[st, i, m]
+                    X[i, m] = acc
+                    if not (abs(acc) < threshold):
+                        ok = False
+            if not ok:
+                return rec, k
+            if (k + 1) % record_every != 0:
+                continue
+            t_sw = times[k] + h * left
+        else:
+            t_sw = times[0]
+        _k_block_control(X, t_sw, LP[k + 1], LV[k + 1], LA[k + 1], par, lap, pin, rp, ci, cv, W, E,
+                         r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec])
+        _fast._k_actuate(X, t_sw, ipar, lim_lo, lim_hi, held, fint, ffl, r_tau[rec], r_tau_app[rec])
+        r_t[rec] = times[k + 1]
+        for i in range(n):
+            for d in range(3):
+                r_eta[rec, i, d] = X[i, d]
+                r_nu[rec, i, d] = X[i, 3 + d]
+        for d in range(3):
+            r_leader[rec, d] = LP[k + 1, d]
+        rec += 1
+    return rec, -1
+"""
+
+
+def _user_modules(layout: BlockLayout) -> list[str]:
+    mods = [layout.step[0], *(m for m, _ in layout.sends)]
+
+    def walk(s: Any) -> None:
+        mods.append(s[0])
+        for sub in s[2]:
+            if sub is not None:
+                walk(sub)
+
+    walk(layout.params)
+    return list(dict.fromkeys(mods))
+
+
+def module_source(layout: BlockLayout, block: str) -> str:
+    """The source of the generated kernel module of ``layout``."""
+    classes: dict[tuple[str, str], str] = {}
+    param_expr = _param_expr(layout.params, classes, [0])
+    imports = [f"from {layout.step[0]} import {layout.step[1]} as _step  # noqa: E402"]
+    imports += [f"from {m} import {q} as _send{k}  # noqa: E402" for k, (m, q) in enumerate(layout.sends)]
+    imports += [f"from {m} import {q} as {alias}  # noqa: E402" for (m, q), alias in classes.items()]
+    xc = _tup([f"X[i, {6 + j}]" for j in range(layout.n_states)])
+    es = _tup([f"(E[{k}, i, 0], E[{k}, i, 1], E[{k}, i, 2])" for k in range(len(layout.sends))])
+    channels = "".join(_CHANNEL.format(k=k, xc=xc, leader=_LEADER[ld]) for k, ld in enumerate(layout.leaders))
+    xcd = "".join(f"        xcd[i, {j}] = xd[{j}]\n" for j in range(layout.n_states))
+    modules = [*MODEL_MODULES, *(m for m in _user_modules(layout) if not m.startswith("shoal."))]
+    head = _HEADER.format(block=block, modules=tuple(dict.fromkeys(modules)), imports="\n".join(imports))
+    body = _CONTROL.format(param_expr=param_expr, channels=channels, xc=xc, es=es, xcd=xcd)
+    return head + body + _LOOP
+
+
+def _file_of(module: str) -> bytes:
+    mod = sys.modules.get(module)
+    path = getattr(mod, "__file__", None)
+    if path is None:
+        spec = importlib.util.find_spec(module)
+        path = spec.origin if spec is not None else None
+    return Path(path).read_bytes() if path and Path(path).is_file() else module.encode()
+
+
+def fingerprint(layout: BlockLayout, source: str) -> str:
+    """Hash of the generated source and of every source file compiled into it (user modules, models, fast)."""
+    h = hashlib.sha256(source.encode())
+    h.update(source_fingerprint().encode())
+    for m in ("shoal.sim.fast", *_user_modules(layout)):
+        h.update(_file_of(m))
+    return h.hexdigest()[:16]
+
+
+def _write_once(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` unless it exists (atomically: a second process never sees half a file)."""
+    if path.exists():
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _import_file(name: str, path: Path) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:  # pragma: no cover - a .py file always has a loader
+        raise SimulationError(f"cannot import the generated kernel {path.name}")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    try:
+        spec.loader.exec_module(mod)
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return mod
+
+
+def load_kernel(spec: KernelSpec) -> tuple[Any, Path, bool]:
+    """The compiled-on-first-call time loop of ``spec``'s generated module, its file, and whether it was written now.
+
+    Imports numba.  The module is generated into :func:`kernel_dir` once; a later process
+    imports the same file (and numba loads its cached machine code).
+    """
+    block = block_name(spec)
+    layout = layout_of(spec)
+    source = module_source(layout, block)
+    safe = re.sub(r"\W", "_", layout.step[1])[:40]
+    name = f"shoal_block_{safe}_{fingerprint(layout, source)}"
+    path = kernel_dir() / f"{name}.py"
+    created = not path.exists()
+    mod = sys.modules.get(name)
+    if mod is None:
+        from shoal.sim import fast
+
+        fast._build_kernel()  # the plant, graph and actuator kernels the generated loop calls
+        try:
+            _write_once(path, source)
+        except OSError as exc:
+            raise SimulationError(
+                f"cannot write the generated kernel of block {block} into {path.parent}: {exc.strerror}; "
+                f"set {KERNEL_DIR_ENV} to a writable directory"
+            ) from None
+        mod = _import_file(name, path)
+    return mod._k_run_block, path, created
+
+
+#: The specific causes numba reports, most specific first (its message nests them in wrappers).
+_CAUSES = (
+    r"Untyped global name '[^']*'[^\n]*",
+    r"Unknown attribute '[^']*' of type [^\n]*",
+    r"Use of unsupported [^\n]*",
+    r"Cannot unify [^\n]*",
+    r"Invalid use of (?!type\(CPUDispatcher)[^\n]*",
+    r"No implementation of function (?!Function\(<function)[^\n]*",
+    r"Unsupported [^\n]*",
+)
+
+
+def numba_message(exc: BaseException, source_file: str | None = None) -> str:
+    """The informative line of a numba compilation error (not its traceback), with the user's line if found."""
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))
+    msg = ""
+    for pattern in _CAUSES:
+        m = re.search(pattern, text)
+        if m:
+            msg = m.group(0).strip()
+            break
+    if not msg:
+        skip = ("Failed in", "During:", "File ", "^", "")
+        useful = [ln.strip() for ln in text.splitlines() if not ln.strip().startswith(skip)]
+        msg = useful[0] if useful else type(exc).__name__
+    if source_file:
+        name = re.escape(Path(source_file).name)
+        lines = re.findall(rf'File "[^"]*{name}", line (\d+)', text)
+        if lines:
+            msg += f" ({Path(source_file).name} line {lines[0]})"
+    return msg
+
+
+def source_line(fn: Any) -> str:
+    """``file:line`` of a function's definition, for messages."""
+    try:
+        return f"{Path(inspect.getsourcefile(fn) or '?').name}:{inspect.getsourcelines(fn)[1]}"
+    except (OSError, TypeError):
+        return "?"
