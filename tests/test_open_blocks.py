@@ -8,6 +8,7 @@ block gives one clear error naming it.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -22,6 +23,7 @@ import pytest
 
 from shoal.control.base import Channel, ControlOutput, KernelSpec, evaluate_block
 from shoal.errors import SimulationError
+from shoal.faults import ActuatorFault, FaultyActuators
 from shoal.formation.offsets import thesis_formation
 from shoal.formation.reference import Reference
 from shoal.graphs import ring
@@ -202,6 +204,15 @@ def test_consensus_block_with_messages_and_states_equals_numpy() -> None:
     ref = simulate(prob, integrator=rk4(0.01), engine="numpy", record_every=5)
     assert fast.status == ref.status == "ok"
     assert max_rel(fast, ref) <= 1e-9
+
+
+def test_block_with_actuator_faults_equals_numpy() -> None:
+    faults = (ActuatorFault(2, (0, 2), "loe", 1.0, 0.6), ActuatorFault(4, (0, 1), "lock", 2.0))
+    prob = dataclasses.replace(problem(PDTracking(FLEET, SIGMA)), actuator=FaultyActuators(N, faults))
+    fast = simulate(prob, integrator=rk4(0.01), engine="numba")
+    ref = simulate(prob, integrator=rk4(0.01), engine="numpy")
+    assert max_rel(fast, ref) <= 1e-9
+    assert not np.array_equal(fast.tau, fast.tau_applied)  # the faults act
 
 
 def test_auto_uses_the_generated_kernel(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -1,9 +1,16 @@
-"""The small protocol every fleet controller implements.
+"""The small protocol every fleet controller implements, and the block contract.
 
 A controller is immutable.  Its evolving internal state (consensus-generated
 desired trajectories, filter states, velocity estimates) is an explicit
 array ``xc`` of shape (N, n_states) that the simulator integrates together
 with the plant, so a run is fully described by its state vector.
+
+A controller that also implements :class:`CompiledBlock` (a ``kernel_spec()``
+returning a :class:`KernelSpec`: a per-agent ``step`` function, its frozen
+parameters, its number of states and its neighbour message :class:`Channel` s)
+runs in the compiled scalar engine without the engine knowing its type
+(:mod:`shoal.sim.blocks`); :func:`evaluate_block` is the same law on numpy arrays.
+See docs/blocks.md.
 """
 
 from __future__ import annotations

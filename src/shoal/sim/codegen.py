@@ -299,13 +299,21 @@ def fingerprint(layout: BlockLayout, source: str) -> str:
 
 
 def _write_once(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` unless it exists (atomically: a second process never sees half a file)."""
+    """Write ``text`` to ``path`` unless it exists, atomically and without replacing a file another
+    process wrote first (a rewritten file would have a new time stamp, which voids numba's cache)."""
     if path.exists():
         return
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        os.link(tmp, path)  # fails if the file exists
+    except FileExistsError:
+        pass
+    except OSError:  # pragma: no cover - a file system without hard links
+        os.replace(tmp, path)
+        return
+    tmp.unlink()
 
 
 def _import_file(name: str, path: Path) -> ModuleType:

@@ -84,7 +84,9 @@ def simulate(
         ``"simd"``: the vectorised kernel (:mod:`shoal.sim.throughput`: healthy
         DSC schemes, rk4; agents in SIMD lanes; agrees with numpy to ~1e-12);
         ``"numba"``: the compiled scalar kernel (:mod:`shoal.sim.fast`: every
-        scheme, faults, FDI and FTC; the numpy result to the bit); ``"numpy"``:
+        scheme, faults, FDI and FTC, and any controller implementing
+        :class:`~shoal.control.base.CompiledBlock` through a generated kernel,
+        :mod:`shoal.sim.blocks`; the numpy result to the bit); ``"numpy"``:
         the reference path.  ``"simd"``/``"numba"`` raise an error naming the
         reason if they cannot run the problem.  ``"auto"`` (default): the first
         of simd, numba, numpy that supports the problem, the compiled ones only
