@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
 from shoal.network.exchange import NetworkContext, through_network
-from shoal.sim import fast, throughput
+from shoal.sim import blocks, throughput
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
 from shoal.sim.problem import Actuator, FleetProblem, check_lock_onsets
 from shoal.sim.result import Result, divergence_message
@@ -89,7 +89,9 @@ def simulate(
         ``"simd"``: the vectorised kernel (:mod:`shoal.sim.throughput`: healthy
         DSC schemes, rk4; agents in SIMD lanes; agrees with numpy to ~1e-12);
         ``"numba"``: the compiled scalar kernel (:mod:`shoal.sim.fast`: every
-        scheme, faults, FDI and FTC; the numpy result to the bit); ``"numpy"``:
+        scheme, faults, FDI and FTC, and any controller implementing
+        :class:`~shoal.control.base.CompiledBlock` through a generated kernel,
+        :mod:`shoal.sim.blocks`; the numpy result to the bit); ``"numpy"``:
         the reference path.  ``"simd"``/``"numba"`` raise an error naming the
         reason if they cannot run the problem.  ``"auto"`` (default): the first
         of simd, numba, numpy that supports the problem, the compiled ones only
@@ -121,11 +123,11 @@ def simulate(
             raise SimulationError(f"engine='simd' cannot run this problem: {why.removeprefix('problem 0: ')}; "
                                   "use engine='auto', 'numba' or 'numpy'")  # fmt: skip
     if engine in ("auto", "numba"):
-        reason = fast.unsupported_reason(problem, integ)
+        reason = blocks.unsupported_reason(problem, integ)  # a block: its generated kernel
         if reason is None and short:
             reason = "short run"
         if reason is None:
-            res = fast.simulate_fast(problem, integ, record_every, divergence_threshold)  # type: ignore[arg-type]
+            res = blocks.simulate_compiled(problem, integ, record_every, divergence_threshold)  # type: ignore[arg-type]
             if res is not None:
                 if progress is not None:
                     progress(1.0)
