@@ -16,6 +16,13 @@ def split(x: FloatArray) -> Any:
 
 
 def stack(*components: Any) -> FloatArray:
-    """The inverse of :func:`split`: components (broadcast together) along a new last axis."""
-    arrays = np.broadcast_arrays(*(np.asarray(c, dtype=float) for c in components))
-    return np.stack(arrays, axis=-1)
+    """The inverse of :func:`split`: components (broadcast together) along a new last axis.
+
+    Filled into one preallocated array (the values are copied exactly; no broadcast views
+    or intermediate list, which cost more than the arithmetic on a small fleet).
+    """
+    shape = np.broadcast_shapes(*(np.shape(c) for c in components))
+    out = np.empty((*shape, len(components)))
+    for k, c in enumerate(components):
+        out[..., k] = c
+    return out
