@@ -38,11 +38,9 @@ def run_cmd(
     Exit codes: 0 all runs finished, 2 invalid input, 3 a run diverged
     (its status and time are in runs.csv), 130 interrupted (finished runs kept).
     """
-    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_resolved_scenario, write_timeseries
+    from shoal.io.outputs import OutputDirError, prepare_output_dir
     from shoal.scenarios.loader import load_scenario
-    from shoal.sim.cold_start import cold_start_notice
-    from shoal.study.runner import RunOutcome, all_runs, run_built
-    from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
+    from shoal.study.runner import all_runs
 
     try:
         mode = output_mode(plain, as_json)
@@ -60,6 +58,25 @@ def run_cmd(
         prepare_output_dir(out_dir, force=force)
     except OutputDirError as exc:
         raise fail(str(exc)) from None
+    from shoal.report.background import OutputHelper
+
+    # forked now, before numba loads: it imports matplotlib and xarray while the runs simulate
+    helper = OutputHelper(out_dir)
+    try:
+        _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode)
+    finally:
+        helper.close()
+
+
+def _run_and_write(
+    loaded: Any, runs: list[Any], out_dir: Path, helper: Any, *, figures: bool, report: bool, quiet: bool, mode: str
+) -> None:
+    """Simulate ``runs``, write every output of ``shoal run`` into ``out_dir`` and print the summary."""
+    from shoal.io.outputs import write_csv, write_resolved_scenario
+    from shoal.sim.cold_start import cold_start_notice
+    from shoal.study.runner import RunOutcome, run_built
+    from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
+
     console = _console()
     outcomes: list[RunOutcome] = []
     written: dict[str, None] = {}  # what this command wrote, in order (the final "wrote" line lists exactly these)
@@ -96,23 +113,21 @@ def run_cmd(
         interrupted = True
     try:
         save()
-        if outcomes:
-            write_timeseries(out_dir / "timeseries.nc", outcomes)
-            written["timeseries.nc"] = None
+        if interrupted:
+            helper.close()  # only the runs that finished: their time series, no figures, no report
+        parts = ["timeseries"] if outcomes else []
+        contexts: list[tuple[str, Any]] = []
         if figures and outcomes and not interrupted:
             from shoal.plots.context import CaseContext
-            from shoal.plots.figures import plot_case
 
-            written["figures/"] = None  # listed with the count of PNGs that exist (some, if interrupted)
-            for case in dict.fromkeys(o.case for o in outcomes):
-                group = [o for o in outcomes if o.case == case]
-                context = CaseContext.from_runs([r for r in runs if r.case == case])
-                plot_case(group, runs[0].metrics, out_dir / "figures", case, context=context)
+            parts.append("figures")
+            cases = dict.fromkeys(o.case for o in outcomes)
+            contexts = [(c, CaseContext.from_runs([r for r in runs if r.case == c])) for c in cases]
         if report and outcomes and not interrupted:
-            from shoal.report.writer import write_report
-
-            write_report(out_dir)
-            written["report.html"] = None
+            parts.append("report")
+        # listed if they exist afterwards (figures/ with the count of PNGs, some if interrupted)
+        written.update({name: None for part, name in _PART_FILES.items() if part in parts})
+        helper.finish(parts, outcomes, runs[0].metrics if runs else None, contexts)
     except KeyboardInterrupt:
         interrupted = True
     files = _existing(out_dir, written)
@@ -144,6 +159,10 @@ def run_cmd(
         raise typer.Exit(EXIT_INTERRUPTED)
     if any(not o.ok for o in outcomes):
         raise typer.Exit(EXIT_DIVERGED)
+
+
+#: the part of :func:`shoal.report.background.write_parts` that writes each listed output
+_PART_FILES = {"timeseries": "timeseries.nc", "figures": "figures/", "report": "report.html"}
 
 
 def _existing(out_dir: Path, written: dict[str, None]) -> list[str]:

@@ -1,0 +1,156 @@
+"""Write ``timeseries.nc``, the figures and ``report.html`` of ``shoal run`` in a forked helper process.
+
+The helper is forked before the simulations start.  While the runs are
+simulated (and numba loads its kernels) it imports matplotlib, xarray and
+pandas, about a second of CPU that would otherwise come after the last run;
+then it receives the finished runs through a pipe (pickled, a few
+milliseconds) and writes the NetCDF file, the figures (in up to one forked
+process per core, :mod:`shoal.plots.parallel`) and the report, in that order.
+What it writes is exactly what the same calls write in the calling process.
+
+Where ``fork`` is not available or only one core is free, :meth:`OutputHelper.finish`
+does the work in the calling process.  A part the helper did not finish
+(it failed or died) is done again in the calling process, so the caller sees
+the real exception.  Nothing here prints.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import pickle
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Final
+
+from shoal.plots.parallel import available_cores
+
+if TYPE_CHECKING:  # pragma: no cover
+    from shoal.metrics.definitions import MetricSpec
+    from shoal.plots.context import CaseContext
+    from shoal.study.runner import RunOutcome
+
+#: The parts the helper writes, in order.
+PARTS: Final = ("timeseries", "figures", "report")
+
+#: ``(case label, context)`` of each case, in the order the figures are drawn.
+CaseContexts = Sequence[tuple[str, "CaseContext | None"]]
+
+
+def write_parts(
+    out_dir: Path,
+    parts: Sequence[str],
+    outcomes: Sequence[RunOutcome],
+    spec: MetricSpec,
+    contexts: CaseContexts,
+    done: Callable[[str], None] | None = None,
+) -> None:
+    """Write ``parts`` (of :data:`PARTS`) of ``out_dir`` for ``outcomes``, calling ``done(part)`` after each."""
+    for part in PARTS:
+        if part not in parts:
+            continue
+        if part == "timeseries":
+            from shoal.io.outputs import write_timeseries
+
+            write_timeseries(out_dir / "timeseries.nc", outcomes)
+        elif part == "figures":
+            from shoal.plots.figures import plot_case
+
+            for case, context in contexts:
+                group = [o for o in outcomes if o.case == case]
+                plot_case(group, spec, out_dir / "figures", case, context=context)
+        else:
+            from shoal.report.writer import write_report
+
+            write_report(out_dir)
+        if done is not None:
+            done(part)
+
+
+def _warm_imports() -> None:
+    """Import what the parts need (matplotlib, xarray, pandas, plotly's helpers) before the data comes."""
+    import matplotlib.figure  # noqa: F401
+    import xarray  # noqa: F401
+
+    import shoal.io.outputs
+    import shoal.plots.figures
+    import shoal.report.writer  # noqa: F401
+
+
+def _helper(conn: Any, out_dir: Path) -> None:
+    """The helper process: warm the imports, wait for the runs, write the parts, say which are done."""
+    try:
+        _warm_imports()
+        message = conn.recv_bytes()
+        if not message:  # the caller gave up (interrupted, or an error before the outputs)
+            os._exit(0)
+        parts, outcomes, spec, contexts = pickle.loads(message)
+        write_parts(out_dir, parts, outcomes, spec, contexts, done=lambda part: conn.send_bytes(part.encode()))
+    except BaseException:  # reported by the missing "done" messages; the caller writes the rest itself
+        os._exit(1)
+    os._exit(0)  # skip the caller's atexit handlers and buffered output
+
+
+class OutputHelper:
+    """A forked process that writes the outputs of finished runs; see the module docstring.
+
+    Parameters
+    ----------
+    out_dir
+        The run directory.
+    enabled
+        Fork the helper (when ``fork`` exists and two cores are free); False: :meth:`finish`
+        writes in the calling process.
+    """
+
+    def __init__(self, out_dir: Path, *, enabled: bool = True) -> None:
+        self.out_dir = out_dir
+        self._proc: Any = None
+        self._conn: Any = None
+        if enabled and available_cores() >= 2 and "fork" in multiprocessing.get_all_start_methods():
+            ctx = multiprocessing.get_context("fork")
+            mine, theirs = ctx.Pipe(duplex=True)
+            self._proc = ctx.Process(target=_helper, args=(theirs, out_dir), daemon=True)
+            self._proc.start()
+            theirs.close()
+            self._conn = mine
+
+    @property
+    def forked(self) -> bool:
+        """Whether a helper process is running."""
+        return self._proc is not None
+
+    def finish(self, parts: Sequence[str], outcomes: Sequence[RunOutcome], spec: MetricSpec, contexts: CaseContexts) -> None:
+        """Write ``parts`` of the run directory (through the helper where there is one); return when done."""
+        if self._proc is None or not parts:
+            self.close()
+            write_parts(self.out_dir, parts, outcomes, spec, contexts)
+            return
+        done: set[str] = set()
+        try:
+            self._conn.send_bytes(pickle.dumps((list(parts), list(outcomes), spec, list(contexts)), protocol=5))
+            while len(done) < len(parts):
+                done.add(self._conn.recv_bytes().decode())
+        except (EOFError, OSError):  # the helper failed: what it did not finish is written below
+            pass
+        finally:
+            self.close()
+        rest = [p for p in parts if p not in done]
+        if rest:
+            write_parts(self.out_dir, rest, outcomes, spec, contexts)
+
+    def close(self) -> None:
+        """Stop the helper (if it still runs); it writes nothing more."""
+        proc, conn = self._proc, self._conn
+        self._proc = self._conn = None
+        if proc is None:
+            return
+        try:
+            conn.send_bytes(b"")
+        except OSError:
+            pass
+        conn.close()
+        proc.join(timeout=0.5)
+        if proc.is_alive():
+            proc.terminate()
+            proc.join()

@@ -1,0 +1,81 @@
+"""The forked output helper of ``shoal run`` writes what the calling process writes, and falls back on failure."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from shoal.plots.context import CaseContext
+from shoal.report import background
+from shoal.report.background import PARTS, OutputHelper
+from shoal.scenarios.loader import load_scenario
+from shoal.study.runner import all_runs, run_built
+from shoal.study.sweep import set_values
+
+
+@pytest.fixture(scope="module")
+def finished() -> tuple[list, list, object, list]:
+    loaded = load_scenario("thesis/3.7.2")
+    loaded, _ = set_values(loaded.raw, loaded.source, {"simulation.t_final": 1.0}, option="--set")
+    runs = all_runs(loaded)
+    outcomes = [run_built(r, lambda f: None) for r in runs]
+    contexts = [("", CaseContext.from_runs(runs))]
+    return runs, outcomes, runs[0].metrics, contexts
+
+
+def _write(tmp: Path, finished: tuple, *, enabled: bool) -> Path:
+    from shoal.io.outputs import write_csv
+    from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
+
+    _, outcomes, spec, contexts = finished
+    tmp.mkdir()
+    helper = OutputHelper(tmp, enabled=enabled)
+    write_csv(tmp / "metrics.csv", metrics_rows(outcomes), METRICS_COLUMNS)
+    write_csv(tmp / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
+    helper.finish(["timeseries", "figures"], outcomes, spec, contexts)
+    assert not helper.forked  # finished and closed
+    return tmp
+
+
+def _same_outputs(a: Path, b: Path) -> None:
+    with xr.open_dataset(a / "timeseries.nc", engine="scipy") as da, xr.open_dataset(b / "timeseries.nc", engine="scipy") as db:
+        xr.testing.assert_identical(da.load(), db.load())
+        assert da["eta"].attrs["units"] and np.isfinite(da["eta"].values).any()
+    assert sorted(p.name for p in (a / "figures").iterdir()) == sorted(p.name for p in (b / "figures").iterdir())
+    assert len(list((a / "figures").glob("*.png"))) >= 5
+
+
+def test_helper_writes_what_the_calling_process_writes(tmp_path: Path, finished: tuple) -> None:
+    forked = _write(tmp_path / "forked", finished, enabled=True)
+    here = _write(tmp_path / "here", finished, enabled=False)
+    _same_outputs(forked, here)
+
+
+def test_a_failing_helper_is_replaced_by_the_calling_process(
+    tmp_path: Path, finished: tuple, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    parent = os.getpid()
+    real = background.write_parts
+
+    def fails_in_the_helper(*args: object, **kwargs: object) -> None:
+        if os.getpid() != parent:
+            raise RuntimeError("helper broke")
+        real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(background, "write_parts", fails_in_the_helper)
+    broken = _write(tmp_path / "broken", finished, enabled=True)
+    monkeypatch.setattr(background, "write_parts", real)
+    here = _write(tmp_path / "here", finished, enabled=False)
+    _same_outputs(broken, here)
+
+
+def test_closing_an_unused_helper_writes_nothing(tmp_path: Path) -> None:
+    helper = OutputHelper(tmp_path, enabled=True)
+    helper.close()
+    helper.close()  # twice is harmless
+    assert list(tmp_path.iterdir()) == []
+    assert PARTS == ("timeseries", "figures", "report")
