@@ -10,7 +10,7 @@ from rich.text import Text
 
 from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, add_command, default_out, esc, fail, progress
 from shoal.cli.common import console as _console
-from shoal.cli.output import Column, TableData, emit, output_mode
+from shoal.cli.output import Column, OutputMode, TableData, emit, output_mode
 from shoal.errors import ShoalError
 
 
@@ -69,7 +69,7 @@ def run_cmd(
 
 
 def _run_and_write(
-    loaded: Any, runs: list[Any], out_dir: Path, helper: Any, *, figures: bool, report: bool, quiet: bool, mode: str
+    loaded: Any, runs: list[Any], out_dir: Path, helper: Any, *, figures: bool, report: bool, quiet: bool, mode: OutputMode
 ) -> None:
     """Simulate ``runs``, write every output of ``shoal run`` into ``out_dir`` and print the summary."""
     from shoal.io.outputs import write_csv, write_resolved_scenario
