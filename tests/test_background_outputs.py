@@ -49,8 +49,23 @@ def _same_outputs(a: Path, b: Path) -> None:
     assert len(list((a / "figures").glob("*.png"))) >= 5
 
 
-def test_helper_writes_what_the_calling_process_writes(tmp_path: Path, finished: tuple) -> None:
+def test_helper_writes_what_the_calling_process_writes(tmp_path: Path, finished: tuple, monkeypatch: pytest.MonkeyPatch) -> None:
+    parent = os.getpid()
+    real = background.write_parts
+    here_calls: list[object] = []
+
+    def recorded(*args: object, **kwargs: object) -> None:
+        if os.getpid() == parent:
+            here_calls.append(args[1])
+        real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(background, "write_parts", recorded)
     forked = _write(tmp_path / "forked", finished, enabled=True)
+    probe = OutputHelper(tmp_path, enabled=True)
+    if probe.forked:  # fork and two cores: the helper did it all
+        assert here_calls == []
+    probe.close()
+    monkeypatch.setattr(background, "write_parts", real)
     here = _write(tmp_path / "here", finished, enabled=False)
     _same_outputs(forked, here)
 

@@ -68,13 +68,27 @@ def write_parts(
 
 
 def _warm_imports() -> None:
-    """Import what the parts need (matplotlib, xarray, pandas, plotly's helpers) before the data comes."""
-    import matplotlib.figure  # noqa: F401
-    import xarray  # noqa: F401
+    """Import what the parts need (matplotlib, xarray, pandas, plotly's helpers) before the data comes.
+
+    A tiny dataset written to memory and a tiny figure drawn to memory also
+    run the imports those libraries make only on first use (xarray imports
+    dask where it is installed, and scipy.io; matplotlib loads its fonts and
+    Pillow), so the figure workers forked later inherit them.
+    """
+    import io
+
+    import matplotlib.figure
+    import numpy as np
+    import xarray
 
     import shoal.io.outputs
     import shoal.plots.figures
     import shoal.report.writer  # noqa: F401
+
+    xarray.Dataset({"x": ("t", np.zeros(2), {"units": "m"})}).to_netcdf(engine="scipy")
+    fig = matplotlib.figure.Figure(figsize=(1, 1))
+    fig.add_subplot().set_title("warm-up")
+    fig.savefig(io.BytesIO(), format="png", dpi=20)
 
 
 def _helper(conn: Any, out_dir: Path) -> None:
@@ -110,7 +124,8 @@ class OutputHelper:
         if enabled and available_cores() >= 2 and "fork" in multiprocessing.get_all_start_methods():
             ctx = multiprocessing.get_context("fork")
             mine, theirs = ctx.Pipe(duplex=True)
-            self._proc = ctx.Process(target=_helper, args=(theirs, out_dir), daemon=True)
+            # not a daemon: daemons may not fork, and the helper forks the figure workers (close() stops it)
+            self._proc = ctx.Process(target=_helper, args=(theirs, out_dir), daemon=False)
             self._proc.start()
             theirs.close()
             self._conn = mine
