@@ -61,7 +61,7 @@ def run_cmd(
     from shoal.report.background import OutputHelper
 
     # forked now, before numba loads: it imports matplotlib and xarray while the runs simulate
-    helper = OutputHelper(out_dir)
+    helper = OutputHelper(out_dir, parts=["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])])
     try:
         _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode)
     finally:

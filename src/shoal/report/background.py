@@ -67,7 +67,7 @@ def write_parts(
             done(part)
 
 
-def _warm_imports() -> None:
+def _warm_imports(parts: Sequence[str]) -> None:
     """Import what the parts need (matplotlib, xarray, pandas, plotly's helpers) before the data comes.
 
     A tiny dataset written to memory and a tiny figure drawn to memory also
@@ -77,24 +77,28 @@ def _warm_imports() -> None:
     """
     import io
 
-    import matplotlib.figure
     import numpy as np
     import xarray
 
     import shoal.io.outputs
-    import shoal.plots.figures
-    import shoal.report.writer  # noqa: F401
 
     xarray.Dataset({"x": ("t", np.zeros(2), {"units": "m"})}).to_netcdf(engine="scipy")
-    fig = matplotlib.figure.Figure(figsize=(1, 1))
-    fig.add_subplot().set_title("warm-up")
-    fig.savefig(io.BytesIO(), format="png", dpi=20)
+    if "report" in parts:
+        import shoal.report.writer
+    if "figures" in parts or "report" in parts:  # the report draws the FDI/saturation figures figures/ lacks
+        import matplotlib.figure
+
+        import shoal.plots.figures  # noqa: F401
+
+        fig = matplotlib.figure.Figure(figsize=(1, 1))
+        fig.add_subplot().set_title("warm-up")
+        fig.savefig(io.BytesIO(), format="png", dpi=20)
 
 
-def _helper(conn: Any, out_dir: Path) -> None:
+def _helper(conn: Any, out_dir: Path, parts: Sequence[str]) -> None:
     """The helper process: warm the imports, wait for the runs, write the parts, say which are done."""
     try:
-        _warm_imports()
+        _warm_imports(parts)
         message = conn.recv_bytes()
         if not message:  # the caller gave up (interrupted, or an error before the outputs)
             os._exit(0)
@@ -112,12 +116,14 @@ class OutputHelper:
     ----------
     out_dir
         The run directory.
+    parts
+        The parts it will probably write (:data:`PARTS`); it imports only what they need.
     enabled
         Fork the helper (when ``fork`` exists and two cores are free); False: :meth:`finish`
         writes in the calling process.
     """
 
-    def __init__(self, out_dir: Path, *, enabled: bool = True) -> None:
+    def __init__(self, out_dir: Path, *, enabled: bool = True, parts: Sequence[str] = PARTS) -> None:
         self.out_dir = out_dir
         self._proc: Any = None
         self._conn: Any = None
@@ -125,7 +131,7 @@ class OutputHelper:
             ctx = multiprocessing.get_context("fork")
             mine, theirs = ctx.Pipe(duplex=True)
             # not a daemon: daemons may not fork, and the helper forks the figure workers (close() stops it)
-            self._proc = ctx.Process(target=_helper, args=(theirs, out_dir), daemon=False)
+            self._proc = ctx.Process(target=_helper, args=(theirs, out_dir, tuple(parts)), daemon=False)
             self._proc.start()
             theirs.close()
             self._conn = mine
