@@ -127,6 +127,7 @@ class OutputHelper:
         self.out_dir = out_dir
         self._proc: Any = None
         self._conn: Any = None
+        self._sent = False
         if enabled and available_cores() >= 2 and "fork" in multiprocessing.get_all_start_methods():
             ctx = multiprocessing.get_context("fork")
             mine, theirs = ctx.Pipe(duplex=True)
@@ -149,6 +150,7 @@ class OutputHelper:
             return
         done: set[str] = set()
         try:
+            self._sent = True
             self._conn.send_bytes(pickle.dumps((list(parts), list(outcomes), spec, list(contexts)), protocol=5))
             while len(done) < len(parts):
                 done.add(self._conn.recv_bytes().decode())
@@ -171,7 +173,7 @@ class OutputHelper:
         except OSError:
             pass
         conn.close()
-        proc.join(timeout=0.5)
+        proc.join(timeout=0.5 if self._sent else 0.0)  # a helper given no work is stopped at once
         if proc.is_alive():
             proc.terminate()
             proc.join()
