@@ -59,9 +59,16 @@ def run_cmd(
     except OutputDirError as exc:
         raise fail(str(exc)) from None
     from shoal.report.background import OutputHelper
+    from shoal.sim.cold_start import cold_start_notice
 
-    # forked now, before numba loads: it imports matplotlib and xarray while the runs simulate
-    helper = OutputHelper(out_dir, parts=["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])])
+    console = _console()
+    notice = cold_start_notice(runs)
+    if notice:
+        console.print(notice, markup=False)
+    # forked now, before the kernels load: it imports matplotlib and xarray while the runs simulate (not
+    # beside a cold compile, where ~1 s of overlap is not worth it and paired cold runs measured slower)
+    parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
+    helper = OutputHelper(out_dir, enabled=notice is None, parts=parts)
     try:
         _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode)
     finally:
@@ -73,7 +80,6 @@ def _run_and_write(
 ) -> None:
     """Simulate ``runs``, write every output of ``shoal run`` into ``out_dir`` and print the summary."""
     from shoal.io.outputs import write_csv, write_resolved_scenario
-    from shoal.sim.cold_start import cold_start_notice
     from shoal.study.runner import RunOutcome, run_built
     from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
 
@@ -87,8 +93,6 @@ def _run_and_write(
         write_csv(out_dir / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
         written["runs.csv"] = None
 
-    if notice := cold_start_notice(runs):
-        console.print(notice, markup=False)
     interrupted = False
     bar = progress(console, quiet or mode != "rich")
     try:
