@@ -46,7 +46,7 @@ def tolerance_cmd(
     computed at dt and dt/2 (or with the adaptive solver) to show whether it
     depends on the integration.  An --out holding results is refused unless --force.
     """
-    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_text
+    from shoal.io.outputs import write_csv, write_text
     from shoal.scenarios.loader import load_scenario
     from shoal.scenarios.verification import is_verification
     from shoal.sim.cold_start import cold_start_notice
@@ -86,11 +86,7 @@ def tolerance_cmd(
         if not dt > 0:
             raise fail(f"--dt must be positive, got {dt}")
         raw = {**raw, "simulation": {**raw.get("simulation", {}), "dt": dt}}
-    out_dir = out if out is not None else default_out(loaded.name + "-tolerance")
-    try:
-        prepare_output_dir(out_dir, force=force)
-    except OutputDirError as exc:
-        raise fail(str(exc)) from None
+    out_dir = _output_dir(out, loaded.name, force)
     console = _console()
     status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
     if notice := cold_start_notice(all_runs(loaded)):
@@ -145,20 +141,14 @@ def _schemes_comm(
     scenario: str, vary: str, out: Path | None, case: str | None, band: float, max_delay: float, force: bool, mode: Any
 ) -> None:
     """``shoal tolerance SCENARIO --vary comm_delay|packet_loss|broadcast_period``: what each scheme survives."""
-    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_text
     from shoal.scenarios.loader import load_scenario
     from shoal.study.comm_tolerance import scheme_comm_tolerance
-    from shoal.study.tolerance import TOLERANCE_COLUMNS, boundary_rows
 
     try:
         loaded = load_scenario(scenario)
     except ShoalError as exc:
         raise fail(str(exc)) from None
-    out_dir = out if out is not None else default_out(loaded.name + "-tolerance")
-    try:
-        prepare_output_dir(out_dir, force=force)
-    except OutputDirError as exc:
-        raise fail(str(exc)) from None
+    out_dir = _output_dir(out, loaded.name, force)
     console = _console()
     status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
     hi = max_delay if vary == "comm_delay" else None
@@ -173,24 +163,41 @@ def _schemes_comm(
         f"survives: no divergence and every agent's position error to its formation point <= {band:g} m "
         "over the last quarter of the run"
     )
-    write_csv(out_dir / "tolerance.csv", boundary_rows(rows), TOLERANCE_COLUMNS)
-    lines = [f"# Tolerance analysis: {loaded.name} ({vary})", "", criterion, ""]
-    lines += ["| scheme | largest value survived | runs | note |", "| --- | --- | --- | --- |"]
+    lines = ["| scheme | largest value survived | runs | note |", "| --- | --- | --- | --- |"]
     lines += [f"| {r.condition} | {r.text()} | {r.runs} | {r.note} |" for r in rows]
-    write_text(out_dir / "tolerance.md", "\n".join(lines) + "\n")
-    from shoal.plots.figures import plot_tolerance
-
-    plot_tolerance(rows, out_dir / "tolerance.png", f"{loaded.name}: {vary}")
+    _write_files(out_dir, rows, loaded.name, vary, criterion, lines)
     table = tolerance_table(rows, f"{loaded.name}: tolerance to {vary.replace('_', ' ')} per scheme")
     _report(console, mode, table, {"scenario": loaded.name, "vary": vary, "criterion": criterion}, out_dir)
 
 
+def _output_dir(out: Path | None, name: str, force: bool) -> Path:
+    """``--out`` (or the default name), refused if it holds other results unless ``--force``."""
+    from shoal.io.outputs import OutputDirError, prepare_output_dir
+
+    out_dir = out if out is not None else default_out(name + "-tolerance")
+    try:
+        prepare_output_dir(out_dir, force=force)
+    except OutputDirError as exc:
+        raise fail(str(exc)) from None
+    return out_dir
+
+
+def _write_files(out_dir: Path, rows: Sequence[Any], name: str, vary: str, criterion: str, table_md: list[str]) -> None:
+    """tolerance.csv, tolerance.md (heading, criterion, the given Markdown table) and tolerance.png."""
+    from shoal.io.outputs import write_csv, write_text
+    from shoal.plots.figures import plot_tolerance
+    from shoal.study.tolerance import TOLERANCE_COLUMNS, boundary_rows
+
+    write_csv(out_dir / "tolerance.csv", boundary_rows(rows), TOLERANCE_COLUMNS)
+    md = [f"# Tolerance analysis: {name} ({vary})", "", criterion, "", *table_md]
+    write_text(out_dir / "tolerance.md", "\n".join(md) + "\n")
+    plot_tolerance(rows, out_dir / "tolerance.png", f"{name}: {vary}")
+
+
 def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode: Any) -> None:
     """``shoal tolerance verify/...``: the communication limits of a verification scenario beside theory."""
-    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv, write_text
     from shoal.scenarios.verification import load_check
     from shoal.study.comm_tolerance import comm_tolerance
-    from shoal.study.tolerance import TOLERANCE_COLUMNS, boundary_rows
 
     if vary not in COMM_VARY:
         raise fail(f"a verification scenario varies comm_delay or broadcast_period, got --vary {vary!r}")
@@ -198,11 +205,7 @@ def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode:
         check = load_check(scenario)
     except ShoalError as exc:
         raise fail(str(exc)) from None
-    out_dir = out if out is not None else default_out(check.name + "-tolerance")
-    try:
-        prepare_output_dir(out_dir, force=force)
-    except OutputDirError as exc:
-        raise fail(str(exc)) from None
+    out_dir = _output_dir(out, check.name, force)
     console = _console()
     status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
     with status_console.status("searching ...") as status:
@@ -211,22 +214,11 @@ def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode:
         "converges: the envelope of the largest distance from the fleet mean decays "
         f"(fitted exponential rate < 0 over the last 70 % of a {check.spec.simulation.t_final:g} s run)"
     )
-    write_csv(out_dir / "tolerance.csv", boundary_rows(rows), TOLERANCE_COLUMNS)
-    lines = [
-        f"# Tolerance analysis: {check.name} ({vary})",
-        "",
-        criterion,
-        "",
-        "| integration | limit found (s) | theory (s) | note |",
-    ]
-    lines.append("| --- | --- | --- | --- |")
+    lines = ["| integration | limit found (s) | theory (s) | note |", "| --- | --- | --- | --- |"]
     for r in rows:
         theory = "—" if r.thesis is None else f"{r.thesis.value:.5g} ({r.thesis.printed})"
         lines.append(f"| {r.dt} | {r.boundary:.5g} | {theory} | {r.note} |")
-    write_text(out_dir / "tolerance.md", "\n".join(lines) + "\n")
-    from shoal.plots.figures import plot_tolerance
-
-    plot_tolerance(rows, out_dir / "tolerance.png", f"{check.name}: {vary}")
+    _write_files(out_dir, rows, check.name, vary, criterion, lines)
     table = tolerance_table(rows, f"{check.name}: tolerance to {vary.replace('_', ' ')}, shoal beside theory")
     _report(console, mode, table, {"scenario": check.name, "vary": vary, "criterion": criterion}, out_dir)
 
