@@ -34,7 +34,7 @@ def test_quick_start_is_two_commands_that_make_their_own_environment() -> None:
         assert command.startswith("python3 -m venv .venv && "), command  # no pip into the system Python (PEP 668)
         assert " pip install" not in command.replace(".venv/bin/pip install", "")
     assert run.endswith("shoal run thesis/3.7.2")
-    assert test.endswith("python -m pytest")
+    assert test.endswith("python -m pytest -n auto")  # pytest-xdist: the suite on every core
 
 
 @pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
