@@ -21,7 +21,11 @@ def stack(*components: Any) -> FloatArray:
     Filled into one preallocated array (the values are copied exactly; no broadcast views
     or intermediate list, which cost more than the arithmetic on a small fleet).
     """
-    shape = np.broadcast_shapes(*(np.shape(c) for c in components))
+    shape: tuple[int, ...] = ()
+    for c in components:
+        s = c.shape if isinstance(c, np.ndarray) else np.shape(c)
+        if s != shape and s != ():  # the common case (equal shapes, or scalars) needs no broadcast rule
+            shape = s if shape == () else np.broadcast_shapes(shape, s)
     out = np.empty((*shape, len(components)))
     for k, c in enumerate(components):
         out[..., k] = c
