@@ -5,7 +5,7 @@ Every message is one binary frame, little-endian, 48 bytes of header then the va
     offset size type    field
     0      4    bytes   magic "SHOL"
     4      2    uint16  schema version (1)
-    6      1    uint8   kind (0 state, 1 clock tick, 2 step done, 3 hello)
+    6      1    uint8   kind (0 state, 1 clock tick, 2 step done, 3 hello, 4 relay)
     7      1    uint8   stage (integrator stage of a state message, 0.. ; 0 otherwise)
     8      8    uint64  fleet hash (first 8 bytes of SHA-256 of the fleet id, UTF-8)
     16     2    uint16  sender (0 the virtual leader or the clock, 1..N the vehicles)
@@ -17,7 +17,7 @@ Every message is one binary frame, little-endian, 48 bytes of header then the va
     48     8 n  float64 values (a state message: the sender's message channels, see the controller)
 
 The key of a message names the fleet and the sender, ``shoal/<fleet-id>/<sender>/<topic>``
-(topics ``state``, ``clock``, ``done``), so a receiver subscribes only to the senders its
+(topics ``state``, ``relay``, ``clock``, ``done``, ``hello``), so a receiver subscribes only to the senders its
 graph names.  A receiver accepts a frame only if it decodes whole: the magic, a version it
 knows, a known kind, the fleet hash of its own fleet, a sender it expects on that key, the
 number of values it expects, finite times and values.  Anything else raises
@@ -53,6 +53,7 @@ class Kind(IntEnum):
     CLOCK = 1
     DONE = 2
     HELLO = 3
+    RELAY = 4
 
 
 class MessageRejected(ShoalError, ValueError):

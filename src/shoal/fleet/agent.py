@@ -1,0 +1,176 @@
+"""The math of one vehicle process: agent i's closed-loop derivative from its own state and what it received.
+
+A vehicle process holds a *view* of the fleet state, an (N, n_x) array whose row i is its
+own state (exact) and whose rows j are the last states received from the neighbours its
+graph names (rows of agents it does not hear keep the initial state and never matter).
+The right-hand side is the numpy engine's own closed loop
+(:func:`shoal.sim.simulate._closed_loop`) evaluated on the view, of which row i is kept:
+every controller's row i combines only agent i's state, the leader and the disagreement
+over the graph, in which an agent it does not hear enters with a zero weight (exactly
+``+0``), so with its neighbours' states of the same integrator stage row i is the numpy
+engine's row i to rounding.  The stage arithmetic is the engine's, on one row.
+
+Lockstep therefore exchanges the states once per integrator stage (four exchanges per
+rk4 step): that is what reproduces ``shoal run`` (tested to 1e-9).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.network.exchange import NetworkContext, through_network
+from shoal.sim.integrators import ExplicitRK
+from shoal.sim.problem import FleetProblem
+from shoal.sim.simulate import _closed_loop, _initial
+
+FloatArray = NDArray[np.float64]
+
+#: switching signals are evaluated from the left at stage ends (as the numpy engine does)
+LEFT = 1.0 - 1e-9
+
+
+def in_neighbours(problem: FleetProblem) -> list[list[int]]:
+    """For each agent (0-based), the agents whose messages its controller reads (0-based, sorted).
+
+    The union of the adjacency of every graph the controller holds (attributes that are a
+    :class:`~shoal.graphs.graph.CommGraph`); a controller holding none reads no other agent.
+    An unknown controller type with a ``graph``-less law is taken as one that reads nobody;
+    one whose graphs are nested elsewhere is caught by the exactness test of each scheme.
+    """
+    from shoal.graphs.graph import CommGraph
+
+    n = problem.plant.fleet.n_agents
+    adj = np.zeros((n, n), dtype=bool)
+    seen: set[int] = set()
+
+    def visit(obj: Any, depth: int) -> None:
+        if id(obj) in seen or depth > 4:
+            return
+        seen.add(id(obj))
+        if isinstance(obj, CommGraph):
+            adj[:] |= np.asarray(obj.laplacian) != 0.0
+            return
+        fields = getattr(obj, "__dataclass_fields__", None)
+        if fields:
+            for name in fields:
+                visit(getattr(obj, name, None), depth + 1)
+
+    visit(problem.controller, 0)
+    np.fill_diagonal(adj, False)
+    return [sorted(int(j) for j in np.flatnonzero(adj[i])) for i in range(n)]
+
+
+@dataclass
+class StepRecord:
+    """What agent i records at a step time (the numpy engine's record)."""
+
+    tau: FloatArray
+    tau_applied: FloatArray
+    z1d: FloatArray
+    z1d_dot: FloatArray
+    u: FloatArray
+
+
+@dataclass
+class AgentStepper:
+    """Agent ``me``'s integration of the closed loop, one stage at a time.
+
+    Parameters
+    ----------
+    problem
+        The run (every process builds the same one).
+    integrator
+        A fixed-step explicit Runge-Kutta method (the run's).
+    me
+        The agent (0-based).
+    """
+
+    problem: FleetProblem
+    integrator: ExplicitRK
+    me: int
+    view: FloatArray = field(init=False)
+    ctx: NetworkContext | None = field(init=False, default=None)
+    act: Any = field(init=False, default=None)
+
+    def __post_init__(self) -> None:
+        p = self.problem
+        self.d = p.plant.fleet.dof
+        self.view = _initial(p)
+        self.n_x = self.view.shape[1]
+        ctrl: Any = p.controller
+        if p.has_network:
+            assert p.network is not None
+            self.ctx = NetworkContext(p.network, self.integrator.dt, p.plant.fleet.n_agents)
+            ctrl = through_network(p.controller, self.ctx)
+        self.ctrl = ctrl
+        self.closed = _closed_loop(p, ctrl)
+        self.act = p.actuator
+        h = self.integrator.dt
+        self.h = h
+        c = np.asarray(self.integrator.c)
+        self.c = c
+        self.c_sw = np.where(c > 0, c * LEFT, 0.0)
+        self.n_stages = c.size
+        self.times = p.t0 + h * np.arange(round((p.t_final - p.t0) / h) + 1)
+        self.event_steps = {round((te - p.t0) / h) for te in p.event_times()}
+
+    @property
+    def n_steps(self) -> int:
+        """Integration steps of the run."""
+        return int(self.times.size - 1)
+
+    @property
+    def own(self) -> FloatArray:
+        """Agent me's state (a copy)."""
+        return self.view[self.me].copy()
+
+    def set_own(self, x: FloatArray) -> None:
+        """Replace agent me's state (a restart from its last published state)."""
+        self.view[self.me] = x
+
+    def stage_state(self, x: FloatArray, K: list[FloatArray], stage: int) -> FloatArray:
+        """Agent me's state at ``stage`` of a step from ``x`` (the engine's arithmetic on one row)."""
+        xi = x
+        for j, aij in enumerate(self.integrator.a[stage]):
+            if aij != 0.0:
+                xi = xi + (self.h * aij) * K[j]
+        return xi
+
+    def event(self, k: int, lp: FloatArray, lv: FloatArray, la: FloatArray) -> None:
+        """At a switching step, the actuator stage switches as the engine switches it (on the view)."""
+        if self.act is None or k not in self.event_steps:
+            return
+        t = float(self.times[k])
+        X, d = self.view, self.d
+        if self.ctx is not None:
+            self.ctx.update(t, X[:, 0:d], lp, at_step=True)
+        cmd = self.ctrl.control(X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :], lp, lv, la, t=t).tau
+        self.act = self.act.at_event(t, cmd)
+
+    def derivative(self, k: int, stage: int, lp: FloatArray, lv: FloatArray, la: FloatArray) -> FloatArray:
+        """Row me of the closed-loop derivative on the view at ``stage`` of step ``k``."""
+        t = float(self.times[k]) + float(self.c_sw[stage]) * self.h
+        if self.ctx is not None:
+            self.ctx.update(t, self.view[:, 0 : self.d], lp, at_step=stage == 0)
+        return np.asarray(self.closed(t, self.view, lp, lv, la, self.act)[self.me])
+
+    def record(self, k: int, lp: FloatArray, lv: FloatArray, la: FloatArray) -> StepRecord:
+        """Agent me's record at step time ``k`` (call after :meth:`derivative` of stage 0 of the step)."""
+        X, d, i = self.view, self.d, self.me
+        t_sw = float(self.times[k - 1]) + self.h * LEFT if k > 0 else float(self.times[0])
+        out = self.ctrl.control(X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :], lp, lv, la, t=t_sw)
+        applied = out.tau if self.act is None else self.act(t_sw, out.tau, X[:, 0:d])
+        return StepRecord(out.tau[i].copy(), np.asarray(applied)[i].copy(), out.z1d[i].copy(), out.z1d_dot[i].copy(),
+                          out.u[i].copy())  # fmt: skip
+
+    def combine(self, x: FloatArray, K: list[FloatArray]) -> FloatArray:
+        """The step's new state of agent me (the engine's sum, on one row)."""
+        b = self.integrator.b
+        xn = x + self.h * b[0] * K[0]
+        for j in range(1, len(K)):
+            xn = xn + (self.h * b[j]) * K[j]
+        return np.asarray(xn)

@@ -1,0 +1,139 @@
+"""The virtual leader's process, which is also the fleet's clock.
+
+Run as ``python -m shoal.fleet.leader SPEC`` (the launcher does it).  Each tick (kind
+CLOCK, key ``shoal/<fleet-id>/0/clock``) carries: a flag (0 a step, 1 the final record,
+2 stop), which vehicles are in the run (N flags), and the leader's position, velocity and
+acceleration at every integrator stage of the step (3 x 3 x stages values).  In lockstep the
+clock ticks the next step when every vehicle in the run has reported the step done (kind
+DONE) or has gone away (its liveliness token ended, or it was silent ``3 link_timeout``);
+a vehicle that says hello again after it went away is readmitted at the next tick.  In real
+time the clock ticks every ``dt / real_time_factor`` wall-clock seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from shoal.fleet.peer import Peer
+from shoal.fleet.schema import Kind, encode
+from shoal.fleet.spec import FleetSpec, append_record, read_spec
+
+LOG = logging.getLogger("shoal.fleet")
+
+
+def leader_samples(spec: FleetSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Times and the leader's (p, v, a) at every stage of every step, (n_steps + 1, stages, 3) (the engine's samples)."""
+    p, integ = spec.problem, spec.integrator
+    h = integ.dt
+    n_steps = round((p.t_final - p.t0) / h)
+    times = p.t0 + h * np.arange(n_steps + 1)
+    c = np.asarray(integ.c)
+    nodes = p.reference.sample((times[:-1, None] + c[None, :] * h).ravel())
+    end = p.reference.sample([times[-1]])
+    s = c.size
+    P = np.concatenate([nodes.p.reshape(n_steps, s, 3), np.repeat(end.p[None, :1], s, axis=1)])
+    V = np.concatenate([nodes.v.reshape(n_steps, s, 3), np.repeat(end.v[None, :1], s, axis=1)])
+    A = np.concatenate([nodes.a.reshape(n_steps, s, 3), np.repeat(end.a[None, :1], s, axis=1)])
+    return times, P, V, A
+
+
+def run_leader(spec_path: Path) -> int:
+    """The clock's main loop; returns the exit status."""
+    spec = read_spec(spec_path)
+    log_dir = spec_path.parent
+    n = spec.n_agents
+    times, P, V, A = leader_samples(spec)
+    peer = Peer(spec.fleet_id, 0, [spec.endpoint(0)], [])
+    vehicles = list(range(1, n + 1))
+    peer.hear(vehicles, {"done": None, "hello": None})
+    events = open(log_dir / "events_0.csv", "a", encoding="utf-8")  # noqa: SIM115 - closed in finally
+    log = open(log_dir / "leader.bin", "wb")  # noqa: SIM115
+    fl = peer.session.fleet
+    try:
+        if not _wait_ready(peer, vehicles, spec.start_timeout):
+            LOG.error("leader: not every vehicle said hello within %g s", spec.start_timeout)
+            return 1
+        time.sleep(0.2)  # the last declarations settle
+        alive = np.ones(n, dtype=bool)
+        lost_at = np.full(n, np.inf)
+        period = spec.integrator.dt / spec.real_time_factor
+        start = time.time()
+        lockstep = spec.mode == "lockstep"
+        n_steps = times.size - 1
+        for k in range(n_steps + 1):
+            final = k == n_steps
+            vals = np.concatenate([[1.0 if final else 0.0], alive.astype(float), P[k].ravel(), V[k].ravel(), A[k].ravel()])
+            peer.publish("clock", encode(Kind.CLOCK, fl, 0, k, float(times[k]), vals, send_time=time.time()))
+            append_record(log, np.concatenate([[k, times[k]], P[k, 0], alive.astype(float)]))
+            in_run = [j + 1 for j in range(n) if alive[j]]
+            if lockstep:
+                got = peer.mail.take(in_run, "done", k, 0, 3.0 * spec.link_timeout)
+            else:
+                time.sleep(max(0.0, start + (k + 1) * period - time.time()))
+                got = {}
+                with peer.mail.cond:
+                    for j in in_run:
+                        item = peer.mail.latest.get((j, "done"))
+                        if item is not None:
+                            got[j] = item[0]
+                        if not peer.mail.alive[j]:
+                            got.pop(j, None)
+                    peer.mail.messages.clear()
+            diverged = any(m.values.size and m.values[0] != 0.0 for m in got.values())
+            for j in in_run:
+                if j not in got and (lockstep or not peer.mail.alive[j]):
+                    alive[j - 1] = False
+                    lost_at[j - 1] = time.time()
+                    events.write(f"{time.time():.6f},0,vehicle_lost,{k},{j}\n")
+            for j in range(n):
+                if not alive[j]:
+                    with peer.mail.cond:
+                        item = peer.mail.latest.get((j + 1, "hello"))
+                    if item is not None and item[1] > lost_at[j] and item[0].values.size and item[0].values[0] == 1.0:
+                        alive[j] = True
+                        events.write(f"{time.time():.6f},0,vehicle_rejoined,{k + 1},{j + 1}\n")
+            events.flush()
+            if diverged:
+                vals = np.concatenate([[2.0], alive.astype(float), P[k].ravel(), V[k].ravel(), A[k].ravel()])
+                peer.publish("clock", encode(Kind.CLOCK, fl, 0, k + 1, float(times[k]), vals, send_time=time.time()))
+                events.write(f"{time.time():.6f},0,diverged,{k},\n")
+                break
+        time.sleep(0.2)  # let the last tick reach everyone before the session closes
+        return 0
+    finally:
+        log.close()
+        events.close()
+        peer.close()
+
+
+def _wait_ready(peer: Peer, vehicles: list[int], timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    with peer.mail.cond:
+        while time.monotonic() < deadline:
+            ok = all(
+                (j, "hello") in peer.mail.latest and peer.mail.latest[(j, "hello")][0].values[:1].tolist() == [1.0]
+                for j in vehicles
+            )
+            if ok:
+                return True
+            peer.mail.cond.wait(0.1)
+    return False
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point of the process."""
+    ap = argparse.ArgumentParser(prog="python -m shoal.fleet.leader")
+    ap.add_argument("spec", type=Path)
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    return run_leader(a.spec)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""A fleet process's side of the transport: its Zenoh session, a mailbox of stamped messages, liveliness.
+
+Every process declares a liveliness token ``shoal/<fleet-id>/<p>/alive``; a receiver watches
+the tokens of the senders it hears, so when a process ends (killed or not) its receivers
+know at once that its messages have stopped (the link is lost) and stop waiting for it.
+Messages are kept per (sender, topic, step, stage) until consumed: a neighbour may run a
+stage ahead of a receiver that still waits for another neighbour.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from shoal.fleet.schema import Message, key
+from shoal.fleet.transport import FleetSession
+
+Slot = tuple[int, str, int, int]  # sender, topic, step, stage
+
+
+@dataclass
+class Mailbox:
+    """Validated messages by (sender, topic, step, stage), with their arrival (wall) times."""
+
+    messages: dict[Slot, tuple[Message, float]] = field(default_factory=dict)
+    latest: dict[tuple[int, str], tuple[Message, float]] = field(default_factory=dict)
+    alive: dict[int, bool] = field(default_factory=lambda: defaultdict(lambda: True))
+    cond: threading.Condition = field(default_factory=threading.Condition)
+
+    def put(self, sender: int, topic: str, msg: Message) -> None:
+        """File a message (called from the transport's threads)."""
+        now = time.time()
+        with self.cond:
+            self.messages[(sender, topic, msg.step, msg.stage)] = (msg, now)
+            self.latest[(sender, topic)] = (msg, now)
+            self.cond.notify_all()
+
+    def set_alive(self, sender: int, alive: bool) -> None:
+        """A sender's liveliness token appeared or went away."""
+        with self.cond:
+            self.alive[sender] = alive
+            self.cond.notify_all()
+
+    def take(self, senders: Iterable[int], topic: str, step: int, stage: int, timeout: float) -> dict[int, Message]:
+        """Wait until every live sender in ``senders`` has a message in that slot (or ``timeout``); take them.
+
+        Returns the messages that came, by sender; a sender missing from the answer went away
+        or stayed silent past ``timeout``.
+        """
+        want = list(senders)
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                missing = [s for s in want if (s, topic, step, stage) not in self.messages and self.alive[s]]
+                left = deadline - time.monotonic()
+                if not missing or left <= 0:
+                    break
+                self.cond.wait(min(left, 0.5))
+            got = {}
+            for s in want:
+                item = self.messages.pop((s, topic, step, stage), None)
+                if item is not None:
+                    got[s] = item[0]
+            return got
+
+    def drop_before(self, step: int) -> None:
+        """Forget messages of steps before ``step`` (a sender that was given up on)."""
+        with self.cond:
+            for slot in [s for s in self.messages if s[2] < step]:
+                del self.messages[slot]
+
+
+class Peer:
+    """A fleet process: its session, its mailbox, its token; subscribe to what it hears.
+
+    Parameters
+    ----------
+    fleet_id, me
+        Fleet namespace and this process's number (0 leader, 1..N vehicles).
+    listen, connect
+        Loopback endpoints.
+    """
+
+    def __init__(self, fleet_id: str, me: int, listen: list[str], connect: list[str]) -> None:
+        self.session = FleetSession(fleet_id, me, listen, connect)
+        self.fleet_id = fleet_id
+        self.me = me
+        self.mail = Mailbox()
+        self._tokens: list[Any] = [self.session.session.liveliness().declare_token(key(fleet_id, me, "alive"))]
+        self._watch: list[Any] = []
+
+    def hear(self, senders: Iterable[int], topics: dict[str, int | None]) -> None:
+        """Subscribe to ``topics`` (topic -> number of state values, or None) of ``senders`` and watch their tokens."""
+        senders = list(senders)
+        for topic, n in topics.items():
+            self.session.subscribe(senders, topic, n_values=n, on_message=lambda m, t=topic: self.mail.put(m.sender, t, m))
+        for s in senders:
+
+            def on_token(sample: Any, s: int = s) -> None:
+                self.mail.set_alive(s, "DELETE" not in str(sample.kind).upper())
+
+            live = self.session.session.liveliness()
+            self._watch.append(live.declare_subscriber(key(self.fleet_id, s, "alive"), on_token, history=True))
+
+    def publish(self, topic: str, frame: bytes) -> None:
+        """Put a frame on this process's own key of ``topic``."""
+        self.session.publish(topic, frame)
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Rejected frames by reason."""
+        with self.session.inbox.lock:
+            return dict(self.session.inbox.rejected)
+
+    def close(self) -> None:
+        """Undeclare and close."""
+        for w in self._watch:
+            w.undeclare()
+        for t in self._tokens:
+            t.undeclare()
+        self.session.close()

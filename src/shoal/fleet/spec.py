@@ -1,0 +1,113 @@
+"""What every process of one fleet run reads at start-up, and the per-process logs they write.
+
+The launcher (:mod:`shoal.fleet.launch`) writes ``spec.pkl`` into the run's log directory:
+the run's problem and integrator,
+the fleet id, every process's loopback port and the mode.  Each process writes its own
+logs there (binary, fixed-size float64 records, flushed every step, so a killed process
+leaves every whole record it wrote): the launcher assembles the run's outputs from them.
+"""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+Mode = Literal["lockstep", "realtime"]
+
+
+@dataclass(frozen=True)
+class FleetSpec:
+    """One fleet run as its processes see it.
+
+    Attributes
+    ----------
+    problem, integrator
+        The run's :class:`~shoal.sim.problem.FleetProblem` and fixed-step integrator (those
+        of the :class:`~shoal.scenarios.build.BuiltRun` ``shoal run`` simulates; the built run
+        itself is not sent, so a process never imports the scenario layer).
+    fleet_id
+        Namespace of every key and frame.
+    ports
+        Loopback TCP port of process p (0 the leader and clock, 1..N the vehicles).
+    neighbours
+        For each agent (0-based), the agents it hears (0-based).
+    hops
+        1: a vehicle needs its neighbours' states; 2: also what they heard (a law that reads
+        its neighbours' consensus rates, see :mod:`shoal.fleet.agent`).
+    divergence_threshold
+        A vehicle whose state leaves ``|x| < divergence_threshold`` ends the run (diverged).
+    mode
+        ``"lockstep"`` or ``"realtime"``.
+    real_time_factor
+        Simulated seconds per wall-clock second in real-time mode.
+    link_timeout
+        Seconds a receiver waits for a live sender's message in lockstep before it holds the
+        last value and records the link lost (a sender whose process ends is seen at once).
+    start_timeout
+        Seconds the processes wait for each other at start-up.
+    """
+
+    problem: Any
+    integrator: Any
+    fleet_id: str
+    ports: tuple[int, ...]
+    neighbours: tuple[tuple[int, ...], ...]
+    hops: int
+    divergence_threshold: float = 1e6
+    mode: Mode = "lockstep"
+    real_time_factor: float = 1.0
+    link_timeout: float = 10.0
+    start_timeout: float = 60.0
+
+    @property
+    def n_agents(self) -> int:
+        """Fleet size N."""
+        return len(self.neighbours)
+
+    def endpoint(self, process: int) -> str:
+        """The loopback endpoint process ``process`` listens on."""
+        return f"tcp/127.0.0.1:{self.ports[process]}"
+
+    def out_neighbours(self, agent: int) -> list[int]:
+        """The agents that hear ``agent`` (0-based)."""
+        return [i for i, nb in enumerate(self.neighbours) if agent in nb]
+
+
+def write_spec(path: Path, spec: FleetSpec) -> None:
+    """Pickle ``spec`` (read only by this run's own processes)."""
+    path.write_bytes(pickle.dumps(spec, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def read_spec(path: Path) -> FleetSpec:
+    """The spec the launcher wrote."""
+    spec = pickle.loads(Path(path).read_bytes())  # noqa: S301 - written by this run's launcher
+    if not isinstance(spec, FleetSpec):
+        raise TypeError(f"{path} does not hold a fleet spec")
+    return spec
+
+
+def vehicle_record_size(n_x: int) -> int:
+    """Floats per vehicle log record: step, t, X_k (n_x), tau, tau_applied, z1d, z1d_dot, u, X_k+1 (n_x), links alive."""
+    return 2 + n_x + 15 + n_x + 1
+
+
+def append_record(fh: Any, values: FloatArray) -> None:
+    """Append one record and flush it to the OS (a killed process keeps every whole record)."""
+    fh.write(np.ascontiguousarray(values, dtype="<f8").tobytes())
+    fh.flush()
+
+
+def read_records(path: Path, size: int) -> FloatArray:
+    """Every whole record of a log (a torn last record is dropped), shape (n, size)."""
+    if not path.is_file():
+        return np.zeros((0, size))
+    raw = path.read_bytes()
+    n = len(raw) // (8 * size)
+    return np.frombuffer(raw[: n * 8 * size], dtype="<f8").reshape(n, size).astype(np.float64)
