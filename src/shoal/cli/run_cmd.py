@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -31,6 +32,9 @@ def run_cmd(
             "--set", "-s", metavar="KEY=VALUE", help="Set a dotted scenario key to a TOML value, as sweep --grid; repeatable"
         ),
     ] = None,
+    mcap: Annotated[
+        bool, typer.Option("--mcap", help="Also write recording.mcap (ROS 2 message types: Foxglove, ros2 bag)")
+    ] = False,
 ) -> None:
     """Run every case and scheme of SCENARIO and write metrics, time series, figures and report.html.
 
@@ -70,15 +74,30 @@ def run_cmd(
     parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
     helper = OutputHelper(out_dir, enabled=notice is None, parts=parts)
     try:
-        _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode)
+        _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode, mcap=mcap)
     finally:
         helper.close()
 
 
 def _run_and_write(
-    loaded: Any, runs: list[Any], out_dir: Path, helper: Any, *, figures: bool, report: bool, quiet: bool, mode: OutputMode
+    loaded: Any,
+    runs: list[Any],
+    out_dir: Path,
+    helper: Any,
+    *,
+    figures: bool,
+    report: bool,
+    quiet: bool,
+    mode: OutputMode,
+    mcap: bool = False,
+    runner: Callable[[Any, Callable[[float], None]], Any] | None = None,
+    after: Callable[[list[Any]], list[str]] | None = None,
 ) -> None:
-    """Simulate ``runs``, write every output of ``shoal run`` into ``out_dir`` and print the summary."""
+    """Simulate ``runs``, write every output of ``shoal run`` into ``out_dir`` and print the summary.
+
+    ``runner`` replaces :func:`shoal.study.runner.run_built` (``shoal fleet``); ``after``
+    writes further files from the outcomes and returns their names.
+    """
     from shoal.io.outputs import write_csv, write_resolved_scenario
     from shoal.study.runner import RunOutcome, run_built
     from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
@@ -108,7 +127,7 @@ def _run_and_write(
                     bar.update(task, completed=k + f)
 
                 try:
-                    outcomes.append(run_built(run, advance))
+                    outcomes.append((runner or run_built)(run, advance))
                 except ShoalError as exc:  # an input only the engine can judge (e.g. simulation.engine)
                     raise fail(f"{loaded.source}: {name}: {exc}") from None
                 bar.update(task, completed=k + 1)
@@ -131,6 +150,11 @@ def _run_and_write(
             parts.append("report")
         # listed if they exist afterwards (figures/ with the count of PNGs, some if interrupted)
         written.update({name: None for part, name in _PART_FILES.items() if part in parts})
+        if mcap and outcomes:
+            _write_mcap(out_dir, outcomes)
+            written["recording.mcap"] = None
+        if after is not None:
+            written.update(dict.fromkeys(after(outcomes)))
         helper.finish(parts, outcomes, runs[0].metrics if runs else None, contexts)
     except KeyboardInterrupt:
         interrupted = True
@@ -163,6 +187,18 @@ def _run_and_write(
         raise typer.Exit(EXIT_INTERRUPTED)
     if any(not o.ok for o in outcomes):
         raise typer.Exit(EXIT_DIVERGED)
+
+
+def _write_mcap(out_dir: Path, outcomes: list[Any]) -> None:
+    """recording.mcap of every finished run (the ``record`` extra)."""
+    try:
+        from shoal.io.mcap_recording import write_mcap
+    except ImportError:  # pragma: no cover - the extra is missing
+        raise fail("--mcap needs the mcap packages: pip install 'shoal[record]'") from None
+    try:
+        write_mcap(out_dir / "recording.mcap", outcomes)
+    except ImportError:
+        raise fail("--mcap needs the mcap packages: pip install 'shoal[record]'") from None
 
 
 #: the part of :func:`shoal.report.background.write_parts` that writes each listed output

@@ -83,7 +83,7 @@ def run_fleet(
     log_dir: Path,
     *,
     mode: Mode = "lockstep",
-    real_time_factor: float = 1.0,
+    real_time_factor: float | None = None,
     failures: Sequence[Failure] = (),
     link_timeout: float = 10.0,
     start_timeout: float = 60.0,
@@ -103,7 +103,7 @@ def run_fleet(
     mode
         ``"lockstep"`` (reproduces ``shoal run``) or ``"realtime"``.
     real_time_factor
-        Simulated seconds per wall-clock second (real time).
+        Simulated seconds per wall-clock second (real time: default 1; lockstep: unpaced unless given).
     failures
         Vehicle processes to kill (and restart) during the run.
     link_timeout, start_timeout
@@ -135,7 +135,8 @@ def run_fleet(
         hops=_hops(problem),
         divergence_threshold=float(run.divergence_threshold),
         mode=mode,
-        real_time_factor=float(real_time_factor),
+        real_time_factor=float(real_time_factor or 1.0),
+        paced=real_time_factor is not None,
         link_timeout=float(link_timeout),
         start_timeout=float(start_timeout),
     )

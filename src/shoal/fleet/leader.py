@@ -6,8 +6,9 @@ CLOCK, key ``shoal/<fleet-id>/0/clock``) carries: a flag (0 a step, 1 the final 
 acceleration at every integrator stage of the step (3 x 3 x stages values).  In lockstep the
 clock ticks the next step when every vehicle in the run has reported the step done (kind
 DONE) or has gone away (its liveliness token ended, or it was silent ``3 link_timeout``);
-a vehicle that says hello again after it went away is readmitted at the next tick.  In real
-time the clock ticks every ``dt / real_time_factor`` wall-clock seconds.
+a vehicle that says hello again after it went away is readmitted at the next tick (paced
+lockstep also waits for the wall clock).  In real time the clock ticks every
+``dt / real_time_factor`` wall-clock seconds.
 """
 
 from __future__ import annotations
@@ -74,6 +75,8 @@ def run_leader(spec_path: Path) -> int:
             in_run = [j + 1 for j in range(n) if alive[j]]
             if lockstep:
                 got = peer.mail.take(in_run, "done", k, 0, 3.0 * spec.link_timeout)
+                if spec.paced:
+                    time.sleep(max(0.0, start + (k + 1) * period - time.time()))
             else:
                 time.sleep(max(0.0, start + (k + 1) * period - time.time()))
                 got = {}

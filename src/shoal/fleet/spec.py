@@ -47,6 +47,8 @@ class FleetSpec:
         ``"lockstep"`` or ``"realtime"``.
     real_time_factor
         Simulated seconds per wall-clock second in real-time mode.
+    paced
+        Lockstep no faster than ``real_time_factor`` (real time is always paced).
     link_timeout
         Seconds a receiver waits for a live sender's message in lockstep before it holds the
         last value and records the link lost (a sender whose process ends is seen at once).
@@ -63,6 +65,7 @@ class FleetSpec:
     divergence_threshold: float = 1e6
     mode: Mode = "lockstep"
     real_time_factor: float = 1.0
+    paced: bool = False
     link_timeout: float = 10.0
     start_timeout: float = 60.0
 

@@ -39,9 +39,12 @@ OUTPUT_FILES = (
     "comparison.csv",
     "summary.csv",
     "REPRODUCTION.md",
+    "recording.mcap",
+    "links.csv",
+    "fleet_events.csv",
 )
 #: Sub-directories shoal writes, with the file patterns it writes in them.
-OUTPUT_DIRS = {"figures": ("*.png",)}
+OUTPUT_DIRS = {"figures": ("*.png",), "fleet": ("*/*",)}
 #: The marker file of a sweep store (never cleared by :func:`prepare_output_dir`).
 SWEEP_MANIFEST = "manifest.json"
 

@@ -1,0 +1,119 @@
+"""``shoal fleet``: every run of a scenario as one OS process per vehicle over Eclipse Zenoh (docs/fleet.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from shoal.cli.common import add_command, default_out, fail
+from shoal.cli.output import output_mode
+from shoal.errors import ShoalError
+
+
+def fleet_cmd(
+    scenario: Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default runs/<name>-<timestamp>)")] = None,
+    mode: Annotated[
+        str, typer.Option("--mode", help="lockstep (a clock steps every process; reproduces shoal run) or realtime")
+    ] = "lockstep",
+    real_time_factor: Annotated[
+        float | None,
+        typer.Option("--real-time-factor", help="Simulated seconds per wall-clock second (realtime: default 1; lockstep: a pace)"),
+    ] = None,
+    link_timeout: Annotated[
+        float, typer.Option("--link-timeout", help="Seconds to wait for a silent live neighbour before the link counts as lost")
+    ] = 10.0,
+    mcap: Annotated[bool, typer.Option("--mcap/--no-mcap", help="Write recording.mcap (ROS 2 message types)")] = True,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")] = True,
+    report: Annotated[bool, typer.Option("--report/--no-report", help="Write report.html (self-contained, offline)")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
+    ] = False,
+    plain: Annotated[bool, typer.Option("--plain", help="Summary as tab-separated text for scripts (no progress bar)")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Summary as one JSON object on stdout (no progress bar)")] = False,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", "-s", metavar="KEY=VALUE", help="Set a dotted scenario key to a TOML value; repeatable"),
+    ] = None,
+) -> None:
+    """Run SCENARIO with one process per vehicle and one for the virtual leader, over Zenoh on loopback.
+
+    Writes what shoal run writes (metrics.csv, runs.csv, timeseries.nc, figures, report.html)
+    plus recording.mcap, links.csv (per-link latency and loss) and fleet_events.csv (lost
+    and rejoined vehicles); the processes' own logs go to fleet/.  Needs the fleet extra
+    (pip install 'shoal[fleet]').  Exit codes as shoal run.
+    """
+    from shoal.cli.run_cmd import _run_and_write, _with_set
+    from shoal.io.outputs import OutputDirError, prepare_output_dir
+    from shoal.scenarios.loader import load_scenario
+    from shoal.study.runner import all_runs
+
+    try:
+        out_mode = output_mode(plain, as_json)
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    if mode not in ("lockstep", "realtime"):
+        raise fail(f"--mode must be 'lockstep' or 'realtime', got {mode!r}")
+    if real_time_factor is not None and not (0 < real_time_factor < float("inf")):
+        raise fail(f"--real-time-factor must be a positive number, got {real_time_factor}")
+    if not link_timeout > 0:
+        raise fail(f"--link-timeout must be a positive number of seconds, got {link_timeout}")
+    try:
+        import zenoh  # noqa: F401
+    except ImportError:
+        raise fail("shoal fleet needs Eclipse Zenoh: pip install 'shoal[fleet]'") from None
+    try:
+        loaded = load_scenario(scenario)
+        if set_:
+            loaded = _with_set(loaded, set_)
+        runs = all_runs(loaded)
+    except ShoalError as exc:
+        raise fail(str(exc)) from None
+    from shoal.fleet.launch import FleetError, fleet_unsupported_reason
+
+    for run in runs:
+        why = fleet_unsupported_reason(run)
+        if why is not None:
+            raise fail(f"{loaded.source}: {run.label}: {why}")
+    out_dir = out if out is not None else default_out(loaded.name)
+    try:
+        prepare_output_dir(out_dir, force=force)
+    except OutputDirError as exc:
+        raise fail(str(exc)) from None
+    from shoal.report.background import OutputHelper
+
+    parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
+    helper = OutputHelper(out_dir, enabled=True, parts=parts)
+    fleet_runs: list[Any] = []
+
+    def runner(run: Any, advance: Any) -> Any:
+        from shoal.fleet.launch import run_fleet
+        from shoal.io.outputs import safe_name
+
+        name = safe_name(f"{run.case}-{run.label}" if run.case else run.label)
+        try:
+            fr = run_fleet(run, out_dir / "fleet" / name, mode=mode, real_time_factor=real_time_factor,  # type: ignore[arg-type]
+                           link_timeout=link_timeout, progress=advance)  # fmt: skip
+        except FleetError as exc:
+            raise fail(f"{loaded.source}: {run.label}: {exc}") from None
+        fleet_runs.append((run, fr))
+        return fr.outcome
+
+    def after(outcomes: list[Any]) -> list[str]:
+        from shoal.fleet.outputs import write_fleet_tables
+
+        return write_fleet_tables(out_dir, fleet_runs)
+
+    try:
+        _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=out_mode,
+                       mcap=mcap, runner=runner, after=after)  # fmt: skip
+    finally:
+        helper.close()
+
+
+def register(app: typer.Typer) -> None:
+    """Add the command(s) of this module to ``app``."""
+    add_command(app, "fleet", fleet_cmd)

@@ -1,0 +1,206 @@
+"""One process per vehicle over Zenoh: lockstep reproduces ``shoal run``; failures; real time; the MCAP recording.
+
+Every fleet here is short (0.5-3 s of simulated time, 6 vehicles) and every process is
+killed by the launcher's ``finally`` if a test fails (no process outlives its test).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from shoal.fleet.agent import AgentStepper, in_neighbours
+from shoal.scenarios.loader import load_raw, load_scenario
+from shoal.sim.simulate import simulate
+from shoal.study.runner import all_runs, run_built
+
+SHORT = ["--set", "simulation.t_final=0.5"]
+
+
+def _one_scheme(tmp_path: Path) -> str:
+    """thesis/3.7.2 with only its semi-decentralized scheme (the one whose vehicles need two hops)."""
+    from importlib.resources import files
+
+    text = (files("shoal.scenarios.data") / "thesis" / "3.7.2.toml").read_text(encoding="utf-8")
+    start, end = text.index("schemes = ["), text.index("]\n", text.index("schemes = [")) + 2
+    path = tmp_path / "semi.toml"
+    path.write_text(text[:start] + 'schemes = [{ id = "semi_desired", label = "Semi-decentralized" }]\n' + text[end:])
+    return str(path)
+
+
+def _runs(t_final: float, name: str = "thesis/3.7.2") -> list[Any]:
+    raw = dict(load_scenario(name).raw)
+    raw["simulation"] = {**raw.get("simulation", {}), "t_final": t_final}
+    return all_runs(load_raw(raw, "short"))
+
+
+@pytest.mark.parametrize("name", ["thesis/3.7.2", "thesis/3.7.3"])
+def test_per_agent_stepping_is_the_engine_row_by_row(name: str) -> None:
+    """Each agent integrated alone from its neighbours' (and their neighbours') stage states is the numpy engine."""
+    from shoal.fleet.launch import _hops
+
+    for run in _runs(0.1, name):
+        p = run.problem
+        ref = simulate(p, integrator=run.integrator, engine="numpy")
+        n = p.plant.fleet.n_agents
+        nb = in_neighbours(p)
+        hops = _hops(p)
+        ag = [AgentStepper(p, run.integrator, i) for i in range(n)]
+        c, h, times, s = ag[0].c, ag[0].h, ag[0].times, ag[0].n_stages
+        nodes = p.reference.sample((times[:-1, None] + c[None, :] * h).ravel())
+        P, V, A = (x.reshape(-1, s, 3) for x in (nodes.p, nodes.v, nodes.a))
+        X = [a.own for a in ag]
+        for k in range(ag[0].n_steps):
+            K: list[list[Any]] = [[] for _ in range(n)]
+            for st in range(s):
+                xs = [ag[i].stage_state(X[i], K[i], st) for i in range(n)]
+                for i in range(n):
+                    ag[i].view[i] = xs[i]
+                    for j in nb[i]:
+                        ag[i].view[j] = xs[j]
+                        for m in nb[j] if hops == 2 else []:
+                            ag[i].view[m] = xs[m]
+                for i in range(n):
+                    K[i].append(ag[i].derivative(k, st, P[k, st], V[k, st], A[k, st]))
+            X = [ag[i].combine(X[i], K[i]) for i in range(n)]
+        np.testing.assert_allclose(np.array(X)[:, :3], ref.eta[-1], rtol=0, atol=1e-12, err_msg=run.label)
+
+
+def _metrics(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_fleet_lockstep_reproduces_shoal_run_and_records_mcap(tmp_path: Path) -> None:
+    """shoal fleet (one process per vehicle) == shoal run to 1e-9 in every metric; the MCAP matches timeseries.nc."""
+    pytest.importorskip("zenoh")
+    pytest.importorskip("mcap_ros2")
+    import xarray as xr
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from shoal.cli.main import app
+    from typer.testing import CliRunner
+
+    cli = CliRunner()
+    scenario = _one_scheme(tmp_path)
+    a = cli.invoke(app, ["run", scenario, *SHORT, "--out", str(tmp_path / "run"), "--no-figures", "--no-report", "-q",
+                         "--mcap"])  # fmt: skip
+    assert a.exit_code == 0, a.output
+    b = cli.invoke(app, ["fleet", scenario, *SHORT, "--out", str(tmp_path / "fleet"), "--no-figures", "--no-report",
+                         "-q"])  # fmt: skip
+    assert b.exit_code == 0, b.output
+    ra, rb = _metrics(tmp_path / "run" / "metrics.csv"), _metrics(tmp_path / "fleet" / "metrics.csv")
+    assert len(ra) == len(rb) > 0
+    for x, y in zip(ra, rb, strict=True):
+        for col, v in x.items():
+            try:
+                fa, fb = float(v), float(y[col])
+            except ValueError:
+                assert v == y[col], col
+                continue
+            assert (math.isnan(fa) and math.isnan(fb)) or abs(fa - fb) <= 1e-9 * max(1.0, abs(fa)), (col, fa, fb)
+    with xr.open_dataset(tmp_path / "run" / "timeseries.nc") as da, xr.open_dataset(tmp_path / "fleet" / "timeseries.nc") as db:
+        np.testing.assert_allclose(db["eta"].values, da["eta"].values, rtol=0, atol=1e-9)
+        eta = db["eta"].isel(run=0).values
+        tau = db["tau"].isel(run=0).values
+        t = db["time"].values
+    for rec in ("run", "fleet"):
+        poses: dict[str, list[tuple[int, float, float]]] = {}
+        thrust: dict[str, list[float]] = {}
+        with open(tmp_path / rec / "recording.mcap", "rb") as fh:
+            for _, channel, message, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+                if channel.topic.endswith("/pose"):
+                    poses.setdefault(channel.topic, []).append((message.log_time, msg.pose.position.x, msg.pose.position.y))
+                elif channel.topic.endswith("/thrust"):
+                    thrust.setdefault(channel.topic, []).append(msg.wrench.force.x)
+        for i in range(eta.shape[1]):
+            got = np.asarray(poses[f"/shoal/Semi_decentralized/agent_{i + 1}/pose"])
+            np.testing.assert_allclose(got[:, 0] * 1e-9, t, atol=1e-9)
+            np.testing.assert_allclose(got[:, 1], eta[:, i, 0], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(got[:, 2], eta[:, i, 1], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(thrust[f"/shoal/Semi_decentralized/agent_{i + 1}/thrust"], tau[:, i, 0], atol=1e-9)
+    links = _metrics(tmp_path / "fleet" / "links.csv")
+    assert {(r["receiver"], r["sender"]) for r in links} >= {("1", "2"), ("1", "6"), ("2", "1")}
+    assert all(int(r["steps_missing"]) == 0 for r in links)
+
+
+def test_bad_fleet_options_are_one_line_errors(tmp_path: Path) -> None:
+    from shoal.cli.main import app
+    from typer.testing import CliRunner
+
+    r = CliRunner().invoke(app, ["fleet", "thesis/3.7.2", "--mode", "fast", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "--mode" in r.output and "Traceback" not in r.output
+
+
+def test_killed_vehicle_is_a_lost_link_and_rejoins_from_its_last_state(tmp_path: Path) -> None:
+    """Kill vehicle 3 mid-run: its neighbours record the lost link, the run goes on; restarted, it rejoins."""
+    pytest.importorskip("zenoh")
+    from shoal.fleet.launch import Failure, run_fleet
+    from shoal.fleet.spec import read_records, vehicle_record_size
+
+    run = _runs(4.0)[0]
+    fr = run_fleet(run, tmp_path / "logs", real_time_factor=1.0, failures=[Failure(3, kill_at=0.3, restart_at=0.6)],
+                   timeout=120)  # fmt: skip
+    kinds = [(e.split(",")[2], e.split(",")[-1]) for e in fr.events]
+    assert ("vehicle_lost", "3") in kinds and ("vehicle_rejoined", "3") in kinds
+    assert any(k == "restarted" for k, _ in kinds)
+    assert fr.outcome.result.status == "ok" and fr.outcome.result.t[-1] == pytest.approx(4.0)
+    assert np.all(np.isfinite(fr.outcome.result.eta))
+    nx = 6 + run.problem.controller.n_states
+    rec = read_records(tmp_path / "logs" / "agent_3.bin", vehicle_record_size(nx))
+    steps = rec[:, 0].astype(int)
+    gap = np.flatnonzero(np.diff(steps) > 1)
+    assert gap.size == 1, "one outage, then the vehicle steps again"
+    k = gap[0]
+    np.testing.assert_array_equal(rec[k + 1, 2 : 2 + nx], rec[k, 2 + nx + 15 : 2 + 2 * nx])  # resumed from what it published
+    assert steps[-1] == round(4.0 / run.integrator.dt)
+    ref = run_built(run).result
+    others = [i for i in range(6) if i not in (2,)]  # every vehicle still tracks the formation
+    assert np.abs(fr.outcome.result.eta[-1, others] - ref.eta[-1, others]).max() < 1.0
+
+
+def test_garbage_is_rejected_and_corrupts_no_neighbour(tmp_path: Path) -> None:
+    """A process that floods a vehicle's and the clock's keys with garbage: rejected, logged, the run unchanged."""
+    pytest.importorskip("zenoh")
+    from shoal.fleet.launch import run_fleet
+
+    run = _runs(0.5)[0]
+    rogue = Path(__file__).with_name("fleet_rogue.py")
+
+    def extra(spec: Any) -> list[subprocess.Popen[bytes]]:
+        return [subprocess.Popen([sys.executable, str(rogue), str(tmp_path / "logs" / "spec.pkl"), "20"])]
+
+    fr = run_fleet(run, tmp_path / "logs", extra_processes=extra, timeout=120)
+    ref = run_built(run)
+    np.testing.assert_allclose(fr.outcome.result.eta, ref.result.eta, rtol=0, atol=1e-9)
+    for m, v in ref.metrics.items():
+        np.testing.assert_allclose(fr.outcome.metrics[m], v, rtol=0, atol=1e-9)
+    logs = (tmp_path / "logs" / "vehicle_1.log").read_text() + (tmp_path / "logs" / "leader.log").read_text()
+    for reason in ("schema version", "not a shoal message", "non-finite value", "another fleet", "sender 7", "values where"):
+        assert reason in logs, reason
+
+
+def test_real_time_mode_records_latency_and_loss_per_link(tmp_path: Path) -> None:
+    pytest.importorskip("zenoh")
+    from shoal.fleet.launch import run_fleet
+
+    run = _runs(1.0)[2]  # decentralized: hears only the leader
+    fr = run_fleet(run, tmp_path / "logs", mode="realtime", real_time_factor=2.0, timeout=120)
+    assert fr.outcome.result.status == "ok"
+    ref = run_built(run).result
+    assert np.abs(fr.outcome.result.eta[-1] - ref.eta[-1]).max() < 1e-9  # a law that hears nobody has nothing to miss
+    run = _runs(1.0)[0]
+    fr = run_fleet(run, tmp_path / "logs2", mode="realtime", real_time_factor=2.0, timeout=120)
+    assert fr.outcome.result.status == "ok"
+    rows = [r.split(",") for r in fr.links]
+    assert {(r[0], r[1]) for r in rows} >= {("1", "2"), ("1", "6")}
+    for r in rows:
+        assert int(r[2]) > 0 and 0.0 <= float(r[4]) <= 1.0 and float(r[5]) >= 0.0
