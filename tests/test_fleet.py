@@ -160,7 +160,7 @@ def test_killed_vehicle_is_a_lost_link_and_rejoins_from_its_last_state(tmp_path:
     gap = np.flatnonzero(np.diff(steps) > 1)
     assert gap.size == 1, "one outage, then the vehicle steps again"
     k = gap[0]
-    np.testing.assert_array_equal(rec[k + 1, 2 : 2 + nx], rec[k, 2 + nx + 15 : 2 + 2 * nx])  # resumed from what it published
+    np.testing.assert_array_equal(rec[k + 1, 2 : 2 + nx], rec[k, 2 + nx + 15 : 2 + 2 * nx + 15])  # resumed from what it published
     assert steps[-1] == round(4.0 / run.integrator.dt)
     ref = run_built(run).result
     others = [i for i in range(6) if i not in (2,)]  # every vehicle still tracks the formation

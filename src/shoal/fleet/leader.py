@@ -52,7 +52,8 @@ def run_leader(spec_path: Path) -> int:
     times, P, V, A = leader_samples(spec)
     peer = Peer(spec.fleet_id, 0, [spec.endpoint(0)], [])
     vehicles = list(range(1, n + 1))
-    peer.hear(vehicles, {"done": None, "hello": None})
+    n_x = 6 + int(spec.problem.controller.n_states)
+    peer.hear(vehicles, {"done": (Kind.DONE, 1 + n_x), "hello": (Kind.HELLO, 1)})
     events = open(log_dir / "events_0.csv", "a", encoding="utf-8")  # noqa: SIM115 - closed in finally
     log = open(log_dir / "leader.bin", "wb")  # noqa: SIM115
     fl = peer.session.fleet

@@ -16,7 +16,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from shoal.fleet.schema import Message, key
+from shoal.fleet.schema import Kind, Message, key
 from shoal.fleet.transport import FleetSession
 
 Slot = tuple[int, str, int, int]  # sender, topic, step, stage
@@ -93,11 +93,26 @@ class Peer:
         self._tokens: list[Any] = [self.session.session.liveliness().declare_token(key(fleet_id, me, "alive"))]
         self._watch: list[Any] = []
 
-    def hear(self, senders: Iterable[int], topics: dict[str, int | None]) -> None:
-        """Subscribe to ``topics`` (topic -> number of state values, or None) of ``senders`` and watch their tokens."""
+    def hear(self, senders: Iterable[int], topics: dict[str, tuple[Kind, int | dict[int, int]]]) -> None:
+        """Subscribe to ``topics`` of ``senders`` and watch their tokens.
+
+        ``topics`` maps a topic to the kind of frame it carries and its number of values (one
+        number, or one per sender); a frame of another kind or length is rejected (logged,
+        counted) like any other garbage.
+        """
         senders = list(senders)
-        for topic, n in topics.items():
-            self.session.subscribe(senders, topic, n_values=n, on_message=lambda m, t=topic: self.mail.put(m.sender, t, m))
+        for topic, (kind, n) in topics.items():
+
+            def on_message(m: Message, topic: str = topic, kind: Kind = kind, n: int | dict[int, int] = n) -> None:
+                want = n if isinstance(n, int) else n.get(m.sender, -1)
+                if m.kind != kind:
+                    self.session.reject(m.sender, f"a {m.kind.name} frame on a {topic} key (kind {kind.name} expected)")
+                elif m.values.size != want:
+                    self.session.reject(m.sender, f"{m.values.size} values where a {topic} frame has {want}")
+                else:
+                    self.mail.put(m.sender, topic, m)
+
+            self.session.subscribe(senders, topic, on_message=on_message)
         for s in senders:
 
             def on_token(sample: Any, s: int = s) -> None:

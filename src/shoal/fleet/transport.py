@@ -109,7 +109,7 @@ class FleetSession:
         n_values: int | None = None,
         on_message: Callable[[Message], None] | None = None,
     ) -> None:
-        """Listen to ``topic`` of each of ``senders``; valid frames go to the inbox (and ``on_message``)."""
+        """Listen to ``topic`` of each of ``senders``; valid frames go to ``on_message`` if given, else to the inbox."""
         for s in senders:
             expected = frozenset({s})
 
@@ -120,13 +120,18 @@ class FleetSession:
                 except MessageRejected as exc:
                     self._reject(s, str(exc))
                     return
+                if on_message is not None:
+                    on_message(msg)  # it may reject the message for its topic (kind, length)
+                    return
                 with self.inbox.changed:
                     self.inbox.latest[(s, topic)] = msg
                     self.inbox.changed.notify_all()
-                if on_message is not None:
-                    on_message(msg)
 
             self._subscribers.append(self.session.declare_subscriber(key(self.fleet_id, s, topic), handler))
+
+    def reject(self, sender: int | str, reason: str) -> None:
+        """Count and (once per sender and reason) log a rejected frame."""
+        self._reject(sender, reason)
 
     def _reject(self, sender: int | str, reason: str) -> None:
         with self.inbox.lock:

@@ -30,6 +30,7 @@ class LinkStats:
     def __init__(self) -> None:
         self.latency: dict[int, list[float]] = defaultdict(list)
         self.steps: dict[int, set[int]] = defaultdict(set)
+        self.lost: set[int] = set()
 
     def add(self, sender: int, msg: Message, arrived: float) -> None:
         """Count one message."""
@@ -72,16 +73,18 @@ def run_vehicle(spec_path: Path, me: int, resume: bool) -> int:
         recs = read_records(log_dir / f"agent_{me}.bin", size)
         if recs.shape[0]:
             last_step = int(recs[-1, 0])
-            X = recs[-1, 2 + st.n_x + 15 : 2 + 2 * st.n_x].copy()
+            X = recs[-1, 2 + st.n_x + 15 : 2 + 2 * st.n_x + 15].copy()
             st.set_own(X)
     peer = Peer(spec.fleet_id, me, [spec.endpoint(me)], _connect(spec, me, resume))
     events = open(log_dir / f"events_{me}.csv", "a", encoding="utf-8")  # noqa: SIM115 - closed in finally
     log = open(log_dir / f"agent_{me}.bin", "ab")  # noqa: SIM115
     stats = LinkStats()
     try:
-        peer.hear([0], {"clock": None})
+        n_clock = 1 + spec.n_agents + 9 * st.n_stages
+        peer.hear([0], {"clock": (Kind.CLOCK, n_clock)})
         hood = [j + 1 for j in nb]
-        peer.hear(hood, {"state": st.n_x, "relay": None, "hello": None})
+        relay = {j + 1: len(spec.neighbours[j]) * st.n_x for j in nb}
+        peer.hear(hood, {"state": (Kind.STATE, st.n_x), "relay": (Kind.RELAY, relay), "hello": (Kind.HELLO, 1)})
         if not _handshake(peer, hood, spec, resume):
             LOG.error("vehicle %d: no clock within %g s", me, spec.start_timeout)
             return 1
@@ -214,11 +217,16 @@ def _receive(peer: Peer, st: AgentStepper, live: list[int], topic: str, k: int, 
             for q, m in enumerate(hood):
                 if m != me - 1:
                     st.view[m] = vals[q]
-    missing = [j for j in live if j not in got]
-    if missing and stage is not None:
-        for j in missing:
-            events.write(f"{time.time():.6f},{me},link_lost,{k},{j}\n")  # type: ignore[attr-defined]
-        events.flush()  # type: ignore[attr-defined]
+    if stage is not None and stats is not None:
+        for j in live:
+            if j not in got and j not in stats.lost:
+                stats.lost.add(j)
+                events.write(f"{time.time():.6f},{me},link_lost,{k},{j}\n")  # type: ignore[attr-defined]
+                events.flush()  # type: ignore[attr-defined]
+            elif j in got and j in stats.lost:
+                stats.lost.discard(j)
+                events.write(f"{time.time():.6f},{me},link_restored,{k},{j}\n")  # type: ignore[attr-defined]
+                events.flush()  # type: ignore[attr-defined]
     return len(got)
 
 
