@@ -85,9 +85,9 @@ def test_fleet_lockstep_reproduces_shoal_run_and_records_mcap(tmp_path: Path) ->
     import xarray as xr
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+    from typer.testing import CliRunner
 
     from shoal.cli.main import app
-    from typer.testing import CliRunner
 
     cli = CliRunner()
     scenario = _one_scheme(tmp_path)
@@ -133,8 +133,9 @@ def test_fleet_lockstep_reproduces_shoal_run_and_records_mcap(tmp_path: Path) ->
 
 
 def test_bad_fleet_options_are_one_line_errors(tmp_path: Path) -> None:
-    from shoal.cli.main import app
     from typer.testing import CliRunner
+
+    from shoal.cli.main import app
 
     r = CliRunner().invoke(app, ["fleet", "thesis/3.7.2", "--mode", "fast", "--out", str(tmp_path / "x")])
     assert r.exit_code == 2 and "--mode" in r.output and "Traceback" not in r.output
@@ -192,14 +193,11 @@ def test_real_time_mode_records_latency_and_loss_per_link(tmp_path: Path) -> Non
     pytest.importorskip("zenoh")
     from shoal.fleet.launch import run_fleet
 
-    run = _runs(1.0)[2]  # decentralized: hears only the leader
-    fr = run_fleet(run, tmp_path / "logs", mode="realtime", real_time_factor=2.0, timeout=120)
-    assert fr.outcome.result.status == "ok"
-    ref = run_built(run).result
-    assert np.abs(fr.outcome.result.eta[-1] - ref.eta[-1]).max() < 1e-9  # a law that hears nobody has nothing to miss
     run = _runs(1.0)[0]
-    fr = run_fleet(run, tmp_path / "logs2", mode="realtime", real_time_factor=2.0, timeout=120)
+    fr = run_fleet(run, tmp_path / "logs", mode="realtime", real_time_factor=4.0, timeout=120)
     assert fr.outcome.result.status == "ok"
+    ref = run_built(run).result  # neighbours' states held over a step instead of exchanged per stage: close, not equal
+    assert np.abs(fr.outcome.result.eta[-1] - ref.eta[-1]).max() < 0.05
     rows = [r.split(",") for r in fr.links]
     assert {(r[0], r[1]) for r in rows} >= {("1", "2"), ("1", "6")}
     for r in rows:

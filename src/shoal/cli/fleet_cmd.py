@@ -20,7 +20,7 @@ def fleet_cmd(
     ] = "lockstep",
     real_time_factor: Annotated[
         float | None,
-        typer.Option("--real-time-factor", help="Simulated seconds per wall-clock second (realtime: default 1; lockstep: a pace)"),
+        typer.Option("--real-time-factor", help="Simulated s per wall-clock s (realtime: default 1; lockstep: a pace)"),
     ] = None,
     link_timeout: Annotated[
         float, typer.Option("--link-timeout", help="Seconds to wait for a silent live neighbour before the link counts as lost")

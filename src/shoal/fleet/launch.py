@@ -143,12 +143,10 @@ def run_fleet(
     spec_path = log_dir / "spec.pkl"
     write_spec(spec_path, spec)
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[2]), env.get("PYTHONPATH", "")]).rstrip(
-        os.pathsep
-    )
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[2]), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
 
     def start(args: list[str], name: str) -> subprocess.Popen[bytes]:
-        err = open(log_dir / f"{name}.log", "ab")  # noqa: SIM115 - the child holds it
+        err = open(log_dir / f"{name}.log", "ab")
         try:
             return subprocess.Popen([sys.executable, "-m", *args], env=env, stdout=err, stderr=err)
         finally:

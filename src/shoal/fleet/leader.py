@@ -54,8 +54,8 @@ def run_leader(spec_path: Path) -> int:
     vehicles = list(range(1, n + 1))
     n_x = 6 + int(spec.problem.controller.n_states)
     peer.hear(vehicles, {"done": (Kind.DONE, 1 + n_x), "hello": (Kind.HELLO, 1)})
-    events = open(log_dir / "events_0.csv", "a", encoding="utf-8")  # noqa: SIM115 - closed in finally
-    log = open(log_dir / "leader.bin", "wb")  # noqa: SIM115
+    events = open(log_dir / "events_0.csv", "a", encoding="utf-8")
+    log = open(log_dir / "leader.bin", "wb")
     fl = peer.session.fleet
     try:
         if not _wait_ready(peer, vehicles, spec.start_timeout):

@@ -90,7 +90,7 @@ def write_spec(path: Path, spec: FleetSpec) -> None:
 
 def read_spec(path: Path) -> FleetSpec:
     """The spec the launcher wrote."""
-    spec = pickle.loads(Path(path).read_bytes())  # noqa: S301 - written by this run's launcher
+    spec = pickle.loads(Path(path).read_bytes())
     if not isinstance(spec, FleetSpec):
         raise TypeError(f"{path} does not hold a fleet spec")
     return spec

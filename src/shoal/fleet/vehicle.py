@@ -76,8 +76,8 @@ def run_vehicle(spec_path: Path, me: int, resume: bool) -> int:
             X = recs[-1, 2 + st.n_x + 15 : 2 + 2 * st.n_x + 15].copy()
             st.set_own(X)
     peer = Peer(spec.fleet_id, me, [spec.endpoint(me)], _connect(spec, me, resume))
-    events = open(log_dir / f"events_{me}.csv", "a", encoding="utf-8")  # noqa: SIM115 - closed in finally
-    log = open(log_dir / f"agent_{me}.bin", "ab")  # noqa: SIM115
+    events = open(log_dir / f"events_{me}.csv", "a", encoding="utf-8")
+    log = open(log_dir / f"agent_{me}.bin", "ab")
     stats = LinkStats()
     try:
         n_clock = 1 + spec.n_agents + 9 * st.n_stages
