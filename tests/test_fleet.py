@@ -7,7 +7,9 @@ killed by the launcher's ``finally`` if a test fails (no process outlives its te
 from __future__ import annotations
 
 import csv
+import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -35,18 +37,30 @@ def _one_scheme(tmp_path: Path) -> str:
     return str(path)
 
 
-def _runs(t_final: float, name: str = "thesis/3.7.2") -> list[Any]:
+def _runs(t_final: float, name: str = "thesis/3.7.2", onset: float | None = None) -> list[Any]:
     raw = dict(load_scenario(name).raw)
     raw["simulation"] = {**raw.get("simulation", {}), "t_final": t_final}
+    if onset is not None:  # every fault (and so its diagnosis and reconfiguration) inside the short run
+        raw = json.loads(re.sub(r'"onset": [0-9.eE+-]+', f'"onset": {onset}', json.dumps(raw)))
     return all_runs(load_raw(raw, "short"))
 
 
-@pytest.mark.parametrize("name", ["thesis/3.7.2", "thesis/3.7.3"])
-def test_per_agent_stepping_is_the_engine_row_by_row(name: str) -> None:
-    """Each agent integrated alone from its neighbours' (and their neighbours') stage states is the numpy engine."""
+@pytest.mark.parametrize(
+    ("name", "onset"), [("thesis/3.7.2", None), ("thesis/3.7.3", None), ("comm/delay", None), ("thesis/4.3.2", 0.05)]
+)
+def test_per_agent_stepping_is_the_engine_row_by_row(name: str, onset: float | None) -> None:
+    """Each agent integrated alone from its neighbours' (and their neighbours') stage states is the numpy engine.
+
+    Covers every scheme of chapter 3, a network block (each receiver runs the network model
+    on what it received) and the fault-tolerant laws with faults.
+    """
     from shoal.fleet.launch import _hops
 
-    for run in _runs(0.1, name):
+    runs = _runs(0.1, name, onset)
+    if name.startswith("comm/"):  # two schemes of the last case (the largest delay) are enough
+        runs = [r for r in runs if r.problem.has_network and r.case == runs[-1].case][-2:]
+        assert runs
+    for run in runs:
         p = run.problem
         ref = simulate(p, integrator=run.integrator, engine="numpy")
         n = p.plant.fleet.n_agents
