@@ -156,17 +156,19 @@ def test_bad_fleet_options_are_one_line_errors(tmp_path: Path) -> None:
 
 
 def test_killed_vehicle_is_a_lost_link_and_rejoins_from_its_last_state(tmp_path: Path) -> None:
-    """Kill vehicle 3 mid-run: its neighbours record the lost link, the run goes on; restarted, it rejoins."""
+    """Kill vehicles 3 and 5 mid-run: their neighbours record the lost links, the run goes on; 3, restarted, rejoins."""
     pytest.importorskip("zenoh")
     from shoal.fleet.launch import Failure, run_fleet
     from shoal.fleet.spec import read_records, vehicle_record_size
 
     run = _runs(4.0)[0]
-    fr = run_fleet(run, tmp_path / "logs", real_time_factor=1.0, failures=[Failure(3, kill_at=0.3, restart_at=0.6)],
-                   timeout=120)  # fmt: skip
+    failures = [Failure(3, kill_at=0.3, restart_at=0.6), Failure(5, kill_at=0.5)]
+    fr = run_fleet(run, tmp_path / "logs", real_time_factor=1.0, failures=failures, timeout=120)
     kinds = [(e.split(",")[2], e.split(",")[-1]) for e in fr.events]
     assert ("vehicle_lost", "3") in kinds and ("vehicle_rejoined", "3") in kinds
     assert any(k == "restarted" for k, _ in kinds)
+    assert ("vehicle_lost", "5") in kinds and ("vehicle_rejoined", "5") not in kinds
+    assert ("link_lost", "5") in kinds  # seen by its neighbours (4 and 6)
     assert fr.outcome.result.status == "ok" and fr.outcome.result.t[-1] == pytest.approx(4.0)
     assert np.all(np.isfinite(fr.outcome.result.eta))
     nx = 6 + run.problem.controller.n_states
@@ -178,8 +180,9 @@ def test_killed_vehicle_is_a_lost_link_and_rejoins_from_its_last_state(tmp_path:
     np.testing.assert_array_equal(rec[k + 1, 2 : 2 + nx], rec[k, 2 + nx + 15 : 2 + 2 * nx + 15])  # resumed from what it published
     assert steps[-1] == round(4.0 / run.integrator.dt)
     ref = run_built(run).result
-    others = [i for i in range(6) if i not in (2,)]  # every vehicle still tracks the formation
-    assert np.abs(fr.outcome.result.eta[-1, others] - ref.eta[-1, others]).max() < 1.0
+    # vehicles 1 and 2 (not neighbours of the vehicle that stayed down) end near shoal run's run; 4 and 6 hold
+    # vehicle 5's last state in their consensus (docs/fleet.md), so they settle elsewhere
+    assert np.abs(fr.outcome.result.eta[-1, [0, 1]] - ref.eta[-1, [0, 1]]).max() < 1.0
 
 
 def test_garbage_is_rejected_and_corrupts_no_neighbour(tmp_path: Path) -> None:

@@ -226,9 +226,12 @@ def assemble(run: Any, spec: FleetSpec, log_dir: Path, wall: float = 0.0) -> Run
     steps_total = st.n_steps
     size = vehicle_record_size(nx)
     recs = [read_records(log_dir / f"agent_{i}.bin", size) for i in range(1, n + 1)]
-    done = min([int(lead[-1, 0]) if lead.shape[0] else -1] + [int(r[:, 0].max()) if r.shape[0] else -1 for r in recs])
-    if done < 0:
+    if not lead.shape[0]:
         raise FleetError(f"the fleet logged no step (see the process logs in {log_dir})")
+    done = int(lead[-1, 0])  # the clock's last tick: a vehicle that died holds its last record to it
+    diverged = any(",diverged," in line for line in _lines(log_dir, "events_0.csv"))
+    if done < steps_total and not diverged:
+        raise FleetError(f"the clock stopped at step {done} of {steps_total} (see {log_dir / 'leader.log'})")
     table = np.full((done + 1, n, size), np.nan)
     for i, r in enumerate(recs):
         r = r[r[:, 0] <= done]
@@ -242,12 +245,7 @@ def assemble(run: Any, spec: FleetSpec, log_dir: Path, wall: float = 0.0) -> Run
     X = T[:, :, 2 : 2 + nx]
     o = 2 + nx
     d = 3
-    diverged_at = None
-    last = T[-1, :, o + 15 : o + 15 + nx]
-    if done < steps_total and not np.all(np.abs(last[np.isfinite(last)]) < spec.divergence_threshold):
-        diverged_at = float(st.times[done + 1])
-    elif done < steps_total:
-        diverged_at = float(st.times[done + 1])
+    diverged_at = float(st.times[done + 1]) if diverged else None  # step ``done`` left the bound (not recorded)
     status = "ok" if diverged_at is None else "diverged"
     message = "" if diverged_at is None else divergence_message(spec.divergence_threshold, diverged_at)
     lp = lead[: done + 1, 2:5][keep]
