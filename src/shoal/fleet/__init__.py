@@ -1,5 +1,11 @@
-"""One process per vehicle over a real middleware (Eclipse Zenoh): message schema and transport.
+"""One process per vehicle over a real middleware (Eclipse Zenoh): ``shoal fleet`` (docs/fleet.md).
 
-The schema (:mod:`shoal.fleet.schema`) needs only numpy; the transport
-(:mod:`shoal.fleet.transport`) needs the ``fleet`` extra (``pip install "shoal[fleet]"``).
+Modules, bottom up: :mod:`~shoal.fleet.schema` (the versioned frames; numpy only),
+:mod:`~shoal.fleet.transport` (Zenoh sessions on loopback), :mod:`~shoal.fleet.peer`
+(mailbox, liveliness), :mod:`~shoal.fleet.spec` (what a process reads, the logs it writes),
+:mod:`~shoal.fleet.agent` (one agent's closed loop), :mod:`~shoal.fleet.vehicle` and
+:mod:`~shoal.fleet.leader` (the processes), :mod:`~shoal.fleet.launch` (start, supervise,
+assemble a :class:`~shoal.study.runner.RunOutcome`), :mod:`~shoal.fleet.outputs` (links.csv,
+fleet_events.csv).  Everything that touches Zenoh needs the ``fleet`` extra
+(``pip install "shoal[fleet]"``).
 """
