@@ -13,7 +13,7 @@ Every message is one binary frame, little-endian, 48 bytes of header then the va
     20     4    uint32  reserved (0)
     24     8    uint64  step number
     32     8    float64 time of the values (s, simulation time)
-    40     8    float64 send time (s, the sender's clock: simulation time in lockstep, wall time in real time)
+    40     8    float64 send time (s, the sender's wall clock, for latency; shoal's processes always set it)
     48     8 n  float64 values (a state message: the sender's message channels, see the controller)
 
 The key of a message names the fleet and the sender, ``shoal/<fleet-id>/<sender>/<topic>``
