@@ -2,7 +2,10 @@
 
 Each run is cut to its last switching event (fault onset, FDI report) plus 1.5 s, at least
 2 s, so that faults and fault-tolerant switching are inside the compared window while the
-numpy reference stays affordable.
+numpy reference stays affordable.  A case whose resolved spec is the one stored in
+``tests/data/golden_bundled.json`` is left to ``tests/test_golden.py``, which compares the
+numpy engine and every compiled engine against the same stored numbers: running the numpy
+reference here again would double the most expensive tests of the suite.
 """
 
 from __future__ import annotations
@@ -12,7 +15,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from shoal.scenarios.loader import bundled_names, load_scenario
+import json
+from functools import cache
+from pathlib import Path
+
+from shoal.scenarios.loader import bundled_names, load_scenario, validate
 from shoal.sim import simulate
 from shoal.sim.integrators import ExplicitRK
 from shoal.study.runner import all_runs
@@ -24,10 +31,32 @@ from shoal.sim import fast, throughput
 FIELDS = ("t", "eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader")
 
 
+@cache
+def _golden_specs() -> dict[str, object]:
+    specs: dict[str, object] = json.loads((Path(__file__).parent / "data" / "golden_bundled.json").read_text())["specs"]
+    return specs
+
+
+def _covered_by_golden(name: str, case_label: str, spec: object) -> bool:
+    stored = _golden_specs().get(f"{name}|{case_label}")
+    return stored is not None and validate(stored, "golden").model_dump(mode="json") == spec.model_dump(mode="json")  # type: ignore[attr-defined]
+
+
+def test_the_golden_file_covers_the_thesis_scenarios_as_bundled_today() -> None:
+    """The dedupe below must not silently drop coverage: every thesis case is in the golden file as it is today."""
+    for name in (n for n in bundled_names() if n.startswith("thesis/")):
+        for case in load_scenario(name).cases:
+            assert _covered_by_golden(name, case.label, case.spec), f"{name} case {case.label!r}: regenerate tests/data/make_golden.py"
+
+
 @pytest.mark.parametrize("name", bundled_names())
 def test_engines_agree_on_bundled_scenario(name: str) -> None:
     compared = 0
-    for run in all_runs(load_scenario(name)):
+    loaded = load_scenario(name)
+    covered = {c.label for c in loaded.cases if _covered_by_golden(name, c.label, c.spec)}
+    for run in all_runs(loaded):
+        if run.case in covered:
+            continue  # numpy and compiled engines against the same stored numbers: tests/test_golden.py
         p = run.problem
         if not isinstance(run.integrator, ExplicitRK):
             continue  # adaptive runs: numpy only
@@ -51,4 +80,5 @@ def test_engines_agree_on_bundled_scenario(name: str) -> None:
                 assert err <= 1e-9 * scale, f"{name} {run.label} {engine} {f}: max |d| = {err:.2e}"
             compared += 1
     if compared == 0:
-        pytest.skip(f"{name}: no compiled engine supports its runs (numpy only)")
+        why = "every case is compared in tests/test_golden.py" if covered else "no compiled engine supports its runs (numpy only)"
+        pytest.skip(f"{name}: {why}")

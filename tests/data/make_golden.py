@@ -5,7 +5,11 @@ commit that created the file); the test ``tests/test_golden.py`` compares every 
 against it.  Each run is stored with its fully resolved (case-expanded, defaults filled)
 scenario spec, so a later change of a bundled file or of a schema default does not move
 the comparison.  Each run is cut to its last switching event plus 1.5 s (at least 2 s),
-as in ``tests/test_engines_bundled.py``.
+as in ``tests/test_engines_bundled.py``.  Scenarios with a communication network are
+left to ``tests/test_engines_bundled.py`` and ``tests/test_network_compiled.py``; the
+earlier default reading of the thesis (``overlays/reading-2026-12``: earth-frame
+uncertainty, one smoothing constant) is kept on :data:`EARLIER_READING` so that its code
+paths stay pinned too.
 
 Usage: ``python tests/data/make_golden.py`` from the repository root.
 """
@@ -25,6 +29,9 @@ from shoal.sim.integrators import ExplicitRK
 
 HERE = Path(__file__).parent
 FIELDS = ("t", "eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader")
+#: Scenarios also stored under the earlier reading, as ``NAME+reading-2026-12``.
+EARLIER_READING = ("thesis/3.7.2", "thesis/4.3.2")
+READING_OVERLAY = "overlays/reading-2026-12"
 RECORD_EVERY = 100  # one sample per second at dt = 0.01: small file, every part of each run covered
 
 
@@ -38,8 +45,12 @@ def main() -> None:
     index: list[dict[str, object]] = []
     specs: dict[str, object] = {}
     arrays: dict[str, np.ndarray] = {}
-    for name in bundled_names():
-        loaded = load_scenario(name)
+    sources = [(name, name, ()) for name in bundled_names()]
+    sources += [(f"{name}+reading-2026-12", name, (READING_OVERLAY,)) for name in EARLIER_READING]
+    for name, scenario, overlays in sources:
+        loaded = load_scenario(scenario, overlays)
+        if any(run.problem.has_network for case in loaded.cases for run in build_runs(case.spec, loaded.source, case.label)):
+            continue
         for case in loaded.cases:
             spec_key = f"{name}|{case.label}"
             specs[spec_key] = case.spec.model_dump(mode="json")
