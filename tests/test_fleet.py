@@ -87,6 +87,95 @@ def test_per_agent_stepping_is_the_engine_row_by_row(name: str, onset: float | N
         np.testing.assert_allclose(np.array(X)[:, :3], ref.eta[-1], rtol=0, atol=1e-12, err_msg=run.label)
 
 
+def _without(controller: Any, gone: int) -> Any:
+    """``controller`` with every graph rebuilt without agent ``gone``'s links (``gone`` pinned, so it stays valid)."""
+    from dataclasses import fields, is_dataclass, replace
+
+    from shoal.graphs.graph import CommGraph
+
+    changes: dict[str, Any] = {}
+    for f in fields(controller):
+        v = getattr(controller, f.name)
+        if isinstance(v, CommGraph):
+            A = np.array(v.adjacency)
+            A[:, gone] = A[gone, :] = 0.0
+            a0 = np.array(v.pinning)
+            a0[gone] = max(a0[gone], 1.0)
+            changes[f.name] = CommGraph(A, a0, v.name)
+        elif f.init and is_dataclass(v) and not isinstance(v, type):
+            changes[f.name] = _without(v, gone)
+    return replace(controller, **changes) if changes else controller
+
+
+@pytest.mark.parametrize("name", ["thesis/3.7.2", "comm/delay"])
+def test_dropped_vehicle_is_the_engine_on_the_graph_without_its_links(name: str) -> None:
+    """--on-lost drop: agents that drop vehicle 5 step as the numpy engine on the graph without 5's links (1e-9)."""
+    from dataclasses import replace
+
+    from shoal.fleet.launch import _hops
+
+    runs = _runs(0.2, name)
+    if name.startswith("comm/"):  # a network: the network block gives the links weight 0
+        runs = [r for r in runs if r.problem.has_network and r.case == runs[-1].case][-1:]
+        assert runs
+    gone = 4
+    changed = 0
+    for run in runs:
+        p = run.problem
+        ref = simulate(replace(p, controller=_without(p.controller, gone)), integrator=run.integrator, engine="numpy")
+        n = p.plant.fleet.n_agents
+        nb = in_neighbours(p)
+        hops = _hops(p)
+        ag = [AgentStepper(p, run.integrator, i) for i in range(n)]
+        for a in ag:
+            a.drop_links([gone])
+        c, h, times, s = ag[0].c, ag[0].h, ag[0].times, ag[0].n_stages
+        nodes = p.reference.sample((times[:-1, None] + c[None, :] * h).ravel())
+        P, V, A = (x.reshape(-1, s, 3) for x in (nodes.p, nodes.v, nodes.a))
+        X = [a.own for a in ag]
+        keep = [i for i in range(n) if i != gone]
+        for k in range(ag[0].n_steps):
+            K: list[list[Any]] = [[] for _ in range(n)]
+            for st in range(s):
+                xs = [ag[i].stage_state(X[i], K[i], st) if i != gone else X[i] for i in range(n)]
+                for i in keep:
+                    ag[i].view[i] = xs[i]
+                    for j in nb[i]:
+                        ag[i].view[j] = xs[j]
+                        for m in nb[j] if hops == 2 else []:
+                            ag[i].view[m] = xs[m]
+                for i in keep:
+                    K[i].append(ag[i].derivative(k, st, P[k, st], V[k, st], A[k, st]))
+            X = [ag[i].combine(X[i], K[i]) if i != gone else X[i] for i in range(n)]
+        got = np.array(X)[keep, :3]
+        np.testing.assert_allclose(got, ref.eta[-1, keep], rtol=0, atol=1e-9, err_msg=run.label)
+        full = simulate(p, integrator=run.integrator, engine="numpy")
+        changed += bool(np.abs(full.eta[-1, keep] - ref.eta[-1, keep]).max() > 1e-6)
+    assert changed, "dropping vehicle 5 changes its neighbours in a law that reads the graph"
+
+
+def test_unreachable_from_leader_on_a_path() -> None:
+    """A path 1-2-3-4 pinned at 1: losing 2 cuts 3 and 4 off the leader; a ring loses no one."""
+    from dataclasses import dataclass
+
+    from shoal.fleet.dropout import unreachable_from_leader
+    from shoal.graphs.graph import CommGraph, ring
+
+    @dataclass(frozen=True)
+    class Law:  # any controller that holds a graph
+        graph: CommGraph
+
+    A = np.zeros((4, 4))
+    for i in range(3):
+        A[i, i + 1] = A[i + 1, i] = 1.0
+    path = Law(CommGraph(A, np.array([1.0, 0, 0, 0])))
+    assert unreachable_from_leader(path, 4, [1]) == [2, 3]
+    assert unreachable_from_leader(path, 4, [3]) == []
+    assert unreachable_from_leader(path, 4, []) == []
+    assert unreachable_from_leader(Law(ring(6, pinned=(1,))), 6, [4]) == []
+    assert unreachable_from_leader(Law(ring(6, pinned=(1,))), 6, [1, 5]) == [2, 3, 4]
+
+
 def _metrics(path: Path) -> list[dict[str, str]]:
     with open(path, newline="", encoding="utf-8") as fh:
         return list(csv.DictReader(fh))
@@ -153,10 +242,15 @@ def test_bad_fleet_options_are_one_line_errors(tmp_path: Path) -> None:
 
     r = CliRunner().invoke(app, ["fleet", "thesis/3.7.2", "--mode", "fast", "--out", str(tmp_path / "x")])
     assert r.exit_code == 2 and "--mode" in r.output and "Traceback" not in r.output
+    r = CliRunner().invoke(app, ["fleet", "thesis/3.7.2", "--on-lost", "forget", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "--on-lost" in r.output and "Traceback" not in r.output
 
 
 def test_killed_vehicle_is_a_lost_link_and_rejoins_from_its_last_state(tmp_path: Path) -> None:
-    """Kill vehicles 3 and 5 mid-run: their neighbours record the lost links, the run goes on; 3, restarted, rejoins."""
+    """Kill vehicles 3 and 5 mid-run: their neighbours drop the lost links, the run goes on; 3, restarted, rejoins.
+
+    With ``--on-lost drop`` (the default) the vehicles left keep formation with the leader.
+    """
     pytest.importorskip("zenoh")
     from shoal.fleet.launch import Failure, run_fleet
     from shoal.fleet.spec import read_records, vehicle_record_size
@@ -179,10 +273,14 @@ def test_killed_vehicle_is_a_lost_link_and_rejoins_from_its_last_state(tmp_path:
     k = gap[0]
     np.testing.assert_array_equal(rec[k + 1, 2 : 2 + nx], rec[k, 2 + nx + 15 : 2 + 2 * nx + 15])  # resumed from what it published
     assert steps[-1] == round(4.0 / run.integrator.dt)
-    ref = run_built(run).result
-    # vehicles 1 and 2 (not neighbours of the vehicle that stayed down) end near shoal run's run; 4 and 6 hold
-    # vehicle 5's last state in their consensus (docs/fleet.md), so they settle elsewhere
-    assert np.abs(fr.outcome.result.eta[-1, [0, 1]] - ref.eta[-1, [0, 1]]).max() < 1.0
+    assert ("link_restored", "3") in kinds  # vehicles 2 and 4 hear 3 again: its links weigh again
+    assert not any(k == "unreachable_from_leader" for k, _ in kinds)  # a ring without one vehicle is a path
+    # --on-lost drop (default): vehicle 5's links carry weight 0, so the rest keep formation with the leader.
+    # Measured (docs/fleet.md): vehicles 1, 2, 4, 6 end <= 0.07 m from their formation points, vehicle 3 (down
+    # about 1 s, restarted) 0.19 m; with --on-lost hold vehicles 4 and 6 end ~12 m off (they hold vehicle 5)
+    err = np.linalg.norm(fr.outcome.result.error("formation")[-1, :, :2], axis=1)
+    assert err[[0, 1, 3, 5]].max() < 0.5, err
+    assert err[2] < 1.0, err
 
 
 def test_garbage_is_rejected_and_corrupts_no_neighbour(tmp_path: Path) -> None:

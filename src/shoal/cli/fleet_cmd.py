@@ -25,6 +25,14 @@ def fleet_cmd(
     link_timeout: Annotated[
         float, typer.Option("--link-timeout", help="Seconds to wait for a silent live neighbour before the link counts as lost")
     ] = 10.0,
+    on_lost: Annotated[
+        str,
+        typer.Option(
+            "--on-lost",
+            help="A lost neighbour: drop (its links carry weight 0 in its receivers' control laws until it is "
+            "heard again) or hold (they keep its last state in their consensus)",
+        ),
+    ] = "drop",
     mcap: Annotated[bool, typer.Option("--mcap/--no-mcap", help="Write recording.mcap (ROS 2 message types)")] = True,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")] = True,
     report: Annotated[bool, typer.Option("--report/--no-report", help="Write report.html (self-contained, offline)")] = True,
@@ -43,7 +51,9 @@ def fleet_cmd(
 
     Writes what shoal run writes (metrics.csv, runs.csv, timeseries.nc, figures, report.html)
     plus recording.mcap, links.csv (per-link latency and loss) and fleet_events.csv (lost
-    and rejoined vehicles); the processes' own logs go to fleet/.  Needs the fleet extra
+    and rejoined vehicles, lost and restored links, vehicles cut off from the leader); the
+    processes' own logs go to fleet/.  A lost neighbour drops out of its receivers'
+    consensus (--on-lost drop) or is held at its last state (--on-lost hold).  Needs the fleet extra
     (pip install 'shoal[fleet]').  Exit codes as shoal run.
     """
     from shoal.cli.run_cmd import _run_and_write, _with_set
@@ -59,6 +69,8 @@ def fleet_cmd(
         raise fail(f"--mode must be 'lockstep' or 'realtime', got {mode!r}")
     if real_time_factor is not None and not (0 < real_time_factor < float("inf")):
         raise fail(f"--real-time-factor must be a positive number, got {real_time_factor}")
+    if on_lost not in ("hold", "drop"):
+        raise fail(f"--on-lost must be 'hold' or 'drop', got {on_lost!r}")
     if not link_timeout > 0:
         raise fail(f"--link-timeout must be a positive number of seconds, got {link_timeout}")
     try:
@@ -96,9 +108,14 @@ def fleet_cmd(
         name = safe_name(f"{run.case}-{run.label}" if run.case else run.label)
         try:
             fr = run_fleet(run, out_dir / "fleet" / name, mode=mode, real_time_factor=real_time_factor,  # type: ignore[arg-type]
-                           link_timeout=link_timeout, progress=advance)  # fmt: skip
+                           link_timeout=link_timeout, on_lost=on_lost, progress=advance)  # type: ignore[arg-type]  # fmt: skip
         except FleetError as exc:
             raise fail(f"{loaded.source}: {run.label}: {exc}") from None
+        for line in fr.events:
+            f = line.split(",")
+            if len(f) >= 5 and f[2] == "unreachable_from_leader":
+                typer.echo(f"warning: {run.label}: vehicle {f[4]} has no path from the leader from step {f[3]} "
+                           "(a vehicle it depended on was lost); the run goes on", err=True)  # fmt: skip
         fleet_runs.append((run, fr))
         return fr.outcome
 

@@ -16,12 +16,14 @@ rk4 step): that is what reproduces ``shoal run`` (tested to 1e-9).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.fleet.dropout import without_agents
 from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.problem import FleetProblem
@@ -95,6 +97,7 @@ class AgentStepper:
     view: FloatArray = field(init=False)
     ctx: NetworkContext | None = field(init=False, default=None)
     act: Any = field(init=False, default=None)
+    dropped: frozenset[int] = field(init=False, default=frozenset())
 
     def __post_init__(self) -> None:
         p = self.problem
@@ -131,6 +134,23 @@ class AgentStepper:
     def set_own(self, x: FloatArray) -> None:
         """Replace agent me's state (a restart from its last published state)."""
         self.view[self.me] = x
+
+    def drop_links(self, agents: Iterable[int]) -> None:
+        """From the next evaluation on, the links to and from ``agents`` (0-based) carry weight 0 (none: restore them).
+
+        Without a network every graph of the controller is masked
+        (:func:`shoal.fleet.dropout.without_agents`); with one the network block gives those
+        links weight 0, as it does to a link that holds nothing usable.
+        """
+        gone = frozenset(int(j) for j in agents)
+        if gone == self.dropped:
+            return
+        self.dropped = gone
+        if self.ctx is not None:
+            self.ctx.silenced = gone
+            return
+        self.ctrl = without_agents(self.problem.controller, gone)
+        self.closed = _closed_loop(self.problem, self.ctrl)
 
     def stage_state(self, x: FloatArray, K: list[FloatArray], stage: int) -> FloatArray:
         """Agent me's state at ``stage`` of a step from ``x`` (the engine's arithmetic on one row)."""

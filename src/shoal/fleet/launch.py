@@ -22,7 +22,7 @@ import numpy as np
 
 from shoal.errors import ShoalError
 from shoal.fleet.agent import AgentStepper, in_neighbours
-from shoal.fleet.spec import FleetSpec, Mode, read_records, vehicle_record_size, write_spec
+from shoal.fleet.spec import FleetSpec, Mode, OnLost, read_records, vehicle_record_size, write_spec
 from shoal.fleet.transport import free_ports
 from shoal.metrics.definitions import compute_metrics, formation_distance_error
 from shoal.sim.integrators import ExplicitRK
@@ -87,6 +87,7 @@ def run_fleet(
     failures: Sequence[Failure] = (),
     link_timeout: float = 10.0,
     start_timeout: float = 60.0,
+    on_lost: OnLost = "drop",
     timeout: float = 600.0,
     fleet_id: str | None = None,
     progress: Callable[[float], None] | None = None,
@@ -108,6 +109,10 @@ def run_fleet(
         Vehicle processes to kill (and restart) during the run.
     link_timeout, start_timeout
         Seconds to wait for a silent live sender, and for the processes to start.
+    on_lost
+        ``"drop"``: a lost neighbour's links carry weight 0 in its receivers' control laws
+        until it is heard again; ``"hold"``: its receivers keep its last state
+        (:attr:`~shoal.fleet.spec.FleetSpec.on_lost`).
     timeout
         Wall-clock limit of the whole run; past it every process is killed and FleetError raised.
     fleet_id
@@ -120,6 +125,8 @@ def run_fleet(
     why = fleet_unsupported_reason(run)
     if why is not None:
         raise FleetError(why)
+    if on_lost not in ("hold", "drop"):
+        raise FleetError(f"on_lost must be 'hold' or 'drop', got {on_lost!r}")
     problem = run.problem
     n = problem.plant.fleet.n_agents
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -139,6 +146,7 @@ def run_fleet(
         paced=real_time_factor is not None,
         link_timeout=float(link_timeout),
         start_timeout=float(start_timeout),
+        on_lost=on_lost,
     )
     spec_path = log_dir / "spec.pkl"
     write_spec(spec_path, spec)

@@ -9,6 +9,11 @@ DONE) or has gone away (its liveliness token ended, or it was silent ``3 link_ti
 a vehicle that says hello again after it went away is readmitted at the next tick (paced
 lockstep also waits for the wall clock).  In real time the clock ticks every
 ``dt / real_time_factor`` wall-clock seconds.
+
+When the vehicles out of the run leave a remaining vehicle with no directed path from the
+leader in the controller's graphs (:func:`shoal.fleet.dropout.unreachable_from_leader`),
+the clock logs an ``unreachable_from_leader`` event per such vehicle (and a warning) and
+goes on.
 """
 
 from __future__ import annotations
@@ -18,9 +23,11 @@ import logging
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from shoal.fleet.dropout import unreachable_from_leader
 from shoal.fleet.peer import Peer
 from shoal.fleet.schema import Kind, encode
 from shoal.fleet.spec import FleetSpec, append_record, read_spec
@@ -64,6 +71,8 @@ def run_leader(spec_path: Path) -> int:
         time.sleep(0.2)  # the last declarations settle
         alive = np.ones(n, dtype=bool)
         lost_at = np.full(n, np.inf)
+        cut_off: set[int] = set()  # vehicles (0-based) reported unreachable from the leader
+        seen_alive = alive.copy()
         period = spec.integrator.dt / spec.real_time_factor
         start = time.time()
         lockstep = spec.mode == "lockstep"
@@ -102,6 +111,9 @@ def run_leader(spec_path: Path) -> int:
                     if item is not None and item[1] > lost_at[j] and item[0].values.size and item[0].values[0] == 1.0:
                         alive[j] = True
                         events.write(f"{time.time():.6f},0,vehicle_rejoined,{k + 1},{j + 1}\n")
+            if not np.array_equal(alive, seen_alive):
+                cut_off = _warn_unreachable(spec, alive, cut_off, events, k)
+                seen_alive = alive.copy()
             events.flush()
             if diverged:
                 vals = np.concatenate([[2.0], alive.astype(float), P[k].ravel(), V[k].ravel(), A[k].ravel()])
@@ -114,6 +126,17 @@ def run_leader(spec_path: Path) -> int:
         log.close()
         events.close()
         peer.close()
+
+
+def _warn_unreachable(spec: FleetSpec, alive: np.ndarray, reported: set[int], events: Any, k: int) -> set[int]:
+    """Log the vehicles newly cut off from the leader by those out of the run; the vehicles cut off now."""
+    out = [j for j in range(spec.n_agents) if not alive[j]]
+    now = set(unreachable_from_leader(spec.problem.controller, spec.n_agents, out)) if out else set()
+    for j in sorted(now - reported):
+        events.write(f"{time.time():.6f},0,unreachable_from_leader,{k},{j + 1}\n")
+        LOG.warning("vehicle %d has no path from the leader without vehicle(s) %s (step %d); the run goes on",
+                    j + 1, ", ".join(str(q + 1) for q in out), k)  # fmt: skip
+    return now
 
 
 def _wait_ready(peer: Peer, vehicles: list[int], timeout: float) -> bool:

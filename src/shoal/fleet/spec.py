@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 Mode = Literal["lockstep", "realtime"]
+OnLost = Literal["hold", "drop"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,11 @@ class FleetSpec:
         last value and records the link lost (a sender whose process ends is seen at once).
     start_timeout
         Seconds the processes wait for each other at start-up.
+    on_lost
+        What a receiver does with a neighbour it saw lost (its liveliness token gone, silent
+        past ``link_timeout``, or out of the run by the clock): ``"drop"`` (default) gives its
+        links weight 0 in the receiver's control law (:mod:`shoal.fleet.dropout`) until it is
+        heard again; ``"hold"`` keeps its last received state in the consensus.
     """
 
     problem: Any
@@ -68,6 +74,7 @@ class FleetSpec:
     paced: bool = False
     link_timeout: float = 10.0
     start_timeout: float = 60.0
+    on_lost: OnLost = "drop"
 
     @property
     def n_agents(self) -> int:

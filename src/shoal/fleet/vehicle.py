@@ -165,13 +165,15 @@ def _loop(spec: FleetSpec, st: AgentStepper, peer: Peer, me: int, nb: list[int],
             st.view[me - 1] = xs
             if lockstep or stage == 0:
                 peer.publish("state", encode(Kind.STATE, fl, me, k, float(st.times[k]), xs, stage=stage, send_time=time.time()))
-            heard = _receive(peer, st, live, "state", k, stage if lockstep else None, wait, stats, events, me)
+            got = _receive(peer, st, live, "state", k, stage if lockstep else None, wait, stats)
+            heard = len(got)
+            _track_lost(peer, st, nb, alive, got, lockstep, stats, events, me, k, spec.on_lost == "drop")
             if spec.hops == 2:
                 relay = st.view[nb].reshape(-1) if nb else np.zeros(0)
                 if lockstep or stage == 0:
                     peer.publish("relay", encode(Kind.RELAY, fl, me, k, float(st.times[k]), relay, stage=stage,
                                                  send_time=time.time()))  # fmt: skip
-                _receive(peer, st, live, "relay", k, stage if lockstep else None, wait, None, events, me, spec)
+                _receive(peer, st, live, "relay", k, stage if lockstep else None, wait, None, me, spec)
             if stage == 0:
                 rec = st.record(k, P[0], V[0], A[0])
                 st.event(k, P[0], V[0], A[0])
@@ -192,8 +194,8 @@ def _loop(spec: FleetSpec, st: AgentStepper, peer: Peer, me: int, nb: list[int],
 
 
 def _receive(peer: Peer, st: AgentStepper, live: list[int], topic: str, k: int, stage: int | None, wait: float,
-             stats: LinkStats | None, events: object, me: int, spec: FleetSpec | None = None) -> int:  # fmt: skip
-    """Fill the view from the neighbours' messages of (k, stage) (lockstep) or their latest (real time)."""
+             stats: LinkStats | None, me: int = 0, spec: FleetSpec | None = None) -> dict[int, Message]:  # fmt: skip
+    """Fill the view from the neighbours' messages of (k, stage) (lockstep) or their latest (real time); what came."""
     if stage is not None:
         got = peer.mail.take(live, topic, k, stage, wait)
         arrived = {j: time.time() for j in got}
@@ -217,17 +219,36 @@ def _receive(peer: Peer, st: AgentStepper, live: list[int], topic: str, k: int, 
             for q, m in enumerate(hood):
                 if m != me - 1:
                     st.view[m] = vals[q]
-    if stage is not None and stats is not None:
-        for j in live:
-            if j not in got and j not in stats.lost:
-                stats.lost.add(j)
-                events.write(f"{time.time():.6f},{me},link_lost,{k},{j}\n")  # type: ignore[attr-defined]
-                events.flush()  # type: ignore[attr-defined]
-            elif j in got and j in stats.lost:
-                stats.lost.discard(j)
-                events.write(f"{time.time():.6f},{me},link_restored,{k},{j}\n")  # type: ignore[attr-defined]
-                events.flush()  # type: ignore[attr-defined]
-    return len(got)
+    return got
+
+
+def _track_lost(peer: Peer, st: AgentStepper, nb: list[int], alive: np.ndarray, got: dict[int, Message],
+                lockstep: bool, stats: LinkStats, events: object, me: int, k: int, drop: bool) -> None:  # fmt: skip
+    """Record the neighbours lost and restored at this stage; with ``drop``, their links carry weight 0 from now on.
+
+    A neighbour is lost when the clock has it out of the run, or (lockstep) its stage state
+    did not come (its token went, or it was silent past the link timeout), or (real time) its
+    token went; it is restored when its state comes again.  With ``drop`` every vehicle the
+    clock has out of the run is dropped as well: a law that reads its neighbours' consensus
+    rates evaluates their rows too, and they drop the vehicles they lost.
+    """
+    for j in (q + 1 for q in nb):
+        if lockstep:
+            gone = not alive[j - 1] or j not in got
+        else:
+            with peer.mail.cond:
+                gone = not alive[j - 1] or not peer.mail.alive[j]
+        if gone and j not in stats.lost:
+            stats.lost.add(j)
+            events.write(f"{time.time():.6f},{me},link_lost,{k},{j}\n")  # type: ignore[attr-defined]
+            events.flush()  # type: ignore[attr-defined]
+        elif not gone and j in stats.lost and j in got:
+            stats.lost.discard(j)
+            events.write(f"{time.time():.6f},{me},link_restored,{k},{j}\n")  # type: ignore[attr-defined]
+            events.flush()  # type: ignore[attr-defined]
+    if drop:  # the neighbours it saw go, and every vehicle the clock has out (a neighbour's neighbour: its rates)
+        out = {j for j in range(alive.size) if not alive[j] and j != me - 1}
+        st.drop_links(out | {j - 1 for j in stats.lost})
 
 
 def main(argv: list[str] | None = None) -> int:

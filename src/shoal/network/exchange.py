@@ -56,6 +56,9 @@ class NetworkContext:
         The integration step (s).
     n_agents
         Fleet size N.
+    silenced
+        Agents (0-based) whose links, both ways, carry weight 0 whatever is held (a fleet
+        receiver that saw the agent's process go: :mod:`shoal.fleet`); empty in the engines.
     """
 
     params: NetworkParams
@@ -65,6 +68,7 @@ class NetworkContext:
     at_step: bool = False
     positions: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
     channels: dict[str, _Channel] = field(default_factory=dict)
+    silenced: frozenset[int] = frozenset()
 
     def update(self, tau: float, eta: FloatArray, leader_p: FloatArray, *, at_step: bool) -> None:
         """Before a controller evaluation: its time, the horizontal positions, whether it is at a step time."""
@@ -97,6 +101,9 @@ class NetworkContext:
             ch.state = net.start(self.tau, payload, np.zeros_like(payload), self.positions)
             ch.last_commit = self.tau
         sent, own, w = net.received(ch.state, self.tau, payload, self.positions)
+        if self.silenced:
+            gone = list(self.silenced)
+            w = np.where(np.isin(net.sender, gone) | np.isin(net.receiver, gone), 0.0, w)
         return net.disagreement(sent, own, w)
 
     def statistics(self) -> dict[str, float]:
