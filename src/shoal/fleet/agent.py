@@ -11,7 +11,9 @@ over the graph, in which an agent it does not hear enters with a zero weight (ex
 engine's row i to rounding.  The stage arithmetic is the engine's, on one row.
 
 Lockstep therefore exchanges the states once per integrator stage (four exchanges per
-rk4 step): that is what reproduces ``shoal run`` (tested to 1e-9).
+rk4 step): that is what reproduces ``shoal run`` (tested to 1e-9).  A receiver that dropped
+lost vehicles (:meth:`AgentStepper.drop_links`) evaluates the same closed loop on the graph
+without their links (tested equal to the numpy engine on that graph to 1e-9).
 """
 
 from __future__ import annotations
