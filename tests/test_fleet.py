@@ -246,6 +246,28 @@ def test_bad_fleet_options_are_one_line_errors(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "--on-lost" in r.output and "Traceback" not in r.output
 
 
+def test_cli_warns_of_a_vehicle_cut_off_from_the_leader(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An ``unreachable_from_leader`` event of a fleet run goes to fleet_events.csv and a warning on stderr."""
+    pytest.importorskip("zenoh")
+    from typer.testing import CliRunner
+
+    import shoal.fleet.launch as launch
+    from shoal.cli.main import app
+
+    def fake(run: Any, log_dir: Path, **kw: Any) -> Any:  # the clock's events, without the processes
+        assert kw["on_lost"] == "hold"
+        events = ["1.0,0,vehicle_lost,30,3", "1.0,0,unreachable_from_leader,30,4"]
+        return launch.FleetRun(run_built(run), log_dir, events)
+
+    monkeypatch.setattr(launch, "run_fleet", fake)
+    out = tmp_path / "f"
+    r = CliRunner().invoke(app, ["fleet", _one_scheme(tmp_path), "--set", "simulation.t_final=0.05", "--on-lost", "hold",
+                                 "--out", str(out), "--no-figures", "--no-report", "--no-mcap", "-q"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert "vehicle 4 has no path from the leader from step 30" in r.output
+    assert "unreachable_from_leader,30,4" in (out / "fleet_events.csv").read_text()
+
+
 def test_killed_vehicle_is_a_lost_link_and_rejoins_from_its_last_state(tmp_path: Path) -> None:
     """Kill vehicles 3 and 5 mid-run: their neighbours drop the lost links, the run goes on; 3, restarted, rejoins.
 
