@@ -49,12 +49,15 @@ def fleet_cmd(
 ) -> None:
     """Run SCENARIO with one process per vehicle and one for the virtual leader, over Zenoh on loopback.
 
-    Writes what shoal run writes (metrics.csv, runs.csv, timeseries.nc, figures, report.html)
-    plus recording.mcap, links.csv (per-link latency and loss) and fleet_events.csv (lost
-    and rejoined vehicles, lost and restored links, vehicles cut off from the leader); the
-    processes' own logs go to fleet/.  A lost neighbour drops out of its receivers'
-    consensus (--on-lost drop) or is held at its last state (--on-lost hold).  Needs the fleet extra
-    (pip install 'shoal[fleet]').  Exit codes as shoal run.
+    Writes what shoal run writes (metrics.csv, runs.csv, timeseries.nc, figures, report.html).
+
+    Also writes recording.mcap, links.csv (per-link latency and loss) and fleet_events.csv.
+
+    fleet_events.csv: lost and rejoined vehicles, lost and restored links, vehicles cut off from the leader.
+
+    The processes' own logs go to fleet/. Needs the fleet extra (pip install 'shoal[fleet]').
+
+    Exit codes as shoal run.
     """
     from shoal.cli.run_cmd import _run_and_write, _with_set
     from shoal.io.outputs import OutputDirError, prepare_output_dir
