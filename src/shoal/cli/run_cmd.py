@@ -80,10 +80,12 @@ def _run_and_write(
 ) -> None:
     """Simulate ``runs``, write every output of ``shoal run`` into ``out_dir`` and print the summary."""
     from shoal.io.outputs import write_csv, write_resolved_scenario
+    from shoal.study.fdi_table import FDI_COLUMNS, detection_lines, fdi_rows, wants_fdi_table
     from shoal.study.runner import RunOutcome, run_built
     from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
 
     console = _console()
+    with_fdi = wants_fdi_table(runs)
     outcomes: list[RunOutcome] = []
     written: dict[str, None] = {}  # what this command wrote, in order (the final "wrote" line lists exactly these)
 
@@ -92,6 +94,9 @@ def _run_and_write(
         written["metrics.csv"] = None
         write_csv(out_dir / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
         written["runs.csv"] = None
+        if with_fdi:
+            write_csv(out_dir / "fdi.csv", fdi_rows(runs, outcomes), FDI_COLUMNS)
+            written["fdi.csv"] = None
 
     interrupted = False
     bar = progress(console, quiet or mode != "rich")
@@ -112,6 +117,9 @@ def _run_and_write(
                 except ShoalError as exc:  # an input only the engine can judge (e.g. simulation.engine)
                     raise fail(f"{loaded.source}: {name}: {exc}") from None
                 bar.update(task, completed=k + 1)
+                if with_fdi and mode == "rich":
+                    for line in detection_lines(run, outcomes[-1]):
+                        console.print(line, markup=False, highlight=False)
                 save()
     except KeyboardInterrupt:
         interrupted = True

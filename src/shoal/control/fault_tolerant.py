@@ -40,7 +40,9 @@ class FaultTolerantDSC:
     base
         The healthy DSC controller (tau_H).
     fdi
-        What the FDI module reports.
+        What the FDI module reports: the FDI model (:class:`~shoal.faults.fdi.FDIModel`) or,
+        with ``[fdi] source = "estimator"``, the computed FDI's decisions as the run goes
+        (:class:`~shoal.faults.fdi.LiveFDI`).
     delta1, delta2
         Positive gains of eq. (4.1.14).
     stacked

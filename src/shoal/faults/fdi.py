@@ -10,7 +10,7 @@ is the special case with zero delay, exact severities and correct isolation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -83,3 +83,33 @@ class FDIModel:
                 active[r.agent - 1] = True
                 f_hat[r.agent - 1] = r.severity
         return active, f_hat
+
+
+@dataclass(frozen=True)
+class LiveFDI(FDIModel):
+    """The decisions of a computed FDI (:mod:`shoal.diagnosis`), as the controller knows them during one run.
+
+    An :class:`FDIModel` without reports whose :meth:`status` is what the estimator has
+    decided so far: the engine owns one per run and calls :meth:`inform` after each FDI
+    step, so the controller learns of a fault only once the estimator has flagged it
+    (causal); nothing is known in advance (:meth:`detection_times` is empty).  The
+    decision arrays are the run's state, written in place (the object itself is frozen).
+    """
+
+    active: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool), compare=False)
+    f_hat: FloatArray = field(default_factory=lambda: np.zeros((0, 3)), compare=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.active.shape != (self.n_agents,):
+            object.__setattr__(self, "active", np.zeros(self.n_agents, dtype=bool))
+            object.__setattr__(self, "f_hat", np.zeros((self.n_agents, 3)))
+
+    def inform(self, active: NDArray[np.bool_], f_hat: FloatArray) -> None:
+        """The estimator's latest decisions: agents flagged (N,) and their severity estimates (N, 3) in [0, 1)."""
+        self.active[:] = np.asarray(active, dtype=bool)
+        self.f_hat[:] = np.asarray(f_hat, dtype=float)
+
+    def status(self, t: float) -> tuple[NDArray[np.bool_], FloatArray]:
+        """The latest decisions (``t`` is not used: the engine informs this object at FDI steps)."""
+        return self.active.copy(), self.f_hat.copy()

@@ -29,6 +29,7 @@ OUTPUT_FILES = (
     "scenario.toml",
     "metrics.csv",
     "runs.csv",
+    "fdi.csv",
     "timeseries.nc",
     "report.html",
     "fleet.gif",

@@ -30,10 +30,12 @@ from shoal.math.expr import Expression
 from shoal.metrics.definitions import MetricSpec
 from shoal.network.params import NetworkParams
 from shoal.scenarios.network_section import network_params
+from shoal.scenarios.onboard_section import onboard_params
 from shoal.scenarios.preflight import check_lock_onsets, check_steps, check_time_expressions, check_uncertainty
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.scenarios.validation import validation_to_error
 from shoal.sim.integrators import Integrator, make_integrator
+from shoal.sim.onboard import OnboardParams
 from shoal.sim.plant import FleetPlant
 from shoal.sim.simulate import FleetProblem
 from shoal.vehicles.catalog import get_vehicle, vehicle_from_mapping
@@ -75,6 +77,7 @@ class BuiltRun:
     metrics: MetricSpec
     engine: str = "auto"
     adjacency: FloatArray | None = None
+    fdi: FDIModel | None = None
 
 
 def _wrap(exc: Exception, source: str, key: str) -> ScenarioError:
@@ -427,6 +430,30 @@ def build_network_params(spec: ScenarioSpec, n: int, source: str) -> NetworkPara
     return params
 
 
+def build_onboard(spec: ScenarioSpec, n: int, source: str) -> OnboardParams | None:
+    """``[current]``, ``[sensing]`` and ``[fdi] source = "estimator"`` as :class:`OnboardParams` (None when all are off)."""
+    estimator = spec.fdi.estimator if spec.fdi.source == "estimator" else None
+    onboard = onboard_params(spec.current, spec.sensing, estimator, n_agents=n, sim_dt=spec.simulation.dt, source=source)
+    if onboard is None:
+        return None
+    on = [k for k, v in (("current.model", onboard.current), ("sensing.enabled", onboard.sensing),
+                         ("fdi.source", onboard.estimator)) if v is not None]  # fmt: skip
+    if spec.simulation.engine in ("simd", "numba"):
+        raise ScenarioError(
+            f"engine {spec.simulation.engine!r} cannot run {on[0]} (currents, sensors and the computed FDI run in the "
+            "numpy engine for now); use engine = 'auto' or 'numpy'",
+            source=source,
+            key="simulation.engine",
+        )
+    if spec.simulation.integrator not in ("rk4", "heun", "euler"):
+        raise ScenarioError(
+            f"{on[0]} needs a fixed-step integrator (sensors and the FDI live on the step grid); use integrator = 'rk4'",
+            source=source,
+            key="simulation.integrator",
+        )
+    return onboard
+
+
 def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun]:
     """One :class:`BuiltRun` per scheme of the (already case-resolved) spec."""
     vehicles = build_vehicles(spec, source)
@@ -456,6 +483,8 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
     actuator = build_faults(spec, n, source)
     network = build_network_params(spec, n, source)
     fdi = build_fdi(spec, n, source)
+    onboard = build_onboard(spec, n, source)
+    estimator = spec.fdi.source == "estimator"
     meta: dict[str, object] = {"scenario": spec.scenario.name, "case": case}
     if spec.faults:
         meta["t_fault"] = min(f.onset for f in spec.faults)
@@ -472,8 +501,10 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
                     source=source,
                     key=f"schemes[{k}]",
                 )
-            ctrl = FaultTolerantDSC(ctrl, fdi, ftc.delta1, ftc.delta2, stacked=scheme.id == "centralized")
-            if fdi.reports:
+            # with the estimator the engine replaces the empty model by the run's computed FDI (shoal.sim.onboard)
+            told = FDIModel(n) if estimator else fdi
+            ctrl = FaultTolerantDSC(ctrl, told, ftc.delta1, ftc.delta2, stacked=scheme.id == "centralized")
+            if told.reports:
                 run_meta["t_detect"] = min(r.detected_at for r in fdi.reports)
         try:
             problem = FleetProblem(
@@ -487,6 +518,7 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
                 metadata=run_meta,
                 actuator=actuator,
                 network=network,
+                onboard=onboard,
             )
         except SimulationError as exc:
             raise _wrap(exc, source, "fleet") from None
@@ -502,6 +534,7 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
                 mspec,
                 sim.engine,
                 np.asarray(scenario_graph.adjacency),
+                None if estimator else fdi,
             )
         )
     return runs

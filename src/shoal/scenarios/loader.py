@@ -44,6 +44,8 @@ OVERLAY_TABLES = (
     "fdi",
     "ftc",
     "schemes",
+    "current",
+    "sensing",
     "overlay",
     "for_scenario",
 )

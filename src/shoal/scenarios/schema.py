@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from shoal.control.base import SCHEME_IDS
 from shoal.scenarios.network_section import NetworkSection
+from shoal.scenarios.onboard_section import CurrentSection, EstimatorSection, SensingSection
 
 
 class _Strict(BaseModel):
@@ -226,6 +227,10 @@ class FDISpec(_Strict):
     delay: float = Field(0.0, ge=0, description="Detection delay t_c - t_f (s)")
     severity_scale: float = Field(1.0, ge=0, description="perfect mode: f_hat = scale * f (estimation error)")
     reports: list[FDIReportEntry] = Field(default_factory=list)
+    source: Literal["model", "estimator"] = Field(
+        "model", description="model: the FDI model above (the thesis'); estimator: the computed FDI of [fdi.estimator]"
+    )
+    estimator: EstimatorSection = Field(default_factory=EstimatorSection)
 
 
 class FTCSpec(_Strict):
@@ -425,6 +430,10 @@ class ScenarioSpec(_Strict):
     monte_carlo: MonteCarloSpec | None = Field(None, description="Distributions for `shoal sweep --monte-carlo N`")
     network: NetworkSection = Field(
         default_factory=NetworkSection, description="The communication network (docs/network.md); ideal by default"
+    )
+    current: CurrentSection = Field(default_factory=CurrentSection, description="The ocean current; none by default")
+    sensing: SensingSection = Field(
+        default_factory=SensingSection, description="Sensors and navigation; off by default (controllers read the true state)"
     )
 
     @model_validator(mode="after")

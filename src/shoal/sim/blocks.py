@@ -25,6 +25,7 @@ from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.sim import codegen, fast
 from shoal.sim.integrators import ExplicitRK
+from shoal.sim.onboard import ONBOARD_NUMPY_ONLY
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result
 
@@ -153,6 +154,8 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
     """Why the compiled scalar engine cannot run ``problem``, or None (blocks and built-in schemes)."""
     if problem.has_network:
         return "the communication network block runs in the numpy engine only (for now)"
+    if problem.has_onboard:
+        return ONBOARD_NUMPY_ONLY
     if is_block(problem.controller):
         return _block_reason(problem, integrator)
     return fast.unsupported_reason(problem, integrator)

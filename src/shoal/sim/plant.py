@@ -6,6 +6,11 @@ plus the uncertainty in its declared frame:
 * ``earth_acceleration`` (thesis 3.7 / eq. 2.2.15): ``eta_ddot`` gains
   ``+Delta f_eta``, i.e. ``nu_dot`` gains ``R^T Delta f_eta``;
 * ``body_force`` (eq. 2.2.6): ``nu_dot`` gains ``-M^-1 Delta f``.
+
+In a current (:meth:`FleetPlant.derivatives_in_current`) the kinetics act on the relative
+velocity ``nu_r = nu - nu_c`` (Fossen 2011, eq. 10.21; :mod:`shoal.environment.relative`)
+while the state stays the ground velocity ``nu``, so controllers, recordings and metrics
+see what they see in still water.
 """
 
 from __future__ import annotations
@@ -42,6 +47,32 @@ class FleetPlant:
         df = split(self.uncertainty.value(eta, nu))
         earth = 1.0 if self.uncertainty.frame == "earth_acceleration" else 0.0
         return eta_dot, stack(*unc.with_uncertainty(p, earth, c, s, *a, *df))
+
+    def derivatives_in_current(
+        self, eta: FloatArray, nu: FloatArray, tau: FloatArray, current: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(eta_dot, nu_dot)`` in an earth-frame current ``(V_x, V_y)`` (N, 2) at each vehicle.
+
+        ``M nu_r_dot + C(nu_r) nu_r + D(nu_r) nu_r = tau`` with ``nu_r = nu - nu_c``,
+        ``nu_c = R(psi)^T [V_x, V_y, 0]``; the ground velocity's rate adds the body-frame
+        current turning with the vehicle, ``d(nu_c)/dt = -S(r) nu_c = [r nu_c,v, -r nu_c,u, 0]``
+        (the current's own rate of change is dropped: quasi-static, see
+        :mod:`shoal.environment.relative`).  The uncertainty is evaluated on the ground
+        state, as in still water.
+        """
+        psi = eta[..., 2]
+        c, s = np.cos(psi), np.sin(psi)
+        p = self.fleet.params
+        n = split(nu)
+        vx, vy = current[..., 0], current[..., 1]
+        cu, cv = c * vx + s * vy, -s * vx + c * vy
+        eta_dot = stack(*fossen3.to_earth(c, s, *n))
+        a = fossen3.body_acceleration(p, n[0] - cu, n[1] - cv, n[2], *split(tau))
+        df = split(self.uncertainty.value(eta, nu))
+        earth = 1.0 if self.uncertainty.frame == "earth_acceleration" else 0.0
+        a0, a1, a2 = unc.with_uncertainty(p, earth, c, s, *a, *df)
+        r = n[2]
+        return eta_dot, stack(a0 + r * cv, a1 - r * cu, a2)
 
     def kinetic_energy(self, nu: FloatArray) -> FloatArray:
         """0.5 nu^T M nu per agent (J)."""

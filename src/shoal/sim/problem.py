@@ -15,6 +15,7 @@ from shoal.control.base import Controller
 from shoal.errors import SimulationError
 from shoal.formation.reference import Reference
 from shoal.network.params import NetworkParams
+from shoal.sim.onboard import OnboardParams
 from shoal.sim.plant import FleetPlant
 
 FloatArray = NDArray[np.float64]
@@ -63,6 +64,9 @@ class FleetProblem:
     network
         The communication network between the controllers (:mod:`shoal.network`);
         ``None`` or an ideal one means every agent sees its neighbours' current values.
+    onboard
+        Current, sensors and navigation, computed FDI (:mod:`shoal.sim.onboard`); ``None``:
+        still water, the controller reads the true state, the FDI is the model.
     """
 
     plant: FleetPlant
@@ -76,6 +80,12 @@ class FleetProblem:
     metadata: dict[str, object] = field(default_factory=dict)
     actuator: Actuator | None = None
     network: NetworkParams | None = None
+    onboard: OnboardParams | None = None
+
+    @property
+    def has_onboard(self) -> bool:
+        """True when a current, the sensors or the computed FDI are on (numpy engine only)."""
+        return self.onboard is not None and self.onboard.active
 
     @property
     def has_network(self) -> bool:

@@ -19,6 +19,7 @@ from shoal.errors import SimulationError
 from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim import blocks, throughput
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
+from shoal.sim.onboard import ONBOARD_NUMPY_ONLY, OnboardRun, with_knowledge
 from shoal.sim.problem import Actuator, FleetProblem, check_lock_onsets
 from shoal.sim.result import Result, divergence_message
 
@@ -31,20 +32,46 @@ class _Divergence(Exception):
     pass
 
 
-def _closed_loop(problem: FleetProblem, ctrl: Any | None = None) -> Callable[..., FloatArray]:
+def _closed_loop(problem: FleetProblem, ctrl: Any | None = None, onboard: OnboardRun | None = None) -> Callable[..., FloatArray]:
     """The closed-loop right-hand side; the actuator stage in effect is passed per call (it changes at events).
 
     ``ctrl`` replaces the problem's controller (the same controller seen through the network).
+    ``onboard``: the run's current, sensors and computed FDI (:mod:`shoal.sim.onboard`).
     """
     plant = problem.plant
     ctrl = problem.controller if ctrl is None else ctrl
     d = plant.fleet.dof
+    if onboard is not None:
+        return _closed_loop_onboard(plant, ctrl, onboard)
 
     def deriv(t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray, act: Actuator | None) -> FloatArray:
         eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
         out = ctrl.control(eta, nu, xc, lp, lv, la, t=t)
         tau = out.tau if act is None else act(t, out.tau, eta)
         eta_dot, nu_dot = plant.derivatives(eta, nu, tau)
+        Xd = np.empty_like(X)
+        Xd[:, 0:d] = eta_dot
+        Xd[:, d : 2 * d] = nu_dot
+        Xd[:, 2 * d :] = out.xc_dot
+        return Xd
+
+    return deriv
+
+
+def _closed_loop_onboard(plant: Any, ctrl: Any, onboard: OnboardRun) -> Callable[..., FloatArray]:
+    """:func:`_closed_loop` with a current in the plant and the controller reading what ``onboard`` shows it."""
+    d = plant.fleet.dof
+
+    def deriv(t: float, X: FloatArray, lp: FloatArray, lv: FloatArray, la: FloatArray, act: Actuator | None) -> FloatArray:
+        eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
+        eta_c, nu_c = onboard.view(eta, nu)
+        out = ctrl.control(eta_c, nu_c, xc, lp, lv, la, t=t)
+        onboard.stage_command(out.tau)
+        tau = out.tau if act is None else act(t, out.tau, eta)
+        if onboard.has_current:
+            eta_dot, nu_dot = plant.derivatives_in_current(eta, nu, tau, onboard.current(t, eta))
+        else:
+            eta_dot, nu_dot = plant.derivatives(eta, nu, tau)
         Xd = np.empty_like(X)
         Xd[:, 0:d] = eta_dot
         Xd[:, d : 2 * d] = nu_dot
@@ -105,6 +132,17 @@ def simulate(
         raise SimulationError(f"engine must be 'auto', 'simd', 'numba' or 'numpy', got {engine!r}")
     if isinstance(integ, ExplicitRK) and integ.dt > 0:
         check_lock_onsets(problem, integ.dt)
+    if problem.has_onboard:
+        if engine in ("simd", "numba"):
+            raise SimulationError(
+                f"engine={engine!r} cannot run this problem: {ONBOARD_NUMPY_ONLY}; use engine='auto' or 'numpy'"
+            )
+        if isinstance(integ, Adaptive):
+            raise SimulationError(
+                "currents, sensors and the computed FDI need a fixed-step integrator (they live on the step grid); "
+                "use simulation.integrator = 'rk4'"
+            )
+        engine = "numpy"
     short = (
         engine == "auto"
         and isinstance(integ, ExplicitRK)
@@ -157,6 +195,7 @@ class _Recorder:
         self.problem = problem
         self.ctrl = problem.controller if ctrl is None else ctrl
         self.ctx = ctx
+        self.onboard: OnboardRun | None = None
         self.t = np.empty(n_rec)
         shape = (n_rec, n, self.dof)
         self.eta = np.empty(shape)
@@ -176,7 +215,10 @@ class _Recorder:
         eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
         if self.ctx is not None:  # a step time: the network commits here if no stage has yet
             self.ctx.update(t, eta, lp, at_step=True)
-        out = self.ctrl.control(eta, nu, xc, lp, lv, la, t=t_sw)
+        if self.onboard is None:
+            out = self.ctrl.control(eta, nu, xc, lp, lv, la, t=t_sw)
+        else:
+            out = self.ctrl.control(*self.onboard.view(eta, nu), xc, lp, lv, la, t=t_sw)
         self.t[k] = t
         self.eta[k] = eta
         self.nu[k] = nu
@@ -236,7 +278,13 @@ def _simulate_fixed(
         assert problem.network is not None
         ctx = NetworkContext(problem.network, h, problem.plant.fleet.n_agents)
         ctrl = through_network(problem.controller, ctx)
-    closed = _closed_loop(problem, ctrl)
+    onboard: OnboardRun | None = None
+    if problem.has_onboard:
+        assert problem.onboard is not None
+        onboard = OnboardRun(problem.onboard, problem.plant.fleet, problem.plant.uncertainty, h, n_steps, _initial(problem),
+                             problem.t0)  # fmt: skip
+        ctrl = with_knowledge(ctrl, onboard.knowledge)
+    closed = _closed_loop(problem, ctrl, onboard)
     dof = problem.plant.fleet.dof
 
     def deriv(
@@ -266,6 +314,8 @@ def _simulate_fixed(
     c_sw = np.where(c > 0, c * left, 0.0)
     n_rec = n_steps // record_every + 1
     rec = _Recorder(problem, n_rec + 1, ctrl, ctx)
+    rec.onboard = onboard
+    weights = tuple(float(w) for w in b_tab)
     act = problem.actuator
     X = _initial(problem)
     start = problem.reference.sample([times[0]])
@@ -280,8 +330,12 @@ def _simulate_fixed(
             eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
             if ctx is not None:
                 ctx.update(t, eta, P[k, 0], at_step=True)
+            if onboard is not None:
+                eta, nu = onboard.view(eta, nu)
             cmd = ctrl.control(eta, nu, xc, P[k, 0], V[k, 0], A[k, 0], t=t).tau
             act = act.at_event(t, cmd)
+        if onboard is not None:
+            onboard.start_step()
         for i in range(s):
             Xi = X
             for j, aij in enumerate(a_tab[i]):
@@ -297,6 +351,8 @@ def _simulate_fixed(
             t_div = float(times[k + 1])
             message = divergence_message(threshold, t_div)
             break
+        if onboard is not None:
+            onboard.after_step(k + 1, X, weights)
         if (k + 1) % record_every == 0:
             t_sw = times[k] + h * left
             if k + 1 < n_steps:
@@ -308,6 +364,8 @@ def _simulate_fixed(
     meta: dict[str, object] = {"integrator": integ.name, "dt": h, "record_every": record_every}
     if ctx is not None:
         meta.update(ctx.statistics())
+    if onboard is not None:
+        meta.update(onboard.metadata())
     if snapped:
         meta["events_snapped"] = ", ".join(snapped)
     return rec.result(status, t_div, message, meta)

@@ -62,6 +62,7 @@ from shoal.control.schemes import ConsensusDSC, DecentralizedDSC
 from shoal.graphs.graph import CommGraph
 from shoal.sim import fast
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
+from shoal.sim.onboard import ONBOARD_NUMPY_ONLY
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result, divergence_message
 from shoal.sim.simd_kernel import (
@@ -160,6 +161,8 @@ def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str 
         return "actuator stages are not supported by the throughput kernel"
     if p.has_network:
         return NETWORK_NUMPY_ONLY
+    if p.has_onboard:
+        return ONBOARD_NUMPY_ONLY
     memo = {} if memo is None else memo
     key = ("problem", id(p.controller), id(p.plant))
     if key not in memo:

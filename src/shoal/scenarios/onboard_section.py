@@ -1,0 +1,267 @@
+"""The ``[current]``, ``[sensing]`` and ``[fdi.estimator]`` sections of a scenario, and their translation.
+
+Keys (docs/scenarios.md and docs/environment-and-sensing.md have the full reference)::
+
+    [current]                    # off by default (model = "none")
+    model = "constant"           # | "shear" | "expression" | "gauss_markov"
+    speed = 0.2                  # m/s   } constant
+    direction = 0.0              # rad   } (towards, from the x axis)
+    # shear: surface_speed, shear, direction; expression: vx, vy (of t, x, y, z)
+    # gauss_markov: mean_speed, speed_sigma, speed_mu, speed_min, speed_max and the same for direction
+    depth = 0.0                  # m, every vehicle's (or one per vehicle)
+    seed = 0
+
+    [sensing]                    # off by default
+    enabled = true
+    seed = 0
+    position = { rate_hz = 0.5, sigma_m = 1.0 }
+    heading = { sigma_rad = 0.017 }
+    dvl = { sigma_mps = 0.01 }
+    navigation = { accel_psd = [1e-4, 1e-4, 1e-5] }
+
+    [fdi]
+    source = "estimator"         # "model" (default: the thesis' FDI model) | "estimator"
+    [fdi.estimator]
+    dt = 0.1
+    n_sigma = 5.0
+    design_current = 0.0
+
+Every value error names its dotted key (``current.speed``, ``sensing.dvl.sigma_mps``,
+``fdi.estimator.gain``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from shoal.diagnosis.observer import FdiParams
+from shoal.environment.currents import ConstantCurrent, ExpressionCurrent, GaussMarkovParams, ShearCurrent
+from shoal.errors import ScenarioError
+from shoal.sensing.ekf import EkfParams
+from shoal.sensing.params import DvlParams, HeadingParams, PositionFixParams, SensorSuite
+from shoal.sim.onboard import CurrentSpec, EstimatorSpec, OnboardParams, SensingSpec
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    def given(self) -> dict[str, Any]:
+        """The keys that were set (not None)."""
+        return {k: v for k, v in self.model_dump().items() if v is not None}
+
+
+class CurrentSection(_Strict):
+    """``[current]``: the ocean current (Fossen 2011, ch. 10); ``model = "none"`` by default."""
+
+    model: Literal["none", "constant", "shear", "expression", "gauss_markov"] = "none"
+    speed: float | None = Field(None, description="constant: V_c (m/s)")
+    direction: float | None = Field(None, description="constant, shear: beta_c (rad), the direction the water flows towards")
+    surface_speed: float | None = Field(None, description="shear: speed at z = 0 (m/s)")
+    shear: float | None = Field(None, description="shear: dV_c/dz (1/s)")
+    vx: str | None = Field(None, description="expression: V_x of t, x, y, z (m/s)")
+    vy: str | None = Field(None, description="expression: V_y of t, x, y, z (m/s)")
+    mean_speed: float | None = None
+    speed_sigma: float | None = None
+    speed_mu: float | None = None
+    speed_min: float | None = None
+    speed_max: float | None = None
+    mean_direction: float | None = None
+    direction_sigma: float | None = None
+    direction_mu: float | None = None
+    direction_min: float | None = None
+    direction_max: float | None = None
+    depth: float | list[float] = Field(0.0, description="Depth of every vehicle, or one per vehicle (m)")
+    seed: int = Field(0, ge=0, description="gauss_markov: seed of the draws")
+
+
+_CURRENT_KEYS: dict[str, tuple[str, ...]] = {
+    "constant": ("speed", "direction"),
+    "shear": ("surface_speed", "shear", "direction"),
+    "expression": ("vx", "vy"),
+    "gauss_markov": tuple(GaussMarkovParams.__dataclass_fields__),
+}
+
+
+class PositionKeys(_Strict):
+    """``[sensing.position]``: acoustic position fixes (:class:`~shoal.sensing.params.PositionFixParams`)."""
+
+    rate_hz: float | None = None
+    sigma_m: float | None = None
+    outlier_probability: float | None = None
+    outlier_sigma_m: float | None = None
+    dropout_probability: float | None = None
+
+
+class HeadingKeys(_Strict):
+    """``[sensing.heading]``: compass and rate gyro (:class:`~shoal.sensing.params.HeadingParams`)."""
+
+    sigma_rad: float | None = None
+    bias_walk_rad_per_sqrt_s: float | None = None
+    initial_bias_rad: float | None = None
+    rate_sigma_rad_s: float | None = None
+
+
+class DvlKeys(_Strict):
+    """``[sensing.dvl]``: Doppler velocity log (:class:`~shoal.sensing.params.DvlParams`)."""
+
+    sigma_mps: float | None = None
+    loss_rate_per_s: float | None = None
+    mean_loss_duration_s: float | None = None
+
+
+class NavigationKeys(_Strict):
+    """``[sensing.navigation]``: the EKF (:class:`~shoal.sensing.ekf.EkfParams`); its noise defaults to the sensors'."""
+
+    accel_psd: list[float] | None = None
+    position_sigma: float | None = None
+    heading_sigma: float | None = None
+    velocity_sigma: float | None = None
+    rate_sigma: float | None = None
+    initial_sigma: list[float] | None = Field(None, description="Initial std of x, y, psi, u, v, r")
+    model_input: bool | None = Field(None, description="Predict with the nominal model and the commanded thrust (default true)")
+
+
+class SensingSection(_Strict):
+    """``[sensing]``: sensors and navigation per vehicle; off by default (the controller reads the true state)."""
+
+    enabled: bool = False
+    seed: int = Field(0, ge=0, description="Seed of every vehicle's sensor draws")
+    position: PositionKeys = Field(default_factory=PositionKeys)
+    heading: HeadingKeys = Field(default_factory=HeadingKeys)
+    dvl: DvlKeys = Field(default_factory=DvlKeys)
+    navigation: NavigationKeys = Field(default_factory=NavigationKeys)
+
+
+class EstimatorSection(_Strict):
+    """``[fdi.estimator]``: the computed FDI (:mod:`shoal.diagnosis`), used when ``fdi.source = "estimator"``."""
+
+    dt: float = Field(0.1, gt=0, description="FDI step (s), rounded to a multiple of simulation.dt")
+    gain: float | list[float] | None = Field(None, description="Observer bandwidth K (1/s), one or three")
+    smoothing_time: float | None = None
+    n_sigma: float | None = None
+    floor: list[float] | None = None
+    confirm_steps: int | None = None
+    forgetting: float | None = None
+    min_excitation: float | None = None
+    warmup: float | None = None
+    design_current: float | None = Field(None, ge=0, description="Current speed the threshold allows for (default: [current]'s)")
+    speed_max: float = Field(2.0, gt=0, description="Bound on |u|, |v| (m/s) for the threshold")
+    yaw_rate_max: float = Field(0.5, gt=0, description="Bound on |r| (rad/s) for the threshold")
+    max_severity: float = Field(0.95, gt=0, lt=1, description="Largest severity estimate the controller is given")
+
+
+def _err(exc: ScenarioError, source: str) -> ScenarioError:
+    return ScenarioError(exc.reason, source=source, key=exc.key or "current")
+
+
+def current_spec(section: CurrentSection, n_agents: int, source: str) -> CurrentSpec | None:
+    """The ``[current]`` section as a :class:`CurrentSpec` (None when off)."""
+    if section.model == "none":
+        extra = [k for k in section.given() if k not in ("model", "depth", "seed")]
+        if extra:
+            raise ScenarioError("is set but current.model = 'none'; choose a model (constant, shear, ...)", source=source,
+                                key=f"current.{extra[0]}")  # fmt: skip
+        return None
+    allowed = _CURRENT_KEYS[section.model]
+    given = {k: v for k, v in section.given().items() if k not in ("model", "depth", "seed")}
+    for k in given:
+        if k not in allowed:
+            raise ScenarioError(f"is not a key of model = {section.model!r}; it takes {', '.join(allowed)}", source=source,
+                                key=f"current.{k}")  # fmt: skip
+    depth = section.depth
+    if isinstance(depth, list) and len(depth) != n_agents:
+        raise ScenarioError(f"needs one depth per vehicle ({n_agents}), got {len(depth)}", source=source, key="current.depth")
+    depths = tuple(float(d) for d in (depth if isinstance(depth, list) else [depth] * n_agents))
+    try:
+        if section.model == "constant":
+            return CurrentSpec(field=ConstantCurrent(**given), depth=depths)
+        if section.model == "shear":
+            return CurrentSpec(field=ShearCurrent(**given), depth=depths)
+        if section.model == "expression":
+            return CurrentSpec(field=ExpressionCurrent(**given), depth=depths)
+        return CurrentSpec(gauss_markov=GaussMarkovParams(**given), seed=section.seed, depth=depths)
+    except ScenarioError as exc:
+        raise _err(exc, source) from None
+
+
+def sensing_spec(section: SensingSection, source: str) -> SensingSpec | None:
+    """The ``[sensing]`` section as a :class:`SensingSpec` (None when off)."""
+    if not section.enabled:
+        return None
+    try:
+        suite = SensorSuite(
+            position=PositionFixParams(**section.position.given()),
+            heading=HeadingParams(**section.heading.given()),
+            dvl=DvlParams(**section.dvl.given()),
+        )
+        nav = section.navigation.given()
+        initial = nav.pop("initial_sigma", None)
+        model_input = bool(nav.pop("model_input", True))
+        if "accel_psd" in nav:
+            nav["accel_psd"] = tuple(nav["accel_psd"])
+        base = EkfParams.matching(suite)
+        ekf = EkfParams(**{**base.__dict__, **nav})
+    except ScenarioError as exc:
+        key = exc.key or "sensing"
+        if key.startswith("navigation."):
+            key = f"sensing.{key}"
+        raise ScenarioError(exc.reason, source=source, key=key) from None
+    except TypeError as exc:  # pragma: no cover - pydantic already refused unknown keys
+        raise ScenarioError(str(exc), source=source, key="sensing") from None
+    if initial is not None:
+        if len(initial) != 6 or any(not (np.isfinite(v) and v > 0) for v in initial):
+            raise ScenarioError(f"needs six numbers > 0 (x, y, psi, u, v, r), got {initial!r}", source=source,
+                                key="sensing.navigation.initial_sigma")  # fmt: skip
+        return SensingSpec(suite, ekf, section.seed, tuple(float(v) for v in initial), model_input)
+    return SensingSpec(suite, ekf, section.seed, model_input=model_input)
+
+
+def estimator_spec(section: EstimatorSection, sim_dt: float, current: CurrentSpec | None, source: str) -> EstimatorSpec:
+    """The ``[fdi.estimator]`` section as an :class:`EstimatorSpec` on the step grid of ``sim_dt``."""
+    every = max(1, round(section.dt / sim_dt))
+    kw: dict[str, Any] = {}
+    for k in ("smoothing_time", "n_sigma", "confirm_steps", "forgetting", "min_excitation", "warmup"):
+        v = getattr(section, k)
+        if v is not None:
+            kw[k] = v
+    if section.gain is not None:
+        g = section.gain
+        kw["gain"] = tuple(float(x) for x in (g if isinstance(g, list) else [g] * 3))
+    if section.floor is not None:
+        kw["floor"] = tuple(float(x) for x in section.floor)
+    try:
+        fdi = FdiParams(dt=every * sim_dt, **kw)
+    except ScenarioError as exc:
+        key = (exc.key or "fdi").replace("fdi.", "fdi.estimator.", 1)
+        raise ScenarioError(exc.reason, source=source, key=key) from None
+    design = section.design_current
+    if design is None:
+        design = 0.0 if current is None else (current.max_speed if current.max_speed is not None else 0.0)
+        if current is not None and current.max_speed is None:
+            raise ScenarioError(
+                "the current's largest speed is not known for this model; give the speed the threshold allows for",
+                source=source,
+                key="fdi.estimator.design_current",
+            )
+    return EstimatorSpec(fdi, float(design), section.speed_max, section.yaw_rate_max, section.max_severity)
+
+
+def onboard_params(
+    current: CurrentSection,
+    sensing: SensingSection,
+    estimator: EstimatorSection | None,
+    *,
+    n_agents: int,
+    sim_dt: float,
+    source: str,
+) -> OnboardParams | None:
+    """The on-board blocks of a run, or None when every one is off (then the run is today's, to the bit)."""
+    cur = current_spec(current, n_agents, source)
+    sens = sensing_spec(sensing, source)
+    est = None if estimator is None else estimator_spec(estimator, sim_dt, cur, source)
+    if cur is None and sens is None and est is None:
+        return None
+    return OnboardParams(current=cur, sensing=sens, estimator=est)

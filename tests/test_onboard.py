@@ -1,0 +1,230 @@
+"""Currents, sensors and the computed FDI wired into the numpy engine and the scenario schema.
+
+The engine-level counterparts of tests/test_environment.py, test_sensing.py and
+test_diagnosis.py: the analytic drift of an uncontrolled vehicle in a steady current, a
+60 % LOE found by the estimator within the time its threshold implies, no false alarm in a
+fault-free run with design-level sensor noise, and every chapter-4 scenario running with
+``fdi.source = "estimator"`` (short runs).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from shoal.cli.main import app
+from shoal.control.base import ControlOutput
+from shoal.diagnosis import FdiParams, implied_detection_time
+from shoal.environment import ConstantCurrent
+from shoal.errors import ScenarioError, SimulationError
+from shoal.faults.actuator import ActuatorFault, FaultyActuators
+from shoal.formation.reference import Reference
+from shoal.scenarios.loader import load_scenario, validate
+from shoal.sim import simulate
+from shoal.sim.integrators import rk4
+from shoal.sim.onboard import CurrentSpec, EstimatorSpec, OnboardParams
+from shoal.sim.plant import FleetPlant
+from shoal.sim.problem import FleetProblem
+from shoal.study.fdi_table import FDI_COLUMNS
+from shoal.study.runner import all_runs
+from shoal.study.sweep import set_values
+from shoal.vehicles.catalog import get_vehicle
+from shoal.vehicles.model import FleetModel
+from shoal.vehicles.uncertainty import NoUncertainty
+
+CHAPTER_4 = ("thesis/4.3.1", "thesis/4.3.2", "thesis/4.3.3.1", "thesis/4.3.3.2", "thesis/4.3.3.3", "thesis/4.3.3.4")
+
+
+@dataclass(frozen=True)
+class ConstantThrust:
+    """An open-loop 'controller': the same body thrust (N, 3) at every time (zero: an uncontrolled vehicle)."""
+
+    tau: np.ndarray
+    scheme: str = "open_loop"
+    n_states: int = 0
+
+    def initial_state(self, eta0: np.ndarray, nu0: np.ndarray, leader_p: np.ndarray, leader_v: np.ndarray) -> np.ndarray:
+        return np.zeros((eta0.shape[0], 0))
+
+    def control(self, eta, nu, xc, leader_p, leader_v, leader_a, t=0.0) -> ControlOutput:  # type: ignore[no-untyped-def]
+        z = np.zeros_like(eta)
+        return ControlOutput(self.tau.copy(), np.zeros((eta.shape[0], 0)), z, z, z, z)
+
+
+def _problem(tau: np.ndarray, nu0: np.ndarray, t_final: float, **kw: object) -> FleetProblem:
+    fleet = FleetModel(tuple(get_vehicle("thesis-model-2") for _ in range(tau.shape[0])))
+    n = fleet.n_agents
+    return FleetProblem(
+        FleetPlant(fleet, NoUncertainty()), ConstantThrust(tau), Reference.from_text("0", "0", "0"),
+        np.zeros((n, 3)), nu0, t_final, np.zeros((n, 3)), **kw,  # type: ignore[arg-type]
+    )  # fmt: skip
+
+
+def test_uncontrolled_vehicle_in_a_steady_current_drifts_as_the_analytic_solution() -> None:
+    """tau = 0, V along x: u_r = -V exp(-d t / m), so x(t) = V t - (m / d) V (1 - exp(-d t / m))."""
+    speed = 0.3
+    onboard = OnboardParams(current=CurrentSpec(field=ConstantCurrent(speed, 0.0)))
+    p = _problem(np.zeros((1, 3)), np.zeros((1, 3)), 60.0, onboard=onboard)
+    res = simulate(p, integrator=rk4(0.05), record_every=10)
+    m, d = p.plant.fleet.M[0, 0, 0], p.plant.fleet.D[0, 0, 0]
+    x = speed * res.t - (m / d) * speed * (1.0 - np.exp(-d * res.t / m))
+    np.testing.assert_allclose(res.eta[:, 0, 0], x, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(res.nu[:, 0, 0], speed * (1.0 - np.exp(-d * res.t / m)), rtol=0, atol=1e-8)
+    # steady state: moving with the water, lagging a particle of water by the analytic m V / d
+    decay = np.exp(-d * res.t[-1] / m)
+    assert speed * res.t[-1] - res.eta[-1, 0, 0] == pytest.approx(m * speed / d * (1 - decay), rel=1e-9)
+    np.testing.assert_allclose(res.eta[:, 0, 1:], 0.0, atol=1e-12)
+
+
+def test_estimator_finds_a_sixty_percent_loe_within_the_implied_time_noise_free() -> None:
+    """Constant surge thrust at the matching steady speed (a linear plant), 60 % LOE at t_F = 10 s."""
+    fleet_d = get_vehicle("thesis-model-2")
+    tau0, s, t_f = 3.0, 0.6, 10.0
+    fdi = FdiParams(dt=0.05)
+    est = EstimatorSpec(fdi, speed_max=0.0 + 1e-9, yaw_rate_max=1e-9)
+    fault = FaultyActuators(1, (ActuatorFault(1, (0,), "loe", t_f, s),))
+    probe = _problem(np.zeros((1, 3)), np.zeros((1, 3)), 1.0)
+    u0 = tau0 / probe.plant.fleet.D[0, 0, 0]
+    nu0 = np.array([[u0, 0.0, 0.0]])
+    p = _problem(np.array([[tau0, 0.0, 0.0]]), nu0, 60.0, actuator=fault, onboard=OnboardParams(estimator=est))
+    res = simulate(p, integrator=rk4(0.05), record_every=10)
+    assert fleet_d.name == "thesis-model-2"
+    J = np.asarray(fdi.floor)  # noise-free sensors, no uncertainty, no current: the floor (the discretisation term is ~0)
+    implied = implied_detection_time(fdi, np.array([s * tau0, 0.0, 0.0]), J)
+    detected = res.metadata["fdi_detected_at"][0]
+    assert detected - t_f == pytest.approx(implied[0], abs=fdi.dt + 1e-9)
+    iso = np.asarray(res.metadata["fdi_isolated_at"][0])
+    assert np.isfinite(iso[0]) and np.all(np.isnan(iso[1:]))  # isolated on surge only
+    assert res.metadata["fdi_severity"][0][0] == pytest.approx(s, abs=5e-3)
+
+
+_QUIET = """
+[scenario]
+name = "test/fault-free-with-sensors"
+[simulation]
+t_final = {t_final}
+dt = 0.05
+record_every = 10
+[fleet]
+vehicles = ["thesis-model-1", "thesis-model-2", "thesis-model-1"]
+initial_eta = [[6.0, 0.0, 0.0], [-3.0, 3.0, 0.0], [-3.0, -3.0, 0.0]]
+initial_nu = [[0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]
+[uncertainty]
+model = "thesis"
+frame = "body_force"
+scale = 0.2
+[graph]
+edges = [[1, 2], [2, 3]]
+pinned = "all"
+[formation]
+shape = "offsets"
+offsets = [[6.0, 0.0], [-3.0, 3.0], [-3.0, -3.0]]
+[reference]
+x = "0.5*t"
+y = "3*sin(t/40)"
+[sensing]
+enabled = true
+seed = 3
+[fdi]
+source = "estimator"
+[ftc]
+enabled = true
+"""
+
+
+def _spec(text: str) -> object:
+    import tomllib
+
+    return validate(tomllib.loads(text), "test")
+
+
+def test_no_false_alarm_in_a_fault_free_run_with_sensor_noise_at_the_design_level() -> None:
+    """Three vehicles, 240 s each (a fifth of a vehicle-hour), DVL, gyro, fixes and EKF at their defaults."""
+    from shoal.scenarios.build import build_runs
+
+    run = build_runs(_spec(_QUIET.format(t_final=240.0)), "test")[0]  # type: ignore[arg-type]
+    res = simulate(run.problem, integrator=run.integrator, record_every=run.record_every)
+    assert res.status == "ok"
+    assert np.all(np.isnan(res.metadata["fdi_detected_at"]))
+    ratio = np.asarray(res.metadata["fdi_max_ratio"])
+    assert ratio.max() < 1.0 and ratio.max() > 0.05  # no alarm, and the residual is not trivially small
+    assert res.metadata["fdi_hours"] == pytest.approx(240.0 / 3600.0, rel=1e-6)
+
+
+def test_sensors_feed_the_controller_and_change_the_run_deterministically() -> None:
+    from shoal.scenarios.build import build_runs
+
+    on = build_runs(_spec(_QUIET.format(t_final=20.0)), "test")[0]  # type: ignore[arg-type]
+    off_text = _QUIET.format(t_final=20.0).replace("enabled = true\nseed = 3", "enabled = false")
+    off = build_runs(_spec(off_text), "test")[0]  # type: ignore[arg-type]
+    a = simulate(on.problem, integrator=on.integrator, record_every=10)
+    b = simulate(on.problem, integrator=on.integrator, record_every=10)
+    c = simulate(off.problem, integrator=off.integrator, record_every=10)
+    np.testing.assert_array_equal(a.eta, b.eta)  # seeded
+    assert 1e-6 < np.max(np.abs(a.eta - c.eta)) < 1.0  # the estimate is noisy but close to the truth
+
+
+def test_bad_sections_name_the_dotted_key() -> None:
+    from shoal.scenarios.build import build_runs
+
+    base = _QUIET.format(t_final=10.0)
+    bad = {
+        "current.speed": base + '[current]\nmodel = "constant"\nspeed = -1.0\n',
+        "current.shear": base + '[current]\nmodel = "constant"\nshear = 0.1\n',
+        "sensing.dvl.sigma_mps": base.replace("seed = 3", "seed = 3\ndvl = { sigma_mps = 0.0 }"),
+        "fdi.estimator.gain": base.replace('source = "estimator"', 'source = "estimator"\nestimator = { gain = 100.0 }'),
+        "simulation.engine": base.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"'),
+    }
+    for key, text in bad.items():
+        with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+            build_runs(_spec(text), "test")  # type: ignore[arg-type]
+    run = build_runs(_spec(base), "test")[0]  # type: ignore[arg-type]
+    with pytest.raises(SimulationError, match="numpy engine only"):
+        simulate(run.problem, integrator=run.integrator, engine="simd")
+
+
+@pytest.mark.parametrize("name", CHAPTER_4)
+def test_every_chapter_4_scenario_builds_and_runs_with_the_estimator(name: str) -> None:
+    loaded = load_scenario(name)
+    changed, _ = set_values(loaded.raw, loaded.source, {"fdi.source": "estimator"}, option="--set")
+    runs = all_runs(changed)
+    assert runs and all(r.problem.has_onboard for r in runs)
+    first = runs[0]
+    p = dataclasses.replace(first.problem, t_final=21.0)
+    res = simulate(p, integrator=rk4(0.02), record_every=first.record_every)
+    assert res.status == "ok" and res.metadata["fdi_source"] == "estimator"
+    detected = np.asarray(res.metadata["fdi_detected_at"])
+    assert np.all(np.isnan(detected) | (detected >= 20.0))  # nothing before the faults start
+
+
+def test_shoal_run_writes_fdi_csv_with_either_source(tmp_path: Path) -> None:
+    """One vehicle, 70 % LOE on surge and yaw at 10 s; the model reports it 2 s late, the estimator when it sees it."""
+    cli = CliRunner()
+    for source in ("model", "estimator"):
+        out = tmp_path / source
+        r = cli.invoke(
+            app,
+            ["run", "examples/single-auv-ftc", "--set", f"fdi.source={source}", "--set", "simulation.t_final=16.0",
+             "--set", "simulation.engine=numpy", "--no-figures", "--no-report", "-q", "--plain", "-o", str(out)],
+        )  # fmt: skip
+        assert r.exit_code == 0, r.output
+        with (out / "fdi.csv").open() as fh:
+            reader = csv.DictReader(fh)
+            assert tuple(reader.fieldnames or ()) == FDI_COLUMNS
+            rows = list(reader)
+        ftc = [row for row in rows if row["case"] == "ftc"]
+        assert {row["actuator"] for row in ftc if row["fault_onset"]} == {"surge", "yaw"}
+        surge = next(row for row in ftc if row["actuator"] == "surge")
+        assert float(surge["true_severity"]) == pytest.approx(0.7)
+        if source == "model":
+            assert float(surge["detected_at"]) == pytest.approx(12.0)
+            assert float(surge["estimated_severity"]) == pytest.approx(0.7)
+        else:
+            assert 10.0 < float(surge["detected_at"]) < 12.0
+            assert 0.0 < float(surge["estimated_severity"]) < 1.0
