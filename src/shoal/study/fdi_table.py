@@ -150,3 +150,67 @@ def detection_lines(run: Any, outcome: Any) -> list[str]:
         true = "" if r["true_severity"] == "" else f" (true {r['true_severity']:.2f})"
         lines.append(f"fdi: {name}: {what} isolated at {r['isolated_at']:.2f} s, {delay:.2f} s after onset{sev}{true}")
     return lines
+
+
+#: Sweep metrics of the computed FDI, per agent and actuator (the dof axis is surge, sway, yaw).
+FDI_METRICS = (
+    "fdi_detection_delay",
+    "fdi_missed",
+    "fdi_false_alarm",
+    "fdi_false_alarms_per_hour",
+    "fdi_severity_error",
+)
+#: Their units.
+FDI_UNITS = {
+    "fdi_detection_delay": "s",
+    "fdi_missed": "1",
+    "fdi_false_alarm": "1",
+    "fdi_false_alarms_per_hour": "1/h",
+    "fdi_severity_error": "1",
+}
+
+
+def fdi_metrics(run: Any, result: Any) -> dict[str, Any]:
+    """The computed FDI against the truth of one run, each (N, 3) (agent, actuator); empty without the estimator.
+
+    * ``fdi_detection_delay``: isolation time minus onset, faulty actuators that were isolated (else NaN);
+    * ``fdi_missed``: 1 for a faulty actuator not isolated by the end, 0 if isolated, NaN if healthy;
+    * ``fdi_false_alarm``: 1 for an actuator isolated with no fault on it or before its onset, else 0;
+    * ``fdi_false_alarms_per_hour``: ``fdi_false_alarm`` per hour of the agent's fault-free operation
+      (from the end of the FDI's warm-up to its first fault onset or the end of the run; NaN if none);
+    * ``fdi_severity_error``: estimated minus true severity, isolated LOE and float faults (else NaN).
+    """
+    import numpy as np
+
+    dec = estimator_decisions(result.metadata)
+    if dec is None or result.t.size == 0:
+        return {}
+    n = run.problem.plant.fleet.n_agents
+    truth = true_faults(run.problem.actuator)
+    iso = np.asarray(dec.isolated_at, dtype=float).reshape(n, 3)
+    sev = np.asarray(dec.severity, dtype=float).reshape(n, 3)
+    onset = np.full((n, 3), np.nan)
+    true_sev = np.full((n, 3), np.nan)
+    for (agent, j), (t_f, s) in truth.items():
+        onset[agent - 1, j] = t_f
+        true_sev[agent - 1, j] = np.nan if s is None else s
+    faulty = np.isfinite(onset)
+    found = np.isfinite(iso)
+    early = found & faulty & (iso < onset)
+    delay = np.where(faulty & found & ~early, iso - onset, np.nan)
+    missed = np.where(faulty, (~found | early).astype(float), np.nan)
+    false_alarm = ((found & ~faulty) | early).astype(float)
+    t0, t_end = float(result.t[0]), float(result.t[-1])
+    warmup = float(run.problem.onboard.estimator.fdi.warmup) if run.problem.onboard is not None else 0.0
+    first = np.where(faulty.any(axis=1), np.nanmin(np.where(faulty, onset, np.inf), axis=1), t_end)
+    hours = np.maximum(first - (t0 + warmup), 0.0) / 3600.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        per_hour = np.where(hours[:, None] > 0, false_alarm / hours[:, None], np.nan)
+    severity_error = np.where(faulty & found & ~early, sev - true_sev, np.nan)
+    return {
+        "fdi_detection_delay": delay,
+        "fdi_missed": missed,
+        "fdi_false_alarm": false_alarm,
+        "fdi_false_alarms_per_hour": per_hour,
+        "fdi_severity_error": severity_error,
+    }

@@ -56,6 +56,7 @@ from shoal.scenarios.validation import validation_to_error
 from shoal.sim.batch import simulate_batch
 from shoal.sim.result import DOF_EARTH, Result
 from shoal.sim.simulate import simulate
+from shoal.study.fdi_table import fdi_metrics
 from shoal.study.runner import RunOutcome
 from shoal.study.store import SCHEMA_VERSION, STORE_FORMAT, Coded, SweepStore
 from shoal.study.store import column_value as column_value  # re-exported (it lived here)
@@ -793,6 +794,8 @@ def _execute(
         elif isinstance(m, BaseException):
             errors[i].append((run.case, run.scheme, run.label, _reason(m), wall))
         else:
+            if m and res.metadata.get("fdi_source") == "estimator":  # the computed FDI's own metrics (fdi_table.FDI_METRICS)
+                m = {**m, **fdi_metrics(run, res)}
             outcomes[i].append(RunOutcome(run.case, run.scheme, run.label, res, m, wall))
     return outcomes, errors
 

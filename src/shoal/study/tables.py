@@ -9,6 +9,7 @@ import numpy as np
 
 from shoal.metrics.definitions import team_rms
 from shoal.sim.result import DOF_EARTH, UNITS_EARTH
+from shoal.study.fdi_table import FDI_UNITS
 from shoal.study.runner import RunOutcome
 
 METRICS_COLUMNS = ("case", "scheme", "agent", "dof", "metric", "value", "unit")
@@ -35,6 +36,8 @@ def metric_unit(metric: str, dof: int, effort_signal: str = "tau_body") -> str:
     """
     if metric in TIME_METRICS:
         return "s"
+    if metric in FDI_UNITS:
+        return FDI_UNITS[metric]
     if metric in EFFORT_METRICS:
         return EFFORT_UNITS.get(effort_signal, ("", "", ""))[dof]
     return UNITS_EARTH[dof]
