@@ -13,6 +13,7 @@ import csv
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -31,7 +32,7 @@ from shoal.sim.integrators import rk4
 from shoal.sim.onboard import CurrentSpec, EstimatorSpec, OnboardParams
 from shoal.sim.plant import FleetPlant
 from shoal.sim.problem import FleetProblem
-from shoal.study.fdi_table import FDI_COLUMNS
+from shoal.study.fdi_table import FDI_COLUMNS, fdi_metrics
 from shoal.study.runner import all_runs
 from shoal.study.sweep import set_values
 from shoal.vehicles.catalog import get_vehicle
@@ -102,6 +103,13 @@ def test_estimator_finds_a_sixty_percent_loe_within_the_implied_time_noise_free(
     iso = np.asarray(res.metadata["fdi_isolated_at"][0])
     assert np.isfinite(iso[0]) and np.all(np.isnan(iso[1:]))  # isolated on surge only
     assert res.metadata["fdi_severity"][0][0] == pytest.approx(s, abs=5e-3)
+    # the sweep's metrics of the same run
+    m = fdi_metrics(SimpleNamespace(problem=p), res)
+    assert m["fdi_detection_delay"][0, 0] == pytest.approx(iso[0] - t_f)
+    np.testing.assert_array_equal(m["fdi_missed"][0], [0.0, np.nan, np.nan])
+    np.testing.assert_array_equal(m["fdi_false_alarm"][0], [0.0, 0.0, 0.0])
+    assert np.isnan(m["fdi_false_alarms_per_hour"][0, 0])  # the fault starts when the 10 s warm-up ends: no fault-free time
+    assert abs(m["fdi_severity_error"][0, 0]) < 5e-3
 
 
 _QUIET = """
@@ -210,7 +218,7 @@ def test_shoal_run_writes_fdi_csv_with_either_source(tmp_path: Path) -> None:
         out = tmp_path / source
         r = cli.invoke(
             app,
-            ["run", "examples/single-auv-ftc", "--set", f"fdi.source={source}", "--set", "simulation.t_final=16.0",
+            ["run", "examples/single-auv-ftc", "--set", f"fdi.source={source}", "--set", "simulation.t_final=13.0",
              "--set", "simulation.engine=numpy", "--no-figures", "--no-report", "-q", "--plain", "-o", str(out)],
         )  # fmt: skip
         assert r.exit_code == 0, r.output

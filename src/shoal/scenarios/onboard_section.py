@@ -44,6 +44,10 @@ from shoal.sensing.ekf import EkfParams
 from shoal.sensing.params import DvlParams, HeadingParams, PositionFixParams, SensorSuite
 from shoal.sim.onboard import CurrentSpec, EstimatorSpec, OnboardParams, SensingSpec
 
+#: Which EKF updates a run gates by default: the position fixes, the only sensor with outliers
+#: (gating the DVL, gyro and compass only risks locking the filter out during hard manoeuvres).
+WIRED_GATES = (True, False, False, False)
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
@@ -122,6 +126,9 @@ class NavigationKeys(_Strict):
     rate_sigma: float | None = None
     initial_sigma: list[float] | None = Field(None, description="Initial std of x, y, psi, u, v, r")
     model_input: bool | None = Field(None, description="Predict with the nominal model and the commanded thrust (default true)")
+    gated: list[bool] | None = Field(
+        None, description="Gate position, heading, velocity, rate updates (default: position fixes only, the only outliers)"
+    )
 
 
 class SensingSection(_Strict):
@@ -202,6 +209,7 @@ def sensing_spec(section: SensingSection, source: str) -> SensingSpec | None:
         model_input = bool(nav.pop("model_input", True))
         if "accel_psd" in nav:
             nav["accel_psd"] = tuple(nav["accel_psd"])
+        nav["gated"] = tuple(nav.get("gated", WIRED_GATES))
         base = EkfParams.matching(suite)
         ekf = EkfParams(**{**base.__dict__, **nav})
     except ScenarioError as exc:

@@ -68,6 +68,11 @@ class EkfParams:
         Measurement standard deviations the filter assumes (m, rad, m/s, rad/s).
     gate_1dof, gate_2dof
         Chi-square gates on the normalised innovation (default: the 0.999 quantiles).
+    gated
+        Which updates are gated, in the order position, heading, velocity, rate (default:
+        all).  An update that is not gated is always used: right for a sensor without
+        outliers, whose rejected samples would otherwise lock the filter out once its
+        prediction has drifted (the gate test then fails on every later sample).
     """
 
     accel_psd: tuple[float, float, float] = (1e-4, 1e-4, 1e-5)
@@ -77,8 +82,12 @@ class EkfParams:
     rate_sigma: float = 0.002
     gate_1dof: float = CHI2_999[0]
     gate_2dof: float = CHI2_999[1]
+    gated: tuple[bool, bool, bool, bool] = (True, True, True, True)
 
     def __post_init__(self) -> None:
+        if len(self.gated) != 4:
+            raise ScenarioError(f"needs four booleans (position, heading, velocity, rate), got {self.gated!r}",
+                                key="navigation.gated")  # fmt: skip
         if len(self.accel_psd) != 3 or any(not (np.isfinite(q) and q >= 0) for q in self.accel_psd):
             raise ScenarioError(f"must be three numbers >= 0, got {self.accel_psd!r}", key="navigation.accel_psd")
         for name in ("position_sigma", "heading_sigma", "velocity_sigma", "rate_sigma", "gate_1dof", "gate_2dof"):
@@ -252,16 +261,16 @@ def ekf_step(
     x, P = ekf_predict(params, x, P, dt, accel)
     nis = np.zeros((x.shape[0], 4))
     acc = np.zeros((x.shape[0], 4), dtype=bool)
-    x, P, nis[:, 0], acc[:, 0] = ekf_update(
-        x, P, meas.position, IDX_POSITION, params.position_sigma, meas.position_valid, params.gate_2dof
-    )
+    g1, g2 = params.gate_1dof, params.gate_2dof
+    gates = [g if on else np.inf for g, on in zip((g2, g1, g2, g1), params.gated, strict=True)]
+    x, P, nis[:, 0], acc[:, 0] = ekf_update(x, P, meas.position, IDX_POSITION, params.position_sigma, meas.position_valid,
+                                            gates[0])  # fmt: skip
     x, P, nis[:, 1], acc[:, 1] = ekf_update(
-        x, P, meas.heading[:, None], IDX_HEADING, params.heading_sigma, meas.heading_valid, params.gate_1dof, angle=True
+        x, P, meas.heading[:, None], IDX_HEADING, params.heading_sigma, meas.heading_valid, gates[1], angle=True
     )
-    x, P, nis[:, 2], acc[:, 2] = ekf_update(
-        x, P, meas.velocity, IDX_VELOCITY, params.velocity_sigma, meas.velocity_valid, params.gate_2dof
-    )
+    x, P, nis[:, 2], acc[:, 2] = ekf_update(x, P, meas.velocity, IDX_VELOCITY, params.velocity_sigma, meas.velocity_valid,
+                                            gates[2])  # fmt: skip
     x, P, nis[:, 3], acc[:, 3] = ekf_update(
-        x, P, meas.yaw_rate[:, None], IDX_RATE, params.rate_sigma, meas.yaw_rate_valid, params.gate_1dof
+        x, P, meas.yaw_rate[:, None], IDX_RATE, params.rate_sigma, meas.yaw_rate_valid, gates[3]
     )
     return x, P, EkfDiagnostics(nis=nis, accepted=acc)
