@@ -236,3 +236,11 @@ def test_shoal_run_writes_fdi_csv_with_either_source(tmp_path: Path) -> None:
         else:
             assert 10.0 < float(surge["detected_at"]) < 12.0
             assert 0.0 < float(surge["estimated_severity"]) < 1.0
+
+
+def test_the_estimator_overlay_turns_on_the_computed_fdi_and_the_sensors() -> None:
+    loaded = load_scenario("thesis/4.3.2", overlays=["overlays/fdi-estimator"])
+    assert loaded.spec.fdi.source == "estimator" and loaded.spec.sensing.enabled
+    plain = load_scenario("thesis/4.3.2")
+    assert plain.spec.fdi.source == "model" and not plain.spec.sensing.enabled
+    assert not any(r.problem.has_onboard for r in all_runs(plain))  # off by default: today's runs
