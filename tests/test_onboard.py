@@ -195,6 +195,9 @@ def test_bad_sections_name_the_dotted_key() -> None:
     run = build_runs(_spec(base), "test")[0]  # type: ignore[arg-type]
     with pytest.raises(SimulationError, match="numpy engine only"):
         simulate(run.problem, integrator=run.integrator, engine="simd")
+    from shoal.sim.cold_start import planned_kernel
+
+    assert planned_kernel(dataclasses.replace(run.problem, t_final=1e4), run.integrator) is None  # no compile notice
 
 
 @pytest.mark.parametrize("name", CHAPTER_4)
