@@ -157,7 +157,7 @@ class EstimatorSection(_Strict):
     design_current: float | None = Field(None, ge=0, description="Current speed the threshold allows for (default: [current]'s)")
     speed_max: float = Field(2.0, gt=0, description="Bound on |u|, |v| (m/s) for the threshold")
     yaw_rate_max: float = Field(0.5, gt=0, description="Bound on |r| (rad/s) for the threshold")
-    max_severity: float = Field(0.95, gt=0, lt=1, description="Largest severity estimate the controller is given")
+    max_severity: float = Field(0.8, gt=0, lt=1, description="Largest severity estimate the controller is given")
 
 
 def _err(exc: ScenarioError, source: str) -> ScenarioError:

@@ -110,7 +110,7 @@ class EstimatorSpec:
     design_current: float = 0.0
     speed_max: float = 2.0
     yaw_rate_max: float = 0.5
-    max_severity: float = 0.95
+    max_severity: float = 0.8
 
 
 @dataclass(frozen=True)
