@@ -12,6 +12,7 @@ drawn again in this process, so the caller sees the real exception.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
@@ -35,6 +36,7 @@ def default_workers(n_jobs: int) -> int:
 
 
 def _child(job: Callable[[], Any]) -> None:
+    gc.disable()  # one figure, then os._exit: cyclic collection passes would only cost time
     try:
         job()
     except BaseException:  # reported through the exit status; the parent draws it again

@@ -16,6 +16,7 @@ the real exception.  Nothing here prints.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import pickle
@@ -95,14 +96,20 @@ def _warm_imports(parts: Sequence[str]) -> None:
         fig.savefig(io.BytesIO(), format="png", dpi=20)
 
 
-def _helper(conn: Any, out_dir: Path, parts: Sequence[str]) -> None:
-    """The helper process: warm the imports, wait for the runs, write the parts, say which are done."""
+def _helper(conn: Any, parts: Sequence[str]) -> None:
+    """The helper process: warm the imports, wait for the runs, write the parts, say which are done.
+
+    After the imports the collector's generations are frozen: the objects of the imported modules
+    are never scanned again (about a tenth of the figures' CPU time was cyclic collection passes
+    over them), and the figure workers forked later inherit that.
+    """
     try:
         _warm_imports(parts)
+        gc.freeze()
         message = conn.recv_bytes()
         if not message:  # the caller gave up (interrupted, or an error before the outputs)
             os._exit(0)
-        parts, outcomes, spec, contexts = pickle.loads(message)
+        out_dir, parts, outcomes, spec, contexts = pickle.loads(message)
         write_parts(out_dir, parts, outcomes, spec, contexts, done=lambda part: conn.send_bytes(part.encode()))
     except BaseException:  # reported by the missing "done" messages; the caller writes the rest itself
         os._exit(1)
@@ -115,7 +122,8 @@ class OutputHelper:
     Parameters
     ----------
     out_dir
-        The run directory.
+        The run directory (None: not known yet; set :attr:`out_dir` before :meth:`finish`, so that
+        the helper can be forked before the scenario is even loaded).
     parts
         The parts it will probably write (:data:`PARTS`); it imports only what they need.
     enabled
@@ -123,7 +131,7 @@ class OutputHelper:
         writes in the calling process.
     """
 
-    def __init__(self, out_dir: Path, *, enabled: bool = True, parts: Sequence[str] = PARTS) -> None:
+    def __init__(self, out_dir: Path | None, *, enabled: bool = True, parts: Sequence[str] = PARTS) -> None:
         self.out_dir = out_dir
         self._proc: Any = None
         self._conn: Any = None
@@ -132,7 +140,7 @@ class OutputHelper:
             ctx = multiprocessing.get_context("fork")
             mine, theirs = ctx.Pipe(duplex=True)
             # not a daemon: daemons may not fork, and the helper forks the figure workers (close() stops it)
-            self._proc = ctx.Process(target=_helper, args=(theirs, out_dir, tuple(parts)), daemon=False)
+            self._proc = ctx.Process(target=_helper, args=(theirs, tuple(parts)), daemon=False)
             self._proc.start()
             theirs.close()
             self._conn = mine
@@ -144,14 +152,18 @@ class OutputHelper:
 
     def finish(self, parts: Sequence[str], outcomes: Sequence[RunOutcome], spec: MetricSpec, contexts: CaseContexts) -> None:
         """Write ``parts`` of the run directory (through the helper where there is one); return when done."""
+        out_dir = self.out_dir
+        if out_dir is None:
+            raise ValueError("OutputHelper.finish: out_dir is not set")
         if self._proc is None or not parts:
             self.close()
-            write_parts(self.out_dir, parts, outcomes, spec, contexts)
+            write_parts(out_dir, parts, outcomes, spec, contexts)
             return
         done: set[str] = set()
         try:
             self._sent = True
-            self._conn.send_bytes(pickle.dumps((list(parts), list(outcomes), spec, list(contexts)), protocol=5))
+            message = (out_dir, list(parts), list(outcomes), spec, list(contexts))
+            self._conn.send_bytes(pickle.dumps(message, protocol=5))
             while len(done) < len(parts):
                 done.add(self._conn.recv_bytes().decode())
         except (EOFError, OSError):  # the helper failed: what it did not finish is written below
@@ -160,7 +172,7 @@ class OutputHelper:
             self.close()
         rest = [p for p in parts if p not in done]
         if rest:
-            write_parts(self.out_dir, rest, outcomes, spec, contexts)
+            write_parts(out_dir, rest, outcomes, spec, contexts)
 
     def close(self) -> None:
         """Stop the helper (if it still runs); it writes nothing more."""

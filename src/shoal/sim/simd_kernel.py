@@ -12,13 +12,14 @@ addresses and vectorises every lane loop.  The lane-loop trip count ``W``
 into scalar code before its vectoriser sees them.
 
 :func:`build` compiles the kernel lazily (or loads it from numba's disk cache):
-``_k_many`` runs every chunk in parallel (``prange``), ``_k_chunk`` the whole rk4
-time loop of one chunk; the ``_k_*`` helpers are inlined into it.
+``_k_many`` runs every chunk in parallel (``prange``) without the GIL, ``_k_chunk`` the
+whole rk4 time loop of one chunk; the ``_k_*`` helpers are inlined into it.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -35,6 +36,7 @@ LW = 8
 
 _FLAGS = frozenset({"contract", "arcp", "nsz", "afn"})
 _KERNEL: Callable[..., Any] | None = None
+_BUILD_LOCK = threading.Lock()  # two threads (the sweep's pipelined chunks) may ask for the kernel at once
 
 
 # Fields of a row of the state array S (each LW lanes wide).
@@ -502,6 +504,13 @@ def _compile_noalias(dispatcher: Any) -> bool:
 
 def build() -> Callable[..., Any]:
     """Compile (or load from numba's disk cache) the parallel kernel; imports numba lazily."""
+    if _KERNEL is not None:
+        return _KERNEL
+    with _BUILD_LOCK:
+        return _build_locked()
+
+
+def _build_locked() -> Callable[..., Any]:
     global _KERNEL
     if _KERNEL is not None:
         return _KERNEL
@@ -518,5 +527,6 @@ def build() -> Callable[..., Any]:
     _compile_noalias(chunk)
     g["_k_chunk"] = chunk
     g["prange"] = numba.prange
-    _KERNEL = numba.njit(cache=True, error_model="numpy", fastmath=flags, parallel=True)(g["_k_many"])
+    # nogil: a caller may run Python (the previous chunk's metrics) in another thread meanwhile
+    _KERNEL = numba.njit(cache=True, error_model="numpy", fastmath=flags, parallel=True, nogil=True)(g["_k_many"])
     return _KERNEL

@@ -51,6 +51,7 @@ layout, chunking or thread count.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -272,6 +273,12 @@ def _unc(model: object) -> tuple[float, float]:
     return 0.0, 0.0
 
 
+#: One SIMD kernel call at a time in this process.  The kernel releases the GIL and uses every
+#: core, so a second thread (the sweep's next chunk) does its Python work meanwhile and waits
+#: here for its kernel call; two calls at once would only share the cores.
+_KERNEL_LOCK = threading.Lock()
+
+
 def _threads() -> int:
     import numba
 
@@ -453,6 +460,12 @@ class _Layout:
             self.where += [(c, j * rp, 0) for j in range(len(g))]
         self._graph(laps, n)
 
+    def lane_major(self, rec: FloatArray) -> FloatArray:
+        """A chunk's ``(m, R, NREC, LW)`` records as :meth:`take` reads them: lanes layout, one
+        ``(LW, m, R, NREC)`` copy (a single pass over the records instead of one strided gather per
+        lane, which read every cache line LW times); slots layout, ``rec`` itself."""
+        return np.ascontiguousarray(np.moveaxis(rec, 3, 0)) if self.mode == "lanes" else rec
+
     def _graph(self, laps: list[FloatArray], n: int) -> None:
         nc, R = self.n_chunks, max(self.rows)
         if self.mode == "lanes":
@@ -512,10 +525,11 @@ class _Layout:
 
     def take(self, rec: FloatArray, b: int) -> list[FloatArray]:
         """Problem b's records (0 eta, 1 nu, 2 tau, 3 z1d, 4 z1d_dot, 5 u), each ``(m, n, 3)``, from its
-        chunk's ``(m, R, NREC, LW)`` record array ``rec``."""
+        chunk's ``(m, R, NREC, LW)`` record array ``rec`` (lanes layout: its :meth:`lane_major` copy
+        ``(LW, m, R, NREC)``, so that each problem's block is contiguous and taken without a copy)."""
         _, r0, lane = self.where[b]
         if self.mode == "lanes":
-            blk = np.ascontiguousarray(rec[:, :, :, lane])  # (m, n, NREC): one copy for all fields
+            blk = rec[lane]  # (m, n, NREC), contiguous
             return [blk[:, :, 3 * f : 3 * f + 3] for f in range(NREC // 3)]
         rp = -(-self.n // LW)
         if rp == 1:  # strided views, not copies: the records of a single run are ~11 MB at every-step recording
@@ -580,16 +594,23 @@ def _run_group(
     out_div = np.full((nc, R * LW), -1, dtype=np.int64)
     timings["prepare"] += time.perf_counter() - t_prep
 
+    import numba
+
     t_k = time.perf_counter()
-    kernel(
-        lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
-        lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
-        int(second), int(vec), same, lay.PAR, nx, REC, RT, RL, out_rec, out_div, LW,
-    )  # fmt: skip
+    # chunk size 1: the threads take the kernel's chunks one by one, so a thread that shares its core
+    # with another thread's Python work does fewer chunks instead of holding up the others
+    with _KERNEL_LOCK, numba.parallel_chunksize(1):
+        kernel(
+            lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
+            lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
+            int(second), int(vec), same, lay.PAR, nx, REC, RT, RL, out_rec, out_div, LW,
+        )  # fmt: skip
     timings["kernel"] += time.perf_counter() - t_k
 
     t_r = time.perf_counter()
-    recs = [REC[cc, : n_rec * lay.rows[cc] * NREC * LW].reshape(n_rec, lay.rows[cc], NREC, LW) for cc in range(nc)]
+    recs = [
+        lay.lane_major(REC[cc, : n_rec * lay.rows[cc] * NREC * LW].reshape(n_rec, lay.rows[cc], NREC, LW)) for cc in range(nc)
+    ]
     leads = [RL[cc, : n_rec * lay.n_lr[cc] * 3 * LW].reshape(n_rec, int(lay.n_lr[cc]), 3, LW) for cc in range(nc)]
     meta: dict[str, object] = {"integrator": integ.name, "dt": integ.dt, "record_every": record_every}
     for b, k in enumerate(idx):
@@ -602,7 +623,7 @@ def _run_group(
             status = "diverged"
             t_div = float(times[out_div[cc, q] + 1])
             message = divergence_message(threshold, t_div)
-        eta, nu, tau, z1d, z1d_dot, u = lay.take(recs[cc][:m], b)
+        eta, nu, tau, z1d, z1d_dot, u = lay.take(recs[cc][:, :m] if lay.mode == "lanes" else recs[cc][:m], b)
         results[k] = Result(
             scheme=str(p.controller.scheme),
             t=RT[cc, :m].copy(),

@@ -36,6 +36,7 @@ import re
 import time
 import tomllib
 import traceback
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -955,8 +956,7 @@ class _Backend:
 
     def run(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
         if self.kind == "sequential":
-            for c in chunks:
-                yield execute_chunk(c)
+            yield from self._run_pipelined(chunks)
             return
         if self.kind == "dask":
             yield from self._run_dask(chunks)
@@ -976,6 +976,29 @@ class _Backend:
                 self.failures += [(t.run_id, f"{type(exc).__name__}: {exc}") for t in futures[fut]]
                 continue
             yield fut.result()
+
+    def _run_pipelined(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
+        """The chunks in this process, in order, two at a time in two threads.
+
+        The batched engine's kernel releases the GIL and takes every core, one call at a time; while
+        one chunk is in the kernel, the other is prepared or has its results, metrics and rows built
+        (Python, single-threaded), so those no longer wait for the kernel nor the kernel for them.
+        Each chunk's numbers are those it gets alone, and the records come back in chunk order.
+        """
+        if len(chunks) < 2:
+            for c in chunks:
+                yield execute_chunk(c)
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._executor = ThreadPoolExecutor(max_workers=PIPELINE_DEPTH, thread_name_prefix="shoal-sweep")
+        pending: deque[Any] = deque()
+        for c in chunks:
+            pending.append(self._executor.submit(execute_chunk, c))
+            if len(pending) == PIPELINE_DEPTH:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
 
     def _run_dask(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
         try:
@@ -999,7 +1022,7 @@ class _Backend:
     def close(self, interrupted: bool) -> None:
         if self._executor is not None:
             if interrupted:
-                for p in list(getattr(self._executor, "_processes", {}).values()):
+                for p in list((getattr(self._executor, "_processes", None) or {}).values()):
                     p.terminate()
             self._executor.shutdown(wait=not interrupted, cancel_futures=True)
             self._executor = None
@@ -1030,10 +1053,13 @@ class SweepReport:
 #: progress(runs finished (incl. resumed), total runs, latest chunk's record or None)
 SweepProgress = Callable[[int, int, RunRecord | None], None]
 
+#: Chunks in flight in the sequential backend (one in the kernel, one in Python; see ``_Backend._run_pipelined``).
+PIPELINE_DEPTH = 2
 #: Simulations per chunk that ``chunk_size=None`` aims at (enough to fill the batched engine's lanes and threads).
 AUTO_CHUNK_PROBLEMS = 128
-#: Memory for one chunk's recorded trajectories that ``chunk_size=None`` stays within (bytes).
-AUTO_CHUNK_BYTES = 1 << 30
+#: Memory for one chunk's recorded trajectories that ``chunk_size=None`` stays within (bytes; two
+#: chunks are in flight at once, :data:`PIPELINE_DEPTH`).
+AUTO_CHUNK_BYTES = 1 << 29
 _RECORDED_ARRAYS = 9  # (T, N, 3) arrays of a Result (eta, nu, tau, tau_applied, z1d, z1d_dot, u, and kernel buffers)
 
 
