@@ -38,41 +38,14 @@ def run_cmd(
     Exit codes: 0 all runs finished, 2 invalid input, 3 a run diverged
     (its status and time are in runs.csv), 130 interrupted (finished runs kept).
     """
-    from shoal.report.background import OutputHelper
+    from shoal.io.outputs import OutputDirError, prepare_output_dir
+    from shoal.scenarios.loader import load_scenario
+    from shoal.study.runner import all_runs
 
     try:
         mode = output_mode(plain, as_json)
     except ValueError as exc:
         raise fail(str(exc)) from None
-    # forked first: it imports matplotlib and xarray while this process loads the scenario and the kernels
-    # and simulates; stopped again beside a cold compile, where ~1 s of overlap is not worth it and paired
-    # cold runs measured slower
-    parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
-    helper = OutputHelper(None, parts=parts)
-    try:
-        _run_cmd(scenario, out, helper, figures=figures, report=report, quiet=quiet, force=force, mode=mode, set_=set_)
-    finally:
-        helper.close()
-
-
-def _run_cmd(
-    scenario: str,
-    out: Path | None,
-    helper: Any,
-    *,
-    figures: bool,
-    report: bool,
-    quiet: bool,
-    force: bool,
-    mode: OutputMode,
-    set_: list[str] | None,
-) -> None:
-    """Load ``scenario``, prepare the output directory and run it (see :func:`run_cmd`)."""
-    from shoal.io.outputs import OutputDirError, prepare_output_dir
-    from shoal.scenarios.loader import load_scenario
-    from shoal.sim.cold_start import cold_start_notice
-    from shoal.study.runner import all_runs
-
     try:
         loaded = load_scenario(scenario)
         if set_:
@@ -85,13 +58,21 @@ def _run_cmd(
         prepare_output_dir(out_dir, force=force)
     except OutputDirError as exc:
         raise fail(str(exc)) from None
+    from shoal.report.background import OutputHelper
+    from shoal.sim.cold_start import cold_start_notice
+
     console = _console()
     notice = cold_start_notice(runs)
     if notice:
-        helper.close()
         console.print(notice, markup=False)
-    helper.out_dir = out_dir
-    _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode)
+    # forked now, before the kernels load: it imports matplotlib and xarray while the runs simulate (not
+    # beside a cold compile, where ~1 s of overlap is not worth it and paired cold runs measured slower)
+    parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
+    helper = OutputHelper(out_dir, enabled=notice is None, parts=parts)
+    try:
+        _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode)
+    finally:
+        helper.close()
 
 
 def _run_and_write(

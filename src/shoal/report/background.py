@@ -96,7 +96,7 @@ def _warm_imports(parts: Sequence[str]) -> None:
         fig.savefig(io.BytesIO(), format="png", dpi=20)
 
 
-def _helper(conn: Any, parts: Sequence[str]) -> None:
+def _helper(conn: Any, out_dir: Path, parts: Sequence[str]) -> None:
     """The helper process: warm the imports, wait for the runs, write the parts, say which are done.
 
     After the imports the collector's generations are frozen: the objects of the imported modules
@@ -109,7 +109,7 @@ def _helper(conn: Any, parts: Sequence[str]) -> None:
         message = conn.recv_bytes()
         if not message:  # the caller gave up (interrupted, or an error before the outputs)
             os._exit(0)
-        out_dir, parts, outcomes, spec, contexts = pickle.loads(message)
+        parts, outcomes, spec, contexts = pickle.loads(message)
         write_parts(out_dir, parts, outcomes, spec, contexts, done=lambda part: conn.send_bytes(part.encode()))
     except BaseException:  # reported by the missing "done" messages; the caller writes the rest itself
         os._exit(1)
@@ -122,8 +122,7 @@ class OutputHelper:
     Parameters
     ----------
     out_dir
-        The run directory (None: not known yet; set :attr:`out_dir` before :meth:`finish`, so that
-        the helper can be forked before the scenario is even loaded).
+        The run directory.
     parts
         The parts it will probably write (:data:`PARTS`); it imports only what they need.
     enabled
@@ -131,7 +130,7 @@ class OutputHelper:
         writes in the calling process.
     """
 
-    def __init__(self, out_dir: Path | None, *, enabled: bool = True, parts: Sequence[str] = PARTS) -> None:
+    def __init__(self, out_dir: Path, *, enabled: bool = True, parts: Sequence[str] = PARTS) -> None:
         self.out_dir = out_dir
         self._proc: Any = None
         self._conn: Any = None
@@ -140,7 +139,7 @@ class OutputHelper:
             ctx = multiprocessing.get_context("fork")
             mine, theirs = ctx.Pipe(duplex=True)
             # not a daemon: daemons may not fork, and the helper forks the figure workers (close() stops it)
-            self._proc = ctx.Process(target=_helper, args=(theirs, tuple(parts)), daemon=False)
+            self._proc = ctx.Process(target=_helper, args=(theirs, out_dir, tuple(parts)), daemon=False)
             self._proc.start()
             theirs.close()
             self._conn = mine
@@ -152,18 +151,14 @@ class OutputHelper:
 
     def finish(self, parts: Sequence[str], outcomes: Sequence[RunOutcome], spec: MetricSpec, contexts: CaseContexts) -> None:
         """Write ``parts`` of the run directory (through the helper where there is one); return when done."""
-        out_dir = self.out_dir
-        if out_dir is None:
-            raise ValueError("OutputHelper.finish: out_dir is not set")
         if self._proc is None or not parts:
             self.close()
-            write_parts(out_dir, parts, outcomes, spec, contexts)
+            write_parts(self.out_dir, parts, outcomes, spec, contexts)
             return
         done: set[str] = set()
         try:
             self._sent = True
-            message = (out_dir, list(parts), list(outcomes), spec, list(contexts))
-            self._conn.send_bytes(pickle.dumps(message, protocol=5))
+            self._conn.send_bytes(pickle.dumps((list(parts), list(outcomes), spec, list(contexts)), protocol=5))
             while len(done) < len(parts):
                 done.add(self._conn.recv_bytes().decode())
         except (EOFError, OSError):  # the helper failed: what it did not finish is written below
@@ -172,7 +167,7 @@ class OutputHelper:
             self.close()
         rest = [p for p in parts if p not in done]
         if rest:
-            write_parts(out_dir, rest, outcomes, spec, contexts)
+            write_parts(self.out_dir, rest, outcomes, spec, contexts)
 
     def close(self) -> None:
         """Stop the helper (if it still runs); it writes nothing more."""
