@@ -25,12 +25,14 @@ It prints, from one run of this script:
 and the ratios (b)/(a) and (c)/(a) against the faster of the two bare timings
 (target: (b) within 2x of (a), and under 5 s for 1000 runs), with the CPU
 model.  ``--repeat R`` interleaves (a) and (b) R times and keeps the best of
-each (the machine may be shared).
+each (the machine may be shared).  ``--baseline SRC`` also times (b) with
+another source tree first on ``PYTHONPATH`` (an earlier commit's ``src``),
+interleaved, and prints the ratio.
 
 Usage::
 
     PYTHONPATH=src python benchmarks/bench_sweep.py [--runs 1000] [--schemes semi_desired|all] [--workers 1]
-        [--record-every N] [--repeat R]
+        [--record-every N] [--repeat R] [--baseline SRC]
 """
 
 from __future__ import annotations
@@ -114,6 +116,9 @@ def main() -> None:
     )
     ap.add_argument("--repeat", type=int, default=1, help="interleaved repetitions of (a) and (b); best of each")
     ap.add_argument("--skip-in-process", action="store_true", help="leave out (c)")
+    ap.add_argument(
+        "--baseline", type=Path, default=None, help="another src/ tree: time (b) with it too, interleaved, and print the ratio"
+    )
     args = ap.parse_args()
 
     raw = scenario(args.schemes)
@@ -137,7 +142,8 @@ def main() -> None:
         simulate_batch(probs[: min(len(probs), 16)], first.integrator, first.record_every, first.divergence_threshold)
         plan = plan_sweep(raw, source, [], args.runs, args.seed)
         chunk = auto_chunk_size(plan, args.runs) * max(len(plan.tasks[0].pairs), 1)
-        t_one, t_chunked, t_cli = math.inf, math.inf, math.inf
+        t_one, t_chunked, t_cli, t_base = math.inf, math.inf, math.inf, math.inf
+        cpu_base = math.inf
         cpu_one, cpu_chunked, cpu_cli = math.inf, math.inf, math.inf
         for rep in range(args.repeat):
             stats: dict[str, float] = {}
@@ -157,6 +163,22 @@ def main() -> None:
             if proc.returncode != 0:
                 print(proc.stdout, proc.stderr, sep="\n")
                 raise SystemExit(f"shoal sweep exited {proc.returncode}")
+            if args.baseline is not None:
+                env = {
+                    **os.environ,
+                    "PYTHONPATH": os.pathsep.join([str(args.baseline.resolve()), os.environ.get("PYTHONPATH", "")]),
+                }
+                base_cmd = [
+                    *cmd[: cmd.index("--out") + 1],
+                    str(Path(tmp) / f"store-baseline-{rep}"),
+                    *cmd[cmd.index("--out") + 2 :],
+                ]
+                t0, c0 = time.perf_counter(), _children_cpu()
+                proc = subprocess.run(base_cmd, capture_output=True, text=True, check=False, env=env)
+                t_base, cpu_base = min(t_base, time.perf_counter() - t0), min(cpu_base, _children_cpu() - c0)
+                if proc.returncode != 0:
+                    print(proc.stdout, proc.stderr, sep="\n")
+                    raise SystemExit(f"shoal sweep (baseline) exited {proc.returncode}")
         detail = ", ".join(f"{k} {v:.2f}" for k, v in stats.items() if k != "throughput")
         t_bare = min(t_one, t_chunked)
         best = f" (best of {args.repeat})" if args.repeat > 1 else ""
@@ -168,6 +190,11 @@ def main() -> None:
             f"(b) shoal sweep (subprocess, end to end): {t_cli:7.2f} ({cpu_cli:6.2f})  -> (b)/(a) = "
             f"{t_cli / t_bare:.2f}x wall, {cpu_cli / cpu_bare:.2f}x CPU (target <= 2x)"
         )
+        if args.baseline is not None:
+            print(
+                f"    the same with --baseline {args.baseline}: {t_base:7.2f} ({cpu_base:6.2f})  -> this/baseline "
+                f"{t_cli / t_base:.2f}x wall, {cpu_cli / cpu_base:.2f}x CPU"
+            )
         del probs
 
         # (c) the same sweep in this process, warm
