@@ -33,6 +33,7 @@ import json
 import math
 import os
 import re
+import threading
 import time
 import tomllib
 import traceback
@@ -769,6 +770,13 @@ def _metrics_all(
     return [o for o in out if o is not None]
 
 
+#: Chunks in flight in the sequential backend (one in the engine, one in Python; see ``_Backend._run_pipelined``).
+PIPELINE_DEPTH = 2
+#: One chunk in the engine at a time: the engine's kernel takes every core, and the kernels' lazy
+#: compilation (or cache load) on first use is not meant to be entered from two threads at once.
+_ENGINE_LOCK = threading.Lock()
+
+
 def _execute(
     tasks: Sequence[RunTask], n_threads: int | None = None
 ) -> tuple[list[list[RunOutcome]], list[list[tuple[str, str, str, str, float]]]]:
@@ -777,7 +785,8 @@ def _execute(
     prepared = _prepare(tasks)
     flat = [(i, run) for i, p in enumerate(prepared) for run in p.runs]
     prep_share = (time.perf_counter() - t0) / max(len(flat), 1)
-    sims = _simulate_all([r for _, r in flat], n_threads)
+    with _ENGINE_LOCK:
+        sims = _simulate_all([r for _, r in flat], n_threads)
     ok = [k for k, (res, _) in enumerate(sims) if isinstance(res, Result) and res.status == "ok"]
     t1 = time.perf_counter()
     threads = n_threads if n_threads is not None else (os.cpu_count() or 1)
@@ -980,9 +989,10 @@ class _Backend:
     def _run_pipelined(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
         """The chunks in this process, in order, two at a time in two threads.
 
-        The batched engine's kernel releases the GIL and takes every core, one call at a time; while
-        one chunk is in the kernel, the other is prepared or has its results, metrics and rows built
-        (Python, single-threaded), so those no longer wait for the kernel nor the kernel for them.
+        The batched engine's kernel releases the GIL and takes every core, one chunk in the engine at
+        a time (``_ENGINE_LOCK``); while one chunk is there, the other is prepared or has its metrics
+        and rows built (Python, single-threaded), so those no longer wait for the kernel nor the
+        kernel for them.
         Each chunk's numbers are those it gets alone, and the records come back in chunk order.
         """
         if len(chunks) < 2:
@@ -1053,8 +1063,7 @@ class SweepReport:
 #: progress(runs finished (incl. resumed), total runs, latest chunk's record or None)
 SweepProgress = Callable[[int, int, RunRecord | None], None]
 
-#: Chunks in flight in the sequential backend (one in the kernel, one in Python; see ``_Backend._run_pipelined``).
-PIPELINE_DEPTH = 2
+
 #: Simulations per chunk that ``chunk_size=None`` aims at (enough to fill the batched engine's lanes and threads).
 AUTO_CHUNK_PROBLEMS = 128
 #: Memory for one chunk's recorded trajectories that ``chunk_size=None`` stays within (bytes; two
