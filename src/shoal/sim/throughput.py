@@ -594,12 +594,8 @@ def _run_group(
     out_div = np.full((nc, R * LW), -1, dtype=np.int64)
     timings["prepare"] += time.perf_counter() - t_prep
 
-    import numba
-
     t_k = time.perf_counter()
-    # chunk size 1: the threads take the kernel's chunks one by one, so a thread that shares its core
-    # with another thread's Python work does fewer chunks instead of holding up the others
-    with _KERNEL_LOCK, numba.parallel_chunksize(1):
+    with _KERNEL_LOCK:
         kernel(
             lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
             lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
