@@ -16,6 +16,7 @@ the real exception.  Nothing here prints.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import pickle
@@ -96,9 +97,15 @@ def _warm_imports(parts: Sequence[str]) -> None:
 
 
 def _helper(conn: Any, out_dir: Path, parts: Sequence[str]) -> None:
-    """The helper process: warm the imports, wait for the runs, write the parts, say which are done."""
+    """The helper process: warm the imports, wait for the runs, write the parts, say which are done.
+
+    After the imports the collector's generations are frozen: the objects of the imported modules
+    are never scanned again (about a tenth of the figures' CPU time was cyclic collection passes
+    over them), and the figure workers forked later inherit that.
+    """
     try:
         _warm_imports(parts)
+        gc.freeze()
         message = conn.recv_bytes()
         if not message:  # the caller gave up (interrupted, or an error before the outputs)
             os._exit(0)

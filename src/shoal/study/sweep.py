@@ -33,9 +33,11 @@ import json
 import math
 import os
 import re
+import threading
 import time
 import tomllib
 import traceback
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -769,6 +771,13 @@ def _metrics_all(
     return [o for o in out if o is not None]
 
 
+#: Chunks in flight in the sequential backend (one in the engine, one in Python; see ``_Backend._run_pipelined``).
+PIPELINE_DEPTH = 2
+#: One chunk in the engine at a time: the engine's kernel takes every core, and the kernels' lazy
+#: compilation (or cache load) on first use is not meant to be entered from two threads at once.
+_ENGINE_LOCK = threading.Lock()
+
+
 def _execute(
     tasks: Sequence[RunTask], n_threads: int | None = None
 ) -> tuple[list[list[RunOutcome]], list[list[tuple[str, str, str, str, float]]]]:
@@ -777,7 +786,8 @@ def _execute(
     prepared = _prepare(tasks)
     flat = [(i, run) for i, p in enumerate(prepared) for run in p.runs]
     prep_share = (time.perf_counter() - t0) / max(len(flat), 1)
-    sims = _simulate_all([r for _, r in flat], n_threads)
+    with _ENGINE_LOCK:
+        sims = _simulate_all([r for _, r in flat], n_threads)
     ok = [k for k, (res, _) in enumerate(sims) if isinstance(res, Result) and res.status == "ok"]
     t1 = time.perf_counter()
     threads = n_threads if n_threads is not None else (os.cpu_count() or 1)
@@ -958,8 +968,7 @@ class _Backend:
 
     def run(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
         if self.kind == "sequential":
-            for c in chunks:
-                yield execute_chunk(c)
+            yield from self._run_pipelined(chunks)
             return
         if self.kind == "dask":
             yield from self._run_dask(chunks)
@@ -979,6 +988,30 @@ class _Backend:
                 self.failures += [(t.run_id, f"{type(exc).__name__}: {exc}") for t in futures[fut]]
                 continue
             yield fut.result()
+
+    def _run_pipelined(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
+        """The chunks in this process, in order, two at a time in two threads.
+
+        The batched engine's kernel releases the GIL and takes every core, one chunk in the engine at
+        a time (``_ENGINE_LOCK``); while one chunk is there, the other is prepared or has its metrics
+        and rows built (Python, single-threaded), so those no longer wait for the kernel nor the
+        kernel for them.
+        Each chunk's numbers are those it gets alone, and the records come back in chunk order.
+        """
+        if len(chunks) < 2:
+            for c in chunks:
+                yield execute_chunk(c)
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._executor = ThreadPoolExecutor(max_workers=PIPELINE_DEPTH, thread_name_prefix="shoal-sweep")
+        pending: deque[Any] = deque()
+        for c in chunks:
+            pending.append(self._executor.submit(execute_chunk, c))
+            if len(pending) == PIPELINE_DEPTH:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
 
     def _run_dask(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
         try:
@@ -1002,7 +1035,7 @@ class _Backend:
     def close(self, interrupted: bool) -> None:
         if self._executor is not None:
             if interrupted:
-                for p in list(getattr(self._executor, "_processes", {}).values()):
+                for p in list((getattr(self._executor, "_processes", None) or {}).values()):
                     p.terminate()
             self._executor.shutdown(wait=not interrupted, cancel_futures=True)
             self._executor = None
@@ -1033,10 +1066,12 @@ class SweepReport:
 #: progress(runs finished (incl. resumed), total runs, latest chunk's record or None)
 SweepProgress = Callable[[int, int, RunRecord | None], None]
 
+
 #: Simulations per chunk that ``chunk_size=None`` aims at (enough to fill the batched engine's lanes and threads).
 AUTO_CHUNK_PROBLEMS = 128
-#: Memory for one chunk's recorded trajectories that ``chunk_size=None`` stays within (bytes).
-AUTO_CHUNK_BYTES = 1 << 30
+#: Memory for one chunk's recorded trajectories that ``chunk_size=None`` stays within (bytes; two
+#: chunks are in flight at once, :data:`PIPELINE_DEPTH`).
+AUTO_CHUNK_BYTES = 1 << 29
 _RECORDED_ARRAYS = 9  # (T, N, 3) arrays of a Result (eta, nu, tau, tau_applied, z1d, z1d_dot, u, and kernel buffers)
 
 
