@@ -11,13 +11,12 @@ reference here again would double the most expensive tests of the suite.
 from __future__ import annotations
 
 import dataclasses
-
-import numpy as np
-import pytest
-
 import json
 from functools import cache
 from pathlib import Path
+
+import numpy as np
+import pytest
 
 from shoal.scenarios.loader import bundled_names, load_scenario, validate
 from shoal.sim import simulate
@@ -46,7 +45,7 @@ def test_the_golden_file_covers_the_thesis_scenarios_as_bundled_today() -> None:
     """The dedupe below must not silently drop coverage: every thesis case is in the golden file as it is today."""
     for name in (n for n in bundled_names() if n.startswith("thesis/")):
         for case in load_scenario(name).cases:
-            assert _covered_by_golden(name, case.label, case.spec), f"{name} case {case.label!r}: regenerate tests/data/make_golden.py"
+            assert _covered_by_golden(name, case.label, case.spec), f"{name} {case.label!r}: run tests/data/make_golden.py"
 
 
 @pytest.mark.parametrize("name", bundled_names())
