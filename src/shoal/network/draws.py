@@ -34,6 +34,18 @@ def _mix(z: U64) -> U64:
     return z ^ (z >> np.uint64(31))
 
 
+def link_prefix(seed: int, stream: int, link_key: NDArray[np.int64]) -> U64:
+    """The state of the hash after (seed, stream, link): :func:`uniform` finishes it with the packet number.
+
+    A compiled engine takes these words (one per link and stream) and computes the last
+    round, ``mix(prefix + packet * GOLDEN + GOLDEN)``, in its own 64-bit arithmetic.
+    """
+    with np.errstate(over="ignore"):
+        s = np.asarray([seed], dtype=np.uint64) * _GOLDEN + np.uint64(stream)
+        z = _mix(s + _GOLDEN)
+        return _mix(z + np.asarray(link_key, dtype=np.int64).astype(np.uint64) * _GOLDEN)
+
+
 def uniform(seed: int, stream: int, link_key: NDArray[np.int64], packet: NDArray[np.int64]) -> NDArray[np.float64]:
     """Uniform numbers in [0, 1), one per (link, packet) pair (broadcast together).
 
@@ -56,9 +68,7 @@ def uniform(seed: int, stream: int, link_key: NDArray[np.int64], packet: NDArray
     >>> bool(a[0] == b[1] and a[1] == b[0]) and bool(np.all((a >= 0) & (a < 1)))
     True
     """
+    z = link_prefix(seed, stream, link_key)
     with np.errstate(over="ignore"):
-        s = np.asarray([seed], dtype=np.uint64) * _GOLDEN + np.uint64(stream)
-        z = _mix(s + _GOLDEN)
-        z = _mix(z + np.asarray(link_key, dtype=np.int64).astype(np.uint64) * _GOLDEN)
         z = _mix(z + np.asarray(packet, dtype=np.int64).astype(np.uint64) * _GOLDEN + _GOLDEN)
     return (z >> np.uint64(11)).astype(np.float64) * _TO_UNIT

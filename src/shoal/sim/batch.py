@@ -15,8 +15,10 @@ of agents, controller-state width, number of steps, start time and graph
 storage (dense or CSR).  Controller classes and mode flags may differ inside
 a group (they are per-problem integer flags of the kernel).  Each group is
 one kernel call; problems the compiled kernel does not support fall back to
-:func:`shoal.sim.simulate.simulate`, one by one.  Results come back in input
-order.
+:func:`shoal.sim.simulate.simulate`, one by one.  A problem with a communication
+network runs on the compiled scalar kernel (``engine="numba"``) one by one, where it
+supports the problem (its network state is per run), else on the numpy engine.
+Results come back in input order.
 
 Reference trajectories are sampled once per distinct :class:`Reference`
 object of a group (share one object among the problems of a Monte-Carlo
@@ -34,11 +36,11 @@ from typing import Any
 import numpy as np
 
 from shoal.errors import SimulationError
-from shoal.sim import fast, throughput
+from shoal.sim import fast, network_kernel, throughput
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
 from shoal.sim.problem import FleetProblem, check_lock_onsets
 from shoal.sim.result import Result
-from shoal.sim.simulate import simulate
+from shoal.sim.simulate import Engine, simulate
 
 __all__ = ["BatchPlan", "plan_batch", "simulate_batch"]
 
@@ -46,6 +48,9 @@ FloatArray = fast.FloatArray
 IntArray = fast.IntArray
 
 GroupKey = tuple[int, int, int, float, bool]
+
+#: Why a problem with a communication network is not stacked into the batch kernel.
+NETWORK_PER_RUN = "a communication network runs per problem on the scalar compiled kernel"
 
 
 @dataclass
@@ -87,6 +92,8 @@ def plan_batch(
     plan = BatchPlan()
     for k, p in enumerate(problems):
         why = fast._static_reason(p, integ)
+        if why is None and p.has_network:
+            why = NETWORK_PER_RUN
         tr = None
         if why is None:
             try:
@@ -218,7 +225,10 @@ def simulate_batch(
                 numba.set_num_threads(prev)
     t0 = time.perf_counter()
     for k in sorted(plan.fallback):
-        sub_results[k] = simulate(sub[k], integrator=integ, record_every=record_every, divergence_threshold=divergence_threshold)
+        # a network runs on the compiled scalar kernel, one run after the other (its state is per run)
+        engine: Engine = "numba" if plan.fallback[k] == NETWORK_PER_RUN and fast.supports(sub[k], integ) else "auto"
+        sub_results[k] = simulate(sub[k], integrator=integ, record_every=record_every, divergence_threshold=divergence_threshold,
+                                  engine=engine)  # fmt: skip
     timings["fallback"] += time.perf_counter() - t0
     for k, r in zip(rest, sub_results, strict=True):
         results[k] = r
@@ -351,7 +361,7 @@ def _run_group(
         X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, ref_idx, P, V, A, LP, LV, LA,
         int(record_every), float(divergence_threshold), ipar, fpar, lam1, lam2, sigma, beta, alpha,
         lap, pin, rp, ci, cv, Mc, Mci, Dc, qc, Mp, Mpi, Dp, qp, det_at, vsig, lim_lo, lim_hi, held, fint, ffl,
-        *rec, out_rec, out_div, int(n_chunks),
+        *rec, out_rec, out_div, int(n_chunks), network_kernel.dummy_arrays(n),
     )  # fmt: skip
     timings["kernel"] += time.perf_counter() - t_k
 

@@ -151,9 +151,10 @@ def _block_reason(problem: FleetProblem, integrator: object | None) -> str | Non
 
 def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
     """Why the compiled scalar engine cannot run ``problem``, or None (blocks and built-in schemes)."""
-    if problem.has_network:
-        return "the communication network block runs in the numpy engine only (for now)"
     if is_block(problem.controller):
+        if problem.has_network:
+            return ("network.model: the generated kernels of compiled blocks have no communication network "
+                    "(the built-in schemes do); use engine='numpy'")  # fmt: skip
         return _block_reason(problem, integrator)
     return fast.unsupported_reason(problem, integrator)
 

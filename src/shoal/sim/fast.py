@@ -64,6 +64,7 @@ from shoal.graphs.graph import CommGraph
 from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import Fossen3
+from shoal.sim import network_kernel
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.kernel_cache import drop_if_models_changed
 from shoal.sim.problem import FleetProblem
@@ -119,7 +120,8 @@ _ACT_FRAME = {"body": ACT_BODY, "earth": ACT_EARTH}
 # evaluates the thesis bound / uncertainty with its scale, 0 for none, and always the quadratic damping)
 _I_CTRL, _I_SECOND, _I_NORM, _I_DAMPCOMP, _I_BOUND, _I_UNC, _I_FRAME, _I_HASQ_C, _I_HASQ_P = range(9)
 _I_FTC, _I_ACT, _I_LIMITS = 9, 10, 11
-_N_IPAR = 12
+_I_NET = 12  # 1: the disagreements come through the network (shoal.sim.network_kernel)
+_N_IPAR = 13
 # indices into the float parameter vector
 _F_EPS, _F_XI1, _F_XI2, _F_SMOOTH, _F_GAMMA, _F_ALPHA1, _F_ALPHA2, _F_BOUND_SCALE, _F_UNC_SCALE = range(9)
 _F_DELTA1, _F_DELTA2 = 9, 10
@@ -377,8 +379,6 @@ def _static_reason(problem: FleetProblem, integrator: object | None = None) -> s
         return "numba is not installed (pip install 'shoal[fast]')"
     if integrator is not None and not _integrator_ok(integrator):
         return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
-    if problem.has_network:
-        return "the communication network block runs in the numpy engine only (for now)"
     why = _fault_reason(problem)
     if why is not None:
         return why
@@ -476,10 +476,24 @@ def _k_disagree(lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: 
         out[i, 2] = s2 + p * (vals[i, 2] - l2)
 
 
+def _k_exch(
+    ipar: Any, ex: Any, ich: Any, lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any,
+    l2: Any, out: Any,
+) -> None:  # fmt: skip
+    """The disagreement of the controller's channel ``ich``: through the network (``ex[ich]``, computed
+    by ``network_kernel._n_exchange`` before the evaluation) or the graph's (:func:`_k_disagree`)."""
+    if ipar[12] != 0:
+        for i in range(out.shape[0]):
+            for d in range(3):
+                out[i, d] = ex[ich, i, d]
+    else:
+        _k_disagree(lap, pin, rp, ci, cv, slot, vals, l0, l1, l2, out)
+
+
 def _k_control(
     X: Any, lp: Any, lv: Any, la: Any, ipar: Any, fpar: Any, lam1: Any, lam2: Any, sigma: Any, beta: Any, alpha: Any,
     lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, Mc: Any, Mci: Any, Dc: Any, qc: Any,
-    tau: Any, xcd: Any, z1d: Any, z1dd: Any, u: Any, zdd: Any, w1: Any, w2: Any, w3: Any,
+    tau: Any, xcd: Any, z1d: Any, z1dd: Any, u: Any, zdd: Any, w1: Any, w2: Any, w3: Any, ex: Any,
 ) -> None:  # fmt: skip
     """Controller output at state X (ControlOutput without S2) into the given buffers.
 
@@ -501,9 +515,9 @@ def _k_control(
             w2[i, 2] = qd2 - X[i, 8]
             for d in range(3):
                 u[i, d] = X[i, 6 + d]
-        _k_disagree(lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], xcd)
-        _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w3)
-        _k_disagree(lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, zdd)
+        _k_exch(ipar, ex, 0, lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], xcd)
+        _k_exch(ipar, ex, 1, lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w3)
+        _k_exch(ipar, ex, 2, lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, zdd)
         dcomp = 1.0 if ipar[3] != 0 else 0.0
         for i in range(n):
             c = np.cos(X[i, 2])
@@ -538,7 +552,7 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = z1d[i, d] - sigma[i, d]
-        _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
+        _k_exch(ipar, ex, 0, lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
         for i in range(n):
             if vec:
                 g, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
@@ -549,7 +563,7 @@ def _k_control(
                     z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
         second = ipar[1]
         if second == 0:
-            _k_disagree(lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
+            _k_exch(ipar, ex, 1, lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
             for i in range(n):
                 if vec:
                     e = (w2[i, 0], w2[i, 1], w2[i, 2])
@@ -584,8 +598,8 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = X[i, d] - sigma[i, d]
-        _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], z1dd)
-        _k_disagree(lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], zdd)
+        _k_exch(ipar, ex, 0, lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], z1dd)
+        _k_exch(ipar, ex, 1, lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], zdd)
         for i in range(n):
             for d in range(3):
                 z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
@@ -878,6 +892,7 @@ def _k_command(
     w2: Any,
     w3: Any,
     s2: Any,
+    ex: Any,
 ) -> None:
     """Commanded thrust tau_H (+ tau_C at time t) and the other controller outputs into the buffers."""
     _k_control(
@@ -910,6 +925,7 @@ def _k_command(
         w1,
         w2,
         w3,
+        ex,
     )
     _k_ftc(X, t, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
 
@@ -967,10 +983,12 @@ def _k_run(
     r_u: Any,
     r_t: Any,
     r_leader: Any,
+    net: Any,
 ) -> Any:
     """The whole fixed-step time loop. Returns (records written, diverged step index or -1).
 
-    ``held`` (lock-in-place values) is updated in place at the event steps.
+    ``held`` (lock-in-place values) is updated in place at the event steps.  ``net``: the
+    arrays of :mod:`shoal.sim.network_kernel` (updated in place), used when ``ipar[_I_NET]``.
     """
     n, nx = X0.shape
     ns = b_tab.shape[0]
@@ -990,15 +1008,19 @@ def _k_run(
     w1 = np.empty((n, 3))
     w2 = np.empty((n, 3))
     w3 = np.empty((n, 3))
+    has_net = ipar[12] != 0
+    ex = net[23]
     rec = 0
 
     for k in range(-1, n_steps):
         if k >= 0:
             if has_act and is_event[k] != 0:
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
+                if has_net:
+                    network_kernel._n_exchange(X, times[k], True, P[k, 0], V[k, 0], ipar, fpar, sigma, net)
                 _k_control(
                     X, P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3,
+                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
                 )  # fmt: skip
                 _k_ftc(X, times[k], ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
                 _k_capture(times[k], tau, fint, ffl, held)
@@ -1012,9 +1034,11 @@ def _k_run(
                                 acc = acc + (h * aij) * K[j, i, m]
                         Xi[i, m] = acc
                 ts = times[k] + c_sw[st] * h
+                if has_net:
+                    network_kernel._n_exchange(Xi, ts, st == 0, P[k, st], V[k, st], ipar, fpar, sigma, net)
                 _k_control(
                     Xi, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3,
+                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
                 )  # fmt: skip
                 _k_ftc(Xi, ts, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
                 if has_act:
@@ -1038,9 +1062,11 @@ def _k_run(
             t_sw = times[k] + h * left
         else:
             t_sw = times[0]  # the initial record
+        if has_net:  # a step time: the network commits here if no stage has yet
+            network_kernel._n_exchange(X, times[k + 1], True, LP[k + 1], LV[k + 1], ipar, fpar, sigma, net)
         _k_control(
             X, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-            Mc, Mci, Dc, qc, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3,
+            Mc, Mci, Dc, qc, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3, ex,
         )  # fmt: skip
         _k_ftc(X, t_sw, ipar, fpar, lam1, det_at, vsig, r_z1d[rec], r_z1dd[rec], r_tau[rec], s2)
         _k_actuate(X, t_sw, ipar, lim_lo, lim_hi, held, fint, ffl, r_tau[rec], r_tau_app[rec])
@@ -1112,8 +1138,11 @@ def _k_batch(
     out_rec: Any,
     out_div: Any,
     n_chunks: Any,
+    net: Any,
 ) -> None:
     """B independent problems of one structure: ``_k_run`` on slice b of every stacked array, in parallel.
+
+    No network (``net``: the arrays of a run without one, never touched).
 
     Every per-problem array has a leading batch axis; the reference samples
     have a leading axis over the distinct references, chosen by ``ref_idx``.
@@ -1146,7 +1175,7 @@ def _k_batch(
                 ci[b].copy(), cv[b].copy(), Mc[b].copy(), Mci[b].copy(), Dc[b].copy(), qc[b].copy(), Mp[b].copy(),
                 Mpi[b].copy(), Dp[b].copy(), qp[b].copy(), det_at[b].copy(), vsig[b].copy(), lim_lo[b].copy(),
                 lim_hi[b].copy(), hb, fint[b].copy(), ffl[b].copy(),
-                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l,
+                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l, net,
             )  # fmt: skip
             r_eta[b] = re_eta
             r_nu[b] = re_nu
@@ -1167,6 +1196,7 @@ prange = range  # replaced by numba.prange when the batch kernel is built
 _JITTED = (
     "_k_model",
     "_k_disagree",
+    "_k_exch",
     "_k_control",
     "_k_sumsq_block",
     "_k_sumsq",
@@ -1181,7 +1211,7 @@ _JITTED = (
 
 #: inlined at numba-IR level into their callers: no call boundary, so no reference-count
 #: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
-_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture"})
+_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture", "_k_exch"})
 
 
 def _build_kernel() -> Callable[..., Any]:
@@ -1195,6 +1225,10 @@ def _build_kernel() -> Callable[..., Any]:
     drop_if_models_changed(_k_run)
     jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
     inline = numba.njit(cache=True, error_model="numpy", fastmath=False, inline="always")
+    gn = vars(network_kernel)
+    for name in network_kernel.JITTED:
+        if not isinstance(gn[name], numba.core.dispatcher.Dispatcher):
+            gn[name] = jit(gn[name])
     g = globals()
     for name in _JITTED:
         g[name] = (inline if name in _INLINED else jit)(g[name])
@@ -1445,11 +1479,40 @@ def simulate_fast(
     n_rec = _n_records(n_steps, record_every)
     shape = (n_rec, n, 3)
     rec = (*(np.empty(shape) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, 3)))
+    tables = _network(problem, prm, h)
+    net = network_kernel.dummy_arrays(n) if tables is None else tables.arrays
+    ipar = prm.ipar.copy()
+    ipar[_I_NET] = int(tables is not None and tables.n_channels > 0)
 
     k_rec, k_div = kernel(
         X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, P, V, A, LP, LV, LA,
-        int(record_every), float(divergence_threshold), prm.ipar, prm.fpar, prm.lam1, prm.lam2, prm.sigma,
+        int(record_every), float(divergence_threshold), ipar, prm.fpar, prm.lam1, prm.lam2, prm.sigma,
         prm.beta, prm.alpha, lap, pin, rp, ci, cv, cf[0], cf[1], cf[2], cf[3], pf[0], pf[1], pf[2], pf[3],
-        prm.det_at, prm.vsig, prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec,
+        prm.det_at, prm.vsig, prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec, net,
     )  # fmt: skip
-    return _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
+    res = _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
+    if tables is not None:
+        res.metadata.update(tables.statistics())
+    return res
+
+
+def _network_graphs(prm: _Params) -> list[CommGraph]:
+    """The graph of every channel the translated controller exchanges, in the order of its
+    ``graph.disagreement`` calls (the channel numbers of :func:`_k_exch`)."""
+    ctrl = int(prm.ipar[_I_CTRL])
+    g = prm.graphs
+    if ctrl == CTRL_CONSENSUS:
+        return [g[0], g[0]] if prm.ipar[_I_SECOND] == SECOND_ANALYTIC else [g[0]]  # type: ignore[list-item]
+    if ctrl == CTRL_STATE_CONSENSUS:
+        return [g[0], g[0]]  # type: ignore[list-item]
+    if ctrl == CTRL_MODEL_DEPENDENT:
+        return [g[1], g[0], g[2]]  # type: ignore[list-item]  # vhat (graph_b), eta (graph_a), q_dot_error (graph_c)
+    return []
+
+
+def _network(problem: FleetProblem, prm: _Params, h: float) -> network_kernel.NetworkTables | None:
+    """The network tables of ``problem`` (None without a network)."""
+    if not problem.has_network:
+        return None
+    assert problem.network is not None
+    return network_kernel.network_tables(problem.network, _network_graphs(prm), h, float(problem.t0))
