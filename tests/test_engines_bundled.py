@@ -2,7 +2,10 @@
 
 Each run is cut to its last switching event (fault onset, FDI report) plus 1.5 s, at least
 2 s, so that faults and fault-tolerant switching are inside the compared window while the
-numpy reference stays affordable.
+numpy reference stays affordable.  A scenario with a communication network (``comm/*``:
+cases x schemes with the same code path) is compared on one diagonal of its runs, every
+scheme once and every case at least once where there are as many schemes; the network's
+features one by one are in ``tests/test_network_compiled.py``.
 """
 
 from __future__ import annotations
@@ -27,7 +30,12 @@ FIELDS = ("t", "eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader
 @pytest.mark.parametrize("name", bundled_names())
 def test_engines_agree_on_bundled_scenario(name: str) -> None:
     compared = 0
-    for run in all_runs(load_scenario(name)):
+    runs = all_runs(load_scenario(name))
+    if any(r.problem.has_network for r in runs):
+        schemes = sorted({r.scheme for r in runs}, key=[r.scheme for r in runs].index)
+        cases = sorted({r.case for r in runs}, key=[r.case for r in runs].index)
+        runs = [r for r in runs if cases.index(r.case) % len(schemes) == schemes.index(r.scheme) % len(cases)]
+    for run in runs:
         p = run.problem
         if not isinstance(run.integrator, ExplicitRK):
             continue  # adaptive runs: numpy only

@@ -410,10 +410,10 @@ def build_network_params(spec: ScenarioSpec, n: int, source: str) -> NetworkPara
     params = network_params(spec.network, n, source=source)
     if params.is_ideal:
         return params
-    if spec.simulation.engine in ("simd", "numba"):
+    if spec.simulation.engine == "simd":
         raise ScenarioError(
-            f"engine {spec.simulation.engine!r} cannot run a communication network (the network block runs in the numpy "
-            "engine for now); use engine = 'auto' or 'numpy'",
+            "engine 'simd' cannot run a communication network (the network block runs in the numpy engine and the "
+            "compiled scalar one); use engine = 'auto', 'numba' or 'numpy'",
             source=source,
             key="simulation.engine",
         )

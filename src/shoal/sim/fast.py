@@ -168,7 +168,8 @@ def _fleet_arrays(fleet: FleetModel, n: int) -> tuple[FloatArray, FloatArray, Fl
 
 def _per_agent(x: object, n: int) -> FloatArray | None:
     try:
-        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=np.float64), (n, 3)))
+        # a writable copy: a read-only array would be another kernel signature (another compilation)
+        return np.array(np.broadcast_to(np.asarray(x, dtype=np.float64), (n, 3)), order="C")
     except (ValueError, TypeError):
         return None
 
@@ -235,8 +236,8 @@ def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[A
         if isinstance(ctrl, DecentralizedDSC):
             prm.ipar[_I_CTRL] = CTRL_DECENTRALIZED
             try:
-                prm.beta = np.ascontiguousarray(np.broadcast_to(np.asarray(ctrl.beta, dtype=np.float64), (n,)))
-                prm.alpha = np.ascontiguousarray(np.broadcast_to(np.asarray(ctrl.alpha, dtype=np.float64), (n,)))
+                prm.beta = np.array(np.broadcast_to(np.asarray(ctrl.beta, dtype=np.float64), (n,)), order="C")
+                prm.alpha = np.array(np.broadcast_to(np.asarray(ctrl.alpha, dtype=np.float64), (n,)), order="C")
             except (ValueError, TypeError):
                 return None
             prm.n_xc = 0

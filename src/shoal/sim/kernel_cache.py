@@ -4,7 +4,8 @@ numba keys a cached kernel on its own source file only; the :mod:`shoal.models`
 functions inlined into it are not seen.  :func:`drop_if_models_changed` keeps a
 fingerprint of the model sources next to the cache and deletes the cached kernels
 of a module when the fingerprint changes, so an edited model function is never run
-from a stale compiled copy.
+from a stale compiled copy.  The fingerprint of a kernel module also covers the other
+kernel modules its kernels call (:data:`CALLED_MODULES`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,15 @@ from typing import Any
 
 #: The default kernels: (module, entry function) of the scalar and SIMD engines.
 DEFAULT_KERNELS = (("shoal.sim.fast", "_k_run"), ("shoal.sim.simd_kernel", "_k_many"))
+
+#: Kernel modules whose compiled functions the kernels of a module call (linked into its cache).
+CALLED_MODULES: dict[str, tuple[str, ...]] = {"shoal.sim.fast": ("shoal.sim.network_kernel",)}
+
+
+def _fingerprint(fn: Callable[..., Any]) -> str:
+    from shoal.models.compiled import MODEL_MODULES, source_fingerprint
+
+    return source_fingerprint((*MODEL_MODULES, *CALLED_MODULES.get(str(getattr(fn, "__module__", "")), ())))
 
 
 def _cache_file(fn: Callable[..., Any]) -> Any:
@@ -51,16 +61,12 @@ def _stamp_path(fn: Callable[..., Any]) -> Path:
 
 def stamp_stale(fn: Callable[..., Any]) -> bool:
     """True if the model sources changed since the cached kernels of ``fn``'s module were compiled."""
-    from shoal.models.compiled import source_fingerprint
-
     path = _stamp_path(fn)
-    return not path.exists() or path.read_text().strip() != source_fingerprint()
+    return not path.exists() or path.read_text().strip() != _fingerprint(fn)
 
 
 def drop_if_models_changed(fn: Callable[..., Any]) -> None:
     """Delete the cached kernels of ``fn``'s module if the model sources changed; record the fingerprint."""
-    from shoal.models.compiled import source_fingerprint
-
     if not stamp_stale(fn):
         return
     cf = _cache_file(fn)
@@ -73,6 +79,6 @@ def drop_if_models_changed(fn: Callable[..., Any]) -> None:
             pass
     try:
         cache_dir.mkdir(parents=True, exist_ok=True)
-        _stamp_path(fn).write_text(source_fingerprint())
+        _stamp_path(fn).write_text(_fingerprint(fn))
     except OSError:  # pragma: no cover - read-only cache dir: numba does not cache there either
         pass
