@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from shoal.errors import SimulationError
-from shoal.sim import fast, network_kernel, throughput
+from shoal.sim import fast, throughput
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
 from shoal.sim.problem import FleetProblem, check_lock_onsets
 from shoal.sim.result import Result
@@ -361,7 +361,7 @@ def _run_group(
         X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, ref_idx, P, V, A, LP, LV, LA,
         int(record_every), float(divergence_threshold), ipar, fpar, lam1, lam2, sigma, beta, alpha,
         lap, pin, rp, ci, cv, Mc, Mci, Dc, qc, Mp, Mpi, Dp, qp, det_at, vsig, lim_lo, lim_hi, held, fint, ffl,
-        *rec, out_rec, out_div, int(n_chunks), network_kernel.dummy_arrays(n),
+        *rec, out_rec, out_div, int(n_chunks),
     )  # fmt: skip
     timings["kernel"] += time.perf_counter() - t_k
 

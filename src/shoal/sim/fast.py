@@ -120,8 +120,7 @@ _ACT_FRAME = {"body": ACT_BODY, "earth": ACT_EARTH}
 # evaluates the thesis bound / uncertainty with its scale, 0 for none, and always the quadratic damping)
 _I_CTRL, _I_SECOND, _I_NORM, _I_DAMPCOMP, _I_BOUND, _I_UNC, _I_FRAME, _I_HASQ_C, _I_HASQ_P = range(9)
 _I_FTC, _I_ACT, _I_LIMITS = 9, 10, 11
-_I_NET = 12  # 1: the disagreements come through the network (shoal.sim.network_kernel)
-_N_IPAR = 13
+_N_IPAR = 12
 # indices into the float parameter vector
 _F_EPS, _F_XI1, _F_XI2, _F_SMOOTH, _F_GAMMA, _F_ALPHA1, _F_ALPHA2, _F_BOUND_SCALE, _F_UNC_SCALE = range(9)
 _F_DELTA1, _F_DELTA2 = 9, 10
@@ -477,18 +476,12 @@ def _k_disagree(lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: 
         out[i, 2] = s2 + p * (vals[i, 2] - l2)
 
 
-def _k_exch(
-    ipar: Any, ex: Any, ich: Any, lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any,
-    l2: Any, out: Any,
-) -> None:  # fmt: skip
-    """The disagreement of the controller's channel ``ich``: through the network (``ex[ich]``, computed
-    by ``network_kernel._n_exchange`` before the evaluation) or the graph's (:func:`_k_disagree`)."""
-    if ipar[12] != 0:
-        for i in range(out.shape[0]):
-            for d in range(3):
-                out[i, d] = ex[ich, i, d]
-    else:
-        _k_disagree(lap, pin, rp, ci, cv, slot, vals, l0, l1, l2, out)
+def _k_take(ex: Any, ich: Any, out: Any) -> None:
+    """out = ex[ich]: the disagreement of the controller's channel ``ich`` through the network
+    (computed by ``network_kernel._n_exchange`` before the evaluation)."""
+    for i in range(out.shape[0]):
+        for d in range(3):
+            out[i, d] = ex[ich, i, d]
 
 
 def _k_control(
@@ -500,6 +493,8 @@ def _k_control(
 
     The laws are those of :mod:`shoal.models`; this function only gathers each agent's
     inputs (own state, the graph sums of what it receives) and stores the outputs.
+    ``ex``: None (the graph's disagreements) or the channels' disagreements through the
+    network (N_channels, N, 3); numba compiles the None case without the network branches.
     """
     n = X.shape[0]
     ctrl = ipar[0]
@@ -516,9 +511,18 @@ def _k_control(
             w2[i, 2] = qd2 - X[i, 8]
             for d in range(3):
                 u[i, d] = X[i, 6 + d]
-        _k_exch(ipar, ex, 0, lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], xcd)
-        _k_exch(ipar, ex, 1, lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w3)
-        _k_exch(ipar, ex, 2, lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, zdd)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], xcd)
+        else:
+            _k_take(ex, 0, xcd)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w3)
+        else:
+            _k_take(ex, 1, w3)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, zdd)
+        else:
+            _k_take(ex, 2, zdd)
         dcomp = 1.0 if ipar[3] != 0 else 0.0
         for i in range(n):
             c = np.cos(X[i, 2])
@@ -553,7 +557,10 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = z1d[i, d] - sigma[i, d]
-        _k_exch(ipar, ex, 0, lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
+        else:
+            _k_take(ex, 0, w2)
         for i in range(n):
             if vec:
                 g, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
@@ -564,7 +571,10 @@ def _k_control(
                     z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
         second = ipar[1]
         if second == 0:
-            _k_exch(ipar, ex, 1, lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
+            if ex is None:  # no network (pruned at compile time)
+                _k_disagree(lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
+            else:
+                _k_take(ex, 1, w3)
             for i in range(n):
                 if vec:
                     e = (w2[i, 0], w2[i, 1], w2[i, 2])
@@ -599,8 +609,14 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = X[i, d] - sigma[i, d]
-        _k_exch(ipar, ex, 0, lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], z1dd)
-        _k_exch(ipar, ex, 1, lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], zdd)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], z1dd)
+        else:
+            _k_take(ex, 0, z1dd)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], zdd)
+        else:
+            _k_take(ex, 1, zdd)
         for i in range(n):
             for d in range(3):
                 z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
@@ -985,11 +1001,13 @@ def _k_run(
     r_t: Any,
     r_leader: Any,
     net: Any,
+    ex: Any,
 ) -> Any:
     """The whole fixed-step time loop. Returns (records written, diverged step index or -1).
 
-    ``held`` (lock-in-place values) is updated in place at the event steps.  ``net``: the
-    arrays of :mod:`shoal.sim.network_kernel` (updated in place), used when ``ipar[_I_NET]``.
+    ``held`` (lock-in-place values) is updated in place at the event steps.  ``net``: None
+    (no network; numba compiles the loop without it) or the arrays of
+    :mod:`shoal.sim.network_kernel` (updated in place), ``ex`` their last one.
     """
     n, nx = X0.shape
     ns = b_tab.shape[0]
@@ -1009,15 +1027,13 @@ def _k_run(
     w1 = np.empty((n, 3))
     w2 = np.empty((n, 3))
     w3 = np.empty((n, 3))
-    has_net = ipar[12] != 0
-    ex = net[23]
     rec = 0
 
     for k in range(-1, n_steps):
         if k >= 0:
             if has_act and is_event[k] != 0:
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
-                if has_net:
+                if net is not None:
                     network_kernel._n_exchange(X, times[k], True, P[k, 0], V[k, 0], ipar, fpar, sigma, net)
                 _k_control(
                     X, P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
@@ -1035,7 +1051,7 @@ def _k_run(
                                 acc = acc + (h * aij) * K[j, i, m]
                         Xi[i, m] = acc
                 ts = times[k] + c_sw[st] * h
-                if has_net:
+                if net is not None:
                     network_kernel._n_exchange(Xi, ts, st == 0, P[k, st], V[k, st], ipar, fpar, sigma, net)
                 _k_control(
                     Xi, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
@@ -1063,7 +1079,7 @@ def _k_run(
             t_sw = times[k] + h * left
         else:
             t_sw = times[0]  # the initial record
-        if has_net:  # a step time: the network commits here if no stage has yet
+        if net is not None:  # a step time: the network commits here if no stage has yet
             network_kernel._n_exchange(X, times[k + 1], True, LP[k + 1], LV[k + 1], ipar, fpar, sigma, net)
         _k_control(
             X, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
@@ -1139,11 +1155,10 @@ def _k_batch(
     out_rec: Any,
     out_div: Any,
     n_chunks: Any,
-    net: Any,
 ) -> None:
     """B independent problems of one structure: ``_k_run`` on slice b of every stacked array, in parallel.
 
-    No network (``net``: the arrays of a run without one, never touched).
+    No network (a network's state is per run: ``shoal.sim.batch`` runs those one by one).
 
     Every per-problem array has a leading batch axis; the reference samples
     have a leading axis over the distinct references, chosen by ``ref_idx``.
@@ -1176,7 +1191,7 @@ def _k_batch(
                 ci[b].copy(), cv[b].copy(), Mc[b].copy(), Mci[b].copy(), Dc[b].copy(), qc[b].copy(), Mp[b].copy(),
                 Mpi[b].copy(), Dp[b].copy(), qp[b].copy(), det_at[b].copy(), vsig[b].copy(), lim_lo[b].copy(),
                 lim_hi[b].copy(), hb, fint[b].copy(), ffl[b].copy(),
-                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l, net,
+                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l, None, None,
             )  # fmt: skip
             r_eta[b] = re_eta
             r_nu[b] = re_nu
@@ -1197,7 +1212,7 @@ prange = range  # replaced by numba.prange when the batch kernel is built
 _JITTED = (
     "_k_model",
     "_k_disagree",
-    "_k_exch",
+    "_k_take",
     "_k_control",
     "_k_sumsq_block",
     "_k_sumsq",
@@ -1212,7 +1227,7 @@ _JITTED = (
 
 #: inlined at numba-IR level into their callers: no call boundary, so no reference-count
 #: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
-_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture", "_k_exch"})
+_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture", "_k_take"})
 
 
 def _build_kernel() -> Callable[..., Any]:
@@ -1481,15 +1496,14 @@ def simulate_fast(
     shape = (n_rec, n, 3)
     rec = (*(np.empty(shape) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, 3)))
     tables = _network(problem, prm, h)
-    net = network_kernel.dummy_arrays(n) if tables is None else tables.arrays
-    ipar = prm.ipar.copy()
-    ipar[_I_NET] = int(tables is not None and tables.n_channels > 0)
+    net = None if tables is None or tables.n_channels == 0 else tables.arrays
 
     k_rec, k_div = kernel(
         X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, P, V, A, LP, LV, LA,
-        int(record_every), float(divergence_threshold), ipar, prm.fpar, prm.lam1, prm.lam2, prm.sigma,
+        int(record_every), float(divergence_threshold), prm.ipar, prm.fpar, prm.lam1, prm.lam2, prm.sigma,
         prm.beta, prm.alpha, lap, pin, rp, ci, cv, cf[0], cf[1], cf[2], cf[3], pf[0], pf[1], pf[2], pf[3],
-        prm.det_at, prm.vsig, prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec, net,
+        prm.det_at, prm.vsig, prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec,
+        net, None if net is None else net[-1],
     )  # fmt: skip
     res = _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
     if tables is not None:
@@ -1499,7 +1513,7 @@ def simulate_fast(
 
 def _network_graphs(prm: _Params) -> list[CommGraph]:
     """The graph of every channel the translated controller exchanges, in the order of its
-    ``graph.disagreement`` calls (the channel numbers of :func:`_k_exch`)."""
+    ``graph.disagreement`` calls (the channel numbers of :func:`_k_take`)."""
     ctrl = int(prm.ipar[_I_CTRL])
     g = prm.graphs
     if ctrl == CTRL_CONSENSUS:

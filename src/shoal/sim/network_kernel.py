@@ -98,11 +98,6 @@ class NetworkTables:
         }
 
 
-def dummy_arrays(n: int) -> tuple[Any, ...]:
-    """Arrays of the right types and no channel, for a run without a network."""
-    return _pack([], NetworkParams(), n, 1.0, 0.0)
-
-
 def network_tables(params: NetworkParams, graphs: list[CommGraph], dt: float, t0: float) -> NetworkTables:
     """The kernel arrays of a run whose controller exchanges one channel per graph of ``graphs`` (in call order)."""
     nets = [build_network(params, g, dt, 3) for g in graphs]
