@@ -210,8 +210,8 @@ def _n_weight(nI: Any, nF: Any, lF: Any, W: Any, TS: Any, pos: Any, c: Any, e: A
     return w
 
 
-def _n_hist_at(nF: Any, cI: Any, hist: Any, cS: Any, pay: Any, c: Any, t_d: Any, row: Any, tau: Any, d: Any) -> Any:
-    """Sender ``row``'s channel component d at the past time t_d (Network._history_at)."""
+def _n_hist_at(nF: Any, cI: Any, hist: Any, cS: Any, pay: Any, c: Any, t_d: Any, row: Any, tau: Any, out: Any) -> None:
+    """Sender ``row``'s channel value at the past time t_d into ``out`` (3,) (Network._history_at)."""
     h = nF[4]
     t0 = nF[5]
     H = cI[c, 2]
@@ -223,11 +223,15 @@ def _n_hist_at(nF: Any, cI: Any, hist: Any, cS: Any, pay: Any, c: Any, t_d: Any,
     if t_d > t_last:
         span = tau - t_last
         s = (t_d - t_last) / span if span > 0 else 1.0
-        return (1.0 - s) * hist[c, k % H, row, d] + s * pay[c, row, d]
+        for d in range(3):
+            out[d] = (1.0 - s) * hist[c, k % H, row, d] + s * pay[c, row, d]
+        return
     p = min(max((t_d - t0) / h, 0.0), float(k))
     fp = np.floor(p)
     if p == fp:
-        return hist[c, int(p) % H, row, d]
+        for d in range(3):
+            out[d] = hist[c, int(p) % H, row, d]
+        return
     if k - a + 1 >= 4:
         lo = min(max(int(fp) - 1, a), k - 3)
         x = p - lo
@@ -235,15 +239,19 @@ def _n_hist_at(nF: Any, cI: Any, hist: Any, cS: Any, pay: Any, c: Any, t_d: Any,
         w1 = x * (x - 2.0) * (x - 3.0) / 2.0
         w2 = -x * (x - 1.0) * (x - 3.0) / 2.0
         w3 = x * (x - 1.0) * (x - 2.0) / 6.0
-        return (
-            w0 * hist[c, max(lo, 0) % H, row, d]
-            + w1 * hist[c, (lo + 1) % H, row, d]
-            + w2 * hist[c, (lo + 2) % H, row, d]
-            + w3 * hist[c, (lo + 3) % H, row, d]
-        )
+        i0 = max(lo, 0) % H
+        i1 = (lo + 1) % H
+        i2 = (lo + 2) % H
+        i3 = (lo + 3) % H
+        for d in range(3):
+            out[d] = w0 * hist[c, i0, row, d] + w1 * hist[c, i1, row, d] + w2 * hist[c, i2, row, d] + w3 * hist[c, i3, row, d]
+        return
     lo = min(max(int(fp), max(a, 0)), max(k - 1, 0))
     x = p - lo
-    return (1.0 - x) * hist[c, max(lo, 0) % H, row, d] + x * hist[c, max(min(lo + 1, k), 0) % H, row, d]
+    i0 = max(lo, 0) % H
+    i1 = max(min(lo + 1, k), 0) % H
+    for d in range(3):
+        out[d] = (1.0 - x) * hist[c, i0, row, d] + x * hist[c, i1, row, d]
 
 
 def _n_send(
@@ -364,7 +372,7 @@ def _n_commit(
 
 def _n_disagreement(
     nI: Any, nF: Any, cI: Any, lI: Any, lF: Any, W: Any, TS: Any, pkT: Any, pkV: Any, pkL: Any, sI: Any,
-    hT: Any, hV: Any, hist: Any, cS: Any, pay: Any, pos: Any, ex: Any, c: Any, tau: Any,
+    hT: Any, hV: Any, hist: Any, cS: Any, pay: Any, pos: Any, scratch: Any, ex: Any, c: Any, tau: Any,
 ) -> None:  # fmt: skip
     """ex[c] = the disagreement e_i = sum_l w_l (own_l - sent_l) from what receivers hold at tau (Network.received)."""
     n = ex.shape[1]
@@ -379,6 +387,8 @@ def _n_disagreement(
     maxd = nF[1]
     stale = nF[2]
     K = cI[c, 1]
+    snt = scratch[0]
+    own = scratch[1]
     for e in range(cI[c, 0]):
         r = lI[c, e, 0]
         s = lI[c, e, 1]
@@ -390,14 +400,19 @@ def _n_disagreement(
             dl = min(dl, maxd)
             if cutoff and _n_dist(pos, s, r) > lF[c, e, 7]:
                 w = 0.0
-            for d in range(3):
-                if dl > 0:
-                    sent = _n_hist_at(nF, cI, hist, cS, pay, c, tau - dl, s, tau, d)
-                    own = _n_hist_at(nF, cI, hist, cS, pay, c, tau - dl, r, tau, d) if dself else pay[c, r, d]
+            if dl > 0:
+                _n_hist_at(nF, cI, hist, cS, pay, c, tau - dl, s, tau, snt)
+                if dself:
+                    _n_hist_at(nF, cI, hist, cS, pay, c, tau - dl, r, tau, own)
                 else:
-                    sent = pay[c, s, d]
-                    own = pay[c, r, d]
-                ex[c, r, d] += w * (own - sent)
+                    for d in range(3):
+                        own[d] = pay[c, r, d]
+            else:
+                for d in range(3):
+                    snt[d] = pay[c, s, d]
+                    own[d] = pay[c, r, d]
+            for d in range(3):
+                ex[c, r, d] += w * (own[d] - snt[d])
             continue
         best = -1
         for kk in range(K):
@@ -419,8 +434,8 @@ def _n_disagreement(
                 ow = pkV[c, e, best, 2, d]
             if extrap:
                 v = v + rt * (tau - send)
-            own = ow if dself else pay[c, r, d]
-            ex[c, r, d] += w * (own - v)
+            o = ow if dself else pay[c, r, d]
+            ex[c, r, d] += w * (o - v)
 
 
 def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, ipar: Any, fpar: Any, sigma: Any, net: Any) -> None:
@@ -505,7 +520,7 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, ipar: Any, fpa
             for s in range(n + 1):
                 for d in range(3):
                     last[c, s, d] = pay[c, s, d]
-        _n_disagreement(nI, nF, cI, lI, lF, W, TS, pkT, pkV, pkL, sI, hT, hV, hist, cS, pay, pos, ex, c, tau)
+        _n_disagreement(nI, nF, cI, lI, lF, W, TS, pkT, pkV, pkL, sI, hT, hV, hist, cS, pay, pos, rates, ex, c, tau)
 
 
 JITTED = (
