@@ -14,10 +14,15 @@ from shoal.network.exchange import ExchangeGraph, NetworkContext, through_networ
 from shoal.network.params import NetworkParams
 
 SHORT = {"simulation.t_final": 4.0, "simulation.record_every": 10}
+#: The compiled scalar engine runs the network as the numpy engine does (to 1e-9, tests/test_network_compiled.py).
+COMPILED = {"simulation.engine": "numba"}
 
 
-def _run(values: dict[str, object], scenario: str = "thesis/3.7.2") -> shoal.Results:
-    return shoal.run(shoal.load(scenario).with_values({**SHORT, **values}))
+def _run(values: dict[str, object], scenario: str = "thesis/3.7.2", *, numpy: bool = False) -> shoal.Results:
+    if not numpy:
+        pytest.importorskip("numba")
+    engine = {} if numpy else COMPILED
+    return shoal.run(shoal.load(scenario).with_values({**SHORT, **engine, **values}))
 
 
 def _eta(res: shoal.Results) -> dict[str, np.ndarray]:
@@ -25,8 +30,8 @@ def _eta(res: shoal.Results) -> dict[str, np.ndarray]:
 
 
 def test_an_all_zero_acoustic_network_is_the_ideal_exchange_to_the_bit() -> None:
-    ideal = _eta(_run({}))
-    zero = _eta(_run({"network.model": "acoustic"}))
+    ideal = _eta(_run({}, numpy=True))
+    zero = _eta(_run({"network.model": "acoustic"}, numpy=True))
     assert ideal.keys() == zero.keys()
     for k in ideal:
         assert np.array_equal(ideal[k], zero[k]), k
