@@ -37,6 +37,11 @@ grid (``events_snapped`` in the metadata when moved), lock-in-place values
 captured at the start of the event step, switching signals evaluated at the
 stage times ``t_k + c_i h (1 - 1e-9)``.
 
+Communication network: with a non-ideal ``problem.network`` the controllers' disagreements
+come through :mod:`shoal.sim.network_kernel` (every key of ``[network]``; the numpy engine's
+run to round-off, the same counter-based draws); without one the kernel is compiled
+without any network code (its arguments are ``None``).
+
 Not supported (``None``): LOE faults with a time-varying ``effectiveness``
 expression, any other actuator stage or fault-tolerant wrapper (including
 subclasses), :class:`FaultTolerantDSC` around
