@@ -5,7 +5,11 @@ Each run is cut to its last switching event (fault onset, FDI report) plus 1.5 s
 numpy reference stays affordable.  A case whose resolved spec is the one stored in
 ``tests/data/golden_bundled.json`` is left to ``tests/test_golden.py``, which compares the
 numpy engine and every compiled engine against the same stored numbers: running the numpy
-reference here again would double the most expensive tests of the suite.
+reference here again would double the most expensive tests of the suite.  A scenario
+with a communication network (``comm/*``: cases x schemes with the same code path) is
+compared on one diagonal of its runs, every scheme once and every case at least once where
+there are as many schemes; the network's features one by one are in
+``tests/test_network_compiled.py``.
 """
 
 from __future__ import annotations
@@ -53,9 +57,12 @@ def test_engines_agree_on_bundled_scenario(name: str) -> None:
     compared = 0
     loaded = load_scenario(name)
     covered = {c.label for c in loaded.cases if _covered_by_golden(name, c.label, c.spec)}
-    for run in all_runs(loaded):
-        if run.case in covered:
-            continue  # numpy and compiled engines against the same stored numbers: tests/test_golden.py
+    runs = [r for r in all_runs(loaded) if r.case not in covered]  # the rest: tests/test_golden.py
+    if any(r.problem.has_network for r in runs):
+        schemes = sorted({r.scheme for r in runs}, key=[r.scheme for r in runs].index)
+        cases = sorted({r.case for r in runs}, key=[r.case for r in runs].index)
+        runs = [r for r in runs if cases.index(r.case) % len(schemes) == schemes.index(r.scheme) % len(cases)]
+    for run in runs:
         p = run.problem
         if not isinstance(run.integrator, ExplicitRK):
             continue  # adaptive runs: numpy only

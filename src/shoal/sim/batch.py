@@ -15,8 +15,10 @@ of agents, controller-state width, number of steps, start time and graph
 storage (dense or CSR).  Controller classes and mode flags may differ inside
 a group (they are per-problem integer flags of the kernel).  Each group is
 one kernel call; problems the compiled kernel does not support fall back to
-:func:`shoal.sim.simulate.simulate`, one by one.  Results come back in input
-order.
+:func:`shoal.sim.simulate.simulate`, one by one.  A problem with a communication
+network runs on the compiled scalar kernel (``engine="numba"``) one by one, where it
+supports the problem (its network state is per run), else on the numpy engine.
+Results come back in input order.
 
 Reference trajectories are sampled once per distinct :class:`Reference`
 object of a group (share one object among the problems of a Monte-Carlo
@@ -39,7 +41,7 @@ from shoal.sim.integrators import ExplicitRK, Integrator, rk4
 from shoal.sim.onboard import ONBOARD_NUMPY_ONLY
 from shoal.sim.problem import FleetProblem, check_lock_onsets
 from shoal.sim.result import Result
-from shoal.sim.simulate import simulate
+from shoal.sim.simulate import Engine, simulate
 
 __all__ = ["BatchPlan", "plan_batch", "simulate_batch"]
 
@@ -47,6 +49,9 @@ FloatArray = fast.FloatArray
 IntArray = fast.IntArray
 
 GroupKey = tuple[int, int, int, float, bool]
+
+#: Why a problem with a communication network is not stacked into the batch kernel.
+NETWORK_PER_RUN = "a communication network runs per problem on the scalar compiled kernel"
 
 
 @dataclass
@@ -88,6 +93,8 @@ def plan_batch(
     plan = BatchPlan()
     for k, p in enumerate(problems):
         why = ONBOARD_NUMPY_ONLY if p.has_onboard else fast._static_reason(p, integ)
+        if why is None and p.has_network:
+            why = NETWORK_PER_RUN
         tr = None
         if why is None:
             try:
@@ -219,7 +226,10 @@ def simulate_batch(
                 numba.set_num_threads(prev)
     t0 = time.perf_counter()
     for k in sorted(plan.fallback):
-        sub_results[k] = simulate(sub[k], integrator=integ, record_every=record_every, divergence_threshold=divergence_threshold)
+        # a network runs on the compiled scalar kernel, one run after the other (its state is per run)
+        engine: Engine = "numba" if plan.fallback[k] == NETWORK_PER_RUN and fast.supports(sub[k], integ) else "auto"
+        sub_results[k] = simulate(sub[k], integrator=integ, record_every=record_every, divergence_threshold=divergence_threshold,
+                                  engine=engine)  # fmt: skip
     timings["fallback"] += time.perf_counter() - t0
     for k, r in zip(rest, sub_results, strict=True):
         results[k] = r

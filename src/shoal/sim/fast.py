@@ -37,6 +37,11 @@ grid (``events_snapped`` in the metadata when moved), lock-in-place values
 captured at the start of the event step, switching signals evaluated at the
 stage times ``t_k + c_i h (1 - 1e-9)``.
 
+Communication network: with a non-ideal ``problem.network`` the controllers' disagreements
+come through :mod:`shoal.sim.network_kernel` (every key of ``[network]``; the numpy engine's
+run to round-off, the same counter-based draws); without one the kernel is compiled
+without any network code (its arguments are ``None``).
+
 Not supported (``None``): LOE faults with a time-varying ``effectiveness``
 expression, any other actuator stage or fault-tolerant wrapper (including
 subclasses), :class:`FaultTolerantDSC` around
@@ -64,6 +69,7 @@ from shoal.graphs.graph import CommGraph
 from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import Fossen3
+from shoal.sim import network_kernel
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.kernel_cache import drop_if_models_changed
 from shoal.sim.problem import FleetProblem
@@ -166,7 +172,8 @@ def _fleet_arrays(fleet: FleetModel, n: int) -> tuple[FloatArray, FloatArray, Fl
 
 def _per_agent(x: object, n: int) -> FloatArray | None:
     try:
-        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=np.float64), (n, 3)))
+        # a writable copy: a read-only array would be another kernel signature (another compilation)
+        return np.array(np.broadcast_to(np.asarray(x, dtype=np.float64), (n, 3)), order="C")
     except (ValueError, TypeError):
         return None
 
@@ -233,8 +240,8 @@ def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[A
         if isinstance(ctrl, DecentralizedDSC):
             prm.ipar[_I_CTRL] = CTRL_DECENTRALIZED
             try:
-                prm.beta = np.ascontiguousarray(np.broadcast_to(np.asarray(ctrl.beta, dtype=np.float64), (n,)))
-                prm.alpha = np.ascontiguousarray(np.broadcast_to(np.asarray(ctrl.alpha, dtype=np.float64), (n,)))
+                prm.beta = np.array(np.broadcast_to(np.asarray(ctrl.beta, dtype=np.float64), (n,)), order="C")
+                prm.alpha = np.array(np.broadcast_to(np.asarray(ctrl.alpha, dtype=np.float64), (n,)), order="C")
             except (ValueError, TypeError):
                 return None
             prm.n_xc = 0
@@ -377,8 +384,6 @@ def _static_reason(problem: FleetProblem, integrator: object | None = None) -> s
         return "numba is not installed (pip install 'shoal[fast]')"
     if integrator is not None and not _integrator_ok(integrator):
         return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
-    if problem.has_network:
-        return "the communication network block runs in the numpy engine only (for now)"
     why = _fault_reason(problem)
     if why is not None:
         return why
@@ -476,15 +481,25 @@ def _k_disagree(lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: 
         out[i, 2] = s2 + p * (vals[i, 2] - l2)
 
 
+def _k_take(ex: Any, ich: Any, out: Any) -> None:
+    """out = ex[ich]: the disagreement of the controller's channel ``ich`` through the network
+    (computed by ``network_kernel._n_exchange`` before the evaluation)."""
+    for i in range(out.shape[0]):
+        for d in range(3):
+            out[i, d] = ex[ich, i, d]
+
+
 def _k_control(
     X: Any, lp: Any, lv: Any, la: Any, ipar: Any, fpar: Any, lam1: Any, lam2: Any, sigma: Any, beta: Any, alpha: Any,
     lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, Mc: Any, Mci: Any, Dc: Any, qc: Any,
-    tau: Any, xcd: Any, z1d: Any, z1dd: Any, u: Any, zdd: Any, w1: Any, w2: Any, w3: Any,
+    tau: Any, xcd: Any, z1d: Any, z1dd: Any, u: Any, zdd: Any, w1: Any, w2: Any, w3: Any, ex: Any,
 ) -> None:  # fmt: skip
     """Controller output at state X (ControlOutput without S2) into the given buffers.
 
     The laws are those of :mod:`shoal.models`; this function only gathers each agent's
     inputs (own state, the graph sums of what it receives) and stores the outputs.
+    ``ex``: None (the graph's disagreements) or the channels' disagreements through the
+    network (N_channels, N, 3); numba compiles the None case without the network branches.
     """
     n = X.shape[0]
     ctrl = ipar[0]
@@ -501,9 +516,18 @@ def _k_control(
             w2[i, 2] = qd2 - X[i, 8]
             for d in range(3):
                 u[i, d] = X[i, 6 + d]
-        _k_disagree(lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], xcd)
-        _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w3)
-        _k_disagree(lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, zdd)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], xcd)
+        else:
+            _k_take(ex, 0, xcd)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w3)
+        else:
+            _k_take(ex, 1, w3)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, zdd)
+        else:
+            _k_take(ex, 2, zdd)
         dcomp = 1.0 if ipar[3] != 0 else 0.0
         for i in range(n):
             c = np.cos(X[i, 2])
@@ -538,7 +562,10 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = z1d[i, d] - sigma[i, d]
-        _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
+        else:
+            _k_take(ex, 0, w2)
         for i in range(n):
             if vec:
                 g, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
@@ -549,7 +576,10 @@ def _k_control(
                     z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
         second = ipar[1]
         if second == 0:
-            _k_disagree(lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
+            if ex is None:  # no network (pruned at compile time)
+                _k_disagree(lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
+            else:
+                _k_take(ex, 1, w3)
             for i in range(n):
                 if vec:
                     e = (w2[i, 0], w2[i, 1], w2[i, 2])
@@ -584,8 +614,14 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = X[i, d] - sigma[i, d]
-        _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], z1dd)
-        _k_disagree(lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], zdd)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], z1dd)
+        else:
+            _k_take(ex, 0, z1dd)
+        if ex is None:  # no network (pruned at compile time)
+            _k_disagree(lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], zdd)
+        else:
+            _k_take(ex, 1, zdd)
         for i in range(n):
             for d in range(3):
                 z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
@@ -878,6 +914,7 @@ def _k_command(
     w2: Any,
     w3: Any,
     s2: Any,
+    ex: Any,
 ) -> None:
     """Commanded thrust tau_H (+ tau_C at time t) and the other controller outputs into the buffers."""
     _k_control(
@@ -910,6 +947,7 @@ def _k_command(
         w1,
         w2,
         w3,
+        ex,
     )
     _k_ftc(X, t, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
 
@@ -967,10 +1005,14 @@ def _k_run(
     r_u: Any,
     r_t: Any,
     r_leader: Any,
+    net: Any,
+    ex: Any,
 ) -> Any:
     """The whole fixed-step time loop. Returns (records written, diverged step index or -1).
 
-    ``held`` (lock-in-place values) is updated in place at the event steps.
+    ``held`` (lock-in-place values) is updated in place at the event steps.  ``net``: None
+    (no network; numba compiles the loop without it) or the arrays of
+    :mod:`shoal.sim.network_kernel` (updated in place), ``ex`` their last one.
     """
     n, nx = X0.shape
     ns = b_tab.shape[0]
@@ -996,9 +1038,11 @@ def _k_run(
         if k >= 0:
             if has_act and is_event[k] != 0:
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
+                if net is not None:
+                    network_kernel._n_exchange(X, times[k], True, P[k, 0], V[k, 0], ipar, fpar, sigma, net)
                 _k_control(
                     X, P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3,
+                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
                 )  # fmt: skip
                 _k_ftc(X, times[k], ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
                 _k_capture(times[k], tau, fint, ffl, held)
@@ -1012,9 +1056,11 @@ def _k_run(
                                 acc = acc + (h * aij) * K[j, i, m]
                         Xi[i, m] = acc
                 ts = times[k] + c_sw[st] * h
+                if net is not None:
+                    network_kernel._n_exchange(Xi, ts, st == 0, P[k, st], V[k, st], ipar, fpar, sigma, net)
                 _k_control(
                     Xi, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3,
+                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
                 )  # fmt: skip
                 _k_ftc(Xi, ts, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
                 if has_act:
@@ -1038,9 +1084,11 @@ def _k_run(
             t_sw = times[k] + h * left
         else:
             t_sw = times[0]  # the initial record
+        if net is not None:  # a step time: the network commits here if no stage has yet
+            network_kernel._n_exchange(X, times[k + 1], True, LP[k + 1], LV[k + 1], ipar, fpar, sigma, net)
         _k_control(
             X, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-            Mc, Mci, Dc, qc, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3,
+            Mc, Mci, Dc, qc, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3, ex,
         )  # fmt: skip
         _k_ftc(X, t_sw, ipar, fpar, lam1, det_at, vsig, r_z1d[rec], r_z1dd[rec], r_tau[rec], s2)
         _k_actuate(X, t_sw, ipar, lim_lo, lim_hi, held, fint, ffl, r_tau[rec], r_tau_app[rec])
@@ -1115,6 +1163,8 @@ def _k_batch(
 ) -> None:
     """B independent problems of one structure: ``_k_run`` on slice b of every stacked array, in parallel.
 
+    No network (a network's state is per run: ``shoal.sim.batch`` runs those one by one).
+
     Every per-problem array has a leading batch axis; the reference samples
     have a leading axis over the distinct references, chosen by ``ref_idx``.
     Compiled with ``parallel=True``: ``prange`` hands ``n_chunks`` contiguous
@@ -1146,7 +1196,7 @@ def _k_batch(
                 ci[b].copy(), cv[b].copy(), Mc[b].copy(), Mci[b].copy(), Dc[b].copy(), qc[b].copy(), Mp[b].copy(),
                 Mpi[b].copy(), Dp[b].copy(), qp[b].copy(), det_at[b].copy(), vsig[b].copy(), lim_lo[b].copy(),
                 lim_hi[b].copy(), hb, fint[b].copy(), ffl[b].copy(),
-                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l,
+                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l, None, None,
             )  # fmt: skip
             r_eta[b] = re_eta
             r_nu[b] = re_nu
@@ -1167,6 +1217,7 @@ prange = range  # replaced by numba.prange when the batch kernel is built
 _JITTED = (
     "_k_model",
     "_k_disagree",
+    "_k_take",
     "_k_control",
     "_k_sumsq_block",
     "_k_sumsq",
@@ -1181,7 +1232,7 @@ _JITTED = (
 
 #: inlined at numba-IR level into their callers: no call boundary, so no reference-count
 #: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
-_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture"})
+_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture", "_k_take"})
 
 
 def _build_kernel() -> Callable[..., Any]:
@@ -1195,6 +1246,10 @@ def _build_kernel() -> Callable[..., Any]:
     drop_if_models_changed(_k_run)
     jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
     inline = numba.njit(cache=True, error_model="numpy", fastmath=False, inline="always")
+    gn = vars(network_kernel)
+    for name in network_kernel.JITTED:
+        if not isinstance(gn[name], numba.core.dispatcher.Dispatcher):
+            gn[name] = jit(gn[name])
     g = globals()
     for name in _JITTED:
         g[name] = (inline if name in _INLINED else jit)(g[name])
@@ -1445,11 +1500,39 @@ def simulate_fast(
     n_rec = _n_records(n_steps, record_every)
     shape = (n_rec, n, 3)
     rec = (*(np.empty(shape) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, 3)))
+    tables = _network(problem, prm, h)
+    net = None if tables is None or tables.n_channels == 0 else tables.arrays
 
     k_rec, k_div = kernel(
         X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, P, V, A, LP, LV, LA,
         int(record_every), float(divergence_threshold), prm.ipar, prm.fpar, prm.lam1, prm.lam2, prm.sigma,
         prm.beta, prm.alpha, lap, pin, rp, ci, cv, cf[0], cf[1], cf[2], cf[3], pf[0], pf[1], pf[2], pf[3],
         prm.det_at, prm.vsig, prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec,
+        net, None if net is None else net[-1],
     )  # fmt: skip
-    return _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
+    res = _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
+    if tables is not None:
+        res.metadata.update(tables.statistics())
+    return res
+
+
+def _network_graphs(prm: _Params) -> list[CommGraph]:
+    """The graph of every channel the translated controller exchanges, in the order of its
+    ``graph.disagreement`` calls (the channel numbers of :func:`_k_take`)."""
+    ctrl = int(prm.ipar[_I_CTRL])
+    g = prm.graphs
+    if ctrl == CTRL_CONSENSUS:
+        return [g[0], g[0]] if prm.ipar[_I_SECOND] == SECOND_ANALYTIC else [g[0]]  # type: ignore[list-item]
+    if ctrl == CTRL_STATE_CONSENSUS:
+        return [g[0], g[0]]  # type: ignore[list-item]
+    if ctrl == CTRL_MODEL_DEPENDENT:
+        return [g[1], g[0], g[2]]  # type: ignore[list-item]  # vhat (graph_b), eta (graph_a), q_dot_error (graph_c)
+    return []
+
+
+def _network(problem: FleetProblem, prm: _Params, h: float) -> network_kernel.NetworkTables | None:
+    """The network tables of ``problem`` (None without a network)."""
+    if not problem.has_network:
+        return None
+    assert problem.network is not None
+    return network_kernel.network_tables(problem.network, _network_graphs(prm), h, float(problem.t0))

@@ -152,7 +152,7 @@ def _fits(x: object, shape: tuple[int, ...]) -> bool:
 
 
 #: Why the compiled engines refuse a problem with a communication network (for now).
-NETWORK_NUMPY_ONLY = "the communication network block runs in the numpy engine only (for now)"
+NETWORK_NUMPY_ONLY = "the SIMD engine has no communication network: use engine='numba' (the scalar compiled engine) or 'numpy'"
 
 
 def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str | None:
