@@ -26,12 +26,15 @@ from shoal.environment import ConstantCurrent
 from shoal.errors import ScenarioError, SimulationError
 from shoal.faults.actuator import ActuatorFault, FaultyActuators
 from shoal.formation.reference import Reference
+from shoal.metrics.batched import batched_metrics
+from shoal.metrics.definitions import MetricSpec, compute_metrics
 from shoal.scenarios.loader import load_scenario, validate
 from shoal.sim import simulate
 from shoal.sim.integrators import rk4
 from shoal.sim.onboard import CurrentSpec, EstimatorSpec, OnboardParams
 from shoal.sim.plant import FleetPlant
 from shoal.sim.problem import FleetProblem
+from shoal.sim.result import Result
 from shoal.study.fdi_table import FDI_COLUMNS, fdi_metrics
 from shoal.study.runner import all_runs
 from shoal.study.sweep import set_values
@@ -110,6 +113,33 @@ def test_estimator_finds_a_sixty_percent_loe_within_the_implied_time_noise_free(
     np.testing.assert_array_equal(m["fdi_false_alarm"][0], [0.0, 0.0, 0.0])
     assert np.isnan(m["fdi_false_alarms_per_hour"][0, 0])  # the fault starts when the 10 s warm-up ends: no fault-free time
     assert abs(m["fdi_severity_error"][0, 0]) < 5e-3
+    # the recovery time counts from the estimator's own flag (it was NaN: no FDI-model t_c in the metadata)
+    assert res.metadata["t_detect"] == detected and res.metadata["t_detect_agents"] == [detected]
+
+
+def _two_agent_result(t_detect_agents: list[float]) -> Result:
+    """Agent 0's error leaves the band until 30 s, agent 1's until 50 s; faults at 20 s."""
+    t = np.linspace(0.0, 100.0, 1001)
+    e = np.zeros((t.size, 2, 3))
+    e[(t >= 20.0) & (t < 30.0), 0, :] = 1.0
+    e[(t >= 20.0) & (t < 50.0), 1, :] = 1.0
+    z = np.zeros_like(e)
+    meta = {"t_fault": 20.0, "t_detect": float(np.nanmin(t_detect_agents)), "t_detect_agents": t_detect_agents}
+    return Result("demo", t, e, z, z, z, z, z, z, np.zeros((t.size, 3)), np.zeros((2, 3)), metadata=meta)
+
+
+def test_recovery_time_counts_from_each_agents_own_detection() -> None:
+    spec = MetricSpec(error_reference="desired", settling_reference="zero")
+    r = _two_agent_result([22.0, 40.0])
+    rt = compute_metrics(r, spec)["recovery_time"]
+    np.testing.assert_allclose(rt[:, 0], [30.0 - 22.0, 50.0 - 40.0], atol=1e-9)
+    # an agent the estimator never flagged counts from the fleet's first flag (the FDI model's t_c semantics)
+    rt_missed = compute_metrics(_two_agent_result([22.0, float("nan")]), spec)["recovery_time"]
+    np.testing.assert_allclose(rt_missed[:, 0], [8.0, 28.0], atol=1e-9)
+    for res in (r, _two_agent_result([22.0, float("nan")])):
+        np.testing.assert_array_equal(
+            batched_metrics([res], spec)[0]["recovery_time"], compute_metrics(res, spec)["recovery_time"]
+        )
 
 
 _QUIET = """
@@ -247,3 +277,27 @@ def test_the_estimator_overlay_turns_on_the_computed_fdi_and_the_sensors() -> No
     plain = load_scenario("thesis/4.3.2")
     assert plain.spec.fdi.source == "model" and not plain.spec.sensing.enabled
     assert not any(r.problem.has_onboard for r in all_runs(plain))  # off by default: today's runs
+
+
+def test_the_fdi_figure_draws_the_estimators_decisions(tmp_path: Path) -> None:
+    from shoal.plots.context import CaseContext, estimator_effectiveness
+    from shoal.plots.figures import fdi_figure
+
+    r = _two_agent_result([22.0, float("nan")])
+    r.metadata.update(
+        fdi_source="estimator",
+        fdi_detected_at=[22.0, float("nan")],
+        fdi_isolated_at=[[22.0, float("nan"), 23.0], [float("nan")] * 3],
+        fdi_severity=[[0.55, 0.01, 0.3], [0.0, 0.0, 0.0]],
+    )
+    t = np.array([0.0, 21.9, 22.0, 23.0, 50.0])
+    k = estimator_effectiveness(r, t)
+    assert k is not None
+    np.testing.assert_allclose(k[:, 0, 0], [1, 1, 0.45, 0.45, 0.45])
+    np.testing.assert_allclose(k[:, 0, 2], [1, 1, 1, 0.7, 0.7])
+    np.testing.assert_array_equal(k[:, 0, 1], 1.0)  # not isolated on sway: the controller is told nothing
+    np.testing.assert_array_equal(k[:, 1], 1.0)
+    context = CaseContext(FaultyActuators(2, (ActuatorFault(1, (0,), "loe", 20.0, 0.6),)))
+    outcome = SimpleNamespace(result=r, label="demo", scheme="demo")
+    path = fdi_figure([outcome], context, [], "", tmp_path / "fdi.png")  # type: ignore[list-item]
+    assert path.stat().st_size > 1000

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.math.rotation import body_to_earth
-from shoal.metrics.definitions import MetricSpec
+from shoal.metrics.definitions import MetricSpec, agent_detection_times
 from shoal.sim.result import Result
 
 FloatArray = NDArray[np.float64]
@@ -148,7 +148,14 @@ def _block_metrics(stack: Sequence[Result], spec: MetricSpec) -> list[dict[str, 
     if stack[0].metadata.get("t_fault") is not None:
         tf = np.array([float(r.metadata["t_fault"]) for r in stack])
         out["max_error_after_fault"] = max_after(t, abs_err, tf)
-        if stack[0].metadata.get("t_detect") is not None:
+        if stack[0].metadata.get("t_detect") is not None and stack[0].metadata.get("t_detect_agents") is not None:
+            n = abs_err.shape[2]
+            tda = np.stack([agent_detection_times(r.metadata, n) for r in stack])  # type: ignore[misc]
+            rt = np.full(abs_err.shape[:1] + abs_err.shape[2:], np.nan)
+            for i in range(n):
+                rt[:, i : i + 1] = recovery_time(t, abs_err[:, :, i : i + 1], spec, tf, tda[:, i])
+            out["recovery_time"] = rt
+        elif stack[0].metadata.get("t_detect") is not None:
             td = np.array([float(r.metadata["t_detect"]) for r in stack])
             out["recovery_time"] = recovery_time(t, abs_err, spec, tf, td)
         else:
@@ -157,9 +164,11 @@ def _block_metrics(stack: Sequence[Result], spec: MetricSpec) -> list[dict[str, 
     return [{k: np.ascontiguousarray(v[j]) for k, v in out.items()} for j in range(len(stack))]
 
 
-def _group_key(r: Result) -> tuple[int, int, bytes, bool, bool]:
+def _group_key(r: Result) -> tuple[int, int, bytes, bool, bool, bool]:
     has_fault = r.metadata.get("t_fault") is not None
-    return (r.t.shape[0], r.n_agents, r.t.tobytes(), has_fault, has_fault and r.metadata.get("t_detect") is not None)
+    detect = has_fault and r.metadata.get("t_detect") is not None
+    per_agent = detect and r.metadata.get("t_detect_agents") is not None
+    return (r.t.shape[0], r.n_agents, r.t.tobytes(), has_fault, detect, per_agent)
 
 
 def batched_metrics(
@@ -203,7 +212,7 @@ def batched_metrics(
     if block < 1:
         raise ValueError(f"block must be >= 1, got {block}")
     out: list[dict[str, FloatArray] | None] = [None] * len(results)
-    groups: dict[tuple[int, int, bytes, bool, bool], list[int]] = {}
+    groups: dict[tuple[int, int, bytes, bool, bool, bool], list[int]] = {}
     for k, r in enumerate(results):
         if r.t.shape[0] == 0:
             raise ValueError(f"result {k} has no recorded samples; its metrics are undefined")

@@ -187,12 +187,41 @@ def recovery_time(result: Result, spec: MetricSpec, t_fault: float, t_detect: fl
     return _time_inside_for_good(ts, es > band[None], t_detect, 0.0)
 
 
+def agent_detection_times(metadata: dict[str, object], n_agents: int) -> FloatArray | None:
+    """Per-agent detection time (N,) for the recovery time, or None when the run has no detection.
+
+    ``metadata["t_detect_agents"]`` (the computed FDI's first flag per agent, NaN where it
+    never flagged) wins where finite; the other agents use ``metadata["t_detect"]`` (the
+    fleet's first report: the time the FDI model's reports switch tau_C on, and for the
+    computed FDI the first flag of any agent).
+    """
+    t_detect = metadata.get("t_detect")
+    if t_detect is None:
+        return None
+    out = np.full(n_agents, float(t_detect))  # type: ignore[arg-type]
+    per_agent = metadata.get("t_detect_agents")
+    if per_agent is not None:
+        own = np.asarray(per_agent, dtype=float).reshape(-1)[:n_agents]
+        out[: own.shape[0]] = np.where(np.isfinite(own), own, out[: own.shape[0]])
+    return out
+
+
+def recovery_time_per_agent(result: Result, spec: MetricSpec, t_fault: float, t_detect: FloatArray) -> FloatArray:
+    """:func:`recovery_time` with each agent's own detection time ``t_detect`` (N,): row i counted from ``t_detect[i]``."""
+    out = np.full((result.n_agents, 3), np.nan)
+    for t_i in np.unique(t_detect):
+        rows = t_detect == t_i
+        out[rows] = recovery_time(result, spec, t_fault, float(t_i))[rows]
+    return out
+
+
 def compute_metrics(result: Result, spec: MetricSpec) -> dict[str, FloatArray]:
     """Every chapter-3 metric, each (N, 3), plus the fault metrics when the run has a fault.
 
     The fault metrics need ``result.metadata["t_fault"]`` (first fault onset)
     and ``result.metadata["t_detect"]`` (first FDI report; recovery time is
-    NaN without one).
+    NaN without one); with ``t_detect_agents`` (the computed FDI) each agent's
+    recovery time counts from its own detection (:func:`agent_detection_times`).
     """
     out = {
         "settling_time": settling_time(result, spec),
@@ -205,7 +234,11 @@ def compute_metrics(result: Result, spec: MetricSpec) -> dict[str, FloatArray]:
         tf = float(t_fault)
         out["max_error_after_fault"] = max_error(result, spec, t_from=tf)
         t_detect = result.metadata.get("t_detect")
-        if t_detect is not None:
+        if t_detect is not None and result.metadata.get("t_detect_agents") is not None:
+            td = agent_detection_times(result.metadata, result.n_agents)
+            assert td is not None
+            out["recovery_time"] = recovery_time_per_agent(result, spec, tf, td)
+        elif t_detect is not None:
             out["recovery_time"] = recovery_time(result, spec, tf, float(t_detect))
         else:
             out["recovery_time"] = np.full((result.n_agents, 3), np.nan)

@@ -111,6 +111,31 @@ class CaseContext:
         return k
 
 
+def estimator_effectiveness(result: Any, t: FloatArray) -> FloatArray | None:
+    """What the computed FDI told the controller in a run: ``1 - f̂`` from each dof's isolation time (T, N, 3).
+
+    From ``result.metadata`` (``fdi_isolated_at``, ``fdi_severity``: the final estimate,
+    clipped to [0, 1]); None when the run has no computed FDI.
+    """
+    meta = result.metadata
+    if meta.get("fdi_source") != "estimator" or meta.get("fdi_isolated_at") is None:
+        return None
+    iso = np.asarray(meta["fdi_isolated_at"], dtype=float)
+    sev = np.clip(np.nan_to_num(np.asarray(meta.get("fdi_severity", np.zeros_like(iso)), dtype=float)), 0.0, 1.0)
+    k = np.ones((t.size, *iso.shape))
+    on = np.isfinite(iso)[None] & (t[:, None, None] >= np.where(np.isfinite(iso), iso, np.inf)[None])
+    k[on] = np.broadcast_to(1.0 - sev, k.shape)[on]
+    return k
+
+
+def estimator_detections(result: Any) -> dict[int, float]:
+    """The computed FDI's first flag per (1-based) agent of a run; empty without one."""
+    det = result.metadata.get("fdi_detected_at")
+    if result.metadata.get("fdi_source") != "estimator" or det is None:
+        return {}
+    return {i + 1: float(x) for i, x in enumerate(np.asarray(det, dtype=float)) if np.isfinite(x)}
+
+
 def event_lines(outcomes: Sequence[RunOutcome], context: CaseContext | None) -> list[tuple[float, str, str]]:
     """Vertical markers (time, label, kind) of a case: fault onsets t_F and detections t_c.
 

@@ -480,14 +480,33 @@ def fdi_figure(outcomes: Sequence[RunOutcome], context: CaseContext, events: Any
     """True effectiveness k(t) of the faulty agents' actuators (plant) and the FDI estimate 1 - f̂ (controller)."""
     from matplotlib.lines import Line2D
 
+    from shoal.plots.context import estimator_detections, estimator_effectiveness
+
     n = max(o.result.n_agents for o in outcomes)
     t_all = max((o.result.t for o in outcomes), key=lambda t: t.size)
-    marks = sorted({*context.fault_onsets().values(), *context.detections().values()})
+    computed = [(o, estimator_detections(o.result)) for o in outcomes if o.result.metadata.get("fdi_source") == "estimator"]
+    flagged = {a: x for _, d in computed for a, x in d.items()}
+    iso_marks = [
+        float(x)
+        for o, _ in computed
+        for x in np.ravel(np.asarray(o.result.metadata["fdi_isolated_at"], dtype=float))
+        if np.isfinite(x)
+    ]
+    marks = sorted({*context.fault_onsets().values(), *context.detections().values(), *iso_marks})
     t = np.unique(np.concatenate([np.linspace(t_all[0], t_all[-1], 400), marks, np.nextafter(marks, -np.inf)]))
     t = t[(t >= t_all[0]) & (t <= t_all[-1])]
-    agents = sorted({*context.fault_onsets(), *context.detections()})
+    agents = sorted({*context.fault_onsets(), *context.detections(), *flagged})
     true = context.true_effectiveness(t)
-    est = context.estimated_effectiveness(t, n)
+    # the FDI model's reports (one estimate for every scheme), or each run's computed estimate (one line style per scheme)
+    styles = ("--", ":", "-.", (0, (5, 1, 1, 1)))
+    estimates: list[tuple[FloatArray, Any, str]] = []
+    if computed:
+        for j, (o, _) in enumerate(computed):
+            k_hat = estimator_effectiveness(o.result, t)
+            if k_hat is not None:
+                estimates.append((k_hat, styles[j % len(styles)], f"estimator 1 − f̂ ({o.label})"))
+    else:
+        estimates.append((context.estimated_effectiveness(t, n), "--", "FDI estimate 1 − f̂ (controller)"))
     fig, axes = grid_figure(len(agents), 1, width=7.0, row_height=1.5, top=0.85, sharey=True)
     for k, a in enumerate(agents):
         ax = axes[k, 0]
@@ -495,16 +514,16 @@ def fdi_figure(outcomes: Sequence[RunOutcome], context: CaseContext, events: Any
             c = f"C{d}"
             if true.shape[1] >= a:
                 ax.plot(t, true[:, a - 1, d], color=c, lw=1.6, drawstyle="steps-post")
-            ax.plot(t, est[:, a - 1, d], color=c, lw=1.1, ls="--", drawstyle="steps-post")
+            for est, ls, _ in estimates:
+                if est.shape[1] >= a:
+                    ax.plot(t, est[:, a - 1, d], color=c, lw=1.1, ls=ls, drawstyle="steps-post")
         _mark_events(ax, events)
         ax.set_ylabel(f"agent {a}\nk (–)")
         ax.set_ylim(-0.05, 1.05)
     axes[-1, 0].set_xlabel("time (s)")
-    handles = [Line2D([], [], color=f"C{d}") for d in range(3)] + [
-        Line2D([], [], color="0.3", lw=1.6),
-        Line2D([], [], color="0.3", ls="--"),
-    ]
-    labels = ["surge", "sway", "yaw", "true k(t) (plant)", "FDI estimate 1 − f̂ (controller)"]
+    handles = [Line2D([], [], color=f"C{d}") for d in range(3)] + [Line2D([], [], color="0.3", lw=1.6)]
+    handles += [Line2D([], [], color="0.3", ls=ls) for _, ls, _ in estimates]
+    labels = ["surge", "sway", "yaw", "true k(t) (plant)", *(label for _, _, label in estimates)]
     for _, label, kind in events:
         handles.append(Line2D([], [], **_EVENT_STYLE[kind]))
         labels.append(label)

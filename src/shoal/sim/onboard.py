@@ -331,6 +331,11 @@ class OnboardRun:
         if est is not None:
             s = summarize(est.state)
             out["fdi_source"] = "estimator"
+            detected = np.asarray(s.detected_at, dtype=float)
+            if np.any(np.isfinite(detected)):
+                # the recovery time counts from the estimator's own flags (per agent), not the FDI model's t_c
+                out["t_detect"] = float(np.nanmin(detected))
+                out["t_detect_agents"] = _plain(detected)
             out["fdi_detected_at"] = _plain(s.detected_at)
             out["fdi_isolated_at"] = _plain(s.isolated_at)
             out["fdi_severity"] = _plain(np.clip(1.0 - est.state.k_hat, -1.0, 2.0))
