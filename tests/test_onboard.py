@@ -301,3 +301,31 @@ def test_the_fdi_figure_draws_the_estimators_decisions(tmp_path: Path) -> None:
     outcome = SimpleNamespace(result=r, label="demo", scheme="demo")
     path = fdi_figure([outcome], context, [], "", tmp_path / "fdi.png")  # type: ignore[list-item]
     assert path.stat().st_size > 1000
+
+
+_STILL = (
+    _QUIET.replace('[sensing]\nenabled = true\nseed = 3\n[fdi]\nsource = "estimator"\n[ftc]\nenabled = true\n', "")
+    .replace('x = "0.5*t"', 'x = "0"')
+    .replace('y = "3*sin(t/40)"', 'y = "0"')
+)
+
+
+def test_a_known_steady_current_leaves_a_smaller_steady_state_error_than_an_unknown_one() -> None:
+    """Station keeping in 0.3 m/s: unknown, the current holds the fleet off station; known, the feed-forward cancels it.
+
+    Without sensors the nominal closed loop is then the still-water one (the same error to rounding).
+    """
+    from shoal.scenarios.build import build_runs
+
+    base = _STILL.format(t_final=60.0)
+    err: dict[str | None, float] = {}
+    for known in ("false", "true", None):
+        text = base if known is None else base + f'[current]\nmodel = "constant"\nspeed = 0.3\ndirection = 1.2\nknown = {known}\n'
+        run = build_runs(_spec(text), "test")[0]  # type: ignore[arg-type]
+        res = simulate(run.problem, integrator=run.integrator, record_every=run.record_every)
+        assert res.status == "ok"
+        tail = res.t >= 40.0
+        err[known] = float(np.abs(res.error("formation")[tail][..., :2]).max())
+    assert err["false"] > 5e-3
+    assert err["true"] < 0.5 * err["false"]
+    assert err["true"] == pytest.approx(err[None], abs=1e-9)

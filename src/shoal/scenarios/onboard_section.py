@@ -10,6 +10,7 @@ Keys (docs/scenarios.md and docs/environment-and-sensing.md have the full refere
     # gauss_markov: mean_speed, speed_sigma, speed_mu, speed_min, speed_max and the same for direction
     depth = 0.0                  # m, every vehicle's (or one per vehicle)
     seed = 0
+    known = false                # true: the controllers compensate it (feed-forward)
 
     [sensing]                    # off by default
     enabled = true
@@ -79,6 +80,10 @@ class CurrentSection(_Strict):
     direction_max: float | None = None
     depth: float | list[float] = Field(0.0, description="Depth of every vehicle, or one per vehicle (m)")
     seed: int = Field(0, ge=0, description="gauss_markov: seed of the draws")
+    known: bool = Field(
+        False,
+        description="The controllers know the current and add its feed-forward (their model in relative velocity)",
+    )
 
 
 _CURRENT_KEYS: dict[str, tuple[str, ...]] = {
@@ -167,13 +172,13 @@ def _err(exc: ScenarioError, source: str) -> ScenarioError:
 def current_spec(section: CurrentSection, n_agents: int, source: str) -> CurrentSpec | None:
     """The ``[current]`` section as a :class:`CurrentSpec` (None when off)."""
     if section.model == "none":
-        extra = [k for k in section.given() if k not in ("model", "depth", "seed")]
+        extra = [k for k in section.given() if k not in ("model", "depth", "seed", "known")]
         if extra:
             raise ScenarioError("is set but current.model = 'none'; choose a model (constant, shear, ...)", source=source,
                                 key=f"current.{extra[0]}")  # fmt: skip
         return None
     allowed = _CURRENT_KEYS[section.model]
-    given = {k: v for k, v in section.given().items() if k not in ("model", "depth", "seed")}
+    given = {k: v for k, v in section.given().items() if k not in ("model", "depth", "seed", "known")}
     for k in given:
         if k not in allowed:
             raise ScenarioError(f"is not a key of model = {section.model!r}; it takes {', '.join(allowed)}", source=source,
@@ -184,12 +189,12 @@ def current_spec(section: CurrentSection, n_agents: int, source: str) -> Current
     depths = tuple(float(d) for d in (depth if isinstance(depth, list) else [depth] * n_agents))
     try:
         if section.model == "constant":
-            return CurrentSpec(field=ConstantCurrent(**given), depth=depths)
+            return CurrentSpec(field=ConstantCurrent(**given), depth=depths, known=section.known)
         if section.model == "shear":
-            return CurrentSpec(field=ShearCurrent(**given), depth=depths)
+            return CurrentSpec(field=ShearCurrent(**given), depth=depths, known=section.known)
         if section.model == "expression":
-            return CurrentSpec(field=ExpressionCurrent(**given), depth=depths)
-        return CurrentSpec(gauss_markov=GaussMarkovParams(**given), seed=section.seed, depth=depths)
+            return CurrentSpec(field=ExpressionCurrent(**given), depth=depths, known=section.known)
+        return CurrentSpec(gauss_markov=GaussMarkovParams(**given), seed=section.seed, depth=depths, known=section.known)
     except ScenarioError as exc:
         raise _err(exc, source) from None
 

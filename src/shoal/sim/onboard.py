@@ -5,7 +5,8 @@ three optional blocks, each off unless the scenario turns it on:
 
 * ``current`` -- an ocean current entering the plant through the relative velocity
   (:meth:`~shoal.sim.plant.FleetPlant.derivatives_in_current`; Fossen 2011, ch. 10),
-  unknown to the controllers;
+  unknown to the controllers unless ``known`` (then :meth:`OnboardRun.command` adds its
+  feed-forward);
 * ``sensing`` -- the seeded sensors of :mod:`shoal.sensing` and the EKF: the controller
   computes its command from the navigation estimate, held over each step (sampled-data
   control), instead of the true state;
@@ -54,12 +55,16 @@ class CurrentSpec:
     """The current of a run: a field, or the Gauss-Markov process sampled on the step grid.
 
     ``depth`` (N,) is each vehicle's depth (m), the ``z`` a field is evaluated at.
+    ``known``: the controllers know the current (at the position they believe they are
+    at) and add the feed-forward of :meth:`OnboardRun.command`; off by default (the
+    thesis' schemes run unchanged on top of an unknown current).
     """
 
     field: CurrentField | None = None
     gauss_markov: GaussMarkovParams | None = None
     seed: int = 0
     depth: tuple[float, ...] = ()
+    known: bool = False
 
     @property
     def max_speed(self) -> float | None:
@@ -243,6 +248,33 @@ class OnboardRun:
         return np.stack([vx, vy], axis=-1)
 
     # ------------------------------------------------------------------ controller side
+    def command(self, t: float, eta_c: FloatArray, nu_c: FloatArray, tau: FloatArray) -> FloatArray:
+        """The thrust a controller commands: ``tau``, plus the known current's feed-forward when ``current.known``.
+
+        The controllers invert the still-water model ``M nu_dot + C(nu) nu + D(nu) nu``;
+        the plant runs on ``nu_r = nu - nu_c`` with ``d(nu_c)/dt = -S(r) nu_c``
+        (:meth:`~shoal.sim.plant.FleetPlant.derivatives_in_current`).  The feed-forward
+        ``C(nu_r) nu_r + D(nu_r) nu_r - C(nu) nu - D(nu) nu - M [r nu_c,v, -r nu_c,u, 0]``,
+        evaluated on the controller's view of the state ``(eta_c, nu_c)``, makes the
+        nominal closed loop the still-water one (exactly so without sensors).
+        """
+        cur = self.params.current
+        if cur is None or not cur.known:
+            return tau
+        vc = self.current(t, eta_c)
+        psi = eta_c[:, 2]
+        c, s = np.cos(psi), np.sin(psi)
+        cu, cv = c * vc[:, 0] + s * vc[:, 1], -s * vc[:, 0] + c * vc[:, 1]
+        nu_r = nu_c.copy()
+        nu_r[:, 0] -= cu
+        nu_r[:, 1] -= cv
+        f = self.fleet
+        drag_r = f.coriolis_times_nu(nu_r) + f.damping_times(nu_r, nu_r)
+        drag = f.coriolis_times_nu(nu_c) + f.damping_times(nu_c, nu_c)
+        r = nu_c[:, 2]
+        turn = f.mass_times(np.stack([r * cv, -r * cu, np.zeros_like(r)], axis=-1))
+        return tau + (drag_r - drag) - turn
+
     @property
     def senses(self) -> bool:
         """True when the controller sees the navigation estimate instead of the true state."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
@@ -66,8 +67,9 @@ def _closed_loop_onboard(plant: Any, ctrl: Any, onboard: OnboardRun) -> Callable
         eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
         eta_c, nu_c = onboard.view(eta, nu)
         out = ctrl.control(eta_c, nu_c, xc, lp, lv, la, t=t)
-        onboard.stage_command(out.tau)
-        tau = out.tau if act is None else act(t, out.tau, eta)
+        cmd = onboard.command(t, eta_c, nu_c, out.tau)
+        onboard.stage_command(cmd)
+        tau = cmd if act is None else act(t, cmd, eta)
         if onboard.has_current:
             eta_dot, nu_dot = plant.derivatives_in_current(eta, nu, tau, onboard.current(t, eta))
         else:
@@ -218,7 +220,9 @@ class _Recorder:
         if self.onboard is None:
             out = self.ctrl.control(eta, nu, xc, lp, lv, la, t=t_sw)
         else:
-            out = self.ctrl.control(*self.onboard.view(eta, nu), xc, lp, lv, la, t=t_sw)
+            eta_c, nu_c = self.onboard.view(eta, nu)
+            out = self.ctrl.control(eta_c, nu_c, xc, lp, lv, la, t=t_sw)
+            out = replace(out, tau=self.onboard.command(t_sw, eta_c, nu_c, out.tau))
         self.t[k] = t
         self.eta[k] = eta
         self.nu[k] = nu
