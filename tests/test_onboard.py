@@ -329,3 +329,40 @@ def test_a_known_steady_current_leaves_a_smaller_steady_state_error_than_an_unkn
     assert err["false"] > 5e-3
     assert err["true"] < 0.5 * err["false"]
     assert err["true"] == pytest.approx(err[None], abs=1e-9)
+
+
+def _fdi_long_rows() -> list[dict[str, object]]:
+    """Long-format fdi_* rows of a 2-point threshold sweep: one agent, surge faulty, sway healthy."""
+    rows: list[dict[str, object]] = []
+    for n_sigma, missed, delay, false_alarm, per_hour, sev_err in (
+        (2.0, 0.0, 1.0, 1.0, 120.0, -0.1),
+        (5.0, 1.0, np.nan, 0.0, 0.0, np.nan),
+    ):
+        cells = {
+            "fdi_missed": (missed, np.nan),
+            "fdi_detection_delay": (delay, np.nan),
+            "fdi_false_alarm": (0.0, false_alarm),
+            "fdi_false_alarms_per_hour": (0.0, per_hour),
+            "fdi_severity_error": (sev_err, np.nan),
+        }
+        for metric, (surge, sway) in cells.items():
+            for dof, v in (("surge", surge), ("sway", sway)):
+                rows.append({"fdi.estimator.n_sigma": n_sigma, "case": "", "scheme": "decentralized", "agent": "1",
+                             "dof": dof, "metric": metric, "value": v})  # fmt: skip
+    return rows
+
+
+def test_the_sweep_report_pools_the_fdi_rates_and_draws_an_roc_curve() -> None:
+    import pandas as pd
+
+    from shoal.report.sweep import render_sweep_report
+    from shoal.report.sweep_fdi import pooled
+
+    df = pd.DataFrame(_fdi_long_rows())
+    summary = pooled(df, ["scheme", "fdi.estimator.n_sigma"]).set_index("fdi.estimator.n_sigma")
+    assert summary.loc[2.0, "false_alarms_per_hour"] == pytest.approx(60.0)  # mean over the two actuators
+    assert summary.loc[2.0, "missed_rate"] == 0.0 and summary.loc[5.0, "missed_rate"] == 1.0
+    assert summary.loc[2.0, "abs_severity_error"] == pytest.approx(0.1)
+    html = render_sweep_report(df, manifest={"grid": {"fdi.estimator.n_sigma": [2.0, 5.0]}, "scenario": {"name": "t"}})
+    assert "Computed FDI against the truth" in html and "ROC over fdi.estimator.n_sigma" in html
+    assert "fdi_missed</h2>" not in html  # not repeated as a team RMS

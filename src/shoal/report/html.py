@@ -830,6 +830,9 @@ def render_report(run_dir: RunDir) -> str:
         if info is not None:
             parts.append(scenario_section(run_dir, case, info, context))
         parts.append("<h3>Metrics</h3>" + metric_tables(run_dir, case))
+        from shoal.report.fdi_section import fdi_section  # its own module; it uses this one's table helper
+
+        parts.append(fdi_section(run_dir, case))
         parts.append(integral_table(outcomes, spec.metrics.effort_signal, _metric_spec(spec)))
         parts.append(saturation_table(outcomes, context))
         if runs and run_dir.timeseries is not None:

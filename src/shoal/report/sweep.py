@@ -304,7 +304,13 @@ def render_sweep_report(
         )
     if runs is not None and len(runs):
         parts += _status_section(runs, manifest, labels)
+    from shoal.report.sweep_fdi import fdi_sweep_section
+
+    fdi_parts = fdi_sweep_section(metrics, grid, labels, PLOTLY_CONFIG)
+    parts += fdi_parts
     present = [m for m in METRIC_ORDER if m in set(team["metric"])] + sorted(set(team["metric"]) - set(METRIC_ORDER))
+    if fdi_parts:  # pooled rates above; a team RMS of 0/1 flags would mislead
+        present = [m for m in present if not m.startswith("fdi_")]
     fig_id = 0
     for k, metric in enumerate(present):
         parts.append(f"<h2>{escape(metric)}</h2>")
