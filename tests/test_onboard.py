@@ -182,24 +182,39 @@ def _spec(text: str) -> object:
     return validate(tomllib.loads(text), "test")
 
 
+#: _QUIET with six vehicles (two of each row): the engine is vectorised over agents, so six for 120 s
+#: cost about half of three for 240 s, for the same vehicle-hours.
+_SIX = str(["thesis-model-1", "thesis-model-2", "thesis-model-1"] * 2).replace("'", '"')
+_SIX_AT = "[[6.0, 0.0], [-3.0, 3.0], [-3.0, -3.0], [6.0, 12.0], [-3.0, 15.0], [-3.0, 9.0]]"
+_QUIET6 = (
+    _QUIET.replace('vehicles = ["thesis-model-1", "thesis-model-2", "thesis-model-1"]', "vehicles = " + _SIX)
+    .replace("initial_eta = [[6.0, 0.0, 0.0], [-3.0, 3.0, 0.0], [-3.0, -3.0, 0.0]]",
+             "initial_eta = " + _SIX_AT.replace("],", ", 0.0],").replace("]]", ", 0.0]]"))
+    .replace("initial_nu = [[0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]", "initial_nu = " + str([[0.5, 0.0, 0.0]] * 6))
+    .replace("edges = [[1, 2], [2, 3]]", "edges = [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6]]")
+    .replace("offsets = [[6.0, 0.0], [-3.0, 3.0], [-3.0, -3.0]]", "offsets = " + _SIX_AT)
+)  # fmt: skip
+
+
 def test_no_false_alarm_in_a_fault_free_run_with_sensor_noise_at_the_design_level() -> None:
-    """Three vehicles, 240 s each (a fifth of a vehicle-hour), DVL, gyro, fixes and EKF at their defaults."""
+    """Six vehicles, 120 s each (a fifth of a vehicle-hour), DVL, gyro, fixes and EKF at their defaults."""
     from shoal.scenarios.build import build_runs
 
-    run = build_runs(_spec(_QUIET.format(t_final=240.0)), "test")[0]  # type: ignore[arg-type]
+    run = build_runs(_spec(_QUIET6.format(t_final=120.0)), "test")[0]  # type: ignore[arg-type]
+    assert run.problem.plant.fleet.n_agents == 6
     res = simulate(run.problem, integrator=run.integrator, record_every=run.record_every)
     assert res.status == "ok"
     assert np.all(np.isnan(res.metadata["fdi_detected_at"]))
     ratio = np.asarray(res.metadata["fdi_max_ratio"])
     assert ratio.max() < 1.0 and ratio.max() > 0.05  # no alarm, and the residual is not trivially small
-    assert res.metadata["fdi_hours"] == pytest.approx(240.0 / 3600.0, rel=1e-6)
+    assert res.metadata["fdi_hours"] * 6 == pytest.approx(720.0 / 3600.0, rel=1e-6)  # per vehicle: 120 s
 
 
 def test_sensors_feed_the_controller_and_change_the_run_deterministically() -> None:
     from shoal.scenarios.build import build_runs
 
-    on = build_runs(_spec(_QUIET.format(t_final=20.0)), "test")[0]  # type: ignore[arg-type]
-    off_text = _QUIET.format(t_final=20.0).replace("enabled = true\nseed = 3", "enabled = false")
+    on = build_runs(_spec(_QUIET.format(t_final=10.0)), "test")[0]  # type: ignore[arg-type]
+    off_text = _QUIET.format(t_final=10.0).replace("enabled = true\nseed = 3", "enabled = false")
     off = build_runs(_spec(off_text), "test")[0]  # type: ignore[arg-type]
     a = simulate(on.problem, integrator=on.integrator, record_every=10)
     b = simulate(on.problem, integrator=on.integrator, record_every=10)
@@ -244,31 +259,61 @@ def test_every_chapter_4_scenario_builds_and_runs_with_the_estimator(name: str) 
     assert np.all(np.isnan(detected) | (detected >= 20.0))  # nothing before the faults start
 
 
-def test_shoal_run_writes_fdi_csv_with_either_source(tmp_path: Path) -> None:
-    """One vehicle, 70 % LOE on surge and yaw at 10 s; the model reports it 2 s late, the estimator when it sees it."""
-    cli = CliRunner()
-    for source in ("model", "estimator"):
-        out = tmp_path / source
-        r = cli.invoke(
-            app,
-            ["run", "examples/single-auv-ftc", "--set", f"fdi.source={source}", "--set", "simulation.t_final=13.0",
-             "--set", "simulation.engine=numpy", "--no-figures", "--no-report", "-q", "--plain", "-o", str(out)],
-        )  # fmt: skip
-        assert r.exit_code == 0, r.output
-        with (out / "fdi.csv").open() as fh:
-            reader = csv.DictReader(fh)
-            assert tuple(reader.fieldnames or ()) == FDI_COLUMNS
-            rows = list(reader)
-        ftc = [row for row in rows if row["case"] == "ftc"]
-        assert {row["actuator"] for row in ftc if row["fault_onset"]} == {"surge", "yaw"}
-        surge = next(row for row in ftc if row["actuator"] == "surge")
-        assert float(surge["true_severity"]) == pytest.approx(0.7)
-        if source == "model":
-            assert float(surge["detected_at"]) == pytest.approx(12.0)
-            assert float(surge["estimated_severity"]) == pytest.approx(0.7)
-        else:
-            assert 10.0 < float(surge["detected_at"]) < 12.0
-            assert 0.0 < float(surge["estimated_severity"]) < 1.0
+@pytest.fixture(scope="module")
+def estimator_run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``shoal run`` of examples/single-auv-ftc, computed FDI, report without figures, 12.5 s (shared by three tests)."""
+    out = tmp_path_factory.mktemp("cli") / "estimator"
+    r = CliRunner().invoke(
+        app,
+        ["run", "examples/single-auv-ftc", "--set", "fdi.source=estimator", "--set", "simulation.t_final=12.5",
+         "--set", "simulation.engine=numpy", "--no-figures", "-q", "--plain", "-o", str(out)],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def _fdi_csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        reader = csv.DictReader(fh)
+        assert tuple(reader.fieldnames or ()) == FDI_COLUMNS
+        return list(reader)
+
+
+def _surge_of_ftc_case(rows: list[dict[str, object]]) -> dict[str, object]:
+    ftc = [row for row in rows if row["case"] == "ftc"]
+    assert {row["actuator"] for row in ftc if row["fault_onset"] != ""} == {"surge", "yaw"}
+    surge = next(row for row in ftc if row["actuator"] == "surge")
+    assert float(surge["true_severity"]) == pytest.approx(0.7)  # type: ignore[arg-type]
+    return surge
+
+
+def test_shoal_run_writes_fdi_csv_with_the_estimator(estimator_run_dir: Path) -> None:
+    """One vehicle, 70 % LOE on surge and yaw at 10 s: the estimator reports it when it sees it."""
+    surge = _surge_of_ftc_case(_fdi_csv(estimator_run_dir / "fdi.csv"))  # type: ignore[arg-type]
+    assert 10.0 < float(surge["detected_at"]) < 12.0  # type: ignore[arg-type]
+    assert 0.0 < float(surge["estimated_severity"]) < 1.0  # type: ignore[arg-type]
+
+
+def test_fdi_csv_rows_of_the_fdi_model() -> None:
+    """The same scenario with the FDI model (the rows ``shoal run`` writes): reported 2 s late, exact severity."""
+    from shoal.study.fdi_table import fdi_rows
+
+    loaded = load_scenario("examples/single-auv-ftc")
+    changed, _ = set_values(loaded.raw, loaded.source, {"simulation.t_final": 12.5, "simulation.engine": "numpy"})
+    runs = all_runs(changed)
+    outcomes = [SimpleNamespace(result=simulate(r.problem, integrator=r.integrator, record_every=r.record_every)) for r in runs]
+    surge = _surge_of_ftc_case(fdi_rows(runs, outcomes))
+    assert float(surge["detected_at"]) == pytest.approx(12.0)  # type: ignore[arg-type]
+    assert float(surge["estimated_severity"]) == pytest.approx(0.7)  # type: ignore[arg-type]
+
+
+def test_the_run_report_shows_the_fdi_decisions_and_the_recovery(estimator_run_dir: Path) -> None:
+    html = (estimator_run_dir / "report.html").read_text(encoding="utf-8")
+    assert "FDI: decisions against the truth" in html and 'id="fdi-ftc"' in html
+    assert "Recovery of the faulty agents" in html and 'id="recovery-ftc"' in html
+    metrics = list(csv.DictReader((estimator_run_dir / "metrics.csv").open()))
+    rec = [float(m["value"]) for m in metrics if m["case"] == "ftc" and m["metric"] == "recovery_time" and m["agent"] == "1"]
+    assert rec and all(np.isfinite(rec))  # counted from the estimator's flag (was NaN)
 
 
 def test_the_estimator_overlay_turns_on_the_computed_fdi_and_the_sensors() -> None:
@@ -317,14 +362,14 @@ def test_a_known_steady_current_leaves_a_smaller_steady_state_error_than_an_unkn
     """
     from shoal.scenarios.build import build_runs
 
-    base = _STILL.format(t_final=60.0)
+    base = _STILL.format(t_final=40.0)
     err: dict[str | None, float] = {}
     for known in ("false", "true", None):
         text = base if known is None else base + f'[current]\nmodel = "constant"\nspeed = 0.3\ndirection = 1.2\nknown = {known}\n'
         run = build_runs(_spec(text), "test")[0]  # type: ignore[arg-type]
         res = simulate(run.problem, integrator=run.integrator, record_every=run.record_every)
         assert res.status == "ok"
-        tail = res.t >= 40.0
+        tail = res.t >= 30.0
         err[known] = float(np.abs(res.error("formation")[tail][..., :2]).max())
     assert err["false"] > 5e-3
     assert err["true"] < 0.5 * err["false"]
