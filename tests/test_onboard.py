@@ -26,12 +26,15 @@ from shoal.environment import ConstantCurrent
 from shoal.errors import ScenarioError, SimulationError
 from shoal.faults.actuator import ActuatorFault, FaultyActuators
 from shoal.formation.reference import Reference
+from shoal.metrics.batched import batched_metrics
+from shoal.metrics.definitions import MetricSpec, compute_metrics
 from shoal.scenarios.loader import load_scenario, validate
 from shoal.sim import simulate
 from shoal.sim.integrators import rk4
 from shoal.sim.onboard import CurrentSpec, EstimatorSpec, OnboardParams
 from shoal.sim.plant import FleetPlant
 from shoal.sim.problem import FleetProblem
+from shoal.sim.result import Result
 from shoal.study.fdi_table import FDI_COLUMNS, fdi_metrics
 from shoal.study.runner import all_runs
 from shoal.study.sweep import set_values
@@ -110,6 +113,33 @@ def test_estimator_finds_a_sixty_percent_loe_within_the_implied_time_noise_free(
     np.testing.assert_array_equal(m["fdi_false_alarm"][0], [0.0, 0.0, 0.0])
     assert np.isnan(m["fdi_false_alarms_per_hour"][0, 0])  # the fault starts when the 10 s warm-up ends: no fault-free time
     assert abs(m["fdi_severity_error"][0, 0]) < 5e-3
+    # the recovery time counts from the estimator's own flag (it was NaN: no FDI-model t_c in the metadata)
+    assert res.metadata["t_detect"] == detected and res.metadata["t_detect_agents"] == [detected]
+
+
+def _two_agent_result(t_detect_agents: list[float]) -> Result:
+    """Agent 0's error leaves the band until 30 s, agent 1's until 50 s; faults at 20 s."""
+    t = np.linspace(0.0, 100.0, 1001)
+    e = np.zeros((t.size, 2, 3))
+    e[(t >= 20.0) & (t < 30.0), 0, :] = 1.0
+    e[(t >= 20.0) & (t < 50.0), 1, :] = 1.0
+    z = np.zeros_like(e)
+    meta = {"t_fault": 20.0, "t_detect": float(np.nanmin(t_detect_agents)), "t_detect_agents": t_detect_agents}
+    return Result("demo", t, e, z, z, z, z, z, z, np.zeros((t.size, 3)), np.zeros((2, 3)), metadata=meta)
+
+
+def test_recovery_time_counts_from_each_agents_own_detection() -> None:
+    spec = MetricSpec(error_reference="desired", settling_reference="zero")
+    r = _two_agent_result([22.0, 40.0])
+    rt = compute_metrics(r, spec)["recovery_time"]
+    np.testing.assert_allclose(rt[:, 0], [30.0 - 22.0, 50.0 - 40.0], atol=1e-9)
+    # an agent the estimator never flagged counts from the fleet's first flag (the FDI model's t_c semantics)
+    rt_missed = compute_metrics(_two_agent_result([22.0, float("nan")]), spec)["recovery_time"]
+    np.testing.assert_allclose(rt_missed[:, 0], [8.0, 28.0], atol=1e-9)
+    for res in (r, _two_agent_result([22.0, float("nan")])):
+        np.testing.assert_array_equal(
+            batched_metrics([res], spec)[0]["recovery_time"], compute_metrics(res, spec)["recovery_time"]
+        )
 
 
 _QUIET = """
@@ -152,24 +182,39 @@ def _spec(text: str) -> object:
     return validate(tomllib.loads(text), "test")
 
 
+#: _QUIET with six vehicles (two of each row): the engine is vectorised over agents, so six for 120 s
+#: cost about half of three for 240 s, for the same vehicle-hours.
+_SIX = str(["thesis-model-1", "thesis-model-2", "thesis-model-1"] * 2).replace("'", '"')
+_SIX_AT = "[[6.0, 0.0], [-3.0, 3.0], [-3.0, -3.0], [6.0, 12.0], [-3.0, 15.0], [-3.0, 9.0]]"
+_QUIET6 = (
+    _QUIET.replace('vehicles = ["thesis-model-1", "thesis-model-2", "thesis-model-1"]', "vehicles = " + _SIX)
+    .replace("initial_eta = [[6.0, 0.0, 0.0], [-3.0, 3.0, 0.0], [-3.0, -3.0, 0.0]]",
+             "initial_eta = " + _SIX_AT.replace("],", ", 0.0],").replace("]]", ", 0.0]]"))
+    .replace("initial_nu = [[0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]", "initial_nu = " + str([[0.5, 0.0, 0.0]] * 6))
+    .replace("edges = [[1, 2], [2, 3]]", "edges = [[1, 2], [2, 3], [3, 4], [4, 5], [5, 6]]")
+    .replace("offsets = [[6.0, 0.0], [-3.0, 3.0], [-3.0, -3.0]]", "offsets = " + _SIX_AT)
+)  # fmt: skip
+
+
 def test_no_false_alarm_in_a_fault_free_run_with_sensor_noise_at_the_design_level() -> None:
-    """Three vehicles, 240 s each (a fifth of a vehicle-hour), DVL, gyro, fixes and EKF at their defaults."""
+    """Six vehicles, 120 s each (a fifth of a vehicle-hour), DVL, gyro, fixes and EKF at their defaults."""
     from shoal.scenarios.build import build_runs
 
-    run = build_runs(_spec(_QUIET.format(t_final=240.0)), "test")[0]  # type: ignore[arg-type]
+    run = build_runs(_spec(_QUIET6.format(t_final=120.0)), "test")[0]  # type: ignore[arg-type]
+    assert run.problem.plant.fleet.n_agents == 6
     res = simulate(run.problem, integrator=run.integrator, record_every=run.record_every)
     assert res.status == "ok"
     assert np.all(np.isnan(res.metadata["fdi_detected_at"]))
     ratio = np.asarray(res.metadata["fdi_max_ratio"])
     assert ratio.max() < 1.0 and ratio.max() > 0.05  # no alarm, and the residual is not trivially small
-    assert res.metadata["fdi_hours"] == pytest.approx(240.0 / 3600.0, rel=1e-6)
+    assert res.metadata["fdi_hours"] * 6 == pytest.approx(720.0 / 3600.0, rel=1e-6)  # per vehicle: 120 s
 
 
 def test_sensors_feed_the_controller_and_change_the_run_deterministically() -> None:
     from shoal.scenarios.build import build_runs
 
-    on = build_runs(_spec(_QUIET.format(t_final=20.0)), "test")[0]  # type: ignore[arg-type]
-    off_text = _QUIET.format(t_final=20.0).replace("enabled = true\nseed = 3", "enabled = false")
+    on = build_runs(_spec(_QUIET.format(t_final=10.0)), "test")[0]  # type: ignore[arg-type]
+    off_text = _QUIET.format(t_final=10.0).replace("enabled = true\nseed = 3", "enabled = false")
     off = build_runs(_spec(off_text), "test")[0]  # type: ignore[arg-type]
     a = simulate(on.problem, integrator=on.integrator, record_every=10)
     b = simulate(on.problem, integrator=on.integrator, record_every=10)
@@ -214,31 +259,61 @@ def test_every_chapter_4_scenario_builds_and_runs_with_the_estimator(name: str) 
     assert np.all(np.isnan(detected) | (detected >= 20.0))  # nothing before the faults start
 
 
-def test_shoal_run_writes_fdi_csv_with_either_source(tmp_path: Path) -> None:
-    """One vehicle, 70 % LOE on surge and yaw at 10 s; the model reports it 2 s late, the estimator when it sees it."""
-    cli = CliRunner()
-    for source in ("model", "estimator"):
-        out = tmp_path / source
-        r = cli.invoke(
-            app,
-            ["run", "examples/single-auv-ftc", "--set", f"fdi.source={source}", "--set", "simulation.t_final=13.0",
-             "--set", "simulation.engine=numpy", "--no-figures", "--no-report", "-q", "--plain", "-o", str(out)],
-        )  # fmt: skip
-        assert r.exit_code == 0, r.output
-        with (out / "fdi.csv").open() as fh:
-            reader = csv.DictReader(fh)
-            assert tuple(reader.fieldnames or ()) == FDI_COLUMNS
-            rows = list(reader)
-        ftc = [row for row in rows if row["case"] == "ftc"]
-        assert {row["actuator"] for row in ftc if row["fault_onset"]} == {"surge", "yaw"}
-        surge = next(row for row in ftc if row["actuator"] == "surge")
-        assert float(surge["true_severity"]) == pytest.approx(0.7)
-        if source == "model":
-            assert float(surge["detected_at"]) == pytest.approx(12.0)
-            assert float(surge["estimated_severity"]) == pytest.approx(0.7)
-        else:
-            assert 10.0 < float(surge["detected_at"]) < 12.0
-            assert 0.0 < float(surge["estimated_severity"]) < 1.0
+@pytest.fixture(scope="module")
+def estimator_run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``shoal run`` of examples/single-auv-ftc, computed FDI, report without figures, 12.5 s (shared by three tests)."""
+    out = tmp_path_factory.mktemp("cli") / "estimator"
+    r = CliRunner().invoke(
+        app,
+        ["run", "examples/single-auv-ftc", "--set", "fdi.source=estimator", "--set", "simulation.t_final=12.5",
+         "--set", "simulation.engine=numpy", "--no-figures", "-q", "--plain", "-o", str(out)],
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def _fdi_csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as fh:
+        reader = csv.DictReader(fh)
+        assert tuple(reader.fieldnames or ()) == FDI_COLUMNS
+        return list(reader)
+
+
+def _surge_of_ftc_case(rows: list[dict[str, object]]) -> dict[str, object]:
+    ftc = [row for row in rows if row["case"] == "ftc"]
+    assert {row["actuator"] for row in ftc if row["fault_onset"] != ""} == {"surge", "yaw"}
+    surge = next(row for row in ftc if row["actuator"] == "surge")
+    assert float(surge["true_severity"]) == pytest.approx(0.7)  # type: ignore[arg-type]
+    return surge
+
+
+def test_shoal_run_writes_fdi_csv_with_the_estimator(estimator_run_dir: Path) -> None:
+    """One vehicle, 70 % LOE on surge and yaw at 10 s: the estimator reports it when it sees it."""
+    surge = _surge_of_ftc_case(_fdi_csv(estimator_run_dir / "fdi.csv"))  # type: ignore[arg-type]
+    assert 10.0 < float(surge["detected_at"]) < 12.0  # type: ignore[arg-type]
+    assert 0.0 < float(surge["estimated_severity"]) < 1.0  # type: ignore[arg-type]
+
+
+def test_fdi_csv_rows_of_the_fdi_model() -> None:
+    """The same scenario with the FDI model (the rows ``shoal run`` writes): reported 2 s late, exact severity."""
+    from shoal.study.fdi_table import fdi_rows
+
+    loaded = load_scenario("examples/single-auv-ftc")
+    changed, _ = set_values(loaded.raw, loaded.source, {"simulation.t_final": 12.5, "simulation.engine": "numpy"})
+    runs = all_runs(changed)
+    outcomes = [SimpleNamespace(result=simulate(r.problem, integrator=r.integrator, record_every=r.record_every)) for r in runs]
+    surge = _surge_of_ftc_case(fdi_rows(runs, outcomes))
+    assert float(surge["detected_at"]) == pytest.approx(12.0)  # type: ignore[arg-type]
+    assert float(surge["estimated_severity"]) == pytest.approx(0.7)  # type: ignore[arg-type]
+
+
+def test_the_run_report_shows_the_fdi_decisions_and_the_recovery(estimator_run_dir: Path) -> None:
+    html = (estimator_run_dir / "report.html").read_text(encoding="utf-8")
+    assert "FDI: decisions against the truth" in html and 'id="fdi-ftc"' in html
+    assert "Recovery of the faulty agents" in html and 'id="recovery-ftc"' in html
+    metrics = list(csv.DictReader((estimator_run_dir / "metrics.csv").open()))
+    rec = [float(m["value"]) for m in metrics if m["case"] == "ftc" and m["metric"] == "recovery_time" and m["agent"] == "1"]
+    assert rec and all(np.isfinite(rec))  # counted from the estimator's flag (was NaN)
 
 
 def test_the_estimator_overlay_turns_on_the_computed_fdi_and_the_sensors() -> None:
@@ -247,3 +322,92 @@ def test_the_estimator_overlay_turns_on_the_computed_fdi_and_the_sensors() -> No
     plain = load_scenario("thesis/4.3.2")
     assert plain.spec.fdi.source == "model" and not plain.spec.sensing.enabled
     assert not any(r.problem.has_onboard for r in all_runs(plain))  # off by default: today's runs
+
+
+def test_the_fdi_figure_draws_the_estimators_decisions(tmp_path: Path) -> None:
+    from shoal.plots.context import CaseContext, estimator_effectiveness
+    from shoal.plots.figures import fdi_figure
+
+    r = _two_agent_result([22.0, float("nan")])
+    r.metadata.update(
+        fdi_source="estimator",
+        fdi_detected_at=[22.0, float("nan")],
+        fdi_isolated_at=[[22.0, float("nan"), 23.0], [float("nan")] * 3],
+        fdi_severity=[[0.55, 0.01, 0.3], [0.0, 0.0, 0.0]],
+    )
+    t = np.array([0.0, 21.9, 22.0, 23.0, 50.0])
+    k = estimator_effectiveness(r, t)
+    assert k is not None
+    np.testing.assert_allclose(k[:, 0, 0], [1, 1, 0.45, 0.45, 0.45])
+    np.testing.assert_allclose(k[:, 0, 2], [1, 1, 1, 0.7, 0.7])
+    np.testing.assert_array_equal(k[:, 0, 1], 1.0)  # not isolated on sway: the controller is told nothing
+    np.testing.assert_array_equal(k[:, 1], 1.0)
+    context = CaseContext(FaultyActuators(2, (ActuatorFault(1, (0,), "loe", 20.0, 0.6),)))
+    outcome = SimpleNamespace(result=r, label="demo", scheme="demo")
+    path = fdi_figure([outcome], context, [], "", tmp_path / "fdi.png")  # type: ignore[list-item]
+    assert path.stat().st_size > 1000
+
+
+_STILL = (
+    _QUIET.replace('[sensing]\nenabled = true\nseed = 3\n[fdi]\nsource = "estimator"\n[ftc]\nenabled = true\n', "")
+    .replace('x = "0.5*t"', 'x = "0"')
+    .replace('y = "3*sin(t/40)"', 'y = "0"')
+)
+
+
+def test_a_known_steady_current_leaves_a_smaller_steady_state_error_than_an_unknown_one() -> None:
+    """Station keeping in 0.3 m/s: unknown, the current holds the fleet off station; known, the feed-forward cancels it.
+
+    Without sensors the nominal closed loop is then the still-water one (the same error to rounding).
+    """
+    from shoal.scenarios.build import build_runs
+
+    base = _STILL.format(t_final=40.0)
+    err: dict[str | None, float] = {}
+    for known in ("false", "true", None):
+        text = base if known is None else base + f'[current]\nmodel = "constant"\nspeed = 0.3\ndirection = 1.2\nknown = {known}\n'
+        run = build_runs(_spec(text), "test")[0]  # type: ignore[arg-type]
+        res = simulate(run.problem, integrator=run.integrator, record_every=run.record_every)
+        assert res.status == "ok"
+        tail = res.t >= 30.0
+        err[known] = float(np.abs(res.error("formation")[tail][..., :2]).max())
+    assert err["false"] > 5e-3
+    assert err["true"] < 0.5 * err["false"]
+    assert err["true"] == pytest.approx(err[None], abs=1e-9)
+
+
+def _fdi_long_rows() -> list[dict[str, object]]:
+    """Long-format fdi_* rows of a 2-point threshold sweep: one agent, surge faulty, sway healthy."""
+    rows: list[dict[str, object]] = []
+    for n_sigma, missed, delay, false_alarm, per_hour, sev_err in (
+        (2.0, 0.0, 1.0, 1.0, 120.0, -0.1),
+        (5.0, 1.0, np.nan, 0.0, 0.0, np.nan),
+    ):
+        cells = {
+            "fdi_missed": (missed, np.nan),
+            "fdi_detection_delay": (delay, np.nan),
+            "fdi_false_alarm": (0.0, false_alarm),
+            "fdi_false_alarms_per_hour": (0.0, per_hour),
+            "fdi_severity_error": (sev_err, np.nan),
+        }
+        for metric, (surge, sway) in cells.items():
+            for dof, v in (("surge", surge), ("sway", sway)):
+                rows.append({"fdi.estimator.n_sigma": n_sigma, "case": "", "scheme": "decentralized", "agent": "1",
+                             "dof": dof, "metric": metric, "value": v})  # fmt: skip
+    return rows
+
+
+def test_the_sweep_report_pools_the_fdi_rates_and_draws_an_roc_curve() -> None:
+    import pandas as pd
+
+    from shoal.report.sweep import render_sweep_report
+    from shoal.report.sweep_fdi import pooled
+
+    df = pd.DataFrame(_fdi_long_rows())
+    summary = pooled(df, ["scheme", "fdi.estimator.n_sigma"]).set_index("fdi.estimator.n_sigma")
+    assert summary.loc[2.0, "false_alarms_per_hour"] == pytest.approx(60.0)  # mean over the two actuators
+    assert summary.loc[2.0, "missed_rate"] == 0.0 and summary.loc[5.0, "missed_rate"] == 1.0
+    assert summary.loc[2.0, "abs_severity_error"] == pytest.approx(0.1)
+    html = render_sweep_report(df, manifest={"grid": {"fdi.estimator.n_sigma": [2.0, 5.0]}, "scenario": {"name": "t"}})
+    assert "Computed FDI against the truth" in html and "ROC over fdi.estimator.n_sigma" in html
+    assert "fdi_missed</h2>" not in html  # not repeated as a team RMS
