@@ -46,24 +46,12 @@ def in_neighbours(problem: FleetProblem) -> list[list[int]]:
     one whose graphs are nested elsewhere is caught by the exactness test of each scheme.
     """
     from shoal.graphs.graph import CommGraph
+    from shoal.math.dataclass_tree import instances_in
 
     n = problem.plant.fleet.n_agents
     adj = np.zeros((n, n), dtype=bool)
-    seen: set[int] = set()
-
-    def visit(obj: Any, depth: int) -> None:
-        if id(obj) in seen or depth > 4:
-            return
-        seen.add(id(obj))
-        if isinstance(obj, CommGraph):
-            adj[:] |= np.asarray(obj.laplacian) != 0.0
-            return
-        fields = getattr(obj, "__dataclass_fields__", None)
-        if fields:
-            for name in fields:
-                visit(getattr(obj, name, None), depth + 1)
-
-    visit(problem.controller, 0)
+    for graph in instances_in(problem.controller, CommGraph):
+        adj[:] |= np.asarray(graph.laplacian) != 0.0
     np.fill_diagonal(adj, False)
     return [sorted(int(j) for j in np.flatnonzero(adj[i])) for i in range(n)]
 

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Iterable
-from dataclasses import dataclass, field, fields, is_dataclass, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shoal.graphs.graph import CommGraph
+from shoal.math.dataclass_tree import instances_in, rewrite_leaves
 
 FloatArray = NDArray[np.float64]
 
@@ -69,40 +70,14 @@ def without_agents(controller: Any, dropped: Iterable[int]) -> Any:
     controller, as :func:`shoal.network.exchange.through_network` does.
     """
     gone = frozenset(int(j) for j in dropped)
-    if not gone or not is_dataclass(controller) or isinstance(controller, type):
+    if not gone:
         return controller
-    changes: dict[str, Any] = {}
-    for f in fields(controller):
-        if not f.init:
-            continue
-        value = getattr(controller, f.name)
-        if isinstance(value, CommGraph):
-            changes[f.name] = MaskedGraph(value, gone)
-        elif is_dataclass(value) and not isinstance(value, type):
-            inner = without_agents(value, gone)
-            if inner is not value:
-                changes[f.name] = inner
-    return replace(controller, **changes) if changes else controller
+    return rewrite_leaves(controller, lambda _name, value: MaskedGraph(value, gone) if isinstance(value, CommGraph) else None)
 
 
 def graphs_of(controller: Any) -> list[CommGraph]:
     """Every :class:`CommGraph` a controller holds (at any depth of its dataclass fields)."""
-    out: list[CommGraph] = []
-    seen: set[int] = set()
-
-    def visit(obj: Any, depth: int) -> None:
-        if id(obj) in seen or depth > 4:
-            return
-        seen.add(id(obj))
-        if isinstance(obj, CommGraph):
-            out.append(obj)
-            return
-        if is_dataclass(obj) and not isinstance(obj, type):
-            for f in fields(obj):
-                visit(getattr(obj, f.name, None), depth + 1)
-
-    visit(controller, 0)
-    return out
+    return instances_in(controller, CommGraph)
 
 
 def unreachable_from_leader(controller: Any, n_agents: int, lost: Iterable[int]) -> list[int]:

@@ -22,13 +22,14 @@ to first order in the step).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, is_dataclass, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shoal.graphs.graph import CommGraph
+from shoal.math.dataclass_tree import rewrite_leaves
 from shoal.network.channel import Network, NetworkState, build_network
 from shoal.network.params import NetworkParams
 
@@ -150,23 +151,6 @@ def through_network(controller: Any, context: NetworkContext) -> Any:
     holds a :class:`CommGraph` is replaced by an :class:`ExchangeGraph`, and every field
     that holds a dataclass (a wrapped base controller) is rewritten the same way.
     """
-    if not is_dataclass(controller) or isinstance(controller, type):
-        return controller
-    changes: dict[str, Any] = {}
-    for f in fields(controller):
-        if not f.init:
-            continue
-        value = getattr(controller, f.name)
-        if isinstance(value, CommGraph):
-            changes[f.name] = ExchangeGraph(value, context)
-        elif is_dataclass(value) and not isinstance(value, type) and _holds_graph(value):
-            changes[f.name] = through_network(value, context)
-    return replace(controller, **changes) if changes else controller
-
-
-def _holds_graph(obj: Any) -> bool:
-    for f in fields(obj):
-        v = getattr(obj, f.name, None)
-        if isinstance(v, CommGraph) or (is_dataclass(v) and not isinstance(v, type) and _holds_graph(v)):
-            return True
-    return False
+    return rewrite_leaves(
+        controller, lambda _name, value: ExchangeGraph(value, context) if isinstance(value, CommGraph) else None
+    )

@@ -21,7 +21,7 @@ run, never shared).  Every array is vectorised over agents.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, is_dataclass, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -38,6 +38,7 @@ from shoal.diagnosis.thresholds import (
 )
 from shoal.environment.currents import CurrentField, GaussMarkovParams, sample_gauss_markov
 from shoal.faults.fdi import FDIModel, LiveFDI
+from shoal.math.dataclass_tree import rewrite_leaves
 from shoal.sensing.ekf import EkfParams, ekf_init, ekf_step
 from shoal.sensing.params import SensorSuite
 from shoal.sensing.sensors import Measurement, SensorDraws, SensorState, draw_sensor_noise, sense, sensor_init
@@ -134,20 +135,7 @@ class OnboardParams:
 
 def with_knowledge(controller: Any, knowledge: LiveFDI) -> Any:
     """A copy of ``controller`` whose FDI (a field named ``fdi``, at any depth of its dataclass fields) is ``knowledge``."""
-    if not is_dataclass(controller) or isinstance(controller, type):
-        return controller
-    changes: dict[str, Any] = {}
-    for f in fields(controller):
-        if not f.init:
-            continue
-        value = getattr(controller, f.name)
-        if f.name == "fdi" and isinstance(value, FDIModel):
-            changes[f.name] = knowledge
-        elif is_dataclass(value) and not isinstance(value, type):
-            inner = with_knowledge(value, knowledge)
-            if inner is not value:
-                changes[f.name] = inner
-    return replace(controller, **changes) if changes else controller
+    return rewrite_leaves(controller, lambda name, value: knowledge if name == "fdi" and isinstance(value, FDIModel) else None)
 
 
 @dataclass
