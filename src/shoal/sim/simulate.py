@@ -33,6 +33,15 @@ class _Divergence(Exception):
     pass
 
 
+def _assemble(X: FloatArray, d: int, eta_dot: FloatArray, nu_dot: FloatArray, xc_dot: FloatArray) -> FloatArray:
+    """The closed-loop state derivative [eta_dot | nu_dot | xc_dot], laid out as the state ``X``."""
+    Xd = np.empty_like(X)
+    Xd[:, 0:d] = eta_dot
+    Xd[:, d : 2 * d] = nu_dot
+    Xd[:, 2 * d :] = xc_dot
+    return Xd
+
+
 def _closed_loop(problem: FleetProblem, ctrl: Any | None = None, onboard: OnboardRun | None = None) -> Callable[..., FloatArray]:
     """The closed-loop right-hand side; the actuator stage in effect is passed per call (it changes at events).
 
@@ -50,11 +59,7 @@ def _closed_loop(problem: FleetProblem, ctrl: Any | None = None, onboard: Onboar
         out = ctrl.control(eta, nu, xc, lp, lv, la, t=t)
         tau = out.tau if act is None else act(t, out.tau, eta)
         eta_dot, nu_dot = plant.derivatives(eta, nu, tau)
-        Xd = np.empty_like(X)
-        Xd[:, 0:d] = eta_dot
-        Xd[:, d : 2 * d] = nu_dot
-        Xd[:, 2 * d :] = out.xc_dot
-        return Xd
+        return _assemble(X, d, eta_dot, nu_dot, out.xc_dot)
 
     return deriv
 
@@ -74,11 +79,7 @@ def _closed_loop_onboard(plant: Any, ctrl: Any, onboard: OnboardRun) -> Callable
             eta_dot, nu_dot = plant.derivatives_in_current(eta, nu, tau, onboard.current(t, eta))
         else:
             eta_dot, nu_dot = plant.derivatives(eta, nu, tau)
-        Xd = np.empty_like(X)
-        Xd[:, 0:d] = eta_dot
-        Xd[:, d : 2 * d] = nu_dot
-        Xd[:, 2 * d :] = out.xc_dot
-        return Xd
+        return _assemble(X, d, eta_dot, nu_dot, out.xc_dot)
 
     return deriv
 
