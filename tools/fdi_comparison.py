@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import warnings
 from typing import Any
 
 import numpy as np
@@ -67,7 +68,9 @@ def main() -> None:
             table.setdefault(run.scheme, {})[variant] = o
             if variant == "estimator":
                 m = fdi_metrics(run, o.result)
-                delays = np.nanmin(m["fdi_detection_delay"], axis=1)
+                with warnings.catch_warnings():  # an actuator-less (never flagged) agent is all NaN: left out
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    delays = np.nanmin(m["fdi_detection_delay"], axis=1)
                 estimate = np.asarray(o.result.metadata["fdi_severity"])
                 true = estimate - m["fdi_severity_error"]  # NaN where not an isolated faulty actuator
                 with np.errstate(invalid="ignore"):
