@@ -448,3 +448,29 @@ def test_interrupt_while_drawing_lists_the_figures_that_exist(
     assert res.exit_code == 130, res.output
     assert _wrote_line(res.output) == f"wrote {out}: scenario.toml, metrics.csv, runs.csv, timeseries.nc, figures/ (1 PNG)"
     assert not (out / "report.html").exists()
+
+
+def test_an_option_shared_by_two_commands_keeps_its_brackets_in_both_helps() -> None:
+    """The help of a shared option is escaped once, not once per command (``[monte_carlo]`` would become ``\\[monte_carlo]``)."""
+    from typing import Annotated
+
+    import typer
+
+    from shoal.cli.common import add_command
+
+    shared = Annotated[bool, typer.Option("--flag", help="Reads the [monte_carlo] section")]
+
+    def first(flag: bool = False) -> None:
+        """First."""
+
+    def second(flag: bool = False) -> None:
+        """Second."""
+
+    for command in (first, second):
+        command.__annotations__ = {"flag": shared, "return": None}  # one option object, as cli.common's aliases
+    local = typer.Typer()
+    add_command(local, "first", first)
+    add_command(local, "second", second)
+    for name in ("first", "second"):
+        out = runner.invoke(local, [name, "--help"], env={"COLUMNS": "200"}).output
+        assert "Reads the [monte_carlo] section" in out, (name, out)

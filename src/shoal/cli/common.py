@@ -15,7 +15,7 @@ import inspect
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import Annotated, Any, get_type_hints
 
 import typer
 import typer.core
@@ -28,6 +28,22 @@ from typer.models import ParameterInfo
 EXIT_INPUT = 2
 EXIT_DIVERGED = 3
 EXIT_INTERRUPTED = 130
+
+# Options that several commands declare alike: one definition each (help included).
+FiguresOption = Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")]
+ReportOption = Annotated[bool, typer.Option("--report/--no-report", help="Write report.html (self-contained, offline)")]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")]
+ForceOption = Annotated[
+    bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
+]
+SummaryPlainOption = Annotated[bool, typer.Option("--plain", help="Summary as tab-separated text for scripts (no progress bar)")]
+SummaryJsonOption = Annotated[bool, typer.Option("--json", help="Summary as one JSON object on stdout (no progress bar)")]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set", "-s", metavar="KEY=VALUE", help="Set a dotted scenario key to a TOML value, as sweep --grid; repeatable"
+    ),
+]
 
 
 def console() -> Console:
@@ -94,8 +110,9 @@ def add_command(app: typer.Typer, name: str, command: Callable[..., Any]) -> Non
         infos = [info for hint in hints.values() for info in getattr(hint, "__metadata__", ())]
         infos += [p.default for p in inspect.signature(command).parameters.values()]  # `x: int = typer.Option(...)`
         for info in infos:
-            if isinstance(info, ParameterInfo) and info.help:
+            if isinstance(info, ParameterInfo) and info.help and not getattr(info, "_shoal_help_escaped", False):
                 info.help = escape(info.help)
+                info._shoal_help_escaped = True  # type: ignore[attr-defined]  # shared options: escape once
         command.__annotations__ = hints
         command._shoal_help_escaped = True  # type: ignore[attr-defined]
     doc = inspect.getdoc(command)

@@ -7,7 +7,18 @@ from typing import Annotated, Any
 
 import typer
 
-from shoal.cli.common import add_command, default_out, fail
+from shoal.cli.common import (
+    FiguresOption,
+    ForceOption,
+    QuietOption,
+    ReportOption,
+    SetOption,
+    SummaryJsonOption,
+    SummaryPlainOption,
+    add_command,
+    default_out,
+    fail,
+)
 from shoal.cli.output import output_mode
 from shoal.errors import ShoalError
 
@@ -34,18 +45,13 @@ def fleet_cmd(
         ),
     ] = "drop",
     mcap: Annotated[bool, typer.Option("--mcap/--no-mcap", help="Write recording.mcap (ROS 2 message types)")] = True,
-    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")] = True,
-    report: Annotated[bool, typer.Option("--report/--no-report", help="Write report.html (self-contained, offline)")] = True,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
-    force: Annotated[
-        bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
-    ] = False,
-    plain: Annotated[bool, typer.Option("--plain", help="Summary as tab-separated text for scripts (no progress bar)")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Summary as one JSON object on stdout (no progress bar)")] = False,
-    set_: Annotated[
-        list[str] | None,
-        typer.Option("--set", "-s", metavar="KEY=VALUE", help="Set a dotted scenario key to a TOML value; repeatable"),
-    ] = None,
+    figures: FiguresOption = True,
+    report: ReportOption = True,
+    quiet: QuietOption = False,
+    force: ForceOption = False,
+    plain: SummaryPlainOption = False,
+    as_json: SummaryJsonOption = False,
+    set_: SetOption = None,
 ) -> None:
     """Run SCENARIO with one process per vehicle and one for the virtual leader, over Zenoh on loopback.
 

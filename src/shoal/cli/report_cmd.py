@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from shoal.cli.common import add_command, console, esc, fail, writable_dir, write_failed
+from shoal.cli.common import QuietOption, add_command, console, esc, fail, writable_dir, write_failed
 from shoal.errors import ShoalError
 
 
@@ -37,7 +37,7 @@ def animate_cmd(
     scheme: Annotated[str | None, typer.Option("--scheme", help="Scheme id or label (default: the first)")] = None,
     fps: Annotated[int, typer.Option("--fps", min=1, max=60, help="Frames per second")] = 20,
     frames: Annotated[int, typer.Option("--frames", min=2, help="At most this many frames")] = 150,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
+    quiet: QuietOption = False,
 ) -> None:
     """Animate the fleet in the plane: virtual leader, formation links coloured by distance error, faulty vehicles marked."""
     from shoal.cli.common import progress

@@ -8,7 +8,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from shoal.cli.common import add_command, default_out, esc, fail, progress
+from shoal.cli.common import ForceOption, QuietOption, add_command, default_out, esc, fail, progress
 from shoal.cli.common import console as _console
 
 
@@ -20,10 +20,8 @@ def reproduce_cmd(
     figures: Annotated[
         bool, typer.Option("--figures/--no-figures", help="Redraw the thesis figures (figures/figure-N.png)")
     ] = True,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
-    force: Annotated[
-        bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
-    ] = False,
+    quiet: QuietOption = False,
+    force: ForceOption = False,
 ) -> None:
     """Run the thesis experiments and compare every published number with shoal's.
 

@@ -9,7 +9,22 @@ from typing import Annotated, Any
 import typer
 from rich.text import Text
 
-from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, add_command, default_out, esc, fail, progress
+from shoal.cli.common import (
+    EXIT_DIVERGED,
+    EXIT_INTERRUPTED,
+    FiguresOption,
+    ForceOption,
+    QuietOption,
+    ReportOption,
+    SetOption,
+    SummaryJsonOption,
+    SummaryPlainOption,
+    add_command,
+    default_out,
+    esc,
+    fail,
+    progress,
+)
 from shoal.cli.common import console as _console
 from shoal.cli.output import Column, OutputMode, TableData, emit, output_mode
 from shoal.errors import ShoalError
@@ -18,20 +33,13 @@ from shoal.errors import ShoalError
 def run_cmd(
     scenario: Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")],
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default runs/<name>-<timestamp>)")] = None,
-    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")] = True,
-    report: Annotated[bool, typer.Option("--report/--no-report", help="Write report.html (self-contained, offline)")] = True,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
-    force: Annotated[
-        bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
-    ] = False,
-    plain: Annotated[bool, typer.Option("--plain", help="Summary as tab-separated text for scripts (no progress bar)")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Summary as one JSON object on stdout (no progress bar)")] = False,
-    set_: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--set", "-s", metavar="KEY=VALUE", help="Set a dotted scenario key to a TOML value, as sweep --grid; repeatable"
-        ),
-    ] = None,
+    figures: FiguresOption = True,
+    report: ReportOption = True,
+    quiet: QuietOption = False,
+    force: ForceOption = False,
+    plain: SummaryPlainOption = False,
+    as_json: SummaryJsonOption = False,
+    set_: SetOption = None,
     mcap: Annotated[
         bool, typer.Option("--mcap", help="Also write recording.mcap (ROS 2 message types: Foxglove, ros2 bag)")
     ] = False,

@@ -24,7 +24,7 @@ from rich.progress import (
 from rich.table import Table
 from rich.text import Text
 
-from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, add_command, esc, fail, writable_dir, write_failed
+from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, QuietOption, add_command, esc, fail, writable_dir, write_failed
 from shoal.errors import ShoalError
 
 
@@ -127,7 +127,7 @@ def sweep_cmd(
         ),
     ] = None,
     summary: Annotated[Path | None, typer.Option("--summary", help="Print the tables of an existing STORE and exit")] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")] = False,
+    quiet: QuietOption = False,
     plain: Annotated[bool, typer.Option("--plain", help="With --summary: tab-separated tables for scripts")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="With --summary: one JSON object on stdout")] = False,
 ) -> None:

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from shoal.cli.common import add_command, default_out, esc, fail
+from shoal.cli.common import ForceOption, add_command, default_out, esc, fail
 from shoal.cli.common import console as _console
 from shoal.cli.output import Column, TableData, emit, output_mode
 from shoal.errors import ShoalError
@@ -33,9 +33,7 @@ def tolerance_cmd(
     within: Annotated[float, typer.Option("--within", help="... from t_c + this many seconds (s)")] = 30.0,
     refine: Annotated[str, typer.Option("--refine", help="half_dt (rk4 at dt and dt/2) or adaptive (DOP853)")] = "half_dt",
     dt: Annotated[float | None, typer.Option("--dt", help="Integration step to search at (default: the scenario's)")] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
-    ] = False,
+    force: ForceOption = False,
     plain: Annotated[bool, typer.Option("--plain", help="The table as tab-separated text for scripts")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="The table as one JSON object on stdout")] = False,
 ) -> None:
