@@ -36,7 +36,6 @@ import argparse
 import math
 import os
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -44,34 +43,16 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from bench_common import MONTE_CARLO, children_cpu, cpu_model
+
 ROOT = Path(__file__).resolve().parents[1]
-MONTE_CARLO = {
-    "initial_eta": {"distribution": "normal", "std": [1.0, 1.0, 0.1]},
-    "initial_nu": {"distribution": "uniform", "low": -0.05, "high": 0.05},
-}
-
-
-def cpu_model() -> str:
-    """The CPU model name (/proc/cpuinfo), or the platform's processor string."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
-def _children_cpu() -> float:
-    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return ru.ru_utime + ru.ru_stime
 
 
 def timed(cmd: Sequence[str], env: dict[str, str], cwd: Path | None = None) -> tuple[float, float]:
     """(wall s, CPU s of the command and its children) of one run of ``cmd``; exits on failure."""
-    t0, c0 = time.perf_counter(), _children_cpu()
+    t0, c0 = time.perf_counter(), children_cpu()
     proc = subprocess.run(list(cmd), capture_output=True, text=True, env=env, cwd=cwd, check=False)
-    wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
+    wall, cpu = time.perf_counter() - t0, children_cpu() - c0
     if proc.returncode != 0:
         print(proc.stdout[-3000:], proc.stderr[-3000:], sep="\n")
         raise SystemExit(f"{' '.join(cmd)} exited {proc.returncode}")

@@ -17,24 +17,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import platform
 import time
+
+from bench_common import cpu_model
 
 from shoal.network.params import LinkParams, NetworkParams
 from shoal.scenarios.loader import load_scenario
 from shoal.sim import simulate
 from shoal.study.runner import all_runs
-
-
-def _cpu() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def main() -> None:
@@ -54,7 +44,7 @@ def main() -> None:
         "TDMA, range delay, loss 10 %": tdma,
     }
     n = run.problem.plant.fleet.n_agents
-    print(f"CPU: {_cpu()}; {n} agents, rk4 dt = {run.integrator.dt}, semi_desired")  # type: ignore[attr-defined]
+    print(f"CPU: {cpu_model()}; {n} agents, rk4 dt = {run.integrator.dt}, semi_desired")  # type: ignore[attr-defined]
     print("| network | numpy (agent-steps/s) | numba (agent-steps/s) | numba / numpy |")
     print("| --- | --- | --- | --- |")
     for label, net in nets.items():

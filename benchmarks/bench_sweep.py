@@ -43,7 +43,6 @@ import dataclasses
 import math
 import os
 import platform
-import resource
 import subprocess
 import sys
 import tempfile
@@ -52,33 +51,12 @@ from pathlib import Path
 from typing import Any
 
 import tomli_w
+from bench_common import MONTE_CARLO, children_cpu, cpu_model
 
 from shoal.scenarios.build import build_initial, build_runs
 from shoal.scenarios.loader import load_raw, load_scenario
 from shoal.sim.batch import simulate_batch
 from shoal.study.sweep import auto_chunk_size, perturb_initial, plan_sweep, run_seeds, run_sweep
-
-MONTE_CARLO = {
-    "initial_eta": {"distribution": "normal", "std": [1.0, 1.0, 0.1]},
-    "initial_nu": {"distribution": "uniform", "low": -0.05, "high": 0.05},
-}
-
-
-def cpu_model() -> str:
-    """The CPU model name (lscpu / /proc/cpuinfo), or the platform's processor string."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
-def _children_cpu() -> float:
-    """User + system CPU seconds of the finished child processes."""
-    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return ru.ru_utime + ru.ru_stime
 
 
 def scenario(schemes: str) -> dict[str, Any]:
@@ -157,9 +135,9 @@ def main() -> None:
             store = Path(tmp) / f"store-cli-{rep}"
             cmd = [sys.executable, "-m", "shoal.cli.main", "sweep", source, "--monte-carlo", str(args.runs)]
             cmd += ["--seed", str(args.seed), "--out", str(store), "-q", "--workers", str(args.workers)]
-            t0, c0 = time.perf_counter(), _children_cpu()
+            t0, c0 = time.perf_counter(), children_cpu()
             proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-            t_cli, cpu_cli = min(t_cli, time.perf_counter() - t0), min(cpu_cli, _children_cpu() - c0)
+            t_cli, cpu_cli = min(t_cli, time.perf_counter() - t0), min(cpu_cli, children_cpu() - c0)
             if proc.returncode != 0:
                 print(proc.stdout, proc.stderr, sep="\n")
                 raise SystemExit(f"shoal sweep exited {proc.returncode}")
@@ -173,9 +151,9 @@ def main() -> None:
                     str(Path(tmp) / f"store-baseline-{rep}"),
                     *cmd[cmd.index("--out") + 2 :],
                 ]
-                t0, c0 = time.perf_counter(), _children_cpu()
+                t0, c0 = time.perf_counter(), children_cpu()
                 proc = subprocess.run(base_cmd, capture_output=True, text=True, check=False, env=env)
-                t_base, cpu_base = min(t_base, time.perf_counter() - t0), min(cpu_base, _children_cpu() - c0)
+                t_base, cpu_base = min(t_base, time.perf_counter() - t0), min(cpu_base, children_cpu() - c0)
                 if proc.returncode != 0:
                     print(proc.stdout, proc.stderr, sep="\n")
                     raise SystemExit(f"shoal sweep (baseline) exited {proc.returncode}")

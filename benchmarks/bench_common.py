@@ -1,0 +1,33 @@
+"""What the benchmark scripts share: the CPU's name, child-process CPU time, the Monte-Carlo spread.
+
+The scripts are run as ``python benchmarks/NAME.py``, so this module is importable beside them.
+"""
+
+from __future__ import annotations
+
+import platform
+import resource
+from pathlib import Path
+
+#: The initial-state spread of the benchmarked 1000-run Monte-Carlo (thesis/3.7.3, ``[monte_carlo]``).
+MONTE_CARLO = {
+    "initial_eta": {"distribution": "normal", "std": [1.0, 1.0, 0.1]},
+    "initial_nu": {"distribution": "uniform", "low": -0.05, "high": 0.05},
+}
+
+
+def cpu_model() -> str:
+    """The CPU model name (/proc/cpuinfo, as lscpu's "Model name"), or the platform's processor string."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def children_cpu() -> float:
+    """User + system CPU seconds of the finished child processes."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
