@@ -104,6 +104,15 @@ CASES = [
         "reference.y",
         "case pole",
     ),
+    # a section that is off still refuses a bad value (it would be silently ignored, or bite in a sweep that turns it on)
+    ("loss-with-ideal-network", lambda s: s + "\n[network]\nloss = 1.5\n", "network.loss", "[0, 1]"),
+    ("noise-with-sensors-off", lambda s: s + "\n[sensing]\ndvl = { sigma_mps = -0.1 }\n", "sensing.dvl.sigma_mps", "> 0"),
+    (
+        "estimator-with-fdi-model",
+        lambda s: s + "\n[fdi.estimator]\nfloor = [-1.0, 0.0, 0.0]\n",
+        "fdi.estimator.floor",
+        ">= 0",
+    ),
 ]
 
 
@@ -248,3 +257,13 @@ def test_help_keeps_square_brackets() -> None:
             found += 1
     assert found >= 1  # sweep's "[monte_carlo]" at least
     assert "[monte_carlo]" in runner.invoke(app, ["sweep", "--help"], env={"COLUMNS": "200"}).output
+
+
+def test_of_several_set_options_the_error_names_the_refused_one(write_scenario: Writer, small_scenario_text: str) -> None:
+    path = write_scenario(small_scenario_text, "bad_input.toml")
+    args = ["run", str(path), "--set", 'network.model="acoustic"', "--set", "network.loss=1.5", "--set", "simulation.dt=0.02"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    msg = result.output.strip()
+    assert msg.startswith("error: --set network.loss=1.5: "), msg
+    assert "network.model" not in msg and "simulation.dt" not in msg, msg

@@ -30,7 +30,7 @@ from shoal.math.expr import Expression
 from shoal.metrics.definitions import MetricSpec
 from shoal.network.params import NetworkParams
 from shoal.scenarios.network_section import network_params
-from shoal.scenarios.onboard_section import onboard_params
+from shoal.scenarios.onboard_section import estimator_spec, onboard_params
 from shoal.scenarios.preflight import check_lock_onsets, check_steps, check_time_expressions, check_uncertainty
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.scenarios.validation import validation_to_error
@@ -408,9 +408,9 @@ def spec_t0() -> float:
 
 def build_network_params(spec: ScenarioSpec, n: int, source: str) -> NetworkParams | None:
     """The ``[network]`` section as :class:`NetworkParams` (None for the ideal exchange), checked against the run."""
+    params = network_params(spec.network, n, source=source)  # checked even when ideal: a bad value is never ignored
     if spec.network.model == "ideal":
         return None
-    params = network_params(spec.network, n, source=source)
     if params.is_ideal:
         return params
     if spec.simulation.engine == "simd":
@@ -433,6 +433,8 @@ def build_network_params(spec: ScenarioSpec, n: int, source: str) -> NetworkPara
 def build_onboard(spec: ScenarioSpec, n: int, source: str) -> OnboardParams | None:
     """``[current]``, ``[sensing]`` and ``[fdi] source = "estimator"`` as :class:`OnboardParams` (None when all are off)."""
     estimator = spec.fdi.estimator if spec.fdi.source == "estimator" else None
+    if estimator is None:  # the estimator's values are checked even while the FDI model is in use
+        estimator_spec(spec.fdi.estimator, spec.simulation.dt, None, source)
     onboard = onboard_params(spec.current, spec.sensing, estimator, n_agents=n, sim_dt=spec.simulation.dt, source=source)
     if onboard is None:
         return None

@@ -200,9 +200,16 @@ def current_spec(section: CurrentSection, n_agents: int, source: str) -> Current
 
 
 def sensing_spec(section: SensingSection, source: str) -> SensingSpec | None:
-    """The ``[sensing]`` section as a :class:`SensingSpec` (None when off)."""
-    if not section.enabled:
-        return None
+    """The ``[sensing]`` section as a :class:`SensingSpec` (None when off).
+
+    The values are checked whether or not the sensors are on, so a bad value is an error
+    even in a scenario (or a sweep point) that leaves them off.
+    """
+    spec = _checked_sensing(section, source)
+    return spec if section.enabled else None
+
+
+def _checked_sensing(section: SensingSection, source: str) -> SensingSpec:
     try:
         suite = SensorSuite(
             position=PositionFixParams(**section.position.given()),

@@ -222,11 +222,15 @@ def set_values(
         why = unknown_key_message(key)
         if why is not None:
             raise SweepError(f"{what if key in what else labels[key]}: {why}")
+    given = what
     what = what or ", ".join(labels.values())
     try:
         data, notes = apply_values(raw, values, source)
         loaded = load_raw(data, source)
     except ScenarioError as exc:
+        if not given and exc.key is not None:  # several keys set: name the one whose value is refused
+            own = [labels[k] for k in values if exc.key == k or exc.key.startswith((f"{k}.", f"{k}["))]
+            what = own[0] if own else what
         prefix = f"{what}: " if what else ""
         raise SweepError(prefix + exc.reason + (f" (at {exc.key})" if exc.key and exc.key not in what else "")) from None
     return loaded, notes
