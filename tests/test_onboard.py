@@ -411,3 +411,25 @@ def test_the_sweep_report_pools_the_fdi_rates_and_draws_an_roc_curve() -> None:
     html = render_sweep_report(df, manifest={"grid": {"fdi.estimator.n_sigma": [2.0, 5.0]}, "scenario": {"name": "t"}})
     assert "Computed FDI against the truth" in html and "ROC over fdi.estimator.n_sigma" in html
     assert "fdi_missed</h2>" not in html  # not repeated as a team RMS
+
+
+def test_the_fdi_model_still_informs_the_ftc_when_a_current_is_on() -> None:
+    """Regression: any on-board block used to replace the FDI *model* by the (silent) estimator's knowledge.
+
+    With ``[fdi] source = "model"`` a still current (speed 0) must leave the faulty thesis/4.3.2 run as it
+    is in still water: the FTC engages at t_c = 25 s in both (before the fix it never did).
+    """
+    loaded = load_scenario("thesis/4.3.2")
+    changed, _ = set_values(
+        loaded.raw, loaded.source, {"current.model": "constant", "current.speed": 0.0, "simulation.t_final": 27.0}, option="--set"
+    )
+    still = next(r for r in all_runs(load_scenario("thesis/4.3.2")) if r.scheme == "decentralized")
+    cur = next(r for r in all_runs(changed) if r.scheme == "decentralized")
+    assert cur.problem.has_onboard and not still.problem.has_onboard
+    a = simulate(dataclasses.replace(still.problem, t_final=27.0), integrator=rk4(0.01), engine="numpy")
+    b = simulate(cur.problem, integrator=rk4(0.01), engine="numpy")
+    assert a.status == b.status == "ok"
+    after = a.t > 25.0
+    assert np.max(np.abs(a.tau[after] - a.tau_applied[after])) > 1.0  # the faults act
+    np.testing.assert_allclose(b.eta, a.eta, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.tau, a.tau, rtol=0, atol=1e-7)

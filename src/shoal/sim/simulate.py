@@ -288,7 +288,8 @@ def _simulate_fixed(
         assert problem.onboard is not None
         onboard = OnboardRun(problem.onboard, problem.plant.fleet, problem.plant.uncertainty, h, n_steps, _initial(problem),
                              problem.t0)  # fmt: skip
-        ctrl = with_knowledge(ctrl, onboard.knowledge)
+        if problem.onboard.estimator is not None:  # the computed FDI informs the controllers; else the FDI model does
+            ctrl = with_knowledge(ctrl, onboard.knowledge)
     closed = _closed_loop(problem, ctrl, onboard)
     dof = problem.plant.fleet.dof
 
