@@ -24,6 +24,7 @@ MODEL_MODULES = (
     "shoal.models.consensus",
     "shoal.models.tracking",
     "shoal.models.faults",
+    "shoal.models.link",
 )
 
 _REGISTERED: set[str] = set()

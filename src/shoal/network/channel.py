@@ -39,6 +39,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.graphs.graph import CommGraph
+from shoal.models import link
+from shoal.models.link import LOSS_BERNOULLI, LOSS_GILBERT_ELLIOTT, LOSS_RANGE
 from shoal.network.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, uniform
 from shoal.network.params import LinkParams, NetworkError, NetworkParams
 
@@ -46,10 +48,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
-_LOSS_BERNOULLI, _LOSS_GE, _LOSS_RANGE = 0, 1, 2
-_LOSS_CODE = {"bernoulli": _LOSS_BERNOULLI, "gilbert-elliott": _LOSS_GE, "range": _LOSS_RANGE}
-#: Tolerance on schedule comparisons (s): a send time within this of a step time fires there.
-_TIME_EPS = 1e-9
+_LOSS_CODE = {"bernoulli": LOSS_BERNOULLI, "gilbert-elliott": LOSS_GILBERT_ELLIOTT, "range": LOSS_RANGE}
 
 
 @dataclass
@@ -181,7 +180,7 @@ class Network:
         self._record(st, values)
         if self.params.is_continuous:
             return
-        arrived = st.pk_live & (st.pk_arrive <= t + _TIME_EPS)
+        arrived = st.pk_live & link.is_due(st.pk_arrive, t)
         if np.any(arrived):
             self._take_in(st, arrived)
         self._send(st, t, values, rates, positions)
@@ -223,26 +222,18 @@ class Network:
 
     def weights_at(self, tau: float, positions: FloatArray) -> FloatArray:
         """The graph's link weights in force at ``tau`` (schedule of graphs, proximity), (E,)."""
-        k = int(np.searchsorted(self.t_starts, tau + _TIME_EPS, side="right")) - 1
-        w = self.weights[max(k, 0)]
+        w = self.weights[link.schedule_entry(self.t_starts, self.t_starts.size, tau)]
         if math.isfinite(self.params.proximity_range):
-            d = self._distance(positions)
-            w = np.where(self.is_agent_link & (d > self.params.proximity_range), 0.0, w)
+            w = link.weight_in_range(w, self.is_agent_link, self._distance(positions), self.params.proximity_range, math.inf)
         return w
 
     # ------------------------------------------------------------------ internals
     def _distance(self, positions: FloatArray) -> FloatArray:
-        dp = positions[self.sender] - positions[self.receiver]
-        return np.sqrt(dp[:, 0] * dp[:, 0] + dp[:, 1] * dp[:, 1])
+        s, r = positions[self.sender], positions[self.receiver]
+        return link.distance(s[:, 0], s[:, 1], r[:, 0], r[:, 1])
 
     def _quantize(self, v: FloatArray) -> FloatArray:
-        out = np.array(v, dtype=float)
-        q = self.q_step > 0
-        if np.any(q):
-            step = self.q_step[q][:, None]
-            span = self.q_span[q][:, None]
-            out[q] = np.clip(np.round(out[q] / step) * step, -span, span)
-        return out
+        return self._quantize_rows(v, np.arange(self.n_links))
 
     def _first_send(self, t0: float) -> FloatArray:
         p = self.params
@@ -267,89 +258,58 @@ class Network:
     def _history_at(self, st: NetworkState, t_d: FloatArray, rows: IntArray, now: FloatArray, tau: float) -> FloatArray:
         """Senders' (``rows``) values at the past times ``t_d`` (E,), interpolated in the step history.
 
-        Cubic Lagrange through four consecutive samples around ``t_d`` (fewer at the very
-        start); before ``t0`` the history is the initial value; between the last step and
-        ``tau`` the value moves linearly towards the current one ``now``.
+        :func:`shoal.models.link.history_stencil`: cubic Lagrange through four consecutive
+        samples around ``t_d`` (linear with fewer, at the very start); before ``t0`` the
+        history is the initial value; between the last step and ``tau`` the value moves
+        linearly towards the current one ``now``.
         """
-        h, H = self.dt, self.history
-        k = st.hist_count - 1  # latest sample: time t0 + k h
-        first = max(0, st.hist_count - H)
-        a = -1 if first == 0 else first  # node -1 is the constant initial history
-        t_last = st.t0 + k * h
-        p = np.clip((t_d - st.t0) / h, 0.0, float(k))
+        H = self.history
+        k, a = link.history_span(st.hist_count, H)
+        t_last = st.t0 + k * self.dt
+        p, fp, lo_f, x = link.history_stencil(t_d, st.t0, self.dt, k, a)
+        lo = lo_f.astype(np.int64)
         if k - a + 1 >= 4:
-            lo = np.clip(np.floor(p).astype(np.int64) - 1, a, k - 3)
-            x = p - lo
-            w = np.stack(
-                [
-                    -(x - 1.0) * (x - 2.0) * (x - 3.0) / 6.0,
-                    x * (x - 2.0) * (x - 3.0) / 2.0,
-                    -x * (x - 1.0) * (x - 3.0) / 2.0,
-                    x * (x - 1.0) * (x - 2.0) / 6.0,
-                ],
-                axis=1,
-            )
-            nodes = lo[:, None] + np.arange(4)[None, :]
+            w = link.cubic_weights(x[:, None])
+            y = [st.hist[(lo + q) % H if q else np.maximum(lo, 0) % H, rows] for q in range(4)]
+            out = link.cubic_value(w[0], w[1], w[2], w[3], y[0], y[1], y[2], y[3])
         else:
-            lo = np.clip(np.floor(p).astype(np.int64), max(a, 0), max(k - 1, 0))
-            x = p - lo
-            w = np.stack([1.0 - x, x], axis=1)
-            nodes = np.minimum(lo[:, None] + np.arange(2)[None, :], k)
-        samples = st.hist[np.maximum(nodes, 0) % H, rows[:, None]]  # (E, q, C)
-        out = np.einsum("eq,eqc->ec", w, samples)
-        exact = p == np.floor(p)
+            y0 = st.hist[np.maximum(lo, 0) % H, rows]
+            y1 = st.hist[np.maximum(np.minimum(lo + 1, k), 0) % H, rows]
+            out = link.blend(x[:, None], y0, y1)
+        exact = p == fp
         if np.any(exact):
             e = np.flatnonzero(exact)
             out[e] = st.hist[p[e].astype(np.int64) % H, rows[e]]
         ahead = t_d > t_last
         if np.any(ahead):
-            span = tau - t_last
             e = np.flatnonzero(ahead)
-            s = (t_d[e] - t_last) / span if span > 0 else np.ones(e.size)
-            out[e] = (1.0 - s)[:, None] * st.hist[k % H, rows[e]] + s[:, None] * now[e]
+            s = link.ahead_fraction(t_d[e], t_last, tau - t_last)
+            out[e] = link.blend(s[:, None], st.hist[k % H, rows[e]], now[e])
         return out
 
     def _delays(self, positions: FloatArray) -> FloatArray:
-        d = self.delay + self.packet_duration
-        if np.any(self.sound_speed > 0):
-            dist = self._distance(positions)
-            d = d + np.where(self.sound_speed > 0, dist / np.where(self.sound_speed > 0, self.sound_speed, 1.0), 0.0)
-        return np.minimum(d, self.params.max_delay)
+        travel = link.travel_time(self._distance(positions), self.sound_speed) if np.any(self.sound_speed > 0) else 0.0
+        return link.capped_delay(link.packet_delay(self.delay, self.packet_duration, 0.0, travel), self.params.max_delay)
 
     def _all_at(self, st: NetworkState, t_d: float, now: FloatArray, tau: float) -> FloatArray:
         """Every sender's value at one past time ``t_d``, (N + 1, C): the uniform-delay fast path.
 
-        The same interpolation as :meth:`_history_at`, with the weights computed once.
+        The interpolation of :meth:`_history_at`, with the stencil computed once.
         """
-        h, H = self.dt, self.history
-        k = st.hist_count - 1
-        first = max(0, st.hist_count - H)
-        a = -1 if first == 0 else first
-        t_last = st.t0 + k * h
+        H = self.history
+        k, a = link.history_span(st.hist_count, H)
+        t_last = st.t0 + k * self.dt
         if t_d > t_last:
-            span = tau - t_last
-            s = (t_d - t_last) / span if span > 0 else 1.0
-            return (1.0 - s) * st.hist[k % H] + s * now
-        p = min(max((t_d - st.t0) / h, 0.0), float(k))
-        if p == math.floor(p):
+            return link.blend(link.ahead_fraction(t_d, t_last, tau - t_last), st.hist[k % H], now)
+        p, fp, lo_f, x = link.history_stencil(t_d, st.t0, self.dt, k, a)
+        if p == fp:
             return st.hist[int(p) % H].copy()
+        lo = int(lo_f)
         if k - a + 1 >= 4:
-            lo = min(max(math.floor(p) - 1, a), k - 3)
-            x = p - lo
-            w: tuple[float, ...] = (
-                -(x - 1.0) * (x - 2.0) * (x - 3.0) / 6.0,
-                x * (x - 2.0) * (x - 3.0) / 2.0,
-                -x * (x - 1.0) * (x - 3.0) / 2.0,
-                x * (x - 1.0) * (x - 2.0) / 6.0,
-            )
-        else:
-            lo = min(max(math.floor(p), max(a, 0)), max(k - 1, 0))
-            x = p - lo
-            w = (1.0 - x, x)
-        out = w[0] * st.hist[max(lo, 0) % H]
-        for q in range(1, len(w)):
-            out = out + w[q] * st.hist[max(min(lo + q, k), 0) % H]
-        return out
+            w = link.cubic_weights(x)
+            y = st.hist
+            return link.cubic_value(w[0], w[1], w[2], w[3], y[max(lo, 0) % H], y[(lo + 1) % H], y[(lo + 2) % H], y[(lo + 3) % H])
+        return link.blend(x, st.hist[max(lo, 0) % H], st.hist[max(min(lo + 1, k), 0) % H])
 
     def _received_continuous(
         self, st: NetworkState, tau: float, values: FloatArray, positions: FloatArray
@@ -373,13 +333,13 @@ class Network:
                     own[idx] = self._history_at(st, t_d, self.receiver[idx], values[self.receiver[idx]], tau)
         w = self.weights_at(tau, positions)
         if self.has_range_cutoff:
-            w = np.where(self._distance(positions) > self.range, 0.0, w)
+            w = link.weight_in_range(w, 0.0, self._distance(positions), math.inf, self.range)
         return sent, own, w
 
     def _received_packets(
         self, st: NetworkState, tau: float, values: FloatArray, positions: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        cand = st.pk_live & (st.pk_arrive <= tau + _TIME_EPS) & (st.pk_send > st.held_send[:, None])
+        cand = st.pk_live & link.is_due(st.pk_arrive, tau) & (st.pk_send > st.held_send[:, None])
         send = st.held_send.copy()
         value = st.held_value.copy()
         rate = st.held_rate.copy()
@@ -393,11 +353,10 @@ class Network:
             value[rows] = st.pk_value[rows, b]
             rate[rows] = st.pk_rate[rows, b]
             own_s[rows] = st.pk_own[rows, b]
-        if self.params.hold == "extrapolate":
-            value = value + rate * (tau - send)[:, None]
-        own = own_s if self.params.delay_self else np.array(values[self.receiver], dtype=float)
         age = tau - send
-        usable = st.has & (age <= self.params.stale_after + _TIME_EPS)
+        value = link.held_value(value, rate, age[:, None], float(self.params.hold == "extrapolate"))
+        own = own_s if self.params.delay_self else np.array(values[self.receiver], dtype=float)
+        usable = st.has & link.is_fresh(age, self.params.stale_after)
         w = self.weights_at(tau, positions)
         return value, own, np.where(usable, w, 0.0)
 
@@ -422,13 +381,10 @@ class Network:
         p = self.params
         if p.tdma_slot == 0 and p.broadcast_period == 0:
             return np.ones(self.n_agents + 1, dtype=bool)
-        fire = st.next_send <= t + _TIME_EPS
+        fire = link.is_due(st.next_send, t)
         interval = self._interval()
-        while True:
-            late = st.next_send <= t + _TIME_EPS
-            if not np.any(late):
-                break
-            st.next_send[late] += interval
+        for s in np.flatnonzero(fire):
+            st.next_send[s] = link.next_send(float(st.next_send[s]), t, interval)
         return fire
 
     def _send(self, st: NetworkState, t: float, values: FloatArray, rates: FloatArray, positions: FloatArray) -> None:
@@ -440,29 +396,25 @@ class Network:
         key = self.key[links]
         seed = self.params.seed
         dist = self._distance(positions)[links]
-        delay = self.delay[links] + self.packet_duration[links]
         jit = self.jitter[links]
-        if np.any(jit > 0):
-            delay = delay + jit * uniform(seed, STREAM_JITTER, key, k)
-        c = self.sound_speed[links]
-        delay = delay + np.where(c > 0, dist / np.where(c > 0, c, 1.0), 0.0)
+        jitter = jit * uniform(seed, STREAM_JITTER, key, k) if np.any(jit > 0) else 0.0
+        delay = link.packet_delay(
+            self.delay[links], self.packet_duration[links], jitter, link.travel_time(dist, self.sound_speed[links])
+        )
         u = uniform(seed, STREAM_LOSS, key, k)
         model = self.loss_model[links]
         p_loss = self.loss[links].copy()
-        ge = model == _LOSS_GE
+        ge = model == LOSS_GILBERT_ELLIOTT
         if np.any(ge):
             g = links[ge]
             v = uniform(seed, STREAM_BURST, key[ge], k[ge])
-            was_bad = st.bad[g]
-            now_bad = np.where(was_bad, v >= self.p_bg[g], v < self.p_gb[g])
+            now_bad = link.gilbert_elliott_bad(st.bad[g], v, self.p_gb[g], self.p_bg[g])
             st.bad[g] = now_bad
-            p_loss[ge] = np.where(now_bad, 1.0, 0.0)
-        rng = model == _LOSS_RANGE
+            p_loss[ge] = now_bad
+        rng = model == LOSS_RANGE
         if np.any(rng):
-            r0, r1 = self.range_reliable[links][rng], self.range[links][rng]
-            frac = np.clip((dist[rng] - r0) / (r1 - r0), 0.0, 1.0)
-            p_loss[rng] = p_loss[rng] + (1.0 - p_loss[rng]) * frac
-        lost = (u < p_loss) | (dist > self.range[links])
+            p_loss[rng] = link.range_loss(p_loss[rng], dist[rng], self.range_reliable[links][rng], self.range[links][rng])
+        lost = link.is_lost(u, p_loss, dist, self.range[links])
         too_late = delay > self.params.max_delay
         st.sent[links] += 1
         st.lost[links] += lost | too_late
@@ -485,9 +437,7 @@ class Network:
         step = self.q_step[links]
         q = step > 0
         if np.any(q):
-            s = step[q][:, None]
-            span = self.q_span[links][q][:, None]
-            out[q] = np.clip(np.round(out[q] / s) * s, -span, span)
+            out[q] = link.quantize(out[q], step[q][:, None], self.q_span[links][q][:, None])
         return out
 
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.models.link import SPLITMIX_GAMMA, splitmix_mix, splitmix_next, unit_draw
+
 U64 = NDArray[np.uint64]
 
 #: Independent streams of draws.
@@ -21,29 +23,17 @@ STREAM_LOSS = 1
 STREAM_JITTER = 2
 STREAM_BURST = 3
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-_TO_UNIT = 2.0**-53
-
-
-def _mix(z: U64) -> U64:
-    """SplitMix64's finaliser (bijective on 64-bit words)."""
-    z = (z ^ (z >> np.uint64(30))) * _M1
-    z = (z ^ (z >> np.uint64(27))) * _M2
-    return z ^ (z >> np.uint64(31))
-
 
 def link_prefix(seed: int, stream: int, link_key: NDArray[np.int64]) -> U64:
     """The state of the hash after (seed, stream, link): :func:`uniform` finishes it with the packet number.
 
     A compiled engine takes these words (one per link and stream) and computes the last
-    round, ``mix(prefix + packet * GOLDEN + GOLDEN)``, in its own 64-bit arithmetic.
+    round (:func:`shoal.models.link.unit_draw`) in its own 64-bit arithmetic.
     """
     with np.errstate(over="ignore"):
-        s = np.asarray([seed], dtype=np.uint64) * _GOLDEN + np.uint64(stream)
-        z = _mix(s + _GOLDEN)
-        return _mix(z + np.asarray(link_key, dtype=np.int64).astype(np.uint64) * _GOLDEN)
+        s = np.asarray([seed], dtype=np.uint64) * SPLITMIX_GAMMA + np.uint64(stream)
+        z = splitmix_mix(s + SPLITMIX_GAMMA)
+        return splitmix_next(z, np.asarray(link_key, dtype=np.int64))
 
 
 def uniform(seed: int, stream: int, link_key: NDArray[np.int64], packet: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -70,5 +60,4 @@ def uniform(seed: int, stream: int, link_key: NDArray[np.int64], packet: NDArray
     """
     z = link_prefix(seed, stream, link_key)
     with np.errstate(over="ignore"):
-        z = _mix(z + np.asarray(packet, dtype=np.int64).astype(np.uint64) * _GOLDEN + _GOLDEN)
-    return (z >> np.uint64(11)).astype(np.float64) * _TO_UNIT
+        return np.asarray(unit_draw(z, np.asarray(packet, dtype=np.int64)), dtype=np.float64)

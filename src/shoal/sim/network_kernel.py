@@ -36,16 +36,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.graphs.graph import CommGraph
-from shoal.models import consensus, fossen3
+from shoal.models import consensus, fossen3, link
 from shoal.network.channel import Network, build_network
 from shoal.network.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, link_prefix
 from shoal.network.params import NetworkParams
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-
-#: Tolerance on schedule comparisons (s), as in :mod:`shoal.network.channel`.
-TIME_EPS = 1e-9
 
 # nI: network-wide integers
 _NI_NCH, _NI_N, _NI_CONT, _NI_SCHED, _NI_EXTRAP, _NI_DSELF, _NI_CUTOFF, _NI_PROX, _NI_S, _NI_SOUND = range(10)
@@ -58,17 +55,12 @@ _LF_DELAY, _LF_SOUND, _LF_PDUR, _LF_JIT, _LF_LOSS, _LF_PGB, _LF_PBG, _LF_RANGE, 
     12
 )
 _N_LF = 12
+# the arrays of NetworkTables.arrays, in order (the kernel functions take the whole tuple)
+(_A_NI, _A_NF, _A_NXT0, _A_CI, _A_LI, _A_LF, _A_LZ, _A_W, _A_TS, _A_PKT, _A_PKV, _A_PKL, _A_SI, _A_SF, _A_HT, _A_HV,
+ _A_NXT, _A_HIST, _A_CS, _A_LAST, _A_PAY, _A_RATES, _A_POS, _A_EX) = range(24)  # fmt: skip
 # sI: per-link integer state
 _SI_HAS, _SI_NPK, _SI_BAD, _SI_SENT, _SI_LOST, _SI_DELIV, _SI_OVER = range(7)
 _N_SI = 7
-
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-_S11 = np.uint64(11)
-_S27 = np.uint64(27)
-_S30 = np.uint64(30)
-_S31 = np.uint64(31)
 
 
 @dataclass(frozen=True)
@@ -87,7 +79,7 @@ class NetworkTables:
         """Packets sent, lost, delivered and mean latency of the first channel (as the numpy engine reports)."""
         if not self.networks or self.networks[0].params.is_continuous:
             return {}
-        cI, sI, sF = self.arrays[3], self.arrays[12], self.arrays[13]
+        cI, sI, sF = self.arrays[_A_CI], self.arrays[_A_SI], self.arrays[_A_SF]
         e = int(cI[0, 0])
         delivered = int(sI[0, :e, _SI_DELIV].sum())
         return {
@@ -174,154 +166,113 @@ def _pack(nets: list[Network], params: NetworkParams, n: int, dt: float, t0: flo
 
 
 # ---------------------------------------------------------------- the kernel functions
-def _n_uniform(prefix: Any, k: Any) -> Any:
-    """SplitMix64's last round of :func:`shoal.network.draws.uniform` for packet ``k`` of a link."""
-    z = prefix + np.uint64(k) * _GOLDEN + _GOLDEN
-    z = (z ^ (z >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    z = z ^ (z >> _S31)
-    return np.float64(z >> _S11) * 1.1102230246251565e-16  # 2 ** -53
+# The arithmetic is that of :mod:`shoal.models.link` (inlined); these functions only walk
+# the links, slots and ring buffers of the arrays packed above.
 
 
-def _n_dist(pos: Any, a: Any, b: Any) -> Any:
-    dx = pos[a, 0] - pos[b, 0]
-    dy = pos[a, 1] - pos[b, 1]
-    return np.sqrt(dx * dx + dy * dy)
-
-
-def _n_quant(v: Any, step: Any, span: Any) -> Any:
-    if step > 0:
-        q = np.rint(v / step) * step
-        return min(max(q, -span), span)
-    return v
-
-
-def _n_weight(nI: Any, nF: Any, lF: Any, W: Any, TS: Any, pos: Any, c: Any, e: Any, r: Any, s: Any, tau: Any) -> Any:
-    """The graph's weight of link e in force at tau (schedule of graphs, proximity): Network.weights_at."""
-    kk = -1
-    for j in range(nI[8]):
-        if TS[j] <= tau + 1e-9:
-            kk += 1
-    if kk < 0:
-        kk = 0
-    w = W[c, kk, e]
-    if nI[7] != 0 and lF[c, e, 11] != 0.0 and _n_dist(pos, s, r) > nF[3]:
-        w = 0.0
-    return w
+def _n_dist(pos: Any, s: Any, r: Any) -> Any:
+    """Distance from sender s to receiver r (link.distance on the position rows)."""
+    return link.distance(pos[s, 0], pos[s, 1], pos[r, 0], pos[r, 1])
 
 
 def _n_hist_at(nF: Any, cI: Any, hist: Any, cS: Any, pay: Any, c: Any, t_d: Any, row: Any, tau: Any, out: Any) -> None:
     """Sender ``row``'s channel value at the past time t_d into ``out`` (3,) (Network._history_at)."""
-    h = nF[4]
-    t0 = nF[5]
+    h = nF[_NF_DT]
+    t0 = nF[_NF_T0]
     H = cI[c, 2]
-    cnt = int(cS[c, 0])
-    k = cnt - 1
-    first = max(0, cnt - H)
-    a = -1 if first == 0 else first
+    k, a = link.history_span(int(cS[c, 0]), H)
     t_last = t0 + k * h
     if t_d > t_last:
-        span = tau - t_last
-        s = (t_d - t_last) / span if span > 0 else 1.0
+        s = link.ahead_fraction(t_d, t_last, tau - t_last)
         for d in range(3):
-            out[d] = (1.0 - s) * hist[c, k % H, row, d] + s * pay[c, row, d]
+            out[d] = link.blend(s, hist[c, k % H, row, d], pay[c, row, d])
         return
-    p = min(max((t_d - t0) / h, 0.0), float(k))
-    fp = np.floor(p)
+    p, fp, lo_f, x = link.history_stencil(t_d, t0, h, k, a)
     if p == fp:
         for d in range(3):
             out[d] = hist[c, int(p) % H, row, d]
         return
+    lo = int(lo_f)
     if k - a + 1 >= 4:
-        lo = min(max(int(fp) - 1, a), k - 3)
-        x = p - lo
-        w0 = -(x - 1.0) * (x - 2.0) * (x - 3.0) / 6.0
-        w1 = x * (x - 2.0) * (x - 3.0) / 2.0
-        w2 = -x * (x - 1.0) * (x - 3.0) / 2.0
-        w3 = x * (x - 1.0) * (x - 2.0) / 6.0
+        w0, w1, w2, w3 = link.cubic_weights(x)
         i0 = max(lo, 0) % H
         i1 = (lo + 1) % H
         i2 = (lo + 2) % H
         i3 = (lo + 3) % H
         for d in range(3):
-            out[d] = w0 * hist[c, i0, row, d] + w1 * hist[c, i1, row, d] + w2 * hist[c, i2, row, d] + w3 * hist[c, i3, row, d]
+            out[d] = link.cubic_value(
+                w0, w1, w2, w3, hist[c, i0, row, d], hist[c, i1, row, d], hist[c, i2, row, d], hist[c, i3, row, d]
+            )
         return
-    lo = min(max(int(fp), max(a, 0)), max(k - 1, 0))
-    x = p - lo
     i0 = max(lo, 0) % H
     i1 = max(min(lo + 1, k), 0) % H
     for d in range(3):
-        out[d] = (1.0 - x) * hist[c, i0, row, d] + x * hist[c, i1, row, d]
+        out[d] = link.blend(x, hist[c, i0, row, d], hist[c, i1, row, d])
 
 
-def _n_send(
-    nI: Any, nF: Any, cI: Any, lI: Any, lF: Any, lZ: Any, pkT: Any, pkV: Any, pkL: Any, sI: Any, nxt: Any,
-    pay: Any, rates: Any, pos: Any, c: Any, t: Any,
-) -> None:  # fmt: skip
-    """The senders whose schedule fires at t send (Network._firing, Network._send)."""
+def _n_send(net: Any, c: Any, t: Any) -> None:
+    """The senders of channel c whose schedule fires at t send (Network._firing, Network._send)."""
+    nI, nF, cI, lI, lF, lZ = net[_A_NI], net[_A_NF], net[_A_CI], net[_A_LI], net[_A_LF], net[_A_LZ]
+    pkT, pkV, pkL, sI, nxt = net[_A_PKT], net[_A_PKV], net[_A_PKL], net[_A_SI], net[_A_NXT]
+    pay, rates, pos = net[_A_PAY], net[_A_RATES], net[_A_POS]
     n1 = nxt.shape[1]
-    sched = nI[3] != 0
-    interval = nF[0]
-    maxd = nF[1]
+    sched = nI[_NI_SCHED] != 0
+    interval = nF[_NF_INTERVAL]
+    maxd = nF[_NF_MAXD]
     fire = np.ones(n1, dtype=np.bool_)
     if sched:
         for s in range(n1):
-            fire[s] = nxt[c, s] <= t + 1e-9
-            while nxt[c, s] <= t + 1e-9:
-                nxt[c, s] += interval
+            fire[s] = link.is_due(nxt[c, s], t)
+            if fire[s]:
+                nxt[c, s] = link.next_send(nxt[c, s], t, interval)
     K = cI[c, 1]
     for e in range(cI[c, 0]):
         r = lI[c, e, 0]
         s = lI[c, e, 1]
         if not fire[s]:
             continue
-        k = sI[c, e, 1]
+        k = sI[c, e, _SI_NPK]
         dist = _n_dist(pos, s, r)
-        delay = lF[c, e, 0] + lF[c, e, 2]
-        jit = lF[c, e, 3]
-        if jit > 0:
-            delay = delay + jit * _n_uniform(lZ[c, e, 1], k)
-        snd = lF[c, e, 1]
-        if snd > 0:
-            delay = delay + dist / snd
-        u = _n_uniform(lZ[c, e, 0], k)
+        jit = lF[c, e, _LF_JIT]
+        jitter = jit * link.unit_draw(lZ[c, e, 1], k) if jit > 0 else 0.0
+        delay = link.packet_delay(lF[c, e, _LF_DELAY], lF[c, e, _LF_PDUR], jitter, link.travel_time(dist, lF[c, e, _LF_SOUND]))
+        u = link.unit_draw(lZ[c, e, 0], k)
         model = lI[c, e, 2]
-        p_loss = lF[c, e, 4]
-        if model == 1:  # Gilbert-Elliott
-            v = _n_uniform(lZ[c, e, 2], k)
-            bad = v >= lF[c, e, 6] if sI[c, e, 2] != 0 else v < lF[c, e, 5]
-            sI[c, e, 2] = 1 if bad else 0
-            p_loss = 1.0 if bad else 0.0
-        elif model == 2:  # range-dependent
-            r0 = lF[c, e, 8]
-            r1 = lF[c, e, 7]
-            frac = min(max((dist - r0) / (r1 - r0), 0.0), 1.0)
-            p_loss = p_loss + (1.0 - p_loss) * frac
-        lost = (u < p_loss) or (dist > lF[c, e, 7])
-        too_late = delay > maxd
-        sI[c, e, 3] += 1
-        if lost or too_late:
-            sI[c, e, 4] += 1
-        sI[c, e, 1] += 1
-        if lost or too_late:
+        p_loss = lF[c, e, _LF_LOSS]
+        if model == link.LOSS_GILBERT_ELLIOTT:
+            bad = link.gilbert_elliott_bad(
+                sI[c, e, _SI_BAD], link.unit_draw(lZ[c, e, 2], k), lF[c, e, _LF_PGB], lF[c, e, _LF_PBG]
+            )
+            sI[c, e, _SI_BAD] = bad
+            p_loss = 1.0 * bad
+        elif model == link.LOSS_RANGE:
+            p_loss = link.range_loss(p_loss, dist, lF[c, e, _LF_RREL], lF[c, e, _LF_RANGE])
+        dropped = link.is_lost(u, p_loss, dist, lF[c, e, _LF_RANGE]) or delay > maxd
+        sI[c, e, _SI_SENT] += 1
+        sI[c, e, _SI_NPK] += 1
+        if dropped:
+            sI[c, e, _SI_LOST] += 1
             continue
         slot = k % K
         if pkL[c, e, slot] != 0:
-            sI[c, e, 6] += 1
+            sI[c, e, _SI_OVER] += 1
         pkT[c, e, slot, 0] = t
         pkT[c, e, slot, 1] = t + delay
+        step = lF[c, e, _LF_QSTEP]
         for d in range(3):
-            pkV[c, e, slot, 0, d] = _n_quant(pay[c, s, d], lF[c, e, 9], lF[c, e, 10])
+            v = pay[c, s, d]
+            pkV[c, e, slot, 0, d] = link.quantize(v, step, lF[c, e, _LF_QSPAN]) if step > 0 else v
             pkV[c, e, slot, 1, d] = rates[s, d]
             pkV[c, e, slot, 2, d] = pay[c, r, d]
         pkL[c, e, slot] = 1
 
 
-def _n_commit(
-    nI: Any, nF: Any, nxt0: Any, cI: Any, lI: Any, lF: Any, lZ: Any, pkT: Any, pkV: Any, pkL: Any, sI: Any, sF: Any,
-    hT: Any, hV: Any, nxt: Any, hist: Any, cS: Any, pay: Any, rates: Any, pos: Any, c: Any, t: Any, start: Any,
-) -> None:  # fmt: skip
+def _n_commit(net: Any, c: Any, t: Any, start: Any) -> None:
     """Network.start (``start``) or Network.commit of channel c at the step time t."""
+    nI, nxt0, cI, lI, lF = net[_A_NI], net[_A_NXT0], net[_A_CI], net[_A_LI], net[_A_LF]
+    pkT, pkV, pkL, sI, sF = net[_A_PKT], net[_A_PKV], net[_A_PKL], net[_A_SI], net[_A_SF]
+    hT, hV, nxt, hist, cS = net[_A_HT], net[_A_HV], net[_A_NXT], net[_A_HIST], net[_A_CS]
+    pay, rates = net[_A_PAY], net[_A_RATES]
     E = cI[c, 0]
     K = cI[c, 1]
     H = cI[c, 2]
@@ -331,11 +282,13 @@ def _n_commit(
             r = lI[c, e, 0]
             s = lI[c, e, 1]
             hT[c, e] = t
+            step = lF[c, e, _LF_QSTEP]
             for d in range(3):
-                hV[c, e, 0, d] = _n_quant(pay[c, s, d], lF[c, e, 9], lF[c, e, 10])
+                v = pay[c, s, d]
+                hV[c, e, 0, d] = link.quantize(v, step, lF[c, e, _LF_QSPAN]) if step > 0 else v
                 hV[c, e, 1, d] = rates[s, d]
                 hV[c, e, 2, d] = pay[c, r, d]
-            sI[c, e, 0] = 1
+            sI[c, e, _SI_HAS] = 1
         for s in range(n1):
             nxt[c, s] = nxt0[s]
     cnt = int(cS[c, 0])
@@ -343,14 +296,14 @@ def _n_commit(
         for d in range(3):
             hist[c, cnt % H, s, d] = pay[c, s, d]
     cS[c, 0] = cnt + 1
-    if nI[2] != 0:
+    if nI[_NI_CONT] != 0:
         return
     if not start:
         for e in range(E):
             best = -1
             n_arr = 0
             for kk in range(K):
-                if pkL[c, e, kk] == 0 or not (pkT[c, e, kk, 1] <= t + 1e-9):
+                if pkL[c, e, kk] == 0 or not link.is_due(pkT[c, e, kk, 1], t):
                     continue
                 n_arr += 1
                 lat = pkT[c, e, kk, 1] - pkT[c, e, kk, 0]
@@ -360,46 +313,47 @@ def _n_commit(
                 if pkT[c, e, kk, 0] > hT[c, e] and (best < 0 or pkT[c, e, kk, 0] > pkT[c, e, best, 0]):
                     best = kk
                 pkL[c, e, kk] = 0
-            sI[c, e, 5] += n_arr
+            sI[c, e, _SI_DELIV] += n_arr
             if best >= 0:
                 hT[c, e] = pkT[c, e, best, 0]
                 for q in range(3):
                     for d in range(3):
                         hV[c, e, q, d] = pkV[c, e, best, q, d]
-                sI[c, e, 0] = 1
-    _n_send(nI, nF, cI, lI, lF, lZ, pkT, pkV, pkL, sI, nxt, pay, rates, pos, c, t)
+                sI[c, e, _SI_HAS] = 1
+    _n_send(net, c, t)
 
 
-def _n_disagreement(
-    nI: Any, nF: Any, cI: Any, lI: Any, lF: Any, W: Any, TS: Any, pkT: Any, pkV: Any, pkL: Any, sI: Any,
-    hT: Any, hV: Any, hist: Any, cS: Any, pay: Any, pos: Any, scratch: Any, ex: Any, c: Any, tau: Any,
-) -> None:  # fmt: skip
+def _n_disagreement(net: Any, c: Any, tau: Any) -> None:
     """ex[c] = the disagreement e_i = sum_l w_l (own_l - sent_l) from what receivers hold at tau (Network.received)."""
+    nI, nF, cI, lI, lF, W, TS = net[_A_NI], net[_A_NF], net[_A_CI], net[_A_LI], net[_A_LF], net[_A_W], net[_A_TS]
+    pkT, pkV, pkL, sI, hT, hV = net[_A_PKT], net[_A_PKV], net[_A_PKL], net[_A_SI], net[_A_HT], net[_A_HV]
+    hist, cS, pay, pos, scratch, ex = net[_A_HIST], net[_A_CS], net[_A_PAY], net[_A_POS], net[_A_RATES], net[_A_EX]
     n = ex.shape[1]
     for i in range(n):
         for d in range(3):
             ex[c, i, d] = 0.0
-    cont = nI[2] != 0
-    extrap = nI[4] != 0
-    dself = nI[5] != 0
-    cutoff = nI[6] != 0
-    sound = nI[9] != 0
-    maxd = nF[1]
-    stale = nF[2]
+    cont = nI[_NI_CONT] != 0
+    extrap = 1.0 * nI[_NI_EXTRAP]
+    dself = nI[_NI_DSELF] != 0
+    cutoff = cont and nI[_NI_CUTOFF] != 0  # the packets' range is a loss at the send time
+    prox = nI[_NI_PROX] != 0
+    sound = nI[_NI_SOUND] != 0
+    maxd = nF[_NF_MAXD]
+    stale = nF[_NF_STALE]
     K = cI[c, 1]
+    graph = link.schedule_entry(TS, nI[_NI_S], tau)
     snt = scratch[0]
     own = scratch[1]
     for e in range(cI[c, 0]):
         r = lI[c, e, 0]
         s = lI[c, e, 1]
-        w = _n_weight(nI, nF, lF, W, TS, pos, c, e, r, s, tau)
+        w = W[c, graph, e]
+        dist = _n_dist(pos, s, r) if (prox or cutoff or (cont and sound)) else 0.0
+        if prox or cutoff:
+            w = link.weight_in_range(w, lF[c, e, _LF_AGENT], dist, nF[_NF_PROX], lF[c, e, _LF_RANGE] if cutoff else np.inf)
         if cont:
-            dl = lF[c, e, 0] + lF[c, e, 2]
-            if sound and lF[c, e, 1] > 0:
-                dl = dl + _n_dist(pos, s, r) / lF[c, e, 1]
-            dl = min(dl, maxd)
-            if cutoff and _n_dist(pos, s, r) > lF[c, e, 7]:
-                w = 0.0
+            travel = link.travel_time(dist, lF[c, e, _LF_SOUND]) if sound else 0.0
+            dl = link.capped_delay(link.packet_delay(lF[c, e, _LF_DELAY], lF[c, e, _LF_PDUR], 0.0, travel), maxd)
             if dl > 0:
                 _n_hist_at(nF, cI, hist, cS, pay, c, tau - dl, s, tau, snt)
                 if dself:
@@ -416,12 +370,12 @@ def _n_disagreement(
             continue
         best = -1
         for kk in range(K):
-            if pkL[c, e, kk] != 0 and pkT[c, e, kk, 1] <= tau + 1e-9 and pkT[c, e, kk, 0] > hT[c, e]:
+            if pkL[c, e, kk] != 0 and link.is_due(pkT[c, e, kk, 1], tau) and pkT[c, e, kk, 0] > hT[c, e]:
                 if best < 0 or pkT[c, e, kk, 0] > pkT[c, e, best, 0]:
                     best = kk
         send = hT[c, e] if best < 0 else pkT[c, e, best, 0]
-        usable = sI[c, e, 0] != 0 and (tau - send) <= stale + 1e-9
-        if not usable:
+        age = tau - send
+        if not (sI[c, e, _SI_HAS] != 0 and link.is_fresh(age, stale)):
             w = 0.0
         for d in range(3):
             if best < 0:
@@ -432,19 +386,17 @@ def _n_disagreement(
                 v = pkV[c, e, best, 0, d]
                 rt = pkV[c, e, best, 1, d]
                 ow = pkV[c, e, best, 2, d]
-            if extrap:
-                v = v + rt * (tau - send)
             o = ow if dself else pay[c, r, d]
-            ex[c, r, d] += w * (o - v)
+            ex[c, r, d] += w * (o - link.held_value(v, rt, age, extrap))
 
 
 def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, ipar: Any, fpar: Any, sigma: Any, net: Any) -> None:
     """Before a controller evaluation at tau: every channel's payload, commit at a new step time, disagreement.
 
     The payloads are those of the controllers' ``graph.disagreement`` calls, in call order;
-    ``net[23]`` (ex) receives each channel's disagreement for :func:`shoal.sim.fast._k_control`.
+    ``net[_A_EX]`` (ex) receives each channel's disagreement for :func:`shoal.sim.fast._k_control`.
     """
-    nI, nF, nxt0, cI, lI, lF, lZ, W, TS, pkT, pkV, pkL, sI, sF, hT, hV, nxt, hist, cS, last, pay, rates, pos, ex = net
+    nI, cS, last, pay, rates, pos, ex = net[_A_NI], net[_A_CS], net[_A_LAST], net[_A_PAY], net[_A_RATES], net[_A_POS], net[_A_EX]
     n = X.shape[0]
     for i in range(n):
         pos[i, 0] = X[i, 0]
@@ -513,21 +465,18 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, ipar: Any, fpa
                         rates[s, d] = (pay[c, s, d] - last[c, s, d]) / (tau - cS[c, 2])
                     else:
                         rates[s, d] = 0.0
-            _n_commit(nI, nF, nxt0, cI, lI, lF, lZ, pkT, pkV, pkL, sI, sF, hT, hV, nxt, hist, cS, pay, rates, pos, c, tau, start)
+            _n_commit(net, c, tau, start)
             cS[c, 1] = tau
             cS[c, 2] = tau
             cS[c, 3] = 1.0
             for s in range(n + 1):
                 for d in range(3):
                     last[c, s, d] = pay[c, s, d]
-        _n_disagreement(nI, nF, cI, lI, lF, W, TS, pkT, pkV, pkL, sI, hT, hV, hist, cS, pay, pos, rates, ex, c, tau)
+        _n_disagreement(net, c, tau)
 
 
 JITTED = (
-    "_n_uniform",
     "_n_dist",
-    "_n_quant",
-    "_n_weight",
     "_n_hist_at",
     "_n_send",
     "_n_commit",
