@@ -20,6 +20,7 @@ import inspect
 import os
 import re
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -30,6 +31,10 @@ from shoal.errors import SimulationError
 from shoal.models.compiled import MODEL_MODULES, source_fingerprint
 
 __all__ = ["BlockLayout", "block_name", "kernel_dir", "load_kernel", "module_source"]
+
+#: Held while a generated module is looked up, written and imported: two threads loading the same
+#: block get the same module (numba's own lock serialises the compilation itself).
+_LOAD_LOCK = threading.Lock()
 
 #: Environment variable naming the directory of the generated kernel modules.
 KERNEL_DIR_ENV = "SHOAL_KERNEL_DIR"
@@ -343,19 +348,20 @@ def load_kernel(spec: KernelSpec) -> tuple[Any, Path, bool]:
     name = f"shoal_block_{safe}_{fingerprint(layout, source)}"
     path = kernel_dir() / f"{name}.py"
     created = not path.exists()
-    mod = sys.modules.get(name)
-    if mod is None:
-        from shoal.sim import fast
+    from shoal.sim import fast
 
-        fast._build_kernel()  # the plant, graph and actuator kernels the generated loop calls
-        try:
-            _write_once(path, source)
-        except OSError as exc:
-            raise SimulationError(
-                f"cannot write the generated kernel of block {block} into {path.parent}: {exc.strerror}; "
-                f"set {KERNEL_DIR_ENV} to a writable directory"
-            ) from None
-        mod = _import_file(name, path)
+    fast._build_kernel()  # the plant, graph and actuator kernels the generated loop calls
+    with _LOAD_LOCK:  # one import per module, whichever thread asks first
+        mod = sys.modules.get(name)
+        if mod is None:
+            try:
+                _write_once(path, source)
+            except OSError as exc:
+                raise SimulationError(
+                    f"cannot write the generated kernel of block {block} into {path.parent}: {exc.strerror}; "
+                    f"set {KERNEL_DIR_ENV} to a writable directory"
+                ) from None
+            mod = _import_file(name, path)
     return mod._k_run_block, path, created
 
 

@@ -70,6 +70,7 @@ from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import Fossen3
 from shoal.sim import network_kernel
+from shoal.sim.build_once import BuildOnce
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.kernel_cache import drop_if_models_changed
 from shoal.sim.problem import FleetProblem
@@ -136,8 +137,6 @@ _N_FINT = 6
 # columns of the per-fault float table: onset, LOE effectiveness 1 - severity
 _FF_ONSET, _FF_EFF = 0, 1
 _N_FFL = 2
-
-_KERNEL: Callable[..., Any] | None = None
 
 
 def numba_available() -> bool:
@@ -489,6 +488,19 @@ def _k_take(ex: Any, ich: Any, out: Any) -> None:
             out[i, d] = ex[ich, i, d]
 
 
+def _k_received(
+    lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, ex: Any, ich: Any, out: Any
+) -> None:
+    """out = what the controller's channel ``ich`` receives: the disagreement of ``vals`` over graph
+    ``slot`` with the leader's value (l0, l1, l2) (:func:`_k_disagree`) without a network (``ex`` None,
+    the other branch pruned at compile time), else the channel's disagreement through the network
+    (:func:`_k_take`)."""
+    if ex is None:
+        _k_disagree(lap, pin, rp, ci, cv, slot, vals, l0, l1, l2, out)
+    else:
+        _k_take(ex, ich, out)
+
+
 def _k_control(
     X: Any, lp: Any, lv: Any, la: Any, ipar: Any, fpar: Any, lam1: Any, lam2: Any, sigma: Any, beta: Any, alpha: Any,
     lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, Mc: Any, Mci: Any, Dc: Any, qc: Any,
@@ -516,18 +528,9 @@ def _k_control(
             w2[i, 2] = qd2 - X[i, 8]
             for d in range(3):
                 u[i, d] = X[i, 6 + d]
-        if ex is None:  # no network (pruned at compile time)
-            _k_disagree(lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], xcd)
-        else:
-            _k_take(ex, 0, xcd)
-        if ex is None:  # no network (pruned at compile time)
-            _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w3)
-        else:
-            _k_take(ex, 1, w3)
-        if ex is None:  # no network (pruned at compile time)
-            _k_disagree(lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, zdd)
-        else:
-            _k_take(ex, 2, zdd)
+        _k_received(lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], ex, 0, xcd)
+        _k_received(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], ex, 1, w3)
+        _k_received(lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, ex, 2, zdd)
         dcomp = 1.0 if ipar[3] != 0 else 0.0
         for i in range(n):
             c = np.cos(X[i, 2])
@@ -562,10 +565,7 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = z1d[i, d] - sigma[i, d]
-        if ex is None:  # no network (pruned at compile time)
-            _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], w2)  # w2 = e
-        else:
-            _k_take(ex, 0, w2)
+        _k_received(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], ex, 0, w2)  # w2 = e
         for i in range(n):
             if vec:
                 g, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
@@ -576,10 +576,7 @@ def _k_control(
                     z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
         second = ipar[1]
         if second == 0:
-            if ex is None:  # no network (pruned at compile time)
-                _k_disagree(lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], w3)  # w3 = e_dot
-            else:
-                _k_take(ex, 1, w3)
+            _k_received(lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], ex, 1, w3)  # w3 = e_dot
             for i in range(n):
                 if vec:
                     e = (w2[i, 0], w2[i, 1], w2[i, 2])
@@ -614,14 +611,8 @@ def _k_control(
             for d in range(3):
                 z1d[i, d] = X[i, 6 + d]
                 w1[i, d] = X[i, d] - sigma[i, d]
-        if ex is None:  # no network (pruned at compile time)
-            _k_disagree(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], z1dd)
-        else:
-            _k_take(ex, 0, z1dd)
-        if ex is None:  # no network (pruned at compile time)
-            _k_disagree(lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], zdd)
-        else:
-            _k_take(ex, 1, zdd)
+        _k_received(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], ex, 0, z1dd)
+        _k_received(lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], ex, 1, zdd)
         for i in range(n):
             for d in range(3):
                 z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
@@ -1218,6 +1209,7 @@ _JITTED = (
     "_k_model",
     "_k_disagree",
     "_k_take",
+    "_k_received",
     "_k_control",
     "_k_sumsq_block",
     "_k_sumsq",
@@ -1232,14 +1224,11 @@ _JITTED = (
 
 #: inlined at numba-IR level into their callers: no call boundary, so no reference-count
 #: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
-_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture", "_k_take"})
+_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture", "_k_take", "_k_received"})
 
 
-def _build_kernel() -> Callable[..., Any]:
-    """Compile (or load from numba's on-disk cache) the kernel; imports numba lazily."""
-    global _KERNEL
-    if _KERNEL is not None:
-        return _KERNEL
+def _compile_kernel() -> Callable[..., Any]:
+    """Compile (or load from numba's on-disk cache) the kernel; imports numba lazily (run once, by :data:`_KERNEL`)."""
     import numba
 
     register_models()
@@ -1253,25 +1242,32 @@ def _build_kernel() -> Callable[..., Any]:
     g = globals()
     for name in _JITTED:
         g[name] = (inline if name in _INLINED else jit)(g[name])
-    _KERNEL = g["_k_run"]
-    return _KERNEL
+    return g["_k_run"]  # type: ignore[no-any-return]
 
 
-def _build_batch_kernel() -> Callable[..., Any]:
-    """The parallel batch kernel ``_k_batch`` (compiled or loaded from cache on first use)."""
-    global _BATCH_KERNEL
-    if _BATCH_KERNEL is not None:
-        return _BATCH_KERNEL
+def _compile_batch_kernel() -> Callable[..., Any]:
+    """The parallel batch kernel ``_k_batch`` (run once, by :data:`_BATCH_KERNEL`)."""
     _build_kernel()
     import numba
 
     g = globals()
     g["prange"] = numba.prange
-    _BATCH_KERNEL = numba.njit(cache=True, error_model="numpy", fastmath=False, parallel=True)(g["_k_batch"])
-    return _BATCH_KERNEL
+    return numba.njit(cache=True, error_model="numpy", fastmath=False, parallel=True)(g["_k_batch"])  # type: ignore[no-any-return]
 
 
-_BATCH_KERNEL: Callable[..., Any] | None = None
+#: The scalar kernel and the parallel batch kernel, each built once on first use (thread-safe).
+_KERNEL: BuildOnce[Callable[..., Any]] = BuildOnce(_compile_kernel)
+_BATCH_KERNEL: BuildOnce[Callable[..., Any]] = BuildOnce(_compile_batch_kernel)
+
+
+def _build_kernel() -> Callable[..., Any]:
+    """The scalar kernel ``_k_run``, compiled or loaded from numba's disk cache on first use (from any thread)."""
+    return _KERNEL.get()
+
+
+def _build_batch_kernel() -> Callable[..., Any]:
+    """The parallel batch kernel ``_k_batch``, compiled or loaded from cache on first use (from any thread)."""
+    return _BATCH_KERNEL.get()
 
 
 # ---------------------------------------------------------------- driver
