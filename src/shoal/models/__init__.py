@@ -2,7 +2,8 @@
 
 Every function here takes and returns scalars or tuples of components (a vector
 ``x`` of a model with ``DOF`` degrees of freedom is the tuple ``(x0, x1, x2)``)
-and uses nothing but arithmetic, ``abs`` and :func:`~shoal.models.ops.sqrt`; no
+and uses nothing but arithmetic, ``abs`` and the few numpy functions of
+:mod:`~shoal.models.ops` (``sqrt``, ``floor``, ``rint``, ``minimum``, ``maximum``); no
 ``*args`` (numba cannot inline them), no numpy array functions.  Trigonometry is
 an input: a function that needs ``cos psi`` / ``sin psi`` takes them as arguments,
 so each engine feeds its own (numpy's, libm's, or the SIMD engine's polynomial).
@@ -18,5 +19,7 @@ So the same definition runs in every engine:
 Modules: :mod:`~shoal.models.fossen3` (the 3-DOF Fossen plant: M, C(nu), D(nu),
 rotation), :mod:`~shoal.models.uncertainty` (Delta f of thesis 3.7 and its bound),
 :mod:`~shoal.models.dsc` (the DSC law), :mod:`~shoal.models.consensus`
-(consensus generators), :mod:`~shoal.models.faults` (fault-tolerant compensation).
+(consensus generators), :mod:`~shoal.models.faults` (fault-tolerant compensation),
+:mod:`~shoal.models.link` (the acoustic network's link: delay, quantization, weight,
+history interpolation, hold, loss, schedules).
 """
