@@ -1242,7 +1242,7 @@ def _compile_kernel() -> Callable[..., Any]:
     g = globals()
     for name in _JITTED:
         g[name] = (inline if name in _INLINED else jit)(g[name])
-    return g["_k_run"]  # type: ignore[no-any-return]
+    return g["_k_run"]
 
 
 def _compile_batch_kernel() -> Callable[..., Any]:
@@ -1252,7 +1252,7 @@ def _compile_batch_kernel() -> Callable[..., Any]:
 
     g = globals()
     g["prange"] = numba.prange
-    return numba.njit(cache=True, error_model="numpy", fastmath=False, parallel=True)(g["_k_batch"])  # type: ignore[no-any-return]
+    return numba.njit(cache=True, error_model="numpy", fastmath=False, parallel=True)(g["_k_batch"])
 
 
 #: The scalar kernel and the parallel batch kernel, each built once on first use (thread-safe).
