@@ -16,6 +16,7 @@ import gc
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
+from multiprocessing.connection import wait
 from typing import Any, Final
 
 #: Never more workers than this (each holds a figure in memory).
@@ -65,10 +66,13 @@ def run_jobs(jobs: Sequence[Callable[[], Any]], workers: int | None = None) -> N
                 proc = ctx.Process(target=_child, args=(job,), daemon=True)
                 proc.start()
                 running.append((proc, job))
-            proc, job = running.pop(0)
-            proc.join()
-            if proc.exitcode != 0:
-                failed.append(job)
+            # the next job starts as soon as any worker is done (not the oldest: jobs differ in length)
+            ended = set(wait([proc.sentinel for proc, _ in running]))
+            for proc, job in [r for r in running if r[0].sentinel in ended]:
+                running.remove((proc, job))
+                proc.join()
+                if proc.exitcode != 0:
+                    failed.append(job)
     finally:
         for proc, _ in running:
             proc.terminate()

@@ -601,12 +601,16 @@ def team_rows(metrics: pd.DataFrame, case: str, effort_signal: str = "tau_body")
     df = metrics[(metrics["case"] == case) & (metrics["agent"] != "team")]
     present = [m for m in METRIC_ORDER if m in set(df["metric"])] + sorted(set(df["metric"]) - set(METRIC_ORDER))
     cols = [(m, header, dofs) for m in present for header, dofs in metric_columns(m, effort_signal)]
+    schemes, names, dof = (df[k].to_numpy() for k in ("scheme", "metric", "dof"))
+    values = df["value"].to_numpy(dtype=float)
+    at: dict[tuple[Any, Any], list[int]] = {}  # (scheme, metric) -> its rows, in the frame's order
+    for i, key in enumerate(zip(schemes, names, strict=True)):
+        at.setdefault(key, []).append(i)
     rows = []
-    for scheme in dict.fromkeys(df["scheme"]):
+    for scheme in dict.fromkeys(schemes):
         row: list[Any] = [scheme]
-        sub = df[df["scheme"] == scheme]
         for m, _, dofs in cols:
-            row.append(_rms(sub[(sub["metric"] == m) & sub["dof"].isin(dofs)]["value"].to_numpy(dtype=float)))
+            row.append(_rms(values[[i for i in at.get((scheme, m), []) if dof[i] in dofs]]))
         rows.append(row)
     return [h for _, h, _ in cols], rows
 
@@ -632,10 +636,10 @@ def metric_tables(run_dir: RunDir, case: str) -> str:
     sub = df[df["case"] == case]
     piv = sub.pivot_table(index=["scheme", "agent", "dof"], columns="metric", values="value", aggfunc="first", sort=False)
     present = [m for m in METRIC_ORDER if m in piv.columns] + sorted(set(piv.columns) - set(METRIC_ORDER))
+    table = piv[present].to_numpy()  # row by row as piv.loc[(s, a, d), m] gives them, without a lookup per cell
     rows = [
-        [s, a, d, _unit_of("max_error", d, effort_signal), _unit_of(EFFORT_METRICS[0], d, effort_signal)]
-        + [piv.loc[(s, a, d), m] for m in present]
-        for (s, a, d) in piv.index
+        [s, a, d, _unit_of("max_error", d, effort_signal), _unit_of(EFFORT_METRICS[0], d, effort_signal), *table[k]]
+        for k, (s, a, d) in enumerate(piv.index)
     ]
     heads = [f"{m} (s)" if m in TIME_METRICS else m for m in present]
     per_agent = sortable_table(
