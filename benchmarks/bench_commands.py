@@ -10,9 +10,14 @@ Parts (each optional, all by default except ``fresh``):
     ``shoal sweep`` of the Monte-Carlo of ``benchmarks/bench_sweep.py``
     (thesis/3.7.3, six agents x 100 s, ``--monte-carlo 1000 --seed 1``);
 ``fresh``
-    the README's first command in a fresh clone of this repository's HEAD,
-    with a fresh ``.venv`` (packages from the registry, or pip's cache if it
-    is warm), the installation and the first run timed apart.
+    the README's first command (read from the README: ``python3 -m venv
+    .venv && INSTALL && .venv/bin/shoal run thesis/3.7.2``) in a fresh clone
+    of this repository's HEAD, with a fresh ``.venv``, the venv, the
+    installation and the first run timed apart; ``--cold-cache`` gives the
+    installers empty caches (every wheel from the registry);
+    ``--compare-install CMD`` also times CMD (e.g. ``.venv/bin/pip install
+    --no-compile -e .``, the quick start's installation before tools/install.py)
+    in a second fresh clone and venv, installation only, alternating.
 
 Every timing is the wall time of the whole command (interpreter start,
 imports, kernel-cache load, writing every file) and the CPU seconds of the
@@ -28,6 +33,7 @@ every warm run recompiles every imported module from source (seconds).
 Usage::
 
     python benchmarks/bench_commands.py [--parts run,sweep,fresh] [--repeat 3] [--python PY] [--baseline SRC]
+        [--cold-cache] [--compare-install CMD]
 """
 
 from __future__ import annotations
@@ -106,25 +112,53 @@ def commands(python: str, tmp: Path, parts: set[str], env: dict[str, str], runs:
     return out
 
 
-def fresh_clone(tmp: Path, keep: bool) -> None:
-    """The README's first command in a fresh clone of HEAD; installation and first run timed apart."""
-    clone = tmp / "clone"
-    subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+def quickstart() -> list[str]:
+    """The README's first quick-start command, split at ``&&``: venv, installation, run."""
+    out = subprocess.run(["bash", str(ROOT / ".ci" / "run"), "--print-quickstart"], capture_output=True, text=True, check=True)
+    return [part.strip() for part in out.stdout.splitlines()[0].split("&&")]
+
+
+def fresh_env(tmp: Path, keep: bool, cold: bool) -> dict[str, str]:
+    """The environment of a fresh-clone command: no PYTHONPATH; with ``cold``, empty pip and uv caches."""
     env = environment(None, keep)
     env.pop("PYTHONPATH", None)
-    cache = Path.home() / ".cache" / "pip"
-    warm = cache.is_dir() and any(cache.iterdir())
+    if cold:
+        env["PIP_NO_CACHE_DIR"] = "1"
+        env["UV_CACHE_DIR"] = str(tempfile.mkdtemp(prefix="uv-cache-", dir=tmp))
+    return env
+
+
+def fresh_install(
+    tmp: Path, name: str, install: str, keep: bool, cold: bool
+) -> tuple[Path, tuple[float, float], tuple[float, float]]:
+    """Clone HEAD into ``tmp/name``, make ``.venv`` and run ``install`` there: (clone, venv time, install time)."""
+    clone = tmp / name
+    subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+    env = fresh_env(tmp, keep, cold)
     t_venv = timed(["python3", "-m", "venv", ".venv"], env, clone)
-    t_pip = timed([".venv/bin/pip", "install", "--no-compile", "-e", "."], env, clone)
-    t_run = timed([".venv/bin/shoal", "run", "thesis/3.7.2"], env, clone)
+    t_install = timed(["bash", "-c", install], env, clone)
+    return clone, t_venv, t_install
+
+
+def fresh_clone(tmp: Path, keep: bool, cold: bool, compare: str | None) -> None:
+    """The README's first command in a fresh clone of HEAD; venv, installation and first run timed apart."""
+    venv, install, run = quickstart()
+    assert venv == "python3 -m venv .venv" and run.endswith("shoal run thesis/3.7.2"), (venv, run)
+    if compare:  # the other installation first, so both meet the same registry caches (if any)
+        _, c_venv, c_install = fresh_install(tmp, "clone-compare", compare, keep, cold)
+    clone, t_venv, t_pip = fresh_install(tmp, "clone", install, keep, cold)
+    env = fresh_env(tmp, keep, cold)
+    t_run = timed(["bash", "-c", run], env, clone)
     t_warm = timed([".venv/bin/shoal", "run", "thesis/3.7.2", "--out", str(tmp / "warm"), "-q"], env, clone)
     total = t_venv[0] + t_pip[0] + t_run[0]
-    print(f"fresh clone (pip cache {'warm' if warm else 'empty'}), wall s (CPU s):")
-    print(f"  python3 -m venv .venv                   {t_venv[0]:7.2f} ({t_venv[1]:6.2f})")
-    print(f"  .venv/bin/pip install --no-compile -e . {t_pip[0]:7.2f} ({t_pip[1]:6.2f})")
-    print(f"  .venv/bin/shoal run thesis/3.7.2 (cold) {t_run[0]:7.2f} ({t_run[1]:6.2f})")
-    print(f"  the README's first command, in all      {total:7.2f}  (target < 90 s)")
-    print(f"  a second shoal run thesis/3.7.2 (warm)  {t_warm[0]:7.2f} ({t_warm[1]:6.2f})")
+    print(f"fresh clone ({'empty' if cold else 'existing'} installer caches), wall s (CPU s):")
+    print(f"  {venv:<48} {t_venv[0]:7.2f} ({t_venv[1]:6.2f})")
+    print(f"  {install:<48} {t_pip[0]:7.2f} ({t_pip[1]:6.2f})")
+    print(f"  {run + ' (cold)':<48} {t_run[0]:7.2f} ({t_run[1]:6.2f})")
+    print(f"  {'the README first command, in all':<48} {total:7.2f}  (target < 90 s)")
+    print(f"  {'a second shoal run thesis/3.7.2 (warm)':<48} {t_warm[0]:7.2f} ({t_warm[1]:6.2f})")
+    if compare:
+        print(f"  compared: {venv} {c_venv[0]:.2f} ({c_venv[1]:.2f}), {compare} {c_install[0]:.2f} ({c_install[1]:.2f})")
 
 
 def main() -> None:
@@ -135,6 +169,8 @@ def main() -> None:
     ap.add_argument("--baseline", type=Path, default=None, help="another src/ tree to time the same commands with")
     ap.add_argument("--runs", type=int, default=1000, help="Monte-Carlo runs of the sweep")
     ap.add_argument("--keep-env", action="store_true", help="keep PYTHONDONTWRITEBYTECODE if set")
+    ap.add_argument("--cold-cache", action="store_true", help="fresh: empty pip and uv caches")
+    ap.add_argument("--compare-install", default=None, help="fresh: also time this installation command in another clone")
     args = ap.parse_args()
     parts = set(args.parts.split(","))
     print(f"CPU: {cpu_model()}; {os.cpu_count()} logical cores; python {platform.python_version()}; {args.python}")
@@ -162,7 +198,7 @@ def main() -> None:
                 line += f"   baseline {bw:6.2f} ({bc:5.2f})  this/baseline {w / bw:.2f}x wall"
             print(line)
         if "fresh" in parts:
-            fresh_clone(tmp, args.keep_env)
+            fresh_clone(tmp, args.keep_env, args.cold_cache, args.compare_install)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ from __future__ import annotations
 import base64
 import json
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -170,6 +171,24 @@ def test_failed_worker_raises_the_real_error_here(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="drawing failed"):
         run_jobs([lambda: out.write_text("ok"), _boom], workers=2)
     assert out.read_text() == "ok"
+
+
+def _wait_for(marker: Path, out: Path) -> None:
+    for _ in range(400):  # up to ~20 s, then it says it did not see the marker
+        if marker.exists():
+            out.write_text("saw it")
+            return
+        time.sleep(0.05)
+    out.write_text("timed out")
+
+
+def test_next_job_starts_when_any_worker_is_done(tmp_path: Path) -> None:
+    """With two workers, the third job starts when the short second one ends, while the first still runs."""
+    from shoal.plots.parallel import run_jobs
+
+    marker, out = tmp_path / "third-ran", tmp_path / "first.txt"
+    run_jobs([lambda: _wait_for(marker, out), lambda: None, lambda: marker.write_text("x")], workers=2)
+    assert out.read_text() == "saw it"
 
 
 def test_interactive_json_is_typed_and_safe_inline() -> None:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
+import os
 import sys
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 from rich.console import Console
@@ -46,13 +48,41 @@ report_cmd.register(app)
 calibrate_cmd.register(app)
 
 
-def run() -> None:
-    """Console-script entry point; turns stray shoal errors into exit code 2."""
+def run() -> NoReturn:
+    """Console-script entry point; turns stray shoal errors into exit code 2, then :func:`end_process`."""
+    code: object = 0
     try:
         app()
     except ShoalError as exc:  # pragma: no cover - commands catch their own
         Console(stderr=True).print(Text("error: ", style="bold red") + Text(str(exc)))
-        sys.exit(EXIT_INPUT)
+        code = EXIT_INPUT
+    except SystemExit as exc:  # how typer ends every command, 0 included
+        code = exc.code
+    end_process(code)
+
+
+def end_process(code: object) -> NoReturn:
+    """Exit with ``code`` (as ``sys.exit`` reads it) without tearing the interpreter down.
+
+    The atexit handlers run (multiprocessing's, logging's, temporary files') and
+    stdout and stderr are flushed; what is skipped is the teardown of every
+    imported module (numba, llvmlite, pydantic, ...), about 0.15-0.2 CPU s at
+    the end of each command, which frees nothing a finished process needs.
+    """
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:  # sys.exit("message"): the message on stderr, status 1
+        print(code, file=sys.stderr)
+        status = 1
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (| head): nothing more to say
+            pass
+    os._exit(status)
 
 
 if __name__ == "__main__":  # pragma: no cover
