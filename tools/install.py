@@ -43,7 +43,8 @@ def run(cmd: list[str]) -> bool:
 def with_uv(requirement: str) -> bool:
     """Install uv with this environment's pip, then ``requirement`` with uv; False where either step fails."""
     python = sys.executable
-    if not run([python, "-m", "pip", "install", "--no-compile", "--quiet", "uv>=0.4"]):
+    # a wheel only: where uv has none (an unusual platform), pip must not try to build it from Rust sources
+    if not run([python, "-m", "pip", "install", "--no-compile", "--quiet", "--only-binary", "uv", "uv>=0.4"]):
         return False
     return run([python, "-m", "uv", "pip", "install", "--python", python, "-e", requirement])
 
