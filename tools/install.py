@@ -6,8 +6,8 @@ The README's quick start calls it right after ``python3 -m venv .venv``::
     .venv/bin/python tools/install.py test,cluster,fleet # with extras
 
 It installs with uv (https://docs.astral.sh/uv/), which downloads and unpacks the ~35
-wheels in parallel: about 10 CPU s and 10-15 s of wall time instead of pip's 22 CPU s
-and 30-60 s (docs/performance.md, "The README's first command: the installation").
+wheels in parallel: about 7 CPU s and 11 s of wall time instead of pip's 20 CPU s and
+32 s, in one fresh clone with empty caches (docs/performance.md, section (e)).
 uv itself comes from the package index through the environment's own pip (its pip
 configuration applies to that step). Where uv cannot be installed or fails (uv does not
 read pip's configuration files: a private index set only there, for instance), the same
