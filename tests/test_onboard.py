@@ -238,8 +238,10 @@ def test_bad_sections_name_the_dotted_key() -> None:
         with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
             build_runs(_spec(text), "test")  # type: ignore[arg-type]
     run = build_runs(_spec(base), "test")[0]  # type: ignore[arg-type]
-    with pytest.raises(SimulationError, match="numpy engine only"):
+    with pytest.raises(SimulationError, match="no SIMD"):
         simulate(run.problem, integrator=run.integrator, engine="simd")
+    with pytest.raises(SimulationError, match=r"the computed FDI .* runs in the numpy engine only"):
+        simulate(run.problem, integrator=run.integrator, engine="numba")
     from shoal.sim.cold_start import planned_kernel
 
     assert planned_kernel(dataclasses.replace(run.problem, t_final=1e4), run.integrator) is None  # no compile notice
@@ -411,3 +413,48 @@ def test_the_sweep_report_pools_the_fdi_rates_and_draws_an_roc_curve() -> None:
     html = render_sweep_report(df, manifest={"grid": {"fdi.estimator.n_sigma": [2.0, 5.0]}, "scenario": {"name": "t"}})
     assert "Computed FDI against the truth" in html and "ROC over fdi.estimator.n_sigma" in html
     assert "fdi_missed</h2>" not in html  # not repeated as a team RMS
+
+
+# ------------------------------------------------------------------ the compiled scalar kernel
+
+_NO_FDI = _QUIET.replace('[fdi]\nsource = "estimator"\n', "")
+_NO_SENSORS = _NO_FDI.replace("[sensing]\nenabled = true\nseed = 3\n", "")
+_KERNEL_CASES = {
+    "constant-known": _NO_SENSORS + '[current]\nmodel = "constant"\nspeed = 0.3\ndirection = 1.2\nknown = true\n',
+    "shear-by-depth": _NO_SENSORS
+    + '[current]\nmodel = "shear"\nsurface_speed = 0.3\nshear = -0.01\ndepth = [5.0, 10.0, 20.0]\ndirection = 0.4\n',
+    "gauss-markov": _NO_SENSORS + '[current]\nmodel = "gauss_markov"\nseed = 4\nspeed_sigma = 0.1\nspeed_mu = 0.05\n',
+    "sensors": _NO_FDI,
+    "sensors-gauss-markov-known": _NO_FDI + '[current]\nmodel = "gauss_markov"\nseed = 4\nknown = true\n',
+}
+
+
+@pytest.mark.parametrize("case", sorted(_KERNEL_CASES))
+def test_the_scalar_kernel_runs_currents_and_sensors_as_the_numpy_engine(case: str) -> None:
+    """numpy vs numba on the same problem: the same draws, the same shared model functions (bit-identical here)."""
+    pytest.importorskip("numba")
+    from shoal.scenarios.build import build_runs
+
+    run = build_runs(_spec(_KERNEL_CASES[case].format(t_final=15.0)), "test")[0]  # type: ignore[arg-type]
+    a = simulate(run.problem, integrator=run.integrator, record_every=5, engine="numpy")
+    b = simulate(run.problem, integrator=run.integrator, record_every=5, engine="numba")
+    assert a.status == b.status == "ok"
+    for name in ("eta", "nu", "tau", "tau_applied", "z1d", "u"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-9, err_msg=name)
+    assert {k: b.metadata.get(k) for k in ("current", "sensing")} == {k: a.metadata.get(k) for k in ("current", "sensing")}
+
+
+def test_auto_runs_currents_and_sensors_compiled_and_the_computed_fdi_in_numpy() -> None:
+    pytest.importorskip("numba")
+    from shoal.scenarios.build import build_runs
+    from shoal.sim import fast
+    from shoal.sim.cold_start import planned_kernel
+
+    on = build_runs(_spec(_KERNEL_CASES["sensors-gauss-markov-known"].format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
+    assert fast.unsupported_reason(on.problem, on.integrator) is None
+    assert planned_kernel(on.problem, on.integrator) == "scalar"
+    fdi = build_runs(_spec(_QUIET.format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
+    assert "computed FDI" in str(fast.unsupported_reason(fdi.problem, fdi.integrator))
+    text = _NO_SENSORS + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
+    expr = build_runs(_spec(text.format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
+    assert "ExpressionCurrent" in str(fast.unsupported_reason(expr.problem, expr.integrator))

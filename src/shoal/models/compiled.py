@@ -24,6 +24,9 @@ MODEL_MODULES = (
     "shoal.models.consensus",
     "shoal.models.tracking",
     "shoal.models.faults",
+    "shoal.models.current",
+    "shoal.models.navigation",
+    "shoal.models.sensors",
 )
 
 _REGISTERED: set[str] = set()

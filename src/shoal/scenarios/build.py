@@ -34,6 +34,7 @@ from shoal.scenarios.onboard_section import estimator_spec, onboard_params
 from shoal.scenarios.preflight import check_lock_onsets, check_steps, check_time_expressions, check_uncertainty
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.scenarios.validation import validation_to_error
+from shoal.sim import onboard_kernel
 from shoal.sim.integrators import Integrator, make_integrator
 from shoal.sim.onboard import OnboardParams
 from shoal.sim.plant import FleetPlant
@@ -440,13 +441,17 @@ def build_onboard(spec: ScenarioSpec, n: int, source: str) -> OnboardParams | No
         return None
     on = [k for k, v in (("current.model", onboard.current), ("sensing.enabled", onboard.sensing),
                          ("fdi.source", onboard.estimator)) if v is not None]  # fmt: skip
-    if spec.simulation.engine in ("simd", "numba"):
+    if spec.simulation.engine == "simd":
         raise ScenarioError(
-            f"engine {spec.simulation.engine!r} cannot run {on[0]} (currents, sensors and the computed FDI run in the "
-            "numpy engine for now); use engine = 'auto' or 'numpy'",
+            f"engine 'simd' cannot run {on[0]} (currents and sensors run in the scalar kernel, engine = 'numba', "
+            "and in numpy; the computed FDI in numpy only); use engine = 'auto', 'numba' or 'numpy'",
             source=source,
             key="simulation.engine",
         )
+    why = onboard_kernel.unsupported_reason(onboard, has_network=False)
+    if spec.simulation.engine == "numba" and why is not None:
+        raise ScenarioError(f"engine 'numba' cannot run this scenario: {why}; use engine = 'auto' or 'numpy'",
+                            source=source, key="simulation.engine")  # fmt: skip
     if spec.simulation.integrator not in ("rk4", "heun", "euler"):
         raise ScenarioError(
             f"{on[0]} needs a fixed-step integrator (sensors and the FDI live on the step grid); use integrator = 'rk4'",

@@ -23,8 +23,9 @@ in that order.  The update is the Joseph form ``P = (I - KH) P (I - KH)^T + K R 
 (as in ``filterpy``, the test oracle).  Gating: an innovation whose normalised squared
 value ``y^T S^-1 y`` exceeds the chi-square quantile of its dimension is rejected.
 
-Only ``+ - * /``, ``cos``, ``sin`` and batched matrix products: no scipy, no Python objects
-in the arithmetic, so a numba port replaces the ``@`` by loops.
+The arithmetic is written once, componentwise, in :mod:`shoal.models.navigation`: this module
+calls it on arrays over agents (agent axis moved last), the scalar kernel of
+:mod:`shoal.sim.onboard_kernel` inlines it per agent; the gate and the trigonometry stay here.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import ScenarioError
+from shoal.models import navigation
 from shoal.sensing.params import SensorSuite
 from shoal.sensing.sensors import Measurement
 
@@ -52,7 +54,8 @@ IDX_RATE = (5,)
 
 def wrap_angle(a: FloatArray) -> FloatArray:
     """Wrap to [-pi, pi)."""
-    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+    out: FloatArray = navigation.wrap(np.asarray(a, dtype=float))
+    return out
 
 
 @dataclass(frozen=True)
@@ -117,35 +120,38 @@ def ekf_init(x0: FloatArray, sigma0: FloatArray) -> tuple[FloatArray, FloatArray
     return x, P
 
 
+#: How :mod:`shoal.models.navigation` iterates one matrix index here: vectorised (one slice).
+_EACH = (slice(None),)
+
+
+def _components(a: FloatArray) -> FloatArray:
+    """``a`` (N, ...) with the agent axis last: the components-first layout of :mod:`shoal.models.navigation`."""
+    return np.moveaxis(a, 0, -1)
+
+
+def _agents(a: FloatArray) -> FloatArray:
+    """The inverse of :func:`_components`: the agent axis first again."""
+    return np.moveaxis(a, -1, 0)
+
+
 def transition_jacobian(x: FloatArray, dt: float) -> FloatArray:
-    """``F = I + dt df/dx`` at ``x`` (N, 6) -> (N, 6, 6)."""
+    """``F = I + dt df/dx`` at ``x`` (N, 6) -> (N, 6, 6) (:func:`~shoal.models.navigation.transition_entries`)."""
     n = x.shape[0]
-    c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-    u, v = x[:, 3], x[:, 4]
+    f = navigation.transition_entries(dt, np.cos(x[:, 2]), np.sin(x[:, 2]), x[:, 3], x[:, 4])
     F = np.zeros((n, 6, 6))
     for i in range(6):
         F[:, i, i] = 1.0
-    F[:, 0, 2] = dt * (-u * s - v * c)
-    F[:, 0, 3] = dt * c
-    F[:, 0, 4] = -dt * s
-    F[:, 1, 2] = dt * (u * c - v * s)
-    F[:, 1, 3] = dt * s
-    F[:, 1, 4] = dt * c
-    F[:, 2, 5] = dt
+    for (i, j), v in zip(((0, 2), (0, 3), (0, 4), (1, 2), (1, 3), (1, 4), (2, 5)), f, strict=True):
+        F[:, i, j] = v
     return F
 
 
 def transition(x: FloatArray, dt: float, accel: FloatArray | None = None) -> FloatArray:
-    """``f(x)``: one Euler step of the kinematics (N, 6)."""
-    c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
-    u, v, r = x[:, 3], x[:, 4], x[:, 5]
-    out = x.copy()
-    out[:, 0] += dt * (u * c - v * s)
-    out[:, 1] += dt * (u * s + v * c)
-    out[:, 2] += dt * r
-    if accel is not None:
-        out[:, 3:] += dt * accel
-    return out
+    """``f(x)``: one Euler step of the kinematics (N, 6) (:func:`~shoal.models.navigation.predict_state`)."""
+    a = np.zeros((x.shape[0], 3)) if accel is None else accel
+    out = np.empty((6, x.shape[0]))
+    navigation.predict_state(_components(x), dt, np.cos(x[:, 2]), np.sin(x[:, 2]), a[:, 0], a[:, 1], a[:, 2], out)
+    return _agents(out)
 
 
 def process_noise(params: EkfParams, n: int, dt: float) -> FloatArray:
@@ -159,26 +165,16 @@ def process_noise(params: EkfParams, n: int, dt: float) -> FloatArray:
 def ekf_predict(
     params: EkfParams, x: FloatArray, P: FloatArray, dt: float, accel: FloatArray | None = None
 ) -> tuple[FloatArray, FloatArray]:
-    """Prior ``(x, P)`` after one step of ``dt``."""
-    F = transition_jacobian(x, dt)
-    x_new = transition(x, dt, accel)
-    P_new = F @ P @ np.swapaxes(F, -1, -2) + process_noise(params, x.shape[0], dt)
-    return x_new, P_new
-
-
-def _inverse(S: FloatArray) -> FloatArray:
-    """Inverse of a batch of 1x1 or 2x2 symmetric matrices in closed form."""
-    m = S.shape[-1]
-    if m == 1:
-        return 1.0 / S
-    a, b, c, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1]
-    det = a * d - b * c
-    out = np.empty_like(S)
-    out[:, 0, 0] = d / det
-    out[:, 0, 1] = -b / det
-    out[:, 1, 0] = -c / det
-    out[:, 1, 1] = a / det
-    return out
+    """Prior ``(x, P)`` after one step of ``dt`` (:func:`~shoal.models.navigation.predict_covariance`)."""
+    n = x.shape[0]
+    c, s = np.cos(x[:, 2]), np.sin(x[:, 2])
+    a = np.zeros((n, 3)) if accel is None else accel
+    xo = np.empty((6, n))
+    Po = np.empty((6, 6, n))
+    navigation.predict_state(_components(x), dt, c, s, a[:, 0], a[:, 1], a[:, 2], xo)
+    q = params.accel_psd
+    navigation.predict_covariance(_components(P), dt, c, s, x[:, 3], x[:, 4], q[0], q[1], q[2], np.empty((6, 6, n)), Po, _EACH)
+    return _agents(xo), _agents(Po)
 
 
 def ekf_update(
@@ -216,29 +212,20 @@ def ekf_update(
     agents' measurements were used.
     """
     n = x.shape[0]
-    m = len(states)
-    idx = np.array(states)
-    H = np.zeros((n, m, 6))
-    for row, col in enumerate(states):
-        H[:, row, col] = 1.0
-    R = np.zeros((n, m, m))
-    for row in range(m):
-        R[:, row, row] = sigma * sigma
-    y = z - x[:, idx]
-    if angle:
-        y = wrap_angle(y)
-    Ht = np.swapaxes(H, -1, -2)
-    PHt = P @ Ht
-    S = H @ PHt + R
-    Si = _inverse(S)
-    nis = np.einsum("ni,nij,nj->n", y, Si, y)
+    xc, Pc = _components(x), _components(P)
+    xo = np.empty((6, n))
+    Po = np.empty((6, 6, n))
+    C = np.empty((6, 6, n))
+    K = np.empty((6, 2, n))
+    r = sigma * sigma
+    if len(states) == 1:
+        y = z[:, 0] - xc[states[0]]
+        nis = navigation.update_one(xc, Pc, states[0], navigation.wrap(y) if angle else y, r, C, K, xo, Po, _EACH)
+    else:
+        i0, i1 = states
+        nis = navigation.update_two(xc, Pc, i0, i1, z[:, 0], z[:, 1], r, C, K, xo, Po, _EACH)
     accepted = valid & (nis <= gate)
-    K = PHt @ Si
-    x_post = x + (K @ y[:, :, None])[:, :, 0]
-    I_KH = np.eye(6)[None, :, :] - K @ H
-    P_post = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
-    use = accepted[:, None]
-    return np.where(use, x_post, x), np.where(use[:, :, None], P_post, P), nis, accepted
+    return np.where(accepted, xo, xc).T, _agents(np.where(accepted, Po, Pc)), nis, accepted
 
 
 @dataclass(frozen=True)

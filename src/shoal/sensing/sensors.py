@@ -5,7 +5,8 @@ agent))``, drawn up front for the whole run (:func:`draw_sensor_noise`), so a ve
 measurements do not depend on how many vehicles the fleet has or on the engine; the step
 function only reads its row of draws.
 
-Models (agent axis first; ``k`` is the step index, ``dt`` the step):
+Models (agent axis first; ``k`` is the step index, ``dt`` the step; the arithmetic is that of
+:mod:`shoal.models.sensors`, shared with the scalar kernel of :mod:`shoal.sim.onboard_kernel`):
 
 * position fix, due when ``k % period == 0``: ``z = [x, y] + sigma n``; with probability
   ``outlier_probability`` an extra ``outlier_sigma n'`` error; with probability
@@ -26,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import ScenarioError
+from shoal.models import sensors as sensor_model
 from shoal.sensing.params import SensorSuite
 
 FloatArray = NDArray[np.float64]
@@ -95,10 +97,6 @@ def sensor_init(suite: SensorSuite, n_agents: int) -> SensorState:
     )
 
 
-def _wrap(a: FloatArray) -> FloatArray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def sense(
     suite: SensorSuite,
     state: SensorState,
@@ -128,20 +126,24 @@ def sense(
     pos_p, head_p, dvl_p = suite.position, suite.heading, suite.dvl
     due = k % suite.fix_period_steps(dt) == 0
     outlier = (uniform[:, U_OUTLIER] < pos_p.outlier_probability) & due
-    position = eta[:, :2] + pos_p.sigma_m * normal[:, N_POS_X : N_POS_Y + 1]
-    position = position + np.where(outlier[:, None], pos_p.outlier_sigma_m * normal[:, N_OUT_X : N_OUT_Y + 1], 0.0)
+    px, py = sensor_model.position_fix(
+        eta[:, 0], eta[:, 1], pos_p.sigma_m, pos_p.outlier_sigma_m,
+        normal[:, N_POS_X], normal[:, N_POS_Y], normal[:, N_OUT_X], normal[:, N_OUT_Y], outlier.astype(float),
+    )  # fmt: skip
+    position = np.stack([px, py], axis=-1)
     position_valid = np.full(n, due) & (uniform[:, U_DROPOUT] >= pos_p.dropout_probability)
 
-    heading = _wrap(eta[:, 2] + state.heading_bias + head_p.sigma_rad * normal[:, N_HEADING])
-    yaw_rate = nu[:, 2] + head_p.rate_sigma_rad_s * normal[:, N_RATE]
-    velocity = nu[:, :2] + dvl_p.sigma_mps * normal[:, N_DVL_U : N_DVL_V + 1]
+    heading = sensor_model.heading(eta[:, 2], state.heading_bias, head_p.sigma_rad, normal[:, N_HEADING])
+    yaw_rate = sensor_model.with_noise(nu[:, 2], head_p.rate_sigma_rad_s, normal[:, N_RATE])
+    velocity = np.stack([sensor_model.with_noise(nu[:, 0], dvl_p.sigma_mps, normal[:, N_DVL_U]),
+                         sensor_model.with_noise(nu[:, 1], dvl_p.sigma_mps, normal[:, N_DVL_V])], axis=-1)  # fmt: skip
 
     locked = state.dvl_locked
     lose = uniform[:, U_LOCK] < dvl_p.loss_rate_per_s * dt
     regain = uniform[:, U_LOCK] < dt / dvl_p.mean_loss_duration_s
     new_locked = np.where(locked, ~lose, regain)
     new_state = SensorState(
-        heading_bias=state.heading_bias + head_p.bias_walk_rad_per_sqrt_s * np.sqrt(dt) * normal[:, N_BIAS],
+        heading_bias=sensor_model.bias_walk(state.heading_bias, head_p.bias_walk_rad_per_sqrt_s * np.sqrt(dt), normal[:, N_BIAS]),
         dvl_locked=new_locked,
     )
     meas = Measurement(

@@ -38,7 +38,7 @@ import numpy as np
 from shoal.errors import SimulationError
 from shoal.sim import fast, throughput
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
-from shoal.sim.onboard import ONBOARD_NUMPY_ONLY
+from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
 from shoal.sim.problem import FleetProblem, check_lock_onsets
 from shoal.sim.result import Result
 from shoal.sim.simulate import Engine, simulate
@@ -92,7 +92,7 @@ def plan_batch(
     integ = integrator if integrator is not None else rk4(0.01)
     plan = BatchPlan()
     for k, p in enumerate(problems):
-        why = ONBOARD_NUMPY_ONLY if p.has_onboard else fast._static_reason(p, integ)
+        why = ONBOARD_SCALAR_ONLY if p.has_onboard else fast._static_reason(p, integ)
         if why is None and p.has_network:
             why = NETWORK_PER_RUN
         tr = None

@@ -25,7 +25,7 @@ from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.sim import codegen, fast
 from shoal.sim.integrators import ExplicitRK
-from shoal.sim.onboard import ONBOARD_NUMPY_ONLY
+from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result
 
@@ -152,9 +152,9 @@ def _block_reason(problem: FleetProblem, integrator: object | None) -> str | Non
 
 def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
     """Why the compiled scalar engine cannot run ``problem``, or None (blocks and built-in schemes)."""
-    if problem.has_onboard:
-        return ONBOARD_NUMPY_ONLY
     if is_block(problem.controller):
+        if problem.has_onboard:
+            return ONBOARD_SCALAR_ONLY
         if problem.has_network:
             return ("network.model: the generated kernels of compiled blocks have no communication network "
                     "(the built-in schemes do); use engine='numpy'")  # fmt: skip

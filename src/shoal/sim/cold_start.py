@@ -40,7 +40,7 @@ def planned_kernel(problem: FleetProblem, integrator: Integrator | None = None, 
     kernel, neither for runs too short to pay for loading a kernel.
     """
     integ = integrator if integrator is not None else rk4(0.01)
-    if engine == "numpy" or problem.has_onboard:  # currents, sensors, computed FDI: numpy only
+    if engine == "numpy":
         return None
     if engine == "auto" and isinstance(integ, ExplicitRK):
         agent_steps = (problem.t_final - problem.t0) / integ.dt * problem.plant.fleet.n_agents

@@ -69,7 +69,7 @@ from shoal.graphs.graph import CommGraph
 from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import Fossen3
-from shoal.sim import network_kernel
+from shoal.sim import network_kernel, onboard_kernel
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.kernel_cache import drop_if_models_changed
 from shoal.sim.problem import FleetProblem
@@ -409,6 +409,9 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
     (without time-varying effectiveness) are not supported.
     """
     why = _static_reason(problem, integrator)
+    if why is not None:
+        return why
+    why = onboard_kernel.unsupported_reason(problem.onboard, problem.has_network)
     if why is not None:
         return why
     try:
@@ -1007,12 +1010,15 @@ def _k_run(
     r_leader: Any,
     net: Any,
     ex: Any,
+    onb: Any,
 ) -> Any:
     """The whole fixed-step time loop. Returns (records written, diverged step index or -1).
 
     ``held`` (lock-in-place values) is updated in place at the event steps.  ``net``: None
     (no network; numba compiles the loop without it) or the arrays of
-    :mod:`shoal.sim.network_kernel` (updated in place), ``ex`` their last one.
+    :mod:`shoal.sim.network_kernel` (updated in place), ``ex`` their last one.  ``onb``: None
+    (no current, sensors or filter; compiled without them) or the arrays of
+    :mod:`shoal.sim.onboard_kernel` (the controller then computes from ``Xc``, its view).
     """
     n, nx = X0.shape
     ns = b_tab.shape[0]
@@ -1040,11 +1046,14 @@ def _k_run(
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
                 if net is not None:
                     network_kernel._n_exchange(X, times[k], True, P[k, 0], V[k, 0], ipar, fpar, sigma, net)
+                Xc = X
+                if onb is not None:
+                    Xc = onboard_kernel._o_view(X, onb)
                 _k_control(
-                    X, P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
+                    Xc, P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
                     Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
                 )  # fmt: skip
-                _k_ftc(X, times[k], ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
+                _k_ftc(Xc, times[k], ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
                 _k_capture(times[k], tau, fint, ffl, held)
             for st in range(ns):
                 for i in range(n):
@@ -1058,12 +1067,22 @@ def _k_run(
                 ts = times[k] + c_sw[st] * h
                 if net is not None:
                     network_kernel._n_exchange(Xi, ts, st == 0, P[k, st], V[k, st], ipar, fpar, sigma, net)
+                Xc = Xi
+                if onb is not None:
+                    Xc = onboard_kernel._o_view(Xi, onb)
                 _k_control(
-                    Xi, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
+                    Xc, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
                     Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
                 )  # fmt: skip
-                _k_ftc(Xi, ts, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
-                if has_act:
+                _k_ftc(Xc, ts, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
+                if onb is not None:  # the on-board part: feed-forward, plant in the current
+                    onboard_kernel._o_command(ts, Xc, tau, st, Mp, Mpi, Dp, qp, onb)
+                    if has_act:
+                        _k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
+                        onboard_kernel._o_plant(Xi, ts, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
+                    else:
+                        onboard_kernel._o_plant(Xi, ts, tau, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
+                elif has_act:
                     _k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
                     _k_plant(Xi, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
                 else:
@@ -1079,6 +1098,8 @@ def _k_run(
                         ok = False
             if not ok:
                 return rec, k
+            if onb is not None:
+                onboard_kernel._o_after_step(k + 1, X, b_tab, Mp, Mpi, Dp, qp, onb)
             if (k + 1) % record_every != 0:
                 continue
             t_sw = times[k] + h * left
@@ -1086,11 +1107,16 @@ def _k_run(
             t_sw = times[0]  # the initial record
         if net is not None:  # a step time: the network commits here if no stage has yet
             network_kernel._n_exchange(X, times[k + 1], True, LP[k + 1], LV[k + 1], ipar, fpar, sigma, net)
+        Xc = X
+        if onb is not None:
+            Xc = onboard_kernel._o_view(X, onb)
         _k_control(
-            X, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
+            Xc, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
             Mc, Mci, Dc, qc, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3, ex,
         )  # fmt: skip
-        _k_ftc(X, t_sw, ipar, fpar, lam1, det_at, vsig, r_z1d[rec], r_z1dd[rec], r_tau[rec], s2)
+        _k_ftc(Xc, t_sw, ipar, fpar, lam1, det_at, vsig, r_z1d[rec], r_z1dd[rec], r_tau[rec], s2)
+        if onb is not None:
+            onboard_kernel._o_command(t_sw, Xc, r_tau[rec], -1, Mp, Mpi, Dp, qp, onb)
         _k_actuate(X, t_sw, ipar, lim_lo, lim_hi, held, fint, ffl, r_tau[rec], r_tau_app[rec])
         r_t[rec] = times[k + 1]
         for i in range(n):
@@ -1196,7 +1222,7 @@ def _k_batch(
                 ci[b].copy(), cv[b].copy(), Mc[b].copy(), Mci[b].copy(), Dc[b].copy(), qc[b].copy(), Mp[b].copy(),
                 Mpi[b].copy(), Dp[b].copy(), qp[b].copy(), det_at[b].copy(), vsig[b].copy(), lim_lo[b].copy(),
                 lim_hi[b].copy(), hb, fint[b].copy(), ffl[b].copy(),
-                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l, None, None,
+                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l, None, None, None,
             )  # fmt: skip
             r_eta[b] = re_eta
             r_nu[b] = re_nu
@@ -1250,6 +1276,10 @@ def _build_kernel() -> Callable[..., Any]:
     for name in network_kernel.JITTED:
         if not isinstance(gn[name], numba.core.dispatcher.Dispatcher):
             gn[name] = jit(gn[name])
+    go = vars(onboard_kernel)
+    for name in onboard_kernel.JITTED:
+        if not isinstance(go[name], numba.core.dispatcher.Dispatcher):
+            go[name] = (inline if name in onboard_kernel.INLINED else jit)(go[name])
     g = globals()
     for name in _JITTED:
         g[name] = (inline if name in _INLINED else jit)(g[name])
@@ -1502,18 +1532,38 @@ def simulate_fast(
     rec = (*(np.empty(shape) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, 3)))
     tables = _network(problem, prm, h)
     net = None if tables is None or tables.n_channels == 0 else tables.arrays
+    onb = _onboard(problem, X0, h, n_steps, int(b_tab.size), prm)
 
     k_rec, k_div = kernel(
         X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, P, V, A, LP, LV, LA,
         int(record_every), float(divergence_threshold), prm.ipar, prm.fpar, prm.lam1, prm.lam2, prm.sigma,
         prm.beta, prm.alpha, lap, pin, rp, ci, cv, cf[0], cf[1], cf[2], cf[3], pf[0], pf[1], pf[2], pf[3],
         prm.det_at, prm.vsig, prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec,
-        net, None if net is None else net[-1],
+        net, None if net is None else net[-1], onb,
     )  # fmt: skip
     res = _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
     if tables is not None:
         res.metadata.update(tables.statistics())
+    if onb is not None:
+        assert problem.onboard is not None
+        res.metadata.update(onboard_kernel.onboard_metadata(problem.onboard))
     return res
+
+
+def _onboard(
+    problem: FleetProblem, X0: FloatArray, h: float, n_steps: int, n_stages: int, prm: _Params
+) -> tuple[Any, ...] | None:
+    """The on-board tables of ``problem`` (None without current and sensors; :mod:`shoal.sim.onboard_kernel`).
+
+    With on-board blocks the controller's FDI is the run's own (``OnboardRun.knowledge``,
+    empty without the computed FDI), so the FDI model's reports are not used.
+    """
+    if not problem.has_onboard:
+        return None
+    assert problem.onboard is not None
+    prm.det_at[:] = np.inf
+    prm.vsig[:] = 1.0
+    return onboard_kernel.onboard_tables(problem.onboard, X0, h, n_steps, n_stages, float(problem.t0))
 
 
 def _network_graphs(prm: _Params) -> list[CommGraph]:

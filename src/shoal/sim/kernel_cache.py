@@ -19,7 +19,7 @@ from typing import Any
 DEFAULT_KERNELS = (("shoal.sim.fast", "_k_run"), ("shoal.sim.simd_kernel", "_k_many"))
 
 #: Kernel modules whose compiled functions the kernels of a module call (linked into its cache).
-CALLED_MODULES: dict[str, tuple[str, ...]] = {"shoal.sim.fast": ("shoal.sim.network_kernel",)}
+CALLED_MODULES: dict[str, tuple[str, ...]] = {"shoal.sim.fast": ("shoal.sim.network_kernel", "shoal.sim.onboard_kernel")}
 
 
 def _fingerprint(fn: Callable[..., Any]) -> str:

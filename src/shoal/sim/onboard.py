@@ -16,7 +16,9 @@ three optional blocks, each off unless the scenario turns it on:
   fault only once the estimator has flagged it).
 
 :class:`OnboardRun` is the per-run state the numpy engine drives (explicit, owned by one
-run, never shared).  Every array is vectorised over agents.
+run, never shared).  Every array is vectorised over agents.  The compiled scalar kernel runs
+the current and the sensors with the same arithmetic (:mod:`shoal.sim.onboard_kernel`); the
+computed FDI runs here only.
 """
 
 from __future__ import annotations
@@ -38,7 +40,10 @@ from shoal.diagnosis.thresholds import (
 )
 from shoal.environment.currents import CurrentField, GaussMarkovParams, sample_gauss_markov
 from shoal.faults.fdi import FDIModel, LiveFDI
+from shoal.math.components import split, stack
 from shoal.math.dataclass_tree import rewrite_leaves
+from shoal.models import current as current_model
+from shoal.models import fossen3
 from shoal.sensing.ekf import EkfParams, ekf_init, ekf_step
 from shoal.sensing.params import SensorSuite
 from shoal.sensing.sensors import Measurement, SensorDraws, SensorState, draw_sensor_noise, sense, sensor_init
@@ -47,8 +52,14 @@ from shoal.vehicles.uncertainty import UncertaintyModel
 
 FloatArray = NDArray[np.float64]
 
-#: Why the compiled engines refuse a problem with any on-board block (for now).
-ONBOARD_NUMPY_ONLY = "currents, sensors and the computed FDI run in the numpy engine only (for now)"
+#: Why the SIMD kernel, the generated kernels of compiled blocks and the batch kernel refuse a problem with any
+#: on-board block (the scalar kernel, :mod:`shoal.sim.onboard_kernel`, runs currents and sensors).
+ONBOARD_SCALAR_ONLY = (
+    "currents, sensors and the computed FDI have no SIMD, batch or generated-block kernel (engine='numba', the "
+    "scalar kernel, runs currents and sensors; engine='numpy' runs all three, the computed FDI only there)"
+)
+#: The former name of :data:`ONBOARD_SCALAR_ONLY` (kept for its importers).
+ONBOARD_NUMPY_ONLY = ONBOARD_SCALAR_ONLY
 
 
 @dataclass(frozen=True)
@@ -251,17 +262,9 @@ class OnboardRun:
             return tau
         vc = self.current(t, eta_c)
         psi = eta_c[:, 2]
-        c, s = np.cos(psi), np.sin(psi)
-        cu, cv = c * vc[:, 0] + s * vc[:, 1], -s * vc[:, 0] + c * vc[:, 1]
-        nu_r = nu_c.copy()
-        nu_r[:, 0] -= cu
-        nu_r[:, 1] -= cv
-        f = self.fleet
-        drag_r = f.coriolis_times_nu(nu_r) + f.damping_times(nu_r, nu_r)
-        drag = f.coriolis_times_nu(nu_c) + f.damping_times(nu_c, nu_c)
-        r = nu_c[:, 2]
-        turn = f.mass_times(np.stack([r * cv, -r * cu, np.zeros_like(r)], axis=-1))
-        return tau + (drag_r - drag) - turn
+        cu, cv = current_model.body_current(np.cos(psi), np.sin(psi), vc[:, 0], vc[:, 1])
+        cmd = current_model.known_current_command(self.fleet.params, cu, cv, *split(nu_c), *split(tau))
+        return stack(*cmd)
 
     @property
     def senses(self) -> bool:
@@ -299,9 +302,7 @@ class OnboardRun:
             )
             accel = None
             if sens.model_input:
-                nu_hat = self._x[:, 3:6]
-                model = self.fleet.coriolis_times_nu(nu_hat) + self.fleet.damping_times(nu_hat, nu_hat)
-                accel = self.fleet.mass_inv_times(tau - model)
+                accel = stack(*fossen3.body_acceleration(self.fleet.params, *split(self._x[:, 3:6]), *split(tau)))
             self._x, self._P, _ = ekf_step(sens.ekf, self._x, self._P, meas, self.h, accel)
             self.eta_hat, self.nu_hat = self._x[:, 0:3].copy(), self._x[:, 3:6].copy()
             self.measurement = meas

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.math.components import split, stack
+from shoal.models import current as current_model
 from shoal.models import fossen3
 from shoal.models import uncertainty as unc
 from shoal.vehicles.model import FleetModel
@@ -57,22 +58,21 @@ class FleetPlant:
         ``nu_c = R(psi)^T [V_x, V_y, 0]``; the ground velocity's rate adds the body-frame
         current turning with the vehicle, ``d(nu_c)/dt = -S(r) nu_c = [r nu_c,v, -r nu_c,u, 0]``
         (the current's own rate of change is dropped: quasi-static, see
-        :mod:`shoal.environment.relative`).  The uncertainty is evaluated on the ground
-        state, as in still water.
+        :mod:`shoal.environment.relative`); the arithmetic is
+        :func:`shoal.models.current.acceleration_in_current`, shared with the
+        scalar kernel.  The uncertainty is evaluated on the ground state, as in still water.
         """
         psi = eta[..., 2]
         c, s = np.cos(psi), np.sin(psi)
         p = self.fleet.params
         n = split(nu)
-        vx, vy = current[..., 0], current[..., 1]
-        cu, cv = c * vx + s * vy, -s * vx + c * vy
+        cu, cv = current_model.body_current(c, s, current[..., 0], current[..., 1])
         eta_dot = stack(*fossen3.to_earth(c, s, *n))
-        a = fossen3.body_acceleration(p, n[0] - cu, n[1] - cv, n[2], *split(tau))
         df = split(self.uncertainty.value(eta, nu))
         earth = 1.0 if self.uncertainty.frame == "earth_acceleration" else 0.0
-        a0, a1, a2 = unc.with_uncertainty(p, earth, c, s, *a, *df)
-        r = n[2]
-        return eta_dot, stack(a0 + r * cv, a1 - r * cu, a2)
+        (n0, n1, n2), (t0, t1, t2), (f0, f1, f2) = n, split(tau), df
+        nu_dot = current_model.acceleration_in_current(p, earth, c, s, n0, n1, n2, cu, cv, t0, t1, t2, f0, f1, f2)
+        return eta_dot, stack(*nu_dot)
 
     def kinetic_energy(self, nu: FloatArray) -> FloatArray:
         """0.5 nu^T M nu per agent (J)."""

@@ -20,7 +20,7 @@ from shoal.errors import SimulationError
 from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim import blocks, throughput
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
-from shoal.sim.onboard import ONBOARD_NUMPY_ONLY, OnboardRun, with_knowledge
+from shoal.sim.onboard import ONBOARD_SCALAR_ONLY, OnboardRun, with_knowledge
 from shoal.sim.problem import Actuator, FleetProblem, check_lock_onsets
 from shoal.sim.result import Result, divergence_message
 
@@ -121,7 +121,8 @@ def simulate(
         ``"numba"``: the compiled scalar kernel (:mod:`shoal.sim.fast`: every
         scheme, faults, FDI and FTC, and any controller implementing
         :class:`~shoal.control.base.CompiledBlock` through a generated kernel,
-        :mod:`shoal.sim.blocks`; the numpy result to the bit); ``"numpy"``:
+        :mod:`shoal.sim.blocks`; currents and sensors, :mod:`shoal.sim.onboard_kernel`;
+        the numpy result to the bit); ``"numpy"``:
         the reference path.  ``"simd"``/``"numba"`` raise an error naming the
         reason if they cannot run the problem.  ``"auto"`` (default): the first
         of simd, numba, numpy that supports the problem, the compiled ones only
@@ -136,16 +137,15 @@ def simulate(
     if isinstance(integ, ExplicitRK) and integ.dt > 0:
         check_lock_onsets(problem, integ.dt)
     if problem.has_onboard:
-        if engine in ("simd", "numba"):
+        if engine == "simd":
             raise SimulationError(
-                f"engine={engine!r} cannot run this problem: {ONBOARD_NUMPY_ONLY}; use engine='auto' or 'numpy'"
+                f"engine='simd' cannot run this problem: {ONBOARD_SCALAR_ONLY}; use engine='auto', 'numba' or 'numpy'"
             )
         if isinstance(integ, Adaptive):
             raise SimulationError(
                 "currents, sensors and the computed FDI need a fixed-step integrator (they live on the step grid); "
                 "use simulation.integrator = 'rk4'"
             )
-        engine = "numpy"
     short = (
         engine == "auto"
         and isinstance(integ, ExplicitRK)
