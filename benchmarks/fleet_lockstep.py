@@ -72,9 +72,11 @@ def bench(n: int, t_final: float) -> None:
     lat = [float(r.split(",")[5]) for r in fr.links]
     p99 = [float(r.split(",")[7]) for r in fr.links]
     mem = np.array(list(peak.values())) / 1024.0
-    print(f"N={n}: {steps} steps, {rate:.1f} steps/s after start-up, start-up {fr.startup_s:.1f} s, "
-          f"link p50 latency median {np.median(lat):.2f} ms (p99 median {np.median(p99):.2f} ms), "
-          f"peak RSS per process median {np.median(mem):.0f} MiB (max {mem.max():.0f}), status {fr.outcome.result.status}")
+    print(
+        f"N={n}: {steps} steps, {rate:.1f} steps/s after start-up, start-up {fr.startup_s:.1f} s, "
+        f"link p50 latency median {np.median(lat):.2f} ms (p99 median {np.median(p99):.2f} ms), "
+        f"peak RSS per process median {np.median(mem):.0f} MiB (max {mem.max():.0f}), status {fr.outcome.result.status}"
+    )
 
 
 if __name__ == "__main__":

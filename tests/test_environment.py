@@ -148,3 +148,21 @@ def test_gauss_markov_is_seeded_saturated_and_has_its_stationary_statistics() ->
     vx, _ = a.velocity(np.array([0.0, 0.99, 1.0, 1e9]), 0.0, 0.0)
     assert vx[0] == vx[1] and vx[2] != vx[1]
     assert vx[3] == pytest.approx(a.speed[-1] * np.cos(a.direction[-1]))
+
+
+def test_the_sampled_series_is_the_step_function_iterated_to_the_bit() -> None:
+    """sample_gauss_markov runs gauss_markov_step's arithmetic on floats: the same values, saturation included."""
+    p = GaussMarkovParams(speed_sigma=0.2, speed_mu=0.01, speed_max=0.3, direction_mu=0.0, direction_sigma=0.1)
+    from shoal.environment.currents import gauss_markov_init, gauss_markov_noise
+
+    s = sample_gauss_markov(p, seed=5, dt=0.5, n_steps=3000)
+    noise = gauss_markov_noise(5, 3000)
+    state = gauss_markov_init(p)
+    ref = [state]
+    for k in range(3000):
+        state = gauss_markov_step(p, state, noise[k], 0.5)
+        ref.append(state)
+    ref_arr = np.array(ref)
+    np.testing.assert_array_equal(s.speed, ref_arr[:, 0])
+    np.testing.assert_array_equal(s.direction, ref_arr[:, 1])
+    assert s.speed.max() == 0.3  # the saturation was exercised

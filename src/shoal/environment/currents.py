@@ -318,6 +318,17 @@ def sample_gauss_markov(params: GaussMarkovParams, seed: int, dt: float, n_steps
     noise = gauss_markov_noise(seed, n_steps)
     out = np.empty((n_steps + 1, 2))
     out[0] = gauss_markov_init(params)
-    for k in range(n_steps):
-        out[k + 1] = gauss_markov_step(params, out[k], noise[k], dt)
+    # gauss_markov_step's arithmetic on Python floats, its constants computed once (the same values: the
+    # same IEEE operations in the same order; tested against the step function)
+    mean, sigma, mu, lower, upper = params.as_arrays()
+    a = np.exp(-mu * dt)
+    spread = np.where(mu > 0.0, sigma * np.sqrt(np.maximum(0.0, 1.0 - a * a)), sigma * np.sqrt(dt))
+    for j in range(2):
+        m, aj, sj, lo, hi = float(mean[j]), float(a[j]), float(spread[j]), float(lower[j]), float(upper[j])
+        x = float(out[0, j])
+        col = out[:, j]
+        nz = noise[:, j].tolist()
+        for k in range(n_steps):
+            x = min(max(m + aj * (x - m) + sj * nz[k], lo), hi)
+            col[k + 1] = x
     return GaussMarkovSeries(dt=dt, speed=out[:, 0], direction=out[:, 1])

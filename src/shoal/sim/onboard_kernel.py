@@ -167,16 +167,15 @@ def onboard_metadata(params: OnboardParams) -> dict[str, object]:
 # ---------------------------------------------------------------- kernel functions
 
 
-def _o_current(t: Any, i: Any, onb: Any) -> Any:
-    """Earth-frame current ``(V_x, V_y)`` at agent i at time t (GaussMarkovSeries.velocity: the sample of its step)."""
-    oI = onb[0]
+def _o_current(t: Any, i: Any, oI: Any, oF: Any, cur: Any, series: Any) -> Any:
+    """Earth-frame current ``(V_x, V_y)`` at agent i at time t (GaussMarkovSeries.velocity: the sample of its step).
+
+    ``oI, oF, cur, series``: the first four arrays of the tables (taken out of the tuple once per call of the caller).
+    """
     if oI[1] != 0:
-        oF = onb[1]
-        series = onb[3]
         k = math.floor((t - oF[0]) / oF[1] + 1e-9)
         k = min(max(k, 0), series.shape[0] - 1)
         return series[k, 0], series[k, 1]
-    cur = onb[2]
     return cur[i, 0], cur[i, 1]
 
 
@@ -205,8 +204,11 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, q
     oI = onb[0]
     n = Xc.shape[0]
     if oI[0] != 0 and oI[2] != 0:
+        oF = onb[1]
+        cur = onb[2]
+        series = onb[3]
         for i in range(n):
-            vx, vy = _o_current(t, i, onb)
+            vx, vy = _o_current(t, i, oI, oF, cur, series)
             c = np.cos(Xc[i, 2])
             s = np.sin(Xc[i, 2])
             cu, cv = current_model.body_current(c, s, vx, vy)
@@ -239,7 +241,11 @@ def _o_plant(
     nx = X.shape[1]
     earth = 1.0 if ipar[6] == 0 else 0.0
     uscale = fpar[8]
-    has_current = onb[0][0] != 0
+    oI = onb[0]
+    oF = onb[1]
+    cur = onb[2]
+    series = onb[3]
+    has_current = oI[0] != 0
     for i in range(n):
         psi = X[i, 2]
         c = np.cos(psi)
@@ -249,7 +255,7 @@ def _o_plant(
         out[i, 0], out[i, 1], out[i, 2] = fossen3.to_earth(c, s, n0, n1, n2)
         f0, f1, f2 = uncertainty.thesis_value(uscale, psi, np.sin(psi), np.cos(psi * psi))
         if has_current:
-            vx, vy = _o_current(t, i, onb)
+            vx, vy = _o_current(t, i, oI, oF, cur, series)
             cu, cv = current_model.body_current(c, s, vx, vy)
             out[i, 3], out[i, 4], out[i, 5] = current_model.acceleration_in_current(
                 p, earth, c, s, n0, n1, n2, cu, cv, tau[i, 0], tau[i, 1], tau[i, 2], f0, f1, f2
@@ -348,4 +354,4 @@ def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: A
 
 JITTED = ("_o_current", "_o_has_current", "_o_view", "_o_command", "_o_model", "_o_plant", "_o_take", "_o_after_step")
 #: inlined into their callers (no call boundary, no reference counting of their array arguments in the loops)
-INLINED = frozenset({"_o_current", "_o_model", "_o_take", "_o_has_current"})
+INLINED = frozenset({"_o_current", "_o_model", "_o_take", "_o_has_current", "_o_view", "_o_command", "_o_plant"})
