@@ -232,7 +232,7 @@ def test_bad_sections_name_the_dotted_key() -> None:
         "current.shear": base + '[current]\nmodel = "constant"\nshear = 0.1\n',
         "sensing.dvl.sigma_mps": base.replace("seed = 3", "seed = 3\ndvl = { sigma_mps = 0.0 }"),
         "fdi.estimator.gain": base.replace('source = "estimator"', 'source = "estimator"\nestimator = { gain = 100.0 }'),
-        "simulation.engine": base.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"'),
+        "simulation.engine": base.replace("dt = 0.05", 'dt = 0.05\nengine = "simd"'),
     }
     for key, text in bad.items():
         with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
@@ -240,11 +240,9 @@ def test_bad_sections_name_the_dotted_key() -> None:
     run = build_runs(_spec(base), "test")[0]  # type: ignore[arg-type]
     with pytest.raises(SimulationError, match="no SIMD"):
         simulate(run.problem, integrator=run.integrator, engine="simd")
-    with pytest.raises(SimulationError, match=r"the computed FDI .* runs in the numpy engine only"):
-        simulate(run.problem, integrator=run.integrator, engine="numba")
-    from shoal.sim.cold_start import planned_kernel
-
-    assert planned_kernel(dataclasses.replace(run.problem, t_final=1e4), run.integrator) is None  # no compile notice
+    expr = _NO_FDI.format(t_final=10.0) + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
+    with pytest.raises(ScenarioError, match=r"simulation\.engine.*ExpressionCurrent"):
+        build_runs(_spec(expr.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"')), "test")  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("name", CHAPTER_4)
@@ -426,6 +424,8 @@ _KERNEL_CASES = {
     "gauss-markov": _NO_SENSORS + '[current]\nmodel = "gauss_markov"\nseed = 4\nspeed_sigma = 0.1\nspeed_mu = 0.05\n',
     "sensors": _NO_FDI,
     "sensors-gauss-markov-known": _NO_FDI + '[current]\nmodel = "gauss_markov"\nseed = 4\nknown = true\n',
+    "estimator": _NO_SENSORS.replace("[ftc]", '[fdi]\nsource = "estimator"\n[ftc]'),
+    "estimator-sensors-current": _QUIET + '[current]\nmodel = "constant"\nspeed = 0.1\n',
 }
 
 
@@ -441,10 +441,29 @@ def test_the_scalar_kernel_runs_currents_and_sensors_as_the_numpy_engine(case: s
     assert a.status == b.status == "ok"
     for name in ("eta", "nu", "tau", "tau_applied", "z1d", "u"):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-9, err_msg=name)
-    assert {k: b.metadata.get(k) for k in ("current", "sensing")} == {k: a.metadata.get(k) for k in ("current", "sensing")}
+    keys = [k for k in a.metadata if k.startswith(("current", "sensing", "fdi_", "t_detect"))]
+    assert str({k: b.metadata.get(k) for k in keys}) == str({k: a.metadata[k] for k in keys})  # NaN-safe
 
 
-def test_auto_runs_currents_and_sensors_compiled_and_the_computed_fdi_in_numpy() -> None:
+@pytest.mark.parametrize("sensing", [False, True])
+def test_the_scalar_kernel_runs_the_computed_fdi_and_its_recovery_as_the_numpy_engine(sensing: bool) -> None:
+    """thesis/4.3.2 (LOE at 20 s) with the estimator: the same detections, severities and compensated run."""
+    pytest.importorskip("numba")
+    loaded = load_scenario("thesis/4.3.2")
+    changed, _ = set_values(loaded.raw, loaded.source, {"fdi.source": "estimator", "sensing.enabled": sensing}, option="--set")
+    p = dataclasses.replace(all_runs(changed)[0].problem, t_final=26.0)
+    a = simulate(p, integrator=rk4(0.02), record_every=10, engine="numpy")
+    b = simulate(p, integrator=rk4(0.02), record_every=10, engine="numba")
+    detected = np.asarray(a.metadata["fdi_detected_at"])
+    assert np.isfinite(detected).sum() >= 2  # the faults were found, so the compensation acted
+    for name in ("eta", "nu", "tau", "tau_applied"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-9, err_msg=name)
+    for key in ("fdi_detected_at", "fdi_isolated_at", "fdi_severity", "fdi_max_ratio", "fdi_hours", "t_detect"):
+        np.testing.assert_allclose(np.asarray(b.metadata[key], dtype=float), np.asarray(a.metadata[key], dtype=float),
+                                   rtol=0, atol=1e-9, err_msg=key)  # fmt: skip
+
+
+def test_auto_runs_the_on_board_blocks_compiled_and_an_expression_current_in_numpy() -> None:
     pytest.importorskip("numba")
     from shoal.scenarios.build import build_runs
     from shoal.sim import fast
@@ -454,7 +473,7 @@ def test_auto_runs_currents_and_sensors_compiled_and_the_computed_fdi_in_numpy()
     assert fast.unsupported_reason(on.problem, on.integrator) is None
     assert planned_kernel(on.problem, on.integrator) == "scalar"
     fdi = build_runs(_spec(_QUIET.format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
-    assert "computed FDI" in str(fast.unsupported_reason(fdi.problem, fdi.integrator))
+    assert planned_kernel(fdi.problem, fdi.integrator) == "scalar"
     text = _NO_SENSORS + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
     expr = build_runs(_spec(text.format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
     assert "ExpressionCurrent" in str(fast.unsupported_reason(expr.problem, expr.integrator))

@@ -443,8 +443,8 @@ def build_onboard(spec: ScenarioSpec, n: int, source: str) -> OnboardParams | No
                          ("fdi.source", onboard.estimator)) if v is not None]  # fmt: skip
     if spec.simulation.engine == "simd":
         raise ScenarioError(
-            f"engine 'simd' cannot run {on[0]} (currents and sensors run in the scalar kernel, engine = 'numba', "
-            "and in numpy; the computed FDI in numpy only); use engine = 'auto', 'numba' or 'numpy'",
+            f"engine 'simd' cannot run {on[0]} (currents, sensors and the computed FDI run in the scalar kernel, "
+            "engine = 'numba', and in numpy); use engine = 'auto', 'numba' or 'numpy'",
             source=source,
             key="simulation.engine",
         )

@@ -1099,7 +1099,7 @@ def _k_run(
             if not ok:
                 return rec, k
             if onb is not None:
-                onboard_kernel._o_after_step(k + 1, X, b_tab, Mp, Mpi, Dp, qp, onb)
+                onboard_kernel._o_after_step(k + 1, X, b_tab, Mp, Mpi, Dp, qp, det_at, vsig, onb)
             if (k + 1) % record_every != 0:
                 continue
             t_sw = times[k] + h * left
@@ -1547,6 +1547,7 @@ def simulate_fast(
     if onb is not None:
         assert problem.onboard is not None
         res.metadata.update(onboard_kernel.onboard_metadata(problem.onboard))
+        res.metadata.update(onboard_kernel.estimator_metadata(problem.onboard, onb, h))
     return res
 
 
@@ -1563,7 +1564,9 @@ def _onboard(
     assert problem.onboard is not None
     prm.det_at[:] = np.inf
     prm.vsig[:] = 1.0
-    return onboard_kernel.onboard_tables(problem.onboard, X0, h, n_steps, n_stages, float(problem.t0))
+    return onboard_kernel.onboard_tables(
+        problem.onboard, problem.plant.fleet, problem.plant.uncertainty, X0, h, n_steps, n_stages, float(problem.t0)
+    )
 
 
 def _network_graphs(prm: _Params) -> list[CommGraph]:

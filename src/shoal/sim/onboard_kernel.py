@@ -17,8 +17,13 @@ the very objects the numpy engine uses, so the two engines give the same run:
   with the gates and the bottom-lock chain of :mod:`shoal.sensing`.  The controller
   computes from the estimate held over the step, as in the numpy engine.
 
-Not here: the computed FDI (``[fdi] source = "estimator"``) and a communication network
-together with on-board blocks; :func:`unsupported_reason` names them.
+* the computed FDI (``[fdi] source = "estimator"``): the observer, decision logic and
+  severity of :func:`shoal.diagnosis.observer.fdi_step` and its threshold's per-step bounds
+  (uncertainty, current, discretisation) every ``m`` steps, its decisions written into the
+  kernel's FDI report arrays (the controller's only knowledge of faults, as ``LiveFDI``).
+
+Not here: an ``expression`` current and a communication network together with on-board
+blocks; :func:`unsupported_reason` names them.
 
 The kernel functions (``_o_*``) are plain Python here; :func:`shoal.sim.fast._build_kernel`
 compiles them with numba.  ``onb`` is the tuple of :func:`onboard_tables` (its state arrays
@@ -33,6 +38,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.diagnosis.observer import FdiState, summarize
+from shoal.diagnosis.thresholds import (
+    current_bound_body,
+    hessian_bound,
+    jacobian_bound,
+    noise_sigma,
+    uncertainty_bound_body,
+)
 from shoal.environment.currents import ConstantCurrent, ShearCurrent, sample_gauss_markov
 from shoal.models import current as current_model
 from shoal.models import fossen3, navigation, uncertainty
@@ -54,17 +67,17 @@ from shoal.sensing.sensors import (
     U_OUTLIER,
     draw_sensor_noise,
 )  # fmt: skip
-from shoal.sim.onboard import OnboardParams
+from shoal.sim.onboard import OnboardParams, _plain
+from shoal.vehicles.model import FleetModel
+from shoal.vehicles.uncertainty import UncertaintyModel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: Why the compiled scalar kernel refuses the computed FDI.
-FDI_NUMPY_ONLY = 'the computed FDI ([fdi] source = "estimator") runs in the numpy engine only'
-
-# oI: integer flags
+# oI: integer flags (and the FDI's step counter, updated in place)
 _OI_CURRENT, _OI_SERIES, _OI_KNOWN, _OI_SENSING, _OI_MODEL_INPUT, _OI_FIX_PERIOD = range(6)
-_N_OI = 6
+_OI_EST, _OI_EVERY, _OI_CONFIRM, _OI_STEPS, _OI_EARTH = 6, 7, 8, 9, 10
+_N_OI = 11
 # oF: floats
 _OF_T0, _OF_CUR_DT, _OF_H = 0, 1, 2
 _OF_R_POS, _OF_R_HEAD, _OF_R_VEL, _OF_R_RATE = 3, 4, 5, 6
@@ -72,17 +85,25 @@ _OF_G_POS, _OF_G_HEAD, _OF_G_VEL, _OF_G_RATE = 7, 8, 9, 10
 _OF_Q0, _OF_Q1, _OF_Q2 = 11, 12, 13
 _OF_POS_SIGMA, _OF_OUT_P, _OF_OUT_SIGMA, _OF_DROP_P = 14, 15, 16, 17
 _OF_HEAD_SIGMA, _OF_BIAS_STEP, _OF_RATE_SIGMA, _OF_DVL_SIGMA, _OF_P_LOSE, _OF_P_REGAIN = 18, 19, 20, 21, 22, 23
-_N_OF = 24
+# the computed FDI: its step, smoothing coefficient, warm-up, forgetting, excitation, largest severity passed on,
+# dt^2 / 12 of the discretisation bound, the bound's uncertainty scale, its time and start (updated in place)
+_OF_FDI_DT, _OF_BETA, _OF_WARMUP, _OF_LAM, _OF_MIN_EXC, _OF_MAX_SEV, _OF_DISC, _OF_RHO_SCALE = range(24, 32)
+_OF_FDI_T, _OF_FDI_T0 = 32, 33
+_N_OF = 34
+# rows of the FDI's (rows, N, 3) float table: FdiState's arrays, the command summed over a FDI step, the
+# largest |r_s| / J, then constants: J_noise, the current bound, the Hessian bound, Tustin a and b, the floor
+_FD_NU, _FD_C, _FD_R, _FD_RS, _FD_PHI1, _FD_PHI, _FD_B1, _FD_B, _FD_K, _FD_P, _FD_DET, _FD_TSUM, _FD_RATIO = range(13)
+_FD_NOISE, _FD_CURB, _FD_HESS, _FD_A, _FD_BG, _FD_FLOOR = range(13, 19)
+_N_FD = 19
 # positions in the tuple
 _T_OI, _T_OF, _T_CUR, _T_SERIES, _T_NORMAL, _T_UNIFORM, _T_X, _T_P, _T_BIAS, _T_LOCK, _T_VIEW, _T_STAGE, _T_SCR = range(13)
+_T_FD, _T_COUNT, _T_JAC, _T_MEAS, _T_TAU = range(13, 18)
 
 
 def unsupported_reason(params: OnboardParams | None, has_network: bool) -> str | None:
     """Why the scalar kernel cannot run these on-board blocks, or None."""
     if params is None or not params.active:
         return None
-    if params.estimator is not None:
-        return FDI_NUMPY_ONLY
     cur = params.current
     if cur is not None and cur.gauss_markov is None and type(cur.field) not in (ConstantCurrent, ShearCurrent):
         return (f"current field {type(cur.field).__name__} (current.model = 'expression') runs in the numpy engine only; "
@@ -92,8 +113,21 @@ def unsupported_reason(params: OnboardParams | None, has_network: bool) -> str |
     return None
 
 
-def onboard_tables(params: OnboardParams, X0: FloatArray, h: float, n_steps: int, n_stages: int, t0: float) -> tuple[Any, ...]:
-    """The arrays of the kernel's on-board part for a run of ``n_steps`` steps of ``h`` from the state ``X0`` (N, nx)."""
+def onboard_tables(
+    params: OnboardParams,
+    fleet: FleetModel,
+    unc: UncertaintyModel,
+    X0: FloatArray,
+    h: float,
+    n_steps: int,
+    n_stages: int,
+    t0: float,
+) -> tuple[Any, ...]:
+    """The arrays of the kernel's on-board part for a run of ``n_steps`` steps of ``h`` from the state ``X0`` (N, nx).
+
+    ``fleet`` and ``unc``: the plant's vehicles and uncertainty (the computed FDI's nominal
+    model and the bound of its threshold, as :class:`~shoal.sim.onboard.OnboardRun` takes them).
+    """
     n, nx = X0.shape
     oI = np.zeros(_N_OI, dtype=np.int64)
     oF = np.zeros(_N_OF)
@@ -150,8 +184,82 @@ def onboard_tables(params: OnboardParams, X0: FloatArray, h: float, n_steps: int
     view = np.empty((n, nx))
     stage = np.zeros((max(1, n_stages), n, 3))
     scratch = np.zeros((4, NX, NX))  # C, Po, K (first two columns), xo (first row)
+    fd, count, jac = _estimator_tables(params, fleet, unc, X0, h, t0, oI, oF)
+    meas = np.zeros((4, n))  # this step's DVL u, v, gyro r, DVL valid (1.0) for the FDI
     return (oI, oF, cur_agent, np.ascontiguousarray(series, dtype=np.float64), np.ascontiguousarray(normal),
-            np.ascontiguousarray(uniform), x, P, bias, lock, view, stage, scratch)  # fmt: skip
+            np.ascontiguousarray(uniform), x, P, bias, lock, view, stage, scratch, fd, count, jac, meas,
+            np.zeros((n, 3)))  # fmt: skip
+
+
+def _rho_bound(fleet: FleetModel, unc: UncertaintyModel, eta: FloatArray, nu: FloatArray) -> FloatArray:
+    """The uncertainty bound in body force (OnboardRun._rho_bound)."""
+    return uncertainty_bound_body(fleet, unc.bound(eta, nu), unc.frame)
+
+
+def _estimator_tables(
+    params: OnboardParams, fleet: FleetModel, unc: UncertaintyModel, X0: FloatArray, h: float, t0: float,
+    oI: IntArray, oF: FloatArray,
+) -> tuple[FloatArray, IntArray, FloatArray]:  # fmt: skip
+    """The computed FDI's state and constants (fdi_init and OnboardRun.__init__); fills its entries of oI, oF."""
+    n = X0.shape[0]
+    fd = np.zeros((_N_FD, n, 3))
+    count = np.zeros((n, 3), dtype=np.int64)
+    jac = np.zeros((n, 3, 3))
+    est = params.estimator
+    if est is None:
+        return fd, count, jac
+    f = est.fdi
+    sens = params.sensing
+    oI[_OI_EST], oI[_OI_EVERY], oI[_OI_CONFIRM] = 1, max(1, round(f.dt / h)), int(f.confirm_steps)
+    oI[_OI_EARTH] = int(unc.frame != "body_force")
+    sigma_nu = np.zeros(3)
+    if sens is not None:
+        sigma_nu = np.array([sens.suite.dvl.sigma_mps, sens.suite.dvl.sigma_mps, sens.suite.heading.rate_sigma_rad_s])
+    fd[_FD_NOISE] = f.n_sigma * noise_sigma(f, fleet, sigma_nu, est.speed_max, est.yaw_rate_max)
+    fd[_FD_CURB] = current_bound_body(fleet, est.design_current, est.speed_max, est.yaw_rate_max)
+    jac[:] = jacobian_bound(fleet, est.speed_max, est.yaw_rate_max)
+    fd[_FD_HESS] = hessian_bound(fleet)
+    a, bgain = f.tustin
+    fd[_FD_A], fd[_FD_BG], fd[_FD_FLOOR] = a, bgain, np.asarray(f.floor)
+    for k, v in {_OF_FDI_DT: f.dt, _OF_BETA: f.beta, _OF_WARMUP: f.warmup, _OF_LAM: f.forgetting,
+                 _OF_MIN_EXC: f.min_excitation, _OF_MAX_SEV: est.max_severity, _OF_DISC: f.dt**2 / 12.0,
+                 _OF_RHO_SCALE: float(getattr(unc, "scale", 0.0)), _OF_FDI_T: t0, _OF_FDI_T0: t0}.items():  # fmt: skip
+        oF[k] = v
+    eta0, nu0 = X0[:, 0:3], X0[:, 3:6]
+    p = fleet.params
+    k0 = fossen3.coriolis_times(p, *(nu0[:, j] for j in range(3)), *(nu0[:, j] for j in range(3)))
+    e0 = fossen3.damping_times(p, *(nu0[:, j] for j in range(3)), *(nu0[:, j] for j in range(3)))
+    fd[_FD_NU] = nu0
+    fd[_FD_C] = np.stack([k0[j] + e0[j] for j in range(3)], axis=-1)
+    fd[_FD_B1] = fd[_FD_B] = _rho_bound(fleet, unc, eta0, nu0)
+    fd[_FD_K] = 1.0
+    fd[_FD_P] = 1.0
+    fd[_FD_DET] = np.nan
+    return fd, count, jac
+
+
+def estimator_metadata(params: OnboardParams, onb: tuple[Any, ...], h: float) -> dict[str, object]:
+    """The computed FDI's entries of ``Result.metadata`` from the kernel's tables (OnboardRun.metadata)."""
+    est = params.estimator
+    if est is None:
+        return {}
+    fd = onb[_T_FD]
+    z = np.zeros_like(fd[_FD_K])
+    state = FdiState(nu=z, c=z, r=z, r_s=z, phi1=z, phi=z, b1=z, b=z, k_hat=fd[_FD_K], p=z, count=onb[_T_COUNT],
+                     detected_at=fd[_FD_DET], t=np.array(0.0), t_start=np.array(0.0))  # fmt: skip
+    s = summarize(state)
+    out: dict[str, object] = {"fdi_source": "estimator"}
+    detected = np.asarray(s.detected_at, dtype=float)
+    if np.any(np.isfinite(detected)):
+        out["t_detect"] = float(np.nanmin(detected))
+        out["t_detect_agents"] = _plain(detected)
+    out["fdi_detected_at"] = _plain(s.detected_at)
+    out["fdi_isolated_at"] = _plain(s.isolated_at)
+    out["fdi_severity"] = _plain(np.clip(1.0 - fd[_FD_K], -1.0, 2.0))
+    out["fdi_hours"] = float(int(onb[_T_OI][_OI_STEPS]) * h / 3600.0)
+    out["fdi_dt"] = float(est.fdi.dt)
+    out["fdi_max_ratio"] = _plain(fd[_FD_RATIO])
+    return out
 
 
 def onboard_metadata(params: OnboardParams) -> dict[str, object]:
@@ -216,7 +324,7 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, q
             tau[i, 0], tau[i, 1], tau[i, 2] = current_model.known_current_command(
                 p, cu, cv, Xc[i, 3], Xc[i, 4], Xc[i, 5], tau[i, 0], tau[i, 1], tau[i, 2]
             )
-    if st >= 0 and oI[3] != 0:
+    if st >= 0 and (oI[3] != 0 or oI[6] != 0):
         stage = onb[11]
         for i in range(n):
             for d in range(3):
@@ -275,11 +383,31 @@ def _o_take(x: Any, P: Any, xo: Any, Po: Any) -> None:
             P[a, b] = Po[a, b]
 
 
-def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, onb: Any) -> None:
-    """Sense the true state at step ``k1`` and update each agent's filter (OnboardRun.after_step, without the FDI)."""
+def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, onb: Any) -> None:
+    """Sense the true state at step ``k1``, update each agent's filter and, when due, the FDI (OnboardRun.after_step).
+
+    ``det_at``, ``vsig``: the kernel's FDI report arrays, which the computed FDI's decisions overwrite.
+    """
     oI = onb[0]
-    if oI[3] == 0:
+    if oI[3] == 0 and oI[6] == 0:
         return
+    tau_step = onb[17]
+    stage = onb[11]
+    for i in range(X.shape[0]):  # the command over the step: the stage commands with the tableau's weights
+        for d in range(3):
+            acc = 0.0
+            for st in range(b_tab.shape[0]):
+                acc = acc + b_tab[st] * stage[st, i, d]
+            tau_step[i, d] = acc
+    if oI[3] != 0:
+        _o_sense_and_filter(k1, X, Mp, Mpi, Dp, qp, onb)
+    if oI[6] != 0:
+        _o_fdi(X, Mp, Mpi, Dp, qp, det_at, vsig, onb)
+
+
+def _o_sense_and_filter(k1: Any, X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, onb: Any) -> None:
+    """The sensors at step ``k1`` on the true state and each agent's EKF step (sense, then ekf_step)."""
+    oI = onb[0]
     oF = onb[1]
     normal = onb[4]
     uniform = onb[5]
@@ -287,14 +415,14 @@ def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: A
     Ph = onb[7]
     bias = onb[8]
     lock = onb[9]
-    stage = onb[11]
     scr = onb[12]
+    meas = onb[16]
+    tau_step = onb[17]
     C = scr[0]
     Po = scr[1]
     K = scr[2]
     xo = scr[3, 0]
     h = oF[2]
-    ns = b_tab.shape[0]
     due = k1 % oI[5] == 0
     model_input = oI[4] != 0
     each = range(NX)
@@ -311,6 +439,7 @@ def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: A
         vu = sensor_model.with_noise(X[i, 3], oF[21], nr[N_DVL_U])
         vv = sensor_model.with_noise(X[i, 4], oF[21], nr[N_DVL_V])
         vel_valid = lock[i] != 0
+        meas[0, i], meas[1, i], meas[2, i], meas[3, i] = vu, vv, rate, 1.0 if vel_valid else 0.0
         if vel_valid:
             lock[i] = 0 if un[U_LOCK] < oF[22] else 1
         else:
@@ -323,14 +452,8 @@ def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: A
         a1 = 0.0
         a2 = 0.0
         if model_input:
-            t0 = 0.0
-            t1 = 0.0
-            t2 = 0.0
-            for st in range(ns):
-                t0 = t0 + b_tab[st] * stage[st, i, 0]
-                t1 = t1 + b_tab[st] * stage[st, i, 1]
-                t2 = t2 + b_tab[st] * stage[st, i, 2]
-            a0, a1, a2 = fossen3.body_acceleration(_o_model(Mp, Mpi, Dp, qp, i), x[I_U], x[I_V], x[I_R], t0, t1, t2)
+            p = _o_model(Mp, Mpi, Dp, qp, i)
+            a0, a1, a2 = fossen3.body_acceleration(p, x[I_U], x[I_V], x[I_R], tau_step[i, 0], tau_step[i, 1], tau_step[i, 2])
         c = np.cos(x[I_PSI])
         s = np.sin(x[I_PSI])
         u = x[I_U]
@@ -352,6 +475,131 @@ def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: A
             _o_take(x, P, xo, Po)
 
 
-JITTED = ("_o_current", "_o_has_current", "_o_view", "_o_command", "_o_model", "_o_plant", "_o_take", "_o_after_step")
+def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, onb: Any) -> None:
+    """The computed FDI every ``m`` steps: bounds, fdi_step, summarize, and the controller's knowledge (LiveFDI)."""
+    oI = onb[0]
+    oF = onb[1]
+    fd = onb[13]
+    count = onb[14]
+    jac = onb[15]
+    meas = onb[16]
+    tau_step = onb[17]
+    xh = onb[6]
+    n = X.shape[0]
+    for i in range(n):
+        for d in range(3):
+            fd[11, i, d] = fd[11, i, d] + tau_step[i, d]
+    oI[9] += 1
+    every = oI[7]
+    if oI[9] % every != 0:
+        return
+    sensing = oI[3] != 0
+    dt = oF[24]
+    beta = oF[25]
+    lam = oF[27]
+    min_exc = oF[28]
+    t1 = oF[32] + dt
+    warm = t1 - oF[33] >= oF[26] - 1e-9
+    for i in range(n):
+        p = _o_model(Mp, Mpi, Dp, qp, i)
+        t0 = fd[11, i, 0] / every
+        t1c = fd[11, i, 1] / every
+        t2 = fd[11, i, 2] / every
+        fd[11, i, 0] = 0.0
+        fd[11, i, 1] = 0.0
+        fd[11, i, 2] = 0.0
+        if sensing:
+            valid = meas[3, i] != 0.0
+            n0 = meas[0, i] if valid else xh[i, 3]
+            n1 = meas[1, i] if valid else xh[i, 4]
+            n2 = meas[2, i]
+            psi = xh[i, 2]
+        else:
+            valid = True
+            n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
+            psi = X[i, 2]
+        # the threshold's deterministic bound: uncertainty (body force) + current + discretisation
+        rho0, rho1, rho2 = uncertainty.thesis_bound(oF[31], psi)
+        if oI[10] != 0:  # earth-frame acceleration: sum_j |M_ij| rho'_j with rho' = (hypot, hypot, rho_psi)
+            hy = np.hypot(rho0, rho1)
+            rb0 = (abs(Mp[i, 0, 0]) * hy + abs(Mp[i, 0, 1]) * hy) + abs(Mp[i, 0, 2]) * rho2
+            rb1 = (abs(Mp[i, 1, 0]) * hy + abs(Mp[i, 1, 1]) * hy) + abs(Mp[i, 1, 2]) * rho2
+            rb2 = (abs(Mp[i, 2, 0]) * hy + abs(Mp[i, 2, 1]) * hy) + abs(Mp[i, 2, 2]) * rho2
+        else:
+            rb0, rb1, rb2 = rho0, rho1, rho2
+        k0, k1, k2 = fossen3.coriolis_times(p, n0, n1, n2, n0, n1, n2)
+        e0, e1, e2 = fossen3.damping_times(p, n0, n1, n2, n0, n1, n2)
+        c0, c1, c2 = k0 + e0, k1 + e1, k2 + e2
+        q0, q1, q2 = fossen3.mass_inv_times(p, t0 - c0, t1c - c1, t2 - c2)
+        acc = (abs(q0), abs(q1), abs(q2))
+        sacc = (acc[0] + acc[1]) + acc[2]
+        disc = [0.0, 0.0, 0.0]
+        for a in range(3):
+            s = 0.0
+            for j in range(3):
+                jm = 0.0
+                for m in range(3):
+                    jm += jac[i, a, m] * abs(Mpi[i, m, j])
+                for m in range(3):
+                    s += jm * jac[i, j, m] * acc[m]
+            disc[a] = oF[30] * (s + fd[15, i, a] * (sacc * sacc))
+        bound = (rb0 + fd[14, i, 0] + disc[0], rb1 + fd[14, i, 1] + disc[1], rb2 + fd[14, i, 2] + disc[2])
+        # fdi_step
+        m0, m1, m2 = fossen3.mass_times(p, n0 - fd[0, i, 0], n1 - fd[0, i, 1], n2 - fd[0, i, 2])
+        mom = (m0, m1, m2)
+        nu = (n0, n1, n2)
+        cc = (c0, c1, c2)
+        tau = (t0, t1c, t2)
+        active = False
+        fmax = 0.0
+        for d in range(3):
+            a = fd[16, i, d]
+            bg = fd[17, i, d]
+            drive = ((mom[d] - dt * tau[d]) + (0.5 * dt) * (fd[1, i, d] + cc[d])) / dt
+            r = a * fd[2, i, d] + bg * drive
+            phi1 = a * fd[4, i, d] + bg * tau[d]
+            b1 = a * fd[6, i, d] + bg * bound[d]
+            rs = fd[3, i, d] + beta * (r - fd[3, i, d])
+            phi = fd[5, i, d] + beta * (phi1 - fd[5, i, d])
+            b = fd[7, i, d] + beta * (b1 - fd[7, i, d])
+            thr = (b + fd[13, i, d]) + fd[18, i, d]
+            ok = valid and warm
+            if abs(rs) > thr and ok:
+                count[i, d] += 1
+            else:
+                count[i, d] = 0
+            if count[i, d] >= oI[8] and np.isnan(fd[10, i, d]):
+                fd[10, i, d] = t1
+            y = rs + phi
+            pk = fd[9, i, d]
+            kh = fd[8, i, d]
+            if abs(phi) > min_exc and ok:
+                g = pk * phi / (lam + phi * pk * phi)
+                fd[8, i, d] = kh + g * (y - kh * phi)
+                fd[9, i, d] = min((pk - g * phi * pk) / lam, 1e6)
+            fd[0, i, d] = nu[d]
+            fd[1, i, d] = cc[d]
+            fd[2, i, d] = r
+            fd[3, i, d] = rs
+            fd[4, i, d] = phi1
+            fd[5, i, d] = phi
+            fd[6, i, d] = b1
+            fd[7, i, d] = b
+            ratio = abs(rs) / thr
+            if ratio > fd[12, i, d] or np.isnan(ratio):
+                fd[12, i, d] = ratio
+            if not np.isnan(fd[10, i, d]):  # summarize: isolated actuators and their severity
+                active = True
+                fmax = max(fmax, min(max(1.0 - fd[8, i, d], 0.0), oF[29]))
+        # the controller's knowledge (LiveFDI.inform): reported faulty from now on, varsigma = 1 - max f_hat
+        det_at[i] = -np.inf if active else np.inf
+        vsig[i] = 1.0 - fmax
+    oF[32] = t1
+
+
+JITTED = (
+    "_o_current", "_o_has_current", "_o_view", "_o_command", "_o_model", "_o_plant", "_o_take", "_o_after_step",
+    "_o_sense_and_filter", "_o_fdi",
+)  # fmt: skip
 #: inlined into their callers (no call boundary, no reference counting of their array arguments in the loops)
 INLINED = frozenset({"_o_current", "_o_model", "_o_take", "_o_has_current", "_o_view", "_o_command", "_o_plant"})

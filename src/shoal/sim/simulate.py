@@ -121,7 +121,8 @@ def simulate(
         ``"numba"``: the compiled scalar kernel (:mod:`shoal.sim.fast`: every
         scheme, faults, FDI and FTC, and any controller implementing
         :class:`~shoal.control.base.CompiledBlock` through a generated kernel,
-        :mod:`shoal.sim.blocks`; currents and sensors, :mod:`shoal.sim.onboard_kernel`;
+        :mod:`shoal.sim.blocks`; currents, sensors and the computed FDI,
+        :mod:`shoal.sim.onboard_kernel`;
         the numpy result to the bit); ``"numpy"``:
         the reference path.  ``"simd"``/``"numba"`` raise an error naming the
         reason if they cannot run the problem.  ``"auto"`` (default): the first
