@@ -280,8 +280,8 @@ def _o_current(t: Any, i: Any, oI: Any, oF: Any, cur: Any, series: Any) -> Any:
 
     ``oI, oF, cur, series``: the first four arrays of the tables (taken out of the tuple once per call of the caller).
     """
-    if oI[1] != 0:
-        k = math.floor((t - oF[0]) / oF[1] + 1e-9)
+    if oI[_OI_SERIES] != 0:
+        k = math.floor((t - oF[_OF_T0]) / oF[_OF_CUR_DT] + 1e-9)
         k = min(max(k, 0), series.shape[0] - 1)
         return series[k, 0], series[k, 1]
     return cur[i, 0], cur[i, 1]
@@ -289,15 +289,15 @@ def _o_current(t: Any, i: Any, oI: Any, oF: Any, cur: Any, series: Any) -> Any:
 
 def _o_has_current(onb: Any) -> Any:
     """True when a current acts on the plant."""
-    return onb[0][0] != 0
+    return onb[0][_OI_CURRENT] != 0
 
 
 def _o_view(X: Any, onb: Any) -> Any:
     """What the controller computes from: ``X`` with the held estimate as pose and velocity (sensors on), else ``X``."""
-    if onb[0][3] == 0:
+    if onb[0][_OI_SENSING] == 0:
         return X
-    xh = onb[6]
-    view = onb[10]
+    xh = onb[6]  # _T_X
+    view = onb[10]  # _T_VIEW
     n, nx = X.shape
     for i in range(n):
         for m in range(NX):
@@ -309,12 +309,12 @@ def _o_view(X: Any, onb: Any) -> Any:
 
 def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, onb: Any) -> None:
     """The known current's feed-forward added to ``tau`` (OnboardRun.command); stage ``st >= 0``: keep it for the filter."""
-    oI = onb[0]
+    oI = onb[0]  # _T_OI
     n = Xc.shape[0]
-    if oI[0] != 0 and oI[2] != 0:
-        oF = onb[1]
-        cur = onb[2]
-        series = onb[3]
+    if oI[_OI_CURRENT] != 0 and oI[_OI_KNOWN] != 0:
+        oF = onb[1]  # _T_OF
+        cur = onb[2]  # _T_CUR
+        series = onb[3]  # _T_SERIES
         for i in range(n):
             vx, vy = _o_current(t, i, oI, oF, cur, series)
             c = np.cos(Xc[i, 2])
@@ -324,8 +324,8 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, q
             tau[i, 0], tau[i, 1], tau[i, 2] = current_model.known_current_command(
                 p, cu, cv, Xc[i, 3], Xc[i, 4], Xc[i, 5], tau[i, 0], tau[i, 1], tau[i, 2]
             )
-    if st >= 0 and (oI[3] != 0 or oI[6] != 0):
-        stage = onb[11]
+    if st >= 0 and (oI[_OI_SENSING] != 0 or oI[_OI_EST] != 0):
+        stage = onb[11]  # _T_STAGE
         for i in range(n):
             for d in range(3):
                 stage[st, i, d] = tau[i, d]
@@ -349,11 +349,11 @@ def _o_plant(
     nx = X.shape[1]
     earth = 1.0 if ipar[6] == 0 else 0.0
     uscale = fpar[8]
-    oI = onb[0]
-    oF = onb[1]
-    cur = onb[2]
-    series = onb[3]
-    has_current = oI[0] != 0
+    oI = onb[0]  # _T_OI
+    oF = onb[1]  # _T_OF
+    cur = onb[2]  # _T_CUR
+    series = onb[3]  # _T_SERIES
+    has_current = oI[_OI_CURRENT] != 0
     for i in range(n):
         psi = X[i, 2]
         c = np.cos(psi)
@@ -388,63 +388,65 @@ def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: A
 
     ``det_at``, ``vsig``: the kernel's FDI report arrays, which the computed FDI's decisions overwrite.
     """
-    oI = onb[0]
-    if oI[3] == 0 and oI[6] == 0:
+    oI = onb[0]  # _T_OI
+    if oI[_OI_SENSING] == 0 and oI[_OI_EST] == 0:
         return
-    tau_step = onb[17]
-    stage = onb[11]
+    tau_step = onb[17]  # _T_TAU
+    stage = onb[11]  # _T_STAGE
     for i in range(X.shape[0]):  # the command over the step: the stage commands with the tableau's weights
         for d in range(3):
             acc = 0.0
             for st in range(b_tab.shape[0]):
                 acc = acc + b_tab[st] * stage[st, i, d]
             tau_step[i, d] = acc
-    if oI[3] != 0:
+    if oI[_OI_SENSING] != 0:
         _o_sense_and_filter(k1, X, Mp, Mpi, Dp, qp, onb)
-    if oI[6] != 0:
+    if oI[_OI_EST] != 0:
         _o_fdi(X, Mp, Mpi, Dp, qp, det_at, vsig, onb)
 
 
 def _o_sense_and_filter(k1: Any, X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, onb: Any) -> None:
     """The sensors at step ``k1`` on the true state and each agent's EKF step (sense, then ekf_step)."""
-    oI = onb[0]
-    oF = onb[1]
-    normal = onb[4]
-    uniform = onb[5]
-    xh = onb[6]
-    Ph = onb[7]
-    bias = onb[8]
-    lock = onb[9]
-    scr = onb[12]
-    meas = onb[16]
-    tau_step = onb[17]
+    oI = onb[0]  # _T_OI
+    oF = onb[1]  # _T_OF
+    normal = onb[4]  # _T_NORMAL
+    uniform = onb[5]  # _T_UNIFORM
+    xh = onb[6]  # _T_X
+    Ph = onb[7]  # _T_P
+    bias = onb[8]  # _T_BIAS
+    lock = onb[9]  # _T_LOCK
+    scr = onb[12]  # _T_SCR
+    meas = onb[16]  # _T_MEAS
+    tau_step = onb[17]  # _T_TAU
     C = scr[0]
     Po = scr[1]
     K = scr[2]
     xo = scr[3, 0]
-    h = oF[2]
-    due = k1 % oI[5] == 0
-    model_input = oI[4] != 0
+    h = oF[_OF_H]
+    due = k1 % oI[_OI_FIX_PERIOD] == 0
+    model_input = oI[_OI_MODEL_INPUT] != 0
     each = range(NX)
     for i in range(X.shape[0]):
         nr = normal[k1, i]
         un = uniform[k1, i]
         # ---- the sensors (shoal.sensing.sensors.sense)
-        outlier = due and un[U_OUTLIER] < oF[15]
-        px, py = sensor_model.position_fix(X[i, 0], X[i, 1], oF[14], oF[16], nr[N_POS_X], nr[N_POS_Y], nr[N_OUT_X],
-                                           nr[N_OUT_Y], 1.0 if outlier else 0.0)  # fmt: skip
-        pos_valid = due and un[U_DROPOUT] >= oF[17]
-        head = sensor_model.heading(X[i, 2], bias[i], oF[18], nr[N_HEADING])
-        rate = sensor_model.with_noise(X[i, 5], oF[20], nr[N_RATE])
-        vu = sensor_model.with_noise(X[i, 3], oF[21], nr[N_DVL_U])
-        vv = sensor_model.with_noise(X[i, 4], oF[21], nr[N_DVL_V])
+        outlier = due and un[U_OUTLIER] < oF[_OF_OUT_P]
+        px, py = sensor_model.position_fix(
+            X[i, 0], X[i, 1], oF[_OF_POS_SIGMA], oF[_OF_OUT_SIGMA],
+            nr[N_POS_X], nr[N_POS_Y], nr[N_OUT_X], nr[N_OUT_Y], 1.0 if outlier else 0.0,
+        )  # fmt: skip
+        pos_valid = due and un[U_DROPOUT] >= oF[_OF_DROP_P]
+        head = sensor_model.heading(X[i, 2], bias[i], oF[_OF_HEAD_SIGMA], nr[N_HEADING])
+        rate = sensor_model.with_noise(X[i, 5], oF[_OF_RATE_SIGMA], nr[N_RATE])
+        vu = sensor_model.with_noise(X[i, 3], oF[_OF_DVL_SIGMA], nr[N_DVL_U])
+        vv = sensor_model.with_noise(X[i, 4], oF[_OF_DVL_SIGMA], nr[N_DVL_V])
         vel_valid = lock[i] != 0
         meas[0, i], meas[1, i], meas[2, i], meas[3, i] = vu, vv, rate, 1.0 if vel_valid else 0.0
         if vel_valid:
-            lock[i] = 0 if un[U_LOCK] < oF[22] else 1
+            lock[i] = 0 if un[U_LOCK] < oF[_OF_P_LOSE] else 1
         else:
-            lock[i] = 1 if un[U_LOCK] < oF[23] else 0
-        bias[i] = sensor_model.bias_walk(bias[i], oF[19], nr[N_BIAS])
+            lock[i] = 1 if un[U_LOCK] < oF[_OF_P_REGAIN] else 0
+        bias[i] = sensor_model.bias_walk(bias[i], oF[_OF_BIAS_STEP], nr[N_BIAS])
         # ---- the filter (shoal.sensing.ekf.ekf_step)
         x = xh[i]
         P = Ph[i]
@@ -459,55 +461,55 @@ def _o_sense_and_filter(k1: Any, X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, on
         u = x[I_U]
         v = x[I_V]
         navigation.predict_state(x, h, c, s, a0, a1, a2, xo)
-        navigation.predict_covariance(P, h, c, s, u, v, oF[11], oF[12], oF[13], C, Po, each)
+        navigation.predict_covariance(P, h, c, s, u, v, oF[_OF_Q0], oF[_OF_Q1], oF[_OF_Q2], C, Po, each)
         _o_take(x, P, xo, Po)
-        nis = navigation.update_two(x, P, I_X, I_Y, px, py, oF[3], C, K, xo, Po, each)
-        if pos_valid and nis <= oF[7]:
+        nis = navigation.update_two(x, P, I_X, I_Y, px, py, oF[_OF_R_POS], C, K, xo, Po, each)
+        if pos_valid and nis <= oF[_OF_G_POS]:
             _o_take(x, P, xo, Po)
-        nis = navigation.update_one(x, P, I_PSI, navigation.wrap(head - x[I_PSI]), oF[4], C, K, xo, Po, each)
-        if nis <= oF[8]:
+        nis = navigation.update_one(x, P, I_PSI, navigation.wrap(head - x[I_PSI]), oF[_OF_R_HEAD], C, K, xo, Po, each)
+        if nis <= oF[_OF_G_HEAD]:
             _o_take(x, P, xo, Po)
-        nis = navigation.update_two(x, P, I_U, I_V, vu, vv, oF[5], C, K, xo, Po, each)
-        if vel_valid and nis <= oF[9]:
+        nis = navigation.update_two(x, P, I_U, I_V, vu, vv, oF[_OF_R_VEL], C, K, xo, Po, each)
+        if vel_valid and nis <= oF[_OF_G_VEL]:
             _o_take(x, P, xo, Po)
-        nis = navigation.update_one(x, P, I_R, rate - x[I_R], oF[6], C, K, xo, Po, each)
-        if nis <= oF[10]:
+        nis = navigation.update_one(x, P, I_R, rate - x[I_R], oF[_OF_R_RATE], C, K, xo, Po, each)
+        if nis <= oF[_OF_G_RATE]:
             _o_take(x, P, xo, Po)
 
 
 def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, onb: Any) -> None:
     """The computed FDI every ``m`` steps: bounds, fdi_step, summarize, and the controller's knowledge (LiveFDI)."""
-    oI = onb[0]
-    oF = onb[1]
-    fd = onb[13]
-    count = onb[14]
-    jac = onb[15]
-    meas = onb[16]
-    tau_step = onb[17]
-    xh = onb[6]
+    oI = onb[0]  # _T_OI
+    oF = onb[1]  # _T_OF
+    fd = onb[13]  # _T_FD
+    count = onb[14]  # _T_COUNT
+    jac = onb[15]  # _T_JAC
+    meas = onb[16]  # _T_MEAS
+    tau_step = onb[17]  # _T_TAU
+    xh = onb[6]  # _T_X
     n = X.shape[0]
     for i in range(n):
         for d in range(3):
-            fd[11, i, d] = fd[11, i, d] + tau_step[i, d]
-    oI[9] += 1
-    every = oI[7]
-    if oI[9] % every != 0:
+            fd[_FD_TSUM, i, d] = fd[_FD_TSUM, i, d] + tau_step[i, d]
+    oI[_OI_STEPS] += 1
+    every = oI[_OI_EVERY]
+    if oI[_OI_STEPS] % every != 0:
         return
-    sensing = oI[3] != 0
-    dt = oF[24]
-    beta = oF[25]
-    lam = oF[27]
-    min_exc = oF[28]
-    t1 = oF[32] + dt
-    warm = t1 - oF[33] >= oF[26] - 1e-9
+    sensing = oI[_OI_SENSING] != 0
+    dt = oF[_OF_FDI_DT]
+    beta = oF[_OF_BETA]
+    lam = oF[_OF_LAM]
+    min_exc = oF[_OF_MIN_EXC]
+    t1 = oF[_OF_FDI_T] + dt
+    warm = t1 - oF[_OF_FDI_T0] >= oF[_OF_WARMUP] - 1e-9
     for i in range(n):
         p = _o_model(Mp, Mpi, Dp, qp, i)
-        t0 = fd[11, i, 0] / every
-        t1c = fd[11, i, 1] / every
-        t2 = fd[11, i, 2] / every
-        fd[11, i, 0] = 0.0
-        fd[11, i, 1] = 0.0
-        fd[11, i, 2] = 0.0
+        t0 = fd[_FD_TSUM, i, 0] / every
+        t1c = fd[_FD_TSUM, i, 1] / every
+        t2 = fd[_FD_TSUM, i, 2] / every
+        fd[_FD_TSUM, i, 0] = 0.0
+        fd[_FD_TSUM, i, 1] = 0.0
+        fd[_FD_TSUM, i, 2] = 0.0
         if sensing:
             valid = meas[3, i] != 0.0
             n0 = meas[0, i] if valid else xh[i, 3]
@@ -519,8 +521,8 @@ def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, 
             n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
             psi = X[i, 2]
         # the threshold's deterministic bound: uncertainty (body force) + current + discretisation
-        rho0, rho1, rho2 = uncertainty.thesis_bound(oF[31], psi)
-        if oI[10] != 0:  # earth-frame acceleration: sum_j |M_ij| rho'_j with rho' = (hypot, hypot, rho_psi)
+        rho0, rho1, rho2 = uncertainty.thesis_bound(oF[_OF_RHO_SCALE], psi)
+        if oI[_OI_EARTH] != 0:  # earth-frame acceleration: sum_j |M_ij| rho'_j with rho' = (hypot, hypot, rho_psi)
             hy = np.hypot(rho0, rho1)
             rb0 = (abs(Mp[i, 0, 0]) * hy + abs(Mp[i, 0, 1]) * hy) + abs(Mp[i, 0, 2]) * rho2
             rb1 = (abs(Mp[i, 1, 0]) * hy + abs(Mp[i, 1, 1]) * hy) + abs(Mp[i, 1, 2]) * rho2
@@ -542,10 +544,10 @@ def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, 
                     jm += jac[i, a, m] * abs(Mpi[i, m, j])
                 for m in range(3):
                     s += jm * jac[i, j, m] * acc[m]
-            disc[a] = oF[30] * (s + fd[15, i, a] * (sacc * sacc))
-        bound = (rb0 + fd[14, i, 0] + disc[0], rb1 + fd[14, i, 1] + disc[1], rb2 + fd[14, i, 2] + disc[2])
+            disc[a] = oF[_OF_DISC] * (s + fd[_FD_HESS, i, a] * (sacc * sacc))
+        bound = (rb0 + fd[_FD_CURB, i, 0] + disc[0], rb1 + fd[_FD_CURB, i, 1] + disc[1], rb2 + fd[_FD_CURB, i, 2] + disc[2])
         # fdi_step
-        m0, m1, m2 = fossen3.mass_times(p, n0 - fd[0, i, 0], n1 - fd[0, i, 1], n2 - fd[0, i, 2])
+        m0, m1, m2 = fossen3.mass_times(p, n0 - fd[_FD_NU, i, 0], n1 - fd[_FD_NU, i, 1], n2 - fd[_FD_NU, i, 2])
         mom = (m0, m1, m2)
         nu = (n0, n1, n2)
         cc = (c0, c1, c2)
@@ -553,48 +555,48 @@ def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, 
         active = False
         fmax = 0.0
         for d in range(3):
-            a = fd[16, i, d]
-            bg = fd[17, i, d]
-            drive = ((mom[d] - dt * tau[d]) + (0.5 * dt) * (fd[1, i, d] + cc[d])) / dt
-            r = a * fd[2, i, d] + bg * drive
-            phi1 = a * fd[4, i, d] + bg * tau[d]
-            b1 = a * fd[6, i, d] + bg * bound[d]
-            rs = fd[3, i, d] + beta * (r - fd[3, i, d])
-            phi = fd[5, i, d] + beta * (phi1 - fd[5, i, d])
-            b = fd[7, i, d] + beta * (b1 - fd[7, i, d])
-            thr = (b + fd[13, i, d]) + fd[18, i, d]
+            a = fd[_FD_A, i, d]
+            bg = fd[_FD_BG, i, d]
+            drive = ((mom[d] - dt * tau[d]) + (0.5 * dt) * (fd[_FD_C, i, d] + cc[d])) / dt
+            r = a * fd[_FD_R, i, d] + bg * drive
+            phi1 = a * fd[_FD_PHI1, i, d] + bg * tau[d]
+            b1 = a * fd[_FD_B1, i, d] + bg * bound[d]
+            rs = fd[_FD_RS, i, d] + beta * (r - fd[_FD_RS, i, d])
+            phi = fd[_FD_PHI, i, d] + beta * (phi1 - fd[_FD_PHI, i, d])
+            b = fd[_FD_B, i, d] + beta * (b1 - fd[_FD_B, i, d])
+            thr = (b + fd[_FD_NOISE, i, d]) + fd[_FD_FLOOR, i, d]
             ok = valid and warm
             if abs(rs) > thr and ok:
                 count[i, d] += 1
             else:
                 count[i, d] = 0
-            if count[i, d] >= oI[8] and np.isnan(fd[10, i, d]):
-                fd[10, i, d] = t1
+            if count[i, d] >= oI[_OI_CONFIRM] and np.isnan(fd[_FD_DET, i, d]):
+                fd[_FD_DET, i, d] = t1
             y = rs + phi
-            pk = fd[9, i, d]
-            kh = fd[8, i, d]
+            pk = fd[_FD_P, i, d]
+            kh = fd[_FD_K, i, d]
             if abs(phi) > min_exc and ok:
                 g = pk * phi / (lam + phi * pk * phi)
-                fd[8, i, d] = kh + g * (y - kh * phi)
-                fd[9, i, d] = min((pk - g * phi * pk) / lam, 1e6)
-            fd[0, i, d] = nu[d]
-            fd[1, i, d] = cc[d]
-            fd[2, i, d] = r
-            fd[3, i, d] = rs
-            fd[4, i, d] = phi1
-            fd[5, i, d] = phi
-            fd[6, i, d] = b1
-            fd[7, i, d] = b
+                fd[_FD_K, i, d] = kh + g * (y - kh * phi)
+                fd[_FD_P, i, d] = min((pk - g * phi * pk) / lam, 1e6)
+            fd[_FD_NU, i, d] = nu[d]
+            fd[_FD_C, i, d] = cc[d]
+            fd[_FD_R, i, d] = r
+            fd[_FD_RS, i, d] = rs
+            fd[_FD_PHI1, i, d] = phi1
+            fd[_FD_PHI, i, d] = phi
+            fd[_FD_B1, i, d] = b1
+            fd[_FD_B, i, d] = b
             ratio = abs(rs) / thr
-            if ratio > fd[12, i, d] or np.isnan(ratio):
-                fd[12, i, d] = ratio
-            if not np.isnan(fd[10, i, d]):  # summarize: isolated actuators and their severity
+            if ratio > fd[_FD_RATIO, i, d] or np.isnan(ratio):
+                fd[_FD_RATIO, i, d] = ratio
+            if not np.isnan(fd[_FD_DET, i, d]):  # summarize: isolated actuators and their severity
                 active = True
-                fmax = max(fmax, min(max(1.0 - fd[8, i, d], 0.0), oF[29]))
+                fmax = max(fmax, min(max(1.0 - fd[_FD_K, i, d], 0.0), oF[_OF_MAX_SEV]))
         # the controller's knowledge (LiveFDI.inform): reported faulty from now on, varsigma = 1 - max f_hat
         det_at[i] = -np.inf if active else np.inf
         vsig[i] = 1.0 - fmax
-    oF[32] = t1
+    oF[_OF_FDI_T] = t1
 
 
 JITTED = (
