@@ -477,3 +477,8 @@ def test_auto_runs_the_on_board_blocks_compiled_and_an_expression_current_in_num
     text = _NO_SENSORS + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
     expr = build_runs(_spec(text.format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
     assert "ExpressionCurrent" in str(fast.unsupported_reason(expr.problem, expr.integrator))
+    from shoal.sim.onboard_kernel import unsupported_reason
+
+    assert on.problem.onboard is not None
+    assert "communication network" in str(unsupported_reason(on.problem.onboard, has_network=True))
+    assert unsupported_reason(on.problem.onboard, has_network=False) is None

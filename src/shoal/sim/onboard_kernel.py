@@ -109,7 +109,7 @@ def unsupported_reason(params: OnboardParams | None, has_network: bool) -> str |
         return (f"current field {type(cur.field).__name__} (current.model = 'expression') runs in the numpy engine only; "
                 "the compiled kernel has the constant, shear and Gauss-Markov currents")  # fmt: skip
     if has_network:
-        return "a communication network together with a current or sensors runs in the numpy engine only"
+        return "a communication network together with a current, sensors or the computed FDI runs in the numpy engine only"
     return None
 
 
