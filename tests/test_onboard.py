@@ -232,17 +232,17 @@ def test_bad_sections_name_the_dotted_key() -> None:
         "current.shear": base + '[current]\nmodel = "constant"\nshear = 0.1\n',
         "sensing.dvl.sigma_mps": base.replace("seed = 3", "seed = 3\ndvl = { sigma_mps = 0.0 }"),
         "fdi.estimator.gain": base.replace('source = "estimator"', 'source = "estimator"\nestimator = { gain = 100.0 }'),
-        "simulation.engine": base.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"'),
+        "simulation.engine": base.replace("dt = 0.05", 'dt = 0.05\nengine = "simd"'),
     }
     for key, text in bad.items():
         with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
             build_runs(_spec(text), "test")  # type: ignore[arg-type]
     run = build_runs(_spec(base), "test")[0]  # type: ignore[arg-type]
-    with pytest.raises(SimulationError, match="numpy engine only"):
+    with pytest.raises(SimulationError, match="no SIMD"):
         simulate(run.problem, integrator=run.integrator, engine="simd")
-    from shoal.sim.cold_start import planned_kernel
-
-    assert planned_kernel(dataclasses.replace(run.problem, t_final=1e4), run.integrator) is None  # no compile notice
+    expr = _NO_FDI.format(t_final=10.0) + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
+    with pytest.raises(ScenarioError, match=r"simulation\.engine.*ExpressionCurrent"):
+        build_runs(_spec(expr.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"')), "test")  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("name", CHAPTER_4)
@@ -413,7 +413,8 @@ def test_the_sweep_report_pools_the_fdi_rates_and_draws_an_roc_curve() -> None:
     assert "fdi_missed</h2>" not in html  # not repeated as a team RMS
 
 
-def test_the_fdi_model_still_informs_the_ftc_when_a_current_is_on() -> None:
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_the_fdi_model_still_informs_the_ftc_when_a_current_is_on(engine: str) -> None:
     """Regression: any on-board block used to replace the FDI *model* by the (silent) estimator's knowledge.
 
     With ``[fdi] source = "model"`` a still current (speed 0) must leave the faulty thesis/4.3.2 run as it
@@ -427,9 +428,80 @@ def test_the_fdi_model_still_informs_the_ftc_when_a_current_is_on() -> None:
     cur = next(r for r in all_runs(changed) if r.scheme == "decentralized")
     assert cur.problem.has_onboard and not still.problem.has_onboard
     a = simulate(dataclasses.replace(still.problem, t_final=27.0), integrator=rk4(0.01), engine="numpy")
-    b = simulate(cur.problem, integrator=rk4(0.01), engine="numpy")
+    b = simulate(cur.problem, integrator=rk4(0.01), engine=engine)  # type: ignore[arg-type]
     assert a.status == b.status == "ok"
     after = a.t > 25.0
     assert np.max(np.abs(a.tau[after] - a.tau_applied[after])) > 1.0  # the faults act
     np.testing.assert_allclose(b.eta, a.eta, rtol=0, atol=1e-9)
     np.testing.assert_allclose(b.tau, a.tau, rtol=0, atol=1e-7)
+
+
+# ------------------------------------------------------------------ the compiled scalar kernel
+
+_NO_FDI = _QUIET.replace('[fdi]\nsource = "estimator"\n', "")
+_NO_SENSORS = _NO_FDI.replace("[sensing]\nenabled = true\nseed = 3\n", "")
+_KERNEL_CASES = {
+    "constant-known": _NO_SENSORS + '[current]\nmodel = "constant"\nspeed = 0.3\ndirection = 1.2\nknown = true\n',
+    "shear-by-depth": _NO_SENSORS
+    + '[current]\nmodel = "shear"\nsurface_speed = 0.3\nshear = -0.01\ndepth = [5.0, 10.0, 20.0]\ndirection = 0.4\n',
+    "gauss-markov": _NO_SENSORS + '[current]\nmodel = "gauss_markov"\nseed = 4\nspeed_sigma = 0.1\nspeed_mu = 0.05\n',
+    "sensors": _NO_FDI,
+    "sensors-gauss-markov-known": _NO_FDI + '[current]\nmodel = "gauss_markov"\nseed = 4\nknown = true\n',
+    "estimator": _NO_SENSORS.replace("[ftc]", '[fdi]\nsource = "estimator"\n[ftc]'),
+    "estimator-sensors-current": _QUIET + '[current]\nmodel = "constant"\nspeed = 0.1\n',
+}
+
+
+@pytest.mark.parametrize("case", sorted(_KERNEL_CASES))
+def test_the_scalar_kernel_runs_currents_and_sensors_as_the_numpy_engine(case: str) -> None:
+    """numpy vs numba on the same problem: the same draws, the same shared model functions (bit-identical here)."""
+    pytest.importorskip("numba")
+    from shoal.scenarios.build import build_runs
+
+    run = build_runs(_spec(_KERNEL_CASES[case].format(t_final=15.0)), "test")[0]  # type: ignore[arg-type]
+    a = simulate(run.problem, integrator=run.integrator, record_every=5, engine="numpy")
+    b = simulate(run.problem, integrator=run.integrator, record_every=5, engine="numba")
+    assert a.status == b.status == "ok"
+    for name in ("eta", "nu", "tau", "tau_applied", "z1d", "u"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-9, err_msg=name)
+    keys = [k for k in a.metadata if k.startswith(("current", "sensing", "fdi_", "t_detect"))]
+    assert str({k: b.metadata.get(k) for k in keys}) == str({k: a.metadata[k] for k in keys})  # NaN-safe
+
+
+@pytest.mark.parametrize("sensing", [False, True])
+def test_the_scalar_kernel_runs_the_computed_fdi_and_its_recovery_as_the_numpy_engine(sensing: bool) -> None:
+    """thesis/4.3.2 (LOE at 20 s) with the estimator: the same detections, severities and compensated run."""
+    pytest.importorskip("numba")
+    loaded = load_scenario("thesis/4.3.2")
+    changed, _ = set_values(loaded.raw, loaded.source, {"fdi.source": "estimator", "sensing.enabled": sensing}, option="--set")
+    p = dataclasses.replace(all_runs(changed)[0].problem, t_final=26.0)
+    a = simulate(p, integrator=rk4(0.02), record_every=10, engine="numpy")
+    b = simulate(p, integrator=rk4(0.02), record_every=10, engine="numba")
+    detected = np.asarray(a.metadata["fdi_detected_at"])
+    assert np.isfinite(detected).sum() >= 2  # the faults were found, so the compensation acted
+    for name in ("eta", "nu", "tau", "tau_applied"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-9, err_msg=name)
+    for key in ("fdi_detected_at", "fdi_isolated_at", "fdi_severity", "fdi_max_ratio", "fdi_hours", "t_detect"):
+        np.testing.assert_allclose(np.asarray(b.metadata[key], dtype=float), np.asarray(a.metadata[key], dtype=float),
+                                   rtol=0, atol=1e-9, err_msg=key)  # fmt: skip
+
+
+def test_auto_runs_the_on_board_blocks_compiled_and_an_expression_current_in_numpy() -> None:
+    pytest.importorskip("numba")
+    from shoal.scenarios.build import build_runs
+    from shoal.sim import fast
+    from shoal.sim.cold_start import planned_kernel
+
+    on = build_runs(_spec(_KERNEL_CASES["sensors-gauss-markov-known"].format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
+    assert fast.unsupported_reason(on.problem, on.integrator) is None
+    assert planned_kernel(on.problem, on.integrator) == "scalar"
+    fdi = build_runs(_spec(_QUIET.format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
+    assert planned_kernel(fdi.problem, fdi.integrator) == "scalar"
+    text = _NO_SENSORS + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
+    expr = build_runs(_spec(text.format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
+    assert "ExpressionCurrent" in str(fast.unsupported_reason(expr.problem, expr.integrator))
+    from shoal.sim.onboard_kernel import unsupported_reason
+
+    assert on.problem.onboard is not None
+    assert "communication network" in str(unsupported_reason(on.problem.onboard, has_network=True))
+    assert unsupported_reason(on.problem.onboard, has_network=False) is None

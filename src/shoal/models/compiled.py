@@ -25,6 +25,9 @@ MODEL_MODULES = (
     "shoal.models.tracking",
     "shoal.models.faults",
     "shoal.models.link",
+    "shoal.models.current",
+    "shoal.models.navigation",
+    "shoal.models.sensors",
 )
 
 _REGISTERED: set[str] = set()
