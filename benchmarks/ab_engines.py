@@ -5,11 +5,15 @@ cache warm (a first untimed round compiles).  Measures, single thread:
 
 * SIMD kernel agent-steps/s, semi-decentralized DSC, N = 6, B = 100 (B*N = 600), 2000 steps;
 * six agents x 100 s, ``simulate()`` warm, engine ``auto`` (target < 20 ms);
-* 1000-run Monte-Carlo (6 agents x 100 s, ``simulate_batch``, record_every=100; target < 5 s).
+* 1000-run Monte-Carlo (6 agents x 100 s, ``simulate_batch``, record_every=100; target < 5 s);
+* with ``--cold``: the cold compile of the SIMD kernel, CPU seconds of the first ``simulate_batch``
+  call in a fresh process with an empty numba cache (``NUMBA_CACHE_DIR`` a new temporary
+  directory), and numba's own split of it (``compiler_lock`` / ``llvm_lock`` wall seconds of the
+  two dispatchers).
 
 Usage::
 
-    python benchmarks/ab_engines.py SRC_A SRC_B [--rounds 3] [--mc-runs 1000]
+    python benchmarks/ab_engines.py SRC_A SRC_B [--rounds 3] [--mc-runs 1000] [--cold]
 
 where SRC_A, SRC_B are ``src`` directories (e.g. of ``git archive`` exports of two commits).
 """
@@ -21,6 +25,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 CHILD = r"""
@@ -49,10 +54,32 @@ print("RESULT" + json.dumps(out))
 """
 
 
-def run(src: str, mc: int) -> dict[str, float]:
+COLD = r"""
+import json, sys, time
+sys.path.insert(0, {bench!r})
+from run_all import fleet_problem
+from shoal.sim import rk4
+from shoal.sim.batch import simulate_batch
+probs = [fleet_problem(6, 1.0, seed=k) for k in range(8)]
+t = time.process_time()
+simulate_batch(probs, rk4(0.01), 100, 1e6, n_threads=1)
+out = {{"cold_compile_cpu_s": time.process_time() - t}}
+from shoal.sim import simd_kernel
+for name, d in (("many", simd_kernel._KERNEL), ("chunk", simd_kernel._k_chunk)):
+    timers = next(iter(d.overloads.values())).metadata.get("timers", {{}})
+    out.update({{f"{{name}}_{{k}}_s": v for k, v in timers.items()}})
+print("RESULT" + json.dumps(out))
+"""
+
+
+def run(src: str, mc: int, cold: bool = False) -> dict[str, float]:
     bench = str(Path(src).resolve().parent / "benchmarks")
     env = {**os.environ, "PYTHONPATH": str(Path(src).resolve())}
-    proc = subprocess.run([sys.executable, "-c", CHILD.format(bench=bench, mc=mc)], capture_output=True, text=True, env=env)
+    code = CHILD.format(bench=bench, mc=mc)
+    if cold:
+        code = COLD.format(bench=bench)
+        env["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="shoal-cold-")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT")]
     if not line:
         raise SystemExit(proc.stderr[-2000:])
@@ -65,7 +92,18 @@ def main() -> None:
     ap.add_argument("src_b")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--mc-runs", type=int, default=1000)
+    ap.add_argument("--cold", action="store_true", help="time the cold compile (empty numba cache) instead")
     args = ap.parse_args()
+    if args.cold:
+        cold: dict[str, list[dict[str, float]]] = {"A": [], "B": []}
+        for k in range(args.rounds):
+            for tag, src in (("A", args.src_a), ("B", args.src_b)) if k % 2 == 0 else (("B", args.src_b), ("A", args.src_a)):
+                r = run(src, 0, cold=True)
+                cold[tag].append(r)
+                print(tag, {key: round(v, 2) for key, v in r.items()}, flush=True)
+        a, b = (min(r["cold_compile_cpu_s"] for r in cold[t]) for t in ("A", "B"))
+        print(f"cold compile CPU s (best of {args.rounds})  A {a:7.2f}  B {b:7.2f}  B/A {b / a:6.3f}")
+        return
     run(args.src_a, 10)
     run(args.src_b, 10)  # compile / load caches
     rows: dict[str, list[dict[str, float]]] = {"A": [], "B": []}

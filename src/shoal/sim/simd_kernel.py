@@ -12,8 +12,9 @@ addresses and vectorises every lane loop.  The lane-loop trip count ``W``
 into scalar code before its vectoriser sees them.
 
 :func:`build` compiles the kernel lazily (or loads it from numba's disk cache):
-``_k_many`` runs every chunk in parallel (``prange``) without the GIL, ``_k_chunk`` the
-whole rk4 time loop of one chunk; the ``_k_*`` helpers are inlined into it.
+``_k_many`` runs a range of chunks without the GIL (the driver calls it from one thread per
+core), ``_k_chunk`` the whole rk4 time loop of one chunk; the ``_k_*`` helpers are inlined
+into it (:data:`_IR_INLINED` by numba, :data:`_LLVM_INLINED` by LLVM).
 """
 
 from __future__ import annotations
@@ -35,6 +36,16 @@ from shoal.sim.kernel_cache import drop_if_models_changed
 LW = 8
 
 _FLAGS = frozenset({"contract", "arcp", "nsz", "afn"})
+#: Helpers inlined into their callers at numba-IR level (``inline="always"``): the index helpers,
+#: and the model record (a 28-field tuple: passed across an LLVM call boundary it is not scalarised,
+#: and the fused stage loop runs at half speed).
+_IR_INLINED = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_model")
+#: Helpers compiled once each (typed, lowered) and inlined by LLVM wherever they are called (numba's
+#: ``forceinline``: LLVM ``alwaysinline``), the same machine code as IR inlining for them.  numba's IR
+#: inlining types and lowers a function again at every call site: ``_k_law`` has three, ``_k_dsc``
+#: and ``_k_stage`` two, ``_k_sincos`` three; the cold compile of the kernel was ~60 % numba's work on
+#: the inlined copies.
+_LLVM_INLINED = ("_k_sincos", "_k_leader", "_k_laplacian", "_k_law", "_k_dsc", "_k_stage")
 _KERNEL: Callable[..., Any] | None = None
 _BUILD_LOCK = threading.Lock()  # two threads (the sweep's pipelined chunks) may ask for the kernel at once
 
@@ -434,12 +445,15 @@ def _k_chunk(
 
 
 def _k_many(
-    X0: Any, nrows: Any, pid: Any, lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any,
-    elane: Any, ewt: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any,
+    c0: Any, c1: Any, X0: Any, nrows: Any, pid: Any, lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any,
+    eptr: Any, erow: Any, elane: Any, ewt: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any,
     rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any,
     RL: Any, out_rec: Any, out_div: Any, W: Any,
 ) -> None:  # fmt: skip
-    """Every chunk (leading axis of the flat per-chunk arrays) in parallel: one ``_k_chunk`` call each.
+    """Chunks ``c0 .. c1 - 1`` (leading axis of the flat per-chunk arrays) one after the other: one
+    ``_k_chunk`` call each.  The driver runs one such call per thread (the kernel releases the GIL),
+    each on its own range of chunks; numba's ``parallel=True`` (a ``prange`` here) would compile a
+    gufunc wrapper and optimise the linked chunk kernel twice more, ~8 s of a cold start.
 
     ``W`` is :data:`LW`, passed in at run time: the lane loops then keep an unknown trip count
     (LLVM vectorises them with a 4-wide body instead of unrolling them into scalar code).
@@ -448,7 +462,7 @@ def _k_many(
     so that ``_k_chunk`` (compiled with ``noalias`` arguments) needs no runtime alias checks.
     """
     n_rec = RT.shape[1]
-    for c in prange(X0.shape[0]):
+    for c in range(c0, c1):
         R = nrows[c]
         nl = n_lr[c]
         ne = eptr[c, R]  # ELL slots of the chunk (slots layout)
@@ -474,9 +488,6 @@ def _k_many(
             rec_every, thr, ctrl, second, vec, same, REC[c, : n_rec * R * NREC * LW], RT[c],
             RL[c, : n_rec * nl * 3 * LW], out_rec[c, : R * LW], out_div[c, : R * LW],
         )  # fmt: skip
-
-
-prange = range  # replaced by numba.prange when the kernel is built
 
 
 def _compile_noalias(dispatcher: Any) -> bool:
@@ -520,13 +531,14 @@ def _build_locked() -> Callable[..., Any]:
     g = globals()
     register_models()
     drop_if_models_changed(_k_many)
-    helpers = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_sincos", "_k_model", "_k_law", "_k_dsc", "_k_stage", "_k_laplacian")
-    for name in (*helpers, "_k_leader"):
+    for name in _IR_INLINED:
         g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, inline="always")(g[name])
+    for name in _LLVM_INLINED:
+        g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, forceinline=True)(g[name])
     chunk = numba.njit(cache=True, error_model="numpy", fastmath=flags)(g["_k_chunk"])
     _compile_noalias(chunk)
     g["_k_chunk"] = chunk
-    g["prange"] = numba.prange
-    # nogil: a caller may run Python (the previous chunk's metrics) in another thread meanwhile
-    _KERNEL = numba.njit(cache=True, error_model="numpy", fastmath=flags, parallel=True, nogil=True)(g["_k_many"])
+    # nogil: the driver's threads run chunk ranges at once, and a caller may run Python (the previous
+    # chunk's metrics) in another thread meanwhile
+    _KERNEL = numba.njit(cache=True, error_model="numpy", fastmath=flags, nogil=True)(g["_k_many"])
     return _KERNEL

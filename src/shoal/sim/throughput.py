@@ -17,8 +17,9 @@ the rate's derivative, the sin/cos loop, and one fused loop for the DSC law,
 the plant and the rk4 stage sums.  ``sin``/``cos`` are an inlined polynomial
 (Cody-Waite reduction by pi/2, cephes minimax coefficients, ~1 ulp), because
 calls into libm cannot be vectorised; the kernel is compiled with numba's
-``noalias`` flag so that no runtime alias checks are needed; ``prange`` hands
-chunks (8 problems, or a few slots problems) to numba's threads.
+``noalias`` flag so that no runtime alias checks are needed; the driver's threads
+(numba's thread count) take equal ranges of chunks (8 problems, or a few slots
+problems) each.
 
 Exact model cancellation.  When a problem's controller model (M, C, D) is the
 plant's, the plant's ``M^-1 (tau - C(nu) nu - D(nu) nu)`` is the law's
@@ -54,6 +55,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -544,6 +546,19 @@ class _Layout:
         ]
 
 
+def _run_chunks(kernel: Any, n_chunks: int, args: tuple[Any, ...]) -> None:
+    """Run the kernel on chunks ``0 .. n_chunks - 1``: one call per thread (numba's thread count, at most
+    one per chunk), each on an equal contiguous range of chunks; the kernel releases the GIL."""
+    nt = max(1, min(_threads(), n_chunks))
+    if nt == 1:
+        kernel(0, n_chunks, *args)
+        return
+    bounds = [n_chunks * t // nt for t in range(nt + 1)]
+    with ThreadPoolExecutor(max_workers=nt) as pool:
+        for f in [pool.submit(kernel, bounds[t], bounds[t + 1], *args) for t in range(nt)]:
+            f.result()
+
+
 def _run_group(
     kernel: Any,
     problems: Sequence[FleetProblem],
@@ -598,12 +613,13 @@ def _run_group(
     timings["prepare"] += time.perf_counter() - t_prep
 
     t_k = time.perf_counter()
+    args = (
+        lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
+        lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
+        int(second), int(vec), same, lay.PAR, nx, REC, RT, RL, out_rec, out_div, LW,
+    )  # fmt: skip
     with _KERNEL_LOCK:
-        kernel(
-            lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
-            lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
-            int(second), int(vec), same, lay.PAR, nx, REC, RT, RL, out_rec, out_div, LW,
-        )  # fmt: skip
+        _run_chunks(kernel, nc, args)
     timings["kernel"] += time.perf_counter() - t_k
 
     t_r = time.perf_counter()
