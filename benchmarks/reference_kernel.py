@@ -466,8 +466,9 @@ def flops_per_agent_step(n_agents: int = 6) -> int:
 
     np_like = types.SimpleNamespace(sqrt=lambda v: v.sqrt())
     glb = consensus_rate.__globals__
-    saved = glb["np"]
+    saved = glb["np"], glb["sincos"]
     glb["np"] = np_like
+    glb["sincos"] = getattr(saved[1], "py_func", saved[1])  # the Python function, also after build()
     try:
         _Count.n = 0
         x = [_Count(0.1 * (j + 1)) for j in range(NX)]
@@ -479,6 +480,6 @@ def flops_per_agent_step(n_agents: int = 6) -> int:
         sincos(_Count(0.3))
         leader = (_Count.n + 5) / n_agents  # its sin/cos, the phase and four products
     finally:
-        glb["np"] = saved
+        glb["np"], glb["sincos"] = saved
     rk = 4 * NX  # x_stage = x + a k (2), acc += b k (2), per state
     return round(4 * (per_agent + rk + leader))
