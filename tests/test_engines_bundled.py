@@ -58,7 +58,7 @@ def test_engines_agree_on_bundled_scenario(name: str) -> None:
     loaded = load_scenario(name)
     covered = {c.label for c in loaded.cases if _covered_by_golden(name, c.label, c.spec)}
     runs = [r for r in all_runs(loaded) if r.case not in covered]  # the rest: tests/test_golden.py
-    if any(r.problem.has_network for r in runs):
+    if any(r.problem.has_network or r.problem.has_onboard for r in runs):  # the numpy reference is slow there: a diagonal
         schemes = sorted({r.scheme for r in runs}, key=[r.scheme for r in runs].index)
         cases = sorted({r.case for r in runs}, key=[r.case for r in runs].index)
         runs = [r for r in runs if cases.index(r.case) % len(schemes) == schemes.index(r.scheme) % len(cases)]

@@ -21,7 +21,8 @@ def test_bundled_names() -> None:
     names = bundled_names()
     assert "thesis/3.7.1" in names and "thesis/3.7.2" in names
     assert len(names) == len(set(names)) >= 8
-    assert all(n.startswith(("thesis/", "examples/", "comm/")) for n in names)
+    assert all(n.startswith(("thesis/", "examples/", "comm/", "env/")) for n in names)
+    assert "env/current" in names
     assert "examples/single-auv-ftc" in names
 
 
