@@ -30,22 +30,22 @@ the normalised innovation squared ``y^T S^-1 y`` the caller gates on.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from shoal.models.fossen3 import DOF
+from shoal.models.ops import pi
 
 #: Dimension of the navigation state: the pose and the body velocity of the vehicle model.
 NX = 2 * DOF
 #: Index of each state: earth position (x, y), heading, body velocity (u, v), yaw rate.
 I_X, I_Y, I_PSI, I_U, I_V, I_R = range(NX)
 
-_TWO_PI = 2.0 * math.pi
+_TWO_PI = 2.0 * pi
 
 
 def wrap(a: Any) -> Any:
     """An angle wrapped to [-pi, pi)."""
-    return (a + math.pi) % _TWO_PI - math.pi
+    return (a + pi) % _TWO_PI - pi
 
 
 def transition_entries(dt: Any, c: Any, s: Any, u: Any, v: Any) -> tuple[Any, Any, Any, Any, Any, Any, Any]:

@@ -9,6 +9,8 @@ network's counter-based draws, :func:`shoal.models.link.unit_draw`).
 
 from __future__ import annotations
 
+from math import pi
+
 from numpy import float64, floor, maximum, minimum, rint, sqrt, uint64
 
-__all__ = ["float64", "floor", "maximum", "minimum", "rint", "sqrt", "uint64"]
+__all__ = ["float64", "floor", "maximum", "minimum", "pi", "rint", "sqrt", "uint64"]
