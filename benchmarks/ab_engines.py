@@ -64,8 +64,8 @@ probs = [fleet_problem(6, 1.0, seed=k) for k in range(8)]
 t = time.process_time()
 simulate_batch(probs, rk4(0.01), 100, 1e6, n_threads=1)
 out = {{"cold_compile_cpu_s": time.process_time() - t}}
-from shoal.sim import simd_kernel
-for name, d in (("many", simd_kernel._KERNEL), ("chunk", simd_kernel._k_chunk)):
+from shoal.sim.engines import simd
+for name, d in (("many", simd._KERNEL), ("chunk", simd._k_chunk)):
     timers = next(iter(d.overloads.values())).metadata.get("timers", {{}})
     out.update({{f"{{name}}_{{k}}_s": v for k, v in timers.items()}})
 print("RESULT" + json.dumps(out))

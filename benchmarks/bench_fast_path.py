@@ -1,4 +1,4 @@
-"""Wall time of the numpy path vs the numba fast path (shoal.sim.fast).
+"""Wall time of the numpy path vs the numba fast path (shoal.sim.engines.scalar).
 
 Scenario: 6 agents, semi-decentralized consensus DSC (``semi_desired``) on the
 Fig. 3.2 ring, thesis 3.7 gains and uncertainty, leader
@@ -26,7 +26,7 @@ from shoal.formation.offsets import thesis_formation
 from shoal.formation.reference import Reference
 from shoal.graphs.thesis import fig_3_2
 from shoal.sim import FleetPlant, FleetProblem, rk4, simulate
-from shoal.sim.fast import simulate_fast, supports
+from shoal.sim.engines.scalar import simulate_fast, supports
 from shoal.vehicles import FleetModel, ThesisUncertainty, get_vehicle
 
 FIELDS = ("t", "eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader")

@@ -1,6 +1,6 @@
 """An independent numba kernel of a closed loop comparable to shoal's, as a yardstick for its SIMD kernel.
 
-Written apart from :mod:`shoal.sim.simd_kernel` (none of its code, layout or helpers): a
+Written apart from :mod:`shoal.sim.engines.simd` (none of its code, layout or helpers): a
 straightforward struct-of-arrays loop, ``X[field, agent, problem]``, over problems x agents,
 classical rk4, the inner loop over problems (contiguous, so LLVM vectorises it).  Per agent
 and rk4 stage:

@@ -39,7 +39,7 @@ from shoal.vehicles import FleetModel, ThesisUncertainty, get_vehicle
 REF = Reference.from_text("15*sin(t/8)", "t/3", "pi/6")
 #: hand count of the floating-point operations the SIMD kernel executes for one agent-step (rk4,
 #: semi-decentralized consensus DSC, vector norm, analytic z1d_ddot, Fig. 3.2 graph: 2 off-diagonal
-#: neighbours per agent; add/mul/sqrt/div 1, FMA 2), from shoal/sim/simd_kernel.py, per stage:
+#: neighbours per agent; add/mul/sqrt/div 1, FMA 2), from shoal/sim/engines/simd.py, per stage:
 #: disagreement start 12 + neighbour sums 2 x 6 x 2 + rate, norm and e-dot start 38 + z1d_ddot 24 +
 #: two sin/cos 79 + DSC law 51 + plant and rk4 stage sums 70 = 298; x 4 stages + end of step 3 = 1195.
 #: (The plant's M^-1 (tau - C nu - D nu) is the law's [ab0, ab1, u2] exactly when controller and
@@ -89,7 +89,10 @@ def _batch_rate(probs: list[FleetProblem], steps: int, n: int, threads: int, new
 
 def bench_throughput(quick: bool) -> None:
     print("\n(a) agent-steps/s against B*N, semi-decentralized DSC, rk4 dt=0.01, record only start/end, best of 3")
-    print("    old = per-problem scalar kernel (shoal.sim.fast, throughput=False); new = SIMD kernel (shoal.sim.throughput);")
+    print(
+        "    old = per-problem scalar kernel (shoal.sim.engines.scalar, throughput=False);"
+        " new = SIMD kernel (shoal.sim.engines.simd_driver);"
+    )
     print("    wall = whole simulate_batch call, kernel = compiled call only")
     print(f"{'N':>5} {'B':>6} {'B*N':>7} {'steps':>6} {'old 1T':>8} {'new 1T':>8} {'new 2T':>8} {'2T/1T':>6}"
           f"  {'new kernel 1T / 2T':>20} {'new/old':>8}")  # fmt: skip

@@ -15,7 +15,8 @@ from shoal.formation.offsets import thesis_formation
 from shoal.formation.reference import Reference
 from shoal.graphs import from_edges, ring
 from shoal.graphs.thesis import fig_3_2
-from shoal.sim import FleetPlant, FleetProblem, Result, fast, rk4, simulate
+from shoal.sim import FleetPlant, FleetProblem, Result, rk4, simulate
+from shoal.sim.engines import scalar
 from shoal.vehicles import ExpressionUncertainty, FleetModel, ThesisUncertainty, get_vehicle
 
 pytest.importorskip("numba")
@@ -154,7 +155,7 @@ def test_csr_equals_dense() -> None:
     for a, b in zip(dense, csr, strict=True):
         assert_equal(a, b)
     assert_same(simulate(probs[0], integrator=rk4(0.01), record_every=4, engine="numpy"), csr[0])
-    assert_equal(csr[0], fast.simulate_fast(probs[0], rk4(0.01), 4, 1e6, storage="csr"))  # type: ignore[arg-type]
+    assert_equal(csr[0], scalar.simulate_fast(probs[0], rk4(0.01), 4, 1e6, storage="csr"))  # type: ignore[arg-type]
 
 
 def test_sparse_smoke_n200() -> None:
@@ -170,7 +171,7 @@ def test_sparse_smoke_n200() -> None:
     assert res.status == "ok"
     assert res.eta.shape == (6, n, 3)
     assert np.all(np.isfinite(res.tau))
-    assert_equal(res, fast.simulate_fast(prob, rk4(0.01), 10, 1e6, storage="dense"))  # type: ignore[arg-type]
+    assert_equal(res, scalar.simulate_fast(prob, rk4(0.01), 10, 1e6, storage="dense"))  # type: ignore[arg-type]
     (simd,) = simulate_batch([prob], rk4(0.01), record_every=10)  # default: the SIMD kernel, agents in lanes
     assert_same(res, simd)
 
@@ -190,8 +191,8 @@ def test_recording_preallocates_only_recorded_samples() -> None:
     prob = make(seed=0, t_final=2.0)
     (res,) = simulate_batch([prob], rk4(0.01), record_every=50, throughput=False)
     assert res.t.tolist() == pytest.approx([0.0, 0.5, 1.0, 1.5, 2.0])
-    assert fast._n_records(200, 50) == 6
-    single = fast.simulate_fast(prob, rk4(0.01), 50, 1e6)
+    assert scalar._n_records(200, 50) == 6
+    single = scalar.simulate_fast(prob, rk4(0.01), 50, 1e6)
     assert single is not None
     assert_equal(res, single)
 

@@ -8,7 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from shoal.sim.build_once import BuildOnce
+from shoal.sim.engines.build_once import BuildOnce
 
 
 def test_concurrent_first_calls_build_once_and_share_the_value() -> None:
@@ -45,16 +45,16 @@ def test_a_failed_build_is_retried() -> None:
 
 def test_the_scalar_and_batch_kernels_from_several_threads_are_one_object_each() -> None:
     pytest.importorskip("numba")
-    from shoal.sim import fast
+    from shoal.sim.engines import scalar
 
     barrier = threading.Barrier(4)
 
     def get(k: int) -> object:
         barrier.wait()
-        return fast._build_kernel() if k % 2 == 0 else fast._build_batch_kernel()
+        return scalar._build_kernel() if k % 2 == 0 else scalar._build_batch_kernel()
 
     with ThreadPoolExecutor(max_workers=4) as pool:
         got = list(pool.map(get, range(4)))
-    assert got[0] is got[2] is fast._build_kernel()
-    assert got[1] is got[3] is fast._build_batch_kernel()
-    assert got[0] is fast._k_run  # the module's names are the compiled dispatchers
+    assert got[0] is got[2] is scalar._build_kernel()
+    assert got[1] is got[3] is scalar._build_batch_kernel()
+    assert got[0] is scalar._k_run  # the module's names are the compiled dispatchers

@@ -7,7 +7,8 @@ import importlib
 import pytest
 
 from shoal.scenarios.loader import bundled_names, load_scenario
-from shoal.sim import cold_start, fast, simulate, throughput
+from shoal.sim import cold_start, simulate
+from shoal.sim.engines import scalar, simd_driver
 from shoal.study.runner import all_runs
 
 simulate_module = importlib.import_module("shoal.sim.simulate")  # the module, not the function of that name
@@ -28,8 +29,8 @@ def _engine_used(run: object, monkeypatch: pytest.MonkeyPatch) -> str | None:
 
         return f
 
-    monkeypatch.setattr(throughput, "simulate_many", raiser("simd"))
-    monkeypatch.setattr(fast, "simulate_fast", raiser("scalar"))
+    monkeypatch.setattr(simd_driver, "simulate_many", raiser("simd"))
+    monkeypatch.setattr(scalar, "simulate_fast", raiser("scalar"))
     monkeypatch.setattr(simulate_module, "_simulate_fixed", raiser("numpy"))
     monkeypatch.setattr(simulate_module, "_simulate_adaptive", raiser("numpy"))
     try:
@@ -48,9 +49,9 @@ def test_planned_kernel_is_the_one_simulate_uses(name: str, monkeypatch: pytest.
 
 
 def test_the_cache_check_compiles_nothing() -> None:
-    before = dict(fast._build_kernel().overloads)
+    before = dict(scalar._build_kernel().overloads)
     assert isinstance(cold_start.is_cached("scalar"), bool)
-    assert dict(fast._build_kernel().overloads) == before
+    assert dict(scalar._build_kernel().overloads) == before
 
 
 def test_the_notice_names_the_cold_kernels(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -29,7 +29,7 @@ from shoal.study.runner import all_runs
 
 pytest.importorskip("numba")
 
-from shoal.sim import fast, throughput
+from shoal.sim.engines import scalar, simd_driver
 
 FIELDS = ("t", "eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader")
 
@@ -71,9 +71,9 @@ def test_engines_agree_on_bundled_scenario(name: str) -> None:
         ref = simulate(p, integrator=run.integrator, record_every=10, divergence_threshold=run.divergence_threshold,
                        engine="numpy")  # fmt: skip
         engines = []
-        if fast.unsupported_reason(p, run.integrator) is None:
+        if scalar.unsupported_reason(p, run.integrator) is None:
             engines.append("numba")
-        if throughput.unsupported_reason_many([p], run.integrator) is None:
+        if simd_driver.unsupported_reason_many([p], run.integrator) is None:
             engines.append("simd")
         for engine in engines:
             got = simulate(p, integrator=run.integrator, record_every=10, divergence_threshold=run.divergence_threshold,

@@ -1,4 +1,4 @@
-"""The compiled fast path (shoal.sim.fast) reproduces the numpy fixed-step path.
+"""The compiled fast path (shoal.sim.engines.scalar) reproduces the numpy fixed-step path.
 
 Both paths do the same arithmetic up to the order of a few operations, so
 every recorded array must agree to ~1e-9 relative; status, divergence time,
@@ -26,7 +26,8 @@ from shoal.formation.reference import Reference
 from shoal.graphs import complete, leader_only, ring
 from shoal.graphs.thesis import fig_3_2
 from shoal.math.expr import Expression
-from shoal.sim import Adaptive, ExplicitRK, FleetPlant, FleetProblem, Result, euler, fast, heun, rk4, simulate
+from shoal.sim import Adaptive, ExplicitRK, FleetPlant, FleetProblem, Result, euler, heun, rk4, simulate
+from shoal.sim.engines import scalar
 from shoal.vehicles import ExpressionUncertainty, FleetModel, NoUncertainty, ThesisUncertainty, get_vehicle
 
 pytest.importorskip("numba")
@@ -150,9 +151,9 @@ def assert_same(ref: Result, got: Result | None) -> None:
 
 def check(prob: FleetProblem, integrator: ExplicitRK | None = None, record_every: int = 1, threshold: float = 1e6) -> Result:
     integ = rk4(0.01) if integrator is None else integrator
-    assert fast.supports(prob, integ)
+    assert scalar.supports(prob, integ)
     ref = simulate(prob, integrator=integ, record_every=record_every, divergence_threshold=threshold)
-    got = fast.simulate_fast(prob, integ, record_every, threshold)
+    got = scalar.simulate_fast(prob, integ, record_every, threshold)
     assert_same(ref, got)
     assert got is not None
     return got
@@ -309,12 +310,12 @@ def test_divergence_model_dependent() -> None:
 def test_unsupported_expression_uncertainty() -> None:
     unc = ExpressionUncertainty.from_text(["0.1*sin(psi)", "0", "0"], ["0.1", "0", "0"])
     prob = problem(consensus(), uncertainty=unc)
-    assert not fast.supports(prob)
-    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
-    assert not fast.supports(problem(consensus(bound=unc)))
-    reason = fast.unsupported_reason(prob)
+    assert not scalar.supports(prob)
+    assert scalar.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+    assert not scalar.supports(problem(consensus(bound=unc)))
+    reason = scalar.unsupported_reason(prob)
     assert reason is not None and "ExpressionUncertainty" in reason
-    assert fast.unsupported_reason(problem(consensus())) is None
+    assert scalar.unsupported_reason(problem(consensus())) is None
 
 
 def test_unsupported_controller_subclass() -> None:
@@ -324,16 +325,16 @@ def test_unsupported_controller_subclass() -> None:
 
     beta, alpha = thesis_formation(N).polar()
     prob = problem(Tweaked(FLEET, GAINS, ThesisUncertainty(), beta, alpha))
-    assert not fast.supports(prob)
-    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
-    assert "Tweaked" in str(fast.unsupported_reason(prob))
+    assert not scalar.supports(prob)
+    assert scalar.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+    assert "Tweaked" in str(scalar.unsupported_reason(prob))
 
 
 def test_unsupported_integrator() -> None:
     prob = problem(consensus())
-    assert fast.supports(prob)
-    assert not fast.supports(prob, Adaptive())
-    assert fast.simulate_fast(prob, Adaptive(), 1, 1e6) is None  # type: ignore[arg-type]
+    assert scalar.supports(prob)
+    assert not scalar.supports(prob, Adaptive())
+    assert scalar.simulate_fast(prob, Adaptive(), 1, 1e6) is None  # type: ignore[arg-type]
 
 
 class _HalfThrust:
@@ -353,30 +354,30 @@ def test_unsupported_actuator() -> None:
     if "actuator" not in {f.name for f in dataclasses.fields(FleetProblem)}:
         pytest.skip("FleetProblem has no actuator field in this version")
     prob = dataclasses.replace(problem(consensus()), actuator=_HalfThrust())
-    assert not fast.supports(prob)
-    assert "actuator" in str(fast.unsupported_reason(prob))
-    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+    assert not scalar.supports(prob)
+    assert "actuator" in str(scalar.unsupported_reason(prob))
+    assert scalar.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
 
 
 def test_without_numba(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(fast, "numba_available", lambda: False)
+    monkeypatch.setattr(scalar, "numba_available", lambda: False)
     prob = problem(consensus())
-    assert not fast.supports(prob)
-    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
-    assert "numba" in str(fast.unsupported_reason(prob))
+    assert not scalar.supports(prob)
+    assert scalar.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+    assert "numba" in str(scalar.unsupported_reason(prob))
 
 
 def test_same_errors() -> None:
     prob = problem(consensus(), t_final=0.001)
     with pytest.raises(SimulationError):
-        fast.simulate_fast(prob, rk4(0.01), 1, 1e6)
+        scalar.simulate_fast(prob, rk4(0.01), 1, 1e6)
     with pytest.raises(SimulationError):
-        fast.simulate_fast(problem(consensus()), rk4(0.01), 0, 1e6)
+        scalar.simulate_fast(problem(consensus()), rk4(0.01), 0, 1e6)
 
 
 def test_import_is_lazy() -> None:
-    src = Path(fast.__file__).resolve().parents[2]
-    code = "import sys, shoal.sim.fast; assert 'numba' not in sys.modules, 'numba imported eagerly'"
+    src = Path(scalar.__file__).resolve().parents[3]
+    code = "import sys, shoal.sim.engines.scalar; assert 'numba' not in sys.modules, 'numba imported eagerly'"
     subprocess.run([sys.executable, "-c", code], check=True, env={"PYTHONPATH": str(src)})
 
 
@@ -390,7 +391,7 @@ def test_ring_sizes() -> None:
         rng = np.random.default_rng(n)
         prob = FleetProblem(FleetPlant(fl, ThesisUncertainty()), ctrl, REF, rng.normal(size=(n, 3)), np.zeros((n, 3)), 2.0, sig)
         ref = simulate(prob, integrator=rk4(0.01))
-        assert_same(ref, fast.simulate_fast(prob, rk4(0.01), 1, 1e6))
+        assert_same(ref, scalar.simulate_fast(prob, rk4(0.01), 1, 1e6))
 
 
 # ---------------------------------------------------------------- faults: actuator stage, FDI, fault-tolerant DSC
@@ -411,7 +412,7 @@ def with_faults(
 def check_engines(prob: FleetProblem, integrator: ExplicitRK | None = None, record_every: int = 1) -> Result:
     """engine='numba' against engine='numpy' through simulate()."""
     integ = rk4(0.01) if integrator is None else integrator
-    assert fast.unsupported_reason(prob, integ) is None
+    assert scalar.unsupported_reason(prob, integ) is None
     ref = simulate(prob, integrator=integ, record_every=record_every, engine="numpy")
     got = simulate(prob, integrator=integ, record_every=record_every, engine="numba")
     assert_same(ref, got)
@@ -574,7 +575,7 @@ def test_scenario_toml_faults() -> None:
 def test_auto_engine_runs_faults_compiled(monkeypatch: pytest.MonkeyPatch) -> None:
     sim_mod = sys.modules["shoal.sim.simulate"]  # the module (shoal.sim.simulate is also the function)
     calls: list[object] = []
-    real = fast.simulate_fast
+    real = scalar.simulate_fast
 
     def spy(*args: object) -> Result | None:
         res = real(*args)  # type: ignore[arg-type]
@@ -582,7 +583,7 @@ def test_auto_engine_runs_faults_compiled(monkeypatch: pytest.MonkeyPatch) -> No
         return res
 
     monkeypatch.setattr(sim_mod, "AUTO_FAST_MIN_AGENT_STEPS", 0)
-    monkeypatch.setattr(fast, "simulate_fast", spy)
+    monkeypatch.setattr(scalar, "simulate_fast", spy)
     prob = with_faults(problem(ftc(consensus(), REPORTS), t_final=2.0), *FAULTS)
     got = simulate(prob, integrator=rk4(0.01))
     assert len(calls) == 1 and calls[0] is got
@@ -593,24 +594,24 @@ def test_unsupported_faults() -> None:
     base = problem(consensus(), t_final=1.0)
     varying = ActuatorFault(1, (0,), "loe", 0.5, effectiveness=Expression("1 - 0.1*t"))
     prob = with_faults(base, varying)
-    reason = fast.unsupported_reason(prob)
+    reason = scalar.unsupported_reason(prob)
     assert reason is not None and "effectiveness" in reason
-    assert fast.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
+    assert scalar.simulate_fast(prob, rk4(0.01), 1, 1e6) is None
     with pytest.raises(SimulationError):
         simulate(prob, engine="numba")
     assert simulate(prob, integrator=rk4(0.01)).status == "ok"  # auto falls back to numpy
 
     md = dataclasses.replace(base, controller=ftc(model_dependent(), REPORTS))
-    assert "ModelDependentTracking" in str(fast.unsupported_reason(md))
+    assert "ModelDependentTracking" in str(scalar.unsupported_reason(md))
 
     @dataclasses.dataclass(frozen=True)
     class MyFTC(FaultTolerantDSC):
         pass
 
     sub = dataclasses.replace(base, controller=MyFTC(consensus(), FDIModel(N, REPORTS)))
-    assert "MyFTC" in str(fast.unsupported_reason(sub))
+    assert "MyFTC" in str(scalar.unsupported_reason(sub))
     # the actuator stage alone is supported with every controller, the model-dependent one included
-    assert fast.unsupported_reason(with_faults(problem(model_dependent(), t_final=1.0), *FAULTS)) is None
+    assert scalar.unsupported_reason(with_faults(problem(model_dependent(), t_final=1.0), *FAULTS)) is None
 
 
 def test_model_dependent_under_faults() -> None:
@@ -618,7 +619,7 @@ def test_model_dependent_under_faults() -> None:
 
 
 def test_sumsq_matches_numpy_pairwise() -> None:
-    kernel_sumsq = fast._k_sumsq
+    kernel_sumsq = scalar._k_sumsq
     rng = np.random.default_rng(7)
     for n in (1, 2, 3, 5, 6, 11, 42, 43, 44, 90, 200):
         a = rng.normal(size=(n, 3))

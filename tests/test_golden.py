@@ -36,11 +36,11 @@ def _scenarios() -> list[str]:
 
 
 def _unsupported(problem: Any, integrator: Any, engine: str) -> str | None:
-    from shoal.sim import fast, throughput
+    from shoal.sim.engines import scalar, simd_driver
 
     if engine == "numba":
-        return fast.unsupported_reason(problem, integrator)
-    return throughput.unsupported_reason_many([problem], integrator)
+        return scalar.unsupported_reason(problem, integrator)
+    return simd_driver.unsupported_reason_many([problem], integrator)
 
 
 def _compare(name: str, engines: tuple[str, ...]) -> int:

@@ -63,7 +63,7 @@ def _probe() -> None:  # a function whose numba cache location is this file's __
 
 def test_kernel_cache_dropped_when_the_models_change(tmp_path: Path) -> None:
     pytest.importorskip("numba")
-    from shoal.sim import kernel_cache
+    from shoal.sim.engines import kernel_cache
 
     stamp = kernel_cache._stamp_path(_probe)
     cache_dir = stamp.parent

@@ -15,8 +15,8 @@ from shoal.study.runner import all_runs
 
 pytest.importorskip("numba")
 
-from shoal.sim import blocks, fast
 from shoal.sim.batch import simulate_batch
+from shoal.sim.engines import blocks, scalar
 
 FIELDS = ("t", "eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader")
 A = "acoustic"
@@ -114,7 +114,7 @@ def test_numba_runs_the_network_as_numpy_does(variant: str) -> None:
     for scheme in schemes:
         run = runs[scheme]
         p = dataclasses.replace(run.problem, t_final=2.5, network=net)  # type: ignore[attr-defined]
-        assert fast.unsupported_reason(p, run.integrator) is None  # type: ignore[attr-defined]
+        assert scalar.unsupported_reason(p, run.integrator) is None  # type: ignore[attr-defined]
         ref = simulate(p, integrator=run.integrator, record_every=5, engine="numpy")  # type: ignore[attr-defined]
         got = simulate(p, integrator=run.integrator, record_every=5, engine="numba")  # type: ignore[attr-defined]
         assert_agree(ref, got, f"{variant} / {scheme}")

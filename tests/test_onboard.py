@@ -489,18 +489,18 @@ def test_the_scalar_kernel_runs_the_computed_fdi_and_its_recovery_as_the_numpy_e
 def test_auto_runs_the_on_board_blocks_compiled_and_an_expression_current_in_numpy() -> None:
     pytest.importorskip("numba")
     from shoal.scenarios.build import build_runs
-    from shoal.sim import fast
     from shoal.sim.cold_start import planned_kernel
+    from shoal.sim.engines import scalar
 
     on = build_runs(_spec(_KERNEL_CASES["sensors-gauss-markov-known"].format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
-    assert fast.unsupported_reason(on.problem, on.integrator) is None
+    assert scalar.unsupported_reason(on.problem, on.integrator) is None
     assert planned_kernel(on.problem, on.integrator) == "scalar"
     fdi = build_runs(_spec(_QUIET.format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
     assert planned_kernel(fdi.problem, fdi.integrator) == "scalar"
     text = _NO_SENSORS + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
     expr = build_runs(_spec(text.format(t_final=1e4)), "test")[0]  # type: ignore[arg-type]
-    assert "ExpressionCurrent" in str(fast.unsupported_reason(expr.problem, expr.integrator))
-    from shoal.sim.onboard_kernel import unsupported_reason
+    assert "ExpressionCurrent" in str(scalar.unsupported_reason(expr.problem, expr.integrator))
+    from shoal.sim.engines.scalar_onboard import unsupported_reason
 
     assert on.problem.onboard is not None
     assert "communication network" in str(unsupported_reason(on.problem.onboard, has_network=True))

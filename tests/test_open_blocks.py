@@ -1,6 +1,6 @@
 """Open-world compiled engine: controllers defined HERE, written to the block contract, run compiled.
 
-The engine is not edited for them: :mod:`shoal.sim.codegen` generates a kernel module per
+The engine is not edited for them: :mod:`shoal.sim.engines.codegen` generates a kernel module per
 block.  Each compiled run must agree with the numpy engine running the same ``step``; a
 second process must import the same generated module and load numba's cached code; a bad
 block gives one clear error naming it.
@@ -30,7 +30,8 @@ from shoal.graphs import ring
 from shoal.graphs.graph import CommGraph
 from shoal.models import dsc, fossen3
 from shoal.models.fossen3 import Fossen3
-from shoal.sim import FleetPlant, FleetProblem, Result, codegen, rk4, simulate
+from shoal.sim import FleetPlant, FleetProblem, Result, rk4, simulate
+from shoal.sim.engines import codegen
 from shoal.vehicles import FleetModel, ThesisUncertainty, get_vehicle
 
 pytest.importorskip("numba")
@@ -216,7 +217,7 @@ def test_block_with_actuator_faults_equals_numpy() -> None:
 
 
 def test_auto_uses_the_generated_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
-    from shoal.sim import blocks
+    from shoal.sim.engines import blocks
 
     calls: list[str] = []
     orig = blocks.simulate_block
@@ -232,7 +233,8 @@ def test_auto_uses_the_generated_kernel(monkeypatch: pytest.MonkeyPatch) -> None
 
 _CHILD = """
 import importlib, json, sys
-from shoal.sim import codegen, rk4, simulate
+from shoal.sim import rk4, simulate
+from shoal.sim.engines import codegen
 t = importlib.import_module(sys.argv[1])  # this test module, under the name pytest gave it
 spec = t.PDTracking(t.FLEET, t.SIGMA).kernel_spec()
 kernel, path, created = codegen.load_kernel(spec)

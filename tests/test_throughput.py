@@ -1,4 +1,4 @@
-"""The SIMD throughput kernel (shoal.sim.throughput) reproduces the numpy reference to 1e-9."""
+"""The SIMD throughput kernel (shoal.sim.engines.simd_driver) reproduces the numpy reference to 1e-9."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from shoal.vehicles import FleetModel, NoUncertainty, ThesisUncertainty, get_veh
 
 pytest.importorskip("numba")
 
-from shoal.sim import throughput as tp
 from shoal.sim.batch import simulate_batch
+from shoal.sim.engines import simd_driver as tp
 
 RTOL = ATOL = 1e-9
 REF = Reference.from_text("15*sin(t/8)", "t/3", "pi/6")
@@ -210,13 +210,13 @@ def _run_layout(
     problems: list[FleetProblem], layout: str, record_every: int = 1, chunk: int | None = None, threshold: float = 1e6
 ) -> list[Result]:
     """simulate_many with a forced layout (the public entry point picks it by group size)."""
-    from shoal.sim import fast
+    from shoal.sim.engines import scalar
 
     tp._build()
     results: list[Result | None] = [None] * len(problems)
     integ = rk4(0.01)
     timings = {"prepare": 0.0, "kernel": 0.0, "results": 0.0}
-    _, n_steps = fast._steps(problems[0], integ, record_every)
+    _, n_steps = scalar._steps(problems[0], integ, record_every)
     key = tp._group_key(problems[0], n_steps)
     assert tp._run_group(tp._build(), problems, key, list(range(len(problems))), integ, record_every, threshold, chunk,
                          results, timings, layout=layout)  # fmt: skip

@@ -9,7 +9,7 @@ A controller that also implements :class:`CompiledBlock` (a ``kernel_spec()``
 returning a :class:`KernelSpec`: a per-agent ``step`` function, its frozen
 parameters, its number of states and its neighbour message :class:`Channel` s)
 runs in the compiled scalar engine without the engine knowing its type
-(:mod:`shoal.sim.blocks`); :func:`evaluate_block` is the same law on numpy arrays.
+(:mod:`shoal.sim.engines.blocks`); :func:`evaluate_block` is the same law on numpy arrays.
 See docs/blocks.md.
 """
 

@@ -12,7 +12,7 @@ current's own rate of change is dropped: quasi-static, :mod:`shoal.environment.r
 One definition for every engine: the numpy engine calls these with component arrays
 (:meth:`shoal.sim.plant.FleetPlant.derivatives_in_current`,
 :meth:`shoal.sim.onboard.OnboardRun.command`), the scalar kernel
-(:mod:`shoal.sim.onboard_kernel`) with the numbers of one agent.
+(:mod:`shoal.sim.engines.scalar_onboard`) with the numbers of one agent.
 """
 
 from __future__ import annotations

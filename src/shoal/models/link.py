@@ -3,7 +3,7 @@
 Every function takes scalars or arrays of the same shape (one entry per link, or per
 link and component) and returns the same: the numpy engine
 (:class:`shoal.network.channel.Network`) calls them on arrays over the links, the
-compiled kernel (:mod:`shoal.sim.network_kernel`) on the scalars of one link, inlined
+compiled kernel (:mod:`shoal.sim.engines.scalar_network`) on the scalars of one link, inlined
 (:mod:`shoal.models.compiled`).  The engines keep only what is theirs: the ring buffers,
 which links and slots a call visits, and the choice between the branches below (masks
 in numpy, ``if`` in the kernel).  Arguments documented as scalars (a sample count, the

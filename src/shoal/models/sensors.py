@@ -2,7 +2,7 @@
 
 Each function maps the true value and this step's standard normal draws to a
 measurement; which measurements arrive (fix schedule, dropouts, bottom lock) is logic
-the engines keep (:func:`shoal.sensing.sensors.sense`, :mod:`shoal.sim.onboard_kernel`).
+the engines keep (:func:`shoal.sensing.sensors.sense`, :mod:`shoal.sim.engines.scalar_onboard`).
 Used on arrays over agents by the numpy engine and inlined on numbers by the scalar kernel.
 """
 

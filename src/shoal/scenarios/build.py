@@ -34,7 +34,7 @@ from shoal.scenarios.onboard_section import estimator_spec, onboard_params
 from shoal.scenarios.preflight import check_lock_onsets, check_steps, check_time_expressions, check_uncertainty
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.scenarios.validation import validation_to_error
-from shoal.sim import onboard_kernel
+from shoal.sim.engines import scalar_onboard
 from shoal.sim.integrators import Integrator, make_integrator
 from shoal.sim.onboard import OnboardParams
 from shoal.sim.plant import FleetPlant
@@ -448,7 +448,7 @@ def build_onboard(spec: ScenarioSpec, n: int, source: str) -> OnboardParams | No
             source=source,
             key="simulation.engine",
         )
-    why = onboard_kernel.unsupported_reason(onboard, has_network=False)
+    why = scalar_onboard.unsupported_reason(onboard, has_network=False)
     if spec.simulation.engine == "numba" and why is not None:
         raise ScenarioError(f"engine 'numba' cannot run this scenario: {why}; use engine = 'auto' or 'numpy'",
                             source=source, key="simulation.engine")  # fmt: skip

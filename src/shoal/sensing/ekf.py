@@ -25,7 +25,7 @@ value ``y^T S^-1 y`` exceeds the chi-square quantile of its dimension is rejecte
 
 The arithmetic is written once, componentwise, in :mod:`shoal.models.navigation`: this module
 calls it on arrays over agents (agent axis moved last), the scalar kernel of
-:mod:`shoal.sim.onboard_kernel` inlines it per agent; the gate and the trigonometry stay here.
+:mod:`shoal.sim.engines.scalar_onboard` inlines it per agent; the gate and the trigonometry stay here.
 """
 
 from __future__ import annotations

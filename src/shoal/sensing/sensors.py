@@ -6,7 +6,7 @@ measurements do not depend on how many vehicles the fleet has or on the engine; 
 function only reads its row of draws.
 
 Models (agent axis first; ``k`` is the step index, ``dt`` the step; the arithmetic is that of
-:mod:`shoal.models.sensors`, shared with the scalar kernel of :mod:`shoal.sim.onboard_kernel`):
+:mod:`shoal.models.sensors`, shared with the scalar kernel of :mod:`shoal.sim.engines.scalar_onboard`):
 
 * position fix, due when ``k % period == 0``: ``z = [x, y] + sigma n``; with probability
   ``outlier_probability`` an extra ``outlier_sigma n'`` error; with probability

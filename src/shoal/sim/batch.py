@@ -1,13 +1,13 @@
 """Compiled batched engine: many problems of one structure in one parallel numba call.
 
 :func:`simulate_batch` translates every problem with the same code as the
-single-problem fast path (:mod:`shoal.sim.fast`), stacks the per-problem
+single-problem fast path (:mod:`shoal.sim.engines.scalar`), stacks the per-problem
 arrays (initial states, controller and plant parameters, gains, graph
 weights, pinning, FDI reports, actuator faults, uncertainty scales) along a
-leading batch axis, and runs the sequential kernel ``fast._k_run`` on every
+leading batch axis, and runs the sequential kernel ``scalar._k_run`` on every
 slice inside one ``numba.njit(parallel=True)`` loop (``prange`` over the
 batch).  Each problem therefore gives exactly the result
-:func:`shoal.sim.fast.simulate_fast` gives for it, which equals the numpy
+:func:`shoal.sim.engines.scalar.simulate_fast` gives for it, which equals the numpy
 reference path to round-off.
 
 Problems are *grouped by structure*: the stacked arrays need the same number
@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from shoal.errors import SimulationError
-from shoal.sim import fast, throughput
+from shoal.sim.engines import scalar, simd_driver
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
 from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
 from shoal.sim.problem import FleetProblem, check_lock_onsets
@@ -45,8 +45,8 @@ from shoal.sim.simulate import Engine, simulate
 
 __all__ = ["BatchPlan", "plan_batch", "simulate_batch"]
 
-FloatArray = fast.FloatArray
-IntArray = fast.IntArray
+FloatArray = scalar.FloatArray
+IntArray = scalar.IntArray
 
 GroupKey = tuple[int, int, int, float, bool]
 
@@ -86,19 +86,19 @@ def plan_batch(
     integrator: Integrator | None = None,
     record_every: int = 1,
     *,
-    storage: fast.Storage = "auto",
+    storage: scalar.Storage = "auto",
 ) -> BatchPlan:
     """Translate ``problems`` and group them by structure (see :class:`BatchPlan`)."""
     integ = integrator if integrator is not None else rk4(0.01)
     plan = BatchPlan()
     for k, p in enumerate(problems):
-        why = ONBOARD_SCALAR_ONLY if p.has_onboard else fast._static_reason(p, integ)
+        why = ONBOARD_SCALAR_ONLY if p.has_onboard else scalar._static_reason(p, integ)
         if why is None and p.has_network:
             why = NETWORK_PER_RUN
         tr = None
         if why is None:
             try:
-                tr = fast._translate(p)
+                tr = scalar._translate(p)
             except (AttributeError, TypeError, ValueError) as exc:
                 why = f"controller parameters could not be translated: {exc}"
             if tr is None and why is None:
@@ -108,9 +108,9 @@ def plan_batch(
             continue
         assert isinstance(integ, ExplicitRK)
         prm, cf, pf = tr
-        _, n_steps = fast._steps(p, integ, record_every)
+        _, n_steps = scalar._steps(p, integ, record_every)
         n = p.plant.fleet.n_agents
-        graph = fast._graph_arrays(prm.graphs, n, storage)
+        graph = scalar._graph_arrays(prm.graphs, n, storage)
         key: GroupKey = (n, int(prm.n_xc), n_steps, float(p.t0), bool(graph[2].shape[1] > 0))
         plan.groups.setdefault(key, []).append(k)
         plan.items[k] = _Item(k, prm, cf, pf, graph, n_steps)
@@ -138,7 +138,7 @@ def simulate_batch(
     divergence_threshold: float = 1e6,
     n_threads: int | None = None,
     *,
-    storage: fast.Storage = "auto",
+    storage: scalar.Storage = "auto",
     stats: dict[str, float] | None = None,
     throughput: bool = True,
 ) -> list[Result]:
@@ -164,11 +164,11 @@ def simulate_batch(
         the first call's compilation or cache load), ``results`` (building the
         Result objects), ``fallback`` (problems run by ``simulate``) and
         ``throughput`` (the *number* of problems run by the SIMD kernel of
-        :mod:`shoal.sim.throughput`, which is tried first for every group
+        :mod:`shoal.sim.engines.simd_driver`, which is tried first for every group
         unless ``storage="csr"`` asks for the per-problem kernel's CSR storage).
     throughput
         ``False`` skips the SIMD kernel (every group runs the sequential
-        per-problem kernel ``fast._k_run``, bit-identical to ``simulate``).
+        per-problem kernel ``scalar._k_run``, bit-identical to ``simulate``).
 
     Returns
     -------
@@ -181,7 +181,7 @@ def simulate_batch(
         raise SimulationError(f"record_every must be >= 1, got {record_every}")
     if storage not in ("auto", "dense", "csr"):
         raise SimulationError(f"graph storage must be 'auto', 'dense' or 'csr', got {storage!r}")
-    if n_threads is not None and problems and fast.numba_available():
+    if n_threads is not None and problems and scalar.numba_available():
         import numba
 
         top = int(getattr(numba.config, "NUMBA_NUM_THREADS"))  # noqa: B009
@@ -195,7 +195,7 @@ def simulate_batch(
     results: list[Result | None] = [None] * len(problems)
     timings["throughput"] = 0.0
     if throughput and storage != "csr" and problems:
-        # the SIMD kernel of shoal.sim.throughput first, for every problem it supports
+        # the SIMD kernel of shoal.sim.engines.simd_driver first, for every problem it supports
         timings["prepare"] += time.perf_counter() - t_start
         _run_throughput(problems, integ, record_every, divergence_threshold, n_threads, results, timings)
         t_start = time.perf_counter()
@@ -206,7 +206,7 @@ def simulate_batch(
     kernel = None
     if plan.groups:
         try:
-            kernel = fast._build_batch_kernel()
+            kernel = scalar._build_batch_kernel()
         except ImportError:  # numba present but not importable
             for idx in plan.groups.values():
                 for k in idx:
@@ -227,7 +227,7 @@ def simulate_batch(
     t0 = time.perf_counter()
     for k in sorted(plan.fallback):
         # a network runs on the compiled scalar kernel, one run after the other (its state is per run)
-        engine: Engine = "numba" if plan.fallback[k] == NETWORK_PER_RUN and fast.supports(sub[k], integ) else "auto"
+        engine: Engine = "numba" if plan.fallback[k] == NETWORK_PER_RUN and scalar.supports(sub[k], integ) else "auto"
         sub_results[k] = simulate(sub[k], integrator=integ, record_every=record_every, divergence_threshold=divergence_threshold,
                                   engine=engine)  # fmt: skip
     timings["fallback"] += time.perf_counter() - t0
@@ -249,12 +249,12 @@ def _run_throughput(
     results: list[Result | None],
     timings: dict[str, float],
 ) -> None:
-    """Run the problems :mod:`shoal.sim.throughput` supports there (one call; it groups them itself)."""
-    idx = throughput.supported_indices(problems, integ)
+    """Run the problems :mod:`shoal.sim.engines.simd_driver` supports there (one call; it groups them itself)."""
+    idx = simd_driver.supported_indices(problems, integ)
     if not idx:
         return
     st: dict[str, float] = {}
-    out = throughput.simulate_many([problems[k] for k in idx], integ, record_every, divergence_threshold, n_threads,
+    out = simd_driver.simulate_many([problems[k] for k in idx], integ, record_every, divergence_threshold, n_threads,
                                    stats=st, check=False)  # fmt: skip
     if out is None:
         return
@@ -281,23 +281,23 @@ def _run_group(
     t_prep = time.perf_counter()
     n, n_xc, n_steps, t0, _ = key
     h = float(integ.dt)
-    a_tab, b_tab, c, c_sw, left = fast._tableau(integ)
+    a_tab, b_tab, c, c_sw, left = scalar._tableau(integ)
     times = np.asarray(t0 + h * np.arange(n_steps + 1), dtype=np.float64)
     items = [plan.items[k] for k in idx]
 
     # reference samples once per distinct reference object
-    samples, ref_idx = fast._per_distinct_reference(
-        [problems[k] for k in idx], lambda ref: fast._reference_samples(ref, times, c, h)
+    samples, ref_idx = scalar._per_distinct_reference(
+        [problems[k] for k in idx], lambda ref: scalar._reference_samples(ref, times, c, h)
     )
     P, V, A, LP, LV, LA = (np.stack([s[j] for s in samples]) for j in range(6))
 
     X0s, events, snapped_all, keep = [], [], [], []
     for b, k in enumerate(idx):
-        X0 = fast._initial_state(problems[k], n_xc, LP[ref_idx[b], 0], LV[ref_idx[b], 0])
+        X0 = scalar._initial_state(problems[k], n_xc, LP[ref_idx[b], 0], LV[ref_idx[b], 0])
         if X0 is None:
             plan.fallback[k] = "controller initial state has an unexpected shape"
             continue
-        ev, snapped = fast._events(problems[k], h, n_steps)
+        ev, snapped = scalar._events(problems[k], h, n_steps)
         X0s.append(X0)
         events.append(ev)
         snapped_all.append(snapped)
@@ -309,7 +309,7 @@ def _run_group(
     idx = [idx[b] for b in keep]
     ref_idx = np.ascontiguousarray(ref_idx[keep])
     B = len(idx)
-    has_act = any(it.prm.ipar[fast._I_ACT] != 0 for it in items)
+    has_act = any(it.prm.ipar[scalar._I_ACT] != 0 for it in items)
     is_event = np.stack(events) if has_act else np.zeros((B, 1), dtype=np.int64)
 
     def stack(get: Any) -> Any:
@@ -323,12 +323,12 @@ def _run_group(
     lim_lo, lim_hi = stack(lambda it: it.prm.lim_lo), stack(lambda it: it.prm.lim_hi)
     held = stack(lambda it: it.prm.held.copy())
     # fault tables padded with rows that never match an agent (agent -1, LOE, never starting)
-    pad_int = np.zeros(fast._N_FINT, dtype=np.int64)
-    pad_int[fast._FI_AGENT] = -1
+    pad_int = np.zeros(scalar._N_FINT, dtype=np.int64)
+    pad_int[scalar._FI_AGENT] = -1
     nf = max(1, max(it.prm.fint.shape[0] for it in items))
     fint = np.tile(pad_int, (B, nf, 1))
-    ffl = np.zeros((B, nf, fast._N_FFL))
-    ffl[:, :, fast._FF_ONSET] = np.inf
+    ffl = np.zeros((B, nf, scalar._N_FFL))
+    ffl[:, :, scalar._FF_ONSET] = np.inf
     for b, it in enumerate(items):
         m = it.prm.fint.shape[0]
         fint[b, :m] = it.prm.fint
@@ -347,7 +347,7 @@ def _run_group(
         cv[b, :, :m] = it.graph[4]
     X0 = np.ascontiguousarray(np.stack(X0s))
 
-    n_rec = fast._n_records(n_steps, record_every)
+    n_rec = scalar._n_records(n_steps, record_every)
     shape = (B, n_rec, n, 3)
     rec = (*(np.empty(shape) for _ in range(7)), np.empty((B, n_rec)), np.empty((B, n_rec, 3)))
     out_rec = np.zeros(B, dtype=np.int64)
@@ -368,7 +368,7 @@ def _run_group(
 
     t_r = time.perf_counter()
     for b, k in enumerate(idx):
-        results[k] = fast._make_result(
+        results[k] = scalar._make_result(
             problems[k],
             integ,
             record_every,

@@ -1,7 +1,7 @@
 """Which compiled kernels a set of runs needs, and whether numba's disk cache already holds them (the cold-start notice).
 
-The compiled engines (:mod:`shoal.sim.throughput`, the ``"simd"`` kernel, and
-:mod:`shoal.sim.fast`, the ``"scalar"`` one) are compiled by numba on their
+The compiled engines (:mod:`shoal.sim.engines.simd_driver`, the ``"simd"`` kernel, and
+:mod:`shoal.sim.engines.scalar`, the ``"scalar"`` one) are compiled by numba on their
 first call in a new installation (about 30 s each) and loaded from numba's
 on-disk cache afterwards (well under a second).  Commands that are about to
 run use :func:`cold_kernels` to say so before the wait, instead of a progress
@@ -9,7 +9,7 @@ bar that stands still; nothing here prints.
 
 The check is cheap: it reads the cache index of each kernel's dispatcher
 (numba invalidates an index when the kernel's source file changes; the
-fingerprint of :mod:`shoal.sim.kernel_cache` covers the inlined model functions)
+fingerprint of :mod:`shoal.sim.engines.kernel_cache` covers the inlined model functions)
 and looks for an entry compiled for this machine and this code; it compiles nothing.
 It ignores the argument types (each kernel is called with one signature), so
 it can only err towards "cached".
@@ -47,26 +47,26 @@ def planned_kernel(problem: FleetProblem, integrator: Integrator | None = None, 
         if agent_steps < AUTO_FAST_MIN_AGENT_STEPS:
             return None
     if engine in ("auto", "simd"):
-        from shoal.sim import throughput
+        from shoal.sim.engines import simd_driver
 
-        if throughput.unsupported_reason_many([problem], integ) is None:
+        if simd_driver.unsupported_reason_many([problem], integ) is None:
             return "simd"
     if engine in ("auto", "numba"):
-        from shoal.sim import fast
+        from shoal.sim.engines import scalar
 
-        if fast.unsupported_reason(problem, integ) is None:
+        if scalar.unsupported_reason(problem, integ) is None:
             return "scalar"
     return None
 
 
 def _dispatcher(kernel: Kernel) -> Any:
     if kernel == "simd":
-        from shoal.sim import simd_kernel
+        from shoal.sim.engines import simd
 
-        return simd_kernel.build()
-    from shoal.sim import fast
+        return simd.build()
+    from shoal.sim.engines import scalar
 
-    return fast._build_kernel()
+    return scalar._build_kernel()
 
 
 def is_cached(kernel: Kernel) -> bool:
@@ -81,7 +81,7 @@ def is_cached(kernel: Kernel) -> bool:
         return True
     if getattr(disp, "overloads", None):
         return True  # already compiled or loaded in this process
-    from shoal.sim.kernel_cache import stamp_stale
+    from shoal.sim.engines.kernel_cache import stamp_stale
 
     try:
         if stamp_stale(getattr(disp, "py_func", disp)):

@@ -17,7 +17,7 @@ three optional blocks, each off unless the scenario turns it on:
 
 :class:`OnboardRun` is the per-run state the numpy engine drives (explicit, owned by one
 run, never shared).  Every array is vectorised over agents.  The compiled scalar kernel runs
-the same blocks with the same arithmetic and draws (:mod:`shoal.sim.onboard_kernel`).
+the same blocks with the same arithmetic and draws (:mod:`shoal.sim.engines.scalar_onboard`).
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ from shoal.vehicles.uncertainty import UncertaintyModel
 FloatArray = NDArray[np.float64]
 
 #: Why the SIMD kernel, the generated kernels of compiled blocks and the batch kernel refuse a problem with any
-#: on-board block (the scalar kernel, :mod:`shoal.sim.onboard_kernel`, runs them).
+#: on-board block (the scalar kernel, :mod:`shoal.sim.engines.scalar_onboard`, runs them).
 ONBOARD_SCALAR_ONLY = (
     "currents, sensors and the computed FDI have no SIMD, batch or generated-block kernel "
     "(engine='numba', the scalar kernel, and engine='numpy' run them)"

@@ -84,7 +84,7 @@ class FleetProblem:
 
     @property
     def has_onboard(self) -> bool:
-        """True when a current, the sensors or the computed FDI are on (see shoal.sim.onboard and shoal.sim.onboard_kernel)."""
+        """True when a current, the sensors or the computed FDI are on (shoal.sim.onboard; compiled: engines.scalar_onboard)."""
         return self.onboard is not None and self.onboard.active
 
     @property

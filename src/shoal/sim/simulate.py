@@ -1,9 +1,9 @@
 """The single simulation entry point :func:`simulate` and the numpy reference engine.
 
 Modules of :mod:`shoal.sim` (no import circle; numba is imported only when a kernel is built):
-:mod:`~shoal.sim.problem` (FleetProblem, Actuator) <- :mod:`~shoal.sim.fast` (scalar kernel and
-its preparation) <- :mod:`~shoal.sim.throughput` (SIMD driver; kernel in
-:mod:`~shoal.sim.simd_kernel`) <- this module (entry point, numpy engine) <- :mod:`~shoal.sim.batch`.
+:mod:`~shoal.sim.problem` (FleetProblem, Actuator) <- :mod:`~shoal.sim.engines.scalar` (scalar kernel and
+its preparation) <- :mod:`~shoal.sim.engines.simd_driver` (SIMD driver; kernel in
+:mod:`~shoal.sim.engines.simd`) <- this module (entry point, numpy engine) <- :mod:`~shoal.sim.batch`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
 from shoal.network.exchange import NetworkContext, through_network
-from shoal.sim import blocks, throughput
+from shoal.sim.engines import blocks, simd_driver
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
 from shoal.sim.onboard import ONBOARD_SCALAR_ONLY, OnboardRun, with_knowledge
 from shoal.sim.problem import Actuator, FleetProblem, check_lock_onsets
@@ -116,13 +116,13 @@ def simulate(
     progress
         Called with the fraction done from time to time.
     engine
-        ``"simd"``: the vectorised kernel (:mod:`shoal.sim.throughput`: healthy
+        ``"simd"``: the vectorised kernel (:mod:`shoal.sim.engines.simd_driver`: healthy
         DSC schemes, rk4; agents in SIMD lanes; agrees with numpy to ~1e-12);
-        ``"numba"``: the compiled scalar kernel (:mod:`shoal.sim.fast`: every
+        ``"numba"``: the compiled scalar kernel (:mod:`shoal.sim.engines.scalar`: every
         scheme, faults, FDI and FTC, and any controller implementing
         :class:`~shoal.control.base.CompiledBlock` through a generated kernel,
-        :mod:`shoal.sim.blocks`; currents, sensors and the computed FDI,
-        :mod:`shoal.sim.onboard_kernel`;
+        :mod:`shoal.sim.engines.blocks`; currents, sensors and the computed FDI,
+        :mod:`shoal.sim.engines.scalar_onboard`;
         the numpy result to the bit); ``"numpy"``:
         the reference path.  ``"simd"``/``"numba"`` raise an error naming the
         reason if they cannot run the problem.  ``"auto"`` (default): the first
@@ -153,9 +153,9 @@ def simulate(
         and (problem.t_final - problem.t0) / integ.dt * problem.plant.fleet.n_agents < AUTO_FAST_MIN_AGENT_STEPS
     )
     if engine in ("auto", "simd") and not short:
-        why = throughput.unsupported_reason_many([problem], integ)
+        why = simd_driver.unsupported_reason_many([problem], integ)
         if why is None:
-            many = throughput.simulate_many([problem], integ, record_every, divergence_threshold, check=False)
+            many = simd_driver.simulate_many([problem], integ, record_every, divergence_threshold, check=False)
             if many is not None:
                 if progress is not None:
                     progress(1.0)

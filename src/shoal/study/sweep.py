@@ -778,7 +778,7 @@ def _metrics_all(
 #: Chunks in flight in the sequential backend (one in the engine, one in Python; see ``_Backend._run_pipelined``).
 PIPELINE_DEPTH = 2
 #: One chunk in the engine at a time: the engine's kernel takes every core (the kernels' lazy
-#: compilation on first use is thread-safe by itself, :class:`shoal.sim.build_once.BuildOnce`).
+#: compilation on first use is thread-safe by itself, :class:`shoal.sim.engines.build_once.BuildOnce`).
 _ENGINE_LOCK = threading.Lock()
 
 

@@ -38,7 +38,7 @@ captured at the start of the event step, switching signals evaluated at the
 stage times ``t_k + c_i h (1 - 1e-9)``.
 
 Communication network: with a non-ideal ``problem.network`` the controllers' disagreements
-come through :mod:`shoal.sim.network_kernel` (every key of ``[network]``; the numpy engine's
+come through :mod:`shoal.sim.engines.scalar_network` (every key of ``[network]``; the numpy engine's
 run to round-off, the same counter-based draws); without one the kernel is compiled
 without any network code (its arguments are ``None``).
 
@@ -69,10 +69,10 @@ from shoal.graphs.graph import CommGraph
 from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import Fossen3
-from shoal.sim import network_kernel, onboard_kernel
-from shoal.sim.build_once import BuildOnce
+from shoal.sim.engines import scalar_network, scalar_onboard
+from shoal.sim.engines.build_once import BuildOnce
+from shoal.sim.engines.kernel_cache import drop_if_models_changed
 from shoal.sim.integrators import ExplicitRK
-from shoal.sim.kernel_cache import drop_if_models_changed
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result, divergence_message
 from shoal.vehicles.model import FleetModel
@@ -410,7 +410,7 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
     why = _static_reason(problem, integrator)
     if why is not None:
         return why
-    why = onboard_kernel.unsupported_reason(problem.onboard, problem.has_network)
+    why = scalar_onboard.unsupported_reason(problem.onboard, problem.has_network)
     if why is not None:
         return why
     try:
@@ -485,7 +485,7 @@ def _k_disagree(lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: 
 
 def _k_take(ex: Any, ich: Any, out: Any) -> None:
     """out = ex[ich]: the disagreement of the controller's channel ``ich`` through the network
-    (computed by ``network_kernel._n_exchange`` before the evaluation)."""
+    (computed by ``scalar_network._n_exchange`` before the evaluation)."""
     for i in range(out.shape[0]):
         for d in range(3):
             out[i, d] = ex[ich, i, d]
@@ -1007,9 +1007,9 @@ def _k_run(
 
     ``held`` (lock-in-place values) is updated in place at the event steps.  ``net``: None
     (no network; numba compiles the loop without it) or the arrays of
-    :mod:`shoal.sim.network_kernel` (updated in place), ``ex`` their last one.  ``onb``: None
+    :mod:`shoal.sim.engines.scalar_network` (updated in place), ``ex`` their last one.  ``onb``: None
     (no current, sensors or filter; compiled without them) or the arrays of
-    :mod:`shoal.sim.onboard_kernel` (the controller then computes from ``Xc``, its view).
+    :mod:`shoal.sim.engines.scalar_onboard` (the controller then computes from ``Xc``, its view).
     """
     n, nx = X0.shape
     ns = b_tab.shape[0]
@@ -1036,10 +1036,10 @@ def _k_run(
             if has_act and is_event[k] != 0:
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
                 if net is not None:
-                    network_kernel._n_exchange(X, times[k], True, P[k, 0], V[k, 0], ipar, fpar, sigma, net)
+                    scalar_network._n_exchange(X, times[k], True, P[k, 0], V[k, 0], ipar, fpar, sigma, net)
                 Xc = X
                 if onb is not None:
-                    Xc = onboard_kernel._o_view(X, onb)
+                    Xc = scalar_onboard._o_view(X, onb)
                 _k_control(
                     Xc, P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
                     Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
@@ -1057,22 +1057,22 @@ def _k_run(
                         Xi[i, m] = acc
                 ts = times[k] + c_sw[st] * h
                 if net is not None:
-                    network_kernel._n_exchange(Xi, ts, st == 0, P[k, st], V[k, st], ipar, fpar, sigma, net)
+                    scalar_network._n_exchange(Xi, ts, st == 0, P[k, st], V[k, st], ipar, fpar, sigma, net)
                 Xc = Xi
                 if onb is not None:
-                    Xc = onboard_kernel._o_view(Xi, onb)
+                    Xc = scalar_onboard._o_view(Xi, onb)
                 _k_control(
                     Xc, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
                     Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
                 )  # fmt: skip
                 _k_ftc(Xc, ts, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
                 if onb is not None:  # the on-board part: feed-forward, plant in the current
-                    onboard_kernel._o_command(ts, Xc, tau, st, Mp, Mpi, Dp, qp, onb)
+                    scalar_onboard._o_command(ts, Xc, tau, st, Mp, Mpi, Dp, qp, onb)
                     if has_act:
                         _k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
-                        onboard_kernel._o_plant(Xi, ts, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
+                        scalar_onboard._o_plant(Xi, ts, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
                     else:
-                        onboard_kernel._o_plant(Xi, ts, tau, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
+                        scalar_onboard._o_plant(Xi, ts, tau, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
                 elif has_act:
                     _k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
                     _k_plant(Xi, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
@@ -1090,24 +1090,24 @@ def _k_run(
             if not ok:
                 return rec, k
             if onb is not None:
-                onboard_kernel._o_after_step(k + 1, X, b_tab, Mp, Mpi, Dp, qp, det_at, vsig, onb)
+                scalar_onboard._o_after_step(k + 1, X, b_tab, Mp, Mpi, Dp, qp, det_at, vsig, onb)
             if (k + 1) % record_every != 0:
                 continue
             t_sw = times[k] + h * left
         else:
             t_sw = times[0]  # the initial record
         if net is not None:  # a step time: the network commits here if no stage has yet
-            network_kernel._n_exchange(X, times[k + 1], True, LP[k + 1], LV[k + 1], ipar, fpar, sigma, net)
+            scalar_network._n_exchange(X, times[k + 1], True, LP[k + 1], LV[k + 1], ipar, fpar, sigma, net)
         Xc = X
         if onb is not None:
-            Xc = onboard_kernel._o_view(X, onb)
+            Xc = scalar_onboard._o_view(X, onb)
         _k_control(
             Xc, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
             Mc, Mci, Dc, qc, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3, ex,
         )  # fmt: skip
         _k_ftc(Xc, t_sw, ipar, fpar, lam1, det_at, vsig, r_z1d[rec], r_z1dd[rec], r_tau[rec], s2)
         if onb is not None:
-            onboard_kernel._o_command(t_sw, Xc, r_tau[rec], -1, Mp, Mpi, Dp, qp, onb)
+            scalar_onboard._o_command(t_sw, Xc, r_tau[rec], -1, Mp, Mpi, Dp, qp, onb)
         _k_actuate(X, t_sw, ipar, lim_lo, lim_hi, held, fint, ffl, r_tau[rec], r_tau_app[rec])
         r_t[rec] = times[k + 1]
         for i in range(n):
@@ -1261,14 +1261,14 @@ def _compile_kernel() -> Callable[..., Any]:
     drop_if_models_changed(_k_run)
     jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
     inline = numba.njit(cache=True, error_model="numpy", fastmath=False, inline="always")
-    gn = vars(network_kernel)
-    for name in network_kernel.JITTED:
+    gn = vars(scalar_network)
+    for name in scalar_network.JITTED:
         if not isinstance(gn[name], numba.core.dispatcher.Dispatcher):
             gn[name] = jit(gn[name])
-    go = vars(onboard_kernel)
-    for name in onboard_kernel.JITTED:
+    go = vars(scalar_onboard)
+    for name in scalar_onboard.JITTED:
         if not isinstance(go[name], numba.core.dispatcher.Dispatcher):
-            go[name] = (inline if name in onboard_kernel.INLINED else jit)(go[name])
+            go[name] = (inline if name in scalar_onboard.INLINED else jit)(go[name])
     g = globals()
     for name in _JITTED:
         g[name] = (inline if name in _INLINED else jit)(g[name])
@@ -1542,15 +1542,15 @@ def simulate_fast(
         res.metadata.update(tables.statistics())
     if onb is not None:
         assert problem.onboard is not None
-        res.metadata.update(onboard_kernel.onboard_metadata(problem.onboard))
-        res.metadata.update(onboard_kernel.estimator_metadata(problem.onboard, onb, h))
+        res.metadata.update(scalar_onboard.onboard_metadata(problem.onboard))
+        res.metadata.update(scalar_onboard.estimator_metadata(problem.onboard, onb, h))
     return res
 
 
 def _onboard(
     problem: FleetProblem, X0: FloatArray, h: float, n_steps: int, n_stages: int, prm: _Params
 ) -> tuple[Any, ...] | None:
-    """The on-board tables of ``problem`` (None without current and sensors; :mod:`shoal.sim.onboard_kernel`).
+    """The on-board tables of ``problem`` (None without current and sensors; :mod:`shoal.sim.engines.scalar_onboard`).
 
     With the computed FDI on, the controller's FDI is the run's own (``OnboardRun.knowledge``:
     the estimator's decisions overwrite the report arrays), so the FDI model's reports are
@@ -1563,7 +1563,7 @@ def _onboard(
     if problem.onboard.estimator is not None:
         prm.det_at[:] = np.inf
         prm.vsig[:] = 1.0
-    return onboard_kernel.onboard_tables(
+    return scalar_onboard.onboard_tables(
         problem.onboard, problem.plant.fleet, problem.plant.uncertainty, X0, h, n_steps, n_stages, float(problem.t0)
     )
 
@@ -1582,9 +1582,9 @@ def _network_graphs(prm: _Params) -> list[CommGraph]:
     return []
 
 
-def _network(problem: FleetProblem, prm: _Params, h: float) -> network_kernel.NetworkTables | None:
+def _network(problem: FleetProblem, prm: _Params, h: float) -> scalar_network.NetworkTables | None:
     """The network tables of ``problem`` (None without a network)."""
     if not problem.has_network:
         return None
     assert problem.network is not None
-    return network_kernel.network_tables(problem.network, _network_graphs(prm), h, float(problem.t0))
+    return scalar_network.network_tables(problem.network, _network_graphs(prm), h, float(problem.t0))

@@ -2,15 +2,15 @@
 
 A controller that implements :class:`~shoal.control.base.CompiledBlock` (a
 ``kernel_spec()`` returning a :class:`~shoal.control.base.KernelSpec`) runs compiled
-without the engine knowing its type: :mod:`shoal.sim.codegen` generates a kernel module
+without the engine knowing its type: :mod:`shoal.sim.engines.codegen` generates a kernel module
 for the block (cached on disk by numba), and this module prepares the arrays exactly as
-:func:`shoal.sim.fast.simulate_fast` does (reference samples, tableau, events, plant,
+:func:`shoal.sim.engines.scalar.simulate_fast` does (reference samples, tableau, events, plant,
 uncertainty, actuator stage) and runs it.  The built-in schemes keep their specialised
-kernels (:mod:`shoal.sim.fast`, :mod:`shoal.sim.throughput`).
+kernels (:mod:`shoal.sim.engines.scalar`, :mod:`shoal.sim.engines.simd_driver`).
 
 :func:`unsupported_reason` and :func:`simulate_compiled` are the scalar engine's entry
 points for every controller: they send a block to the generated kernel and everything
-else to :mod:`shoal.sim.fast`.
+else to :mod:`shoal.sim.engines.scalar`.
 """
 
 from __future__ import annotations
@@ -23,14 +23,14 @@ import numpy as np
 from shoal.control.base import CompiledBlock, KernelSpec
 from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
-from shoal.sim import codegen, fast
+from shoal.sim.engines import codegen, scalar
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result
 
-FloatArray = fast.FloatArray
-IntArray = fast.IntArray
+FloatArray = scalar.FloatArray
+IntArray = scalar.IntArray
 
 __all__ = ["is_block", "simulate_block", "simulate_compiled", "unsupported_reason"]
 
@@ -130,14 +130,14 @@ def check_block(problem: FleetProblem, spec: KernelSpec) -> None:
 
 
 def _block_reason(problem: FleetProblem, integrator: object | None) -> str | None:
-    if not fast.numba_available():
+    if not scalar.numba_available():
         return "numba is not installed (pip install 'shoal[fast]')"
-    if integrator is not None and not fast._integrator_ok(integrator):
+    if integrator is not None and not scalar._integrator_ok(integrator):
         return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
-    why = fast._fault_reason(problem)
+    why = scalar._fault_reason(problem)
     if why is not None:
         return why
-    if fast._uncertainty_code(problem.plant.uncertainty) is None:
+    if scalar._uncertainty_code(problem.plant.uncertainty) is None:
         name = type(problem.plant.uncertainty).__name__
         return f"plant uncertainty {name} has no compiled implementation (only NoUncertainty and ThesisUncertainty)"
     own_events = getattr(problem.controller, "event_times", None)
@@ -159,11 +159,11 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
             return ("network.model: the generated kernels of compiled blocks have no communication network "
                     "(the built-in schemes do); use engine='numpy'")  # fmt: skip
         return _block_reason(problem, integrator)
-    return fast.unsupported_reason(problem, integrator)
+    return scalar.unsupported_reason(problem, integrator)
 
 
 def _graph_tables(graphs: list[CommGraph], n: int) -> tuple[FloatArray, FloatArray, IntArray, IntArray, FloatArray]:
-    """(lap, pin, rp, ci, cv) of the channels' graphs for ``fast._k_disagree``, dense storage, one slot each."""
+    """(lap, pin, rp, ci, cv) of the channels' graphs for ``scalar._k_disagree``, dense storage, one slot each."""
     k = max(1, len(graphs))
     lap = np.zeros((k, n, n))
     pin = np.zeros((k, n))
@@ -188,24 +188,24 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
     check_block(problem, spec)
     n = problem.plant.fleet.n_agents
     par = param_table(spec, n)
-    prm = fast._Params(n)
-    if not fast._translate_faults(problem, prm):  # pragma: no cover - _fault_reason said it is supported
+    prm = scalar._Params(n)
+    if not scalar._translate_faults(problem, prm):  # pragma: no cover - _fault_reason said it is supported
         raise SimulationError("actuator stage options are not supported by the compiled kernel")
-    unc = fast._uncertainty_code(problem.plant.uncertainty)
+    unc = scalar._uncertainty_code(problem.plant.uncertainty)
     assert unc is not None
-    prm.ipar[fast._I_UNC], prm.ipar[fast._I_FRAME], prm.fpar[fast._F_UNC_SCALE] = unc
-    pf = fast._fleet_arrays(problem.plant.fleet, n)
+    prm.ipar[scalar._I_UNC], prm.ipar[scalar._I_FRAME], prm.fpar[scalar._F_UNC_SCALE] = unc
+    pf = scalar._fleet_arrays(problem.plant.fleet, n)
     assert pf is not None
-    h, n_steps = fast._steps(problem, integrator, record_every)
-    a_tab, b_tab, c, c_sw, left = fast._tableau(integrator)
+    h, n_steps = scalar._steps(problem, integrator, record_every)
+    a_tab, b_tab, c, c_sw, left = scalar._tableau(integrator)
     times = np.asarray(problem.t0 + h * np.arange(n_steps + 1), dtype=np.float64)
-    P, V, A, LP, LV, LA = fast._reference_samples(problem.reference, times, c, h)
-    is_event, snapped = fast._events(problem, h, n_steps)
-    X0 = fast._initial_state(problem, spec.n_states, LP[0], LV[0])
+    P, V, A, LP, LV, LA = scalar._reference_samples(problem.reference, times, c, h)
+    is_event, snapped = scalar._events(problem, h, n_steps)
+    X0 = scalar._initial_state(problem, spec.n_states, LP[0], LV[0])
     if X0 is None:
         raise SimulationError(f"block {block}: initial_state must return an array of shape ({n}, {spec.n_states})")
     lap, pin, rp, ci, cv = _graph_tables([ch.graph for ch in spec.channels], n)
-    n_rec = fast._n_records(n_steps, record_every)
+    n_rec = scalar._n_records(n_steps, record_every)
     rec = (*(np.empty((n_rec, n, 3)) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, 3)))
     from numba.core.errors import NumbaError
 
@@ -222,13 +222,15 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
             f"{codegen.numba_message(exc, inspect.getsourcefile(spec.step))}; write it in the shoal.models style "
             "(numbers, tuples, arithmetic, np.cos/np.sin of numbers) or use engine='numpy'"
         ) from None
-    return fast._make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
+    return scalar._make_result(
+        problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec
+    )
 
 
 def simulate_compiled(
     problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float
 ) -> Result | None:
-    """The compiled scalar engine for any controller: a block's generated kernel, else :func:`fast.simulate_fast`."""
+    """The compiled scalar engine for any controller: a block's generated kernel, else :func:`scalar.simulate_fast`."""
     if is_block(problem.controller):
         return simulate_block(problem, integrator, record_every, divergence_threshold)
-    return fast.simulate_fast(problem, integrator, record_every, divergence_threshold)
+    return scalar.simulate_fast(problem, integrator, record_every, divergence_threshold)

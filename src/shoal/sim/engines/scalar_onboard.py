@@ -1,7 +1,7 @@
 """The on-board blocks of :mod:`shoal.sim.onboard` inside the compiled scalar kernel.
 
 The numpy engine drives :class:`~shoal.sim.onboard.OnboardRun`; this module does the same
-with scalar loops in the kernel of :mod:`shoal.sim.fast`, on arrays prepared here from
+with scalar loops in the kernel of :mod:`shoal.sim.engines.scalar`, on arrays prepared here from
 the very objects the numpy engine uses, so the two engines give the same run:
 
 * the current (``[current]``): a constant or depth-sheared field becomes one earth-frame
@@ -25,7 +25,7 @@ the very objects the numpy engine uses, so the two engines give the same run:
 Not here: an ``expression`` current and a communication network together with on-board
 blocks; :func:`unsupported_reason` names them.
 
-The kernel functions (``_o_*``) are plain Python here; :func:`shoal.sim.fast._build_kernel`
+The kernel functions (``_o_*``) are plain Python here; :func:`shoal.sim.engines.scalar._build_kernel`
 compiles them with numba.  ``onb`` is the tuple of :func:`onboard_tables` (its state arrays
 are updated in place); numba compiles the kernel without any of this when it is ``None``.
 """
@@ -332,7 +332,7 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, q
 
 
 def _o_model(M: Any, Mi: Any, D: Any, q: Any, i: Any) -> Any:
-    """The :class:`~shoal.models.fossen3.Fossen3` record of agent i (as ``fast._k_model``)."""
+    """The :class:`~shoal.models.fossen3.Fossen3` record of agent i (as ``scalar._k_model``)."""
     return Fossen3(
         M[i, 0, 0], M[i, 1, 1], M[i, 1, 2], M[i, 2, 1], M[i, 2, 2],
         Mi[i, 0, 0], Mi[i, 1, 1], Mi[i, 1, 2], Mi[i, 2, 1], Mi[i, 2, 2],
@@ -344,7 +344,7 @@ def _o_model(M: Any, Mi: Any, D: Any, q: Any, i: Any) -> Any:
 def _o_plant(
     X: Any, t: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, onb: Any
 ) -> None:
-    """Plant derivative (``fast._k_plant``), in the current when there is one (FleetPlant.derivatives_in_current)."""
+    """Plant derivative (``scalar._k_plant``), in the current when there is one (FleetPlant.derivatives_in_current)."""
     n = X.shape[0]
     nx = X.shape[1]
     earth = 1.0 if ipar[6] == 0 else 0.0

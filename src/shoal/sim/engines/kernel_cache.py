@@ -16,10 +16,12 @@ from pathlib import Path
 from typing import Any
 
 #: The default kernels: (module, entry function) of the scalar and SIMD engines.
-DEFAULT_KERNELS = (("shoal.sim.fast", "_k_run"), ("shoal.sim.simd_kernel", "_k_many"))
+DEFAULT_KERNELS = (("shoal.sim.engines.scalar", "_k_run"), ("shoal.sim.engines.simd", "_k_many"))
 
 #: Kernel modules whose compiled functions the kernels of a module call (linked into its cache).
-CALLED_MODULES: dict[str, tuple[str, ...]] = {"shoal.sim.fast": ("shoal.sim.network_kernel", "shoal.sim.onboard_kernel")}
+CALLED_MODULES: dict[str, tuple[str, ...]] = {
+    "shoal.sim.engines.scalar": ("shoal.sim.engines.scalar_network", "shoal.sim.engines.scalar_onboard")
+}
 
 
 def _fingerprint(fn: Callable[..., Any]) -> str:
@@ -71,7 +73,7 @@ def drop_if_models_changed(fn: Callable[..., Any]) -> None:
         return
     cf = _cache_file(fn)
     cache_dir = Path(cf._cache_path)
-    stem = Path(cf._index_name).name.split(".")[0]  # the module's name, e.g. "fast"
+    stem = Path(cf._index_name).name.split(".")[0]  # the module's name, e.g. "scalar"
     for f in cache_dir.glob(f"{stem}.*.nb[ic]"):
         try:
             f.unlink()

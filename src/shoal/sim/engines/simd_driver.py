@@ -2,8 +2,8 @@
 
 :func:`simulate_many` runs B problems of the same structure (agents, steps,
 start time, scheme options, whether the controller's model is the plant's) in
-*one* compiled time loop, the kernel of :mod:`shoal.sim.simd_kernel`, whose
-arrays are packed in rows of :data:`~shoal.sim.simd_kernel.LW` (8) lanes; this
+*one* compiled time loop, the kernel of :mod:`shoal.sim.engines.simd`, whose
+arrays are packed in rows of :data:`~shoal.sim.engines.simd.LW` (8) lanes; this
 module checks support, lays the problems out and assembles the results.  Two
 layouts (:class:`_Layout`): ``"lanes"`` puts one problem in each lane (groups
 of at least :data:`MIN_BATCH` problems of at most :data:`LANES_MAX_AGENTS`
@@ -36,7 +36,7 @@ Supported (:func:`supports_many`): :class:`~shoal.control.schemes.ConsensusDSC`
 :class:`~shoal.vehicles.uncertainty.ThesisUncertainty` (both frames) as the
 plant uncertainty and as the controller's bound; linear and quadratic
 damping; any graph and fleet size; the classical ``rk4`` tableau.  No actuator
-stage, faults or fault-tolerant wrappers (those run in :mod:`shoal.sim.fast`).
+stage, faults or fault-tolerant wrappers (those run in :mod:`shoal.sim.engines.scalar`).
 Every per-problem parameter may differ across the batch (gains, models,
 graphs, offsets, uncertainty scales and frames).
 
@@ -63,12 +63,8 @@ from numpy.typing import NDArray
 
 from shoal.control.schemes import ConsensusDSC, DecentralizedDSC
 from shoal.graphs.graph import CommGraph
-from shoal.sim import fast
-from shoal.sim.integrators import ExplicitRK, Integrator, rk4
-from shoal.sim.onboard import ONBOARD_NUMPY_ONLY
-from shoal.sim.problem import FleetProblem
-from shoal.sim.result import Result, divergence_message
-from shoal.sim.simd_kernel import (
+from shoal.sim.engines import scalar
+from shoal.sim.engines.simd import (
     _ALPHA,
     _BETA,
     _BSC,
@@ -90,7 +86,11 @@ from shoal.sim.simd_kernel import (
     NPAR,
     NREC,
 )
-from shoal.sim.simd_kernel import build as _build
+from shoal.sim.engines.simd import build as _build
+from shoal.sim.integrators import ExplicitRK, Integrator, rk4
+from shoal.sim.onboard import ONBOARD_NUMPY_ONLY
+from shoal.sim.problem import FleetProblem
+from shoal.sim.result import Result, divergence_message
 from shoal.vehicles.model import FleetModel
 from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
 
@@ -205,7 +205,7 @@ def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
 
 def unsupported_reason_many(problems: Sequence[FleetProblem], integrator: Integrator | None = None) -> str | None:
     """Why :func:`simulate_many` cannot run ``problems`` with ``integrator``, or None if it can."""
-    if not fast.numba_available():
+    if not scalar.numba_available():
         return "numba is not installed"
     integ = integrator if integrator is not None else _RK4
     if not _is_rk4(integ):
@@ -332,7 +332,7 @@ def simulate_many(
     groups: dict[GroupKey, list[int]] = {}
     memo: dict[Any, Any] = {}
     for k, p in enumerate(problems):
-        _, n_steps = fast._steps(p, integ, record_every)
+        _, n_steps = scalar._steps(p, integ, record_every)
         groups.setdefault(_group_key(p, n_steps, memo), []).append(k)
     results: list[Result | None] = [None] * len(problems)
     prev = None
@@ -575,11 +575,13 @@ def _run_group(
     t_prep = time.perf_counter()
     n, n_steps, t0, ctrl, second, vec, same = key
     h = float(integ.dt)
-    _, _, c, _, _ = fast._tableau(integ)
+    _, _, c, _, _ = scalar._tableau(integ)
     times = np.asarray(t0 + h * np.arange(n_steps + 1), dtype=np.float64)
     B = len(idx)
 
-    samples, rix = fast._per_distinct_reference([problems[k] for k in idx], lambda ref: fast._reference_nodes(ref, times, c, h))
+    samples, rix = scalar._per_distinct_reference(
+        [problems[k] for k in idx], lambda ref: scalar._reference_nodes(ref, times, c, h)
+    )
     cmap = np.concatenate([samples[0][3], samples[0][3][:1]])  # node of stages 0-3 (4: recording, unused)
     P, V, A, LP, LV, LA = (
         np.ascontiguousarray(samples[0][j][None] if len(samples) == 1 else np.stack([s[j] for s in samples]))
@@ -591,7 +593,7 @@ def _run_group(
     memo: dict[Any, Any] = {}
     pars, x0s, laps = [], [], []
     for b, k in enumerate(idx):
-        x0 = fast._initial_state(problems[k], n_xc, LP[rix[b], 0], LV[rix[b], 0])
+        x0 = scalar._initial_state(problems[k], n_xc, LP[rix[b], 0], LV[rix[b], 0])
         if x0 is None:
             return False
         par, L = _controller_params(problems[k], n, memo)
@@ -604,7 +606,7 @@ def _run_group(
         mode = "lanes" if B >= MIN_BATCH and n <= LANES_MAX_AGENTS else "slots"
     lay = _Layout(pars, x0s, laps, rix, n, nx, mode, _threads(), chunk)
     nc, R, n_lr = lay.n_chunks, max(lay.rows), int(lay.n_lr.max())
-    n_rec = fast._n_records(n_steps, record_every)
+    n_rec = scalar._n_records(n_steps, record_every)
     REC = np.empty((nc, n_rec * R * NREC * LW))
     RT = np.empty((nc, n_rec))
     RL = np.empty((nc, n_rec * n_lr * 3 * LW))

@@ -2,7 +2,7 @@
 
 The numpy engine drives :class:`shoal.network.channel.Network` through
 :class:`shoal.network.exchange.NetworkContext`; this module does the same arithmetic with
-scalar loops in the compiled kernel of :mod:`shoal.sim.fast`, on arrays prepared here
+scalar loops in the compiled kernel of :mod:`shoal.sim.engines.scalar`, on arrays prepared here
 from the very :class:`~shoal.network.channel.Network` objects the numpy engine builds
 (same links, keys, weights, buffer sizes), so the two engines give the same run:
 
@@ -22,7 +22,7 @@ One network state per *channel* (the values a controller exchanges: ``z1d`` and
 ``z1d_dot``; ``eta`` and ``z2``; ``vhat``, ``eta`` and ``q_dot_error``), committed at
 the first evaluation of every step time, as the numpy engine does.
 
-The kernel functions (``_n_*``) are plain Python here; :func:`shoal.sim.fast._build_kernel`
+The kernel functions (``_n_*``) are plain Python here; :func:`shoal.sim.engines.scalar._build_kernel`
 compiles them with numba.
 """
 
@@ -394,7 +394,7 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, ipar: Any, fpa
     """Before a controller evaluation at tau: every channel's payload, commit at a new step time, disagreement.
 
     The payloads are those of the controllers' ``graph.disagreement`` calls, in call order;
-    ``net[_A_EX]`` (ex) receives each channel's disagreement for :func:`shoal.sim.fast._k_control`.
+    ``net[_A_EX]`` (ex) receives each channel's disagreement for :func:`shoal.sim.engines.scalar._k_control`.
     """
     nI, cS, last, pay, rates, pos, ex = net[_A_NI], net[_A_CS], net[_A_LAST], net[_A_PAY], net[_A_RATES], net[_A_POS], net[_A_EX]
     n = X.shape[0]

@@ -1,4 +1,4 @@
-"""The compiled part of the SIMD engine (:mod:`shoal.sim.throughput` is its driver).
+"""The compiled part of the SIMD engine (:mod:`shoal.sim.engines.simd_driver` is its driver).
 
 Arrays are packed in rows of :data:`LW` lanes: the state ``S[row, field, lane]``
 (fields ``_X`` .. ``_TRIG``), the parameters ``PAR[row, field, lane]`` (``_LAM1``
@@ -29,7 +29,7 @@ import numpy as np
 from shoal.models import consensus, dsc, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import Fossen3
-from shoal.sim.kernel_cache import drop_if_models_changed
+from shoal.sim.engines.kernel_cache import drop_if_models_changed
 
 #: Lanes per row of the packed kernel arrays, a compile-time constant: every field of a row sits at
 #: a constant offset from one base pointer, so the lane loops need one address register per array.
