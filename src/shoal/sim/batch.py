@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from shoal.errors import SimulationError
+from shoal.models.fossen3 import DOF
 from shoal.sim.engines import scalar, simd_driver
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
 from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
@@ -348,8 +349,8 @@ def _run_group(
     X0 = np.ascontiguousarray(np.stack(X0s))
 
     n_rec = scalar._n_records(n_steps, record_every)
-    shape = (B, n_rec, n, 3)
-    rec = (*(np.empty(shape) for _ in range(7)), np.empty((B, n_rec)), np.empty((B, n_rec, 3)))
+    shape = (B, n_rec, n, DOF)
+    rec = (*(np.empty(shape) for _ in range(7)), np.empty((B, n_rec)), np.empty((B, n_rec, DOF)))
     out_rec = np.zeros(B, dtype=np.int64)
     out_div = np.full(B, -1, dtype=np.int64)
     timings["prepare"] += time.perf_counter() - t_prep

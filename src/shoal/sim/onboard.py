@@ -43,6 +43,7 @@ from shoal.math.components import split, stack
 from shoal.math.dataclass_tree import rewrite_leaves
 from shoal.models import current as current_model
 from shoal.models import fossen3
+from shoal.models.fossen3 import DOF
 from shoal.sensing.ekf import EkfParams, ekf_init, ekf_step
 from shoal.sensing.params import SensorSuite
 from shoal.sensing.sensors import Measurement, SensorDraws, SensorState, draw_sensor_noise, sense, sensor_init
@@ -188,7 +189,7 @@ class OnboardRun:
         self.t0 = t0
         n = fleet.n_agents
         self.n = n
-        eta0, nu0 = X0[:, 0:3], X0[:, 3:6]
+        eta0, nu0 = X0[:, :DOF], X0[:, DOF : 2 * DOF]
         cur = params.current
         self._series = None
         self._depth = np.zeros(n)
@@ -214,7 +215,7 @@ class OnboardRun:
         if est is not None:
             f = est.fdi
             every = max(1, round(f.dt / h))
-            sigma_nu = np.zeros(3)
+            sigma_nu = np.zeros(DOF)
             if sens is not None:
                 sigma_nu = np.array([sens.suite.dvl.sigma_mps, sens.suite.dvl.sigma_mps, sens.suite.heading.rate_sigma_rad_s])
             noise = f.n_sigma * noise_sigma(f, fleet, sigma_nu, est.speed_max, est.yaw_rate_max)
@@ -226,8 +227,8 @@ class OnboardRun:
                 current_bound=current_bound_body(fleet, est.design_current, est.speed_max, est.yaw_rate_max),
                 jacobian=jacobian_bound(fleet, est.speed_max, est.yaw_rate_max),
                 hessian=hessian_bound(fleet),
-                tau_sum=np.zeros((n, 3)),
-                max_ratio=np.zeros((n, 3)),
+                tau_sum=np.zeros((n, DOF)),
+                max_ratio=np.zeros((n, DOF)),
             )
 
     # ------------------------------------------------------------------ plant side
@@ -265,11 +266,6 @@ class OnboardRun:
         cmd = current_model.known_current_command(self.fleet.params, cu, cv, *split(nu_c), *split(tau))
         return stack(*cmd)
 
-    @property
-    def senses(self) -> bool:
-        """True when the controller sees the navigation estimate instead of the true state."""
-        return self.params.sensing is not None
-
     def view(self, eta: FloatArray, nu: FloatArray) -> tuple[FloatArray, FloatArray]:
         """What the controller computes from: the held estimate (sensors on) or the true state."""
         if self.params.sensing is None:
@@ -288,9 +284,9 @@ class OnboardRun:
     # ------------------------------------------------------------------ after a step
     def after_step(self, k1: int, X: FloatArray, weights: tuple[float, ...]) -> None:
         """Sense the state at step ``k1``, update the filter and, when due, the FDI and the knowledge."""
-        eta, nu = X[:, 0:3], X[:, 3:6]
+        eta, nu = X[:, :DOF], X[:, DOF : 2 * DOF]
         sens = self.params.sensing
-        tau = np.zeros((self.n, 3))
+        tau = np.zeros((self.n, DOF))
         if self._stage_tau:
             for w, tk in zip(weights, self._stage_tau, strict=True):
                 tau = tau + w * tk
@@ -301,9 +297,9 @@ class OnboardRun:
             )
             accel = None
             if sens.model_input:
-                accel = stack(*fossen3.body_acceleration(self.fleet.params, *split(self._x[:, 3:6]), *split(tau)))
+                accel = stack(*fossen3.body_acceleration(self.fleet.params, *split(self._x[:, DOF : 2 * DOF]), *split(tau)))
             self._x, self._P, _ = ekf_step(sens.ekf, self._x, self._P, meas, self.h, accel)
-            self.eta_hat, self.nu_hat = self._x[:, 0:3].copy(), self._x[:, 3:6].copy()
+            self.eta_hat, self.nu_hat = self._x[:, :DOF].copy(), self._x[:, DOF : 2 * DOF].copy()
             self.measurement = meas
         est = self._est
         if est is None:
@@ -313,10 +309,10 @@ class OnboardRun:
         if est.steps % est.every:
             return
         tau_cmd = est.tau_sum / est.every
-        est.tau_sum = np.zeros((self.n, 3))
+        est.tau_sum = np.zeros((self.n, DOF))
         if sens is not None and self.measurement is not None:
             m = self.measurement
-            nu_meas = np.empty((self.n, 3))
+            nu_meas = np.empty((self.n, DOF))
             nu_meas[:, 0:2] = np.where(m.velocity_valid[:, None], m.velocity, self.nu_hat[:, 0:2])
             nu_meas[:, 2] = m.yaw_rate
             valid = m.velocity_valid

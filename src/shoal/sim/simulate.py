@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
+from shoal.models.fossen3 import DOF
 from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim.engines import blocks, simd_driver
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
@@ -209,7 +210,7 @@ class _Recorder:
         self.z1d = np.empty(shape)
         self.z1d_dot = np.empty(shape)
         self.u = np.empty(shape)
-        self.leader = np.empty((n_rec, 3))
+        self.leader = np.empty((n_rec, DOF))
         self.k = 0
 
     def record(
@@ -305,9 +306,9 @@ def _simulate_fixed(
     times = problem.t0 + h * np.arange(n_steps + 1)
     nodes = problem.reference.sample((times[:-1, None] + c[None, :] * h).ravel())
     s = c.size
-    P = nodes.p.reshape(n_steps, s, 3)
-    V = nodes.v.reshape(n_steps, s, 3)
-    A = nodes.a.reshape(n_steps, s, 3)
+    P = nodes.p.reshape(n_steps, s, DOF)
+    V = nodes.v.reshape(n_steps, s, DOF)
+    A = nodes.a.reshape(n_steps, s, DOF)
     end = problem.reference.sample([times[-1]])
     a_tab, b_tab = integ.a, integ.b
     event_steps: dict[int, float] = {}

@@ -23,6 +23,7 @@ import numpy as np
 from shoal.control.base import CompiledBlock, KernelSpec
 from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
+from shoal.models.fossen3 import DOF
 from shoal.sim.engines import codegen, scalar
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
@@ -115,7 +116,7 @@ def check_block(problem: FleetProblem, spec: KernelSpec) -> None:
         es = []
         for k, ch in enumerate(spec.channels):
             w = ch.send(p, 0.0, c, s, eta, nu, xc)
-            _check_shape(block, f"channel {k} send()", w, 3)
+            _check_shape(block, f"channel {k} send()", w, DOF)
             es.append(zero)
         out = spec.step(p, 0.0, c, s, eta, nu, xc, tuple(es), zero, zero, zero)
     except SimulationError:
@@ -125,7 +126,8 @@ def check_block(problem: FleetProblem, spec: KernelSpec) -> None:
     if not isinstance(out, tuple) or len(out) != 5:
         raise SimulationError(f"block {block}: step must return (tau, xc_dot, z1d, z1d_dot, u), got {type(out).__name__}"
                               + (f" of {len(out)} items" if isinstance(out, tuple) else ""))  # fmt: skip
-    for what, value, length in zip(("tau", "xc_dot", "z1d", "z1d_dot", "u"), out, (3, spec.n_states, 3, 3, 3), strict=True):
+    lengths = (DOF, spec.n_states, DOF, DOF, DOF)
+    for what, value, length in zip(("tau", "xc_dot", "z1d", "z1d_dot", "u"), out, lengths, strict=True):
         _check_shape(block, f"step's {what}", value, length)
 
 
@@ -206,7 +208,7 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
         raise SimulationError(f"block {block}: initial_state must return an array of shape ({n}, {spec.n_states})")
     lap, pin, rp, ci, cv = _graph_tables([ch.graph for ch in spec.channels], n)
     n_rec = scalar._n_records(n_steps, record_every)
-    rec = (*(np.empty((n_rec, n, 3)) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, 3)))
+    rec = (*(np.empty((n_rec, n, DOF)) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, DOF)))
     from numba.core.errors import NumbaError
 
     kernel, _, _ = codegen.load_kernel(spec)

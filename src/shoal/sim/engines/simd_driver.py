@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 
 from shoal.control.schemes import ConsensusDSC, DecentralizedDSC
 from shoal.graphs.graph import CommGraph
+from shoal.models.fossen3 import DOF
 from shoal.sim.engines import scalar
 from shoal.sim.engines.simd import (
     _ALPHA,
@@ -183,7 +184,7 @@ def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
             return "consensus norm not supported"
         if not isinstance(ctrl.graph, CommGraph) or ctrl.graph.n_agents != n:
             return "graph does not match the fleet"
-        if not _fits(ctrl.sigma, (n, 3)):
+        if not _fits(ctrl.sigma, (n, DOF)):
             return "sigma shape"
     elif type(ctrl) is DecentralizedDSC:
         if not (_fits(ctrl.beta, (n,)) and _fits(ctrl.alpha, (n,))):
@@ -198,7 +199,7 @@ def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
     if not (memo[id(ctrl.fleet)] and memo[id(p.plant.fleet)]):
         return "vehicle models do not have the xz-symmetric mass-matrix pattern"
     g = ctrl.gains
-    if not (_fits(g.lambda1, (n, 3)) and _fits(g.lambda2, (n, 3))):
+    if not (_fits(g.lambda1, (n, DOF)) and _fits(g.lambda2, (n, DOF))):
         return "gain shapes"
     return None
 
@@ -382,13 +383,13 @@ def _controller_params(p: FleetProblem, n: int, memo: dict[Any, Any]) -> tuple[F
         memo[fkey] = _fleet_blocks(ct.fleet, plant.fleet, n)
     out = memo[fkey].copy()
     g = ct.gains
-    out[:, _LAM1 : _LAM1 + 3] = np.asarray(g.lambda1, dtype=float)
-    out[:, _LAM2 : _LAM2 + 3] = np.asarray(g.lambda2, dtype=float)
+    out[:, _LAM1 : _LAM1 + DOF] = np.asarray(g.lambda1, dtype=float)
+    out[:, _LAM2 : _LAM2 + DOF] = np.asarray(g.lambda2, dtype=float)
     out[:, _IE2] = 1.0 / (2.0 * float(g.epsilon))
     if isinstance(ct, ConsensusDSC):
         cg = ct.consensus
         out[:, _XI1], out[:, _XI2], out[:, _SM] = float(cg.xi1), float(cg.xi2), float(cg.smoothing)
-        out[:, _SIG : _SIG + 3] = np.asarray(ct.sigma, dtype=float)
+        out[:, _SIG : _SIG + DOF] = np.asarray(ct.sigma, dtype=float)
         L = np.asarray(ct.graph.laplacian, dtype=float)
         out[:, _PIN] = np.asarray(ct.graph.pinning, dtype=float)
         out[:, _LDIAG] = np.diag(L)  # the kernel adds the diagonal of L itself; the graph arrays hold the rest
