@@ -64,6 +64,20 @@ class Fossen3(NamedTuple):
     nrr: Any
 
 
+def from_tables(M: Any, Mi: Any, D: Any, q: Any, i: Any) -> Fossen3:
+    """The record of agent ``i`` from the fleet's stacked tables (the compiled engines' form).
+
+    ``M``, ``Mi``, ``D``: (N, 3, 3) inertia, its inverse and the linear damping; ``q``:
+    (N, 9) the quadratic derivatives in the order of :class:`Fossen3`.
+    """
+    return Fossen3(
+        M[i, 0, 0], M[i, 1, 1], M[i, 1, 2], M[i, 2, 1], M[i, 2, 2],
+        Mi[i, 0, 0], Mi[i, 1, 1], Mi[i, 1, 2], Mi[i, 2, 1], Mi[i, 2, 2],
+        D[i, 0, 0], D[i, 0, 1], D[i, 0, 2], D[i, 1, 0], D[i, 1, 1], D[i, 1, 2], D[i, 2, 0], D[i, 2, 1], D[i, 2, 2],
+        q[i, 0], q[i, 1], q[i, 2], q[i, 3], q[i, 4], q[i, 5], q[i, 6], q[i, 7], q[i, 8],
+    )  # fmt: skip
+
+
 def to_earth(c: Any, s: Any, x0: Any, x1: Any, x2: Any) -> Vec:
     """R(psi) x of eq. (2.2.8), body -> earth, with ``c = cos psi``, ``s = sin psi``."""
     return c * x0 - s * x1, s * x0 + c * x1, x2

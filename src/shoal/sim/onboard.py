@@ -345,20 +345,30 @@ class OnboardRun:
             out["sensing"] = "on"
         est = self._est
         if est is not None:
-            s = summarize(est.state)
-            out["fdi_source"] = "estimator"
-            detected = np.asarray(s.detected_at, dtype=float)
-            if np.any(np.isfinite(detected)):
-                # the recovery time counts from the estimator's own flags (per agent), not the FDI model's t_c
-                out["t_detect"] = float(np.nanmin(detected))
-                out["t_detect_agents"] = _plain(detected)
-            out["fdi_detected_at"] = _plain(s.detected_at)
-            out["fdi_isolated_at"] = _plain(s.isolated_at)
-            out["fdi_severity"] = _plain(np.clip(1.0 - est.state.k_hat, -1.0, 2.0))
-            out["fdi_hours"] = float(est.steps * self.h / 3600.0)
-            out["fdi_dt"] = float(est.spec.fdi.dt)
-            out["fdi_max_ratio"] = _plain(est.max_ratio)
+            out.update(estimator_metadata(est.state, est.steps * self.h, est.spec.fdi.dt, est.max_ratio))
         return out
+
+
+def estimator_metadata(state: FdiState, seconds: float, fdi_dt: float, max_ratio: FloatArray) -> dict[str, object]:
+    """The computed FDI's entries of ``Result.metadata`` (both engines): its decisions, as plain lists.
+
+    ``state``: the FDI's final state; ``seconds``: the time it ran (for the false-alarm rate);
+    ``fdi_dt``: its period; ``max_ratio``: the largest residual-to-threshold ratio per actuator.
+    """
+    s = summarize(state)
+    out: dict[str, object] = {"fdi_source": "estimator"}
+    detected = np.asarray(s.detected_at, dtype=float)
+    if np.any(np.isfinite(detected)):
+        # the recovery time counts from the estimator's own flags (per agent), not the FDI model's t_c
+        out["t_detect"] = float(np.nanmin(detected))
+        out["t_detect_agents"] = _plain(detected)
+    out["fdi_detected_at"] = _plain(s.detected_at)
+    out["fdi_isolated_at"] = _plain(s.isolated_at)
+    out["fdi_severity"] = _plain(np.clip(1.0 - state.k_hat, -1.0, 2.0))
+    out["fdi_hours"] = float(seconds / 3600.0)
+    out["fdi_dt"] = float(fdi_dt)
+    out["fdi_max_ratio"] = _plain(max_ratio)
+    return out
 
 
 def _plain(a: FloatArray) -> list[Any]:

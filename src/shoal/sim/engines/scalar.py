@@ -68,7 +68,6 @@ from shoal.faults.fdi import FDIModel
 from shoal.graphs.graph import CommGraph
 from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
-from shoal.models.fossen3 import Fossen3
 from shoal.sim.engines import scalar_network, scalar_onboard
 from shoal.sim.engines.build_once import BuildOnce
 from shoal.sim.engines.kernel_cache import drop_if_models_changed
@@ -438,16 +437,6 @@ def supports(problem: FleetProblem, integrator: object | None = None) -> bool:
 # Closures are avoided on purpose: numba cannot cache them.
 
 
-def _k_model(M: Any, Mi: Any, D: Any, q: Any, i: Any) -> Any:
-    """The :class:`~shoal.models.fossen3.Fossen3` record of agent i (FleetModel.params)."""
-    return Fossen3(
-        M[i, 0, 0], M[i, 1, 1], M[i, 1, 2], M[i, 2, 1], M[i, 2, 2],
-        Mi[i, 0, 0], Mi[i, 1, 1], Mi[i, 1, 2], Mi[i, 2, 1], Mi[i, 2, 2],
-        D[i, 0, 0], D[i, 0, 1], D[i, 0, 2], D[i, 1, 0], D[i, 1, 1], D[i, 1, 2], D[i, 2, 0], D[i, 2, 1], D[i, 2, 2],
-        q[i, 0], q[i, 1], q[i, 2], q[i, 3], q[i, 4], q[i, 5], q[i, 6], q[i, 7], q[i, 8],
-    )  # fmt: skip
-
-
 def _k_disagree(lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, out: Any) -> None:
     """out_i = sum_j L_ij x_j + a_i0 (x_i - x_0)  (CommGraph.disagreement).
 
@@ -538,7 +527,7 @@ def _k_control(
         for i in range(n):
             c = np.cos(X[i, 2])
             s = np.sin(X[i, 2])
-            p = _k_model(Mc, Mci, Dc, qc, i)
+            p = fossen3.from_tables(Mc, Mci, Dc, qc, i)
             nu = (X[i, 3], X[i, 4], X[i, 5])
             for d in range(3):
                 xcd[i, d] = -xcd[i, d]
@@ -634,7 +623,9 @@ def _k_control(
         for d in range(3):
             u[i, d] = dsc.dsc_u(X[i, d], z2[d], z1d[i, d], z1dd[i, d], zdd[i, d], lam1[i, d], lam2[i, d], rho[d], inv_2eps)
         ab0, ab1, ab2 = dsc.body_command(c, s, n0, n1, n2, u[i, 0], u[i, 1], u[i, 2])
-        tau[i, 0], tau[i, 1], tau[i, 2] = fossen3.inverse_dynamics(_k_model(Mc, Mci, Dc, qc, i), n0, n1, n2, ab0, ab1, ab2)
+        tau[i, 0], tau[i, 1], tau[i, 2] = fossen3.inverse_dynamics(
+            fossen3.from_tables(Mc, Mci, Dc, qc, i), n0, n1, n2, ab0, ab1, ab2
+        )
 
 
 def _k_sumsq_block(A: Any, start: Any, m: Any) -> Any:
@@ -865,7 +856,7 @@ def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any
         c = np.cos(psi)
         s = np.sin(psi)
         n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
-        p = _k_model(Mp, Mpi, Dp, qp, i)
+        p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
         out[i, 0], out[i, 1], out[i, 2] = fossen3.to_earth(c, s, n0, n1, n2)
         a0, a1, a2 = fossen3.body_acceleration(p, n0, n1, n2, tau[i, 0], tau[i, 1], tau[i, 2])
         f0, f1, f2 = uncertainty.thesis_value(uscale, psi, np.sin(psi), np.cos(psi * psi))
@@ -1232,7 +1223,6 @@ def _k_batch(
 prange = range  # replaced by numba.prange when the batch kernel is built
 
 _JITTED = (
-    "_k_model",
     "_k_disagree",
     "_k_take",
     "_k_received",
@@ -1250,7 +1240,7 @@ _JITTED = (
 
 #: inlined at numba-IR level into their callers: no call boundary, so no reference-count
 #: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
-_INLINED: frozenset[str] = frozenset({"_k_model", "_k_plant", "_k_actuate", "_k_capture", "_k_take", "_k_received"})
+_INLINED: frozenset[str] = frozenset({"_k_plant", "_k_actuate", "_k_capture", "_k_take", "_k_received"})
 
 
 def _compile_kernel() -> Callable[..., Any]:

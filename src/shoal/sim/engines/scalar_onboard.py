@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.diagnosis.observer import FdiState, summarize
+from shoal.diagnosis.observer import FdiState
 from shoal.diagnosis.thresholds import (
     current_bound_body,
     hessian_bound,
@@ -50,7 +50,6 @@ from shoal.environment.currents import ConstantCurrent, ShearCurrent, sample_gau
 from shoal.models import current as current_model
 from shoal.models import fossen3, navigation, uncertainty
 from shoal.models import sensors as sensor_model
-from shoal.models.fossen3 import Fossen3
 from shoal.models.navigation import I_PSI, I_R, I_U, I_V, I_X, I_Y, NX
 from shoal.sensing.sensors import (
     N_BIAS,
@@ -67,7 +66,8 @@ from shoal.sensing.sensors import (
     U_OUTLIER,
     draw_sensor_noise,
 )  # fmt: skip
-from shoal.sim.onboard import OnboardParams, _plain
+from shoal.sim.onboard import OnboardParams
+from shoal.sim.onboard import estimator_metadata as shared_estimator_metadata
 from shoal.vehicles.model import FleetModel
 from shoal.vehicles.uncertainty import UncertaintyModel
 
@@ -247,19 +247,7 @@ def estimator_metadata(params: OnboardParams, onb: tuple[Any, ...], h: float) ->
     z = np.zeros_like(fd[_FD_K])
     state = FdiState(nu=z, c=z, r=z, r_s=z, phi1=z, phi=z, b1=z, b=z, k_hat=fd[_FD_K], p=z, count=onb[_T_COUNT],
                      detected_at=fd[_FD_DET], t=np.array(0.0), t_start=np.array(0.0))  # fmt: skip
-    s = summarize(state)
-    out: dict[str, object] = {"fdi_source": "estimator"}
-    detected = np.asarray(s.detected_at, dtype=float)
-    if np.any(np.isfinite(detected)):
-        out["t_detect"] = float(np.nanmin(detected))
-        out["t_detect_agents"] = _plain(detected)
-    out["fdi_detected_at"] = _plain(s.detected_at)
-    out["fdi_isolated_at"] = _plain(s.isolated_at)
-    out["fdi_severity"] = _plain(np.clip(1.0 - fd[_FD_K], -1.0, 2.0))
-    out["fdi_hours"] = float(int(onb[_T_OI][_OI_STEPS]) * h / 3600.0)
-    out["fdi_dt"] = float(est.fdi.dt)
-    out["fdi_max_ratio"] = _plain(fd[_FD_RATIO])
-    return out
+    return shared_estimator_metadata(state, int(onb[_T_OI][_OI_STEPS]) * h, est.fdi.dt, fd[_FD_RATIO])
 
 
 def onboard_metadata(params: OnboardParams) -> dict[str, object]:
@@ -320,7 +308,7 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, q
             c = np.cos(Xc[i, 2])
             s = np.sin(Xc[i, 2])
             cu, cv = current_model.body_current(c, s, vx, vy)
-            p = _o_model(Mp, Mpi, Dp, qp, i)
+            p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
             tau[i, 0], tau[i, 1], tau[i, 2] = current_model.known_current_command(
                 p, cu, cv, Xc[i, 3], Xc[i, 4], Xc[i, 5], tau[i, 0], tau[i, 1], tau[i, 2]
             )
@@ -329,16 +317,6 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, q
         for i in range(n):
             for d in range(3):
                 stage[st, i, d] = tau[i, d]
-
-
-def _o_model(M: Any, Mi: Any, D: Any, q: Any, i: Any) -> Any:
-    """The :class:`~shoal.models.fossen3.Fossen3` record of agent i (as ``scalar._k_model``)."""
-    return Fossen3(
-        M[i, 0, 0], M[i, 1, 1], M[i, 1, 2], M[i, 2, 1], M[i, 2, 2],
-        Mi[i, 0, 0], Mi[i, 1, 1], Mi[i, 1, 2], Mi[i, 2, 1], Mi[i, 2, 2],
-        D[i, 0, 0], D[i, 0, 1], D[i, 0, 2], D[i, 1, 0], D[i, 1, 1], D[i, 1, 2], D[i, 2, 0], D[i, 2, 1], D[i, 2, 2],
-        q[i, 0], q[i, 1], q[i, 2], q[i, 3], q[i, 4], q[i, 5], q[i, 6], q[i, 7], q[i, 8],
-    )  # fmt: skip
 
 
 def _o_plant(
@@ -359,7 +337,7 @@ def _o_plant(
         c = np.cos(psi)
         s = np.sin(psi)
         n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
-        p = _o_model(Mp, Mpi, Dp, qp, i)
+        p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
         out[i, 0], out[i, 1], out[i, 2] = fossen3.to_earth(c, s, n0, n1, n2)
         f0, f1, f2 = uncertainty.thesis_value(uscale, psi, np.sin(psi), np.cos(psi * psi))
         if has_current:
@@ -454,7 +432,7 @@ def _o_sense_and_filter(k1: Any, X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, on
         a1 = 0.0
         a2 = 0.0
         if model_input:
-            p = _o_model(Mp, Mpi, Dp, qp, i)
+            p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
             a0, a1, a2 = fossen3.body_acceleration(p, x[I_U], x[I_V], x[I_R], tau_step[i, 0], tau_step[i, 1], tau_step[i, 2])
         c = np.cos(x[I_PSI])
         s = np.sin(x[I_PSI])
@@ -503,7 +481,7 @@ def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, 
     t1 = oF[_OF_FDI_T] + dt
     warm = t1 - oF[_OF_FDI_T0] >= oF[_OF_WARMUP] - 1e-9
     for i in range(n):
-        p = _o_model(Mp, Mpi, Dp, qp, i)
+        p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
         t0 = fd[_FD_TSUM, i, 0] / every
         t1c = fd[_FD_TSUM, i, 1] / every
         t2 = fd[_FD_TSUM, i, 2] / every
@@ -600,8 +578,8 @@ def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, 
 
 
 JITTED = (
-    "_o_current", "_o_has_current", "_o_view", "_o_command", "_o_model", "_o_plant", "_o_take", "_o_after_step",
+    "_o_current", "_o_has_current", "_o_view", "_o_command", "_o_plant", "_o_take", "_o_after_step",
     "_o_sense_and_filter", "_o_fdi",
 )  # fmt: skip
 #: inlined into their callers (no call boundary, no reference counting of their array arguments in the loops)
-INLINED = frozenset({"_o_current", "_o_model", "_o_take", "_o_has_current", "_o_view", "_o_command", "_o_plant"})
+INLINED = frozenset({"_o_current", "_o_take", "_o_has_current", "_o_view", "_o_command", "_o_plant"})
