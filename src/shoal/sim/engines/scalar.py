@@ -1057,18 +1057,19 @@ def _k_run(
                     Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
                 )  # fmt: skip
                 _k_ftc(Xc, ts, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
-                if onb is not None:  # the on-board part: feed-forward, plant in the current
+                if onb is not None:  # the on-board part: the known current's feed-forward
                     scalar_onboard._o_command(ts, Xc, tau, st, Mp, Mpi, Dp, qp, onb)
-                    if has_act:
-                        _k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
-                        scalar_onboard._o_plant(Xi, ts, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
-                    else:
-                        scalar_onboard._o_plant(Xi, ts, tau, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
-                elif has_act:
+                thrust = tau
+                if has_act:
                     _k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
-                    _k_plant(Xi, ta, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
-                else:
-                    _k_plant(Xi, tau, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
+                    thrust = ta
+                in_current = False
+                if onb is not None:
+                    in_current = scalar_onboard._o_has_current(onb)
+                    if in_current:  # the plant in the current
+                        scalar_onboard._o_plant(Xi, ts, thrust, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
+                if not in_current:
+                    _k_plant(Xi, thrust, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
             ok = True
             for i in range(n):
                 for m in range(nx):

@@ -322,7 +322,7 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, q
 def _o_plant(
     X: Any, t: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, onb: Any
 ) -> None:
-    """Plant derivative (``scalar._k_plant``), in the current when there is one (FleetPlant.derivatives_in_current)."""
+    """Plant derivative in the current (FleetPlant.derivatives_in_current); without one the kernel calls ``scalar._k_plant``."""
     n = X.shape[0]
     nx = X.shape[1]
     earth = 1.0 if ipar[6] == 0 else 0.0
@@ -331,7 +331,6 @@ def _o_plant(
     oF = onb[1]  # _T_OF
     cur = onb[2]  # _T_CUR
     series = onb[3]  # _T_SERIES
-    has_current = oI[_OI_CURRENT] != 0
     for i in range(n):
         psi = X[i, 2]
         c = np.cos(psi)
@@ -340,15 +339,11 @@ def _o_plant(
         p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
         out[i, 0], out[i, 1], out[i, 2] = fossen3.to_earth(c, s, n0, n1, n2)
         f0, f1, f2 = uncertainty.thesis_value(uscale, psi, np.sin(psi), np.cos(psi * psi))
-        if has_current:
-            vx, vy = _o_current(t, i, oI, oF, cur, series)
-            cu, cv = current_model.body_current(c, s, vx, vy)
-            out[i, 3], out[i, 4], out[i, 5] = current_model.acceleration_in_current(
-                p, earth, c, s, n0, n1, n2, cu, cv, tau[i, 0], tau[i, 1], tau[i, 2], f0, f1, f2
-            )
-        else:
-            a0, a1, a2 = fossen3.body_acceleration(p, n0, n1, n2, tau[i, 0], tau[i, 1], tau[i, 2])
-            out[i, 3], out[i, 4], out[i, 5] = uncertainty.with_uncertainty(p, earth, c, s, a0, a1, a2, f0, f1, f2)
+        vx, vy = _o_current(t, i, oI, oF, cur, series)
+        cu, cv = current_model.body_current(c, s, vx, vy)
+        out[i, 3], out[i, 4], out[i, 5] = current_model.acceleration_in_current(
+            p, earth, c, s, n0, n1, n2, cu, cv, tau[i, 0], tau[i, 1], tau[i, 2], f0, f1, f2
+        )
         for d in range(6, nx):
             out[i, d] = xcd[i, d - 6]
 
