@@ -223,6 +223,17 @@ def test_missing_file_and_unknown_bundled_name(tmp_path: Path) -> None:
         load_scenario("thesis/9.9")
 
 
+def test_a_directory_named_like_a_bundled_scenario_does_not_hide_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # `shoal run comm/delay --out comm/delay` leaves a directory comm/delay behind; the name still
+    # means the bundled scenario, and `shoal list` (which loads every bundled name) still works there
+    (tmp_path / "comm" / "delay").mkdir(parents=True)
+    (tmp_path / "lonely").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load_scenario("comm/delay").name == "comm/delay"
+    with pytest.raises(ScenarioError, match="is a directory, not a scenario file"):
+        load_scenario("lonely")
+
+
 def test_scenario_error_is_value_error_with_fields(write_scenario: Writer, small_scenario_text: str) -> None:
     path = write_scenario(small_scenario_text.replace("dt = 0.02", "dt = 0"), "zero_dt.toml")
     with pytest.raises(ValueError) as info:

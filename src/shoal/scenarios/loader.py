@@ -94,17 +94,24 @@ def _natural_key(name: str) -> list[Any]:
 
 
 def _read_text(source: str) -> tuple[str, str]:
+    """The text of ``source`` and the name it goes by: a file if one exists there, else a bundled scenario.
+
+    A directory of the same name (say the output of ``shoal run comm/delay --out comm/delay``) does
+    not hide the bundled scenario ``comm/delay``.
+    """
     path = Path(source)
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise ScenarioError(
-                "no such scenario file; give the path of an existing .toml file, or a bundled name (see `shoal list`)",
-                source=source,
-            )
+    if path.is_file():
         return path.read_text(encoding="utf-8"), str(path)
     group, _, name = source.partition("/")
     res = resources.files(BUNDLED_PACKAGE).joinpath(group, f"{name}.toml")
-    if not name or not res.is_file():
+    bundled = bool(name) and path.suffix != ".toml" and res.is_file()
+    if not bundled and (path.suffix == ".toml" or path.exists()):
+        what = "is a directory, not a scenario file" if path.is_dir() else "no such scenario file"
+        raise ScenarioError(
+            f"{what}; give the path of an existing .toml file, or a bundled name (see `shoal list`)",
+            source=source,
+        )
+    if not bundled:
         raise ScenarioError(
             f"unknown scenario {source!r}; give a .toml path or one of the bundled names (see `shoal list`)",
             source=source,
