@@ -1,9 +1,9 @@
-"""Every scheme of the thesis under acoustic communication: runs comm/delay, comm/loss, comm/tdma and tabulates them.
+"""Every scheme of the thesis under acoustic communication: runs the comm/* scenarios and tabulates them.
 
-    python tools/comm_study.py --out runs/comm            # run the three scenarios (numpy engine; ~1 h on 2 cores)
+    python tools/comm_study.py --out runs/comm            # run the four scenarios (compiled engine; ~1 min)
     python tools/comm_study.py --from runs/comm --doc docs/communication.md --figures docs/communication
 
-``--from DIR`` reads DIR/delay, DIR/loss and DIR/tdma written by ``shoal run comm/NAME --out DIR/NAME``.
+``--from DIR`` reads DIR/<study> (delay, delay-leader-onboard, loss, tdma) written by ``shoal run comm/NAME --out DIR/NAME``.
 The tables are the team values of ``metrics.csv``: the position (x, y) RMS over agents of each metric,
 in metres; the control effort is max |u| (m/s^2), the acceleration-level command.
 """
@@ -20,6 +20,10 @@ import pandas as pd
 
 STUDIES = {
     "delay": ("comm/delay", "fixed delay on every link"),
+    "delay-leader-onboard": (
+        "comm/delay-leader-onboard",
+        "fixed delay between vehicles, the leader's trajectory known on board (no delay from the leader)",
+    ),
     "loss": ("comm/loss", "Bernoulli packet loss (packets every 0.25 s, 0.1 s delay, extrapolating hold)"),
     "tdma": ("comm/tdma", "six-vehicle TDMA channel (500 bit/s, 256-bit packets, 1.2 s slots, 8.4 s cycle, 10 % loss)"),
 }
@@ -98,7 +102,7 @@ def figure(df: pd.DataFrame, labels: dict[str, str], title: str, path: Path) -> 
 def main() -> int:
     """Run or read the studies; print or write the tables."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, help="run the three scenarios into OUT/<study>")
+    ap.add_argument("--out", type=Path, help="run the scenarios into OUT/<study>")
     ap.add_argument("--from", dest="source", type=Path, help="read OUT/<study> written earlier")
     ap.add_argument("--doc", type=Path, help="write the tables into this Markdown file (between the study markers)")
     ap.add_argument("--figures", type=Path, help="write one PNG per study into this folder")
