@@ -277,17 +277,16 @@ def test_report_shows_fault_timing_integrals_units_and_headings(report: str) -> 
 
 
 def test_team_rows_keep_positions_and_heading_apart() -> None:
+    from shoal.report.data import MetricRow
     from shoal.report.html import team_rows
 
-    df = pd.DataFrame(
-        [
-            {"case": "", "scheme": "s", "agent": a, "dof": d, "metric": m, "value": v}
-            for a in ("1", "2")
-            for d, v in (("x", 3.0), ("y", 4.0), ("psi", 0.1))
-            for m in ("max_error", "settling_time")
-        ]
-    )
-    headers, rows = team_rows(df, "", "u")
+    metrics = [
+        MetricRow("", "s", a, d, m, v)
+        for a in ("1", "2")
+        for d, v in (("x", 3.0), ("y", 4.0), ("psi", 0.1))
+        for m in ("max_error", "settling_time")
+    ]
+    headers, rows = team_rows(metrics, "", "u")
     assert headers == ["settling_time (s)", "max_error, x & y (m)", "max_error, ψ (rad)"]  # METRIC_ORDER
     values = dict(zip(headers, rows[0][1:], strict=True))
     assert values["max_error, x & y (m)"] == pytest.approx(np.sqrt((9 + 16) / 2))

@@ -77,7 +77,7 @@ def run_cmd(
     notice = cold_start_notice(runs)
     if notice:
         console.print(notice, markup=False)
-    # forked now, before the kernels load: it imports matplotlib and xarray while the runs simulate (not
+    # forked now, before the kernels load: it imports matplotlib while the runs simulate (not
     # beside a cold compile, where ~1 s of overlap is not worth it and paired cold runs measured slower)
     parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
     helper = OutputHelper(out_dir, enabled=notice is None, parts=parts)

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from shoal.errors import ShoalError
+from shoal.io import netcdf3
 from shoal.study.atomic import TEMP_PREFIX, TEMP_SUFFIX, atomic_write_bytes, atomic_write_text
 from shoal.study.runner import RunOutcome
 
@@ -183,69 +184,116 @@ _DOF_UNITS = {
 }
 
 
-def timeseries_dataset(outcomes: Sequence[RunOutcome]) -> Any:
-    """All runs as one :class:`xarray.Dataset`, stacked along a ``run`` dimension (CF-1.8 attributes).
+def timeseries_variables(outcomes: Sequence[RunOutcome]) -> netcdf3.Dataset:
+    """All runs stacked along a ``run`` dimension (CF-1.8 attributes): the content of ``timeseries.nc``.
 
-    Runs with fewer agents or samples (a diverged run) are padded with NaN;
-    ``case``, ``scheme``, ``status`` and ``t_diverged`` are coordinates of
-    ``run``.  Every variable keeps the ``long_name`` and ``units`` of
-    :meth:`~shoal.sim.result.Result.to_xarray`; time is in ``s``.  Variables
-    along a ``dof`` dimension mix units (x, y in m, psi in rad): their
-    ``units`` attribute lists them per dof, and the auxiliary coordinates
-    ``dof_units``, ``dof_body_units`` and ``dof_force_units`` give them one
-    per entry.
+    Runs with fewer agents or samples (a diverged run) are padded with NaN
+    (the times and agents are the union of the runs'); ``case``, ``scheme``,
+    ``status`` and ``t_diverged`` are coordinates of ``run``.  Every variable
+    keeps the ``long_name`` and ``units`` of
+    :meth:`~shoal.sim.result.Result.labelled_arrays`; time is in ``s``.
+    Variables along a ``dof`` dimension mix units (x, y in m, psi in rad):
+    their ``units`` attribute lists them per dof, and the auxiliary
+    coordinates ``dof_units``, ``dof_body_units`` and ``dof_force_units`` give
+    them one per entry.  Returns the decoded variables (strings as strings);
+    the attribute ``coordinates`` of :attr:`COORDINATES` names which are
+    coordinates.
     """
-    import xarray as xr
-
-    datasets = []
-    attrs: dict[str, dict[str, Any]] = {}
-    for o in outcomes:
-        ds = o.result.to_xarray()
-        ds.attrs = {}
+    tables = [o.result.labelled_arrays() for o in outcomes]
+    for o, (data, _) in zip(outcomes, tables, strict=True):
         if o.formation_error is not None:
-            ds["formation_error"] = (
+            data["formation_error"] = (
                 ("time", "agent"),
                 o.formation_error,
                 {"long_name": "mean | |p_i - p_j| - |sigma_i - sigma_j| | over the scenario-graph neighbours", "units": "m"},
             )
-        for name, var in ds.variables.items():
-            attrs.setdefault(str(name), dict(var.attrs))
-        datasets.append(ds)
-    combined = xr.concat(
-        datasets, dim="run", join="outer", fill_value=np.nan, combine_attrs="drop", coords="minimal", compat="override"
+    coords = tables[0][1]
+    union = {
+        dim: np.unique(np.concatenate([np.asarray(c[dim][1]) for _, c in tables]))
+        for dim in ("time", "agent")  # the outer join of the runs' indexes (sorted)
+    }
+    variables: dict[str, netcdf3.Variable] = {}
+    time_attrs = {**coords["time"][2], "standard_name": _STANDARD_NAMES["time"], "long_name": "simulation time", "axis": "T"}
+    variables["run"] = netcdf3.Variable(("run",), np.arange(len(outcomes)), {"long_name": "run index (one per case and scheme)"})
+    variables["time"] = netcdf3.Variable(("time",), union["time"], time_attrs)
+    variables["agent"] = netcdf3.Variable(("agent",), union["agent"], {**coords["agent"][2], "long_name": "agent id (1-based)"})
+    for dim, (_, units) in _DOF_UNITS.items():
+        variables[dim] = netcdf3.Variable((dim,), coords[dim][1], {"long_name": f"degree of freedom ({', '.join(units)})"})
+    names = list(dict.fromkeys(name for data, _ in tables for name in data))
+    for name in names:
+        first = next(data[name] for data, _ in tables if name in data)
+        dims, _, attrs = first
+        shape = [len(outcomes), *(union[d].size if d in union else len(coords[d][1]) for d in dims)]
+        out = np.full(shape, np.nan)
+        for k, (data, c) in enumerate(tables):
+            if name in data:
+                at = [
+                    np.searchsorted(union[d], c[d][1]) if d in union else np.arange(n)
+                    for d, n in zip(dims, shape[1:], strict=True)
+                ]
+                out[k][np.ix_(*at)] = data[name][1]
+        variables[name] = netcdf3.Variable(("run", *dims), out, dict(attrs))
+    variables["case"] = netcdf3.Variable(("run",), np.array([o.case for o in outcomes]), {"long_name": "scenario case label"})
+    variables["scheme"] = netcdf3.Variable(("run",), np.array([o.scheme for o in outcomes]), {"long_name": "control scheme id"})
+    variables["status"] = netcdf3.Variable(
+        ("run",), np.array([o.result.status for o in outcomes]), {"long_name": "run status (ok, diverged, failed)"}
     )
-    combined = combined.assign_coords(
-        run=("run", np.arange(len(outcomes)), {"long_name": "run index (one per case and scheme)"}),
-        case=("run", [o.case for o in outcomes], {"long_name": "scenario case label"}),
-        scheme=("run", [o.scheme for o in outcomes], {"long_name": "control scheme id"}),
-        status=("run", [o.result.status for o in outcomes], {"long_name": "run status (ok, diverged, failed)"}),
-        t_diverged=(
-            "run",
-            [np.nan if o.result.t_diverged is None else o.result.t_diverged for o in outcomes],
-            {"long_name": "time the run diverged (NaN: it did not)", "units": "s"},
-        ),
+    variables["t_diverged"] = netcdf3.Variable(
+        ("run",),
+        np.array([np.nan if o.result.t_diverged is None else o.result.t_diverged for o in outcomes], dtype=float),
+        {"long_name": "time the run diverged (NaN: it did not)", "units": "s"},
     )
-    for name, a in attrs.items():
-        if name in combined.variables:
-            combined[name].attrs = {**a, **combined[name].attrs}
-    combined["time"].attrs.update({"standard_name": _STANDARD_NAMES["time"], "long_name": "simulation time", "axis": "T"})
-    combined["agent"].attrs.update({"long_name": "agent id (1-based)"})
     for dim, (coord, units) in _DOF_UNITS.items():
-        if dim in combined.dims:
-            combined[dim].attrs.update({"long_name": f"degree of freedom ({', '.join(units)})"})
-            combined = combined.assign_coords({coord: (dim, list(units), {"long_name": f"unit of each {dim}"})})
-    first = outcomes[0].result.metadata
-    combined.attrs = {
+        variables[coord] = netcdf3.Variable((dim,), np.array(units), {"long_name": f"unit of each {dim}"})
+    first_meta = outcomes[0].result.metadata
+    attrs = {
         "Conventions": "CF-1.8",
         "title": "shoal simulation output",
         "source": _source(),
-        "scenario": str(first.get("scenario", "")),
+        "scenario": str(first_meta.get("scenario", "")),
         "comment": (
             "variables along dof, dof_body or dof_force mix units per entry (their units attribute lists them, "
             "and the coordinates dof_units, dof_body_units, dof_force_units give one per entry)"
         ),
     }
-    return combined
+    return netcdf3.Dataset({}, variables, attrs)
+
+
+#: The variables of :func:`timeseries_variables` that are coordinates (the dimension ones and these).
+COORDINATES = ("case", "scheme", "status", "t_diverged", *(coord for coord, _ in _DOF_UNITS.values()))
+
+
+def timeseries_dataset(outcomes: Sequence[RunOutcome]) -> Any:
+    """:func:`timeseries_variables` as an :class:`xarray.Dataset` (what ``xarray.open_dataset`` reads from ``timeseries.nc``)."""
+    import xarray as xr
+
+    ts = timeseries_variables(outcomes)
+    is_coord = {name for name, v in ts.variables.items() if v.dims == (name,) or name in COORDINATES}
+    as_xr = {name: (v.dims, v.data, v.attrs) for name, v in ts.variables.items()}
+    return xr.Dataset(
+        {k: v for k, v in as_xr.items() if k not in is_coord},
+        coords={k: v for k, v in as_xr.items() if k in is_coord},
+        attrs=ts.attrs,
+    )
+
+
+def timeseries_bytes(outcomes: Sequence[RunOutcome]) -> bytes:
+    """The bytes of ``timeseries.nc`` (netCDF-3, 64-bit offsets): :func:`timeseries_variables`, CF-encoded.
+
+    Each data variable's ``coordinates`` attribute names the auxiliary
+    coordinates along its dimensions, as xarray writes it.
+    """
+    ts = timeseries_variables(outcomes)
+    coords = [name for name in sorted(COORDINATES) if name in ts.variables]
+    variables = {}
+    for name, var in ts.variables.items():
+        if var.dims != (name,) and name not in COORDINATES:
+            along = [c for c in coords if set(ts.variables[c].dims) <= set(var.dims)]
+            if along:
+                var = netcdf3.Variable(var.dims, var.data, {**var.attrs, "coordinates": " ".join(along)})
+        variables[name] = var
+    encoded = netcdf3.encode(variables)
+    return netcdf3.to_bytes(netcdf3.dims_of(encoded, ("run", "time", "agent")), encoded, ts.attrs)
 
 
 def _source() -> str:
@@ -258,11 +306,10 @@ def _source() -> str:
 
 
 def write_timeseries(path: Path, outcomes: Sequence[RunOutcome]) -> None:
-    """All runs in one NetCDF file (atomically); the layout is :func:`timeseries_dataset`'s."""
+    """All runs in one NetCDF file (atomically); the layout is :func:`timeseries_variables`'."""
     if not outcomes:
         return
-    data = timeseries_dataset(outcomes).to_netcdf(engine="scipy")
-    atomic_write_bytes(path, bytes(data))
+    atomic_write_bytes(path, timeseries_bytes(outcomes))
 
 
 def write_resolved_scenario(path: Path, raw: dict[str, Any]) -> None:

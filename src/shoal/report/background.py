@@ -1,8 +1,8 @@
 """Write ``timeseries.nc``, the figures and ``report.html`` of ``shoal run`` in a forked helper process.
 
 The helper is forked before the simulations start.  While the runs are
-simulated (and numba loads its kernels) it imports matplotlib, xarray and
-pandas, about a second of CPU that would otherwise come after the last run;
+simulated (and numba loads its kernels) it imports matplotlib and the
+report's modules, about half a second of CPU that would otherwise come after the last run;
 then it receives the finished runs through a pipe (pickled, a few
 milliseconds) and writes the NetCDF file, the figures (in up to one forked
 process per core, :mod:`shoal.plots.parallel`) and the report, in that order.
@@ -69,21 +69,16 @@ def write_parts(
 
 
 def _warm_imports(parts: Sequence[str]) -> None:
-    """Import what the parts need (matplotlib, xarray, pandas, plotly's helpers) before the data comes.
+    """Import what the parts need (matplotlib and the report's modules) before the data comes.
 
-    A tiny dataset written to memory and a tiny figure drawn to memory also
-    run the imports those libraries make only on first use (xarray imports
-    dask where it is installed, and scipy.io; matplotlib loads its fonts and
-    Pillow), so the figure workers forked later inherit them.
+    A tiny figure drawn to memory also runs the imports matplotlib makes only
+    on first use (its fonts, Pillow), so the figure workers forked later
+    inherit them.  ``timeseries.nc`` needs numpy only (:mod:`shoal.io.netcdf3`).
     """
     import io
 
-    import numpy as np
-    import xarray
-
     import shoal.io.outputs
 
-    xarray.Dataset({"x": ("t", np.zeros(2), {"units": "m"})}).to_netcdf(engine="scipy")
     if "report" in parts:
         import shoal.report.writer
     if "figures" in parts or "report" in parts:  # the report draws the FDI/saturation figures figures/ lacks

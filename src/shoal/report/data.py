@@ -9,7 +9,9 @@ graph, formation, faults and FDI model are rebuilt exactly as they were run),
 from __future__ import annotations
 
 import csv
+import math
 import tomllib
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -18,14 +20,55 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import ScenarioError
+from shoal.io import netcdf3
 
 if TYPE_CHECKING:  # pragma: no cover
-    import pandas as pd
-    import xarray as xr
-
     from shoal.scenarios.loader import CaseSpec, LoadedScenario
 
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MetricRow:
+    """One row of ``metrics.csv`` (``value`` NaN where the file has no number)."""
+
+    case: str
+    scheme: str
+    agent: str
+    dof: str
+    metric: str
+    value: float
+
+
+#: a cell of :func:`pivot_first`: (index key, column key) -> value
+Pivot = tuple[list[tuple[str, ...]], dict[tuple[str, ...], dict[tuple[str, ...], float]]]
+
+
+def pivot_first(rows: Iterable[MetricRow], index: Sequence[str], columns: Sequence[str]) -> Pivot:
+    """The first number of each (``index``, ``columns``) key of ``rows``: ``(index keys in order, cells)``.
+
+    What ``pandas.DataFrame.pivot_table(aggfunc="first", sort=False)`` gives:
+    NaN values are skipped, an index key without any number is left out, and
+    the keys are sorted level by level.  A level's values come in the order
+    they first appear in ``rows``, or, when some value of the level is left
+    with no number at all, in the order they first appear among the rows of
+    the (index, column) keys that have one.  ``cells[key][column]`` is missing
+    where there is no number.
+    """
+    rows = list(rows)
+    full = [(tuple(getattr(r, k) for k in index), tuple(getattr(r, c) for c in columns)) for r in rows]
+    cells: dict[tuple[str, ...], dict[tuple[str, ...], float]] = {}
+    for (key, col), r in zip(full, rows, strict=True):
+        if not math.isnan(r.value):
+            cells.setdefault(key, {}).setdefault(col, r.value)
+    kept = [key for key, col in full if col in cells.get(key, {})]
+    orders = []
+    for level in range(len(index)):
+        everywhere = list(dict.fromkeys(key[level] for key, _ in full))
+        used = list(dict.fromkeys(key[level] for key in kept))
+        orders.append({v: i for i, v in enumerate(everywhere if len(used) == len(everywhere) else used)})
+    keys = sorted(cells, key=lambda k: tuple(order[v] for order, v in zip(orders, k, strict=True)))
+    return keys, cells
 
 
 @dataclass(frozen=True)
@@ -86,8 +129,8 @@ class RunDir:
     scenario: LoadedScenario
     cases: dict[str, CaseInfo]
     runs: tuple[RunRecord, ...]
-    metrics: pd.DataFrame
-    timeseries: xr.Dataset | None
+    metrics: tuple[MetricRow, ...]
+    timeseries: netcdf3.Dataset | None
 
     @property
     def name(self) -> str:
@@ -106,12 +149,13 @@ class RunDir:
         """Variable ``var`` of one run, NaN padding (a diverged run, fewer agents) trimmed."""
         if self.timeseries is None:
             raise ScenarioError(f"{self.path}: no timeseries.nc; rerun the scenario with `shoal run`")
-        arr = np.asarray(self.timeseries[var].isel(run=run.index).values, dtype=float)
+        v = self.timeseries.variables[var]
+        dims = [d for d in v.dims if d != "run"]
+        arr = np.asarray(np.take(v.data, run.index, axis=v.dims.index("run")), dtype=float)
         n = self.cases[run.case].n_agents if run.case in self.cases else None
-        if arr.ndim >= 2 and "agent" in self.timeseries[var].dims and n is not None:
-            ax = list(self.timeseries[var].dims).index("agent") - 1
-            arr = np.take(arr, np.arange(n), axis=ax)
-        if arr.ndim >= 1 and "time" in self.timeseries[var].dims:
+        if arr.ndim >= 2 and "agent" in dims and n is not None:
+            arr = np.take(arr, np.arange(n), axis=dims.index("agent"))
+        if arr.ndim >= 1 and "time" in dims:
             t_ok = self.valid_time_mask(run)
             arr = arr[t_ok]
         return arr
@@ -119,14 +163,15 @@ class RunDir:
     def time(self, run: RunRecord) -> FloatArray:
         """Recorded times of one run (s)."""
         assert self.timeseries is not None
-        t = np.asarray(self.timeseries["time"].values, dtype=float)
+        t = np.asarray(self.timeseries.variables["time"].data, dtype=float)
         return t[self.valid_time_mask(run)]
 
     def valid_time_mask(self, run: RunRecord) -> NDArray[np.bool_]:
         """Samples that the run actually recorded (a diverged run stops early)."""
         assert self.timeseries is not None
-        lead = np.asarray(self.timeseries["leader"].isel(run=run.index).values, dtype=float)
-        return np.asarray(np.isfinite(lead).all(axis=1))
+        lead = self.timeseries.variables["leader"]
+        values = np.asarray(np.take(lead.data, run.index, axis=lead.dims.index("run")), dtype=float)
+        return np.asarray(np.isfinite(values).all(axis=1))
 
 
 def _case_info(case: CaseSpec, source: str) -> CaseInfo:
@@ -167,16 +212,38 @@ def _float_or_none(s: str) -> float | None:
     return x if np.isfinite(x) else None
 
 
-def read_metrics(path: Path) -> pd.DataFrame:
-    """``metrics.csv`` as a DataFrame (case and agent kept as strings)."""
-    import pandas as pd
-
-    cols = ["case", "scheme", "agent", "dof", "metric", "value"]
+def read_metrics(path: Path) -> tuple[MetricRow, ...]:
+    """The rows of ``metrics.csv`` (none when the file is missing); a value that is no number is NaN."""
     if not path.is_file():
-        return pd.DataFrame(columns=cols)
-    df = pd.read_csv(path, dtype={"case": str, "scheme": str, "agent": str, "dof": str, "metric": str}, keep_default_na=False)
-    df["value"] = pd.to_numeric(df["value"], errors="coerce")
-    return df
+        return ()
+    with path.open(encoding="utf-8", newline="") as fh:
+        return tuple(
+            MetricRow(r["case"], r["scheme"], r["agent"], r["dof"], r["metric"], _float_or_nan(r.get("value", "")))
+            for r in csv.DictReader(fh)
+        )
+
+
+def _float_or_nan(s: str | None) -> float:
+    try:
+        return float(s)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def read_timeseries(path: Path) -> netcdf3.Dataset:
+    """``timeseries.nc`` as its variables (a netCDF-4 file, not written by shoal run, through xarray)."""
+    try:
+        return netcdf3.read(path)
+    except ValueError:
+        import xarray as xr
+
+        with xr.open_dataset(path) as opened:
+            ds = opened.load()
+        variables = {
+            str(k): netcdf3.Variable(tuple(map(str, v.dims)), np.asarray(v.values), dict(v.attrs))
+            for k, v in ds.variables.items()
+        }
+        return netcdf3.Dataset({str(k): int(n) for k, n in ds.sizes.items()}, variables, dict(ds.attrs))
 
 
 def load_run_dir(path: Path | str) -> RunDir:
@@ -212,11 +279,8 @@ def load_run_dir(path: Path | str) -> RunDir:
     ts = None
     nc = root / "timeseries.nc"
     if nc.is_file():
-        import xarray as xr
-
-        with xr.open_dataset(nc, engine="scipy") as opened:
-            ts = opened.load()
-        n_ts = ts.sizes.get("run", 0)
+        ts = read_timeseries(nc)
+        n_ts = ts.dims.get("run", 0)
         runs = [r for r in runs if r.index < n_ts]
     return RunDir(root, loaded, cases, tuple(runs), read_metrics(root / "metrics.csv"), ts)
 

@@ -12,7 +12,7 @@ import csv
 import math
 from typing import Any
 
-from shoal.report.data import RunDir
+from shoal.report.data import RunDir, pivot_first
 from shoal.report.html import sortable_table
 
 #: The recovery metrics shown per faulty agent (``metrics.csv`` names).
@@ -61,20 +61,18 @@ def decision_rows(rows: list[dict[str, str]], case: str) -> list[list[Any]]:
 
 def recovery_rows(run_dir: RunDir, case: str, agents: set[int]) -> list[list[Any]]:
     """Per scheme and faulty agent: each recovery metric, x / y / ψ (``metrics.csv``)."""
-    df = run_dir.metrics
-    if df.empty or "metric" not in df.columns:
-        return []
-    sub = df[(df["case"].astype(str) == case) & df["metric"].isin(RECOVERY_METRICS)]
-    sub = sub[sub["agent"].astype(str).isin({str(a) for a in agents})]
-    if sub.empty:
-        return []
-    piv = sub.pivot_table(index=["scheme", "agent"], columns=["metric", "dof"], values="value", aggfunc="first", sort=False)
+    wanted = {str(a) for a in agents}
+    keys, cells = pivot_first(
+        [r for r in run_dir.metrics if r.case == case and r.metric in RECOVERY_METRICS and r.agent in wanted],
+        ("scheme", "agent"),
+        ("metric", "dof"),
+    )
     out: list[list[Any]] = []
-    for scheme, agent in piv.index:
+    for scheme, agent in keys:
         row: list[Any] = [scheme, int(agent)]
         for m in RECOVERY_METRICS:
             for d in ("x", "y", "psi"):
-                row.append(piv.loc[(scheme, agent)].get((m, d), math.nan))
+                row.append(cells[(scheme, agent)].get((m, d), math.nan))
         out.append(row)
     return out
 

@@ -14,7 +14,7 @@ import math
 from collections.abc import Iterable, Sequence
 from html import escape
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -35,11 +35,8 @@ from shoal.plots.style import (
     scheme_label,
 )
 from shoal.report.assets import CSS, ERROR_TRAP_JS, SORTER_JS
-from shoal.report.data import CaseInfo, RunDir, RunRecord, load_run_dir, outcomes_from_run_dir
+from shoal.report.data import CaseInfo, MetricRow, RunDir, RunRecord, load_run_dir, outcomes_from_run_dir, pivot_first
 from shoal.report.graph_svg import graph_svg
-
-if TYPE_CHECKING:  # pragma: no cover
-    import pandas as pd
 
 SCHEME_DASHES = ("solid", "dash", "dot", "dashdot", "longdash", "longdashdot")
 METRIC_ORDER = (
@@ -596,21 +593,20 @@ def _rms(v: np.ndarray) -> float:
     return float(np.sqrt(np.mean(v**2))) if v.size else float("nan")
 
 
-def team_rows(metrics: pd.DataFrame, case: str, effort_signal: str = "tau_body") -> tuple[list[str], list[list[Any]]]:
+def team_rows(metrics: Sequence[MetricRow], case: str, effort_signal: str = "tau_body") -> tuple[list[str], list[list[Any]]]:
     """Team RMS over agents (and the pooled dofs of each column) per scheme, headers with units."""
-    df = metrics[(metrics["case"] == case) & (metrics["agent"] != "team")]
-    present = [m for m in METRIC_ORDER if m in set(df["metric"])] + sorted(set(df["metric"]) - set(METRIC_ORDER))
+    rows_of_case = [r for r in metrics if r.case == case and r.agent != "team"]
+    names = {r.metric for r in rows_of_case}
+    present = [m for m in METRIC_ORDER if m in names] + sorted(names - set(METRIC_ORDER))
     cols = [(m, header, dofs) for m in present for header, dofs in metric_columns(m, effort_signal)]
-    schemes, names, dof = (df[k].to_numpy() for k in ("scheme", "metric", "dof"))
-    values = df["value"].to_numpy(dtype=float)
-    at: dict[tuple[Any, Any], list[int]] = {}  # (scheme, metric) -> its rows, in the frame's order
-    for i, key in enumerate(zip(schemes, names, strict=True)):
-        at.setdefault(key, []).append(i)
+    at: dict[tuple[str, str], list[MetricRow]] = {}  # (scheme, metric) -> its rows, in the file's order
+    for r in rows_of_case:
+        at.setdefault((r.scheme, r.metric), []).append(r)
     rows = []
-    for scheme in dict.fromkeys(schemes):
+    for scheme in dict.fromkeys(r.scheme for r in rows_of_case):
         row: list[Any] = [scheme]
         for m, _, dofs in cols:
-            row.append(_rms(values[[i for i in at.get((scheme, m), []) if dof[i] in dofs]]))
+            row.append(_rms(np.array([r.value for r in at.get((scheme, m), []) if r.dof in dofs], dtype=float)))
         rows.append(row)
     return [h for _, h, _ in cols], rows
 
@@ -626,20 +622,20 @@ def _unit_of(metric: str, dof: str, effort_signal: str) -> str:
 
 def metric_tables(run_dir: RunDir, case: str) -> str:
     """Team table and the per-agent table (one row per scheme, agent, dof; one column per metric)."""
-    df = run_dir.metrics
-    if df.empty or case not in set(df["case"]):
+    metrics = run_dir.metrics
+    if case not in {r.case for r in metrics}:
         return "<p class='muted'>No metrics for this case (every run diverged or none finished).</p>"
     info = run_dir.cases.get(case)
     effort_signal = (info.spec if info is not None else run_dir.scenario.spec).metrics.effort_signal
-    headers, trows = team_rows(df, case, effort_signal)
+    headers, trows = team_rows(metrics, case, effort_signal)
     team = sortable_table(("scheme", *headers), trows, numeric=(False, *([True] * len(headers))), table_id=f"team-{case}")
-    sub = df[df["case"] == case]
-    piv = sub.pivot_table(index=["scheme", "agent", "dof"], columns="metric", values="value", aggfunc="first", sort=False)
-    present = [m for m in METRIC_ORDER if m in piv.columns] + sorted(set(piv.columns) - set(METRIC_ORDER))
-    table = piv[present].to_numpy()  # row by row as piv.loc[(s, a, d), m] gives them, without a lookup per cell
+    keys, cells = pivot_first([r for r in metrics if r.case == case], ("scheme", "agent", "dof"), ("metric",))
+    names = {m for c in cells.values() for (m,) in c}
+    present = [m for m in METRIC_ORDER if m in names] + sorted(names - set(METRIC_ORDER))
     rows = [
-        [s, a, d, _unit_of("max_error", d, effort_signal), _unit_of(EFFORT_METRICS[0], d, effort_signal), *table[k]]
-        for k, (s, a, d) in enumerate(piv.index)
+        [s, a, d, _unit_of("max_error", d, effort_signal), _unit_of(EFFORT_METRICS[0], d, effort_signal)]
+        + [cells[(s, a, d)].get((m,), math.nan) for m in present]
+        for s, a, d in keys
     ]
     heads = [f"{m} (s)" if m in TIME_METRICS else m for m in present]
     per_agent = sortable_table(

@@ -17,6 +17,8 @@ if TYPE_CHECKING:  # pragma: no cover
 FloatArray = NDArray[np.float64]
 
 Status = Literal["ok", "diverged", "failed"]
+#: ``(dims, values, attrs)`` of one recorded array
+Series = tuple[tuple[str, ...], np.ndarray, dict[str, str]]
 
 DOF_EARTH = ("x", "y", "psi")
 DOF_BODY = ("u", "v", "r")
@@ -106,42 +108,47 @@ class Result:
             return self.eta - self.z1d
         return self.eta - (self.leader[:, None, :] + self.sigma[None, :, :])
 
+    def labelled_arrays(self) -> tuple[dict[str, Series], dict[str, Series]]:
+        """The recorded arrays as ``(data variables, coordinates)``, each ``name -> (dims, values, attrs)``.
+
+        The layout of :meth:`to_xarray` and of ``timeseries.nc`` (:mod:`shoal.io.outputs`).
+        """
+        dims3 = ("time", "agent", "dof")
+        data: dict[str, Series] = {
+            "eta": (dims3, self.eta, {"long_name": "earth-frame pose", "units": "m, m, rad"}),
+            "nu": (("time", "agent", "dof_body"), self.nu, {"long_name": "body-frame velocity", "units": "m/s, m/s, rad/s"}),
+            "tau": (("time", "agent", "dof_force"), self.tau, {"long_name": "commanded body-frame thrust", "units": "N, N, N m"}),
+            "tau_applied": (
+                ("time", "agent", "dof_force"),
+                self.tau_applied,
+                {"long_name": "delivered body-frame thrust", "units": "N, N, N m"},
+            ),
+            "tau_earth": (dims3, self.tau_earth, {"long_name": "commanded earth-frame thrust tau_eta", "units": "N, N, N m"}),
+            "z1d": (dims3, self.z1d, {"long_name": "desired trajectory", "units": "m, m, rad"}),
+            "z1d_dot": (dims3, self.z1d_dot, {"long_name": "desired trajectory rate", "units": "m/s, m/s, rad/s"}),
+            "u": (dims3, self.u, {"long_name": "auxiliary control (acceleration)", "units": "m/s2, m/s2, rad/s2"}),
+            "error_desired": (dims3, self.error("desired"), {"long_name": "z1 - z1d", "units": "m, m, rad"}),
+            "error_formation": (dims3, self.error("formation"), {"long_name": "z1 - (z0 + sigma)", "units": "m, m, rad"}),
+            "leader": (("time", "dof"), self.leader, {"long_name": "virtual leader pose", "units": "m, m, rad"}),
+            "sigma": (("agent", "dof"), self.sigma, {"long_name": "formation offset", "units": "m, m, rad"}),
+        }
+        coords: dict[str, Series] = {
+            "time": (("time",), self.t, {"units": "s"}),
+            "agent": (("agent",), np.array(self.agent_ids, dtype=np.int64), {}),
+            "dof": (("dof",), np.array(DOF_EARTH), {}),
+            "dof_body": (("dof_body",), np.array(DOF_BODY), {}),
+            "dof_force": (("dof_force",), np.array(DOF_FORCE), {}),
+        }
+        return data, coords
+
     def to_xarray(self) -> xr.Dataset:
         """Export to an :class:`xarray.Dataset` with labelled dims and units."""
         import xarray as xr
 
-        agents = np.array(self.agent_ids)
-        dims3 = ("time", "agent", "dof")
-        ds = xr.Dataset(
-            {
-                "eta": (dims3, self.eta, {"long_name": "earth-frame pose", "units": "m, m, rad"}),
-                "nu": (("time", "agent", "dof_body"), self.nu, {"long_name": "body-frame velocity", "units": "m/s, m/s, rad/s"}),
-                "tau": (
-                    ("time", "agent", "dof_force"),
-                    self.tau,
-                    {"long_name": "commanded body-frame thrust", "units": "N, N, N m"},
-                ),
-                "tau_applied": (
-                    ("time", "agent", "dof_force"),
-                    self.tau_applied,
-                    {"long_name": "delivered body-frame thrust", "units": "N, N, N m"},
-                ),
-                "tau_earth": (dims3, self.tau_earth, {"long_name": "commanded earth-frame thrust tau_eta", "units": "N, N, N m"}),
-                "z1d": (dims3, self.z1d, {"long_name": "desired trajectory", "units": "m, m, rad"}),
-                "z1d_dot": (dims3, self.z1d_dot, {"long_name": "desired trajectory rate", "units": "m/s, m/s, rad/s"}),
-                "u": (dims3, self.u, {"long_name": "auxiliary control (acceleration)", "units": "m/s2, m/s2, rad/s2"}),
-                "error_desired": (dims3, self.error("desired"), {"long_name": "z1 - z1d", "units": "m, m, rad"}),
-                "error_formation": (dims3, self.error("formation"), {"long_name": "z1 - (z0 + sigma)", "units": "m, m, rad"}),
-                "leader": (("time", "dof"), self.leader, {"long_name": "virtual leader pose", "units": "m, m, rad"}),
-                "sigma": (("agent", "dof"), self.sigma, {"long_name": "formation offset", "units": "m, m, rad"}),
-            },
-            coords={
-                "time": ("time", self.t, {"units": "s"}),
-                "agent": ("agent", agents),
-                "dof": ("dof", list(DOF_EARTH)),
-                "dof_body": ("dof_body", list(DOF_BODY)),
-                "dof_force": ("dof_force", list(DOF_FORCE)),
-            },
+        data, coords = self.labelled_arrays()
+        return xr.Dataset(
+            data,
+            coords={k: (dims, list(v) if v.dtype.kind == "U" else v, attrs) for k, (dims, v, attrs) in coords.items()},
             attrs={
                 "scheme": self.scheme,
                 "status": self.status,
@@ -150,4 +157,3 @@ class Result:
                 **{k: str(v) for k, v in self.metadata.items()},
             },
         )
-        return ds
