@@ -38,6 +38,10 @@ ForceOption = Annotated[
 ]
 SummaryPlainOption = Annotated[bool, typer.Option("--plain", help="Summary as tab-separated text for scripts (no progress bar)")]
 SummaryJsonOption = Annotated[bool, typer.Option("--json", help="Summary as one JSON object on stdout (no progress bar)")]
+#: The scenario of ``shoal run`` and ``shoal fleet``.
+ScenarioArgument = Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")]
+#: The run directory of ``shoal run`` and ``shoal fleet`` (None: :func:`default_out`).
+RunOutOption = Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default runs/<name>-<timestamp>)")]
 SetOption = Annotated[
     list[str] | None,
     typer.Option(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -12,6 +11,8 @@ from shoal.cli.common import (
     ForceOption,
     QuietOption,
     ReportOption,
+    RunOutOption,
+    ScenarioArgument,
     SetOption,
     SummaryJsonOption,
     SummaryPlainOption,
@@ -24,8 +25,8 @@ from shoal.errors import ShoalError
 
 
 def fleet_cmd(
-    scenario: Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default runs/<name>-<timestamp>)")] = None,
+    scenario: ScenarioArgument,
+    out: RunOutOption = None,
     mode: Annotated[
         str, typer.Option("--mode", help="lockstep (a clock steps every process; reproduces shoal run) or realtime")
     ] = "lockstep",

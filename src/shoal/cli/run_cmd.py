@@ -16,6 +16,8 @@ from shoal.cli.common import (
     ForceOption,
     QuietOption,
     ReportOption,
+    RunOutOption,
+    ScenarioArgument,
     SetOption,
     SummaryJsonOption,
     SummaryPlainOption,
@@ -31,8 +33,8 @@ from shoal.errors import ShoalError
 
 
 def run_cmd(
-    scenario: Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default runs/<name>-<timestamp>)")] = None,
+    scenario: ScenarioArgument,
+    out: RunOutOption = None,
     figures: FiguresOption = True,
     report: ReportOption = True,
     quiet: QuietOption = False,
@@ -71,17 +73,18 @@ def run_cmd(
     except OutputDirError as exc:
         raise fail(str(exc)) from None
     from shoal.report.background import OutputHelper
-    from shoal.sim.cold_start import cold_start_notice
 
-    console = _console()
-    notice = cold_start_notice(runs)
-    if notice:
-        console.print(notice, markup=False)
-    # forked now, before the kernels load: it imports matplotlib while the runs simulate (not
-    # beside a cold compile, where ~1 s of overlap is not worth it and paired cold runs measured slower)
+    # forked now, before numba loads: it imports matplotlib while numba and the runs take the other core
     parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
-    helper = OutputHelper(out_dir, enabled=notice is None, parts=parts)
+    helper = OutputHelper(out_dir, parts=parts)
     try:
+        from shoal.sim.cold_start import cold_start_notice
+
+        notice = cold_start_notice(runs)
+        if notice:
+            # not beside a cold compile: ~1 s of overlap is not worth it there, and paired cold runs measured slower
+            helper.close()
+            _console().print(notice, markup=False)
         _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode, mcap=mcap)
     finally:
         helper.close()

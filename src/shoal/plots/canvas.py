@@ -52,6 +52,7 @@ STYLE: Final[dict[str, Any]] = {
     "lines.linewidth": 1.0,
     "path.simplify": True,
     "axes.xmargin": 0.0,
+    "axes.titley": 1.0,
 }
 
 
