@@ -3,9 +3,10 @@
 Parts (each optional, all by default except ``fresh``):
 
 ``run``
-    ``shoal run thesis/3.7.2 --out DIR --force -q`` warm (numba's cache and
-    Python's bytecode written by a first, untimed call), with figures and
-    report, and with ``--no-figures --no-report``;
+    ``shoal run thesis/3.7.2 --out DIR -q`` warm (numba's cache and Python's
+    bytecode written by a first, untimed call), with figures and report, and
+    with ``--no-figures --no-report``; as a user runs it, every call writes a
+    new directory ``DIR``;
 ``sweep``
     ``shoal sweep`` of the Monte-Carlo of ``benchmarks/bench_sweep.py``
     (thesis/3.7.3, six agents x 100 s, ``--monte-carlo 1000 --seed 1``);
@@ -29,6 +30,8 @@ interleaved with this one, and prints the ratios.
 ``PYTHONDONTWRITEBYTECODE`` is removed from the commands' environment unless
 ``--keep-env``: a user's Python writes ``__pycache__``, and with it unset
 every warm run recompiles every imported module from source (seconds).
+The load average is printed before and after: on a shared machine, compare
+the trees of one command run (interleaved), not numbers across runs.
 
 Usage::
 
@@ -42,6 +45,8 @@ import argparse
 import math
 import os
 import platform
+import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -52,13 +57,21 @@ from pathlib import Path
 from bench_common import MONTE_CARLO, children_cpu, cpu_model
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Replaced by a directory that does not exist yet, at every call (``shoal run --out``).
+NEW_DIR = "<new directory>"
 
 
 def timed(cmd: Sequence[str], env: dict[str, str], cwd: Path | None = None) -> tuple[float, float]:
-    """(wall s, CPU s of the command and its children) of one run of ``cmd``; exits on failure."""
+    """(wall s, CPU s of the command and its children) of one run of ``cmd``; exits on failure.
+
+    A :data:`NEW_DIR` argument becomes a directory that does not exist yet (removed afterwards).
+    """
+    scratch = Path(tempfile.mkdtemp(prefix="shoal-bench-run-"))
+    cmd = [str(scratch / "out") if a == NEW_DIR else a for a in cmd]
     t0, c0 = time.perf_counter(), children_cpu()
     proc = subprocess.run(list(cmd), capture_output=True, text=True, env=env, cwd=cwd, check=False)
     wall, cpu = time.perf_counter() - t0, children_cpu() - c0
+    shutil.rmtree(scratch, ignore_errors=True)
     if proc.returncode != 0:
         print(proc.stdout[-3000:], proc.stderr[-3000:], sep="\n")
         raise SystemExit(f"{' '.join(cmd)} exited {proc.returncode}")
@@ -92,17 +105,9 @@ def commands(python: str, tmp: Path, parts: set[str], env: dict[str, str], runs:
     shoal = [python, "-m", "shoal.cli.main"]
     out: dict[str, list[str]] = {}
     if "run" in parts:
-        out["shoal run thesis/3.7.2 (figures + report)"] = [
-            *shoal,
-            "run",
-            "thesis/3.7.2",
-            "--out",
-            str(tmp / "run"),
-            "--force",
-            "-q",
-        ]
+        out["shoal run thesis/3.7.2 (figures + report)"] = [*shoal, "run", "thesis/3.7.2", "--out", NEW_DIR, "-q"]
         out["shoal run thesis/3.7.2 --no-figures --no-report"] = [
-            *shoal, "run", "thesis/3.7.2", "--out", str(tmp / "run-bare"), "--force", "-q", "--no-figures", "--no-report",
+            *shoal, "run", "thesis/3.7.2", "--out", NEW_DIR, "-q", "--no-figures", "--no-report",
         ]  # fmt: skip
     if "sweep" in parts:
         scen = sweep_file(tmp, python, env)
@@ -174,12 +179,14 @@ def main() -> None:
     args = ap.parse_args()
     parts = set(args.parts.split(","))
     print(f"CPU: {cpu_model()}; {os.cpu_count()} logical cores; python {platform.python_version()}; {args.python}")
+    print(f"load average before: {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory(prefix="shoal-bench-commands-") as name:
         tmp = Path(name)
         trees = {"this": ROOT / "src", **({"baseline": args.baseline.resolve()} if args.baseline else {})}
         envs = {k: environment(v, args.keep_env) for k, v in trees.items()}
         cmds = {k: commands(args.python, tmp / k, parts, envs[k], args.runs) for k in trees}
         best = {k: {c: (math.inf, math.inf) for c in cmds[k]} for k in trees}
+        walls: dict[str, dict[str, list[float]]] = {k: {c: [] for c in cmds[k]} for k in trees}
         for k in trees:  # warm-up: bytecode, numba's cache
             for cmd in cmds[k].values():
                 timed(cmd, envs[k])
@@ -187,15 +194,18 @@ def main() -> None:
             for k in trees:
                 for label, cmd in cmds[k].items():
                     w, c = timed(cmd, envs[k])
+                    walls[k][label].append(w)
                     bw, bc = best[k][label]
                     best[k][label] = (min(bw, w), min(bc, c))
-        print(f"warm, best of {args.repeat}, wall s (CPU s of the process and its children):")
+        print(f"load average after: {os.getloadavg()[0]:.2f}")
+        print(f"warm, best of {args.repeat} [median wall], wall s (CPU s of the process and its children):")
         for label in cmds["this"]:
             w, c = best["this"][label]
-            line = f"  {label:<62} {w:6.2f} ({c:5.2f})"
+            line = f"  {label:<52} {w:6.2f} ({c:5.2f}) [{statistics.median(walls['this'][label]):5.2f}]"
             if "baseline" in best:
                 bw, bc = best["baseline"][label]
-                line += f"   baseline {bw:6.2f} ({bc:5.2f})  this/baseline {w / bw:.2f}x wall"
+                med = statistics.median(walls["baseline"][label])
+                line += f"   baseline {bw:6.2f} ({bc:5.2f}) [{med:5.2f}]  this/baseline {w / bw:.2f}x wall, {c / bc:.2f}x CPU"
             print(line)
         if "fresh" in parts:
             fresh_clone(tmp, args.keep_env, args.cold_cache, args.compare_install)
