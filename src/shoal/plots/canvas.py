@@ -15,6 +15,7 @@ more), not the lines.  So the figures here
 
 from __future__ import annotations
 
+import io
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -160,7 +161,13 @@ def clear_data(fig: Figure, axes: Any) -> None:
 
 
 def save(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` as PNG (fast zlib level); return the path."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    """Write ``fig`` as PNG (fast zlib level), atomically (its directory made if needed); return the path.
+
+    A figure worker stopped while saving leaves no truncated PNG.
+    """
+    from shoal.study.atomic import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    atomic_write_bytes(path, buf.getvalue())
     return path

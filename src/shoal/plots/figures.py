@@ -162,6 +162,7 @@ def plot_case(
     case: str = "",
     context: CaseContext | None = None,
     workers: int | None = None,
+    beside: Callable[[], object] | None = None,
 ) -> list[Path]:
     """Write the figures of one case; return their paths.
 
@@ -172,12 +173,14 @@ def plot_case(
     true effectiveness) and ``saturation`` (commanded thrust against the
     actuator limits).  The figures are drawn by up to ``workers`` processes
     (default: one per figure, at most one per available core; see
-    :func:`shoal.plots.parallel.run_jobs`).
+    :func:`shoal.plots.parallel.run_jobs`); ``beside`` is called in this
+    process while they draw (also when there is nothing to draw).
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tag = f"case{case}_" if case else ""
+    tag = f"case{case}_" if case else ""  # out_dir is made by the first figure saved
     outcomes = [o for o in outcomes if o.result.t.size > 0]
     if not outcomes:
+        if beside is not None:
+            beside()
         return []
     events = event_lines(outcomes, context)
     where = f" — case {case}" if case else ""
@@ -204,7 +207,7 @@ def plot_case(
         job("fdi", fdi_figure, outcomes, context, events, where)
     import matplotlib.figure  # noqa: F401  (once, before any worker starts)
 
-    run_jobs([j for _, j in jobs if j is not _NOTHING], workers)
+    run_jobs([j for _, j in jobs if j is not _NOTHING], workers, beside)
     return [p for p, _ in jobs]
 
 

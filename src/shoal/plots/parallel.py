@@ -45,13 +45,17 @@ def _child(job: Callable[[], Any]) -> None:
     os._exit(0)  # skip the parent's atexit handlers and buffered output
 
 
-def run_jobs(jobs: Sequence[Callable[[], Any]], workers: int | None = None) -> None:
+def run_jobs(jobs: Sequence[Callable[[], Any]], workers: int | None = None, beside: Callable[[], Any] | None = None) -> None:
     """Run every job (a callable that writes a file) in up to ``workers`` forked processes.
 
     ``workers=None`` picks :func:`default_workers`; ``workers=1`` runs them here, in order.
+    ``beside`` is called here once the first workers have started (other work of this
+    process, e.g. another output file, done while they draw); without workers, first.
     """
     n = default_workers(len(jobs)) if workers is None else max(1, workers)
     if n == 1 or len(jobs) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        if beside is not None:
+            beside()
         for job in jobs:
             job()
         return
@@ -66,6 +70,9 @@ def run_jobs(jobs: Sequence[Callable[[], Any]], workers: int | None = None) -> N
                 proc = ctx.Process(target=_child, args=(job,), daemon=True)
                 proc.start()
                 running.append((proc, job))
+            if beside is not None:
+                beside()
+                beside = None
             # the next job starts as soon as any worker is done (not the oldest: jobs differ in length)
             ended = set(wait([proc.sentinel for proc, _ in running]))
             for proc, job in [r for r in running if r[0].sentinel in ended]:

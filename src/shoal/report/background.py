@@ -46,26 +46,53 @@ def write_parts(
     contexts: CaseContexts,
     done: Callable[[str], None] | None = None,
 ) -> None:
-    """Write ``parts`` (of :data:`PARTS`) of ``out_dir`` for ``outcomes``, calling ``done(part)`` after each."""
-    for part in PARTS:
-        if part not in parts:
-            continue
-        if part == "timeseries":
-            from shoal.io.outputs import write_timeseries
+    """Write ``parts`` (of :data:`PARTS`) of ``out_dir`` for ``outcomes``, calling ``done(part)`` after each.
 
-            write_timeseries(out_dir / "timeseries.nc", outcomes)
-        elif part == "figures":
-            from shoal.plots.figures import plot_case
+    With figures, the time series and the report (but its figures) are written
+    while the figure workers draw (:func:`shoal.plots.parallel.run_jobs`'s
+    ``beside``); the report embeds the figures once they are all written.
+    """
+    finish_report: list[Callable[[], object]] = []
+    ran: list[str] = []
 
+    def timeseries() -> None:
+        from shoal.io.outputs import write_timeseries
+
+        ran.append("timeseries")
+        write_timeseries(out_dir / "timeseries.nc", outcomes)
+        if done is not None:
+            done("timeseries")
+
+    def beside() -> None:
+        ran.append("beside")
+        if "timeseries" in parts:
+            timeseries()
+        if "report" in parts:
+            from shoal.report.writer import start_report
+
+            finish_report.append(start_report(out_dir))
+
+    if "figures" in parts:
+        from shoal.plots.figures import plot_case
+
+        try:
             for case, context in contexts:
                 group = [o for o in outcomes if o.case == case]
-                plot_case(group, spec, out_dir / "figures", case, context=context)
-        else:
-            from shoal.report.writer import write_report
-
-            write_report(out_dir)
+                plot_case(group, spec, out_dir / "figures", case, context=context, beside=None if ran else beside)
+        except BaseException:  # interrupted or failed before the time series: it is still written
+            if "timeseries" in parts and "timeseries" not in ran:
+                timeseries()
+            raise
+        if not ran:  # no case to draw
+            beside()
         if done is not None:
-            done(part)
+            done("figures")
+    else:
+        beside()
+    if "report" in parts:
+        finish_report[0]()
+        if done is not None:
+            done("report")
 
 
 def _warm_imports(parts: Sequence[str]) -> None:

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import base64
 import datetime as _dt
+import functools
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from html import escape
 from pathlib import Path
 from typing import Any
@@ -764,26 +765,38 @@ def _static_figures(run_dir: RunDir, case: str, outcomes: Sequence[Any] = (), co
 
 
 def _page(title: str, body: str) -> str:
+    return _page_head(title) + body + _PAGE_TAIL
+
+
+def _page_head(title: str) -> str:
     return (
         "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
         "<meta name='viewport' content='width=device-width, initial-scale=1'>"
         f"<title>{escape(title)}</title><style>{CSS}</style>"
         f"<script>{ERROR_TRAP_JS}</script><script>{SORTER_JS}</script>"
         f"<script type='text/javascript'>{plotly_js()}</script></head><body>"
-        f"{body}"
-        "<p id='shoal-status' class='small muted' data-plots-rendered='0'></p>"
-        "<pre id='shoal-errors' data-count='-1' hidden></pre>"
-        "</body></html>\n"
     )
+
+
+_PAGE_TAIL = (
+    "<p id='shoal-status' class='small muted' data-plots-rendered='0'></p>"
+    "<pre id='shoal-errors' data-count='-1' hidden></pre>"
+    "</body></html>\n"
+)
 
 
 def render_report(run_dir: RunDir) -> str:
     """The HTML text of the report of a run directory."""
+    return "".join(p if isinstance(p, str) else p() for p in _report_pieces(run_dir))
+
+
+def _report_pieces(run_dir: RunDir) -> list[str | Callable[[], str]]:
+    """The report's HTML in order; the static figures (``figures/*.png``) as calls that read them when called."""
     from shoal import __version__
 
     s = run_dir.scenario.spec.scenario
     cases = run_dir.case_labels()
-    parts = [f"<h1>{escape(run_dir.name)}</h1>"]
+    parts: list[str | Callable[[], str]] = [f"<h1>{escape(run_dir.name)}</h1>"]
     if s.title:
         parts.append(f"<p><b>{escape(s.title)}</b></p>")
     if s.description:
@@ -846,8 +859,8 @@ def render_report(run_dir: RunDir) -> str:
             parts.append(_fig_html(time_series_figure(run_dir, runs, "errors", context), f"errors-{ci}"))
             parts.append(_fig_html(time_series_figure(run_dir, runs, "efforts", context), f"efforts-{ci}"))
             parts.append(_fig_html(paths_figure(run_dir, runs, context), f"paths-{ci}"))
-        parts.append(_static_figures(run_dir, case, outcomes, context))
-    return _page(f"shoal report: {run_dir.name}", "".join(parts))
+        parts.append(functools.partial(_static_figures, run_dir, case, outcomes, context))
+    return [_page_head(f"shoal report: {run_dir.name}"), *parts, _PAGE_TAIL]
 
 
 def _context(run_dir: RunDir, info: CaseInfo | None) -> CaseContext | None:
@@ -870,11 +883,24 @@ def _metric_spec(spec: Any) -> Any:
 
 def write_run_report(run_dir: Path | str, out: Path | None = None) -> Path:
     """Write ``RUN_DIR/report.html`` (or ``out``) for a ``shoal run`` directory; return its path."""
+    return start_run_report(run_dir, out)()
+
+
+def start_run_report(run_dir: Path | str, out: Path | None = None) -> Callable[[], Path]:
+    """Read ``RUN_DIR`` and render its report but the static figures; the call returned embeds them and writes it.
+
+    So the report can be prepared while ``figures/`` is still being drawn
+    (``shoal run``): the call reads ``figures/*.png`` as they are then.
+    """
     root = Path(run_dir)
-    text = render_report(load_run_dir(root))
+    pieces = _report_pieces(load_run_dir(root))
     path = out if out is not None else root / "report.html"
-    _atomic_write(path, text)
-    return path
+
+    def finish() -> Path:
+        _atomic_write(path, "".join(p if isinstance(p, str) else p() for p in pieces))
+        return path
+
+    return finish
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -883,4 +909,13 @@ def _atomic_write(path: Path, text: str) -> None:
     write_text(path, text)  # atomic, follows the umask
 
 
-__all__ = ["AGENT_COLOURS", "SCHEME_COLOURS", "agent_colour", "fmt", "render_report", "sortable_table", "write_run_report"]
+__all__ = [
+    "AGENT_COLOURS",
+    "SCHEME_COLOURS",
+    "agent_colour",
+    "fmt",
+    "render_report",
+    "sortable_table",
+    "start_run_report",
+    "write_run_report",
+]

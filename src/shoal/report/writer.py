@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
-from shoal.report.html import write_run_report
+from shoal.report.html import start_run_report, write_run_report
 from shoal.report.sweep import write_sweep_report
 
 
@@ -14,3 +15,14 @@ def write_report(run_dir: Path | str, out: Path | None = None) -> Path:
     if (root / "manifest.json").is_file() and not (root / "scenario.toml").is_file():
         return write_sweep_report(root, out)
     return write_run_report(root, out)
+
+
+def start_report(run_dir: Path | str, out: Path | None = None) -> Callable[[], Path]:
+    """:func:`write_report` in two steps: read and render now, the returned call embeds ``figures/*.png`` and writes.
+
+    A sweep store's report is written by the returned call in one go.
+    """
+    root = Path(run_dir)
+    if (root / "manifest.json").is_file() and not (root / "scenario.toml").is_file():
+        return lambda: write_sweep_report(root, out)
+    return start_run_report(root, out)
