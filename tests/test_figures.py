@@ -191,6 +191,18 @@ def test_next_job_starts_when_any_worker_is_done(tmp_path: Path) -> None:
     assert out.read_text() == "saw it"
 
 
+def test_beside_runs_here_while_the_workers_draw(tmp_path: Path) -> None:
+    """``beside`` runs once in this process after the workers start: a worker sees what it writes."""
+    from shoal.plots.parallel import run_jobs
+
+    marker, out, calls = tmp_path / "beside-ran", tmp_path / "first.txt", []
+    run_jobs([lambda: _wait_for(marker, out), lambda: None], workers=2, beside=lambda: calls.append(marker.write_text("x")))
+    assert out.read_text() == "saw it" and len(calls) == 1
+    order: list[str] = []
+    run_jobs([lambda: order.append("job")], workers=1, beside=lambda: order.append("beside"))  # no workers: first
+    assert order == ["beside", "job"]
+
+
 def test_interactive_json_is_typed_and_safe_inline() -> None:
     from shoal.plots.interactive import array, figure_html, plotly_js
 

@@ -163,6 +163,31 @@ def test_run_dir_round_trip(run_dir: Path) -> None:
     np.testing.assert_allclose(outs[0].result.error("formation")[-1], rd.series(ok, "error_formation")[-1])
 
 
+def test_report_started_before_its_figures_embeds_them(run_dir: Path, tmp_path: Path, report: str) -> None:
+    """start_report renders the report first; the call it returns embeds figures/*.png as they are then."""
+    import base64
+    import shutil
+
+    from shoal.report.writer import start_report
+
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    finish = start_report(copy)
+    png = b"\x89PNG\r\n\x1a\n drawn after the report was started"
+    (copy / "figures").mkdir(exist_ok=True)
+    (copy / "figures" / "casea_transient.png").write_bytes(png)
+    text = finish().read_text(encoding="utf-8")
+    assert base64.b64encode(png).decode() in text and base64.b64encode(png).decode() not in report
+    same = re.compile(r"run directory <code>.*?</code> · report written [0-9: -]+")
+    assert same.sub("", text.replace(_img_html("casea_transient.png", png), "")) == same.sub("", report)
+
+
+def _img_html(name: str, png: bytes) -> str:
+    from shoal.report.html import _img
+
+    return _img(name, png)
+
+
 def test_sortable_table_keys_and_escaping() -> None:
     from shoal.report.html import fmt, sortable_table
 
