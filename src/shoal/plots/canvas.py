@@ -145,6 +145,31 @@ def plot_decimated(ax: Axes, t: FloatArray, y: FloatArray, **kwargs: Any) -> Non
     ax.plot(t[idx], y[idx], **kwargs)
 
 
+def vline(ax: Axes, x: float, **kwargs: Any) -> None:
+    """``ax.axvline(x)`` without its autoscale pass; call it after the axes' data is plotted.
+
+    ``axvline`` first computes the current x limits to decide whether ``x``
+    needs new ones (a full autoscale of the shared axes, per line); the line
+    added here enters the data limits as ``axvline``'s does, so the limits of
+    the drawing are the same wherever data was plotted before (a pending
+    autoscale) or the limits were set, and x has no margin (:data:`STYLE`).
+    """
+    from matplotlib.lines import Line2D
+
+    ax.add_line(Line2D([x, x], [0, 1], transform=ax.get_xaxis_transform(which="grid"), **kwargs))
+
+
+def hline(ax: Axes, y: float, **kwargs: Any) -> None:
+    """``ax.axhline(y)`` without its autoscale pass; plot more data on the axes after it.
+
+    The y axis has margins, so a line inside them but outside the data would
+    keep ``axhline``'s limits only if a later ``plot`` asks for a new autoscale.
+    """
+    from matplotlib.lines import Line2D
+
+    ax.add_line(Line2D([0, 1], [y, y], transform=ax.get_yaxis_transform(which="grid"), **kwargs))
+
+
 def clear_data(fig: Figure, axes: Any) -> None:
     """Remove the figure's legends and every line, collection, patch and text of the axes.
 

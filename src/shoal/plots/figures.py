@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.metrics.definitions import MetricSpec, effort
-from shoal.plots.canvas import clear_data, grid_figure, plot_decimated, save, style
+from shoal.plots.canvas import clear_data, grid_figure, hline, plot_decimated, save, style, vline
 from shoal.plots.context import CaseContext, event_lines
 from shoal.plots.parallel import default_workers, run_jobs
 from shoal.plots.style import (
@@ -97,7 +97,7 @@ def _column_title(o: RunOutcome) -> str:
 
 def _mark_events(ax: Any, events: list[tuple[float, str, str]]) -> None:
     for when, _, kind in events:
-        ax.axvline(when, **_EVENT_STYLE[kind], zorder=1)
+        vline(ax, when, **_EVENT_STYLE[kind], zorder=1)
 
 
 def _legend(
@@ -457,7 +457,7 @@ def _distances(outcomes: Sequence[RunOutcome], context: CaseContext | None, even
         for k, (i, j) in enumerate(pairs):
             c = f"C{k % 10}"
             plot_decimated(ax, r.t, d[:, k], color=c, lw=1.0)
-            ax.axhline(float(d0[k]), color=c, ls="--", lw=0.7)
+            hline(ax, float(d0[k]), color=c, ls="--", lw=0.7)  # the closest pair is plotted after
             legend.setdefault(f"|p{i + 1} − p{j + 1}|", Line2D([], [], color=c))
         plot_decimated(ax, r.t, closest_distance(r.eta), color="k", lw=1.6)
         _mark_events(ax, events)
