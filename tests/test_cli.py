@@ -431,6 +431,33 @@ def test_summary_names_the_effort_signal_of_each_case(tmp_path: Path, small_scen
     assert units[("thrust", "psi")] == "N m" and units[("acceleration", "psi")] == "rad/s^2"
 
 
+def test_before_a_cold_compile_the_outputs_are_written_here(
+    tmp_path: Path, small_scenario_text: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The output helper is forked before the cold-start check; a cold compile closes it and this process writes all."""
+    import os
+
+    import shoal.report.background as background
+    from shoal.sim import cold_start
+
+    parent, writers = os.getpid(), []
+    real = background.write_parts
+
+    def recorded(*args: object, **kwargs: object) -> None:
+        writers.append(os.getpid())
+        real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(background, "write_parts", recorded)
+    monkeypatch.setattr(cold_start, "cold_start_notice", lambda runs: "compiling the simulation kernel (test) ...")
+    scen = _write_small(tmp_path, small_scenario_text)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q"], env={"COLUMNS": "300"})
+    assert res.exit_code == 0, res.output
+    assert "compiling the simulation kernel (test) ..." in res.output
+    assert writers == [parent]  # no helper wrote anything
+    assert {"timeseries.nc", "report.html", "figures"} <= {p.name for p in out.iterdir()}
+
+
 def test_interrupt_while_drawing_lists_the_figures_that_exist(
     tmp_path: Path, small_scenario_text: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
