@@ -118,8 +118,12 @@ def _run_and_write(
     with_fdi = wants_fdi_table(runs)
     outcomes: list[RunOutcome] = []
     written: dict[str, None] = {}  # what this command wrote, in order (the final "wrote" line lists exactly these)
+    on_disk = [-1]  # how many outcomes the tables on disk hold
 
     def save() -> None:
+        if on_disk[0] == len(outcomes):
+            return
+        on_disk[0] = -1
         write_csv(out_dir / "metrics.csv", metrics_rows(outcomes), METRICS_COLUMNS)
         written["metrics.csv"] = None
         write_csv(out_dir / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
@@ -127,6 +131,7 @@ def _run_and_write(
         if with_fdi:
             write_csv(out_dir / "fdi.csv", fdi_rows(runs, outcomes), FDI_COLUMNS)
             written["fdi.csv"] = None
+        on_disk[0] = len(outcomes)
 
     interrupted = False
     bar = progress(console, quiet or mode != "rich")
@@ -154,7 +159,7 @@ def _run_and_write(
     except KeyboardInterrupt:
         interrupted = True
     try:
-        save()
+        save()  # the runs that finished since the last save (none when every run was saved)
         if interrupted:
             helper.close()  # only the runs that finished: their time series, no figures, no report
         parts = ["timeseries"] if outcomes else []
