@@ -5,9 +5,10 @@ both through xarray cost about a second of imports per run (xarray, pandas
 and, where installed, dask).  This module writes exactly the file layout the
 format specifies (the "NetCDF Classic and 64-bit Offset Format" of Unidata)
 for fixed-size variables: no record (unlimited) dimension, types char, int
-and double.  The files are the same as those xarray's ``scipy`` engine
-writes for the same variables; ``xarray.open_dataset`` and any netCDF
-library read them.
+and double.  For the same variables a file holds what xarray's ``scipy``
+engine writes (dimensions, types, attributes and the bytes of every
+variable; the variables may come in another order); ``xarray.open_dataset``
+and any netCDF library read it.
 
 A variable is ``(dims, data, attrs)``; strings are stored as char arrays
 along a ``string<N>`` dimension with ``_Encoding = "utf-8"``, floats carry

@@ -195,9 +195,9 @@ def timeseries_variables(outcomes: Sequence[RunOutcome]) -> netcdf3.Dataset:
     Variables along a ``dof`` dimension mix units (x, y in m, psi in rad):
     their ``units`` attribute lists them per dof, and the auxiliary
     coordinates ``dof_units``, ``dof_body_units`` and ``dof_force_units`` give
-    them one per entry.  Returns the decoded variables (strings as strings);
-    the attribute ``coordinates`` of :attr:`COORDINATES` names which are
-    coordinates.
+    them one per entry.  Returns the variables decoded (strings as strings);
+    the coordinates among them are the dimension variables and
+    :data:`COORDINATES`.
     """
     tables = [o.result.labelled_arrays() for o in outcomes]
     for o, (data, _) in zip(outcomes, tables, strict=True):
