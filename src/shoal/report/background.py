@@ -4,8 +4,9 @@ The helper is forked before the simulations start.  While the runs are
 simulated (and numba loads its kernels) it imports matplotlib and the
 report's modules, about half a second of CPU that would otherwise come after the last run;
 then it receives the finished runs through a pipe (pickled, a few
-milliseconds) and writes the NetCDF file, the figures (in up to one forked
-process per core, :mod:`shoal.plots.parallel`) and the report, in that order.
+milliseconds) and draws the figures (in up to one forked process per core,
+:mod:`shoal.plots.parallel`), writing the NetCDF file and the report's text
+while they are drawn; the report is written once the figures it embeds are.
 What it writes is exactly what the same calls write in the calling process.
 
 Where ``fork`` is not available or only one core is free, :meth:`OutputHelper.finish`
