@@ -160,6 +160,8 @@ def test_reader_gives_the_variables_xarray_decodes(files: tuple[Path, Path]) -> 
 def test_writer_refuses_what_netcdf3_cannot_hold() -> None:
     with pytest.raises(ValueError, match="does not fit"):
         netcdf3.encode({"big": netcdf3.Variable(("n",), np.array([2**40]))})
+    with pytest.raises(TypeError, match="no netCDF-3 type"):  # xarray stores bool as int8 with an attribute: not needed here
+        netcdf3.encode({"flag": netcdf3.Variable(("n",), np.array([True]))})
     with pytest.raises(ValueError, match="shape"):
         netcdf3.to_bytes({"n": 3}, netcdf3.encode({"x": netcdf3.Variable(("n",), np.zeros(2))}), {})
     with pytest.raises(ValueError, match="not a netCDF-3"):

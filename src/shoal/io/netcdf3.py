@@ -71,7 +71,7 @@ def encode(variables: Mapping[str, Variable]) -> dict[str, Variable]:
             data = data.view("S1").reshape((*data.shape, width))
             dims = (*dims, f"string{width}")
             attrs["_Encoding"] = "utf-8"
-        elif data.dtype.kind in "iub":
+        elif data.dtype.kind in "iu":
             if data.size and (data.min() < np.iinfo(np.int32).min or data.max() > np.iinfo(np.int32).max):
                 raise ValueError(f"variable {name!r} does not fit a netCDF-3 int")
             data = data.astype(">i4")
@@ -100,7 +100,7 @@ def _attr(name: str, value: Any) -> bytes:
     arr = np.atleast_1d(np.asarray(value))
     if arr.dtype.kind == "f":
         kind, data = _DOUBLE, arr.astype(">f8")
-    elif arr.dtype.kind in "iub":
+    elif arr.dtype.kind in "iu":
         kind, data = _INT, arr.astype(">i4")
     else:
         raise TypeError(f"attribute {name!r}: no netCDF-3 type for {arr.dtype}")
