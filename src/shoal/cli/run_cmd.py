@@ -16,6 +16,8 @@ from shoal.cli.common import (
     ForceOption,
     QuietOption,
     ReportOption,
+    RunOutOption,
+    ScenarioArgument,
     SetOption,
     SummaryJsonOption,
     SummaryPlainOption,
@@ -31,8 +33,8 @@ from shoal.errors import ShoalError
 
 
 def run_cmd(
-    scenario: Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default runs/<name>-<timestamp>)")] = None,
+    scenario: ScenarioArgument,
+    out: RunOutOption = None,
     figures: FiguresOption = True,
     report: ReportOption = True,
     quiet: QuietOption = False,
@@ -71,17 +73,18 @@ def run_cmd(
     except OutputDirError as exc:
         raise fail(str(exc)) from None
     from shoal.report.background import OutputHelper
-    from shoal.sim.cold_start import cold_start_notice
 
-    console = _console()
-    notice = cold_start_notice(runs)
-    if notice:
-        console.print(notice, markup=False)
-    # forked now, before the kernels load: it imports matplotlib and xarray while the runs simulate (not
-    # beside a cold compile, where ~1 s of overlap is not worth it and paired cold runs measured slower)
+    # forked now, before numba loads: it imports matplotlib while numba and the runs take the other core
     parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
-    helper = OutputHelper(out_dir, enabled=notice is None, parts=parts)
+    helper = OutputHelper(out_dir, parts=parts)
     try:
+        from shoal.sim.cold_start import cold_start_notice
+
+        notice = cold_start_notice(runs)
+        if notice:
+            # not beside a cold compile: ~1 s of overlap is not worth it there, and paired cold runs measured slower
+            helper.close()
+            _console().print(notice, markup=False)
         _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode, mcap=mcap)
     finally:
         helper.close()
@@ -115,8 +118,12 @@ def _run_and_write(
     with_fdi = wants_fdi_table(runs)
     outcomes: list[RunOutcome] = []
     written: dict[str, None] = {}  # what this command wrote, in order (the final "wrote" line lists exactly these)
+    on_disk = [-1]  # how many outcomes the tables on disk hold
 
     def save() -> None:
+        if on_disk[0] == len(outcomes):
+            return
+        on_disk[0] = -1
         write_csv(out_dir / "metrics.csv", metrics_rows(outcomes), METRICS_COLUMNS)
         written["metrics.csv"] = None
         write_csv(out_dir / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
@@ -124,6 +131,7 @@ def _run_and_write(
         if with_fdi:
             write_csv(out_dir / "fdi.csv", fdi_rows(runs, outcomes), FDI_COLUMNS)
             written["fdi.csv"] = None
+        on_disk[0] = len(outcomes)
 
     interrupted = False
     bar = progress(console, quiet or mode != "rich")
@@ -151,7 +159,7 @@ def _run_and_write(
     except KeyboardInterrupt:
         interrupted = True
     try:
-        save()
+        save()  # the runs that finished since the last save (none when every run was saved)
         if interrupted:
             helper.close()  # only the runs that finished: their time series, no figures, no report
         parts = ["timeseries"] if outcomes else []

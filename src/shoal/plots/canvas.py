@@ -15,6 +15,7 @@ more), not the lines.  So the figures here
 
 from __future__ import annotations
 
+import io
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -52,6 +53,7 @@ STYLE: Final[dict[str, Any]] = {
     "lines.linewidth": 1.0,
     "path.simplify": True,
     "axes.xmargin": 0.0,
+    "axes.titley": 1.0,
 }
 
 
@@ -143,6 +145,31 @@ def plot_decimated(ax: Axes, t: FloatArray, y: FloatArray, **kwargs: Any) -> Non
     ax.plot(t[idx], y[idx], **kwargs)
 
 
+def vline(ax: Axes, x: float, **kwargs: Any) -> None:
+    """``ax.axvline(x)`` without its autoscale pass; call it after the axes' data is plotted.
+
+    ``axvline`` first computes the current x limits to decide whether ``x``
+    needs new ones (a full autoscale of the shared axes, per line); the line
+    added here enters the data limits as ``axvline``'s does, so the limits of
+    the drawing are the same wherever data was plotted before (a pending
+    autoscale) or the limits were set, and x has no margin (:data:`STYLE`).
+    """
+    from matplotlib.lines import Line2D
+
+    ax.add_line(Line2D([x, x], [0, 1], transform=ax.get_xaxis_transform(which="grid"), **kwargs))
+
+
+def hline(ax: Axes, y: float, **kwargs: Any) -> None:
+    """``ax.axhline(y)`` without its autoscale pass; plot more data on the axes after it.
+
+    The y axis has margins, so a line inside them but outside the data would
+    keep ``axhline``'s limits only if a later ``plot`` asks for a new autoscale.
+    """
+    from matplotlib.lines import Line2D
+
+    ax.add_line(Line2D([0, 1], [y, y], transform=ax.get_yaxis_transform(which="grid"), **kwargs))
+
+
 def clear_data(fig: Figure, axes: Any) -> None:
     """Remove the figure's legends and every line, collection, patch and text of the axes.
 
@@ -159,7 +186,13 @@ def clear_data(fig: Figure, axes: Any) -> None:
 
 
 def save(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` as PNG (fast zlib level); return the path."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    """Write ``fig`` as PNG (fast zlib level), atomically (its directory made if needed); return the path.
+
+    A figure worker stopped while saving leaves no truncated PNG.
+    """
+    from shoal.study.atomic import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    atomic_write_bytes(path, buf.getvalue())
     return path

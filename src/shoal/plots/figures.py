@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.metrics.definitions import MetricSpec, effort
-from shoal.plots.canvas import clear_data, grid_figure, plot_decimated, save, style
+from shoal.plots.canvas import clear_data, grid_figure, hline, plot_decimated, save, style, vline
 from shoal.plots.context import CaseContext, event_lines
 from shoal.plots.parallel import default_workers, run_jobs
 from shoal.plots.style import (
@@ -97,7 +97,7 @@ def _column_title(o: RunOutcome) -> str:
 
 def _mark_events(ax: Any, events: list[tuple[float, str, str]]) -> None:
     for when, _, kind in events:
-        ax.axvline(when, **_EVENT_STYLE[kind], zorder=1)
+        vline(ax, when, **_EVENT_STYLE[kind], zorder=1)
 
 
 def _legend(
@@ -162,6 +162,7 @@ def plot_case(
     case: str = "",
     context: CaseContext | None = None,
     workers: int | None = None,
+    beside: Callable[[], object] | None = None,
 ) -> list[Path]:
     """Write the figures of one case; return their paths.
 
@@ -172,12 +173,14 @@ def plot_case(
     true effectiveness) and ``saturation`` (commanded thrust against the
     actuator limits).  The figures are drawn by up to ``workers`` processes
     (default: one per figure, at most one per available core; see
-    :func:`shoal.plots.parallel.run_jobs`).
+    :func:`shoal.plots.parallel.run_jobs`); ``beside`` is called in this
+    process while they draw (also when there is nothing to draw).
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tag = f"case{case}_" if case else ""
+    tag = f"case{case}_" if case else ""  # out_dir is made by the first figure saved
     outcomes = [o for o in outcomes if o.result.t.size > 0]
     if not outcomes:
+        if beside is not None:
+            beside()
         return []
     events = event_lines(outcomes, context)
     where = f" — case {case}" if case else ""
@@ -204,7 +207,7 @@ def plot_case(
         job("fdi", fdi_figure, outcomes, context, events, where)
     import matplotlib.figure  # noqa: F401  (once, before any worker starts)
 
-    run_jobs([j for _, j in jobs if j is not _NOTHING], workers)
+    run_jobs([j for _, j in jobs if j is not _NOTHING], workers, beside)
     return [p for p, _ in jobs]
 
 
@@ -454,7 +457,7 @@ def _distances(outcomes: Sequence[RunOutcome], context: CaseContext | None, even
         for k, (i, j) in enumerate(pairs):
             c = f"C{k % 10}"
             plot_decimated(ax, r.t, d[:, k], color=c, lw=1.0)
-            ax.axhline(float(d0[k]), color=c, ls="--", lw=0.7)
+            hline(ax, float(d0[k]), color=c, ls="--", lw=0.7)  # the closest pair is plotted after
             legend.setdefault(f"|p{i + 1} − p{j + 1}|", Line2D([], [], color=c))
         plot_decimated(ax, r.t, closest_distance(r.eta), color="k", lw=1.6)
         _mark_events(ax, events)

@@ -1,11 +1,12 @@
 """Write ``timeseries.nc``, the figures and ``report.html`` of ``shoal run`` in a forked helper process.
 
 The helper is forked before the simulations start.  While the runs are
-simulated (and numba loads its kernels) it imports matplotlib, xarray and
-pandas, about a second of CPU that would otherwise come after the last run;
+simulated (and numba loads its kernels) it imports matplotlib and the
+report's modules, about half a second of CPU that would otherwise come after the last run;
 then it receives the finished runs through a pipe (pickled, a few
-milliseconds) and writes the NetCDF file, the figures (in up to one forked
-process per core, :mod:`shoal.plots.parallel`) and the report, in that order.
+milliseconds) and draws the figures (in up to one forked process per core,
+:mod:`shoal.plots.parallel`), writing the NetCDF file and the report's text
+while they are drawn; the report is written once the figures it embeds are.
 What it writes is exactly what the same calls write in the calling process.
 
 Where ``fork`` is not available or only one core is free, :meth:`OutputHelper.finish`
@@ -46,44 +47,66 @@ def write_parts(
     contexts: CaseContexts,
     done: Callable[[str], None] | None = None,
 ) -> None:
-    """Write ``parts`` (of :data:`PARTS`) of ``out_dir`` for ``outcomes``, calling ``done(part)`` after each."""
-    for part in PARTS:
-        if part not in parts:
-            continue
-        if part == "timeseries":
-            from shoal.io.outputs import write_timeseries
+    """Write ``parts`` (of :data:`PARTS`) of ``out_dir`` for ``outcomes``, calling ``done(part)`` after each.
 
-            write_timeseries(out_dir / "timeseries.nc", outcomes)
-        elif part == "figures":
-            from shoal.plots.figures import plot_case
+    With figures, the time series and the report (but its figures) are written
+    while the figure workers draw (:func:`shoal.plots.parallel.run_jobs`'s
+    ``beside``); the report embeds the figures once they are all written.
+    """
+    finish_report: list[Callable[[], object]] = []
+    ran: list[str] = []
 
+    def timeseries() -> None:
+        from shoal.io.outputs import write_timeseries
+
+        ran.append("timeseries")
+        write_timeseries(out_dir / "timeseries.nc", outcomes)
+        if done is not None:
+            done("timeseries")
+
+    def beside() -> None:
+        ran.append("beside")
+        if "timeseries" in parts:
+            timeseries()
+        if "report" in parts:
+            from shoal.report.writer import start_report
+
+            finish_report.append(start_report(out_dir))
+
+    if "figures" in parts:
+        from shoal.plots.figures import plot_case
+
+        try:
             for case, context in contexts:
                 group = [o for o in outcomes if o.case == case]
-                plot_case(group, spec, out_dir / "figures", case, context=context)
-        else:
-            from shoal.report.writer import write_report
-
-            write_report(out_dir)
+                plot_case(group, spec, out_dir / "figures", case, context=context, beside=None if ran else beside)
+        except BaseException:  # interrupted or failed before the time series: it is still written
+            if "timeseries" in parts and "timeseries" not in ran:
+                timeseries()
+            raise
+        if not ran:  # no case to draw
+            beside()
         if done is not None:
-            done(part)
+            done("figures")
+    else:
+        beside()
+    if "report" in parts:
+        finish_report[0]()
+        if done is not None:
+            done("report")
 
 
 def _warm_imports(parts: Sequence[str]) -> None:
-    """Import what the parts need (matplotlib, xarray, pandas, plotly's helpers) before the data comes.
+    """Import what the parts need (matplotlib and the report's modules) before the data comes.
 
-    A tiny dataset written to memory and a tiny figure drawn to memory also
-    run the imports those libraries make only on first use (xarray imports
-    dask where it is installed, and scipy.io; matplotlib loads its fonts and
-    Pillow), so the figure workers forked later inherit them.
+    A tiny figure drawn to memory also runs the imports matplotlib makes only
+    on first use (its fonts, Pillow), so the figure workers forked later
+    inherit them.  ``timeseries.nc`` needs numpy only (:mod:`shoal.io.netcdf3`).
     """
     import io
 
-    import numpy as np
-    import xarray
-
     import shoal.io.outputs
 
-    xarray.Dataset({"x": ("t", np.zeros(2), {"units": "m"})}).to_netcdf(engine="scipy")
     if "report" in parts:
         import shoal.report.writer
     if "figures" in parts or "report" in parts:  # the report draws the FDI/saturation figures figures/ lacks
