@@ -70,6 +70,22 @@ class MetricSpec:
     recovery_band_absolute: float = 0.01
 
 
+def signals_used(spec: MetricSpec) -> tuple[str, ...]:
+    """The recorded :class:`~shoal.sim.result.Result` arrays :func:`compute_metrics` reads under ``spec``
+    (besides ``t``, ``leader`` and ``sigma``), for engines that can record fewer signals.
+
+    Examples
+    --------
+    >>> signals_used(MetricSpec(error_reference="formation", effort_signal="u"))
+    ('eta', 'u')
+    >>> signals_used(MetricSpec(error_reference="desired", effort_signal="tau_earth"))
+    ('eta', 'z1d', 'tau')
+    """
+    error = ("eta", "z1d") if spec.error_reference == "desired" else ("eta",)
+    effort = {"tau_body": ("tau",), "tau_earth": ("eta", "tau")}.get(spec.effort_signal, ("u",))
+    return tuple(dict.fromkeys(error + effort))
+
+
 def error_signal(result: Result, spec: MetricSpec) -> FloatArray:
     """|e| (T, N, 3) under the chosen reference."""
     return np.abs(result.error(spec.error_reference))

@@ -142,6 +142,7 @@ def simulate_batch(
     storage: scalar.Storage = "auto",
     stats: dict[str, float] | None = None,
     throughput: bool = True,
+    signals: Sequence[str] | None = None,
 ) -> list[Result]:
     """Simulate many problems; one parallel compiled call per group of equal structure.
 
@@ -170,6 +171,13 @@ def simulate_batch(
     throughput
         ``False`` skips the SIMD kernel (every group runs the sequential
         per-problem kernel ``scalar._k_run``, bit-identical to ``simulate``).
+    signals
+        For callers that need only some signals (the sweep's metrics): the
+        names of the :class:`~shoal.sim.result.Result` arrays to record
+        (``"eta"``, ``"nu"``, ``"tau"``, ``"tau_applied"``, ``"z1d"``,
+        ``"z1d_dot"``, ``"u"``).  The SIMD kernel then records only these and
+        gives the others as read-only NaN placeholders of the same shape; the
+        other engines record everything.  Default (None): every signal.
 
     Returns
     -------
@@ -198,7 +206,7 @@ def simulate_batch(
     if throughput and storage != "csr" and problems:
         # the SIMD kernel of shoal.sim.engines.simd_driver first, for every problem it supports
         timings["prepare"] += time.perf_counter() - t_start
-        _run_throughput(problems, integ, record_every, divergence_threshold, n_threads, results, timings)
+        _run_throughput(problems, integ, record_every, divergence_threshold, n_threads, results, timings, signals)
         t_start = time.perf_counter()
     rest = [k for k, r in enumerate(results) if r is None]
     sub = [problems[k] for k in rest]
@@ -249,14 +257,16 @@ def _run_throughput(
     n_threads: int | None,
     results: list[Result | None],
     timings: dict[str, float],
+    signals: Sequence[str] | None = None,
 ) -> None:
     """Run the problems :mod:`shoal.sim.engines.simd_driver` supports there (one call; it groups them itself)."""
+    rsig = simd_driver.record_fields(signals)  # a bad name is an error whichever engine runs
     idx = simd_driver.supported_indices(problems, integ)
     if not idx:
         return
     st: dict[str, float] = {}
     out = simd_driver.simulate_many([problems[k] for k in idx], integ, record_every, divergence_threshold, n_threads,
-                                   stats=st, check=False)  # fmt: skip
+                                   stats=st, check=False, signals=[simd_driver.SIGNALS[f] for f in rsig])  # fmt: skip
     if out is None:
         return
     for k, r in zip(idx, out, strict=True):

@@ -50,7 +50,7 @@ from pydantic import ValidationError
 from shoal import __version__
 from shoal.errors import ScenarioError, ShoalError, SimulationError
 from shoal.metrics.batched import batched_metrics, team_rms_stacked
-from shoal.metrics.definitions import MetricSpec
+from shoal.metrics.definitions import MetricSpec, signals_used
 from shoal.scenarios.build import TABLE_3_1_ETA, TABLE_3_1_NU, BuiltRun, build_initial, build_runs
 from shoal.scenarios.loader import LoadedScenario, load_raw, set_dotted
 from shoal.scenarios.schema import NOT_SWEEPABLE, MonteCarloSpec, ParamDistribution, ScenarioSpec, StatePerturbation
@@ -699,7 +699,9 @@ def _prepare(tasks: Sequence[RunTask]) -> list[_Prepared]:
     return out
 
 
-def _simulate_all(runs: Sequence[BuiltRun], n_threads: int | None) -> list[tuple[Result | BaseException, float]]:
+def _simulate_all(
+    runs: Sequence[BuiltRun], n_threads: int | None, every_signal: bool = False
+) -> list[tuple[Result | BaseException, float]]:
     """(result or the exception it raised, wall seconds) of every run, in order.
 
     Runs with ``simulation.engine = "auto"`` and the same integrator,
@@ -709,7 +711,9 @@ def _simulate_all(runs: Sequence[BuiltRun], n_threads: int | None) -> list[tuple
     problem's numbers do not depend on its batch mates.  If the call raises,
     each of its problems is run alone so that only the bad one fails.  Runs
     that ask for a particular engine run alone through
-    :func:`~shoal.sim.simulate.simulate`.
+    :func:`~shoal.sim.simulate.simulate`.  The batched runs record only the
+    signals their metrics read (:func:`~shoal.metrics.definitions.signals_used`;
+    the others are NaN placeholders) unless ``every_signal``.
     """
     out: list[tuple[Result | BaseException, float] | None] = [None] * len(runs)
     groups: dict[tuple[str, int, float], list[int]] = {}
@@ -733,10 +737,14 @@ def _simulate_all(runs: Sequence[BuiltRun], n_threads: int | None) -> list[tuple
         first = runs[idx[0]]
         t0 = time.perf_counter()
 
-        def batch(ks: Sequence[int], first: BuiltRun = first) -> list[Result]:
+        # record only what the runs' metrics read (the SIMD kernel then writes and allocates a third as much)
+        signals = None if every_signal else list(dict.fromkeys(s for k in idx for s in signals_used(runs[k].metrics)))
+
+        def batch(ks: Sequence[int], first: BuiltRun = first, signals: list[str] | None = signals) -> list[Result]:
             return simulate_batch(
-                [runs[k].problem for k in ks], first.integrator, first.record_every, first.divergence_threshold, n_threads
-            )
+                [runs[k].problem for k in ks], first.integrator, first.record_every, first.divergence_threshold, n_threads,
+                signals=signals,
+            )  # fmt: skip
 
         results: list[Result | BaseException]
         try:
@@ -783,15 +791,18 @@ _ENGINE_LOCK = threading.Lock()
 
 
 def _execute(
-    tasks: Sequence[RunTask], n_threads: int | None = None
+    tasks: Sequence[RunTask], n_threads: int | None = None, every_signal: bool = False
 ) -> tuple[list[list[RunOutcome]], list[list[tuple[str, str, str, str, float]]]]:
-    """Run ``tasks`` together: per task its outcomes and its errors (case, scheme, label, message, wall_s)."""
+    """Run ``tasks`` together: per task its outcomes and its errors (case, scheme, label, message, wall_s).
+
+    The outcomes' results hold only the signals the metrics read unless ``every_signal``.
+    """
     t0 = time.perf_counter()
     prepared = _prepare(tasks)
     flat = [(i, run) for i, p in enumerate(prepared) for run in p.runs]
     prep_share = (time.perf_counter() - t0) / max(len(flat), 1)
     with _ENGINE_LOCK:
-        sims = _simulate_all([r for _, r in flat], n_threads)
+        sims = _simulate_all([r for _, r in flat], n_threads, every_signal)
     ok = [k for k, (res, _) in enumerate(sims) if isinstance(res, Result) and res.status == "ok"]
     t1 = time.perf_counter()
     threads = n_threads if n_threads is not None else (os.cpu_count() or 1)
@@ -949,7 +960,7 @@ def replay_run(store: Path | SweepStore, run_id: int) -> list[RunOutcome]:
     raw = m["scenario"]["content"]
     loaded = load_raw(raw, m["scenario"]["source"])
     task = RunTask(run_id, entry["params"], entry["seed"], raw, m["scenario"]["source"], _pairs(loaded))
-    outcomes, errors = _execute([task])
+    outcomes, errors = _execute([task], every_signal=True)
     if errors[0]:
         case, scheme, _, message, _ = errors[0][0]
         raise SweepError(f"run {run_id} (case {case!r}, scheme {scheme}) failed: {message}")

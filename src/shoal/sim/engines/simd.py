@@ -3,7 +3,10 @@
 Arrays are packed in rows of :data:`LW` lanes: the state ``S[row, field, lane]``
 (fields ``_X`` .. ``_TRIG``), the parameters ``PAR[row, field, lane]`` (``_LAM1``
 .. ``_LDIAG``), the graph sums ``G[row, field, lane]``, the leader
-``LD[row, field, lane]`` and the records ``REC[record, row, field, lane]``.  They
+``LD[row, field, lane]``; each row's recorded fields go to ``TMP[field, lane]`` at a
+recording instant and from there to the records ``REC``, laid out per problem
+``(signal, record, agent, dof)`` (``rbase`` holds each lane's offset, ``rsig`` the
+signals recorded) so that the driver hands out each signal without a copy.  They
 are flat arrays indexed through the unsigned helpers ``_s``, ``_p``, ``_g``,
 ``_l`` and ``_rc``: every field of a row is a constant offset from one base
 pointer, and numba emits no negative-index wraparound, so LLVM sees affine
@@ -248,7 +251,7 @@ def _k_chunk(
     S: Any, G: Any, PAR: Any, LD: Any, nx: Any, bad: Any, badp: Any, alive: Any, pid: Any, lrow: Any, rix: Any,
     ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any, W: Any, cmap: Any, P: Any, V: Any,
     A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any,
-    REC: Any, RT: Any, RL: Any, out_rec: Any, out_div: Any,
+    REC: Any, RT: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, TMP: Any, out_rec: Any, out_div: Any,
 ) -> None:  # fmt: skip
     """The whole rk4 time loop of one chunk: ``S[_s(row, field, lane)]``, ``PAR[_p(row, field, lane)]``.
 
@@ -408,21 +411,27 @@ def _k_chunk(
                     _, cq = _k_sincos(psi * psi)
                     S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)] = sn, cs, cq
             if st == 4:  # record (dead lanes too: their records past out_rec are never read)
+                nsig = rsig.shape[0]
                 for r in range(R):
+                    # every signal of the row into TMP[field, lane], then the selected ones to their places
                     for b in range(W):
                         t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
                         for m in range(6):
-                            REC[_rc(rec, R, r, m, b)] = S[_s(r, _XI + m, b)]
-                        REC[_rc(rec, R, r, 6, b)], REC[_rc(rec, R, r, 7, b)], REC[_rc(rec, R, r, 8, b)] = t0, t1, t2
+                            TMP[_rc(0, 1, 0, m, b)] = S[_s(r, _XI + m, b)]
+                        TMP[_rc(0, 1, 0, 6, b)], TMP[_rc(0, 1, 0, 7, b)], TMP[_rc(0, 1, 0, 8, b)] = t0, t1, t2
                         for m in range(3):
-                            REC[_rc(rec, R, r, 9 + m, b)] = S[_s(r, _XI + 6 + m, b)]
-                            REC[_rc(rec, R, r, 12 + m, b)] = S[_s(r, _ZD + m, b)]
-                        REC[_rc(rec, R, r, 15, b)], REC[_rc(rec, R, r, 16, b)], REC[_rc(rec, R, r, 17, b)] = u0, u1, u2
+                            TMP[_rc(0, 1, 0, 9 + m, b)] = S[_s(r, _XI + 6 + m, b)]
+                            TMP[_rc(0, 1, 0, 12 + m, b)] = S[_s(r, _ZD + m, b)]
+                        TMP[_rc(0, 1, 0, 15, b)], TMP[_rc(0, 1, 0, 16, b)], TMP[_rc(0, 1, 0, 17, b)] = u0, u1, u2
+                    for b in range(W):
+                        q = rbase[_ix(r * LW + b)] + rec * rs_rec
+                        for sg in range(nsig):
+                            f = rsig[sg] * 3
+                            o = q + sg * rs_sig
+                            REC[_ix(o)] = TMP[_rc(0, 1, 0, f, b)]
+                            REC[_ix(o + 1)] = TMP[_rc(0, 1, 0, f + 1, b)]
+                            REC[_ix(o + 2)] = TMP[_rc(0, 1, 0, f + 2, b)]
                 RT[rec] = times[k + 1]
-                for lr in range(nl):
-                    for m in range(3):
-                        for b in range(W):
-                            RL[_ix((rec * nl + lr) * (3 * LW) + m * LW + b)] = LD[_l(lr, m, b)]
                 rec += 1
                 continue
             for r in range(R):
@@ -448,7 +457,7 @@ def _k_many(
     c0: Any, c1: Any, X0: Any, nrows: Any, pid: Any, lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any,
     eptr: Any, erow: Any, elane: Any, ewt: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any,
     rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any,
-    RL: Any, out_rec: Any, out_div: Any, W: Any,
+    rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, out_rec: Any, out_div: Any, W: Any,
 ) -> None:  # fmt: skip
     """Chunks ``c0 .. c1 - 1`` (leading axis of the flat per-chunk arrays) one after the other: one
     ``_k_chunk`` call each.  The driver runs one such call per thread (the kernel releases the GIL),
@@ -461,7 +470,6 @@ def _k_many(
     The work arrays are allocated here and every array is passed as its own copy or slice,
     so that ``_k_chunk`` (compiled with ``noalias`` arguments) needs no runtime alias checks.
     """
-    n_rec = RT.shape[1]
     for c in range(c0, c1):
         R = nrows[c]
         nl = n_lr[c]
@@ -485,8 +493,8 @@ def _k_many(
             np.zeros(R * LW, dtype=np.int64), np.ones(R * LW, dtype=np.int64), pid[c, : R * LW].copy(), lrow[c, :R].copy(),
             rix[c, : nl * LW].copy(), ptr, nbr, lapv[c].copy(), eptr[c, : R + 1].copy(), erow[c, : ne * LW].copy(),
             elane[c, : ne * LW].copy(), ewt[c, : ne * LW].copy(), W, cmap, P, V, A, LP, LV, LA, times, h,
-            rec_every, thr, ctrl, second, vec, same, REC[c, : n_rec * R * NREC * LW], RT[c],
-            RL[c, : n_rec * nl * 3 * LW], out_rec[c, : R * LW], out_div[c, : R * LW],
+            rec_every, thr, ctrl, second, vec, same, REC, RT[c], rbase[c, : R * LW].copy(), rsig, rs_sig, rs_rec,
+            np.zeros(NREC * LW), out_rec[c, : R * LW], out_div[c, : R * LW],
         )  # fmt: skip
 
 

@@ -85,7 +85,6 @@ from shoal.sim.engines.simd import (
     _XI2,
     LW,
     NPAR,
-    NREC,
 )
 from shoal.sim.engines.simd import build as _build
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
@@ -104,6 +103,7 @@ __all__ = [
     "LANES_MAX_AGENTS",
     "LW",
     "MIN_BATCH",
+    "SIGNALS",
     "simulate_many",
     "supported_indices",
     "supports_many",
@@ -122,6 +122,10 @@ LANES_MAX_AGENTS = 500
 SLOT_ROWS = 256
 
 _RK4 = rk4(0.01)
+
+#: The recorded signals of a :class:`~shoal.sim.result.Result`, in the kernel's field order (3 fields each);
+#: ``tau_applied`` is ``tau`` (no actuator stage in this engine).
+SIGNALS = ("eta", "nu", "tau", "z1d", "z1d_dot", "u")
 
 
 # ---------------------------------------------------------------- support checks
@@ -301,6 +305,7 @@ def simulate_many(
     chunk: int | None = None,
     stats: dict[str, float] | None = None,
     check: bool = True,
+    signals: Sequence[str] | None = None,
 ) -> list[Result] | None:
     """Run ``problems`` in the SIMD kernel; ``None`` if any of them is not supported.
 
@@ -315,7 +320,10 @@ def simulate_many(
     :data:`LW` problems per task); ``stats`` gets wall times ``prepare``,
     ``kernel`` (including the first compilation or cache load) and ``results``.
     ``check=False`` skips the support check for callers that made it
-    (:func:`supported_indices`).
+    (:func:`supported_indices`).  ``signals`` (names of :data:`SIGNALS`, or
+    ``"tau_applied"`` for ``tau``): record only these, for callers that need no
+    more (the sweep's metrics); the other signals of the results are read-only
+    NaN placeholders of the same shape (:func:`record_fields`).  Default: all.
     """
     from shoal.errors import SimulationError
 
@@ -329,6 +337,7 @@ def simulate_many(
         kernel = _build()
     except ImportError:
         return None
+    rsig = record_fields(signals)
     timings = {"prepare": 0.0, "kernel": 0.0, "results": 0.0}
     groups: dict[GroupKey, list[int]] = {}
     memo: dict[Any, Any] = {}
@@ -344,7 +353,8 @@ def simulate_many(
         numba.set_num_threads(int(n_threads))
     try:
         for key, idx in groups.items():
-            ok = _run_group(kernel, problems, key, idx, integ, record_every, divergence_threshold, chunk, results, timings)
+            ok = _run_group(kernel, problems, key, idx, integ, record_every, divergence_threshold, chunk, results, timings,
+                            rsig=rsig)  # fmt: skip
             if not ok:
                 return None
     finally:
@@ -356,6 +366,37 @@ def simulate_many(
         stats.update(timings)
     out = [r for r in results if r is not None]
     return out if len(out) == len(problems) else None
+
+
+def record_fields(signals: Sequence[str] | None) -> IntArray:
+    """The kernel's signal numbers (indices into :data:`SIGNALS`) to record for ``signals`` (None: all), ascending.
+
+    Examples
+    --------
+    >>> record_fields(["u", "eta", "tau_applied"]).tolist()
+    [0, 2, 5]
+    """
+    from shoal.errors import SimulationError
+
+    if signals is None:
+        return np.arange(len(SIGNALS), dtype=np.int64)
+    names = ["tau" if s == "tau_applied" else s for s in signals]
+    bad = [s for s in names if s not in SIGNALS]
+    if bad:
+        raise SimulationError(f"signals: unknown signal {bad[0]!r}; the recorded signals are {', '.join(SIGNALS)}")
+    return np.array(sorted({SIGNALS.index(s) for s in names}), dtype=np.int64)
+
+
+def _not_recorded(m: int, n: int) -> FloatArray:
+    """The placeholder of a signal left out by ``signals``: ``(m, n, 3)`` NaN, read-only, no memory."""
+    return np.broadcast_to(np.float64(np.nan), (m, n, DOF))
+
+
+def _read_only(x: FloatArray) -> FloatArray:
+    """A read-only view of ``x`` (``tau_applied`` shares ``tau``'s memory: this engine has no actuator stage)."""
+    v = x.view()
+    v.flags.writeable = False
+    return v
 
 
 def _fleet_blocks(fc: FleetModel, fp: FleetModel, n: int) -> FloatArray:
@@ -466,12 +507,6 @@ class _Layout:
             self.where += [(c, j * rp, 0) for j in range(len(g))]
         self._graph(laps, n)
 
-    def lane_major(self, rec: FloatArray) -> FloatArray:
-        """A chunk's ``(m, R, NREC, LW)`` records as :meth:`take` reads them: lanes layout, one
-        ``(LW, m, R, NREC)`` copy (a single pass over the records instead of one strided gather per
-        lane, which read every cache line LW times); slots layout, ``rec`` itself."""
-        return np.ascontiguousarray(np.moveaxis(rec, 3, 0)) if self.mode == "lanes" else rec
-
     def _graph(self, laps: list[FloatArray], n: int) -> None:
         nc, R = self.n_chunks, max(self.rows)
         if self.mode == "lanes":
@@ -529,22 +564,25 @@ class _Layout:
             m = int(self.eptr[c, self.rows[c]]) * LW
             self.erow[c, :m], self.elane[c, :m], self.ewt[c, :m] = (np.concatenate(x) for x in (rows_r, rows_l, rows_w))
 
-    def take(self, rec: FloatArray, b: int) -> list[FloatArray]:
-        """Problem b's records (0 eta, 1 nu, 2 tau, 3 z1d, 4 z1d_dot, 5 u), each ``(m, n, 3)``, from its
-        chunk's ``(m, R, NREC, LW)`` record array ``rec`` (lanes layout: its :meth:`lane_major` copy
-        ``(LW, m, R, NREC)``, so that each problem's block is contiguous and taken without a copy)."""
-        _, r0, lane = self.where[b]
-        if self.mode == "lanes":
-            blk = rec[lane]  # (m, n, NREC), contiguous
-            return [blk[:, :, 3 * f : 3 * f + 3] for f in range(NREC // 3)]
-        rp = -(-self.n // LW)
-        if rp == 1:  # strided views, not copies: the records of a single run are ~11 MB at every-step recording
-            return [rec[:, r0, 3 * f : 3 * f + 3, : self.n].transpose(0, 2, 1) for f in range(NREC // 3)]
-        m = rec.shape[0]
-        return [
-            rec[:, r0 : r0 + rp, 3 * f : 3 * f + 3].transpose(0, 1, 3, 2).reshape(m, rp * LW, 3)[:, : self.n]
-            for f in range(NREC // 3)
-        ]
+    def record_bases(self, block: int) -> IntArray:
+        """Where the kernel writes each lane's records: ``(chunk, R * LW)`` flat offsets into the group's
+        record array, problem ``b`` (in group order) owning ``[b * block, (b + 1) * block)`` laid out
+        ``(signal, record, agent, dof)``, a lane's offset that of its agent's ``(0, 0, agent, 0)``.
+        Shadow lanes write to one spare block after the last problem (never read)."""
+        nc, R, n, B = self.n_chunks, max(self.rows), self.n, len(self.where)
+        out = np.full((nc, R * LW), B * block, dtype=np.int64)
+        for c, g in enumerate(self.groups):
+            if self.mode == "lanes":
+                dst = np.array([g[b] if b < len(g) else B for b in range(LW)], dtype=np.int64)
+                out[c, : n * LW] = (dst[None, :] * block + 3 * np.arange(n)[:, None]).ravel()
+                continue
+            rp = self.rows[c] // len(g)
+            agent = np.arange(rp * LW)
+            own = np.where(agent < n, agent, n - 1) * 3
+            for j, b in enumerate(g):
+                base = np.where(agent < n, b * block, B * block)
+                out[c, j * rp * LW : (j + 1) * rp * LW] = base + own
+        return out
 
 
 def _run_chunks(kernel: Any, n_chunks: int, args: tuple[Any, ...]) -> None:
@@ -572,8 +610,10 @@ def _run_group(
     results: list[Result | None],
     timings: dict[str, float],
     layout: str | None = None,
+    rsig: IntArray | None = None,
 ) -> bool:
     t_prep = time.perf_counter()
+    rsig = record_fields(None) if rsig is None else rsig
     n, n_steps, t0, ctrl, second, vec, same = key
     h = float(integ.dt)
     _, _, c, _, _ = scalar._tableau(integ)
@@ -606,11 +646,12 @@ def _run_group(
     else:
         mode = "lanes" if B >= MIN_BATCH and n <= LANES_MAX_AGENTS else "slots"
     lay = _Layout(pars, x0s, laps, rix, n, nx, mode, _threads(), chunk)
-    nc, R, n_lr = lay.n_chunks, max(lay.rows), int(lay.n_lr.max())
+    nc, R = lay.n_chunks, max(lay.rows)
     n_rec = scalar._n_records(n_steps, record_every)
-    REC = np.empty((nc, n_rec * R * NREC * LW))
+    block = len(rsig) * n_rec * n * DOF  # one problem's records: (signal, record, agent, dof)
+    REC = np.empty((B + 1) * block)  # + the spare block the shadow lanes write to
     RT = np.empty((nc, n_rec))
-    RL = np.empty((nc, n_rec * n_lr * 3 * LW))
+    rbase = lay.record_bases(block)
     out_rec = np.zeros((nc, R * LW), dtype=np.int64)
     out_div = np.full((nc, R * LW), -1, dtype=np.int64)
     timings["prepare"] += time.perf_counter() - t_prep
@@ -619,18 +660,17 @@ def _run_group(
     args = (
         lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
         lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
-        int(second), int(vec), same, lay.PAR, nx, REC, RT, RL, out_rec, out_div, LW,
+        int(second), int(vec), same, lay.PAR, nx, REC, RT, rbase, rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW,
     )  # fmt: skip
     with _KERNEL_LOCK:
         _run_chunks(kernel, nc, args)
     timings["kernel"] += time.perf_counter() - t_k
 
     t_r = time.perf_counter()
-    recs = [
-        lay.lane_major(REC[cc, : n_rec * lay.rows[cc] * NREC * LW].reshape(n_rec, lay.rows[cc], NREC, LW)) for cc in range(nc)
-    ]
-    leads = [RL[cc, : n_rec * lay.n_lr[cc] * 3 * LW].reshape(n_rec, int(lay.n_lr[cc]), 3, LW) for cc in range(nc)]
+    # the leader at the recording instants is the reference sample the kernel copied there: LP[x, j * record_every]
+    leaders = [np.ascontiguousarray(LP[x, ::record_every][:n_rec]) for x in range(LP.shape[0])]
     meta: dict[str, object] = {"integrator": integ.name, "dt": integ.dt, "record_every": record_every}
+    slot = {int(f): j for j, f in enumerate(rsig)}
     for b, k in enumerate(idx):
         p = problems[k]
         cc, r0, lane = lay.where[b]
@@ -641,18 +681,20 @@ def _run_group(
             status = "diverged"
             t_div = float(times[out_div[cc, q] + 1])
             message = divergence_message(threshold, t_div)
-        eta, nu, tau, z1d, z1d_dot, u = lay.take(recs[cc][:, :m] if lay.mode == "lanes" else recs[cc][:m], b)
+        own = REC[b * block : (b + 1) * block].reshape(len(rsig), n_rec, n, DOF)
+        sig = [own[slot[f], :m] if f in slot else _not_recorded(m, n) for f in range(len(SIGNALS))]
+        eta, nu, tau, z1d, z1d_dot, u = sig
         results[k] = Result(
             scheme=str(p.controller.scheme),
             t=RT[cc, :m].copy(),
             eta=eta,
             nu=nu,
             tau=tau,
-            tau_applied=tau.copy(),
+            tau_applied=_read_only(tau),
             z1d=z1d,
             z1d_dot=z1d_dot,
             u=u,
-            leader=np.ascontiguousarray(leads[cc][:m, 0 if lay.mode == "lanes" else r0, :, lane]),
+            leader=leaders[int(rix[b])][:m].copy(),
             sigma=np.asarray(p.sigma, dtype=float),
             status=status,  # type: ignore[arg-type]
             t_diverged=t_div,
