@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from shoal.metrics.batched import batched_metrics, team_rms_stacked
+from shoal.metrics.batched import batched_metrics, max_after, settling_time, steady_state_error, team_rms_stacked
 from shoal.metrics.definitions import MetricSpec, compute_metrics, team_rms
 from shoal.scenarios.loader import load_raw, parse_toml
 from shoal.sim.result import Result
@@ -193,3 +193,22 @@ def test_empty_result_is_refused(results: list[Result]) -> None:
         batched_metrics([empty], MetricSpec())
     with pytest.raises(ValueError, match="block"):
         batched_metrics([r], MetricSpec(), block=0)
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=lambda s: f"{s.settling_reference}-{s.steady_statistic}-{s.effort_signal}")
+def test_one_pass_maxima_equal_the_stacked_reductions(results: list[Result], spec: MetricSpec) -> None:
+    """The block's shared maxima (peak, envelope, steady window) are the stacked reductions to the bit."""
+    same = [r for r in results if r.t.shape == results[0].t.shape and r.metadata.get("t_fault") is None]
+    same = same or [r for r in results if r.t.shape == results[-1].t.shape]
+    t = same[0].t
+    err = np.stack([r.error(spec.error_reference) for r in same])
+    dev = np.abs(err - err[:, -1:]) if spec.settling_reference == "final" else np.abs(err)
+    want = {
+        "settling_time": settling_time(t, dev, spec),
+        "steady_state_error": steady_state_error(t, np.abs(err), spec),
+        "max_error": max_after(t, np.abs(err)),
+    }
+    got = batched_metrics(same, spec, block=len(same))
+    for name, value in want.items():
+        for k in range(len(same)):
+            np.testing.assert_array_equal(got[k][name], value[k], err_msg=f"run {k} {name}")

@@ -75,6 +75,16 @@ def settling_time(t: FloatArray, dev: FloatArray, spec: MetricSpec) -> FloatArra
     return _time_inside_for_good(t, dev > band[:, None], np.full(r, t[0]), np.zeros(r))
 
 
+def _settling_from(t: FloatArray, dev: FloatArray, spec: MetricSpec, peak: FloatArray, env: FloatArray) -> FloatArray:
+    """:func:`settling_time` given ``peak`` = ``dev.max(axis=1)`` and ``env``, the max over the
+    envelope window (used by ``"envelope"`` only)."""
+    band = np.maximum(spec.settling_band_relative * peak, spec.settling_band_absolute)
+    if spec.settling_reference == "envelope":
+        band = band + env
+    r = dev.shape[0]
+    return _time_inside_for_good(t, dev > band[:, None], np.full(r, t[0]), np.zeros(r))
+
+
 def steady_state_error(t: FloatArray, abs_err: FloatArray, spec: MetricSpec) -> FloatArray:
     """Stacked :func:`~shoal.metrics.definitions.steady_state_error`; ``abs_err`` is |e| (R, T, N, 3)."""
     w = t >= t[-1] - spec.steady_window - 1e-12
@@ -111,22 +121,56 @@ def recovery_time(t: FloatArray, abs_err: FloatArray, spec: MetricSpec, t_fault:
 
 
 def _effort(stack: Sequence[Result], spec: MetricSpec) -> FloatArray:
-    if spec.effort_signal == "tau_body":
-        return np.stack([r.tau for r in stack])
-    if spec.effort_signal == "tau_earth":
-        return body_to_earth(np.stack([r.eta[..., 2] for r in stack]), np.stack([r.tau for r in stack]))
-    return np.stack([r.u for r in stack])
+    """|effort| (R, T, N, 3): each run's signal written into the block once (no stacked copy first)."""
+    first = stack[0]
+    out = np.empty((len(stack), *first.eta.shape))
+    for j, r in enumerate(stack):
+        if spec.effort_signal == "tau_earth":
+            np.abs(body_to_earth(r.eta[..., 2], r.tau), out=out[j])
+        else:
+            np.abs(r.tau if spec.effort_signal == "tau_body" else r.u, out=out[j])
+    return out
 
 
 def _error(stack: Sequence[Result], spec: MetricSpec) -> FloatArray:
-    """The signed error (R, T, N, 3), with the operations of :meth:`Result.error` in the same order."""
-    eta = np.stack([r.eta for r in stack])
+    """The signed error (R, T, N, 3), with the operations of :meth:`Result.error` in the same order,
+    each run's written into the block once (no stacked copy of ``eta`` first)."""
+    first = stack[0]
+    err = np.empty((len(stack), *first.eta.shape))
     if spec.error_reference == "desired":
-        return np.subtract(eta, np.stack([r.z1d for r in stack]), out=eta)
-    point = np.empty_like(eta)
+        for j, r in enumerate(stack):
+            np.subtract(r.eta, r.z1d, out=err[j])
+        return err
+    point = np.empty(first.eta.shape)
+    prev: tuple[FloatArray, FloatArray] | None = None
     for j, r in enumerate(stack):
-        np.add(r.leader[:, None, :], r.sigma[None, :, :], out=point[j])
-    return np.subtract(eta, point, out=point)
+        if prev is None or not (np.array_equal(prev[0], r.leader) and np.array_equal(prev[1], r.sigma)):
+            np.add(r.leader[:, None, :], r.sigma[None, :, :], out=point)  # shared by runs of one reference
+            prev = (r.leader, r.sigma)
+        np.subtract(r.eta, point, out=err[j])
+    return err
+
+
+def _suffix(t: FloatArray, t_min: float) -> int:
+    """First index of the (ascending) grid ``t`` with ``t >= t_min``: ``x[:, i:]`` is ``x[:, t >= t_min]``."""
+    return int(np.searchsorted(t, t_min, side="left"))
+
+
+def _suffix_maxima(x: FloatArray, starts: Sequence[int]) -> list[FloatArray]:
+    """max over time of ``x[:, i:]`` (R, T, N, 3) for every ``i`` of ``starts``, in one pass over ``x``.
+
+    The maxima of the pieces between the sorted starts are combined with ``np.maximum``; max is exact,
+    so each equals ``x[:, i:].max(axis=1)`` to the bit (NaN propagates in both).
+    """
+    cuts = sorted(set(starts))
+    n_t = x.shape[1]
+    pieces = [x[:, a:b].max(axis=1) for a, b in zip(cuts, [*cuts[1:], n_t], strict=True)]
+    acc = pieces[-1]
+    suffix = {cuts[-1]: acc}
+    for a, piece in zip(reversed(cuts[:-1]), reversed(pieces[:-1]), strict=True):
+        acc = np.maximum(piece, acc)
+        suffix[a] = acc
+    return [suffix[i] for i in starts]
 
 
 def _block_metrics(stack: Sequence[Result], spec: MetricSpec) -> list[dict[str, FloatArray]]:
@@ -135,14 +179,24 @@ def _block_metrics(stack: Sequence[Result], spec: MetricSpec) -> list[dict[str, 
     err = _error(stack, spec)
     final_dev = settling_deviation(err, spec) if spec.settling_reference == "final" else None
     abs_err = np.abs(err, out=err)
-    settling = settling_time(t, abs_err if final_dev is None else final_dev, spec)
+    i_env = _suffix(t, t[-1] - spec.settling_envelope_fraction * (t[-1] - t[0]) - 1e-12)
+    i_win = _suffix(t, t[-1] - spec.steady_window - 1e-12)
+    if final_dev is None and i_win < t.size:
+        # settling band, envelope, steady-state max and max error from one pass over |e| (all exact maxima)
+        peak, env, steady = _suffix_maxima(abs_err, [0, i_env, i_win])
+        settling = _settling_from(t, abs_err, spec, peak, env)
+        steady_err = steady if spec.steady_statistic == "max" else steady_state_error(t, abs_err, spec)
+        max_err = peak
+    else:
+        settling = settling_time(t, abs_err if final_dev is None else final_dev, spec)
+        steady_err = steady_state_error(t, abs_err, spec)
+        max_err = max_after(t, abs_err)
     del final_dev
     u = _effort(stack, spec)
-    u = np.abs(u, out=u)
     out: dict[str, FloatArray] = {
         "settling_time": settling,
-        "steady_state_error": steady_state_error(t, abs_err, spec),
-        "max_error": max_after(t, abs_err),
+        "steady_state_error": steady_err,
+        "max_error": max_err,
         "max_abs_control_effort": max_after(t, u),
     }
     if stack[0].metadata.get("t_fault") is not None:
