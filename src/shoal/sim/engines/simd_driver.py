@@ -52,6 +52,7 @@ layout, chunking or thread count.
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from collections.abc import Sequence
@@ -586,15 +587,25 @@ class _Layout:
 
 
 def _run_chunks(kernel: Any, n_chunks: int, args: tuple[Any, ...]) -> None:
-    """Run the kernel on chunks ``0 .. n_chunks - 1``: one call per thread (numba's thread count, at most
-    one per chunk), each on an equal contiguous range of chunks; the kernel releases the GIL."""
+    """Run the kernel on chunks ``0 .. n_chunks - 1`` in numba's thread count of threads (at most one per
+    chunk; the kernel releases the GIL), this one included: each thread takes the next chunk not yet
+    taken until none is left, so a thread slowed by other work (the sweep's metrics of the previous
+    chunk, another process) takes fewer chunks instead of holding up the call.  A chunk's numbers do not
+    depend on the thread that runs it."""
     nt = max(1, min(_threads(), n_chunks))
     if nt == 1:
         kernel(0, n_chunks, *args)
         return
-    bounds = [n_chunks * t // nt for t in range(nt + 1)]
-    with ThreadPoolExecutor(max_workers=nt) as pool:
-        for f in [pool.submit(kernel, bounds[t], bounds[t + 1], *args) for t in range(nt)]:
+    counter = itertools.count()  # next() of a count is atomic under the GIL
+
+    def work() -> None:
+        while (c := next(counter)) < n_chunks:
+            kernel(c, c + 1, *args)
+
+    with ThreadPoolExecutor(max_workers=nt - 1) as pool:
+        others = [pool.submit(work) for _ in range(nt - 1)]
+        work()
+        for f in others:
             f.result()
 
 
