@@ -531,3 +531,56 @@ def test_a_batch_that_raises_is_rerun_problem_by_problem(tmp_path: Path, monkeyp
     ok_flaky, _ = _frames(tmp_path / "flaky")
     keep = ~((ok_good["run_id"] == 2) & (ok_good["scheme"] == "decentralized"))
     pd.testing.assert_frame_equal(ok_good[keep].reset_index(drop=True), ok_flaky, check_exact=True)
+
+
+@pytest.mark.parametrize(
+    ("values", "kind"),
+    [
+        ([3, None, -(2**62)], "int64"),
+        ([1.5, float("nan"), None, -0.0], "float64"),
+        ([True, None, False], "bool"),
+        (["a", None, "héé", ""], "string"),
+        (np.arange(5.0), "float64"),
+        (np.arange(4, dtype=np.int32), "int32"),
+        ([], "string"),
+        ([None, None], "int64"),
+    ],
+)
+def test_store_columns_are_those_pa_array_builds(values: Any, kind: str) -> None:
+    """The store builds its Arrow columns from buffers (no pandas import); they equal pa.array's, nulls and NaN included."""
+    import pyarrow as pa
+
+    from shoal.study.store import _arrow_array
+
+    typ = getattr(pa, {"float64": "float64", "bool": "bool_"}.get(kind, kind))()
+    got = _arrow_array(values, typ)
+    got.validate(full=True)
+    want = pa.array(values, type=typ)
+    assert got.type == want.type and got.null_count == want.null_count
+    assert [repr(x) for x in got.to_pylist()] == [repr(x) for x in want.to_pylist()]
+
+
+def test_perturbed_state_is_that_of_the_perturbed_spec() -> None:
+    """The sweep's shortcut for a draw's initial states gives the numbers of the perturbed spec, to the bit."""
+    from shoal.scenarios.build import build_initial
+    from shoal.scenarios.loader import load_raw, load_scenario
+    from shoal.study.sweep import perturb_initial, perturbed_state, run_seeds
+
+    raw = load_scenario("thesis/3.7.3").raw
+    raw = {**raw, "fleet": {**raw["fleet"], "initial_scale_eta": 1.7, "initial_scale_nu": 0.3}}
+    for mc_raw in (
+        {
+            "initial_eta": {"distribution": "normal", "std": [1.0, 1.0, 0.1]},
+            "initial_nu": {"distribution": "uniform", "low": -0.05, "high": 0.05},
+        },
+        {"initial_nu": {"distribution": "normal", "std": [0.1, 0.2, 0.3]}},
+    ):
+        loaded = load_raw({**raw, "monte_carlo": mc_raw}, "mc.toml")
+        mc = loaded.spec.monte_carlo
+        assert mc is not None
+        spec = loaded.cases[0].spec
+        for seed in run_seeds(5, 4):
+            got = perturbed_state(spec, mc, seed, "mc.toml")
+            want = build_initial(perturb_initial(spec, mc, seed), len(spec.fleet.vehicles), "mc.toml")
+            for g, w in zip(got, want, strict=True):
+                np.testing.assert_array_equal(g, w)

@@ -119,14 +119,51 @@ def column_value(value: Any, kind: str) -> Any:
     return value
 
 
+_NUMPY_OF = {"int64": np.int64, "int32": np.int32, "double": np.float64}
+
+
+def _arrow_array(values: Any, typ: pa.DataType) -> pa.Array:
+    """``pa.array(values, type=typ)`` for the store's column types (int64, int32, float64, bool, string),
+    ``None`` as null, NaN kept as a value, built from buffers.  ``pa.array`` imports pandas (~0.3 s)
+    to ask whether the values are a pandas object; the sweep itself never needs pandas."""
+    pa = _pa()
+    data: Any
+    valid: NDArray[np.bool_] | None
+    if isinstance(values, np.ndarray) and values.dtype != object:
+        valid = None
+        data = values
+    else:
+        items = list(values)
+        valid = np.fromiter((v is not None for v in items), dtype=bool, count=len(items))
+        data = items
+    n = len(data)
+    bitmap = None if valid is None or valid.all() else pa.py_buffer(np.packbits(valid, bitorder="little"))
+    name = str(typ)
+    if name in _NUMPY_OF:
+        dt = _NUMPY_OF[name]
+        if valid is None:
+            arr = np.ascontiguousarray(data, dtype=dt)
+        else:
+            arr = np.array([v if ok else 0 for v, ok in zip(data, valid, strict=True)], dtype=dt).reshape(n)
+        return pa.Array.from_buffers(typ, n, [bitmap, pa.py_buffer(arr)])
+    if name == "bool":
+        flags = np.array([bool(v) if v is not None else False for v in data], dtype=bool).reshape(n)
+        return pa.Array.from_buffers(typ, n, [bitmap, pa.py_buffer(np.packbits(flags, bitorder="little"))])
+    if name == "string":
+        raw = [b"" if v is None else str(v).encode("utf-8") for v in data]
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum([len(b) for b in raw], out=offsets[1:])
+        return pa.Array.from_buffers(typ, n, [bitmap, pa.py_buffer(offsets), pa.py_buffer(b"".join(raw))])
+    return pa.array(values, type=typ)  # pragma: no cover - no other type in the store's schemas
+
+
 def _column(values: Any, typ: pa.DataType, n: int) -> pa.Array:
     """One Arrow column of ``n`` rows from an array, a list or a :class:`Coded` column."""
-    pa = _pa()
     if isinstance(values, Coded):
-        table = pa.array(list(values.labels), type=typ)
-        out = table.take(pa.array(np.asarray(values.codes, dtype=np.int32)))
+        table = _arrow_array(list(values.labels), typ)
+        out = table.take(_arrow_array(np.asarray(values.codes, dtype=np.int32), _pa().int32()))
     else:
-        out = pa.array(values, type=typ)
+        out = _arrow_array(values, typ)
     if len(out) != n:
         raise ValueError(f"column of {len(out)} rows in a table of {n}")
     return out
@@ -140,6 +177,21 @@ def columns_table(columns: Mapping[str, Any], schema: pa.Schema) -> pa.Table:
         n = len(columns["value"].codes)
     arrays = [_column(columns[f.name], f.type, n) if f.name in columns else pa.nulls(n, type=f.type) for f in schema]
     return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def _rows_table(rows: Sequence[Mapping[str, Any]], schema: pa.Schema, kinds: dict[str, str]) -> pa.Table:
+    """``pa.Table.from_pylist(rows, schema)`` (missing keys null; parameter columns as :func:`column_value`),
+    without the pandas import of ``pa.array``."""
+    pa = _pa()
+    cols = {c: [column_value(r.get(c), kinds[c]) if c in kinds else r.get(c) for r in rows] for c in schema.names}
+    return pa.Table.from_arrays([_arrow_array(cols[f.name], f.type) for f in schema], schema=schema)
+
+
+def _read_columns(path: Path, columns: list[str]) -> pa.Table:
+    """Columns of one part file (``ParquetFile``: ``pq.read_table`` goes through ``pyarrow.dataset``,
+    which imports pandas)."""
+    with _pa().parquet.ParquetFile(path) as f:
+        return f.read(columns=columns)
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -242,19 +294,17 @@ class SweepStore:
 
     def finished_run_ids(self) -> set[int]:
         """Run ids whose rows are committed."""
-        pa = _pa()
         done: set[int] = set()
         for p in self._parts("runs"):
-            col = pa.parquet.read_table(p, columns=["run_id"]).column("run_id")
+            col = _read_columns(p, ["run_id"]).column("run_id")
             done.update(int(x) for x in col.to_pylist())
         return done
 
     def status_counts(self) -> dict[str, int]:
         """Committed (run, case, scheme) rows per status (read with pyarrow alone: no pandas import)."""
-        pa = _pa()
         counts: dict[str, int] = {}
         for p in self._parts("runs"):
-            for status in pa.parquet.read_table(p, columns=["status"]).column("status").to_pylist():
+            for status in _read_columns(p, ["status"]).column("status").to_pylist():
                 counts[str(status)] = counts.get(str(status), 0) + 1
         return dict(sorted(counts.items()))
 
@@ -264,7 +314,6 @@ class SweepStore:
         ``result_rows`` is a list of row dicts, or a mapping of columns (see
         :func:`columns_table`; an empty mapping writes no metric rows).
         """
-        pa = _pa()
         k = self._next_part()
         name = f"part-{k:05d}.parquet"
         rs = results_schema(self.param_types)
@@ -280,13 +329,8 @@ class SweepStore:
                     cols[key] = [column_value(v, kind) for v in col]
             res = columns_table(cols, rs) if cols else rs.empty_table()
         else:
-            res = pa.Table.from_pylist(
-                [{c: column_value(r.get(c), kinds[c]) if c in kinds else r.get(c) for c in rs.names} for r in result_rows],
-                schema=rs,
-            )
-        runs = pa.Table.from_pylist(
-            [{c: column_value(r.get(c), kinds[c]) if c in kinds else r.get(c) for c in us.names} for r in run_rows], schema=us
-        )
+            res = _rows_table(result_rows, rs, kinds)
+        runs = _rows_table(run_rows, us, kinds)
         _atomic_write_table(self.path / "results" / name, res)
         _atomic_write_table(self.path / "runs" / name, runs)
         return self.path / "runs" / name

@@ -639,11 +639,25 @@ class _Prepared:
     errors: list[tuple[str, str, str, str]] = field(default_factory=list)
 
 
-def _with_initial(run: BuiltRun, spec: ScenarioSpec, source: str) -> BuiltRun:
-    """``run`` with the initial states of ``spec`` (the rest of the built run does not depend on them)."""
-    eta0, nu0 = build_initial(spec, run.problem.plant.fleet.n_agents, source)
+def perturbed_state(spec: ScenarioSpec, mc: MonteCarloSpec, run_seed: int, source: str) -> tuple[FloatArray, FloatArray]:
+    """The initial (eta, nu) of one draw: ``build_initial(perturb_initial(spec, mc, run_seed), ...)``, the
+    same numbers (the nominal states, scaled, plus the draws) without validating a copy of the spec."""
+    n = len(spec.fleet.vehicles)
+    eta, nu = build_initial(spec, n, source)
+    if mc.initial_eta is not None:
+        eta = eta + _draw_state(_rng(run_seed, 1), mc.initial_eta, n)
+    if mc.initial_nu is not None:
+        nu = nu + _draw_state(_rng(run_seed, 2), mc.initial_nu, n)
+    if not (np.isfinite(eta).all() and np.isfinite(nu).all()):
+        return build_initial(perturb_initial(spec, mc, run_seed), n, source)  # raises, naming the key
+    return eta, nu
+
+
+def _with_state(run: BuiltRun, eta0: FloatArray, nu0: FloatArray, source: str) -> BuiltRun:
+    """``run`` with the initial states ``eta0``, ``nu0`` (copied: every run owns its arrays; the rest of
+    the built run does not depend on them)."""
     try:
-        problem = replace(run.problem, eta0=eta0, nu0=nu0, metadata=dict(run.problem.metadata))
+        problem = replace(run.problem, eta0=eta0.copy(), nu0=nu0.copy(), metadata=dict(run.problem.metadata))
     except SimulationError as exc:
         raise ScenarioError(str(exc), source=source, key="fleet") from None
     return replace(run, problem=problem)
@@ -692,8 +706,8 @@ def _prepare(tasks: Sequence[RunTask]) -> list[_Prepared]:
                 continue
             assert mc is not None and task.seed is not None
             try:
-                spec = perturb_initial(case.spec, mc, task.seed)
-                prep.runs.extend(_with_initial(r, spec, task.source) for r in base)
+                eta0, nu0 = perturbed_state(case.spec, mc, task.seed, task.source)
+                prep.runs.extend(_with_state(r, eta0, nu0, task.source) for r in base)
             except Exception as exc:
                 prep.errors += [(c, s, lab, _reason(exc)) for c, s, lab in pairs]
     return out

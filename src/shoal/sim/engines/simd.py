@@ -6,7 +6,10 @@ Arrays are packed in rows of :data:`LW` lanes: the state ``S[row, field, lane]``
 ``LD[row, field, lane]``; each row's recorded fields go to ``TMP[field, lane]`` at a
 recording instant and from there to the records ``REC``, laid out per problem
 ``(signal, record, agent, dof)`` (``rbase`` holds each lane's offset, ``rsig`` the
-signals recorded) so that the driver hands out each signal without a copy.  They
+signals recorded) so that the driver hands out each signal without a copy; a
+recording instant inside the run is recorded in the first rk4 stage of the next
+step, whose input is that state (the first and the last instant take a pass of
+their own).  They
 are flat arrays indexed through the unsigned helpers ``_s``, ``_p``, ``_g``,
 ``_l`` and ``_rc``: every field of a row is a constant offset from one base
 pointer, and numba emits no negative-index wraparound, so LLVM sees affine
@@ -48,7 +51,7 @@ _IR_INLINED = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_model")
 #: inlining types and lowers a function again at every call site: ``_k_law`` has three, ``_k_dsc``
 #: and ``_k_stage`` two, ``_k_sincos`` three; the cold compile of the kernel was ~60 % numba's work on
 #: the inlined copies.
-_LLVM_INLINED = ("_k_sincos", "_k_leader", "_k_laplacian", "_k_law", "_k_dsc", "_k_stage")
+_LLVM_INLINED = ("_k_sincos", "_k_leader", "_k_laplacian", "_k_law", "_k_dsc", "_k_stage", "_k_record")
 _KERNEL: Callable[..., Any] | None = None
 _BUILD_LOCK = threading.Lock()  # two threads (the sweep's pipelined chunks) may ask for the kernel at once
 
@@ -247,6 +250,31 @@ def _k_leader(LD: Any, rix: Any, P: Any, V: Any, A: Any, nl: Any, W: Any) -> Non
             LD[_l(lr, 6, b)], LD[_l(lr, 7, b)], LD[_l(lr, 8, b)] = A[x, 0], A[x, 1], A[x, 2]
 
 
+def _k_record(S: Any, PAR: Any, REC: Any, TMP: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, rec: Any, R: Any,
+              W: Any) -> None:  # fmt: skip
+    """Record ``rec`` of every row: the signals of the stage input (its law evaluated once more for tau and u)
+    into ``TMP[field, lane]``, then those of ``rsig`` to their places in ``REC`` (``rbase``)."""
+    nsig = rsig.shape[0]
+    for r in range(R):
+        for b in range(W):
+            t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
+            for m in range(6):
+                TMP[_rc(0, 1, 0, m, b)] = S[_s(r, _XI + m, b)]
+            TMP[_rc(0, 1, 0, 6, b)], TMP[_rc(0, 1, 0, 7, b)], TMP[_rc(0, 1, 0, 8, b)] = t0, t1, t2
+            for m in range(3):
+                TMP[_rc(0, 1, 0, 9 + m, b)] = S[_s(r, _XI + 6 + m, b)]
+                TMP[_rc(0, 1, 0, 12 + m, b)] = S[_s(r, _ZD + m, b)]
+            TMP[_rc(0, 1, 0, 15, b)], TMP[_rc(0, 1, 0, 16, b)], TMP[_rc(0, 1, 0, 17, b)] = u0, u1, u2
+        for b in range(W):
+            q = rbase[_ix(r * LW + b)] + rec * rs_rec
+            for sg in range(nsig):
+                f = rsig[sg] * 3
+                o = q + sg * rs_sig
+                REC[_ix(o)] = TMP[_rc(0, 1, 0, f, b)]
+                REC[_ix(o + 1)] = TMP[_rc(0, 1, 0, f + 1, b)]
+                REC[_ix(o + 2)] = TMP[_rc(0, 1, 0, f + 2, b)]
+
+
 def _k_chunk(
     S: Any, G: Any, PAR: Any, LD: Any, nx: Any, bad: Any, badp: Any, alive: Any, pid: Any, lrow: Any, rix: Any,
     ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any, W: Any, cmap: Any, P: Any, V: Any,
@@ -328,8 +356,8 @@ def _k_chunk(
                                         S[_s(r, _W + m, b)] = -PAR[_p(r, _SIG + m, b)]
                     if n_alive == 0:
                         return
-                    if (k + 1) % rec_every != 0:
-                        break
+                    if (k + 1) % rec_every != 0 or k + 1 < n_steps:
+                        break  # no recording instant, or one recorded in the first stage of step k + 1
                 _k_leader(LD, rix, LP[:, k + 1], LV[:, k + 1], LA[:, k + 1], nl, W)
                 hb = 0.0
                 ha = 0.0
@@ -411,39 +439,27 @@ def _k_chunk(
                     _, cq = _k_sincos(psi * psi)
                     S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)] = sn, cs, cq
             if st == 4:  # record (dead lanes too: their records past out_rec are never read)
-                nsig = rsig.shape[0]
-                for r in range(R):
-                    # every signal of the row into TMP[field, lane], then the selected ones to their places
-                    for b in range(W):
-                        t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
-                        for m in range(6):
-                            TMP[_rc(0, 1, 0, m, b)] = S[_s(r, _XI + m, b)]
-                        TMP[_rc(0, 1, 0, 6, b)], TMP[_rc(0, 1, 0, 7, b)], TMP[_rc(0, 1, 0, 8, b)] = t0, t1, t2
-                        for m in range(3):
-                            TMP[_rc(0, 1, 0, 9 + m, b)] = S[_s(r, _XI + 6 + m, b)]
-                            TMP[_rc(0, 1, 0, 12 + m, b)] = S[_s(r, _ZD + m, b)]
-                        TMP[_rc(0, 1, 0, 15, b)], TMP[_rc(0, 1, 0, 16, b)], TMP[_rc(0, 1, 0, 17, b)] = u0, u1, u2
-                    for b in range(W):
-                        q = rbase[_ix(r * LW + b)] + rec * rs_rec
-                        for sg in range(nsig):
-                            f = rsig[sg] * 3
-                            o = q + sg * rs_sig
-                            REC[_ix(o)] = TMP[_rc(0, 1, 0, f, b)]
-                            REC[_ix(o + 1)] = TMP[_rc(0, 1, 0, f + 1, b)]
-                            REC[_ix(o + 2)] = TMP[_rc(0, 1, 0, f + 2, b)]
+                _k_record(S, PAR, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R, W)
                 RT[rec] = times[k + 1]
                 rec += 1
                 continue
+            if st == 0 and k > 0 and k % rec_every == 0:
+                # the state of step k, recorded here instead of in a pass of its own at the end of step k - 1:
+                # the stage input is that state, and the leader sample of the stage (P[:, k, node of c = 0])
+                # is LP[:, k] (a copy of it, scalar._reference_nodes), so every recorded value is the same
+                _k_record(S, PAR, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R, W)
+                RT[rec] = times[k]
+                rec += 1
             for r in range(R):
                 if same != 0:
                     # the controller's model is the plant's: M^-1 (tau - C nu - D nu) = [ab0, ab1, u2]
                     # exactly, so tau itself is only evaluated where it is recorded
                     for b in range(W):
-                        u0, u1, u2, ab0, ab1, ab2 = _k_law(S, PAR, r, b)
+                        _, _, _, ab0, ab1, ab2 = _k_law(S, PAR, r, b)
                         _k_stage(S, PAR, r, b, ab0, ab1, ab2, hb, ha)
                 else:
                     for b in range(W):
-                        t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
+                        t0, t1, t2, _, _, _ = _k_dsc(S, PAR, r, b)
                         n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
                         a0, a1, a2 = fossen3.body_acceleration(_k_model(PAR, r, _MP, b), n0, n1, n2, t0, t1, t2)
                         _k_stage(S, PAR, r, b, a0, a1, a2, hb, ha)
