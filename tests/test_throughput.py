@@ -328,3 +328,27 @@ def test_parameter_shape_check_matches_numpy_broadcasting(x: object, shape: tupl
     except (ValueError, TypeError):
         fits = False
     assert fits is ok
+
+
+@pytest.mark.parametrize("n_problems", [3, 12])  # slots and lanes layouts
+def test_signals_records_only_what_is_asked(n_problems: int) -> None:
+    """``signals=``: the named signals are those of a full recording to the bit, the others read-only NaN;
+    a full recording shares tau with a read-only tau_applied."""
+    from shoal.errors import SimulationError
+
+    problems = [make(k, t_final=20.0) for k in range(n_problems)]
+    problems[1] = make(1, t_final=20.0, gains=(-3.0, 2.0))  # diverges: records stop early
+    full = simulate_batch(problems, rk4(0.01), 10, 1e3)
+    part = simulate_batch(problems, rk4(0.01), 10, 1e3, signals=["u", "eta"])
+    assert full[1].status == "diverged" and part[1].status == "diverged"
+    for a, b in zip(full, part, strict=True):
+        assert a.t.shape == b.t.shape and a.status == b.status
+        for name in ("t", "eta", "u", "leader", "sigma"):
+            np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)
+        for name in ("nu", "tau", "tau_applied", "z1d", "z1d_dot"):
+            x = getattr(b, name)
+            assert x.shape == a.eta.shape and np.isnan(x).all() and not x.flags.writeable, name
+        np.testing.assert_array_equal(a.tau_applied, a.tau)
+        assert not a.tau_applied.flags.writeable and a.tau.flags.writeable
+    with pytest.raises(SimulationError, match="unknown signal 'speed'"):
+        simulate_batch(problems[:1], rk4(0.01), 3, signals=["speed"])
