@@ -880,6 +880,8 @@ class _Columns:
         self.agent: list[NDArray[np.int32]] = []
         self.metric: list[NDArray[np.int32]] = []
         self.labels: dict[str, dict[str, int]] = {c: {} for c in ("case", "scheme", "agent", "metric")}
+        #: (metric names, agents, case, scheme) -> that block's code columns (the same for every run)
+        self._codes: dict[tuple[tuple[str, ...], int, str, str], tuple[NDArray[np.int32], ...]] = {}
 
     def _code(self, column: str, label: str) -> int:
         table = self.labels[column]
@@ -896,11 +898,21 @@ class _Columns:
         rows = block.size
         self.values.append(block.reshape(-1).astype(float))
         self.row_task.append(np.full(rows, task_index, dtype=np.int64))
-        self.case.append(np.full(rows, self._code("case", o.case), dtype=np.int32))
-        self.scheme.append(np.full(rows, self._code("scheme", o.scheme), dtype=np.int32))
-        agents = np.array([self._code("agent", str(a + 1)) for a in range(n)] + [self._code("agent", "team")], dtype=np.int32)
-        self.agent.append(np.tile(np.repeat(agents, 3), m))
-        self.metric.append(np.repeat(np.array([self._code("metric", x) for x in names], dtype=np.int32), (n + 1) * 3))
+        key = (tuple(names), n, o.case, o.scheme)
+        if key not in self._codes:  # labels coded in the order case, scheme, agents, metrics
+            case_code, scheme_code = self._code("case", o.case), self._code("scheme", o.scheme)
+            agents = [self._code("agent", str(a + 1)) for a in range(n)] + [self._code("agent", "team")]
+            self._codes[key] = (
+                np.full(rows, case_code, dtype=np.int32),
+                np.full(rows, scheme_code, dtype=np.int32),
+                np.tile(np.repeat(np.array(agents, dtype=np.int32), 3), m),
+                np.repeat(np.array([self._code("metric", x) for x in names], dtype=np.int32), (n + 1) * 3),
+            )
+        case, scheme, agent, metric = self._codes[key]  # shared, only ever concatenated
+        self.case.append(case)
+        self.scheme.append(scheme)
+        self.agent.append(agent)
+        self.metric.append(metric)
 
     def columns(self, tasks: Sequence[RunTask]) -> dict[str, Any]:
         """Every column of the ``results`` parts."""

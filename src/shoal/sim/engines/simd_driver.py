@@ -682,6 +682,7 @@ def _run_group(
     leaders = [np.ascontiguousarray(LP[x, ::record_every][:n_rec]) for x in range(LP.shape[0])]
     meta: dict[str, object] = {"integrator": integ.name, "dt": integ.dt, "record_every": record_every}
     slot = {int(f): j for j, f in enumerate(rsig)}
+    missing: dict[int, FloatArray] = {}
     for b, k in enumerate(idx):
         p = problems[k]
         cc, r0, lane = lay.where[b]
@@ -693,7 +694,9 @@ def _run_group(
             t_div = float(times[out_div[cc, q] + 1])
             message = divergence_message(threshold, t_div)
         own = REC[b * block : (b + 1) * block].reshape(len(rsig), n_rec, n, DOF)
-        sig = [own[slot[f], :m] if f in slot else _not_recorded(m, n) for f in range(len(SIGNALS))]
+        if m not in missing:
+            missing[m] = _not_recorded(m, n)  # one read-only placeholder per length, shared
+        sig = [own[slot[f], :m] if f in slot else missing[m] for f in range(len(SIGNALS))]
         eta, nu, tau, z1d, z1d_dot, u = sig
         results[k] = Result(
             scheme=str(p.controller.scheme),
