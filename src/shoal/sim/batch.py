@@ -369,12 +369,13 @@ def _run_group(
 
     n_chunks = min(B, 4 * int(numba.get_num_threads()))
     t_k = time.perf_counter()
-    kernel(
-        X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, ref_idx, P, V, A, LP, LV, LA,
-        int(record_every), float(divergence_threshold), ipar, fpar, lam1, lam2, sigma, beta, alpha,
-        lap, pin, rp, ci, cv, Mc, Mci, Dc, qc, Mp, Mpi, Dp, qp, det_at, vsig, lim_lo, lim_hi, held, fint, ffl,
-        *rec, out_rec, out_div, int(n_chunks),
-    )  # fmt: skip
+    with simd_driver.KERNEL_LOCK:  # one parallel kernel call at a time (a sweep prepares its next chunk meanwhile)
+        kernel(
+            X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, ref_idx, P, V, A, LP, LV, LA,
+            int(record_every), float(divergence_threshold), ipar, fpar, lam1, lam2, sigma, beta, alpha,
+            lap, pin, rp, ci, cv, Mc, Mci, Dc, qc, Mp, Mpi, Dp, qp, det_at, vsig, lim_lo, lim_hi, held, fint, ffl,
+            *rec, out_rec, out_div, int(n_chunks),
+        )  # fmt: skip
     timings["kernel"] += time.perf_counter() - t_k
 
     t_r = time.perf_counter()

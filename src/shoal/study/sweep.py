@@ -33,7 +33,6 @@ import json
 import math
 import os
 import re
-import threading
 import time
 import tomllib
 import traceback
@@ -797,11 +796,8 @@ def _metrics_all(
     return [o for o in out if o is not None]
 
 
-#: Chunks in flight in the sequential backend (one in the engine, one in Python; see ``_Backend._run_pipelined``).
+#: Chunks in flight in the sequential backend (one in a kernel, one in Python; see ``_Backend._run_pipelined``).
 PIPELINE_DEPTH = 2
-#: One chunk in the engine at a time: the engine's kernel takes every core (the kernels' lazy
-#: compilation on first use is thread-safe by itself, :class:`shoal.sim.engines.build_once.BuildOnce`).
-_ENGINE_LOCK = threading.Lock()
 
 
 def _execute(
@@ -815,8 +811,9 @@ def _execute(
     prepared = _prepare(tasks)
     flat = [(i, run) for i, p in enumerate(prepared) for run in p.runs]
     prep_share = (time.perf_counter() - t0) / max(len(flat), 1)
-    with _ENGINE_LOCK:
-        sims = _simulate_all([r for _, r in flat], n_threads, every_signal)
+    # one compiled kernel call at a time (the engines' lock, simd_driver.KERNEL_LOCK): the other chunk in flight
+    # lays out its problems and builds its results outside it
+    sims = _simulate_all([r for _, r in flat], n_threads, every_signal)
     ok = [k for k, (res, _) in enumerate(sims) if isinstance(res, Result) and res.status == "ok"]
     t1 = time.perf_counter()
     threads = n_threads if n_threads is not None else (os.cpu_count() or 1)
@@ -1033,10 +1030,10 @@ class _Backend:
     def _run_pipelined(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
         """The chunks in this process, in order, two at a time in two threads.
 
-        The batched engine's kernel releases the GIL and takes every core, one chunk in the engine at
-        a time (``_ENGINE_LOCK``); while one chunk is there, the other is prepared or has its metrics
-        and rows built (Python, single-threaded), so those no longer wait for the kernel nor the
-        kernel for them.
+        The batched engine's kernels release the GIL and take every core, one kernel call at a time
+        (``shoal.sim.engines.simd_driver.KERNEL_LOCK``); while one chunk is there, the other is
+        prepared and laid out for the engine or has its results, metrics and rows built (Python,
+        single-threaded), so those no longer wait for the kernel nor the kernel for them.
         Each chunk's numbers are those it gets alone, and the records come back in chunk order.
         """
         if len(chunks) < 2:

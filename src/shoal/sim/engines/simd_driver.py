@@ -284,10 +284,12 @@ def _unc(model: object) -> tuple[float, float]:
     return 0.0, 0.0
 
 
-#: One SIMD kernel call at a time in this process.  The kernel releases the GIL and uses every
-#: core, so a second thread (the sweep's next chunk) does its Python work meanwhile and waits
-#: here for its kernel call; two calls at once would only share the cores.
-_KERNEL_LOCK = threading.Lock()
+#: One compiled kernel call at a time in this process: this engine's, and the scalar engine's
+#: parallel batch kernel (:func:`shoal.sim.batch.simulate_batch` takes it too).  Each uses every
+#: core, so a second thread (the sweep's next chunk) prepares its problems or builds its results
+#: meanwhile and waits here only for its kernel call; two calls at once would only share the cores
+#: (and numba's default threading layer runs one parallel region at a time).
+KERNEL_LOCK = threading.Lock()
 
 
 def _threads() -> int:
@@ -673,7 +675,7 @@ def _run_group(
         lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
         int(second), int(vec), same, lay.PAR, nx, REC, RT, rbase, rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW,
     )  # fmt: skip
-    with _KERNEL_LOCK:
+    with KERNEL_LOCK:
         _run_chunks(kernel, nc, args)
     timings["kernel"] += time.perf_counter() - t_k
 
