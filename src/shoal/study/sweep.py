@@ -33,7 +33,6 @@ import json
 import math
 import os
 import re
-import threading
 import time
 import tomllib
 import traceback
@@ -50,7 +49,7 @@ from pydantic import ValidationError
 from shoal import __version__
 from shoal.errors import ScenarioError, ShoalError, SimulationError
 from shoal.metrics.batched import batched_metrics, team_rms_stacked
-from shoal.metrics.definitions import MetricSpec
+from shoal.metrics.definitions import MetricSpec, signals_used
 from shoal.scenarios.build import TABLE_3_1_ETA, TABLE_3_1_NU, BuiltRun, build_initial, build_runs
 from shoal.scenarios.loader import LoadedScenario, load_raw, set_dotted
 from shoal.scenarios.schema import NOT_SWEEPABLE, MonteCarloSpec, ParamDistribution, ScenarioSpec, StatePerturbation
@@ -639,11 +638,25 @@ class _Prepared:
     errors: list[tuple[str, str, str, str]] = field(default_factory=list)
 
 
-def _with_initial(run: BuiltRun, spec: ScenarioSpec, source: str) -> BuiltRun:
-    """``run`` with the initial states of ``spec`` (the rest of the built run does not depend on them)."""
-    eta0, nu0 = build_initial(spec, run.problem.plant.fleet.n_agents, source)
+def perturbed_state(spec: ScenarioSpec, mc: MonteCarloSpec, run_seed: int, source: str) -> tuple[FloatArray, FloatArray]:
+    """The initial (eta, nu) of one draw: ``build_initial(perturb_initial(spec, mc, run_seed), ...)``, the
+    same numbers (the nominal states, scaled, plus the draws) without validating a copy of the spec."""
+    n = len(spec.fleet.vehicles)
+    eta, nu = build_initial(spec, n, source)
+    if mc.initial_eta is not None:
+        eta = eta + _draw_state(_rng(run_seed, 1), mc.initial_eta, n)
+    if mc.initial_nu is not None:
+        nu = nu + _draw_state(_rng(run_seed, 2), mc.initial_nu, n)
+    if not (np.isfinite(eta).all() and np.isfinite(nu).all()):
+        return build_initial(perturb_initial(spec, mc, run_seed), n, source)  # raises, naming the key
+    return eta, nu
+
+
+def _with_state(run: BuiltRun, eta0: FloatArray, nu0: FloatArray, source: str) -> BuiltRun:
+    """``run`` with the initial states ``eta0``, ``nu0`` (copied: every run owns its arrays; the rest of
+    the built run does not depend on them)."""
     try:
-        problem = replace(run.problem, eta0=eta0, nu0=nu0, metadata=dict(run.problem.metadata))
+        problem = replace(run.problem, eta0=eta0.copy(), nu0=nu0.copy(), metadata=dict(run.problem.metadata))
     except SimulationError as exc:
         raise ScenarioError(str(exc), source=source, key="fleet") from None
     return replace(run, problem=problem)
@@ -692,14 +705,16 @@ def _prepare(tasks: Sequence[RunTask]) -> list[_Prepared]:
                 continue
             assert mc is not None and task.seed is not None
             try:
-                spec = perturb_initial(case.spec, mc, task.seed)
-                prep.runs.extend(_with_initial(r, spec, task.source) for r in base)
+                eta0, nu0 = perturbed_state(case.spec, mc, task.seed, task.source)
+                prep.runs.extend(_with_state(r, eta0, nu0, task.source) for r in base)
             except Exception as exc:
                 prep.errors += [(c, s, lab, _reason(exc)) for c, s, lab in pairs]
     return out
 
 
-def _simulate_all(runs: Sequence[BuiltRun], n_threads: int | None) -> list[tuple[Result | BaseException, float]]:
+def _simulate_all(
+    runs: Sequence[BuiltRun], n_threads: int | None, every_signal: bool = False
+) -> list[tuple[Result | BaseException, float]]:
     """(result or the exception it raised, wall seconds) of every run, in order.
 
     Runs with ``simulation.engine = "auto"`` and the same integrator,
@@ -709,7 +724,9 @@ def _simulate_all(runs: Sequence[BuiltRun], n_threads: int | None) -> list[tuple
     problem's numbers do not depend on its batch mates.  If the call raises,
     each of its problems is run alone so that only the bad one fails.  Runs
     that ask for a particular engine run alone through
-    :func:`~shoal.sim.simulate.simulate`.
+    :func:`~shoal.sim.simulate.simulate`.  The batched runs record only the
+    signals their metrics read (:func:`~shoal.metrics.definitions.signals_used`;
+    the others are NaN placeholders) unless ``every_signal``.
     """
     out: list[tuple[Result | BaseException, float] | None] = [None] * len(runs)
     groups: dict[tuple[str, int, float], list[int]] = {}
@@ -733,10 +750,14 @@ def _simulate_all(runs: Sequence[BuiltRun], n_threads: int | None) -> list[tuple
         first = runs[idx[0]]
         t0 = time.perf_counter()
 
-        def batch(ks: Sequence[int], first: BuiltRun = first) -> list[Result]:
+        # record only what the runs' metrics read (the SIMD kernel then writes and allocates a third as much)
+        signals = None if every_signal else list(dict.fromkeys(s for k in idx for s in signals_used(runs[k].metrics)))
+
+        def batch(ks: Sequence[int], first: BuiltRun = first, signals: list[str] | None = signals) -> list[Result]:
             return simulate_batch(
-                [runs[k].problem for k in ks], first.integrator, first.record_every, first.divergence_threshold, n_threads
-            )
+                [runs[k].problem for k in ks], first.integrator, first.record_every, first.divergence_threshold, n_threads,
+                signals=signals,
+            )  # fmt: skip
 
         results: list[Result | BaseException]
         try:
@@ -775,23 +796,24 @@ def _metrics_all(
     return [o for o in out if o is not None]
 
 
-#: Chunks in flight in the sequential backend (one in the engine, one in Python; see ``_Backend._run_pipelined``).
+#: Chunks in flight in the sequential backend (one in a kernel, one in Python; see ``_Backend._run_pipelined``).
 PIPELINE_DEPTH = 2
-#: One chunk in the engine at a time: the engine's kernel takes every core (the kernels' lazy
-#: compilation on first use is thread-safe by itself, :class:`shoal.sim.engines.build_once.BuildOnce`).
-_ENGINE_LOCK = threading.Lock()
 
 
 def _execute(
-    tasks: Sequence[RunTask], n_threads: int | None = None
+    tasks: Sequence[RunTask], n_threads: int | None = None, every_signal: bool = False
 ) -> tuple[list[list[RunOutcome]], list[list[tuple[str, str, str, str, float]]]]:
-    """Run ``tasks`` together: per task its outcomes and its errors (case, scheme, label, message, wall_s)."""
+    """Run ``tasks`` together: per task its outcomes and its errors (case, scheme, label, message, wall_s).
+
+    The outcomes' results hold only the signals the metrics read unless ``every_signal``.
+    """
     t0 = time.perf_counter()
     prepared = _prepare(tasks)
     flat = [(i, run) for i, p in enumerate(prepared) for run in p.runs]
     prep_share = (time.perf_counter() - t0) / max(len(flat), 1)
-    with _ENGINE_LOCK:
-        sims = _simulate_all([r for _, r in flat], n_threads)
+    # one compiled kernel call at a time (the engines' lock, simd_driver.KERNEL_LOCK): the other chunk in flight
+    # lays out its problems and builds its results outside it
+    sims = _simulate_all([r for _, r in flat], n_threads, every_signal)
     ok = [k for k, (res, _) in enumerate(sims) if isinstance(res, Result) and res.status == "ok"]
     t1 = time.perf_counter()
     threads = n_threads if n_threads is not None else (os.cpu_count() or 1)
@@ -855,6 +877,8 @@ class _Columns:
         self.agent: list[NDArray[np.int32]] = []
         self.metric: list[NDArray[np.int32]] = []
         self.labels: dict[str, dict[str, int]] = {c: {} for c in ("case", "scheme", "agent", "metric")}
+        #: (metric names, agents, case, scheme) -> that block's code columns (the same for every run)
+        self._codes: dict[tuple[tuple[str, ...], int, str, str], tuple[NDArray[np.int32], ...]] = {}
 
     def _code(self, column: str, label: str) -> int:
         table = self.labels[column]
@@ -871,11 +895,21 @@ class _Columns:
         rows = block.size
         self.values.append(block.reshape(-1).astype(float))
         self.row_task.append(np.full(rows, task_index, dtype=np.int64))
-        self.case.append(np.full(rows, self._code("case", o.case), dtype=np.int32))
-        self.scheme.append(np.full(rows, self._code("scheme", o.scheme), dtype=np.int32))
-        agents = np.array([self._code("agent", str(a + 1)) for a in range(n)] + [self._code("agent", "team")], dtype=np.int32)
-        self.agent.append(np.tile(np.repeat(agents, 3), m))
-        self.metric.append(np.repeat(np.array([self._code("metric", x) for x in names], dtype=np.int32), (n + 1) * 3))
+        key = (tuple(names), n, o.case, o.scheme)
+        if key not in self._codes:  # labels coded in the order case, scheme, agents, metrics
+            case_code, scheme_code = self._code("case", o.case), self._code("scheme", o.scheme)
+            agents = [self._code("agent", str(a + 1)) for a in range(n)] + [self._code("agent", "team")]
+            self._codes[key] = (
+                np.full(rows, case_code, dtype=np.int32),
+                np.full(rows, scheme_code, dtype=np.int32),
+                np.tile(np.repeat(np.array(agents, dtype=np.int32), 3), m),
+                np.repeat(np.array([self._code("metric", x) for x in names], dtype=np.int32), (n + 1) * 3),
+            )
+        case, scheme, agent, metric = self._codes[key]  # shared, only ever concatenated
+        self.case.append(case)
+        self.scheme.append(scheme)
+        self.agent.append(agent)
+        self.metric.append(metric)
 
     def columns(self, tasks: Sequence[RunTask]) -> dict[str, Any]:
         """Every column of the ``results`` parts."""
@@ -949,7 +983,7 @@ def replay_run(store: Path | SweepStore, run_id: int) -> list[RunOutcome]:
     raw = m["scenario"]["content"]
     loaded = load_raw(raw, m["scenario"]["source"])
     task = RunTask(run_id, entry["params"], entry["seed"], raw, m["scenario"]["source"], _pairs(loaded))
-    outcomes, errors = _execute([task])
+    outcomes, errors = _execute([task], every_signal=True)
     if errors[0]:
         case, scheme, _, message, _ = errors[0][0]
         raise SweepError(f"run {run_id} (case {case!r}, scheme {scheme}) failed: {message}")
@@ -996,10 +1030,10 @@ class _Backend:
     def _run_pipelined(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
         """The chunks in this process, in order, two at a time in two threads.
 
-        The batched engine's kernel releases the GIL and takes every core, one chunk in the engine at
-        a time (``_ENGINE_LOCK``); while one chunk is there, the other is prepared or has its metrics
-        and rows built (Python, single-threaded), so those no longer wait for the kernel nor the
-        kernel for them.
+        The batched engine's kernels release the GIL and take every core, one kernel call at a time
+        (``shoal.sim.engines.simd_driver.KERNEL_LOCK``); while one chunk is there, the other is
+        prepared and laid out for the engine or has its results, metrics and rows built (Python,
+        single-threaded), so those no longer wait for the kernel nor the kernel for them.
         Each chunk's numbers are those it gets alone, and the records come back in chunk order.
         """
         if len(chunks) < 2:
