@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 
 from shoal.errors import SimulationError
-from shoal.models.fossen3 import DOF
 from shoal.sim.engines import scalar, simd_driver
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
 from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
@@ -61,9 +60,9 @@ class _Item:
 
     index: int
     prm: Any
-    cf: tuple[FloatArray, ...]
-    pf: tuple[FloatArray, ...]
-    graph: tuple[FloatArray, FloatArray, IntArray, IntArray, FloatArray]
+    cf: scalar.Model
+    pf: scalar.Model
+    graph: scalar.Graphs
     n_steps: int
 
 
@@ -112,7 +111,7 @@ def plan_batch(
         _, n_steps = scalar._steps(p, integ, record_every)
         n = p.plant.fleet.n_agents
         graph = scalar._graph_arrays(prm.graphs, n, storage)
-        key: GroupKey = (n, int(prm.n_xc), n_steps, float(p.t0), bool(graph[2].shape[1] > 0))
+        key: GroupKey = (n, int(prm.n_xc), n_steps, float(p.t0), bool(graph.rp.shape[1] > 0))
         plan.groups.setdefault(key, []).append(k)
         plan.items[k] = _Item(k, prm, cf, pf, graph, n_steps)
     return plan
@@ -290,11 +289,11 @@ def _run_group(
     samples, ref_idx = scalar._per_distinct_reference(
         [problems[k] for k in idx], lambda ref: scalar._reference_samples(ref, times, c, h)
     )
-    P, V, A, LP, LV, LA = (np.stack([s[j] for s in samples]) for j in range(6))
+    lead = scalar.LeaderSamples(*(np.stack([s[j] for s in samples]) for j in range(6)))
 
     X0s, events, snapped_all, keep = [], [], [], []
     for b, k in enumerate(idx):
-        X0 = scalar._initial_state(problems[k], n_xc, LP[ref_idx[b], 0], LV[ref_idx[b], 0])
+        X0 = scalar._initial_state(problems[k], n_xc, lead.LP[ref_idx[b], 0], lead.LV[ref_idx[b], 0])
         if X0 is None:
             plan.fallback[k] = "controller initial state has an unexpected shape"
             continue
@@ -316,13 +315,11 @@ def _run_group(
     def stack(get: Any) -> Any:
         return np.ascontiguousarray(np.stack([get(it) for it in items]))
 
-    ipar = stack(lambda it: it.prm.ipar)
-    fpar = stack(lambda it: it.prm.fpar)
-    lam1, lam2 = stack(lambda it: it.prm.lam1), stack(lambda it: it.prm.lam2)
-    sigma, beta, alpha = stack(lambda it: it.prm.sigma), stack(lambda it: it.prm.beta), stack(lambda it: it.prm.alpha)
-    det_at, vsig = stack(lambda it: it.prm.det_at), stack(lambda it: it.prm.vsig)
-    lim_lo, lim_hi = stack(lambda it: it.prm.lim_lo), stack(lambda it: it.prm.lim_hi)
-    held = stack(lambda it: it.prm.held.copy())
+    def stack_fields(cls: Any, get: Any) -> Any:
+        """The record ``cls`` whose every field stacks that field of ``get(item)`` over the items."""
+        return cls(*(stack(lambda it, f=f: getattr(get(it), f)) for f in cls._fields))
+
+    fdi = stack_fields(scalar.Reports, lambda it: scalar._reports(it.prm))
     # fault tables padded with rows that never match an agent (agent -1, LOE, never starting)
     pad_int = np.zeros(scalar._N_FINT, dtype=np.int64)
     pad_int[scalar._FI_AGENT] = -1
@@ -334,37 +331,30 @@ def _run_group(
         m = it.prm.fint.shape[0]
         fint[b, :m] = it.prm.fint
         ffl[b, :m] = it.prm.ffl
-    Mc, Mci, Dc, qc = (stack(lambda it, j=j: it.cf[j]) for j in range(4))
-    Mp, Mpi, Dp, qp = (stack(lambda it, j=j: it.pf[j]) for j in range(4))
-    lap = stack(lambda it: it.graph[0])
-    pin = stack(lambda it: it.graph[1])
-    rp = stack(lambda it: it.graph[2])
-    nnz = max(it.graph[3].shape[1] for it in items)
-    ci = np.zeros((B, 3, nnz), dtype=np.int64)
-    cv = np.zeros((B, 3, nnz))
+    act = scalar.Actuators(stack(lambda it: it.prm.lim_lo), stack(lambda it: it.prm.lim_hi),
+                           stack(lambda it: it.prm.held.copy()), fint, ffl)  # fmt: skip
+    mc = stack_fields(scalar.Model, lambda it: it.cf)
+    mp = stack_fields(scalar.Model, lambda it: it.pf)
+    nnz = max(it.graph.ci.shape[1] for it in items)
+    ci = np.zeros((B, scalar._N_GRAPH_SLOTS, nnz), dtype=np.int64)
+    cv = np.zeros((B, scalar._N_GRAPH_SLOTS, nnz))
     for b, it in enumerate(items):
-        m = it.graph[3].shape[1]
-        ci[b, :, :m] = it.graph[3]
-        cv[b, :, :m] = it.graph[4]
+        m = it.graph.ci.shape[1]
+        ci[b, :, :m] = it.graph.ci
+        cv[b, :, :m] = it.graph.cv
+    graphs = scalar.Graphs(stack(lambda it: it.graph.lap), stack(lambda it: it.graph.pin), stack(lambda it: it.graph.rp), ci, cv)
+    law = scalar.Laws._make([*(stack(lambda it, f=f: getattr(it.prm, f)) for f in scalar.Laws._fields[:-1]), graphs])
     X0 = np.ascontiguousarray(np.stack(X0s))
-
-    n_rec = scalar._n_records(n_steps, record_every)
-    shape = (B, n_rec, n, DOF)
-    rec = (*(np.empty(shape) for _ in range(7)), np.empty((B, n_rec)), np.empty((B, n_rec, DOF)))
-    out_rec = np.zeros(B, dtype=np.int64)
-    out_div = np.full(B, -1, dtype=np.int64)
+    stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
+    rec = scalar._records(n_steps, record_every, n, (B,))
+    outcome = np.zeros((B, 2), dtype=np.int64)  # (records written, diverged step or -1) per problem
     timings["prepare"] += time.perf_counter() - t_prep
 
     import numba
 
     n_chunks = min(B, 4 * int(numba.get_num_threads()))
     t_k = time.perf_counter()
-    kernel(
-        X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, ref_idx, P, V, A, LP, LV, LA,
-        int(record_every), float(divergence_threshold), ipar, fpar, lam1, lam2, sigma, beta, alpha,
-        lap, pin, rp, ci, cv, Mc, Mci, Dc, qc, Mp, Mpi, Dp, qp, det_at, vsig, lim_lo, lim_hi, held, fint, ffl,
-        *rec, out_rec, out_div, int(n_chunks),
-    )  # fmt: skip
+    kernel(X0, stepper, ref_idx, lead, law, mc, mp, fdi, act, rec, outcome, int(n_chunks))
     timings["kernel"] += time.perf_counter() - t_k
 
     t_r = time.perf_counter()
@@ -376,8 +366,8 @@ def _run_group(
             divergence_threshold,
             times,
             snapped_all[b],
-            int(out_rec[b]),
-            int(out_div[b]),
+            int(outcome[b, 0]),
+            int(outcome[b, 1]),
             tuple(r[b] for r in rec),
         )
     timings["results"] += time.perf_counter() - t_r

@@ -164,8 +164,8 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
     return scalar.unsupported_reason(problem, integrator)
 
 
-def _graph_tables(graphs: list[CommGraph], n: int) -> tuple[FloatArray, FloatArray, IntArray, IntArray, FloatArray]:
-    """(lap, pin, rp, ci, cv) of the channels' graphs for ``scalar._k_disagree``, dense storage, one slot each."""
+def _graph_tables(graphs: list[CommGraph], n: int) -> scalar.Graphs:
+    """The channels' graphs for ``scalar._k_disagree``, dense storage, one slot each."""
     k = max(1, len(graphs))
     lap = np.zeros((k, n, n))
     pin = np.zeros((k, n))
@@ -173,7 +173,7 @@ def _graph_tables(graphs: list[CommGraph], n: int) -> tuple[FloatArray, FloatArr
         lap[j] = g.laplacian
         pin[j] = g.pinning
     empty_i = np.zeros((k, 0), dtype=np.int64)
-    return lap, pin, empty_i, empty_i.copy(), np.zeros((k, 0))
+    return scalar.Graphs(lap, pin, empty_i, empty_i.copy(), np.zeros((k, 0)))
 
 
 def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float) -> Result:
@@ -201,23 +201,19 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
     h, n_steps = scalar._steps(problem, integrator, record_every)
     a_tab, b_tab, c, c_sw, left = scalar._tableau(integrator)
     times = np.asarray(problem.t0 + h * np.arange(n_steps + 1), dtype=np.float64)
-    P, V, A, LP, LV, LA = scalar._reference_samples(problem.reference, times, c, h)
+    lead = scalar.LeaderSamples(*scalar._reference_samples(problem.reference, times, c, h))
     is_event, snapped = scalar._events(problem, h, n_steps)
-    X0 = scalar._initial_state(problem, spec.n_states, LP[0], LV[0])
+    X0 = scalar._initial_state(problem, spec.n_states, lead.LP[0], lead.LV[0])
     if X0 is None:
         raise SimulationError(f"block {block}: initial_state must return an array of shape ({n}, {spec.n_states})")
-    lap, pin, rp, ci, cv = _graph_tables([ch.graph for ch in spec.channels], n)
-    n_rec = scalar._n_records(n_steps, record_every)
-    rec = (*(np.empty((n_rec, n, DOF)) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, DOF)))
+    law = scalar._laws(prm, _graph_tables([ch.graph for ch in spec.channels], n))
+    rec = scalar._records(n_steps, record_every, n)
+    stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
     from numba.core.errors import NumbaError
 
     kernel, _, _ = codegen.load_kernel(spec)
     try:
-        k_rec, k_div = kernel(
-            X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, P, V, A, LP, LV, LA,
-            int(record_every), float(divergence_threshold), prm.ipar, prm.fpar, par, lap, pin, rp, ci, cv,
-            pf[0], pf[1], pf[2], pf[3], prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec,
-        )  # fmt: skip
+        k_rec, k_div = kernel(X0, stepper, lead, law, par, scalar.Model(*pf[:4]), scalar._actuators(prm), rec)
     except NumbaError as exc:
         raise SimulationError(
             f"the compiled engine cannot compile block {block} (defined at {codegen.source_line(spec.step)}): "

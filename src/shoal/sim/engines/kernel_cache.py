@@ -20,7 +20,11 @@ DEFAULT_KERNELS = (("shoal.sim.engines.scalar", "_k_run"), ("shoal.sim.engines.s
 
 #: Kernel modules whose compiled functions the kernels of a module call (linked into its cache).
 CALLED_MODULES: dict[str, tuple[str, ...]] = {
-    "shoal.sim.engines.scalar": ("shoal.sim.engines.scalar_network", "shoal.sim.engines.scalar_onboard")
+    "shoal.sim.engines.scalar": (
+        "shoal.sim.engines.layout",
+        "shoal.sim.engines.scalar_network",
+        "shoal.sim.engines.scalar_onboard",
+    )
 }
 
 

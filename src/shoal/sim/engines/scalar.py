@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import importlib.util
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -71,6 +71,7 @@ from shoal.models.compiled import register_models
 from shoal.sim.engines import scalar_network, scalar_onboard
 from shoal.sim.engines.build_once import BuildOnce
 from shoal.sim.engines.kernel_cache import drop_if_models_changed
+from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC, DOF
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result, divergence_message
@@ -130,12 +131,133 @@ _N_IPAR = 12
 _F_EPS, _F_XI1, _F_XI2, _F_SMOOTH, _F_GAMMA, _F_ALPHA1, _F_ALPHA2, _F_BOUND_SCALE, _F_UNC_SCALE = range(9)
 _F_DELTA1, _F_DELTA2 = 9, 10
 _N_FPAR = 11
-# columns of the per-fault int table: agent (0-based), kind, hard-over to the upper limit, actuator mask (3)
+# columns of the per-fault int table: agent (0-based), kind, hard-over to the upper limit, actuator mask (DOF)
 _FI_AGENT, _FI_KIND, _FI_MAX, _FI_ACT = 0, 1, 2, 3
-_N_FINT = 6
+_N_FINT = _FI_ACT + DOF
 # columns of the per-fault float table: onset, LOE effectiveness 1 - severity
 _FF_ONSET, _FF_EFF = 0, 1
 _N_FFL = 2
+# graph slots of the controllers (Graphs): the consensus graph / graph_a, graph_b, graph_c
+_N_GRAPH_SLOTS = 3
+
+
+# ---------------------------------------------------------------- the kernel's records
+class Stepper(NamedTuple):
+    """How the kernel steps: step times, Runge-Kutta tableau, events, recording and divergence."""
+
+    times: FloatArray  # (n_steps + 1,) the step times t_k
+    h: float  # the step
+    a: FloatArray  # (s, s) the tableau's matrix, rows padded with zeros
+    b: FloatArray  # (s,) its weights
+    c_sw: FloatArray  # (s,) stage times of the switching signals, from the left at stage ends (_tableau)
+    left: float  # 1 - 1e-9: a record's switching signals are evaluated at t_k + h * left
+    is_event: IntArray  # (n_steps,) 1 where a switching event starts the step (lock-in-place capture)
+    record_every: int  # a record every record_every steps
+    threshold: float  # divergence: a state component with |x| >= threshold stops the run
+
+
+class LeaderSamples(NamedTuple):
+    """The virtual leader sampled before the loop: p, v, a at every stage (n_steps, s, DOF), and at the
+    recording instants (n_steps + 1, DOF) (:func:`_reference_samples`)."""
+
+    P: FloatArray
+    V: FloatArray
+    A: FloatArray
+    LP: FloatArray
+    LV: FloatArray
+    LA: FloatArray
+
+
+class Graphs(NamedTuple):
+    """The graph slots of :func:`_k_disagree` (:func:`_graph_arrays`): dense Laplacians ``lap`` (slots, N, N) or
+    CSR rows ``rp``, columns ``ci`` and values ``cv`` (the other storage empty), pinning ``pin`` (slots, N)."""
+
+    lap: FloatArray
+    pin: FloatArray
+    rp: IntArray
+    ci: IntArray
+    cv: FloatArray
+
+
+class Laws(NamedTuple):
+    """The run's mode flags and parameters (controller, plant uncertainty, actuator stage: the ``_I_*`` and
+    ``_F_*`` indices) and the controller's per-agent gains (N, DOF), offsets (N, DOF), decentralized offsets
+    (N,) and graphs."""
+
+    ipar: IntArray
+    fpar: FloatArray
+    lam1: FloatArray
+    lam2: FloatArray
+    sigma: FloatArray
+    beta: FloatArray
+    alpha: FloatArray
+    graphs: Graphs
+
+
+class Model(NamedTuple):
+    """A fleet's vehicle model as stacked tables (:func:`shoal.models.fossen3.from_tables`): inertia, its
+    inverse and the linear damping (N, DOF, DOF), the quadratic damping derivatives (N, 9)."""
+
+    M: FloatArray
+    Minv: FloatArray
+    D: FloatArray
+    q: FloatArray
+
+
+class Reports(NamedTuple):
+    """What the FDI tells the fault-tolerant compensation, per agent: detection time (inf: never) and
+    varsigma; the on-board FDI (:mod:`shoal.sim.engines.scalar_onboard`) overwrites them during the run."""
+
+    det_at: FloatArray
+    vsig: FloatArray
+
+
+class Actuators(NamedTuple):
+    """The plant's actuator stage: limits (N, DOF), lock-in-place values (N, DOF; NaN: none yet, captured in
+    place at the events), the fault tables (faults, ``_N_FINT``) and (faults, ``_N_FFL``)."""
+
+    lim_lo: FloatArray
+    lim_hi: FloatArray
+    held: FloatArray
+    fint: IntArray
+    ffl: FloatArray
+
+
+class Records(NamedTuple):
+    """The recorded samples (preallocated, :func:`_n_records` rows): (rows, N, DOF) each, ``t`` (rows,),
+    ``leader`` (rows, DOF); the fields of :class:`~shoal.sim.result.Result`."""
+
+    eta: FloatArray
+    nu: FloatArray
+    tau: FloatArray
+    tau_applied: FloatArray
+    z1d: FloatArray
+    z1d_dot: FloatArray
+    u: FloatArray
+    t: FloatArray
+    leader: FloatArray
+
+
+class Outputs(NamedTuple):
+    """Where one controller evaluation writes: thrust, desired trajectory and rate, virtual control
+    (N, DOF) and the controller states' derivative ``xcd`` (N, n_xc) (the kernel's buffers or a record row)."""
+
+    tau: FloatArray
+    xcd: FloatArray
+    z1d: FloatArray
+    z1d_dot: FloatArray
+    u: FloatArray
+
+
+class Scratch(NamedTuple):
+    """Work buffers (N, DOF) of :func:`_k_control` (``zdd``: desired acceleration, ``w1..w3``) and of
+    :func:`_k_ftc` (``s2``: the sliding surface)."""
+
+    zdd: FloatArray
+    w1: FloatArray
+    w2: FloatArray
+    w3: FloatArray
+    s2: FloatArray
 
 
 def numba_available() -> bool:
@@ -171,7 +293,7 @@ def _fleet_arrays(fleet: FleetModel, n: int) -> tuple[FloatArray, FloatArray, Fl
 def _per_agent(x: object, n: int) -> FloatArray | None:
     try:
         # a writable copy: a read-only array would be another kernel signature (another compilation)
-        return np.array(np.broadcast_to(np.asarray(x, dtype=np.float64), (n, 3)), order="C")
+        return np.array(np.broadcast_to(np.asarray(x, dtype=np.float64), (n, DOF)), order="C")
     except (ValueError, TypeError):
         return None
 
@@ -186,27 +308,27 @@ class _Params:
     def __init__(self, n: int) -> None:
         self.ipar: IntArray = np.zeros(_N_IPAR, dtype=np.int64)
         self.fpar: FloatArray = np.zeros(_N_FPAR)
-        self.lam1: FloatArray = np.zeros((n, 3))
-        self.lam2: FloatArray = np.zeros((n, 3))
-        self.sigma: FloatArray = np.zeros((n, 3))
+        self.lam1: FloatArray = np.zeros((n, DOF))
+        self.lam2: FloatArray = np.zeros((n, DOF))
+        self.sigma: FloatArray = np.zeros((n, DOF))
         self.beta: FloatArray = np.zeros(n)
         self.alpha: FloatArray = np.zeros(n)
         # graph slots: 0 = consensus graph / graph_a, 1 = graph_b, 2 = graph_c (see _graph_arrays)
-        self.graphs: list[CommGraph | None] = [None, None, None]
+        self.graphs: list[CommGraph | None] = [None] * _N_GRAPH_SLOTS
         self.n_xc = 0
         # fault-tolerant compensation: FDI detection time (inf: never reported) and varsigma_i
         self.det_at: FloatArray = np.full(n, np.inf)
         self.vsig: FloatArray = np.ones(n)
         # actuator stage: limits, held (lock-in-place) values, fault tables
-        self.lim_lo: FloatArray = np.full((n, 3), -np.inf)
-        self.lim_hi: FloatArray = np.full((n, 3), np.inf)
-        self.held: FloatArray = np.full((n, 3), np.nan)
+        self.lim_lo: FloatArray = np.full((n, DOF), -np.inf)
+        self.lim_hi: FloatArray = np.full((n, DOF), np.inf)
+        self.held: FloatArray = np.full((n, DOF), np.nan)
         self.fint: IntArray = np.zeros((0, _N_FINT), dtype=np.int64)
         self.ffl: FloatArray = np.zeros((0, _N_FFL))
 
 
-def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[Any, ...]] | None:
-    """Controller/plant parameters, or None if something is not supported."""
+def _translate(problem: FleetProblem) -> tuple[_Params, Model, Model] | None:
+    """Controller/plant parameters and the controller's and the plant's models, or None if something is not supported."""
     plant, ctrl = problem.plant, _base_controller(problem.controller)
     n = plant.fleet.n_agents
     prm = _Params(n)
@@ -257,7 +379,7 @@ def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[A
             prm.fpar[_F_GAMMA] = float(ctrl.filter_time_constant)
             prm.sigma = sigma
             set_graph(0, ctrl.graph)
-            prm.n_xc = 6 if second == SECOND_FILTER else 3
+            prm.n_xc = 2 * DOF if second == SECOND_FILTER else DOF  # z1d (and its filtered rate)
         else:
             assert isinstance(ctrl, StateConsensusDSC)
             sigma = _per_agent(ctrl.sigma, n)
@@ -268,7 +390,7 @@ def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[A
             prm.fpar[_F_ALPHA2] = float(ctrl.alpha2)
             prm.sigma = sigma
             set_graph(0, ctrl.graph)
-            prm.n_xc = 3
+            prm.n_xc = DOF
     elif kind is ModelDependentTracking:
         assert isinstance(ctrl, ModelDependentTracking)
         fleet = ctrl.fleet
@@ -281,7 +403,7 @@ def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[A
         prm.sigma = sigma
         for slot, g in enumerate(graphs):
             set_graph(slot, g)
-        prm.n_xc = 3
+        prm.n_xc = DOF
     else:
         return None
     if not isinstance(fleet, FleetModel):
@@ -293,7 +415,7 @@ def _translate(problem: FleetProblem) -> tuple[_Params, tuple[Any, ...], tuple[A
     for arr in (prm.lam1, prm.lam2, prm.sigma, prm.beta, prm.alpha, prm.fpar, prm.vsig, prm.ffl):
         if not np.all(np.isfinite(arr)):
             return None
-    return prm, cf[:4], pf[:4]
+    return prm, Model(*cf[:4]), Model(*pf[:4])
 
 
 def _base_controller(ctrl: object) -> object:
@@ -346,11 +468,11 @@ def _translate_faults(problem: FleetProblem, prm: _Params) -> bool:
             prm.ipar[_I_LIMITS] = 1
             prm.lim_lo = np.ascontiguousarray(act.limits.lower, dtype=np.float64)
             prm.lim_hi = np.ascontiguousarray(act.limits.upper, dtype=np.float64)
-            if prm.lim_lo.shape != (n, 3) or prm.lim_hi.shape != (n, 3):
+            if prm.lim_lo.shape != (n, DOF) or prm.lim_hi.shape != (n, DOF):
                 return False
         if act.held is not None:
             held = np.asarray(act.held, dtype=np.float64)
-            if held.shape != (n, 3):
+            if held.shape != (n, DOF):
                 return False
             prm.held = np.ascontiguousarray(held)
         nf = len(act.faults)
@@ -435,18 +557,28 @@ def supports(problem: FleetProblem, integrator: object | None = None) -> bool:
 # in the module namespace by its ``numba.njit(cache=True)`` dispatcher, so
 # that the kernels call each other compiled and are cached on disk.
 # Closures are avoided on purpose: numba cannot cache them.
+#
+# The arguments are the records above (named tuples: numba types each by its fields, so
+# a run of another size or controller reuses the compiled kernel).  Loops over the DOF
+# components run to ``DOF`` (a module global: a compile-time constant for numba); the
+# calls of the model functions of :mod:`shoal.models.fossen3`, which take and return the
+# components as tuples, and the rotation in yaw (``psi = eta[COL_PSI]``) are written out
+# for the 3-DOF model (surge, sway, yaw): they are the vehicle model's, and another
+# model needs its own plant functions and kernel anyway.
 
 
-def _k_disagree(lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, out: Any) -> None:
-    """out_i = sum_j L_ij x_j + a_i0 (x_i - x_0)  (CommGraph.disagreement).
+def _k_disagree(g: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, out: Any) -> None:
+    """out_i = sum_j L_ij x_j + a_i0 (x_i - x_0)  (CommGraph.disagreement); ``g``: :class:`Graphs`.
 
     Two storages of the Laplacian of graph ``slot``: dense ``lap[slot]``
     (O(N^2) per call), or CSR (``rp.shape[1] > 0``: row pointers ``rp[slot]``,
     column indices ``ci[slot]``, values ``cv[slot]`` of the nonzero entries,
     diagonal included, columns ascending), linear in the number of edges.
     Both add the nonzero products in the same (column) order, so they agree
-    to the bit up to the sign of a zero.
+    to the bit up to the sign of a zero.  The leader's value (l0, l1, l2) and the
+    sums are the 3-DOF model's components.
     """
+    lap, pin, rp, ci, cv = g
     n = vals.shape[0]
     csr = rp.shape[1] > 0
     for i in range(n):
@@ -476,71 +608,71 @@ def _k_take(ex: Any, ich: Any, out: Any) -> None:
     """out = ex[ich]: the disagreement of the controller's channel ``ich`` through the network
     (computed by ``scalar_network._n_exchange`` before the evaluation)."""
     for i in range(out.shape[0]):
-        for d in range(3):
+        for d in range(DOF):
             out[i, d] = ex[ich, i, d]
 
 
-def _k_received(
-    lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, ex: Any, ich: Any, out: Any
-) -> None:
+def _k_received(g: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, ex: Any, ich: Any, out: Any) -> None:
     """out = what the controller's channel ``ich`` receives: the disagreement of ``vals`` over graph
-    ``slot`` with the leader's value (l0, l1, l2) (:func:`_k_disagree`) without a network (``ex`` None,
-    the other branch pruned at compile time), else the channel's disagreement through the network
-    (:func:`_k_take`)."""
+    ``slot`` of ``g`` with the leader's value (l0, l1, l2) (:func:`_k_disagree`) without a network
+    (``ex`` None, the other branch pruned at compile time), else the channel's disagreement through the
+    network (:func:`_k_take`)."""
     if ex is None:
-        _k_disagree(lap, pin, rp, ci, cv, slot, vals, l0, l1, l2, out)
+        _k_disagree(g, slot, vals, l0, l1, l2, out)
     else:
         _k_take(ex, ich, out)
 
 
-def _k_control(
-    X: Any, lp: Any, lv: Any, la: Any, ipar: Any, fpar: Any, lam1: Any, lam2: Any, sigma: Any, beta: Any, alpha: Any,
-    lap: Any, pin: Any, rp: Any, ci: Any, cv: Any, Mc: Any, Mci: Any, Dc: Any, qc: Any,
-    tau: Any, xcd: Any, z1d: Any, z1dd: Any, u: Any, zdd: Any, w1: Any, w2: Any, w3: Any, ex: Any,
-) -> None:  # fmt: skip
-    """Controller output at state X (ControlOutput without S2) into the given buffers.
+def _k_control(X: Any, lp: Any, lv: Any, la: Any, law: Any, mc: Any, out: Any, scr: Any, ex: Any) -> None:
+    """Controller output at state X (ControlOutput without S2) into ``out`` (:class:`Outputs`).
 
     The laws are those of :mod:`shoal.models`; this function only gathers each agent's
     inputs (own state, the graph sums of what it receives) and stores the outputs.
-    ``ex``: None (the graph's disagreements) or the channels' disagreements through the
-    network (N_channels, N, 3); numba compiles the None case without the network branches.
+    ``lp``, ``lv``, ``la``: the leader (DOF,); ``law``: :class:`Laws`; ``mc``: the controller's
+    :class:`Model`; ``scr``: :class:`Scratch`.  ``ex``: None (the graph's disagreements) or the
+    channels' disagreements through the network (N_channels, N, DOF); numba compiles the None
+    case without the network branches.
     """
+    ipar, fpar, lam1, lam2, sigma, beta, alpha, g = law
+    tau, xcd, z1d, z1dd, u = out
+    zdd, w1, w2, w3 = scr.zdd, scr.w1, scr.w2, scr.w3
     n = X.shape[0]
-    ctrl = ipar[0]
-    if ctrl == 3:  # ---------------- ModelDependentTracking (tracking.ren_cao_thrust)
+    ctrl = ipar[_I_CTRL]
+    if ctrl == CTRL_MODEL_DEPENDENT:  # ---------------- ModelDependentTracking (tracking.ren_cao_thrust)
         # w1 = eta - sigma, w2 = q_dot - vhat, u = vhat (scratch); xcd = vhat_dot; w3 = -tau1; zdd = -tau2
         for i in range(n):
-            c = np.cos(X[i, 2])
-            s = np.sin(X[i, 2])
-            qd0, qd1, qd2 = fossen3.to_earth(c, s, X[i, 3], X[i, 4], X[i, 5])
-            for d in range(3):
-                w1[i, d] = X[i, d] - sigma[i, d]
-            w2[i, 0] = qd0 - X[i, 6]
-            w2[i, 1] = qd1 - X[i, 7]
-            w2[i, 2] = qd2 - X[i, 8]
-            for d in range(3):
-                u[i, d] = X[i, 6 + d]
-        _k_received(lap, pin, rp, ci, cv, 1, u, lv[0], lv[1], lv[2], ex, 0, xcd)
-        _k_received(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], ex, 1, w3)
-        _k_received(lap, pin, rp, ci, cv, 2, w2, 0.0, 0.0, 0.0, ex, 2, zdd)
-        dcomp = 1.0 if ipar[3] != 0 else 0.0
+            c = np.cos(X[i, COL_PSI])
+            s = np.sin(X[i, COL_PSI])
+            qd0, qd1, qd2 = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+            for d in range(DOF):
+                w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
+            w2[i, 0] = qd0 - X[i, COL_XC]
+            w2[i, 1] = qd1 - X[i, COL_XC + 1]
+            w2[i, 2] = qd2 - X[i, COL_XC + 2]
+            for d in range(DOF):
+                u[i, d] = X[i, COL_XC + d]
+        _k_received(g, 1, u, lv[0], lv[1], lv[2], ex, 0, xcd)
+        _k_received(g, 0, w1, lp[0], lp[1], lp[2], ex, 1, w3)
+        _k_received(g, 2, w2, 0.0, 0.0, 0.0, ex, 2, zdd)
+        dcomp = 1.0 if ipar[_I_DAMPCOMP] != 0 else 0.0
         for i in range(n):
-            c = np.cos(X[i, 2])
-            s = np.sin(X[i, 2])
-            p = fossen3.from_tables(Mc, Mci, Dc, qc, i)
-            nu = (X[i, 3], X[i, 4], X[i, 5])
-            for d in range(3):
+            c = np.cos(X[i, COL_PSI])
+            s = np.sin(X[i, COL_PSI])
+            p = fossen3.from_tables(mc.M, mc.Minv, mc.D, mc.q, i)
+            nu = (X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+            for d in range(DOF):
                 xcd[i, d] = -xcd[i, d]
             t12 = (-w3[i, 0] + -zdd[i, 0], -w3[i, 1] + -zdd[i, 1], -w3[i, 2] + -zdd[i, 2])
-            ta = tracking.ren_cao_thrust(p, dcomp, c, s, nu, (X[i, 6], X[i, 7], X[i, 8]), (xcd[i, 0], xcd[i, 1], xcd[i, 2]), t12)
+            vhat = (X[i, COL_XC], X[i, COL_XC + 1], X[i, COL_XC + 2])
+            ta = tracking.ren_cao_thrust(p, dcomp, c, s, nu, vhat, (xcd[i, 0], xcd[i, 1], xcd[i, 2]), t12)
             tau[i, 0], tau[i, 1], tau[i, 2] = ta
             u[i, 0], u[i, 1], u[i, 2] = tracking.commanded_acceleration(p, c, s, nu, ta)
-            for d in range(3):
+            for d in range(DOF):
                 z1d[i, d] = lp[d] + sigma[i, d]
                 z1dd[i, d] = lv[d]
         return
     # ---------------- DSC-based schemes: desired trajectory first
-    if ctrl == 0:  # tracking.polar_offset
+    if ctrl == CTRL_DECENTRALIZED:  # tracking.polar_offset
         for i in range(n):
             th = lp[2] + alpha[i]
             z = tracking.polar_offset(lp[0], lp[1], lp[2], lv[0], lv[1], lv[2], la[0], la[1], la[2],
@@ -548,83 +680,85 @@ def _k_control(
             z1d[i, 0], z1d[i, 1], z1d[i, 2] = z[0], z[1], z[2]
             z1dd[i, 0], z1dd[i, 1], z1dd[i, 2] = z[3], z[4], z[5]
             zdd[i, 0], zdd[i, 1], zdd[i, 2] = z[6], z[7], z[8]
-    elif ctrl == 1:  # consensus generator (3.2.6)
-        xi1 = fpar[1]
-        xi2 = fpar[2]
-        sm = fpar[3]
-        vec = ipar[2] == 0
+    elif ctrl == CTRL_CONSENSUS:  # consensus generator (3.2.6)
+        xi1 = fpar[_F_XI1]
+        xi2 = fpar[_F_XI2]
+        sm = fpar[_F_SMOOTH]
+        vec = ipar[_I_NORM] == NORM_VECTOR
         for i in range(n):
-            for d in range(3):
-                z1d[i, d] = X[i, 6 + d]
+            for d in range(DOF):
+                z1d[i, d] = X[i, COL_XC + d]
                 w1[i, d] = z1d[i, d] - sigma[i, d]
-        _k_received(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], ex, 0, w2)  # w2 = e
+        _k_received(g, 0, w1, lp[0], lp[1], lp[2], ex, 0, w2)  # w2 = e
         for i in range(n):
             if vec:
-                g, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
-                for d in range(3):
-                    z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], g)
+                gv, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
+                for d in range(DOF):
+                    z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], gv)
             else:
-                for d in range(3):
+                for d in range(DOF):
                     z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
-        second = ipar[1]
-        if second == 0:
-            _k_received(lap, pin, rp, ci, cv, 0, z1dd, lv[0], lv[1], lv[2], ex, 1, w3)  # w3 = e_dot
+        second = ipar[_I_SECOND]
+        if second == SECOND_ANALYTIC:
+            _k_received(g, 0, z1dd, lv[0], lv[1], lv[2], ex, 1, w3)  # w3 = e_dot
             for i in range(n):
                 if vec:
                     e = (w2[i, 0], w2[i, 1], w2[i, 2])
-                    g, hh = consensus.vector_factors(e[0], e[1], e[2], sm)
-                    a = consensus.desired_accel_vector(xi1, xi2, e, (w3[i, 0], w3[i, 1], w3[i, 2]), g, hh)
+                    gv, hh = consensus.vector_factors(e[0], e[1], e[2], sm)
+                    a = consensus.desired_accel_vector(xi1, xi2, e, (w3[i, 0], w3[i, 1], w3[i, 2]), gv, hh)
                     zdd[i, 0], zdd[i, 1], zdd[i, 2] = a
                 else:
-                    for d in range(3):
-                        g = consensus.component_factor(w2[i, d], sm)
-                        zdd[i, d] = consensus.desired_accel_component(xi1, xi2, sm, w3[i, d], g)
-                for d in range(3):
+                    for d in range(DOF):
+                        gc = consensus.component_factor(w2[i, d], sm)
+                        zdd[i, d] = consensus.desired_accel_component(xi1, xi2, sm, w3[i, d], gc)
+                for d in range(DOF):
                     xcd[i, d] = z1dd[i, d]
-        elif second == 1:
-            gam = fpar[4]
+        elif second == SECOND_FILTER:  # controller states: z1d, then the filtered rate
+            gam = fpar[_F_GAMMA]
             for i in range(n):
-                for d in range(3):
-                    zdd[i, d] = consensus.filter_rate(z1dd[i, d], X[i, 9 + d], gam)
+                for d in range(DOF):
+                    zdd[i, d] = consensus.filter_rate(z1dd[i, d], X[i, COL_XC + DOF + d], gam)
                     xcd[i, d] = z1dd[i, d]
-                    xcd[i, 3 + d] = zdd[i, d]
+                    xcd[i, DOF + d] = zdd[i, d]
         else:
             for i in range(n):
-                for d in range(3):
+                for d in range(DOF):
                     zdd[i, d] = 0.0
                     xcd[i, d] = z1dd[i, d]
-    else:  # ctrl == 2, StateConsensusDSC
-        a1 = fpar[5]
-        a2 = fpar[6]
+    else:  # ctrl == CTRL_STATE_CONSENSUS, StateConsensusDSC
+        a1 = fpar[_F_ALPHA1]
+        a2 = fpar[_F_ALPHA2]
         for i in range(n):
-            c = np.cos(X[i, 2])
-            s = np.sin(X[i, 2])
-            w3[i, 0], w3[i, 1], w3[i, 2] = fossen3.to_earth(c, s, X[i, 3], X[i, 4], X[i, 5])
-            for d in range(3):
-                z1d[i, d] = X[i, 6 + d]
-                w1[i, d] = X[i, d] - sigma[i, d]
-        _k_received(lap, pin, rp, ci, cv, 0, w1, lp[0], lp[1], lp[2], ex, 0, z1dd)
-        _k_received(lap, pin, rp, ci, cv, 0, w3, lv[0], lv[1], lv[2], ex, 1, zdd)
+            c = np.cos(X[i, COL_PSI])
+            s = np.sin(X[i, COL_PSI])
+            w3[i, 0], w3[i, 1], w3[i, 2] = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+            for d in range(DOF):
+                z1d[i, d] = X[i, COL_XC + d]
+                w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
+        _k_received(g, 0, w1, lp[0], lp[1], lp[2], ex, 0, z1dd)
+        _k_received(g, 0, w3, lv[0], lv[1], lv[2], ex, 1, zdd)
         for i in range(n):
-            for d in range(3):
+            for d in range(DOF):
                 z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
                 zdd[i, d] = consensus.state_rates(a2, zdd[i, d])
                 xcd[i, d] = z1dd[i, d]
     # ---------------- the DSC law (dsc.dsc_u, dsc.body_command, fossen3.inverse_dynamics)
-    inv_2eps = 1.0 / (2.0 * fpar[0])
-    bscale = fpar[7]
+    inv_2eps = 1.0 / (2.0 * fpar[_F_EPS])
+    bscale = fpar[_F_BOUND_SCALE]
     for i in range(n):
-        psi = X[i, 2]
+        psi = X[i, COL_PSI]
         c = np.cos(psi)
         s = np.sin(psi)
-        n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
+        n0, n1, n2 = X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2]
         z2 = fossen3.to_earth(c, s, n0, n1, n2)
         rho = uncertainty.thesis_bound(bscale, psi)
-        for d in range(3):
-            u[i, d] = dsc.dsc_u(X[i, d], z2[d], z1d[i, d], z1dd[i, d], zdd[i, d], lam1[i, d], lam2[i, d], rho[d], inv_2eps)
+        for d in range(DOF):
+            u[i, d] = dsc.dsc_u(
+                X[i, COL_ETA + d], z2[d], z1d[i, d], z1dd[i, d], zdd[i, d], lam1[i, d], lam2[i, d], rho[d], inv_2eps
+            )
         ab0, ab1, ab2 = dsc.body_command(c, s, n0, n1, n2, u[i, 0], u[i, 1], u[i, 2])
         tau[i, 0], tau[i, 1], tau[i, 2] = fossen3.inverse_dynamics(
-            fossen3.from_tables(Mc, Mci, Dc, qc, i), n0, n1, n2, ab0, ab1, ab2
+            fossen3.from_tables(mc.M, mc.Minv, mc.D, mc.q, i), n0, n1, n2, ab0, ab1, ab2
         )
 
 
@@ -633,21 +767,21 @@ def _k_sumsq_block(A: Any, start: Any, m: Any) -> Any:
     if m < 8:
         res = 0.0
         for j in range(start, start + m):
-            v = A[j // 3, j % 3]
+            v = A[j // DOF, j % DOF]
             res += v * v
         return res
     if m <= 128:
         r0 = r1 = r2 = r3 = r4 = r5 = r6 = r7 = 0.0
         stop = start + m - (m % 8)
         for j in range(start, stop, 8):
-            v0 = A[j // 3, j % 3]
-            v1 = A[(j + 1) // 3, (j + 1) % 3]
-            v2 = A[(j + 2) // 3, (j + 2) % 3]
-            v3 = A[(j + 3) // 3, (j + 3) % 3]
-            v4 = A[(j + 4) // 3, (j + 4) % 3]
-            v5 = A[(j + 5) // 3, (j + 5) % 3]
-            v6 = A[(j + 6) // 3, (j + 6) % 3]
-            v7 = A[(j + 7) // 3, (j + 7) % 3]
+            v0 = A[j // DOF, j % DOF]
+            v1 = A[(j + 1) // DOF, (j + 1) % DOF]
+            v2 = A[(j + 2) // DOF, (j + 2) % DOF]
+            v3 = A[(j + 3) // DOF, (j + 3) % DOF]
+            v4 = A[(j + 4) // DOF, (j + 4) % DOF]
+            v5 = A[(j + 5) // DOF, (j + 5) % DOF]
+            v6 = A[(j + 6) // DOF, (j + 6) % DOF]
+            v7 = A[(j + 7) // DOF, (j + 7) % DOF]
             if j == start:
                 r0, r1, r2, r3 = v0 * v0, v1 * v1, v2 * v2, v3 * v3
                 r4, r5, r6, r7 = v4 * v4, v5 * v5, v6 * v6, v7 * v7
@@ -662,7 +796,7 @@ def _k_sumsq_block(A: Any, start: Any, m: Any) -> Any:
                 r7 += v7 * v7
         res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
         for j in range(stop, start + m):
-            v = A[j // 3, j % 3]
+            v = A[j // DOF, j % DOF]
             res += v * v
         return res
 
@@ -711,16 +845,17 @@ def _k_sumsq(A: Any, start: Any, m: Any) -> Any:
     return result
 
 
-def _k_ftc(
-    X: Any, t: Any, ipar: Any, fpar: Any, lam1: Any, det_at: Any, vsig: Any, z1d: Any, z1dd: Any, tau: Any, s2: Any
-) -> None:
-    """Add the fault-tolerant compensation tau_C at time t to the body thrust ``tau`` (FaultTolerantDSC).
+def _k_ftc(X: Any, t: Any, law: Any, fdi: Any, out: Any, s2: Any) -> None:
+    """Add the fault-tolerant compensation tau_C at time t to the body thrust ``out.tau`` (FaultTolerantDSC).
 
-    ``z1d``, ``z1dd`` are the desired trajectory and its rate the DSC law
-    used; S2 is recomputed from them into the scratch ``s2``.
+    ``out.z1d``, ``out.z1d_dot`` are the desired trajectory and its rate the DSC law
+    used; S2 is recomputed from them into the scratch ``s2``.  ``fdi``: :class:`Reports`.
     """
-    mode = ipar[9]
-    if mode == 0:
+    ipar, fpar, lam1 = law.ipar, law.fpar, law.lam1
+    det_at, vsig = fdi
+    tau, z1d, z1dd = out.tau, out.z1d, out.z1d_dot
+    mode = ipar[_I_FTC]
+    if mode == FTC_NONE:
         return
     n = X.shape[0]
     active = False
@@ -729,17 +864,17 @@ def _k_ftc(
             active = True
     if not active:
         return
-    d1 = fpar[9]
-    d2 = fpar[10]
+    d1 = fpar[_F_DELTA1]
+    d2 = fpar[_F_DELTA2]
     for i in range(n):
-        c = np.cos(X[i, 2])
-        s = np.sin(X[i, 2])
-        z2 = fossen3.to_earth(c, s, X[i, 3], X[i, 4], X[i, 5])
-        for d in range(3):
-            s2[i, d] = dsc.surface(X[i, d], z2[d], z1d[i, d], z1dd[i, d], lam1[i, d])
-    if mode == 2:  # stacked (centralized) law on the whole fleet
-        s_norm = np.sqrt(_k_sumsq(s2, 0, 3 * n))
-        t_norm = np.sqrt(_k_sumsq(tau, 0, 3 * n))
+        c = np.cos(X[i, COL_PSI])
+        s = np.sin(X[i, COL_PSI])
+        z2 = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+        for d in range(DOF):
+            s2[i, d] = dsc.surface(X[i, COL_ETA + d], z2[d], z1d[i, d], z1dd[i, d], lam1[i, d])
+    if mode == FTC_STACKED:  # stacked (centralized) law on the whole fleet
+        s_norm = np.sqrt(_k_sumsq(s2, 0, DOF * n))
+        t_norm = np.sqrt(_k_sumsq(tau, 0, DOF * n))
         vs = 1.0
         for i in range(n):
             v = vsig[i] if t >= det_at[i] else 1.0
@@ -747,8 +882,8 @@ def _k_ftc(
                 vs = v
         gain = faults.compensation_gain(t_norm, s_norm, vs, d1, d2)
         for i in range(n):
-            c = np.cos(X[i, 2])
-            s = np.sin(X[i, 2])
+            c = np.cos(X[i, COL_PSI])
+            s = np.sin(X[i, COL_PSI])
             e0, e1, e2 = fossen3.to_body(c, s, -s2[i, 0] * gain, -s2[i, 1] * gain, -s2[i, 2] * gain)
             tau[i, 0] = tau[i, 0] + e0
             tau[i, 1] = tau[i, 1] + e1
@@ -760,43 +895,47 @@ def _k_ftc(
         sn = faults.norm3(s2[i, 0], s2[i, 1], s2[i, 2])
         tn = faults.norm3(tau[i, 0], tau[i, 1], tau[i, 2])
         gain = faults.compensation_gain(tn, sn, vsig[i], d1, d2)
-        c = np.cos(X[i, 2])
-        s = np.sin(X[i, 2])
+        c = np.cos(X[i, COL_PSI])
+        s = np.sin(X[i, COL_PSI])
         e0, e1, e2 = fossen3.to_body(c, s, -s2[i, 0] * gain, -s2[i, 1] * gain, -s2[i, 2] * gain)
         tau[i, 0] = tau[i, 0] + e0
         tau[i, 1] = tau[i, 1] + e1
         tau[i, 2] = tau[i, 2] + e2
 
 
-def _k_actuate(X: Any, t: Any, ipar: Any, lim_lo: Any, lim_hi: Any, held: Any, fint: Any, ffl: Any, tau: Any, out: Any) -> None:
-    """Delivered body thrust ``out`` for the commanded ``tau`` at time t (FaultyActuators.__call__)."""
-    mode = ipar[10]
+def _k_actuate(X: Any, t: Any, ipar: Any, act: Any, tau: Any, out: Any) -> None:
+    """Delivered body thrust ``out`` for the commanded ``tau`` at time t (FaultyActuators.__call__).
+
+    ``act``: :class:`Actuators`.
+    """
+    lim_lo, lim_hi, held, fint, ffl = act
+    mode = ipar[_I_ACT]
     n = X.shape[0]
-    if mode == 0:
+    if mode == ACT_NONE:
         for i in range(n):
-            for d in range(3):
+            for d in range(DOF):
                 out[i, d] = tau[i, d]
         return
     nf = fint.shape[0]
-    limits = ipar[11] != 0
+    limits = ipar[_I_LIMITS] != 0
     for i in range(n):
         k0 = 1.0
         k1 = 1.0
         k2 = 1.0
         for j in range(nf):
-            if fint[j, 0] != i or fint[j, 1] != 0 or t < ffl[j, 0]:
+            if fint[j, _FI_AGENT] != i or fint[j, _FI_KIND] != FAULT_LOE or t < ffl[j, _FF_ONSET]:
                 continue
-            v = ffl[j, 1]
-            if fint[j, 3] != 0:
+            v = ffl[j, _FF_EFF]
+            if fint[j, _FI_ACT] != 0:
                 k0 *= v
-            if fint[j, 4] != 0:
+            if fint[j, _FI_ACT + 1] != 0:
                 k1 *= v
-            if fint[j, 5] != 0:
+            if fint[j, _FI_ACT + 2] != 0:
                 k2 *= v
         t0, t1, t2 = tau[i, 0], tau[i, 1], tau[i, 2]
-        if mode == 2:  # earth frame: R^T K R tau
-            c = np.cos(X[i, 2])
-            s = np.sin(X[i, 2])
+        if mode == ACT_EARTH:  # earth frame: R^T K R tau (the rotation in yaw)
+            c = np.cos(X[i, COL_PSI])
+            s = np.sin(X[i, COL_PSI])
             b0 = k0 * (c * t0 - s * t1)
             b1 = k1 * (s * t0 + c * t1)
             b2 = k2 * t2
@@ -809,7 +948,7 @@ def _k_actuate(X: Any, t: Any, ipar: Any, lim_lo: Any, lim_hi: Any, held: Any, f
             o2 = k2 * t2
         out[i, 0], out[i, 1], out[i, 2] = o0, o1, o2
         if limits:
-            for d in range(3):
+            for d in range(DOF):
                 v = out[i, d]
                 if v < lim_lo[i, d]:
                     v = lim_lo[i, d]
@@ -817,226 +956,102 @@ def _k_actuate(X: Any, t: Any, ipar: Any, lim_lo: Any, lim_hi: Any, held: Any, f
                     v = lim_hi[i, d]
                 out[i, d] = v
         for j in range(nf):
-            kind = fint[j, 1]
-            if fint[j, 0] != i or kind == 0 or t < ffl[j, 0]:
+            kind = fint[j, _FI_KIND]
+            if fint[j, _FI_AGENT] != i or kind == FAULT_LOE or t < ffl[j, _FF_ONSET]:
                 continue
-            for d in range(3):
-                if fint[j, 3 + d] == 0:
+            for d in range(DOF):
+                if fint[j, _FI_ACT + d] == 0:
                     continue
-                if kind == 1:
+                if kind == FAULT_FLOAT:
                     out[i, d] = 0.0
-                elif kind == 2:
+                elif kind == FAULT_LOCK:
                     h = held[i, d]
                     out[i, d] = tau[i, d] if np.isnan(h) else h
-                elif fint[j, 2] != 0:
+                elif fint[j, _FI_MAX] != 0:
                     out[i, d] = lim_hi[i, d]
                 else:
                     out[i, d] = lim_lo[i, d]
 
 
-def _k_capture(t: Any, cmd: Any, fint: Any, ffl: Any, held: Any) -> None:
-    """Capture the commanded values of lock-in-place faults starting at t (FaultyActuators.at_event)."""
+def _k_capture(t: Any, cmd: Any, act: Any) -> None:
+    """Capture the commanded values of lock-in-place faults starting at t into ``act.held`` (FaultyActuators.at_event)."""
+    fint, ffl, held = act.fint, act.ffl, act.held
     for j in range(fint.shape[0]):
-        if fint[j, 1] == 2 and abs(ffl[j, 0] - t) < 1e-9:
-            i = fint[j, 0]
-            for d in range(3):
-                if fint[j, 3 + d] != 0:
+        if fint[j, _FI_KIND] == FAULT_LOCK and abs(ffl[j, _FF_ONSET] - t) < 1e-9:
+            i = fint[j, _FI_AGENT]
+            for d in range(DOF):
+                if fint[j, _FI_ACT + d] != 0:
                     held[i, d] = cmd[i, d]
 
 
-def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any) -> None:
+def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, mp: Any) -> None:
     """Plant derivative for the delivered thrust ``tau`` plus the controller states' ``xcd`` into ``out``
-    (FleetPlant.derivatives: fossen3.to_earth, fossen3.body_acceleration, the uncertainty)."""
+    (FleetPlant.derivatives: fossen3.to_earth, fossen3.body_acceleration, the uncertainty); ``mp``: the
+    plant's :class:`Model`."""
     n = X.shape[0]
     nx = X.shape[1]
-    earth = 1.0 if ipar[6] == 0 else 0.0
-    uscale = fpar[8]
+    earth = 1.0 if ipar[_I_FRAME] == FRAME_EARTH_ACCELERATION else 0.0
+    uscale = fpar[_F_UNC_SCALE]
     for i in range(n):
-        psi = X[i, 2]
+        psi = X[i, COL_PSI]
         c = np.cos(psi)
         s = np.sin(psi)
-        n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
-        p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
-        out[i, 0], out[i, 1], out[i, 2] = fossen3.to_earth(c, s, n0, n1, n2)
+        n0, n1, n2 = X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2]
+        p = fossen3.from_tables(mp.M, mp.Minv, mp.D, mp.q, i)
+        out[i, COL_ETA], out[i, COL_ETA + 1], out[i, COL_ETA + 2] = fossen3.to_earth(c, s, n0, n1, n2)
         a0, a1, a2 = fossen3.body_acceleration(p, n0, n1, n2, tau[i, 0], tau[i, 1], tau[i, 2])
         f0, f1, f2 = uncertainty.thesis_value(uscale, psi, np.sin(psi), np.cos(psi * psi))
-        out[i, 3], out[i, 4], out[i, 5] = uncertainty.with_uncertainty(p, earth, c, s, a0, a1, a2, f0, f1, f2)
-        for d in range(6, nx):
-            out[i, d] = xcd[i, d - 6]
+        out[i, COL_NU], out[i, COL_NU + 1], out[i, COL_NU + 2] = uncertainty.with_uncertainty(
+            p, earth, c, s, a0, a1, a2, f0, f1, f2
+        )
+        for d in range(COL_XC, nx):
+            out[i, d] = xcd[i, d - COL_XC]
 
 
-def _k_command(
-    X: Any,
-    t: Any,
-    lp: Any,
-    lv: Any,
-    la: Any,
-    ipar: Any,
-    fpar: Any,
-    lam1: Any,
-    lam2: Any,
-    sigma: Any,
-    beta: Any,
-    alpha: Any,
-    lap: Any,
-    pin: Any,
-    rp: Any,
-    ci: Any,
-    cv: Any,
-    Mc: Any,
-    Mci: Any,
-    Dc: Any,
-    qc: Any,
-    det_at: Any,
-    vsig: Any,
-    tau: Any,
-    xcd: Any,
-    z1d: Any,
-    z1dd: Any,
-    u: Any,
-    zdd: Any,
-    w1: Any,
-    w2: Any,
-    w3: Any,
-    s2: Any,
-    ex: Any,
-) -> None:
-    """Commanded thrust tau_H (+ tau_C at time t) and the other controller outputs into the buffers."""
-    _k_control(
-        X,
-        lp,
-        lv,
-        la,
-        ipar,
-        fpar,
-        lam1,
-        lam2,
-        sigma,
-        beta,
-        alpha,
-        lap,
-        pin,
-        rp,
-        ci,
-        cv,
-        Mc,
-        Mci,
-        Dc,
-        qc,
-        tau,
-        xcd,
-        z1d,
-        z1dd,
-        u,
-        zdd,
-        w1,
-        w2,
-        w3,
-        ex,
-    )
-    _k_ftc(X, t, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
-
-
-def _k_run(
-    X0: Any,
-    times: Any,
-    h: Any,
-    a_tab: Any,
-    b_tab: Any,
-    c_sw: Any,
-    left: Any,
-    is_event: Any,
-    P: Any,
-    V: Any,
-    A: Any,
-    LP: Any,
-    LV: Any,
-    LA: Any,
-    record_every: Any,
-    threshold: Any,
-    ipar: Any,
-    fpar: Any,
-    lam1: Any,
-    lam2: Any,
-    sigma: Any,
-    beta: Any,
-    alpha: Any,
-    lap: Any,
-    pin: Any,
-    rp: Any,
-    ci: Any,
-    cv: Any,
-    Mc: Any,
-    Mci: Any,
-    Dc: Any,
-    qc: Any,
-    Mp: Any,
-    Mpi: Any,
-    Dp: Any,
-    qp: Any,
-    det_at: Any,
-    vsig: Any,
-    lim_lo: Any,
-    lim_hi: Any,
-    held: Any,
-    fint: Any,
-    ffl: Any,
-    r_eta: Any,
-    r_nu: Any,
-    r_tau: Any,
-    r_tau_app: Any,
-    r_z1d: Any,
-    r_z1dd: Any,
-    r_u: Any,
-    r_t: Any,
-    r_leader: Any,
-    net: Any,
-    ex: Any,
-    onb: Any,
-) -> Any:
+def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: Any, act: Any, rec: Any, net: Any, onb: Any) -> Any:
     """The whole fixed-step time loop. Returns (records written, diverged step index or -1).
 
-    ``held`` (lock-in-place values) is updated in place at the event steps.  ``net``: None
-    (no network; numba compiles the loop without it) or the arrays of
-    :mod:`shoal.sim.engines.scalar_network` (updated in place), ``ex`` their last one.  ``onb``: None
-    (no current, sensors or filter; compiled without them) or the arrays of
-    :mod:`shoal.sim.engines.scalar_onboard` (the controller then computes from ``Xc``, its view).
+    ``X0`` (N, nx) the initial state; ``stepper``: :class:`Stepper`; ``lead``: :class:`LeaderSamples`;
+    ``law``: :class:`Laws`; ``mc``, ``mp``: the controller's and the plant's :class:`Model`;
+    ``fdi``: :class:`Reports`; ``act``: :class:`Actuators` (``act.held``, the lock-in-place values, is
+    updated in place at the event steps); ``rec``: :class:`Records`, filled.  ``net``: None (no
+    network; numba compiles the loop without it) or the arrays of :mod:`shoal.sim.engines.scalar_network`
+    (updated in place).  ``onb``: None (no current, sensors or filter; compiled without them) or the
+    arrays of :mod:`shoal.sim.engines.scalar_onboard` (the controller then computes from ``Xc``, its view).
     """
+    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold = stepper
+    P, V, A, LP, LV, LA = lead
+    ipar, fpar = law.ipar, law.fpar
+    if net is None:
+        ex = None
+    else:
+        ex = net[scalar_network.A_EX]  # the channels' disagreements through the network
     n, nx = X0.shape
     ns = b_tab.shape[0]
     n_steps = P.shape[0]
-    has_act = ipar[10] != 0
+    has_act = ipar[_I_ACT] != ACT_NONE
     X = X0.copy()
     Xi = np.empty_like(X)
     K = np.empty((ns, n, nx))
-    tau = np.empty((n, 3))
-    ta = np.empty((n, 3))
-    s2 = np.empty((n, 3))
-    xcd = np.zeros((n, max(nx - 6, 1)))
-    z1d = np.empty((n, 3))
-    z1dd = np.empty((n, 3))
-    u = np.empty((n, 3))
-    zdd = np.empty((n, 3))
-    w1 = np.empty((n, 3))
-    w2 = np.empty((n, 3))
-    w3 = np.empty((n, 3))
-    rec = 0
+    tau = np.empty((n, DOF))
+    ta = np.empty((n, DOF))
+    xcd = np.zeros((n, max(nx - COL_XC, 1)))
+    out = Outputs(tau, xcd, np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)))
+    scr = Scratch(np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)))
+    row = 0
 
     for k in range(-1, n_steps):
         if k >= 0:
             if has_act and is_event[k] != 0:
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
                 if net is not None:
-                    scalar_network._n_exchange(X, times[k], True, P[k, 0], V[k, 0], ipar, fpar, sigma, net)
+                    scalar_network._n_exchange(X, times[k], True, P[k, 0], V[k, 0], law, net)
                 Xc = X
                 if onb is not None:
                     Xc = scalar_onboard._o_view(X, onb)
-                _k_control(
-                    Xc, P[k, 0], V[k, 0], A[k, 0], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
-                )  # fmt: skip
-                _k_ftc(Xc, times[k], ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
-                _k_capture(times[k], tau, fint, ffl, held)
+                _k_control(Xc, P[k, 0], V[k, 0], A[k, 0], law, mc, out, scr, ex)
+                _k_ftc(Xc, times[k], law, fdi, out, scr.s2)
+                _k_capture(times[k], tau, act)
             for st in range(ns):
                 for i in range(n):
                     for m in range(nx):
@@ -1048,28 +1063,25 @@ def _k_run(
                         Xi[i, m] = acc
                 ts = times[k] + c_sw[st] * h
                 if net is not None:
-                    scalar_network._n_exchange(Xi, ts, st == 0, P[k, st], V[k, st], ipar, fpar, sigma, net)
+                    scalar_network._n_exchange(Xi, ts, st == 0, P[k, st], V[k, st], law, net)
                 Xc = Xi
                 if onb is not None:
                     Xc = scalar_onboard._o_view(Xi, onb)
-                _k_control(
-                    Xc, P[k, st], V[k, st], A[k, st], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-                    Mc, Mci, Dc, qc, tau, xcd, z1d, z1dd, u, zdd, w1, w2, w3, ex,
-                )  # fmt: skip
-                _k_ftc(Xc, ts, ipar, fpar, lam1, det_at, vsig, z1d, z1dd, tau, s2)
+                _k_control(Xc, P[k, st], V[k, st], A[k, st], law, mc, out, scr, ex)
+                _k_ftc(Xc, ts, law, fdi, out, scr.s2)
                 if onb is not None:  # the on-board part: the known current's feed-forward
-                    scalar_onboard._o_command(ts, Xc, tau, st, Mp, Mpi, Dp, qp, onb)
+                    scalar_onboard._o_command(ts, Xc, tau, st, mp, onb)
                 thrust = tau
                 if has_act:
-                    _k_actuate(Xi, ts, ipar, lim_lo, lim_hi, held, fint, ffl, tau, ta)
+                    _k_actuate(Xi, ts, ipar, act, tau, ta)
                     thrust = ta
                 in_current = False
                 if onb is not None:
                     in_current = scalar_onboard._o_has_current(onb)
                     if in_current:  # the plant in the current
-                        scalar_onboard._o_plant(Xi, ts, thrust, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp, onb)
+                        scalar_onboard._o_plant(Xi, ts, thrust, xcd, K[st], ipar, fpar, mp, onb)
                 if not in_current:
-                    _k_plant(Xi, thrust, xcd, K[st], ipar, fpar, Mp, Mpi, Dp, qp)
+                    _k_plant(Xi, thrust, xcd, K[st], ipar, fpar, mp)
             ok = True
             for i in range(n):
                 for m in range(nx):
@@ -1080,106 +1092,62 @@ def _k_run(
                     if not (abs(acc) < threshold):
                         ok = False
             if not ok:
-                return rec, k
+                return row, k
             if onb is not None:
-                scalar_onboard._o_after_step(k + 1, X, b_tab, Mp, Mpi, Dp, qp, det_at, vsig, onb)
+                scalar_onboard._o_after_step(k + 1, X, b_tab, mp, fdi, onb)
             if (k + 1) % record_every != 0:
                 continue
             t_sw = times[k] + h * left
         else:
             t_sw = times[0]  # the initial record
         if net is not None:  # a step time: the network commits here if no stage has yet
-            scalar_network._n_exchange(X, times[k + 1], True, LP[k + 1], LV[k + 1], ipar, fpar, sigma, net)
+            scalar_network._n_exchange(X, times[k + 1], True, LP[k + 1], LV[k + 1], law, net)
         Xc = X
         if onb is not None:
             Xc = scalar_onboard._o_view(X, onb)
-        _k_control(
-            Xc, LP[k + 1], LV[k + 1], LA[k + 1], ipar, fpar, lam1, lam2, sigma, beta, alpha, lap, pin, rp, ci, cv,
-            Mc, Mci, Dc, qc, r_tau[rec], xcd, r_z1d[rec], r_z1dd[rec], r_u[rec], zdd, w1, w2, w3, ex,
-        )  # fmt: skip
-        _k_ftc(Xc, t_sw, ipar, fpar, lam1, det_at, vsig, r_z1d[rec], r_z1dd[rec], r_tau[rec], s2)
+        o = Outputs(rec.tau[row], xcd, rec.z1d[row], rec.z1d_dot[row], rec.u[row])
+        _k_control(Xc, LP[k + 1], LV[k + 1], LA[k + 1], law, mc, o, scr, ex)
+        _k_ftc(Xc, t_sw, law, fdi, o, scr.s2)
         if onb is not None:
-            scalar_onboard._o_command(t_sw, Xc, r_tau[rec], -1, Mp, Mpi, Dp, qp, onb)
-        _k_actuate(X, t_sw, ipar, lim_lo, lim_hi, held, fint, ffl, r_tau[rec], r_tau_app[rec])
-        r_t[rec] = times[k + 1]
+            scalar_onboard._o_command(t_sw, Xc, o.tau, -1, mp, onb)
+        _k_actuate(X, t_sw, ipar, act, o.tau, rec.tau_applied[row])
+        rec.t[row] = times[k + 1]
         for i in range(n):
-            for d in range(3):
-                r_eta[rec, i, d] = X[i, d]
-                r_nu[rec, i, d] = X[i, 3 + d]
-        for d in range(3):
-            r_leader[rec, d] = LP[k + 1, d]
-        rec += 1
-    return rec, -1
+            for d in range(DOF):
+                rec.eta[row, i, d] = X[i, COL_ETA + d]
+                rec.nu[row, i, d] = X[i, COL_NU + d]
+        for d in range(DOF):
+            rec.leader[row, d] = LP[k + 1, d]
+        row += 1
+    return row, -1
 
 
 def _k_batch(
-    X0: Any,
-    times: Any,
-    h: Any,
-    a_tab: Any,
-    b_tab: Any,
-    c_sw: Any,
-    left: Any,
-    is_event: Any,
-    ref_idx: Any,
-    P: Any,
-    V: Any,
-    A: Any,
-    LP: Any,
-    LV: Any,
-    LA: Any,
-    record_every: Any,
-    threshold: Any,
-    ipar: Any,
-    fpar: Any,
-    lam1: Any,
-    lam2: Any,
-    sigma: Any,
-    beta: Any,
-    alpha: Any,
-    lap: Any,
-    pin: Any,
-    rp: Any,
-    ci: Any,
-    cv: Any,
-    Mc: Any,
-    Mci: Any,
-    Dc: Any,
-    qc: Any,
-    Mp: Any,
-    Mpi: Any,
-    Dp: Any,
-    qp: Any,
-    det_at: Any,
-    vsig: Any,
-    lim_lo: Any,
-    lim_hi: Any,
-    held: Any,
-    fint: Any,
-    ffl: Any,
-    r_eta: Any,
-    r_nu: Any,
-    r_tau: Any,
-    r_tau_app: Any,
-    r_z1d: Any,
-    r_z1dd: Any,
-    r_u: Any,
-    r_t: Any,
-    r_leader: Any,
-    out_rec: Any,
-    out_div: Any,
-    n_chunks: Any,
-) -> None:
-    """B independent problems of one structure: ``_k_run`` on slice b of every stacked array, in parallel.
+    X0: Any, stepper: Any, ref_idx: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: Any, act: Any, rec: Any,
+    outcome: Any, n_chunks: Any,
+) -> None:  # fmt: skip
+    """B independent problems of one structure: ``_k_run`` on slice b of every stacked record, in parallel.
 
     No network (a network's state is per run: ``shoal.sim.batch`` runs those one by one).
 
-    Every per-problem array has a leading batch axis; the reference samples
-    have a leading axis over the distinct references, chosen by ``ref_idx``.
-    Compiled with ``parallel=True``: ``prange`` hands ``n_chunks`` contiguous
-    chunks of problems to numba's threads, each running the sequential kernel
-    problem after problem.
+    Every per-problem array of the records has a leading batch axis (``stepper.is_event`` too;
+    the rest of ``stepper`` is shared); the reference samples ``lead`` have a leading axis over
+    the distinct references, chosen by ``ref_idx``.  ``outcome[b]`` receives (records written,
+    diverged step or -1) of problem b.  Compiled with ``parallel=True``: ``prange`` hands
+    ``n_chunks`` contiguous chunks of problems to numba's threads, each running the sequential
+    kernel problem after problem.  The records are taken apart before the parallel loop (numba's
+    parallel loop passes arrays and numbers to its threads, not tuples of arrays) and each
+    problem's are put together inside it.
     """
+    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold = stepper
+    P, V, A, LP, LV, LA = lead
+    ipar, fpar, lam1, lam2, sigma, beta, alpha, graphs = law
+    lap, pin, rp, ci, cv = graphs
+    Mc, Mci, Dc, qc = mc
+    Mp, Mpi, Dp, qp = mp
+    det_at, vsig = fdi
+    lim_lo, lim_hi, held, fint, ffl = act
+    r_eta, r_nu, r_tau, r_tau_app, r_z1d, r_z1dd, r_u, r_t, r_leader = rec
     B = X0.shape[0]
     n_chunks = min(B, max(1, n_chunks))
     for ch in prange(n_chunks):
@@ -1188,37 +1156,36 @@ def _k_batch(
         # count from every thread would serialise the threads.
         tm, at, bt, cs = times.copy(), a_tab.copy(), b_tab.copy(), c_sw.copy()
         last = -1
-        Pr, Vr, Ar, LPr, LVr, LAr = P[0].copy(), V[0].copy(), A[0].copy(), LP[0].copy(), LV[0].copy(), LA[0].copy()
-        re_eta, re_nu, re_tau = np.empty_like(r_eta[0]), np.empty_like(r_nu[0]), np.empty_like(r_tau[0])
-        re_ta, re_z1d, re_z1dd = np.empty_like(r_tau_app[0]), np.empty_like(r_z1d[0]), np.empty_like(r_z1dd[0])
-        re_u, re_t, re_l = np.empty_like(r_u[0]), np.empty_like(r_t[0]), np.empty_like(r_leader[0])
+        lead_r = LeaderSamples(P[0].copy(), V[0].copy(), A[0].copy(), LP[0].copy(), LV[0].copy(), LA[0].copy())
+        one = Records(np.empty_like(r_eta[0]), np.empty_like(r_nu[0]), np.empty_like(r_tau[0]),
+                      np.empty_like(r_tau_app[0]), np.empty_like(r_z1d[0]), np.empty_like(r_z1dd[0]),
+                      np.empty_like(r_u[0]), np.empty_like(r_t[0]), np.empty_like(r_leader[0]))  # fmt: skip
         for b in range(ch * B // n_chunks, (ch + 1) * B // n_chunks):
             r = ref_idx[b]
             if r != last:
-                Pr, Vr, Ar, LPr, LVr, LAr = P[r].copy(), V[r].copy(), A[r].copy(), LP[r].copy(), LV[r].copy(), LA[r].copy()
+                lead_r = LeaderSamples(P[r].copy(), V[r].copy(), A[r].copy(), LP[r].copy(), LV[r].copy(), LA[r].copy())
                 last = r
-            hb = held[b].copy()
-            k_rec, k_div = _k_run(
-                X0[b].copy(), tm, h, at, bt, cs, left, is_event[b].copy(), Pr, Vr, Ar, LPr, LVr, LAr,
-                record_every, threshold, ipar[b].copy(), fpar[b].copy(), lam1[b].copy(), lam2[b].copy(),
-                sigma[b].copy(), beta[b].copy(), alpha[b].copy(), lap[b].copy(), pin[b].copy(), rp[b].copy(),
-                ci[b].copy(), cv[b].copy(), Mc[b].copy(), Mci[b].copy(), Dc[b].copy(), qc[b].copy(), Mp[b].copy(),
-                Mpi[b].copy(), Dp[b].copy(), qp[b].copy(), det_at[b].copy(), vsig[b].copy(), lim_lo[b].copy(),
-                lim_hi[b].copy(), hb, fint[b].copy(), ffl[b].copy(),
-                re_eta, re_nu, re_tau, re_ta, re_z1d, re_z1dd, re_u, re_t, re_l, None, None, None,
-            )  # fmt: skip
-            r_eta[b] = re_eta
-            r_nu[b] = re_nu
-            r_tau[b] = re_tau
-            r_tau_app[b] = re_ta
-            r_z1d[b] = re_z1d
-            r_z1dd[b] = re_z1dd
-            r_u[b] = re_u
-            r_t[b] = re_t
-            r_leader[b] = re_l
-            held[b] = hb
-            out_rec[b] = k_rec
-            out_div[b] = k_div
+            step_b = Stepper(tm, h, at, bt, cs, left, is_event[b].copy(), record_every, threshold)
+            graphs_b = Graphs(lap[b].copy(), pin[b].copy(), rp[b].copy(), ci[b].copy(), cv[b].copy())
+            law_b = Laws(ipar[b].copy(), fpar[b].copy(), lam1[b].copy(), lam2[b].copy(), sigma[b].copy(),
+                         beta[b].copy(), alpha[b].copy(), graphs_b)  # fmt: skip
+            mc_b = Model(Mc[b].copy(), Mci[b].copy(), Dc[b].copy(), qc[b].copy())
+            mp_b = Model(Mp[b].copy(), Mpi[b].copy(), Dp[b].copy(), qp[b].copy())
+            fdi_b = Reports(det_at[b].copy(), vsig[b].copy())
+            act_b = Actuators(lim_lo[b].copy(), lim_hi[b].copy(), held[b].copy(), fint[b].copy(), ffl[b].copy())
+            k_rec, k_div = _k_run(X0[b].copy(), step_b, lead_r, law_b, mc_b, mp_b, fdi_b, act_b, one, None, None)
+            r_eta[b] = one.eta
+            r_nu[b] = one.nu
+            r_tau[b] = one.tau
+            r_tau_app[b] = one.tau_applied
+            r_z1d[b] = one.z1d
+            r_z1dd[b] = one.z1d_dot
+            r_u[b] = one.u
+            r_t[b] = one.t
+            r_leader[b] = one.leader
+            held[b] = act_b.held
+            outcome[b, 0] = k_rec
+            outcome[b, 1] = k_div
 
 
 prange = range  # replaced by numba.prange when the batch kernel is built
@@ -1234,7 +1201,6 @@ _JITTED = (
     "_k_actuate",
     "_k_capture",
     "_k_plant",
-    "_k_command",
     "_k_run",
 )
 
@@ -1295,19 +1261,17 @@ def _build_batch_kernel() -> Callable[..., Any]:
 Storage = str  # "auto", "dense" or "csr"
 
 
-def _graph_arrays(
-    graphs: list[CommGraph | None], n: int, storage: Storage = "auto"
-) -> tuple[FloatArray, FloatArray, IntArray, IntArray, FloatArray]:
+def _graph_arrays(graphs: list[CommGraph | None], n: int, storage: Storage = "auto") -> Graphs:
     """(lap, pin, rp, ci, cv): the graph slots in dense or CSR storage for ``_k_disagree``.
 
     ``"auto"`` uses CSR when the average number of neighbours over the
-    graphs in use is below N / 4, else dense.  Dense: ``lap`` (3, N, N) and
-    ``rp``, ``ci``, ``cv`` empty (3, 0); CSR: ``lap`` empty (3, 0, 0), the
+    graphs in use is below N / 4, else dense.  Dense: ``lap`` (slots, N, N) and
+    ``rp``, ``ci``, ``cv`` empty (slots, 0); CSR: ``lap`` empty (slots, 0, 0), the
     nonzero Laplacian entries (diagonal included) row by row.
     """
     if storage not in ("auto", "dense", "csr"):
         raise SimulationError(f"graph storage must be 'auto', 'dense' or 'csr', got {storage!r}")
-    pin = np.zeros((3, n))
+    pin = np.zeros((_N_GRAPH_SLOTS, n))
     used = [(k, g) for k, g in enumerate(graphs) if g is not None]
     for k, g in used:
         pin[k] = g.pinning
@@ -1318,15 +1282,16 @@ def _graph_arrays(
         else:
             storage = "dense"
     if storage == "dense":
-        lap = np.zeros((3, n, n))
+        lap = np.zeros((_N_GRAPH_SLOTS, n, n))
         for k, g in used:
             lap[k] = g.laplacian
-        return lap, pin, np.zeros((3, 0), dtype=np.int64), np.zeros((3, 0), dtype=np.int64), np.zeros((3, 0))
+        empty_i = np.zeros((_N_GRAPH_SLOTS, 0), dtype=np.int64)
+        return Graphs(lap, pin, empty_i, empty_i.copy(), np.zeros((_N_GRAPH_SLOTS, 0)))
     rows_cols = [np.nonzero(np.asarray(g.laplacian)) if g is not None else None for g in graphs]
     nnz = max([1] + [rc[0].size for rc in rows_cols if rc is not None])
-    rp = np.zeros((3, n + 1), dtype=np.int64)
-    ci = np.zeros((3, nnz), dtype=np.int64)
-    cv = np.zeros((3, nnz))
+    rp = np.zeros((_N_GRAPH_SLOTS, n + 1), dtype=np.int64)
+    ci = np.zeros((_N_GRAPH_SLOTS, nnz), dtype=np.int64)
+    cv = np.zeros((_N_GRAPH_SLOTS, nnz))
     for k, gk in enumerate(graphs):
         rc = rows_cols[k]
         if gk is None or rc is None:
@@ -1335,7 +1300,7 @@ def _graph_arrays(
         rp[k, 1:] = np.cumsum(np.bincount(rows, minlength=n))
         ci[k, : cols.size] = cols
         cv[k, : cols.size] = np.asarray(gk.laplacian)[rows, cols]
-    return np.zeros((3, 0, 0)), pin, rp, ci, cv
+    return Graphs(np.zeros((_N_GRAPH_SLOTS, 0, 0)), pin, rp, ci, cv)
 
 
 def _steps(problem: FleetProblem, integrator: ExplicitRK, record_every: int) -> tuple[float, int]:
@@ -1365,19 +1330,19 @@ def _tableau(integrator: ExplicitRK) -> tuple[FloatArray, FloatArray, FloatArray
 
 
 def _reference_nodes(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[Any, ...]:
-    """Leader samples at the distinct RK nodes: (P, V, A) (n_steps, n_distinct, 3), the node of each
-    stage (s,), and (LP, LV, LA) at the recording instants (n_steps + 1, 3)."""
+    """Leader samples at the distinct RK nodes: (P, V, A) (n_steps, n_distinct, DOF), the node of each
+    stage (s,), and (LP, LV, LA) at the recording instants (n_steps + 1, DOF)."""
     n_steps = times.size - 1
     cu, inv = np.unique(c, return_inverse=True)  # rk4's two c = 1/2 nodes are the same instant: sample once
     nodes = ref.sample((times[:-1, None] + cu[None, :] * h).ravel())
-    P, V, A = (x.reshape(n_steps, cu.size, 3) for x in (nodes.p, nodes.v, nodes.a))
+    P, V, A = (x.reshape(n_steps, cu.size, DOF) for x in (nodes.p, nodes.v, nodes.a))
     start = ref.sample([times[0]])
     end = ref.sample([times[-1]])
     first = int(inv[0])  # the first stage's node (c = 0)
     # leader at the recording instants: start, first-stage nodes, end
-    LP = np.empty((n_steps + 1, 3))
-    LV = np.empty((n_steps + 1, 3))
-    LA = np.empty((n_steps + 1, 3))
+    LP = np.empty((n_steps + 1, DOF))
+    LV = np.empty((n_steps + 1, DOF))
+    LA = np.empty((n_steps + 1, DOF))
     for dst, s0, a, b in ((LP, start.p, P, end.p), (LV, start.v, V, end.v), (LA, start.a, A, end.a)):
         dst[0] = s0[0]
         dst[1:n_steps] = a[1:, first]
@@ -1402,7 +1367,7 @@ def _per_distinct_reference(
 
 
 def _reference_samples(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[FloatArray, ...]:
-    """(P, V, A) at every RK node (n_steps, s, 3) and (LP, LV, LA) at the recording instants (n_steps + 1, 3)."""
+    """(P, V, A) at every RK node (n_steps, s, DOF) and (LP, LV, LA) at the recording instants (n_steps + 1, DOF)."""
     P, V, A, inv, LP, LV, LA = _reference_nodes(ref, times, c, h)
     return (*(np.ascontiguousarray(x[:, inv]) for x in (P, V, A)), LP, LV, LA)
 
@@ -1432,6 +1397,27 @@ def _initial_state(problem: FleetProblem, n_xc: int, lp0: FloatArray, lv0: Float
 def _n_records(n_steps: int, record_every: int) -> int:
     """Preallocated record slots: the initial sample, every record_every-th step, one spare."""
     return n_steps // record_every + 1 + 1
+
+
+def _records(n_steps: int, record_every: int, n: int, batch: tuple[int, ...] = ()) -> Records:
+    """Empty :class:`Records` of a run of ``n`` agents (with leading axes ``batch``: stacked problems)."""
+    rows = (*batch, _n_records(n_steps, record_every))
+    return Records._make([*(np.empty((*rows, n, DOF)) for _ in range(7)), np.empty(rows), np.empty((*rows, DOF))])
+
+
+def _laws(prm: _Params, graphs: Graphs) -> Laws:
+    """The :class:`Laws` of the translated parameters with the graph tables ``graphs``."""
+    return Laws(prm.ipar, prm.fpar, prm.lam1, prm.lam2, prm.sigma, prm.beta, prm.alpha, graphs)
+
+
+def _reports(prm: _Params) -> Reports:
+    """The FDI's :class:`Reports` of the translated parameters (the arrays themselves: the on-board FDI writes them)."""
+    return Reports(prm.det_at, prm.vsig)
+
+
+def _actuators(prm: _Params) -> Actuators:
+    """The :class:`Actuators` of the translated parameters, with a copy of the held values (the run captures into it)."""
+    return Actuators(prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl)
 
 
 def _make_result(
@@ -1506,28 +1492,20 @@ def simulate_fast(
     # reference samples, exactly as _simulate_fixed takes them
     a_tab, b_tab, c, c_sw, left = _tableau(integrator)
     times = np.asarray(problem.t0 + h * np.arange(n_steps + 1), dtype=np.float64)
-    P, V, A, LP, LV, LA = _reference_samples(problem.reference, times, c, h)
+    lead = LeaderSamples(*_reference_samples(problem.reference, times, c, h))
     is_event, snapped = _events(problem, h, n_steps)
     n = problem.plant.fleet.n_agents
-    X0 = _initial_state(problem, prm.n_xc, LP[0], LV[0])
+    X0 = _initial_state(problem, prm.n_xc, lead.LP[0], lead.LV[0])
     if X0 is None:
         return None
-    lap, pin, rp, ci, cv = _graph_arrays(prm.graphs, n, storage)
 
-    n_rec = _n_records(n_steps, record_every)
-    shape = (n_rec, n, 3)
-    rec = (*(np.empty(shape) for _ in range(7)), np.empty(n_rec), np.empty((n_rec, 3)))
+    rec = _records(n_steps, record_every, n)
     tables = _network(problem, prm, h)
     net = None if tables is None or tables.n_channels == 0 else tables.arrays
     onb = _onboard(problem, X0, h, n_steps, int(b_tab.size), prm)
-
-    k_rec, k_div = kernel(
-        X0, times, h, a_tab, b_tab, c_sw, float(left), is_event, P, V, A, LP, LV, LA,
-        int(record_every), float(divergence_threshold), prm.ipar, prm.fpar, prm.lam1, prm.lam2, prm.sigma,
-        prm.beta, prm.alpha, lap, pin, rp, ci, cv, cf[0], cf[1], cf[2], cf[3], pf[0], pf[1], pf[2], pf[3],
-        prm.det_at, prm.vsig, prm.lim_lo, prm.lim_hi, prm.held.copy(), prm.fint, prm.ffl, *rec,
-        net, None if net is None else net[-1], onb,
-    )  # fmt: skip
+    stepper = Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
+    law = _laws(prm, _graph_arrays(prm.graphs, n, storage))
+    k_rec, k_div = kernel(X0, stepper, lead, law, cf, pf, _reports(prm), _actuators(prm), rec, net, onb)
     res = _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
     if tables is not None:
         res.metadata.update(tables.statistics())

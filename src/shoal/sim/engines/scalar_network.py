@@ -40,6 +40,7 @@ from shoal.models import consensus, fossen3, link
 from shoal.network.channel import Network, build_network
 from shoal.network.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, link_prefix
 from shoal.network.params import NetworkParams
+from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC, DOF
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -58,6 +59,8 @@ _N_LF = 12
 # the arrays of NetworkTables.arrays, in order (the kernel functions take the whole tuple)
 (_A_NI, _A_NF, _A_NXT0, _A_CI, _A_LI, _A_LF, _A_LZ, _A_W, _A_TS, _A_PKT, _A_PKV, _A_PKL, _A_SI, _A_SF, _A_HT, _A_HV,
  _A_NXT, _A_HIST, _A_CS, _A_LAST, _A_PAY, _A_RATES, _A_POS, _A_EX) = range(24)  # fmt: skip
+#: the position of ``ex`` in the tuple: the channels' disagreements (channels, N, DOF) the controller reads
+A_EX = _A_EX
 # sI: per-link integer state
 _SI_HAS, _SI_NPK, _SI_BAD, _SI_SENT, _SI_LOST, _SI_DELIV, _SI_OVER = range(7)
 _N_SI = 7
@@ -92,7 +95,7 @@ class NetworkTables:
 
 def network_tables(params: NetworkParams, graphs: list[CommGraph], dt: float, t0: float) -> NetworkTables:
     """The kernel arrays of a run whose controller exchanges one channel per graph of ``graphs`` (in call order)."""
-    nets = [build_network(params, g, dt, 3) for g in graphs]
+    nets = [build_network(params, g, dt, DOF) for g in graphs]
     n = graphs[0].n_agents if graphs else 0
     return NetworkTables(tuple(nets), _pack(nets, params, n, dt, t0))
 
@@ -146,22 +149,22 @@ def _pack(nets: list[Network], params: NetworkParams, n: int, dt: float, t0: flo
     pkT = np.zeros((C, E, K, 2))
     pkT[..., 0] = -np.inf
     pkT[..., 1] = np.inf
-    pkV = np.zeros((C, E, K, 3, 3))
+    pkV = np.zeros((C, E, K, 3, DOF))  # (value, rate, receiver's own) per packet
     pkL = np.zeros((C, E, K), dtype=np.int64)
     hT = np.zeros((C, E))
-    hV = np.zeros((C, E, 3, 3))
+    hV = np.zeros((C, E, 3, DOF))  # the held (value, rate, own)
     sI = np.zeros((C, E, _N_SI), dtype=np.int64)
     sF = np.zeros((C, E, 2))
     nxt = np.zeros((C, N1))
-    hist = np.zeros((C, H, N1, 3))
+    hist = np.zeros((C, H, N1, DOF))
     cS = np.zeros((C, 4))  # hist_count, last_commit, last_time, started
     cS[:, 1] = -np.inf
     cS[:, 2] = -np.inf
-    last = np.zeros((C, N1, 3))
-    pay = np.zeros((C, N1, 3))
-    rates = np.zeros((N1, 3))
+    last = np.zeros((C, N1, DOF))
+    pay = np.zeros((C, N1, DOF))
+    rates = np.zeros((N1, DOF))
     pos = np.zeros((N1, 2))
-    ex = np.zeros((C, max(n, 1), 3))
+    ex = np.zeros((C, max(n, 1), DOF))
     return (nI, nF, nxt0, cI, lI, lF, lZ, W, TS, pkT, pkV, pkL, sI, sF, hT, hV, nxt, hist, cS, last, pay, rates, pos, ex)
 
 
@@ -184,12 +187,12 @@ def _n_hist_at(nF: Any, cI: Any, hist: Any, cS: Any, pay: Any, c: Any, t_d: Any,
     t_last = t0 + k * h
     if t_d > t_last:
         s = link.ahead_fraction(t_d, t_last, tau - t_last)
-        for d in range(3):
+        for d in range(DOF):
             out[d] = link.blend(s, hist[c, k % H, row, d], pay[c, row, d])
         return
     p, fp, lo_f, x = link.history_stencil(t_d, t0, h, k, a)
     if p == fp:
-        for d in range(3):
+        for d in range(DOF):
             out[d] = hist[c, int(p) % H, row, d]
         return
     lo = int(lo_f)
@@ -199,14 +202,14 @@ def _n_hist_at(nF: Any, cI: Any, hist: Any, cS: Any, pay: Any, c: Any, t_d: Any,
         i1 = (lo + 1) % H
         i2 = (lo + 2) % H
         i3 = (lo + 3) % H
-        for d in range(3):
+        for d in range(DOF):
             out[d] = link.cubic_value(
                 w0, w1, w2, w3, hist[c, i0, row, d], hist[c, i1, row, d], hist[c, i2, row, d], hist[c, i3, row, d]
             )
         return
     i0 = max(lo, 0) % H
     i1 = max(min(lo + 1, k), 0) % H
-    for d in range(3):
+    for d in range(DOF):
         out[d] = link.blend(x, hist[c, i0, row, d], hist[c, i1, row, d])
 
 
@@ -259,7 +262,7 @@ def _n_send(net: Any, c: Any, t: Any) -> None:
         pkT[c, e, slot, 0] = t
         pkT[c, e, slot, 1] = t + delay
         step = lF[c, e, _LF_QSTEP]
-        for d in range(3):
+        for d in range(DOF):
             v = pay[c, s, d]
             pkV[c, e, slot, 0, d] = link.quantize(v, step, lF[c, e, _LF_QSPAN]) if step > 0 else v
             pkV[c, e, slot, 1, d] = rates[s, d]
@@ -283,7 +286,7 @@ def _n_commit(net: Any, c: Any, t: Any, start: Any) -> None:
             s = lI[c, e, 1]
             hT[c, e] = t
             step = lF[c, e, _LF_QSTEP]
-            for d in range(3):
+            for d in range(DOF):
                 v = pay[c, s, d]
                 hV[c, e, 0, d] = link.quantize(v, step, lF[c, e, _LF_QSPAN]) if step > 0 else v
                 hV[c, e, 1, d] = rates[s, d]
@@ -293,7 +296,7 @@ def _n_commit(net: Any, c: Any, t: Any, start: Any) -> None:
             nxt[c, s] = nxt0[s]
     cnt = int(cS[c, 0])
     for s in range(n1):
-        for d in range(3):
+        for d in range(DOF):
             hist[c, cnt % H, s, d] = pay[c, s, d]
     cS[c, 0] = cnt + 1
     if nI[_NI_CONT] != 0:
@@ -317,7 +320,7 @@ def _n_commit(net: Any, c: Any, t: Any, start: Any) -> None:
             if best >= 0:
                 hT[c, e] = pkT[c, e, best, 0]
                 for q in range(3):
-                    for d in range(3):
+                    for d in range(DOF):
                         hV[c, e, q, d] = pkV[c, e, best, q, d]
                 sI[c, e, _SI_HAS] = 1
     _n_send(net, c, t)
@@ -330,7 +333,7 @@ def _n_disagreement(net: Any, c: Any, tau: Any) -> None:
     hist, cS, pay, pos, scratch, ex = net[_A_HIST], net[_A_CS], net[_A_PAY], net[_A_POS], net[_A_RATES], net[_A_EX]
     n = ex.shape[1]
     for i in range(n):
-        for d in range(3):
+        for d in range(DOF):
             ex[c, i, d] = 0.0
     cont = nI[_NI_CONT] != 0
     extrap = 1.0 * nI[_NI_EXTRAP]
@@ -359,13 +362,13 @@ def _n_disagreement(net: Any, c: Any, tau: Any) -> None:
                 if dself:
                     _n_hist_at(nF, cI, hist, cS, pay, c, tau - dl, r, tau, own)
                 else:
-                    for d in range(3):
+                    for d in range(DOF):
                         own[d] = pay[c, r, d]
             else:
-                for d in range(3):
+                for d in range(DOF):
                     snt[d] = pay[c, s, d]
                     own[d] = pay[c, r, d]
-            for d in range(3):
+            for d in range(DOF):
                 ex[c, r, d] += w * (own[d] - snt[d])
             continue
         best = -1
@@ -377,7 +380,7 @@ def _n_disagreement(net: Any, c: Any, tau: Any) -> None:
         age = tau - send
         if not (sI[c, e, _SI_HAS] != 0 and link.is_fresh(age, stale)):
             w = 0.0
-        for d in range(3):
+        for d in range(DOF):
             if best < 0:
                 v = hV[c, e, 0, d]
                 rt = hV[c, e, 1, d]
@@ -390,17 +393,19 @@ def _n_disagreement(net: Any, c: Any, tau: Any) -> None:
             ex[c, r, d] += w * (o - link.held_value(v, rt, age, extrap))
 
 
-def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, ipar: Any, fpar: Any, sigma: Any, net: Any) -> None:
+def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net: Any) -> None:
     """Before a controller evaluation at tau: every channel's payload, commit at a new step time, disagreement.
 
     The payloads are those of the controllers' ``graph.disagreement`` calls, in call order;
     ``net[_A_EX]`` (ex) receives each channel's disagreement for :func:`shoal.sim.engines.scalar._k_control`.
+    ``law``: the run's :class:`shoal.sim.engines.scalar.Laws` (mode flags, consensus parameters, offsets).
     """
+    ipar, fpar, sigma = law.ipar, law.fpar, law.sigma
     nI, cS, last, pay, rates, pos, ex = net[_A_NI], net[_A_CS], net[_A_LAST], net[_A_PAY], net[_A_RATES], net[_A_POS], net[_A_EX]
     n = X.shape[0]
     for i in range(n):
-        pos[i, 0] = X[i, 0]
-        pos[i, 1] = X[i, 1]
+        pos[i, 0] = X[i, COL_ETA]
+        pos[i, 1] = X[i, COL_ETA + 1]
     pos[n, 0] = lp[0]
     pos[n, 1] = lp[1]
     ctrl = ipar[0]
@@ -409,9 +414,9 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, ipar: Any, fpa
         if ctrl == 1:
             if c == 0:  # z1d - sigma, leader p
                 for i in range(n):
-                    for d in range(3):
-                        pay[c, i, d] = X[i, 6 + d] - sigma[i, d]
-                for d in range(3):
+                    for d in range(DOF):
+                        pay[c, i, d] = X[i, COL_XC + d] - sigma[i, d]
+                for d in range(DOF):
                     pay[c, n, d] = lp[d]
             else:  # z1d_dot from the z1d disagreement (consensus generator 3.2.6), leader v
                 xi1 = fpar[1]
@@ -420,47 +425,48 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, ipar: Any, fpa
                 for i in range(n):
                     if ipar[2] == 0:
                         g, _ = consensus.vector_factors(ex[0, i, 0], ex[0, i, 1], ex[0, i, 2], sm)
-                        for d in range(3):
+                        for d in range(DOF):
                             pay[c, i, d] = consensus.desired_rate(xi1, xi2, ex[0, i, d], g)
                     else:
-                        for d in range(3):
+                        for d in range(DOF):
                             g1 = consensus.component_factor(ex[0, i, d], sm)
                             pay[c, i, d] = consensus.desired_rate(xi1, xi2, ex[0, i, d], g1)
-                for d in range(3):
+                for d in range(DOF):
                     pay[c, n, d] = lv[d]
         elif ctrl == 2:
             for i in range(n):
                 if c == 0:  # eta - sigma, leader p
-                    for d in range(3):
-                        pay[c, i, d] = X[i, d] - sigma[i, d]
+                    for d in range(DOF):
+                        pay[c, i, d] = X[i, COL_ETA + d] - sigma[i, d]
                 else:  # earth velocity z2, leader v
-                    cs = np.cos(X[i, 2])
-                    sn = np.sin(X[i, 2])
-                    pay[c, i, 0], pay[c, i, 1], pay[c, i, 2] = fossen3.to_earth(cs, sn, X[i, 3], X[i, 4], X[i, 5])
-            for d in range(3):
+                    cs = np.cos(X[i, COL_PSI])
+                    sn = np.sin(X[i, COL_PSI])
+                    nu = (X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+                    pay[c, i, 0], pay[c, i, 1], pay[c, i, 2] = fossen3.to_earth(cs, sn, nu[0], nu[1], nu[2])
+            for d in range(DOF):
                 pay[c, n, d] = lp[d] if c == 0 else lv[d]
         else:  # ctrl == 3, ModelDependentTracking: vhat (leader v), eta - sigma (leader p), q_dot - vhat (0)
             for i in range(n):
                 if c == 0:
-                    for d in range(3):
-                        pay[c, i, d] = X[i, 6 + d]
+                    for d in range(DOF):
+                        pay[c, i, d] = X[i, COL_XC + d]
                 elif c == 1:
-                    for d in range(3):
-                        pay[c, i, d] = X[i, d] - sigma[i, d]
+                    for d in range(DOF):
+                        pay[c, i, d] = X[i, COL_ETA + d] - sigma[i, d]
                 else:
-                    cs = np.cos(X[i, 2])
-                    sn = np.sin(X[i, 2])
-                    q0, q1, q2 = fossen3.to_earth(cs, sn, X[i, 3], X[i, 4], X[i, 5])
-                    pay[c, i, 0] = q0 - X[i, 6]
-                    pay[c, i, 1] = q1 - X[i, 7]
-                    pay[c, i, 2] = q2 - X[i, 8]
-            for d in range(3):
+                    cs = np.cos(X[i, COL_PSI])
+                    sn = np.sin(X[i, COL_PSI])
+                    q0, q1, q2 = fossen3.to_earth(cs, sn, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+                    pay[c, i, 0] = q0 - X[i, COL_XC]
+                    pay[c, i, 1] = q1 - X[i, COL_XC + 1]
+                    pay[c, i, 2] = q2 - X[i, COL_XC + 2]
+            for d in range(DOF):
                 pay[c, n, d] = lv[d] if c == 0 else (lp[d] if c == 1 else 0.0)
         # ---- commit at the first evaluation of a step time
         if at_step and tau > cS[c, 1]:
             start = cS[c, 3] == 0.0
             for s in range(n + 1):
-                for d in range(3):
+                for d in range(DOF):
                     if not start and tau > cS[c, 2]:
                         rates[s, d] = (pay[c, s, d] - last[c, s, d]) / (tau - cS[c, 2])
                     else:
@@ -470,7 +476,7 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, ipar: Any, fpa
             cS[c, 2] = tau
             cS[c, 3] = 1.0
             for s in range(n + 1):
-                for d in range(3):
+                for d in range(DOF):
                     last[c, s, d] = pay[c, s, d]
         _n_disagreement(net, c, tau)
 

@@ -66,6 +66,7 @@ from shoal.sensing.sensors import (
     U_OUTLIER,
     draw_sensor_noise,
 )  # fmt: skip
+from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC, DOF
 from shoal.sim.onboard import OnboardParams
 from shoal.sim.onboard import estimator_metadata as shared_estimator_metadata
 from shoal.vehicles.model import FleetModel
@@ -188,7 +189,7 @@ def onboard_tables(
     meas = np.zeros((4, n))  # this step's DVL u, v, gyro r, DVL valid (1.0) for the FDI
     return (oI, oF, cur_agent, np.ascontiguousarray(series, dtype=np.float64), np.ascontiguousarray(normal),
             np.ascontiguousarray(uniform), x, P, bias, lock, view, stage, scratch, fd, count, jac, meas,
-            np.zeros((n, 3)))  # fmt: skip
+            np.zeros((n, DOF)))  # fmt: skip
 
 
 def _rho_bound(fleet: FleetModel, unc: UncertaintyModel, eta: FloatArray, nu: FloatArray) -> FloatArray:
@@ -225,12 +226,12 @@ def _estimator_tables(
                  _OF_MIN_EXC: f.min_excitation, _OF_MAX_SEV: est.max_severity, _OF_DISC: f.dt**2 / 12.0,
                  _OF_RHO_SCALE: float(getattr(unc, "scale", 0.0)), _OF_FDI_T: t0, _OF_FDI_T0: t0}.items():  # fmt: skip
         oF[k] = v
-    eta0, nu0 = X0[:, 0:3], X0[:, 3:6]
+    eta0, nu0 = X0[:, COL_ETA:COL_NU], X0[:, COL_NU:COL_XC]
     p = fleet.params
-    k0 = fossen3.coriolis_times(p, *(nu0[:, j] for j in range(3)), *(nu0[:, j] for j in range(3)))
-    e0 = fossen3.damping_times(p, *(nu0[:, j] for j in range(3)), *(nu0[:, j] for j in range(3)))
+    k0 = fossen3.coriolis_times(p, *(nu0[:, j] for j in range(DOF)), *(nu0[:, j] for j in range(DOF)))
+    e0 = fossen3.damping_times(p, *(nu0[:, j] for j in range(DOF)), *(nu0[:, j] for j in range(DOF)))
     fd[_FD_NU] = nu0
-    fd[_FD_C] = np.stack([k0[j] + e0[j] for j in range(3)], axis=-1)
+    fd[_FD_C] = np.stack([k0[j] + e0[j] for j in range(DOF)], axis=-1)
     fd[_FD_B1] = fd[_FD_B] = _rho_bound(fleet, unc, eta0, nu0)
     fd[_FD_K] = 1.0
     fd[_FD_P] = 1.0
@@ -295,8 +296,11 @@ def _o_view(X: Any, onb: Any) -> Any:
     return view
 
 
-def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, onb: Any) -> None:
-    """The known current's feed-forward added to ``tau`` (OnboardRun.command); stage ``st >= 0``: keep it for the filter."""
+def _o_command(t: Any, Xc: Any, tau: Any, st: Any, mp: Any, onb: Any) -> None:
+    """The known current's feed-forward added to ``tau`` (OnboardRun.command); stage ``st >= 0``: keep it for the filter.
+
+    ``mp``: the plant's :class:`shoal.sim.engines.scalar.Model`.
+    """
     oI = onb[0]  # _T_OI
     n = Xc.shape[0]
     if oI[_OI_CURRENT] != 0 and oI[_OI_KNOWN] != 0:
@@ -305,23 +309,21 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, Mp: Any, Mpi: Any, Dp: Any, q
         series = onb[3]  # _T_SERIES
         for i in range(n):
             vx, vy = _o_current(t, i, oI, oF, cur, series)
-            c = np.cos(Xc[i, 2])
-            s = np.sin(Xc[i, 2])
+            c = np.cos(Xc[i, COL_PSI])
+            s = np.sin(Xc[i, COL_PSI])
             cu, cv = current_model.body_current(c, s, vx, vy)
-            p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
+            p = fossen3.from_tables(mp.M, mp.Minv, mp.D, mp.q, i)
             tau[i, 0], tau[i, 1], tau[i, 2] = current_model.known_current_command(
-                p, cu, cv, Xc[i, 3], Xc[i, 4], Xc[i, 5], tau[i, 0], tau[i, 1], tau[i, 2]
+                p, cu, cv, Xc[i, COL_NU], Xc[i, COL_NU + 1], Xc[i, COL_NU + 2], tau[i, 0], tau[i, 1], tau[i, 2]
             )
     if st >= 0 and (oI[_OI_SENSING] != 0 or oI[_OI_EST] != 0):
         stage = onb[11]  # _T_STAGE
         for i in range(n):
-            for d in range(3):
+            for d in range(DOF):
                 stage[st, i, d] = tau[i, d]
 
 
-def _o_plant(
-    X: Any, t: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, onb: Any
-) -> None:
+def _o_plant(X: Any, t: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, mp: Any, onb: Any) -> None:
     """Plant derivative in the current (FleetPlant.derivatives_in_current); without one the kernel calls ``scalar._k_plant``."""
     n = X.shape[0]
     nx = X.shape[1]
@@ -332,20 +334,20 @@ def _o_plant(
     cur = onb[2]  # _T_CUR
     series = onb[3]  # _T_SERIES
     for i in range(n):
-        psi = X[i, 2]
+        psi = X[i, COL_PSI]
         c = np.cos(psi)
         s = np.sin(psi)
-        n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
-        p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
-        out[i, 0], out[i, 1], out[i, 2] = fossen3.to_earth(c, s, n0, n1, n2)
+        n0, n1, n2 = X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2]
+        p = fossen3.from_tables(mp.M, mp.Minv, mp.D, mp.q, i)
+        out[i, COL_ETA], out[i, COL_ETA + 1], out[i, COL_ETA + 2] = fossen3.to_earth(c, s, n0, n1, n2)
         f0, f1, f2 = uncertainty.thesis_value(uscale, psi, np.sin(psi), np.cos(psi * psi))
         vx, vy = _o_current(t, i, oI, oF, cur, series)
         cu, cv = current_model.body_current(c, s, vx, vy)
-        out[i, 3], out[i, 4], out[i, 5] = current_model.acceleration_in_current(
+        out[i, COL_NU], out[i, COL_NU + 1], out[i, COL_NU + 2] = current_model.acceleration_in_current(
             p, earth, c, s, n0, n1, n2, cu, cv, tau[i, 0], tau[i, 1], tau[i, 2], f0, f1, f2
         )
-        for d in range(6, nx):
-            out[i, d] = xcd[i, d - 6]
+        for d in range(COL_XC, nx):
+            out[i, d] = xcd[i, d - COL_XC]
 
 
 def _o_take(x: Any, P: Any, xo: Any, Po: Any) -> None:
@@ -356,10 +358,11 @@ def _o_take(x: Any, P: Any, xo: Any, Po: Any) -> None:
             P[a, b] = Po[a, b]
 
 
-def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, onb: Any) -> None:
+def _o_after_step(k1: Any, X: Any, b_tab: Any, mp: Any, fdi: Any, onb: Any) -> None:
     """Sense the true state at step ``k1``, update each agent's filter and, when due, the FDI (OnboardRun.after_step).
 
-    ``det_at``, ``vsig``: the kernel's FDI report arrays, which the computed FDI's decisions overwrite.
+    ``mp``: the plant's :class:`~shoal.sim.engines.scalar.Model`; ``fdi``: the kernel's FDI reports
+    (:class:`~shoal.sim.engines.scalar.Reports`), which the computed FDI's decisions overwrite.
     """
     oI = onb[0]  # _T_OI
     if oI[_OI_SENSING] == 0 and oI[_OI_EST] == 0:
@@ -367,18 +370,18 @@ def _o_after_step(k1: Any, X: Any, b_tab: Any, Mp: Any, Mpi: Any, Dp: Any, qp: A
     tau_step = onb[17]  # _T_TAU
     stage = onb[11]  # _T_STAGE
     for i in range(X.shape[0]):  # the command over the step: the stage commands with the tableau's weights
-        for d in range(3):
+        for d in range(DOF):
             acc = 0.0
             for st in range(b_tab.shape[0]):
                 acc = acc + b_tab[st] * stage[st, i, d]
             tau_step[i, d] = acc
     if oI[_OI_SENSING] != 0:
-        _o_sense_and_filter(k1, X, Mp, Mpi, Dp, qp, onb)
+        _o_sense_and_filter(k1, X, mp, onb)
     if oI[_OI_EST] != 0:
-        _o_fdi(X, Mp, Mpi, Dp, qp, det_at, vsig, onb)
+        _o_fdi(X, mp, fdi, onb)
 
 
-def _o_sense_and_filter(k1: Any, X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, onb: Any) -> None:
+def _o_sense_and_filter(k1: Any, X: Any, mp: Any, onb: Any) -> None:
     """The sensors at step ``k1`` on the true state and each agent's EKF step (sense, then ekf_step)."""
     oI = onb[0]  # _T_OI
     oF = onb[1]  # _T_OF
@@ -405,14 +408,14 @@ def _o_sense_and_filter(k1: Any, X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, on
         # ---- the sensors (shoal.sensing.sensors.sense)
         outlier = due and un[U_OUTLIER] < oF[_OF_OUT_P]
         px, py = sensor_model.position_fix(
-            X[i, 0], X[i, 1], oF[_OF_POS_SIGMA], oF[_OF_OUT_SIGMA],
+            X[i, COL_ETA], X[i, COL_ETA + 1], oF[_OF_POS_SIGMA], oF[_OF_OUT_SIGMA],
             nr[N_POS_X], nr[N_POS_Y], nr[N_OUT_X], nr[N_OUT_Y], 1.0 if outlier else 0.0,
         )  # fmt: skip
         pos_valid = due and un[U_DROPOUT] >= oF[_OF_DROP_P]
-        head = sensor_model.heading(X[i, 2], bias[i], oF[_OF_HEAD_SIGMA], nr[N_HEADING])
-        rate = sensor_model.with_noise(X[i, 5], oF[_OF_RATE_SIGMA], nr[N_RATE])
-        vu = sensor_model.with_noise(X[i, 3], oF[_OF_DVL_SIGMA], nr[N_DVL_U])
-        vv = sensor_model.with_noise(X[i, 4], oF[_OF_DVL_SIGMA], nr[N_DVL_V])
+        head = sensor_model.heading(X[i, COL_PSI], bias[i], oF[_OF_HEAD_SIGMA], nr[N_HEADING])
+        rate = sensor_model.with_noise(X[i, COL_NU + 2], oF[_OF_RATE_SIGMA], nr[N_RATE])
+        vu = sensor_model.with_noise(X[i, COL_NU], oF[_OF_DVL_SIGMA], nr[N_DVL_U])
+        vv = sensor_model.with_noise(X[i, COL_NU + 1], oF[_OF_DVL_SIGMA], nr[N_DVL_V])
         vel_valid = lock[i] != 0
         meas[0, i], meas[1, i], meas[2, i], meas[3, i] = vu, vv, rate, 1.0 if vel_valid else 0.0
         if vel_valid:
@@ -427,7 +430,7 @@ def _o_sense_and_filter(k1: Any, X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, on
         a1 = 0.0
         a2 = 0.0
         if model_input:
-            p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
+            p = fossen3.from_tables(mp.M, mp.Minv, mp.D, mp.q, i)
             a0, a1, a2 = fossen3.body_acceleration(p, x[I_U], x[I_V], x[I_R], tau_step[i, 0], tau_step[i, 1], tau_step[i, 2])
         c = np.cos(x[I_PSI])
         s = np.sin(x[I_PSI])
@@ -450,8 +453,13 @@ def _o_sense_and_filter(k1: Any, X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, on
             _o_take(x, P, xo, Po)
 
 
-def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, onb: Any) -> None:
-    """The computed FDI every ``m`` steps: bounds, fdi_step, summarize, and the controller's knowledge (LiveFDI)."""
+def _o_fdi(X: Any, mp: Any, fdi: Any, onb: Any) -> None:
+    """The computed FDI every ``m`` steps: bounds, fdi_step, summarize, and the controller's knowledge (LiveFDI).
+
+    The bounds are the 3-DOF model's (its M and M^-1 written out, the Jacobian bound's 3 x 3 blocks).
+    """
+    Mp, Mpi = mp.M, mp.Minv
+    det_at, vsig = fdi.det_at, fdi.vsig
     oI = onb[0]  # _T_OI
     oF = onb[1]  # _T_OF
     fd = onb[13]  # _T_FD
@@ -462,7 +470,7 @@ def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, 
     xh = onb[6]  # _T_X
     n = X.shape[0]
     for i in range(n):
-        for d in range(3):
+        for d in range(DOF):
             fd[_FD_TSUM, i, d] = fd[_FD_TSUM, i, d] + tau_step[i, d]
     oI[_OI_STEPS] += 1
     every = oI[_OI_EVERY]
@@ -476,7 +484,7 @@ def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, 
     t1 = oF[_OF_FDI_T] + dt
     warm = t1 - oF[_OF_FDI_T0] >= oF[_OF_WARMUP] - 1e-9
     for i in range(n):
-        p = fossen3.from_tables(Mp, Mpi, Dp, qp, i)
+        p = fossen3.from_tables(mp.M, mp.Minv, mp.D, mp.q, i)
         t0 = fd[_FD_TSUM, i, 0] / every
         t1c = fd[_FD_TSUM, i, 1] / every
         t2 = fd[_FD_TSUM, i, 2] / every
@@ -491,8 +499,8 @@ def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, 
             psi = xh[i, 2]
         else:
             valid = True
-            n0, n1, n2 = X[i, 3], X[i, 4], X[i, 5]
-            psi = X[i, 2]
+            n0, n1, n2 = X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2]
+            psi = X[i, COL_PSI]
         # the threshold's deterministic bound: uncertainty (body force) + current + discretisation
         rho0, rho1, rho2 = uncertainty.thesis_bound(oF[_OF_RHO_SCALE], psi)
         if oI[_OI_EARTH] != 0:  # earth-frame acceleration: sum_j |M_ij| rho'_j with rho' = (hypot, hypot, rho_psi)
@@ -527,7 +535,7 @@ def _o_fdi(X: Any, Mp: Any, Mpi: Any, Dp: Any, qp: Any, det_at: Any, vsig: Any, 
         tau = (t0, t1c, t2)
         active = False
         fmax = 0.0
-        for d in range(3):
+        for d in range(DOF):
             a = fd[_FD_A, i, d]
             bg = fd[_FD_BG, i, d]
             drive = ((mom[d] - dt * tau[d]) + (0.5 * dt) * (fd[_FD_C, i, d] + cc[d])) / dt
