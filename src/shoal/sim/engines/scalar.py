@@ -1030,6 +1030,7 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
     ns = b_tab.shape[0]
     n_steps = P.shape[0]
     has_act = ipar[_I_ACT] != ACT_NONE
+    has_ftc = ipar[_I_FTC] != FTC_NONE  # no call of _k_ftc (and of its arguments' reference counts) without it
     X = X0.copy()
     Xi = np.empty_like(X)
     K = np.empty((ns, n, nx))
@@ -1050,7 +1051,8 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
                 if onb is not None:
                     Xc = scalar_onboard._o_view(X, onb)
                 _k_control(Xc, P[k, 0], V[k, 0], A[k, 0], law, mc, out, scr, ex)
-                _k_ftc(Xc, times[k], law, fdi, out, scr.s2)
+                if has_ftc:
+                    _k_ftc(Xc, times[k], law, fdi, out, scr.s2)
                 _k_capture(times[k], tau, act)
             for st in range(ns):
                 for i in range(n):
@@ -1068,7 +1070,8 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
                 if onb is not None:
                     Xc = scalar_onboard._o_view(Xi, onb)
                 _k_control(Xc, P[k, st], V[k, st], A[k, st], law, mc, out, scr, ex)
-                _k_ftc(Xc, ts, law, fdi, out, scr.s2)
+                if has_ftc:
+                    _k_ftc(Xc, ts, law, fdi, out, scr.s2)
                 if onb is not None:  # the on-board part: the known current's feed-forward
                     scalar_onboard._o_command(ts, Xc, tau, st, mp, onb)
                 thrust = tau
@@ -1107,7 +1110,8 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
             Xc = scalar_onboard._o_view(X, onb)
         o = Outputs(rec.tau[row], xcd, rec.z1d[row], rec.z1d_dot[row], rec.u[row])
         _k_control(Xc, LP[k + 1], LV[k + 1], LA[k + 1], law, mc, o, scr, ex)
-        _k_ftc(Xc, t_sw, law, fdi, o, scr.s2)
+        if has_ftc:
+            _k_ftc(Xc, t_sw, law, fdi, o, scr.s2)
         if onb is not None:
             scalar_onboard._o_command(t_sw, Xc, o.tau, -1, mp, onb)
         _k_actuate(X, t_sw, ipar, act, o.tau, rec.tau_applied[row])
