@@ -845,15 +845,23 @@ def _k_sumsq(A: Any, start: Any, m: Any) -> Any:
     return result
 
 
-def _k_ftc(X: Any, t: Any, law: Any, fdi: Any, out: Any, s2: Any) -> None:
-    """Add the fault-tolerant compensation tau_C at time t to the body thrust ``out.tau`` (FaultTolerantDSC).
+def _k_reported(t: Any, det_at: Any) -> Any:
+    """True if the FDI has reported a fault of some agent by time t (the compensation is on)."""
+    for i in range(det_at.shape[0]):
+        if t >= det_at[i]:
+            return True
+    return False
 
-    ``out.z1d``, ``out.z1d_dot`` are the desired trajectory and its rate the DSC law
-    used; S2 is recomputed from them into the scratch ``s2``.  ``fdi``: :class:`Reports`.
+
+def _k_ftc(X: Any, t: Any, ipar: Any, fpar: Any, lam1: Any, fdi: Any, z1d: Any, z1dd: Any, tau: Any, s2: Any) -> None:
+    """Add the fault-tolerant compensation tau_C at time t to the body thrust ``tau`` (FaultTolerantDSC).
+
+    ``z1d``, ``z1dd`` are the desired trajectory and its rate the DSC law used (of the
+    :class:`Outputs`); S2 is recomputed from them into the scratch ``s2``.  ``ipar``, ``fpar``,
+    ``lam1``: those of the :class:`Laws`; ``fdi``: :class:`Reports`.  Only the arrays it reads:
+    every array of an argument costs its reference count at each call.
     """
-    ipar, fpar, lam1 = law.ipar, law.fpar, law.lam1
     det_at, vsig = fdi
-    tau, z1d, z1dd = out.tau, out.z1d, out.z1d_dot
     mode = ipar[_I_FTC]
     if mode == FTC_NONE:
         return
@@ -1030,7 +1038,8 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
     ns = b_tab.shape[0]
     n_steps = P.shape[0]
     has_act = ipar[_I_ACT] != ACT_NONE
-    has_ftc = ipar[_I_FTC] != FTC_NONE  # no call of _k_ftc (and of its arguments' reference counts) without it
+    # _k_ftc is called only with the compensation on (a call costs the reference counts of its arguments)
+    has_ftc = ipar[_I_FTC] != FTC_NONE
     X = X0.copy()
     Xi = np.empty_like(X)
     K = np.empty((ns, n, nx))
@@ -1051,8 +1060,8 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
                 if onb is not None:
                     Xc = scalar_onboard._o_view(X, onb)
                 _k_control(Xc, P[k, 0], V[k, 0], A[k, 0], law, mc, out, scr, ex)
-                if has_ftc:
-                    _k_ftc(Xc, times[k], law, fdi, out, scr.s2)
+                if has_ftc and _k_reported(times[k], fdi.det_at):
+                    _k_ftc(Xc, times[k], ipar, fpar, law.lam1, fdi, out.z1d, out.z1d_dot, tau, scr.s2)
                 _k_capture(times[k], tau, act)
             for st in range(ns):
                 for i in range(n):
@@ -1070,8 +1079,8 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
                 if onb is not None:
                     Xc = scalar_onboard._o_view(Xi, onb)
                 _k_control(Xc, P[k, st], V[k, st], A[k, st], law, mc, out, scr, ex)
-                if has_ftc:
-                    _k_ftc(Xc, ts, law, fdi, out, scr.s2)
+                if has_ftc and _k_reported(ts, fdi.det_at):
+                    _k_ftc(Xc, ts, ipar, fpar, law.lam1, fdi, out.z1d, out.z1d_dot, tau, scr.s2)
                 if onb is not None:  # the on-board part: the known current's feed-forward
                     scalar_onboard._o_command(ts, Xc, tau, st, mp, onb)
                 thrust = tau
@@ -1110,8 +1119,8 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
             Xc = scalar_onboard._o_view(X, onb)
         o = Outputs(rec.tau[row], xcd, rec.z1d[row], rec.z1d_dot[row], rec.u[row])
         _k_control(Xc, LP[k + 1], LV[k + 1], LA[k + 1], law, mc, o, scr, ex)
-        if has_ftc:
-            _k_ftc(Xc, t_sw, law, fdi, o, scr.s2)
+        if has_ftc and _k_reported(t_sw, fdi.det_at):
+            _k_ftc(Xc, t_sw, ipar, fpar, law.lam1, fdi, o.z1d, o.z1d_dot, o.tau, scr.s2)
         if onb is not None:
             scalar_onboard._o_command(t_sw, Xc, o.tau, -1, mp, onb)
         _k_actuate(X, t_sw, ipar, act, o.tau, rec.tau_applied[row])
@@ -1201,6 +1210,7 @@ _JITTED = (
     "_k_control",
     "_k_sumsq_block",
     "_k_sumsq",
+    "_k_reported",
     "_k_ftc",
     "_k_actuate",
     "_k_capture",
@@ -1211,7 +1221,7 @@ _JITTED = (
 
 #: inlined at numba-IR level into their callers: no call boundary, so no reference-count
 #: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
-_INLINED: frozenset[str] = frozenset({"_k_plant", "_k_actuate", "_k_capture", "_k_take", "_k_received"})
+_INLINED: frozenset[str] = frozenset({"_k_plant", "_k_actuate", "_k_capture", "_k_take", "_k_received", "_k_reported"})
 
 
 def _compile_kernel() -> Callable[..., Any]:
