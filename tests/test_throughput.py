@@ -333,7 +333,7 @@ def test_parameter_shape_check_matches_numpy_broadcasting(x: object, shape: tupl
 @pytest.mark.parametrize("n_problems", [3, 12])  # slots and lanes layouts
 def test_signals_records_only_what_is_asked(n_problems: int) -> None:
     """``signals=``: the named signals are those of a full recording to the bit, the others read-only NaN;
-    a full recording shares tau with a read-only tau_applied."""
+    a full recording gives writable arrays of its own (tau_applied a copy of tau, as the other engines)."""
     from shoal.errors import SimulationError
 
     problems = [make(k, t_final=20.0) for k in range(n_problems)]
@@ -349,6 +349,9 @@ def test_signals_records_only_what_is_asked(n_problems: int) -> None:
             x = getattr(b, name)
             assert x.shape == a.eta.shape and np.isnan(x).all() and not x.flags.writeable, name
         np.testing.assert_array_equal(a.tau_applied, a.tau)
-        assert not a.tau_applied.flags.writeable and a.tau.flags.writeable
+        assert all(getattr(a, k).flags.writeable for k in ("eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u"))
+        assert not np.shares_memory(a.tau_applied, a.tau)
+    single = simulate(problems[0], integrator=rk4(0.01), record_every=10, engine="simd")  # the path of shoal.api
+    assert single.tau_applied.flags.writeable and not np.shares_memory(single.tau_applied, single.tau)
     with pytest.raises(SimulationError, match="unknown signal 'speed'"):
         simulate_batch(problems[:1], rk4(0.01), 3, signals=["speed"])

@@ -176,8 +176,10 @@ def simulate_batch(
         names of the :class:`~shoal.sim.result.Result` arrays to record
         (``"eta"``, ``"nu"``, ``"tau"``, ``"tau_applied"``, ``"z1d"``,
         ``"z1d_dot"``, ``"u"``).  The SIMD kernel then records only these and
-        gives the others as read-only NaN placeholders of the same shape; the
-        other engines record everything.  Default (None): every signal.
+        gives the others as read-only NaN placeholders of the same shape (and
+        ``tau_applied`` as a read-only view of ``tau``); the other engines
+        record everything.  Default (None): every signal, in writable arrays
+        of each result's own.
 
     Returns
     -------
@@ -266,7 +268,8 @@ def _run_throughput(
         return
     st: dict[str, float] = {}
     out = simd_driver.simulate_many([problems[k] for k in idx], integ, record_every, divergence_threshold, n_threads,
-                                   stats=st, check=False, signals=[simd_driver.SIGNALS[f] for f in rsig])  # fmt: skip
+                                   stats=st, check=False,
+                                   signals=None if signals is None else [simd_driver.SIGNALS[f] for f in rsig])  # fmt: skip
     if out is None:
         return
     for k, r in zip(idx, out, strict=True):

@@ -326,7 +326,9 @@ def simulate_many(
     (:func:`supported_indices`).  ``signals`` (names of :data:`SIGNALS`, or
     ``"tau_applied"`` for ``tau``): record only these, for callers that need no
     more (the sweep's metrics); the other signals of the results are read-only
-    NaN placeholders of the same shape (:func:`record_fields`).  Default: all.
+    NaN placeholders of the same shape (:func:`record_fields`) and ``tau_applied``
+    a read-only view of ``tau``.  Default (None): every signal, every array
+    writable and its own (``tau_applied`` a copy of ``tau``).
     """
     from shoal.errors import SimulationError
 
@@ -357,7 +359,7 @@ def simulate_many(
     try:
         for key, idx in groups.items():
             ok = _run_group(kernel, problems, key, idx, integ, record_every, divergence_threshold, chunk, results, timings,
-                            rsig=rsig)  # fmt: skip
+                            rsig=rsig, lean=signals is not None)  # fmt: skip
             if not ok:
                 return None
     finally:
@@ -396,7 +398,8 @@ def _not_recorded(m: int, n: int) -> FloatArray:
 
 
 def _read_only(x: FloatArray) -> FloatArray:
-    """A read-only view of ``x`` (``tau_applied`` shares ``tau``'s memory: this engine has no actuator stage)."""
+    """A read-only view of ``x``: the ``tau_applied`` of a ``signals=`` recording shares ``tau``'s memory
+    (this engine has no actuator stage); a full recording gives a writable copy, like the other engines."""
     v = x.view()
     v.flags.writeable = False
     return v
@@ -624,6 +627,7 @@ def _run_group(
     timings: dict[str, float],
     layout: str | None = None,
     rsig: IntArray | None = None,
+    lean: bool = False,
 ) -> bool:
     t_prep = time.perf_counter()
     rsig = record_fields(None) if rsig is None else rsig
@@ -706,7 +710,7 @@ def _run_group(
             eta=eta,
             nu=nu,
             tau=tau,
-            tau_applied=_read_only(tau),
+            tau_applied=_read_only(tau) if lean else tau.copy(),
             z1d=z1d,
             z1d_dot=z1d_dot,
             u=u,
