@@ -94,3 +94,21 @@ def test_closing_an_unused_helper_writes_nothing(tmp_path: Path) -> None:
     helper.close()  # twice is harmless
     assert list(tmp_path.iterdir()) == []
     assert PARTS == ("timeseries", "figures", "report")
+
+
+def test_the_helper_exits_when_its_caller_is_gone(tmp_path: Path) -> None:
+    """A caller that dies without close() (killed) closes its end of the pipe: the helper must see EOF
+    and exit, not wait for ever on its own inherited copy of that end."""
+    helper = OutputHelper(tmp_path, enabled=True, parts=["timeseries"])
+    if not helper.forked:
+        pytest.skip("no fork or a single core: no helper process")
+    proc, conn = helper._proc, helper._conn
+    conn.close()  # what the kernel does for a killed caller: no message, the fd closed
+    proc.join(timeout=30)
+    alive = proc.is_alive()
+    if alive:
+        proc.terminate()
+        proc.join()
+    helper._proc = helper._conn = None
+    assert not alive
+    assert list(tmp_path.iterdir()) == []

@@ -119,13 +119,19 @@ def _warm_imports(parts: Sequence[str]) -> None:
         fig.savefig(io.BytesIO(), format="png", dpi=20)
 
 
-def _helper(conn: Any, out_dir: Path, parts: Sequence[str]) -> None:
+def _helper(conn: Any, out_dir: Path, parts: Sequence[str], caller_end: Any = None) -> None:
     """The helper process: warm the imports, wait for the runs, write the parts, say which are done.
+
+    ``caller_end`` is the caller's end of the pipe, inherited through ``fork``: closed first, so that
+    the helper sees the end of the pipe (and exits) when the caller dies without :meth:`OutputHelper.close`
+    (killed, ``SIGTERM``) instead of waiting for ever on a pipe it holds open itself.
 
     After the imports the collector's generations are frozen: the objects of the imported modules
     are never scanned again (about a tenth of the figures' CPU time was cyclic collection passes
     over them), and the figure workers forked later inherit that.
     """
+    if caller_end is not None:
+        caller_end.close()
     try:
         _warm_imports(parts)
         gc.freeze()
@@ -162,7 +168,7 @@ class OutputHelper:
             ctx = multiprocessing.get_context("fork")
             mine, theirs = ctx.Pipe(duplex=True)
             # not a daemon: daemons may not fork, and the helper forks the figure workers (close() stops it)
-            self._proc = ctx.Process(target=_helper, args=(theirs, out_dir, tuple(parts)), daemon=False)
+            self._proc = ctx.Process(target=_helper, args=(theirs, out_dir, tuple(parts), mine), daemon=False)
             self._proc.start()
             theirs.close()
             self._conn = mine
