@@ -236,8 +236,14 @@ def test_perturbation_and_replay_are_deterministic(tmp_path: Path) -> None:
     st = SweepStore.open(tmp_path / "s")
     stored = st.results()
     stored = stored[stored["run_id"] == 1]
-    replayed = metrics_rows(replay_run(tmp_path / "s", 1))
+    outcomes = replay_run(tmp_path / "s", 1)
+    replayed = metrics_rows(outcomes)
     assert sorted(r["value"] for r in replayed) == sorted(stored["value"].tolist())  # bit for bit
+    for o in outcomes:  # a replay is for looking at the run: every signal recorded, in writable arrays of its own
+        for name in ("eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u"):
+            x = getattr(o.result, name)
+            assert np.isfinite(x).all() and x.flags.writeable, name
+        assert not np.shares_memory(o.result.tau, o.result.tau_applied)
     assert stored["seed"].iloc[0] == plan.tasks[1].seed
 
 
