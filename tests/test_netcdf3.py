@@ -166,6 +166,9 @@ def test_writer_refuses_what_netcdf3_cannot_hold() -> None:
         netcdf3.to_bytes({"n": 3}, netcdf3.encode({"x": netcdf3.Variable(("n",), np.zeros(2))}), {})
     with pytest.raises(ValueError, match="not a netCDF-3"):
         netcdf3.read(Path(__file__))
+    empty = netcdf3.encode({"t": netcdf3.Variable(("t",), np.zeros(0))})  # would read as a record dimension
+    with pytest.raises(ValueError, match="'t' has size 0"):
+        netcdf3.to_bytes({"t": 0}, empty, {})
 
 
 def test_pivot_first_is_pandas_pivot_table() -> None:

@@ -119,8 +119,18 @@ def _type_of(data: np.ndarray) -> int:
 
 
 def to_bytes(dims: Mapping[str, int], variables: Mapping[str, Variable], attrs: Mapping[str, Any]) -> bytes:
-    """A whole file of *encoded* variables (:func:`encode`) along the dimensions ``dims`` (all fixed-size)."""
+    """A whole file of *encoded* variables (:func:`encode`) along the dimensions ``dims`` (all fixed-size).
+
+    Raises
+    ------
+    ValueError
+        A variable's shape is not that of its dimensions, or a dimension has size 0 (the header's
+        mark of the record dimension, which this writer does not write).
+    """
     names = list(dims)
+    empty = [d for d, n in dims.items() if n == 0]
+    if empty:  # size 0 in the header is the record (unlimited) dimension: readers would misread the file
+        raise ValueError(f"dimension {empty[0]!r} has size 0: a netCDF-3 fixed-size dimension cannot be empty")
     for name, var in variables.items():
         shape = tuple(dims[d] for d in var.dims)
         if var.data.shape != shape:
