@@ -112,3 +112,26 @@ def test_the_helper_exits_when_its_caller_is_gone(tmp_path: Path) -> None:
     helper._proc = helper._conn = None
     assert not alive
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_interrupted_time_series_write_is_done_again(tmp_path: Path, finished: tuple, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C while the helper writes timeseries.nc (beside the figure workers): the figures stop, but the
+    time series of the finished runs is still written before the interruption goes on."""
+    import shoal.io.outputs
+
+    _, outcomes, spec, contexts = finished
+    real = shoal.io.outputs.write_timeseries
+    calls: list[int] = []
+
+    def interrupted_once(path: Path, outs: list) -> None:
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        real(path, outs)
+
+    monkeypatch.setattr(shoal.io.outputs, "write_timeseries", interrupted_once)
+    with pytest.raises(KeyboardInterrupt):
+        background.write_parts(tmp_path, ["timeseries", "figures"], outcomes, spec, contexts)
+    assert len(calls) == 2
+    with xr.open_dataset(tmp_path / "timeseries.nc", engine="scipy") as ds:
+        assert ds.sizes["run"] == len(outcomes)

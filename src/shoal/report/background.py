@@ -59,8 +59,8 @@ def write_parts(
     def timeseries() -> None:
         from shoal.io.outputs import write_timeseries
 
-        ran.append("timeseries")
         write_timeseries(out_dir / "timeseries.nc", outcomes)
+        ran.append("timeseries")  # only once written: one interrupted while writing is written again below
         if done is not None:
             done("timeseries")
 
