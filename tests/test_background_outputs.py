@@ -135,3 +135,47 @@ def test_an_interrupted_time_series_write_is_done_again(tmp_path: Path, finished
     assert len(calls) == 2
     with xr.open_dataset(tmp_path / "timeseries.nc", engine="scipy") as ds:
         assert ds.sizes["run"] == len(outcomes)
+
+
+def _sleeping_figure_workers(
+    out_dir: Path, parts: list, outcomes: list, spec: object, contexts: list, done: object = None
+) -> None:
+    """Stands in for the helper's write_parts: two figure workers that never finish."""
+    import time
+
+    from shoal.plots.parallel import run_jobs
+
+    def job() -> None:
+        (out_dir / f"worker-{os.getpid()}").write_text("")
+        time.sleep(120)
+
+    run_jobs([job, job], workers=2)
+
+
+def test_stopping_a_busy_helper_stops_its_figure_workers(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """close() on a helper still drawing terminates it; its figure workers must not draw on, orphaned."""
+    import pickle
+    import time
+
+    monkeypatch.setattr(background, "write_parts", _sleeping_figure_workers)
+    helper = OutputHelper(tmp_path, enabled=True, parts=["timeseries"])
+    if not helper.forked:
+        pytest.skip("no fork or a single core: no helper process")
+    helper._sent = True
+    helper._conn.send_bytes(pickle.dumps((["figures"], [], None, []), protocol=5))
+    deadline = time.monotonic() + 30
+    while len(list(tmp_path.glob("worker-*"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    pids = [int(p.name.split("-")[1]) for p in tmp_path.glob("worker-*")]
+    assert len(pids) == 2
+    helper.close()
+    time.sleep(0.5)
+    alive = []
+    for pid in pids:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        alive.append(pid)
+        os.kill(pid, 15)  # the workers this test started
+    assert not alive

@@ -21,6 +21,7 @@ import gc
 import multiprocessing
 import os
 import pickle
+import signal
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
@@ -119,17 +120,29 @@ def _warm_imports(parts: Sequence[str]) -> None:
         fig.savefig(io.BytesIO(), format="png", dpi=20)
 
 
+class _Stopped(BaseException):
+    """Raised in the helper (and the figure workers it forks) by ``SIGTERM``: :meth:`OutputHelper.close`."""
+
+
+def _stop(signum: int, frame: object) -> None:
+    raise _Stopped
+
+
 def _helper(conn: Any, out_dir: Path, parts: Sequence[str], caller_end: Any = None) -> None:
     """The helper process: warm the imports, wait for the runs, write the parts, say which are done.
 
     ``caller_end`` is the caller's end of the pipe, inherited through ``fork``: closed first, so that
     the helper sees the end of the pipe (and exits) when the caller dies without :meth:`OutputHelper.close`
-    (killed, ``SIGTERM``) instead of waiting for ever on a pipe it holds open itself.
+    (killed, ``SIGTERM``) instead of waiting for ever on a pipe it holds open itself.  ``SIGTERM``
+    (:meth:`OutputHelper.close` stopping a busy helper) raises here, so that the figure workers are
+    stopped too (:func:`shoal.plots.parallel.run_jobs` terminates them on the way out; they inherit
+    the handler and remove their temporary files) instead of drawing on after the command ended.
 
     After the imports the collector's generations are frozen: the objects of the imported modules
     are never scanned again (about a tenth of the figures' CPU time was cyclic collection passes
     over them), and the figure workers forked later inherit that.
     """
+    signal.signal(signal.SIGTERM, _stop)
     if caller_end is not None:
         caller_end.close()
     try:
