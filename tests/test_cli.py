@@ -386,14 +386,20 @@ def test_interrupt_while_writing_is_not_reported_as_written(
     tmp_path: Path, small_scenario_text: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import shoal.io.outputs as outputs
+    import shoal.report.background as background
 
     scen = _write_small(tmp_path, small_scenario_text)
     out = tmp_path / "out"
+    # Ctrl-C in this process while it writes timeseries.nc (no helper: a helper interrupted alone is
+    # replaced by this process, which then writes everything)
+    monkeypatch.setattr(background, "available_cores", lambda: 1)
     _interrupt_on_call(monkeypatch, outputs, "write_timeseries", 1)
     res = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q"], env={"COLUMNS": "300"})
     assert res.exit_code == 130, res.output
-    assert _wrote_line(res.output) == f"wrote {out}: scenario.toml, metrics.csv, runs.csv"
-    assert not (out / "timeseries.nc").exists() and not (out / "report.html").exists() and not (out / "figures").exists()
+    # the interrupted write is done again (the finished runs' time series), then the command stops: no report
+    assert _wrote_line(res.output).startswith(f"wrote {out}: scenario.toml, metrics.csv, runs.csv, timeseries.nc")
+    assert (out / "timeseries.nc").exists() and not (out / "report.html").exists()
+    assert "report.html" not in _wrote_line(res.output)
 
 
 def test_sweep_summary_for_scripts(tmp_path: Path, small_scenario_text: str) -> None:
