@@ -231,6 +231,26 @@ def test_report_cli(run_dir: Path, tmp_path: Path) -> None:
     assert res.exit_code == 2 and "scenario.toml" in res.output
 
 
+@pytest.mark.parametrize("keep", [20, 3000])  # cut in the header; cut in the data
+def test_a_truncated_timeseries_is_a_one_line_error(run_dir: Path, tmp_path: Path, keep: int) -> None:
+    import typer
+
+    from shoal.cli.report_cmd import register
+    from shoal.errors import ScenarioError
+    from shoal.report.data import load_run_dir
+
+    broken = tmp_path / "broken"
+    shutil.copytree(run_dir, broken)
+    nc = broken / "timeseries.nc"
+    nc.write_bytes(nc.read_bytes()[:keep])
+    with pytest.raises(ScenarioError, match=r"timeseries\.nc: cannot read it .*rerun the scenario"):
+        load_run_dir(broken)
+    app = typer.Typer()
+    register(app)
+    res = CliRunner().invoke(app, ["report", str(broken), "--out", str(tmp_path / "r.html")])
+    assert res.exit_code == 2 and "timeseries.nc: cannot read it" in res.output and "Traceback" not in res.output
+
+
 def test_thesis_figure_naming() -> None:
     from shoal.report.thesis_figures import THESIS_FIGURES
 

@@ -205,8 +205,15 @@ def read(path: Path | str) -> Dataset:
     Raises
     ------
     ValueError
-        The file is not netCDF-3, or has a record dimension.
+        The file is not netCDF-3, is cut short, or has a record dimension.
     """
+    try:
+        return _read(path)
+    except (struct.error, IndexError, KeyError, UnicodeDecodeError) as exc:  # a header cut short or garbled
+        raise ValueError(f"{path}: not a whole netCDF-3 file ({exc})") from None
+
+
+def _read(path: Path | str) -> Dataset:
     buf = Path(path).read_bytes()
     if buf[:3] != b"CDF" or buf[3] not in (1, 2):
         raise ValueError(f"{path}: not a netCDF-3 file")

@@ -231,14 +231,23 @@ def _float_or_nan(s: str | None) -> float:
 
 
 def read_timeseries(path: Path) -> netcdf3.Dataset:
-    """``timeseries.nc`` as its variables (a netCDF-4 file, not written by shoal run, through xarray)."""
+    """``timeseries.nc`` as its variables (a netCDF-4 file, not written by shoal run, through xarray).
+
+    Raises :class:`ScenarioError` naming the file when neither can read it (cut short, not netCDF).
+    """
     try:
         return netcdf3.read(path)
-    except ValueError:
+    except ValueError as not_ours:
         import xarray as xr
 
-        with xr.open_dataset(path) as opened:
-            ds = opened.load()
+        try:
+            with xr.open_dataset(path) as opened:
+                ds = opened.load()
+        except Exception:  # truncated or not netCDF at all: a one-line message, not a traceback
+            reason = str(not_ours).removeprefix(f"{path}: ")
+            raise ScenarioError(
+                f"cannot read it ({reason}); rerun the scenario with `shoal run` to write it again", source=str(path)
+            ) from None
         variables = {
             str(k): netcdf3.Variable(tuple(map(str, v.dims)), np.asarray(v.values), dict(v.attrs))
             for k, v in ds.variables.items()
