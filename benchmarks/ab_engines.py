@@ -21,12 +21,10 @@ where SRC_A, SRC_B are ``src`` directories (e.g. of ``git archive`` exports of t
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
+
+from bench_common import child_result
 
 CHILD = r"""
 import json, sys, time
@@ -74,16 +72,9 @@ print("RESULT" + json.dumps(out))
 
 def run(src: str, mc: int, cold: bool = False) -> dict[str, float]:
     bench = str(Path(src).resolve().parent / "benchmarks")
-    env = {**os.environ, "PYTHONPATH": str(Path(src).resolve())}
-    code = CHILD.format(bench=bench, mc=mc)
     if cold:
-        code = COLD.format(bench=bench)
-        env["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="shoal-cold-")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
-    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT")]
-    if not line:
-        raise SystemExit(proc.stderr[-2000:])
-    return json.loads(line[0][6:])  # type: ignore[no-any-return]
+        return child_result(src, COLD.format(bench=bench), {"NUMBA_CACHE_DIR": tempfile.mkdtemp(prefix="shoal-cold-")})
+    return child_result(src, CHILD.format(bench=bench, mc=mc))
 
 
 def main() -> None:

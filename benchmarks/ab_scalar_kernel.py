@@ -19,13 +19,10 @@ where SRC_A, SRC_B are ``src`` directories (e.g. of ``git archive`` exports of t
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import statistics
-import subprocess
-import sys
 import tempfile
-from pathlib import Path
+
+from bench_common import child_result, cpu_model
 
 WARM = r"""
 import dataclasses, json, time
@@ -58,14 +55,6 @@ print("RESULT" + json.dumps({{"cold_cpu_s": time.process_time() - c, "cold_wall_
 """
 
 
-def run(src: str, code: str, env_extra: dict[str, str] | None = None) -> dict[str, float]:
-    env = {**os.environ, "PYTHONPATH": str(Path(src).resolve()), **(env_extra or {})}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
-    line = next(x for x in out.splitlines() if x.startswith("RESULT"))
-    result: dict[str, float] = json.loads(line[len("RESULT") :])
-    return result
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("src_a")
@@ -75,19 +64,17 @@ def main() -> None:
     ap.add_argument("--cold", action="store_true", help="also time the cold compile (empty numba cache)")
     ap.add_argument("--scenario", default="thesis/3.7.2", help="the bundled scenario of the warm runs")
     args = ap.parse_args()
-    sys.path.insert(0, str(Path(__file__).parent))
-    from bench_common import cpu_model
 
     print(f"CPU: {cpu_model()}")
     for src in (args.src_a, args.src_b):  # warm the caches of both trees
-        run(src, WARM.format(repeat=1, scenario=args.scenario))
+        child_result(src, WARM.format(repeat=1, scenario=args.scenario))
     rows: dict[str, dict[str, list[float]]] = {"A": {}, "B": {}}
     for _ in range(args.rounds):
         for tag, src in (("A", args.src_a), ("B", args.src_b)):
-            res = run(src, WARM.format(repeat=args.repeat, scenario=args.scenario))
+            res = child_result(src, WARM.format(repeat=args.repeat, scenario=args.scenario))
             if args.cold:
                 with tempfile.TemporaryDirectory(prefix="shoal-numba-") as tmp:
-                    res.update(run(src, COLD.format(), {"NUMBA_CACHE_DIR": tmp}))
+                    res.update(child_result(src, COLD.format(), {"NUMBA_CACHE_DIR": tmp}))
             for k, v in res.items():
                 rows[tag].setdefault(k, []).append(v)
     print(f"{'measure':<22} {'A (median)':>12} {'B (median)':>12} {'B / A':>7}   rounds A | B  (ms; cold: s)")
