@@ -169,25 +169,3 @@ def test_an_ideal_network_keeps_the_ideal_kernel_path() -> None:
     a = simulate(p, integrator=run.integrator, engine="numba")  # type: ignore[attr-defined]
     b = simulate(zero, integrator=run.integrator, engine="numba")  # type: ignore[attr-defined]
     assert np.array_equal(a.eta, b.eta) and np.array_equal(a.tau, b.tau)
-
-
-def test_a_compiled_block_with_a_network_is_refused_naming_the_key() -> None:
-    from shoal.control.base import Channel, KernelSpec
-
-    class Block:  # the smallest block: one channel; its kernel is never generated
-        scheme = "user_block"
-        n_states = 0
-
-        def __init__(self, graph: object) -> None:
-            self.graph = graph
-
-        def kernel_spec(self) -> KernelSpec:
-            return KernelSpec(lambda *a: a, (), 0, (Channel(lambda *a: a, self.graph, "p"),))
-
-    run = _runs()["semi_desired"]
-    p = run.problem  # type: ignore[attr-defined]
-    prob = dataclasses.replace(
-        p, controller=Block(p.controller.graph), network=NetworkParams(model=A, default=LinkParams(delay=0.2))
-    )
-    why = blocks.unsupported_reason(prob, run.integrator)  # type: ignore[attr-defined]
-    assert why is not None and why.startswith("network.model: ")

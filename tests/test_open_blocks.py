@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from shoal.control.base import Channel, ControlOutput, KernelSpec, evaluate_block
+from shoal.environment import ConstantCurrent
 from shoal.errors import SimulationError
 from shoal.faults import ActuatorFault, FaultyActuators
 from shoal.formation.offsets import thesis_formation
@@ -30,8 +31,10 @@ from shoal.graphs import ring
 from shoal.graphs.graph import CommGraph
 from shoal.models import dsc, fossen3
 from shoal.models.fossen3 import Fossen3
+from shoal.network.params import LinkParams, NetworkParams
 from shoal.sim import FleetPlant, FleetProblem, Result, rk4, simulate
-from shoal.sim.engines import codegen
+from shoal.sim.engines import blocks, codegen
+from shoal.sim.onboard import ONBOARD_SCALAR_ONLY, CurrentSpec, OnboardParams
 from shoal.vehicles import FleetModel, ThesisUncertainty, get_vehicle
 
 pytest.importorskip("numba")
@@ -217,8 +220,6 @@ def test_block_with_actuator_faults_equals_numpy() -> None:
 
 
 def test_auto_uses_the_generated_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
-    from shoal.sim.engines import blocks
-
     calls: list[str] = []
     orig = blocks.simulate_block
 
@@ -296,3 +297,103 @@ def test_local_function_is_refused_by_name_and_auto_falls_back() -> None:
     with pytest.raises(SimulationError, match="must be defined at module level"):
         simulate(prob, integrator=rk4(0.01), engine="numba")
     assert simulate(prob, integrator=rk4(0.01), engine="auto").status == "ok"
+
+
+# ---------------------------------------------------------------- through a communication network
+#: A 0.5 s delay (continuous: the cubic history read) and 20 % Bernoulli loss with a zero-order hold (packets).
+NETWORKS = {
+    "delay 0.5 s": NetworkParams(model="acoustic", default=LinkParams(delay=0.5)),
+    "20 % loss, zoh": NetworkParams(model="acoustic", default=LinkParams(loss=0.2), hold="zoh", seed=4),
+}
+
+
+@pytest.mark.parametrize("name", list(NETWORKS))
+def test_block_through_a_network_compiled_equals_numpy(name: str) -> None:
+    ideal = problem(ConsensusPID(FLEET, SIGMA, ring(N)))
+    prob = dataclasses.replace(ideal, network=NETWORKS[name])
+    assert blocks.unsupported_reason(prob, rk4(0.01)) is None
+    fast = simulate(prob, integrator=rk4(0.01), engine="numba", record_every=5)
+    ref = simulate(prob, integrator=rk4(0.01), engine="numpy", record_every=5)
+    assert fast.status == ref.status == "ok"
+    assert max_rel(fast, ref) <= 1e-9
+    net_fast = {k: v for k, v in fast.metadata.items() if k.startswith("network_")}
+    assert net_fast == {k: v for k, v in ref.metadata.items() if k.startswith("network_")}
+    if NETWORKS[name].is_continuous:
+        assert not net_fast  # no packets to count
+    else:
+        sent, lost = net_fast["network_packets_sent"], net_fast["network_packets_lost"]
+        assert 0.15 < lost / sent < 0.25  # the 20 % loss, over about 5000 packets
+    # the network acts: the run differs from the ideal exchange's
+    assert max_rel(fast, simulate(ideal, integrator=rk4(0.01), engine="numba", record_every=5)) > 1e-3
+
+
+def test_each_channel_of_a_block_has_its_own_network_state() -> None:
+    """Two channels on one graph: the numpy engine keeps a network per channel (not one per graph), so the run
+    equals that of two equal graphs under different names."""
+    net = NETWORKS["delay 0.5 s"]
+    g = ring(N)
+    shared = dataclasses.replace(problem(ConsensusPID(FLEET, SIGMA, g), t_final=2.0), network=net)
+    twin = dataclasses.replace(shared, controller=TwoGraphPID(FLEET, SIGMA, g, dataclasses.replace(g, name="ring-copy")))
+    a = simulate(shared, integrator=rk4(0.01), engine="numpy", record_every=5)
+    b = simulate(twin, integrator=rk4(0.01), engine="numpy", record_every=5)
+    assert np.array_equal(a.eta, b.eta) and np.array_equal(a.tau, b.tau)
+
+
+@dataclass(frozen=True)
+class TwoGraphPID:
+    """ConsensusPID with its position and velocity channels on two graph fields."""
+
+    fleet: FleetModel
+    sigma: np.ndarray
+    graph_p: CommGraph
+    graph_v: CommGraph
+    scheme: str = "user_consensus_pid"
+    n_states: int = 3
+
+    def kernel_spec(self) -> KernelSpec:
+        spec = ConsensusPID(self.fleet, self.sigma, self.graph_p).kernel_spec()
+        chans = (spec.channels[0], Channel(send_velocity, self.graph_v, "v"))
+        return dataclasses.replace(spec, channels=chans)
+
+    def initial_state(self, eta0: Any, nu0: Any, leader_p: Any, leader_v: Any) -> np.ndarray:
+        return np.zeros((eta0.shape[0], 3))
+
+    def control(self, eta: Any, nu: Any, xc: Any, lp: Any, lv: Any, la: Any, t: float = 0.0) -> ControlOutput:
+        return evaluate_block(self.kernel_spec(), eta, nu, xc, lp, lv, la, t)
+
+
+class HiddenGraphPID:
+    """Not a dataclass: the network cannot replace the graph it holds (numpy would exchange ideally)."""
+
+    scheme = "user_hidden"
+    n_states = 3
+
+    def __init__(self, graph: CommGraph) -> None:
+        self._inner = ConsensusPID(FLEET, SIGMA, graph)
+
+    def kernel_spec(self) -> KernelSpec:
+        return self._inner.kernel_spec()
+
+    def initial_state(self, eta0: Any, nu0: Any, leader_p: Any, leader_v: Any) -> np.ndarray:
+        return self._inner.initial_state(eta0, nu0, leader_p, leader_v)
+
+    def control(self, eta: Any, nu: Any, xc: Any, lp: Any, lv: Any, la: Any, t: float = 0.0) -> ControlOutput:
+        return self._inner.control(eta, nu, xc, lp, lv, la, t)
+
+
+def test_block_with_a_network_still_refuses_what_stays_unsupported_by_name() -> None:
+    net = NETWORKS["20 % loss, zoh"]
+    hidden = dataclasses.replace(problem(HiddenGraphPID(ring(N))), network=net)
+    why = blocks.unsupported_reason(hidden, rk4(0.01))
+    assert why is not None and why.startswith("network.model: channel 0 of block ") and "cons_step" in why
+    with pytest.raises(SimulationError, match=r"network\.model: channel 0"):
+        simulate(hidden, integrator=rk4(0.01), engine="numba")
+
+    def local_step(*args: Any) -> Any:
+        return cons_step(*args)
+
+    local = dataclasses.replace(problem(PDTracking(FLEET, SIGMA, step=local_step)), network=net)
+    assert "must be defined at module level" in str(blocks.unsupported_reason(local, rk4(0.01)))
+    current = OnboardParams(current=CurrentSpec(field=ConstantCurrent(0.2, 0.0)))
+    onboard = dataclasses.replace(problem(ConsensusPID(FLEET, SIGMA, ring(N))), network=net, onboard=current)
+    assert blocks.unsupported_reason(onboard, rk4(0.01)) == ONBOARD_SCALAR_ONLY

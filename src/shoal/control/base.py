@@ -178,6 +178,11 @@ class CompiledBlock(Protocol):
         ...
 
 
+def channel_name(k: int) -> str:
+    """The name of a block's channel ``k`` in ``graph.disagreement(..., channel=...)`` (``"channel0"``, ...)."""
+    return f"channel{k}"
+
+
 def _columns(x: FloatArray, k: int) -> tuple[Any, ...]:
     return tuple(x[..., j] for j in range(k))
 
@@ -206,9 +211,10 @@ def evaluate_block(
     e_, n_, x_ = _columns(eta, 3), _columns(nu, 3), _columns(xc, spec.n_states)
     leaders = {"p": leader_p, "v": leader_v, "a": leader_a, "zero": np.zeros(3)}
     es = []
-    for ch in spec.channels:
+    for k, ch in enumerate(spec.channels):
         w = _stack(ch.send(spec.params, t, c, s, e_, n_, x_), n)
-        es.append(_columns(ch.graph.disagreement(w, np.asarray(leaders[ch.leader], dtype=float)), 3))
+        # each channel its own name: a network (shoal.network.exchange) keeps one state per (channel, graph)
+        es.append(_columns(ch.graph.disagreement(w, np.asarray(leaders[ch.leader], dtype=float), channel=channel_name(k)), 3))
     lp, lv, la = (tuple(np.asarray(v, dtype=float)) for v in (leader_p, leader_v, leader_a))
     tau, xcd, z1d, z1dd, u = spec.step(spec.params, t, c, s, e_, n_, x_, tuple(es), lp, lv, la)
     xc_dot = _stack(xcd, n) if spec.n_states else np.zeros((n, 0))

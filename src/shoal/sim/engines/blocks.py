@@ -5,8 +5,9 @@ A controller that implements :class:`~shoal.control.base.CompiledBlock` (a
 without the engine knowing its type: :mod:`shoal.sim.engines.codegen` generates a kernel module
 for the block (cached on disk by numba), and this module prepares the arrays exactly as
 :func:`shoal.sim.engines.scalar.simulate_fast` does (reference samples, tableau, events, plant,
-uncertainty, actuator stage) and runs it.  The built-in schemes keep their specialised
-kernels (:mod:`shoal.sim.engines.scalar`, :mod:`shoal.sim.engines.simd_driver`).
+uncertainty, actuator stage, the ``[network]``: one network per channel, through
+:mod:`shoal.sim.engines.scalar_network`) and runs it.  The built-in schemes keep their
+specialised kernels (:mod:`shoal.sim.engines.scalar`, :mod:`shoal.sim.engines.simd_driver`).
 
 :func:`unsupported_reason` and :func:`simulate_compiled` are the scalar engine's entry
 points for every controller: they send a block to the generated kernel and everything
@@ -24,7 +25,8 @@ from shoal.control.base import CompiledBlock, KernelSpec
 from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
-from shoal.sim.engines import codegen, scalar
+from shoal.network.exchange import ExchangeGraph, NetworkContext, through_network
+from shoal.sim.engines import codegen, scalar, scalar_network
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
 from shoal.sim.problem import FleetProblem
@@ -42,11 +44,13 @@ def is_block(controller: object) -> bool:
 
 
 def _spec(problem: FleetProblem) -> KernelSpec:
-    spec = problem.controller.kernel_spec()  # type: ignore[attr-defined]
+    return _spec_of(problem.controller)
+
+
+def _spec_of(controller: Any) -> KernelSpec:
+    spec = controller.kernel_spec()
     if not isinstance(spec, KernelSpec):
-        raise SimulationError(
-            f"{type(problem.controller).__name__}.kernel_spec() must return a KernelSpec, got {type(spec).__name__}"
-        )
+        raise SimulationError(f"{type(controller).__name__}.kernel_spec() must return a KernelSpec, got {type(spec).__name__}")
     return spec
 
 
@@ -146,9 +150,34 @@ def _block_reason(problem: FleetProblem, integrator: object | None) -> str | Non
     if callable(own_events) and own_events():
         return "switching events of the controller have no compiled implementation"
     try:
-        codegen.layout_of(_spec(problem))
+        spec = _spec(problem)
+        codegen.layout_of(spec)
     except SimulationError as exc:
         return str(exc)
+    if problem.has_network:
+        return _network_reason(problem, spec)
+    return None
+
+
+def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
+    """Why the block's channels cannot run through the network compiled as numpy runs them, or None.
+
+    The numpy engine reaches a channel's graph through the controller's dataclass fields
+    (:func:`shoal.network.exchange.through_network`); a graph it cannot reach would be exchanged
+    ideally there, so the compiled engine refuses it rather than give another run.
+    """
+    assert problem.network is not None
+    ctx = NetworkContext(problem.network, 1.0, problem.plant.fleet.n_agents)
+    try:
+        seen = _spec_of(through_network(problem.controller, ctx))
+    except (SimulationError, TypeError, ValueError) as exc:
+        return f"network.model: the network cannot replace the graphs of {type(problem.controller).__name__}: {exc}"
+    reached = [isinstance(ch.graph, ExchangeGraph) for ch in seen.channels]
+    if len(reached) != len(spec.channels) or not all(reached):
+        k = reached.index(False) if False in reached else len(reached)
+        return (f"network.model: channel {k} of block {codegen.block_name(spec)} does not take its graph from a "
+                "dataclass field of the controller, which the network replaces; hold the CommGraph in a field "
+                "(or use engine='numpy')")  # fmt: skip
     return None
 
 
@@ -157,9 +186,6 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
     if is_block(problem.controller):
         if problem.has_onboard:
             return ONBOARD_SCALAR_ONLY
-        if problem.has_network:
-            return ("network.model: the generated kernels of compiled blocks have no communication network "
-                    "(the built-in schemes do); use engine='numpy'")  # fmt: skip
         return _block_reason(problem, integrator)
     return scalar.unsupported_reason(problem, integrator)
 
@@ -206,23 +232,32 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
     X0 = scalar._initial_state(problem, spec.n_states, lead.LP[0], lead.LV[0])
     if X0 is None:
         raise SimulationError(f"block {block}: initial_state must return an array of shape ({n}, {spec.n_states})")
-    law = scalar._laws(prm, _graph_tables([ch.graph for ch in spec.channels], n))
+    graphs = [ch.graph for ch in spec.channels]
+    law = scalar._laws(prm, _graph_tables(graphs, n))
+    tables = None
+    if problem.has_network:
+        assert problem.network is not None
+        tables = scalar_network.network_tables(problem.network, graphs, h, float(problem.t0))
+    net = None if tables is None or tables.n_channels == 0 else tables.arrays
     rec = scalar._records(n_steps, record_every, n)
     stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
     from numba.core.errors import NumbaError
 
     kernel, _, _ = codegen.load_kernel(spec)
     try:
-        k_rec, k_div = kernel(X0, stepper, lead, law, par, scalar.Model(*pf[:4]), scalar._actuators(prm), rec)
+        k_rec, k_div = kernel(X0, stepper, lead, law, par, scalar.Model(*pf[:4]), scalar._actuators(prm), rec, net)
     except NumbaError as exc:
         raise SimulationError(
             f"the compiled engine cannot compile block {block} (defined at {codegen.source_line(spec.step)}): "
             f"{codegen.numba_message(exc, inspect.getsourcefile(spec.step))}; write it in the shoal.models style "
             "(numbers, tuples, arithmetic, np.cos/np.sin of numbers) or use engine='numpy'"
         ) from None
-    return scalar._make_result(
+    res = scalar._make_result(
         problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec
     )
+    if tables is not None:
+        res.metadata.update(tables.statistics())
+    return res
 
 
 def simulate_compiled(

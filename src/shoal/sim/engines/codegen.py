@@ -6,10 +6,12 @@ A kernel that takes a jitted function as an argument is recompiled in every proc
 control function calls the user's ``step`` and ``send`` functions (imported by module
 and qualified name, inlined at numba-IR level) and whose time loop is the scalar
 kernel's (:func:`shoal.sim.engines.scalar._k_run`, with the block's control in place of the
-built-in laws).  The file is written once into :func:`kernel_dir`, named after a hash of
-everything compiled into it (the user's source files, :mod:`shoal.models`,
-:mod:`shoal.sim.engines.scalar`, this generator, the block's layout), so numba's ``cache=True``
-works on it: a second process imports the same file and loads the machine code.
+built-in laws; with a ``[network]``, the values the block's channels send go through
+:mod:`shoal.sim.engines.scalar_network` as the built-in schemes' do).  The file is written
+once into :func:`kernel_dir`, named after a hash of everything compiled into it (the user's
+source files, :mod:`shoal.models`, :mod:`shoal.sim.engines.scalar` and ``scalar_network``, this
+generator, the block's layout), so numba's ``cache=True`` works on it: a second process
+imports the same file and loads the machine code.
 """
 
 from __future__ import annotations
@@ -156,6 +158,7 @@ from shoal.models.compiled import register_modules
 register_modules({modules!r})
 
 from shoal.sim.engines import scalar as _scalar  # noqa: E402
+from shoal.sim.engines import scalar_network as _network  # noqa: E402
 from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_XC, DOF  # noqa: E402
 {imports}
 
@@ -169,9 +172,11 @@ def _params(par, i):
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=False)
-def _k_block_control(X, t, lp, lv, la, par, g, W, E, out):
+def _k_block_control(X, t, tn, at_step, lp, lv, la, par, g, W, E, out, net):
     tau, xcd, z1d, z1dd, u = out
     n = X.shape[0]
+    if net is not None:
+        _network._n_positions(X, lp, net)
 {channels}
     for i in range(n):
         p = _params(par, i)
@@ -192,16 +197,22 @@ _CHANNEL = """    for i in range(n):
         s = np.sin({psi})
         w = _send{k}(p, t, c, s, {eta}, {nu}, {xc})
         {w}
-    _scalar._k_disagree(g, {k}, W[{k}], {leader}, E[{k}])
+    if net is None:
+        _scalar._k_disagree(g, {k}, W[{k}], {leader}, E[{k}])
+    else:
+        _network._n_block_channel(net, {k}, W[{k}], {leader}, tn, at_step)
 """
 
 # The time loop of shoal.sim.engines.scalar._k_run with the block's control (no fault-tolerant compensation);
 # its arguments are the records of shoal.sim.engines.scalar (Stepper, LeaderSamples, Laws, Model, Actuators,
-# Records) and the block's parameter table ``par``.
+# Records), the block's parameter table ``par`` and ``net``: None (the ideal exchange, compiled without the
+# network) or the arrays of shoal.sim.engines.scalar_network, one network per channel, whose disagreements
+# (``net[A_EX]``) the block's step reads.  The network time ``tn`` and ``at_step`` of each evaluation are
+# those of the numpy engine's NetworkContext.update (the record: the step time, the control at t_sw).
 _LOOP = """
 
 @numba.njit(cache=True, error_model="numpy", fastmath=False)
-def _k_run_block(X0, stepper, lead, law, par, mp, act, rec):
+def _k_run_block(X0, stepper, lead, law, par, mp, act, rec, net):
     times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold = stepper
     P, V, A, LP, LV, LA = lead
     ipar, fpar, g = law.ipar, law.fpar, law.graphs
@@ -218,12 +229,15 @@ def _k_run_block(X0, stepper, lead, law, par, mp, act, rec):
     out = _scalar.Outputs(tau, xcd, np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)))
     nch = max(g.lap.shape[0], g.pin.shape[0])
     W = np.zeros((nch, n, DOF))
-    E = np.zeros((nch, n, DOF))
+    if net is None:
+        E = np.zeros((nch, n, DOF))
+    else:
+        E = net[_network.A_EX]
     row = 0
     for k in range(-1, n_steps):
         if k >= 0:
             if has_act and is_event[k] != 0:
-                _k_block_control(X, times[k], P[k, 0], V[k, 0], A[k, 0], par, g, W, E, out)
+                _k_block_control(X, times[k], times[k], True, P[k, 0], V[k, 0], A[k, 0], par, g, W, E, out, net)
                 _scalar._k_capture(times[k], tau, act)
             for st in range(ns):
                 for i in range(n):
@@ -235,7 +249,7 @@ def _k_run_block(X0, stepper, lead, law, par, mp, act, rec):
                                 acc = acc + (h * aij) * K[j, i, m]
                         Xi[i, m] = acc
                 ts = times[k] + c_sw[st] * h
-                _k_block_control(Xi, ts, P[k, st], V[k, st], A[k, st], par, g, W, E, out)
+                _k_block_control(Xi, ts, ts, st == 0, P[k, st], V[k, st], A[k, st], par, g, W, E, out, net)
                 if has_act:
                     _scalar._k_actuate(Xi, ts, ipar, act, tau, ta)
                     _scalar._k_plant(Xi, ta, xcd, K[st], ipar, fpar, mp)
@@ -258,7 +272,7 @@ def _k_run_block(X0, stepper, lead, law, par, mp, act, rec):
         else:
             t_sw = times[0]
         o = _scalar.Outputs(rec.tau[row], xcd, rec.z1d[row], rec.z1d_dot[row], rec.u[row])
-        _k_block_control(X, t_sw, LP[k + 1], LV[k + 1], LA[k + 1], par, g, W, E, o)
+        _k_block_control(X, t_sw, times[k + 1], True, LP[k + 1], LV[k + 1], LA[k + 1], par, g, W, E, o, net)
         _scalar._k_actuate(X, t_sw, ipar, act, o.tau, rec.tau_applied[row])
         rec.t[row] = times[k + 1]
         for i in range(n):
@@ -326,7 +340,8 @@ def fingerprint(layout: BlockLayout, source: str) -> str:
     """Hash of the generated source and of every source file compiled into it (user modules, models, fast)."""
     h = hashlib.sha256(source.encode())
     h.update(source_fingerprint().encode())
-    for m in ("shoal.sim.engines.scalar", "shoal.sim.engines.layout", *_user_modules(layout)):
+    for m in ("shoal.sim.engines.scalar", "shoal.sim.engines.scalar_network", "shoal.sim.engines.layout",
+              *_user_modules(layout)):  # fmt: skip
         h.update(_file_of(m))
     return h.hexdigest()[:16]
 

@@ -19,8 +19,11 @@ from the very :class:`~shoal.network.channel.Network` objects the numpy engine b
   and the kernel finishes it with the packet number in 64-bit integer arithmetic.
 
 One network state per *channel* (the values a controller exchanges: ``z1d`` and
-``z1d_dot``; ``eta`` and ``z2``; ``vhat``, ``eta`` and ``q_dot_error``), committed at
-the first evaluation of every step time, as the numpy engine does.
+``z1d_dot``; ``eta`` and ``z2``; ``vhat``, ``eta`` and ``q_dot_error``; a compiled block's
+channels, in order, with the values its ``send`` functions return), committed at the first
+evaluation of every step time, as the numpy engine does.  :func:`_n_exchange` computes the
+built-in schemes' payloads; :func:`_n_block_channel` takes a block's (the generated kernels of
+:mod:`shoal.sim.engines.codegen`); both then deliver through :func:`_n_deliver`.
 
 The kernel functions (``_n_*``) are plain Python here; :func:`shoal.sim.engines.scalar._build_kernel`
 compiles them with numba.
@@ -393,6 +396,57 @@ def _n_disagreement(net: Any, c: Any, tau: Any) -> None:
             ex[c, r, d] += w * (o - link.held_value(v, rt, age, extrap))
 
 
+def _n_positions(X: Any, lp: Any, net: Any) -> None:
+    """The horizontal positions of the agents (rows of the state X) and of the leader (lp) for the links' ranges."""
+    pos = net[_A_POS]
+    n = X.shape[0]
+    for i in range(n):
+        pos[i, 0] = X[i, COL_ETA]
+        pos[i, 1] = X[i, COL_ETA + 1]
+    pos[n, 0] = lp[0]
+    pos[n, 1] = lp[1]
+
+
+def _n_deliver(net: Any, c: Any, tau: Any, at_step: Any) -> None:
+    """Channel c, its payload ``pay[c]`` set: commit at the first evaluation of a step time, then its disagreement.
+
+    NetworkContext.disagreement after the payload: at a new step time (``at_step`` and tau after the
+    last commit) the rates over the last step, Network.start or Network.commit; then ``ex[c]``.
+    """
+    cS, last, pay, rates = net[_A_CS], net[_A_LAST], net[_A_PAY], net[_A_RATES]
+    n1 = pay.shape[1]
+    if at_step and tau > cS[c, 1]:
+        start = cS[c, 3] == 0.0
+        for s in range(n1):
+            for d in range(DOF):
+                if not start and tau > cS[c, 2]:
+                    rates[s, d] = (pay[c, s, d] - last[c, s, d]) / (tau - cS[c, 2])
+                else:
+                    rates[s, d] = 0.0
+        _n_commit(net, c, tau, start)
+        cS[c, 1] = tau
+        cS[c, 2] = tau
+        cS[c, 3] = 1.0
+        for s in range(n1):
+            for d in range(DOF):
+                last[c, s, d] = pay[c, s, d]
+    _n_disagreement(net, c, tau)
+
+
+def _n_block_channel(net: Any, c: Any, vals: Any, l0: Any, l1: Any, l2: Any, tau: Any, at_step: Any) -> None:
+    """Channel c of a compiled block: the agents' sent values ``vals`` (N, DOF) and the leader's (l0, l1, l2)
+    as its payload, then :func:`_n_deliver` (``ex[c]`` receives the disagreement the block's ``step`` reads)."""
+    pay = net[_A_PAY]
+    n = vals.shape[0]
+    for i in range(n):
+        for d in range(DOF):
+            pay[c, i, d] = vals[i, d]
+    pay[c, n, 0] = l0
+    pay[c, n, 1] = l1
+    pay[c, n, 2] = l2
+    _n_deliver(net, c, tau, at_step)
+
+
 def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net: Any) -> None:
     """Before a controller evaluation at tau: every channel's payload, commit at a new step time, disagreement.
 
@@ -401,13 +455,9 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net:
     ``law``: the run's :class:`shoal.sim.engines.scalar.Laws` (mode flags, consensus parameters, offsets).
     """
     ipar, fpar, sigma = law.ipar, law.fpar, law.sigma
-    nI, cS, last, pay, rates, pos, ex = net[_A_NI], net[_A_CS], net[_A_LAST], net[_A_PAY], net[_A_RATES], net[_A_POS], net[_A_EX]
+    nI, pay, ex = net[_A_NI], net[_A_PAY], net[_A_EX]
     n = X.shape[0]
-    for i in range(n):
-        pos[i, 0] = X[i, COL_ETA]
-        pos[i, 1] = X[i, COL_ETA + 1]
-    pos[n, 0] = lp[0]
-    pos[n, 1] = lp[1]
+    _n_positions(X, lp, net)
     ctrl = ipar[0]
     for c in range(nI[0]):
         # ---- the payload of channel c (N agents + the leader row)
@@ -462,23 +512,7 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net:
                     pay[c, i, 2] = q2 - X[i, COL_XC + 2]
             for d in range(DOF):
                 pay[c, n, d] = lv[d] if c == 0 else (lp[d] if c == 1 else 0.0)
-        # ---- commit at the first evaluation of a step time
-        if at_step and tau > cS[c, 1]:
-            start = cS[c, 3] == 0.0
-            for s in range(n + 1):
-                for d in range(DOF):
-                    if not start and tau > cS[c, 2]:
-                        rates[s, d] = (pay[c, s, d] - last[c, s, d]) / (tau - cS[c, 2])
-                    else:
-                        rates[s, d] = 0.0
-            _n_commit(net, c, tau, start)
-            cS[c, 1] = tau
-            cS[c, 2] = tau
-            cS[c, 3] = 1.0
-            for s in range(n + 1):
-                for d in range(DOF):
-                    last[c, s, d] = pay[c, s, d]
-        _n_disagreement(net, c, tau)
+        _n_deliver(net, c, tau, at_step)
 
 
 JITTED = (
@@ -487,5 +521,8 @@ JITTED = (
     "_n_send",
     "_n_commit",
     "_n_disagreement",
+    "_n_positions",
+    "_n_deliver",
+    "_n_block_channel",
     "_n_exchange",
 )
