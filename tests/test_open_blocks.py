@@ -327,6 +327,26 @@ def test_block_through_a_network_compiled_equals_numpy(name: str) -> None:
     assert max_rel(fast, simulate(ideal, integrator=rk4(0.01), engine="numba", record_every=5)) > 1e-3
 
 
+def test_block_with_faults_through_a_lossy_network_equals_numpy() -> None:
+    """The event captures (lock-in-place at the fault onsets) evaluate the block through the network too."""
+    faults = (ActuatorFault(2, (0, 2), "loe", 1.0, 0.6), ActuatorFault(4, (0, 1), "lock", 2.0))
+    prob = dataclasses.replace(
+        problem(ConsensusPID(FLEET, SIGMA, ring(N))), actuator=FaultyActuators(N, faults), network=NETWORKS["20 % loss, zoh"]
+    )
+    fast = simulate(prob, integrator=rk4(0.01), engine="numba", record_every=5)
+    ref = simulate(prob, integrator=rk4(0.01), engine="numpy", record_every=5)
+    assert fast.status == ref.status == "ok"
+    assert max_rel(fast, ref) <= 1e-9 and fast.metadata["network_packets_lost"] == ref.metadata["network_packets_lost"]
+
+
+def test_block_without_channels_is_not_changed_by_a_network() -> None:
+    ideal = problem(PDTracking(FLEET, SIGMA))
+    prob = dataclasses.replace(ideal, network=NETWORKS["delay 0.5 s"])
+    fast = simulate(prob, integrator=rk4(0.01), engine="numba")
+    assert np.array_equal(fast.eta, simulate(ideal, integrator=rk4(0.01), engine="numba").eta)
+    assert max_rel(fast, simulate(prob, integrator=rk4(0.01), engine="numpy")) <= 1e-9
+
+
 def test_each_channel_of_a_block_has_its_own_network_state() -> None:
     """Two channels on one graph: the numpy engine keeps a network per channel (not one per graph), so the run
     equals that of two equal graphs under different names."""
