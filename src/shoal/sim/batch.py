@@ -322,7 +322,7 @@ def _run_group(
     idx = [idx[b] for b in keep]
     ref_idx = np.ascontiguousarray(ref_idx[keep])
     B = len(idx)
-    has_act = any(it.prm.ipar[scalar._I_ACT] != 0 for it in items)
+    has_act = any(it.prm.ipar[scalar._I_ACT] != scalar.ACT_NONE for it in items)
     is_event = np.stack(events) if has_act else np.zeros((B, 1), dtype=np.int64)
 
     def stack(get: Any) -> Any:

@@ -9,9 +9,10 @@ kernel's (:func:`shoal.sim.engines.scalar._k_run`, with the block's control in p
 built-in laws; with a ``[network]``, the values the block's channels send go through
 :mod:`shoal.sim.engines.scalar_network` as the built-in schemes' do).  The file is written
 once into :func:`kernel_dir`, named after a hash of everything compiled into it (the user's
-source files, :mod:`shoal.models`, :mod:`shoal.sim.engines.scalar` and ``scalar_network``, this
-generator, the block's layout), so numba's ``cache=True`` works on it: a second process
-imports the same file and loads the machine code.
+source files, :mod:`shoal.models`, :mod:`shoal.sim.engines.scalar`, ``scalar_network``,
+``scalar_onboard``, ``layout`` and ``kernel_tables``, this generator, the block's layout),
+so numba's ``cache=True`` works on it: a second process imports the same file and loads
+the machine code.
 """
 
 from __future__ import annotations
@@ -340,8 +341,8 @@ def fingerprint(layout: BlockLayout, source: str) -> str:
     """Hash of the generated source and of every source file compiled into it (user modules, models, fast)."""
     h = hashlib.sha256(source.encode())
     h.update(source_fingerprint().encode())
-    for m in ("shoal.sim.engines.scalar", "shoal.sim.engines.scalar_network", "shoal.sim.engines.layout",
-              *_user_modules(layout)):  # fmt: skip
+    for m in ("shoal.sim.engines.scalar", "shoal.sim.engines.scalar_network", "shoal.sim.engines.scalar_onboard",
+              "shoal.sim.engines.layout", "shoal.sim.engines.kernel_tables", *_user_modules(layout)):  # fmt: skip
         h.update(_file_of(m))
     return h.hexdigest()[:16]
 

@@ -22,9 +22,11 @@ DEFAULT_KERNELS = (("shoal.sim.engines.scalar", "_k_run"), ("shoal.sim.engines.s
 CALLED_MODULES: dict[str, tuple[str, ...]] = {
     "shoal.sim.engines.scalar": (
         "shoal.sim.engines.layout",
+        "shoal.sim.engines.kernel_tables",
         "shoal.sim.engines.scalar_network",
         "shoal.sim.engines.scalar_onboard",
-    )
+    ),
+    "shoal.sim.engines.simd": ("shoal.sim.engines.kernel_tables",),
 }
 
 

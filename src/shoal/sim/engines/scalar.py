@@ -71,6 +71,70 @@ from shoal.models.compiled import register_models
 from shoal.sim.engines import scalar_network, scalar_onboard
 from shoal.sim.engines.build_once import BuildOnce
 from shoal.sim.engines.kernel_cache import drop_if_models_changed
+from shoal.sim.engines.kernel_tables import (  # the mode flags and table indices (importable from here too)
+    _ACT_FRAME,
+    _F_ALPHA1,
+    _F_ALPHA2,
+    _F_BOUND_SCALE,
+    _F_DELTA1,
+    _F_DELTA2,
+    _F_EPS,
+    _F_GAMMA,
+    _F_SMOOTH,
+    _F_UNC_SCALE,
+    _F_XI1,
+    _F_XI2,
+    _FAULT_KIND,
+    _FF_EFF,
+    _FF_ONSET,
+    _FI_ACT,
+    _FI_AGENT,
+    _FI_KIND,
+    _FI_MAX,
+    _FRAME,
+    _I_ACT,
+    _I_BOUND,
+    _I_CTRL,
+    _I_DAMPCOMP,
+    _I_FRAME,
+    _I_FTC,
+    _I_HASQ_C,
+    _I_HASQ_P,
+    _I_LIMITS,
+    _I_NORM,
+    _I_SECOND,
+    _I_UNC,
+    _N_FFL,
+    _N_FINT,
+    _N_FPAR,
+    _N_GRAPH_SLOTS,
+    _N_IPAR,
+    _NORM,
+    _SECOND,
+    ACT_BODY,  # noqa: F401 (not read here: importable from here as before)
+    ACT_EARTH,
+    ACT_NONE,
+    CTRL_CONSENSUS,
+    CTRL_DECENTRALIZED,
+    CTRL_MODEL_DEPENDENT,
+    CTRL_STATE_CONSENSUS,
+    FAULT_FLOAT,
+    FAULT_HARD_OVER,  # noqa: F401 (not read here: importable from here as before)
+    FAULT_LOCK,
+    FAULT_LOE,
+    FRAME_BODY_FORCE,  # noqa: F401 (not read here: importable from here as before)
+    FRAME_EARTH_ACCELERATION,
+    FTC_NONE,
+    FTC_PER_AGENT,
+    FTC_STACKED,
+    NORM_COMPONENT,  # noqa: F401 (not read here: importable from here as before)
+    NORM_VECTOR,
+    SECOND_ANALYTIC,
+    SECOND_FILTER,
+    SECOND_ZERO,  # noqa: F401 (not read here: importable from here as before)
+    UNC_NONE,
+    UNC_THESIS,
+)
 from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC, DOF
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.problem import FleetProblem
@@ -82,63 +146,6 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 __all__ = ["numba_available", "simulate_fast", "supports", "unsupported_reason"]
-
-# ---------------------------------------------------------------- mode flags
-CTRL_DECENTRALIZED = 0
-CTRL_CONSENSUS = 1
-CTRL_STATE_CONSENSUS = 2
-CTRL_MODEL_DEPENDENT = 3
-
-SECOND_ANALYTIC = 0
-SECOND_FILTER = 1
-SECOND_ZERO = 2
-
-NORM_VECTOR = 0
-NORM_COMPONENT = 1
-
-UNC_NONE = 0
-UNC_THESIS = 1
-
-FRAME_EARTH_ACCELERATION = 0
-FRAME_BODY_FORCE = 1
-
-_SECOND = {"analytic": SECOND_ANALYTIC, "filter": SECOND_FILTER, "zero": SECOND_ZERO}
-_NORM = {"vector": NORM_VECTOR, "component": NORM_COMPONENT}
-_FRAME = {"earth_acceleration": FRAME_EARTH_ACCELERATION, "body_force": FRAME_BODY_FORCE}
-
-FTC_NONE = 0
-FTC_PER_AGENT = 1
-FTC_STACKED = 2
-
-ACT_NONE = 0
-ACT_BODY = 1
-ACT_EARTH = 2
-
-FAULT_LOE = 0
-FAULT_FLOAT = 1
-FAULT_LOCK = 2
-FAULT_HARD_OVER = 3
-
-_FAULT_KIND = {"loe": FAULT_LOE, "float": FAULT_FLOAT, "lock": FAULT_LOCK, "hard_over": FAULT_HARD_OVER}
-_ACT_FRAME = {"body": ACT_BODY, "earth": ACT_EARTH}
-
-# indices into the int parameter vector (_I_BOUND, _I_UNC, _I_HASQ_C, _I_HASQ_P are informational: the kernel
-# evaluates the thesis bound / uncertainty with its scale, 0 for none, and always the quadratic damping)
-_I_CTRL, _I_SECOND, _I_NORM, _I_DAMPCOMP, _I_BOUND, _I_UNC, _I_FRAME, _I_HASQ_C, _I_HASQ_P = range(9)
-_I_FTC, _I_ACT, _I_LIMITS = 9, 10, 11
-_N_IPAR = 12
-# indices into the float parameter vector
-_F_EPS, _F_XI1, _F_XI2, _F_SMOOTH, _F_GAMMA, _F_ALPHA1, _F_ALPHA2, _F_BOUND_SCALE, _F_UNC_SCALE = range(9)
-_F_DELTA1, _F_DELTA2 = 9, 10
-_N_FPAR = 11
-# columns of the per-fault int table: agent (0-based), kind, hard-over to the upper limit, actuator mask (DOF)
-_FI_AGENT, _FI_KIND, _FI_MAX, _FI_ACT = 0, 1, 2, 3
-_N_FINT = _FI_ACT + DOF
-# columns of the per-fault float table: onset, LOE effectiveness 1 - severity
-_FF_ONSET, _FF_EFF = 0, 1
-_N_FFL = 2
-# graph slots of the controllers (Graphs): the consensus graph / graph_a, graph_b, graph_c
-_N_GRAPH_SLOTS = 3
 
 
 # ---------------------------------------------------------------- the kernel's records

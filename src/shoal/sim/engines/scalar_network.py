@@ -43,6 +43,16 @@ from shoal.models import consensus, fossen3, link
 from shoal.network.channel import Network, build_network
 from shoal.network.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, link_prefix
 from shoal.network.params import NetworkParams
+from shoal.sim.engines.kernel_tables import (
+    _F_SMOOTH,
+    _F_XI1,
+    _F_XI2,
+    _I_CTRL,
+    _I_NORM,
+    CTRL_CONSENSUS,
+    CTRL_STATE_CONSENSUS,
+    NORM_VECTOR,
+)
 from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC, DOF
 
 FloatArray = NDArray[np.float64]
@@ -458,10 +468,10 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net:
     nI, pay, ex = net[_A_NI], net[_A_PAY], net[_A_EX]
     n = X.shape[0]
     _n_positions(X, lp, net)
-    ctrl = ipar[0]
-    for c in range(nI[0]):
+    ctrl = ipar[_I_CTRL]
+    for c in range(nI[_NI_NCH]):
         # ---- the payload of channel c (N agents + the leader row)
-        if ctrl == 1:
+        if ctrl == CTRL_CONSENSUS:
             if c == 0:  # z1d - sigma, leader p
                 for i in range(n):
                     for d in range(DOF):
@@ -469,11 +479,11 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net:
                 for d in range(DOF):
                     pay[c, n, d] = lp[d]
             else:  # z1d_dot from the z1d disagreement (consensus generator 3.2.6), leader v
-                xi1 = fpar[1]
-                xi2 = fpar[2]
-                sm = fpar[3]
+                xi1 = fpar[_F_XI1]
+                xi2 = fpar[_F_XI2]
+                sm = fpar[_F_SMOOTH]
                 for i in range(n):
-                    if ipar[2] == 0:
+                    if ipar[_I_NORM] == NORM_VECTOR:
                         g, _ = consensus.vector_factors(ex[0, i, 0], ex[0, i, 1], ex[0, i, 2], sm)
                         for d in range(DOF):
                             pay[c, i, d] = consensus.desired_rate(xi1, xi2, ex[0, i, d], g)
@@ -483,7 +493,7 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net:
                             pay[c, i, d] = consensus.desired_rate(xi1, xi2, ex[0, i, d], g1)
                 for d in range(DOF):
                     pay[c, n, d] = lv[d]
-        elif ctrl == 2:
+        elif ctrl == CTRL_STATE_CONSENSUS:
             for i in range(n):
                 if c == 0:  # eta - sigma, leader p
                     for d in range(DOF):
@@ -495,7 +505,7 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net:
                     pay[c, i, 0], pay[c, i, 1], pay[c, i, 2] = fossen3.to_earth(cs, sn, nu[0], nu[1], nu[2])
             for d in range(DOF):
                 pay[c, n, d] = lp[d] if c == 0 else lv[d]
-        else:  # ctrl == 3, ModelDependentTracking: vhat (leader v), eta - sigma (leader p), q_dot - vhat (0)
+        else:  # CTRL_MODEL_DEPENDENT, ModelDependentTracking: vhat (leader v), eta - sigma (leader p), q_dot - vhat (0)
             for i in range(n):
                 if c == 0:
                     for d in range(DOF):

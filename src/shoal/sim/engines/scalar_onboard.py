@@ -66,6 +66,7 @@ from shoal.sensing.sensors import (
     U_OUTLIER,
     draw_sensor_noise,
 )  # fmt: skip
+from shoal.sim.engines.kernel_tables import _F_UNC_SCALE, _I_FRAME, FRAME_EARTH_ACCELERATION
 from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC, DOF
 from shoal.sim.onboard import OnboardParams
 from shoal.sim.onboard import estimator_metadata as shared_estimator_metadata
@@ -99,6 +100,9 @@ _N_FD = 19
 # positions in the tuple
 _T_OI, _T_OF, _T_CUR, _T_SERIES, _T_NORMAL, _T_UNIFORM, _T_X, _T_P, _T_BIAS, _T_LOCK, _T_VIEW, _T_STAGE, _T_SCR = range(13)
 _T_FD, _T_COUNT, _T_JAC, _T_MEAS, _T_TAU = range(13, 18)
+# rows of the (rows, N) measurement table: this step's DVL u, v, gyro r, DVL valid (1.0), for the FDI
+_MS_U, _MS_V, _MS_R, _MS_VALID = range(4)
+_N_MS = 4
 
 
 def unsupported_reason(params: OnboardParams | None, has_network: bool) -> str | None:
@@ -183,10 +187,10 @@ def onboard_tables(
         for k, v in vals.items():
             oF[k] = v
     view = np.empty((n, nx))
-    stage = np.zeros((max(1, n_stages), n, 3))
+    stage = np.zeros((max(1, n_stages), n, DOF))
     scratch = np.zeros((4, NX, NX))  # C, Po, K (first two columns), xo (first row)
     fd, count, jac = _estimator_tables(params, fleet, unc, X0, h, t0, oI, oF)
-    meas = np.zeros((4, n))  # this step's DVL u, v, gyro r, DVL valid (1.0) for the FDI
+    meas = np.zeros((_N_MS, n))
     return (oI, oF, cur_agent, np.ascontiguousarray(series, dtype=np.float64), np.ascontiguousarray(normal),
             np.ascontiguousarray(uniform), x, P, bias, lock, view, stage, scratch, fd, count, jac, meas,
             np.zeros((n, DOF)))  # fmt: skip
@@ -278,15 +282,15 @@ def _o_current(t: Any, i: Any, oI: Any, oF: Any, cur: Any, series: Any) -> Any:
 
 def _o_has_current(onb: Any) -> Any:
     """True when a current acts on the plant."""
-    return onb[0][_OI_CURRENT] != 0
+    return onb[_T_OI][_OI_CURRENT] != 0
 
 
 def _o_view(X: Any, onb: Any) -> Any:
     """What the controller computes from: ``X`` with the held estimate as pose and velocity (sensors on), else ``X``."""
-    if onb[0][_OI_SENSING] == 0:
+    if onb[_T_OI][_OI_SENSING] == 0:
         return X
-    xh = onb[6]  # _T_X
-    view = onb[10]  # _T_VIEW
+    xh = onb[_T_X]
+    view = onb[_T_VIEW]
     n, nx = X.shape
     for i in range(n):
         for m in range(NX):
@@ -301,12 +305,12 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, mp: Any, onb: Any) -> None:
 
     ``mp``: the plant's :class:`shoal.sim.engines.scalar.Model`.
     """
-    oI = onb[0]  # _T_OI
+    oI = onb[_T_OI]
     n = Xc.shape[0]
     if oI[_OI_CURRENT] != 0 and oI[_OI_KNOWN] != 0:
-        oF = onb[1]  # _T_OF
-        cur = onb[2]  # _T_CUR
-        series = onb[3]  # _T_SERIES
+        oF = onb[_T_OF]
+        cur = onb[_T_CUR]
+        series = onb[_T_SERIES]
         for i in range(n):
             vx, vy = _o_current(t, i, oI, oF, cur, series)
             c = np.cos(Xc[i, COL_PSI])
@@ -317,7 +321,7 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, mp: Any, onb: Any) -> None:
                 p, cu, cv, Xc[i, COL_NU], Xc[i, COL_NU + 1], Xc[i, COL_NU + 2], tau[i, 0], tau[i, 1], tau[i, 2]
             )
     if st >= 0 and (oI[_OI_SENSING] != 0 or oI[_OI_EST] != 0):
-        stage = onb[11]  # _T_STAGE
+        stage = onb[_T_STAGE]
         for i in range(n):
             for d in range(DOF):
                 stage[st, i, d] = tau[i, d]
@@ -327,12 +331,12 @@ def _o_plant(X: Any, t: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any,
     """Plant derivative in the current (FleetPlant.derivatives_in_current); without one the kernel calls ``scalar._k_plant``."""
     n = X.shape[0]
     nx = X.shape[1]
-    earth = 1.0 if ipar[6] == 0 else 0.0
-    uscale = fpar[8]
-    oI = onb[0]  # _T_OI
-    oF = onb[1]  # _T_OF
-    cur = onb[2]  # _T_CUR
-    series = onb[3]  # _T_SERIES
+    earth = 1.0 if ipar[_I_FRAME] == FRAME_EARTH_ACCELERATION else 0.0
+    uscale = fpar[_F_UNC_SCALE]
+    oI = onb[_T_OI]
+    oF = onb[_T_OF]
+    cur = onb[_T_CUR]
+    series = onb[_T_SERIES]
     for i in range(n):
         psi = X[i, COL_PSI]
         c = np.cos(psi)
@@ -364,11 +368,11 @@ def _o_after_step(k1: Any, X: Any, b_tab: Any, mp: Any, fdi: Any, onb: Any) -> N
     ``mp``: the plant's :class:`~shoal.sim.engines.scalar.Model`; ``fdi``: the kernel's FDI reports
     (:class:`~shoal.sim.engines.scalar.Reports`), which the computed FDI's decisions overwrite.
     """
-    oI = onb[0]  # _T_OI
+    oI = onb[_T_OI]
     if oI[_OI_SENSING] == 0 and oI[_OI_EST] == 0:
         return
-    tau_step = onb[17]  # _T_TAU
-    stage = onb[11]  # _T_STAGE
+    tau_step = onb[_T_TAU]
+    stage = onb[_T_STAGE]
     for i in range(X.shape[0]):  # the command over the step: the stage commands with the tableau's weights
         for d in range(DOF):
             acc = 0.0
@@ -383,17 +387,17 @@ def _o_after_step(k1: Any, X: Any, b_tab: Any, mp: Any, fdi: Any, onb: Any) -> N
 
 def _o_sense_and_filter(k1: Any, X: Any, mp: Any, onb: Any) -> None:
     """The sensors at step ``k1`` on the true state and each agent's EKF step (sense, then ekf_step)."""
-    oI = onb[0]  # _T_OI
-    oF = onb[1]  # _T_OF
-    normal = onb[4]  # _T_NORMAL
-    uniform = onb[5]  # _T_UNIFORM
-    xh = onb[6]  # _T_X
-    Ph = onb[7]  # _T_P
-    bias = onb[8]  # _T_BIAS
-    lock = onb[9]  # _T_LOCK
-    scr = onb[12]  # _T_SCR
-    meas = onb[16]  # _T_MEAS
-    tau_step = onb[17]  # _T_TAU
+    oI = onb[_T_OI]
+    oF = onb[_T_OF]
+    normal = onb[_T_NORMAL]
+    uniform = onb[_T_UNIFORM]
+    xh = onb[_T_X]
+    Ph = onb[_T_P]
+    bias = onb[_T_BIAS]
+    lock = onb[_T_LOCK]
+    scr = onb[_T_SCR]
+    meas = onb[_T_MEAS]
+    tau_step = onb[_T_TAU]
     C = scr[0]
     Po = scr[1]
     K = scr[2]
@@ -417,7 +421,8 @@ def _o_sense_and_filter(k1: Any, X: Any, mp: Any, onb: Any) -> None:
         vu = sensor_model.with_noise(X[i, COL_NU], oF[_OF_DVL_SIGMA], nr[N_DVL_U])
         vv = sensor_model.with_noise(X[i, COL_NU + 1], oF[_OF_DVL_SIGMA], nr[N_DVL_V])
         vel_valid = lock[i] != 0
-        meas[0, i], meas[1, i], meas[2, i], meas[3, i] = vu, vv, rate, 1.0 if vel_valid else 0.0
+        meas[_MS_U, i], meas[_MS_V, i], meas[_MS_R, i] = vu, vv, rate
+        meas[_MS_VALID, i] = 1.0 if vel_valid else 0.0
         if vel_valid:
             lock[i] = 0 if un[U_LOCK] < oF[_OF_P_LOSE] else 1
         else:
@@ -460,14 +465,14 @@ def _o_fdi(X: Any, mp: Any, fdi: Any, onb: Any) -> None:
     """
     Mp, Mpi = mp.M, mp.Minv
     det_at, vsig = fdi.det_at, fdi.vsig
-    oI = onb[0]  # _T_OI
-    oF = onb[1]  # _T_OF
-    fd = onb[13]  # _T_FD
-    count = onb[14]  # _T_COUNT
-    jac = onb[15]  # _T_JAC
-    meas = onb[16]  # _T_MEAS
-    tau_step = onb[17]  # _T_TAU
-    xh = onb[6]  # _T_X
+    oI = onb[_T_OI]
+    oF = onb[_T_OF]
+    fd = onb[_T_FD]
+    count = onb[_T_COUNT]
+    jac = onb[_T_JAC]
+    meas = onb[_T_MEAS]
+    tau_step = onb[_T_TAU]
+    xh = onb[_T_X]
     n = X.shape[0]
     for i in range(n):
         for d in range(DOF):
@@ -492,11 +497,11 @@ def _o_fdi(X: Any, mp: Any, fdi: Any, onb: Any) -> None:
         fd[_FD_TSUM, i, 1] = 0.0
         fd[_FD_TSUM, i, 2] = 0.0
         if sensing:
-            valid = meas[3, i] != 0.0
-            n0 = meas[0, i] if valid else xh[i, 3]
-            n1 = meas[1, i] if valid else xh[i, 4]
-            n2 = meas[2, i]
-            psi = xh[i, 2]
+            valid = meas[_MS_VALID, i] != 0.0
+            n0 = meas[_MS_U, i] if valid else xh[i, I_U]
+            n1 = meas[_MS_V, i] if valid else xh[i, I_V]
+            n2 = meas[_MS_R, i]
+            psi = xh[i, I_PSI]
         else:
             valid = True
             n0, n1, n2 = X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2]

@@ -34,8 +34,10 @@ import numpy as np
 
 from shoal.models import consensus, dsc, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
-from shoal.models.fossen3 import Fossen3
+from shoal.models.fossen3 import DOF, Fossen3
 from shoal.sim.engines.kernel_cache import drop_if_models_changed
+from shoal.sim.engines.kernel_tables import CTRL_DECENTRALIZED, SECOND_ANALYTIC
+from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC
 
 #: Lanes per row of the packed kernel arrays, a compile-time constant: every field of a row sits at
 #: a constant offset from one base pointer, so the lane loops need one address register per array.
@@ -56,29 +58,53 @@ _KERNEL: Callable[..., Any] | None = None
 _BUILD_LOCK = threading.Lock()  # two threads (the sweep's pipelined chunks) may ask for the kernel at once
 
 
+# The field offsets below are stated once, from DOF and the state layout of shoal.sim.engines.layout
+# (eta at COL_ETA = 0, nu at COL_NU = DOF, the consensus states z1 at COL_XC = 2 DOF, psi at COL_PSI).
+# What stays written out component by component is the 3-DOF Fossen model's: the model functions take
+# and return (x, y, psi) / (u, v, r) as three scalars (the laws, the plant, the leader's offsets), its
+# record is M's 5 non-zero entries, D and the quadratic damping (9 each), and the graph sums and the
+# leader copies are unrolled over the three components by hand (each a straight line of code, no loop).
+#: Plant state fields of a state block: eta (0 .. DOF - 1), nu (DOF .. 2 DOF - 1).
+_NXP = COL_XC
+#: Fields of a state block: the plant state and the consensus states z1 (2 DOF .. 3 DOF - 1).
+_NXS = COL_XC + DOF
+
 # Fields of a row of the state array S (each LW lanes wide).
-_X = 0  # state eta, nu (0-5) and consensus states (6-8)
-_XI = 9  # input of the current rk4 stage; its 6-8 are z1 (the consensus state, or written by the decentralized law)
-_XN = 18  # rk4 accumulator of the next state
-_ZD = 27  # z1 dot
-_ZDD = 30  # z1 ddot
-_ND = 33  # 1 / (|e| + smoothing), 1 / (|e| (|e| + smoothing)^2)
-_W = 35  # w = z1 - sigma, what the neighbours see
-_TRIG = 38  # sin psi, cos psi, cos psi^2 of the stage input (a loop of their own: fewer live registers)
-NS = 41
+_X = 0  # state eta, nu (0 .. _NXP - 1) and consensus states (_NXP .. _NXS - 1)
+_XI = _X + _NXS  # input of the current rk4 stage; its consensus fields are z1 (the state, or the decentralized law's)
+_XN = _XI + _NXS  # rk4 accumulator of the next state
+_ZD = _XN + _NXS  # z1 dot
+_ZDD = _ZD + DOF  # z1 ddot
+_ND = _ZDD + DOF  # 1 / (|e| + smoothing), 1 / (|e| (|e| + smoothing)^2)
+_W = _ND + 2  # w = z1 - sigma, what the neighbours see
+_TRIG = _W + DOF  # sin psi, cos psi, cos psi^2 of the stage input (a loop of their own: fewer live registers)
+NS = _TRIG + 3
 # Fields of a row of the graph-sum array G (apart from S, so that the sums over neighbours,
 # which read S, do not alias what they write).
-_GE, _GED = 0, 3  # formation disagreement e, its derivative e dot
-NG = 6
+_GE = 0  # formation disagreement e
+_GED = _GE + DOF  # its derivative e dot
+NG = _GED + DOF
 # Fields of a row of the parameter array PAR.
-_LAM1, _LAM2, _SIG, _BETA, _ALPHA, _PIN = 0, 3, 6, 9, 10, 11
-_MC = 12  # controller model: M (5: M00 M11 M12 M21 M22), D (9), quadratic damping (9)
-_MP = 35  # true model, same pattern
-_MPI = 58  # true M^-1 (5)
-_IE2, _XI1, _XI2, _SM, _BSC, _USC, _FE, _LDIAG = 63, 64, 65, 66, 67, 68, 69, 70
-NPAR = 71
-#: Recorded fields per row: eta, nu, tau, z1d, z1d_dot, u (3 each).
-NREC = 18
+_LAM1 = 0
+_LAM2 = _LAM1 + DOF
+_SIG = _LAM2 + DOF
+_BETA = _SIG + DOF
+_ALPHA = _BETA + 1
+_PIN = _ALPHA + 1
+#: Fields of a model block: M (5: M00 M11 M12 M21 M22), D (9), quadratic damping (9) of the 3-DOF model.
+_NMODEL = 5 + 9 + 9
+_MC = _PIN + 1  # controller model
+_MP = _MC + _NMODEL  # true model, same pattern
+_MPI = _MP + _NMODEL  # true M^-1 (5)
+_IE2 = _MPI + 5
+_XI1, _XI2, _SM, _BSC, _USC, _FE, _LDIAG = range(_IE2 + 1, _IE2 + 8)
+NPAR = _LDIAG + 1
+#: Recorded fields per row: eta, nu, tau, z1d, z1d_dot, u (DOF each, in the order of the driver's SIGNALS).
+_R_ETA, _R_NU, _R_TAU, _R_Z1D, _R_Z1DD, _R_U = (k * DOF for k in range(6))
+NREC = 6 * DOF
+#: Fields of a leader row of LD: position, velocity, acceleration (DOF each).
+_LP, _LV, _LA = 0, DOF, 2 * DOF
+_NLD = 3 * DOF
 
 _PIO2_1 = 1.57079625129699707031e00  # pi/2 in three parts (cephes DP1..DP3 doubled); k * _PIO2_1 exact
 _PIO2_2 = 7.54978941586159635335e-08
@@ -134,8 +160,8 @@ def _rc(rec: Any, R: Any, r: Any, f: Any, b: Any) -> Any:
 
 
 def _l(r: Any, f: Any, b: Any) -> Any:
-    """Flat index of field f, lane b of leader row r in LD (position 0-2, velocity 3-5, acceleration 6-8)."""
-    return np.uint64(r * (9 * LW) + f * LW + b)
+    """Flat index of field f, lane b of leader row r in LD (position _LP, velocity _LV, acceleration _LA)."""
+    return np.uint64(r * (_NLD * LW) + f * LW + b)
 
 
 def _k_model(A: Any, r: Any, o: Any, b: Any) -> Any:
@@ -154,17 +180,17 @@ def _k_model(A: Any, r: Any, o: Any, b: Any) -> Any:
 def _k_law(S: Any, PAR: Any, r: Any, b: Any) -> Any:
     """DSC law (dsc.dsc_u, dsc.body_command) of row r, lane b up to the model: u (earth frame) and the
     body acceleration command ``a`` that tau = M a + C(nu) nu + D(nu) nu realises."""
-    psi = S[_s(r, _XI + 2, b)]
+    psi = S[_s(r, _XI + COL_PSI, b)]
     sn, cs = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)]
-    n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+    n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
     z2 = fossen3.to_earth(cs, sn, n0, n1, n2)
     rho = uncertainty.thesis_bound(PAR[_p(r, _BSC, b)], psi)
     ie2 = PAR[_p(r, _IE2, b)]
-    u0 = dsc.dsc_u(S[_s(r, _XI, b)], z2[0], S[_s(r, _XI + 6, b)], S[_s(r, _ZD, b)], S[_s(r, _ZDD, b)],
+    u0 = dsc.dsc_u(S[_s(r, _XI + COL_ETA, b)], z2[0], S[_s(r, _XI + COL_XC, b)], S[_s(r, _ZD, b)], S[_s(r, _ZDD, b)],
                    PAR[_p(r, _LAM1, b)], PAR[_p(r, _LAM2, b)], rho[0], ie2)  # fmt: skip
-    u1 = dsc.dsc_u(S[_s(r, _XI + 1, b)], z2[1], S[_s(r, _XI + 7, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZDD + 1, b)],
-                   PAR[_p(r, _LAM1 + 1, b)], PAR[_p(r, _LAM2 + 1, b)], rho[1], ie2)  # fmt: skip
-    u2 = dsc.dsc_u(psi, z2[2], S[_s(r, _XI + 8, b)], S[_s(r, _ZD + 2, b)], S[_s(r, _ZDD + 2, b)],
+    u1 = dsc.dsc_u(S[_s(r, _XI + COL_ETA + 1, b)], z2[1], S[_s(r, _XI + COL_XC + 1, b)], S[_s(r, _ZD + 1, b)],
+                   S[_s(r, _ZDD + 1, b)], PAR[_p(r, _LAM1 + 1, b)], PAR[_p(r, _LAM2 + 1, b)], rho[1], ie2)  # fmt: skip
+    u2 = dsc.dsc_u(psi, z2[2], S[_s(r, _XI + COL_XC + 2, b)], S[_s(r, _ZD + 2, b)], S[_s(r, _ZDD + 2, b)],
                    PAR[_p(r, _LAM1 + 2, b)], PAR[_p(r, _LAM2 + 2, b)], rho[2], ie2)  # fmt: skip
     ab0, ab1, ab2 = dsc.body_command(cs, sn, n0, n1, n2, u0, u1, u2)
     return u0, u1, u2, ab0, ab1, ab2
@@ -173,7 +199,7 @@ def _k_law(S: Any, PAR: Any, r: Any, b: Any) -> Any:
 def _k_dsc(S: Any, PAR: Any, r: Any, b: Any) -> Any:
     """DSC law of row r, lane b: tau (fossen3.inverse_dynamics on the controller's model) and u."""
     u0, u1, u2, ab0, ab1, ab2 = _k_law(S, PAR, r, b)
-    n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+    n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
     t0, t1, t2 = fossen3.inverse_dynamics(_k_model(PAR, r, _MC, b), n0, n1, n2, ab0, ab1, ab2)
     return t0, t1, t2, u0, u1, u2
 
@@ -183,34 +209,34 @@ def _k_stage(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, hb: An
     kinematics, uncertainty, Xn += hb * Xdot, next stage input Xi = X + ha * Xdot, what the neighbours see.
 
     The uncertainty's frame is the 0/1 weight ``_FE`` of :func:`shoal.models.uncertainty.with_uncertainty`."""
-    psi = S[_s(r, _XI + 2, b)]
+    psi = S[_s(r, _XI + COL_PSI, b)]
     sn, cs, cq = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)]
-    n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+    n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
     d0, d1, d2 = uncertainty.thesis_value(PAR[_p(r, _USC, b)], psi, sn, cq)
     fb = PAR[_p(r, _FE, b)]
     x0, x1, x2 = fossen3.to_earth(cs, sn, n0, n1, n2)
     x3, x4, x5 = uncertainty.with_uncertainty(_k_model(PAR, r, _MP, b), fb, cs, sn, a0, a1, a2, d0, d1, d2)
-    S[_s(r, _XN, b)] += hb * x0
-    S[_s(r, _XN + 1, b)] += hb * x1
-    S[_s(r, _XN + 2, b)] += hb * x2
-    S[_s(r, _XN + 3, b)] += hb * x3
-    S[_s(r, _XN + 4, b)] += hb * x4
-    S[_s(r, _XN + 5, b)] += hb * x5
-    S[_s(r, _XI, b)] = S[_s(r, _X, b)] + ha * x0
-    S[_s(r, _XI + 1, b)] = S[_s(r, _X + 1, b)] + ha * x1
-    S[_s(r, _XI + 2, b)] = S[_s(r, _X + 2, b)] + ha * x2
-    S[_s(r, _XI + 3, b)] = S[_s(r, _X + 3, b)] + ha * x3
-    S[_s(r, _XI + 4, b)] = S[_s(r, _X + 4, b)] + ha * x4
-    S[_s(r, _XI + 5, b)] = S[_s(r, _X + 5, b)] + ha * x5
+    S[_s(r, _XN + COL_ETA, b)] += hb * x0
+    S[_s(r, _XN + COL_ETA + 1, b)] += hb * x1
+    S[_s(r, _XN + COL_PSI, b)] += hb * x2
+    S[_s(r, _XN + COL_NU, b)] += hb * x3
+    S[_s(r, _XN + COL_NU + 1, b)] += hb * x4
+    S[_s(r, _XN + COL_NU + 2, b)] += hb * x5
+    S[_s(r, _XI + COL_ETA, b)] = S[_s(r, _X + COL_ETA, b)] + ha * x0
+    S[_s(r, _XI + COL_ETA + 1, b)] = S[_s(r, _X + COL_ETA + 1, b)] + ha * x1
+    S[_s(r, _XI + COL_PSI, b)] = S[_s(r, _X + COL_PSI, b)] + ha * x2
+    S[_s(r, _XI + COL_NU, b)] = S[_s(r, _X + COL_NU, b)] + ha * x3
+    S[_s(r, _XI + COL_NU + 1, b)] = S[_s(r, _X + COL_NU + 1, b)] + ha * x4
+    S[_s(r, _XI + COL_NU + 2, b)] = S[_s(r, _X + COL_NU + 2, b)] + ha * x5
     # consensus states (decentralized: unused fields, finite, overwritten before use)
     v0, v1, v2 = S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)]
-    S[_s(r, _XN + 6, b)] += hb * v0
-    S[_s(r, _XN + 7, b)] += hb * v1
-    S[_s(r, _XN + 8, b)] += hb * v2
-    y0 = S[_s(r, _X + 6, b)] + ha * v0
-    y1 = S[_s(r, _X + 7, b)] + ha * v1
-    y2 = S[_s(r, _X + 8, b)] + ha * v2
-    S[_s(r, _XI + 6, b)], S[_s(r, _XI + 7, b)], S[_s(r, _XI + 8, b)] = y0, y1, y2
+    S[_s(r, _XN + COL_XC, b)] += hb * v0
+    S[_s(r, _XN + COL_XC + 1, b)] += hb * v1
+    S[_s(r, _XN + COL_XC + 2, b)] += hb * v2
+    y0 = S[_s(r, _X + COL_XC, b)] + ha * v0
+    y1 = S[_s(r, _X + COL_XC + 1, b)] + ha * v1
+    y2 = S[_s(r, _X + COL_XC + 2, b)] + ha * v2
+    S[_s(r, _XI + COL_XC, b)], S[_s(r, _XI + COL_XC + 1, b)], S[_s(r, _XI + COL_XC + 2, b)] = y0, y1, y2
     S[_s(r, _W, b)] = y0 - PAR[_p(r, _SIG, b)]
     S[_s(r, _W + 1, b)] = y1 - PAR[_p(r, _SIG + 1, b)]
     S[_s(r, _W + 2, b)] = y2 - PAR[_p(r, _SIG + 2, b)]
@@ -241,13 +267,13 @@ def _k_laplacian(G: Any, acc: Any, S: Any, src: Any, r: Any, ptr: Any, nbr: Any,
 
 
 def _k_leader(LD: Any, rix: Any, P: Any, V: Any, A: Any, nl: Any, W: Any) -> None:
-    """LD[_l(row, 0:9, lane)] = position, velocity, acceleration of the lane's reference (``P[x]`` etc.)."""
+    """LD[_l(row, 0:_NLD, lane)] = position, velocity, acceleration of the lane's reference (``P[x]`` etc.)."""
     for lr in range(nl):
         for b in range(W):
             x = rix[_ix(lr * LW + b)]
-            LD[_l(lr, 0, b)], LD[_l(lr, 1, b)], LD[_l(lr, 2, b)] = P[x, 0], P[x, 1], P[x, 2]
-            LD[_l(lr, 3, b)], LD[_l(lr, 4, b)], LD[_l(lr, 5, b)] = V[x, 0], V[x, 1], V[x, 2]
-            LD[_l(lr, 6, b)], LD[_l(lr, 7, b)], LD[_l(lr, 8, b)] = A[x, 0], A[x, 1], A[x, 2]
+            LD[_l(lr, _LP, b)], LD[_l(lr, _LP + 1, b)], LD[_l(lr, _LP + 2, b)] = P[x, 0], P[x, 1], P[x, 2]
+            LD[_l(lr, _LV, b)], LD[_l(lr, _LV + 1, b)], LD[_l(lr, _LV + 2, b)] = V[x, 0], V[x, 1], V[x, 2]
+            LD[_l(lr, _LA, b)], LD[_l(lr, _LA + 1, b)], LD[_l(lr, _LA + 2, b)] = A[x, 0], A[x, 1], A[x, 2]
 
 
 def _k_record(S: Any, PAR: Any, REC: Any, TMP: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, rec: Any, R: Any,
@@ -258,17 +284,17 @@ def _k_record(S: Any, PAR: Any, REC: Any, TMP: Any, rbase: Any, rsig: Any, rs_si
     for r in range(R):
         for b in range(W):
             t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
-            for m in range(6):
-                TMP[_rc(0, 1, 0, m, b)] = S[_s(r, _XI + m, b)]
-            TMP[_rc(0, 1, 0, 6, b)], TMP[_rc(0, 1, 0, 7, b)], TMP[_rc(0, 1, 0, 8, b)] = t0, t1, t2
-            for m in range(3):
-                TMP[_rc(0, 1, 0, 9 + m, b)] = S[_s(r, _XI + 6 + m, b)]
-                TMP[_rc(0, 1, 0, 12 + m, b)] = S[_s(r, _ZD + m, b)]
-            TMP[_rc(0, 1, 0, 15, b)], TMP[_rc(0, 1, 0, 16, b)], TMP[_rc(0, 1, 0, 17, b)] = u0, u1, u2
+            for m in range(_NXP):  # eta, nu
+                TMP[_rc(0, 1, 0, _R_ETA + m, b)] = S[_s(r, _XI + m, b)]
+            TMP[_rc(0, 1, 0, _R_TAU, b)], TMP[_rc(0, 1, 0, _R_TAU + 1, b)], TMP[_rc(0, 1, 0, _R_TAU + 2, b)] = t0, t1, t2
+            for m in range(DOF):
+                TMP[_rc(0, 1, 0, _R_Z1D + m, b)] = S[_s(r, _XI + COL_XC + m, b)]
+                TMP[_rc(0, 1, 0, _R_Z1DD + m, b)] = S[_s(r, _ZD + m, b)]
+            TMP[_rc(0, 1, 0, _R_U, b)], TMP[_rc(0, 1, 0, _R_U + 1, b)], TMP[_rc(0, 1, 0, _R_U + 2, b)] = u0, u1, u2
         for b in range(W):
             q = rbase[_ix(r * LW + b)] + rec * rs_rec
             for sg in range(nsig):
-                f = rsig[sg] * 3
+                f = rsig[sg] * DOF
                 o = q + sg * rs_sig
                 REC[_ix(o)] = TMP[_rc(0, 1, 0, f, b)]
                 REC[_ix(o + 1)] = TMP[_rc(0, 1, 0, f + 1, b)]
@@ -291,7 +317,7 @@ def _k_chunk(
     (``w = z1 - sigma``); the end of a step is one loop per row.
     """
     R = S.shape[0] // (NS * LW)
-    nl = LD.shape[0] // (9 * LW)
+    nl = LD.shape[0] // (_NLD * LW)
     n_steps = P.shape[1]
     hb0, hb1 = h / 6.0, h / 3.0
     n_alive = 0
@@ -313,20 +339,20 @@ def _k_chunk(
                     for r in range(R):
                         for b in range(W):
                             flag = 0
-                            for m in range(6):
+                            for m in range(_NXP):
                                 v = S[_s(r, _XN + m, b)]
                                 S[_s(r, _X + m, b)] = v
                                 S[_s(r, _XI + m, b)] = v
                                 flag |= 0 if abs(v) < thr else 1
                             bad[_ix(r * LW + b)] |= flag
-                        if nx > 6:
+                        if nx > _NXP:
                             for b in range(W):
                                 flag = 0
-                                for m in range(6, 9):
+                                for m in range(_NXP, _NXS):
                                     v = S[_s(r, _XN + m, b)]
                                     S[_s(r, _X + m, b)] = v
                                     S[_s(r, _XI + m, b)] = v
-                                    S[_s(r, _W + m - 6, b)] = v - PAR[_p(r, _SIG + m - 6, b)]
+                                    S[_s(r, _W + m - _NXP, b)] = v - PAR[_p(r, _SIG + m - _NXP, b)]
                                     flag |= 0 if abs(v) < thr else 1
                                 bad[_ix(r * LW + b)] |= flag
                     for r in range(R):  # the lanes of one problem (slot layout) diverge together
@@ -351,8 +377,8 @@ def _k_chunk(
                                     S[_s(r, _X + m, b)] = 0.0
                                     S[_s(r, _XI + m, b)] = 0.0
                                     S[_s(r, _XN + m, b)] = 0.0
-                                if ctrl != 0:
-                                    for m in range(3):
+                                if ctrl != CTRL_DECENTRALIZED:
+                                    for m in range(DOF):
                                         S[_s(r, _W + m, b)] = -PAR[_p(r, _SIG + m, b)]
                     if n_alive == 0:
                         return
@@ -361,18 +387,19 @@ def _k_chunk(
                 _k_leader(LD, rix, LP[:, k + 1], LV[:, k + 1], LA[:, k + 1], nl, W)
                 hb = 0.0
                 ha = 0.0
-            # ---------------- desired trajectory z1 (into Xi 6-8), zd, zdd for every row
-            if ctrl == 0:  # decentralized: polar offsets from the leader (eq. 3.2.3)
+            # ---------------- desired trajectory z1 (into the consensus fields of Xi), zd, zdd for every row
+            if ctrl == CTRL_DECENTRALIZED:  # decentralized: polar offsets from the leader (eq. 3.2.3)
                 for r in range(R):
                     lr = lrow[r]
                     for b in range(W):
-                        lp2 = LD[_l(lr, 2, b)]
+                        lp2 = LD[_l(lr, _LP + 2, b)]  # the leader's psi
                         sn, cs = _k_sincos(lp2 + PAR[_p(r, _ALPHA, b)])
                         z = tracking.polar_offset(
-                            LD[_l(lr, 0, b)], LD[_l(lr, 1, b)], lp2, LD[_l(lr, 3, b)], LD[_l(lr, 4, b)], LD[_l(lr, 5, b)],
-                            LD[_l(lr, 6, b)], LD[_l(lr, 7, b)], LD[_l(lr, 8, b)], PAR[_p(r, _BETA, b)], cs, sn,
+                            LD[_l(lr, _LP, b)], LD[_l(lr, _LP + 1, b)], lp2,
+                            LD[_l(lr, _LV, b)], LD[_l(lr, _LV + 1, b)], LD[_l(lr, _LV + 2, b)],
+                            LD[_l(lr, _LA, b)], LD[_l(lr, _LA + 1, b)], LD[_l(lr, _LA + 2, b)], PAR[_p(r, _BETA, b)], cs, sn,
                         )  # fmt: skip
-                        S[_s(r, _XI + 6, b)], S[_s(r, _XI + 7, b)], S[_s(r, _XI + 8, b)] = z[0], z[1], z[2]
+                        S[_s(r, _XI + COL_XC, b)], S[_s(r, _XI + COL_XC + 1, b)], S[_s(r, _XI + COL_XC + 2, b)] = z[0], z[1], z[2]
                         S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)] = z[3], z[4], z[5]
                         S[_s(r, _ZDD, b)], S[_s(r, _ZDD + 1, b)], S[_s(r, _ZDD + 2, b)] = z[6], z[7], z[8]
             else:  # consensus generator (3.2.6): e_i = p_i (w_i - leader) + L_ii w_i + sum_{j != i} L_ij w_j
@@ -380,9 +407,9 @@ def _k_chunk(
                     lr = lrow[r]
                     for b in range(W):
                         pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
-                        for m in range(3):
+                        for m in range(DOF):
                             w_ = S[_s(r, _W + m, b)]
-                            G[_g(r, _GE + m, b)] = pi * (w_ - LD[_l(lr, m, b)]) + ld * w_
+                            G[_g(r, _GE + m, b)] = pi * (w_ - LD[_l(lr, _LP + m, b)]) + ld * w_
                     _k_laplacian(G, _GE, S, _W, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
                     # consensus rate zd = -xi1 e - xi2 e / (|e| + smoothing), and the own-row part of
                     # e_dot = p_i (zd_i - leader velocity) + L_ii zd_i (the neighbours' part follows)
@@ -397,20 +424,20 @@ def _k_chunk(
                             for m, e_ in ((0, e0), (1, e1), (2, e2)):
                                 z = consensus.desired_rate(x1, x2, e_, iden)
                                 S[_s(r, _ZD + m, b)] = z
-                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, 3 + m, b)]) + ld * z
+                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
                     else:
                         for b in range(W):
                             x1, x2, sm = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)], PAR[_p(r, _SM, b)]
                             pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
-                            for m in range(3):
+                            for m in range(DOF):
                                 e_ = G[_g(r, _GE + m, b)]
                                 z = consensus.desired_rate(x1, x2, e_, consensus.component_factor(e_, sm))
                                 S[_s(r, _ZD + m, b)] = z
-                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, 3 + m, b)]) + ld * z
+                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
                 for r in range(R):
-                    if second != 0:
+                    if second != SECOND_ANALYTIC:  # zero
                         for b in range(W):
-                            for m in range(3):
+                            for m in range(DOF):
                                 S[_s(r, _ZDD + m, b)] = 0.0
                         continue
                     # analytic z1d_ddot from e_dot = disagreement of zd with the leader velocity
@@ -428,13 +455,13 @@ def _k_chunk(
                         for b in range(W):
                             sm = PAR[_p(r, _SM, b)]
                             x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
-                            for m in range(3):
+                            for m in range(DOF):
                                 g_ = consensus.component_factor(G[_g(r, _GE + m, b)], sm)
                                 S[_s(r, _ZDD + m, b)] = consensus.desired_accel_component(x1, x2, sm, G[_g(r, _GED + m, b)], g_)
             # ---------------- sin/cos of the stage input, then the DSC law, plant and rk4 stage sums
             for r in range(R):
                 for b in range(W):
-                    psi = S[_s(r, _XI + 2, b)]
+                    psi = S[_s(r, _XI + COL_PSI, b)]
                     sn, cs = _k_sincos(psi)
                     _, cq = _k_sincos(psi * psi)
                     S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)] = sn, cs, cq
@@ -460,7 +487,7 @@ def _k_chunk(
                 else:
                     for b in range(W):
                         t0, t1, t2, _, _, _ = _k_dsc(S, PAR, r, b)
-                        n0, n1, n2 = S[_s(r, _XI + 3, b)], S[_s(r, _XI + 4, b)], S[_s(r, _XI + 5, b)]
+                        n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
                         a0, a1, a2 = fossen3.body_acceleration(_k_model(PAR, r, _MP, b), n0, n1, n2, t0, t1, t2)
                         _k_stage(S, PAR, r, b, a0, a1, a2, hb, ha)
     for r in range(R):
@@ -500,12 +527,12 @@ def _k_many(
                     S[_s(r, _X + m, b)] = v
                     S[_s(r, _XI + m, b)] = v
                     S[_s(r, _XN + m, b)] = v
-            if ctrl != 0:
-                for m in range(3):
+            if ctrl != CTRL_DECENTRALIZED:
+                for m in range(DOF):
                     for b in range(LW):
-                        S[_s(r, _W + m, b)] = S[_s(r, _XI + 6 + m, b)] - par[_p(r, _SIG + m, b)]
+                        S[_s(r, _W + m, b)] = S[_s(r, _XI + COL_XC + m, b)] - par[_p(r, _SIG + m, b)]
         _k_chunk(
-            S, np.zeros(R * NG * LW), par, np.zeros(nl * 9 * LW), nx, np.zeros(R * LW, dtype=np.int64),
+            S, np.zeros(R * NG * LW), par, np.zeros(nl * _NLD * LW), nx, np.zeros(R * LW, dtype=np.int64),
             np.zeros(R * LW, dtype=np.int64), np.ones(R * LW, dtype=np.int64), pid[c, : R * LW].copy(), lrow[c, :R].copy(),
             rix[c, : nl * LW].copy(), ptr, nbr, lapv[c].copy(), eptr[c, : R + 1].copy(), erow[c, : ne * LW].copy(),
             elane[c, : ne * LW].copy(), ewt[c, : ne * LW].copy(), W, cmap, P, V, A, LP, LV, LA, times, h,

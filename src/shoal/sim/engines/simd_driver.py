@@ -66,6 +66,8 @@ from shoal.control.schemes import ConsensusDSC, DecentralizedDSC
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
 from shoal.sim.engines import scalar
+from shoal.sim.engines.kernel_tables import CTRL_CONSENSUS, CTRL_DECENTRALIZED, SECOND_ANALYTIC, SECOND_ZERO
+from shoal.sim.engines.layout import COL_XC
 from shoal.sim.engines.simd import (
     _ALPHA,
     _BETA,
@@ -272,9 +274,10 @@ def _group_key(p: FleetProblem, n_steps: int, memo: dict[Any, Any] | None = None
         memo[fkey] = _models_match(ctrl.fleet, p.plant.fleet)
     same = int(memo[fkey])
     if isinstance(ctrl, ConsensusDSC):
-        return (p.plant.fleet.n_agents, n_steps, float(p.t0), 1, 0 if ctrl.second_derivative == "analytic" else 2,
+        second = SECOND_ANALYTIC if ctrl.second_derivative == "analytic" else SECOND_ZERO
+        return (p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_CONSENSUS, second,
                 int(ctrl.consensus.norm == "vector"), same)  # fmt: skip
-    return (p.plant.fleet.n_agents, n_steps, float(p.t0), 0, 0, 1, same)
+    return (p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_DECENTRALIZED, SECOND_ANALYTIC, 1, same)
 
 
 def _unc(model: object) -> tuple[float, float]:
@@ -580,11 +583,11 @@ class _Layout:
         for c, g in enumerate(self.groups):
             if self.mode == "lanes":
                 dst = np.array([g[b] if b < len(g) else B for b in range(LW)], dtype=np.int64)
-                out[c, : n * LW] = (dst[None, :] * block + 3 * np.arange(n)[:, None]).ravel()
+                out[c, : n * LW] = (dst[None, :] * block + DOF * np.arange(n)[:, None]).ravel()
                 continue
             rp = self.rows[c] // len(g)
             agent = np.arange(rp * LW)
-            own = np.where(agent < n, agent, n - 1) * 3
+            own = np.where(agent < n, agent, n - 1) * DOF
             for j, b in enumerate(g):
                 base = np.where(agent < n, b * block, B * block)
                 out[c, j * rp * LW : (j + 1) * rp * LW] = base + own
@@ -646,8 +649,8 @@ def _run_group(
         for j in (0, 1, 2, 4, 5, 6)
     )
 
-    n_xc = 3 if ctrl == 1 else 0
-    nx = 6 + n_xc
+    n_xc = DOF if ctrl == CTRL_CONSENSUS else 0  # the consensus states z1
+    nx = COL_XC + n_xc
     memo: dict[Any, Any] = {}
     pars, x0s, laps = [], [], []
     for b, k in enumerate(idx):
