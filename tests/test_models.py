@@ -83,3 +83,33 @@ def test_kernel_cache_dropped_when_the_models_change(tmp_path: Path) -> None:
     finally:
         fake.unlink(missing_ok=True)
         stamp.unlink(missing_ok=True)
+
+
+def _engine_imports(module: str) -> set[str]:
+    """The kernel modules of shoal.sim.engines that ``module``'s source imports (its machinery left out)."""
+    import ast
+    from importlib import import_module
+
+    tree = ast.parse(Path(str(import_module(module).__file__)).read_text())
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module is not None:
+            names = [node.module] if node.module != "shoal.sim.engines" else [f"shoal.sim.engines.{a.name}" for a in node.names]
+            out |= {n for n in names if n.startswith("shoal.sim.engines.")}
+    return out - {"shoal.sim.engines.kernel_cache", "shoal.sim.engines.build_once"}
+
+
+@pytest.mark.parametrize("module", ["shoal.sim.engines.scalar", "shoal.sim.engines.simd"])
+def test_kernel_cache_fingerprint_covers_every_kernel_module_read(module: str) -> None:
+    # numba's cache sees a kernel's own file only: the constants and functions it reads from other kernel
+    # modules (layout, kernel_tables, scalar_network, scalar_onboard), directly or through them, must be hashed
+    from shoal.sim.engines.kernel_cache import CALLED_MODULES
+
+    seen, todo = set(), [module]
+    while todo:
+        for m in _engine_imports(todo.pop()) - seen:
+            seen.add(m)
+            todo.append(m)
+    seen.discard(module)
+    assert "shoal.sim.engines.kernel_tables" in seen
+    assert seen <= set(CALLED_MODULES[module]), sorted(seen - set(CALLED_MODULES[module]))
