@@ -421,8 +421,7 @@ def _o_sense_and_filter(k1: Any, X: Any, mp: Any, onb: Any) -> None:
         vu = sensor_model.with_noise(X[i, COL_NU], oF[_OF_DVL_SIGMA], nr[N_DVL_U])
         vv = sensor_model.with_noise(X[i, COL_NU + 1], oF[_OF_DVL_SIGMA], nr[N_DVL_V])
         vel_valid = lock[i] != 0
-        meas[_MS_U, i], meas[_MS_V, i], meas[_MS_R, i] = vu, vv, rate
-        meas[_MS_VALID, i] = 1.0 if vel_valid else 0.0
+        meas[_MS_U, i], meas[_MS_V, i], meas[_MS_R, i], meas[_MS_VALID, i] = vu, vv, rate, 1.0 if vel_valid else 0.0
         if vel_valid:
             lock[i] = 0 if un[U_LOCK] < oF[_OF_P_LOSE] else 1
         else:
