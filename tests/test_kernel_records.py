@@ -10,9 +10,9 @@ numbers must equal the single-run kernel's to the bit.
 
 from __future__ import annotations
 
-import ast
 import dataclasses
 import inspect
+import re
 
 import numpy as np
 import pytest
@@ -81,9 +81,12 @@ def test_the_kernels_take_a_few_named_records() -> None:
     for fn in (scalar._k_run, scalar._k_batch):
         py = getattr(fn, "py_func", fn)
         assert len(inspect.signature(py).parameters) <= MAX_ARGS, py.__name__
-    loop = ast.parse(codegen._LOOP).body[0]
-    assert isinstance(loop, ast.FunctionDef) and loop.name == "_k_run_block"
-    assert len(loop.args.args) <= MAX_ARGS
+    # the generated block evaluation takes scalar._k_control's arguments (the loop is _k_run's own source)
+    law = re.search(r"\ndef _k_control\(([^)]*)\)", codegen._CONTROL)
+    assert law is not None
+    assert law.group(1).split(", ") == list(
+        inspect.signature(getattr(scalar._k_control, "py_func", scalar._k_control)).parameters
+    )
     for rec in (scalar.Stepper, scalar.LeaderSamples, scalar.Laws, scalar.Model, scalar.Actuators, scalar.Records):
         assert len(rec._fields) <= MAX_ARGS, rec.__name__
     assert (layout.COL_NU, layout.COL_XC) == (DOF, 2 * DOF)

@@ -32,9 +32,12 @@ from shoal.graphs.graph import CommGraph
 from shoal.models import dsc, fossen3
 from shoal.models.fossen3 import Fossen3
 from shoal.network.params import LinkParams, NetworkParams
+from shoal.scenarios.loader import load_scenario
 from shoal.sim import FleetPlant, FleetProblem, Result, rk4, simulate
-from shoal.sim.engines import blocks, codegen
-from shoal.sim.onboard import ONBOARD_SCALAR_ONLY, CurrentSpec, OnboardParams
+from shoal.sim.engines import blocks, codegen, scalar, scalar_onboard
+from shoal.sim.onboard import CurrentSpec, OnboardParams
+from shoal.study.runner import all_runs
+from shoal.study.sweep import set_values
 from shoal.vehicles import FleetModel, ThesisUncertainty, get_vehicle
 
 pytest.importorskip("numba")
@@ -416,4 +419,51 @@ def test_block_with_a_network_still_refuses_what_stays_unsupported_by_name() -> 
     assert "must be defined at module level" in str(blocks.unsupported_reason(local, rk4(0.01)))
     current = OnboardParams(current=CurrentSpec(field=ConstantCurrent(0.2, 0.0)))
     onboard = dataclasses.replace(problem(ConsensusPID(FLEET, SIGMA, ring(N))), network=net, onboard=current)
-    assert blocks.unsupported_reason(onboard, rk4(0.01)) == ONBOARD_SCALAR_ONLY
+    assert blocks.unsupported_reason(onboard, rk4(0.01)) == scalar_onboard.unsupported_reason(current, True)
+    assert "network together with a current" in str(blocks.unsupported_reason(onboard, rk4(0.01)))
+
+
+# ---------------------------------------------------------------- on board: current, sensors, computed FDI
+def onboard_of(settings: dict[str, object]) -> OnboardParams:
+    """The on-board blocks of env/current's first run with ``settings`` (dotted keys) changed."""
+    loaded = load_scenario("env/current")
+    changed, _ = set_values(loaded.raw, loaded.source, settings, option="--set")
+    onboard = all_runs(changed)[0].problem.onboard
+    assert onboard is not None and onboard.active
+    return onboard
+
+
+ONBOARD = {
+    "known current": {"current.speed": 0.2, "current.known": True},
+    "sensors, known current": {"sensing.enabled": True, "current.speed": 0.1, "current.known": True},
+    "computed FDI, sensors, current": {"current.speed": 0.1, "sensing.enabled": True, "fdi.source": "estimator"},
+}
+
+
+@pytest.mark.parametrize("name", list(ONBOARD))
+def test_block_with_the_on_board_blocks_compiled_equals_numpy(name: str) -> None:
+    """The generated kernel runs the scalar kernel's own time loop, so a block gets the current, the sensors and the
+    computed FDI with it: the same run as numpy's, draws and FDI decisions included."""
+    faults = (ActuatorFault(2, (0, 2), "loe", 1.0, 0.6), ActuatorFault(4, (0, 1), "loe", 1.5, 0.5))
+    ideal = dataclasses.replace(problem(ConsensusPID(FLEET, SIGMA, ring(N)), t_final=6.0), actuator=FaultyActuators(N, faults))
+    prob = dataclasses.replace(ideal, onboard=onboard_of(ONBOARD[name]))
+    assert blocks.unsupported_reason(prob, rk4(0.01)) is None
+    fast = simulate(prob, integrator=rk4(0.01), engine="numba", record_every=5)
+    ref = simulate(prob, integrator=rk4(0.01), engine="numpy", record_every=5)
+    assert fast.status == ref.status == "ok"
+    assert max_rel(fast, ref) <= 1e-9
+    keys = [k for k in ref.metadata if k.startswith(("current", "sensing", "fdi_", "t_detect"))]
+    assert keys
+    assert str({k: fast.metadata.get(k) for k in keys}) == str({k: ref.metadata[k] for k in keys})  # NaN-safe
+    # the on-board blocks act: the run differs from the one without them
+    assert max_rel(fast, simulate(ideal, integrator=rk4(0.01), engine="numba", record_every=5)) > 1e-4
+
+
+def test_the_generated_kernel_runs_the_scalar_kernels_time_loop_unchanged() -> None:
+    """One text of the time loop: the generated module holds scalar._k_run's source and defines only its _k_control."""
+    source, names = scalar.time_loop_source()
+    generated = codegen.module_source(codegen.layout_of(ConsensusPID(FLEET, SIGMA, ring(N)).kernel_spec()), "block")
+    assert generated.count(source) == 1
+    assert "_k_control" not in names and "_k_run" not in names
+    assert "\ndef _k_control(Xc, X, t, tn, at_step, lp, lv, la, law, mc, out, scr, net):" in generated
+    assert {"_k_plant", "_k_actuate", "scalar_onboard"} <= set(names)

@@ -52,10 +52,10 @@ from shoal.vehicles.uncertainty import UncertaintyModel
 
 FloatArray = NDArray[np.float64]
 
-#: Why the SIMD kernel, the generated kernels of compiled blocks and the batch kernel refuse a problem with any
-#: on-board block (the scalar kernel, :mod:`shoal.sim.engines.scalar_onboard`, runs them).
+#: Why the SIMD kernel and the batch kernel refuse a problem with any on-board block (the scalar kernel,
+#: :mod:`shoal.sim.engines.scalar_onboard`, runs them, also for a compiled block).
 ONBOARD_SCALAR_ONLY = (
-    "currents, sensors and the computed FDI have no SIMD, batch or generated-block kernel "
+    "currents, sensors and the computed FDI have no SIMD or batch kernel "
     "(engine='numba', the scalar kernel, and engine='numpy' run them)"
 )
 #: The former name of :data:`ONBOARD_SCALAR_ONLY` (kept for its importers).

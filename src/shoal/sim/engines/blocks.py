@@ -26,9 +26,8 @@ from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
 from shoal.network.exchange import ExchangeGraph, NetworkContext, through_network
-from shoal.sim.engines import codegen, scalar, scalar_network
+from shoal.sim.engines import codegen, scalar, scalar_network, scalar_onboard
 from shoal.sim.integrators import ExplicitRK
-from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result
 
@@ -154,6 +153,9 @@ def _block_reason(problem: FleetProblem, integrator: object | None) -> str | Non
         codegen.layout_of(spec)
     except SimulationError as exc:
         return str(exc)
+    why = scalar_onboard.unsupported_reason(problem.onboard, problem.has_network)
+    if why is not None:
+        return why
     if problem.has_network:
         return _network_reason(problem, spec)
     return None
@@ -184,8 +186,6 @@ def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
 def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
     """Why the compiled scalar engine cannot run ``problem``, or None (blocks and built-in schemes)."""
     if is_block(problem.controller):
-        if problem.has_onboard:
-            return ONBOARD_SCALAR_ONLY
         return _block_reason(problem, integrator)
     return scalar.unsupported_reason(problem, integrator)
 
@@ -239,13 +239,17 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
         assert problem.network is not None
         tables = scalar_network.network_tables(problem.network, graphs, h, float(problem.t0))
     net = None if tables is None or tables.n_channels == 0 else tables.arrays
+    onb = scalar._onboard(problem, X0, h, n_steps, int(b_tab.size), prm)
     rec = scalar._records(n_steps, record_every, n)
     stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
+    nch = max(1, len(graphs))
+    tabs = codegen.BlockTables(par, np.zeros((nch, n, DOF)), np.zeros((nch, n, DOF)))
+    mp = scalar.Model(*pf[:4])
     from numba.core.errors import NumbaError
 
     kernel, _, _ = codegen.load_kernel(spec)
     try:
-        k_rec, k_div = kernel(X0, stepper, lead, law, par, scalar.Model(*pf[:4]), scalar._actuators(prm), rec, net)
+        k_rec, k_div = kernel(X0, stepper, lead, law, tabs, mp, scalar._reports(prm), scalar._actuators(prm), rec, net, onb)
     except NumbaError as exc:
         raise SimulationError(
             f"the compiled engine cannot compile block {block} (defined at {codegen.source_line(spec.step)}): "
@@ -255,8 +259,7 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
     res = scalar._make_result(
         problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec
     )
-    if tables is not None:
-        res.metadata.update(tables.statistics())
+    scalar._add_metadata(res, problem, tables, onb, h)
     return res
 
 

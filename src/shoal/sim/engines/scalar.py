@@ -53,7 +53,9 @@ integrators, and any other controller class (including subclasses).
 from __future__ import annotations
 
 import importlib.util
+import inspect
 from collections.abc import Callable, Sequence
+from types import CodeType
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -612,27 +614,38 @@ def _k_take(ex: Any, ich: Any, out: Any) -> None:
             out[i, d] = ex[ich, i, d]
 
 
-def _k_received(g: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, ex: Any, ich: Any, out: Any) -> None:
+def _k_received(g: Any, slot: Any, vals: Any, l0: Any, l1: Any, l2: Any, net: Any, ich: Any, out: Any) -> None:
     """out = what the controller's channel ``ich`` receives: the disagreement of ``vals`` over graph
     ``slot`` of ``g`` with the leader's value (l0, l1, l2) (:func:`_k_disagree`) without a network
-    (``ex`` None, the other branch pruned at compile time), else the channel's disagreement through the
-    network (:func:`_k_take`)."""
-    if ex is None:
+    (``net`` None, the other branch pruned at compile time), else the channel's disagreement through the
+    network (:func:`_k_take` of ``net[A_EX]``, computed by ``scalar_network._n_exchange``)."""
+    if net is None:
         _k_disagree(g, slot, vals, l0, l1, l2, out)
     else:
-        _k_take(ex, ich, out)
+        _k_take(net[scalar_network.A_EX], ich, out)
 
 
-def _k_control(X: Any, lp: Any, lv: Any, la: Any, law: Any, mc: Any, out: Any, scr: Any, ex: Any) -> None:
-    """Controller output at state X (ControlOutput without S2) into ``out`` (:class:`Outputs`).
+def _k_control(Xc: Any, X: Any, t: Any, tn: Any, at_step: Any, lp: Any, lv: Any, la: Any, law: Any, mc: Any, out: Any,
+               scr: Any, net: Any) -> None:  # fmt: skip
+    """The controllers' evaluation at time ``t``: ControlOutput without S2 into ``out`` (:class:`Outputs`).
 
-    The laws are those of :mod:`shoal.models`; this function only gathers each agent's
-    inputs (own state, the graph sums of what it receives) and stores the outputs.
-    ``lp``, ``lv``, ``la``: the leader (DOF,); ``law``: :class:`Laws`; ``mc``: the controller's
-    :class:`Model`; ``scr``: :class:`Scratch`.  ``ex``: None (the graph's disagreements) or the
-    channels' disagreements through the network (N_channels, N, DOF); numba compiles the None
-    case without the network branches.
+    This is the one place where :func:`_k_run` names its controllers: the generated kernel of a
+    compiled block (:mod:`shoal.sim.engines.codegen`) runs the same ``_k_run`` source with its own
+    ``_k_control`` of this signature (``t`` is the time a block's ``step`` gets; the built-in laws
+    are time-invariant).  With a network, every channel is exchanged first (``_n_exchange``); then
+    the laws of :mod:`shoal.models`: this function only gathers each agent's inputs (own state, the
+    graph sums of what it receives) and stores the outputs.
+
+    ``Xc``: the state the controllers compute from (the on-board view), ``X``: the true state (its
+    positions set the links' ranges); ``tn``, ``at_step``: the network's time of this evaluation and
+    whether it is a step's first (``NetworkContext.update``); ``lp``, ``lv``, ``la``: the leader
+    (DOF,); ``law``: :class:`Laws`; ``mc``: the controller's :class:`Model`; ``scr``:
+    :class:`Scratch`.  ``net``: None (the graph's disagreements; numba compiles the None case
+    without the network branches) or the arrays of :mod:`shoal.sim.engines.scalar_network`.
     """
+    if net is not None:
+        scalar_network._n_exchange(X, tn, at_step, lp, lv, law, net)
+    X = Xc
     ipar, fpar, lam1, lam2, sigma, beta, alpha, g = law
     tau, xcd, z1d, z1dd, u = out
     zdd, w1, w2, w3 = scr.zdd, scr.w1, scr.w2, scr.w3
@@ -651,9 +664,9 @@ def _k_control(X: Any, lp: Any, lv: Any, la: Any, law: Any, mc: Any, out: Any, s
             w2[i, 2] = qd2 - X[i, COL_XC + 2]
             for d in range(DOF):
                 u[i, d] = X[i, COL_XC + d]
-        _k_received(g, 1, u, lv[0], lv[1], lv[2], ex, 0, xcd)
-        _k_received(g, 0, w1, lp[0], lp[1], lp[2], ex, 1, w3)
-        _k_received(g, 2, w2, 0.0, 0.0, 0.0, ex, 2, zdd)
+        _k_received(g, 1, u, lv[0], lv[1], lv[2], net, 0, xcd)
+        _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 1, w3)
+        _k_received(g, 2, w2, 0.0, 0.0, 0.0, net, 2, zdd)
         dcomp = 1.0 if ipar[_I_DAMPCOMP] != 0 else 0.0
         for i in range(n):
             c = np.cos(X[i, COL_PSI])
@@ -689,7 +702,7 @@ def _k_control(X: Any, lp: Any, lv: Any, la: Any, law: Any, mc: Any, out: Any, s
             for d in range(DOF):
                 z1d[i, d] = X[i, COL_XC + d]
                 w1[i, d] = z1d[i, d] - sigma[i, d]
-        _k_received(g, 0, w1, lp[0], lp[1], lp[2], ex, 0, w2)  # w2 = e
+        _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 0, w2)  # w2 = e
         for i in range(n):
             if vec:
                 gv, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
@@ -700,7 +713,7 @@ def _k_control(X: Any, lp: Any, lv: Any, la: Any, law: Any, mc: Any, out: Any, s
                     z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
         second = ipar[_I_SECOND]
         if second == SECOND_ANALYTIC:
-            _k_received(g, 0, z1dd, lv[0], lv[1], lv[2], ex, 1, w3)  # w3 = e_dot
+            _k_received(g, 0, z1dd, lv[0], lv[1], lv[2], net, 1, w3)  # w3 = e_dot
             for i in range(n):
                 if vec:
                     e = (w2[i, 0], w2[i, 1], w2[i, 2])
@@ -735,8 +748,8 @@ def _k_control(X: Any, lp: Any, lv: Any, la: Any, law: Any, mc: Any, out: Any, s
             for d in range(DOF):
                 z1d[i, d] = X[i, COL_XC + d]
                 w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
-        _k_received(g, 0, w1, lp[0], lp[1], lp[2], ex, 0, z1dd)
-        _k_received(g, 0, w3, lv[0], lv[1], lv[2], ex, 1, zdd)
+        _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 0, z1dd)
+        _k_received(g, 0, w3, lv[0], lv[1], lv[2], net, 1, zdd)
         for i in range(n):
             for d in range(DOF):
                 z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
@@ -1019,6 +1032,9 @@ def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, mp: Any
 def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: Any, act: Any, rec: Any, net: Any, onb: Any) -> Any:
     """The whole fixed-step time loop. Returns (records written, diverged step index or -1).
 
+    Written once for every controller: the controllers are evaluated through :func:`_k_control`, which
+    the generated kernel of a compiled block replaces (:func:`time_loop_source`).
+
     ``X0`` (N, nx) the initial state; ``stepper``: :class:`Stepper`; ``lead``: :class:`LeaderSamples`;
     ``law``: :class:`Laws`; ``mc``, ``mp``: the controller's and the plant's :class:`Model`;
     ``fdi``: :class:`Reports`; ``act``: :class:`Actuators` (``act.held``, the lock-in-place values, is
@@ -1030,10 +1046,6 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
     times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold = stepper
     P, V, A, LP, LV, LA = lead
     ipar, fpar = law.ipar, law.fpar
-    if net is None:
-        ex = None
-    else:
-        ex = net[scalar_network.A_EX]  # the channels' disagreements through the network
     n, nx = X0.shape
     ns = b_tab.shape[0]
     n_steps = P.shape[0]
@@ -1054,12 +1066,10 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
         if k >= 0:
             if has_act and is_event[k] != 0:
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
-                if net is not None:
-                    scalar_network._n_exchange(X, times[k], True, P[k, 0], V[k, 0], law, net)
                 Xc = X
                 if onb is not None:
                     Xc = scalar_onboard._o_view(X, onb)
-                _k_control(Xc, P[k, 0], V[k, 0], A[k, 0], law, mc, out, scr, ex)
+                _k_control(Xc, X, times[k], times[k], True, P[k, 0], V[k, 0], A[k, 0], law, mc, out, scr, net)
                 if has_ftc and _k_reported(times[k], fdi.det_at):
                     _k_ftc(Xc, times[k], ipar, fpar, law.lam1, fdi, out.z1d, out.z1d_dot, tau, scr.s2)
                 _k_capture(times[k], tau, act)
@@ -1073,12 +1083,10 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
                                 acc = acc + (h * aij) * K[j, i, m]
                         Xi[i, m] = acc
                 ts = times[k] + c_sw[st] * h
-                if net is not None:
-                    scalar_network._n_exchange(Xi, ts, st == 0, P[k, st], V[k, st], law, net)
                 Xc = Xi
                 if onb is not None:
                     Xc = scalar_onboard._o_view(Xi, onb)
-                _k_control(Xc, P[k, st], V[k, st], A[k, st], law, mc, out, scr, ex)
+                _k_control(Xc, Xi, ts, ts, st == 0, P[k, st], V[k, st], A[k, st], law, mc, out, scr, net)
                 if has_ftc and _k_reported(ts, fdi.det_at):
                     _k_ftc(Xc, ts, ipar, fpar, law.lam1, fdi, out.z1d, out.z1d_dot, tau, scr.s2)
                 if onb is not None:  # the on-board part: the known current's feed-forward
@@ -1112,13 +1120,12 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
             t_sw = times[k] + h * left
         else:
             t_sw = times[0]  # the initial record
-        if net is not None:  # a step time: the network commits here if no stage has yet
-            scalar_network._n_exchange(X, times[k + 1], True, LP[k + 1], LV[k + 1], law, net)
         Xc = X
         if onb is not None:
             Xc = scalar_onboard._o_view(X, onb)
         o = Outputs(rec.tau[row], xcd, rec.z1d[row], rec.z1d_dot[row], rec.u[row])
-        _k_control(Xc, LP[k + 1], LV[k + 1], LA[k + 1], law, mc, o, scr, ex)
+        # the network (a step time) commits here if no stage has yet
+        _k_control(Xc, X, t_sw, times[k + 1], True, LP[k + 1], LV[k + 1], LA[k + 1], law, mc, o, scr, net)
         if has_ftc and _k_reported(t_sw, fdi.det_at):
             _k_ftc(Xc, t_sw, ipar, fpar, law.lam1, fdi, o.z1d, o.z1d_dot, o.tau, scr.s2)
         if onb is not None:
@@ -1269,6 +1276,27 @@ def _build_kernel() -> Callable[..., Any]:
 def _build_batch_kernel() -> Callable[..., Any]:
     """The parallel batch kernel ``_k_batch``, compiled or loaded from cache on first use (from any thread)."""
     return _BATCH_KERNEL.get()
+
+
+def _global_names(code: CodeType) -> set[str]:
+    """The names a code object (and the code objects nested in it) looks up."""
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, CodeType):
+            names |= _global_names(const)
+    return names
+
+
+def time_loop_source() -> tuple[str, tuple[str, ...]]:
+    """The source of :func:`_k_run` and the names of this module it uses, but :func:`_k_control`.
+
+    The generated kernel of a compiled block (:mod:`shoal.sim.engines.codegen`) is this source
+    unchanged, with those names imported from here and its own ``_k_control``: the time loop is
+    written once, here.
+    """
+    fn = getattr(_k_run, "py_func", _k_run)  # the plain function, also once numba has replaced the name
+    names = (_global_names(fn.__code__) & set(globals())) - {"_k_control", "_k_run"}
+    return inspect.getsource(fn), tuple(sorted(names))
 
 
 # ---------------------------------------------------------------- driver
@@ -1521,13 +1549,20 @@ def simulate_fast(
     law = _laws(prm, _graph_arrays(prm.graphs, n, storage))
     k_rec, k_div = kernel(X0, stepper, lead, law, cf, pf, _reports(prm), _actuators(prm), rec, net, onb)
     res = _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
+    _add_metadata(res, problem, tables, onb, h)
+    return res
+
+
+def _add_metadata(
+    res: Result, problem: FleetProblem, tables: scalar_network.NetworkTables | None, onb: tuple[Any, ...] | None, h: float
+) -> None:
+    """What the network (``tables``) and the on-board blocks (``onb``) of the run add to its metadata."""
     if tables is not None:
         res.metadata.update(tables.statistics())
     if onb is not None:
         assert problem.onboard is not None
         res.metadata.update(scalar_onboard.onboard_metadata(problem.onboard))
         res.metadata.update(scalar_onboard.estimator_metadata(problem.onboard, onb, h))
-    return res
 
 
 def _onboard(
