@@ -409,8 +409,10 @@ def test_block_with_a_network_still_refuses_what_stays_unsupported_by_name() -> 
     hidden = dataclasses.replace(problem(HiddenGraphPID(ring(N))), network=net)
     why = blocks.unsupported_reason(hidden, rk4(0.01))
     assert why is not None and why.startswith("network.model: channel 0 of block ") and "cons_step" in why
-    with pytest.raises(SimulationError, match=r"network\.model: channel 0"):
-        simulate(hidden, integrator=rk4(0.01), engine="numba")
+    for engine in ("numba", "numpy", "auto"):  # every engine: the numpy one would exchange the channel ideally
+        with pytest.raises(SimulationError, match=r"network\.model: channel 0 .* hold the CommGraph in a field"):
+            simulate(hidden, integrator=rk4(0.01), engine=engine)  # type: ignore[arg-type]
+    assert simulate(dataclasses.replace(hidden, network=None), integrator=rk4(0.01), engine="auto").status == "ok"
 
     def local_step(*args: Any) -> Any:
         return cons_step(*args)

@@ -283,6 +283,9 @@ def _simulate_fixed(
     ctx: NetworkContext | None = None
     if problem.has_network:
         assert problem.network is not None
+        why = blocks.network_reason(problem)
+        if why is not None:  # a channel the network cannot reach would be exchanged ideally: refused, not ignored
+            raise SimulationError(why)
         ctx = NetworkContext(problem.network, h, problem.plant.fleet.n_agents)
         ctrl = through_network(problem.controller, ctx)
     onboard: OnboardRun | None = None

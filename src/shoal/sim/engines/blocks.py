@@ -34,7 +34,7 @@ from shoal.sim.result import Result
 FloatArray = scalar.FloatArray
 IntArray = scalar.IntArray
 
-__all__ = ["is_block", "simulate_block", "simulate_compiled", "unsupported_reason"]
+__all__ = ["is_block", "network_reason", "simulate_block", "simulate_compiled", "unsupported_reason"]
 
 
 def is_block(controller: object) -> bool:
@@ -161,13 +161,20 @@ def _block_reason(problem: FleetProblem, integrator: object | None) -> str | Non
     return None
 
 
-def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
-    """Why the block's channels cannot run through the network compiled as numpy runs them, or None.
+def network_reason(problem: FleetProblem) -> str | None:
+    """Why the block controller of ``problem`` cannot exchange its channels through the problem's network, or None.
 
-    The numpy engine reaches a channel's graph through the controller's dataclass fields
-    (:func:`shoal.network.exchange.through_network`); a graph it cannot reach would be exchanged
-    ideally there, so the compiled engine refuses it rather than give another run.
+    Both engines put the network in by replacing the ``CommGraph`` fields of the controller
+    (:func:`shoal.network.exchange.through_network`); a channel whose graph is not such a field
+    would be exchanged ideally, whatever ``[network]`` says, so every engine refuses it.
     """
+    if not problem.has_network or not is_block(problem.controller):
+        return None
+    return _network_reason(problem, _spec(problem))
+
+
+def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
+    """:func:`network_reason` for the block's ``spec``."""
     assert problem.network is not None
     ctx = NetworkContext(problem.network, 1.0, problem.plant.fleet.n_agents)
     try:
@@ -178,8 +185,7 @@ def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
     if len(reached) != len(spec.channels) or not all(reached):
         k = reached.index(False) if False in reached else len(reached)
         return (f"network.model: channel {k} of block {codegen.block_name(spec)} does not take its graph from a "
-                "dataclass field of the controller, which the network replaces; hold the CommGraph in a field "
-                "(or use engine='numpy')")  # fmt: skip
+                "dataclass field of the controller, which the network replaces; hold the CommGraph in a field")  # fmt: skip
     return None
 
 
