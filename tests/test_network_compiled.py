@@ -162,6 +162,42 @@ def test_simulate_batch_runs_network_problems_on_the_scalar_kernel() -> None:
             assert_agree(one, r, "no network")
 
 
+def test_simulate_batch_runs_the_per_problem_runs_on_threads_with_the_same_results(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The problems it cannot stack (a network each) run on n_threads threads at once: the same numbers as one by one;
+    an error in one of them reaches the caller (the ones not yet started are cancelled)."""
+    import threading
+
+    from shoal.errors import SimulationError
+    from shoal.sim import batch
+
+    runs = _runs()
+    integ = runs["centralized"].integrator  # type: ignore[attr-defined]
+    probs = [
+        dataclasses.replace(runs["semi_desired"].problem, t_final=1.0,  # type: ignore[attr-defined]
+                            network=NetworkParams(model=A, default=LinkParams(loss=0.2), seed=s))
+        for s in range(6)
+    ]  # fmt: skip
+    names: list[str] = []
+    original = batch.simulate
+
+    def spy(*args: object, **kwargs: object) -> object:
+        names.append(threading.current_thread().name)
+        return original(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(batch, "simulate", spy)
+    one = simulate_batch(probs, integ, record_every=5, n_threads=1)
+    assert names and not any(n.startswith("shoal-batch") for n in names)
+    names.clear()
+    two = simulate_batch(probs, integ, record_every=5, n_threads=2)
+    assert len(names) == len(probs) and all(n.startswith("shoal-batch") for n in names)
+    for a, b in zip(one, two, strict=True):
+        assert np.array_equal(a.eta, b.eta) and np.array_equal(a.tau, b.tau) and a.metadata == b.metadata
+    assert len({float(r.metadata["network_packets_lost"]) for r in two}) > 1  # each run its own seed
+    bad = dataclasses.replace(probs[2], t_final=0.001)  # shorter than one step
+    with pytest.raises(SimulationError, match="shorter than one step"):
+        simulate_batch([*probs[:2], bad, *probs[3:]], integ, record_every=5, n_threads=2)
+
+
 def test_an_ideal_network_keeps_the_ideal_kernel_path() -> None:
     run = _runs()["semi_states"]
     p = dataclasses.replace(run.problem, t_final=2.0)  # type: ignore[attr-defined]

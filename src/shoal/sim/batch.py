@@ -16,8 +16,10 @@ storage (dense or CSR).  Controller classes and mode flags may differ inside
 a group (they are per-problem integer flags of the kernel).  Each group is
 one kernel call; problems the compiled kernel does not support fall back to
 :func:`shoal.sim.simulate.simulate`, one by one.  A problem with a communication
-network runs on the compiled scalar kernel (``engine="numba"``) one by one, where it
-supports the problem (its network state is per run), else on the numpy engine.
+network or on-board blocks (current, sensors, computed FDI) runs on the compiled scalar
+kernel (``engine="numba"``) by itself, where it supports the problem (its network and
+on-board state are per run), else on the numpy engine; such problems run on a pool of
+threads (``n_threads``, default numba's thread count: the kernel releases the GIL).
 Results come back in input order.
 
 Reference trajectories are sampled once per distinct :class:`Reference`
@@ -36,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from shoal.errors import SimulationError
-from shoal.sim.engines import scalar, simd_driver
+from shoal.sim.engines import blocks, scalar, simd_driver
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
 from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
 from shoal.sim.problem import FleetProblem, check_lock_onsets
@@ -129,6 +131,59 @@ def _set_threads(n_threads: int | None) -> int | None:
     prev = int(numba.get_num_threads())
     numba.set_num_threads(int(n_threads))
     return prev
+
+
+def _workers(n_threads: int | None) -> int:
+    """Threads for the problems run one by one: ``n_threads``, else numba's thread count (1 without numba)."""
+    if n_threads is not None:
+        return int(n_threads)
+    if not scalar.numba_available():
+        return 1
+    import numba
+
+    return int(numba.get_num_threads())
+
+
+def _run_per_problem(
+    problems: Sequence[FleetProblem],
+    order: Sequence[int],
+    integ: Integrator,
+    record_every: int,
+    divergence_threshold: float,
+    n_threads: int | None,
+    out: list[Result | None],
+) -> None:
+    """Run ``problems[k]`` for k in ``order`` one by one with :func:`simulate` into ``out[k]``.
+
+    Those the compiled scalar engine runs (a network, on-board blocks, a compiled block: its
+    kernel releases the GIL) run on a pool of :func:`_workers` threads, one problem per task;
+    the others (the numpy engine) in this thread meanwhile.  Each run is independent and
+    seeded by its own problem, so the results do not depend on the threads.  An error or
+    Ctrl-C cancels the problems not yet started (the running ones finish their run).
+    """
+
+    def run(k: int, engine: Engine) -> Result:
+        return simulate(problems[k], integrator=integ, record_every=record_every,
+                        divergence_threshold=divergence_threshold, engine=engine)  # fmt: skip
+
+    compiled = [k for k in order if blocks.unsupported_reason(problems[k], integ) is None]
+    workers = min(_workers(n_threads), len(compiled))
+    if workers < 2:
+        for k in order:
+            out[k] = run(k, "numba" if k in compiled else "auto")
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="shoal-batch")
+    try:
+        futures = {k: pool.submit(run, k, "numba") for k in compiled}
+        for k in order:
+            if k not in futures:
+                out[k] = run(k, "auto")
+        for k, fut in futures.items():
+            out[k] = fut.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def simulate_batch(
@@ -235,11 +290,7 @@ def simulate_batch(
 
                 numba.set_num_threads(prev)
     t0 = time.perf_counter()
-    for k in sorted(plan.fallback):
-        # a network runs on the compiled scalar kernel, one run after the other (its state is per run)
-        engine: Engine = "numba" if plan.fallback[k] == NETWORK_PER_RUN and scalar.supports(sub[k], integ) else "auto"
-        sub_results[k] = simulate(sub[k], integrator=integ, record_every=record_every, divergence_threshold=divergence_threshold,
-                                  engine=engine)  # fmt: skip
+    _run_per_problem(sub, sorted(plan.fallback), integ, record_every, divergence_threshold, n_threads, sub_results)
     timings["fallback"] += time.perf_counter() - t0
     for k, r in zip(rest, sub_results, strict=True):
         results[k] = r

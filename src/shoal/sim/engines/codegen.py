@@ -238,7 +238,7 @@ _CHANNEL = """    for i in range(n):
 _LOOP = """
 
 # shoal.sim.engines.scalar._k_run, its source unchanged: its _k_control is this module's (the block's)
-@numba.njit(cache=True, error_model="numpy", fastmath=False)
+@numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)
 {source}"""
 
 

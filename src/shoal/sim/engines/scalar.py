@@ -1249,7 +1249,10 @@ def _compile_kernel() -> Callable[..., Any]:
             go[name] = (inline if name in scalar_onboard.INLINED else jit)(go[name])
     g = globals()
     for name in _JITTED:
-        g[name] = (inline if name in _INLINED else jit)(g[name])
+        if name == "_k_run":  # nogil: simulate_batch runs the problems it cannot stack on threads at once
+            g[name] = numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)(g[name])
+        else:
+            g[name] = (inline if name in _INLINED else jit)(g[name])
     return g["_k_run"]
 
 
