@@ -26,16 +26,15 @@ from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
 from shoal.network.exchange import ExchangeGraph, NetworkContext, through_network
-from shoal.sim.engines import codegen, scalar, scalar_network
+from shoal.sim.engines import codegen, scalar, scalar_network, scalar_onboard
 from shoal.sim.integrators import ExplicitRK
-from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result
 
 FloatArray = scalar.FloatArray
 IntArray = scalar.IntArray
 
-__all__ = ["is_block", "simulate_block", "simulate_compiled", "unsupported_reason"]
+__all__ = ["is_block", "network_reason", "simulate_block", "simulate_compiled", "unsupported_reason"]
 
 
 def is_block(controller: object) -> bool:
@@ -154,18 +153,28 @@ def _block_reason(problem: FleetProblem, integrator: object | None) -> str | Non
         codegen.layout_of(spec)
     except SimulationError as exc:
         return str(exc)
+    why = scalar_onboard.unsupported_reason(problem.onboard, problem.has_network)
+    if why is not None:
+        return why
     if problem.has_network:
         return _network_reason(problem, spec)
     return None
 
 
-def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
-    """Why the block's channels cannot run through the network compiled as numpy runs them, or None.
+def network_reason(problem: FleetProblem) -> str | None:
+    """Why the block controller of ``problem`` cannot exchange its channels through the problem's network, or None.
 
-    The numpy engine reaches a channel's graph through the controller's dataclass fields
-    (:func:`shoal.network.exchange.through_network`); a graph it cannot reach would be exchanged
-    ideally there, so the compiled engine refuses it rather than give another run.
+    Both engines put the network in by replacing the ``CommGraph`` fields of the controller
+    (:func:`shoal.network.exchange.through_network`); a channel whose graph is not such a field
+    would be exchanged ideally, whatever ``[network]`` says, so every engine refuses it.
     """
+    if not problem.has_network or not is_block(problem.controller):
+        return None
+    return _network_reason(problem, _spec(problem))
+
+
+def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
+    """:func:`network_reason` for the block's ``spec``."""
     assert problem.network is not None
     ctx = NetworkContext(problem.network, 1.0, problem.plant.fleet.n_agents)
     try:
@@ -176,16 +185,13 @@ def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
     if len(reached) != len(spec.channels) or not all(reached):
         k = reached.index(False) if False in reached else len(reached)
         return (f"network.model: channel {k} of block {codegen.block_name(spec)} does not take its graph from a "
-                "dataclass field of the controller, which the network replaces; hold the CommGraph in a field "
-                "(or use engine='numpy')")  # fmt: skip
+                "dataclass field of the controller, which the network replaces; hold the CommGraph in a field")  # fmt: skip
     return None
 
 
 def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
     """Why the compiled scalar engine cannot run ``problem``, or None (blocks and built-in schemes)."""
     if is_block(problem.controller):
-        if problem.has_onboard:
-            return ONBOARD_SCALAR_ONLY
         return _block_reason(problem, integrator)
     return scalar.unsupported_reason(problem, integrator)
 
@@ -239,13 +245,17 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
         assert problem.network is not None
         tables = scalar_network.network_tables(problem.network, graphs, h, float(problem.t0))
     net = None if tables is None or tables.n_channels == 0 else tables.arrays
+    onb = scalar._onboard(problem, X0, h, n_steps, int(b_tab.size), prm)
     rec = scalar._records(n_steps, record_every, n)
     stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
+    nch = max(1, len(graphs))
+    tabs = codegen.BlockTables(par, np.zeros((nch, n, DOF)), np.zeros((nch, n, DOF)))
+    mp = scalar.Model(*pf[:4])
     from numba.core.errors import NumbaError
 
     kernel, _, _ = codegen.load_kernel(spec)
     try:
-        k_rec, k_div = kernel(X0, stepper, lead, law, par, scalar.Model(*pf[:4]), scalar._actuators(prm), rec, net)
+        k_rec, k_div = kernel(X0, stepper, lead, law, tabs, mp, scalar._reports(prm), scalar._actuators(prm), rec, net, onb)
     except NumbaError as exc:
         raise SimulationError(
             f"the compiled engine cannot compile block {block} (defined at {codegen.source_line(spec.step)}): "
@@ -255,8 +265,7 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
     res = scalar._make_result(
         problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec
     )
-    if tables is not None:
-        res.metadata.update(tables.statistics())
+    scalar._add_metadata(res, problem, tables, onb, h)
     return res
 
 
