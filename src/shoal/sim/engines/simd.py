@@ -25,7 +25,6 @@ into it (:data:`_IR_INLINED` by numba, :data:`_LLVM_INLINED` by LLVM).
 
 from __future__ import annotations
 
-import math
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -88,7 +87,7 @@ _TWO_OVER_PI = 0.63661977236758134308
 
 def _k_sincos(x: Any) -> Any:
     """(sin x, cos x): reduction to [-pi/4, pi/4] by multiples of pi/2, cephes polynomials (~1 ulp)."""
-    kf = math.floor(x * _TWO_OVER_PI + 0.5)
+    kf = np.floor(x * _TWO_OVER_PI + 0.5)  # a float (math.floor: an int64, converted back lane by lane)
     r = ((x - kf * _PIO2_1) - kf * _PIO2_2) - kf * _PIO2_3
     z = r * r
     sp = r + r * z * (
@@ -99,11 +98,14 @@ def _k_sincos(x: Any) -> Any:
         ((((-1.13585365213876817300e-11 * z + 2.08757008419747316778e-9) * z - 2.75573141792967388112e-7) * z
             + 2.48015872888517045348e-5) * z - 1.38888888888730564116e-3) * z + 4.16666666666665929218e-2
     )  # fmt: skip
-    q = np.int64(kf) & 3
-    s = cp if (q & 1) != 0 else sp
-    c = sp if (q & 1) != 0 else cp
-    s = -s if (q & 2) != 0 else s
-    c = -c if ((q + 1) & 2) != 0 else c
+    # the quadrant kf mod 4 in floating point (exact): AVX2 has no packed double -> int64 conversion,
+    # and one scalar conversion per lane cost more than the rest of the reduction
+    q = kf - 4.0 * np.floor(kf * 0.25)
+    odd = (q == 1.0) | (q == 3.0)
+    s = cp if odd else sp
+    c = sp if odd else cp
+    s = -s if q >= 2.0 else s
+    c = -c if (q == 1.0) | (q == 2.0) else c
     return s, c
 
 
