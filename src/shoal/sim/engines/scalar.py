@@ -652,7 +652,7 @@ def _k_control(Xc: Any, X: Any, t: Any, tn: Any, at_step: Any, lp: Any, lv: Any,
     """
     if net is not None:
         scalar_network._n_exchange(X, tn, at_step, lp, lv, law, net)
-    X = Xc
+    X = Xc  # from here on the laws read the controller's view, never the true state
     ipar, fpar, lam1, lam2, sigma, beta, alpha, g = law
     tau, xcd, z1d, z1dd, u = out
     zdd, w1, w2, w3 = scr.zdd, scr.w1, scr.w2, scr.w3
