@@ -230,24 +230,16 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
     prm.ipar[scalar._I_UNC], prm.ipar[scalar._I_FRAME], prm.fpar[scalar._F_UNC_SCALE] = unc
     pf = scalar._fleet_arrays(problem.plant.fleet, n)
     assert pf is not None
-    h, n_steps = scalar._steps(problem, integrator, record_every)
-    a_tab, b_tab, c, c_sw, left = scalar._tableau(integrator)
-    times = np.asarray(problem.t0 + h * np.arange(n_steps + 1), dtype=np.float64)
-    lead = scalar.LeaderSamples(*scalar._reference_samples(problem.reference, times, c, h))
-    is_event, snapped = scalar._events(problem, h, n_steps)
-    X0 = scalar._initial_state(problem, spec.n_states, lead.LP[0], lead.LV[0])
-    if X0 is None:
+    run = scalar._prepare_run(problem, integrator, record_every, divergence_threshold, spec.n_states, prm)
+    if run is None:
         raise SimulationError(f"block {block}: initial_state must return an array of shape ({n}, {spec.n_states})")
     graphs = [ch.graph for ch in spec.channels]
     law = scalar._laws(prm, _graph_tables(graphs, n))
     tables = None
     if problem.has_network:
         assert problem.network is not None
-        tables = scalar_network.network_tables(problem.network, graphs, h, float(problem.t0))
+        tables = scalar_network.network_tables(problem.network, graphs, run.h, float(problem.t0))
     net = None if tables is None or tables.n_channels == 0 else tables.arrays
-    onb = scalar._onboard(problem, X0, h, n_steps, int(b_tab.size), prm)
-    rec = scalar._records(n_steps, record_every, n)
-    stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
     nch = max(1, len(graphs))
     tabs = codegen.BlockTables(par, np.zeros((nch, n, DOF)), np.zeros((nch, n, DOF)))
     mp = scalar.Model(*pf[:4])
@@ -255,18 +247,16 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
 
     kernel, _, _ = codegen.load_kernel(spec)
     try:
-        k_rec, k_div = kernel(X0, stepper, lead, law, tabs, mp, scalar._reports(prm), scalar._actuators(prm), rec, net, onb)
+        k_rec, k_div = kernel(
+            run.X0, run.stepper, run.lead, law, tabs, mp, scalar._reports(prm), scalar._actuators(prm), run.rec, net, run.onb
+        )
     except NumbaError as exc:
         raise SimulationError(
             f"the compiled engine cannot compile block {block} (defined at {codegen.source_line(spec.step)}): "
             f"{codegen.numba_message(exc, inspect.getsourcefile(spec.step))}; write it in the shoal.models style "
             "(numbers, tuples, arithmetic, np.cos/np.sin of numbers) or use engine='numpy'"
         ) from None
-    res = scalar._make_result(
-        problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec
-    )
-    scalar._add_metadata(res, problem, tables, onb, h)
-    return res
+    return scalar._finish_run(problem, integrator, run, int(k_rec), int(k_div), tables)
 
 
 def simulate_compiled(

@@ -1535,31 +1535,74 @@ def simulate_fast(
     if tr is None:
         return None
     prm, cf, pf = tr
-    h, n_steps = _steps(problem, integrator, record_every)
     try:
         kernel = _build_kernel()
     except ImportError:  # numba present but not importable (e.g. too new a numpy for it)
         return None
+    run = _prepare_run(problem, integrator, record_every, divergence_threshold, prm.n_xc, prm)
+    if run is None:
+        return None
+    tables = _network(problem, prm, run.h)
+    net = None if tables is None or tables.n_channels == 0 else tables.arrays
+    law = _laws(prm, _graph_arrays(prm.graphs, problem.plant.fleet.n_agents, storage))
+    k_rec, k_div = kernel(run.X0, run.stepper, run.lead, law, cf, pf, _reports(prm), _actuators(prm), run.rec, net, run.onb)
+    return _finish_run(problem, integrator, run, int(k_rec), int(k_div), tables)
 
-    # reference samples, exactly as _simulate_fixed takes them
+
+class PreparedRun(NamedTuple):
+    """What every single-problem run of the scalar time loop prepares alike (built-in schemes and blocks).
+
+    Attributes
+    ----------
+    stepper, lead, X0, rec, onb
+        The time loop's :class:`Stepper`, its :class:`LeaderSamples`, the initial state
+        ``[eta0, nu0, xc0]``, the empty :class:`Records` and the on-board tables (None without).
+    times, snapped, h
+        The step grid, the switching events moved onto it (for the metadata) and the step.
+    """
+
+    stepper: Stepper
+    lead: LeaderSamples
+    X0: FloatArray
+    rec: Records
+    onb: tuple[Any, ...] | None
+    times: FloatArray
+    snapped: list[str]
+    h: float
+
+
+def _prepare_run(
+    problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float, n_xc: int, prm: _Params
+) -> PreparedRun | None:
+    """The :class:`PreparedRun` of ``problem`` with ``n_xc`` controller states per agent (None if the
+    controller's initial state has another shape); the reference sampled exactly as ``_simulate_fixed`` does."""
+    h, n_steps = _steps(problem, integrator, record_every)
     a_tab, b_tab, c, c_sw, left = _tableau(integrator)
     times = np.asarray(problem.t0 + h * np.arange(n_steps + 1), dtype=np.float64)
     lead = LeaderSamples(*_reference_samples(problem.reference, times, c, h))
     is_event, snapped = _events(problem, h, n_steps)
-    n = problem.plant.fleet.n_agents
-    X0 = _initial_state(problem, prm.n_xc, lead.LP[0], lead.LV[0])
+    X0 = _initial_state(problem, n_xc, lead.LP[0], lead.LV[0])
     if X0 is None:
         return None
-
-    rec = _records(n_steps, record_every, n)
-    tables = _network(problem, prm, h)
-    net = None if tables is None or tables.n_channels == 0 else tables.arrays
+    rec = _records(n_steps, record_every, problem.plant.fleet.n_agents)
     onb = _onboard(problem, X0, h, n_steps, int(b_tab.size), prm)
     stepper = Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
-    law = _laws(prm, _graph_arrays(prm.graphs, n, storage))
-    k_rec, k_div = kernel(X0, stepper, lead, law, cf, pf, _reports(prm), _actuators(prm), rec, net, onb)
-    res = _make_result(problem, integrator, record_every, divergence_threshold, times, snapped, int(k_rec), int(k_div), rec)
-    _add_metadata(res, problem, tables, onb, h)
+    return PreparedRun(stepper, lead, X0, rec, onb, times, snapped, h)
+
+
+def _finish_run(
+    problem: FleetProblem,
+    integrator: ExplicitRK,
+    run: PreparedRun,
+    k_rec: int,
+    k_div: int,
+    tables: scalar_network.NetworkTables | None,
+) -> Result:
+    """The Result of the prepared ``run`` after the kernel stopped at record ``k_rec`` (diverged at step
+    ``k_div``, or -1), with the metadata of its network ``tables`` and on-board blocks."""
+    st = run.stepper
+    res = _make_result(problem, integrator, st.record_every, st.threshold, run.times, run.snapped, k_rec, k_div, run.rec)
+    _add_metadata(res, problem, tables, run.onb, run.h)
     return res
 
 
