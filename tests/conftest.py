@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import textwrap
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 import pytest
@@ -28,6 +29,7 @@ settings.load_profile("shoal")
 
 ETA0 = np.array([[0.3, 1.0, np.pi / 3], [0.4, 1.2, np.pi / 6], [-1.0, -0.5, np.pi / 2]])
 NU0 = np.array([[0.1, 0.04, 0.4], [0.02, 0.12, 0.03], [0.1, 0.3, 0.04]])
+T = TypeVar("T")
 SIGMA3 = np.array([[6.0, 0.0, 0.0], [-3.0, 3.0, 0.0], [-3.0, -3.0, 0.0]])
 
 
@@ -62,6 +64,20 @@ def _make_problem(
             second_derivative=second_derivative,  # type: ignore[arg-type]
         )
     return FleetProblem(FleetPlant(fleet, unc), ctrl, ref, ETA0, NU0, t_final, SIGMA3)
+
+
+def _one_diagonal(items: Sequence[T], case_of: Callable[[T], object], scheme_of: Callable[[T], object]) -> list[T]:
+    """The items of a (case x scheme) grid on one diagonal: every scheme once and every case at least once
+    (case index modulo the number of schemes equal to scheme index modulo the number of cases)."""
+    cases = list(dict.fromkeys(case_of(x) for x in items))
+    schemes = list(dict.fromkeys(scheme_of(x) for x in items))
+    return [x for x in items if cases.index(case_of(x)) % len(schemes) == schemes.index(scheme_of(x)) % len(cases)]
+
+
+@pytest.fixture
+def one_diagonal() -> Callable[..., list[Any]]:
+    """:func:`_one_diagonal`: the slow reference engine compared on a diagonal of a scenario's runs."""
+    return _one_diagonal
 
 
 @pytest.fixture

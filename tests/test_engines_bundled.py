@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -53,15 +55,13 @@ def test_the_golden_file_covers_the_thesis_scenarios_as_bundled_today() -> None:
 
 
 @pytest.mark.parametrize("name", bundled_names())
-def test_engines_agree_on_bundled_scenario(name: str) -> None:
+def test_engines_agree_on_bundled_scenario(name: str, one_diagonal: Callable[..., list[Any]]) -> None:
     compared = 0
     loaded = load_scenario(name)
     covered = {c.label for c in loaded.cases if _covered_by_golden(name, c.label, c.spec)}
     runs = [r for r in all_runs(loaded) if r.case not in covered]  # the rest: tests/test_golden.py
     if any(r.problem.has_network or r.problem.has_onboard for r in runs):  # the numpy reference is slow there: a diagonal
-        schemes = sorted({r.scheme for r in runs}, key=[r.scheme for r in runs].index)
-        cases = sorted({r.case for r in runs}, key=[r.case for r in runs].index)
-        runs = [r for r in runs if cases.index(r.case) % len(schemes) == schemes.index(r.scheme) % len(cases)]
+        runs = one_diagonal(runs, lambda r: r.case, lambda r: r.scheme)
     for run in runs:
         p = run.problem
         if not isinstance(run.integrator, ExplicitRK):

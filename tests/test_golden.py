@@ -5,11 +5,14 @@ scenario, the fully resolved scenario spec and the recorded arrays of the numpy 
 at the commit that created them (see ``tests/data/make_golden.py``).  The runs are
 rebuilt from the stored specs, so a later change of a bundled file or a schema default
 does not move the comparison; each run is cut to its last switching event plus 1.5 s.
+The compiled engines are compared on every stored run, the numpy engine (seconds per run)
+on one diagonal of each scenario's cases and schemes.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -43,12 +46,13 @@ def _unsupported(problem: Any, integrator: Any, engine: str) -> str | None:
     return simd_driver.unsupported_reason_many([problem], integrator)
 
 
-def _compare(name: str, engines: tuple[str, ...]) -> int:
+def _compare(name: str, engines: tuple[str, ...], pick: Callable[[list[Any]], list[Any]] | None = None) -> int:
     import dataclasses
 
     index, arrays = golden()
     compared = 0
-    for entry in (r for r in index["runs"] if r["scenario"] == name):
+    entries = [r for r in index["runs"] if r["scenario"] == name]
+    for entry in entries if pick is None else pick(entries):
         spec = validate(index["specs"][entry["spec_key"]], "golden")
         run = build_runs(spec, "golden", entry["case"])[entry["run"]]
         assert run.label == entry["label"]
@@ -78,5 +82,8 @@ def test_compiled_engines_give_the_stored_numbers(name: str) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", _scenarios())
-def test_numpy_engine_gives_the_stored_numbers(name: str) -> None:
-    assert _compare(name, ("numpy",)) > 0
+def test_numpy_engine_gives_the_stored_numbers(name: str, one_diagonal: Callable[..., list[Any]]) -> None:
+    """The numpy engine on one diagonal of the scenario's (case x scheme) runs: every scheme and every
+    case at least once (the cases of a scenario differ in numbers, not in code paths).  The compiled
+    engines above compare every run, and they agree with numpy to 1e-9 (tests/test_engines_bundled.py)."""
+    assert _compare(name, ("numpy",), lambda es: one_diagonal(es, lambda e: e["case"], lambda e: e["run"])) > 0

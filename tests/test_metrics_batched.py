@@ -111,6 +111,7 @@ def _results(text: str, **fmt: Any) -> list[Result]:
                 integrator=run.integrator,
                 record_every=run.record_every,
                 divergence_threshold=run.divergence_threshold,
+                engine="numba",  # equal to numpy to the bit (test_engines_bundled), and ~20x faster on these short runs
             )
         )
     return out

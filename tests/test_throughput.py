@@ -137,8 +137,8 @@ def test_mixed_structures_and_references() -> None:
 
 
 def test_long_run_agreement() -> None:
-    """100 s, record_every = 100: positions agree with numpy far below 1e-9."""
-    ps = [make(k, t_final=100.0) for k in range(3)]
+    """100 s, record_every = 100: positions agree with numpy far below 1e-9 (both graphs of make)."""
+    ps = [make(k, t_final=100.0) for k in range(2)]
     res = tp.simulate_many(ps, rk4(0.01), 100, 1e6)
     assert res is not None
     for p, r in zip(ps, res, strict=True):
