@@ -237,6 +237,19 @@ def test_boundary_results_spell_out_no_limit_found() -> None:
     assert "| 2.75 s | 1 s (Table 4.18) |" in md
 
 
+def test_a_network_tolerance_says_fails_and_survives_where_a_fault_tolerance_says_recovered() -> None:
+    import dataclasses
+
+    from shoal.study.tolerance import _search
+
+    failed = _boundary(0.0, recovered=False)
+    assert failed.text() == "not recovered even at 0 s"
+    assert dataclasses.replace(failed, wording="survival").text() == "fails even at 0 s"
+    ok = {0.0: False, 0.5: True, 1.0: False}
+    assert _search(ok.__getitem__, 0.0, 1.0, 3, 0.1, again="survives") == (0.0, False, 3, "survives again at 0.5")
+    assert _search(ok.__getitem__, 0.0, 1.0, 3, 0.1)[3] == "recovers again at 0.5"
+
+
 def test_tolerance_command_table_csv_and_json(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import json
 

@@ -179,7 +179,7 @@ def scheme_comm_tolerance(
             )
             return formation_kept(res, bound)
 
-        value, any_ok, runs, note = _search(ok, lo, top, grid, max(1e-3, 0.01 * top))
+        value, any_ok, runs, note = _search(ok, lo, top, grid, max(1e-3, 0.01 * top), again="survives")
         rows.append(
             Boundary(
                 analysis=vary,
@@ -192,6 +192,7 @@ def scheme_comm_tolerance(
                 runs=runs,
                 note=note,
                 unit=unit,
+                wording="survival",
             )
         )
     return rows

@@ -122,6 +122,9 @@ class Boundary:
     note: str = ""
     unit: str = ""
     thesis: PublishedLimit | None = None
+    #: What a success is called in :meth:`text`: ``"recovery"`` (a fault-tolerant run recovers) or
+    #: ``"survival"`` (a run through a network keeps its formation)
+    wording: Literal["recovery", "survival"] = "recovery"
 
     @property
     def result(self) -> str:
@@ -142,7 +145,8 @@ class Boundary:
         if self.result == "no limit found":
             return f"no limit found (up to {val(self.searched_range[1])} searched)"
         if self.result == "not recovered":
-            return f"not recovered even at {val(self.searched_range[0])}"
+            fails = "not recovered" if self.wording == "recovery" else "fails"
+            return f"{fails} even at {val(self.searched_range[0])}"
         return val(self.boundary)
 
 
@@ -181,21 +185,23 @@ def _run_one(raw: dict[str, Any], crit: RecoveryCriterion, dt: float | None, int
     return crit.recovered(res, float(t_detect)), res  # type: ignore[arg-type]
 
 
-def _search(ok: Callable[[float], bool], lo: float, hi: float, grid: int, tol: float) -> tuple[float, bool, int, str]:
+def _search(
+    ok: Callable[[float], bool], lo: float, hi: float, grid: int, tol: float, again: str = "recovers"
+) -> tuple[float, bool, int, str]:
     """Largest x such that ok holds on every grid point from lo up to x, refined by bisection.
 
     The whole grid is swept (the outcome need not be monotone: a fault-tolerant
     run can fail at one delay and recover at a longer one); bisection then
     refines the boundary between the last success of the initial run of
     successes and the first failure.  Returns ``(boundary, any_success, runs,
-    note)``; the note reports non-monotone outcomes.
+    note)``; the note reports non-monotone outcomes (``"<again> again at ..."``).
     """
     xs = [float(x) for x in np.linspace(lo, hi, grid)]
     res = [ok(x) for x in xs]
     n = len(xs)
     if not res[0]:
         later = [x for x, r in zip(xs, res, strict=True) if r]
-        return lo, False, n, (f"recovers again at {', '.join(f'{x:g}' for x in later)}" if later else "")
+        return lo, False, n, (f"{again} again at {', '.join(f'{x:g}' for x in later)}" if later else "")
     k = next((i for i, r in enumerate(res) if not r), None)
     if k is None:
         return hi, True, n, ""
@@ -208,7 +214,7 @@ def _search(ok: Callable[[float], bool], lo: float, hi: float, grid: int, tol: f
         else:
             b = m
     later = [x for x, r in zip(xs[k:], res[k:], strict=True) if r]
-    note = f"non-monotone: recovers again at {', '.join(f'{x:g}' for x in later)}" if later else ""
+    note = f"non-monotone: {again} again at {', '.join(f'{x:g}' for x in later)}" if later else ""
     return a, True, n, note
 
 
