@@ -590,3 +590,31 @@ def test_perturbed_state_is_that_of_the_perturbed_spec() -> None:
             want = build_initial(perturb_initial(spec, mc, seed), len(spec.fleet.vehicles), "mc.toml")
             for g, w in zip(got, want, strict=True):
                 np.testing.assert_array_equal(g, w)
+
+
+LOSSY = TINY.replace(
+    "[metrics]",
+    '[network]\nmodel = "acoustic"\nbroadcast_period = 0.1\nloss = 0.5\nseed = 4\n\n[metrics]',
+)
+
+
+def test_every_monte_carlo_run_draws_its_own_network_seed(tmp_path: Path) -> None:
+    """[monte_carlo] seeds = "per-run" (default): each draw its own packet losses, stored with its row and
+    replayed; "fixed": the file's seed in every draw; a grid over a per-run seed is refused by key."""
+    plan = plan_sweep(_raw(LOSSY), "lossy.toml", [], monte_carlo=3, seed=5)
+    seeds = [t.params["network.seed"] for t in plan.tasks]
+    assert len(set(seeds)) == 3 and all(isinstance(s, int) and 0 <= s < 2**32 for s in seeds)
+    assert seeds == [t.params["network.seed"] for t in plan_sweep(_raw(LOSSY), "lossy.toml", [], monte_carlo=3, seed=5).tasks]
+    assert plan.param_types["network.seed"] == "int"
+    run_sweep(plan, tmp_path / "s", backend="sequential")
+    res = SweepStore.open(tmp_path / "s").results()
+    assert sorted(set(res["network.seed"])) == sorted(seeds)
+    replayed = metrics_rows(replay_run(tmp_path / "s", 1))
+    assert [r["value"] for r in replayed] == res[res["run_id"] == 1]["value"].tolist()
+    # the healthy scenario has no random process of its own: nothing more is drawn
+    assert "network.seed" not in plan_sweep(_raw(), "tiny.toml", [], monte_carlo=2, seed=5).tasks[0].params
+    fixed = LOSSY.replace("[monte_carlo]\n", '[monte_carlo]\nseeds = "fixed"\n')
+    assert all("network.seed" not in t.params for t in plan_sweep(_raw(fixed), "f.toml", [], monte_carlo=3, seed=5).tasks)
+    with pytest.raises(SweepError, match=r"--grid network.seed: every Monte-Carlo run draws its own network.seed"):
+        plan_sweep(_raw(LOSSY), "lossy.toml", ["network.seed=1,2"], monte_carlo=2, seed=5)
+    assert len(plan_sweep(_raw(LOSSY), "lossy.toml", ["network.seed=1,2"], monte_carlo=0, seed=5).tasks) == 2

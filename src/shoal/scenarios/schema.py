@@ -389,12 +389,22 @@ class MonteCarloSpec(_Strict):
 
     ``initial_eta`` / ``initial_nu`` perturb the nominal initial states (after
     ``fleet.initial_scale_*``) of every agent; ``params`` draw any dotted
-    scenario key (e.g. ``"controller.lambda1"``, ``"uncertainty.scale"``).
+    scenario key (e.g. ``"controller.lambda1"``, ``"uncertainty.scale"``);
+    ``seeds`` says whether each draw also gets its own packet losses, jitter,
+    sensor noise and current (``"per-run"``, the default) or the file's (``"fixed"``).
     """
 
     initial_eta: StatePerturbation | None = Field(None, description="Perturbation of [x, y, psi](0) (m, m, rad)")
     initial_nu: StatePerturbation | None = Field(None, description="Perturbation of [u, v, r](0)")
     params: dict[str, ParamDistribution] = Field(default_factory=dict, description="Dotted key -> distribution")
+    seeds: Literal["per-run", "fixed"] = Field(
+        "per-run",
+        description=(
+            "'per-run': every draw gets its own seed for each random process the scenario uses (network.seed, "
+            "sensing.seed, current.seed of a gauss_markov current), from its run seed; "
+            "'fixed': every draw keeps the file's seeds (common random numbers)"
+        ),
+    )
 
     @field_validator("params")
     @classmethod

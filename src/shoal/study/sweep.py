@@ -409,6 +409,28 @@ def _draw_one(rng: np.random.Generator, d: ParamDistribution) -> Any:
     return copy.deepcopy(d.values[int(rng.choice(len(d.values), p=p))])
 
 
+def seed_keys(loaded: LoadedScenario) -> list[str]:
+    """The seed keys of the random processes some case of ``loaded`` uses: ``network.seed`` (an acoustic
+    network), ``sensing.seed`` (sensors), ``current.seed`` (a Gauss-Markov current); the keys that
+    ``[monte_carlo] seeds = "per-run"`` draws for every run (:func:`draw_seeds`)."""
+    specs = [c.spec for c in loaded.cases] or [loaded.spec]
+    used = {
+        "network.seed": any(sp.network.model != "ideal" for sp in specs),
+        "sensing.seed": any(sp.sensing.enabled for sp in specs),
+        "current.seed": any(sp.current.model == "gauss_markov" for sp in specs),
+    }
+    return [k for k, on in used.items() if on]
+
+
+def draw_seeds(keys: Sequence[str], run_seed: int) -> dict[str, int]:
+    """One 32-bit seed per key in ``keys`` for the run of seed ``run_seed`` (stream 3 of its seed sequence;
+    streams 0-2 draw the parameters and the initial states)."""
+    if not keys:
+        return {}
+    values = np.random.SeedSequence([run_seed, 3]).generate_state(len(keys), dtype=np.uint32)
+    return {k: int(v) for k, v in zip(keys, values, strict=True)}
+
+
 def draw_params(mc: MonteCarloSpec, run_seed: int) -> dict[str, Any]:
     """The drawn parameter values of one run (in the file's order)."""
     rng = _rng(run_seed, 0)
@@ -584,6 +606,14 @@ def plan_sweep(
         raise SweepError(
             f"--grid {clash[0]}: the key is also drawn by [monte_carlo.params]; sweep it on the grid or draw it, not both"
         )
+    per_run = monte_carlo and mc is not None and mc.seeds == "per-run"
+    reseed = [k for k in seed_keys(loaded) if k not in mc_keys] if per_run else []
+    clash = sorted({a.key for a in axes} & set(reseed))
+    if clash:
+        raise SweepError(
+            f'--grid {clash[0]}: every Monte-Carlo run draws its own {clash[0]} ([monte_carlo] seeds = "per-run"); '
+            'set monte_carlo.seeds = "fixed" in the scenario to sweep it on the grid'
+        )
     # check every grid value (others at their first value) and each drawn key at a typical value
     notes: list[str] = []
     first = {a.key: a.values[0] for a in axes}
@@ -597,14 +627,16 @@ def plan_sweep(
         )
     pairs = _pairs(loaded)
     seeds: list[int | None] = list(run_seeds(seed, monte_carlo)) if monte_carlo else [None]
-    drawn: list[dict[str, Any]] = [draw_params(mc, s) if (mc is not None and s is not None) else {} for s in seeds]
+    drawn: list[dict[str, Any]] = [
+        {**draw_params(mc, s), **draw_seeds(reseed, s)} if (mc is not None and s is not None) else {} for s in seeds
+    ]
     tasks: list[RunTask] = []
     points = list(itertools.product(*(a.values for a in axes))) if axes else [()]
     for point in points:
         gvals = {a.key: v for a, v in zip(axes, point, strict=True)}
         for s, d in zip(seeds, drawn, strict=True):
             tasks.append(RunTask(len(tasks), {**gvals, **d}, s, raw, source, pairs))
-    keys = [a.key for a in axes] + mc_keys
+    keys = [a.key for a in axes] + mc_keys + reseed
     param_types = {k: _kind([t.params[k] for t in tasks]) for k in keys}
     return SweepPlan(
         source, raw, axes, monte_carlo, seed if monte_carlo else None, tasks, param_types, list(dict.fromkeys(notes))
