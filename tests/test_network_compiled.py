@@ -205,3 +205,31 @@ def test_an_ideal_network_keeps_the_ideal_kernel_path() -> None:
     a = simulate(p, integrator=run.integrator, engine="numba")  # type: ignore[attr-defined]
     b = simulate(zero, integrator=run.integrator, engine="numba")  # type: ignore[attr-defined]
     assert np.array_equal(a.eta, b.eta) and np.array_equal(a.tau, b.tau)
+
+
+def test_a_network_with_sensors_a_current_and_the_computed_fdi_runs_compiled_as_numpy_does() -> None:
+    """The network and the on-board blocks together: every vehicle sends what its navigation estimate
+    says, the links' ranges (here a range-dependent delay and a lossy broadcast) come from the true
+    positions; the compiled run is numpy's, network statistics and on-board metadata included."""
+    from shoal.study.sweep import set_values
+
+    loaded = load_scenario("comm/delay")
+    settings = {
+        "network.delay": 0.2, "network.sound_speed": 1500.0, "network.broadcast_period": 0.2, "network.loss": 0.2,
+        "sensing.enabled": True, "current.model": "constant", "current.speed": 0.2, "current.direction": 0.5,
+        "fdi.source": "estimator",
+    }  # fmt: skip
+    changed, _ = set_values(loaded.raw, loaded.source, settings, option="--set")
+    for run in all_runs(changed)[:5]:
+        p = dataclasses.replace(run.problem, t_final=2.5)
+        assert p.has_network and p.has_onboard
+        assert scalar.unsupported_reason(p, run.integrator) is None, run.scheme
+        ref = simulate(p, integrator=run.integrator, record_every=5, engine="numpy")
+        got = simulate(p, integrator=run.integrator, record_every=5, engine="numba")
+        assert_agree(ref, got, run.scheme)
+        keys = [k for k in ref.metadata if k.startswith(("current", "sensing", "fdi_"))]
+        assert keys and str({k: got.metadata.get(k) for k in keys}) == str({k: ref.metadata[k] for k in keys})  # NaN-safe
+        if run.scheme != "decentralized":  # the messages are the estimate's: not those of the true state
+            truth = simulate(dataclasses.replace(p, onboard=None), integrator=run.integrator, record_every=5, engine="numba")
+            k = min(truth.t.size, got.t.size)  # (a run without the estimate's errors may diverge where this one does not)
+            assert truth.status != got.status or float(np.max(np.abs(truth.eta[:k] - got.eta[:k]))) > 1e-4, run.scheme

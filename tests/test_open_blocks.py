@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from shoal.control.base import Channel, ControlOutput, KernelSpec, evaluate_block
-from shoal.environment import ConstantCurrent
+from shoal.environment import ExpressionCurrent
 from shoal.errors import SimulationError
 from shoal.faults import ActuatorFault, FaultyActuators
 from shoal.formation.offsets import thesis_formation
@@ -419,10 +419,10 @@ def test_block_with_a_network_still_refuses_what_stays_unsupported_by_name() -> 
 
     local = dataclasses.replace(problem(PDTracking(FLEET, SIGMA, step=local_step)), network=net)
     assert "must be defined at module level" in str(blocks.unsupported_reason(local, rk4(0.01)))
-    current = OnboardParams(current=CurrentSpec(field=ConstantCurrent(0.2, 0.0)))
+    current = OnboardParams(current=CurrentSpec(field=ExpressionCurrent("0.2", "0")))
     onboard = dataclasses.replace(problem(ConsensusPID(FLEET, SIGMA, ring(N))), network=net, onboard=current)
-    assert blocks.unsupported_reason(onboard, rk4(0.01)) == scalar_onboard.unsupported_reason(current, True)
-    assert "network together with a current" in str(blocks.unsupported_reason(onboard, rk4(0.01)))
+    assert blocks.unsupported_reason(onboard, rk4(0.01)) == scalar_onboard.unsupported_reason(current)
+    assert "current.model = 'expression'" in str(blocks.unsupported_reason(onboard, rk4(0.01)))
 
 
 # ---------------------------------------------------------------- on board: current, sensors, computed FDI
@@ -439,6 +439,7 @@ ONBOARD = {
     "known current": {"current.speed": 0.2, "current.known": True},
     "sensors, known current": {"sensing.enabled": True, "current.speed": 0.1, "current.known": True},
     "computed FDI, sensors, current": {"current.speed": 0.1, "sensing.enabled": True, "fdi.source": "estimator"},
+    "sensors, current, lossy network": {"current.speed": 0.1, "sensing.enabled": True},
 }
 
 
@@ -449,6 +450,8 @@ def test_block_with_the_on_board_blocks_compiled_equals_numpy(name: str) -> None
     faults = (ActuatorFault(2, (0, 2), "loe", 1.0, 0.6), ActuatorFault(4, (0, 1), "loe", 1.5, 0.5))
     ideal = dataclasses.replace(problem(ConsensusPID(FLEET, SIGMA, ring(N)), t_final=6.0), actuator=FaultyActuators(N, faults))
     prob = dataclasses.replace(ideal, onboard=onboard_of(ONBOARD[name]))
+    if "network" in name:  # the sends compute from the estimate, the links' ranges from the true positions
+        prob = dataclasses.replace(prob, network=NETWORKS["20 % loss, zoh"])
     assert blocks.unsupported_reason(prob, rk4(0.01)) is None
     fast = simulate(prob, integrator=rk4(0.01), engine="numba", record_every=5)
     ref = simulate(prob, integrator=rk4(0.01), engine="numpy", record_every=5)

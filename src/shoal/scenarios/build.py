@@ -448,7 +448,7 @@ def build_onboard(spec: ScenarioSpec, n: int, source: str) -> OnboardParams | No
             source=source,
             key="simulation.engine",
         )
-    why = scalar_onboard.unsupported_reason(onboard, has_network=False)
+    why = scalar_onboard.unsupported_reason(onboard)
     if spec.simulation.engine == "numba" and why is not None:
         raise ScenarioError(f"engine 'numba' cannot run this scenario: {why}; use engine = 'auto' or 'numpy'",
                             source=source, key="simulation.engine")  # fmt: skip

@@ -153,7 +153,7 @@ def _block_reason(problem: FleetProblem, integrator: object | None) -> str | Non
         codegen.layout_of(spec)
     except SimulationError as exc:
         return str(exc)
-    why = scalar_onboard.unsupported_reason(problem.onboard, problem.has_network)
+    why = scalar_onboard.unsupported_reason(problem.onboard)
     if why is not None:
         return why
     if problem.has_network:

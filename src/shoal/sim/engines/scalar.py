@@ -540,7 +540,7 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
     why = _static_reason(problem, integrator)
     if why is not None:
         return why
-    why = scalar_onboard.unsupported_reason(problem.onboard, problem.has_network)
+    why = scalar_onboard.unsupported_reason(problem.onboard)
     if why is not None:
         return why
     try:
@@ -651,7 +651,7 @@ def _k_control(Xc: Any, X: Any, t: Any, tn: Any, at_step: Any, lp: Any, lv: Any,
     without the network branches) or the arrays of :mod:`shoal.sim.engines.scalar_network`.
     """
     if net is not None:
-        scalar_network._n_exchange(X, tn, at_step, lp, lv, law, net)
+        scalar_network._n_exchange(Xc, X, tn, at_step, lp, lv, law, net)
     X = Xc  # from here on the laws read the controller's view, never the true state
     ipar, fpar, lam1, lam2, sigma, beta, alpha, g = law
     tau, xcd, z1d, z1dd, u = out

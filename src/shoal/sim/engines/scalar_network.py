@@ -457,16 +457,18 @@ def _n_block_channel(net: Any, c: Any, vals: Any, l0: Any, l1: Any, l2: Any, tau
     _n_deliver(net, c, tau, at_step)
 
 
-def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net: Any) -> None:
+def _n_exchange(Xc: Any, X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net: Any) -> None:
     """Before a controller evaluation at tau: every channel's payload, commit at a new step time, disagreement.
 
     The payloads are those of the controllers' ``graph.disagreement`` calls, in call order;
     ``net[_A_EX]`` (ex) receives each channel's disagreement for :func:`shoal.sim.engines.scalar._k_control`.
     ``law``: the run's :class:`shoal.sim.engines.scalar.Laws` (mode flags, consensus parameters, offsets).
+    The payloads are computed from the controllers' view ``Xc`` (the navigation estimate when sensors are
+    on board, else the state), the links' ranges from the true state ``X``, as in the numpy engine.
     """
     ipar, fpar, sigma = law.ipar, law.fpar, law.sigma
     nI, pay, ex = net[_A_NI], net[_A_PAY], net[_A_EX]
-    n = X.shape[0]
+    n = Xc.shape[0]
     _n_positions(X, lp, net)
     ctrl = ipar[_I_CTRL]
     for c in range(nI[_NI_NCH]):
@@ -475,7 +477,7 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net:
             if c == 0:  # z1d - sigma, leader p
                 for i in range(n):
                     for d in range(DOF):
-                        pay[c, i, d] = X[i, COL_XC + d] - sigma[i, d]
+                        pay[c, i, d] = Xc[i, COL_XC + d] - sigma[i, d]
                 for d in range(DOF):
                     pay[c, n, d] = lp[d]
             else:  # z1d_dot from the z1d disagreement (consensus generator 3.2.6), leader v
@@ -497,11 +499,11 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net:
             for i in range(n):
                 if c == 0:  # eta - sigma, leader p
                     for d in range(DOF):
-                        pay[c, i, d] = X[i, COL_ETA + d] - sigma[i, d]
+                        pay[c, i, d] = Xc[i, COL_ETA + d] - sigma[i, d]
                 else:  # earth velocity z2, leader v
-                    cs = np.cos(X[i, COL_PSI])
-                    sn = np.sin(X[i, COL_PSI])
-                    nu = (X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+                    cs = np.cos(Xc[i, COL_PSI])
+                    sn = np.sin(Xc[i, COL_PSI])
+                    nu = (Xc[i, COL_NU], Xc[i, COL_NU + 1], Xc[i, COL_NU + 2])
                     pay[c, i, 0], pay[c, i, 1], pay[c, i, 2] = fossen3.to_earth(cs, sn, nu[0], nu[1], nu[2])
             for d in range(DOF):
                 pay[c, n, d] = lp[d] if c == 0 else lv[d]
@@ -509,17 +511,17 @@ def _n_exchange(X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: Any, net:
             for i in range(n):
                 if c == 0:
                     for d in range(DOF):
-                        pay[c, i, d] = X[i, COL_XC + d]
+                        pay[c, i, d] = Xc[i, COL_XC + d]
                 elif c == 1:
                     for d in range(DOF):
-                        pay[c, i, d] = X[i, COL_ETA + d] - sigma[i, d]
+                        pay[c, i, d] = Xc[i, COL_ETA + d] - sigma[i, d]
                 else:
-                    cs = np.cos(X[i, COL_PSI])
-                    sn = np.sin(X[i, COL_PSI])
-                    q0, q1, q2 = fossen3.to_earth(cs, sn, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
-                    pay[c, i, 0] = q0 - X[i, COL_XC]
-                    pay[c, i, 1] = q1 - X[i, COL_XC + 1]
-                    pay[c, i, 2] = q2 - X[i, COL_XC + 2]
+                    cs = np.cos(Xc[i, COL_PSI])
+                    sn = np.sin(Xc[i, COL_PSI])
+                    q0, q1, q2 = fossen3.to_earth(cs, sn, Xc[i, COL_NU], Xc[i, COL_NU + 1], Xc[i, COL_NU + 2])
+                    pay[c, i, 0] = q0 - Xc[i, COL_XC]
+                    pay[c, i, 1] = q1 - Xc[i, COL_XC + 1]
+                    pay[c, i, 2] = q2 - Xc[i, COL_XC + 2]
             for d in range(DOF):
                 pay[c, n, d] = lv[d] if c == 0 else (lp[d] if c == 1 else 0.0)
         _n_deliver(net, c, tau, at_step)

@@ -22,8 +22,10 @@ the very objects the numpy engine uses, so the two engines give the same run:
   (uncertainty, current, discretisation) every ``m`` steps, its decisions written into the
   kernel's FDI report arrays (the controller's only knowledge of faults, as ``LiveFDI``).
 
-Not here: an ``expression`` current and a communication network together with on-board
-blocks; :func:`unsupported_reason` names them.
+Not here: an ``expression`` current; :func:`unsupported_reason` names it.  With a
+communication network as well, the controllers' messages are computed from the navigation
+estimate and the links' ranges from the true positions, as in the numpy engine
+(``scalar_network._n_exchange``).
 
 The kernel functions (``_o_*``) are plain Python here; :func:`shoal.sim.engines.scalar._build_kernel`
 compiles them with numba.  ``onb`` is the tuple of :func:`onboard_tables` (its state arrays
@@ -105,7 +107,7 @@ _MS_U, _MS_V, _MS_R, _MS_VALID = range(4)
 _N_MS = 4
 
 
-def unsupported_reason(params: OnboardParams | None, has_network: bool) -> str | None:
+def unsupported_reason(params: OnboardParams | None) -> str | None:
     """Why the scalar kernel cannot run these on-board blocks, or None."""
     if params is None or not params.active:
         return None
@@ -113,8 +115,6 @@ def unsupported_reason(params: OnboardParams | None, has_network: bool) -> str |
     if cur is not None and cur.gauss_markov is None and type(cur.field) not in (ConstantCurrent, ShearCurrent):
         return (f"current field {type(cur.field).__name__} (current.model = 'expression') runs in the numpy engine only; "
                 "the compiled kernel has the constant, shear and Gauss-Markov currents")  # fmt: skip
-    if has_network:
-        return "a communication network together with a current, sensors or the computed FDI runs in the numpy engine only"
     return None
 
 
