@@ -611,6 +611,11 @@ def test_every_monte_carlo_run_draws_its_own_network_seed(tmp_path: Path) -> Non
     assert sorted(set(res["network.seed"])) == sorted(seeds)
     replayed = metrics_rows(replay_run(tmp_path / "s", 1))
     assert [r["value"] for r in replayed] == res[res["run_id"] == 1]["value"].tolist()
+    from shoal.report.sweep import swept_columns
+
+    store = SweepStore.open(tmp_path / "s")
+    cols = swept_columns(res, store.manifest)  # the sweep report plots the metrics against these, not against a seed
+    assert "network.seed" not in cols and "uncertainty.scale" in cols
     # the healthy scenario has no random process of its own: nothing more is drawn
     assert "network.seed" not in plan_sweep(_raw(), "tiny.toml", [], monte_carlo=2, seed=5).tasks[0].params
     fixed = LOSSY.replace("[monte_carlo]\n", '[monte_carlo]\nseeds = "fixed"\n')

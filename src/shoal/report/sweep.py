@@ -23,6 +23,7 @@ import numpy as np
 from shoal.errors import ShoalError
 from shoal.plots.figures import SCHEME_COLOURS, SCHEME_LABELS
 from shoal.report.html import METRIC_ORDER, PLOTLY_CONFIG, _atomic_write, _page, sortable_table
+from shoal.scenarios.schema import PER_RUN_SEED_KEYS
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
@@ -92,10 +93,13 @@ def _int_like(col: Any) -> bool:
 
 
 def swept_columns(team: pd.DataFrame, manifest: dict[str, Any] | None = None) -> list[str]:
-    """The swept and drawn keys (parameter columns without run id and seed): grid keys first."""
+    """The swept and drawn keys (parameter columns without run id and seed): grid keys first.
+
+    The seeds drawn per run (``network.seed`` ...; ``[monte_carlo] seeds = "per-run"``) name a draw, as
+    the run seed does: they are left out unless they are on the grid."""
     params = [c for c in parameter_columns(team) if c not in _ID_COLUMNS]
     grid = [k for k in ((manifest or {}).get("grid") or {}) if k in params]
-    return grid + [c for c in params if c not in grid]
+    return grid + [c for c in params if c not in grid and c not in PER_RUN_SEED_KEYS]
 
 
 def _categorical(team: pd.DataFrame, key: str, grid: Sequence[str]) -> bool:

@@ -382,6 +382,9 @@ class ParamDistribution(_Strict):
 
 #: Top-level tables a Monte-Carlo parameter (or a sweep grid key) may not set.
 NOT_SWEEPABLE = ("scenario", "cases", "monte_carlo")
+#: The seeds of the random processes a scenario can use (an acoustic network, sensors, a Gauss-Markov current):
+#: what ``[monte_carlo] seeds = "per-run"`` draws for every run, identifiers of a draw rather than swept values.
+PER_RUN_SEED_KEYS = ("network.seed", "sensing.seed", "current.seed")
 
 
 class MonteCarloSpec(_Strict):

@@ -52,7 +52,14 @@ from shoal.metrics.batched import batched_metrics, team_rms_stacked
 from shoal.metrics.definitions import MetricSpec, signals_used
 from shoal.scenarios.build import TABLE_3_1_ETA, TABLE_3_1_NU, BuiltRun, build_initial, build_runs
 from shoal.scenarios.loader import LoadedScenario, load_raw, set_dotted
-from shoal.scenarios.schema import NOT_SWEEPABLE, MonteCarloSpec, ParamDistribution, ScenarioSpec, StatePerturbation
+from shoal.scenarios.schema import (
+    NOT_SWEEPABLE,
+    PER_RUN_SEED_KEYS,
+    MonteCarloSpec,
+    ParamDistribution,
+    ScenarioSpec,
+    StatePerturbation,
+)
 from shoal.scenarios.validation import validation_to_error
 from shoal.sim.batch import simulate_batch
 from shoal.sim.result import DOF_EARTH, Result
@@ -414,12 +421,12 @@ def seed_keys(loaded: LoadedScenario) -> list[str]:
     network), ``sensing.seed`` (sensors), ``current.seed`` (a Gauss-Markov current); the keys that
     ``[monte_carlo] seeds = "per-run"`` draws for every run (:func:`draw_seeds`)."""
     specs = [c.spec for c in loaded.cases] or [loaded.spec]
-    used = {
-        "network.seed": any(sp.network.model != "ideal" for sp in specs),
-        "sensing.seed": any(sp.sensing.enabled for sp in specs),
-        "current.seed": any(sp.current.model == "gauss_markov" for sp in specs),
-    }
-    return [k for k, on in used.items() if on]
+    used = (
+        any(sp.network.model != "ideal" for sp in specs),
+        any(sp.sensing.enabled for sp in specs),
+        any(sp.current.model == "gauss_markov" for sp in specs),
+    )
+    return [k for k, on in zip(PER_RUN_SEED_KEYS, used, strict=True) if on]
 
 
 def draw_seeds(keys: Sequence[str], run_seed: int) -> dict[str, int]:
