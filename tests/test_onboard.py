@@ -502,6 +502,6 @@ def test_auto_runs_the_on_board_blocks_compiled_and_an_expression_current_in_num
     assert "ExpressionCurrent" in str(scalar.unsupported_reason(expr.problem, expr.integrator))
     from shoal.sim.engines.scalar_onboard import unsupported_reason
 
-    assert on.problem.onboard is not None
-    assert "communication network" in str(unsupported_reason(on.problem.onboard, has_network=True))
-    assert unsupported_reason(on.problem.onboard, has_network=False) is None
+    assert on.problem.onboard is not None and expr.problem.onboard is not None
+    assert unsupported_reason(on.problem.onboard) is None  # with a network too (tests/test_network_compiled.py)
+    assert "current.model = 'expression'" in str(unsupported_reason(expr.problem.onboard))
