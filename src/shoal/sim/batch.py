@@ -166,7 +166,7 @@ def _run_per_problem(
         return simulate(problems[k], integrator=integ, record_every=record_every,
                         divergence_threshold=divergence_threshold, engine=engine)  # fmt: skip
 
-    compiled = [k for k in order if blocks.unsupported_reason(problems[k], integ) is None]
+    compiled = {k for k in order if blocks.unsupported_reason(problems[k], integ) is None}
     workers = min(_workers(n_threads), len(compiled))
     if workers < 2:
         for k in order:
@@ -176,7 +176,7 @@ def _run_per_problem(
 
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="shoal-batch")
     try:
-        futures = {k: pool.submit(run, k, "numba") for k in compiled}
+        futures = {k: pool.submit(run, k, "numba") for k in order if k in compiled}
         for k in order:
             if k not in futures:
                 out[k] = run(k, "auto")

@@ -26,7 +26,7 @@ from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
 from shoal.network.exchange import ExchangeGraph, NetworkContext, through_network
-from shoal.sim.engines import codegen, scalar, scalar_network, scalar_onboard
+from shoal.sim.engines import codegen, scalar, scalar_onboard
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result
@@ -235,10 +235,7 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
         raise SimulationError(f"block {block}: initial_state must return an array of shape ({n}, {spec.n_states})")
     graphs = [ch.graph for ch in spec.channels]
     law = scalar._laws(prm, _graph_tables(graphs, n))
-    tables = None
-    if problem.has_network:
-        assert problem.network is not None
-        tables = scalar_network.network_tables(problem.network, graphs, run.h, float(problem.t0))
+    tables = scalar._network(problem, graphs, run.stepper.h)
     net = None if tables is None or tables.n_channels == 0 else tables.arrays
     nch = max(1, len(graphs))
     tabs = codegen.BlockTables(par, np.zeros((nch, n, DOF)), np.zeros((nch, n, DOF)))

@@ -1244,7 +1244,9 @@ def _compile_kernel() -> Callable[..., Any]:
 
     register_models()
     drop_if_models_changed(_k_run)
-    jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
+    # nogil: the entry point _k_run releases the GIL (simulate_batch runs the problems it cannot stack on threads
+    # at once); for the functions called only from compiled code the flag changes nothing
+    jit = numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)
     inline = numba.njit(cache=True, error_model="numpy", fastmath=False, inline="always")
     gn = vars(scalar_network)
     for name in scalar_network.JITTED:
@@ -1256,10 +1258,7 @@ def _compile_kernel() -> Callable[..., Any]:
             go[name] = (inline if name in scalar_onboard.INLINED else jit)(go[name])
     g = globals()
     for name in _JITTED:
-        if name == "_k_run":  # nogil: simulate_batch runs the problems it cannot stack on threads at once
-            g[name] = numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)(g[name])
-        else:
-            g[name] = (inline if name in _INLINED else jit)(g[name])
+        g[name] = (inline if name in _INLINED else jit)(g[name])
     return g["_k_run"]
 
 
@@ -1542,7 +1541,7 @@ def simulate_fast(
     run = _prepare_run(problem, integrator, record_every, divergence_threshold, prm.n_xc, prm)
     if run is None:
         return None
-    tables = _network(problem, prm, run.h)
+    tables = _network(problem, _network_graphs(prm), run.stepper.h)
     net = None if tables is None or tables.n_channels == 0 else tables.arrays
     law = _laws(prm, _graph_arrays(prm.graphs, problem.plant.fleet.n_agents, storage))
     k_rec, k_div = kernel(run.X0, run.stepper, run.lead, law, cf, pf, _reports(prm), _actuators(prm), run.rec, net, run.onb)
@@ -1555,10 +1554,11 @@ class PreparedRun(NamedTuple):
     Attributes
     ----------
     stepper, lead, X0, rec, onb
-        The time loop's :class:`Stepper`, its :class:`LeaderSamples`, the initial state
-        ``[eta0, nu0, xc0]``, the empty :class:`Records` and the on-board tables (None without).
-    times, snapped, h
-        The step grid, the switching events moved onto it (for the metadata) and the step.
+        The time loop's :class:`Stepper` (step grid, step, tableau, events), its
+        :class:`LeaderSamples`, the initial state ``[eta0, nu0, xc0]``, the empty
+        :class:`Records` and the on-board tables (None without).
+    snapped
+        The switching events moved onto the step grid (for the metadata).
     """
 
     stepper: Stepper
@@ -1566,9 +1566,7 @@ class PreparedRun(NamedTuple):
     X0: FloatArray
     rec: Records
     onb: tuple[Any, ...] | None
-    times: FloatArray
     snapped: list[str]
-    h: float
 
 
 def _prepare_run(
@@ -1587,7 +1585,7 @@ def _prepare_run(
     rec = _records(n_steps, record_every, problem.plant.fleet.n_agents)
     onb = _onboard(problem, X0, h, n_steps, int(b_tab.size), prm)
     stepper = Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
-    return PreparedRun(stepper, lead, X0, rec, onb, times, snapped, h)
+    return PreparedRun(stepper, lead, X0, rec, onb, snapped)
 
 
 def _finish_run(
@@ -1601,8 +1599,8 @@ def _finish_run(
     """The Result of the prepared ``run`` after the kernel stopped at record ``k_rec`` (diverged at step
     ``k_div``, or -1), with the metadata of its network ``tables`` and on-board blocks."""
     st = run.stepper
-    res = _make_result(problem, integrator, st.record_every, st.threshold, run.times, run.snapped, k_rec, k_div, run.rec)
-    _add_metadata(res, problem, tables, run.onb, run.h)
+    res = _make_result(problem, integrator, st.record_every, st.threshold, st.times, run.snapped, k_rec, k_div, run.rec)
+    _add_metadata(res, problem, tables, run.onb, st.h)
     return res
 
 
@@ -1653,9 +1651,9 @@ def _network_graphs(prm: _Params) -> list[CommGraph]:
     return []
 
 
-def _network(problem: FleetProblem, prm: _Params, h: float) -> scalar_network.NetworkTables | None:
-    """The network tables of ``problem`` (None without a network)."""
+def _network(problem: FleetProblem, graphs: list[CommGraph], h: float) -> scalar_network.NetworkTables | None:
+    """The network tables of ``problem`` for the channels exchanged over ``graphs`` (None without a network)."""
     if not problem.has_network:
         return None
     assert problem.network is not None
-    return scalar_network.network_tables(problem.network, _network_graphs(prm), h, float(problem.t0))
+    return scalar_network.network_tables(problem.network, graphs, h, float(problem.t0))
