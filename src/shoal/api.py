@@ -27,7 +27,9 @@ from typing import TYPE_CHECKING, Any
 
 from shoal.errors import ShoalError
 from shoal.metrics.definitions import MetricSpec
+from shoal.scenarios.build import build_runs
 from shoal.scenarios.loader import LoadedScenario, bundled_names, load_scenario
+from shoal.sim.problem import FleetProblem
 from shoal.study.runner import RunOutcome, all_runs, run_built
 from shoal.study.sweep import set_values
 
@@ -135,6 +137,41 @@ class Scenario:
             except (KeyError, IndexError, TypeError):
                 raise ShoalError(f"{self.source}: {key}: the scenario has no such key") from None
         return node
+
+    def problem(self, case: str | None = None, scheme: str | None = None) -> FleetProblem:
+        """The problem of one run (for :func:`shoal.sim.init` / :func:`shoal.sim.advance` or :func:`shoal.sim.simulate`).
+
+        Parameters
+        ----------
+        case
+            A case label (:attr:`cases`); may be left out when the scenario has one case.
+        scheme
+            A scheme id (:attr:`schemes`); may be left out when the scenario has one scheme.
+
+        Examples
+        --------
+        >>> p = load("thesis/3.7.2").problem(scheme="centralized")
+        >>> p.plant.fleet.n_agents, p.integrator.dt
+        (6, 0.01)
+        """
+        labels = self.cases
+        if case is None:
+            if len(labels) != 1:
+                raise ShoalError(f"{self.name} has {len(labels)} cases; name one: case= one of {', '.join(map(repr, labels))}")
+            case = labels[0]
+        if case not in labels:
+            raise ShoalError(f"{self.name} has no case {case!r}; the cases are {', '.join(map(repr, labels))}")
+        if scheme is None:
+            if len(self.schemes) != 1:
+                raise ShoalError(f"{self.name} has {len(self.schemes)} schemes; name one: scheme= one of "
+                                 f"{', '.join(map(repr, self.schemes))}")  # fmt: skip
+            scheme = self.schemes[0]
+        spec = self.loaded.cases[labels.index(case)].spec
+        for run in build_runs(spec, self.loaded.source, case):
+            if run.scheme == scheme:
+                return run.problem
+        ids = ", ".join(repr(s.id) for s in spec.schemes)
+        raise ShoalError(f"{self.name} has no scheme {scheme!r} in case {case!r}; the schemes are {ids}")
 
     def with_values(self, values: Mapping[str, Any]) -> Scenario:
         """A copy with every dotted ``key: value`` set, validated.

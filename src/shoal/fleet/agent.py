@@ -4,7 +4,7 @@ A vehicle process holds a *view* of the fleet state, an (N, n_x) array whose row
 own state (exact) and whose rows j are the last states received from the neighbours its
 graph names (rows of agents it does not hear keep the initial state and never matter).
 The right-hand side is the numpy engine's own closed loop
-(:func:`shoal.sim.simulate._closed_loop`) evaluated on the view, of which row i is kept:
+(:func:`shoal.sim.numpy_stepper.closed_loop`) evaluated on the view, of which row i is kept:
 every controller's row i combines only agent i's state, the leader and the disagreement
 over the graph, in which an agent it does not hear enters with a zero weight (exactly
 ``+0``), so with its neighbours' states of the same integrator stage row i is the numpy
@@ -29,7 +29,7 @@ from shoal.fleet.dropout import without_agents
 from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.problem import FleetProblem
-from shoal.sim.simulate import _closed_loop, _initial
+from shoal.sim.numpy_stepper import closed_loop, initial_state
 
 FloatArray = NDArray[np.float64]
 
@@ -92,7 +92,7 @@ class AgentStepper:
     def __post_init__(self) -> None:
         p = self.problem
         self.d = p.plant.fleet.dof
-        self.view = _initial(p)
+        self.view = initial_state(p)
         self.n_x = self.view.shape[1]
         ctrl: Any = p.controller
         if p.has_network:
@@ -100,7 +100,7 @@ class AgentStepper:
             self.ctx = NetworkContext(p.network, self.integrator.dt, p.plant.fleet.n_agents)
             ctrl = through_network(p.controller, self.ctx)
         self.ctrl = ctrl
-        self.closed = _closed_loop(p, ctrl)
+        self.closed = closed_loop(p, ctrl, None)
         self.act = p.actuator
         h = self.integrator.dt
         self.h = h
@@ -140,7 +140,7 @@ class AgentStepper:
             self.ctx.silenced = gone
             return
         self.ctrl = without_agents(self.problem.controller, gone)
-        self.closed = _closed_loop(self.problem, self.ctrl)
+        self.closed = closed_loop(self.problem, self.ctrl, None)
 
     def stage_state(self, x: FloatArray, K: list[FloatArray], stage: int) -> FloatArray:
         """Agent me's state at ``stage`` of a step from ``x`` (the engine's arithmetic on one row)."""

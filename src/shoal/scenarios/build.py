@@ -526,6 +526,9 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
                 actuator=actuator,
                 network=network,
                 onboard=onboard,
+                integrator=integ,
+                engine=sim.engine,
+                divergence_threshold=sim.divergence_threshold,
             )
         except SimulationError as exc:
             raise _wrap(exc, source, "fleet") from None

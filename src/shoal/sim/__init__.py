@@ -1,4 +1,4 @@
-"""Simulation: plant, integrators, the closed loop and :func:`simulate`."""
+"""Simulation: plant, integrators, the closed loop, :func:`simulate` and the step function (:func:`init`, :func:`advance`)."""
 
 from shoal.sim.engines.kernel_cache import kernels_cached
 from shoal.sim.integrators import Adaptive, ExplicitRK, euler, heun, make_integrator, rk4
@@ -6,16 +6,23 @@ from shoal.sim.plant import FleetPlant
 from shoal.sim.problem import Actuator, FleetProblem
 from shoal.sim.result import Result
 from shoal.sim.simulate import simulate
+from shoal.sim.stepping import INPUTS, BatchState, RunState, StepSignals, advance, init
 
 __all__ = [
+    "INPUTS",
     "Actuator",
     "Adaptive",
+    "BatchState",
     "ExplicitRK",
     "FleetPlant",
     "FleetProblem",
     "Result",
+    "RunState",
+    "StepSignals",
+    "advance",
     "euler",
     "heun",
+    "init",
     "kernels_cached",
     "make_integrator",
     "rk4",

@@ -291,6 +291,10 @@ def simulate_batch(
                 numba.set_num_threads(prev)
     t0 = time.perf_counter()
     _run_per_problem(sub, sorted(plan.fallback), integ, record_every, divergence_threshold, n_threads, sub_results)
+    for k, why in plan.fallback.items():
+        r = sub_results[k]
+        if r is not None:
+            r.metadata["engine_reason"] = f"batch: {why}; {r.metadata.get('engine_reason', '')}".rstrip("; ")
     timings["fallback"] += time.perf_counter() - t0
     for k, r in zip(rest, sub_results, strict=True):
         results[k] = r
@@ -323,6 +327,8 @@ def _run_throughput(
     if out is None:
         return
     for k, r in zip(idx, out, strict=True):
+        r.metadata["engine"] = "simd"
+        r.metadata["engine_reason"] = "batch: the SIMD kernel runs every block of the problem"
         results[k] = r
     for name in ("prepare", "kernel", "results"):
         timings[name] += st.get(name, 0.0)
@@ -409,7 +415,8 @@ def _run_group(
     graphs = scalar.Graphs(stack(lambda it: it.graph.lap), stack(lambda it: it.graph.pin), stack(lambda it: it.graph.rp), ci, cv)
     law = scalar.Laws._make([*(stack(lambda it, f=f: getattr(it.prm, f)) for f in scalar.Laws._fields[:-1]), graphs])
     X0 = np.ascontiguousarray(np.stack(X0s))
-    stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
+    stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold),
+                             -1, n_steps, np.zeros((n, scalar.DOF)), 0)  # fmt: skip
     rec = scalar._records(n_steps, record_every, n, (B,))
     outcome = np.zeros((B, 2), dtype=np.int64)  # (records written, diverged step or -1) per problem
     timings["prepare"] += time.perf_counter() - t_prep
@@ -435,4 +442,6 @@ def _run_group(
             int(outcome[b, 1]),
             tuple(r[b] for r in rec),
         )
+        results[k].metadata["engine"] = "numba"  # type: ignore[union-attr]
+        results[k].metadata["engine_reason"] = "batch: the parallel scalar kernel, problems of one structure"  # type: ignore[union-attr]
     timings["results"] += time.perf_counter() - t_r

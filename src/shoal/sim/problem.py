@@ -15,12 +15,16 @@ from shoal.control.base import Controller
 from shoal.errors import SimulationError
 from shoal.formation.reference import Reference
 from shoal.network.params import NetworkParams
+from shoal.sim.integrators import Integrator
 from shoal.sim.onboard import OnboardParams
 from shoal.sim.plant import FleetPlant
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Actuator", "FleetProblem", "check_lock_onsets"]
+__all__ = ["ENGINES", "Actuator", "FleetProblem", "check_lock_onsets"]
+
+#: the engines a problem can ask for (:func:`shoal.sim.simulate`, :func:`shoal.sim.init`)
+ENGINES = ("auto", "numpy", "numba", "simd")
 
 
 class Actuator(Protocol):
@@ -67,6 +71,13 @@ class FleetProblem:
     onboard
         Current, sensors and navigation, computed FDI (:mod:`shoal.sim.onboard`); ``None``:
         still water, the controller reads the true state, the FDI is the model.
+    integrator
+        The time grid of the run (``rk4(dt)``, ``heun``, ``euler`` or :class:`~shoal.sim.Adaptive`);
+        ``None``: ``rk4(0.01)``.  :func:`shoal.sim.simulate` takes it unless given another.
+    engine
+        The engine the scenario asks for (``"auto"``, ``"numpy"``, ``"numba"``, ``"simd"``).
+    divergence_threshold
+        A state component with ``|x| >=`` this (or NaN) stops the run as diverged.
     """
 
     plant: FleetPlant
@@ -81,6 +92,9 @@ class FleetProblem:
     actuator: Actuator | None = None
     network: NetworkParams | None = None
     onboard: OnboardParams | None = None
+    integrator: Integrator | None = None
+    engine: str = "auto"
+    divergence_threshold: float = 1e6
 
     @property
     def has_onboard(self) -> bool:
@@ -104,6 +118,10 @@ class FleetProblem:
             object.__setattr__(self, name, arr)
         if not (np.isfinite(self.t_final) and self.t_final > self.t0):
             raise SimulationError(f"t_final must be a finite time after t0={self.t0}, got {self.t_final}")
+        if self.engine not in ENGINES:
+            raise SimulationError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {self.engine!r}")
+        if not self.divergence_threshold > 0:
+            raise SimulationError(f"divergence_threshold must be positive, got {self.divergence_threshold}")
 
     def event_times(self) -> list[float]:
         """Switching times inside (t0, t_final): fault onsets and FDI detections."""

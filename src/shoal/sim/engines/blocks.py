@@ -34,7 +34,15 @@ from shoal.sim.result import Result
 FloatArray = scalar.FloatArray
 IntArray = scalar.IntArray
 
-__all__ = ["is_block", "network_reason", "simulate_block", "simulate_compiled", "unsupported_reason"]
+__all__ = [
+    "is_block",
+    "network_reason",
+    "prepare_compiled",
+    "run_kernel",
+    "simulate_block",
+    "simulate_compiled",
+    "unsupported_reason",
+]
 
 
 def is_block(controller: object) -> bool:
@@ -208,11 +216,12 @@ def _graph_tables(graphs: list[CommGraph], n: int) -> scalar.Graphs:
     return scalar.Graphs(lap, pin, empty_i, empty_i.copy(), np.zeros((k, 0)))
 
 
-def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float) -> Result:
-    """Run a :class:`~shoal.control.base.CompiledBlock` controller with its generated kernel.
+def prepare_block(
+    problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float
+) -> scalar.CompiledRun:
+    """The :class:`~shoal.sim.engines.scalar.CompiledRun` of a block controller (its kernel: :func:`kernel_of`).
 
-    Raises :class:`SimulationError` naming the block if it is malformed or numba cannot
-    compile it (never numba's traceback).
+    Raises :class:`SimulationError` naming the block if it is malformed.
     """
     why = _block_reason(problem, integrator)
     if why is not None:
@@ -236,24 +245,55 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
     graphs = [ch.graph for ch in spec.channels]
     law = scalar._laws(prm, _graph_tables(graphs, n))
     tables = scalar._network(problem, graphs, run.stepper.h)
-    net = None if tables is None or tables.n_channels == 0 else tables.arrays
     nch = max(1, len(graphs))
     tabs = codegen.BlockTables(par, np.zeros((nch, n, DOF)), np.zeros((nch, n, DOF)))
     mp = scalar.Model(*pf[:4])
+    return scalar.CompiledRun(run, law, tabs, mp, scalar._reports(prm), scalar._actuators(prm), tables)
+
+
+def run_kernel(problem: FleetProblem, args: tuple[Any, ...]) -> tuple[int, int]:
+    """Call the scalar engine's kernel of ``problem`` (a block's generated one, else the built-in) on ``args``.
+
+    Returns (records written, diverged step or -1).  A block numba cannot compile raises
+    :class:`SimulationError` naming the block (never numba's traceback).
+    """
+    if not is_block(problem.controller):
+        k_rec, k_div = scalar._build_kernel()(*args)
+        return int(k_rec), int(k_div)
     from numba.core.errors import NumbaError
 
+    spec = _spec(problem)
     kernel, _, _ = codegen.load_kernel(spec)
     try:
-        k_rec, k_div = kernel(
-            run.X0, run.stepper, run.lead, law, tabs, mp, scalar._reports(prm), scalar._actuators(prm), run.rec, net, run.onb
-        )
+        k_rec, k_div = kernel(*args)
     except NumbaError as exc:
         raise SimulationError(
-            f"the compiled engine cannot compile block {block} (defined at {codegen.source_line(spec.step)}): "
-            f"{codegen.numba_message(exc, inspect.getsourcefile(spec.step))}; write it in the shoal.models style "
-            "(numbers, tuples, arithmetic, np.cos/np.sin of numbers) or use engine='numpy'"
+            f"the compiled engine cannot compile block {codegen.block_name(spec)} (defined at "
+            f"{codegen.source_line(spec.step)}): {codegen.numba_message(exc, inspect.getsourcefile(spec.step))}; write it "
+            "in the shoal.models style (numbers, tuples, arithmetic, np.cos/np.sin of numbers) or use engine='numpy'"
         ) from None
-    return scalar._finish_run(problem, integrator, run, int(k_rec), int(k_div), tables)
+    return int(k_rec), int(k_div)
+
+
+def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float) -> Result:
+    """Run a :class:`~shoal.control.base.CompiledBlock` controller with its generated kernel.
+
+    Raises :class:`SimulationError` naming the block if it is malformed or numba cannot
+    compile it (never numba's traceback).
+    """
+    run = prepare_block(problem, integrator, record_every, divergence_threshold)
+    pr = run.prepared
+    k_rec, k_div = run_kernel(problem, run.arguments(pr.X0, pr.stepper, pr.rec))
+    return scalar._finish_run(problem, integrator, pr, k_rec, k_div, run.tables)
+
+
+def prepare_compiled(
+    problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float
+) -> scalar.CompiledRun | None:
+    """The :class:`~shoal.sim.engines.scalar.CompiledRun` of any controller (None: the built-in kernel cannot run it)."""
+    if is_block(problem.controller):
+        return prepare_block(problem, integrator, record_every, divergence_threshold)
+    return scalar.prepare_fast(problem, integrator, record_every, divergence_threshold)
 
 
 def simulate_compiled(

@@ -163,6 +163,10 @@ class Stepper(NamedTuple):
     is_event: IntArray  # (n_steps,) 1 where a switching event starts the step (lock-in-place capture)
     record_every: int  # a record every record_every steps
     threshold: float  # divergence: a state component with |x| >= threshold stops the run
+    k_first: int  # the first step this call takes (-1: from the start, with the initial record)
+    k_last: int  # the step this call stops before (n_steps: to the end)
+    cmd: FloatArray  # (N, DOF) a thrust command from outside, in place of the controllers' (when has_cmd)
+    has_cmd: int  # 1: ``cmd`` replaces the controllers' command (the known current's feed-forward too)
 
 
 class LeaderSamples(NamedTuple):
@@ -1001,6 +1005,13 @@ def _k_actuate(X: Any, t: Any, ipar: Any, act: Any, tau: Any, out: Any) -> None:
                     out[i, d] = lim_lo[i, d]
 
 
+def _k_override(tau: Any, cmd: Any) -> None:
+    """A command from outside replaces the controllers' (``tau`` (N, DOF) overwritten with ``cmd``)."""
+    for i in range(tau.shape[0]):
+        for d in range(DOF):
+            tau[i, d] = cmd[i, d]
+
+
 def _k_capture(t: Any, cmd: Any, act: Any) -> None:
     """Capture the commanded values of lock-in-place faults starting at t into ``act.held`` (FaultyActuators.at_event)."""
     fint, ffl, held = act.fint, act.ffl, act.held
@@ -1050,16 +1061,15 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
     (updated in place).  ``onb``: None (no current, sensors or filter; compiled without them) or the
     arrays of :mod:`shoal.sim.engines.scalar_onboard` (the controller then computes from ``Xc``, its view).
     """
-    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold = stepper
+    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold, k_first, k_last, cmd, has_cmd = stepper
     P, V, A, LP, LV, LA = lead
     ipar, fpar = law.ipar, law.fpar
     n, nx = X0.shape
     ns = b_tab.shape[0]
-    n_steps = P.shape[0]
     has_act = ipar[_I_ACT] != ACT_NONE
     # _k_ftc is called only with the compensation on (a call costs the reference counts of its arguments)
     has_ftc = ipar[_I_FTC] != FTC_NONE
-    X = X0.copy()
+    X = X0  # advanced in place: the caller's array (a copy of its own)
     Xi = np.empty_like(X)
     K = np.empty((ns, n, nx))
     tau = np.empty((n, DOF))
@@ -1069,7 +1079,7 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
     scr = Scratch(np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)))
     row = 0
 
-    for k in range(-1, n_steps):
+    for k in range(k_first, k_last):
         if k >= 0:
             if has_act and is_event[k] != 0:
                 # the stage switches at t_k: capture lock-in-place values of the command at t_k
@@ -1079,6 +1089,8 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
                 _k_control(Xc, X, times[k], times[k], True, P[k, 0], V[k, 0], A[k, 0], law, mc, out, scr, net)
                 if has_ftc and _k_reported(times[k], fdi.det_at):
                     _k_ftc(Xc, times[k], ipar, fpar, law.lam1, fdi, out.z1d, out.z1d_dot, tau, scr.s2)
+                if has_cmd != 0:
+                    _k_override(tau, cmd)
                 _k_capture(times[k], tau, act)
             for st in range(ns):
                 for i in range(n):
@@ -1096,8 +1108,10 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
                 _k_control(Xc, Xi, ts, ts, st == 0, P[k, st], V[k, st], A[k, st], law, mc, out, scr, net)
                 if has_ftc and _k_reported(ts, fdi.det_at):
                     _k_ftc(Xc, ts, ipar, fpar, law.lam1, fdi, out.z1d, out.z1d_dot, tau, scr.s2)
-                if onb is not None:  # the on-board part: the known current's feed-forward
-                    scalar_onboard._o_command(ts, Xc, tau, st, mp, onb)
+                if has_cmd != 0:  # a command from outside
+                    _k_override(tau, cmd)
+                if onb is not None:  # the on-board part: the known current's feed-forward, the filter's input
+                    scalar_onboard._o_command(ts, Xc, tau, st, has_cmd == 0, mp, onb)
                 thrust = tau
                 if has_act:
                     _k_actuate(Xi, ts, ipar, act, tau, ta)
@@ -1135,8 +1149,10 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
         _k_control(Xc, X, t_sw, times[k + 1], True, LP[k + 1], LV[k + 1], LA[k + 1], law, mc, o, scr, net)
         if has_ftc and _k_reported(t_sw, fdi.det_at):
             _k_ftc(Xc, t_sw, ipar, fpar, law.lam1, fdi, o.z1d, o.z1d_dot, o.tau, scr.s2)
+        if has_cmd != 0:
+            _k_override(o.tau, cmd)
         if onb is not None:
-            scalar_onboard._o_command(t_sw, Xc, o.tau, -1, mp, onb)
+            scalar_onboard._o_command(t_sw, Xc, o.tau, -1, has_cmd == 0, mp, onb)
         _k_actuate(X, t_sw, ipar, act, o.tau, rec.tau_applied[row])
         rec.t[row] = times[k + 1]
         for i in range(n):
@@ -1166,7 +1182,7 @@ def _k_batch(
     parallel loop passes arrays and numbers to its threads, not tuples of arrays) and each
     problem's are put together inside it.
     """
-    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold = stepper
+    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold, k_first, k_last, cmd, has_cmd = stepper
     P, V, A, LP, LV, LA = lead
     ipar, fpar, lam1, lam2, sigma, beta, alpha, graphs = law
     lap, pin, rp, ci, cv = graphs
@@ -1192,7 +1208,8 @@ def _k_batch(
             if r != last:
                 lead_r = LeaderSamples(P[r].copy(), V[r].copy(), A[r].copy(), LP[r].copy(), LV[r].copy(), LA[r].copy())
                 last = r
-            step_b = Stepper(tm, h, at, bt, cs, left, is_event[b].copy(), record_every, threshold)
+            step_b = Stepper(tm, h, at, bt, cs, left, is_event[b].copy(), record_every, threshold, k_first, k_last,
+                             cmd.copy(), has_cmd)  # fmt: skip
             graphs_b = Graphs(lap[b].copy(), pin[b].copy(), rp[b].copy(), ci[b].copy(), cv[b].copy())
             law_b = Laws(ipar[b].copy(), fpar[b].copy(), lam1[b].copy(), lam2[b].copy(), sigma[b].copy(),
                          beta[b].copy(), alpha[b].copy(), graphs_b)  # fmt: skip
@@ -1227,6 +1244,7 @@ _JITTED = (
     "_k_reported",
     "_k_ftc",
     "_k_actuate",
+    "_k_override",
     "_k_capture",
     "_k_plant",
     "_k_run",
@@ -1235,7 +1253,9 @@ _JITTED = (
 
 #: inlined at numba-IR level into their callers: no call boundary, so no reference-count
 #: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
-_INLINED: frozenset[str] = frozenset({"_k_plant", "_k_actuate", "_k_capture", "_k_take", "_k_received", "_k_reported"})
+_INLINED: frozenset[str] = frozenset(
+    {"_k_plant", "_k_actuate", "_k_override", "_k_capture", "_k_take", "_k_received", "_k_reported"}
+)
 
 
 def _compile_kernel() -> Callable[..., Any]:
@@ -1528,24 +1548,76 @@ def simulate_fast(
     ``storage`` picks the graph storage of the kernel (``"auto"``: CSR when
     the graphs are sparse, see :func:`_graph_arrays`); results agree either way.
     """
+    try:
+        kernel = _build_kernel() if unsupported_reason(problem, integrator) is None else None
+    except ImportError:  # numba present but not importable (e.g. too new a numpy for it)
+        return None
+    run = None if kernel is None else prepare_fast(problem, integrator, record_every, divergence_threshold, storage=storage)
+    if run is None:
+        return None
+    k_rec, k_div = kernel(*run.arguments(run.prepared.X0, run.prepared.stepper, run.prepared.rec))
+    return _finish_run(problem, integrator, run.prepared, int(k_rec), int(k_div), run.tables)
+
+
+class CompiledRun(NamedTuple):
+    """Everything the scalar time loop of one problem reads and writes, prepared once (plain, picklable data).
+
+    The kernel updates the state arrays in place: ``act.held`` (lock-in-place values),
+    ``fdi`` (the on-board FDI's reports), the network's and the on-board tables; a run
+    advanced a window of steps at a time (:attr:`Stepper.k_first`, :attr:`Stepper.k_last`)
+    carries them from one call to the next.
+
+    Attributes
+    ----------
+    prepared
+        The step grid, leader samples, initial state, records and on-board tables.
+    law, mc, mp, fdi, act
+        The kernel's :class:`Laws`, the controller's :class:`Model` (a block: its
+        ``codegen.BlockTables``), the plant's :class:`Model`, :class:`Reports`, :class:`Actuators`.
+    tables
+        The network's tables (None without a network).
+    """
+
+    prepared: PreparedRun
+    law: Laws
+    mc: Any
+    mp: Model
+    fdi: Reports
+    act: Actuators
+    tables: scalar_network.NetworkTables | None
+
+    @property
+    def net(self) -> tuple[Any, ...] | None:
+        """The network argument of the kernel (None: compiled without network code)."""
+        return None if self.tables is None or self.tables.n_channels == 0 else self.tables.arrays
+
+    def arguments(self, X: FloatArray, stepper: Stepper, rec: Records) -> tuple[Any, ...]:
+        """The kernel's arguments for the state ``X``, the ``stepper`` (its window) and the records ``rec``."""
+        return (X, stepper, self.prepared.lead, self.law, self.mc, self.mp, self.fdi, self.act, rec, self.net,
+                self.prepared.onb)  # fmt: skip
+
+
+def prepare_fast(
+    problem: FleetProblem,
+    integrator: ExplicitRK,
+    record_every: int,
+    divergence_threshold: float,
+    *,
+    storage: Storage = "auto",
+) -> CompiledRun | None:
+    """The :class:`CompiledRun` of a built-in scheme (None if the kernel does not support it)."""
     if unsupported_reason(problem, integrator) is not None:
         return None
     tr = _translate(problem)
     if tr is None:
         return None
     prm, cf, pf = tr
-    try:
-        kernel = _build_kernel()
-    except ImportError:  # numba present but not importable (e.g. too new a numpy for it)
-        return None
     run = _prepare_run(problem, integrator, record_every, divergence_threshold, prm.n_xc, prm)
     if run is None:
         return None
     tables = _network(problem, _network_graphs(prm), run.stepper.h)
-    net = None if tables is None or tables.n_channels == 0 else tables.arrays
     law = _laws(prm, _graph_arrays(prm.graphs, problem.plant.fleet.n_agents, storage))
-    k_rec, k_div = kernel(run.X0, run.stepper, run.lead, law, cf, pf, _reports(prm), _actuators(prm), run.rec, net, run.onb)
-    return _finish_run(problem, integrator, run, int(k_rec), int(k_div), tables)
+    return CompiledRun(run, law, cf, pf, _reports(prm), _actuators(prm), tables)
 
 
 class PreparedRun(NamedTuple):
@@ -1584,7 +1656,9 @@ def _prepare_run(
         return None
     rec = _records(n_steps, record_every, problem.plant.fleet.n_agents)
     onb = _onboard(problem, X0, h, n_steps, int(b_tab.size), prm)
-    stepper = Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold))
+    n = problem.plant.fleet.n_agents
+    stepper = Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold),
+                      -1, n_steps, np.zeros((n, DOF)), 0)  # fmt: skip
     return PreparedRun(stepper, lead, X0, rec, onb, snapped)
 
 

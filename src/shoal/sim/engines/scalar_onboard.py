@@ -300,14 +300,16 @@ def _o_view(X: Any, onb: Any) -> Any:
     return view
 
 
-def _o_command(t: Any, Xc: Any, tau: Any, st: Any, mp: Any, onb: Any) -> None:
-    """The known current's feed-forward added to ``tau`` (OnboardRun.command); stage ``st >= 0``: keep it for the filter.
+def _o_command(t: Any, Xc: Any, tau: Any, st: Any, ff: Any, mp: Any, onb: Any) -> None:
+    """The known current's feed-forward added to ``tau`` (OnboardRun.command) when ``ff``; stage ``st >= 0``: keep it
+    for the filter.
 
+    ``ff`` is False where a command from outside replaced the controllers' (it is then applied as given).
     ``mp``: the plant's :class:`shoal.sim.engines.scalar.Model`.
     """
     oI = onb[_T_OI]
     n = Xc.shape[0]
-    if oI[_OI_CURRENT] != 0 and oI[_OI_KNOWN] != 0:
+    if ff and oI[_OI_CURRENT] != 0 and oI[_OI_KNOWN] != 0:
         oF = onb[_T_OF]
         cur = onb[_T_CUR]
         series = onb[_T_SERIES]
