@@ -89,7 +89,7 @@ def assert_same(ref: Result, got: Result) -> None:
     assert got.status == ref.status
     assert got.t_diverged == ref.t_diverged
     assert got.message == ref.message
-    assert got.metadata == ref.metadata
+    assert got.run_metadata == ref.run_metadata
     assert got.scheme == ref.scheme
     for name in FIELDS:
         a, b = getattr(ref, name), getattr(got, name)

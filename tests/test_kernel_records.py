@@ -116,4 +116,4 @@ def test_the_batch_kernel_builds_each_problems_records_and_equals_the_scalar_ker
         for f in FIELDS:
             assert np.array_equal(getattr(one, f), getattr(a, f)), f
             assert np.array_equal(getattr(a, f), getattr(b, f)), f
-        assert a.metadata == one.metadata
+        assert a.run_metadata == one.run_metadata

@@ -127,7 +127,7 @@ def test_the_same_seed_gives_the_same_run_and_another_seed_another() -> None:
     a, b = (simulate(p, integrator=run.integrator, engine="numba") for _ in range(2))  # type: ignore[attr-defined]
     c = simulate(dataclasses.replace(p, network=dataclasses.replace(net, seed=12)), integrator=run.integrator,  # type: ignore[attr-defined]
                  engine="numba")  # fmt: skip
-    assert np.array_equal(a.eta, b.eta) and a.metadata == b.metadata
+    assert np.array_equal(a.eta, b.eta) and a.run_metadata == b.run_metadata
     assert not np.array_equal(a.eta, c.eta) and a.metadata["network_packets_lost"] != c.metadata["network_packets_lost"]
 
 
@@ -157,7 +157,7 @@ def test_simulate_batch_runs_network_problems_on_the_scalar_kernel() -> None:
     for p, r in zip(probs, got, strict=True):
         one = simulate(p, integrator=integ, record_every=5, engine="numba")
         if p.has_network:  # the scalar kernel, to the bit
-            assert np.array_equal(one.eta, r.eta) and one.metadata == r.metadata
+            assert np.array_equal(one.eta, r.eta) and one.run_metadata == r.run_metadata
         else:  # the SIMD kernel
             assert_agree(one, r, "no network")
 
@@ -191,7 +191,7 @@ def test_simulate_batch_runs_the_per_problem_runs_on_threads_with_the_same_resul
     two = simulate_batch(probs, integ, record_every=5, n_threads=2)
     assert len(names) == len(probs) and all(n.startswith("shoal-batch") for n in names)
     for a, b in zip(one, two, strict=True):
-        assert np.array_equal(a.eta, b.eta) and np.array_equal(a.tau, b.tau) and a.metadata == b.metadata
+        assert np.array_equal(a.eta, b.eta) and np.array_equal(a.tau, b.tau) and a.run_metadata == b.run_metadata
     assert len({float(r.metadata["network_packets_lost"]) for r in two}) > 1  # each run its own seed
     bad = dataclasses.replace(probs[2], t_final=0.001)  # shorter than one step
     with pytest.raises(SimulationError, match="shorter than one step"):

@@ -82,7 +82,7 @@ def assert_close(ref: Result, got: Result) -> None:
     assert got.t_diverged == ref.t_diverged
     assert got.message == ref.message
     assert got.scheme == ref.scheme
-    assert got.metadata == ref.metadata
+    assert got.run_metadata == ref.run_metadata
     for f in FIELDS:
         a, b = getattr(ref, f), getattr(got, f)
         assert a.shape == b.shape, f

@@ -17,6 +17,8 @@ if TYPE_CHECKING:  # pragma: no cover
 FloatArray = NDArray[np.float64]
 
 Status = Literal["ok", "diverged", "failed"]
+#: the entries of ``Result.metadata`` that say which engine ran the run and why (``"auto"``'s choice)
+ENGINE_KEYS = ("engine", "engine_reason")
 #: ``(dims, values, attrs)`` of one recorded array
 Series = tuple[tuple[str, ...], np.ndarray, dict[str, str]]
 
@@ -79,6 +81,11 @@ class Result:
     t_diverged: float | None = None
     message: str = ""
     metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def run_metadata(self) -> dict[str, Any]:
+        """:attr:`metadata` without the engine that ran and why (:data:`ENGINE_KEYS`): equal on every engine."""
+        return {k: v for k, v in self.metadata.items() if k not in ENGINE_KEYS}
 
     @property
     def n_agents(self) -> int:
