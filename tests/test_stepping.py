@@ -222,3 +222,35 @@ def test_simulate_records_which_engine_ran_and_why() -> None:
     assert "short run" in res.metadata["engine_reason"]
     res = sim.simulate(p, engine="numpy")
     assert res.metadata["engine_reason"] == "asked for"
+
+
+def test_a_stacked_batch_equals_each_run_alone_to_the_bit() -> None:
+    pytest.importorskip("numba")
+    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 2.0})
+    probs = [s.with_values({"controller.lambda1": lam}).problem(scheme="semi_desired") for lam in (1.2, 1.8, 2.4)]
+    probs.append(_problem("thesis/4.3.2", t_final=2.0))  # faults, FDI and FTC: the same structure, stacked too
+    probs.append(_problem("env/current", t_final=2.0))  # a current and sensors: runs by itself
+    batch = sim.init(probs, engine="numba")
+    assert len(batch.stacks) == 1 and batch.stacks[0].members == [0, 1, 2, 3] and set(batch.singles) == {4}
+    refs = [sim.simulate(p, engine="numba", record_every=1) for p in probs]
+    row = 0
+    for n in (1, 4, 30, 10**6):
+        batch, out = sim.advance(probs, batch, steps=n)
+        row = min(row + n, refs[0].t.size - 1)
+        for b, ref in enumerate(refs):
+            _same_as_record(ref, row, sim.StepSignals(*(getattr(out, f)[b] for f in ("t", *FIELDS))))
+    assert batch.done and list(batch.k) == [refs[0].t.size - 1] * 5
+
+
+def test_a_problem_of_a_stacked_batch_that_diverges_stops_alone() -> None:
+    pytest.importorskip("numba")
+    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 2.0})
+    ok = s.problem(scheme="decentralized")
+    bad = s.with_values({"simulation.divergence_threshold": 5.0}).problem(scheme="decentralized")
+    batch = sim.init([ok, bad, ok], engine="numba")
+    assert len(batch.stacks) == 0  # different thresholds: not stacked, each runs alone
+    same = sim.init([ok, ok], engine="numba")
+    assert len(same.stacks) == 1
+    batch, out = sim.advance([ok, bad, ok], batch, steps=10**6)
+    assert batch.status == ["ok", "diverged", "ok"] and np.isnan(out.tau[1]).all()
+    np.testing.assert_array_equal(out.eta[0], out.eta[2])

@@ -33,7 +33,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -335,8 +335,31 @@ def _run_throughput(
     timings["throughput"] += len(out)
 
 
-def _run_group(
-    kernel: Any,
+class StackedGroup(NamedTuple):
+    """The kernel records of the problems of one structure, stacked along a leading batch axis.
+
+    ``idx``: the problems (indices into the caller's list) in batch order; ``X0`` (B, N, nx);
+    ``stepper`` shared (its ``is_event`` and ``cmd`` per problem); ``ref_idx`` (B,): each
+    problem's slot in ``lead`` (one per distinct reference); ``law``, ``mc``, ``mp``, ``fdi``,
+    ``act``: the records of :mod:`~shoal.sim.engines.scalar` with a batch axis on every array;
+    ``times`` the step grid; ``snapped`` each problem's events moved onto it.
+    """
+
+    idx: list[int]
+    X0: Any
+    stepper: scalar.Stepper
+    ref_idx: Any
+    lead: scalar.LeaderSamples
+    law: scalar.Laws
+    mc: scalar.Model
+    mp: scalar.Model
+    fdi: scalar.Reports
+    act: scalar.Actuators
+    times: Any
+    snapped: list[list[str]]
+
+
+def stack_group(
     problems: Sequence[FleetProblem],
     plan: BatchPlan,
     key: GroupKey,
@@ -344,11 +367,8 @@ def _run_group(
     integ: ExplicitRK,
     record_every: int,
     divergence_threshold: float,
-    results: list[Result | None],
-    timings: dict[str, float],
-) -> None:
-    """Stack the problems ``idx`` of one structure, run the batch kernel, fill ``results``."""
-    t_prep = time.perf_counter()
+) -> StackedGroup | None:
+    """Stack the problems ``idx`` of one structure (None if none is left: see ``plan.fallback``)."""
     n, n_xc, n_steps, t0, _ = key
     h = float(integ.dt)
     a_tab, b_tab, c, c_sw, left = scalar._tableau(integ)
@@ -373,8 +393,7 @@ def _run_group(
         snapped_all.append(snapped)
         keep.append(b)
     if not keep:
-        timings["prepare"] += time.perf_counter() - t_prep
-        return
+        return None
     items = [items[b] for b in keep]
     idx = [idx[b] for b in keep]
     ref_idx = np.ascontiguousarray(ref_idx[keep])
@@ -417,7 +436,30 @@ def _run_group(
     X0 = np.ascontiguousarray(np.stack(X0s))
     stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold),
                              -1, n_steps, np.zeros((n, scalar.DOF)), 0)  # fmt: skip
-    rec = scalar._records(n_steps, record_every, n, (B,))
+    return StackedGroup(idx, X0, stepper, ref_idx, lead, law, mc, mp, fdi, act, times, snapped_all)
+
+
+def _run_group(
+    kernel: Any,
+    problems: Sequence[FleetProblem],
+    plan: BatchPlan,
+    key: GroupKey,
+    idx: list[int],
+    integ: ExplicitRK,
+    record_every: int,
+    divergence_threshold: float,
+    results: list[Result | None],
+    timings: dict[str, float],
+) -> None:
+    """Stack the problems ``idx`` of one structure, run the batch kernel, fill ``results``."""
+    t_prep = time.perf_counter()
+    g = stack_group(problems, plan, key, idx, integ, record_every, divergence_threshold)
+    if g is None:
+        timings["prepare"] += time.perf_counter() - t_prep
+        return
+    idx, X0, stepper, ref_idx, lead, law, mc, mp, fdi, act, times, snapped_all = g
+    B = len(idx)
+    rec = scalar._records(key[2], record_every, key[0], (B,))
     outcome = np.zeros((B, 2), dtype=np.int64)  # (records written, diverged step or -1) per problem
     timings["prepare"] += time.perf_counter() - t_prep
 

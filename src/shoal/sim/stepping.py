@@ -46,7 +46,7 @@ from shoal.sim.result import divergence_message
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["INPUTS", "BatchState", "RunState", "StepSignals", "advance", "init"]
+__all__ = ["INPUTS", "BatchState", "RunState", "StackedRuns", "StepSignals", "advance", "init"]
 
 #: The ports :func:`advance` lets a caller drive from outside, with their shape per agent.
 INPUTS = {"tau": "the thrust command of every agent (N, DOF), body frame, in place of the controllers'"}
@@ -120,18 +120,79 @@ class RunState:
 
 
 @dataclass
-class BatchState:
-    """The states of a batch of problems, one :class:`RunState` each (same order)."""
+class StackedRuns:
+    """Problems of one structure advanced together by one compiled call per step window.
 
-    states: list[RunState]
+    ``members``: their indices in the batch; ``group``: the stacked kernel records
+    (:class:`shoal.sim.batch.StackedGroup`, whose arrays the kernel updates in place);
+    ``X`` (B, N, nx) their states; ``k`` the steps done (the same for all); ``live`` (B,)
+    0 for a problem that diverged (it takes no more steps); ``k_stop`` (B,) where each stopped.
+    """
+
+    members: list[int]
+    group: Any
+    integrator: ExplicitRK
+    threshold: float
+    X: FloatArray
+    k: int
+    n_steps: int
+    live: NDArray[np.int64]
+    k_stop: NDArray[np.int64]
+    outputs: StepSignals | None = None
+
+
+@dataclass
+class BatchState:
+    """The state of a batch of problems (same order as given to :func:`init`).
+
+    Problems the compiled kernel can stack (one structure: agents, controller states, steps;
+    no network or on-board blocks) are advanced together (:class:`StackedRuns`, one compiled call
+    per group and step window); the others each by its own :class:`RunState`.
+
+    Attributes
+    ----------
+    singles
+        Problem index -> its own :class:`RunState`.
+    stacks
+        The stacked groups.
+    outputs
+        The signals of every problem at its last step, stacked along a leading batch axis.
+    """
+
+    size: int
+    singles: dict[int, RunState]
+    stacks: list[StackedRuns]
+    outputs: StepSignals | None = None
 
     def __len__(self) -> int:
-        return len(self.states)
+        return self.size
+
+    @property
+    def k(self) -> NDArray[np.int64]:
+        """Steps done by each problem (B,)."""
+        out = np.zeros(self.size, dtype=np.int64)
+        for b, st in self.singles.items():
+            out[b] = st.k
+        for g in self.stacks:
+            out[g.members] = np.where(g.live != 0, g.k, g.k_stop)
+        return out
+
+    @property
+    def status(self) -> list[str]:
+        """``"ok"`` or ``"diverged"`` for each problem."""
+        out = ["ok"] * self.size
+        for b, st in self.singles.items():
+            out[b] = st.status
+        for g in self.stacks:
+            for j, b in enumerate(g.members):
+                if g.live[j] == 0:
+                    out[b] = "diverged"
+        return out
 
     @property
     def done(self) -> bool:
         """True when every run of the batch is done."""
-        return all(s.done for s in self.states)
+        return all(s.done for s in self.singles.values()) and all(g.k >= g.n_steps or not g.live.any() for g in self.stacks)
 
     def copy(self) -> BatchState:
         """An independent copy."""
@@ -235,7 +296,113 @@ def init(
     probs = list(problem)
     if not probs:
         raise SimulationError("init needs at least one problem, got an empty sequence")
-    return BatchState([_init_one(p, None if seed is None else seed + b, engine) for b, p in enumerate(probs)])
+    if seed is not None:
+        probs = [_reseeded(p, seed + b) for b, p in enumerate(probs)]
+    stacks = _stack(probs, engine)
+    stacked = {b for g in stacks for b in g.members}
+    singles = {b: _init_one(p, None, engine) for b, p in enumerate(probs) if b not in stacked}
+    if seed is not None:
+        for b, st in singles.items():
+            st.seed = seed + b
+    state = BatchState(len(probs), singles, stacks)
+    state.outputs = _gather(state)
+    return state
+
+
+def _stack(probs: list[FleetProblem], engine: str | None) -> list[StackedRuns]:
+    """The problems of ``probs`` the compiled batch step kernel can stack, grouped by structure."""
+    from shoal.sim import batch  # the stacking of simulate_batch (imports simulate: not at module level)
+    from shoal.sim.engines import scalar_steps
+
+    integs = {p.integrator if p.integrator is not None else rk4(0.01) for p in probs}
+    asked = {p.engine if engine is None else engine for p in probs}
+    if len(integs) != 1 or asked - {"auto", "numba"} or not scalar.numba_available():
+        return []
+    integ = integs.pop()
+    thresholds = {float(p.divergence_threshold) for p in probs}
+    if not isinstance(integ, ExplicitRK) or len(thresholds) != 1:
+        return []
+    threshold = thresholds.pop()
+    for p in probs:
+        check_lock_onsets(p, integ.dt)
+    plan = batch.plan_batch(probs, integ, 1)
+    stacks = []
+    for key, idx in plan.groups.items():
+        if len(idx) < 2:
+            continue
+        g = batch.stack_group(probs, plan, key, idx, integ, 1, threshold)
+        if g is None:
+            continue
+        B = len(g.idx)
+        run = StackedRuns(list(g.idx), g, integ, threshold, g.X0, 0, key[2], np.ones(B, dtype=np.int64),
+                          np.zeros(B, dtype=np.int64))  # fmt: skip
+        run.outputs = _stacked_window(run, -1, 0, None)  # the initial record
+        stacks.append(run)
+    if stacks:
+        scalar_steps.steps_kernel()
+    return stacks
+
+
+def _stacked_window(run: StackedRuns, k_first: int, k_last: int, cmd: FloatArray | None) -> StepSignals:
+    """Steps ``k_first .. k_last - 1`` of every live problem of ``run`` in one compiled call; their last signals."""
+    from shoal.sim.engines import scalar_steps
+
+    g = run.group
+    B, n = run.X.shape[0], run.X.shape[1]
+    rows = max(1, k_last - k_first)
+    rec = scalar._records(rows, 1, n, (B,))
+    outcome = np.zeros((B, 2), dtype=np.int64)
+    cmds = np.zeros((B, n, g.stepper.cmd.shape[1])) if cmd is None else cmd
+    window = np.array([k_first, k_last], dtype=np.int64)
+    scalar_steps.steps_kernel()(run.X, g.stepper, window, cmds, 0 if cmd is None else 1, run.live, g.ref_idx, g.lead,
+                                g.law, g.mc, g.mp, g.fdi, g.act, rec, outcome)  # fmt: skip
+    run.k = max(k_last, 0)
+    last = np.clip(outcome[:, 0] - 1, 0, None)
+    sel = np.arange(B)
+    out = StepSignals(
+        rec.t[sel, last], rec.eta[sel, last], rec.nu[sel, last], rec.tau[sel, last], rec.tau_applied[sel, last],
+        rec.z1d[sel, last], rec.z1d_dot[sel, last], rec.u[sel, last], rec.leader[sel, last],
+    )  # type: ignore[arg-type]  # fmt: skip
+    gone = (outcome[:, 1] >= 0) & (run.live != 0)
+    if gone.any():
+        run.live[gone] = 0
+        run.k_stop[gone] = outcome[gone, 1] + 1
+        for j in np.flatnonzero(gone):
+            d = out.eta.shape[2]
+            out.t[j] = g.times[run.k_stop[j]]
+            out.eta[j], out.nu[j] = run.X[j, :, 0:d], run.X[j, :, d : 2 * d]
+            for f in (out.tau, out.tau_applied, out.z1d, out.z1d_dot, out.u, out.leader):
+                f[j] = np.nan
+    dead = run.live == 0
+    if dead.any() and run.outputs is not None:  # a problem that stopped earlier keeps its last signals
+        old = run.outputs
+        for f in fields(StepSignals):
+            arr = getattr(out, f.name)
+            arr[dead & ~gone] = getattr(old, f.name)[dead & ~gone]
+    run.outputs = out
+    return out
+
+
+def _gather(state: BatchState) -> StepSignals:
+    """The outputs of every problem of ``state``, stacked in batch order."""
+    parts: dict[int, StepSignals] = {b: st.outputs for b, st in state.singles.items() if st.outputs is not None}
+    cols: dict[str, Any] = {}
+    for f in fields(StepSignals):
+        first = next(iter(parts.values()), None)
+        shape: tuple[int, ...]
+        if first is not None:
+            shape = np.shape(getattr(first, f.name))
+        else:
+            assert state.stacks[0].outputs is not None
+            shape = np.shape(getattr(state.stacks[0].outputs, f.name))[1:]
+        arr = np.empty((state.size, *shape))
+        for b, o in parts.items():
+            arr[b] = getattr(o, f.name)
+        for g in state.stacks:
+            assert g.outputs is not None
+            arr[g.members] = getattr(g.outputs, f.name)
+        cols[f.name] = arr
+    return StepSignals(**cols)
 
 
 # ---------------------------------------------------------------------------------------------- advance
@@ -320,12 +487,6 @@ def _advance_one(problem: FleetProblem, st: RunState, steps: int, inputs: Mappin
     return st.outputs
 
 
-def _stack(outs: list[StepSignals]) -> StepSignals:
-    """The signals of a batch, stacked along a leading axis (``t``: an array of the problems' times)."""
-    cols = {f.name: np.stack([np.asarray(getattr(o, f.name)) for o in outs]) for f in fields(StepSignals)}
-    return StepSignals(**cols)
-
-
 @overload
 def advance(
     problem: FleetProblem, state: RunState, steps: int = 1, inputs: Mapping[str, Any] | None = None
@@ -372,11 +533,24 @@ def advance(
     probs = list(problem)
     if not isinstance(state, BatchState) or len(state) != len(probs):
         raise SimulationError(f"advance: {len(probs)} problems need the BatchState of init(problems) with as many states")
-    per: list[Mapping[str, Any] | None] = [inputs] * len(probs)
-    if inputs and "tau" in inputs and np.ndim(inputs["tau"]) == 3:
-        tau = np.asarray(inputs["tau"], dtype=float)
-        if tau.shape[0] != len(probs):
-            raise SimulationError(f"inputs['tau'] of a batch must have shape (B={len(probs)}, N, DOF), got {tau.shape}")
-        per = [{**inputs, "tau": tau[b]} for b in range(len(probs))]
-    outs = [_advance_one(p, s, int(steps), i) for p, s, i in zip(probs, state.states, per, strict=True)]
-    return state, _stack(outs)
+    tau: FloatArray | None = None
+    if inputs:
+        sizes = {(p.plant.fleet.n_agents, p.plant.fleet.dof) for p in probs}
+        if len(sizes) != 1:
+            raise SimulationError("inputs for a batch need problems of one fleet size (agents x dof)")
+        n, dof = sizes.pop()
+        _command(probs[0], {k: v for k, v in inputs.items() if k != "tau"} or None)  # unknown ports are refused
+        raw = np.asarray(inputs.get("tau"), dtype=float)
+        if raw.ndim == 3 and raw.shape[0] != len(probs):
+            raise SimulationError(f"inputs['tau'] of a batch must have shape (B={len(probs)}, N, DOF), got {raw.shape}")
+        for b, p in enumerate(probs):  # validate every problem's command (names the port and the agent)
+            _command(p, {"tau": raw[b] if raw.ndim == 3 else raw})
+        tau = np.ascontiguousarray(np.broadcast_to(raw, (len(probs), n, dof)))
+    for b, st in state.singles.items():
+        _advance_one(probs[b], st, int(steps), None if tau is None else {"tau": tau[b]})
+    for g in state.stacks:
+        if g.k >= g.n_steps or not g.live.any() or steps == 0:
+            continue
+        _stacked_window(g, g.k, min(g.n_steps, g.k + int(steps)), None if tau is None else tau[g.members])
+    state.outputs = _gather(state)
+    return state, state.outputs

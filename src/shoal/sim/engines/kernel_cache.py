@@ -27,6 +27,13 @@ CALLED_MODULES: dict[str, tuple[str, ...]] = {
         "shoal.sim.engines.scalar_onboard",
     ),
     "shoal.sim.engines.simd": ("shoal.sim.engines.layout", "shoal.sim.engines.kernel_tables"),
+    "shoal.sim.engines.scalar_steps": (
+        "shoal.sim.engines.scalar",
+        "shoal.sim.engines.layout",
+        "shoal.sim.engines.kernel_tables",
+        "shoal.sim.engines.scalar_network",
+        "shoal.sim.engines.scalar_onboard",
+    ),
 }
 
 

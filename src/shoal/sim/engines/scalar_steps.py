@@ -1,0 +1,72 @@
+"""A window of steps of many stacked problems in one compiled call (the batched step function).
+
+:func:`_k_steps` runs the scalar time loop ``scalar._k_run`` over steps ``k_first .. k_last - 1``
+of every live problem of a stacked group (``shoal.sim.batch.stack_group``), one problem after
+another, on views of the stacked records (no copies), each problem's state advanced in place.
+This is what :func:`shoal.sim.advance` calls for a batch: one compiled call per group and step
+window, instead of one per problem (a kernel call costs the unboxing of its records, ~100 us).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from shoal.sim.engines import scalar
+from shoal.sim.engines.build_once import BuildOnce
+from shoal.sim.engines.kernel_cache import drop_if_models_changed
+
+__all__ = ["steps_kernel"]
+
+
+def _k_steps(
+    X: Any, stepper: Any, window: Any, cmd: Any, has_cmd: Any, live: Any, ref_idx: Any, lead: Any, law: Any, mc: Any,
+    mp: Any, fdi: Any, act: Any, rec: Any, outcome: Any,
+) -> None:  # fmt: skip
+    """Steps ``window = (k_first, k_last)`` of every problem ``b`` with ``live[b]``; ``outcome[b]`` = (rows, diverged step).
+
+    Every array of the records has a leading batch axis but the shared step grid of ``stepper``
+    (its ``is_event`` is (B, n_steps)); ``cmd`` (B, N, DOF) the commands from outside where ``has_cmd``.
+    """
+    times, h, a_tab, b_tab, c_sw, left, is_event, _, threshold, _, _, _, _ = stepper
+    P, V, A, LP, LV, LA = lead
+    ipar, fpar, lam1, lam2, sigma, beta, alpha, graphs = law
+    lap, pin, rp, ci, cv = graphs
+    Mc, Mci, Dc, qc = mc
+    Mp, Mpi, Dp, qp = mp
+    det_at, vsig = fdi
+    lim_lo, lim_hi, held, fint, ffl = act
+    r_eta, r_nu, r_tau, r_tau_app, r_z1d, r_z1dd, r_u, r_t, r_leader = rec
+    for b in range(X.shape[0]):
+        if live[b] == 0:
+            continue
+        r = ref_idx[b]
+        step_b = scalar.Stepper(times, h, a_tab, b_tab, c_sw, left, is_event[b], 1, threshold, window[0], window[1],
+                                cmd[b], has_cmd)  # fmt: skip
+        lead_b = scalar.LeaderSamples(P[r], V[r], A[r], LP[r], LV[r], LA[r])
+        law_b = scalar.Laws(ipar[b], fpar[b], lam1[b], lam2[b], sigma[b], beta[b], alpha[b],
+                            scalar.Graphs(lap[b], pin[b], rp[b], ci[b], cv[b]))  # fmt: skip
+        rec_b = scalar.Records(r_eta[b], r_nu[b], r_tau[b], r_tau_app[b], r_z1d[b], r_z1dd[b], r_u[b], r_t[b], r_leader[b])
+        k_rec, k_div = scalar._k_run(
+            X[b], step_b, lead_b, law_b, scalar.Model(Mc[b], Mci[b], Dc[b], qc[b]),
+            scalar.Model(Mp[b], Mpi[b], Dp[b], qp[b]), scalar.Reports(det_at[b], vsig[b]),
+            scalar.Actuators(lim_lo[b], lim_hi[b], held[b], fint[b], ffl[b]), rec_b, None, None,
+        )  # fmt: skip
+        outcome[b, 0] = k_rec
+        outcome[b, 1] = k_div
+
+
+def _compile() -> Callable[..., Any]:
+    scalar._build_kernel()  # _k_run and the functions it calls, compiled first
+    import numba
+
+    drop_if_models_changed(_k_steps)
+    return numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)(_k_steps)  # type: ignore[no-any-return]
+
+
+_KERNEL: BuildOnce[Callable[..., Any]] = BuildOnce(_compile)
+
+
+def steps_kernel() -> Callable[..., Any]:
+    """The compiled :func:`_k_steps` (built once per process, loaded from numba's cache when warm)."""
+    return _KERNEL.get()
