@@ -151,6 +151,54 @@ def test_transient_windows(case: tuple[list[object], object, object]) -> None:
     assert len(transient_windows(outcomes, None)) == 1  # type: ignore[arg-type]
 
 
+def _effort_run(spike: float, scheme: str = "centralized") -> object:
+    """A stub outcome: 100 s, 2 agents, an effort spike of ``spike`` in the first second, settled at 10 s."""
+    from types import SimpleNamespace
+
+    t = np.linspace(0.0, 100.0, 2001)
+    u = np.zeros((t.size, 2, 3))
+    u[:, :, :] = np.sin(t / 5)[:, None, None]  # a steady effort of amplitude 1
+    u[t < 1.0, 0, 0] += spike * np.exp(-5 * t[t < 1.0])
+    result = SimpleNamespace(t=t, u=u, tau=u, metadata={}, n_agents=2, status="ok", t_diverged=None)
+    return SimpleNamespace(result=result, metrics={"settling_time": np.full((2, 3), 10.0)}, scheme=scheme, label=scheme)
+
+
+def test_efforts_split_after_a_start_up_spike_that_dwarfs_the_rest(tmp_path: Path) -> None:
+    from shoal.metrics.definitions import MetricSpec
+    from shoal.plots.canvas import style
+    from shoal.plots.figures import TRANSIENT_SETTLING_FACTOR, _efforts, effort_split_time
+
+    spec = MetricSpec(effort_signal="u")
+    spiky = [_effort_run(800.0), _effort_run(5.0, "decentralized")]
+    # the split is the end of the start-up window: 1.5 x the latest settling time
+    assert effort_split_time(spiky, spec) == pytest.approx(TRANSIENT_SETTLING_FACTOR * 10.0)  # type: ignore[arg-type]
+    assert effort_split_time([_effort_run(2.0)], spec) is None  # type: ignore[list-item]  # one scale shows it all
+    with style():
+        split = _efforts(spiky, spec, [], "", tmp_path / "split.png")  # type: ignore[arg-type]
+        plain = _efforts([_effort_run(2.0)], spec, [], "", tmp_path / "plain.png")  # type: ignore[list-item]
+    assert split.read_bytes()[:8] == PNG and plain.read_bytes()[:8] == PNG
+    from PIL import Image
+
+    assert Image.open(split).size[0] > Image.open(plain).size[0]  # two panels per scheme
+
+
+def test_fdi_figure_has_one_column_per_actuator(case: tuple[list[object], object, object], tmp_path: Path) -> None:
+    from PIL import Image
+
+    from shoal.plots.canvas import style
+    from shoal.plots.figures import fdi_figure
+
+    outcomes, _, context = case
+    with style():
+        path = fdi_figure(outcomes, context, [], "", tmp_path / "fdi.png")  # type: ignore[arg-type]
+    img = np.asarray(Image.open(path).convert("L"))
+    # three panels side by side: along a row through the middle of the panels, three separate framed boxes
+    row = img[img.shape[0] // 2]
+    dark = np.flatnonzero(row < 60)
+    runs = np.split(dark, np.flatnonzero(np.diff(dark) > 1) + 1)
+    assert len(runs) >= 6  # left and right frame of each of the 3 panels (plus lines inside)
+
+
 def test_saturation_fraction() -> None:
     from shoal.plots.figures import saturation_fraction
 

@@ -64,6 +64,15 @@ TRANSIENT_SETTLING_FACTOR: Final = 1.5
 TRANSIENT_FRACTION: Final = 0.25
 #: Pairs drawn in the distances figure when the graph is unknown (above it: the closest pair only).
 MAX_PAIRS_WITHOUT_GRAPH: Final = 10
+#: Column titles of ``fdi.png`` (one column per actuator).
+FDI_ACTUATORS: Final = ("surge", "sway", "yaw")
+#: ``efforts.png`` splits its time axis at the end of the start-up transient (as ``transient.png``'s
+#: first window) when the start-up peak of |effort| exceeds this multiple of the largest |effort| after it ...
+EFFORT_SPLIT_RATIO: Final = 3.0
+#: ... and the transient ends before this fraction of the run (else one panel per dof and scheme).
+EFFORT_SPLIT_MAX_FRACTION: Final = 0.8
+#: Width of the "after the start-up" panel relative to the start-up panel of a split ``efforts.png``.
+EFFORT_STEADY_WIDTH: Final = 2.4
 
 
 def _NOTHING() -> None:
@@ -191,15 +200,16 @@ def plot_case(
         path = out_dir / f"{tag}{name}.png"
         jobs.append((path, lambda: _styled(fn, *args, path)))
 
-    grid_names = ["errors", "efforts", *(["saturation"] if limits is not None else [])]
+    grid_names = ["errors", *(["saturation"] if limits is not None else [])]
     grid_paths = [out_dir / f"{tag}{name}.png" for name in grid_names]
-    n_split = len(grid_names) + 3 + int(context is not None and context.has_faults)
+    n_split = len(grid_names) + 4 + int(context is not None and context.has_faults)
     if (default_workers(n_split) if workers is None else workers) >= n_split:
         for name, path in zip(grid_names, grid_paths, strict=True):  # enough cores: one process per figure
             jobs.append((path, functools.partial(_styled, _time_grids, outcomes, spec, limits, events, where, [name], [path])))
     else:  # one process draws them all on one reused figure
         jobs.append((grid_paths[0], lambda: _styled(_time_grids, outcomes, spec, limits, events, where, grid_names, grid_paths)))
         jobs.extend((p, _NOTHING) for p in grid_paths[1:])
+    job("efforts", _efforts, outcomes, spec, events, where)
     job("trajectories", _trajectories, outcomes, where)
     job("transient", _transient, outcomes, spec, events, where)
     job("distances", _distances, outcomes, context, events, where)
@@ -220,7 +230,7 @@ def _time_grids(
     panels: Sequence[str],
     paths: Sequence[Path],
 ) -> None:
-    """Errors, efforts and saturation (``panels``, in order) on one figure, cleared and reused between them."""
+    """Errors and saturation (``panels``, in order) on one figure, cleared and reused between them."""
     fig, axes = _grid_for(outcomes)
     n = _n_agents(outcomes)
     for k, (panel, path) in enumerate(zip(panels, paths, strict=True)):
@@ -231,15 +241,114 @@ def _time_grids(
             _time_panels(axes, outcomes, lambda o: o.result.error(spec.error_reference), ERROR_NAMES, ERROR_UNITS, events)
             _suptitle(fig, f"Tracking errors e = {ref}{where}")
             _legend(fig, n, events)
-        elif panel == "efforts":
-            _, _, names, units = EFFORT_NAMES[spec.effort_signal]
-            _time_panels(axes, outcomes, lambda o: effort(o.result, spec), names, units, events)
-            _suptitle(fig, f"{effort_title(spec.effort_signal)}{where}")
-            _legend(fig, n, events)
         else:
             assert limits is not None
             _draw_saturation(fig, axes, outcomes, limits, events, where)
         save(fig, path)
+
+
+def effort_split_time(outcomes: Sequence[RunOutcome], spec: MetricSpec) -> float | None:
+    """Where ``efforts.png`` splits its time axis: the end of the start-up transient, or None (no split).
+
+    The split is the end of :func:`transient_windows`' start-up window; it is
+    used when that ends before :data:`EFFORT_SPLIT_MAX_FRACTION` of the run and
+    the largest |effort| before it exceeds :data:`EFFORT_SPLIT_RATIO` times the
+    largest |effort| after it (of any dof, agent and scheme), i.e. when one
+    y scale for the whole run would flatten everything after the start-up.
+    """
+    faults = [float(o.result.metadata["t_fault"]) for o in outcomes if o.result.metadata.get("t_fault") is not None]
+    _, t0, t_split = transient_windows(outcomes, min(faults) if faults else None)[0]
+    t1 = max(float(o.result.t[-1]) for o in outcomes)
+    if t_split >= t0 + EFFORT_SPLIT_MAX_FRACTION * (t1 - t0):
+        return None
+    for d in range(3):
+        before, after = 0.0, 0.0
+        for o in outcomes:
+            w = np.abs(effort(o.result, spec)[..., d])
+            early = o.result.t <= t_split
+            if early.any():
+                before = max(before, float(np.nanmax(w[early], initial=0.0)))
+            if (~early).any():
+                after = max(after, float(np.nanmax(w[~early], initial=0.0)))
+        if before > EFFORT_SPLIT_RATIO * after:
+            return t_split
+    return None
+
+
+def _efforts(outcomes: Sequence[RunOutcome], spec: MetricSpec, events: Any, where: str, path: Path) -> Path:
+    """The control effort: rows = dofs, columns = schemes, the time axis split after the start-up when it dwarfs the rest."""
+    _, _, names, units = EFFORT_NAMES[spec.effort_signal]
+    title = f"{effort_title(spec.effort_signal)}{where}"
+    signal = functools.partial(_effort_of, spec)
+    t_split = effort_split_time(outcomes, spec)
+    if t_split is None:
+        fig, axes = _grid_for(outcomes)
+        _time_panels(axes, outcomes, signal, names, units, events)
+        _suptitle(fig, title)
+        _legend(fig, _n_agents(outcomes), events)
+        return save(fig, path)
+    fig, axes = _split_grid(len(outcomes))
+    t1 = max(float(o.result.t[-1]) for o in outcomes)
+    for s, o in enumerate(outcomes):
+        r = o.result
+        data = signal(o)
+        early = r.t <= t_split
+        late = r.t >= t_split
+        for d in range(3):
+            for ax, sel in ((axes[d, 2 * s], early), (axes[d, 2 * s + 1], late)):
+                for a in range(r.n_agents):
+                    plot_decimated(ax, r.t[sel], data[sel, a, d], color=agent_colour(a + 1))
+            _mark_events(axes[d, 2 * s], [ev for ev in events if ev[0] <= t_split])
+            _mark_events(axes[d, 2 * s + 1], [ev for ev in events if ev[0] >= t_split])
+        axes[0, 2 * s].set_title("start-up", fontsize=7.5)
+        axes[0, 2 * s + 1].set_title(f"{_column_title(o)}: after {t_split:.3g} s")
+        axes[-1, 2 * s].set_xlabel("time (s)")
+        axes[-1, 2 * s + 1].set_xlabel("time (s)")
+    t0 = min(float(o.result.t[0]) for o in outcomes)
+    for d in range(3):
+        axes[d, 0].set_ylabel(f"{names[d]} ({units[d]})")
+        axes[d, 0].set_xlim(t0, t_split)
+        axes[d, 1].set_xlim(t_split, t1)
+    _suptitle(fig, f"{title} (split at the end of the start-up transient; each side its own y scale)")
+    _legend(fig, _n_agents(outcomes), events)
+    return save(fig, path)
+
+
+def _effort_of(spec: MetricSpec, o: RunOutcome) -> FloatArray:
+    return effort(o.result, spec)
+
+
+def _split_grid(n_schemes: int) -> tuple[Any, Any]:
+    """3 rows x (start-up, after) panel pairs per scheme; each kind of panel shares x and, per row, y."""
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    from shoal.plots.canvas import DPI, TICKS
+
+    pair = 1.0 + EFFORT_STEADY_WIDTH
+    width = max(6.0, 1.2 * pair * n_schemes + 0.9)
+    row_height, top, bottom, left, right, wspace = 1.75, 0.85, 0.5, 0.85, 0.15, 0.5
+    height = top + bottom + 3 * row_height
+    fig = Figure(figsize=(width, height), dpi=DPI)
+    axes = fig.subplots(3, 2 * n_schemes, squeeze=False,
+                        gridspec_kw={"width_ratios": [1.0, EFFORT_STEADY_WIDTH] * n_schemes})  # fmt: skip
+    for ax in np.ravel(axes):
+        ax.xaxis.set_major_locator(MaxNLocator(TICKS))
+        ax.yaxis.set_major_locator(MaxNLocator(TICKS))
+    for d in range(3):
+        for c in range(2 * n_schemes):
+            ax = axes[d, c]
+            if (d, c) != (0, c % 2):
+                ax.sharex(axes[0, c % 2])
+            if c >= 2:
+                ax.sharey(axes[d, c % 2])
+                ax.tick_params(labelleft=c % 2 == 1)
+            if d < 2:
+                ax.tick_params(labelbottom=False)
+    aw = (width - left - right - (2 * n_schemes - 1) * wspace) / (n_schemes * pair)
+    fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height, top=1 - top / height,
+                        wspace=wspace / max(aw, 1e-3), hspace=0.12 / (row_height - 0.12))  # fmt: skip
+    return fig, axes
 
 
 def saturation_figure(
@@ -510,23 +619,25 @@ def fdi_figure(outcomes: Sequence[RunOutcome], context: CaseContext, events: Any
                 estimates.append((k_hat, styles[j % len(styles)], f"estimator 1 − f̂ ({o.label})"))
     else:
         estimates.append((context.estimated_effectiveness(t, n), "--", "FDI estimate 1 − f̂ (controller)"))
-    fig, axes = grid_figure(len(agents), 1, width=7.0, row_height=1.5, top=0.85, sharey=True)
+    # one column per actuator, so surge, sway and yaw (often the same k(t)) never hide each other
+    fig, axes = grid_figure(len(agents), 3, width=9.0, row_height=1.4, top=0.85, sharey=True)
     for k, a in enumerate(agents):
-        ax = axes[k, 0]
         for d in range(3):
-            c = f"C{d}"
+            ax = axes[k, d]
             if true.shape[1] >= a:
-                ax.plot(t, true[:, a - 1, d], color=c, lw=1.6, drawstyle="steps-post")
-            for est, ls, _ in estimates:
+                ax.plot(t, true[:, a - 1, d], color="k", lw=1.6, drawstyle="steps-post")
+            for j, (est, ls, _) in enumerate(estimates):
                 if est.shape[1] >= a:
-                    ax.plot(t, est[:, a - 1, d], color=c, lw=1.1, ls=ls, drawstyle="steps-post")
-        _mark_events(ax, events)
-        ax.set_ylabel(f"agent {a}\nk (–)")
-        ax.set_ylim(-0.05, 1.05)
-    axes[-1, 0].set_xlabel("time (s)")
-    handles = [Line2D([], [], color=f"C{d}") for d in range(3)] + [Line2D([], [], color="0.3", lw=1.6)]
-    handles += [Line2D([], [], color="0.3", ls=ls) for _, ls, _ in estimates]
-    labels = ["surge", "sway", "yaw", "true k(t) (plant)", *(label for _, _, label in estimates)]
+                    ax.plot(t, est[:, a - 1, d], color=f"C{j}", lw=1.2, ls=ls, drawstyle="steps-post")
+            _mark_events(ax, events)
+            ax.set_ylim(-0.05, 1.05)
+        axes[k, 0].set_ylabel(f"agent {a}\nk (–)")
+    for d, name in enumerate(FDI_ACTUATORS):
+        axes[0, d].set_title(name)
+        axes[-1, d].set_xlabel("time (s)")
+    handles = [Line2D([], [], color="k", lw=1.6)]
+    handles += [Line2D([], [], color=f"C{j}", ls=ls, lw=1.2) for j, (_, ls, _) in enumerate(estimates)]
+    labels = ["true k(t) (plant)", *(label for _, _, label in estimates)]
     for _, label, kind in events:
         handles.append(Line2D([], [], **_EVENT_STYLE[kind]))
         labels.append(label)
