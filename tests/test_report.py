@@ -350,3 +350,104 @@ def test_report_file_follows_the_umask(run_dir: Path, tmp_path: Path) -> None:
     finally:
         os.umask(old)
     assert path.stat().st_mode & 0o777 == 0o640
+
+
+STUDY = """
+[scenario]
+name = "test/study"
+description = "three agents, three gains"
+
+[simulation]
+t_final = 20.0
+dt = 0.02
+record_every = 5
+engine = "numpy"
+
+[fleet]
+vehicles = ["thesis-model-1", "thesis-model-1", "thesis-model-2"]
+initial_eta = [[1.0, 0.5, 0.2], [-1.0, 2.0, 0.0], [0.5, -1.5, -0.2]]
+
+[graph]
+edges = [[1, 2], [2, 3]]
+pinned = [1]
+
+[formation]
+shape = "polygon"
+radius = 3.0
+
+[reference]
+x = "t/2"
+y = "0"
+psi = "0"
+
+[[schemes]]
+id = "semi_desired"
+
+[[schemes]]
+id = "decentralized"
+
+[[cases]]
+label = "gain 1.8"
+set = { "controller.lambda1" = 1.8, "controller.xi1" = 2.0 }
+
+[[cases]]
+label = "gain 3"
+set = { "controller.lambda1" = 3.0, "controller.xi1" = 2.0 }
+
+[[cases]]
+label = "gain 6"
+set = { "controller.lambda1" = 6.0, "controller.xi1" = 2.0 }
+"""
+
+
+@pytest.fixture(scope="module")
+def study_report(tmp_path_factory: pytest.TempPathFactory) -> str:
+    from shoal.cli.main import app
+    from shoal.report.writer import write_report
+
+    root = tmp_path_factory.mktemp("study")
+    toml = root / "study.toml"
+    toml.write_text(textwrap.dedent(STUDY), encoding="utf-8")
+    res = CliRunner().invoke(app, ["run", str(toml), "-o", str(root / "run"), "--no-figures", "-q"])
+    assert res.exit_code == 0, res.output
+    return write_report(root / "run").read_text(encoding="utf-8")
+
+
+def _plot_layouts(html: str, prefix: str) -> dict[str, tuple[list[dict[str, object]], dict[str, object]]]:
+    out = {}
+    for m in re.finditer(rf'Plotly.newPlot\("({prefix}[^"]*)", (\[.*?\]), (\{{.*?\}}), \{{"displaylogo"', html):
+        out[m.group(1)] = (json.loads(m.group(2)), json.loads(m.group(3)))
+    return out
+
+
+def test_a_study_over_one_key_plots_each_metric_against_it_and_folds_the_cases(study_report: str) -> None:
+    from shoal.report.study import study_parameter
+
+    assert "Metrics against controller.lambda1" in study_report
+    figs = _plot_layouts(study_report, "study-")
+    titles = [lay["title"]["text"] for _, lay in figs.values()]  # type: ignore[index]
+    assert "max_error, x &amp; y (m)" in titles and "max_error, ψ (rad)" in titles and "settling_time (s)" in titles
+    data, layout = figs["study-0"]
+    assert [t["x"] for t in data] == [[1.8, 3.0, 6.0]] * 2  # one line per scheme over the three gains
+    assert layout["xaxis"]["ticktext"] == ["gain 1.8", "gain 3", "gain 6"]  # type: ignore[index]
+    # every case is a folded section; the nav links open them
+    assert study_report.count("<details class='case' id='case-") == 3
+    assert "href='#case-gain 3'" in study_report
+    # two keys differ: a comparison, not a study
+    two = {"cases": [{"label": str(k), "set": {"a.b": k, "a.c": -k}} for k in range(3)]}
+    assert study_parameter(two) is None
+    assert study_parameter({"cases": [{"label": s, "set": {"a.b": s}} for s in ("x", "y", "z")]}) is None  # not numeric
+
+
+def test_time_plots_open_on_where_things_happen(study_report: str) -> None:
+    from shoal.plots.interactive import FOCUS_SETTLING_FACTOR
+
+    figs = _plot_layouts(study_report, "errors-")
+    assert figs
+    for _, layout in figs.values():
+        lo, hi = layout["xaxis"]["range"]  # type: ignore[index]
+        assert lo == 0.0 and 0.0 < hi < 20.0 * 0.8
+        buttons = [m for m in layout["updatemenus"] if m.get("type") == "buttons"]  # type: ignore[attr-defined]
+        assert [b["label"] for b in buttons[0]["buttons"]][1] == "whole run"
+        assert buttons[0]["buttons"][1]["args"] == [{"xaxis.autorange": True}]
+    assert FOCUS_SETTLING_FACTOR == 3.0

@@ -14,6 +14,8 @@ from __future__ import annotations
 import base64
 import importlib.util
 import json
+import math
+from collections.abc import Sequence
 from html import escape
 from pathlib import Path
 from typing import Any, Final
@@ -90,3 +92,68 @@ def finite_or_nan(a: NDArray[np.float64]) -> NDArray[np.float64]:
     out = np.asarray(a, dtype=float).copy()
     out[~np.isfinite(out)] = np.nan
     return out
+
+
+#: The interactive time plots open on the start-up until this multiple of the slowest settling time ...
+FOCUS_SETTLING_FACTOR: Final = 3.0
+#: ... and, in a fault run, until the last fault onset or detection plus this multiple of the slowest recovery time;
+FOCUS_RECOVERY_FACTOR: Final = 3.0
+#: a window reaching past this fraction of the run opens on the whole run instead.
+FOCUS_FULL_FRACTION: Final = 0.8
+
+
+def _finite_max(values: Sequence[float]) -> float | None:
+    finite = [float(v) for v in values if math.isfinite(float(v))]
+    return max(finite) if finite else None
+
+
+def focus_end(
+    t0: float, t1: float, settling: Sequence[float], events: Sequence[float] = (), recovery: Sequence[float] = ()
+) -> float | None:
+    """Where an interactive time plot's initial x range ends, or None for the whole run.
+
+    The start-up window ends at :data:`FOCUS_SETTLING_FACTOR` times the slowest
+    finite ``settling`` time; each fault event (onset t_F, detection t_c) in
+    ``events`` extends it to the event plus :data:`FOCUS_RECOVERY_FACTOR` times
+    the slowest finite ``recovery`` time (a 0 s recovery still shows 5 % of the
+    run after it).  None when no run settled, a fault run never recovered, or
+    the window would cover more than :data:`FOCUS_FULL_FRACTION` of the run.
+
+    >>> focus_end(0.0, 100.0, [2.5, 3.0, float("nan")])
+    9.0
+    >>> focus_end(0.0, 100.0, [3.0], events=[20.0, 25.0], recovery=[4.0])
+    37.0
+    >>> focus_end(0.0, 100.0, [float("nan")]) is None
+    True
+    """
+    span = t1 - t0
+    slowest = _finite_max(settling)
+    if slowest is None or span <= 0:
+        return None
+    end = t0 + FOCUS_SETTLING_FACTOR * slowest
+    inside = [e for e in events if t0 <= e <= t1]
+    if inside:
+        rec = _finite_max(recovery)
+        if rec is None:
+            return None
+        end = max(end, max(inside) + max(FOCUS_RECOVERY_FACTOR * rec, 0.05 * span))
+    end = max(end, t0 + 0.02 * span)
+    return None if end >= t0 + FOCUS_FULL_FRACTION * span else end
+
+
+def range_buttons(t0: float, end: float) -> dict[str, Any]:
+    """A plotly button pair: the focused window ``[t0, end]`` (the initial range) and the whole run (autorange)."""
+    return {
+        "type": "buttons",
+        "direction": "left",
+        "x": 1.0,
+        "xanchor": "right",
+        "y": 1.14,
+        "yanchor": "bottom",
+        "showactive": True,
+        "active": 0,
+        "buttons": [
+            {"label": f"{t0:.3g}–{end:.3g} s", "method": "relayout", "args": [{"xaxis.range": [t0, end]}]},
+            {"label": "whole run", "method": "relayout", "args": [{"xaxis.autorange": True}]},
+        ],
+    }

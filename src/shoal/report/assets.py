@@ -110,4 +110,26 @@ pre#shoal-errors { color: #c62828; }
 details > summary { cursor: pointer; font-weight: 600; margin: 0.6em 0; }
 nav a { margin-right: 1em; }
 img.static { max-width: 100%; border: 1px solid #eee; }
+.grid > .plot { flex: 1 1 480px; min-width: 360px; }
+details.case > summary h2 { display: inline; }
+details.case { border-top: 1px solid #ddd; }
+"""
+
+#: Folded case sections (``details.case``): a link to ``#case-X`` opens its section, and the
+#: plotly plots of a section are resized when it opens (they were drawn while it was folded).
+DETAILS_JS = r"""
+(function () {
+  function openTarget() {
+    var id = decodeURIComponent(location.hash.slice(1));
+    var el = id ? document.getElementById(id) : null;
+    if (el && el.tagName === "DETAILS") { el.open = true; }
+  }
+  window.addEventListener("hashchange", openTarget);
+  window.addEventListener("load", openTarget);
+  document.addEventListener("toggle", function (ev) {
+    var d = ev.target;
+    if (!d.open || !window.Plotly) { return; }
+    d.querySelectorAll(".js-plotly-plot").forEach(function (p) { window.Plotly.Plots.resize(p); });
+  }, true);
+})();
 """

@@ -23,7 +23,7 @@ from shoal.errors import ShoalError
 from shoal.plots.canvas import minmax_indices
 from shoal.plots.context import CaseContext, event_lines
 from shoal.plots.figures import HEADING_MARKS, SCHEME_COLOURS, heading_marks
-from shoal.plots.interactive import figure_html, plotly_js, themed
+from shoal.plots.interactive import figure_html, focus_end, plotly_js, range_buttons, themed
 from shoal.plots.style import (
     AGENT_COLOURS,
     DETECT_COLOUR,
@@ -35,7 +35,7 @@ from shoal.plots.style import (
     effort_title,
     scheme_label,
 )
-from shoal.report.assets import CSS, ERROR_TRAP_JS, SORTER_JS
+from shoal.report.assets import CSS, DETAILS_JS, ERROR_TRAP_JS, SORTER_JS
 from shoal.report.data import CaseInfo, MetricRow, RunDir, RunRecord, load_run_dir, outcomes_from_run_dir, pivot_first
 from shoal.report.graph_svg import graph_svg
 
@@ -269,7 +269,8 @@ def time_series_figure(
     for d in range(3):
         layout["yaxis" if d == 0 else f"yaxis{d + 1}"]["title"] = {"text": f"{names[d]} ({units[d]})"}
     layout["xaxis3"]["title"] = {"text": "time (s)"}
-    shapes, notes = _event_shapes(_events(info, context), 3)
+    events = _events(info, context)
+    shapes, notes = _event_shapes(events, 3)
     limits = context.limits if context is not None else None
     if kind == "efforts" and limits is not None and mspec.effort_signal == "tau_body":
         for d in range(3):
@@ -298,7 +299,24 @@ def time_series_figure(
         annotations=notes,
         updatemenus=_scheme_menu(groups, len(data), [_scheme_label(r) for r in runs]) if len(runs) > 1 else [],
     )
+    focus = _focus(run_dir, runs, case, [when for when, _, _ in events])
+    if focus is not None:
+        layout["xaxis"]["range"] = list(focus)
+        layout["updatemenus"] = [*layout["updatemenus"], range_buttons(*focus)]
     return data, themed(layout, [f"{a}axis{'' if d == 0 else d + 1}" for a in "xy" for d in range(3)])
+
+
+def _focus(run_dir: RunDir, runs: Sequence[RunRecord], case: str, events: Sequence[float]) -> tuple[float, float] | None:
+    """The initial x range of a case's time plots (:func:`shoal.plots.interactive.focus_end`), None for the whole run."""
+    times = [t for t in (run_dir.time(r) for r in runs) if t.size]
+    if not times:
+        return None
+    t0, t1 = min(float(t[0]) for t in times), max(float(t[-1]) for t in times)
+    rows = [r for r in run_dir.metrics if r.case == case]
+    settling = [r.value for r in rows if r.metric == "settling_time"]
+    recovery = [r.value for r in rows if r.metric == "recovery_time"]
+    end = focus_end(t0, t1, settling, events, recovery)
+    return None if end is None else (t0, end)
 
 
 def paths_figure(
@@ -773,7 +791,7 @@ def _page_head(title: str) -> str:
         "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
         "<meta name='viewport' content='width=device-width, initial-scale=1'>"
         f"<title>{escape(title)}</title><style>{CSS}</style>"
-        f"<script>{ERROR_TRAP_JS}</script><script>{SORTER_JS}</script>"
+        f"<script>{ERROR_TRAP_JS}</script><script>{SORTER_JS}</script><script>{DETAILS_JS}</script>"
         f"<script type='text/javascript'>{plotly_js()}</script></head><body>"
     )
 
@@ -831,6 +849,14 @@ def _report_pieces(run_dir: RunDir) -> list[str | Callable[[], str]]:
             table_id="runs",
         )
     )
+    from shoal.report.study import study_section
+
+    parts.append(study_section(run_dir, PLOTLY_CONFIG, [(r.scheme, _scheme_label(r)) for r in run_dir.runs]))
+    folded = len(cases) > 1
+    if folded:
+        parts.append(
+            "<p class='small muted'>One section per case below, folded: click a case (or its link above) to open it.</p>"
+        )
     all_outcomes = outcomes_from_run_dir(run_dir)
     for ci, case in enumerate(cases):
         info = run_dir.cases.get(case)
@@ -839,7 +865,11 @@ def _report_pieces(run_dir: RunDir) -> list[str | Callable[[], str]]:
         outcomes = [o for o in all_outcomes if o.case == case]
         spec = info.spec if info is not None else run_dir.scenario.spec
         head = f"Case {escape(case)}" if case else "Scenario"
-        parts.append(f"<h2 id='case-{escape(case)}'>{head}</h2>")
+        if folded:
+            what = f" — {escape(info.description)}" if info is not None and info.description else ""
+            parts.append(f"<details class='case' id='case-{escape(case)}'><summary><h2>{head}</h2>{what}</summary>")
+        else:
+            parts.append(f"<h2 id='case-{escape(case)}'>{head}</h2>")
         if info is not None:
             parts.append(scenario_section(run_dir, case, info, context))
         parts.append("<h3>Metrics</h3>" + metric_tables(run_dir, case))
@@ -850,7 +880,9 @@ def _report_pieces(run_dir: RunDir) -> list[str | Callable[[], str]]:
         parts.append(saturation_table(outcomes, context))
         if runs and run_dir.timeseries is not None:
             parts.append(
-                "<h3>Interactive plots</h3><p class='small muted'>Drag to zoom, double-click to reset, hover for values; "
+                "<h3>Interactive plots</h3><p class='small muted'>The time plots open on where things happen (3 x the "
+                "slowest settling time, and the recovery after a fault); the buttons at the top right, or a double-click, "
+                "show the whole run. Drag to zoom, double-click to reset, hover for values; "
                 "click an agent in the legend to hide or show it (double-click: only it); the menu at the top left picks "
                 "the scheme. Line style tells the schemes apart when all are shown: "
                 + ", ".join(f"{SCHEME_DASHES[k % len(SCHEME_DASHES)]} = {escape(_scheme_label(r))}" for k, r in enumerate(runs))
@@ -860,6 +892,8 @@ def _report_pieces(run_dir: RunDir) -> list[str | Callable[[], str]]:
             parts.append(_fig_html(time_series_figure(run_dir, runs, "efforts", context), f"efforts-{ci}"))
             parts.append(_fig_html(paths_figure(run_dir, runs, context), f"paths-{ci}"))
         parts.append(functools.partial(_static_figures, run_dir, case, outcomes, context))
+        if folded:
+            parts.append("</details>")
     return [_page_head(f"shoal report: {run_dir.name}"), *parts, _PAGE_TAIL]
 
 
