@@ -94,3 +94,21 @@ def test_report_shows_seeds_as_integers_and_the_scenarios_labels(store: Path) ->
     assert not re.search(r"\d\.\d{3}e\+1[5-9]", html)  # no seed in exponent notation
     assert "Our own semi label" in html and "Our own decentral label" in html
     assert ">Semi-decentralized<" not in html  # shoal's generic label is not used when the scenario has its own
+
+
+def test_draws_are_points_grids_are_lines_on_numeric_axes_with_units(store: Path) -> None:
+    from shoal.report.sweep import _against_figure, read_sweep_store
+
+    metrics, _, manifest = read_sweep_store(store)
+    grid = list(manifest["grid"])
+    drawn = _against_figure(metrics, "max_error", "uncertainty.scale", grid, {})
+    assert {t.mode for t in drawn.data} == {"markers"}  # random draws are never joined by lines
+    assert drawn.layout.xaxis.type == "linear" and drawn.layout.xaxis2.type == "linear"
+    assert drawn.layout.yaxis.title.text == "max_error (m)" and drawn.layout.yaxis2.title.text == "max_error (rad)"
+    on_grid = _against_figure(metrics, "settling_time", "controller.lambda1", grid, {})
+    lines = [t for t in on_grid.data if t.mode == "lines+markers"]
+    assert lines and all(sorted(t.x) == list(t.x) == [1.8, 4.0] for t in lines)  # medians of the 4 draws per grid value
+    assert on_grid.layout.xaxis.type == "linear" and on_grid.layout.yaxis.title.text == "settling_time (s)"
+    assert not on_grid.layout.xaxis.categoryarray
+    delay = _against_figure(metrics.assign(**{"fdi.delay": metrics["controller.lambda1"]}), "settling_time", "fdi.delay", [], {})
+    assert delay.layout.xaxis.title.text == "fdi.delay (s)"  # the key's unit, from the schema

@@ -16,7 +16,7 @@ import json
 from collections.abc import Sequence
 from html import escape
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
@@ -49,7 +49,8 @@ def team_values(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-#: A parameter with at most this many distinct values is drawn as categories (a box per value), else as a scatter.
+#: Without a manifest (a bare DataFrame), a parameter with at most this many distinct values is taken for a grid axis
+#: (a line per scheme), one with more for a drawn key (one point per run).
 MAX_CATEGORIES = 12
 #: At most this many combinations of the other grid axes get traces of their own in a figure against one axis.
 MAX_SERIES_SPLIT = 6
@@ -128,75 +129,134 @@ def _series(sub: pd.DataFrame, others: list[str]) -> list[tuple[str, pd.DataFram
     return out
 
 
-def _against_figure(team: pd.DataFrame, metric: str, key: str, grid: Sequence[str], labels: dict[str, str]) -> Any:
-    """``metric`` against the swept or drawn ``key``: a box (or point) per value, or a scatter, per scheme."""
+#: (title, dofs pooled) of the panels of a metric: times pool every dof, the others keep positions and heading apart.
+TIME_GROUPS: Final = (("", ("x", "y", "psi")),)
+SPLIT_GROUPS: Final = (("x & y", ("x", "y")), ("ψ", ("psi",)))
+
+
+def metric_groups(metric: str, effort_signal: str = "tau_body") -> list[tuple[str, tuple[str, ...], str]]:
+    """(panel title, dofs pooled, unit) of the panels of ``metric`` in a figure against a swept key.
+
+    >>> metric_groups("settling_time")
+    [('', ('x', 'y', 'psi'), 's')]
+    >>> [(t, u) for t, _, u in metric_groups("max_abs_control_effort", "u")]
+    [('u_x & u_y', 'm/s²'), ('u_ψ', 'rad/s²')]
+    """
+    from shoal.plots.style import EFFORT_NAMES, ERROR_UNITS
+    from shoal.report.html import EFFORT_METRICS, TIME_METRICS
+
+    if metric in TIME_METRICS:
+        return [(TIME_GROUPS[0][0], TIME_GROUPS[0][1], "s")]
+    if metric in EFFORT_METRICS:
+        _, _, names, units = EFFORT_NAMES.get(effort_signal, EFFORT_NAMES["tau_body"])
+        return [(f"{names[0]} & {names[1]}", ("x", "y"), units[0]), (names[2], ("psi",), units[2])]
+    if metric.startswith(("fdi_", "max_detection")):
+        return [(TIME_GROUPS[0][0], TIME_GROUPS[0][1], "")]
+    return [(title, dofs, ERROR_UNITS[0 if "x" in dofs else 2]) for title, dofs in SPLIT_GROUPS]
+
+
+def group_values(df: pd.DataFrame, dofs: Sequence[str]) -> pd.DataFrame:
+    """:func:`team_values` over the ``dofs`` only (RMS over agents and those dofs)."""
+    return team_values(df[df["dof"].astype(str).isin(list(dofs))])
+
+
+def _axis_title(key: str) -> str:
+    from shoal.report.units import key_unit
+
+    unit = key_unit(key)
+    return f"{key} ({unit})" if unit else key
+
+
+def _numeric_key(col: Any) -> bool:
+    import pandas as pd
+
+    return bool(pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col))
+
+
+def _traces(frame: pd.DataFrame, key: str, kind: str, name: str, colour: Any, first: bool) -> list[Any]:
+    """The traces of one (scheme, case, series) in one panel: ``kind`` is "grid", "drawn" or "category"."""
     import plotly.graph_objects as go
 
-    fig = go.Figure()
-    sub = team[team["metric"] == metric]
-    categorical = _categorical(sub, key, grid)
+    y = frame["value"].astype(float).tolist()
+    text = [f"run {_cell(r)}" for r in frame["run_id"]] if "run_id" in frame.columns else None
+    common = {"name": name, "legendgroup": name, "showlegend": first}
+    if kind == "category":
+        x = [str(_cell(v)) for v in frame[key].tolist()]
+        if len(x) > len(set(x)):
+            return [go.Box(x=x, y=y, boxpoints="all", jitter=0.3, pointpos=0, text=text, marker_color=colour,
+                           hovertemplate="%{x}: %{y:.4g} %{text}<extra>%{fullData.name}</extra>", **common)]  # fmt: skip
+        return [go.Scatter(x=x, y=y, mode="markers", marker={"color": colour, "size": 7}, **common)]
+    xs = frame[key].astype(float)
+    hover = "%{x:.4g}: %{y:.4g} %{text}<extra>%{fullData.name}</extra>"
+    if kind == "drawn":  # random draws: points, never joined
+        return [go.Scatter(x=xs.tolist(), y=y, mode="markers", text=text, hovertemplate=hover,
+                           marker={"color": colour, "size": 5, "opacity": 0.7}, **common)]  # fmt: skip
+    med = frame.assign(_x=xs, _y=frame["value"].astype(float)).groupby("_x", sort=True)["_y"].median()
+    if len(med) == len(frame):  # one run per grid value: a line through the points
+        return [go.Scatter(x=med.index.tolist(), y=med.tolist(), mode="lines+markers", marker_color=colour,
+                           hovertemplate="%{x:.4g}: %{y:.4g}<extra>%{fullData.name}</extra>", **common)]  # fmt: skip
+    # several runs per grid value (Monte-Carlo draws at each point): the points, and a line through their medians
+    return [
+        go.Scatter(x=xs.tolist(), y=y, mode="markers", text=text, hovertemplate=hover, legendgroup=name, showlegend=False,
+                   name=name, marker={"color": colour, "size": 4, "opacity": 0.45}),
+        go.Scatter(x=med.index.tolist(), y=med.tolist(), mode="lines+markers", marker_color=colour,
+                   hovertemplate="%{x:.4g}: median %{y:.4g}<extra>%{fullData.name}</extra>", **common),
+    ]  # fmt: skip
+
+
+def _against_figure(
+    metrics: pd.DataFrame,
+    metric: str,
+    key: str,
+    grid: Sequence[str],
+    labels: dict[str, str],
+    effort_signal: str = "tau_body",
+) -> Any:
+    """``metric`` against the swept or drawn ``key``: a line per scheme over a grid, points for random draws.
+
+    One panel per group of dofs (:func:`metric_groups`: positions and heading apart, with their units);
+    a grid key is a numeric axis with a line per scheme (through the medians when Monte-Carlo draws
+    repeat each grid point), a drawn key a numeric axis with one point per run, a non-numeric key
+    (an integrator's name) a categorical axis.
+    """
+    from plotly.subplots import make_subplots
+
+    groups = metric_groups(metric, effort_signal)
+    sub_all = metrics[metrics["metric"] == metric]
+    fig = make_subplots(rows=1, cols=len(groups), subplot_titles=[g[0] for g in groups] if len(groups) > 1 else None,
+                        horizontal_spacing=0.12)  # fmt: skip
+    numeric = _numeric_key(sub_all[key])
+    kind = ("grid" if key in grid else "drawn") if numeric else "category"
     others = [g for g in grid if g != key]
-    cases = [c for c in dict.fromkeys(sub["case"]) if c]
-    order = [str(_cell(v)) for v in _sort_values(sub[key].tolist())]
-    for scheme in dict.fromkeys(sub["scheme"]):
-        colour = SCHEME_COLOURS.get(str(scheme))
-        for case in cases or [""]:
-            s = sub[(sub["scheme"] == scheme) & (sub["case"] == case)]
-            for suffix, frame in _series(s, others):
-                name = _label(scheme, labels) + (f" · case {case}" if case else "") + suffix
-                y = frame["value"].astype(float).tolist()
-                text = [f"run {_cell(r)}" for r in frame["run_id"]] if "run_id" in frame.columns else None
-                if not categorical:
-                    fig.add_trace(
-                        go.Scatter(
-                            x=frame[key].astype(float).tolist(),
-                            y=y,
-                            name=name,
-                            mode="markers",
-                            text=text,
-                            marker={"color": colour, "size": 5, "opacity": 0.7},
-                            hovertemplate="%{x:.4g}: %{y:.4g} %{text}<extra>%{fullData.name}</extra>",
-                        )
-                    )
-                    continue
-                x = [str(_cell(v)) for v in frame[key].tolist()]
-                if len(x) > len(set(x)):  # several runs per value (Monte-Carlo draws): a box per value
-                    fig.add_trace(
-                        go.Box(
-                            x=x,
-                            y=y,
-                            name=name,
-                            boxpoints="all",
-                            jitter=0.3,
-                            pointpos=0,
-                            text=text,
-                            marker_color=colour,
-                            hovertemplate="%{x}: %{y:.4g} %{text}<extra>%{fullData.name}</extra>",
-                        )
-                    )
-                else:
-                    pos = sorted(range(len(x)), key=lambda j: order.index(x[j]))
-                    fig.add_trace(
-                        go.Scatter(
-                            x=[x[j] for j in pos],
-                            y=[y[j] for j in pos],
-                            name=name,
-                            mode="lines+markers",
-                            marker_color=colour,
-                        )
-                    )
-    xaxis: dict[str, Any] = {"title": key}
-    if categorical:
-        xaxis.update(type="category", categoryorder="array", categoryarray=order)
+    for col, (_, dofs, unit) in enumerate(groups, start=1):
+        sub = group_values(sub_all, dofs)
+        cases = [c for c in dict.fromkeys(sub["case"]) if c]
+        for scheme in dict.fromkeys(sub["scheme"]):
+            colour = SCHEME_COLOURS.get(str(scheme))
+            for case in cases or [""]:
+                s = sub[(sub["scheme"] == scheme) & (sub["case"] == case)]
+                for suffix, frame in _series(s, others):
+                    name = _label(scheme, labels) + (f" · case {case}" if case else "") + suffix
+                    for trace in _traces(frame, key, kind, name, colour, first=col == 1):
+                        fig.add_trace(trace, row=1, col=col)
+        fig.update_yaxes(title_text=f"{metric} ({unit})" if unit else metric, tickformat="~g", row=1, col=col)
+        xaxis: dict[str, Any] = {"title_text": _axis_title(key)}
+        if kind == "category":
+            xaxis.update(
+                type="category", categoryorder="array", categoryarray=[str(_cell(v)) for v in _sort_values(sub[key].tolist())]
+            )
+        else:
+            xaxis.update(type="linear", tickformat="~g")
+        fig.update_xaxes(row=1, col=col, **xaxis)
+    what = "draws: one point per run" if kind == "drawn" else "one point per run"
+    pooled = "agents and dofs" if len(groups) == 1 else "agents; x & y pooled, ψ apart"
     fig.update_layout(
-        title={"text": f"{metric} against {key} (team RMS over agents and dofs, one point per run)", "x": 0.5},
-        xaxis=xaxis,
-        yaxis_title=metric,
+        title={"text": f"{metric} against {key} (team RMS over {pooled}; {what})", "x": 0.5, "font": {"size": 13}},
         boxmode="group",
         height=440,
         template="plotly_white",
-        margin={"l": 70, "r": 20, "t": 60, "b": 60},
-        legend={"orientation": "h", "y": -0.2},
+        margin={"l": 70, "r": 20, "t": 70, "b": 60},
+        legend={"orientation": "h", "y": -0.22},
     )
     return fig
 
@@ -296,6 +356,7 @@ def render_sweep_report(
         grid = [k for k in (manifest.get("grid") or {}) if k in swept]
     else:
         grid = [k for k in swept if _categorical(team, k, ())]
+    effort_signal = _effort_signal(manifest)
     parts = [f"<h1>Sweep report: {escape(title)}</h1>"]
     if manifest:
         scen = manifest.get("scenario", {})
@@ -318,7 +379,9 @@ def render_sweep_report(
     fig_id = 0
     for k, metric in enumerate(present):
         parts.append(f"<h2>{escape(metric)}</h2>")
-        figures = [_against_figure(team, metric, key, grid, labels) for key in swept] or [_box_figure(team, metric, labels)]
+        figures = [_against_figure(metrics, metric, key, grid, labels, effort_signal) for key in swept] or [
+            _box_figure(team, metric, labels)
+        ]
         for fig in figures:
             parts.append(fig.to_html(full_html=False, include_plotlyjs=False, div_id=f"sweep-{fig_id}", config=PLOTLY_CONFIG))
             fig_id += 1
@@ -341,6 +404,15 @@ def render_sweep_report(
             sortable_table(heads, drows, numeric=(*([False] * len(by)), *([True] * len(desc.columns))), table_id=f"stats-{k}")
         )
     return _page(f"shoal sweep report: {title}", "".join(parts))
+
+
+def _effort_signal(manifest: dict[str, Any] | None) -> str:
+    """The ``[metrics] effort_signal`` of the swept scenario (the schema's default when the manifest has none)."""
+    scen = (manifest or {}).get("scenario")
+    content = scen.get("content") if isinstance(scen, dict) else None
+    metrics = (content or {}).get("metrics") if isinstance(content, dict) else None
+    value = metrics.get("effort_signal") if isinstance(metrics, dict) else None
+    return str(value) if value else "tau_body"
 
 
 def _is_num(col: Any) -> bool:
