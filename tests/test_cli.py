@@ -507,3 +507,43 @@ def test_an_option_shared_by_two_commands_keeps_its_brackets_in_both_helps() -> 
     for name in ("first", "second"):
         out = runner.invoke(local, [name, "--help"], env={"COLUMNS": "200"}).output
         assert "Reads the [monte_carlo] section" in out, (name, out)
+
+
+@pytest.mark.parametrize("name", ["thesis/3.7.2", "env/current", "comm/delay"])
+def test_export_writes_a_file_that_runs_as_the_bundled_scenario(name: str, tmp_path: Path) -> None:
+    from shoal.scenarios.loader import load_scenario
+
+    out = tmp_path / "mine.toml"
+    res = runner.invoke(app, ["export", name, "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert load_scenario(str(out)).spec == load_scenario(name).spec  # the same scenario, now a file
+    again = runner.invoke(app, ["export", name, "--out", str(out)])
+    assert again.exit_code == 2 and "exists" in again.output and "--force" in again.output
+    assert runner.invoke(app, ["export", name, "--out", str(out), "--force"]).exit_code == 0
+
+
+def test_export_defaults_to_the_name_and_suggests_close_names(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert runner.invoke(app, ["export", "thesis/3.7.2"]).exit_code == 0
+    assert (tmp_path / "thesis-3.7.2.toml").is_file()
+    res = runner.invoke(app, ["export", "thesis/3.72"])
+    assert res.exit_code == 2
+    assert "did you mean thesis/3.7.2" in res.output and "Traceback" not in res.output
+    assert runner.invoke(app, ["export", "nothing/like-it"]).exit_code == 2
+    stdout = runner.invoke(app, ["export", "env/current", "--out", "-"])
+    assert stdout.exit_code == 0 and 'name = "env/current"' in stdout.output
+
+
+def test_export_merges_the_includes_of_a_scenario() -> None:
+    import tomllib
+
+    from shoal.cli.export_cmd import standalone_text
+    from shoal.scenarios import loader
+
+    text = 'include = ["overlays/reading-cv"]\n[scenario]\nname = "x"\n'
+    out = standalone_text(text, "thesis/x")
+    assert out.startswith("# The bundled scenario thesis/x, exported") and "include" not in tomllib.loads(out)
+    assert tomllib.loads(out) == loader.resolve_includes(loader.parse_toml(text, "x"), "x")
+    assert "controller" in tomllib.loads(out)  # the overlay's tables are in the file
+    plain = '# a comment\n[scenario]\nname = "y"\n'
+    assert standalone_text(plain, "y") == plain  # no include: copied as it is, comments kept

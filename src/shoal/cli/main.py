@@ -12,7 +12,17 @@ from rich.console import Console
 from rich.text import Text
 
 from shoal import __version__
-from shoal.cli import calibrate_cmd, catalog_cmd, fleet_cmd, report_cmd, reproduce_cmd, run_cmd, sweep_cmd, tolerance_cmd
+from shoal.cli import (
+    calibrate_cmd,
+    catalog_cmd,
+    export_cmd,
+    fleet_cmd,
+    report_cmd,
+    reproduce_cmd,
+    run_cmd,
+    sweep_cmd,
+    tolerance_cmd,
+)
 from shoal.cli.common import EXIT_INPUT
 from shoal.errors import ShoalError
 
@@ -39,6 +49,7 @@ def main(
 
 
 catalog_cmd.register(app)
+export_cmd.register(app)
 run_cmd.register(app)
 fleet_cmd.register(app)
 tolerance_cmd.register(app)
