@@ -451,3 +451,24 @@ def test_time_plots_open_on_where_things_happen(study_report: str) -> None:
         assert [b["label"] for b in buttons[0]["buttons"]][1] == "whole run"
         assert buttons[0]["buttons"][1]["args"] == [{"xaxis.autorange": True}]
     assert FOCUS_SETTLING_FACTOR == 3.0
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
+def test_folded_sections_open_from_their_link_and_resize_their_plots_in_node() -> None:
+    from shoal.report.assets import DETAILS_JS
+
+    script = (
+        "var handlers = {}, docHandlers = {}, resized = [];\n"
+        "var section = {tagName: 'DETAILS', open: false, querySelectorAll: function () { return ['p1', 'p2']; }};\n"
+        "var window = {addEventListener: function (k, f) { handlers[k] = f; },"
+        " Plotly: {Plots: {resize: function (p) { resized.push(p); }}}};\n"
+        "var location = {hash: '#case-0.5%20s'};\n"
+        "var document = {getElementById: function (id) { return id === 'case-0.5 s' ? section : null; },"
+        " addEventListener: function (k, f) { docHandlers[k] = f; }};\n"
+        + DETAILS_JS
+        + "\nhandlers.load(); var opened = section.open;\n"
+        "docHandlers.toggle({target: section});\n"
+        "console.log(JSON.stringify([opened, resized]));\n"
+    )
+    out = subprocess.run(["node", "-e", script], capture_output=True, text=True, timeout=30, check=True).stdout
+    assert json.loads(out) == [True, ["p1", "p2"]]
