@@ -187,7 +187,7 @@ def test_scenario_problem_names_what_is_missing() -> None:
     s = shoal.load("thesis/3.7.2")
     with pytest.raises(ShoalError, match="schemes; name one"):
         s.problem()
-    with pytest.raises(ShoalError, match="no scheme 'nope'.*'centralized'"):
+    with pytest.raises(ShoalError, match=r"no scheme 'nope'.*'centralized'"):
         s.problem(scheme="nope")
     with pytest.raises(ShoalError, match="no case"):
         s.problem(case="x", scheme="centralized")
@@ -196,7 +196,7 @@ def test_scenario_problem_names_what_is_missing() -> None:
 def test_bad_calls_are_refused_with_a_message() -> None:
     p = _problem("thesis/3.7.2", "centralized", t_final=0.2)
     st = sim.init(p, engine="numpy")
-    with pytest.raises(SimulationError, match="unknown port 'force'.*tau"):
+    with pytest.raises(SimulationError, match=r"unknown port 'force'.*tau"):
         sim.advance(p, st, inputs={"force": np.zeros((6, 3))})
     with pytest.raises(SimulationError, match=r"shape \(6, 3\)"):
         sim.advance(p, st, inputs={"tau": np.zeros((5, 3))})

@@ -28,8 +28,8 @@ from numpy.typing import NDArray
 from shoal.fleet.dropout import without_agents
 from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim.integrators import ExplicitRK
-from shoal.sim.problem import FleetProblem
 from shoal.sim.numpy_stepper import closed_loop, initial_state
+from shoal.sim.problem import FleetProblem
 
 FloatArray = NDArray[np.float64]
 

@@ -142,7 +142,7 @@ def network_params(section: NetworkSection, n_agents: int, *, source: str | None
                 valid = f"0 (leader) or 1..{n_agents}" if role == "from" else f"1..{n_agents}"
                 raise ScenarioError(f"agent {a} does not exist ({valid})", source=source, key=f"network.links[{k}].{role}")
         base = default.__dict__ | o.link_changes()
-        overrides.append(((o.sender, o.receiver), LinkParams(**base)))
+        overrides.append(((o.sender, o.receiver), LinkParams(**base)))  # type: ignore[arg-type]
     topology = []
     for k, step in enumerate(section.topology):
         try:

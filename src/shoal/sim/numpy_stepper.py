@@ -46,7 +46,7 @@ class StepSignals:
     Attributes
     ----------
     t
-        Time (s).
+        Time (s) (a batch: one per problem, (B,); the other signals then have a leading batch axis too).
     eta, nu
         Earth pose and body velocity (N, DOF).
     tau, tau_applied
@@ -57,7 +57,7 @@ class StepSignals:
         Virtual-leader pose (DOF,).
     """
 
-    t: float
+    t: float | FloatArray
     eta: FloatArray
     nu: FloatArray
     tau: FloatArray

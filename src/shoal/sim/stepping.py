@@ -48,6 +48,9 @@ FloatArray = NDArray[np.float64]
 
 __all__ = ["INPUTS", "BatchState", "RunState", "StackedRuns", "StepSignals", "advance", "init"]
 
+#: the names of the signals of :class:`StepSignals` (and of the kernel's records)
+_SIGNALS = tuple(f.name for f in fields(StepSignals))
+
 #: The ports :func:`advance` lets a caller drive from outside, with their shape per agent.
 INPUTS = {"tau": "the thrust command of every agent (N, DOF), body frame, in place of the controllers'"}
 
@@ -359,26 +362,22 @@ def _stacked_window(run: StackedRuns, k_first: int, k_last: int, cmd: FloatArray
     run.k = max(k_last, 0)
     last = np.clip(outcome[:, 0] - 1, 0, None)
     sel = np.arange(B)
-    out = StepSignals(
-        rec.t[sel, last], rec.eta[sel, last], rec.nu[sel, last], rec.tau[sel, last], rec.tau_applied[sel, last],
-        rec.z1d[sel, last], rec.z1d_dot[sel, last], rec.u[sel, last], rec.leader[sel, last],
-    )  # type: ignore[arg-type]  # fmt: skip
+    cols = {name: np.asarray(getattr(rec, name)[sel, last]) for name in _SIGNALS}
     gone = (outcome[:, 1] >= 0) & (run.live != 0)
     if gone.any():
         run.live[gone] = 0
         run.k_stop[gone] = outcome[gone, 1] + 1
+        d = cols["eta"].shape[2]
         for j in np.flatnonzero(gone):
-            d = out.eta.shape[2]
-            out.t[j] = g.times[run.k_stop[j]]
-            out.eta[j], out.nu[j] = run.X[j, :, 0:d], run.X[j, :, d : 2 * d]
-            for f in (out.tau, out.tau_applied, out.z1d, out.z1d_dot, out.u, out.leader):
-                f[j] = np.nan
-    dead = run.live == 0
+            cols["t"][j] = g.times[run.k_stop[j]]
+            cols["eta"][j], cols["nu"][j] = run.X[j, :, 0:d], run.X[j, :, d : 2 * d]
+            for name in ("tau", "tau_applied", "z1d", "z1d_dot", "u", "leader"):
+                cols[name][j] = np.nan
+    dead = (run.live == 0) & ~gone
     if dead.any() and run.outputs is not None:  # a problem that stopped earlier keeps its last signals
-        old = run.outputs
-        for f in fields(StepSignals):
-            arr = getattr(out, f.name)
-            arr[dead & ~gone] = getattr(old, f.name)[dead & ~gone]
+        for name in _SIGNALS:
+            cols[name][dead] = np.asarray(getattr(run.outputs, name))[dead]
+    out = StepSignals(**cols)
     run.outputs = out
     return out
 

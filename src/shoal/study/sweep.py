@@ -991,7 +991,7 @@ def execute_chunk(tasks: Sequence[RunTask], n_threads: int | None = None) -> Run
             )
             cols.add(i, o)
         order = {(c, s): k for k, (c, s, _) in enumerate(task.pairs)}
-        rows.sort(key=lambda r: order.get((r["case"], r["scheme"]), len(order)))
+        rows.sort(key=lambda r: order.get((str(r["case"]), str(r["scheme"])), len(order)))
         run_rows += rows
     return RunRecord([t.run_id for t in tasks], cols.columns(tasks), run_rows)
 

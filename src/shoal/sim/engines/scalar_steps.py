@@ -61,7 +61,7 @@ def _compile() -> Callable[..., Any]:
     import numba
 
     drop_if_models_changed(_k_steps)
-    return numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)(_k_steps)  # type: ignore[no-any-return]
+    return numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)(_k_steps)
 
 
 _KERNEL: BuildOnce[Callable[..., Any]] = BuildOnce(_compile)
