@@ -316,7 +316,7 @@ def test_report_shows_fault_timing_integrals_units_and_headings(report: str) -> 
     # integral indices with units; x & y never pooled with psi in the team table
     assert "IAE, x &amp; y (m s)" in report and "ISE, ψ (rad² s)" in report and "energy, τ_yaw ((N m)² s)" in report
     assert "max_error, x &amp; y (m)" in report and "max_error, ψ (rad)" in report
-    assert "settling_time (s)" in report and "error unit" in report
+    assert "settling_time, x &amp; y (s)" in report and "settling_time, ψ (s)" in report and "error unit" in report
     # one name per signal: the body thrust is tau with its dofs and units
     assert "Control effort τ: body-frame thrust" in report and "τ_surge (N)" in report
 
@@ -332,11 +332,18 @@ def test_team_rows_keep_positions_and_heading_apart() -> None:
         for m in ("max_error", "settling_time")
     ]
     headers, rows = team_rows(metrics, "", "u")
-    assert headers == ["settling_time (s)", "max_error, x & y (m)", "max_error, ψ (rad)"]  # METRIC_ORDER
+    assert headers == [
+        "settling_time, x & y (s)",
+        "settling_time, ψ (s)",
+        "max_error, x & y (m)",
+        "max_error, ψ (rad)",
+    ]  # METRIC_ORDER
     values = dict(zip(headers, rows[0][1:], strict=True))
     assert values["max_error, x & y (m)"] == pytest.approx(np.sqrt((9 + 16) / 2))
     assert values["max_error, ψ (rad)"] == pytest.approx(0.1)
-    assert values["settling_time (s)"] == pytest.approx(np.sqrt((9 + 16 + 0.01) / 3))
+    # times are not pooled over the dofs either: the heading's settling time stands apart, as in the console
+    assert values["settling_time, x & y (s)"] == pytest.approx(np.sqrt((9 + 16) / 2))
+    assert values["settling_time, ψ (s)"] == pytest.approx(0.1)
 
 
 def test_report_file_follows_the_umask(run_dir: Path, tmp_path: Path) -> None:

@@ -30,15 +30,15 @@ from shoal.metrics.definitions import MetricSpec
 from shoal.scenarios.loader import LoadedScenario, bundled_names, load_scenario
 from shoal.study.runner import RunOutcome, all_runs, run_built
 from shoal.study.sweep import set_values
+from shoal.study.tables import RUNS_COLUMNS
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
+    from shoal.scenarios.build import BuiltRun
+
 #: progress(fraction of this run done, run index, number of runs, run label)
 Progress = Callable[[float, int, int, str], None]
-
-#: the columns of ``runs.csv``
-RUNS_COLUMNS = ("case", "scheme", "label", "status", "t_diverged", "message", "wall_s")
 
 
 class OutputError(ShoalError, OSError):
@@ -212,11 +212,15 @@ class Results:
         ``metrics`` (per agent and dof).
     metric_spec
         The metric definitions the runs were measured with (used by the figures).
+    built_runs
+        The built runs (:func:`shoal.study.runner.all_runs`) the outcomes came from, in the
+        same order; empty: built again from ``scenario`` when needed.
     """
 
     scenario: Scenario
     outcomes: tuple[RunOutcome, ...]
     metric_spec: MetricSpec | None = None
+    built_runs: tuple[BuiltRun, ...] = ()
 
     def __len__(self) -> int:
         return len(self.outcomes)
@@ -249,7 +253,7 @@ class Results:
 
     @property
     def runs(self) -> pd.DataFrame:
-        """``runs.csv`` as a DataFrame: one row per run with its status, divergence time and wall time."""
+        """``runs.csv`` as a DataFrame: one row per run with its status, divergence time, wall time and engine."""
         import pandas as pd
 
         from shoal.study.tables import run_rows
@@ -258,19 +262,27 @@ class Results:
 
     @property
     def team(self) -> pd.DataFrame:
-        """The summary of ``shoal run``: team RMS over agents and dofs per (case, scheme) and metric."""
+        """The summary of ``shoal run``: per (case, scheme) and dof group (position x, y in m; heading psi in rad),
+        each metric's team RMS over the agents and the group's dofs (metres and radians never pooled)."""
         import pandas as pd
 
         from shoal.study.tables import team_table
 
         return pd.DataFrame(team_table(self.outcomes))
 
-    def write(self, out: str | Path, *, figures: bool = True, report: bool = True) -> Path:
+    def write(self, out: str | Path, *, figures: bool = True, report: bool = True, force: bool = False) -> Path:
         """Write the files of ``shoal run`` into ``out`` and return its path.
 
-        ``metrics.csv``, ``runs.csv``, ``timeseries.nc``, ``scenario.toml`` (the
-        scenario as run, with the set values: ``shoal run out/scenario.toml``
-        repeats it), ``figures/*.png`` and ``report.html``.
+        The files and their schema are those of ``shoal run`` (one writer,
+        :func:`shoal.io.outputs.write_run_tables` and
+        :func:`shoal.report.background.write_parts`): ``metrics.csv``,
+        ``runs.csv``, ``fdi.csv`` (runs with faults or the computed FDI),
+        ``network.csv`` (runs over a packetised network), ``timeseries.nc``,
+        ``scenario.toml`` (the scenario as run, with the set values: ``shoal run
+        out/scenario.toml`` repeats it), ``figures/*.png`` and ``report.html``.
+        As ``shoal run --out``, a directory that already holds shoal results is
+        refused unless ``force`` (which removes shoal's own files only), and one
+        another shoal command is writing into is refused.
 
         Parameters
         ----------
@@ -278,9 +290,13 @@ class Results:
             The directory (created if needed).
         figures, report
             Also draw the figures and write the report.
+        force
+            Replace the shoal results already in ``out``.
 
         Raises
         ------
+        shoal.io.outputs.OutputDirError
+            ``out`` holds earlier results (and ``force`` is false), is a file, or is being written by another command.
         OutputError
             ``out`` cannot be created or written.
 
@@ -291,30 +307,39 @@ class Results:
         >>> out = res.write(tempfile.mkdtemp(), figures=False, report=False)
         >>> sorted(p.name for p in out.iterdir())
         ['metrics.csv', 'runs.csv', 'scenario.toml', 'timeseries.nc']
+        >>> res.write(out, figures=False, report=False)
+        Traceback (most recent call last):
+        ...
+        shoal.io.outputs.OutputDirError: ... already holds results (...); ... or pass force=True to replace them ...
         """
-        from shoal.io.outputs import write_csv, write_resolved_scenario, write_timeseries
-        from shoal.study.tables import METRICS_COLUMNS, metrics_rows, run_rows
+        from shoal.io.outputs import claim_output_dir, write_resolved_scenario, write_run_tables
+        from shoal.report.background import write_parts
 
         out_dir = Path(out)
+        runs = list(self.built_runs) or all_runs(self.scenario.loaded)
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
-            write_resolved_scenario(out_dir / "scenario.toml", resolved_scenario(self.scenario.loaded))
-            write_csv(out_dir / "metrics.csv", metrics_rows(self.outcomes), METRICS_COLUMNS)
-            write_csv(out_dir / "runs.csv", run_rows(self.outcomes), RUNS_COLUMNS)
-            write_timeseries(out_dir / "timeseries.nc", self.outcomes)
-            if figures and self.outcomes:
-                from shoal.plots.figures import plot_case
-
-                spec = self.metric_spec if self.metric_spec is not None else all_runs(self.scenario.loaded)[0].metrics
-                for case in dict.fromkeys(o.case for o in self.outcomes):
-                    group = [o for o in self.outcomes if o.case == case]
-                    plot_case(group, spec, out_dir / "figures", case)
-            if report and self.outcomes:
-                from shoal.report.writer import write_report
-
-                write_report(out_dir)
         except OSError as exc:
-            raise OutputError(f"cannot write {exc.filename or out_dir}: {exc.strerror}; choose a writable directory") from None
+            raise OutputError(f"cannot write {out_dir}: {exc.strerror}; choose a writable directory") from None
+        with claim_output_dir(out_dir, force=force, option="out"):
+            try:
+                write_resolved_scenario(out_dir / "scenario.toml", resolved_scenario(self.scenario.loaded))
+                write_run_tables(out_dir, runs, self.outcomes)
+                parts = ["timeseries"] if self.outcomes else []
+                contexts: list[tuple[str, Any]] = []
+                if figures and self.outcomes:
+                    from shoal.plots.context import CaseContext
+
+                    parts.append("figures")
+                    cases = dict.fromkeys(o.case for o in self.outcomes)
+                    contexts = [(c, CaseContext.from_runs([r for r in runs if r.case == c])) for c in cases]
+                if report and self.outcomes:
+                    parts.append("report")
+                spec = self.metric_spec or (runs[0].metrics if runs else MetricSpec())
+                write_parts(out_dir, parts, self.outcomes, spec, contexts)
+            except OSError as exc:
+                where = exc.filename or out_dir
+                raise OutputError(f"cannot write {where}: {exc.strerror}; choose a writable directory") from None
         return out_dir
 
 
@@ -364,7 +389,7 @@ def run(scenario: Scenario | str | Path, *, progress: Progress | None = None) ->
         name = f"case {built.case} / {built.label}" if built.case else built.label
         cb = None if progress is None else (lambda f, k=k, name=name: progress(f, k, len(runs), name))
         outcomes.append(run_built(built, cb))
-    return Results(s, tuple(outcomes), runs[0].metrics if runs else None)
+    return Results(s, tuple(outcomes), runs[0].metrics if runs else None, tuple(runs))
 
 
 def set_options(options: Sequence[str], option: str = "--set") -> dict[str, Any]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import datetime as _dt
 import inspect
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, get_type_hints
@@ -32,7 +33,7 @@ EXIT_INTERRUPTED = 130
 # Options that several commands declare alike: one definition each (help included).
 FiguresOption = Annotated[bool, typer.Option("--figures/--no-figures", help="Write figures/*.png")]
 ReportOption = Annotated[bool, typer.Option("--report/--no-report", help="Write report.html (self-contained, offline)")]
-QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar")]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar and no notes")]
 ForceOption = Annotated[
     bool, typer.Option("--force", help="Replace the results already in --out (only shoal's own files are removed)")
 ]
@@ -41,7 +42,23 @@ SummaryJsonOption = Annotated[bool, typer.Option("--json", help="Summary as one 
 #: The scenario of ``shoal run`` and ``shoal fleet``.
 ScenarioArgument = Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")]
 #: The run directory of ``shoal run`` and ``shoal fleet`` (None: :func:`default_out`).
-RunOutOption = Annotated[Path | None, typer.Option("--out", "-o", help="Output directory (default runs/<name>-<timestamp>)")]
+def out_path(value: str) -> Path:
+    """The ``--out`` directory given on the command line; an empty one (``--out ''``) is refused (exit 2).
+
+    An empty path would be the current directory, where results would mix with
+    whatever is there; ``--out .`` says so explicitly.
+    """
+    if not value.strip():
+        raise typer.BadParameter("is empty; give a directory (--out . for the current one)")
+    return Path(value)
+
+
+RunOutOption = Annotated[
+    Path | None,
+    typer.Option("--out", "-o", parser=out_path, help="Output directory (default runs/<name>-<timestamp>)"),
+]
+#: Print every FDI detection of ``shoal run`` (default: one summary line).
+VerboseOption = Annotated[bool, typer.Option("--verbose", "-v", help="Print every FDI detection as the runs finish")]
 SetOption = Annotated[
     list[str] | None,
     typer.Option(
@@ -50,9 +67,54 @@ SetOption = Annotated[
 ]
 
 
+#: Width of the standard-output console when it is not a terminal (a pipe or a file): tables are never cut at 80.
+PIPE_WIDTH = 1000
+
+
+class StdoutConsole(Console):
+    """A console on standard output that ends the command quietly (exit 0) when the reader goes (``| head``)."""
+
+    def on_broken_pipe(self) -> None:
+        """Send the rest of the output to the null device and exit 0 (rich's own exits 1)."""
+        silence_stdout()
+        raise SystemExit(0)
+
+
+def silence_stdout() -> None:
+    """Point standard output at the null device (after a broken pipe), so that nothing more fails on it."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # pragma: no cover - no file descriptor (captured in tests)
+        pass
+
+
+def write_stdout(con: Console, text: str) -> None:
+    """Write ``text`` as it is to the console's file; a reader that went away (``| head``) ends the command with exit 0."""
+    try:
+        con.file.write(text)
+        con.file.flush()
+    except BrokenPipeError:
+        silence_stdout()
+        raise SystemExit(0) from None
+
+
 def console() -> Console:
-    """The standard-output console of the commands (markup on: data goes through :func:`esc`)."""
-    return Console(stderr=False, highlight=False)
+    """The standard-output console of the commands (markup on: data goes through :func:`esc`).
+
+    Where standard output is not a terminal (and ``COLUMNS`` is not set), it is
+    :data:`PIPE_WIDTH` wide, so a table piped into a file or another program
+    keeps every column whole.
+    """
+    return stdout_console(highlight=False)
+
+
+def stdout_console(**kwargs: Any) -> Console:
+    """A :class:`StdoutConsole` with ``kwargs``; :data:`PIPE_WIDTH` wide when standard output is not a terminal."""
+    con = StdoutConsole(stderr=False, **kwargs)
+    if "width" not in kwargs and not con.is_terminal and not os.environ.get("COLUMNS"):
+        con.width = PIPE_WIDTH
+    return con
 
 
 def esc(value: object) -> str:
@@ -135,6 +197,27 @@ def progress(console: Console, quiet: bool) -> Progress:
         disable=quiet,
         transient=True,
     )
+
+
+def install_hint(extra: str) -> str:
+    """The install command of ``extra`` as the README gives it, and the pip one."""
+    return f".venv/bin/python tools/install.py {extra} (or pip install 'shoal[{extra}]')"
+
+
+def require_extra(extra: str, modules: tuple[str, ...], what: str) -> None:
+    """Refuse (exit 2) before any work when a module of ``extra`` is missing; ``what`` is the option needing it."""
+    import importlib.util
+
+    missing = []
+    for m in modules:
+        try:
+            found = importlib.util.find_spec(m) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            missing.append(m)
+    if missing:
+        raise fail(f"{what} needs the {extra} extra ({', '.join(missing)} missing); install it with {install_hint(extra)}")
 
 
 def default_out(name: str) -> Path:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -66,8 +67,8 @@ def fleet_cmd(
 
     Exit codes as shoal run.
     """
-    from shoal.cli.run_cmd import _run_and_write, _with_set
-    from shoal.io.outputs import OutputDirError, prepare_output_dir
+    from shoal.cli.run_cmd import _with_set
+    from shoal.io.outputs import OutputDirError, claim_output_dir
     from shoal.scenarios.loader import load_scenario
     from shoal.study.runner import all_runs
 
@@ -94,7 +95,7 @@ def fleet_cmd(
         runs = all_runs(loaded)
     except ShoalError as exc:
         raise fail(str(exc)) from None
-    from shoal.fleet.launch import FleetError, fleet_unsupported_reason
+    from shoal.fleet.launch import fleet_unsupported_reason
 
     for run in runs:
         why = fleet_unsupported_reason(run)
@@ -102,9 +103,32 @@ def fleet_cmd(
             raise fail(f"{loaded.source}: {run.label}: {why}")
     out_dir = out if out is not None else default_out(loaded.name)
     try:
-        prepare_output_dir(out_dir, force=force)
+        lock = claim_output_dir(out_dir, force=force)
     except OutputDirError as exc:
         raise fail(str(exc)) from None
+    with lock:
+        _fleet_run(loaded, runs, out_dir, mode, real_time_factor, link_timeout, on_lost, figures=figures, report=report,
+                   quiet=quiet, out_mode=out_mode, mcap=mcap)  # fmt: skip
+
+
+def _fleet_run(
+    loaded: Any,
+    runs: list[Any],
+    out_dir: Path,
+    mode: str,
+    real_time_factor: float | None,
+    link_timeout: float,
+    on_lost: str,
+    *,
+    figures: bool,
+    report: bool,
+    quiet: bool,
+    out_mode: Any,
+    mcap: bool,
+) -> None:
+    """The runs of ``shoal fleet`` into the (locked) ``out_dir``, written as ``shoal run`` writes them."""
+    from shoal.cli.run_cmd import _run_and_write
+    from shoal.fleet.launch import FleetError
     from shoal.report.background import OutputHelper
 
     parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]

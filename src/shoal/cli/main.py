@@ -13,7 +13,7 @@ from rich.text import Text
 
 from shoal import __version__
 from shoal.cli import calibrate_cmd, catalog_cmd, fleet_cmd, report_cmd, reproduce_cmd, run_cmd, sweep_cmd, tolerance_cmd
-from shoal.cli.common import EXIT_INPUT
+from shoal.cli.common import EXIT_INPUT, silence_stdout
 from shoal.errors import ShoalError
 
 app = typer.Typer(
@@ -58,6 +58,9 @@ def run() -> NoReturn:
         code = EXIT_INPUT
     except SystemExit as exc:  # how typer ends every command, 0 included
         code = exc.code
+    except BrokenPipeError:  # the reader of standard output went away (`shoal list --plain | head -1`): done
+        silence_stdout()
+        code = 0
     end_process(code)
 
 

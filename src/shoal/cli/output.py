@@ -30,7 +30,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from shoal.cli.common import fmt
+from shoal.cli.common import fmt, write_stdout
 
 OutputMode = Literal["rich", "plain", "json"]
 
@@ -168,16 +168,16 @@ def emit(console: Console, tables: Sequence[TableData], mode: OutputMode, extra:
     shown = [without_empty_columns(t) for t in tables]
     if mode == "json":
         obj = {**json_value(extra or {}), "tables": {t.name: to_json(t) for t in shown}}
-        console.file.write(json.dumps(obj, indent=1, ensure_ascii=False) + "\n")
+        write_stdout(console, json.dumps(obj, indent=1, ensure_ascii=False) + "\n")
     elif mode == "plain":
-        console.file.write("\n\n".join(to_plain(t) for t in shown) + "\n")
+        write_stdout(console, "\n\n".join(to_plain(t) for t in shown) + "\n")
     else:
         for t in shown:
             rich_table, needed = to_rich(t, console.width)
             if needed <= console.width:
                 console.print(rich_table)
             else:  # wider than the terminal: let the lines run on rather than cut a name or a number
-                wide = Console(
+                wide = type(console)(
                     file=console.file,
                     width=needed,
                     highlight=False,

@@ -21,11 +21,14 @@ from shoal.cli.common import (
     SetOption,
     SummaryJsonOption,
     SummaryPlainOption,
+    VerboseOption,
     add_command,
     default_out,
     esc,
     fail,
     progress,
+    require_extra,
+    write_stdout,
 )
 from shoal.cli.common import console as _console
 from shoal.cli.output import Column, OutputMode, TableData, emit, output_mode
@@ -42,17 +45,19 @@ def run_cmd(
     plain: SummaryPlainOption = False,
     as_json: SummaryJsonOption = False,
     set_: SetOption = None,
+    verbose: VerboseOption = False,
     mcap: Annotated[
         bool, typer.Option("--mcap", help="Also write recording.mcap (ROS 2 message types: Foxglove, ros2 bag)")
     ] = False,
 ) -> None:
     """Run every case and scheme of SCENARIO and write metrics, time series, figures and report.html.
 
-    An --out directory that already holds results is refused unless --force.
+    An --out directory that already holds results is refused unless --force,
+    and one another shoal command is writing into is refused.
     Exit codes: 0 all runs finished, 2 invalid input, 3 a run diverged
     (its status and time are in runs.csv), 130 interrupted (finished runs kept).
     """
-    from shoal.io.outputs import OutputDirError, prepare_output_dir
+    from shoal.io.outputs import OutputDirError, claim_output_dir
     from shoal.scenarios.loader import load_scenario
     from shoal.study.runner import all_runs
 
@@ -60,6 +65,8 @@ def run_cmd(
         mode = output_mode(plain, as_json)
     except ValueError as exc:
         raise fail(str(exc)) from None
+    if mcap:
+        require_mcap()
     try:
         loaded = load_scenario(scenario)
         if set_:
@@ -69,25 +76,33 @@ def run_cmd(
         raise fail(str(exc)) from None
     out_dir = out if out is not None else default_out(loaded.name)
     try:
-        prepare_output_dir(out_dir, force=force)
+        lock = claim_output_dir(out_dir, force=force)
     except OutputDirError as exc:
         raise fail(str(exc)) from None
     from shoal.report.background import OutputHelper
 
-    # forked now, before numba loads: it imports matplotlib while numba and the runs take the other core
-    parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
-    helper = OutputHelper(out_dir, parts=parts)
-    try:
-        from shoal.sim.cold_start import cold_start_notice
+    with lock:
+        # forked now, before numba loads: it imports matplotlib while numba and the runs take the other core
+        parts = ["timeseries", *(["figures"] if figures else []), *(["report"] if report else [])]
+        helper = OutputHelper(out_dir, parts=parts)
+        try:
+            from shoal.sim.cold_start import cold_start_notice
 
-        notice = cold_start_notice(runs)
-        if notice:
-            # not beside a cold compile: ~1 s of overlap is not worth it there, and paired cold runs measured slower
+            notice = cold_start_notice(runs)
+            if notice:
+                # not beside a cold compile: ~1 s of overlap is not worth it there, and paired cold runs measured slower
+                helper.close()
+                _console().print(notice, markup=False)
+            _run_and_write(
+                loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode, mcap=mcap, verbose=verbose
+            )
+        finally:
             helper.close()
-            _console().print(notice, markup=False)
-        _run_and_write(loaded, runs, out_dir, helper, figures=figures, report=report, quiet=quiet, mode=mode, mcap=mcap)
-    finally:
-        helper.close()
+
+
+def require_mcap() -> None:
+    """Refuse ``--mcap`` (exit 2) before any run when the ``record`` extra is missing."""
+    require_extra("record", ("mcap", "mcap_ros2"), "--mcap")
 
 
 def _run_and_write(
@@ -101,18 +116,22 @@ def _run_and_write(
     quiet: bool,
     mode: OutputMode,
     mcap: bool = False,
+    verbose: bool = False,
     runner: Callable[[Any, Callable[[float], None]], Any] | None = None,
     after: Callable[[list[Any]], list[str]] | None = None,
 ) -> None:
     """Simulate ``runs``, write every output of ``shoal run`` into ``out_dir`` and print the summary.
 
     ``runner`` replaces :func:`shoal.study.runner.run_built` (``shoal fleet``); ``after``
-    writes further files from the outcomes and returns their names.
+    writes further files from the outcomes and returns their names.  The FDI
+    detections are printed one per line with ``verbose``, else counted in one
+    line after the tables (none with ``quiet``).
     """
-    from shoal.io.outputs import write_csv, write_resolved_scenario
-    from shoal.study.fdi_table import FDI_COLUMNS, detection_lines, fdi_rows, wants_fdi_table
+    from shoal.api import resolved_scenario
+    from shoal.io.outputs import write_resolved_scenario, write_run_tables
+    from shoal.study.fdi_table import detection_lines, wants_fdi_table
     from shoal.study.runner import RunOutcome, run_built
-    from shoal.study.tables import METRICS_COLUMNS, RUNS_COLUMNS, metrics_rows, run_rows
+    from shoal.study.tables import run_rows
 
     console = _console()
     with_fdi = wants_fdi_table(runs)
@@ -120,23 +139,19 @@ def _run_and_write(
     written: dict[str, None] = {}  # what this command wrote, in order (the final "wrote" line lists exactly these)
     on_disk = [-1]  # how many outcomes the tables on disk hold
 
+    detections: list[list[str]] = []  # the FDI detection lines of each run that has some
+
     def save() -> None:
         if on_disk[0] == len(outcomes):
             return
         on_disk[0] = -1
-        write_csv(out_dir / "metrics.csv", metrics_rows(outcomes), METRICS_COLUMNS)
-        written["metrics.csv"] = None
-        write_csv(out_dir / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
-        written["runs.csv"] = None
-        if with_fdi:
-            write_csv(out_dir / "fdi.csv", fdi_rows(runs, outcomes), FDI_COLUMNS)
-            written["fdi.csv"] = None
+        written.update(dict.fromkeys(write_run_tables(out_dir, runs, outcomes)))
         on_disk[0] = len(outcomes)
 
     interrupted = False
     bar = progress(console, quiet or mode != "rich")
     try:
-        write_resolved_scenario(out_dir / "scenario.toml", _resolved(loaded))
+        write_resolved_scenario(out_dir / "scenario.toml", resolved_scenario(loaded))
         written["scenario.toml"] = None
         with bar:
             task = bar.add_task(esc(loaded.name), total=len(runs))
@@ -153,8 +168,12 @@ def _run_and_write(
                     raise fail(f"{loaded.source}: {name}: {exc}") from None
                 bar.update(task, completed=k + 1)
                 if with_fdi and mode == "rich":
-                    for line in detection_lines(run, outcomes[-1]):
-                        console.print(line, markup=False, highlight=False)
+                    lines = detection_lines(run, outcomes[-1])
+                    if lines:
+                        detections.append(lines)
+                    if verbose and not quiet:
+                        for line in lines:
+                            console.print(line, markup=False, highlight=False)
                 save()
     except KeyboardInterrupt:
         interrupted = True
@@ -197,11 +216,13 @@ def _run_and_write(
         emit(console, tables, mode, extra)
     else:
         emit(console, tables, mode)
+        if detections and not (verbose or quiet) and mode == "rich":
+            console.print(detection_summary(detections), markup=False, highlight=False)
         where = f"{out_dir}: {', '.join(files)}" if files else f"nothing to {out_dir}"
         if mode == "plain":
-            console.file.write(f"# wrote {where}\n")
+            write_stdout(console, f"# wrote {where}\n")
             if interrupted:
-                console.file.write(f"# interrupted: {len(outcomes)} of {len(runs)} runs finished\n")
+                write_stdout(console, f"# interrupted: {len(outcomes)} of {len(runs)} runs finished\n")
         else:
             console.print(Text("\nwrote ") + Text(where, style="bold"))
     if interrupted:
@@ -213,16 +234,20 @@ def _run_and_write(
         raise typer.Exit(EXIT_DIVERGED)
 
 
+def detection_summary(per_run: list[list[str]]) -> str:
+    """One line for the FDI detections of the runs (per run, the lines of :func:`shoal.study.fdi_table.detection_lines`)."""
+    lines = [line for run in per_run for line in run]
+    false = sum(line.endswith("(false alarm)") for line in lines)
+    alarms = f", {false} of them false alarms" if false else ""
+    runs = "1 run" if len(per_run) == 1 else f"{len(per_run)} runs"
+    return f"fdi: {len(lines)} detections in {runs}{alarms}; each is in fdi.csv (--verbose prints them)"
+
+
 def _write_mcap(out_dir: Path, outcomes: list[Any]) -> None:
-    """recording.mcap of every finished run (the ``record`` extra)."""
-    try:
-        from shoal.io.mcap_recording import write_mcap
-    except ImportError:  # pragma: no cover - the extra is missing
-        raise fail("--mcap needs the mcap packages: pip install 'shoal[record]'") from None
-    try:
-        write_mcap(out_dir / "recording.mcap", outcomes)
-    except ImportError:
-        raise fail("--mcap needs the mcap packages: pip install 'shoal[record]'") from None
+    """recording.mcap of every finished run (the ``record`` extra, checked by :func:`require_mcap` before the runs)."""
+    from shoal.io.mcap_recording import write_mcap
+
+    write_mcap(out_dir / "recording.mcap", outcomes)
 
 
 #: the part of :func:`shoal.report.background.write_parts` that writes each listed output
@@ -233,8 +258,8 @@ def _existing(out_dir: Path, written: dict[str, None]) -> list[str]:
     """The names in ``written`` that exist in ``out_dir`` (``figures/`` with its count of files)."""
     files = []
     for name in written:
-        if name == "figures/":
-            n = len(list((out_dir / "figures").glob("*.png"))) if (out_dir / "figures").is_dir() else 0
+        if name == "figures/":  # figures/ holds this command's figures only (earlier ones are removed first)
+            n = sum(1 for p in (out_dir / "figures").rglob("*.png") if p.is_file()) if (out_dir / "figures").is_dir() else 0
             if n:
                 files.append(f"figures/ ({n} PNG)")
         elif (out_dir / name).is_file():
@@ -251,20 +276,6 @@ def _with_set(loaded: Any, options: list[str]) -> Any:
     for note in notes:
         _console().print(f"note: {note}", markup=False, highlight=False)
     return changed
-
-
-def _resolved(loaded: Any) -> dict[str, Any]:
-    data = loaded.spec.model_dump(mode="json")
-    data["cases"] = [c.model_dump(mode="json") for c in _case_entries(loaded.raw)]
-    if not data["cases"]:
-        data.pop("cases")
-    return data
-
-
-def _case_entries(raw: dict[str, Any]) -> list[Any]:
-    from shoal.scenarios.schema import CaseEntry
-
-    return [CaseEntry.model_validate(c) for c in raw.get("cases", [])]
 
 
 def summary_tables(name: str, outcomes: list[Any]) -> list[TableData]:

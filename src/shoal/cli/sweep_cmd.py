@@ -24,7 +24,17 @@ from rich.progress import (
 from rich.table import Table
 from rich.text import Text
 
-from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, QuietOption, add_command, esc, fail, writable_dir, write_failed
+from shoal.cli.common import (
+    EXIT_DIVERGED,
+    EXIT_INTERRUPTED,
+    QuietOption,
+    add_command,
+    esc,
+    fail,
+    stdout_console,
+    writable_dir,
+    write_failed,
+)
 from shoal.errors import ShoalError
 
 
@@ -145,7 +155,7 @@ def sweep_cmd(
     from shoal.study.store import StoreError
     from shoal.study.sweep import plan_sweep, run_sweep
 
-    console = Console(highlight=False)
+    console = stdout_console(highlight=False)
     if summary is not None:
         if scenario is not None or grid or monte_carlo or out is not None:
             raise fail("--summary STORE prints an existing store and takes no scenario, --grid, --monte-carlo or --out")

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from shoal.cli.common import ForceOption, add_command, default_out, esc, fail
+from shoal.cli.common import ForceOption, add_command, default_out, esc, fail, write_stdout
 from shoal.cli.common import console as _console
 from shoal.cli.output import Column, TableData, emit, output_mode
 from shoal.errors import ShoalError
@@ -125,7 +125,7 @@ def _report(console: Console, mode: Any, table: TableData, meta: dict[str, str],
         return
     emit(console, [table], mode)
     if mode == "plain":
-        console.file.write(f"# {meta['criterion']}\n# wrote {out_dir}: {', '.join(files)}\n")
+        write_stdout(console, f"# {meta['criterion']}\n# wrote {out_dir}: {', '.join(files)}\n")
         return
     console.print(Text(meta["criterion"], style="dim"))
     console.print(Text("wrote ") + Text(str(out_dir), style="bold") + Text(f": {', '.join(files)}"))

@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import io
 import os
-import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ import numpy as np
 from shoal.errors import ShoalError
 from shoal.io import netcdf3
 from shoal.study.atomic import TEMP_PREFIX, TEMP_SUFFIX, atomic_write_bytes, atomic_write_text
+from shoal.study.names import safe_name as safe_name  # re-exported: the slug of output names
 from shoal.study.runner import RunOutcome
 
 #: Files shoal writes at the top of an output directory (``shoal run``, ``report``, ``animate``,
@@ -44,9 +44,10 @@ OUTPUT_FILES = (
     "recording.mcap",
     "links.csv",
     "fleet_events.csv",
+    "network.csv",
 )
 #: Sub-directories shoal writes, with the file patterns it writes in them.
-OUTPUT_DIRS = {"figures": ("*.png",), "fleet": ("*/*",)}
+OUTPUT_DIRS = {"figures": ("**/*.png",), "fleet": ("*/*",)}
 #: The marker file of a sweep store (never cleared by :func:`prepare_output_dir`).
 SWEEP_MANIFEST = "manifest.json"
 
@@ -105,15 +106,14 @@ def prepare_output_dir(path: Path, *, force: bool, option: str = "--out") -> lis
         more = f" and {len(names) - _SHOWN} more" if len(names) > _SHOWN else ""
         raise OutputDirError(
             f"{path} already holds results ({', '.join(names[:_SHOWN])}{more}); give a new or empty directory "
-            f"with {option}, or add --force to replace them (only shoal's own files are removed)"
+            f"with {option}, or {'add --force' if option.startswith('-') else 'pass force=True'} to replace them "
+            "(only shoal's own files are removed)"
         )
     try:
         for p in found:
             p.unlink(missing_ok=True)
         for sub in OUTPUT_DIRS:
-            d = path / sub
-            if d.is_dir() and not any(d.iterdir()):
-                d.rmdir()
+            _remove_empty_dirs(path / sub)
     except OSError as exc:
         raise OutputDirError(f"cannot remove the earlier results in {path}: {exc.strerror}; give another {option}") from None
     try:
@@ -129,6 +129,151 @@ def prepare_output_dir(path: Path, *, force: bool, option: str = "--out") -> lis
     return found
 
 
+def _remove_empty_dirs(root: Path) -> None:
+    """Remove ``root`` and the directories under it that are (then) empty, deepest first."""
+    if not root.is_dir():
+        return
+    for d in sorted((p for p in root.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
+        if not any(d.iterdir()):
+            d.rmdir()
+    if not any(root.iterdir()):
+        root.rmdir()
+
+
+#: The lock file a command holds in its output directory while it writes there (removed when it ends).
+LOCK_FILE = ".shoal.lock"
+
+
+class OutputLock:
+    """An exclusive lock on an output directory, held by one command at a time (:func:`lock_output_dir`).
+
+    The lock is ``fcntl.flock`` on :data:`LOCK_FILE`, which names the holding
+    process: the kernel releases it when the holder dies, so a lock file left
+    by a dead process is taken over.  Where ``fcntl`` is missing, the file is
+    created with ``O_EXCL`` and a lock whose process no longer runs is taken
+    over.  Use as a context manager, or call :meth:`release`.
+    """
+
+    def __init__(self, path: Path, fd: int) -> None:
+        self.path = path
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        """Remove the lock file and release the lock (again: nothing)."""
+        fd, self._fd = self._fd, None
+        if fd is None:
+            return
+        try:
+            (self.path / LOCK_FILE).unlink(missing_ok=True)
+        except OSError:
+            pass
+        os.close(fd)
+
+    def __enter__(self) -> OutputLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _holder(lock: Path) -> int | None:
+    try:
+        return int(lock.read_text(encoding="ascii").split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _alive(pid: int | None) -> bool:
+    if pid is None or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # it exists, owned by someone else
+        return True
+    return True
+
+
+def _busy(path: Path, pid: int | None, option: str) -> OutputDirError:
+    who = f"process {pid}" if pid else "another process"
+    return OutputDirError(
+        f"{path} is being written by another shoal command ({who}); wait for it to finish or give another {option}"
+    )
+
+
+def lock_output_dir(path: Path, *, option: str = "--out") -> OutputLock:
+    """Lock the (existing) directory ``path`` for this process; refuse when another live command holds it.
+
+    Raises
+    ------
+    OutputDirError
+        Another running command writes into ``path``, or the lock file cannot be written.
+    """
+    lock = path / LOCK_FILE
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - no fcntl (Windows): O_EXCL and the holder's pid
+        fcntl = None  # type: ignore[assignment]
+    for _ in range(8):
+        try:
+            if fcntl is None:  # pragma: no cover
+                fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+            else:
+                fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except FileExistsError:  # pragma: no cover - the O_EXCL path
+            pid = _holder(lock)
+            if _alive(pid):
+                raise _busy(path, pid, option) from None
+            lock.unlink(missing_ok=True)  # a dead process's lock: take it over
+            continue
+        except OSError as exc:
+            raise OutputDirError(
+                f"cannot write the lock file in {path}: {exc.strerror}; give {option} a directory you can write"
+            ) from None
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                os.close(fd)
+                raise _busy(path, _holder(lock), option) from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:  # the holder removed the file between our open and our lock: try the new one
+                os.close(fd)
+                continue
+            os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+        return OutputLock(path, fd)
+    raise _busy(path, _holder(lock), option)  # pragma: no cover - the lock kept changing hands
+
+
+def claim_output_dir(path: Path, *, force: bool, option: str = "--out") -> OutputLock:
+    """Lock ``path`` for this command, then :func:`prepare_output_dir` it; return the held lock.
+
+    The lock is taken before earlier results are looked at, so two commands
+    given the same directory never remove or mix each other's files: the second
+    is refused while the first runs.
+    """
+    if path.exists() and not path.is_dir():
+        raise OutputDirError(f"{path} is a file, not a directory; give a directory with {option}")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputDirError(
+            f"cannot write the output directory {path}: {exc.strerror}; give {option} a directory you can write"
+        ) from None
+    lock = lock_output_dir(path, option=option)
+    try:
+        prepare_output_dir(path, force=force, option=option)
+    except BaseException:
+        lock.release()
+        raise
+    return lock
+
+
 def unique_dir(path: Path) -> Path:
     """``path`` if it does not exist yet, else ``path-2``, ``path-3``, ... (the first free one)."""
     if not path.exists():
@@ -137,26 +282,6 @@ def unique_dir(path: Path) -> Path:
     while path.with_name(f"{path.name}-{k}").exists():
         k += 1
     return path.with_name(f"{path.name}-{k}")
-
-
-_UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
-
-
-def safe_name(name: str, *, fallback: str = "run", max_length: int = 80) -> str:
-    """A file-name-safe slug of ``name``: ASCII letters, digits, ``.``, ``_`` and ``-`` only.
-
-    Examples
-    --------
-    >>> safe_name("thesis/3.7.2")
-    'thesis-3.7.2'
-    >>> safe_name("<script>alert(1)</script> ../../etc")
-    'script-alert-1-script-..-..-etc'
-    >>> safe_name("..")
-    'run'
-    """
-    slug = _UNSAFE.sub("-", name).strip("-.")
-    slug = slug[:max_length].strip("-.")
-    return slug or fallback
 
 
 def write_text(path: Path, text: str) -> None:
@@ -172,6 +297,32 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str]
     for r in rows:
         w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
     write_text(path, buf.getvalue())
+
+
+def write_run_tables(out_dir: Path, runs: Sequence[Any], outcomes: Sequence[RunOutcome]) -> list[str]:
+    """Write the tables of a run directory for ``outcomes``; return the names written, in order.
+
+    ``metrics.csv``, ``runs.csv``, ``fdi.csv`` (when a run has faults or runs
+    the computed FDI; ``runs`` are the built runs,
+    :func:`shoal.study.runner.all_runs`) and ``network.csv`` (when a run
+    exchanged packets over a network).  The one writer of these files: ``shoal
+    run``, ``shoal fleet`` and :meth:`shoal.Results.write` all call it, so
+    their files have one schema.
+    """
+    from shoal.study.fdi_table import FDI_COLUMNS, fdi_rows, wants_fdi_table
+    from shoal.study.tables import METRICS_COLUMNS, NETWORK_COLUMNS, RUNS_COLUMNS, metrics_rows, network_rows, run_rows
+
+    write_csv(out_dir / "metrics.csv", metrics_rows(outcomes), METRICS_COLUMNS)
+    write_csv(out_dir / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
+    names = ["metrics.csv", "runs.csv"]
+    if runs and wants_fdi_table(runs):
+        write_csv(out_dir / "fdi.csv", fdi_rows(runs, outcomes), FDI_COLUMNS)
+        names.append("fdi.csv")
+    network = network_rows(outcomes)
+    if network:
+        write_csv(out_dir / "network.csv", network, NETWORK_COLUMNS)
+        names.append("network.csv")
+    return names
 
 
 #: CF standard names of the variables that have one (the others are shoal's own quantities).

@@ -37,6 +37,7 @@ from shoal.plots.style import (
     effort_title,
     scheme_label,
 )
+from shoal.study.names import figure_name
 from shoal.study.runner import RunOutcome
 
 __all__ = [
@@ -176,7 +177,6 @@ def plot_case(
     :func:`shoal.plots.parallel.run_jobs`); ``beside`` is called in this
     process while they draw (also when there is nothing to draw).
     """
-    tag = f"case{case}_" if case else ""  # out_dir is made by the first figure saved
     outcomes = [o for o in outcomes if o.result.t.size > 0]
     if not outcomes:
         if beside is not None:
@@ -188,11 +188,11 @@ def plot_case(
     jobs: list[tuple[Path, Callable[[], object]]] = []
 
     def job(name: str, fn: Callable[..., object], *args: object) -> None:
-        path = out_dir / f"{tag}{name}.png"
+        path = out_dir / figure_name(case, name)  # out_dir is made by the first figure saved
         jobs.append((path, lambda: _styled(fn, *args, path)))
 
     grid_names = ["errors", "efforts", *(["saturation"] if limits is not None else [])]
-    grid_paths = [out_dir / f"{tag}{name}.png" for name in grid_names]
+    grid_paths = [out_dir / figure_name(case, name) for name in grid_names]
     n_split = len(grid_names) + 3 + int(context is not None and context.has_faults)
     if (default_workers(n_split) if workers is None else workers) >= n_split:
         for name, path in zip(grid_names, grid_paths, strict=True):  # enough cores: one process per figure

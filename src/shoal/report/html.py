@@ -38,6 +38,7 @@ from shoal.plots.style import (
 from shoal.report.assets import CSS, ERROR_TRAP_JS, SORTER_JS
 from shoal.report.data import CaseInfo, MetricRow, RunDir, RunRecord, load_run_dir, outcomes_from_run_dir, pivot_first
 from shoal.report.graph_svg import graph_svg
+from shoal.study.names import figure_name
 
 SCHEME_DASHES = ("solid", "dash", "dot", "dashdot", "longdash", "longdashdot")
 METRIC_ORDER = (
@@ -569,7 +570,7 @@ def scenario_section(run_dir: RunDir, case: str, info: CaseInfo, context: CaseCo
 # ---------------------------------------------------------------------------- metric tables
 
 
-#: Metrics measured in seconds: one team value over every dof.
+#: Metrics measured in seconds (per dof group, like every metric: x and y pooled, psi apart).
 TIME_METRICS = ("settling_time", "recovery_time")
 #: Metrics of the control effort (their units follow ``[metrics] effort_signal``).
 EFFORT_METRICS = ("max_abs_control_effort", "max_abs_control_effort_after_fault")
@@ -578,11 +579,13 @@ EFFORT_METRICS = ("max_abs_control_effort", "max_abs_control_effort_after_fault"
 def metric_columns(metric: str, effort_signal: str) -> list[tuple[str, tuple[str, ...]]]:
     """(header with unit, dofs pooled) per column of a metric in the team table.
 
-    Times pool every dof; other metrics get one column for the linear dofs and one
-    for the heading / yaw, so metres never mix with radians (nor N with N m).
+    Every metric gets one column for the linear dofs and one for the heading /
+    yaw, as the console summary's position and heading tables: metres never mix
+    with radians (nor N with N m), and a time of the heading is never pooled
+    with the positions'.
     """
     if metric in TIME_METRICS:
-        return [(f"{metric} (s)", ("x", "y", "psi"))]
+        return [(f"{metric}, x & y (s)", ("x", "y")), (f"{metric}, ψ (s)", ("psi",))]
     if metric in EFFORT_METRICS:
         _, _, names, units = EFFORT_NAMES.get(effort_signal, EFFORT_NAMES["tau_body"])
         return [(f"{metric}, {names[0]} & {names[1]} ({units[0]})", ("x", "y")), (f"{metric}, {names[2]} ({units[2]})", ("psi",))]
@@ -742,17 +745,16 @@ def _drawn_here(kind: str, outcomes: Sequence[Any], context: CaseContext, case: 
 
 def _static_figures(run_dir: RunDir, case: str, outcomes: Sequence[Any] = (), context: CaseContext | None = None) -> str:
     fig_dir = run_dir.path / "figures"
-    tag = f"case{case}_" if case else ""
     shown, folded = [], []
     for kind in OPEN_FIGURES:
-        p = fig_dir / f"{tag}{kind}.png"
+        p = fig_dir / figure_name(case, kind)
         png = p.read_bytes() if p.is_file() else None
         if png is None and context is not None and kind in ("fdi", "saturation"):
             png = _drawn_here(kind, outcomes, context, case)
         if png is not None:
             shown.append(_img(p.name, png))
     for kind in FOLDED_FIGURES:
-        p = fig_dir / f"{tag}{kind}.png"
+        p = fig_dir / figure_name(case, kind)
         if p.is_file():
             folded.append(_img(p.name, p.read_bytes()))
     out = ""
@@ -831,6 +833,7 @@ def _report_pieces(run_dir: RunDir) -> list[str | Callable[[], str]]:
             table_id="runs",
         )
     )
+    parts.append(network_section(run_dir.path))
     all_outcomes = outcomes_from_run_dir(run_dir)
     for ci, case in enumerate(cases):
         info = run_dir.cases.get(case)
@@ -861,6 +864,36 @@ def _report_pieces(run_dir: RunDir) -> list[str | Callable[[], str]]:
             parts.append(_fig_html(paths_figure(run_dir, runs, context), f"paths-{ci}"))
         parts.append(functools.partial(_static_figures, run_dir, case, outcomes, context))
     return [_page_head(f"shoal report: {run_dir.name}"), *parts, _PAGE_TAIL]
+
+
+def network_section(root: Path) -> str:
+    """The packet counts of ``network.csv`` (runs over a packetised network); empty without the file."""
+    import csv
+
+    path = root / "network.csv"
+    if not path.is_file():
+        return ""
+    with path.open(encoding="utf-8", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return ""
+    cols = ("packets_sent", "packets_delivered", "packets_lost", "loss_fraction", "mean_latency_s")
+    heads = ("case", "scheme", "sent", "delivered", "lost", "lost / sent", "mean latency (s)")
+
+    def num(v: str | None) -> float | int:
+        for kind in (int, float):
+            try:
+                return kind(v or "nan")
+            except ValueError:
+                continue
+        return math.nan
+
+    body = [[r.get("case") or "—", r.get("label") or r.get("scheme", ""), *(num(r.get(c)) for c in cols)] for r in rows]
+    return (
+        "<h2>Network packets</h2>"
+        + sortable_table(heads, body, numeric=(False, False, *([True] * len(cols))), table_id="network")
+        + "<p class='small muted'>Totals over the links of each run's first exchanged channel (network.csv).</p>"
+    )
 
 
 def _context(run_dir: RunDir, info: CaseInfo | None) -> CaseContext | None:

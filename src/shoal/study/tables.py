@@ -13,7 +13,27 @@ from shoal.study.fdi_table import FDI_UNITS
 from shoal.study.runner import RunOutcome
 
 METRICS_COLUMNS = ("case", "scheme", "agent", "dof", "metric", "value", "unit")
-RUNS_COLUMNS = ("case", "scheme", "label", "status", "t_diverged_s", "message", "wall_s")
+#: The columns of ``runs.csv`` (and of ``runs`` in ``shoal run --json``): times in s, ``engine`` the engine that
+#: ran the simulation and ``engine_reason`` why (from the run's metadata; empty where it says nothing).
+RUNS_COLUMNS = ("case", "scheme", "label", "status", "t_diverged_s", "message", "wall_s", "engine", "engine_reason")
+#: The columns of ``network.csv``: the packet counts of each run over a packetised network (totals over its links).
+NETWORK_COLUMNS = (
+    "case",
+    "scheme",
+    "label",
+    "packets_sent",
+    "packets_delivered",
+    "packets_lost",
+    "loss_fraction",
+    "mean_latency_s",
+)
+#: The run metadata key of each ``network.csv`` column (what the network code records).
+NETWORK_METADATA = {
+    "packets_sent": "network_packets_sent",
+    "packets_delivered": "network_packets_delivered",
+    "packets_lost": "network_packets_lost",
+    "mean_latency_s": "network_mean_latency_s",
+}
 
 #: The symbol of each control-effort signal (``metrics.effort_signal``): what "control effort" measures.
 EFFORT_SYMBOLS = {"tau_body": "tau", "tau_earth": "tau_eta", "u": "u"}
@@ -111,19 +131,47 @@ def metrics_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
 
 
 def run_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
-    """One row per run (``RUNS_COLUMNS``): status, divergence time (s), wall time (s)."""
+    """One row per run (``RUNS_COLUMNS``): status, divergence time (s), wall time (s), engine.
+
+    Times are numbers (``None`` when the run did not diverge), so ``--json``
+    gives numbers and ``runs.csv`` an empty cell.
+    """
     return [
         {
             "case": o.case,
             "scheme": o.scheme,
             "label": o.label,
             "status": o.result.status,
-            "t_diverged_s": "" if o.result.t_diverged is None else f"{o.result.t_diverged:.4f}",
+            "t_diverged_s": None if o.result.t_diverged is None else float(o.result.t_diverged),
             "message": o.result.message,
-            "wall_s": f"{o.elapsed:.3f}",
+            "wall_s": round(float(o.elapsed), 3),
+            "engine": str(o.result.metadata.get("engine", "")),
+            "engine_reason": str(o.result.metadata.get("engine_reason", "")),
         }
         for o in outcomes
     ]
+
+
+def network_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
+    """One row per run that exchanged packets (``NETWORK_COLUMNS``); empty without a packetised network.
+
+    The counts are the totals over the links of the run's first exchanged
+    channel, as the network records them in the run's metadata
+    (``network_packets_sent``, ...); ``loss_fraction`` is lost / sent.
+    """
+    rows = []
+    for o in outcomes:
+        meta = o.result.metadata
+        if NETWORK_METADATA["packets_sent"] not in meta:
+            continue
+        row: dict[str, Any] = {"case": o.case, "scheme": o.scheme, "label": o.label}
+        for col, key in NETWORK_METADATA.items():
+            v = meta.get(key)
+            row[col] = None if v is None else (float(v) if col == "mean_latency_s" else int(v))
+        sent, lost = row["packets_sent"], row["packets_lost"]
+        row["loss_fraction"] = float(lost / sent) if sent and lost is not None else None
+        rows.append(row)
+    return rows
 
 
 def team_table(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
