@@ -298,7 +298,8 @@ def test_sweep_report_from_dataframe() -> None:
     df = pd.DataFrame(rows)
     assert parameter_columns(df) == ["run_id", "controller.lambda1"]
     team = team_values(df)
-    assert len(team) == 6 and team["value"].max() == pytest.approx(8.0)
+    assert len(team) == 12 and team["value"].max() == pytest.approx(8.0)  # per dof group: (x, y) and psi
+    assert set(zip(team["dofs"], team["unit"], strict=True)) == {("x, y", "m"), ("psi", "rad")}
     runs = pd.DataFrame([{"run_id": 2, "controller.lambda1": 4.0, "case": "", "scheme": "centralized", "status": "diverged",
                           "t_diverged": 3.2, "message": "boom"}])  # fmt: skip
     html = render_sweep_report(df, runs, title="lambda sweep")

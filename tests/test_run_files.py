@@ -275,3 +275,23 @@ def test_fdi_detections_are_one_summary_line_unless_verbose() -> None:
     ]
     line = detection_summary(per_run)
     assert line.startswith("fdi: 4 detections in 2 runs, 1 of them false alarms") and "--verbose" in line
+
+
+# ------------------------------------------------------------------ 2. never pooled across units
+
+
+def test_sweep_summary_reports_per_dof_group_with_units(tmp_path: Path, small_scenario_text: str) -> None:
+    scen = _scenario(tmp_path, small_scenario_text.replace("t_final = 2.0", "t_final = 0.5"))
+    store = tmp_path / "store"
+    r = runner.invoke(app, ["sweep", str(scen), "--grid", "controller.lambda1=1.8,4", "--out", str(store), "-q"])
+    assert r.exit_code == 0, r.output
+    res = runner.invoke(app, ["sweep", "--summary", str(store), "--json"])
+    assert res.exit_code == 0, res.output
+    stats = json.loads(res.stdout)["tables"]["statistics"]["rows"]
+    units = {(s["metric"], s["dofs"]): s["unit"] for s in stats}
+    assert units[("max_error", "x, y")] == "m" and units[("max_error", "psi")] == "rad"
+    assert units[("settling_time", "x, y")] == "s" and units[("settling_time", "psi")] == "s"
+    human = runner.invoke(app, ["sweep", "--summary", str(store)], env={"COLUMNS": "250"})
+    assert human.exit_code == 0, human.output
+    assert "max_error (x, y; m)" in human.output and "max_error (psi; rad)" in human.output
+    assert "agents and dofs" not in human.output

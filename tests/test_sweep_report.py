@@ -75,10 +75,12 @@ def test_report_plots_each_metric_against_each_swept_key(store: Path) -> None:
     from shoal.report.sweep import write_sweep_report
 
     html = write_sweep_report(store).read_text(encoding="utf-8")
-    metrics = SweepStore.open(store).results()["metric"].nunique()
+    metrics = 2 * SweepStore.open(store).results()["metric"].nunique()  # per dof group: x, y and psi apart
     for key in ("controller.lambda1", "controller.xi1", "uncertainty.scale"):
         assert len(re.findall(rf"against {re.escape(key)} \(team RMS", html)) == metrics
     assert len(re.findall(r'id="sweep-\d+"', html)) == 3 * metrics
+    assert "<h2>max_error, x, y (m)</h2>" in html and "<h2>max_error, psi (rad)</h2>" in html
+    assert "<h2>settling_time, psi (s)</h2>" in html and "over agents and dofs" not in html
     # statistics per grid point and scheme, not pooled over the grid
     assert "Statistics over the runs of each grid point and scheme" in html
 

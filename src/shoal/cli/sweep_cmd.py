@@ -94,10 +94,14 @@ def print_summary(console: Console, store: Path) -> None:
         for _, row in status.iterrows():
             t.add_row(*[esc(cell(row, c)) for c in show], *[str(int(row[c])) for c in cols])
         console.print(t)
-    for metric in dict.fromkeys(stats["metric"]):
-        part = stats[stats["metric"] == metric]
-        t = Table(title=f"{esc(metric)}: team RMS over agents and dofs, statistics over runs (worst = max)")
-        for c in [*show, "n", "mean", "std", "worst", "worst run"]:
+    for metric, dofs in dict.fromkeys(zip(stats["metric"], stats["dofs"], strict=True)):
+        part = stats[(stats["metric"] == metric) & (stats["dofs"] == dofs)]
+        unit = str(part["unit"].iloc[0])
+        t = Table(
+            title=f"{esc(metric)} ({esc(dofs)}; {esc(unit)}): team RMS over agents and {esc(dofs)}, "
+            "statistics over runs (worst = max)"
+        )
+        for c in [*show, "n", f"mean ({unit})", f"std ({unit})", f"worst ({unit})", "worst run"]:
             t.add_column(esc(c), justify="left" if c in show else "right", min_width=len(c) if c in show else None)
         nan = int(part["nan"].sum())
         for _, row in part.iterrows():

@@ -29,7 +29,8 @@ def emit_sweep_summary(console: Console, store: Path, mode: OutputMode) -> None:
         _table("status", "run status counts per group (one per run, case and scheme)", status, status_cols),
         _table(
             "statistics",
-            "per metric: team RMS over agents and dofs of each run, statistics over runs (worst = max)",
+            "per metric and dof group (dofs: x, y or psi; in unit): team RMS over the agents and the group's dofs "
+            "of each run, statistics over runs (worst = max)",
             stats,
             {"n", "nan", "mean", "std", "worst", "worst_run"},
         ),

@@ -29,7 +29,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
 LONG_COLUMNS = ("case", "scheme", "agent", "dof", "metric", "value")
-_NOT_PARAMS = {*LONG_COLUMNS, "label", "status", "t_diverged", "message", "wall_s"}
+_NOT_PARAMS = {*LONG_COLUMNS, "label", "status", "t_diverged", "message", "wall_s", "dofs", "unit", "engine", "engine_reason"}
 
 
 def parameter_columns(df: pd.DataFrame) -> list[str]:
@@ -37,16 +37,26 @@ def parameter_columns(df: pd.DataFrame) -> list[str]:
     return [c for c in df.columns if c not in _NOT_PARAMS]
 
 
-def team_values(df: pd.DataFrame) -> pd.DataFrame:
-    """One value per sweep point, case, scheme and metric: RMS over agents and dofs (NaN left out)."""
+def team_values(df: pd.DataFrame, effort_signal: str = "tau_body") -> pd.DataFrame:
+    """One value per sweep point, case, scheme, metric and dof group: RMS over the agents and the group's dofs.
+
+    The dof groups (column ``dofs``) are those of ``shoal run``'s summary,
+    ``"x, y"`` and ``"psi"``, so metres are never pooled with radians nor the
+    positions' times with the heading's; ``unit`` is the value's unit (the
+    control effort's follows ``effort_signal``).  NaN values are left out.
+    """
     import pandas as pd
 
-    keys = [*parameter_columns(df), "case", "scheme", "metric"]
+    from shoal.study.tables import DOF_GROUP_OF, group_unit
+
+    keys = [*parameter_columns(df), "case", "scheme", "metric", "dofs"]
     per = df[df["agent"].astype(str) != "team"].copy()
     per["sq"] = per["value"].astype(float) ** 2
+    per["dofs"] = per["dof"].astype(str).map(DOF_GROUP_OF).fillna(per["dof"].astype(str))
     g = per.groupby(keys, dropna=False, sort=False)["sq"]
-    out = g.mean().pow(0.5).rename("value").reset_index()
-    return pd.DataFrame(out)
+    out = pd.DataFrame(g.mean().pow(0.5).rename("value").reset_index())
+    out["unit"] = [group_unit(str(m), str(d), effort_signal) for m, d in zip(out["metric"], out["dofs"], strict=True)]
+    return out
 
 
 #: A parameter with at most this many distinct values is drawn as categories (a box per value), else as a scatter.
@@ -189,7 +199,7 @@ def _against_figure(team: pd.DataFrame, metric: str, key: str, grid: Sequence[st
     if categorical:
         xaxis.update(type="category", categoryorder="array", categoryarray=order)
     fig.update_layout(
-        title={"text": f"{metric} against {key} (team RMS over agents and dofs, one point per run)", "x": 0.5},
+        title={"text": f"{metric} against {key} (team RMS over agents, one point per run)", "x": 0.5},
         xaxis=xaxis,
         yaxis_title=metric,
         boxmode="group",
@@ -227,7 +237,7 @@ def _box_figure(team: pd.DataFrame, metric: str, labels: dict[str, str] | None =
             )
         )
     fig.update_layout(
-        title={"text": f"{metric}: team RMS over agents and dofs, distribution over the runs", "x": 0.5},
+        title={"text": f"{metric}: team RMS over agents, distribution over the runs", "x": 0.5},
         yaxis_title=metric,
         height=420,
         template="plotly_white",
@@ -273,7 +283,8 @@ def render_sweep_report(
 ) -> str:
     """HTML of a sweep report from long-format metrics with parameter columns.
 
-    Per metric: the team value (RMS over agents and dofs) of every run against
+    Per metric and dof group (x, y pooled; psi apart; with its unit): the
+    team value (RMS over the agents and the group's dofs) of every run against
     each swept or drawn key (a box per grid value, one trace per scheme and,
     when there are few, per combination of the other grid axes; a scatter for
     a continuously drawn key), or its distribution per scheme when only
@@ -283,14 +294,19 @@ def render_sweep_report(
     count is that of whole runs, as ``shoal sweep`` prints it; the
     (run, case, scheme) that did not finish are listed first.
     """
+    import pandas as pd
+
     missing = [c for c in LONG_COLUMNS if c not in metrics.columns]
     if missing:
         raise ShoalError(f"sweep metrics need the columns {', '.join(LONG_COLUMNS)}; missing {', '.join(missing)}")
     metrics = metrics.copy()
     metrics["case"] = metrics["case"].fillna("").astype(str)
+    from shoal.study.tables import effort_signal_of
+
     labels = scheme_labels(manifest, runs)
     params = parameter_columns(metrics)
-    team = team_values(metrics)
+    scen_content = (manifest or {}).get("scenario")
+    team = team_values(metrics, effort_signal_of(scen_content.get("content") if isinstance(scen_content, dict) else None))
     swept = swept_columns(team, manifest)
     if manifest:
         grid = [k for k in (manifest.get("grid") or {}) if k in swept]
@@ -315,8 +331,15 @@ def render_sweep_report(
     present = [m for m in METRIC_ORDER if m in set(team["metric"])] + sorted(set(team["metric"]) - set(METRIC_ORDER))
     if fdi_parts:  # pooled rates above; a team RMS of 0/1 flags would mislead
         present = [m for m in present if not m.startswith("fdi_")]
+    quantities = []  # (metric, dof group) in metric order, x, y before psi; each its own section, in its unit
+    for metric in present:
+        for dofs in dict.fromkeys(team.loc[team["metric"] == metric, "dofs"]):
+            part = team[(team["metric"] == metric) & (team["dofs"] == dofs)].copy()
+            part["metric"] = f"{metric}, {dofs} ({part['unit'].iloc[0]})"
+            quantities.append(part)
+    team = pd.concat(quantities, ignore_index=True) if quantities else team
     fig_id = 0
-    for k, metric in enumerate(present):
+    for k, metric in enumerate(dict.fromkeys(team["metric"]) if quantities else []):
         parts.append(f"<h2>{escape(metric)}</h2>")
         figures = [_against_figure(team, metric, key, grid, labels) for key in swept] or [_box_figure(team, metric, labels)]
         for fig in figures:

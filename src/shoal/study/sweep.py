@@ -1258,21 +1258,28 @@ def summary_tables(store: Path | SweepStore) -> tuple[list[str], Any, Any]:
     """(group columns, per-metric statistics, run status counts) of a store, as DataFrames.
 
     Statistics are over the runs of each group (the swept parameters, case
-    and scheme; Monte-Carlo draws are aggregated): ``n`` finite values, mean,
-    std, worst (max; every shoal metric is better smaller) of the team RMS
-    over agents and dofs of each run, and the run id of the worst one.
+    and scheme; Monte-Carlo draws are aggregated) and dof group (``dofs``:
+    ``"x, y"`` or ``"psi"``, as the summary of ``shoal run``; metres are never
+    pooled with radians, nor the positions' times with the heading's): ``n``
+    finite values, mean, std, worst (max; every shoal metric is better
+    smaller) of the team RMS over the agents and the group's dofs of each run,
+    its ``unit``, and the run id of the worst one.
     """
     import pandas as pd
 
+    from shoal.study.tables import DOF_GROUP_OF, effort_signal_of, group_unit
+
     st = store if isinstance(store, SweepStore) else SweepStore.open(Path(store))
     grid_keys = list((st.manifest.get("grid") or {}).keys())
+    signal = effort_signal_of((st.manifest.get("scenario") or {}).get("content"))
     res = st.results()
     runs = st.runs()
     groups = [*grid_keys, "case", "scheme"]
     res = res[res["agent"] != "team"].copy()
     res["sq"] = res["value"] ** 2
+    res["dofs"] = res["dof"].astype(str).map(DOF_GROUP_OF).fillna(res["dof"].astype(str))
     per_run = (
-        res.groupby(["run_id", *groups, "metric"], dropna=False, sort=False)["sq"]
+        res.groupby(["run_id", *groups, "metric", "dofs"], dropna=False, sort=False)["sq"]
         .agg(lambda s: float(np.sqrt(s.mean())) if s.notna().any() else math.nan)
         .rename("value")
         .reset_index()
@@ -1283,12 +1290,14 @@ def summary_tables(store: Path | SweepStore) -> tuple[list[str], Any, Any]:
         return int(f.loc[f["value"].idxmax(), "run_id"]) if len(f) else None
 
     rows = []
-    for key, frame in per_run.groupby([*groups, "metric"], dropna=False, sort=True):
+    for key, frame in per_run.groupby([*groups, "metric", "dofs"], dropna=False, sort=True):
         vals = frame["value"].to_numpy(dtype=float)
         fin = vals[np.isfinite(vals)]
+        named = dict(zip([*groups, "metric", "dofs"], key, strict=True))
         rows.append(
             {
-                **dict(zip([*groups, "metric"], key, strict=True)),
+                **named,
+                "unit": group_unit(str(named["metric"]), str(named["dofs"]), signal),
                 "n": int(fin.size),
                 "nan": int(vals.size - fin.size),
                 "mean": float(fin.mean()) if fin.size else math.nan,
@@ -1297,9 +1306,12 @@ def summary_tables(store: Path | SweepStore) -> tuple[list[str], Any, Any]:
                 "worst_run": worst_id(frame),
             }
         )
-    stats = pd.DataFrame(rows, columns=[*groups, "metric", "n", "nan", "mean", "std", "worst", "worst_run"])
+    columns = [*groups, "metric", "dofs", "unit", "n", "nan", "mean", "std", "worst", "worst_run"]
+    stats = pd.DataFrame(rows, columns=columns)
     order = {m: k for k, m in enumerate(dict.fromkeys(per_run["metric"]))}
-    stats = stats.sort_values("metric", key=lambda c: c.map(order), kind="stable").reset_index(drop=True)
+    dof_order = {g: k for k, g in enumerate(dict.fromkeys(DOF_GROUP_OF.values()))}
+    stats["_order"] = stats["metric"].map(order) * len(dof_order) + stats["dofs"].map(dof_order).fillna(len(dof_order))
+    stats = stats.sort_values("_order", kind="stable").drop(columns="_order").reset_index(drop=True)
     status = (
         runs.groupby([*groups, "status"], dropna=False, sort=True).size().unstack("status", fill_value=0).reset_index()
         if len(runs)

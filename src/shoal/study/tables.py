@@ -46,6 +46,34 @@ EFFORT_METRICS = ("max_abs_control_effort", "max_abs_control_effort_after_fault"
 DOF_GROUPS = (("position", (0, 1)), ("heading", (2,)))
 
 
+#: The dof group (as the ``dofs`` column names it: ``"x, y"`` or ``"psi"``) of each dof name, earth or body frame.
+DOF_GROUP_OF = {
+    name: ", ".join(DOF_EARTH[i] for i in dofs)
+    for _, dofs in DOF_GROUPS
+    for d in dofs
+    for name in (DOF_EARTH[d], ("surge", "sway", "yaw")[d])
+}
+
+
+def effort_signal_of(raw: dict[str, Any] | None) -> str:
+    """The ``[metrics] effort_signal`` of a raw scenario mapping (default ``tau_body``)."""
+    metrics = (raw or {}).get("metrics")
+    signal = metrics.get("effort_signal") if isinstance(metrics, dict) else None
+    return str(signal) if signal else "tau_body"
+
+
+def group_unit(metric: str, group: str, effort_signal: str = "tau_body") -> str:
+    """The unit of ``metric`` over the dof group ``group`` (``"x, y"`` or ``"psi"``): one unit, never mixed.
+
+    Examples
+    --------
+    >>> group_unit("max_error", "x, y"), group_unit("max_error", "psi"), group_unit("settling_time", "psi")
+    ('m', 'rad', 's')
+    """
+    first = DOF_EARTH.index(group.split(",")[0].strip())
+    return metric_unit(metric, first, effort_signal)
+
+
 def metric_unit(metric: str, dof: int, effort_signal: str = "tau_body") -> str:
     """The unit of ``metric`` for dof index ``dof`` (0 x, 1 y, 2 psi).
 
