@@ -62,3 +62,28 @@ def test_the_notice_names_the_cold_kernels(monkeypatch: pytest.MonkeyPatch) -> N
     assert "(simd, scalar; first run only, about 60 s)" in str(cold_start.cold_start_notice(runs))
     monkeypatch.setattr(cold_start, "is_cached", lambda k: True)
     assert cold_start.cold_start_notice(runs) is None
+
+
+def test_the_notice_names_the_network_and_onboard_variants_with_their_times(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(cold_start, "is_cached", lambda k: False)
+    runs = all_runs(load_scenario("comm/delay"))
+    variants = {cold_start.planned_variant(r.problem, r.integrator, r.engine) for r in runs}
+    assert "scalar+network" in variants
+    notice = str(cold_start.cold_start_notice(runs))
+    assert "scalar with the network" in notice and "about 30 s" not in notice
+    seconds = sum(
+        cold_start.COMPILE_SECONDS[v] for v in cold_start.cold_kernels((r.problem, r.integrator, r.engine) for r in runs)
+    )
+    assert seconds >= 95
+    current = {cold_start.planned_variant(r.problem, r.integrator, r.engine) for r in all_runs(load_scenario("env/current"))}
+    assert current <= {None, "scalar+onboard", "scalar+network+onboard"} and current - {None}
+
+
+def test_the_cache_check_tells_the_scalar_variants_apart() -> None:
+    none = "none"
+    plain = tuple(["array"] * 9 + [none, none])
+    network = tuple(["array"] * 9 + ["Tuple(array)", none])
+    assert cold_start._is_variant(plain, "scalar") and not cold_start._is_variant(plain, "scalar+network")
+    assert cold_start._is_variant(network, "scalar+network") and not cold_start._is_variant(network, "scalar")
+    assert not cold_start._is_variant(network, "scalar+network+onboard")
+    assert cold_start._is_variant(("x",), "scalar+onboard")  # cannot tell: cached

@@ -295,3 +295,28 @@ def test_sweep_summary_reports_per_dof_group_with_units(tmp_path: Path, small_sc
     assert human.exit_code == 0, human.output
     assert "max_error (x, y; m)" in human.output and "max_error (psi; rad)" in human.output
     assert "agents and dofs" not in human.output
+
+
+# ------------------------------------------------------------------ 8. labels in other scripts
+
+
+def test_figures_of_labels_the_font_cannot_draw_raise_no_glyph_warning(tmp_path: Path) -> None:
+    import warnings
+
+    import matplotlib.figure
+
+    from shoal.plots.canvas import style
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with style():
+            fig = matplotlib.figure.Figure(figsize=(2, 1))
+            fig.add_subplot().set_title("案例 0.1 m/s ✓ 𝛙")
+            fig.savefig(tmp_path / "f.png", dpi=20)
+    assert not [w for w in caught if "Glyph" in str(w.message)]
+    with warnings.catch_warnings(record=True) as outside:  # the filter does not leak out of the figures
+        warnings.simplefilter("always")
+        fig = matplotlib.figure.Figure(figsize=(2, 1))
+        fig.add_subplot().set_title("案例")
+        fig.savefig(tmp_path / "g.png", dpi=20)
+    assert [w for w in outside if "Glyph" in str(w.message)]

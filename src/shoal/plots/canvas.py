@@ -57,12 +57,24 @@ STYLE: Final[dict[str, Any]] = {
 }
 
 
+#: The message of matplotlib's warning for a character its fonts cannot draw (silenced in :func:`style`).
+MISSING_GLYPH = r"Glyph \d+ .*missing from"
+
+
 @contextmanager
 def style() -> Iterator[None]:
-    """The figures' matplotlib settings, for building and saving a figure."""
+    """The figures' matplotlib settings, for building and saving a figure.
+
+    A label the font lacks a glyph for (a case label in another script) is
+    drawn as the font's missing-glyph box without matplotlib's warning (which
+    names its own source files): :data:`MISSING_GLYPH`.
+    """
+    import warnings
+
     import matplotlib
 
-    with matplotlib.rc_context(cast(Any, STYLE)):
+    with matplotlib.rc_context(cast(Any, STYLE)), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=MISSING_GLYPH, category=UserWarning)
         yield
 
 

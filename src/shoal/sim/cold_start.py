@@ -2,8 +2,14 @@
 
 The compiled engines (:mod:`shoal.sim.engines.simd_driver`, the ``"simd"`` kernel, and
 :mod:`shoal.sim.engines.scalar`, the ``"scalar"`` one) are compiled by numba on their
-first call in a new installation (about 30 s each) and loaded from numba's
-on-disk cache afterwards (well under a second).  Commands that are about to
+first call in a new installation and loaded from numba's on-disk cache afterwards
+(well under a second).  The scalar kernel is compiled once per *variant*: without
+a network or on-board blocks, with the communication network's code
+(:mod:`shoal.sim.engines.scalar_network`), with the on-board blocks' (currents,
+sensors, EKF, computed FDI: :mod:`shoal.sim.engines.scalar_onboard`), or with both;
+each is its own signature of the kernel and its own compile, and the ones with
+the network or the on-board blocks take several times longer
+(:data:`COMPILE_SECONDS`).  Commands that are about to
 run use :func:`cold_kernels` to say so before the wait, instead of a progress
 bar that stands still; nothing here prints.
 
@@ -11,8 +17,9 @@ The check is cheap: it reads the cache index of each kernel's dispatcher
 (numba invalidates an index when the kernel's source file changes; the
 fingerprint of :mod:`shoal.sim.engines.kernel_cache` covers the inlined model functions)
 and looks for an entry compiled for this machine and this code; it compiles nothing.
-It ignores the argument types (each kernel is called with one signature), so
-it can only err towards "cached".
+For the scalar kernel it tells the variants apart by whether the signature's
+network and on-board arguments are ``None``; it ignores the other argument
+types, so it can only err towards "cached".
 """
 
 from __future__ import annotations
@@ -24,12 +31,49 @@ from shoal.sim.integrators import ExplicitRK, Integrator, rk4
 from shoal.sim.simulate import AUTO_FAST_MIN_AGENT_STEPS, FleetProblem
 
 Kernel = Literal["simd", "scalar"]
+#: A compile the notice names: a kernel, and for the scalar kernel its variant.
+Variant = Literal["simd", "scalar", "scalar+network", "scalar+onboard", "scalar+network+onboard"]
 
 #: the order kernels are reported in
 KERNELS: tuple[Kernel, ...] = ("simd", "scalar")
+#: the order the compiles are reported in
+VARIANTS: tuple[Variant, ...] = ("simd", "scalar", "scalar+network", "scalar+onboard", "scalar+network+onboard")
 
-#: typical compile time of one kernel on a current x86 core, s (what the notice announces)
-COMPILE_SECONDS = 30
+#: Typical cold compile of each variant, s of one core (what the notice announces).  Measured
+#: (docs/performance.md): the SIMD kernel ~30 s, the plain scalar kernel ~25-30 s, the scalar
+#: kernel with a network ~95 s (comm/delay), with a network and the on-board blocks 75-110 s;
+#: with the on-board blocks alone, between the two (an estimate).
+COMPILE_SECONDS: dict[Variant, int] = {
+    "simd": 30,
+    "scalar": 30,
+    "scalar+network": 95,
+    "scalar+onboard": 60,
+    "scalar+network+onboard": 110,
+}
+#: How the notice names each variant.
+VARIANT_NAMES: dict[Variant, str] = {
+    "simd": "simd",
+    "scalar": "scalar",
+    "scalar+network": "scalar with the network",
+    "scalar+onboard": "scalar with the on-board blocks",
+    "scalar+network+onboard": "scalar with the network and the on-board blocks",
+}
+#: Positions of the network and on-board arguments in the scalar kernel's signature (``_k_run``).
+_SCALAR_NET_ARG, _SCALAR_ONB_ARG = 9, 10
+
+
+def planned_variant(problem: FleetProblem, integrator: Integrator | None = None, engine: str = "auto") -> Variant | None:
+    """The kernel variant :func:`shoal.sim.simulate` will compile for ``problem``; None for the numpy path.
+
+    :func:`planned_kernel`, and for the scalar kernel whether the run brings a
+    network (``problem.has_network``) and on-board blocks (``problem.has_onboard``).
+    """
+    kernel = planned_kernel(problem, integrator, engine)
+    if kernel != "scalar":
+        return kernel
+    net = bool(problem.has_network)
+    onb = bool(problem.has_onboard)
+    return "scalar+network+onboard" if net and onb else "scalar+network" if net else "scalar+onboard" if onb else "scalar"
 
 
 def planned_kernel(problem: FleetProblem, integrator: Integrator | None = None, engine: str = "auto") -> Kernel | None:
@@ -69,17 +113,31 @@ def _dispatcher(kernel: Kernel) -> Any:
     return scalar._build_kernel()
 
 
-def is_cached(kernel: Kernel) -> bool:
-    """Whether numba's disk cache holds ``kernel`` compiled for this machine and this code.
+def _is_variant(signature: Any, variant: Variant | str) -> bool:
+    """Whether a signature of the scalar kernel is ``variant``'s (its network / on-board arguments ``None`` or not)."""
+    if not variant.startswith("scalar"):
+        return True
+    try:
+        net, onb = str(signature[_SCALAR_NET_ARG]), str(signature[_SCALAR_ONB_ARG])
+    except (TypeError, IndexError, KeyError):
+        return True  # cannot tell: err towards "cached"
+    return (net != "none") == ("network" in variant) and (onb != "none") == ("onboard" in variant)
+
+
+def is_cached(kernel: Kernel | Variant) -> bool:
+    """Whether numba's disk cache holds ``kernel`` (or the scalar kernel's variant) compiled for this machine and this code.
 
     True also when numba is missing or its cache cannot be read (nothing will
     be compiled then, or it cannot be told).
     """
+    variant = kernel
+    kernel = "simd" if kernel == "simd" else "scalar"
     try:
         disp = _dispatcher(kernel)
     except ImportError:
         return True
-    if getattr(disp, "overloads", None):
+    overloads = getattr(disp, "overloads", None)
+    if overloads and any(_is_variant(sig, variant) for sig in overloads):
         return True  # already compiled or loaded in this process
     from shoal.sim.engines.kernel_cache import stamp_stale
 
@@ -94,7 +152,7 @@ def is_cached(kernel: Kernel) -> bool:
         want = cache._index_key(None, disp.targetctx.codegen())[1:]  # type: ignore[union-attr]
     except Exception:  # numba internals moved: assume cached rather than announce a wait that may not come
         return True
-    return any(tuple(key[1:]) == tuple(want) for key in index)
+    return any(tuple(key[1:]) == tuple(want) and _is_variant(key[0], variant) for key in index)
 
 
 class RunLike(Protocol):
@@ -110,25 +168,37 @@ class RunLike(Protocol):
     def engine(self) -> str: ...
 
 
-def cold_kernels(runs: Iterable[tuple[FleetProblem, Integrator | None, str]]) -> list[Kernel]:
-    """The kernels that ``runs`` (``(problem, integrator, engine)`` each) need and numba's cache lacks.
+def cold_kernels(runs: Iterable[tuple[FleetProblem, Integrator | None, str]]) -> list[Variant]:
+    """The kernel variants that ``runs`` (``(problem, integrator, engine)`` each) need and numba's cache lacks.
 
     Examples
     --------
     >>> cold_kernels([])
     []
     """
-    needed = {planned_kernel(p, integ, engine) for p, integ, engine in runs}
-    return [k for k in KERNELS if k in needed and not is_cached(k)]
+    needed = {planned_variant(p, integ, engine) for p, integ, engine in runs}
+    return [k for k in VARIANTS if k in needed and not is_cached(k)]
 
 
-def cold_start_message(kernels: Iterable[Kernel]) -> str | None:
+def _duration(seconds: int) -> str:
+    """``about 95 s``, ``about 3 min``."""
+    return f"about {seconds} s" if seconds < 120 else f"about {round(seconds / 60)} min"
+
+
+def cold_start_message(kernels: Iterable[Variant]) -> str | None:
     """The line a command shows before it compiles ``kernels`` (None when there are none).
+
+    Every variant is named, and the time is the sum of their typical compile
+    times (:data:`COMPILE_SECONDS`), as numba compiles them one after the other.
 
     Examples
     --------
     >>> print(cold_start_message(["simd"]))
     compiling the simulation kernel (simd; first run only, about 30 s) ...
+    >>> print(cold_start_message(["scalar+network"]))
+    compiling the simulation kernel (scalar with the network; first run only, about 95 s) ...
+    >>> print(cold_start_message(["simd", "scalar+network"]))
+    compiling the simulation kernels (simd, scalar with the network; first run only, about 2 min) ...
     >>> cold_start_message([]) is None
     True
     """
@@ -136,7 +206,9 @@ def cold_start_message(kernels: Iterable[Kernel]) -> str | None:
     if not names:
         return None
     what = "kernel" if len(names) == 1 else "kernels"
-    return f"compiling the simulation {what} ({', '.join(names)}; first run only, about {COMPILE_SECONDS * len(names)} s) ..."
+    total = sum(COMPILE_SECONDS.get(k, COMPILE_SECONDS["scalar"]) for k in names)
+    shown = ", ".join(VARIANT_NAMES.get(k, k) for k in names)
+    return f"compiling the simulation {what} ({shown}; first run only, {_duration(total)}) ..."
 
 
 def cold_start_notice(runs: Iterable[RunLike]) -> str | None:
