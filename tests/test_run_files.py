@@ -241,7 +241,7 @@ def test_a_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path) -> None:
 def test_an_empty_out_is_refused(tmp_path: Path, small_scenario_text: str, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
     res = runner.invoke(app, ["run", str(_scenario(tmp_path, small_scenario_text)), "--out", ""])
-    assert res.exit_code == 2
+    assert res.exit_code == 2 and "error: --out is empty" in res.output
     assert not (tmp_path / "runs.csv").exists()
 
 
@@ -320,3 +320,24 @@ def test_figures_of_labels_the_font_cannot_draw_raise_no_glyph_warning(tmp_path:
         fig.add_subplot().set_title("案例")
         fig.savefig(tmp_path / "g.png", dpi=20)
     assert [w for w in outside if "Glyph" in str(w.message)]
+
+
+def test_commands_hold_the_lock_till_they_end(tmp_path: Path) -> None:
+    import typer
+
+    from shoal.cli.common import claim_out
+
+    seen: list[bool] = []
+    tiny = typer.Typer()
+
+    @tiny.command()
+    def write(out: Path) -> None:
+        with claim_out(out, force=False):
+            seen.append((out / LOCK_FILE).is_file())
+
+    res = runner.invoke(tiny, [str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    assert seen == [True] and not (tmp_path / "o" / LOCK_FILE).exists()
+    with claim_output_dir(tmp_path / "o", force=False):
+        busy = runner.invoke(tiny, [str(tmp_path / "o")])
+    assert busy.exit_code == 2 and "being written by another shoal command" in busy.output

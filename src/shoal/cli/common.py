@@ -16,7 +16,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, get_type_hints
+from typing import TYPE_CHECKING, Annotated, Any, get_type_hints
 
 import typer
 import typer.core
@@ -25,6 +25,9 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.text import Text
 from typer.models import ParameterInfo
+
+if TYPE_CHECKING:  # pragma: no cover
+    from shoal.io.outputs import OutputLock
 
 EXIT_INPUT = 2
 EXIT_DIVERGED = 3
@@ -41,6 +44,8 @@ SummaryPlainOption = Annotated[bool, typer.Option("--plain", help="Summary as ta
 SummaryJsonOption = Annotated[bool, typer.Option("--json", help="Summary as one JSON object on stdout (no progress bar)")]
 #: The scenario of ``shoal run`` and ``shoal fleet``.
 ScenarioArgument = Annotated[str, typer.Argument(help="A scenario .toml file or a bundled name such as thesis/3.7.2")]
+
+
 #: The run directory of ``shoal run`` and ``shoal fleet`` (None: :func:`default_out`).
 def out_path(value: str) -> Path:
     """The ``--out`` directory given on the command line; an empty one (``--out ''``) is refused (exit 2).
@@ -49,7 +54,7 @@ def out_path(value: str) -> Path:
     whatever is there; ``--out .`` says so explicitly.
     """
     if not value.strip():
-        raise typer.BadParameter("is empty; give a directory (--out . for the current one)")
+        raise fail("--out is empty; give a directory (--out . for the current one)")
     return Path(value)
 
 
@@ -218,6 +223,20 @@ def require_extra(extra: str, modules: tuple[str, ...], what: str) -> None:
             missing.append(m)
     if missing:
         raise fail(f"{what} needs the {extra} extra ({', '.join(missing)} missing); install it with {install_hint(extra)}")
+
+
+def claim_out(out_dir: Path, force: bool, option: str = "--out") -> OutputLock:
+    """Lock and prepare ``out_dir`` (:func:`shoal.io.outputs.claim_output_dir`): ``with claim_out(...):``.
+
+    An unusable or busy directory is the :func:`fail` exit (code 2); the lock
+    is released when the ``with`` block ends.
+    """
+    from shoal.io.outputs import OutputDirError, claim_output_dir
+
+    try:
+        return claim_output_dir(out_dir, force=force, option=option)
+    except OutputDirError as exc:
+        raise fail(str(exc)) from None
 
 
 def default_out(name: str) -> Path:

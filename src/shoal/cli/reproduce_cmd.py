@@ -8,7 +8,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from shoal.cli.common import ForceOption, QuietOption, add_command, default_out, esc, fail, progress
+from shoal.cli.common import ForceOption, QuietOption, add_command, claim_out, default_out, esc, fail, progress
 from shoal.cli.common import console as _console
 
 
@@ -28,7 +28,7 @@ def reproduce_cmd(
     Writes comparison.csv (table,row,column,thesis,shoal,rel_diff,status,note),
     summary.csv and REPRODUCTION.md.  An --out holding results is refused unless --force.
     """
-    from shoal.io.outputs import OutputDirError, prepare_output_dir, write_csv
+    from shoal.io.outputs import write_csv
     from shoal.reproduce.claims import check_claims
     from shoal.reproduce.compare import compare_scenario, load_thesis_tables, summarize
     from shoal.reproduce.report import reproduction_markdown
@@ -46,62 +46,59 @@ def reproduce_cmd(
             raise fail(f"unknown section(s) {', '.join(unknown)}; bundled thesis scenarios are listed by `shoal list`")
         scenarios = sorted(wanted)
     out_dir = out if out is not None else default_out("reproduce")
-    try:
-        prepare_output_dir(out_dir, force=force)
-    except OutputDirError as exc:
-        raise fail(str(exc)) from None
-    console = _console()
-    rows = []
-    claims = []
-    bar = progress(console, quiet)
-    outcomes_by: dict[str, list[Any]] = {}
-    runs_by = {name: all_runs(load_scenario(name)) for name in scenarios}
-    if notice := cold_start_notice(r for runs in runs_by.values() for r in runs):
-        console.print(notice, markup=False)
-    with bar:
-        task = bar.add_task("reproduce", total=sum(len(r) for r in runs_by.values()))
-        for name, runs in runs_by.items():
-            outcomes = []
-            for run in runs:
-                bar.update(task, description=esc(f"{name} case {run.case} {run.scheme}".strip()))
-                outcomes.append(run_built(run))
-                bar.advance(task)
-            outcomes_by[name] = outcomes
-            rows.extend(compare_scenario([v for v in values if v.scenario == name], outcomes))
-            claims.extend(check_claims(name, outcomes))
-    cols = ("table", "row", "column", "thesis", "shoal", "rel_diff", "status", "note")
-    write_csv(out_dir / "comparison.csv", [r.__dict__ for r in rows], cols)
-    summary = summarize(rows)
-    write_csv(
-        out_dir / "summary.csv",
-        summary,
-        ("table", "metric", "numbers", "match", "differs", "not_comparable", "median_abs_rel_diff"),
-    )
-    table_sections = {v.table: v.scenario.removeprefix("thesis/") for v in values}
-    (out_dir / "REPRODUCTION.md").write_text(reproduction_markdown(rows, summary, claims, table_sections), encoding="utf-8")
-    if figures:
-        from shoal.report.thesis_figures import render_thesis_figures
-
-        figs = render_thesis_figures(outcomes_by, out_dir / "figures")
-        console.print(f"{len(figs)} thesis figures in {esc(out_dir / 'figures')}")
-    table = Table(title="Reproduction of the thesis tables (see REPRODUCTION.md)")
-    for c in ("table", "metric", "numbers", "match", "differs", "n/c", "median |rel diff|"):
-        table.add_column(c, justify="right" if c not in ("table", "metric") else "left")
-    for srow in summary:
-        table.add_row(
-            esc(srow["table"]),
-            esc(srow["metric"]),
-            str(srow["numbers"]),
-            str(srow["match"]),
-            str(srow["differs"]),
-            str(srow["not_comparable"]),
-            f"{srow['median_abs_rel_diff']:.1%}",
+    with claim_out(out_dir, force):
+        console = _console()
+        rows = []
+        claims = []
+        bar = progress(console, quiet)
+        outcomes_by: dict[str, list[Any]] = {}
+        runs_by = {name: all_runs(load_scenario(name)) for name in scenarios}
+        if notice := cold_start_notice(r for runs in runs_by.values() for r in runs):
+            console.print(notice, markup=False)
+        with bar:
+            task = bar.add_task("reproduce", total=sum(len(r) for r in runs_by.values()))
+            for name, runs in runs_by.items():
+                outcomes = []
+                for run in runs:
+                    bar.update(task, description=esc(f"{name} case {run.case} {run.scheme}".strip()))
+                    outcomes.append(run_built(run))
+                    bar.advance(task)
+                outcomes_by[name] = outcomes
+                rows.extend(compare_scenario([v for v in values if v.scenario == name], outcomes))
+                claims.extend(check_claims(name, outcomes))
+        cols = ("table", "row", "column", "thesis", "shoal", "rel_diff", "status", "note")
+        write_csv(out_dir / "comparison.csv", [r.__dict__ for r in rows], cols)
+        summary = summarize(rows)
+        write_csv(
+            out_dir / "summary.csv",
+            summary,
+            ("table", "metric", "numbers", "match", "differs", "not_comparable", "median_abs_rel_diff"),
         )
-    console.print(table)
-    n_match = sum(r.status == "match" for r in rows)
-    n_hold = sum(c.holds is True for c in claims)
-    console.print(f"{n_match} of {len(rows)} published numbers match; {n_hold} of {len(claims)} qualitative claims hold")
-    console.print(f"wrote [bold]{esc(out_dir)}[/]")
+        table_sections = {v.table: v.scenario.removeprefix("thesis/") for v in values}
+        (out_dir / "REPRODUCTION.md").write_text(reproduction_markdown(rows, summary, claims, table_sections), encoding="utf-8")
+        if figures:
+            from shoal.report.thesis_figures import render_thesis_figures
+
+            figs = render_thesis_figures(outcomes_by, out_dir / "figures")
+            console.print(f"{len(figs)} thesis figures in {esc(out_dir / 'figures')}")
+        table = Table(title="Reproduction of the thesis tables (see REPRODUCTION.md)")
+        for c in ("table", "metric", "numbers", "match", "differs", "n/c", "median |rel diff|"):
+            table.add_column(c, justify="right" if c not in ("table", "metric") else "left")
+        for srow in summary:
+            table.add_row(
+                esc(srow["table"]),
+                esc(srow["metric"]),
+                str(srow["numbers"]),
+                str(srow["match"]),
+                str(srow["differs"]),
+                str(srow["not_comparable"]),
+                f"{srow['median_abs_rel_diff']:.1%}",
+            )
+        console.print(table)
+        n_match = sum(r.status == "match" for r in rows)
+        n_hold = sum(c.holds is True for c in claims)
+        console.print(f"{n_match} of {len(rows)} published numbers match; {n_hold} of {len(claims)} qualitative claims hold")
+        console.print(f"wrote [bold]{esc(out_dir)}[/]")
 
 
 def register(app: typer.Typer) -> None:

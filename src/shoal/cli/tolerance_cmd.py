@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -10,7 +11,7 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from shoal.cli.common import ForceOption, add_command, default_out, esc, fail, write_stdout
+from shoal.cli.common import ForceOption, add_command, claim_out, default_out, esc, fail, write_stdout
 from shoal.cli.common import console as _console
 from shoal.cli.output import Column, TableData, emit, output_mode
 from shoal.errors import ShoalError
@@ -84,37 +85,37 @@ def tolerance_cmd(
         if not dt > 0:
             raise fail(f"--dt must be positive, got {dt}")
         raw = {**raw, "simulation": {**raw.get("simulation", {}), "dt": dt}}
-    out_dir = _output_dir(out, loaded.name, force)
-    console = _console()
-    status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
-    if notice := cold_start_notice(all_runs(loaded)):
-        status_console.print(notice, markup=False)
-    try:
-        with status_console.status("searching ...") as status:
-            rows = analyse(
-                raw,
-                vary,  # type: ignore[arg-type]
-                case=case,
-                criterion=crit,
-                severities=sev,
-                max_delay=max_delay,
-                refine=refine,  # type: ignore[arg-type]
-                progress=lambda msg: status.update(esc(msg)),
-            )
-    except (ShoalError, ValueError) as exc:
-        raise fail(str(exc)) from None
-    write_csv(out_dir / "tolerance.csv", boundary_rows(rows), TOLERANCE_COLUMNS)
-    md = boundaries_markdown(rows, crit)
-    write_text(out_dir / "tolerance.md", f"# Tolerance analysis: {loaded.name} ({vary})\n\n" + md)
-    from shoal.plots.figures import plot_tolerance
+    with _output_dir(out, loaded.name, force) as out_dir:
+        console = _console()
+        status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
+        if notice := cold_start_notice(all_runs(loaded)):
+            status_console.print(notice, markup=False)
+        try:
+            with status_console.status("searching ...") as status:
+                rows = analyse(
+                    raw,
+                    vary,  # type: ignore[arg-type]
+                    case=case,
+                    criterion=crit,
+                    severities=sev,
+                    max_delay=max_delay,
+                    refine=refine,  # type: ignore[arg-type]
+                    progress=lambda msg: status.update(esc(msg)),
+                )
+        except (ShoalError, ValueError) as exc:
+            raise fail(str(exc)) from None
+        write_csv(out_dir / "tolerance.csv", boundary_rows(rows), TOLERANCE_COLUMNS)
+        md = boundaries_markdown(rows, crit)
+        write_text(out_dir / "tolerance.md", f"# Tolerance analysis: {loaded.name} ({vary})\n\n" + md)
+        from shoal.plots.figures import plot_tolerance
 
-    plot_tolerance(rows, out_dir / "tolerance.png", f"{loaded.name}: {vary}")
-    table = tolerance_table(rows, f"{loaded.name}: tolerance to {vary.replace('_', ' ')}, shoal beside the thesis")
-    criterion = (
-        f"recovered: no divergence and every agent's |error| <= {crit.band:g} (m for x, y; rad for psi) "
-        f"from t_c + {crit.settle_within:g} s to the end"
-    )
-    _report(console, mode, table, {"scenario": loaded.name, "vary": vary, "criterion": criterion}, out_dir)
+        plot_tolerance(rows, out_dir / "tolerance.png", f"{loaded.name}: {vary}")
+        table = tolerance_table(rows, f"{loaded.name}: tolerance to {vary.replace('_', ' ')}, shoal beside the thesis")
+        criterion = (
+            f"recovered: no divergence and every agent's |error| <= {crit.band:g} (m for x, y; rad for psi) "
+            f"from t_c + {crit.settle_within:g} s to the end"
+        )
+        _report(console, mode, table, {"scenario": loaded.name, "vary": vary, "criterion": criterion}, out_dir)
 
 
 def _report(console: Console, mode: Any, table: TableData, meta: dict[str, str], out_dir: Path) -> None:
@@ -146,38 +147,34 @@ def _schemes_comm(
         loaded = load_scenario(scenario)
     except ShoalError as exc:
         raise fail(str(exc)) from None
-    out_dir = _output_dir(out, loaded.name, force)
-    console = _console()
-    status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
-    hi = max_delay if vary == "comm_delay" else None
-    try:
-        with status_console.status("searching ...") as status:
-            rows = scheme_comm_tolerance(
-                loaded.raw, vary, case=case, bound=band, hi=hi, progress=lambda msg: status.update(esc(msg))
-            )
-    except (ShoalError, ValueError) as exc:
-        raise fail(str(exc)) from None
-    criterion = (
-        f"survives: no divergence and every agent's position error to its formation point <= {band:g} m "
-        "over the last quarter of the run"
-    )
-    lines = ["| scheme | largest value survived | runs | note |", "| --- | --- | --- | --- |"]
-    lines += [f"| {r.condition} | {r.text()} | {r.runs} | {r.note} |" for r in rows]
-    _write_files(out_dir, rows, loaded.name, vary, criterion, lines)
-    table = tolerance_table(rows, f"{loaded.name}: tolerance to {vary.replace('_', ' ')} per scheme")
-    _report(console, mode, table, {"scenario": loaded.name, "vary": vary, "criterion": criterion}, out_dir)
+    with _output_dir(out, loaded.name, force) as out_dir:
+        console = _console()
+        status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
+        hi = max_delay if vary == "comm_delay" else None
+        try:
+            with status_console.status("searching ...") as status:
+                rows = scheme_comm_tolerance(
+                    loaded.raw, vary, case=case, bound=band, hi=hi, progress=lambda msg: status.update(esc(msg))
+                )
+        except (ShoalError, ValueError) as exc:
+            raise fail(str(exc)) from None
+        criterion = (
+            f"survives: no divergence and every agent's position error to its formation point <= {band:g} m "
+            "over the last quarter of the run"
+        )
+        lines = ["| scheme | largest value survived | runs | note |", "| --- | --- | --- | --- |"]
+        lines += [f"| {r.condition} | {r.text()} | {r.runs} | {r.note} |" for r in rows]
+        _write_files(out_dir, rows, loaded.name, vary, criterion, lines)
+        table = tolerance_table(rows, f"{loaded.name}: tolerance to {vary.replace('_', ' ')} per scheme")
+        _report(console, mode, table, {"scenario": loaded.name, "vary": vary, "criterion": criterion}, out_dir)
 
 
-def _output_dir(out: Path | None, name: str, force: bool) -> Path:
-    """``--out`` (or the default name), refused if it holds other results unless ``--force``."""
-    from shoal.io.outputs import OutputDirError, prepare_output_dir
-
+@contextmanager
+def _output_dir(out: Path | None, name: str, force: bool) -> Iterator[Path]:
+    """``--out`` (or the default name), refused if it holds other results unless ``--force``; locked while in use."""
     out_dir = out if out is not None else default_out(name + "-tolerance")
-    try:
-        prepare_output_dir(out_dir, force=force)
-    except OutputDirError as exc:
-        raise fail(str(exc)) from None
-    return out_dir
+    with claim_out(out_dir, force):
+        yield out_dir
 
 
 def _write_files(out_dir: Path, rows: Sequence[Any], name: str, vary: str, criterion: str, table_md: list[str]) -> None:
@@ -203,22 +200,22 @@ def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode:
         check = load_check(scenario)
     except ShoalError as exc:
         raise fail(str(exc)) from None
-    out_dir = _output_dir(out, check.name, force)
-    console = _console()
-    status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
-    with status_console.status("searching ...") as status:
-        rows = comm_tolerance(check, vary, progress=lambda msg: status.update(esc(msg)))  # type: ignore[arg-type]
-    criterion = (
-        "converges: the envelope of the largest distance from the fleet mean decays "
-        f"(fitted exponential rate < 0 over the last 70 % of a {check.spec.simulation.t_final:g} s run)"
-    )
-    lines = ["| integration | limit found (s) | theory (s) | note |", "| --- | --- | --- | --- |"]
-    for r in rows:
-        theory = "—" if r.thesis is None else f"{r.thesis.value:.5g} ({r.thesis.printed})"
-        lines.append(f"| {r.dt} | {r.boundary:.5g} | {theory} | {r.note} |")
-    _write_files(out_dir, rows, check.name, vary, criterion, lines)
-    table = tolerance_table(rows, f"{check.name}: tolerance to {vary.replace('_', ' ')}, shoal beside theory")
-    _report(console, mode, table, {"scenario": check.name, "vary": vary, "criterion": criterion}, out_dir)
+    with _output_dir(out, check.name, force) as out_dir:
+        console = _console()
+        status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
+        with status_console.status("searching ...") as status:
+            rows = comm_tolerance(check, vary, progress=lambda msg: status.update(esc(msg)))  # type: ignore[arg-type]
+        criterion = (
+            "converges: the envelope of the largest distance from the fleet mean decays "
+            f"(fitted exponential rate < 0 over the last 70 % of a {check.spec.simulation.t_final:g} s run)"
+        )
+        lines = ["| integration | limit found (s) | theory (s) | note |", "| --- | --- | --- | --- |"]
+        for r in rows:
+            theory = "—" if r.thesis is None else f"{r.thesis.value:.5g} ({r.thesis.printed})"
+            lines.append(f"| {r.dt} | {r.boundary:.5g} | {theory} | {r.note} |")
+        _write_files(out_dir, rows, check.name, vary, criterion, lines)
+        table = tolerance_table(rows, f"{check.name}: tolerance to {vary.replace('_', ' ')}, shoal beside theory")
+        _report(console, mode, table, {"scenario": check.name, "vary": vary, "criterion": criterion}, out_dir)
 
 
 def tolerance_table(rows: Sequence[Any], title: str) -> TableData:
