@@ -341,3 +341,13 @@ def test_commands_hold_the_lock_till_they_end(tmp_path: Path) -> None:
     with claim_output_dir(tmp_path / "o", force=False):
         busy = runner.invoke(tiny, [str(tmp_path / "o")])
     assert busy.exit_code == 2 and "being written by another shoal command" in busy.output
+
+
+def test_fleet_without_its_extra_names_the_install_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "zenoh" else real(name, *a))
+    res = runner.invoke(app, ["fleet", "thesis/3.7.2", "-o", str(tmp_path / "out")])
+    assert res.exit_code == 2 and "tools/install.py fleet" in res.output
+    assert not (tmp_path / "out").exists()

@@ -20,6 +20,7 @@ from shoal.cli.common import (
     add_command,
     default_out,
     fail,
+    require_extra,
 )
 from shoal.cli.output import output_mode
 from shoal.errors import ShoalError
@@ -84,10 +85,9 @@ def fleet_cmd(
         raise fail(f"--on-lost must be 'hold' or 'drop', got {on_lost!r}")
     if not link_timeout > 0:
         raise fail(f"--link-timeout must be a positive number of seconds, got {link_timeout}")
-    try:
-        import zenoh  # noqa: F401
-    except ImportError:
-        raise fail("shoal fleet needs Eclipse Zenoh: pip install 'shoal[fleet]'") from None
+    require_extra("fleet", ("zenoh",), "shoal fleet")
+    if mcap:
+        require_extra("fleet", ("mcap", "mcap_ros2"), "shoal fleet --mcap")
     try:
         loaded = load_scenario(scenario)
         if set_:
