@@ -298,7 +298,8 @@ def test_sweep_report_from_dataframe() -> None:
     df = pd.DataFrame(rows)
     assert parameter_columns(df) == ["run_id", "controller.lambda1"]
     team = team_values(df)
-    assert len(team) == 6 and team["value"].max() == pytest.approx(8.0)
+    assert len(team) == 12 and team["value"].max() == pytest.approx(8.0)  # per dof group: (x, y) and psi
+    assert set(zip(team["dofs"], team["unit"], strict=True)) == {("x, y", "m"), ("psi", "rad")}
     runs = pd.DataFrame([{"run_id": 2, "controller.lambda1": 4.0, "case": "", "scheme": "centralized", "status": "diverged",
                           "t_diverged": 3.2, "message": "boom"}])  # fmt: skip
     html = render_sweep_report(df, runs, title="lambda sweep")
@@ -316,7 +317,7 @@ def test_report_shows_fault_timing_integrals_units_and_headings(report: str) -> 
     # integral indices with units; x & y never pooled with psi in the team table
     assert "IAE, x &amp; y (m s)" in report and "ISE, ψ (rad² s)" in report and "energy, τ_yaw ((N m)² s)" in report
     assert "max_error, x &amp; y (m)" in report and "max_error, ψ (rad)" in report
-    assert "settling_time (s)" in report and "error unit" in report
+    assert "settling_time, x &amp; y (s)" in report and "settling_time, ψ (s)" in report and "error unit" in report
     # one name per signal: the body thrust is tau with its dofs and units
     assert "Control effort τ: body-frame thrust" in report and "τ_surge (N)" in report
 
@@ -332,11 +333,18 @@ def test_team_rows_keep_positions_and_heading_apart() -> None:
         for m in ("max_error", "settling_time")
     ]
     headers, rows = team_rows(metrics, "", "u")
-    assert headers == ["settling_time (s)", "max_error, x & y (m)", "max_error, ψ (rad)"]  # METRIC_ORDER
+    assert headers == [
+        "settling_time, x & y (s)",
+        "settling_time, ψ (s)",
+        "max_error, x & y (m)",
+        "max_error, ψ (rad)",
+    ]  # METRIC_ORDER
     values = dict(zip(headers, rows[0][1:], strict=True))
     assert values["max_error, x & y (m)"] == pytest.approx(np.sqrt((9 + 16) / 2))
     assert values["max_error, ψ (rad)"] == pytest.approx(0.1)
-    assert values["settling_time (s)"] == pytest.approx(np.sqrt((9 + 16 + 0.01) / 3))
+    # times are not pooled over the dofs either: the heading's settling time stands apart, as in the console
+    assert values["settling_time, x & y (s)"] == pytest.approx(np.sqrt((9 + 16) / 2))
+    assert values["settling_time, ψ (s)"] == pytest.approx(0.1)
 
 
 def test_report_file_follows_the_umask(run_dir: Path, tmp_path: Path) -> None:
@@ -426,7 +434,7 @@ def test_a_study_over_one_key_plots_each_metric_against_it_and_folds_the_cases(s
     assert "Metrics against controller.lambda1" in study_report
     figs = _plot_layouts(study_report, "study-")
     titles = [lay["title"]["text"] for _, lay in figs.values()]  # type: ignore[index]
-    assert "max_error, x &amp; y (m)" in titles and "max_error, ψ (rad)" in titles and "settling_time (s)" in titles
+    assert "max_error, x &amp; y (m)" in titles and "max_error, ψ (rad)" in titles and "settling_time, x &amp; y (s)" in titles
     data, layout = figs["study-0"]
     assert [t["x"] for t in data] == [[1.8, 3.0, 6.0]] * 2  # one line per scheme over the three gains
     assert layout["xaxis"]["ticktext"] == ["gain 1.8", "gain 3", "gain 6"]  # type: ignore[index]

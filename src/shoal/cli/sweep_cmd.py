@@ -24,7 +24,17 @@ from rich.progress import (
 from rich.table import Table
 from rich.text import Text
 
-from shoal.cli.common import EXIT_DIVERGED, EXIT_INTERRUPTED, QuietOption, add_command, esc, fail, writable_dir, write_failed
+from shoal.cli.common import (
+    EXIT_DIVERGED,
+    EXIT_INTERRUPTED,
+    QuietOption,
+    add_command,
+    esc,
+    fail,
+    stdout_console,
+    writable_dir,
+    write_failed,
+)
 from shoal.errors import ShoalError
 
 
@@ -84,10 +94,14 @@ def print_summary(console: Console, store: Path) -> None:
         for _, row in status.iterrows():
             t.add_row(*[esc(cell(row, c)) for c in show], *[str(int(row[c])) for c in cols])
         console.print(t)
-    for metric in dict.fromkeys(stats["metric"]):
-        part = stats[stats["metric"] == metric]
-        t = Table(title=f"{esc(metric)}: team RMS over agents and dofs, statistics over runs (worst = max)")
-        for c in [*show, "n", "mean", "std", "worst", "worst run"]:
+    for metric, dofs in dict.fromkeys(zip(stats["metric"], stats["dofs"], strict=True)):
+        part = stats[(stats["metric"] == metric) & (stats["dofs"] == dofs)]
+        unit = str(part["unit"].iloc[0])
+        t = Table(
+            title=f"{esc(metric)} ({esc(dofs)}; {esc(unit)}): team RMS over agents and {esc(dofs)}, "
+            "statistics over runs (worst = max)"
+        )
+        for c in [*show, "n", f"mean ({unit})", f"std ({unit})", f"worst ({unit})", "worst run"]:
             t.add_column(esc(c), justify="left" if c in show else "right", min_width=len(c) if c in show else None)
         nan = int(part["nan"].sum())
         for _, row in part.iterrows():
@@ -145,7 +159,7 @@ def sweep_cmd(
     from shoal.study.store import StoreError
     from shoal.study.sweep import plan_sweep, run_sweep
 
-    console = Console(highlight=False)
+    console = stdout_console(highlight=False)
     if summary is not None:
         if scenario is not None or grid or monte_carlo or out is not None:
             raise fail("--summary STORE prints an existing store and takes no scenario, --grid, --monte-carlo or --out")

@@ -29,7 +29,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
 LONG_COLUMNS = ("case", "scheme", "agent", "dof", "metric", "value")
-_NOT_PARAMS = {*LONG_COLUMNS, "label", "status", "t_diverged", "message", "wall_s"}
+_NOT_PARAMS = {*LONG_COLUMNS, "label", "status", "t_diverged", "message", "wall_s", "dofs", "unit", "engine", "engine_reason"}
 
 
 def parameter_columns(df: pd.DataFrame) -> list[str]:
@@ -37,16 +37,26 @@ def parameter_columns(df: pd.DataFrame) -> list[str]:
     return [c for c in df.columns if c not in _NOT_PARAMS]
 
 
-def team_values(df: pd.DataFrame) -> pd.DataFrame:
-    """One value per sweep point, case, scheme and metric: RMS over agents and dofs (NaN left out)."""
+def team_values(df: pd.DataFrame, effort_signal: str = "tau_body") -> pd.DataFrame:
+    """One value per sweep point, case, scheme, metric and dof group: RMS over the agents and the group's dofs.
+
+    The dof groups (column ``dofs``) are those of ``shoal run``'s summary,
+    ``"x, y"`` and ``"psi"``, so metres are never pooled with radians nor the
+    positions' times with the heading's; ``unit`` is the value's unit (the
+    control effort's follows ``effort_signal``).  NaN values are left out.
+    """
     import pandas as pd
 
-    keys = [*parameter_columns(df), "case", "scheme", "metric"]
+    from shoal.study.tables import DOF_GROUP_OF, group_unit
+
+    keys = [*parameter_columns(df), "case", "scheme", "metric", "dofs"]
     per = df[df["agent"].astype(str) != "team"].copy()
     per["sq"] = per["value"].astype(float) ** 2
+    per["dofs"] = per["dof"].astype(str).map(DOF_GROUP_OF).fillna(per["dof"].astype(str))
     g = per.groupby(keys, dropna=False, sort=False)["sq"]
-    out = g.mean().pow(0.5).rename("value").reset_index()
-    return pd.DataFrame(out)
+    out = pd.DataFrame(g.mean().pow(0.5).rename("value").reset_index())
+    out["unit"] = [group_unit(str(m), str(d), effort_signal) for m, d in zip(out["metric"], out["dofs"], strict=True)]
+    return out
 
 
 #: Without a manifest (a bare DataFrame), a parameter with at most this many distinct values is taken for a grid axis
@@ -129,7 +139,8 @@ def _series(sub: pd.DataFrame, others: list[str]) -> list[tuple[str, pd.DataFram
     return out
 
 
-#: (title, dofs pooled) of the panels of a metric: times pool every dof, the others keep positions and heading apart.
+#: (title, dofs pooled) of the panels of a metric: the FDI's rates pool every dof; every other metric keeps positions
+#: and heading apart (times too, as the run's summary does: never pooled over x, y and psi).
 TIME_GROUPS: Final = (("", ("x", "y", "psi")),)
 SPLIT_GROUPS: Final = (("x & y", ("x", "y")), ("ψ", ("psi",)))
 
@@ -138,7 +149,7 @@ def metric_groups(metric: str, effort_signal: str = "tau_body") -> list[tuple[st
     """(panel title, dofs pooled, unit) of the panels of ``metric`` in a figure against a swept key.
 
     >>> metric_groups("settling_time")
-    [('', ('x', 'y', 'psi'), 's')]
+    [('x & y', ('x', 'y'), 's'), ('ψ', ('psi',), 's')]
     >>> [(t, u) for t, _, u in metric_groups("max_abs_control_effort", "u")]
     [('u_x & u_y', 'm/s²'), ('u_ψ', 'rad/s²')]
     """
@@ -146,7 +157,7 @@ def metric_groups(metric: str, effort_signal: str = "tau_body") -> list[tuple[st
     from shoal.report.html import EFFORT_METRICS, TIME_METRICS
 
     if metric in TIME_METRICS:
-        return [(TIME_GROUPS[0][0], TIME_GROUPS[0][1], "s")]
+        return [(title, dofs, "s") for title, dofs in SPLIT_GROUPS]
     if metric in EFFORT_METRICS:
         _, _, names, units = EFFORT_NAMES.get(effort_signal, EFFORT_NAMES["tau_body"])
         return [(f"{names[0]} & {names[1]}", ("x", "y"), units[0]), (names[2], ("psi",), units[2])]
@@ -156,8 +167,10 @@ def metric_groups(metric: str, effort_signal: str = "tau_body") -> list[tuple[st
 
 
 def group_values(df: pd.DataFrame, dofs: Sequence[str]) -> pd.DataFrame:
-    """:func:`team_values` over the ``dofs`` only (RMS over agents and those dofs)."""
-    return team_values(df[df["dof"].astype(str).isin(list(dofs))])
+    """:func:`team_values` over the ``dofs`` only, pooled into one value (RMS over agents and those dofs)."""
+    part = df[df["dof"].astype(str).isin(list(dofs))].copy()
+    part["dof"] = dofs[0]  # one group, whatever team_values' own grouping of the dofs
+    return team_values(part)
 
 
 def _axis_title(key: str) -> str:
@@ -287,7 +300,7 @@ def _box_figure(team: pd.DataFrame, metric: str, labels: dict[str, str] | None =
             )
         )
     fig.update_layout(
-        title={"text": f"{metric}: team RMS over agents and dofs, distribution over the runs", "x": 0.5},
+        title={"text": f"{metric}: team RMS over agents, distribution over the runs", "x": 0.5},
         yaxis_title=metric,
         height=420,
         template="plotly_white",
@@ -333,7 +346,8 @@ def render_sweep_report(
 ) -> str:
     """HTML of a sweep report from long-format metrics with parameter columns.
 
-    Per metric: the team value (RMS over agents and dofs) of every run against
+    Per metric and dof group (x, y pooled; psi apart; with its unit): the
+    team value (RMS over the agents and the group's dofs) of every run against
     each swept or drawn key (a box per grid value, one trace per scheme and,
     when there are few, per combination of the other grid axes; a scatter for
     a continuously drawn key), or its distribution per scheme when only
@@ -343,14 +357,18 @@ def render_sweep_report(
     count is that of whole runs, as ``shoal sweep`` prints it; the
     (run, case, scheme) that did not finish are listed first.
     """
+
     missing = [c for c in LONG_COLUMNS if c not in metrics.columns]
     if missing:
         raise ShoalError(f"sweep metrics need the columns {', '.join(LONG_COLUMNS)}; missing {', '.join(missing)}")
     metrics = metrics.copy()
     metrics["case"] = metrics["case"].fillna("").astype(str)
+    from shoal.study.tables import effort_signal_of
+
     labels = scheme_labels(manifest, runs)
     params = parameter_columns(metrics)
-    team = team_values(metrics)
+    scen_content = (manifest or {}).get("scenario")
+    team = team_values(metrics, effort_signal_of(scen_content.get("content") if isinstance(scen_content, dict) else None))
     swept = swept_columns(team, manifest)
     if manifest:
         grid = [k for k in (manifest.get("grid") or {}) if k in swept]
@@ -377,32 +395,40 @@ def render_sweep_report(
     if fdi_parts:  # pooled rates above; a team RMS of 0/1 flags would mislead
         present = [m for m in present if not m.startswith("fdi_")]
     fig_id = 0
-    for k, metric in enumerate(present):
-        parts.append(f"<h2>{escape(metric)}</h2>")
-        figures = [_against_figure(metrics, metric, key, grid, labels, effort_signal) for key in swept] or [
-            _box_figure(team, metric, labels)
-        ]
+    k = 0
+    for metric in present:
+        groups = list(dict.fromkeys(team.loc[team["metric"] == metric, "dofs"]))
+        units = [str(team.loc[(team["metric"] == metric) & (team["dofs"] == g), "unit"].iloc[0]) for g in groups]
+        parts.append(f"<h2>{escape(metric)} ({escape(', '.join(f'{g}: {u}' for g, u in zip(groups, units, strict=True)))})</h2>")
+        # the figures: one panel per dof group (x & y pooled, psi apart), each in its unit
+        figures = [_against_figure(metrics, metric, key, grid, labels, effort_signal) for key in swept]
+        for g in groups if not figures else []:
+            one = team[(team["metric"] == metric) & (team["dofs"] == g)]
+            figures.append(_box_figure(one, metric, labels))
         for fig in figures:
             parts.append(fig.to_html(full_html=False, include_plotlyjs=False, div_id=f"sweep-{fig_id}", config=PLOTLY_CONFIG))
             fig_id += 1
-        sub = team[team["metric"] == metric].copy()
-        sub = sub[np.isfinite(sub["value"].astype(float))].sort_values("value", ascending=False).head(worst)
-        cols = [*params, "case", "scheme", "value"]
-        rows = _relabel(sub[cols].astype(object).values.tolist(), cols, labels)
-        numeric = [c == "value" or (_is_num(sub[c]) and not _int_like(sub[c]) and c not in _ID_COLUMNS) for c in cols]
-        parts.append(f"<h4>Worst {len(sub)} (largest team value)</h4>")
-        parts.append(sortable_table(cols, rows, numeric=numeric, table_id=f"worst-{k}"))
-        by = [*grid, "case", "scheme"]
-        desc = team[team["metric"] == metric].groupby(by, sort=True, dropna=False)["value"].describe()
-        drows = []
-        for key, row in desc.iterrows():
-            cells = list(key) if isinstance(key, tuple) else [key]
-            drows.append([*_relabel([cells], by, labels)[0], *row.tolist()])
-        heads = (*by, *(f"{c} (n)" if c == "count" else c for c in desc.columns))
-        parts.append(f"<h4>Statistics over the runs of each {'grid point and ' if grid else ''}scheme</h4>")
-        parts.append(
-            sortable_table(heads, drows, numeric=(*([False] * len(by)), *([True] * len(desc.columns))), table_id=f"stats-{k}")
-        )
+        for g, unit in zip(groups, units, strict=True):  # the tables: per dof group, never metres with radians
+            part = team[(team["metric"] == metric) & (team["dofs"] == g)]
+            sub = part[np.isfinite(part["value"].astype(float))].sort_values("value", ascending=False).head(worst)
+            cols = [*params, "case", "scheme", "value"]
+            rows = _relabel(sub[cols].astype(object).values.tolist(), cols, labels)
+            numeric = [c == "value" or (_is_num(sub[c]) and not _int_like(sub[c]) and c not in _ID_COLUMNS) for c in cols]
+            parts.append(f"<h4>Worst {len(sub)} (largest team value): {escape(metric)}, {escape(g)} ({escape(unit)})</h4>")
+            parts.append(sortable_table(cols, rows, numeric=numeric, table_id=f"worst-{k}"))
+            by = [*grid, "case", "scheme"]
+            desc = part.groupby(by, sort=True, dropna=False)["value"].describe()
+            drows = []
+            for key, row in desc.iterrows():
+                cells = list(key) if isinstance(key, tuple) else [key]
+                drows.append([*_relabel([cells], by, labels)[0], *row.tolist()])
+            heads = (*by, *(f"{c} (n)" if c == "count" else c for c in desc.columns))
+            what = f"{'grid point and ' if grid else ''}scheme"
+            parts.append(f"<h4>Statistics over the runs of each {what}: {escape(metric)}, {escape(g)} ({escape(unit)})</h4>")
+            parts.append(
+                sortable_table(heads, drows, numeric=(*([False] * len(by)), *([True] * len(desc.columns))), table_id=f"stats-{k}")
+            )
+            k += 1
     return _page(f"shoal sweep report: {title}", "".join(parts))
 
 
