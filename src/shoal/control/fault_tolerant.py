@@ -63,6 +63,11 @@ class FaultTolerantDSC:
     def n_states(self) -> int:
         return self.base.n_states
 
+    @property
+    def hops(self) -> int:
+        """How far the wrapped law reads the graph (the compensation is the agent's own)."""
+        return int(getattr(self.base, "hops", 2))
+
     def initial_state(self, eta0: FloatArray, nu0: FloatArray, leader_p: FloatArray, leader_v: FloatArray) -> FloatArray:
         return self.base.initial_state(eta0, nu0, leader_p, leader_v)
 

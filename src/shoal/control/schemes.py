@@ -61,6 +61,11 @@ class DecentralizedDSC:
     def n_states(self) -> int:
         return 0
 
+    @property
+    def hops(self) -> int:
+        """How far an agent's law reads the graph: 1, its neighbours' values (here: the leader's only)."""
+        return 1
+
     def initial_state(self, eta0: FloatArray, nu0: FloatArray, leader_p: FloatArray, leader_v: FloatArray) -> FloatArray:
         return np.zeros((eta0.shape[0], 0))
 
@@ -137,6 +142,12 @@ class ConsensusDSC:
     def n_states(self) -> int:
         return 6 if self._filtered else 3
 
+    @property
+    def hops(self) -> int:
+        """How far an agent's law reads the graph: 2 with the analytic second derivative (it reads its
+        neighbours' consensus rates, which use what they heard), else 1."""
+        return 2 if self.second_derivative == "analytic" else 1
+
     def initial_state(self, eta0: FloatArray, nu0: FloatArray, leader_p: FloatArray, leader_v: FloatArray) -> FloatArray:
         z0 = initial_desired(self.initial, eta0, self.sigma, leader_p)
         if not self._filtered:
@@ -192,6 +203,11 @@ class StateConsensusDSC:
     @property
     def n_states(self) -> int:
         return 3
+
+    @property
+    def hops(self) -> int:
+        """How far an agent's law reads the graph: 1, its neighbours' states."""
+        return 1
 
     def initial_state(self, eta0: FloatArray, nu0: FloatArray, leader_p: FloatArray, leader_v: FloatArray) -> FloatArray:
         return initial_desired(self.initial, eta0, self.sigma, leader_p)

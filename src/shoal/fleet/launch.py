@@ -59,15 +59,11 @@ class FleetRun:
 
 
 def _hops(problem: Any) -> int:
-    """How far a vehicle must see (1: its neighbours' states; 2: also what they heard)."""
-    from shoal.control.schemes import ConsensusDSC, DecentralizedDSC, StateConsensusDSC
+    """How far a vehicle must see (1: its neighbours' states; 2: also what they heard).
 
-    ctrl = problem.controller
-    if isinstance(ctrl, DecentralizedDSC | StateConsensusDSC):
-        return 1
-    if isinstance(ctrl, ConsensusDSC) and ctrl.second_derivative != "analytic":
-        return 1
-    return 2  # reads its neighbours' consensus rates (or a law this module does not know: the safe choice)
+    The controller declares it (``hops``); a law that does not gets 2, the safe choice.
+    """
+    return int(getattr(problem.controller, "hops", 2))
 
 
 def fleet_unsupported_reason(run: Any) -> str | None:
