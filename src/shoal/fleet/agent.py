@@ -26,9 +26,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.fleet.dropout import without_agents
-from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim.integrators import ExplicitRK
-from shoal.sim.numpy_stepper import closed_loop, initial_state
+from shoal.sim.numpy_stepper import closed_loop, controller_seen, initial_state, network_context
 from shoal.sim.problem import FleetProblem
 
 FloatArray = NDArray[np.float64]
@@ -85,7 +84,7 @@ class AgentStepper:
     integrator: ExplicitRK
     me: int
     view: FloatArray = field(init=False)
-    ctx: NetworkContext | None = field(init=False, default=None)
+    ctx: Any = field(init=False, default=None)  # the network's state (numpy_stepper.network_context)
     act: Any = field(init=False, default=None)
     dropped: frozenset[int] = field(init=False, default=frozenset())
 
@@ -94,13 +93,9 @@ class AgentStepper:
         self.d = p.plant.fleet.dof
         self.view = initial_state(p)
         self.n_x = self.view.shape[1]
-        ctrl: Any = p.controller
-        if p.has_network:
-            assert p.network is not None
-            self.ctx = NetworkContext(p.network, self.integrator.dt, p.plant.fleet.n_agents)
-            ctrl = through_network(p.controller, self.ctx)
-        self.ctrl = ctrl
-        self.closed = closed_loop(p, ctrl, None)
+        self.ctx = network_context(p, self.integrator.dt)
+        self.ctrl = controller_seen(p, self.ctx, None)
+        self.closed = closed_loop(p, self.ctrl, None)
         self.act = p.actuator
         h = self.integrator.dt
         self.h = h

@@ -145,13 +145,7 @@ def _grid(problem: FleetProblem, integ: ExplicitRK) -> tuple[float, int]:
 def start(problem: FleetProblem, integ: ExplicitRK) -> NumpyRun:
     """The run state of ``problem`` at ``t0``: the step grid, the leader at every node, the events, the blocks' state."""
     h, n_steps = _grid(problem, integ)
-    net: NetworkContext | None = None
-    if problem.has_network:
-        assert problem.network is not None
-        why = blocks.network_reason(problem)
-        if why is not None:  # a channel the network cannot reach would be exchanged ideally: refused, not ignored
-            raise SimulationError(why)
-        net = NetworkContext(problem.network, h, problem.plant.fleet.n_agents)
+    net = network_context(problem, h)
     X = initial_state(problem)
     onboard: OnboardRun | None = None
     if problem.has_onboard:
@@ -197,14 +191,34 @@ def _assemble(X: FloatArray, d: int, eta_dot: FloatArray, nu_dot: FloatArray, xc
     return Xd
 
 
-def controller_of(problem: FleetProblem, run: NumpyRun) -> Any:
-    """The problem's controller as this run's controllers see their world: through its network, informed by its FDI."""
+def network_context(problem: FleetProblem, h: float) -> NetworkContext | None:
+    """The network state of a run of ``problem`` with step ``h`` (None without a network).
+
+    Raises :class:`SimulationError` for a block whose channel the network cannot reach (it would
+    be exchanged ideally, whatever ``[network]`` says: refused, not ignored).
+    """
+    if not problem.has_network:
+        return None
+    assert problem.network is not None
+    why = blocks.network_reason(problem)
+    if why is not None:
+        raise SimulationError(why)
+    return NetworkContext(problem.network, h, problem.plant.fleet.n_agents)
+
+
+def controller_seen(problem: FleetProblem, network: NetworkContext | None, onboard: OnboardRun | None) -> Any:
+    """The problem's controller as it sees its world: through ``network``, informed by the computed FDI of ``onboard``."""
     ctrl: Any = problem.controller
-    if run.network is not None:
-        ctrl = through_network(ctrl, run.network)
-    if run.onboard is not None and problem.onboard is not None and problem.onboard.estimator is not None:
-        ctrl = with_knowledge(ctrl, run.onboard.knowledge)  # the computed FDI informs the controllers
+    if network is not None:
+        ctrl = through_network(ctrl, network)
+    if onboard is not None and problem.onboard is not None and problem.onboard.estimator is not None:
+        ctrl = with_knowledge(ctrl, onboard.knowledge)  # the computed FDI informs the controllers
     return ctrl
+
+
+def controller_of(problem: FleetProblem, run: NumpyRun) -> Any:
+    """The problem's controller as this run's controllers see their world (:func:`controller_seen`)."""
+    return controller_seen(problem, run.network, run.onboard)
 
 
 Deriv = Callable[[float, FloatArray, FloatArray, FloatArray, FloatArray, "Actuator | None"], FloatArray]
