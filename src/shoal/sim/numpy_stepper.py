@@ -23,7 +23,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
-from shoal.models.fossen3 import DOF
 from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim.engines import blocks
 from shoal.sim.integrators import ExplicitRK
@@ -155,6 +154,7 @@ def start(problem: FleetProblem, integ: ExplicitRK) -> NumpyRun:
     times = problem.t0 + h * np.arange(n_steps + 1)
     nodes = problem.reference.sample((times[:-1, None] + c[None, :] * h).ravel())
     s = c.size
+    dof = nodes.p.shape[-1]  # the leader's pose has the vehicle model's components (its DOF)
     first = problem.reference.sample([times[0]])
     last = problem.reference.sample([times[-1]])
     event_steps: dict[int, float] = {}
@@ -169,9 +169,9 @@ def start(problem: FleetProblem, integ: ExplicitRK) -> NumpyRun:
         k=0,
         h=float(h),
         times=times,
-        P=nodes.p.reshape(n_steps, s, DOF),
-        V=nodes.v.reshape(n_steps, s, DOF),
-        A=nodes.a.reshape(n_steps, s, DOF),
+        P=nodes.p.reshape(n_steps, s, dof),
+        V=nodes.v.reshape(n_steps, s, dof),
+        A=nodes.a.reshape(n_steps, s, dof),
         start=(first.p[0], first.v[0], first.a[0]),
         end=(last.p[0], last.v[0], last.a[0]),
         act=problem.actuator,
@@ -295,7 +295,7 @@ class Recorder:
         self.z1d = np.empty(shape)
         self.z1d_dot = np.empty(shape)
         self.u = np.empty(shape)
-        self.leader = np.empty((n_rec, DOF))
+        self.leader = np.empty((n_rec, dof))
         self.k = 0
 
     def keep(self, s: StepSignals) -> None:
