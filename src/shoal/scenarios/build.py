@@ -29,6 +29,7 @@ from shoal.graphs.thesis import thesis_graph
 from shoal.math.expr import Expression
 from shoal.metrics.definitions import MetricSpec
 from shoal.network.params import NetworkParams
+from shoal.scenarios import user_blocks
 from shoal.scenarios.network_section import network_params
 from shoal.scenarios.onboard_section import estimator_spec, onboard_params
 from shoal.scenarios.preflight import check_lock_onsets, check_steps, check_time_expressions, check_uncertainty
@@ -265,13 +266,19 @@ def build_controller(
     reference: Reference,
     source: str,
 ) -> Controller:
-    """The controller of one scheme."""
+    """The controller of one scheme (a ``block`` entry: the user's class, its module imported)."""
     n = fleet.n_agents
-    c = _controller_spec(spec.controller, scheme, source, k)
-    gains = DSCGains.uniform(c.lambda1, c.lambda2, c.epsilon, n)
     graph_spec = GraphSpec.model_validate(scheme.graph) if scheme.graph is not None else spec.graph
     graph = build_graph(graph_spec, n, source, f"schemes[{k}].graph" if scheme.graph is not None else "graph")
     sigma = formation.offsets
+    if scheme.block is not None:
+        context = {"fleet": fleet, "sigma": sigma, "graph": graph, "reference": reference,
+                   "uncertainty": uncertainty, "scheme": scheme.id}  # fmt: skip
+        cls = user_blocks.load_class(scheme.block, source, f"schemes[{k}].block")
+        ctrl: Controller = user_blocks.construct(cls, scheme.params or {}, context, source, f"schemes[{k}]")
+        return ctrl
+    c = _controller_spec(spec.controller, scheme, source, k)
+    gains = DSCGains.uniform(c.lambda1, c.lambda2, c.epsilon, n)
     cons = ConsensusGains(c.xi1, c.xi2, c.consensus_smoothing, c.consensus_norm)
     sid = scheme.id
     if sid == "decentralized":
@@ -498,12 +505,16 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
     runs = []
     for k, scheme in enumerate(spec.schemes):
         ctrl = build_controller(spec, scheme, k, fleet, uncertainty, formation, reference, source)
+        if scheme.block is not None:
+            lead = reference.sample([spec_t0()])
+            user_blocks.check_runs(ctrl, eta0, nu0, lead.p[0], lead.v[0], lead.a[0], source, f"schemes[{k}].block")
         ftc = _ftc_spec(spec.ftc, scheme, source, k)
         run_meta = {**meta, "scheme": scheme.id, "ftc": ftc.enabled}
         if ftc.enabled:
-            if scheme.id.startswith("md_"):
+            if scheme.id.startswith("md_") or scheme.block is not None:
+                what = "the block scheme " if scheme.block is not None else ""
                 raise ScenarioError(
-                    f"the fault-tolerant compensation is defined for the DSC schemes only, not {scheme.id}; "
+                    f"the fault-tolerant compensation (ftc) needs a built-in DSC scheme, not {what}{scheme.id}; "
                     "set ftc = { enabled = false } for this scheme",
                     source=source,
                     key=f"schemes[{k}]",

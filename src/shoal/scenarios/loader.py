@@ -314,7 +314,9 @@ def read_raw(source: str | Path, overlays: Sequence[str] = ()) -> tuple[dict[str
     """The parsed scenario with its includes and ``overlays`` merged, and its origin."""
     text, origin = _read_text(str(source))
     raw = parse_toml(text, origin)
-    return resolve_includes(raw, origin, overlays), origin
+    from shoal.scenarios.user_blocks import resolve_files  # block files relative to this file's folder (imports nothing)
+
+    return resolve_files(resolve_includes(raw, origin, overlays), origin), origin
 
 
 def load_scenario(source: str | Path, overlays: Sequence[str] = ()) -> LoadedScenario:

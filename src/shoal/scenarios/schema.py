@@ -11,11 +11,12 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from shoal.control.base import SCHEME_IDS
 from shoal.scenarios.network_section import NetworkSection
 from shoal.scenarios.onboard_section import CurrentSection, EstimatorSection, SensingSection
+from shoal.scenarios.user_blocks import parse_ref, valid_id
 
 
 class _Strict(BaseModel):
@@ -244,19 +245,52 @@ class FTCSpec(_Strict):
 class SchemeEntry(_Strict):
     """One [[schemes]] entry."""
 
+    # block is declared before id: the id's check depends on it (pydantic validates in this order)
+    block: str | None = Field(
+        None, description="A user controller 'FILE.py:Class' or 'package.module:Class' (runs its code; docs/blocks.md)"
+    )
     id: str
     label: str = ""
+    params: dict[str, Any] | None = Field(None, description="Keyword arguments of the block's class")
     controller: dict[str, Any] = Field(default_factory=dict, description="Overrides of [controller] keys")
     ftc: dict[str, Any] | None = Field(None, description="Overrides of [ftc] keys for this scheme")
     graph: dict[str, Any] | None = Field(None, description="Replaces [graph] for this scheme")
     md: dict[str, Any] | None = None
 
+    @field_validator("block")
+    @classmethod
+    def _block_form(cls, v: str | None) -> str | None:
+        if v is not None:
+            parse_ref(v)
+        return v
+
     @field_validator("id")
     @classmethod
-    def _known(cls, v: str) -> str:
-        if v not in SCHEME_IDS:
-            raise ValueError(f"unknown scheme {v!r}; schemes are {', '.join(SCHEME_IDS)}")
+    def _known(cls, v: str, info: ValidationInfo) -> str:
+        if "block" not in info.data:  # the block value was refused: that is the one problem to report
+            return v
+        if info.data["block"] is None:
+            if v not in SCHEME_IDS:
+                raise ValueError(
+                    f"unknown scheme {v!r}; schemes are {', '.join(SCHEME_IDS)}, or name your own with block = 'FILE.py:Class'"
+                )
+        elif v in SCHEME_IDS:
+            raise ValueError(f"{v!r} is a built-in scheme; give the block scheme an id of its own, e.g. 'my_{v}'")
+        elif not valid_id(v):
+            raise ValueError(f"id {v!r} of a block scheme must start with a letter or _ then letters, digits, _ or -")
         return v
+
+    @model_validator(mode="after")
+    def _block_keys(self) -> SchemeEntry:
+        if self.block is None and self.params is not None:
+            raise ValueError("params are the keyword arguments of a block; add block = 'FILE.py:Class' or remove params")
+        if self.block is not None:
+            bad = [k for k, v in (("controller", self.controller), ("md", self.md)) if v]
+            if bad:
+                raise ValueError(
+                    f"{bad[0]} overrides the built-in schemes' gains; a block scheme takes its own in params = {{ ... }}"
+                )
+        return self
 
 
 class CaseEntry(_Strict):
