@@ -36,8 +36,9 @@ def test_every_bundled_scenario_loads_and_builds(name: str) -> None:
     for case in loaded.cases:
         runs = build_runs(case.spec, loaded.source, case.label)
         assert [r.scheme for r in runs] == [s.id for s in case.spec.schemes]
+        blocks = {s.id for s in case.spec.schemes if s.block is not None}  # a user controller: any id of its own
         for r in runs:
-            assert r.scheme in SCHEME_IDS
+            assert r.scheme in SCHEME_IDS or r.scheme in blocks
             n = r.problem.plant.fleet.n_agents
             assert r.problem.eta0.shape == (n, 3)
             assert np.all(np.isfinite(r.problem.eta0))

@@ -257,3 +257,17 @@ def test_relative_block_path_survives_a_new_origin(tmp_path: Path) -> None:
     assert Path(raw["schemes"][0]["block"].rpartition(":")[0]).is_absolute()
     loaded = load_raw(raw, "tolerance")
     assert loaded.spec.schemes[0].block is not None
+
+
+def test_sweep_and_tolerance_run_a_file_block(tmp_path: Path) -> None:
+    """Both validate the read scenario again under another origin (a sweep task, ``"tolerance"``)."""
+    from shoal.scenarios.loader import read_raw
+    from shoal.study.comm_tolerance import scheme_comm_tolerance
+
+    path = _write(tmp_path / "s", t_final=1.0)
+    store = tmp_path / "store"
+    res = runner.invoke(app, ["sweep", str(path), "--grid", "simulation.t_final=1.0,1.5", "--out", str(store), "-q"])
+    assert res.exit_code == 0 and "per case and scheme: 2 ok" in res.output, res.output
+    raw, _ = read_raw(path)
+    rows = scheme_comm_tolerance(raw, "packet_loss", hi=0.5, grid=2, bound=100.0)
+    assert [r.condition for r in rows] == ["pd"] and rows[0].runs == 2 and rows[0].boundary == pytest.approx(0.5)

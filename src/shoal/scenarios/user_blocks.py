@@ -25,6 +25,7 @@ import importlib.util
 import inspect
 import re
 import sys
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +51,9 @@ CONTEXT_FIELDS: dict[str, str] = {
 
 #: What an instance must have to run as a controller (the controller protocol, shoal.control.base.Controller).
 PROTOCOL = ("initial_state", "control", "scheme", "n_states")
+
+#: Held while a file block is looked up and imported: two threads loading one scenario get one module.
+_IMPORT_LOCK = threading.Lock()
 
 _ID = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
 _MODULE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -136,9 +140,12 @@ def _import_file(path: Path, source: str, key: str) -> ModuleType:
     digest = hashlib.sha256(str(path).encode() + b"\0" + data).hexdigest()[:16]
     stem = re.sub(r"\W", "_", path.stem)[:40]
     name = f"{MODULE_PREFIX}{stem}_{digest}"
-    mod = sys.modules.get(name)
-    if mod is not None:
-        return mod
+    with _IMPORT_LOCK:
+        mod = sys.modules.get(name)
+        return mod if mod is not None else _exec_file(name, path, source, key)
+
+
+def _exec_file(name: str, path: Path, source: str, key: str) -> ModuleType:
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:  # pragma: no cover - a .py file always has a loader
         raise _fail(f"cannot import {path.name}", source, key)
