@@ -272,8 +272,7 @@ def build_controller(
     graph = build_graph(graph_spec, n, source, f"schemes[{k}].graph" if scheme.graph is not None else "graph")
     sigma = formation.offsets
     if scheme.block is not None:
-        context = {"fleet": fleet, "sigma": sigma, "graph": graph, "reference": reference,
-                   "uncertainty": uncertainty, "scheme": scheme.id}  # fmt: skip
+        context = dict(fleet=fleet, sigma=sigma, graph=graph, reference=reference, uncertainty=uncertainty, scheme=scheme.id)
         cls = user_blocks.load_class(scheme.block, source, f"schemes[{k}].block")
         ctrl: Controller = user_blocks.construct(cls, scheme.params or {}, context, source, f"schemes[{k}]")
         return ctrl

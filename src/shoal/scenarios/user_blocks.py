@@ -231,20 +231,20 @@ def construct(cls: type, params: Mapping[str, Any], context: Mapping[str, Any], 
     try:
         fields = _fields(cls)
     except (TypeError, ValueError):
-        raise _fail(f"cannot read the parameters of {cls.__name__}; give it a dataclass or an __init__", source,
-                    f"{prefix}.block") from None  # fmt: skip
+        why = f"cannot read the parameters of {cls.__name__}; give it a dataclass or an __init__"
+        raise _fail(why, source, f"{prefix}.block") from None
     own = [n for n in fields if n not in CONTEXT_FIELDS]
     for name in params:
         if name in CONTEXT_FIELDS and name in fields:
-            raise _fail(f"{name} is filled from the scenario ({CONTEXT_FIELDS[name]}); remove it from params",
-                        source, f"{prefix}.params.{name}")  # fmt: skip
+            why = f"{name} is filled from the scenario ({CONTEXT_FIELDS[name]}); remove it from params"
+            raise _fail(why, source, f"{prefix}.params.{name}")
         if name not in fields:
             valid = f"its parameters are {', '.join(own)}" if own else "it takes no parameters"
             raise _fail(f"{cls.__name__} has no parameter {name!r}; {valid}", source, f"{prefix}.params.{name}")
     missing = [n for n, req in fields.items() if req and n not in params and n not in CONTEXT_FIELDS]
     if missing:
-        raise _fail(f"{cls.__name__} needs {missing[0]}; give it in params = {{ {missing[0]} = ... }}", source,
-                    f"{prefix}.params.{missing[0]}")  # fmt: skip
+        why = f"{cls.__name__} needs {missing[0]}; give it in params = {{ {missing[0]} = ... }}"
+        raise _fail(why, source, f"{prefix}.params.{missing[0]}")
     kwargs = {n: context[n] for n in fields if n in CONTEXT_FIELDS}
     kwargs.update({n: _value(v) for n, v in params.items()})
     try:
