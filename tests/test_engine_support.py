@@ -25,6 +25,7 @@ SUPPORT = {
     "examples/custom-fleet": (2, 0, 0),  # a user-defined (expression) uncertainty: numpy only
     "examples/monte-carlo": (2, 2, 2),
     "examples/single-auv-ftc": (2, 2, 0),
+    "examples/user-block": (2, 2, 1),  # a user block (generated kernel) beside a built-in scheme
     "thesis/3.7.1": (2, 2, 1),
     "thesis/3.7.2": (3, 3, 3),
     "thesis/3.7.3": (4, 4, 1),
