@@ -254,3 +254,20 @@ def test_a_problem_of_a_stacked_batch_that_diverges_stops_alone() -> None:
     batch, out = sim.advance([ok, bad, ok], batch, steps=10**6)
     assert batch.status == ["ok", "diverged", "ok"] and np.isnan(out.tau[1]).all()
     np.testing.assert_array_equal(out.eta[0], out.eta[2])
+
+
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_record_returns_every_step_of_the_call(engine: str) -> None:
+    if engine == "numba":
+        pytest.importorskip("numba")
+    p = _problem("thesis/4.3.2", t_final=3.0)
+    ref = sim.simulate(p, engine=engine, record_every=1)
+    st = sim.init(p, engine=engine)
+    st, first = sim.advance(p, st, steps=120, record=True)
+    st, rest = sim.advance(p, st, steps=10**6, record=True)
+    assert first.eta.shape == (120, 6, 3) and rest.t.shape == (ref.t.size - 121,)
+    for f in ("t", *FIELDS):
+        np.testing.assert_array_equal(np.concatenate([getattr(first, f), getattr(rest, f)]), getattr(ref, f)[1:], err_msg=f)
+    np.testing.assert_array_equal(st.outputs.eta, ref.eta[-1])
+    with pytest.raises(SimulationError, match="one problem"):
+        sim.advance([p], sim.init([p], engine="numpy"), record=True)

@@ -425,18 +425,30 @@ def _command(problem: FleetProblem, inputs: Mapping[str, Any] | None) -> FloatAr
     return cmd
 
 
-def _advance_numpy(st: RunState, steps: int, cmd: FloatArray | None) -> StepSignals:
+def _rows(rec: Any, n: int) -> StepSignals:
+    """The first ``n`` rows of recorded signals (a :class:`numpy_stepper.Recorder` or the kernel's records), copied."""
+    return StepSignals(**{name: np.array(getattr(rec, name)[:n]) for name in _SIGNALS})
+
+
+def _advance_numpy(st: RunState, steps: int, cmd: FloatArray | None, record: bool) -> tuple[StepSignals, StepSignals | None]:
     run: numpy_stepper.NumpyRun = st.run
-    numpy_stepper.steps(st.problem, st.integrator, run, steps, st.threshold, command=cmd)
+    rec = numpy_stepper.Recorder(st.problem, max(1, min(steps, st.n_steps - st.k)), 1) if record else None
+    numpy_stepper.steps(st.problem, st.integrator, run, steps, st.threshold, recorder=rec, command=cmd)
     st.X, st.k = run.X, run.k
     st.status, st.t_diverged, st.message = run.status, run.t_diverged, run.message
+    rows = None if rec is None else _rows(rec, rec.k)
     if st.status != "ok":
-        return _raw_signals(st)
-    return numpy_stepper.signals(st.problem, run, numpy_stepper.controller_of(st.problem, run), run.k, cmd)
+        return _raw_signals(st), rows
+    if rows is not None and rec is not None and rec.k:
+        return StepSignals(**{name: np.array(getattr(rows, name)[-1]) for name in _SIGNALS}), rows
+    return numpy_stepper.signals(st.problem, run, numpy_stepper.controller_of(st.problem, run), run.k, cmd), rows
 
 
-def _kernel_window(st: RunState, k_first: int, k_last: int, cmd: FloatArray | None) -> StepSignals:
-    """Run the compiled kernel over steps ``k_first .. k_last - 1`` (-1: the initial record) and return the last record."""
+def _kernel_window(
+    st: RunState, k_first: int, k_last: int, cmd: FloatArray | None, trace: list[StepSignals] | None = None
+) -> StepSignals:
+    """Run the compiled kernel over steps ``k_first .. k_last - 1`` (-1: the initial record) and return the last record;
+    ``trace`` (if given) receives the signals of every step taken."""
     crun: scalar.CompiledRun = st.run
     n = st.X.shape[0]
     base = crun.prepared.stepper
@@ -449,6 +461,8 @@ def _kernel_window(st: RunState, k_first: int, k_last: int, cmd: FloatArray | No
     )
     rec = scalar._records(max(1, k_last - k_first), 1, n)
     k_rec, k_div = blocks.run_kernel(st.problem, crun.arguments(st.X, stepper, rec))
+    if trace is not None:
+        trace.append(_rows(rec, k_rec))
     if k_div >= 0:
         st.k = k_div + 1
         st.status = "diverged"
@@ -471,8 +485,12 @@ def _raw_signals(st: RunState) -> StepSignals:
                        nan.copy(), np.full(d, np.nan))  # fmt: skip
 
 
-def _advance_one(problem: FleetProblem, st: RunState, steps: int, inputs: Mapping[str, Any] | None) -> StepSignals:
-    """Advance one run; the state's own problem is stepped (``init`` may have re-seeded it), the caller's is checked."""
+def _advance_one(
+    problem: FleetProblem, st: RunState, steps: int, inputs: Mapping[str, Any] | None, record: bool = False
+) -> StepSignals:
+    """Advance one run; the state's own problem is stepped (``init`` may have re-seeded it), the caller's is checked.
+
+    Returns the signals at the last step or, with ``record``, those of every step taken (a leading time axis)."""
     if not isinstance(st, RunState):
         raise SimulationError(f"advance needs the RunState that init returned, got {type(st).__name__}")
     if problem.plant.fleet.n_agents != st.X.shape[0] or problem.t_final != st.problem.t_final:
@@ -480,25 +498,37 @@ def _advance_one(problem: FleetProblem, st: RunState, steps: int, inputs: Mappin
     cmd = _command(problem, inputs)
     if st.done or steps == 0:
         assert st.outputs is not None
-        return st.outputs
+        return _rows(StepSignals(**{k: np.asarray(getattr(st.outputs, k))[None] for k in _SIGNALS}), 0) if record else st.outputs
     k1 = min(st.n_steps, st.k + steps)
-    st.outputs = _advance_numpy(st, steps, cmd) if st.engine == "numpy" else _kernel_window(st, st.k, k1, cmd)
-    return st.outputs
+    if st.engine == "numpy":
+        st.outputs, rows = _advance_numpy(st, steps, cmd, record)
+    else:
+        trace: list[StepSignals] | None = [] if record else None
+        st.outputs = _kernel_window(st, st.k, k1, cmd, trace)
+        rows = trace[0] if trace else None
+    return rows if record and rows is not None else st.outputs
 
 
 @overload
 def advance(
-    problem: FleetProblem, state: RunState, steps: int = 1, inputs: Mapping[str, Any] | None = None
+    problem: FleetProblem, state: RunState, steps: int = 1, inputs: Mapping[str, Any] | None = None, *, record: bool = False
 ) -> tuple[RunState, StepSignals]: ...
 @overload
 def advance(
-    problem: Sequence[FleetProblem], state: BatchState, steps: int = 1, inputs: Mapping[str, Any] | None = None
+    problem: Sequence[FleetProblem],
+    state: BatchState,
+    steps: int = 1,
+    inputs: Mapping[str, Any] | None = None,
+    *,
+    record: bool = False,
 ) -> tuple[BatchState, StepSignals]: ...
 def advance(
     problem: FleetProblem | Sequence[FleetProblem],
     state: RunState | BatchState,
     steps: int = 1,
     inputs: Mapping[str, Any] | None = None,
+    *,
+    record: bool = False,
 ) -> tuple[RunState | BatchState, StepSignals]:
     """Advance a run (or a batch) by ``steps`` steps: ``(state, outputs)``.
 
@@ -517,6 +547,10 @@ def advance(
         the controllers' thrust command (the faults and actuator limits still act on it; the
         controllers' own states still evolve).  See :data:`INPUTS`.
 
+    record
+        One problem only: return the signals of every step taken in this call (a leading time
+        axis: ``outputs.t`` (T,), ``outputs.eta`` (T, N, DOF), ...), not only the last step's.
+
     Returns
     -------
     state, outputs
@@ -528,7 +562,9 @@ def advance(
     if isinstance(problem, FleetProblem):
         if not isinstance(state, RunState):
             raise SimulationError("advance: one problem needs the RunState of init(problem), not a batch state")
-        return state, _advance_one(problem, state, int(steps), inputs)
+        return state, _advance_one(problem, state, int(steps), inputs, record)
+    if record:
+        raise SimulationError("advance(record=True) records one problem's steps; for a batch, record each output in turn")
     probs = list(problem)
     if not isinstance(state, BatchState) or len(state) != len(probs):
         raise SimulationError(f"advance: {len(probs)} problems need the BatchState of init(problems) with as many states")
