@@ -209,7 +209,7 @@ def _reseeded(problem: FleetProblem, seed: int) -> FleetProblem:
     """``problem`` with every ``seed`` field of its network and on-board blocks drawn from ``seed``.
 
     The seeds are found by name at any depth of the problem's dataclass fields (no block
-    class is named here), in field order, and drawn from ``SeedSequence([seed, 3])``.
+    class is named here), in field order; the k-th is drawn from ``SeedSequence([seed, 3, k])``.
     """
     count = 0
 
@@ -217,10 +217,9 @@ def _reseeded(problem: FleetProblem, seed: int) -> FleetProblem:
         nonlocal count
         if name == "seed" and isinstance(value, int) and not isinstance(value, bool):
             count += 1
-            return int(draws[count - 1])
+            return int(np.random.SeedSequence([int(seed), 3, count - 1]).generate_state(1, dtype=np.uint32)[0])
         return None
 
-    draws = np.random.SeedSequence([int(seed), 3]).generate_state(64, dtype=np.uint32)
     changes: dict[str, Any] = {}
     for f in fields(problem):
         if f.name in ("network", "onboard") and getattr(problem, f.name) is not None:
