@@ -64,7 +64,7 @@ def test_numpy_chunks_equal_one_simulate_call_to_the_bit(name: str, scheme: str 
     assert state.engine == "numpy" and ref.metadata["engine"] == "numpy"
 
 
-@pytest.mark.parametrize(("name", "scheme", "values"), CASES[:3], ids=[c[0] for c in CASES[:3]])
+@pytest.mark.parametrize(("name", "scheme", "values"), CASES, ids=[c[0] for c in CASES])
 def test_compiled_chunks_equal_one_simulate_call_to_the_bit(name: str, scheme: str | None, values: dict) -> None:
     pytest.importorskip("numba")
     p = _problem(name, scheme, **values)

@@ -283,7 +283,7 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
     """
     run = prepare_block(problem, integrator, record_every, divergence_threshold)
     pr = run.prepared
-    k_rec, k_div = run_kernel(problem, run.arguments(pr.X0, pr.stepper, pr.rec))
+    k_rec, k_div = run_kernel(problem, run.arguments(pr.X0.copy(), pr.stepper, pr.rec))  # advanced in place: a copy
     return scalar._finish_run(problem, integrator, pr, k_rec, k_div, run.tables)
 
 

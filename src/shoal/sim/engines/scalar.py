@@ -1548,14 +1548,17 @@ def simulate_fast(
     ``storage`` picks the graph storage of the kernel (``"auto"``: CSR when
     the graphs are sparse, see :func:`_graph_arrays`); results agree either way.
     """
+    if unsupported_reason(problem, integrator) is not None:
+        return None
     try:
-        kernel = _build_kernel() if unsupported_reason(problem, integrator) is None else None
+        kernel = _build_kernel()
     except ImportError:  # numba present but not importable (e.g. too new a numpy for it)
         return None
-    run = None if kernel is None else prepare_fast(problem, integrator, record_every, divergence_threshold, storage=storage)
+    run = prepare_fast(problem, integrator, record_every, divergence_threshold, storage=storage)
     if run is None:
         return None
-    k_rec, k_div = kernel(*run.arguments(run.prepared.X0, run.prepared.stepper, run.prepared.rec))
+    # the kernel advances the state it is given in place: a copy (the on-board tables hold views of X0)
+    k_rec, k_div = kernel(*run.arguments(run.prepared.X0.copy(), run.prepared.stepper, run.prepared.rec))
     return _finish_run(problem, integrator, run.prepared, int(k_rec), int(k_div), run.tables)
 
 
