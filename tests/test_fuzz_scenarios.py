@@ -175,3 +175,106 @@ def test_mutated_scenarios_exit_0_2_or_3_without_traceback(
     if result.exit_code == 2:
         lines = result.output.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: "), where
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Any bytes at all: loading and validation only (no simulation), so a few seconds in all.
+# Every file is loaded, or refused with one ShoalError line (what the CLI prints with exit code 2).
+# ----------------------------------------------------------------------------------------------------------------
+
+VALID = resources.files(BUNDLED_PACKAGE).joinpath("thesis", "3.7.2.toml").read_bytes()
+
+
+def _load_or_refuse(data: bytes, tmp_path: Path) -> str:
+    """Load ``data`` as a scenario file; return "loaded" or the one-line refusal (anything else fails the test)."""
+    from shoal.errors import ShoalError
+    from shoal.scenarios.loader import load_scenario
+    from shoal.scenarios.verification import is_verification
+
+    path = Path(tempfile.mkdtemp(dir=tmp_path)) / "garbage.toml"
+    path.write_bytes(data)
+    is_verification(str(path))  # `shoal tolerance` asks this of any .toml file first
+    try:
+        load_scenario(path)
+    except ShoalError as exc:
+        msg = str(exc)
+        assert msg.startswith(str(path)) and "\n" not in msg and "Traceback" not in msg, msg[:2000]
+        return msg
+    return "loaded"
+
+
+def _nested(open_: str, close: str, depth: int, inner: str = "1") -> str:
+    return open_ * depth + inner + close * depth
+
+
+PATHOLOGICAL = {
+    "empty": b"",
+    "nul-bytes": b"\x00" * 64,
+    "bom-only": b"\xef\xbb\xbf",
+    "bom-then-valid": b"\xef\xbb\xbf" + VALID,
+    "utf16": VALID.decode("utf-8").encode("utf-16"),
+    "invalid-utf8-in-string": VALID.replace(b'name = "thesis/3.7.2"', b'name = "thesis/\xc3\x28"'),
+    "lone-continuation-byte": b"\x80" + VALID,
+    "surrogate-escape": VALID.replace(b'name = "thesis/3.7.2"', b'name = "\\ud800"'),
+    "nested-arrays-5000": f"x = {_nested('[', ']', 5000, '')}".encode(),
+    "nested-arrays-300": f"x = {_nested('[', ']', 300, '')}".encode(),
+    "nested-inline-tables-2000": f"x = {_nested('{a = ', '}', 2000)}".encode(),
+    "nested-inline-tables-200": VALID + f"\n[extra]\nx = {_nested('{a = ', '}', 200)}\n".encode(),
+    "nested-table-headers": ("[" + ".".join(["a"] * 3000) + "]\nb = 1\n").encode(),
+    "nested-set-in-case": VALID
+    + f'\n[[cases]]\nlabel = "deep"\nset = {{ "controller.md" = {_nested("{a = ", "}", 300)} }}\n'.encode(),
+    "integer-5000-digits": VALID.replace(b"t_final = 100.0", b"t_final = " + b"9" * 5000),
+    "float-overflow": VALID.replace(b"t_final = 100.0", b"t_final = 1e400"),
+    "float-underflow": VALID.replace(b"t_final = 100.0", b"t_final = 1e-400"),
+    "negative-zero": VALID.replace(b"t_final = 100.0", b"t_final = -0.0"),
+    "nan-literal": VALID.replace(b"t_final = 100.0", b"t_final = nan"),
+    "inf-dt": VALID.replace(b"dt = 0.01", b"dt = +inf"),
+    "nan-in-initial-state": VALID + b"\n[monte_carlo.initial_eta]\ndistribution = 'normal'\nstd = [nan, inf, -inf]\n",
+    "huge-int-key": VALID.replace(b"record_every = 5", b"record_every = 9223372036854775807"),
+    "int-beyond-64-bit": VALID.replace(b"record_every = 5", b"record_every = 99999999999999999999999"),
+    "very-long-key": VALID.replace(b"[simulation]\n", b"[simulation]\n" + b"k" * 100_000 + b" = 1\n"),
+    "very-long-dotted-key": VALID + b"\n" + b".".join([b"k" * 50] * 2000) + b" = 1\n",
+    "very-long-string": VALID.replace(b'name = "thesis/3.7.2"', b'name = "' + b"n" * 200_000 + b'"'),
+    "many-unknown-keys": VALID + b"\n[junk]\n" + b"".join(b"k%d = %d\n" % (k, k) for k in range(5000)),
+    "duplicate-table": VALID + b"\n[simulation]\ndt = 0.02\n",
+    "array-of-everything": VALID + b'\n[extra]\nx = [1, "a", 1.5, true, 1979-05-27T07:32:00Z, [1], {a = 1}]\n',
+    "datetime-as-number": VALID.replace(b"t_final = 100.0", b"t_final = 1979-05-27T07:32:00Z"),
+    "control-characters": VALID.replace(b'name = "thesis/3.7.2"', b'name = "\x07\x1b[31m"'),
+    "crlf": VALID.replace(b"\n", b"\r\n"),
+    "bare-cr": VALID.replace(b"[fleet]", b"\r[fleet]"),
+}
+
+
+@pytest.mark.parametrize("name", list(PATHOLOGICAL))
+def test_pathological_files_load_or_are_one_line(name: str, tmp_path: Path) -> None:
+    outcome = _load_or_refuse(PATHOLOGICAL[name], tmp_path)
+    if name in ("bom-then-valid", "crlf"):
+        assert outcome == "loaded", outcome
+
+
+@st.composite
+def garbled(draw: st.DrawFn) -> bytes:
+    """A valid scenario with bytes flipped, inserted, deleted or cut, or bytes of no scenario at all."""
+    if draw(st.booleans()):
+        return draw(st.binary(max_size=512))
+    data = bytearray(VALID)
+    for _ in range(draw(st.integers(1, 8))):
+        k = draw(st.integers(0, len(data) - 1))
+        op = draw(st.sampled_from(["flip", "insert", "delete", "cut"]))
+        if op == "flip":
+            data[k] = draw(st.integers(0, 255))
+        elif op == "insert":
+            data[k:k] = draw(st.binary(min_size=1, max_size=8))
+        elif op == "delete":
+            del data[k : k + draw(st.integers(1, 16))]
+        else:
+            del data[k:]
+        if not data:
+            break
+    return bytes(data)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=garbled())
+def test_garbled_bytes_load_or_are_one_line(data: bytes, tmp_path: Path) -> None:
+    event("loaded" if _load_or_refuse(data, tmp_path) == "loaded" else "refused")

@@ -24,7 +24,7 @@ from pydantic import ValidationError
 
 from shoal.errors import ScenarioError
 from shoal.scenarios.schema import CaseEntry, ScenarioSpec
-from shoal.scenarios.validation import validation_to_error
+from shoal.scenarios.validation import did_you_mean, validation_to_error
 
 BUNDLED_PACKAGE = "shoal.scenarios.data"
 #: Folder of the bundled overlays (``include = ["overlays/NAME"]``); not scenarios.
@@ -93,6 +93,50 @@ def _natural_key(name: str) -> list[Any]:
     return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", name)]
 
 
+def read_file_text(path: Path, source: str | None = None) -> str:
+    """The text of a scenario (or overlay) file: UTF-8, a leading byte-order mark dropped.
+
+    A file that cannot be read or is not UTF-8 text is a :class:`ScenarioError` naming it.
+    """
+    where = source or str(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise ScenarioError(f"cannot read the file: {reason}; check its path and permissions", source=where) from None
+    try:
+        return data.decode("utf-8-sig")  # "-sig": a byte-order mark (some Windows editors write one) is not TOML
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise ScenarioError(
+            f"not UTF-8 text: byte 0x{data[exc.start]:02x} at line {line} (byte {exc.start}) cannot be decoded; "
+            "save the file as UTF-8",
+            source=where,
+        ) from None
+
+
+def suggest_scenario(name: str) -> str:
+    """``" (did you mean 'thesis/3.7.2'?)"`` for a scenario name close to a bundled one, else ``""``.
+
+    A name without its group matches the bundled scenario of that name (``3.7.2`` -> ``thesis/3.7.2``).
+
+    Examples
+    --------
+    >>> suggest_scenario("3.7.2")
+    " (did you mean 'thesis/3.7.2'?)"
+    >>> suggest_scenario("thesis/3.7.22")
+    " (did you mean 'thesis/3.7.2'?)"
+    """
+    from shoal.scenarios.verification import verification_names
+
+    names = [*bundled_names(), *verification_names()]
+    stem = name.removesuffix(".toml")
+    same = [n for n in names if n.partition("/")[2] == stem.rpartition("/")[2]]
+    if len(same) == 1:
+        return f" (did you mean {same[0]!r}?)"
+    return did_you_mean(stem, names)
+
+
 def _read_text(source: str) -> tuple[str, str]:
     """The text of ``source`` and the name it goes by: a file if one exists there, else a bundled scenario.
 
@@ -101,30 +145,38 @@ def _read_text(source: str) -> tuple[str, str]:
     """
     path = Path(source)
     if path.is_file():
-        return path.read_text(encoding="utf-8"), str(path)
+        return read_file_text(path), str(path)
     group, _, name = source.partition("/")
     res = resources.files(BUNDLED_PACKAGE).joinpath(group, f"{name}.toml")
     bundled = bool(name) and path.suffix != ".toml" and res.is_file()
     if not bundled and (path.suffix == ".toml" or path.exists()):
         what = "is a directory, not a scenario file" if path.is_dir() else "no such scenario file"
         raise ScenarioError(
-            f"{what}; give the path of an existing .toml file, or a bundled name (see `shoal list`)",
+            f"{what}{suggest_scenario(source)}; give the path of an existing .toml file, or a bundled name (see `shoal list`)",
             source=source,
         )
     if not bundled:
         raise ScenarioError(
-            f"unknown scenario {source!r}; give a .toml path or one of the bundled names (see `shoal list`)",
+            f"unknown scenario {source!r}{suggest_scenario(source)}; give a .toml path or one of the bundled names "
+            "(see `shoal list`)",
             source=source,
         )
-    return res.read_text(encoding="utf-8"), source
+    return res.read_text(encoding="utf-8-sig"), source
+
+
+_TOO_DEEP = "arrays or tables are nested too deeply to read; a scenario needs a few levels at most"
 
 
 def parse_toml(text: str, source: str) -> dict[str, Any]:
-    """Parse TOML text, turning syntax errors into :class:`ScenarioError`."""
+    """Parse TOML text, turning syntax errors (and input no parser should follow) into :class:`ScenarioError`."""
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"not valid TOML: {exc}; fix the syntax at that line", source=source) from None
+    except RecursionError:
+        raise ScenarioError(_TOO_DEEP, source=source) from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise ScenarioError(f"not a readable TOML value: {exc}; give numbers of ordinary size", source=source) from None
 
 
 def set_dotted(data: dict[str, Any], dotted: str, value: Any, *, source: str, where: str) -> None:
@@ -149,7 +201,7 @@ def validate(raw: dict[str, Any], source: str, prefix: str = "") -> ScenarioSpec
     try:
         return ScenarioSpec.model_validate(raw)
     except ValidationError as exc:
-        raise validation_to_error(exc, source, prefix) from None
+        raise validation_to_error(exc, source, prefix, ScenarioSpec) from None
 
 
 def expand_cases(raw: dict[str, Any], source: str) -> tuple[CaseSpec, ...]:
@@ -163,14 +215,14 @@ def expand_cases(raw: dict[str, Any], source: str) -> tuple[CaseSpec, ...]:
         try:
             case = CaseEntry.model_validate(entry)
         except ValidationError as exc:
-            raise validation_to_error(exc, source, f"cases[{k}]") from None
+            raise validation_to_error(exc, source, f"cases[{k}]", CaseEntry) from None
         data = copy.deepcopy(base)
         for dotted, value in case.set.items():
             set_dotted(data, dotted, value, source=source, where=f"cases[{k}].set.{dotted}")
         try:
             spec = ScenarioSpec.model_validate(data)
         except ValidationError as exc:
-            raise validation_to_error(exc, source, f"cases[{k}] (label {case.label!r}) sets a bad value:") from None
+            raise validation_to_error(exc, source, f"cases[{k}] (label {case.label!r}) sets a bad value:", ScenarioSpec) from None
         out.append(CaseSpec(case.label, case.description, spec))
     labels = [c.label for c in out]
     if len(set(labels)) != len(labels):
@@ -203,7 +255,7 @@ def read_overlay(ref: str, including: str | None = None) -> tuple[dict[str, Any]
                 source=including or ref,
                 key=INCLUDE_KEY,
             )
-        text, origin = res.read_text(encoding="utf-8"), ref
+        text, origin = res.read_text(encoding="utf-8-sig"), ref
     else:
         path = Path(ref)
         if not path.is_absolute() and including is not None and Path(including).is_file():
@@ -214,7 +266,7 @@ def read_overlay(ref: str, including: str | None = None) -> tuple[dict[str, Any]
                 source=including or ref,
                 key=INCLUDE_KEY,
             )
-        text, origin = path.read_text(encoding="utf-8"), str(path)
+        text, origin = read_file_text(path), str(path)
     data = parse_toml(text, origin)
     bad = sorted(k for k in data if k not in OVERLAY_TABLES)
     if bad:
@@ -297,10 +349,13 @@ def resolve_includes(raw: dict[str, Any], source: str, overlays: Sequence[str] =
 
 def load_raw(raw: dict[str, Any], source: str = "<scenario>") -> LoadedScenario:
     """Validate an already-parsed scenario mapping (also used by sweeps); resolves its ``include``."""
-    if INCLUDE_KEY in raw:
-        raw = resolve_includes(raw, source)
-    spec = validate(raw, source)
-    cases = expand_cases(raw, source)
+    try:
+        if INCLUDE_KEY in raw:
+            raw = resolve_includes(raw, source)
+        spec = validate(raw, source)
+        cases = expand_cases(raw, source)
+    except RecursionError:  # a mapping nested thousands deep (parsed from a file or given in Python)
+        raise ScenarioError(_TOO_DEEP, source=source) from None
     from shoal.scenarios.build import check_buildable
     from shoal.scenarios.preflight import check_memory
 
@@ -314,7 +369,10 @@ def read_raw(source: str | Path, overlays: Sequence[str] = ()) -> tuple[dict[str
     """The parsed scenario with its includes and ``overlays`` merged, and its origin."""
     text, origin = _read_text(str(source))
     raw = parse_toml(text, origin)
-    return resolve_includes(raw, origin, overlays), origin
+    try:
+        return resolve_includes(raw, origin, overlays), origin
+    except RecursionError:
+        raise ScenarioError(_TOO_DEEP, source=origin) from None
 
 
 def load_scenario(source: str | Path, overlays: Sequence[str] = ()) -> LoadedScenario:

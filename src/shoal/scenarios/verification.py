@@ -138,8 +138,8 @@ def is_verification(source: str) -> bool:
         import tomllib
 
         try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError):
+            data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
+        except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError, RecursionError, ValueError):
             return False
         model = data.get("model")
         return isinstance(model, dict) and model.get("kind") == "first-order-consensus"
@@ -178,7 +178,7 @@ def load_check_raw(raw: dict[str, Any], source: str) -> LoadedCheck:
     try:
         spec = CheckSpec.model_validate(raw)
     except ValidationError as exc:
-        raise validation_to_error(exc, source, "") from None
+        raise validation_to_error(exc, source, "", CheckSpec) from None
     A = _adjacency(spec.graph, source)
     net = network_params(spec.network, A.shape[0], source=source)
     return LoadedCheck(source, copy.deepcopy(raw), spec, A, net)
@@ -188,16 +188,18 @@ def load_check(source: str, overrides: dict[str, Any] | None = None) -> LoadedCh
     """Load a bundled (``verify/NAME``) or file verification scenario, with dotted overrides."""
     from pathlib import Path
 
-    from shoal.scenarios.loader import parse_toml, set_dotted
+    from shoal.scenarios.loader import parse_toml, read_file_text, set_dotted, suggest_scenario
 
     if source in verification_names():
         group, _, name = source.partition("/")
-        text = resources.files(CHECKS_PACKAGE).joinpath(group, f"{name}.toml").read_text(encoding="utf-8")
+        text = resources.files(CHECKS_PACKAGE).joinpath(group, f"{name}.toml").read_text(encoding="utf-8-sig")
+    elif not Path(source).is_file():
+        raise ScenarioError(
+            f"no such verification scenario{suggest_scenario(source)}; give a .toml path or a bundled name (see `shoal list`)",
+            source=source,
+        )
     else:
-        try:
-            text = Path(source).read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ScenarioError(f"cannot read the file: {exc.strerror}", source=source) from None
+        text = read_file_text(Path(source), source)
     raw = parse_toml(text, source)
     for key, value in (overrides or {}).items():
         set_dotted(raw, key, value, source=source, where=key)
