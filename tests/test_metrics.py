@@ -364,3 +364,26 @@ def test_integral_metrics_stay_out_of_the_default_metric_list() -> None:
     r = make_result(np.ones((T.size, 1, 3)))
     assert set(compute_metrics(r, _spec())) == set(METRIC_NAMES)
     assert not set(INTEGRAL_METRIC_NAMES) & set(METRIC_NAMES)
+
+
+def test_envelope_settling_of_an_error_still_growing_at_the_end_is_not_settled() -> None:
+    """An error that grows to the end never leaves a band that holds its peak: not settled (NaN), not 0 s.
+
+    (A delay of 5 s on a 5 s run once gave "settled at 0 s" beside an 11 m steady-state error.)
+    A constant error, inside its band from the start and steady, settles at 0 s; the batched
+    metrics agree with the per-run ones.
+    """
+    from shoal.metrics.batched import batched_metrics
+
+    growing = 0.1 + T[:, None, None] * np.array([[[1.0, 0.0, 0.0]]])  # grows to the end in x
+    growing[..., 1] = 0.3  # constant: steady from the start
+    growing[..., 2] = np.exp(-T)[:, None]  # decays
+    r = make_result(growing)
+    spec = _spec(settling_reference="envelope")
+    ts = settling_time(r, spec)
+    assert np.isnan(ts[0, 0])
+    assert ts[0, 1] == 0.0
+    assert 0.0 < ts[0, 2] < 10.0
+    np.testing.assert_array_equal(batched_metrics([r], spec)[0]["settling_time"], ts)
+    # the other references are unchanged: "zero" does not settle (outside its band at the end) either
+    assert np.isnan(settling_time(r, _spec(settling_reference="zero"))[0, 0])

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.math.rotation import body_to_earth
-from shoal.metrics.definitions import MetricSpec, agent_detection_times
+from shoal.metrics.definitions import MetricSpec, agent_detection_times, envelope_window, still_growing
 from shoal.sim.result import Result
 
 FloatArray = NDArray[np.float64]
@@ -67,22 +67,29 @@ def settling_time(t: FloatArray, dev: FloatArray, spec: MetricSpec) -> FloatArra
 
     ``dev`` (R, T, N, 3) is :func:`settling_deviation` of the signed error.
     """
-    band = np.maximum(spec.settling_band_relative * dev.max(axis=1), spec.settling_band_absolute)
+    env = None
     if spec.settling_reference == "envelope":
-        final = t >= t[-1] - spec.settling_envelope_fraction * (t[-1] - t[0]) - 1e-12
-        band = band + dev[:, final].max(axis=1)
-    r = dev.shape[0]
-    return _time_inside_for_good(t, dev > band[:, None], np.full(r, t[0]), np.zeros(r))
+        env = dev[:, _suffix(t, envelope_window(t, spec)[0]) :].max(axis=1)
+    return _settling_from(t, dev, spec, dev.max(axis=1), env)
 
 
-def _settling_from(t: FloatArray, dev: FloatArray, spec: MetricSpec, peak: FloatArray, env: FloatArray) -> FloatArray:
+def _settling_from(t: FloatArray, dev: FloatArray, spec: MetricSpec, peak: FloatArray, env: FloatArray | None) -> FloatArray:
     """:func:`settling_time` given ``peak`` = ``dev.max(axis=1)`` and ``env``, the max over the
     envelope window (used by ``"envelope"`` only)."""
-    band = np.maximum(spec.settling_band_relative * peak, spec.settling_band_absolute)
-    if spec.settling_reference == "envelope":
-        band = band + env
+    margin = np.maximum(spec.settling_band_relative * peak, spec.settling_band_absolute)
+    band = margin if env is None or spec.settling_reference != "envelope" else margin + env
     r = dev.shape[0]
-    return _time_inside_for_good(t, dev > band[:, None], np.full(r, t[0]), np.zeros(r))
+    out = _time_inside_for_good(t, dev > band[:, None], np.full(r, t[0]), np.zeros(r))
+    if spec.settling_reference == "envelope":
+        # 0 exactly where a column never leaves its band (else t[last + 1] - t[0] > 0): settled from the
+        # start only if it is not still growing across the envelope window (definitions.settling_time)
+        never = out == 0.0
+        start, mid = envelope_window(t, spec)
+        i_env, i_mid = _suffix(t, start), _suffix(t, mid)
+        if never.any() and i_env < i_mid < t.size:
+            growing = still_growing(dev[:, i_env:i_mid].max(axis=1), dev[:, i_mid:].max(axis=1), margin)
+            out[never & growing] = np.nan
+    return out
 
 
 def steady_state_error(t: FloatArray, abs_err: FloatArray, spec: MetricSpec) -> FloatArray:
@@ -179,7 +186,7 @@ def _block_metrics(stack: Sequence[Result], spec: MetricSpec) -> list[dict[str, 
     err = _error(stack, spec)
     final_dev = settling_deviation(err, spec) if spec.settling_reference == "final" else None
     abs_err = np.abs(err, out=err)
-    i_env = _suffix(t, t[-1] - spec.settling_envelope_fraction * (t[-1] - t[0]) - 1e-12)
+    i_env = _suffix(t, envelope_window(t, spec)[0])
     i_win = _suffix(t, t[-1] - spec.steady_window - 1e-12)
     if final_dev is None and i_win < t.size:
         # settling band, envelope, steady-state max and max error from one pass over |e| (all exact maxima)

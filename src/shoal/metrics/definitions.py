@@ -136,10 +136,30 @@ def _time_inside_for_good(t: FloatArray, outside: NDArray[np.bool_], t_ref: floa
     return out
 
 
+def envelope_window(t: FloatArray, spec: MetricSpec) -> tuple[float, float]:
+    """Where the steady-state envelope window of the settling band starts, and where its second half starts (s).
+
+    The window is the last ``settling_envelope_fraction`` of the samples ``t``.
+    """
+    span = t[-1] - t[0]
+    return (
+        t[-1] - spec.settling_envelope_fraction * span - 1e-12,
+        t[-1] - 0.5 * spec.settling_envelope_fraction * span - 1e-12,
+    )
+
+
+def still_growing(first_half: FloatArray, second_half: FloatArray, margin: FloatArray) -> NDArray[np.bool_]:
+    """Where the deviation still grows across the envelope window: its max over the window's second half
+    exceeds its max over the first half by more than ``margin`` (the band's own margin)."""
+    return np.asarray(second_half > first_half + margin)
+
+
 def settling_time(result: Result, spec: MetricSpec, t_from: float | None = None) -> FloatArray:
     """First time after which the error stays inside the band (N, 3), counted from ``t_from``.
 
-    NaN where the error never settles.
+    NaN where the error never settles: it is outside the band at the end, or (``"envelope"``)
+    it never leaves a band that holds its peak because it is still growing at the end of the
+    run (the envelope window has no steady state to settle into; see :func:`still_growing`).
     """
     t = result.t
     e = result.error(spec.error_reference)
@@ -147,11 +167,20 @@ def settling_time(result: Result, spec: MetricSpec, t_from: float | None = None)
     sel = t >= t0
     t, e = t[sel], e[sel]
     dev = np.abs(e - e[-1][None]) if spec.settling_reference == "final" else np.abs(e)
-    band = np.maximum(spec.settling_band_relative * dev.max(axis=0), spec.settling_band_absolute)
+    margin = np.maximum(spec.settling_band_relative * dev.max(axis=0), spec.settling_band_absolute)
+    band = margin
     if spec.settling_reference == "envelope":
-        final = t >= t[-1] - spec.settling_envelope_fraction * (t[-1] - t[0]) - 1e-12
+        start, mid = envelope_window(t, spec)
+        final = t >= start
         band = band + dev[final].max(axis=0)
-    return _time_inside_for_good(t, dev > band[None], t0, t[0] - t0)
+    outside = dev > band[None]
+    out = _time_inside_for_good(t, outside, t0, t[0] - t0)
+    if spec.settling_reference == "envelope":
+        first, second = final & (t < mid), t >= mid
+        if first.any() and second.any():
+            growing = still_growing(dev[first].max(axis=0), dev[second].max(axis=0), margin)
+            out[growing & ~outside.any(axis=0)] = np.nan
+    return out
 
 
 def max_abs_control_effort(result: Result, spec: MetricSpec, t_from: float | None = None) -> FloatArray:
