@@ -349,3 +349,27 @@ def test_network_section_errors_name_file_and_key(data: dict, key: str) -> None:
     with pytest.raises(ScenarioError) as info:
         network_params(NetworkSection.model_validate(data), 3, source="s.toml")
     assert str(info.value).startswith(f"s.toml: {key}: ")
+
+
+def test_a_run_converged_to_round_off_is_stable_whatever_its_fitted_rate() -> None:
+    """On the complete graph K4 a short delay brings the spread to round-off (1e-17) within seconds; the rate
+    fitted to that noise may be positive, and the run once counted as unstable.  The limit is found again."""
+    k4 = np.ones((4, 4)) - np.eye(4)
+    x0 = np.random.default_rng(0).standard_normal(4)
+    run = first_order_consensus(k4, uniform_delay(0.1), x0, 60.0, 0.01)
+    assert run.spread()[-1] < 1e-12 * run.spread()[0]
+    assert run.converged() and not run.unstable()
+    assert first_order_consensus(k4, uniform_delay(0.6), x0, 20.0, 0.01).unstable()
+    bound = consensus_delay_bound(np.diag(k4.sum(axis=1)) - k4)
+    found = stability_limit(k4, uniform_delay, 0.1, 1.0, t_final=30.0, dt=0.02, rel_tol=0.01)
+    assert found == pytest.approx(bound, rel=0.03)
+
+
+def test_stability_limit_names_the_wrong_end_of_its_range() -> None:
+    ring6 = ring(6).adjacency
+    with pytest.raises(ValueError, match="already unstable at the lower end"):
+        stability_limit(ring6, uniform_delay, 0.5, 0.6, t_final=10.0, dt=0.02)
+    with pytest.raises(ValueError, match="still converges at the upper end"):
+        stability_limit(ring6, uniform_delay, 0.1, 0.2, t_final=10.0, dt=0.02)
+    with pytest.raises(ValueError, match="0 < lower < upper"):
+        stability_limit(ring6, uniform_delay, 0.0, 0.2)

@@ -77,3 +77,23 @@ def test_tolerance_command_on_a_verification_file(tmp_path) -> None:
         assert r["boundary"] == pytest.approx(consensus_delay_bound(load_check(str(scen)).laplacian), rel=0.02)
     bad = CliRunner().invoke(app, ["tolerance", str(scen), "--vary", "detection_delay", "--out", str(tmp_path / "x")])
     assert bad.exit_code == 2 and "comm_delay or broadcast_period" in bad.output
+
+
+def test_tolerance_on_a_verification_scenario_takes_set_and_never_ends_in_a_traceback(tmp_path) -> None:
+    """``--set`` changes the verification scenario (the complete graph K4, as its header suggests); a search
+    range that does not hold the limit is one line naming tolerance.comm_delay, exit 2."""
+    from typer.testing import CliRunner
+
+    from shoal.cli.main import app
+
+    base = ["tolerance", "verify/consensus-delay", "--vary", "comm_delay", "--plain"]
+    k4 = ["--set", "graph.shape=complete", "--set", "graph.n=4", "--set", "simulation.t_final=30"]
+    res = CliRunner().invoke(app, [*base, *k4, "--out", str(tmp_path / "k4")])
+    assert res.exit_code == 0, res.output
+    assert "complete of 4" in res.output and "from theory" in res.output
+    bad = ["--set", "simulation.t_final=20", "--set", "tolerance.comm_delay=[1.5, 2.0]"]
+    res = CliRunner().invoke(app, [*base, *bad, "--out", str(tmp_path / "bad")])
+    assert res.exit_code == 2, res.output
+    msg = res.output.strip()
+    assert msg.startswith("error: ") and "\n" not in msg and "Traceback" not in msg, msg
+    assert "tolerance.comm_delay" in msg and "already unstable at the lower end" in msg, msg

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from shoal.cli.common import ForceOption, add_command, default_out, esc, fail
+from shoal.cli.common import ForceOption, SetOption, add_command, default_out, esc, fail
 from shoal.cli.common import console as _console
 from shoal.cli.output import Column, TableData, emit, output_mode
 from shoal.errors import ShoalError
@@ -36,6 +36,7 @@ def tolerance_cmd(
     force: ForceOption = False,
     plain: Annotated[bool, typer.Option("--plain", help="The table as tab-separated text for scripts")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="The table as one JSON object on stdout")] = False,
+    set_: SetOption = None,
 ) -> None:
     """Search the tolerance boundary of a fault-tolerant scheme (Table 4.18, 4.3.3.3, 4.3.3.4).
 
@@ -43,9 +44,10 @@ def tolerance_cmd(
     boundaries beside the thesis' published limits; every boundary is
     computed at dt and dt/2 (or with the adaptive solver) to show whether it
     depends on the integration.  An --out holding results is refused unless --force.
+    --set KEY=VALUE changes the scenario first, as for shoal run (repeatable).
     """
+    from shoal.api import set_options
     from shoal.io.outputs import write_csv, write_text
-    from shoal.scenarios.loader import load_scenario
     from shoal.scenarios.verification import is_verification
     from shoal.sim.cold_start import cold_start_notice
     from shoal.study.runner import all_runs
@@ -53,13 +55,15 @@ def tolerance_cmd(
 
     try:
         mode = output_mode(plain, as_json)
+        values = set_options(set_ or [])
     except ValueError as exc:
         raise fail(str(exc)) from None
+    _check_options(max_delay=max_delay, band=band, within=within)
     if is_verification(scenario):
-        _verification(scenario, vary, out, force, mode)
+        _verification(scenario, vary, out, force, mode, values)
         return
     if vary in SCHEME_COMM_VARY:
-        _schemes_comm(scenario, vary, out, case, band, max_delay, force, mode)
+        _schemes_comm(scenario, vary, out, case, band, max_delay, force, mode, values)
         return
     if vary not in ("detection_delay", "severity_error", "isolation"):
         raise fail(
@@ -74,10 +78,7 @@ def tolerance_cmd(
         raise fail(f"--severities must be comma-separated numbers, got {severities!r}") from None
     if any(not 0 <= s < 1 for s in sev):
         raise fail("--severities must lie in [0, 1)")
-    try:
-        loaded = load_scenario(scenario)
-    except ShoalError as exc:
-        raise fail(str(exc)) from None
+    loaded = _load(scenario, values)
     crit = RecoveryCriterion(band=band, settle_within=within)
     raw = loaded.raw
     if dt is not None:
@@ -136,16 +137,20 @@ SCHEME_COMM_VARY = ("comm_delay", "packet_loss", "broadcast_period")
 
 
 def _schemes_comm(
-    scenario: str, vary: str, out: Path | None, case: str | None, band: float, max_delay: float, force: bool, mode: Any
+    scenario: str,
+    vary: str,
+    out: Path | None,
+    case: str | None,
+    band: float,
+    max_delay: float,
+    force: bool,
+    mode: Any,
+    values: dict[str, Any],
 ) -> None:
     """``shoal tolerance SCENARIO --vary comm_delay|packet_loss|broadcast_period``: what each scheme survives."""
-    from shoal.scenarios.loader import load_scenario
     from shoal.study.comm_tolerance import scheme_comm_tolerance
 
-    try:
-        loaded = load_scenario(scenario)
-    except ShoalError as exc:
-        raise fail(str(exc)) from None
+    loaded = _load(scenario, values)
     out_dir = _output_dir(out, loaded.name, force)
     console = _console()
     status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
@@ -166,6 +171,40 @@ def _schemes_comm(
     _write_files(out_dir, rows, loaded.name, vary, criterion, lines)
     table = tolerance_table(rows, f"{loaded.name}: tolerance to {vary.replace('_', ' ')} per scheme")
     _report(console, mode, table, {"scenario": loaded.name, "vary": vary, "criterion": criterion}, out_dir)
+
+
+def _check_options(*, max_delay: float, band: float, within: float) -> None:
+    """The numeric options are refused by name before any scenario is read (not later, as a scenario key)."""
+    import math
+
+    if not (math.isfinite(max_delay) and max_delay > 0):
+        raise fail(f"--max-delay must be a positive number of seconds (the largest delay searched), got {max_delay:g}")
+    if not (math.isfinite(band) and band > 0):
+        raise fail(f"--band must be a positive error bound (m for x, y; rad for psi), got {band:g}")
+    if not (math.isfinite(within) and within >= 0):
+        raise fail(f"--within must be a number of seconds >= 0, got {within:g}")
+
+
+def _set_prefix(message: str, values: dict[str, Any]) -> str:
+    """``message`` prefixed by the --set options given (a refused verification key is one of them)."""
+    if not values:
+        return message
+    given = " ".join(f"--set {k}={v!r}" for k, v in values.items())
+    return f"{given}: {message}"
+
+
+def _load(scenario: str, values: dict[str, Any]) -> Any:
+    """The scenario with the ``--set`` values applied (as ``shoal run --set``); input errors exit 2."""
+    from shoal.scenarios.loader import load_scenario
+    from shoal.study.sweep import set_values
+
+    try:
+        loaded = load_scenario(scenario)
+        if values:
+            loaded, _ = set_values(loaded.raw, loaded.source, values, option="--set")
+    except ShoalError as exc:
+        raise fail(str(exc)) from None
+    return loaded
 
 
 def _output_dir(out: Path | None, name: str, force: bool) -> Path:
@@ -192,7 +231,7 @@ def _write_files(out_dir: Path, rows: Sequence[Any], name: str, vary: str, crite
     plot_tolerance(rows, out_dir / "tolerance.png", f"{name}: {vary}")
 
 
-def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode: Any) -> None:
+def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode: Any, values: dict[str, Any]) -> None:
     """``shoal tolerance verify/...``: the communication limits of a verification scenario beside theory."""
     from shoal.scenarios.verification import load_check
     from shoal.study.comm_tolerance import comm_tolerance
@@ -200,17 +239,23 @@ def _verification(scenario: str, vary: str, out: Path | None, force: bool, mode:
     if vary not in COMM_VARY:
         raise fail(f"a verification scenario varies comm_delay or broadcast_period, got --vary {vary!r}")
     try:
-        check = load_check(scenario)
+        check = load_check(scenario, values)
     except ShoalError as exc:
-        raise fail(str(exc)) from None
+        raise fail(_set_prefix(str(exc), values)) from None
     out_dir = _output_dir(out, check.name, force)
     console = _console()
     status_console = console if mode == "rich" else Console(stderr=True, highlight=False)
-    with status_console.status("searching ...") as status:
-        rows = comm_tolerance(check, vary, progress=lambda msg: status.update(esc(msg)))  # type: ignore[arg-type]
+    try:
+        with status_console.status("searching ...") as status:
+            rows = comm_tolerance(check, vary, progress=lambda msg: status.update(esc(msg)))  # type: ignore[arg-type]
+    except ShoalError as exc:
+        raise fail(_set_prefix(str(exc), values)) from None
+    except ValueError as exc:
+        raise fail(f"{check.source}: {exc}") from None
     criterion = (
         "converges: the envelope of the largest distance from the fleet mean decays "
-        f"(fitted exponential rate < 0 over the last 70 % of a {check.spec.simulation.t_final:g} s run)"
+        f"(fitted exponential rate < 0 over the last 70 % of a {check.spec.simulation.t_final:g} s run), "
+        "or the distance has fallen to round-off"
     )
     lines = ["| integration | limit found (s) | theory (s) | note |", "| --- | --- | --- | --- |"]
     for r in rows:

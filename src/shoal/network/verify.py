@@ -22,6 +22,11 @@ from shoal.network.params import NetworkParams
 
 FloatArray = NDArray[np.float64]
 
+#: A run whose spread has fallen to this fraction of its starting scale (the initial spread, or the
+#: largest initial value) has converged to round-off: stable, whatever sign the growth rate fitted to
+#: the round-off noise has.
+CONVERGED_FRACTION = 1e-9
+
 
 @dataclass(frozen=True)
 class ConsensusRun:
@@ -63,6 +68,21 @@ class ConsensusRun:
         t = [self.times[k + w // 2] for k in range(start, n - w + 1, w)]
         y = np.log(np.maximum(np.asarray(peaks), 1e-300))
         return float(np.polyfit(np.asarray(t), y, 1)[0])
+
+    def converged(self, fraction: float = CONVERGED_FRACTION) -> bool:
+        """True when the spread at the end is below ``fraction`` of the starting scale (round-off reached)."""
+        s = self.spread()
+        scale = max(float(s[0]), float(np.max(np.abs(self.x[0]))))
+        tail = s[-max(s.shape[0] // 20, 1) :]
+        return bool(np.all(np.isfinite(tail)) and tail.max() <= fraction * scale)
+
+    def unstable(self, skip: float = 0.3) -> bool:
+        """The disagreement grows: a positive :meth:`growth_rate`, unless the run :meth:`converged` to round-off
+        (or not finite: it overflowed)."""
+        s = self.spread()
+        if not np.all(np.isfinite(s)):
+            return True
+        return not self.converged() and self.growth_rate(skip) > 0.0
 
 
 def first_order_consensus(
@@ -133,17 +153,21 @@ def stability_limit(
     """Largest parameter value (a delay, a period) for which consensus still converges, by bisection.
 
     ``make_params(value)`` builds the network for a value; ``lo`` must be stable and ``hi``
-    unstable.  Stability is the sign of :meth:`ConsensusRun.growth_rate` from a random
-    initial condition (seeded).
+    unstable (0 < lo < hi).  Stability is :meth:`ConsensusRun.unstable` from a random initial
+    condition (seeded): the sign of the growth rate, a run converged to round-off being stable.
     """
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise ValueError(f"the search range [{lo:g}, {hi:g}] must have 0 < lower < upper, both finite")
     n = np.asarray(adjacency).shape[0]
     x0: FloatArray = np.random.default_rng(seed).standard_normal(size=(n,))
 
     def unstable(v: float) -> bool:
-        return first_order_consensus(adjacency, make_params(v), x0, t_final, dt).growth_rate() > 0.0
+        return first_order_consensus(adjacency, make_params(v), x0, t_final, dt).unstable()
 
-    if unstable(lo) or not unstable(hi):
-        raise ValueError(f"bisection needs a stable lower end and an unstable upper end, got [{lo}, {hi}]")
+    if unstable(lo):
+        raise ValueError(f"consensus is already unstable at the lower end of the search range, {lo:g}; give a smaller one")
+    if not unstable(hi):
+        raise ValueError(f"consensus still converges at the upper end of the search range, {hi:g}; give a larger one")
     while hi - lo > rel_tol * lo:
         mid = 0.5 * (lo + hi)
         if unstable(mid):

@@ -15,6 +15,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from shoal.errors import ScenarioError
 from shoal.network.params import NetworkParams
 from shoal.network.theory import consensus_delay_bound, sampled_consensus_bound
 from shoal.network.verify import stability_limit
@@ -81,16 +82,21 @@ def comm_tolerance(
             counter["runs"] += 1
             return make(v)
 
-        found = stability_limit(
-            check.adjacency,
-            counted,
-            lo,
-            hi,
-            t_final=sim.t_final,
-            dt=dt,
-            rel_tol=check.spec.tolerance.relative_tolerance,
-            seed=check.spec.initial.seed,
-        )
+        try:
+            found = stability_limit(
+                check.adjacency,
+                counted,
+                lo,
+                hi,
+                t_final=sim.t_final,
+                dt=dt,
+                rel_tol=check.spec.tolerance.relative_tolerance,
+                seed=check.spec.initial.seed,
+            )
+        except ValueError as exc:  # the bracket does not hold the limit: say which key sets it
+            raise ScenarioError(
+                f"{exc} (tolerance.{vary} = [{lo:g}, {hi:g}], at dt = {dt:g} s)", source=check.source, key=f"tolerance.{vary}"
+            ) from None
         note = "" if theory is None else f"{(found - theory) / theory:+.2%} from theory"
         limit = None
         if theory is not None:
