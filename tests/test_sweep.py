@@ -154,7 +154,7 @@ def test_bad_grid_syntax(option: str, needle: str) -> None:
 
 
 def test_plan_is_the_cartesian_product_with_spawned_seeds() -> None:
-    plan = plan_sweep(_raw(), "tiny.toml", ["controller.lambda1=1.8,4", "fdi.delay=0,1,2"], monte_carlo=3, seed=7)
+    plan = plan_sweep(_raw(), "tiny.toml", ["controller.lambda1=1.8,4", "controller.xi2=0,1,2"], monte_carlo=3, seed=7)
     assert len(plan.tasks) == 2 * 3 * 3
     assert [t.run_id for t in plan.tasks] == list(range(18))
     seeds = run_seeds(7, 3)
@@ -162,10 +162,10 @@ def test_plan_is_the_cartesian_product_with_spawned_seeds() -> None:
     assert seeds == [int(c.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1)) for c in children]
     # draw m is the same at every grid point (common random numbers)
     assert [t.seed for t in plan.tasks[:3]] == seeds == [t.seed for t in plan.tasks[-3:]]
-    assert plan.tasks[4].params["controller.lambda1"] == 1.8 and plan.tasks[4].params["fdi.delay"] == 1
+    assert plan.tasks[4].params["controller.lambda1"] == 1.8 and plan.tasks[4].params["controller.xi2"] == 1
     assert plan.param_types == {
         "controller.lambda1": "float",
-        "fdi.delay": "int",
+        "controller.xi2": "int",
         "uncertainty.scale": "float",
         "controller.xi1": "float",
     }
@@ -355,7 +355,7 @@ def test_killed_subprocess_resumes_to_the_same_store(tmp_path: Path, sig: signal
 
 
 def test_process_pool_matches_sequential(tmp_path: Path) -> None:
-    plan = plan_sweep(_raw(), "tiny.toml", ["fdi.delay=0,1"], monte_carlo=3, seed=9)
+    plan = plan_sweep(_raw(), "tiny.toml", ["controller.xi2=0,1"], monte_carlo=3, seed=9)
     run_sweep(plan, tmp_path / "a", backend="sequential")
     run_sweep(plan, tmp_path / "b", backend="process", workers=2, chunk_size=1)
     _assert_same_store(tmp_path / "a", tmp_path / "b")
@@ -436,7 +436,7 @@ def test_interrupt_after_a_commit_inside_flush_writes_no_run_twice(tmp_path: Pat
     """Ctrl-C arriving just after a chunk was committed (before the buffer is cleared) must not duplicate it."""
     from shoal.study import store as store_mod
 
-    plan = plan_sweep(_raw(), "tiny.toml", ["fdi.delay=0,1"], monte_carlo=2, seed=5)
+    plan = plan_sweep(_raw(), "tiny.toml", ["controller.xi2=0,1"], monte_carlo=2, seed=5)
     real = store_mod.SweepStore.write_chunk
     calls = {"n": 0}
 

@@ -60,7 +60,7 @@ from shoal.scenarios.schema import (
     ScenarioSpec,
     StatePerturbation,
 )
-from shoal.scenarios.validation import validation_to_error
+from shoal.scenarios.validation import did_you_mean, validation_to_error
 from shoal.sim.batch import simulate_batch
 from shoal.sim.result import DOF_EARTH, Result
 from shoal.sim.simulate import simulate
@@ -191,8 +191,8 @@ def unknown_key_message(key: str) -> str | None:
     --------
     >>> unknown_key_message("controller.lambda1") is None
     True
-    >>> print(unknown_key_message("controller.md.a1"))
-    unknown key 'a1' in the controller.md table; its keys are: a, a0, b, b0, c, c0, damping_compensation, initial_estimate
+    >>> print(unknown_key_message("ftc.delta3"))
+    unknown key 'delta3' in the ftc table; its keys are: delta1, delta2, enabled (did you mean 'delta2'?)
     """
     model: Any = ScenarioSpec
     path: list[str] = []
@@ -200,8 +200,8 @@ def unknown_key_message(key: str) -> str | None:
         fields = model.model_fields
         if name not in fields:
             table = f"the {'.'.join(path)} table" if path else "the scenario"
-            valid = ", ".join(sorted(k for k in fields if not (not path and k in NOT_SWEEPABLE)))
-            return f"unknown key {name!r} in {table}; its keys are: {valid}"
+            keys = sorted(k for k in fields if not (not path and k in NOT_SWEEPABLE))
+            return f"unknown key {name!r} in {table}; its keys are: {', '.join(keys)}{did_you_mean(name, keys)}"
         path.append(name)
         model = _schema_model(fields[name].annotation)
         if model is None:
@@ -578,6 +578,44 @@ def _check_values(raw: dict[str, Any], source: str, values: dict[str, Any], what
     return set_values(raw, source, values, what, option="--grid")[1]
 
 
+def runs_fingerprint(loaded: LoadedScenario) -> str | None:
+    """A digest of every built (case, scheme) run of ``loaded``: equal digests, equal runs and metrics.
+
+    The built runs (problems, integrators, metric definitions, engines) are pickled; None where
+    they cannot be (then no two scenarios are taken to be the same).
+    """
+    import pickle
+
+    from shoal.study.runner import all_runs
+
+    try:
+        return hashlib.sha256(pickle.dumps(all_runs(loaded), protocol=pickle.HIGHEST_PROTOCOL)).hexdigest()
+    except (pickle.PicklingError, TypeError, AttributeError, RecursionError):
+        return None
+
+
+def _check_axis(raw: dict[str, Any], source: str, axis: GridAxis, others: dict[str, Any]) -> list[str]:
+    """Check every value of one grid axis (the other keys at ``others``); refuse an axis that changes nothing.
+
+    An axis whose values all build the same runs (``fdi.delay`` without faults, ``network.loss``
+    with the ideal network) would only repeat one run; it is a :class:`SweepError` naming the key.
+    """
+    notes: list[str] = []
+    prints: set[str | None] = set()
+    for v in axis.values:
+        what = f"--grid {axis.key}={json.dumps(v)}"
+        loaded, more = set_values(raw, source, {**others, axis.key: v}, what, option="--grid")
+        notes += more
+        prints.add(runs_fingerprint(loaded))
+    if len(axis.values) > 1 and len(prints) == 1 and None not in prints:
+        raise SweepError(
+            f"--grid {axis.key}: every value builds the same runs, so the key changes nothing in this scenario "
+            "(e.g. fdi.* without [[faults]], network.* with the ideal network, ftc.* with no scheme using it); "
+            "remove it from the grid or turn on what it configures"
+        )
+    return notes
+
+
 def _pairs(loaded: LoadedScenario) -> tuple[tuple[str, str, str], ...]:
     return tuple((c.label, s.id, s.label or s.id) for c in loaded.cases for s in c.spec.schemes)
 
@@ -626,8 +664,7 @@ def plan_sweep(
     first = {a.key: a.values[0] for a in axes}
     typical = {k: mc.params[k].typical() for k in mc_keys} if mc is not None else {}
     for a in axes:
-        for v in a.values:
-            notes += _check_values(raw, source, {**first, a.key: v, **typical}, f"--grid {a.key}={json.dumps(v)}")
+        notes += _check_axis(raw, source, a, {**{k: v for k, v in first.items() if k != a.key}, **typical})
     for k in mc_keys:
         notes += _check_values(
             raw, source, {**first, k: typical[k]}, f"monte_carlo.params.{k!r} (at its typical value {typical[k]!r})"
