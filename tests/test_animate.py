@@ -19,6 +19,9 @@ dt = 0.01
 record_every = 5
 engine = "numpy"
 
+[metrics]
+steady_window = 0.5
+
 [fleet]
 vehicles = ["thesis-model-1", "thesis-model-1", "thesis-model-2"]
 

@@ -16,7 +16,7 @@ from shoal.cli.main import app
 from shoal.study.sweep import SweepError
 
 runner = CliRunner()
-SHORT = {"simulation.t_final": 2}
+SHORT = {"simulation.t_final": 2, "metrics.steady_window": 0.5}
 
 
 def _metrics(path: Path) -> dict[tuple[str, ...], float]:
@@ -49,7 +49,7 @@ def test_with_values_returns_a_changed_copy() -> None:
 def test_a_set_key_wins_over_the_cases_own_value() -> None:
     base = shoal.load("thesis/3.7.4.1")
     before = {c.spec.simulation.t_final for c in base.loaded.cases}
-    s = base.with_values({"simulation.t_final": 7.5})
+    s = base.with_values({"simulation.t_final": 7.5, "metrics.steady_window": 2.0})
     assert {c.spec.simulation.t_final for c in s.loaded.cases} == {7.5} != before
 
 
@@ -81,7 +81,8 @@ def test_run_and_write_match_shoal_run_with_set(tmp_path: Path) -> None:
     assert any((out / "figures").glob("*.png"))
 
     cli_out = tmp_path / "cli"
-    args = ["run", "thesis/3.7.2", "--set", "simulation.t_final=2", "--set", "controller.consensus_smoothing=0.5"]
+    args = ["run", "thesis/3.7.2", "--set", "simulation.t_final=2", "--set", "metrics.steady_window=0.5"]
+    args += ["--set", "controller.consensus_smoothing=0.5"]
     result = runner.invoke(app, [*args, "--out", str(cli_out), "--quiet", "--no-figures", "--no-report"])
     assert result.exit_code == 0, result.output
     api, cli = _metrics(out / "metrics.csv"), _metrics(cli_out / "metrics.csv")
@@ -93,7 +94,7 @@ def test_run_and_write_match_shoal_run_with_set(tmp_path: Path) -> None:
 
 
 def test_written_scenario_repeats_the_run(tmp_path: Path) -> None:
-    s = shoal.load("thesis/3.7.4.1").with_values({"simulation.t_final": 1, "controller.lambda1": 2.5})
+    s = shoal.load("thesis/3.7.4.1").with_values({**SHORT, "simulation.t_final": 1, "controller.lambda1": 2.5})
     out = shoal.run(s).write(tmp_path / "a", figures=False, report=False)
     again = shoal.run(shoal.load(out / "scenario.toml")).write(tmp_path / "b", figures=False, report=False)
     assert _metrics(out / "metrics.csv") == _metrics(again / "metrics.csv")
@@ -102,7 +103,7 @@ def test_written_scenario_repeats_the_run(tmp_path: Path) -> None:
 def test_write_to_an_unwritable_place_is_an_output_error(tmp_path: Path) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("x", encoding="utf-8")
-    res = shoal.run(shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 1}))
+    res = shoal.run(shoal.load("thesis/3.7.2").with_values({**SHORT, "simulation.t_final": 1}))
     with pytest.raises(shoal.OutputError, match="cannot write"):
         res.write(blocker / "out", figures=False, report=False)
 

@@ -20,7 +20,7 @@ from shoal.study.sweep import set_values
 @pytest.fixture(scope="module")
 def finished() -> tuple[list, list, object, list]:
     loaded = load_scenario("thesis/3.7.2")
-    loaded, _ = set_values(loaded.raw, loaded.source, {"simulation.t_final": 1.0}, option="--set")
+    loaded, _ = set_values(loaded.raw, loaded.source, {"simulation.t_final": 1.0, "metrics.steady_window": 0.5}, option="--set")
     runs = all_runs(loaded)
     outcomes = [run_built(r, lambda f: None) for r in runs]
     contexts = [("", CaseContext.from_runs(runs))]

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 from shoal.cli.main import app
 from shoal.errors import ScenarioError
@@ -23,6 +23,12 @@ Writer = Callable[..., Path]
 runner = CliRunner()
 
 FAULT = '[[faults]]\nagent = 1\nseverity = 0.8\nonset = 1.0\n\n[fdi]\nseverity_scale = 1.3\n\n[[schemes]]\nid = "semi_desired"'
+
+
+def _fault(onset: str, fdi: str = "") -> Callable[[str], str]:
+    """A loss-of-effectiveness fault of agent 1 (and an [fdi] table) before the schemes of the small scenario."""
+    table = f"[[faults]]\nagent = 1\nseverity = 0.5\n{onset}\n\n{fdi}\n\n"
+    return lambda s: s.replace('[[schemes]]\nid = "semi_desired"', table + '[[schemes]]\nid = "semi_desired"', 1)
 
 
 def _ref(expr: str) -> Callable[[str], str]:
@@ -112,6 +118,21 @@ CASES = [
         lambda s: s + "\n[fdi.estimator]\nfloor = [-1.0, 0.0, 0.0]\n",
         "fdi.estimator.floor",
         ">= 0",
+    ),
+    # silent wrong answers, refused before the run: a steady-state window that is the whole run, events after the end
+    (
+        "steady-window-whole-run",
+        lambda s: s.replace("steady_window = 1.0", "steady_window = 2.0"),
+        "metrics.steady_window",
+        "not shorter than the run",
+    ),
+    ("fault-after-the-end", _fault("onset = 5.0"), "faults[0].onset", "outside the run [0, 2) s"),
+    ("fdi-detection-after-the-end", _fault("onset = 1.0", "[fdi]\ndelay = 1.5"), "fdi.delay", "after the end of the run"),
+    (
+        "fdi-report-after-the-end",
+        _fault("onset = 1.0", '[fdi]\nmode = "reports"\n[[fdi.reports]]\nagent = 1\nseverity = 0.5\ndetected_at = 2.5'),
+        "fdi.reports[0].detected_at",
+        "outside the run",
     ),
 ]
 
@@ -267,3 +288,86 @@ def test_of_several_set_options_the_error_names_the_refused_one(write_scenario: 
     msg = result.output.strip()
     assert msg.startswith("error: --set network.loss=1.5: "), msg
     assert "network.model" not in msg and "simulation.dt" not in msg, msg
+
+
+# ------------------------------------------------------------------------------------- messages that help
+
+
+def _error_line(result: Result) -> str:
+    output = result.output
+    assert result.exit_code == 2, output
+    msg = " ".join(output.split())
+    assert msg.startswith("error: ") and "Traceback" not in msg, msg
+    return msg
+
+
+def test_misspelt_keys_and_scenario_names_get_a_suggestion(write_scenario: Writer, small_scenario_text: str) -> None:
+    text = small_scenario_text.replace("[uncertainty]", "[uncertanty]") + "\n[controller]\nlamda1 = 2.0\n"
+    msg = _error_line(runner.invoke(app, ["run", str(write_scenario(text)), "-q"], env={"COLUMNS": "400"}))
+    assert "controller.lamda1: unknown key (did you mean 'lambda1'?)" in msg, msg
+    assert "uncertanty: unknown key (did you mean 'uncertainty'?)" in msg, msg
+    msg = _error_line(runner.invoke(app, ["run", "3.7.2", "-q"], env={"COLUMNS": "400"}))
+    assert "unknown scenario '3.7.2' (did you mean 'thesis/3.7.2'?)" in msg, msg
+    msg = _error_line(runner.invoke(app, ["run", "thesis/3.7.22", "-q"], env={"COLUMNS": "400"}))
+    assert "did you mean 'thesis/3.7.2'?" in msg, msg
+    msg = _error_line(runner.invoke(app, ["run", "thesis/3.7.2", "--set", "controller.lamda1=2"], env={"COLUMNS": "400"}))
+    assert "(did you mean 'lambda1'?)" in msg, msg
+
+
+def test_an_empty_file_lists_every_problem(write_scenario: Writer) -> None:
+    msg = _error_line(runner.invoke(app, ["run", str(write_scenario("", "empty.toml")), "-q"], env={"COLUMNS": "400"}))
+    assert "empty.toml: scenario: required key is missing; add it; also fleet: required key is missing" in msg, msg
+    assert "more problem" not in msg
+
+
+def test_many_problems_are_listed_up_to_a_limit(write_scenario: Writer, small_scenario_text: str) -> None:
+    from shoal.scenarios.validation import MAX_PROBLEMS
+
+    extra = "".join(f"\nextra{k} = 1" for k in range(MAX_PROBLEMS + 3))
+    text = small_scenario_text.replace("record_every = 1", "record_every = 1" + extra)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(write_scenario(text))
+    msg = str(info.value)
+    assert msg.count("unknown key") == MAX_PROBLEMS and "(and 3 more problem(s))" in msg, msg
+
+
+def test_a_byte_order_mark_is_read_and_bad_bytes_are_one_line(write_scenario: Writer, small_scenario_text: str) -> None:
+    path = write_scenario(small_scenario_text)
+    path.write_bytes(b"\xef\xbb\xbf" + small_scenario_text.encode("utf-8"))
+    assert load_scenario(path).name == "test/small"
+    path.write_bytes(small_scenario_text.encode("utf-8").replace(b"test/small", b"test/\xffsmall"))
+    msg = _error_line(runner.invoke(app, ["run", str(path), "-q"], env={"COLUMNS": "400"}))
+    assert "not UTF-8 text: byte 0xff at line 3" in msg and "save the file as UTF-8" in msg, msg
+
+
+def test_a_grid_key_that_changes_no_run_is_refused(write_scenario: Writer, small_scenario_text: str, tmp_path: Path) -> None:
+    """``fdi.delay`` without faults (or ``network.loss`` with the ideal network) would repeat one run per value."""
+    from shoal.study.sweep import plan_sweep
+
+    path = write_scenario(small_scenario_text)
+    for grid in ("fdi.delay=0,1,2", "network.loss=0.1,0.2"):
+        key = grid.partition("=")[0]
+        args = ["sweep", str(path), "--grid", grid, "--out", str(tmp_path / "s"), "-q"]
+        msg = _error_line(runner.invoke(app, args, env={"COLUMNS": "400"}))
+        assert f"--grid {key}: every value builds the same runs" in msg, msg
+    loaded = load_scenario(path)
+    assert len(plan_sweep(loaded.raw, loaded.source, ["controller.lambda1=1.5,2"]).tasks) == 2
+    with_fault = _fault("onset = 0.5")(small_scenario_text)
+    raw = load_scenario(write_scenario(with_fault, "fault.toml")).raw
+    assert len(plan_sweep(raw, "fault.toml", ["fdi.delay=0,1"]).tasks) == 2
+
+
+@pytest.mark.parametrize(
+    ("option", "fragment"),
+    [
+        (["--max-delay", "-5"], "--max-delay must be a positive number"),
+        (["--band", "0"], "--band must be a positive"),
+        (["--within", "nan"], "--within must be"),
+        (["--set", "controller.lamda1=2"], "(did you mean 'lambda1'?)"),
+        (["--set", "simulation.t_final=10"], "the steady-state window (metrics.steady_window = 25 s)"),
+    ],
+)
+def test_tolerance_names_its_own_options(option: list[str], fragment: str, tmp_path: Path) -> None:
+    args = ["tolerance", "thesis/4.3.3.2", "--vary", "detection_delay", *option, "--out", str(tmp_path / "t")]
+    msg = _error_line(runner.invoke(app, args, env={"COLUMNS": "400"}))
+    assert fragment in msg and "fdi.delay" not in msg, msg

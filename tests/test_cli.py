@@ -403,7 +403,8 @@ def test_interrupt_while_writing_is_not_reported_as_written(
 
 
 def test_sweep_summary_for_scripts(tmp_path: Path, small_scenario_text: str) -> None:
-    scen = _write_small(tmp_path, small_scenario_text.replace("t_final = 2.0", "t_final = 0.5"))
+    short = small_scenario_text.replace("t_final = 2.0", "t_final = 0.5").replace("window = 1.0", "window = 0.25")
+    scen = _write_small(tmp_path, short)
     store = tmp_path / "store"
     r = runner.invoke(app, ["sweep", str(scen), "--grid", "controller.lambda1=1.8,4", "--out", str(store), "-q", "-j", "1"])
     assert r.exit_code == 0, r.output

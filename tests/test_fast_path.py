@@ -548,6 +548,7 @@ def test_scenario_toml_faults() -> None:
     raw = {
         "scenario": {"name": "fast-faults", "title": "fast path faults", "description": "small FTC scenario"},
         "simulation": {"t_final": 2.5, "dt": 0.01},
+        "metrics": {"steady_window": 0.5},
         "fleet": {"vehicles": ["thesis-model-1"] * 3 + ["thesis-model-2"] * 3, "initial_eta": "thesis-table-3.1"},
         "uncertainty": {"model": "thesis"},
         "graph": {"thesis": "fig3.2"},

@@ -24,6 +24,9 @@ dt = 0.01
 record_every = 2
 engine = "numpy"
 
+[metrics]
+steady_window = 0.5
+
 [fleet]
 vehicles = ["thesis-model-1", "thesis-model-1", "thesis-model-2"]
 

@@ -23,7 +23,7 @@ from shoal.scenarios.loader import load_raw, load_scenario
 from shoal.sim.simulate import simulate
 from shoal.study.runner import all_runs, run_built
 
-SHORT = ["--set", "simulation.t_final=0.5"]
+SHORT = ["--set", "simulation.t_final=0.5", "--set", "metrics.steady_window=0.1"]
 
 
 def _one_scheme(tmp_path: Path) -> str:
@@ -40,8 +40,10 @@ def _one_scheme(tmp_path: Path) -> str:
 def _runs(t_final: float, name: str = "thesis/3.7.2", onset: float | None = None) -> list[Any]:
     raw = dict(load_scenario(name).raw)
     raw["simulation"] = {**raw.get("simulation", {}), "t_final": t_final}
+    raw["metrics"] = {**raw.get("metrics", {}), "steady_window": t_final / 4}
     if onset is not None:  # every fault (and so its diagnosis and reconfiguration) inside the short run
         raw = json.loads(re.sub(r'"onset": [0-9.eE+-]+', f'"onset": {onset}', json.dumps(raw)))
+        raw["fdi"] = {**raw.get("fdi", {}), "delay": min(float(raw.get("fdi", {}).get("delay", 0.0)), onset / 2)}
     return all_runs(load_raw(raw, "short"))
 
 
@@ -261,7 +263,8 @@ def test_cli_warns_of_a_vehicle_cut_off_from_the_leader(tmp_path: Path, monkeypa
 
     monkeypatch.setattr(launch, "run_fleet", fake)
     out = tmp_path / "f"
-    r = CliRunner().invoke(app, ["fleet", _one_scheme(tmp_path), "--set", "simulation.t_final=0.05", "--on-lost", "hold",
+    short = ["--set", "simulation.t_final=0.05", "--set", "metrics.steady_window=0.01"]
+    r = CliRunner().invoke(app, ["fleet", _one_scheme(tmp_path), *short, "--on-lost", "hold",
                                  "--out", str(out), "--no-figures", "--no-report", "--no-mcap", "-q"])  # fmt: skip
     assert r.exit_code == 0, r.output
     assert "vehicle 4 has no path from the leader from step 30" in r.output

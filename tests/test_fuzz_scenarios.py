@@ -8,7 +8,8 @@ outcome must be exit 0 (ran), 2 (bad input, one line) or 3 (a run
 diverged), with no traceback.
 
 To keep each example fast the runs are shortened (``t_final = 1``,
-``dt = 0.05``, the numpy engine) unless a mutation touches those keys, and
+``dt = 0.05``, the numpy engine, a steady-state window of 0.25 s and the fault
+onsets and detections inside the run) unless a mutation touches those keys, and
 the memory limit is lowered to 64 MiB so that a mutated ``t_final`` or ``dt``
 is refused by the memory check rather than simulated for minutes.  CI cost:
 50 examples (``max_examples``), no deadline; about 10 s on a 2-core machine
@@ -139,6 +140,23 @@ def mutated(draw: st.DrawFn) -> tuple[str, dict[str, Any], list[str]]:
     return name, doc, touched
 
 
+#: Event times moved inside the shortened run (a fault or a detection after its end is refused before it starts).
+EVENTS = {"onset": 0.3, "detected_at": 0.5, "delay": 0.2}
+
+
+def _events_inside(node: Any, path: str, touched: list[str]) -> None:
+    """Move every fault onset, detection time and FDI delay (tables and dotted [[cases]] keys) inside the run."""
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for k, v in list(items):
+        where = f"{path}.{k}" if path else str(k)
+        name = str(k).rpartition(".")[2]
+        if name in EVENTS and isinstance(v, int | float) and not isinstance(v, bool):
+            if not any(t.startswith(where) or where.startswith(t) for t in touched):
+                node[k] = EVENTS[name]
+        else:
+            _events_inside(v, where, touched)
+
+
 def _shorten(doc: dict[str, Any], touched: list[str]) -> dict[str, Any]:
     out = copy.deepcopy(doc)
     sim = out.get("simulation")
@@ -148,6 +166,10 @@ def _shorten(doc: dict[str, Any], touched: list[str]) -> dict[str, Any]:
         for key, value in SHORT.items():
             if not any(t == "simulation" or t.startswith(f"simulation.{key}") for t in touched):
                 sim[key] = value
+    metrics = out.setdefault("metrics", {})
+    if isinstance(metrics, dict) and not any(t.startswith("metrics") for t in touched):
+        metrics["steady_window"] = 0.25  # shorter than the shortened run
+    _events_inside(out, "", touched)
     return out
 
 

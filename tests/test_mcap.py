@@ -21,6 +21,7 @@ def test_recording_matches_the_time_series(tmp_path: Path) -> None:
 
     raw = dict(load_scenario("thesis/3.7.2").raw)
     raw["simulation"] = {**raw.get("simulation", {}), "t_final": 2.0, "record_every": 10}
+    raw["metrics"] = {**raw.get("metrics", {}), "steady_window": 0.5}
     outcomes = [run_built(r) for r in all_runs(load_raw(raw, "short"))[:2]]
     write_timeseries(tmp_path / "timeseries.nc", outcomes)
     path = write_mcap(tmp_path / "run.mcap", outcomes)

@@ -13,7 +13,7 @@ from shoal.graphs.graph import CommGraph
 from shoal.network.exchange import ExchangeGraph, NetworkContext, through_network
 from shoal.network.params import NetworkParams
 
-SHORT = {"simulation.t_final": 4.0, "simulation.record_every": 10}
+SHORT = {"simulation.t_final": 4.0, "simulation.record_every": 10, "metrics.steady_window": 1.0}
 #: The compiled scalar engine runs the network as the numpy engine does (to 1e-9, tests/test_network_compiled.py).
 COMPILED = {"simulation.engine": "numba"}
 
@@ -55,6 +55,7 @@ def test_a_short_delay_stays_close_to_the_ideal_run() -> None:
 
 def test_losses_are_seeded_and_counted() -> None:
     lossy = {"network.model": "acoustic", "network.loss": 0.3, "network.broadcast_period": 0.05, "simulation.t_final": 2.0}
+    lossy["metrics.steady_window"] = 0.5
     a = _run({**lossy, "network.seed": 3}).outcomes[0].result
     b = _run({**lossy, "network.seed": 3}).outcomes[0].result
     c = _run({**lossy, "network.seed": 4}).outcomes[0].result

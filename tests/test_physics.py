@@ -317,6 +317,7 @@ def test_consensus_desired_velocity_zero_at_formation_with_resting_leader(norm: 
 EQUILIBRIUM_BASE = {
     "scenario": {"name": "test/equilibrium"},
     "simulation": {"t_final": 3.0, "dt": 0.05, "record_every": 10},
+    "metrics": {"steady_window": 1.0},
     "fleet": {"vehicles": ["thesis-model-1"] * 3 + ["thesis-model-2"] * 3},
     "uncertainty": {"model": "none"},
     "reference": {"x": "0", "y": "0", "psi": "0"},

@@ -23,6 +23,9 @@ name = "test/sweep-report"
 t_final = 1.0
 dt = 0.02
 
+[metrics]
+steady_window = 0.5
+
 [fleet]
 vehicles = ["thesis-model-1", "thesis-model-2", "thesis-model-2"]
 initial_eta = [[0.3, 1.0, 1.0], [0.4, 1.2, 0.5], [0.3, 0.1, 1.0]]

@@ -31,7 +31,14 @@ from shoal.metrics.definitions import MetricSpec
 from shoal.network.params import NetworkParams
 from shoal.scenarios.network_section import network_params
 from shoal.scenarios.onboard_section import estimator_spec, onboard_params
-from shoal.scenarios.preflight import check_lock_onsets, check_steps, check_time_expressions, check_uncertainty
+from shoal.scenarios.preflight import (
+    check_event_times,
+    check_lock_onsets,
+    check_steady_window,
+    check_steps,
+    check_time_expressions,
+    check_uncertainty,
+)
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.scenarios.validation import validation_to_error
 from shoal.sim.engines import scalar_onboard
@@ -245,7 +252,7 @@ def _controller_spec(base: ControllerSpec, scheme: SchemeEntry, source: str, k: 
     try:
         return ControllerSpec.model_validate(data)
     except ValidationError as exc:
-        raise validation_to_error(exc, source, f"schemes[{k}].controller") from None
+        raise validation_to_error(exc, source, f"schemes[{k}].controller", ControllerSpec) from None
 
 
 def _md_graphs(graph: CommGraph, md: MDGains) -> tuple[CommGraph, CommGraph, CommGraph]:
@@ -399,7 +406,7 @@ def _ftc_spec(base: FTCSpec, scheme: SchemeEntry, source: str, k: int) -> FTCSpe
     try:
         return FTCSpec.model_validate({**base.model_dump(), **scheme.ftc})
     except ValidationError as exc:
-        raise validation_to_error(exc, source, f"schemes[{k}].ftc") from None
+        raise validation_to_error(exc, source, f"schemes[{k}].ftc", FTCSpec) from None
 
 
 def spec_t0() -> float:
@@ -556,6 +563,8 @@ def check_buildable(spec: ScenarioSpec, source: str, case: str = "") -> None:
     """
     try:
         check_steps(spec, source)
+        check_steady_window(spec, source, spec_t0())
+        check_event_times(spec, source, spec_t0())
         check_lock_onsets(spec, source)
         build_runs(spec, source, case)
         check_time_expressions(spec, source)

@@ -5,6 +5,8 @@ the checks here need several keys together and catch inputs that would
 otherwise fail deep inside a simulation, or be blamed on the wrong cause:
 
 * the step: ``simulation.dt`` must not exceed ``simulation.t_final``;
+* the steady-state window (``metrics.steady_window``) must be shorter than the run;
+* every fault onset and every detection of the FDI model must lie inside the run;
 * the memory: the recording and the leader samples of every run must fit in
   :func:`memory_limit` (a run of ``t_final = 1e9`` is refused at once
   instead of failing on a 745 GiB allocation);
@@ -177,6 +179,68 @@ def check_steps(spec: ScenarioSpec, source: str) -> None:
             source=source,
             key="simulation.dt",
         )
+
+
+def check_steady_window(spec: ScenarioSpec, source: str, t0: float = 0.0) -> None:
+    """``metrics.steady_window`` must be shorter than the run, or the steady-state error is that of the whole run."""
+    window, run = spec.metrics.steady_window, spec.simulation.t_final - t0
+    if window >= run:
+        raise ScenarioError(
+            f"the steady-state window (metrics.steady_window = {window:g} s) is not shorter than the run "
+            f"(simulation.t_final = {spec.simulation.t_final:g} s), so the steady-state error would be the error over "
+            f"the whole run (the max error); give a metrics.steady_window below {run:g} s (e.g. {run / 4:g}) "
+            "or a longer simulation.t_final",
+            source=source,
+            key="metrics.steady_window",
+        )
+
+
+def check_event_times(spec: ScenarioSpec, source: str, t0: float = 0.0) -> None:
+    """Every fault onset and every FDI detection of the FDI model lies inside the run, [t0, t_final).
+
+    A fault that starts (or a detection that comes) at or after the end would be accepted and
+    reported ("isolated at 505 s" on a 100 s run) although the run never reaches it.
+    """
+    t_final = spec.simulation.t_final
+    span = f"[{t0:g}, {t_final:g}) s (simulation.t_final = {t_final:g} s)"
+    for k, f in enumerate(spec.faults):
+        if not t0 <= f.onset < t_final:
+            raise ScenarioError(
+                f"the fault starts at t = {f.onset:g} s, outside the run {span}; give an onset inside the run "
+                "or a longer simulation.t_final",
+                source=source,
+                key=f"faults[{k}].onset",
+            )
+    fdi = spec.fdi
+    if fdi.mode == "none" or fdi.source != "model":
+        return
+    first_onset = min((f.onset for f in spec.faults), default=0.0)
+    if fdi.mode == "reports":
+        for k, r in enumerate(fdi.reports):
+            when, key = r.detected_at, f"fdi.reports[{k}].detected_at"
+            if when is None:
+                when, key = first_onset + fdi.delay, "fdi.delay"
+            if not t0 <= when < t_final:
+                raise ScenarioError(
+                    f"fdi.reports[{k}] is detected at t = {when:g} s, outside the run {span}; give a detection "
+                    "time inside the run or a longer simulation.t_final",
+                    source=source,
+                    key=key,
+                )
+        return
+    first: dict[int, tuple[float, int]] = {}  # agent -> (its first loss-of-effectiveness onset, fault index)
+    for k, f in enumerate(spec.faults):
+        if f.kind == "loe" and (f.agent not in first or f.onset < first[f.agent][0]):
+            first[f.agent] = (f.onset, k)
+    for agent, (onset, k) in sorted(first.items()):
+        when = onset + fdi.delay
+        if when >= t_final:
+            raise ScenarioError(
+                f"the FDI model detects faults[{k}] (agent {agent}) at t = {when:g} s (its onset + fdi.delay of "
+                f"{fdi.delay:g} s), after the end of the run {span}; give a shorter fdi.delay or a longer simulation.t_final",
+                source=source,
+                key="fdi.delay",
+            )
 
 
 def check_lock_onsets(spec: ScenarioSpec, source: str) -> None:
