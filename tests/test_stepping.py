@@ -23,7 +23,8 @@ FIELDS = ("eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader")
 
 
 def _problem(name: str, scheme: str | None = None, t_final: float = 2.0, case: str | None = None, **values: object):
-    s = shoal.load(name).with_values({"simulation.t_final": t_final, **values})
+    short = {"simulation.t_final": t_final, "metrics.steady_window": t_final / 4}  # a window shorter than the run
+    s = shoal.load(name).with_values({**short, **values})
     return s.problem(case=case if case is not None else s.cases[0], scheme=scheme or s.schemes[0])
 
 
@@ -42,11 +43,14 @@ def _same_as_record(res: sim.Result, row: int, out: sim.StepSignals) -> None:
         np.testing.assert_array_equal(getattr(res, f)[row], getattr(out, f), err_msg=f)
 
 
+#: thesis/4.3.2's three faults at 1 s and their detection 0.5 s later, inside a 3 s run
+EARLY_FAULTS = {"faults[0].onset": 1.0, "faults[1].onset": 1.0, "faults[2].onset": 1.0, "fdi.delay": 0.5}
+
 CASES = [
     ("thesis/3.7.2", "semi_desired", {}),  # healthy consensus scheme
-    ("thesis/4.3.2", None, {"simulation.t_final": 3.0}),  # faults, FDI, fault-tolerant compensation
+    ("thesis/4.3.2", None, {"simulation.t_final": 3.0, **EARLY_FAULTS}),  # faults, FDI, fault-tolerant compensation
     ("comm/delay", None, {}),  # a communication network
-    ("env/current", None, {}),  # current, sensors and the EKF
+    ("env/current", None, EARLY_FAULTS),  # a current, the faults of 4.3.2
 ]
 
 
@@ -134,7 +138,7 @@ def test_inputs_replace_the_thrust_command() -> None:
 
 def test_inputs_on_the_compiled_engine_equal_numpy() -> None:
     pytest.importorskip("numba")
-    p = _problem("thesis/4.3.2", t_final=3.0)
+    p = _problem("thesis/4.3.2", t_final=3.0, **EARLY_FAULTS)
     n = p.plant.fleet.n_agents
     cmd = np.tile([30.0, 10.0, -2.0], (n, 1))
     outs = {}
@@ -148,7 +152,7 @@ def test_inputs_on_the_compiled_engine_equal_numpy() -> None:
 
 
 def test_a_batch_holds_every_problem_and_stacks_the_outputs() -> None:
-    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 0.5})
+    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 0.5, "metrics.steady_window": 0.1})
     probs = [s.problem(scheme=k) for k in s.schemes]
     batch = sim.init(probs, engine="numpy")
     assert len(batch) == len(probs)
@@ -226,10 +230,10 @@ def test_simulate_records_which_engine_ran_and_why() -> None:
 
 def test_a_stacked_batch_equals_each_run_alone_to_the_bit() -> None:
     pytest.importorskip("numba")
-    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 2.0})
+    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 2.0, "metrics.steady_window": 0.5})
     probs = [s.with_values({"controller.lambda1": lam}).problem(scheme="semi_desired") for lam in (1.2, 1.8, 2.4)]
-    probs.append(_problem("thesis/4.3.2", t_final=2.0))  # faults, FDI and FTC: the same structure, stacked too
-    probs.append(_problem("env/current", t_final=2.0))  # a current and sensors: runs by itself
+    probs.append(_problem("thesis/4.3.2", t_final=2.0, **EARLY_FAULTS))  # faults, FDI and FTC: stacked too
+    probs.append(_problem("env/current", t_final=2.0, **EARLY_FAULTS))  # on-board blocks: runs by itself
     batch = sim.init(probs, engine="numba")
     assert len(batch.stacks) == 1 and batch.stacks[0].members == [0, 1, 2, 3] and set(batch.singles) == {4}
     refs = [sim.simulate(p, engine="numba", record_every=1) for p in probs]
@@ -244,7 +248,7 @@ def test_a_stacked_batch_equals_each_run_alone_to_the_bit() -> None:
 
 def test_a_problem_of_a_stacked_batch_that_diverges_stops_alone() -> None:
     pytest.importorskip("numba")
-    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 2.0})
+    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 2.0, "metrics.steady_window": 0.5})
     ok = s.problem(scheme="decentralized")
     bad = s.with_values({"simulation.divergence_threshold": 5.0}).problem(scheme="decentralized")
     batch = sim.init([ok, bad, ok], engine="numba")
@@ -260,7 +264,7 @@ def test_a_problem_of_a_stacked_batch_that_diverges_stops_alone() -> None:
 def test_record_returns_every_step_of_the_call(engine: str) -> None:
     if engine == "numba":
         pytest.importorskip("numba")
-    p = _problem("thesis/4.3.2", t_final=3.0)
+    p = _problem("thesis/4.3.2", t_final=3.0, **EARLY_FAULTS)
     ref = sim.simulate(p, engine=engine, record_every=1)
     st = sim.init(p, engine=engine)
     st, first = sim.advance(p, st, steps=120, record=True)
