@@ -40,6 +40,9 @@ t_final = {t_final}
 dt = 0.01
 engine = "{engine}"
 
+[metrics]
+steady_window = 0.25
+
 [fleet]
 vehicles = ["thesis-model-1", "thesis-model-2", "cybership2"]
 initial_eta = [[0.3, 1.0, 1.0], [0.4, 1.2, 0.5], [0.3, 0.1, 1.0]]
@@ -120,6 +123,8 @@ def test_bundled_example_runs(tmp_path: Path) -> None:
             "--no-report",
             "--set",
             "simulation.t_final=1.0",
+            "--set",
+            "metrics.steady_window=0.25",
             "--set",
             "simulation.engine='numpy'",
         ],
