@@ -27,7 +27,7 @@ from shoal.graphs import complete, leader_only, ring
 from shoal.graphs.thesis import fig_3_2
 from shoal.math.expr import Expression
 from shoal.sim import Adaptive, ExplicitRK, FleetPlant, FleetProblem, Result, euler, heun, rk4, simulate
-from shoal.sim.engines import scalar
+from shoal.sim.engines import scalar, scalar_translate
 from shoal.vehicles import ExpressionUncertainty, FleetModel, NoUncertainty, ThesisUncertainty, get_vehicle
 
 pytest.importorskip("numba")
@@ -360,7 +360,7 @@ def test_unsupported_actuator() -> None:
 
 
 def test_without_numba(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(scalar, "numba_available", lambda: False)
+    monkeypatch.setattr(scalar_translate, "numba_available", lambda: False)  # where the support checks read it
     prob = problem(consensus())
     assert not scalar.supports(prob)
     assert scalar.simulate_fast(prob, rk4(0.01), 1, 1e6) is None

@@ -32,7 +32,7 @@ from shoal.vehicles import FleetModel, ThesisUncertainty, get_vehicle
 pytest.importorskip("numba")
 
 from shoal.sim.batch import simulate_batch
-from shoal.sim.engines import codegen, layout, scalar
+from shoal.sim.engines import codegen, kernel_cache, layout, scalar, scalar_kernel
 
 FIELDS = ("t", "eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader")
 REF = Reference.from_text("10*sin(t/8)", "t/3", "pi/6")
@@ -90,6 +90,18 @@ def test_the_kernels_take_a_few_named_records() -> None:
     for rec in (scalar.Stepper, scalar.LeaderSamples, scalar.Laws, scalar.Model, scalar.Actuators, scalar.Records):
         assert len(rec._fields) <= MAX_ARGS, rec.__name__
     assert (layout.COL_NU, layout.COL_XC) == (DOF, 2 * DOF)
+
+
+def test_the_scalar_module_reaches_the_kernel_functions_where_they_are_compiled() -> None:
+    # numba compiles each kernel function in its own module's namespace (scalar_kernel); scalar forwards to it,
+    # the generated block kernels import the time loop's names from it and its cache fingerprint is its own
+    for name in (*scalar_kernel._JITTED, "_k_batch"):
+        assert getattr(scalar, name) is getattr(scalar_kernel, name), name
+    with pytest.raises(AttributeError, match="has no attribute '_k_nope'"):
+        scalar._k_nope  # noqa: B018
+    assert codegen.KERNEL_MODULE == scalar_kernel.__name__ == kernel_cache.DEFAULT_KERNELS[0][0]
+    assert f"from {scalar_kernel.__name__} import " in codegen._HEADER.format(block="b", modules=(), imports="", loop_names="x")
+    assert scalar.Laws is scalar_kernel.Laws and scalar.simulate_fast.__module__ == scalar.__name__
 
 
 def test_problems_of_another_size_and_controller_reuse_the_compiled_kernel() -> None:

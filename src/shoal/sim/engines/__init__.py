@@ -1,6 +1,10 @@
 """The compiled engines of :func:`shoal.sim.simulate` (numba; imported lazily, never by the numpy engine).
 
-:mod:`~shoal.sim.engines.scalar` is the scalar kernel and its preparation, with
+:mod:`~shoal.sim.engines.scalar` is the scalar engine's face (``simulate_fast``), its parts
+by role :mod:`~shoal.sim.engines.scalar_translate` (support and the problem as tables),
+:mod:`~shoal.sim.engines.scalar_prepare` (a run prepared and finished),
+:mod:`~shoal.sim.engines.scalar_records` (the kernel's arguments) and
+:mod:`~shoal.sim.engines.scalar_kernel` (the compiled time loop), with
 :mod:`~shoal.sim.engines.scalar_network` (the communication network) and
 :mod:`~shoal.sim.engines.scalar_onboard` (current, sensors, EKF, computed FDI) called from
 its time loop; :mod:`~shoal.sim.engines.blocks` and :mod:`~shoal.sim.engines.codegen` run

@@ -26,13 +26,22 @@ from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
 from shoal.network.exchange import ExchangeGraph, NetworkContext, through_network
-from shoal.sim.engines import codegen, scalar, scalar_onboard
+from shoal.sim.engines import (
+    codegen,
+    kernel_tables,
+    scalar,
+    scalar_kernel,
+    scalar_onboard,
+    scalar_prepare,
+    scalar_records,
+    scalar_translate,
+)
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result
 
-FloatArray = scalar.FloatArray
-IntArray = scalar.IntArray
+FloatArray = scalar_records.FloatArray
+IntArray = scalar_records.IntArray
 
 __all__ = [
     "is_block",
@@ -143,14 +152,14 @@ def check_block(problem: FleetProblem, spec: KernelSpec) -> None:
 
 
 def _block_reason(problem: FleetProblem, integrator: object | None) -> str | None:
-    if not scalar.numba_available():
+    if not scalar_translate.numba_available():
         return "numba is not installed (pip install 'shoal[fast]')"
-    if integrator is not None and not scalar._integrator_ok(integrator):
+    if integrator is not None and not scalar_translate._integrator_ok(integrator):
         return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
-    why = scalar._fault_reason(problem)
+    why = scalar_translate._fault_reason(problem)
     if why is not None:
         return why
-    if scalar._uncertainty_code(problem.plant.uncertainty) is None:
+    if scalar_translate._uncertainty_code(problem.plant.uncertainty) is None:
         name = type(problem.plant.uncertainty).__name__
         return f"plant uncertainty {name} has no compiled implementation (only NoUncertainty and ThesisUncertainty)"
     own_events = getattr(problem.controller, "event_times", None)
@@ -201,11 +210,11 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
     """Why the compiled scalar engine cannot run ``problem``, or None (blocks and built-in schemes)."""
     if is_block(problem.controller):
         return _block_reason(problem, integrator)
-    return scalar.unsupported_reason(problem, integrator)
+    return scalar_translate.unsupported_reason(problem, integrator)
 
 
-def _graph_tables(graphs: list[CommGraph], n: int) -> scalar.Graphs:
-    """The channels' graphs for ``scalar._k_disagree``, dense storage, one slot each."""
+def _graph_tables(graphs: list[CommGraph], n: int) -> scalar_records.Graphs:
+    """The channels' graphs for ``scalar_kernel._k_disagree``, dense storage, one slot each."""
     k = max(1, len(graphs))
     lap = np.zeros((k, n, n))
     pin = np.zeros((k, n))
@@ -213,12 +222,12 @@ def _graph_tables(graphs: list[CommGraph], n: int) -> scalar.Graphs:
         lap[j] = g.laplacian
         pin[j] = g.pinning
     empty_i = np.zeros((k, 0), dtype=np.int64)
-    return scalar.Graphs(lap, pin, empty_i, empty_i.copy(), np.zeros((k, 0)))
+    return scalar_records.Graphs(lap, pin, empty_i, empty_i.copy(), np.zeros((k, 0)))
 
 
 def prepare_block(
     problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float
-) -> scalar.CompiledRun:
+) -> scalar_prepare.CompiledRun:
     """The :class:`~shoal.sim.engines.scalar.CompiledRun` of a block controller (its kernel: :func:`kernel_of`).
 
     Raises :class:`SimulationError` naming the block if it is malformed.
@@ -231,24 +240,24 @@ def prepare_block(
     check_block(problem, spec)
     n = problem.plant.fleet.n_agents
     par = param_table(spec, n)
-    prm = scalar._Params(n)
-    if not scalar._translate_faults(problem, prm):  # pragma: no cover - _fault_reason said it is supported
+    prm = scalar_translate._Params(n)
+    if not scalar_translate._translate_faults(problem, prm):  # pragma: no cover - _fault_reason said it is supported
         raise SimulationError("actuator stage options are not supported by the compiled kernel")
-    unc = scalar._uncertainty_code(problem.plant.uncertainty)
+    unc = scalar_translate._uncertainty_code(problem.plant.uncertainty)
     assert unc is not None
-    prm.ipar[scalar._I_UNC], prm.ipar[scalar._I_FRAME], prm.fpar[scalar._F_UNC_SCALE] = unc
-    pf = scalar._fleet_arrays(problem.plant.fleet, n)
+    prm.ipar[kernel_tables._I_UNC], prm.ipar[kernel_tables._I_FRAME], prm.fpar[kernel_tables._F_UNC_SCALE] = unc
+    pf = scalar_translate._fleet_arrays(problem.plant.fleet, n)
     assert pf is not None
-    run = scalar._prepare_run(problem, integrator, record_every, divergence_threshold, spec.n_states, prm)
+    run = scalar_prepare._prepare_run(problem, integrator, record_every, divergence_threshold, spec.n_states, prm)
     if run is None:
         raise SimulationError(f"block {block}: initial_state must return an array of shape ({n}, {spec.n_states})")
     graphs = [ch.graph for ch in spec.channels]
-    law = scalar._laws(prm, _graph_tables(graphs, n))
-    tables = scalar._network(problem, graphs, run.stepper.h)
+    law = scalar_prepare._laws(prm, _graph_tables(graphs, n))
+    tables = scalar_prepare._network(problem, graphs, run.stepper.h)
     nch = max(1, len(graphs))
     tabs = codegen.BlockTables(par, np.zeros((nch, n, DOF)), np.zeros((nch, n, DOF)))
-    mp = scalar.Model(*pf[:4])
-    return scalar.CompiledRun(run, law, tabs, mp, scalar._reports(prm), scalar._actuators(prm), tables)
+    mp = scalar_records.Model(*pf[:4])
+    return scalar_prepare.CompiledRun(run, law, tabs, mp, scalar_prepare._reports(prm), scalar_prepare._actuators(prm), tables)
 
 
 def run_kernel(problem: FleetProblem, args: tuple[Any, ...]) -> tuple[int, int]:
@@ -258,7 +267,7 @@ def run_kernel(problem: FleetProblem, args: tuple[Any, ...]) -> tuple[int, int]:
     :class:`SimulationError` naming the block (never numba's traceback).
     """
     if not is_block(problem.controller):
-        k_rec, k_div = scalar._build_kernel()(*args)
+        k_rec, k_div = scalar_kernel._build_kernel()(*args)
         return int(k_rec), int(k_div)
     from numba.core.errors import NumbaError
 
@@ -284,16 +293,16 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
     run = prepare_block(problem, integrator, record_every, divergence_threshold)
     pr = run.prepared
     k_rec, k_div = run_kernel(problem, run.arguments(pr.X0, pr.stepper, pr.rec))
-    return scalar._finish_run(problem, integrator, pr, k_rec, k_div, run.tables)
+    return scalar_prepare._finish_run(problem, integrator, pr, k_rec, k_div, run.tables)
 
 
 def prepare_compiled(
     problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float
-) -> scalar.CompiledRun | None:
+) -> scalar_prepare.CompiledRun | None:
     """The :class:`~shoal.sim.engines.scalar.CompiledRun` of any controller (None: the built-in kernel cannot run it)."""
     if is_block(problem.controller):
         return prepare_block(problem, integrator, record_every, divergence_threshold)
-    return scalar.prepare_fast(problem, integrator, record_every, divergence_threshold)
+    return scalar_prepare.prepare_fast(problem, integrator, record_every, divergence_threshold)
 
 
 def simulate_compiled(

@@ -5,14 +5,14 @@ A kernel that takes a jitted function as an argument is recompiled in every proc
 :class:`~shoal.control.base.KernelSpec` by *generating source*: a module whose
 ``_k_control`` calls the user's ``step`` and ``send`` functions (imported by module and
 qualified name, inlined at numba-IR level) and whose time loop is the scalar kernel's
-own source (:func:`shoal.sim.engines.scalar.time_loop_source`: ``_k_run`` unchanged, the
-names it uses imported from :mod:`shoal.sim.engines.scalar`), so that in this module the
-loop evaluates the block where the scalar module's evaluates the built-in laws.  The
+own source (:func:`shoal.sim.engines.scalar_kernel.time_loop_source`: ``_k_run`` unchanged, the
+names it uses imported from :mod:`shoal.sim.engines.scalar_kernel`), so that in this module the
+loop evaluates the block where the scalar kernel's evaluates the built-in laws.  The
 faults, the on-board blocks (current, sensors, computed FDI) and, with a ``[network]``,
 the values the block's channels send through :mod:`shoal.sim.engines.scalar_network`
 come with the loop.  The file is written once into :func:`kernel_dir`, named after a
 hash of everything compiled into it (the user's source files, :mod:`shoal.models`, the
-scalar, network and on-board kernels, ``layout`` and ``kernel_tables``, this generator, the block's layout), so numba's
+scalar kernel and the kernel modules it reads (``kernel_cache.CALLED_MODULES``), this generator, the block's layout), so numba's
 ``cache=True`` works on it: a second process imports the same file and loads the
 machine code.
 """
@@ -37,7 +37,8 @@ from numpy.typing import NDArray
 from shoal.control.base import KernelSpec
 from shoal.errors import SimulationError
 from shoal.models.compiled import MODEL_MODULES, source_fingerprint
-from shoal.sim.engines import scalar
+from shoal.sim.engines import scalar_kernel
+from shoal.sim.engines.kernel_cache import CALLED_MODULES
 from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC, DOF
 
 __all__ = ["BlockLayout", "BlockTables", "block_name", "kernel_dir", "load_kernel", "module_source"]
@@ -48,6 +49,9 @@ _LOAD_LOCK = threading.Lock()
 
 #: Environment variable naming the directory of the generated kernel modules.
 KERNEL_DIR_ENV = "SHOAL_KERNEL_DIR"
+
+#: The module of the scalar time loop the generated kernels run (its source and the names it uses).
+KERNEL_MODULE = scalar_kernel.__name__
 
 
 def kernel_dir() -> Path:
@@ -178,14 +182,14 @@ from shoal.models.compiled import register_modules
 
 register_modules({modules!r})
 
-from shoal.sim.engines import scalar as _scalar  # noqa: E402
+from shoal.sim.engines import scalar_kernel as _kernel  # noqa: E402
 from shoal.sim.engines import scalar_network as _network  # noqa: E402
-from shoal.sim.engines.scalar import {loop_names}  # noqa: E402  (what the time loop below uses)
+from shoal.sim.engines.scalar_kernel import {loop_names}  # noqa: E402  (what the time loop below uses)
 {imports}
 
 '''
 
-# The block's evaluation in place of the built-in laws: shoal.sim.engines.scalar._k_control's signature, ``mc``
+# The block's evaluation in place of the built-in laws: shoal.sim.engines.scalar_kernel._k_control's signature, ``mc``
 # a BlockTables.  Each channel's values are sent from the controller's view ``Xc`` and exchanged ideally
 # (``E``) or through the channel's own network (``net[A_EX]``; the links' ranges from the true state X); then
 # the block's step per agent.  {eta}, {nu}, {psi}, {tau}, {z1d}, {z1dd}, {u}: the component code of _ETA, _NU,
@@ -228,16 +232,16 @@ _CHANNEL = """    for i in range(n):
         w = _send{k}(p, t, c, s, {eta}, {nu}, {xc})
         {w}
     if net is None:
-        _scalar._k_disagree(g, {k}, W[{k}], {leader}, E[{k}])
+        _kernel._k_disagree(g, {k}, W[{k}], {leader}, E[{k}])
     else:
         _network._n_block_channel(net, {k}, W[{k}], {leader}, tn, at_step)
 """
 
-# The time loop: shoal.sim.engines.scalar._k_run's source (scalar.time_loop_source), unchanged; in this module
+# The time loop: shoal.sim.engines.scalar_kernel._k_run's source (scalar_kernel.time_loop_source), unchanged; in this module
 # its _k_control is the block's.
 _LOOP = """
 
-# shoal.sim.engines.scalar._k_run, its source unchanged: its _k_control is this module's (the block's)
+# shoal.sim.engines.scalar_kernel._k_run, its source unchanged: its _k_control is this module's (the block's)
 @numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)
 {source}"""
 
@@ -271,7 +275,7 @@ def module_source(layout: BlockLayout, block: str) -> str:
     )
     xcd = "".join(f"        xcd[i, {j}] = xd[{j}]\n" for j in range(layout.n_states))
     modules = [*MODEL_MODULES, *(m for m in _user_modules(layout) if not m.startswith("shoal."))]
-    source, loop_names = scalar.time_loop_source()
+    source, loop_names = scalar_kernel.time_loop_source()
     head = _HEADER.format(
         block=block, modules=tuple(dict.fromkeys(modules)), imports="\n".join(imports), loop_names=", ".join(loop_names)
     )
@@ -296,11 +300,10 @@ def _file_of(module: str) -> bytes:
 
 
 def fingerprint(layout: BlockLayout, source: str) -> str:
-    """Hash of the generated source and of every source file compiled into it (user modules, models, fast)."""
+    """Hash of the generated source and of every source file compiled into it (user modules, models, scalar kernel)."""
     h = hashlib.sha256(source.encode())
     h.update(source_fingerprint().encode())
-    for m in ("shoal.sim.engines.scalar", "shoal.sim.engines.scalar_network", "shoal.sim.engines.scalar_onboard",
-              "shoal.sim.engines.layout", "shoal.sim.engines.kernel_tables", *_user_modules(layout)):  # fmt: skip
+    for m in (KERNEL_MODULE, *CALLED_MODULES[KERNEL_MODULE], *_user_modules(layout)):
         h.update(_file_of(m))
     return h.hexdigest()[:16]
 
@@ -350,7 +353,7 @@ def load_kernel(spec: KernelSpec) -> tuple[Any, Path, bool]:
     name = f"shoal_block_{safe}_{fingerprint(layout, source)}"
     path = kernel_dir() / f"{name}.py"
     created = not path.exists()
-    scalar._build_kernel()  # the plant, graph and actuator kernels the generated loop calls
+    scalar_kernel._build_kernel()  # the plant, graph and actuator kernels the generated loop calls
     with _LOAD_LOCK:  # one import per module, whichever thread asks first
         mod = sys.modules.get(name)
         if mod is None:

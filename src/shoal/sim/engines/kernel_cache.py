@@ -5,7 +5,8 @@ functions inlined into it are not seen.  :func:`drop_if_models_changed` keeps a
 fingerprint of the model sources next to the cache and deletes the cached kernels
 of a module when the fingerprint changes, so an edited model function is never run
 from a stale compiled copy.  The fingerprint of a kernel module also covers the other
-kernel modules its kernels call (:data:`CALLED_MODULES`).
+kernel modules its kernels call or read (:data:`CALLED_MODULES`: the records the scalar
+kernel builds, the constants, the network and on-board kernels).
 """
 
 from __future__ import annotations
@@ -16,13 +17,14 @@ from pathlib import Path
 from typing import Any
 
 #: The default kernels: (module, entry function) of the scalar and SIMD engines.
-DEFAULT_KERNELS = (("shoal.sim.engines.scalar", "_k_run"), ("shoal.sim.engines.simd", "_k_many"))
+DEFAULT_KERNELS = (("shoal.sim.engines.scalar_kernel", "_k_run"), ("shoal.sim.engines.simd", "_k_many"))
 
-#: Kernel modules whose compiled functions the kernels of a module call (linked into its cache).
+#: Kernel modules whose compiled functions, constants or records the kernels of a module use (compiled into its cache).
 CALLED_MODULES: dict[str, tuple[str, ...]] = {
-    "shoal.sim.engines.scalar": (
+    "shoal.sim.engines.scalar_kernel": (
         "shoal.sim.engines.layout",
         "shoal.sim.engines.kernel_tables",
+        "shoal.sim.engines.scalar_records",
         "shoal.sim.engines.scalar_network",
         "shoal.sim.engines.scalar_onboard",
     ),
@@ -79,7 +81,7 @@ def drop_if_models_changed(fn: Callable[..., Any]) -> None:
         return
     cf = _cache_file(fn)
     cache_dir = Path(cf._cache_path)
-    stem = Path(cf._index_name).name.split(".")[0]  # the module's name, e.g. "scalar"
+    stem = Path(cf._index_name).name.split(".")[0]  # the module's name, e.g. "scalar_kernel"
     for f in cache_dir.glob(f"{stem}.*.nb[ic]"):
         try:
             f.unlink()

@@ -1,13 +1,13 @@
 """The scalar kernels' mode flags and the indices into their parameter vectors and fault tables.
 
-One place for the numbers that :mod:`shoal.sim.engines.scalar` writes into a run's
-:class:`~shoal.sim.engines.scalar.Laws` and
-:class:`~shoal.sim.engines.scalar.Actuators` and that the compiled code reads back: the
+One place for the numbers that :mod:`shoal.sim.engines.scalar_translate` writes into a run's
+:class:`~shoal.sim.engines.scalar_records.Laws` and
+:class:`~shoal.sim.engines.scalar_records.Actuators` and that the compiled code reads back: the
 scalar kernel itself, :mod:`shoal.sim.engines.scalar_network`,
 :mod:`shoal.sim.engines.scalar_onboard`, the generated block kernels of
 :mod:`shoal.sim.engines.codegen` and the SIMD kernel's controller flags
 (:mod:`shoal.sim.engines.simd`).  It imports nothing of the engines, so every one of them can
-import it (``scalar`` imports the other two: they cannot import these from it).
+import it (the scalar kernel imports the other two: they cannot import these from it).
 
 * mode flags: ``CTRL_*`` (the controller), ``SECOND_*`` (the consensus generator's second
   derivative), ``NORM_*`` (its norm), ``UNC_*`` (the uncertainty), ``FRAME_*`` (its frame),
@@ -15,10 +15,10 @@ import it (``scalar`` imports the other two: they cannot import these from it).
   ``FAULT_*`` (an actuator fault's kind); ``_SECOND``, ``_NORM``, ``_FRAME``, ``_FAULT_KIND``
   and ``_ACT_FRAME`` map the scenario's / dataclasses' strings to them;
 * ``_I_*`` and ``_F_*``: the positions in the int (``ipar``, ``_N_IPAR`` long) and float
-  (``fpar``, ``_N_FPAR`` long) parameter vectors of :class:`~shoal.sim.engines.scalar.Laws`;
+  (``fpar``, ``_N_FPAR`` long) parameter vectors of :class:`~shoal.sim.engines.scalar_records.Laws`;
 * ``_FI_*`` and ``_FF_*``: the columns of the per-fault int (``_N_FINT``) and float
-  (``_N_FFL``) tables of :class:`~shoal.sim.engines.scalar.Actuators`;
-* ``_N_GRAPH_SLOTS``: the graph slots of :class:`~shoal.sim.engines.scalar.Graphs`.
+  (``_N_FFL``) tables of :class:`~shoal.sim.engines.scalar_records.Actuators`;
+* ``_N_GRAPH_SLOTS``: the graph slots of :class:`~shoal.sim.engines.scalar_records.Graphs`.
 
 numba reads these module globals as compile-time constants (the same machine code as the
 literals); :mod:`shoal.sim.engines.kernel_cache` and :func:`shoal.sim.engines.codegen.fingerprint`

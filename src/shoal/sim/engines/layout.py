@@ -1,7 +1,7 @@
 """The state layout the compiled kernels share: where eta, nu and the controller states sit in a row.
 
 An agent's state row is ``[eta (DOF), nu (DOF), controller states (n_xc)]``, as the numpy
-engine concatenates it (:func:`shoal.sim.engines.scalar._initial_state`).  ``DOF`` is the
+engine concatenates it (:func:`shoal.sim.engines.scalar_prepare._initial_state`).  ``DOF`` is the
 vehicle model's (:data:`shoal.models.fossen3.DOF`); numba reads these module globals as
 compile-time constants.
 """

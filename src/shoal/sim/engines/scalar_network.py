@@ -2,7 +2,7 @@
 
 The numpy engine drives :class:`shoal.network.channel.Network` through
 :class:`shoal.network.exchange.NetworkContext`; this module does the same arithmetic with
-scalar loops in the compiled kernel of :mod:`shoal.sim.engines.scalar`, on arrays prepared here
+scalar loops in the compiled kernel of :mod:`shoal.sim.engines.scalar_kernel`, on arrays prepared here
 from the very :class:`~shoal.network.channel.Network` objects the numpy engine builds
 (same links, keys, weights, buffer sizes), so the two engines give the same run:
 
@@ -25,7 +25,7 @@ evaluation of every step time, as the numpy engine does.  :func:`_n_exchange` co
 built-in schemes' payloads; :func:`_n_block_channel` takes a block's (the generated kernels of
 :mod:`shoal.sim.engines.codegen`); both then deliver through :func:`_n_deliver`.
 
-The kernel functions (``_n_*``) are plain Python here; :func:`shoal.sim.engines.scalar._build_kernel`
+The kernel functions (``_n_*``) are plain Python here; :func:`shoal.sim.engines.scalar_kernel._build_kernel`
 compiles them with numba.
 """
 
@@ -461,8 +461,8 @@ def _n_exchange(Xc: Any, X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: 
     """Before a controller evaluation at tau: every channel's payload, commit at a new step time, disagreement.
 
     The payloads are those of the controllers' ``graph.disagreement`` calls, in call order;
-    ``net[_A_EX]`` (ex) receives each channel's disagreement for :func:`shoal.sim.engines.scalar._k_control`.
-    ``law``: the run's :class:`shoal.sim.engines.scalar.Laws` (mode flags, consensus parameters, offsets).
+    ``net[_A_EX]`` (ex) receives each channel's disagreement for :func:`shoal.sim.engines.scalar_kernel._k_control`.
+    ``law``: the run's :class:`shoal.sim.engines.scalar_records.Laws` (mode flags, consensus parameters, offsets).
     The payloads are computed from the controllers' view ``Xc`` (the navigation estimate when sensors are
     on board, else the state), the links' ranges from the true state ``X``, as in the numpy engine.
     """

@@ -1,7 +1,7 @@
 """The on-board blocks of :mod:`shoal.sim.onboard` inside the compiled scalar kernel.
 
 The numpy engine drives :class:`~shoal.sim.onboard.OnboardRun`; this module does the same
-with scalar loops in the kernel of :mod:`shoal.sim.engines.scalar`, on arrays prepared here from
+with scalar loops in the kernel of :mod:`shoal.sim.engines.scalar_kernel`, on arrays prepared here from
 the very objects the numpy engine uses, so the two engines give the same run:
 
 * the current (``[current]``): a constant or depth-sheared field becomes one earth-frame
@@ -27,7 +27,7 @@ communication network as well, the controllers' messages are computed from the n
 estimate and the links' ranges from the true positions, as in the numpy engine
 (``scalar_network._n_exchange``).
 
-The kernel functions (``_o_*``) are plain Python here; :func:`shoal.sim.engines.scalar._build_kernel`
+The kernel functions (``_o_*``) are plain Python here; :func:`shoal.sim.engines.scalar_kernel._build_kernel`
 compiles them with numba.  ``onb`` is the tuple of :func:`onboard_tables` (its state arrays
 are updated in place); numba compiles the kernel without any of this when it is ``None``.
 """
@@ -305,7 +305,7 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, ff: Any, mp: Any, onb: Any) -
     for the filter.
 
     ``ff`` is False where a command from outside replaced the controllers' (it is then applied as given).
-    ``mp``: the plant's :class:`shoal.sim.engines.scalar.Model`.
+    ``mp``: the plant's :class:`shoal.sim.engines.scalar_records.Model`.
     """
     oI = onb[_T_OI]
     n = Xc.shape[0]
@@ -330,7 +330,7 @@ def _o_command(t: Any, Xc: Any, tau: Any, st: Any, ff: Any, mp: Any, onb: Any) -
 
 
 def _o_plant(X: Any, t: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, mp: Any, onb: Any) -> None:
-    """Plant derivative in the current (FleetPlant.derivatives_in_current); without one the kernel calls ``scalar._k_plant``."""
+    """Plant derivative in the current (FleetPlant.derivatives_in_current); without one the kernel calls ``_k_plant``."""
     n = X.shape[0]
     nx = X.shape[1]
     earth = 1.0 if ipar[_I_FRAME] == FRAME_EARTH_ACCELERATION else 0.0
@@ -367,8 +367,8 @@ def _o_take(x: Any, P: Any, xo: Any, Po: Any) -> None:
 def _o_after_step(k1: Any, X: Any, b_tab: Any, mp: Any, fdi: Any, onb: Any) -> None:
     """Sense the true state at step ``k1``, update each agent's filter and, when due, the FDI (OnboardRun.after_step).
 
-    ``mp``: the plant's :class:`~shoal.sim.engines.scalar.Model`; ``fdi``: the kernel's FDI reports
-    (:class:`~shoal.sim.engines.scalar.Reports`), which the computed FDI's decisions overwrite.
+    ``mp``: the plant's :class:`~shoal.sim.engines.scalar_records.Model`; ``fdi``: the kernel's FDI reports
+    (:class:`~shoal.sim.engines.scalar_records.Reports`), which the computed FDI's decisions overwrite.
     """
     oI = onb[_T_OI]
     if oI[_OI_SENSING] == 0 and oI[_OI_EST] == 0:

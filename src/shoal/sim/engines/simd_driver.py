@@ -65,7 +65,7 @@ from numpy.typing import NDArray
 from shoal.control.schemes import ConsensusDSC, DecentralizedDSC
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
-from shoal.sim.engines import scalar
+from shoal.sim.engines import scalar_prepare, scalar_translate
 from shoal.sim.engines.kernel_tables import CTRL_CONSENSUS, CTRL_DECENTRALIZED, SECOND_ANALYTIC, SECOND_ZERO
 from shoal.sim.engines.layout import COL_XC
 from shoal.sim.engines.simd import (
@@ -213,7 +213,7 @@ def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
 
 def unsupported_reason_many(problems: Sequence[FleetProblem], integrator: Integrator | None = None) -> str | None:
     """Why :func:`simulate_many` cannot run ``problems`` with ``integrator``, or None if it can."""
-    if not scalar.numba_available():
+    if not scalar_translate.numba_available():
         return "numba is not installed"
     integ = integrator if integrator is not None else _RK4
     if not _is_rk4(integ):
@@ -350,7 +350,7 @@ def simulate_many(
     groups: dict[GroupKey, list[int]] = {}
     memo: dict[Any, Any] = {}
     for k, p in enumerate(problems):
-        _, n_steps = scalar._steps(p, integ, record_every)
+        _, n_steps = scalar_prepare._steps(p, integ, record_every)
         groups.setdefault(_group_key(p, n_steps, memo), []).append(k)
     results: list[Result | None] = [None] * len(problems)
     prev = None
@@ -636,12 +636,12 @@ def _run_group(
     rsig = record_fields(None) if rsig is None else rsig
     n, n_steps, t0, ctrl, second, vec, same = key
     h = float(integ.dt)
-    _, _, c, _, _ = scalar._tableau(integ)
+    _, _, c, _, _ = scalar_prepare._tableau(integ)
     times = np.asarray(t0 + h * np.arange(n_steps + 1), dtype=np.float64)
     B = len(idx)
 
-    samples, rix = scalar._per_distinct_reference(
-        [problems[k] for k in idx], lambda ref: scalar._reference_nodes(ref, times, c, h)
+    samples, rix = scalar_prepare._per_distinct_reference(
+        [problems[k] for k in idx], lambda ref: scalar_prepare._reference_nodes(ref, times, c, h)
     )
     cmap = np.concatenate([samples[0][3], samples[0][3][:1]])  # node of stages 0-3 (4: recording, unused)
     P, V, A, LP, LV, LA = (
@@ -654,7 +654,7 @@ def _run_group(
     memo: dict[Any, Any] = {}
     pars, x0s, laps = [], [], []
     for b, k in enumerate(idx):
-        x0 = scalar._initial_state(problems[k], n_xc, LP[rix[b], 0], LV[rix[b], 0])
+        x0 = scalar_prepare._initial_state(problems[k], n_xc, LP[rix[b], 0], LV[rix[b], 0])
         if x0 is None:
             return False
         par, L = _controller_params(problems[k], n, memo)
@@ -667,7 +667,7 @@ def _run_group(
         mode = "lanes" if B >= MIN_BATCH and n <= LANES_MAX_AGENTS else "slots"
     lay = _Layout(pars, x0s, laps, rix, n, nx, mode, _threads(), chunk)
     nc, R = lay.n_chunks, max(lay.rows)
-    n_rec = scalar._n_records(n_steps, record_every)
+    n_rec = scalar_prepare._n_records(n_steps, record_every)
     block = len(rsig) * n_rec * n * DOF  # one problem's records: (signal, record, agent, dof)
     REC = np.empty((B + 1) * block)  # + the spare block the shadow lanes write to
     RT = np.empty((nc, n_rec))
