@@ -1,6 +1,6 @@
 """A window of steps of many stacked problems in one compiled call (the batched step function).
 
-:func:`_k_steps` runs the scalar time loop ``scalar._k_run`` over steps ``k_first .. k_last - 1``
+:func:`_k_steps` runs the scalar time loop ``scalar_kernel._k_run`` over steps ``k_first .. k_last - 1``
 of every live problem of a stacked group (``shoal.sim.batch.stack_group``), one problem after
 another, on views of the stacked records (no copies), each problem's state advanced in place.
 This is what :func:`shoal.sim.advance` calls for a batch: one compiled call per group and step
@@ -12,9 +12,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from shoal.sim.engines import scalar
+from shoal.sim.engines import scalar_kernel
 from shoal.sim.engines.build_once import BuildOnce
 from shoal.sim.engines.kernel_cache import drop_if_models_changed
+from shoal.sim.engines.scalar_records import Actuators, Graphs, Laws, LeaderSamples, Model, Records, Reports, Stepper
 
 __all__ = ["steps_kernel"]
 
@@ -41,23 +42,23 @@ def _k_steps(
         if live[b] == 0:
             continue
         r = ref_idx[b]
-        step_b = scalar.Stepper(times, h, a_tab, b_tab, c_sw, left, is_event[b], 1, threshold, window[0], window[1],
+        step_b = Stepper(times, h, a_tab, b_tab, c_sw, left, is_event[b], 1, threshold, window[0], window[1],
                                 cmd[b], has_cmd)  # fmt: skip
-        lead_b = scalar.LeaderSamples(P[r], V[r], A[r], LP[r], LV[r], LA[r])
-        law_b = scalar.Laws(ipar[b], fpar[b], lam1[b], lam2[b], sigma[b], beta[b], alpha[b],
-                            scalar.Graphs(lap[b], pin[b], rp[b], ci[b], cv[b]))  # fmt: skip
-        rec_b = scalar.Records(r_eta[b], r_nu[b], r_tau[b], r_tau_app[b], r_z1d[b], r_z1dd[b], r_u[b], r_t[b], r_leader[b])
-        k_rec, k_div = scalar._k_run(
-            X[b], step_b, lead_b, law_b, scalar.Model(Mc[b], Mci[b], Dc[b], qc[b]),
-            scalar.Model(Mp[b], Mpi[b], Dp[b], qp[b]), scalar.Reports(det_at[b], vsig[b]),
-            scalar.Actuators(lim_lo[b], lim_hi[b], held[b], fint[b], ffl[b]), rec_b, None, None,
+        lead_b = LeaderSamples(P[r], V[r], A[r], LP[r], LV[r], LA[r])
+        law_b = Laws(ipar[b], fpar[b], lam1[b], lam2[b], sigma[b], beta[b], alpha[b],
+                            Graphs(lap[b], pin[b], rp[b], ci[b], cv[b]))  # fmt: skip
+        rec_b = Records(r_eta[b], r_nu[b], r_tau[b], r_tau_app[b], r_z1d[b], r_z1dd[b], r_u[b], r_t[b], r_leader[b])
+        k_rec, k_div = scalar_kernel._k_run(
+            X[b], step_b, lead_b, law_b, Model(Mc[b], Mci[b], Dc[b], qc[b]),
+            Model(Mp[b], Mpi[b], Dp[b], qp[b]), Reports(det_at[b], vsig[b]),
+            Actuators(lim_lo[b], lim_hi[b], held[b], fint[b], ffl[b]), rec_b, None, None,
         )  # fmt: skip
         outcome[b, 0] = k_rec
         outcome[b, 1] = k_div
 
 
 def _compile() -> Callable[..., Any]:
-    scalar._build_kernel()  # _k_run and the functions it calls, compiled first
+    scalar_kernel._build_kernel()  # _k_run and the functions it calls, compiled first
     import numba
 
     drop_if_models_changed(_k_steps)
