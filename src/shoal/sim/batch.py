@@ -435,7 +435,7 @@ def stack_group(
     law = scalar.Laws._make([*(stack(lambda it, f=f: getattr(it.prm, f)) for f in scalar.Laws._fields[:-1]), graphs])
     X0 = np.ascontiguousarray(np.stack(X0s))
     stepper = scalar.Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold),
-                             -1, n_steps, np.zeros((n, scalar.DOF)), 0)  # fmt: skip
+                             scalar.Window(-1, n_steps, np.zeros((n, scalar.DOF)), 0))  # fmt: skip
     return StackedGroup(idx, X0, stepper, ref_idx, lead, law, mc, mp, fdi, act, times, snapped_all)
 
 

@@ -354,7 +354,7 @@ def _stacked_window(run: StackedRuns, k_first: int, k_last: int, cmd: FloatArray
     rows = max(1, k_last - k_first)
     rec = scalar._records(rows, 1, n, (B,))
     outcome = np.zeros((B, 2), dtype=np.int64)
-    cmds = np.zeros((B, n, g.stepper.cmd.shape[1])) if cmd is None else cmd
+    cmds = np.zeros((B, n, g.stepper.window.cmd.shape[1])) if cmd is None else cmd
     window = np.array([k_first, k_last], dtype=np.int64)
     scalar_steps.steps_kernel()(run.X, g.stepper, window, cmds, 0 if cmd is None else 1, run.live, g.ref_idx, g.lead,
                                 g.law, g.mc, g.mp, g.fdi, g.act, rec, outcome)  # fmt: skip
@@ -451,13 +451,8 @@ def _kernel_window(
     crun: scalar.CompiledRun = st.run
     n = st.X.shape[0]
     base = crun.prepared.stepper
-    stepper = base._replace(
-        k_first=k_first,
-        k_last=k_last,
-        record_every=1,
-        cmd=np.zeros((n, base.cmd.shape[1])) if cmd is None else cmd,
-        has_cmd=0 if cmd is None else 1,
-    )
+    window = scalar.Window(k_first, k_last, np.zeros((n, base.window.cmd.shape[1])) if cmd is None else cmd, int(cmd is not None))
+    stepper = base._replace(record_every=1, window=window)
     rec = scalar._records(max(1, k_last - k_first), 1, n)
     k_rec, k_div = blocks.run_kernel(st.problem, crun.arguments(st.X, stepper, rec))
     if trace is not None:

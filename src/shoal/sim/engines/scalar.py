@@ -119,6 +119,7 @@ from shoal.sim.engines.scalar_records import (  # noqa: F401
     Reports,
     Scratch,
     Stepper,
+    Window,
 )
 from shoal.sim.engines.scalar_translate import (  # noqa: F401
     _base_controller,

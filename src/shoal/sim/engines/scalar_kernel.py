@@ -78,6 +78,7 @@ from shoal.sim.engines.scalar_records import (
     Reports,
     Scratch,
     Stepper,
+    Window,
 )
 
 __all__ = ["time_loop_source"]
@@ -583,7 +584,8 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
     (updated in place).  ``onb``: None (no current, sensors or filter; compiled without them) or the
     arrays of :mod:`shoal.sim.engines.scalar_onboard` (the controller then computes from ``Xc``, its view).
     """
-    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold, k_first, k_last, cmd, has_cmd = stepper
+    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold, window = stepper
+    k_first, k_last, cmd, has_cmd = window
     P, V, A, LP, LV, LA = lead
     ipar, fpar = law.ipar, law.fpar
     n, nx = X0.shape
@@ -704,7 +706,8 @@ def _k_batch(
     parallel loop passes arrays and numbers to its threads, not tuples of arrays) and each
     problem's are put together inside it.
     """
-    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold, k_first, k_last, cmd, has_cmd = stepper
+    times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold, window = stepper
+    k_first, k_last, cmd, has_cmd = window
     P, V, A, LP, LV, LA = lead
     ipar, fpar, lam1, lam2, sigma, beta, alpha, graphs = law
     lap, pin, rp, ci, cv = graphs
@@ -730,8 +733,8 @@ def _k_batch(
             if r != last:
                 lead_r = LeaderSamples(P[r].copy(), V[r].copy(), A[r].copy(), LP[r].copy(), LV[r].copy(), LA[r].copy())
                 last = r
-            step_b = Stepper(tm, h, at, bt, cs, left, is_event[b].copy(), record_every, threshold, k_first, k_last,
-                             cmd.copy(), has_cmd)  # fmt: skip
+            step_b = Stepper(tm, h, at, bt, cs, left, is_event[b].copy(), record_every, threshold,
+                             Window(k_first, k_last, cmd.copy(), has_cmd))  # fmt: skip
             graphs_b = Graphs(lap[b].copy(), pin[b].copy(), rp[b].copy(), ci[b].copy(), cv[b].copy())
             law_b = Laws(ipar[b].copy(), fpar[b].copy(), lam1[b].copy(), lam2[b].copy(), sigma[b].copy(),
                          beta[b].copy(), alpha[b].copy(), graphs_b)  # fmt: skip

@@ -37,6 +37,7 @@ from shoal.sim.engines.scalar_records import (
     Records,
     Reports,
     Stepper,
+    Window,
 )
 from shoal.sim.engines.scalar_translate import _Params, _translate, unsupported_reason
 from shoal.sim.integrators import ExplicitRK
@@ -256,7 +257,7 @@ class CompiledRun(NamedTuple):
 
     The kernel updates the state arrays in place: ``act.held`` (lock-in-place values),
     ``fdi`` (the on-board FDI's reports), the network's and the on-board tables; a run
-    advanced a window of steps at a time (:attr:`Stepper.k_first`, :attr:`Stepper.k_last`)
+    advanced a window of steps at a time (:attr:`Stepper.window`, a :class:`Window`)
     carries them from one call to the next.
 
     Attributes
@@ -350,7 +351,7 @@ def _prepare_run(
     onb = _onboard(problem, X0, h, n_steps, int(b_tab.size), prm)
     n = problem.plant.fleet.n_agents
     stepper = Stepper(times, h, a_tab, b_tab, c_sw, float(left), is_event, int(record_every), float(divergence_threshold),
-                      -1, n_steps, np.zeros((n, DOF)), 0)  # fmt: skip
+                      Window(-1, n_steps, np.zeros((n, DOF)), 0))  # fmt: skip
     return PreparedRun(stepper, lead, X0, rec, onb, snapped)
 
 

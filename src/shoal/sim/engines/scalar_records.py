@@ -18,11 +18,32 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["Actuators", "Graphs", "Laws", "LeaderSamples", "Model", "Outputs", "Records", "Reports", "Scratch", "Stepper"]
+__all__ = [
+    "Actuators",
+    "Graphs",
+    "Laws",
+    "LeaderSamples",
+    "Model",
+    "Outputs",
+    "Records",
+    "Reports",
+    "Scratch",
+    "Stepper",
+    "Window",
+]
+
+
+class Window(NamedTuple):
+    """The steps one kernel call takes and a command from outside (the step function, :mod:`shoal.sim.stepping`)."""
+
+    k_first: int  # the first step this call takes (-1: from the start, with the initial record)
+    k_last: int  # the step this call stops before (n_steps: to the end)
+    cmd: FloatArray  # (N, DOF) a thrust command from outside, in place of the controllers' (when has_cmd)
+    has_cmd: int  # 1: ``cmd`` replaces the controllers' command (the known current's feed-forward too)
 
 
 class Stepper(NamedTuple):
-    """How the kernel steps: step times, Runge-Kutta tableau, events, recording and divergence."""
+    """How the kernel steps: step times, Runge-Kutta tableau, events, recording, divergence, the window of steps."""
 
     times: FloatArray  # (n_steps + 1,) the step times t_k
     h: float  # the step
@@ -33,10 +54,7 @@ class Stepper(NamedTuple):
     is_event: IntArray  # (n_steps,) 1 where a switching event starts the step (lock-in-place capture)
     record_every: int  # a record every record_every steps
     threshold: float  # divergence: a state component with |x| >= threshold stops the run
-    k_first: int  # the first step this call takes (-1: from the start, with the initial record)
-    k_last: int  # the step this call stops before (n_steps: to the end)
-    cmd: FloatArray  # (N, DOF) a thrust command from outside, in place of the controllers' (when has_cmd)
-    has_cmd: int  # 1: ``cmd`` replaces the controllers' command (the known current's feed-forward too)
+    window: Window  # the steps this call takes, the command from outside
 
 
 class LeaderSamples(NamedTuple):

@@ -15,7 +15,7 @@ from typing import Any
 from shoal.sim.engines import scalar_kernel
 from shoal.sim.engines.build_once import BuildOnce
 from shoal.sim.engines.kernel_cache import drop_if_models_changed
-from shoal.sim.engines.scalar_records import Actuators, Graphs, Laws, LeaderSamples, Model, Records, Reports, Stepper
+from shoal.sim.engines.scalar_records import Actuators, Graphs, Laws, LeaderSamples, Model, Records, Reports, Stepper, Window
 
 __all__ = ["steps_kernel"]
 
@@ -29,7 +29,7 @@ def _k_steps(
     Every array of the records has a leading batch axis but the shared step grid of ``stepper``
     (its ``is_event`` is (B, n_steps)); ``cmd`` (B, N, DOF) the commands from outside where ``has_cmd``.
     """
-    times, h, a_tab, b_tab, c_sw, left, is_event, _, threshold, _, _, _, _ = stepper
+    times, h, a_tab, b_tab, c_sw, left, is_event, _, threshold, _ = stepper
     P, V, A, LP, LV, LA = lead
     ipar, fpar, lam1, lam2, sigma, beta, alpha, graphs = law
     lap, pin, rp, ci, cv = graphs
@@ -42,8 +42,8 @@ def _k_steps(
         if live[b] == 0:
             continue
         r = ref_idx[b]
-        step_b = Stepper(times, h, a_tab, b_tab, c_sw, left, is_event[b], 1, threshold, window[0], window[1],
-                                cmd[b], has_cmd)  # fmt: skip
+        step_b = Stepper(times, h, a_tab, b_tab, c_sw, left, is_event[b], 1, threshold, Window(window[0], window[1],
+                         cmd[b], has_cmd))  # fmt: skip
         lead_b = LeaderSamples(P[r], V[r], A[r], LP[r], LV[r], LA[r])
         law_b = Laws(ipar[b], fpar[b], lam1[b], lam2[b], sigma[b], beta[b], alpha[b],
                             Graphs(lap[b], pin[b], rp[b], ci[b], cv[b]))  # fmt: skip
