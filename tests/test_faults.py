@@ -184,7 +184,7 @@ def test_bad_fault_specifications(tmp_path: Path) -> None:
     _bad(tmp_path, {"faults": [{"agent": 9, "severity": 0.2, "onset": 4.0}]}, "agent 9 does not exist")
     _bad(tmp_path, {"fdi": {"mode": "reports", "reports": [{"agent": 2, "severity": 1.0}]}}, "100%")
     _bad(tmp_path, {"faults": [{"agent": 2, "kind": "hard_over", "onset": 4.0}]}, "limits")
-    _bad(tmp_path, {"schemes": [{"id": "md_semi"}]}, "DSC schemes only")
+    _bad(tmp_path, {"schemes": [{"id": "md_semi"}]}, "needs a built-in DSC scheme")
 
 
 def test_every_chapter_4_scenario_loads_with_its_faults() -> None:

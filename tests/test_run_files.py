@@ -281,7 +281,10 @@ def test_fdi_detections_are_one_summary_line_unless_verbose() -> None:
 
 
 def test_sweep_summary_reports_per_dof_group_with_units(tmp_path: Path, small_scenario_text: str) -> None:
-    scen = _scenario(tmp_path, small_scenario_text.replace("t_final = 2.0", "t_final = 0.5"))
+    scen = _scenario(
+        tmp_path,
+        small_scenario_text.replace("t_final = 2.0", "t_final = 0.5").replace("steady_window = 1.0", "steady_window = 0.25"),
+    )
     store = tmp_path / "store"
     r = runner.invoke(app, ["sweep", str(scen), "--grid", "controller.lambda1=1.8,4", "--out", str(store), "-q"])
     assert r.exit_code == 0, r.output

@@ -5,7 +5,8 @@ dotted keys as ``shoal run --set`` / ``shoal sweep --grid`` do, run every case
 and scheme, write the outputs.
 
 >>> import shoal
->>> s = shoal.load("thesis/3.7.2").with_values({"controller.consensus_smoothing": 0.5, "simulation.t_final": 2})
+>>> short = {"simulation.t_final": 2, "metrics.steady_window": 0.5}  # a 2 s run, its last 0.5 s for the steady state
+>>> s = shoal.load("thesis/3.7.2").with_values({"controller.consensus_smoothing": 0.5, **short})
 >>> res = shoal.run(s)
 >>> res.ok, sorted(set(res.team["scheme"]))
 (True, ['centralized', 'decentralized', 'semi_desired'])

@@ -199,9 +199,9 @@ class Scenario:
 
         Examples
         --------
-        >>> s = load("thesis/3.7.2").with_values({"controller.consensus_smoothing": 0.5, "simulation.t_final": 20})
+        >>> s = load("thesis/3.7.2").with_values({"controller.consensus_smoothing": 0.5, "simulation.t_final": 40})
         >>> s.get("controller.consensus_smoothing"), s.values
-        (0.5, {'controller.consensus_smoothing': 0.5, 'simulation.t_final': 20})
+        (0.5, {'controller.consensus_smoothing': 0.5, 'simulation.t_final': 40})
         >>> load("thesis/3.7.2").with_values({"controller.lambda": 2})
         Traceback (most recent call last):
         ...
@@ -340,7 +340,7 @@ class Results:
         Examples
         --------
         >>> import tempfile
-        >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 2}))
+        >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 2, "metrics.steady_window": 0.5}))
         >>> out = res.write(tempfile.mkdtemp(), figures=False, report=False)
         >>> sorted(p.name for p in out.iterdir())
         ['metrics.csv', 'runs.csv', 'scenario.toml', 'timeseries.nc']
@@ -411,7 +411,7 @@ def run(scenario: Scenario | str | Path, *, progress: Progress | None = None) ->
 
     Examples
     --------
-    >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 2}))
+    >>> res = run(load("thesis/3.7.2").with_values({"simulation.t_final": 2, "metrics.steady_window": 0.5}))
     >>> len(res), res.ok
     (3, True)
     >>> list(res.team.columns[:3])
