@@ -161,10 +161,12 @@ def simulate_fast(
     the graphs are sparse, see :func:`~shoal.sim.engines.scalar_prepare._graph_arrays`); results agree either way.
     """
     try:
-        kernel = _build_kernel() if unsupported_reason(problem, integrator) is None else None
+        if unsupported_reason(problem, integrator) is not None:
+            return None
+        kernel = _build_kernel()
     except ImportError:  # numba present but not importable (e.g. too new a numpy for it)
         return None
-    run = None if kernel is None else prepare_fast(problem, integrator, record_every, divergence_threshold, storage=storage)
+    run = prepare_fast(problem, integrator, record_every, divergence_threshold, storage=storage)
     if run is None:
         return None
     k_rec, k_div = kernel(*run.arguments(run.prepared.X0, run.prepared.stepper, run.prepared.rec))

@@ -169,70 +169,7 @@ def _translate(problem: FleetProblem) -> tuple[_Params, Model, Model] | None:
     if pf is None:
         return None
     prm.ipar[_I_HASQ_P] = int(pf[4])
-
-    def set_graph(slot: int, g: CommGraph) -> None:
-        prm.graphs[slot] = g
-
-    kind = type(ctrl)
-    if kind in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC):
-        fleet = ctrl.fleet  # type: ignore[attr-defined]
-        gains = ctrl.gains  # type: ignore[attr-defined]
-        b = _uncertainty_code(ctrl.bound)  # type: ignore[attr-defined]
-        lam1, lam2 = _per_agent(gains.lambda1, n), _per_agent(gains.lambda2, n)
-        if b is None or lam1 is None or lam2 is None:
-            return None
-        prm.ipar[_I_BOUND], prm.fpar[_F_BOUND_SCALE] = b[0], b[2]
-        prm.lam1, prm.lam2 = lam1, lam2
-        prm.fpar[_F_EPS] = float(gains.epsilon)
-        if isinstance(ctrl, DecentralizedDSC):
-            prm.ipar[_I_CTRL] = CTRL_DECENTRALIZED
-            try:
-                prm.beta = np.array(np.broadcast_to(np.asarray(ctrl.beta, dtype=np.float64), (n,)), order="C")
-                prm.alpha = np.array(np.broadcast_to(np.asarray(ctrl.alpha, dtype=np.float64), (n,)), order="C")
-            except (ValueError, TypeError):
-                return None
-            prm.n_xc = 0
-        elif isinstance(ctrl, ConsensusDSC):
-            second = _SECOND.get(str(ctrl.second_derivative))
-            norm = _NORM.get(str(ctrl.consensus.norm))
-            sigma = _per_agent(ctrl.sigma, n)
-            if second is None or norm is None or sigma is None or not _graph_ok(ctrl.graph, n):
-                return None
-            prm.ipar[_I_CTRL] = CTRL_CONSENSUS
-            prm.ipar[_I_SECOND], prm.ipar[_I_NORM] = second, norm
-            prm.fpar[_F_XI1] = float(ctrl.consensus.xi1)
-            prm.fpar[_F_XI2] = float(ctrl.consensus.xi2)
-            prm.fpar[_F_SMOOTH] = float(ctrl.consensus.smoothing)
-            prm.fpar[_F_GAMMA] = float(ctrl.filter_time_constant)
-            prm.sigma = sigma
-            set_graph(0, ctrl.graph)
-            prm.n_xc = 2 * DOF if second == SECOND_FILTER else DOF  # z1d (and its filtered rate)
-        else:
-            assert isinstance(ctrl, StateConsensusDSC)
-            sigma = _per_agent(ctrl.sigma, n)
-            if sigma is None or not _graph_ok(ctrl.graph, n):
-                return None
-            prm.ipar[_I_CTRL] = CTRL_STATE_CONSENSUS
-            prm.fpar[_F_ALPHA1] = float(ctrl.alpha1)
-            prm.fpar[_F_ALPHA2] = float(ctrl.alpha2)
-            prm.sigma = sigma
-            set_graph(0, ctrl.graph)
-            prm.n_xc = DOF
-    elif kind is ModelDependentTracking:
-        assert isinstance(ctrl, ModelDependentTracking)
-        fleet = ctrl.fleet
-        sigma = _per_agent(ctrl.sigma, n)
-        graphs = (ctrl.graph_a, ctrl.graph_b, ctrl.graph_c)
-        if sigma is None or not all(_graph_ok(g, n) for g in graphs):
-            return None
-        prm.ipar[_I_CTRL] = CTRL_MODEL_DEPENDENT
-        prm.ipar[_I_DAMPCOMP] = int(bool(ctrl.damping_compensation))
-        prm.sigma = sigma
-        for slot, g in enumerate(graphs):
-            set_graph(slot, g)
-        prm.n_xc = DOF
-    else:
-        return None
+    fleet = _translate_controller(ctrl, n, prm)
     if not isinstance(fleet, FleetModel):
         return None
     cf = _fleet_arrays(fleet, n)
@@ -243,6 +180,94 @@ def _translate(problem: FleetProblem) -> tuple[_Params, Model, Model] | None:
         if not np.all(np.isfinite(arr)):
             return None
     return prm, Model(*cf[:4]), Model(*pf[:4])
+
+
+def _translate_controller(ctrl: object, n: int, prm: _Params) -> object:
+    """Fill the controller's part of ``prm``; the controller's fleet model, or None if not supported."""
+    kind = type(ctrl)
+    if kind in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC):
+        return _translate_dsc(ctrl, n, prm)
+    if kind is ModelDependentTracking:
+        assert isinstance(ctrl, ModelDependentTracking)
+        fleet = ctrl.fleet
+        sigma = _per_agent(ctrl.sigma, n)
+        graphs = (ctrl.graph_a, ctrl.graph_b, ctrl.graph_c)
+        if sigma is None or not all(_graph_ok(g, n) for g in graphs):
+            return None
+        prm.ipar[_I_CTRL] = CTRL_MODEL_DEPENDENT
+        prm.ipar[_I_DAMPCOMP] = int(bool(ctrl.damping_compensation))
+        prm.sigma = sigma
+        for slot, g in enumerate(graphs):
+            prm.graphs[slot] = g
+        prm.n_xc = DOF
+        return fleet
+    return None
+
+
+def _translate_dsc(ctrl: object, n: int, prm: _Params) -> object:
+    """The DSC schemes' part of ``prm`` (gains, bound, then the scheme's own); their fleet model, or None."""
+    fleet = ctrl.fleet  # type: ignore[attr-defined]
+    gains = ctrl.gains  # type: ignore[attr-defined]
+    b = _uncertainty_code(ctrl.bound)  # type: ignore[attr-defined]
+    lam1, lam2 = _per_agent(gains.lambda1, n), _per_agent(gains.lambda2, n)
+    if b is None or lam1 is None or lam2 is None:
+        return None
+    prm.ipar[_I_BOUND], prm.fpar[_F_BOUND_SCALE] = b[0], b[2]
+    prm.lam1, prm.lam2 = lam1, lam2
+    prm.fpar[_F_EPS] = float(gains.epsilon)
+    if isinstance(ctrl, DecentralizedDSC):
+        ok = _translate_decentralized(ctrl, n, prm)
+    elif isinstance(ctrl, ConsensusDSC):
+        ok = _translate_consensus(ctrl, n, prm)
+    else:
+        assert isinstance(ctrl, StateConsensusDSC)
+        ok = _translate_state_consensus(ctrl, n, prm)
+    return fleet if ok else None
+
+
+def _translate_decentralized(ctrl: DecentralizedDSC, n: int, prm: _Params) -> bool:
+    """The decentralized scheme's polar offsets (beta, alpha) per agent; False if their shape is not supported."""
+    prm.ipar[_I_CTRL] = CTRL_DECENTRALIZED
+    try:
+        prm.beta = np.array(np.broadcast_to(np.asarray(ctrl.beta, dtype=np.float64), (n,)), order="C")
+        prm.alpha = np.array(np.broadcast_to(np.asarray(ctrl.alpha, dtype=np.float64), (n,)), order="C")
+    except (ValueError, TypeError):
+        return False
+    prm.n_xc = 0
+    return True
+
+
+def _translate_consensus(ctrl: ConsensusDSC, n: int, prm: _Params) -> bool:
+    """The consensus generator's flags, gains, offsets and graph; False if not supported."""
+    second = _SECOND.get(str(ctrl.second_derivative))
+    norm = _NORM.get(str(ctrl.consensus.norm))
+    sigma = _per_agent(ctrl.sigma, n)
+    if second is None or norm is None or sigma is None or not _graph_ok(ctrl.graph, n):
+        return False
+    prm.ipar[_I_CTRL] = CTRL_CONSENSUS
+    prm.ipar[_I_SECOND], prm.ipar[_I_NORM] = second, norm
+    prm.fpar[_F_XI1] = float(ctrl.consensus.xi1)
+    prm.fpar[_F_XI2] = float(ctrl.consensus.xi2)
+    prm.fpar[_F_SMOOTH] = float(ctrl.consensus.smoothing)
+    prm.fpar[_F_GAMMA] = float(ctrl.filter_time_constant)
+    prm.sigma = sigma
+    prm.graphs[0] = ctrl.graph
+    prm.n_xc = 2 * DOF if second == SECOND_FILTER else DOF  # z1d (and its filtered rate)
+    return True
+
+
+def _translate_state_consensus(ctrl: StateConsensusDSC, n: int, prm: _Params) -> bool:
+    """The state-consensus scheme's gains, offsets and graph; False if not supported."""
+    sigma = _per_agent(ctrl.sigma, n)
+    if sigma is None or not _graph_ok(ctrl.graph, n):
+        return False
+    prm.ipar[_I_CTRL] = CTRL_STATE_CONSENSUS
+    prm.fpar[_F_ALPHA1] = float(ctrl.alpha1)
+    prm.fpar[_F_ALPHA2] = float(ctrl.alpha2)
+    prm.sigma = sigma
+    prm.graphs[0] = ctrl.graph
+    prm.n_xc = DOF
+    return True
 
 
 def _base_controller(ctrl: object) -> object:

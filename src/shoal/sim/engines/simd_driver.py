@@ -635,32 +635,15 @@ def _run_group(
     t_prep = time.perf_counter()
     rsig = record_fields(None) if rsig is None else rsig
     n, n_steps, t0, ctrl, second, vec, same = key
-    h = float(integ.dt)
-    _, _, c, _, _ = scalar_prepare._tableau(integ)
-    times = np.asarray(t0 + h * np.arange(n_steps + 1), dtype=np.float64)
+    times, h, cmap, rix, (P, V, A, LP, LV, LA) = _group_leader(problems, idx, integ, t0, n_steps)
     B = len(idx)
-
-    samples, rix = scalar_prepare._per_distinct_reference(
-        [problems[k] for k in idx], lambda ref: scalar_prepare._reference_nodes(ref, times, c, h)
-    )
-    cmap = np.concatenate([samples[0][3], samples[0][3][:1]])  # node of stages 0-3 (4: recording, unused)
-    P, V, A, LP, LV, LA = (
-        np.ascontiguousarray(samples[0][j][None] if len(samples) == 1 else np.stack([s[j] for s in samples]))
-        for j in (0, 1, 2, 4, 5, 6)
-    )
 
     n_xc = DOF if ctrl == CTRL_CONSENSUS else 0  # the consensus states z1
     nx = COL_XC + n_xc
-    memo: dict[Any, Any] = {}
-    pars, x0s, laps = [], [], []
-    for b, k in enumerate(idx):
-        x0 = scalar_prepare._initial_state(problems[k], n_xc, LP[rix[b], 0], LV[rix[b], 0])
-        if x0 is None:
-            return False
-        par, L = _controller_params(problems[k], n, memo)
-        pars.append(par)
-        laps.append(L)
-        x0s.append(x0)
+    tables = _group_tables(problems, idx, n, n_xc, LP, LV, rix)
+    if tables is None:
+        return False
+    pars, x0s, laps = tables
     if layout is not None:
         mode = layout
     else:
@@ -697,32 +680,92 @@ def _run_group(
         cc, r0, lane = lay.where[b]
         q = r0 * LW + lane
         m = int(out_rec[cc, q])
-        status, t_div, message = "ok", None, ""
-        if out_div[cc, q] >= 0:
-            status = "diverged"
-            t_div = float(times[out_div[cc, q] + 1])
-            message = divergence_message(threshold, t_div)
         own = REC[b * block : (b + 1) * block].reshape(len(rsig), n_rec, n, DOF)
         if m not in missing:
             missing[m] = _not_recorded(m, n)  # one read-only placeholder per length, shared
         sig = [own[slot[f], :m] if f in slot else missing[m] for f in range(len(SIGNALS))]
-        eta, nu, tau, z1d, z1d_dot, u = sig
-        results[k] = Result(
-            scheme=str(p.controller.scheme),
-            t=RT[cc, :m].copy(),
-            eta=eta,
-            nu=nu,
-            tau=tau,
-            tau_applied=_read_only(tau) if lean else tau.copy(),
-            z1d=z1d,
-            z1d_dot=z1d_dot,
-            u=u,
-            leader=leaders[int(rix[b])][:m].copy(),
-            sigma=np.asarray(p.sigma, dtype=float),
-            status=status,  # type: ignore[arg-type]
-            t_diverged=t_div,
-            message=message,
-            metadata={**p.metadata, **meta},
-        )
+        t_rec, leader = RT[cc, :m].copy(), leaders[int(rix[b])][:m].copy()
+        results[k] = _group_result(p, sig, t_rec, leader, int(out_div[cc, q]), times, threshold, meta, lean)
     timings["results"] += time.perf_counter() - t_r
     return True
+
+
+def _group_leader(
+    problems: Sequence[FleetProblem], idx: list[int], integ: ExplicitRK, t0: float, n_steps: int
+) -> tuple[FloatArray, float, IntArray, IntArray, tuple[FloatArray, ...]]:
+    """The step times, the step, the RK node of each stage (``cmap``), each problem's reference slot
+    (``rix``) and the leader samples (P, V, A, LP, LV, LA) of a group, one slot per distinct reference."""
+    h = float(integ.dt)
+    _, _, c, _, _ = scalar_prepare._tableau(integ)
+    times = np.asarray(t0 + h * np.arange(n_steps + 1), dtype=np.float64)
+    samples, rix = scalar_prepare._per_distinct_reference(
+        [problems[k] for k in idx], lambda ref: scalar_prepare._reference_nodes(ref, times, c, h)
+    )
+    cmap = np.concatenate([samples[0][3], samples[0][3][:1]])  # node of stages 0-3 (4: recording, unused)
+    lead = tuple(
+        np.ascontiguousarray(samples[0][j][None] if len(samples) == 1 else np.stack([s[j] for s in samples]))
+        for j in (0, 1, 2, 4, 5, 6)
+    )
+    return times, h, cmap, rix, lead
+
+
+def _group_tables(
+    problems: Sequence[FleetProblem],
+    idx: list[int],
+    n: int,
+    n_xc: int,
+    LP: FloatArray,
+    LV: FloatArray,
+    rix: IntArray,
+) -> tuple[list[FloatArray], list[FloatArray], list[FloatArray]] | None:
+    """Each problem's controller parameters, initial state and Laplacian (None if a controller's initial
+    state has another shape than ``n_xc`` states per agent)."""
+    memo: dict[Any, Any] = {}
+    pars, x0s, laps = [], [], []
+    for b, k in enumerate(idx):
+        x0 = scalar_prepare._initial_state(problems[k], n_xc, LP[rix[b], 0], LV[rix[b], 0])
+        if x0 is None:
+            return None
+        par, L = _controller_params(problems[k], n, memo)
+        pars.append(par)
+        laps.append(L)
+        x0s.append(x0)
+    return pars, x0s, laps
+
+
+def _group_result(
+    p: FleetProblem,
+    sig: list[FloatArray],
+    t: FloatArray,
+    leader: FloatArray,
+    k_div: int,
+    times: FloatArray,
+    threshold: float,
+    meta: dict[str, object],
+    lean: bool,
+) -> Result:
+    """The Result of one problem of a group: its records ``sig`` (eta, nu, tau, z1d, z1d_dot, u), their
+    times ``t`` and leader samples, diverged at step ``k_div`` (-1: not)."""
+    status, t_div, message = "ok", None, ""
+    if k_div >= 0:
+        status = "diverged"
+        t_div = float(times[k_div + 1])
+        message = divergence_message(threshold, t_div)
+    eta, nu, tau, z1d, z1d_dot, u = sig
+    return Result(
+        scheme=str(p.controller.scheme),
+        t=t,
+        eta=eta,
+        nu=nu,
+        tau=tau,
+        tau_applied=_read_only(tau) if lean else tau.copy(),
+        z1d=z1d,
+        z1d_dot=z1d_dot,
+        u=u,
+        leader=leader,
+        sigma=np.asarray(p.sigma, dtype=float),
+        status=status,  # type: ignore[arg-type]
+        t_diverged=t_div,
+        message=message,
+        metadata={**p.metadata, **meta},
+    )
