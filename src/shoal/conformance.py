@@ -76,6 +76,8 @@ name = "check/equilibrium"
 t_final = 10.0
 dt = 0.01
 engine = "numpy"
+[metrics]
+steady_window = 2.5
 [fleet]
 vehicles = ["thesis-model-1", "thesis-model-1", "thesis-model-1", "thesis-model-2", "thesis-model-2", "thesis-model-2"]
 [uncertainty]
