@@ -104,6 +104,9 @@ def assert_agree(ref: object, got: object, what: str) -> None:
     assert net_a.keys() == net_b.keys(), what
     for k, v in net_a.items():
         w = net_b[k]
+        if isinstance(v, list):  # per link (network_link_*)
+            assert len(v) == len(w) and v == pytest.approx(w, rel=1e-12, nan_ok=True), (what, k)
+            continue
         assert (math.isnan(v) and math.isnan(w)) or v == pytest.approx(w, rel=1e-12), (what, k)
 
 

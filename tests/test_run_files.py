@@ -159,14 +159,22 @@ def test_network_runs_write_their_packet_statistics(tmp_path: Path, small_scenar
     out = tmp_path / "out"
     res = runner.invoke(app, ["run", str(scen), "-o", str(out), "-q", "--no-figures"])
     assert res.exit_code == 0, res.output
-    header, rows = _rows(out / "network.csv")
-    assert header == list(NETWORK_COLUMNS) and rows  # the schemes that exchange over the network
+    header, table = _rows(out / "network.csv")
+    assert header == list(NETWORK_COLUMNS) and table  # the schemes that exchange over the network
+    rows = [r for r in table if r["link"] == "all"]
+    assert rows
     for r in rows:
         sent, delivered, lost = int(r["packets_sent"]), int(r["packets_delivered"]), int(r["packets_lost"])
         assert sent > 0 and 0 < lost < sent and delivered <= sent
         assert float(r["loss_fraction"]) == pytest.approx(lost / sent)
+        links = [x for x in table if x["scheme"] == r["scheme"] and x["case"] == r["case"] and x["link"] != "all"]
+        assert links and all(x["link"] == f"{x['from_agent']}->{x['to_agent']}" for x in links)
+        for col in ("packets_sent", "packets_delivered", "packets_lost"):  # the links add up to the totals
+            assert sum(int(x[col]) for x in links) == int(r[col]), col
+        assert {x["from_agent"] for x in links} <= {str(a) for a in range(0, 7)}  # agents 1..N, 0 the leader
+        assert all(float(x["max_latency_s"]) >= float(x["mean_latency_s"]) for x in links if int(x["packets_delivered"]))
     html = (out / "report.html").read_text(encoding="utf-8")
-    assert "Network packets" in html and rows[0]["packets_sent"] in html
+    assert "Network packets" in html and rows[0]["packets_sent"] in html and "one row per link" in html
 
 
 def test_runs_without_a_network_write_no_network_file(tmp_path: Path, small_scenario_text: str) -> None:

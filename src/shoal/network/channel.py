@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -578,3 +579,44 @@ def build_network(
         has_range_cutoff=bool(np.isfinite(col("range")).any()),
         incidence=(receiver[None, :] == np.arange(n)[:, None]).astype(float),
     )
+
+
+def link_statistics(
+    sender: IntArray,
+    receiver: IntArray,
+    n_agents: int,
+    sent: Any,
+    lost: Any,
+    delivered: Any,
+    latency_sum: Any,
+    latency_max: Any,
+) -> dict[str, Any]:
+    """The totals and the per-link packet counts of one channel, as ``Result.metadata`` entries (both engines).
+
+    ``sender``, ``receiver``: each link's ends (0..N-1 the agents, N the leader); the counts and
+    latency sums per link, in that order.  Agents are numbered as the user numbers them (1..N,
+    0 the leader) in ``network_link_from`` / ``network_link_to``; the per-link lists follow the
+    links' order; a mean latency is NaN on a link that delivered nothing.
+    """
+    sent_a, lost_a, deliv_a = (np.asarray(x, dtype=np.int64) for x in (sent, lost, delivered))
+    lat_sum, lat_max = np.asarray(latency_sum, dtype=float), np.asarray(latency_max, dtype=float)
+    total = int(deliv_a.sum())
+
+    def user(a: int) -> int:
+        return 0 if a == n_agents else a + 1
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(deliv_a > 0, lat_sum / np.maximum(deliv_a, 1), np.nan)
+    return {
+        "network_packets_sent": int(sent_a.sum()),
+        "network_packets_lost": int(lost_a.sum()),
+        "network_packets_delivered": total,
+        "network_mean_latency_s": float(lat_sum.sum() / total) if total else float("nan"),
+        "network_link_from": [user(int(a)) for a in sender],
+        "network_link_to": [user(int(a)) for a in receiver],
+        "network_link_sent": sent_a.tolist(),
+        "network_link_lost": lost_a.tolist(),
+        "network_link_delivered": deliv_a.tolist(),
+        "network_link_mean_latency_s": [float(x) for x in mean],
+        "network_link_max_latency_s": [float(x) if d else math.nan for x, d in zip(lat_max, deliv_a, strict=True)],
+    }

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from shoal.graphs.graph import CommGraph
 from shoal.math.dataclass_tree import rewrite_leaves
-from shoal.network.channel import Network, NetworkState, build_network
+from shoal.network.channel import Network, NetworkState, build_network, link_statistics
 from shoal.network.params import NetworkParams
 
 FloatArray = NDArray[np.float64]
@@ -107,23 +107,21 @@ class NetworkContext:
             w = np.where(np.isin(net.sender, gone) | np.isin(net.receiver, gone), 0.0, w)
         return net.disagreement(sent, own, w)
 
-    def statistics(self) -> dict[str, float]:
-        """Packets sent, lost and delivered and the mean latency over every link of the first channel.
+    def statistics(self) -> dict[str, Any]:
+        """Packets sent, lost and delivered and the latency of the first channel, in total and per link
+        (:func:`shoal.network.channel.link_statistics`).
 
         Empty for a continuous network (no packets: the receivers see the delayed values).
         """
         if not self.channels or self.params.is_continuous:
             return {}
-        st = next(iter(self.channels.values())).state
+        ch = next(iter(self.channels.values()))
+        st = ch.state
         if st is None:
             return {}
-        delivered = int(st.delivered.sum())
-        return {
-            "network_packets_sent": int(st.sent.sum()),
-            "network_packets_lost": int(st.lost.sum()),
-            "network_packets_delivered": delivered,
-            "network_mean_latency_s": float(st.latency_sum.sum() / delivered) if delivered else float("nan"),
-        }
+        net = ch.network
+        return link_statistics(net.sender, net.receiver, self.n_agents, st.sent, st.lost, st.delivered, st.latency_sum,
+                               st.latency_max)  # fmt: skip
 
 
 @dataclass(frozen=True)

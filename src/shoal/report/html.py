@@ -908,7 +908,7 @@ def network_section(root: Path) -> str:
     if not path.is_file():
         return ""
     with path.open(encoding="utf-8", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+        rows = [r for r in csv.DictReader(fh) if r.get("link", "all") == "all"]  # the totals; per link: the file
     if not rows:
         return ""
     cols = ("packets_sent", "packets_delivered", "packets_lost", "loss_fraction", "mean_latency_s")
@@ -926,7 +926,8 @@ def network_section(root: Path) -> str:
     return (
         "<h2>Network packets</h2>"
         + sortable_table(heads, body, numeric=(False, False, *([True] * len(cols))), table_id="network")
-        + "<p class='small muted'>Totals over the links of each run's first exchanged channel (network.csv).</p>"
+        + "<p class='small muted'>Totals over the links of each run's first exchanged channel; network.csv also has "
+        "one row per link (sender to receiver, 0 the leader) with its counts and its mean and largest latency.</p>"
     )
 
 

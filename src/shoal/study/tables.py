@@ -21,11 +21,15 @@ NETWORK_COLUMNS = (
     "case",
     "scheme",
     "label",
+    "link",
+    "from_agent",
+    "to_agent",
     "packets_sent",
     "packets_delivered",
     "packets_lost",
     "loss_fraction",
     "mean_latency_s",
+    "max_latency_s",
 )
 #: The run metadata key of each ``network.csv`` column (what the network code records).
 NETWORK_METADATA = {
@@ -181,25 +185,44 @@ def run_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
 
 
 def network_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
-    """One row per run that exchanged packets (``NETWORK_COLUMNS``); empty without a packetised network.
+    """Rows of ``network.csv`` (``NETWORK_COLUMNS``) for every run that exchanged packets; empty without a
+    packetised network.
 
-    The counts are the totals over the links of the run's first exchanged
-    channel, as the network records them in the run's metadata
-    (``network_packets_sent``, ...); ``loss_fraction`` is lost / sent.
+    Per run, a row ``link = "all"`` with the totals over the links of its first exchanged channel,
+    then one row per link ``"j->i"`` (``from_agent`` j to ``to_agent`` i, 0 the leader), as the
+    network records them in the run's metadata (``network_packets_sent``, ``network_link_sent``, ...);
+    ``loss_fraction`` is lost / sent; a latency is NaN (empty) where nothing was delivered.
     """
     rows = []
     for o in outcomes:
         meta = o.result.metadata
         if NETWORK_METADATA["packets_sent"] not in meta:
             continue
-        row: dict[str, Any] = {"case": o.case, "scheme": o.scheme, "label": o.label}
+        base: dict[str, Any] = {"case": o.case, "scheme": o.scheme, "label": o.label}
+        row: dict[str, Any] = {**base, "link": "all", "from_agent": None, "to_agent": None, "max_latency_s": None}
         for col, key in NETWORK_METADATA.items():
             v = meta.get(key)
             row[col] = None if v is None else (float(v) if col == "mean_latency_s" else int(v))
-        sent, lost = row["packets_sent"], row["packets_lost"]
-        row["loss_fraction"] = float(lost / sent) if sent and lost is not None else None
-        rows.append(row)
+        rows.append(_loss_fraction(row))
+        links = zip(*(meta.get(f"network_link_{k}", []) for k in _LINK_KEYS), strict=False)
+        for j, i, sent, lost, delivered, mean, top in links:
+            rows.append(_loss_fraction({
+                **base, "link": f"{j}->{i}", "from_agent": int(j), "to_agent": int(i), "packets_sent": int(sent),
+                "packets_delivered": int(delivered), "packets_lost": int(lost), "mean_latency_s": float(mean),
+                "max_latency_s": float(top),
+            }))  # fmt: skip
     return rows
+
+
+#: the per-link entries of the metadata (``network_link_<key>``), in the order :func:`network_rows` reads them
+_LINK_KEYS = ("from", "to", "sent", "lost", "delivered", "mean_latency_s", "max_latency_s")
+
+
+def _loss_fraction(row: dict[str, Any]) -> dict[str, Any]:
+    """``row`` with its ``loss_fraction`` (lost / sent; None where nothing was sent)."""
+    sent, lost = row["packets_sent"], row["packets_lost"]
+    row["loss_fraction"] = float(lost / sent) if sent and lost is not None else None
+    return row
 
 
 def team_table(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from shoal.graphs.graph import CommGraph
 from shoal.models import consensus, fossen3, link
-from shoal.network.channel import Network, build_network
+from shoal.network.channel import Network, build_network, link_statistics
 from shoal.network.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, link_prefix
 from shoal.network.params import NetworkParams
 from shoal.sim.engines.kernel_tables import (
@@ -91,19 +91,16 @@ class NetworkTables:
         """Number of exchanged channels (0: the controller exchanges nothing)."""
         return len(self.networks)
 
-    def statistics(self) -> dict[str, float]:
-        """Packets sent, lost, delivered and mean latency of the first channel (as the numpy engine reports)."""
+    def statistics(self) -> dict[str, Any]:
+        """Packets sent, lost, delivered and latency of the first channel, in total and per link (as the numpy engine
+        reports them: :func:`shoal.network.channel.link_statistics`)."""
         if not self.networks or self.networks[0].params.is_continuous:
             return {}
         cI, sI, sF = self.arrays[_A_CI], self.arrays[_A_SI], self.arrays[_A_SF]
         e = int(cI[0, 0])
-        delivered = int(sI[0, :e, _SI_DELIV].sum())
-        return {
-            "network_packets_sent": int(sI[0, :e, _SI_SENT].sum()),
-            "network_packets_lost": int(sI[0, :e, _SI_LOST].sum()),
-            "network_packets_delivered": delivered,
-            "network_mean_latency_s": float(sF[0, :e, 0].sum() / delivered) if delivered else float("nan"),
-        }
+        net = self.networks[0]
+        return link_statistics(net.sender[:e], net.receiver[:e], net.n_agents, sI[0, :e, _SI_SENT], sI[0, :e, _SI_LOST],
+                               sI[0, :e, _SI_DELIV], sF[0, :e, 0], sF[0, :e, 1])  # fmt: skip
 
 
 def network_tables(params: NetworkParams, graphs: list[CommGraph], dt: float, t0: float) -> NetworkTables:
