@@ -217,6 +217,9 @@ def test_bad_calls_are_refused_with_a_message() -> None:
     adaptive = _problem("thesis/3.7.2", "centralized", t_final=0.2, **{"simulation.integrator": "DOP853"})
     with pytest.raises(SimulationError, match="fixed-step integrator"):
         sim.init(adaptive)
+    three = _problem("examples/monte-carlo", t_final=0.2)  # 3 vehicles beside 6
+    with pytest.raises(SimulationError, match="one fleet size"):
+        sim.init([p, three], engine="numpy")
 
 
 def test_simulate_records_which_engine_ran_and_why() -> None:

@@ -298,6 +298,9 @@ def init(
     probs = list(problem)
     if not probs:
         raise SimulationError("init needs at least one problem, got an empty sequence")
+    sizes = sorted({(p.plant.fleet.n_agents, p.plant.fleet.dof) for p in probs})
+    if len(sizes) > 1:  # the outputs are stacked along the batch
+        raise SimulationError(f"a batch needs problems of one fleet size (agents, dof), got {sizes}; init each size apart")
     if seed is not None:
         probs = [_reseeded(p, seed + b) for b, p in enumerate(probs)]
     stacks = _stack(probs, engine)
