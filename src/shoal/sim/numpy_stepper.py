@@ -16,7 +16,7 @@ process.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -116,7 +116,6 @@ class NumpyRun:
     status: str = "ok"
     t_diverged: float | None = None
     message: str = ""
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
