@@ -116,12 +116,7 @@ def prepare_output_dir(path: Path, *, force: bool, option: str = "--out") -> lis
             _remove_empty_dirs(path / sub)
     except OSError as exc:
         raise OutputDirError(f"cannot remove the earlier results in {path}: {exc.strerror}; give another {option}") from None
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputDirError(
-            f"cannot write the output directory {path}: {exc.strerror}; give {option} a directory you can write"
-        ) from None
+    _make_dir(path, option)
     if not os.access(path, os.W_OK | os.X_OK):
         raise OutputDirError(
             f"cannot write the output directory {path}: permission denied; give {option} a directory you can write"
@@ -259,12 +254,7 @@ def claim_output_dir(path: Path, *, force: bool, option: str = "--out") -> Outpu
     """
     if path.exists() and not path.is_dir():
         raise OutputDirError(f"{path} is a file, not a directory; give a directory with {option}")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputDirError(
-            f"cannot write the output directory {path}: {exc.strerror}; give {option} a directory you can write"
-        ) from None
+    _make_dir(path, option)
     lock = lock_output_dir(path, option=option)
     try:
         prepare_output_dir(path, force=force, option=option)
@@ -287,6 +277,16 @@ def unique_dir(path: Path) -> Path:
 def write_text(path: Path, text: str) -> None:
     """Write a text file (UTF-8) atomically, with the permissions the umask gives."""
     atomic_write_text(path, text)
+
+
+def _make_dir(path: Path, option: str) -> None:
+    """Create the output directory ``path`` (and its parents); an error names ``option`` and the fix."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputDirError(
+            f"cannot write the output directory {path}: {exc.strerror}; give {option} a directory you can write"
+        ) from None
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str]) -> None:
