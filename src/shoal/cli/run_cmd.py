@@ -153,11 +153,22 @@ def _run_and_write(
     try:
         write_resolved_scenario(out_dir / "scenario.toml", resolved_scenario(loaded))
         written["scenario.toml"] = None
+        from shoal.sim.cold_start import cold_kernels, compile_status, planned_variant
+
+        cold = cold_kernels((r.problem, r.integrator, r.engine) for r in runs)  # each named while its first run compiles it
+        n_cold, started = len(cold), 0
         with bar:
             task = bar.add_task(esc(loaded.name), total=len(runs))
             for k, run in enumerate(runs):
                 name = f"case {run.case} · {run.label}" if run.case else run.label
-                bar.update(task, description=esc(f"{loaded.name}: {name}"))
+                variant = planned_variant(run.problem, run.integrator, run.engine) if cold else None
+                if variant in cold:
+                    started += 1
+                    status = compile_status(variant, started, n_cold)
+                    cold = [v for v in cold if v != variant]
+                    bar.update(task, description=esc(f"{loaded.name}: {name}: {status}"))
+                else:
+                    bar.update(task, description=esc(f"{loaded.name}: {name}"))
 
                 def advance(f: float, k: int = k) -> None:
                     bar.update(task, completed=k + f)

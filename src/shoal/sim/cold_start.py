@@ -211,6 +211,18 @@ def cold_start_message(kernels: Iterable[Variant]) -> str | None:
     return f"compiling the simulation {what} ({shown}; first run only, {_duration(total)}) ..."
 
 
+def compile_status(kernel: Variant, number: int, count: int) -> str:
+    """What a progress bar says while the run that compiles ``kernel`` starts (kernel ``number`` of ``count``).
+
+    Examples
+    --------
+    >>> compile_status("scalar+network", 1, 2)
+    'compiling kernel 1 of 2: scalar with the network, about 95 s ...'
+    """
+    seconds = COMPILE_SECONDS.get(kernel, COMPILE_SECONDS["scalar"])
+    return f"compiling kernel {number} of {count}: {VARIANT_NAMES.get(kernel, kernel)}, {_duration(seconds)} ..."
+
+
 def cold_start_notice(runs: Iterable[RunLike]) -> str | None:
     """The line to show before ``runs`` start when they will compile kernels first; None when cached.
 
