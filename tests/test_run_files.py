@@ -172,7 +172,11 @@ def test_network_runs_write_their_packet_statistics(tmp_path: Path, small_scenar
         for col in ("packets_sent", "packets_delivered", "packets_lost"):  # the links add up to the totals
             assert sum(int(x[col]) for x in links) == int(r[col]), col
         assert {x["from_agent"] for x in links} <= {str(a) for a in range(0, 7)}  # agents 1..N, 0 the leader
-        assert all(float(x["max_latency_s"]) >= float(x["mean_latency_s"]) for x in links if int(x["packets_delivered"]))
+        got = [x for x in links if int(x["packets_delivered"])]
+        assert all(float(x["max_latency_s"]) >= float(x["mean_latency_s"]) for x in got)
+        # the data a receiver holds is on average older than the links' 0.1 s delay (plus half a 0.25 s broadcast period)
+        assert all(0.1 - 1e-9 <= float(x["mean_data_age_s"]) <= float(x["max_data_age_s"]) for x in got)
+        assert float(r["mean_data_age_s"]) >= 0.1 - 1e-9
     html = (out / "report.html").read_text(encoding="utf-8")
     assert "Network packets" in html and rows[0]["packets_sent"] in html and "one row per link" in html
 

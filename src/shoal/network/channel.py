@@ -88,6 +88,10 @@ class NetworkState:
     overflow: IntArray
     latency_sum: FloatArray
     latency_max: FloatArray
+    # the age of the data each receiver holds, at every step time after the first (what it uses in that step)
+    age_sum: FloatArray
+    age_max: FloatArray
+    age_count: IntArray
 
 
 @dataclass(frozen=True)
@@ -170,6 +174,9 @@ class Network:
             overflow=np.zeros(E, dtype=np.int64),
             latency_sum=np.zeros(E),
             latency_max=np.zeros(E),
+            age_sum=np.zeros(E),
+            age_max=np.zeros(E),
+            age_count=np.zeros(E, dtype=np.int64),
         )
         self._record(st, values)
         if not self.params.is_continuous:
@@ -184,6 +191,10 @@ class Network:
         arrived = st.pk_live & link.is_due(st.pk_arrive, t)
         if np.any(arrived):
             self._take_in(st, arrived)
+        age = t - st.held_send  # the age of what each receiver holds at this step time
+        st.age_sum += np.where(st.has, age, 0.0)
+        st.age_max = np.where(st.has & (age > st.age_max), age, st.age_max)
+        st.age_count += st.has
         self._send(st, t, values, rates, positions)
 
     def received(
@@ -590,17 +601,24 @@ def link_statistics(
     delivered: Any,
     latency_sum: Any,
     latency_max: Any,
+    age_sum: Any,
+    age_max: Any,
+    age_count: Any,
 ) -> dict[str, Any]:
     """The totals and the per-link packet counts of one channel, as ``Result.metadata`` entries (both engines).
 
     ``sender``, ``receiver``: each link's ends (0..N-1 the agents, N the leader); the counts and
-    latency sums per link, in that order.  Agents are numbered as the user numbers them (1..N,
-    0 the leader) in ``network_link_from`` / ``network_link_to``; the per-link lists follow the
-    links' order; a mean latency is NaN on a link that delivered nothing.
+    latency sums per link, in that order; the age of the data each receiver held at the step
+    times (sum, largest, number of step times it held something: the data the controllers used
+    in the step that starts there).  Agents are numbered as the user numbers them (1..N, 0 the
+    leader) in ``network_link_from`` / ``network_link_to``; the per-link lists follow the links'
+    order; a mean latency is NaN on a link that delivered nothing.
     """
     sent_a, lost_a, deliv_a = (np.asarray(x, dtype=np.int64) for x in (sent, lost, delivered))
     lat_sum, lat_max = np.asarray(latency_sum, dtype=float), np.asarray(latency_max, dtype=float)
     total = int(deliv_a.sum())
+    a_sum, a_max, a_n = np.asarray(age_sum, dtype=float), np.asarray(age_max, dtype=float), np.asarray(age_count)
+    held = int(a_n.sum())
 
     def user(a: int) -> int:
         return 0 if a == n_agents else a + 1
@@ -612,6 +630,7 @@ def link_statistics(
         "network_packets_lost": int(lost_a.sum()),
         "network_packets_delivered": total,
         "network_mean_latency_s": float(lat_sum.sum() / total) if total else float("nan"),
+        "network_mean_data_age_s": float(a_sum.sum() / held) if held else float("nan"),
         "network_link_from": [user(int(a)) for a in sender],
         "network_link_to": [user(int(a)) for a in receiver],
         "network_link_sent": sent_a.tolist(),
@@ -619,4 +638,6 @@ def link_statistics(
         "network_link_delivered": deliv_a.tolist(),
         "network_link_mean_latency_s": [float(x) for x in mean],
         "network_link_max_latency_s": [float(x) if d else math.nan for x, d in zip(lat_max, deliv_a, strict=True)],
+        "network_link_mean_data_age_s": [float(s / c) if c else math.nan for s, c in zip(a_sum, a_n, strict=True)],
+        "network_link_max_data_age_s": [float(x) if c else math.nan for x, c in zip(a_max, a_n, strict=True)],
     }

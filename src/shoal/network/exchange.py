@@ -121,7 +121,7 @@ class NetworkContext:
             return {}
         net = ch.network
         return link_statistics(net.sender, net.receiver, self.n_agents, st.sent, st.lost, st.delivered, st.latency_sum,
-                               st.latency_max)  # fmt: skip
+                               st.latency_max, st.age_sum, st.age_max, st.age_count)  # fmt: skip
 
 
 @dataclass(frozen=True)

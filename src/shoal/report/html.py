@@ -911,8 +911,8 @@ def network_section(root: Path) -> str:
         rows = [r for r in csv.DictReader(fh) if r.get("link", "all") == "all"]  # the totals; per link: the file
     if not rows:
         return ""
-    cols = ("packets_sent", "packets_delivered", "packets_lost", "loss_fraction", "mean_latency_s")
-    heads = ("case", "scheme", "sent", "delivered", "lost", "lost / sent", "mean latency (s)")
+    cols = ("packets_sent", "packets_delivered", "packets_lost", "loss_fraction", "mean_latency_s", "mean_data_age_s")
+    heads = ("case", "scheme", "sent", "delivered", "lost", "lost / sent", "mean latency (s)", "mean age of the data used (s)")
 
     def num(v: str | None) -> float | int:
         for kind in (int, float):
@@ -926,8 +926,9 @@ def network_section(root: Path) -> str:
     return (
         "<h2>Network packets</h2>"
         + sortable_table(heads, body, numeric=(False, False, *([True] * len(cols))), table_id="network")
-        + "<p class='small muted'>Totals over the links of each run's first exchanged channel; network.csv also has "
-        "one row per link (sender to receiver, 0 the leader) with its counts and its mean and largest latency.</p>"
+        + "<p class='small muted'>Totals over the links of each run's first exchanged channel; the age of the data used "
+        "is that of what each receiver held at the step times. network.csv also has one row per link (sender to "
+        "receiver, 0 the leader) with its counts, its mean and largest latency and data age.</p>"
     )
 
 

@@ -30,6 +30,8 @@ NETWORK_COLUMNS = (
     "loss_fraction",
     "mean_latency_s",
     "max_latency_s",
+    "mean_data_age_s",
+    "max_data_age_s",
 )
 #: The run metadata key of each ``network.csv`` column (what the network code records).
 NETWORK_METADATA = {
@@ -37,6 +39,7 @@ NETWORK_METADATA = {
     "packets_delivered": "network_packets_delivered",
     "packets_lost": "network_packets_lost",
     "mean_latency_s": "network_mean_latency_s",
+    "mean_data_age_s": "network_mean_data_age_s",
 }
 
 #: The symbol of each control-effort signal (``metrics.effort_signal``): what "control effort" measures.
@@ -191,7 +194,8 @@ def network_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
     Per run, a row ``link = "all"`` with the totals over the links of its first exchanged channel,
     then one row per link ``"j->i"`` (``from_agent`` j to ``to_agent`` i, 0 the leader), as the
     network records them in the run's metadata (``network_packets_sent``, ``network_link_sent``, ...);
-    ``loss_fraction`` is lost / sent; a latency is NaN (empty) where nothing was delivered.
+    ``loss_fraction`` is lost / sent; a latency is NaN where nothing was delivered; the data age is
+    that of what the receiver held at the step times (what its controller used), mean and largest.
     """
     rows = []
     for o in outcomes:
@@ -199,23 +203,25 @@ def network_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
         if NETWORK_METADATA["packets_sent"] not in meta:
             continue
         base: dict[str, Any] = {"case": o.case, "scheme": o.scheme, "label": o.label}
-        row: dict[str, Any] = {**base, "link": "all", "from_agent": None, "to_agent": None, "max_latency_s": None}
+        row: dict[str, Any] = {**base, "link": "all", "from_agent": None, "to_agent": None, "max_latency_s": None,
+                               "max_data_age_s": None}  # fmt: skip
         for col, key in NETWORK_METADATA.items():
             v = meta.get(key)
-            row[col] = None if v is None else (float(v) if col == "mean_latency_s" else int(v))
+            row[col] = None if v is None else (float(v) if col.endswith("_s") else int(v))
         rows.append(_loss_fraction(row))
         links = zip(*(meta.get(f"network_link_{k}", []) for k in _LINK_KEYS), strict=False)
-        for j, i, sent, lost, delivered, mean, top in links:
+        for j, i, sent, lost, delivered, mean, top, age, oldest in links:
             rows.append(_loss_fraction({
                 **base, "link": f"{j}->{i}", "from_agent": int(j), "to_agent": int(i), "packets_sent": int(sent),
                 "packets_delivered": int(delivered), "packets_lost": int(lost), "mean_latency_s": float(mean),
-                "max_latency_s": float(top),
+                "max_latency_s": float(top), "mean_data_age_s": float(age), "max_data_age_s": float(oldest),
             }))  # fmt: skip
     return rows
 
 
 #: the per-link entries of the metadata (``network_link_<key>``), in the order :func:`network_rows` reads them
-_LINK_KEYS = ("from", "to", "sent", "lost", "delivered", "mean_latency_s", "max_latency_s")
+_LINK_KEYS = ("from", "to", "sent", "lost", "delivered", "mean_latency_s", "max_latency_s", "mean_data_age_s",
+              "max_data_age_s")  # fmt: skip
 
 
 def _loss_fraction(row: dict[str, Any]) -> dict[str, Any]:

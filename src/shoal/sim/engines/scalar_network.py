@@ -75,8 +75,11 @@ _N_LF = 12
 #: the position of ``ex`` in the tuple: the channels' disagreements (channels, N, DOF) the controller reads
 A_EX = _A_EX
 # sI: per-link integer state
-_SI_HAS, _SI_NPK, _SI_BAD, _SI_SENT, _SI_LOST, _SI_DELIV, _SI_OVER = range(7)
-_N_SI = 7
+_SI_HAS, _SI_NPK, _SI_BAD, _SI_SENT, _SI_LOST, _SI_DELIV, _SI_OVER, _SI_NAGE = range(8)
+_N_SI = 8
+# sF: per-link statistics: latency sum and largest, age of the held data: sum and largest
+_SF_LAT, _SF_LATMAX, _SF_AGE, _SF_AGEMAX = range(4)
+_N_SF = 4
 
 
 @dataclass(frozen=True)
@@ -100,7 +103,8 @@ class NetworkTables:
         e = int(cI[0, 0])
         net = self.networks[0]
         return link_statistics(net.sender[:e], net.receiver[:e], net.n_agents, sI[0, :e, _SI_SENT], sI[0, :e, _SI_LOST],
-                               sI[0, :e, _SI_DELIV], sF[0, :e, 0], sF[0, :e, 1])  # fmt: skip
+                               sI[0, :e, _SI_DELIV], sF[0, :e, _SF_LAT], sF[0, :e, _SF_LATMAX], sF[0, :e, _SF_AGE],
+                               sF[0, :e, _SF_AGEMAX], sI[0, :e, _SI_NAGE])  # fmt: skip
 
 
 def network_tables(params: NetworkParams, graphs: list[CommGraph], dt: float, t0: float) -> NetworkTables:
@@ -164,7 +168,7 @@ def _pack(nets: list[Network], params: NetworkParams, n: int, dt: float, t0: flo
     hT = np.zeros((C, E))
     hV = np.zeros((C, E, 3, DOF))  # the held (value, rate, own)
     sI = np.zeros((C, E, _N_SI), dtype=np.int64)
-    sF = np.zeros((C, E, 2))
+    sF = np.zeros((C, E, _N_SF))
     nxt = np.zeros((C, N1))
     hist = np.zeros((C, H, N1, DOF))
     cS = np.zeros((C, 4))  # hist_count, last_commit, last_time, started
@@ -320,9 +324,9 @@ def _n_commit(net: Any, c: Any, t: Any, start: Any) -> None:
                     continue
                 n_arr += 1
                 lat = pkT[c, e, kk, 1] - pkT[c, e, kk, 0]
-                sF[c, e, 0] += lat
-                if lat > sF[c, e, 1]:
-                    sF[c, e, 1] = lat
+                sF[c, e, _SF_LAT] += lat
+                if lat > sF[c, e, _SF_LATMAX]:
+                    sF[c, e, _SF_LATMAX] = lat
                 if pkT[c, e, kk, 0] > hT[c, e] and (best < 0 or pkT[c, e, kk, 0] > pkT[c, e, best, 0]):
                     best = kk
                 pkL[c, e, kk] = 0
@@ -333,6 +337,12 @@ def _n_commit(net: Any, c: Any, t: Any, start: Any) -> None:
                     for d in range(DOF):
                         hV[c, e, q, d] = pkV[c, e, best, q, d]
                 sI[c, e, _SI_HAS] = 1
+            if sI[c, e, _SI_HAS] != 0:  # the age of what the receiver holds at this step time
+                age = t - hT[c, e]
+                sF[c, e, _SF_AGE] += age
+                if age > sF[c, e, _SF_AGEMAX]:
+                    sF[c, e, _SF_AGEMAX] = age
+                sI[c, e, _SI_NAGE] += 1
     _n_send(net, c, t)
 
 
