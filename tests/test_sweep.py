@@ -623,3 +623,15 @@ def test_every_monte_carlo_run_draws_its_own_network_seed(tmp_path: Path) -> Non
     with pytest.raises(SweepError, match=r"--grid network.seed: every Monte-Carlo run draws its own network.seed"):
         plan_sweep(_raw(LOSSY), "lossy.toml", ["network.seed=1,2"], monte_carlo=2, seed=5)
     assert len(plan_sweep(_raw(LOSSY), "lossy.toml", ["network.seed=1,2"], monte_carlo=0, seed=5).tasks) == 2
+
+
+def test_an_indexed_key_also_sets_the_lists_the_cases_give() -> None:
+    """``faults[0].onset`` wins over a case that sets the whole ``faults`` list, as a plain key does."""
+    import shoal
+
+    base = shoal.load("thesis/4.3.3.2")
+    assert {c.spec.faults[0].onset for c in base.loaded.cases} == {20.0}
+    s = base.with_values({"faults[0].onset": 30.0})
+    assert [c.spec.faults[0].onset for c in s.loaded.cases] == [30.0] * len(base.cases)
+    assert [c.spec.faults[1].onset for c in s.loaded.cases] == [20.0] * len(base.cases)  # only the key given
+    assert any("faults[0].onset is also set in the faults of cases[0]" in n for n in s.notes)

@@ -178,7 +178,8 @@ class Scenario:
 
         The same keys and the same rules as ``shoal sweep --grid`` and ``shoal run
         --set``: a key set here wins over the value a ``[[cases]]`` entry or a
-        scheme override gives it; list entries are indexed (``faults[0].severity``);
+        scheme override gives it; list entries are indexed (``faults[0].severity``), and an
+        indexed key also wins over a case that gives the whole list (``faults``) itself;
         ``[scenario]``, ``[[cases]]`` and ``[monte_carlo]`` cannot be set.
 
         Parameters

@@ -349,13 +349,15 @@ def apply_values(raw: dict[str, Any], values: dict[str, Any], source: str = "<sc
 
     Sets the key in the base scenario, appends it to every case's ``set``
     (so it wins over a case's own value) and replaces the same key in scheme
-    overrides.  Keys with list indices are set in the base only.
+    overrides.  A key with list indices (``faults[0].onset``) is set in the base and in
+    every case that sets the whole list (``faults``) itself.
     """
     data = copy.deepcopy(raw)
     notes: list[str] = []
     for key, value in values.items():
         _set_path(data, key, value, source)
         if "[" in key:
+            notes += _set_in_case_lists(data, key, value, source)
             continue
         for k, case in enumerate(data.get("cases") or []):
             if not isinstance(case, dict):
@@ -381,6 +383,23 @@ def apply_values(raw: dict[str, Any], values: dict[str, Any], source: str = "<sc
                     set_dotted(sub, inner, value, source=source, where=f"schemes[{k}].{table}.{inner}")
                     notes.append(f"{key} also replaces schemes[{k}].{table}.{inner} (scheme {scheme.get('id')!r})")
     return data, notes
+
+
+def _set_in_case_lists(data: dict[str, Any], key: str, value: Any, source: str) -> list[str]:
+    """Set the indexed ``key`` (``faults[0].onset``) in every case whose ``set`` gives the whole list
+    (``faults``) itself, as a plain key wins over a case's own value; the notes on where."""
+    root = key.split("[", 1)[0]
+    notes = []
+    for k, case in enumerate(data.get("cases") or []):
+        sets = case.get("set") if isinstance(case, dict) else None
+        if not isinstance(sets, dict) or not isinstance(sets.get(root), list):
+            continue
+        try:
+            _set_path({root: sets[root]}, key, value, source)
+        except ScenarioError as exc:
+            raise ScenarioError(f"cases[{k}] (label {case.get('label', '')!r}): {exc.reason}", source=source, key=key) from None
+        notes.append(f"{key} is also set in the {root} of cases[{k}] (label {case.get('label', '')!r})")
+    return notes
 
 
 # --------------------------------------------------------------------------------------------------------------
