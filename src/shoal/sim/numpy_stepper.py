@@ -358,6 +358,7 @@ def steps(
     recorder: Recorder | None = None,
     command: FloatArray | None = None,
     progress: Callable[[float], None] | None = None,
+    ctrl: Any | None = None,
 ) -> None:
     """Advance ``run`` by up to ``n`` steps in place (fewer at the end of the run or when it diverges).
 
@@ -366,12 +367,13 @@ def steps(
     ``t_k + c h`` minus a tiny fraction of h), so an event at a grid time takes effect exactly
     in the step that starts there; events off the grid are moved to the nearest step
     (``run.snapped``).  ``recorder`` keeps the signals every ``recorder.every`` steps;
-    ``command`` (N, DOF) replaces the controllers' thrust command in these steps.
+    ``command`` (N, DOF) replaces the controllers' thrust command in these steps; ``ctrl`` is the
+    controller as the run sees it (:func:`controller_of`), built here when not given.
     """
     if run.status != "ok":
         return
     h = integ.dt
-    ctrl = controller_of(problem, run)
+    ctrl = controller_of(problem, run) if ctrl is None else ctrl
     closed = closed_loop(problem, ctrl, run.onboard, command)
     net, onboard = run.network, run.onboard
     dof = problem.plant.fleet.dof

@@ -170,8 +170,9 @@ def _simulate_fixed(
     """The numpy engine's fixed-step run: :func:`numpy_stepper.start` and one :func:`numpy_stepper.steps` over it."""
     run = numpy_stepper.start(problem, integ)
     rec = numpy_stepper.Recorder(problem, run.n_steps // record_every + 2, record_every)
-    rec.keep(numpy_stepper.signals(problem, run, numpy_stepper.controller_of(problem, run), 0))
-    numpy_stepper.steps(problem, integ, run, run.n_steps, threshold, recorder=rec, progress=progress)
+    ctrl = numpy_stepper.controller_of(problem, run)
+    rec.keep(numpy_stepper.signals(problem, run, ctrl, 0))
+    numpy_stepper.steps(problem, integ, run, run.n_steps, threshold, recorder=rec, progress=progress, ctrl=ctrl)
     meta = numpy_stepper.metadata(run, integ)
     meta["record_every"] = record_every
     return rec.result(run.status, run.t_diverged, run.message, meta)

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from shoal.errors import SimulationError
 from shoal.math.dataclass_tree import rewrite_leaves
 from shoal.sim import numpy_stepper
-from shoal.sim.engines import blocks, scalar
+from shoal.sim.engines import blocks, scalar, scalar_steps
 from shoal.sim.integrators import ExplicitRK, rk4
 from shoal.sim.numpy_stepper import StepSignals
 from shoal.sim.problem import FleetProblem, check_lock_onsets
@@ -317,7 +317,6 @@ def init(
 def _stack(probs: list[FleetProblem], engine: str | None) -> list[StackedRuns]:
     """The problems of ``probs`` the compiled batch step kernel can stack, grouped by structure."""
     from shoal.sim import batch  # the stacking of simulate_batch (imports simulate: not at module level)
-    from shoal.sim.engines import scalar_steps
 
     integs = {p.integrator if p.integrator is not None else rk4(0.01) for p in probs}
     asked = {p.engine if engine is None else engine for p in probs}
@@ -350,8 +349,6 @@ def _stack(probs: list[FleetProblem], engine: str | None) -> list[StackedRuns]:
 
 def _stacked_window(run: StackedRuns, k_first: int, k_last: int, cmd: FloatArray | None) -> StepSignals:
     """Steps ``k_first .. k_last - 1`` of every live problem of ``run`` in one compiled call; their last signals."""
-    from shoal.sim.engines import scalar_steps
-
     g = run.group
     B, n = run.X.shape[0], run.X.shape[1]
     rows = max(1, k_last - k_first)
@@ -435,15 +432,16 @@ def _rows(rec: Any, n: int) -> StepSignals:
 def _advance_numpy(st: RunState, steps: int, cmd: FloatArray | None, record: bool) -> tuple[StepSignals, StepSignals | None]:
     run: numpy_stepper.NumpyRun = st.run
     rec = numpy_stepper.Recorder(st.problem, max(1, min(steps, st.n_steps - st.k)), 1) if record else None
-    numpy_stepper.steps(st.problem, st.integrator, run, steps, st.threshold, recorder=rec, command=cmd)
+    ctrl = numpy_stepper.controller_of(st.problem, run)  # once per call: the steps and the last signals share it
+    numpy_stepper.steps(st.problem, st.integrator, run, steps, st.threshold, recorder=rec, command=cmd, ctrl=ctrl)
     st.X, st.k = run.X, run.k
     st.status, st.t_diverged, st.message = run.status, run.t_diverged, run.message
     rows = None if rec is None else _rows(rec, rec.k)
     if st.status != "ok":
         return _raw_signals(st), rows
-    if rows is not None and rec is not None and rec.k:
+    if rows is not None and rows.eta.shape[0]:  # the last recorded step is the last step
         return StepSignals(**{name: np.array(getattr(rows, name)[-1]) for name in _SIGNALS}), rows
-    return numpy_stepper.signals(st.problem, run, numpy_stepper.controller_of(st.problem, run), run.k, cmd), rows
+    return numpy_stepper.signals(st.problem, run, ctrl, run.k, cmd), rows
 
 
 def _kernel_window(
