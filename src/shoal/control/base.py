@@ -15,16 +15,38 @@ See docs/blocks.md.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Literal, Protocol, get_args, runtime_checkable
+from typing import Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.graphs.graph import CommGraph
+from shoal.blocks.contract import (
+    Channel,
+    ChannelLeader,
+    CompiledBlock,
+    Controller,
+    ControlOutput,
+    KernelSpec,
+    channel_name,
+    evaluate_block,
+)
 
 FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "SCHEME_IDS",
+    "Channel",
+    "ChannelLeader",
+    "CompiledBlock",
+    "ControlOutput",
+    "Controller",
+    "InitialDesired",
+    "KernelSpec",
+    "SchemeId",
+    "channel_name",
+    "evaluate_block",
+    "initial_desired",
+]
 
 SchemeId = Literal[
     "centralized",
@@ -41,63 +63,6 @@ SCHEME_IDS: tuple[str, ...] = get_args(SchemeId)
 InitialDesired = Literal["formation", "state", "zero"]
 
 
-@dataclass(frozen=True)
-class ControlOutput:
-    """What a controller returns at one instant (arrays (N, 3) unless noted).
-
-    Attributes
-    ----------
-    tau
-        Commanded body-frame thrust tau_H (surge force, sway force, yaw moment).
-    xc_dot
-        Time derivative of the controller state, (N, n_states).
-    z1d, z1d_dot
-        The desired trajectory the agent tracks and its rate (earth frame).
-    u
-        The auxiliary, acceleration-level control of eq. (2.2.16).
-    S2
-        The second error surface (used by the fault-tolerant compensation).
-    """
-
-    tau: FloatArray
-    xc_dot: FloatArray
-    z1d: FloatArray
-    z1d_dot: FloatArray
-    u: FloatArray
-    S2: FloatArray
-
-
-class Controller(Protocol):
-    """Protocol of a fleet controller."""
-
-    @property
-    def scheme(self) -> str:
-        """Scheme id (one of SCHEME_IDS)."""
-        ...
-
-    @property
-    def n_states(self) -> int:
-        """Controller states per agent."""
-        ...
-
-    def initial_state(self, eta0: FloatArray, nu0: FloatArray, leader_p: FloatArray, leader_v: FloatArray) -> FloatArray:
-        """Controller state at the initial time, (N, n_states)."""
-        ...
-
-    def control(
-        self,
-        eta: FloatArray,
-        nu: FloatArray,
-        xc: FloatArray,
-        leader_p: FloatArray,
-        leader_v: FloatArray,
-        leader_a: FloatArray,
-        t: float = 0.0,
-    ) -> ControlOutput:
-        """Evaluate the control law at time ``t`` (used by fault-tolerant laws)."""
-        ...
-
-
 def initial_desired(mode: InitialDesired, eta0: FloatArray, sigma: FloatArray, leader_p: FloatArray) -> FloatArray:
     """Initial desired trajectory z1d(0) (a choice the thesis leaves open).
 
@@ -109,115 +74,3 @@ def initial_desired(mode: InitialDesired, eta0: FloatArray, sigma: FloatArray, l
     if mode == "state":
         return np.array(eta0, dtype=float)
     return np.zeros_like(eta0)
-
-
-# ---------------------------------------------------------------- the block contract
-ChannelLeader = Literal["p", "v", "a", "zero"]
-
-
-@dataclass(frozen=True)
-class Channel:
-    """One neighbour message channel of a :class:`KernelSpec`.
-
-    Every agent *sends* ``w_i = send(params, t, c, s, eta, nu, xc)`` (a 3-tuple, computed
-    from its own state only); the engine delivers the *disagreement*
-    ``e_i = sum_j a_ij (w_i - w_j) + a_i0 (w_i - w_0)`` over ``graph``, with ``w_0``
-    the leader's position, velocity, acceleration or zero (``leader``).  A network block
-    can sit between the two (the controller never reads another agent's state).
-    """
-
-    send: Callable[..., Any]
-    graph: CommGraph
-    leader: ChannelLeader = "p"
-
-
-@dataclass(frozen=True)
-class KernelSpec:
-    """What a controller gives the compiled engine: a pure per-agent law and its frozen data.
-
-    Attributes
-    ----------
-    step
-        ``step(params, t, c, s, eta, nu, xc, e, lp, lv, la) -> (tau, xc_dot, z1d, z1d_dot, u)``
-        of ONE agent, in the :mod:`shoal.models` style (arithmetic, ``abs``,
-        :func:`shoal.models.ops.sqrt`, ``np.cos``/``np.sin`` of scalars, tuples; no numpy
-        array functions): ``params`` the agent's parameter record, ``t`` the time,
-        ``c, s = cos psi, sin psi``, ``eta``, ``nu``, ``lp``, ``lv``, ``la`` 3-tuples (own
-        pose, body velocity, leader position / velocity / acceleration), ``xc`` the
-        ``n_states``-tuple of the agent's controller states, ``e`` the tuple of the
-        channels' disagreements (3-tuples, in channel order).  Returns the body thrust
-        (3-tuple), the rate of ``xc`` (``n_states``-tuple) and, for the record, the desired
-        trajectory, its rate and the earth-frame command (3-tuples).  Defined at module level.
-    params
-        A ``NamedTuple`` (fields: floats or arrays of shape (N,), or nested ``NamedTuple``,
-        e.g. :class:`shoal.models.fossen3.Fossen3` from ``FleetModel.params``); a module-level
-        class.  The numpy engine passes it as it is (fields as arrays: ``step`` is then
-        vectorised over agents), the compiled engine passes the record of agent i.
-    n_states
-        Controller states per agent.
-    channels
-        The neighbour message channels (:class:`Channel`), in the order of ``e``.
-    """
-
-    step: Callable[..., Any]
-    params: Any
-    n_states: int = 0
-    channels: tuple[Channel, ...] = ()
-
-
-@runtime_checkable
-class CompiledBlock(Protocol):
-    """A controller that the compiled scalar engine runs without knowing its type.
-
-    Implement :meth:`kernel_spec` (and the :class:`Controller` protocol; its ``control``
-    can simply be :func:`evaluate_block` of the spec, so the law is written once).
-    """
-
-    def kernel_spec(self) -> KernelSpec:
-        """The block's law and frozen parameters."""
-        ...
-
-
-def channel_name(k: int) -> str:
-    """The name of a block's channel ``k`` in ``graph.disagreement(..., channel=...)`` (``"channel0"``, ...)."""
-    return f"channel{k}"
-
-
-def _columns(x: FloatArray, k: int) -> tuple[Any, ...]:
-    return tuple(x[..., j] for j in range(k))
-
-
-def _stack(parts: Any, n: int) -> FloatArray:
-    return np.stack([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in parts], axis=-1)
-
-
-def evaluate_block(
-    spec: KernelSpec,
-    eta: FloatArray,
-    nu: FloatArray,
-    xc: FloatArray,
-    leader_p: FloatArray,
-    leader_v: FloatArray,
-    leader_a: FloatArray,
-    t: float = 0.0,
-) -> ControlOutput:
-    """The numpy engine's evaluation of a :class:`KernelSpec`: ``step`` on component arrays (N,).
-
-    The same function the compiled engine runs per agent, vectorised over agents by numpy.
-    """
-    n = eta.shape[0]
-    psi = eta[:, 2]
-    c, s = np.cos(psi), np.sin(psi)
-    e_, n_, x_ = _columns(eta, 3), _columns(nu, 3), _columns(xc, spec.n_states)
-    leaders = {"p": leader_p, "v": leader_v, "a": leader_a, "zero": np.zeros(3)}
-    es = []
-    for k, ch in enumerate(spec.channels):
-        w = _stack(ch.send(spec.params, t, c, s, e_, n_, x_), n)
-        # each channel its own name: a network (shoal.network.exchange) keeps one state per (channel, graph)
-        es.append(_columns(ch.graph.disagreement(w, np.asarray(leaders[ch.leader], dtype=float), channel=channel_name(k)), 3))
-    lp, lv, la = (tuple(np.asarray(v, dtype=float)) for v in (leader_p, leader_v, leader_a))
-    tau, xcd, z1d, z1dd, u = spec.step(spec.params, t, c, s, e_, n_, x_, tuple(es), lp, lv, la)
-    xc_dot = _stack(xcd, n) if spec.n_states else np.zeros((n, 0))
-    return ControlOutput(
-        tau=_stack(tau, n), xc_dot=xc_dot, z1d=_stack(z1d, n), z1d_dot=_stack(z1dd, n), u=_stack(u, n), S2=np.zeros((n, 3))
-    )

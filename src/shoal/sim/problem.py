@@ -11,7 +11,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.control.base import Controller
+from shoal.blocks.contract import Controller
 from shoal.errors import SimulationError
 from shoal.formation.reference import Reference
 from shoal.network.params import NetworkParams

@@ -17,11 +17,11 @@ else to :mod:`shoal.sim.engines.scalar`.
 from __future__ import annotations
 
 import inspect
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from shoal.control.base import CompiledBlock, KernelSpec
+from shoal.blocks.contract import CompiledBlock, KernelSpec
 from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
@@ -251,7 +251,7 @@ def prepare_block(
     run = scalar_prepare._prepare_run(problem, integrator, record_every, divergence_threshold, spec.n_states, prm)
     if run is None:
         raise SimulationError(f"block {block}: initial_state must return an array of shape ({n}, {spec.n_states})")
-    graphs = [ch.graph for ch in spec.channels]
+    graphs = [cast(CommGraph, ch.graph) for ch in spec.channels]
     law = scalar_prepare._laws(prm, _graph_tables(graphs, n))
     tables = scalar_prepare._network(problem, graphs, run.stepper.h)
     nch = max(1, len(graphs))

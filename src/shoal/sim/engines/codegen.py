@@ -34,7 +34,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.control.base import KernelSpec
+from shoal.blocks.contract import KernelSpec
 from shoal.errors import SimulationError
 from shoal.models.compiled import MODEL_MODULES, source_fingerprint
 from shoal.sim.engines import scalar_kernel

@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.control.base import ControlOutput, KernelSpec, evaluate_block
+from shoal.blocks import ControlOutput, KernelSpec, evaluate_block
 from shoal.models import dsc, fossen3
 from shoal.models.fossen3 import Fossen3
 from shoal.vehicles import FleetModel
