@@ -6,9 +6,12 @@ from shoal.blocks.contract import (
     Controller,
     ControlOutput,
     GraphLike,
+    KernelRecord,
     KernelSpec,
+    RecordedBlock,
     channel_name,
     evaluate_block,
+    kernel_record_of,
 )
 
 __all__ = [
@@ -17,7 +20,10 @@ __all__ = [
     "ControlOutput",
     "Controller",
     "GraphLike",
+    "KernelRecord",
     "KernelSpec",
+    "RecordedBlock",
     "channel_name",
     "evaluate_block",
+    "kernel_record_of",
 ]

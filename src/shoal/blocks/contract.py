@@ -14,8 +14,8 @@ network) and below the engines, so an engine imports the contract and no domain 
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
@@ -30,9 +30,12 @@ __all__ = [
     "ControlOutput",
     "Controller",
     "GraphLike",
+    "KernelRecord",
     "KernelSpec",
+    "RecordedBlock",
     "channel_name",
     "evaluate_block",
+    "kernel_record_of",
 ]
 
 
@@ -215,3 +218,61 @@ def evaluate_block(
     return ControlOutput(
         tau=_stack(tau, n), xc_dot=xc_dot, z1d=_stack(z1d, n), z1d_dot=_stack(z1dd, n), u=_stack(u, n), S2=np.zeros((n, 3))
     )
+
+
+# ---------------------------------------------------------------- built-in blocks on the compiled engines
+@dataclass(frozen=True)
+class KernelRecord:
+    """What a built-in block gives the compiled engines: the feature it declares and its frozen parameters.
+
+    An engine reads a block through its record only (never through the block's class): it
+    looks up ``feature`` among the features it implements and refuses a block whose feature
+    it does not know, naming ``block`` and ``feature``.
+
+    Attributes
+    ----------
+    block
+        The block's name for messages (its class name, e.g. ``"ConsensusDSC"``).
+    feature
+        The declared feature, ``"<kind>.<variant>"`` (``"law.consensus_dsc"``,
+        ``"uncertainty.thesis"``, ``"actuators.faulty"``, ...; the list is in
+        docs/architecture.md, "Features").
+    values
+        The block's parameters by name: numbers, strings, arrays, graphs (:class:`GraphLike`)
+        or nested :class:`KernelRecord` s (a fault-tolerant law's base law, an actuator
+        stage's faults).
+    """
+
+    block: str
+    feature: str
+    values: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def kind(self) -> str:
+        """The part of ``feature`` before the first dot (``"law"``, ``"uncertainty"``, ...)."""
+        return self.feature.split(".", 1)[0]
+
+    def value(self, key: str) -> Any:
+        """``values[key]``; a :class:`KeyError` naming the block and its feature if it is missing."""
+        try:
+            return self.values[key]
+        except KeyError:
+            raise KeyError(f"block {self.block} ({self.feature}) declares no value {key!r}") from None
+
+
+@runtime_checkable
+class RecordedBlock(Protocol):
+    """A block that the compiled engines run from its :class:`KernelRecord`."""
+
+    def kernel_record(self) -> KernelRecord:
+        """The block's declared feature and parameters."""
+        ...
+
+
+def kernel_record_of(block: object) -> KernelRecord | None:
+    """``block.kernel_record()``, or None where the block declares no compiled feature (numpy only)."""
+    fn = getattr(block, "kernel_record", None)
+    if not callable(fn):
+        return None
+    rec = fn()
+    return rec if isinstance(rec, KernelRecord) else None
