@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord
 from shoal.errors import ModelError
 from shoal.math.components import split, stack
 from shoal.math.rotation import rotation, rotation_dot
@@ -243,6 +244,27 @@ class FleetModel:
     def params(self) -> Fossen3:
         """The parameter record of :mod:`shoal.models.fossen3`, each field an (N,) array."""
         return self._params
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"vehicle.fossen3"`` (:mod:`shoal.models.fossen3`).
+
+        Values: ``n_agents``, ``dof``, ``M``, ``M_inv``, ``D`` (N, 3, 3), ``quadratic``
+        (N, 9), ``has_quadratic`` and ``params`` (the :class:`~shoal.models.fossen3.Fossen3` record).
+        """
+        return KernelRecord(
+            "FleetModel",
+            "vehicle.fossen3",
+            {
+                "n_agents": self.n_agents,
+                "dof": self.dof,
+                "M": self.M,
+                "M_inv": self.M_inv,
+                "D": self.D,
+                "quadratic": self.quadratic,
+                "has_quadratic": self.has_quadratic,
+                "params": self.params,
+            },
+        )
 
     def coriolis_times_nu(self, nu: FloatArray) -> FloatArray:
         """C(nu) nu for every agent, ``nu`` of shape (..., N, 3)."""

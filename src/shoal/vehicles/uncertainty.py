@@ -19,6 +19,7 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord
 from shoal.math.components import stack
 from shoal.math.expr import Expression
 from shoal.models import uncertainty as models_uncertainty
@@ -59,6 +60,10 @@ class NoUncertainty:
     def bound(self, eta: FloatArray, nu: FloatArray) -> FloatArray:
         return np.zeros_like(eta)
 
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"uncertainty.none"``: values ``frame``, ``scale`` (0)."""
+        return KernelRecord("NoUncertainty", "uncertainty.none", {"frame": self.frame, "scale": 0.0})
+
 
 @dataclass(frozen=True)
 class ThesisUncertainty:
@@ -77,6 +82,10 @@ class ThesisUncertainty:
 
     def bound(self, eta: FloatArray, nu: FloatArray) -> FloatArray:
         return stack(*models_uncertainty.thesis_bound(self.scale, eta[..., 2]))
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"uncertainty.thesis"`` (:func:`shoal.models.uncertainty.thesis_value`): values ``frame``, ``scale``."""
+        return KernelRecord("ThesisUncertainty", "uncertainty.thesis", {"frame": self.frame, "scale": float(self.scale)})
 
 
 @dataclass(frozen=True)
