@@ -8,11 +8,13 @@ of leaf without knowing the controller's type; these two functions are that walk
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import difflib
+import re
+from collections.abc import Callable, Mapping
 from dataclasses import fields, is_dataclass, replace
 from typing import Any, TypeVar
 
-__all__ = ["instances_in", "rewrite_leaves"]
+__all__ = ["instances_in", "parse_path", "replace_path", "replace_paths", "rewrite_leaves"]
 
 T = TypeVar("T")
 
@@ -74,3 +76,97 @@ def instances_in(obj: Any, cls: type[T], max_depth: int = 4) -> list[T]:
 
     visit(obj, 0)
     return out
+
+
+_STEP = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]")
+
+
+def parse_path(path: str) -> list[str | int]:
+    """The steps of a dotted path with indices: ``"actuator.faults[0].onset"`` -> ``["actuator", "faults", 0, "onset"]``.
+
+    Raises :class:`ValueError` naming the path where it is not of that form.
+
+    Examples
+    --------
+    >>> parse_path("controller.gains.lambda1")
+    ['controller', 'gains', 'lambda1']
+    >>> parse_path("actuator.faults[1].severity")
+    ['actuator', 'faults', 1, 'severity']
+    """
+    steps: list[str | int] = []
+    pos = 0
+    text = path.strip()
+    while pos < len(text):
+        if steps and text[pos] == ".":
+            pos += 1
+        m = _STEP.match(text, pos)
+        if m is None or (m.group(1) is not None and steps and text[pos - 1] != "."):
+            raise ValueError(f"{path!r} is not a dotted path (names and [index], e.g. 'actuator.faults[0].onset')")
+        steps.append(m.group(1) if m.group(1) is not None else int(m.group(2)))
+        pos = m.end()
+    if not steps or not isinstance(steps[0], str):
+        raise ValueError(f"{path!r} is not a dotted path (names and [index], e.g. 'actuator.faults[0].onset')")
+    return steps
+
+
+def _where(done: list[str | int]) -> str:
+    out = ""
+    for s in done:
+        out += f"[{s}]" if isinstance(s, int) else (f".{s}" if out else s)
+    return out or "the problem"
+
+
+def _set(obj: Any, steps: list[str | int], value: Any, done: list[str | int], path: str) -> Any:
+    if not steps:
+        return value
+    head, rest = steps[0], steps[1:]
+    here = _where(done)
+    if isinstance(head, int):
+        if not isinstance(obj, (tuple, list)):
+            raise ValueError(f"{path}: {here} is not a list (it is a {type(obj).__name__}); drop the [{head}]")
+        if not -len(obj) <= head < len(obj):
+            raise ValueError(f"{path}: {here} has {len(obj)} entries (indices 0..{len(obj) - 1}), not [{head}]")
+        items = list(obj)
+        items[head] = _set(items[head], rest, value, [*done, head], path)
+        return type(obj)(items) if isinstance(obj, tuple) else items
+    if obj is None:
+        raise ValueError(f"{path}: {here} is not set in this problem (None), so it has no field {head!r}")
+    if not _is_instance(obj):
+        raise ValueError(f"{path}: {here} is a {type(obj).__name__}, which has no field {head!r}")
+    names = [f.name for f in fields(obj) if f.init]
+    if head not in names:
+        close = difflib.get_close_matches(head, names, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValueError(f"{path}: {here} ({type(obj).__name__}) has no field {head!r}{hint}; its fields: {', '.join(names)}")
+    new = _set(getattr(obj, head), rest, value, [*done, head], path)
+    return replace(obj, **{head: new})
+
+
+def replace_path(obj: T, path: str, value: Any) -> T:
+    """A copy of ``obj`` (a tree of frozen dataclasses, tuples and lists) with the field at ``path`` set to ``value``.
+
+    Every dataclass on the way is rebuilt with :func:`dataclasses.replace`, so its own checks
+    (``__post_init__``) see the new value.  Raises :class:`ValueError` naming the path and the
+    step that does not exist (with the fields that do).
+
+    Examples
+    --------
+    >>> from dataclasses import dataclass
+    >>> @dataclass(frozen=True)
+    ... class Fault:
+    ...     onset: float
+    >>> @dataclass(frozen=True)
+    ... class Stage:
+    ...     faults: tuple[Fault, ...]
+    >>> replace_path(Stage((Fault(1.0), Fault(2.0))), "faults[1].onset", 5.0)
+    Stage(faults=(Fault(onset=1.0), Fault(onset=5.0)))
+    """
+    result: T = _set(obj, parse_path(path), value, [], path)
+    return result
+
+
+def replace_paths(obj: T, values: Mapping[str, Any]) -> T:
+    """:func:`replace_path` for every ``path: value`` of ``values``, in order."""
+    for path, value in values.items():
+        obj = replace_path(obj, path, value)
+    return obj

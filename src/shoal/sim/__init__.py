@@ -6,7 +6,7 @@ from shoal.sim.plant import FleetPlant
 from shoal.sim.problem import Actuator, FleetProblem
 from shoal.sim.result import Result
 from shoal.sim.simulate import simulate
-from shoal.sim.stepping import INPUTS, BatchState, RunState, StepSignals, advance, init
+from shoal.sim.stepping import INPUTS, BatchState, RunState, StepSignals, advance, init, with_values
 
 __all__ = [
     "INPUTS",
@@ -27,4 +27,5 @@ __all__ = [
     "make_integrator",
     "rk4",
     "simulate",
+    "with_values",
 ]

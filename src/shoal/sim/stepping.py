@@ -23,6 +23,15 @@ place* (its arrays are reused) and returns it: copy a state first to branch a ru
 ``init`` and ``advance`` also take a sequence of problems (a batch): the state is then a
 :class:`BatchState` of one :class:`RunState` per problem and the outputs are stacked along a
 leading batch axis.
+
+What a study changes per episode or per draw (a gain, a fault's onset or severity, the
+network's loss, the initial state) is given to :func:`init` as ``values``, dotted paths into
+the problem, without rebuilding it from its scenario::
+
+    state = sim.init(problem, values={"actuator.faults[0].onset": 12.0, "network.default.loss": 0.3})
+    batch = sim.init([problem] * 64, values=[{"eta0": x0} for x0 in draws])   # one per problem
+
+(:func:`with_values` gives the changed problem itself).
 """
 
 from __future__ import annotations
@@ -36,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
-from shoal.math.dataclass_tree import rewrite_leaves
+from shoal.math.dataclass_tree import replace_path, rewrite_leaves
 from shoal.sim import numpy_stepper
 from shoal.sim.engines import blocks, scalar, scalar_steps
 from shoal.sim.integrators import ExplicitRK, rk4
@@ -46,7 +55,10 @@ from shoal.sim.result import divergence_message
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["INPUTS", "BatchState", "RunState", "StackedRuns", "StepSignals", "advance", "init"]
+__all__ = ["INPUTS", "BatchState", "RunState", "StackedRuns", "StepSignals", "advance", "init", "with_values"]
+
+#: What :func:`init` and :func:`with_values` take: dotted paths into a problem and their new values.
+Values = Mapping[str, Any]
 
 #: the names of the signals of :class:`StepSignals` (and of the kernel's records)
 _SIGNALS = tuple(f.name for f in fields(StepSignals))
@@ -205,6 +217,42 @@ class BatchState:
 # ---------------------------------------------------------------------------------------------- init
 
 
+def with_values(problem: FleetProblem, values: Values | None) -> FleetProblem:
+    """``problem`` with the fields at the dotted paths of ``values`` replaced (the problem itself if none).
+
+    A path names fields of the problem and of the blocks it holds, with ``[i]`` for an entry
+    of a list: ``"controller.gains.lambda1"``, ``"controller.base.gains.epsilon"`` (a
+    fault-tolerant law wraps the healthy one), ``"actuator.faults[0].onset"``,
+    ``"actuator.faults[0].severity"``, ``"network.default.loss"``, ``"eta0"``, ``"t_final"``.  Every
+    block on the way is rebuilt by :func:`dataclasses.replace`, so its own checks see the new
+    value (a severity of 1.5 is refused as it is in a scenario file).  The FDI's reports are
+    the controller's knowledge (``"controller.fdi.reports[0].severity"``): changing a true
+    fault does not change what the FDI reported.
+
+    Raises
+    ------
+    SimulationError
+        ``values[PATH]: ...``: a path that does not exist (the fields that do are listed) or a
+        value its block refuses.
+    """
+    if not values:
+        return problem
+    if not isinstance(values, Mapping):
+        raise SimulationError(
+            f"values must map dotted paths to values (e.g. {{'network.default.loss': 0.2}}), got {type(values).__name__}"
+        )
+    out = problem
+    for path, value in values.items():
+        try:
+            out = replace_path(out, str(path), value)
+        except (ValueError, TypeError) as exc:
+            msg = str(exc)
+            raise SimulationError(msg if msg.startswith(f"{path}:") else f"values[{path!r}]: {msg}") from None
+    if not isinstance(out, FleetProblem):  # pragma: no cover - replace keeps the type
+        raise SimulationError("values: the result is not a problem")
+    return out
+
+
 def _reseeded(problem: FleetProblem, seed: int) -> FleetProblem:
     """``problem`` with every ``seed`` field of its network and on-board blocks drawn from ``seed``.
 
@@ -241,7 +289,8 @@ def _engine_for(problem: FleetProblem, integ: ExplicitRK, engine: str) -> tuple[
     return "numpy", f"numba: {why}"
 
 
-def _init_one(problem: FleetProblem, seed: int | None, engine: str | None) -> RunState:
+def _init_one(problem: FleetProblem, seed: int | None, engine: str | None, values: Values | None = None) -> RunState:
+    problem = with_values(problem, values)
     integ = problem.integrator if problem.integrator is not None else rk4(0.01)
     if not isinstance(integ, ExplicitRK):
         raise SimulationError(
@@ -268,11 +317,23 @@ def _init_one(problem: FleetProblem, seed: int | None, engine: str | None) -> Ru
 
 
 @overload
-def init(problem: FleetProblem, seed: int | None = None, *, engine: str | None = None) -> RunState: ...
-@overload
-def init(problem: Sequence[FleetProblem], seed: int | None = None, *, engine: str | None = None) -> BatchState: ...
 def init(
-    problem: FleetProblem | Sequence[FleetProblem], seed: int | None = None, *, engine: str | None = None
+    problem: FleetProblem, seed: int | None = None, *, engine: str | None = None, values: Values | None = None
+) -> RunState: ...
+@overload
+def init(
+    problem: Sequence[FleetProblem],
+    seed: int | None = None,
+    *,
+    engine: str | None = None,
+    values: Values | Sequence[Values] | None = None,
+) -> BatchState: ...
+def init(
+    problem: FleetProblem | Sequence[FleetProblem],
+    seed: int | None = None,
+    *,
+    engine: str | None = None,
+    values: Values | Sequence[Values] | None = None,
 ) -> RunState | BatchState:
     """The state of a run (or of a batch of runs) at its start time.
 
@@ -287,17 +348,27 @@ def init(
     engine
         ``"auto"`` (the compiled scalar kernel where it runs every block of the problem, else
         numpy), ``"numba"`` or ``"numpy"``; default: the problem's own.  Fixed for the run.
+    values
+        Fields of the problem to change for this run, by dotted path (:func:`with_values`):
+        gains, fault onsets and severities, the network's loss, the initial state.  A batch:
+        one mapping for every problem, or a sequence of mappings (one per problem).  The
+        state's :attr:`RunState.problem` is the changed problem; :func:`advance` takes the
+        problem given here.
 
     Raises
     ------
     SimulationError
-        An adaptive integrator, an engine that cannot run the problem (naming why).
+        An adaptive integrator, an engine that cannot run the problem (naming why), a path
+        of ``values`` that does not exist or a value its block refuses.
     """
     if isinstance(problem, FleetProblem):
-        return _init_one(problem, seed, engine)
+        if values is not None and not isinstance(values, Mapping):
+            raise SimulationError("values of one problem must be one mapping of dotted paths to values")
+        return _init_one(problem, seed, engine, values)
     probs = list(problem)
     if not probs:
         raise SimulationError("init needs at least one problem, got an empty sequence")
+    probs = _batch_values(probs, values)
     sizes = sorted({(p.plant.fleet.n_agents, p.plant.fleet.dof) for p in probs})
     if len(sizes) > 1:  # the outputs are stacked along the batch
         raise SimulationError(f"a batch needs problems of one fleet size (agents, dof), got {sizes}; init each size apart")
@@ -312,6 +383,24 @@ def init(
     state = BatchState(len(probs), singles, stacks)
     state.outputs = _gather(state)
     return state
+
+
+def _batch_values(probs: list[FleetProblem], values: Values | Sequence[Values] | None) -> list[FleetProblem]:
+    """The problems of a batch with ``values`` applied (one mapping for all, or one per problem)."""
+    if values is None:
+        return probs
+    if isinstance(values, Mapping):
+        return [with_values(p, values) for p in probs]
+    per = list(values)
+    if len(per) != len(probs):
+        raise SimulationError(f"values: {len(per)} mappings for {len(probs)} problems; give one per problem (or one for all)")
+    out = []
+    for b, (p, v) in enumerate(zip(probs, per, strict=True)):
+        try:
+            out.append(with_values(p, v))
+        except SimulationError as exc:
+            raise SimulationError(f"problem {b} of the batch: {exc}") from None
+    return out
 
 
 def _stack(probs: list[FleetProblem], engine: str | None) -> list[StackedRuns]:
