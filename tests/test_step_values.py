@@ -15,7 +15,6 @@ import shoal
 from shoal import sim
 from shoal.errors import SimulationError
 
-
 #: thesis/4.3.2's three faults at 2 s, detected 0.5 s later, inside a 3 s run
 EARLY = {"faults[0].onset": 2.0, "faults[1].onset": 2.0, "faults[2].onset": 2.0, "fdi.delay": 0.5}
 
