@@ -1,20 +1,28 @@
-"""The numpy engine and the step function take the number of degrees of freedom from the model.
+"""The engines and the step function take the number of degrees of freedom from the model.
 
 A 2-DOF model defined here (point masses in the plane with linear damping, a PD law tracking a
 moving leader plus an offset) runs through ``simulate`` and ``init`` / ``advance`` with no engine
-edit, and matches an independent integration of the same closed loop (scipy's DOP853).
+edit, and matches an independent integration of the same closed loop (scipy's DOP853).  The same
+model declaring its per-agent derivatives (a ``PlantSpec``) with a block controller (a consensus PD
+over a ring) runs compiled, in the loop generated for its DOF, equal to the numpy engine to rounding.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
+import pytest
 from scipy.integrate import solve_ivp
 
 from shoal import sim
-from shoal.control.base import ControlOutput
+from shoal.blocks import Channel, ControlOutput, KernelSpec, PlantSpec, evaluate_block
+from shoal.errors import SimulationError
 from shoal.formation.reference import LeaderSamples
+from shoal.graphs import ring
+from shoal.graphs.graph import CommGraph
 
 N, DOF2 = 4, 2
 MASS, DAMP, KP, KD = 2.0, 0.5, 4.0, 3.0
@@ -106,3 +114,89 @@ def test_a_two_dof_model_steps_and_its_chunks_equal_one_call() -> None:
     st = sim.init(p)
     st, out = sim.advance(p, st, steps=10, inputs={"tau": np.ones((N, DOF2))})
     np.testing.assert_array_equal(out.tau, np.ones((N, DOF2)))
+
+
+# ---------------------------------------------------------------- the same kind of model on the compiled engine
+class PointParams(NamedTuple):
+    mass: Any
+    damp: Any
+
+
+def point_derivatives(p: PointParams, eta: Any, nu: Any, tau: Any) -> Any:
+    """eta_dot = nu, m nu_dot = tau - d nu, per component (one agent, or arrays of agents)."""
+    return (nu[0], nu[1]), ((tau[0] - p.damp * nu[0]) / p.mass, (tau[1] - p.damp * nu[1]) / p.mass)
+
+
+@dataclass(frozen=True)
+class SpecPointPlant(PointPlant):
+    """:class:`PointPlant` that also declares its per-agent derivatives: the compiled engines can run it."""
+
+    def plant_spec(self) -> PlantSpec:
+        return PlantSpec(point_derivatives, PointParams(MASS, DAMP), dof=DOF2, heading=None)
+
+
+class ConsParams(NamedTuple):
+    kp: Any
+    kd: Any
+    mass: Any
+    damp: Any
+    sx: Any
+    sy: Any
+
+
+def send_offset_position(p: ConsParams, t: Any, c: Any, s: Any, eta: Any, nu: Any, xc: Any) -> Any:
+    return (eta[0] - p.sx, eta[1] - p.sy)
+
+
+def cons_step(p: ConsParams, t: Any, c: Any, s: Any, eta: Any, nu: Any, xc: Any, e: Any, lp: Any, lv: Any, la: Any) -> Any:
+    """Consensus PD on the offset positions (channel 0: disagreement with neighbours and the leader)."""
+    e0 = e[0]
+    u = (la[0] - p.kp * e0[0] - p.kd * (nu[0] - lv[0]), la[1] - p.kp * e0[1] - p.kd * (nu[1] - lv[1]))
+    tau = (p.mass * u[0] + p.damp * nu[0], p.mass * u[1] + p.damp * nu[1])
+    return tau, (), (lp[0] + p.sx, lp[1] + p.sy), (lv[0], lv[1]), u
+
+
+@dataclass(frozen=True)
+class PointConsensus:
+    """A 2-DOF block controller: every agent reaches its offset from the leader by consensus over a ring."""
+
+    graph: CommGraph
+    scheme: str = "point_consensus"
+    n_states: int = 0
+
+    def kernel_spec(self) -> KernelSpec:
+        params = ConsParams(KP, KD, MASS, DAMP, SIGMA[:, 0].copy(), SIGMA[:, 1].copy())
+        return KernelSpec(cons_step, params, 0, (Channel(send_offset_position, self.graph, "p"),))
+
+    def initial_state(self, eta0, nu0, lp, lv):  # type: ignore[no-untyped-def]
+        return np.zeros((eta0.shape[0], 0))
+
+    def control(self, eta, nu, xc, lp, lv, la, t=0.0):  # type: ignore[no-untyped-def]
+        return evaluate_block(self.kernel_spec(), eta, nu, xc, lp, lv, la, t, heading=None)
+
+
+def _block_problem(t_final: float = 8.0, engine: str = "auto") -> sim.FleetProblem:
+    p = _problem(t_final)
+    return dataclasses.replace(p, plant=SpecPointPlant(), controller=PointConsensus(ring(N, pinned=(1,))), engine=engine)
+
+
+def test_a_two_dof_block_model_runs_compiled_with_no_engine_edit() -> None:
+    pytest.importorskip("numba")
+    p = _block_problem()
+    ref = sim.simulate(p, engine="numpy", record_every=5)
+    res = sim.simulate(p, engine="numba", record_every=5)
+    assert res.metadata["engine"] == "numba" and res.eta.shape == ref.eta.shape == (161, N, DOF2)
+    for name in ("t", "eta", "nu", "tau", "z1d", "z1d_dot", "u", "leader"):
+        np.testing.assert_allclose(getattr(res, name), getattr(ref, name), rtol=1e-11, atol=1e-11, err_msg=name)
+    err = np.abs(res.eta - (res.leader[:, None, :] + SIGMA[None]))
+    assert err[-1].max() < 0.1 < 0.1 * err[0].max()  # the formation is reached (a lag on the circle: one pinned agent)
+    auto = sim.simulate(dataclasses.replace(p, t_final=100.0), record_every=100)
+    assert auto.metadata["engine"] == "numba"  # auto picks the generated loop for a long run
+
+
+def test_the_generated_loop_refuses_what_it_does_not_implement() -> None:
+    pytest.importorskip("numba")
+    p = dataclasses.replace(_block_problem(), controller=PointPD(SIGMA))  # not a block
+    with pytest.raises(SimulationError, match="is not a block"):
+        sim.simulate(p, engine="numba")
+    assert sim.simulate(p).metadata["engine"] == "numpy"

@@ -8,10 +8,12 @@ from shoal.blocks.contract import (
     GraphLike,
     KernelRecord,
     KernelSpec,
+    PlantSpec,
     RecordedBlock,
     channel_name,
     evaluate_block,
     kernel_record_of,
+    plant_spec_of,
 )
 
 __all__ = [
@@ -22,8 +24,10 @@ __all__ = [
     "GraphLike",
     "KernelRecord",
     "KernelSpec",
+    "PlantSpec",
     "RecordedBlock",
     "channel_name",
     "evaluate_block",
     "kernel_record_of",
+    "plant_spec_of",
 ]

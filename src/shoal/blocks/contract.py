@@ -32,10 +32,12 @@ __all__ = [
     "GraphLike",
     "KernelRecord",
     "KernelSpec",
+    "PlantSpec",
     "RecordedBlock",
     "channel_name",
     "evaluate_block",
     "kernel_record_of",
+    "plant_spec_of",
 ]
 
 
@@ -197,26 +199,32 @@ def evaluate_block(
     leader_v: FloatArray,
     leader_a: FloatArray,
     t: float = 0.0,
+    heading: int | None = 2,
 ) -> ControlOutput:
     """The numpy engine's evaluation of a :class:`KernelSpec`: ``step`` on component arrays (N,).
 
     The same function the compiled engine runs per agent, vectorised over agents by numpy.
+    The number of components is the model's (``eta.shape[1]``); ``heading`` is the index of
+    the heading angle in ``eta`` (2 in the 3-DOF models; None for a model without one:
+    ``c, s = 1, 0``), as :attr:`PlantSpec.heading`.
     """
-    n = eta.shape[0]
-    psi = eta[:, 2]
-    c, s = np.cos(psi), np.sin(psi)
-    e_, n_, x_ = _columns(eta, 3), _columns(nu, 3), _columns(xc, spec.n_states)
-    leaders = {"p": leader_p, "v": leader_v, "a": leader_a, "zero": np.zeros(3)}
+    n, dof = eta.shape[0], eta.shape[1]
+    if heading is None:
+        c, s = np.ones(n), np.zeros(n)
+    else:
+        c, s = np.cos(eta[:, heading]), np.sin(eta[:, heading])
+    e_, n_, x_ = _columns(eta, dof), _columns(nu, dof), _columns(xc, spec.n_states)
+    leaders = {"p": leader_p, "v": leader_v, "a": leader_a, "zero": np.zeros(dof)}
     es = []
     for k, ch in enumerate(spec.channels):
         w = _stack(ch.send(spec.params, t, c, s, e_, n_, x_), n)
         # each channel its own name: a network (shoal.network.exchange) keeps one state per (channel, graph)
-        es.append(_columns(ch.graph.disagreement(w, np.asarray(leaders[ch.leader], dtype=float), channel=channel_name(k)), 3))
+        es.append(_columns(ch.graph.disagreement(w, np.asarray(leaders[ch.leader], dtype=float), channel=channel_name(k)), dof))
     lp, lv, la = (tuple(np.asarray(v, dtype=float)) for v in (leader_p, leader_v, leader_a))
     tau, xcd, z1d, z1dd, u = spec.step(spec.params, t, c, s, e_, n_, x_, tuple(es), lp, lv, la)
     xc_dot = _stack(xcd, n) if spec.n_states else np.zeros((n, 0))
     return ControlOutput(
-        tau=_stack(tau, n), xc_dot=xc_dot, z1d=_stack(z1d, n), z1d_dot=_stack(z1dd, n), u=_stack(u, n), S2=np.zeros((n, 3))
+        tau=_stack(tau, n), xc_dot=xc_dot, z1d=_stack(z1d, n), z1d_dot=_stack(z1dd, n), u=_stack(u, n), S2=np.zeros((n, dof))
     )
 
 
@@ -276,3 +284,39 @@ def kernel_record_of(block: object) -> KernelRecord | None:
         return None
     rec = fn()
     return rec if isinstance(rec, KernelRecord) else None
+
+
+# ---------------------------------------------------------------- a vehicle model of any DOF on the compiled engines
+@dataclass(frozen=True)
+class PlantSpec:
+    """What a plant (vehicle model) of any number of degrees of freedom gives the compiled engines.
+
+    Attributes
+    ----------
+    derivatives
+        ``derivatives(params, eta, nu, tau) -> (eta_dot, nu_dot)`` of ONE agent, in the
+        :mod:`shoal.models` style (numbers and tuples of ``dof`` numbers; defined at module
+        level): the kinematics and the kinetics of the model.
+    params
+        A ``NamedTuple`` (fields: numbers or arrays (N,), or nested ``NamedTuple`` s; a
+        module-level class), as :attr:`KernelSpec.params`.
+    dof
+        Components of the pose ``eta``, the velocity ``nu`` and the force ``tau``.
+    heading
+        The index in ``eta`` of the heading angle (the ``c, s = cos, sin`` a controller's
+        :attr:`KernelSpec.step` receives), or None for a model without one (``c, s = 1, 0``).
+    """
+
+    derivatives: Callable[..., Any]
+    params: Any
+    dof: int
+    heading: int | None = None
+
+
+def plant_spec_of(plant: object) -> PlantSpec | None:
+    """``plant.plant_spec()``, or None where the plant declares none."""
+    fn = getattr(plant, "plant_spec", None)
+    if not callable(fn):
+        return None
+    spec = fn()
+    return spec if isinstance(spec, PlantSpec) else None

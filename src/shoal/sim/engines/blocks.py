@@ -21,13 +21,14 @@ from typing import Any, cast
 
 import numpy as np
 
-from shoal.blocks.contract import CompiledBlock, KernelSpec
+from shoal.blocks.contract import CompiledBlock, KernelSpec, plant_spec_of
 from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
 from shoal.network.exchange import ExchangeGraph, NetworkContext, through_network
 from shoal.sim.engines import (
     codegen,
+    dof_loop,
     kernel_tables,
     scalar,
     scalar_kernel,
@@ -207,7 +208,15 @@ def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
 
 
 def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
-    """Why the compiled scalar engine cannot run ``problem``, or None (blocks and built-in schemes)."""
+    """Why the compiled scalar engine cannot run ``problem``, or None (blocks and built-in schemes).
+
+    A plant that declares a :class:`~shoal.blocks.contract.PlantSpec` (a model of any DOF) runs
+    in the loop generated for its DOF (:mod:`shoal.sim.engines.dof_loop`).
+    """
+    if plant_spec_of(problem.plant) is not None:
+        if not scalar_translate.numba_available():
+            return "numba is not installed (pip install 'shoal[fast]')"
+        return dof_loop.unsupported_reason(problem, integrator)
     if is_block(problem.controller):
         return _block_reason(problem, integrator)
     return scalar_translate.unsupported_reason(problem, integrator)
@@ -299,7 +308,11 @@ def simulate_block(problem: FleetProblem, integrator: ExplicitRK, record_every: 
 def prepare_compiled(
     problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float
 ) -> scalar_prepare.CompiledRun | None:
-    """The :class:`~shoal.sim.engines.scalar.CompiledRun` of any controller (None: the built-in kernel cannot run it)."""
+    """The :class:`~shoal.sim.engines.scalar.CompiledRun` of any controller (None: the built-in kernel cannot run it).
+
+    None for a model of any DOF (its generated loop runs whole runs only, not yet the step function)."""
+    if plant_spec_of(problem.plant) is not None:
+        return None
     if is_block(problem.controller):
         return prepare_block(problem, integrator, record_every, divergence_threshold)
     return scalar_prepare.prepare_fast(problem, integrator, record_every, divergence_threshold)
@@ -309,6 +322,8 @@ def simulate_compiled(
     problem: FleetProblem, integrator: ExplicitRK, record_every: int, divergence_threshold: float
 ) -> Result | None:
     """The compiled scalar engine for any controller: a block's generated kernel, else :func:`scalar.simulate_fast`."""
+    if plant_spec_of(problem.plant) is not None:
+        return dof_loop.simulate_dof(problem, integrator, record_every, divergence_threshold)
     if is_block(problem.controller):
         return simulate_block(problem, integrator, record_every, divergence_threshold)
     return scalar.simulate_fast(problem, integrator, record_every, divergence_threshold)
