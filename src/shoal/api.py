@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 from shoal.errors import ShoalError
 from shoal.metrics.definitions import MetricSpec
 from shoal.scenarios.build import build_runs
+from shoal.scenarios.diagram import agent_diagram
 from shoal.scenarios.loader import LoadedScenario, bundled_names, load_scenario
 from shoal.sim.problem import FleetProblem
 from shoal.study.runner import RunOutcome, all_runs, run_built
@@ -37,6 +38,7 @@ from shoal.study.tables import RUNS_COLUMNS
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
+    from shoal.blocks.diagram import AgentDiagram
     from shoal.scenarios.build import BuiltRun
 
 #: progress(fraction of this run done, run index, number of runs, run label)
@@ -138,6 +140,23 @@ class Scenario:
                 raise ShoalError(f"{self.source}: {key}: the scenario has no such key") from None
         return node
 
+    def diagram(self, case: str | None = None, scheme: str | None = None) -> AgentDiagram:
+        """The agent diagram of one run: its blocks, their ports, the wires, the leader and the network channels.
+
+        Built and validated with the run (:func:`shoal.scenarios.diagram.agent_diagram`); ``case``
+        and ``scheme`` as for :meth:`problem`.  ``str(...)`` of :meth:`AgentDiagram.to_text` or
+        :meth:`AgentDiagram.to_mermaid` shows it (``shoal show SCENARIO --diagram``).
+
+        Examples
+        --------
+        >>> d = load("thesis/3.7.2").diagram(scheme="semi_desired")
+        >>> [b.name for b in d.blocks]
+        ['FleetModel', 'ThesisUncertainty', 'Reference', 'ConsensusDSC']
+        >>> d.block("ConsensusDSC").input("e_z1d").describe()
+        '(3,) m,m,rad earth'
+        """
+        return self._run(case, scheme).diagram or agent_diagram(self.problem(case, scheme))
+
     def problem(self, case: str | None = None, scheme: str | None = None) -> FleetProblem:
         """The problem of one run (for :func:`shoal.sim.init` / :func:`shoal.sim.advance` or :func:`shoal.sim.simulate`).
 
@@ -154,6 +173,9 @@ class Scenario:
         >>> p.plant.fleet.n_agents, p.integrator.dt
         (6, 0.01)
         """
+        return self._run(case, scheme).problem
+
+    def _run(self, case: str | None, scheme: str | None) -> BuiltRun:
         labels = self.cases
         if case is None:
             if len(labels) != 1:
@@ -169,7 +191,7 @@ class Scenario:
         spec = self.loaded.cases[labels.index(case)].spec
         for run in build_runs(spec, self.loaded.source, case):
             if run.scheme == scheme:
-                return run.problem
+                return run
         ids = ", ".join(repr(s.id) for s in spec.schemes)
         raise ShoalError(f"{self.name} has no scheme {scheme!r} in case {case!r}; the schemes are {ids}")
 

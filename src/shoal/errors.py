@@ -51,3 +51,20 @@ class ExpressionError(ShoalError, ValueError):
 
 class SimulationError(ShoalError, RuntimeError):
     """A simulation could not be carried out (bad initial state, solver failure)."""
+
+
+class DiagramError(ShoalError, ValueError):
+    """A block diagram is mis-wired or a block's declaration is invalid (:mod:`shoal.blocks.diagram`).
+
+    Parameters
+    ----------
+    message
+        One line naming the block and port and how to fix it.
+    block, port
+        The offending block and port (``None`` when the error is not about one port).
+    """
+
+    def __init__(self, message: str, *, block: str | None = None, port: str | None = None) -> None:
+        self.block = block
+        self.port = port
+        super().__init__(message)

@@ -1,4 +1,9 @@
-"""The block contract, below every domain package and every engine (see :mod:`shoal.blocks.contract`)."""
+"""The block contract, below every domain package and every engine (see :mod:`shoal.blocks.contract`).
+
+Ports, state and the declaration of a block are in :mod:`shoal.blocks.ports`; one agent's
+diagram (blocks, wires, the leader and the network channels, validated once) in
+:mod:`shoal.blocks.diagram`.
+"""
 
 from shoal.blocks.contract import (
     Channel,
@@ -13,17 +18,44 @@ from shoal.blocks.contract import (
     evaluate_block,
     kernel_record_of,
 )
+from shoal.blocks.diagram import AgentDiagram, Endpoint, NetworkChannel, Wire
+from shoal.blocks.ports import (
+    ANY_UNIT,
+    STEP,
+    BlockInfo,
+    ChannelPort,
+    Port,
+    Signals,
+    State,
+    block_info_of,
+    controller_info,
+    kernel_spec_info,
+)
 
 __all__ = [
+    "ANY_UNIT",
+    "STEP",
+    "AgentDiagram",
+    "BlockInfo",
     "Channel",
+    "ChannelPort",
     "CompiledBlock",
     "ControlOutput",
     "Controller",
+    "Endpoint",
     "GraphLike",
     "KernelRecord",
     "KernelSpec",
+    "NetworkChannel",
+    "Port",
     "RecordedBlock",
+    "Signals",
+    "State",
+    "Wire",
+    "block_info_of",
     "channel_name",
+    "controller_info",
     "evaluate_block",
     "kernel_record_of",
+    "kernel_spec_info",
 ]

@@ -20,6 +20,7 @@ from shoal.cli import (
     report_cmd,
     reproduce_cmd,
     run_cmd,
+    show_cmd,
     sweep_cmd,
     tolerance_cmd,
 )
@@ -57,6 +58,7 @@ reproduce_cmd.register(app)
 sweep_cmd.register(app)
 report_cmd.register(app)
 calibrate_cmd.register(app)
+show_cmd.register(app)
 
 
 def run() -> NoReturn:

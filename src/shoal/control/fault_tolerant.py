@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.ports import BlockInfo, Port, Signals
 from shoal.control.base import Controller, ControlOutput
 from shoal.faults.fdi import FDIModel
 from shoal.math.components import split
@@ -54,6 +55,29 @@ class FaultTolerantDSC:
     delta1: float = 4.0
     delta2: float = 1.5
     stacked: bool = False
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """The compensation block: the base law's ``tau_h`` and ``S2`` and the FDI's report in, ``tau = tau_h + tau_C`` out.
+
+        Inputs: ``tau_h`` (the healthy law's body thrust), ``S2`` (its second surface), ``eta``
+        (the heading turns tau_C into body thrust), ``fdi_active`` and ``f_hat`` (what the FDI
+        reports).  The stacked law (4.2.1) reads every agent's S2 (feature ``"centralized"``).
+        """
+        return BlockInfo(
+            "FaultTolerantDSC",
+            "ftc",
+            parameters=("delta1", "delta2", "stacked"),
+            inputs=(
+                signals.force("tau_h", "healthy law's body thrust"),
+                signals.pose_rate("S2", "healthy law's second error surface"),
+                signals.pose("eta", "own pose"),
+                Port("fdi_active", (1,), ("1",), None, False, "reported faulty"),
+                signals.per_dof("f_hat", "1", "estimated loss of effectiveness"),
+            ),
+            outputs=(signals.force("tau", "fault-tolerant body thrust"),),
+            features=frozenset({"centralized"} if self.stacked else ()),
+            description="tau_F = tau_H + tau_C, eq. (4.1.14)",
+        )
 
     @property
     def scheme(self) -> str:

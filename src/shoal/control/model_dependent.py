@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.ports import BlockInfo, Signals, controller_info
 from shoal.control.base import ControlOutput
 from shoal.graphs.graph import CommGraph
 from shoal.math.components import split, stack
@@ -58,6 +59,19 @@ class ModelDependentTracking:
     damping_compensation: bool = True
     initial_estimate: str = "zero"
     scheme: str = "md_semi"
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Channels ``vhat`` (leader velocity), ``eta`` (leader position) and ``q_dot_error`` (leader 0); state ``vhat``."""
+        rate = signals.pose_rate("w")
+        channels = (("vhat", "v", rate), ("eta", "p", signals.pose("w")), ("q_dot_error", "zero", rate))
+        return controller_info(
+            "ModelDependentTracking",
+            signals,
+            n_states=self.n_states,
+            parameters=("fleet", "graph_a", "graph_b", "graph_c", "sigma", "damping_compensation", "initial_estimate"),
+            channels=channels,
+            description=f"Ren & Cao coordinated tracking ({self.scheme})",
+        )
 
     @property
     def n_states(self) -> int:

@@ -21,6 +21,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.ports import BlockInfo, Signals, controller_info
 from shoal.control.base import ControlOutput, InitialDesired, initial_desired
 from shoal.control.consensus import ConsensusGains, desired_consensus, desired_consensus_rate
 from shoal.control.dsc import DSCGains, dsc_law
@@ -56,6 +57,16 @@ class DecentralizedDSC:
     beta: FloatArray
     alpha: FloatArray
     scheme: str = "decentralized"
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Reads the leader directly (eq. 3.2.3); no channels, no state."""
+        return controller_info(
+            "DecentralizedDSC",
+            signals,
+            n_states=0,
+            parameters=("fleet", "gains", "bound", "beta", "alpha"),
+            description="decentralized DSC (3.4)",
+        )
 
     @property
     def n_states(self) -> int:
@@ -135,6 +146,24 @@ class ConsensusDSC:
     scheme: str = "semi_desired"
     _filtered: bool = field(init=False, repr=False)
 
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Channels ``z1d`` (leader position) and, with the analytic second derivative, ``z1d_dot`` (leader velocity).
+
+        The leader reaches the law through its channels only; state ``xc``: z1d (and the filter's ``w``).
+        """
+        channels = [("z1d", "p", signals.pose("w"))]
+        if self.second_derivative == "analytic":
+            channels.append(("z1d_dot", "v", signals.pose_rate("w")))
+        return controller_info(
+            "ConsensusDSC",
+            signals,
+            n_states=6 if self.second_derivative == "filter" else 3,
+            parameters=("fleet", "gains", "bound", "graph", "consensus", "sigma", "second_derivative", "filter_time_constant"),
+            channels=channels,
+            leader=False,
+            description=f"DSC on consensus-generated desired trajectories ({self.scheme})",
+        )
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "_filtered", self.second_derivative == "filter")
 
@@ -199,6 +228,19 @@ class StateConsensusDSC:
     sigma: FloatArray
     initial: InitialDesired = "state"
     scheme: str = "semi_states"
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Channels ``eta`` (positions, leader position) and ``z2`` (earth velocities, leader velocity); state z1d."""
+        channels = (("eta", "p", signals.pose("w")), ("z2", "v", signals.pose_rate("w")))
+        return controller_info(
+            "StateConsensusDSC",
+            signals,
+            n_states=3,
+            parameters=("fleet", "gains", "bound", "graph", "alpha1", "alpha2", "sigma"),
+            channels=channels,
+            leader=False,
+            description="DSC with consensus on actual states (3.5)",
+        )
 
     @property
     def n_states(self) -> int:

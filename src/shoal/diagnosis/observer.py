@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.ports import BlockInfo, Port, Signals, State
 from shoal.errors import ScenarioError
 from shoal.vehicles.model import FleetModel
 
@@ -87,6 +88,38 @@ class FdiParams:
     forgetting: float = 0.995
     min_excitation: float = 0.1
     warmup: float = 10.0
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """The computed FDI: measured body velocity and commanded thrust in; the decision and severities out, every ``dt``.
+
+        Discrete state: the fields of :class:`FdiState` (per DOF unless noted).
+        """
+        d = signals.dof
+        per_dof = ("nu", "c", "r", "r_s", "phi1", "phi", "b1", "b", "k_hat", "p", "count", "detected_at")
+        state = (*(State(k, d) for k in per_dof), State("t", 1), State("t_start", 1))
+        return BlockInfo(
+            "FdiObserver",
+            "fdi",
+            parameters=(
+                "dt",
+                "gain",
+                "smoothing_time",
+                "n_sigma",
+                "floor",
+                "confirm_steps",
+                "forgetting",
+                "min_excitation",
+                "warmup",
+            ),
+            discrete_state=state,
+            inputs=(signals.velocity("nu", "measured body velocity"), signals.force("tau_cmd", "commanded thrust")),
+            outputs=(
+                Port("active", (1,), ("1",), None, False, "1 once the agent is flagged faulty"),
+                signals.per_dof("f_hat", "1", "estimated loss of effectiveness per actuator"),
+            ),
+            period=float(self.dt),
+            description="momentum observer, threshold and RLS severity",
+        )
 
     def __post_init__(self) -> None:
         def bad(key: str, msg: str) -> ScenarioError:

@@ -36,6 +36,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from shoal.blocks.ports import STEP, BlockInfo, Port, Signals, State
 from shoal.errors import ExpressionError, ScenarioError
 from shoal.math.expr import Expression
 
@@ -54,6 +55,14 @@ class CurrentField(Protocol):
     def velocity(self, t: ArrayLike, x: ArrayLike, y: ArrayLike, z: ArrayLike = 0.0) -> tuple[FloatArray, FloatArray]:
         """Return ``(V_x, V_y)`` (m/s), broadcast over the shapes of the arguments."""
         ...
+
+
+def current_info(name: str, parameters: tuple[str, ...], signals: Signals, *, reads_pose: bool = False) -> BlockInfo:
+    """A current block: output ``current``, the earth-frame water velocity (one component per position)."""
+    pos = signals.position_index
+    out = Port("current", (len(pos),), tuple(signals.pose_rate_units[k] for k in pos), "earth", False, "water velocity")
+    ins = (signals.pose("eta", "where the vehicle is"),) if reads_pose else ()
+    return BlockInfo(name, "current", parameters=parameters, inputs=ins, outputs=(out,))
 
 
 def _shape(*args: ArrayLike) -> tuple[int, ...]:
@@ -79,6 +88,10 @@ class ConstantCurrent:
 
     speed: float = 0.0
     direction: float = 0.0
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Output ``current`` (:func:`current_info`); no inputs."""
+        return current_info("ConstantCurrent", ("speed", "direction"), signals)
 
     def __post_init__(self) -> None:
         _check_finite(self.speed, "current.speed", "give the current speed in m/s")
@@ -117,6 +130,10 @@ class ShearCurrent:
     shear: float = 0.0
     direction: float = 0.0
 
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Output ``current`` (:func:`current_info`) at each vehicle's depth (a parameter); no inputs."""
+        return current_info("ShearCurrent", ("surface_speed", "shear", "direction"), signals)
+
     def __post_init__(self) -> None:
         _check_finite(self.surface_speed, "current.surface_speed", "give the surface speed in m/s")
         _check_finite(self.shear, "current.shear", "give dV/dz in 1/s")
@@ -145,6 +162,10 @@ class ExpressionCurrent:
     vx: str = "0"
     vy: str = "0"
     _ex: tuple[Expression, Expression] = field(init=False, repr=False, compare=False)
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Output ``current`` (:func:`current_info`); reads the vehicle's pose (``x``, ``y``)."""
+        return current_info("ExpressionCurrent", ("vx", "vy"), signals, reads_pose=True)
 
     def __post_init__(self) -> None:
         parsed = []
@@ -192,6 +213,15 @@ class GaussMarkovParams:
     direction_mu: float = 1.0 / 600.0
     direction_min: float = -np.pi
     direction_max: float = np.pi
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Output ``current`` (:func:`current_info`); speed and direction as discrete state, one draw per step."""
+        info = current_info("GaussMarkovCurrent", ("mean_speed", "speed_sigma", "speed_mu", "speed_min", "speed_max",
+                                                   "mean_direction", "direction_sigma", "direction_mu", "direction_min",
+                                                   "direction_max"), signals)  # fmt: skip
+        state = (State("speed_direction", 2, "V_c and beta_c"),)
+        return BlockInfo(info.name, info.kind, info.parameters, discrete_state=state, outputs=info.outputs, period=STEP,
+                         features=frozenset({"random"}), description="Gauss-Markov process (Fossen 2011, eq. 10.9)")  # fmt: skip
 
     def __post_init__(self) -> None:
         for name in (

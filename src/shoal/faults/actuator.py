@@ -28,6 +28,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.ports import BlockInfo, Signals, State
 from shoal.errors import ScenarioError
 from shoal.math.expr import Expression
 from shoal.math.rotation import body_to_earth, earth_to_body
@@ -117,6 +118,36 @@ class FaultyActuators:
     frame: FaultFrame = "body"
     limits: ActuatorLimits | None = None
     held: FloatArray | None = field(default=None, repr=False)
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """The actuator stage: commanded body thrust in, delivered thrust out; the Table 2.2 modes as discrete state.
+
+        Discrete state per actuator: ``mode`` (healthy, ``loe``, ``float``, ``lock`` or
+        ``hard_over``, switched at the fault onsets: feature ``"events"``) and ``held`` (the
+        value a lock-in-place fault captured at its onset).  With ``frame = "earth"`` it also
+        reads the heading (input ``eta``).
+        """
+        ins = [signals.force("tau_cmd", "commanded body thrust")]
+        if self.frame == "earth":
+            ins.append(signals.pose("eta", "pose (the heading turns earth-frame faults into body thrust)"))
+        features = {f"fault.{k}" for k in sorted({f.kind for f in self.faults})}
+        if self.faults:
+            features.add("events")
+        if self.limits is not None:
+            features.add("saturation")
+        return BlockInfo(
+            "FaultyActuators",
+            "actuators",
+            parameters=("faults", "frame", "limits"),
+            discrete_state=(
+                State("mode", signals.dof, "Table 2.2 mode per actuator: healthy, loe, float, lock, hard_over"),
+                State("held", signals.dof, "value held by a lock-in-place fault"),
+            ),
+            inputs=tuple(ins),
+            outputs=(signals.force("tau", "delivered body thrust"),),
+            features=frozenset(features),
+            description=f"{len(self.faults)} faults, {self.frame} frame",
+        )
 
     def __post_init__(self) -> None:
         for f in self.faults:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.ports import BlockInfo, Port, Signals
 from shoal.errors import ScenarioError
 
 FloatArray = NDArray[np.float64]
@@ -60,6 +61,23 @@ class FDIModel:
 
     n_agents: int
     reports: tuple[FDIReport, ...] = ()
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """What the FDI tells the fault-tolerant compensation: ``active`` (reported faulty) and ``f_hat`` per actuator.
+
+        The reports switch at their detection times (feature ``"events"``).
+        """
+        return BlockInfo(
+            type(self).__name__,
+            "fdi",
+            parameters=("reports",),
+            outputs=(
+                Port("active", (1,), ("1",), None, False, "1 where the agent is reported faulty"),
+                signals.per_dof("f_hat", "1", "estimated loss of effectiveness per actuator"),
+            ),
+            features=frozenset({"events"} if self.reports else ()),
+            description=f"{len(self.reports)} reports",
+        )
 
     def __post_init__(self) -> None:
         seen = set()

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from shoal.blocks.ports import BlockInfo, Signals
 from shoal.math.expr import Expression
 
 FloatArray = NDArray[np.float64]
@@ -42,6 +43,20 @@ class Reference:
     x: Expression
     y: Expression
     psi: Expression
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """The leader block (shared by every agent): no inputs; position ``p``, velocity ``v``, acceleration ``a`` out."""
+        return BlockInfo(
+            "Reference",
+            "reference",
+            parameters=("x", "y", "psi"),
+            outputs=(
+                signals.pose("p", "leader position"),
+                signals.pose_rate("v", "leader velocity"),
+                signals.pose_accel("a", "leader acceleration"),
+            ),
+            description="virtual leader [" + ", ".join(c.text for c in (self.x, self.y, self.psi)) + "]",
+        )
 
     @staticmethod
     def from_text(x: str, y: str, psi: str) -> Reference:

@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
+from shoal.blocks.ports import STEP, BlockInfo, Period, Signals, State
 from shoal.errors import ShoalError
 
 LossModel = Literal["bernoulli", "gilbert-elliott", "range"]
@@ -236,6 +237,53 @@ class NetworkParams:
     topology: tuple[TopologyEntry, ...] = ()
     proximity_range: float = math.inf
     max_delay: float = 60.0
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """The network every channel between agents goes through (its channels are in the agent diagram).
+
+        Period: ``None`` for the ideal exchange (continuous), the broadcast period, the TDMA
+        slot, else :data:`~shoal.blocks.ports.STEP` (a packet every step).  Discrete state, per
+        receiving agent and channel: what it holds of each neighbour, the packets in flight
+        (a ring of ``max_delay / period`` entries per link, sized when the network is resolved
+        for a graph) and the Gilbert-Elliott state of each link; their sizes depend on the graph (0 here).
+        """
+        period: Period = None
+        if not self.is_ideal:
+            period = self.tdma_slot if self.tdma_slot > 0 else self.broadcast_period if self.broadcast_period > 0 else STEP
+        links = [self.default] + [p for _, p in self.overrides]
+        features = {f"network.{self.model}"}
+        if not self.is_continuous:
+            features.add("packets")
+        if any(p.loss > 0 or p.jitter > 0 for p in links):
+            features.add("random")
+        if any(p.sound_speed > 0 or math.isfinite(p.range) for p in links) or math.isfinite(self.proximity_range):
+            features.add("range")
+        state = (
+            State("held", 0, "last value received from each neighbour (and its time)"),
+            State("ring", 0, "packets in flight per link"),
+            State("link_state", 0, "Gilbert-Elliott state and packet counters per link"),
+        )
+        return BlockInfo(
+            "Network",
+            "network",
+            parameters=(
+                "model",
+                "default",
+                "overrides",
+                "broadcast_period",
+                "tdma_slot",
+                "hold",
+                "stale_after",
+                "seed",
+                "topology",
+                "proximity_range",
+                "max_delay",
+            ),
+            discrete_state=state,
+            period=period,
+            features=frozenset(features),
+            description=f"{self.model} network",
+        )
 
     def link(self, sender: int, receiver: int) -> LinkParams:
         """Parameters of the link ``sender -> receiver`` (1-based ids, 0 = leader)."""

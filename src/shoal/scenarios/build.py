@@ -13,13 +13,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.diagram import AgentDiagram
 from shoal.control.base import Controller
 from shoal.control.consensus import ConsensusGains
 from shoal.control.dsc import DSCGains
 from shoal.control.fault_tolerant import FaultTolerantDSC
 from shoal.control.model_dependent import ModelDependentTracking
 from shoal.control.schemes import ConsensusDSC, DecentralizedDSC, StateConsensusDSC
-from shoal.errors import ExpressionError, GraphError, ModelError, ScenarioError, ShoalError, SimulationError
+from shoal.errors import DiagramError, ExpressionError, GraphError, ModelError, ScenarioError, ShoalError, SimulationError
 from shoal.faults.actuator import ActuatorFault, ActuatorLimits, FaultyActuators, parse_actuators
 from shoal.faults.fdi import FDIModel, FDIReport
 from shoal.formation.offsets import Formation, regular_polygon, thesis_formation
@@ -30,6 +31,7 @@ from shoal.math.expr import Expression
 from shoal.metrics.definitions import MetricSpec
 from shoal.network.params import NetworkParams
 from shoal.scenarios import user_blocks
+from shoal.scenarios.diagram import agent_diagram
 from shoal.scenarios.network_section import network_params
 from shoal.scenarios.onboard_section import estimator_spec, onboard_params
 from shoal.scenarios.preflight import (
@@ -87,6 +89,7 @@ class BuiltRun:
     engine: str = "auto"
     adjacency: FloatArray | None = None
     fdi: FDIModel | None = None
+    diagram: AgentDiagram | None = None
 
 
 def _wrap(exc: Exception, source: str, key: str) -> ScenarioError:
@@ -549,6 +552,10 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
             )
         except SimulationError as exc:
             raise _wrap(exc, source, "fleet") from None
+        try:  # one agent diagram per problem, validated once here (shoal.scenarios.diagram)
+            diagram = agent_diagram(problem, f"{spec.scenario.name} {scheme.id}".strip())
+        except DiagramError as exc:
+            raise _wrap(exc, source, f"schemes[{k}]" + (".block" if scheme.block is not None else "")) from None
         runs.append(
             BuiltRun(
                 case,
@@ -562,6 +569,7 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
                 sim.engine,
                 np.asarray(scenario_graph.adjacency),
                 None if estimator else fdi,
+                diagram,
             )
         )
     return runs

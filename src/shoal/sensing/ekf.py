@@ -35,9 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.ports import STEP, BlockInfo, Signals, State
 from shoal.errors import ScenarioError
 from shoal.models import navigation
-from shoal.sensing.params import SensorSuite
+from shoal.sensing.params import SensorSuite, measurement_ports
 from shoal.sensing.sensors import Measurement
 
 FloatArray = NDArray[np.float64]
@@ -86,6 +87,34 @@ class EkfParams:
     gate_1dof: float = CHI2_999[0]
     gate_2dof: float = CHI2_999[1]
     gated: tuple[bool, bool, bool, bool] = (True, True, True, True)
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """The navigation filter: the measurements (and, optionally, the commanded thrust) in; the estimate out.
+
+        Discrete state: the mean ``x`` (pose and body velocity) and the covariance ``P``,
+        predicted and updated once per step; ``tau_cmd`` is read where the filter predicts
+        with the nominal model.
+        """
+        n = 2 * signals.dof
+        return BlockInfo(
+            "NavigationEKF",
+            "navigation",
+            parameters=(
+                "accel_psd",
+                "position_sigma",
+                "heading_sigma",
+                "velocity_sigma",
+                "rate_sigma",
+                "gate_1dof",
+                "gate_2dof",
+                "gated",
+            ),
+            discrete_state=(State("mean", n, "pose and body velocity estimate"), State("covariance", n * n, "P")),
+            inputs=(*measurement_ports(signals), signals.force("tau_cmd", "commanded thrust (model input)", optional=True)),
+            outputs=(signals.pose("eta_hat", "pose estimate"), signals.velocity("nu_hat", "body velocity estimate")),
+            period=STEP,
+            description="extended Kalman filter",
+        )
 
     def __post_init__(self) -> None:
         if len(self.gated) != 4:

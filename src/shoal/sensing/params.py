@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shoal.blocks.ports import STEP, BlockInfo, Port, Signals, State
 from shoal.errors import ScenarioError
 
 
@@ -32,6 +33,24 @@ def _check(value: float, key: str, *, lower: float = 0.0, upper: float = np.inf,
     if not ok:
         bound = f"{'>' if open_lower else '>='} {lower}" + (f" and <= {upper}" if np.isfinite(upper) else "")
         raise ScenarioError(f"must be a finite number {bound}, got {value!r}", key=f"sensing.{key}")
+
+
+def measurement_ports(signals: Signals) -> tuple[Port, ...]:
+    """The measurements of a :class:`SensorSuite`: position fix, heading, yaw rate, DVL velocity and their validity."""
+    pos, head = signals.position_index, signals.heading_index
+
+    def pick(units: tuple[str, ...], idx: tuple[int, ...]) -> tuple[str, ...]:
+        return tuple(units[k] for k in idx)
+
+    flag = ("1",)
+    return (
+        Port("position", (len(pos),), pick(signals.pose_units, pos), "earth", False, "acoustic position fix"),
+        Port("position_valid", (1,), flag, None, False, "1 where a fix arrived this step"),
+        Port("heading", (len(head),), pick(signals.pose_units, head), "earth", False, "compass / AHRS heading"),
+        Port("yaw_rate", (len(head),), pick(signals.velocity_units, head), "body", False, "rate gyro"),
+        Port("velocity", (len(pos),), pick(signals.velocity_units, pos), "body", False, "DVL velocity over ground"),
+        Port("velocity_valid", (1,), flag, None, False, "1 while the DVL is in bottom lock"),
+    )
 
 
 @dataclass(frozen=True)
@@ -126,6 +145,26 @@ class SensorSuite:
     position: PositionFixParams = field(default_factory=PositionFixParams)
     heading: HeadingParams = field(default_factory=HeadingParams)
     dvl: DvlParams = field(default_factory=DvlParams)
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """The sensors: the true pose and velocity in, the :func:`measurement_ports` out, once per step.
+
+        Discrete state: the heading bias (a random walk), the DVL's bottom lock and the step
+        counter of the position fixes (a fix every :meth:`fix_period_steps` steps).
+        """
+        state = (State("heading_bias", len(signals.heading_index), "heading bias"), State("dvl_lock", 1, "in bottom lock"),
+                 State("fix_counter", 1, "steps since the last fix"))  # fmt: skip
+        return BlockInfo(
+            "Sensors",
+            "sensors",
+            parameters=("position", "heading", "dvl"),
+            discrete_state=state,
+            inputs=(signals.pose("eta", "true pose"), signals.velocity("nu", "true body velocity")),
+            outputs=measurement_ports(signals),
+            period=STEP,
+            features=frozenset({"random"}),
+            description=f"position fix at {self.position.rate_hz:g} Hz, heading, gyro, DVL",
+        )
 
     def fix_period_steps(self, dt: float) -> int:
         """Steps between position fixes on a grid of step ``dt``."""

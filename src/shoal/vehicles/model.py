@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.blocks.contract import KernelRecord
+from shoal.blocks.ports import BlockInfo, Port, Signals, State
 from shoal.errors import ModelError
 from shoal.math.components import split, stack
 from shoal.math.rotation import rotation, rotation_dot
@@ -217,6 +218,62 @@ class FleetModel:
     quadratic: FloatArray = field(init=False, repr=False)
     has_quadratic: bool = field(init=False, repr=False)
     _params: Fossen3 = field(init=False, repr=False)
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """The vehicle block (eq. 2.2.7): delivered thrust in; earth pose and body velocity as state and out.
+
+        Inputs: ``tau`` (body thrust from the actuators), the optional disturbances
+        ``delta_f_body`` (a body-frame force) and ``delta_f_earth`` (an earth-frame
+        acceleration, eq. 2.2.15) from the uncertainty, and the optional ``current`` (the
+        earth-frame water velocity, one component per position). Its names and units are
+        :attr:`pose_names`, :attr:`pose_units`, ... (the ``signals`` of :class:`~shoal.blocks.Signals`).
+        """
+        pos = signals.position_index
+        water = Port("current", (len(pos),), tuple(signals.pose_rate_units[k] for k in pos), "earth", True, "water velocity")
+        return BlockInfo(
+            "FleetModel",
+            "vehicle",
+            parameters=("M", "M_inv", "D", "quadratic"),
+            continuous_state=(State("eta", signals.dof, "earth pose"), State("nu", signals.dof, "body velocity")),
+            inputs=(
+                signals.force("tau", "delivered body thrust"),
+                signals.force("delta_f_body", "model uncertainty as a body force", optional=True),
+                signals.pose_accel("delta_f_earth", "model uncertainty as an earth acceleration", optional=True),
+                water,
+            ),
+            outputs=(signals.pose("eta", "earth pose"), signals.velocity("nu", "body velocity")),
+            description=f"{self.n_agents} Fossen {self.dof}-DOF vehicles",
+        )
+
+    @property
+    def pose_names(self) -> tuple[str, ...]:
+        """Names of the earth-frame pose components ``eta``."""
+        return ("x", "y", "psi")
+
+    @property
+    def pose_units(self) -> tuple[str, ...]:
+        """Units of ``eta``."""
+        return ("m", "m", "rad")
+
+    @property
+    def velocity_names(self) -> tuple[str, ...]:
+        """Names of the body-frame velocity components ``nu``."""
+        return ("u", "v", "r")
+
+    @property
+    def velocity_units(self) -> tuple[str, ...]:
+        """Units of ``nu``."""
+        return ("m/s", "m/s", "rad/s")
+
+    @property
+    def force_names(self) -> tuple[str, ...]:
+        """Names of the body-frame thrust components ``tau`` (the actuators)."""
+        return ("surge", "sway", "yaw")
+
+    @property
+    def force_units(self) -> tuple[str, ...]:
+        """Units of ``tau``."""
+        return ("N", "N", "N m")
 
     def __post_init__(self) -> None:
         if len(self.vehicles) == 0:

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.blocks.contract import KernelRecord
+from shoal.blocks.ports import BlockInfo, Signals
 from shoal.math.components import stack
 from shoal.math.expr import Expression
 from shoal.models import uncertainty as models_uncertainty
@@ -48,11 +49,32 @@ class UncertaintyModel(Protocol):
         ...
 
 
+def uncertainty_info(name: str, frame: UncertaintyFrame, parameters: tuple[str, ...], signals: Signals) -> BlockInfo:
+    """The ports of an uncertainty block: the true state in; ``delta_f`` and its bound ``rho`` out, in ``frame``.
+
+    ``"earth_acceleration"`` gives earth-frame accelerations (eq. 2.2.15), ``"body_force"``
+    body-frame forces (eq. 2.2.6).
+    """
+    if frame == "body_force":
+        outs = (signals.force("delta_f", "uncertainty (body force)"), signals.force("rho", "bound of |delta_f|"))
+    else:
+        outs = (
+            signals.pose_accel("delta_f", "uncertainty (earth acceleration)"),
+            signals.pose_accel("rho", "bound of |delta_f|"),
+        )
+    ins = (signals.pose("eta", "true pose"), signals.velocity("nu", "true body velocity"))
+    return BlockInfo(name, "uncertainty", parameters=parameters, inputs=ins, outputs=outs, description=f"frame {frame}")
+
+
 @dataclass(frozen=True)
 class NoUncertainty:
     """Delta f = 0 (the nominal model)."""
 
     frame: UncertaintyFrame = "earth_acceleration"
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Ports of :func:`uncertainty_info` (``delta_f = rho = 0``)."""
+        return uncertainty_info("NoUncertainty", self.frame, ("frame",), signals)
 
     def value(self, eta: FloatArray, nu: FloatArray) -> FloatArray:
         return np.zeros_like(eta)
@@ -75,6 +97,10 @@ class ThesisUncertainty:
 
     frame: UncertaintyFrame = "earth_acceleration"
     scale: float = 1.0
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Ports of :func:`uncertainty_info`."""
+        return uncertainty_info("ThesisUncertainty", self.frame, ("frame", "scale"), signals)
 
     def value(self, eta: FloatArray, nu: FloatArray) -> FloatArray:
         psi = eta[..., 2]
@@ -104,6 +130,10 @@ class ExpressionUncertainty:
     components: tuple[Expression, Expression, Expression]
     bounds: tuple[Expression, Expression, Expression]
     frame: UncertaintyFrame = "earth_acceleration"
+
+    def block_info(self, signals: Signals) -> BlockInfo:
+        """Ports of :func:`uncertainty_info`."""
+        return uncertainty_info("ExpressionUncertainty", self.frame, ("components", "bounds", "frame"), signals)
 
     @staticmethod
     def from_text(

@@ -1,0 +1,73 @@
+"""``shoal show``: what a scenario holds, and with ``--diagram`` the agent diagram of each run."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated
+
+import typer
+
+from shoal.cli.common import ScenarioArgument, SetOption, add_command, fail, write_stdout
+from shoal.cli.common import console as _console
+from shoal.errors import ShoalError
+
+
+class DiagramFormat(StrEnum):
+    """How ``--diagram`` prints: plain text or a Mermaid flowchart."""
+
+    text = "text"
+    mermaid = "mermaid"
+
+
+def show_cmd(
+    scenario: ScenarioArgument,
+    diagram: Annotated[
+        bool, typer.Option("--diagram", help="Print the agent diagram: blocks, ports (shape, unit), wires, channels, periods")
+    ] = False,
+    case: Annotated[str | None, typer.Option("--case", help="Only this case (label); default: every case")] = None,
+    scheme: Annotated[str | None, typer.Option("--scheme", help="Only this scheme (id); default: every scheme")] = None,
+    fmt: Annotated[
+        DiagramFormat, typer.Option("--format", help="text, or mermaid (a flowchart for docs)", case_sensitive=False)
+    ] = DiagramFormat.text,
+    set_: SetOption = None,
+) -> None:
+    """Describe SCENARIO: its cases and schemes, and with --diagram the agent diagram of every run.
+
+    The diagram is the one the scenario builder wires and validates for each run (every agent
+    of a fleet has the same): the blocks with their ports (shape, unit, frame), state, period and
+    features, the wires between ports, the virtual leader and the network channels between agents.
+    Exit code 2 for an invalid scenario, case or scheme.
+    """
+    from shoal.api import load
+
+    try:
+        s = load(scenario)
+        if set_:
+            from shoal.api import set_options
+
+            s = s.with_values(set_options(set_))
+        cases = [case] if case is not None else list(s.cases)
+        schemes = [scheme] if scheme is not None else list(s.schemes)
+        if not diagram:
+            _summary(s.name, s.loaded.spec.scenario.description, cases, schemes)
+            return
+        parts = []
+        for c in cases:
+            for sid in schemes:
+                d = s.diagram(c, sid)
+                parts.append(d.to_mermaid() if fmt is DiagramFormat.mermaid else d.to_text())
+    except ShoalError as exc:
+        raise fail(str(exc)) from None
+    sep = "\n" if fmt is DiagramFormat.text else "\n%% ----\n"
+    write_stdout(_console(), sep.join(parts))
+
+
+def _summary(name: str, description: str, cases: list[str], schemes: list[str]) -> None:
+    lines = [f"{name}: {description}".rstrip(": "), f"cases: {', '.join(repr(c) for c in cases)}",
+             f"schemes: {', '.join(schemes)}", "(--diagram prints the agent diagram of each run)"]  # fmt: skip
+    write_stdout(_console(), "\n".join(lines) + "\n")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the command(s) of this module to ``app``."""
+    add_command(app, "show", show_cmd)
