@@ -297,7 +297,9 @@ class AgentDiagram:
             lines.append(f"  {c.name}: {c.send} -> [{c.via}] -> {c.receive}{lead}, {_period_text(c.period)}")
         if self.network is not None:
             n = self.network
-            lines.append(f"network {n.name} [{n.kind}]: {_period_text(n.period)}")
+            lines.append(
+                f"network {n.name} [{n.kind}]: {_period_text(n.period)}" + (f" ({n.description})" if n.description else "")
+            )
             if n.parameters:
                 lines.append(f"  parameters: {', '.join(n.parameters)}")
             if n.discrete_state:

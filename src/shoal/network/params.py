@@ -241,15 +241,21 @@ class NetworkParams:
     def block_info(self, signals: Signals) -> BlockInfo:
         """The network every channel between agents goes through (its channels are in the agent diagram).
 
-        Period: ``None`` for the ideal exchange (continuous), the broadcast period, the TDMA
-        slot, else :data:`~shoal.blocks.ports.STEP` (a packet every step).  Discrete state, per
+        Period: ``None`` for the ideal exchange (continuous), else :data:`~shoal.blocks.ports.STEP`:
+        the network commits once per step (a sender's packet leaves at the first step on or
+        after its due time, every ``broadcast_period`` or in its TDMA slot, so a schedule off
+        the step grid is allowed; the description says which).  Discrete state, per
         receiving agent and channel: what it holds of each neighbour, the packets in flight
         (a ring of ``max_delay / period`` entries per link, sized when the network is resolved
         for a graph) and the Gilbert-Elliott state of each link; their sizes depend on the graph (0 here).
         """
-        period: Period = None
-        if not self.is_ideal:
-            period = self.tdma_slot if self.tdma_slot > 0 else self.broadcast_period if self.broadcast_period > 0 else STEP
+        period: Period = None if self.is_ideal else STEP
+        if self.tdma_slot > 0:
+            schedule = f"TDMA slot {self.tdma_slot:g} s"
+        elif self.broadcast_period > 0:
+            schedule = f"a packet every {self.broadcast_period:g} s"
+        else:
+            schedule = "a packet every step"
         links = [self.default] + [p for _, p in self.overrides]
         features = {f"network.{self.model}"}
         if not self.is_continuous:
@@ -282,7 +288,7 @@ class NetworkParams:
             discrete_state=state,
             period=period,
             features=frozenset(features),
-            description=f"{self.model} network",
+            description=f"{self.model} network, {schedule}" if not self.is_ideal else "ideal exchange",
         )
 
     def link(self, sender: int, receiver: int) -> LinkParams:
