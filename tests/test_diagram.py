@@ -457,3 +457,9 @@ def test_scenario_diagram_is_the_one_built_with_the_run() -> None:
     s = shoal.load("thesis/3.7.2")
     run = next(r for r in build_runs(s.loaded.cases[0].spec, s.source, "") if r.scheme == "centralized")
     assert s.diagram(scheme="centralized") == run.diagram
+
+
+def test_an_adaptive_run_has_no_step_and_its_event_blocks_validate() -> None:
+    d = shoal.load("thesis/4.3.2").with_values({"simulation.integrator": "DOP853"}).diagram(scheme="semi_desired")
+    assert d.step is None and "events" in d.block("FaultyActuators").features
+    assert "adaptive step" in d.to_text().splitlines()[0]

@@ -144,8 +144,8 @@ class Scenario:
         """The agent diagram of one run: its blocks, their ports, the wires, the leader and the network channels.
 
         Built and validated with the run (:func:`shoal.scenarios.diagram.agent_diagram`); ``case``
-        and ``scheme`` as for :meth:`problem`.  ``str(...)`` of :meth:`AgentDiagram.to_text` or
-        :meth:`AgentDiagram.to_mermaid` shows it (``shoal show SCENARIO --diagram``).
+        and ``scheme`` as for :meth:`problem`.  Its ``to_text()`` and ``to_mermaid()`` print it
+        (``shoal show SCENARIO --diagram [--format mermaid]``).
 
         Examples
         --------
@@ -155,7 +155,8 @@ class Scenario:
         >>> d.block("ConsensusDSC").input("e_z1d").describe()
         '(3,) m,m,rad earth'
         """
-        return self._run(case, scheme).diagram or agent_diagram(self.problem(case, scheme))
+        run = self._run(case, scheme)
+        return run.diagram if run.diagram is not None else agent_diagram(run.problem)
 
     def problem(self, case: str | None = None, scheme: str | None = None) -> FleetProblem:
         """The problem of one run (for :func:`shoal.sim.init` / :func:`shoal.sim.advance` or :func:`shoal.sim.simulate`).
