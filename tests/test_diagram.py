@@ -141,6 +141,7 @@ def test_a_frame_mismatch_is_an_error_and_any_unit_agrees() -> None:
         (0.01, 0.005, "block Law: period 0.005 s is not a whole number of integration steps"),
         (None, STEP, "block Law: runs once per integration step, which an adaptive integrator does not have"),
         (None, 0.1, "block Law: period 0.1 s needs a fixed-step integrator"),
+        (0.01, "fast", "block Law: period 'fast'; give None (continuous), 'step' or a number of seconds"),
     ],
 )
 def test_a_bad_period_names_the_block(step: float | None, period: Any, says: str) -> None:
@@ -447,6 +448,8 @@ def test_shoal_show_prints_the_diagram_as_text_and_mermaid() -> None:
     assert "  z1d: ConsensusDSC.w_z1d -> [ideal] -> ConsensusDSC.e_z1d, leader Reference.p, continuous" in out
     res = runner.invoke(app, ["show", "thesis/4.3.2", "--diagram", "--scheme", "semi_desired", "--format", "mermaid"])
     assert res.exit_code == 0 and res.output.startswith("flowchart LR\n") and '-- "tau → tau_h" -->' in res.output
+    res = runner.invoke(app, ["show", "thesis/4.3.2", "--diagram", "--set", "simulation.dt=0.02"])
+    assert res.exit_code == 0 and res.output.splitlines()[0].endswith("step 0.02 s")
     res = runner.invoke(app, ["show", "thesis/4.3.2"])
     assert res.exit_code == 0 and "schemes: semi_desired" in res.output
     res = runner.invoke(app, ["show", "thesis/4.3.2", "--diagram", "--scheme", "nope"])

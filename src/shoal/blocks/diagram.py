@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from shoal.blocks.ports import STEP, BlockInfo, Period, Port
 from shoal.errors import DiagramError
@@ -133,12 +133,19 @@ class AgentDiagram:
     name: str = ""
 
     # ------------------------------------------------------------------ building
+    def _with(self, **changes: object) -> AgentDiagram:
+        """A copy with ``changes`` (:func:`dataclasses.replace` at a fraction of its cost: a diagram is built step by step)."""
+        new = object.__new__(AgentDiagram)
+        new.__dict__.update(self.__dict__)
+        new.__dict__.update(changes)
+        return new
+
     def add(self, info: BlockInfo, *, leader: bool = False) -> AgentDiagram:
         """The diagram with one more block (``leader``: it is the virtual leader's)."""
         if any(b.name == info.name for b in self.blocks):
             raise DiagramError(f"block {info.name}: the diagram has a block of that name already; give it another "
                                "with info.named(...)", block=info.name)  # fmt: skip
-        return replace(self, blocks=(*self.blocks, info), leader=info.name if leader else self.leader)
+        return self._with(blocks=(*self.blocks, info), leader=info.name if leader else self.leader)
 
     def block(self, name: str) -> BlockInfo:
         """The block ``name``; a :class:`~shoal.errors.DiagramError` listing the blocks if there is none."""
@@ -160,7 +167,7 @@ class AgentDiagram:
         s, d = Endpoint.parse(src), Endpoint.parse(dst)
         self.block(s.block).output(s.port)
         self.block(d.block).input(d.port)
-        return replace(self, wires=(*self.wires, Wire(s, d)))
+        return self._with(wires=(*self.wires, Wire(s, d)))
 
     def add_channel(
         self,
@@ -178,7 +185,7 @@ class AgentDiagram:
         self.block(r.block).input(r.port)
         if lead is not None:
             self.block(lead.block).output(lead.port)
-        return replace(self, channels=(*self.channels, NetworkChannel(name, s, r, lead, period, via)))
+        return self._with(channels=(*self.channels, NetworkChannel(name, s, r, lead, period, via)))
 
     # ------------------------------------------------------------------ queries
     def port(self, end: Endpoint, side: str) -> Port:
@@ -251,6 +258,9 @@ class AgentDiagram:
                 raise DiagramError(f"{head}: runs once per integration step, which an adaptive integrator does not have; "
                                    "use a fixed-step integrator (rk4)", block=block, port=port)  # fmt: skip
             return
+        if isinstance(period, bool) or not isinstance(period, int | float):
+            raise DiagramError(f"{head}: period {period!r}; give None (continuous), 'step' or a number of seconds",
+                               block=block, port=port)  # fmt: skip
         p = float(period)
         if not (math.isfinite(p) and p > 0):
             raise DiagramError(f"{head}: period {p:g} s; a sample period must be a finite number of seconds > 0",

@@ -108,10 +108,12 @@ class Port:
     def __post_init__(self) -> None:
         if not self.name.isidentifier():
             raise DiagramError(f"port {self.name!r}: a port name must be an identifier (letters, digits, _)", port=self.name)
-        shape = tuple(int(k) for k in self.shape)
-        if any(k < 0 for k in shape):
-            raise DiagramError(f"port {self.name!r}: shape {shape} has a negative size", port=self.name)
-        units = (self.units,) if isinstance(self.units, str) else tuple(self.units)
+        shape = self.shape if type(self.shape) is tuple else tuple(self.shape)
+        if any(type(k) is not int or k < 0 for k in shape):
+            shape = tuple(int(k) for k in shape)
+            if any(k < 0 for k in shape):
+                raise DiagramError(f"port {self.name!r}: shape {shape} has a negative size", port=self.name)
+        units = (self.units,) if isinstance(self.units, str) else self.units if type(self.units) is tuple else tuple(self.units)
         width = shape[-1] if shape else 1
         if len(units) == 1 and width != 1:
             units = units * width
@@ -139,6 +141,8 @@ class Port:
 
     def mismatch(self, other: Port) -> str | None:
         """Why a value of port ``other`` cannot feed this port (shape, units or frame), or None when it can."""
+        if self.shape == other.shape and self.units == other.units and self.frame == other.frame:
+            return None
         if self.shape != other.shape:
             return "the shapes differ"
         bad = [k for k, (a, b) in enumerate(zip(self.units, other.units, strict=True)) if ANY_UNIT not in (a, b) and a != b]
