@@ -41,7 +41,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord
 from shoal.errors import ScenarioError
+from shoal.models import fdi as fdi_model
 from shoal.vehicles.model import FleetModel
 
 FloatArray = NDArray[np.float64]
@@ -121,6 +123,18 @@ class FdiParams:
     def beta(self) -> float:
         """Smoothing coefficient ``1 - exp(-dt / T_s)``."""
         return float(1.0 - np.exp(-self.dt / self.smoothing_time))
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"fdi.observer"`` (the momentum observer of this module, its thresholds :mod:`shoal.models.fdi`).
+
+        Values: the fields (``dt``, ``gain``, ``smoothing_time``, ``n_sigma``, ``floor``,
+        ``confirm_steps``, ``forgetting``, ``min_excitation``, ``warmup``) and the derived
+        ``tustin_a``, ``tustin_b`` (3,) and ``beta``.
+        """
+        a, b = self.tustin
+        values = {k: getattr(self, k) for k in ("dt", "gain", "smoothing_time", "n_sigma", "floor", "confirm_steps",
+                                                "forgetting", "min_excitation", "warmup")}  # fmt: skip
+        return KernelRecord("FdiParams", "fdi.observer", {**values, "tustin_a": a, "tustin_b": b, "beta": self.beta})
 
 
 @dataclass(frozen=True)
@@ -271,10 +285,8 @@ class FdiSummary:
 def summarize(state: FdiState) -> FdiSummary:
     """Agent-level decisions from the state."""
     isolated = ~np.isnan(state.detected_at)
-    any_alarm = isolated.any(axis=1)
-    first = np.where(any_alarm, np.nanmin(np.where(isolated, state.detected_at, np.inf), axis=1), np.nan)
     return FdiSummary(
-        detected_at=first,
+        detected_at=fdi_model.first_detection(state.detected_at),
         isolated=isolated,
         isolated_at=state.detected_at.copy(),
         severity=np.where(isolated, 1.0 - state.k_hat, np.nan),

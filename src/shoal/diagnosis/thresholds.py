@@ -55,77 +55,35 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.diagnosis.observer import FdiParams
+from shoal.models import fdi as fdi_model
 from shoal.vehicles.model import FleetModel
 
 FloatArray = NDArray[np.float64]
-
-# (coefficient index, row, factor a in |a|, factor b) of the quadratic damping q |a| b; 0 u, 1 v, 2 r.
-_QUADRATIC_TERMS = ((0, 0, 0, 0), (1, 1, 1, 1), (2, 1, 2, 1), (3, 1, 1, 2), (4, 1, 2, 2),
-                    (5, 2, 1, 1), (6, 2, 2, 1), (7, 2, 1, 2), (8, 2, 2, 2))  # fmt: skip
 
 
 def uncertainty_bound_body(fleet: FleetModel, rho: FloatArray, frame: str = "earth_acceleration") -> FloatArray:
     """Body-force bound (N, 3) of the uncertainty with bound ``rho`` (N, 3).
 
     ``frame="body_force"`` returns ``rho`` itself; ``"earth_acceleration"`` (thesis 3.7)
-    gives ``sum_j |M_ij| rho'_j`` with ``rho' = [hypot(rho_x, rho_y)] * 2 + [rho_psi]``.
+    gives ``sum_j |M_ij| rho'_j`` with ``rho' = [hypot(rho_x, rho_y)] * 2 + [rho_psi]``
+    (:func:`shoal.models.fdi.uncertainty_bound_body`).
     """
-    rho = np.asarray(rho, dtype=float)
-    if frame == "body_force":
-        return rho.copy()
-    h = np.hypot(rho[..., 0], rho[..., 1])
-    rp = np.stack([h, h, rho[..., 2]], axis=-1)
-    return np.einsum("nij,...nj->...ni", np.abs(fleet.M), rp)
+    return fdi_model.uncertainty_bound_body(fleet.M, rho, frame)
 
 
 def current_bound_body(fleet: FleetModel, current_max: float, speed_max: float, yaw_rate_max: float) -> FloatArray:
     """Bound (N, 3) on the force discrepancy an unknown current of speed <= ``current_max`` makes."""
-    vc, U, rm = float(current_max), float(speed_max), float(yaw_rate_max)
-    M, D, q = fleet.M, fleet.D, fleet.quadratic
-    out = vc * (np.abs(D[:, :, 0]) + np.abs(D[:, :, 1]))
-    m11, m22, m23 = M[:, 0, 0], M[:, 1, 1], M[:, 1, 2]
-    out[:, 0] += m22 * vc * rm
-    out[:, 1] += m11 * vc * rm
-    out[:, 2] += np.abs(m22 - m11) * (2 * U * vc + vc * vc) + np.abs(m23) * rm * vc
-    out += rm * vc * (np.abs(M[:, :, 0]) + np.abs(M[:, :, 1]))
-    size = (U + vc, U + vc, rm)
-    delta = (vc, vc, 0.0)
-    for idx, row, fa, fb in _QUADRATIC_TERMS:
-        out[:, row] += np.abs(q[:, idx]) * (delta[fa] * size[fb] + size[fa] * delta[fb])
-    return out
+    return fdi_model.current_bound_body(fleet.M, fleet.D, fleet.quadratic, current_max, speed_max, yaw_rate_max)
 
 
 def jacobian_bound(fleet: FleetModel, speed_max: float, yaw_rate_max: float) -> FloatArray:
     """Entry-wise bound (N, 3, 3) on ``d(C(nu) nu + D(nu) nu)/d nu`` for ``|u|, |v| <= U``, ``|r| <= r_max``."""
-    U, rm = float(speed_max), float(yaw_rate_max)
-    M = fleet.M
-    m11, m22, m23 = M[:, 0, 0], M[:, 1, 1], np.abs(M[:, 1, 2])
-    dm = np.abs(m22 - m11)
-    J = np.abs(fleet.D).copy()
-    J[:, 0, 1] += m22 * rm
-    J[:, 0, 2] += m22 * U + 2 * m23 * rm
-    J[:, 1, 0] += m11 * rm
-    J[:, 1, 2] += m11 * U
-    J[:, 2, 0] += dm * U + m23 * rm
-    J[:, 2, 1] += dm * U
-    J[:, 2, 2] += m23 * U
-    size = (U, U, rm)
-    q = np.abs(fleet.quadratic)
-    for idx, row, fa, fb in _QUADRATIC_TERMS:
-        J[:, row, fa] += q[:, idx] * size[fb]
-        J[:, row, fb] += q[:, idx] * size[fa]
-    return J
+    return fdi_model.jacobian_bound(fleet.M, fleet.D, fleet.quadratic, speed_max, yaw_rate_max)
 
 
 def hessian_bound(fleet: FleetModel) -> FloatArray:
     """Per-row bound (N, 3) on the second derivatives of ``C(nu) nu + D(nu) nu`` (sum of |entries|)."""
-    M = fleet.M
-    m11, m22, m23 = M[:, 0, 0], M[:, 1, 1], np.abs(M[:, 1, 2])
-    h = np.stack([2 * m22 + 2 * m23, 2 * m11, 2 * np.abs(m22 - m11) + 2 * m23], axis=-1)
-    q = np.abs(fleet.quadratic)
-    for idx, row, _fa, _fb in _QUADRATIC_TERMS:
-        h[:, row] += 2 * q[:, idx]
-    return h
+    return fdi_model.hessian_bound(fleet.M, fleet.quadratic)
 
 
 def discretisation_bound(
@@ -142,25 +100,7 @@ def discretisation_bound(
 def _impulse_responses(params: FdiParams, fleet: FleetModel, n_steps: int, jacobian: FloatArray) -> FloatArray:
     """h[k, n, i, j]: response of r_s component i of agent n to a unit noise sample on nu_j at step 0."""
     a, bgain = params.tustin
-    beta = params.beta
-    dt = params.dt
-    N = fleet.n_agents
-    h = np.zeros((n_steps, N, 3, 3))
-    r = np.zeros((N, 3, 3))
-    rs = np.zeros((N, 3, 3))
-    M, D = fleet.M, jacobian
-    for k in range(n_steps):
-        # noise n_0 = e_j enters the steps 0 -> 1 (as n_{k+1}) and 1 -> 2 (as n_k)
-        if k == 0:
-            drive = (M + 0.5 * dt * D) / dt
-        elif k == 1:
-            drive = (-M + 0.5 * dt * D) / dt
-        else:
-            drive = np.zeros_like(M)
-        r = a[None, :, None] * r + bgain[None, :, None] * drive
-        rs = rs + beta * (r - rs)
-        h[k] = rs
-    return h
+    return fdi_model.impulse_responses(a, bgain, params.beta, params.dt, fleet.M, jacobian, n_steps)
 
 
 def noise_sigma(
@@ -170,10 +110,9 @@ def noise_sigma(
 
     ``speed_max`` and ``yaw_rate_max`` bound the Jacobian of the model force (0: linear damping only).
     """
-    horizon = int(np.ceil(20.0 * (1.0 / min(params.gain) + params.smoothing_time) / params.dt)) + 2
-    h = _impulse_responses(params, fleet, horizon, jacobian_bound(fleet, speed_max, yaw_rate_max))
-    s2 = np.broadcast_to(np.asarray(sigma_nu, dtype=float) ** 2, (fleet.n_agents, 3))
-    return np.sqrt(np.einsum("knij,nj->ni", h * h, s2))
+    a, bgain = params.tustin
+    J = jacobian_bound(fleet, speed_max, yaw_rate_max)
+    return fdi_model.noise_sigma(a, bgain, params.beta, params.dt, min(params.gain), params.smoothing_time, fleet.M, J, sigma_nu)
 
 
 def implied_detection_time(

@@ -36,16 +36,19 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from shoal.blocks.contract import KernelRecord
 from shoal.errors import ExpressionError, ScenarioError
 from shoal.math.expr import Expression
+from shoal.models import current as current_model
+from shoal.models import draws
 
 FloatArray = NDArray[np.float64]
 
 #: Variables an :class:`ExpressionCurrent` may use.
 FIELD_VARIABLES = ("t", "x", "y", "z")
 
-#: Spawn key of the current's stream of draws (see :func:`gauss_markov_noise`).
-STREAM_CURRENT = 11
+#: Spawn key of the current's stream of draws (see :func:`gauss_markov_noise`; :mod:`shoal.models.draws`).
+STREAM_CURRENT = draws.STREAM_CURRENT
 
 
 class CurrentField(Protocol):
@@ -88,9 +91,12 @@ class ConstantCurrent:
 
     def velocity(self, t: ArrayLike, x: ArrayLike, y: ArrayLike, z: ArrayLike = 0.0) -> tuple[FloatArray, FloatArray]:
         shape = _shape(t, x, y, z)
-        vx = np.full(shape, self.speed * np.cos(self.direction))
-        vy = np.full(shape, self.speed * np.sin(self.direction))
-        return vx, vy
+        cx, cy = current_model.earth_current(self.speed, np.cos(self.direction), np.sin(self.direction))
+        return np.full(shape, cx), np.full(shape, cy)
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"current.constant"``: values ``speed`` (m/s) and ``direction`` (rad)."""
+        return KernelRecord("ConstantCurrent", "current.constant", {"speed": self.speed, "direction": self.direction})
 
 
 @dataclass(frozen=True)
@@ -126,8 +132,14 @@ class ShearCurrent:
 
     def velocity(self, t: ArrayLike, x: ArrayLike, y: ArrayLike, z: ArrayLike = 0.0) -> tuple[FloatArray, FloatArray]:
         shape = _shape(t, x, y, z)
-        speed = np.maximum(0.0, self.surface_speed + self.shear * np.broadcast_to(np.asarray(z, dtype=float), shape))
-        return speed * np.cos(self.direction), speed * np.sin(self.direction)
+        speed = current_model.shear_speed(self.surface_speed, self.shear, np.broadcast_to(np.asarray(z, dtype=float), shape))
+        vx, vy = current_model.earth_current(speed, np.cos(self.direction), np.sin(self.direction))
+        return vx, vy
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"current.shear"``: values ``surface_speed`` (m/s), ``shear`` (1/s) and ``direction`` (rad)."""
+        values = {"surface_speed": self.surface_speed, "shear": self.shear, "direction": self.direction}
+        return KernelRecord("ShearCurrent", "current.shear", values)
 
 
 @dataclass(frozen=True)
@@ -159,6 +171,10 @@ class ExpressionCurrent:
         shape = _shape(t, x, y, z)
         env = {k: np.broadcast_to(np.asarray(v, dtype=float), shape) for k, v in zip(FIELD_VARIABLES, (t, x, y, z), strict=True)}
         return self._ex[0].evaluate(**env), self._ex[1].evaluate(**env)
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"current.expression"``: values ``vx``, ``vy`` (the expressions' text)."""
+        return KernelRecord("ExpressionCurrent", "current.expression", {"vx": self.vx, "vy": self.vy})
 
 
 # --------------------------------------------------------------------------- Gauss-Markov
@@ -231,6 +247,14 @@ class GaussMarkovParams:
             np.array([self.speed_max, self.direction_max]),
         )
 
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"current.gauss_markov"`` (:func:`shoal.models.draws.gauss_markov_series`).
+
+        Values: ``mean``, ``sigma``, ``mu``, ``lower``, ``upper``, each (2,) for (speed, direction).
+        """
+        keys = ("mean", "sigma", "mu", "lower", "upper")
+        return KernelRecord("GaussMarkovParams", "current.gauss_markov", dict(zip(keys, self.as_arrays(), strict=True)))
+
 
 def gauss_markov_init(params: GaussMarkovParams) -> FloatArray:
     """Initial state ``[V_c, beta_c]``: the means."""
@@ -271,8 +295,7 @@ def gauss_markov_noise(seed: int, n_steps: int) -> FloatArray:
     """
     if n_steps < 0:
         raise ScenarioError(f"must be >= 0, got {n_steps}", key="current.n_steps")
-    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(STREAM_CURRENT,))))
-    return rng.standard_normal((n_steps, 2))
+    return draws.gauss_markov_noise(seed, n_steps)
 
 
 @dataclass(frozen=True)
@@ -315,20 +338,7 @@ def sample_gauss_markov(params: GaussMarkovParams, seed: int, dt: float, n_steps
     """Run :func:`gauss_markov_step` ``n_steps`` times from the means with seeded draws."""
     if not (np.isfinite(dt) and dt > 0):
         raise ScenarioError(f"must be a step > 0 s, got {dt}", key="current.dt")
-    noise = gauss_markov_noise(seed, n_steps)
-    out = np.empty((n_steps + 1, 2))
-    out[0] = gauss_markov_init(params)
-    # gauss_markov_step's arithmetic on Python floats, its constants computed once (the same values: the
-    # same IEEE operations in the same order; tested against the step function)
-    mean, sigma, mu, lower, upper = params.as_arrays()
-    a = np.exp(-mu * dt)
-    spread = np.where(mu > 0.0, sigma * np.sqrt(np.maximum(0.0, 1.0 - a * a)), sigma * np.sqrt(dt))
-    for j in range(2):
-        m, aj, sj, lo, hi = float(mean[j]), float(a[j]), float(spread[j]), float(lower[j]), float(upper[j])
-        x = float(out[0, j])
-        col = out[:, j]
-        nz = noise[:, j].tolist()
-        for k in range(n_steps):
-            x = min(max(m + aj * (x - m) + sj * nz[k], lo), hi)
-            col[k + 1] = x
+    if n_steps < 0:
+        raise ScenarioError(f"must be >= 0, got {n_steps}", key="current.n_steps")
+    out = draws.gauss_markov_series(*params.as_arrays(), seed, dt, n_steps)  # gauss_markov_step's arithmetic
     return GaussMarkovSeries(dt=dt, speed=out[:, 0], direction=out[:, 1])

@@ -20,7 +20,18 @@ from __future__ import annotations
 from typing import Any
 
 from shoal.models.fossen3 import Fossen3, Vec, body_acceleration, coriolis_times, damping_times, mass_times
+from shoal.models.ops import maximum
 from shoal.models.uncertainty import with_uncertainty
+
+
+def earth_current(speed: Any, cos_dir: Any, sin_dir: Any) -> tuple[Any, Any]:
+    """``(V_x, V_y)`` of a current of speed ``V_c`` flowing towards ``beta_c`` (``cos_dir = cos beta_c``, ...)."""
+    return speed * cos_dir, speed * sin_dir
+
+
+def shear_speed(surface_speed: Any, shear: Any, z: Any) -> Any:
+    """The speed of a linearly sheared current at depth ``z``: ``max(0, V_0 + s z)``."""
+    return maximum(0.0, surface_speed + shear * z)
 
 
 def body_current(c: Any, s: Any, vx: Any, vy: Any) -> tuple[Any, Any]:

@@ -33,3 +33,8 @@ def with_noise(value: Any, sigma: Any, n: Any) -> Any:
 def bias_walk(bias: Any, step: Any, n: Any) -> Any:
     """The heading bias' random walk: ``b + step n`` with ``step = q sqrt(dt)``."""
     return bias + step * n
+
+
+def fix_period(rate_hz: Any, dt: Any) -> Any:
+    """Steps between position fixes at ``rate_hz`` on a grid of step ``dt`` (at least 1; scalars)."""
+    return max(1, round(1.0 / (rate_hz * dt)))

@@ -32,24 +32,27 @@ Senders are the agents ``0..N-1`` and the virtual leader, index ``N`` in the val
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shoal.graphs.graph import CommGraph
 from shoal.models import link
-from shoal.models.link import LOSS_BERNOULLI, LOSS_GILBERT_ELLIOTT, LOSS_RANGE
+from shoal.models.link import LOSS_GILBERT_ELLIOTT, LOSS_RANGE
+from shoal.models.link_tables import LOSS_CODE, first_send, link_statistics, link_tables, send_interval
 from shoal.network.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, uniform
-from shoal.network.params import LinkParams, NetworkError, NetworkParams
+from shoal.network.params import NetworkError, NetworkParams
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
-_LOSS_CODE = {"bernoulli": LOSS_BERNOULLI, "gilbert-elliott": LOSS_GILBERT_ELLIOTT, "range": LOSS_RANGE}
+_LOSS_CODE = LOSS_CODE
+
+__all__ = ["Network", "NetworkState", "build_network", "link_statistics"]
 
 
 @dataclass
@@ -248,20 +251,10 @@ class Network:
         return self._quantize_rows(v, np.arange(self.n_links))
 
     def _first_send(self, t0: float) -> FloatArray:
-        p = self.params
-        N1 = self.n_agents + 1
-        if p.tdma_slot > 0:
-            return t0 + np.where(np.isnan(self.slot_of), np.inf, np.nan_to_num(self.slot_of) * p.tdma_slot)
-        return np.full(N1, float(t0))
+        return first_send(t0, self.slot_of, self.params.tdma_slot)
 
     def _interval(self) -> float:
-        p = self.params
-        if p.tdma_slot > 0:
-            n_slots = int(np.nanmax(self.slot_of)) + 1
-            return n_slots * p.tdma_slot
-        if p.broadcast_period > 0:
-            return p.broadcast_period
-        return 0.0
+        return send_interval(self.slot_of, self.params.tdma_slot, self.params.broadcast_period)
 
     def _record(self, st: NetworkState, values: FloatArray) -> None:
         st.hist[st.hist_count % self.history] = values
@@ -489,155 +482,9 @@ def build_network(
         adjacency, pinning = graph.adjacency, graph.pinning
     else:
         adjacency, pinning = (np.asarray(a, dtype=float) for a in graph)
-    n = int(adjacency.shape[0])
-    params.validate(n)
+    params.validate(int(adjacency.shape[0]))
     if not (math.isfinite(dt) and dt > 0):
         raise NetworkError(f"network: the integration step must be > 0, got {dt!r}")
-    entries = [(params.topology[0].t_start if params.topology else 0.0, adjacency, pinning)]
-    if params.topology:
-        entries = [(e.t_start, np.asarray(e.adjacency, dtype=float), np.asarray(e.pinning, dtype=float)) for e in params.topology]
-        if entries[0][0] > -math.inf:
-            entries.insert(0, (-math.inf, adjacency, pinning))
-    union_a = np.zeros((n, n), dtype=bool)
-    union_p = np.zeros(n, dtype=bool)
-    for _, A, a0 in entries:
-        union_a |= A > 0
-        union_p |= a0 > 0
-    recv: list[int] = []
-    send: list[int] = []
-    for i in range(n):
-        for j in range(n):
-            if union_a[i, j]:
-                recv.append(i)
-                send.append(j)
-        if union_p[i]:
-            recv.append(i)
-            send.append(n)
-    receiver = np.asarray(recv, dtype=np.int64)
-    sender = np.asarray(send, dtype=np.int64)
-    E = receiver.shape[0]
-    weights = np.zeros((len(entries), E))
-    for s, (_, A, a0) in enumerate(entries):
-        for e in range(E):
-            weights[s, e] = a0[receiver[e]] if sender[e] == n else A[receiver[e], sender[e]]
-    t_starts = np.asarray([t for t, _, _ in entries], dtype=float)
-    ids_sender = np.where(sender == n, 0, sender + 1)
-    key = (receiver + 1) * (n + 1) + ids_sender
-    links: list[LinkParams] = [params.link(int(ids_sender[e]), int(receiver[e]) + 1) for e in range(E)]
-
-    def col(name: str) -> FloatArray:
-        return np.asarray([float(getattr(p, name)) for p in links], dtype=float)
-
-    p_gb = np.zeros(E)
-    p_bg = np.ones(E)
-    for e, p in enumerate(links):
-        if p.loss_model == "gilbert-elliott":
-            p_gb[e], p_bg[e] = p.gilbert_elliott()
-    q_bits = np.asarray([p.quantization_bits for p in links], dtype=float)
-    q_span = col("quantization_span")
-    q_step = np.where(q_bits > 0, 2.0 * q_span / np.exp2(q_bits), 0.0)
-
-    slot_of = np.full(n + 1, np.nan)
-    if params.tdma_slot > 0:
-        offset = 1 if params.tdma_leader_slot else 0
-        slot_of[:n] = np.arange(n) + offset
-        if params.tdma_leader_slot:
-            slot_of[n] = 0.0
-    if params.tdma_slot > 0 and not params.tdma_leader_slot:
-        # the leader's messages then come with every vehicle's cycle start, outside the channel
-        slot_of[n] = 0.0
-    max_d = max((p.max_delay(max_distance) for p in links), default=0.0)
-    max_d = min(max_d, params.max_delay)
-    if params.tdma_slot > 0:
-        interval = (int(np.nanmax(slot_of)) + 1) * params.tdma_slot
-    elif params.broadcast_period > 0:
-        interval = params.broadcast_period
-    else:
-        interval = dt
-    capacity = math.ceil(max_d / max(interval, dt)) + 2
-    fixed: tuple[tuple[float, IntArray], ...] | None = None
-    if not any(p.sound_speed > 0 for p in links):
-        base = np.minimum(col("delay") + np.asarray([p.packet_duration for p in links], dtype=float), params.max_delay)
-        fixed = tuple((float(d), np.flatnonzero(base == d)) for d in np.unique(base) if d > 0)
-    history = math.ceil(max_d / dt) + 6
-    return Network(
-        params=params,
-        n_agents=n,
-        n_channels=n_channels,
-        dt=float(dt),
-        receiver=receiver,
-        sender=sender,
-        key=key.astype(np.int64),
-        weights=weights,
-        t_starts=t_starts,
-        is_agent_link=sender < n,
-        delay=col("delay"),
-        sound_speed=col("sound_speed"),
-        packet_duration=np.asarray([p.packet_duration for p in links], dtype=float),
-        jitter=col("jitter"),
-        loss=col("loss"),
-        loss_model=np.asarray([_LOSS_CODE[p.loss_model] for p in links], dtype=np.int64),
-        p_gb=p_gb,
-        p_bg=p_bg,
-        range=col("range"),
-        range_reliable=col("range_reliable"),
-        q_step=q_step,
-        q_span=q_span,
-        capacity=capacity,
-        history=history,
-        slot_of=slot_of,
-        fixed_delays=fixed,
-        has_range_cutoff=bool(np.isfinite(col("range")).any()),
-        incidence=(receiver[None, :] == np.arange(n)[:, None]).astype(float),
-    )
-
-
-def link_statistics(
-    sender: IntArray,
-    receiver: IntArray,
-    n_agents: int,
-    sent: Any,
-    lost: Any,
-    delivered: Any,
-    latency_sum: Any,
-    latency_max: Any,
-    age_sum: Any,
-    age_max: Any,
-    age_count: Any,
-) -> dict[str, Any]:
-    """The totals and the per-link packet counts of one channel, as ``Result.metadata`` entries (both engines).
-
-    ``sender``, ``receiver``: each link's ends (0..N-1 the agents, N the leader); the counts and
-    latency sums per link, in that order; the age of the data each receiver held at the step
-    times (sum, largest, number of step times it held something: the data the controllers used
-    in the step that starts there).  Agents are numbered as the user numbers them (1..N, 0 the
-    leader) in ``network_link_from`` / ``network_link_to``; the per-link lists follow the links'
-    order; a mean latency is NaN on a link that delivered nothing.
-    """
-    sent_a, lost_a, deliv_a = (np.asarray(x, dtype=np.int64) for x in (sent, lost, delivered))
-    lat_sum, lat_max = np.asarray(latency_sum, dtype=float), np.asarray(latency_max, dtype=float)
-    total = int(deliv_a.sum())
-    a_sum, a_max, a_n = np.asarray(age_sum, dtype=float), np.asarray(age_max, dtype=float), np.asarray(age_count)
-    held = int(a_n.sum())
-
-    def user(a: int) -> int:
-        return 0 if a == n_agents else a + 1
-
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(deliv_a > 0, lat_sum / np.maximum(deliv_a, 1), np.nan)
-    return {
-        "network_packets_sent": int(sent_a.sum()),
-        "network_packets_lost": int(lost_a.sum()),
-        "network_packets_delivered": total,
-        "network_mean_latency_s": float(lat_sum.sum() / total) if total else float("nan"),
-        "network_mean_data_age_s": float(a_sum.sum() / held) if held else float("nan"),
-        "network_link_from": [user(int(a)) for a in sender],
-        "network_link_to": [user(int(a)) for a in receiver],
-        "network_link_sent": sent_a.tolist(),
-        "network_link_lost": lost_a.tolist(),
-        "network_link_delivered": deliv_a.tolist(),
-        "network_link_mean_latency_s": [float(x) for x in mean],
-        "network_link_max_latency_s": [float(x) if d else math.nan for x, d in zip(lat_max, deliv_a, strict=True)],
-        "network_link_mean_data_age_s": [float(s / c) if c else math.nan for s, c in zip(a_sum, a_n, strict=True)],
-        "network_link_max_data_age_s": [float(x) if c else math.nan for x, c in zip(a_max, a_n, strict=True)],
-    }
+    tables = link_tables(params.kernel_record().values, adjacency, pinning, dt, max_distance)
+    fields = {f.name: getattr(tables, f.name) for f in dataclasses.fields(tables)}
+    return Network(params=params, n_channels=n_channels, dt=float(dt), **fields)

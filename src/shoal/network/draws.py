@@ -14,26 +14,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.models.link import SPLITMIX_GAMMA, splitmix_mix, splitmix_next, unit_draw
+from shoal.models.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, link_prefix
+from shoal.models.link import unit_draw
+
+__all__ = ["STREAM_BURST", "STREAM_JITTER", "STREAM_LOSS", "link_prefix", "uniform"]
 
 U64 = NDArray[np.uint64]
 
-#: Independent streams of draws.
-STREAM_LOSS = 1
-STREAM_JITTER = 2
-STREAM_BURST = 3
-
-
-def link_prefix(seed: int, stream: int, link_key: NDArray[np.int64]) -> U64:
-    """The state of the hash after (seed, stream, link): :func:`uniform` finishes it with the packet number.
-
-    A compiled engine takes these words (one per link and stream) and computes the last
-    round (:func:`shoal.models.link.unit_draw`) in its own 64-bit arithmetic.
-    """
-    with np.errstate(over="ignore"):
-        s = np.asarray([seed], dtype=np.uint64) * SPLITMIX_GAMMA + np.uint64(stream)
-        z = splitmix_mix(s + SPLITMIX_GAMMA)
-        return splitmix_next(z, np.asarray(link_key, dtype=np.int64))
+# The independent streams of draws and link_prefix (the hash of seed, stream and link): shoal.models.draws.
 
 
 def uniform(seed: int, stream: int, link_key: NDArray[np.int64], packet: NDArray[np.int64]) -> NDArray[np.float64]:

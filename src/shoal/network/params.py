@@ -16,7 +16,9 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
+from shoal.blocks.contract import KernelRecord
 from shoal.errors import ShoalError
+from shoal.models.link_tables import link_max_delay
 
 LossModel = Literal["bernoulli", "gilbert-elliott", "range"]
 Hold = Literal["zoh", "extrapolate"]
@@ -120,10 +122,7 @@ class LinkParams:
 
     def max_delay(self, max_distance: float) -> float:
         """The largest delay a packet can take over at most ``max_distance`` metres."""
-        d = self.delay + self.jitter + self.packet_duration
-        if self.sound_speed > 0:
-            d += min(max_distance, self.range) / self.sound_speed
-        return d
+        return link_max_delay(self.kernel_record().values, max_distance)
 
     def validate(self, where: str = "network") -> None:
         """Raise :class:`NetworkError` naming the key if a value is out of range."""
@@ -165,6 +164,18 @@ class LinkParams:
             return 0.0, p_bg
         p_gb = self.loss * p_bg / (1.0 - self.loss)
         return min(p_gb, 1.0), p_bg
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"link.<loss_model>"`` (``link.bernoulli``, ``link.gilbert-elliott``, ``link.range``).
+
+        Values: the fields, ``packet_duration`` (s) and the Gilbert-Elliott transition
+        probabilities ``p_gb``, ``p_bg`` (0 and 1 for another loss model).
+        """
+        names = ("delay", "sound_speed", "bit_rate", "packet_bits", "jitter", "loss", "loss_model", "burst_length",
+                 "range", "range_reliable", "quantization_bits", "quantization_span")  # fmt: skip
+        p_gb, p_bg = self.gilbert_elliott() if self.loss_model == "gilbert-elliott" else (0.0, 1.0)
+        values = {**{k: getattr(self, k) for k in names}, "packet_duration": self.packet_duration, "p_gb": p_gb, "p_bg": p_bg}
+        return KernelRecord("LinkParams", f"link.{self.loss_model}", values)
 
 
 @dataclass(frozen=True)
@@ -332,3 +343,22 @@ class NetworkParams:
             and self.tdma_slot == 0
             and all(p.is_lossless and p.jitter == 0 and p.quantization_bits == 0 for p in links)
         )
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"network.<model>"`` (``network.ideal``, ``network.acoustic``; :mod:`shoal.models.link_tables`).
+
+        Values: the fields as plain values (``default`` and each override's parameters as
+        :class:`~shoal.blocks.contract.KernelRecord` s of :class:`LinkParams`, ``overrides`` as
+        ``((sender, receiver), record)`` pairs, ``topology`` as ``(t_start, adjacency, pinning)``
+        triples) and ``continuous`` (:attr:`is_continuous`).
+        """
+        names = ("model", "broadcast_period", "tdma_slot", "tdma_leader_slot", "hold", "stale_after", "delay_self", "seed",
+                 "proximity_range", "max_delay")  # fmt: skip
+        values = {
+            **{k: getattr(self, k) for k in names},
+            "default": self.default.kernel_record(),
+            "overrides": tuple((key, p.kernel_record()) for key, p in self.overrides),
+            "topology": tuple((e.t_start, e.adjacency, e.pinning) for e in self.topology),
+            "continuous": self.is_continuous,
+        }
+        return KernelRecord("NetworkParams", f"network.{self.model}", values)

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord
 from shoal.errors import ScenarioError
 from shoal.models import navigation
 from shoal.sensing.params import SensorSuite
@@ -108,6 +109,12 @@ class EkfParams:
             velocity_sigma=suite.dvl.sigma_mps,
             rate_sigma=suite.heading.rate_sigma_rad_s,
         )
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"navigation.ekf"`` (:mod:`shoal.models.navigation`): values the fields of this class."""
+        keys = ("accel_psd", "position_sigma", "heading_sigma", "velocity_sigma", "rate_sigma", "gate_1dof", "gate_2dof",
+                "gated")  # fmt: skip
+        return KernelRecord("EkfParams", "navigation.ekf", {k: getattr(self, k) for k in keys})
 
 
 def ekf_init(x0: FloatArray, sigma0: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -24,7 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shoal.blocks.contract import KernelRecord
 from shoal.errors import ScenarioError
+from shoal.models.sensors import fix_period
 
 
 def _check(value: float, key: str, *, lower: float = 0.0, upper: float = np.inf, open_lower: bool = False) -> None:
@@ -131,4 +133,21 @@ class SensorSuite:
         """Steps between position fixes on a grid of step ``dt``."""
         if not (np.isfinite(dt) and dt > 0):
             raise ScenarioError(f"must be a step > 0 s, got {dt}", key="sensing.dt")
-        return max(1, round(1.0 / (self.position.rate_hz * dt)))
+        return int(fix_period(self.position.rate_hz, dt))
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"sensors.suite"`` (position fix, heading and gyro, DVL: :mod:`shoal.sensing.sensors`).
+
+        Values: ``rate_hz``, ``position_sigma``, ``outlier_probability``, ``outlier_sigma``,
+        ``dropout_probability``, ``heading_sigma``, ``bias_walk``, ``initial_bias``,
+        ``rate_sigma``, ``dvl_sigma``, ``dvl_loss_rate``, ``dvl_mean_loss_duration`` (the units of the fields).
+        """
+        p, h, d = self.position, self.heading, self.dvl
+        values = {
+            "rate_hz": p.rate_hz, "position_sigma": p.sigma_m, "outlier_probability": p.outlier_probability,
+            "outlier_sigma": p.outlier_sigma_m, "dropout_probability": p.dropout_probability,
+            "heading_sigma": h.sigma_rad, "bias_walk": h.bias_walk_rad_per_sqrt_s, "initial_bias": h.initial_bias_rad,
+            "rate_sigma": h.rate_sigma_rad_s, "dvl_sigma": d.sigma_mps, "dvl_loss_rate": d.loss_rate_per_s,
+            "dvl_mean_loss_duration": d.mean_loss_duration_s,
+        }  # fmt: skip
+        return KernelRecord("SensorSuite", "sensors.suite", values)

@@ -27,19 +27,34 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import ScenarioError
+from shoal.models import draws
 from shoal.models import sensors as sensor_model
+from shoal.models.draws import (
+    N_BIAS,
+    N_DVL_U,
+    N_DVL_V,
+    N_HEADING,
+    N_OUT_X,
+    N_OUT_Y,
+    N_POS_X,
+    N_POS_Y,
+    N_RATE,
+    STREAM_SENSING,
+    U_DROPOUT,
+    U_LOCK,
+    U_OUTLIER,
+)
 from shoal.sensing.params import SensorSuite
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-#: Spawn key of the sensors' streams.
-STREAM_SENSING = 12
-
-#: Columns of :attr:`SensorDraws.normal`.
-N_POS_X, N_POS_Y, N_OUT_X, N_OUT_Y, N_HEADING, N_BIAS, N_RATE, N_DVL_U, N_DVL_V = range(9)
-#: Columns of :attr:`SensorDraws.uniform`.
-U_DROPOUT, U_OUTLIER, U_LOCK = range(3)
+__all__ = [
+    "N_BIAS", "N_DVL_U", "N_DVL_V", "N_HEADING", "N_OUT_X", "N_OUT_Y", "N_POS_X", "N_POS_Y", "N_RATE", "STREAM_SENSING",
+    "U_DROPOUT", "U_LOCK", "U_OUTLIER", "Measurement", "SensorDraws", "SensorState", "draw_sensor_noise", "sense",
+    "sensor_init",
+]  # fmt: skip
+# The spawn key of the sensors' streams and the columns of SensorDraws.normal / .uniform: shoal.models.draws.
 
 
 @dataclass(frozen=True)
@@ -54,12 +69,7 @@ def draw_sensor_noise(seed: int, n_steps: int, n_agents: int) -> SensorDraws:
     """Draw every sensor's randomness for ``n_steps`` steps of ``n_agents`` vehicles."""
     if n_steps < 0 or n_agents < 1:
         raise ScenarioError(f"need n_steps >= 0 and n_agents >= 1, got {n_steps} and {n_agents}", key="sensing")
-    normal = np.empty((n_steps, n_agents, 9))
-    uniform = np.empty((n_steps, n_agents, 3))
-    for i in range(n_agents):
-        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(STREAM_SENSING, i))))
-        normal[:, i, :] = rng.standard_normal((n_steps, 9))
-        uniform[:, i, :] = rng.random((n_steps, 3))
+    normal, uniform = draws.sensor_noise(seed, n_steps, n_agents)
     return SensorDraws(normal=normal, uniform=uniform)
 
 

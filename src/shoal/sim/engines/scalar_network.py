@@ -3,8 +3,10 @@
 The numpy engine drives :class:`shoal.network.channel.Network` through
 :class:`shoal.network.exchange.NetworkContext`; this module does the same arithmetic with
 scalar loops in the compiled kernel of :mod:`shoal.sim.engines.scalar_kernel`, on arrays prepared here
-from the very :class:`~shoal.network.channel.Network` objects the numpy engine builds
-(same links, keys, weights, buffer sizes), so the two engines give the same run:
+from the network's kernel record (``"network.ideal"`` / ``"network.acoustic"``, its links'
+``"link.<loss_model>"``) through the same link tables the numpy engine's
+:class:`~shoal.network.channel.Network` is made of (:func:`shoal.models.link_tables.link_tables`:
+same links, keys, weights, buffer sizes), so the two engines give the same run:
 
 * continuous delay: every sender's value is kept at the step times in a ring buffer of
   ``Network.history`` samples (the largest delay over the step, plus a margin) and read
@@ -15,8 +17,11 @@ from the very :class:`~shoal.network.channel.Network` objects the numpy engine b
   and range-dependent loss, hard range cutoff; quantization; zero-order or extrapolating
   hold; staleness; schedules of graphs and proximity graphs;
 * the draws are the counter-based SplitMix64 hashes of :mod:`shoal.network.draws`: the
-  hash of (seed, stream, link) is computed here with numpy (:func:`~shoal.network.draws.link_prefix`)
+  hash of (seed, stream, link) is computed here with numpy (:func:`shoal.models.draws.link_prefix`)
   and the kernel finishes it with the packet number in 64-bit integer arithmetic.
+
+A network whose record declares a feature not listed in :data:`FEATURES` / :data:`LINK_FEATURES`
+(or no record) is refused by :func:`unsupported_reason`, naming the block and the feature.
 
 One network state per *channel* (the values a controller exchanges: ``z1d`` and
 ``z1d_dot``; ``eta`` and ``z2``; ``vhat``, ``eta`` and ``q_dot_error``; a compiled block's
@@ -38,11 +43,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord, kernel_record_of
+from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.models import consensus, fossen3, link
-from shoal.network.channel import Network, build_network, link_statistics
-from shoal.network.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, link_prefix
-from shoal.network.params import NetworkParams
+from shoal.models.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, link_prefix
+from shoal.models.link_tables import LinkTables, first_send, link_statistics, link_tables, send_interval
 from shoal.sim.engines.kernel_tables import (
     _F_SMOOTH,
     _F_XI1,
@@ -82,12 +88,38 @@ _SF_LAT, _SF_LATMAX, _SF_AGE, _SF_AGEMAX = range(4)
 _N_SF = 4
 
 
+#: The network features the kernel implements (the feature of ``NetworkParams.kernel_record()``).
+FEATURES = frozenset({"network.ideal", "network.acoustic"})
+#: The link features it implements (the records of the network's default link and overrides).
+LINK_FEATURES = frozenset({"link.bernoulli", "link.gilbert-elliott", "link.range"})
+
+
+def unsupported_reason(network: object | None) -> str | None:
+    """Why the kernel cannot run this network block (by the features its record declares), or None."""
+    if network is None:
+        return None
+    rec = kernel_record_of(network)
+    if rec is None:
+        return f"block {type(network).__name__} declares no feature the compiled kernel implements (no kernel_record)"
+    if rec.feature not in FEATURES:
+        return _refusal(rec)
+    for lk in (rec.value("default"), *(r for _, r in rec.value("overrides"))):
+        if lk.feature not in LINK_FEATURES:
+            return _refusal(lk)
+    return None
+
+
+def _refusal(rec: KernelRecord) -> str:
+    return f"block {rec.block} declares feature {rec.feature}, which the compiled kernel does not implement"
+
+
 @dataclass(frozen=True)
 class NetworkTables:
-    """The arrays of one run's network for the kernel (``arrays``) and the channels' networks."""
+    """The arrays of one run's network for the kernel (``arrays``) and the channels' link tables."""
 
-    networks: tuple[Network, ...]
+    networks: tuple[LinkTables, ...]
     arrays: tuple[Any, ...]
+    continuous: bool = True
 
     @property
     def n_channels(self) -> int:
@@ -96,8 +128,8 @@ class NetworkTables:
 
     def statistics(self) -> dict[str, Any]:
         """Packets sent, lost, delivered and latency of the first channel, in total and per link (as the numpy engine
-        reports them: :func:`shoal.network.channel.link_statistics`)."""
-        if not self.networks or self.networks[0].params.is_continuous:
+        reports them: :func:`shoal.models.link_tables.link_statistics`)."""
+        if not self.networks or self.continuous:
             return {}
         cI, sI, sF = self.arrays[_A_CI], self.arrays[_A_SI], self.arrays[_A_SF]
         e = int(cI[0, 0])
@@ -107,59 +139,80 @@ class NetworkTables:
                                sF[0, :e, _SF_AGEMAX], sI[0, :e, _SI_NAGE])  # fmt: skip
 
 
-def network_tables(params: NetworkParams, graphs: list[CommGraph], dt: float, t0: float) -> NetworkTables:
-    """The kernel arrays of a run whose controller exchanges one channel per graph of ``graphs`` (in call order)."""
-    nets = [build_network(params, g, dt, DOF) for g in graphs]
+def network_tables(params: object, graphs: list[CommGraph], dt: float, t0: float) -> NetworkTables:
+    """The kernel arrays of a run whose controller exchanges one channel per graph of ``graphs`` (in call order).
+
+    ``params``: the network block (its kernel record is read; :func:`unsupported_reason` says why one is refused).
+    """
+    why = unsupported_reason(params)
+    rec = kernel_record_of(params)
+    if why is not None or rec is None:
+        raise SimulationError(f"the compiled kernel cannot run this network: {why}")
+    net = rec.values
+    if not (math.isfinite(dt) and dt > 0):
+        raise SimulationError(f"network: the integration step must be > 0, got {dt!r}")
+    tabs = [link_tables(net, g.adjacency, g.pinning, dt) for g in graphs]
     n = graphs[0].n_agents if graphs else 0
-    return NetworkTables(tuple(nets), _pack(nets, params, n, dt, t0))
+    return NetworkTables(tuple(tabs), _pack(tabs, net, n, dt, t0), bool(net["continuous"]))
 
 
-def _pack(nets: list[Network], params: NetworkParams, n: int, dt: float, t0: float) -> tuple[Any, ...]:
+def _pack(nets: list[LinkTables], net: Any, n: int, dt: float, t0: float) -> tuple[Any, ...]:
+    """The kernel's arrays: network-wide flags, per-link parameters and draws' prefixes (:func:`_links`), state."""
     C = max(1, len(nets))
-    E = max([1] + [net.n_links for net in nets])
-    K = max([1] + [net.capacity for net in nets])
-    H = max([1] + [net.history for net in nets])
-    S = max([1] + [net.t_starts.size for net in nets])
+    E = max([1] + [t.receiver.shape[0] for t in nets])
+    K = max([1] + [t.capacity for t in nets])
+    H = max([1] + [t.history for t in nets])
+    S = max([1] + [t.t_starts.size for t in nets])
     N1 = n + 1
     nI = np.zeros(_N_NI, dtype=np.int64)
     nF = np.zeros(_N_NF)
-    cI = np.zeros((C, 3), dtype=np.int64)
-    lI = np.zeros((C, E, 3), dtype=np.int64)
-    lF = np.zeros((C, E, _N_LF))
-    lZ = np.zeros((C, E, 3), dtype=np.uint64)
-    W = np.zeros((C, S, E))
     TS = np.full(S, -np.inf)
     nxt0 = np.full(N1, float(t0))
     nI[_NI_NCH], nI[_NI_N] = len(nets), n
     nF[_NF_DT], nF[_NF_T0] = dt, t0
     if nets:
         net0 = nets[0]
-        nI[_NI_CONT] = int(params.is_continuous)
-        nI[_NI_SCHED] = int(params.tdma_slot > 0 or params.broadcast_period > 0)
-        nI[_NI_EXTRAP] = int(params.hold == "extrapolate")
-        nI[_NI_DSELF] = int(params.delay_self)
-        nI[_NI_PROX] = int(math.isfinite(params.proximity_range))
+        nI[_NI_CONT] = int(net["continuous"])
+        nI[_NI_SCHED] = int(net["tdma_slot"] > 0 or net["broadcast_period"] > 0)
+        nI[_NI_EXTRAP] = int(net["hold"] == "extrapolate")
+        nI[_NI_DSELF] = int(net["delay_self"])
+        nI[_NI_PROX] = int(math.isfinite(net["proximity_range"]))
         nI[_NI_S] = net0.t_starts.size
-        nF[_NF_INTERVAL] = net0._interval()
-        nF[_NF_MAXD] = params.max_delay
-        nF[_NF_STALE] = params.stale_after
-        nF[_NF_PROX] = params.proximity_range
+        nF[_NF_INTERVAL] = send_interval(net0.slot_of, net["tdma_slot"], net["broadcast_period"])
+        nF[_NF_MAXD] = net["max_delay"]
+        nF[_NF_STALE] = net["stale_after"]
+        nF[_NF_PROX] = net["proximity_range"]
         TS[: net0.t_starts.size] = net0.t_starts
-        nxt0 = np.array(net0._first_send(t0), dtype=np.float64)
-    for c, net in enumerate(nets):
-        e = net.n_links
-        cI[c] = (e, net.capacity, net.history)
-        lI[c, :e, 0], lI[c, :e, 1], lI[c, :e, 2] = net.receiver, net.sender, net.loss_model
-        cols = (net.delay, net.sound_speed, net.packet_duration, net.jitter, net.loss, net.p_gb, net.p_bg,
-                net.range, net.range_reliable, net.q_step, net.q_span, net.is_agent_link.astype(float))  # fmt: skip
+        nxt0 = np.array(first_send(t0, net0.slot_of, net["tdma_slot"]), dtype=np.float64)
+    cI, lI, lF, lZ, W = _links(nets, net, nI, C, E, S)
+    return (nI, nF, nxt0, cI, lI, lF, lZ, W, TS, *_state(C, E, K, H, N1, n))
+
+
+def _links(nets: list[LinkTables], net: Any, nI: IntArray, C: int, E: int, S: int) -> tuple[Any, ...]:
+    """Per channel and link: sizes, ends and loss model, parameters, the draws' prefixes, weights (fills nI's flags)."""
+    cI = np.zeros((C, 3), dtype=np.int64)
+    lI = np.zeros((C, E, 3), dtype=np.int64)
+    lF = np.zeros((C, E, _N_LF))
+    lZ = np.zeros((C, E, 3), dtype=np.uint64)
+    W = np.zeros((C, S, E))
+    for c, t in enumerate(nets):
+        e = t.receiver.shape[0]
+        cI[c] = (e, t.capacity, t.history)
+        lI[c, :e, 0], lI[c, :e, 1], lI[c, :e, 2] = t.receiver, t.sender, t.loss_model
+        cols = (t.delay, t.sound_speed, t.packet_duration, t.jitter, t.loss, t.p_gb, t.p_bg,
+                t.range, t.range_reliable, t.q_step, t.q_span, t.is_agent_link.astype(float))  # fmt: skip
         for j, col in enumerate(cols):
             lF[c, :e, j] = col
         for j, stream in enumerate((STREAM_LOSS, STREAM_JITTER, STREAM_BURST)):
-            lZ[c, :e, j] = link_prefix(params.seed, stream, net.key)
-        W[c, : net.weights.shape[0], :e] = net.weights
-        nI[_NI_CUTOFF] |= int(net.has_range_cutoff)
-        nI[_NI_SOUND] |= int(net.fixed_delays is None)
-    # state
+            lZ[c, :e, j] = link_prefix(net["seed"], stream, t.key)
+        W[c, : t.weights.shape[0], :e] = t.weights
+        nI[_NI_CUTOFF] |= int(t.has_range_cutoff)
+        nI[_NI_SOUND] |= int(t.fixed_delays is None)
+    return cI, lI, lF, lZ, W
+
+
+def _state(C: int, E: int, K: int, H: int, N1: int, n: int) -> tuple[Any, ...]:
+    """The kernel's network state: packets in flight, holds, statistics, schedules, history, payloads."""
     pkT = np.zeros((C, E, K, 2))
     pkT[..., 0] = -np.inf
     pkT[..., 1] = np.inf
@@ -179,7 +232,7 @@ def _pack(nets: list[Network], params: NetworkParams, n: int, dt: float, t0: flo
     rates = np.zeros((N1, DOF))
     pos = np.zeros((N1, 2))
     ex = np.zeros((C, max(n, 1), DOF))
-    return (nI, nF, nxt0, cI, lI, lF, lZ, W, TS, pkT, pkV, pkL, sI, sF, hT, hV, nxt, hist, cS, last, pay, rates, pos, ex)
+    return (pkT, pkV, pkL, sI, sF, hT, hV, nxt, hist, cS, last, pay, rates, pos, ex)
 
 
 # ---------------------------------------------------------------- the kernel functions

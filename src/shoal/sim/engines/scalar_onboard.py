@@ -2,30 +2,36 @@
 
 The numpy engine drives :class:`~shoal.sim.onboard.OnboardRun`; this module does the same
 with scalar loops in the kernel of :mod:`shoal.sim.engines.scalar_kernel`, on arrays prepared here from
-the very objects the numpy engine uses, so the two engines give the same run:
+the same blocks and the same table arithmetic (:mod:`shoal.models`), so the two engines give the same run.
 
-* the current (``[current]``): a constant or depth-sheared field becomes one earth-frame
-  velocity per agent, evaluated by the field itself; the Gauss-Markov process is sampled
-  on the step grid up front (:func:`~shoal.environment.currents.sample_gauss_markov`, the
-  same seeded draws) and held per step exactly as
-  :class:`~shoal.environment.currents.GaussMarkovSeries` holds it.  The plant runs on the
-  relative velocity and a known current adds its feed-forward to the command, both by the
-  functions of :mod:`shoal.models.current`;
-* the sensors and the navigation filter (``[sensing]``): the draws are those of
-  :func:`~shoal.sensing.sensors.draw_sensor_noise` (made up front, passed in); the
-  measurements use :mod:`shoal.models.sensors`, the EKF :mod:`shoal.models.navigation`,
-  with the gates and the bottom-lock chain of :mod:`shoal.sensing`.  The controller
-  computes from the estimate held over the step, as in the numpy engine.
+Every block is read through its kernel record (:func:`shoal.blocks.contract.kernel_record_of`),
+never through its class; a block whose record declares a feature not in :data:`FEATURES` is
+refused by :func:`unsupported_reason`, naming the block and the feature:
 
-* the computed FDI (``[fdi] source = "estimator"``): the observer, decision logic and
-  severity of :func:`shoal.diagnosis.observer.fdi_step` and its threshold's per-step bounds
-  (uncertainty, current, discretisation) every ``m`` steps, its decisions written into the
-  kernel's FDI report arrays (the controller's only knowledge of faults, as ``LiveFDI``).
+* the current (``[current]``, ``"current.constant"``, ``"current.shear"``,
+  ``"current.gauss_markov"``): a constant or depth-sheared field becomes one earth-frame
+  velocity per agent (:func:`shoal.models.current.earth_current`,
+  :func:`~shoal.models.current.shear_speed`); the Gauss-Markov process is sampled on the step
+  grid up front (:func:`shoal.models.draws.gauss_markov_series`, the numpy engine's seeded
+  draws) and held per step exactly as :class:`~shoal.environment.currents.GaussMarkovSeries`
+  holds it.  The plant runs on the relative velocity and a known current adds its
+  feed-forward to the command, both by the functions of :mod:`shoal.models.current`;
+* the sensors and the navigation filter (``[sensing]``, ``"sensors.suite"``,
+  ``"navigation.ekf"``): the draws are those of :func:`shoal.models.draws.sensor_noise` (made
+  up front, passed in); the measurements use :mod:`shoal.models.sensors`, the EKF
+  :mod:`shoal.models.navigation`, with the gates and the bottom-lock chain of
+  :mod:`shoal.sensing`.  The controller computes from the estimate held over the step, as in
+  the numpy engine;
+* the computed FDI (``[fdi] source = "estimator"``, ``"fdi.observer"``): the observer, decision
+  logic and severity of :func:`shoal.diagnosis.observer.fdi_step` and its threshold's per-step
+  bounds (uncertainty, current, discretisation; the constant parts from :mod:`shoal.models.fdi`
+  on the vehicle's ``"vehicle.fossen3"`` record and the uncertainty's record) every ``m`` steps,
+  its decisions written into the kernel's FDI report arrays (the controller's only knowledge
+  of faults, as ``LiveFDI``).
 
-Not here: an ``expression`` current; :func:`unsupported_reason` names it.  With a
-communication network as well, the controllers' messages are computed from the navigation
-estimate and the links' ranges from the true positions, as in the numpy engine
-(``scalar_network._n_exchange``).
+Not here: an ``expression`` current (``"current.expression"``).  With a communication network
+as well, the controllers' messages are computed from the navigation estimate and the links'
+ranges from the true positions, as in the numpy engine (``scalar_network._n_exchange``).
 
 The kernel functions (``_o_*``) are plain Python here; :func:`shoal.sim.engines.scalar_kernel._build_kernel`
 compiles them with numba.  ``onb`` is the tuple of :func:`onboard_tables` (its state arrays
@@ -35,25 +41,20 @@ are updated in place); numba compiles the kernel without any of this when it is 
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.diagnosis.observer import FdiState
-from shoal.diagnosis.thresholds import (
-    current_bound_body,
-    hessian_bound,
-    jacobian_bound,
-    noise_sigma,
-    uncertainty_bound_body,
-)
-from shoal.environment.currents import ConstantCurrent, ShearCurrent, sample_gauss_markov
+from shoal.blocks.contract import KernelRecord, kernel_record_of
+from shoal.errors import SimulationError
+from shoal.math.components import stack
 from shoal.models import current as current_model
-from shoal.models import fossen3, navigation, uncertainty
+from shoal.models import draws, fossen3, navigation, uncertainty
+from shoal.models import fdi as fdi_model
 from shoal.models import sensors as sensor_model
-from shoal.models.navigation import I_PSI, I_R, I_U, I_V, I_X, I_Y, NX
-from shoal.sensing.sensors import (
+from shoal.models.draws import (
     N_BIAS,
     N_DVL_U,
     N_DVL_V,
@@ -66,14 +67,13 @@ from shoal.sensing.sensors import (
     U_DROPOUT,
     U_LOCK,
     U_OUTLIER,
-    draw_sensor_noise,
 )  # fmt: skip
+from shoal.models.navigation import I_PSI, I_R, I_U, I_V, I_X, I_Y, NX
 from shoal.sim.engines.kernel_tables import _F_UNC_SCALE, _I_FRAME, FRAME_EARTH_ACCELERATION
 from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC, DOF
-from shoal.sim.onboard import OnboardParams
-from shoal.sim.onboard import estimator_metadata as shared_estimator_metadata
-from shoal.vehicles.model import FleetModel
-from shoal.vehicles.uncertainty import UncertaintyModel
+
+if TYPE_CHECKING:
+    from shoal.sim.onboard import OnboardParams
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -107,21 +107,70 @@ _MS_U, _MS_V, _MS_R, _MS_VALID = range(4)
 _N_MS = 4
 
 
+#: The features of the on-board blocks the kernel implements, by kind (what each block's kernel record declares).
+FEATURES = {
+    "current": frozenset({"current.constant", "current.shear", "current.gauss_markov"}),
+    "sensors": frozenset({"sensors.suite"}),
+    "navigation": frozenset({"navigation.ekf"}),
+    "fdi": frozenset({"fdi.observer"}),
+    "vehicle": frozenset({"vehicle.fossen3"}),
+    "uncertainty": frozenset({"uncertainty.none", "uncertainty.thesis"}),
+}
+#: What a refusal adds for a kind whose variants a scenario chooses by a key.
+_HINTS = {"current": " (current.model = '{variant}' runs in the numpy engine only; the compiled kernel has the constant, "
+                     "shear and Gauss-Markov currents)"}  # fmt: skip
+
+
+def _refusal(block: object, kind: str) -> str | None:
+    """Why the kernel cannot run ``block`` of ``kind`` (by the feature its record declares), or None."""
+    rec = kernel_record_of(block)
+    if rec is None:
+        return f"block {type(block).__name__} declares no {kind} feature the compiled kernel implements (no kernel_record)"
+    if rec.feature in FEATURES[kind]:
+        return None
+    hint = _HINTS.get(rec.kind, "").format(variant=rec.feature.split(".", 1)[-1])
+    return f"block {rec.block} declares feature {rec.feature}, which the compiled kernel does not implement{hint}"
+
+
+def _record(block: object, kind: str) -> KernelRecord:
+    """The kernel record of ``block``; a :class:`~shoal.errors.SimulationError` with the refusal where it has none the
+    kernel implements."""
+    why = _refusal(block, kind)
+    rec = kernel_record_of(block)
+    if why is not None or rec is None:
+        raise SimulationError(f"the compiled kernel cannot run this run's on-board blocks: {why}")
+    return rec
+
+
+def _blocks(params: OnboardParams) -> list[tuple[object, str]]:
+    """The on-board blocks of ``params`` with their kinds."""
+    out: list[tuple[object, str]] = []
+    cur = params.current
+    if cur is not None:
+        out.append((cur.gauss_markov if cur.gauss_markov is not None else cur.field, "current"))
+    if params.sensing is not None:
+        out += [(params.sensing.suite, "sensors"), (params.sensing.ekf, "navigation")]
+    if params.estimator is not None:
+        out.append((params.estimator.fdi, "fdi"))
+    return out
+
+
 def unsupported_reason(params: OnboardParams | None) -> str | None:
-    """Why the scalar kernel cannot run these on-board blocks, or None."""
+    """Why the scalar kernel cannot run these on-board blocks (the first block whose feature it does not implement), or
+    None."""
     if params is None or not params.active:
         return None
-    cur = params.current
-    if cur is not None and cur.gauss_markov is None and type(cur.field) not in (ConstantCurrent, ShearCurrent):
-        return (f"current field {type(cur.field).__name__} (current.model = 'expression') runs in the numpy engine only; "
-                "the compiled kernel has the constant, shear and Gauss-Markov currents")  # fmt: skip
+    for block, kind in _blocks(params):
+        why = _refusal(block, kind)
+        if why is not None:
+            return why
     return None
 
 
 def onboard_tables(
     params: OnboardParams,
-    fleet: FleetModel,
-    unc: UncertaintyModel,
+    fleet: object,
+    unc: object,
     X0: FloatArray,
     h: float,
     n_steps: int,
@@ -130,79 +179,107 @@ def onboard_tables(
 ) -> tuple[Any, ...]:
     """The arrays of the kernel's on-board part for a run of ``n_steps`` steps of ``h`` from the state ``X0`` (N, nx).
 
-    ``fleet`` and ``unc``: the plant's vehicles and uncertainty (the computed FDI's nominal
-    model and the bound of its threshold, as :class:`~shoal.sim.onboard.OnboardRun` takes them).
+    ``fleet`` and ``unc``: the plant's vehicle and uncertainty blocks (the computed FDI's nominal
+    model and the bound of its threshold, as :class:`~shoal.sim.onboard.OnboardRun` takes them),
+    read through their kernel records (``"vehicle.fossen3"``; ``"uncertainty.none"`` or ``"uncertainty.thesis"``).
     """
     n, nx = X0.shape
     oI = np.zeros(_N_OI, dtype=np.int64)
     oF = np.zeros(_N_OF)
     oF[_OF_T0], oF[_OF_H], oF[_OF_CUR_DT] = t0, h, h
-    cur_agent = np.zeros((n, 2))
-    series = np.zeros((1, 2))
-    cur = params.current
-    if cur is not None:
-        oI[_OI_CURRENT], oI[_OI_KNOWN] = 1, int(cur.known)
-        depth = np.zeros(n) if not cur.depth else np.broadcast_to(np.asarray(cur.depth, dtype=float), (n,)).copy()
-        if cur.gauss_markov is not None:
-            s = sample_gauss_markov(cur.gauss_markov, cur.seed, h, n_steps + 1)
-            oI[_OI_SERIES] = 1
-            oF[_OF_CUR_DT] = s.dt
-            series = np.stack([s.speed * np.cos(s.direction), s.speed * np.sin(s.direction)], axis=-1)
-        else:
-            assert cur.field is not None
-            vx, vy = cur.field.velocity(np.zeros(n), X0[:, 0], X0[:, 1], depth)  # uniform in t, x, y
-            cur_agent = np.ascontiguousarray(np.stack([vx, vy], axis=-1), dtype=np.float64)
-    normal = np.zeros((1, n, 9))
-    uniform = np.zeros((1, n, 3))
+    cur_agent, series = _current_tables(params, X0, h, n_steps, oI)
+    normal, uniform, P, bias = _sensing_tables(params, n, h, n_steps, oI, oF)
     x = np.ascontiguousarray(X0[:, 0:NX], dtype=np.float64)
-    P = np.zeros((n, NX, NX))
-    bias = np.zeros(n)
     lock = np.ones(n, dtype=np.int64)
-    sens = params.sensing
-    if sens is not None:
-        oI[_OI_SENSING], oI[_OI_MODEL_INPUT] = 1, int(sens.model_input)
-        suite, ekf = sens.suite, sens.ekf
-        oI[_OI_FIX_PERIOD] = suite.fix_period_steps(h)
-        draws = draw_sensor_noise(sens.seed, n_steps + 1, n)
-        normal, uniform = draws.normal, draws.uniform
-        sig = np.broadcast_to(np.asarray(sens.initial_sigma, dtype=float), (n, NX))
-        for k in range(NX):
-            P[:, k, k] = sig[:, k] * sig[:, k]
-        bias[:] = suite.heading.initial_bias_rad
-        gates = [
-            g if on else np.inf
-            for g, on in zip((ekf.gate_2dof, ekf.gate_1dof, ekf.gate_2dof, ekf.gate_1dof), ekf.gated, strict=True)
-        ]
-        vals = {
-            _OF_R_POS: ekf.position_sigma * ekf.position_sigma, _OF_R_HEAD: ekf.heading_sigma * ekf.heading_sigma,
-            _OF_R_VEL: ekf.velocity_sigma * ekf.velocity_sigma, _OF_R_RATE: ekf.rate_sigma * ekf.rate_sigma,
-            _OF_G_POS: gates[0], _OF_G_HEAD: gates[1], _OF_G_VEL: gates[2], _OF_G_RATE: gates[3],
-            _OF_Q0: ekf.accel_psd[0], _OF_Q1: ekf.accel_psd[1], _OF_Q2: ekf.accel_psd[2],
-            _OF_POS_SIGMA: suite.position.sigma_m, _OF_OUT_P: suite.position.outlier_probability,
-            _OF_OUT_SIGMA: suite.position.outlier_sigma_m, _OF_DROP_P: suite.position.dropout_probability,
-            _OF_HEAD_SIGMA: suite.heading.sigma_rad, _OF_BIAS_STEP: suite.heading.bias_walk_rad_per_sqrt_s * np.sqrt(h),
-            _OF_RATE_SIGMA: suite.heading.rate_sigma_rad_s, _OF_DVL_SIGMA: suite.dvl.sigma_mps,
-            _OF_P_LOSE: suite.dvl.loss_rate_per_s * h, _OF_P_REGAIN: h / suite.dvl.mean_loss_duration_s,
-        }  # fmt: skip
-        for k, v in vals.items():
-            oF[k] = v
     view = np.empty((n, nx))
     stage = np.zeros((max(1, n_stages), n, DOF))
     scratch = np.zeros((4, NX, NX))  # C, Po, K (first two columns), xo (first row)
-    fd, count, jac = _estimator_tables(params, fleet, unc, X0, h, t0, oI, oF)
+    fd, count, jac = _estimator_tables(params, _record(fleet, "vehicle"), _record(unc, "uncertainty"), X0, h, t0, oI, oF)
     meas = np.zeros((_N_MS, n))
     return (oI, oF, cur_agent, np.ascontiguousarray(series, dtype=np.float64), np.ascontiguousarray(normal),
             np.ascontiguousarray(uniform), x, P, bias, lock, view, stage, scratch, fd, count, jac, meas,
             np.zeros((n, DOF)))  # fmt: skip
 
 
-def _rho_bound(fleet: FleetModel, unc: UncertaintyModel, eta: FloatArray, nu: FloatArray) -> FloatArray:
-    """The uncertainty bound in body force (OnboardRun._rho_bound)."""
-    return uncertainty_bound_body(fleet, unc.bound(eta, nu), unc.frame)
+def _current_tables(params: OnboardParams, X0: FloatArray, h: float, n_steps: int, oI: IntArray) -> tuple[Any, Any]:
+    """The current per agent (N, 2) (a field, uniform in t, x, y: evaluated once) and the Gauss-Markov series (K, 2).
+
+    The series is the process sampled on the step grid (:func:`shoal.models.draws.gauss_markov_series`,
+    the numpy engine's draws), held per step as ``GaussMarkovSeries`` holds it; fills oI's flags.
+    """
+    n = X0.shape[0]
+    cur = params.current
+    cur_agent = np.zeros((n, 2))
+    series = np.zeros((1, 2))
+    if cur is None:
+        return cur_agent, series
+    oI[_OI_CURRENT], oI[_OI_KNOWN] = 1, int(cur.known)
+    depth = np.zeros(n) if not cur.depth else np.broadcast_to(np.asarray(cur.depth, dtype=float), (n,)).copy()
+    rec = _record(cur.gauss_markov if cur.gauss_markov is not None else cur.field, "current")
+    v = rec.values
+    if rec.feature == "current.gauss_markov":
+        gm = draws.gauss_markov_series(v["mean"], v["sigma"], v["mu"], v["lower"], v["upper"], cur.seed, h, n_steps + 1)
+        oI[_OI_SERIES] = 1
+        speed, direction = np.array(gm[:, 0]), np.array(gm[:, 1])
+        return cur_agent, np.stack([speed * np.cos(direction), speed * np.sin(direction)], axis=-1)
+    if rec.feature == "current.shear":
+        speed = current_model.shear_speed(v["surface_speed"], v["shear"], depth)
+    else:  # current.constant
+        speed = v["speed"]
+    vx, vy = current_model.earth_current(speed, np.cos(v["direction"]), np.sin(v["direction"]))
+    vx, vy = np.broadcast_to(vx, (n,)), np.broadcast_to(vy, (n,))
+    return np.ascontiguousarray(np.stack([vx, vy], axis=-1), dtype=np.float64), series
+
+
+def _sensing_tables(
+    params: OnboardParams, n: int, h: float, n_steps: int, oI: IntArray, oF: FloatArray
+) -> tuple[Any, Any, Any, Any]:
+    """The sensors' draws (normal, uniform), the filter's initial covariance and the heading bias; fills oI, oF."""
+    normal = np.zeros((1, n, 9))
+    uniform = np.zeros((1, n, 3))
+    P = np.zeros((n, NX, NX))
+    bias = np.zeros(n)
+    sens = params.sensing
+    if sens is None:
+        return normal, uniform, P, bias
+    oI[_OI_SENSING], oI[_OI_MODEL_INPUT] = 1, int(sens.model_input)
+    su, ekf = _record(sens.suite, "sensors").values, _record(sens.ekf, "navigation").values
+    oI[_OI_FIX_PERIOD] = sensor_model.fix_period(su["rate_hz"], h)
+    normal, uniform = draws.sensor_noise(sens.seed, n_steps + 1, n)
+    sig = np.broadcast_to(np.asarray(sens.initial_sigma, dtype=float), (n, NX))
+    for k in range(NX):
+        P[:, k, k] = sig[:, k] * sig[:, k]
+    bias[:] = su["initial_bias"]
+    g1, g2 = ekf["gate_1dof"], ekf["gate_2dof"]
+    gates = [g if on else np.inf for g, on in zip((g2, g1, g2, g1), ekf["gated"], strict=True)]
+    q = ekf["accel_psd"]
+    vals = {
+        _OF_R_POS: ekf["position_sigma"] * ekf["position_sigma"], _OF_R_HEAD: ekf["heading_sigma"] * ekf["heading_sigma"],
+        _OF_R_VEL: ekf["velocity_sigma"] * ekf["velocity_sigma"], _OF_R_RATE: ekf["rate_sigma"] * ekf["rate_sigma"],
+        _OF_G_POS: gates[0], _OF_G_HEAD: gates[1], _OF_G_VEL: gates[2], _OF_G_RATE: gates[3],
+        _OF_Q0: q[0], _OF_Q1: q[1], _OF_Q2: q[2],
+        _OF_POS_SIGMA: su["position_sigma"], _OF_OUT_P: su["outlier_probability"],
+        _OF_OUT_SIGMA: su["outlier_sigma"], _OF_DROP_P: su["dropout_probability"],
+        _OF_HEAD_SIGMA: su["heading_sigma"], _OF_BIAS_STEP: su["bias_walk"] * np.sqrt(h),
+        _OF_RATE_SIGMA: su["rate_sigma"], _OF_DVL_SIGMA: su["dvl_sigma"],
+        _OF_P_LOSE: su["dvl_loss_rate"] * h, _OF_P_REGAIN: h / su["dvl_mean_loss_duration"],
+    }  # fmt: skip
+    for k, v in vals.items():
+        oF[k] = v
+    return normal, uniform, P, bias
+
+
+def _rho_bound(fleet: Mapping[str, Any], unc: KernelRecord, eta: FloatArray, nu: FloatArray) -> FloatArray:
+    """The uncertainty bound in body force (OnboardRun._rho_bound) from the uncertainty's record."""
+    if unc.feature == "uncertainty.thesis":
+        rho = stack(*uncertainty.thesis_bound(unc.values["scale"], eta[..., 2]))
+    else:  # uncertainty.none
+        rho = np.zeros_like(eta)
+    return fdi_model.uncertainty_bound_body(fleet["M"], rho, unc.values["frame"])
 
 
 def _estimator_tables(
-    params: OnboardParams, fleet: FleetModel, unc: UncertaintyModel, X0: FloatArray, h: float, t0: float,
+    params: OnboardParams, fleet: KernelRecord, unc: KernelRecord, X0: FloatArray, h: float, t0: float,
     oI: IntArray, oF: FloatArray,
 ) -> tuple[FloatArray, IntArray, FloatArray]:  # fmt: skip
     """The computed FDI's state and constants (fdi_init and OnboardRun.__init__); fills its entries of oI, oF."""
@@ -213,30 +290,34 @@ def _estimator_tables(
     est = params.estimator
     if est is None:
         return fd, count, jac
-    f = est.fdi
-    sens = params.sensing
-    oI[_OI_EST], oI[_OI_EVERY], oI[_OI_CONFIRM] = 1, max(1, round(f.dt / h)), int(f.confirm_steps)
-    oI[_OI_EARTH] = int(unc.frame != "body_force")
+    f = _record(est.fdi, "fdi").values
+    vm = fleet.values
+    M, D, q = vm["M"], vm["D"], vm["quadratic"]
+    oI[_OI_EST], oI[_OI_EVERY], oI[_OI_CONFIRM] = 1, max(1, round(f["dt"] / h)), int(f["confirm_steps"])
+    oI[_OI_EARTH] = int(unc.values["frame"] != "body_force")
     sigma_nu = np.zeros(3)
-    if sens is not None:
-        sigma_nu = np.array([sens.suite.dvl.sigma_mps, sens.suite.dvl.sigma_mps, sens.suite.heading.rate_sigma_rad_s])
-    fd[_FD_NOISE] = f.n_sigma * noise_sigma(f, fleet, sigma_nu, est.speed_max, est.yaw_rate_max)
-    fd[_FD_CURB] = current_bound_body(fleet, est.design_current, est.speed_max, est.yaw_rate_max)
-    jac[:] = jacobian_bound(fleet, est.speed_max, est.yaw_rate_max)
-    fd[_FD_HESS] = hessian_bound(fleet)
-    a, bgain = f.tustin
-    fd[_FD_A], fd[_FD_BG], fd[_FD_FLOOR] = a, bgain, np.asarray(f.floor)
-    for k, v in {_OF_FDI_DT: f.dt, _OF_BETA: f.beta, _OF_WARMUP: f.warmup, _OF_LAM: f.forgetting,
-                 _OF_MIN_EXC: f.min_excitation, _OF_MAX_SEV: est.max_severity, _OF_DISC: f.dt**2 / 12.0,
-                 _OF_RHO_SCALE: float(getattr(unc, "scale", 0.0)), _OF_FDI_T: t0, _OF_FDI_T0: t0}.items():  # fmt: skip
+    if params.sensing is not None:
+        su = _record(params.sensing.suite, "sensors").values
+        sigma_nu = np.array([su["dvl_sigma"], su["dvl_sigma"], su["rate_sigma"]])
+    J = fdi_model.jacobian_bound(M, D, q, est.speed_max, est.yaw_rate_max)
+    a, bgain = f["tustin_a"], f["tustin_b"]
+    sig_r = fdi_model.noise_sigma(a, bgain, f["beta"], f["dt"], min(f["gain"]), f["smoothing_time"], M, J, sigma_nu)
+    fd[_FD_NOISE] = f["n_sigma"] * sig_r
+    fd[_FD_CURB] = fdi_model.current_bound_body(M, D, q, est.design_current, est.speed_max, est.yaw_rate_max)
+    jac[:] = J
+    fd[_FD_HESS] = fdi_model.hessian_bound(M, q)
+    fd[_FD_A], fd[_FD_BG], fd[_FD_FLOOR] = a, bgain, np.asarray(f["floor"])
+    for k, v in {_OF_FDI_DT: f["dt"], _OF_BETA: f["beta"], _OF_WARMUP: f["warmup"], _OF_LAM: f["forgetting"],
+                 _OF_MIN_EXC: f["min_excitation"], _OF_MAX_SEV: est.max_severity, _OF_DISC: f["dt"] ** 2 / 12.0,
+                 _OF_RHO_SCALE: float(unc.values["scale"]), _OF_FDI_T: t0, _OF_FDI_T0: t0}.items():  # fmt: skip
         oF[k] = v
     eta0, nu0 = X0[:, COL_ETA:COL_NU], X0[:, COL_NU:COL_XC]
-    p = fleet.params
+    p = vm["params"]
     k0 = fossen3.coriolis_times(p, *(nu0[:, j] for j in range(DOF)), *(nu0[:, j] for j in range(DOF)))
     e0 = fossen3.damping_times(p, *(nu0[:, j] for j in range(DOF)), *(nu0[:, j] for j in range(DOF)))
     fd[_FD_NU] = nu0
     fd[_FD_C] = np.stack([k0[j] + e0[j] for j in range(DOF)], axis=-1)
-    fd[_FD_B1] = fd[_FD_B] = _rho_bound(fleet, unc, eta0, nu0)
+    fd[_FD_B1] = fd[_FD_B] = _rho_bound(vm, unc, eta0, nu0)
     fd[_FD_K] = 1.0
     fd[_FD_P] = 1.0
     fd[_FD_DET] = np.nan
@@ -249,10 +330,8 @@ def estimator_metadata(params: OnboardParams, onb: tuple[Any, ...], h: float) ->
     if est is None:
         return {}
     fd = onb[_T_FD]
-    z = np.zeros_like(fd[_FD_K])
-    state = FdiState(nu=z, c=z, r=z, r_s=z, phi1=z, phi=z, b1=z, b=z, k_hat=fd[_FD_K], p=z, count=onb[_T_COUNT],
-                     detected_at=fd[_FD_DET], t=np.array(0.0), t_start=np.array(0.0))  # fmt: skip
-    return shared_estimator_metadata(state, int(onb[_T_OI][_OI_STEPS]) * h, est.fdi.dt, fd[_FD_RATIO])
+    seconds = int(onb[_T_OI][_OI_STEPS]) * h
+    return fdi_model.estimator_metadata(fd[_FD_DET], fd[_FD_K], seconds, _record(est.fdi, "fdi").values["dt"], fd[_FD_RATIO])
 
 
 def onboard_metadata(params: OnboardParams) -> dict[str, object]:
@@ -462,18 +541,15 @@ def _o_sense_and_filter(k1: Any, X: Any, mp: Any, onb: Any) -> None:
 def _o_fdi(X: Any, mp: Any, fdi: Any, onb: Any) -> None:
     """The computed FDI every ``m`` steps: bounds, fdi_step, summarize, and the controller's knowledge (LiveFDI).
 
-    The bounds are the 3-DOF model's (its M and M^-1 written out, the Jacobian bound's 3 x 3 blocks).
+    The command is summed over the FDI's step; then per agent (:func:`_o_fdi_agent`) its measured
+    velocity (:func:`_o_fdi_measured`), its threshold's bound (:func:`_o_fdi_bound`) and each
+    DOF's observer, decision and severity (:func:`_o_fdi_dof`).
     """
-    Mp, Mpi = mp.M, mp.Minv
     det_at, vsig = fdi.det_at, fdi.vsig
     oI = onb[_T_OI]
     oF = onb[_T_OF]
     fd = onb[_T_FD]
-    count = onb[_T_COUNT]
-    jac = onb[_T_JAC]
-    meas = onb[_T_MEAS]
     tau_step = onb[_T_TAU]
-    xh = onb[_T_X]
     n = X.shape[0]
     for i in range(n):
         for d in range(DOF):
@@ -482,113 +558,142 @@ def _o_fdi(X: Any, mp: Any, fdi: Any, onb: Any) -> None:
     every = oI[_OI_EVERY]
     if oI[_OI_STEPS] % every != 0:
         return
-    sensing = oI[_OI_SENSING] != 0
-    dt = oF[_OF_FDI_DT]
-    beta = oF[_OF_BETA]
-    lam = oF[_OF_LAM]
-    min_exc = oF[_OF_MIN_EXC]
-    t1 = oF[_OF_FDI_T] + dt
+    t1 = oF[_OF_FDI_T] + oF[_OF_FDI_DT]
     warm = t1 - oF[_OF_FDI_T0] >= oF[_OF_WARMUP] - 1e-9
     for i in range(n):
-        p = fossen3.from_tables(mp.M, mp.Minv, mp.D, mp.q, i)
-        t0 = fd[_FD_TSUM, i, 0] / every
-        t1c = fd[_FD_TSUM, i, 1] / every
-        t2 = fd[_FD_TSUM, i, 2] / every
-        fd[_FD_TSUM, i, 0] = 0.0
-        fd[_FD_TSUM, i, 1] = 0.0
-        fd[_FD_TSUM, i, 2] = 0.0
-        if sensing:
-            valid = meas[_MS_VALID, i] != 0.0
-            n0 = meas[_MS_U, i] if valid else xh[i, I_U]
-            n1 = meas[_MS_V, i] if valid else xh[i, I_V]
-            n2 = meas[_MS_R, i]
-            psi = xh[i, I_PSI]
-        else:
-            valid = True
-            n0, n1, n2 = X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2]
-            psi = X[i, COL_PSI]
-        # the threshold's deterministic bound: uncertainty (body force) + current + discretisation
-        rho0, rho1, rho2 = uncertainty.thesis_bound(oF[_OF_RHO_SCALE], psi)
-        if oI[_OI_EARTH] != 0:  # earth-frame acceleration: sum_j |M_ij| rho'_j with rho' = (hypot, hypot, rho_psi)
-            hy = np.hypot(rho0, rho1)
-            rb0 = (abs(Mp[i, 0, 0]) * hy + abs(Mp[i, 0, 1]) * hy) + abs(Mp[i, 0, 2]) * rho2
-            rb1 = (abs(Mp[i, 1, 0]) * hy + abs(Mp[i, 1, 1]) * hy) + abs(Mp[i, 1, 2]) * rho2
-            rb2 = (abs(Mp[i, 2, 0]) * hy + abs(Mp[i, 2, 1]) * hy) + abs(Mp[i, 2, 2]) * rho2
-        else:
-            rb0, rb1, rb2 = rho0, rho1, rho2
-        k0, k1, k2 = fossen3.coriolis_times(p, n0, n1, n2, n0, n1, n2)
-        e0, e1, e2 = fossen3.damping_times(p, n0, n1, n2, n0, n1, n2)
-        c0, c1, c2 = k0 + e0, k1 + e1, k2 + e2
-        q0, q1, q2 = fossen3.mass_inv_times(p, t0 - c0, t1c - c1, t2 - c2)
-        acc = (abs(q0), abs(q1), abs(q2))
-        sacc = (acc[0] + acc[1]) + acc[2]
-        disc = [0.0, 0.0, 0.0]
-        for a in range(3):
-            s = 0.0
-            for j in range(3):
-                jm = 0.0
-                for m in range(3):
-                    jm += jac[i, a, m] * abs(Mpi[i, m, j])
-                for m in range(3):
-                    s += jm * jac[i, j, m] * acc[m]
-            disc[a] = oF[_OF_DISC] * (s + fd[_FD_HESS, i, a] * (sacc * sacc))
-        bound = (rb0 + fd[_FD_CURB, i, 0] + disc[0], rb1 + fd[_FD_CURB, i, 1] + disc[1], rb2 + fd[_FD_CURB, i, 2] + disc[2])
-        # fdi_step
-        m0, m1, m2 = fossen3.mass_times(p, n0 - fd[_FD_NU, i, 0], n1 - fd[_FD_NU, i, 1], n2 - fd[_FD_NU, i, 2])
-        mom = (m0, m1, m2)
-        nu = (n0, n1, n2)
-        cc = (c0, c1, c2)
-        tau = (t0, t1c, t2)
-        active = False
-        fmax = 0.0
-        for d in range(DOF):
-            a = fd[_FD_A, i, d]
-            bg = fd[_FD_BG, i, d]
-            drive = ((mom[d] - dt * tau[d]) + (0.5 * dt) * (fd[_FD_C, i, d] + cc[d])) / dt
-            r = a * fd[_FD_R, i, d] + bg * drive
-            phi1 = a * fd[_FD_PHI1, i, d] + bg * tau[d]
-            b1 = a * fd[_FD_B1, i, d] + bg * bound[d]
-            rs = fd[_FD_RS, i, d] + beta * (r - fd[_FD_RS, i, d])
-            phi = fd[_FD_PHI, i, d] + beta * (phi1 - fd[_FD_PHI, i, d])
-            b = fd[_FD_B, i, d] + beta * (b1 - fd[_FD_B, i, d])
-            thr = (b + fd[_FD_NOISE, i, d]) + fd[_FD_FLOOR, i, d]
-            ok = valid and warm
-            if abs(rs) > thr and ok:
-                count[i, d] += 1
-            else:
-                count[i, d] = 0
-            if count[i, d] >= oI[_OI_CONFIRM] and np.isnan(fd[_FD_DET, i, d]):
-                fd[_FD_DET, i, d] = t1
-            y = rs + phi
-            pk = fd[_FD_P, i, d]
-            kh = fd[_FD_K, i, d]
-            if abs(phi) > min_exc and ok:
-                g = pk * phi / (lam + phi * pk * phi)
-                fd[_FD_K, i, d] = kh + g * (y - kh * phi)
-                fd[_FD_P, i, d] = min((pk - g * phi * pk) / lam, 1e6)
-            fd[_FD_NU, i, d] = nu[d]
-            fd[_FD_C, i, d] = cc[d]
-            fd[_FD_R, i, d] = r
-            fd[_FD_RS, i, d] = rs
-            fd[_FD_PHI1, i, d] = phi1
-            fd[_FD_PHI, i, d] = phi
-            fd[_FD_B1, i, d] = b1
-            fd[_FD_B, i, d] = b
-            ratio = abs(rs) / thr
-            if ratio > fd[_FD_RATIO, i, d] or np.isnan(ratio):
-                fd[_FD_RATIO, i, d] = ratio
-            if not np.isnan(fd[_FD_DET, i, d]):  # summarize: isolated actuators and their severity
-                active = True
-                fmax = max(fmax, min(max(1.0 - fd[_FD_K, i, d], 0.0), oF[_OF_MAX_SEV]))
+        active, fmax = _o_fdi_agent(i, X, mp, onb, every, t1, warm)
         # the controller's knowledge (LiveFDI.inform): reported faulty from now on, varsigma = 1 - max f_hat
         det_at[i] = -np.inf if active else np.inf
         vsig[i] = 1.0 - fmax
     oF[_OF_FDI_T] = t1
 
 
+def _o_fdi_agent(i: Any, X: Any, mp: Any, onb: Any, every: Any, t1: Any, warm: Any) -> Any:
+    """One agent's FDI step at ``t1`` (fdi_step and summarize): ``(any actuator reported, largest severity)``."""
+    fd = onb[_T_FD]
+    p = fossen3.from_tables(mp.M, mp.Minv, mp.D, mp.q, i)
+    t0 = fd[_FD_TSUM, i, 0] / every
+    t1c = fd[_FD_TSUM, i, 1] / every
+    t2 = fd[_FD_TSUM, i, 2] / every
+    fd[_FD_TSUM, i, 0] = 0.0
+    fd[_FD_TSUM, i, 1] = 0.0
+    fd[_FD_TSUM, i, 2] = 0.0
+    valid, n0, n1, n2, psi = _o_fdi_measured(i, X, onb)
+    k0, k1, k2 = fossen3.coriolis_times(p, n0, n1, n2, n0, n1, n2)
+    e0, e1, e2 = fossen3.damping_times(p, n0, n1, n2, n0, n1, n2)
+    c0, c1, c2 = k0 + e0, k1 + e1, k2 + e2
+    q0, q1, q2 = fossen3.mass_inv_times(p, t0 - c0, t1c - c1, t2 - c2)
+    bound = _o_fdi_bound(i, mp, onb, psi, abs(q0), abs(q1), abs(q2))
+    m0, m1, m2 = fossen3.mass_times(p, n0 - fd[_FD_NU, i, 0], n1 - fd[_FD_NU, i, 1], n2 - fd[_FD_NU, i, 2])
+    mom = (m0, m1, m2)
+    nu = (n0, n1, n2)
+    cc = (c0, c1, c2)
+    tau = (t0, t1c, t2)
+    ok = valid and warm
+    active = False
+    fmax = 0.0
+    for d in range(DOF):
+        if _o_fdi_dof(i, d, onb, mom[d], tau[d], cc[d], nu[d], bound[d], ok, t1):
+            active = True  # summarize: isolated actuators and their severity
+            fmax = max(fmax, min(max(1.0 - fd[_FD_K, i, d], 0.0), onb[_T_OF][_OF_MAX_SEV]))
+    return active, fmax
+
+
+def _o_fdi_measured(i: Any, X: Any, onb: Any) -> Any:
+    """What the FDI of agent i measures: ``(valid, u, v, r, psi)`` (DVL and gyro, the estimate without bottom lock;
+    the true state without sensors)."""
+    if onb[_T_OI][_OI_SENSING] != 0:
+        meas = onb[_T_MEAS]
+        xh = onb[_T_X]
+        valid = meas[_MS_VALID, i] != 0.0
+        n0 = meas[_MS_U, i] if valid else xh[i, I_U]
+        n1 = meas[_MS_V, i] if valid else xh[i, I_V]
+        return valid, n0, n1, meas[_MS_R, i], xh[i, I_PSI]
+    return True, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2], X[i, COL_PSI]
+
+
+def _o_fdi_bound(i: Any, mp: Any, onb: Any, psi: Any, a0: Any, a1: Any, a2: Any) -> Any:
+    """The threshold's deterministic bound of agent i: uncertainty (body force) + current + discretisation.
+
+    ``a``: ``|M^-1 (tau - c(nu))|``, the acceleration's size.  The bounds are the 3-DOF model's
+    (its M and M^-1 written out, the Jacobian bound's 3 x 3 blocks).
+    """
+    Mp, Mpi = mp.M, mp.Minv
+    oF = onb[_T_OF]
+    fd = onb[_T_FD]
+    jac = onb[_T_JAC]
+    rho0, rho1, rho2 = uncertainty.thesis_bound(oF[_OF_RHO_SCALE], psi)
+    if onb[_T_OI][_OI_EARTH] != 0:  # earth-frame acceleration: sum_j |M_ij| rho'_j with rho' = (hypot, hypot, rho_psi)
+        hy = np.hypot(rho0, rho1)
+        rb0 = (abs(Mp[i, 0, 0]) * hy + abs(Mp[i, 0, 1]) * hy) + abs(Mp[i, 0, 2]) * rho2
+        rb1 = (abs(Mp[i, 1, 0]) * hy + abs(Mp[i, 1, 1]) * hy) + abs(Mp[i, 1, 2]) * rho2
+        rb2 = (abs(Mp[i, 2, 0]) * hy + abs(Mp[i, 2, 1]) * hy) + abs(Mp[i, 2, 2]) * rho2
+    else:
+        rb0, rb1, rb2 = rho0, rho1, rho2
+    acc = (a0, a1, a2)
+    sacc = (acc[0] + acc[1]) + acc[2]
+    disc = [0.0, 0.0, 0.0]
+    for a in range(3):
+        s = 0.0
+        for j in range(3):
+            jm = 0.0
+            for m in range(3):
+                jm += jac[i, a, m] * abs(Mpi[i, m, j])
+            for m in range(3):
+                s += jm * jac[i, j, m] * acc[m]
+        disc[a] = oF[_OF_DISC] * (s + fd[_FD_HESS, i, a] * (sacc * sacc))
+    return rb0 + fd[_FD_CURB, i, 0] + disc[0], rb1 + fd[_FD_CURB, i, 1] + disc[1], rb2 + fd[_FD_CURB, i, 2] + disc[2]
+
+
+def _o_fdi_dof(i: Any, d: Any, onb: Any, mom: Any, tau: Any, cc: Any, nu: Any, bound: Any, ok: Any, t1: Any) -> Any:
+    """fdi_step of actuator d of agent i (Tustin residual, smoothing, decision, RLS); True once it is reported."""
+    oF = onb[_T_OF]
+    fd = onb[_T_FD]
+    count = onb[_T_COUNT]
+    dt = oF[_OF_FDI_DT]
+    beta = oF[_OF_BETA]
+    lam = oF[_OF_LAM]
+    a = fd[_FD_A, i, d]
+    bg = fd[_FD_BG, i, d]
+    drive = ((mom - dt * tau) + (0.5 * dt) * (fd[_FD_C, i, d] + cc)) / dt
+    r = a * fd[_FD_R, i, d] + bg * drive
+    phi1 = a * fd[_FD_PHI1, i, d] + bg * tau
+    b1 = a * fd[_FD_B1, i, d] + bg * bound
+    rs = fd[_FD_RS, i, d] + beta * (r - fd[_FD_RS, i, d])
+    phi = fd[_FD_PHI, i, d] + beta * (phi1 - fd[_FD_PHI, i, d])
+    b = fd[_FD_B, i, d] + beta * (b1 - fd[_FD_B, i, d])
+    thr = (b + fd[_FD_NOISE, i, d]) + fd[_FD_FLOOR, i, d]
+    if abs(rs) > thr and ok:
+        count[i, d] += 1
+    else:
+        count[i, d] = 0
+    if count[i, d] >= onb[_T_OI][_OI_CONFIRM] and np.isnan(fd[_FD_DET, i, d]):
+        fd[_FD_DET, i, d] = t1
+    y = rs + phi
+    pk = fd[_FD_P, i, d]
+    kh = fd[_FD_K, i, d]
+    if abs(phi) > oF[_OF_MIN_EXC] and ok:
+        g = pk * phi / (lam + phi * pk * phi)
+        fd[_FD_K, i, d] = kh + g * (y - kh * phi)
+        fd[_FD_P, i, d] = min((pk - g * phi * pk) / lam, 1e6)
+    fd[_FD_NU, i, d] = nu
+    fd[_FD_C, i, d] = cc
+    fd[_FD_R, i, d] = r
+    fd[_FD_RS, i, d] = rs
+    fd[_FD_PHI1, i, d] = phi1
+    fd[_FD_PHI, i, d] = phi
+    fd[_FD_B1, i, d] = b1
+    fd[_FD_B, i, d] = b
+    ratio = abs(rs) / thr
+    if ratio > fd[_FD_RATIO, i, d] or np.isnan(ratio):
+        fd[_FD_RATIO, i, d] = ratio
+    return not np.isnan(fd[_FD_DET, i, d])
+
+
 JITTED = (
     "_o_current", "_o_has_current", "_o_view", "_o_command", "_o_plant", "_o_take", "_o_after_step",
-    "_o_sense_and_filter", "_o_fdi",
+    "_o_sense_and_filter", "_o_fdi_measured", "_o_fdi_bound", "_o_fdi_dof", "_o_fdi_agent", "_o_fdi",
 )  # fmt: skip
 #: inlined into their callers (no call boundary, no reference counting of their array arguments in the loops)
-INLINED = frozenset({"_o_current", "_o_take", "_o_has_current", "_o_view", "_o_command", "_o_plant"})
+INLINED = frozenset({"_o_current", "_o_take", "_o_has_current", "_o_view", "_o_command", "_o_plant",
+                     "_o_fdi_measured", "_o_fdi_bound", "_o_fdi_dof", "_o_fdi_agent"})  # fmt: skip
