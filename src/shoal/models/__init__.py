@@ -21,5 +21,12 @@ rotation), :mod:`~shoal.models.uncertainty` (Delta f of thesis 3.7 and its bound
 :mod:`~shoal.models.dsc` (the DSC law), :mod:`~shoal.models.consensus`
 (consensus generators), :mod:`~shoal.models.faults` (fault-tolerant compensation),
 :mod:`~shoal.models.link` (the acoustic network's link: delay, quantization, weight,
-history interpolation, hold, loss, schedules).
+history interpolation, hold, loss, schedules), :mod:`~shoal.models.current` (the plant in a
+current), :mod:`~shoal.models.navigation` and :mod:`~shoal.models.sensors` (EKF, sensors).
+
+Table arithmetic, run once per run before the loop (numpy on whole arrays, not inlined into
+kernels; the domain modules call it and the compiled engines call it on the blocks' kernel
+records): :mod:`~shoal.models.fdi` (the computed FDI's threshold bounds and summary),
+:mod:`~shoal.models.draws` (the seeded draws of the current, the sensors and the network),
+:mod:`~shoal.models.link_tables` (the network's link tables and statistics).
 """
