@@ -241,8 +241,23 @@ def test_bad_sections_name_the_dotted_key() -> None:
     with pytest.raises(SimulationError, match="no SIMD"):
         simulate(run.problem, integrator=run.integrator, engine="simd")
     expr = _NO_FDI.format(t_final=10.0) + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
-    with pytest.raises(ScenarioError, match=r"simulation\.engine.*ExpressionCurrent"):
-        build_runs(_spec(expr.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"')), "test")  # type: ignore[arg-type]
+    # the scenario builds: only the engine judges what it can run, when the run starts
+    numba_run = build_runs(_spec(expr.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"')), "test")[0]  # type: ignore[arg-type]
+    with pytest.raises(SimulationError, match=r"engine='numba' cannot run this problem: .*ExpressionCurrent"):
+        simulate(numba_run.problem, integrator=numba_run.integrator, engine=numba_run.engine)  # type: ignore[arg-type]
+    auto = simulate(numba_run.problem, integrator=numba_run.integrator, engine="auto")
+    assert auto.metadata["engine"] == "numpy" and auto.status == "ok"
+    assert "ExpressionCurrent" in auto.metadata["engine_reason"]
+
+
+def test_shoal_run_names_why_the_requested_engine_cannot_run_the_scenario(tmp_path: Path) -> None:
+    expr = _NO_FDI.format(t_final=40.0) + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
+    path = tmp_path / "expr.toml"
+    path.write_text(expr.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"'), encoding="utf-8")
+    r = CliRunner().invoke(app, ["run", str(path), "--no-figures", "--no-report", "-q", "--plain", "-o", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    assert "engine='numba' cannot run this problem: current field ExpressionCurrent" in r.output
+    assert "Traceback" not in r.output
 
 
 @pytest.mark.parametrize("name", CHAPTER_4)

@@ -42,7 +42,6 @@ from shoal.scenarios.preflight import (
 )
 from shoal.scenarios.schema import ControllerSpec, FTCSpec, GraphSpec, MDGains, ScenarioSpec, SchemeEntry
 from shoal.scenarios.validation import validation_to_error
-from shoal.sim.engines import scalar_onboard
 from shoal.sim.integrators import Integrator, make_integrator
 from shoal.sim.onboard import OnboardParams
 from shoal.sim.plant import FleetPlant
@@ -461,10 +460,6 @@ def build_onboard(spec: ScenarioSpec, n: int, source: str) -> OnboardParams | No
             source=source,
             key="simulation.engine",
         )
-    why = scalar_onboard.unsupported_reason(onboard)
-    if spec.simulation.engine == "numba" and why is not None:
-        raise ScenarioError(f"engine 'numba' cannot run this scenario: {why}; use engine = 'auto' or 'numpy'",
-                            source=source, key="simulation.engine")  # fmt: skip
     if spec.simulation.integrator not in ("rk4", "heun", "euler"):
         raise ScenarioError(
             f"{on[0]} needs a fixed-step integrator (sensors and the FDI live on the step grid); use integrator = 'rk4'",
