@@ -12,10 +12,10 @@ import xarray as xr
 from scipy.io import netcdf_file
 
 from shoal.io import netcdf3
+from shoal.io.outcome import RunOutcome
 from shoal.io.outputs import timeseries_dataset, write_timeseries
 from shoal.report.data import MetricRow, pivot_first, read_metrics, read_timeseries
 from shoal.sim.result import Result
-from shoal.study.runner import RunOutcome
 
 
 def _result(t_size: int, n: int, seed: int, status: str = "ok") -> Result:

@@ -357,7 +357,11 @@ def test_the_fdi_figure_draws_the_estimators_decisions(tmp_path: Path) -> None:
     np.testing.assert_allclose(k[:, 0, 2], [1, 1, 1, 0.7, 0.7])
     np.testing.assert_array_equal(k[:, 0, 1], 1.0)  # not isolated on sway: the controller is told nothing
     np.testing.assert_array_equal(k[:, 1], 1.0)
-    context = CaseContext(FaultyActuators(2, (ActuatorFault(1, (0,), "loe", 20.0, 0.6),)))
+    from shoal.scenarios.build import run_records
+
+    faults = FaultyActuators(2, (ActuatorFault(1, (0,), "loe", 20.0, 0.6),))
+    context = CaseContext.from_metadata([run_records(faults, None, np.ones((2, 2)) - np.eye(2))])
+    assert context.fault_onsets() == {1: 20.0} and context.detections() == {}
     outcome = SimpleNamespace(result=r, label="demo", scheme="demo")
     path = fdi_figure([outcome], context, [], "", tmp_path / "fdi.png")  # type: ignore[list-item]
     assert path.stat().st_size > 1000

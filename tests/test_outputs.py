@@ -18,9 +18,9 @@ from typer.testing import CliRunner
 from shoal.cli.common import default_out
 from shoal.cli.main import app
 from shoal.cli.output import Column, TableData, emit, json_value, to_plain, without_empty_columns
+from shoal.io.atomic import atomic_write_bytes, atomic_write_text
 from shoal.io.outputs import OutputDirError, prepare_output_dir, safe_name, shoal_outputs, unique_dir, write_csv
-from shoal.study.atomic import atomic_write_bytes, atomic_write_text
-from shoal.study.tables import metric_label, metric_unit
+from shoal.io.tables import metric_label, metric_unit
 from shoal.study.tolerance import (
     THESIS_DELAY_LIMITS,
     THESIS_ISOLATION_LIMIT,
@@ -49,7 +49,7 @@ def _mode(path: Path) -> int:
 # ------------------------------------------------------------------------------------------------ permissions
 @pytest.mark.parametrize("mask", [0o022, 0o077])
 def test_atomic_writes_follow_the_umask(tmp_path: Path, umask: None, mask: int) -> None:
-    from shoal.study.store import _atomic_write_bytes
+    from shoal.io.store import _atomic_write_bytes
 
     os.umask(mask)
     atomic_write_text(tmp_path / "a.txt", "x")

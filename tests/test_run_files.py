@@ -19,9 +19,9 @@ from typer.testing import CliRunner
 
 import shoal
 from shoal.cli.main import app
+from shoal.io.names import case_tag, figure_name
 from shoal.io.outputs import LOCK_FILE, OutputDirError, claim_output_dir, lock_output_dir, prepare_output_dir
-from shoal.study.names import case_tag, figure_name
-from shoal.study.tables import NETWORK_COLUMNS, RUNS_COLUMNS
+from shoal.io.tables import NETWORK_COLUMNS, RUNS_COLUMNS
 
 runner = CliRunner()
 

@@ -556,7 +556,7 @@ def test_store_columns_are_those_pa_array_builds(values: Any, kind: str) -> None
     """The store builds its Arrow columns from buffers (no pandas import); they equal pa.array's, nulls and NaN included."""
     import pyarrow as pa
 
-    from shoal.study.store import _arrow_array
+    from shoal.io.store import _arrow_array
 
     typ = getattr(pa, {"float64": "float64", "bool": "bool_"}.get(kind, kind))()
     got = _arrow_array(values, typ)

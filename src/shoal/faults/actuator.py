@@ -142,6 +142,22 @@ class FaultyActuators:
                 changed = True
         return replace(self, held=held) if changed else self
 
+    def fault_events(self) -> tuple[dict[str, object], ...]:
+        """The faults as plain records (``agent``, ``actuators``, ``kind``, ``onset``, ``severity``,
+        ``effectiveness`` as text or None, ``min_effectiveness``): what a run's results carry about them."""
+        return tuple(
+            {
+                "agent": int(f.agent),
+                "actuators": tuple(int(a) for a in f.actuators),
+                "kind": str(f.kind),
+                "onset": float(f.onset),
+                "severity": float(f.severity),
+                "effectiveness": None if f.effectiveness is None else f.effectiveness.text,
+                "min_effectiveness": float(f.min_effectiveness),
+            }
+            for f in self.faults
+        )
+
     def effectiveness(self, t: float) -> FloatArray:
         """LOE effectiveness k (N, 3) at time t (1 where healthy)."""
         k = np.ones((self.n_agents, 3))

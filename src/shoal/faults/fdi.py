@@ -70,6 +70,14 @@ class FDIModel:
                 raise ScenarioError(f"FDI reports agent {r.agent} twice; give one report per agent")
             seen.add(r.agent)
 
+    def report_events(self) -> tuple[dict[str, object], ...]:
+        """The reports as plain records (``agent``, ``detected_at``, ``severity`` per actuator):
+        what a run's results carry about what the controller is told."""
+        return tuple(
+            {"agent": int(r.agent), "detected_at": float(r.detected_at), "severity": tuple(float(x) for x in r.severity)}
+            for r in self.reports
+        )
+
     def detection_times(self) -> list[float]:
         """Times at which the FDI output changes, sorted."""
         return sorted({r.detected_at for r in self.reports})

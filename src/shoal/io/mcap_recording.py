@@ -129,7 +129,7 @@ def write_mcap(path: Path, outcomes: Sequence[Any], *, prefix: str = "/shoal") -
     path
         Output file (``.mcap``), written atomically (a temporary name, then renamed).
     outcomes
-        The runs, as :class:`shoal.study.runner.RunOutcome`.
+        The runs, as :class:`shoal.io.outcome.RunOutcome`.
     prefix
         Topic prefix.
 

@@ -1,7 +1,7 @@
 """Writers for the files of a run directory, and the output directories themselves.
 
 Every file is written atomically and follows the umask
-(:mod:`shoal.study.atomic`).  :func:`prepare_output_dir` makes sure a
+(:mod:`shoal.io.atomic`).  :func:`prepare_output_dir` makes sure a
 command never mixes its results with another run's: it refuses a directory
 that already holds shoal results unless told to replace them, and then
 removes shoal's own files only.
@@ -20,9 +20,9 @@ import numpy as np
 
 from shoal.errors import ShoalError
 from shoal.io import netcdf3
-from shoal.study.atomic import TEMP_PREFIX, TEMP_SUFFIX, atomic_write_bytes, atomic_write_text
-from shoal.study.names import safe_name as safe_name  # re-exported: the slug of output names
-from shoal.study.runner import RunOutcome
+from shoal.io.atomic import TEMP_PREFIX, TEMP_SUFFIX, atomic_write_bytes, atomic_write_text
+from shoal.io.names import safe_name as safe_name  # re-exported: the slug of output names
+from shoal.io.outcome import RunOutcome
 
 #: Files shoal writes at the top of an output directory (``shoal run``, ``report``, ``animate``,
 #: ``tolerance``, ``reproduce``); a directory holding any of them holds results.
@@ -303,20 +303,21 @@ def write_run_tables(out_dir: Path, runs: Sequence[Any], outcomes: Sequence[RunO
     """Write the tables of a run directory for ``outcomes``; return the names written, in order.
 
     ``metrics.csv``, ``runs.csv``, ``fdi.csv`` (when a run has faults or runs
-    the computed FDI; ``runs`` are the built runs,
-    :func:`shoal.study.runner.all_runs`) and ``network.csv`` (when a run
-    exchanged packets over a network).  The one writer of these files: ``shoal
+    the computed FDI; ``runs`` are the built runs, :func:`shoal.study.runner.all_runs`,
+    of which only the records in their metadata are read, :mod:`shoal.io.events`;
+    the rows come from the results) and ``network.csv`` (when a run exchanged
+    packets over a network).  The one writer of these files: ``shoal
     run``, ``shoal fleet`` and :meth:`shoal.Results.write` all call it, so
     their files have one schema.
     """
-    from shoal.study.fdi_table import FDI_COLUMNS, fdi_rows, wants_fdi_table
-    from shoal.study.tables import METRICS_COLUMNS, NETWORK_COLUMNS, RUNS_COLUMNS, metrics_rows, network_rows, run_rows
+    from shoal.io.fdi_table import FDI_COLUMNS, fdi_rows, wants_fdi_table
+    from shoal.io.tables import METRICS_COLUMNS, NETWORK_COLUMNS, RUNS_COLUMNS, metrics_rows, network_rows, run_rows
 
     write_csv(out_dir / "metrics.csv", metrics_rows(outcomes), METRICS_COLUMNS)
     write_csv(out_dir / "runs.csv", run_rows(outcomes), RUNS_COLUMNS)
     names = ["metrics.csv", "runs.csv"]
-    if runs and wants_fdi_table(runs):
-        write_csv(out_dir / "fdi.csv", fdi_rows(runs, outcomes), FDI_COLUMNS)
+    if runs and wants_fdi_table(r.problem.metadata for r in runs):
+        write_csv(out_dir / "fdi.csv", fdi_rows(outcomes[: len(runs)]), FDI_COLUMNS)
         names.append("fdi.csv")
     network = network_rows(outcomes)
     if network:

@@ -6,20 +6,19 @@ The names below are imported on first use, so that importing a submodule
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
-
-#: public name -> the module defining it (imported lazily, on first attribute access)
-_LAZY = {"CaseContext": "shoal.plots.context", "plot_case": "shoal.plots.figures"}
 
 __all__ = ["CaseContext", "plot_case"]
 
 
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
+    value: Any
+    if name == "CaseContext":
+        from shoal.plots.context import CaseContext as value
+    elif name == "plot_case":
+        from shoal.plots.figures import plot_case as value
+    else:
         raise AttributeError(f"module 'shoal.plots' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 

@@ -202,7 +202,7 @@ def save(fig: Figure, path: Path) -> Path:
 
     A figure worker stopped while saving leaves no truncated PNG.
     """
-    from shoal.study.atomic import atomic_write_bytes
+    from shoal.io.atomic import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})

@@ -1,91 +1,116 @@
 """What the figures of a case need besides the recorded runs: faults, FDI reports, limits, graph.
 
-A :class:`CaseContext` is made from the built runs (``shoal run`` has them) or
-from a scenario spec (the report, which reads a run directory back).  Without
-one, the figures fall back on what a :class:`~shoal.sim.result.Result` carries:
-the first fault onset and the first detection time of its metadata.
+A :class:`CaseContext` is plain data: the records a run carries in its metadata
+(:mod:`shoal.io.events`, made when the scenario is built), read from the
+results (:meth:`CaseContext.from_outcomes`), from the built runs (``shoal
+run`` has them, :meth:`CaseContext.from_runs`) or from a scenario spec (the
+report, which reads a run directory back, :meth:`CaseContext.from_spec`).
+Without one, the figures fall back on what a :class:`~shoal.sim.result.Result`
+carries: the first fault onset and the first detection time of its metadata.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.faults.actuator import FaultyActuators
-from shoal.faults.fdi import FDIModel
+from shoal.io import events as ev
 
 if TYPE_CHECKING:  # pragma: no cover
+    from shoal.io.outcome import RunOutcome
     from shoal.scenarios.build import BuiltRun
-    from shoal.study.runner import RunOutcome
 
 FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class CaseContext:
-    """Faults (plant truth), the FDI model (what the controller is told), limits and graph of one case.
+    """Faults (plant truth), FDI reports (what the controller is told), limits and graph of one case.
 
     Parameters
     ----------
-    actuator
-        The plant's actuator stage (faults and limits), or None when healthy and unlimited.
-    fdi
-        The FDI model, or None when the case has no fault-tolerant scheme and no reports.
+    faults
+        The plant's faults (empty when healthy).
+    reports
+        The FDI model's reports the fault-tolerant controller is told, or None when the
+        case has no fault-tolerant scheme and no reports.
+    limits
+        Actuator limits (lower (N, 3), upper (N, 3)) on the body thrust, or None.
     adjacency
         The scenario graph's adjacency (N, N), for the inter-vehicle distances of linked pairs.
+    n_agents
+        The number of agents (the shape of :meth:`true_effectiveness`); 0 when nothing is known.
     """
 
-    actuator: FaultyActuators | None = None
-    fdi: FDIModel | None = None
+    faults: tuple[ev.FaultEvent, ...] = ()
+    reports: tuple[ev.ReportEvent, ...] | None = None
+    limits: tuple[FloatArray, FloatArray] | None = None
     adjacency: FloatArray | None = None
+    n_agents: int = 0
+
+    @classmethod
+    def from_metadata(cls, metadata: Sequence[Mapping[str, Any]]) -> CaseContext:
+        """The context of the runs of one case from their metadata (:mod:`shoal.io.events`).
+
+        The runs share faults, FDI model and graph; the reports are those of the first
+        fault-tolerant run (``ftc``): the FDI model's, or none when the run computes its FDI.
+        """
+        if not metadata:
+            return cls()
+        first = metadata[0]
+        told = next((m for m in metadata if m.get("ftc")), None)
+        reports = None if told is None else (ev.fdi_reports(told) or ())
+        return cls._of(first, reports)
+
+    @classmethod
+    def _of(cls, record: Mapping[str, Any], reports: tuple[ev.ReportEvent, ...] | None) -> CaseContext:
+        adjacency = ev.graph_adjacency(record)
+        n = int(adjacency.shape[0]) if adjacency is not None else 0
+        return cls(ev.fault_events(record), reports, ev.actuator_limits(record), adjacency, n)
+
+    @classmethod
+    def from_outcomes(cls, outcomes: Sequence[RunOutcome]) -> CaseContext:
+        """The context of the finished runs of one case, from what their results carry."""
+        return cls.from_metadata([o.result.metadata for o in outcomes])
 
     @classmethod
     def from_runs(cls, runs: Sequence[BuiltRun]) -> CaseContext:
-        """The context of the built runs of one case (all share faults, FDI model and graph)."""
-        from shoal.control.fault_tolerant import FaultTolerantDSC
-
-        if not runs:
-            return cls()
-        fdi = next((r.problem.controller.fdi for r in runs if isinstance(r.problem.controller, FaultTolerantDSC)), None)
-        actuator = runs[0].problem.actuator
-        return cls(actuator if isinstance(actuator, FaultyActuators) else None, fdi, runs[0].adjacency)
+        """The context of the built runs of one case (the records in their problems' metadata)."""
+        return cls.from_metadata([r.problem.metadata for r in runs])
 
     @classmethod
     def from_spec(cls, spec: Any, source: str) -> CaseContext:
-        """The context of a case's ``ScenarioSpec`` (rebuilt exactly as ``shoal run`` builds it)."""
-        from shoal.scenarios.build import build_faults, build_fdi, build_graph
+        """The context of a case's ``ScenarioSpec`` (rebuilt exactly as ``shoal run`` builds it).
+
+        The reports are the FDI model's whenever the case has faults or gives reports.
+        """
+        from shoal.scenarios.build import build_faults, build_fdi, build_graph, run_records
 
         n = len(spec.fleet.vehicles)
         fdi = build_fdi(spec, n, source) if spec.faults or spec.fdi.mode == "reports" else None
         graph = build_graph(spec.graph, n, source)
-        return cls(build_faults(spec, n, source), fdi, np.asarray(graph.adjacency, dtype=float))
+        record = run_records(build_faults(spec, n, source), fdi, np.asarray(graph.adjacency, dtype=float))
+        return cls._of(record, ev.fdi_reports(record))
 
     def fault_onsets(self) -> dict[int, float]:
         """Earliest fault onset t_F per faulty (1-based) agent."""
         out: dict[int, float] = {}
-        for f in self.actuator.faults if self.actuator is not None else ():
+        for f in self.faults:
             out[f.agent] = min(out.get(f.agent, np.inf), f.onset)
         return out
 
     def detections(self) -> dict[int, float]:
         """Detection time t_c per agent the FDI module reports."""
-        return {r.agent: r.detected_at for r in self.fdi.reports} if self.fdi is not None else {}
+        return {r.agent: r.detected_at for r in self.reports} if self.reports is not None else {}
 
     @property
     def has_faults(self) -> bool:
         """True when the plant has at least one fault or the FDI module reports one."""
         return bool(self.fault_onsets() or self.detections())
-
-    @property
-    def limits(self) -> tuple[FloatArray, FloatArray] | None:
-        """Actuator limits (lower (N, 3), upper (N, 3)) on the body thrust, or None."""
-        if self.actuator is None or self.actuator.limits is None:
-            return None
-        return self.actuator.limits.lower, self.actuator.limits.upper
 
     def true_effectiveness(self, t: FloatArray) -> FloatArray:
         """Loss-of-effectiveness factor k(t) of every actuator (T, N, 3); 1 where healthy.
@@ -93,10 +118,10 @@ class CaseContext:
         Float faults count as k = 0 from their onset; lock-in-place and
         hard-over faults have no effectiveness factor and are left at 1.
         """
-        if self.actuator is None:
+        if not self.faults and self.limits is None:
             return np.ones((t.size, 0, 3))
-        k = np.stack([self.actuator.effectiveness(float(x)) for x in t])
-        for f in self.actuator.faults:
+        k = np.stack([ev.effectiveness(self.faults, self.n_agents, float(x)) for x in t])
+        for f in self.faults:
             if f.kind == "float":
                 for a in f.actuators:
                     k[t >= f.onset, f.agent - 1, a] = 0.0
@@ -105,7 +130,7 @@ class CaseContext:
     def estimated_effectiveness(self, t: FloatArray, n_agents: int) -> FloatArray:
         """What the controller is told: 1 - f̂ from the detection time t_c on, else 1 (T, N, 3)."""
         k = np.ones((t.size, n_agents, 3))
-        for r in self.fdi.reports if self.fdi is not None else ():
+        for r in self.reports if self.reports is not None else ():
             if r.agent <= n_agents:
                 k[t >= r.detected_at, r.agent - 1] = 1.0 - np.asarray(r.severity)
         return k

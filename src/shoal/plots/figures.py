@@ -18,6 +18,8 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.io.names import figure_name
+from shoal.io.outcome import RunOutcome
 from shoal.metrics.definitions import MetricSpec, effort
 from shoal.plots.canvas import clear_data, grid_figure, hline, plot_decimated, save, style, vline
 from shoal.plots.context import CaseContext, event_lines
@@ -37,8 +39,6 @@ from shoal.plots.style import (
     effort_title,
     scheme_label,
 )
-from shoal.study.names import figure_name
-from shoal.study.runner import RunOutcome
 
 __all__ = [
     "EFFORT_UNITS",

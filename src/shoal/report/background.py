@@ -29,9 +29,9 @@ from typing import TYPE_CHECKING, Any, Final
 from shoal.plots.parallel import available_cores
 
 if TYPE_CHECKING:  # pragma: no cover
+    from shoal.io.outcome import RunOutcome
     from shoal.metrics.definitions import MetricSpec
     from shoal.plots.context import CaseContext
-    from shoal.study.runner import RunOutcome
 
 #: The parts the helper writes, in order.
 PARTS: Final = ("timeseries", "figures", "report")

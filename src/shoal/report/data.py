@@ -295,10 +295,10 @@ def load_run_dir(path: Path | str) -> RunDir:
 
 
 def outcomes_from_run_dir(run_dir: RunDir | Path | str) -> list[Any]:
-    """The runs of a run directory as :class:`~shoal.study.runner.RunOutcome` (results rebuilt from
+    """The runs of a run directory as :class:`~shoal.io.outcome.RunOutcome` (results rebuilt from
     ``timeseries.nc``; metrics left empty), e.g. to draw the thesis figures without simulating again."""
+    from shoal.io.outcome import RunOutcome
     from shoal.sim.result import Result
-    from shoal.study.runner import RunOutcome
 
     rd = run_dir if isinstance(run_dir, RunDir) else load_run_dir(run_dir)
     if rd.timeseries is None:

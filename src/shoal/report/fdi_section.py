@@ -1,6 +1,6 @@
 """The FDI section of ``report.html``: what the FDI decided against the truth, and the recovery it led to.
 
-Read from the run directory's ``fdi.csv`` (:mod:`shoal.study.fdi_table`: one row per case,
+Read from the run directory's ``fdi.csv`` (:mod:`shoal.io.fdi_table`: one row per case,
 scheme, agent and actuator with a true fault or a decision) and ``metrics.csv`` (the
 recovery metrics of the faulty agents).  Present when ``shoal run`` wrote ``fdi.csv``: the
 run has faults or the computed FDI (``fdi.source = "estimator"``).

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from shoal.errors import ShoalError
+from shoal.io.names import figure_name
 from shoal.plots.canvas import minmax_indices
 from shoal.plots.context import CaseContext, event_lines
 from shoal.plots.figures import HEADING_MARKS, SCHEME_COLOURS, heading_marks
@@ -38,7 +39,6 @@ from shoal.plots.style import (
 from shoal.report.assets import CSS, DETAILS_JS, ERROR_TRAP_JS, SORTER_JS
 from shoal.report.data import CaseInfo, MetricRow, RunDir, RunRecord, load_run_dir, outcomes_from_run_dir, pivot_first
 from shoal.report.graph_svg import graph_svg
-from shoal.study.names import figure_name
 
 SCHEME_DASHES = ("solid", "dash", "dot", "dashdot", "longdash", "longdashdot")
 METRIC_ORDER = (

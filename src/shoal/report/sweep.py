@@ -6,7 +6,7 @@ layout) with any number of extra parameter columns (one per swept key, plus
 ``run_id`` / ``seed`` if present) and, optionally, a runs DataFrame
 (``case, scheme, status, t_diverged, ...`` plus the same parameter columns).
 :func:`write_sweep_report` reads a sweep store directory (``manifest.json``,
-``results/*.parquet``, ``runs/*.parquet``, see :mod:`shoal.study.store`) into
+``results/*.parquet``, ``runs/*.parquet``, see :mod:`shoal.io.store`) into
 those frames.
 """
 
@@ -47,7 +47,7 @@ def team_values(df: pd.DataFrame, effort_signal: str = "tau_body") -> pd.DataFra
     """
     import pandas as pd
 
-    from shoal.study.tables import DOF_GROUP_OF, group_unit
+    from shoal.io.tables import DOF_GROUP_OF, group_unit
 
     keys = [*parameter_columns(df), "case", "scheme", "metric", "dofs"]
     per = df[df["agent"].astype(str) != "team"].copy()
@@ -363,7 +363,7 @@ def render_sweep_report(
         raise ShoalError(f"sweep metrics need the columns {', '.join(LONG_COLUMNS)}; missing {', '.join(missing)}")
     metrics = metrics.copy()
     metrics["case"] = metrics["case"].fillna("").astype(str)
-    from shoal.study.tables import effort_signal_of
+    from shoal.io.tables import effort_signal_of
 
     labels = scheme_labels(manifest, runs)
     params = parameter_columns(metrics)
@@ -456,7 +456,7 @@ def read_sweep_store(root: Path) -> tuple[pd.DataFrame, pd.DataFrame | None, dic
     except ImportError:
         raise ShoalError("reading a sweep store needs pyarrow; install it with `pip install pyarrow`") from None
 
-    from shoal.study.store import SweepStore
+    from shoal.io.store import SweepStore
 
     store = SweepStore.open(root)  # reads only committed chunks (a half-written one is ignored)
     metrics = store.results()

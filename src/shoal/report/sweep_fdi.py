@@ -1,7 +1,7 @@
 """The FDI section of a sweep report: the computed FDI against the truth over the sweep.
 
 From the per-agent, per-actuator ``fdi_*`` rows of the sweep's metrics
-(:func:`shoal.study.fdi_table.fdi_metrics`; the ``dof`` column is the actuator):
+(:func:`shoal.study.fdi_table.fdi_metrics` computes them; the ``dof`` column is the actuator):
 
 * the distribution of the detection delay (a histogram per scheme);
 * against each swept key: the false alarms per hour of fault-free operation (mean over the

@@ -17,9 +17,9 @@ from typing import Literal
 
 import numpy as np
 
+from shoal.io.outcome import RunOutcome
 from shoal.plots.figures import EFFORT_UNITS, SCHEME_COLOURS, SCHEME_LABELS
 from shoal.sim.result import DOF_EARTH, DOF_FORCE, UNITS_EARTH
-from shoal.study.runner import RunOutcome
 
 Kind = Literal["errors", "efforts", "positions", "positions_zoom"]
 CASE_STYLES = ("-", "--", ":", "-.")

@@ -45,7 +45,7 @@ from shoal.scenarios.validation import validation_to_error
 from shoal.sim.integrators import Integrator, make_integrator
 from shoal.sim.onboard import OnboardParams
 from shoal.sim.plant import FleetPlant
-from shoal.sim.simulate import FleetProblem
+from shoal.sim.problem import FleetProblem
 from shoal.vehicles.catalog import get_vehicle, vehicle_from_mapping
 from shoal.vehicles.model import FleetModel, VehicleModel
 from shoal.vehicles.uncertainty import STATE_VARIABLES, ExpressionUncertainty, NoUncertainty, ThesisUncertainty, UncertaintyModel
@@ -403,6 +403,23 @@ def build_fdi(spec: ScenarioSpec, n: int, source: str) -> FDIModel:
         raise ScenarioError(exc.reason, source=source, key="fdi") from None
 
 
+def run_records(actuator: FaultyActuators | None, fdi: FDIModel | None, adjacency: FloatArray) -> dict[str, object]:
+    """What a run's results carry about its faults, FDI model, limits and graph, as plain data.
+
+    ``fault_events``, ``fdi_reports`` (when ``fdi`` informs the run), ``actuator_limits`` (when
+    limited) and ``graph_adjacency``: the records :mod:`shoal.io.events` reads.
+    """
+    out: dict[str, object] = {
+        "fault_events": actuator.fault_events() if actuator is not None else (),
+        "graph_adjacency": np.asarray(adjacency, dtype=float).tolist(),
+    }
+    if fdi is not None:
+        out["fdi_reports"] = fdi.report_events()
+    if actuator is not None and actuator.limits is not None:
+        out["actuator_limits"] = {"lower": actuator.limits.lower.tolist(), "upper": actuator.limits.upper.tolist()}
+    return out
+
+
 def _ftc_spec(base: FTCSpec, scheme: SchemeEntry, source: str, k: int) -> FTCSpec:
     if scheme.ftc is None:
         return base
@@ -503,6 +520,8 @@ def build_runs(spec: ScenarioSpec, source: str, case: str = "") -> list[BuiltRun
     meta: dict[str, object] = {"scenario": spec.scenario.name, "case": case}
     if spec.faults:
         meta["t_fault"] = min(f.onset for f in spec.faults)
+    meta.update(run_records(actuator, None if estimator else fdi, np.asarray(scenario_graph.adjacency)))
+    meta["fdi_estimator"] = estimator
     runs = []
     for k, scheme in enumerate(spec.schemes):
         ctrl = build_controller(spec, scheme, k, fleet, uncertainty, formation, reference, source)

@@ -1,173 +1,55 @@
-"""``fdi.csv``: per run, agent and actuator, the true fault against what the FDI decided.
+"""The computed FDI against the truth, as sweep metrics (:func:`fdi_metrics`).
 
-One row per (case, scheme, agent, actuator) that has a true fault or an FDI decision.
-``detected_at`` is the agent's detection time, ``isolated_at`` the actuator's;
-``estimated_severity`` the severity the controller was given at the end of the run (the
-FDI model's value for ``fdi.source = "model"``, the estimator's last estimate for
-``"estimator"``).  Empty cells: no fault, or not detected.  A row with a detection and no
-fault is a false alarm; a fault with no detection a missed one.
+The ``fdi.csv`` table, its columns and the decisions it reads are the outputs'
+(:mod:`shoal.io.fdi_table`, from what each result carries); the names below taking
+built runs are kept for the callers that hold them.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
-from shoal.faults.actuator import ACTUATOR_NAMES
-
-FDI_COLUMNS = (
-    "case",
-    "scheme",
-    "agent",
-    "actuator",
-    "fault_onset",
-    "true_severity",
-    "detected_at",
-    "isolated_at",
-    "estimated_severity",
+from shoal.io import fdi_table as _table
+from shoal.io.events import fault_events
+from shoal.io.fdi_table import (
+    FDI_COLUMNS,
+    FDI_METRICS,
+    FDI_UNITS,
+    Decisions,
+    estimator_decisions,
+    model_decisions,
+    true_faults,
 )
 
-
-@dataclass(frozen=True)
-class Decisions:
-    """What an FDI decided in one run: per agent (N,) and per actuator (N, 3); NaN where nothing."""
-
-    detected_at: list[float]
-    isolated_at: list[list[float]]
-    severity: list[list[float]]
-
-
-def _num(v: float | None) -> float | str:
-    return "" if v is None or (isinstance(v, float) and math.isnan(v)) else round(float(v), 9)
-
-
-def true_faults(actuator: Any) -> dict[tuple[int, int], tuple[float, float | None]]:
-    """``{(agent, actuator): (onset, severity)}`` of a fault stage (1-based agent, 0-based actuator).
-
-    Severity: the LOE's (a time-varying LOE: None), 1 for a float, None for lock-in-place and hard-over.
-    """
-    out: dict[tuple[int, int], tuple[float, float | None]] = {}
-    for f in getattr(actuator, "faults", ()):
-        if f.kind == "loe":
-            sev: float | None = None if f.effectiveness is not None else float(f.severity)
-        elif f.kind == "float":
-            sev = 1.0
-        else:
-            sev = None
-        for a in f.actuators:
-            key = (int(f.agent), int(a))
-            if key not in out or f.onset < out[key][0]:
-                out[key] = (float(f.onset), sev)
-    return out
-
-
-def model_decisions(fdi: Any, n: int) -> Decisions:
-    """The FDI model's reports as :class:`Decisions` (an actuator is isolated when its estimate is > 0)."""
-    nan = float("nan")
-    det = [nan] * n
-    iso = [[nan] * 3 for _ in range(n)]
-    sev = [[nan] * 3 for _ in range(n)]
-    for r in getattr(fdi, "reports", ()):
-        i = r.agent - 1
-        det[i] = float(r.detected_at)
-        for j in range(3):
-            if r.severity[j] > 0:
-                iso[i][j] = float(r.detected_at)
-                sev[i][j] = float(r.severity[j])
-    return Decisions(det, iso, sev)
-
-
-def estimator_decisions(metadata: dict[str, Any]) -> Decisions | None:
-    """The computed FDI's decisions from a result's metadata (None if it did not run)."""
-    if metadata.get("fdi_source") != "estimator":
-        return None
-    iso = metadata["fdi_isolated_at"]
-    sev = [
-        [s if not math.isnan(t) else float("nan") for s, t in zip(row_s, row_t, strict=True)]
-        for row_s, row_t in zip(metadata["fdi_severity"], iso, strict=True)
-    ]
-    return Decisions(list(metadata["fdi_detected_at"]), iso, sev)
+__all__ = [
+    "FDI_COLUMNS",
+    "FDI_METRICS",
+    "FDI_UNITS",
+    "Decisions",
+    "detection_lines",
+    "estimator_decisions",
+    "fdi_metrics",
+    "fdi_rows",
+    "model_decisions",
+    "true_faults",
+    "wants_fdi_table",
+]
 
 
 def fdi_rows(runs: Sequence[Any], outcomes: Sequence[Any]) -> list[dict[str, Any]]:
-    """The rows of ``fdi.csv`` for finished runs (``runs[k]`` built ``outcomes[k]``)."""
-    rows: list[dict[str, Any]] = []
-    for run, outcome in zip(runs, outcomes, strict=False):
-        n = run.problem.plant.fleet.n_agents
-        truth = true_faults(run.problem.actuator)
-        dec = estimator_decisions(outcome.result.metadata)
-        if dec is None:
-            dec = model_decisions(run.fdi, n) if run.fdi is not None else Decisions([float("nan")] * n, [], [])
-        keys = set(truth)
-        for i, row in enumerate(dec.isolated_at):
-            keys.update((i + 1, j) for j, t in enumerate(row) if not math.isnan(t))
-        for agent, j in sorted(keys):
-            onset, sev = truth.get((agent, j), (None, None))
-            iso = dec.isolated_at[agent - 1][j] if dec.isolated_at else None
-            est = dec.severity[agent - 1][j] if dec.severity else None
-            rows.append(
-                {
-                    "case": run.case,
-                    "scheme": run.scheme,
-                    "agent": agent,
-                    "actuator": ACTUATOR_NAMES[j],
-                    "fault_onset": _num(onset),
-                    "true_severity": _num(sev),
-                    "detected_at": _num(dec.detected_at[agent - 1]),
-                    "isolated_at": _num(iso),
-                    "estimated_severity": _num(est),
-                }
-            )
-    return rows
+    """The rows of ``fdi.csv`` for finished runs (``runs[k]`` built ``outcomes[k]``): :func:`shoal.io.fdi_table.fdi_rows`."""
+    return _table.fdi_rows(list(outcomes)[: len(runs)])
 
 
 def wants_fdi_table(runs: Sequence[Any]) -> bool:
-    """True when any run has faults or runs the computed FDI (then ``shoal run`` writes ``fdi.csv``)."""
-    for run in runs:
-        if getattr(run.problem.actuator, "faults", ()):
-            return True
-        onboard = run.problem.onboard
-        if onboard is not None and onboard.estimator is not None:
-            return True
-    return False
+    """True when any built run has faults or runs the computed FDI (then ``shoal run`` writes ``fdi.csv``)."""
+    return _table.wants_fdi_table(r.problem.metadata for r in runs)
 
 
 def detection_lines(run: Any, outcome: Any) -> list[str]:
-    """One console line per detection of a finished run."""
-    lines = []
-    for r in fdi_rows([run], [outcome]):
-        if r["isolated_at"] == "":
-            continue
-        name = f"case {run.case} · {run.label}" if run.case else run.label
-        what = f"agent {r['agent']} {r['actuator']}"
-        if r["fault_onset"] == "":
-            lines.append(f"fdi: {name}: {what} flagged at {r['isolated_at']:.2f} s with no fault (false alarm)")
-            continue
-        delay = r["isolated_at"] - r["fault_onset"]
-        sev = "" if r["estimated_severity"] == "" else f", severity {r['estimated_severity']:.2f}"
-        true = "" if r["true_severity"] == "" else f" (true {r['true_severity']:.2f})"
-        lines.append(f"fdi: {name}: {what} isolated at {r['isolated_at']:.2f} s, {delay:.2f} s after onset{sev}{true}")
-    return lines
-
-
-#: Sweep metrics of the computed FDI, per agent and actuator (the dof axis is surge, sway, yaw).
-FDI_METRICS = (
-    "fdi_detection_delay",
-    "fdi_missed",
-    "fdi_false_alarm",
-    "fdi_false_alarms_per_hour",
-    "fdi_severity_error",
-)
-#: Their units.
-FDI_UNITS = {
-    "fdi_detection_delay": "s",
-    "fdi_missed": "1",
-    "fdi_false_alarm": "1",
-    "fdi_false_alarms_per_hour": "1/h",
-    "fdi_severity_error": "1",
-}
+    """One console line per detection of a finished run (:func:`shoal.io.fdi_table.detection_lines`)."""
+    return _table.detection_lines(outcome)
 
 
 def fdi_metrics(run: Any, result: Any) -> dict[str, Any]:
@@ -186,7 +68,7 @@ def fdi_metrics(run: Any, result: Any) -> dict[str, Any]:
     if dec is None or result.t.size == 0:
         return {}
     n = run.problem.plant.fleet.n_agents
-    truth = true_faults(run.problem.actuator)
+    truth = true_faults(fault_events(run.problem.metadata))
     iso = np.asarray(dec.isolated_at, dtype=float).reshape(n, 3)
     sev = np.asarray(dec.severity, dtype=float).reshape(n, 3)
     onset = np.full((n, 3), np.nan)

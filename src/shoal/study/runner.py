@@ -4,44 +4,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.metrics.definitions import MetricSpec, compute_metrics, formation_distance_error
+from shoal.io.outcome import RunOutcome as RunOutcome  # re-exported: the result of one run
+from shoal.metrics.definitions import compute_metrics, formation_distance_error
 from shoal.scenarios.build import BuiltRun, build_runs
 from shoal.scenarios.loader import LoadedScenario
-from shoal.sim.result import Result
 from shoal.sim.simulate import simulate
 
 FloatArray = NDArray[np.float64]
 
 #: progress(done_fraction_of_this_run, run_index, n_runs, label)
 Progress = Callable[[float, int, int, str], None]
-
-
-@dataclass(frozen=True)
-class RunOutcome:
-    """A finished run and its metrics (empty when the run diverged).
-
-    ``metric_spec`` is how the metrics were computed (it says which signal the
-    control effort is, and so its unit).
-    """
-
-    case: str
-    scheme: str
-    label: str
-    result: Result
-    metrics: dict[str, FloatArray] = field(default_factory=dict)
-    elapsed: float = 0.0
-    formation_error: FloatArray | None = None
-    metric_spec: MetricSpec = field(default_factory=MetricSpec)
-
-    @property
-    def ok(self) -> bool:
-        """True when the run finished without diverging."""
-        return self.result.status == "ok"
 
 
 def run_built(run: BuiltRun, progress: Callable[[float], None] | None = None) -> RunOutcome:

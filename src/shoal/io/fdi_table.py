@@ -1,0 +1,178 @@
+"""``fdi.csv``: per run, agent and actuator, the true fault against what the FDI decided.
+
+One row per (case, scheme, agent, actuator) that has a true fault or an FDI decision.
+``detected_at`` is the agent's detection time, ``isolated_at`` the actuator's;
+``estimated_severity`` the severity the controller was given at the end of the run (the
+FDI model's value for ``fdi.source = "model"``, the estimator's last estimate for
+``"estimator"``).  Empty cells: no fault, or not detected.  A row with a detection and no
+fault is a false alarm; a fault with no detection a missed one.  Everything is read from
+the results (the records of :mod:`shoal.io.events` and the computed FDI's decisions).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from shoal.io.events import FaultEvent, ReportEvent, fault_events, fdi_reports, graph_adjacency
+from shoal.io.events import wants_fdi_table as wants_fdi_table
+from shoal.io.outcome import RunOutcome
+
+#: The names of the actuators (0 surge, 1 sway, 2 yaw), as the faults number them.
+ACTUATOR_NAMES = ("surge", "sway", "yaw")
+
+FDI_COLUMNS = (
+    "case",
+    "scheme",
+    "agent",
+    "actuator",
+    "fault_onset",
+    "true_severity",
+    "detected_at",
+    "isolated_at",
+    "estimated_severity",
+)
+
+
+@dataclass(frozen=True)
+class Decisions:
+    """What an FDI decided in one run: per agent (N,) and per actuator (N, 3); NaN where nothing."""
+
+    detected_at: list[float]
+    isolated_at: list[list[float]]
+    severity: list[list[float]]
+
+
+def _num(v: float | None) -> float | str:
+    return "" if v is None or (isinstance(v, float) and math.isnan(v)) else round(float(v), 9)
+
+
+def true_faults(faults: Sequence[FaultEvent]) -> dict[tuple[int, int], tuple[float, float | None]]:
+    """``{(agent, actuator): (onset, severity)}`` of a run's faults (1-based agent, 0-based actuator).
+
+    Severity: the LOE's (a time-varying LOE: None), 1 for a float, None for lock-in-place and hard-over.
+    """
+    out: dict[tuple[int, int], tuple[float, float | None]] = {}
+    for f in faults:
+        if f.kind == "loe":
+            sev: float | None = None if f.effectiveness is not None else float(f.severity)
+        elif f.kind == "float":
+            sev = 1.0
+        else:
+            sev = None
+        for a in f.actuators:
+            key = (int(f.agent), int(a))
+            if key not in out or f.onset < out[key][0]:
+                out[key] = (float(f.onset), sev)
+    return out
+
+
+def model_decisions(reports: Sequence[ReportEvent], n: int) -> Decisions:
+    """The FDI model's reports as :class:`Decisions` (an actuator is isolated when its estimate is > 0)."""
+    nan = float("nan")
+    det = [nan] * n
+    iso = [[nan] * 3 for _ in range(n)]
+    sev = [[nan] * 3 for _ in range(n)]
+    for r in reports:
+        i = r.agent - 1
+        det[i] = float(r.detected_at)
+        for j in range(3):
+            if r.severity[j] > 0:
+                iso[i][j] = float(r.detected_at)
+                sev[i][j] = float(r.severity[j])
+    return Decisions(det, iso, sev)
+
+
+def estimator_decisions(metadata: Mapping[str, Any]) -> Decisions | None:
+    """The computed FDI's decisions from a result's metadata (None if it did not run)."""
+    if metadata.get("fdi_source") != "estimator":
+        return None
+    iso = metadata["fdi_isolated_at"]
+    sev = [
+        [s if not math.isnan(t) else float("nan") for s, t in zip(row_s, row_t, strict=True)]
+        for row_s, row_t in zip(metadata["fdi_severity"], iso, strict=True)
+    ]
+    return Decisions(list(metadata["fdi_detected_at"]), iso, sev)
+
+
+def run_decisions(metadata: Mapping[str, Any], n: int) -> Decisions:
+    """What the FDI of a run decided: the computed FDI's, else the FDI model's reports, else nothing."""
+    dec = estimator_decisions(metadata)
+    if dec is not None:
+        return dec
+    reports = fdi_reports(metadata)
+    return model_decisions(reports, n) if reports is not None else Decisions([float("nan")] * n, [], [])
+
+
+def _n_agents(result: Any) -> int:
+    adjacency = graph_adjacency(result.metadata)
+    return int(adjacency.shape[0]) if adjacency is not None else int(result.n_agents)
+
+
+def fdi_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
+    """The rows of ``fdi.csv`` for finished runs, from what each result carries (:mod:`shoal.io.events`)."""
+    rows: list[dict[str, Any]] = []
+    for outcome in outcomes:
+        meta = outcome.result.metadata
+        n = _n_agents(outcome.result)
+        truth = true_faults(fault_events(meta))
+        dec = run_decisions(meta, n)
+        keys = set(truth)
+        for i, row in enumerate(dec.isolated_at):
+            keys.update((i + 1, j) for j, t in enumerate(row) if not math.isnan(t))
+        for agent, j in sorted(keys):
+            onset, sev = truth.get((agent, j), (None, None))
+            iso = dec.isolated_at[agent - 1][j] if dec.isolated_at else None
+            est = dec.severity[agent - 1][j] if dec.severity else None
+            rows.append(
+                {
+                    "case": outcome.case,
+                    "scheme": outcome.scheme,
+                    "agent": agent,
+                    "actuator": ACTUATOR_NAMES[j],
+                    "fault_onset": _num(onset),
+                    "true_severity": _num(sev),
+                    "detected_at": _num(dec.detected_at[agent - 1]),
+                    "isolated_at": _num(iso),
+                    "estimated_severity": _num(est),
+                }
+            )
+    return rows
+
+
+def detection_lines(outcome: RunOutcome) -> list[str]:
+    """One console line per detection of a finished run."""
+    lines = []
+    for r in fdi_rows([outcome]):
+        if r["isolated_at"] == "":
+            continue
+        name = f"case {outcome.case} · {outcome.label}" if outcome.case else outcome.label
+        what = f"agent {r['agent']} {r['actuator']}"
+        if r["fault_onset"] == "":
+            lines.append(f"fdi: {name}: {what} flagged at {r['isolated_at']:.2f} s with no fault (false alarm)")
+            continue
+        delay = r["isolated_at"] - r["fault_onset"]
+        sev = "" if r["estimated_severity"] == "" else f", severity {r['estimated_severity']:.2f}"
+        true = "" if r["true_severity"] == "" else f" (true {r['true_severity']:.2f})"
+        lines.append(f"fdi: {name}: {what} isolated at {r['isolated_at']:.2f} s, {delay:.2f} s after onset{sev}{true}")
+    return lines
+
+
+#: Sweep metrics of the computed FDI, per agent and actuator (the dof axis is surge, sway, yaw).
+FDI_METRICS = (
+    "fdi_detection_delay",
+    "fdi_missed",
+    "fdi_false_alarm",
+    "fdi_false_alarms_per_hour",
+    "fdi_severity_error",
+)
+#: Their units.
+FDI_UNITS = {
+    "fdi_detection_delay": "s",
+    "fdi_missed": "1",
+    "fdi_false_alarm": "1",
+    "fdi_false_alarms_per_hour": "1/h",
+    "fdi_severity_error": "1",
+}
