@@ -97,15 +97,6 @@ def estimator_decisions(metadata: Mapping[str, Any]) -> Decisions | None:
     return Decisions(list(metadata["fdi_detected_at"]), iso, sev)
 
 
-def run_decisions(metadata: Mapping[str, Any], n: int) -> Decisions:
-    """What the FDI of a run decided: the computed FDI's, else the FDI model's reports, else nothing."""
-    dec = estimator_decisions(metadata)
-    if dec is not None:
-        return dec
-    reports = fdi_reports(metadata)
-    return model_decisions(reports, n) if reports is not None else Decisions([float("nan")] * n, [], [])
-
-
 def _n_agents(result: Any) -> int:
     adjacency = graph_adjacency(result.metadata)
     return int(adjacency.shape[0]) if adjacency is not None else int(result.n_agents)
@@ -114,41 +105,65 @@ def _n_agents(result: Any) -> int:
 def fdi_rows(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
     """The rows of ``fdi.csv`` for finished runs, from what each result carries (:mod:`shoal.io.events`)."""
     rows: list[dict[str, Any]] = []
-    for outcome in outcomes:
-        meta = outcome.result.metadata
-        n = _n_agents(outcome.result)
-        truth = true_faults(fault_events(meta))
-        dec = run_decisions(meta, n)
-        keys = set(truth)
-        for i, row in enumerate(dec.isolated_at):
-            keys.update((i + 1, j) for j, t in enumerate(row) if not math.isnan(t))
-        for agent, j in sorted(keys):
-            onset, sev = truth.get((agent, j), (None, None))
-            iso = dec.isolated_at[agent - 1][j] if dec.isolated_at else None
-            est = dec.severity[agent - 1][j] if dec.severity else None
-            rows.append(
-                {
-                    "case": outcome.case,
-                    "scheme": outcome.scheme,
-                    "agent": agent,
-                    "actuator": ACTUATOR_NAMES[j],
-                    "fault_onset": _num(onset),
-                    "true_severity": _num(sev),
-                    "detected_at": _num(dec.detected_at[agent - 1]),
-                    "isolated_at": _num(iso),
-                    "estimated_severity": _num(est),
-                }
-            )
+    for o in outcomes:
+        meta = o.result.metadata
+        rows += run_fdi_rows(o.case, o.scheme, fault_events(meta), fdi_reports(meta), meta, _n_agents(o.result))
+    return rows
+
+
+def run_fdi_rows(
+    case: str,
+    scheme: str,
+    faults: Sequence[FaultEvent],
+    reports: Sequence[ReportEvent] | None,
+    metadata: Mapping[str, Any],
+    n: int,
+) -> list[dict[str, Any]]:
+    """The rows of ``fdi.csv`` of one run of ``n`` agents: its faults against what its FDI decided.
+
+    ``reports``: the FDI model's (None without one); ``metadata``: the result's, for the
+    computed FDI's decisions, which take precedence.
+    """
+    truth = true_faults(faults)
+    dec = estimator_decisions(metadata)
+    if dec is None:
+        dec = model_decisions(reports, n) if reports is not None else Decisions([float("nan")] * n, [], [])
+    keys = set(truth)
+    for i, row in enumerate(dec.isolated_at):
+        keys.update((i + 1, j) for j, t in enumerate(row) if not math.isnan(t))
+    rows: list[dict[str, Any]] = []
+    for agent, j in sorted(keys):
+        onset, sev = truth.get((agent, j), (None, None))
+        iso = dec.isolated_at[agent - 1][j] if dec.isolated_at else None
+        est = dec.severity[agent - 1][j] if dec.severity else None
+        rows.append(
+            {
+                "case": case,
+                "scheme": scheme,
+                "agent": agent,
+                "actuator": ACTUATOR_NAMES[j],
+                "fault_onset": _num(onset),
+                "true_severity": _num(sev),
+                "detected_at": _num(dec.detected_at[agent - 1]),
+                "isolated_at": _num(iso),
+                "estimated_severity": _num(est),
+            }
+        )
     return rows
 
 
 def detection_lines(outcome: RunOutcome) -> list[str]:
     """One console line per detection of a finished run."""
+    name = f"case {outcome.case} · {outcome.label}" if outcome.case else outcome.label
+    return detection_lines_of(name, fdi_rows([outcome]))
+
+
+def detection_lines_of(name: str, rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """One console line per detection among the ``fdi.csv`` rows of the run called ``name``."""
     lines = []
-    for r in fdi_rows([outcome]):
+    for r in rows:
         if r["isolated_at"] == "":
             continue
-        name = f"case {outcome.case} · {outcome.label}" if outcome.case else outcome.label
         what = f"agent {r['agent']} {r['actuator']}"
         if r["fault_onset"] == "":
             lines.append(f"fdi: {name}: {what} flagged at {r['isolated_at']:.2f} s with no fault (false alarm)")

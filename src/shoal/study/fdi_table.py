@@ -1,8 +1,8 @@
 """The computed FDI against the truth, as sweep metrics (:func:`fdi_metrics`).
 
 The ``fdi.csv`` table, its columns and the decisions it reads are the outputs'
-(:mod:`shoal.io.fdi_table`, from what each result carries); the names below taking
-built runs are kept for the callers that hold them.
+(:mod:`shoal.io.fdi_table`, which reads what each result carries); the functions here
+take the built runs and read their blocks' own records (``shoal run`` holds them).
 """
 
 from __future__ import annotations
@@ -10,8 +10,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+from shoal.faults.actuator import FaultyActuators
 from shoal.io import fdi_table as _table
-from shoal.io.events import fault_events
+from shoal.io.events import FaultEvent, ReportEvent
 from shoal.io.fdi_table import (
     FDI_COLUMNS,
     FDI_METRICS,
@@ -32,24 +33,43 @@ __all__ = [
     "fdi_metrics",
     "fdi_rows",
     "model_decisions",
+    "run_faults",
     "true_faults",
     "wants_fdi_table",
 ]
 
 
+def run_faults(run: Any) -> tuple[FaultEvent, ...]:
+    """The faults of a built run's plant (its actuator stage's own records)."""
+    actuator = run.problem.actuator
+    return tuple(FaultEvent.of(r) for r in actuator.fault_events()) if isinstance(actuator, FaultyActuators) else ()
+
+
 def fdi_rows(runs: Sequence[Any], outcomes: Sequence[Any]) -> list[dict[str, Any]]:
-    """The rows of ``fdi.csv`` for finished runs (``runs[k]`` built ``outcomes[k]``): :func:`shoal.io.fdi_table.fdi_rows`."""
-    return _table.fdi_rows(list(outcomes)[: len(runs)])
+    """The rows of ``fdi.csv`` for finished runs (``runs[k]`` built ``outcomes[k]``), from the built runs' blocks."""
+    rows: list[dict[str, Any]] = []
+    for run, outcome in zip(runs, outcomes, strict=False):
+        reports = None if run.fdi is None else tuple(ReportEvent.of(r) for r in run.fdi.report_events())
+        n = run.problem.plant.fleet.n_agents
+        rows += _table.run_fdi_rows(run.case, run.scheme, run_faults(run), reports, outcome.result.metadata, n)
+    return rows
 
 
 def wants_fdi_table(runs: Sequence[Any]) -> bool:
-    """True when any built run has faults or runs the computed FDI (then ``shoal run`` writes ``fdi.csv``)."""
-    return _table.wants_fdi_table(r.problem.metadata for r in runs)
+    """True when any run has faults or runs the computed FDI (then ``shoal run`` writes ``fdi.csv``)."""
+    for run in runs:
+        if run_faults(run):
+            return True
+        onboard = run.problem.onboard
+        if onboard is not None and onboard.estimator is not None:
+            return True
+    return False
 
 
 def detection_lines(run: Any, outcome: Any) -> list[str]:
-    """One console line per detection of a finished run (:func:`shoal.io.fdi_table.detection_lines`)."""
-    return _table.detection_lines(outcome)
+    """One console line per detection of a finished run."""
+    name = f"case {run.case} · {run.label}" if run.case else run.label
+    return _table.detection_lines_of(name, fdi_rows([run], [outcome]))
 
 
 def fdi_metrics(run: Any, result: Any) -> dict[str, Any]:
@@ -68,7 +88,7 @@ def fdi_metrics(run: Any, result: Any) -> dict[str, Any]:
     if dec is None or result.t.size == 0:
         return {}
     n = run.problem.plant.fleet.n_agents
-    truth = true_faults(fault_events(run.problem.metadata))
+    truth = true_faults(run_faults(run))
     iso = np.asarray(dec.isolated_at, dtype=float).reshape(n, 3)
     sev = np.asarray(dec.severity, dtype=float).reshape(n, 3)
     onset = np.full((n, 3), np.nan)
