@@ -241,8 +241,23 @@ def test_bad_sections_name_the_dotted_key() -> None:
     with pytest.raises(SimulationError, match="no SIMD"):
         simulate(run.problem, integrator=run.integrator, engine="simd")
     expr = _NO_FDI.format(t_final=10.0) + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
-    with pytest.raises(ScenarioError, match=r"simulation\.engine.*ExpressionCurrent"):
-        build_runs(_spec(expr.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"')), "test")  # type: ignore[arg-type]
+    # the scenario builds: only the engine judges what it can run, when the run starts
+    numba_run = build_runs(_spec(expr.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"')), "test")[0]  # type: ignore[arg-type]
+    with pytest.raises(SimulationError, match=r"engine='numba' cannot run this problem: .*ExpressionCurrent"):
+        simulate(numba_run.problem, integrator=numba_run.integrator, engine=numba_run.engine)  # type: ignore[arg-type]
+    auto = simulate(numba_run.problem, integrator=numba_run.integrator, engine="auto")
+    assert auto.metadata["engine"] == "numpy" and auto.status == "ok"
+    assert "ExpressionCurrent" in auto.metadata["engine_reason"]
+
+
+def test_shoal_run_names_why_the_requested_engine_cannot_run_the_scenario(tmp_path: Path) -> None:
+    expr = _NO_FDI.format(t_final=40.0) + '[current]\nmodel = "expression"\nvx = "0.1*x"\nvy = "0"\n'
+    path = tmp_path / "expr.toml"
+    path.write_text(expr.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"'), encoding="utf-8")
+    r = CliRunner().invoke(app, ["run", str(path), "--no-figures", "--no-report", "-q", "--plain", "-o", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    assert "engine='numba' cannot run this problem: current field ExpressionCurrent" in r.output
+    assert "Traceback" not in r.output
 
 
 @pytest.mark.parametrize("name", CHAPTER_4)
@@ -342,7 +357,11 @@ def test_the_fdi_figure_draws_the_estimators_decisions(tmp_path: Path) -> None:
     np.testing.assert_allclose(k[:, 0, 2], [1, 1, 1, 0.7, 0.7])
     np.testing.assert_array_equal(k[:, 0, 1], 1.0)  # not isolated on sway: the controller is told nothing
     np.testing.assert_array_equal(k[:, 1], 1.0)
-    context = CaseContext(FaultyActuators(2, (ActuatorFault(1, (0,), "loe", 20.0, 0.6),)))
+    from shoal.scenarios.build import run_records
+
+    faults = FaultyActuators(2, (ActuatorFault(1, (0,), "loe", 20.0, 0.6),))
+    context = CaseContext.from_metadata([run_records(faults, None, np.ones((2, 2)) - np.eye(2))])
+    assert context.fault_onsets() == {1: 20.0} and context.detections() == {}
     outcome = SimpleNamespace(result=r, label="demo", scheme="demo")
     path = fdi_figure([outcome], context, [], "", tmp_path / "fdi.png")  # type: ignore[list-item]
     assert path.stat().st_size > 1000
