@@ -22,6 +22,7 @@ from shoal.cli import (
     run_cmd,
     sweep_cmd,
     tolerance_cmd,
+    tune_cmd,
 )
 from shoal.cli.common import EXIT_INPUT, silence_stdout
 from shoal.errors import ShoalError
@@ -57,6 +58,7 @@ reproduce_cmd.register(app)
 sweep_cmd.register(app)
 report_cmd.register(app)
 calibrate_cmd.register(app)
+tune_cmd.register(app)
 
 
 def run() -> NoReturn:

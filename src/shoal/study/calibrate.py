@@ -630,7 +630,7 @@ def calibrate(
     missing = sorted({t.scenario for t in targets} - set(scenarios))
     if missing:
         raise CalibrationError(f"targets refer to scenario(s) not given: {', '.join(missing)}")
-    _check_not_shadowed(scenarios, {t.scenario for t in targets}, params)
+    check_not_shadowed(scenarios, {t.scenario for t in targets}, params)
     ev = Evaluator(scenarios, compare, cache_dir, n_threads, progress)
     full = fit(ev, params, targets, fixed=fixed, f_scale=f_scale, max_iterations=max_iterations)
     rows_in = ev.rows([full.values], targets)[0]
@@ -659,7 +659,7 @@ def calibrate(
     )
 
 
-def _check_not_shadowed(scenarios: dict[str, ScenarioSource], names: set[str], params: Sequence[Parameter]) -> None:
+def check_not_shadowed(scenarios: dict[str, ScenarioSource], names: set[str], params: Sequence[Parameter]) -> None:
     """An overlay sets base values; a key a case sets would not change: refuse to fit it."""
     for name in sorted(names):
         raw = scenarios[name].raw

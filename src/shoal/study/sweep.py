@@ -771,7 +771,8 @@ def _prepare(tasks: Sequence[RunTask]) -> list[_Prepared]:
     for task in tasks:
         prep = _Prepared(task)
         out.append(prep)
-        key = json.dumps(task.params, sort_keys=True, default=str)
+        # tasks of one sweep share their raw scenario; ``shoal tune`` gives each candidate its own
+        key = f"{id(task.raw)}:{json.dumps(task.params, sort_keys=True, default=str)}"
         if key not in loaded_by_key:
             try:
                 data, _ = apply_values(task.raw, task.params, task.source)
@@ -1055,6 +1056,17 @@ def execute_chunk(tasks: Sequence[RunTask], n_threads: int | None = None) -> Run
 def execute_run(task: RunTask) -> RunRecord:
     """Run one task and turn it into store rows (:func:`execute_chunk` of one task)."""
     return execute_chunk([task])
+
+
+def execute_outcomes(
+    tasks: Sequence[RunTask], n_threads: int | None = None
+) -> tuple[list[list[RunOutcome]], list[list[tuple[str, str, str, str, float]]]]:
+    """Run ``tasks`` together as a sweep chunk does (one batched engine call per integrator), without store rows.
+
+    Per task: its outcomes, and its errors (case, scheme, label, message, wall seconds).
+    ``shoal tune`` evaluates a population of candidates over a scenario set with it.
+    """
+    return _execute(tasks, _thread_count(n_threads))
 
 
 def _thread_count(n_threads: int | None) -> int | None:
