@@ -93,9 +93,11 @@ def mc_scenario(write_scenario: Writer) -> Path:
     return write_scenario(SCENARIO + MC, "tune-mc.toml")
 
 
-def _problem(path: Path, draws: int = 2, held_out: int = 1, objectives: list[str] | None = None) -> tune_mod.TuneProblem:
+def _problem(
+    path: Path, draws: int = 2, held_out: int = 1, objectives: list[str] | None = None, first: str = "controller.lambda2"
+) -> tune_mod.TuneProblem:
     sources, defaulted = load_tune_sources([str(path)])
-    params = [parse_range("controller.lambda2=1:5"), parse_range("schemes.centralized.controller.consensus_smoothing=0.2:2")]
+    params = [parse_range(f"{first}=1:5"), parse_range("schemes.centralized.controller.consensus_smoothing=0.2:2")]
     objs = [parse_objective(o) for o in objectives or [DEFAULT_OBJECTIVE]]
     return make_problem(sources, params, objs, draws=draws, held_out=held_out, seed=3, defaulted=defaulted)
 
@@ -234,6 +236,20 @@ def test_single_objective_search_improves(scenario: Path, method: str) -> None:
     assert res.chosen.score.feasible and res.chosen.score.values[0] <= base_cost + 1e-12
     if method == "cma":  # the scenario's own values are a member of the first population
         assert any(c.generation == 0 and c.values == pytest.approx(prob.baseline) for c in res.candidates)
+
+
+def test_per_scheme_search_in_lockstep(scenario: Path) -> None:
+    """Every key per scheme: one optimiser per scheme, one batch per generation, each scheme's best combined."""
+    prob = _problem(scenario, draws=1, held_out=0, first="schemes.semi_desired.controller.lambda2")
+    assert tune_mod.scheme_groups(prob.params) == {"semi_desired": [0], "centralized": [1]}
+    res = search(prob, population=4, generations=2, seed=2)
+    assert res.per_scheme and res.chosen is res.candidates[-1] and len(res.candidates) == 9
+    keys = ("schemes.semi_desired.controller.lambda2", "schemes.centralized.controller.consensus_smoothing")
+    for sc, key in zip(("semi_desired", "centralized"), keys, strict=True):
+        best = min(res.candidates[:-1], key=lambda c: c.score.scheme_score(sc).values[0])
+        assert res.chosen.values[key] == best.values[key]
+        # a scheme's runs depend on its own keys only: the combination scores what its best member scored
+        assert math.isclose(res.chosen.score.scheme_score(sc).values[0], best.score.scheme_score(sc).values[0], rel_tol=1e-12)
 
 
 # --- the command --------------------------------------------------------------------------------------------------

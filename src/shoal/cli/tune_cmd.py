@@ -148,6 +148,12 @@ def tune_cmd(
     except ShoalError as exc:
         raise fail(str(exc)) from None
     _print_result(console, problem, result, info, time.perf_counter() - t0, out)
+    if result.unsolved:
+        raise fail(
+            f"no feasible candidate for the scheme(s) {', '.join(result.unsolved)} (their own values are kept in "
+            "overlay.toml); narrow or move their ranges (--param schemes.ID.KEY=LO:HI)",
+            code=EXIT_DIVERGED,
+        )
 
 
 def _require_pymoo() -> None:

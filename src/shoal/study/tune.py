@@ -520,6 +520,14 @@ class Score:
     infeasible_runs: int
     runs: int
     reason: str = ""
+    #: per scheme: (infeasible runs, runs, first reason)
+    by_scheme: dict[str, tuple[int, int, str]] = field(default_factory=dict)
+
+    def scheme_score(self, scheme: str) -> Score:
+        """The score of one scheme's runs alone (a per-scheme search)."""
+        bad, runs, reason = self.by_scheme[scheme]
+        vals = self.per_scheme[scheme]
+        return Score(vals, {scheme: vals}, bad == 0 and runs > 0, bad, runs, reason, {scheme: self.by_scheme[scheme]})
 
 
 def infeasible_reason(row: dict[str, Any], objectives: Sequence[Objective], bounds: Sequence[Bound]) -> str:
@@ -542,11 +550,25 @@ def score(rows: Sequence[dict[str, Any]], objectives: Sequence[Objective], bound
     ok_rows = [r for r, x in zip(rows, reasons, strict=True) if not x]
     schemes = list(dict.fromkeys(str(r["scheme"]) for r in rows))
     per: dict[str, tuple[float, ...]] = {}
+    by: dict[str, tuple[int, int, str]] = {}
     for sc in schemes:
         mine = [r for r in ok_rows if r["scheme"] == sc]
         per[sc] = tuple(o.aggregate_values(np.array([o.run_value(r) for r in mine], dtype=float)) for o in objectives)
+        why = [x for r, x in zip(rows, reasons, strict=True) if x and r["scheme"] == sc]
+        by[sc] = (len(why), sum(r["scheme"] == sc for r in rows), why[0] if why else "")
     values = tuple(float(np.mean([per[sc][k] for sc in schemes])) if schemes else math.nan for k in range(len(objectives)))
-    return Score(values, per, not bad and bool(rows), len(bad), len(rows), bad[0] if bad else "")
+    return Score(values, per, not bad and bool(rows), len(bad), len(rows), bad[0] if bad else "", by)
+
+
+def scheme_groups(params: Sequence[Parameter]) -> dict[str, list[int]] | None:
+    """Parameter indices per scheme when every key is per scheme (``schemes.ID.KEY``) and two or more schemes
+    are tuned: the search then runs one optimiser per scheme, in lockstep; else None (one joint search)."""
+    groups: dict[str, list[int]] = {}
+    for k, p in enumerate(params):
+        if p.scheme is None:
+            return None
+        groups.setdefault(p.scheme, []).append(k)
+    return groups if len(groups) > 1 else None
 
 
 def check_metrics_known(rows: Sequence[dict[str, Any]], objectives: Sequence[Objective], bounds: Sequence[Bound]) -> None:
@@ -613,6 +635,12 @@ def make_problem(
         check_not_shadowed(sources, set(sources), params)
     except CalibrationError as exc:
         raise TuneError(str(exc).replace("calibrate a key", "tune a key")) from None
+    ids = {str(e.get("id")) for src in sources.values() for e in src.raw.get("schemes") or [{"id": "semi_desired"}]}
+    for p in params:
+        if p.scheme is not None and p.scheme not in ids:
+            raise TuneError(
+                f"--param {p.key}: no scenario runs the scheme {p.scheme!r}; the schemes are {', '.join(sorted(ids))}"
+            )
     base = baseline_values(sources, params)
     samples = scenario_set(sources, params, draws, held_out, seed)
     return TuneProblem(

@@ -22,7 +22,8 @@ import base64
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ from shoal.study.tune import (
     COMPONENTS,
     TIME_METRICS,
     Sample,
+    Score,
     TuneError,
     TuneProblem,
     candidate_key,
@@ -148,6 +150,9 @@ def candidate_rows(problem: TuneProblem, result: SearchResult) -> list[dict[str,
         row: dict[str, Any] = {"generation": c.generation, "index": c.index, **c.values}
         for o, v in zip(problem.objectives, c.score.values, strict=True):
             row[o.text] = v
+        for sc, vals in c.score.per_scheme.items():  # each scheme's own aggregate and feasibility
+            row |= {f"{o.text} [{sc}]": v for o, v in zip(problem.objectives, vals, strict=True)}
+            row[f"feasible [{sc}]"] = c.score.scheme_score(sc).feasible
         row |= {
             "feasible": c.score.feasible,
             "infeasible_runs": c.score.infeasible_runs,
@@ -328,26 +333,41 @@ def _save(fig: Any, path: Path) -> Path:
 
 
 def convergence_figure(problem: TuneProblem, result: SearchResult, path: Path) -> Path:
-    """Per objective: every feasible candidate, each generation's best and the best so far."""
-    m = len(problem.objectives)
-    fig = _figure(6.4, 2.4 * m + 0.6)
-    axes = fig.subplots(m, 1, squeeze=False)[:, 0]
-    gens = sorted({c.generation for c in result.candidates})
-    for k, (ax, o) in enumerate(zip(axes, problem.objectives, strict=True)):
-        feas = [c for c in result.candidates if c.score.feasible and math.isfinite(c.score.values[k])]
-        ax.scatter([c.generation + 1 for c in feas], [c.score.values[k] for c in feas], s=10, color="0.6", label="candidate")
-        best_gen = [min((c.score.values[k] for c in feas if c.generation == g), default=math.nan) for g in gens]
+    """Every feasible candidate, each generation's best and the best so far: per objective, or per scheme
+    for a per-scheme search (each scheme's own objective)."""
+    cands = [c for c in result.candidates if c.generation < result.generations]
+    series: list[tuple[str, Callable[[Any], Score], int]] = []
+    if result.per_scheme:
+        schemes = list(dict.fromkeys(sc for c in cands for sc in c.score.per_scheme))
+        series = [(f"{sc}: {problem.objectives[0].text}", partial(_scheme_score, sc), 0) for sc in schemes]
+    else:
+        series = [(o.text, _own_score, k) for k, o in enumerate(problem.objectives)]
+    fig = _figure(6.4, 2.4 * len(series) + 0.6)
+    axes = fig.subplots(len(series), 1, squeeze=False)[:, 0]
+    gens = sorted({c.generation for c in cands})
+    for ax, (label, get, k) in zip(axes, series, strict=True):
+        feas = [(c.generation, get(c).values[k]) for c in cands if get(c).feasible and math.isfinite(get(c).values[k])]
+        ax.scatter([g + 1 for g, _ in feas], [v for _, v in feas], s=10, color="0.6", label="feasible candidate")
+        best_gen = [min((v for g2, v in feas if g2 == g), default=math.nan) for g in gens]
         so_far = np.fmin.accumulate(np.array(best_gen, dtype=float))
         ax.plot([g + 1 for g in gens], best_gen, "o-", color="C0", label="best of the generation")
         ax.plot([g + 1 for g in gens], so_far, "-", color="C3", label="best so far")
-        ax.set_ylabel(o.text if len(o.text) < 40 else f"objective {k + 1}", fontsize=8)
-        if all(v > 0 for v in best_gen if math.isfinite(v)) and feas:
+        ax.set_ylabel(label if len(label) < 40 else label[:37] + "...", fontsize=7)
+        if feas and all(v > 0 for _, v in feas):
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
-    axes[0].set_title(f"Convergence ({result.method}, tuning set)", fontsize=10)
+    axes[0].set_title(f"Convergence ({result.method}{', one per scheme' if result.per_scheme else ''}, tuning set)", fontsize=10)
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("generation")
     return _save(fig, path)
+
+
+def _own_score(c: Any) -> Score:
+    return c.score
+
+
+def _scheme_score(scheme: str, c: Any) -> Score:
+    return c.score.scheme_score(scheme)
 
 
 def pareto_figure(problem: TuneProblem, result: SearchResult, path: Path) -> Path:
@@ -402,6 +422,18 @@ def report_markdown(
             f"| `{p.key}` | [{p.low:g}, {p.high:g}]{' log' if p.log else ''} | {problem.baseline[p.key]:.4g} | "
             f"{result.chosen.values[p.key]:.4g} |"
         )
+    if result.per_scheme:
+        lines += [
+            "",
+            "Every key is per scheme: one optimiser per scheme, in lockstep (one batch per generation); "
+            "each scheme's best feasible values are combined (the last candidate).",
+        ]
+    if result.unsolved:
+        lines += [
+            "",
+            f"**No feasible candidate for {', '.join(result.unsolved)}**: the scenario's own values are kept "
+            "for its keys; narrow or move the ranges.",
+        ]
     lines += ["", "Objectives: " + "; ".join(f"`{o.text}`" for o in problem.objectives)]
     if problem.bounds:
         lines += ["", "Bounds: " + "; ".join(f"`{b.text}`" for b in problem.bounds)]
@@ -495,6 +527,8 @@ def write_outputs(out_dir: Path, problem: TuneProblem, result: SearchResult, tit
         "candidates": len(result.candidates),
         "chosen": result.chosen.values,
         "chosen_objectives": list(result.chosen.score.values),
+        "per_scheme": result.per_scheme,
+        "unsolved": result.unsolved,
         "population_eval_s": result.eval_s,
         "wall_s": wall_s,
     }

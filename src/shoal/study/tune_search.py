@@ -20,7 +20,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.study.calibrate import Parameter
-from shoal.study.tune import PENALTY, NoFeasibleError, Score, TuneError, TuneProblem, check_metrics_known, score
+from shoal.study.tune import (
+    PENALTY,
+    NoFeasibleError,
+    Score,
+    TuneError,
+    TuneProblem,
+    check_metrics_known,
+    scheme_groups,
+    score,
+)
 
 FloatArray = NDArray[np.float64]
 Method = Literal["auto", "cma", "de", "nsga2"]
@@ -53,6 +62,8 @@ class SearchResult:
     generations: int = 0
     eval_s: list[float] = field(default_factory=list)  # wall seconds of each population's evaluation
     wall_s: float = 0.0
+    per_scheme: bool = False  # one optimiser per scheme (every key per scheme), the chosen values combined
+    unsolved: list[str] = field(default_factory=list)  # schemes with no feasible candidate (their own values kept)
 
 
 def values_of(params: Sequence[Parameter], u: FloatArray) -> dict[str, float]:
@@ -116,6 +127,30 @@ def _cma(loop: _Loop, n: int, population: int, generations: int, seed: int, x0: 
     while loop.gen < generations:
         X = np.array(es.ask(), dtype=float)
         es.tell(list(X), [scalar_cost(s) for s in loop.scores(X[:, :n])])
+
+
+def _cma_per_scheme(
+    loop: _Loop, groups: dict[str, list[int]], population: int, generations: int, seed: int, x0: FloatArray
+) -> None:
+    """One CMA-ES per scheme over that scheme's keys, in lockstep: each generation's joint population (member k of
+    every scheme's population) runs as one batch, and each optimiser is told its own scheme's scores."""
+    import cma
+
+    n = sum(len(ix) for ix in groups.values())
+    ess = {}
+    for j, (sc, ix) in enumerate(groups.items()):
+        opts = {"bounds": [0.0, 1.0], "popsize": population, "seed": seed + 1 + j, "verbose": -9, "maxiter": generations}
+        start = [*x0[ix], *([0.5] * (2 - len(ix)))]
+        ess[sc] = cma.CMAEvolutionStrategy(start, 0.3, opts)
+        ess[sc].inject([start], force=True)
+    while loop.gen < generations:
+        asked = {sc: np.array(es.ask(), dtype=float) for sc, es in ess.items()}
+        U = np.zeros((population, n))
+        for sc, ix in groups.items():
+            U[:, ix] = asked[sc][:, : len(ix)]
+        scores = loop.scores(U)
+        for sc, es in ess.items():
+            es.tell(list(asked[sc]), [scalar_cost(x.scheme_score(sc)) for x in scores])
 
 
 def _de(loop: _Loop, n: int, population: int, generations: int, seed: int, x0: FloatArray) -> None:
@@ -216,16 +251,15 @@ def search(
     if after_generation is not None:
         loop.after_generation = lambda: after_generation(loop)
     x0 = unit_of(problem.params, problem.baseline)
+    groups = scheme_groups(problem.params) if kind == "cma" else None
+    if groups is not None:
+        _cma_per_scheme(loop, groups, population, generations, seed, x0)
+        return _choose_per_scheme(problem, loop, groups, kind, t0)
     SEARCHES[kind](loop, n, population, generations, seed, x0)
     cands = loop.candidates
     feasible = [i for i, c in enumerate(cands) if c.score.feasible]
     if not feasible:
-        first = next((c.score.reason for c in cands if c.score.reason), "")
-        raise NoFeasibleError(
-            f"none of the {len(cands)} candidates was feasible (every one had a run that diverged, failed or left a "
-            f"bound; first: {first}); narrow the ranges (--param KEY=LO:HI) around the scenario's own values "
-            f"({', '.join(f'{k} = {v:g}' for k, v in problem.baseline.items())})"
-        )
+        raise _no_feasible(problem, cands)
     front: list[int] = []
     if len(problem.objectives) == 1:
         best = min(feasible, key=lambda i: cands[i].score.values[0])
@@ -234,3 +268,34 @@ def search(
         front = [feasible[j] for j in pareto_front(pts)]
         best = front[knee([cands[i].score.values for i in front])]
     return SearchResult(kind, cands, cands[best], front, loop.gen, loop.eval_s, time.perf_counter() - t0)
+
+
+def _no_feasible(problem: TuneProblem, cands: Sequence[Candidate], scheme: str = "") -> NoFeasibleError:
+    first = next((c.score.reason for c in cands if c.score.reason), "")
+    what = f" for the scheme {scheme}" if scheme else ""
+    return NoFeasibleError(
+        f"none of the {len(cands)} candidates was feasible{what} (every one had a run that diverged, failed or left a "
+        f"bound; first: {first}); narrow the ranges (--param KEY=LO:HI) around the scenario's own values "
+        f"({', '.join(f'{k} = {v:g}' for k, v in problem.baseline.items())})"
+    )
+
+
+def _choose_per_scheme(problem: TuneProblem, loop: _Loop, groups: dict[str, list[int]], kind: str, t0: float) -> SearchResult:
+    """Each scheme's best feasible values, combined into one candidate scored on the tuning set (appended last)."""
+    cands = loop.candidates
+    values = dict(problem.baseline)
+    unsolved = []
+    for sc, ix in groups.items():
+        ok = [c for c in cands if c.score.scheme_score(sc).feasible]
+        if not ok:
+            unsolved.append(sc)
+            continue
+        best = min(ok, key=lambda c: c.score.scheme_score(sc).values[0])
+        values.update({problem.params[i].key: best.values[problem.params[i].key] for i in ix})
+    if len(unsolved) == len(groups):
+        raise _no_feasible(problem, cands)
+    rows = problem.evaluate([values], loop.samples)[0]
+    chosen = Candidate(loop.gen, 0, values, score(rows, problem.objectives, problem.bounds))
+    cands.append(chosen)
+    res = SearchResult(kind, cands, chosen, [], loop.gen, loop.eval_s, time.perf_counter() - t0, True, unsolved)
+    return res
