@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -111,7 +112,7 @@ def test_parse_objective_forms() -> None:
     o = parse_objective(DEFAULT_OBJECTIVE)
     assert [(t.weight, t.metric, t.component) for t in o.terms] == [
         (1.0, "steady_state_error", "position"),
-        (1e-4, "max_abs_control_effort", "position"),
+        (1e-5, "max_abs_control_effort", "position"),
     ]
     assert o.aggregate == "mean" and o.unit == "m"
     w = parse_objective("max_error.heading@worst")
@@ -217,7 +218,7 @@ def test_evaluation_matches_a_plain_run(scenario: Path) -> None:
     held = prob.split("held_out")
     rows = prob.evaluate([values], held)[0]
     raw = draw_raw(prob, held[0])
-    sets = dict(parse_assignment(o.removeprefix("--set ")) for o in set_options(prob, raw, values))
+    sets = dict(parse_assignment(shlex.split(o)[1]) for o in set_options(prob, raw, values))
     assert "schemes[1].controller.consensus_smoothing" in sets
     replay, _ = apply_values(raw, sets)
     outs = {o.scheme: run_row(o) for o in run_scenario(load_raw(replay, str(scenario)))}
@@ -332,6 +333,28 @@ def test_tune_end_to_end_and_resume(scenario: Path, tmp_path: Path) -> None:
     # another tune in the same directory is refused
     r3 = _cli(str(scenario), *ARGS, "--seed", "9", "--out", str(out))
     _one_line_error(r3, "--out")
+
+
+def test_interrupt_keeps_runs_and_resumes(scenario: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "i"
+    real = tune_mod.execute_outcomes
+    calls: list[int] = []
+
+    def interrupted(tasks: Any, n_threads: Any = None) -> Any:
+        calls.append(len(tasks))
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(tasks, n_threads)
+
+    monkeypatch.setattr(tune_mod, "execute_outcomes", interrupted)
+    r1 = _cli(str(scenario), *ARGS, "--generations", "3", "--out", str(out), "-q")
+    assert r1.exit_code == 130 and "run the same command again" in r1.output
+    stored = pd.concat([pd.read_parquet(p) for p in (out / "runs").glob("part-*.parquet")])
+    assert len(stored) == calls[0] * 2  # generation 1: every (candidate, draw), both schemes
+    calls.clear()
+    monkeypatch.setattr(tune_mod, "execute_outcomes", real)
+    r2 = _cli(str(scenario), *ARGS, "--generations", "3", "--out", str(out))
+    assert r2.exit_code == 0 and f"{len(stored)} stored runs read back" in r2.output
 
 
 def test_pareto_front_nsga2(scenario: Path, tmp_path: Path) -> None:

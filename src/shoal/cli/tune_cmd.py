@@ -26,8 +26,8 @@ def tune_cmd(
                 "[W*]METRIC[.COMPONENT] [+ ...][@mean|@worst|@cvar0.9]; repeat for a Pareto front (NSGA-II). "
                 "Metrics: steady_state_error, max_error, settling_time, max_abs_control_effort (effort), "
                 "max_error_after_fault, recovery_time, max_abs_control_effort_after_fault; components: position (m), "
-                "heading (rad), x, y, psi. Default: steady_state_error.position + 0.0001*max_abs_control_effort.position "
-                "(the team steady-state position error of every scheme, m, plus 0.0001 m per unit of effort)"
+                "heading (rad), x, y, psi. Default: steady_state_error.position + 0.00001*max_abs_control_effort.position "
+                "(the team steady-state position error of every scheme, m, plus 0.00001 m per unit of effort, 10 kN adds 0.1 m)"
             ),
         ),
     ] = None,
@@ -180,6 +180,7 @@ def _print_result(console: object, problem: object, result: object, info: dict[s
             Column("metric", "objective"),
             Column("scenario_values", "scenario's values", numeric=True),
             Column("chosen", "chosen", numeric=True),
+            Column("feasible_runs_scenario_values", "feasible runs (scenario's values)"),
             Column("feasible_runs_chosen", "feasible runs (chosen)"),
         ],
         rows,

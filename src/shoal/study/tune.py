@@ -91,7 +91,7 @@ _QUANTITY = {"position": "position", "x": "position", "y": "position", "heading"
 STORED = ("x", "y", "psi", "position")
 
 #: The objective without --objective: team steady-state position error (m) plus a small effort term.
-DEFAULT_OBJECTIVE = "steady_state_error.position + 0.0001*max_abs_control_effort.position"
+DEFAULT_OBJECTIVE = "steady_state_error.position + 0.00001*max_abs_control_effort.position"
 #: The draws of a scenario that has no [monte_carlo] section: perturbed initial positions (m) and headings (rad).
 DEFAULT_MONTE_CARLO: dict[str, Any] = {"initial_eta": {"distribution": "normal", "std": [0.5, 0.5, 0.05]}}
 #: What an infeasible candidate scores in a single-objective search (plus its share of infeasible runs).

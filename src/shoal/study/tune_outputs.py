@@ -21,6 +21,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import shlex
 import time
 from collections.abc import Callable, Sequence
 from functools import partial
@@ -276,7 +277,7 @@ def set_options(problem: TuneProblem, raw: dict[str, Any], values: dict[str, flo
             if parts[1] not in ids:
                 continue
             key = f"schemes[{ids.index(parts[1])}]." + ".".join(parts[2:])
-        out.append(f"--set {key}={v!r}")
+        out.append(f"--set {shlex.quote(f'{key}={v!r}')}")
     return out
 
 
@@ -292,13 +293,13 @@ def write_replays(out_dir: Path, problem: TuneProblem, chosen: dict[str, float])
     ]
     for s in problem.split("held_out"):
         raw = draw_raw(problem, s)
-        path = folder / f"{safe_name(s.scenario)}-draw-{s.draw:03d}.toml"
+        path = folder / f"{safe_name(Path(s.scenario).name.removesuffix('.toml'))}-draw-{s.draw:03d}.toml"
         atomic_write_text(path, tomli_w.dumps(_toml_ready(raw)))
         sets = " ".join(set_options(problem, raw, chosen))
         lines += [
             f"# {s.scenario}, held-out draw {s.draw} (seed {s.seed})",
-            f"shoal run {path} --out {out_dir / 'replay' / path.stem / 'scenario-values'}",
-            f"shoal run {path} {sets} --out {out_dir / 'replay' / path.stem / 'chosen'}",
+            f"shoal run {shlex.quote(str(path))} --out {shlex.quote(str(out_dir / 'replay' / path.stem / 'scenario-values'))}",
+            f"shoal run {shlex.quote(str(path))} {sets} --out {shlex.quote(str(out_dir / 'replay' / path.stem / 'chosen'))}",
         ]
     atomic_write_text(out_dir / "replay.txt", "\n".join(lines) + "\n")
     return lines

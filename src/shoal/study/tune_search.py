@@ -112,8 +112,18 @@ class _Loop:
         if self.after_generation is not None:
             self.after_generation()
         if self.progress is not None:
-            self.progress(self.gen, self.generations, best, f"{len(points)} candidates")
+            self.progress(self.gen, self.generations, best, f"{len(points)} candidates{self._scheme_bests()}")
         return out
+
+    def _scheme_bests(self) -> str:
+        """Each scheme's best feasible value so far (its own runs), for the progress line."""
+        if len(self.problem.objectives) != 1 or not self.candidates:
+            return ""
+        parts = []
+        for sc in self.candidates[-1].score.per_scheme:
+            vals = [x.values[0] for c in self.candidates if (x := c.score.scheme_score(sc)).feasible]
+            parts.append(f"{sc} {min(vals):.4g}" if vals else f"{sc} none feasible")
+        return "; best per scheme: " + ", ".join(parts)
 
 
 def _cma(loop: _Loop, n: int, population: int, generations: int, seed: int, x0: FloatArray) -> None:
