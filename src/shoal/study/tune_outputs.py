@@ -340,7 +340,7 @@ def convergence_figure(problem: TuneProblem, result: SearchResult, path: Path) -
     series: list[tuple[str, Callable[[Any], Score], int]] = []
     if result.per_scheme:
         schemes = list(dict.fromkeys(sc for c in cands for sc in c.score.per_scheme))
-        series = [(f"{sc}: {problem.objectives[0].text}", partial(_scheme_score, sc), 0) for sc in schemes]
+        series = [(f"{sc}: objective", partial(_scheme_score, sc), 0) for sc in schemes]
     else:
         series = [(o.text, _own_score, k) for k, o in enumerate(problem.objectives)]
     fig = _figure(6.4, 2.4 * len(series) + 0.6)
@@ -357,7 +357,9 @@ def convergence_figure(problem: TuneProblem, result: SearchResult, path: Path) -
         if feas and all(v > 0 for _, v in feas):
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
-    axes[0].set_title(f"Convergence ({result.method}{', one per scheme' if result.per_scheme else ''}, tuning set)", fontsize=10)
+    how = f"{result.method}{', one per scheme' if result.per_scheme else ''}, tuning set"
+    title = f"Convergence ({how})" + (f"\n{problem.objectives[0].text}" if result.per_scheme else "")
+    axes[0].set_title(title, fontsize=9)
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("generation")
     return _save(fig, path)
@@ -380,6 +382,11 @@ def pareto_figure(problem: TuneProblem, result: SearchResult, path: Path) -> Pat
     front = sorted((result.candidates[i] for i in result.front), key=lambda c: c.score.values[0])
     ax.plot([c.score.values[0] for c in front], [c.score.values[1] for c in front], "o-", color="C0", label="Pareto front")
     ax.scatter([result.chosen.score.values[0]], [result.chosen.score.values[1]], s=80, color="C3", marker="*", label="chosen")
+    for k, set_lim in ((0, ax.set_xlim), (1, ax.set_ylim)):  # zoom on the front: far outliers would flatten it
+        f = [c.score.values[k] for c in front]
+        hi = max(max(f), float(np.quantile([c.score.values[k] for c in feas], 0.5)))
+        pad = 0.08 * (hi - min(f)) or 0.05 * abs(hi) or 1.0
+        set_lim(min(f) - pad, hi + pad)
     ax.set_xlabel(problem.objectives[0].text, fontsize=8)
     ax.set_ylabel(problem.objectives[1].text, fontsize=8)
     ax.set_title("Pareto front (tuning set)", fontsize=10)
