@@ -229,7 +229,7 @@ def test_evaluation_matches_a_plain_run(scenario: Path) -> None:
 
 @pytest.mark.parametrize("method", ["cma", "de"])
 def test_single_objective_search_improves(scenario: Path, method: str) -> None:
-    prob = _problem(scenario, draws=1, held_out=0)
+    prob = _problem(scenario, draws=1, held_out=1)
     res = search(prob, method=method, population=6, generations=3, seed=1)
     assert res.generations == 3 and len(res.eval_s) == 3
     base = prob.evaluate([prob.baseline], prob.split("tune"))[0]
@@ -241,7 +241,7 @@ def test_single_objective_search_improves(scenario: Path, method: str) -> None:
 
 def test_per_scheme_search_in_lockstep(scenario: Path) -> None:
     """Every key per scheme: one optimiser per scheme, one batch per generation, each scheme's best combined."""
-    prob = _problem(scenario, draws=1, held_out=0, first="schemes.semi_desired.controller.lambda2")
+    prob = _problem(scenario, draws=1, held_out=1, first="schemes.semi_desired.controller.lambda2")
     assert tune_mod.scheme_groups(prob.params) == {"semi_desired": [0], "centralized": [1]}
     res = search(prob, population=4, generations=2, seed=2)
     assert res.per_scheme and res.chosen is res.candidates[-1] and len(res.candidates) == 9
@@ -273,6 +273,8 @@ def _one_line_error(result: Any, option: str) -> None:
         (["-p", "controller.lambda1=1:2", "--method", "cma", "--objective", "max_error", "--objective", "max_error.heading"],
          "--method"),
         (["-p", "controller.lambda1=1:2", "--schemes", "nope"], "--schemes"),
+        (["-p", "controller.lambda1=1:2", "--held-out", "0"], "--held-out"),
+        (["-p", "schemes.nope.controller.lambda1=1:2"], "no scenario runs the scheme"),
     ],
 )  # fmt: skip
 def test_bad_input_exit_2(scenario: Path, tmp_path: Path, extra: list[str], option: str) -> None:

@@ -361,8 +361,11 @@ def scenario_set(
     sources: dict[str, ScenarioSource], params: Sequence[Parameter], draws: int, held_out: int, seed: int
 ) -> list[Sample]:
     """``draws`` tuning and ``held_out`` held-out samples of every scenario (seeds ``SeedSequence(seed).spawn``)."""
-    if draws < 1 or held_out < 0:
-        raise TuneError(f"--draws must be >= 1 and --held-out >= 0, got {draws} and {held_out}")
+    if draws < 1 or held_out < 1:
+        raise TuneError(
+            f"--draws and --held-out must be >= 1 (the chosen values are always checked on held-out draws), "
+            f"got {draws} and {held_out}"
+        )
     if seed < 0:
         raise TuneError(f"--seed must be >= 0, got {seed}")
     keys = {p.key for p in params}
