@@ -191,9 +191,9 @@ def test_one_batch_per_population_and_cache(scenario: Path, monkeypatch: pytest.
     calls: list[int] = []
     real = tune_mod.execute_outcomes
 
-    def counting(tasks: Any, n_threads: Any = None) -> Any:
+    def counting(tasks: Any, *args: Any) -> Any:
         calls.append(len(tasks))
-        return real(tasks, n_threads)
+        return real(tasks, *args)
 
     monkeypatch.setattr(tune_mod, "execute_outcomes", counting)
     prob = _problem(scenario)
@@ -225,6 +225,26 @@ def test_evaluation_matches_a_plain_run(scenario: Path) -> None:
     for r in rows:
         assert math.isclose(r["steady_state_error.position"], outs[r["scheme"]]["steady_state_error.position"], rel_tol=1e-9)
         assert math.isclose(r["max_error.psi"], outs[r["scheme"]]["max_error.psi"], rel_tol=1e-9)
+
+
+def test_saturation_share(scenario: Path) -> None:
+    """saturation: the share of the run each actuator is commanded past fault_model.limits (tighter: more)."""
+    shares = []
+    for lim in (400.0, 40.0):
+        sets = [f"fault_model.limits=[[-{lim}, {lim}], [-{lim}, {lim}], [-{lim / 4}, {lim / 4}]]"]
+        sources, _ = load_tune_sources([str(scenario)], sets=sets)
+        prob = make_problem(
+            sources, [parse_range("controller.lambda2=1:5")], [parse_objective("saturation.position")],
+            [parse_bound("saturation.heading<=1")], draws=1, held_out=1,
+        )  # fmt: skip
+        rows = prob.evaluate([prob.baseline], prob.split("tune"))[0]
+        shares.append([r["saturation.position"] for r in rows])
+        assert all(0.0 <= v <= 1.0 for v in shares[-1])
+        assert tune_mod.score(rows, prob.objectives, prob.bounds).feasible
+    assert all(b > a for a, b in zip(*shares, strict=True)) and max(shares[1]) > 0
+    with pytest.raises(TuneError, match="no actuator limits"):
+        make_problem(*load_tune_sources([str(scenario)])[:1], [parse_range("controller.lambda2=1:5")],
+                     [parse_objective("saturation.x")])  # fmt: skip
 
 
 @pytest.mark.parametrize("method", ["cma", "de"])
@@ -342,11 +362,11 @@ def test_interrupt_keeps_runs_and_resumes(scenario: Path, tmp_path: Path, monkey
     real = tune_mod.execute_outcomes
     calls: list[int] = []
 
-    def interrupted(tasks: Any, n_threads: Any = None) -> Any:
+    def interrupted(tasks: Any, *args: Any) -> Any:
         calls.append(len(tasks))
         if len(calls) == 2:
             raise KeyboardInterrupt
-        return real(tasks, n_threads)
+        return real(tasks, *args)
 
     monkeypatch.setattr(tune_mod, "execute_outcomes", interrupted)
     r1 = _cli(str(scenario), *ARGS, "--generations", "3", "--out", str(out), "-q")

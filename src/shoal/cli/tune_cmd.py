@@ -25,7 +25,8 @@ def tune_cmd(
             help=(
                 "[W*]METRIC[.COMPONENT] [+ ...][@mean|@worst|@cvar0.9]; repeat for a Pareto front (NSGA-II). "
                 "Metrics: steady_state_error, max_error, settling_time, max_abs_control_effort (effort), "
-                "max_error_after_fault, recovery_time, max_abs_control_effort_after_fault; components: position (m), "
+                "max_error_after_fault, recovery_time, max_abs_control_effort_after_fault, saturation (share of the run "
+                "past fault_model.limits); components: position (m), "
                 "heading (rad), x, y, psi. Default: steady_state_error.position + 0.00001*max_abs_control_effort.position "
                 "(the team steady-state position error of every scheme, m, plus 0.00001 m per unit of effort, 10 kN adds 0.1 m)"
             ),

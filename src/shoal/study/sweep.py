@@ -1059,14 +1059,15 @@ def execute_run(task: RunTask) -> RunRecord:
 
 
 def execute_outcomes(
-    tasks: Sequence[RunTask], n_threads: int | None = None
+    tasks: Sequence[RunTask], n_threads: int | None = None, every_signal: bool = False
 ) -> tuple[list[list[RunOutcome]], list[list[tuple[str, str, str, str, float]]]]:
     """Run ``tasks`` together as a sweep chunk does (one batched engine call per integrator), without store rows.
 
-    Per task: its outcomes, and its errors (case, scheme, label, message, wall seconds).
-    ``shoal tune`` evaluates a population of candidates over a scenario set with it.
+    Per task: its outcomes, and its errors (case, scheme, label, message, wall seconds); the results
+    hold only the signals the metrics read unless ``every_signal``.  ``shoal tune`` evaluates a
+    population of candidates over a scenario set with it.
     """
-    return _execute(tasks, _thread_count(n_threads))
+    return _execute(tasks, _thread_count(n_threads), every_signal)
 
 
 def _thread_count(n_threads: int | None) -> int | None:

@@ -70,8 +70,9 @@ from shoal.study.sweep import (
 
 FloatArray = NDArray[np.float64]
 
-#: Metrics an objective or a bound can name (per agent and dof; see docs/scenarios.md, [metrics]).
-METRICS = METRIC_NAMES + FAULT_METRIC_NAMES
+#: Metrics an objective or a bound can name (per agent and dof; see docs/scenarios.md, [metrics]); ``saturation``
+#: is the share of the run each actuator (surge, sway, yaw as x, y, psi) is commanded past ``fault_model.limits``.
+METRICS = (*METRIC_NAMES, *FAULT_METRIC_NAMES, "saturation")
 #: Short names of metrics.
 ALIASES = {
     "effort": "max_abs_control_effort",
@@ -147,6 +148,8 @@ class Objective:
         t = self.terms[0]
         if t.metric in TIME_METRICS:
             return "s"
+        if t.metric == "saturation":
+            return "share of the run"
         if "effort" in t.metric:
             return "effort"
         return "m" if _QUANTITY[t.component] == "position" else "rad"
@@ -392,12 +395,27 @@ def candidate_key(values: dict[str, float]) -> str:
     return json.dumps({k: float(v) for k, v in sorted(values.items())})
 
 
-def run_row(o: RunOutcome) -> dict[str, Any]:
-    """The stored numbers of one finished run: status and, per metric, the x, y, psi and position team values."""
+def saturation_share(o: RunOutcome, limits: FloatArray) -> FloatArray:
+    """Per agent and actuator (N, 3): the share of the recorded samples at which the commanded body thrust is
+    outside ``limits`` ((3, 2): [lo, hi] of surge, sway, yaw)."""
+    tau = np.asarray(o.result.tau, dtype=float)
+    if tau.ndim != 3 or not tau.shape[0]:
+        return np.full((o.result.n_agents, 3), np.nan)
+    out = (tau < limits[None, None, :, 0]) | (tau > limits[None, None, :, 1])
+    return np.asarray(out.mean(axis=0), dtype=float)
+
+
+def run_row(o: RunOutcome, limits: FloatArray | None = None) -> dict[str, Any]:
+    """The stored numbers of one finished run: status and, per metric, the x, y, psi and position team values
+    (``saturation`` too where ``limits`` are given: the mean share over agents)."""
     from shoal.metrics.batched import team_rms_stacked
     from shoal.metrics.definitions import team_rms
 
     row: dict[str, Any] = {"case": o.case, "scheme": o.scheme, "status": o.result.status, "message": o.result.message}
+    if limits is not None and o.ok:
+        sat = saturation_share(o, limits)
+        x, y, psi = (float(v) for v in np.mean(sat, axis=0))
+        row.update({"saturation.x": x, "saturation.y": y, "saturation.psi": psi, "saturation.position": (x + y) / 2})
     for name, per in o.metrics.items():
         v = np.asarray(per, dtype=float)
         x, y, psi = (float(t) for t in team_rms_stacked(v)[:3])
@@ -442,6 +460,13 @@ class TuneProblem:
     simulated: int = 0  # (candidate, sample) pairs run
     from_cache: int = 0
     _pairs: dict[str, tuple[tuple[str, str, str], ...]] = field(default_factory=dict)
+    limits: dict[str, FloatArray] = field(default_factory=dict)  # per scenario, where saturation is asked for
+
+    @property
+    def saturation(self) -> bool:
+        """True when an objective or a bound reads the saturation (every signal is recorded then)."""
+        names = [t.metric for o in self.objectives for t in o.terms] + [b.metric for b in self.bounds]
+        return "saturation" in names
 
     def fingerprint(self) -> str:
         """Identifies the tune (scenarios, ranges, objectives, bounds, samples): a resumed run must match."""
@@ -493,9 +518,9 @@ class TuneProblem:
         """Per point, the run rows of every sample (case x scheme), simulating what the cache lacks in one batch."""
         todo = self.tasks(points, samples)
         if todo:
-            outcomes, errors = execute_outcomes([t for _, _, t in todo], self.n_threads)
+            outcomes, errors = execute_outcomes([t for _, _, t in todo], self.n_threads, self.saturation)
             for (cand, s, _), outs, errs in zip(todo, outcomes, errors, strict=True):
-                rows = [run_row(o) for o in outs]
+                rows = [run_row(o, self.limits.get(s.scenario)) for o in outs]
                 rows += [{"case": c, "scheme": sc, "status": "error", "message": msg} for c, sc, _, msg, _ in errs]
                 self.cache.add(cand, s, rows)
         self.simulated += len(todo)
@@ -646,6 +671,16 @@ def make_problem(
             )
     base = baseline_values(sources, params)
     samples = scenario_set(sources, params, draws, held_out, seed)
-    return TuneProblem(
+    prob = TuneProblem(
         sources, tuple(params), tuple(objectives), tuple(bounds), tuple(samples), base, tuple(defaulted), n_threads
     )
+    if prob.saturation:
+        for name, src in sources.items():
+            lim = load_raw(src.raw, src.origin).spec.fault_model.limits
+            if lim is None:
+                raise TuneError(
+                    f"--objective/--bound saturation: {name} has no actuator limits; give fault_model.limits = "
+                    "[[lo, hi] surge, [lo, hi] sway, [lo, hi] yaw] (e.g. with --set)"
+                )
+            prob.limits[name] = np.asarray(lim, dtype=float).reshape(3, 2)
+    return prob

@@ -208,6 +208,8 @@ def _columns(rows: Sequence[dict[str, Any]]) -> list[str]:
 def _unit(metric: str, comp: str) -> str:
     if metric in TIME_METRICS:
         return "s"
+    if metric == "saturation":
+        return "share"
     if "effort" in metric:
         return "effort"
     return "rad" if comp == "heading" else "m"
