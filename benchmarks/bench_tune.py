@@ -49,7 +49,7 @@ def main() -> None:
     sources, defaulted = load_tune_sources(["thesis/4.3.2"], sets=[f"simulation.t_final={args.t_final}"])
     params = [parse_range("controller.lambda1=1:3"), parse_range("controller.lambda2=1.5:4")]
     prob = make_problem(
-        sources, params, [parse_objective(DEFAULT_OBJECTIVE)], draws=args.draws, held_out=0, seed=1, defaulted=defaulted
+        sources, params, [parse_objective(DEFAULT_OBJECTIVE)], draws=args.draws, held_out=1, seed=1, defaulted=defaulted
     )
     samples = prob.split("tune")
     rng = np.random.default_rng(7)
