@@ -23,6 +23,7 @@ from shoal.cli import (
     show_cmd,
     sweep_cmd,
     tolerance_cmd,
+    tune_cmd,
 )
 from shoal.cli.common import EXIT_INPUT, silence_stdout
 from shoal.errors import ShoalError
@@ -59,6 +60,7 @@ sweep_cmd.register(app)
 report_cmd.register(app)
 calibrate_cmd.register(app)
 show_cmd.register(app)
+tune_cmd.register(app)
 
 
 def run() -> NoReturn:
