@@ -1,4 +1,9 @@
-"""The block contract, below every domain package and every engine (see :mod:`shoal.blocks.contract`)."""
+"""The block contract, below every domain package and every engine (see :mod:`shoal.blocks.contract`).
+
+:mod:`shoal.blocks.protocols` holds what the numpy engine and the vehicle process call on each
+block (the vehicle, the uncertainty, the current, the sensors, the filter, the computed FDI,
+the network, the leader).
+"""
 
 from shoal.blocks.contract import (
     Channel,
@@ -13,16 +18,54 @@ from shoal.blocks.contract import (
     evaluate_block,
     kernel_record_of,
 )
+from shoal.blocks.protocols import (
+    CurrentLike,
+    CurrentProcessLike,
+    EstimatorLike,
+    FdiConfigLike,
+    FdiKnowledgeLike,
+    FdiObserverLike,
+    FdiReportsLike,
+    FdiStateLike,
+    FdiSummaryLike,
+    LeaderSamplesLike,
+    MeasurementLike,
+    NetworkLike,
+    NetworkRunLike,
+    PlantLike,
+    ReferenceLike,
+    SensorsLike,
+    UncertaintyLike,
+    VehicleLike,
+)
 
 __all__ = [
     "Channel",
     "CompiledBlock",
     "ControlOutput",
     "Controller",
+    "CurrentLike",
+    "CurrentProcessLike",
+    "EstimatorLike",
+    "FdiConfigLike",
+    "FdiKnowledgeLike",
+    "FdiObserverLike",
+    "FdiReportsLike",
+    "FdiStateLike",
+    "FdiSummaryLike",
     "GraphLike",
     "KernelRecord",
     "KernelSpec",
+    "LeaderSamplesLike",
+    "MeasurementLike",
+    "NetworkLike",
+    "NetworkRunLike",
+    "PlantLike",
     "RecordedBlock",
+    "ReferenceLike",
+    "SensorsLike",
+    "UncertaintyLike",
+    "VehicleLike",
     "channel_name",
     "evaluate_block",
     "kernel_record_of",

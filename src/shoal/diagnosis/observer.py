@@ -37,12 +37,17 @@ the public methods of :class:`~shoal.vehicles.model.FleetModel` only.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import ScenarioError
 from shoal.vehicles.model import FleetModel
+
+if TYPE_CHECKING:
+    from shoal.diagnosis.computed import ComputedFdi
+    from shoal.vehicles.uncertainty import UncertaintyModel
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -122,6 +127,23 @@ class FdiParams:
         """Smoothing coefficient ``1 - exp(-dt / T_s)``."""
         return float(1.0 - np.exp(-self.dt / self.smoothing_time))
 
+    def observer(
+        self,
+        fleet: FleetModel,
+        uncertainty: UncertaintyModel,
+        sigma_nu: FloatArray,
+        design_current: float,
+        speed_max: float,
+        yaw_rate_max: float,
+    ) -> ComputedFdi:
+        """This FDI on ``fleet``, its threshold designed for these bounds (:class:`~shoal.diagnosis.computed.ComputedFdi`).
+
+        ``sigma_nu`` (3,): the noise of the measured body velocity (zeros: the true state).
+        """
+        from shoal.diagnosis.computed import ComputedFdi  # computed imports this module
+
+        return ComputedFdi.design(self, fleet, uncertainty, sigma_nu, design_current, speed_max, yaw_rate_max)
+
 
 @dataclass(frozen=True)
 class FdiState:
@@ -149,6 +171,10 @@ class FdiState:
     detected_at: FloatArray
     t: FloatArray
     t_start: FloatArray
+
+    def summary(self) -> FdiSummary:
+        """The agent-level decisions (:func:`summarize`)."""
+        return summarize(self)
 
 
 def _model_force(fleet: FleetModel, nu: FloatArray) -> FloatArray:

@@ -231,6 +231,10 @@ class GaussMarkovParams:
             np.array([self.speed_max, self.direction_max]),
         )
 
+    def sample(self, seed: int, dt: float, n_steps: int) -> GaussMarkovSeries:
+        """The current of a run: ``n_steps`` steps of ``dt`` from the seeded draws (:func:`sample_gauss_markov`)."""
+        return sample_gauss_markov(self, seed, dt, n_steps)
+
 
 def gauss_markov_init(params: GaussMarkovParams) -> FloatArray:
     """Initial state ``[V_c, beta_c]``: the means."""

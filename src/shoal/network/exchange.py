@@ -123,6 +123,10 @@ class NetworkContext:
         return link_statistics(net.sender, net.receiver, self.n_agents, st.sent, st.lost, st.delivered, st.latency_sum,
                                st.latency_max, st.age_sum, st.age_max, st.age_count)  # fmt: skip
 
+    def through(self, controller: Any) -> Any:
+        """``controller`` with its communication graphs seen through this network (:func:`through_network`)."""
+        return through_network(controller, self)
+
 
 @dataclass(frozen=True)
 class ExchangeGraph:

@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from shoal.errors import ShoalError
+
+if TYPE_CHECKING:
+    from shoal.network.exchange import NetworkContext
 
 LossModel = Literal["bernoulli", "gilbert-elliott", "range"]
 Hold = Literal["zoh", "extrapolate"]
@@ -332,3 +335,9 @@ class NetworkParams:
             and self.tdma_slot == 0
             and all(p.is_lossless and p.jitter == 0 and p.quantization_bits == 0 for p in links)
         )
+
+    def context(self, dt: float, n_agents: int) -> NetworkContext:
+        """The network's state at the start of a run of step ``dt`` with ``n_agents`` vehicles (what an engine drives)."""
+        from shoal.network.exchange import NetworkContext  # exchange imports this module
+
+        return NetworkContext(self, dt, n_agents)

@@ -109,6 +109,17 @@ class EkfParams:
             rate_sigma=suite.heading.rate_sigma_rad_s,
         )
 
+    # the block's interface to the engines (shoal.blocks.protocols.EstimatorLike)
+    def init(self, x0: FloatArray, sigma0: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``(x, P)`` from the initial state and standard deviations (:func:`ekf_init`)."""
+        return ekf_init(x0, sigma0)
+
+    def step(
+        self, x: FloatArray, P: FloatArray, measurement: Measurement, dt: float, accel: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray, EkfDiagnostics]:
+        """Predict over ``dt`` and update with ``measurement`` (:func:`ekf_step`)."""
+        return ekf_step(self, x, P, measurement, dt, accel)
+
 
 def ekf_init(x0: FloatArray, sigma0: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Initial ``(x, P)`` from a state (N, 6) and standard deviations (6,) or (N, 6)."""

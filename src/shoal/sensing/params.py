@@ -21,10 +21,17 @@ Every value is a named field; validation errors name the dotted key ``sensing.<g
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from shoal.errors import ScenarioError
+
+if TYPE_CHECKING:
+    from shoal.sensing.sensors import Measurement, SensorDraws, SensorState
+
+FloatArray = NDArray[np.float64]
 
 
 def _check(value: float, key: str, *, lower: float = 0.0, upper: float = np.inf, open_lower: bool = False) -> None:
@@ -132,3 +139,28 @@ class SensorSuite:
         if not (np.isfinite(dt) and dt > 0):
             raise ScenarioError(f"must be a step > 0 s, got {dt}", key="sensing.dt")
         return max(1, round(1.0 / (self.position.rate_hz * dt)))
+
+    # the block's interface to the engines (shoal.blocks.protocols.SensorsLike); sensors imports this module
+    def draw(self, seed: int, n_steps: int, n_agents: int) -> SensorDraws:
+        """Every draw of ``n_agents`` vehicles' sensors over ``n_steps`` steps (:func:`~.sensors.draw_sensor_noise`)."""
+        from shoal.sensing.sensors import draw_sensor_noise
+
+        return draw_sensor_noise(seed, n_steps, n_agents)
+
+    def init(self, n_agents: int) -> SensorState:
+        """The sensors' state at the start of a run (:func:`~shoal.sensing.sensors.sensor_init`)."""
+        from shoal.sensing.sensors import sensor_init
+
+        return sensor_init(self, n_agents)
+
+    def sense(
+        self, state: SensorState, draws: SensorDraws, k: int, dt: float, eta: FloatArray, nu: FloatArray
+    ) -> tuple[SensorState, Measurement]:
+        """``(state, measurement)`` at step ``k`` from the true ``(eta, nu)`` (:func:`~shoal.sensing.sensors.sense`)."""
+        from shoal.sensing.sensors import sense
+
+        return sense(self, state, eta, nu, k, dt, draws.normal[k], draws.uniform[k])
+
+    def velocity_sigma(self) -> FloatArray:
+        """The standard deviation of the measured body velocity ``(u, v, r)``: DVL and rate gyro."""
+        return np.array([self.dvl.sigma_mps, self.dvl.sigma_mps, self.heading.rate_sigma_rad_s])

@@ -88,6 +88,16 @@ class Measurement:
     velocity: FloatArray
     velocity_valid: BoolArray
 
+    def body_velocity(self, fallback: FloatArray) -> tuple[FloatArray, BoolArray]:
+        """The measured body velocity (N, 3): DVL ``(u, v)``, ``fallback`` (N, 3) without bottom lock, and the gyro's ``r``.
+
+        Also whether the DVL measured (N,) (the computed FDI suspends its decisions where not).
+        """
+        nu = np.empty(fallback.shape)
+        nu[:, 0:2] = np.where(self.velocity_valid[:, None], self.velocity, fallback[:, 0:2])
+        nu[:, 2] = self.yaw_rate
+        return nu, self.velocity_valid
+
 
 def sensor_init(suite: SensorSuite, n_agents: int) -> SensorState:
     """Initial bias and a locked DVL for every agent."""
