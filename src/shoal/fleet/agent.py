@@ -25,15 +25,26 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.protocols import NetworkRunLike
 from shoal.fleet.dropout import without_agents
 from shoal.sim.integrators import ExplicitRK
-from shoal.sim.numpy_stepper import closed_loop, controller_seen, initial_state, network_context
+from shoal.sim.numpy_stepper import (
+    LEFT,
+    actuator_at_event,
+    closed_loop,
+    combine,
+    controller_seen,
+    initial_state,
+    network_context,
+    outputs_at,
+    stage_state,
+    switch_time,
+)
 from shoal.sim.problem import FleetProblem
 
 FloatArray = NDArray[np.float64]
 
-#: switching signals are evaluated from the left at stage ends (as the numpy engine does)
-LEFT = 1.0 - 1e-9
+__all__ = ["LEFT", "AgentStepper", "StepRecord", "in_neighbours"]
 
 
 def in_neighbours(problem: FleetProblem) -> list[list[int]]:
@@ -84,7 +95,7 @@ class AgentStepper:
     integrator: ExplicitRK
     me: int
     view: FloatArray = field(init=False)
-    ctx: Any = field(init=False, default=None)  # the network's state (numpy_stepper.network_context)
+    ctx: NetworkRunLike | None = field(init=False, default=None)  # the network's state (numpy_stepper.network_context)
     act: Any = field(init=False, default=None)
     dropped: frozenset[int] = field(init=False, default=frozenset())
 
@@ -138,23 +149,16 @@ class AgentStepper:
         self.closed = closed_loop(self.problem, self.ctrl, None)
 
     def stage_state(self, x: FloatArray, K: list[FloatArray], stage: int) -> FloatArray:
-        """Agent me's state at ``stage`` of a step from ``x`` (the engine's arithmetic on one row)."""
-        xi = x
-        for j, aij in enumerate(self.integrator.a[stage]):
-            if aij != 0.0:
-                xi = xi + (self.h * aij) * K[j]
-        return xi
+        """Agent me's state at ``stage`` of a step from ``x`` (:func:`shoal.sim.numpy_stepper.stage_state` on one row)."""
+        return stage_state(self.integrator, x, K, stage)
 
     def event(self, k: int, lp: FloatArray, lv: FloatArray, la: FloatArray) -> None:
-        """At a switching step, the actuator stage switches as the engine switches it (on the view)."""
+        """At a switching step, the actuator stage switches as the engine switches it, on the view
+        (:func:`shoal.sim.numpy_stepper.actuator_at_event`)."""
         if self.act is None or k not in self.event_steps:
             return
-        t = float(self.times[k])
-        X, d = self.view, self.d
-        if self.ctx is not None:
-            self.ctx.update(t, X[:, 0:d], lp, at_step=True)
-        cmd = self.ctrl.control(X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :], lp, lv, la, t=t).tau
-        self.act = self.act.at_event(t, cmd)
+        self.act = actuator_at_event(self.problem, self.act, self.ctrl, self.ctx, None, float(self.times[k]), self.view,
+                                     (lp, lv, la))  # fmt: skip
 
     def derivative(self, k: int, stage: int, lp: FloatArray, lv: FloatArray, la: FloatArray) -> FloatArray:
         """Row me of the closed-loop derivative on the view at ``stage`` of step ``k``."""
@@ -165,17 +169,12 @@ class AgentStepper:
 
     def record(self, k: int, lp: FloatArray, lv: FloatArray, la: FloatArray) -> StepRecord:
         """Agent me's record at step time ``k`` (call after :meth:`derivative` of stage 0 of the step)."""
-        X, d, i = self.view, self.d, self.me
-        t_sw = float(self.times[k - 1]) + self.h * LEFT if k > 0 else float(self.times[0])
-        out = self.ctrl.control(X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :], lp, lv, la, t=t_sw)
-        applied = out.tau if self.act is None else self.act(t_sw, out.tau, X[:, 0:d])
-        return StepRecord(out.tau[i].copy(), np.asarray(applied)[i].copy(), out.z1d[i].copy(), out.z1d_dot[i].copy(),
+        i = self.me
+        t_sw = switch_time(self.times, self.h, k)
+        out, tau, applied = outputs_at(self.problem, self.ctrl, None, self.act, self.view, t_sw, (lp, lv, la))
+        return StepRecord(tau[i].copy(), np.asarray(applied)[i].copy(), out.z1d[i].copy(), out.z1d_dot[i].copy(),
                           out.u[i].copy())  # fmt: skip
 
     def combine(self, x: FloatArray, K: list[FloatArray]) -> FloatArray:
-        """The step's new state of agent me (the engine's sum, on one row)."""
-        b = self.integrator.b
-        xn = x + self.h * b[0] * K[0]
-        for j in range(1, len(K)):
-            xn = xn + (self.h * b[j]) * K[j]
-        return np.asarray(xn)
+        """The step's new state of agent me (:func:`shoal.sim.numpy_stepper.combine` on one row)."""
+        return np.asarray(combine(self.integrator, x, K))

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.protocols import NetworkRunLike
 from shoal.errors import SimulationError
-from shoal.network.exchange import NetworkContext, through_network
 from shoal.sim.engines import blocks
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.onboard import OnboardRun, with_knowledge
@@ -32,7 +32,22 @@ from shoal.sim.result import Result, divergence_message
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["LEFT", "NumpyRun", "StepSignals", "initial_state", "start", "steps"]
+__all__ = [
+    "LEFT",
+    "NumpyRun",
+    "StepSignals",
+    "actuator_at_event",
+    "closed_loop",
+    "combine",
+    "controller_seen",
+    "initial_state",
+    "network_context",
+    "outputs_at",
+    "stage_state",
+    "start",
+    "steps",
+    "switch_time",
+]
 
 #: switching signals are evaluated from the left at stage ends: at ``t_k + c h LEFT``
 LEFT = 1.0 - 1e-9
@@ -111,7 +126,7 @@ class NumpyRun:
     act: Actuator | None
     event_steps: dict[int, float]
     snapped: list[str]
-    network: NetworkContext | None = None
+    network: NetworkRunLike | None = None
     onboard: OnboardRun | None = None
     status: str = "ok"
     t_diverged: float | None = None
@@ -190,8 +205,8 @@ def _assemble(X: FloatArray, d: int, eta_dot: FloatArray, nu_dot: FloatArray, xc
     return Xd
 
 
-def network_context(problem: FleetProblem, h: float) -> NetworkContext | None:
-    """The network state of a run of ``problem`` with step ``h`` (None without a network).
+def network_context(problem: FleetProblem, h: float) -> NetworkRunLike | None:
+    """The network state of a run of ``problem`` with step ``h`` (None without a network): ``problem.network.context``.
 
     Raises :class:`SimulationError` for a block whose channel the network cannot reach (it would
     be exchanged ideally, whatever ``[network]`` says: refused, not ignored).
@@ -202,15 +217,15 @@ def network_context(problem: FleetProblem, h: float) -> NetworkContext | None:
     why = blocks.network_reason(problem)
     if why is not None:
         raise SimulationError(why)
-    return NetworkContext(problem.network, h, problem.plant.fleet.n_agents)
+    return problem.network.context(h, problem.plant.fleet.n_agents)
 
 
-def controller_seen(problem: FleetProblem, network: NetworkContext | None, onboard: OnboardRun | None) -> Any:
+def controller_seen(problem: FleetProblem, network: NetworkRunLike | None, onboard: OnboardRun | None) -> Any:
     """The problem's controller as it sees its world: through ``network``, informed by the computed FDI of ``onboard``."""
     ctrl: Any = problem.controller
     if network is not None:
-        ctrl = through_network(ctrl, network)
-    if onboard is not None and problem.onboard is not None and problem.onboard.estimator is not None:
+        ctrl = network.through(ctrl)
+    if onboard is not None and onboard.knowledge is not None:
         ctrl = with_knowledge(ctrl, onboard.knowledge)  # the computed FDI informs the controllers
     return ctrl
 
@@ -255,26 +270,54 @@ def closed_loop(problem: FleetProblem, ctrl: Any, onboard: OnboardRun | None, co
     return deriv
 
 
+def switch_time(times: FloatArray, h: float, k: int) -> float:
+    """The time the switching signals of step time ``k`` are evaluated at: ``t_0``, or from the left of ``t_k``."""
+    return float(times[0]) if k == 0 else float(times[k - 1] + h * LEFT)
+
+
+def outputs_at(
+    problem: FleetProblem,
+    ctrl: Any,
+    onboard: OnboardRun | None,
+    act: Actuator | None,
+    X: FloatArray,
+    t_sw: float,
+    leader: tuple[FloatArray, FloatArray, FloatArray],
+    command: FloatArray | None = None,
+) -> tuple[Any, FloatArray, FloatArray]:
+    """``(control output, commanded thrust, delivered thrust)`` of the state ``X`` with switching signals at ``t_sw``.
+
+    ``ctrl``: the controller as the run sees it; ``onboard``: its view and the known current's
+    feed-forward; ``act``: the actuator stage; ``leader``: the leader's (p, v, a); ``command``:
+    a thrust from outside in place of the controllers'.
+    """
+    d = problem.plant.fleet.dof
+    eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
+    lp, lv, la = leader
+    if onboard is None:
+        out = ctrl.control(eta, nu, xc, lp, lv, la, t=t_sw)
+    else:
+        eta_c, nu_c = onboard.view(eta, nu)
+        out = ctrl.control(eta_c, nu_c, xc, lp, lv, la, t=t_sw)
+        out = replace(out, tau=onboard.command(t_sw, eta_c, nu_c, out.tau))
+    tau = out.tau if command is None else np.asarray(command, dtype=float)
+    applied = tau if act is None else act(t_sw, tau, eta)
+    return out, tau, applied
+
+
 def signals(problem: FleetProblem, run: NumpyRun, ctrl: Any, k: int, command: FloatArray | None = None) -> StepSignals:
     """The signals at step time ``k`` of the run's current state (switching signals from the left of ``t_k``)."""
     d = problem.plant.fleet.dof
     X, t = run.X, float(run.times[k])
+    t_sw = switch_time(run.times, run.h, k)
     if k == 0:
-        t_sw, (lp, lv, la) = t, run.start
+        lp, lv, la = run.start
     else:
-        t_sw = float(run.times[k - 1] + run.h * LEFT)
         lp, lv, la = run.end if k == run.n_steps else (run.P[k, 0], run.V[k, 0], run.A[k, 0])
-    eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
+    eta, nu = X[:, 0:d], X[:, d : 2 * d]
     if run.network is not None:  # a step time: the network commits here if no stage has yet
         run.network.update(t, eta, lp, at_step=True)
-    if run.onboard is None:
-        out = ctrl.control(eta, nu, xc, lp, lv, la, t=t_sw)
-    else:
-        eta_c, nu_c = run.onboard.view(eta, nu)
-        out = ctrl.control(eta_c, nu_c, xc, lp, lv, la, t=t_sw)
-        out = replace(out, tau=run.onboard.command(t_sw, eta_c, nu_c, out.tau))
-    tau = out.tau if command is None else np.asarray(command, dtype=float)
-    applied = tau if run.act is None else run.act(t_sw, tau, eta)
+    out, tau, applied = outputs_at(problem, ctrl, run.onboard, run.act, X, t_sw, (lp, lv, la), command)
     return StepSignals(t, eta.copy(), nu.copy(), tau, applied, out.z1d, out.z1d_dot, out.u, np.asarray(lp))
 
 
@@ -333,19 +376,57 @@ class Recorder:
         )
 
 
-def _switch(problem: FleetProblem, run: NumpyRun, ctrl: Any, k: int, command: FloatArray | None) -> None:
-    """The actuator stage switches at step ``k``: it captures the command at ``t_k`` (lock-in-place)."""
-    assert run.act is not None
+def stage_state(integ: ExplicitRK, X: FloatArray, K: list[FloatArray], i: int) -> FloatArray:
+    """The state at stage ``i`` of a step from ``X``: ``X + h sum_j a_ij K_j`` (the nonzero ``a_ij`` only, in order)."""
+    h = integ.dt
+    Xi = X
+    for j, aij in enumerate(integ.a[i]):
+        if aij != 0.0:
+            Xi = Xi + (h * aij) * K[j]
+    return Xi
+
+
+def combine(integ: ExplicitRK, X: FloatArray, K: list[FloatArray]) -> FloatArray:
+    """The state one step after ``X``: ``X + h sum_i b_i K_i`` (in stage order)."""
+    h, b = integ.dt, integ.b
+    Xn = X + h * b[0] * K[0]
+    for i in range(1, len(K)):
+        Xn = Xn + (h * b[i]) * K[i]
+    return Xn
+
+
+def actuator_at_event(
+    problem: FleetProblem,
+    act: Actuator,
+    ctrl: Any,
+    network: NetworkRunLike | None,
+    onboard: OnboardRun | None,
+    t: float,
+    X: FloatArray,
+    leader: tuple[FloatArray, FloatArray, FloatArray],
+    command: FloatArray | None = None,
+) -> Actuator:
+    """The actuator stage after its switch at the step time ``t``: it captures the command at ``t`` (lock-in-place).
+
+    ``X``: the state at ``t``; ``leader``: the leader's (p, v, a) at ``t``; ``command``: a
+    thrust from outside in place of the controllers'.
+    """
     d = problem.plant.fleet.dof
-    t = float(run.times[k])
-    X = run.X
     eta, nu, xc = X[:, 0:d], X[:, d : 2 * d], X[:, 2 * d :]
-    if run.network is not None:
-        run.network.update(t, eta, run.P[k, 0], at_step=True)
-    if run.onboard is not None:
-        eta, nu = run.onboard.view(eta, nu)
-    cmd = ctrl.control(eta, nu, xc, run.P[k, 0], run.V[k, 0], run.A[k, 0], t=t).tau
-    run.act = run.act.at_event(t, cmd if command is None else command)
+    lp, lv, la = leader
+    if network is not None:
+        network.update(t, eta, lp, at_step=True)
+    if onboard is not None:
+        eta, nu = onboard.view(eta, nu)
+    cmd = ctrl.control(eta, nu, xc, lp, lv, la, t=t).tau
+    return act.at_event(t, cmd if command is None else command)
+
+
+def _switch(problem: FleetProblem, run: NumpyRun, ctrl: Any, k: int, command: FloatArray | None) -> None:
+    """The actuator stage switches at step ``k`` (:func:`actuator_at_event`)."""
+    assert run.act is not None
+    leader = (run.P[k, 0], run.V[k, 0], run.A[k, 0])
+    run.act = actuator_at_event(problem, run.act, ctrl, run.network, run.onboard, float(run.times[k]), run.X, leader, command)
 
 
 def steps(
@@ -379,9 +460,8 @@ def steps(
     dof = problem.plant.fleet.dof
     c = np.asarray(integ.c)
     s = c.size
-    a_tab, b_tab = integ.a, integ.b
     c_sw = np.where(c > 0, c * LEFT, 0.0)
-    weights = tuple(float(w) for w in b_tab)
+    weights = tuple(float(w) for w in integ.b)
     times, P, V, A = run.times, run.P, run.V, run.A
     n_steps = run.n_steps
     k_end = min(n_steps, run.k + n)
@@ -396,17 +476,11 @@ def steps(
         if onboard is not None:
             onboard.start_step()
         for i in range(s):
-            Xi = X
-            for j, aij in enumerate(a_tab[i]):
-                if aij != 0.0:
-                    Xi = Xi + (h * aij) * K[j]
+            Xi = stage_state(integ, X, K, i)
             if net is not None:
                 net.update(t + c_sw[i] * h, Xi[:, 0:dof], P[k, i], at_step=i == 0)
             K[i] = closed(t + c_sw[i] * h, Xi, P[k, i], V[k, i], A[k, i], act)
-        Xn = X + h * b_tab[0] * K[0]
-        for i in range(1, s):
-            Xn = Xn + (h * b_tab[i]) * K[i]
-        X = Xn
+        X = combine(integ, X, K)
         run.X, run.k = X, k + 1
         if not np.all(np.abs(X) < threshold):  # also catches NaN
             run.status = "diverged"

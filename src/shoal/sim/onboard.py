@@ -16,7 +16,12 @@ three optional blocks, each off unless the scenario turns it on:
   fault only once the estimator has flagged it).
 
 :class:`OnboardRun` is the per-run state the numpy engine drives (explicit, owned by one
-run, never shared).  Every array is vectorised over agents.  The compiled scalar kernel runs
+run, never shared).  Every array is vectorised over agents.  It calls each block through
+its own methods, typed by the protocols of :mod:`shoal.blocks.protocols` (the current's
+``velocity`` / ``sample``, the sensors' ``draw`` / ``init`` / ``sense``, the filter's
+``init`` / ``step``, the FDI's ``observer`` and the observer's ``init`` / ``step`` /
+``knowledge``), so it imports no domain class and a user's object with these methods runs
+in place of a built-in one.  The compiled scalar kernel runs
 the same blocks with the same arithmetic and draws (:mod:`shoal.sim.engines.scalar_onboard`).
 """
 
@@ -28,29 +33,27 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.diagnosis.observer import FdiParams, FdiState, fdi_init, fdi_step, summarize
-from shoal.diagnosis.thresholds import (
-    current_bound_body,
-    discretisation_bound,
-    hessian_bound,
-    jacobian_bound,
-    noise_sigma,
-    uncertainty_bound_body,
+from shoal.blocks.protocols import (
+    CurrentLike,
+    CurrentProcessLike,
+    EstimatorLike,
+    FdiConfigLike,
+    FdiKnowledgeLike,
+    FdiObserverLike,
+    FdiReportsLike,
+    FdiStateLike,
+    MeasurementLike,
+    SensorsLike,
+    UncertaintyLike,
+    VehicleLike,
 )
-from shoal.environment.currents import CurrentField, GaussMarkovParams, sample_gauss_markov
-from shoal.faults.fdi import FDIModel, LiveFDI
 from shoal.math.components import split, stack
 from shoal.math.dataclass_tree import rewrite_leaves
 from shoal.models import current as current_model
 from shoal.models import fossen3
-from shoal.models.fossen3 import DOF
-from shoal.sensing.ekf import EkfParams, ekf_init, ekf_step
-from shoal.sensing.params import SensorSuite
-from shoal.sensing.sensors import Measurement, SensorDraws, SensorState, draw_sensor_noise, sense, sensor_init
-from shoal.vehicles.model import FleetModel
-from shoal.vehicles.uncertainty import UncertaintyModel
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 #: Why the SIMD kernel and the batch kernel refuse a problem with any on-board block (the scalar kernel,
 #: :mod:`shoal.sim.engines.scalar_onboard`, runs them, also for a compiled block).
@@ -72,8 +75,8 @@ class CurrentSpec:
     thesis' schemes run unchanged on top of an unknown current).
     """
 
-    field: CurrentField | None = None
-    gauss_markov: GaussMarkovParams | None = None
+    field: CurrentLike | None = None
+    gauss_markov: CurrentProcessLike | None = None
     seed: int = 0
     depth: tuple[float, ...] = ()
     known: bool = False
@@ -99,8 +102,8 @@ class SensingSpec:
     then rejects.
     """
 
-    suite: SensorSuite
-    ekf: EkfParams
+    suite: SensorsLike
+    ekf: EstimatorLike
     seed: int = 0
     initial_sigma: tuple[float, ...] = (1.0, 1.0, 0.02, 0.05, 0.05, 0.01)
     model_input: bool = True
@@ -123,7 +126,7 @@ class EstimatorSpec:
         ``1 - f_hat``).
     """
 
-    fdi: FdiParams
+    fdi: FdiConfigLike
     design_current: float = 0.0
     speed_max: float = 2.0
     yaw_rate_max: float = 0.5
@@ -144,20 +147,24 @@ class OnboardParams:
         return self.current is not None or self.sensing is not None or self.estimator is not None
 
 
-def with_knowledge(controller: Any, knowledge: LiveFDI) -> Any:
-    """A copy of ``controller`` whose FDI (a field named ``fdi``, at any depth of its dataclass fields) is ``knowledge``."""
-    return rewrite_leaves(controller, lambda name, value: knowledge if name == "fdi" and isinstance(value, FDIModel) else None)
+def with_knowledge(controller: Any, knowledge: FdiKnowledgeLike) -> Any:
+    """A copy of ``controller`` whose FDI (a field named ``fdi``, at any depth of its dataclass fields) is ``knowledge``.
+
+    The field is recognised by what it does (:class:`~shoal.blocks.protocols.FdiReportsLike`), not by its class.
+    """
+
+    def informed(name: str, value: object) -> object:
+        return knowledge if name == "fdi" and isinstance(value, FdiReportsLike) else None
+
+    return rewrite_leaves(controller, informed)
 
 
 @dataclass
 class _Estimator:
     spec: EstimatorSpec
     every: int
-    state: FdiState
-    noise_threshold: FloatArray
-    current_bound: FloatArray
-    jacobian: FloatArray
-    hessian: FloatArray
+    observer: FdiObserverLike
+    state: Any
     tau_sum: FloatArray
     steps: int = 0
     max_ratio: FloatArray = field(default_factory=lambda: np.zeros(0))
@@ -175,8 +182,8 @@ class OnboardRun:
     def __init__(
         self,
         params: OnboardParams,
-        fleet: FleetModel,
-        uncertainty: UncertaintyModel,
+        fleet: VehicleLike,
+        uncertainty: UncertaintyLike,
         h: float,
         n_steps: int,
         X0: FloatArray,
@@ -187,49 +194,47 @@ class OnboardRun:
         self.uncertainty = uncertainty
         self.h = h
         self.t0 = t0
-        n = fleet.n_agents
-        self.n = n
-        eta0, nu0 = X0[:, :DOF], X0[:, DOF : 2 * DOF]
+        n, d = fleet.n_agents, fleet.dof
+        self.n, self.d = n, d
+        eta0, nu0 = X0[:, :d], X0[:, d : 2 * d]
         cur = params.current
-        self._series = None
+        self._series: CurrentLike | None = None
         self._depth = np.zeros(n)
         if cur is not None:
             if cur.depth:
                 self._depth = np.broadcast_to(np.asarray(cur.depth, dtype=float), (n,)).copy()
             if cur.gauss_markov is not None:
-                self._series = sample_gauss_markov(cur.gauss_markov, cur.seed, h, n_steps + 1)
+                self._series = cur.gauss_markov.sample(cur.seed, h, n_steps + 1)
         self._stage_tau: list[FloatArray] = []
         self.eta_hat: FloatArray = eta0.copy()
         self.nu_hat: FloatArray = nu0.copy()
-        self.measurement: Measurement | None = None
+        self.measurement: MeasurementLike | None = None
         sens = params.sensing
-        self._draws: SensorDraws | None = None
-        self._sensor: SensorState | None = None
+        self._draws: Any = None
+        self._sensor: Any = None
         if sens is not None:
-            self._draws = draw_sensor_noise(sens.seed, n_steps + 1, n)
-            self._sensor = sensor_init(sens.suite, n)
-            self._x, self._P = ekf_init(np.concatenate([eta0, nu0], axis=1), np.asarray(sens.initial_sigma))
-        self.knowledge = LiveFDI(n)
+            self._draws = sens.suite.draw(sens.seed, n_steps + 1, n)
+            self._sensor = sens.suite.init(n)
+            self._x, self._P = sens.ekf.init(np.concatenate([eta0, nu0], axis=1), np.asarray(sens.initial_sigma))
+        self.knowledge: FdiKnowledgeLike | None = None
         self._est: _Estimator | None = None
-        est = params.estimator
-        if est is not None:
-            f = est.fdi
-            every = max(1, round(f.dt / h))
-            sigma_nu = np.zeros(DOF)
-            if sens is not None:
-                sigma_nu = np.array([sens.suite.dvl.sigma_mps, sens.suite.dvl.sigma_mps, sens.suite.heading.rate_sigma_rad_s])
-            noise = f.n_sigma * noise_sigma(f, fleet, sigma_nu, est.speed_max, est.yaw_rate_max)
-            self._est = _Estimator(
-                spec=est,
-                every=every,
-                state=fdi_init(fleet, nu0, self._rho_bound(eta0, nu0), t0),
-                noise_threshold=noise,
-                current_bound=current_bound_body(fleet, est.design_current, est.speed_max, est.yaw_rate_max),
-                jacobian=jacobian_bound(fleet, est.speed_max, est.yaw_rate_max),
-                hessian=hessian_bound(fleet),
-                tau_sum=np.zeros((n, DOF)),
-                max_ratio=np.zeros((n, DOF)),
-            )
+        if params.estimator is not None:
+            self._est = self._start_estimator(params.estimator, eta0, nu0, t0)
+            self.knowledge = self._est.observer.knowledge()
+
+    def _start_estimator(self, est: EstimatorSpec, eta0: FloatArray, nu0: FloatArray, t0: float) -> _Estimator:
+        """The computed FDI at ``t0``: its observer for this fleet (threshold designed once) and its state."""
+        sens = self.params.sensing
+        sigma_nu = np.zeros(self.d) if sens is None else sens.suite.velocity_sigma()
+        observer = est.fdi.observer(self.fleet, self.uncertainty, sigma_nu, est.design_current, est.speed_max, est.yaw_rate_max)
+        return _Estimator(
+            spec=est,
+            every=max(1, round(est.fdi.dt / self.h)),
+            observer=observer,
+            state=observer.init(eta0, nu0, t0),
+            tau_sum=np.zeros((self.n, self.d)),
+            max_ratio=np.zeros((self.n, self.d)),
+        )
 
     # ------------------------------------------------------------------ plant side
     @property
@@ -284,56 +289,52 @@ class OnboardRun:
     # ------------------------------------------------------------------ after a step
     def after_step(self, k1: int, X: FloatArray, weights: tuple[float, ...]) -> None:
         """Sense the state at step ``k1``, update the filter and, when due, the FDI and the knowledge."""
-        eta, nu = X[:, :DOF], X[:, DOF : 2 * DOF]
-        sens = self.params.sensing
-        tau = np.zeros((self.n, DOF))
+        d = self.d
+        eta, nu = X[:, :d], X[:, d : 2 * d]
+        tau = np.zeros((self.n, d))
         if self._stage_tau:
             for w, tk in zip(weights, self._stage_tau, strict=True):
                 tau = tau + w * tk
-        if sens is not None:
-            assert self._draws is not None and self._sensor is not None
-            self._sensor, meas = sense(
-                sens.suite, self._sensor, eta, nu, k1, self.h, self._draws.normal[k1], self._draws.uniform[k1]
-            )
-            accel = None
-            if sens.model_input:
-                accel = stack(*fossen3.body_acceleration(self.fleet.params, *split(self._x[:, DOF : 2 * DOF]), *split(tau)))
-            self._x, self._P, _ = ekf_step(sens.ekf, self._x, self._P, meas, self.h, accel)
-            self.eta_hat, self.nu_hat = self._x[:, :DOF].copy(), self._x[:, DOF : 2 * DOF].copy()
-            self.measurement = meas
-        est = self._est
-        if est is None:
-            return
+        if self.params.sensing is not None:
+            self._navigate(k1, eta, nu, tau)
+        if self._est is not None:
+            self._diagnose(self._est, eta, nu, tau)
+
+    def _navigate(self, k1: int, eta: FloatArray, nu: FloatArray, tau: FloatArray) -> None:
+        """The sensors at step ``k1`` and the navigation filter's step (predicting with the step's mean command ``tau``)."""
+        sens = self.params.sensing
+        assert sens is not None  # the draws and the state are the suite's own objects (None allowed)
+        d = self.d
+        self._sensor, meas = sens.suite.sense(self._sensor, self._draws, k1, self.h, eta, nu)
+        accel = None
+        if sens.model_input:
+            accel = stack(*fossen3.body_acceleration(self.fleet.params, *split(self._x[:, d : 2 * d]), *split(tau)))
+        self._x, self._P, _ = sens.ekf.step(self._x, self._P, meas, self.h, accel)
+        self.eta_hat, self.nu_hat = self._x[:, :d].copy(), self._x[:, d : 2 * d].copy()
+        self.measurement = meas
+
+    def _diagnose(self, est: _Estimator, eta: FloatArray, nu: FloatArray, tau: FloatArray) -> None:
+        """Add the step's command to the FDI period's; at the period's end, the FDI's step and the controllers' knowledge."""
         est.tau_sum = est.tau_sum + tau
         est.steps += 1
         if est.steps % est.every:
             return
         tau_cmd = est.tau_sum / est.every
-        est.tau_sum = np.zeros((self.n, DOF))
-        if sens is not None and self.measurement is not None:
-            m = self.measurement
-            nu_meas = np.empty((self.n, DOF))
-            nu_meas[:, 0:2] = np.where(m.velocity_valid[:, None], m.velocity, self.nu_hat[:, 0:2])
-            nu_meas[:, 2] = m.yaw_rate
-            valid = m.velocity_valid
+        est.tau_sum = np.zeros((self.n, self.d))
+        valid: BoolArray | None = None
+        if self.params.sensing is not None and self.measurement is not None:
+            nu_meas, valid = self.measurement.body_velocity(self.nu_hat)
             eta_k = self.eta_hat
         else:
-            nu_meas, valid, eta_k = nu, None, eta
-        f = est.spec.fdi
-        bound = (
-            self._rho_bound(eta_k, nu_meas)
-            + est.current_bound
-            + discretisation_bound(f, self.fleet, est.jacobian, est.hessian, nu_meas, tau_cmd)
-        )
-        est.state, out = fdi_step(f, self.fleet, est.state, nu_meas, tau_cmd, bound, est.noise_threshold, valid)
+            nu_meas, eta_k = nu, eta
+        est.state, out = est.observer.step(est.state, eta_k, nu_meas, tau_cmd, valid)
         est.max_ratio = np.maximum(est.max_ratio, np.abs(out.residual) / out.threshold)
-        summary = summarize(est.state)
+        state: FdiStateLike = est.state
+        summary = state.summary()
         active = ~np.isnan(summary.detected_at)
-        f_hat = np.where(summary.isolated, np.clip(1.0 - est.state.k_hat, 0.0, est.spec.max_severity), 0.0)
+        f_hat = np.where(summary.isolated, np.clip(1.0 - state.k_hat, 0.0, est.spec.max_severity), 0.0)
+        assert self.knowledge is not None
         self.knowledge.inform(active, f_hat)
-
-    def _rho_bound(self, eta: FloatArray, nu: FloatArray) -> FloatArray:
-        return uncertainty_bound_body(self.fleet, self.uncertainty.bound(eta, nu), self.uncertainty.frame)
 
     # ------------------------------------------------------------------ summary
     def metadata(self) -> dict[str, object]:
@@ -349,13 +350,13 @@ class OnboardRun:
         return out
 
 
-def estimator_metadata(state: FdiState, seconds: float, fdi_dt: float, max_ratio: FloatArray) -> dict[str, object]:
+def estimator_metadata(state: FdiStateLike, seconds: float, fdi_dt: float, max_ratio: FloatArray) -> dict[str, object]:
     """The computed FDI's entries of ``Result.metadata`` (both engines): its decisions, as plain lists.
 
     ``state``: the FDI's final state; ``seconds``: the time it ran (for the false-alarm rate);
     ``fdi_dt``: its period; ``max_ratio``: the largest residual-to-threshold ratio per actuator.
     """
-    s = summarize(state)
+    s = state.summary()
     out: dict[str, object] = {"fdi_source": "estimator"}
     detected = np.asarray(s.detected_at, dtype=float)
     if np.any(np.isfinite(detected)):

@@ -20,22 +20,27 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.protocols import UncertaintyLike, VehicleLike
 from shoal.math.components import split, stack
 from shoal.models import current as current_model
 from shoal.models import fossen3
 from shoal.models import uncertainty as unc
-from shoal.vehicles.model import FleetModel
-from shoal.vehicles.uncertainty import UncertaintyModel
 
 FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class FleetPlant:
-    """The true vehicles: nominal models plus the true uncertainty."""
+    """The true vehicles: nominal models plus the true uncertainty.
 
-    fleet: FleetModel
-    uncertainty: UncertaintyModel
+    ``fleet``: the vehicle model (:class:`shoal.vehicles.model.FleetModel`, or any
+    :class:`~shoal.blocks.protocols.VehicleLike` whose ``params`` is a
+    :class:`shoal.models.fossen3.Fossen3` record); ``uncertainty``: any
+    :class:`~shoal.blocks.protocols.UncertaintyLike` (:mod:`shoal.vehicles.uncertainty`).
+    """
+
+    fleet: VehicleLike
+    uncertainty: UncertaintyLike
 
     def derivatives(self, eta: FloatArray, nu: FloatArray, tau: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Return ``(eta_dot, nu_dot)`` for body-frame thrust ``tau`` (N, 3)."""

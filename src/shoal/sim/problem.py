@@ -12,9 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.blocks.contract import Controller
+from shoal.blocks.protocols import NetworkLike, ReferenceLike
 from shoal.errors import SimulationError
-from shoal.formation.reference import Reference
-from shoal.network.params import NetworkParams
 from shoal.sim.integrators import Integrator
 from shoal.sim.onboard import OnboardParams
 from shoal.sim.plant import FleetPlant
@@ -54,7 +53,8 @@ class FleetProblem:
     controller
         The fleet controller (scheme).
     reference
-        Virtual-leader trajectory.
+        Virtual-leader trajectory (:class:`shoal.formation.reference.Reference`, or any
+        :class:`~shoal.blocks.protocols.ReferenceLike`).
     eta0, nu0
         Initial earth pose and body velocity, (N, 3).
     t_final
@@ -66,7 +66,8 @@ class FleetProblem:
     actuator
         Plant-side actuator stage (faults); ``None`` means healthy actuators.
     network
-        The communication network between the controllers (:mod:`shoal.network`);
+        The communication network between the controllers (:mod:`shoal.network`: a
+        :class:`~shoal.blocks.protocols.NetworkLike`);
         ``None`` or an ideal one means every agent sees its neighbours' current values.
     onboard
         Current, sensors and navigation, computed FDI (:mod:`shoal.sim.onboard`); ``None``:
@@ -82,7 +83,7 @@ class FleetProblem:
 
     plant: FleetPlant
     controller: Controller
-    reference: Reference
+    reference: ReferenceLike
     eta0: FloatArray
     nu0: FloatArray
     t_final: float
@@ -90,7 +91,7 @@ class FleetProblem:
     t0: float = 0.0
     metadata: dict[str, object] = field(default_factory=dict)
     actuator: Actuator | None = None
-    network: NetworkParams | None = None
+    network: NetworkLike | None = None
     onboard: OnboardParams | None = None
     integrator: Integrator | None = None
     engine: str = "auto"

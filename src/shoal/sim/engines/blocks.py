@@ -193,7 +193,7 @@ def network_reason(problem: FleetProblem) -> str | None:
 def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
     """:func:`network_reason` for the block's ``spec``."""
     assert problem.network is not None
-    ctx = NetworkContext(problem.network, 1.0, problem.plant.fleet.n_agents)
+    ctx = NetworkContext(problem.network, 1.0, problem.plant.fleet.n_agents)  # type: ignore[arg-type]  # NetworkParams
     try:
         seen = _spec_of(through_network(problem.controller, ctx))
     except (SimulationError, TypeError, ValueError) as exc:
@@ -246,7 +246,7 @@ def prepare_block(
     unc = scalar_translate._uncertainty_code(problem.plant.uncertainty)
     assert unc is not None
     prm.ipar[kernel_tables._I_UNC], prm.ipar[kernel_tables._I_FRAME], prm.fpar[kernel_tables._F_UNC_SCALE] = unc
-    pf = scalar_translate._fleet_arrays(problem.plant.fleet, n)
+    pf = scalar_translate._fleet_arrays(problem.plant.fleet, n)  # type: ignore[arg-type]  # a FleetModel here
     assert pf is not None
     run = scalar_prepare._prepare_run(problem, integrator, record_every, divergence_threshold, spec.n_states, prm)
     if run is None:

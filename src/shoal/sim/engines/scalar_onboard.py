@@ -144,7 +144,7 @@ def onboard_tables(
         oI[_OI_CURRENT], oI[_OI_KNOWN] = 1, int(cur.known)
         depth = np.zeros(n) if not cur.depth else np.broadcast_to(np.asarray(cur.depth, dtype=float), (n,)).copy()
         if cur.gauss_markov is not None:
-            s = sample_gauss_markov(cur.gauss_markov, cur.seed, h, n_steps + 1)
+            s = sample_gauss_markov(cur.gauss_markov, cur.seed, h, n_steps + 1)  # type: ignore[arg-type]
             oI[_OI_SERIES] = 1
             oF[_OF_CUR_DT] = s.dt
             series = np.stack([s.speed * np.cos(s.direction), s.speed * np.sin(s.direction)], axis=-1)
@@ -161,7 +161,8 @@ def onboard_tables(
     sens = params.sensing
     if sens is not None:
         oI[_OI_SENSING], oI[_OI_MODEL_INPUT] = 1, int(sens.model_input)
-        suite, ekf = sens.suite, sens.ekf
+        suite: Any = sens.suite  # the built-in SensorSuite and EkfParams (their fields)
+        ekf: Any = sens.ekf
         oI[_OI_FIX_PERIOD] = suite.fix_period_steps(h)
         draws = draw_sensor_noise(sens.seed, n_steps + 1, n)
         normal, uniform = draws.normal, draws.uniform
@@ -213,13 +214,13 @@ def _estimator_tables(
     est = params.estimator
     if est is None:
         return fd, count, jac
-    f = est.fdi
+    f: Any = est.fdi  # the built-in FdiParams (its fields)
     sens = params.sensing
     oI[_OI_EST], oI[_OI_EVERY], oI[_OI_CONFIRM] = 1, max(1, round(f.dt / h)), int(f.confirm_steps)
     oI[_OI_EARTH] = int(unc.frame != "body_force")
     sigma_nu = np.zeros(3)
     if sens is not None:
-        sigma_nu = np.array([sens.suite.dvl.sigma_mps, sens.suite.dvl.sigma_mps, sens.suite.heading.rate_sigma_rad_s])
+        sigma_nu = sens.suite.velocity_sigma()
     fd[_FD_NOISE] = f.n_sigma * noise_sigma(f, fleet, sigma_nu, est.speed_max, est.yaw_rate_max)
     fd[_FD_CURB] = current_bound_body(fleet, est.design_current, est.speed_max, est.yaw_rate_max)
     jac[:] = jacobian_bound(fleet, est.speed_max, est.yaw_rate_max)

@@ -399,9 +399,9 @@ def _onboard(
     if problem.onboard.estimator is not None:
         prm.det_at[:] = np.inf
         prm.vsig[:] = 1.0
-    return scalar_onboard.onboard_tables(
-        problem.onboard, problem.plant.fleet, problem.plant.uncertainty, X0, h, n_steps, n_stages, float(problem.t0)
-    )
+    fleet: Any = problem.plant.fleet  # the built-in FleetModel and uncertainty (the scalar kernel's)
+    unc: Any = problem.plant.uncertainty
+    return scalar_onboard.onboard_tables(problem.onboard, fleet, unc, X0, h, n_steps, n_stages, float(problem.t0))
 
 
 def _network_graphs(prm: _Params) -> list[CommGraph]:
@@ -423,4 +423,4 @@ def _network(problem: FleetProblem, graphs: list[CommGraph], h: float) -> scalar
     if not problem.has_network:
         return None
     assert problem.network is not None
-    return scalar_network.network_tables(problem.network, graphs, h, float(problem.t0))
+    return scalar_network.network_tables(problem.network, graphs, h, float(problem.t0))  # type: ignore[arg-type]

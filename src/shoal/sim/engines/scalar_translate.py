@@ -165,7 +165,7 @@ def _translate(problem: FleetProblem) -> tuple[_Params, Model, Model] | None:
     if unc is None:
         return None
     prm.ipar[_I_UNC], prm.ipar[_I_FRAME], prm.fpar[_F_UNC_SCALE] = unc[0], unc[1], unc[2]
-    pf = _fleet_arrays(plant.fleet, n)
+    pf = _fleet_arrays(plant.fleet, n)  # type: ignore[arg-type]  # a FleetModel here (vehicle.fossen3)
     if pf is None:
         return None
     prm.ipar[_I_HASQ_P] = int(pf[4])

@@ -271,7 +271,7 @@ def _group_key(p: FleetProblem, n_steps: int, memo: dict[Any, Any] | None = None
     memo = {} if memo is None else memo
     fkey = ("match", id(ctrl.fleet), id(p.plant.fleet))
     if fkey not in memo:
-        memo[fkey] = _models_match(ctrl.fleet, p.plant.fleet)
+        memo[fkey] = _models_match(ctrl.fleet, p.plant.fleet)  # type: ignore[arg-type]  # a FleetModel here
     same = int(memo[fkey])
     if isinstance(ctrl, ConsensusDSC):
         second = SECOND_ANALYTIC if ctrl.second_derivative == "analytic" else SECOND_ZERO
@@ -430,7 +430,7 @@ def _controller_params(p: FleetProblem, n: int, memo: dict[Any, Any]) -> tuple[F
     assert isinstance(ct, ConsensusDSC | DecentralizedDSC)
     fkey = ("fleet", id(ct.fleet), id(plant.fleet))
     if fkey not in memo:
-        memo[fkey] = _fleet_blocks(ct.fleet, plant.fleet, n)
+        memo[fkey] = _fleet_blocks(ct.fleet, plant.fleet, n)  # type: ignore[arg-type]  # a FleetModel here
     out = memo[fkey].copy()
     g = ct.gains
     out[:, _LAM1 : _LAM1 + DOF] = np.asarray(g.lambda1, dtype=float)
