@@ -66,13 +66,31 @@ class VehicleLike(Protocol):
         """Degrees of freedom per vehicle."""
         ...
 
-    @property
-    def params(self) -> Any:
-        """The parameter record the model's arithmetic (:mod:`shoal.models`) reads."""
-        ...
-
     def mass_times(self, w: FloatArray) -> FloatArray:
         """``M w`` per agent."""
+        ...
+
+    def derivatives(
+        self,
+        eta: FloatArray,
+        nu: FloatArray,
+        tau: FloatArray,
+        disturbance: FloatArray,
+        frame: str,
+        current: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(eta_dot, nu_dot)`` for the delivered thrust ``tau`` and the uncertainty ``disturbance`` acting in ``frame``.
+
+        ``current``: an earth-frame current ``(V_x, V_y)`` (N, 2) at each vehicle; None: still water.
+        """
+        ...
+
+    def body_acceleration(self, nu: FloatArray, tau: FloatArray) -> FloatArray:
+        """The nominal model's body acceleration for the thrust ``tau`` (what the navigation filter predicts with)."""
+        ...
+
+    def with_known_current(self, eta: FloatArray, nu: FloatArray, tau: FloatArray, current: FloatArray) -> FloatArray:
+        """A still-water command ``tau`` plus the feed-forward of a known earth-frame ``current`` (N, 2)."""
         ...
 
 

@@ -47,10 +47,7 @@ from shoal.blocks.protocols import (
     UncertaintyLike,
     VehicleLike,
 )
-from shoal.math.components import split, stack
 from shoal.math.dataclass_tree import rewrite_leaves
-from shoal.models import current as current_model
-from shoal.models import fossen3
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -265,11 +262,7 @@ class OnboardRun:
         cur = self.params.current
         if cur is None or not cur.known:
             return tau
-        vc = self.current(t, eta_c)
-        psi = eta_c[:, 2]
-        cu, cv = current_model.body_current(np.cos(psi), np.sin(psi), vc[:, 0], vc[:, 1])
-        cmd = current_model.known_current_command(self.fleet.params, cu, cv, *split(nu_c), *split(tau))
-        return stack(*cmd)
+        return self.fleet.with_known_current(eta_c, nu_c, tau, self.current(t, eta_c))
 
     def view(self, eta: FloatArray, nu: FloatArray) -> tuple[FloatArray, FloatArray]:
         """What the controller computes from: the held estimate (sensors on) or the true state."""
@@ -308,7 +301,7 @@ class OnboardRun:
         self._sensor, meas = sens.suite.sense(self._sensor, self._draws, k1, self.h, eta, nu)
         accel = None
         if sens.model_input:
-            accel = stack(*fossen3.body_acceleration(self.fleet.params, *split(self._x[:, d : 2 * d]), *split(tau)))
+            accel = self.fleet.body_acceleration(self._x[:, d : 2 * d], tau)
         self._x, self._P, _ = sens.ekf.step(self._x, self._P, meas, self.h, accel)
         self.eta_hat, self.nu_hat = self._x[:, :d].copy(), self._x[:, d : 2 * d].copy()
         self.measurement = meas

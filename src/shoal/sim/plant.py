@@ -21,10 +21,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.blocks.protocols import UncertaintyLike, VehicleLike
-from shoal.math.components import split, stack
-from shoal.models import current as current_model
-from shoal.models import fossen3
-from shoal.models import uncertainty as unc
 
 FloatArray = NDArray[np.float64]
 
@@ -34,8 +30,7 @@ class FleetPlant:
     """The true vehicles: nominal models plus the true uncertainty.
 
     ``fleet``: the vehicle model (:class:`shoal.vehicles.model.FleetModel`, or any
-    :class:`~shoal.blocks.protocols.VehicleLike` whose ``params`` is a
-    :class:`shoal.models.fossen3.Fossen3` record); ``uncertainty``: any
+    :class:`~shoal.blocks.protocols.VehicleLike`: it computes the dynamics); ``uncertainty``: any
     :class:`~shoal.blocks.protocols.UncertaintyLike` (:mod:`shoal.vehicles.uncertainty`).
     """
 
@@ -43,16 +38,8 @@ class FleetPlant:
     uncertainty: UncertaintyLike
 
     def derivatives(self, eta: FloatArray, nu: FloatArray, tau: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Return ``(eta_dot, nu_dot)`` for body-frame thrust ``tau`` (N, 3)."""
-        psi = eta[..., 2]
-        c, s = np.cos(psi), np.sin(psi)
-        p = self.fleet.params
-        n = split(nu)
-        eta_dot = stack(*fossen3.to_earth(c, s, *n))
-        a = fossen3.body_acceleration(p, *n, *split(tau))
-        df = split(self.uncertainty.value(eta, nu))
-        earth = 1.0 if self.uncertainty.frame == "earth_acceleration" else 0.0
-        return eta_dot, stack(*unc.with_uncertainty(p, earth, c, s, *a, *df))
+        """Return ``(eta_dot, nu_dot)`` for body-frame thrust ``tau`` (N, dof): the vehicle model's, with the uncertainty."""
+        return self.fleet.derivatives(eta, nu, tau, self.uncertainty.value(eta, nu), self.uncertainty.frame)
 
     def derivatives_in_current(
         self, eta: FloatArray, nu: FloatArray, tau: FloatArray, current: FloatArray
@@ -65,19 +52,10 @@ class FleetPlant:
         (the current's own rate of change is dropped: quasi-static, see
         :mod:`shoal.environment.relative`); the arithmetic is
         :func:`shoal.models.current.acceleration_in_current`, shared with the
-        scalar kernel.  The uncertainty is evaluated on the ground state, as in still water.
+        scalar kernel, through the vehicle model's ``derivatives``.  The uncertainty is
+        evaluated on the ground state, as in still water.
         """
-        psi = eta[..., 2]
-        c, s = np.cos(psi), np.sin(psi)
-        p = self.fleet.params
-        n = split(nu)
-        cu, cv = current_model.body_current(c, s, current[..., 0], current[..., 1])
-        eta_dot = stack(*fossen3.to_earth(c, s, *n))
-        df = split(self.uncertainty.value(eta, nu))
-        earth = 1.0 if self.uncertainty.frame == "earth_acceleration" else 0.0
-        (n0, n1, n2), (t0, t1, t2), (f0, f1, f2) = n, split(tau), df
-        nu_dot = current_model.acceleration_in_current(p, earth, c, s, n0, n1, n2, cu, cv, t0, t1, t2, f0, f1, f2)
-        return eta_dot, stack(*nu_dot)
+        return self.fleet.derivatives(eta, nu, tau, self.uncertainty.value(eta, nu), self.uncertainty.frame, current)
 
     def kinetic_energy(self, nu: FloatArray) -> FloatArray:
         """0.5 nu^T M nu per agent (J)."""

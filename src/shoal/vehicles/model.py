@@ -27,7 +27,9 @@ from shoal.blocks.contract import KernelRecord
 from shoal.errors import ModelError
 from shoal.math.components import split, stack
 from shoal.math.rotation import rotation, rotation_dot
+from shoal.models import current as models_current
 from shoal.models import fossen3
+from shoal.models import uncertainty as models_uncertainty
 from shoal.models.fossen3 import Fossen3
 
 FloatArray = NDArray[np.float64]
@@ -286,6 +288,49 @@ class FleetModel:
     def mass_inv_times(self, w: FloatArray) -> FloatArray:
         """M^-1 w for every agent."""
         return stack(*fossen3.mass_inv_times(self.params, *split(w)))
+
+    # the block's interface to the numpy engine (shoal.blocks.protocols.VehicleLike)
+    def derivatives(
+        self,
+        eta: FloatArray,
+        nu: FloatArray,
+        tau: FloatArray,
+        disturbance: FloatArray,
+        frame: str,
+        current: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(eta_dot, nu_dot)`` for the delivered thrust ``tau`` (N, 3) and the uncertainty ``disturbance`` in ``frame``.
+
+        ``current``: an earth-frame current ``(V_x, V_y)`` (N, 2) at each vehicle, the kinetics
+        then acting on the relative velocity (:func:`shoal.models.current.acceleration_in_current`);
+        None: still water.
+        """
+        psi = eta[..., 2]
+        c, s = np.cos(psi), np.sin(psi)
+        p = self.params
+        n = split(nu)
+        eta_dot = stack(*fossen3.to_earth(c, s, *n))
+        earth = 1.0 if frame == "earth_acceleration" else 0.0
+        if current is None:
+            a = fossen3.body_acceleration(p, *n, *split(tau))
+            return eta_dot, stack(*models_uncertainty.with_uncertainty(p, earth, c, s, *a, *split(disturbance)))
+        cu, cv = models_current.body_current(c, s, current[..., 0], current[..., 1])
+        (n0, n1, n2), (t0, t1, t2), (f0, f1, f2) = n, split(tau), split(disturbance)
+        nu_dot = models_current.acceleration_in_current(p, earth, c, s, n0, n1, n2, cu, cv, t0, t1, t2, f0, f1, f2)
+        return eta_dot, stack(*nu_dot)
+
+    def body_acceleration(self, nu: FloatArray, tau: FloatArray) -> FloatArray:
+        """``M^-1 (tau - C(nu) nu - D(nu) nu)`` for every agent (the nominal model)."""
+        return stack(*fossen3.body_acceleration(self.params, *split(nu), *split(tau)))
+
+    def with_known_current(self, eta: FloatArray, nu: FloatArray, tau: FloatArray, current: FloatArray) -> FloatArray:
+        """A still-water command ``tau`` plus the feed-forward of the earth-frame ``current`` (N, 2) known at ``eta``.
+
+        (:func:`shoal.models.current.known_current_command`, on the state ``(eta, nu)`` the controller sees.)
+        """
+        psi = eta[:, 2]
+        cu, cv = models_current.body_current(np.cos(psi), np.sin(psi), current[:, 0], current[:, 1])
+        return stack(*models_current.known_current_command(self.params, cu, cv, *split(nu), *split(tau)))
 
 
 def fossen3_params(M: FloatArray, M_inv: FloatArray, D: FloatArray, quadratic: FloatArray) -> Fossen3:
