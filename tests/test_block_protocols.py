@@ -294,3 +294,20 @@ def test_a_user_network_runs_on_the_numpy_engine() -> None:
     assert len(stage_calls) >= 10  # every step's first stage (and the recorded step times) at a step time
     assert sum(1 for c in net.calls if not c[1]) == 10 * 3  # stages 2..4 of each of the 10 steps
     assert res.metadata["own_network_updates"] == len(net.calls)
+
+
+def test_the_vehicle_process_imports_only_public_names_of_the_engine() -> None:
+    """shoal.fleet advances its agent with the numpy engine's public step primitives, no private function."""
+    import ast
+    from pathlib import Path
+
+    import shoal.fleet
+
+    used: list[str] = []
+    for path in Path(shoal.fleet.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("shoal.sim"):
+                used += [f"{path.name}: {node.module}.{a.name}" for a in node.names]
+    assert any("numpy_stepper.stage_state" in u for u in used)
+    private = [u for u in used if any(part.startswith("_") for part in u.split(": ")[1].split("."))]
+    assert not private, private
