@@ -2,7 +2,9 @@
 
 Ports, state and the declaration of a block are in :mod:`shoal.blocks.ports`; one agent's
 diagram (blocks, wires, the leader and the network channels, validated once) in
-:mod:`shoal.blocks.diagram`.
+:mod:`shoal.blocks.diagram`.  :mod:`shoal.blocks.protocols` holds what the numpy engine and the
+vehicle process call on each block (the vehicle, the uncertainty, the current, the sensors, the
+filter, the computed FDI, the network, the leader).
 """
 
 from shoal.blocks.contract import (
@@ -33,6 +35,26 @@ from shoal.blocks.ports import (
     controller_info,
     kernel_spec_info,
 )
+from shoal.blocks.protocols import (
+    CurrentLike,
+    CurrentProcessLike,
+    EstimatorLike,
+    FdiConfigLike,
+    FdiKnowledgeLike,
+    FdiObserverLike,
+    FdiReportsLike,
+    FdiStateLike,
+    FdiSummaryLike,
+    LeaderSamplesLike,
+    MeasurementLike,
+    NetworkLike,
+    NetworkRunLike,
+    PlantLike,
+    ReferenceLike,
+    SensorsLike,
+    UncertaintyLike,
+    VehicleLike,
+)
 
 __all__ = [
     "ANY_UNIT",
@@ -44,16 +66,34 @@ __all__ = [
     "CompiledBlock",
     "ControlOutput",
     "Controller",
+    "CurrentLike",
+    "CurrentProcessLike",
     "Endpoint",
+    "EstimatorLike",
+    "FdiConfigLike",
+    "FdiKnowledgeLike",
+    "FdiObserverLike",
+    "FdiReportsLike",
+    "FdiStateLike",
+    "FdiSummaryLike",
     "GraphLike",
     "KernelRecord",
     "KernelSpec",
+    "LeaderSamplesLike",
+    "MeasurementLike",
     "NetworkChannel",
+    "NetworkLike",
+    "NetworkRunLike",
+    "PlantLike",
     "PlantSpec",
     "Port",
     "RecordedBlock",
+    "ReferenceLike",
+    "SensorsLike",
     "Signals",
     "State",
+    "UncertaintyLike",
+    "VehicleLike",
     "Wire",
     "block_info_of",
     "channel_name",

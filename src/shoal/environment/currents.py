@@ -285,6 +285,10 @@ class GaussMarkovParams:
         keys = ("mean", "sigma", "mu", "lower", "upper")
         return KernelRecord("GaussMarkovParams", "current.gauss_markov", dict(zip(keys, self.as_arrays(), strict=True)))
 
+    def sample(self, seed: int, dt: float, n_steps: int) -> GaussMarkovSeries:
+        """The current of a run: ``n_steps`` steps of ``dt`` from the seeded draws (:func:`sample_gauss_markov`)."""
+        return sample_gauss_markov(self, seed, dt, n_steps)
+
 
 def gauss_markov_init(params: GaussMarkovParams) -> FloatArray:
     """Initial state ``[V_c, beta_c]``: the means."""

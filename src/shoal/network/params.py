@@ -14,12 +14,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from shoal.blocks.contract import KernelRecord
 from shoal.blocks.ports import STEP, BlockInfo, Period, Signals, State
 from shoal.errors import ShoalError
 from shoal.models.link_tables import link_max_delay
+
+if TYPE_CHECKING:
+    from shoal.network.exchange import NetworkContext
 
 LossModel = Literal["bernoulli", "gilbert-elliott", "range"]
 Hold = Literal["zoh", "extrapolate"]
@@ -416,3 +419,9 @@ class NetworkParams:
             "continuous": self.is_continuous,
         }
         return KernelRecord("NetworkParams", f"network.{self.model}", values)
+
+    def context(self, dt: float, n_agents: int) -> NetworkContext:
+        """The network's state at the start of a run of step ``dt`` with ``n_agents`` vehicles (what an engine drives)."""
+        from shoal.network.exchange import NetworkContext  # exchange imports this module
+
+        return NetworkContext(self, dt, n_agents)
