@@ -256,7 +256,7 @@ def test_shoal_run_names_why_the_requested_engine_cannot_run_the_scenario(tmp_pa
     path.write_text(expr.replace("dt = 0.05", 'dt = 0.05\nengine = "numba"'), encoding="utf-8")
     r = CliRunner().invoke(app, ["run", str(path), "--no-figures", "--no-report", "-q", "--plain", "-o", str(tmp_path / "o")])
     assert r.exit_code == 2, r.output
-    assert "engine='numba' cannot run this problem: current field ExpressionCurrent" in r.output
+    assert "engine='numba' cannot run this problem: block ExpressionCurrent declares feature current.expression" in r.output
     assert "Traceback" not in r.output
 
 
