@@ -89,6 +89,12 @@ def test_version() -> None:
     result = runner.invoke(app, ["--version"])
     assert result.exit_code == 0
     assert result.output.startswith("shoal ")
+    import tomllib
+
+    from shoal.version import __version__
+
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]
+    assert result.output.split()[1] == __version__ == project["version"]  # one version, the package's
 
 
 def test_run_exit_code_and_files(small_run: tuple[Path, Path, object]) -> None:

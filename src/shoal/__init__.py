@@ -35,7 +35,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__version__ = "0.1.0"
+from shoal.version import __version__
 
 #: public name -> the module defining it (imported lazily, on first attribute access)
 _LAZY = {

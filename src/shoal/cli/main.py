@@ -11,7 +11,6 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
-from shoal import __version__
 from shoal.cli import (
     calibrate_cmd,
     catalog_cmd,
@@ -27,6 +26,7 @@ from shoal.cli import (
 )
 from shoal.cli.common import EXIT_INPUT, silence_stdout
 from shoal.errors import ShoalError
+from shoal.version import __version__
 
 app = typer.Typer(
     name="shoal",

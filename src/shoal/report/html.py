@@ -812,7 +812,7 @@ def render_report(run_dir: RunDir) -> str:
 
 def _report_pieces(run_dir: RunDir) -> list[str | Callable[[], str]]:
     """The report's HTML in order; the static figures (``figures/*.png``) as calls that read them when called."""
-    from shoal import __version__
+    from shoal.version import __version__
 
     s = run_dir.scenario.spec.scenario
     cases = run_dir.case_labels()

@@ -46,7 +46,6 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import ValidationError
 
-from shoal import __version__
 from shoal.errors import ScenarioError, ShoalError, SimulationError
 from shoal.metrics.batched import batched_metrics, team_rms_stacked
 from shoal.metrics.definitions import MetricSpec, signals_used
@@ -68,6 +67,7 @@ from shoal.study.fdi_table import fdi_metrics
 from shoal.study.runner import RunOutcome
 from shoal.study.store import SCHEMA_VERSION, STORE_FORMAT, Coded, SweepStore
 from shoal.study.store import column_value as column_value  # re-exported (it lived here)
+from shoal.version import __version__
 
 FloatArray = NDArray[np.float64]
 
