@@ -2,7 +2,7 @@
 
 :func:`run_fleet` is to a fleet what :func:`shoal.study.runner.run_built` is to one
 process: it takes the same :class:`~shoal.scenarios.build.BuiltRun` and returns the same
-:class:`~shoal.study.runner.RunOutcome` (the same Result, metrics and formation error), so
+:class:`~shoal.io.outcome.RunOutcome` (the same Result, metrics and formation error), so
 ``shoal fleet`` writes the outputs of ``shoal run`` with the same writers.
 """
 
@@ -24,10 +24,10 @@ from shoal.errors import ShoalError
 from shoal.fleet.agent import AgentStepper, in_neighbours
 from shoal.fleet.spec import FleetSpec, Mode, OnLost, read_records, vehicle_record_size, write_spec
 from shoal.fleet.transport import free_ports
+from shoal.io.outcome import RunOutcome
 from shoal.metrics.definitions import compute_metrics, formation_distance_error
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.result import Result, divergence_message
-from shoal.study.runner import RunOutcome
 
 EVENT_COLUMNS = "wall_time,process,event,step,peer"
 LINK_COLUMNS = "receiver,sender,messages,steps_missing,loss,latency_p50_ms,latency_p90_ms,latency_p99_ms,latency_max_ms"

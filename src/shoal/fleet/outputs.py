@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from shoal.fleet.launch import EVENT_COLUMNS, LINK_COLUMNS
-from shoal.study.atomic import atomic_write_text
+from shoal.io.atomic import atomic_write_text
 
 
 def write_fleet_tables(out_dir: Path, fleet_runs: Sequence[tuple[Any, Any]]) -> list[str]:
