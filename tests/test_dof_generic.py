@@ -200,3 +200,13 @@ def test_the_generated_loop_refuses_what_it_does_not_implement() -> None:
     with pytest.raises(SimulationError, match="is not a block"):
         sim.simulate(p, engine="numba")
     assert sim.simulate(p).metadata["engine"] == "numpy"
+
+
+def test_a_two_dof_result_is_labelled_by_its_model() -> None:
+    res = sim.simulate(_problem(1.0))
+    assert res.signals is not None and res.signals.dof == DOF2
+    data, coords = res.labelled_arrays()
+    assert data["eta"][1].shape[2] == coords["dof"][1].size == DOF2
+    assert "tau_earth" not in data  # R(psi) has no meaning for this model
+    ds = res.to_xarray()
+    assert ds["eta"].shape == (101, N, DOF2) and list(ds["dof"].values) == ["q0", "q1"]

@@ -14,6 +14,8 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:  # pragma: no cover
     import xarray as xr
 
+    from shoal.blocks.ports import Signals
+
 FloatArray = NDArray[np.float64]
 
 Status = Literal["ok", "diverged", "failed"]
@@ -64,6 +66,9 @@ class Result:
         Formation offsets (N, 3).
     status
         ``"ok"``, ``"diverged"`` (see ``t_diverged``) or ``"failed"``.
+    signals
+        The vehicle model's signal space (:class:`shoal.blocks.Signals`: DOF, names and units
+        of pose, velocity and force) that labels the arrays; None: the 3-DOF thesis model's.
     """
 
     scheme: str
@@ -81,6 +86,7 @@ class Result:
     t_diverged: float | None = None
     message: str = ""
     metadata: dict[str, Any] = field(default_factory=dict)
+    signals: Signals | None = field(default=None, compare=False)
 
     @property
     def run_metadata(self) -> dict[str, Any]:
@@ -118,8 +124,12 @@ class Result:
     def labelled_arrays(self) -> tuple[dict[str, Series], dict[str, Series]]:
         """The recorded arrays as ``(data variables, coordinates)``, each ``name -> (dims, values, attrs)``.
 
-        The layout of :meth:`to_xarray` and of ``timeseries.nc`` (:mod:`shoal.io.outputs`).
+        The layout of :meth:`to_xarray` and of ``timeseries.nc`` (:mod:`shoal.io.outputs`); the
+        names and units of the components are the model's (:attr:`signals`).
         """
+        sg = self.signals
+        if sg is not None and (sg.pose_names, sg.velocity_names, sg.force_names) != (DOF_EARTH, DOF_BODY, DOF_FORCE):
+            return self._labelled_by(sg)
         dims3 = ("time", "agent", "dof")
         data: dict[str, Series] = {
             "eta": (dims3, self.eta, {"long_name": "earth-frame pose", "units": "m, m, rad"}),
@@ -145,6 +155,33 @@ class Result:
             "dof": (("dof",), np.array(DOF_EARTH), {}),
             "dof_body": (("dof_body",), np.array(DOF_BODY), {}),
             "dof_force": (("dof_force",), np.array(DOF_FORCE), {}),
+        }
+        return data, coords
+
+    def _labelled_by(self, sg: Signals) -> tuple[dict[str, Series], dict[str, Series]]:
+        """:meth:`labelled_arrays` of a model other than the thesis' 3-DOF one (no earth-frame thrust: that is R(psi))."""
+        pose, vel, force = (", ".join(u) for u in (sg.pose_units, sg.velocity_units, sg.force_units))
+        rate, accel = ", ".join(sg.pose_rate_units), ", ".join(sg.pose_accel_units)
+        dims3, body, forces = ("time", "agent", "dof"), ("time", "agent", "dof_body"), ("time", "agent", "dof_force")
+        data: dict[str, Series] = {
+            "eta": (dims3, self.eta, {"long_name": "pose", "units": pose}),
+            "nu": (body, self.nu, {"long_name": "velocity", "units": vel}),
+            "tau": (forces, self.tau, {"long_name": "commanded force", "units": force}),
+            "tau_applied": (forces, self.tau_applied, {"long_name": "delivered force", "units": force}),
+            "z1d": (dims3, self.z1d, {"long_name": "desired trajectory", "units": pose}),
+            "z1d_dot": (dims3, self.z1d_dot, {"long_name": "desired trajectory rate", "units": rate}),
+            "u": (dims3, self.u, {"long_name": "auxiliary control (acceleration)", "units": accel}),
+            "error_desired": (dims3, self.error("desired"), {"long_name": "z1 - z1d", "units": pose}),
+            "error_formation": (dims3, self.error("formation"), {"long_name": "z1 - (z0 + sigma)", "units": pose}),
+            "leader": (("time", "dof"), self.leader, {"long_name": "virtual leader pose", "units": pose}),
+            "sigma": (("agent", "dof"), self.sigma, {"long_name": "formation offset", "units": pose}),
+        }
+        coords: dict[str, Series] = {
+            "time": (("time",), self.t, {"units": "s"}),
+            "agent": (("agent",), np.array(self.agent_ids, dtype=np.int64), {}),
+            "dof": (("dof",), np.array(sg.pose_names), {}),
+            "dof_body": (("dof_body",), np.array(sg.velocity_names), {}),
+            "dof_force": (("dof_force",), np.array(sg.force_names), {}),
         }
         return data, coords
 

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.ports import Signals
 from shoal.errors import SimulationError
 from shoal.sim import numpy_stepper
 from shoal.sim.engines import blocks, simd_driver
@@ -88,7 +90,7 @@ def simulate(
     res, ran, why = _dispatch(problem, integ, record_every, threshold, progress, chosen)
     res.metadata["engine"] = ran
     res.metadata["engine_reason"] = "asked for" if chosen == ran else why
-    return res
+    return replace(res, signals=Signals.from_model(problem.plant.fleet))
 
 
 def _dispatch(
