@@ -10,6 +10,7 @@ from shoal.blocks.contract import (
     KernelSpec,
     RecordedBlock,
     channel_name,
+    declared_record,
     evaluate_block,
     kernel_record_of,
 )
@@ -24,6 +25,7 @@ __all__ = [
     "KernelSpec",
     "RecordedBlock",
     "channel_name",
+    "declared_record",
     "evaluate_block",
     "kernel_record_of",
 ]

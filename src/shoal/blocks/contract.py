@@ -34,6 +34,7 @@ __all__ = [
     "KernelSpec",
     "RecordedBlock",
     "channel_name",
+    "declared_record",
     "evaluate_block",
     "kernel_record_of",
 ]
@@ -270,9 +271,25 @@ class RecordedBlock(Protocol):
 
 
 def kernel_record_of(block: object) -> KernelRecord | None:
-    """``block.kernel_record()``, or None where the block declares no compiled feature (numpy only)."""
+    """``block.kernel_record()``, or None where the block declares no compiled feature (numpy only).
+
+    A record is the declaration of the class that defines ``kernel_record``: an instance of
+    a subclass that does not define its own declares no compiled feature (the subclass may
+    compute something else than the feature says), so the engines run it in numpy.
+    """
     fn = getattr(block, "kernel_record", None)
-    if not callable(fn):
+    if not callable(fn) or "kernel_record" not in vars(type(block)):
         return None
     rec = fn()
     return rec if isinstance(rec, KernelRecord) else None
+
+
+def declared_record(block: object) -> KernelRecord:
+    """:func:`kernel_record_of` ``(block)``, or a record with no feature (``feature == ""``) naming the block's class.
+
+    What a block holds of another block (a fault-tolerant law's base law, a law's bound) and
+    what an engine reads of each block: always a record, so that an engine refusing it can
+    name the block.
+    """
+    rec = kernel_record_of(block)
+    return rec if rec is not None else KernelRecord(type(block).__name__, "")

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord, declared_record
 from shoal.control.base import Controller, ControlOutput
 from shoal.faults.fdi import FDIModel
 from shoal.math.components import split
@@ -107,3 +108,19 @@ class FaultTolerantDSC:
         out = self.base.control(eta, nu, xc, leader_p, leader_v, leader_a, t=t)
         tau_c = self.compensation(t, out.tau, out.S2, eta[:, 2])
         return ControlOutput(out.tau + tau_c, out.xc_dot, out.z1d, out.z1d_dot, out.u, out.S2)
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"ftc.dsc"`` (eq. 4.1.14): values ``base`` and ``fdi`` (their records), ``delta1``,
+        ``delta2``, ``stacked`` and ``events`` (the FDI's detection times, where tau_C switches)."""
+        return KernelRecord(
+            "FaultTolerantDSC",
+            "ftc.dsc",
+            {
+                "base": declared_record(self.base),
+                "fdi": declared_record(self.fdi),
+                "delta1": self.delta1,
+                "delta2": self.delta2,
+                "stacked": self.stacked,
+                "events": tuple(self.event_times()),
+            },
+        )

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord, declared_record
 from shoal.control.base import ControlOutput
 from shoal.graphs.graph import CommGraph
 from shoal.math.components import split, stack
@@ -94,3 +95,20 @@ class ModelDependentTracking:
         z1d = leader_p[None, :] + self.sigma
         z1d_dot = np.repeat(leader_v[None, :], eta.shape[0], axis=0)
         return ControlOutput(tau, vhat_dot, z1d, z1d_dot, u, q_dot - vhat)
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"law.model_dependent"``: values ``vehicle`` (its record), ``graph_a``, ``graph_b``,
+        ``graph_c``, ``sigma``, ``damping_compensation`` and ``events`` (no switching times)."""
+        return KernelRecord(
+            "ModelDependentTracking",
+            "law.model_dependent",
+            {
+                "vehicle": declared_record(self.fleet),
+                "graph_a": self.graph_a,
+                "graph_b": self.graph_b,
+                "graph_c": self.graph_c,
+                "sigma": self.sigma,
+                "damping_compensation": self.damping_compensation,
+                "events": (),
+            },
+        )

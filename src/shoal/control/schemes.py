@@ -16,11 +16,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord, declared_record
 from shoal.control.base import ControlOutput, InitialDesired, initial_desired
 from shoal.control.consensus import ConsensusGains, desired_consensus, desired_consensus_rate
 from shoal.control.dsc import DSCGains, dsc_law
@@ -93,6 +94,11 @@ class DecentralizedDSC:
         z, zd, zdd = self.desired(leader_p, leader_v, leader_a)
         out = dsc_law(self.fleet, self.gains, eta, nu, z, zd, zdd, self.bound.bound(eta, nu))
         return ControlOutput(out.tau, xc, z, zd, out.u, out.S2)
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"law.decentralized_dsc"``: the DSC values of :func:`_dsc_values`, ``beta``, ``alpha``."""
+        values = {**_dsc_values(self.fleet, self.gains, self.bound), "beta": self.beta, "alpha": self.alpha}
+        return KernelRecord("DecentralizedDSC", "law.decentralized_dsc", values)
 
 
 @dataclass(frozen=True)
@@ -180,6 +186,27 @@ class ConsensusDSC:
         out = dsc_law(self.fleet, self.gains, eta, nu, z1d, z1d_dot, z1d_ddot, self.bound.bound(eta, nu))
         return ControlOutput(out.tau, xc_dot, z1d, z1d_dot, out.u, out.S2)
 
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"law.consensus_dsc"``: the DSC values of :func:`_dsc_values`, ``graph``, ``sigma``,
+        ``second_derivative``, ``norm``, ``xi1``, ``xi2``, ``smoothing`` (the consensus gains) and
+        ``filter_time_constant``."""
+        cg = self.consensus
+        return KernelRecord(
+            "ConsensusDSC",
+            "law.consensus_dsc",
+            {
+                **_dsc_values(self.fleet, self.gains, self.bound),
+                "graph": self.graph,
+                "sigma": self.sigma,
+                "second_derivative": self.second_derivative,
+                "norm": cg.norm,
+                "xi1": cg.xi1,
+                "xi2": cg.xi2,
+                "smoothing": cg.smoothing,
+                "filter_time_constant": self.filter_time_constant,
+            },
+        )
+
 
 @dataclass(frozen=True)
 class StateConsensusDSC:
@@ -228,3 +255,26 @@ class StateConsensusDSC:
         z1d_ddot = -self.alpha2 * self.graph.disagreement(z2, leader_v, channel="z2")
         out = dsc_law(self.fleet, self.gains, eta, nu, z1d, z1d_dot, z1d_ddot, self.bound.bound(eta, nu))
         return ControlOutput(out.tau, z1d_dot, z1d, z1d_dot, out.u, out.S2)
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"law.state_consensus_dsc"``: the DSC values of :func:`_dsc_values`, ``graph``, ``sigma``,
+        ``alpha1``, ``alpha2``."""
+        return KernelRecord(
+            "StateConsensusDSC",
+            "law.state_consensus_dsc",
+            {**_dsc_values(self.fleet, self.gains, self.bound), "graph": self.graph, "sigma": self.sigma,
+             "alpha1": self.alpha1, "alpha2": self.alpha2},
+        )  # fmt: skip
+
+
+def _dsc_values(fleet: FleetModel, gains: DSCGains, bound: UncertaintyModel) -> dict[str, Any]:
+    """The values every DSC law's record holds: ``vehicle`` and ``bound`` (their records),
+    ``lambda1``, ``lambda2``, ``epsilon`` (the gains) and ``events`` (no switching times)."""
+    return {
+        "vehicle": declared_record(fleet),
+        "bound": declared_record(bound),
+        "lambda1": gains.lambda1,
+        "lambda2": gains.lambda2,
+        "epsilon": gains.epsilon,
+        "events": (),
+    }

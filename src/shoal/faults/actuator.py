@@ -28,6 +28,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord, declared_record
 from shoal.errors import ScenarioError
 from shoal.math.expr import Expression
 from shoal.math.rotation import body_to_earth, earth_to_body
@@ -84,6 +85,26 @@ class ActuatorFault:
             raise ScenarioError(f"agent {self.agent}: fault onset must be a time >= 0, got {self.onset}")
         if not self.actuators or any(a not in (0, 1, 2) for a in self.actuators):
             raise ScenarioError(f"agent {self.agent}: actuators must be among surge, sway, yaw")
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"fault.<kind>"`` (``"fault.loe"``, ``"fault.float"``, ``"fault.lock"``,
+        ``"fault.hard_over"``; ``"fault.loe_effectiveness"`` for a loss of effectiveness given as an
+        expression of time): values ``agent`` (1-based), ``actuators`` (0-based), ``onset``,
+        ``severity``, ``effectiveness`` (the expression or None), ``min_effectiveness``, ``hard_over``."""
+        varying = self.kind == "loe" and self.effectiveness is not None
+        return KernelRecord(
+            "ActuatorFault",
+            "fault.loe_effectiveness" if varying else f"fault.{self.kind}",
+            {
+                "agent": self.agent,
+                "actuators": self.actuators,
+                "onset": self.onset,
+                "severity": self.severity,
+                "effectiveness": self.effectiveness,
+                "min_effectiveness": self.min_effectiveness,
+                "hard_over": self.hard_over,
+            },
+        )
 
 
 @dataclass(frozen=True)
@@ -182,6 +203,25 @@ class FaultyActuators:
                     assert self.limits is not None
                     out[i, a] = self.limits.upper[i, a] if f.hard_over == "max" else self.limits.lower[i, a]
         return out
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"actuators.faulty"``: values ``n_agents``, ``frame``, ``lower`` and ``upper`` (the
+        limits, (N, 3), or None), ``held`` (the lock-in-place values, (N, 3), or None), ``faults`` (the
+        faults' records) and ``events`` (the fault onsets)."""
+        lim = self.limits
+        return KernelRecord(
+            "FaultyActuators",
+            "actuators.faulty",
+            {
+                "n_agents": self.n_agents,
+                "frame": self.frame,
+                "lower": None if lim is None else lim.lower,
+                "upper": None if lim is None else lim.upper,
+                "held": self.held,
+                "faults": tuple(declared_record(f) for f in self.faults),
+                "events": tuple(self.event_times()),
+            },
+        )
 
 
 def parse_actuators(value: str | Sequence[str]) -> tuple[int, ...]:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.blocks.contract import KernelRecord
 from shoal.errors import ScenarioError
 
 FloatArray = NDArray[np.float64]
@@ -83,6 +84,18 @@ class FDIModel:
                 active[r.agent - 1] = True
                 f_hat[r.agent - 1] = r.severity
         return active, f_hat
+
+    def kernel_record(self) -> KernelRecord:
+        """Feature ``"fdi.reports"``: values ``n_agents`` and ``reports``, one plain
+        ``(agent (1-based), detected_at, severity (3 numbers))`` tuple per report.
+
+        A :class:`LiveFDI` (the computed FDI's decisions) declares no compiled feature.
+        """
+        return KernelRecord(
+            "FDIModel",
+            "fdi.reports",
+            {"n_agents": self.n_agents, "reports": tuple((r.agent, r.detected_at, r.severity) for r in self.reports)},
+        )
 
 
 @dataclass(frozen=True)

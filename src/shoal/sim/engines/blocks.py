@@ -17,15 +17,16 @@ else to :mod:`shoal.sim.engines.scalar`.
 from __future__ import annotations
 
 import inspect
+from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
 
-from shoal.blocks.contract import CompiledBlock, KernelSpec
+from shoal.blocks.contract import CompiledBlock, KernelSpec, declared_record
 from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
+from shoal.math.dataclass_tree import rewrite_leaves
 from shoal.models.fossen3 import DOF
-from shoal.network.exchange import ExchangeGraph, NetworkContext, through_network
 from shoal.sim.engines import (
     codegen,
     kernel_tables,
@@ -159,9 +160,12 @@ def _block_reason(problem: FleetProblem, integrator: object | None) -> str | Non
     why = scalar_translate._fault_reason(problem)
     if why is not None:
         return why
-    if scalar_translate._uncertainty_code(problem.plant.uncertainty) is None:
-        name = type(problem.plant.uncertainty).__name__
-        return f"plant uncertainty {name} has no compiled implementation (only NoUncertainty and ThesisUncertainty)"
+    why = scalar_translate.uncertainty_reason(declared_record(problem.plant.uncertainty), "plant uncertainty")
+    if why is not None:
+        return why
+    why = scalar_translate.feature_reason(declared_record(problem.plant.fleet), ("vehicle.fossen3",), "plant vehicle")
+    if why is not None:
+        return why
     own_events = getattr(problem.controller, "event_times", None)
     if callable(own_events) and own_events():
         return "switching events of the controller have no compiled implementation"
@@ -182,23 +186,36 @@ def network_reason(problem: FleetProblem) -> str | None:
     """Why the block controller of ``problem`` cannot exchange its channels through the problem's network, or None.
 
     Both engines put the network in by replacing the ``CommGraph`` fields of the controller
-    (:func:`shoal.network.exchange.through_network`); a channel whose graph is not such a field
-    would be exchanged ideally, whatever ``[network]`` says, so every engine refuses it.
+    (at any depth of its dataclass fields; the numpy engine's ``through_network``); a channel
+    whose graph is not such a field would be exchanged ideally, whatever ``[network]`` says,
+    so every engine refuses it.
     """
     if not problem.has_network or not is_block(problem.controller):
         return None
     return _network_reason(problem, _spec(problem))
 
 
+@dataclass(frozen=True)
+class _FieldGraph:
+    """A ``CommGraph`` field of a block, marked: what the network would replace (everything else is the graph's)."""
+
+    graph: CommGraph
+
+    def disagreement(self, values: FloatArray, leader: FloatArray, channel: str = "") -> FloatArray:
+        return self.graph.disagreement(values, leader, channel)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.graph, name)
+
+
 def _network_reason(problem: FleetProblem, spec: KernelSpec) -> str | None:
-    """:func:`network_reason` for the block's ``spec``."""
-    assert problem.network is not None
-    ctx = NetworkContext(problem.network, 1.0, problem.plant.fleet.n_agents)
+    """:func:`network_reason` for the block's ``spec``: every channel's graph must be a field the network replaces."""
     try:
-        seen = _spec_of(through_network(problem.controller, ctx))
+        marked = rewrite_leaves(problem.controller, lambda _name, v: _FieldGraph(v) if isinstance(v, CommGraph) else None)
+        seen = _spec_of(marked)
     except (SimulationError, TypeError, ValueError) as exc:
         return f"network.model: the network cannot replace the graphs of {type(problem.controller).__name__}: {exc}"
-    reached = [isinstance(ch.graph, ExchangeGraph) for ch in seen.channels]
+    reached = [isinstance(ch.graph, _FieldGraph) for ch in seen.channels]
     if len(reached) != len(spec.channels) or not all(reached):
         k = reached.index(False) if False in reached else len(reached)
         return (f"network.model: channel {k} of block {codegen.block_name(spec)} does not take its graph from a "
@@ -243,10 +260,10 @@ def prepare_block(
     prm = scalar_translate._Params(n)
     if not scalar_translate._translate_faults(problem, prm):  # pragma: no cover - _fault_reason said it is supported
         raise SimulationError("actuator stage options are not supported by the compiled kernel")
-    unc = scalar_translate._uncertainty_code(problem.plant.uncertainty)
+    unc = scalar_translate._uncertainty_code(declared_record(problem.plant.uncertainty))
     assert unc is not None
     prm.ipar[kernel_tables._I_UNC], prm.ipar[kernel_tables._I_FRAME], prm.fpar[kernel_tables._F_UNC_SCALE] = unc
-    pf = scalar_translate._fleet_arrays(problem.plant.fleet, n)
+    pf = scalar_translate._fleet_arrays(declared_record(problem.plant.fleet), n)
     assert pf is not None
     run = scalar_prepare._prepare_run(problem, integrator, record_every, divergence_threshold, spec.n_states, prm)
     if run is None:

@@ -24,22 +24,21 @@ faults and uncertainty as the kernel's tables), :mod:`~shoal.sim.engines.scalar_
 tables; the Result), :mod:`~shoal.sim.engines.scalar_records` (the kernel's arguments) and
 :mod:`~shoal.sim.engines.scalar_kernel` (the compiled time loop and its build).
 
-Supported: :class:`~shoal.control.schemes.DecentralizedDSC`,
-:class:`~shoal.control.schemes.ConsensusDSC` (every ``second_derivative``,
-``norm``, ``initial`` and scheme name), :class:`~shoal.control.schemes.StateConsensusDSC`,
-:class:`~shoal.control.model_dependent.ModelDependentTracking` (both
-``damping_compensation`` values, every ``initial_estimate``);
-:class:`~shoal.vehicles.uncertainty.NoUncertainty` and
-:class:`~shoal.vehicles.uncertainty.ThesisUncertainty` (either frame) as the
-plant uncertainty and as the controller's bound; linear and quadratic
-damping; any explicit Runge-Kutta tableau.
+Supported, by the feature each block declares (its ``kernel_record()``, a
+:class:`~shoal.blocks.contract.KernelRecord`; the engine never looks at a block's class):
+the laws ``"law.decentralized_dsc"``, ``"law.consensus_dsc"`` (every
+``second_derivative``, ``norm``, ``initial`` and scheme name), ``"law.state_consensus_dsc"``
+and ``"law.model_dependent"`` (both ``damping_compensation`` values, every
+``initial_estimate``); ``"uncertainty.none"`` and ``"uncertainty.thesis"`` (either frame) as
+the plant uncertainty and as the controller's bound; ``"vehicle.fossen3"`` vehicle models
+(linear and quadratic damping); any explicit Runge-Kutta tableau.
 
-Faults: :class:`~shoal.control.fault_tolerant.FaultTolerantDSC` wrapping any
-of the DSC schemes above (per-agent and stacked compensation; the
-:class:`~shoal.faults.fdi.FDIModel` reports become per-agent arrays of
-detection time and varsigma), and :class:`~shoal.faults.actuator.FaultyActuators`
-as the actuator stage (any controller) with constant-severity LOE, float,
-lock-in-place and hard-over faults, actuator limits, body or earth frame.
+Faults: ``"ftc.dsc"`` (:class:`~shoal.control.fault_tolerant.FaultTolerantDSC`) wrapping
+any of the DSC laws above (per-agent and stacked compensation; its ``"fdi.reports"``
+become per-agent arrays of detection time and varsigma), and ``"actuators.faulty"``
+(:class:`~shoal.faults.actuator.FaultyActuators`) as the actuator stage (any controller)
+with ``"fault.loe"`` (constant severity), ``"fault.float"``, ``"fault.lock"`` and
+``"fault.hard_over"`` faults, actuator limits, body or earth frame.
 Switching events are handled exactly as in ``_simulate_fixed``: on the step
 grid (``events_snapped`` in the metadata when moved), lock-in-place values
 captured at the start of the event step, switching signals evaluated at the
@@ -50,12 +49,12 @@ come through :mod:`shoal.sim.engines.scalar_network` (every key of ``[network]``
 run to round-off, the same counter-based draws); without one the kernel is compiled
 without any network code (its arguments are ``None``).
 
-Not supported (``None``): LOE faults with a time-varying ``effectiveness``
-expression, any other actuator stage or fault-tolerant wrapper (including
-subclasses), :class:`FaultTolerantDSC` around
-:class:`~shoal.control.model_dependent.ModelDependentTracking`,
-:class:`~shoal.vehicles.uncertainty.ExpressionUncertainty`, adaptive
-integrators, and any other controller class (including subclasses).
+Not supported (``None``, with the reason naming the block and its feature): LOE faults
+with a time-varying ``effectiveness`` expression (``"fault.loe_effectiveness"``), a
+fault-tolerant wrapper around the model-dependent law, any block that declares another
+feature or none (:class:`~shoal.vehicles.uncertainty.ExpressionUncertainty`, other
+actuator stages and controllers, and subclasses of the built-in blocks that do not declare
+their own record: :func:`~shoal.blocks.contract.kernel_record_of`), adaptive integrators.
 """
 
 from __future__ import annotations
@@ -122,7 +121,6 @@ from shoal.sim.engines.scalar_records import (  # noqa: F401
     Window,
 )
 from shoal.sim.engines.scalar_translate import (  # noqa: F401
-    _base_controller,
     _fault_reason,
     _fleet_arrays,
     _graph_ok,
@@ -133,6 +131,8 @@ from shoal.sim.engines.scalar_translate import (  # noqa: F401
     _translate,
     _translate_faults,
     _uncertainty_code,
+    feature_reason,
+    law_records,
     numba_available,
     supports,
     unsupported_reason,

@@ -1,7 +1,15 @@
 """What the scalar kernel supports, and a problem translated into its tables.
 
-The controller dataclass, the fault-tolerant wrapper, the FDI reports, the actuator stage
-and the uncertainty models of a :class:`~shoal.sim.problem.FleetProblem` become plain
+The engine reads every built-in block through the
+:class:`~shoal.blocks.contract.KernelRecord` it declares (``kernel_record()``: a feature
+string and plain values), never through its class: the controller's law
+(``"law.decentralized_dsc"``, ``"law.consensus_dsc"``, ``"law.state_consensus_dsc"``,
+``"law.model_dependent"``), the fault-tolerant wrapper (``"ftc.dsc"``) and its FDI reports
+(``"fdi.reports"``), the actuator stage (``"actuators.faulty"``) and its faults
+(``"fault.loe"``, ``"fault.float"``, ``"fault.lock"``, ``"fault.hard_over"``), the vehicle
+models (``"vehicle.fossen3"``) and the uncertainty models (``"uncertainty.none"``,
+``"uncertainty.thesis"``).  A block that declares no feature, or one this engine does not
+implement, is refused by name.  The features become plain
 arrays and scalars (:class:`_Params`: the mode flags and parameters of
 :mod:`~shoal.sim.engines.kernel_tables`, per-agent gains, offsets, graphs, detection times,
 actuator limits and fault tables) and the controller's and the plant's
@@ -12,15 +20,12 @@ problem cannot run compiled (what is supported: :mod:`shoal.sim.engines.scalar`)
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Callable, Collection
 
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.control.fault_tolerant import FaultTolerantDSC
-from shoal.control.model_dependent import ModelDependentTracking
-from shoal.control.schemes import ConsensusDSC, DecentralizedDSC, StateConsensusDSC
-from shoal.faults.actuator import FaultyActuators
-from shoal.faults.fdi import FDIModel
+from shoal.blocks.contract import KernelRecord, declared_record
 from shoal.graphs.graph import CommGraph
 from shoal.sim.engines import scalar_onboard
 from shoal.sim.engines.kernel_tables import (
@@ -67,6 +72,7 @@ from shoal.sim.engines.kernel_tables import (
     CTRL_DECENTRALIZED,
     CTRL_MODEL_DEPENDENT,
     CTRL_STATE_CONSENSUS,
+    FAULT_LOE,
     FTC_PER_AGENT,
     FTC_STACKED,
     SECOND_FILTER,
@@ -79,8 +85,6 @@ from shoal.sim.engines.scalar_records import (
 )
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.problem import FleetProblem
-from shoal.vehicles.model import FleetModel
-from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -88,32 +92,69 @@ IntArray = NDArray[np.int64]
 __all__ = ["numba_available", "supports", "unsupported_reason"]
 
 
+#: The laws the kernel implements, by feature: the kernel's controller code (``_I_CTRL``).
+_LAW_CODE = {
+    "law.decentralized_dsc": CTRL_DECENTRALIZED,
+    "law.consensus_dsc": CTRL_CONSENSUS,
+    "law.state_consensus_dsc": CTRL_STATE_CONSENSUS,
+    "law.model_dependent": CTRL_MODEL_DEPENDENT,
+}
+#: The laws the fault-tolerant compensation wraps (the DSC laws: they give S2).
+_FTC_BASE = ("law.decentralized_dsc", "law.consensus_dsc", "law.state_consensus_dsc")
+_FTC, _FDI, _ACTUATORS, _VEHICLE = "ftc.dsc", "fdi.reports", "actuators.faulty", "vehicle.fossen3"
+#: The uncertainty models by feature: the kernel's uncertainty code.
+_UNC_CODE = {"uncertainty.none": UNC_NONE, "uncertainty.thesis": UNC_THESIS}
+#: The actuator faults by feature: the kernel's fault kind.
+_FAULT_CODE = {f"fault.{kind}": code for kind, code in _FAULT_KIND.items()}
+
+
 def numba_available() -> bool:
     """True if numba can be imported (without importing it)."""
     return importlib.util.find_spec("numba") is not None
 
 
-def _uncertainty_code(model: object) -> tuple[int, int, float] | None:
-    """(kind, frame, scale) of a supported uncertainty model, else None."""
-    frame = _FRAME.get(str(getattr(model, "frame", "")))
-    if frame is None:
-        return None
-    if type(model) is NoUncertainty:
-        return UNC_NONE, frame, 0.0
-    if type(model) is ThesisUncertainty:
-        return UNC_THESIS, frame, float(model.scale)
+def feature_reason(rec: KernelRecord, features: Collection[str], role: str) -> str | None:
+    """Why the compiled kernel cannot run the block of ``rec`` as ``role``: None if it implements its feature.
+
+    Examples
+    --------
+    >>> feature_reason(KernelRecord("Mine", "law.mine"), _LAW_CODE, "controller")
+    'controller: block Mine declares feature law.mine, which the compiled kernel does not implement'
+    """
+    if not rec.feature:
+        return f"{role}: block {rec.block} declares no compiled feature"
+    if rec.feature not in features:
+        return f"{role}: block {rec.block} declares feature {rec.feature}, which the compiled kernel does not implement"
     return None
 
 
-def _fleet_arrays(fleet: FleetModel, n: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool] | None:
-    if fleet.n_agents != n:
+def law_records(controller: object) -> tuple[KernelRecord, KernelRecord | None]:
+    """(the healthy law's record, the fault-tolerant wrapper's record or None) of ``controller``."""
+    rec = declared_record(controller)
+    if rec.feature == _FTC:
+        return rec.value("base"), rec
+    return rec, None
+
+
+def _uncertainty_code(rec: KernelRecord) -> tuple[int, int, float] | None:
+    """(kind, frame, scale) of a supported uncertainty model's record, else None."""
+    frame = _FRAME.get(str(rec.values.get("frame", "")))
+    kind = _UNC_CODE.get(rec.feature)
+    if frame is None or kind is None:
+        return None
+    return kind, frame, float(rec.value("scale"))
+
+
+def _fleet_arrays(rec: KernelRecord, n: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool] | None:
+    """(M, M^-1, D, quadratic, has quadratic damping) of a vehicle record of ``n`` agents, else None."""
+    if rec.feature != _VEHICLE or rec.value("n_agents") != n:
         return None
     return (
-        np.ascontiguousarray(fleet.M, dtype=np.float64),
-        np.ascontiguousarray(fleet.M_inv, dtype=np.float64),
-        np.ascontiguousarray(fleet.D, dtype=np.float64),
-        np.ascontiguousarray(fleet.quadratic, dtype=np.float64),
-        bool(fleet.has_quadratic),
+        np.ascontiguousarray(rec.value("M"), dtype=np.float64),
+        np.ascontiguousarray(rec.value("M_inv"), dtype=np.float64),
+        np.ascontiguousarray(rec.value("D"), dtype=np.float64),
+        np.ascontiguousarray(rec.value("quadratic"), dtype=np.float64),
+        bool(rec.value("has_quadratic")),
     )
 
 
@@ -155,24 +196,35 @@ class _Params:
 
 
 def _translate(problem: FleetProblem) -> tuple[_Params, Model, Model] | None:
-    """Controller/plant parameters and the controller's and the plant's models, or None if something is not supported."""
-    plant, ctrl = problem.plant, _base_controller(problem.controller)
+    """Controller/plant parameters and the controller's and the plant's models, or None if something is not supported.
+
+    A record that lacks a value its feature needs raises :class:`ValueError` naming the block.
+    """
+    try:
+        return _translate_records(problem)
+    except KeyError as exc:
+        raise ValueError(exc.args[0] if exc.args else str(exc)) from None
+
+
+def _translate_records(problem: FleetProblem) -> tuple[_Params, Model, Model] | None:
+    """:func:`_translate` (a missing value raises :class:`KeyError`)."""
+    plant, (law, _) = problem.plant, law_records(problem.controller)
     n = plant.fleet.n_agents
     prm = _Params(n)
     if not _translate_faults(problem, prm):
         return None
-    unc = _uncertainty_code(plant.uncertainty)
+    unc = _uncertainty_code(declared_record(plant.uncertainty))
     if unc is None:
         return None
     prm.ipar[_I_UNC], prm.ipar[_I_FRAME], prm.fpar[_F_UNC_SCALE] = unc[0], unc[1], unc[2]
-    pf = _fleet_arrays(plant.fleet, n)
+    pf = _fleet_arrays(declared_record(plant.fleet), n)
     if pf is None:
         return None
     prm.ipar[_I_HASQ_P] = int(pf[4])
-    fleet = _translate_controller(ctrl, n, prm)
-    if not isinstance(fleet, FleetModel):
+    fill = _LAWS.get(law.feature)
+    if fill is None or not fill(law, n, prm):
         return None
-    cf = _fleet_arrays(fleet, n)
+    cf = _fleet_arrays(law.value("vehicle"), n)
     if cf is None:
         return None
     prm.ipar[_I_HASQ_C] = int(cf[4])
@@ -182,162 +234,181 @@ def _translate(problem: FleetProblem) -> tuple[_Params, Model, Model] | None:
     return prm, Model(*cf[:4]), Model(*pf[:4])
 
 
-def _translate_controller(ctrl: object, n: int, prm: _Params) -> object:
-    """Fill the controller's part of ``prm``; the controller's fleet model, or None if not supported."""
-    kind = type(ctrl)
-    if kind in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC):
-        return _translate_dsc(ctrl, n, prm)
-    if kind is ModelDependentTracking:
-        assert isinstance(ctrl, ModelDependentTracking)
-        fleet = ctrl.fleet
-        sigma = _per_agent(ctrl.sigma, n)
-        graphs = (ctrl.graph_a, ctrl.graph_b, ctrl.graph_c)
-        if sigma is None or not all(_graph_ok(g, n) for g in graphs):
-            return None
-        prm.ipar[_I_CTRL] = CTRL_MODEL_DEPENDENT
-        prm.ipar[_I_DAMPCOMP] = int(bool(ctrl.damping_compensation))
-        prm.sigma = sigma
-        for slot, g in enumerate(graphs):
-            prm.graphs[slot] = g
-        prm.n_xc = DOF
-        return fleet
-    return None
+def _translate_model_dependent(law: KernelRecord, n: int, prm: _Params) -> bool:
+    """The model-dependent law's part of ``prm`` (offsets, three graphs); False if not supported."""
+    sigma = _per_agent(law.value("sigma"), n)
+    graphs = (law.value("graph_a"), law.value("graph_b"), law.value("graph_c"))
+    if sigma is None or not all(_graph_ok(g, n) for g in graphs):
+        return False
+    prm.ipar[_I_CTRL] = CTRL_MODEL_DEPENDENT
+    prm.ipar[_I_DAMPCOMP] = int(bool(law.value("damping_compensation")))
+    prm.sigma = sigma
+    for slot, g in enumerate(graphs):
+        prm.graphs[slot] = g
+    prm.n_xc = DOF
+    return True
 
 
-def _translate_dsc(ctrl: object, n: int, prm: _Params) -> object:
-    """The DSC schemes' part of ``prm`` (gains, bound, then the scheme's own); their fleet model, or None."""
-    fleet = ctrl.fleet  # type: ignore[attr-defined]
-    gains = ctrl.gains  # type: ignore[attr-defined]
-    b = _uncertainty_code(ctrl.bound)  # type: ignore[attr-defined]
-    lam1, lam2 = _per_agent(gains.lambda1, n), _per_agent(gains.lambda2, n)
+def _translate_dsc(law: KernelRecord, n: int, prm: _Params) -> bool:
+    """The DSC laws' common part of ``prm`` (gains, bound); False if not supported."""
+    b = _uncertainty_code(law.value("bound"))
+    lam1, lam2 = _per_agent(law.value("lambda1"), n), _per_agent(law.value("lambda2"), n)
     if b is None or lam1 is None or lam2 is None:
-        return None
+        return False
     prm.ipar[_I_BOUND], prm.fpar[_F_BOUND_SCALE] = b[0], b[2]
     prm.lam1, prm.lam2 = lam1, lam2
-    prm.fpar[_F_EPS] = float(gains.epsilon)
-    if isinstance(ctrl, DecentralizedDSC):
-        ok = _translate_decentralized(ctrl, n, prm)
-    elif isinstance(ctrl, ConsensusDSC):
-        ok = _translate_consensus(ctrl, n, prm)
-    else:
-        assert isinstance(ctrl, StateConsensusDSC)
-        ok = _translate_state_consensus(ctrl, n, prm)
-    return fleet if ok else None
+    prm.fpar[_F_EPS] = float(law.value("epsilon"))
+    return True
 
 
-def _translate_decentralized(ctrl: DecentralizedDSC, n: int, prm: _Params) -> bool:
+def _translate_decentralized(law: KernelRecord, n: int, prm: _Params) -> bool:
     """The decentralized scheme's polar offsets (beta, alpha) per agent; False if their shape is not supported."""
+    if not _translate_dsc(law, n, prm):
+        return False
     prm.ipar[_I_CTRL] = CTRL_DECENTRALIZED
     try:
-        prm.beta = np.array(np.broadcast_to(np.asarray(ctrl.beta, dtype=np.float64), (n,)), order="C")
-        prm.alpha = np.array(np.broadcast_to(np.asarray(ctrl.alpha, dtype=np.float64), (n,)), order="C")
+        prm.beta = np.array(np.broadcast_to(np.asarray(law.value("beta"), dtype=np.float64), (n,)), order="C")
+        prm.alpha = np.array(np.broadcast_to(np.asarray(law.value("alpha"), dtype=np.float64), (n,)), order="C")
     except (ValueError, TypeError):
         return False
     prm.n_xc = 0
     return True
 
 
-def _translate_consensus(ctrl: ConsensusDSC, n: int, prm: _Params) -> bool:
+def _translate_consensus(law: KernelRecord, n: int, prm: _Params) -> bool:
     """The consensus generator's flags, gains, offsets and graph; False if not supported."""
-    second = _SECOND.get(str(ctrl.second_derivative))
-    norm = _NORM.get(str(ctrl.consensus.norm))
-    sigma = _per_agent(ctrl.sigma, n)
-    if second is None or norm is None or sigma is None or not _graph_ok(ctrl.graph, n):
+    if not _translate_dsc(law, n, prm):
+        return False
+    second = _SECOND.get(str(law.value("second_derivative")))
+    norm = _NORM.get(str(law.value("norm")))
+    sigma = _per_agent(law.value("sigma"), n)
+    graph = law.value("graph")
+    if second is None or norm is None or sigma is None or not _graph_ok(graph, n):
         return False
     prm.ipar[_I_CTRL] = CTRL_CONSENSUS
     prm.ipar[_I_SECOND], prm.ipar[_I_NORM] = second, norm
-    prm.fpar[_F_XI1] = float(ctrl.consensus.xi1)
-    prm.fpar[_F_XI2] = float(ctrl.consensus.xi2)
-    prm.fpar[_F_SMOOTH] = float(ctrl.consensus.smoothing)
-    prm.fpar[_F_GAMMA] = float(ctrl.filter_time_constant)
+    prm.fpar[_F_XI1] = float(law.value("xi1"))
+    prm.fpar[_F_XI2] = float(law.value("xi2"))
+    prm.fpar[_F_SMOOTH] = float(law.value("smoothing"))
+    prm.fpar[_F_GAMMA] = float(law.value("filter_time_constant"))
     prm.sigma = sigma
-    prm.graphs[0] = ctrl.graph
+    prm.graphs[0] = graph
     prm.n_xc = 2 * DOF if second == SECOND_FILTER else DOF  # z1d (and its filtered rate)
     return True
 
 
-def _translate_state_consensus(ctrl: StateConsensusDSC, n: int, prm: _Params) -> bool:
+def _translate_state_consensus(law: KernelRecord, n: int, prm: _Params) -> bool:
     """The state-consensus scheme's gains, offsets and graph; False if not supported."""
-    sigma = _per_agent(ctrl.sigma, n)
-    if sigma is None or not _graph_ok(ctrl.graph, n):
+    if not _translate_dsc(law, n, prm):
+        return False
+    sigma = _per_agent(law.value("sigma"), n)
+    graph = law.value("graph")
+    if sigma is None or not _graph_ok(graph, n):
         return False
     prm.ipar[_I_CTRL] = CTRL_STATE_CONSENSUS
-    prm.fpar[_F_ALPHA1] = float(ctrl.alpha1)
-    prm.fpar[_F_ALPHA2] = float(ctrl.alpha2)
+    prm.fpar[_F_ALPHA1] = float(law.value("alpha1"))
+    prm.fpar[_F_ALPHA2] = float(law.value("alpha2"))
     prm.sigma = sigma
-    prm.graphs[0] = ctrl.graph
+    prm.graphs[0] = graph
     prm.n_xc = DOF
     return True
 
 
-def _base_controller(ctrl: object) -> object:
-    """The healthy controller tau_H (the base of a fault-tolerant wrapper)."""
-    return ctrl.base if type(ctrl) is FaultTolerantDSC else ctrl
+#: How each law's record fills the kernel's parameters (False: options or shapes not supported).
+_LAWS: dict[str, Callable[[KernelRecord, int, _Params], bool]] = {
+    "law.decentralized_dsc": _translate_decentralized,
+    "law.consensus_dsc": _translate_consensus,
+    "law.state_consensus_dsc": _translate_state_consensus,
+    "law.model_dependent": _translate_model_dependent,
+}
+assert set(_LAWS) == set(_LAW_CODE)
+
+
+def _ftc_reason(ftc: KernelRecord, n: int) -> str | None:
+    """Why the fault-tolerant wrapper of record ``ftc`` is not supported (its base law, its FDI), or None."""
+    why = feature_reason(ftc.value("base"), _FTC_BASE, f"the base law of {ftc.block}")
+    if why is not None:
+        return why
+    fdi = ftc.value("fdi")
+    why = feature_reason(fdi, (_FDI,), f"the FDI of {ftc.block}")
+    if why is not None:
+        return why
+    if fdi.value("n_agents") != n:
+        return f"the FDI of {ftc.block}: block {fdi.block} reports on {fdi.value('n_agents')} agents, the fleet has {n}"
+    return None
+
+
+def _actuator_reason(act: KernelRecord, n: int) -> str | None:
+    """Why the actuator stage of record ``act`` is not supported (its options, its faults), or None."""
+    why = feature_reason(act, (_ACTUATORS,), "actuator stage")
+    if why is not None:
+        return why
+    if act.value("n_agents") != n or act.value("frame") not in _ACT_FRAME:
+        return "actuator stage options are not supported by the compiled kernel"
+    for f in act.value("faults"):
+        why = feature_reason(f, _FAULT_CODE, "actuator fault")
+        if why is not None:
+            return why
+    return None
 
 
 def _fault_reason(problem: FleetProblem) -> str | None:
     """Why the fault-tolerant wrapper or the actuator stage of ``problem`` is not supported, or None."""
     n = problem.plant.fleet.n_agents
-    ctrl = problem.controller
-    if type(ctrl) is FaultTolerantDSC:
-        base = ctrl.base
-        if type(base) not in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC):
-            return f"FaultTolerantDSC around {type(base).__name__} has no compiled implementation"
-        if type(ctrl.fdi) is not FDIModel or ctrl.fdi.n_agents != n:
-            return f"FDI model {type(ctrl.fdi).__name__} is not supported by the compiled kernel"
+    _, ftc = law_records(problem.controller)
+    if ftc is not None:
+        why = _ftc_reason(ftc, n)
+        if why is not None:
+            return why
     act = getattr(problem, "actuator", None)
-    if act is not None:
-        if type(act) is not FaultyActuators:
-            return f"actuator stage {type(act).__name__} has no compiled implementation (only FaultyActuators)"
-        if act.n_agents != n or act.frame not in _ACT_FRAME:
-            return "actuator stage options are not supported by the compiled kernel"
-        for f in act.faults:
-            if f.kind not in _FAULT_KIND:
-                return f"actuator fault kind {f.kind!r} has no compiled implementation"
-            if f.kind == "loe" and f.effectiveness is not None:
-                return "time-varying LOE effectiveness expressions (actuator stage) have no compiled implementation"
-    return None
+    return None if act is None else _actuator_reason(declared_record(act), n)
 
 
 def _translate_faults(problem: FleetProblem, prm: _Params) -> bool:
     """Fill the fault-tolerant and actuator-stage parts of ``prm``; False if not supported."""
     if _fault_reason(problem) is not None:
         return False
-    n = problem.plant.fleet.n_agents
-    ctrl = problem.controller
-    if isinstance(ctrl, FaultTolerantDSC):
-        prm.ipar[_I_FTC] = FTC_STACKED if ctrl.stacked else FTC_PER_AGENT
-        prm.fpar[_F_DELTA1] = float(ctrl.delta1)
-        prm.fpar[_F_DELTA2] = float(ctrl.delta2)
-        for r in ctrl.fdi.reports:
-            f_hat = np.asarray(r.severity, dtype=np.float64)
-            prm.det_at[r.agent - 1] = float(r.detected_at)
-            prm.vsig[r.agent - 1] = 1.0 - f_hat.max()  # FaultTolerantDSC.compensation: 1 - f_hat.max(axis=1)
-    act = problem.actuator
-    if isinstance(act, FaultyActuators):
-        prm.ipar[_I_ACT] = _ACT_FRAME[act.frame]
-        if act.limits is not None:
-            prm.ipar[_I_LIMITS] = 1
-            prm.lim_lo = np.ascontiguousarray(act.limits.lower, dtype=np.float64)
-            prm.lim_hi = np.ascontiguousarray(act.limits.upper, dtype=np.float64)
-            if prm.lim_lo.shape != (n, DOF) or prm.lim_hi.shape != (n, DOF):
-                return False
-        if act.held is not None:
-            held = np.asarray(act.held, dtype=np.float64)
-            if held.shape != (n, DOF):
-                return False
-            prm.held = np.ascontiguousarray(held)
-        nf = len(act.faults)
-        prm.fint = np.zeros((nf, _N_FINT), dtype=np.int64)
-        prm.ffl = np.zeros((nf, _N_FFL))
-        for j, f in enumerate(act.faults):
-            prm.fint[j, _FI_AGENT] = f.agent - 1
-            prm.fint[j, _FI_KIND] = _FAULT_KIND[f.kind]
-            prm.fint[j, _FI_MAX] = int(f.hard_over == "max")
-            for a in f.actuators:
-                prm.fint[j, _FI_ACT + a] = 1
-            prm.ffl[j, _FF_ONSET] = float(f.onset)
-            prm.ffl[j, _FF_EFF] = 1.0 - f.severity if f.kind == "loe" else 1.0
+    _, ftc = law_records(problem.controller)
+    if ftc is not None:
+        prm.ipar[_I_FTC] = FTC_STACKED if ftc.value("stacked") else FTC_PER_AGENT
+        prm.fpar[_F_DELTA1] = float(ftc.value("delta1"))
+        prm.fpar[_F_DELTA2] = float(ftc.value("delta2"))
+        for agent, detected_at, severity in ftc.value("fdi").value("reports"):
+            f_hat = np.asarray(severity, dtype=np.float64)
+            prm.det_at[agent - 1] = float(detected_at)
+            prm.vsig[agent - 1] = 1.0 - f_hat.max()  # FaultTolerantDSC.compensation: 1 - f_hat.max(axis=1)
+    if problem.actuator is not None:
+        return _translate_actuators(declared_record(problem.actuator), problem.plant.fleet.n_agents, prm)
+    return True
+
+
+def _translate_actuators(act: KernelRecord, n: int, prm: _Params) -> bool:
+    """The actuator stage's frame, limits, held values and fault tables; False if their shapes are not supported."""
+    prm.ipar[_I_ACT] = _ACT_FRAME[act.value("frame")]
+    lower, upper = act.value("lower"), act.value("upper")
+    if lower is not None:
+        prm.ipar[_I_LIMITS] = 1
+        prm.lim_lo = np.ascontiguousarray(lower, dtype=np.float64)
+        prm.lim_hi = np.ascontiguousarray(upper, dtype=np.float64)
+        if prm.lim_lo.shape != (n, DOF) or prm.lim_hi.shape != (n, DOF):
+            return False
+    if act.value("held") is not None:
+        held = np.asarray(act.value("held"), dtype=np.float64)
+        if held.shape != (n, DOF):
+            return False
+        prm.held = np.ascontiguousarray(held)
+    faults = act.value("faults")
+    prm.fint = np.zeros((len(faults), _N_FINT), dtype=np.int64)
+    prm.ffl = np.zeros((len(faults), _N_FFL))
+    for j, f in enumerate(faults):
+        kind = _FAULT_CODE[f.feature]
+        prm.fint[j, _FI_AGENT] = f.value("agent") - 1
+        prm.fint[j, _FI_KIND] = kind
+        prm.fint[j, _FI_MAX] = int(f.value("hard_over") == "max")
+        for a in f.value("actuators"):
+            prm.fint[j, _FI_ACT + a] = 1
+        prm.ffl[j, _FF_ONSET] = float(f.value("onset"))
+        prm.ffl[j, _FF_EFF] = 1.0 - f.value("severity") if kind == FAULT_LOE else 1.0
     return True
 
 
@@ -350,35 +421,57 @@ def _integrator_ok(integrator: object) -> bool:
     return all(len(row) <= i for i, row in enumerate(integrator.a))
 
 
+def uncertainty_reason(rec: KernelRecord, role: str) -> str | None:
+    """Why the kernel cannot evaluate the uncertainty model of record ``rec`` (as ``role``), or None."""
+    why = feature_reason(rec, _UNC_CODE, role)
+    if why is None and _uncertainty_code(rec) is None:
+        return f"{role}: block {rec.block} has frame {rec.values.get('frame')!r}, which the compiled kernel does not implement"
+    return why
+
+
+def _law_reason(problem: FleetProblem) -> str | None:
+    """Why the healthy law of ``problem`` (its feature, switching events, vehicle and bound models) is not supported."""
+    law, _ = law_records(problem.controller)
+    why = feature_reason(law, _LAW_CODE, "controller")
+    if why is not None:
+        return why
+    if law.values.get("events"):  # pragma: no cover - none of the built-in laws switches
+        return f"controller: block {law.block} declares switching events, which the compiled kernel does not implement"
+    vehicles = (("plant vehicle", declared_record(problem.plant.fleet)), ("controller vehicle", law.value("vehicle")))
+    for role, rec in vehicles:
+        why = feature_reason(rec, (_VEHICLE,), role)
+        if why is not None:
+            return why
+    models = [("plant uncertainty", declared_record(problem.plant.uncertainty))]
+    if "bound" in law.values:
+        models.append(("controller bound", law.value("bound")))
+    for role, rec in models:
+        why = uncertainty_reason(rec, role)
+        if why is not None:
+            return why
+    return None
+
+
 def _static_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
     """The checks of :func:`unsupported_reason` before the parameter translation."""
     if not numba_available():
         return "numba is not installed (pip install 'shoal[fast]')"
     if integrator is not None and not _integrator_ok(integrator):
         return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
-    why = _fault_reason(problem)
-    if why is not None:
-        return why
-    ctrl = _base_controller(problem.controller)
-    if type(ctrl) not in (DecentralizedDSC, ConsensusDSC, StateConsensusDSC, ModelDependentTracking):
-        return f"controller {type(ctrl).__name__} has no compiled implementation"
-    own_events = getattr(ctrl, "event_times", None)
-    if callable(own_events) and own_events():  # pragma: no cover - none of the supported base controllers switches
-        return "switching events of the base controller have no compiled implementation"
-    models = (("plant uncertainty", problem.plant.uncertainty), ("controller bound", getattr(ctrl, "bound", None)))
-    for what, model in models:
-        if model is not None and _uncertainty_code(model) is None:
-            name = type(model).__name__
-            return f"{what} {name} has no compiled implementation (only NoUncertainty and ThesisUncertainty)"
-    return None
+    try:
+        why = _fault_reason(problem)
+        return why if why is not None else _law_reason(problem)
+    except KeyError as exc:
+        return f"controller parameters could not be translated: {exc.args[0] if exc.args else exc}"
 
 
 def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
     """Why :func:`~shoal.sim.engines.scalar.simulate_fast` cannot run ``problem`` (and ``integrator``), or None if it can.
 
-    Fault-tolerant wrappers and actuator stages other than
-    :class:`FaultTolerantDSC` (around a DSC scheme) and :class:`FaultyActuators`
-    (without time-varying effectiveness) are not supported.
+    Every block is read through its declared :class:`~shoal.blocks.contract.KernelRecord`: a
+    block that declares no feature, or a feature this kernel does not implement, is refused
+    by name (a fault-tolerant wrapper around a law other than a DSC scheme, an actuator fault
+    whose effectiveness is an expression of time, ...).
     """
     why = _static_reason(problem, integrator)
     if why is not None:

@@ -28,13 +28,13 @@ evaluates tau, C and D only where tau is recorded.  The result differs from
 evaluating tau and inverting it by rounding only (~1e-13); the model match is
 part of the group key, so a problem's numbers do not depend on its batch mates.
 
-Supported (:func:`supports_many`): :class:`~shoal.control.schemes.ConsensusDSC`
+Supported (:func:`supports_many`), by the feature each block declares (its
+:class:`~shoal.blocks.contract.KernelRecord`; never by its class): ``"law.consensus_dsc"``
 (``scheme`` ``"semi_desired"`` or ``"centralized"``, ``second_derivative``
 ``"analytic"`` or ``"zero"``, ``norm`` ``"vector"`` or ``"component"``, any
-``initial``), :class:`~shoal.control.schemes.DecentralizedDSC`;
-:class:`~shoal.vehicles.uncertainty.NoUncertainty` /
-:class:`~shoal.vehicles.uncertainty.ThesisUncertainty` (both frames) as the
-plant uncertainty and as the controller's bound; linear and quadratic
+``initial``), ``"law.decentralized_dsc"``; ``"uncertainty.none"`` /
+``"uncertainty.thesis"`` (both frames) as the plant uncertainty and as the controller's
+bound; ``"vehicle.fossen3"`` models with linear and quadratic
 damping; any graph and fleet size; the classical ``rk4`` tableau.  No actuator
 stage, faults or fault-tolerant wrappers (those run in :mod:`shoal.sim.engines.scalar`).
 Every per-problem parameter may differ across the batch (gains, models,
@@ -57,12 +57,12 @@ import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.control.schemes import ConsensusDSC, DecentralizedDSC
+from shoal.blocks.contract import KernelRecord, declared_record
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
 from shoal.sim.engines import scalar_prepare, scalar_translate
@@ -94,8 +94,6 @@ from shoal.sim.integrators import ExplicitRK, Integrator, rk4
 from shoal.sim.onboard import ONBOARD_NUMPY_ONLY
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result, divergence_message
-from shoal.vehicles.model import FleetModel
-from shoal.vehicles.uncertainty import NoUncertainty, ThesisUncertainty
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -136,19 +134,47 @@ def _is_rk4(integ: object) -> bool:
     return isinstance(integ, ExplicitRK) and integ.a == _RK4.a and integ.b == _RK4.b and integ.c == _RK4.c
 
 
-def _unc_ok(model: object) -> bool:
-    return type(model) in (NoUncertainty, ThesisUncertainty) and getattr(model, "frame", "") in (
-        "earth_acceleration",
-        "body_force",
-    )
+#: The laws this kernel implements, by the feature their block declares.
+_CONSENSUS, _DECENTRALIZED = "law.consensus_dsc", "law.decentralized_dsc"
+#: The uncertainty models it evaluates (as the plant's uncertainty and as the law's bound).
+_UNCERTAINTIES = ("uncertainty.none", "uncertainty.thesis")
 
 
-def _fleet_ok(fl: object, n: int) -> bool:
-    """A FleetModel of n agents whose M and M^-1 have the xz-symmetry zeros the kernel skips."""
-    if not isinstance(fl, FleetModel) or fl.n_agents != n:
+class _Records(NamedTuple):
+    """What the kernel reads of one problem: the records of its law, the law's vehicle model and bound,
+    and the plant's vehicle model and uncertainty (:func:`shoal.blocks.contract.declared_record`)."""
+
+    law: KernelRecord
+    vehicle: KernelRecord
+    bound: KernelRecord
+    plant_vehicle: KernelRecord
+    plant_uncertainty: KernelRecord
+
+
+def _records(p: FleetProblem, memo: dict[Any, Any]) -> _Records | None:
+    """The records of ``p`` (memoised by controller and plant object), or None if its law is not one of this kernel's."""
+    key = ("records", id(p.controller), id(p.plant))
+    if key not in memo:
+        law = declared_record(p.controller)
+        if law.feature not in (_CONSENSUS, _DECENTRALIZED):
+            memo[key] = None
+        else:
+            memo[key] = _Records(law, law.value("vehicle"), law.value("bound"), declared_record(p.plant.fleet),
+                                 declared_record(p.plant.uncertainty))  # fmt: skip
+    rec: _Records | None = memo[key]
+    return rec
+
+
+def _unc_ok(rec: KernelRecord) -> bool:
+    return rec.feature in _UNCERTAINTIES and rec.values.get("frame", "") in ("earth_acceleration", "body_force")
+
+
+def _fleet_ok(fl: KernelRecord, n: int) -> bool:
+    """A ``"vehicle.fossen3"`` record of n agents whose M and M^-1 have the xz-symmetry zeros the kernel skips."""
+    if fl.feature != "vehicle.fossen3" or fl.value("n_agents") != n:
         return False
     rows, cols = (0, 0, 1, 2), (1, 2, 0, 0)  # the entries the kernel takes as zero
-    return not (fl.M[:, rows, cols].any() or fl.M_inv[:, rows, cols].any())
+    return not (fl.value("M")[:, rows, cols].any() or fl.value("M_inv")[:, rows, cols].any())
 
 
 def _fits(x: object, shape: tuple[int, ...]) -> bool:
@@ -182,31 +208,34 @@ def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str 
 
 
 def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
-    ctrl = p.controller
     n = p.plant.fleet.n_agents
-    if type(ctrl) is ConsensusDSC:
-        if ctrl.second_derivative not in ("analytic", "zero"):
-            return f"second_derivative {ctrl.second_derivative!r} is not supported by the throughput kernel"
-        if ctrl.consensus.norm not in ("vector", "component"):
+    rec = _records(p, memo)
+    if rec is None:
+        law = declared_record(p.controller)
+        if not law.feature:
+            return f"controller: block {law.block} declares no compiled feature"
+        return f"controller: block {law.block} declares feature {law.feature}, which the throughput kernel does not implement"
+    law = rec.law
+    if law.feature == _CONSENSUS:
+        if law.value("second_derivative") not in ("analytic", "zero"):
+            return f"second_derivative {law.value('second_derivative')!r} is not supported by the throughput kernel"
+        if law.value("norm") not in ("vector", "component"):
             return "consensus norm not supported"
-        if not isinstance(ctrl.graph, CommGraph) or ctrl.graph.n_agents != n:
+        graph = law.value("graph")
+        if not isinstance(graph, CommGraph) or graph.n_agents != n:
             return "graph does not match the fleet"
-        if not _fits(ctrl.sigma, (n, DOF)):
+        if not _fits(law.value("sigma"), (n, DOF)):
             return "sigma shape"
-    elif type(ctrl) is DecentralizedDSC:
-        if not (_fits(ctrl.beta, (n,)) and _fits(ctrl.alpha, (n,))):
-            return "beta/alpha shape"
-    else:
-        return f"controller {type(ctrl).__name__} is not supported by the throughput kernel"
-    if not (_unc_ok(p.plant.uncertainty) and _unc_ok(ctrl.bound)):
-        return "only NoUncertainty and ThesisUncertainty are supported by the throughput kernel"
-    for fl in (ctrl.fleet, p.plant.fleet):
-        if id(fl) not in memo:
-            memo[id(fl)] = _fleet_ok(fl, n)
-    if not (memo[id(ctrl.fleet)] and memo[id(p.plant.fleet)]):
+    elif not (_fits(law.value("beta"), (n,)) and _fits(law.value("alpha"), (n,))):
+        return "beta/alpha shape"
+    if not (_unc_ok(rec.plant_uncertainty) and _unc_ok(rec.bound)):
+        return "only the uncertainty features uncertainty.none and uncertainty.thesis are supported by the throughput kernel"
+    for fl in (rec.vehicle, rec.plant_vehicle):
+        if ("fleet_ok", id(fl.values.get("M"))) not in memo:
+            memo[("fleet_ok", id(fl.values.get("M")))] = _fleet_ok(fl, n)
+    if not (memo[("fleet_ok", id(rec.vehicle.values.get("M")))] and memo[("fleet_ok", id(rec.plant_vehicle.values.get("M")))]):
         return "vehicle models do not have the xz-symmetric mass-matrix pattern"
-    g = ctrl.gains
-    if not (_fits(g.lambda1, (n, DOF)) and _fits(g.lambda2, (n, DOF))):
+    if not (_fits(law.value("lambda1"), (n, DOF)) and _fits(law.value("lambda2"), (n, DOF))):
         return "gain shapes"
     return None
 
@@ -255,10 +284,12 @@ def _mass5(M: FloatArray) -> FloatArray:
     return M[:, (0, 1, 1, 2, 2), (0, 1, 2, 1, 2)]
 
 
-def _models_match(fc: FleetModel, fp: FleetModel) -> bool:
-    """True if the controller's fleet model ``fc`` is the plant's ``fp`` (M, D, quadratic damping)."""
-    return fc is fp or bool(
-        np.array_equal(fc.M, fp.M) and np.array_equal(fc.D, fp.D) and np.array_equal(fc.quadratic, fp.quadratic)
+def _models_match(fc: KernelRecord, fp: KernelRecord) -> bool:
+    """True if the controller's vehicle model ``fc`` is the plant's ``fp`` (M, D, quadratic damping)."""
+    return fc.value("M") is fp.value("M") or bool(
+        np.array_equal(fc.value("M"), fp.value("M"))
+        and np.array_equal(fc.value("D"), fp.value("D"))
+        and np.array_equal(fc.value("quadratic"), fp.value("quadratic"))
     )
 
 
@@ -266,24 +297,25 @@ def _group_key(p: FleetProblem, n_steps: int, memo: dict[Any, Any] | None = None
     """(agents, steps, t0, controller, second derivative, vector norm, models match): problems with
     the same key run in one kernel call.  The model match is part of it so that a problem's numbers
     never depend on which other problems share its batch (it selects the exact cancellation)."""
-    ctrl = p.controller
-    assert isinstance(ctrl, ConsensusDSC | DecentralizedDSC)
     memo = {} if memo is None else memo
-    fkey = ("match", id(ctrl.fleet), id(p.plant.fleet))
+    rec = _records(p, memo)
+    assert rec is not None
+    law = rec.law
+    fkey = ("match", id(rec.vehicle.value("M")), id(rec.plant_vehicle.value("M")))
     if fkey not in memo:
-        memo[fkey] = _models_match(ctrl.fleet, p.plant.fleet)
+        memo[fkey] = _models_match(rec.vehicle, rec.plant_vehicle)
     same = int(memo[fkey])
-    if isinstance(ctrl, ConsensusDSC):
-        second = SECOND_ANALYTIC if ctrl.second_derivative == "analytic" else SECOND_ZERO
+    if law.feature == _CONSENSUS:
+        second = SECOND_ANALYTIC if law.value("second_derivative") == "analytic" else SECOND_ZERO
         return (p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_CONSENSUS, second,
-                int(ctrl.consensus.norm == "vector"), same)  # fmt: skip
+                int(law.value("norm") == "vector"), same)  # fmt: skip
     return (p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_DECENTRALIZED, SECOND_ANALYTIC, 1, same)
 
 
-def _unc(model: object) -> tuple[float, float]:
-    """(bound scale |s|, value scale s) of NoUncertainty / ThesisUncertainty."""
-    if isinstance(model, ThesisUncertainty):
-        return abs(float(model.scale)), float(model.scale)
+def _unc(rec: KernelRecord) -> tuple[float, float]:
+    """(bound scale |s|, value scale s) of an ``"uncertainty.thesis"`` record (0, 0: ``"uncertainty.none"``)."""
+    if rec.feature == "uncertainty.thesis":
+        return abs(float(rec.value("scale"))), float(rec.value("scale"))
     return 0.0, 0.0
 
 
@@ -408,48 +440,49 @@ def _read_only(x: FloatArray) -> FloatArray:
     return v
 
 
-def _fleet_blocks(fc: FleetModel, fp: FleetModel, n: int) -> FloatArray:
-    """(n, NPAR) matrix holding the model blocks of controller fleet ``fc`` and plant fleet ``fp``."""
+def _fleet_blocks(fc: KernelRecord, fp: KernelRecord, n: int) -> FloatArray:
+    """(n, NPAR) matrix holding the model blocks of the controller's and the plant's vehicle records ``fc``, ``fp``."""
     out = np.zeros((n, NPAR))
     for off, fl in ((_MC, fc), (_MP, fp)):
-        out[:, off : off + 5] = _mass5(fl.M)
-        out[:, off + 5 : off + 14] = fl.D.reshape(n, 9)
-        out[:, off + 14 : off + 23] = fl.quadratic
-    out[:, _MPI : _MPI + 5] = _mass5(fp.M_inv)
+        out[:, off : off + 5] = _mass5(fl.value("M"))
+        out[:, off + 5 : off + 14] = fl.value("D").reshape(n, 9)
+        out[:, off + 14 : off + 23] = fl.value("quadratic")
+    out[:, _MPI : _MPI + 5] = _mass5(fp.value("M_inv"))
     return out
 
 
 def _controller_params(p: FleetProblem, n: int, memo: dict[Any, Any]) -> tuple[FloatArray, FloatArray]:
     """One problem's kernel parameters as an ``(n, NPAR)`` matrix (agent, field) and its Laplacian.
     ``memo`` shares the work between problems that share their controller and plant objects (or
-    their fleets)."""
-    ct, plant = p.controller, p.plant
-    key = (id(ct), id(plant))
+    their vehicle models)."""
+    key = (id(p.controller), id(p.plant))
     if key in memo:
         return memo[key]
-    assert isinstance(ct, ConsensusDSC | DecentralizedDSC)
-    fkey = ("fleet", id(ct.fleet), id(plant.fleet))
+    rec = _records(p, memo)
+    assert rec is not None
+    law = rec.law
+    fkey = ("fleet", id(rec.vehicle.value("M")), id(rec.plant_vehicle.value("M")))
     if fkey not in memo:
-        memo[fkey] = _fleet_blocks(ct.fleet, plant.fleet, n)
+        memo[fkey] = _fleet_blocks(rec.vehicle, rec.plant_vehicle, n)
     out = memo[fkey].copy()
-    g = ct.gains
-    out[:, _LAM1 : _LAM1 + DOF] = np.asarray(g.lambda1, dtype=float)
-    out[:, _LAM2 : _LAM2 + DOF] = np.asarray(g.lambda2, dtype=float)
-    out[:, _IE2] = 1.0 / (2.0 * float(g.epsilon))
-    if isinstance(ct, ConsensusDSC):
-        cg = ct.consensus
-        out[:, _XI1], out[:, _XI2], out[:, _SM] = float(cg.xi1), float(cg.xi2), float(cg.smoothing)
-        out[:, _SIG : _SIG + DOF] = np.asarray(ct.sigma, dtype=float)
-        L = np.asarray(ct.graph.laplacian, dtype=float)
-        out[:, _PIN] = np.asarray(ct.graph.pinning, dtype=float)
+    out[:, _LAM1 : _LAM1 + DOF] = np.asarray(law.value("lambda1"), dtype=float)
+    out[:, _LAM2 : _LAM2 + DOF] = np.asarray(law.value("lambda2"), dtype=float)
+    out[:, _IE2] = 1.0 / (2.0 * float(law.value("epsilon")))
+    if law.feature == _CONSENSUS:
+        out[:, _XI1], out[:, _XI2] = float(law.value("xi1")), float(law.value("xi2"))
+        out[:, _SM] = float(law.value("smoothing"))
+        out[:, _SIG : _SIG + DOF] = np.asarray(law.value("sigma"), dtype=float)
+        graph = law.value("graph")
+        L = np.asarray(graph.laplacian, dtype=float)
+        out[:, _PIN] = np.asarray(graph.pinning, dtype=float)
         out[:, _LDIAG] = np.diag(L)  # the kernel adds the diagonal of L itself; the graph arrays hold the rest
     else:
         L = np.zeros((n, n))
-        out[:, _BETA] = np.asarray(ct.beta, dtype=float)
-        out[:, _ALPHA] = np.asarray(ct.alpha, dtype=float)
-    out[:, _BSC] = _unc(ct.bound)[0]
-    out[:, _USC] = _unc(plant.uncertainty)[1]
-    out[:, _FE] = 1.0 if plant.uncertainty.frame == "earth_acceleration" else 0.0
+        out[:, _BETA] = np.asarray(law.value("beta"), dtype=float)
+        out[:, _ALPHA] = np.asarray(law.value("alpha"), dtype=float)
+    out[:, _BSC] = _unc(rec.bound)[0]
+    out[:, _USC] = _unc(rec.plant_uncertainty)[1]
+    out[:, _FE] = 1.0 if rec.plant_uncertainty.value("frame") == "earth_acceleration" else 0.0
     memo[key] = (out, L)
     return out, L
 
