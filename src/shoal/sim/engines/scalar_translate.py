@@ -435,7 +435,7 @@ def _law_reason(problem: FleetProblem) -> str | None:
     why = feature_reason(law, _LAW_CODE, "controller")
     if why is not None:
         return why
-    if law.values.get("events"):  # pragma: no cover - none of the built-in laws switches
+    if law.values.get("events"):
         return f"controller: block {law.block} declares switching events, which the compiled kernel does not implement"
     vehicles = (("plant vehicle", declared_record(problem.plant.fleet)), ("controller vehicle", law.value("vehicle")))
     for role, rec in vehicles:
