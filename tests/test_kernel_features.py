@@ -196,3 +196,11 @@ def test_uncertainty_and_vehicle_records_are_checked() -> None:
     simd = simd_driver.unsupported_reason_many([problem(dataclasses.replace(decentralized(), bound=Scaled()))])
     assert simd is not None and "uncertainty" in simd
     assert simd_driver.unsupported_reason_many([problem(decentralized())]) is None
+
+
+def test_a_record_missing_a_value_is_refused_naming_the_block() -> None:
+    short = _Declares(consensus(), KernelRecord("Short", "law.consensus_dsc", {"events": ()}))
+    why = blocks.unsupported_reason(problem(short), rk4(0.01))
+    assert why is not None and "block Short (law.consensus_dsc) declares no value 'vehicle'" in why
+    simd = simd_driver.unsupported_reason_many([problem(short)], rk4(0.01))
+    assert simd is not None and "block Short (law.consensus_dsc) declares no value" in simd

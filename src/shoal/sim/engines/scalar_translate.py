@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import importlib.util
 from collections.abc import Callable, Collection
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -136,6 +137,25 @@ def law_records(controller: object) -> tuple[KernelRecord, KernelRecord | None]:
     return rec, None
 
 
+class ProblemRecords(NamedTuple):
+    """The records of a problem's blocks, read once per support check or translation."""
+
+    law: KernelRecord  # the healthy law (the base of a fault-tolerant wrapper)
+    ftc: KernelRecord | None  # the fault-tolerant wrapper, if any
+    actuators: KernelRecord | None  # the actuator stage, if any
+    vehicle: KernelRecord  # the plant's vehicle models
+    uncertainty: KernelRecord  # the plant's uncertainty
+
+
+def problem_records(problem: FleetProblem) -> ProblemRecords:
+    """The records of the blocks of ``problem`` (:func:`~shoal.blocks.contract.declared_record`)."""
+    law, ftc = law_records(problem.controller)
+    act = getattr(problem, "actuator", None)
+    plant = problem.plant
+    return ProblemRecords(law, ftc, None if act is None else declared_record(act), declared_record(plant.fleet),
+                          declared_record(plant.uncertainty))  # fmt: skip
+
+
 def _uncertainty_code(rec: KernelRecord) -> tuple[int, int, float] | None:
     """(kind, frame, scale) of a supported uncertainty model's record, else None."""
     frame = _FRAME.get(str(rec.values.get("frame", "")))
@@ -195,29 +215,29 @@ class _Params:
         self.ffl: FloatArray = np.zeros((0, _N_FFL))
 
 
-def _translate(problem: FleetProblem) -> tuple[_Params, Model, Model] | None:
+def _translate(problem: FleetProblem, recs: ProblemRecords | None = None) -> tuple[_Params, Model, Model] | None:
     """Controller/plant parameters and the controller's and the plant's models, or None if something is not supported.
 
-    A record that lacks a value its feature needs raises :class:`ValueError` naming the block.
+    ``recs``: the problem's records, if read already.  A record that lacks a value its feature
+    needs raises :class:`ValueError` naming the block.
     """
     try:
-        return _translate_records(problem)
+        return _translate_records(problem, problem_records(problem) if recs is None else recs)
     except KeyError as exc:
         raise ValueError(exc.args[0] if exc.args else str(exc)) from None
 
 
-def _translate_records(problem: FleetProblem) -> tuple[_Params, Model, Model] | None:
+def _translate_records(problem: FleetProblem, recs: ProblemRecords) -> tuple[_Params, Model, Model] | None:
     """:func:`_translate` (a missing value raises :class:`KeyError`)."""
-    plant, (law, _) = problem.plant, law_records(problem.controller)
-    n = plant.fleet.n_agents
+    law, n = recs.law, problem.plant.fleet.n_agents
     prm = _Params(n)
-    if not _translate_faults(problem, prm):
+    if not _translate_faults(problem, prm, recs):
         return None
-    unc = _uncertainty_code(declared_record(plant.uncertainty))
+    unc = _uncertainty_code(recs.uncertainty)
     if unc is None:
         return None
     prm.ipar[_I_UNC], prm.ipar[_I_FRAME], prm.fpar[_F_UNC_SCALE] = unc[0], unc[1], unc[2]
-    pf = _fleet_arrays(declared_record(plant.fleet), n)
+    pf = _fleet_arrays(recs.vehicle, n)
     if pf is None:
         return None
     prm.ipar[_I_HASQ_P] = int(pf[4])
@@ -352,23 +372,23 @@ def _actuator_reason(act: KernelRecord, n: int) -> str | None:
     return None
 
 
-def _fault_reason(problem: FleetProblem) -> str | None:
+def _fault_reason(problem: FleetProblem, recs: ProblemRecords | None = None) -> str | None:
     """Why the fault-tolerant wrapper or the actuator stage of ``problem`` is not supported, or None."""
     n = problem.plant.fleet.n_agents
-    _, ftc = law_records(problem.controller)
-    if ftc is not None:
-        why = _ftc_reason(ftc, n)
+    recs = problem_records(problem) if recs is None else recs
+    if recs.ftc is not None:
+        why = _ftc_reason(recs.ftc, n)
         if why is not None:
             return why
-    act = getattr(problem, "actuator", None)
-    return None if act is None else _actuator_reason(declared_record(act), n)
+    return None if recs.actuators is None else _actuator_reason(recs.actuators, n)
 
 
-def _translate_faults(problem: FleetProblem, prm: _Params) -> bool:
+def _translate_faults(problem: FleetProblem, prm: _Params, recs: ProblemRecords | None = None) -> bool:
     """Fill the fault-tolerant and actuator-stage parts of ``prm``; False if not supported."""
-    if _fault_reason(problem) is not None:
+    recs = problem_records(problem) if recs is None else recs
+    if _fault_reason(problem, recs) is not None:
         return False
-    _, ftc = law_records(problem.controller)
+    ftc = recs.ftc
     if ftc is not None:
         prm.ipar[_I_FTC] = FTC_STACKED if ftc.value("stacked") else FTC_PER_AGENT
         prm.fpar[_F_DELTA1] = float(ftc.value("delta1"))
@@ -377,8 +397,8 @@ def _translate_faults(problem: FleetProblem, prm: _Params) -> bool:
             f_hat = np.asarray(severity, dtype=np.float64)
             prm.det_at[agent - 1] = float(detected_at)
             prm.vsig[agent - 1] = 1.0 - f_hat.max()  # FaultTolerantDSC.compensation: 1 - f_hat.max(axis=1)
-    if problem.actuator is not None:
-        return _translate_actuators(declared_record(problem.actuator), problem.plant.fleet.n_agents, prm)
+    if recs.actuators is not None:
+        return _translate_actuators(recs.actuators, problem.plant.fleet.n_agents, prm)
     return True
 
 
@@ -429,20 +449,20 @@ def uncertainty_reason(rec: KernelRecord, role: str) -> str | None:
     return why
 
 
-def _law_reason(problem: FleetProblem) -> str | None:
-    """Why the healthy law of ``problem`` (its feature, switching events, vehicle and bound models) is not supported."""
-    law, _ = law_records(problem.controller)
+def _law_reason(recs: ProblemRecords) -> str | None:
+    """Why the healthy law of a problem (its feature, switching events, vehicle and bound models) is not supported."""
+    law = recs.law
     why = feature_reason(law, _LAW_CODE, "controller")
     if why is not None:
         return why
     if law.values.get("events"):
         return f"controller: block {law.block} declares switching events, which the compiled kernel does not implement"
-    vehicles = (("plant vehicle", declared_record(problem.plant.fleet)), ("controller vehicle", law.value("vehicle")))
+    vehicles = (("plant vehicle", recs.vehicle), ("controller vehicle", law.value("vehicle")))
     for role, rec in vehicles:
         why = feature_reason(rec, (_VEHICLE,), role)
         if why is not None:
             return why
-    models = [("plant uncertainty", declared_record(problem.plant.uncertainty))]
+    models = [("plant uncertainty", recs.uncertainty)]
     if "bound" in law.values:
         models.append(("controller bound", law.value("bound")))
     for role, rec in models:
@@ -454,15 +474,22 @@ def _law_reason(problem: FleetProblem) -> str | None:
 
 def _static_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
     """The checks of :func:`unsupported_reason` before the parameter translation."""
+    return _static_reason_records(problem, integrator)[0]
+
+
+def _static_reason_records(problem: FleetProblem, integrator: object | None) -> tuple[str | None, ProblemRecords | None]:
+    """(:func:`_static_reason`, the problem's records where they were read)."""
     if not numba_available():
-        return "numba is not installed (pip install 'shoal[fast]')"
+        return "numba is not installed (pip install 'shoal[fast]')", None
     if integrator is not None and not _integrator_ok(integrator):
-        return f"integrator {getattr(integrator, 'name', integrator)!r} is not a fixed-step explicit Runge-Kutta method"
+        name = getattr(integrator, "name", integrator)
+        return f"integrator {name!r} is not a fixed-step explicit Runge-Kutta method", None
     try:
-        why = _fault_reason(problem)
-        return why if why is not None else _law_reason(problem)
+        recs = problem_records(problem)
+        why = _fault_reason(problem, recs)
+        return (why if why is not None else _law_reason(recs)), recs
     except KeyError as exc:
-        return f"controller parameters could not be translated: {exc.args[0] if exc.args else exc}"
+        return f"controller parameters could not be translated: {exc.args[0] if exc.args else exc}", None
 
 
 def unsupported_reason(problem: FleetProblem, integrator: object | None = None) -> str | None:
@@ -473,14 +500,14 @@ def unsupported_reason(problem: FleetProblem, integrator: object | None = None) 
     by name (a fault-tolerant wrapper around a law other than a DSC scheme, an actuator fault
     whose effectiveness is an expression of time, ...).
     """
-    why = _static_reason(problem, integrator)
+    why, recs = _static_reason_records(problem, integrator)
     if why is not None:
         return why
     why = scalar_onboard.unsupported_reason(problem.onboard)
     if why is not None:
         return why
     try:
-        ok = _translate(problem) is not None
+        ok = _translate(problem, recs) is not None
     except (AttributeError, TypeError, ValueError) as exc:
         return f"controller parameters could not be translated: {exc}"
     if not ok:

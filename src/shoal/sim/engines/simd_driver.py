@@ -177,6 +177,14 @@ def _fleet_ok(fl: KernelRecord, n: int) -> bool:
     return not (fl.value("M")[:, rows, cols].any() or fl.value("M_inv")[:, rows, cols].any())
 
 
+def _fleet_ok_memo(fl: KernelRecord, n: int, memo: dict[Any, Any]) -> bool:
+    """:func:`_fleet_ok`, once per vehicle model (by its mass matrices' object: the records are new each time)."""
+    key = ("fleet_ok", id(fl.values.get("M")))
+    if key not in memo:
+        memo[key] = _fleet_ok(fl, n)
+    return bool(memo[key])
+
+
 def _fits(x: object, shape: tuple[int, ...]) -> bool:
     """True if ``x`` (a number or array of numbers) broadcasts to ``shape`` (a cheap test:
     ``np.broadcast_to`` costs ~8 µs a call, and a batch makes several per problem)."""
@@ -203,7 +211,10 @@ def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str 
     memo = {} if memo is None else memo
     key = ("problem", id(p.controller), id(p.plant))
     if key not in memo:
-        memo[key] = _controller_reason(p, memo)
+        try:
+            memo[key] = _controller_reason(p, memo)
+        except KeyError as exc:  # a record that lacks a value its feature needs (the message names the block)
+            memo[key] = f"controller parameters could not be translated: {exc.args[0] if exc.args else exc}"
     return memo[key]
 
 
@@ -211,10 +222,7 @@ def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
     n = p.plant.fleet.n_agents
     rec = _records(p, memo)
     if rec is None:
-        law = declared_record(p.controller)
-        if not law.feature:
-            return f"controller: block {law.block} declares no compiled feature"
-        return f"controller: block {law.block} declares feature {law.feature}, which the throughput kernel does not implement"
+        return scalar_translate.feature_reason(declared_record(p.controller), (_CONSENSUS, _DECENTRALIZED), "controller")
     law = rec.law
     if law.feature == _CONSENSUS:
         if law.value("second_derivative") not in ("analytic", "zero"):
@@ -230,10 +238,7 @@ def _controller_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
         return "beta/alpha shape"
     if not (_unc_ok(rec.plant_uncertainty) and _unc_ok(rec.bound)):
         return "only the uncertainty features uncertainty.none and uncertainty.thesis are supported by the throughput kernel"
-    for fl in (rec.vehicle, rec.plant_vehicle):
-        if ("fleet_ok", id(fl.values.get("M"))) not in memo:
-            memo[("fleet_ok", id(fl.values.get("M")))] = _fleet_ok(fl, n)
-    if not (memo[("fleet_ok", id(rec.vehicle.values.get("M")))] and memo[("fleet_ok", id(rec.plant_vehicle.values.get("M")))]):
+    if not all(_fleet_ok_memo(fl, n, memo) for fl in (rec.vehicle, rec.plant_vehicle)):
         return "vehicle models do not have the xz-symmetric mass-matrix pattern"
     if not (_fits(law.value("lambda1"), (n, DOF)) and _fits(law.value("lambda2"), (n, DOF))):
         return "gain shapes"
@@ -394,7 +399,7 @@ def simulate_many(
     try:
         for key, idx in groups.items():
             ok = _run_group(kernel, problems, key, idx, integ, record_every, divergence_threshold, chunk, results, timings,
-                            rsig=rsig, lean=signals is not None)  # fmt: skip
+                            rsig=rsig, lean=signals is not None, memo=memo)  # fmt: skip
             if not ok:
                 return None
     finally:
@@ -664,6 +669,7 @@ def _run_group(
     layout: str | None = None,
     rsig: IntArray | None = None,
     lean: bool = False,
+    memo: dict[Any, Any] | None = None,
 ) -> bool:
     t_prep = time.perf_counter()
     rsig = record_fields(None) if rsig is None else rsig
@@ -673,7 +679,7 @@ def _run_group(
 
     n_xc = DOF if ctrl == CTRL_CONSENSUS else 0  # the consensus states z1
     nx = COL_XC + n_xc
-    tables = _group_tables(problems, idx, n, n_xc, LP, LV, rix)
+    tables = _group_tables(problems, idx, n, n_xc, LP, LV, rix, memo)
     if tables is None:
         return False
     pars, x0s, laps = tables
@@ -750,10 +756,12 @@ def _group_tables(
     LP: FloatArray,
     LV: FloatArray,
     rix: IntArray,
+    memo: dict[Any, Any] | None = None,
 ) -> tuple[list[FloatArray], list[FloatArray], list[FloatArray]] | None:
     """Each problem's controller parameters, initial state and Laplacian (None if a controller's initial
-    state has another shape than ``n_xc`` states per agent)."""
-    memo: dict[Any, Any] = {}
+    state has another shape than ``n_xc`` states per agent); ``memo``: the records and tables of the
+    problems' blocks, shared with the grouping (:func:`_group_key`)."""
+    memo = {} if memo is None else memo
     pars, x0s, laps = [], [], []
     for b, k in enumerate(idx):
         x0 = scalar_prepare._initial_state(problems[k], n_xc, LP[rix[b], 0], LV[rix[b], 0])
