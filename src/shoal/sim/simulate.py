@@ -23,7 +23,7 @@ from shoal.sim.engines import blocks, simd_driver
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
 from shoal.sim.onboard import ONBOARD_SCALAR_ONLY
 from shoal.sim.problem import Actuator, FleetProblem, check_lock_onsets
-from shoal.sim.result import Result
+from shoal.sim.result import DOF_BODY, DOF_EARTH, DOF_FORCE, Result
 
 __all__ = ["Actuator", "Engine", "FleetProblem", "simulate"]
 
@@ -90,7 +90,10 @@ def simulate(
     res, ran, why = _dispatch(problem, integ, record_every, threshold, progress, chosen)
     res.metadata["engine"] = ran
     res.metadata["engine_reason"] = "asked for" if chosen == ran else why
-    return replace(res, signals=Signals.from_model(problem.plant.fleet))
+    signals = Signals.from_model(problem.plant.fleet)
+    if (signals.pose_names, signals.velocity_names, signals.force_names) != (DOF_EARTH, DOF_BODY, DOF_FORCE):
+        res = replace(res, signals=signals)  # another model than the thesis' 3-DOF one: its own labels
+    return res
 
 
 def _dispatch(
