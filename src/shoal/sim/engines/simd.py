@@ -43,10 +43,22 @@ from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC
 LW = 8
 
 _FLAGS = frozenset({"contract", "arcp", "nsz", "afn"})
+#: The pieces of :func:`_k_chunk`, each called from one place in it: inlined at numba-IR level, so that the
+#: kernel is the one function LLVM optimises (its ``noalias`` arguments, no call boundary), as when it was
+#: written as one.
+_CHUNK_PARTS = (
+    "_k_commit",
+    "_k_retire",
+    "_k_desired_decentralized",
+    "_k_consensus_rate",
+    "_k_consensus_accel",
+    "_k_trig",
+    "_k_rows_stage",
+)
 #: Helpers inlined into their callers at numba-IR level (``inline="always"``): the index helpers,
 #: and the model record (a 28-field tuple: passed across an LLVM call boundary it is not scalarised,
 #: and the fused stage loop runs at half speed).
-_IR_INLINED = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_model")
+_IR_INLINED = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_model", *_CHUNK_PARTS)
 #: Helpers compiled once each (typed, lowered) and inlined by LLVM wherever they are called (numba's
 #: ``forceinline``: LLVM ``alwaysinline``), the same machine code as IR inlining for them.  numba's IR
 #: inlining types and lowers a function again at every call site: ``_k_law`` has three, ``_k_dsc``
@@ -303,6 +315,176 @@ def _k_record(S: Any, PAR: Any, REC: Any, TMP: Any, rbase: Any, rsig: Any, rs_si
                 REC[_ix(o + 2)] = TMP[_rc(0, 1, 0, f + 2, b)]
 
 
+def _k_commit(S: Any, PAR: Any, bad: Any, nx: Any, thr: Any, R: Any, W: Any) -> None:
+    """The end of a step for every row: X <- Xn (and the next stage input Xi), what the neighbours see
+    (``w = z1 - sigma``, with consensus states), and ``bad`` of a lane |= 1 where a state component is
+    not below ``thr`` in magnitude (diverged, or NaN)."""
+    for r in range(R):
+        for b in range(W):
+            flag = 0
+            for m in range(_NXP):
+                v = S[_s(r, _XN + m, b)]
+                S[_s(r, _X + m, b)] = v
+                S[_s(r, _XI + m, b)] = v
+                flag |= 0 if abs(v) < thr else 1
+            bad[_ix(r * LW + b)] |= flag
+        if nx > _NXP:
+            for b in range(W):
+                flag = 0
+                for m in range(_NXP, _NXS):
+                    v = S[_s(r, _XN + m, b)]
+                    S[_s(r, _X + m, b)] = v
+                    S[_s(r, _XI + m, b)] = v
+                    S[_s(r, _W + m - _NXP, b)] = v - PAR[_p(r, _SIG + m - _NXP, b)]
+                    flag |= 0 if abs(v) < thr else 1
+                bad[_ix(r * LW + b)] |= flag
+
+
+def _k_retire(S: Any, PAR: Any, bad: Any, badp: Any, alive: Any, pid: Any, nx: Any, ctrl: Any, k: Any, rec: Any,
+              out_rec: Any, out_div: Any, n_alive: Any, R: Any, W: Any) -> Any:  # fmt: skip
+    """After :func:`_k_commit` of step ``k``: the lanes of a problem with a diverged lane (problem ``pid`` of
+    a lane; the slot layout spreads a problem over lanes) stop together.  A lane that stops now gets its
+    diverged step ``out_div`` and records written ``out_rec`` (``rec``) and continues on zeros (finite,
+    cheap); ``bad`` is cleared.  Returns the number of lanes still alive (``n_alive`` before)."""
+    for r in range(R):  # the lanes of one problem (slot layout) diverge together
+        for b in range(W):
+            badp[r * LW + b] = 0
+    for r in range(R):
+        for b in range(W):
+            badp[pid[_ix(r * LW + b)]] |= bad[_ix(r * LW + b)]
+    for r in range(R):
+        for b in range(W):
+            bad[_ix(r * LW + b)] = badp[pid[_ix(r * LW + b)]]
+    for r in range(R):
+        for b in range(W):
+            if bad[_ix(r * LW + b)] != 0:
+                bad[_ix(r * LW + b)] = 0
+                if alive[_ix(r * LW + b)] != 0:
+                    alive[_ix(r * LW + b)] = 0
+                    n_alive -= 1
+                    out_div[_ix(r * LW + b)] = k
+                    out_rec[_ix(r * LW + b)] = rec
+                for m in range(nx):  # a dead lane continues on zeros (finite, cheap)
+                    S[_s(r, _X + m, b)] = 0.0
+                    S[_s(r, _XI + m, b)] = 0.0
+                    S[_s(r, _XN + m, b)] = 0.0
+                if ctrl != CTRL_DECENTRALIZED:
+                    for m in range(DOF):
+                        S[_s(r, _W + m, b)] = -PAR[_p(r, _SIG + m, b)]
+    return n_alive
+
+
+def _k_desired_decentralized(S: Any, PAR: Any, LD: Any, lrow: Any, R: Any, W: Any) -> None:
+    """The decentralized scheme's desired trajectory of every row: polar offsets from the leader
+    (eq. 3.2.3, tracking.polar_offset) into z1 (the consensus fields of Xi), zd and zdd."""
+    for r in range(R):
+        lr = lrow[r]
+        for b in range(W):
+            lp2 = LD[_l(lr, _LP + 2, b)]  # the leader's psi
+            sn, cs = _k_sincos(lp2 + PAR[_p(r, _ALPHA, b)])
+            z = tracking.polar_offset(
+                LD[_l(lr, _LP, b)], LD[_l(lr, _LP + 1, b)], lp2,
+                LD[_l(lr, _LV, b)], LD[_l(lr, _LV + 1, b)], LD[_l(lr, _LV + 2, b)],
+                LD[_l(lr, _LA, b)], LD[_l(lr, _LA + 1, b)], LD[_l(lr, _LA + 2, b)], PAR[_p(r, _BETA, b)], cs, sn,
+            )  # fmt: skip
+            S[_s(r, _XI + COL_XC, b)], S[_s(r, _XI + COL_XC + 1, b)], S[_s(r, _XI + COL_XC + 2, b)] = z[0], z[1], z[2]
+            S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)] = z[3], z[4], z[5]
+            S[_s(r, _ZDD, b)], S[_s(r, _ZDD + 1, b)], S[_s(r, _ZDD + 2, b)] = z[6], z[7], z[8]
+
+
+def _k_consensus_rate(S: Any, G: Any, PAR: Any, LD: Any, lrow: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any,
+                      erow: Any, elane: Any, ewt: Any, vec: Any, R: Any, W: Any) -> None:  # fmt: skip
+    """The consensus generator (3.2.6) of every row: the disagreement e_i = p_i (w_i - leader) + L_ii w_i +
+    sum_{j != i} L_ij w_j (into G), the rate zd = -xi1 e - xi2 e / (|e| + smoothing) (vector norm with
+    ``vec``, its factors kept in ``_ND`` for :func:`_k_consensus_accel`, else per component), and the
+    own-row part of e_dot = p_i (zd_i - leader velocity) + L_ii zd_i (the neighbours' part follows)."""
+    for r in range(R):
+        lr = lrow[r]
+        for b in range(W):
+            pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+            for m in range(DOF):
+                w_ = S[_s(r, _W + m, b)]
+                G[_g(r, _GE + m, b)] = pi * (w_ - LD[_l(lr, _LP + m, b)]) + ld * w_
+        _k_laplacian(G, _GE, S, _W, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
+        if vec:
+            for b in range(W):
+                e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
+                iden, hh = consensus.vector_factors(e0, e1, e2, PAR[_p(r, _SM, b)])
+                S[_s(r, _ND, b)] = iden
+                S[_s(r, _ND + 1, b)] = hh
+                x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+                pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+                for m, e_ in ((0, e0), (1, e1), (2, e2)):
+                    z = consensus.desired_rate(x1, x2, e_, iden)
+                    S[_s(r, _ZD + m, b)] = z
+                    G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
+        else:
+            for b in range(W):
+                x1, x2, sm = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)], PAR[_p(r, _SM, b)]
+                pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+                for m in range(DOF):
+                    e_ = G[_g(r, _GE + m, b)]
+                    z = consensus.desired_rate(x1, x2, e_, consensus.component_factor(e_, sm))
+                    S[_s(r, _ZD + m, b)] = z
+                    G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
+
+
+def _k_consensus_accel(S: Any, G: Any, PAR: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any,
+                       ewt: Any, second: Any, vec: Any, R: Any, W: Any) -> None:  # fmt: skip
+    """The consensus generator's z1d_ddot (``_ZDD``) of every row: zero unless ``second`` is
+    SECOND_ANALYTIC, else analytic from e and e_dot (the disagreement of zd with the leader velocity:
+    the neighbours' part added to what :func:`_k_consensus_rate` started)."""
+    for r in range(R):
+        if second != SECOND_ANALYTIC:  # zero
+            for b in range(W):
+                for m in range(DOF):
+                    S[_s(r, _ZDD + m, b)] = 0.0
+            continue
+        _k_laplacian(G, _GED, S, _ZD, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
+        if vec:
+            for b in range(W):
+                e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
+                d0, d1, d2 = G[_g(r, _GED, b)], G[_g(r, _GED + 1, b)], G[_g(r, _GED + 2, b)]
+                x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+                a = consensus.desired_accel_vector(x1, x2, (e0, e1, e2), (d0, d1, d2), S[_s(r, _ND, b)], S[_s(r, _ND + 1, b)])
+                S[_s(r, _ZDD, b)], S[_s(r, _ZDD + 1, b)], S[_s(r, _ZDD + 2, b)] = a
+        else:
+            for b in range(W):
+                sm = PAR[_p(r, _SM, b)]
+                x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+                for m in range(DOF):
+                    g_ = consensus.component_factor(G[_g(r, _GE + m, b)], sm)
+                    S[_s(r, _ZDD + m, b)] = consensus.desired_accel_component(x1, x2, sm, G[_g(r, _GED + m, b)], g_)
+
+
+def _k_trig(S: Any, R: Any, W: Any) -> None:
+    """sin psi, cos psi and cos psi^2 of every row's stage input into ``_TRIG`` (a loop of their own:
+    fewer live registers in the fused stage loop)."""
+    for r in range(R):
+        for b in range(W):
+            psi = S[_s(r, _XI + COL_PSI, b)]
+            sn, cs = _k_sincos(psi)
+            _, cq = _k_sincos(psi * psi)
+            S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)] = sn, cs, cq
+
+
+def _k_rows_stage(S: Any, PAR: Any, same: Any, hb: Any, ha: Any, R: Any, W: Any) -> None:
+    """One fused loop per row: the DSC law, the plant and the stage sums (:func:`_k_stage`: Xn += hb Xdot,
+    Xi = X + ha Xdot).  With ``same`` (the controller's model is the plant's) M^-1 (tau - C nu - D nu) is
+    the law's body command [ab0, ab1, ab2] exactly, so tau itself is only evaluated where it is recorded."""
+    for r in range(R):
+        if same != 0:
+            for b in range(W):
+                _, _, _, ab0, ab1, ab2 = _k_law(S, PAR, r, b)
+                _k_stage(S, PAR, r, b, ab0, ab1, ab2, hb, ha)
+        else:
+            for b in range(W):
+                t0, t1, t2, _, _, _ = _k_dsc(S, PAR, r, b)
+                n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
+                a0, a1, a2 = fossen3.body_acceleration(_k_model(PAR, r, _MP, b), n0, n1, n2, t0, t1, t2)
+                _k_stage(S, PAR, r, b, a0, a1, a2, hb, ha)
+
+
 def _k_chunk(
     S: Any, G: Any, PAR: Any, LD: Any, nx: Any, bad: Any, badp: Any, alive: Any, pid: Any, lrow: Any, rix: Any,
     ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any, W: Any, cmap: Any, P: Any, V: Any,
@@ -312,11 +494,13 @@ def _k_chunk(
     """The whole rk4 time loop of one chunk: ``S[_s(row, field, lane)]``, ``PAR[_p(row, field, lane)]``.
 
     Rows are :data:`LW` lanes wide; every lane loop runs ``W`` (= LW, passed in at run time so
-    that LLVM vectorises the loops instead of unrolling them).  Per row and stage: the
-    disagreement's start, one loop per graph neighbour, the consensus rate (which starts
-    e-dot), the neighbour loops for e-dot, the rate's derivative, sin/cos, and one fused loop
-    for the DSC law, the plant, the rk4 stage sums and what the neighbours see next
-    (``w = z1 - sigma``); the end of a step is one loop per row.
+    that LLVM vectorises the loops instead of unrolling them).  Per row and stage: the desired
+    trajectory (:func:`_k_desired_decentralized`, or the consensus generator's
+    :func:`_k_consensus_rate` and :func:`_k_consensus_accel`: the disagreement's start, one loop
+    per graph neighbour, the rate (which starts e-dot), the neighbour loops for e-dot, the rate's
+    derivative), sin/cos (:func:`_k_trig`), and one fused loop for the DSC law, the plant, the
+    rk4 stage sums and what the neighbours see next (:func:`_k_rows_stage`); the end of a step
+    is :func:`_k_commit` and :func:`_k_retire`.
     """
     R = S.shape[0] // (NS * LW)
     nl = LD.shape[0] // (_NLD * LW)
@@ -338,50 +522,8 @@ def _k_chunk(
                 ha = h if st == 2 else 0.5 * h
             else:
                 if k >= 0:  # end of the step: X <- Xn, divergence check, what the neighbours see
-                    for r in range(R):
-                        for b in range(W):
-                            flag = 0
-                            for m in range(_NXP):
-                                v = S[_s(r, _XN + m, b)]
-                                S[_s(r, _X + m, b)] = v
-                                S[_s(r, _XI + m, b)] = v
-                                flag |= 0 if abs(v) < thr else 1
-                            bad[_ix(r * LW + b)] |= flag
-                        if nx > _NXP:
-                            for b in range(W):
-                                flag = 0
-                                for m in range(_NXP, _NXS):
-                                    v = S[_s(r, _XN + m, b)]
-                                    S[_s(r, _X + m, b)] = v
-                                    S[_s(r, _XI + m, b)] = v
-                                    S[_s(r, _W + m - _NXP, b)] = v - PAR[_p(r, _SIG + m - _NXP, b)]
-                                    flag |= 0 if abs(v) < thr else 1
-                                bad[_ix(r * LW + b)] |= flag
-                    for r in range(R):  # the lanes of one problem (slot layout) diverge together
-                        for b in range(W):
-                            badp[r * LW + b] = 0
-                    for r in range(R):
-                        for b in range(W):
-                            badp[pid[_ix(r * LW + b)]] |= bad[_ix(r * LW + b)]
-                    for r in range(R):
-                        for b in range(W):
-                            bad[_ix(r * LW + b)] = badp[pid[_ix(r * LW + b)]]
-                    for r in range(R):
-                        for b in range(W):
-                            if bad[_ix(r * LW + b)] != 0:
-                                bad[_ix(r * LW + b)] = 0
-                                if alive[_ix(r * LW + b)] != 0:
-                                    alive[_ix(r * LW + b)] = 0
-                                    n_alive -= 1
-                                    out_div[_ix(r * LW + b)] = k
-                                    out_rec[_ix(r * LW + b)] = rec
-                                for m in range(nx):  # a dead lane continues on zeros (finite, cheap)
-                                    S[_s(r, _X + m, b)] = 0.0
-                                    S[_s(r, _XI + m, b)] = 0.0
-                                    S[_s(r, _XN + m, b)] = 0.0
-                                if ctrl != CTRL_DECENTRALIZED:
-                                    for m in range(DOF):
-                                        S[_s(r, _W + m, b)] = -PAR[_p(r, _SIG + m, b)]
+                    _k_commit(S, PAR, bad, nx, thr, R, W)
+                    n_alive = _k_retire(S, PAR, bad, badp, alive, pid, nx, ctrl, k, rec, out_rec, out_div, n_alive, R, W)
                     if n_alive == 0:
                         return
                     if (k + 1) % rec_every != 0 or k + 1 < n_steps:
@@ -389,84 +531,14 @@ def _k_chunk(
                 _k_leader(LD, rix, LP[:, k + 1], LV[:, k + 1], LA[:, k + 1], nl, W)
                 hb = 0.0
                 ha = 0.0
-            # ---------------- desired trajectory z1 (into the consensus fields of Xi), zd, zdd for every row
-            if ctrl == CTRL_DECENTRALIZED:  # decentralized: polar offsets from the leader (eq. 3.2.3)
-                for r in range(R):
-                    lr = lrow[r]
-                    for b in range(W):
-                        lp2 = LD[_l(lr, _LP + 2, b)]  # the leader's psi
-                        sn, cs = _k_sincos(lp2 + PAR[_p(r, _ALPHA, b)])
-                        z = tracking.polar_offset(
-                            LD[_l(lr, _LP, b)], LD[_l(lr, _LP + 1, b)], lp2,
-                            LD[_l(lr, _LV, b)], LD[_l(lr, _LV + 1, b)], LD[_l(lr, _LV + 2, b)],
-                            LD[_l(lr, _LA, b)], LD[_l(lr, _LA + 1, b)], LD[_l(lr, _LA + 2, b)], PAR[_p(r, _BETA, b)], cs, sn,
-                        )  # fmt: skip
-                        S[_s(r, _XI + COL_XC, b)], S[_s(r, _XI + COL_XC + 1, b)], S[_s(r, _XI + COL_XC + 2, b)] = z[0], z[1], z[2]
-                        S[_s(r, _ZD, b)], S[_s(r, _ZD + 1, b)], S[_s(r, _ZD + 2, b)] = z[3], z[4], z[5]
-                        S[_s(r, _ZDD, b)], S[_s(r, _ZDD + 1, b)], S[_s(r, _ZDD + 2, b)] = z[6], z[7], z[8]
-            else:  # consensus generator (3.2.6): e_i = p_i (w_i - leader) + L_ii w_i + sum_{j != i} L_ij w_j
-                for r in range(R):
-                    lr = lrow[r]
-                    for b in range(W):
-                        pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
-                        for m in range(DOF):
-                            w_ = S[_s(r, _W + m, b)]
-                            G[_g(r, _GE + m, b)] = pi * (w_ - LD[_l(lr, _LP + m, b)]) + ld * w_
-                    _k_laplacian(G, _GE, S, _W, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
-                    # consensus rate zd = -xi1 e - xi2 e / (|e| + smoothing), and the own-row part of
-                    # e_dot = p_i (zd_i - leader velocity) + L_ii zd_i (the neighbours' part follows)
-                    if vec:
-                        for b in range(W):
-                            e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
-                            iden, hh = consensus.vector_factors(e0, e1, e2, PAR[_p(r, _SM, b)])
-                            S[_s(r, _ND, b)] = iden
-                            S[_s(r, _ND + 1, b)] = hh
-                            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
-                            pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
-                            for m, e_ in ((0, e0), (1, e1), (2, e2)):
-                                z = consensus.desired_rate(x1, x2, e_, iden)
-                                S[_s(r, _ZD + m, b)] = z
-                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
-                    else:
-                        for b in range(W):
-                            x1, x2, sm = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)], PAR[_p(r, _SM, b)]
-                            pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
-                            for m in range(DOF):
-                                e_ = G[_g(r, _GE + m, b)]
-                                z = consensus.desired_rate(x1, x2, e_, consensus.component_factor(e_, sm))
-                                S[_s(r, _ZD + m, b)] = z
-                                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
-                for r in range(R):
-                    if second != SECOND_ANALYTIC:  # zero
-                        for b in range(W):
-                            for m in range(DOF):
-                                S[_s(r, _ZDD + m, b)] = 0.0
-                        continue
-                    # analytic z1d_ddot from e_dot = disagreement of zd with the leader velocity
-                    _k_laplacian(G, _GED, S, _ZD, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
-                    if vec:
-                        for b in range(W):
-                            e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
-                            d0, d1, d2 = G[_g(r, _GED, b)], G[_g(r, _GED + 1, b)], G[_g(r, _GED + 2, b)]
-                            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
-                            a = consensus.desired_accel_vector(
-                                x1, x2, (e0, e1, e2), (d0, d1, d2), S[_s(r, _ND, b)], S[_s(r, _ND + 1, b)]
-                            )
-                            S[_s(r, _ZDD, b)], S[_s(r, _ZDD + 1, b)], S[_s(r, _ZDD + 2, b)] = a
-                    else:
-                        for b in range(W):
-                            sm = PAR[_p(r, _SM, b)]
-                            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
-                            for m in range(DOF):
-                                g_ = consensus.component_factor(G[_g(r, _GE + m, b)], sm)
-                                S[_s(r, _ZDD + m, b)] = consensus.desired_accel_component(x1, x2, sm, G[_g(r, _GED + m, b)], g_)
-            # ---------------- sin/cos of the stage input, then the DSC law, plant and rk4 stage sums
-            for r in range(R):
-                for b in range(W):
-                    psi = S[_s(r, _XI + COL_PSI, b)]
-                    sn, cs = _k_sincos(psi)
-                    _, cq = _k_sincos(psi * psi)
-                    S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)] = sn, cs, cq
+            # desired trajectory z1 (into the consensus fields of Xi), zd, zdd for every row
+            if ctrl == CTRL_DECENTRALIZED:
+                _k_desired_decentralized(S, PAR, LD, lrow, R, W)
+            else:
+                _k_consensus_rate(S, G, PAR, LD, lrow, ptr, nbr, lapv, eptr, erow, elane, ewt, vec, R, W)
+                _k_consensus_accel(S, G, PAR, ptr, nbr, lapv, eptr, erow, elane, ewt, second, vec, R, W)
+            # sin/cos of the stage input, then the DSC law, plant and rk4 stage sums
+            _k_trig(S, R, W)
             if st == 4:  # record (dead lanes too: their records past out_rec are never read)
                 _k_record(S, PAR, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R, W)
                 RT[rec] = times[k + 1]
@@ -479,19 +551,7 @@ def _k_chunk(
                 _k_record(S, PAR, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R, W)
                 RT[rec] = times[k]
                 rec += 1
-            for r in range(R):
-                if same != 0:
-                    # the controller's model is the plant's: M^-1 (tau - C nu - D nu) = [ab0, ab1, u2]
-                    # exactly, so tau itself is only evaluated where it is recorded
-                    for b in range(W):
-                        _, _, _, ab0, ab1, ab2 = _k_law(S, PAR, r, b)
-                        _k_stage(S, PAR, r, b, ab0, ab1, ab2, hb, ha)
-                else:
-                    for b in range(W):
-                        t0, t1, t2, _, _, _ = _k_dsc(S, PAR, r, b)
-                        n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
-                        a0, a1, a2 = fossen3.body_acceleration(_k_model(PAR, r, _MP, b), n0, n1, n2, t0, t1, t2)
-                        _k_stage(S, PAR, r, b, a0, a1, a2, hb, ha)
+            _k_rows_stage(S, PAR, same, hb, ha, R, W)
     for r in range(R):
         for b in range(W):
             if alive[_ix(r * LW + b)] != 0:
