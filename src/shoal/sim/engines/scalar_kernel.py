@@ -1,7 +1,7 @@
 """The scalar kernel: the whole fixed-step time loop in one numba function, with scalar loops.
 
 :func:`_k_run` steps the closed loop (controllers through :func:`_k_control`, fault-tolerant
-compensation, actuator stage, plant, the network of
+compensation, actuator stage, plant, each a small function numba inlines into its caller; the network of
 :mod:`~shoal.sim.engines.scalar_network` and the on-board blocks of
 :mod:`~shoal.sim.engines.scalar_onboard`) on the records of
 :mod:`~shoal.sim.engines.scalar_records`; :func:`_k_batch` runs it on stacked problems in

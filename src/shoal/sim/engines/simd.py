@@ -7,7 +7,7 @@ Arrays are packed in rows of :data:`LW` lanes: the state ``S[row, field, lane]``
 recording instant and from there to the records ``REC``, laid out per problem
 ``(signal, record, agent, dof)`` (``rbase`` holds each lane's offset, ``rsig`` the
 signals recorded) so that the driver hands out each signal without a copy; a
-recording instant inside the run is recorded in the first rk4 stage of the next
+recording instant inside the run is recorded in the first stage of the next
 step, whose input is that state (the first and the last instant take a pass of
 their own).  They
 are flat arrays indexed through the unsigned helpers ``_s``, ``_p``, ``_g``,
@@ -19,8 +19,9 @@ into scalar code before its vectoriser sees them.
 
 :func:`build` compiles the kernel lazily (or loads it from numba's disk cache):
 ``_k_many`` runs a range of chunks without the GIL (the driver calls it from one thread per
-core), ``_k_chunk`` the whole rk4 time loop of one chunk; the ``_k_*`` helpers are inlined
-into it (:data:`_IR_INLINED` by numba, :data:`_LLVM_INLINED` by LLVM).
+core), ``_k_chunk`` the whole time loop of one chunk (the Runge-Kutta tableau as data, rk4's from
+``_k_many``); the ``_k_*`` helpers are inlined into it (:data:`_IR_INLINED` by numba,
+:data:`_LLVM_INLINED` by LLVM).
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ _CHUNK_PARTS = (
 #: Helpers inlined into their callers at numba-IR level (``inline="always"``): the index helpers,
 #: and the model record (a 28-field tuple: passed across an LLVM call boundary it is not scalarised,
 #: and the fused stage loop runs at half speed).
-_IR_INLINED = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_model", *_CHUNK_PARTS)
+_IR_INLINED = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_model", "_k_rk4_weights", *_CHUNK_PARTS)
 #: Helpers compiled once each (typed, lowered) and inlined by LLVM wherever they are called (numba's
 #: ``forceinline``: LLVM ``alwaysinline``), the same machine code as IR inlining for them.  numba's IR
 #: inlining types and lowers a function again at every call site: ``_k_law`` has three, ``_k_dsc``
@@ -82,8 +83,8 @@ _NXS = COL_XC + DOF
 
 # Fields of a row of the state array S (each LW lanes wide).
 _X = 0  # state eta, nu (0 .. _NXP - 1) and consensus states (_NXP .. _NXS - 1)
-_XI = _X + _NXS  # input of the current rk4 stage; its consensus fields are z1 (the state, or the decentralized law's)
-_XN = _XI + _NXS  # rk4 accumulator of the next state
+_XI = _X + _NXS  # input of the current stage; its consensus fields are z1 (the state, or the decentralized law's)
+_XN = _XI + _NXS  # Runge-Kutta accumulator of the next state
 _ZD = _XN + _NXS  # z1 dot
 _ZDD = _ZD + DOF  # z1 ddot
 _ND = _ZDD + DOF  # 1 / (|e| + smoothing), 1 / (|e| (|e| + smoothing)^2)
@@ -219,7 +220,7 @@ def _k_dsc(S: Any, PAR: Any, r: Any, b: Any) -> Any:
 
 
 def _k_stage(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, hb: Any, ha: Any) -> None:
-    """Plant and rk4 stage sums of row r, lane b, given the model acceleration ``a`` = M^-1 (tau - C nu - D nu):
+    """Plant and Runge-Kutta stage sums of row r, lane b, given the model acceleration ``a`` = M^-1 (tau - C nu - D nu):
     kinematics, uncertainty, Xn += hb * Xdot, next stage input Xi = X + ha * Xdot, what the neighbours see.
 
     The uncertainty's frame is the 0/1 weight ``_FE`` of :func:`shoal.models.uncertainty.with_uncertainty`."""
@@ -490,8 +491,14 @@ def _k_chunk(
     ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any, W: Any, cmap: Any, P: Any, V: Any,
     A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any,
     REC: Any, RT: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, TMP: Any, out_rec: Any, out_div: Any,
+    hbt: Any, hat: Any,
 ) -> None:  # fmt: skip
-    """The whole rk4 time loop of one chunk: ``S[_s(row, field, lane)]``, ``PAR[_p(row, field, lane)]``.
+    """The whole fixed-step time loop of one chunk: ``S[_s(row, field, lane)]``, ``PAR[_p(row, field, lane)]``.
+
+    The integrator is data: an explicit Runge-Kutta tableau whose stage ``st + 1`` reads stage ``st``
+    only (rk4, heun, euler), in two-register form: ``hbt[st]`` = h b[st] (Xn += hbt[st] K_st),
+    ``hat[st]`` = h a[st + 1, st] (the next stage's input X + hat[st] K_st; the last stage's unused),
+    and ``cmap[st]`` the node of the leader samples of stage ``st`` (``cmap[len(hbt)]``: the recording pass).
 
     Rows are :data:`LW` lanes wide; every lane loop runs ``W`` (= LW, passed in at run time so
     that LLVM vectorises the loops instead of unrolling them).  Per row and stage: the desired
@@ -499,27 +506,27 @@ def _k_chunk(
     :func:`_k_consensus_rate` and :func:`_k_consensus_accel`: the disagreement's start, one loop
     per graph neighbour, the rate (which starts e-dot), the neighbour loops for e-dot, the rate's
     derivative), sin/cos (:func:`_k_trig`), and one fused loop for the DSC law, the plant, the
-    rk4 stage sums and what the neighbours see next (:func:`_k_rows_stage`); the end of a step
+    stage sums and what the neighbours see next (:func:`_k_rows_stage`); the end of a step
     is :func:`_k_commit` and :func:`_k_retire`.
     """
     R = S.shape[0] // (NS * LW)
     nl = LD.shape[0] // (_NLD * LW)
     n_steps = P.shape[1]
-    hb0, hb1 = h / 6.0, h / 3.0
+    ns = hbt.shape[0]
     n_alive = 0
     for r in range(R):
         for b in range(W):
             n_alive += alive[_ix(r * LW + b)]
     rec = 0
     for k in range(-1, n_steps):
-        for st in range(5):
-            if st < 4:
+        for st in range(ns + 1):
+            if st < ns:
                 if k < 0:
                     continue
                 cs_ = cmap[st]
                 _k_leader(LD, rix, P[:, k, cs_], V[:, k, cs_], A[:, k, cs_], nl, W)
-                hb = hb0 if (st == 0 or st == 3) else hb1
-                ha = h if st == 2 else 0.5 * h
+                hb = hbt[st]
+                ha = hat[st]
             else:
                 if k >= 0:  # end of the step: X <- Xn, divergence check, what the neighbours see
                     _k_commit(S, PAR, bad, nx, thr, R, W)
@@ -537,9 +544,9 @@ def _k_chunk(
             else:
                 _k_consensus_rate(S, G, PAR, LD, lrow, ptr, nbr, lapv, eptr, erow, elane, ewt, vec, R, W)
                 _k_consensus_accel(S, G, PAR, ptr, nbr, lapv, eptr, erow, elane, ewt, second, vec, R, W)
-            # sin/cos of the stage input, then the DSC law, plant and rk4 stage sums
+            # sin/cos of the stage input, then the DSC law, plant and stage sums
             _k_trig(S, R, W)
-            if st == 4:  # record (dead lanes too: their records past out_rec are never read)
+            if st == ns:  # record (dead lanes too: their records past out_rec are never read)
                 _k_record(S, PAR, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R, W)
                 RT[rec] = times[k + 1]
                 rec += 1
@@ -556,6 +563,16 @@ def _k_chunk(
         for b in range(W):
             if alive[_ix(r * LW + b)] != 0:
                 out_rec[_ix(r * LW + b)] = rec
+
+
+def _k_rk4_weights(h: Any) -> Any:
+    """The classical rk4 tableau in :func:`_k_chunk`'s two-register form: (h b, h a[st + 1, st]) of each
+    stage (b = 1/6, 1/3, 1/3, 1/6 as h / 6 and h / 3; the last stage's a unused, h / 2)."""
+    hbt = np.empty(4)
+    hat = np.empty(4)
+    hbt[0], hbt[1], hbt[2], hbt[3] = h / 6.0, h / 3.0, h / 3.0, h / 6.0
+    hat[0], hat[1], hat[2], hat[3] = 0.5 * h, 0.5 * h, h, 0.5 * h
+    return hbt, hat
 
 
 def _k_many(
@@ -575,6 +592,7 @@ def _k_many(
     The work arrays are allocated here and every array is passed as its own copy or slice,
     so that ``_k_chunk`` (compiled with ``noalias`` arguments) needs no runtime alias checks.
     """
+    hbt, hat = _k_rk4_weights(h)
     for c in range(c0, c1):
         R = nrows[c]
         nl = n_lr[c]
@@ -599,7 +617,7 @@ def _k_many(
             rix[c, : nl * LW].copy(), ptr, nbr, lapv[c].copy(), eptr[c, : R + 1].copy(), erow[c, : ne * LW].copy(),
             elane[c, : ne * LW].copy(), ewt[c, : ne * LW].copy(), W, cmap, P, V, A, LP, LV, LA, times, h,
             rec_every, thr, ctrl, second, vec, same, REC, RT[c], rbase[c, : R * LW].copy(), rsig, rs_sig, rs_rec,
-            np.zeros(NREC * LW), out_rec[c, : R * LW], out_div[c, : R * LW],
+            np.zeros(NREC * LW), out_rec[c, : R * LW], out_div[c, : R * LW], hbt, hat,
         )  # fmt: skip
 
 
