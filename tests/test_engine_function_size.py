@@ -17,11 +17,15 @@ import shoal.sim.engines
 ENGINES = Path(shoal.sim.engines.__file__).parent
 MAX_LINES = 80
 
-#: Functions still over the limit while they are being split, as (file, function): each entry is a
-#: known exception to remove once its function is split (the stale-entry test below says when).
+#: Functions still over the limit, as (file, function): each entry is a known exception to remove
+#: once its function is split (the stale-entry test below says when).
 ALLOWED: frozenset[tuple[str, str]] = frozenset(
     {
         ("scalar_onboard.py", "_o_fdi"),  # the computed FDI's kernel: being split
+        # The built-in laws' evaluation: split into one numba-IR-inlined loop per law (the graph sums
+        # kept in it), the warm thesis/3.7.2 run on the scalar kernel was 6-8 % slower (best of six
+        # interleaved processes each; docs/performance.md, issue 22): kept whole until that is recovered.
+        ("scalar_kernel.py", "_k_control"),
     }
 )
 

@@ -1,11 +1,13 @@
 """The scalar kernel: the whole fixed-step time loop in one numba function, with scalar loops.
 
 :func:`_k_run` steps the closed loop (controllers through :func:`_k_control`, fault-tolerant
-compensation, actuator stage, plant, each a small function numba inlines into its caller; the network of
+compensation, actuator stage, plant, the network of
 :mod:`~shoal.sim.engines.scalar_network` and the on-board blocks of
 :mod:`~shoal.sim.engines.scalar_onboard`) on the records of
-:mod:`~shoal.sim.engines.scalar_records`; :func:`_k_batch` runs it on stacked problems in
-parallel.  The functions are plain Python until :func:`_build_kernel` compiles them
+:mod:`~shoal.sim.engines.scalar_records`; its Runge-Kutta stage inputs and step (the tableau, data),
+work arrays and records are the small functions :func:`_k_stage_input`, :func:`_k_advance`,
+:func:`_k_workspace` and :func:`_k_store`, inlined into it.  :func:`_k_batch` runs it on stacked
+problems in parallel.  The functions are plain Python until :func:`_build_kernel` compiles them
 (:data:`_JITTED`, replaced in this module's namespace by their dispatchers);
 :func:`time_loop_source` gives the loop's source to the generated block kernels of
 :mod:`~shoal.sim.engines.codegen`.
@@ -167,11 +169,8 @@ def _k_control(Xc: Any, X: Any, t: Any, tn: Any, at_step: Any, lp: Any, lv: Any,
     compiled block (:mod:`shoal.sim.engines.codegen`) runs the same ``_k_run`` source with its own
     ``_k_control`` of this signature (``t`` is the time a block's ``step`` gets; the built-in laws
     are time-invariant).  With a network, every channel is exchanged first (``_n_exchange``); then
-    the laws of :mod:`shoal.models`: the model-dependent tracking law (:func:`_k_model_dependent`),
-    or a desired trajectory (:func:`_k_desired_decentralized`, :func:`_k_desired_consensus`,
-    :func:`_k_desired_state_consensus`) followed by the DSC law (:func:`_k_dsc_law`).  These
-    only gather each agent's inputs (own state, the graph sums of what it receives) and store the
-    outputs.
+    the laws of :mod:`shoal.models`: this function only gathers each agent's inputs (own state, the
+    graph sums of what it receives) and stores the outputs.
 
     ``Xc``: the state the controllers compute from (the on-board view), ``X``: the true state (its
     positions set the links' ranges); ``tn``, ``at_step``: the network's time of this evaluation and
@@ -182,180 +181,120 @@ def _k_control(Xc: Any, X: Any, t: Any, tn: Any, at_step: Any, lp: Any, lv: Any,
     """
     if net is not None:
         scalar_network._n_exchange(Xc, X, tn, at_step, lp, lv, law, net)
-    # from here on the laws read the controller's view Xc, never the true state X
-    ctrl = law.ipar[_I_CTRL]
-    if ctrl == CTRL_MODEL_DEPENDENT:
-        _k_model_dependent(Xc, lp, lv, law, mc, out, scr, net)
-        return
-    if ctrl == CTRL_DECENTRALIZED:
-        _k_desired_decentralized(Xc, lp, lv, la, law, out, scr)
-    elif ctrl == CTRL_CONSENSUS:
-        _k_desired_consensus(Xc, lp, lv, law, out, scr, net)
-    else:  # ctrl == CTRL_STATE_CONSENSUS
-        _k_desired_state_consensus(Xc, lp, lv, law, out, scr, net)
-    _k_dsc_law(Xc, law, mc, out, scr.zdd)
-
-
-def _k_model_dependent(X: Any, lp: Any, lv: Any, law: Any, mc: Any, out: Any, scr: Any, net: Any) -> None:
-    """ModelDependentTracking (tracking.ren_cao_thrust) on the controller's view ``X``: all of ``out``.
-
-    Scratch use: w1 = eta - sigma, w2 = q_dot - vhat, u = vhat (until the command overwrites it);
-    xcd = vhat_dot (the graph sum of vhat, negated); w3 = -tau1; zdd = -tau2.  The other arguments
-    are :func:`_k_control`'s.
-    """
-    ipar, sigma, g = law.ipar, law.sigma, law.graphs
+    X = Xc  # from here on the laws read the controller's view, never the true state
+    ipar, fpar, lam1, lam2, sigma, beta, alpha, g = law
     tau, xcd, z1d, z1dd, u = out
     zdd, w1, w2, w3 = scr.zdd, scr.w1, scr.w2, scr.w3
     n = X.shape[0]
-    for i in range(n):
-        c = np.cos(X[i, COL_PSI])
-        s = np.sin(X[i, COL_PSI])
-        qd0, qd1, qd2 = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
-        for d in range(DOF):
-            w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
-        w2[i, 0] = qd0 - X[i, COL_XC]
-        w2[i, 1] = qd1 - X[i, COL_XC + 1]
-        w2[i, 2] = qd2 - X[i, COL_XC + 2]
-        for d in range(DOF):
-            u[i, d] = X[i, COL_XC + d]
-    _k_received(g, 1, u, lv[0], lv[1], lv[2], net, 0, xcd)
-    _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 1, w3)
-    _k_received(g, 2, w2, 0.0, 0.0, 0.0, net, 2, zdd)
-    dcomp = 1.0 if ipar[_I_DAMPCOMP] != 0 else 0.0
-    for i in range(n):
-        c = np.cos(X[i, COL_PSI])
-        s = np.sin(X[i, COL_PSI])
-        p = fossen3.from_tables(mc.M, mc.Minv, mc.D, mc.q, i)
-        nu = (X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
-        for d in range(DOF):
-            xcd[i, d] = -xcd[i, d]
-        t12 = (-w3[i, 0] + -zdd[i, 0], -w3[i, 1] + -zdd[i, 1], -w3[i, 2] + -zdd[i, 2])
-        vhat = (X[i, COL_XC], X[i, COL_XC + 1], X[i, COL_XC + 2])
-        ta = tracking.ren_cao_thrust(p, dcomp, c, s, nu, vhat, (xcd[i, 0], xcd[i, 1], xcd[i, 2]), t12)
-        tau[i, 0], tau[i, 1], tau[i, 2] = ta
-        u[i, 0], u[i, 1], u[i, 2] = tracking.commanded_acceleration(p, c, s, nu, ta)
-        for d in range(DOF):
-            z1d[i, d] = lp[d] + sigma[i, d]
-            z1dd[i, d] = lv[d]
-
-
-def _k_desired_decentralized(X: Any, lp: Any, lv: Any, la: Any, law: Any, out: Any, scr: Any) -> None:
-    """The decentralized scheme's desired trajectory (tracking.polar_offset from the leader): z1d, its
-    rate ``out.z1d_dot`` and its second derivative ``scr.zdd`` of every agent of ``X``."""
-    beta, alpha = law.beta, law.alpha
-    z1d, z1dd, zdd = out.z1d, out.z1d_dot, scr.zdd
-    for i in range(X.shape[0]):
-        th = lp[2] + alpha[i]
-        z = tracking.polar_offset(lp[0], lp[1], lp[2], lv[0], lv[1], lv[2], la[0], la[1], la[2],
-                                  beta[i], np.cos(th), np.sin(th))  # fmt: skip
-        z1d[i, 0], z1d[i, 1], z1d[i, 2] = z[0], z[1], z[2]
-        z1dd[i, 0], z1dd[i, 1], z1dd[i, 2] = z[3], z[4], z[5]
-        zdd[i, 0], zdd[i, 1], zdd[i, 2] = z[6], z[7], z[8]
-
-
-def _k_desired_consensus(X: Any, lp: Any, lv: Any, law: Any, out: Any, scr: Any, net: Any) -> None:
-    """The consensus generator (3.2.6): z1d = the controller states, its rate from the formation
-    disagreement e (``scr.w2``), then the second derivative ``scr.zdd`` and the states' rates ``out.xcd``
-    by ``ipar[_I_SECOND]``: analytic (:func:`_k_consensus_accel`), the first-order filter, or zero."""
-    ipar, fpar, sigma, g = law.ipar, law.fpar, law.sigma, law.graphs
-    xcd, z1d, z1dd = out.xcd, out.z1d, out.z1d_dot
-    zdd, w1, w2 = scr.zdd, scr.w1, scr.w2
-    n = X.shape[0]
-    xi1 = fpar[_F_XI1]
-    xi2 = fpar[_F_XI2]
-    sm = fpar[_F_SMOOTH]
-    vec = ipar[_I_NORM] == NORM_VECTOR
-    for i in range(n):
-        for d in range(DOF):
-            z1d[i, d] = X[i, COL_XC + d]
-            w1[i, d] = z1d[i, d] - sigma[i, d]
-    _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 0, w2)  # w2 = e
-    for i in range(n):
-        if vec:
-            gv, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
+    ctrl = ipar[_I_CTRL]
+    if ctrl == CTRL_MODEL_DEPENDENT:  # ---------------- ModelDependentTracking (tracking.ren_cao_thrust)
+        # w1 = eta - sigma, w2 = q_dot - vhat, u = vhat (scratch); xcd = vhat_dot; w3 = -tau1; zdd = -tau2
+        for i in range(n):
+            c = np.cos(X[i, COL_PSI])
+            s = np.sin(X[i, COL_PSI])
+            qd0, qd1, qd2 = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
             for d in range(DOF):
-                z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], gv)
-        else:
+                w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
+            w2[i, 0] = qd0 - X[i, COL_XC]
+            w2[i, 1] = qd1 - X[i, COL_XC + 1]
+            w2[i, 2] = qd2 - X[i, COL_XC + 2]
             for d in range(DOF):
-                z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
-    second = ipar[_I_SECOND]
-    if second == SECOND_ANALYTIC:
-        _k_consensus_accel(lv, law, out, scr, net)
-    elif second == SECOND_FILTER:  # controller states: z1d, then the filtered rate
-        gam = fpar[_F_GAMMA]
+                u[i, d] = X[i, COL_XC + d]
+        _k_received(g, 1, u, lv[0], lv[1], lv[2], net, 0, xcd)
+        _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 1, w3)
+        _k_received(g, 2, w2, 0.0, 0.0, 0.0, net, 2, zdd)
+        dcomp = 1.0 if ipar[_I_DAMPCOMP] != 0 else 0.0
+        for i in range(n):
+            c = np.cos(X[i, COL_PSI])
+            s = np.sin(X[i, COL_PSI])
+            p = fossen3.from_tables(mc.M, mc.Minv, mc.D, mc.q, i)
+            nu = (X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+            for d in range(DOF):
+                xcd[i, d] = -xcd[i, d]
+            t12 = (-w3[i, 0] + -zdd[i, 0], -w3[i, 1] + -zdd[i, 1], -w3[i, 2] + -zdd[i, 2])
+            vhat = (X[i, COL_XC], X[i, COL_XC + 1], X[i, COL_XC + 2])
+            ta = tracking.ren_cao_thrust(p, dcomp, c, s, nu, vhat, (xcd[i, 0], xcd[i, 1], xcd[i, 2]), t12)
+            tau[i, 0], tau[i, 1], tau[i, 2] = ta
+            u[i, 0], u[i, 1], u[i, 2] = tracking.commanded_acceleration(p, c, s, nu, ta)
+            for d in range(DOF):
+                z1d[i, d] = lp[d] + sigma[i, d]
+                z1dd[i, d] = lv[d]
+        return
+    # ---------------- DSC-based schemes: desired trajectory first
+    if ctrl == CTRL_DECENTRALIZED:  # tracking.polar_offset
+        for i in range(n):
+            th = lp[2] + alpha[i]
+            z = tracking.polar_offset(lp[0], lp[1], lp[2], lv[0], lv[1], lv[2], la[0], la[1], la[2],
+                                      beta[i], np.cos(th), np.sin(th))  # fmt: skip
+            z1d[i, 0], z1d[i, 1], z1d[i, 2] = z[0], z[1], z[2]
+            z1dd[i, 0], z1dd[i, 1], z1dd[i, 2] = z[3], z[4], z[5]
+            zdd[i, 0], zdd[i, 1], zdd[i, 2] = z[6], z[7], z[8]
+    elif ctrl == CTRL_CONSENSUS:  # consensus generator (3.2.6)
+        xi1 = fpar[_F_XI1]
+        xi2 = fpar[_F_XI2]
+        sm = fpar[_F_SMOOTH]
+        vec = ipar[_I_NORM] == NORM_VECTOR
         for i in range(n):
             for d in range(DOF):
-                zdd[i, d] = consensus.filter_rate(z1dd[i, d], X[i, COL_XC + DOF + d], gam)
-                xcd[i, d] = z1dd[i, d]
-                xcd[i, DOF + d] = zdd[i, d]
-    else:
+                z1d[i, d] = X[i, COL_XC + d]
+                w1[i, d] = z1d[i, d] - sigma[i, d]
+        _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 0, w2)  # w2 = e
+        for i in range(n):
+            if vec:
+                gv, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
+                for d in range(DOF):
+                    z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], gv)
+            else:
+                for d in range(DOF):
+                    z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
+        second = ipar[_I_SECOND]
+        if second == SECOND_ANALYTIC:
+            _k_received(g, 0, z1dd, lv[0], lv[1], lv[2], net, 1, w3)  # w3 = e_dot
+            for i in range(n):
+                if vec:
+                    e = (w2[i, 0], w2[i, 1], w2[i, 2])
+                    gv, hh = consensus.vector_factors(e[0], e[1], e[2], sm)
+                    a = consensus.desired_accel_vector(xi1, xi2, e, (w3[i, 0], w3[i, 1], w3[i, 2]), gv, hh)
+                    zdd[i, 0], zdd[i, 1], zdd[i, 2] = a
+                else:
+                    for d in range(DOF):
+                        gc = consensus.component_factor(w2[i, d], sm)
+                        zdd[i, d] = consensus.desired_accel_component(xi1, xi2, sm, w3[i, d], gc)
+                for d in range(DOF):
+                    xcd[i, d] = z1dd[i, d]
+        elif second == SECOND_FILTER:  # controller states: z1d, then the filtered rate
+            gam = fpar[_F_GAMMA]
+            for i in range(n):
+                for d in range(DOF):
+                    zdd[i, d] = consensus.filter_rate(z1dd[i, d], X[i, COL_XC + DOF + d], gam)
+                    xcd[i, d] = z1dd[i, d]
+                    xcd[i, DOF + d] = zdd[i, d]
+        else:
+            for i in range(n):
+                for d in range(DOF):
+                    zdd[i, d] = 0.0
+                    xcd[i, d] = z1dd[i, d]
+    else:  # ctrl == CTRL_STATE_CONSENSUS, StateConsensusDSC
+        a1 = fpar[_F_ALPHA1]
+        a2 = fpar[_F_ALPHA2]
+        for i in range(n):
+            c = np.cos(X[i, COL_PSI])
+            s = np.sin(X[i, COL_PSI])
+            w3[i, 0], w3[i, 1], w3[i, 2] = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+            for d in range(DOF):
+                z1d[i, d] = X[i, COL_XC + d]
+                w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
+        _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 0, z1dd)
+        _k_received(g, 0, w3, lv[0], lv[1], lv[2], net, 1, zdd)
         for i in range(n):
             for d in range(DOF):
-                zdd[i, d] = 0.0
+                z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
+                zdd[i, d] = consensus.state_rates(a2, zdd[i, d])
                 xcd[i, d] = z1dd[i, d]
-
-
-def _k_consensus_accel(lv: Any, law: Any, out: Any, scr: Any, net: Any) -> None:
-    """The consensus generator's analytic second derivative ``scr.zdd`` from e (``scr.w2``) and its rate
-    e_dot (``scr.w3``, the disagreement of ``out.z1d_dot`` with the leader's velocity ``lv``); the
-    controller states' rates ``out.xcd`` = z1d_dot."""
-    ipar, fpar, g = law.ipar, law.fpar, law.graphs
-    xcd, z1dd = out.xcd, out.z1d_dot
-    zdd, w2, w3 = scr.zdd, scr.w2, scr.w3
-    xi1 = fpar[_F_XI1]
-    xi2 = fpar[_F_XI2]
-    sm = fpar[_F_SMOOTH]
-    vec = ipar[_I_NORM] == NORM_VECTOR
-    _k_received(g, 0, z1dd, lv[0], lv[1], lv[2], net, 1, w3)  # w3 = e_dot
-    for i in range(w2.shape[0]):
-        if vec:
-            e = (w2[i, 0], w2[i, 1], w2[i, 2])
-            gv, hh = consensus.vector_factors(e[0], e[1], e[2], sm)
-            a = consensus.desired_accel_vector(xi1, xi2, e, (w3[i, 0], w3[i, 1], w3[i, 2]), gv, hh)
-            zdd[i, 0], zdd[i, 1], zdd[i, 2] = a
-        else:
-            for d in range(DOF):
-                gc = consensus.component_factor(w2[i, d], sm)
-                zdd[i, d] = consensus.desired_accel_component(xi1, xi2, sm, w3[i, d], gc)
-        for d in range(DOF):
-            xcd[i, d] = z1dd[i, d]
-
-
-def _k_desired_state_consensus(X: Any, lp: Any, lv: Any, law: Any, out: Any, scr: Any, net: Any) -> None:
-    """StateConsensusDSC's desired trajectory: z1d = the controller states, its rate and second
-    derivative (consensus.state_rates) from the disagreements of the positions and the earth-frame
-    velocities of ``X``; the states' rates ``out.xcd`` = z1d_dot."""
-    fpar, sigma, g = law.fpar, law.sigma, law.graphs
-    xcd, z1d, z1dd = out.xcd, out.z1d, out.z1d_dot
-    zdd, w1, w3 = scr.zdd, scr.w1, scr.w3
-    n = X.shape[0]
-    a1 = fpar[_F_ALPHA1]
-    a2 = fpar[_F_ALPHA2]
-    for i in range(n):
-        c = np.cos(X[i, COL_PSI])
-        s = np.sin(X[i, COL_PSI])
-        w3[i, 0], w3[i, 1], w3[i, 2] = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
-        for d in range(DOF):
-            z1d[i, d] = X[i, COL_XC + d]
-            w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
-    _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 0, z1dd)
-    _k_received(g, 0, w3, lv[0], lv[1], lv[2], net, 1, zdd)
-    for i in range(n):
-        for d in range(DOF):
-            z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
-            zdd[i, d] = consensus.state_rates(a2, zdd[i, d])
-            xcd[i, d] = z1dd[i, d]
-
-
-def _k_dsc_law(X: Any, law: Any, mc: Any, out: Any, zdd: Any) -> None:
-    """The DSC law (dsc.dsc_u, dsc.body_command, fossen3.inverse_dynamics on the controller's model ``mc``)
-    on the desired trajectory ``out.z1d``, ``out.z1d_dot``, ``zdd`` (the scratch's): the command ``out.u``
-    and the body thrust ``out.tau`` of every agent of the controller's view ``X``."""
-    fpar, lam1, lam2 = law.fpar, law.lam1, law.lam2
-    tau, z1d, z1dd, u = out.tau, out.z1d, out.z1d_dot, out.u
+    # ---------------- the DSC law (dsc.dsc_u, dsc.body_command, fossen3.inverse_dynamics)
     inv_2eps = 1.0 / (2.0 * fpar[_F_EPS])
     bscale = fpar[_F_BOUND_SCALE]
-    for i in range(X.shape[0]):
+    for i in range(n):
         psi = X[i, COL_PSI]
         c = np.cos(psi)
         s = np.sin(psi)
@@ -633,25 +572,6 @@ def _k_plant(X: Any, tau: Any, xcd: Any, out: Any, ipar: Any, fpar: Any, mp: Any
             out[i, d] = xcd[i, d - COL_XC]
 
 
-def _k_view(X: Any, onb: Any) -> Any:
-    """The state the controllers compute from: ``X`` itself without on-board blocks (``onb`` None, the
-    other branch pruned at compile time), else their view of it (``scalar_onboard._o_view``)."""
-    Xc = X
-    if onb is not None:
-        Xc = scalar_onboard._o_view(X, onb)
-    return Xc
-
-
-def _k_compensate(Xc: Any, t: Any, law: Any, fdi: Any, o: Any, s2: Any, cmd: Any, has_ftc: Any, has_cmd: Any) -> None:
-    """What follows the controllers' evaluation at time ``t`` into ``o`` (:class:`Outputs`): the
-    fault-tolerant compensation (:func:`_k_ftc`, ``has_ftc`` and a fault reported by ``t``), then a
-    command from outside (``has_cmd``: ``cmd`` replaces ``o.tau``).  ``s2``: the scratch of S2."""
-    if has_ftc and _k_reported(t, fdi.det_at):
-        _k_ftc(Xc, t, law.ipar, law.fpar, law.lam1, fdi, o.z1d, o.z1d_dot, o.tau, s2)
-    if has_cmd != 0:  # a command from outside
-        _k_override(o.tau, cmd)
-
-
 def _k_stage_input(X: Any, K: Any, a_tab: Any, h: Any, st: Any, Xi: Any) -> None:
     """The input of Runge-Kutta stage ``st``: Xi = X + sum_{j < st} (h a[st, j]) K[j] (the tableau's
     zero entries skipped), the terms added in the order of j."""
@@ -664,27 +584,6 @@ def _k_stage_input(X: Any, K: Any, a_tab: Any, h: Any, st: Any, Xi: Any) -> None
                 if aij != 0.0:
                     acc = acc + (h * aij) * K[j, i, m]
             Xi[i, m] = acc
-
-
-def _k_stage_rates(Xi: Any, Xc: Any, ts: Any, st: Any, has_cmd: Any, has_act: Any, tau: Any, ta: Any, xcd: Any, K: Any,
-                   ipar: Any, fpar: Any, act: Any, mp: Any, onb: Any) -> None:  # fmt: skip
-    """The rates ``K[st]`` of stage ``st`` (time ``ts``, input ``Xi``, the controllers' view ``Xc``) for the
-    commanded thrust ``tau`` and the controller states' rates ``xcd``: the on-board part (the known
-    current's feed-forward, the filter's input), the actuator stage (``has_act``: into ``ta``), then the
-    plant (in the current with on-board blocks that have one, else :func:`_k_plant`)."""
-    if onb is not None:  # the on-board part: the known current's feed-forward, the filter's input
-        scalar_onboard._o_command(ts, Xc, tau, st, has_cmd == 0, mp, onb)
-    thrust = tau
-    if has_act:
-        _k_actuate(Xi, ts, ipar, act, tau, ta)
-        thrust = ta
-    in_current = False
-    if onb is not None:
-        in_current = scalar_onboard._o_has_current(onb)
-        if in_current:  # the plant in the current
-            scalar_onboard._o_plant(Xi, ts, thrust, xcd, K[st], ipar, fpar, mp, onb)
-    if not in_current:
-        _k_plant(Xi, thrust, xcd, K[st], ipar, fpar, mp)
 
 
 def _k_advance(X: Any, K: Any, b_tab: Any, h: Any, threshold: Any) -> Any:
@@ -704,34 +603,41 @@ def _k_advance(X: Any, K: Any, b_tab: Any, h: Any, threshold: Any) -> Any:
     return ok
 
 
-def _k_store(rec: Any, row: Any, t: Any, X: Any, lead_p: Any) -> None:
-    """Record ``row`` of :class:`Records`: its time ``t``, the poses and velocities of ``X`` and the
-    leader's position ``lead_p`` (the controller outputs are written there by the evaluation)."""
-    rec.t[row] = t
+def _k_store(t_rec: Any, eta: Any, nu: Any, leader: Any, row: Any, t: Any, X: Any, lead_p: Any) -> None:
+    """Record ``row`` of :class:`Records` (``t``, ``eta``, ``nu``, ``leader`` its arrays): the time ``t``, the
+    poses and velocities of ``X``, the leader's position ``lead_p`` (the evaluation writes the outputs)."""
+    t_rec[row] = t
     for i in range(X.shape[0]):
         for d in range(DOF):
-            rec.eta[row, i, d] = X[i, COL_ETA + d]
-            rec.nu[row, i, d] = X[i, COL_NU + d]
+            eta[row, i, d] = X[i, COL_ETA + d]
+            nu[row, i, d] = X[i, COL_NU + d]
     for d in range(DOF):
-        rec.leader[row, d] = lead_p[d]
+        leader[row, d] = lead_p[d]
+
+
+def _k_workspace(n: Any, nx: Any, ns: Any) -> Any:
+    """The work arrays of :func:`_k_run` for N = ``n`` agents, ``nx`` states and ``ns`` stages: the stage input
+    Xi, the stage rates K, the delivered thrust ta, the :class:`Outputs` (tau, the controller states'
+    rates xcd, z1d, z1d_dot, u) and the :class:`Scratch` of the evaluations."""
+    out = Outputs(np.empty((n, DOF)), np.zeros((n, max(nx - COL_XC, 1))), np.empty((n, DOF)), np.empty((n, DOF)),
+                  np.empty((n, DOF)))  # fmt: skip
+    scr = Scratch(np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)))
+    return np.empty((n, nx)), np.empty((ns, n, nx)), np.empty((n, DOF)), out, scr
 
 
 def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: Any, act: Any, rec: Any, net: Any, onb: Any) -> Any:
     """The whole fixed-step time loop. Returns (records written, diverged step index or -1).
 
     Written once for every controller: the controllers are evaluated through :func:`_k_control`, which
-    the generated kernel of a compiled block replaces (:func:`time_loop_source`); the rest of a stage and
-    of a step are the helpers :func:`_k_view`, :func:`_k_compensate`, :func:`_k_stage_input`,
-    :func:`_k_stage_rates`, :func:`_k_advance` and :func:`_k_store` (inlined; the integrator is the
-    tableau of ``stepper``, data).
-
-    ``X0`` (N, nx) the initial state; ``stepper``: :class:`Stepper`; ``lead``: :class:`LeaderSamples`;
-    ``law``: :class:`Laws`; ``mc``, ``mp``: the controller's and the plant's :class:`Model`;
-    ``fdi``: :class:`Reports`; ``act``: :class:`Actuators` (``act.held``, the lock-in-place values, is
-    updated in place at the event steps); ``rec``: :class:`Records`, filled.  ``net``: None (no
-    network; numba compiles the loop without it) or the arrays of :mod:`shoal.sim.engines.scalar_network`
-    (updated in place).  ``onb``: None (no current, sensors or filter; compiled without them) or the
-    arrays of :mod:`shoal.sim.engines.scalar_onboard` (the controller then computes from ``Xc``, its view).
+    the generated kernel of a compiled block replaces (:func:`time_loop_source`); the integrator is
+    the tableau of ``stepper``.  ``X0`` (N, nx) the initial state; ``stepper``: :class:`Stepper`;
+    ``lead``: :class:`LeaderSamples`; ``law``: :class:`Laws`; ``mc``, ``mp``: the controller's and
+    the plant's :class:`Model`; ``fdi``: :class:`Reports`; ``act``: :class:`Actuators` (``act.held``,
+    the lock-in-place values, updated in place at the event steps); ``rec``: :class:`Records`,
+    filled.  ``net``, ``onb``: None (no network; no current, sensors or filter: numba compiles the
+    loop without them) or the arrays of :mod:`~shoal.sim.engines.scalar_network` and
+    :mod:`~shoal.sim.engines.scalar_onboard` (updated in place; the controllers then compute from
+    ``Xc``, the on-board view).
     """
     times, h, a_tab, b_tab, c_sw, left, is_event, record_every, threshold, window = stepper
     k_first, k_last, cmd, has_cmd = window
@@ -740,33 +646,43 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
     n, nx = X0.shape
     ns = b_tab.shape[0]
     has_act = ipar[_I_ACT] != ACT_NONE
-    # _k_ftc is called only with the compensation on (a call costs the reference counts of its arguments)
-    has_ftc = ipar[_I_FTC] != FTC_NONE
+    has_ftc = ipar[_I_FTC] != FTC_NONE  # _k_ftc is called only with it on (a call costs its arguments' reference counts)
     X = X0  # advanced in place: the caller's array (a copy of its own)
-    Xi = np.empty_like(X)
-    K = np.empty((ns, n, nx))
-    tau = np.empty((n, DOF))
-    ta = np.empty((n, DOF))
-    xcd = np.zeros((n, max(nx - COL_XC, 1)))
-    out = Outputs(tau, xcd, np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)))
-    scr = Scratch(np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)), np.empty((n, DOF)))
+    Xi, K, ta, out, scr = _k_workspace(n, nx, ns)
+    tau, xcd = out.tau, out.xcd
     row = 0
-
     for k in range(k_first, k_last):
         if k >= 0:
-            if has_act and is_event[k] != 0:
-                # the stage switches at t_k: capture lock-in-place values of the command at t_k
-                Xc = _k_view(X, onb)
+            if has_act and is_event[k] != 0:  # the stage switches at t_k: capture the lock-in-place values
+                Xc = X if onb is None else scalar_onboard._o_view(X, onb)
                 _k_control(Xc, X, times[k], times[k], True, P[k, 0], V[k, 0], A[k, 0], law, mc, out, scr, net)
-                _k_compensate(Xc, times[k], law, fdi, out, scr.s2, cmd, has_ftc, has_cmd)
+                if has_ftc and _k_reported(times[k], fdi.det_at):
+                    _k_ftc(Xc, times[k], ipar, fpar, law.lam1, fdi, out.z1d, out.z1d_dot, tau, scr.s2)
+                if has_cmd != 0:
+                    _k_override(tau, cmd)
                 _k_capture(times[k], tau, act)
             for st in range(ns):
                 _k_stage_input(X, K, a_tab, h, st, Xi)
                 ts = times[k] + c_sw[st] * h
-                Xc = _k_view(Xi, onb)
+                Xc = Xi if onb is None else scalar_onboard._o_view(Xi, onb)
                 _k_control(Xc, Xi, ts, ts, st == 0, P[k, st], V[k, st], A[k, st], law, mc, out, scr, net)
-                _k_compensate(Xc, ts, law, fdi, out, scr.s2, cmd, has_ftc, has_cmd)
-                _k_stage_rates(Xi, Xc, ts, st, has_cmd, has_act, tau, ta, xcd, K, ipar, fpar, act, mp, onb)
+                if has_ftc and _k_reported(ts, fdi.det_at):
+                    _k_ftc(Xc, ts, ipar, fpar, law.lam1, fdi, out.z1d, out.z1d_dot, tau, scr.s2)
+                if has_cmd != 0:  # a command from outside
+                    _k_override(tau, cmd)
+                if onb is not None:  # the on-board part: the known current's feed-forward, the filter's input
+                    scalar_onboard._o_command(ts, Xc, tau, st, has_cmd == 0, mp, onb)
+                thrust = tau
+                if has_act:
+                    _k_actuate(Xi, ts, ipar, act, tau, ta)
+                    thrust = ta
+                in_current = False
+                if onb is not None:
+                    in_current = scalar_onboard._o_has_current(onb)
+                    if in_current:  # the plant in the current
+                        scalar_onboard._o_plant(Xi, ts, thrust, xcd, K[st], ipar, fpar, mp, onb)
+                if not in_current:
+                    _k_plant(Xi, thrust, xcd, K[st], ipar, fpar, mp)
             if not _k_advance(X, K, b_tab, h, threshold):
                 return row, k
             if onb is not None:
@@ -776,15 +692,17 @@ def _k_run(X0: Any, stepper: Any, lead: Any, law: Any, mc: Any, mp: Any, fdi: An
             t_sw = times[k] + h * left
         else:
             t_sw = times[0]  # the initial record
-        Xc = _k_view(X, onb)
+        Xc = X if onb is None else scalar_onboard._o_view(X, onb)  # a record: the network commits here if no stage has yet
         o = Outputs(rec.tau[row], xcd, rec.z1d[row], rec.z1d_dot[row], rec.u[row])
-        # the network (a step time) commits here if no stage has yet
         _k_control(Xc, X, t_sw, times[k + 1], True, LP[k + 1], LV[k + 1], LA[k + 1], law, mc, o, scr, net)
-        _k_compensate(Xc, t_sw, law, fdi, o, scr.s2, cmd, has_ftc, has_cmd)
+        if has_ftc and _k_reported(t_sw, fdi.det_at):
+            _k_ftc(Xc, t_sw, ipar, fpar, law.lam1, fdi, o.z1d, o.z1d_dot, o.tau, scr.s2)
+        if has_cmd != 0:
+            _k_override(o.tau, cmd)
         if onb is not None:
             scalar_onboard._o_command(t_sw, Xc, o.tau, -1, has_cmd == 0, mp, onb)
         _k_actuate(X, t_sw, ipar, act, o.tau, rec.tau_applied[row])
-        _k_store(rec, row, times[k + 1], X, LP[k + 1])
+        _k_store(rec.t, rec.eta, rec.nu, rec.leader, row, times[k + 1], X, LP[k + 1])
         row += 1
     return row, -1
 
@@ -864,12 +782,6 @@ _JITTED = (
     "_k_take",
     "_k_received",
     "_k_control",
-    "_k_model_dependent",
-    "_k_desired_decentralized",
-    "_k_desired_consensus",
-    "_k_consensus_accel",
-    "_k_desired_state_consensus",
-    "_k_dsc_law",
     "_k_sumsq_block",
     "_k_sumsq",
     "_k_reported",
@@ -878,10 +790,8 @@ _JITTED = (
     "_k_override",
     "_k_capture",
     "_k_plant",
-    "_k_view",
-    "_k_compensate",
+    "_k_workspace",
     "_k_stage_input",
-    "_k_stage_rates",
     "_k_advance",
     "_k_store",
     "_k_run",
@@ -892,10 +802,7 @@ _JITTED = (
 #: traffic (atomic NRT_incref/decref) on their array arguments in the inner loops
 _INLINED: frozenset[str] = frozenset(
     {"_k_plant", "_k_actuate", "_k_override", "_k_capture", "_k_take", "_k_received", "_k_reported"}
-    # the pieces of _k_control and _k_run (each called from one place, or a few: one function's code)
-    | {"_k_model_dependent", "_k_desired_decentralized", "_k_desired_consensus", "_k_consensus_accel"}
-    | {"_k_desired_state_consensus", "_k_dsc_law", "_k_view", "_k_compensate", "_k_stage_input"}
-    | {"_k_stage_rates", "_k_advance", "_k_store"}
+    | {"_k_workspace", "_k_stage_input", "_k_advance", "_k_store"}  # the pieces of _k_run
 )
 
 
