@@ -22,10 +22,6 @@ MAX_LINES = 80
 ALLOWED: frozenset[tuple[str, str]] = frozenset(
     {
         ("scalar_onboard.py", "_o_fdi"),  # the computed FDI's kernel: being split
-        # The built-in laws' evaluation: split into one numba-IR-inlined loop per law (the graph sums
-        # kept in it), the warm thesis/3.7.2 run on the scalar kernel was 6-8 % slower (best of six
-        # interleaved processes each; docs/performance.md, issue 22): kept whole until that is recovered.
-        ("scalar_kernel.py", "_k_control"),
     }
 )
 

@@ -169,8 +169,11 @@ def _k_control(Xc: Any, X: Any, t: Any, tn: Any, at_step: Any, lp: Any, lv: Any,
     compiled block (:mod:`shoal.sim.engines.codegen`) runs the same ``_k_run`` source with its own
     ``_k_control`` of this signature (``t`` is the time a block's ``step`` gets; the built-in laws
     are time-invariant).  With a network, every channel is exchanged first (``_n_exchange``); then
-    the laws of :mod:`shoal.models`: this function only gathers each agent's inputs (own state, the
-    graph sums of what it receives) and stores the outputs.
+    the laws of :mod:`shoal.models`: each agent's inputs gathered (own state, the graph sums of what
+    it receives, :func:`_k_received`), the outputs computed and stored by the loops over the agents
+    of the functions named below (:data:`_FORCEINLINED`: inlined by LLVM).  The graph sums stay here,
+    in the order of the laws: a function that passes the graph and the network on to ``_k_received``
+    costs their reference counts.
 
     ``Xc``: the state the controllers compute from (the on-board view), ``X``: the true state (its
     positions set the links' ranges); ``tn``, ``at_step``: the network's time of this evaluation and
@@ -185,116 +188,185 @@ def _k_control(Xc: Any, X: Any, t: Any, tn: Any, at_step: Any, lp: Any, lv: Any,
     ipar, fpar, lam1, lam2, sigma, beta, alpha, g = law
     tau, xcd, z1d, z1dd, u = out
     zdd, w1, w2, w3 = scr.zdd, scr.w1, scr.w2, scr.w3
-    n = X.shape[0]
     ctrl = ipar[_I_CTRL]
-    if ctrl == CTRL_MODEL_DEPENDENT:  # ---------------- ModelDependentTracking (tracking.ren_cao_thrust)
-        # w1 = eta - sigma, w2 = q_dot - vhat, u = vhat (scratch); xcd = vhat_dot; w3 = -tau1; zdd = -tau2
-        for i in range(n):
-            c = np.cos(X[i, COL_PSI])
-            s = np.sin(X[i, COL_PSI])
-            qd0, qd1, qd2 = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
-            for d in range(DOF):
-                w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
-            w2[i, 0] = qd0 - X[i, COL_XC]
-            w2[i, 1] = qd1 - X[i, COL_XC + 1]
-            w2[i, 2] = qd2 - X[i, COL_XC + 2]
-            for d in range(DOF):
-                u[i, d] = X[i, COL_XC + d]
+    if ctrl == CTRL_MODEL_DEPENDENT:  # ModelDependentTracking (tracking.ren_cao_thrust)
+        _k_md_inputs(X, sigma, w1, w2, u)
         _k_received(g, 1, u, lv[0], lv[1], lv[2], net, 0, xcd)
         _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 1, w3)
         _k_received(g, 2, w2, 0.0, 0.0, 0.0, net, 2, zdd)
-        dcomp = 1.0 if ipar[_I_DAMPCOMP] != 0 else 0.0
-        for i in range(n):
-            c = np.cos(X[i, COL_PSI])
-            s = np.sin(X[i, COL_PSI])
-            p = fossen3.from_tables(mc.M, mc.Minv, mc.D, mc.q, i)
-            nu = (X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
-            for d in range(DOF):
-                xcd[i, d] = -xcd[i, d]
-            t12 = (-w3[i, 0] + -zdd[i, 0], -w3[i, 1] + -zdd[i, 1], -w3[i, 2] + -zdd[i, 2])
-            vhat = (X[i, COL_XC], X[i, COL_XC + 1], X[i, COL_XC + 2])
-            ta = tracking.ren_cao_thrust(p, dcomp, c, s, nu, vhat, (xcd[i, 0], xcd[i, 1], xcd[i, 2]), t12)
-            tau[i, 0], tau[i, 1], tau[i, 2] = ta
-            u[i, 0], u[i, 1], u[i, 2] = tracking.commanded_acceleration(p, c, s, nu, ta)
-            for d in range(DOF):
-                z1d[i, d] = lp[d] + sigma[i, d]
-                z1dd[i, d] = lv[d]
+        _k_md_thrust(X, lp, lv, ipar, sigma, mc, tau, xcd, z1d, z1dd, u, zdd, w3)
         return
     # ---------------- DSC-based schemes: desired trajectory first
     if ctrl == CTRL_DECENTRALIZED:  # tracking.polar_offset
-        for i in range(n):
-            th = lp[2] + alpha[i]
-            z = tracking.polar_offset(lp[0], lp[1], lp[2], lv[0], lv[1], lv[2], la[0], la[1], la[2],
-                                      beta[i], np.cos(th), np.sin(th))  # fmt: skip
-            z1d[i, 0], z1d[i, 1], z1d[i, 2] = z[0], z[1], z[2]
-            z1dd[i, 0], z1dd[i, 1], z1dd[i, 2] = z[3], z[4], z[5]
-            zdd[i, 0], zdd[i, 1], zdd[i, 2] = z[6], z[7], z[8]
+        _k_polar_desired(lp, lv, la, beta, alpha, z1d, z1dd, zdd)
     elif ctrl == CTRL_CONSENSUS:  # consensus generator (3.2.6)
-        xi1 = fpar[_F_XI1]
-        xi2 = fpar[_F_XI2]
-        sm = fpar[_F_SMOOTH]
-        vec = ipar[_I_NORM] == NORM_VECTOR
-        for i in range(n):
-            for d in range(DOF):
-                z1d[i, d] = X[i, COL_XC + d]
-                w1[i, d] = z1d[i, d] - sigma[i, d]
+        _k_consensus_inputs(X, sigma, z1d, w1)
         _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 0, w2)  # w2 = e
-        for i in range(n):
-            if vec:
-                gv, _ = consensus.vector_factors(w2[i, 0], w2[i, 1], w2[i, 2], sm)
-                for d in range(DOF):
-                    z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], gv)
-            else:
-                for d in range(DOF):
-                    z1dd[i, d] = consensus.desired_rate(xi1, xi2, w2[i, d], consensus.component_factor(w2[i, d], sm))
+        _k_consensus_rate(ipar, fpar, w2, z1dd)
         second = ipar[_I_SECOND]
         if second == SECOND_ANALYTIC:
             _k_received(g, 0, z1dd, lv[0], lv[1], lv[2], net, 1, w3)  # w3 = e_dot
-            for i in range(n):
-                if vec:
-                    e = (w2[i, 0], w2[i, 1], w2[i, 2])
-                    gv, hh = consensus.vector_factors(e[0], e[1], e[2], sm)
-                    a = consensus.desired_accel_vector(xi1, xi2, e, (w3[i, 0], w3[i, 1], w3[i, 2]), gv, hh)
-                    zdd[i, 0], zdd[i, 1], zdd[i, 2] = a
-                else:
-                    for d in range(DOF):
-                        gc = consensus.component_factor(w2[i, d], sm)
-                        zdd[i, d] = consensus.desired_accel_component(xi1, xi2, sm, w3[i, d], gc)
-                for d in range(DOF):
-                    xcd[i, d] = z1dd[i, d]
+            _k_consensus_accel(ipar, fpar, w2, w3, z1dd, zdd, xcd)
         elif second == SECOND_FILTER:  # controller states: z1d, then the filtered rate
-            gam = fpar[_F_GAMMA]
-            for i in range(n):
-                for d in range(DOF):
-                    zdd[i, d] = consensus.filter_rate(z1dd[i, d], X[i, COL_XC + DOF + d], gam)
-                    xcd[i, d] = z1dd[i, d]
-                    xcd[i, DOF + d] = zdd[i, d]
+            _k_consensus_filter(X, fpar, z1dd, zdd, xcd)
         else:
-            for i in range(n):
-                for d in range(DOF):
-                    zdd[i, d] = 0.0
-                    xcd[i, d] = z1dd[i, d]
+            _k_consensus_flat(z1dd, zdd, xcd)
     else:  # ctrl == CTRL_STATE_CONSENSUS, StateConsensusDSC
-        a1 = fpar[_F_ALPHA1]
-        a2 = fpar[_F_ALPHA2]
-        for i in range(n):
-            c = np.cos(X[i, COL_PSI])
-            s = np.sin(X[i, COL_PSI])
-            w3[i, 0], w3[i, 1], w3[i, 2] = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
-            for d in range(DOF):
-                z1d[i, d] = X[i, COL_XC + d]
-                w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
+        _k_state_inputs(X, sigma, z1d, w1, w3)
         _k_received(g, 0, w1, lp[0], lp[1], lp[2], net, 0, z1dd)
         _k_received(g, 0, w3, lv[0], lv[1], lv[2], net, 1, zdd)
-        for i in range(n):
+        _k_state_rates(fpar, z1dd, zdd, xcd)
+    _k_dsc_law(X, fpar, lam1, lam2, mc, tau, z1d, z1dd, u, zdd)
+
+
+def _k_md_inputs(X: Any, sigma: Any, w1: Any, w2: Any, u: Any) -> None:
+    """ModelDependentTracking's inputs per agent of ``X``: w1 = eta - sigma, w2 = q_dot - vhat (the
+    earth-frame velocity less the controller states vhat), u = vhat (scratch until the command)."""
+    for i in range(X.shape[0]):
+        c = np.cos(X[i, COL_PSI])
+        s = np.sin(X[i, COL_PSI])
+        qd0, qd1, qd2 = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+        for d in range(DOF):
+            w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
+        w2[i, 0] = qd0 - X[i, COL_XC]
+        w2[i, 1] = qd1 - X[i, COL_XC + 1]
+        w2[i, 2] = qd2 - X[i, COL_XC + 2]
+        for d in range(DOF):
+            u[i, d] = X[i, COL_XC + d]
+
+
+def _k_md_thrust(X: Any, lp: Any, lv: Any, ipar: Any, sigma: Any, mc: Any, tau: Any, xcd: Any, z1d: Any, z1dd: Any,
+                 u: Any, zdd: Any, w3: Any) -> None:  # fmt: skip
+    """ModelDependentTracking's outputs (tracking.ren_cao_thrust on the controller's model ``mc``) from the
+    graph sums: ``xcd`` (the sum of vhat, negated into vhat_dot), ``w3`` = -tau1, ``zdd`` = -tau2; the
+    thrust ``tau``, the command ``u``, the desired trajectory ``z1d`` = leader + sigma and ``z1dd``."""
+    dcomp = 1.0 if ipar[_I_DAMPCOMP] != 0 else 0.0
+    for i in range(X.shape[0]):
+        c = np.cos(X[i, COL_PSI])
+        s = np.sin(X[i, COL_PSI])
+        p = fossen3.from_tables(mc.M, mc.Minv, mc.D, mc.q, i)
+        nu = (X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+        for d in range(DOF):
+            xcd[i, d] = -xcd[i, d]
+        t12 = (-w3[i, 0] + -zdd[i, 0], -w3[i, 1] + -zdd[i, 1], -w3[i, 2] + -zdd[i, 2])
+        vhat = (X[i, COL_XC], X[i, COL_XC + 1], X[i, COL_XC + 2])
+        ta = tracking.ren_cao_thrust(p, dcomp, c, s, nu, vhat, (xcd[i, 0], xcd[i, 1], xcd[i, 2]), t12)
+        tau[i, 0], tau[i, 1], tau[i, 2] = ta
+        u[i, 0], u[i, 1], u[i, 2] = tracking.commanded_acceleration(p, c, s, nu, ta)
+        for d in range(DOF):
+            z1d[i, d] = lp[d] + sigma[i, d]
+            z1dd[i, d] = lv[d]
+
+
+def _k_polar_desired(lp: Any, lv: Any, la: Any, beta: Any, alpha: Any, z1d: Any, z1dd: Any, zdd: Any) -> None:
+    """The decentralized scheme's desired trajectory (tracking.polar_offset from the leader): z1d, its
+    rate ``z1dd`` and its second derivative ``zdd`` of every agent (offsets ``beta``, angles ``alpha``)."""
+    for i in range(beta.shape[0]):
+        th = lp[2] + alpha[i]
+        z = tracking.polar_offset(lp[0], lp[1], lp[2], lv[0], lv[1], lv[2], la[0], la[1], la[2],
+                                  beta[i], np.cos(th), np.sin(th))  # fmt: skip
+        z1d[i, 0], z1d[i, 1], z1d[i, 2] = z[0], z[1], z[2]
+        z1dd[i, 0], z1dd[i, 1], z1dd[i, 2] = z[3], z[4], z[5]
+        zdd[i, 0], zdd[i, 1], zdd[i, 2] = z[6], z[7], z[8]
+
+
+def _k_consensus_inputs(X: Any, sigma: Any, z1d: Any, w1: Any) -> None:
+    """The consensus generator's inputs: z1d = the controller states of ``X``, w1 = z1d - sigma."""
+    for i in range(X.shape[0]):
+        for d in range(DOF):
+            z1d[i, d] = X[i, COL_XC + d]
+            w1[i, d] = z1d[i, d] - sigma[i, d]
+
+
+def _k_consensus_rate(ipar: Any, fpar: Any, e: Any, z1dd: Any) -> None:
+    """The consensus rate z1dd = consensus.desired_rate of the formation disagreement ``e`` (vector norm
+    or per component, by ``ipar[_I_NORM]``)."""
+    xi1 = fpar[_F_XI1]
+    xi2 = fpar[_F_XI2]
+    sm = fpar[_F_SMOOTH]
+    vec = ipar[_I_NORM] == NORM_VECTOR
+    for i in range(e.shape[0]):
+        if vec:
+            gv, _ = consensus.vector_factors(e[i, 0], e[i, 1], e[i, 2], sm)
             for d in range(DOF):
-                z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
-                zdd[i, d] = consensus.state_rates(a2, zdd[i, d])
-                xcd[i, d] = z1dd[i, d]
-    # ---------------- the DSC law (dsc.dsc_u, dsc.body_command, fossen3.inverse_dynamics)
+                z1dd[i, d] = consensus.desired_rate(xi1, xi2, e[i, d], gv)
+        else:
+            for d in range(DOF):
+                z1dd[i, d] = consensus.desired_rate(xi1, xi2, e[i, d], consensus.component_factor(e[i, d], sm))
+
+
+def _k_consensus_accel(ipar: Any, fpar: Any, e: Any, ed: Any, z1dd: Any, zdd: Any, xcd: Any) -> None:
+    """The consensus generator's analytic second derivative ``zdd`` from the disagreement ``e`` and its
+    rate ``ed``; the controller states' rates ``xcd`` = z1dd."""
+    xi1 = fpar[_F_XI1]
+    xi2 = fpar[_F_XI2]
+    sm = fpar[_F_SMOOTH]
+    vec = ipar[_I_NORM] == NORM_VECTOR
+    for i in range(e.shape[0]):
+        if vec:
+            ei = (e[i, 0], e[i, 1], e[i, 2])
+            gv, hh = consensus.vector_factors(ei[0], ei[1], ei[2], sm)
+            a = consensus.desired_accel_vector(xi1, xi2, ei, (ed[i, 0], ed[i, 1], ed[i, 2]), gv, hh)
+            zdd[i, 0], zdd[i, 1], zdd[i, 2] = a
+        else:
+            for d in range(DOF):
+                gc = consensus.component_factor(e[i, d], sm)
+                zdd[i, d] = consensus.desired_accel_component(xi1, xi2, sm, ed[i, d], gc)
+        for d in range(DOF):
+            xcd[i, d] = z1dd[i, d]
+
+
+def _k_consensus_filter(X: Any, fpar: Any, z1dd: Any, zdd: Any, xcd: Any) -> None:
+    """The consensus generator's second derivative through its first-order filter (the controller states
+    of ``X``: z1d, then the filtered rate): ``zdd`` and the states' rates ``xcd``."""
+    gam = fpar[_F_GAMMA]
+    for i in range(X.shape[0]):
+        for d in range(DOF):
+            zdd[i, d] = consensus.filter_rate(z1dd[i, d], X[i, COL_XC + DOF + d], gam)
+            xcd[i, d] = z1dd[i, d]
+            xcd[i, DOF + d] = zdd[i, d]
+
+
+def _k_consensus_flat(z1dd: Any, zdd: Any, xcd: Any) -> None:
+    """The consensus generator without a second derivative: ``zdd`` = 0, the states' rates ``xcd`` = z1dd."""
+    for i in range(z1dd.shape[0]):
+        for d in range(DOF):
+            zdd[i, d] = 0.0
+            xcd[i, d] = z1dd[i, d]
+
+
+def _k_state_inputs(X: Any, sigma: Any, z1d: Any, w1: Any, w3: Any) -> None:
+    """StateConsensusDSC's inputs: the earth-frame velocities ``w3`` of ``X``, z1d = its controller states,
+    w1 = eta - sigma."""
+    for i in range(X.shape[0]):
+        c = np.cos(X[i, COL_PSI])
+        s = np.sin(X[i, COL_PSI])
+        w3[i, 0], w3[i, 1], w3[i, 2] = fossen3.to_earth(c, s, X[i, COL_NU], X[i, COL_NU + 1], X[i, COL_NU + 2])
+        for d in range(DOF):
+            z1d[i, d] = X[i, COL_XC + d]
+            w1[i, d] = X[i, COL_ETA + d] - sigma[i, d]
+
+
+def _k_state_rates(fpar: Any, z1dd: Any, zdd: Any, xcd: Any) -> None:
+    """StateConsensusDSC's rates (consensus.state_rates) of the graph sums in ``z1dd`` and ``zdd``, in
+    place; the controller states' rates ``xcd`` = z1dd."""
+    a1 = fpar[_F_ALPHA1]
+    a2 = fpar[_F_ALPHA2]
+    for i in range(z1dd.shape[0]):
+        for d in range(DOF):
+            z1dd[i, d] = consensus.state_rates(a1, z1dd[i, d])
+            zdd[i, d] = consensus.state_rates(a2, zdd[i, d])
+            xcd[i, d] = z1dd[i, d]
+
+
+def _k_dsc_law(X: Any, fpar: Any, lam1: Any, lam2: Any, mc: Any, tau: Any, z1d: Any, z1dd: Any, u: Any,
+               zdd: Any) -> None:  # fmt: skip
+    """The DSC law (dsc.dsc_u, dsc.body_command, fossen3.inverse_dynamics on the controller's model ``mc``)
+    on the desired trajectory ``z1d``, ``z1dd``, ``zdd``: the command ``u`` and the body thrust ``tau`` of
+    every agent of the controller's view ``X``."""
     inv_2eps = 1.0 / (2.0 * fpar[_F_EPS])
     bscale = fpar[_F_BOUND_SCALE]
-    for i in range(n):
+    for i in range(X.shape[0]):
         psi = X[i, COL_PSI]
         c = np.cos(psi)
         s = np.sin(psi)
@@ -782,6 +854,17 @@ _JITTED = (
     "_k_take",
     "_k_received",
     "_k_control",
+    "_k_md_inputs",
+    "_k_md_thrust",
+    "_k_polar_desired",
+    "_k_consensus_inputs",
+    "_k_consensus_rate",
+    "_k_consensus_accel",
+    "_k_consensus_filter",
+    "_k_consensus_flat",
+    "_k_state_inputs",
+    "_k_state_rates",
+    "_k_dsc_law",
     "_k_sumsq_block",
     "_k_sumsq",
     "_k_reported",
@@ -795,6 +878,16 @@ _JITTED = (
     "_k_advance",
     "_k_store",
     "_k_run",
+)
+
+
+#: The pieces of :func:`_k_control`, one loop over the agents each: compiled once each and inlined by LLVM
+#: (numba's ``forceinline``).  Inlined at numba-IR level instead, they made the warm thesis/3.7.2 run 6-8 %
+#: slower (docs/performance.md).
+_FORCEINLINED: frozenset[str] = frozenset(
+    {"_k_md_inputs", "_k_md_thrust", "_k_polar_desired", "_k_consensus_inputs", "_k_consensus_rate"}
+    | {"_k_consensus_accel", "_k_consensus_filter", "_k_consensus_flat", "_k_state_inputs", "_k_state_rates"}
+    | {"_k_dsc_law"}
 )
 
 
@@ -816,6 +909,7 @@ def _compile_kernel() -> Callable[..., Any]:
     # at once); for the functions called only from compiled code the flag changes nothing
     jit = numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)
     inline = numba.njit(cache=True, error_model="numpy", fastmath=False, inline="always")
+    force = numba.njit(cache=True, error_model="numpy", fastmath=False, forceinline=True)
     gn = vars(scalar_network)
     for name in scalar_network.JITTED:
         if not isinstance(gn[name], numba.core.dispatcher.Dispatcher):
@@ -826,7 +920,7 @@ def _compile_kernel() -> Callable[..., Any]:
             go[name] = (inline if name in scalar_onboard.INLINED else jit)(go[name])
     g = globals()
     for name in _JITTED:
-        g[name] = (inline if name in _INLINED else jit)(g[name])
+        g[name] = (inline if name in _INLINED else force if name in _FORCEINLINED else jit)(g[name])
     return g["_k_run"]
 
 
