@@ -10,8 +10,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 import shoal.sim.engines
 
 ENGINES = Path(shoal.sim.engines.__file__).parent
@@ -19,11 +17,8 @@ MAX_LINES = 80
 
 #: Functions still over the limit, as (file, function): each entry is a known exception to remove
 #: once its function is split (the stale-entry test below says when).
-ALLOWED: frozenset[tuple[str, str]] = frozenset(
-    {
-        ("scalar_onboard.py", "_o_fdi"),  # the computed FDI's kernel: being split
-    }
-)
+#: Empty: every engine function is under the limit (the computed FDI's ``_o_fdi``, the last one, is split).
+ALLOWED: frozenset[tuple[str, str]] = frozenset()
 
 
 def _lengths(directory: Path = ENGINES) -> dict[tuple[str, str], int]:
@@ -52,11 +47,12 @@ def test_no_engine_function_over_80_lines() -> None:
     )
 
 
-@pytest.mark.parametrize("key", sorted(ALLOWED))
-def test_allowed_entries_are_still_needed(key: tuple[str, str]) -> None:
-    n = _lengths().get(key)
-    assert n is not None, f"{key[0]}:{key[1]} no longer exists: remove it from ALLOWED"
-    assert n > MAX_LINES, f"{key[0]}:{key[1]} is {n} lines now: remove it from ALLOWED"
+def test_allowed_entries_are_still_needed() -> None:
+    lengths = _lengths()
+    for key in sorted(ALLOWED):
+        n = lengths.get(key)
+        assert n is not None, f"{key[0]}:{key[1]} no longer exists: remove it from ALLOWED"
+        assert n > MAX_LINES, f"{key[0]}:{key[1]} is {n} lines now: remove it from ALLOWED"
 
 
 def test_the_count(tmp_path: Path) -> None:
