@@ -254,8 +254,10 @@ def unsupported_reason_many(problems: Sequence[FleetProblem], integrator: Integr
         return "numba is not installed"
     integ = integrator if integrator is not None else _RK4
     if _weights(integ) is None:
-        return ("the throughput kernel runs explicit Runge-Kutta tableaux whose every stage reads only the one before "
-                "(rk4, heun, euler)")
+        return (
+            "the throughput kernel runs explicit Runge-Kutta tableaux whose every stage reads only the one before "
+            "(rk4, heun, euler)"
+        )
     memo: dict[Any, Any] = {}
     for k, p in enumerate(problems):
         why = _problem_reason(p, memo)
