@@ -36,7 +36,8 @@ Supported (:func:`supports_many`), by the feature each block declares (its
 ``"uncertainty.thesis"`` (both frames) as the plant uncertainty and as the controller's
 bound; ``"vehicle.fossen3"`` models with linear and quadratic
 damping; any graph and fleet size; the ``rk4``, ``heun`` and ``euler`` tableaux (any explicit
-one whose stages read only the one before).  No actuator stage, faults or fault-tolerant wrappers (those run in :mod:`shoal.sim.engines.scalar`).
+one whose stages read only the one before).  No actuator stage, faults or fault-tolerant
+wrappers (those run in :mod:`shoal.sim.engines.scalar`).
 Every per-problem parameter may differ across the batch (gains, models,
 graphs, offsets, uncertainty scales and frames).
 
