@@ -5,15 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import shoal
 from shoal.control import ConsensusDSC, ConsensusGains, DSCGains
 from shoal.control.schemes import DecentralizedDSC, StateConsensusDSC
-from shoal.errors import SimulationError
 from shoal.formation.offsets import thesis_formation
 from shoal.formation.reference import Reference
 from shoal.graphs import complete, ring
 from shoal.graphs.thesis import fig_3_2
-from shoal.sim import ExplicitRK, FleetPlant, FleetProblem, Result, heun, rk4, simulate
+from shoal.sim import FleetPlant, FleetProblem, Result, heun, rk4, simulate
 from shoal.vehicles import FleetModel, NoUncertainty, ThesisUncertainty, get_vehicle
 
 pytest.importorskip("numba")
@@ -24,9 +22,6 @@ from shoal.sim.engines import simd_driver as tp
 RTOL = ATOL = 1e-9
 REF = Reference.from_text("15*sin(t/8)", "t/3", "pi/6")
 FIELDS = ("t", "eta", "nu", "tau", "tau_applied", "z1d", "z1d_dot", "u", "leader", "sigma")
-
-#: Kutta's third-order method: its last stage reads the first two (no two-register form)
-KUTTA3 = ExplicitRK("kutta3", 3, ((), (0.5,), (-1.0, 2.0)), (1 / 6, 2 / 3, 1 / 6), (0.0, 0.5, 1.0), 0.01)
 
 
 def fleet(n: int, k: int = 0) -> FleetModel:
@@ -189,9 +184,8 @@ def test_a_problem_does_not_depend_on_its_batch() -> None:
 def test_unsupported_returns_none() -> None:
     p = make(0, t_final=1.0)
     assert tp.supports_many([p], rk4(0.01))
-    assert tp.supports_many([p], heun(0.01))  # every stage reads only the one before
-    assert not tp.supports_many([p], KUTTA3)
-    assert tp.simulate_many([p], KUTTA3) is None
+    assert not tp.supports_many([p], heun(0.01))
+    assert tp.simulate_many([p], heun(0.01)) is None
     n = 6
     sc = StateConsensusDSC(fleet(n), DSCGains.uniform(6.0, 11.0, 10.0, n), ThesisUncertainty(), fig_3_2(), 7.0, 7.0, p.sigma)
     q = FleetProblem(p.plant, sc, REF, p.eta0, p.nu0, 1.0, p.sigma)
@@ -282,8 +276,8 @@ def test_simd_engine_names_what_it_cannot_run() -> None:
     p = make(0, second="filter", t_final=1.0)
     with pytest.raises(SimulationError, match="engine='simd' cannot run this problem: second_derivative"):
         simulate(p, integrator=rk4(0.01), engine="simd")
-    with pytest.raises(SimulationError, match="reads only the one before"):
-        simulate(make(0, t_final=1.0), integrator=KUTTA3, engine="simd")
+    with pytest.raises(SimulationError, match="classical rk4"):
+        simulate(make(0, t_final=1.0), integrator=heun(0.01), engine="simd")
 
 
 def test_large_sparse_fleet() -> None:
@@ -361,27 +355,3 @@ def test_signals_records_only_what_is_asked(n_problems: int) -> None:
     assert single.tau_applied.flags.writeable and not np.shares_memory(single.tau_applied, single.tau)
     with pytest.raises(SimulationError, match="unknown signal 'speed'"):
         simulate_batch(problems[:1], rk4(0.01), 3, signals=["speed"])
-
-
-@pytest.mark.parametrize("name", ["heun", "euler"])
-def test_simd_runs_other_two_register_tableaux_as_numpy_does(name: str) -> None:
-    """The SIMD stage loop reads the tableau as data: heun and euler agree with numpy as rk4 does."""
-    from shoal.sim import make_integrator
-
-    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 4.0, "metrics.steady_window": 1.0})
-    p = s.problem(case=s.cases[0], scheme="semi_desired")
-    integ = make_integrator(name, 0.005)
-    fast = simulate(p, integrator=integ, engine="simd", record_every=10)
-    ref = simulate(p, integrator=integ, engine="numpy", record_every=10)
-    assert fast.metadata["engine"] == "simd"
-    for f in ("eta", "nu", "tau", "z1d"):
-        np.testing.assert_allclose(getattr(fast, f), getattr(ref, f), rtol=1e-9, atol=1e-9, err_msg=f)
-
-
-def test_simd_refuses_a_tableau_whose_stages_read_more_than_the_previous_one() -> None:
-    s = shoal.load("thesis/3.7.2").with_values({"simulation.t_final": 1.0, "metrics.steady_window": 0.25})
-    p = s.problem(case=s.cases[0], scheme="semi_desired")
-    ralston3 = ExplicitRK("ralston3", 3, ((), (0.5,), (0.0, 0.75)), (2 / 9, 1 / 3, 4 / 9), (0.0, 0.5, 0.75), 0.01)
-    assert simulate(p, integrator=ralston3, engine="simd").metadata["engine"] == "simd"
-    with pytest.raises(SimulationError, match="reads only the one before"):
-        simulate(p, integrator=KUTTA3, engine="simd")

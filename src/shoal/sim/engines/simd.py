@@ -59,7 +59,7 @@ _CHUNK_PARTS = (
 #: Helpers inlined into their callers at numba-IR level (``inline="always"``): the index helpers,
 #: and the model record (a 28-field tuple: passed across an LLVM call boundary it is not scalarised,
 #: and the fused stage loop runs at half speed).
-_IR_INLINED = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_model", *_CHUNK_PARTS)
+_IR_INLINED = ("_ix", "_s", "_g", "_p", "_rc", "_l", "_k_model", "_k_rk4_weights", *_CHUNK_PARTS)
 #: Helpers compiled once each (typed, lowered) and inlined by LLVM wherever they are called (numba's
 #: ``forceinline``: LLVM ``alwaysinline``), the same machine code as IR inlining for them.  numba's IR
 #: inlining types and lowers a function again at every call site: ``_k_law`` has three, ``_k_dsc``
@@ -565,24 +565,13 @@ def _k_chunk(
                 out_rec[_ix(r * LW + b)] = rec
 
 
-def two_register(a: Any, b: Any, h: float) -> tuple[Any, Any] | None:
-    """A tableau in :func:`_k_chunk`'s two-register form, ``(hbt, hat)``, or None if it has no such form.
-
-    ``hbt[st]`` = h b[st], ``hat[st]`` = h a[st + 1][st] (the last one unused): every stage must
-    read only the one before (``a[st + 1][j] == 0`` for ``j < st``), as rk4, heun and euler do.
-    The classical rk4 weights are computed as ``h / 6``, ``h / 3`` (as this kernel always has).
-    """
-    n = len(b)
-    if n < 1 or len(a) != n or any(len(a[s]) != s for s in range(n)):
-        return None
-    if any(a[s + 1][j] != 0.0 for s in range(n - 1) for j in range(s)):
-        return None
-    if tuple(b) == (1 / 6, 1 / 3, 1 / 3, 1 / 6) and [row[-1] for row in a[1:]] == [0.5, 0.5, 1.0]:
-        hbt = np.array([h / 6.0, h / 3.0, h / 3.0, h / 6.0])
-        hat = np.array([0.5 * h, 0.5 * h, h, 0.5 * h])
-        return hbt, hat
-    hbt = np.array([h * float(x) for x in b])
-    hat = np.array([h * float(a[s + 1][s]) for s in range(n - 1)] + [0.5 * h])
+def _k_rk4_weights(h: Any) -> Any:
+    """The classical rk4 tableau in :func:`_k_chunk`'s two-register form: (h b, h a[st + 1, st]) of each
+    stage (b = 1/6, 1/3, 1/3, 1/6 as h / 6 and h / 3; the last stage's a unused, h / 2)."""
+    hbt = np.empty(4)
+    hat = np.empty(4)
+    hbt[0], hbt[1], hbt[2], hbt[3] = h / 6.0, h / 3.0, h / 3.0, h / 6.0
+    hat[0], hat[1], hat[2], hat[3] = 0.5 * h, 0.5 * h, h, 0.5 * h
     return hbt, hat
 
 
@@ -590,7 +579,7 @@ def _k_many(
     c0: Any, c1: Any, X0: Any, nrows: Any, pid: Any, lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any,
     eptr: Any, erow: Any, elane: Any, ewt: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any,
     rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any,
-    rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, out_rec: Any, out_div: Any, W: Any, hbt: Any, hat: Any,
+    rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, out_rec: Any, out_div: Any, W: Any,
 ) -> None:  # fmt: skip
     """Chunks ``c0 .. c1 - 1`` (leading axis of the flat per-chunk arrays) one after the other: one
     ``_k_chunk`` call each.  The driver runs one such call per thread (the kernel releases the GIL),
@@ -602,9 +591,8 @@ def _k_many(
 
     The work arrays are allocated here and every array is passed as its own copy or slice,
     so that ``_k_chunk`` (compiled with ``noalias`` arguments) needs no runtime alias checks.
-    ``hbt``, ``hat``: the integrator's tableau in :func:`_k_chunk`'s two-register form
-    (:func:`two_register`).
     """
+    hbt, hat = _k_rk4_weights(h)
     for c in range(c0, c1):
         R = nrows[c]
         nl = n_lr[c]

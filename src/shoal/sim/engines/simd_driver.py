@@ -35,9 +35,8 @@ Supported (:func:`supports_many`), by the feature each block declares (its
 ``initial``), ``"law.decentralized_dsc"``; ``"uncertainty.none"`` /
 ``"uncertainty.thesis"`` (both frames) as the plant uncertainty and as the controller's
 bound; ``"vehicle.fossen3"`` models with linear and quadratic
-damping; any graph and fleet size; the ``rk4``, ``heun`` and ``euler`` tableaux (any explicit
-one whose stages read only the one before).  No actuator stage, faults or fault-tolerant
-wrappers (those run in :mod:`shoal.sim.engines.scalar`).
+damping; any graph and fleet size; the classical ``rk4`` tableau.  No actuator
+stage, faults or fault-tolerant wrappers (those run in :mod:`shoal.sim.engines.scalar`).
 Every per-problem parameter may differ across the batch (gains, models,
 graphs, offsets, uncertainty scales and frames).
 
@@ -66,7 +65,7 @@ from numpy.typing import NDArray
 from shoal.blocks.contract import KernelRecord, declared_record
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
-from shoal.sim.engines import scalar_prepare, scalar_translate, simd
+from shoal.sim.engines import scalar_prepare, scalar_translate
 from shoal.sim.engines.kernel_tables import CTRL_CONSENSUS, CTRL_DECENTRALIZED, SECOND_ANALYTIC, SECOND_ZERO
 from shoal.sim.engines.layout import COL_XC
 from shoal.sim.engines.simd import (
@@ -131,11 +130,8 @@ SIGNALS = ("eta", "nu", "tau", "z1d", "z1d_dot", "u")
 
 
 # ---------------------------------------------------------------- support checks
-def _weights(integ: object) -> tuple[FloatArray, FloatArray] | None:
-    """The integrator in the kernel's two-register form (:func:`shoal.sim.engines.simd.two_register`), or None."""
-    if not isinstance(integ, ExplicitRK) or not integ.dt > 0:
-        return None
-    return simd.two_register(integ.a, integ.b, float(integ.dt))
+def _is_rk4(integ: object) -> bool:
+    return isinstance(integ, ExplicitRK) and integ.a == _RK4.a and integ.b == _RK4.b and integ.c == _RK4.c
 
 
 #: The laws this kernel implements, by the feature their block declares.
@@ -254,11 +250,8 @@ def unsupported_reason_many(problems: Sequence[FleetProblem], integrator: Integr
     if not scalar_translate.numba_available():
         return "numba is not installed"
     integ = integrator if integrator is not None else _RK4
-    if _weights(integ) is None:
-        return (
-            "the throughput kernel runs explicit Runge-Kutta tableaux whose every stage reads only the one before "
-            "(rk4, heun, euler)"
-        )
+    if not _is_rk4(integ):
+        return "the throughput kernel runs the classical rk4 tableau only"
     memo: dict[Any, Any] = {}
     for k, p in enumerate(problems):
         why = _problem_reason(p, memo)
@@ -682,8 +675,6 @@ def _run_group(
     rsig = record_fields(None) if rsig is None else rsig
     n, n_steps, t0, ctrl, second, vec, same = key
     times, h, cmap, rix, (P, V, A, LP, LV, LA) = _group_leader(problems, idx, integ, t0, n_steps)
-    weights = _weights(integ)
-    assert weights is not None  # unsupported_reason_many refused other tableaux
     B = len(idx)
 
     n_xc = DOF if ctrl == CTRL_CONSENSUS else 0  # the consensus states z1
@@ -712,7 +703,6 @@ def _run_group(
         lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
         lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
         int(second), int(vec), same, lay.PAR, nx, REC, RT, rbase, rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW,
-        *weights,
     )  # fmt: skip
     with KERNEL_LOCK:
         _run_chunks(kernel, nc, args)
@@ -750,7 +740,7 @@ def _group_leader(
     samples, rix = scalar_prepare._per_distinct_reference(
         [problems[k] for k in idx], lambda ref: scalar_prepare._reference_nodes(ref, times, c, h)
     )
-    cmap = np.concatenate([samples[0][3], samples[0][3][:1]])  # the node of each stage (and one for the recording pass)
+    cmap = np.concatenate([samples[0][3], samples[0][3][:1]])  # node of stages 0-3 (4: recording, unused)
     lead = tuple(
         np.ascontiguousarray(samples[0][j][None] if len(samples) == 1 else np.stack([s[j] for s in samples]))
         for j in (0, 1, 2, 4, 5, 6)
