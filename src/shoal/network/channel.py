@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from shoal.graphs.graph import CommGraph
 from shoal.models import link
 from shoal.models.link import LOSS_GILBERT_ELLIOTT, LOSS_RANGE
-from shoal.models.link_tables import LOSS_CODE, first_send, link_statistics, link_tables, send_interval
+from shoal.models.link_tables import LOSS_CODE, LinkTables, first_send, link_statistics, link_tables, send_interval
 from shoal.network.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, uniform
 from shoal.network.params import NetworkError, NetworkParams
 
@@ -98,40 +98,16 @@ class NetworkState:
 
 
 @dataclass(frozen=True)
-class Network:
-    """A network built for one fleet, graph and step: link tables and buffer sizes.
+class Network(LinkTables):
+    """A network built for one fleet, graph and step: its link tables (:class:`~shoal.models.link_tables.LinkTables`,
+    arrays over the links ``E``, and buffer sizes), the parameters they came from, the numbers per message and the step.
 
-    Build it with :func:`build_network`.  Attributes are arrays over the links ``E``.
+    Build it with :func:`build_network`.
     """
 
     params: NetworkParams
-    n_agents: int
     n_channels: int
     dt: float
-    receiver: IntArray  # 0-based receiving agent
-    sender: IntArray  # 0..N-1 agents, N the leader
-    key: IntArray  # stable link number for the draws
-    weights: FloatArray  # (S, E) link weight per topology entry
-    t_starts: FloatArray  # (S,)
-    is_agent_link: BoolArray
-    delay: FloatArray
-    sound_speed: FloatArray
-    packet_duration: FloatArray
-    jitter: FloatArray
-    loss: FloatArray
-    loss_model: IntArray
-    p_gb: FloatArray
-    p_bg: FloatArray
-    range: FloatArray
-    range_reliable: FloatArray
-    q_step: FloatArray  # 0: no quantization
-    q_span: FloatArray
-    capacity: int
-    history: int
-    slot_of: FloatArray  # (N + 1,) TDMA slot index of each sender (NaN: no slot)
-    fixed_delays: tuple[tuple[float, IntArray], ...] | None  # delays independent of range: (delay, links)
-    has_range_cutoff: bool
-    incidence: FloatArray  # (N, E): 1 where agent i receives link e
 
     @property
     def n_links(self) -> int:
