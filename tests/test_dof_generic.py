@@ -210,3 +210,15 @@ def test_a_two_dof_result_is_labelled_by_its_model() -> None:
     assert "tau_earth" not in data  # R(psi) has no meaning for this model
     ds = res.to_xarray()
     assert ds["eta"].shape == (101, N, DOF2) and list(ds["dof"].values) == ["q0", "q1"]
+
+
+def test_a_two_dof_block_model_steps_on_numpy_and_says_why() -> None:
+    pytest.importorskip("numba")
+    p = _block_problem(1.0)
+    st = sim.init(p, engine="numba")
+    assert st.engine == "numpy" and "whole runs" in st.engine_reason
+    st, out = sim.advance(p, st, steps=100)
+    np.testing.assert_allclose(out.eta, sim.simulate(p, engine="numpy").eta[-1], rtol=0, atol=1e-12)
+    batch = sim.init([p, p])
+    batch, outs = sim.advance([p, p], batch, steps=100)
+    np.testing.assert_array_equal(outs.eta[0], out.eta)

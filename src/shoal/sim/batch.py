@@ -37,6 +37,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from shoal.blocks.contract import plant_spec_of
 from shoal.errors import SimulationError
 from shoal.sim.engines import blocks, scalar, simd_driver
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
@@ -94,7 +95,10 @@ def plan_batch(
     integ = integrator if integrator is not None else rk4(0.01)
     plan = BatchPlan()
     for k, p in enumerate(problems):
-        why = ONBOARD_SCALAR_ONLY if p.has_onboard else scalar._static_reason(p, integ)
+        if plant_spec_of(p.plant) is not None:
+            why: str | None = "a vehicle model of its own DOF runs in its generated loop, one problem at a time"
+        else:
+            why = ONBOARD_SCALAR_ONLY if p.has_onboard else scalar._static_reason(p, integ)
         if why is None and p.has_network:
             why = NETWORK_PER_RUN
         tr = None

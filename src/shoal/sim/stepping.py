@@ -304,8 +304,8 @@ def _init_one(problem: FleetProblem, seed: int | None, engine: str | None, value
     threshold = float(problem.divergence_threshold)
     if name == "numba":
         crun = blocks.prepare_compiled(problem, integ, 1, threshold)
-        if crun is None:  # pragma: no cover - unsupported_reason said it runs
-            name, why = "numpy", "numba: the scalar kernel cannot prepare the problem"
+        if crun is None:  # a model of any DOF: its generated loop runs whole runs (simulate) only
+            name, why = "numpy", "numba: the loop generated for this vehicle model runs whole runs (simulate), not advance"
         else:
             st = RunState(name, why, integ, threshold, seed, problem, crun, crun.prepared.X0.copy())
             st.outputs = _kernel_window(st, -1, 0, None)  # the initial record, as simulate's first
