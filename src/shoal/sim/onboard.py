@@ -48,6 +48,7 @@ from shoal.blocks.protocols import (
     VehicleLike,
 )
 from shoal.math.dataclass_tree import rewrite_leaves
+from shoal.models import fdi as fdi_model
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -344,28 +345,10 @@ class OnboardRun:
 
 
 def estimator_metadata(state: FdiStateLike, seconds: float, fdi_dt: float, max_ratio: FloatArray) -> dict[str, object]:
-    """The computed FDI's entries of ``Result.metadata`` (both engines): its decisions, as plain lists.
+    """The computed FDI's entries of ``Result.metadata`` (both engines: :func:`shoal.models.fdi.estimator_metadata`).
 
-    ``state``: the FDI's final state; ``seconds``: the time it ran (for the false-alarm rate);
-    ``fdi_dt``: its period; ``max_ratio``: the largest residual-to-threshold ratio per actuator.
+    ``state``: the FDI's final state (when each actuator alarmed, its effectiveness estimates);
+    ``seconds``: the time it ran (for the false-alarm rate); ``fdi_dt``: its period;
+    ``max_ratio``: the largest residual-to-threshold ratio per actuator.
     """
-    s = state.summary()
-    out: dict[str, object] = {"fdi_source": "estimator"}
-    detected = np.asarray(s.detected_at, dtype=float)
-    if np.any(np.isfinite(detected)):
-        # the recovery time counts from the estimator's own flags (per agent), not the FDI model's t_c
-        out["t_detect"] = float(np.nanmin(detected))
-        out["t_detect_agents"] = _plain(detected)
-    out["fdi_detected_at"] = _plain(s.detected_at)
-    out["fdi_isolated_at"] = _plain(s.isolated_at)
-    out["fdi_severity"] = _plain(np.clip(1.0 - state.k_hat, -1.0, 2.0))
-    out["fdi_hours"] = float(seconds / 3600.0)
-    out["fdi_dt"] = float(fdi_dt)
-    out["fdi_max_ratio"] = _plain(max_ratio)
-    return out
-
-
-def _plain(a: FloatArray) -> list[Any]:
-    """A float array as nested lists of Python floats (NaN kept)."""
-    out: list[Any] = np.asarray(a, dtype=float).tolist()
-    return out
+    return fdi_model.estimator_metadata(state.summary().isolated_at, state.k_hat, seconds, fdi_dt, max_ratio)

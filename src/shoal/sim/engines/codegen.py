@@ -246,16 +246,17 @@ _LOOP = """
 {source}"""
 
 
+def param_modules(structure: Any) -> list[str]:
+    """The modules of the classes of a parameter structure (:func:`param_structure`), outermost first."""
+    mods = [structure[0]]
+    for sub in structure[2]:
+        if sub is not None:
+            mods.extend(param_modules(sub))
+    return mods
+
+
 def _user_modules(layout: BlockLayout) -> list[str]:
-    mods = [layout.step[0], *(m for m, _ in layout.sends)]
-
-    def walk(s: Any) -> None:
-        mods.append(s[0])
-        for sub in s[2]:
-            if sub is not None:
-                walk(sub)
-
-    walk(layout.params)
+    mods = [layout.step[0], *(m for m, _ in layout.sends), *param_modules(layout.params)]
     return list(dict.fromkeys(mods))
 
 
@@ -340,6 +341,27 @@ def _import_file(name: str, path: Path) -> ModuleType:
     return mod
 
 
+def load_module(name: str, source: str, what: str) -> ModuleType:
+    """The generated module ``name`` of ``source``: written once into :func:`kernel_dir`, imported once per process.
+
+    One import per module, whichever thread asks first; ``what`` names it in the error when the
+    directory is not writable.
+    """
+    path = kernel_dir() / f"{name}.py"
+    with _LOAD_LOCK:
+        mod = sys.modules.get(name)
+        if mod is None:
+            try:
+                _write_once(path, source)
+            except OSError as exc:
+                raise SimulationError(
+                    f"cannot write the generated kernel of {what} into {path.parent}: {exc.strerror}; "
+                    f"set {KERNEL_DIR_ENV} to a writable directory"
+                ) from None
+            mod = _import_file(name, path)
+    return mod
+
+
 def load_kernel(spec: KernelSpec) -> tuple[Any, Path, bool]:
     """The compiled-on-first-call time loop of ``spec``'s generated module, its file, and whether it was written now.
 
@@ -354,17 +376,7 @@ def load_kernel(spec: KernelSpec) -> tuple[Any, Path, bool]:
     path = kernel_dir() / f"{name}.py"
     created = not path.exists()
     scalar_kernel._build_kernel()  # the plant, graph and actuator kernels the generated loop calls
-    with _LOAD_LOCK:  # one import per module, whichever thread asks first
-        mod = sys.modules.get(name)
-        if mod is None:
-            try:
-                _write_once(path, source)
-            except OSError as exc:
-                raise SimulationError(
-                    f"cannot write the generated kernel of block {block} into {path.parent}: {exc.strerror}; "
-                    f"set {KERNEL_DIR_ENV} to a writable directory"
-                ) from None
-            mod = _import_file(name, path)
+    mod = load_module(name, source, f"block {block}")
     return mod._k_run, path, created
 
 

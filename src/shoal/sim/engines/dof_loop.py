@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import re
-import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +29,7 @@ from numpy.typing import NDArray
 
 from shoal.blocks.contract import KernelSpec, PlantSpec, plant_spec_of
 from shoal.errors import SimulationError
+from shoal.models.compiled import MODEL_MODULES, source_fingerprint
 from shoal.sim.engines import codegen
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.result import Result, divergence_message
@@ -215,15 +215,7 @@ def _k_run(X, window, h, times, A, B, C, NP, NV, NA, LP, LV, LA, par, ppar, lap,
 
 
 def _modules(layout: DofLayout) -> list[str]:
-    mods = [layout.plant[0], *codegen._user_modules(layout.law)]
-
-    def walk(s: Any) -> None:
-        mods.append(s[0])
-        for sub in s[2]:
-            if sub is not None:
-                walk(sub)
-
-    walk(layout.plant_params)
+    mods = [layout.plant[0], *codegen._user_modules(layout.law), *codegen.param_modules(layout.plant_params)]
     return list(dict.fromkeys(mods))
 
 
@@ -262,30 +254,26 @@ def loop_source(layout: DofLayout) -> str:
         put_sig="; ".join(f"sig[{q}, i, {d}] = {v}[{d}]" for q, v in enumerate(("ta", "zd", "zdd", "uu")) for d in range(D)),
         **where,
     )
-    modules = [m for m in _modules(layout) if not m.startswith("shoal.")]
+    modules = [*MODEL_MODULES, *(m for m in _modules(layout) if not m.startswith("shoal."))]
     head = _HEAD.format(dof=D, modules=tuple(modules), imports="\n".join(imports), law_params=law_params,
                         plant_params=plant_params)  # fmt: skip
     return head + rhs + _LOOP.format(dof=D)
 
 
 def load_loop(layout: DofLayout) -> Any:
-    """The generated ``_k_run`` of ``layout`` (written once into the kernel directory; numba caches its machine code)."""
+    """The generated ``_k_run`` of ``layout`` (written once into the kernel directory; numba caches its machine code).
+
+    Its name hashes the generated source, the user's source files and :mod:`shoal.models` (which
+    a user's functions may call, inlined), as a block's kernel name does.
+    """
     source = loop_source(layout)
     h = hashlib.sha256(source.encode())
+    h.update(source_fingerprint().encode())
     for m in _modules(layout):
         h.update(codegen._file_of(m))
     safe = re.sub(r"\W", "_", layout.law.step[1])[:40]
     name = f"shoal_dof{layout.dof}_{safe}_{h.hexdigest()[:16]}"
-    mod = sys.modules.get(name)
-    if mod is None:
-        path = codegen.kernel_dir() / f"{name}.py"
-        try:
-            codegen._write_once(path, source)
-        except OSError as exc:
-            raise SimulationError(f"cannot write the generated loop into {path.parent}: {exc.strerror}; "
-                                  f"set {codegen.KERNEL_DIR_ENV} to a writable directory") from None  # fmt: skip
-        mod = codegen._import_file(name, path)
-    return mod._k_run
+    return codegen.load_module(name, source, f"the {layout.dof}-DOF loop of {layout.law.step[1]}")._k_run
 
 
 # ---------------------------------------------------------------- run
