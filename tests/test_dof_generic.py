@@ -18,7 +18,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from shoal import sim
-from shoal.blocks import Channel, ControlOutput, KernelSpec, PlantSpec, evaluate_block
+from shoal.blocks import Channel, ControlOutput, KernelSpec, PlantSpec, evaluate_block, evaluate_plant
 from shoal.errors import SimulationError
 from shoal.formation.reference import LeaderSamples
 from shoal.graphs import ring
@@ -129,10 +129,14 @@ def point_derivatives(p: PointParams, eta: Any, nu: Any, tau: Any) -> Any:
 
 @dataclass(frozen=True)
 class SpecPointPlant(PointPlant):
-    """:class:`PointPlant` that also declares its per-agent derivatives: the compiled engines can run it."""
+    """The point masses with their dynamics written once, per agent: the compiled engines run
+    ``plant_spec``, the numpy engine the same function vectorised (``evaluate_plant``)."""
 
     def plant_spec(self) -> PlantSpec:
         return PlantSpec(point_derivatives, PointParams(MASS, DAMP), dof=DOF2, heading=None)
+
+    def derivatives(self, eta: np.ndarray, nu: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return evaluate_plant(self.plant_spec(), eta, nu, tau)
 
 
 class ConsParams(NamedTuple):

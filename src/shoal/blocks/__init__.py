@@ -20,6 +20,7 @@ from shoal.blocks.contract import (
     channel_name,
     declared_record,
     evaluate_block,
+    evaluate_plant,
     kernel_record_of,
     plant_spec_of,
 )
@@ -101,6 +102,7 @@ __all__ = [
     "controller_info",
     "declared_record",
     "evaluate_block",
+    "evaluate_plant",
     "kernel_record_of",
     "kernel_spec_info",
     "plant_spec_of",

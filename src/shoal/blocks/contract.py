@@ -37,6 +37,7 @@ __all__ = [
     "channel_name",
     "declared_record",
     "evaluate_block",
+    "evaluate_plant",
     "kernel_record_of",
     "plant_spec_of",
 ]
@@ -317,6 +318,17 @@ class PlantSpec:
     params: Any
     dof: int
     heading: int | None = None
+
+
+def evaluate_plant(spec: PlantSpec, eta: FloatArray, nu: FloatArray, tau: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The numpy engine's evaluation of a :class:`PlantSpec`: ``derivatives`` on component arrays (N,).
+
+    The function the compiled engine runs per agent, vectorised over agents by numpy, so that a
+    plant's ``derivatives(eta, nu, tau)`` method can be this call and its dynamics are written once.
+    """
+    n, dof = eta.shape[0], spec.dof
+    ed, nd = spec.derivatives(spec.params, _columns(eta, dof), _columns(nu, dof), _columns(tau, dof))
+    return _stack(ed, n), _stack(nd, n)
 
 
 def plant_spec_of(plant: object) -> PlantSpec | None:
