@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from shoal.blocks.contract import KernelSpec, PlantSpec, plant_spec_of
 from shoal.errors import SimulationError
 from shoal.models.compiled import MODEL_MODULES, source_fingerprint
-from shoal.sim.engines import codegen
+from shoal.sim.engines import codegen, scalar_prepare
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.result import Result, divergence_message
 
@@ -296,16 +296,6 @@ def _graphs(law: KernelSpec, n: int) -> tuple[FloatArray, FloatArray]:
     return lap, pin
 
 
-def _leader_nodes(problem: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[FloatArray, ...]:
-    """(NP, NV, NA) at every RK node (steps, stages, D) and (LP, LV, LA) at the step times (steps + 1, D)."""
-    nodes = (times[:-1, None] + c[None, :] * h).reshape(-1)
-    s = problem.reference.sample(nodes)
-    shape = (times.size - 1, c.size, -1)
-    g = problem.reference.sample(times)
-    out = (s.p.reshape(shape), s.v.reshape(shape), s.a.reshape(shape), g.p, g.v, g.a)
-    return tuple(np.ascontiguousarray(x, dtype=np.float64) for x in out)
-
-
 def simulate_dof(problem: Any, integrator: ExplicitRK, record_every: int, divergence_threshold: float) -> Result:
     """Run ``problem`` (a :class:`PlantSpec` plant and a :class:`KernelSpec` controller) with its generated loop."""
     why = unsupported_reason(problem, integrator)
@@ -320,7 +310,7 @@ def simulate_dof(problem: Any, integrator: ExplicitRK, record_every: int, diverg
     A = np.zeros((c.size, c.size))
     for i, row in enumerate(integrator.a):
         A[i, : len(row)] = row
-    NP, NV, NA, LP, LV, LA = _leader_nodes(problem, times, c, h)
+    NP, NV, NA, LP, LV, LA = scalar_prepare._reference_samples(problem.reference, times, c, h)
     xc0 = np.asarray(problem.controller.initial_state(problem.eta0, problem.nu0, LP[0], LV[0]), dtype=float)
     if xc0.shape != (n, law.n_states):
         raise SimulationError(f"the block's initial_state must return an array of shape ({n}, {law.n_states}), got {xc0.shape}")

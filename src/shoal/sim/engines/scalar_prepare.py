@@ -122,19 +122,20 @@ def _tableau(integrator: ExplicitRK) -> tuple[FloatArray, FloatArray, FloatArray
 
 
 def _reference_nodes(ref: Any, times: FloatArray, c: FloatArray, h: float) -> tuple[Any, ...]:
-    """Leader samples at the distinct RK nodes: (P, V, A) (n_steps, n_distinct, DOF), the node of each
+    """Leader samples at the distinct RK nodes: (P, V, A) (n_steps, n_distinct, DOF: the leader's), the node of each
     stage (s,), and (LP, LV, LA) at the recording instants (n_steps + 1, DOF)."""
     n_steps = times.size - 1
     cu, inv = np.unique(c, return_inverse=True)  # rk4's two c = 1/2 nodes are the same instant: sample once
     nodes = ref.sample((times[:-1, None] + cu[None, :] * h).ravel())
-    P, V, A = (x.reshape(n_steps, cu.size, DOF) for x in (nodes.p, nodes.v, nodes.a))
+    d = nodes.p.shape[-1]  # the leader's DOF (the model's)
+    P, V, A = (x.reshape(n_steps, cu.size, d) for x in (nodes.p, nodes.v, nodes.a))
     start = ref.sample([times[0]])
     end = ref.sample([times[-1]])
     first = int(inv[0])  # the first stage's node (c = 0)
     # leader at the recording instants: start, first-stage nodes, end
-    LP = np.empty((n_steps + 1, DOF))
-    LV = np.empty((n_steps + 1, DOF))
-    LA = np.empty((n_steps + 1, DOF))
+    LP = np.empty((n_steps + 1, d))
+    LV = np.empty((n_steps + 1, d))
+    LA = np.empty((n_steps + 1, d))
     for dst, s0, a, b in ((LP, start.p, P, end.p), (LV, start.v, V, end.v), (LA, start.a, A, end.a)):
         dst[0] = s0[0]
         dst[1:n_steps] = a[1:, first]
