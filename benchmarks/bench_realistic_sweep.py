@@ -9,21 +9,25 @@ Three Monte-Carlo sweeps, each the command as the user runs it (``shoal sweep FI
   the fault-tolerant compensation; its three schemes, the stacked centralized one included) with
   the same ``[monte_carlo]`` section, ``engine = "auto"`` (the SIMD lane kernel where it runs them);
 * ``4.3.2 numba``: the same with ``[simulation] engine = "numba"``: every run alone on the scalar
-  compiled kernel, the path such runs took before the lane kernel ran faults.
+  compiled kernel, the path such runs took before the lane kernel ran faults;
+* ``acoustic``: the bundled ``comm/loss`` at 20 % loss (the thesis fleet on the acoustic network:
+  packets every 0.25 s, 0.1 s delay, extrapolating hold; its ``semi_desired`` scheme, 60 s) with the
+  same ``[monte_carlo]`` section, on the lane kernel's packet network; ``acoustic numba`` the same
+  forced to the scalar kernel (every run alone: the path such runs took before).
 
 Each is timed at a small and a large number of draws; the marginal cost per agent-step is the
 difference of the two wall times over the difference of their agent-steps (draws x schemes x agents
 x steps), so that the start-up (interpreter, imports, kernel cache load) does not count.  It prints
 the rates (M agent-steps/s), the ratio of each faulty sweep's cost per agent-step to the healthy
-one's (target: the 4.3.2 sweep within 3x), the engine the sweep's batched call chooses for each
-run and why, the CPU and the load average.  ``--baseline SRC`` also times the ``healthy`` and
-``4.3.2`` sweeps with another ``src/`` tree first on ``PYTHONPATH`` (an earlier commit's), in the
-same run.
+one's (target: the 4.3.2 and acoustic sweeps within 3x), the engine the sweep's batched call chooses for each
+run and why, the CPU and the load average.  ``--baseline SRC`` also times the ``healthy``,
+``4.3.2`` and ``acoustic`` sweeps (the last at the ``--acoustic-numba`` sizes) with another ``src/`` tree
+first on ``PYTHONPATH`` (an earlier commit's), in the same run; ``--only`` keeps their baselines too.
 
 Usage::
 
     PYTHONPATH=src python benchmarks/bench_realistic_sweep.py [--healthy 100,1000] [--faulty 20,200]
-        [--numba 10,40] [--baseline SRC]
+        [--numba 10,40] [--acoustic 40,400] [--acoustic-numba 10,40] [--only LABELS] [--baseline SRC]
 """
 
 from __future__ import annotations
@@ -47,11 +51,17 @@ from shoal.scenarios.build import build_runs
 from shoal.scenarios.loader import load_scenario
 from shoal.sim.batch import simulate_batch
 
+#: The thesis fleet on the acoustic network: packets every 0.25 s, 0.1 s delay, 20 % Bernoulli loss, extrapolating hold.
+ACOUSTIC = "comm/loss@20 %"
+
 
 def scenario(name: str, schemes: str | None, engine: str) -> dict[str, Any]:
-    """The raw bundled scenario ``name`` with the benchmark's [monte_carlo] section, ``schemes`` kept
-    (comma-separated ids; None: all) and ``engine`` set."""
+    """The raw bundled scenario ``name`` (``name@case``: that case only) with the benchmark's [monte_carlo]
+    section, ``schemes`` kept (comma-separated ids; None: all) and ``engine`` set."""
+    name, _, case = name.partition("@")
     raw = copy.deepcopy(load_scenario(name).raw)
+    if case:
+        raw["cases"] = [c for c in raw["cases"] if c["label"] == case]
     if schemes is not None:
         keep = schemes.split(",")
         raw["schemes"] = [s for s in raw["schemes"] if s["id"] in keep]
@@ -61,10 +71,10 @@ def scenario(name: str, schemes: str | None, engine: str) -> dict[str, Any]:
 
 
 def agent_steps_per_draw(raw: dict[str, Any]) -> int:
-    """Schemes x agents x steps of one draw of ``raw`` (one case)."""
+    """Cases x schemes x agents x steps of one draw of ``raw``."""
     sim = raw.get("simulation", {})
     steps = round(float(sim.get("t_final", 100.0)) / float(sim.get("dt", 0.01)))
-    return len(raw["schemes"]) * len(raw["fleet"]["vehicles"]) * steps
+    return max(1, len(raw.get("cases", []))) * len(raw["schemes"]) * len(raw["fleet"]["vehicles"]) * steps
 
 
 def engines(path: Path) -> Counter[str]:
@@ -104,20 +114,29 @@ def main() -> None:
     ap.add_argument("--healthy", default="100,1000", help="small,large draws of the healthy sweep")
     ap.add_argument("--faulty", default="20,200", help="small,large draws of the 4.3.2 sweep on the lane kernel")
     ap.add_argument("--numba", default="10,40", help="small,large draws of the 4.3.2 sweep forced to the scalar kernel")
-    ap.add_argument("--baseline", type=Path, default=None, help="another src/ tree: the healthy and 4.3.2 sweeps with it too")
+    ap.add_argument("--acoustic", default="40,400", help="small,large draws of the acoustic-network sweep (lanes)")
+    ap.add_argument("--acoustic-numba", default="10,40", help="small,large draws of it forced to the scalar kernel")
+    ap.add_argument("--only", default=None, help="comma-separated labels of the sweeps to run (healthy always runs)")
+    ap.add_argument("--baseline", type=Path, default=None, help="another src/ tree: healthy, 4.3.2, acoustic with it too")
     args = ap.parse_args()
 
     configs = [
         ("healthy", "thesis/3.7.3", "semi_desired", "auto", args.healthy, None),
         ("4.3.2", "thesis/4.3.2", None, "auto", args.faulty, None),
         ("4.3.2 numba", "thesis/4.3.2", None, "numba", args.numba, None),
+        ("acoustic", ACOUSTIC, "semi_desired", "auto", args.acoustic, None),
+        ("acoustic numba", ACOUSTIC, "semi_desired", "numba", args.acoustic_numba, None),
     ]
     if args.baseline is not None:
         src = str(args.baseline.resolve())
         configs += [
             ("healthy baseline", "thesis/3.7.3", "semi_desired", "auto", args.healthy, src),
             ("4.3.2 baseline", "thesis/4.3.2", None, "auto", args.faulty, src),
+            ("acoustic baseline", ACOUSTIC, "semi_desired", "auto", args.acoustic_numba, src),
         ]
+    if args.only is not None:
+        keep = {"healthy", *args.only.split(",")}
+        configs = [c for c in configs if c[0].removesuffix(" baseline") in keep]
     print(f"CPU: {cpu_model()}; {os.cpu_count()} logical cores; load average {os.getloadavg()[0]:.2f}")
     rates: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="shoal-bench-realistic-") as tmp:

@@ -19,8 +19,8 @@ from shoal.study.runner import all_runs
 SUPPORT = {
     "comm/delay": (25, 25, 3),
     "comm/delay-leader-onboard": (25, 25, 3),
-    "comm/loss": (20, 20, 0),
-    "comm/tdma": (10, 10, 0),
+    "comm/loss": (20, 20, 12),  # the packet network in the SIMD lanes: the DSC consensus and decentralized schemes
+    "comm/tdma": (10, 10, 6),
     "env/current": (12, 12, 0),
     "env/sensor-and-actuator-faults": (15, 15, 0),
     "env/sensor-faults": (9, 9, 0),

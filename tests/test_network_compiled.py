@@ -150,24 +150,33 @@ def test_auto_picks_the_compiled_engine_for_a_long_network_run(monkeypatch: pyte
     assert res.status == "ok" and calls == ["numba"]
 
 
-def test_simulate_batch_runs_network_problems_on_the_scalar_kernel() -> None:
+def test_simulate_batch_runs_network_problems_on_the_scalar_kernel_or_in_the_lanes() -> None:
+    """A network the SIMD lanes run (packets, a DSC consensus scheme) goes there with its batch mates (numpy's
+    numbers to 1e-9, the same packet counts); any other (a continuous delay, the model-dependent scheme) runs on
+    the scalar kernel, to the bit."""
     runs = _runs()
     nets = [NetworkParams(model=A, default=LinkParams(delay=0.3)), NetworkParams(model=A, default=LinkParams(loss=0.3), seed=4)]
     probs = [dataclasses.replace(runs[s].problem, t_final=2.0, network=n) for s in ("centralized", "md_semi") for n in nets]  # type: ignore[attr-defined]
     probs.append(dataclasses.replace(runs["semi_desired"].problem, t_final=2.0))  # type: ignore[attr-defined]  # no network
     integ = runs["centralized"].integrator  # type: ignore[attr-defined]
     got = simulate_batch(probs, integ, record_every=5)
+    lanes = [r.metadata["engine"] == "simd" for r in got]
+    assert lanes == [False, True, False, False, True], lanes
     for p, r in zip(probs, got, strict=True):
         one = simulate(p, integrator=integ, record_every=5, engine="numba")
-        if p.has_network:  # the scalar kernel, to the bit
+        if r.metadata["engine"] == "simd":  # the SIMD kernel
+            assert_agree(one, r, "lanes")
+            assert {k: v for k, v in one.run_metadata.items() if k.startswith("network_")} == {
+                k: v for k, v in r.run_metadata.items() if k.startswith("network_")
+            }
+        else:  # the scalar kernel, to the bit
             assert np.array_equal(one.eta, r.eta) and one.run_metadata == r.run_metadata
-        else:  # the SIMD kernel
-            assert_agree(one, r, "no network")
 
 
 def test_simulate_batch_runs_the_per_problem_runs_on_threads_with_the_same_results(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The problems it cannot stack (a network each) run on n_threads threads at once: the same numbers as one by one;
-    an error in one of them reaches the caller (the ones not yet started are cancelled)."""
+    """The problems it cannot stack (a network each, the SIMD lanes not asked for: ``throughput=False``) run on
+    n_threads threads at once: the same numbers as one by one; an error in one of them reaches the caller (the ones
+    not yet started are cancelled)."""
     import threading
 
     from shoal.errors import SimulationError
@@ -188,17 +197,17 @@ def test_simulate_batch_runs_the_per_problem_runs_on_threads_with_the_same_resul
         return original(*args, **kwargs)  # type: ignore[arg-type]
 
     monkeypatch.setattr(batch, "simulate", spy)
-    one = simulate_batch(probs, integ, record_every=5, n_threads=1)
+    one = simulate_batch(probs, integ, record_every=5, n_threads=1, throughput=False)
     assert names and not any(n.startswith("shoal-batch") for n in names)
     names.clear()
-    two = simulate_batch(probs, integ, record_every=5, n_threads=2)
+    two = simulate_batch(probs, integ, record_every=5, n_threads=2, throughput=False)
     assert len(names) == len(probs) and all(n.startswith("shoal-batch") for n in names)
     for a, b in zip(one, two, strict=True):
         assert np.array_equal(a.eta, b.eta) and np.array_equal(a.tau, b.tau) and a.run_metadata == b.run_metadata
     assert len({float(r.metadata["network_packets_lost"]) for r in two}) > 1  # each run its own seed
     bad = dataclasses.replace(probs[2], t_final=0.001)  # shorter than one step
     with pytest.raises(SimulationError, match="shorter than one step"):
-        simulate_batch([*probs[:2], bad, *probs[3:]], integ, record_every=5, n_threads=2)
+        simulate_batch([*probs[:2], bad, *probs[3:]], integ, record_every=5, n_threads=2, throughput=False)
 
 
 def test_an_ideal_network_keeps_the_ideal_kernel_path() -> None:

@@ -520,10 +520,17 @@ def build_network_params(spec: ScenarioSpec, n: int, source: str) -> NetworkPara
         return None
     if params.is_ideal:
         return params
-    if spec.simulation.engine == "simd":
+    lanes_cannot = (
+        "a continuous delay (no broadcast period, TDMA, loss, jitter or quantization)" if params.is_continuous
+        else "proximity graphs" if spec.network.proximity_range is not None
+        else "a schedule of graphs" if spec.network.topology
+        else None
+    )  # fmt: skip
+    if spec.simulation.engine == "simd" and lanes_cannot is not None:
+        what = lanes_cannot
         raise ScenarioError(
-            "engine 'simd' cannot run a communication network (the network block runs in the numpy engine and the "
-            "compiled scalar one); use engine = 'auto', 'numba' or 'numpy'",
+            f"engine 'simd' runs packet networks, not {what} (the scalar compiled engine and numpy do); use engine = "
+            "'auto', 'numba' or 'numpy'",
             source=source,
             key="simulation.engine",
         )

@@ -15,10 +15,12 @@ of agents, controller-state width, number of steps, start time and graph
 storage (dense or CSR).  Controller classes and mode flags may differ inside
 a group (they are per-problem integer flags of the kernel).  Each group is
 one kernel call; problems the compiled kernel does not support fall back to
-:func:`shoal.sim.simulate.simulate`, one by one.  A problem with a communication
-network or on-board blocks (current, sensors, computed FDI) runs on the compiled scalar
-kernel (``engine="numba"``) by itself, where it supports the problem (its network and
-on-board state are per run), else on the numpy engine; such problems run on a pool of
+:func:`shoal.sim.simulate.simulate`, one by one.  A problem with a packet network runs in
+the SIMD lanes with the others of its structure (:mod:`shoal.sim.engines.simd_network`,
+tried first); one with a network the lanes do not run, or with on-board blocks (current,
+sensors, computed FDI), runs on the compiled scalar kernel (``engine="numba"``) by itself,
+where it supports the problem (its network and on-board state are per run), else on the
+numpy engine; such problems run on a pool of
 threads (``n_threads``, default numba's thread count: the kernel releases the GIL).
 Results come back in input order.
 
@@ -54,7 +56,7 @@ IntArray = scalar.IntArray
 GroupKey = tuple[int, int, int, float, bool]
 
 #: Why a problem with a communication network is not stacked into the batch kernel.
-NETWORK_PER_RUN = "a communication network runs per problem on the scalar compiled kernel"
+NETWORK_PER_RUN = "a communication network the SIMD lanes do not run runs per problem on the scalar compiled kernel"
 
 
 @dataclass

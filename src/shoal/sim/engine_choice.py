@@ -66,9 +66,12 @@ CACHE_LOAD_SECONDS = 1.5
 #: The compiled engines' agent-steps per second on one core, per kind of problem (a
 #: six-agent semi-decentralized run of the bundled scenarios, rk4, CPU seconds; flat in the
 #: fleet size; with both the network and the on-board blocks, an estimate).
-#: The SIMD kernel runs plain problems only; a kind it cannot run is absent.
+#: The SIMD kernel runs plain problems and packet networks; a kind it cannot run is absent.  A networked
+#: problem runs one per lane (:mod:`shoal.sim.engines.simd_network`): alone, its chunk's seven other lanes
+#: repeat it, so one run's rate is an eighth of the lanes' (~1.0e6 agent-steps/s per core in a batch).
 COMPILED_RATES: dict[tuple[Compiled, Kind], float] = {
     ("simd", "plain"): 3.4e6,
+    ("simd", "network"): 0.13e6,
     ("numba", "plain"): 1.1e6,
     ("numba", "network"): 0.32e6,
     ("numba", "onboard"): 0.58e6,

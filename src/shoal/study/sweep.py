@@ -759,13 +759,31 @@ def _with_state(run: BuiltRun, eta0: FloatArray, nu0: FloatArray, source: str) -
     return replace(run, problem=problem)
 
 
+#: The parameter of a network's seed: tasks that differ only in it share their build (:func:`_prepare`).
+NETWORK_SEED = "network.seed"
+
+
+def _with_network_seed(run: BuiltRun, seed: Any) -> BuiltRun:
+    """``run`` with its network block's seed ``seed`` (what building the scenario with ``network.seed = seed``
+    gives: the seed is read only when the network draws); its diagram is left to be built again from the
+    problem (:meth:`shoal.api.Scenario.diagram`).  A run without a network is returned as it is."""
+    net = run.problem.network
+    if net is None or not hasattr(net, "seed"):
+        return run
+    problem = replace(run.problem, network=replace(net, seed=int(seed)), metadata=dict(run.problem.metadata))  # type: ignore[type-var]
+    return replace(run, problem=problem, diagram=None)
+
+
 def _prepare(tasks: Sequence[RunTask]) -> list[_Prepared]:
     """Load and build every task, once per distinct parameter set.
 
     Tasks with the same parameters (the Monte-Carlo draws of a grid point
     that draw only initial states) share the loaded scenario and the built
     controllers, graphs and reference (so the batched engine samples the
-    reference once); only the perturbed initial states differ.
+    reference once); only the perturbed initial states differ.  So do tasks
+    that differ in their network seed only (``[monte_carlo] seeds = "per-run"``):
+    each run's network block is the shared one with the task's seed
+    (:func:`_with_network_seed`), the run it builds to.
     """
     loaded_by_key: dict[str, LoadedScenario | BaseException] = {}
     built: dict[tuple[str, str], list[BuiltRun] | BaseException] = {}
@@ -773,11 +791,12 @@ def _prepare(tasks: Sequence[RunTask]) -> list[_Prepared]:
     for task in tasks:
         prep = _Prepared(task)
         out.append(prep)
+        shared = {k: v for k, v in task.params.items() if k != NETWORK_SEED}
         # tasks of one sweep share their raw scenario; ``shoal tune`` gives each candidate its own
-        key = f"{id(task.raw)}:{json.dumps(task.params, sort_keys=True, default=str)}"
+        key = f"{id(task.raw)}:{json.dumps(shared, sort_keys=True, default=str)}"
         if key not in loaded_by_key:
             try:
-                data, _ = apply_values(task.raw, task.params, task.source)
+                data, _ = apply_values(task.raw, shared, task.source)
                 loaded_by_key[key] = load_raw(data, task.source)
             except Exception as exc:
                 loaded_by_key[key] = exc
@@ -798,6 +817,8 @@ def _prepare(tasks: Sequence[RunTask]) -> list[_Prepared]:
             if isinstance(base, BaseException):
                 prep.errors += [(c, s, lab, _reason(base)) for c, s, lab in pairs]
                 continue
+            if NETWORK_SEED in task.params:
+                base = [_with_network_seed(r, task.params[NETWORK_SEED]) for r in base]
             if not perturbs:
                 prep.runs.extend(base)
                 continue

@@ -28,7 +28,12 @@ CALLED_MODULES: dict[str, tuple[str, ...]] = {
         "shoal.sim.engines.scalar_network",
         "shoal.sim.engines.scalar_onboard",
     ),
-    "shoal.sim.engines.simd": ("shoal.sim.engines.layout", "shoal.sim.engines.kernel_tables"),
+    "shoal.sim.engines.simd": (
+        "shoal.sim.engines.layout",
+        "shoal.sim.engines.kernel_tables",
+        "shoal.sim.engines.simd_network",
+        "shoal.sim.engines.scalar_network",
+    ),
     "shoal.sim.engines.scalar_steps": (
         "shoal.sim.engines.scalar_kernel",
         "shoal.sim.engines.scalar_records",

@@ -38,6 +38,7 @@ import numpy as np
 from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import DOF, Fossen3
+from shoal.sim.engines import simd_network
 from shoal.sim.engines.kernel_cache import drop_if_models_changed
 from shoal.sim.engines.kernel_tables import CTRL_DECENTRALIZED, SECOND_ANALYTIC
 from shoal.sim.engines.layout import COL_ETA, COL_NU, COL_PSI, COL_XC
@@ -63,7 +64,22 @@ _CHUNK_PARTS = (
 #: Helpers inlined into their callers at numba-IR level (``inline="always"``): the index helpers,
 #: and the model record (a 28-field tuple: passed across an LLVM call boundary it is not scalarised,
 #: and the fused stage loop runs at half speed).
-_IR_INLINED = ("_ix", "_s", "_g", "_p", "_f", "_rc", "_rs", "_l", "_k_model", "_k_rk4_weights", *_CHUNK_PARTS)
+_IR_INLINED = (
+    "_ix",
+    "_s",
+    "_g",
+    "_p",
+    "_f",
+    "_rc",
+    "_rs",
+    "_l",
+    "_k_model",
+    "_k_rk4_weights",
+    "_k_rate_row",
+    "_k_accel_row",
+    "_k_net_chunk",
+    *_CHUNK_PARTS,
+)
 #: Helpers compiled once each (typed, lowered) and inlined by LLVM wherever they are called (numba's
 #: ``forceinline``: LLVM ``alwaysinline``), the same machine code as IR inlining for them.  numba's IR
 #: inlining types and lowers a function again at every call site: ``_k_law`` has three, ``_k_dsc``
@@ -71,10 +87,11 @@ _IR_INLINED = ("_ix", "_s", "_g", "_p", "_f", "_rc", "_rs", "_l", "_k_model", "_
 #: the inlined copies.
 _LLVM_INLINED = ("_k_sincos", "_k_leader", "_k_laplacian", "_k_law", "_k_dsc", "_k_stage", "_k_record", "_k_record_rows",
                  "_k_fault_sums", "_k_compensated", "_k_commanded", "_k_actuate", "_k_override", "_k_capture")  # fmt: skip
-#: The faulty path's stage and record passes: compiled once each (with ``noalias``) and *called* from
-#: :func:`_k_chunk`, once per stage: inlined, they would make the healthy kernel one large function
-#: again, whose healthy loops LLVM may then optimise less well (a first, loaded sweep: 1.3x the time).
-_CALLED = ("_k_fault_rows", "_k_record_faulty")
+#: The faulty path's stage and record passes and the networked consensus generator: compiled once each
+#: (with ``noalias``) and *called* from :func:`_k_chunk`, once per stage: inlined, they would make the
+#: healthy kernel one large function again, whose healthy loops LLVM may then optimise less well (a
+#: first, loaded sweep: 1.3x the time).
+_CALLED = ("_k_fault_rows", "_k_record_faulty", "_k_net_consensus")
 _KERNEL: Callable[..., Any] | None = None
 _WINDOW: Callable[..., Any] | None = None
 _BUILD_LOCK = threading.Lock()  # two threads (the sweep's pipelined chunks) may ask for the kernel at once
@@ -599,9 +616,7 @@ def _k_desired_decentralized(S: Any, PAR: Any, LD: Any, lrow: Any, R: Any, W: An
 def _k_consensus_rate(S: Any, G: Any, PAR: Any, LD: Any, lrow: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any,
                       erow: Any, elane: Any, ewt: Any, vec: Any, R: Any, W: Any) -> None:  # fmt: skip
     """The consensus generator (3.2.6) of every row: the disagreement e_i = p_i (w_i - leader) + L_ii w_i +
-    sum_{j != i} L_ij w_j (into G), the rate zd = -xi1 e - xi2 e / (|e| + smoothing) (vector norm with
-    ``vec``, its factors kept in ``_ND`` for :func:`_k_consensus_accel`, else per component), and the
-    own-row part of e_dot = p_i (zd_i - leader velocity) + L_ii zd_i (the neighbours' part follows)."""
+    sum_{j != i} L_ij w_j (into G), then the rate (:func:`_k_rate_row`)."""
     for r in range(R):
         lr = lrow[r]
         for b in range(W):
@@ -610,34 +625,41 @@ def _k_consensus_rate(S: Any, G: Any, PAR: Any, LD: Any, lrow: Any, ptr: Any, nb
                 w_ = S[_s(r, _W + m, b)]
                 G[_g(r, _GE + m, b)] = pi * (w_ - LD[_l(lr, _LP + m, b)]) + ld * w_
         _k_laplacian(G, _GE, S, _W, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
-        if vec:
-            for b in range(W):
-                e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
-                iden, hh = consensus.vector_factors(e0, e1, e2, PAR[_p(r, _SM, b)])
-                S[_s(r, _ND, b)] = iden
-                S[_s(r, _ND + 1, b)] = hh
-                x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
-                pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
-                for m, e_ in ((0, e0), (1, e1), (2, e2)):
-                    z = consensus.desired_rate(x1, x2, e_, iden)
-                    S[_s(r, _ZD + m, b)] = z
-                    G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
-        else:
-            for b in range(W):
-                x1, x2, sm = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)], PAR[_p(r, _SM, b)]
-                pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
-                for m in range(DOF):
-                    e_ = G[_g(r, _GE + m, b)]
-                    z = consensus.desired_rate(x1, x2, e_, consensus.component_factor(e_, sm))
-                    S[_s(r, _ZD + m, b)] = z
-                    G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
+        _k_rate_row(S, G, PAR, LD, lr, r, vec, W)
+
+
+def _k_rate_row(S: Any, G: Any, PAR: Any, LD: Any, lr: Any, r: Any, vec: Any, W: Any) -> None:
+    """Row r's consensus rate from its disagreement e (``G[_GE]``): zd = -xi1 e - xi2 e / (|e| + smoothing)
+    (vector norm with ``vec``, its factors kept in ``_ND`` for :func:`_k_accel_row`, else per component), and
+    the own-row part of e_dot = p_i (zd_i - leader velocity) + L_ii zd_i (the neighbours' part follows)."""
+    if vec:
+        for b in range(W):
+            e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
+            iden, hh = consensus.vector_factors(e0, e1, e2, PAR[_p(r, _SM, b)])
+            S[_s(r, _ND, b)] = iden
+            S[_s(r, _ND + 1, b)] = hh
+            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+            pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+            for m, e_ in ((0, e0), (1, e1), (2, e2)):
+                z = consensus.desired_rate(x1, x2, e_, iden)
+                S[_s(r, _ZD + m, b)] = z
+                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
+    else:
+        for b in range(W):
+            x1, x2, sm = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)], PAR[_p(r, _SM, b)]
+            pi, ld = PAR[_p(r, _PIN, b)], PAR[_p(r, _LDIAG, b)]
+            for m in range(DOF):
+                e_ = G[_g(r, _GE + m, b)]
+                z = consensus.desired_rate(x1, x2, e_, consensus.component_factor(e_, sm))
+                S[_s(r, _ZD + m, b)] = z
+                G[_g(r, _GED + m, b)] = pi * (z - LD[_l(lr, _LV + m, b)]) + ld * z
 
 
 def _k_consensus_accel(S: Any, G: Any, PAR: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any,
                        ewt: Any, second: Any, vec: Any, R: Any, W: Any) -> None:  # fmt: skip
     """The consensus generator's z1d_ddot (``_ZDD``) of every row: zero unless ``second`` is
     SECOND_ANALYTIC, else analytic from e and e_dot (the disagreement of zd with the leader velocity:
-    the neighbours' part added to what :func:`_k_consensus_rate` started)."""
+    the neighbours' part added to what :func:`_k_consensus_rate` started; :func:`_k_accel_row`)."""
     for r in range(R):
         if second != SECOND_ANALYTIC:  # zero
             for b in range(W):
@@ -645,20 +667,73 @@ def _k_consensus_accel(S: Any, G: Any, PAR: Any, ptr: Any, nbr: Any, lapv: Any, 
                     S[_s(r, _ZDD + m, b)] = 0.0
             continue
         _k_laplacian(G, _GED, S, _ZD, r, ptr, nbr, lapv, eptr, erow, elane, ewt, W)
-        if vec:
+        _k_accel_row(S, G, PAR, r, vec, W)
+
+
+def _k_accel_row(S: Any, G: Any, PAR: Any, r: Any, vec: Any, W: Any) -> None:
+    """Row r's z1d_ddot (``_ZDD``), analytic from e (``G[_GE]``) and e_dot (``G[_GED]``)."""
+    if vec:
+        for b in range(W):
+            e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
+            d0, d1, d2 = G[_g(r, _GED, b)], G[_g(r, _GED + 1, b)], G[_g(r, _GED + 2, b)]
+            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+            a = consensus.desired_accel_vector(x1, x2, (e0, e1, e2), (d0, d1, d2), S[_s(r, _ND, b)], S[_s(r, _ND + 1, b)])
+            S[_s(r, _ZDD, b)], S[_s(r, _ZDD + 1, b)], S[_s(r, _ZDD + 2, b)] = a
+    else:
+        for b in range(W):
+            sm = PAR[_p(r, _SM, b)]
+            x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
+            for m in range(DOF):
+                g_ = consensus.component_factor(G[_g(r, _GE + m, b)], sm)
+                S[_s(r, _ZDD + m, b)] = consensus.desired_accel_component(x1, x2, sm, G[_g(r, _GED + m, b)], g_)
+
+
+def _k_net_consensus(S: Any, G: Any, PAR: Any, LD: Any, net: Any, tn: Any, at_step: Any, second: Any, vec: Any,
+                     R: Any, W: Any) -> None:  # fmt: skip
+    """The consensus generator of every row through the packet network (lanes layout: row r = agent r,
+    leader row 0; :mod:`shoal.sim.engines.simd_network`) at the network's time ``tn`` (``at_step``: the
+    first evaluation at a step time, where the network commits): channel 0 carries w = z1 - sigma (the
+    leader's position), its disagreement gives e and the rate; channel 1 the rate (the leader's
+    velocity), its disagreement e_dot, from which z1d_ddot (zero unless ``second`` is SECOND_ANALYTIC)."""
+    pay, ex = net[simd_network._Q_PAY], net[simd_network._Q_EX]
+    fresh = tn > net[simd_network._Q_CS][0, simd_network._CS_COMMIT]  # a new step time: the links' ranges at the sends
+    if at_step and fresh and net[simd_network._Q_QI][simd_network._QI_DIST] != 0:
+        for b in range(W):
+            for r in range(R):
+                simd_network._q_positions(net, S[_s(r, _XI + COL_ETA, b)], S[_s(r, _XI + COL_ETA + 1, b)], r, b)
+            simd_network._q_positions(net, LD[_l(0, _LP, b)], LD[_l(0, _LP + 1, b)], R, b)
+    for r in range(R):
+        for m in range(DOF):
             for b in range(W):
-                e0, e1, e2 = G[_g(r, _GE, b)], G[_g(r, _GE + 1, b)], G[_g(r, _GE + 2, b)]
-                d0, d1, d2 = G[_g(r, _GED, b)], G[_g(r, _GED + 1, b)], G[_g(r, _GED + 2, b)]
-                x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
-                a = consensus.desired_accel_vector(x1, x2, (e0, e1, e2), (d0, d1, d2), S[_s(r, _ND, b)], S[_s(r, _ND + 1, b)])
-                S[_s(r, _ZDD, b)], S[_s(r, _ZDD + 1, b)], S[_s(r, _ZDD + 2, b)] = a
-        else:
+                pay[0, r, m, _ix(b)] = S[_s(r, _W + m, b)]
+    for m in range(DOF):
+        for b in range(W):
+            pay[0, R, m, _ix(b)] = LD[_l(0, _LP + m, b)]
+    simd_network._q_disagree(net, 0, tn, at_step, W)
+    for r in range(R):
+        for m in range(DOF):
             for b in range(W):
-                sm = PAR[_p(r, _SM, b)]
-                x1, x2 = PAR[_p(r, _XI1, b)], PAR[_p(r, _XI2, b)]
-                for m in range(DOF):
-                    g_ = consensus.component_factor(G[_g(r, _GE + m, b)], sm)
-                    S[_s(r, _ZDD + m, b)] = consensus.desired_accel_component(x1, x2, sm, G[_g(r, _GED + m, b)], g_)
+                G[_g(r, _GE + m, b)] = ex[0, r, m, _ix(b)]
+        _k_rate_row(S, G, PAR, LD, 0, r, vec, W)
+    if second != SECOND_ANALYTIC:
+        for r in range(R):
+            for m in range(DOF):
+                for b in range(W):
+                    S[_s(r, _ZDD + m, b)] = 0.0
+        return
+    for r in range(R):
+        for m in range(DOF):
+            for b in range(W):
+                pay[1, r, m, _ix(b)] = S[_s(r, _ZD + m, b)]
+    for m in range(DOF):
+        for b in range(W):
+            pay[1, R, m, _ix(b)] = LD[_l(0, _LV + m, b)]
+    simd_network._q_disagree(net, 1, tn, at_step, W)
+    for r in range(R):
+        for m in range(DOF):
+            for b in range(W):
+                G[_g(r, _GED + m, b)] = ex[1, r, m, _ix(b)]
+        _k_accel_row(S, G, PAR, r, vec, W)
 
 
 def _k_trig(S: Any, R: Any, W: Any) -> None:
@@ -723,7 +798,8 @@ def _k_chunk(
     ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any, W: Any, cmap: Any, P: Any, V: Any,
     A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any,
     REC: Any, RT: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, TMP: Any, out_rec: Any, out_div: Any,
-    hbt: Any, hat: Any, csw: Any, k_first: Any, k_last: Any, RES: Any, has_res: Any, F: Any, fault: Any,
+    hbt: Any, hat: Any, csw: Any, k_first: Any, k_last: Any, RES: Any, has_res: Any, F: Any, fault: Any, net: Any,
+    has_net: Any,
 ) -> None:  # fmt: skip
     """Steps ``k_first .. k_last - 1`` of the time loop of one chunk: ``S[_s(row, field, lane)]``, ``PAR[_p(...)]``.
 
@@ -736,14 +812,13 @@ def _k_chunk(
     ``hat[st]`` = h a[st + 1, st] (the next stage's input X + hat[st] K_st; the last stage's unused),
     and ``cmap[st]`` the node of the leader samples of stage ``st`` (``cmap[len(hbt)]``: the recording pass).
 
-    Rows are :data:`LW` lanes wide; every lane loop runs ``W`` (= LW, passed in at run time so
-    that LLVM vectorises the loops instead of unrolling them).  Per row and stage: the desired
-    trajectory (:func:`_k_desired_decentralized`, or the consensus generator's
-    :func:`_k_consensus_rate` and :func:`_k_consensus_accel`: the disagreement's start, one loop
-    per graph neighbour, the rate (which starts e-dot), the neighbour loops for e-dot, the rate's
-    derivative), sin/cos (:func:`_k_trig`), and one fused loop for the DSC law, the plant, the
-    stage sums and what the neighbours see next (:func:`_k_rows_stage`); the end of a step is
-    :func:`_k_commit` and :func:`_k_retire`.
+    Rows are :data:`LW` lanes wide; every lane loop runs ``W`` (= LW, passed in at run time so that LLVM
+    vectorises the loops instead of unrolling them).  Per row and stage: the desired trajectory
+    (:func:`_k_desired_decentralized`, or the consensus generator's :func:`_k_consensus_rate` and
+    :func:`_k_consensus_accel`; with ``has_net`` through the packet network ``net``,
+    :func:`_k_net_consensus`, at the network's time ``tn``: the stage's, or a recording pass's step
+    time), sin/cos (:func:`_k_trig`), one fused loop for the DSC law, the plant, the stage sums and
+    what the neighbours see next (:func:`_k_rows_stage`); a step ends in :func:`_k_commit`, :func:`_k_retire`.
     """
     R = S.shape[0] // (NS * LW)
     nl = LD.shape[0] // (_NLD * LW)
@@ -758,6 +833,7 @@ def _k_chunk(
                 cs_ = cmap[st]
                 _k_leader(LD, rix, P[:, k, cs_], V[:, k, cs_], A[:, k, cs_], nl, W)
                 hb, ha, ts = hbt[st], hat[st], times[k] + csw[st] * h  # ts: the stage's switching time
+                tn = ts
             else:
                 if k >= 0:  # end of the step: X <- Xn, divergence check, what the neighbours see
                     _k_commit(S, PAR, bad, nx, thr, R, W)
@@ -768,9 +844,12 @@ def _k_chunk(
                         break  # no recording instant, or one recorded in the first stage of step k + 1
                 _k_leader(LD, rix, LP[:, k + 1], LV[:, k + 1], LA[:, k + 1], nl, W)
                 hb, ha, ts = 0.0, 0.0, times[k] + h * _LEFT if k >= 0 else times[0]  # ts: the recording instant's
+                tn = times[k + 1]
             # desired trajectory z1 (into the consensus fields of Xi), zd, zdd for every row
             if ctrl == CTRL_DECENTRALIZED:
                 _k_desired_decentralized(S, PAR, LD, lrow, R, W)
+            elif has_net != 0:  # st == 0 or st == ns: the first evaluation at a step time
+                _k_net_consensus(S, G, PAR, LD, net, tn, (st == 0) | (st == ns), second, vec, R, W)
             else:
                 _k_consensus_rate(S, G, PAR, LD, lrow, ptr, nbr, lapv, eptr, erow, elane, ewt, vec, R, W)
                 _k_consensus_accel(S, G, PAR, ptr, nbr, lapv, eptr, erow, elane, ewt, second, vec, R, W)
@@ -794,6 +873,14 @@ def _k_chunk(
         for b in range(W):
             if alive[_ix(r * LW + b)] != 0:
                 out_rec[_ix(r * LW + b)] = rec
+
+
+def _k_net_chunk(qs: Any, qc: Any, c: Any) -> Any:
+    """The network tuple of chunk c (:mod:`shoal.sim.engines.simd_network`): the shared arrays ``qs``, then
+    chunk c of each per-chunk array of ``qc`` (their leading axis)."""
+    return (qs[0], qs[1], qs[2], qs[3], qs[4], qc[0][c], qc[1][c], qc[2][c], qc[3][c], qc[4][c], qc[5][c], qc[6][c],
+            qc[7][c], qc[8][c], qc[9][c], qc[10][c], qc[11][c], qc[12][c], qc[13][c], qc[14][c], qc[15][c], qc[16][c],
+            qc[17][c], qc[18][c], qc[19][c], qc[20][c])  # fmt: skip
 
 
 def _k_count_alive(alive: Any, R: Any, W: Any) -> Any:
@@ -823,10 +910,12 @@ def _k_many(
     eptr: Any, erow: Any, elane: Any, ewt: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any,
     rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any,
     rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, out_rec: Any, out_div: Any, W: Any, F: Any, fault: Any,
+    qs: Any, qc: Any, has_net: Any,
 ) -> None:  # fmt: skip
     """Chunks ``c0 .. c1 - 1`` (leading axis of the flat per-chunk arrays) one after the other: one
     ``_k_chunk`` call each (``F``, ``fault``: the fault array of a faulty group, copied per chunk: the
-    lock-in-place captures write its held values).  The driver runs one such call per thread (the kernel releases the GIL),
+    lock-in-place captures write its held values; ``qs``, ``qc``, ``has_net``: the network's shared arrays
+    and its per-chunk ones, :func:`_k_net_chunk`).  The driver runs one such call per thread (the kernel releases the GIL),
     each on its own range of chunks; numba's ``parallel=True`` (a ``prange`` here) would compile a
     gufunc wrapper and optimise the linked chunk kernel twice more, ~8 s of a cold start.
 
@@ -844,6 +933,7 @@ def _k_many(
         S = np.zeros(R * NS * LW)
         par = PAR[c, : R * NPAR * LW].copy()
         fc = F[c, : R * NF * LW].copy()
+        net = _k_net_chunk(qs, qc, c if has_net != 0 else 0)
         x0 = X0[c]
         for r in range(R):
             for m in range(nx):
@@ -863,7 +953,7 @@ def _k_many(
             elane[c, : ne * LW].copy(), ewt[c, : ne * LW].copy(), W, cmap, P, V, A, LP, LV, LA, times, h,
             rec_every, thr, ctrl, second, vec, same, REC, RT[c], rbase[c, : R * LW].copy(), rsig, rs_sig, rs_rec,
             np.zeros(NTMP * LW), out_rec[c, : R * LW], out_div[c, : R * LW], hbt, hat, csw, -1, P.shape[1], np.zeros(1), 0,
-            fc, fault,
+            fc, fault, net, has_net,
         )  # fmt: skip
 
 
@@ -872,7 +962,7 @@ def _k_window(
     lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any,
     cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, thr: Any, ctrl: Any, second: Any,
     vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any,
-    out_rec: Any, out_div: Any, W: Any, F: Any, fault: Any,
+    out_rec: Any, out_div: Any, W: Any, F: Any, fault: Any, qs: Any, qc: Any,
 ) -> None:  # fmt: skip
     """Steps ``k_first .. k_last - 1`` of chunks ``c0 .. c1 - 1`` of a stepped run (:func:`_k_chunk`, one
     call each, recording every step): the state ``S[chunk]`` and ``alive[chunk]`` are the run's, kept
@@ -884,6 +974,7 @@ def _k_window(
         R = nrows[c]
         nl = n_lr[c]
         ne = eptr[c, R]
+        net = _k_net_chunk(qs, qc, 0)
         _k_chunk(
             S[c, : R * NS * LW], np.zeros(R * NG * LW), PAR[c, : R * NPAR * LW], np.zeros(nl * _NLD * LW), nx,
             np.zeros(R * LW, dtype=np.int64), np.zeros(R * LW, dtype=np.int64), alive[c, : R * LW],
@@ -891,7 +982,7 @@ def _k_window(
             elane[c, : ne * LW], ewt[c, : ne * LW], W, cmap, P, V, A, LP, LV, LA, times, h, 1, thr, ctrl, second, vec,
             same, REC, RT[c], rbase[c, : R * LW], rsig, rs_sig, rs_rec, np.zeros(NTMP * LW), out_rec[c, : R * LW],
             out_div[c, : R * LW], hbt, hat, csw, k_first, k_last, RES[c, : R * DOF * LW], has_res, F[c, : R * NF * LW],
-            fault,
+            fault, net, 0,
         )  # fmt: skip
 
 
@@ -936,12 +1027,22 @@ def _build_locked() -> Callable[..., Any]:
     g = globals()
     register_models()
     drop_if_models_changed(_k_many)
+    # the network's functions: no fastmath (its events compare times, draws and grids); the called functions
+    # without NRT (_nrt=False: they allocate nothing, and every array they take out of a tuple was otherwise
+    # an atomic reference-count increment and decrement per call: a quarter of a networked run's time)
+    no_nrt: Any = numba.njit  # _nrt is a numba option its type stubs do not list
+    gq = vars(simd_network)
+    for name in simd_network.JITTED:
+        if not isinstance(gq[name], numba.core.dispatcher.Dispatcher):
+            gq[name] = no_nrt(cache=True, error_model="numpy", fastmath=False, _nrt=False)(gq[name])
+            if name in simd_network.NOALIAS:
+                _compile_noalias(gq[name])
     for name in _IR_INLINED:
         g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, inline="always")(g[name])
     for name in _LLVM_INLINED:
         g[name] = numba.njit(cache=True, error_model="numpy", fastmath=flags, forceinline=True)(g[name])
     for name in _CALLED:
-        called = numba.njit(cache=True, error_model="numpy", fastmath=flags)(g[name])
+        called = no_nrt(cache=True, error_model="numpy", fastmath=flags, _nrt=False)(g[name])
         _compile_noalias(called)
         g[name] = called
     chunk = numba.njit(cache=True, error_model="numpy", fastmath=flags)(g["_k_chunk"])

@@ -41,9 +41,11 @@ damping; any graph and fleet size; the classical ``rk4`` tableau; ``"actuators.f
 limits) and ``"ftc.dsc"`` wrappers of those laws with an ``"fdi.reports"`` FDI model (per agent or
 stacked), at most one loss-of-effectiveness onset and one float / lock / hard-over fault per
 actuator (:func:`_faults_reason`; a fault array per lane, :func:`_fault_params`, and masks in the
-kernel; faulty problems are a group of their own and run in the ``"lanes"`` layout).  Not here: a
-time-varying effectiveness, the computed FDI, currents, sensors and the network (those run in
-:mod:`shoal.sim.engines.scalar`).
+kernel; faulty problems are a group of their own and run in the ``"lanes"`` layout); the packet
+mode of ``"network.acoustic"`` (:mod:`shoal.sim.engines.simd_network`: one problem per lane, the
+group key holding what the lanes share; :func:`_network_reason` says what it refuses).  Not here: a
+time-varying effectiveness, the computed FDI, currents, sensors, the network's continuous-delay
+mode, proximity graphs and schedules of graphs (those run in :mod:`shoal.sim.engines.scalar`).
 Every per-problem parameter may differ across the batch (gains, models,
 graphs, offsets, uncertainty scales and frames).  Stepped runs (the step function's batches) use
 the same layout and kernel through :mod:`shoal.sim.engines.simd_steps`.
@@ -61,6 +63,7 @@ layout, chunking or thread count.
 from __future__ import annotations
 
 import itertools
+import math
 import threading
 import time
 from collections.abc import Sequence
@@ -71,10 +74,10 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from shoal.blocks.contract import KernelRecord, declared_record
+from shoal.blocks.contract import KernelRecord, declared_record, kernel_record_of
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
-from shoal.sim.engines import scalar_prepare, scalar_translate
+from shoal.sim.engines import scalar_network, scalar_prepare, scalar_translate, simd_network
 from shoal.sim.engines.kernel_tables import (
     _F_DELTA1,
     _F_DELTA2,
@@ -146,8 +149,9 @@ from shoal.sim.result import Result, divergence_message
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-#: (agents, steps, t0, controller, second derivative, vector norm, models match, faulty): one kernel call each
-GroupKey = tuple[int, int, float, int, int, int, int, int]
+#: (agents, steps, t0, controller, second derivative, vector norm, models match, faulty, network structure or
+#: None: :func:`shoal.sim.engines.simd_network.structure_key`): one kernel call each
+GroupKey = tuple[int, int, float, int, int, int, int, int, Any]
 
 __all__ = [
     "LANES_MAX_AGENTS",
@@ -252,15 +256,9 @@ def _fits(x: object, shape: tuple[int, ...]) -> bool:
     return len(s) <= len(shape) and all(a in (1, b) for a, b in zip(s[::-1], shape[::-1], strict=False))
 
 
-#: Why the compiled engines refuse a problem with a communication network (for now).
-NETWORK_NUMPY_ONLY = "the SIMD engine has no communication network: use engine='numba' (the scalar compiled engine) or 'numpy'"
-
-
 def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str | None:
     """Why the kernel cannot run problem ``p`` (None: it can); ``memo`` caches the checks by object
     (controller and plant, and fleets), so problems that share them are checked once."""
-    if p.has_network:
-        return NETWORK_NUMPY_ONLY
     if p.has_onboard:
         return ONBOARD_NUMPY_ONLY
     memo = {} if memo is None else memo
@@ -270,6 +268,50 @@ def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str 
             memo[key] = _controller_reason(p, memo) or _faults_reason(p, memo)
         except KeyError as exc:  # a record that lacks a value its feature needs (the message names the block)
             memo[key] = f"controller parameters could not be translated: {exc.args[0] if exc.args else exc}"
+    if memo[key] is None and p.has_network:
+        return _network_reason(p, memo)
+    return memo[key]
+
+
+def _network_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
+    """Why the lanes cannot run the network of ``p`` (None: they can): what the scalar kernel refuses, and
+    what :func:`shoal.sim.engines.simd_network.lane_reason` names; a fleet past :data:`LANES_MAX_AGENTS`."""
+    key = ("network", id(p.network))
+    if key not in memo:
+        why = scalar_network.unsupported_reason(p.network)
+        values = kernel_record_of(p.network).values if why is None else {}  # type: ignore[union-attr]
+        if why is None and values["continuous"]:
+            why = simd_network.CONTINUOUS_REASON
+        elif why is None and math.isfinite(values["proximity_range"]):
+            why = simd_network.PROXIMITY_REASON
+        elif why is None and len(values["topology"]) > 0:
+            why = simd_network.SCHEDULE_REASON
+        memo[key] = why
+    if memo[key] is None and p.plant.fleet.n_agents > LANES_MAX_AGENTS:
+        return f"the SIMD lanes run networks of fleets of at most {LANES_MAX_AGENTS} agents (the scalar kernel runs larger)"
+    return memo[key]
+
+
+def _network_tables(p: FleetProblem, h: float, memo: dict[Any, Any]) -> scalar_network.NetworkTables | None:
+    """The scalar kernel's network tables of ``p`` for the channels its consensus generator exchanges (None:
+    no network, or a controller that exchanges nothing); memoised by network, graph and channels."""
+    if not p.has_network:
+        return None
+    rec = _records(p, memo)
+    assert rec is not None
+    if rec.law.feature != _CONSENSUS:
+        return None
+    graph = rec.law.value("graph")
+    graphs = [graph, graph] if rec.law.value("second_derivative") == "analytic" else [graph]
+    key = ("net-tables", id(p.network), id(graph), len(graphs), h, float(p.t0))
+    if key not in memo:
+        # networks that differ in their seed only (a Monte-Carlo's draws) share the tables, but for the draws' prefixes
+        values = kernel_record_of(p.network).values  # type: ignore[union-attr]
+        content = ("net-content", repr({k: v for k, v in values.items() if k != "seed"}), id(graph), len(graphs), h,
+                   float(p.t0))  # fmt: skip
+        if content not in memo:
+            memo[content] = scalar_network.network_tables(p.network, graphs, h, float(p.t0))
+        memo[key] = simd_network.reseeded(memo[content], int(values["seed"]))
     return memo[key]
 
 
@@ -423,11 +465,12 @@ def _models_match(fc: KernelRecord, fp: KernelRecord) -> bool:
     )
 
 
-def _group_key(p: FleetProblem, n_steps: int, memo: dict[Any, Any] | None = None) -> GroupKey:
-    """(agents, steps, t0, controller, second derivative, vector norm, models match, faulty): problems with
-    the same key run in one kernel call.  The model match and whether the problem has a fault-tolerant
+def _group_key(p: FleetProblem, n_steps: int, memo: dict[Any, Any] | None = None, h: float = 0.01) -> GroupKey:
+    """(agents, steps, t0, controller, second derivative, vector norm, models match, faulty, network): problems
+    with the same key run in one kernel call.  The model match and whether the problem has a fault-tolerant
     wrapper or an actuator stage are part of it so that a problem's numbers never depend on which other
-    problems share its batch (they select the exact cancellation, and the faulty path)."""
+    problems share its batch (they select the exact cancellation, and the faulty path); so is the structure
+    of the network its lanes share (``h``: the step, which sizes the network's buffers)."""
     memo = {} if memo is None else memo
     rec = _records(p, memo)
     assert rec is not None
@@ -439,9 +482,11 @@ def _group_key(p: FleetProblem, n_steps: int, memo: dict[Any, Any] | None = None
     faulty = int(rec.ftc is not None or rec.actuators is not None)
     if law.feature == _CONSENSUS:
         second = SECOND_ANALYTIC if law.value("second_derivative") == "analytic" else SECOND_ZERO
+        tables = _network_tables(p, h, memo)
+        net = None if tables is None else simd_network.structure_key(tables)
         return (p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_CONSENSUS, second,
-                int(law.value("norm") == "vector"), same, faulty)  # fmt: skip
-    return (p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_DECENTRALIZED, SECOND_ANALYTIC, 1, same, faulty)
+                int(law.value("norm") == "vector"), same, faulty, net)  # fmt: skip
+    return (p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_DECENTRALIZED, SECOND_ANALYTIC, 1, same, faulty, None)
 
 
 def _unc(rec: KernelRecord) -> tuple[float, float]:
@@ -515,7 +560,7 @@ def simulate_many(
     memo: dict[Any, Any] = {}
     for k, p in enumerate(problems):
         _, n_steps = scalar_prepare._steps(p, integ, record_every)
-        groups.setdefault(_group_key(p, n_steps, memo), []).append(k)
+        groups.setdefault(_group_key(p, n_steps, memo, float(integ.dt)), []).append(k)
     results: list[Result | None] = [None] * len(problems)
     prev = None
     if n_threads is not None:
@@ -847,7 +892,7 @@ def _run_group(
     memo: dict[Any, Any] | None = None,
 ) -> bool:
     t_prep = time.perf_counter()
-    n, n_steps, t0, ctrl, second, vec, same, faulty = key
+    n, n_steps, t0, ctrl, second, vec, same, faulty, net_key = key
     rsig = group_fields(record_fields(None) if rsig is None else rsig, faulty)
     memo = {} if memo is None else memo
     times, h, cmap, rix, (P, V, A, LP, LV, LA) = _group_leader(problems, idx, integ, t0, n_steps)
@@ -859,9 +904,11 @@ def _run_group(
     if tables is None:
         return False
     pars, x0s, laps = tables
-    lay = _Layout(pars, x0s, laps, rix, n, nx, group_mode(B, n, faulty, layout), _threads(), chunk)
+    lay = _Layout(pars, x0s, laps, rix, n, nx, group_mode(B, n, faulty or net_key is not None, layout), _threads(), chunk)
     if faulty:
         lay.set_faults([_fault_params(problems[k], n, memo) for k in idx])
+    lanes_net = _lane_network(problems, idx, lay, float(integ.dt), memo) if net_key is not None else None
+    qs, qc = (lanes_net.shared, lanes_net.per_chunk) if lanes_net is not None else no_network()
     nc, R = lay.n_chunks, max(lay.rows)
     n_rec = scalar_prepare._n_records(n_steps, record_every)
     block = len(rsig) * n_rec * n * DOF  # one problem's records: (signal, record, agent, dof)
@@ -877,7 +924,7 @@ def _run_group(
         lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
         lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
         int(second), int(vec), same, lay.PAR, nx, REC, RT, rbase, rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW,
-        lay.F, int(faulty),
+        lay.F, int(faulty), qs, qc, int(lanes_net is not None),
     )  # fmt: skip
     with KERNEL_LOCK:
         _run_chunks(kernel, nc, args)
@@ -901,15 +948,39 @@ def _run_group(
         if not faulty:
             sig[_TAU_APPLIED] = None  # type: ignore[call-overload]  # delivered = commanded
         t_rec, leader = RT[cc, :m].copy(), leaders[int(rix[b])][:m].copy()
-        results[k] = _group_result(p, sig, t_rec, leader, int(out_div[cc, q]), times, threshold, meta, lean)
+        res = _group_result(p, sig, t_rec, leader, int(out_div[cc, q]), times, threshold, meta, lean)
+        if lanes_net is not None:
+            res.metadata.update(lanes_net.statistics(cc, lane))
+        results[k] = res
     timings["results"] += time.perf_counter() - t_r
     return True
+
+
+def no_network() -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+    """The network arguments of a group without a network (:func:`shoal.sim.engines.simd_network.empty`, split
+    into the shared arrays and the per-chunk ones with a leading chunk axis of 1; never read)."""
+    q = simd_network.empty()
+    return q[:5], tuple(x[None] for x in q[5:])
+
+
+def _lane_network(
+    problems: Sequence[FleetProblem], idx: list[int], lay: _Layout, h: float, memo: dict[Any, Any]
+) -> simd_network.LaneNetwork | None:
+    """The network arrays of a networked group laid out one problem per lane (None: none exchanges a channel)."""
+    tables = [_network_tables(problems[k], h, memo) for k in idx]
+    if any(t is None for t in tables):
+        return None
+    full = [t for t in tables if t is not None]
+    why = simd_network.lane_reason(full[0])
+    assert why is None, why  # the support check refused these (_network_reason)
+    return simd_network.pack(full, lay.groups, lay.n, LW)
 
 
 def group_mode(B: int, n: int, faulty: int, layout: str | None = None) -> str:
     """The layout of a group of ``B`` problems of ``n`` agents (``layout``: a caller's choice): ``"lanes"``
     for at least :data:`MIN_BATCH` problems of at most :data:`LANES_MAX_AGENTS` agents and for every faulty
-    group (the stacked compensation sums over the rows of a lane), else ``"slots"``."""
+    or networked group (``faulty`` true: the stacked compensation sums over the rows of a lane, the network
+    state is per problem), else ``"slots"``."""
     if faulty:
         return "lanes"
     if layout is not None:

@@ -42,6 +42,7 @@ from shoal.sim.engines.simd_driver import (
     _threads,
     group_fields,
     group_mode,
+    no_network,
 )
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.problem import FleetProblem
@@ -100,8 +101,10 @@ def groups(problems: Sequence[FleetProblem], idx: Sequence[int], integ: Explicit
     memo: dict[Any, Any] = {}
     for k in idx:
         p = problems[k]
+        if p.has_network:  # a network's state does not live across windows in the lanes: the scalar kernel steps it
+            continue
         n_steps = round((p.t_final - p.t0) / integ.dt)
-        key = (*_group_key(p, n_steps, memo), float(p.divergence_threshold))
+        key = (*_group_key(p, n_steps, memo, float(integ.dt)), float(p.divergence_threshold))
         out.setdefault(key, []).append(k)
     return out
 
@@ -110,7 +113,7 @@ def prepare(problems: Sequence[FleetProblem], idx: list[int], integ: ExplicitRK,
     """The stepped state of the problems ``idx`` of one group (``key`` from :func:`groups`) at their start
     time, laid out as :func:`~shoal.sim.engines.simd_driver.simulate_many` lays them out; None if a
     controller's initial state does not fit the kernel."""
-    gkey, threshold = tuple(key[:8]), float(key[8])
+    gkey, threshold = tuple(key[:9]), float(key[9])
     n, n_steps, t0, ctrl, faulty = gkey[0], gkey[1], gkey[2], gkey[3], gkey[7]
     times, h, cmap, rix, leaders = _group_leader(problems, idx, integ, t0, n_steps)
     n_xc = DOF if ctrl == CTRL_CONSENSUS else 0
@@ -214,7 +217,7 @@ def window(run: SimdSteps, k_first: int, k_last: int, res: FloatArray | None, mo
     kernel = build_window()
     lay = run.lay
     times, h, cmap, rix, P, V, A, LP, LV, LA = run.lead
-    n, _, _, ctrl, second, vec, same, faulty = run.key
+    n, _, _, ctrl, second, vec, same, faulty, _ = run.key
     B, nc, R = len(lay.where), lay.n_chunks, max(lay.rows)
     n_rec = max(1, k_last - k_first)
     rsig = group_fields(np.arange(len(SIGNALS), dtype=np.int64), faulty)
@@ -229,7 +232,7 @@ def window(run: SimdSteps, k_first: int, k_last: int, res: FloatArray | None, mo
     args = (run.S, run.alive, int(k_first), int(k_last), RES, has_res, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr,
             lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow, lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h,
             run.threshold, int(ctrl), int(second), int(vec), int(same), lay.PAR, run.nx, REC, RT, _bases(run, block),
-            rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW, lay.F, int(faulty))  # fmt: skip
+            rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW, lay.F, int(faulty), *no_network())  # fmt: skip
     work = int(run.alive.sum()) * max(1, k_last - k_first)
     with KERNEL_LOCK:
         _run(kernel, nc, work, args)
