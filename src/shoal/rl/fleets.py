@@ -212,8 +212,8 @@ class Fleets:
         held = np.full(self.B, -1, dtype=np.int64)
         msgs, ages = [np.zeros((self.n, k, self.d))], [np.zeros((self.n, k))]
         if "neighbours" in self.task.section.observation and self.task.problem.has_network:
-            for b, st in self._runs():
-                got = _held_messages(st, nb, self.d)
+            for b, heard, t in self._heard():
+                got = _held_messages(heard, t, nb, self.d)
                 if got is not None:
                     held[b] = len(msgs)
                     msgs.append(got[0])
@@ -280,6 +280,18 @@ class Fleets:
                     out.append((int(c.envs[j]), st))
         return out
 
+    def _heard(self) -> list[tuple[int, sim.Received, float]]:
+        """(env, what its receivers hold, its time) of every live environment whose run has a network (run
+        alone or in the SIMD lanes: :func:`shoal.sim.received` of its batch member)."""
+        out = []
+        for c in self.cohorts:
+            t = c.state.outputs.t
+            for j in np.flatnonzero(c.live):
+                got = sim.received(c.state, int(j))
+                if got is not None:
+                    out.append((int(c.envs[j]), got, float(t[j])))
+        return out
+
     def _estimate(self) -> tuple[FloatArray, FloatArray]:
         """The pose and velocity as every vehicle's navigation has them (the true ones without sensing)."""
         eta, nu = self.sig["eta"].copy(), self.sig["nu"].copy()
@@ -301,8 +313,8 @@ class Fleets:
         rel = eta[:, idx, :] - eta[:, :, None, :]  # (B, N, K, DOF) the neighbours' current poses
         age = np.zeros((self.B, self.n, k, 1))
         if self.task.problem.has_network:
-            for b, st in self._runs():
-                held = _held_messages(st, nb, self.d)
+            for b, heard, t in self._heard():
+                held = _held_messages(heard, t, nb, self.d)
                 if held is not None:
                     msg, a = held
                     rel[b] = msg - eta[b][:, None, :]
@@ -325,10 +337,10 @@ def _earth_rate(eta: FloatArray, nu: FloatArray) -> FloatArray:
     return out
 
 
-def _held_messages(st: Any, nb: NDArray[np.int64], d: int) -> tuple[FloatArray, FloatArray] | None:
-    """What each receiver holds from each in-neighbour on the network's first channel, and its age, or None."""
-    held = sim.received(st)
-    if held is None or held.value.shape[1] < d:
+def _held_messages(held: sim.Received, t: float, nb: NDArray[np.int64], d: int) -> tuple[FloatArray, FloatArray] | None:
+    """What each receiver holds from each in-neighbour on the network's first channel (``held`` at time
+    ``t``), and its age, or None."""
+    if held.value.shape[1] < d:
         return None
     n = nb.shape[0]
     table = np.full((n + 1, n), -1, dtype=np.int64)  # (sender, receiver) -> link
@@ -338,7 +350,7 @@ def _held_messages(st: Any, nb: NDArray[np.int64], d: int) -> tuple[FloatArray, 
     ok[ok] = held.has[links[ok]]
     safe = np.where(ok, links, 0)
     msg = np.where(ok[:, :, None], held.value[safe, :d], 0.0)
-    age = np.where(ok, st.t - held.sent_at[safe], 0.0)
+    age = np.where(ok, t - held.sent_at[safe], 0.0)
     return msg, age
 
 

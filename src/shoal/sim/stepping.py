@@ -895,21 +895,34 @@ class Received:
 
 
 def _one_run(state: object, name: str) -> None:
-    """Refuse anything but one run's :class:`RunState` (a batch's problems stepped together, on the SIMD
-    kernel too, have no network or sensing to read: their singles do)."""
+    """Refuse anything but one run's :class:`RunState` (problems stepped together have no sensing to read:
+    a batch's singles do)."""
     if not isinstance(state, RunState):
         raise SimulationError(
             f"{name}() reads one run's state (a RunState: batch.singles[b] of a batch); problems stepped together "
-            f"(batch.stacks, on the SIMD or scalar kernel) have no network or sensing, got {type(state).__name__}"
+            f"(batch.stacks, on the SIMD or scalar kernel) have no sensing, got {type(state).__name__}"
         )
 
 
-def received(state: RunState) -> Received | None:
-    """What the receivers of ``state``'s network hold (:class:`Received`), on either engine; None without a network.
+def received(state: RunState | BatchState, member: int | None = None) -> Received | None:
+    """What the receivers of a run's network hold (:class:`Received`), on any engine; None without a network.
 
-    The observation of a learning agent (``shoal.rl``'s ``neighbours``) and of a debugger: what each
-    vehicle has *heard* from each neighbour, and how old it is.
+    ``state`` one run's :class:`RunState`, or a :class:`BatchState` and ``member`` the index of the
+    problem in it (one run alone, or stepped with others on the SIMD lane kernel: its lanes hold the
+    network).  The observation of a learning agent (``shoal.rl``'s ``neighbours``) and of a debugger:
+    what each vehicle has *heard* from each neighbour, and how old it is.
     """
+    if isinstance(state, BatchState):
+        if member is None or not 0 <= member < state.size:
+            raise SimulationError(f"received() of a batch needs member = the index of one of its {state.size} problems, "
+                                  f"got {member!r}")  # fmt: skip
+        if member in state.singles:
+            return received(state.singles[member])
+        for g in state.stacks:
+            if member in g.members and isinstance(g, SimdRuns) and g.run.net is not None:
+                cc, _, lane = g.run.lay.where[g.members.index(member)]
+                return Received(*g.run.net.held(int(cc), int(lane)))
+        return None  # the scalar stacks run no network
     _one_run(state, "received")
     if state.engine == "numba":
         tables = getattr(state.run, "tables", None)

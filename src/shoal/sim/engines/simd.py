@@ -962,19 +962,20 @@ def _k_window(
     lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any,
     cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, thr: Any, ctrl: Any, second: Any,
     vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any,
-    out_rec: Any, out_div: Any, W: Any, F: Any, fault: Any, qs: Any, qc: Any,
+    out_rec: Any, out_div: Any, W: Any, F: Any, fault: Any, qs: Any, qc: Any, has_net: Any,
 ) -> None:  # fmt: skip
     """Steps ``k_first .. k_last - 1`` of chunks ``c0 .. c1 - 1`` of a stepped run (:func:`_k_chunk`, one
     call each, recording every step): the state ``S[chunk]`` and ``alive[chunk]`` are the run's, kept
     between calls (:func:`shoal.sim.engines.simd_driver.prepare_steps` lays them out, as :func:`_k_many`
     starts its own), ``RES[chunk]`` the residual thrust of the window (with ``has_res``), ``F`` and
-    ``fault`` the fault array of a faulty group (its held values part of the run's state, kept between calls)."""
+    ``fault`` the fault array of a faulty group (its held values part of the run's state, kept between calls),
+    ``qs``, ``qc`` and ``has_net`` a networked group's packet network (its per-chunk arrays the run's state too)."""
     hbt, hat, csw = _k_rk4_weights(h)
     for c in range(c0, c1):
         R = nrows[c]
         nl = n_lr[c]
         ne = eptr[c, R]
-        net = _k_net_chunk(qs, qc, 0)
+        net = _k_net_chunk(qs, qc, c if has_net != 0 else 0)
         _k_chunk(
             S[c, : R * NS * LW], np.zeros(R * NG * LW), PAR[c, : R * NPAR * LW], np.zeros(nl * _NLD * LW), nx,
             np.zeros(R * LW, dtype=np.int64), np.zeros(R * LW, dtype=np.int64), alive[c, : R * LW],
@@ -982,7 +983,7 @@ def _k_window(
             elane[c, : ne * LW], ewt[c, : ne * LW], W, cmap, P, V, A, LP, LV, LA, times, h, 1, thr, ctrl, second, vec,
             same, REC, RT[c], rbase[c, : R * LW], rsig, rs_sig, rs_rec, np.zeros(NTMP * LW), out_rec[c, : R * LW],
             out_div[c, : R * LW], hbt, hat, csw, k_first, k_last, RES[c, : R * DOF * LW], has_res, F[c, : R * NF * LW],
-            fault, net, 0,
+            fault, net, has_net,
         )  # fmt: skip
 
 

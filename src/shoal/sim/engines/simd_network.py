@@ -29,7 +29,8 @@ arithmetic (:func:`_q_disagree`; so the sums are those of the numpy engine, to t
 same inputs).
 
 What the lanes refuse (:func:`lane_reason`, the scalar kernel runs those): the continuous-delay
-mode, a schedule of graphs, proximity graphs, stepped runs (:mod:`shoal.sim.engines.simd_steps`).
+mode, a schedule of graphs, proximity graphs.  Stepped runs (:mod:`shoal.sim.engines.simd_steps`) keep
+the lane arrays between windows.
 
 The kernel functions (``_q_*``) are plain Python here; :func:`shoal.sim.engines.simd.build`
 compiles them with numba (:data:`JITTED`), without NRT: they take every array out of the network's
@@ -162,6 +163,16 @@ class LaneNetwork:
     def chunk(self, c: int) -> tuple[Any, ...]:
         """The kernel's tuple of chunk ``c`` (shared arrays, then chunk c's own)."""
         return (*self.shared, *(x[c] for x in self.per_chunk))
+
+    def held(self, c: int, lane: int) -> tuple[Any, Any, FloatArray, FloatArray, NDArray[np.bool_]]:
+        """What every receiver of the problem in lane ``lane`` of chunk ``c`` holds on the first channel: the
+        links' senders and receivers (E,), the last message (E, DOF; quantized, not moved on by the hold),
+        its send time (E,) and whether anything has been received (E,) (``shoal.sim.received``)."""
+        net = self.networks[0]
+        e = int(self.shared[_Q_CE][0])
+        hT, hV, has = (self.per_chunk[j - 5][c] for j in (_Q_HT, _Q_HV, _Q_HAS))
+        return (net.sender[:e], net.receiver[:e], np.array(hV[0, :e, 0, :, lane]), np.array(hT[0, :e, lane]),
+                np.asarray(has[0, :e, lane] != 0.0))  # fmt: skip
 
     def statistics(self, c: int, lane: int) -> dict[str, Any]:
         """The first channel's packet counts and latencies of the problem in lane ``lane`` of chunk ``c``

@@ -14,6 +14,12 @@ kernel's recording pass at a window's end computes what the first stage of the n
 again); against the scalar and numpy engines they agree as the SIMD engine does (about 1e-12).
 A problem that diverges stops (its lanes continue on zeros, as in a whole run): its state is then
 not kept, and its signals at the divergence are NaN.
+
+A networked group keeps its packet network's lane arrays (:class:`~shoal.sim.engines.simd_network.LaneNetwork`:
+the rings, holds, schedules and statistics) in the :class:`SimdSteps` too, advanced in place by every
+window like ``S``: the network evaluated again at a window's end (the recording pass) commits nothing
+new (the step time is the one it committed) and sends nothing, so a stepped networked run is the whole
+run to the bit as well.
 """
 
 from __future__ import annotations
@@ -38,12 +44,14 @@ from shoal.sim.engines.simd_driver import (
     _group_key,
     _group_leader,
     _group_tables,
+    _lane_network,
     _Layout,
     _threads,
     group_fields,
     group_mode,
     no_network,
 )
+from shoal.sim.engines.simd_network import LaneNetwork
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.problem import FleetProblem
 
@@ -67,7 +75,8 @@ class SimdSteps:
     ``lead`` the step times, step, stage nodes, reference slots and leader samples of
     :func:`~shoal.sim.engines.simd_driver._group_leader`; ``src_b``, ``src_i`` (chunks, rows, LW) the
     problem (in group order, -1 none) and agent every lane holds (shadows included); ``at`` (3, B, N)
-    the chunk, row and lane of every problem's agents.
+    the chunk, row and lane of every problem's agents; ``net`` a networked group's packet network
+    (advanced in place by :func:`window`), None without one.
     """
 
     key: GroupKey
@@ -82,6 +91,7 @@ class SimdSteps:
     src_i: IntArray
     at: IntArray
     bases: dict[int, IntArray]
+    net: LaneNetwork | None = None
 
 
 @dataclass(frozen=True)
@@ -101,8 +111,6 @@ def groups(problems: Sequence[FleetProblem], idx: Sequence[int], integ: Explicit
     memo: dict[Any, Any] = {}
     for k in idx:
         p = problems[k]
-        if p.has_network:  # a network's state does not live across windows in the lanes: the scalar kernel steps it
-            continue
         n_steps = round((p.t_final - p.t0) / integ.dt)
         key = (*_group_key(p, n_steps, memo, float(integ.dt)), float(p.divergence_threshold))
         out.setdefault(key, []).append(k)
@@ -114,7 +122,7 @@ def prepare(problems: Sequence[FleetProblem], idx: list[int], integ: ExplicitRK,
     time, laid out as :func:`~shoal.sim.engines.simd_driver.simulate_many` lays them out; None if a
     controller's initial state does not fit the kernel."""
     gkey, threshold = tuple(key[:9]), float(key[9])
-    n, n_steps, t0, ctrl, faulty = gkey[0], gkey[1], gkey[2], gkey[3], gkey[7]
+    n, n_steps, t0, ctrl, faulty, net_key = gkey[0], gkey[1], gkey[2], gkey[3], gkey[7], gkey[8]
     times, h, cmap, rix, leaders = _group_leader(problems, idx, integ, t0, n_steps)
     n_xc = DOF if ctrl == CTRL_CONSENSUS else 0
     nx = COL_XC + n_xc
@@ -124,14 +132,16 @@ def prepare(problems: Sequence[FleetProblem], idx: list[int], integ: ExplicitRK,
         return None
     pars, x0s, laps = tables
     B = len(idx)
-    lay = _Layout(pars, x0s, laps, rix, n, nx, group_mode(B, n, faulty), _threads(), None)
+    lay = _Layout(pars, x0s, laps, rix, n, nx, group_mode(B, n, faulty or net_key is not None), _threads(), None)
     if faulty:
         lay.set_faults([_fault_params(problems[k], n, memo) for k in idx])
+    net = _lane_network(problems, idx, lay, float(integ.dt), memo) if net_key is not None else None
     src_b, src_i = _lane_sources(lay, n)
     at = _agent_places(lay, n)
     S = _initial_state(lay, nx, ctrl == CTRL_CONSENSUS)
     alive = np.ones((lay.n_chunks, max(lay.rows) * LW), dtype=np.int64)
-    return SimdSteps(gkey, n_steps, threshold, lay, (times, h, cmap, rix, *leaders), nx, S, alive, src_b, src_i, at, {})
+    return SimdSteps(gkey, n_steps, threshold, lay, (times, h, cmap, rix, *leaders), nx, S, alive, src_b, src_i, at, {},
+                     net)  # fmt: skip
 
 
 def _lane_sources(lay: _Layout, n: int) -> tuple[IntArray, IntArray]:
@@ -229,10 +239,12 @@ def window(run: SimdSteps, k_first: int, k_last: int, res: FloatArray | None, mo
     out_div = np.full((nc, R * LW), -1, dtype=np.int64)
     RES = np.zeros((nc, 1)) if res is None else _residual(run, res)
     has_res = 0 if res is None else (1 if mode == 2 else 2)
+    qs, qc = (run.net.shared, run.net.per_chunk) if run.net is not None else no_network()
+    has_net = int(run.net is not None)
     args = (run.S, run.alive, int(k_first), int(k_last), RES, has_res, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr,
             lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow, lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h,
             run.threshold, int(ctrl), int(second), int(vec), int(same), lay.PAR, run.nx, REC, RT, _bases(run, block),
-            rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW, lay.F, int(faulty), *no_network())  # fmt: skip
+            rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW, lay.F, int(faulty), qs, qc, has_net)  # fmt: skip
     work = int(run.alive.sum()) * max(1, k_last - k_first)
     with KERNEL_LOCK:
         _run(kernel, nc, work, args)
