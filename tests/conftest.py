@@ -86,6 +86,42 @@ def make_problem() -> Callable[..., FleetProblem]:
     return _make_problem
 
 
+def _path_scenario_raw(
+    graph: dict[str, Any] | None = None,
+    network: dict[str, Any] | None = None,
+    *,
+    depth: float,
+    **pf: Any,
+) -> dict[str, Any]:
+    """The raw dict of a quick path-following scenario: three REMUS 100 in line abreast on a straight
+    500 m path at ``depth`` (m), 100 s; ``pf`` replaces keys of ``[path_following]``, ``graph`` the
+    default line graph pinned at agent 1, ``network`` adds a ``[network]`` section."""
+    base: dict[str, Any] = {
+        "vehicles": ["remus100"] * 3,
+        "offsets": [[0, -10, 0], [0, 0, 0], [0, 10, 0]],
+        "initial_progress": [0, -10, 10],
+        "scheme": "semi_state",
+        "speed": 1.5,
+        "t_final": 100.0,
+        "dt": 0.1,
+        "record_every": 10,
+        "path": {"waypoints": [[0, 0, depth], [500, 0, depth]], "lookahead": 20.0},
+        "coordination": {"gain": 0.2, "leader_gain": 0.1, "target_gain": 0.3},
+    }
+    base.update(pf)
+    raw: dict[str, Any] = {"scenario": {"name": "test/pf"}, "path_following": base}
+    raw["graph"] = graph if graph is not None else {"edges": [[1, 2], [2, 3]], "pinned": [1]}
+    if network is not None:
+        raw["network"] = network
+    return raw
+
+
+@pytest.fixture(scope="session")
+def path_scenario_raw() -> Callable[..., dict[str, Any]]:
+    """Factory of raw path-following scenario dicts: :func:`_path_scenario_raw` (``depth=`` is required)."""
+    return _path_scenario_raw
+
+
 SMALL_SCENARIO = """
 [scenario]
 name = "test/small"

@@ -6,7 +6,8 @@ from __future__ import annotations
 import copy
 import csv
 import json
-from functools import cache
+from collections.abc import Callable
+from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
@@ -28,40 +29,37 @@ from shoal.study.path_outputs import metric_rows
 runner = CliRunner()
 
 
-def _raw(graph: dict[str, Any] | None = None, network: dict[str, Any] | None = None, **pf: Any) -> dict[str, Any]:
-    base: dict[str, Any] = {
-        "vehicles": ["remus100"] * 3,
-        "offsets": [[0, -10, 0], [0, 0, 0], [0, 10, 0]],
-        "initial_progress": [0, -10, 10],
-        "scheme": "semi_state",
-        "speed": 1.5,
-        "t_final": 100.0,
-        "dt": 0.1,
-        "record_every": 10,
-        "path": {"waypoints": [[0, 0, 2], [500, 0, 2]], "lookahead": 20.0},
-        "coordination": {"gain": 0.2, "leader_gain": 0.1, "target_gain": 0.3},
-    }
-    base.update(pf)
-    raw: dict[str, Any] = {"scenario": {"name": "test/pf"}, "path_following": base}
-    raw["graph"] = graph if graph is not None else {"edges": [[1, 2], [2, 3]], "pinned": [1]}
-    if network is not None:
-        raw["network"] = network
-    return raw
+@pytest.fixture(scope="module")
+def pf_raw(path_scenario_raw: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
+    """The raw scenarios of this module: the shared three-REMUS scenario with its path at 2 m depth."""
+    return partial(path_scenario_raw, depth=2)
 
 
-def _run(**kw: Any) -> PathFollowingResult:
-    return run_path_following(build_path_scenario(_raw(**kw), "test"))
+@pytest.fixture(scope="module")
+def run_pf(pf_raw: Callable[..., dict[str, Any]]) -> Callable[..., PathFollowingResult]:
+    """Build and run the module's scenario with ``pf_raw``'s keyword changes."""
+
+    def _run(**kw: Any) -> PathFollowingResult:
+        return run_path_following(build_path_scenario(pf_raw(**kw), "test"))
+
+    return _run
 
 
-@cache
-def _scheme_run(scheme: str) -> PathFollowingResult:
-    return _run(scheme=scheme)
+@pytest.fixture(scope="module")
+def scheme_run(run_pf: Callable[..., PathFollowingResult]) -> Callable[[str], PathFollowingResult]:
+    """The module's scenario run with one coordination scheme, run once per scheme in this module."""
+
+    @cache
+    def _scheme_run(scheme: str) -> PathFollowingResult:
+        return run_pf(scheme=scheme)
+
+    return _scheme_run
 
 
 # ---------------------------------------------------------------- coordination
 @pytest.mark.parametrize("scheme", pc.PATH_SCHEMES)
-def test_coordination_error_converges_with_each_scheme(scheme: str) -> None:
-    r = _scheme_run(scheme)
+def test_coordination_error_converges_with_each_scheme(scheme: str, scheme_run: Callable[[str], PathFollowingResult]) -> None:
+    r = scheme_run(scheme)
     spread = np.ptp(r.progress, axis=1)
     assert spread[0] == pytest.approx(20.0)
     assert spread[-1] < 0.1 * spread[0], spread[::10]
@@ -72,8 +70,8 @@ def test_coordination_error_converges_with_each_scheme(scheme: str) -> None:
     assert np.max(np.abs(r.cross[r.t >= 40.0])) < 1.0
 
 
-def test_the_schemes_differ_and_decentralized_uses_no_network() -> None:
-    runs = {s: _scheme_run(s) for s in pc.PATH_SCHEMES}
+def test_the_schemes_differ_and_decentralized_uses_no_network(scheme_run: Callable[[str], PathFollowingResult]) -> None:
+    runs = {s: scheme_run(s) for s in pc.PATH_SCHEMES}
     assert runs["decentralized"].network == {}
     for s in ("centralized", "semi_state", "semi_desired"):
         assert runs[s].network and runs[s].network["packets_lost"] == 0.0  # ideal network
@@ -106,9 +104,9 @@ def test_reduced_graph_pins_orphans_and_closes_the_gap() -> None:
 
 
 # ---------------------------------------------------------------- faults, FDI, reconfiguration
-def test_a_stuck_rudder_is_detected_and_the_fleet_reconfigures() -> None:
+def test_a_stuck_rudder_is_detected_and_the_fleet_reconfigures(run_pf: Callable[..., PathFollowingResult]) -> None:
     fault = {"vehicle": 3, "actuator": "rudder", "kind": "stuck", "onset": 30.0, "angle_deg": 8.0}
-    r = _run(faults=[fault])
+    r = run_pf(faults=[fault])
     assert r.isolated == ("", "", "rudder")
     assert 30.0 <= r.isolated_at[2] < 33.0
     after = r.t > r.isolated_at[2] + 1.0
@@ -120,61 +118,65 @@ def test_a_stuck_rudder_is_detected_and_the_fleet_reconfigures() -> None:
     assert abs(r.progress[-1, 2] - r.progress[-1, 0]) > 20.0
     assert np.all(np.abs(np.degrees(r.actual[r.t > 31.0, 2, 0]) - 8.0) < 1e-9)  # the fin stays where it stuck
     # without reconfiguration the faulty vehicle stays in the sums and drags the others
-    keep = _run(faults=[fault], ftc={"on_fault": "none"})
+    keep = run_pf(faults=[fault], ftc={"on_fault": "none"})
     assert keep.active.all() and keep.isolated[2] == "rudder"
     assert np.ptp(keep.progress[-1]) > 5.0
 
 
-def test_a_stuck_rudder_at_its_onset_angle_is_found_when_the_command_moves() -> None:
+def test_a_stuck_rudder_at_its_onset_angle_is_found_when_the_command_moves(run_pf: Callable[..., PathFollowingResult]) -> None:
     fault = {"vehicle": 2, "actuator": "rudder", "kind": "stuck", "onset": 20.0}
     wp = [[0, 0, 2], [150, 0, 2], [150, 60, 2]]
-    r = _run(faults=[fault], t_final=140.0, path={"waypoints": wp, "lookahead": 20.0})
+    r = run_pf(faults=[fault], t_final=140.0, path={"waypoints": wp, "lookahead": 20.0})
     assert r.isolated[1] == "rudder" and r.isolated_at[1] > 20.0
     assert np.all(np.diff(r.actual[r.t > 20.5, 1, 0]) == 0.0)
 
 
-def test_stern_plane_and_propeller_faults_are_isolated() -> None:
-    r = _run(faults=[{"vehicle": 2, "actuator": "stern_plane", "kind": "hard_over", "onset": 30.0, "angle_deg": -1.0}])
+def test_stern_plane_and_propeller_faults_are_isolated(run_pf: Callable[..., PathFollowingResult]) -> None:
+    r = run_pf(faults=[{"vehicle": 2, "actuator": "stern_plane", "kind": "hard_over", "onset": 30.0, "angle_deg": -1.0}])
     assert r.isolated == ("", "stern_plane", "") and 30.0 <= r.isolated_at[1] < 32.0
     assert r.command[-1, 1, 2] == 0.0  # no depth control: the propeller stops
-    loe = _run(
+    loe = run_pf(
         t_final=160.0,
         fdi={"arm_time": 40.0},
         faults=[{"vehicle": 2, "actuator": "propeller", "kind": "loe", "onset": 70.0, "severity": 0.6}],
     )
     assert loe.isolated == ("", "propeller", "") and 70.0 < loe.isolated_at[1] < 100.0
-    clean = _run(t_final=160.0, fdi={"arm_time": 40.0})
+    clean = run_pf(t_final=160.0, fdi={"arm_time": 40.0})
     assert clean.isolated == ("", "", "")  # no false alarm on a fault-free run
 
 
-def test_the_fdi_model_isolates_after_its_delay() -> None:
-    r = _run(fdi={"model": "model", "delay": 4.0}, faults=[{"vehicle": 1, "actuator": "rudder", "kind": "stuck", "onset": 30.0}])
+def test_the_fdi_model_isolates_after_its_delay(run_pf: Callable[..., PathFollowingResult]) -> None:
+    r = run_pf(
+        fdi={"model": "model", "delay": 4.0}, faults=[{"vehicle": 1, "actuator": "rudder", "kind": "stuck", "onset": 30.0}]
+    )
     assert r.isolated[0] == "rudder" and r.isolated_at[0] == pytest.approx(34.0, abs=0.11)
-    none = _run(fdi={"model": "none"}, faults=[{"vehicle": 1, "actuator": "rudder", "kind": "stuck", "onset": 30.0}])
+    none = run_pf(fdi={"model": "none"}, faults=[{"vehicle": 1, "actuator": "rudder", "kind": "stuck", "onset": 30.0}])
     assert none.isolated == ("", "", "") and none.active.all()
 
 
 # ---------------------------------------------------------------- network, determinism
-def test_the_acoustic_network_delays_and_loses_and_runs_are_deterministic() -> None:
+def test_the_acoustic_network_delays_and_loses_and_runs_are_deterministic(
+    run_pf: Callable[..., PathFollowingResult], scheme_run: Callable[[str], PathFollowingResult]
+) -> None:
     net = {"model": "acoustic", "delay": 0.5, "loss": 0.2, "broadcast_period": 2.0, "hold": "extrapolate", "seed": 3}
-    a, b = _run(network=net), _run(network=net)
+    a, b = run_pf(network=net), run_pf(network=net)
     for name in ("eta", "nu", "command", "progress", "speed_ref"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     assert 0.1 < a.network["loss_fraction"] < 0.3
-    ideal = _scheme_run("semi_state")
+    ideal = scheme_run("semi_state")
     assert not np.allclose(a.progress, ideal.progress)
     assert np.ptp(a.progress[-1]) < 2.0  # still coordinated
-    other = _run(network={**net, "seed": 4})
+    other = run_pf(network={**net, "seed": 4})
     assert not np.array_equal(other.progress, a.progress)
 
 
 # ---------------------------------------------------------------- metrics
-def test_coordination_errors_and_metric_rows() -> None:
+def test_coordination_errors_and_metric_rows(scheme_run: Callable[[str], PathFollowingResult]) -> None:
     s = np.array([[0.0, 2.0, 4.0], [1.0, 1.0, 7.0]])
     on = np.array([[True, True, True], [True, True, False]])
     e = coordination_errors(s, on)
     assert e[0].tolist() == [-2.0, 0.0, 2.0] and e[1, :2].tolist() == [0.0, 0.0] and np.isnan(e[1, 2])
-    r = _scheme_run("semi_state")
+    r = scheme_run("semi_state")
     rows = {(row["agent"], row["metric"], row["dof"]): row for row in metric_rows(r)}
     coord = coordination_errors(r.progress, r.active)
     assert rows[("2", "coordination_max", "s")]["value"] == pytest.approx(np.max(np.abs(coord[:, 1])))
@@ -224,8 +226,8 @@ BAD = [
 
 
 @pytest.mark.parametrize(("change", "key"), BAD)
-def test_bad_input_names_the_key(change: dict[str, Any], key: str, tmp_path: Path) -> None:
-    raw = _raw(**change)
+def test_bad_input_names_the_key(change: dict[str, Any], key: str, tmp_path: Path, pf_raw: Callable[..., dict[str, Any]]) -> None:
+    raw = pf_raw(**change)
     with pytest.raises(ScenarioError) as err:
         build_path_scenario(copy.deepcopy(raw), "bad.toml")
     assert err.value.key == key, str(err.value)
@@ -237,8 +239,8 @@ def test_bad_input_names_the_key(change: dict[str, Any], key: str, tmp_path: Pat
     assert len(lines) == 1 and key in lines[0], res.output
 
 
-def test_a_semi_scheme_without_a_graph_is_refused() -> None:
-    raw = _raw()
+def test_a_semi_scheme_without_a_graph_is_refused(pf_raw: Callable[..., dict[str, Any]]) -> None:
+    raw = pf_raw()
     del raw["graph"]
     with pytest.raises(ScenarioError, match="graph") as err:
         build_path_scenario(raw, "x.toml")
@@ -248,11 +250,11 @@ def test_a_semi_scheme_without_a_graph_is_refused() -> None:
 
 
 # ---------------------------------------------------------------- CLI
-def test_shoal_run_and_path_follow_write_the_outputs(tmp_path: Path) -> None:
+def test_shoal_run_and_path_follow_write_the_outputs(tmp_path: Path, pf_raw: Callable[..., dict[str, Any]]) -> None:
     f = tmp_path / "pf.toml"
     f.write_text(
         tomli_w.dumps(
-            _raw(t_final=20.0, faults=[{"vehicle": 3, "actuator": "rudder", "kind": "stuck", "onset": 5.0, "angle_deg": 6.0}])
+            pf_raw(t_final=20.0, faults=[{"vehicle": 3, "actuator": "rudder", "kind": "stuck", "onset": 5.0, "angle_deg": 6.0}])
         )
     )
     out = tmp_path / "run"

@@ -4,6 +4,8 @@ with a surface leader and relay, and a weak-propeller vehicle kept in the format
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -19,25 +21,10 @@ from shoal.network.params import LinkParams, NetworkParams
 runner = CliRunner()
 
 
-def _raw(graph: dict[str, Any] | None = None, network: dict[str, Any] | None = None, **pf: Any) -> dict[str, Any]:
-    base: dict[str, Any] = {
-        "vehicles": ["remus100"] * 3,
-        "offsets": [[0, -10, 0], [0, 0, 0], [0, 10, 0]],
-        "initial_progress": [0, -10, 10],
-        "scheme": "semi_state",
-        "speed": 1.5,
-        "t_final": 100.0,
-        "dt": 0.1,
-        "record_every": 10,
-        "path": {"waypoints": [[0, 0, 5], [500, 0, 5]], "lookahead": 20.0},
-        "coordination": {"gain": 0.2, "leader_gain": 0.1, "target_gain": 0.3},
-    }
-    base.update(pf)
-    raw: dict[str, Any] = {"scenario": {"name": "test/pf"}, "path_following": base}
-    raw["graph"] = graph if graph is not None else {"edges": [[1, 2], [2, 3]], "pinned": [1]}
-    if network is not None:
-        raw["network"] = network
-    return raw
+@pytest.fixture(scope="module")
+def pf_raw(path_scenario_raw: Callable[..., dict[str, Any]]) -> Callable[..., dict[str, Any]]:
+    """The raw scenarios of this module: the shared three-REMUS scenario with its path at 5 m depth."""
+    return partial(path_scenario_raw, depth=5)
 
 
 # ---------------------------------------------------------------- 3-D acoustic ranges
@@ -91,14 +78,14 @@ def _quat_matrix(q: Any) -> np.ndarray:
     )
 
 
-def test_shoal_run_mcap_carries_the_full_pose_and_the_frames(tmp_path: Path) -> None:
+def test_shoal_run_mcap_carries_the_full_pose_and_the_frames(tmp_path: Path, pf_raw: Callable[..., dict[str, Any]]) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     from shoal.io import netcdf3
 
     f = tmp_path / "pf.toml"
-    f.write_text(tomli_w.dumps(_raw(t_final=30.0)))
+    f.write_text(tomli_w.dumps(pf_raw(t_final=30.0)))
     out = tmp_path / "run"
     res = runner.invoke(app, ["run", str(f), "--out", str(out), "--no-figures", "--mcap", "--json"])
     assert res.exit_code == 0, res.output
@@ -140,14 +127,19 @@ def test_euler_quaternion_is_the_yaw_quaternion_without_roll_and_pitch() -> None
 _NET = {"model": "acoustic", "sound_speed": 1500.0, "delay": 0.2, "broadcast_period": 1.0, "hold": "extrapolate", "seed": 5}
 
 
-def _mixed(relay: dict[str, Any] | None = None, **surface: Any) -> Any:
+@pytest.fixture(scope="module")
+def mixed(pf_raw: Callable[..., dict[str, Any]]) -> Callable[..., Any]:
+    """Run the mixed fleet: a surface leader (CyberShip II, ``surface`` changes its keys), ``relay`` if given."""
     from shoal.scenarios.path_section import build_path_scenario
     from shoal.study.path_following import run_path_following
 
-    raw = _raw(t_final=120.0, network=_NET, surface={"vehicle": "cybership2", "initial_progress": 5.0, **surface})
-    if relay is not None:
-        raw["path_following"]["relay"] = relay
-    return run_path_following(build_path_scenario(raw, "test"))
+    def _mixed(relay: dict[str, Any] | None = None, **surface: Any) -> Any:
+        raw = pf_raw(t_final=120.0, network=_NET, surface={"vehicle": "cybership2", "initial_progress": 5.0, **surface})
+        if relay is not None:
+            raw["path_following"]["relay"] = relay
+        return run_path_following(build_path_scenario(raw, "test"))
+
+    return _mixed
 
 
 def _coordination_rms(r: Any) -> float:
@@ -157,8 +149,8 @@ def _coordination_rms(r: Any) -> float:
     return float(np.sqrt(np.mean(c**2)))
 
 
-def test_a_surface_leader_leads_the_remus_formation_through_the_relay() -> None:
-    r = _mixed({"delay": 0.0, "loss": 0.0})
+def test_a_surface_leader_leads_the_remus_formation_through_the_relay(mixed: Callable[..., Any]) -> None:
+    r = mixed({"delay": 0.0, "loss": 0.0})
     sv = r.surface
     assert sv is not None
     assert np.array_equal(r.leader, sv["progress"])  # the leader's message is the surface vehicle's progress
@@ -172,8 +164,8 @@ def test_a_surface_leader_leads_the_remus_formation_through_the_relay() -> None:
     assert r.network["relay_uplink_lost"] == 0.0 and r.network["relay_downlink_lost"] == 0.0
 
 
-def test_the_remus_follow_the_measured_progress_not_the_timetable() -> None:
-    r = _mixed(max_force=2.8)  # CyberShip II's drag at 1.2 m/s: it cannot keep the timetable's 1.5 m/s
+def test_the_remus_follow_the_measured_progress_not_the_timetable(mixed: Callable[..., Any]) -> None:
+    r = mixed(max_force=2.8)  # CyberShip II's drag at 1.2 m/s: it cannot keep the timetable's 1.5 m/s
     sv = r.surface
     assert sv is not None
     assert sv["timetable"][-1] - sv["progress"][-1] > 30.0
@@ -181,16 +173,16 @@ def test_the_remus_follow_the_measured_progress_not_the_timetable() -> None:
     assert np.all(sv["timetable"][-1] - r.progress[-1] > 25.0)
 
 
-def test_relay_loss_and_delay_raise_the_coordination_error() -> None:
-    clean = _mixed({"delay": 0.0, "loss": 0.0})
-    lossy = _mixed({"delay": 0.0, "loss": 0.5})
-    late = _mixed({"delay": 5.0, "loss": 0.0})
+def test_relay_loss_and_delay_raise_the_coordination_error(mixed: Callable[..., Any]) -> None:
+    clean = mixed({"delay": 0.0, "loss": 0.0})
+    lossy = mixed({"delay": 0.0, "loss": 0.5})
+    late = mixed({"delay": 5.0, "loss": 0.0})
     assert _coordination_rms(lossy) > 2.0 * _coordination_rms(clean)
     assert _coordination_rms(late) > 2.0 * _coordination_rms(clean)
     for hop in ("uplink", "downlink"):  # the loss is drawn on each hop
         assert 0.4 < lossy.network[f"relay_{hop}_loss_fraction"] < 0.6
     # without a relay the REMUS hear each other directly; the relay with nothing added is close to that
-    direct = _mixed()
+    direct = mixed()
     assert "relay_uplink_sent" not in direct.network
     assert abs(_coordination_rms(direct) - _coordination_rms(clean)) < 0.2
 
@@ -203,14 +195,14 @@ def test_the_bundled_relay_survey_loads() -> None:
     assert sc.relay is not None and sc.relay.edges == ((0, 1), (1, 2), (2, 3))
 
 
-def test_the_recording_and_outputs_carry_the_surface_leader(tmp_path: Path) -> None:
+def test_the_recording_and_outputs_carry_the_surface_leader(tmp_path: Path, mixed: Callable[..., Any]) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     from shoal.io import netcdf3
     from shoal.study.path_outputs import animate_path_run, write_path_outputs
 
-    r = _mixed({"delay": 0.5})
+    r = mixed({"delay": 0.5})
     write_path_outputs(r, tmp_path, figures=False, mcap=True)
     ds = netcdf3.read(tmp_path / "timeseries.nc")
     assert ds.variables["surface_eta"].data.shape == (r.t.size, 6)
@@ -239,11 +231,13 @@ SURFACE_BAD = [
 
 
 @pytest.mark.parametrize(("change", "key"), SURFACE_BAD)
-def test_bad_mixed_fleet_input_names_the_key(change: dict[str, Any], key: str, tmp_path: Path) -> None:
+def test_bad_mixed_fleet_input_names_the_key(
+    change: dict[str, Any], key: str, tmp_path: Path, pf_raw: Callable[..., dict[str, Any]]
+) -> None:
     from shoal.errors import ScenarioError
     from shoal.scenarios.path_section import build_path_scenario
 
-    raw = _raw(**change)
+    raw = pf_raw(**change)
     with pytest.raises(ScenarioError) as err:
         build_path_scenario(raw, "bad.toml")
     assert err.value.key == key, str(err.value)
@@ -255,18 +249,18 @@ def test_bad_mixed_fleet_input_names_the_key(change: dict[str, Any], key: str, t
 
 
 # ---------------------------------------------------------------- a weak propeller kept at a lower fleet speed
-def test_a_weak_propeller_is_kept_in_the_formation_at_a_lower_fleet_speed() -> None:
+def test_a_weak_propeller_is_kept_in_the_formation_at_a_lower_fleet_speed(pf_raw: Callable[..., dict[str, Any]]) -> None:
     from shoal.scenarios.path_section import build_path_scenario
     from shoal.study.path_following import run_path_following
 
     fault = {"vehicle": 2, "actuator": "propeller", "kind": "loe", "onset": 70.0, "severity": 0.75}
 
     def run(**ftc: Any) -> Any:
-        raw = _raw(t_final=260.0, fdi={"arm_time": 40.0}, faults=[fault], ftc=ftc)
+        raw = pf_raw(t_final=260.0, fdi={"arm_time": 40.0}, faults=[fault], ftc=ftc)
         return run_path_following(build_path_scenario(raw, "test"))
 
     # what the faulty vehicle can reach: its top speed at full shaft speed, measured alone (no FDI, no coordination)
-    top = _raw(
+    top = pf_raw(
         t_final=150.0,
         speed=2.4,
         fdi={"model": "none"},
