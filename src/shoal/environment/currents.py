@@ -202,7 +202,25 @@ class ExpressionCurrent:
 
 
 @dataclass(frozen=True)
-class GaussMarkovParams:
+class GaussMarkovSpeedDirection:
+    """The speed and direction keys of a Gauss-Markov current and their defaults, in one place: the fields of
+    :class:`GaussMarkovParams` and the first of :class:`~shoal.environment.currents3d.GaussMarkovCurrent3D`
+    (no checks here: each of the two checks its own)."""
+
+    mean_speed: float = 0.2
+    speed_sigma: float = 0.05
+    speed_mu: float = 1.0 / 600.0
+    speed_min: float = 0.0
+    speed_max: float = 0.5
+    mean_direction: float = 0.0
+    direction_sigma: float = float(np.deg2rad(5.0))
+    direction_mu: float = 1.0 / 600.0
+    direction_min: float = -np.pi
+    direction_max: float = np.pi
+
+
+@dataclass(frozen=True)
+class GaussMarkovParams(GaussMarkovSpeedDirection):
     """Parameters of the slowly varying current (Fossen 2011, eq. 10.9, speed and direction).
 
     Parameters
@@ -216,19 +234,9 @@ class GaussMarkovParams:
 
     Defaults: a 0.2 m/s mean current varying by about 0.05 m/s over ten minutes, its
     direction by about 5 degrees -- a calm coastal current (orders of magnitude as in
-    Fossen 2011, sec. 10.3; the user sets the site's numbers).
+    Fossen 2011, sec. 10.3; the user sets the site's numbers); the fields and defaults are
+    :class:`GaussMarkovSpeedDirection`'s.
     """
-
-    mean_speed: float = 0.2
-    speed_sigma: float = 0.05
-    speed_mu: float = 1.0 / 600.0
-    speed_min: float = 0.0
-    speed_max: float = 0.5
-    mean_direction: float = 0.0
-    direction_sigma: float = float(np.deg2rad(5.0))
-    direction_mu: float = 1.0 / 600.0
-    direction_min: float = -np.pi
-    direction_max: float = np.pi
 
     def block_info(self, signals: Signals) -> BlockInfo:
         """Output ``current`` (:func:`current_info`); speed and direction as discrete state, one draw per step."""

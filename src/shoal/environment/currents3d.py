@@ -18,12 +18,13 @@ the 6-DOF model reads (``at(t, z, z_dot) -> (v_c^n, dv_c^n/dt)``).  A bad value 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
 from shoal.blocks.contract import KernelRecord
+from shoal.environment.currents import GaussMarkovSpeedDirection
 from shoal.errors import ScenarioError
 from shoal.models import current3d as c3
 
@@ -66,20 +67,13 @@ class ConstantCurrent3D:
 
 
 @dataclass(frozen=True)
-class ShearCurrent3D:
+class ShearCurrent3D(c3.ProfileParams):
     """A current sheared with depth: ``profile`` ``"linear"`` (``surface_speed + shear z``) or ``"power"``.
 
     ``"power"``: ``surface_speed (1 - z / depth)^exponent`` between the surface and the seabed at
-    ``depth`` (m; ``exponent = 1/7``: the classical tidal profile).
+    ``depth`` (m; ``exponent = 1/7``: the classical tidal profile).  The fields and their defaults:
+    :class:`shoal.models.current3d.ProfileParams`; this class checks them.
     """
-
-    profile: Literal["linear", "power"] = "linear"
-    surface_speed: float = 0.0
-    shear: float = 0.0
-    depth: float = 100.0
-    exponent: float = 1.0 / 7.0
-    direction: float = 0.0
-    vertical_angle: float = 0.0
 
     def __post_init__(self) -> None:
         if self.profile not in ("linear", "power"):
@@ -92,36 +86,28 @@ class ShearCurrent3D:
 
     def field(self, dt: float = 0.0, n_steps: int = 0, seed: int = 0) -> c3.CurrentAt3D:
         """The model's field (the arguments are unused)."""
-        return c3.ProfileCurrent3D(self.profile, self.surface_speed, self.shear, self.depth, self.exponent,
-                                   self.direction, self.vertical_angle)  # fmt: skip
+        return c3.ProfileCurrent3D(**self._values())
 
     def kernel_record(self) -> KernelRecord:
         """Feature ``"current3d.shear"``."""
-        keys = ("surface_speed", "shear", "depth", "exponent", "direction", "vertical_angle")
-        return KernelRecord("ShearCurrent3D", "current3d.shear", {"profile": self.profile, **{k: getattr(self, k) for k in keys}})
+        return KernelRecord("ShearCurrent3D", "current3d.shear", self._values())
+
+    def _values(self) -> dict[str, Any]:
+        """The fields by name, in their order (``profile`` first)."""
+        return {f.name: getattr(self, f.name) for f in fields(c3.ProfileParams)}
 
 
 @dataclass(frozen=True)
-class GaussMarkovCurrent3D:
+class GaussMarkovCurrent3D(GaussMarkovSpeedDirection):
     """Speed, direction and vertical angle as saturated first-order Gauss-Markov processes.
 
     ``x_dot + mu x = w`` about each mean, with the stationary standard deviation ``sigma`` and the
     limits ``[min, max]`` (the exact discretisation of :func:`shoal.models.current3d.gauss_markov_series_3d`;
     ``mu = 0``: a random walk, ``sigma`` then per square-root second).  Defaults: the 3-DOF
-    :class:`~shoal.environment.currents.GaussMarkovParams` values for speed and direction, a
-    vertical angle fixed at 0.
+    :class:`~shoal.environment.currents.GaussMarkovParams` values for speed and direction (the fields
+    of :class:`~shoal.environment.currents.GaussMarkovSpeedDirection`, first), a vertical angle fixed at 0.
     """
 
-    mean_speed: float = 0.2
-    speed_sigma: float = 0.05
-    speed_mu: float = 1.0 / 600.0
-    speed_min: float = 0.0
-    speed_max: float = 0.5
-    mean_direction: float = 0.0
-    direction_sigma: float = float(np.deg2rad(5.0))
-    direction_mu: float = 1.0 / 600.0
-    direction_min: float = -np.pi
-    direction_max: float = np.pi
     mean_vertical_angle: float = 0.0
     vertical_angle_sigma: float = 0.0
     vertical_angle_mu: float = 1.0 / 600.0

@@ -47,6 +47,7 @@ __all__ = [
     "GM_COMPONENTS",
     "CurrentAt3D",
     "ProfileCurrent3D",
+    "ProfileParams",
     "SampledCurrent3D",
     "UniformCurrent3D",
     "current_ned",
@@ -106,8 +107,13 @@ class UniformCurrent3D:
 
 
 @dataclass(frozen=True)
-class ProfileCurrent3D:
-    """A current whose speed changes with depth (``profile``: ``"linear"`` or ``"power"``), fixed angles."""
+class ProfileParams:
+    """The parameters of a current sheared with depth and their defaults, in one place: the fields of
+    :class:`ProfileCurrent3D` and of the checked :class:`shoal.environment.currents3d.ShearCurrent3D`.
+
+    ``profile`` ``"linear"`` (``surface_speed``, m/s, ``shear``, 1/s) or ``"power"`` (``surface_speed``,
+    the seabed's ``depth``, m, ``exponent``); the angles ``direction`` and ``vertical_angle`` (rad) fixed.
+    """
 
     profile: Literal["linear", "power"] = "linear"
     surface_speed: float = 0.0
@@ -116,6 +122,12 @@ class ProfileCurrent3D:
     exponent: float = 1.0 / 7.0
     direction: float = 0.0
     vertical_angle: float = 0.0
+
+
+@dataclass(frozen=True)
+class ProfileCurrent3D(ProfileParams):
+    """A current whose speed changes with depth (``profile``: ``"linear"`` or ``"power"``), fixed angles
+    (the fields: :class:`ProfileParams`)."""
 
     def speed(self, z: float) -> tuple[float, float]:
         """``(V_c, dV_c/dz)`` at depth ``z``."""

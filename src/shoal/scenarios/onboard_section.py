@@ -43,6 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from shoal.diagnosis.observer import FdiParams
 from shoal.environment.currents import ConstantCurrent, ExpressionCurrent, GaussMarkovParams, ShearCurrent
 from shoal.errors import ScenarioError
+from shoal.scenarios.current_keys import GaussMarkovKeys, refuse_other_keys
 from shoal.sensing.ekf import EkfParams
 from shoal.sensing.faults import SensorFault
 from shoal.sensing.params import DvlParams, HeadingParams, PositionFixParams, SensorSuite
@@ -74,8 +75,8 @@ class _Strict(BaseModel):
         return {k: v for k, v in self.model_dump().items() if v is not None}
 
 
-class CurrentSection(_Strict):
-    """``[current]``: the ocean current (Fossen 2011, ch. 10); ``model = "none"`` by default."""
+class _CurrentModelKeys(_Strict):
+    """The first keys of ``[current]``: the model and the keys of the constant, shear and expression models."""
 
     model: Literal["none", "constant", "shear", "expression", "gauss_markov"] = "none"
     speed: float | None = Field(None, description="constant: V_c (m/s)")
@@ -84,16 +85,12 @@ class CurrentSection(_Strict):
     shear: float | None = Field(None, description="shear: dV_c/dz (1/s)")
     vx: str | None = Field(None, description="expression: V_x of t, x, y, z (m/s)")
     vy: str | None = Field(None, description="expression: V_y of t, x, y, z (m/s)")
-    mean_speed: float | None = None
-    speed_sigma: float | None = None
-    speed_mu: float | None = None
-    speed_min: float | None = None
-    speed_max: float | None = None
-    mean_direction: float | None = None
-    direction_sigma: float | None = None
-    direction_mu: float | None = None
-    direction_min: float | None = None
-    direction_max: float | None = None
+
+
+# The keys in order: _CurrentModelKeys', the gauss_markov ones (GaussMarkovKeys), then these (shoal.scenarios.current_keys).
+class CurrentSection(GaussMarkovKeys, _CurrentModelKeys):
+    """``[current]``: the ocean current (Fossen 2011, ch. 10); ``model = "none"`` by default."""
+
     depth: float | list[float] = Field(0.0, description="Depth of every vehicle, or one per vehicle (m)")
     seed: int = Field(0, ge=0, description="gauss_markov: seed of the draws")
     known: bool = Field(
@@ -221,12 +218,8 @@ def current_spec(section: CurrentSection, n_agents: int, source: str) -> Current
             raise ScenarioError("is set but current.model = 'none'; choose a model (constant, shear, ...)", source=source,
                                 key=f"current.{extra[0]}")  # fmt: skip
         return None
-    allowed = _CURRENT_KEYS[section.model]
     given = {k: v for k, v in section.given().items() if k not in ("model", "depth", "seed", "known")}
-    for k in given:
-        if k not in allowed:
-            raise ScenarioError(f"is not a key of model = {section.model!r}; it takes {', '.join(allowed)}", source=source,
-                                key=f"current.{k}")  # fmt: skip
+    refuse_other_keys(given, section.model, _CURRENT_KEYS[section.model], "current", source)
     depth = section.depth
     if isinstance(depth, list) and len(depth) != n_agents:
         raise ScenarioError(f"needs one depth per vehicle ({n_agents}), got {len(depth)}", source=source, key="current.depth")

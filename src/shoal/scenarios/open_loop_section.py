@@ -35,6 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from shoal.environment.currents3d import ConstantCurrent3D, Current3D, GaussMarkovCurrent3D, ShearCurrent3D
 from shoal.errors import ModelError, ScenarioError, ShoalError
+from shoal.scenarios.current_keys import GaussMarkovKeys, refuse_other_keys
 from shoal.scenarios.validation import validation_to_error
 from shoal.vehicles.open_loop import OpenLoopResult, command_function, open_loop, thruster_command_function, thruster_open_loop
 from shoal.vehicles.six_dof import SixDofVehicle, get_six_dof_vehicle, six_dof_vehicles_from_file
@@ -69,8 +70,8 @@ class OpenLoopInfo(_Strict):
     description: str = ""
 
 
-class OpenLoopCurrent(_Strict):
-    """``[open_loop.current]``: the current (angles in rad as in ``[current]``, but ``direction_deg`` of ``fossen``)."""
+class _OpenLoopCurrentModelKeys(_Strict):
+    """The first keys of ``[open_loop.current]``: the model and the keys of the fossen, constant and shear models."""
 
     model: Literal["fossen", "constant", "shear", "gauss_markov"] = Field(
         "fossen", description="fossen: his horizontal current mapped by the yaw only (remus100.py); the others 3-D"
@@ -84,16 +85,13 @@ class OpenLoopCurrent(_Strict):
     shear: float | None = None
     depth: float | None = Field(None, gt=0, description="shear (power): depth of the seabed (m)")
     exponent: float | None = Field(None, gt=0)
-    mean_speed: float | None = None
-    speed_sigma: float | None = None
-    speed_mu: float | None = None
-    speed_min: float | None = None
-    speed_max: float | None = None
-    mean_direction: float | None = None
-    direction_sigma: float | None = None
-    direction_mu: float | None = None
-    direction_min: float | None = None
-    direction_max: float | None = None
+
+
+# The keys in order: _OpenLoopCurrentModelKeys', the gauss_markov speed and direction keys (GaussMarkovKeys), then
+# these (shoal.scenarios.current_keys).
+class OpenLoopCurrent(GaussMarkovKeys, _OpenLoopCurrentModelKeys):
+    """``[open_loop.current]``: the current (angles in rad as in ``[current]``, but ``direction_deg`` of ``fossen``)."""
+
     mean_vertical_angle: float | None = None
     vertical_angle_sigma: float | None = None
     vertical_angle_mu: float | None = None
@@ -217,11 +215,7 @@ def _vehicle(section: OpenLoopSection, base: Path | None, source: str) -> SixDof
 
 def _current(section: OpenLoopCurrent, source: str) -> Current3D | None:
     given = {k: v for k, v in section.model_dump().items() if v is not None and k not in ("model", "seed")}
-    allowed = _CURRENT_KEYS[section.model]
-    for k in given:
-        if k not in allowed:
-            raise ScenarioError(f"is not a key of model = {section.model!r}; it takes {', '.join(allowed)}", source=source,
-                                key=f"open_loop.current.{k}")  # fmt: skip
+    refuse_other_keys(given, section.model, _CURRENT_KEYS[section.model], "open_loop.current", source)
     try:
         if section.model == "fossen":
             return None
