@@ -202,10 +202,11 @@ class SimdRuns:
 class BatchState:
     """The state of a batch of problems (same order as given to :func:`init`).
 
-    Problems the SIMD lane kernel runs (healthy DSC fleets of 3-DOF vehicles: no actuator stage,
-    faults (those too), network or on-board blocks; ``engine`` ``"auto"`` or ``"simd"``) are advanced together
-    on it (:class:`SimdRuns`); others the compiled scalar kernel can stack (one structure: agents,
-    controller states, steps; no network or on-board blocks) together on it (:class:`StackedRuns`);
+    Problems the SIMD lane kernel runs (DSC fleets of 3-DOF vehicles, with or without actuator faults,
+    the fault-tolerant compensation and the packet network; no on-board blocks; ``engine`` ``"auto"`` or
+    ``"simd"``) are advanced together on it (:class:`SimdRuns`); others the compiled scalar kernel can
+    stack (one structure: agents, controller states, steps; no network or on-board blocks) together on
+    it (:class:`StackedRuns`);
     one compiled call per group and step window either way; the rest each by its own :class:`RunState`.
 
     Attributes
