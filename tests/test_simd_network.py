@@ -139,25 +139,33 @@ def test_what_the_lanes_refuse(network: dict[str, Any], words: str | None) -> No
     assert res.metadata["engine"] in ("numba", "numpy")
 
 
-def test_continuous_delay_is_refused() -> None:
+def _continuous_delay_problem() -> Any:
     raw = copy.deepcopy(load_scenario("comm/delay").raw)
     raw["simulation"]["t_final"] = 0.5
     raw["metrics"]["steady_window"] = 0.1
     raw["network"]["delay"] = 0.3
     raw.pop("cases", None)
     s = Scenario(load_raw(raw, "comm/delay"))
-    p = s.problem(case=s.cases[0], scheme="semi_desired")
-    why = simd_driver.unsupported_reason_many([p])
+    return s.problem(case=s.cases[0], scheme="semi_desired")
+
+
+def test_continuous_delay_is_refused() -> None:
+    why = simd_driver.unsupported_reason_many([_continuous_delay_problem()])
     assert why is not None and "continuous" in why, why
 
 
-def test_stepped_runs_with_a_network_step_elsewhere() -> None:
-    """The lanes keep no network state across windows: a stepped networked batch is stepped elsewhere."""
+def test_stepped_runs_keep_their_packet_network_in_the_lanes() -> None:
+    """A stepped batch on the packet network steps in the lanes, its network with it (to the bit against
+    the whole run: tests/test_simd_steps.py); one the lanes refuse (a continuous delay) steps elsewhere."""
     from shoal.sim.stepping import SimdRuns, init
 
     probs = _problems("comm/loss", {"loss": 0.2}, t_final=0.5)
     state = init(probs)
-    assert not any(isinstance(g, SimdRuns) for g in state.stacks)
+    lanes = [g for g in state.stacks if isinstance(g, SimdRuns)]
+    assert sorted(b for g in lanes for b in g.members) == list(range(len(probs)))
+    assert any(g.run.net is not None for g in lanes)  # the consensus schemes' (the decentralized one exchanges nothing)
+    other = init([_continuous_delay_problem()] * 2)
+    assert not any(isinstance(g, SimdRuns) for g in other.stacks)
 
 
 def test_a_scenario_asking_for_simd_with_a_packet_network_runs_there() -> None:

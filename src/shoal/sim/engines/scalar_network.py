@@ -302,17 +302,11 @@ def _n_send(net: Any, c: Any, t: Any) -> None:
     sched = nI[_NI_SCHED] != 0
     interval = nF[_NF_INTERVAL]
     maxd = nF[_NF_MAXD]
-    fire = np.ones(n1, dtype=np.bool_)
-    if sched:
-        for s in range(n1):
-            fire[s] = link.is_due(nxt[c, s], t)
-            if fire[s]:
-                nxt[c, s] = link.next_send(nxt[c, s], t, interval)
     K = cI[c, 1]
     for e in range(cI[c, 0]):
         r = lI[c, e, 0]
         s = lI[c, e, 1]
-        if not fire[s]:
+        if sched and not link.is_due(nxt[c, s], t):  # the sender's schedule does not fire (nxt moves on below)
             continue
         k = sI[c, e, _SI_NPK]
         dist = _n_dist(pos, s, r)
@@ -348,6 +342,10 @@ def _n_send(net: Any, c: Any, t: Any) -> None:
             pkV[c, e, slot, 1, d] = rates[s, d]
             pkV[c, e, slot, 2, d] = pay[c, r, d]
         pkL[c, e, slot] = 1
+    if sched:  # the senders that fired move on to their next send time (after the links read the old one)
+        for s in range(n1):
+            if link.is_due(nxt[c, s], t):
+                nxt[c, s] = link.next_send(nxt[c, s], t, interval)
 
 
 def _n_commit(net: Any, c: Any, t: Any, start: Any) -> None:
