@@ -69,13 +69,14 @@ CACHE_LOAD_SECONDS = 1.5
 #: The SIMD kernel runs plain problems and packet networks; a kind it cannot run is absent.  A networked
 #: problem runs one per lane (:mod:`shoal.sim.engines.simd_network`): alone, its chunk's seven other lanes
 #: repeat it, so one run's rate is an eighth of the lanes' (~5e6 agent-steps/s per core in a batch since
-#: the network's lane functions run without NRT).  One lone comm/loss run measured 0.64 M agent-steps/s
-#: against the scalar kernel's 0.23 M in one process (AMD EPYC, 2026-12-24): 2.8x the numba rate below.
+#: the network's lane functions run without NRT).  The two network rates: benchmarks/bench_engine_rates.py
+#: of 2026-12-24 (night; AMD EPYC: simd 0.70 M, numba 0.41 M, with numba plain at 1.18 M), scaled by the
+#: plain rate to the day of the others (the scalar kernel's network functions run without NRT too).
 COMPILED_RATES: dict[tuple[Compiled, Kind], float] = {
     ("simd", "plain"): 3.4e6,
-    ("simd", "network"): 0.9e6,
+    ("simd", "network"): 0.65e6,
     ("numba", "plain"): 1.1e6,
-    ("numba", "network"): 0.32e6,
+    ("numba", "network"): 0.38e6,
     ("numba", "onboard"): 0.58e6,
     ("numba", "network+onboard"): 0.25e6,
 }
