@@ -709,6 +709,8 @@ def _k_net_consensus(S: Any, G: Any, PAR: Any, LD: Any, net: Any, tn: Any, at_st
     for m in range(DOF):
         for b in range(W):
             pay[0, R, m, _ix(b)] = LD[_l(0, _LP + m, b)]
+    # channel 0, then channel 1 below, written out: one helper for both (IR- or LLVM-inlined) made a
+    # networked lane run 1.4x slower (512 acoustic draws, one command, the same host)
     simd_network._q_disagree(net, 0, tn, at_step, W)
     for r in range(R):
         for m in range(DOF):
