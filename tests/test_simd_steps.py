@@ -154,3 +154,8 @@ def test_what_the_lanes_receivers_hold_is_what_they_hold_on_numpy() -> None:
             assert np.array_equal(lanes.has, ref.has) and np.array_equal(lanes.sent_at, ref.sent_at), (b, steps)
             np.testing.assert_allclose(lanes.value, ref.value, rtol=1e-9, atol=1e-9)
     assert all(sim.received(state, b).has.all() for b in range(3))  # type: ignore[union-attr]
+    each = sim.received_each(state)  # the whole batch in one pass: the same holds
+    for b in range(3):
+        one = sim.received(state, b)
+        assert each[b] is not None and one is not None
+        assert np.array_equal(each[b].value, one.value) and np.array_equal(each[b].sent_at, one.sent_at)

@@ -282,13 +282,13 @@ class Fleets:
 
     def _heard(self) -> list[tuple[int, sim.Received, float]]:
         """(env, what its receivers hold, its time) of every live environment whose run has a network (run
-        alone or in the SIMD lanes: :func:`shoal.sim.received` of its batch member)."""
+        alone or in the SIMD lanes: :func:`shoal.sim.received_each` of its batch)."""
         out = []
         for c in self.cohorts:
             t = c.state.outputs.t
+            heard = sim.received_each(c.state)
             for j in np.flatnonzero(c.live):
-                got = sim.received(c.state, int(j))
-                if got is not None:
+                if (got := heard[j]) is not None:
                     out.append((int(c.envs[j]), got, float(t[j])))
         return out
 

@@ -527,9 +527,8 @@ def build_network_params(spec: ScenarioSpec, n: int, source: str) -> NetworkPara
         else None
     )  # fmt: skip
     if spec.simulation.engine == "simd" and lanes_cannot is not None:
-        what = lanes_cannot
         raise ScenarioError(
-            f"engine 'simd' runs packet networks, not {what} (the scalar compiled engine and numpy do); use engine = "
+            f"engine 'simd' runs packet networks, not {lanes_cannot} (the scalar compiled engine and numpy do); use engine = "
             "'auto', 'numba' or 'numpy'",
             source=source,
             key="simulation.engine",

@@ -16,6 +16,7 @@ from shoal.sim.stepping import (
     estimate,
     init,
     received,
+    received_each,
     with_values,
 )
 
@@ -39,6 +40,7 @@ __all__ = [
     "kernels_cached",
     "make_integrator",
     "received",
+    "received_each",
     "rk4",
     "simulate",
     "with_values",

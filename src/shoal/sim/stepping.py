@@ -67,6 +67,7 @@ __all__ = [
     "estimate",
     "init",
     "received",
+    "received_each",
     "with_values",
 ]
 
@@ -895,6 +896,27 @@ class Received:
     has: NDArray[np.bool_]
 
 
+def received_each(state: BatchState) -> list[Received | None]:
+    """:func:`received` of every member of the batch ``state``, in batch order (one pass over its runs: what
+    a learning environment observes at every step)."""
+    out: list[Received | None] = [None] * state.size
+    for b, st in state.singles.items():
+        out[b] = received(st)
+    for g in state.stacks:
+        for j, b in enumerate(g.members):
+            out[b] = _lane_received(g, j)
+    return out
+
+
+def _lane_received(g: StackedRuns | SimdRuns, j: int) -> Received | None:
+    """What the receivers of member ``j`` of the stack ``g`` hold: from its lane on the SIMD kernel; None
+    without a network (the scalar stacks run none)."""
+    if not isinstance(g, SimdRuns) or g.run.net is None:
+        return None
+    cc, _, lane = g.run.lay.where[j]
+    return Received(*g.run.net.held(int(cc), int(lane)))
+
+
 def _one_run(state: object, name: str) -> None:
     """Refuse anything but one run's :class:`RunState` (problems stepped together have no sensing to read:
     a batch's singles do)."""
@@ -920,10 +942,9 @@ def received(state: RunState | BatchState, member: int | None = None) -> Receive
         if member in state.singles:
             return received(state.singles[member])
         for g in state.stacks:
-            if member in g.members and isinstance(g, SimdRuns) and g.run.net is not None:
-                cc, _, lane = g.run.lay.where[g.members.index(member)]
-                return Received(*g.run.net.held(int(cc), int(lane)))
-        return None  # the scalar stacks run no network
+            if member in g.members:
+                return _lane_received(g, g.members.index(member))
+        return None
     _one_run(state, "received")
     if state.engine == "numba":
         tables = getattr(state.run, "tables", None)

@@ -279,13 +279,12 @@ def _network_reason(p: FleetProblem, memo: dict[Any, Any]) -> str | None:
     key = ("network", id(p.network))
     if key not in memo:
         why = scalar_network.unsupported_reason(p.network)
-        values = kernel_record_of(p.network).values if why is None else {}  # type: ignore[union-attr]
-        if why is None and values["continuous"]:
-            why = simd_network.CONTINUOUS_REASON
-        elif why is None and math.isfinite(values["proximity_range"]):
-            why = simd_network.PROXIMITY_REASON
-        elif why is None and len(values["topology"]) > 0:
-            why = simd_network.SCHEDULE_REASON
+        if why is None:
+            v = kernel_record_of(p.network).values  # type: ignore[union-attr]
+            why = (simd_network.CONTINUOUS_REASON if v["continuous"]
+                   else simd_network.PROXIMITY_REASON if math.isfinite(v["proximity_range"])
+                   else simd_network.SCHEDULE_REASON if len(v["topology"]) > 0
+                   else None)  # fmt: skip
         memo[key] = why
     if memo[key] is None and p.plant.fleet.n_agents > LANES_MAX_AGENTS:
         return f"the SIMD lanes run networks of fleets of at most {LANES_MAX_AGENTS} agents (the scalar kernel runs larger)"
@@ -892,7 +891,7 @@ def _run_group(
     memo: dict[Any, Any] | None = None,
 ) -> bool:
     t_prep = time.perf_counter()
-    n, n_steps, t0, ctrl, second, vec, same, faulty, net_key = key
+    n, n_steps, t0, ctrl, second, vec, same, faulty, _ = key
     rsig = group_fields(record_fields(None) if rsig is None else rsig, faulty)
     memo = {} if memo is None else memo
     times, h, cmap, rix, (P, V, A, LP, LV, LA) = _group_leader(problems, idx, integ, t0, n_steps)
@@ -903,11 +902,7 @@ def _run_group(
     tables = _group_tables(problems, idx, n, n_xc, LP, LV, rix, memo)
     if tables is None:
         return False
-    pars, x0s, laps = tables
-    lay = _Layout(pars, x0s, laps, rix, n, nx, group_mode(B, n, faulty or net_key is not None, layout), _threads(), chunk)
-    if faulty:
-        lay.set_faults([_fault_params(problems[k], n, memo) for k in idx])
-    lanes_net = _lane_network(problems, idx, lay, float(integ.dt), memo) if net_key is not None else None
+    lay, lanes_net = group_layout(problems, idx, key, tables, rix, nx, float(integ.dt), memo, layout, chunk)
     qs, qc = (lanes_net.shared, lanes_net.per_chunk) if lanes_net is not None else no_network()
     nc, R = lay.n_chunks, max(lay.rows)
     n_rec = scalar_prepare._n_records(n_steps, record_every)
@@ -960,7 +955,31 @@ def no_network() -> tuple[tuple[Any, ...], tuple[Any, ...]]:
     """The network arguments of a group without a network (:func:`shoal.sim.engines.simd_network.empty`, split
     into the shared arrays and the per-chunk ones with a leading chunk axis of 1; never read)."""
     q = simd_network.empty()
-    return q[:5], tuple(x[None] for x in q[5:])
+    return q[: simd_network.N_SHARED], tuple(x[None] for x in q[simd_network.N_SHARED :])
+
+
+def group_layout(
+    problems: Sequence[FleetProblem],
+    idx: list[int],
+    key: GroupKey,
+    tables: tuple[Any, Any, Any],
+    rix: IntArray,
+    nx: int,
+    h: float,
+    memo: dict[Any, Any],
+    layout: str | None = None,
+    chunk: int | None = None,
+) -> tuple[_Layout, simd_network.LaneNetwork | None]:
+    """The layout of the group ``key`` of the problems ``idx`` (``tables`` from :func:`_group_tables`), with
+    a faulty group's fault arrays, and a networked group's lane network (None without one): what a whole
+    run (:func:`_run_group`) and a stepped one (:mod:`shoal.sim.engines.simd_steps`) start from."""
+    n, faulty, net_key = key[0], key[7], key[8]
+    pars, x0s, laps = tables
+    mode = group_mode(len(idx), n, bool(faulty) or net_key is not None, layout)
+    lay = _Layout(pars, x0s, laps, rix, n, nx, mode, _threads(), chunk)
+    if faulty:
+        lay.set_faults([_fault_params(problems[k], n, memo) for k in idx])
+    return lay, (_lane_network(problems, idx, lay, h, memo) if net_key is not None else None)
 
 
 def _lane_network(
@@ -976,12 +995,12 @@ def _lane_network(
     return simd_network.pack(full, lay.groups, lay.n, LW)
 
 
-def group_mode(B: int, n: int, faulty: int, layout: str | None = None) -> str:
+def group_mode(B: int, n: int, per_lane: bool, layout: str | None = None) -> str:
     """The layout of a group of ``B`` problems of ``n`` agents (``layout``: a caller's choice): ``"lanes"``
-    for at least :data:`MIN_BATCH` problems of at most :data:`LANES_MAX_AGENTS` agents and for every faulty
-    or networked group (``faulty`` true: the stacked compensation sums over the rows of a lane, the network
-    state is per problem), else ``"slots"``."""
-    if faulty:
+    for at least :data:`MIN_BATCH` problems of at most :data:`LANES_MAX_AGENTS` agents and for every group
+    that needs one problem per lane (``per_lane``: a faulty group, whose stacked compensation sums over the
+    rows of a lane, or a networked one, whose network state is per problem), else ``"slots"``."""
+    if per_lane:
         return "lanes"
     if layout is not None:
         return layout

@@ -108,6 +108,8 @@ _N_CU = 2 + 3 * DOF
 (_Q_QI, _Q_QF, _Q_CE, _Q_LI, _Q_NXT0, _Q_LF, _Q_LZ, _Q_WL, _Q_PKT, _Q_PKV, _Q_PKL, _Q_HT, _Q_HV, _Q_HAS, _Q_GE,
  _Q_NPK, _Q_NXT, _Q_CS, _Q_LAST, _Q_PAY, _Q_RATES, _Q_ST, _Q_CUR, _Q_POS, _Q_FIRE, _Q_EX) = range(26)  # fmt: skip
 N_ARRAYS = 26
+#: The first N_SHARED arrays of the tuple are shared by a group's chunks; the others are per chunk.
+N_SHARED = 5
 
 
 #: Why the lanes refuse a network (the scalar kernel runs these).
@@ -170,7 +172,7 @@ class LaneNetwork:
         its send time (E,) and whether anything has been received (E,) (``shoal.sim.received``)."""
         net = self.networks[0]
         e = int(self.shared[_Q_CE][0])
-        hT, hV, has = (self.per_chunk[j - 5][c] for j in (_Q_HT, _Q_HV, _Q_HAS))
+        hT, hV, has = (self.per_chunk[j - N_SHARED][c] for j in (_Q_HT, _Q_HV, _Q_HAS))
         return (net.sender[:e], net.receiver[:e], np.array(hV[0, :e, 0, :, lane]), np.array(hT[0, :e, lane]),
                 np.asarray(has[0, :e, lane] != 0.0))  # fmt: skip
 
@@ -183,7 +185,7 @@ class LaneNetwork:
             return {}
         e = int(self.shared[_Q_CE][0])
         net = self.networks[0]
-        st = self.per_chunk[_Q_ST - 5][c][0, :e, :, lane]
+        st = self.per_chunk[_Q_ST - N_SHARED][c][0, :e, :, lane]
         return link_statistics(net.sender[:e], net.receiver[:e], net.n_agents, st[:, _ST_SENT], st[:, _ST_LOST],
                                st[:, _ST_DELIV], st[:, _ST_LAT], st[:, _ST_LATMAX], st[:, _ST_AGE], st[:, _ST_AGEMAX],
                                st[:, _ST_NAGE])  # fmt: skip

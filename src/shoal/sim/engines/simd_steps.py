@@ -40,15 +40,13 @@ from shoal.sim.engines.simd_driver import (
     KERNEL_LOCK,
     SIGNALS,
     GroupKey,
-    _fault_params,
     _group_key,
     _group_leader,
     _group_tables,
-    _lane_network,
     _Layout,
     _threads,
     group_fields,
-    group_mode,
+    group_layout,
     no_network,
 )
 from shoal.sim.engines.simd_network import LaneNetwork
@@ -122,7 +120,7 @@ def prepare(problems: Sequence[FleetProblem], idx: list[int], integ: ExplicitRK,
     time, laid out as :func:`~shoal.sim.engines.simd_driver.simulate_many` lays them out; None if a
     controller's initial state does not fit the kernel."""
     gkey, threshold = tuple(key[:9]), float(key[9])
-    n, n_steps, t0, ctrl, faulty, net_key = gkey[0], gkey[1], gkey[2], gkey[3], gkey[7], gkey[8]
+    n, n_steps, t0, ctrl = gkey[0], gkey[1], gkey[2], gkey[3]
     times, h, cmap, rix, leaders = _group_leader(problems, idx, integ, t0, n_steps)
     n_xc = DOF if ctrl == CTRL_CONSENSUS else 0
     nx = COL_XC + n_xc
@@ -130,12 +128,7 @@ def prepare(problems: Sequence[FleetProblem], idx: list[int], integ: ExplicitRK,
     tables = _group_tables(problems, idx, n, n_xc, leaders[3], leaders[4], rix, memo)
     if tables is None:
         return None
-    pars, x0s, laps = tables
-    B = len(idx)
-    lay = _Layout(pars, x0s, laps, rix, n, nx, group_mode(B, n, faulty or net_key is not None), _threads(), None)
-    if faulty:
-        lay.set_faults([_fault_params(problems[k], n, memo) for k in idx])
-    net = _lane_network(problems, idx, lay, float(integ.dt), memo) if net_key is not None else None
+    lay, net = group_layout(problems, idx, gkey, tables, rix, nx, float(integ.dt), memo)
     src_b, src_i = _lane_sources(lay, n)
     at = _agent_places(lay, n)
     S = _initial_state(lay, nx, ctrl == CTRL_CONSENSUS)
