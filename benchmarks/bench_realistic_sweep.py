@@ -13,21 +13,26 @@ Three Monte-Carlo sweeps, each the command as the user runs it (``shoal sweep FI
 * ``acoustic``: the bundled ``comm/loss`` at 20 % loss (the thesis fleet on the acoustic network:
   packets every 0.25 s, 0.1 s delay, extrapolating hold; its ``semi_desired`` scheme, 60 s) with the
   same ``[monte_carlo]`` section, on the lane kernel's packet network; ``acoustic numba`` the same
-  forced to the scalar kernel (every run alone: the path such runs took before).
+  forced to the scalar kernel (every run alone: the path such runs took before);
+* ``current``: the bundled ``env/current`` case ``0.2 m/s known`` (thesis/4.3.2's faults and FTC, its
+  three schemes, in a constant 0.2 m/s current the controllers know and compensate), on the lane
+  kernel's current; ``current numba`` the same forced to the scalar kernel (the path before).
 
 Each is timed at a small and a large number of draws; the marginal cost per agent-step is the
 difference of the two wall times over the difference of their agent-steps (draws x schemes x agents
 x steps), so that the start-up (interpreter, imports, kernel cache load) does not count.  It prints
 the rates (M agent-steps/s), the ratio of each faulty sweep's cost per agent-step to the healthy
-one's (target: the 4.3.2 and acoustic sweeps within 3x), the engine the sweep's batched call chooses for each
-run and why, the CPU and the load average.  ``--baseline SRC`` also times the ``healthy``,
-``4.3.2`` and ``acoustic`` sweeps (the last at the ``--acoustic-numba`` sizes) with another ``src/`` tree
-first on ``PYTHONPATH`` (an earlier commit's), in the same run; ``--only`` keeps their baselines too.
+one's (target: the 4.3.2 and acoustic sweeps within 3x; the current's to the 4.3.2 one's too), the
+engine the sweep's batched call chooses for each run and why, the CPU and the load average.
+``--baseline SRC`` also times the ``healthy``, ``4.3.2``, ``acoustic`` and ``current`` sweeps (the
+last two at their ``numba`` sizes) with another ``src/`` tree first on ``PYTHONPATH`` (an earlier
+commit's), in the same run; ``--only`` keeps their baselines too.
 
 Usage::
 
     PYTHONPATH=src python benchmarks/bench_realistic_sweep.py [--healthy 100,1000] [--faulty 20,200]
-        [--numba 10,40] [--acoustic 40,400] [--acoustic-numba 10,40] [--only LABELS] [--baseline SRC]
+        [--numba 10,40] [--acoustic 40,400] [--acoustic-numba 10,40] [--current 20,200] [--current-numba 10,40]
+        [--only LABELS] [--baseline SRC]
 """
 
 from __future__ import annotations
@@ -53,6 +58,8 @@ from shoal.sim.batch import simulate_batch
 
 #: The thesis fleet on the acoustic network: packets every 0.25 s, 0.1 s delay, 20 % Bernoulli loss, extrapolating hold.
 ACOUSTIC = "comm/loss@20 %"
+#: thesis/4.3.2's faults and FTC in a constant 0.2 m/s current the controllers know.
+CURRENT = "env/current@0.2 m/s known"
 
 
 def scenario(name: str, schemes: str | None, engine: str) -> dict[str, Any]:
@@ -116,6 +123,8 @@ def main() -> None:
     ap.add_argument("--numba", default="10,40", help="small,large draws of the 4.3.2 sweep forced to the scalar kernel")
     ap.add_argument("--acoustic", default="40,400", help="small,large draws of the acoustic-network sweep (lanes)")
     ap.add_argument("--acoustic-numba", default="10,40", help="small,large draws of it forced to the scalar kernel")
+    ap.add_argument("--current", default="20,200", help="small,large draws of the current sweep (lanes)")
+    ap.add_argument("--current-numba", default="10,40", help="small,large draws of it forced to the scalar kernel")
     ap.add_argument("--only", default=None, help="comma-separated labels of the sweeps to run (healthy always runs)")
     ap.add_argument("--baseline", type=Path, default=None, help="another src/ tree: healthy, 4.3.2, acoustic with it too")
     args = ap.parse_args()
@@ -126,6 +135,8 @@ def main() -> None:
         ("4.3.2 numba", "thesis/4.3.2", None, "numba", args.numba, None),
         ("acoustic", ACOUSTIC, "semi_desired", "auto", args.acoustic, None),
         ("acoustic numba", ACOUSTIC, "semi_desired", "numba", args.acoustic_numba, None),
+        ("current", CURRENT, None, "auto", args.current, None),
+        ("current numba", CURRENT, None, "numba", args.current_numba, None),
     ]
     if args.baseline is not None:
         src = str(args.baseline.resolve())
@@ -133,6 +144,7 @@ def main() -> None:
             ("healthy baseline", "thesis/3.7.3", "semi_desired", "auto", args.healthy, src),
             ("4.3.2 baseline", "thesis/4.3.2", None, "auto", args.faulty, src),
             ("acoustic baseline", ACOUSTIC, "semi_desired", "auto", args.acoustic_numba, src),
+            ("current baseline", CURRENT, None, "auto", args.current_numba, src),
         ]
     if args.only is not None:
         keep = {"healthy", *args.only.split(",")}
@@ -162,6 +174,8 @@ def main() -> None:
     for label, r in rates.items():
         if label != "healthy":
             print(f"{label:18s} cost per agent-step / healthy: {r / h:.2f}x")
+    if "current" in rates and "4.3.2" in rates:
+        print(f"current sweep / 4.3.2 sweep (the same faults and FTC in still water): {rates['current'] / rates['4.3.2']:.2f}x")
     if "healthy baseline" in rates:
         print(f"healthy sweep, this tree / baseline (marginal per agent-step): {h / rates['healthy baseline']:.2f}x")
     print(f"load average at the end {os.getloadavg()[0]:.2f}")

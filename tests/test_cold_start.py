@@ -96,7 +96,10 @@ def test_the_notice_names_the_network_and_onboard_variants_with_their_times(monk
     assert seconds >= 95
     runs = _long(all_runs(load_scenario("env/current")))
     current = {cold_start.planned_variant(r.problem, r.integrator, r.engine) for r in runs}
-    assert current <= {None, "scalar+onboard", "scalar+network+onboard"} and current - {None}
+    assert current == {"simd"}  # the SIMD lanes run currents
+    runs = _long(all_runs(load_scenario("env/sensor-faults")))
+    sensing = {cold_start.planned_variant(r.problem, r.integrator, r.engine) for r in runs}
+    assert sensing <= {None, "scalar+onboard", "scalar+network+onboard"} and sensing - {None}
 
 
 def test_the_cache_check_tells_the_scalar_variants_apart() -> None:

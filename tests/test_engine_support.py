@@ -21,7 +21,7 @@ SUPPORT = {
     "comm/delay-leader-onboard": (25, 25, 3),
     "comm/loss": (20, 20, 12),  # the packet network in the SIMD lanes: the DSC consensus and decentralized schemes
     "comm/tdma": (10, 10, 6),
-    "env/current": (12, 12, 0),
+    "env/current": (12, 12, 12),  # currents in the SIMD lanes (constant, shear, Gauss-Markov; known or not)
     "env/sensor-and-actuator-faults": (15, 15, 0),
     "env/sensor-faults": (9, 9, 0),
     "env/sensor-faults-fdi": (6, 6, 0),

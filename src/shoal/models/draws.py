@@ -23,6 +23,8 @@ the blocks' kernel records.  Numpy functions on whole tables, not inlined into k
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -86,6 +88,30 @@ def gauss_markov_series(
         for k in range(n_steps):
             x = min(max(m + aj * (x - m) + sj * nz[k], lo), hi)
             col[k + 1] = x
+    return out
+
+
+def gauss_markov_series_many(
+    mean: FloatArray, sigma: FloatArray, mu: FloatArray, lower: FloatArray, upper: FloatArray,
+    seeds: Sequence[int], dt: float, n_steps: int,
+) -> FloatArray:  # fmt: skip
+    """:func:`gauss_markov_series` of ``B`` processes at once: ``mean`` .. ``upper`` (B, 2), one seed each; (B, n_steps + 1, 2).
+
+    The same numbers to the bit: the step's arithmetic in the same order, elementwise over the B
+    processes and the two components (one numpy pass per step instead of one Python loop per
+    process: a batch's series in the time of a few).
+    """
+    mean, sigma, mu = (np.asarray(x, dtype=np.float64).reshape(-1, 2) for x in (mean, sigma, mu))
+    lower, upper = (np.asarray(x, dtype=np.float64).reshape(-1, 2) for x in (lower, upper))
+    noise = np.stack([gauss_markov_noise(int(s), n_steps) for s in seeds])  # (B, n_steps, 2)
+    out = np.empty((mean.shape[0], n_steps + 1, 2))
+    out[:, 0] = mean
+    a = np.exp(-mu * dt)
+    spread = np.where(mu > 0.0, sigma * np.sqrt(np.maximum(0.0, 1.0 - a * a)), sigma * np.sqrt(dt))
+    x = mean.copy()
+    for k in range(n_steps):
+        x = np.minimum(np.maximum(mean + a * (x - mean) + spread * noise[:, k], lower), upper)
+        out[:, k + 1] = x
     return out
 
 

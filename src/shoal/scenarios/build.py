@@ -555,10 +555,11 @@ def build_onboard(spec: ScenarioSpec, n: int, source: str) -> OnboardParams | No
         return None
     on = [k for k, v in (("current.model", onboard.current), ("sensing.enabled", onboard.sensing),
                          ("fdi.source", onboard.estimator)) if v is not None]  # fmt: skip
-    if spec.simulation.engine == "simd":
+    off_lanes = [k for k in on if k != "current.model"]  # the SIMD lanes run currents
+    if spec.simulation.engine == "simd" and off_lanes:
         raise ScenarioError(
-            f"engine 'simd' cannot run {on[0]} (currents, sensors and the computed FDI run in the scalar kernel, "
-            "engine = 'numba', and in numpy); use engine = 'auto', 'numba' or 'numpy'",
+            f"engine 'simd' cannot run {off_lanes[0]} (sensors and the computed FDI run in the scalar kernel, "
+            "engine = 'numba', and in numpy; the SIMD lanes run currents); use engine = 'auto', 'numba' or 'numpy'",
             source=source,
             key="simulation.engine",
         )

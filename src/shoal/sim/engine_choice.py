@@ -71,12 +71,18 @@ CACHE_LOAD_SECONDS = 1.5
 #: repeat it, so one run's rate is an eighth of the lanes' (~5e6 agent-steps/s per core in a batch since
 #: the network's lane functions run without NRT).  The two network rates: benchmarks/bench_engine_rates.py
 #: of 2026-12-24 (night; AMD EPYC: simd 0.70 M, numba 0.41 M, with numba plain at 1.18 M), scaled by the
-#: plain rate to the day of the others (the scalar kernel's network functions run without NRT too).
+#: plain rate to the day of the others (the scalar kernel's network functions run without NRT too).  The lanes
+#: run currents (:mod:`shoal.sim.engines.simd_current`; sensors and the computed FDI stay on the scalar kernel,
+#: so ``("simd", "onboard")`` applies to currents only): a lone ``env/current`` run (faults, FTC, a current)
+#: 1.10 M agent-steps per CPU s on simd and 0.56 M on numba, with plain simd at 3.74 M (2026-12-25, AMD EPYC),
+#: scaled to the table's day; with the network as well, an estimate (the network's rate, a little less).
 COMPILED_RATES: dict[tuple[Compiled, Kind], float] = {
     ("simd", "plain"): 3.4e6,
     ("simd", "network"): 0.65e6,
     ("numba", "plain"): 1.1e6,
     ("numba", "network"): 0.38e6,
+    ("simd", "onboard"): 1.0e6,
+    ("simd", "network+onboard"): 0.6e6,
     ("numba", "onboard"): 0.58e6,
     ("numba", "network+onboard"): 0.25e6,
 }

@@ -56,14 +56,13 @@ from shoal.models import sensors as sensor_model
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-#: Why the SIMD kernel and the batch kernel refuse a problem with any on-board block (the scalar kernel,
-#: :mod:`shoal.sim.engines.scalar_onboard`, runs them, also for a compiled block).
+#: Why the scalar engine's batch kernel refuses a problem with any on-board block (the scalar kernel,
+#: :mod:`shoal.sim.engines.scalar_onboard`, runs them one run per call, also for a compiled block; the SIMD
+#: lanes batch currents, :mod:`shoal.sim.engines.simd_current`, and say why they refuse the rest).
 ONBOARD_SCALAR_ONLY = (
-    "currents, sensors and the computed FDI have no SIMD or batch kernel "
-    "(engine='numba', the scalar kernel, and engine='numpy' run them)"
+    "currents, sensors and the computed FDI have no batch kernel of the scalar engine "
+    "(engine='numba' runs them one run per call, engine='numpy' too; the SIMD lanes batch currents)"
 )
-#: The former name of :data:`ONBOARD_SCALAR_ONLY` (kept for its importers).
-ONBOARD_NUMPY_ONLY = ONBOARD_SCALAR_ONLY
 
 
 @dataclass(frozen=True)

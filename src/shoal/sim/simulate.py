@@ -22,7 +22,7 @@ from shoal.sim import cold_start, numpy_stepper
 from shoal.sim.engine_choice import KernelCache, describe_choice
 from shoal.sim.engines import blocks, simd_driver
 from shoal.sim.integrators import Adaptive, ExplicitRK, Integrator, rk4
-from shoal.sim.onboard import ONBOARD_SCALAR_ONLY, navigation_rows
+from shoal.sim.onboard import navigation_rows
 from shoal.sim.problem import Actuator, FleetProblem, check_lock_onsets
 from shoal.sim.result import DOF_BODY, DOF_EARTH, DOF_FORCE, Result
 
@@ -130,10 +130,6 @@ def _dispatch(
     if isinstance(integ, ExplicitRK) and integ.dt > 0:
         check_lock_onsets(problem, integ.dt)
     if problem.has_onboard:
-        if engine == "simd":
-            raise SimulationError(
-                f"engine='simd' cannot run this problem: {ONBOARD_SCALAR_ONLY}; use engine='auto', 'numba' or 'numpy'"
-            )
         if isinstance(integ, Adaptive):
             raise SimulationError(
                 "currents, sensors and the computed FDI need a fixed-step integrator (they live on the step grid); "

@@ -259,6 +259,34 @@ def navigation_record(onb: tuple[Any, ...], t: FloatArray, t0: float, h: float) 
             "nees": rows[..., _NV_NEES].copy(), "innovation": rows[..., _NV_INNO : _NV_INNO + 6].copy()}  # fmt: skip
 
 
+def current_field(params: OnboardParams, n: int) -> FloatArray:
+    """A field current's (V_x, V_y) per agent (n, 2), as this kernel holds it (zeros for a Gauss-Markov current):
+    what the SIMD lanes read too (:mod:`shoal.sim.engines.simd_current`)."""
+    cur = params.current
+    if cur is None or cur.gauss_markov is not None:
+        return np.zeros((n, 2))
+    return _current_tables(params, np.zeros((n, 1)), 1.0, 0, np.zeros(_N_OI, dtype=np.int64))[0]
+
+
+def gauss_markov_args(params: OnboardParams) -> tuple[Any, ...] | None:
+    """``(mean, sigma, mu, lower, upper, seed)`` of a Gauss-Markov current, the arguments of
+    :func:`shoal.models.draws.gauss_markov_series` after the step (None: no such current)."""
+    cur = params.current
+    if cur is None or cur.gauss_markov is None:
+        return None
+    rec = _record(cur.gauss_markov, "current")
+    if rec.feature != "current.gauss_markov":
+        return None
+    v = rec.values
+    return v["mean"], v["sigma"], v["mu"], v["lower"], v["upper"], cur.seed
+
+
+def earth_series(gm: FloatArray) -> FloatArray:
+    """(V_x, V_y) (..., 2) of a Gauss-Markov series of (speed, direction) (..., 2)."""
+    speed, direction = np.array(gm[..., 0]), np.array(gm[..., 1])
+    return np.stack([speed * np.cos(direction), speed * np.sin(direction)], axis=-1)
+
+
 def _current_tables(params: OnboardParams, X0: FloatArray, h: float, n_steps: int, oI: IntArray) -> tuple[Any, Any]:
     """The current per agent (N, 2) (a field, uniform in t, x, y: evaluated once) and the Gauss-Markov series (K, 2).
 
@@ -273,13 +301,14 @@ def _current_tables(params: OnboardParams, X0: FloatArray, h: float, n_steps: in
         return cur_agent, series
     oI[_OI_CURRENT], oI[_OI_KNOWN] = 1, int(cur.known)
     depth = np.zeros(n) if not cur.depth else np.broadcast_to(np.asarray(cur.depth, dtype=float), (n,)).copy()
+    gm_args = gauss_markov_args(params)
+    if gm_args is not None:
+        mean, sigma, mu, lower, upper, seed = gm_args
+        gm = draws.gauss_markov_series(mean, sigma, mu, lower, upper, seed, h, n_steps + 1)
+        oI[_OI_SERIES] = 1
+        return cur_agent, earth_series(gm)
     rec = _record(cur.gauss_markov if cur.gauss_markov is not None else cur.field, "current")
     v = rec.values
-    if rec.feature == "current.gauss_markov":
-        gm = draws.gauss_markov_series(v["mean"], v["sigma"], v["mu"], v["lower"], v["upper"], cur.seed, h, n_steps + 1)
-        oI[_OI_SERIES] = 1
-        speed, direction = np.array(gm[:, 0]), np.array(gm[:, 1])
-        return cur_agent, np.stack([speed * np.cos(direction), speed * np.sin(direction)], axis=-1)
     if rec.feature == "current.shear":
         speed = current_model.shear_speed(v["surface_speed"], v["shear"], depth)
     else:  # current.constant

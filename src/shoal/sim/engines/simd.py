@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from shoal.models import consensus, dsc, faults, fossen3, tracking, uncertainty
+from shoal.models import current as current_model
 from shoal.models.compiled import register_models
 from shoal.models.fossen3 import DOF, Fossen3
 from shoal.sim.engines import simd_network
@@ -85,13 +86,14 @@ _IR_INLINED = (
 #: inlining types and lowers a function again at every call site: ``_k_law`` has three, ``_k_dsc``
 #: and ``_k_stage`` two, ``_k_sincos`` three; the cold compile of the kernel was ~60 % numba's work on
 #: the inlined copies.
-_LLVM_INLINED = ("_k_sincos", "_k_leader", "_k_laplacian", "_k_law", "_k_dsc", "_k_stage", "_k_record", "_k_record_rows",
-                 "_k_fault_sums", "_k_compensated", "_k_commanded", "_k_actuate", "_k_override", "_k_capture")  # fmt: skip
+_LLVM_INLINED = ("_k_sincos", "_k_leader", "_k_laplacian", "_k_law", "_k_dsc", "_k_stage", "_k_stage_in", "_k_record",
+                 "_k_record_rows", "_k_fault_sums", "_k_compensated", "_k_commanded", "_k_outside", "_k_actuate",
+                 "_k_override", "_k_capture", "_k_sample", "_k_current", "_k_feed_forward", "_k_stage_current")  # fmt: skip
 #: The faulty path's stage and record passes and the networked consensus generator: compiled once each
 #: (with ``noalias``) and *called* from :func:`_k_chunk`, once per stage: inlined, they would make the
 #: healthy kernel one large function again, whose healthy loops LLVM may then optimise less well (a
 #: first, loaded sweep: 1.3x the time).
-_CALLED = ("_k_fault_rows", "_k_record_faulty", "_k_net_consensus")
+_CALLED = ("_k_fault_rows", "_k_record_faulty", "_k_net_consensus", "_k_current_rows")
 _KERNEL: Callable[..., Any] | None = None
 _WINDOW: Callable[..., Any] | None = None
 _BUILD_LOCK = threading.Lock()  # two threads (the sweep's pipelined chunks) may ask for the kernel at once
@@ -137,7 +139,10 @@ _MP = _MC + _NMODEL  # true model, same pattern
 _MPI = _MP + _NMODEL  # true M^-1 (5)
 _IE2 = _MPI + 5
 _XI1, _XI2, _SM, _BSC, _USC, _FE, _LDIAG = range(_IE2 + 1, _IE2 + 8)
-NPAR = _LDIAG + 1
+#: The earth-frame current of a field (constant or sheared: uniform in time, per agent), V_x and V_y; a
+#: Gauss-Markov process adds its sample of the stage (``CUS``); 0 without a current.
+_CUX, _CUY = _LDIAG + 1, _LDIAG + 2
+NPAR = _CUY + 1
 #: Recorded fields per row: eta, nu, tau, z1d, z1d_dot, u, tau_applied (DOF each, in the order of the
 #: driver's SIGNALS; tau_applied only by the faulty path, the healthy one delivers tau).
 _R_ETA, _R_NU, _R_TAU, _R_Z1D, _R_Z1DD, _R_U, _R_TAUA = (k * DOF for k in range(7))
@@ -164,6 +169,8 @@ _FH0 = _FHI + DOF  # the values lock-in-place faults hold (NaN: none captured): 
 NF = _FH0 + DOF
 #: The fault kinds of ``_FOK``.
 KIND_FLOAT, KIND_LOCK, KIND_HARD_OVER = 1.0, 2.0, 3.0
+#: A group's current (``has_cur``): none, unknown to the controllers, known (they add its feed-forward).
+CUR_NONE, CUR_UNKNOWN, CUR_KNOWN = 0, 1, 2
 #: Switching signals are evaluated from the left of a stage end (scalar_prepare._tableau, numpy_stepper.LEFT).
 _LEFT = 1.0 - 1e-9
 #: Fields of a leader row of LD: position, velocity, acceleration (DOF each).
@@ -286,6 +293,12 @@ def _k_stage(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, hb: An
     kinematics, uncertainty, Xn += hb * Xdot, next stage input Xi = X + ha * Xdot, what the neighbours see.
 
     The uncertainty's frame is the 0/1 weight ``_FE`` of :func:`shoal.models.uncertainty.with_uncertainty`."""
+    _k_stage_in(S, PAR, r, b, a0, a1, a2, 0.0, 0.0, hb, ha)  # + 0.0: folded (fastmath nsz)
+
+
+def _k_stage_in(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, w0: Any, w1: Any, hb: Any, ha: Any) -> None:
+    """:func:`_k_stage` with ``(w0, w1)`` added to the surge and sway rates after the uncertainty: the body-frame
+    current turning with the vehicle, ``(r nu_c,v, -r nu_c,u)`` (:func:`shoal.models.current.acceleration_in_current`)."""
     psi = S[_s(r, _XI + COL_PSI, b)]
     sn, cs, cq = S[_s(r, _TRIG, b)], S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG + 2, b)]
     n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
@@ -293,6 +306,7 @@ def _k_stage(S: Any, PAR: Any, r: Any, b: Any, a0: Any, a1: Any, a2: Any, hb: An
     fb = PAR[_p(r, _FE, b)]
     x0, x1, x2 = fossen3.to_earth(cs, sn, n0, n1, n2)
     x3, x4, x5 = uncertainty.with_uncertainty(_k_model(PAR, r, _MP, b), fb, cs, sn, a0, a1, a2, d0, d1, d2)
+    x3, x4 = x3 + w0, x4 + w1
     S[_s(r, _XN + COL_ETA, b)] += hb * x0
     S[_s(r, _XN + COL_ETA + 1, b)] += hb * x1
     S[_s(r, _XN + COL_PSI, b)] += hb * x2
@@ -354,23 +368,23 @@ def _k_leader(LD: Any, rix: Any, P: Any, V: Any, A: Any, nl: Any, W: Any) -> Non
 
 
 def _k_record(S: Any, G: Any, PAR: Any, F: Any, fault: Any, t: Any, REC: Any, TMP: Any, rbase: Any, rsig: Any,
-              rs_sig: Any, rs_rec: Any, rec: Any, R: Any, W: Any, RES: Any, has_res: Any) -> None:  # fmt: skip
+              rs_sig: Any, rs_rec: Any, rec: Any, R: Any, W: Any, RES: Any, has_res: Any, CUS: Any, kc: Any,
+              has_cur: Any) -> None:  # fmt: skip
     """Record ``rec`` of every row: the signals of the stage input (its law evaluated once more for tau and u,
-    with the command from outside ``RES`` as :func:`_k_rows_stage` applies it) into ``TMP[field, lane]``,
-    then those of ``rsig`` to their places in ``REC`` (``rbase``).  ``fault``: the faulty path
-    (:func:`_k_record_faulty`, its switching signals at time ``t``)."""
+    with the command from outside ``RES`` and a known current's feed-forward (sample ``kc`` of ``CUS``) as
+    :func:`_k_rows_stage` applies them) into ``TMP[field, lane]``, then those of ``rsig`` to their places in
+    ``REC`` (``rbase``).  ``fault``: the faulty path (:func:`_k_record_faulty`, its switching signals at time ``t``)."""
     if fault != 0:
-        _k_record_faulty(S, G, PAR, F, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, t, R, W, RES, has_res)
+        _k_record_faulty(S, G, PAR, F, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, t, R, W, RES, has_res, CUS, kc,
+                         has_cur)  # fmt: skip
         return
+    ff = (has_cur == CUR_KNOWN) & (has_res != 2)
     for r in range(R):
         for b in range(W):
             t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
-            if has_res == 1:
-                t0 += RES[_rs(r, 0, b)]
-                t1 += RES[_rs(r, 1, b)]
-                t2 += RES[_rs(r, 2, b)]
-            elif has_res == 2:
-                t0, t1, t2 = RES[_rs(r, 0, b)], RES[_rs(r, 1, b)], RES[_rs(r, 2, b)]
+            t0, t1, t2 = _k_outside(RES, has_res, r, b, t0, t1, t2)
+            if ff:
+                t0, t1, t2 = _k_feed_forward(S, PAR, CUS, r, b, kc, t0, t1, t2)
             for m in range(_NXP):  # eta, nu
                 TMP[_rc(0, 1, 0, _R_ETA + m, b)] = S[_s(r, _XI + m, b)]
             TMP[_rc(0, 1, 0, _R_TAU, b)], TMP[_rc(0, 1, 0, _R_TAU + 1, b)], TMP[_rc(0, 1, 0, _R_TAU + 2, b)] = t0, t1, t2
@@ -395,13 +409,18 @@ def _k_record_rows(REC: Any, TMP: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_re
 
 
 def _k_record_faulty(S: Any, G: Any, PAR: Any, F: Any, REC: Any, TMP: Any, rbase: Any, rsig: Any, rs_sig: Any,
-                     rs_rec: Any, rec: Any, t: Any, R: Any, W: Any, RES: Any, has_res: Any) -> None:  # fmt: skip
-    """:func:`_k_record` of a faulty group: tau with the compensation (:func:`_k_compensated`) and the command
-    from outside, the delivered thrust ``tau_applied`` (:func:`_k_actuate`), switching signals at time ``t``."""
+                     rs_rec: Any, rec: Any, t: Any, R: Any, W: Any, RES: Any, has_res: Any, CUS: Any, kc: Any,
+                     has_cur: Any) -> None:  # fmt: skip
+    """:func:`_k_record` of a faulty group: tau with the compensation (:func:`_k_compensated`), the command
+    from outside and a known current's feed-forward, the delivered thrust ``tau_applied`` (:func:`_k_actuate`),
+    switching signals at time ``t``."""
     _k_fault_sums(S, G, PAR, F, TMP, t, R, W)
+    ff = (has_cur == CUR_KNOWN) & (has_res != 2)
     for r in range(R):
         for b in range(W):
             t0, t1, t2 = _k_commanded(G, S, F, TMP, RES, has_res, r, b, t)
+            if ff:
+                t0, t1, t2 = _k_feed_forward(S, PAR, CUS, r, b, kc, t0, t1, t2)
             o0, o1, o2 = _k_actuate(S, F, r, b, t, t0, t1, t2)
             u0, u1, u2, _, _, _ = _k_law(S, PAR, r, b)
             for m in range(_NXP):  # eta, nu
@@ -472,11 +491,65 @@ def _k_commanded(G: Any, S: Any, F: Any, TMP: Any, RES: Any, has_res: Any, r: An
     """The command of row r, lane b of a faulty group at time t: the compensated tau (:func:`_k_compensated`)
     with the command from outside (``has_res`` 1: a residual added, 2: the command itself, 0: none)."""
     t0, t1, t2 = _k_compensated(G, S, F, TMP, r, b, t)
+    return _k_outside(RES, has_res, r, b, t0, t1, t2)
+
+
+def _k_outside(RES: Any, has_res: Any, r: Any, b: Any, t0: Any, t1: Any, t2: Any) -> Any:
+    """The command (t0, t1, t2) of row r, lane b with the command from outside ``RES`` (``has_res`` 1: a residual
+    added, 2: the command itself, 0: none)."""
     if has_res == 1:
         return t0 + RES[_rs(r, 0, b)], t1 + RES[_rs(r, 1, b)], t2 + RES[_rs(r, 2, b)]
     if has_res == 2:
         return RES[_rs(r, 0, b)], RES[_rs(r, 1, b)], RES[_rs(r, 2, b)]
     return t0, t1, t2
+
+
+def _k_sample(cix: Any, has_cur: Any, k: Any, st: Any) -> Any:
+    """The current's sample of stage ``st`` of step ``k`` (``cix[k, st]``; 0 without a current, whose ``cix`` is a
+    placeholder)."""
+    return cix[k, st] if has_cur != CUR_NONE else 0
+
+
+def _k_current(PAR: Any, CUS: Any, r: Any, b: Any, kc: Any) -> Any:
+    """The earth-frame current (V_x, V_y) at row r, lane b: the field's (``_CUX``, ``_CUY``) plus sample ``kc`` of
+    the lane's Gauss-Markov series ``CUS[sample, component, lane]`` (zeros where there is none)."""
+    return PAR[_p(r, _CUX, b)] + CUS[_ix(2 * kc * LW + b)], PAR[_p(r, _CUY, b)] + CUS[_ix((2 * kc + 1) * LW + b)]
+
+
+def _k_feed_forward(S: Any, PAR: Any, CUS: Any, r: Any, b: Any, kc: Any, t0: Any, t1: Any, t2: Any) -> Any:
+    """The command (t0, t1, t2) of row r, lane b plus the known current's feed-forward on the plant's model
+    (:func:`shoal.models.current.known_current_command`, as the scalar kernel and ``OnboardRun.command`` add it)."""
+    vx, vy = _k_current(PAR, CUS, r, b, kc)
+    cu, cv = current_model.body_current(S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG, b)], vx, vy)
+    n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
+    return current_model.known_current_command(_k_model(PAR, r, _MP, b), cu, cv, n0, n1, n2, t0, t1, t2)
+
+
+def _k_stage_current(S: Any, PAR: Any, CUS: Any, r: Any, b: Any, kc: Any, o0: Any, o1: Any, o2: Any, hb: Any,
+                     ha: Any) -> None:  # fmt: skip
+    """:func:`_k_stage` of row r, lane b in the current (sample ``kc``) for the delivered thrust (o0, o1, o2): the
+    kinetics on the relative velocity, the ground velocity's rate with the current turning with the vehicle
+    (:func:`shoal.models.current.acceleration_in_current`, its arithmetic split at the uncertainty)."""
+    vx, vy = _k_current(PAR, CUS, r, b, kc)
+    cu, cv = current_model.body_current(S[_s(r, _TRIG + 1, b)], S[_s(r, _TRIG, b)], vx, vy)
+    n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
+    a0, a1, a2 = fossen3.body_acceleration(_k_model(PAR, r, _MP, b), n0 - cu, n1 - cv, n2, o0, o1, o2)
+    _k_stage_in(S, PAR, r, b, a0, a1, a2, n2 * cv, -n2 * cu, hb, ha)
+
+
+def _k_current_rows(S: Any, PAR: Any, CUS: Any, kc: Any, has_cur: Any, hb: Any, ha: Any, R: Any, W: Any, RES: Any,
+                    has_res: Any) -> None:  # fmt: skip
+    """:func:`_k_rows_stage` of a healthy group in a current: the law's tau (the controller's model), the command
+    from outside, a known current's feed-forward (not where the command from outside replaces the law's), the
+    plant in the current (:func:`_k_stage_current`).  No exact model cancellation: the current changes the plant."""
+    ff = (has_cur == CUR_KNOWN) & (has_res != 2)
+    for r in range(R):
+        for b in range(W):
+            t0, t1, t2, _, _, _ = _k_dsc(S, PAR, r, b)
+            t0, t1, t2 = _k_outside(RES, has_res, r, b, t0, t1, t2)
+            if ff:
+                t0, t1, t2 = _k_feed_forward(S, PAR, CUS, r, b, kc, t0, t1, t2)
+            _k_stage_current(S, PAR, CUS, r, b, kc, t0, t1, t2, hb, ha)
 
 
 def _k_actuate(S: Any, F: Any, r: Any, b: Any, t: Any, t0: Any, t1: Any, t2: Any) -> Any:
@@ -519,18 +592,26 @@ def _k_capture(S: Any, F: Any, r: Any, b: Any, t: Any, t0: Any, t1: Any, t2: Any
 
 
 def _k_fault_rows(S: Any, G: Any, PAR: Any, F: Any, TMP: Any, hb: Any, ha: Any, t: Any, cap: Any, R: Any, W: Any,
-                  RES: Any, has_res: Any) -> None:  # fmt: skip
+                  RES: Any, has_res: Any, CUS: Any, kc: Any, has_cur: Any) -> None:  # fmt: skip
     """:func:`_k_rows_stage` of a faulty group at stage time t: the law's tau and S2 (:func:`_k_fault_sums`),
     then per row the compensated command (:func:`_k_compensated`), the command from outside, at the first
-    stage of a step (``cap``) the lock-in-place capture, the delivered thrust (:func:`_k_actuate`), the plant
-    and the stage sums.  tau is always evaluated (no exact model cancellation: the actuators change it)."""
+    stage of a step (``cap``) the lock-in-place capture (before a known current's feed-forward, as the other
+    engines capture), the feed-forward, the delivered thrust (:func:`_k_actuate`), the plant (in the current
+    where ``has_cur``: sample ``kc`` of ``CUS``) and the stage sums.  tau is always evaluated (no exact model
+    cancellation: the actuators change it)."""
     _k_fault_sums(S, G, PAR, F, TMP, t, R, W)
+    ff = (has_cur == CUR_KNOWN) & (has_res != 2)
     for r in range(R):
         for b in range(W):
             t0, t1, t2 = _k_commanded(G, S, F, TMP, RES, has_res, r, b, t)
             if cap != 0:
                 _k_capture(S, F, r, b, t, t0, t1, t2)
+            if ff:
+                t0, t1, t2 = _k_feed_forward(S, PAR, CUS, r, b, kc, t0, t1, t2)
             o0, o1, o2 = _k_actuate(S, F, r, b, t, t0, t1, t2)
+            if has_cur != CUR_NONE:
+                _k_stage_current(S, PAR, CUS, r, b, kc, o0, o1, o2, hb, ha)
+                continue
             n0, n1, n2 = S[_s(r, _XI + COL_NU, b)], S[_s(r, _XI + COL_NU + 1, b)], S[_s(r, _XI + COL_NU + 2, b)]
             a0, a1, a2 = fossen3.body_acceleration(_k_model(PAR, r, _MP, b), n0, n1, n2, o0, o1, o2)
             _k_stage(S, PAR, r, b, a0, a1, a2, hb, ha)
@@ -750,7 +831,7 @@ def _k_trig(S: Any, R: Any, W: Any) -> None:
 
 
 def _k_rows_stage(S: Any, G: Any, PAR: Any, F: Any, TMP: Any, fault: Any, t: Any, cap: Any, same: Any, hb: Any,
-                  ha: Any, R: Any, W: Any, RES: Any, has_res: Any) -> None:  # fmt: skip
+                  ha: Any, R: Any, W: Any, RES: Any, has_res: Any, CUS: Any, kc: Any, has_cur: Any) -> None:  # fmt: skip
     """One fused loop per row: the DSC law, the plant and the stage sums (:func:`_k_stage`: Xn += hb Xdot,
     Xi = X + ha Xdot); a faulty group (``fault``) runs :func:`_k_fault_rows` at stage time t instead.
     With ``same`` (the controller's model is the plant's) M^-1 (tau - C nu - D nu) is
@@ -758,9 +839,15 @@ def _k_rows_stage(S: Any, G: Any, PAR: Any, F: Any, TMP: Any, fault: Any, t: Any
 
     A command from outside ``RES`` (body thrust), as the scalar kernel applies it (``_k_override``):
     ``has_res == 1`` adds it to the law's command (a residual; on the ``same`` path as the acceleration
-    M^-1 RES of the plant), ``has_res == 2`` replaces the law's command (the law's states still evolve)."""
+    M^-1 RES of the plant), ``has_res == 2`` replaces the law's command (the law's states still evolve).
+
+    In a current (``has_cur``, sample ``kc`` of the lanes' series ``CUS``) a healthy group runs
+    :func:`_k_current_rows`, a faulty one :func:`_k_fault_rows` with it."""
     if fault != 0:
-        _k_fault_rows(S, G, PAR, F, TMP, hb, ha, t, cap, R, W, RES, has_res)
+        _k_fault_rows(S, G, PAR, F, TMP, hb, ha, t, cap, R, W, RES, has_res, CUS, kc, has_cur)
+        return
+    if has_cur != CUR_NONE:
+        _k_current_rows(S, PAR, CUS, kc, has_cur, hb, ha, R, W, RES, has_res)
         return
     for r in range(R):
         if has_res == 2:
@@ -801,7 +888,7 @@ def _k_chunk(
     A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any,
     REC: Any, RT: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, TMP: Any, out_rec: Any, out_div: Any,
     hbt: Any, hat: Any, csw: Any, k_first: Any, k_last: Any, RES: Any, has_res: Any, F: Any, fault: Any, net: Any,
-    has_net: Any,
+    has_net: Any, CUS: Any, cix: Any, has_cur: Any,
 ) -> None:  # fmt: skip
     """Steps ``k_first .. k_last - 1`` of the time loop of one chunk: ``S[_s(row, field, lane)]``, ``PAR[_p(...)]``.
 
@@ -821,6 +908,8 @@ def _k_chunk(
     :func:`_k_net_consensus`, at the network's time ``tn``: the stage's, or a recording pass's step
     time), sin/cos (:func:`_k_trig`), one fused loop for the DSC law, the plant, the stage sums and
     what the neighbours see next (:func:`_k_rows_stage`); a step ends in :func:`_k_commit`, :func:`_k_retire`.
+    A current (``has_cur``) is read at the sample ``cix[k, st]`` of stage ``st`` of step ``k`` of the lanes'
+    series ``CUS`` (``cix[k, ns]``: the recording instant at ``t_k``), the scalar kernel's sample of that stage.
     """
     R = S.shape[0] // (NS * LW)
     nl = LD.shape[0] // (_NLD * LW)
@@ -858,7 +947,8 @@ def _k_chunk(
             # sin/cos of the stage input, then the DSC law, plant and stage sums
             _k_trig(S, R, W)
             if st == ns:  # record (dead lanes too: their records past out_rec are never read)
-                _k_record(S, G, PAR, F, fault, ts, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R, W, RES, has_res)
+                _k_record(S, G, PAR, F, fault, ts, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R, W, RES, has_res, CUS,
+                          _k_sample(cix, has_cur, k + 1, ns), has_cur)  # fmt: skip
                 RT[rec] = times[k + 1]
                 rec += 1
                 continue
@@ -867,10 +957,11 @@ def _k_chunk(
                 # the stage input is that state, and the leader sample of the stage (P[:, k, node of c = 0])
                 # is LP[:, k] (a copy of it, scalar._reference_nodes), so every recorded value is the same
                 _k_record(S, G, PAR, F, fault, times[k - 1] + h * _LEFT, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R,
-                          W, RES, has_res)  # fmt: skip
+                          W, RES, has_res, CUS, _k_sample(cix, has_cur, k, ns), has_cur)  # fmt: skip
                 RT[rec] = times[k]
                 rec += 1
-            _k_rows_stage(S, G, PAR, F, TMP, fault, ts, st == 0, same, hb, ha, R, W, RES, has_res)
+            _k_rows_stage(S, G, PAR, F, TMP, fault, ts, st == 0, same, hb, ha, R, W, RES, has_res, CUS,
+                          _k_sample(cix, has_cur, k, st), has_cur)  # fmt: skip
     for r in range(R):
         for b in range(W):
             if alive[_ix(r * LW + b)] != 0:
@@ -912,12 +1003,13 @@ def _k_many(
     eptr: Any, erow: Any, elane: Any, ewt: Any, cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any,
     rec_every: Any, thr: Any, ctrl: Any, second: Any, vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any,
     rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any, out_rec: Any, out_div: Any, W: Any, F: Any, fault: Any,
-    qs: Any, qc: Any, has_net: Any,
+    qs: Any, qc: Any, has_net: Any, CUS: Any, cix: Any, has_cur: Any,
 ) -> None:  # fmt: skip
     """Chunks ``c0 .. c1 - 1`` (leading axis of the flat per-chunk arrays) one after the other: one
     ``_k_chunk`` call each (``F``, ``fault``: the fault array of a faulty group, copied per chunk: the
     lock-in-place captures write its held values; ``qs``, ``qc``, ``has_net``: the network's shared arrays
-    and its per-chunk ones, :func:`_k_net_chunk`).  The driver runs one such call per thread (the kernel releases the GIL),
+    and its per-chunk ones, :func:`_k_net_chunk`; ``CUS``, ``cix``, ``has_cur``: a current's per-chunk series
+    and the sample of every stage).  The driver runs one such call per thread (the kernel releases the GIL),
     each on its own range of chunks; numba's ``parallel=True`` (a ``prange`` here) would compile a
     gufunc wrapper and optimise the linked chunk kernel twice more, ~8 s of a cold start.
 
@@ -936,6 +1028,7 @@ def _k_many(
         par = PAR[c, : R * NPAR * LW].copy()
         fc = F[c, : R * NF * LW].copy()
         net = _k_net_chunk(qs, qc, c if has_net != 0 else 0)
+        cus = CUS[c if has_cur != 0 else 0]
         x0 = X0[c]
         for r in range(R):
             for m in range(nx):
@@ -955,7 +1048,7 @@ def _k_many(
             elane[c, : ne * LW].copy(), ewt[c, : ne * LW].copy(), W, cmap, P, V, A, LP, LV, LA, times, h,
             rec_every, thr, ctrl, second, vec, same, REC, RT[c], rbase[c, : R * LW].copy(), rsig, rs_sig, rs_rec,
             np.zeros(NTMP * LW), out_rec[c, : R * LW], out_div[c, : R * LW], hbt, hat, csw, -1, P.shape[1], np.zeros(1), 0,
-            fc, fault, net, has_net,
+            fc, fault, net, has_net, cus, cix, has_cur,
         )  # fmt: skip
 
 
@@ -964,20 +1057,23 @@ def _k_window(
     lrow: Any, rix: Any, n_lr: Any, ptr: Any, nbr: Any, lapv: Any, eptr: Any, erow: Any, elane: Any, ewt: Any,
     cmap: Any, P: Any, V: Any, A: Any, LP: Any, LV: Any, LA: Any, times: Any, h: Any, thr: Any, ctrl: Any, second: Any,
     vec: Any, same: Any, PAR: Any, nx: Any, REC: Any, RT: Any, rbase: Any, rsig: Any, rs_sig: Any, rs_rec: Any,
-    out_rec: Any, out_div: Any, W: Any, F: Any, fault: Any, qs: Any, qc: Any, has_net: Any,
+    out_rec: Any, out_div: Any, W: Any, F: Any, fault: Any, qs: Any, qc: Any, has_net: Any, CUS: Any, cix: Any,
+    has_cur: Any,
 ) -> None:  # fmt: skip
     """Steps ``k_first .. k_last - 1`` of chunks ``c0 .. c1 - 1`` of a stepped run (:func:`_k_chunk`, one
     call each, recording every step): the state ``S[chunk]`` and ``alive[chunk]`` are the run's, kept
     between calls (:func:`shoal.sim.engines.simd_driver.prepare_steps` lays them out, as :func:`_k_many`
     starts its own), ``RES[chunk]`` the residual thrust of the window (with ``has_res``), ``F`` and
     ``fault`` the fault array of a faulty group (its held values part of the run's state, kept between calls),
-    ``qs``, ``qc`` and ``has_net`` a networked group's packet network (its per-chunk arrays the run's state too)."""
+    ``qs``, ``qc`` and ``has_net`` a networked group's packet network (its per-chunk arrays the run's state too),
+    ``CUS``, ``cix`` and ``has_cur`` a current's series and samples (:func:`_k_many`)."""
     hbt, hat, csw = _k_rk4_weights(h)
     for c in range(c0, c1):
         R = nrows[c]
         nl = n_lr[c]
         ne = eptr[c, R]
         net = _k_net_chunk(qs, qc, c if has_net != 0 else 0)
+        cus = CUS[c if has_cur != 0 else 0]
         _k_chunk(
             S[c, : R * NS * LW], np.zeros(R * NG * LW), PAR[c, : R * NPAR * LW], np.zeros(nl * _NLD * LW), nx,
             np.zeros(R * LW, dtype=np.int64), np.zeros(R * LW, dtype=np.int64), alive[c, : R * LW],
@@ -985,7 +1081,7 @@ def _k_window(
             elane[c, : ne * LW], ewt[c, : ne * LW], W, cmap, P, V, A, LP, LV, LA, times, h, 1, thr, ctrl, second, vec,
             same, REC, RT[c], rbase[c, : R * LW], rsig, rs_sig, rs_rec, np.zeros(NTMP * LW), out_rec[c, : R * LW],
             out_div[c, : R * LW], hbt, hat, csw, k_first, k_last, RES[c, : R * DOF * LW], has_res, F[c, : R * NF * LW],
-            fault, net, has_net,
+            fault, net, has_net, cus, cix, has_cur,
         )  # fmt: skip
 
 

@@ -43,9 +43,11 @@ stacked), at most one loss-of-effectiveness onset and one float / lock / hard-ov
 actuator (:func:`_faults_reason`; a fault array per lane, :func:`_fault_params`, and masks in the
 kernel; faulty problems are a group of their own and run in the ``"lanes"`` layout); the packet
 mode of ``"network.acoustic"`` (:mod:`shoal.sim.engines.simd_network`: one problem per lane, the
-group key holding what the lanes share; :func:`_network_reason` says what it refuses).  Not here: a
-time-varying effectiveness, the computed FDI, currents, sensors, the network's continuous-delay
-mode, proximity graphs and schedules of graphs (those run in :mod:`shoal.sim.engines.scalar`).
+group key holding what the lanes share; :func:`_network_reason` says what it refuses); the constant,
+sheared and Gauss-Markov currents, known or not (:mod:`shoal.sim.engines.simd_current`: a field per
+agent, a Gauss-Markov series one problem per lane).  Not here: a time-varying effectiveness, the
+computed FDI, sensors, the network's continuous-delay mode, proximity graphs and schedules of graphs
+(those run in :mod:`shoal.sim.engines.scalar`).
 Every per-problem parameter may differ across the batch (gains, models,
 graphs, offsets, uncertainty scales and frames).  Stepped runs (the step function's batches) use
 the same layout and kernel through :mod:`shoal.sim.engines.simd_steps`.
@@ -77,7 +79,7 @@ from numpy.typing import NDArray
 from shoal.blocks.contract import KernelRecord, declared_record, kernel_record_of
 from shoal.graphs.graph import CommGraph
 from shoal.models.fossen3 import DOF
-from shoal.sim.engines import scalar_network, scalar_prepare, scalar_translate, simd_network
+from shoal.sim.engines import scalar_network, scalar_prepare, scalar_translate, simd_current, simd_network
 from shoal.sim.engines.kernel_tables import (
     _F_DELTA1,
     _F_DELTA2,
@@ -105,6 +107,8 @@ from shoal.sim.engines.simd import (
     _ALPHA,
     _BETA,
     _BSC,
+    _CUX,
+    _CUY,
     _FAE,
     _FD1,
     _FD2,
@@ -143,15 +147,29 @@ from shoal.sim.engines.simd import (
 )
 from shoal.sim.engines.simd import build as _build
 from shoal.sim.integrators import ExplicitRK, Integrator, rk4
-from shoal.sim.onboard import ONBOARD_NUMPY_ONLY
 from shoal.sim.problem import FleetProblem
 from shoal.sim.result import Result, divergence_message
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-#: (agents, steps, t0, controller, second derivative, vector norm, models match, faulty, network structure or
-#: None: :func:`shoal.sim.engines.simd_network.structure_key`): one kernel call each
-GroupKey = tuple[int, int, float, int, int, int, int, int, Any]
+
+
+class GroupKey(NamedTuple):
+    """What the problems of one kernel call share (:func:`_group_key`): agents, steps, start time, controller,
+    second derivative, vector norm, whether the models match, whether faulty, the network's structure (None:
+    :func:`shoal.sim.engines.simd_network.structure_key`) and the current's (:func:`simd_current.current_key`)."""
+
+    n: int
+    n_steps: int
+    t0: float
+    ctrl: int
+    second: int
+    vec: int
+    same: int
+    faulty: int
+    net: Any
+    current: simd_current.CurrentKey
+
 
 __all__ = [
     "LANES_MAX_AGENTS",
@@ -259,8 +277,8 @@ def _fits(x: object, shape: tuple[int, ...]) -> bool:
 def _problem_reason(p: FleetProblem, memo: dict[Any, Any] | None = None) -> str | None:
     """Why the kernel cannot run problem ``p`` (None: it can); ``memo`` caches the checks by object
     (controller and plant, and fleets), so problems that share them are checked once."""
-    if p.has_onboard:
-        return ONBOARD_NUMPY_ONLY
+    if p.has_onboard and (why := simd_current.onboard_reason(p)) is not None:
+        return why
     memo = {} if memo is None else memo
     key = ("problem", id(p.controller), id(p.plant), id(getattr(p, "actuator", None)))
     if key not in memo:
@@ -479,13 +497,15 @@ def _group_key(p: FleetProblem, n_steps: int, memo: dict[Any, Any] | None = None
         memo[fkey] = _models_match(rec.vehicle, rec.plant_vehicle)
     same = int(memo[fkey])
     faulty = int(rec.ftc is not None or rec.actuators is not None)
+    cur = simd_current.current_key(p)
     if law.feature == _CONSENSUS:
         second = SECOND_ANALYTIC if law.value("second_derivative") == "analytic" else SECOND_ZERO
         tables = _network_tables(p, h, memo)
         net = None if tables is None else simd_network.structure_key(tables)
-        return (p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_CONSENSUS, second,
-                int(law.value("norm") == "vector"), same, faulty, net)  # fmt: skip
-    return (p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_DECENTRALIZED, SECOND_ANALYTIC, 1, same, faulty, None)
+        return GroupKey(p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_CONSENSUS, second,
+                        int(law.value("norm") == "vector"), same, faulty, net, cur)  # fmt: skip
+    return GroupKey(p.plant.fleet.n_agents, n_steps, float(p.t0), CTRL_DECENTRALIZED, SECOND_ANALYTIC, 1, same, faulty,
+                    None, cur)  # fmt: skip
 
 
 def _unc(rec: KernelRecord) -> tuple[float, float]:
@@ -756,6 +776,11 @@ class _Layout:
         self._graph(laps, n)
         #: the fault array of a faulty group (:meth:`set_faults`); a healthy group's is never read
         self.F = np.zeros((nc, 1))
+        #: a current's Gauss-Markov series per chunk, the sample of every stage and the mode
+        #: (:mod:`shoal.sim.engines.simd_current`); placeholders, never read, without one
+        self.CUS = np.zeros((nc, 2 * LW))
+        self.cix = np.zeros((1, 1), dtype=np.int64)
+        self.has_cur = 0
 
     def set_faults(self, fps: list[FloatArray]) -> None:
         """Lay out each problem's ``(n, NF)`` fault array (:func:`_fault_params`) as its parameters are laid out."""
@@ -891,7 +916,7 @@ def _run_group(
     memo: dict[Any, Any] | None = None,
 ) -> bool:
     t_prep = time.perf_counter()
-    n, n_steps, t0, ctrl, second, vec, same, faulty, _ = key
+    n, n_steps, t0, ctrl, second, vec, same, faulty = key[:8]
     rsig = group_fields(record_fields(None) if rsig is None else rsig, faulty)
     memo = {} if memo is None else memo
     times, h, cmap, rix, (P, V, A, LP, LV, LA) = _group_leader(problems, idx, integ, t0, n_steps)
@@ -902,7 +927,7 @@ def _run_group(
     tables = _group_tables(problems, idx, n, n_xc, LP, LV, rix, memo)
     if tables is None:
         return False
-    lay, lanes_net = group_layout(problems, idx, key, tables, rix, nx, float(integ.dt), memo, layout, chunk)
+    lay, lanes_net = group_layout(problems, idx, key, tables, rix, nx, integ, times, memo, layout, chunk)
     qs, qc = (lanes_net.shared, lanes_net.per_chunk) if lanes_net is not None else no_network()
     nc, R = lay.n_chunks, max(lay.rows)
     n_rec = scalar_prepare._n_records(n_steps, record_every)
@@ -919,7 +944,7 @@ def _run_group(
         lay.X0, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr, lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow,
         lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h, int(record_every), float(threshold), int(ctrl),
         int(second), int(vec), same, lay.PAR, nx, REC, RT, rbase, rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW,
-        lay.F, int(faulty), qs, qc, int(lanes_net is not None),
+        lay.F, int(faulty), qs, qc, int(lanes_net is not None), lay.CUS, lay.cix, lay.has_cur,
     )  # fmt: skip
     with KERNEL_LOCK:
         _run_chunks(kernel, nc, args)
@@ -946,6 +971,8 @@ def _run_group(
         res = _group_result(p, sig, t_rec, leader, int(out_div[cc, q]), times, threshold, meta, lean)
         if lanes_net is not None:
             res.metadata.update(lanes_net.statistics(cc, lane))
+        if lay.has_cur:
+            res.metadata["current"] = "on"  # as the other engines report it (scalar_onboard.onboard_metadata)
         results[k] = res
     timings["results"] += time.perf_counter() - t_r
     return True
@@ -965,20 +992,32 @@ def group_layout(
     tables: tuple[Any, Any, Any],
     rix: IntArray,
     nx: int,
-    h: float,
+    integ: ExplicitRK,
+    times: FloatArray,
     memo: dict[Any, Any],
     layout: str | None = None,
     chunk: int | None = None,
 ) -> tuple[_Layout, simd_network.LaneNetwork | None]:
     """The layout of the group ``key`` of the problems ``idx`` (``tables`` from :func:`_group_tables`), with
-    a faulty group's fault arrays, and a networked group's lane network (None without one): what a whole
-    run (:func:`_run_group`) and a stepped one (:mod:`shoal.sim.engines.simd_steps`) start from."""
-    n, faulty, net_key = key[0], key[7], key[8]
+    a faulty group's fault arrays, a current's series and samples (``times``: the group's step times), and a
+    networked group's lane network (None without one): what a whole run (:func:`_run_group`) and a stepped
+    one (:mod:`shoal.sim.engines.simd_steps`) start from."""
+    n, faulty, net_key, (cur, series) = key.n, key.faulty, key.net, key.current
+    h = float(integ.dt)
     pars, x0s, laps = tables
-    mode = group_mode(len(idx), n, bool(faulty) or net_key is not None, layout)
+    currents = simd_current.lane_currents([problems[k] for k in idx], h, key.n_steps) if cur else []
+    if cur:  # a field's current per agent into the parameters (copies: the tables are shared by problems)
+        pars = [par.copy() for par in pars]
+        for par, (field, _) in zip(pars, currents, strict=True):
+            par[:, _CUX], par[:, _CUY] = field[:, 0], field[:, 1]
+    mode = group_mode(len(idx), n, bool(faulty) or net_key is not None or bool(series), layout)
     lay = _Layout(pars, x0s, laps, rix, n, nx, mode, _threads(), chunk)
     if faulty:
         lay.set_faults([_fault_params(problems[k], n, memo) for k in idx])
+    if cur:
+        lay.CUS = simd_current.pack_series([gm for _, gm in currents], lay.groups)
+        lay.cix = simd_current.sample_index(integ, times, lay.CUS.shape[1] // (2 * LW))
+        lay.has_cur = int(cur)
     return lay, (_lane_network(problems, idx, lay, h, memo) if net_key is not None else None)
 
 

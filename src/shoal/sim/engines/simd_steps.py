@@ -56,11 +56,13 @@ from shoal.sim.problem import FleetProblem
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["MIN_AGENT_STEPS_PER_THREAD", "SimdSteps", "Window", "groups", "prepare", "state", "window"]
+__all__ = ["MIN_AGENT_STEPS_PER_THREAD", "SimdSteps", "StepKey", "Window", "groups", "prepare", "state", "window"]
 
 #: A window is shared among threads only where each gets at least this many agent-steps (the SIMD
 #: kernel does ~25 M agent-steps/s per core; handing a chunk range to a pool thread costs ~20-50 us).
 MIN_AGENT_STEPS_PER_THREAD = 4_000
+#: A stepped group: the kernel's group key and the divergence threshold its problems share.
+StepKey = tuple[GroupKey, float]
 
 
 @dataclass
@@ -103,24 +105,24 @@ class Window:
     k_div: IntArray
 
 
-def groups(problems: Sequence[FleetProblem], idx: Sequence[int], integ: ExplicitRK) -> dict[tuple[Any, ...], list[int]]:
+def groups(problems: Sequence[FleetProblem], idx: Sequence[int], integ: ExplicitRK) -> dict[StepKey, list[int]]:
     """The problems ``idx`` of ``problems`` (supported by the SIMD kernel) by group: one kernel call each."""
-    out: dict[tuple[Any, ...], list[int]] = {}
+    out: dict[StepKey, list[int]] = {}
     memo: dict[Any, Any] = {}
     for k in idx:
         p = problems[k]
         n_steps = round((p.t_final - p.t0) / integ.dt)
-        key = (*_group_key(p, n_steps, memo, float(integ.dt)), float(p.divergence_threshold))
+        key = (_group_key(p, n_steps, memo, float(integ.dt)), float(p.divergence_threshold))
         out.setdefault(key, []).append(k)
     return out
 
 
-def prepare(problems: Sequence[FleetProblem], idx: list[int], integ: ExplicitRK, key: tuple[Any, ...]) -> SimdSteps | None:
+def prepare(problems: Sequence[FleetProblem], idx: list[int], integ: ExplicitRK, key: StepKey) -> SimdSteps | None:
     """The stepped state of the problems ``idx`` of one group (``key`` from :func:`groups`) at their start
     time, laid out as :func:`~shoal.sim.engines.simd_driver.simulate_many` lays them out; None if a
     controller's initial state does not fit the kernel."""
-    gkey, threshold = tuple(key[:9]), float(key[9])
-    n, n_steps, t0, ctrl = gkey[0], gkey[1], gkey[2], gkey[3]
+    gkey, threshold = key[0], float(key[1])
+    n, n_steps, t0, ctrl = gkey.n, gkey.n_steps, gkey.t0, gkey.ctrl
     times, h, cmap, rix, leaders = _group_leader(problems, idx, integ, t0, n_steps)
     n_xc = DOF if ctrl == CTRL_CONSENSUS else 0
     nx = COL_XC + n_xc
@@ -128,7 +130,7 @@ def prepare(problems: Sequence[FleetProblem], idx: list[int], integ: ExplicitRK,
     tables = _group_tables(problems, idx, n, n_xc, leaders[3], leaders[4], rix, memo)
     if tables is None:
         return None
-    lay, net = group_layout(problems, idx, gkey, tables, rix, nx, float(integ.dt), memo)
+    lay, net = group_layout(problems, idx, gkey, tables, rix, nx, integ, times, memo)
     src_b, src_i = _lane_sources(lay, n)
     at = _agent_places(lay, n)
     S = _initial_state(lay, nx, ctrl == CTRL_CONSENSUS)
@@ -220,7 +222,7 @@ def window(run: SimdSteps, k_first: int, k_last: int, res: FloatArray | None, mo
     kernel = build_window()
     lay = run.lay
     times, h, cmap, rix, P, V, A, LP, LV, LA = run.lead
-    n, _, _, ctrl, second, vec, same, faulty, _ = run.key
+    n, ctrl, second, vec, same, faulty = run.key.n, run.key.ctrl, run.key.second, run.key.vec, run.key.same, run.key.faulty
     B, nc, R = len(lay.where), lay.n_chunks, max(lay.rows)
     n_rec = max(1, k_last - k_first)
     rsig = group_fields(np.arange(len(SIGNALS), dtype=np.int64), faulty)
@@ -237,7 +239,8 @@ def window(run: SimdSteps, k_first: int, k_last: int, res: FloatArray | None, mo
     args = (run.S, run.alive, int(k_first), int(k_last), RES, has_res, lay.nrows, lay.pid, lay.lrow, lay.rix, lay.n_lr,
             lay.ptr, lay.nbr, lay.lapv, lay.eptr, lay.erow, lay.elane, lay.ewt, cmap, P, V, A, LP, LV, LA, times, h,
             run.threshold, int(ctrl), int(second), int(vec), int(same), lay.PAR, run.nx, REC, RT, _bases(run, block),
-            rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW, lay.F, int(faulty), qs, qc, has_net)  # fmt: skip
+            rsig, n_rec * n * DOF, n * DOF, out_rec, out_div, LW, lay.F, int(faulty), qs, qc, has_net, lay.CUS, lay.cix,
+            lay.has_cur)  # fmt: skip
     work = int(run.alive.sum()) * max(1, k_last - k_first)
     with KERNEL_LOCK:
         _run(kernel, nc, work, args)
