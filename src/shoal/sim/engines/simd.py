@@ -505,8 +505,9 @@ def _k_outside(RES: Any, has_res: Any, r: Any, b: Any, t0: Any, t1: Any, t2: Any
 
 
 def _k_sample(cix: Any, has_cur: Any, k: Any, st: Any) -> Any:
-    """The current's sample of stage ``st`` of step ``k`` (``cix[k, st]``; 0 without a current, whose ``cix`` is a
-    placeholder)."""
+    """The current's sample of stage ``st`` of step ``k``, ``cix[k, st]`` (``st = ns``: the recording instant at
+    ``t_k``), the scalar kernel's sample of that stage (:func:`shoal.sim.engines.simd_current.sample_index`); 0
+    without a current, whose ``cix`` is a placeholder."""
     return cix[k, st] if has_cur != CUR_NONE else 0
 
 
@@ -894,22 +895,20 @@ def _k_chunk(
 
     A whole run: ``k_first = -1`` (the initial record first), ``k_last`` its steps; a window of a stepped
     run starts from the ``S`` and ``alive`` the last left and records each step (the whole run's numbers,
-    to the bit).  ``has_res``: the thrust ``RES`` is added to the law's command (1) or replaces it (2).
-
-    The integrator is data: an explicit Runge-Kutta tableau whose stage ``st + 1`` reads stage ``st``
-    only (rk4, heun, euler), in two-register form: ``hbt[st]`` = h b[st] (Xn += hbt[st] K_st),
-    ``hat[st]`` = h a[st + 1, st] (the next stage's input X + hat[st] K_st; the last stage's unused),
-    and ``cmap[st]`` the node of the leader samples of stage ``st`` (``cmap[len(hbt)]``: the recording pass).
+    to the bit).  ``has_res``: the thrust ``RES`` is added to the law's command (1) or replaces it (2);
+    ``has_cur``: a current, read at the stage's sample ``kc`` (:func:`_k_sample`) of the lanes' series ``CUS``.
+    The integrator is data: an explicit Runge-Kutta tableau whose stage ``st + 1`` reads stage ``st`` only
+    (rk4, heun, euler), in two-register form: ``hbt[st]`` = h b[st] (Xn += hbt[st] K_st), ``hat[st]`` =
+    h a[st + 1, st] (the next stage's input X + hat[st] K_st; the last stage's unused), and ``cmap[st]``
+    the node of the leader samples of stage ``st`` (``cmap[len(hbt)]``: the recording pass).
 
     Rows are :data:`LW` lanes wide; every lane loop runs ``W`` (= LW, passed in at run time so that LLVM
     vectorises the loops instead of unrolling them).  Per row and stage: the desired trajectory
     (:func:`_k_desired_decentralized`, or the consensus generator's :func:`_k_consensus_rate` and
-    :func:`_k_consensus_accel`; with ``has_net`` through the packet network ``net``,
-    :func:`_k_net_consensus`, at the network's time ``tn``: the stage's, or a recording pass's step
-    time), sin/cos (:func:`_k_trig`), one fused loop for the DSC law, the plant, the stage sums and
-    what the neighbours see next (:func:`_k_rows_stage`); a step ends in :func:`_k_commit`, :func:`_k_retire`.
-    A current (``has_cur``) is read at the sample ``cix[k, st]`` of stage ``st`` of step ``k`` of the lanes'
-    series ``CUS`` (``cix[k, ns]``: the recording instant at ``t_k``), the scalar kernel's sample of that stage.
+    :func:`_k_consensus_accel`; with ``has_net`` through the packet network ``net``, :func:`_k_net_consensus`,
+    at the stage's time, or a recording pass's step time), sin/cos (:func:`_k_trig`), one fused loop for the DSC
+    law, the plant, the stage sums and what the neighbours see next (:func:`_k_rows_stage`); a step ends in
+    :func:`_k_commit`, :func:`_k_retire`.
     """
     R = S.shape[0] // (NS * LW)
     nl = LD.shape[0] // (_NLD * LW)
@@ -923,8 +922,7 @@ def _k_chunk(
                     continue
                 cs_ = cmap[st]
                 _k_leader(LD, rix, P[:, k, cs_], V[:, k, cs_], A[:, k, cs_], nl, W)
-                hb, ha, ts = hbt[st], hat[st], times[k] + csw[st] * h  # ts: the stage's switching time
-                tn = ts
+                hb, ha, ts, kc = hbt[st], hat[st], times[k] + csw[st] * h, _k_sample(cix, has_cur, k, st)  # ts: switching
             else:
                 if k >= 0:  # end of the step: X <- Xn, divergence check, what the neighbours see
                     _k_commit(S, PAR, bad, nx, thr, R, W)
@@ -934,34 +932,31 @@ def _k_chunk(
                     if (k + 1) % rec_every != 0 or k + 1 < k_last:
                         break  # no recording instant, or one recorded in the first stage of step k + 1
                 _k_leader(LD, rix, LP[:, k + 1], LV[:, k + 1], LA[:, k + 1], nl, W)
-                hb, ha, ts = 0.0, 0.0, times[k] + h * _LEFT if k >= 0 else times[0]  # ts: the recording instant's
-                tn = times[k + 1]
+                hb, ha, ts, kc = 0.0, 0.0, (times[k] + h * _LEFT if k >= 0 else times[0]), _k_sample(cix, has_cur, k + 1, ns)
             # desired trajectory z1 (into the consensus fields of Xi), zd, zdd for every row
             if ctrl == CTRL_DECENTRALIZED:
                 _k_desired_decentralized(S, PAR, LD, lrow, R, W)
-            elif has_net != 0:  # st == 0 or st == ns: the first evaluation at a step time
-                _k_net_consensus(S, G, PAR, LD, net, tn, (st == 0) | (st == ns), second, vec, R, W)
+            elif has_net != 0:  # at the stage's time, or a recording pass's step time; st == 0 or ns: a step time's first
+                _k_net_consensus(S, G, PAR, LD, net, ts if st < ns else times[k + 1], (st == 0) | (st == ns), second, vec, R, W)
             else:
                 _k_consensus_rate(S, G, PAR, LD, lrow, ptr, nbr, lapv, eptr, erow, elane, ewt, vec, R, W)
                 _k_consensus_accel(S, G, PAR, ptr, nbr, lapv, eptr, erow, elane, ewt, second, vec, R, W)
             # sin/cos of the stage input, then the DSC law, plant and stage sums
             _k_trig(S, R, W)
             if st == ns:  # record (dead lanes too: their records past out_rec are never read)
-                _k_record(S, G, PAR, F, fault, ts, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R, W, RES, has_res, CUS,
-                          _k_sample(cix, has_cur, k + 1, ns), has_cur)  # fmt: skip
+                _k_record(S, G, PAR, F, fault, ts, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R, W, RES, has_res, CUS, kc,
+                          has_cur)  # fmt: skip
                 RT[rec] = times[k + 1]
                 rec += 1
                 continue
             if st == 0 and k > 0 and k > k_first and k % rec_every == 0:
-                # the state of step k, recorded here instead of in a pass of its own at the end of step k - 1:
-                # the stage input is that state, and the leader sample of the stage (P[:, k, node of c = 0])
-                # is LP[:, k] (a copy of it, scalar._reference_nodes), so every recorded value is the same
+                # the state of step k, recorded here instead of in a pass of its own at the end of step k - 1: the stage input
+                # is that state, the stage's leader sample P[:, k, c = 0] is LP[:, k] (scalar._reference_nodes' copy)
                 _k_record(S, G, PAR, F, fault, times[k - 1] + h * _LEFT, REC, TMP, rbase, rsig, rs_sig, rs_rec, rec, R,
                           W, RES, has_res, CUS, _k_sample(cix, has_cur, k, ns), has_cur)  # fmt: skip
                 RT[rec] = times[k]
                 rec += 1
-            _k_rows_stage(S, G, PAR, F, TMP, fault, ts, st == 0, same, hb, ha, R, W, RES, has_res, CUS,
-                          _k_sample(cix, has_cur, k, st), has_cur)  # fmt: skip
+            _k_rows_stage(S, G, PAR, F, TMP, fault, ts, st == 0, same, hb, ha, R, W, RES, has_res, CUS, kc, has_cur)
     for r in range(R):
         for b in range(W):
             if alive[_ix(r * LW + b)] != 0:
