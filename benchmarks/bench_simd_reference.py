@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/bench_simd_reference.py [--rounds 7] [--problems 100] [--steps 2000]
+    python benchmarks/bench_simd_reference.py [--rounds 7] [--problems 100] [--steps 2000] [--sweep 1000]
 
 Both run single-threaded on B problems of N = 6 agents (B*N = 600 at the default), rk4 at
 dt = 0.01: shoal's semi-decentralized DSC batch through ``simulate_batch(..., n_threads=1)``
@@ -11,6 +11,13 @@ Fossen 3-DOF vehicles, DSC with its first-order filter, a consensus generator on
 two are timed alternately, round by round (best of the rounds, wall and CPU time of the kernel
 call), after one untimed call each (compilation).  Prints agent-steps/s of each, their ratio,
 the flops per agent-step of each and the CPU's name.
+
+``--sweep RUNS`` then times the whole command a user runs, ``shoal sweep FILE --monte-carlo RUNS --seed 1
+-q`` of the healthy Monte-Carlo (``thesis/3.7.3``, ``semi_desired``, 100 s, six agents, the ``[monte_carlo]``
+of :mod:`bench_common`) in a fresh process (wall, best of ``--rounds``, after one warm-up sweep), against
+the reference kernel's time for the same agent-steps on every core at its measured one-thread rate
+(perfect scaling, no start-up, no records, no metrics: the bound a hand-written kernel sets).  Target:
+the sweep within 2x of it.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 
 from bench_common import cpu_model
+from bench_realistic_sweep import agent_steps_per_draw, scenario, sweep
 from reference_kernel import build, flops_per_agent_step, problems
 from run_all import FLOPS_PER_AGENT_STEP, fleet_problem
 
@@ -35,6 +43,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--problems", type=int, default=100)
     ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--sweep", type=int, default=0, help="also time `shoal sweep` of this many healthy draws (0: no)")
     args = ap.parse_args()
     n, b, steps = 6, args.problems, args.steps
     work = n * b * steps
@@ -75,6 +84,31 @@ def main() -> None:
               f"{fl[name]} flops per agent-step, {rate[name] * fl[name] / 1e9:5.1f} GFLOP/s")  # fmt: skip
     print(f"shoal / reference: {rate['shoal'] / rate['reference']:.3f} (agent-steps/s); "
           f"reference flops / shoal flops: {fl['reference'] / fl['shoal']:.2f}")  # fmt: skip
+    if args.sweep > 0:
+        _whole_sweep(args.sweep, args.rounds, rate["reference"])
+
+
+def _whole_sweep(runs: int, rounds: int, ref_rate: float) -> None:
+    """``shoal sweep`` of ``runs`` healthy draws, whole command, against the reference kernel on every core."""
+    import os
+    import tempfile
+
+    import tomli_w
+
+    raw = scenario("thesis/3.7.3", "semi_desired", "auto")
+    work = runs * agent_steps_per_draw(raw)
+    cores = os.cpu_count() or 1
+    ideal = work / (ref_rate * cores)
+    with tempfile.TemporaryDirectory(prefix="shoal-bench-ref-sweep-") as tmp:
+        path = Path(tmp) / "healthy.toml"
+        path.write_text(tomli_w.dumps(raw), encoding="utf-8")
+        sweep(path, 2, Path(tmp) / "warm", None)
+        walls = [sweep(path, runs, Path(tmp) / f"s{k}", None)[0] for k in range(rounds)]
+    best = min(walls)
+    print(f"`shoal sweep --monte-carlo {runs}` ({work / 1e6:.0f} M agent-steps), fresh process, wall s: "
+          f"{', '.join(f'{w:.2f}' for w in walls)}; best {best:.2f} s")  # fmt: skip
+    print(f"reference kernel for the same agent-steps on {cores} cores at its one-thread rate: {ideal:.2f} s; "
+          f"sweep / reference: {best / ideal:.2f}x (target: within 2x); load average {os.getloadavg()[0]:.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":

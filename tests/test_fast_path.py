@@ -633,3 +633,18 @@ def test_sumsq_matches_numpy_pairwise() -> None:
     for n in (1, 2, 3, 5, 6, 11, 42, 43, 44, 90, 200):
         a = rng.normal(size=(n, 3))
         assert kernel_sumsq(a, 0, 3 * n) == np.sum(a * a), n
+
+
+def test_loading_and_building_a_scenario_leaves_scipy_stats_and_optimize_unimported() -> None:
+    """scipy.stats and scipy.optimize cost every command ~0.7 s at import: they load where a quantile or a solver is
+    asked for (the sensor FDI's thresholds, the NEES bands, thrust allocation), not with the scenario code."""
+    src = Path(scalar.__file__).resolve().parents[3]
+    code = (
+        "import sys, shoal.cli.main, shoal.study.sweep\n"
+        "from shoal.scenarios.loader import load_scenario\n"
+        "from shoal.study.runner import all_runs\n"
+        "all_runs(load_scenario('thesis/3.7.2')); all_runs(load_scenario('env/current'))\n"
+        "eager = [m for m in ('scipy.stats', 'scipy.optimize') if m in sys.modules]\n"
+        "assert not eager, f'imported eagerly: {eager}'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, env={"PYTHONPATH": str(src)})

@@ -6,7 +6,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2
 
 from shoal.io.fdi_table import FDI_UNITS
 from shoal.io.outcome import RunOutcome
@@ -186,6 +185,8 @@ def navigation_rows(o: RunOutcome) -> list[dict[str, Any]]:
     e[..., 2] = wrap(e[..., 2])
     err = np.sqrt(np.mean(e**2, axis=0))[:, : len(DOF_EARTH)]
     dim = int((nav["std"][-1] > 0.0).sum(axis=-1).max())
+    from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+
     lo, hi = chi2.ppf([0.025, 0.975], dim)
     nees = nav["nees"][1:]
     share = np.mean((nees >= lo) & (nees <= hi), axis=0)

@@ -27,7 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import lsq_linear
 
 from shoal.blocks.contract import KernelRecord
 from shoal.blocks.ports import STEP, BlockInfo, Port, Signals
@@ -144,6 +143,8 @@ def allocate(
 
 def _bvls(a: FloatArray, y: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
     """``argmin ||a u - y||`` over ``lo <= u <= hi`` (BVLS; equal bounds pinned beforehand)."""
+    from scipy.optimize import lsq_linear  # imported here: scipy.optimize costs every command's start-up
+
     pinned = hi - lo <= 0
     u = lo.copy()
     if np.all(pinned):

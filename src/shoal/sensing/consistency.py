@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from shoal.models.navigation import wrap
 
@@ -113,6 +112,8 @@ def nees(trace: Trace) -> tuple[FloatArray, int]:
 
 def band_fraction(values: FloatArray, dim: int, level: float = 0.95) -> float:
     """The share of ``values`` inside the two-sided ``level`` band of a chi-square of ``dim`` degrees of freedom."""
+    from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+
     lo, hi = chi2.ppf([(1.0 - level) / 2.0, (1.0 + level) / 2.0], dim)
     v = np.asarray(values)
     return float(np.mean((v >= lo) & (v <= hi)))

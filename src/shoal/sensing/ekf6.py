@@ -38,7 +38,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from shoal.errors import ScenarioError
 from shoal.models.navigation import wrap
@@ -161,6 +160,8 @@ class Ekf6Params:
 
     def gates(self) -> tuple[float, float]:
         """The chi-square gates of 2 (fix) and 1 (range) degrees of freedom."""
+        from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+
         return float(chi2.ppf(self.gate_probability, 2)), float(chi2.ppf(self.gate_probability, 1))
 
 

@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from shoal.errors import ScenarioError
 from shoal.models import fossen6 as f6
@@ -91,6 +90,8 @@ class Navigation6Record:
 
     def nees_in_band(self, level: float = 0.95, start: int = 1) -> float:
         """Share of the samples from ``start`` whose NEES is inside the two-sided ``level`` chi-square band of 16 dof."""
+        from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+
         lo, hi = chi2.ppf([(1.0 - level) / 2.0, (1.0 + level) / 2.0], ekf6.NX6)
         v = self.nees[start:]
         return float(np.mean((v >= lo) & (v <= hi)))

@@ -45,8 +45,6 @@ from functools import cache
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq
-from scipy.stats import chi2
 
 from shoal.errors import ScenarioError
 from shoal.models import sensors as sensor_model
@@ -147,6 +145,8 @@ class SensorFdiParams:
         CUSUM's run length in fixes; default ``dt``)."""
         out = np.zeros((sensor_model.N_TESTED, N_CONFIG))
         period = (dt if fix_period_s is None else fix_period_s, dt, dt, dt)
+        from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+
         for s, (m, dof) in enumerate(zip(self.samples(dt), DOF, strict=True)):
             if self.test == "cusum":
                 ref = self.cusum_reference * dof
@@ -184,6 +184,8 @@ def cusum_arl(threshold: float, reference: float, dof: int, cells: int = 400) ->
     w = 2.0 * threshold / (2 * cells - 1)
     centre = np.arange(cells) * w
     upper = centre[None, :] + 0.5 * w - centre[:, None] + reference  # NIS below which g lands at or below cell j
+    from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+
     cdf = chi2.cdf(upper, dof)
     R = np.diff(np.concatenate([np.zeros((cells, 1)), cdf], axis=1), axis=1)  # R[i, 0] = P(g lands in [0, w/2))
     run = np.linalg.solve(np.eye(cells) - R, np.ones(cells))
@@ -195,6 +197,8 @@ def cusum_threshold(reference: float, dof: int, arl: float) -> float:
     """The CUSUM's threshold whose average run length to a false alarm is ``arl`` measurements (:func:`cusum_arl`)."""
     if arl <= 1.0:
         raise ScenarioError(f"the design run length is {arl:g} measurements, must be > 1", key="sensing.fdi.arl_hours")
+
+    from scipy.optimize import brentq  # imported here: see chi2 above
 
     def gap(h: float) -> float:
         return float(np.log(cusum_arl(h, reference, dof)) - np.log(arl))

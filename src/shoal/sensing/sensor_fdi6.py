@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from shoal.sensing.ekf6 import DIMS6, SENSORS6, Update
 from shoal.sensing.sensor_fdi import SensorFdiParams
@@ -41,6 +40,8 @@ def window_samples(params: SensorFdiParams, dt: float) -> tuple[int, ...]:
 
 def thresholds(params: SensorFdiParams, dt: float) -> tuple[float, ...]:
     """The threshold on each test's window NIS sum: the chi-square quantile at the design false-alarm probability."""
+    from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+
     return tuple(
         float(chi2.isf(params.false_alarm_probability, m * d)) for m, d in zip(window_samples(params, dt), DIMS6, strict=True)
     )
