@@ -80,6 +80,26 @@ def one_diagonal() -> Callable[..., list[Any]]:
     return _one_diagonal
 
 
+def _batch_mates_do_not_matter(problems: list[Any], fields: tuple[str, ...], record_every: int = 5) -> list[Any]:
+    """Run ``problems`` in one SIMD call and each alone; assert every field of each is the same to the bit."""
+    from shoal.sim.engines import simd_driver
+
+    together = simd_driver.simulate_many(problems, record_every=record_every)
+    assert together is not None
+    for p, r in zip(problems, together, strict=True):
+        alone = simd_driver.simulate_many([p], record_every=record_every)
+        assert alone is not None
+        for f in fields:
+            assert np.array_equal(getattr(r, f), getattr(alone[0], f)), f
+    return together
+
+
+@pytest.fixture
+def batch_mates_do_not_matter() -> Callable[..., list[Any]]:
+    """:func:`_batch_mates_do_not_matter`: a problem's SIMD numbers do not depend on the problems of its call."""
+    return _batch_mates_do_not_matter
+
+
 @pytest.fixture
 def make_problem() -> Callable[..., FleetProblem]:
     """Factory of small closed-loop problems."""

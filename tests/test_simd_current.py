@@ -11,6 +11,7 @@ on the scalar kernel, with the reason.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -117,19 +118,12 @@ def test_gauss_markov_draws_run_one_per_lane_and_do_not_depend_on_their_batch_ma
     _agree(many[7], simulate(probs[7], engine="numpy", record_every=5), "seed 8")
 
 
-def test_a_batch_mixing_currents_and_still_water_groups_them_apart() -> None:
+def test_a_batch_mixing_currents_and_still_water_groups_them_apart(batch_mates_do_not_matter: Callable[..., Any]) -> None:
     cur = _problems(CURRENTS["constant, known"], False, t_final=1.0)
     still = _problems({"model": "constant", "speed": 0.0}, False, t_final=1.0)
     plain = [sim.with_values(p, {"onboard": None}) for p in still]
     assert not plain[0].has_onboard
-    mixed = [cur[0], plain[0], cur[1], plain[1]]
-    many = simd_driver.simulate_many(mixed, record_every=5)
-    assert many is not None
-    for p, m in zip(mixed, many, strict=True):
-        one = simd_driver.simulate_many([p], record_every=5)
-        assert one is not None
-        for f in SIGNALS:
-            np.testing.assert_array_equal(getattr(m, f), getattr(one[0], f), err_msg=f)
+    many = batch_mates_do_not_matter([cur[0], plain[0], cur[1], plain[1]], SIGNALS)
     assert "current" in many[0].metadata and "current" not in many[1].metadata
 
 

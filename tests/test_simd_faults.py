@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -97,20 +98,14 @@ def test_the_lanes_agree_with_numpy_on_every_fault_mode_and_report(variant: str)
         assert not np.array_equal(got.tau, got.tau_applied)  # the actuator stage is in the loop
 
 
-def test_a_problems_numbers_do_not_depend_on_its_batch_mates() -> None:
+def test_a_problems_numbers_do_not_depend_on_its_batch_mates(batch_mates_do_not_matter: Callable[..., Any]) -> None:
     faulty = _problems(VARIANTS["float, lock-in-place, hard-over, saturation"]) + _problems(
         VARIANTS["wrong severity, wrong isolation"]
     )
     healthy = _problems({"faults": [], "ftc.enabled": False})
     mixed = [faulty[0], healthy[0], faulty[1], faulty[2], healthy[1], faulty[3], healthy[2], faulty[4], faulty[5]]
     mixed = mixed + [sim.with_values(p, {"eta0": np.asarray(p.eta0) + 0.3}) for p in mixed]  # two lanes groups
-    together = simd_driver.simulate_many(mixed, record_every=5)
-    assert together is not None
-    for p, r in zip(mixed, together, strict=True):
-        alone = simd_driver.simulate_many([p], record_every=5)
-        assert alone is not None
-        for f in FIELDS:
-            assert np.array_equal(getattr(r, f), getattr(alone[0], f)), f
+    batch_mates_do_not_matter(mixed, FIELDS)
 
 
 def test_a_stepped_faulty_batch_is_the_whole_run_to_the_bit() -> None:

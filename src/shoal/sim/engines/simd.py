@@ -88,7 +88,8 @@ _IR_INLINED = (
 #: the inlined copies.
 _LLVM_INLINED = ("_k_sincos", "_k_leader", "_k_laplacian", "_k_law", "_k_dsc", "_k_stage", "_k_stage_in", "_k_record",
                  "_k_record_rows", "_k_fault_sums", "_k_compensated", "_k_commanded", "_k_outside", "_k_actuate",
-                 "_k_override", "_k_capture", "_k_sample", "_k_current", "_k_feed_forward", "_k_stage_current")  # fmt: skip
+                 "_k_override", "_k_capture", "_k_sample", "_k_command", "_k_current", "_k_feed_forward",
+                 "_k_stage_current")  # fmt: skip
 #: The faulty path's stage and record passes and the networked consensus generator: compiled once each
 #: (with ``noalias``) and *called* from :func:`_k_chunk`, once per stage: inlined, they would make the
 #: healthy kernel one large function again, whose healthy loops LLVM may then optimise less well (a
@@ -381,10 +382,7 @@ def _k_record(S: Any, G: Any, PAR: Any, F: Any, fault: Any, t: Any, REC: Any, TM
     ff = (has_cur == CUR_KNOWN) & (has_res != 2)
     for r in range(R):
         for b in range(W):
-            t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
-            t0, t1, t2 = _k_outside(RES, has_res, r, b, t0, t1, t2)
-            if ff:
-                t0, t1, t2 = _k_feed_forward(S, PAR, CUS, r, b, kc, t0, t1, t2)
+            t0, t1, t2, u0, u1, u2 = _k_command(S, PAR, RES, has_res, CUS, kc, ff, r, b)
             for m in range(_NXP):  # eta, nu
                 TMP[_rc(0, 1, 0, _R_ETA + m, b)] = S[_s(r, _XI + m, b)]
             TMP[_rc(0, 1, 0, _R_TAU, b)], TMP[_rc(0, 1, 0, _R_TAU + 1, b)], TMP[_rc(0, 1, 0, _R_TAU + 2, b)] = t0, t1, t2
@@ -546,11 +544,18 @@ def _k_current_rows(S: Any, PAR: Any, CUS: Any, kc: Any, has_cur: Any, hb: Any, 
     ff = (has_cur == CUR_KNOWN) & (has_res != 2)
     for r in range(R):
         for b in range(W):
-            t0, t1, t2, _, _, _ = _k_dsc(S, PAR, r, b)
-            t0, t1, t2 = _k_outside(RES, has_res, r, b, t0, t1, t2)
-            if ff:
-                t0, t1, t2 = _k_feed_forward(S, PAR, CUS, r, b, kc, t0, t1, t2)
+            t0, t1, t2, _, _, _ = _k_command(S, PAR, RES, has_res, CUS, kc, ff, r, b)
             _k_stage_current(S, PAR, CUS, r, b, kc, t0, t1, t2, hb, ha)
+
+
+def _k_command(S: Any, PAR: Any, RES: Any, has_res: Any, CUS: Any, kc: Any, ff: Any, r: Any, b: Any) -> Any:
+    """The healthy command of row r, lane b and the law's u: the DSC law's tau (:func:`_k_dsc`), the command from
+    outside (:func:`_k_outside`), with ``ff`` the known current's feed-forward (:func:`_k_feed_forward`)."""
+    t0, t1, t2, u0, u1, u2 = _k_dsc(S, PAR, r, b)
+    t0, t1, t2 = _k_outside(RES, has_res, r, b, t0, t1, t2)
+    if ff:
+        t0, t1, t2 = _k_feed_forward(S, PAR, CUS, r, b, kc, t0, t1, t2)
+    return t0, t1, t2, u0, u1, u2
 
 
 def _k_actuate(S: Any, F: Any, r: Any, b: Any, t: Any, t0: Any, t1: Any, t2: Any) -> Any:
