@@ -15,9 +15,10 @@ the flops per agent-step of each and the CPU's name.
 ``--sweep RUNS`` then times the whole command a user runs, ``shoal sweep FILE --monte-carlo RUNS --seed 1
 -q`` of the healthy Monte-Carlo (``thesis/3.7.3``, ``semi_desired``, 100 s, six agents, the ``[monte_carlo]``
 of :mod:`bench_common`) in a fresh process (wall, best of ``--rounds``, after one warm-up sweep), against
-the reference kernel's time for the same agent-steps on every core at its measured one-thread rate
-(perfect scaling, no start-up, no records, no metrics: the bound a hand-written kernel sets).  Target:
-the sweep within 2x of it.
+the reference kernel's time for the same agent-steps on every core: at its measured one-thread rate
+times the cores (perfect scaling, no start-up, no records, no metrics: the bound a hand-written kernel
+sets), and at its rate measured with one thread per core running at once (what the cores give together:
+shared caches, memory and clock).  Target: the sweep within 2x of it.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -85,11 +87,31 @@ def main() -> None:
     print(f"shoal / reference: {rate['shoal'] / rate['reference']:.3f} (agent-steps/s); "
           f"reference flops / shoal flops: {fl['reference'] / fl['shoal']:.2f}")  # fmt: skip
     if args.sweep > 0:
-        _whole_sweep(args.sweep, args.rounds, rate["reference"])
+        all_cores = _reference_all_cores(ref, (X0, PAR, rad, om, steps), work, args.rounds)
+        _whole_sweep(args.sweep, args.rounds, rate["reference"], all_cores)
 
 
-def _whole_sweep(runs: int, rounds: int, ref_rate: float) -> None:
-    """``shoal sweep`` of ``runs`` healthy draws, whole command, against the reference kernel on every core."""
+def _reference_all_cores(ref: Any, data: tuple[Any, ...], work: int, rounds: int) -> float:
+    """The reference kernel's agent-steps/s on every core, measured: one thread per core, each integrating its
+    own copy of the same B problems at once (the kernel releases the GIL); best of ``rounds``."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    X0, PAR, rad, om, steps = data
+    cores = os.cpu_count() or 1
+    best = float("inf")
+    with ThreadPoolExecutor(max_workers=cores) as pool:
+        for _ in range(rounds):
+            xs = [X0.copy() for _ in range(cores)]
+            w = time.perf_counter()
+            list(pool.map(lambda X: ref(X, PAR, rad, om, 0.01, steps), xs))
+            best = min(best, time.perf_counter() - w)
+    return cores * work / best
+
+
+def _whole_sweep(runs: int, rounds: int, ref_rate: float, ref_all_cores: float) -> None:
+    """``shoal sweep`` of ``runs`` healthy draws, whole command, against the reference kernel on every core:
+    at its one-thread rate times the cores (perfect scaling) and at its measured every-core rate."""
     import os
     import tempfile
 
@@ -99,6 +121,7 @@ def _whole_sweep(runs: int, rounds: int, ref_rate: float) -> None:
     work = runs * agent_steps_per_draw(raw)
     cores = os.cpu_count() or 1
     ideal = work / (ref_rate * cores)
+    measured = work / ref_all_cores
     with tempfile.TemporaryDirectory(prefix="shoal-bench-ref-sweep-") as tmp:
         path = Path(tmp) / "healthy.toml"
         path.write_text(tomli_w.dumps(raw), encoding="utf-8")
@@ -108,7 +131,10 @@ def _whole_sweep(runs: int, rounds: int, ref_rate: float) -> None:
     print(f"`shoal sweep --monte-carlo {runs}` ({work / 1e6:.0f} M agent-steps), fresh process, wall s: "
           f"{', '.join(f'{w:.2f}' for w in walls)}; best {best:.2f} s")  # fmt: skip
     print(f"reference kernel for the same agent-steps on {cores} cores at its one-thread rate: {ideal:.2f} s; "
-          f"sweep / reference: {best / ideal:.2f}x (target: within 2x); load average {os.getloadavg()[0]:.2f}")  # fmt: skip
+          f"sweep / reference: {best / ideal:.2f}x (target: within 2x)")  # fmt: skip
+    print(f"reference kernel on {cores} cores at once, measured ({ref_all_cores / 1e6:.2f} M agent-steps/s, "
+          f"{ref_all_cores / (ref_rate * cores):.2f} of perfect scaling): {measured:.2f} s; "
+          f"sweep / reference: {best / measured:.2f}x; load average {os.getloadavg()[0]:.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":

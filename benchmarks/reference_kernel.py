@@ -348,14 +348,15 @@ def steps_for(N: int, B: int) -> Any:
 
 def build(N: int, B: int) -> Any:
     """The compiled kernel ``run(X, PAR, rad, om, h, n_steps)`` for N agents x B problems (X[field, agent, problem],
-    PAR[row, agent, problem], integrated in place); numba, fastmath contract/afn/arcp/nsz as shoal's kernel."""
+    PAR[row, agent, problem], integrated in place); numba, fastmath contract/afn/arcp/nsz as shoal's kernel.  It
+    releases the GIL, so threads can run it on their own arrays at once (every core)."""
     import numba
 
     flags = {"contract", "arcp", "nsz", "afn"}
     g = globals()
     g["sincos"] = numba.njit(inline="always", fastmath=flags, error_model="numpy")(sincos)
     g["_k_leader"] = numba.njit(fastmath=flags, error_model="numpy")(_k_leader)
-    steps = numba.njit(fastmath=flags, error_model="numpy", boundscheck=False)(steps_for(N, B))
+    steps = numba.njit(fastmath=flags, error_model="numpy", boundscheck=False, nogil=True)(steps_for(N, B))
     # numba's noalias flag (no public option: set through the dispatcher's flag hook) marks the array
     # arguments noalias; run passes distinct arrays, so the promise holds
     base = steps._compiler._customize_flags
@@ -371,7 +372,7 @@ def build(N: int, B: int) -> Any:
         x = X.ravel()  # flat views: offsets (f N + i) B + p with the constants N, B
         steps(x, x.copy(), x.copy(), np.zeros(3 * N * B), np.zeros(6 * B), PAR.ravel(), rad, om, h, n_steps)
 
-    return numba.njit(fastmath=flags, error_model="numpy")(run)
+    return numba.njit(fastmath=flags, error_model="numpy", nogil=True)(run)
 
 
 def problems(N: int, B: int, seed: int = 0) -> tuple[Any, Any, Any, Any]:
