@@ -188,7 +188,7 @@ def test_coordination_errors_and_metric_rows(scheme_run: Callable[[str], PathFol
 
 # ---------------------------------------------------------------- scenario section and bad input
 def test_the_bundled_survey_loads() -> None:
-    assert path_scenario_names() == ["remus/survey", "remus/survey-relay"]
+    assert path_scenario_names() == ["remus/survey", "remus/survey-navigation", "remus/survey-relay"]
     sc = load_path_scenario("remus/survey")
     assert sc.n == 5 and sc.scheme == "semi_state" and sc.faults[0].actuator == "rudder"
     assert sc.network.model == "acoustic" and sc.guidance.adaptive
@@ -197,7 +197,7 @@ def test_the_bundled_survey_loads() -> None:
     assert res.exit_code == 0, res.output
     rows = json.loads(res.stdout)["tables"]["path_following"]["rows"]
     assert (
-        [r["name"] for r in rows] == ["remus/survey", "remus/survey-relay"]
+        [r["name"] for r in rows] == ["remus/survey", "remus/survey-navigation", "remus/survey-relay"]
         and rows[0]["vehicles"] == 5
         and rows[0]["description"]
     )

@@ -35,6 +35,11 @@ def _table(result: Any) -> TableData:
         Column("coordination_rms", "rms s - mean s (m)", "m", numeric=True),
         Column("fault", "isolated"),
     ]
+    if result.navigation is not None:  # each vehicle on its own sensors: how well it knew where it was
+        for i, rec in enumerate(result.navigation):
+            by[str(i + 1)]["alarms"] = ", ".join(f"{s} at {a[0]:.1f} s" for s, a in rec.alarms.items())
+        cols[-1:-1] = [Column("position_estimation_rms", "rms nav err (m)", "m", numeric=True)]
+        cols.append(Column("alarms", "sensor alarms"))
     sc = result.scenario
     title = (
         f"Path following {sc.name} ({sc.scheme}, {sc.n} vehicles, {result.t[-1]:.0f} s; "

@@ -38,6 +38,19 @@ docs/network.md). It is run by ``shoal path-follow`` (docs/cooperative-path-foll
     onset = 300.0
     angle_deg = 5.0          # optional: stuck at this angle (default: the angle at the onset)
 
+    [path_following.sensing6]  # optional: every vehicle navigates on its own sensors (docs/navigation-6dof.md)
+    depth = { sigma_m = 0.05 } # the groups of a sensors file's [sensing6]: depth, ahrs, dvl, position, range
+    fdi = { warmup_s = 5.0 }   # optional: the sensor FDI (SensorFdiParams fields)
+    # path_following.sensing_seed = 0          the sensors' draws (keyed by vehicle as well)
+    # path_following.sensing_current = "known" the filters' model in the current (| "unknown": still water)
+
+    [[path_following.sensor_faults]]   # optional, with sensing6: a sensors file's [[sensor_faults]]
+    agent = 2                # 1-based vehicle
+    sensor = "depth"
+    kind = "bias"
+    onset = 200.0
+    magnitude = 0.5
+
 Every bad value is a :class:`ScenarioError` naming the dotted key (``path_following.path.lookahead``).
 """
 
@@ -66,6 +79,7 @@ from shoal.scenarios.network_section import NetworkSection, network_params
 from shoal.scenarios.path_names import BUNDLED_PACKAGE, SECTION, path_scenario_names
 from shoal.scenarios.schema import GraphSpec, ScenarioInfo
 from shoal.scenarios.validation import did_you_mean, validation_to_error
+from shoal.sensing.navigation6 import Navigation6, navigation6_from_tables
 from shoal.vehicles.catalog import get_vehicle
 from shoal.vehicles.model import VehicleModel
 from shoal.vehicles.remus_autopilot import AutopilotGains, DepthGains, HeadingGains, SpeedGains
@@ -164,6 +178,10 @@ class PathFollowingKeys(_Strict):
     faults: list[FaultKeys] = Field(default_factory=list)
     surface: SurfaceKeys | None = None
     relay: RelayKeys | None = None
+    sensing6: dict[str, Any] | None = None
+    sensor_faults: list[dict[str, Any]] = Field(default_factory=list)
+    sensing_seed: int = Field(0, ge=0)
+    sensing_current: Literal["known", "unknown"] = "known"
 
 
 class PathScenarioKeys(_Strict):
@@ -253,6 +271,8 @@ class PathFollowingScenario:
     raw: dict[str, Any]
     surface: SurfaceLeader | None = None
     relay: RelaySpec | None = None
+    navigation: Navigation6 | None = None
+    sensing_current: str = "known"
 
     @property
     def n(self) -> int:
@@ -262,6 +282,16 @@ class PathFollowingScenario:
     def with_changes(self, **changes: Any) -> PathFollowingScenario:
         """A copy with some fields replaced (tests and studies)."""
         return dataclasses.replace(self, **changes)
+
+    def navigators(self) -> tuple[Navigation6, ...] | None:
+        """Each vehicle's own navigation (``None``: the controllers use the true state): the scenario's sensors,
+        filter and sensor FDI, the draws keyed by the vehicle's 1-based id, the filter's model its vehicle's, in
+        the scenario's current (``sensing_current = "known"``, the default) or in still water (``"unknown"``)."""
+        if self.navigation is None:
+            return None
+        known = self.sensing_current == "known"
+        models = [v.with_current(*self.current).params if known else v.params for v in self.vehicles]
+        return tuple(dataclasses.replace(self.navigation, agent=i + 1, model=m) for i, m in enumerate(models))
 
 
 def _rekeyed(prefix: str, source: str, make: Callable[[], T]) -> T:
@@ -413,6 +443,23 @@ def _relay(keys: RelayKeys | None, pf: PathFollowingKeys, graph: CommGraph, n: i
     return RelaySpec(edges=tuple(pairs), delay=keys.delay, loss=keys.loss)
 
 
+def _navigation(pf: PathFollowingKeys, n: int, source: str) -> Navigation6 | None:
+    """The fleet's sensors, filter and sensor FDI (``[path_following.sensing6]``), or ``None`` without that table."""
+    if pf.sensing6 is None:
+        if pf.sensor_faults:
+            raise ScenarioError(
+                "sensor faults need the vehicles' sensors: add a [path_following.sensing6] table (docs/navigation-6dof.md)",
+                source=source,
+                key=f"{SECTION}.sensor_faults",
+            )
+        return None
+    try:
+        return navigation6_from_tables(pf.sensing6, pf.sensor_faults, pf.sensing_seed, model=None, n_agents=n)
+    except ScenarioError as exc:
+        key = exc.key or "sensing6"
+        raise ScenarioError(exc.reason, source=source, key=f"{SECTION}.{'sensing_seed' if key == 'seed' else key}") from None
+
+
 def build_path_scenario(raw: dict[str, Any], source: str) -> PathFollowingScenario:
     """Validate a parsed path-following scenario (a :class:`ScenarioError` naming the key for any bad value)."""
     try:
@@ -469,6 +516,8 @@ def build_path_scenario(raw: dict[str, Any], source: str) -> PathFollowingScenar
         raw=raw,
         surface=_surface(pf.surface, pf, wp, guidance, source),
         relay=_relay(pf.relay, pf, graph, n, source),
+        navigation=_navigation(pf, n, source),
+        sensing_current=pf.sensing_current,
     )
 
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.errors import ScenarioError
+from shoal.errors import ScenarioError, SimulationError
 from shoal.models import fossen6 as f6
 from shoal.models.navigation import wrap
 from shoal.sensing import ekf6, sensors6
@@ -210,8 +210,24 @@ class Navigation6:
         """Measure the truth of step ``k``, predict (after step 0) and update; the estimate ``(eta_hat, nu_hat)``.
 
         ``act``: the actuators' measured state at step ``k`` (rudder, stern plane rad, rpm),
-        for the model-aided prediction to step ``k + 1``.
+        for the model-aided prediction to step ``k + 1``.  A filter that diverges (a singular
+        innovation covariance, a state that is not finite, a negative variance) is a :class:`~shoal.errors.SimulationError`
+        naming the vehicle, the time and the sensors it had excluded.
         """
+        try:
+            out = self._step(run, k, eta, nu, act)
+        except np.linalg.LinAlgError:
+            out = None
+        if out is None or not (np.all(np.isfinite(run.x)) and np.all(np.diagonal(run.P) >= 0.0)):
+            excluded = ", ".join(sorted(run.excluded)) or "none"
+            raise SimulationError(
+                f"vehicle {self.agent}'s navigation filter diverged at t = {k * run.dt:g} s (sensors it had excluded: "
+                f"{excluded}); a sensor FDI that excludes the attitude, gyro or DVL leaves the filter without them: "
+                "check its thresholds, and that the filter's model knows the current"
+            )
+        return out
+
+    def _step(self, run: Nav6Run, k: int, eta: Any, nu: Any, act: Any) -> tuple[tuple[float, ...], tuple[float, ...]]:
         truth = ekf6.truth16(eta, nu, run.sensor_state)
         n, u = run.draws.normal[k], run.draws.uniform[k]
         run.sensor_state, m = sensors6.sense6(self.suite, run.sensor_state, eta, nu, k, run.dt, n, u)
@@ -233,7 +249,8 @@ class Navigation6:
             if name in updates:
                 inno[s] = updates[name].innovation
                 nis[s] = updates[name].nis
-        std = np.sqrt(np.diagonal(run.P))
+        with np.errstate(invalid="ignore"):  # a negative variance is a divergence, reported by step()
+            std = np.sqrt(np.diagonal(run.P))
         run.rows.append((run.x.copy(), std, truth, ekf6.nees16(run.x, run.P, truth), inno, nis))
         return tuple(float(v) for v in run.x[0:6]), tuple(float(v) for v in run.x[6:12])
 
@@ -272,8 +289,6 @@ def load_navigation6(path: str, *, model: str | f6.Remus6 | None = "remus100") -
     import tomllib
     from pathlib import Path
 
-    from shoal.sensing.faults6 import faults6_from_entries
-
     try:
         data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -282,19 +297,33 @@ def load_navigation6(path: str, *, model: str | f6.Remus6 | None = "remus100") -
         for key in data:
             if key not in _FILE_KEYS:
                 raise ScenarioError(f"unknown key; the file has {', '.join(_FILE_KEYS)}", key=key)
-        groups = dict(data.get("sensing6", {}))
-        fdi_table = groups.pop("fdi", None)
-        suite = sensors6.suite6_from_mapping(groups)
-        faults = faults6_from_entries(list(data.get("sensor_faults", [])), suite.sensors())
-        fdi = _fdi_of(fdi_table) if fdi_table is not None else None
         seed = data.get("seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ScenarioError(f"must be an integer >= 0, got {seed!r}", key="seed")
-        import dataclasses
-
-        return Navigation6(dataclasses.replace(suite, faults=faults), fdi=fdi, seed=seed, model=model)
+        return navigation6_from_tables(data.get("sensing6", {}), list(data.get("sensor_faults", [])), seed, model=model)
     except ScenarioError as exc:
         raise ScenarioError(exc.reason, source=str(path), key=exc.key) from None
+
+
+def navigation6_from_tables(
+    sensing6: Any, sensor_faults: list[Any], seed: Any, *, model: str | f6.Remus6 | None = "remus100", n_agents: int = 1
+) -> Navigation6:
+    """A :class:`Navigation6` (``agent = 1``) from the tables of a sensors file: the ``[sensing6]`` groups with their
+    optional ``fdi`` table, the ``[[sensor_faults]]`` entries (of vehicles ``1..n_agents``) and the draws' ``seed``.
+    A bad key or value is a :class:`~shoal.errors.ScenarioError` naming ``sensing6.<group>.<key>``,
+    ``sensor_faults[k].<key>`` or ``seed``."""
+    import dataclasses
+
+    from shoal.sensing.faults6 import faults6_from_entries
+
+    if not isinstance(sensing6, dict):
+        raise ScenarioError("must be a table of sensor groups (depth, ahrs, dvl, position, range, fdi)", key="sensing6")
+    groups = dict(sensing6)
+    fdi_table = groups.pop("fdi", None)
+    suite = sensors6.suite6_from_mapping(groups)
+    faults = faults6_from_entries(sensor_faults, suite.sensors(), n_agents)
+    fdi = _fdi_of(fdi_table) if fdi_table is not None else None
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f"must be an integer >= 0, got {seed!r}", key="seed")
+    return Navigation6(dataclasses.replace(suite, faults=faults), fdi=fdi, seed=seed, model=model)
 
 
 def _fdi_of(table: Any) -> SensorFdiParams:

@@ -24,7 +24,12 @@ horizontal track and is the leader: its measured progress, not the timetable, is
 message; with ``[path_following.relay]`` the relayed REMUS pairs hear each other only through it,
 over two acoustic hops (:mod:`shoal.study.path_mixed`).
 
-The vehicles' controllers use the true state (no navigation filter).
+With a ``[path_following.sensing6]`` table every vehicle navigates on its own sensors
+(:class:`shoal.sensing.navigation6.Navigation6`: depth, AHRS, DVL, fixes, the 16-state filter and
+the optional sensor FDI, draws keyed by the vehicle): at the start of each step it measures the
+truth and its guidance, autopilots, coordination, exchanged values and actuator FDI use the
+estimate; the network's ranges, the recorded poses and the path errors (cross-track, depth,
+progress) are the truth's.  Without it the controllers use the true state.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ from shoal.models import fossen6 as f6
 from shoal.models import guidance as gd
 from shoal.network.channel import Network, NetworkState, build_network
 from shoal.scenarios.path_section import PathFollowingScenario
+from shoal.sensing.navigation6 import Nav6Run, Navigation6, Navigation6Record
 from shoal.study.path_mixed import Relay, SurfaceRun, current_vector, relayed_adjacency
 from shoal.vehicles.open_loop import fossen_step
 from shoal.vehicles.remus_autopilot import AutopilotState, autopilot_step
@@ -66,7 +72,9 @@ class PathFollowingResult:
     ``None``): the surface leader's ``eta`` and ``nu`` (K, 6, as a 6-DOF pose at depth 0),
     ``tau`` (K, 3: X, Y, N), ``progress``, ``cross``, ``speed_ref`` and ``timetable`` (K,) the
     nominal ``U_0 t`` it keeps; ``nominal`` the fleet's nominal speed at the end (lowered by
-    ``ftc.propeller = "slow_down"``).
+    ``ftc.propeller = "slow_down"``); with ``[path_following.sensing6]``: ``eta_est`` (K, N, 6) the
+    poses the vehicles flew on and ``navigation`` each vehicle's
+    :class:`~shoal.sensing.navigation6.Navigation6Record` (every step), else ``None``.
     """
 
     scenario: PathFollowingScenario
@@ -94,6 +102,8 @@ class PathFollowingResult:
     network: dict[str, float] = field(default_factory=dict)
     surface: dict[str, FloatArray] | None = None
     nominal: float = math.nan
+    eta_est: FloatArray | None = None
+    navigation: tuple[Navigation6Record, ...] | None = None
 
 
 @dataclass
@@ -125,6 +135,24 @@ class _Fleet:
     s_nom: float = 0.0
     slowed: int | None = None
     k_est: float = 1.0
+    #: the pose and velocity each vehicle's controllers see (the truth, or its navigation's estimate)
+    seen_eta: list[tuple[float, ...]] = field(default_factory=list)
+    seen_nu: list[tuple[float, ...]] = field(default_factory=list)
+    navs: tuple[Navigation6, ...] | None = None
+    nav_runs: list[Nav6Run] = field(default_factory=list)
+
+    def measured_surge(self, i: int) -> float:
+        """Vehicle ``i``'s surge speed as its FDI and slow-down read it after a plant step: the truth, or its
+        navigation's latest estimate (that of the step's start: one step old)."""
+        return self.nu[i][0] if self.navs is None else self.seen_nu[i][0]
+
+    def navigate(self, k: int) -> None:
+        """What the vehicles' controllers see at step ``k``: the truth, or each navigation's estimate after it measured."""
+        if self.navs is None:
+            self.seen_eta, self.seen_nu = list(self.eta), list(self.nu)
+            return
+        for i, nav in enumerate(self.navs):
+            self.seen_eta[i], self.seen_nu[i] = nav.step(self.nav_runs[i], k, self.eta[i], self.nu[i], self.act[i])
 
 
 def _initial_pose(wp: FloatArray, offset: FloatArray, s0: float) -> tuple[float, ...]:
@@ -176,6 +204,11 @@ def _start(sc: PathFollowingScenario) -> tuple[_Fleet, Network | None, FloatArra
         relay=Relay(sc.network, sc.relay, relayed, sc.dt) if sc.relay is not None else None,
         nominal=sc.speed,
     )
+    fleet.navs = sc.navigators()
+    if fleet.navs is not None:
+        steps = round(sc.t_final / sc.dt)
+        fleet.nav_runs = [nav.start(fleet.eta[i], fleet.nu[i], sc.dt, steps) for i, nav in enumerate(fleet.navs)]
+        fleet.seen_eta, fleet.seen_nu = list(fleet.eta), list(fleet.nu)
     return fleet, net, a_sch, a0_sch
 
 
@@ -212,16 +245,27 @@ class _Sample:
         self.s = np.zeros(n)
         self.s_rate = np.zeros(n)
         self.out: list[gd.GuidanceOutput] = []
+        #: the guidance's errors at the true positions (a recorded step of a navigating fleet), else ``out``
+        self.true_out: list[gd.GuidanceOutput] = self.out
+        self.true_s = self.s
 
 
-def _guidance(sc: PathFollowingScenario, fl: _Fleet, starts: FloatArray, units: FloatArray) -> _Sample:
+def _guidance(sc: PathFollowingScenario, fl: _Fleet, starts: FloatArray, units: FloatArray, record: bool) -> _Sample:
+    """Every vehicle's guidance on what it sees; at a ``record``ed step of a navigating fleet, also at the truth."""
     smp = _Sample(sc.n)
     last = sc.waypoints.shape[0] - 2
+    truth = record and fl.navs is not None
+    if truth:
+        smp.true_out, smp.true_s = [], np.zeros(sc.n)
     for i in range(sc.n):
-        out, fl.gst[i] = gd.los_step(fl.paths[i], sc.guidance, fl.gst[i], fl.eta[i][0:3], sc.dt)
+        if truth:  # the same guidance state (leg, adaptation) at the true position; not kept
+            t_out, t_st = gd.los_step(fl.paths[i], sc.guidance, fl.gst[i], fl.eta[i][0:3], sc.dt)
+            smp.true_out.append(t_out)
+            smp.true_s[i] = starts[min(t_st.leg, last)] + t_out.along
+        out, fl.gst[i] = gd.los_step(fl.paths[i], sc.guidance, fl.gst[i], fl.seen_eta[i][0:3], sc.dt)
         leg = min(fl.gst[i].leg, last)
         smp.s[i] = starts[leg] + out.along
-        v = f6.euler_kinematics(fl.eta[i], fl.nu[i])
+        v = f6.euler_kinematics(fl.seen_eta[i], fl.seen_nu[i])
         smp.s_rate[i] = v[0] * units[leg, 0] + v[1] * units[leg, 1] + v[2] * units[leg, 2]
         smp.out.append(out)
     return smp
@@ -247,7 +291,7 @@ def _exchange(
     vals[: sc.n, 1] = fl.gamma_rate if desired else smp.s_rate
     vals[sc.n] = (s0, fl.nominal if s0 < total else 0.0)
     rates = np.zeros_like(vals)
-    pos = np.zeros((sc.n + 1, 3))  # 3-D: the ranges of the acoustic network count the depth
+    pos = np.zeros((sc.n + 1, 3))  # 3-D, true: the ranges of the acoustic network count the depth
     pos[: sc.n] = [e[0:3] for e in fl.eta]
     pos[sc.n] = pos[: sc.n][fl.active].mean(axis=0) if fl.active.any() else pos[: sc.n].mean(axis=0)
     if fl.surface is not None:  # the surface leader's measured progress, sent from where it is
@@ -276,9 +320,9 @@ def _commands(
             z_d, ud = 0.0, sc.ftc.abort_speed
         theta_los = out.theta_d if sc.vertical == "los" and fl.active[i] else None
         (rudder, stern, _), fl.ast[i] = autopilot_step(
-            sc.autopilot, fl.ast[i], fl.eta[i], fl.nu[i], out.psi_d, z_d, theta_los, sc.dt
+            sc.autopilot, fl.ast[i], fl.seen_eta[i], fl.seen_nu[i], out.psi_d, z_d, theta_los, sc.dt
         )
-        rpm, fl.u_int[i] = _speed_rpm(sc, ud, fl.nu[i][0], fl.u_int[i], sc.dt)
+        rpm, fl.u_int[i] = _speed_rpm(sc, ud, fl.seen_nu[i][0], fl.u_int[i], sc.dt)
         f = faults[i]
         if not fl.active[i] and f is not None and f.actuator == "stern_plane":
             rpm = 0.0
@@ -326,7 +370,8 @@ def _fdi(
         a = p.act
         limits = (float(a.delta_max), float(a.n_max), float(a.t_delta), float(a.t_n))
         measured = (fl.act[i][0], fl.act[i][1], fl.act[i][2])
-        fdi_step(sc.fdi, st, t, sc.dt, measured, cmds[i], fl.nu[i][0], sc.autopilot.speed.rpm_per_speed, limits, faults[i])
+        surge, ratio = fl.measured_surge(i), sc.autopilot.speed.rpm_per_speed
+        fdi_step(sc.fdi, st, t, sc.dt, measured, cmds[i], surge, ratio, limits, faults[i])
         if st.isolated is not None:
             new.append(i)
     return new
@@ -359,7 +404,8 @@ def run_path_following(sc: PathFollowingScenario) -> PathFollowingResult:
             fl.surface.guidance(sc.dt, current)
             fl.surface.control(sc, timetable, fl.nominal)
         s0 = fl.surface.s if fl.surface is not None else timetable
-        smp = _guidance(sc, fl, starts, units)
+        fl.navigate(k)
+        smp = _guidance(sc, fl, starts, units, k % sc.record_every == 0)
         e, nst = _exchange(sc, fl, net, nst, k, t, smp, s0, total)
         if sc.scheme == "semi_desired":
             g = sc.coordination
@@ -367,7 +413,7 @@ def run_path_following(sc: PathFollowingScenario) -> PathFollowingResult:
             fl.gamma_rate = np.clip(fl.nominal - g.gain * e, g.speed_min, g.speed_max)
         g = sc.coordination
         if g.slip_correction:
-            surge = np.array([nu[0] for nu in fl.nu])
+            surge = np.array([nu[0] for nu in fl.seen_nu])
             fl.slip += min(sc.dt / g.slip_filter, 1.0) * ((surge - smp.s_rate) - fl.slip)
         u_d = pc.speed_reference(sc.scheme, g, fl.nominal, smp.s, s0, e, fl.gamma, fl.gamma_rate, fl.slip)
         cmds = _commands(sc, fl, smp, u_d, faults)
@@ -408,7 +454,7 @@ def _reachable(sc: PathFollowingScenario, k: float) -> float:
 def _effectiveness(sc: PathFollowingScenario, fl: _Fleet, i: int) -> float | None:
     """The measured surge over the steady speed of the measured shaft speed (``sqrt(1 - severity)`` at steady state)."""
     steady = fl.act[i][2] / sc.autopilot.speed.rpm_per_speed
-    return fl.nu[i][0] / steady if steady > 0.1 else None
+    return fl.measured_surge(i) / steady if steady > 0.1 else None
 
 
 def _keep_slower(sc: PathFollowingScenario, fl: _Fleet, i: int) -> bool:
@@ -458,6 +504,7 @@ class _Recorder:
         }
         self.leader = np.zeros(k)
         self.active = np.zeros((k, n), dtype=bool)
+        self.eta_est = np.zeros((k, n, 6)) if sc.navigation is not None else None
         self.surface: dict[str, FloatArray] | None = None
         if sc.surface is not None:
             self.surface = {"eta": np.zeros((k, 6)), "nu": np.zeros((k, 6)), "tau": np.zeros((k, 3))}
@@ -487,9 +534,11 @@ class _Recorder:
         self.command[j], self.actual[j], self.saturated[j] = np.array(cmds), np.array(fl.act), sat
         self.active[j] = fl.active
         p = self.per
-        p["speed_ref"][j], p["progress"][j], p["target"][j] = u_d, smp.s, fl.gamma
-        p["cross"][j] = [o.cross for o in smp.out]
-        p["depth_error"][j] = [e[2] - o.z_d for e, o in zip(fl.eta, smp.out, strict=True)]
+        p["speed_ref"][j], p["progress"][j], p["target"][j] = u_d, smp.true_s, fl.gamma
+        p["cross"][j] = [o.cross for o in smp.true_out]
+        p["depth_error"][j] = [e[2] - o.z_d for e, o in zip(fl.eta, smp.true_out, strict=True)]
+        if self.eta_est is not None:
+            self.eta_est[j] = np.array(fl.seen_eta)
         p["psi_d"][j] = [o.psi_d for o in smp.out]
         p["z_d"][j] = [o.z_d for o in smp.out]
 
@@ -523,4 +572,6 @@ class _Recorder:
             network=stats,
             surface=self.surface,
             nominal=fl.nominal,
+            eta_est=self.eta_est,
+            navigation=None if fl.navs is None else tuple(nav.finish(run) for nav, run in zip(fl.navs, fl.nav_runs, strict=True)),
         )

@@ -5,7 +5,7 @@ unit``); ``agent`` is the vehicle (1-based) or ``fleet``; the metrics (taken fro
 ``metrics_from`` on, and only while a vehicle is in the formation):
 
 - ``cross_track_rms``, ``cross_track_max`` (dof ``y_e``, m): the guidance's cross-track error on
-  the vehicle's own path copy;
+  the vehicle's own path copy (at the true position, also where the vehicle navigates on its sensors);
 - ``depth_error_rms``, ``depth_error_max`` (dof ``z``, m): depth minus the path's depth;
 - ``coordination_rms``, ``coordination_max`` (dof ``s``, m): the along-track coordination error
   ``s_i - mean_j s_j`` over the vehicles in the formation; for ``fleet``, the spread
@@ -13,7 +13,13 @@ unit``); ``agent`` is the vehicle (1-based) or ``fleet``; the metrics (taken fro
 - ``leader_progress_error_rms`` (dof ``s``, m): ``s_i - s_0`` (the timetable);
 - ``saturation_fraction`` (dof ``rudder``, ``stern_plane``, ``propeller``): the fraction of the
   steps each command was at its limit (the whole run);
-- ``isolated_at`` (dof the actuator isolated, s) and ``detection_delay`` (s after the fault's onset).
+- ``isolated_at`` (dof the actuator isolated, s) and ``detection_delay`` (s after the fault's onset);
+- with ``[path_following.sensing6]`` (every step from ``metrics_from`` on, in or out of the
+  formation): ``position_estimation_rms`` (dof ``xyz``, m: the 3-D position error of the vehicle's
+  navigation), ``heading_estimation_rms`` (dof ``psi``, deg), ``nees_in_band_95`` (dof ``all``:
+  the share of steps whose 16-state NEES lies in the two-sided 95 % chi-square band) and
+  ``sensor_alarm_at`` (dof the sensor, s) for each alarm of its sensor FDI; ``fleet`` has the
+  position error over every vehicle.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -88,12 +95,42 @@ def metric_rows(r: PathFollowingResult) -> list[dict[str, Any]]:
     add("fleet", "s", "coordination_max", _max(coord[m]), "m")
     add("fleet", "s", "spread_max", _max(spread[k]), "m")
     add("fleet", "s", "spread_final", float(spread[-1]), "m")
+    _navigation_rows(r, add)
     if r.surface is not None:  # the surface leader of a mixed fleet: on its track, and on time
         k = r.t >= sc.metrics_from
         add("surface", "y_e", "cross_track_rms", _rms(r.surface["cross"][k]), "m")
         add("surface", "y_e", "cross_track_max", _max(r.surface["cross"][k]), "m")
         add("surface", "s", "timetable_error_rms", _rms((r.surface["progress"] - r.surface["timetable"])[k]), "m")
     return rows
+
+
+def _navigation_rows(r: PathFollowingResult, add: Callable[[str, str, str, float, str], None]) -> None:
+    """The navigation's rows of ``metrics.csv`` (none where the vehicles use the true state)."""
+    if r.navigation is None:
+        return
+    sc = r.scenario
+    every: list[np.ndarray] = []
+    for i, rec in enumerate(r.navigation):
+        a = str(i + 1)
+        k0 = min(int(np.ceil(sc.metrics_from / sc.dt - 1e-9)), rec.x.shape[0] - 1)
+        err = rec.error()[k0:]
+        pos = np.linalg.norm(err[:, 0:3], axis=1)
+        every.append(pos)
+        add(a, "xyz", "position_estimation_rms", _rms(pos), "m")
+        add(a, "psi", "heading_estimation_rms", float(np.degrees(_rms(err[:, 5]))), "deg")
+        add(a, "all", "nees_in_band_95", rec.nees_in_band(0.95, start=max(k0, 1)), "1")
+        for sensor, (t_alarm, _) in rec.alarms.items():
+            add(a, sensor, "sensor_alarm_at", float(t_alarm), "s")
+    add("fleet", "xyz", "position_estimation_rms", _rms(np.concatenate(every)), "m")
+
+
+def _navigation_summary(r: PathFollowingResult, rows: dict[tuple[str, str], float]) -> dict[str, Any] | None:
+    """The navigation's part of ``summary.json`` (``None`` where the vehicles use the true state)."""
+    if r.navigation is None:
+        return None
+    alarms = {str(i + 1): {s: a[0] for s, a in rec.alarms.items()} for i, rec in enumerate(r.navigation) if rec.alarms}
+    excluded = {str(i + 1): list(rec.excluded) for i, rec in enumerate(r.navigation) if rec.excluded}
+    return {"position_estimation_rms": rows[("fleet", "position_estimation_rms")], "sensor_alarms": alarms, "excluded": excluded}
 
 
 def summary(r: PathFollowingResult) -> dict[str, Any]:
@@ -116,6 +153,7 @@ def summary(r: PathFollowingResult) -> dict[str, Any]:
         "network": r.network,
         "surface": None if sc.surface is None else sc.surface.vehicle.name,
         "nominal_speed": r.nominal,
+        "navigation": _navigation_summary(r, rows),
     }
 
 
@@ -146,6 +184,8 @@ def timeseries_bytes(r: PathFollowingResult) -> bytes:
         "in_formation": v(tv, r.active.astype(np.int64), {"long_name": "1 while the vehicle is in the formation"}),
         "coordination_error": v(tv, coordination_errors(r.progress, r.active), {"units": "m", "long_name": "s_i - mean s"}),
     }
+    if r.eta_est is not None:
+        var["eta_est"] = v(tvd, r.eta_est, {"long_name": "pose the vehicle's navigation estimated (what it flew on)"})
     if r.surface is not None:
         sv = r.surface
         var |= {
