@@ -185,7 +185,7 @@ def navigation_rows(o: RunOutcome) -> list[dict[str, Any]]:
     e[..., 2] = wrap(e[..., 2])
     err = np.sqrt(np.mean(e**2, axis=0))[:, : len(DOF_EARTH)]
     dim = int((nav["std"][-1] > 0.0).sum(axis=-1).max())
-    from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+    from shoal.math import chi2  # scipy.stats.chi2's numbers without importing scipy.stats (~0.6 s)
 
     lo, hi = chi2.ppf([0.025, 0.975], dim)
     nees = nav["nees"][1:]

@@ -112,7 +112,7 @@ def nees(trace: Trace) -> tuple[FloatArray, int]:
 
 def band_fraction(values: FloatArray, dim: int, level: float = 0.95) -> float:
     """The share of ``values`` inside the two-sided ``level`` band of a chi-square of ``dim`` degrees of freedom."""
-    from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+    from shoal.math import chi2  # scipy.stats.chi2's numbers without importing scipy.stats (~0.6 s)
 
     lo, hi = chi2.ppf([(1.0 - level) / 2.0, (1.0 + level) / 2.0], dim)
     v = np.asarray(values)

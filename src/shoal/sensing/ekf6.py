@@ -160,7 +160,7 @@ class Ekf6Params:
 
     def gates(self) -> tuple[float, float]:
         """The chi-square gates of 2 (fix) and 1 (range) degrees of freedom."""
-        from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+        from shoal.math import chi2  # scipy.stats.chi2's numbers without importing scipy.stats (~0.6 s)
 
         return float(chi2.ppf(self.gate_probability, 2)), float(chi2.ppf(self.gate_probability, 1))
 

@@ -145,7 +145,7 @@ class SensorFdiParams:
         CUSUM's run length in fixes; default ``dt``)."""
         out = np.zeros((sensor_model.N_TESTED, N_CONFIG))
         period = (dt if fix_period_s is None else fix_period_s, dt, dt, dt)
-        from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+        from shoal.math import chi2  # scipy.stats.chi2's numbers without importing scipy.stats (~0.6 s)
 
         for s, (m, dof) in enumerate(zip(self.samples(dt), DOF, strict=True)):
             if self.test == "cusum":
@@ -184,7 +184,7 @@ def cusum_arl(threshold: float, reference: float, dof: int, cells: int = 400) ->
     w = 2.0 * threshold / (2 * cells - 1)
     centre = np.arange(cells) * w
     upper = centre[None, :] + 0.5 * w - centre[:, None] + reference  # NIS below which g lands at or below cell j
-    from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+    from shoal.math import chi2  # scipy.stats.chi2's numbers without importing scipy.stats (~0.6 s)
 
     cdf = chi2.cdf(upper, dof)
     R = np.diff(np.concatenate([np.zeros((cells, 1)), cdf], axis=1), axis=1)  # R[i, 0] = P(g lands in [0, w/2))

@@ -40,7 +40,7 @@ def window_samples(params: SensorFdiParams, dt: float) -> tuple[int, ...]:
 
 def thresholds(params: SensorFdiParams, dt: float) -> tuple[float, ...]:
     """The threshold on each test's window NIS sum: the chi-square quantile at the design false-alarm probability."""
-    from scipy.stats import chi2  # imported here: scipy.stats costs every command's start-up ~0.5 s
+    from shoal.math import chi2  # scipy.stats.chi2's numbers without importing scipy.stats (~0.6 s)
 
     return tuple(
         float(chi2.isf(params.false_alarm_probability, m * d)) for m, d in zip(window_samples(params, dt), DIMS6, strict=True)
