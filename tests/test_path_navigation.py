@@ -155,9 +155,10 @@ def test_path_follow_writes_the_estimates(tmp_path: Path, nav_raw: Callable[...,
     path = tmp_path / "nav.toml"
     path.write_text(tomli_w.dumps(raw), encoding="utf-8")
     out = tmp_path / "out"
-    res = runner.invoke(app, ["path-follow", str(path), "--no-figures", "--out", str(out)])
+    res = runner.invoke(app, ["path-follow", str(path), "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert "sensor alarms" in res.output and "depth at" in res.output
+    assert (out / "figures" / "navigation.png").stat().st_size > 10_000
     ds = netcdf3.read(out / "timeseries.nc")
     eta, est = ds.variables["eta"].data, ds.variables["eta_est"].data
     assert est.shape == eta.shape and not np.array_equal(est, eta)

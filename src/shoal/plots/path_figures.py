@@ -9,7 +9,10 @@
   limits dotted, and the fraction of vehicles saturated;
 - ``coordination.png``: the along-track coordination error ``s_i - mean s``, the progress
   against the leader's ``s_i - s_0``, the speed references and the cross-track errors (the
-  errors only while a vehicle is in the formation).
+  errors only while a vehicle is in the formation);
+- ``navigation.png`` (vehicles on their own sensors, a ``nav`` entry in the data): each vehicle's
+  horizontal position, depth and heading estimation errors with their 3-sigma bounds (dotted)
+  and its NEES with the 95 % band, its sensor alarms as dashed lines in its colour.
 
 An isolated fault is marked by a vertical line in every time plot.
 """
@@ -150,7 +153,44 @@ def path_figures(data: dict[str, Any], folder: Path) -> list[Path]:
             ("cross-track (m)", np.where(data["active"], data["cross"], np.nan), None),
         ]
         out.append(_series(data, folder / "coordination.png", "coordination on the path variable", coord))
+        if data.get("nav") is not None:
+            out.append(_navigation(data, folder / "navigation.png"))
     return out
+
+
+def _navigation(data: dict[str, Any], path: Path) -> Path:
+    """``navigation.png``: what each vehicle's filter got wrong, against what it believed (3 sigma), and its NEES."""
+    nav = data["nav"]
+    t, err, std = nav["t"], nav["error"], nav["std"]  # (K,), (K, N, 16), (K, N, 16)
+    n = err.shape[1]
+    fig, axes = grid_figure(4, 1, width=9.0, row_height=1.7, sharey=False)
+    horizontal = np.hypot(err[:, :, 0], err[:, :, 1])
+    rows = [
+        ("horizontal (m)", horizontal, 3.0 * np.hypot(std[:, :, 0], std[:, :, 1]), False),
+        ("depth (m)", err[:, :, 2], 3.0 * std[:, :, 2], True),
+        ("heading (deg)", np.degrees(err[:, :, 5]), 3.0 * np.degrees(std[:, :, 5]), True),
+    ]
+    for ax, (label, y, bound, signed) in zip(axes[:3, 0], rows, strict=True):
+        for i, c in enumerate(_colours(n)):
+            ax.plot(t, y[:, i], color=c, lw=0.8, label=f"vehicle {i + 1}")
+            ax.plot(t, bound[:, i], color=c, lw=0.5, ls=":")
+            if signed:
+                ax.plot(t, -bound[:, i], color=c, lw=0.5, ls=":")
+        ax.set_ylabel(label)
+    ax = axes[3, 0]
+    for i, c in enumerate(_colours(n)):
+        ax.plot(t, np.maximum(nav["nees"][:, i], 1e-3), color=c, lw=0.6)
+    for level in nav["band"]:
+        ax.axhline(level, color="k", lw=0.6, ls=":")
+    ax.set(yscale="log", ylabel="NEES (16 states)", xlabel="t (s)")
+    for ax in axes[:, 0]:
+        ax.grid(alpha=0.3)
+        for i, c in enumerate(_colours(n)):
+            for t_alarm in nav["alarms"][i]:
+                ax.axvline(t_alarm, color=c, lw=0.9, ls="--")
+    axes[0, 0].set_title(f"{data['title']}: navigation errors (dotted: 3 sigma; dashed: sensor alarms)")
+    axes[0, 0].legend(fontsize=7, ncol=min(n, 5), loc="upper right")
+    return save(fig, path)
 
 
 def _hull(north: float, east: float, psi: float, length: float) -> np.ndarray:

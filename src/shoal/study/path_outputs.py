@@ -292,4 +292,23 @@ def _figure_data(r: PathFollowingResult) -> dict[str, Any]:
         ),
         "isolated_at": r.isolated_at,
         "surface_eta": None if r.surface is None else r.surface["eta"],
+        "nav": _navigation_figure_data(r),
+    }
+
+
+def _navigation_figure_data(r: PathFollowingResult) -> dict[str, Any] | None:
+    """The navigation records of every vehicle as stacked arrays (every step), for ``navigation.png``."""
+    if r.navigation is None:
+        return None
+    from shoal.math import chi2
+
+    recs = r.navigation
+    k = recs[0].x.shape[0]
+    return {
+        "t": np.arange(k) * r.scenario.dt,
+        "error": np.stack([rec.error() for rec in recs], axis=1),
+        "std": np.stack([rec.std for rec in recs], axis=1),
+        "nees": np.stack([rec.nees for rec in recs], axis=1),
+        "band": tuple(float(v) for v in chi2.ppf([0.025, 0.975], recs[0].x.shape[1])),
+        "alarms": [[a[0] for a in rec.alarms.values()] for rec in recs],
     }
