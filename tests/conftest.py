@@ -142,6 +142,35 @@ def path_scenario_raw() -> Callable[..., dict[str, Any]]:
     return _path_scenario_raw
 
 
+def _refuses_path_input(raw: dict[str, Any], key: str, tmp_path: Path, command: str = "path-follow") -> None:
+    """``raw`` is refused naming ``key``: by the scenario builder (a ``ScenarioError`` with that key) and by the CLI's
+    ``command`` on the file (exit 2, one line naming the key, no traceback)."""
+    import copy
+
+    import tomli_w
+    from typer.testing import CliRunner
+
+    from shoal.cli.main import app
+    from shoal.errors import ScenarioError
+    from shoal.scenarios.path_section import build_path_scenario
+
+    with pytest.raises(ScenarioError) as err:
+        build_path_scenario(copy.deepcopy(raw), "bad.toml")
+    assert err.value.key == key, str(err.value)
+    f = tmp_path / "bad.toml"
+    f.write_text(tomli_w.dumps(raw), encoding="utf-8")
+    res = CliRunner().invoke(app, [command, str(f), "--no-figures", "--out", str(tmp_path / "o")])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert len(lines) == 1 and key in lines[0], res.output
+
+
+@pytest.fixture(scope="session")
+def refuses_path_input() -> Callable[..., None]:
+    """:func:`_refuses_path_input`: a bad path-following scenario is refused naming its key, in Python and the CLI."""
+    return _refuses_path_input
+
+
 SMALL_SCENARIO = """
 [scenario]
 name = "test/small"

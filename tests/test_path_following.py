@@ -3,7 +3,6 @@ the network, determinism, the scenario section and the CLI (bad input: one line 
 
 from __future__ import annotations
 
-import copy
 import csv
 import json
 from collections.abc import Callable
@@ -226,17 +225,14 @@ BAD = [
 
 
 @pytest.mark.parametrize(("change", "key"), BAD)
-def test_bad_input_names_the_key(change: dict[str, Any], key: str, tmp_path: Path, pf_raw: Callable[..., dict[str, Any]]) -> None:
-    raw = pf_raw(**change)
-    with pytest.raises(ScenarioError) as err:
-        build_path_scenario(copy.deepcopy(raw), "bad.toml")
-    assert err.value.key == key, str(err.value)
-    f = tmp_path / "bad.toml"
-    f.write_text(tomli_w.dumps(raw))
-    res = runner.invoke(app, ["path-follow", str(f), "--out", str(tmp_path / "o")])
-    assert res.exit_code == 2 and "Traceback" not in res.output
-    lines = [ln for ln in res.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and key in lines[0], res.output
+def test_bad_input_names_the_key(
+    change: dict[str, Any],
+    key: str,
+    tmp_path: Path,
+    pf_raw: Callable[..., dict[str, Any]],
+    refuses_path_input: Callable[..., None],
+) -> None:
+    refuses_path_input(pf_raw(**change), key, tmp_path)
 
 
 def test_a_semi_scheme_without_a_graph_is_refused(pf_raw: Callable[..., dict[str, Any]]) -> None:

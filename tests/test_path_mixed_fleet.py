@@ -232,20 +232,13 @@ SURFACE_BAD = [
 
 @pytest.mark.parametrize(("change", "key"), SURFACE_BAD)
 def test_bad_mixed_fleet_input_names_the_key(
-    change: dict[str, Any], key: str, tmp_path: Path, pf_raw: Callable[..., dict[str, Any]]
+    change: dict[str, Any],
+    key: str,
+    tmp_path: Path,
+    pf_raw: Callable[..., dict[str, Any]],
+    refuses_path_input: Callable[..., None],
 ) -> None:
-    from shoal.errors import ScenarioError
-    from shoal.scenarios.path_section import build_path_scenario
-
-    raw = pf_raw(**change)
-    with pytest.raises(ScenarioError) as err:
-        build_path_scenario(raw, "bad.toml")
-    assert err.value.key == key, str(err.value)
-    f = tmp_path / "bad.toml"
-    f.write_text(tomli_w.dumps(raw))
-    res = runner.invoke(app, ["run", str(f), "--out", str(tmp_path / "o")])
-    lines = [ln for ln in res.output.splitlines() if ln.strip()]
-    assert res.exit_code == 2 and len(lines) == 1 and key in lines[0], res.output
+    refuses_path_input(pf_raw(**change), key, tmp_path, command="run")
 
 
 # ---------------------------------------------------------------- a weak propeller kept at a lower fleet speed

@@ -15,7 +15,7 @@ import tomli_w
 from typer.testing import CliRunner
 
 from shoal.cli.main import app
-from shoal.errors import ScenarioError, SimulationError
+from shoal.errors import SimulationError
 from shoal.io import netcdf3
 from shoal.metrics.path_following import cross_track_error
 from shoal.scenarios.path_section import build_path_scenario
@@ -137,17 +137,13 @@ def test_navigating_runs_are_deterministic_and_keyed_by_their_seed(
     ],
 )
 def test_bad_sensing_input_names_the_key(
-    change: dict[str, Any], key: str, tmp_path: Path, nav_raw: Callable[..., dict[str, Any]]
+    change: dict[str, Any],
+    key: str,
+    tmp_path: Path,
+    nav_raw: Callable[..., dict[str, Any]],
+    refuses_path_input: Callable[..., None],
 ) -> None:
-    raw = nav_raw(**change)
-    with pytest.raises(ScenarioError) as info:
-        build_path_scenario(raw, "test")
-    assert info.value.key == key, str(info.value)
-    path = tmp_path / "bad.toml"
-    path.write_text(tomli_w.dumps(raw), encoding="utf-8")
-    res = runner.invoke(app, ["path-follow", str(path), "--no-figures", "--out", str(tmp_path / "o")])
-    assert res.exit_code == 2, res.output
-    assert key in res.output and "Traceback" not in res.output
+    refuses_path_input(nav_raw(**change), key, tmp_path)
 
 
 def test_path_follow_writes_the_estimates(tmp_path: Path, nav_raw: Callable[..., dict[str, Any]]) -> None:
