@@ -292,3 +292,23 @@ def test_the_docs_show_the_bundled_scenario_as_shipped() -> None:
     shipped = load_path_scenario("remus/survey").raw
     for table in ("path_following", "graph", "network"):
         assert shown[table] == shipped[table], table
+
+
+@pytest.mark.parametrize(
+    "command", [["sweep", "--monte-carlo", "2", "--out", "o"], ["show"], ["tolerance", "--vary", "detection_delay", "--out", "o"]]
+)
+def test_formation_commands_refuse_a_path_following_scenario_naming_it(command: list[str], tmp_path: Path) -> None:
+    """A bundled path-following name or a file with ``[path_following]`` given to a formation command: one line saying
+    which commands run it (not 'unknown scenario' or a list of missing keys), exit 2."""
+    from shoal.scenarios.loader import load_scenario
+
+    f = tmp_path / "pf.toml"
+    f.write_text(tomli_w.dumps(load_path_scenario("remus/survey").raw), encoding="utf-8")
+    for source in ("remus/survey", str(f)):
+        with pytest.raises(ScenarioError) as info:
+            load_scenario(source)
+        assert info.value.key == "path_following" and "shoal path-follow" in str(info.value)
+        args = [str(tmp_path / "o") if a == "o" else a for a in command[1:]]
+        res = runner.invoke(app, [command[0], source, *args])
+        lines = [ln for ln in res.output.splitlines() if ln.strip()]
+        assert res.exit_code == 2 and len(lines) == 1 and "path-following scenario" in lines[0], res.output

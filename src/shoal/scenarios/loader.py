@@ -165,6 +165,10 @@ def _read_text(source: str) -> tuple[str, str]:
                 source=source,
                 key="open_loop",
             )
+        from shoal.scenarios.path_names import path_scenario_names
+
+        if source in path_scenario_names():
+            raise ScenarioError(_PATH_FOLLOWING, source=source, key="path_following")
         raise ScenarioError(
             f"unknown scenario {source!r}{suggest_scenario(source)}; give a .toml path or one of the bundled names "
             "(see `shoal list`)",
@@ -205,14 +209,31 @@ def set_dotted(data: dict[str, Any], dotted: str, value: Any, *, source: str, wh
     node[parts[-1]] = copy.deepcopy(value)
 
 
+#: Why a formation command refuses a path-following scenario (a bundled name or a file with ``[path_following]``).
+_PATH_FOLLOWING = (
+    "is a path-following scenario (a REMUS 100 fleet on a waypoint path): run it with `shoal run` or "
+    "`shoal path-follow`; this command needs a formation scenario ([fleet])"
+)
+
+
 def validate(raw: dict[str, Any], source: str, prefix: str = "") -> ScenarioSpec:
-    """Validate a raw mapping as a :class:`ScenarioSpec` (an open-loop scenario is refused, naming ``open_loop``)."""
+    """Validate a raw mapping as a :class:`ScenarioSpec` (an open-loop, path-following or thruster-formation scenario is
+    refused, naming its table)."""
     if isinstance(raw, dict) and "open_loop" in raw:
         raise ScenarioError(
             "an open-loop scenario (6-DOF vehicle, commands as expressions of t) runs with `shoal run`, `shoal show`, "
             "`shoal check` and `shoal open-loop`; this command needs a formation scenario ([fleet])",
             source=source,
             key="open_loop",
+        )
+    if isinstance(raw, dict) and "path_following" in raw:
+        raise ScenarioError(_PATH_FOLLOWING, source=source, key="path_following")
+    if isinstance(raw, dict) and "thruster_formation" in raw:
+        raise ScenarioError(
+            "is a formation of 6-DOF thruster vehicles ([thruster_formation]): run it with `shoal run`; "
+            "this command needs a formation scenario ([fleet])",
+            source=source,
+            key="thruster_formation",
         )
     try:
         return ScenarioSpec.model_validate(raw)
