@@ -294,9 +294,10 @@ def test_the_docs_show_the_bundled_scenario_as_shipped() -> None:
         assert shown[table] == shipped[table], table
 
 
-@pytest.mark.parametrize(
-    "command", [["sweep", "--monte-carlo", "2", "--out", "o"], ["show"], ["tolerance", "--vary", "detection_delay", "--out", "o"]]
-)
+REFUSING = [["sweep", "--monte-carlo", "2", "--out", "o"], ["tolerance", "--vary", "detection_delay", "--out", "o"]]
+
+
+@pytest.mark.parametrize("command", REFUSING)
 def test_formation_commands_refuse_a_path_following_scenario_naming_it(command: list[str], tmp_path: Path) -> None:
     """A bundled path-following name or a file with ``[path_following]`` given to a formation command: one line saying
     which commands run it (not 'unknown scenario' or a list of missing keys), exit 2."""
@@ -312,3 +313,16 @@ def test_formation_commands_refuse_a_path_following_scenario_naming_it(command: 
         res = runner.invoke(app, [command[0], source, *args])
         lines = [ln for ln in res.output.splitlines() if ln.strip()]
         assert res.exit_code == 2 and len(lines) == 1 and "path-following scenario" in lines[0], res.output
+
+
+def test_show_describes_a_path_following_scenario() -> None:
+    res = runner.invoke(app, ["show", "remus/survey-navigation", "--diagram"])
+    assert res.exit_code == 0, res.output
+    out = res.output
+    assert "path following: 5 x remus100, scheme semi_state, 6 waypoints (1320 m)" in out
+    assert "faults: vehicle 3 rudder stuck at 360 s" in out and "sensor faults: vehicle 2 depth bias at 300 s" in out
+    assert "sensors -> EKF -> sensor FDI (exclusion) -> estimate" in out
+    res = runner.invoke(app, ["show", "remus/survey-relay"])
+    assert res.exit_code == 0 and "surface leader: cybership2" in res.output and "the true state" in res.output
+    res = runner.invoke(app, ["show", "remus/survey", "--set", "path_following.speed=2"])
+    assert res.exit_code == 2 and "--set does not apply" in res.output

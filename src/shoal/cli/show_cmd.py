@@ -5,6 +5,7 @@ from __future__ import annotations
 from enum import StrEnum
 from typing import Annotated
 
+import numpy as np
 import typer
 
 from shoal.cli.common import ScenarioArgument, SetOption, add_command, fail, write_stdout
@@ -40,7 +41,7 @@ def show_cmd(
     """
     from shoal.api import load
 
-    if _open_loop(scenario, diagram, set_):
+    if _open_loop(scenario, diagram, set_) or _path_following(scenario, diagram, set_):
         return
     try:
         s = load(scenario)
@@ -86,6 +87,51 @@ def _open_loop(scenario: str, diagram: bool, set_: list[str] | None) -> bool:
         lines += ["diagram (no controller, no network, one vehicle):",
                   "  commands(t) [expressions] -> actuators (first order, saturated) -> 6-DOF vehicle "
                   f"({'quaternion' if s.attitude == 'quaternion' else 'Euler-angle'} kinematics) <- current ({cur})"]  # fmt: skip
+    write_stdout(_console(), "\n".join(lines) + "\n")
+    return True
+
+
+def _path_following(scenario: str, diagram: bool, set_: list[str] | None) -> bool:
+    """Describe SCENARIO if it is a path-following one ([path_following]); else False."""
+    from shoal.scenarios.path_names import is_path_scenario_source
+
+    if not is_path_scenario_source(scenario):
+        return False
+    if set_:
+        raise fail("--set does not apply to a path-following scenario: edit its file ([path_following] keys)")
+    from shoal.scenarios.path_section import load_path_scenario
+
+    try:
+        sc = load_path_scenario(scenario)
+    except ShoalError as exc:
+        raise fail(str(exc)) from None
+    legs = np.linalg.norm(np.diff(sc.waypoints, axis=0), axis=1)
+    faults = ", ".join(f"vehicle {f.vehicle + 1} {f.actuator} {f.kind} at {f.onset:g} s" for f in sc.faults) or "none"
+    nav = sc.navigation
+    sensing = "the true state (no [path_following.sensing6])"
+    if nav is not None:
+        sensor_faults = ", ".join(f"vehicle {f.agent} {f.sensor} {f.kind} at {f.onset:g} s" for f in nav.suite.faults)
+        sensing = (f"own sensors ({', '.join(nav.suite.sensors())}), 16-state EKF, "
+                   f"{'sensor FDI' if nav.fdi is not None else 'no sensor FDI'}, current {sc.sensing_current} to the filters; "
+                   f"sensor faults: {sensor_faults or 'none'}")  # fmt: skip
+    lines = [f"{sc.name}: {sc.description}".rstrip(": "),
+             f"path following: {sc.n} x {', '.join(sorted({v.name for v in sc.vehicles}))}, scheme {sc.scheme}, "
+             f"{sc.waypoints.shape[0]} waypoints ({legs.sum():.0f} m), {sc.speed:g} m/s, t_final {sc.t_final:g} s, "
+             f"dt {sc.dt:g} s, current {sc.current[0]:g} m/s at {sc.current[1]:g} deg",
+             f"network: {sc.network.model}; graph: {sc.graph.name}; faults: {faults}; on a fault: {sc.ftc.on_fault}",
+             f"navigation: {sensing}"]  # fmt: skip
+    if sc.surface is not None:
+        relay = f", relaying {len(sc.relay.edges)} pairs" if sc.relay is not None else ""
+        lines.append(f"surface leader: {sc.surface.vehicle.name} (3-DOF) on the path's track{relay}")
+    if diagram:
+        seen = "estimate" if nav is not None else "true state"
+        lines += ["diagram (per vehicle, every dt; numpy, beside the formation engines):",
+                  *(["  sensors -> EKF" + (" -> sensor FDI (exclusion)" if nav is not None and nav.fdi else "")
+                     + " -> estimate"] if nav is not None else []),
+                  f"  {seen} -> LOS guidance (own path copy) -> path variable s_i -> network ({sc.network.model}) "
+                  f"-> coordination ({sc.scheme}) -> speed reference",
+                  f"  {seen} -> heading, depth, speed autopilots -> fins, propeller (faults) -> vehicle (6-DOF) "
+                  "-> actuator FDI -> reconfiguration"]  # fmt: skip
     write_stdout(_console(), "\n".join(lines) + "\n")
     return True
 
