@@ -182,6 +182,16 @@ def sweep_cmd(
         raise fail("give the store directory with --out STORE (run the same command again to resume it)")
     if not grid and not monte_carlo:
         raise fail("nothing to sweep: give --grid key=v1,v2,... and/or --monte-carlo N")
+    from shoal.scenarios.path_names import is_path_scenario_source
+
+    if is_path_scenario_source(scenario):
+        if grid or cluster is not None or chunk_size is not None:
+            raise fail(
+                "a path-following scenario sweeps by --monte-carlo N (the network's and sensors' seeds), in local "
+                "--workers; --grid, --cluster and --chunk-size are for formation scenarios"
+            )
+        _path_sweep(console, scenario, out, monte_carlo, seed, workers, quiet)
+        return
     try:
         loaded = load_scenario(scenario)
         plan = plan_sweep(loaded.raw, loaded.source, grid or [], monte_carlo, seed)
@@ -249,6 +259,45 @@ def sweep_cmd(
             f"{esc(report.lost[0][1])}); run the same command again to retry them"
         )
         raise typer.Exit(EXIT_DIVERGED)
+    if report.n_failed:
+        raise typer.Exit(EXIT_DIVERGED)
+
+
+def _path_sweep(console: Any, scenario: str, out: Path, monte_carlo: int, seed: int, workers: int, quiet: bool) -> None:
+    """``shoal sweep`` of a path-following scenario: ``monte_carlo`` draws of its random seeds into the store ``out``."""
+    from shoal.scenarios.path_section import load_path_scenario
+    from shoal.study.path_sweep import plan_path_sweep, run_path_sweep
+    from shoal.study.store import StoreError
+
+    try:
+        plan = plan_path_sweep(load_path_scenario(scenario), monte_carlo, seed)
+    except ShoalError as exc:
+        raise fail(str(exc)) from None
+    writable_dir(out)
+    console.print(f"[dim]note: each draw sets {esc(', '.join(plan.keys))}; the draws run in numpy (--workers N: N at once)[/]")
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                        console=console, disable=quiet, transient=True)  # fmt: skip
+    task_id = progress.add_task(esc(f"sweep {plan.name}"), total=plan.n)
+
+    def on_progress(done: int, total: int, failed: int) -> None:
+        desc = esc(f"sweep {plan.name}") + (f" [red]({failed} failed)[/]" if failed else "")
+        progress.update(task_id, completed=done, total=total, description=desc)
+
+    try:
+        with progress:
+            report = run_path_sweep(plan, out, workers=workers, progress=on_progress)
+    except KeyboardInterrupt:
+        console.print(f"[yellow]interrupted:[/] finished draws are in {esc(out)}; run the same command again to resume")
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    except (StoreError, ShoalError) as exc:
+        raise fail(str(exc)) from None
+    except OSError as exc:
+        raise write_failed(exc, "the store") from None
+    counts = ", ".join(f"{v} {k}" for k, v in sorted(report.status_counts.items()))
+    console.print(f"{report.n_runs} draws ({report.skipped} already in the store, {report.executed} run now): {counts or 'none'}")
+    console.print(
+        f"wrote [bold]{esc(out)}[/] (manifest.json, results/, runs/); tables: shoal sweep --summary {esc(out)}", soft_wrap=True
+    )
     if report.n_failed:
         raise typer.Exit(EXIT_DIVERGED)
 

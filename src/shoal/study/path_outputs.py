@@ -41,6 +41,15 @@ from shoal.study.path_following import PathFollowingResult
 __all__ = ["animate_path_run", "is_path_run_dir", "metric_rows", "summary", "timeseries_bytes", "write_path_outputs"]
 
 ACTUATORS = ("rudder", "stern_plane", "propeller")
+#: The unit of each metric of ``metrics.csv`` (the sweep's summary of a path-following store reads them).
+METRIC_UNITS = {
+    **dict.fromkeys(("cross_track_rms", "cross_track_max", "depth_error_rms", "depth_error_max", "coordination_rms"), "m"),
+    **dict.fromkeys(("coordination_max", "leader_progress_error_rms", "spread_max", "spread_final"), "m"),
+    **dict.fromkeys(("timetable_error_rms", "position_estimation_rms"), "m"),
+    **dict.fromkeys(("isolated_at", "detection_delay", "sensor_alarm_at"), "s"),
+    **dict.fromkeys(("saturation_fraction", "nees_in_band_95"), "1"),
+    "heading_estimation_rms": "deg",
+}
 DOF6 = ("x", "y", "z", "phi", "theta", "psi")
 NU6 = ("u", "v", "w", "p", "q", "r")
 
