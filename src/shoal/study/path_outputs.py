@@ -50,6 +50,7 @@ METRIC_UNITS = {
     **dict.fromkeys(("saturation_fraction", "nees_in_band_95"), "1"),
     "heading_estimation_rms": "deg",
 }
+METRIC_UNITS |= {f"surface_{m}": METRIC_UNITS[m] for m in ("cross_track_rms", "cross_track_max", "timetable_error_rms")}
 DOF6 = ("x", "y", "z", "phi", "theta", "psi")
 NU6 = ("u", "v", "w", "p", "q", "r")
 

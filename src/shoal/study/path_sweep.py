@@ -122,16 +122,19 @@ def _with_values(sc: PathFollowingScenario, values: dict[str, int]) -> PathFollo
 
 
 def run_path_draw(sc: PathFollowingScenario, draw: PathDraw) -> Rows:
-    """One draw's rows: its ``metrics.csv`` rows (``fleet`` as ``team``) and its run row (status ``ok``, or
-    ``diverged`` with the message of a diverging run or navigation filter)."""
+    """One draw's rows: its ``metrics.csv`` rows (``fleet`` as ``team``; a surface leader's as metrics of their own,
+    ``surface_cross_track_rms``, ...) and its run row (status ``ok``, or ``diverged`` with the message of a
+    diverging run or navigation filter)."""
     base = {"run_id": draw.run_id, **draw.values, "seed": draw.seed, "case": "", "scheme": sc.scheme}
     t0 = time.perf_counter()
     status, message, results = "ok", "", []
     try:
         r = run_path_following(_with_values(sc, draw.values))
         for row in metric_rows(r):
-            agent = "team" if row["agent"] == "fleet" else row["agent"]
-            results.append({**base, "agent": agent, "dof": row["dof"], "metric": row["metric"], "value": row["value"]})
+            agent, metric = ("team" if row["agent"] == "fleet" else row["agent"]), row["metric"]
+            if agent == "surface":  # a mixed fleet's surface leader: its own metrics, never pooled with the REMUS'
+                metric = f"surface_{metric}"
+            results.append({**base, "agent": agent, "dof": row["dof"], "metric": metric, "value": row["value"]})
     except ShoalError as exc:  # a diverging run or filter: recorded, the study goes on
         status, message = "diverged", str(exc)
     run = {**base, "label": sc.scheme, "status": status, "t_diverged": None, "message": message,
