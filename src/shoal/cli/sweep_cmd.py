@@ -6,6 +6,7 @@ Registered on the main app by ``register(app)``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -156,7 +157,6 @@ def sweep_cmd(
     from shoal.scenarios.preflight import check_memory
     from shoal.sim.cold_start import cold_start_notice
     from shoal.study.runner import all_runs
-    from shoal.study.store import StoreError
     from shoal.study.sweep import plan_sweep, run_sweep
 
     console = stdout_console(highlight=False)
@@ -235,24 +235,15 @@ def sweep_cmd(
         desc = esc(f"sweep {plan.name}") + (f" [red]({failed_now} failed)[/]" if failed_now else "")
         progress.update(task_id, completed=done, description=desc)
 
-    try:
-        with progress:
-            report = run_sweep(plan, out, workers=workers, cluster=cluster, chunk_size=chunk_size, progress=on_progress)
-    except KeyboardInterrupt:
-        console.print(f"[yellow]interrupted:[/] finished runs are in {esc(out)}; run the same command again to resume")
-        raise typer.Exit(EXIT_INTERRUPTED) from None
-    except (StoreError, ShoalError) as exc:
-        raise fail(str(exc)) from None
-    except OSError as exc:
-        raise write_failed(exc, "the store") from None
+    report = _into_store(console, out, progress, "runs",
+                         lambda: run_sweep(plan, out, workers=workers, cluster=cluster, chunk_size=chunk_size,
+                                           progress=on_progress))  # fmt: skip
     counts = ", ".join(f"{v} {k}" for k, v in sorted(report.status_counts.items()))
     console.print(
         f"{report.n_runs} runs ({report.skipped} already in the store, {report.executed} run now); "
         f"per case and scheme: {counts or 'none'}"
     )
-    console.print(
-        f"wrote [bold]{esc(out)}[/] (manifest.json, results/, runs/); tables: shoal sweep --summary {esc(out)}", soft_wrap=True
-    )
+    _wrote(console, out)
     if report.lost:
         console.print(
             f"[yellow]{len(report.lost)} run(s) could not be executed[/] (first: run {report.lost[0][0]}: "
@@ -263,11 +254,33 @@ def sweep_cmd(
         raise typer.Exit(EXIT_DIVERGED)
 
 
+def _into_store(console: Any, out: Path, progress: Progress, what: str, run: Callable[[], Any]) -> Any:
+    """``run()`` (a sweep into the store ``out``) under ``progress``; an interrupt, a bad store or a write error
+    become the CLI's exits (130, 2, the write failure's) with one line, the finished ``what`` kept."""
+    from shoal.study.store import StoreError
+
+    try:
+        with progress:
+            return run()
+    except KeyboardInterrupt:
+        console.print(f"[yellow]interrupted:[/] finished {what} are in {esc(out)}; run the same command again to resume")
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    except (StoreError, ShoalError) as exc:
+        raise fail(str(exc)) from None
+    except OSError as exc:
+        raise write_failed(exc, "the store") from None
+
+
+def _wrote(console: Any, out: Path) -> None:
+    console.print(
+        f"wrote [bold]{esc(out)}[/] (manifest.json, results/, runs/); tables: shoal sweep --summary {esc(out)}", soft_wrap=True
+    )
+
+
 def _path_sweep(console: Any, scenario: str, out: Path, monte_carlo: int, seed: int, workers: int, quiet: bool) -> None:
     """``shoal sweep`` of a path-following scenario: ``monte_carlo`` draws of its random seeds into the store ``out``."""
     from shoal.scenarios.path_section import load_path_scenario
     from shoal.study.path_sweep import plan_path_sweep, run_path_sweep
-    from shoal.study.store import StoreError
 
     try:
         plan = plan_path_sweep(load_path_scenario(scenario), monte_carlo, seed)
@@ -283,21 +296,12 @@ def _path_sweep(console: Any, scenario: str, out: Path, monte_carlo: int, seed: 
         desc = esc(f"sweep {plan.name}") + (f" [red]({failed} failed)[/]" if failed else "")
         progress.update(task_id, completed=done, total=total, description=desc)
 
-    try:
-        with progress:
-            report = run_path_sweep(plan, out, workers=workers, progress=on_progress)
-    except KeyboardInterrupt:
-        console.print(f"[yellow]interrupted:[/] finished draws are in {esc(out)}; run the same command again to resume")
-        raise typer.Exit(EXIT_INTERRUPTED) from None
-    except (StoreError, ShoalError) as exc:
-        raise fail(str(exc)) from None
-    except OSError as exc:
-        raise write_failed(exc, "the store") from None
+    report = _into_store(
+        console, out, progress, "draws", lambda: run_path_sweep(plan, out, workers=workers, progress=on_progress)
+    )
     counts = ", ".join(f"{v} {k}" for k, v in sorted(report.status_counts.items()))
     console.print(f"{report.n_runs} draws ({report.skipped} already in the store, {report.executed} run now): {counts or 'none'}")
-    console.print(
-        f"wrote [bold]{esc(out)}[/] (manifest.json, results/, runs/); tables: shoal sweep --summary {esc(out)}", soft_wrap=True
-    )
+    _wrote(console, out)
     if report.n_failed:
         raise typer.Exit(EXIT_DIVERGED)
 

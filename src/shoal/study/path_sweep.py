@@ -16,8 +16,6 @@ with neither an acoustic network nor sensors has nothing to draw and is refused.
 from __future__ import annotations
 
 import copy
-import hashlib
-import json
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -26,12 +24,11 @@ from pathlib import Path
 from typing import Any
 
 from shoal.errors import ShoalError
-from shoal.io.store import SCHEMA_VERSION, STORE_FORMAT, SweepStore
+from shoal.io.store import SweepStore
 from shoal.scenarios.path_section import PathFollowingScenario, build_path_scenario
 from shoal.study.path_following import run_path_following
 from shoal.study.path_outputs import metric_rows
-from shoal.study.sweep import SweepError, SweepReport, describe_difference, draw_seeds, run_seeds, scenario_hash
-from shoal.version import __version__
+from shoal.study.sweep import SweepError, SweepReport, describe_difference, draw_seeds, manifest_header, run_seeds
 
 __all__ = ["PathDraw", "PathSweepPlan", "plan_path_sweep", "run_path_draw", "run_path_sweep"]
 
@@ -65,19 +62,11 @@ class PathSweepPlan:
 
     def manifest(self) -> dict[str, Any]:
         """The store manifest (its ``fingerprint`` identifies the command)."""
-        raw = self.scenario.raw
-        sha = scenario_hash(raw)
-        ident = {"scenario_sha256": sha, "grid": {}, "monte_carlo": self.n, "seed": self.seed, "kind": "path_following"}
-        fingerprint = hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()
+        ident = {"grid": {}, "monte_carlo": self.n, "seed": self.seed, "kind": "path_following"}
         types = dict.fromkeys(self.keys, "int")
         return {
-            "format": STORE_FORMAT,
-            "schema_version": SCHEMA_VERSION,
-            "shoal_version": __version__,
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "fingerprint": fingerprint,
+            **manifest_header(self.name, self.scenario.source, self.scenario.raw, ident),
             "kind": "path_following",
-            "scenario": {"name": self.name, "source": self.scenario.source, "sha256": sha, "content": raw},
             "grid": {},
             "monte_carlo": {"n": self.n, "seed": self.seed, "drawn": list(self.keys)},
             "param_columns": list(types),

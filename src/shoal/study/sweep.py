@@ -534,17 +534,10 @@ class SweepPlan:
 
     def manifest(self) -> dict[str, Any]:
         """The store manifest (its ``fingerprint`` identifies the command)."""
-        scenario_sha = scenario_hash(self.raw)
         grid = {a.key: list(a.values) for a in self.axes}
-        ident = {"scenario_sha256": scenario_sha, "grid": grid, "monte_carlo": self.n_monte_carlo, "seed": self.seed}
-        fingerprint = hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()
+        ident = {"grid": grid, "monte_carlo": self.n_monte_carlo, "seed": self.seed}
         return {
-            "format": STORE_FORMAT,
-            "schema_version": SCHEMA_VERSION,
-            "shoal_version": __version__,
-            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "fingerprint": fingerprint,
-            "scenario": {"name": self.name, "source": self.source, "sha256": scenario_sha, "content": self.raw},
+            **manifest_header(self.name, self.source, self.raw, ident),
             "grid": grid,
             "monte_carlo": None if self.n_monte_carlo == 0 else {"n": self.n_monte_carlo, "seed": self.seed},
             "param_columns": list(self.param_types),
@@ -556,6 +549,21 @@ class SweepPlan:
             "runs": [{"run_id": t.run_id, "params": t.params, "seed": t.seed} for t in self.tasks],
             "notes": self.notes,
         }
+
+
+def manifest_header(name: str, source: str, raw: dict[str, Any], ident: dict[str, Any]) -> dict[str, Any]:
+    """The first keys of a store manifest: format, versions, time, the ``fingerprint`` of the scenario ``raw``
+    and of what else identifies the command (``ident``), and the scenario itself."""
+    sha = scenario_hash(raw)
+    fingerprint = hashlib.sha256(json.dumps({"scenario_sha256": sha, **ident}, sort_keys=True, default=str).encode())
+    return {
+        "format": STORE_FORMAT,
+        "schema_version": SCHEMA_VERSION,
+        "shoal_version": __version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "fingerprint": fingerprint.hexdigest(),
+        "scenario": {"name": name, "source": source, "sha256": sha, "content": raw},
+    }
 
 
 def scenario_hash(raw: dict[str, Any]) -> str:
