@@ -324,5 +324,18 @@ def test_show_describes_a_path_following_scenario() -> None:
     assert "sensors -> EKF -> sensor FDI (exclusion) -> estimate" in out
     res = runner.invoke(app, ["show", "remus/survey-relay"])
     assert res.exit_code == 0 and "surface leader: cybership2" in res.output and "the true state" in res.output
-    res = runner.invoke(app, ["show", "remus/survey", "--set", "path_following.speed=2"])
-    assert res.exit_code == 2 and "--set does not apply" in res.output
+    settings = ["--set", "path_following.speed=2", "--set", "path_following.faults[0].onset=300"]
+    res = runner.invoke(app, ["show", "remus/survey", *settings])
+    assert res.exit_code == 0 and "2 m/s" in res.output and "rudder stuck at 300 s" in res.output, res.output
+
+
+def test_set_changes_a_path_following_run_and_a_bad_key_is_named(tmp_path: Path) -> None:
+    out = tmp_path / "short"
+    res = runner.invoke(app, ["run", "remus/survey", "--set", "path_following.t_final=4", "--set", "network.loss=0.5",
+                              "--no-figures", "--out", str(out), "--json"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.stdout)
+    assert s["t_final"] == 4.0 and s["steps"] == 80
+    res = runner.invoke(app, ["path-follow", "remus/survey", "--set", "path_following.speeed=2", "--out", str(tmp_path / "x")])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1 and "path_following.speeed: unknown key (did you mean 'speed'?)" in lines[0]

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from shoal.cli.common import add_command, default_out, fail, out_path, write_failed
+from shoal.cli.common import SetOption, add_command, default_out, fail, out_path, write_failed
 from shoal.cli.common import console as _console
 from shoal.cli.output import Column, OutputMode, TableData, emit, output_mode
 
@@ -48,6 +48,22 @@ def _table(result: Any) -> TableData:
     return TableData("path_following", title, cols, list(by.values()))
 
 
+def load_with_settings(scenario: str, settings: list[str] | None) -> Any:
+    """The path-following scenario ``scenario`` with ``--set KEY=VALUE`` settings applied as ``shoal run --set``
+    applies them (dotted keys of the file, ``path_following.speed=2``, ``network.loss=0.2``,
+    ``path_following.faults[0].onset=300``; TOML values), validated again."""
+    from shoal.scenarios.path_section import build_path_scenario, load_path_scenario
+
+    sc = load_path_scenario(scenario)
+    if not settings:
+        return sc
+    from shoal.api import set_options
+    from shoal.study.sweep import apply_values
+
+    raw, _ = apply_values(sc.raw, set_options(settings), sc.source)
+    return build_path_scenario(raw, sc.source)
+
+
 def run_path_scenario(
     scenario: str,
     out: Path | None,
@@ -58,16 +74,17 @@ def run_path_scenario(
     scheme: str | None = None,
     t_final: float | None = None,
     mcap: bool = False,
+    settings: list[str] | None = None,
 ) -> None:
     """Load, run and write a path-following scenario (shared by ``shoal path-follow`` and ``shoal run``)."""
     from shoal.errors import ShoalError
     from shoal.io.outputs import OutputDirError, claim_output_dir
-    from shoal.scenarios.path_section import build_path_scenario, load_path_scenario
+    from shoal.scenarios.path_section import build_path_scenario
     from shoal.study.path_following import run_path_following
     from shoal.study.path_outputs import summary, write_path_outputs
 
     try:
-        sc = load_path_scenario(scenario)
+        sc = load_with_settings(scenario, settings)
         if scheme is not None or t_final is not None:
             raw = dict(sc.raw)
             raw["path_following"] = dict(raw["path_following"])
@@ -106,6 +123,7 @@ def path_follow_cmd(
     plain: Annotated[bool, typer.Option("--plain", help="Tab-separated text for scripts")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout")] = False,
     mcap: Annotated[bool, typer.Option("--mcap", help="Also write recording.mcap (full 6-DOF poses, /tf)")] = False,
+    set_: SetOption = None,
 ) -> None:
     """Fly a REMUS 100 fleet along offset copies of a path, coordinated on the path variable; write the outputs.
 
@@ -124,7 +142,9 @@ def path_follow_cmd(
         from shoal.cli.run_cmd import require_mcap
 
         require_mcap()
-    run_path_scenario(scenario, out, figures=figures, force=force, mode=mode, scheme=scheme, t_final=t_final, mcap=mcap)
+    run_path_scenario(
+        scenario, out, figures=figures, force=force, mode=mode, scheme=scheme, t_final=t_final, mcap=mcap, settings=set_
+    )
 
 
 def register(app: typer.Typer) -> None:

@@ -85,11 +85,11 @@ def run_cmd(
     from shoal.scenarios.path_names import is_path_scenario_source
 
     if is_path_scenario_source(scenario):  # a [path_following] scenario (docs/cooperative-path-following.md)
-        if set_ or actions is not None:
-            raise fail("--set and --actions are not available for a path-following scenario; run it without them")
+        if actions is not None:
+            raise fail("--actions is not available for a path-following scenario (no learning task); run it without")
         from shoal.cli.path_follow_cmd import run_path_scenario
 
-        return run_path_scenario(scenario, out, figures=figures, force=force, mode=mode, mcap=mcap)
+        return run_path_scenario(scenario, out, figures=figures, force=force, mode=mode, mcap=mcap, settings=set_)
     if _open_loop(scenario, out, figures=figures, force=force, mode=mode, set_=set_):
         return
     try:

@@ -97,12 +97,10 @@ def _path_following(scenario: str, diagram: bool, set_: list[str] | None) -> boo
 
     if not is_path_scenario_source(scenario):
         return False
-    if set_:
-        raise fail("--set does not apply to a path-following scenario: edit its file ([path_following] keys)")
-    from shoal.scenarios.path_section import load_path_scenario
+    from shoal.cli.path_follow_cmd import load_with_settings
 
     try:
-        sc = load_path_scenario(scenario)
+        sc = load_with_settings(scenario, set_)
     except ShoalError as exc:
         raise fail(str(exc)) from None
     legs = np.linalg.norm(np.diff(sc.waypoints, axis=0), axis=1)
