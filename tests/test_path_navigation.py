@@ -190,3 +190,27 @@ def test_the_bundled_survey_on_sensors_is_the_survey_with_sensors() -> None:
     assert mine == plain.raw["path_following"]
     for table in ("graph", "network"):
         assert nav.raw[table] == plain.raw[table], table
+
+
+def test_the_recording_carries_the_estimates_beside_the_truth(tmp_path: Path, nav_raw: Callable[..., dict[str, Any]]) -> None:
+    pytest.importorskip("mcap_ros2")
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path = tmp_path / "nav.toml"
+    path.write_text(tomli_w.dumps(nav_raw(sensing6={}, t_final=10.0)), encoding="utf-8")
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["path-follow", str(path), "--no-figures", "--mcap", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    v = netcdf3.read(out / "timeseries.nc").variables
+    est, nu_est = v["eta_est"].data, v["nu_est"].data
+    with (out / "recording.mcap").open("rb") as fh:
+        msgs = list(make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    poses = [m for _, ch, _, m in msgs if ch.topic == "/shoal/test_pf/vehicle_2_estimate/pose"]
+    twists = [m for _, ch, _, m in msgs if ch.topic == "/shoal/test_pf/vehicle_2_estimate/velocity"]
+    assert len(poses) == est.shape[0] == len(twists)
+    last = poses[-1].pose.position
+    assert (last.x, last.y, last.z) == tuple(est[-1, 1, 0:3])
+    assert twists[-1].twist.linear.x == nu_est[-1, 1, 0]
+    frames = {tf.child_frame_id for _, ch, _, m in msgs if ch.topic == "/tf" for tf in m.transforms}
+    assert {"vehicle_1/base_link_frd", "vehicle_1_estimate/base_link_frd"} <= frames

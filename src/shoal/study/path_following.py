@@ -72,8 +72,8 @@ class PathFollowingResult:
     ``None``): the surface leader's ``eta`` and ``nu`` (K, 6, as a 6-DOF pose at depth 0),
     ``tau`` (K, 3: X, Y, N), ``progress``, ``cross``, ``speed_ref`` and ``timetable`` (K,) the
     nominal ``U_0 t`` it keeps; ``nominal`` the fleet's nominal speed at the end (lowered by
-    ``ftc.propeller = "slow_down"``); with ``[path_following.sensing6]``: ``eta_est`` (K, N, 6) the
-    poses the vehicles flew on and ``navigation`` each vehicle's
+    ``ftc.propeller = "slow_down"``); with ``[path_following.sensing6]``: ``eta_est``, ``nu_est`` (K, N, 6)
+    the poses and velocities the vehicles flew on and ``navigation`` each vehicle's
     :class:`~shoal.sensing.navigation6.Navigation6Record` (every step), else ``None``.
     """
 
@@ -103,6 +103,7 @@ class PathFollowingResult:
     surface: dict[str, FloatArray] | None = None
     nominal: float = math.nan
     eta_est: FloatArray | None = None
+    nu_est: FloatArray | None = None
     navigation: tuple[Navigation6Record, ...] | None = None
 
 
@@ -505,6 +506,7 @@ class _Recorder:
         self.leader = np.zeros(k)
         self.active = np.zeros((k, n), dtype=bool)
         self.eta_est = np.zeros((k, n, 6)) if sc.navigation is not None else None
+        self.nu_est = np.zeros((k, n, 6)) if sc.navigation is not None else None
         self.surface: dict[str, FloatArray] | None = None
         if sc.surface is not None:
             self.surface = {"eta": np.zeros((k, 6)), "nu": np.zeros((k, 6)), "tau": np.zeros((k, 3))}
@@ -537,8 +539,8 @@ class _Recorder:
         p["speed_ref"][j], p["progress"][j], p["target"][j] = u_d, smp.true_s, fl.gamma
         p["cross"][j] = [o.cross for o in smp.true_out]
         p["depth_error"][j] = [e[2] - o.z_d for e, o in zip(fl.eta, smp.true_out, strict=True)]
-        if self.eta_est is not None:
-            self.eta_est[j] = np.array(fl.seen_eta)
+        if self.eta_est is not None and self.nu_est is not None:
+            self.eta_est[j], self.nu_est[j] = np.array(fl.seen_eta), np.array(fl.seen_nu)
         p["psi_d"][j] = [o.psi_d for o in smp.out]
         p["z_d"][j] = [o.z_d for o in smp.out]
 
@@ -573,5 +575,6 @@ class _Recorder:
             surface=self.surface,
             nominal=fl.nominal,
             eta_est=self.eta_est,
+            nu_est=self.nu_est,
             navigation=None if fl.navs is None else tuple(nav.finish(run) for nav, run in zip(fl.navs, fl.nav_runs, strict=True)),
         )

@@ -194,8 +194,9 @@ def timeseries_bytes(r: PathFollowingResult) -> bytes:
         "in_formation": v(tv, r.active.astype(np.int64), {"long_name": "1 while the vehicle is in the formation"}),
         "coordination_error": v(tv, coordination_errors(r.progress, r.active), {"units": "m", "long_name": "s_i - mean s"}),
     }
-    if r.eta_est is not None:
+    if r.eta_est is not None and r.nu_est is not None:
         var["eta_est"] = v(tvd, r.eta_est, {"long_name": "pose the vehicle's navigation estimated (what it flew on)"})
+        var["nu_est"] = v(tvd, r.nu_est, {"long_name": "body velocity the vehicle's navigation estimated"})
     if r.surface is not None:
         sv = r.surface
         var |= {
@@ -224,7 +225,8 @@ def write_path_outputs(r: PathFollowingResult, out: Path, *, figures: bool = Tru
     """Write the run's files in ``out`` (created if needed); the paths written.
 
     With ``mcap``, also ``recording.mcap``: every vehicle's full 6-DOF pose and body velocity with
-    the frames a ROS 2 viewer needs (:func:`shoal.io.mcap_recording.write_pose6_mcap`).
+    the frames a ROS 2 viewer needs (:func:`shoal.io.mcap_recording.write_pose6_mcap`); vehicles on their
+    own sensors add their estimates as frames ``vehicle_<i>_estimate``.
     """
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "timeseries.nc", out / "metrics.csv", out / "summary.json"]
@@ -239,6 +241,9 @@ def write_path_outputs(r: PathFollowingResult, out: Path, *, figures: bool = Tru
             eta = np.concatenate([eta, r.surface["eta"][:, None]], axis=1)
             nu = np.concatenate([nu, r.surface["nu"][:, None]], axis=1)
             names.append("surface")
+        if r.eta_est is not None and r.nu_est is not None:  # what each vehicle believed, beside where it was
+            eta, nu = np.concatenate([eta, r.eta_est], axis=1), np.concatenate([nu, r.nu_est], axis=1)
+            names += [f"vehicle_{i + 1}_estimate" for i in range(r.scenario.n)]
         written.append(write_pose6_mcap(out / "recording.mcap", r.scenario.name, r.t, eta, nu, names=names))
     if figures:
         from shoal.plots.path_figures import path_figures
