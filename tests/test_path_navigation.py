@@ -155,6 +155,11 @@ def test_path_follow_writes_the_estimates(tmp_path: Path, nav_raw: Callable[...,
     assert res.exit_code == 0, res.output
     assert "sensor alarms" in res.output and "depth at" in res.output
     assert (out / "figures" / "navigation.png").stat().st_size > 10_000
+    res = runner.invoke(app, ["report", str(out)])  # the run's page: its facts, metrics and five figures
+    assert res.exit_code == 0, res.output
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert "<h1>Path following: test/pf</h1>" in page and page.count("<img") == 5
+    assert "position_estimation_rms (xyz; m)" in page and "vehicle 2: depth at" in page
     ds = netcdf3.read(out / "timeseries.nc")
     eta, est = ds.variables["eta"].data, ds.variables["eta_est"].data
     assert est.shape == eta.shape and not np.array_equal(est, eta)

@@ -107,6 +107,9 @@ def test_the_cli_sweeps_a_path_scenario_and_refuses_what_it_cannot(
     assert res.exit_code == 0 and "2 already in the store, 0 run now" in res.output
     res = runner.invoke(app, ["sweep", "--summary", str(tmp_path / "st")])
     assert res.exit_code == 0 and "cross_track_rms (y_e; m)" in res.output, res.output
+    res = runner.invoke(app, ["report", str(tmp_path / "st")])  # the sweep's page reads the path metrics' units
+    assert res.exit_code == 0, res.output
+    assert "cross_track_rms (y_e: m)" in (tmp_path / "st" / "report.html").read_text(encoding="utf-8")
     # a different command on the same store is refused, not mixed in
     res = runner.invoke(app, ["sweep", str(f), "--monte-carlo", "3", "--out", str(tmp_path / "st"), "-q"])
     assert res.exit_code == 2 and "different command" in res.output

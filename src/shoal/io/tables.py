@@ -63,6 +63,19 @@ DOF_GROUP_OF = {
 }
 
 
+#: The unit of each metric of a path-following run's ``metrics.csv`` (its dofs are ``y_e``, ``z``, ``s``, the actuators,
+#: not the formation's x, y, psi: :func:`group_unit` reads these for them).
+PATH_METRIC_UNITS = {
+    **dict.fromkeys(("cross_track_rms", "cross_track_max", "depth_error_rms", "depth_error_max", "coordination_rms"), "m"),
+    **dict.fromkeys(("coordination_max", "leader_progress_error_rms", "spread_max", "spread_final"), "m"),
+    **dict.fromkeys(("timetable_error_rms", "position_estimation_rms"), "m"),
+    **dict.fromkeys(("isolated_at", "detection_delay", "sensor_alarm_at"), "s"),
+    **dict.fromkeys(("saturation_fraction", "nees_in_band_95"), "1"),
+    "heading_estimation_rms": "deg",
+}
+PATH_METRIC_UNITS |= {f"surface_{m}": PATH_METRIC_UNITS[m] for m in ("cross_track_rms", "cross_track_max", "timetable_error_rms")}
+
+
 def effort_signal_of(raw: dict[str, Any] | None) -> str:
     """The ``[metrics] effort_signal`` of a raw scenario mapping (default ``tau_body``)."""
     metrics = (raw or {}).get("metrics")
@@ -78,8 +91,10 @@ def group_unit(metric: str, group: str, effort_signal: str = "tau_body") -> str:
     >>> group_unit("max_error", "x, y"), group_unit("max_error", "psi"), group_unit("settling_time", "psi")
     ('m', 'rad', 's')
     """
-    first = DOF_EARTH.index(group.split(",")[0].strip())
-    return metric_unit(metric, first, effort_signal)
+    name = group.split(",")[0].strip()
+    if name not in DOF_EARTH:  # a path-following run's dofs (y_e, z, s, an actuator, a sensor)
+        return PATH_METRIC_UNITS.get(metric, "")
+    return metric_unit(metric, DOF_EARTH.index(name), effort_signal)
 
 
 def metric_unit(metric: str, dof: int, effort_signal: str = "tau_body") -> str:

@@ -10,10 +10,15 @@ from shoal.report.sweep import write_sweep_report
 
 
 def write_report(run_dir: Path | str, out: Path | None = None) -> Path:
-    """Write ``DIR/report.html`` (or ``out``) for a ``shoal run`` directory or a sweep store; return its path."""
+    """Write ``DIR/report.html`` (or ``out``) for a ``shoal run`` directory, a path-following run or a sweep store;
+    return its path."""
     root = Path(run_dir)
     if (root / "manifest.json").is_file() and not (root / "scenario.toml").is_file():
         return write_sweep_report(root, out)
+    from shoal.report.path_report import is_path_run_dir, write_path_report
+
+    if is_path_run_dir(root):
+        return write_path_report(root, out)
     return write_run_report(root, out)
 
 
@@ -25,4 +30,8 @@ def start_report(run_dir: Path | str, out: Path | None = None) -> Callable[[], P
     root = Path(run_dir)
     if (root / "manifest.json").is_file() and not (root / "scenario.toml").is_file():
         return lambda: write_sweep_report(root, out)
+    from shoal.report.path_report import is_path_run_dir, write_path_report
+
+    if is_path_run_dir(root):
+        return lambda: write_path_report(root, out)
     return start_run_report(root, out)

@@ -36,21 +36,12 @@ import numpy as np
 from shoal.io import netcdf3
 from shoal.io.atomic import atomic_write_bytes, atomic_write_text
 from shoal.metrics.path_following import coordination_errors
+from shoal.report.path_report import is_path_run_dir
 from shoal.study.path_following import PathFollowingResult
 
 __all__ = ["animate_path_run", "is_path_run_dir", "metric_rows", "summary", "timeseries_bytes", "write_path_outputs"]
 
 ACTUATORS = ("rudder", "stern_plane", "propeller")
-#: The unit of each metric of ``metrics.csv`` (the sweep's summary of a path-following store reads them).
-METRIC_UNITS = {
-    **dict.fromkeys(("cross_track_rms", "cross_track_max", "depth_error_rms", "depth_error_max", "coordination_rms"), "m"),
-    **dict.fromkeys(("coordination_max", "leader_progress_error_rms", "spread_max", "spread_final"), "m"),
-    **dict.fromkeys(("timetable_error_rms", "position_estimation_rms"), "m"),
-    **dict.fromkeys(("isolated_at", "detection_delay", "sensor_alarm_at"), "s"),
-    **dict.fromkeys(("saturation_fraction", "nees_in_band_95"), "1"),
-    "heading_estimation_rms": "deg",
-}
-METRIC_UNITS |= {f"surface_{m}": METRIC_UNITS[m] for m in ("cross_track_rms", "cross_track_max", "timetable_error_rms")}
 DOF6 = ("x", "y", "z", "phi", "theta", "psi")
 NU6 = ("u", "v", "w", "p", "q", "r")
 
@@ -250,17 +241,6 @@ def write_path_outputs(r: PathFollowingResult, out: Path, *, figures: bool = Tru
 
         written += path_figures(_figure_data(r), out / "figures")
     return written
-
-
-def is_path_run_dir(run_dir: Path) -> bool:
-    """Whether ``run_dir`` holds the ``timeseries.nc`` of a path-following run."""
-    f = Path(run_dir) / "timeseries.nc"
-    if not f.is_file() or (Path(run_dir) / "scenario.toml").is_file():  # shoal run's formation runs write it
-        return False
-    try:
-        return netcdf3.read(f).attrs.get("kind") == "path_following"
-    except (OSError, ValueError):
-        return False
 
 
 def animate_path_run(run_dir: Path, out: Path | None = None, *, fps: int = 15, max_frames: int = 120) -> Path:

@@ -1374,11 +1374,6 @@ def summary_tables(store: Path | SweepStore) -> tuple[list[str], Any, Any]:
     st = store if isinstance(store, SweepStore) else SweepStore.open(Path(store))
     grid_keys = list((st.manifest.get("grid") or {}).keys())
     signal = effort_signal_of((st.manifest.get("scenario") or {}).get("content"))
-    unit_of: Callable[[str, str], str] = lambda metric, dofs: group_unit(metric, dofs, signal)  # noqa: E731
-    if st.manifest.get("kind") == "path_following":  # its metrics' dofs are y_e, z, s, actuators: units by metric
-        from shoal.study.path_outputs import METRIC_UNITS
-
-        unit_of = lambda metric, dofs: METRIC_UNITS.get(metric, "")  # noqa: E731
     res = st.results()
     runs = st.runs()
     groups = [*grid_keys, "case", "scheme"]
@@ -1404,7 +1399,7 @@ def summary_tables(store: Path | SweepStore) -> tuple[list[str], Any, Any]:
         rows.append(
             {
                 **named,
-                "unit": unit_of(str(named["metric"]), str(named["dofs"])),
+                "unit": group_unit(str(named["metric"]), str(named["dofs"]), signal),
                 "n": int(fin.size),
                 "nan": int(vals.size - fin.size),
                 "mean": float(fin.mean()) if fin.size else math.nan,
