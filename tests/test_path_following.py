@@ -279,7 +279,7 @@ def test_shoal_run_and_path_follow_write_the_outputs(tmp_path: Path, pf_raw: Cal
     bad = runner.invoke(app, ["path-follow", "thesis/3.7.2", "--out", str(tmp_path / "z")])
     assert bad.exit_code == 2 and "shoal run" in bad.output
     bad = runner.invoke(app, ["run", str(f), "--set", "a.b=1", "--out", str(tmp_path / "y")])
-    assert bad.exit_code == 2 and "path-following" in bad.output
+    assert bad.exit_code == 2 and "a: unknown key" in bad.output
 
 
 def test_the_docs_show_the_bundled_scenario_as_shipped() -> None:
@@ -294,7 +294,7 @@ def test_the_docs_show_the_bundled_scenario_as_shipped() -> None:
         assert shown[table] == shipped[table], table
 
 
-REFUSING = [["sweep", "--monte-carlo", "2", "--out", "o"], ["tolerance", "--vary", "detection_delay", "--out", "o"]]
+REFUSING = [["tolerance", "--vary", "detection_delay", "--out", "o"], ["tune", "--out", "o"]]
 
 
 @pytest.mark.parametrize("command", REFUSING)

@@ -92,7 +92,7 @@ def group_unit(metric: str, group: str, effort_signal: str = "tau_body") -> str:
     ('m', 'rad', 's')
     """
     name = group.split(",")[0].strip()
-    if name not in DOF_EARTH:  # a path-following run's dofs (y_e, z, s, an actuator, a sensor)
+    if metric in PATH_METRIC_UNITS or name not in DOF_EARTH:  # a path-following run's metrics and dofs (y_e, z, s, ...)
         return PATH_METRIC_UNITS.get(metric, "")
     return metric_unit(metric, DOF_EARTH.index(name), effort_signal)
 

@@ -211,8 +211,8 @@ def set_dotted(data: dict[str, Any], dotted: str, value: Any, *, source: str, wh
 
 #: Why a formation command refuses a path-following scenario (a bundled name or a file with ``[path_following]``).
 _PATH_FOLLOWING = (
-    "is a path-following scenario (a REMUS 100 fleet on a waypoint path): run it with `shoal run` or "
-    "`shoal path-follow`; this command needs a formation scenario ([fleet])"
+    "is a path-following scenario (a REMUS 100 fleet on a waypoint path): run it with `shoal run`, "
+    "`shoal path-follow` or `shoal sweep --monte-carlo N`; this command needs a formation scenario ([fleet])"
 )
 
 
