@@ -14,6 +14,7 @@ import tomli_w
 from typer.testing import CliRunner
 
 from shoal.cli.main import app
+from shoal.errors import ScenarioError
 from shoal.io.store import SweepStore
 from shoal.scenarios.path_section import build_path_scenario
 from shoal.study import path_sweep
@@ -102,7 +103,7 @@ def test_the_cli_sweeps_a_path_scenario_and_refuses_what_it_cannot(
     f.write_text(tomli_w.dumps(sweep_raw(network=ACOUSTIC)), encoding="utf-8")
     res = runner.invoke(app, ["sweep", str(f), "--monte-carlo", "2", "--out", str(tmp_path / "st"), "-q"])
     assert res.exit_code == 0, res.output
-    assert "2 draws (0 already in the store, 2 run now): 2 ok" in res.output
+    assert "2 runs (0 already in the store, 2 run now): 2 ok" in res.output
     res = runner.invoke(app, ["sweep", str(f), "--monte-carlo", "2", "--out", str(tmp_path / "st"), "-q"])
     assert res.exit_code == 0 and "2 already in the store, 0 run now" in res.output
     res = runner.invoke(app, ["sweep", "--summary", str(tmp_path / "st")])
@@ -113,7 +114,7 @@ def test_the_cli_sweeps_a_path_scenario_and_refuses_what_it_cannot(
     # a different command on the same store is refused, not mixed in
     res = runner.invoke(app, ["sweep", str(f), "--monte-carlo", "3", "--out", str(tmp_path / "st"), "-q"])
     assert res.exit_code == 2 and "different command" in res.output
-    for extra, what in ((["--grid", "path_following.speed=1,2"], "--grid"), (["--chunk-size", "2"], "--chunk-size")):
+    for extra, what in ((["--cluster", "tcp://127.0.0.1:1"], "--cluster"), (["--chunk-size", "2"], "--chunk-size")):
         res = runner.invoke(app, ["sweep", str(f), "--monte-carlo", "2", *extra, "--out", str(tmp_path / "x")])
         assert res.exit_code == 2 and what in res.output and "Traceback" not in res.output
     ideal = tmp_path / "ideal.toml"
@@ -123,3 +124,32 @@ def test_the_cli_sweeps_a_path_scenario_and_refuses_what_it_cannot(
     res = runner.invoke(app, ["sweep", str(ideal), "--monte-carlo", "2", "--out", str(tmp_path / "y")])
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert res.exit_code == 2 and len(lines) == 1 and "has neither" in lines[0], res.output
+
+
+def test_a_grid_compares_its_points_on_the_same_draws(sweep_raw: Callable[..., dict[str, Any]], tmp_path: Path) -> None:
+    """``--grid path_following.speed=1.2,1.8`` x 2 draws: four runs; draw ``i`` gives both points the same seeds, each
+    run equals a single run of its point with its seeds; the summary groups by the grid key; a bad grid key is named."""
+    sc = build_path_scenario(sweep_raw(network=ACOUSTIC), "test")
+    plan = path_sweep.plan_path_sweep(sc, 2, 5, ["path_following.speed=1.2,1.8"])
+    assert [(d.run_id, d.params["path_following.speed"]) for d in plan.draws] == [(0, 1.2), (1, 1.2), (2, 1.8), (3, 1.8)]
+    assert plan.draws[0].values == plan.draws[2].values and plan.draws[1].values == plan.draws[3].values
+    assert plan.draws[0].values != plan.draws[1].values
+    path_sweep.run_path_sweep(plan, tmp_path / "g")
+    res = _values(tmp_path / "g")
+    d = plan.draws[3]
+    raw = sweep_raw(network={**ACOUSTIC, "seed": d.values["network.seed"]}, speed=1.8)
+    single = run_path_following(build_path_scenario(raw, "single"))
+    ref = {r["metric"]: r["value"] for r in metric_rows(single) if r["agent"] == "1" and r["dof"] == "s"}
+    mine = res[(res["run_id"] == 3) & (res["agent"] == "1") & (res["dof"] == "s")]
+    assert {m: v for m, v in zip(mine["metric"], mine["value"], strict=True)} == ref
+    assert set(res["path_following.speed"]) == {1.2, 1.8}
+    _, stats, _ = summary_tables(tmp_path / "g")
+    rows = stats[stats["metric"] == "leader_progress_error_rms"]
+    assert sorted(rows["path_following.speed"]) == [1.2, 1.8] and set(rows["n"]) == {2}
+    # a grid without draws: each point once, on the scenario's own seeds
+    once = path_sweep.plan_path_sweep(sc, 0, 0, ["path_following.speed=1.2,1.8"])
+    assert [d.seed for d in once.draws] == [None, None] and once.keys == ()
+    with pytest.raises(ScenarioError, match=r"path_following\.speeed: unknown key"):
+        path_sweep.plan_path_sweep(sc, 2, 5, ["path_following.speeed=1,2"])
+    with pytest.raises(SweepError, match=r"--grid network\.seed: every Monte-Carlo draw sets it"):
+        path_sweep.plan_path_sweep(sc, 2, 5, ["network.seed=1,2"])

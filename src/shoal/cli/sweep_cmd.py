@@ -185,12 +185,12 @@ def sweep_cmd(
     from shoal.scenarios.path_names import is_path_scenario_source
 
     if is_path_scenario_source(scenario):
-        if grid or cluster is not None or chunk_size is not None:
+        if cluster is not None or chunk_size is not None:
             raise fail(
-                "a path-following scenario sweeps by --monte-carlo N (the network's and sensors' seeds), in local "
-                "--workers; --grid, --cluster and --chunk-size are for formation scenarios"
+                "a path-following scenario sweeps by --grid and --monte-carlo N (the network's and sensors' seeds) in "
+                "local --workers; --cluster and --chunk-size are for formation scenarios"
             )
-        _path_sweep(console, scenario, out, monte_carlo, seed, workers, quiet)
+        _path_sweep(console, scenario, out, (grid or [], monte_carlo, seed), workers, quiet)
         return
     try:
         loaded = load_scenario(scenario)
@@ -277,30 +277,31 @@ def _wrote(console: Any, out: Path) -> None:
     )
 
 
-def _path_sweep(console: Any, scenario: str, out: Path, monte_carlo: int, seed: int, workers: int, quiet: bool) -> None:
-    """``shoal sweep`` of a path-following scenario: ``monte_carlo`` draws of its random seeds into the store ``out``."""
+def _path_sweep(console: Any, scenario: str, out: Path, what: tuple[list[str], int, int], workers: int, quiet: bool) -> None:
+    """``shoal sweep`` of a path-following scenario into the store ``out``: ``what`` = (the --grid options, the
+    Monte-Carlo draws of its random seeds, the root seed)."""
     from shoal.scenarios.path_section import load_path_scenario
     from shoal.study.path_sweep import plan_path_sweep, run_path_sweep
 
     try:
-        plan = plan_path_sweep(load_path_scenario(scenario), monte_carlo, seed)
+        grid, monte_carlo, seed = what
+        plan = plan_path_sweep(load_path_scenario(scenario), monte_carlo, seed, grid)
     except ShoalError as exc:
         raise fail(str(exc)) from None
     writable_dir(out)
-    console.print(f"[dim]note: each draw sets {esc(', '.join(plan.keys))}; the draws run in numpy (--workers N: N at once)[/]")
+    if plan.keys:
+        console.print(f"[dim]note: each draw sets {esc(', '.join(plan.keys))}; runs are numpy (--workers N: N at once)[/]")
     progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                         console=console, disable=quiet, transient=True)  # fmt: skip
-    task_id = progress.add_task(esc(f"sweep {plan.name}"), total=plan.n)
+    task_id = progress.add_task(esc(f"sweep {plan.name}"), total=len(plan.draws))
 
     def on_progress(done: int, total: int, failed: int) -> None:
         desc = esc(f"sweep {plan.name}") + (f" [red]({failed} failed)[/]" if failed else "")
         progress.update(task_id, completed=done, total=total, description=desc)
 
-    report = _into_store(
-        console, out, progress, "draws", lambda: run_path_sweep(plan, out, workers=workers, progress=on_progress)
-    )
+    report = _into_store(console, out, progress, "runs", lambda: run_path_sweep(plan, out, workers=workers, progress=on_progress))
     counts = ", ".join(f"{v} {k}" for k, v in sorted(report.status_counts.items()))
-    console.print(f"{report.n_runs} draws ({report.skipped} already in the store, {report.executed} run now): {counts or 'none'}")
+    console.print(f"{report.n_runs} runs ({report.skipped} already in the store, {report.executed} run now): {counts or 'none'}")
     _wrote(console, out)
     if report.n_failed:
         raise typer.Exit(EXIT_DIVERGED)

@@ -1,4 +1,4 @@
-"""Monte-Carlo studies of a path-following scenario (``shoal sweep PATH_SCENARIO --monte-carlo N``).
+"""Grids and Monte-Carlo studies of a path-following scenario (``shoal sweep PATH_SCENARIO [--grid ...] [--monte-carlo N]``).
 
 A path-following run's randomness is the acoustic network's (packet loss, jitter) and the
 vehicles' sensors' (noise, dropouts, DVL lock): each draw gives every random process of the
@@ -11,15 +11,20 @@ numpy, one draw per process).  The draws go to the sweep's resumable Parquet sto
 finished draw and the same command resumes; ``shoal sweep --summary STORE`` prints the statistics
 over the draws of every metric of ``metrics.csv`` (``fleet`` rows stored as ``team``).  A scenario
 with neither an acoustic network nor sensors has nothing to draw and is refused.
+
+``--grid key=v1,v2`` (dotted keys of the file, as ``--set``) runs every point of the cartesian product;
+with ``--monte-carlo N`` each point runs the same ``N`` draws (draw ``i`` gives every point the same
+seeds: the points are compared on common random numbers), without it each point runs once on the
+scenario's own seeds.  Every point is validated before anything runs.
 """
 
 from __future__ import annotations
 
-import copy
+import itertools
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +33,17 @@ from shoal.io.store import SweepStore
 from shoal.scenarios.path_section import PathFollowingScenario, build_path_scenario
 from shoal.study.path_following import run_path_following
 from shoal.study.path_outputs import metric_rows
-from shoal.study.sweep import SweepError, SweepReport, describe_difference, draw_seeds, manifest_header, run_seeds
+from shoal.study.sweep import (
+    SweepError,
+    SweepReport,
+    apply_values,
+    describe_difference,
+    draw_seeds,
+    manifest_header,
+    parse_grid,
+    run_seeds,
+    value_kind,
+)
 
 __all__ = ["PathDraw", "PathSweepPlan", "plan_path_sweep", "run_path_draw", "run_path_sweep"]
 
@@ -38,11 +53,13 @@ ENGINE_REASON = "path following runs in its own numpy loop (docs/cooperative-pat
 
 @dataclass(frozen=True)
 class PathDraw:
-    """One draw: its run id, its 63-bit seed and the seeds it gives the scenario's random processes."""
+    """One run: its id, its 63-bit seed (``None``: the scenario's own seeds), the seeds it gives the scenario's
+    random processes (``values``) and its grid point's values (``params``)."""
 
     run_id: int
-    seed: int
+    seed: int | None
     values: dict[str, int]
+    params: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -51,9 +68,11 @@ class PathSweepPlan:
 
     scenario: PathFollowingScenario
     n: int
-    seed: int
+    seed: int | None
     keys: tuple[str, ...]
     draws: tuple[PathDraw, ...]
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    param_types: dict[str, str] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -62,51 +81,69 @@ class PathSweepPlan:
 
     def manifest(self) -> dict[str, Any]:
         """The store manifest (its ``fingerprint`` identifies the command)."""
-        ident = {"grid": {}, "monte_carlo": self.n, "seed": self.seed, "kind": "path_following"}
-        types = dict.fromkeys(self.keys, "int")
+        ident = {"grid": self.grid, "monte_carlo": self.n, "seed": self.seed, "kind": "path_following"}
         return {
             **manifest_header(self.name, self.scenario.source, self.scenario.raw, ident),
             "kind": "path_following",
-            "grid": {},
-            "monte_carlo": {"n": self.n, "seed": self.seed, "drawn": list(self.keys)},
-            "param_columns": list(types),
-            "param_types": types,
+            "grid": self.grid,
+            "monte_carlo": None if self.n == 0 else {"n": self.n, "seed": self.seed, "drawn": list(self.keys)},
+            "param_columns": list(self.param_types),
+            "param_types": self.param_types,
             "cases": [""],
             "schemes": [self.scenario.scheme],
-            "n_runs": self.n,
+            "n_runs": len(self.draws),
             "run_ids": [d.run_id for d in self.draws],
-            "runs": [{"run_id": d.run_id, "params": d.values, "seed": d.seed} for d in self.draws],
+            "runs": [{"run_id": d.run_id, "params": {**d.params, **d.values}, "seed": d.seed} for d in self.draws],
             "notes": [],
         }
 
 
-def plan_path_sweep(sc: PathFollowingScenario, monte_carlo: int, seed: int) -> PathSweepPlan:
-    """The draws of ``monte_carlo`` runs of ``sc`` from the root ``seed`` (a :class:`SweepError` if nothing is random)."""
-    if monte_carlo < 1:
-        raise SweepError(f"--monte-carlo must be >= 1 for a path-following scenario, got {monte_carlo}")
+def plan_path_sweep(sc: PathFollowingScenario, monte_carlo: int, seed: int, grid: Sequence[str] = ()) -> PathSweepPlan:
+    """The runs of ``sc``: every point of the ``--grid`` options times ``monte_carlo`` draws from the root ``seed``
+    (or once on the scenario's seeds); a :class:`SweepError` or ``ScenarioError`` naming the key otherwise."""
+    if monte_carlo < 0:
+        raise SweepError(f"--monte-carlo must be >= 0, got {monte_carlo}")
     if seed < 0:
         raise SweepError(f"--seed must be >= 0, got {seed}")
-    random = (("network.seed", sc.network.model != "ideal"), ("path_following.sensing_seed", sc.navigation is not None))
-    keys = tuple(k for k, on in random if on)
-    if not keys:
-        raise SweepError(
-            f"{sc.source}: a Monte-Carlo of a path-following scenario draws the acoustic network's and the sensors' seeds, "
-            "and this one has neither (an ideal network, the true state): every draw would be the same run; add "
-            '[network] model = "acoustic" or a [path_following.sensing6] table'
-        )
-    draws = tuple(PathDraw(i, s, draw_seeds(keys, s)) for i, s in enumerate(run_seeds(seed, monte_carlo)))
-    return PathSweepPlan(sc, monte_carlo, seed, keys, draws)
+    axes = parse_grid(grid)
+    if not axes and monte_carlo == 0:
+        raise SweepError("nothing to sweep: give --grid key=v1,v2,... and/or --monte-carlo N")
+    points = [dict(zip([a.key for a in axes], combo, strict=True)) for combo in itertools.product(*(a.values for a in axes))]
+    scenarios = [_with_values(sc, p) for p in points]  # every point validated before anything runs
+    keys: tuple[str, ...] = ()
+    if monte_carlo:
+        random = (("network.seed", any(s.network.model != "ideal" for s in scenarios)),
+                  ("path_following.sensing_seed", any(s.navigation is not None for s in scenarios)))  # fmt: skip
+        keys = tuple(k for k, on in random if on)
+        if not keys:
+            raise SweepError(
+                f"{sc.source}: a Monte-Carlo of a path-following scenario draws the acoustic network's and the sensors' "
+                "seeds, and this one has neither (an ideal network, the true state): every draw would be the same run; "
+                'add [network] model = "acoustic" or a [path_following.sensing6] table'
+            )
+        clash = [a.key for a in axes if a.key in keys]
+        if clash:
+            raise SweepError(f"--grid {clash[0]}: every Monte-Carlo draw sets it; sweep it on the grid or draw it, not both")
+    seeds: list[int | None] = list(run_seeds(seed, monte_carlo)) if monte_carlo else [None]
+    draws = tuple(
+        PathDraw(k * len(seeds) + i, s, draw_seeds(keys, s) if s is not None else {}, p)
+        for k, p in enumerate(points)
+        for i, s in enumerate(seeds)
+    )
+    types = {a.key: value_kind(a.values) for a in axes} | dict.fromkeys(keys, "int")
+    grid_values = {a.key: list(a.values) for a in axes}
+    return PathSweepPlan(sc, monte_carlo, seed if monte_carlo else None, keys, draws, grid_values, types)
 
 
 #: One draw's rows: its results rows and its run rows (:meth:`shoal.io.store.SweepStore.write_chunk`).
 Rows = tuple[list[dict[str, Any]], list[dict[str, Any]]]
 
 
-def _with_values(sc: PathFollowingScenario, values: dict[str, int]) -> PathFollowingScenario:
-    raw = copy.deepcopy(sc.raw)
-    for key, value in values.items():
-        table, name = key.split(".")
-        raw.setdefault(table, {})[name] = value
+def _with_values(sc: PathFollowingScenario, values: dict[str, Any]) -> PathFollowingScenario:
+    """``sc`` with the dotted ``values`` set, as ``--set`` sets them, and validated again."""
+    if not values:
+        return sc
+    raw, _ = apply_values(sc.raw, values, sc.source)
     return build_path_scenario(raw, sc.source)
 
 
@@ -114,11 +151,11 @@ def run_path_draw(sc: PathFollowingScenario, draw: PathDraw) -> Rows:
     """One draw's rows: its ``metrics.csv`` rows (``fleet`` as ``team``; a surface leader's as metrics of their own,
     ``surface_cross_track_rms``, ...) and its run row (status ``ok``, or ``diverged`` with the message of a
     diverging run or navigation filter)."""
-    base = {"run_id": draw.run_id, **draw.values, "seed": draw.seed, "case": "", "scheme": sc.scheme}
+    base = {"run_id": draw.run_id, **draw.params, **draw.values, "seed": draw.seed, "case": "", "scheme": sc.scheme}
     t0 = time.perf_counter()
     status, message, results = "ok", "", []
     try:
-        r = run_path_following(_with_values(sc, draw.values))
+        r = run_path_following(_with_values(sc, {**draw.params, **draw.values}))
         for row in metric_rows(r):
             agent, metric = ("team" if row["agent"] == "fleet" else row["agent"]), row["metric"]
             if agent == "surface":  # a mixed fleet's surface leader: its own metrics, never pooled with the REMUS'
@@ -163,13 +200,13 @@ def run_path_sweep(
     store = SweepStore.create_or_resume(Path(out), plan.manifest(), describe_difference)
     done = store.finished_run_ids()
     todo = [d for d in plan.draws if d.run_id not in done]
-    n_done, failed = len(done), 0
+    n_done, failed, total = len(done), 0, len(plan.draws)
     if progress is not None:
-        progress(n_done, plan.n, 0)
+        progress(n_done, total, 0)
     for results, runs in _draws(plan, todo, min(workers, max(1, len(todo)))):
         store.write_chunk(results, runs)
         n_done += 1
         failed += sum(r["status"] != "ok" for r in runs)
         if progress is not None:
-            progress(n_done, plan.n, failed)
-    return SweepReport(store.path, plan.n, len(done), len(todo), store.status_counts(), [], chunk_size=1)
+            progress(n_done, total, failed)
+    return SweepReport(store.path, total, len(done), len(todo), store.status_counts(), [], chunk_size=1)

@@ -593,7 +593,8 @@ def _mc_text(mc: Any) -> str:
     return "none" if not mc else f"N={mc.get('n')} seed={mc.get('seed')}"
 
 
-def _kind(values: Sequence[Any]) -> str:
+def value_kind(values: Sequence[Any]) -> str:
+    """The store column type of a parameter's values: ``bool``, ``int``, ``float`` or ``str``."""
     if all(isinstance(v, bool) for v in values):
         return "bool"
     if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
@@ -710,7 +711,7 @@ def plan_sweep(
         for s, d in zip(seeds, drawn, strict=True):
             tasks.append(RunTask(len(tasks), {**gvals, **d}, s, raw, source, pairs))
     keys = [a.key for a in axes] + mc_keys + reseed
-    param_types = {k: _kind([t.params[k] for t in tasks]) for k in keys}
+    param_types = {k: value_kind([t.params[k] for t in tasks]) for k in keys}
     return SweepPlan(
         source, raw, axes, monte_carlo, seed if monte_carlo else None, tasks, param_types, list(dict.fromkeys(notes))
     )
