@@ -244,12 +244,7 @@ def sweep_cmd(
         f"per case and scheme: {counts or 'none'}"
     )
     _wrote(console, out)
-    if report.lost:
-        console.print(
-            f"[yellow]{len(report.lost)} run(s) could not be executed[/] (first: run {report.lost[0][0]}: "
-            f"{esc(report.lost[0][1])}); run the same command again to retry them"
-        )
-        raise typer.Exit(EXIT_DIVERGED)
+    _lost(console, report)
     if report.n_failed:
         raise typer.Exit(EXIT_DIVERGED)
 
@@ -269,6 +264,16 @@ def _into_store(console: Any, out: Path, progress: Progress, what: str, run: Cal
         raise fail(str(exc)) from None
     except OSError as exc:
         raise write_failed(exc, "the store") from None
+
+
+def _lost(console: Any, report: Any) -> None:
+    """Name the runs a backend lost (a worker process that died), exit 3: running the command again retries them."""
+    if report.lost:
+        console.print(
+            f"[yellow]{len(report.lost)} run(s) could not be executed[/] (first: run {report.lost[0][0]}: "
+            f"{esc(report.lost[0][1])}); run the same command again to retry them"
+        )
+        raise typer.Exit(EXIT_DIVERGED)
 
 
 def _wrote(console: Any, out: Path) -> None:
@@ -303,6 +308,7 @@ def _path_sweep(console: Any, scenario: str, out: Path, what: tuple[list[str], i
     counts = ", ".join(f"{v} {k}" for k, v in sorted(report.status_counts.items()))
     console.print(f"{report.n_runs} runs ({report.skipped} already in the store, {report.executed} run now): {counts or 'none'}")
     _wrote(console, out)
+    _lost(console, report)
     if report.n_failed:
         raise typer.Exit(EXIT_DIVERGED)
 

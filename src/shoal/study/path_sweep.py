@@ -23,8 +23,8 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ from shoal.scenarios.path_section import PathFollowingScenario, build_path_scena
 from shoal.study.path_following import run_path_following
 from shoal.study.path_outputs import metric_rows
 from shoal.study.sweep import (
+    SweepBackend,
     SweepError,
     SweepReport,
     apply_values,
@@ -168,23 +169,26 @@ def run_path_draw(sc: PathFollowingScenario, draw: PathDraw) -> Rows:
     return results, [run]
 
 
-def _draws(plan: PathSweepPlan, todo: list[PathDraw], workers: int) -> Iterator[Rows]:
-    """The rows of each draw of ``todo`` as it finishes (in this process, or in ``workers`` processes)."""
-    if workers == 1:
+def run_path_chunk(sc: PathFollowingScenario, draws: Sequence[PathDraw], n_threads: int | None = None) -> Rows:
+    """The rows of the ``draws`` of ``sc`` (:class:`~shoal.study.sweep.SweepBackend`'s work: ``n_threads`` is unused,
+    a path-following run is single-threaded numpy)."""
+    results: list[dict[str, Any]] = []
+    runs: list[dict[str, Any]] = []
+    for d in draws:
+        res, run = run_path_draw(sc, d)
+        results += res
+        runs += run
+    return results, runs
+
+
+def _draws(plan: PathSweepPlan, todo: list[PathDraw], backend: SweepBackend | None) -> Iterator[Rows]:
+    """The rows of each draw of ``todo`` as it finishes: in this process, one after the other, or on ``backend``'s
+    processes (a draw a chunk)."""
+    if backend is None:
         for d in todo:
             yield run_path_draw(plan.scenario, d)
         return
-    import multiprocessing
-
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
-    try:
-        pending: set[Future[Any]] = {pool.submit(run_path_draw, plan.scenario, d) for d in todo}
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for f in finished:
-                yield f.result()
-    finally:
-        pool.shutdown(wait=False, cancel_futures=True)
+    yield from backend.run([[d] for d in todo])
 
 
 def run_path_sweep(
@@ -193,7 +197,8 @@ def run_path_sweep(
     """Run (or resume) the draws of ``plan`` into the store ``out``; one part per finished draw.
 
     ``progress(finished, total, failed so far)`` after each draw.  On ``KeyboardInterrupt`` every
-    finished draw is already in the store; the interrupt propagates.
+    finished draw is already in the store; the interrupt propagates (the worker processes are stopped).
+    A draw whose worker process died is in the report's ``lost`` (run again to retry it).
     """
     if workers < 1:
         raise SweepError(f"--workers must be >= 1, got {workers}")
@@ -203,10 +208,22 @@ def run_path_sweep(
     n_done, failed, total = len(done), 0, len(plan.draws)
     if progress is not None:
         progress(n_done, total, 0)
-    for results, runs in _draws(plan, todo, min(workers, max(1, len(todo)))):
-        store.write_chunk(results, runs)
-        n_done += 1
-        failed += sum(r["status"] != "ok" for r in runs)
-        if progress is not None:
-            progress(n_done, total, failed)
-    return SweepReport(store.path, total, len(done), len(todo), store.status_counts(), [], chunk_size=1)
+    n = min(workers, max(1, len(todo)))  # the formation sweeps' process backend: a lost draw is named, not raised
+    backend = SweepBackend("process", n, None, work=partial(run_path_chunk, plan.scenario)) if n > 1 else None
+    interrupted = False
+    try:
+        for results, runs in _draws(plan, todo, backend):
+            store.write_chunk(results, runs)
+            n_done += 1
+            failed += sum(r["status"] != "ok" for r in runs)
+            if progress is not None:
+                progress(n_done, total, failed)
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        if backend is not None:
+            backend.close(interrupted)
+    lost = backend.failures if backend is not None else []
+    executed = len(todo) - len(lost)
+    return SweepReport(store.path, total, len(done), executed, store.status_counts(), lost, chunk_size=1)

@@ -924,7 +924,7 @@ def _metrics_all(
     return [o for o in out if o is not None]
 
 
-#: Chunks in flight in the sequential backend (one in a kernel, one in Python; see ``_Backend._run_pipelined``).
+#: Chunks in flight in the sequential backend (one in a kernel, one in Python; see ``SweepBackend._run_pipelined``).
 PIPELINE_DEPTH = 2
 
 
@@ -1135,18 +1135,24 @@ def replay_run(store: Path | SweepStore, run_id: int) -> list[RunOutcome]:
 # --------------------------------------------------------------------------------------------------------------
 # executing a sweep
 # --------------------------------------------------------------------------------------------------------------
-class _Backend:
-    """Runs chunks of tasks and yields one record per chunk as they finish; ``close`` stops what is left."""
+class SweepBackend:
+    """Runs chunks of tasks and yields one record per chunk as they finish; ``close`` stops what is left.
 
-    def __init__(self, kind: str, workers: int, cluster: str | None) -> None:
+    ``work(chunk, n_threads)`` turns one chunk into its record (default :func:`execute_chunk`, the formation
+    sweeps' batched engine; the path-following sweeps pass theirs); it must be picklable for the process and
+    Dask backends, and the tasks must have a ``run_id`` (what :attr:`failures` names when a chunk is lost).
+    """
+
+    def __init__(self, kind: str, workers: int, cluster: str | None, work: Callable[..., Any] = execute_chunk) -> None:
         self.kind = kind
         self.workers = workers
         self.cluster = cluster
+        self.work = work
         self.failures: list[tuple[int, str]] = []  # (run_id, why) of tasks the backend lost
         self._executor: Any = None
         self._client: Any = None
 
-    def run(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
+    def run(self, chunks: Sequence[Sequence[Any]]) -> Iterator[Any]:
         if self.kind == "sequential":
             yield from self._run_pipelined(chunks)
             return
@@ -1161,7 +1167,7 @@ class _Backend:
         threads = max(1, (os.cpu_count() or 1) // self.workers)
         ctx = multiprocessing.get_context("spawn")
         self._executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
-        futures = {self._executor.submit(execute_chunk, list(c), threads): c for c in chunks}
+        futures = {self._executor.submit(self.work, list(c), threads): c for c in chunks}
         for fut in as_completed(futures):
             exc = fut.exception()
             if exc is not None:
@@ -1169,7 +1175,7 @@ class _Backend:
                 continue
             yield fut.result()
 
-    def _run_pipelined(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
+    def _run_pipelined(self, chunks: Sequence[Sequence[Any]]) -> Iterator[Any]:
         """The chunks in this process, in order, two at a time in two threads.
 
         The batched engine's kernels release the GIL and take every core, one kernel call at a time
@@ -1180,20 +1186,20 @@ class _Backend:
         """
         if len(chunks) < 2:
             for c in chunks:
-                yield execute_chunk(c)
+                yield self.work(c)
             return
         from concurrent.futures import ThreadPoolExecutor
 
         self._executor = ThreadPoolExecutor(max_workers=PIPELINE_DEPTH, thread_name_prefix="shoal-sweep")
         pending: deque[Any] = deque()
         for c in chunks:
-            pending.append(self._executor.submit(execute_chunk, c))
+            pending.append(self._executor.submit(self.work, c))
             if len(pending) == PIPELINE_DEPTH:
                 yield pending.popleft().result()
         while pending:
             yield pending.popleft().result()
 
-    def _run_dask(self, chunks: Sequence[Sequence[RunTask]]) -> Iterator[RunRecord]:
+    def _run_dask(self, chunks: Sequence[Sequence[Any]]) -> Iterator[Any]:
         try:
             from distributed import Client, as_completed
         except ImportError:
@@ -1204,7 +1210,7 @@ class _Backend:
             self._client = Client(self.cluster, timeout="20s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise SweepError(f"--cluster {self.cluster}: cannot connect to the Dask scheduler ({exc})") from None
-        futures = self._client.map(execute_chunk, [list(c) for c in chunks], pure=False)
+        futures = self._client.map(self.work, [list(c) for c in chunks], pure=False)
         ids = {f.key: c for f, c in zip(futures, chunks, strict=True)}
         for fut in as_completed(futures):
             if fut.status != "finished":
@@ -1315,7 +1321,7 @@ def run_sweep(
         backend = "sequential" if workers == 1 else "process"
     size = chunk_size if chunk_size is not None else auto_chunk_size(plan, len(todo), workers if backend != "sequential" else 1)
     chunks = [todo[k : k + size] for k in range(0, len(todo), size)]
-    engine = _Backend(backend, workers, cluster)
+    engine = SweepBackend(backend, workers, cluster)
     pending: list[RunRecord] = []
     written = 0
     n_done = len(done)
