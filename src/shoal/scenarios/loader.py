@@ -157,18 +157,11 @@ def _read_text(source: str) -> tuple[str, str]:
         )
     if not bundled:
         from shoal.scenarios.open_loop_section import open_loop_names
-
-        if source in open_loop_names():
-            raise ScenarioError(
-                "is an open-loop scenario (6-DOF vehicle, commands as expressions of t): run it with `shoal run`, "
-                "`shoal show` or `shoal open-loop`; this command needs a formation scenario",
-                source=source,
-                key="open_loop",
-            )
         from shoal.scenarios.path_names import path_scenario_names
 
-        if source in path_scenario_names():
-            raise ScenarioError(_PATH_FOLLOWING, source=source, key="path_following")
+        for table, names in (("open_loop", open_loop_names()), ("path_following", path_scenario_names())):
+            if source in names:
+                raise ScenarioError(OTHER_KINDS[table], source=source, key=table)
         raise ScenarioError(
             f"unknown scenario {source!r}{suggest_scenario(source)}; give a .toml path or one of the bundled names "
             "(see `shoal list`)",
@@ -209,32 +202,24 @@ def set_dotted(data: dict[str, Any], dotted: str, value: Any, *, source: str, wh
     node[parts[-1]] = copy.deepcopy(value)
 
 
-#: Why a formation command refuses a path-following scenario (a bundled name or a file with ``[path_following]``).
-_PATH_FOLLOWING = (
-    "is a path-following scenario (a REMUS 100 fleet on a waypoint path): run it with `shoal run`, "
-    "`shoal path-follow` or `shoal sweep --monte-carlo N`; this command needs a formation scenario ([fleet])"
-)
+#: The other kinds of scenario, by the table that makes one, and which commands run them: what a formation command
+#: says when it is given one (a bundled name or a file).
+OTHER_KINDS = {
+    "open_loop": "is an open-loop scenario (6-DOF vehicle, commands as expressions of t): run it with `shoal run`, "
+    "`shoal show`, `shoal check` or `shoal open-loop`; this command needs a formation scenario ([fleet])",
+    "path_following": "is a path-following scenario (a REMUS 100 fleet on a waypoint path): run it with `shoal run`, "
+    "`shoal path-follow` or `shoal sweep --monte-carlo N`; this command needs a formation scenario ([fleet])",
+    "thruster_formation": "is a formation of 6-DOF thruster vehicles ([thruster_formation]): run it with `shoal run`; "
+    "this command needs a formation scenario ([fleet])",
+}
 
 
 def validate(raw: dict[str, Any], source: str, prefix: str = "") -> ScenarioSpec:
-    """Validate a raw mapping as a :class:`ScenarioSpec` (an open-loop, path-following or thruster-formation scenario is
-    refused, naming its table)."""
-    if isinstance(raw, dict) and "open_loop" in raw:
-        raise ScenarioError(
-            "an open-loop scenario (6-DOF vehicle, commands as expressions of t) runs with `shoal run`, `shoal show`, "
-            "`shoal check` and `shoal open-loop`; this command needs a formation scenario ([fleet])",
-            source=source,
-            key="open_loop",
-        )
-    if isinstance(raw, dict) and "path_following" in raw:
-        raise ScenarioError(_PATH_FOLLOWING, source=source, key="path_following")
-    if isinstance(raw, dict) and "thruster_formation" in raw:
-        raise ScenarioError(
-            "is a formation of 6-DOF thruster vehicles ([thruster_formation]): run it with `shoal run`; "
-            "this command needs a formation scenario ([fleet])",
-            source=source,
-            key="thruster_formation",
-        )
+    """Validate a raw mapping as a :class:`ScenarioSpec` (a scenario of :data:`OTHER_KINDS` is refused, naming its
+    table)."""
+    for table, why in OTHER_KINDS.items():
+        if isinstance(raw, dict) and table in raw:
+            raise ScenarioError(why, source=source, key=table)
     try:
         return ScenarioSpec.model_validate(raw)
     except ValidationError as exc:
