@@ -48,20 +48,16 @@ def _table(result: Any) -> TableData:
     return TableData("path_following", title, cols, list(by.values()))
 
 
-def load_with_settings(scenario: str, settings: list[str] | None) -> Any:
+def load_with_settings(scenario: str, settings: list[str] | None, overrides: dict[str, Any] | None = None) -> Any:
     """The path-following scenario ``scenario`` with ``--set KEY=VALUE`` settings applied as ``shoal run --set``
     applies them (dotted keys of the file, ``path_following.speed=2``, ``network.loss=0.2``,
-    ``path_following.faults[0].onset=300``; TOML values), validated again."""
-    from shoal.scenarios.path_section import build_path_scenario, load_path_scenario
-
-    sc = load_path_scenario(scenario)
-    if not settings:
-        return sc
+    ``path_following.faults[0].onset=300``; TOML values), then the dotted ``overrides`` (``--scheme``,
+    ``--t-final``), validated once."""
     from shoal.api import set_options
-    from shoal.study.sweep import apply_values
+    from shoal.scenarios.path_section import load_path_scenario
+    from shoal.study.path_sweep import with_values
 
-    raw, _ = apply_values(sc.raw, set_options(settings), sc.source)
-    return build_path_scenario(raw, sc.source)
+    return with_values(load_path_scenario(scenario), {**set_options(settings or []), **(overrides or {})})
 
 
 def run_path_scenario(
@@ -79,20 +75,12 @@ def run_path_scenario(
     """Load, run and write a path-following scenario (shared by ``shoal path-follow`` and ``shoal run``)."""
     from shoal.errors import ShoalError
     from shoal.io.outputs import OutputDirError, claim_output_dir
-    from shoal.scenarios.path_section import build_path_scenario
     from shoal.study.path_following import run_path_following
     from shoal.study.path_outputs import summary, write_path_outputs
 
+    overrides = {f"path_following.{k}": v for k, v in (("scheme", scheme), ("t_final", t_final)) if v is not None}
     try:
-        sc = load_with_settings(scenario, settings)
-        if scheme is not None or t_final is not None:
-            raw = dict(sc.raw)
-            raw["path_following"] = dict(raw["path_following"])
-            if scheme is not None:
-                raw["path_following"]["scheme"] = scheme
-            if t_final is not None:
-                raw["path_following"]["t_final"] = t_final
-            sc = build_path_scenario(raw, sc.source)
+        sc = load_with_settings(scenario, settings, overrides)
         result = run_path_following(sc)
     except ShoalError as exc:
         raise fail(str(exc)) from None

@@ -46,7 +46,7 @@ from shoal.study.sweep import (
     value_kind,
 )
 
-__all__ = ["PathDraw", "PathSweepPlan", "plan_path_sweep", "run_path_draw", "run_path_sweep"]
+__all__ = ["PathDraw", "PathSweepPlan", "plan_path_sweep", "run_path_draw", "run_path_sweep", "with_values"]
 
 #: Why a path-following draw does not run on a formation engine (the ``engine_reason`` of its rows).
 ENGINE_REASON = "path following runs in its own numpy loop (docs/cooperative-path-following.md)"
@@ -110,7 +110,7 @@ def plan_path_sweep(sc: PathFollowingScenario, monte_carlo: int, seed: int, grid
     if not axes and monte_carlo == 0:
         raise SweepError("nothing to sweep: give --grid key=v1,v2,... and/or --monte-carlo N")
     points = [dict(zip([a.key for a in axes], combo, strict=True)) for combo in itertools.product(*(a.values for a in axes))]
-    scenarios = [_with_values(sc, p) for p in points]  # every point validated before anything runs
+    scenarios = [with_values(sc, p) for p in points]  # every point validated before anything runs
     keys: tuple[str, ...] = ()
     if monte_carlo:
         random = (("network.seed", any(s.network.model != "ideal" for s in scenarios)),
@@ -140,7 +140,7 @@ def plan_path_sweep(sc: PathFollowingScenario, monte_carlo: int, seed: int, grid
 Rows = tuple[list[dict[str, Any]], list[dict[str, Any]]]
 
 
-def _with_values(sc: PathFollowingScenario, values: dict[str, Any]) -> PathFollowingScenario:
+def with_values(sc: PathFollowingScenario, values: dict[str, Any]) -> PathFollowingScenario:
     """``sc`` with the dotted ``values`` set, as ``--set`` sets them, and validated again."""
     if not values:
         return sc
@@ -156,7 +156,7 @@ def run_path_draw(sc: PathFollowingScenario, draw: PathDraw) -> Rows:
     t0 = time.perf_counter()
     status, message, results = "ok", "", []
     try:
-        r = run_path_following(_with_values(sc, {**draw.params, **draw.values}))
+        r = run_path_following(with_values(sc, {**draw.params, **draw.values}))
         for row in metric_rows(r):
             agent, metric = ("team" if row["agent"] == "fleet" else row["agent"]), row["metric"]
             if agent == "surface":  # a mixed fleet's surface leader: its own metrics, never pooled with the REMUS'
