@@ -32,3 +32,10 @@ def test_the_quantiles_invert_the_distribution() -> None:
 def test_bad_probabilities_give_nan_as_scipy_stats_does() -> None:
     for q in (-0.1, 1.5, np.nan):
         assert np.isnan(chi2.ppf(q, 3)) and np.isnan(reference.ppf(q, 3))
+
+
+def test_the_band_is_the_two_sided_quantiles() -> None:
+    for level, df in ((0.95, 16), (0.99, 3), (0.5, 1)):
+        lo, hi = chi2.band(level, df)
+        assert (lo, hi) == tuple(reference.ppf([(1.0 - level) / 2.0, (1.0 + level) / 2.0], df))
+        assert reference.cdf(hi, df) - reference.cdf(lo, df) == pytest.approx(level, abs=1e-12)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["cdf", "isf", "ppf"]
+__all__ = ["band", "cdf", "isf", "ppf"]
 
 
 def ppf(q: Any, df: Any) -> Any:
@@ -22,6 +22,13 @@ def ppf(q: Any, df: Any) -> Any:
     from scipy.special import gammaincinv
 
     return 2.0 * gammaincinv(np.asarray(df, dtype=float) / 2.0, q)
+
+
+def band(level: float, df: Any) -> tuple[float, float]:
+    """The two-sided ``level`` band ``(ppf((1 - level) / 2), ppf((1 + level) / 2))`` of ``df`` degrees of freedom
+    (where a consistent filter's NEES lies a ``level`` share of the time)."""
+    lo, hi = ppf([(1.0 - level) / 2.0, (1.0 + level) / 2.0], df)
+    return float(lo), float(hi)
 
 
 def isf(p: Any, df: Any) -> Any:

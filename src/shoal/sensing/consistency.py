@@ -114,7 +114,7 @@ def band_fraction(values: FloatArray, dim: int, level: float = 0.95) -> float:
     """The share of ``values`` inside the two-sided ``level`` band of a chi-square of ``dim`` degrees of freedom."""
     from shoal.math import chi2  # scipy.stats.chi2's numbers without importing scipy.stats (~0.6 s)
 
-    lo, hi = chi2.ppf([(1.0 - level) / 2.0, (1.0 + level) / 2.0], dim)
+    lo, hi = chi2.band(level, dim)
     v = np.asarray(values)
     return float(np.mean((v >= lo) & (v <= hi)))
 

@@ -90,11 +90,9 @@ class Navigation6Record:
 
     def nees_in_band(self, level: float = 0.95, start: int = 1) -> float:
         """Share of the samples from ``start`` whose NEES is inside the two-sided ``level`` chi-square band of 16 dof."""
-        from shoal.math import chi2  # scipy.stats.chi2's numbers without importing scipy.stats (~0.6 s)
+        from shoal.sensing.consistency import band_fraction
 
-        lo, hi = chi2.ppf([(1.0 - level) / 2.0, (1.0 + level) / 2.0], ekf6.NX6)
-        v = self.nees[start:]
-        return float(np.mean((v >= lo) & (v <= hi)))
+        return band_fraction(self.nees[start:], ekf6.NX6, level)
 
 
 @dataclass(frozen=True)

@@ -304,6 +304,6 @@ def _navigation_figure_data(r: PathFollowingResult) -> dict[str, Any] | None:
         "error": np.stack([rec.error() for rec in recs], axis=1),
         "std": np.stack([rec.std for rec in recs], axis=1),
         "nees": np.stack([rec.nees for rec in recs], axis=1),
-        "band": tuple(float(v) for v in chi2.ppf([0.025, 0.975], recs[0].x.shape[1])),
+        "band": chi2.band(0.95, recs[0].x.shape[1]),
         "alarms": [[a[0] for a in rec.alarms.values()] for rec in recs],
     }
