@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from shoal.cli.common import SetOption, add_command, default_out, fail, out_path, write_failed
+from shoal.cli.common import SetOption, add_command, default_out, esc, fail, out_path, progress, write_failed
 from shoal.cli.common import console as _console
 from shoal.cli.output import Column, OutputMode, TableData, emit, output_mode
 
@@ -81,7 +81,10 @@ def run_path_scenario(
     overrides = {f"path_following.{k}": v for k, v in (("scheme", scheme), ("t_final", t_final)) if v is not None}
     try:
         sc = load_with_settings(scenario, settings, overrides)
-        result = run_path_following(sc)
+        bar = progress(_console(), mode != "rich")
+        with bar:
+            task = bar.add_task(esc(f"{sc.name} ({sc.scheme}, {sc.n} vehicles)"), total=round(sc.t_final / sc.dt))
+            result = run_path_following(sc, lambda k, steps: bar.update(task, completed=k, total=steps))
     except ShoalError as exc:
         raise fail(str(exc)) from None
     out_dir = out if out is not None else default_out(sc.name)

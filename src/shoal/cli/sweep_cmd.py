@@ -36,6 +36,7 @@ from shoal.cli.common import (
     writable_dir,
     write_failed,
 )
+from shoal.cli.common import progress as run_progress
 from shoal.errors import ShoalError
 
 
@@ -296,8 +297,7 @@ def _path_sweep(console: Any, scenario: str, out: Path, what: tuple[list[str], i
     writable_dir(out)
     if plan.keys:
         console.print(f"[dim]note: each draw sets {esc(', '.join(plan.keys))}; runs are numpy (--workers N: N at once)[/]")
-    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                        console=console, disable=quiet, transient=True)  # fmt: skip
+    progress = run_progress(console, quiet)
     task_id = progress.add_task(esc(f"sweep {plan.name}"), total=len(plan.draws))
 
     def on_progress(done: int, total: int, failed: int) -> None:

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -384,8 +385,10 @@ def _saturated(sc: PathFollowingScenario, cmds: list[tuple[float, float, float]]
     return np.array([[abs(c[j]) >= lim[j] * (1.0 - 1e-12) for j in range(3)] for c in cmds])
 
 
-def run_path_following(sc: PathFollowingScenario) -> PathFollowingResult:
-    """Run a path-following scenario (numpy; deterministic: the network's draws come from its seed)."""
+def run_path_following(sc: PathFollowingScenario, progress: Callable[[int, int], None] | None = None) -> PathFollowingResult:
+    """Run a path-following scenario (numpy; deterministic: the network's draws come from its seed).
+
+    ``progress(step, steps)`` at every recorded step (a long navigating survey takes minutes)."""
     wall = time.perf_counter()
     plants = tuple(v.with_current(*sc.current).params for v in sc.vehicles)
     fl, net, a_sch, a0_sch = _start(sc)
@@ -422,6 +425,8 @@ def run_path_following(sc: PathFollowingScenario) -> PathFollowingResult:
         fl.sat_count += sat
         if k % sc.record_every == 0:
             rec.take(k // sc.record_every, t, fl, smp, cmds, sat, u_d, s0)
+            if progress is not None:
+                progress(k, steps)
             rec.take_surface(k // sc.record_every, fl.surface, timetable)
         if k == steps:
             break
