@@ -1,7 +1,8 @@
 """The environments: a Gymnasium ``Env`` (one fleet), a Gymnasium ``VectorEnv`` (many) and a PettingZoo ``ParallelEnv``.
 
 All three step :class:`shoal.rl.fleets.Fleets`, so they advance the scenario's own diagram
-(network, current, sensors, faults) through :func:`shoal.sim.advance`.
+(network, current, sensors, faults) through :func:`shoal.sim.advance`; a thruster formation
+(``[thruster_formation]``, 6-DOF vehicles) steps :class:`shoal.rl.fleets6.ThrusterFleets`.
 """
 
 from __future__ import annotations
@@ -18,8 +19,10 @@ from pettingzoo import ParallelEnv
 
 from shoal.api import Scenario
 from shoal.errors import ShoalError
-from shoal.rl.fleets import Episode, Fleets, episode_seed
+from shoal.rl.backend import EnvFleets, make_fleets
+from shoal.rl.fleets import Episode, episode_seed
 from shoal.rl.task import Task, describe, make_task
+from shoal.rl.task6 import Task6
 
 FloatArray = NDArray[np.float64]
 
@@ -34,7 +37,7 @@ def _fresh_seed() -> int:
     return int(np.random.SeedSequence().generate_state(1, dtype=np.uint32)[0])
 
 
-def _spaces(task: Task) -> tuple[spaces.Box, spaces.Box]:
+def _spaces(task: Task | Task6) -> tuple[spaces.Box, spaces.Box]:
     """One fleet's observation (N, obs_dim) and action (N, DOF) spaces (the action clipped to [-1, 1])."""
     n, d = task.n_agents, task.dof
     obs = spaces.Box(-np.inf, np.inf, (n, task.obs_dim), dtype=np.float32)
@@ -58,13 +61,13 @@ def _actions(a: Any, shape: tuple[int, ...]) -> FloatArray:
 class _Base:
     """What the three environments share: the task, the fleets, their seeds."""
 
-    task: Task
-    fleets: Fleets
+    task: Task | Task6
+    fleets: EnvFleets
 
     def _setup(self, scenario: str | Scenario, num_envs: int, options: dict[str, Any]) -> None:
         self.record = bool(options.pop("record", False))
         self.task = make_task(scenario, **options)
-        self.fleets = Fleets(self.task, num_envs)
+        self.fleets = make_fleets(self.task, num_envs)
         self.fleets.record = self.record
         self.fleets.options = {k: v for k, v in options.items() if k != "engine"}
         self._base = _fresh_seed()

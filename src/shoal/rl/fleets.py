@@ -25,7 +25,7 @@ from shoal.sim.stepping import _reseeded
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Episode", "Fleets", "draw_values"]
+__all__ = ["Episode", "Fleets", "draw_values", "held_messages"]
 
 
 @dataclass
@@ -213,7 +213,7 @@ class Fleets:
         msgs, ages = [np.zeros((self.n, k, self.d))], [np.zeros((self.n, k))]
         if "neighbours" in self.task.section.observation and self.task.problem.has_network:
             for b, heard, t in self._heard():
-                got = _held_messages(heard, t, nb, self.d)
+                got = held_messages(heard, t, nb, self.d)
                 if got is not None:
                     held[b] = len(msgs)
                     msgs.append(got[0])
@@ -314,7 +314,7 @@ class Fleets:
         age = np.zeros((self.B, self.n, k, 1))
         if self.task.problem.has_network:
             for b, heard, t in self._heard():
-                held = _held_messages(heard, t, nb, self.d)
+                held = held_messages(heard, t, nb, self.d)
                 if held is not None:
                     msg, a = held
                     rel[b] = msg - eta[b][:, None, :]
@@ -337,7 +337,7 @@ def _earth_rate(eta: FloatArray, nu: FloatArray) -> FloatArray:
     return out
 
 
-def _held_messages(held: sim.Received, t: float, nb: NDArray[np.int64], d: int) -> tuple[FloatArray, FloatArray] | None:
+def held_messages(held: sim.Received, t: float, nb: NDArray[np.int64], d: int) -> tuple[FloatArray, FloatArray] | None:
     """What each receiver holds from each in-neighbour on the network's first channel (``held`` at time
     ``t``), and its age, or None."""
     if held.value.shape[1] < d:

@@ -11,8 +11,10 @@ from numpy.typing import NDArray
 from shoal import sim
 from shoal.api import Scenario
 from shoal.errors import ShoalError
-from shoal.rl.fleets import Episode, Fleets
+from shoal.rl.backend import make_fleets
+from shoal.rl.fleets import Episode
 from shoal.rl.task import Task, make_task
+from shoal.rl.task6 import Task6
 from shoal.sim import numpy_stepper
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.result import Result
@@ -23,8 +25,17 @@ FloatArray = NDArray[np.float64]
 __all__ = ["replay", "replay_result"]
 
 
-def _task(scenario: str | Scenario, episode: Episode, options: dict[str, Any]) -> Task:
+def _task(scenario: str | Scenario, episode: Episode, options: dict[str, Any]) -> Task | Task6:
     return make_task(scenario, **{**episode.task, **options})
+
+
+def _fleet_task(scenario: str | Scenario, episode: Episode, options: dict[str, Any]) -> Task:
+    """The task of a fleet scenario (run by the step function); a thruster formation's episode is refused."""
+    task = _task(scenario, episode, options)
+    if isinstance(task, Task6):
+        raise ShoalError("a thruster formation's episode replays with shoal.rl.replay (its rewards and observation); "
+                         "its run is not written as a shoal run result")  # fmt: skip
+    return task
 
 
 def replay(scenario: str | Scenario, episode: Episode, **options: Any) -> tuple[FloatArray, FloatArray]:
@@ -32,7 +43,7 @@ def replay(scenario: str | Scenario, episode: Episode, **options: Any) -> tuple[
 
     The task is the episode's own options with ``options`` over them (``engine=...``).
     """
-    fleets = Fleets(_task(scenario, episode, options), 1)
+    fleets = make_fleets(_task(scenario, episode, options), 1)
     fleets.start(np.array([0]), [episode.seed], [episode.values])
     rewards = []
     for a in episode.actions:
@@ -49,7 +60,7 @@ def replay_result(scenario: str | Scenario, episode: Episode, record_every: int 
     ShoalError
         An action of the wrong shape.
     """
-    task = _task(scenario, episode, options)
+    task = _fleet_task(scenario, episode, options)
     problem = _reseeded(sim.with_values(task.problem, episode.values), episode.seed)
     integ = problem.integrator
     assert isinstance(integ, ExplicitRK)
@@ -98,7 +109,7 @@ def replay_runs(loaded: Any, runs: list[Any], path: str) -> tuple[list[Any], Any
     except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
         raise ShoalError(f"--actions {path}: not a shoal.rl episode file ({exc})") from None
     scen = Scenario(loaded)
-    task = _task(scen, episode, {"engine": "numpy"})
+    task = _fleet_task(scen, episode, {"engine": "numpy"})
     case = task.section.case if task.section.case is not None else scen.cases[0]
     scheme = task.section.scheme if task.section.scheme is not None else scen.schemes[0]
     chosen = [dataclasses.replace(r, problem=task.problem) for r in runs if r.case == case and r.scheme == scheme]

@@ -19,9 +19,11 @@ from pydantic import ValidationError
 import shoal
 from shoal.api import Scenario
 from shoal.errors import ScenarioError
+from shoal.rl.task6 import Task6, make_task6, thruster_scenario
 from shoal.scenarios.rl_section import OBSERVABLE, RlSection
 from shoal.scenarios.validation import validation_to_error
 from shoal.sim.problem import FleetProblem
+from shoal.study.thruster_formation_scenario import ThrusterFormationScenario
 from shoal.vehicles.catalog import vehicle_length
 
 FloatArray = NDArray[np.float64]
@@ -217,8 +219,11 @@ def _fdi_links(scenario: Scenario, problem: FleetProblem) -> tuple[FdiLink, ...]
     return tuple(FdiLink(r, tuple(by_agent[a]), float(fdi.delay), float(fdi.severity_scale)) for r, a in enumerate(agents))
 
 
-def make_task(scenario: str | Scenario, **options: Any) -> Task:
+def make_task(scenario: str | Scenario | ThrusterFormationScenario, **options: Any) -> Task | Task6:
     """The task of ``scenario`` (a bundled name, a file, or a :class:`shoal.Scenario`), ``options`` over its ``[rl]``.
+
+    A thruster formation (``[thruster_formation]``: 6-DOF vehicles driven by thrusters) gets its own task
+    (:class:`shoal.rl.task6.Task6`), stepped by :class:`shoal.rl.fleets6.ThrusterFleets`.
 
     ``options``: any key of ``[rl]`` (``action="force"``, ``episode_length=10.0``,
     ``observation=[...]``, ``reward={...}``, ``randomize={...}``) and ``engine`` (``"auto"``,
@@ -229,6 +234,10 @@ def make_task(scenario: str | Scenario, **options: Any) -> Task:
     ScenarioError
         A bad key or value of ``[rl]`` (or of the options), naming it.
     """
+    thrusters = thruster_scenario(scenario)
+    if thrusters is not None:
+        return make_task6(thrusters, **options)
+    assert not isinstance(scenario, ThrusterFormationScenario)
     scen = shoal.load(scenario) if isinstance(scenario, str) else scenario
     engine = options.pop("engine", None)
     section = _section(scen, options)
@@ -273,7 +282,7 @@ def _check_fdi(section: RlSection, links: tuple[FdiLink, ...], source: str) -> N
             )  # fmt: skip
 
 
-def describe(task: Task) -> dict[str, Any]:
+def describe(task: Task | Task6) -> dict[str, Any]:
     """What an environment's ``metadata`` says of its task."""
     return {
         "action": task.section.action,

@@ -51,7 +51,15 @@ from shoal.vehicles.thrusters import DOF_NAMES, ThrusterVehicle
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FormationRun", "Leader3D", "ThrusterFormation", "default_gains", "rk4_fleet", "simulate_formation"]
+__all__ = [
+    "FormationRun",
+    "FormationStepper",
+    "Leader3D",
+    "ThrusterFormation",
+    "default_gains",
+    "rk4_fleet",
+    "simulate_formation",
+]
 
 
 @dataclass(frozen=True)
@@ -333,53 +341,127 @@ def _leader_through(
     return sample
 
 
+class FormationStepper:
+    """One run of ``scheme`` on ``spec`` advanced one step ``dt`` at a time (what :func:`simulate_formation` loops over,
+    and what a learning environment steps: :mod:`shoal.rl`).
+
+    The run's state is explicit: the step ``k``, the poses and velocities ``eta``, ``nu`` (N, 6), the controller's
+    states ``xc``, every agent's thruster bank, diagnosis and what it has isolated, and the network's channels.  At
+    step ``k`` the law's output at ``t = k dt`` is held (:attr:`tau_law`, :attr:`z1d`, :attr:`z1d_dot`, the leader's
+    pose :attr:`leader`); :meth:`act` allocates the demand (the law's force, plus a residual or in its place) and steps
+    the thruster banks, and :meth:`advance` integrates the hull over the step, runs the diagnosis, moves the controller's
+    states on and evaluates the law at the new time.  A pitch beyond the law's limit or a diverging state raises
+    :class:`~shoal.errors.SimulationError`.
+    """
+
+    def __init__(self, spec: ThrusterFormation, scheme: str, reallocate: bool = True) -> None:
+        if not (spec.dt > 0 and spec.t_final > 0):
+            raise SimulationError(f"dt and t_final must be positive, got dt={spec.dt}, t_final={spec.t_final}")
+        self.spec, self.scheme, self.reallocate = spec, scheme, reallocate
+        self.law, self.ctx = _through_network(spec.law(scheme), spec)
+        self.hull = spec.hull()
+        n, m = spec.n_agents, spec.vehicle.n_thrusters
+        self.agents = _agents(spec, self.hull)
+        self.k = 0
+        self.eta, self.nu = np.array(spec.initial, dtype=float), np.zeros((n, 6))
+        p0, v0, _ = spec.leader.sample(0.0)
+        self.xc = self.law.initial_state(self.eta, p0, v0)
+        self.demand, self.tau = np.zeros((n, 6)), np.zeros((n, 6))
+        self.u, self.f = np.zeros((n, m)), np.zeros((n, m))
+        self._evaluate()
+
+    @property
+    def t(self) -> float:
+        """The time of step ``k`` (s)."""
+        return self.k * self.spec.dt
+
+    @property
+    def n_steps(self) -> int:
+        """Steps of the whole run (``t_final / dt``)."""
+        return round(self.spec.t_final / self.spec.dt)
+
+    def _evaluate(self) -> None:
+        """The law at ``t``: the network told the time and positions first."""
+        t = self.t
+        p0, v0, a0 = self.spec.leader.sample(t)
+        if self.ctx is not None:
+            _network_at(self.ctx, t, self.eta, p0, at_step=True)
+        self.tau_law, self.xc_dot, self.z1d, self.z1d_dot = self.law.control(self.xc, self.eta, self.nu, p0, v0, a0)
+        self.leader = p0
+
+    def act(self, force: FloatArray | None = None, *, replace: bool = False) -> None:
+        """Allocate the demand of step ``k`` and step every agent's thruster bank: the law's force, plus ``force``
+        (N, 6) (a residual), or ``force`` in its place with ``replace``."""
+        if force is None:
+            demand = self.tau_law
+        else:
+            demand = np.asarray(force, dtype=float) if replace else self.tau_law + force
+        t = self.t
+        for i, ag in enumerate(self.agents):
+            self.u[i], self.f[i] = _allocate_and_act(self.spec, ag, t, demand[i], self.reallocate)
+        self.demand = demand
+        self.tau = self.f @ self.spec.vehicle.b.T
+
+    def advance(self) -> None:
+        """The hull over the step under the delivered forces, the diagnosis, the controller's states; then the law at
+        the new time."""
+        spec, t, dt = self.spec, self.t, self.spec.dt
+        eta1, nu1 = rk4_fleet(self.hull, self.eta, self.nu, self.tau, dt)
+        fdi = self.agents[0].fdi
+        tau_hat = None if fdi is None else fdi.received_force(self.eta.T, self.nu.T, nu1.T, dt).T  # the fleet's at once
+        for i, ag in enumerate(self.agents):
+            _diagnose(ag, t, dt, self.u[i], None if tau_hat is None else tau_hat[i])
+        leader = spec.leader.sample if self.ctx is None else _leader_through(self.ctx, spec.leader, self.eta)
+        self.eta, self.nu, self.xc = eta1, nu1, self.law.advance_state(self.xc, self.xc_dot, t, dt, leader)
+        self.k += 1
+        if not np.all(np.isfinite(self.eta)):
+            raise SimulationError(f"the {self.scheme} formation diverged at t = {self.t:g} s; reduce dt or the gains")
+        self._evaluate()
+
+    def isolations(self) -> tuple[tuple[int, float, Isolation], ...]:
+        """``(agent, time, isolation)`` of everything isolated so far."""
+        return tuple((i, at, iso) for i, ag in enumerate(self.agents) for at, iso in ag.log)
+
+    def held(self) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray, NDArray[np.bool_]] | None:
+        """What every receiver holds on the network's first channel, per link: ``(sender, receiver, value (E, 6),
+        sent_at (E,), has (E,))`` (the leader is sender ``N``); None on the ideal network or before anything was sent."""
+        if self.ctx is None or not self.ctx.channels:
+            return None
+        ch = next(iter(self.ctx.channels.values()))
+        st = ch.state
+        if st is None or ch.network.sender.size == 0:
+            return None
+        net = ch.network
+        return (np.asarray(net.sender, dtype=np.int64), np.asarray(net.receiver, dtype=np.int64),
+                np.array(st.held_value, dtype=float), np.array(st.held_send, dtype=float),
+                np.array(st.has, dtype=bool))  # fmt: skip
+
+
 def simulate_formation(spec: ThrusterFormation, scheme: str, reallocate: bool = True, record_every: int = 1) -> FormationRun:
     """Run ``scheme`` on ``spec`` (with or without reallocation); samples every ``record_every`` steps."""
     if not (spec.dt > 0 and spec.t_final > 0 and record_every >= 1):
         raise SimulationError(f"dt and t_final must be positive, got dt={spec.dt}, t_final={spec.t_final}")
-    law, ctx = _through_network(spec.law(scheme), spec)
-    hull = spec.hull()
-    v, n, dt = spec.vehicle, spec.n_agents, spec.dt
-    m = v.n_thrusters
-    agents = _agents(spec, hull)
-    eta, nu = np.array(spec.initial, dtype=float), np.zeros((n, 6))
-    p0, v0, _ = spec.leader.sample(0.0)
-    xc = law.initial_state(eta, p0, v0)
-    steps = round(spec.t_final / dt)
+    run = FormationStepper(spec, scheme, reallocate)
+    n, m, steps = spec.n_agents, spec.vehicle.n_thrusters, run.n_steps
     keep = list(range(0, steps + 1, record_every))
     rec = {k: np.zeros((len(keep), n, w)) for k, w in (("eta", 6), ("nu", 6), ("z", 6), ("td", 6), ("ta", 6), ("u", m), ("f", m))}
     lead = np.zeros((len(keep), 6))
     row = 0
     for k in range(steps + 1):
-        t = k * dt
-        p0, v0, a0 = spec.leader.sample(t)
-        if ctx is not None:
-            _network_at(ctx, t, eta, p0, at_step=True)
-        tau_d, xc_dot, z, _ = law.control(xc, eta, nu, p0, v0, a0)
-        u, f = np.zeros((n, m)), np.zeros((n, m))
-        for i, ag in enumerate(agents):
-            u[i], f[i] = _allocate_and_act(spec, ag, t, tau_d[i], reallocate)
-        tau = f @ v.b.T
+        run.act()
         if row < len(keep) and keep[row] == k:
-            for key, val in (("eta", eta), ("nu", nu), ("z", z), ("td", tau_d), ("ta", tau), ("u", u), ("f", f)):
+            for key, val in (("eta", run.eta), ("nu", run.nu), ("z", run.z1d), ("td", run.demand), ("ta", run.tau),
+                             ("u", run.u), ("f", run.f)):  # fmt: skip
                 rec[key][row] = val
-            lead[row] = p0
+            lead[row] = run.leader
             row += 1
         if k == steps:
             break
-        eta1, nu1 = rk4_fleet(hull, eta, nu, tau, dt)
-        fdi = agents[0].fdi
-        tau_hat = None if fdi is None else fdi.received_force(eta.T, nu.T, nu1.T, dt).T  # the fleet's at once
-        for i, ag in enumerate(agents):
-            _diagnose(ag, t, dt, u[i], None if tau_hat is None else tau_hat[i])
-        leader = spec.leader.sample if ctx is None else _leader_through(ctx, spec.leader, eta)
-        eta, nu, xc = eta1, nu1, law.advance_state(xc, xc_dot, t, dt, leader)
-        if not np.all(np.isfinite(eta)):
-            raise SimulationError(f"the {scheme} formation diverged at t = {t + dt:g} s; reduce dt or the gains")
-    isos = tuple((i, at, iso) for i, ag in enumerate(agents) for at, iso in ag.log)
-    times = dt * np.asarray(keep, dtype=float)
+        run.advance()
+    times = spec.dt * np.asarray(keep, dtype=float)
+    v, ctx = spec.vehicle, run.ctx
     return FormationRun(scheme, reallocate, times, rec["eta"], rec["nu"], rec["z"], lead, rec["td"], rec["ta"], rec["u"],
-                        rec["f"], v.lower, v.upper, spec.sigma(), isos,
+                        rec["f"], v.lower, v.upper, spec.sigma(), run.isolations(),
                         {} if ctx is None else ctx.statistics())  # fmt: skip
 
 

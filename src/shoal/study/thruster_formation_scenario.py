@@ -51,6 +51,7 @@ from shoal.faults.thrusters import ThrusterFault
 from shoal.graphs.graph import from_edges
 from shoal.network.params import NetworkParams
 from shoal.scenarios.network_section import NetworkSection, network_params
+from shoal.scenarios.rl_section import RlSection
 from shoal.scenarios.validation import validation_to_error
 from shoal.study.thruster_formation import (
     FormationRun,
@@ -313,11 +314,12 @@ def load_thruster_formation(raw: Mapping[str, Any], source: str, base: Path | No
     table = raw.get(TABLE)
     if not isinstance(table, Mapping):
         raise ScenarioError(f"{source}: no [{TABLE}] table")
-    extra = sorted(set(raw) - {TABLE, "network"})
+    extra = sorted(set(raw) - {TABLE, "network", "rl"})
     if extra:
         raise ScenarioError(
-            f"{source}: {extra[0]}: unknown table beside [{TABLE}]; a thruster-formation file has only it and [network]"
+            f"{source}: {extra[0]}: unknown table beside [{TABLE}]; a thruster-formation file has only it, [network] and [rl]"
         )
+    _check_rl(raw.get("rl"), source)
     rd = _R(table, "", source)
     rd.check_keys(_KEYS)
     spec = _spec(rd, base)
@@ -333,6 +335,18 @@ def load_thruster_formation(raw: Mapping[str, Any], source: str, base: Path | No
     engine = _engine(rd, spec)
     return ThrusterFormationScenario(name, source, spec, _names(rd, "schemes", SCHEMES6), _names(rd, "cases", CASES),
                                      int(every), window, raw, engine)  # fmt: skip
+
+
+def _check_rl(table: Any, source: str) -> None:
+    """The ``[rl]`` table (the learning task, docs/rl.md) validated as every scenario's is; a bad key is named."""
+    if table is None:
+        return
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"{source}: rl: must be a table")
+    try:
+        RlSection.model_validate(dict(table))
+    except ValidationError as exc:
+        raise validation_to_error(exc, source, "rl", RlSection) from None
 
 
 def _engine(rd: _R, spec: ThrusterFormation) -> str:

@@ -96,6 +96,8 @@ class ThrusterVehicle:
     mass: float
     thrusters: tuple[Thruster, ...]
     controlled_dof: tuple[int, ...]
+    length_m: float | None = None
+    length_provenance: str = ""
 
     @property
     def n_thrusters(self) -> int:
@@ -267,7 +269,14 @@ def thruster_vehicle_from_mapping(name: str, entry: Mapping[str, Any]) -> Thrust
     _check_rank(rd, b, dof)
     _check_capacity(rd, b, np.array([t.min_thrust for t in thrusters]), np.array([t.max_thrust for t in thrusters]), dof)
     prov = " ".join(str(entry.get("provenance", "")).split())
-    return ThrusterVehicle(name, str(entry.get("description", "")), prov, hull, m, thrusters, dof)
+    length = entry.get("length_m")
+    if length is not None and (
+        isinstance(length, bool) or not isinstance(length, (int, float)) or not math.isfinite(length) or not length > 0
+    ):
+        raise ModelError(f"vehicle {name!r}: length_m must be a length > 0 (m), got {length!r}")
+    why = " ".join(str(entry.get("length_provenance", "")).split())
+    return ThrusterVehicle(name, str(entry.get("description", "")), prov, hull, m, thrusters, dof,
+                           None if length is None else float(length), why)  # fmt: skip
 
 
 def _vehicles(text: str, where: str) -> dict[str, ThrusterVehicle]:

@@ -1,0 +1,223 @@
+"""Many episodes of a thruster formation's task advanced together (the 6-DOF counterpart of :mod:`shoal.rl.fleets`).
+
+:class:`ThrusterFleets` holds ``B`` environments, each one run of the scenario's formation
+(:class:`shoal.study.thruster_formation.FormationStepper`: the cooperative 6-DOF law, the allocation, the
+thruster bank with its faults, the computed diagnosis and the reallocation, the hull in the current by RK4,
+the acoustic network where the scenario has one).  An env step gives every active environment's demand its
+action (a body force), then advances it ``steps_per_action`` steps.  Every episode is drawn from its own
+seed (:func:`shoal.rl.fleets.episode_seed`), so the same seed gives the same episode whatever runs beside it.
+Observation and reward are numpy over ``(environments, agents)``; the runs step one environment at a time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal import sim
+from shoal.errors import SimulationError
+from shoal.models import fossen6 as f6
+from shoal.rl.fleets import Episode, held_messages
+from shoal.rl.task import wrap
+from shoal.rl.task6 import Task6
+from shoal.study.thruster_formation import FormationStepper, ThrusterFormation
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["ThrusterFleets", "draw_values6", "episode_formation"]
+
+#: The signals kept per environment after every step: (B, N, 6) each, the leader's pose (B, 6).
+_SIGNALS = ("eta", "nu", "demand", "z1d", "z1d_dot")
+
+
+def draw_values6(task: Task6, rng: np.random.Generator) -> dict[str, Any]:
+    """The values of one episode (:func:`episode_formation` reads them), drawn from ``rng`` as ``[rl.randomize]`` says."""
+    rnd, spec = task.section.randomize, task.spec
+    out: dict[str, Any] = {}
+    if rnd.position > 0 or rnd.heading > 0:
+        eta0 = np.array(spec.initial, dtype=float)
+        n = eta0.shape[0]
+        if rnd.position > 0:
+            eta0[:, 0:2] += rng.uniform(-rnd.position, rnd.position, (n, 2))
+        if rnd.heading > 0:
+            eta0[:, 5] += rng.uniform(-rnd.heading, rnd.heading, n)
+        out["eta0"] = eta0
+    for j, (_, fault) in enumerate(spec.faults):
+        if rnd.fault_onset:
+            out[f"faults[{j}].onset"] = _between(rng, rnd.fault_onset)
+        if rnd.fault_severity and fault.kind == "loe":
+            out[f"faults[{j}].severity"] = _between(rng, rnd.fault_severity)
+    if rnd.loss:
+        out["network.default.loss"] = _between(rng, rnd.loss)
+    if rnd.current_speed:
+        out["current.speed"] = _between(rng, rnd.current_speed)
+    if rnd.current_direction:
+        out["current.direction"] = _between(rng, rnd.current_direction)
+    return out
+
+
+def _between(rng: np.random.Generator, bounds: list[float]) -> float:
+    return float(rng.uniform(float(bounds[0]), float(bounds[1])))
+
+
+def episode_formation(task: Task6, values: dict[str, Any], seed: int) -> ThrusterFormation:
+    """The formation of one episode: the task's with the drawn ``values``, the network's draws seeded by ``seed``."""
+    spec = task.spec
+    changes: dict[str, Any] = {}
+    if "eta0" in values:
+        changes["initial"] = np.array(values["eta0"], dtype=float).reshape(spec.initial.shape)
+    faults = []
+    for j, (agent, fault) in enumerate(spec.faults):
+        onset = float(values.get(f"faults[{j}].onset", fault.onset))
+        severity = float(values.get(f"faults[{j}].severity", fault.severity))
+        faults.append((agent, dataclasses.replace(fault, onset=onset, severity=severity)))
+    changes["faults"] = tuple(faults)
+    speed, direction = spec.current
+    changes["current"] = (float(values.get("current.speed", speed)), float(values.get("current.direction", direction)))
+    net = spec.network
+    if net is not None and not net.is_ideal:
+        default = net.default
+        if "network.default.loss" in values:
+            default = dataclasses.replace(default, loss=float(values["network.default.loss"]))
+        changes["network"] = dataclasses.replace(net, default=default, seed=int(seed))
+    return dataclasses.replace(spec, **changes)
+
+
+class ThrusterFleets:
+    """``num_envs`` episodes of a thruster formation's ``task``, advanced one env step at a time (module docstring)."""
+
+    def __init__(self, task: Task6, num_envs: int) -> None:
+        self.task = task
+        self.B, self.n, self.d = int(num_envs), task.n_agents, 6
+        B, n = self.B, self.n
+        self.runs: list[FormationStepper | None] = [None] * B
+        self.k = np.zeros(B, dtype=np.int64)
+        self.diverged = np.zeros(B, dtype=bool)
+        self.episodes: list[Episode | None] = [None] * B
+        self.sig = {name: np.zeros((B, n, 6)) for name in _SIGNALS}
+        self.sig["leader"] = np.zeros((B, 6))
+        self.record = False
+        self.options: dict[str, Any] = {}
+        self.compiled = False  # observation and reward in numpy (the 3-DOF fleets' compiled kernel is 3-DOF)
+        self.sigma = task.spec.sigma()
+
+    # ------------------------------------------------------------------ episodes
+    def start(self, envs: NDArray[np.int64], seeds: list[int], values: list[dict[str, Any]] | None = None) -> None:
+        """Start a new episode in every environment of ``envs`` (their seeds ``seeds``)."""
+        task = self.task
+        if values is None:
+            values = [draw_values6(task, np.random.default_rng(s)) for s in seeds]
+        for b, s, v in zip(np.asarray(envs, dtype=np.int64), seeds, values, strict=True):
+            spec = episode_formation(task, v, int(s))
+            run = FormationStepper(spec, task.scheme, task.reallocate)
+            self.runs[int(b)] = run
+            self.k[b], self.diverged[b] = 0, False
+            self.episodes[int(b)] = Episode(int(s), v, task=dict(self.options))
+            self._take(int(b), run)
+
+    def step(self, action: FloatArray, active: NDArray[np.bool_]) -> None:
+        """One env step of every ``active`` environment with ``action`` (B, N, 6) in [-1, 1] (clipped here)."""
+        task = self.task
+        force = np.clip(action, -1.0, 1.0) * task.scale
+        replace = task.section.action == "force"
+        for b in np.flatnonzero(active):
+            run = self.runs[int(b)]
+            if run is None or self.diverged[b]:
+                continue
+            try:
+                for _ in range(task.section.steps_per_action):
+                    run.act(force[b], replace=replace)
+                    run.advance()
+            except SimulationError:
+                self.diverged[b] = True
+            self._take(int(b), run)
+        self.k[active] += 1
+        if self.record:
+            for b in np.flatnonzero(active):
+                ep = self.episodes[int(b)]
+                if ep is not None:
+                    ep.actions.append(np.array(action[b], dtype=np.float64))
+
+    def _take(self, b: int, run: FormationStepper) -> None:
+        sig = self.sig
+        sig["eta"][b], sig["nu"][b], sig["demand"][b] = run.eta, run.nu, run.demand
+        sig["z1d"][b], sig["z1d_dot"][b], sig["leader"][b] = run.z1d, run.z1d_dot, run.leader
+
+    # ------------------------------------------------------------------ observation and reward
+    def observe(self) -> FloatArray:
+        """The observation of every agent of every environment (B, N, obs_dim), float64."""
+        sig = self.sig
+        eta, nu = sig["eta"], sig["nu"]
+        parts: list[FloatArray] = []
+        for item in self.task.section.observation:
+            if item in ("state", "estimate"):  # no sensors: the estimate is the state
+                parts += [_wrapped(eta), nu]
+            elif item == "error":
+                parts += [_wrapped(eta - sig["z1d"]), earth_rate6(eta, nu) - sig["z1d_dot"]]
+            elif item == "formation_error":
+                parts.append(self._formation_error())
+            elif item == "neighbours":
+                parts.append(self._neighbours())
+            else:  # time
+                parts.append(np.broadcast_to((self.k / self.task.steps)[:, None, None], (self.B, self.n, 1)))
+        return np.nan_to_num(np.concatenate(parts, axis=2), nan=0.0, posinf=0.0, neginf=0.0)
+
+    def reward(self) -> FloatArray:
+        """The reward of every agent (B, N) for the step just taken: minus the weighted 3-D formation error, the
+        squared demanded body force, the collisions and the divergence."""
+        w = self.task.section.reward
+        err = np.linalg.norm(self._formation_error()[:, :, 0:3], axis=2)
+        tau = np.nan_to_num(self.sig["demand"], nan=0.0)
+        r = -w.formation * np.nan_to_num(err, nan=0.0) - w.effort * np.einsum("bnd,bnd->bn", tau, tau)
+        r -= w.collision * self.collisions()
+        r -= w.divergence * self.diverged[:, None]
+        return np.asarray(r)
+
+    def collisions(self) -> FloatArray:
+        """1 for every vehicle closer (in 3-D) to another than the sum of their radii (B, N)."""
+        p = self.sig["eta"][:, :, 0:3]
+        gap = p[:, :, None, :] - p[:, None, :, :]
+        reach = self.task.radius[:, None] + self.task.radius[None, :]
+        near = np.einsum("bijk,bijk->bij", gap, gap) < reach * reach
+        near[:, np.arange(self.n), np.arange(self.n)] = False
+        return np.asarray(near.any(axis=2), dtype=float)
+
+    def _formation_error(self) -> FloatArray:
+        return _wrapped(self.sig["eta"] - self.sig["leader"][:, None, :] - self.sigma[None, :, :])
+
+    def _neighbours(self) -> FloatArray:
+        """Every in-neighbour's last message relative to the own pose, and its age (B, N, K 7): on the ideal network the
+        neighbour's pose now (age 0), on the scenario's network what the receiver holds on the scheme's first channel."""
+        nb = self.task.neighbours
+        k = nb.shape[1]
+        eta = self.sig["eta"]
+        valid = nb >= 0
+        idx = np.where(valid, nb, 0)
+        rel = eta[:, idx, :] - eta[:, :, None, :]
+        age = np.zeros((self.B, self.n, k, 1))
+        for b, run in enumerate(self.runs):
+            held = None if run is None else run.held()
+            got = None if held is None else held_messages(sim.Received(*held), run.t, nb, 6)  # type: ignore[union-attr]
+            if got is not None:
+                rel[b] = got[0] - eta[b][:, None, :]
+                age[b, :, :, 0] = got[1]
+        rel = _wrapped(rel)
+        out = np.concatenate([np.where(valid[None, :, :, None], rel, 0.0), np.where(valid[None, :, :, None], age, 0.0)],
+                             axis=3)  # fmt: skip
+        return out.reshape(self.B, self.n, k * 7)
+
+
+def _wrapped(e: FloatArray) -> FloatArray:
+    """Poses with roll, pitch and yaw (the last three of six) wrapped to [-pi, pi)."""
+    out = np.array(e, dtype=float)
+    out[..., 3:6] = wrap(out[..., 3:6])
+    return out
+
+
+def earth_rate6(eta: FloatArray, nu: FloatArray) -> FloatArray:
+    """``eta_dot = J(Theta) nu`` of 6-DOF poses and body velocities (..., 6) (:func:`shoal.models.fossen6.euler_kinematics`)."""
+    rate = f6.euler_kinematics(tuple(np.moveaxis(eta, -1, 0)), tuple(np.moveaxis(nu, -1, 0)))
+    return np.stack([np.broadcast_to(np.asarray(x, dtype=float), eta.shape[:-1]) for x in rate], axis=-1)

@@ -1,0 +1,213 @@
+"""The learning task of a 6-DOF thruster formation (``[thruster_formation]`` scenarios): its ``[rl]`` made concrete.
+
+The same ``[rl]`` keys as the 3-DOF fleets (:mod:`shoal.rl.task`), read for vehicles of six degrees of
+freedom driven by thrusters (:mod:`shoal.study.thruster_formation`): the action is a body force
+``(X, Y, Z, K, M, N)`` added to the cooperative law's demand (``"residual"``) or in its place
+(``"force"``), before the allocation, the thrusters and their faults; the observation's items carry
+six numbers per pose and velocity (roll, pitch and yaw wrapped to [-pi, pi)); the reward's formation
+error is the 3-D distance to the formation point.  One env step is one step ``dt`` of the scenario
+(the controller's sample time) unless ``steps_per_action`` says more.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import ValidationError
+
+from shoal.errors import ScenarioError
+from shoal.scenarios.rl_section import RlSection
+from shoal.scenarios.validation import validation_to_error
+from shoal.study.thruster_formation import ThrusterFormation
+from shoal.study.thruster_formation_scenario import (
+    ThrusterFormationScenario,
+    load_thruster_formation,
+    thruster_formation_source,
+)
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["DEFAULT_ACTION_SCALE6", "Task6", "make_task6", "thruster_scenario"]
+
+#: The force of an action of 1 on a thruster vehicle where ``[rl] action_scale`` is not given: 10 N in surge, sway
+#: and heave, 1 N m in roll, pitch and yaw (of the order of a fifth of a BlueROV2 Heavy's thrust in each
+#: direction, and of its restoring moment at 45 deg of roll, 132 N x 0.01 m: a random residual does not tip it).
+DEFAULT_ACTION_SCALE6 = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)
+#: A thruster vehicle without a length (``length_m`` in its file) gets this collision radius (m).
+DEFAULT_RADIUS6 = 0.3
+
+
+@dataclass(frozen=True)
+class Task6:
+    """A thruster formation's learning task.
+
+    Attributes
+    ----------
+    section
+        The validated ``[rl]`` section (the default task where the file has none).
+    scenario
+        The loaded scenario (its ``[thruster_formation]`` table).
+    spec
+        The formation an episode runs (``t_final`` the end of an episode).
+    scheme, case
+        The scheme that runs, and the case (``"reallocation"`` or ``"no_reallocation"``).
+    scale
+        The force of an action of 1, per DOF (6,).
+    radius
+        Every vehicle's collision radius (N,) (m).
+    neighbours
+        Every agent's in-neighbours of the scheme's graph (N, K), -1 where it has fewer than K.
+    """
+
+    section: RlSection
+    scenario: ThrusterFormationScenario
+    spec: ThrusterFormation
+    scheme: str
+    case: str
+    scale: FloatArray
+    radius: FloatArray
+    neighbours: NDArray[np.int64]
+    source: str
+    engine: str = "numpy"
+
+    @property
+    def n_agents(self) -> int:
+        """Agents (vehicles) of the fleet."""
+        return self.spec.n_agents
+
+    @property
+    def dof(self) -> int:
+        """Degrees of freedom of every vehicle (6)."""
+        return 6
+
+    @property
+    def dt(self) -> float:
+        """The step of the formation (s)."""
+        return float(self.spec.dt)
+
+    @property
+    def steps(self) -> int:
+        """Env steps of an episode."""
+        return max(1, round(self.spec.t_final / self.spec.dt) // self.section.steps_per_action)
+
+    @property
+    def reallocate(self) -> bool:
+        """Whether the allocation follows what the diagnosis isolates (the case ``"reallocation"``)."""
+        return self.case == "reallocation"
+
+    @property
+    def obs_dim(self) -> int:
+        """Numbers of one agent's observation."""
+        k = self.neighbours.shape[1]
+        sizes = {"state": 12, "estimate": 12, "error": 12, "formation_error": 6, "neighbours": k * 7, "time": 1}
+        return sum(sizes[item] for item in self.section.observation)
+
+    @property
+    def has_sensing(self) -> bool:
+        """The thruster formation's vehicles read their true state (no sensors)."""
+        return False
+
+
+def thruster_scenario(scenario: Any) -> ThrusterFormationScenario | None:
+    """``scenario`` loaded as a thruster formation when it is one (a bundled name, a file with a
+    ``[thruster_formation]`` table, or a loaded :class:`ThrusterFormationScenario`); None otherwise."""
+    if isinstance(scenario, ThrusterFormationScenario):
+        return scenario
+    if not isinstance(scenario, str):
+        return None
+    found = thruster_formation_source(scenario)
+    if found is None:
+        return None
+    raw, origin, base = found
+    return load_thruster_formation(raw, origin, base)
+
+
+def _section(scen: ThrusterFormationScenario, options: Mapping[str, Any]) -> RlSection:
+    base = scen.raw.get("rl", {})
+    data = dict(base) if isinstance(base, Mapping) else {}
+    data.update(options)
+    if "action_scale" not in data:
+        data["action_scale"] = list(DEFAULT_ACTION_SCALE6)
+    try:
+        return RlSection.model_validate(data)
+    except ValidationError as exc:
+        raise validation_to_error(exc, scen.source, "rl", RlSection) from None
+
+
+def _neighbours(spec: ThrusterFormation, scheme: str) -> NDArray[np.int64]:
+    """The in-neighbours of every agent in the scheme's graph (the complete graph where it is centralized), -1 padded."""
+    n = spec.n_agents
+    adj = np.asarray(spec.law(scheme)._graph.adjacency, dtype=float)
+    rows = [np.flatnonzero(adj[i]) for i in range(n)]
+    k = max(1, max((r.size for r in rows), default=1))
+    out = np.full((n, k), -1, dtype=np.int64)
+    for i, r in enumerate(rows):
+        out[i, : r.size] = r
+    return out
+
+
+def _radius(spec: ThrusterFormation, section: RlSection) -> FloatArray:
+    """Every vehicle's collision radius: ``collision_radius``, else half the vehicle's length."""
+    if section.collision_radius > 0:
+        return np.full(spec.n_agents, section.collision_radius)
+    length = spec.vehicle.length_m
+    return np.full(spec.n_agents, DEFAULT_RADIUS6 if length is None else 0.5 * length)
+
+
+def _check(section: RlSection, spec: ThrusterFormation, source: str) -> None:
+    """What the section asks of the formation: the right action size, and what it draws exists."""
+
+    def fail(key: str, why: str) -> ScenarioError:
+        return ScenarioError(why, source=source, key=f"rl.{key}")
+
+    if len(section.action_scale) not in (1, 6):
+        raise fail("action_scale", f"a thruster vehicle's action has 6 components (X, Y, Z, K, M, N); give 6 scales "
+                                   f"(or one for all), got {len(section.action_scale)}")  # fmt: skip
+    rnd = section.randomize
+    for key in ("fault_onset", "fault_severity"):
+        if getattr(rnd, key) and not spec.faults:
+            raise fail(f"randomize.{key}", "the scenario has no thruster fault to draw; add a [thruster_formation.fault]")
+    if rnd.fault_severity:
+        kinds = sorted({f.kind for _, f in spec.faults if f.kind != "loe"})
+        if kinds:
+            raise fail("randomize.fault_severity", f"only a loss of effectiveness (kind = 'loe') has a severity to draw; "
+                                                   f"the fault is {kinds[0]!r}")  # fmt: skip
+        if not (0.0 <= rnd.fault_severity[0] and rnd.fault_severity[1] < 1.0):
+            raise fail("randomize.fault_severity", f"a severity is a fraction of effectiveness lost in [0, 1) (1 is a total "
+                                                   f"loss: kind = 'float'), got {rnd.fault_severity}")  # fmt: skip
+    if rnd.loss and (spec.network is None or spec.network.is_ideal):
+        raise fail("randomize.loss", "the scenario has no [network] whose loss to draw")
+
+
+def make_task6(scen: ThrusterFormationScenario, **options: Any) -> Task6:
+    """The task of the thruster formation ``scen``, ``options`` (keys of ``[rl]``) over its ``[rl]`` table.
+
+    Raises
+    ------
+    ScenarioError
+        A bad key or value of ``[rl]`` (or of the options), naming it.
+    """
+    engine = options.pop("engine", None)
+    if engine not in (None, "auto", "numpy"):
+        raise ScenarioError(f"a thruster formation's environment steps the numpy loop: engine must be 'auto' or 'numpy', "
+                            f"got {engine!r}", source=scen.source, key="engine")  # fmt: skip
+    section = _section(scen, options)
+    scheme = section.scheme if section.scheme is not None else scen.schemes[0]
+    if scheme not in scen.schemes:
+        raise ScenarioError(f"no scheme {scheme!r}; the schemes are {', '.join(scen.schemes)}", source=scen.source,
+                            key="rl.scheme")  # fmt: skip
+    case = section.case if section.case is not None else scen.cases[0]
+    if case not in scen.cases:
+        raise ScenarioError(f"no case {case!r}; the cases are {', '.join(map(repr, scen.cases))}", source=scen.source,
+                            key="rl.case")  # fmt: skip
+    spec = scen.spec
+    _check(section, spec, scen.source)
+    if section.episode_length is not None:
+        spec = dataclasses.replace(spec, t_final=float(section.episode_length))
+    scale = np.broadcast_to(np.asarray(section.action_scale, dtype=float), (6,)).copy()
+    return Task6(section, scen, spec, scheme, case, scale, _radius(spec, section), _neighbours(spec, scheme), scen.source)
