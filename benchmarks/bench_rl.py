@@ -14,6 +14,8 @@ In one process, warm (the kernels loaded or compiled by an untimed first call), 
   call (``shoal.sim.advance(problems, state, steps=S, inputs={"tau_residual": ...})``), no
   observation or reward, and ``S`` calls of ``advance(steps=1)`` (what the environment calls), on
   the SIMD kernel and on the scalar kernel;
+* ``6-DOF``: the environment on the bundled BlueROV2 thruster formations (ideal and acoustic network),
+  ``--six-dof-batch`` fleets of four, on the numpy loop (one environment after the other);
 * ``network``: the environment on comm/loss (20 % loss, 0.1 s delay, packets every 0.25 s),
   ``--network-batch`` fleets, each with its own network (one kernel call per fleet and step):
   compiled, without and with the ``neighbours`` observation (the receivers read by ``shoal.sim.received``).
@@ -46,8 +48,8 @@ from bench_common import cpu_model
 
 
 def _env_rate(venv: object, steps: int, rng: np.random.Generator) -> float:
-    B, n = venv.num_envs, venv.task.n_agents  # type: ignore[attr-defined]
-    acts = rng.uniform(-1, 1, (8, B, n, 3))
+    B, n, d = venv.num_envs, venv.task.n_agents, venv.task.dof  # type: ignore[attr-defined]
+    acts = rng.uniform(-1, 1, (8, B, n, d))
     venv.reset(seed=0)  # type: ignore[attr-defined]
     t = time.perf_counter()
     for k in range(steps):
@@ -112,6 +114,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--network-batch", type=int, default=20)
+    ap.add_argument("--six-dof-batch", type=int, default=8, help="fleets of the 6-DOF thruster formation's rate")
     ap.add_argument("--vmas", action="store_true")
     ap.add_argument("--vmas-python", default=None, help="an interpreter where vmas and torch import")
     ap.add_argument("--vmas-only", action="store_true", help=argparse.SUPPRESS)
@@ -168,6 +171,12 @@ def main() -> None:
         rate = _env_rate(net, min(S, 100), rng)
         print(f"with the acoustic network (comm/loss 20 %, {args.network_batch} fleets, observation {obs}, "
               f"engine {net.task.engine}): {rate / 1e6:.3f} M agent-steps/s")  # fmt: skip
+    for name in ("bluerov-formation-thruster-fault", "bluerov-formation-thruster-fault-acoustic"):  # 6-DOF, numpy loop
+        six = shoal.rl.vector_env(name, args.six_dof_batch, scheme="semi_desired", episode_length=episode)
+        _env_rate(six, 2, rng)
+        rate = _env_rate(six, 40, rng)
+        print(f"6-DOF thruster formation ({name}, {args.six_dof_batch} fleets of {six.task.n_agents} BlueROV2, "
+              f"semi_desired, numpy): {rate:.0f} agent-steps/s ({rate / six.task.n_agents:.0f} fleet-steps/s)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -230,7 +230,7 @@ class Fleets:
                 e, v = (eta, nu) if item == "state" else self._estimate()
                 parts += [self._wrapped(e), v]
             elif item == "error":
-                parts += [self._wrapped(eta - sig["z1d"]), _earth_rate(eta, nu) - sig["z1d_dot"]]
+                parts += [self._wrapped(eta - sig["z1d"]), kernels.earth_rate(eta, nu) - sig["z1d_dot"]]
             elif item == "formation_error":
                 parts.append(self._formation_error())
             elif item == "neighbours":
@@ -323,18 +323,6 @@ class Fleets:
         out = np.concatenate([np.where(valid[None, :, :, None], rel, 0.0), np.where(valid[None, :, :, None], age, 0.0)],
                              axis=3)  # fmt: skip
         return out.reshape(self.B, self.n, k * (self.d + 1))
-
-
-def _earth_rate(eta: FloatArray, nu: FloatArray) -> FloatArray:
-    """eta_dot = R(psi) nu of 3-DOF vehicles (nu itself otherwise)."""
-    if eta.shape[-1] != 3:
-        return nu
-    c, s = np.cos(eta[..., 2]), np.sin(eta[..., 2])
-    out = np.empty_like(nu)
-    out[..., 0] = c * nu[..., 0] - s * nu[..., 1]
-    out[..., 1] = s * nu[..., 0] + c * nu[..., 1]
-    out[..., 2] = nu[..., 2]
-    return out
 
 
 def held_messages(held: sim.Received, t: float, nb: NDArray[np.int64], d: int) -> tuple[FloatArray, FloatArray] | None:

@@ -21,7 +21,7 @@ import numpy as np
 
 from shoal.sim.engines.kernel_cache import drop_if_models_changed
 
-__all__ = ["ITEMS", "item_codes", "observe_reward"]
+__all__ = ["ITEMS", "earth_rate", "item_codes", "observe_reward"]
 
 #: The observation items, by the code the kernel reads.
 ITEMS = ("state", "estimate", "error", "formation_error", "neighbours", "time")
@@ -29,6 +29,8 @@ _STATE, _ESTIMATE, _ERROR, _FORMATION, _NEIGHBOURS, _TIME = range(len(ITEMS))
 
 _BIG = float(np.finfo(np.float64).max)
 _KERNEL: Callable[..., Any] | None = None
+#: The environments' loop: ``range`` in Python, numba's ``prange`` once compiled (the environments on the cores).
+_prange = range
 _LOCK = threading.Lock()
 
 
@@ -55,20 +57,12 @@ def _k_pose(obs: Any, b: Any, i: Any, col: Any, e: Any, nu: Any, d: Any, wrap: A
         _k_put(obs, b, i, col + d + m, nu[b, i, m])
 
 
-def _k_error(obs: Any, b: Any, i: Any, col: Any, eta: Any, nu: Any, z1d: Any, z1d_dot: Any, d: Any, wrap: Any) -> None:
-    """The error to the desired trajectory: pose (heading wrapped) and earth-frame rate (R(psi) nu for 3 DOF)."""
+def _k_error(obs: Any, b: Any, i: Any, col: Any, eta: Any, rate: Any, z1d: Any, z1d_dot: Any, d: Any, wrap: Any) -> None:
+    """The error to the desired trajectory: pose (heading wrapped) and earth-frame rate (``rate``: :func:`earth_rate`)."""
     for m in range(d):
         v = eta[b, i, m] - z1d[b, i, m]
         _k_put(obs, b, i, col + m, _k_wrap(v) if wrap and m == 2 else v)
-    if wrap:
-        c, s = math.cos(eta[b, i, 2]), math.sin(eta[b, i, 2])
-        n0, n1 = nu[b, i, 0], nu[b, i, 1]
-        _k_put(obs, b, i, col + d, (c * n0 - s * n1) - z1d_dot[b, i, 0])
-        _k_put(obs, b, i, col + d + 1, (s * n0 + c * n1) - z1d_dot[b, i, 1])
-        _k_put(obs, b, i, col + d + 2, nu[b, i, 2] - z1d_dot[b, i, 2])
-    else:
-        for m in range(d):
-            _k_put(obs, b, i, col + d + m, nu[b, i, m] - z1d_dot[b, i, m])
+        _k_put(obs, b, i, col + d + m, rate[b, i, m] - z1d_dot[b, i, m])
 
 
 def _k_neighbours(obs: Any, b: Any, i: Any, col: Any, eta: Any, nb: Any, held: Any, msg: Any, age: Any, d: Any,
@@ -122,13 +116,13 @@ def _k_reward(eta: Any, tau: Any, leader: Any, sigma: Any, radius: Any, w: Any, 
 
 
 def _k_observe_reward(
-    eta: Any, nu: Any, est_eta: Any, est_nu: Any, z1d: Any, z1d_dot: Any, tau: Any, leader: Any, sigma: Any,
+    eta: Any, nu: Any, rate: Any, est_eta: Any, est_nu: Any, z1d: Any, z1d_dot: Any, tau: Any, leader: Any, sigma: Any,
     time: Any, items: Any, nb: Any, held: Any, msg: Any, age: Any, radius: Any, w: Any, diverged: Any, obs: Any,
     rew: Any,
 ) -> None:  # fmt: skip
     B, n, d = eta.shape
     wrap = d == 3
-    for b in range(B):
+    for b in _prange(B):
         for i in range(n):
             col = 0
             for it in items:
@@ -139,7 +133,7 @@ def _k_observe_reward(
                         _k_pose(obs, b, i, col, est_eta, est_nu, d, wrap)
                     col += 2 * d
                 elif it == _ERROR:
-                    _k_error(obs, b, i, col, eta, nu, z1d, z1d_dot, d, wrap)
+                    _k_error(obs, b, i, col, eta, rate, z1d, z1d_dot, d, wrap)
                     col += 2 * d
                 elif it == _FORMATION:
                     for m in range(d):
@@ -163,9 +157,11 @@ def _build() -> Callable[..., Any]:
 
             g = globals()
             drop_if_models_changed(_k_observe_reward)
+            # plain njit helpers (LLVM inlines them): numba's IR inlining (inline="always") made the loop 2-3x slower
             for name in ("_k_wrap", "_k_put", "_k_nan_to_num", "_k_pose", "_k_error", "_k_neighbours", "_k_reward"):
-                g[name] = numba.njit(cache=True, inline="always")(g[name])
-            _KERNEL = numba.njit(cache=True, nogil=True)(g["_k_observe_reward"])
+                g[name] = numba.njit(cache=True)(g[name])
+            g["_prange"] = numba.prange
+            _KERNEL = numba.njit(cache=True, nogil=True, parallel=True)(g["_k_observe_reward"])
         return _KERNEL
 
 
@@ -194,6 +190,21 @@ def observe_reward(
     obs = np.empty((B, n, obs_dim))
     rew = np.empty((B, n))
     nb, held, msg, age = neighbours
-    kernel(signals["eta"], signals["nu"], estimate[0], estimate[1], signals["z1d"], signals["z1d_dot"], signals["tau"],
+    eta, nu = signals["eta"], signals["nu"]
+    rate = earth_rate(eta, nu) if _ERROR in items else nu
+    kernel(eta, nu, rate, estimate[0], estimate[1], signals["z1d"], signals["z1d_dot"], signals["tau"],
            signals["leader"], sigma, time, items, nb, held, msg, age, radius, weights, diverged, obs, rew)  # fmt: skip
     return obs, rew
+
+
+def earth_rate(eta: np.ndarray, nu: np.ndarray) -> np.ndarray:
+    """``eta_dot = R(psi) nu`` of 3-DOF vehicles (``nu`` itself otherwise), in numpy (the kernel reads it: the same
+    numbers as the numpy reference's)."""
+    if eta.shape[-1] != 3:
+        return nu
+    c, s = np.cos(eta[..., 2]), np.sin(eta[..., 2])
+    out = np.empty_like(nu)
+    out[..., 0] = c * nu[..., 0] - s * nu[..., 1]
+    out[..., 1] = s * nu[..., 0] + c * nu[..., 1]
+    out[..., 2] = nu[..., 2]
+    return out

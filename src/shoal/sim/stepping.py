@@ -224,6 +224,9 @@ class BatchState:
     singles: dict[int, RunState]
     stacks: list[StackedRuns | SimdRuns]
     outputs: StepSignals | None = None
+    #: (agents, DOF) of the batch's problems, found by the first :func:`advance` with inputs (a learning
+    #: environment's every step would otherwise look at every problem again)
+    fleet_size: tuple[int, int] | None = None
 
     def __len__(self) -> int:
         return self.size
@@ -768,15 +771,19 @@ def _advance_one(
     return rows if record and rows is not None else st.outputs
 
 
-def _batch_command(probs: list[FleetProblem], inputs: Mapping[str, Any] | None) -> tuple[FloatArray | None, int]:
+def _batch_command(
+    probs: list[FleetProblem], inputs: Mapping[str, Any] | None, state: BatchState
+) -> tuple[FloatArray | None, int]:
     """The command of ``inputs`` for a batch, (B, N, DOF), and its mode (:func:`_command`)."""
     if not inputs:
         return None, 0
-    plants = {id(p.plant): p.plant for p in probs}  # a batch of copies of one problem shares its plant: sized once
-    sizes = {(pl.fleet.n_agents, pl.fleet.dof) for pl in plants.values()}
-    if len(sizes) != 1:
-        raise SimulationError("inputs for a batch need problems of one fleet size (agents x dof)")
-    n, dof = sizes.pop()
+    if state.fleet_size is None:
+        plants = {id(p.plant): p.plant for p in probs}  # a batch of copies of one problem shares its plant: sized once
+        sizes = {(pl.fleet.n_agents, pl.fleet.dof) for pl in plants.values()}
+        if len(sizes) != 1:
+            raise SimulationError("inputs for a batch need problems of one fleet size (agents x dof)")
+        state.fleet_size = sizes.pop()
+    n, dof = state.fleet_size
     port = next(iter(inputs))
     _, mode = _command(probs[0], {k: np.zeros((n, dof)) for k in inputs})  # unknown ports, two ports: refused
     try:
@@ -859,7 +866,7 @@ def advance(
     probs = list(problem)
     if not isinstance(state, BatchState) or len(state) != len(probs):
         raise SimulationError(f"advance: {len(probs)} problems need the BatchState of init(problems) with as many states")
-    tau, mode = _batch_command(probs, inputs)
+    tau, mode = _batch_command(probs, inputs, state)
     port = "tau" if mode == 1 else "tau_residual"
     for b, st in state.singles.items():
         _advance_one(probs[b], st, int(steps), None if tau is None else {port: tau[b]})

@@ -92,6 +92,8 @@ class SimdSteps:
     at: IntArray
     bases: dict[int, IntArray]
     net: LaneNetwork | None = None
+    #: ``(dst, src)`` of :func:`_residual_index`, made by the first window with a thrust from outside
+    res_index: IntArray | None = None
 
 
 @dataclass(frozen=True)
@@ -198,13 +200,27 @@ def state(run: SimdSteps) -> FloatArray:
 
 
 def _residual(run: SimdSteps, res: FloatArray) -> FloatArray:
-    """The residual (B, N, DOF) in the kernel's lane layout (chunks, rows x DOF x LW), shadows included."""
+    """The residual (B, N, DOF) in the kernel's lane layout (chunks, rows x DOF x LW), shadows included: one gather
+    through the lanes' indices (:func:`_residual_index`, kept in ``run.res_index``)."""
     nc, R = run.src_b.shape[0], run.src_b.shape[1]
-    out = np.zeros((nc, R, DOF, LW))
-    ok = run.src_b >= 0
-    vals = res[np.where(ok, run.src_b, 0), run.src_i]  # (nc, R, LW, DOF)
-    out[:] = np.where(ok[..., None], vals, 0.0).transpose(0, 1, 3, 2)
+    if run.res_index is None:
+        run.res_index = _residual_index(run, int(res.shape[1]))
+    dst, src = run.res_index[0], run.res_index[1]
+    out = np.zeros(nc * R * DOF * LW)
+    out[dst] = np.ascontiguousarray(res, dtype=float).reshape(-1)[src]
     return out.reshape(nc, R * DOF * LW)
+
+
+def _residual_index(run: SimdSteps, n: int) -> IntArray:
+    """``(dst, src)`` (2, M): the flat lane-layout position of every (lane, DOF) that holds an agent, and the flat
+    position in a (B, N, DOF) residual of what it holds."""
+    nc, R = run.src_b.shape[0], run.src_b.shape[1]
+    c, r, lane = np.nonzero(run.src_b >= 0)
+    m = np.arange(DOF)
+    dst = (((c * R + r) * DOF)[:, None] + m[None, :]) * LW + lane[:, None]
+    src = ((run.src_b[c, r, lane] * n + run.src_i[c, r, lane]) * DOF)[:, None] + m[None, :]
+    assert dst.size == 0 or int(dst.max()) < nc * R * DOF * LW
+    return np.stack([dst.reshape(-1), src.reshape(-1)]).astype(np.int64)
 
 
 def _bases(run: SimdSteps, block: int) -> IntArray:
