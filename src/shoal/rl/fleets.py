@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from shoal import sim
 from shoal.rl import kernels
+from shoal.rl.shared import between, range_draws, start_draw
 from shoal.rl.task import Task, wrap
 from shoal.sim.problem import FleetProblem
 from shoal.sim.stepping import _reseeded
@@ -55,6 +56,14 @@ class Episode:
         return cls(int(data["seed"]), values, [np.asarray(a, dtype=float) for a in data["actions"]], dict(data.get("task", {})))
 
 
+#: The ``[rl.randomize]`` ranges drawn as one number each, and the problem's value each sets.
+_RANGES = {
+    "loss": "network.default.loss",
+    "current_speed": "onboard.current.field.speed",
+    "current_direction": "onboard.current.field.direction",
+}
+
+
 @dataclass
 class _Cohort:
     envs: NDArray[np.int64]
@@ -67,35 +76,21 @@ def draw_values(task: Task, rng: np.random.Generator) -> dict[str, Any]:
     """The values of one episode (:func:`shoal.sim.init`'s ``values``), drawn from ``rng`` as ``[rl.randomize]`` says."""
     rnd, p = task.section.randomize, task.problem
     out: dict[str, Any] = {}
-    if rnd.position > 0 or rnd.heading > 0:
-        eta0 = np.array(p.eta0, dtype=float)
-        n = eta0.shape[0]
-        eta0[:, 0:2] += rng.uniform(-rnd.position, rnd.position, (n, 2)) if rnd.position > 0 else 0.0
-        if rnd.heading > 0 and eta0.shape[1] == 3:
-            eta0[:, 2] += rng.uniform(-rnd.heading, rnd.heading, n)
+    eta0 = start_draw(rng, rnd, p.eta0, 2 if np.shape(p.eta0)[1] == 3 else None)
+    if eta0 is not None:
         out["eta0"] = eta0
     faults = getattr(p.actuator, "faults", ())
     onset, severity = [float(f.onset) for f in faults], [float(f.severity) for f in faults]
     for j in range(len(faults)):
         if rnd.fault_onset:
-            onset[j] = out[f"actuator.faults[{j}].onset"] = _between(rng, rnd.fault_onset)
+            onset[j] = out[f"actuator.faults[{j}].onset"] = between(rng, rnd.fault_onset)
         if rnd.fault_severity:
-            severity[j] = out[f"actuator.faults[{j}].severity"] = _between(rng, rnd.fault_severity)
+            severity[j] = out[f"actuator.faults[{j}].severity"] = between(rng, rnd.fault_severity)
     if rnd.fault_onset or rnd.fault_severity:  # the FDI model reports the drawn faults (as the scenario builds it)
         for link in task.fdi:
             out.update(link.values(onset, severity))
-    if rnd.loss:
-        out["network.default.loss"] = _between(rng, rnd.loss)
-    if rnd.current_speed:
-        out["onboard.current.field.speed"] = _between(rng, rnd.current_speed)
-    if rnd.current_direction:
-        out["onboard.current.field.direction"] = _between(rng, rnd.current_direction)
+    out.update(range_draws(rng, rnd, _RANGES))
     return out
-
-
-def _between(rng: np.random.Generator, bounds: list[float]) -> float:
-    """One uniform draw in ``[bounds[0], bounds[1]]``."""
-    return float(rng.uniform(float(bounds[0]), float(bounds[1])))
 
 
 def episode_seed(base: int, env: int, episode: int) -> int:

@@ -21,6 +21,7 @@ from shoal import sim
 from shoal.errors import SimulationError
 from shoal.models import fossen6 as f6
 from shoal.rl.fleets import Episode, held_messages
+from shoal.rl.shared import between, range_draws, start_draw
 from shoal.rl.task import wrap
 from shoal.rl.task6 import Task6
 from shoal.study.thruster_formation import FormationStepper, ThrusterFormation
@@ -29,6 +30,8 @@ FloatArray = NDArray[np.float64]
 
 __all__ = ["ThrusterFleets", "draw_values6", "episode_formation"]
 
+#: The ``[rl.randomize]`` ranges drawn as one number each, and the episode value each sets (:func:`episode_formation`).
+_RANGES = {"loss": "network.default.loss", "current_speed": "current.speed", "current_direction": "current.direction"}
 #: The signals kept per environment after every step: (B, N, 6) each, the leader's pose (B, 6).
 _SIGNALS = ("eta", "nu", "demand", "z1d", "z1d_dot")
 
@@ -37,30 +40,16 @@ def draw_values6(task: Task6, rng: np.random.Generator) -> dict[str, Any]:
     """The values of one episode (:func:`episode_formation` reads them), drawn from ``rng`` as ``[rl.randomize]`` says."""
     rnd, spec = task.section.randomize, task.spec
     out: dict[str, Any] = {}
-    if rnd.position > 0 or rnd.heading > 0:
-        eta0 = np.array(spec.initial, dtype=float)
-        n = eta0.shape[0]
-        if rnd.position > 0:
-            eta0[:, 0:2] += rng.uniform(-rnd.position, rnd.position, (n, 2))
-        if rnd.heading > 0:
-            eta0[:, 5] += rng.uniform(-rnd.heading, rnd.heading, n)
+    eta0 = start_draw(rng, rnd, spec.initial, 5)
+    if eta0 is not None:
         out["eta0"] = eta0
     for j, (_, fault) in enumerate(spec.faults):
         if rnd.fault_onset:
-            out[f"faults[{j}].onset"] = _between(rng, rnd.fault_onset)
+            out[f"faults[{j}].onset"] = between(rng, rnd.fault_onset)
         if rnd.fault_severity and fault.kind == "loe":
-            out[f"faults[{j}].severity"] = _between(rng, rnd.fault_severity)
-    if rnd.loss:
-        out["network.default.loss"] = _between(rng, rnd.loss)
-    if rnd.current_speed:
-        out["current.speed"] = _between(rng, rnd.current_speed)
-    if rnd.current_direction:
-        out["current.direction"] = _between(rng, rnd.current_direction)
+            out[f"faults[{j}].severity"] = between(rng, rnd.fault_severity)
+    out.update(range_draws(rng, rnd, _RANGES))
     return out
-
-
-def _between(rng: np.random.Generator, bounds: list[float]) -> float:
-    return float(rng.uniform(float(bounds[0]), float(bounds[1])))
 
 
 def episode_formation(task: Task6, values: dict[str, Any], seed: int) -> ThrusterFormation:

@@ -19,6 +19,7 @@ from pydantic import ValidationError
 import shoal
 from shoal.api import Scenario
 from shoal.errors import ScenarioError
+from shoal.rl.shared import in_neighbours
 from shoal.rl.task6 import Task6, make_task6, thruster_scenario
 from shoal.scenarios.rl_section import OBSERVABLE, RlSection
 from shoal.scenarios.validation import validation_to_error
@@ -148,13 +149,7 @@ def _neighbours(problem: FleetProblem) -> NDArray[np.int64]:
     """The in-neighbours of every agent in the controller's graph (N, K), -1 padded (K >= 1)."""
     n = problem.plant.fleet.n_agents
     graph = getattr(problem.controller, "graph", None)
-    adj = np.zeros((n, n)) if graph is None else np.asarray(graph.adjacency, dtype=float)
-    rows = [np.flatnonzero(adj[i]) for i in range(n)]
-    k = max(1, max((r.size for r in rows), default=1))
-    out = np.full((n, k), -1, dtype=np.int64)
-    for i, r in enumerate(rows):
-        out[i, : r.size] = r
-    return out
+    return in_neighbours(np.zeros((n, n)) if graph is None else graph.adjacency)
 
 
 def _radius(scenario: Scenario, section: RlSection, n: int) -> FloatArray:

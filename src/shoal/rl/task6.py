@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from shoal.errors import ScenarioError
+from shoal.rl.shared import in_neighbours
 from shoal.scenarios.rl_section import RlSection
 from shoal.scenarios.validation import validation_to_error
 from shoal.study.thruster_formation import ThrusterFormation
@@ -141,14 +142,7 @@ def _section(scen: ThrusterFormationScenario, options: Mapping[str, Any]) -> RlS
 
 def _neighbours(spec: ThrusterFormation, scheme: str) -> NDArray[np.int64]:
     """The in-neighbours of every agent in the scheme's graph (the complete graph where it is centralized), -1 padded."""
-    n = spec.n_agents
-    adj = np.asarray(spec.law(scheme)._graph.adjacency, dtype=float)
-    rows = [np.flatnonzero(adj[i]) for i in range(n)]
-    k = max(1, max((r.size for r in rows), default=1))
-    out = np.full((n, k), -1, dtype=np.int64)
-    for i, r in enumerate(rows):
-        out[i, : r.size] = r
-    return out
+    return in_neighbours(spec.law(scheme)._graph.adjacency)
 
 
 def _radius(spec: ThrusterFormation, section: RlSection) -> FloatArray:

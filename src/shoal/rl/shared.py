@@ -1,0 +1,47 @@
+"""What the fleet and the thruster-formation tasks share: the in-neighbours of a graph, and the draws of a range."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["between", "in_neighbours", "range_draws", "start_draw"]
+
+
+def in_neighbours(adjacency: Any) -> NDArray[np.int64]:
+    """Every agent's in-neighbours of a graph's adjacency (N, N) as rows (N, K), -1 padded (K >= 1)."""
+    adj = np.asarray(adjacency, dtype=float)
+    n = adj.shape[0]
+    rows = [np.flatnonzero(adj[i]) for i in range(n)]
+    k = max(1, max((r.size for r in rows), default=1))
+    out = np.full((n, k), -1, dtype=np.int64)
+    for i, r in enumerate(rows):
+        out[i, : r.size] = r
+    return out
+
+
+def between(rng: np.random.Generator, bounds: list[float]) -> float:
+    """One uniform draw in ``[bounds[0], bounds[1]]``."""
+    return float(rng.uniform(float(bounds[0]), float(bounds[1])))
+
+
+def range_draws(rng: np.random.Generator, randomize: Any, paths: Mapping[str, str]) -> dict[str, float]:
+    """A draw for every ``[rl.randomize]`` range of ``paths`` that is set (its key -> the value's path), in order."""
+    return {path: between(rng, getattr(randomize, key)) for key, path in paths.items() if getattr(randomize, key)}
+
+
+def start_draw(rng: np.random.Generator, randomize: Any, eta0: Any, heading: int | None) -> NDArray[np.float64] | None:
+    """The initial poses (N, DOF) moved by ``[rl.randomize]``'s ``position`` (+- on x and y) and ``heading`` (+- on the
+    pose's column ``heading``; None: no heading), drawn in that order; None where neither is drawn."""
+    if not (randomize.position > 0 or randomize.heading > 0):
+        return None
+    eta = np.array(eta0, dtype=float)
+    n = eta.shape[0]
+    if randomize.position > 0:
+        eta[:, 0:2] += rng.uniform(-randomize.position, randomize.position, (n, 2))
+    if randomize.heading > 0 and heading is not None:
+        eta[:, heading] += rng.uniform(-randomize.heading, randomize.heading, n)
+    return eta
