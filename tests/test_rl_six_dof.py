@@ -238,3 +238,34 @@ def test_a_severity_range_reaching_a_total_loss_is_refused(tmp_path: Path) -> No
     assert [run.spec.faults[0][1].severity for run in venv.fleets.runs] == drawn
     with pytest.raises(ScenarioError, match=r"rl\.randomize\.fault_severity"):
         shoal.rl.make_task(str(path), randomize={"fault_severity": [0.2, 1.0]})
+
+
+def test_a_recorded_episode_is_written_by_shoal_run_as_its_run(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    venv = shoal.rl.vector_env(FAULT, 1, record=True, scheme="semi_states", randomize={"position": 0.3}, **SHORT)
+    venv.reset(seed=4)
+    rng = np.random.default_rng(2)
+    seen = []
+    for _ in range(3):
+        venv.step(rng.uniform(-1, 1, (1, 4, 6)))
+        seen.append(venv.fleets.sig["eta"][0].copy())
+    ep = venv.episodes[0]
+    assert ep is not None
+    task, run = shoal.rl.replay_formation(FAULT, ep)
+    assert task.scheme == "semi_states" and run.eta.shape[0] == 4  # the start and three steps
+    for k in range(3):
+        assert np.array_equal(run.eta[k + 1], seen[k])
+    ep.save(tmp_path / "ep.json")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "shoal.cli.main", "run", FAULT, "--actions", str(tmp_path / "ep.json"), "--out",
+           str(out), "--no-figures", "--quiet"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert any(",semi_states," in r for r in rows) and not any(",semi_desired," in r for r in rows)
+    (tmp_path / "bad.json").write_text("{}")
+    bad = subprocess.run([*cmd[:6], str(tmp_path / "bad.json"), "--out", str(tmp_path / "o2")], capture_output=True,
+                         text=True, timeout=300)  # fmt: skip
+    assert bad.returncode == 2 and "not a shoal.rl episode file" in bad.stderr and "Traceback" not in bad.stderr

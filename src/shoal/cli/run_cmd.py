@@ -75,10 +75,10 @@ def run_cmd(
     if found is not None:  # the [thruster_formation] form (6-DOF thruster vehicles): its own runner
         from shoal.cli.thruster_formation_cmd import run_thruster_formation
 
-        if mcap or actions is not None:
-            raise fail(f"{'--mcap' if mcap else '--actions'} is not available for a [thruster_formation] scenario")
+        if mcap:
+            raise fail("--mcap is not available for a [thruster_formation] scenario")
 
-        run_thruster_formation(found, out, figures=figures, quiet=quiet, force=force, settings=set_ or [])
+        run_thruster_formation(found, out, figures=figures, quiet=quiet, force=force, settings=set_ or [], actions=actions)
         return
     if mcap:
         require_mcap()

@@ -19,8 +19,12 @@ def run_thruster_formation(
     quiet: bool,
     force: bool,
     settings: list[str],
+    actions: str | None = None,
 ) -> None:
-    """Load, run every scheme and case, write the results into ``out`` and print the summary table."""
+    """Load, run every scheme and case, write the results into ``out`` and print the summary table.
+
+    ``actions``: a recorded ``shoal.rl`` episode (JSON) whose run alone is written (its task's case and scheme, its
+    draws and its actions: :func:`shoal.rl.replay_formation`)."""
     from shoal.io.outputs import OutputDirError, claim_output_dir
     from shoal.study.thruster_formation_scenario import load_thruster_formation, summary_rows, with_settings, write_results
 
@@ -37,7 +41,10 @@ def run_thruster_formation(
     console = _console()
     with lock:
         try:
-            runs = scenario.run(None if quiet else lambda what: console.print(f"{scenario.name}: {what}", markup=False))
+            if actions is not None:
+                runs = [_replayed(scenario, actions)]
+            else:
+                runs = scenario.run(None if quiet else lambda what: console.print(f"{scenario.name}: {what}", markup=False))
         except SimulationError as exc:
             raise fail(str(exc), EXIT_DIVERGED) from None
         except ShoalError as exc:
@@ -52,3 +59,18 @@ def run_thruster_formation(
         console.print(f"{r['scheme']}  {r['case']}  {r['formation_error_final']:.4f}  {r['formation_error_rms_end']:.4f}  "
                       f"{r['faulty_agent_error_final']:.4f}  {iso}", markup=False)  # fmt: skip
     console.print(f"wrote {', '.join(names[:4])} and {len(names) - 4} figures into {out_dir}", markup=False)
+
+
+def _replayed(scenario: Any, path: str) -> tuple[str, Any]:
+    """``(case, run)`` of the recorded episode at ``path`` on ``scenario`` (a :class:`ShoalError` if it cannot be read)."""
+    import json
+
+    from shoal.rl.fleets import Episode
+    from shoal.rl.replay import replay_formation
+
+    try:
+        episode = Episode.load(path)
+    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise ShoalError(f"--actions {path}: not a shoal.rl episode file ({exc})") from None
+    task, run = replay_formation(scenario, episode, scenario.record_every)
+    return task.case, run

@@ -20,7 +20,17 @@ from typing import Any
 from shoal.api import Scenario
 from shoal.errors import ShoalError
 
-__all__ = ["ENV_ID", "Episode", "make_task", "parallel_env", "replay", "replay_result", "task_diagram", "vector_env"]
+__all__ = [
+    "ENV_ID",
+    "Episode",
+    "make_task",
+    "parallel_env",
+    "replay",
+    "replay_formation",
+    "replay_result",
+    "task_diagram",
+    "vector_env",
+]
 
 #: The id of the single-fleet Gymnasium environment.
 ENV_ID = "shoal/Formation-v0"
@@ -37,7 +47,7 @@ else:
 
 from shoal.rl.blocks import task_diagram  # noqa: E402
 from shoal.rl.fleets import Episode  # noqa: E402 - after the optional imports
-from shoal.rl.replay import replay, replay_result  # noqa: E402
+from shoal.rl.replay import replay, replay_formation, replay_result  # noqa: E402
 from shoal.rl.task import make_task  # noqa: E402
 
 

@@ -22,7 +22,7 @@ from shoal.sim.stepping import _reseeded
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["replay", "replay_result"]
+__all__ = ["replay", "replay_formation", "replay_result"]
 
 
 def _task(scenario: str | Scenario, episode: Episode, options: dict[str, Any]) -> Task | Task6:
@@ -33,8 +33,8 @@ def _fleet_task(scenario: str | Scenario, episode: Episode, options: dict[str, A
     """The task of a fleet scenario (run by the step function); a thruster formation's episode is refused."""
     task = _task(scenario, episode, options)
     if isinstance(task, Task6):
-        raise ShoalError("a thruster formation's episode replays with shoal.rl.replay (its rewards and observation); "
-                         "its run is not written as a shoal run result")  # fmt: skip
+        raise ShoalError("a thruster formation's episode: its run is shoal.rl.replay_formation's (or shoal run SCENARIO "
+                         "--actions EPISODE.json)")  # fmt: skip
     return task
 
 
@@ -87,6 +87,35 @@ def replay_result(scenario: str | Scenario, episode: Episode, record_every: int 
     meta = {**numpy_stepper.metadata(run, integ), "engine": "numpy", "engine_reason": "replay of a shoal.rl episode",
             "rl_episode": {"seed": episode.seed, "actions": len(episode.actions)}}  # fmt: skip
     return rec.result(run.status, run.t_diverged, run.message, meta)
+
+
+def replay_formation(scenario: Any, episode: Episode, record_every: int = 1, **options: Any) -> tuple[Task6, Any]:
+    """The run of a thruster formation's ``episode`` (its draws, its actions), recorded every ``record_every`` steps:
+    ``(task, FormationRun)`` (:func:`shoal.study.thruster_formation.simulate_formation` with the actions' forces; what
+    ``shoal run SCENARIO --actions EPISODE.json`` writes).
+
+    Raises
+    ------
+    ShoalError
+        A scenario that is not a thruster formation, or an action of the wrong shape.
+    """
+    from shoal.rl.fleets6 import episode_formation
+    from shoal.study.thruster_formation import simulate_formation
+
+    task = _task(scenario, episode, options)
+    if not isinstance(task, Task6):
+        raise ShoalError("replay_formation replays a thruster formation's episode; a fleet's is replay_result's")
+    shape = (task.n_agents, task.dof)
+    forces: list[FloatArray] = []
+    for a in episode.actions:
+        arr = np.asarray(a, dtype=float)
+        if arr.shape != shape or not np.all(np.isfinite(arr)):
+            raise ShoalError(f"episode action must be finite numbers of shape {shape}, got {arr.shape}")
+        forces += [np.clip(arr, -1.0, 1.0) * task.scale] * task.section.steps_per_action
+    spec = episode_formation(task, episode.values, episode.seed)
+    run = simulate_formation(spec, task.scheme, task.reallocate, record_every, forces,
+                             replace=task.section.action == "force")  # fmt: skip
+    return task, run
 
 
 def replay_runs(loaded: Any, runs: list[Any], path: str) -> tuple[list[Any], Any]:

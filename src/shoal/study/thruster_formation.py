@@ -437,18 +437,32 @@ class FormationStepper:
                 np.array(st.has, dtype=bool))  # fmt: skip
 
 
-def simulate_formation(spec: ThrusterFormation, scheme: str, reallocate: bool = True, record_every: int = 1) -> FormationRun:
-    """Run ``scheme`` on ``spec`` (with or without reallocation); samples every ``record_every`` steps."""
+def simulate_formation(
+    spec: ThrusterFormation,
+    scheme: str,
+    reallocate: bool = True,
+    record_every: int = 1,
+    forces: Sequence[FloatArray] | None = None,
+    *,
+    replace: bool = False,
+) -> FormationRun:
+    """Run ``scheme`` on ``spec`` (with or without reallocation); samples every ``record_every`` steps.
+
+    ``forces``: a body force (N, 6) per step from outside (a learning agent's, replayed: :func:`shoal.rl.replay`),
+    added to the law's demand (or in its place with ``replace``); the run then ends after ``len(forces)`` steps
+    (or at ``t_final``)."""
     if not (spec.dt > 0 and spec.t_final > 0 and record_every >= 1):
         raise SimulationError(f"dt and t_final must be positive, got dt={spec.dt}, t_final={spec.t_final}")
     run = FormationStepper(spec, scheme, reallocate)
     n, m, steps = spec.n_agents, spec.vehicle.n_thrusters, run.n_steps
+    if forces is not None:
+        steps = min(steps, len(forces))
     keep = list(range(0, steps + 1, record_every))
     rec = {k: np.zeros((len(keep), n, w)) for k, w in (("eta", 6), ("nu", 6), ("z", 6), ("td", 6), ("ta", 6), ("u", m), ("f", m))}
     lead = np.zeros((len(keep), 6))
     row = 0
     for k in range(steps + 1):
-        run.act()
+        run.act(None if forces is None or k >= len(forces) else forces[k], replace=replace)
         if row < len(keep) and keep[row] == k:
             for key, val in (("eta", run.eta), ("nu", run.nu), ("z", run.z1d), ("td", run.demand), ("ta", run.tau),
                              ("u", run.u), ("f", run.f)):  # fmt: skip
