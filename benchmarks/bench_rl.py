@@ -14,6 +14,8 @@ In one process, warm (the kernels loaded or compiled by an untimed first call), 
   call (``shoal.sim.advance(problems, state, steps=S, inputs={"tau_residual": ...})``), no
   observation or reward, and ``S`` calls of ``advance(steps=1)`` (what the environment calls), on
   the SIMD kernel and on the scalar kernel;
+* ``faults``: the environment on thesis/4.3.2 (actuator faults, the fault-tolerant DSC), ``B`` fleets, the
+  faults' onsets drawn per episode;
 * ``6-DOF``: the environment on the bundled BlueROV2 thruster formations (ideal and acoustic network),
   ``--six-dof-batch`` fleets of four, on the numpy loop (one environment after the other);
 * ``network``: the environment on comm/loss (20 % loss, 0.1 s delay, packets every 0.25 s),
@@ -171,6 +173,11 @@ def main() -> None:
         rate = _env_rate(net, min(S, 100), rng)
         print(f"with the acoustic network (comm/loss 20 %, {args.network_batch} fleets, observation {obs}, "
               f"engine {net.task.engine}): {rate / 1e6:.3f} M agent-steps/s")  # fmt: skip
+    faulty = shoal.rl.vector_env("thesis/4.3.2", B, randomize={"fault_onset": [0.5, 1.5]}, episode_length=episode)
+    _env_rate(faulty, 2, rng)
+    rate = _env_rate(faulty, S, rng)
+    print(f"with actuator faults and FTC (thesis/4.3.2, {B} fleets, onsets drawn in [0.5, 1.5] s, engine "
+          f"{faulty.task.engine}): {rate / 1e6:.3f} M agent-steps/s")  # fmt: skip
     for name in ("bluerov-formation-thruster-fault", "bluerov-formation-thruster-fault-acoustic"):  # 6-DOF, numpy loop
         six = shoal.rl.vector_env(name, args.six_dof_batch, scheme="semi_desired", episode_length=episode)
         _env_rate(six, 2, rng)
