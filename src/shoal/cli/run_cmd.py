@@ -86,7 +86,10 @@ def run_cmd(
 
     if is_path_scenario_source(scenario):  # a [path_following] scenario (docs/cooperative-path-following.md)
         if actions is not None:
-            raise fail("--actions is not available for a path-following scenario (no learning task); run it without")
+            raise fail(
+                "--actions is not available for a path-following scenario: its episode replays with "
+                "shoal.rl.replay; run the scenario without --actions"
+            )
         from shoal.cli.path_follow_cmd import run_path_scenario
 
         return run_path_scenario(scenario, out, figures=figures, force=force, mode=mode, mcap=mcap, settings=set_)

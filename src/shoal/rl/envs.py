@@ -21,8 +21,7 @@ from shoal.api import Scenario
 from shoal.errors import ShoalError
 from shoal.rl.backend import EnvFleets, make_fleets
 from shoal.rl.fleets import Episode, episode_seed
-from shoal.rl.task import Task, describe, make_task
-from shoal.rl.task6 import Task6
+from shoal.rl.task import AnyTask, describe, make_task
 
 FloatArray = NDArray[np.float64]
 
@@ -37,7 +36,7 @@ def _fresh_seed() -> int:
     return int(np.random.SeedSequence().generate_state(1, dtype=np.uint32)[0])
 
 
-def _spaces(task: Task | Task6) -> tuple[spaces.Box, spaces.Box]:
+def _spaces(task: AnyTask) -> tuple[spaces.Box, spaces.Box]:
     """One fleet's observation (N, obs_dim) and action (N, DOF) spaces (the action clipped to [-1, 1])."""
     n, d = task.n_agents, task.dof
     obs = spaces.Box(-np.inf, np.inf, (n, task.obs_dim), dtype=np.float32)
@@ -61,7 +60,7 @@ def _actions(a: Any, shape: tuple[int, ...]) -> FloatArray:
 class _Base:
     """What the three environments share: the task, the fleets, their seeds."""
 
-    task: Task | Task6
+    task: AnyTask
     fleets: EnvFleets
 
     def _setup(self, scenario: str | Scenario, num_envs: int, options: dict[str, Any]) -> None:

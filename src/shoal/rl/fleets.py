@@ -19,8 +19,8 @@ from numpy.typing import NDArray
 
 from shoal import sim
 from shoal.rl import kernels
-from shoal.rl.shared import between, range_draws, start_draw
-from shoal.rl.task import Task, wrap
+from shoal.rl.shared import between, range_draws, start_draw, wrap
+from shoal.rl.task import Task
 from shoal.sim.problem import FleetProblem
 from shoal.sim.stepping import _reseeded
 

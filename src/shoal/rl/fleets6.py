@@ -21,8 +21,7 @@ from shoal import sim
 from shoal.errors import SimulationError
 from shoal.models import fossen6 as f6
 from shoal.rl.fleets import Episode, held_messages
-from shoal.rl.shared import between, range_draws, start_draw
-from shoal.rl.task import wrap
+from shoal.rl.shared import between, range_draws, start_draw, wrapped6
 from shoal.rl.task6 import Task6
 from shoal.study.thruster_formation import FormationStepper, ThrusterFormation
 
@@ -143,9 +142,9 @@ class ThrusterFleets:
         parts: list[FloatArray] = []
         for item in self.task.section.observation:
             if item in ("state", "estimate"):  # no sensors: the estimate is the state
-                parts += [_wrapped(eta), nu]
+                parts += [wrapped6(eta), nu]
             elif item == "error":
-                parts += [_wrapped(eta - sig["z1d"]), earth_rate6(eta, nu) - sig["z1d_dot"]]
+                parts += [wrapped6(eta - sig["z1d"]), earth_rate6(eta, nu) - sig["z1d_dot"]]
             elif item == "formation_error":
                 parts.append(self._formation_error())
             elif item == "neighbours":
@@ -175,7 +174,7 @@ class ThrusterFleets:
         return np.asarray(near.any(axis=2), dtype=float)
 
     def _formation_error(self) -> FloatArray:
-        return _wrapped(self.sig["eta"] - self.sig["leader"][:, None, :] - self.sigma[None, :, :])
+        return wrapped6(self.sig["eta"] - self.sig["leader"][:, None, :] - self.sigma[None, :, :])
 
     def _neighbours(self) -> FloatArray:
         """Every in-neighbour's last message relative to the own pose, and its age (B, N, K 7): on the ideal network the
@@ -193,17 +192,10 @@ class ThrusterFleets:
             if got is not None:
                 rel[b] = got[0] - eta[b][:, None, :]
                 age[b, :, :, 0] = got[1]
-        rel = _wrapped(rel)
+        rel = wrapped6(rel)
         out = np.concatenate([np.where(valid[None, :, :, None], rel, 0.0), np.where(valid[None, :, :, None], age, 0.0)],
                              axis=3)  # fmt: skip
         return out.reshape(self.B, self.n, k * 7)
-
-
-def _wrapped(e: FloatArray) -> FloatArray:
-    """Poses with roll, pitch and yaw (the last three of six) wrapped to [-pi, pi)."""
-    out = np.array(e, dtype=float)
-    out[..., 3:6] = wrap(out[..., 3:6])
-    return out
 
 
 def earth_rate6(eta: FloatArray, nu: FloatArray) -> FloatArray:

@@ -40,7 +40,7 @@ def item_codes(items: list[str] | tuple[str, ...]) -> np.ndarray:
 
 
 def _k_wrap(x: Any) -> Any:
-    """An angle wrapped to [-pi, pi) (``shoal.rl.task.wrap``: Python's float modulo)."""
+    """An angle wrapped to [-pi, pi) (``shoal.rl.shared.wrap``: Python's float modulo)."""
     return (x + math.pi) % (2 * math.pi) - math.pi
 
 

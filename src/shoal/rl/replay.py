@@ -13,7 +13,7 @@ from shoal.api import Scenario
 from shoal.errors import ShoalError
 from shoal.rl.backend import make_fleets
 from shoal.rl.fleets import Episode
-from shoal.rl.task import Task, make_task
+from shoal.rl.task import AnyTask, Task, make_task
 from shoal.rl.task6 import Task6
 from shoal.sim import numpy_stepper
 from shoal.sim.integrators import ExplicitRK
@@ -25,7 +25,7 @@ FloatArray = NDArray[np.float64]
 __all__ = ["replay", "replay_formation", "replay_result"]
 
 
-def _task(scenario: str | Scenario, episode: Episode, options: dict[str, Any]) -> Task | Task6:
+def _task(scenario: Any, episode: Episode, options: dict[str, Any]) -> AnyTask:
     return make_task(scenario, **{**episode.task, **options})
 
 
@@ -35,6 +35,9 @@ def _fleet_task(scenario: str | Scenario, episode: Episode, options: dict[str, A
     if isinstance(task, Task6):
         raise ShoalError("a thruster formation's episode: its run is shoal.rl.replay_formation's (or shoal run SCENARIO "
                          "--actions EPISODE.json)")  # fmt: skip
+    if not isinstance(task, Task):
+        raise ShoalError("a path-following fleet's episode replays with shoal.rl.replay (its observation and rewards); "
+                         "its run is not written as a result")  # fmt: skip
     return task
 
 

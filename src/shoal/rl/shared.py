@@ -1,4 +1,5 @@
-"""What the fleet and the thruster-formation tasks share: the in-neighbours of a graph, and the draws of a range."""
+"""What the learning tasks share (fleets, thruster formations, path-following fleets): the in-neighbours of a graph,
+the draws of a start and of a range, angles wrapped."""
 
 from __future__ import annotations
 
@@ -8,7 +9,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["between", "in_neighbours", "range_draws", "start_draw"]
+from shoal.math.rotation import wrap_angle as wrap
+
+__all__ = ["between", "in_neighbours", "range_draws", "start_draw", "wrap", "wrapped6"]
 
 
 def in_neighbours(adjacency: Any) -> NDArray[np.int64]:
@@ -45,3 +48,10 @@ def start_draw(rng: np.random.Generator, randomize: Any, eta0: Any, heading: int
     if randomize.heading > 0 and heading is not None:
         eta[:, heading] += rng.uniform(-randomize.heading, randomize.heading, n)
     return eta
+
+
+def wrapped6(e: Any) -> NDArray[np.float64]:
+    """6-DOF poses (..., 6) with roll, pitch and yaw wrapped to [-pi, pi)."""
+    out = np.array(e, dtype=float)
+    out[..., 3:6] = wrap(out[..., 3:6])
+    return out

@@ -7,10 +7,9 @@ reward are vectorised in numpy over ``(envs, agents)``: no loop per agent.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +20,8 @@ from shoal.api import Scenario
 from shoal.errors import ScenarioError
 from shoal.rl.shared import in_neighbours
 from shoal.rl.task6 import Task6, make_task6, thruster_scenario
+from shoal.rl.task_path import TaskPath, make_task_path, path_scenario
+from shoal.scenarios.path_section import PathFollowingScenario
 from shoal.scenarios.rl_section import OBSERVABLE, RlSection
 from shoal.scenarios.validation import validation_to_error
 from shoal.sim.problem import FleetProblem
@@ -29,7 +30,7 @@ from shoal.vehicles.catalog import vehicle_length
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Task", "make_task"]
+__all__ = ["AnyTask", "Task", "make_task"]
 
 #: Options of the environments that are not keys of ``[rl]``.
 ENV_OPTIONS = ("engine",)
@@ -134,6 +135,10 @@ class Task:
         return ob is not None and ob.sensing is not None
 
 
+#: Any learning task: a fleet's (the step function), a thruster formation's, a path-following fleet's.
+AnyTask: TypeAlias = "Task | Task6 | TaskPath"
+
+
 def _section(scenario: Scenario, options: Mapping[str, Any]) -> RlSection:
     """The ``[rl]`` section of ``scenario`` with ``options`` (its keys) over it, validated."""
     base = scenario.loaded.spec.rl
@@ -214,11 +219,12 @@ def _fdi_links(scenario: Scenario, problem: FleetProblem) -> tuple[FdiLink, ...]
     return tuple(FdiLink(r, tuple(by_agent[a]), float(fdi.delay), float(fdi.severity_scale)) for r, a in enumerate(agents))
 
 
-def make_task(scenario: str | Scenario | ThrusterFormationScenario, **options: Any) -> Task | Task6:
+def make_task(scenario: str | Scenario | ThrusterFormationScenario | PathFollowingScenario, **options: Any) -> AnyTask:
     """The task of ``scenario`` (a bundled name, a file, or a :class:`shoal.Scenario`), ``options`` over its ``[rl]``.
 
     A thruster formation (``[thruster_formation]``: 6-DOF vehicles driven by thrusters) gets its own task
-    (:class:`shoal.rl.task6.Task6`), stepped by :class:`shoal.rl.fleets6.ThrusterFleets`.
+    (:class:`shoal.rl.task6.Task6`), stepped by :class:`shoal.rl.fleets6.ThrusterFleets`; a path-following fleet
+    (``[path_following]``: REMUS 100) its own (:class:`shoal.rl.task_path.TaskPath`, :class:`shoal.rl.fleets_path.PathFleets`).
 
     ``options``: any key of ``[rl]`` (``action="force"``, ``episode_length=10.0``,
     ``observation=[...]``, ``reward={...}``, ``randomize={...}``) and ``engine`` (``"auto"``,
@@ -232,7 +238,10 @@ def make_task(scenario: str | Scenario | ThrusterFormationScenario, **options: A
     thrusters = thruster_scenario(scenario)
     if thrusters is not None:
         return make_task6(thrusters, **options)
-    assert not isinstance(scenario, ThrusterFormationScenario)
+    path = path_scenario(scenario)
+    if path is not None:
+        return make_task_path(path, **options)
+    assert not isinstance(scenario, (ThrusterFormationScenario, PathFollowingScenario))
     scen = shoal.load(scenario) if isinstance(scenario, str) else scenario
     engine = options.pop("engine", None)
     section = _section(scen, options)
@@ -277,7 +286,7 @@ def _check_fdi(section: RlSection, links: tuple[FdiLink, ...], source: str) -> N
             )  # fmt: skip
 
 
-def describe(task: Task | Task6) -> dict[str, Any]:
+def describe(task: AnyTask) -> dict[str, Any]:
     """What an environment's ``metadata`` says of its task."""
     return {
         "action": task.section.action,
@@ -287,8 +296,3 @@ def describe(task: Task | Task6) -> dict[str, Any]:
         "episode_steps": task.steps,
         "engine": task.engine,
     }
-
-
-def wrap(angle: FloatArray) -> FloatArray:
-    """Angles wrapped to [-pi, pi)."""
-    return np.asarray((angle + math.pi) % (2 * math.pi) - math.pi)

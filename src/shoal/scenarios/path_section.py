@@ -77,6 +77,7 @@ from shoal.network.params import NetworkParams
 from shoal.scenarios.loader import parse_toml, read_file_text
 from shoal.scenarios.network_section import NetworkSection, network_params
 from shoal.scenarios.path_names import BUNDLED_PACKAGE, SECTION, path_scenario_names
+from shoal.scenarios.rl_section import RlSection
 from shoal.scenarios.schema import GraphSpec, ScenarioInfo
 from shoal.scenarios.validation import did_you_mean, validation_to_error
 from shoal.sensing.navigation6 import Navigation6, navigation6_from_tables
@@ -191,6 +192,7 @@ class PathScenarioKeys(_Strict):
     path_following: PathFollowingKeys
     graph: GraphSpec | None = None
     network: NetworkSection = Field(default_factory=NetworkSection)
+    rl: RlSection | None = None  # the learning task (docs/rl.md), read by shoal.rl
 
 
 @dataclass(frozen=True)

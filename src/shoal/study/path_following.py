@@ -54,7 +54,7 @@ from shoal.study.path_mixed import Relay, SurfaceRun, current_vector, relayed_ad
 from shoal.vehicles.open_loop import fossen_step
 from shoal.vehicles.remus_autopilot import AutopilotState, autopilot_step
 
-__all__ = ["PathFollowingResult", "run_path_following"]
+__all__ = ["PathFollowingResult", "PathStep", "PathStepper", "initial_poses", "run_path_following"]
 
 FloatArray = NDArray[np.float64]
 
@@ -157,6 +157,12 @@ class _Fleet:
             self.seen_eta[i], self.seen_nu[i] = nav.step(self.nav_runs[i], k, self.eta[i], self.nu[i], self.act[i])
 
 
+def initial_poses(sc: PathFollowingScenario) -> FloatArray:
+    """The poses at t = 0 as the scenario places them (N, 6): at rest on each vehicle's path copy at its initial
+    progress."""
+    return np.array([_initial_pose(sc.waypoints, sc.offsets[i], float(sc.initial_progress[i])) for i in range(sc.n)])
+
+
 def _initial_pose(wp: FloatArray, offset: FloatArray, s0: float) -> tuple[float, ...]:
     d = wp[1] - wp[0]
     u = d / np.linalg.norm(d)
@@ -176,14 +182,19 @@ def _link_gain(net: Network | None, adjacency: FloatArray, pinning: FloatArray) 
     return out
 
 
-def _start(sc: PathFollowingScenario) -> tuple[_Fleet, Network | None, FloatArray, FloatArray]:
+def _start(sc: PathFollowingScenario, eta0: FloatArray | None = None) -> tuple[_Fleet, Network | None, FloatArray, FloatArray]:
+    """The fleet at t = 0 (at rest on the path at its initial progress and offset, or at ``eta0`` (N, 6)), the
+    network and the scheme's graphs."""
     n = sc.n
     a_sch, a0_sch = pc.coordination_graph(sc.scheme, sc.graph.adjacency, sc.graph.pinning)
     net = None
     relayed = relayed_adjacency(sc.relay, a_sch)
     if sc.scheme != "decentralized":  # the relayed links go through the relay, not the direct channel
         net = build_network(sc.network, (a_sch - relayed, np.ones(n)), sc.dt, 2)
-    eta = [_initial_pose(sc.waypoints, sc.offsets[i], float(sc.initial_progress[i])) for i in range(n)]
+    if eta0 is None:
+        eta = [_initial_pose(sc.waypoints, sc.offsets[i], float(sc.initial_progress[i])) for i in range(n)]
+    else:
+        eta = [tuple(float(x) for x in row) for row in np.asarray(eta0, dtype=float).reshape(n, 6)]
     fleet = _Fleet(
         eta=eta,
         nu=[(0.0,) * 6 for _ in range(n)],
@@ -385,66 +396,129 @@ def _saturated(sc: PathFollowingScenario, cmds: list[tuple[float, float, float]]
     return np.array([[abs(c[j]) >= lim[j] * (1.0 - 1e-12) for j in range(3)] for c in cmds])
 
 
+@dataclass
+class PathStep:
+    """What :meth:`PathStepper.begin` computed at a step: the guidance sample, the speed references, the commands
+    (rudder, stern plane, propeller), which of them saturate, and the leader's progress and timetable."""
+
+    smp: _Sample
+    u_d: FloatArray
+    cmds: list[tuple[float, float, float]]
+    sat: NDArray[np.bool_]
+    s0: float
+    timetable: float
+
+
+class PathStepper:
+    """One run of a path-following scenario advanced one step ``dt`` at a time (what :func:`run_path_following`
+    loops over, and what a learning environment steps: :mod:`shoal.rl`).
+
+    The run's state is explicit: the step ``k``, the fleet (:class:`_Fleet`: poses, velocities, actuators,
+    guidance, autopilots, coordination, FDI, navigation), the network's state.  :meth:`begin` computes step ``k``'s
+    guidance, exchange, coordination and commands; :meth:`finish` applies commands (the autopilots', or others)
+    through the faults to the vehicles, runs the FDI and the fault-tolerant reconfiguration, and moves to ``k + 1``.
+    A diverging vehicle or navigation filter raises :class:`~shoal.errors.SimulationError`.
+    """
+
+    def __init__(self, sc: PathFollowingScenario, eta0: FloatArray | None = None) -> None:
+        self.sc = sc
+        self.plants = tuple(v.with_current(*sc.current).params for v in sc.vehicles)
+        self.fl, self.net, self.a_sch, self.a0_sch = _start(sc, eta0)
+        self.faults = _fault_of(sc)
+        self.starts, self.total = pc.progress_starts(sc.waypoints, sc.guidance.acceptance_radius)
+        d = np.diff(sc.waypoints, axis=0)
+        self.units = d / np.linalg.norm(d, axis=1)[:, None]
+        self.n_steps = round(sc.t_final / sc.dt)
+        self.nst: NetworkState | None = None
+        self.current = current_vector(*sc.current)
+        self.fl.surface = SurfaceRun.start(sc, self.starts, self.total) if sc.surface is not None else None
+        self.k = 0
+
+    @property
+    def t(self) -> float:
+        """The time of step ``k`` (s)."""
+        return self.k * self.sc.dt
+
+    def begin(self, record: bool = False) -> PathStep:
+        """Step ``k``'s guidance (``record``: also at the true positions of a navigating fleet), exchange,
+        coordination and the autopilots' commands."""
+        sc, fl, k, t = self.sc, self.fl, self.k, self.t
+        timetable = min(fl.s_nom + fl.nominal * (t - fl.t_nom), self.total)  # U_0 t until a slow-down
+        if fl.surface is not None:
+            fl.surface.guidance(sc.dt, self.current)
+            fl.surface.control(sc, timetable, fl.nominal)
+        s0 = fl.surface.s if fl.surface is not None else timetable
+        fl.navigate(k)
+        smp = _guidance(sc, fl, self.starts, self.units, record)
+        e, self.nst = _exchange(sc, fl, self.net, self.nst, k, t, smp, s0, self.total)
+        g = sc.coordination
+        if sc.scheme == "semi_desired":
+            # the virtual targets: consensus on the desired path variables (no slip: they are not vehicles)
+            fl.gamma_rate = np.clip(fl.nominal - g.gain * e, g.speed_min, g.speed_max)
+        if g.slip_correction:
+            surge = np.array([nu[0] for nu in fl.seen_nu])
+            fl.slip += min(sc.dt / g.slip_filter, 1.0) * ((surge - smp.s_rate) - fl.slip)
+        u_d = pc.speed_reference(sc.scheme, g, fl.nominal, smp.s, s0, e, fl.gamma, fl.gamma_rate, fl.slip)
+        cmds = _commands(sc, fl, smp, u_d, self.faults)
+        sat = _saturated(sc, cmds)
+        fl.sat_count += sat
+        return PathStep(smp, u_d, cmds, sat, s0, timetable)
+
+    def finish(self, cmds: list[tuple[float, float, float]]) -> None:
+        """The vehicles under ``cmds`` over the step (through their faults), the FDI and the fault-tolerant
+        reconfiguration; then step ``k + 1``."""
+        sc, fl, t = self.sc, self.fl, self.t
+        _plant(sc, self.plants, fl, t, cmds, self.faults)
+        if fl.surface is not None:
+            fl.surface.plant(sc.dt, self.current)
+        if sc.scheme == "semi_desired":
+            fl.gamma = fl.gamma + sc.dt * fl.gamma_rate
+        for i in _fdi(sc, self.plants, fl, t + sc.dt, cmds, self.faults):
+            if sc.ftc.on_fault == "drop_out" and not _keep_slower(sc, fl, i):
+                fl.active[i] = False
+                _reconfigure(sc, fl, self.net, self.a_sch, self.a0_sch)
+        if fl.slowed is not None:
+            _slow_down(sc, fl, t + sc.dt)
+        self.k += 1
+
+    def held(self) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray, NDArray[np.bool_]] | None:
+        """What every receiver holds on the network's first channel (the exchanged path variable), per link:
+        ``(sender, receiver, value (E, 2), sent_at (E,), has (E,))`` (the leader is sender ``N``); None without a
+        network (``decentralized``) or before the first step."""
+        if self.net is None or self.nst is None:
+            return None
+        net, st = self.net, self.nst
+        return (np.asarray(net.sender, dtype=np.int64), np.asarray(net.receiver, dtype=np.int64),
+                np.array(st.held_value, dtype=float), np.array(st.held_send, dtype=float),
+                np.array(st.has, dtype=bool))  # fmt: skip
+
+    def network_stats(self) -> dict[str, float]:
+        """The network's statistics (and the relay's) so far."""
+        stats = {} if self.net is None or self.nst is None else _net_stats(self.nst)
+        if self.fl.relay is not None:
+            stats.update(self.fl.relay.stats())
+        return stats
+
+
 def run_path_following(sc: PathFollowingScenario, progress: Callable[[int, int], None] | None = None) -> PathFollowingResult:
     """Run a path-following scenario (numpy; deterministic: the network's draws come from its seed).
 
     ``progress(step, steps)`` at every recorded step (a long navigating survey takes minutes)."""
     wall = time.perf_counter()
-    plants = tuple(v.with_current(*sc.current).params for v in sc.vehicles)
-    fl, net, a_sch, a0_sch = _start(sc)
-    faults = _fault_of(sc)
-    starts, total = pc.progress_starts(sc.waypoints, sc.guidance.acceptance_radius)
-    d = np.diff(sc.waypoints, axis=0)
-    units = d / np.linalg.norm(d, axis=1)[:, None]
-    steps = round(sc.t_final / sc.dt)
+    run = PathStepper(sc)
+    steps = run.n_steps
     rec = _Recorder(sc, steps // sc.record_every + 1)
-    nst: NetworkState | None = None
-    current = current_vector(*sc.current)
-    fl.surface = SurfaceRun.start(sc, starts, total) if sc.surface is not None else None
     for k in range(steps + 1):
-        t = k * sc.dt
-        timetable = min(fl.s_nom + fl.nominal * (t - fl.t_nom), total)  # U_0 t until a slow-down
-        if fl.surface is not None:
-            fl.surface.guidance(sc.dt, current)
-            fl.surface.control(sc, timetable, fl.nominal)
-        s0 = fl.surface.s if fl.surface is not None else timetable
-        fl.navigate(k)
-        smp = _guidance(sc, fl, starts, units, k % sc.record_every == 0)
-        e, nst = _exchange(sc, fl, net, nst, k, t, smp, s0, total)
-        if sc.scheme == "semi_desired":
-            g = sc.coordination
-            # the virtual targets: consensus on the desired path variables (no slip: they are not vehicles)
-            fl.gamma_rate = np.clip(fl.nominal - g.gain * e, g.speed_min, g.speed_max)
-        g = sc.coordination
-        if g.slip_correction:
-            surge = np.array([nu[0] for nu in fl.seen_nu])
-            fl.slip += min(sc.dt / g.slip_filter, 1.0) * ((surge - smp.s_rate) - fl.slip)
-        u_d = pc.speed_reference(sc.scheme, g, fl.nominal, smp.s, s0, e, fl.gamma, fl.gamma_rate, fl.slip)
-        cmds = _commands(sc, fl, smp, u_d, faults)
-        sat = _saturated(sc, cmds)
-        fl.sat_count += sat
+        st = run.begin(k % sc.record_every == 0)
         if k % sc.record_every == 0:
-            rec.take(k // sc.record_every, t, fl, smp, cmds, sat, u_d, s0)
+            rec.take(k // sc.record_every, run.t, run.fl, st.smp, st.cmds, st.sat, st.u_d, st.s0)
             if progress is not None:
                 progress(k, steps)
-            rec.take_surface(k // sc.record_every, fl.surface, timetable)
+            rec.take_surface(k // sc.record_every, run.fl.surface, st.timetable)
         if k == steps:
             break
-        _plant(sc, plants, fl, t, cmds, faults)
-        if fl.surface is not None:
-            fl.surface.plant(sc.dt, current)
-        if sc.scheme == "semi_desired":
-            fl.gamma = fl.gamma + sc.dt * fl.gamma_rate
-        for i in _fdi(sc, plants, fl, t + sc.dt, cmds, faults):
-            if sc.ftc.on_fault == "drop_out" and not _keep_slower(sc, fl, i):
-                fl.active[i] = False
-                _reconfigure(sc, fl, net, a_sch, a0_sch)
-        if fl.slowed is not None:
-            _slow_down(sc, fl, t + sc.dt)
-    stats = {} if net is None or nst is None else _net_stats(nst)
-    if fl.relay is not None:
-        stats.update(fl.relay.stats())
-    return rec.result(sc, fl, steps, time.perf_counter() - wall, stats)
+        run.finish(st.cmds)
+    return rec.result(sc, run.fl, steps, time.perf_counter() - wall, run.network_stats())
 
 
 def _reachable(sc: PathFollowingScenario, k: float) -> float:

@@ -12,6 +12,7 @@ as expressions of time, with Fossen's own integration scheme or RK4 (``docs/six-
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping
@@ -58,6 +59,8 @@ class SixDofVehicle:
         The :class:`shoal.models.fossen6.Remus6` record (hull and actuators).
     mass
         Rigid-body mass (kg).
+    length_m
+        Length over all (m): the hull spheroid's length of the vehicle file (only a collision check uses it).
     """
 
     name: str
@@ -65,6 +68,7 @@ class SixDofVehicle:
     provenance: str
     params: f6.Remus6
     mass: float
+    length_m: float | None = None
 
     def matrix(self, which: Literal["M", "Minv", "MRB", "MA"]) -> FloatArray:
         """One of the hull's 6x6 matrices as an array."""
@@ -73,7 +77,7 @@ class SixDofVehicle:
     def with_current(self, speed: float, direction_deg: float) -> SixDofVehicle:
         """The same vehicle in a constant horizontal current (speed m/s, direction deg from north)."""
         hull = self.params.hull._replace(vc=float(speed), beta_c=math.radians(direction_deg))
-        return SixDofVehicle(self.name, self.description, self.provenance, self.params._replace(hull=hull), self.mass)
+        return dataclasses.replace(self, params=self.params._replace(hull=hull))
 
 
 def mat6(a: Any) -> f6.Mat6:
@@ -266,7 +270,7 @@ def remus_vehicle(name: str, entry: Mapping[str, Any]) -> SixDofVehicle:
     hull = _hull(rd, m, mrb, ma, rg)
     params = f6.Remus6(hull=hull, act=_actuators(rd))
     return SixDofVehicle(name, str(entry.get("description", "")), " ".join(str(entry.get("provenance", "")).split()),
-                         params, m)  # fmt: skip
+                         params, m, rd.number("length", positive=True))  # fmt: skip
 
 
 # ---------------------------------------------------------------- plant block

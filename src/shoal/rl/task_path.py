@@ -1,0 +1,188 @@
+"""The learning task of a REMUS 100 path-following fleet (``[path_following]`` scenarios): its ``[rl]`` made concrete.
+
+The same ``[rl]`` keys as the other tasks, read for underactuated vehicles flown through guidance and
+autopilots (:mod:`shoal.study.path_following`): the action is a correction of each vehicle's three
+actuator commands, ``(rudder, stern plane, propeller)`` in rad, rad and rpm, added to what its autopilots
+command (``"residual"``) or in their place (``"force"``), before the actuators' faults, rates and limits.
+The observation's items are those of a vehicle on a path (module :data:`PATH_SIZES`); the reward's
+formation error is the distance to the vehicle's point of the formation: across its path (cross-track),
+below it (depth) and along it (its progress against the leader's).  One env step is one step ``dt`` of
+the scenario unless ``steps_per_action`` says more.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import ValidationError
+
+from shoal.errors import ScenarioError
+from shoal.formation import path_coordination as pc
+from shoal.rl.shared import in_neighbours
+from shoal.scenarios.path_names import is_path_scenario_source
+from shoal.scenarios.path_section import PathFollowingScenario, load_path_scenario
+from shoal.scenarios.rl_section import RlSection
+from shoal.scenarios.validation import validation_to_error
+from shoal.study.path_sweep import with_values
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["DEFAULT_ACTION_SCALE_PATH", "PATH_SIZES", "TaskPath", "make_task_path", "path_scenario"]
+
+#: The correction of an action of 1 where ``[rl] action_scale`` is not given: 0.1 rad (5.7 deg) of rudder and of
+#: stern plane, 100 rpm of propeller (a third of the autopilots' 15 deg fin limit, and of the order of the speed
+#: autopilot's correction for 0.1 m/s of surge error).
+DEFAULT_ACTION_SCALE_PATH = (0.1, 0.1, 100.0)
+#: A vehicle without a length gets this collision radius (m).
+DEFAULT_RADIUS_PATH = 0.8
+#: Numbers per agent of each observation item (``neighbours``: per in-neighbour).
+PATH_SIZES = {"state": 12, "estimate": 12, "error": 4, "formation_error": 1, "neighbours": 2, "time": 1}
+
+
+@dataclass(frozen=True)
+class TaskPath:
+    """A path-following fleet's learning task.
+
+    Attributes
+    ----------
+    section
+        The validated ``[rl]`` section (the default task where the file has none).
+    scenario
+        The scenario an episode runs (``t_final`` the end of an episode; its scheme the one that runs).
+    scale
+        The correction of an action of 1, per command (3,): rad, rad, rpm.
+    limits
+        The autopilots' command limits (3,): rad, rad, rpm (the effort is the commands over them, squared).
+    radius
+        Every vehicle's collision radius (N,) (m).
+    neighbours
+        Every vehicle's in-neighbours of the scheme's coordination graph (N, K), -1 where it has fewer than K.
+    """
+
+    section: RlSection
+    scenario: PathFollowingScenario
+    scale: FloatArray
+    limits: FloatArray
+    radius: FloatArray
+    neighbours: NDArray[np.int64]
+    source: str
+    engine: str = "numpy"
+
+    @property
+    def n_agents(self) -> int:
+        """Vehicles of the fleet (a surface leader is not an agent)."""
+        return self.scenario.n
+
+    @property
+    def dof(self) -> int:
+        """Components of one vehicle's action: rudder, stern plane, propeller."""
+        return 3
+
+    @property
+    def dt(self) -> float:
+        """The step of the scenario (s)."""
+        return float(self.scenario.dt)
+
+    @property
+    def steps(self) -> int:
+        """Env steps of an episode."""
+        return max(1, round(self.scenario.t_final / self.scenario.dt) // self.section.steps_per_action)
+
+    @property
+    def obs_dim(self) -> int:
+        """Numbers of one agent's observation."""
+        k = self.neighbours.shape[1]
+        return sum(PATH_SIZES[item] * (k if item == "neighbours" else 1) for item in self.section.observation)
+
+    @property
+    def has_sensing(self) -> bool:
+        """True when the vehicles navigate on their sensors (``[path_following.sensing6]``)."""
+        return self.scenario.navigation is not None
+
+
+def path_scenario(scenario: Any) -> PathFollowingScenario | None:
+    """``scenario`` loaded as a path-following fleet when it is one (a bundled name, a file with a
+    ``[path_following]`` table, or a loaded :class:`PathFollowingScenario`); None otherwise."""
+    if isinstance(scenario, PathFollowingScenario):
+        return scenario
+    if isinstance(scenario, str) and is_path_scenario_source(scenario):
+        return load_path_scenario(scenario)
+    return None
+
+
+def _section(sc: PathFollowingScenario, options: dict[str, Any]) -> RlSection:
+    base = sc.raw.get("rl", {})
+    data = dict(base) if isinstance(base, dict) else {}
+    data.update(options)
+    if "action_scale" not in data:
+        data["action_scale"] = list(DEFAULT_ACTION_SCALE_PATH)
+    try:
+        return RlSection.model_validate(data)
+    except ValidationError as exc:
+        raise validation_to_error(exc, sc.source, "rl", RlSection) from None
+
+
+def _check(section: RlSection, sc: PathFollowingScenario) -> None:
+    """What the section asks of the scenario: a quantity the vehicle can know, the right action size, what it draws."""
+
+    def fail(key: str, why: str) -> ScenarioError:
+        return ScenarioError(why, source=sc.source, key=f"rl.{key}")
+
+    if sc.navigation is not None and "state" in section.observation:
+        raise fail("observation", "'state' is the true state, which a vehicle navigating on its sensors cannot know; "
+                                  "observe 'estimate'")  # fmt: skip
+    if len(section.action_scale) not in (1, 3):
+        raise fail("action_scale", "a REMUS 100's action has 3 components (rudder rad, stern plane rad, propeller rpm); "
+                                   f"give 3 scales (or one for all), got {len(section.action_scale)}")  # fmt: skip
+    if section.scheme is not None and section.scheme != sc.scheme:
+        raise fail("scheme", f"a path-following scenario runs one scheme, {sc.scheme!r}; set path_following.scheme "
+                             f"(or leave rl.scheme out), got {section.scheme!r}")  # fmt: skip
+    if section.case is not None:
+        raise fail("case", "a path-following scenario has no cases; leave rl.case out")
+    rnd = section.randomize
+    for key in ("fault_onset", "fault_severity"):
+        if getattr(rnd, key) and not sc.faults:
+            raise fail(f"randomize.{key}", "the scenario has no fault to draw; add a [[path_following.faults]] entry")
+    if rnd.fault_severity:
+        fins = sorted({f.actuator for f in sc.faults if f.actuator != "propeller"})
+        if fins:
+            raise fail("randomize.fault_severity", "only a propeller's loss of effectiveness has a severity to draw; "
+                                                   f"the {fins[0]} fault has none")  # fmt: skip
+        if not (0.0 <= rnd.fault_severity[0] and rnd.fault_severity[1] < 1.0):
+            raise fail("randomize.fault_severity", f"a severity is a fraction of thrust lost in [0, 1), got "
+                                                   f"{rnd.fault_severity}")  # fmt: skip
+    if rnd.loss and sc.network.is_ideal:
+        raise fail("randomize.loss", "the scenario has no [network] whose loss to draw")
+
+
+def make_task_path(sc: PathFollowingScenario, **options: Any) -> TaskPath:
+    """The task of the path-following scenario ``sc``, ``options`` (keys of ``[rl]``) over its ``[rl]`` table.
+
+    Raises
+    ------
+    ScenarioError
+        A bad key or value of ``[rl]`` (or of the options), naming it.
+    """
+    engine = options.pop("engine", None)
+    if engine not in (None, "auto", "numpy"):
+        raise ScenarioError(f"a path-following fleet's environment steps the numpy loop: engine must be 'auto' or "
+                            f"'numpy', got {engine!r}", source=sc.source, key="engine")  # fmt: skip
+    section = _section(sc, options)
+    if sc.navigation is not None and "observation" not in section.model_fields_set:
+        section = section.model_copy(update={"observation": ["estimate" if o == "state" else o for o in section.observation]})
+    _check(section, sc)
+    if section.episode_length is not None:  # in the file's values too: every episode's draws rebuild from them
+        sc = with_values(sc, {"path_following.t_final": float(section.episode_length)})
+    scale = np.broadcast_to(np.asarray(section.action_scale, dtype=float), (3,)).copy()
+    ap = sc.autopilot
+    limits = np.array([math.radians(ap.heading.rudder_limit_deg), math.radians(ap.depth.stern_limit_deg), ap.speed.rpm_limit])
+    if section.collision_radius > 0:
+        radius = np.full(sc.n, section.collision_radius)
+    else:
+        radius = np.array([DEFAULT_RADIUS_PATH if v.length_m is None else 0.5 * v.length_m for v in sc.vehicles])
+    a_sch, _ = pc.coordination_graph(sc.scheme, sc.graph.adjacency, sc.graph.pinning)
+    return TaskPath(section, sc, scale, limits, radius, in_neighbours(a_sch), sc.source)

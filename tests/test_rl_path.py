@@ -1,0 +1,176 @@
+"""shoal.rl on REMUS 100 path-following fleets: API conformance, the unmodified loop to the bit, draws, bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gymnasium")
+pytest.importorskip("pettingzoo")
+
+import gymnasium
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import shoal.rl
+from shoal.errors import ScenarioError, ShoalError
+from shoal.rl.fleets import Episode
+from shoal.rl.task_path import DEFAULT_ACTION_SCALE_PATH, TaskPath
+from shoal.scenarios.path_section import load_path_scenario
+from shoal.study.path_following import run_path_following
+from shoal.study.path_sweep import with_values
+
+SURVEY = "remus/survey"  # five REMUS 100, acoustic network, a stuck rudder at 360 s
+SHORT = {"episode_length": 0.25}  # 5 steps of 0.05 s
+
+
+def test_a_path_scenario_is_a_path_task() -> None:
+    task = shoal.rl.make_task(SURVEY)
+    assert isinstance(task, TaskPath)
+    assert task.n_agents == 5 and task.dof == 3
+    assert task.scale.tolist() == list(DEFAULT_ACTION_SCALE_PATH)
+    # a line of five: at most two in-neighbours; state 12 + error 4 + neighbours 2 x 2
+    assert task.neighbours.shape == (5, 2) and task.obs_dim == 12 + 4 + 4
+    assert task.radius.tolist() == [0.8] * 5  # half the REMUS 100's 1.6 m
+
+
+def test_parallel_env_passes_the_pettingzoo_api_and_seed_tests() -> None:
+    env = shoal.rl.parallel_env(SURVEY, **SHORT)
+    assert env.possible_agents == [f"auv_{i}" for i in range(5)]
+    parallel_api_test(env, num_cycles=8)
+    parallel_seed_test(lambda: shoal.rl.parallel_env(SURVEY, **SHORT))
+
+
+@pytest.mark.filterwarnings("ignore:.*Box observation space m:UserWarning")
+def test_gymnasium_make_passes_the_env_checker() -> None:
+    env = gymnasium.make(shoal.rl.ENV_ID, scenario=SURVEY, **SHORT)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (5, env.unwrapped.task.obs_dim) and env.action_space.shape == (5, 3)
+
+
+def test_a_zero_residual_is_the_path_following_loop_to_the_bit() -> None:
+    venv = shoal.rl.vector_env(SURVEY, 1, episode_length=1.0)
+    venv.reset(seed=3)
+    # the episode's scenario: the file's, its network seeded by the episode (shoal.rl.fleets_path.episode_scenario)
+    seed = venv.episodes[0].seed
+    sc = with_values(load_path_scenario(SURVEY), {"path_following.t_final": 1.0, "path_following.record_every": 1,
+                                                  "network.seed": seed})  # fmt: skip
+    ref = run_path_following(sc)
+    for k in range(1, 21):
+        venv.step(np.zeros((1, 5, 3)))
+        assert np.array_equal(venv.fleets.sig["eta"][0], ref.eta[k]), k
+        assert np.array_equal(venv.fleets.sig["command"][0], ref.command[k - 1]), k
+
+
+def test_the_residual_moves_the_fins_and_force_replaces_the_autopilots() -> None:
+    a = np.zeros((1, 5, 3))
+    a[0, 2] = (1.0, 0.0, 0.0)  # vehicle 3: 0.1 rad more rudder
+    venv = shoal.rl.vector_env(SURVEY, 1, **SHORT)
+    venv.reset(seed=0)
+    base = np.array(venv.fleets.now[0].cmds)
+    venv.step(a)
+    sent = venv.fleets.sig["command"][0]
+    assert sent[2, 0] == pytest.approx(base[2, 0] + 0.1) and np.array_equal(sent[[0, 1, 3, 4]], base[[0, 1, 3, 4]])
+    forced = shoal.rl.vector_env(SURVEY, 1, action="force", **SHORT)
+    forced.reset(seed=0)
+    forced.step(a)
+    assert forced.fleets.sig["command"][0].tolist() == (a[0] * forced.task.scale).tolist()
+
+
+def test_the_same_seed_gives_the_same_episodes_and_draws_differ_per_environment() -> None:
+    opts = {"randomize": {"position": 2.0, "heading": 0.2, "fault_onset": [1.0, 5.0], "loss": [0.1, 0.5],
+                          "current_speed": [0.0, 0.4], "current_direction": [0.0, 3.0]}, **SHORT}  # fmt: skip
+
+    def rollout(seed: int) -> tuple[np.ndarray, list[dict]]:
+        venv = shoal.rl.vector_env(SURVEY, 2, **opts)
+        obs, _ = venv.reset(seed=seed)
+        out = [obs]
+        rng = np.random.default_rng(7)
+        for _ in range(4):
+            out.append(venv.step(rng.uniform(-1, 1, (2, 5, 3)))[0])
+        return np.array(out), [ep.values for ep in venv.episodes]
+
+    a, va = rollout(11)
+    b, _ = rollout(11)
+    assert np.array_equal(a, b)
+    assert va[0]["path_following.faults[0].onset"] != va[1]["path_following.faults[0].onset"]
+    assert 0.1 <= va[0]["network.loss"] <= 0.5 and len(va[0]["path_following.current"]) == 2
+    assert not np.array_equal(a[0, 0], a[0, 1])
+
+
+def test_the_acoustic_network_is_observed_as_received_with_its_age() -> None:
+    venv = shoal.rl.vector_env(SURVEY, 1, observation=["neighbours"], episode_length=5.0)
+    venv.reset(seed=0)
+    ages = []
+    for _ in range(60):
+        obs = venv.step(np.zeros((1, 5, 3)))[0]
+        ages.append(obs[0, :, 1::2].copy())
+    ages_arr = np.array(ages)
+    assert ages_arr.max() > 0.0 and np.all(ages_arr >= 0.0)
+
+
+def test_a_recorded_episode_replays_to_the_bit(tmp_path: Path) -> None:
+    venv = shoal.rl.vector_env(SURVEY, 1, record=True, randomize={"position": 1.0}, **SHORT)
+    venv.reset(seed=9)
+    rng = np.random.default_rng(1)
+    rewards = [venv.step(rng.uniform(-1, 1, (1, 5, 3)))[1] for _ in range(4)]
+    ep = venv.episodes[0]
+    assert ep is not None
+    ep.save(tmp_path / "ep.json")
+    _, again = shoal.rl.replay(SURVEY, Episode.load(tmp_path / "ep.json"))
+    assert np.array_equal(again.mean(axis=1), np.array(rewards)[:, 0])
+    with pytest.raises(ShoalError, match=r"shoal\.rl\.replay"):
+        shoal.rl.replay_result(SURVEY, ep)
+
+
+def test_collisions_are_3d_and_penalised() -> None:
+    weights = {"collision": 3.0, "formation": 0.0, "effort": 0.0}
+    near = shoal.rl.vector_env(SURVEY, 1, collision_radius=50.0, reward=weights, **SHORT)
+    near.reset(seed=0)
+    _, rew, *_ = near.step(np.zeros((1, 5, 3)))
+    assert np.all(near.fleets.collisions() == 1.0) and rew[0] == pytest.approx(-3.0)
+    far = shoal.rl.vector_env(SURVEY, 1, **SHORT)
+    far.reset(seed=0)
+    assert np.all(far.fleets.collisions() == 0.0)
+
+
+def test_a_navigating_fleet_observes_its_estimate_and_refuses_the_truth() -> None:
+    task = shoal.rl.make_task("remus/survey-navigation", **SHORT)
+    assert task.section.observation[0] == "estimate"
+    with pytest.raises(ScenarioError, match="cannot know") as info:
+        shoal.rl.make_task("remus/survey-navigation", observation=["state"])
+    assert "rl.observation" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("options", "key", "match"),
+    [
+        ({"action_scale": [1.0, 2.0]}, "rl.action_scale", "3 components"),
+        ({"randomize": {"fault_severity": [0.1, 0.5]}}, "rl.randomize.fault_severity", "rudder"),
+        ({"scheme": "decentralized"}, "rl.scheme", "runs one scheme"),
+        ({"case": "x"}, "rl.case", "no cases"),
+        ({"engine": "numba"}, "engine", "numpy loop"),
+        ({"reward": {"effort": float("nan")}}, "rl.reward.effort", "finite"),
+    ],
+)
+def test_a_bad_rl_option_names_its_key(options: dict, key: str, match: str) -> None:
+    with pytest.raises(ScenarioError, match=match) as info:
+        shoal.rl.make_task(SURVEY, **options)
+    assert key in str(info.value)
+
+
+def test_a_path_file_with_a_bad_rl_table_is_refused(tmp_path: Path) -> None:
+    from shoal.scenarios import path_data
+
+    text = (Path(path_data.__file__).parent / "remus" / "survey.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + '\n[rl]\nobservation = ["fault"]\n')
+    with pytest.raises(ScenarioError, match="cannot be observed") as info:
+        load_path_scenario(bad)
+    assert "rl.observation" in str(info.value)
+    good = tmp_path / "good.toml"
+    good.write_text(text + "\n[rl]\nepisode_length = 1.0\n")
+    assert shoal.rl.make_task(str(good)).steps == 20
