@@ -174,3 +174,20 @@ def test_a_path_file_with_a_bad_rl_table_is_refused(tmp_path: Path) -> None:
     good = tmp_path / "good.toml"
     good.write_text(text + "\n[rl]\nepisode_length = 1.0\n")
     assert shoal.rl.make_task(str(good)).steps == 20
+
+
+def _six_dof_scenarios() -> list[str]:
+    from shoal.scenarios.path_names import path_scenario_names
+    from shoal.study.thruster_formation_scenario import bundled_thruster_formation
+
+    return [*path_scenario_names(), *bundled_thruster_formation()]
+
+
+@pytest.mark.parametrize("name", _six_dof_scenarios())
+def test_every_bundled_six_dof_scenario_is_an_environment(name: str) -> None:
+    venv = shoal.rl.vector_env(name, 2, episode_length=0.5)
+    obs, _ = venv.reset(seed=1)
+    assert obs.shape == (2, venv.task.n_agents, venv.task.obs_dim)
+    for _ in range(3):
+        obs, rew, term, _, _ = venv.step(venv.action_space.sample())
+    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew)) and not term.any()
