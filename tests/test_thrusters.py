@@ -283,3 +283,18 @@ def test_allocation_and_bank_declare_themselves(vehicle: ThrusterVehicle) -> Non
     assert binfo.input("u_cmd").shape == (8,)
     brec = kernel_record_of(bank)
     assert brec is not None and brec.values["faults"] == ((3, "lock", 2.0, 0.0, "max"),)
+
+
+def test_a_kept_pseudo_inverse_allocates_the_same_thrusts_to_the_bit() -> None:
+    from shoal.models.allocation import allocate, free_pseudo_inverse
+    from shoal.vehicles.thrusters import get_thruster_vehicle
+
+    v = get_thruster_vehicle("bluerov2_heavy")
+    rng = np.random.default_rng(0)
+    for keff, fixed in ((np.ones(8), {}), (np.array([0.0, 1, 1, 1, 0.5, 1, 1, 1]), {3: 12.0})):
+        pinv = free_pseudo_inverse(v.b, keff, fixed)
+        for _ in range(20):  # feasible and saturating demands (pseudo-inverse, then BVLS)
+            tau = rng.normal(0.0, 60.0, 6)
+            a = allocate(v.b, tau, v.lower, v.upper, effectiveness=keff, fixed=fixed)
+            b = allocate(v.b, tau, v.lower, v.upper, effectiveness=keff, fixed=fixed, pinv=pinv)
+            assert np.array_equal(a.u, b.u) and a.method == b.method

@@ -94,6 +94,7 @@ def allocate(
     effectiveness: FloatArray | None = None,
     fixed: Mapping[int, float] | None = None,
     dof_weights: FloatArray | None = None,
+    pinv: FloatArray | None = None,
 ) -> Allocation:
     """Thrusts ``u`` within ``[lower, upper]`` that produce ``tau`` (6,), or the least-squares closest.
 
@@ -113,23 +114,24 @@ def allocate(
         (6,) positive weights ``w`` of the residual's components in the saturated solve,
         ``min sum_j w_j (tau - B u)_j^2`` (default 1: newton and newton metre alike); a
         feasible ``tau`` is produced exactly whatever the weights.
+    pinv
+        The pseudo-inverse of the free thrusters' columns (:func:`free_pseudo_inverse` of the same
+        ``b``, ``effectiveness`` and ``fixed``), where a caller keeps it between calls; None: computed here.
     """
     b = np.asarray(b, dtype=float)
     m = b.shape[1]
     k = np.ones(m) if effectiveness is None else np.asarray(effectiveness, dtype=float)
     lo, hi = np.asarray(lower, dtype=float).copy(), np.asarray(upper, dtype=float).copy()
     be = b * k[None, :]
-    free = np.ones(m, dtype=bool)
+    free = _free(k, fixed)
     u = np.zeros(m)
     for j, val in (fixed or {}).items():
-        free[j] = False
         u[j] = float(val)
-    free &= k > 0
     target = np.asarray(tau, dtype=float) - be[:, ~free] @ u[~free]
     bf = be[:, free]
     uf, method = np.zeros(int(free.sum())), "pseudo-inverse"
     if bf.shape[1]:
-        uf = np.linalg.pinv(bf) @ target
+        uf = (np.linalg.pinv(bf) if pinv is None else pinv) @ target
         if np.any(uf < lo[free] - LIMIT_TOL) or np.any(uf > hi[free] + LIMIT_TOL):
             method = "bvls"
             sw = np.ones(b.shape[0]) if dof_weights is None else np.sqrt(np.asarray(dof_weights, dtype=float))
@@ -139,6 +141,24 @@ def allocate(
     achieved = be @ u
     sat = free & ((u <= lo + LIMIT_TOL) | (u >= hi - LIMIT_TOL)) & (hi > lo)
     return Allocation(u, achieved, np.asarray(tau, dtype=float) - achieved, sat, method)
+
+
+def free_pseudo_inverse(
+    b: FloatArray, effectiveness: FloatArray | None = None, fixed: Mapping[int, float] | None = None
+) -> FloatArray:
+    """The pseudo-inverse :func:`allocate` computes of the free thrusters' columns of ``B diag(effectiveness)`` (the
+    thrusters neither ``fixed`` nor of effectiveness 0): the same numbers, to keep between calls of one knowledge."""
+    b = np.asarray(b, dtype=float)
+    k = np.ones(b.shape[1]) if effectiveness is None else np.asarray(effectiveness, dtype=float)
+    return np.asarray(np.linalg.pinv((b * k[None, :])[:, _free(k, fixed)]), dtype=float)
+
+
+def _free(k: FloatArray, fixed: Mapping[int, float] | None) -> BoolArray:
+    """The thrusters the allocation commands: neither ``fixed`` nor of effectiveness 0."""
+    free = k > 0
+    for j in fixed or {}:
+        free[j] = False
+    return free
 
 
 def _bvls(a: FloatArray, y: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:

@@ -44,7 +44,7 @@ from shoal.faults.thruster_fdi import ThrusterFDI, ThrusterFDIState
 from shoal.faults.thrusters import Isolation, ThrusterBank, ThrusterFault, ThrusterState, allocation_knowledge
 from shoal.graphs.graph import CommGraph
 from shoal.models import fossen6 as f6
-from shoal.models.allocation import allocate, saturation_fraction
+from shoal.models.allocation import allocate, free_pseudo_inverse, saturation_fraction
 from shoal.network.exchange import ExchangeGraph, NetworkContext
 from shoal.network.params import NetworkParams
 from shoal.vehicles.thrusters import DOF_NAMES, ThrusterVehicle
@@ -236,6 +236,8 @@ class _Agent:
     known: list[Isolation]
     delayed: list[tuple[float, Isolation]]
     log: list[tuple[float, Isolation]]
+    #: the allocation's pseudo-inverse per knowledge (effectiveness, fixed thrusters): computed once each
+    pinv: dict[tuple[tuple[float, ...], tuple[int, ...]], FloatArray] = field(default_factory=dict)
 
 
 def _agents(spec: ThrusterFormation, hull: f6.Hull6) -> list[_Agent]:
@@ -263,7 +265,11 @@ def _allocate_and_act(
             ag.known.append(iso)
             ag.log.append((at, iso))
     keff, fixed = allocation_knowledge(v.n_thrusters, ag.known if reallocate else [])
-    u = allocate(v.b, tau_d, v.lower, v.upper, effectiveness=keff, fixed=fixed, dof_weights=spec.weights).u
+    key = (tuple(float(x) for x in keff), tuple(sorted(fixed)))
+    if key not in ag.pinv:
+        ag.pinv[key] = free_pseudo_inverse(v.b, keff, fixed)
+    u = allocate(v.b, tau_d, v.lower, v.upper, effectiveness=keff, fixed=fixed, dof_weights=spec.weights,
+                 pinv=ag.pinv[key]).u  # fmt: skip
     ag.state, delivered = ag.bank.step(ag.state, t, spec.dt, u)
     return u, delivered
 
