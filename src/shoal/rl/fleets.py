@@ -311,7 +311,7 @@ class Fleets:
             for b, heard, t in self._heard():
                 held = held_messages(heard, t, nb, self.d)
                 if held is not None:
-                    msg, a = held
+                    msg, a, _ = held
                     rel[b] = msg - eta[b][:, None, :]
                     age[b, :, :, 0] = a
         rel = self._wrapped(rel)
@@ -320,9 +320,12 @@ class Fleets:
         return out.reshape(self.B, self.n, k * (self.d + 1))
 
 
-def held_messages(held: sim.Received, t: float, nb: NDArray[np.int64], d: int) -> tuple[FloatArray, FloatArray] | None:
+def held_messages(
+    held: sim.Received, t: float, nb: NDArray[np.int64], d: int
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]] | None:
     """What each receiver holds from each in-neighbour on the network's first channel (``held`` at time
-    ``t``), and its age, or None."""
+    ``t``): the first ``d`` numbers of the message (N, K, d), its age (N, K) and whether anything was
+    received (N, K) (message and age 0 where not); None where the channel carries fewer than ``d``."""
     if held.value.shape[1] < d:
         return None
     n = nb.shape[0]
@@ -334,7 +337,7 @@ def held_messages(held: sim.Received, t: float, nb: NDArray[np.int64], d: int) -
     safe = np.where(ok, links, 0)
     msg = np.where(ok[:, :, None], held.value[safe, :d], 0.0)
     age = np.where(ok, t - held.sent_at[safe], 0.0)
-    return msg, age
+    return msg, age, ok
 
 
 def _numba_available() -> bool:

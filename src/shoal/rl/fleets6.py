@@ -18,10 +18,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal import sim
-from shoal.errors import SimulationError
 from shoal.models import fossen6 as f6
-from shoal.rl.fleets import Episode, held_messages
+from shoal.rl.fleets import held_messages
 from shoal.rl.shared import between, range_draws, start_draw, wrapped6
+from shoal.rl.stepper_fleets import StepperFleets
 from shoal.rl.task6 import Task6
 from shoal.study.thruster_formation import FormationStepper, ThrusterFormation
 
@@ -74,60 +74,36 @@ def episode_formation(task: Task6, values: dict[str, Any], seed: int) -> Thruste
     return dataclasses.replace(spec, **changes)
 
 
-class ThrusterFleets:
+class ThrusterFleets(StepperFleets[FormationStepper]):
     """``num_envs`` episodes of a thruster formation's ``task``, advanced one env step at a time (module docstring)."""
 
+    task: Task6
+
     def __init__(self, task: Task6, num_envs: int) -> None:
-        self.task = task
-        self.B, self.n, self.d = int(num_envs), task.n_agents, 6
+        super().__init__(task, num_envs, 6)
         B, n = self.B, self.n
-        self.runs: list[FormationStepper | None] = [None] * B
-        self.k = np.zeros(B, dtype=np.int64)
-        self.diverged = np.zeros(B, dtype=bool)
-        self.episodes: list[Episode | None] = [None] * B
         self.sig = {name: np.zeros((B, n, 6)) for name in _SIGNALS}
         self.sig["leader"] = np.zeros((B, 6))
-        self.record = False
-        self.options: dict[str, Any] = {}
-        self.compiled = False  # observation and reward in numpy (the 3-DOF fleets' compiled kernel is 3-DOF)
         self.sigma = task.spec.sigma()
 
-    # ------------------------------------------------------------------ episodes
-    def start(self, envs: NDArray[np.int64], seeds: list[int], values: list[dict[str, Any]] | None = None) -> None:
-        """Start a new episode in every environment of ``envs`` (their seeds ``seeds``)."""
-        task = self.task
-        if values is None:
-            values = [draw_values6(task, np.random.default_rng(s)) for s in seeds]
-        for b, s, v in zip(np.asarray(envs, dtype=np.int64), seeds, values, strict=True):
-            spec = episode_formation(task, v, int(s))
-            run = FormationStepper(spec, task.scheme, task.reallocate)
-            self.runs[int(b)] = run
-            self.k[b], self.diverged[b] = 0, False
-            self.episodes[int(b)] = Episode(int(s), v, task=dict(self.options))
-            self._take(int(b), run)
+    def _draw(self, rng: np.random.Generator) -> dict[str, Any]:
+        return draw_values6(self.task, rng)
 
-    def step(self, action: FloatArray, active: NDArray[np.bool_]) -> None:
-        """One env step of every ``active`` environment with ``action`` (B, N, 6) in [-1, 1] (clipped here)."""
+    def _new_run(self, values: dict[str, Any], seed: int) -> FormationStepper:
         task = self.task
-        force = np.clip(action, -1.0, 1.0) * task.scale
-        replace = task.section.action == "force"
-        for b in np.flatnonzero(active):
-            run = self.runs[int(b)]
-            if run is None or self.diverged[b]:
-                continue
-            try:
-                for _ in range(task.section.steps_per_action):
-                    run.act(force[b], replace=replace)
-                    run.advance()
-            except SimulationError:
-                self.diverged[b] = True
-            self._take(int(b), run)
-        self.k[active] += 1
-        if self.record:
-            for b in np.flatnonzero(active):
-                ep = self.episodes[int(b)]
-                if ep is not None:
-                    ep.actions.append(np.array(action[b], dtype=np.float64))
+        return FormationStepper(episode_formation(task, values, seed), task.scheme, task.reallocate)
+
+    def _started(self, b: int, run: FormationStepper) -> None:
+        self._take(b, run)
+
+    def _one_step(self, b: int, run: FormationStepper, action: FloatArray, replace: bool) -> bool:
+        run.act(action, replace=replace)
+        run.advance()
+        self._take(b, run)
+        return True
+
+    def _positions(self) -> FloatArray:
+        return self.sig["eta"][:, :, 0:3]
 
     def _take(self, b: int, run: FormationStepper) -> None:
         sig = self.sig
@@ -135,43 +111,23 @@ class ThrusterFleets:
         sig["z1d"][b], sig["z1d_dot"][b], sig["leader"][b] = run.z1d, run.z1d_dot, run.leader
 
     # ------------------------------------------------------------------ observation and reward
-    def observe(self) -> FloatArray:
-        """The observation of every agent of every environment (B, N, obs_dim), float64."""
+    def _item(self, item: str) -> list[FloatArray]:
         sig = self.sig
         eta, nu = sig["eta"], sig["nu"]
-        parts: list[FloatArray] = []
-        for item in self.task.section.observation:
-            if item in ("state", "estimate"):  # no sensors: the estimate is the state
-                parts += [wrapped6(eta), nu]
-            elif item == "error":
-                parts += [wrapped6(eta - sig["z1d"]), earth_rate6(eta, nu) - sig["z1d_dot"]]
-            elif item == "formation_error":
-                parts.append(self._formation_error())
-            elif item == "neighbours":
-                parts.append(self._neighbours())
-            else:  # time
-                parts.append(np.broadcast_to((self.k / self.task.steps)[:, None, None], (self.B, self.n, 1)))
-        return np.nan_to_num(np.concatenate(parts, axis=2), nan=0.0, posinf=0.0, neginf=0.0)
+        if item in ("state", "estimate"):  # no sensors: the estimate is the state
+            return [wrapped6(eta), nu]
+        if item == "error":
+            return [wrapped6(eta - sig["z1d"]), earth_rate6(eta, nu) - sig["z1d_dot"]]
+        return [self._formation_error()]  # formation_error
 
-    def reward(self) -> FloatArray:
-        """The reward of every agent (B, N) for the step just taken: minus the weighted 3-D formation error, the
-        squared demanded body force, the collisions and the divergence."""
-        w = self.task.section.reward
-        err = np.linalg.norm(self._formation_error()[:, :, 0:3], axis=2)
+    def _formation_distance(self) -> FloatArray:
+        """The 3-D distance to the formation point (m)."""
+        return np.asarray(np.linalg.norm(self._formation_error()[:, :, 0:3], axis=2))
+
+    def _effort(self) -> FloatArray:
+        """The squared demanded body force."""
         tau = np.nan_to_num(self.sig["demand"], nan=0.0)
-        r = -w.formation * np.nan_to_num(err, nan=0.0) - w.effort * np.einsum("bnd,bnd->bn", tau, tau)
-        r -= w.collision * self.collisions()
-        r -= w.divergence * self.diverged[:, None]
-        return np.asarray(r)
-
-    def collisions(self) -> FloatArray:
-        """1 for every vehicle closer (in 3-D) to another than the sum of their radii (B, N)."""
-        p = self.sig["eta"][:, :, 0:3]
-        gap = p[:, :, None, :] - p[:, None, :, :]
-        reach = self.task.radius[:, None] + self.task.radius[None, :]
-        near = np.einsum("bijk,bijk->bij", gap, gap) < reach * reach
-        near[:, np.arange(self.n), np.arange(self.n)] = False
-        return np.asarray(near.any(axis=2), dtype=float)
+        return np.asarray(np.einsum("bnd,bnd->bn", tau, tau))
 
     def _formation_error(self) -> FloatArray:
         return wrapped6(self.sig["eta"] - self.sig["leader"][:, None, :] - self.sigma[None, :, :])
@@ -188,7 +144,7 @@ class ThrusterFleets:
         age = np.zeros((self.B, self.n, k, 1))
         for b, run in enumerate(self.runs):
             held = None if run is None else run.held()
-            got = None if held is None else held_messages(sim.Received(*held), run.t, nb, 6)  # type: ignore[union-attr]
+            got = None if held is None or run is None else held_messages(sim.Received(*held), run.t, nb, 6)
             if got is not None:
                 rel[b] = got[0] - eta[b][:, None, :]
                 age[b, :, :, 0] = got[1]

@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from shoal.errors import ShoalError
-from shoal.rl.fleets import Episode
+from shoal import sim
+from shoal.rl.fleets import held_messages
 from shoal.rl.shared import between, range_draws, start_draw, wrap, wrapped6
+from shoal.rl.stepper_fleets import StepperFleets
 from shoal.rl.task_path import TaskPath
 from shoal.scenarios.path_section import PathFollowingScenario
 from shoal.study.path_following import PathStep, PathStepper, initial_poses
@@ -66,67 +67,43 @@ def episode_scenario(task: TaskPath, values: dict[str, Any], seed: int) -> PathF
     return with_values(sc, dotted)
 
 
-class PathFleets:
+class PathFleets(StepperFleets[PathStepper]):
     """``num_envs`` episodes of a path-following fleet's ``task``, advanced one env step at a time (module docstring)."""
 
+    task: TaskPath
+
     def __init__(self, task: TaskPath, num_envs: int) -> None:
-        self.task = task
-        self.B, self.n, self.d = int(num_envs), task.n_agents, 3
-        self.runs: list[PathStepper | None] = [None] * self.B
-        self.now: list[PathStep | None] = [None] * self.B
-        self.k = np.zeros(self.B, dtype=np.int64)
-        self.diverged = np.zeros(self.B, dtype=bool)
-        self.episodes: list[Episode | None] = [None] * self.B
-        self.record = False
-        self.options: dict[str, Any] = {}
-        self.compiled = False  # observation and reward in numpy
+        super().__init__(task, num_envs, 3)
         B, n = self.B, self.n
+        self.now: list[PathStep | None] = [None] * B
         self.sig: dict[str, FloatArray] = {name: np.zeros((B, n, 6)) for name in ("eta", "nu", "eta_seen", "nu_seen")}
         self.sig |= {name: np.zeros((B, n)) for name in ("cross", "depth", "heading", "surge", "progress", "true_cross",
                                                            "true_depth", "true_progress")}  # fmt: skip
         self.sig["leader"] = np.zeros(B)
         self.sig["command"] = np.zeros((B, n, 3))
 
-    # ------------------------------------------------------------------ episodes
-    def start(self, envs: NDArray[np.int64], seeds: list[int], values: list[dict[str, Any]] | None = None) -> None:
-        """Start a new episode in every environment of ``envs`` (their seeds ``seeds``)."""
-        task = self.task
-        if values is None:
-            values = [draw_values_path(task, np.random.default_rng(s)) for s in seeds]
-        for b, s, v in zip(np.asarray(envs, dtype=np.int64), seeds, values, strict=True):
-            sc = episode_scenario(task, v, int(s))
-            run = PathStepper(sc, None if "eta0" not in v else np.asarray(v["eta0"], dtype=float))
-            self.runs[int(b)] = run
-            self.k[b], self.diverged[b] = 0, False
-            self.episodes[int(b)] = Episode(int(s), v, task=dict(self.options))
-            self._begin(int(b), run)
+    def _draw(self, rng: np.random.Generator) -> dict[str, Any]:
+        return draw_values_path(self.task, rng)
 
-    def step(self, action: FloatArray, active: NDArray[np.bool_]) -> None:
-        """One env step of every ``active`` environment with ``action`` (B, N, 3) in [-1, 1] (clipped here)."""
-        task = self.task
-        delta = np.clip(action, -1.0, 1.0) * task.scale
-        replace = task.section.action == "force"
-        for b in np.flatnonzero(active):
-            run, now = self.runs[int(b)], self.now[int(b)]
-            if run is None or now is None or self.diverged[b]:
-                continue
-            try:
-                for _ in range(task.section.steps_per_action):
-                    if run.k >= run.n_steps:
-                        break
-                    base = np.zeros((self.n, 3)) if replace else np.asarray(now.cmds, dtype=float)
-                    cmds = base + delta[b]
-                    self.sig["command"][b] = cmds
-                    run.finish([(float(c[0]), float(c[1]), float(c[2])) for c in cmds])
-                    now = self._begin(int(b), run)
-            except ShoalError:  # a vehicle or a navigation filter diverged
-                self.diverged[b] = True
-        self.k[active] += 1
-        if self.record:
-            for b in np.flatnonzero(active):
-                ep = self.episodes[int(b)]
-                if ep is not None:
-                    ep.actions.append(np.array(action[b], dtype=np.float64))
+    def _new_run(self, values: dict[str, Any], seed: int) -> PathStepper:
+        eta0 = None if "eta0" not in values else np.asarray(values["eta0"], dtype=float)
+        return PathStepper(episode_scenario(self.task, values, seed), eta0)
+
+    def _started(self, b: int, run: PathStepper) -> None:
+        self._begin(b, run)
+
+    def _one_step(self, b: int, run: PathStepper, action: FloatArray, replace: bool) -> bool:
+        now = self.now[b]
+        if now is None or run.k >= run.n_steps:
+            return False
+        cmds = (np.zeros((self.n, 3)) if replace else np.asarray(now.cmds, dtype=float)) + action
+        self.sig["command"][b] = cmds
+        run.finish([(float(c[0]), float(c[1]), float(c[2])) for c in cmds])
+        self._begin(b, run)
+        return True
+
+    def _positions(self) -> FloatArray:
+        return self.sig["eta"][:, :, 0:3]
 
     def _begin(self, b: int, run: PathStepper) -> PathStep:
         """The guidance of the run's step now (at the true positions too), kept as environment ``b``'s signals."""
@@ -148,45 +125,24 @@ class PathFleets:
         return st
 
     # ------------------------------------------------------------------ observation and reward
-    def observe(self) -> FloatArray:
-        """The observation of every agent of every environment (B, N, obs_dim), float64."""
+    def _item(self, item: str) -> list[FloatArray]:
         sig = self.sig
-        parts: list[FloatArray] = []
-        for item in self.task.section.observation:
-            if item == "state":
-                parts += [wrapped6(sig["eta"]), sig["nu"]]
-            elif item == "estimate":
-                parts += [wrapped6(sig["eta_seen"]), sig["nu_seen"]]
-            elif item == "error":
-                parts.append(np.stack([sig["cross"], sig["depth"], sig["heading"], sig["surge"]], axis=2))
-            elif item == "formation_error":
-                parts.append(sig["progress"][:, :, None])
-            elif item == "neighbours":
-                parts.append(self._neighbours())
-            else:  # time
-                parts.append(np.broadcast_to((self.k / self.task.steps)[:, None, None], (self.B, self.n, 1)))
-        return np.nan_to_num(np.concatenate(parts, axis=2), nan=0.0, posinf=0.0, neginf=0.0)
+        if item == "state":
+            return [wrapped6(sig["eta"]), sig["nu"]]
+        if item == "estimate":
+            return [wrapped6(sig["eta_seen"]), sig["nu_seen"]]
+        if item == "error":
+            return [np.stack([sig["cross"], sig["depth"], sig["heading"], sig["surge"]], axis=2)]
+        return [sig["progress"][:, :, None]]  # formation_error
 
-    def reward(self) -> FloatArray:
-        """The reward of every agent (B, N) for the step just taken: minus the weighted distance to the vehicle's
-        point of the formation (true cross-track, depth and progress errors), the commands over their limits squared,
-        the collisions and the divergence."""
-        w, sig = self.task.section.reward, self.sig
-        err = np.sqrt(sig["true_cross"] ** 2 + sig["true_depth"] ** 2 + sig["true_progress"] ** 2)
-        effort = np.sum((sig["command"] / self.task.limits) ** 2, axis=2)
-        r = -w.formation * np.nan_to_num(err, nan=0.0) - w.effort * np.nan_to_num(effort, nan=0.0)
-        r -= w.collision * self.collisions()
-        r -= w.divergence * self.diverged[:, None]
-        return np.asarray(r)
+    def _formation_distance(self) -> FloatArray:
+        """The distance to the vehicle's point of the formation: the true cross-track, depth and progress errors."""
+        sig = self.sig
+        return np.asarray(np.sqrt(sig["true_cross"] ** 2 + sig["true_depth"] ** 2 + sig["true_progress"] ** 2))
 
-    def collisions(self) -> FloatArray:
-        """1 for every vehicle closer (in 3-D) to another than the sum of their radii (B, N)."""
-        p = self.sig["eta"][:, :, 0:3]
-        gap = p[:, :, None, :] - p[:, None, :, :]
-        reach = self.task.radius[:, None] + self.task.radius[None, :]
-        near = np.einsum("bijk,bijk->bij", gap, gap) < reach * reach
-        near[:, np.arange(self.n), np.arange(self.n)] = False
-        return np.asarray(near.any(axis=2), dtype=float)
+    def _effort(self) -> FloatArray:
+        """The commands over the autopilots' limits, squared."""
+        return np.asarray(np.sum((self.sig["command"] / self.task.limits) ** 2, axis=2))
 
     def _neighbours(self) -> FloatArray:
         """Every in-neighbour's path variable as last received, relative to the own, and its age (B, N, K 2): on the
@@ -202,16 +158,11 @@ class PathFleets:
                 continue
             own = now.smp.s
             held = run.held()
-            if held is None:
+            got = None if held is None else held_messages(sim.Received(*held), run.t, nb, 1)
+            if got is None:  # no network: the neighbours' progress now
                 out[b, :, :, 0] = np.where(valid, own[np.where(valid, nb, 0)] - own[:, None], 0.0)
                 continue
-            sender, receiver, value, sent_at, has = held
-            table = np.full((self.n + 1, self.n), -1, dtype=np.int64)
-            table[sender, receiver] = np.arange(sender.size)
-            links = np.where(valid, table[np.where(valid, nb, 0), np.arange(self.n)[:, None]], -1)
-            ok = links >= 0
-            ok[ok] = has[links[ok]]
-            safe = np.where(ok, links, 0)
-            out[b, :, :, 0] = np.where(ok, value[safe, 0] - own[:, None], 0.0)
-            out[b, :, :, 1] = np.where(ok, run.t - sent_at[safe], 0.0)
+            msg, age, ok = got
+            out[b, :, :, 0] = np.where(ok, msg[:, :, 0] - own[:, None], 0.0)
+            out[b, :, :, 1] = age
         return out.reshape(self.B, self.n, 2 * k)

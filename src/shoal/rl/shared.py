@@ -4,14 +4,26 @@ the draws of a start and of a range, angles wrapped."""
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shoal.math.rotation import wrap_angle as wrap
+from shoal.scenarios.rl_section import RlSection
 
-__all__ = ["between", "in_neighbours", "range_draws", "start_draw", "wrap", "wrapped6"]
+__all__ = [
+    "StepperTask",
+    "between",
+    "collisions_3d",
+    "episode_steps",
+    "in_neighbours",
+    "range_draws",
+    "start_draw",
+    "wrap",
+    "wrapped6",
+]
 
 
 def in_neighbours(adjacency: Any) -> NDArray[np.int64]:
@@ -55,3 +67,70 @@ def wrapped6(e: Any) -> NDArray[np.float64]:
     out = np.array(e, dtype=float)
     out[..., 3:6] = wrap(out[..., 3:6])
     return out
+
+
+def collisions_3d(positions: Any, radius: Any) -> NDArray[np.float64]:
+    """1 for every vehicle closer (in 3-D) to another than the sum of their radii: ``positions`` (B, N, 3),
+    ``radius`` (N,); (B, N)."""
+    p = np.asarray(positions, dtype=float)
+    gap = p[:, :, None, :] - p[:, None, :, :]
+    reach = radius[:, None] + radius[None, :]
+    near = np.einsum("bijk,bijk->bij", gap, gap) < reach * reach
+    n = p.shape[1]
+    near[:, np.arange(n), np.arange(n)] = False
+    return np.asarray(near.any(axis=2), dtype=float)
+
+
+def episode_steps(t_final: float, dt: float, steps_per_action: int) -> int:
+    """Env steps of an episode of ``t_final`` s at ``steps_per_action`` steps ``dt`` per env step (at least 1)."""
+    return max(1, round(t_final / dt) // steps_per_action)
+
+
+@dataclass(frozen=True)
+class StepperTask:
+    """What the tasks of the numpy loops share (:class:`shoal.rl.task6.Task6`, :class:`shoal.rl.task_path.TaskPath`).
+
+    Attributes
+    ----------
+    section
+        The validated ``[rl]`` section (the default task where the file has none).
+    scale
+        The action of 1, per component (the force or command it adds).
+    radius
+        Every vehicle's collision radius (N,) (m).
+    neighbours
+        Every agent's in-neighbours of the scheme's graph (N, K), -1 where it has fewer than K.
+    source
+        Where the scenario came from (for messages).
+    """
+
+    section: RlSection
+    scale: NDArray[np.float64]
+    radius: NDArray[np.float64]
+    neighbours: NDArray[np.int64]
+    source: str
+
+    @property
+    def engine(self) -> str:
+        """The engine that steps the task: its scenario's numpy loop."""
+        return "numpy"
+
+    @property
+    def t_final(self) -> float:
+        """An episode's length (s)."""
+        raise NotImplementedError
+
+    @property
+    def dt(self) -> float:
+        """The scenario's step (s)."""
+        raise NotImplementedError
+
+    @property
+    def steps(self) -> int:
+        """Env steps of an episode."""
+        return episode_steps(self.t_final, self.dt, self.section.steps_per_action)
+
+    @property
+    def has_sensing(self) -> bool:
+        """True when the vehicles navigate on sensors (their true state is then not observable)."""
+        return False

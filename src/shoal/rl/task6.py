@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from shoal.errors import ScenarioError
-from shoal.rl.shared import in_neighbours
+from shoal.rl.shared import StepperTask, in_neighbours
 from shoal.scenarios.rl_section import RlSection
 from shoal.scenarios.validation import validation_to_error
 from shoal.study.thruster_formation import ThrusterFormation
@@ -44,37 +44,23 @@ DEFAULT_RADIUS6 = 0.3
 
 
 @dataclass(frozen=True)
-class Task6:
-    """A thruster formation's learning task.
+class Task6(StepperTask):
+    """A thruster formation's learning task (and the attributes of :class:`~shoal.rl.shared.StepperTask`).
 
     Attributes
     ----------
-    section
-        The validated ``[rl]`` section (the default task where the file has none).
     scenario
         The loaded scenario (its ``[thruster_formation]`` table).
     spec
         The formation an episode runs (``t_final`` the end of an episode).
     scheme, case
         The scheme that runs, and the case (``"reallocation"`` or ``"no_reallocation"``).
-    scale
-        The force of an action of 1, per DOF (6,).
-    radius
-        Every vehicle's collision radius (N,) (m).
-    neighbours
-        Every agent's in-neighbours of the scheme's graph (N, K), -1 where it has fewer than K.
     """
 
-    section: RlSection
     scenario: ThrusterFormationScenario
     spec: ThrusterFormation
     scheme: str
     case: str
-    scale: FloatArray
-    radius: FloatArray
-    neighbours: NDArray[np.int64]
-    source: str
-    engine: str = "numpy"
 
     @property
     def n_agents(self) -> int:
@@ -87,14 +73,14 @@ class Task6:
         return 6
 
     @property
+    def t_final(self) -> float:
+        """An episode's length (s)."""
+        return float(self.spec.t_final)
+
+    @property
     def dt(self) -> float:
         """The step of the formation (s)."""
         return float(self.spec.dt)
-
-    @property
-    def steps(self) -> int:
-        """Env steps of an episode."""
-        return max(1, round(self.spec.t_final / self.spec.dt) // self.section.steps_per_action)
 
     @property
     def reallocate(self) -> bool:
@@ -107,11 +93,6 @@ class Task6:
         k = self.neighbours.shape[1]
         sizes = {"state": 12, "estimate": 12, "error": 12, "formation_error": 6, "neighbours": k * 7, "time": 1}
         return sum(sizes[item] for item in self.section.observation)
-
-    @property
-    def has_sensing(self) -> bool:
-        """The thruster formation's vehicles read their true state (no sensors)."""
-        return False
 
 
 def thruster_scenario(scenario: Any) -> ThrusterFormationScenario | None:
@@ -204,4 +185,5 @@ def make_task6(scen: ThrusterFormationScenario, **options: Any) -> Task6:
     if section.episode_length is not None:
         spec = dataclasses.replace(spec, t_final=float(section.episode_length))
     scale = np.broadcast_to(np.asarray(section.action_scale, dtype=float), (6,)).copy()
-    return Task6(section, scen, spec, scheme, case, scale, _radius(spec, section), _neighbours(spec, scheme), scen.source)
+    return Task6(section=section, scale=scale, radius=_radius(spec, section), neighbours=_neighbours(spec, scheme),
+                 source=scen.source, scenario=scen, spec=spec, scheme=scheme, case=case)  # fmt: skip

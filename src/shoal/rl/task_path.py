@@ -22,7 +22,7 @@ from pydantic import ValidationError
 
 from shoal.errors import ScenarioError
 from shoal.formation import path_coordination as pc
-from shoal.rl.shared import in_neighbours
+from shoal.rl.shared import StepperTask, in_neighbours
 from shoal.scenarios.path_names import is_path_scenario_source
 from shoal.scenarios.path_section import PathFollowingScenario, load_path_scenario
 from shoal.scenarios.rl_section import RlSection
@@ -44,33 +44,20 @@ PATH_SIZES = {"state": 12, "estimate": 12, "error": 4, "formation_error": 1, "ne
 
 
 @dataclass(frozen=True)
-class TaskPath:
-    """A path-following fleet's learning task.
+class TaskPath(StepperTask):
+    """A path-following fleet's learning task (and the attributes of :class:`~shoal.rl.shared.StepperTask`; its
+    ``scale`` the correction of an action of 1 per command, rad, rad, rpm).
 
     Attributes
     ----------
-    section
-        The validated ``[rl]`` section (the default task where the file has none).
     scenario
         The scenario an episode runs (``t_final`` the end of an episode; its scheme the one that runs).
-    scale
-        The correction of an action of 1, per command (3,): rad, rad, rpm.
     limits
         The autopilots' command limits (3,): rad, rad, rpm (the effort is the commands over them, squared).
-    radius
-        Every vehicle's collision radius (N,) (m).
-    neighbours
-        Every vehicle's in-neighbours of the scheme's coordination graph (N, K), -1 where it has fewer than K.
     """
 
-    section: RlSection
     scenario: PathFollowingScenario
-    scale: FloatArray
     limits: FloatArray
-    radius: FloatArray
-    neighbours: NDArray[np.int64]
-    source: str
-    engine: str = "numpy"
 
     @property
     def n_agents(self) -> int:
@@ -83,14 +70,14 @@ class TaskPath:
         return 3
 
     @property
+    def t_final(self) -> float:
+        """An episode's length (s)."""
+        return float(self.scenario.t_final)
+
+    @property
     def dt(self) -> float:
         """The step of the scenario (s)."""
         return float(self.scenario.dt)
-
-    @property
-    def steps(self) -> int:
-        """Env steps of an episode."""
-        return max(1, round(self.scenario.t_final / self.scenario.dt) // self.section.steps_per_action)
 
     @property
     def obs_dim(self) -> int:
@@ -185,4 +172,5 @@ def make_task_path(sc: PathFollowingScenario, **options: Any) -> TaskPath:
     else:
         radius = np.array([DEFAULT_RADIUS_PATH if v.length_m is None else 0.5 * v.length_m for v in sc.vehicles])
     a_sch, _ = pc.coordination_graph(sc.scheme, sc.graph.adjacency, sc.graph.pinning)
-    return TaskPath(section, sc, scale, limits, radius, in_neighbours(a_sch), sc.source)
+    return TaskPath(section=section, scale=scale, radius=radius, neighbours=in_neighbours(a_sch), source=sc.source,
+                    scenario=sc, limits=limits)  # fmt: skip
