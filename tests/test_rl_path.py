@@ -191,3 +191,35 @@ def test_every_bundled_six_dof_scenario_is_an_environment(name: str) -> None:
     for _ in range(3):
         obs, rew, term, _, _ = venv.step(venv.action_space.sample())
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rew)) and not term.any()
+
+
+def test_a_recorded_episode_is_written_by_shoal_run_as_its_run(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    venv = shoal.rl.vector_env(SURVEY, 1, record=True, randomize={"position": 1.0, "loss": [0.2, 0.4]},
+                               episode_length=2.0)  # fmt: skip
+    venv.reset(seed=5)
+    rng = np.random.default_rng(4)
+    seen = {}
+    for k in range(1, 41):
+        venv.step(rng.uniform(-1, 1, (1, 5, 3)))
+        seen[k] = venv.fleets.sig["eta"][0].copy()
+    ep = venv.episodes[0]
+    assert ep is not None
+    task, result = shoal.rl.replay_path(SURVEY, ep)
+    every = task.scenario.record_every  # the file's: 20 steps
+    assert result.eta.shape[0] == 40 // every + 1
+    for j in range(1, result.eta.shape[0]):
+        assert np.array_equal(result.eta[j], seen[j * every]), j
+    ep.save(tmp_path / "ep.json")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "shoal.cli.main", "run", SURVEY, "--actions", str(tmp_path / "ep.json"), "--out",
+           str(out), "--no-figures", "--plain"]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (out / "metrics.csv").is_file() and (out / "timeseries.nc").is_file()
+    (tmp_path / "bad.json").write_text("{}")
+    bad = subprocess.run([*cmd[:6], str(tmp_path / "bad.json"), "--out", str(tmp_path / "o2")], capture_output=True,
+                         text=True, timeout=300)  # fmt: skip
+    assert bad.returncode == 2 and "not a shoal.rl episode file" in bad.stderr and "Traceback" not in bad.stderr

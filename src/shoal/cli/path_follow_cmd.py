@@ -71,8 +71,11 @@ def run_path_scenario(
     t_final: float | None = None,
     mcap: bool = False,
     settings: list[str] | None = None,
+    actions: str | None = None,
 ) -> None:
-    """Load, run and write a path-following scenario (shared by ``shoal path-follow`` and ``shoal run``)."""
+    """Load, run and write a path-following scenario (shared by ``shoal path-follow`` and ``shoal run``); with
+    ``actions`` (a recorded ``shoal.rl`` episode, JSON) the episode's run (its draws and corrections:
+    :func:`shoal.rl.replay_path`)."""
     from shoal.errors import ShoalError
     from shoal.io.outputs import OutputDirError, claim_output_dir
     from shoal.study.path_following import run_path_following
@@ -81,10 +84,13 @@ def run_path_scenario(
     overrides = {f"path_following.{k}": v for k, v in (("scheme", scheme), ("t_final", t_final)) if v is not None}
     try:
         sc = load_with_settings(scenario, settings, overrides)
-        bar = progress(_console(), mode != "rich")
-        with bar:
-            task = bar.add_task(esc(f"{sc.name} ({sc.scheme}, {sc.n} vehicles)"), total=round(sc.t_final / sc.dt))
-            result = run_path_following(sc, lambda k, steps: bar.update(task, completed=k, total=steps))
+        if actions is not None:
+            result = _replayed(sc, actions)
+        else:
+            bar = progress(_console(), mode != "rich")
+            with bar:
+                task = bar.add_task(esc(f"{sc.name} ({sc.scheme}, {sc.n} vehicles)"), total=round(sc.t_final / sc.dt))
+                result = run_path_following(sc, lambda k, steps: bar.update(task, completed=k, total=steps))
     except ShoalError as exc:
         raise fail(str(exc)) from None
     out_dir = out if out is not None else default_out(sc.name)
@@ -98,6 +104,21 @@ def run_path_scenario(
         except OSError as exc:
             raise write_failed(exc) from None
     emit(_console(), [_table(result)], mode, {"out": str(out_dir), **summary(result)})
+
+
+def _replayed(sc: Any, path: str) -> Any:
+    """The run of the recorded episode at ``path`` on the scenario ``sc`` (a :class:`ShoalError` if it cannot be read)."""
+    import json
+
+    from shoal.errors import ShoalError
+    from shoal.rl.fleets import Episode
+    from shoal.rl.replay import replay_path
+
+    try:
+        episode = Episode.load(path)
+    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise ShoalError(f"--actions {path}: not a shoal.rl episode file ({exc})") from None
+    return replay_path(sc, episode)[1]
 
 
 def path_follow_cmd(

@@ -85,14 +85,10 @@ def run_cmd(
     from shoal.scenarios.path_names import is_path_scenario_source
 
     if is_path_scenario_source(scenario):  # a [path_following] scenario (docs/cooperative-path-following.md)
-        if actions is not None:
-            raise fail(
-                "--actions is not available for a path-following scenario: its episode replays with "
-                "shoal.rl.replay; run the scenario without --actions"
-            )
         from shoal.cli.path_follow_cmd import run_path_scenario
 
-        return run_path_scenario(scenario, out, figures=figures, force=force, mode=mode, mcap=mcap, settings=set_)
+        return run_path_scenario(scenario, out, figures=figures, force=force, mode=mode, mcap=mcap, settings=set_,
+                                 actions=actions)  # fmt: skip
     if _open_loop(scenario, out, figures=figures, force=force, mode=mode, set_=set_):
         return
     try:

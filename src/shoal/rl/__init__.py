@@ -27,6 +27,7 @@ __all__ = [
     "parallel_env",
     "replay",
     "replay_formation",
+    "replay_path",
     "replay_result",
     "task_diagram",
     "vector_env",
@@ -47,7 +48,7 @@ else:
 
 from shoal.rl.blocks import task_diagram  # noqa: E402
 from shoal.rl.fleets import Episode  # noqa: E402 - after the optional imports
-from shoal.rl.replay import replay, replay_formation, replay_result  # noqa: E402
+from shoal.rl.replay import replay, replay_formation, replay_path, replay_result  # noqa: E402
 from shoal.rl.task import make_task  # noqa: E402
 
 

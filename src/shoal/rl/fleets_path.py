@@ -23,7 +23,7 @@ from shoal.rl.shared import between, range_draws, start_draw, wrap, wrapped6
 from shoal.rl.stepper_fleets import StepperFleets
 from shoal.rl.task_path import TaskPath
 from shoal.scenarios.path_section import PathFollowingScenario
-from shoal.study.path_following import PathStep, PathStepper, initial_poses
+from shoal.study.path_following import PathStep, PathStepper, corrected, initial_poses
 from shoal.study.path_sweep import with_values
 
 FloatArray = NDArray[np.float64]
@@ -96,9 +96,9 @@ class PathFleets(StepperFleets[PathStepper]):
         now = self.now[b]
         if now is None or run.k >= run.n_steps:
             return False
-        cmds = (np.zeros((self.n, 3)) if replace else np.asarray(now.cmds, dtype=float)) + action
+        cmds = corrected(now.cmds, action, replace)
         self.sig["command"][b] = cmds
-        run.finish([(float(c[0]), float(c[1]), float(c[2])) for c in cmds])
+        run.finish(cmds)
         self._begin(b, run)
         return True
 

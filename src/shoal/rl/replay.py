@@ -15,6 +15,7 @@ from shoal.rl.backend import make_fleets
 from shoal.rl.fleets import Episode
 from shoal.rl.task import AnyTask, Task, make_task
 from shoal.rl.task6 import Task6
+from shoal.rl.task_path import TaskPath
 from shoal.sim import numpy_stepper
 from shoal.sim.integrators import ExplicitRK
 from shoal.sim.result import Result
@@ -22,7 +23,7 @@ from shoal.sim.stepping import _reseeded
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["replay", "replay_formation", "replay_result"]
+__all__ = ["replay", "replay_formation", "replay_path", "replay_result"]
 
 
 def _task(scenario: Any, episode: Episode, options: dict[str, Any]) -> AnyTask:
@@ -36,8 +37,8 @@ def _fleet_task(scenario: str | Scenario, episode: Episode, options: dict[str, A
         raise ShoalError("a thruster formation's episode: its run is shoal.rl.replay_formation's (or shoal run SCENARIO "
                          "--actions EPISODE.json)")  # fmt: skip
     if not isinstance(task, Task):
-        raise ShoalError("a path-following fleet's episode replays with shoal.rl.replay (its observation and rewards); "
-                         "its run is not written as a result")  # fmt: skip
+        raise ShoalError("a path-following fleet's episode: its run is shoal.rl.replay_path's (or shoal run SCENARIO "
+                         "--actions EPISODE.json)")  # fmt: skip
     return task
 
 
@@ -108,17 +109,45 @@ def replay_formation(scenario: Any, episode: Episode, record_every: int = 1, **o
     task = _task(scenario, episode, options)
     if not isinstance(task, Task6):
         raise ShoalError("replay_formation replays a thruster formation's episode; a fleet's is replay_result's")
+    spec = episode_formation(task, episode.values, episode.seed)
+    run = simulate_formation(spec, task.scheme, task.reallocate, record_every, _forces(task, episode),
+                             replace=task.section.action == "force")  # fmt: skip
+    return task, run
+
+
+def _forces(task: Any, episode: Episode) -> list[FloatArray]:
+    """The episode's actions as what they add per step: clipped, scaled, held ``steps_per_action`` steps each."""
     shape = (task.n_agents, task.dof)
-    forces: list[FloatArray] = []
+    out: list[FloatArray] = []
     for a in episode.actions:
         arr = np.asarray(a, dtype=float)
         if arr.shape != shape or not np.all(np.isfinite(arr)):
             raise ShoalError(f"episode action must be finite numbers of shape {shape}, got {arr.shape}")
-        forces += [np.clip(arr, -1.0, 1.0) * task.scale] * task.section.steps_per_action
-    spec = episode_formation(task, episode.values, episode.seed)
-    run = simulate_formation(spec, task.scheme, task.reallocate, record_every, forces,
-                             replace=task.section.action == "force")  # fmt: skip
-    return task, run
+        out += [np.clip(arr, -1.0, 1.0) * task.scale] * task.section.steps_per_action
+    return out
+
+
+def replay_path(scenario: Any, episode: Episode, **options: Any) -> tuple[TaskPath, Any]:
+    """The run of a path-following fleet's ``episode`` (its draws, its actions): ``(task, PathFollowingResult)``
+    (:func:`shoal.study.path_following.run_path_following` with the actions' corrections; what ``shoal run SCENARIO
+    --actions EPISODE.json`` writes), recorded every ``record_every`` steps of the scenario.
+
+    Raises
+    ------
+    ShoalError
+        A scenario that is not a path-following one, or an action of the wrong shape.
+    """
+    from shoal.rl.fleets_path import episode_scenario
+    from shoal.study.path_following import run_path_following
+
+    task = _task(scenario, episode, options)
+    if not isinstance(task, TaskPath):
+        raise ShoalError("replay_path replays a path-following fleet's episode")
+    values = episode.values
+    eta0 = None if "eta0" not in values else np.asarray(values["eta0"], dtype=float)
+    sc = episode_scenario(task, values, episode.seed)
+    result = run_path_following(sc, eta0=eta0, corrections=_forces(task, episode), replace=task.section.action == "force")
+    return task, result
 
 
 def replay_runs(loaded: Any, runs: list[Any], path: str) -> tuple[list[Any], Any]:

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,7 +54,7 @@ from shoal.study.path_mixed import Relay, SurfaceRun, current_vector, relayed_ad
 from shoal.vehicles.open_loop import fossen_step
 from shoal.vehicles.remus_autopilot import AutopilotState, autopilot_step
 
-__all__ = ["PathFollowingResult", "PathStep", "PathStepper", "initial_poses", "run_path_following"]
+__all__ = ["PathFollowingResult", "PathStep", "PathStepper", "corrected", "initial_poses", "run_path_following"]
 
 FloatArray = NDArray[np.float64]
 
@@ -500,25 +500,47 @@ class PathStepper:
         return stats
 
 
-def run_path_following(sc: PathFollowingScenario, progress: Callable[[int, int], None] | None = None) -> PathFollowingResult:
+def run_path_following(
+    sc: PathFollowingScenario,
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    eta0: FloatArray | None = None,
+    corrections: Sequence[FloatArray] | None = None,
+    replace: bool = False,
+) -> PathFollowingResult:
     """Run a path-following scenario (numpy; deterministic: the network's draws come from its seed).
 
-    ``progress(step, steps)`` at every recorded step (a long navigating survey takes minutes)."""
+    ``progress(step, steps)`` at every recorded step (a long navigating survey takes minutes).  ``eta0``: the start
+    (N, 6) instead of the scenario's; ``corrections``: per step, a correction (N, 3) of the autopilots' commands
+    (rudder, stern plane, propeller; in their place with ``replace``: :func:`corrected`), a learning agent's
+    replayed (:func:`shoal.rl.replay_path`); the run then ends after ``len(corrections)`` steps (or at ``t_final``),
+    and the commands recorded are those sent."""
     wall = time.perf_counter()
-    run = PathStepper(sc)
-    steps = run.n_steps
+    run = PathStepper(sc, eta0)
+    steps = run.n_steps if corrections is None else min(run.n_steps, len(corrections))
     rec = _Recorder(sc, steps // sc.record_every + 1)
     for k in range(steps + 1):
         st = run.begin(k % sc.record_every == 0)
+        cmds = st.cmds if corrections is None or k >= len(corrections) else corrected(st.cmds, corrections[k], replace)
         if k % sc.record_every == 0:
-            rec.take(k // sc.record_every, run.t, run.fl, st.smp, st.cmds, st.sat, st.u_d, st.s0)
+            rec.take(k // sc.record_every, run.t, run.fl, st.smp, cmds, st.sat, st.u_d, st.s0)
             if progress is not None:
                 progress(k, steps)
             rec.take_surface(k // sc.record_every, run.fl.surface, st.timetable)
         if k == steps:
             break
-        run.finish(st.cmds)
+        run.finish(cmds)
     return rec.result(sc, run.fl, steps, time.perf_counter() - wall, run.network_stats())
+
+
+def corrected(
+    cmds: list[tuple[float, float, float]], correction: FloatArray, replace: bool = False
+) -> list[tuple[float, float, float]]:
+    """The autopilots' commands ``cmds`` (rudder, stern plane, propeller per vehicle) plus ``correction`` (N, 3), or
+    ``correction`` in their place with ``replace``."""
+    base = np.zeros((len(cmds), 3)) if replace else np.asarray(cmds, dtype=float)
+    out = base + np.asarray(correction, dtype=float)
+    return [(float(c[0]), float(c[1]), float(c[2])) for c in out]
 
 
 def _reachable(sc: PathFollowingScenario, k: float) -> float:
