@@ -215,10 +215,11 @@ def thruster_table(vehicles: dict[str, Any]) -> tuple[TableData, list[dict[str, 
             "bg": float(v.hull.zg - v.hull.zb),
             "thrusters": v.n_thrusters,
             "actuators": f"{v.n_thrusters} thrusters, {v.lower.min():g} to {v.upper.max():g} N; controls {dof}",
-            "provenance": v.provenance,
+            "provenance": v.provenance
+            + ("" if v.length_m is None else f" Length {v.length_m:g} m (collision checks only): {v.length_provenance}"),
         }
         rows.append(row)
-        records.append({**row, "mass_matrix": M.tolist(), "configuration_matrix": v.b.tolist(),
+        records.append({**row, "length_m": v.length_m, "mass_matrix": M.tolist(), "configuration_matrix": v.b.tolist(),
                         "min_thrust": v.lower.tolist(), "max_thrust": v.upper.tolist()})  # fmt: skip
     table = TableData(
         "vehicles_thrusters",
