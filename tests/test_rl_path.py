@@ -223,3 +223,9 @@ def test_a_recorded_episode_is_written_by_shoal_run_as_its_run(tmp_path: Path) -
     bad = subprocess.run([*cmd[:6], str(tmp_path / "bad.json"), "--out", str(tmp_path / "o2")], capture_output=True,
                          text=True, timeout=300)  # fmt: skip
     assert bad.returncode == 2 and "not a shoal.rl episode file" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.parametrize("name", [SURVEY, "bluerov-formation-thruster-fault"])
+def test_a_six_dof_task_has_no_agent_diagram_and_says_so(name: str) -> None:
+    with pytest.raises(ShoalError, match="no agent diagram"):
+        shoal.rl.task_diagram(shoal.rl.make_task(name))

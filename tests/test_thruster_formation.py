@@ -147,3 +147,23 @@ def test_listed_by_shoal_list() -> None:
     assert res.exit_code == 0, res.output
     rows = json.loads(res.stdout)["tables"]["thruster_formation"]["rows"]
     assert rows == [{"name": n, "vehicles": 4, "vehicle": "bluerov2_heavy"} for n in (NAME, f"{NAME}-acoustic")]
+
+
+def test_shoal_show_describes_a_thruster_formation_and_formation_commands_name_it() -> None:
+    import subprocess
+    import sys
+
+    import shoal
+    from shoal.errors import ScenarioError
+
+    name = "bluerov-formation-thruster-fault-acoustic"
+    cmd = [sys.executable, "-m", "shoal.cli.main", "show", name, "--diagram"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "thruster formation of 4 x bluerov2_heavy" in done.stdout and "network: acoustic" in done.stdout
+    assert "allocation" in done.stdout
+    bad = subprocess.run([*cmd[:4], name, "--set", "dt=-1"], capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "thruster_formation.dt" in bad.stderr and "Traceback" not in bad.stderr
+    with pytest.raises(ScenarioError, match=r"6-DOF thruster vehicles") as info:
+        shoal.load(name)  # a bundled name: what it is, not "unknown scenario"
+    assert "thruster_formation" in str(info.value)

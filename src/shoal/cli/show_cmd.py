@@ -43,6 +43,8 @@ def show_cmd(
 
     if _open_loop(scenario, diagram, set_) or _path_following(scenario, diagram, set_):
         return
+    if _thruster_formation(scenario, diagram, set_):
+        return
     try:
         s = load(scenario)
         if set_:
@@ -130,6 +132,39 @@ def _path_following(scenario: str, diagram: bool, set_: list[str] | None) -> boo
                   f"-> coordination ({sc.scheme}) -> speed reference",
                   f"  {seen} -> heading, depth, speed autopilots -> fins, propeller (faults) -> vehicle (6-DOF) "
                   "-> actuator FDI -> reconfiguration"]  # fmt: skip
+    write_stdout(_console(), "\n".join(lines) + "\n")
+    return True
+
+
+def _thruster_formation(scenario: str, diagram: bool, set_: list[str] | None) -> bool:
+    """Describe SCENARIO if it is a thruster formation ([thruster_formation]); else False."""
+    from shoal.study.thruster_formation_scenario import load_thruster_formation, thruster_formation_source, with_settings
+
+    found = thruster_formation_source(scenario)
+    if found is None:
+        return False
+    raw, origin, base = found
+    try:
+        sc = load_thruster_formation(with_settings(raw, set_ or [], origin), origin, base)
+    except ShoalError as exc:
+        raise fail(str(exc)) from None
+    spec = sc.spec
+    net = "ideal" if spec.network is None or spec.network.is_ideal else spec.network.model
+    faults = ", ".join(f"agent {a + 1} thruster {f.thruster} {f.kind} at {f.onset:g} s" for a, f in spec.faults) or "none"
+    iso = "the computed thruster FDI" if spec.isolation == "fdi" else f"isolated {spec.isolation_delay:g} s after the onset"
+    lines = [f"{sc.name}: thruster formation of {spec.n_agents} x {spec.vehicle.name} ({spec.vehicle.n_thrusters} "
+             f"thrusters), t_final {spec.t_final:g} s, dt {spec.dt:g} s, engine {sc.engine}",
+             f"schemes: {', '.join(sc.schemes)}", f"cases: {', '.join(sc.cases)}",
+             f"current: {spec.current[0]:g} m/s at {np.degrees(spec.current[1]):g} deg "
+             f"({'known' if spec.controller_knows_current else 'unknown'} to the controller); network: {net}",
+             f"faults: {faults}; diagnosis: {iso}"]  # fmt: skip
+    if "rl" in raw:
+        lines.append(f"learning task: [rl] with {', '.join(sorted(raw['rl']))}")
+    if diagram:
+        lines += ["diagram (per agent, every dt; numpy, or the compiled 6-DOF kernel, beside the formation engines):",
+                  f"  poses and rates -> 6-DOF cooperative law (scheme; network: {net}) -> demanded body force",
+                  "  -> allocation (what the diagnosis has isolated, in the case 'reallocation') -> thruster bank "
+                  "(rates, limits, faults) -> hull (RK4, current) -> thruster FDI"]  # fmt: skip
     write_stdout(_console(), "\n".join(lines) + "\n")
     return True
 

@@ -12,7 +12,8 @@ from dataclasses import replace
 
 from shoal.blocks.diagram import AgentDiagram
 from shoal.blocks.ports import ANY_UNIT, STEP, BlockInfo, Port
-from shoal.rl.task import Task
+from shoal.errors import ShoalError
+from shoal.rl.task import AnyTask, Task
 from shoal.scenarios.diagram import agent_diagram, problem_signals
 
 __all__ = ["task_diagram"]
@@ -31,8 +32,17 @@ def _command_wire(d: AgentDiagram) -> tuple[str, str]:
     raise ValueError("the diagram has no command wire")  # pragma: no cover - every diagram drives its vehicle
 
 
-def task_diagram(task: Task) -> AgentDiagram:
-    """The agent diagram of ``task``'s problem with the action, observation and reward blocks, validated."""
+def task_diagram(task: AnyTask) -> AgentDiagram:
+    """The agent diagram of ``task``'s problem with the action, observation and reward blocks, validated.
+
+    Raises
+    ------
+    ShoalError
+        A thruster formation's or a path-following fleet's task: their loops are studies beside the agent diagram.
+    """
+    if not isinstance(task, Task):
+        raise ShoalError(f"{task.source}: a thruster formation's or a path-following fleet's task has no agent diagram "
+                         "(its numpy loop is a study beside it; shoal show SCENARIO describes it)")  # fmt: skip
     sig = problem_signals(task.problem)
     d = agent_diagram(task.problem, f"{task.source} [rl]")
     src, dst = _command_wire(d)

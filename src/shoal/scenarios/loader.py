@@ -158,8 +158,11 @@ def _read_text(source: str) -> tuple[str, str]:
     if not bundled:
         from shoal.scenarios.open_loop_section import open_loop_names
         from shoal.scenarios.path_names import path_scenario_names
+        from shoal.scenarios.thruster_names import BUNDLED_THRUSTER_FORMATIONS
 
-        for table, names in (("open_loop", open_loop_names()), ("path_following", path_scenario_names())):
+        kinds = (("open_loop", open_loop_names()), ("path_following", path_scenario_names()),
+                 ("thruster_formation", list(BUNDLED_THRUSTER_FORMATIONS)))  # fmt: skip
+        for table, names in kinds:
             if source in names:
                 raise ScenarioError(OTHER_KINDS[table], source=source, key=table)
         raise ScenarioError(
@@ -209,8 +212,8 @@ OTHER_KINDS = {
     "`shoal show`, `shoal check` or `shoal open-loop`; this command needs a formation scenario ([fleet])",
     "path_following": "is a path-following scenario (a REMUS 100 fleet on a waypoint path): run it with `shoal run`, "
     "`shoal path-follow` or `shoal sweep --monte-carlo N`; this command needs a formation scenario ([fleet])",
-    "thruster_formation": "is a formation of 6-DOF thruster vehicles ([thruster_formation]): run it with `shoal run`; "
-    "this command needs a formation scenario ([fleet])",
+    "thruster_formation": "is a formation of 6-DOF thruster vehicles ([thruster_formation]): run it with `shoal run` "
+    "or `shoal show`; this command needs a formation scenario ([fleet])",
 }
 
 

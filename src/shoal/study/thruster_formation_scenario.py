@@ -52,6 +52,7 @@ from shoal.graphs.graph import from_edges
 from shoal.network.params import NetworkParams
 from shoal.scenarios.network_section import NetworkSection, network_params
 from shoal.scenarios.rl_section import RlSection
+from shoal.scenarios.thruster_names import BUNDLED_THRUSTER_FORMATIONS
 from shoal.scenarios.validation import validation_to_error
 from shoal.study.thruster_formation import (
     FormationRun,
@@ -74,10 +75,7 @@ __all__ = [
 TABLE = "thruster_formation"
 #: The two cases of every scheme: with the fault-tolerant reallocation and without it.
 CASES = ("reallocation", "no_reallocation")
-_BUNDLED = {
-    "bluerov-formation-thruster-fault": "bluerov_formation.toml",
-    "bluerov-formation-thruster-fault-acoustic": "bluerov_formation_acoustic.toml",
-}
+_BUNDLED = BUNDLED_THRUSTER_FORMATIONS
 _KEYS = {
     "name", "vehicle", "vehicle_file", "offsets", "initial_error", "edges", "pinned", "t_final", "dt", "record_every",
     "schemes", "cases", "controller_knows_current", "leader", "current", "fault", "diagnosis", "gains", "window",
