@@ -112,27 +112,38 @@ def test_the_acoustic_network_is_observed_as_received_with_its_age() -> None:
     assert ages_arr.max() > 0.0 and np.all(ages_arr >= 0.0)
 
 
-def test_a_recorded_episode_replays_to_the_bit(tmp_path: Path) -> None:
-    venv = shoal.rl.vector_env(SURVEY, 1, record=True, randomize={"position": 1.0}, **SHORT)
+#: Both kinds of numpy-loop environment: a scenario, what its episodes draw, a collision radius every vehicle is
+#: inside (m).
+STEPPED = [
+    pytest.param(SURVEY, {"position": 1.0}, 50.0, id="remus"),
+    pytest.param("bluerov-formation-thruster-fault", {"fault_onset": [0.0, 0.1]}, 5.0, id="thrusters"),
+]
+
+
+@pytest.mark.parametrize(("name", "draws", "_radius"), STEPPED)
+def test_a_recorded_episode_replays_to_the_bit(name: str, draws: dict, _radius: float, tmp_path: Path) -> None:
+    venv = shoal.rl.vector_env(name, 1, record=True, randomize=draws, **SHORT)
     venv.reset(seed=9)
     rng = np.random.default_rng(1)
-    rewards = [venv.step(rng.uniform(-1, 1, (1, 5, 3)))[1] for _ in range(4)]
+    shape = (1, venv.task.n_agents, venv.task.dof)
+    rewards = [venv.step(rng.uniform(-1, 1, shape))[1] for _ in range(4)]
     ep = venv.episodes[0]
     assert ep is not None
     ep.save(tmp_path / "ep.json")
-    _, again = shoal.rl.replay(SURVEY, Episode.load(tmp_path / "ep.json"))
+    _, again = shoal.rl.replay(name, Episode.load(tmp_path / "ep.json"))
     assert np.array_equal(again.mean(axis=1), np.array(rewards)[:, 0])
     with pytest.raises(ShoalError, match=r"shoal\.rl\.replay"):
-        shoal.rl.replay_result(SURVEY, ep)
+        shoal.rl.replay_result(name, ep)
 
 
-def test_collisions_are_3d_and_penalised() -> None:
+@pytest.mark.parametrize(("name", "_draws", "radius"), STEPPED)
+def test_collisions_are_3d_and_penalised(name: str, _draws: dict, radius: float) -> None:
     weights = {"collision": 3.0, "formation": 0.0, "effort": 0.0}
-    near = shoal.rl.vector_env(SURVEY, 1, collision_radius=50.0, reward=weights, **SHORT)
+    near = shoal.rl.vector_env(name, 1, collision_radius=radius, reward=weights, **SHORT)
     near.reset(seed=0)
-    _, rew, *_ = near.step(np.zeros((1, 5, 3)))
+    _, rew, *_ = near.step(np.zeros((1, near.task.n_agents, near.task.dof)))
     assert np.all(near.fleets.collisions() == 1.0) and rew[0] == pytest.approx(-3.0)
-    far = shoal.rl.vector_env(SURVEY, 1, **SHORT)
+    far = shoal.rl.vector_env(name, 1, **SHORT)
     far.reset(seed=0)
     assert np.all(far.fleets.collisions() == 0.0)
 

@@ -16,8 +16,7 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import shoal.rl
-from shoal.errors import ScenarioError, ShoalError
-from shoal.rl.fleets import Episode
+from shoal.errors import ScenarioError
 from shoal.rl.task6 import DEFAULT_ACTION_SCALE6, Task6, thruster_scenario
 from shoal.study.thruster_formation import simulate_formation
 
@@ -147,31 +146,6 @@ def test_a_drawn_loss_seeds_and_changes_the_network() -> None:
         venv.step(np.zeros((2, 4, 6)))
     stats = [run.ctx.statistics() for run in venv.fleets.runs]
     assert stats[0]["network_packets_lost"] != stats[1]["network_packets_lost"]
-
-
-def test_collisions_are_3d_and_penalised() -> None:
-    far = shoal.rl.vector_env(FAULT, 1, **SHORT)
-    far.reset(seed=0)
-    assert np.all(far.fleets.collisions() == 0.0)
-    weights = {"collision": 3.0, "formation": 0.0, "effort": 0.0}
-    near = shoal.rl.vector_env(FAULT, 1, collision_radius=5.0, reward=weights, **SHORT)
-    near.reset(seed=0)
-    _, rew, *_ = near.step(np.zeros((1, 4, 6)))
-    assert np.all(near.fleets.collisions() == 1.0) and rew[0] == pytest.approx(-3.0)
-
-
-def test_a_recorded_episode_replays_to_the_bit(tmp_path: Path) -> None:
-    venv = shoal.rl.vector_env(FAULT, 1, record=True, randomize={"fault_onset": [0.0, 0.1]}, **SHORT)
-    venv.reset(seed=9)
-    rng = np.random.default_rng(1)
-    rewards = [venv.step(rng.uniform(-1, 1, (1, 4, 6)))[1] for _ in range(4)]
-    ep = venv.episodes[0]
-    assert ep is not None
-    ep.save(tmp_path / "ep.json")
-    _, again = shoal.rl.replay(FAULT, Episode.load(tmp_path / "ep.json"))
-    assert np.array_equal(again.mean(axis=1), np.array(rewards)[:, 0])
-    with pytest.raises(ShoalError, match=r"shoal\.rl\.replay"):
-        shoal.rl.replay_result(FAULT, ep)
 
 
 def test_a_run_beyond_the_laws_pitch_limit_terminates_with_its_penalty() -> None:

@@ -1,29 +1,124 @@
-"""What the learning tasks share (fleets, thruster formations, path-following fleets): the in-neighbours of a graph,
-the draws of a start and of a range, angles wrapped."""
+"""What the learning tasks share (fleets, thruster formations, path-following fleets): the ``[rl]`` section read and
+checked, the in-neighbours of a graph, the draws of a start and of a range, angles wrapped."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
+from shoal.errors import ScenarioError
 from shoal.math.rotation import wrap_angle as wrap
 from shoal.scenarios.rl_section import RlSection
+from shoal.scenarios.validation import validation_to_error
 
 __all__ = [
     "StepperTask",
+    "action_scale",
     "between",
+    "check_draws",
+    "choose",
     "collisions_3d",
     "episode_steps",
     "in_neighbours",
+    "known_observation",
+    "numpy_loop_engine",
     "range_draws",
+    "section_from_table",
     "start_draw",
+    "validated_section",
     "wrap",
     "wrapped6",
 ]
+
+
+def validated_section(data: Mapping[str, Any], source: str) -> RlSection:
+    """``data`` (an ``[rl]`` table with options over it) as an :class:`RlSection`; a bad key or value is refused naming
+    it (``rl.reward.effort``)."""
+    try:
+        return RlSection.model_validate(dict(data))
+    except ValidationError as exc:
+        raise validation_to_error(exc, source, "rl", RlSection) from None
+
+
+def section_from_table(table: Any, options: Mapping[str, Any], source: str, default_scale: Sequence[float]) -> RlSection:
+    """A scenario file's ``[rl]`` ``table`` (None: none) with ``options`` over it, validated; ``default_scale`` where
+    neither gives ``action_scale`` (the vehicles' own unit action)."""
+    data = dict(table) if isinstance(table, Mapping) else {}
+    data.update(options)
+    data.setdefault("action_scale", list(default_scale))
+    return validated_section(data, source)
+
+
+def known_observation(section: RlSection, sensing: bool, source: str) -> RlSection:
+    """The section's observation as a vehicle can know it: where it navigates on its sensors (``sensing``) the
+    default observation observes the estimate instead of the state, and ``state`` asked for is refused."""
+    if not sensing:
+        return section
+    if "observation" not in section.model_fields_set:
+        return section.model_copy(update={"observation": ["estimate" if o == "state" else o for o in section.observation]})
+    if "state" in section.observation:
+        raise ScenarioError("'state' is the true state, which a vehicle navigating on its sensors cannot know; observe "
+                            "'estimate'", source=source, key="rl.observation")  # fmt: skip
+    return section
+
+
+def action_scale(section: RlSection, d: int, source: str, what: str = "the action", names: str = "one per DOF") -> Any:
+    """The section's ``action_scale`` as ``d`` numbers (one given: for all); another count is refused, naming the
+    key and the ``d`` components (``names``) of ``what``."""
+    given = len(section.action_scale)
+    if given not in (1, d):
+        raise ScenarioError(f"{what} has {d} components ({names}); give {d} scales (or one for all), got {given}",
+                            source=source, key="rl.action_scale")  # fmt: skip
+    return np.broadcast_to(np.asarray(section.action_scale, dtype=float), (d,)).copy()
+
+
+def numpy_loop_engine(options: dict[str, Any], source: str, what: str) -> None:
+    """Take ``engine`` out of ``options``: a scenario stepped by its numpy loop (``what``) takes ``auto`` or ``numpy``."""
+    engine = options.pop("engine", None)
+    if engine not in (None, "auto", "numpy"):
+        raise ScenarioError(f"{what}'s environment steps the numpy loop: engine must be 'auto' or 'numpy', got "
+                            f"{engine!r}", source=source, key="engine")  # fmt: skip
+
+
+def check_draws(
+    randomize: Any,
+    source: str,
+    *,
+    faults: bool,
+    no_fault: str,
+    network: bool,
+    severity_of: str | None = None,
+    not_lossy: str | None = None,
+) -> None:
+    """What ``[rl.randomize]`` draws exists: a fault for ``fault_onset`` and ``fault_severity`` (``no_fault``: the
+    message where the scenario has none), a network for ``loss``; with ``severity_of`` (what a severity is a fraction
+    of) a drawn severity range must lie in [0, 1), and ``not_lossy`` names a fault that has no severity to draw."""
+    for key in ("fault_onset", "fault_severity"):
+        if getattr(randomize, key) and not faults:
+            raise ScenarioError(no_fault, source=source, key=f"rl.randomize.{key}")
+    bounds = randomize.fault_severity
+    if bounds and not_lossy is not None:
+        raise ScenarioError(not_lossy, source=source, key="rl.randomize.fault_severity")
+    if bounds and severity_of is not None and not (0.0 <= bounds[0] and bounds[1] < 1.0):
+        raise ScenarioError(f"a severity is a fraction of {severity_of} in [0, 1), got {bounds}", source=source,
+                            key="rl.randomize.fault_severity")  # fmt: skip
+    if randomize.loss and not network:
+        raise ScenarioError("the scenario has no [network] whose loss to draw", source=source, key="rl.randomize.loss")
+
+
+def choose(given: str | None, among: Sequence[str], source: str, key: str) -> str:
+    """The scheme or case ``given`` (None: the first of ``among``); one not among them is refused, naming ``key``."""
+    name = given if given is not None else among[0]
+    if name not in among:
+        what = key.rsplit(".", 1)[-1]
+        listed = ", ".join(among) if what == "scheme" else ", ".join(map(repr, among))
+        raise ScenarioError(f"no {what} {name!r}; the {what}s are {listed}", source=source, key=key)
+    return name
 
 
 def in_neighbours(adjacency: Any) -> NDArray[np.int64]:

@@ -13,17 +13,15 @@ from typing import Any, TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import ValidationError
 
 import shoal
 from shoal.api import Scenario
 from shoal.errors import ScenarioError
-from shoal.rl.shared import in_neighbours
+from shoal.rl.shared import action_scale, check_draws, choose, in_neighbours, known_observation, validated_section
 from shoal.rl.task6 import Task6, make_task6, thruster_scenario
 from shoal.rl.task_path import TaskPath, make_task_path, path_scenario
 from shoal.scenarios.path_section import PathFollowingScenario
 from shoal.scenarios.rl_section import OBSERVABLE, RlSection
-from shoal.scenarios.validation import validation_to_error
 from shoal.sim.problem import FleetProblem
 from shoal.study.thruster_formation_scenario import ThrusterFormationScenario
 from shoal.vehicles.catalog import vehicle_length
@@ -144,10 +142,7 @@ def _section(scenario: Scenario, options: Mapping[str, Any]) -> RlSection:
     base = scenario.loaded.spec.rl
     data = {} if base is None else base.model_dump(exclude_unset=True)
     data.update(options)
-    try:
-        return RlSection.model_validate(data)
-    except ValidationError as exc:
-        raise validation_to_error(exc, scenario.source, "rl", RlSection) from None
+    return validated_section(data, scenario.source)
 
 
 def _neighbours(problem: FleetProblem) -> NDArray[np.int64]:
@@ -170,27 +165,11 @@ def _radius(scenario: Scenario, section: RlSection, n: int) -> FloatArray:
 
 
 def _check(task_section: RlSection, problem: FleetProblem, source: str) -> None:
-    """What the section asks of the problem: a known quantity, the right action size, what it draws exists."""
-    d = problem.plant.fleet.dof
-    sensing = problem.onboard is not None and problem.onboard.sensing is not None
-    if sensing and "state" in task_section.observation:
-        raise ScenarioError(
-            "'state' is the true state, which a vehicle navigating on its sensors cannot know; observe 'estimate'",
-            source=source, key="rl.observation",
-        )  # fmt: skip
-    if len(task_section.action_scale) not in (1, d):
-        raise ScenarioError(
-            f"the action has {d} components (one per DOF); give {d} scales (or one for all), "
-            f"got {len(task_section.action_scale)}",
-            source=source, key="rl.action_scale",
-        )  # fmt: skip
+    """What the section asks of the problem: what it draws exists."""
     rnd = task_section.randomize
-    faults = getattr(problem.actuator, "faults", ())
-    if (rnd.fault_onset or rnd.fault_severity) and not faults:
-        raise ScenarioError("the scenario has no actuator fault to draw; add a [[faults]] entry", source=source,
-                            key="rl.randomize.fault_onset" if rnd.fault_onset else "rl.randomize.fault_severity")  # fmt: skip
-    if rnd.loss and problem.network is None:
-        raise ScenarioError("the scenario has no [network] whose loss to draw", source=source, key="rl.randomize.loss")
+    check_draws(rnd, source, faults=bool(getattr(problem.actuator, "faults", ())),
+                no_fault="the scenario has no actuator fault to draw; add a [[faults]] entry",
+                network=problem.network is not None)  # fmt: skip
     current = None if problem.onboard is None or problem.onboard.current is None else problem.onboard.current.field
     for key in ("current_speed", "current_direction"):
         if getattr(rnd, key) and not hasattr(current, key.split("_")[1]):
@@ -245,23 +224,15 @@ def make_task(scenario: str | Scenario | ThrusterFormationScenario | PathFollowi
     scen = shoal.load(scenario) if isinstance(scenario, str) else scenario
     engine = options.pop("engine", None)
     section = _section(scen, options)
-    scheme = section.scheme if section.scheme is not None else scen.schemes[0]
-    if scheme not in scen.schemes:
-        raise ScenarioError(f"no scheme {scheme!r}; the schemes are {', '.join(scen.schemes)}", source=scen.source,
-                            key="rl.scheme")  # fmt: skip
-    case = section.case if section.case is not None else scen.cases[0]  # the default task: the first case
-    if case not in scen.cases:
-        raise ScenarioError(f"no case {case!r}; the cases are {', '.join(map(repr, scen.cases))}", source=scen.source,
-                            key="rl.case")  # fmt: skip
+    scheme = choose(section.scheme, scen.schemes, scen.source, "rl.scheme")
+    case = choose(section.case, scen.cases, scen.source, "rl.case")  # the default task: the first case
     problem = scen.problem(case, scheme)
     sensing = problem.onboard is not None and problem.onboard.sensing is not None
-    if sensing and "observation" not in section.model_fields_set:  # the default observation: the state as known
-        section = section.model_copy(update={"observation": ["estimate" if o == "state" else o for o in section.observation]})
+    section = known_observation(section, sensing, scen.source)
+    scale = action_scale(section, problem.plant.fleet.dof, scen.source)
     _check(section, problem, scen.source)
     if section.episode_length is not None:
         problem = shoal.sim.with_values(problem, {"t_final": problem.t0 + section.episode_length})
-    d = problem.plant.fleet.dof
-    scale = np.broadcast_to(np.asarray(section.action_scale, dtype=float), (d,)).copy()
     if engine is None:
         engine = problem.engine
     if engine not in ("auto", "numpy", "numba", "simd"):

@@ -12,18 +12,22 @@ error is the 3-D distance to the formation point.  One env step is one step ``dt
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import ValidationError
 
-from shoal.errors import ScenarioError
-from shoal.rl.shared import StepperTask, in_neighbours
+from shoal.rl.shared import (
+    StepperTask,
+    action_scale,
+    check_draws,
+    choose,
+    in_neighbours,
+    numpy_loop_engine,
+    section_from_table,
+)
 from shoal.scenarios.rl_section import RlSection
-from shoal.scenarios.validation import validation_to_error
 from shoal.study.thruster_formation import ThrusterFormation
 from shoal.study.thruster_formation_scenario import (
     ThrusterFormationScenario,
@@ -109,18 +113,6 @@ def thruster_scenario(scenario: Any) -> ThrusterFormationScenario | None:
     return load_thruster_formation(raw, origin, base)
 
 
-def _section(scen: ThrusterFormationScenario, options: Mapping[str, Any]) -> RlSection:
-    base = scen.raw.get("rl", {})
-    data = dict(base) if isinstance(base, Mapping) else {}
-    data.update(options)
-    if "action_scale" not in data:
-        data["action_scale"] = list(DEFAULT_ACTION_SCALE6)
-    try:
-        return RlSection.model_validate(data)
-    except ValidationError as exc:
-        raise validation_to_error(exc, scen.source, "rl", RlSection) from None
-
-
 def _neighbours(spec: ThrusterFormation, scheme: str) -> NDArray[np.int64]:
     """The in-neighbours of every agent in the scheme's graph (the complete graph where it is centralized), -1 padded."""
     return in_neighbours(spec.law(scheme)._graph.adjacency)
@@ -135,28 +127,14 @@ def _radius(spec: ThrusterFormation, section: RlSection) -> FloatArray:
 
 
 def _check(section: RlSection, spec: ThrusterFormation, source: str) -> None:
-    """What the section asks of the formation: the right action size, and what it draws exists."""
-
-    def fail(key: str, why: str) -> ScenarioError:
-        return ScenarioError(why, source=source, key=f"rl.{key}")
-
-    if len(section.action_scale) not in (1, 6):
-        raise fail("action_scale", f"a thruster vehicle's action has 6 components (X, Y, Z, K, M, N); give 6 scales "
-                                   f"(or one for all), got {len(section.action_scale)}")  # fmt: skip
-    rnd = section.randomize
-    for key in ("fault_onset", "fault_severity"):
-        if getattr(rnd, key) and not spec.faults:
-            raise fail(f"randomize.{key}", "the scenario has no thruster fault to draw; add a [thruster_formation.fault]")
-    if rnd.fault_severity:
-        kinds = sorted({f.kind for _, f in spec.faults if f.kind != "loe"})
-        if kinds:
-            raise fail("randomize.fault_severity", f"only a loss of effectiveness (kind = 'loe') has a severity to draw; "
-                                                   f"the fault is {kinds[0]!r}")  # fmt: skip
-        if not (0.0 <= rnd.fault_severity[0] and rnd.fault_severity[1] < 1.0):
-            raise fail("randomize.fault_severity", f"a severity is a fraction of effectiveness lost in [0, 1) (1 is a total "
-                                                   f"loss: kind = 'float'), got {rnd.fault_severity}")  # fmt: skip
-    if rnd.loss and (spec.network is None or spec.network.is_ideal):
-        raise fail("randomize.loss", "the scenario has no [network] whose loss to draw")
+    """What the section asks of the formation: what it draws exists."""
+    kinds = sorted({f.kind for _, f in spec.faults if f.kind != "loe"})
+    not_lossy = None if not kinds else (f"only a loss of effectiveness (kind = 'loe') has a severity to draw; the fault "
+                                        f"is {kinds[0]!r}")  # fmt: skip
+    check_draws(section.randomize, source, faults=bool(spec.faults),
+                no_fault="the scenario has no thruster fault to draw; add a [thruster_formation.fault]",
+                network=spec.network is not None and not spec.network.is_ideal,
+                severity_of="effectiveness lost (1 is a total loss: kind = 'float')", not_lossy=not_lossy)  # fmt: skip
 
 
 def make_task6(scen: ThrusterFormationScenario, **options: Any) -> Task6:
@@ -167,23 +145,14 @@ def make_task6(scen: ThrusterFormationScenario, **options: Any) -> Task6:
     ScenarioError
         A bad key or value of ``[rl]`` (or of the options), naming it.
     """
-    engine = options.pop("engine", None)
-    if engine not in (None, "auto", "numpy"):
-        raise ScenarioError(f"a thruster formation's environment steps the numpy loop: engine must be 'auto' or 'numpy', "
-                            f"got {engine!r}", source=scen.source, key="engine")  # fmt: skip
-    section = _section(scen, options)
-    scheme = section.scheme if section.scheme is not None else scen.schemes[0]
-    if scheme not in scen.schemes:
-        raise ScenarioError(f"no scheme {scheme!r}; the schemes are {', '.join(scen.schemes)}", source=scen.source,
-                            key="rl.scheme")  # fmt: skip
-    case = section.case if section.case is not None else scen.cases[0]
-    if case not in scen.cases:
-        raise ScenarioError(f"no case {case!r}; the cases are {', '.join(map(repr, scen.cases))}", source=scen.source,
-                            key="rl.case")  # fmt: skip
+    numpy_loop_engine(options, scen.source, "a thruster formation")
+    section = section_from_table(scen.raw.get("rl"), options, scen.source, DEFAULT_ACTION_SCALE6)
+    scheme = choose(section.scheme, scen.schemes, scen.source, "rl.scheme")
+    case = choose(section.case, scen.cases, scen.source, "rl.case")
     spec = scen.spec
+    scale = action_scale(section, 6, scen.source, "a thruster vehicle's action", "X, Y, Z, K, M, N")
     _check(section, spec, scen.source)
     if section.episode_length is not None:
         spec = dataclasses.replace(spec, t_final=float(section.episode_length))
-    scale = np.broadcast_to(np.asarray(section.action_scale, dtype=float), (6,)).copy()
     return Task6(section=section, scale=scale, radius=_radius(spec, section), neighbours=_neighbours(spec, scheme),
                  source=scen.source, scenario=scen, spec=spec, scheme=scheme, case=case)  # fmt: skip

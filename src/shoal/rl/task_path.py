@@ -18,15 +18,21 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import ValidationError
 
 from shoal.errors import ScenarioError
 from shoal.formation import path_coordination as pc
-from shoal.rl.shared import StepperTask, in_neighbours
+from shoal.rl.shared import (
+    StepperTask,
+    action_scale,
+    check_draws,
+    in_neighbours,
+    known_observation,
+    numpy_loop_engine,
+    section_from_table,
+)
 from shoal.scenarios.path_names import is_path_scenario_source
 from shoal.scenarios.path_section import PathFollowingScenario, load_path_scenario
 from shoal.scenarios.rl_section import RlSection
-from shoal.scenarios.validation import validation_to_error
 from shoal.study.path_sweep import with_values
 
 FloatArray = NDArray[np.float64]
@@ -101,49 +107,23 @@ def path_scenario(scenario: Any) -> PathFollowingScenario | None:
     return None
 
 
-def _section(sc: PathFollowingScenario, options: dict[str, Any]) -> RlSection:
-    base = sc.raw.get("rl", {})
-    data = dict(base) if isinstance(base, dict) else {}
-    data.update(options)
-    if "action_scale" not in data:
-        data["action_scale"] = list(DEFAULT_ACTION_SCALE_PATH)
-    try:
-        return RlSection.model_validate(data)
-    except ValidationError as exc:
-        raise validation_to_error(exc, sc.source, "rl", RlSection) from None
-
-
 def _check(section: RlSection, sc: PathFollowingScenario) -> None:
-    """What the section asks of the scenario: a quantity the vehicle can know, the right action size, what it draws."""
+    """What the section asks of the scenario: its one scheme, no case, what it draws exists."""
 
     def fail(key: str, why: str) -> ScenarioError:
         return ScenarioError(why, source=sc.source, key=f"rl.{key}")
 
-    if sc.navigation is not None and "state" in section.observation:
-        raise fail("observation", "'state' is the true state, which a vehicle navigating on its sensors cannot know; "
-                                  "observe 'estimate'")  # fmt: skip
-    if len(section.action_scale) not in (1, 3):
-        raise fail("action_scale", "a REMUS 100's action has 3 components (rudder rad, stern plane rad, propeller rpm); "
-                                   f"give 3 scales (or one for all), got {len(section.action_scale)}")  # fmt: skip
     if section.scheme is not None and section.scheme != sc.scheme:
         raise fail("scheme", f"a path-following scenario runs one scheme, {sc.scheme!r}; set path_following.scheme "
                              f"(or leave rl.scheme out), got {section.scheme!r}")  # fmt: skip
     if section.case is not None:
         raise fail("case", "a path-following scenario has no cases; leave rl.case out")
-    rnd = section.randomize
-    for key in ("fault_onset", "fault_severity"):
-        if getattr(rnd, key) and not sc.faults:
-            raise fail(f"randomize.{key}", "the scenario has no fault to draw; add a [[path_following.faults]] entry")
-    if rnd.fault_severity:
-        fins = sorted({f.actuator for f in sc.faults if f.actuator != "propeller"})
-        if fins:
-            raise fail("randomize.fault_severity", "only a propeller's loss of effectiveness has a severity to draw; "
-                                                   f"the {fins[0]} fault has none")  # fmt: skip
-        if not (0.0 <= rnd.fault_severity[0] and rnd.fault_severity[1] < 1.0):
-            raise fail("randomize.fault_severity", f"a severity is a fraction of thrust lost in [0, 1), got "
-                                                   f"{rnd.fault_severity}")  # fmt: skip
-    if rnd.loss and sc.network.is_ideal:
-        raise fail("randomize.loss", "the scenario has no [network] whose loss to draw")
+    fins = sorted({f.actuator for f in sc.faults if f.actuator != "propeller"})
+    not_lossy = None if not fins else (f"only a propeller's loss of effectiveness has a severity to draw; the {fins[0]} "
+                                       "fault has none")  # fmt: skip
+    check_draws(section.randomize, sc.source, faults=bool(sc.faults),
+                no_fault="the scenario has no fault to draw; add a [[path_following.faults]] entry",
+                network=not sc.network.is_ideal, severity_of="thrust lost", not_lossy=not_lossy)  # fmt: skip
 
 
 def make_task_path(sc: PathFollowingScenario, **options: Any) -> TaskPath:
@@ -154,17 +134,13 @@ def make_task_path(sc: PathFollowingScenario, **options: Any) -> TaskPath:
     ScenarioError
         A bad key or value of ``[rl]`` (or of the options), naming it.
     """
-    engine = options.pop("engine", None)
-    if engine not in (None, "auto", "numpy"):
-        raise ScenarioError(f"a path-following fleet's environment steps the numpy loop: engine must be 'auto' or "
-                            f"'numpy', got {engine!r}", source=sc.source, key="engine")  # fmt: skip
-    section = _section(sc, options)
-    if sc.navigation is not None and "observation" not in section.model_fields_set:
-        section = section.model_copy(update={"observation": ["estimate" if o == "state" else o for o in section.observation]})
+    numpy_loop_engine(options, sc.source, "a path-following fleet")
+    section = section_from_table(sc.raw.get("rl"), options, sc.source, DEFAULT_ACTION_SCALE_PATH)
+    section = known_observation(section, sc.navigation is not None, sc.source)
+    scale = action_scale(section, 3, sc.source, "a REMUS 100's action", "rudder rad, stern plane rad, propeller rpm")
     _check(section, sc)
     if section.episode_length is not None:  # in the file's values too: every episode's draws rebuild from them
         sc = with_values(sc, {"path_following.t_final": float(section.episode_length)})
-    scale = np.broadcast_to(np.asarray(section.action_scale, dtype=float), (3,)).copy()
     ap = sc.autopilot
     limits = np.array([math.radians(ap.heading.rudder_limit_deg), math.radians(ap.depth.stern_limit_deg), ap.speed.rpm_limit])
     if section.collision_radius > 0:
