@@ -108,16 +108,9 @@ def run_path_scenario(
 
 def _replayed(sc: Any, path: str) -> Any:
     """The run of the recorded episode at ``path`` on the scenario ``sc`` (a :class:`ShoalError` if it cannot be read)."""
-    import json
+    from shoal.rl.replay import episode_file, replay_path
 
-    from shoal.errors import ShoalError
-    from shoal.rl.fleets import Episode
-    from shoal.rl.replay import replay_path
-
-    try:
-        episode = Episode.load(path)
-    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
-        raise ShoalError(f"--actions {path}: not a shoal.rl episode file ({exc})") from None
+    episode = episode_file(path)
     return replay_path(sc, episode)[1]
 
 

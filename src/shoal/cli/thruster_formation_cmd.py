@@ -63,14 +63,8 @@ def run_thruster_formation(
 
 def _replayed(scenario: Any, path: str) -> tuple[str, Any]:
     """``(case, run)`` of the recorded episode at ``path`` on ``scenario`` (a :class:`ShoalError` if it cannot be read)."""
-    import json
+    from shoal.rl.replay import episode_file, replay_formation
 
-    from shoal.rl.fleets import Episode
-    from shoal.rl.replay import replay_formation
-
-    try:
-        episode = Episode.load(path)
-    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
-        raise ShoalError(f"--actions {path}: not a shoal.rl episode file ({exc})") from None
+    episode = episode_file(path)
     task, run = replay_formation(scenario, episode, scenario.record_every)
     return task.case, run

@@ -205,6 +205,15 @@ class Network(LinkTables):
             return self._received_continuous(st, tau, values, positions)
         return self._received_packets(st, tau, values, positions)
 
+    def held(self, st: NetworkState) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray, NDArray[np.bool_]]:
+        """What every receiver holds now, per link, as copies: ``(sender, receiver, value (E, C), sent_at (E,), has
+        (E,))`` (the last message received, quantized as the link quantizes it, not moved on by a hold; when it was sent;
+        whether anything was received); the leader is sender ``N``.  What a learning agent observes
+        (:func:`shoal.sim.received`)."""
+        return (np.asarray(self.sender, dtype=np.int64), np.asarray(self.receiver, dtype=np.int64),
+                np.array(st.held_value, dtype=float), np.array(st.held_send, dtype=float),
+                np.array(st.has, dtype=bool))  # fmt: skip
+
     def disagreement(self, sent: FloatArray, own: FloatArray, weight: FloatArray) -> FloatArray:
         """``e_i = sum_l w_l (own_l - sent_l)`` over the links received by agent i, (N, C).
 

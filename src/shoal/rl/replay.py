@@ -23,7 +23,7 @@ from shoal.sim.stepping import _reseeded
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["replay", "replay_formation", "replay_path", "replay_result"]
+__all__ = ["episode_file", "replay", "replay_formation", "replay_path", "replay_result"]
 
 
 def _task(scenario: Any, episode: Episode, options: dict[str, Any]) -> AnyTask:
@@ -150,6 +150,17 @@ def replay_path(scenario: Any, episode: Episode, **options: Any) -> tuple[TaskPa
     return task, result
 
 
+def episode_file(path: str) -> Episode:
+    """The episode recorded at ``path`` (``shoal run --actions PATH``); a file that is not one is a :class:`ShoalError`
+    naming it."""
+    import json
+
+    try:
+        return Episode.load(path)
+    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
+        raise ShoalError(f"--actions {path}: not a shoal.rl episode file ({exc})") from None
+
+
 def replay_runs(loaded: Any, runs: list[Any], path: str) -> tuple[list[Any], Any]:
     """For ``shoal run SCENARIO --actions PATH``: the run of the episode's (case, scheme) and the runner that replays it.
 
@@ -159,16 +170,12 @@ def replay_runs(loaded: Any, runs: list[Any], path: str) -> tuple[list[Any], Any
         An episode file that cannot be read, or a task whose run the scenario does not have.
     """
     import dataclasses
-    import json
     import time
 
     from shoal.metrics.definitions import compute_metrics
     from shoal.study.runner import RunOutcome
 
-    try:
-        episode = Episode.load(path)
-    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
-        raise ShoalError(f"--actions {path}: not a shoal.rl episode file ({exc})") from None
+    episode = episode_file(path)
     scen = Scenario(loaded)
     task = _fleet_task(scen, episode, {"engine": "numpy"})
     case = task.section.case if task.section.case is not None else scen.cases[0]

@@ -964,10 +964,8 @@ def received(state: RunState | BatchState, member: int | None = None) -> Receive
     ch = next(iter(channels.values()))
     if ch.state is None:
         return None
-    net, st = ch.network, ch.state
-    d = state.problem.plant.fleet.dof
-    return Received(np.asarray(net.sender), np.asarray(net.receiver), np.array(st.held_value[:, :d], dtype=float),
-                    np.array(st.held_send, dtype=float), np.array(st.has, dtype=bool))  # fmt: skip
+    sender, receiver, value, sent_at, has = ch.network.held(ch.state)
+    return Received(sender, receiver, value[:, : state.problem.plant.fleet.dof], sent_at, has)
 
 
 def estimate(state: RunState) -> tuple[FloatArray, FloatArray] | None:

@@ -487,10 +487,7 @@ class PathStepper:
         network (``decentralized``) or before the first step."""
         if self.net is None or self.nst is None:
             return None
-        net, st = self.net, self.nst
-        return (np.asarray(net.sender, dtype=np.int64), np.asarray(net.receiver, dtype=np.int64),
-                np.array(st.held_value, dtype=float), np.array(st.held_send, dtype=float),
-                np.array(st.has, dtype=bool))  # fmt: skip
+        return self.net.held(self.nst)
 
     def network_stats(self) -> dict[str, float]:
         """The network's statistics (and the relay's) so far."""

@@ -434,13 +434,9 @@ class FormationStepper:
         if self.ctx is None or not self.ctx.channels:
             return None
         ch = next(iter(self.ctx.channels.values()))
-        st = ch.state
-        if st is None or ch.network.sender.size == 0:
+        if ch.state is None or ch.network.sender.size == 0:
             return None
-        net = ch.network
-        return (np.asarray(net.sender, dtype=np.int64), np.asarray(net.receiver, dtype=np.int64),
-                np.array(st.held_value, dtype=float), np.array(st.held_send, dtype=float),
-                np.array(st.has, dtype=bool))  # fmt: skip
+        return ch.network.held(ch.state)
 
 
 def simulate_formation(
