@@ -9,12 +9,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import ValidationError
 
 from shoal.errors import ScenarioError
 from shoal.math.rotation import wrap_angle as wrap
-from shoal.scenarios.rl_section import RlSection
-from shoal.scenarios.validation import validation_to_error
+from shoal.scenarios.rl_section import RlSection, validated_section
 
 __all__ = [
     "StepperTask",
@@ -30,19 +28,9 @@ __all__ = [
     "range_draws",
     "section_from_table",
     "start_draw",
-    "validated_section",
     "wrap",
     "wrapped6",
 ]
-
-
-def validated_section(data: Mapping[str, Any], source: str) -> RlSection:
-    """``data`` (an ``[rl]`` table with options over it) as an :class:`RlSection`; a bad key or value is refused naming
-    it (``rl.reward.effort``)."""
-    try:
-        return RlSection.model_validate(dict(data))
-    except ValidationError as exc:
-        raise validation_to_error(exc, source, "rl", RlSection) from None
 
 
 def section_from_table(table: Any, options: Mapping[str, Any], source: str, default_scale: Sequence[float]) -> RlSection:

@@ -17,11 +17,11 @@ from numpy.typing import NDArray
 import shoal
 from shoal.api import Scenario
 from shoal.errors import ScenarioError
-from shoal.rl.shared import action_scale, check_draws, choose, in_neighbours, known_observation, validated_section
+from shoal.rl.shared import action_scale, check_draws, choose, in_neighbours, known_observation
 from shoal.rl.task6 import Task6, make_task6, thruster_scenario
 from shoal.rl.task_path import TaskPath, make_task_path, path_scenario
 from shoal.scenarios.path_section import PathFollowingScenario
-from shoal.scenarios.rl_section import OBSERVABLE, RlSection
+from shoal.scenarios.rl_section import OBSERVABLE, RlSection, validated_section
 from shoal.sim.problem import FleetProblem
 from shoal.study.thruster_formation_scenario import ThrusterFormationScenario
 from shoal.vehicles.catalog import vehicle_length

@@ -32,9 +32,12 @@ Every value error names its dotted key (``rl.reward.effort``, ``rl.observation[1
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Mapping
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from shoal.scenarios.validation import validation_to_error
 
 #: What an agent may observe, and what each item is.
 OBSERVABLE = {
@@ -123,3 +126,12 @@ class RlSection(_Strict):
         if len(set(v)) != len(v):
             raise ValueError(f"an observation is listed twice: {v}")
         return v
+
+
+def validated_section(data: Mapping[str, Any], source: str) -> RlSection:
+    """``data`` (an ``[rl]`` table, options over it) as an :class:`RlSection`; a bad key or value is refused naming it
+    (``rl.reward.effort``)."""
+    try:
+        return RlSection.model_validate(dict(data))
+    except ValidationError as exc:
+        raise validation_to_error(exc, source, "rl", RlSection) from None

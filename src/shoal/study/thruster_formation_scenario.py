@@ -51,7 +51,7 @@ from shoal.faults.thrusters import ThrusterFault
 from shoal.graphs.graph import from_edges
 from shoal.network.params import NetworkParams
 from shoal.scenarios.network_section import NetworkSection, network_params
-from shoal.scenarios.rl_section import RlSection
+from shoal.scenarios.rl_section import validated_section
 from shoal.scenarios.thruster_names import BUNDLED_THRUSTER_FORMATIONS
 from shoal.scenarios.validation import validation_to_error
 from shoal.study.thruster_formation import (
@@ -341,10 +341,7 @@ def _check_rl(table: Any, source: str) -> None:
         return
     if not isinstance(table, Mapping):
         raise ScenarioError(f"{source}: rl: must be a table")
-    try:
-        RlSection.model_validate(dict(table))
-    except ValidationError as exc:
-        raise validation_to_error(exc, source, "rl", RlSection) from None
+    validated_section(table, source)
 
 
 def _engine(rd: _R, spec: ThrusterFormation) -> str:
