@@ -191,10 +191,8 @@ def _start(sc: PathFollowingScenario, eta0: FloatArray | None = None) -> tuple[_
     relayed = relayed_adjacency(sc.relay, a_sch)
     if sc.scheme != "decentralized":  # the relayed links go through the relay, not the direct channel
         net = build_network(sc.network, (a_sch - relayed, np.ones(n)), sc.dt, 2)
-    if eta0 is None:
-        eta = [_initial_pose(sc.waypoints, sc.offsets[i], float(sc.initial_progress[i])) for i in range(n)]
-    else:
-        eta = [tuple(float(x) for x in row) for row in np.asarray(eta0, dtype=float).reshape(n, 6)]
+    start = initial_poses(sc) if eta0 is None else np.asarray(eta0, dtype=float).reshape(n, 6)
+    eta = [tuple(float(x) for x in row) for row in start]
     fleet = _Fleet(
         eta=eta,
         nu=[(0.0,) * 6 for _ in range(n)],
