@@ -24,7 +24,7 @@ from shoal.rl.stepper_fleets import StepperFleets
 from shoal.rl.task_path import TaskPath
 from shoal.scenarios.path_section import PathFollowingScenario
 from shoal.study.path_following import PathStep, PathStepper, corrected, initial_poses
-from shoal.study.path_sweep import with_values
+from shoal.study.path_sweep import seed_keys, with_values
 
 FloatArray = NDArray[np.float64]
 
@@ -59,11 +59,7 @@ def episode_scenario(task: TaskPath, values: dict[str, Any], seed: int) -> PathF
     """The scenario of one episode: the task's with the drawn ``values``, the network's and the sensors' draws
     seeded by ``seed``."""
     sc = task.scenario
-    dotted = {k: v for k, v in values.items() if k != "eta0"}
-    if not sc.network.is_ideal:
-        dotted["network.seed"] = int(seed)
-    if sc.navigation is not None:
-        dotted["path_following.sensing_seed"] = int(seed)
+    dotted = {k: v for k, v in values.items() if k != "eta0"} | dict.fromkeys(seed_keys(sc), int(seed))
     return with_values(sc, dotted)
 
 

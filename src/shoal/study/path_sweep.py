@@ -46,7 +46,16 @@ from shoal.study.sweep import (
     value_kind,
 )
 
-__all__ = ["PathDraw", "PathSweepPlan", "plan_path_sweep", "run_path_draw", "run_path_sweep", "with_values"]
+__all__ = [
+    "SEED_KEYS",
+    "PathDraw",
+    "PathSweepPlan",
+    "plan_path_sweep",
+    "run_path_draw",
+    "run_path_sweep",
+    "seed_keys",
+    "with_values",
+]
 
 #: Why a path-following draw does not run on a formation engine (the ``engine_reason`` of its rows).
 ENGINE_REASON = "path following runs in its own numpy loop (docs/cooperative-path-following.md)"
@@ -113,9 +122,8 @@ def plan_path_sweep(sc: PathFollowingScenario, monte_carlo: int, seed: int, grid
     scenarios = [with_values(sc, p) for p in points]  # every point validated before anything runs
     keys: tuple[str, ...] = ()
     if monte_carlo:
-        random = (("network.seed", any(s.network.model != "ideal" for s in scenarios)),
-                  ("path_following.sensing_seed", any(s.navigation is not None for s in scenarios)))  # fmt: skip
-        keys = tuple(k for k, on in random if on)
+        drawn = {k for s in scenarios for k in seed_keys(s)}
+        keys = tuple(k for k in SEED_KEYS if k in drawn)
         if not keys:
             raise SweepError(
                 f"{sc.source}: a Monte-Carlo of a path-following scenario draws the acoustic network's and the sensors' "
@@ -134,6 +142,17 @@ def plan_path_sweep(sc: PathFollowingScenario, monte_carlo: int, seed: int, grid
     types = {a.key: value_kind(a.values) for a in axes} | dict.fromkeys(keys, "int")
     grid_values = {a.key: list(a.values) for a in axes}
     return PathSweepPlan(sc, monte_carlo, seed if monte_carlo else None, keys, draws, grid_values, types)
+
+
+#: The keys that seed a path-following scenario's random processes, in the order a draw sets them.
+SEED_KEYS = ("network.seed", "path_following.sensing_seed")
+
+
+def seed_keys(sc: PathFollowingScenario) -> tuple[str, ...]:
+    """The keys of :data:`SEED_KEYS` that seed something random in ``sc``: the acoustic network's draws (packet loss,
+    jitter), the sensors' (where the vehicles navigate on them)."""
+    on = (sc.network.model != "ideal", sc.navigation is not None)
+    return tuple(k for k, used in zip(SEED_KEYS, on, strict=True) if used)
 
 
 #: One draw's rows: its results rows and its run rows (:meth:`shoal.io.store.SweepStore.write_chunk`).
