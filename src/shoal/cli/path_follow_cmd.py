@@ -84,13 +84,15 @@ def run_path_scenario(
     overrides = {f"path_following.{k}": v for k, v in (("scheme", scheme), ("t_final", t_final)) if v is not None}
     try:
         sc = load_with_settings(scenario, settings, overrides)
-        if actions is not None:
-            result = _replayed(sc, actions)
-        else:
-            bar = progress(_console(), mode != "rich")
-            with bar:
-                task = bar.add_task(esc(f"{sc.name} ({sc.scheme}, {sc.n} vehicles)"), total=round(sc.t_final / sc.dt))
-                result = run_path_following(sc, lambda k, steps: bar.update(task, completed=k, total=steps))
+        bar = progress(_console(), mode != "rich")
+        with bar:
+            what = f"{sc.name} ({sc.scheme}, {sc.n} vehicles{', a recorded episode' if actions is not None else ''})"
+            task = bar.add_task(esc(what), total=round(sc.t_final / sc.dt))
+
+            def step(k: int, steps: int) -> None:
+                bar.update(task, completed=k, total=steps)
+
+            result = run_path_following(sc, step) if actions is None else _replayed(sc, actions, step)
     except ShoalError as exc:
         raise fail(str(exc)) from None
     out_dir = out if out is not None else default_out(sc.name)
@@ -106,12 +108,12 @@ def run_path_scenario(
     emit(_console(), [_table(result)], mode, {"out": str(out_dir), **summary(result)})
 
 
-def _replayed(sc: Any, path: str) -> Any:
-    """The run of the recorded episode at ``path`` on the scenario ``sc`` (a :class:`ShoalError` if it cannot be read)."""
+def _replayed(sc: Any, path: str, step: Any) -> Any:
+    """The run of the recorded episode at ``path`` on the scenario ``sc`` (a :class:`ShoalError` if it cannot be read),
+    its progress through ``step``."""
     from shoal.rl.replay import episode_file, replay_path
 
-    episode = episode_file(path)
-    return replay_path(sc, episode)[1]
+    return replay_path(sc, episode_file(path), step)[1]
 
 
 def path_follow_cmd(

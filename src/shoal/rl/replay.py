@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -127,10 +128,13 @@ def _forces(task: Any, episode: Episode) -> list[FloatArray]:
     return out
 
 
-def replay_path(scenario: Any, episode: Episode, **options: Any) -> tuple[TaskPath, Any]:
+def replay_path(
+    scenario: Any, episode: Episode, progress: Callable[[int, int], None] | None = None, **options: Any
+) -> tuple[TaskPath, Any]:
     """The run of a path-following fleet's ``episode`` (its draws, its actions): ``(task, PathFollowingResult)``
     (:func:`shoal.study.path_following.run_path_following` with the actions' corrections; what ``shoal run SCENARIO
-    --actions EPISODE.json`` writes), recorded every ``record_every`` steps of the scenario.
+    --actions EPISODE.json`` writes), recorded every ``record_every`` steps of the scenario; ``progress(step, steps)``
+    as :func:`~shoal.study.path_following.run_path_following` calls it.
 
     Raises
     ------
@@ -146,7 +150,8 @@ def replay_path(scenario: Any, episode: Episode, **options: Any) -> tuple[TaskPa
     values = episode.values
     eta0 = None if "eta0" not in values else np.asarray(values["eta0"], dtype=float)
     sc = episode_scenario(task, values, episode.seed)
-    result = run_path_following(sc, eta0=eta0, corrections=_forces(task, episode), replace=task.section.action == "force")
+    result = run_path_following(sc, progress, eta0=eta0, corrections=_forces(task, episode),
+                                replace=task.section.action == "force")  # fmt: skip
     return task, result
 
 
