@@ -36,19 +36,26 @@ def test_a_path_scenario_is_a_path_task() -> None:
     assert task.radius.tolist() == [0.8] * 5  # half the REMUS 100's 1.6 m
 
 
-def test_parallel_env_passes_the_pettingzoo_api_and_seed_tests() -> None:
-    env = shoal.rl.parallel_env(SURVEY, **SHORT)
-    assert env.possible_agents == [f"auv_{i}" for i in range(5)]
+#: Both kinds of numpy-loop environment with their agents and action components.
+KINDS = [pytest.param(SURVEY, 5, 3, id="remus"), pytest.param("bluerov-formation-thruster-fault", 4, 6, id="thrusters")]
+
+
+@pytest.mark.parametrize(("name", "n", "_dof"), KINDS)
+def test_parallel_env_passes_the_pettingzoo_api_and_seed_tests(name: str, n: int, _dof: int) -> None:
+    env = shoal.rl.parallel_env(name, **SHORT)
+    assert env.possible_agents == [f"auv_{i}" for i in range(n)]
     parallel_api_test(env, num_cycles=8)
-    parallel_seed_test(lambda: shoal.rl.parallel_env(SURVEY, **SHORT))
+    parallel_seed_test(lambda: shoal.rl.parallel_env(name, **SHORT))
 
 
 @pytest.mark.filterwarnings("ignore:.*Box observation space m:UserWarning")
-def test_gymnasium_make_passes_the_env_checker() -> None:
-    env = gymnasium.make(shoal.rl.ENV_ID, scenario=SURVEY, **SHORT)
+@pytest.mark.parametrize(("name", "n", "dof"), KINDS)
+def test_gymnasium_make_passes_the_env_checker(name: str, n: int, dof: int) -> None:
+    env = gymnasium.make(shoal.rl.ENV_ID, scenario=name, **SHORT)
     check_env(env.unwrapped, skip_render_check=True)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (5, env.unwrapped.task.obs_dim) and env.action_space.shape == (5, 3)
+    assert obs.shape == (n, env.unwrapped.task.obs_dim) and obs.dtype == np.float32
+    assert env.action_space.shape == (n, dof)
 
 
 def test_a_zero_residual_is_the_path_following_loop_to_the_bit() -> None:

@@ -11,9 +11,6 @@ import pytest
 pytest.importorskip("gymnasium")
 pytest.importorskip("pettingzoo")
 
-import gymnasium
-from gymnasium.utils.env_checker import check_env
-from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import shoal.rl
 from shoal.errors import ScenarioError
@@ -33,22 +30,6 @@ def test_a_thruster_formation_is_a_six_dof_task() -> None:
     # a ring: two in-neighbours each; state 12 + error 12 + neighbours 2 x (6 + 1)
     assert task.neighbours.shape == (4, 2) and task.obs_dim == 12 + 12 + 14
     assert task.radius.tolist() == [0.5 * 0.457] * 4  # half the BlueROV2's length
-
-
-def test_parallel_env_passes_the_pettingzoo_api_and_seed_tests() -> None:
-    env = shoal.rl.parallel_env(FAULT, **SHORT)
-    assert env.possible_agents == [f"auv_{i}" for i in range(4)]
-    parallel_api_test(env, num_cycles=8)
-    parallel_seed_test(lambda: shoal.rl.parallel_env(FAULT, **SHORT))
-
-
-@pytest.mark.filterwarnings("ignore:.*Box observation space m:UserWarning")
-def test_gymnasium_make_passes_the_env_checker() -> None:
-    env = gymnasium.make(shoal.rl.ENV_ID, scenario=FAULT, **SHORT)
-    check_env(env.unwrapped, skip_render_check=True)
-    obs, _ = env.reset(seed=0)
-    assert obs.shape == (4, env.unwrapped.task.obs_dim) and obs.dtype == np.float32
-    assert env.action_space.shape == (4, 6)
 
 
 @pytest.mark.parametrize("scheme", ["semi_desired", "model_dependent"])
