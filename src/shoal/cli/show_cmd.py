@@ -93,6 +93,14 @@ def _open_loop(scenario: str, diagram: bool, set_: list[str] | None) -> bool:
     return True
 
 
+#: What ``shoal show`` says of a path-following scenario's ``engine``.
+_PLANT_ENGINE = {
+    "numpy": "numpy (the reference loop)",
+    "numba": "numba: the fleet's plant and faults compiled, one call a step (guidance, network, FDI numpy)",
+    "auto": "auto = numba: the fleet's plant and faults compiled, one call a step (guidance, network, FDI numpy)",
+}
+
+
 def _path_following(scenario: str, diagram: bool, set_: list[str] | None) -> bool:
     """Describe SCENARIO if it is a path-following one ([path_following]); else False."""
     from shoal.scenarios.path_names import is_path_scenario_source
@@ -118,6 +126,7 @@ def _path_following(scenario: str, diagram: bool, set_: list[str] | None) -> boo
              f"path following: {sc.n} x {', '.join(sorted({v.name for v in sc.vehicles}))}, scheme {sc.scheme}, "
              f"{sc.waypoints.shape[0]} waypoints ({legs.sum():.0f} m), {sc.speed:g} m/s, t_final {sc.t_final:g} s, "
              f"dt {sc.dt:g} s, current {sc.current[0]:g} m/s at {sc.current[1]:g} deg",
+             f"engine: {_PLANT_ENGINE[sc.engine]}",
              f"network: {sc.network.model}; graph: {sc.graph.name}; faults: {faults}; on a fault: {sc.ftc.on_fault}",
              f"navigation: {sensing}"]  # fmt: skip
     if sc.surface is not None:
@@ -125,7 +134,7 @@ def _path_following(scenario: str, diagram: bool, set_: list[str] | None) -> boo
         lines.append(f"surface leader: {sc.surface.vehicle.name} (3-DOF) on the path's track{relay}")
     if diagram:
         seen = "estimate" if nav is not None else "true state"
-        lines += ["diagram (per vehicle, every dt; numpy, beside the formation engines):",
+        lines += ["diagram (per vehicle, every dt; numpy, the plant compiled by the engine above):",
                   *(["  sensors -> EKF" + (" -> sensor FDI (exclusion)" if nav is not None and nav.fdi else "")
                      + " -> estimate"] if nav is not None else []),
                   f"  {seen} -> LOS guidance (own path copy) -> path variable s_i -> network ({sc.network.model}) "

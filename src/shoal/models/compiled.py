@@ -12,7 +12,7 @@ import hashlib
 import inspect
 from importlib import import_module
 from pathlib import Path
-from types import ModuleType
+from types import FunctionType, ModuleType
 from typing import Any
 
 #: The modules whose functions compiled engines may call.
@@ -53,6 +53,29 @@ def register_modules(names: tuple[str, ...] | list[str]) -> None:
 def register_models() -> None:
     """Register every function of :data:`MODEL_MODULES` (idempotent)."""
     register_modules(MODEL_MODULES)
+
+
+def separately_compiled(name: str) -> ModuleType:
+    """A copy of the model module ``name`` whose every function is its own numba function (compiled once on its
+    own, called, not inlined at numba-IR level; LLVM may still inline it), each calling the others' copies.
+
+    For a large model whose functions call one another deep down (:mod:`shoal.models.fossen6`'s REMUS 100: its
+    actuator forces, hull forces, Coriolis matrices and kinematics), numba-IR inlining of the whole tree into one
+    kernel takes minutes to compile (4.5 min for ``remus_rates`` alone on AMD EPYC); compiled apart it takes
+    seconds.  The copies are cached on disk by numba (``cache=True``) and share the originals' code, classes and
+    constants; the original module is left as it is (the numpy engine and the inlining engines use it).
+    """
+    import numba
+
+    module = import_module(name)
+    out = ModuleType(f"{name}[compiled apart]")
+    shared = dict(vars(module))
+    for fn in _functions(module):
+        copy = FunctionType(fn.__code__, shared, fn.__name__, fn.__defaults__, fn.__closure__)
+        copy.__qualname__, copy.__doc__ = fn.__qualname__, fn.__doc__
+        shared[fn.__name__] = numba.njit(cache=True, error_model="numpy", nogil=True)(copy)
+    out.__dict__.update(shared)
+    return out
 
 
 def source_fingerprint(names: tuple[str, ...] | list[str] = MODEL_MODULES) -> str:

@@ -475,6 +475,30 @@ def remus_rates(p: Remus6, eta: Any, nu: Any, act: Any, cmd: Any) -> tuple[Vec6,
     return eta_dot, nu_dot, remus_actuator_rates(p, act, cmd)
 
 
+def remus_euler_step(p: Remus6, h: Any, eta: Any, nu: Any, act: Any, cmd: Any) -> tuple[Vec6, Vec6, Vec3]:
+    """One step ``h`` of Fossen's own scheme for a REMUS-type vehicle: forward Euler on the velocity and the
+    actuator states (from the held, saturated actuators), then the pose from the new velocity (his ``remus100.py``
+    main loop).  Returns ``(eta, nu, act)`` after the step."""
+    _, nd, ad = remus_rates(p, eta, nu, act, cmd)
+    a = p.act
+    nu1 = (nu[0] + h * nd[0], nu[1] + h * nd[1], nu[2] + h * nd[2], nu[3] + h * nd[3], nu[4] + h * nd[4], nu[5] + h * nd[5])
+    act1 = (
+        saturate(act[0], a.delta_max) + h * ad[0],
+        saturate(act[1], a.delta_max) + h * ad[1],
+        saturate(act[2], a.n_max) + h * ad[2],
+    )
+    ed = euler_kinematics(eta, nu1)
+    eta1 = (
+        eta[0] + h * ed[0],
+        eta[1] + h * ed[1],
+        eta[2] + h * ed[2],
+        eta[3] + h * ed[3],
+        eta[4] + h * ed[4],
+        eta[5] + h * ed[5],
+    )
+    return eta1, nu1, act1
+
+
 # ---------------------------------------------------------------- attitude as a unit quaternion
 #: Largest |pitch| (deg) an Euler-angle run accepts: ``T(Theta)`` has ``1 / cos(theta)`` (singular at 90 deg).
 EULER_PITCH_LIMIT_DEG = 89.0

@@ -128,6 +128,10 @@ def check_path(waypoints: ArrayLike, key: str = "path.waypoints") -> FloatArray:
     return wp
 
 
+#: A checked path: an ``(N, 3)`` array, or its rows as tuples of floats.
+Waypoints = FloatArray | Sequence[Sequence[float]]
+
+
 def _leg_angles(p0: Sequence[float], p1: Sequence[float]) -> tuple[float, float]:
     dx, dy, dz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
     return math.atan2(dy, dx), -math.atan2(dz, math.hypot(dx, dy))
@@ -149,8 +153,8 @@ def path_depth(p0: Sequence[float], p1: Sequence[float], along: float) -> float:
     return p0[2] + s * (p1[2] - p0[2])
 
 
-def _switch(wp: FloatArray, leg: int, pos: Sequence[float], radius: float) -> int:
-    last = wp.shape[0] - 2
+def _switch(wp: Waypoints, leg: int, pos: Sequence[float], radius: float) -> int:
+    last = len(wp) - 2
     while leg <= last:
         p0, p1 = wp[leg], wp[leg + 1]
         along, _, _ = leg_errors(p0, p1, pos)
@@ -162,16 +166,17 @@ def _switch(wp: FloatArray, leg: int, pos: Sequence[float], radius: float) -> in
 
 
 def los_step(
-    wp: FloatArray, gains: LosGains, state: GuidanceState, pos: Sequence[float], dt: float
+    wp: Waypoints, gains: LosGains, state: GuidanceState, pos: Sequence[float], dt: float
 ) -> tuple[GuidanceOutput, GuidanceState]:
     """One sample of LOS/ALOS guidance at position ``pos`` (NED, m); the estimates advance by ``dt`` (Euler).
 
-    ``wp`` is a path checked by :func:`check_path`. Past the last waypoint the last leg stays
-    active (its extension is followed) and ``finished`` is ``True``.
+    ``wp`` is a path checked by :func:`check_path` (an ``(N, 3)`` array, or its rows as tuples of floats: the same
+    numbers, read faster). Past the last waypoint the last leg stays active (its extension is followed) and
+    ``finished`` is ``True``.
     """
     leg = _switch(wp, state.leg, pos, gains.acceptance_radius)
-    finished = leg > wp.shape[0] - 2
-    k = min(leg, wp.shape[0] - 2)
+    finished = leg > len(wp) - 2
+    k = min(leg, len(wp) - 2)
     p0, p1 = wp[k], wp[k + 1]
     pi_h, pi_v = _leg_angles(p0, p1)
     xe, ye, ze = leg_errors(p0, p1, pos)

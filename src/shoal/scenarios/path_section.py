@@ -15,6 +15,7 @@ docs/network.md). It is run by ``shoal path-follow`` (docs/cooperative-path-foll
     record_every = 20        # keep one sample in N
     current = [0.3, 90.0]    # m/s, direction (deg from north): constant, horizontal
     metrics_from = 250.0     # s: the errors' metrics are taken from here on (after the dive)
+    engine = "auto"          # the plant: "numba" (the compiled fleet step; what "auto" takes) | "numpy" (the reference)
 
     [path_following.path]    # the guidance (shoal.models.guidance.LosGains)
     waypoints = [[0, 0, 15], [300, 0, 15], [300, 50, 15]]
@@ -183,6 +184,7 @@ class PathFollowingKeys(_Strict):
     sensor_faults: list[dict[str, Any]] = Field(default_factory=list)
     sensing_seed: int = Field(0, ge=0)
     sensing_current: Literal["known", "unknown"] = "known"
+    engine: Literal["auto", "numpy", "numba"] = "auto"
 
 
 class PathScenarioKeys(_Strict):
@@ -275,6 +277,9 @@ class PathFollowingScenario:
     relay: RelaySpec | None = None
     navigation: Navigation6 | None = None
     sensing_current: str = "known"
+    #: the plant's engine: ``"numpy"`` (the reference loop), ``"numba"`` (the compiled fleet step,
+    #: :mod:`shoal.sim.engines.remus_plant`) or ``"auto"`` (numba)
+    engine: str = "auto"
 
     @property
     def n(self) -> int:
@@ -520,6 +525,7 @@ def build_path_scenario(raw: dict[str, Any], source: str) -> PathFollowingScenar
         relay=_relay(pf.relay, pf, graph, n, source),
         navigation=_navigation(pf, n, source),
         sensing_current=pf.sensing_current,
+        engine=pf.engine,
     )
 
 

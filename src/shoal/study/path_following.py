@@ -50,6 +50,8 @@ from shoal.models import guidance as gd
 from shoal.network.channel import Network, NetworkState, build_network
 from shoal.scenarios.path_section import PathFollowingScenario
 from shoal.sensing.navigation6 import Nav6Run, Navigation6, Navigation6Record
+from shoal.sim.engines import remus_plant as rp
+from shoal.sim.engines.remus_plant import FleetPlant
 from shoal.study.path_mixed import Relay, SurfaceRun, current_vector, relayed_adjacency
 from shoal.vehicles.open_loop import fossen_step
 from shoal.vehicles.remus_autopilot import AutopilotState, autopilot_step
@@ -125,7 +127,8 @@ class _Fleet:
     fdi: list[FdiState]
     active: NDArray[np.bool_]
     offsets: FloatArray
-    paths: list[FloatArray]
+    #: each vehicle's copy of the path, its waypoints as tuples of floats (what the guidance reads fastest)
+    paths: list[tuple[tuple[float, ...], ...]]
     adjacency: FloatArray
     pinning: FloatArray
     link_gain: FloatArray
@@ -207,7 +210,7 @@ def _start(sc: PathFollowingScenario, eta0: FloatArray | None = None) -> tuple[_
         fdi=[FdiState(expected=[0.0, 0.0, 0.0]) for _ in range(n)],
         active=np.ones(n, dtype=bool),
         offsets=np.array(sc.offsets, dtype=float),
-        paths=[sc.waypoints + sc.offsets[i] for i in range(n)],
+        paths=[_rows(sc.waypoints + sc.offsets[i]) for i in range(n)],
         adjacency=a_sch,
         pinning=a0_sch,
         link_gain=_link_gain(net, a_sch, a0_sch),
@@ -221,6 +224,10 @@ def _start(sc: PathFollowingScenario, eta0: FloatArray | None = None) -> tuple[_
         fleet.nav_runs = [nav.start(fleet.eta[i], fleet.nu[i], sc.dt, steps) for i, nav in enumerate(fleet.navs)]
         fleet.seen_eta, fleet.seen_nu = list(fleet.eta), list(fleet.nu)
     return fleet, net, a_sch, a0_sch
+
+
+def _rows(waypoints: FloatArray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(row) for row in waypoints.tolist())
 
 
 def _fault_of(sc: PathFollowingScenario) -> list[RemusFault | None]:
@@ -246,7 +253,7 @@ def _reconfigure(sc: PathFollowingScenario, fl: _Fleet, net: Network | None, a_s
     if sc.ftc.close_gap:
         fl.offsets = pc.closed_gap_offsets(sc.offsets, fl.active)
         for i in np.flatnonzero(fl.active):
-            fl.paths[i] = sc.waypoints + fl.offsets[i]
+            fl.paths[i] = _rows(sc.waypoints + fl.offsets[i])
 
 
 class _Sample:
@@ -364,6 +371,42 @@ def _plant(
             raise SimulationError(f"vehicle {i + 1} diverged at t = {t + sc.dt:g} s; reduce path_following.dt")
 
 
+def fleet_plant(plants: Sequence[f6.Remus6], faults: Sequence[RemusFault | None]) -> FleetPlant:
+    """The compiled fleet step's data (:class:`~shoal.sim.engines.remus_plant.FleetPlant`) of ``plants`` with
+    ``faults`` (one or none per vehicle, as :func:`_plant` applies them)."""
+    n = len(plants)
+    kind, actuator = np.full(n, rp.FK_NONE, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    onset, held, factor = np.full(n, np.inf), np.full(n, np.nan), np.ones(n)
+    for i, f in enumerate(faults):
+        if f is None:
+            continue
+        kind[i], actuator[i], onset[i] = (
+            {"stuck": rp.FK_STUCK, "hard_over": rp.FK_HARD, "loe": rp.FK_LOE}[f.kind],
+            f.index,
+            f.onset,
+        )
+        if f.kind == "hard_over":
+            held[i] = f.angle_deg if f.angle_deg is not None else 1.0
+        elif f.kind == "stuck" and f.angle_deg is not None:
+            held[i] = math.radians(f.angle_deg)
+        factor[i] = math.sqrt(1.0 - f.severity) if f.kind == "loe" else 1.0
+    packed = np.array([rp.pack_remus(p) for p in plants]).reshape(n, rp.N_REMUS)
+    return FleetPlant(packed, kind, actuator, onset, held, factor)
+
+
+def _plant_compiled(
+    sc: PathFollowingScenario, plant: FleetPlant, fl: _Fleet, t: float, cmds: list[tuple[float, float, float]]
+) -> None:
+    """:func:`_plant` on the compiled fleet step (:mod:`shoal.sim.engines.remus_plant`)."""
+    eta, nu, act = np.array(fl.eta), np.array(fl.nu), np.array(fl.act)
+    stuck = np.array([math.nan if s is None else s for s in fl.stuck])
+    bad = plant.step(t, sc.dt, eta, nu, act, np.array(cmds, dtype=float), stuck)
+    if bad >= 0:
+        raise SimulationError(f"vehicle {bad + 1} diverged at t = {t + sc.dt:g} s; reduce path_following.dt")
+    fl.eta, fl.nu, fl.act = [tuple(r) for r in eta.tolist()], [tuple(r) for r in nu.tolist()], [tuple(r) for r in act.tolist()]
+    fl.stuck = [None if math.isnan(s) else s for s in stuck.tolist()]
+
+
 def _fdi(
     sc: PathFollowingScenario,
     plants: tuple[f6.Remus6, ...],
@@ -423,6 +466,8 @@ class PathStepper:
         self.plants = tuple(v.with_current(*sc.current).params for v in sc.vehicles)
         self.fl, self.net, self.a_sch, self.a0_sch = _start(sc, eta0)
         self.faults = _fault_of(sc)
+        #: the compiled fleet plant (``path_following.engine``: ``"numba"`` or ``"auto"``), or None: the numpy loop's
+        self.compiled = fleet_plant(self.plants, self.faults) if sc.engine != "numpy" else None
         self.starts, self.total = pc.progress_starts(sc.waypoints, sc.guidance.acceptance_radius)
         d = np.diff(sc.waypoints, axis=0)
         self.units = d / np.linalg.norm(d, axis=1)[:, None]
@@ -466,7 +511,10 @@ class PathStepper:
         """The vehicles under ``cmds`` over the step (through their faults), the FDI and the fault-tolerant
         reconfiguration; then step ``k + 1``."""
         sc, fl, t = self.sc, self.fl, self.t
-        _plant(sc, self.plants, fl, t, cmds, self.faults)
+        if self.compiled is None:
+            _plant(sc, self.plants, fl, t, cmds, self.faults)
+        else:
+            _plant_compiled(sc, self.compiled, fl, t, cmds)
         if fl.surface is not None:
             fl.surface.plant(sc.dt, self.current)
         if sc.scheme == "semi_desired":

@@ -219,17 +219,10 @@ def rk4_hull_step(hull: f6.Hull6, eta: FloatArray, nu: FloatArray, tau: Any, h: 
 
 
 def fossen_step(p: f6.Remus6, t: float, h: float, eta: Any, nu: Any, act: Any, cmd: Any) -> tuple[Any, Any, Any]:
-    """One step of Fossen's own scheme for the REMUS 100: forward Euler on the velocity and the actuator
-    states (from the held, saturated actuators), then the pose from the new velocity. ``t`` is unused
-    (kept for the signature of a time-varying step)."""
-    _, nu_dot, act_dot = f6.remus_rates(p, eta, nu, act, cmd)
-    a = p.act
-    held = (f6.saturate(act[0], a.delta_max), f6.saturate(act[1], a.delta_max), f6.saturate(act[2], a.n_max))
-    nu1 = tuple(nu[i] + h * nu_dot[i] for i in range(6))
-    act1 = tuple(held[i] + h * act_dot[i] for i in range(3))
-    eta_dot = f6.euler_kinematics(eta, nu1)
-    eta1 = tuple(eta[i] + h * eta_dot[i] for i in range(6))
-    return eta1, nu1, act1
+    """One step of Fossen's own scheme for the REMUS 100 (:func:`shoal.models.fossen6.remus_euler_step`): forward
+    Euler on the velocity and the actuator states (from the held, saturated actuators), then the pose from the new
+    velocity. ``t`` is unused (kept for the signature of a time-varying step)."""
+    return f6.remus_euler_step(p, h, eta, nu, act, cmd)
 
 
 def _rk4_step(
