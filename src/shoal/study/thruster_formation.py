@@ -33,6 +33,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -73,10 +74,15 @@ class Leader3D:
     period: FloatArray
     heading: float = 0.0
 
+    @cached_property
+    def _oscillation(self) -> tuple[FloatArray, FloatArray]:
+        """``(w, amp)`` per axis: the angular frequency and the amplitude (0 on an axis whose period is 0)."""
+        w = np.where(self.period > 0, 2.0 * math.pi / np.where(self.period > 0, self.period, 1.0), 0.0)
+        return w, np.where(self.period > 0, self.amplitude, 0.0)
+
     def sample(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(p, v, a)`` (6,) each at ``t``: pose, its rate and its second derivative (earth frame)."""
-        w = np.where(self.period > 0, 2.0 * math.pi / np.where(self.period > 0, self.period, 1.0), 0.0)
-        amp = np.where(self.period > 0, self.amplitude, 0.0)
+        w, amp = self._oscillation  # the leader is frozen: computed once (it is sampled at every RK4 stage)
         p, v, a = np.zeros(6), np.zeros(6), np.zeros(6)
         p[0:3] = self.start + self.velocity * t + amp * np.sin(w * t)
         v[0:3] = self.velocity + amp * w * np.cos(w * t)
