@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from shoal.errors import SimulationError
-from shoal.faults.remus_faults import RemusFault
+from shoal.faults.remus_faults import RemusFault, fault_numbers
 from shoal.scenarios.path_section import build_path_scenario, load_path_scenario
 from shoal.sim.engines import remus_plant as rp
 from shoal.study import path_following as pf
@@ -62,19 +62,20 @@ def test_the_compiled_step_is_the_numpy_step_with_every_fault(survey: Any, fault
 
     def fleet() -> pf._Fleet:
         fl = pf._Fleet.__new__(pf._Fleet)
-        fl.eta, fl.nu, fl.act, fl.stuck = list(state["eta"]), list(state["nu"]), list(state["act"]), [None, None]
+        fl.eta, fl.nu, fl.act, fl.stuck = list(state["eta"]), list(state["nu"]), list(state["act"]), [math.nan] * 2
         return fl
 
     a, b = fleet(), fleet()
-    plant = pf.fleet_plant(plants, faults)
+    rows = [fault_numbers(f) for f in faults]
+    plant = pf.fleet_plant(plants, rows)
     for k in range(40):
         t = k * sc.dt
         cmds = [(0.1 * math.sin(t), -0.1 * math.cos(t), 1300.0 - 50 * k), (0.2, 0.0, 1000.0)]
-        pf._plant(sc, plants, a, t, cmds, faults)
+        pf._plant(sc, plants, rows, a, t, cmds)
         pf._plant_compiled(sc, plant, b, t, cmds)
     for x, y in ((a.eta, b.eta), (a.nu, b.nu), (a.act, b.act)):
         np.testing.assert_allclose(np.array(y), np.array(x), rtol=STEP_RTOL, atol=1e-12)
-    assert (a.stuck[0] is None) == (b.stuck[0] is None)
+    assert math.isnan(a.stuck[0]) == math.isnan(b.stuck[0]) == (fault is None or fault.actuator == "propeller")
     if fault is not None and fault.actuator != "propeller":
         j = fault.index
         assert b.act[0][j] == a.act[0][j] and b.stuck[0] == a.stuck[0]  # the held fin, to the bit: copied, not computed
@@ -99,13 +100,13 @@ def test_a_diverging_vehicle_is_named_on_both_engines(survey: Any) -> None:
     for engine in ("numpy", "numba"):
         fl = pf._Fleet.__new__(pf._Fleet)
         fl.eta = [(0.0,) * 6, (0.0, 0.0, 0.0, 0.0, 0.0, math.nan), (0.0,) * 6]
-        fl.nu, fl.act, fl.stuck = [(1.0,) + (0.0,) * 5] * 3, [(0.0, 0.0, 1000.0)] * 3, [None] * 3
+        fl.nu, fl.act, fl.stuck = [(1.0,) + (0.0,) * 5] * 3, [(0.0, 0.0, 1000.0)] * 3, [math.nan] * 3
         cmds = [(0.0, 0.0, 1000.0)] * 3
         with pytest.raises(SimulationError, match=r"vehicle 2 diverged at t = 0\.05 s; reduce path_following\.dt"):
             if engine == "numpy":
-                pf._plant(sc, plants, fl, 0.0, cmds, [None] * 3)
+                pf._plant(sc, plants, [fault_numbers(None)] * 3, fl, 0.0, cmds)
             else:
-                pf._plant_compiled(sc, pf.fleet_plant(plants, [None] * 3), fl, 0.0, cmds)
+                pf._plant_compiled(sc, pf.fleet_plant(plants, [fault_numbers(None)] * 3), fl, 0.0, cmds)
 
 
 def test_the_engine_key_is_read_and_a_bad_one_is_named(

@@ -88,7 +88,7 @@ def run_path_scenario(
         bar = progress(_console(), mode != "rich")
         with bar:
             what = f"{sc.name} ({sc.scheme}, {sc.n} vehicles{', a recorded episode' if actions is not None else ''})"
-            if sc.engine != "numpy" and not plant_cached():
+            if sc.resolved_engine == "numba" and not plant_cached():
                 what += "; compiling the plant kernel first (once, about 15 s)"
             task = bar.add_task(esc(what), total=round(sc.t_final / sc.dt))
 

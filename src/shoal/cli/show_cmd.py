@@ -97,7 +97,6 @@ def _open_loop(scenario: str, diagram: bool, set_: list[str] | None) -> bool:
 _PLANT_ENGINE = {
     "numpy": "numpy (the reference loop)",
     "numba": "numba: the fleet's plant and faults compiled, one call a step (guidance, network, FDI numpy)",
-    "auto": "auto = numba: the fleet's plant and faults compiled, one call a step (guidance, network, FDI numpy)",
 }
 
 
@@ -126,7 +125,7 @@ def _path_following(scenario: str, diagram: bool, set_: list[str] | None) -> boo
              f"path following: {sc.n} x {', '.join(sorted({v.name for v in sc.vehicles}))}, scheme {sc.scheme}, "
              f"{sc.waypoints.shape[0]} waypoints ({legs.sum():.0f} m), {sc.speed:g} m/s, t_final {sc.t_final:g} s, "
              f"dt {sc.dt:g} s, current {sc.current[0]:g} m/s at {sc.current[1]:g} deg",
-             f"engine: {_PLANT_ENGINE[sc.engine]}",
+             f"engine: {'auto = ' if sc.engine == 'auto' else ''}{_PLANT_ENGINE[sc.resolved_engine]}",
              f"network: {sc.network.model}; graph: {sc.graph.name}; faults: {faults}; on a fault: {sc.ftc.on_fault}",
              f"navigation: {sensing}"]  # fmt: skip
     if sc.surface is not None:

@@ -1,6 +1,7 @@
 """Faults of an underactuated REMUS 100 (rudder, stern plane, propeller) and their detection.
 
-Faults (plant truth, applied to the actuator states of :func:`shoal.vehicles.open_loop.fossen_step`):
+Faults (plant truth, applied to the actuator states by :func:`shoal.models.fossen6.remus_step_with_faults`, which
+both path-following engines run; :func:`fault_numbers` gives a fault as its numbers):
 
 - ``stuck`` (lock-in-place) of a fin: from the onset the fin stays at ``angle_deg`` if given,
   else at the angle it had at the onset;
@@ -32,6 +33,7 @@ from dataclasses import dataclass
 from typing import Final
 
 from shoal.errors import ScenarioError
+from shoal.models import fossen6 as f6
 
 __all__ = [
     "ACTUATORS",
@@ -39,8 +41,7 @@ __all__ = [
     "FdiSpec",
     "FdiState",
     "RemusFault",
-    "apply_fault",
-    "fault_command",
+    "fault_numbers",
     "fdi_step",
 ]
 
@@ -115,29 +116,21 @@ class FdiState:
     isolated_at: float = math.nan
 
 
-def fault_command(fault: RemusFault | None, t: float, cmd: tuple[float, float, float]) -> tuple[float, float, float]:
-    """The command the faulty propeller's model is driven with (its effective speed); fins unchanged."""
-    if fault is None or t < fault.onset or fault.actuator != "propeller":
-        return cmd
-    c = math.sqrt(1.0 - fault.severity)
-    return cmd[0], cmd[1], cmd[2] * c
-
-
-def apply_fault(
-    fault: RemusFault | None, t: float, act: tuple[float, ...], stuck: float | None, delta_max: float
-) -> tuple[tuple[float, ...], float | None]:
-    """The actuator state after a fault at time ``t`` and the angle a stuck fin keeps (set at the onset)."""
-    if fault is None or t < fault.onset or fault.actuator == "propeller":
-        return act, stuck
-    j = fault.index
-    if stuck is None:
-        if fault.kind == "hard_over":
-            stuck = math.copysign(delta_max, fault.angle_deg if fault.angle_deg is not None else 1.0)
-        else:
-            stuck = math.radians(fault.angle_deg) if fault.angle_deg is not None else act[j]
-    out = list(act)
-    out[j] = stuck
-    return tuple(out), stuck
+def fault_numbers(fault: RemusFault | None) -> tuple[int, int, float, float, float]:
+    """``(kind, actuator, onset, held, factor)``: the fault as :func:`shoal.models.fossen6.remus_step_with_faults`
+    applies it (the plant's truth, in both engines): its kind (``fossen6.REMUS_*``), the actuator's index, the onset
+    (s; inf: none), the stuck angle (rad; nan: the angle at the onset) or the hard-over's sign as a number, and the
+    propeller's speed factor ``sqrt(1 - severity)`` (1: none)."""
+    if fault is None:
+        return f6.REMUS_NO_FAULT, 0, math.inf, math.nan, 1.0
+    kind = {"stuck": f6.REMUS_STUCK, "hard_over": f6.REMUS_HARD_OVER, "loe": f6.REMUS_LOE}[fault.kind]
+    held = math.nan
+    if fault.kind == "hard_over":
+        held = fault.angle_deg if fault.angle_deg is not None else 1.0
+    elif fault.kind == "stuck" and fault.angle_deg is not None:
+        held = math.radians(fault.angle_deg)
+    factor = math.sqrt(1.0 - fault.severity) if fault.kind == "loe" else 1.0
+    return kind, fault.index, fault.onset, held, factor
 
 
 def _first_order(x: float, cmd: float, limit: float, tc: float, dt: float) -> float:

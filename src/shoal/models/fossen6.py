@@ -20,6 +20,7 @@ follow Fossen's PythonVehicleSimulator (``remus100.py`` and ``lib/gnc.py``); see
 
 from __future__ import annotations
 
+from math import copysign
 from typing import Any, NamedTuple
 
 from shoal.models.ops import arctan2, cos, exp, maximum, minimum, pi, sin, sqrt
@@ -497,6 +498,51 @@ def remus_euler_step(p: Remus6, h: Any, eta: Any, nu: Any, act: Any, cmd: Any) -
         eta[5] + h * ed[5],
     )
     return eta1, nu1, act1
+
+
+# ---------------------------------------------------------------- REMUS 100 actuator faults (shoal.faults.remus_faults)
+#: A REMUS actuator fault's kind as a number (``shoal.faults.remus_faults.fault_numbers``): none, a fin stuck, a fin
+#: hard over, the propeller's loss of effectiveness.
+REMUS_NO_FAULT, REMUS_STUCK, REMUS_HARD_OVER, REMUS_LOE = -1, 0, 1, 2
+
+
+def remus_fin_hold(kind: Any, onset: Any, held: Any, t: Any, act: Any, j: Any, stuck: Any, delta_max: Any) -> Any:
+    """``(act, stuck)`` after a stuck or hard-over fin ``j`` at time ``t`` (numbers only: it branches).
+
+    From the onset the fin stays at ``stuck``, set the first time: ``copysign(delta_max, held)`` for a hard-over,
+    ``held`` (rad) for a fin stuck at a given angle, the fin's angle at that time where ``held`` is nan.  ``stuck`` is
+    nan until then; other kinds leave ``act`` as it is."""
+    if (kind != REMUS_STUCK and kind != REMUS_HARD_OVER) or t < onset:
+        return act, stuck
+    if stuck != stuck:  # nan: not set yet
+        if kind == REMUS_HARD_OVER:
+            stuck = copysign(delta_max, held)
+        elif held != held:
+            stuck = act[j]
+        else:
+            stuck = held
+    return (stuck if j == 0 else act[0], stuck if j == 1 else act[1], stuck if j == 2 else act[2]), stuck
+
+
+def remus_step_with_faults(
+    p: Remus6, h: Any, t: Any, eta: Any, nu: Any, act: Any, cmd: Any, kind: Any, j: Any, onset: Any, held: Any,
+    factor: Any, stuck: Any,
+) -> tuple[Vec6, Vec6, Vec3, Any]:  # fmt: skip
+    """:func:`remus_euler_step` from ``t`` through the vehicle's actuator fault: ``(eta, nu, act, stuck)`` after it.
+
+    The fault (``kind`` one of ``REMUS_*``, actuator ``j``, ``onset``, ``held`` as :func:`remus_fin_hold` reads it,
+    ``factor = sqrt(1 - severity)`` of a propeller loss): a fin held at the step's start and end; a propeller losing
+    effectiveness driven and acting at ``factor`` of its speed (its shaft, the actuator state, turns as commanded)."""
+    dmax = p.act.delta_max
+    act, stuck = remus_fin_hold(kind, onset, held, t, act, j, stuck, dmax)
+    lo = kind == REMUS_LOE and t >= onset
+    c = factor if lo else 1.0
+    a_in = (act[0], act[1], act[2] * c) if lo else act
+    c_in = (cmd[0], cmd[1], cmd[2] * c) if lo else cmd
+    e1, n1, a1 = remus_euler_step(p, h, eta, nu, a_in, c_in)
+    a1 = (a1[0], a1[1], a1[2] / c) if lo else a1
+    a1, stuck = remus_fin_hold(kind, onset, held, t + h, a1, j, stuck, dmax)
+    return e1, n1, a1, stuck
 
 
 # ---------------------------------------------------------------- attitude as a unit quaternion

@@ -282,6 +282,11 @@ class PathFollowingScenario:
     engine: str = "auto"
 
     @property
+    def resolved_engine(self) -> str:
+        """The plant's engine: ``engine`` with ``"auto"`` resolved (``"numba"``: the kernel runs every path scenario)."""
+        return "numpy" if self.engine == "numpy" else "numba"
+
+    @property
     def n(self) -> int:
         """Number of vehicles."""
         return len(self.vehicles)

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
-from shoal.faults.remus_faults import FdiState, RemusFault, apply_fault, fault_command, fdi_step
+from shoal.faults.remus_faults import FdiState, RemusFault, fault_numbers, fdi_step
 from shoal.formation import path_coordination as pc
 from shoal.models import fossen6 as f6
 from shoal.models import guidance as gd
@@ -53,7 +53,6 @@ from shoal.sensing.navigation6 import Nav6Run, Navigation6, Navigation6Record
 from shoal.sim.engines import remus_plant as rp
 from shoal.sim.engines.remus_plant import FleetPlant
 from shoal.study.path_mixed import Relay, SurfaceRun, current_vector, relayed_adjacency
-from shoal.vehicles.open_loop import fossen_step
 from shoal.vehicles.remus_autopilot import AutopilotState, autopilot_step
 
 __all__ = ["PathFollowingResult", "PathStep", "PathStepper", "corrected", "initial_poses", "run_path_following"]
@@ -123,7 +122,8 @@ class _Fleet:
     gamma: FloatArray
     gamma_rate: FloatArray
     slip: FloatArray
-    stuck: list[float | None]
+    #: the angle each vehicle's stuck or hard-over fin keeps (rad; nan: none held)
+    stuck: list[float]
     fdi: list[FdiState]
     active: NDArray[np.bool_]
     offsets: FloatArray
@@ -206,7 +206,7 @@ def _start(sc: PathFollowingScenario, eta0: FloatArray | None = None) -> tuple[_
         gamma=np.array(sc.initial_progress, dtype=float),
         gamma_rate=np.full(n, sc.speed),
         slip=np.zeros(n),
-        stuck=[None] * n,
+        stuck=[math.nan] * n,
         fdi=[FdiState(expected=[0.0, 0.0, 0.0]) for _ in range(n)],
         active=np.ones(n, dtype=bool),
         offsets=np.array(sc.offsets, dtype=float),
@@ -348,63 +348,41 @@ def _commands(
     return cmds
 
 
-def _plant(
-    sc: PathFollowingScenario,
-    plants: tuple[f6.Remus6, ...],
-    fl: _Fleet,
-    t: float,
-    cmds: list[tuple[float, float, float]],
-    faults: list[RemusFault | None],
-) -> None:
+#: A vehicle's actuator fault as numbers (:func:`shoal.faults.remus_faults.fault_numbers`).
+FaultRow = tuple[int, int, float, float, float]
+
+
+def _plant(sc: PathFollowingScenario, plants: tuple[f6.Remus6, ...], rows: Sequence[FaultRow], fl: _Fleet, t: float,
+           cmds: list[tuple[float, float, float]]) -> None:  # fmt: skip
+    """Every vehicle through its fault over the step (:func:`shoal.models.fossen6.remus_step_with_faults`), in Python."""
     for i, p in enumerate(plants):
-        f = faults[i]
-        act, fl.stuck[i] = apply_fault(f, t, fl.act[i], fl.stuck[i], float(p.act.delta_max))
-        cmd = fault_command(f, t, cmds[i])
-        lo = f is not None and t >= f.onset and f.actuator == "propeller"
-        c = math.sqrt(1.0 - f.severity) if lo and f is not None else 1.0
-        act_in = (act[0], act[1], act[2] * c) if lo else act
-        eta, nu, act1 = fossen_step(p, t, sc.dt, fl.eta[i], fl.nu[i], act_in, cmd)
-        act1 = (act1[0], act1[1], act1[2] / c) if lo else act1
-        fl.act[i], _ = apply_fault(f, t + sc.dt, tuple(act1), fl.stuck[i], float(p.act.delta_max))
-        fl.eta[i], fl.nu[i] = tuple(eta), tuple(nu)
+        eta, nu, fl.act[i], fl.stuck[i] = f6.remus_step_with_faults(
+            p, sc.dt, t, fl.eta[i], fl.nu[i], fl.act[i], cmds[i], *rows[i], fl.stuck[i]
+        )
+        fl.eta[i], fl.nu[i] = eta, nu
         if not all(math.isfinite(x) for x in eta):
             raise SimulationError(f"vehicle {i + 1} diverged at t = {t + sc.dt:g} s; reduce path_following.dt")
 
 
-def fleet_plant(plants: Sequence[f6.Remus6], faults: Sequence[RemusFault | None]) -> FleetPlant:
-    """The compiled fleet step's data (:class:`~shoal.sim.engines.remus_plant.FleetPlant`) of ``plants`` with
-    ``faults`` (one or none per vehicle, as :func:`_plant` applies them)."""
-    n = len(plants)
-    kind, actuator = np.full(n, rp.FK_NONE, dtype=np.int64), np.zeros(n, dtype=np.int64)
-    onset, held, factor = np.full(n, np.inf), np.full(n, np.nan), np.ones(n)
-    for i, f in enumerate(faults):
-        if f is None:
-            continue
-        kind[i], actuator[i], onset[i] = (
-            {"stuck": rp.FK_STUCK, "hard_over": rp.FK_HARD, "loe": rp.FK_LOE}[f.kind],
-            f.index,
-            f.onset,
-        )
-        if f.kind == "hard_over":
-            held[i] = f.angle_deg if f.angle_deg is not None else 1.0
-        elif f.kind == "stuck" and f.angle_deg is not None:
-            held[i] = math.radians(f.angle_deg)
-        factor[i] = math.sqrt(1.0 - f.severity) if f.kind == "loe" else 1.0
-    packed = np.array([rp.pack_remus(p) for p in plants]).reshape(n, rp.N_REMUS)
-    return FleetPlant(packed, kind, actuator, onset, held, factor)
+def fleet_plant(plants: Sequence[f6.Remus6], rows: Sequence[FaultRow]) -> FleetPlant:
+    """The compiled fleet step's data (:class:`~shoal.sim.engines.remus_plant.FleetPlant`) of ``plants`` with their
+    faults' ``rows`` (:func:`~shoal.faults.remus_faults.fault_numbers`, one per vehicle)."""
+    kind, actuator, onset, held, factor = (np.array(col) for col in zip(*rows, strict=True))
+    packed = np.array([rp.pack_remus(p) for p in plants]).reshape(len(plants), rp.N_REMUS)
+    return FleetPlant(packed, kind.astype(np.int64), actuator.astype(np.int64), onset.astype(float), held.astype(float),
+                      factor.astype(float))  # fmt: skip
 
 
 def _plant_compiled(
     sc: PathFollowingScenario, plant: FleetPlant, fl: _Fleet, t: float, cmds: list[tuple[float, float, float]]
 ) -> None:
     """:func:`_plant` on the compiled fleet step (:mod:`shoal.sim.engines.remus_plant`)."""
-    eta, nu, act = np.array(fl.eta), np.array(fl.nu), np.array(fl.act)
-    stuck = np.array([math.nan if s is None else s for s in fl.stuck])
+    eta, nu, act, stuck = np.array(fl.eta), np.array(fl.nu), np.array(fl.act), np.array(fl.stuck)
     bad = plant.step(t, sc.dt, eta, nu, act, np.array(cmds, dtype=float), stuck)
     if bad >= 0:
         raise SimulationError(f"vehicle {bad + 1} diverged at t = {t + sc.dt:g} s; reduce path_following.dt")
     fl.eta, fl.nu, fl.act = [tuple(r) for r in eta.tolist()], [tuple(r) for r in nu.tolist()], [tuple(r) for r in act.tolist()]
-    fl.stuck = [None if math.isnan(s) else s for s in stuck.tolist()]
+    fl.stuck = stuck.tolist()
 
 
 def _fdi(
@@ -466,8 +444,9 @@ class PathStepper:
         self.plants = tuple(v.with_current(*sc.current).params for v in sc.vehicles)
         self.fl, self.net, self.a_sch, self.a0_sch = _start(sc, eta0)
         self.faults = _fault_of(sc)
-        #: the compiled fleet plant (``path_following.engine``: ``"numba"`` or ``"auto"``), or None: the numpy loop's
-        self.compiled = fleet_plant(self.plants, self.faults) if sc.engine != "numpy" else None
+        #: each vehicle's fault as the plant applies it, and the compiled fleet plant (None: the numpy loop's)
+        self.fault_rows = [fault_numbers(f) for f in self.faults]
+        self.compiled = fleet_plant(self.plants, self.fault_rows) if sc.resolved_engine == "numba" else None
         self.starts, self.total = pc.progress_starts(sc.waypoints, sc.guidance.acceptance_radius)
         d = np.diff(sc.waypoints, axis=0)
         self.units = d / np.linalg.norm(d, axis=1)[:, None]
@@ -512,7 +491,7 @@ class PathStepper:
         reconfiguration; then step ``k + 1``."""
         sc, fl, t = self.sc, self.fl, self.t
         if self.compiled is None:
-            _plant(sc, self.plants, fl, t, cmds, self.faults)
+            _plant(sc, self.plants, self.fault_rows, fl, t, cmds)
         else:
             _plant_compiled(sc, self.compiled, fl, t, cmds)
         if fl.surface is not None:

@@ -1,22 +1,19 @@
 """The compiled plant step of a REMUS 100 fleet: every vehicle's faults and Fossen's scheme in one numba call.
 
-The plant of :class:`shoal.study.path_following.PathStepper` (its ``finish``) does, per vehicle and step: the
-actuator faults at the step's start (a stuck or hard-over fin held, :func:`shoal.faults.remus_faults.apply_fault`;
-a propeller losing effectiveness driven and acting at ``sqrt(1 - severity)`` of its speed,
-:func:`~shoal.faults.remus_faults.fault_command`), one step of Fossen's scheme
-(:func:`shoal.models.fossen6.remus_euler_step`, inlined: the same source as the numpy loop's) and the faults again
-at the step's end.  :func:`fleet_step` does it for the whole fleet in one call of :func:`_k_fleet`, on arrays; the
-numpy loop calls the Python functions vehicle by vehicle.  The two agree to rounding (numba's ``sin``, ``cos``,
-``exp`` and integer powers are libm's and repeated products, numpy's on a Python float its own loops):
-``tests/test_path_engines.py``.
-
-The model's functions are compiled apart (:func:`shoal.models.compiled.separately_compiled`), not inlined at
-numba-IR level as the 3-DOF and thruster kernels inline theirs: inlined, the REMUS 100's call tree took 8 minutes
-to compile; apart, 15 s (AMD EPYC, cold), and the step costs about 1 us per vehicle.
+The plant of :class:`shoal.study.path_following.PathStepper` (its ``finish``) is, per vehicle and step,
+:func:`shoal.models.fossen6.remus_step_with_faults`: a stuck or hard-over fin held, a propeller losing effectiveness
+driven and acting at ``sqrt(1 - severity)`` of its speed, one step of Fossen's scheme.  The numpy loop calls that
+function vehicle by vehicle; :func:`_k_fleet` calls the same function, compiled from the same source, for the whole
+fleet in one call, on arrays.  The two agree to rounding (numba's ``sin``, ``cos``, ``exp`` and integer powers are
+libm's and repeated products, numpy's on a Python float its own loops): ``tests/test_path_engines.py``.
 
 Each vehicle's :class:`~shoal.models.fossen6.Remus6` travels as a flat row of floats (:func:`pack_remus`, its
 fields in declaration order, the matrices row-major) and is rebuilt inside the kernel (:func:`_k_remus`): a row
 costs nothing to pass, a nested named tuple a few microseconds per call.
+
+The model's functions are compiled apart (:func:`shoal.models.compiled.separately_compiled`), not inlined at
+numba-IR level as the 3-DOF and thruster kernels inline theirs: inlined, the REMUS 100's call tree took 8 minutes
+to compile; apart, 15 s (AMD EPYC, cold), and the step costs about 1 us per vehicle.
 """
 
 from __future__ import annotations
@@ -41,8 +38,6 @@ FloatArray = NDArray[np.float64]
 N_HULL_SCALARS = len(f6.Hull6._fields) - 5
 N_ACTUATOR = len(f6.RemusActuators._fields)
 N_REMUS = 5 * 36 + N_HULL_SCALARS + N_ACTUATOR
-# Fault kinds of a vehicle's row (FK): none, a stuck fin, a hard-over fin, a propeller's loss of effectiveness.
-FK_NONE, FK_STUCK, FK_HARD, FK_LOE = -1, 0, 1, 2
 
 
 def pack_remus(p: f6.Remus6) -> FloatArray:
@@ -83,51 +78,26 @@ def _k_remus(a: Any) -> Any:
     return f6.Remus6(hull, act)
 
 
-def _k_hold(kind: Any, onset: Any, held_angle: Any, t: Any, a: Any, j: Any, stuck: Any, delta_max: Any) -> Any:
-    """:func:`~shoal.faults.remus_faults.apply_fault` of a fin on the actuator row ``a`` (in place) at time ``t``;
-    the angle the fin keeps (nan: none yet).  ``held_angle``: the stuck angle (nan: the angle at the onset) or the
-    hard-over sign's number."""
-    if (kind != FK_STUCK and kind != FK_HARD) or t < onset:
-        return stuck
-    if math.isnan(stuck):
-        if kind == FK_HARD:
-            stuck = math.copysign(delta_max, held_angle)
-        elif math.isnan(held_angle):
-            stuck = a[j]
-        else:
-            stuck = held_angle
-    a[j] = stuck
-    return stuck
-
-
 def _k_fleet(pp: Any, eta: Any, nu: Any, act: Any, cmd: Any, stuck: Any, fk: Any, fj: Any, fon: Any, fang: Any,
-             fc: Any, t: Any, dt: Any, w: Any) -> Any:  # fmt: skip
-    """One step ``dt`` of every vehicle from time ``t`` (in place); the first vehicle that diverged, or -1.
-    ``w`` (3,): scratch."""
+             fc: Any, t: Any, dt: Any) -> Any:  # fmt: skip
+    """One step ``dt`` of every vehicle from time ``t`` (in place); the first vehicle that diverged, or -1."""
     for i in range(eta.shape[0]):
-        p = _k_remus(pp[i])
-        dmax = p.act.delta_max
-        stuck[i] = _k_hold(fk[i], fon[i], fang[i], t, act[i], fj[i], stuck[i], dmax)
-        lo = fk[i] == FK_LOE and t >= fon[i]
-        c = fc[i] if lo else 1.0
-        a3 = (act[i, 0], act[i, 1], act[i, 2] * c) if lo else (act[i, 0], act[i, 1], act[i, 2])
-        c3 = (cmd[i, 0], cmd[i, 1], cmd[i, 2] * c) if lo else (cmd[i, 0], cmd[i, 1], cmd[i, 2])
-        e6 = (eta[i, 0], eta[i, 1], eta[i, 2], eta[i, 3], eta[i, 4], eta[i, 5])
-        n6 = (nu[i, 0], nu[i, 1], nu[i, 2], nu[i, 3], nu[i, 4], nu[i, 5])
-        e1, n1, a1 = f6.remus_euler_step(p, dt, e6, n6, a3, c3)
-        w[0], w[1], w[2] = a1[0], a1[1], (a1[2] / c if lo else a1[2])
-        stuck[i] = _k_hold(fk[i], fon[i], fang[i], t + dt, w, fj[i], stuck[i], dmax)
+        e1, n1, a1, stuck[i] = f6.remus_step_with_faults(
+            _k_remus(pp[i]), dt, t, (eta[i, 0], eta[i, 1], eta[i, 2], eta[i, 3], eta[i, 4], eta[i, 5]),
+            (nu[i, 0], nu[i, 1], nu[i, 2], nu[i, 3], nu[i, 4], nu[i, 5]), (act[i, 0], act[i, 1], act[i, 2]),
+            (cmd[i, 0], cmd[i, 1], cmd[i, 2]), fk[i], fj[i], fon[i], fang[i], fc[i], stuck[i],
+        )  # fmt: skip
         for k in range(6):
             eta[i, k], nu[i, k] = e1[k], n1[k]
         for k in range(3):
-            act[i, k] = w[k]
+            act[i, k] = a1[k]
         for k in range(6):
             if not math.isfinite(e1[k]):
                 return i
     return -1
 
 
-_JITTED = ("_k_row", "_k_mat", "_k_remus", "_k_hold", "_k_fleet")
+_JITTED = ("_k_row", "_k_mat", "_k_remus", "_k_fleet")
 
 
 def _build() -> Callable[..., Any]:
@@ -169,9 +139,10 @@ def is_cached() -> bool:
 @dataclass(frozen=True)
 class FleetPlant:
     """A fleet's plant as the kernel reads it: the packed vehicles (N, :data:`N_REMUS`, :func:`pack_remus`) and each
-    vehicle's fault: its kind (``FK_*``), actuator (0 rudder, 1 stern plane, 2 propeller), onset (s; inf: none), the
-    stuck angle (rad; nan: the angle at the onset) or the hard-over's sign as a number, the propeller's speed factor
-    ``sqrt(1 - severity)`` (1: none).  Built by :func:`shoal.study.path_following.fleet_plant`."""
+    vehicle's fault as :func:`shoal.models.fossen6.remus_step_with_faults` reads it: its kind (``fossen6.REMUS_*``),
+    actuator (0 rudder, 1 stern plane, 2 propeller), onset (s; inf: none), the stuck angle (rad; nan: the angle at
+    the onset) or the hard-over's sign as a number, the propeller's speed factor ``sqrt(1 - severity)`` (1: none).
+    Built by :func:`shoal.study.path_following.fleet_plant`."""
 
     packed: FloatArray
     kind: NDArray[np.int64]
@@ -186,4 +157,4 @@ class FleetPlant:
         (N,), nan where no fin is held); the first vehicle that diverged (0-based), or -1."""
         k = build()
         return int(k(self.packed, eta, nu, act, cmd, stuck, self.kind, self.actuator, self.onset, self.held_angle,
-                     self.factor, t, dt, np.empty(3)))  # fmt: skip
+                     self.factor, t, dt))  # fmt: skip
