@@ -212,6 +212,31 @@ id = "decentralized"
 """
 
 
+def _rl_rollout(
+    scenario: str, num_envs: int, seed: int, steps: int, scale: float = 1.0, action_seed: int = 7, **options: Any
+) -> tuple[np.ndarray, np.ndarray, list[Any]]:
+    """A seeded rollout of ``shoal.rl.vector_env(scenario, num_envs, **options)`` from ``reset(seed=seed)``: ``steps``
+    steps of actions uniform in ``[-scale, scale]`` drawn from ``action_seed``; the observations (steps + 1, ...), the
+    rewards (steps, num_envs) and each environment's episode draws at the end."""
+    import shoal.rl
+
+    venv = shoal.rl.vector_env(scenario, num_envs, **options)
+    obs, _ = venv.reset(seed=seed)
+    rng = np.random.default_rng(action_seed)
+    obs_all, rew_all = [obs], []
+    for _ in range(steps):
+        obs, rew, _, _, _ = venv.step(rng.uniform(-scale, scale, venv.action_space.shape))
+        obs_all.append(obs)
+        rew_all.append(rew)
+    return np.array(obs_all), np.array(rew_all), [ep.values for ep in venv.episodes]
+
+
+@pytest.fixture(scope="session")
+def rl_rollout() -> Callable[..., tuple[np.ndarray, np.ndarray, list[Any]]]:
+    """:func:`_rl_rollout`: a seeded rollout of a vector environment (its observations, rewards and draws)."""
+    return _rl_rollout
+
+
 @pytest.fixture(scope="session")
 def small_scenario_text() -> str:
     """TOML text of a valid, quick three-agent scenario."""

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -70,24 +72,13 @@ def test_autoreset_is_next_step() -> None:
     assert (rew != 0).all()
 
 
-def _rollout(num_envs: int, seed: int, scenario: str = "thesis/3.7.2", **options: object) -> tuple[np.ndarray, np.ndarray]:
-    venv = shoal.rl.vector_env(scenario, num_envs, **{**SHORT, **options})
-    obs, _ = venv.reset(seed=seed)
-    rng = np.random.default_rng(0)
-    obs_all, rew_all = [obs], []
-    for _ in range(8):  # through an autoreset
-        obs, rew, _, _, _ = venv.step(rng.uniform(-1.5, 1.5, (num_envs, 6, 3))[:num_envs])
-        obs_all.append(obs)
-        rew_all.append(rew)
-    return np.array(obs_all), np.array(rew_all)
-
-
-def test_the_same_seed_gives_the_same_episodes_to_the_bit() -> None:
-    opts = {"randomize": {"position": 2.0, "heading": 0.3, "loss": [0.1, 0.5]}}
-    o1, r1 = _rollout(2, 7, "comm/loss", case="20 %", **opts)
-    o2, r2 = _rollout(2, 7, "comm/loss", case="20 %", **opts)
+def test_the_same_seed_gives_the_same_episodes_to_the_bit(rl_rollout: Callable[..., Any]) -> None:
+    opts = {"randomize": {"position": 2.0, "heading": 0.3, "loss": [0.1, 0.5]}, "case": "20 %", **SHORT}
+    # eight steps (through an autoreset) of actions in [-1.5, 1.5]
+    o1, r1, _ = rl_rollout("comm/loss", 2, 7, 8, scale=1.5, action_seed=0, **opts)
+    o2, r2, _ = rl_rollout("comm/loss", 2, 7, 8, scale=1.5, action_seed=0, **opts)
     assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
-    o3, _ = _rollout(2, 8, "comm/loss", case="20 %", **opts)
+    o3, _, _ = rl_rollout("comm/loss", 2, 8, 8, scale=1.5, action_seed=0, **opts)
     assert not np.array_equal(o1, o3)
 
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -87,21 +89,11 @@ def test_the_residual_moves_the_fins_and_force_replaces_the_autopilots() -> None
     assert forced.fleets.sig["command"][0].tolist() == (a[0] * forced.task.scale).tolist()
 
 
-def test_the_same_seed_gives_the_same_episodes_and_draws_differ_per_environment() -> None:
+def test_the_same_seed_gives_the_same_episodes_and_draws_differ_per_environment(rl_rollout: Callable[..., Any]) -> None:
     opts = {"randomize": {"position": 2.0, "heading": 0.2, "fault_onset": [1.0, 5.0], "loss": [0.1, 0.5],
                           "current_speed": [0.0, 0.4], "current_direction": [0.0, 3.0]}, **SHORT}  # fmt: skip
-
-    def rollout(seed: int) -> tuple[np.ndarray, list[dict]]:
-        venv = shoal.rl.vector_env(SURVEY, 2, **opts)
-        obs, _ = venv.reset(seed=seed)
-        out = [obs]
-        rng = np.random.default_rng(7)
-        for _ in range(4):
-            out.append(venv.step(rng.uniform(-1, 1, (2, 5, 3)))[0])
-        return np.array(out), [ep.values for ep in venv.episodes]
-
-    a, va = rollout(11)
-    b, _ = rollout(11)
+    a, _, va = rl_rollout(SURVEY, 2, 11, 4, **opts)
+    b, _, _ = rl_rollout(SURVEY, 2, 11, 4, **opts)
     assert np.array_equal(a, b)
     assert va[0]["path_following.faults[0].onset"] != va[1]["path_following.faults[0].onset"]
     assert 0.1 <= va[0]["network.loss"] <= 0.5 and len(va[0]["path_following.current"]) == 2

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -66,20 +68,10 @@ def test_the_residual_is_added_to_the_demand_and_force_replaces_it() -> None:
     assert law[1, 2] != 0.0
 
 
-def test_the_same_seed_gives_the_same_episodes_and_draws_differ_per_environment() -> None:
+def test_the_same_seed_gives_the_same_episodes_and_draws_differ_per_environment(rl_rollout: Callable[..., Any]) -> None:
     opts = {"randomize": {"position": 0.5, "heading": 0.2, "fault_onset": [0.05, 0.2]}, **SHORT}
-
-    def rollout(seed: int) -> tuple[np.ndarray, list[dict]]:
-        venv = shoal.rl.vector_env(FAULT, 3, **opts)
-        obs, _ = venv.reset(seed=seed)
-        out = [obs]
-        rng = np.random.default_rng(7)
-        for _ in range(5):
-            out.append(venv.step(rng.uniform(-1, 1, (3, 4, 6)))[0])
-        return np.array(out), [ep.values for ep in venv.episodes]
-
-    a, va = rollout(11)
-    b, _ = rollout(11)
+    a, _, va = rl_rollout(FAULT, 3, 11, 5, **opts)
+    b, _, _ = rl_rollout(FAULT, 3, 11, 5, **opts)
     assert np.array_equal(a, b)
     onsets = [v["faults[0].onset"] for v in va]
     assert len(set(onsets)) == 3 and all(0.05 <= x <= 0.2 for x in onsets)
