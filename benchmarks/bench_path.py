@@ -1,7 +1,8 @@
-"""REMUS 100 path following: the plant on numpy against the compiled fleet step, side by side in one run.
+"""REMUS 100 path following: the numpy loop against the compiled fleet calls, side by side in one run.
 
-What users run, per ``path_following.engine`` (``numpy``: the reference loop; ``numba``: the compiled fleet plant,
-:mod:`shoal.sim.engines.remus_plant`, what ``auto`` takes), on the bundled ``remus/survey`` (five vehicles, 860 s at
+What users run, per ``path_following.engine`` (``numpy``: the reference loop; ``numba``: the fleet's guidance,
+autopilots, plant and FDI compiled, :mod:`shoal.sim.engines.remus_control` and :mod:`~shoal.sim.engines.remus_plant`,
+what ``auto`` takes), on the bundled ``remus/survey`` (five vehicles, 860 s at
 0.05 s, the acoustic network, a stuck rudder and its computed FDI):
 
 - ``shoal run`` of the scenario, the whole command in a fresh process (the kernel loaded from numba's disk cache,

@@ -18,8 +18,9 @@ In one process, warm (the kernels loaded or compiled by an untimed first call), 
   faults' onsets drawn per episode;
 * ``6-DOF``: the environment on the bundled BlueROV2 thruster formations (ideal and acoustic network),
   ``--six-dof-batch`` fleets of four, on the numpy loop (one environment after the other), and on the REMUS 100
-  survey (``remus/survey``: five vehicles, path following over the acoustic network, its plant compiled:
-  ``path_following.engine``, ``benchmarks/bench_path.py`` against the numpy plant), as many fleets;
+  survey (``remus/survey``: five vehicles, path following over the acoustic network, its guidance, autopilots,
+  plant and FDI compiled: ``path_following.engine``, ``benchmarks/bench_path.py`` against the numpy loop), as many
+  fleets;
 * ``network``: the environment on comm/loss (20 % loss, 0.1 s delay, packets every 0.25 s),
   ``--network-batch`` fleets, each with its own network (one kernel call per fleet and step):
   compiled, without and with the ``neighbours`` observation (the receivers read by ``shoal.sim.received``).
@@ -186,11 +187,11 @@ def main() -> None:
         rate = _env_rate(six, 40, rng)
         print(f"6-DOF thruster formation ({name}, {args.six_dof_batch} fleets of {six.task.n_agents} BlueROV2, "
               f"semi_desired, numpy): {rate:.0f} agent-steps/s ({rate / six.task.n_agents:.0f} fleet-steps/s)")  # fmt: skip
-    remus = shoal.rl.vector_env("remus/survey", args.six_dof_batch, episode_length=episode)  # the loop, plant compiled
+    remus = shoal.rl.vector_env("remus/survey", args.six_dof_batch, episode_length=episode)  # the loop, its fleet calls compiled
     _env_rate(remus, 2, rng)
     rate = _env_rate(remus, 40, rng)
     print(f"REMUS 100 path following (remus/survey, {args.six_dof_batch} fleets of {remus.task.n_agents}, acoustic "
-          f"network, the plant compiled): {rate:.0f} agent-steps/s ({rate / remus.task.n_agents:.0f} fleet-steps/s)")  # fmt: skip
+          f"network, compiled): {rate:.0f} agent-steps/s ({rate / remus.task.n_agents:.0f} fleet-steps/s)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -96,7 +96,8 @@ def _open_loop(scenario: str, diagram: bool, set_: list[str] | None) -> bool:
 #: What ``shoal show`` says of a path-following scenario's ``engine``.
 _PLANT_ENGINE = {
     "numpy": "numpy (the reference loop)",
-    "numba": "numba: the fleet's plant and faults compiled, one call a step (guidance, network, FDI numpy)",
+    "numba": "numba: the fleet's guidance, autopilots, plant with its faults and FDI compiled, three calls a step "
+    "(network, coordination, reconfiguration numpy)",
 }
 
 
@@ -133,7 +134,7 @@ def _path_following(scenario: str, diagram: bool, set_: list[str] | None) -> boo
         lines.append(f"surface leader: {sc.surface.vehicle.name} (3-DOF) on the path's track{relay}")
     if diagram:
         seen = "estimate" if nav is not None else "true state"
-        lines += ["diagram (per vehicle, every dt; numpy, the plant compiled by the engine above):",
+        lines += ["diagram (per vehicle, every dt; compiled or numpy by the engine above):",
                   *(["  sensors -> EKF" + (" -> sensor FDI (exclusion)" if nav is not None and nav.fdi else "")
                      + " -> estimate"] if nav is not None else []),
                   f"  {seen} -> LOS guidance (own path copy) -> path variable s_i -> network ({sc.network.model}) "

@@ -30,10 +30,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Final
 
 from shoal.errors import ScenarioError
 from shoal.models import fossen6 as f6
+from shoal.models import remus_fdi as rf
 
 __all__ = [
     "ACTUATORS",
@@ -43,6 +45,8 @@ __all__ = [
     "RemusFault",
     "fault_numbers",
     "fdi_step",
+    "numbers",
+    "set_numbers",
 ]
 
 #: The actuators of a REMUS 100, in the order of the actuator state.
@@ -104,6 +108,13 @@ class FdiSpec:
             if not (math.isfinite(v) and v >= 0):
                 raise ScenarioError(f"must be >= 0 s, got {v!r}", key=f"fdi.{key}")
 
+    @cached_property
+    def params(self) -> rf.FdiParams:
+        """The FDI as numbers (:class:`shoal.models.remus_fdi.FdiParams`), the threshold in rad."""
+        model = {"computed": rf.FDI_COMPUTED, "model": rf.FDI_MODEL, "none": rf.FDI_NONE}[self.model]
+        return rf.FdiParams(model, math.radians(self.threshold_deg), self.persistence, self.speed_threshold,
+                            self.speed_filter, self.arm_time, self.delay)  # fmt: skip
+
 
 @dataclass
 class FdiState:
@@ -133,12 +144,6 @@ def fault_numbers(fault: RemusFault | None) -> tuple[int, int, float, float, flo
     return kind, fault.index, fault.onset, held, factor
 
 
-def _first_order(x: float, cmd: float, limit: float, tc: float, dt: float) -> float:
-    # the plant's actuator model (fossen6.remus_actuator_rates, Fossen's scheme): from the saturated state
-    x = min(max(x, -limit), limit)
-    return x + dt * (cmd - x) / tc
-
-
 def fdi_step(
     spec: FdiSpec,
     st: FdiState,
@@ -151,28 +156,25 @@ def fdi_step(
     limits: tuple[float, float, float, float],
     fault: RemusFault | None,
 ) -> None:
-    """Advance one vehicle's FDI by one step (in place); ``limits`` = (fin limit rad, rpm limit, fin tc s, rpm tc s)."""
+    """Advance one vehicle's FDI by one step (in place, :func:`shoal.models.remus_fdi.fdi_update`); ``limits`` = (fin
+    limit rad, rpm limit, fin tc s, rpm tc s)."""
     if st.isolated is not None or spec.model == "none":
         return
-    if spec.model == "model":
-        if fault is not None and t >= fault.onset + spec.delay:
-            st.isolated, st.isolated_at = fault.actuator, t
-        return
-    d_max, n_max, t_d, t_n = limits
-    # the expected actuators after this step's commands, then the residuals of the measured ones
-    st.expected = [
-        _first_order(st.expected[0], commanded[0], d_max, t_d, dt),
-        _first_order(st.expected[1], commanded[1], d_max, t_d, dt),
-        _first_order(st.expected[2], commanded[2], n_max, t_n, dt),
-    ]
-    res = [abs(measured[j] - st.expected[j]) for j in (0, 1)]
-    a = dt / spec.speed_filter
-    steady = measured[2] / rpm_per_speed
-    st.speed_residual += a * ((steady - surge) - st.speed_residual)
-    speed_high = t >= spec.arm_time and st.speed_residual > spec.speed_threshold
-    high = [r > math.radians(spec.threshold_deg) for r in res] + [speed_high]
-    st.high_for = tuple(h + dt if flag else 0.0 for h, flag in zip(st.high_for, high, strict=True))  # type: ignore[assignment]
-    for j, h in enumerate(st.high_for):
-        if h >= spec.persistence:
-            st.isolated, st.isolated_at = ACTUATORS[j], t
-            return
+    new = rf.fdi_update(spec.params, numbers(st), t, dt, measured, commanded, surge, rpm_per_speed, *limits,
+                        -1 if fault is None else fault.index, math.inf if fault is None else fault.onset)  # fmt: skip
+    set_numbers(st, new)
+
+
+def numbers(st: FdiState) -> rf.FdiNumbers:
+    """``st`` as :data:`shoal.models.remus_fdi.FdiNumbers`."""
+    iso = rf.NOT_ISOLATED if st.isolated is None else ACTUATORS.index(st.isolated)
+    e, h = st.expected, st.high_for
+    return (e[0], e[1], e[2], st.speed_residual, h[0], h[1], h[2], iso, st.isolated_at)
+
+
+def set_numbers(st: FdiState, new: rf.FdiNumbers | tuple[float, ...]) -> None:
+    """Write :data:`shoal.models.remus_fdi.FdiNumbers` ``new`` into ``st``."""
+    st.expected = [new[0], new[1], new[2]]
+    st.speed_residual, st.high_for = new[3], (new[4], new[5], new[6])
+    if int(new[7]) != rf.NOT_ISOLATED:
+        st.isolated, st.isolated_at = ACTUATORS[int(new[7])], new[8]

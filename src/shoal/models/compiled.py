@@ -8,6 +8,7 @@ the function's body inlined at numba-IR level, compiled with the kernel's own fl
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 from importlib import import_module
@@ -55,6 +56,7 @@ def register_models() -> None:
     register_modules(MODEL_MODULES)
 
 
+@functools.cache
 def separately_compiled(name: str) -> ModuleType:
     """A copy of the model module ``name`` whose every function is its own numba function (compiled once on its
     own, called, not inlined at numba-IR level; LLVM may still inline it), each calling the others' copies.
@@ -63,7 +65,8 @@ def separately_compiled(name: str) -> ModuleType:
     actuator forces, hull forces, Coriolis matrices and kinematics), numba-IR inlining of the whole tree into one
     kernel takes minutes to compile (4.5 min for ``remus_rates`` alone on AMD EPYC); compiled apart it takes
     seconds.  The copies are cached on disk by numba (``cache=True``) and share the originals' code, classes and
-    constants; the original module is left as it is (the numpy engine and the inlining engines use it).
+    constants; the original module is left as it is (the numpy engine and the inlining engines use it).  One copy
+    per module and process: the kernels that call a module share its compiled functions.
     """
     import numba
 

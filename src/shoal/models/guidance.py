@@ -31,7 +31,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from functools import cached_property
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -42,13 +43,26 @@ __all__ = [
     "GuidanceOutput",
     "GuidanceState",
     "LosGains",
+    "LosParams",
     "check_path",
     "leg_errors",
     "los_step",
     "path_depth",
+    "path_variable",
 ]
 
 FloatArray = NDArray[np.float64]
+
+
+class LosParams(NamedTuple):
+    """:class:`LosGains` as plain numbers, the fields of the same names (what a compiled kernel reads)."""
+
+    lookahead: float
+    lookahead_vertical: float
+    adaptive: bool
+    adaptation_gain: float
+    adaptation_gain_vertical: float
+    acceptance_radius: float
 
 
 @dataclass(frozen=True)
@@ -87,6 +101,12 @@ class LosGains:
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0):
                 raise ScenarioError(f"must be a non-negative gain, got {value!r}", key=f"guidance.{key}")
+
+    @cached_property
+    def params(self) -> LosParams:
+        """The gains as :class:`LosParams`."""
+        return LosParams(self.lookahead, self.lookahead_vertical, self.adaptive, self.adaptation_gain,
+                         self.adaptation_gain_vertical, self.acceptance_radius)  # fmt: skip
 
 
 class GuidanceState(NamedTuple):
@@ -146,9 +166,14 @@ def leg_errors(p0: Sequence[float], p1: Sequence[float], pos: Sequence[float]) -
     return cv * a - sv * dz, -sh * dx + ch * dy, sv * a + cv * dz
 
 
+def _length(p0: Sequence[float], p1: Sequence[float]) -> float:
+    dx, dy, dz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
 def path_depth(p0: Sequence[float], p1: Sequence[float], along: float) -> float:
     """The leg's depth at the along-track distance ``along`` (clipped to the leg)."""
-    length = math.dist(p0, p1)
+    length = _length(p0, p1)
     s = min(max(along / length, 0.0), 1.0)
     return p0[2] + s * (p1[2] - p0[2])
 
@@ -159,20 +184,20 @@ def _switch(wp: Waypoints, leg: int, pos: Sequence[float], radius: float) -> int
         p0, p1 = wp[leg], wp[leg + 1]
         along, _, _ = leg_errors(p0, p1, pos)
         near = math.hypot(pos[0] - p1[0], pos[1] - p1[1]) <= radius
-        if not (near or along >= math.dist(p0, p1)):
+        if not (near or along >= _length(p0, p1)):
             break
         leg += 1
     return leg
 
 
 def los_step(
-    wp: Waypoints, gains: LosGains, state: GuidanceState, pos: Sequence[float], dt: float
+    wp: Waypoints, gains: LosGains | LosParams, state: GuidanceState, pos: Sequence[float], dt: float
 ) -> tuple[GuidanceOutput, GuidanceState]:
     """One sample of LOS/ALOS guidance at position ``pos`` (NED, m); the estimates advance by ``dt`` (Euler).
 
     ``wp`` is a path checked by :func:`check_path` (an ``(N, 3)`` array, or its rows as tuples of floats: the same
-    numbers, read faster). Past the last waypoint the last leg stays active (its extension is followed) and
-    ``finished`` is ``True``.
+    numbers, read faster); ``gains`` a :class:`LosGains` or its :class:`LosParams` (a compiled kernel's).  Past the
+    last waypoint the last leg stays active (its extension is followed) and ``finished`` is ``True``.
     """
     leg = _switch(wp, state.leg, pos, gains.acceptance_radius)
     finished = leg > len(wp) - 2
@@ -192,3 +217,12 @@ def los_step(
         theta_d = pi_v + math.atan(ze / dv)
     out = GuidanceOutput(psi_d, theta_d, path_depth(p0, p1, xe), xe, ye, ze, finished)
     return out, GuidanceState(leg, beta, alpha)
+
+
+def path_variable(starts: Any, units: Any, leg: int, last: int, along: float, eta_dot: Sequence[float]) -> tuple[float, float]:
+    """The path variable ``s`` (m along the whole path) of a vehicle ``along`` its active ``leg`` (clipped to the
+    ``last``) and its rate: the path-frame velocity ``eta_dot`` (NED) on the leg's unit vector; ``starts`` (legs,)
+    where each leg starts along the path, ``units`` (legs, 3) each leg's unit vector
+    (:func:`shoal.formation.path_coordination.progress_starts`)."""
+    k = min(leg, last)
+    return starts[k] + along, eta_dot[0] * units[k, 0] + eta_dot[1] * units[k, 1] + eta_dot[2] * units[k, 2]

@@ -38,22 +38,26 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
-from shoal.faults.remus_faults import FdiState, RemusFault, fault_numbers, fdi_step
+from shoal.faults.remus_faults import FdiSpec, FdiState, RemusFault, fault_numbers, fdi_step, numbers, set_numbers
 from shoal.formation import path_coordination as pc
+from shoal.models import autopilots as ap
 from shoal.models import fossen6 as f6
 from shoal.models import guidance as gd
+from shoal.models.autopilots import AutopilotState
+from shoal.models.remus_fdi import FdiParams
 from shoal.network.channel import Network, NetworkState, build_network
 from shoal.scenarios.path_section import PathFollowingScenario
 from shoal.sensing.navigation6 import Nav6Run, Navigation6, Navigation6Record
+from shoal.sim.engines import remus_control as rc
 from shoal.sim.engines import remus_plant as rp
 from shoal.sim.engines.remus_plant import FleetPlant
 from shoal.study.path_mixed import Relay, SurfaceRun, current_vector, relayed_adjacency
-from shoal.vehicles.remus_autopilot import AutopilotState, autopilot_step
 
 __all__ = ["PathFollowingResult", "PathStep", "PathStepper", "corrected", "initial_poses", "run_path_following"]
 
@@ -145,6 +149,11 @@ class _Fleet:
     seen_nu: list[tuple[float, ...]] = field(default_factory=list)
     navs: tuple[Navigation6, ...] | None = None
     nav_runs: list[Nav6Run] = field(default_factory=list)
+    #: the paths as one array (N, W, 3), the compiled guidance's; None: to be made from ``paths``
+    path_array: FloatArray | None = None
+    #: on the compiled engine, the FDI's state (N, 9: :data:`shoal.models.remus_fdi.FdiNumbers` rows; made from
+    #: ``fdi`` at the first step), ``fdi``'s states then carrying the isolation only
+    fdi_numbers: FloatArray | None = None
 
     def measured_surge(self, i: int) -> float:
         """Vehicle ``i``'s surge speed as its FDI and slow-down read it after a plant step: the truth, or its
@@ -238,15 +247,6 @@ def _fault_of(sc: PathFollowingScenario) -> list[RemusFault | None]:
     return out
 
 
-def _speed_rpm(sc: PathFollowingScenario, u_d: float, u: float, u_int: float, dt: float) -> tuple[float, float]:
-    """The speed autopilot (:class:`SpeedGains`) on a varying reference, with conditional integration."""
-    s = sc.autopilot.speed
-    e = u_d - u
-    raw = s.rpm_per_speed * u_d + s.kp * e + s.ki * u_int
-    rpm = min(max(raw, -s.rpm_limit), s.rpm_limit)
-    return rpm, u_int + (dt * e if rpm == raw else 0.0)
-
-
 def _reconfigure(sc: PathFollowingScenario, fl: _Fleet, net: Network | None, a_sch: FloatArray, a0_sch: FloatArray) -> None:
     fl.adjacency, fl.pinning = pc.reduced_graph(a_sch, a0_sch, fl.active)
     fl.link_gain = _link_gain(net, fl.adjacency, fl.pinning)
@@ -254,6 +254,7 @@ def _reconfigure(sc: PathFollowingScenario, fl: _Fleet, net: Network | None, a_s
         fl.offsets = pc.closed_gap_offsets(sc.offsets, fl.active)
         for i in np.flatnonzero(fl.active):
             fl.paths[i] = _rows(sc.waypoints + fl.offsets[i])
+        fl.path_array = None
 
 
 class _Sample:
@@ -266,6 +267,9 @@ class _Sample:
         #: the guidance's errors at the true positions (a recorded step of a navigating fleet), else ``out``
         self.true_out: list[gd.GuidanceOutput] = self.out
         self.true_s = self.s
+        #: the compiled guidance's output rows (N, 7: ``GuidanceOutput``'s fields) and the pose and velocity it
+        #: read (N, 6), for the compiled autopilots (empty on numpy)
+        self.rows = self.seen_eta = self.seen_nu = np.zeros((0, 6))
 
 
 def _guidance(sc: PathFollowingScenario, fl: _Fleet, starts: FloatArray, units: FloatArray, record: bool) -> _Sample:
@@ -275,18 +279,47 @@ def _guidance(sc: PathFollowingScenario, fl: _Fleet, starts: FloatArray, units: 
     truth = record and fl.navs is not None
     if truth:
         smp.true_out, smp.true_s = [], np.zeros(sc.n)
+    gains = sc.guidance.params
     for i in range(sc.n):
         if truth:  # the same guidance state (leg, adaptation) at the true position; not kept
-            t_out, t_st = gd.los_step(fl.paths[i], sc.guidance, fl.gst[i], fl.eta[i][0:3], sc.dt)
+            t_out, t_st = gd.los_step(fl.paths[i], gains, fl.gst[i], fl.eta[i][0:3], sc.dt)
             smp.true_out.append(t_out)
             smp.true_s[i] = starts[min(t_st.leg, last)] + t_out.along
-        out, fl.gst[i] = gd.los_step(fl.paths[i], sc.guidance, fl.gst[i], fl.seen_eta[i][0:3], sc.dt)
-        leg = min(fl.gst[i].leg, last)
-        smp.s[i] = starts[leg] + out.along
+        out, fl.gst[i] = gd.los_step(fl.paths[i], gains, fl.gst[i], fl.seen_eta[i][0:3], sc.dt)
         v = f6.euler_kinematics(fl.seen_eta[i], fl.seen_nu[i])
-        smp.s_rate[i] = v[0] * units[leg, 0] + v[1] * units[leg, 1] + v[2] * units[leg, 2]
+        smp.s[i], smp.s_rate[i] = gd.path_variable(starts, units, fl.gst[i].leg, last, out.along, v)
         smp.out.append(out)
     return smp
+
+
+def _guidance_compiled(
+    sc: PathFollowingScenario, fl: _Fleet, starts: FloatArray, units: FloatArray, record: bool, *, packed: FloatArray
+) -> _Sample:
+    """:func:`_guidance` on the compiled fleet step (:func:`shoal.sim.engines.remus_control._k_guidance`); ``packed``:
+    the gains (:func:`~shoal.sim.engines.remus_control.pack_los`)."""
+    k_guidance, _ = rc.build()
+    smp = _Sample(sc.n)
+    if fl.path_array is None:
+        fl.path_array = np.array(fl.paths)
+    paths = fl.path_array
+    state = np.array(fl.gst)
+    leg, beta, alpha = state[:, 0].astype(np.int64), state[:, 1].copy(), state[:, 2].copy()
+    smp.seen_eta, smp.seen_nu = seen_eta, seen_nu = np.array(fl.seen_eta), np.array(fl.seen_nu)
+    if record and fl.navs is not None:  # the same guidance state at the true positions; not kept
+        rows, smp.true_s = np.zeros((sc.n, 7)), np.zeros(sc.n)
+        k_guidance(paths, packed, leg.copy(), beta.copy(), alpha.copy(), np.array(fl.eta), seen_nu,
+                   starts, units, sc.dt, rows, smp.true_s, np.zeros(sc.n))  # fmt: skip
+        smp.true_out = _outputs(rows)
+    smp.rows = rows = np.zeros((sc.n, 7))
+    k_guidance(paths, packed, leg, beta, alpha, seen_eta, seen_nu, starts, units, sc.dt, rows, smp.s,
+               smp.s_rate)  # fmt: skip
+    smp.out[:] = _outputs(rows)  # in place: without navigation the truth's outputs are these
+    fl.gst = [gd.GuidanceState(int(lg), b, a) for lg, b, a in zip(leg.tolist(), beta.tolist(), alpha.tolist(), strict=True)]
+    return smp
+
+
+def _outputs(rows: FloatArray) -> list[gd.GuidanceOutput]:
+    return [gd.GuidanceOutput(r[0], r[1], r[2], r[3], r[4], r[5], r[6] > 0.5) for r in rows.tolist()]
 
 
 def _exchange(
@@ -303,15 +336,17 @@ def _exchange(
     """The disagreement ``e_i`` of the exchanged values as received over the network, and the network state."""
     if net is None:
         return np.zeros(sc.n), None
-    desired = sc.scheme == "semi_desired"
-    vals = np.zeros((sc.n + 1, 2))
-    vals[: sc.n, 0] = fl.gamma if desired else smp.s
-    vals[: sc.n, 1] = fl.gamma_rate if desired else smp.s_rate
-    vals[sc.n] = (s0, fl.nominal if s0 < total else 0.0)
+    desired, n = sc.scheme == "semi_desired", sc.n
+    vals = np.zeros((n + 1, 2))
+    vals[:n, 0] = fl.gamma if desired else smp.s
+    vals[:n, 1] = fl.gamma_rate if desired else smp.s_rate
+    vals[n] = (s0, fl.nominal if s0 < total else 0.0)
     rates = np.zeros_like(vals)
-    pos = np.zeros((sc.n + 1, 3))  # 3-D, true: the ranges of the acoustic network count the depth
-    pos[: sc.n] = [e[0:3] for e in fl.eta]
-    pos[sc.n] = pos[: sc.n][fl.active].mean(axis=0) if fl.active.any() else pos[: sc.n].mean(axis=0)
+    pos = np.zeros((n + 1, 3))  # 3-D, true: the ranges of the acoustic network count the depth
+    pos[:n] = [e[0:3] for e in fl.eta]
+    # the virtual leader sends from the active vehicles' centroid (a sum over a count: numpy's mean, to the bit)
+    count = int(np.count_nonzero(fl.active))
+    pos[n] = pos[:n][fl.active].sum(axis=0) / count if count else pos[:n].sum(axis=0) / n
     if fl.surface is not None:  # the surface leader's measured progress, sent from where it is
         vals[sc.n] = (fl.surface.s, fl.surface.s_rate)
         pos[sc.n] = (fl.surface.eta[0], fl.surface.eta[1], 0.0)
@@ -328,24 +363,40 @@ def _exchange(
 
 
 def _commands(
-    sc: PathFollowingScenario, fl: _Fleet, smp: _Sample, u_d: FloatArray, faults: list[RemusFault | None]
+    sc: PathFollowingScenario, fl: _Fleet, smp: _Sample, u_d: FloatArray, stop: NDArray[np.bool_] | Sequence[bool]
 ) -> list[tuple[float, float, float]]:
+    """Every vehicle's autopilot commands (:func:`shoal.models.autopilots.vehicle_commands`); ``stop``: whose
+    propeller stops once out of the formation."""
     cmds = []
+    p, los = sc.autopilot.params, sc.vertical == "los"
     for i in range(sc.n):
         out = smp.out[i]
-        z_d, ud = out.z_d, float(u_d[i])
-        if not fl.active[i]:
-            z_d, ud = 0.0, sc.ftc.abort_speed
-        theta_los = out.theta_d if sc.vertical == "los" and fl.active[i] else None
-        (rudder, stern, _), fl.ast[i] = autopilot_step(
-            sc.autopilot, fl.ast[i], fl.seen_eta[i], fl.seen_nu[i], out.psi_d, z_d, theta_los, sc.dt
-        )
-        rpm, fl.u_int[i] = _speed_rpm(sc, ud, fl.seen_nu[i][0], fl.u_int[i], sc.dt)
-        f = faults[i]
-        if not fl.active[i] and f is not None and f.actuator == "stern_plane":
-            rpm = 0.0
-        cmds.append((rudder, stern, rpm))
+        cmd, fl.ast[i], fl.u_int[i] = ap.vehicle_commands(
+            p, fl.ast[i], fl.seen_eta[i], fl.seen_nu[i], out.psi_d, out.theta_d, out.z_d, float(u_d[i]),
+            fl.u_int[i], bool(fl.active[i]), los, stop[i], sc.ftc.abort_speed, sc.dt,
+        )  # fmt: skip
+        cmds.append(cmd)
     return cmds
+
+
+def _commands_compiled(
+    sc: PathFollowingScenario,
+    fl: _Fleet,
+    smp: _Sample,
+    u_d: FloatArray,
+    stop: NDArray[np.bool_] | Sequence[bool],
+    *,
+    packed: FloatArray,
+) -> list[tuple[float, float, float]]:
+    """:func:`_commands` on the compiled fleet step (:func:`shoal.sim.engines.remus_control._k_commands`); ``packed``:
+    the gains (:func:`~shoal.sim.engines.remus_control.pack_autopilot`)."""
+    _, k_commands = rc.build()
+    ast, cmds, ref = np.array(fl.ast), np.zeros((sc.n, 3)), smp.rows
+    k_commands(packed, ast, smp.seen_eta, smp.seen_nu, ref[:, 0], ref[:, 1], ref[:, 2],
+               np.asarray(u_d, dtype=float), fl.u_int, fl.active, sc.vertical == "los", np.asarray(stop), sc.ftc.abort_speed,
+               sc.dt, cmds)  # fmt: skip
+    fl.ast = [AutopilotState(*row) for row in ast.tolist()]
+    return [(c[0], c[1], c[2]) for c in cmds.tolist()]
 
 
 #: A vehicle's actuator fault as numbers (:func:`shoal.faults.remus_faults.fault_numbers`).
@@ -364,25 +415,38 @@ def _plant(sc: PathFollowingScenario, plants: tuple[f6.Remus6, ...], rows: Seque
             raise SimulationError(f"vehicle {i + 1} diverged at t = {t + sc.dt:g} s; reduce path_following.dt")
 
 
-def fleet_plant(plants: Sequence[f6.Remus6], rows: Sequence[FaultRow]) -> FleetPlant:
+def fleet_plant(
+    plants: Sequence[f6.Remus6], rows: Sequence[FaultRow], fdi: FdiParams | None = None, rpm_per_speed: float = 1.0
+) -> FleetPlant:
     """The compiled fleet step's data (:class:`~shoal.sim.engines.remus_plant.FleetPlant`) of ``plants`` with their
-    faults' ``rows`` (:func:`~shoal.faults.remus_faults.fault_numbers`, one per vehicle)."""
+    faults' ``rows`` (:func:`~shoal.faults.remus_faults.fault_numbers`, one per vehicle) and their FDI (its numbers,
+    ``FdiSpec.params``; None: none) on the speed autopilot's ``rpm_per_speed``."""
     kind, actuator, onset, held, factor = (np.array(col) for col in zip(*rows, strict=True))
     packed = np.array([rp.pack_remus(p) for p in plants]).reshape(len(plants), rp.N_REMUS)
     return FleetPlant(packed, kind.astype(np.int64), actuator.astype(np.int64), onset.astype(float), held.astype(float),
-                      factor.astype(float))  # fmt: skip
+                      factor.astype(float), rp.pack_fdi(fdi if fdi is not None else FdiSpec(model="none").params),
+                      rpm_per_speed)  # fmt: skip
 
 
 def _plant_compiled(
     sc: PathFollowingScenario, plant: FleetPlant, fl: _Fleet, t: float, cmds: list[tuple[float, float, float]]
-) -> None:
-    """:func:`_plant` on the compiled fleet step (:mod:`shoal.sim.engines.remus_plant`)."""
+) -> list[int]:
+    """:func:`_plant` and :func:`_fdi` on the compiled fleet step (:mod:`shoal.sim.engines.remus_plant`); the vehicles
+    isolated at this step."""
     eta, nu, act, stuck = np.array(fl.eta), np.array(fl.nu), np.array(fl.act), np.array(fl.stuck)
-    bad = plant.step(t, sc.dt, eta, nu, act, np.array(cmds, dtype=float), stuck)
+    if fl.fdi_numbers is None:
+        fl.fdi_numbers = np.array([numbers(st) for st in fl.fdi], dtype=float)
+    fdi = fl.fdi_numbers
+    surge = np.full(sc.n, math.nan) if fl.navs is None else np.array([nu[0] for nu in fl.seen_nu])
+    bad = plant.step(t, sc.dt, eta, nu, act, np.array(cmds, dtype=float), stuck, fdi, surge)
     if bad >= 0:
         raise SimulationError(f"vehicle {bad + 1} diverged at t = {t + sc.dt:g} s; reduce path_following.dt")
     fl.eta, fl.nu, fl.act = [tuple(r) for r in eta.tolist()], [tuple(r) for r in nu.tolist()], [tuple(r) for r in act.tolist()]
     fl.stuck = stuck.tolist()
+    new = [int(i) for i in np.flatnonzero(fdi[:, 7] >= 0) if fl.fdi[i].isolated is None]
+    for i in new:
+        set_numbers(fl.fdi[i], fdi[i].tolist())
+    return new
 
 
 def _fdi(
@@ -409,10 +473,12 @@ def _fdi(
     return new
 
 
-def _saturated(sc: PathFollowingScenario, cmds: list[tuple[float, float, float]]) -> NDArray[np.bool_]:
-    ap = sc.autopilot
-    lim = (math.radians(ap.heading.rudder_limit_deg), math.radians(ap.depth.stern_limit_deg), ap.speed.rpm_limit)
-    return np.array([[abs(c[j]) >= lim[j] * (1.0 - 1e-12) for j in range(3)] for c in cmds])
+def _command_limits(sc: PathFollowingScenario) -> FloatArray:
+    """The autopilots' command limits (rudder rad, stern plane rad, rpm), less a relative 1e-12: a command at or
+    beyond is saturated."""
+    ap_ = sc.autopilot
+    lim = np.array([math.radians(ap_.heading.rudder_limit_deg), math.radians(ap_.depth.stern_limit_deg), ap_.speed.rpm_limit])
+    return lim * (1.0 - 1e-12)
 
 
 @dataclass
@@ -446,7 +512,17 @@ class PathStepper:
         self.faults = _fault_of(sc)
         #: each vehicle's fault as the plant applies it, and the compiled fleet plant (None: the numpy loop's)
         self.fault_rows = [fault_numbers(f) for f in self.faults]
-        self.compiled = fleet_plant(self.plants, self.fault_rows) if sc.resolved_engine == "numba" else None
+        self.compiled = None
+        if sc.resolved_engine == "numba":
+            self.compiled = fleet_plant(self.plants, self.fault_rows, sc.fdi.params, sc.autopilot.speed.rpm_per_speed)
+        #: whose propeller stops once out of the formation (its stern plane failed)
+        self.limits = _command_limits(sc)
+        self.stop_propeller = np.array([f is not None and f.actuator == "stern_plane" for f in self.faults], dtype=bool)
+        self._guidance: Callable[..., _Sample] = _guidance
+        self._commands: Callable[..., list[tuple[float, float, float]]] = _commands
+        if self.compiled is not None:
+            self._guidance = partial(_guidance_compiled, packed=rc.pack_los(sc.guidance.params))
+            self._commands = partial(_commands_compiled, packed=rc.pack_autopilot(sc.autopilot.params))
         self.starts, self.total = pc.progress_starts(sc.waypoints, sc.guidance.acceptance_radius)
         d = np.diff(sc.waypoints, axis=0)
         self.units = d / np.linalg.norm(d, axis=1)[:, None]
@@ -471,7 +547,7 @@ class PathStepper:
             fl.surface.control(sc, timetable, fl.nominal)
         s0 = fl.surface.s if fl.surface is not None else timetable
         fl.navigate(k)
-        smp = _guidance(sc, fl, self.starts, self.units, record)
+        smp = self._guidance(sc, fl, self.starts, self.units, record)
         e, self.nst = _exchange(sc, fl, self.net, self.nst, k, t, smp, s0, self.total)
         g = sc.coordination
         if sc.scheme == "semi_desired":
@@ -481,8 +557,8 @@ class PathStepper:
             surge = np.array([nu[0] for nu in fl.seen_nu])
             fl.slip += min(sc.dt / g.slip_filter, 1.0) * ((surge - smp.s_rate) - fl.slip)
         u_d = pc.speed_reference(sc.scheme, g, fl.nominal, smp.s, s0, e, fl.gamma, fl.gamma_rate, fl.slip)
-        cmds = _commands(sc, fl, smp, u_d, self.faults)
-        sat = _saturated(sc, cmds)
+        cmds = self._commands(sc, fl, smp, u_d, self.stop_propeller)
+        sat = np.abs(np.array(cmds, dtype=float)) >= self.limits
         fl.sat_count += sat
         return PathStep(smp, u_d, cmds, sat, s0, timetable)
 
@@ -492,13 +568,14 @@ class PathStepper:
         sc, fl, t = self.sc, self.fl, self.t
         if self.compiled is None:
             _plant(sc, self.plants, self.fault_rows, fl, t, cmds)
+            isolated = _fdi(sc, self.plants, fl, t + sc.dt, cmds, self.faults)
         else:
-            _plant_compiled(sc, self.compiled, fl, t, cmds)
+            isolated = _plant_compiled(sc, self.compiled, fl, t, cmds)
         if fl.surface is not None:
             fl.surface.plant(sc.dt, self.current)
         if sc.scheme == "semi_desired":
             fl.gamma = fl.gamma + sc.dt * fl.gamma_rate
-        for i in _fdi(sc, self.plants, fl, t + sc.dt, cmds, self.faults):
+        for i in isolated:
             if sc.ftc.on_fault == "drop_out" and not _keep_slower(sc, fl, i):
                 fl.active[i] = False
                 _reconfigure(sc, fl, self.net, self.a_sch, self.a0_sch)

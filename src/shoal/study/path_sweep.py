@@ -59,9 +59,6 @@ __all__ = [
 
 #: Why a path-following draw does not run on a formation engine (the ``engine_reason`` of its rows).
 ENGINE_REASON = "path following runs in its own loop (docs/cooperative-path-following.md)"
-#: The ``engine`` of a draw's run row, per resolved ``path_following.engine``: the plant's (guidance, network and FDI
-#: are numpy).
-ENGINE_OF = {"numpy": "numpy", "numba": "numba-plant"}
 
 
 @dataclass(frozen=True)
@@ -187,7 +184,7 @@ def run_path_draw(sc: PathFollowingScenario, draw: PathDraw) -> Rows:
     except ShoalError as exc:  # a diverging run or filter: recorded, the study goes on
         status, message = "diverged", str(exc)
     run = {**base, "label": sc.scheme, "status": status, "t_diverged": None, "message": message,
-           "wall_s": time.perf_counter() - t0, "engine": ENGINE_OF[sc.resolved_engine],
+           "wall_s": time.perf_counter() - t0, "engine": sc.resolved_engine,
            "engine_reason": ENGINE_REASON}  # fmt: skip
     return results, [run]
 

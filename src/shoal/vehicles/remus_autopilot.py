@@ -22,14 +22,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, NamedTuple, Protocol
+from functools import cached_property
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from shoal.errors import ScenarioError, SimulationError
+from shoal.models import autopilots as ap
 from shoal.models import fossen6 as f6
 from shoal.models import guidance as gd
+from shoal.models.autopilots import AutopilotState
 from shoal.vehicles.open_loop import fossen_step
 from shoal.vehicles.six_dof import SixDofVehicle, get_six_dof_vehicle
 
@@ -46,10 +49,6 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-
-
-def _ssa(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _positive(prefix: str, obj: object, keys: Sequence[str]) -> None:
@@ -96,6 +95,16 @@ class HeadingGains:
         kp = m * self.wn**2
         return kp, max(2.0 * self.zeta * self.wn * m - d, 0.0), self.wn / 10.0 * kp
 
+    @cached_property
+    def params(self) -> ap.HeadingParams:
+        """The law's numbers (:class:`shoal.models.autopilots.HeadingParams`): the PID's gains placed, limits in rad."""
+        kp, kd, ki = self.pid()
+        return ap.HeadingParams(
+            self.law == "smc", kp, kd, ki, math.radians(self.rudder_limit_deg), self.k_nomoto, self.t_nomoto,
+            self.smc_lambda, self.smc_phi_b, self.smc_k_d, self.smc_k_sigma, self.ref_wn, self.ref_zeta,
+            math.radians(self.ref_rate_max_deg),
+        )  # fmt: skip
+
 
 @dataclass(frozen=True)
 class DepthGains:
@@ -117,6 +126,14 @@ class DepthGains:
             if not (math.isfinite(getattr(self, key)) and getattr(self, key) >= 0):
                 raise ScenarioError(f"must be non-negative, got {getattr(self, key)!r}", key=f"autopilot.depth.{key}")
 
+    @cached_property
+    def params(self) -> ap.DepthParams:
+        """The law's numbers (:class:`shoal.models.autopilots.DepthParams`), limits in rad."""
+        return ap.DepthParams(
+            self.wn_ref, self.kp_z, self.t_z, self.kp_theta, self.kd_theta, self.ki_theta, self.k_w,
+            math.radians(self.pitch_limit_deg), math.radians(self.stern_limit_deg),
+        )  # fmt: skip
+
 
 @dataclass(frozen=True)
 class SpeedGains:
@@ -131,6 +148,11 @@ class SpeedGains:
     def __post_init__(self) -> None:
         _positive("speed", self, ("speed", "rpm_per_speed", "rpm_limit"))
 
+    @cached_property
+    def params(self) -> ap.SpeedParams:
+        """The law's numbers (:class:`shoal.models.autopilots.SpeedParams`)."""
+        return ap.SpeedParams(self.speed, self.rpm_per_speed, self.kp, self.ki, self.rpm_limit)
+
 
 @dataclass(frozen=True)
 class AutopilotGains:
@@ -140,57 +162,10 @@ class AutopilotGains:
     depth: DepthGains = field(default_factory=DepthGains)
     speed: SpeedGains = field(default_factory=SpeedGains)
 
-
-class AutopilotState(NamedTuple):
-    """Integrator and filter states of the autopilots."""
-
-    psi_int: float = 0.0
-    z_ref: float = 0.0
-    z_int: float = 0.0
-    theta_int: float = 0.0
-    u_int: float = 0.0
-    psi_ref: float = 0.0
-    r_ref: float = 0.0
-    a_ref: float = 0.0
-
-
-def _heading(g: HeadingGains, e_psi: float, r: float, e_int: float, dt: float) -> tuple[float, float]:
-    kp, kd, ki = g.pid()
-    limit = math.radians(g.rudder_limit_deg)
-    raw = -kp * e_psi - kd * r - ki * e_int
-    cmd = min(max(raw, -limit), limit)
-    # conditional integration (anti-windup): no integration while the rudder saturates
-    return cmd, e_int + (dt * e_psi if cmd == raw else 0.0)
-
-
-def _reference3(g: HeadingGains, psi_cmd: float, st: AutopilotState, dt: float) -> tuple[float, float, float]:
-    # Fossen's refModel3 on the heading (the error wrapped to [-pi, pi)), forward Euler, rate limit
-    wn, z2 = g.ref_wn, 2.0 * g.ref_zeta + 1.0
-    jerk = wn**3 * _ssa(psi_cmd - st.psi_ref) - z2 * wn**2 * st.r_ref - z2 * wn * st.a_ref
-    rmax = math.radians(g.ref_rate_max_deg)
-    r_ref = min(max(st.r_ref + dt * st.a_ref, -rmax), rmax)
-    return _ssa(st.psi_ref + dt * st.r_ref), r_ref, st.a_ref + dt * jerk
-
-
-def _smc(g: HeadingGains, psi: float, r: float, st: AutopilotState, dt: float) -> tuple[float, float]:
-    lam, e_x, e_v = g.smc_lambda, _ssa(psi - st.psi_ref), r - st.r_ref
-    v_r_dot = st.a_ref - 2.0 * lam * e_v - lam**2 * e_x
-    v_r = st.r_ref - 2.0 * lam * e_x - lam**2 * st.psi_int
-    sigma = e_v + 2.0 * lam * e_x + lam**2 * st.psi_int
-    switch = min(max(sigma / g.smc_phi_b, -1.0), 1.0)
-    raw = (g.t_nomoto * v_r_dot + v_r - g.smc_k_d * sigma - g.smc_k_sigma * switch) / g.k_nomoto
-    limit = math.radians(g.rudder_limit_deg)
-    return min(max(raw, -limit), limit), st.psi_int + dt * e_x
-
-
-def _pitch_law(
-    g: DepthGains, theta: float, theta_d: float, q: float, w: float, st: AutopilotState, dt: float
-) -> tuple[float, float]:
-    e = _ssa(theta - theta_d)
-    limit = math.radians(g.stern_limit_deg)
-    # Fossen's delta_s = -(Kp e + Kd q + Ki int + K_w w); the stern-plane command is -delta_s
-    cmd = g.kp_theta * e + g.kd_theta * q + g.ki_theta * st.theta_int + g.k_w * w
-    return min(max(cmd, -limit), limit), st.theta_int + dt * e
+    @cached_property
+    def params(self) -> ap.AutopilotParams:
+        """The three laws' numbers (:class:`shoal.models.autopilots.AutopilotParams`), what the laws read."""
+        return ap.AutopilotParams(self.heading.params, self.depth.params, self.speed.params)
 
 
 def autopilot_step(
@@ -203,31 +178,14 @@ def autopilot_step(
     theta_los: float | None,
     dt: float,
 ) -> tuple[tuple[float, float, float], AutopilotState]:
-    """Actuator commands ``(rudder rad, stern plane rad, rpm)`` for the references and the new state.
+    """Actuator commands ``(rudder rad, stern plane rad, rpm)`` for the references and the new state
+    (:func:`shoal.models.autopilots.autopilot_step` on ``gains.params``).
 
     ``theta_los`` is ``None`` for the depth autopilot (the pitch reference from depth error) or a
     pitch reference of the vertical guidance (then the heave-velocity feedback is off).
     """
-    h, d, s = gains.heading, gains.depth, gains.speed
-    if h.law == "pid":
-        rudder, psi_int = _heading(h, _ssa(eta[5] - psi_d), nu[5], st.psi_int, dt)
-        ref = (psi_d, 0.0, 0.0)
-    else:
-        rudder, psi_int = _smc(h, eta[5], nu[5], st, dt)
-        ref = _reference3(h, psi_d, st, dt)
-    a = math.exp(-dt * d.wn_ref)
-    z_ref = a * st.z_ref + (1.0 - a) * depth_d
-    lim = math.radians(d.pitch_limit_deg)
-    if theta_los is None:
-        theta_d, w = d.kp_z * ((eta[2] - st.z_ref) + st.z_int / d.t_z), nu[2]
-    else:
-        theta_d, w = theta_los, 0.0
-    theta_d = min(max(theta_d, -lim), lim)
-    stern, theta_int = _pitch_law(d, eta[4], theta_d, nu[4], w, st, dt)
-    e_u = s.speed - nu[0]
-    rpm = min(max(s.rpm_per_speed * s.speed + s.kp * e_u + s.ki * st.u_int, -s.rpm_limit), s.rpm_limit)
-    new = AutopilotState(psi_int, z_ref, st.z_int + dt * (eta[2] - st.z_ref), theta_int, st.u_int + dt * e_u, *ref)
-    return (rudder, stern, rpm), new
+    use_los = theta_los is not None
+    return ap.autopilot_step(gains.params, st, eta, nu, psi_d, depth_d, use_los, theta_los if use_los else 0.0, dt)
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ functions inlined into it are not seen.  :func:`drop_if_models_changed` keeps a
 fingerprint of the model sources next to the cache and deletes the cached kernels
 of a module when the fingerprint changes, so an edited model function is never run
 from a stale compiled copy.  The fingerprint of a kernel module also covers the other
-kernel modules its kernels call or read (:data:`CALLED_MODULES`: the records the scalar
+modules its kernels call or read (:data:`CALLED_MODULES`: the records the scalar
 kernel builds, the constants, the network and on-board kernels).
 """
 
@@ -42,6 +42,9 @@ CALLED_MODULES: dict[str, tuple[str, ...]] = {
         "shoal.sim.engines.scalar_network",
         "shoal.sim.engines.scalar_onboard",
     ),
+    # the path-following guidance and autopilots, compiled apart (not model modules: the guidance checks paths with numpy)
+    "shoal.sim.engines.remus_control": ("shoal.models.guidance", "shoal.models.autopilots"),
+    "shoal.sim.engines.remus_plant": ("shoal.models.remus_fdi",),
 }
 
 
@@ -105,3 +108,13 @@ def drop_if_models_changed(fn: Callable[..., Any]) -> None:
         _stamp_path(fn).write_text(_fingerprint(fn))
     except OSError:  # pragma: no cover - read-only cache dir: numba does not cache there either
         pass
+
+
+def on_disk(fn: Callable[..., Any]) -> bool:
+    """Whether numba's disk cache holds the kernel ``fn`` (a plain function, not yet compiled) for this source and the
+    sources it calls (:func:`stamp_stale`): the next build loads it in a fraction of a second.  Reads the cache's
+    index, compiles nothing; True if numba's internals moved (rather than announce a wait that may not come)."""
+    try:
+        return not stamp_stale(fn) and bool(_cache_file(fn)._load_index())
+    except Exception:
+        return True

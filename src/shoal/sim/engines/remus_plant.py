@@ -1,11 +1,12 @@
-"""The compiled plant step of a REMUS 100 fleet: every vehicle's faults and Fossen's scheme in one numba call.
+"""The compiled plant step of a REMUS 100 fleet: every vehicle's faults, Fossen's scheme and its FDI in one numba call.
 
 The plant of :class:`shoal.study.path_following.PathStepper` (its ``finish``) is, per vehicle and step,
 :func:`shoal.models.fossen6.remus_step_with_faults`: a stuck or hard-over fin held, a propeller losing effectiveness
 driven and acting at ``sqrt(1 - severity)`` of its speed, one step of Fossen's scheme.  The numpy loop calls that
-function vehicle by vehicle; :func:`_k_fleet` calls the same function, compiled from the same source, for the whole
-fleet in one call, on arrays.  The two agree to rounding (numba's ``sin``, ``cos``, ``exp`` and integer powers are
-libm's and repeated products, numpy's on a Python float its own loops): ``tests/test_path_engines.py``.
+function vehicle by vehicle, then the FDI (:func:`shoal.models.remus_fdi.fdi_update`); :func:`_k_fleet` calls the
+same functions, compiled from the same source, for the whole fleet in one call, on arrays.  The two agree to
+rounding (numba's ``sin``, ``cos``, ``exp`` and integer powers are libm's and repeated products, numpy's on a Python
+float its own loops): ``tests/test_path_engines.py``.
 
 Each vehicle's :class:`~shoal.models.fossen6.Remus6` travels as a flat row of floats (:func:`pack_remus`, its
 fields in declaration order, the matrices row-major) and is rebuilt inside the kernel (:func:`_k_remus`): a row
@@ -27,9 +28,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.models import fossen6 as f6
+from shoal.models import remus_fdi as rf
 from shoal.models.compiled import separately_compiled
 from shoal.sim.engines.build_once import BuildOnce
-from shoal.sim.engines.kernel_cache import drop_if_models_changed
+from shoal.sim.engines.kernel_cache import drop_if_models_changed, on_disk
 
 FloatArray = NDArray[np.float64]
 
@@ -78,12 +80,25 @@ def _k_remus(a: Any) -> Any:
     return f6.Remus6(hull, act)
 
 
+def pack_fdi(p: rf.FdiParams) -> FloatArray:
+    """``p`` as 7 floats in field order (what the kernel reads: :func:`_k_fdi` rebuilds it)."""
+    return np.array([float(x) for x in p])
+
+
+def _k_fdi(a: Any) -> Any:
+    """The :class:`~shoal.models.remus_fdi.FdiParams` of :func:`pack_fdi` (also plain Python)."""
+    return rf.FdiParams(int(a[0]), a[1], a[2], a[3], a[4], a[5], a[6])
+
+
 def _k_fleet(pp: Any, eta: Any, nu: Any, act: Any, cmd: Any, stuck: Any, fk: Any, fj: Any, fon: Any, fang: Any,
-             fc: Any, t: Any, dt: Any) -> Any:  # fmt: skip
-    """One step ``dt`` of every vehicle from time ``t`` (in place); the first vehicle that diverged, or -1."""
+             fc: Any, t: Any, dt: Any, fdi_packed: Any, fdi: Any, surge: Any, rpm_per_speed: Any) -> Any:  # fmt: skip
+    """One step ``dt`` of every vehicle from time ``t`` and its FDI at ``t + dt`` (in place); the first vehicle that
+    diverged, or -1."""
+    fdi_p = _k_fdi(fdi_packed)
     for i in range(eta.shape[0]):
+        p = _k_remus(pp[i])
         e1, n1, a1, stuck[i] = f6.remus_step_with_faults(
-            _k_remus(pp[i]), dt, t, (eta[i, 0], eta[i, 1], eta[i, 2], eta[i, 3], eta[i, 4], eta[i, 5]),
+            p, dt, t, (eta[i, 0], eta[i, 1], eta[i, 2], eta[i, 3], eta[i, 4], eta[i, 5]),
             (nu[i, 0], nu[i, 1], nu[i, 2], nu[i, 3], nu[i, 4], nu[i, 5]), (act[i, 0], act[i, 1], act[i, 2]),
             (cmd[i, 0], cmd[i, 1], cmd[i, 2]), fk[i], fj[i], fon[i], fang[i], fc[i], stuck[i],
         )  # fmt: skip
@@ -94,10 +109,17 @@ def _k_fleet(pp: Any, eta: Any, nu: Any, act: Any, cmd: Any, stuck: Any, fk: Any
         for k in range(6):
             if not math.isfinite(e1[k]):
                 return i
+        r, a = fdi[i], p.act
+        st = (r[0], r[1], r[2], r[3], r[4], r[5], r[6], int(r[7]), r[8])
+        new = rf.fdi_update(
+            fdi_p, st, t + dt, dt, a1, (cmd[i, 0], cmd[i, 1], cmd[i, 2]), nu[i, 0] if math.isnan(surge[i]) else surge[i],
+            rpm_per_speed, a.delta_max, a.n_max, a.t_delta, a.t_n, -1 if fk[i] == f6.REMUS_NO_FAULT else fj[i], fon[i],
+        )  # fmt: skip
+        r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8] = new  # a heterogeneous tuple: unpacked, not indexed
     return -1
 
 
-_JITTED = ("_k_row", "_k_mat", "_k_remus", "_k_fleet")
+_JITTED = ("_k_row", "_k_mat", "_k_remus", "_k_fdi", "_k_fleet")
 
 
 def _build() -> Callable[..., Any]:
@@ -106,6 +128,7 @@ def _build() -> Callable[..., Any]:
     drop_if_models_changed(_k_fleet)
     g = globals()
     g["f6"] = separately_compiled("shoal.models.fossen6")  # not IR-inlined: minutes to compile
+    g["rf"] = separately_compiled("shoal.models.remus_fdi")
     for name in _JITTED:  # the helpers inlined into the step, the step compiled
         if name == "_k_fleet":
             g[name] = numba.njit(cache=True, error_model="numpy", nogil=True)(g[name])
@@ -126,14 +149,7 @@ def build() -> Callable[..., Any]:
 def is_cached() -> bool:
     """Whether numba's disk cache holds the kernel for this source and these model sources (the next build loads
     it in a fraction of a second; else it compiles, about 15 s).  Reads the cache's index, compiles nothing."""
-    if _KERNEL.built:
-        return True
-    from shoal.sim.engines.kernel_cache import _cache_file, stamp_stale
-
-    try:
-        return not stamp_stale(_k_fleet) and bool(_cache_file(_k_fleet)._load_index())
-    except Exception:  # numba internals moved: assume cached rather than announce a wait that may not come
-        return True
+    return _KERNEL.built or on_disk(_k_fleet)
 
 
 @dataclass(frozen=True)
@@ -142,6 +158,9 @@ class FleetPlant:
     vehicle's fault as :func:`shoal.models.fossen6.remus_step_with_faults` reads it: its kind (``fossen6.REMUS_*``),
     actuator (0 rudder, 1 stern plane, 2 propeller), onset (s; inf: none), the stuck angle (rad; nan: the angle at
     the onset) or the hard-over's sign as a number, the propeller's speed factor ``sqrt(1 - severity)`` (1: none).
+    Its FDI (:func:`shoal.models.remus_fdi.fdi_update` after each vehicle's step): ``fdi`` the FDI's numbers
+    (:func:`pack_fdi`) and
+    ``rpm_per_speed`` the speed autopilot's feedforward (the steady speed of an rpm).
     Built by :func:`shoal.study.path_following.fleet_plant`."""
 
     packed: FloatArray
@@ -150,11 +169,15 @@ class FleetPlant:
     onset: FloatArray
     held_angle: FloatArray
     factor: FloatArray
+    fdi: FloatArray
+    rpm_per_speed: float
 
     def step(self, t: float, dt: float, eta: FloatArray, nu: FloatArray, act: FloatArray, cmd: FloatArray,
-             stuck: FloatArray) -> int:  # fmt: skip
+             stuck: FloatArray, fdi: FloatArray, surge: FloatArray) -> int:  # fmt: skip
         """Advance every vehicle one step ``dt`` from ``t`` in place (``eta``, ``nu`` (N, 6), ``act`` (N, 3), ``stuck``
-        (N,), nan where no fin is held); the first vehicle that diverged (0-based), or -1."""
+        (N,), nan where no fin is held) and its FDI (``fdi`` (N, 9), each row a
+        :data:`~shoal.models.remus_fdi.FdiNumbers`, on the measured surge ``surge`` (N,), nan: the true one after the
+        step); the first vehicle that diverged (0-based), or -1."""
         k = build()
         return int(k(self.packed, eta, nu, act, cmd, stuck, self.kind, self.actuator, self.onset, self.held_angle,
-                     self.factor, t, dt))  # fmt: skip
+                     self.factor, t, dt, self.fdi, fdi, surge, self.rpm_per_speed))  # fmt: skip
