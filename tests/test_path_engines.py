@@ -172,7 +172,7 @@ def _random_fleet(rng: np.random.Generator, n: int, wp: np.ndarray) -> pf._Fleet
     fl.ast = [AutopilotState(*rng.normal(0, 0.3, 8)) for _ in range(n)]
     fl.u_int = rng.normal(0, 1, n)
     fl.paths = [tuple(map(tuple, (wp + rng.normal(0, 5, 3)).tolist())) for _ in range(n)]
-    fl.path_array, fl.navs = None, None
+    fl.path_array, fl.navs, fl.guidance_numbers, fl.autopilot_numbers = None, None, None, None
     fl.active = np.array([True, False, True, True, False, True][:n])
     return fl
 
@@ -207,7 +207,9 @@ def test_the_compiled_guidance_and_autopilots_are_the_numpy_ones(survey: Any, va
         u_d = 1.5 + 0.2 * np.sin(0.3 * k + np.arange(sc.n))
         sa = pf._guidance(sc, a, starts, units, record=True)
         sb = pf._guidance_compiled(sc, b, starts, units, record=True, packed=rc.pack_los(sc.guidance.params))
-        assert [g.leg for g in a.gst] == [g.leg for g in b.gst]
+        assert b.guidance_numbers is not None  # the compiled engine's state
+        assert [g.leg for g in a.gst] == b.guidance_numbers[:, 0].tolist()
+        np.testing.assert_allclose(b.guidance_numbers[:, 1:], np.array(a.gst)[:, 1:], rtol=STEP_RTOL, atol=1e-12)
         for x, y in ((sa.out, sb.out), (sa.true_out, sb.true_out)):
             assert [o.finished for o in x] == [o.finished for o in y]
             np.testing.assert_allclose(np.array(y, dtype=float), np.array(x, dtype=float), rtol=STEP_RTOL, atol=1e-12)
@@ -218,7 +220,8 @@ def test_the_compiled_guidance_and_autopilots_are_the_numpy_ones(survey: Any, va
             pf._commands_compiled(sc, b, sb, u_d, stop, packed=rc.pack_autopilot(sc.autopilot.params)),
         )
         np.testing.assert_allclose(np.array(cb), np.array(ca), rtol=STEP_RTOL, atol=1e-12)
-        np.testing.assert_allclose(np.array(b.ast), np.array(a.ast), rtol=STEP_RTOL, atol=1e-12)
+        assert b.autopilot_numbers is not None
+        np.testing.assert_allclose(b.autopilot_numbers, np.array(a.ast), rtol=STEP_RTOL, atol=1e-12)
         np.testing.assert_allclose(b.u_int, a.u_int, rtol=STEP_RTOL, atol=1e-12)
         for fl in (a, b):  # move on so the next step's guidance sees new poses
             fl.seen_eta = [tuple(np.add(e, np.array(n) * 0.5)) for e, n in zip(fl.seen_eta, fl.seen_nu, strict=True)]

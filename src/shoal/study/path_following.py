@@ -151,8 +151,12 @@ class _Fleet:
     nav_runs: list[Nav6Run] = field(default_factory=list)
     #: the paths as one array (N, W, 3), the compiled guidance's; None: to be made from ``paths``
     path_array: FloatArray | None = None
-    #: on the compiled engine, the FDI's state (N, 9: :data:`shoal.models.remus_fdi.FdiNumbers` rows; made from
-    #: ``fdi`` at the first step), ``fdi``'s states then carrying the isolation only
+    #: The compiled engine's states, as arrays made at its first step from the numpy engine's (``gst``, ``ast``,
+    #: ``fdi``), which it then leaves as they were (``fdi``'s states get the isolation): the guidance (N, 3: the leg,
+    #: ``beta_hat``, ``alpha_hat``), the autopilots (N, 8: :class:`~shoal.models.autopilots.AutopilotState`'s
+    #: fields), the FDI (N, 9: :data:`shoal.models.remus_fdi.FdiNumbers` rows).
+    guidance_numbers: FloatArray | None = None
+    autopilot_numbers: FloatArray | None = None
     fdi_numbers: FloatArray | None = None
 
     def measured_surge(self, i: int) -> float:
@@ -301,20 +305,18 @@ def _guidance_compiled(
     smp = _Sample(sc.n)
     if fl.path_array is None:
         fl.path_array = np.array(fl.paths)
-    paths = fl.path_array
-    state = np.array(fl.gst)
-    leg, beta, alpha = state[:, 0].astype(np.int64), state[:, 1].copy(), state[:, 2].copy()
+    if fl.guidance_numbers is None:
+        fl.guidance_numbers = np.array(fl.gst, dtype=float)
+    paths, state = fl.path_array, fl.guidance_numbers
     smp.seen_eta, smp.seen_nu = seen_eta, seen_nu = np.array(fl.seen_eta), np.array(fl.seen_nu)
     if record and fl.navs is not None:  # the same guidance state at the true positions; not kept
         rows, smp.true_s = np.zeros((sc.n, 7)), np.zeros(sc.n)
-        k_guidance(paths, packed, leg.copy(), beta.copy(), alpha.copy(), np.array(fl.eta), seen_nu,
-                   starts, units, sc.dt, rows, smp.true_s, np.zeros(sc.n))  # fmt: skip
+        k_guidance(paths, packed, state.copy(), np.array(fl.eta), seen_nu, starts, units, sc.dt, rows, smp.true_s,
+                   np.zeros(sc.n))  # fmt: skip
         smp.true_out = _outputs(rows)
     smp.rows = rows = np.zeros((sc.n, 7))
-    k_guidance(paths, packed, leg, beta, alpha, seen_eta, seen_nu, starts, units, sc.dt, rows, smp.s,
-               smp.s_rate)  # fmt: skip
+    k_guidance(paths, packed, state, seen_eta, seen_nu, starts, units, sc.dt, rows, smp.s, smp.s_rate)
     smp.out[:] = _outputs(rows)  # in place: without navigation the truth's outputs are these
-    fl.gst = [gd.GuidanceState(int(lg), b, a) for lg, b, a in zip(leg.tolist(), beta.tolist(), alpha.tolist(), strict=True)]
     return smp
 
 
@@ -391,11 +393,12 @@ def _commands_compiled(
     """:func:`_commands` on the compiled fleet step (:func:`shoal.sim.engines.remus_control._k_commands`); ``packed``:
     the gains (:func:`~shoal.sim.engines.remus_control.pack_autopilot`)."""
     _, k_commands = rc.build()
-    ast, cmds, ref = np.array(fl.ast), np.zeros((sc.n, 3)), smp.rows
+    if fl.autopilot_numbers is None:
+        fl.autopilot_numbers = np.array(fl.ast, dtype=float)
+    ast, cmds, ref = fl.autopilot_numbers, np.zeros((sc.n, 3)), smp.rows
     k_commands(packed, ast, smp.seen_eta, smp.seen_nu, ref[:, 0], ref[:, 1], ref[:, 2],
                np.asarray(u_d, dtype=float), fl.u_int, fl.active, sc.vertical == "los", np.asarray(stop), sc.ftc.abort_speed,
                sc.dt, cmds)  # fmt: skip
-    fl.ast = [AutopilotState(*row) for row in ast.tolist()]
     return [(c[0], c[1], c[2]) for c in cmds.tolist()]
 
 

@@ -58,21 +58,22 @@ def _k_autopilot(a: Any) -> Any:
     return ap.AutopilotParams(h, d, ap.SpeedParams(a[23], a[24], a[25], a[26], a[27]))
 
 
-def _k_guidance(paths: Any, packed: Any, leg: Any, beta: Any, alpha: Any, eta: Any, nu: Any, starts: Any, units: Any,
-                dt: Any, out: Any, s: Any, s_rate: Any) -> None:  # fmt: skip
+def _k_guidance(paths: Any, packed: Any, state: Any, eta: Any, nu: Any, starts: Any, units: Any, dt: Any, out: Any,
+                s: Any, s_rate: Any) -> None:  # fmt: skip
     """Every vehicle's guidance at its pose ``eta`` (N, 6) on its path ``paths[i]`` (N, W, 3): the output rows
-    ``out`` (N, 7), the path variable ``s`` and its rate ``s_rate`` (from ``nu``), and the guidance state (``leg``,
-    ``beta``, ``alpha``) advanced in place; ``packed``: the gains (:func:`pack_los`)."""
+    ``out`` (N, 7), the path variable ``s`` and its rate ``s_rate`` (from ``nu``), and the guidance state ``state``
+    (N, 3: the leg as a float, ``beta_hat``, ``alpha_hat``) advanced in place; ``packed``: the gains (:func:`pack_los`)."""
     gains = _k_los(packed)
     last = paths.shape[1] - 2
     for i in range(eta.shape[0]):
         e = (eta[i, 0], eta[i, 1], eta[i, 2], eta[i, 3], eta[i, 4], eta[i, 5])
-        o, st = gd.los_step(paths[i], gains, gd.GuidanceState(leg[i], beta[i], alpha[i]), (e[0], e[1], e[2]), dt)
+        g = gd.GuidanceState(int(state[i, 0]), state[i, 1], state[i, 2])
+        o, st = gd.los_step(paths[i], gains, g, (e[0], e[1], e[2]), dt)
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = o.psi_d, o.theta_d, o.z_d, o.along
         out[i, 4], out[i, 5], out[i, 6] = o.cross, o.vertical, 1.0 if o.finished else 0.0
         v = f6.euler_kinematics(e, (nu[i, 0], nu[i, 1], nu[i, 2], nu[i, 3], nu[i, 4], nu[i, 5]))
         s[i], s_rate[i] = gd.path_variable(starts, units, st.leg, last, o.along, v)
-        leg[i], beta[i], alpha[i] = st.leg, st.beta_hat, st.alpha_hat
+        state[i, 0], state[i, 1], state[i, 2] = st.leg, st.beta_hat, st.alpha_hat
 
 
 def _k_commands(packed: Any, ast: Any, eta: Any, nu: Any, psi_d: Any, theta_d: Any, z_d: Any, u_d: Any, u_int: Any,
