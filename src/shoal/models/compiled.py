@@ -81,6 +81,33 @@ def separately_compiled(name: str) -> ModuleType:
     return out
 
 
+def compile_kernels(g: dict[str, Any], apart: dict[str, str], inlined: tuple[str, ...], kernels: tuple[str, ...]) -> None:
+    """In an engine module's globals ``g``: bind each alias of ``apart`` to its model module compiled apart
+    (:func:`separately_compiled`), then replace the ``inlined`` helpers (inlined at numba-IR level into their callers)
+    and the ``kernels`` by their cached numba functions.  What the REMUS 100 kernels' builds share."""
+    import numba
+
+    for alias, name in apart.items():
+        g[alias] = separately_compiled(name)
+    for name in inlined:
+        g[name] = numba.njit(cache=True, error_model="numpy", inline="always", nogil=True)(g[name])
+    for name in kernels:
+        g[name] = numba.njit(cache=True, error_model="numpy", nogil=True)(g[name])
+
+
+def flat_row(p: tuple[Any, ...]) -> Any:
+    """The numbers of a named tuple, nested ones flattened in field order, as one row of floats (a bool as 0 or 1, an
+    int as a float): what a kernel is passed in place of the tuple (about 0.3 us a call, a nested named tuple about
+    4 us), and rebuilds inside."""
+    import numpy as np
+
+    return np.array([float(x) for x in _leaves(p)], dtype=np.float64)
+
+
+def _leaves(p: Any) -> list[Any]:
+    return [y for x in p for y in _leaves(x)] if isinstance(p, tuple) else [p]
+
+
 def source_fingerprint(names: tuple[str, ...] | list[str] = MODEL_MODULES) -> str:
     """A hash of the source files of the modules ``names`` (numba's cache does not see inlined callees)."""
     h = hashlib.sha256()

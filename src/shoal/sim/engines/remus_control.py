@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from shoal.models import autopilots as ap
 from shoal.models import fossen6 as f6
 from shoal.models import guidance as gd
-from shoal.models.compiled import separately_compiled
+from shoal.models.compiled import compile_kernels, flat_row
 from shoal.sim.engines.build_once import BuildOnce
 from shoal.sim.engines.kernel_cache import drop_if_models_changed, on_disk
 
@@ -38,7 +38,8 @@ GUIDANCE_COLUMNS = gd.GuidanceOutput._fields
 def pack_los(p: gd.LosParams) -> FloatArray:
     """``p`` as 6 floats in field order (``adaptive`` as 0 or 1): a named tuple costs microseconds to pass to a
     compiled function per call, an array nothing (:func:`_k_los` rebuilds it inside)."""
-    return np.array([float(x) for x in p])
+    out: FloatArray = flat_row(p)
+    return out
 
 
 def _k_los(a: Any) -> Any:
@@ -48,7 +49,8 @@ def _k_los(a: Any) -> Any:
 
 def pack_autopilot(p: ap.AutopilotParams) -> FloatArray:
     """``p`` as 28 floats: the heading's fields (``smc`` as 0 or 1), the depth's, the speed's."""
-    return np.array([float(x) for part in p for x in part])
+    out: FloatArray = flat_row(p)
+    return out
 
 
 def _k_autopilot(a: Any) -> Any:
@@ -94,22 +96,11 @@ def _k_commands(packed: Any, ast: Any, eta: Any, nu: Any, psi_d: Any, theta_d: A
             ast[i, k] = new[k]
 
 
-_KERNELS = ("_k_guidance", "_k_commands")
-_INLINED = ("_k_los", "_k_autopilot")
-
-
 def _build() -> tuple[Callable[..., Any], Callable[..., Any]]:
-    import numba
-
     drop_if_models_changed(_k_guidance)  # the module's cached kernels, both
     g = globals()
-    g["gd"] = separately_compiled("shoal.models.guidance")
-    g["ap"] = separately_compiled("shoal.models.autopilots")
-    g["f6"] = separately_compiled("shoal.models.fossen6")
-    for name in _INLINED:
-        g[name] = numba.njit(cache=True, error_model="numpy", inline="always", nogil=True)(g[name])
-    for name in _KERNELS:
-        g[name] = numba.njit(cache=True, error_model="numpy", nogil=True)(g[name])
+    compile_kernels(g, {"gd": "shoal.models.guidance", "ap": "shoal.models.autopilots", "f6": "shoal.models.fossen6"},
+                    ("_k_los", "_k_autopilot"), ("_k_guidance", "_k_commands"))  # fmt: skip
     return g["_k_guidance"], g["_k_commands"]
 
 

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from shoal.models import fossen6 as f6
 from shoal.models import remus_fdi as rf
-from shoal.models.compiled import separately_compiled
+from shoal.models.compiled import compile_kernels, flat_row
 from shoal.sim.engines.build_once import BuildOnce
 from shoal.sim.engines.kernel_cache import drop_if_models_changed, on_disk
 
@@ -82,7 +82,8 @@ def _k_remus(a: Any) -> Any:
 
 def pack_fdi(p: rf.FdiParams) -> FloatArray:
     """``p`` as 7 floats in field order (what the kernel reads: :func:`_k_fdi` rebuilds it)."""
-    return np.array([float(x) for x in p])
+    out: FloatArray = flat_row(p)
+    return out
 
 
 def _k_fdi(a: Any) -> Any:
@@ -119,21 +120,12 @@ def _k_fleet(pp: Any, eta: Any, nu: Any, act: Any, cmd: Any, stuck: Any, fk: Any
     return -1
 
 
-_JITTED = ("_k_row", "_k_mat", "_k_remus", "_k_fdi", "_k_fleet")
-
-
 def _build() -> Callable[..., Any]:
-    import numba
-
     drop_if_models_changed(_k_fleet)
     g = globals()
-    g["f6"] = separately_compiled("shoal.models.fossen6")  # not IR-inlined: minutes to compile
-    g["rf"] = separately_compiled("shoal.models.remus_fdi")
-    for name in _JITTED:  # the helpers inlined into the step, the step compiled
-        if name == "_k_fleet":
-            g[name] = numba.njit(cache=True, error_model="numpy", nogil=True)(g[name])
-        else:
-            g[name] = numba.njit(cache=True, error_model="numpy", inline="always", nogil=True)(g[name])
+    # the models compiled apart (IR-inlined, fossen6 takes minutes to compile), the helpers inlined into the step
+    compile_kernels(g, {"f6": "shoal.models.fossen6", "rf": "shoal.models.remus_fdi"},
+                    ("_k_row", "_k_mat", "_k_remus", "_k_fdi"), ("_k_fleet",))  # fmt: skip
     kernel: Callable[..., Any] = g["_k_fleet"]
     return kernel
 
