@@ -1,9 +1,9 @@
 """REMUS 100 path following: the numpy loop against the compiled fleet calls, side by side in one run.
 
 What users run, per ``path_following.engine`` (``numpy``: the reference loop; ``numba``: the fleet's guidance,
-autopilots, plant and FDI compiled, :mod:`shoal.sim.engines.remus_control` and :mod:`~shoal.sim.engines.remus_plant`,
-what ``auto`` takes), on the bundled ``remus/survey`` (five vehicles, 860 s at
-0.05 s, the acoustic network, a stuck rudder and its computed FDI):
+exchange over the network, autopilots, plant and FDI compiled, :mod:`shoal.sim.engines.remus_control`,
+:mod:`~shoal.sim.engines.remus_network` and :mod:`~shoal.sim.engines.remus_plant`, what ``auto`` takes), on the
+bundled ``remus/survey`` (five vehicles, 860 s at 0.05 s, the acoustic network, a stuck rudder and its computed FDI):
 
 - ``shoal run`` of the scenario, the whole command in a fresh process (the kernel loaded from numba's disk cache,
   which the warm-up run fills), best of ``--rounds``;

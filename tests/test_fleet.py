@@ -366,7 +366,10 @@ def test_killed_vehicle_is_a_lost_link_and_rejoins_from_its_last_state(tmp_path:
     gap = np.flatnonzero(np.diff(steps) > 1)
     assert gap.size == 1, "one outage, then the vehicle steps again"
     k = gap[0]
-    np.testing.assert_array_equal(rec[k + 1, 2 : 2 + nx], rec[k, 2 + nx + 15 : 2 + 2 * nx + 15])  # resumed from what it published
+    # resumed from its last checkpoint: what it published after its last recorded step, or, were it killed in the
+    # microseconds between that record and its checkpoint, the state that step started from
+    resumed, published, started = rec[k + 1, 2 : 2 + nx], rec[k, 2 + nx + 15 : 2 + 2 * nx + 15], rec[k, 2 : 2 + nx]
+    assert np.array_equal(resumed, published) or np.array_equal(resumed, started), (resumed, published, started)
     assert steps[-1] == round(4.0 / run.integrator.dt)
     assert ("link_restored", "3") in kinds  # vehicles 2 and 4 hear 3 again: its links weigh again
     assert not any(k == "unreachable_from_leader" for k, _ in kinds)  # a ring without one vehicle is a path

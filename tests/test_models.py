@@ -99,7 +99,11 @@ def _engine_imports(module: str) -> set[str]:
     return out - {"shoal.sim.engines.kernel_cache", "shoal.sim.engines.build_once"}
 
 
-@pytest.mark.parametrize("module", ["shoal.sim.engines.scalar_kernel", "shoal.sim.engines.simd"])
+@pytest.mark.parametrize(
+    "module",
+    ["shoal.sim.engines.scalar_kernel", "shoal.sim.engines.simd", "shoal.sim.engines.scalar_network",
+     "shoal.sim.engines.remus_network"],
+)  # fmt: skip
 def test_kernel_cache_fingerprint_covers_every_kernel_module_read(module: str) -> None:
     # numba's cache sees a kernel's own file only: the constants and functions it reads from other kernel
     # modules (layout, kernel_tables, scalar_network, scalar_onboard), directly or through them, must be hashed

@@ -253,9 +253,7 @@ class _Loop:
             if final or diverged:
                 finished = True  # wait for the clock's stop tick: leaving now could look like a lost vehicle
                 continue
-            X = Xn
-            self.st.view[self.me - 1] = X
-            self.ckpt.write(tick.step + 1, _checkpoint(self.st, self.stats))
+            X = Xn  # its checkpoint was written by _step, right after the record
 
     def _behind(self, tick: Message, skipped: int) -> bool:
         """Record how late the vehicle takes this tick; True when it must stop (``late = "stop"``)."""
@@ -310,6 +308,12 @@ class _Loop:
         diverged = (not final) and not bool(np.all(np.abs(Xn) < spec.divergence_threshold))
         row = np.concatenate([[k, st.times[k]], X, rec.tau, rec.tau_applied, rec.z1d, rec.z1d_dot, rec.u, Xn, [heard]])
         append_record(self.log, row)
+        if not (final or diverged):
+            # the checkpoint right after the record, before the "done" message goes out: a process killed between
+            # the two (a restart then resumes from the step before the record's) has microseconds to fall in, not
+            # the time a publish takes
+            st.view[me - 1] = Xn
+            self.ckpt.write(k + 1, _checkpoint(st, self.stats))
         done = np.concatenate([[float(diverged)], np.nan_to_num(Xn, nan=0.0, posinf=0.0, neginf=0.0)])
         peer.publish("done", encode(Kind.DONE, fl, me, k, float(st.times[k]), done, send_time=time.time()))
         return Xn, diverged

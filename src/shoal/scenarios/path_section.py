@@ -15,7 +15,7 @@ docs/network.md). It is run by ``shoal path-follow`` (docs/cooperative-path-foll
     record_every = 20        # keep one sample in N
     current = [0.3, 90.0]    # m/s, direction (deg from north): constant, horizontal
     metrics_from = 250.0     # s: the errors' metrics are taken from here on (after the dive)
-    engine = "auto"          # the plant: "numba" (the compiled fleet step; what "auto" takes) | "numpy" (the reference)
+    engine = "auto"          # "numba" (the compiled fleet step; what "auto" takes) | "numpy" (the reference)
 
     [path_following.path]    # the guidance (shoal.models.guidance.LosGains)
     waypoints = [[0, 0, 15], [300, 0, 15], [300, 50, 15]]
@@ -277,8 +277,8 @@ class PathFollowingScenario:
     relay: RelaySpec | None = None
     navigation: Navigation6 | None = None
     sensing_current: str = "known"
-    #: the plant's engine: ``"numpy"`` (the reference loop), ``"numba"`` (the compiled fleet step,
-    #: :mod:`shoal.sim.engines.remus_plant`) or ``"auto"`` (numba)
+    #: the step's engine: ``"numpy"`` (the reference loop), ``"numba"`` (the compiled fleet calls,
+    #: :mod:`shoal.sim.engines.remus_control`, ``remus_network``, ``remus_plant``) or ``"auto"`` (numba)
     engine: str = "auto"
 
     @property

@@ -55,7 +55,9 @@ from shoal.network.channel import Network, NetworkState, build_network
 from shoal.scenarios.path_section import PathFollowingScenario
 from shoal.sensing.navigation6 import Nav6Run, Navigation6, Navigation6Record
 from shoal.sim.engines import remus_control as rc
+from shoal.sim.engines import remus_network as rn
 from shoal.sim.engines import remus_plant as rp
+from shoal.sim.engines.remus_network import CompiledExchange
 from shoal.sim.engines.remus_plant import FleetPlant
 from shoal.study.path_mixed import Relay, SurfaceRun, current_vector, relayed_adjacency
 
@@ -324,6 +326,31 @@ def _outputs(rows: FloatArray) -> list[gd.GuidanceOutput]:
     return [gd.GuidanceOutput(r[0], r[1], r[2], r[3], r[4], r[5], r[6] > 0.5) for r in rows.tolist()]
 
 
+def _senders(sc: PathFollowingScenario, fl: _Fleet, smp: _Sample, s0: float, total: float) -> tuple[FloatArray, FloatArray]:
+    """What every sender sends, (N + 1, 2): its path variable and rate (the leader's last), and from where, (N + 1, 3)."""
+    desired, n = sc.scheme == "semi_desired", sc.n
+    vals = np.zeros((n + 1, 2))
+    vals[:n, 0] = fl.gamma if desired else smp.s
+    vals[:n, 1] = fl.gamma_rate if desired else smp.s_rate
+    vals[n] = (s0, fl.nominal if s0 < total else 0.0)
+    pos = np.zeros((n + 1, 3))  # 3-D, true: the ranges of the acoustic network count the depth
+    pos[:n] = [e[0:3] for e in fl.eta]
+    # the virtual leader sends from the active vehicles' centroid (a sum over a count: numpy's mean, to the bit)
+    count = int(np.count_nonzero(fl.active))
+    pos[n] = pos[:n][fl.active].sum(axis=0) / count if count else pos[:n].sum(axis=0) / n
+    if fl.surface is not None:  # the surface leader's measured progress, sent from where it is
+        vals[sc.n] = (fl.surface.s, fl.surface.s_rate)
+        pos[sc.n] = (fl.surface.eta[0], fl.surface.eta[1], 0.0)
+    return vals, pos
+
+
+def _relayed(fl: _Fleet, e: FloatArray, t: float, k: int, vals: FloatArray, pos: FloatArray) -> FloatArray:
+    """The disagreement ``e`` plus that of the links through the relay, if any."""
+    if fl.relay is None:
+        return e
+    return e + fl.relay.disagreement(t, k, vals, pos, (fl.adjacency > 0).astype(float))
+
+
 def _exchange(
     sc: PathFollowingScenario,
     fl: _Fleet,
@@ -338,20 +365,8 @@ def _exchange(
     """The disagreement ``e_i`` of the exchanged values as received over the network, and the network state."""
     if net is None:
         return np.zeros(sc.n), None
-    desired, n = sc.scheme == "semi_desired", sc.n
-    vals = np.zeros((n + 1, 2))
-    vals[:n, 0] = fl.gamma if desired else smp.s
-    vals[:n, 1] = fl.gamma_rate if desired else smp.s_rate
-    vals[n] = (s0, fl.nominal if s0 < total else 0.0)
+    vals, pos = _senders(sc, fl, smp, s0, total)
     rates = np.zeros_like(vals)
-    pos = np.zeros((n + 1, 3))  # 3-D, true: the ranges of the acoustic network count the depth
-    pos[:n] = [e[0:3] for e in fl.eta]
-    # the virtual leader sends from the active vehicles' centroid (a sum over a count: numpy's mean, to the bit)
-    count = int(np.count_nonzero(fl.active))
-    pos[n] = pos[:n][fl.active].sum(axis=0) / count if count else pos[:n].sum(axis=0) / n
-    if fl.surface is not None:  # the surface leader's measured progress, sent from where it is
-        vals[sc.n] = (fl.surface.s, fl.surface.s_rate)
-        pos[sc.n] = (fl.surface.eta[0], fl.surface.eta[1], 0.0)
     rates[:, 0] = vals[:, 1]  # channel 0 moves at channel 1 (the extrapolating hold); channel 1 is held
     if nst is None:
         nst = net.start(t, vals, rates, pos)
@@ -359,9 +374,15 @@ def _exchange(
         net.commit(nst, t, vals, rates, pos)
     sent, own, w = net.received(nst, t, vals, pos)
     e = net.disagreement(sent[:, :1], own[:, :1], w * fl.link_gain)[:, 0]
-    if fl.relay is not None:
-        e = e + fl.relay.disagreement(t, k, vals, pos, (fl.adjacency > 0).astype(float))
-    return e, nst
+    return _relayed(fl, e, t, k, vals, pos), nst
+
+
+def _exchange_compiled(
+    sc: PathFollowingScenario, fl: _Fleet, ex: CompiledExchange, k: int, t: float, smp: _Sample, s0: float, total: float
+) -> FloatArray:
+    """:func:`_exchange` on the compiled network (:mod:`shoal.sim.engines.remus_network`), called once per step."""
+    vals, pos = _senders(sc, fl, smp, s0, total)
+    return _relayed(fl, ex.exchange(vals, pos, t), t, k, vals, pos)
 
 
 def _commands(
@@ -531,6 +552,10 @@ class PathStepper:
         self.units = d / np.linalg.norm(d, axis=1)[:, None]
         self.n_steps = round(sc.t_final / sc.dt)
         self.nst: NetworkState | None = None
+        #: the network on the compiled engine (None: numpy's ``net`` and ``nst``, or no network)
+        self.exchange: CompiledExchange | None = None
+        if self.compiled is not None and self.net is not None and rn.unsupported_reason(sc.network) is None:
+            self.exchange = CompiledExchange.pack(self.net, sc.network, sc.dt, self.fl.link_gain)
         self.current = current_vector(*sc.current)
         self.fl.surface = SurfaceRun.start(sc, self.starts, self.total) if sc.surface is not None else None
         self.k = 0
@@ -551,7 +576,10 @@ class PathStepper:
         s0 = fl.surface.s if fl.surface is not None else timetable
         fl.navigate(k)
         smp = self._guidance(sc, fl, self.starts, self.units, record)
-        e, self.nst = _exchange(sc, fl, self.net, self.nst, k, t, smp, s0, self.total)
+        if self.exchange is not None:
+            e = _exchange_compiled(sc, fl, self.exchange, k, t, smp, s0, self.total)
+        else:
+            e, self.nst = _exchange(sc, fl, self.net, self.nst, k, t, smp, s0, self.total)
         g = sc.coordination
         if sc.scheme == "semi_desired":
             # the virtual targets: consensus on the desired path variables (no slip: they are not vehicles)
@@ -582,6 +610,8 @@ class PathStepper:
             if sc.ftc.on_fault == "drop_out" and not _keep_slower(sc, fl, i):
                 fl.active[i] = False
                 _reconfigure(sc, fl, self.net, self.a_sch, self.a0_sch)
+                if self.exchange is not None:
+                    self.exchange.set_gains(fl.link_gain)
         if fl.slowed is not None:
             _slow_down(sc, fl, t + sc.dt)
         self.k += 1
@@ -590,13 +620,18 @@ class PathStepper:
         """What every receiver holds on the network's first channel (the exchanged path variable), per link:
         ``(sender, receiver, value (E, 2), sent_at (E,), has (E,))`` (the leader is sender ``N``); None without a
         network (``decentralized``) or before the first step."""
+        if self.exchange is not None:
+            return self.exchange.held() if self.exchange.started else None
         if self.net is None or self.nst is None:
             return None
         return self.net.held(self.nst)
 
     def network_stats(self) -> dict[str, float]:
         """The network's statistics (and the relay's) so far."""
-        stats = {} if self.net is None or self.nst is None else _net_stats(self.nst)
+        if self.exchange is not None:
+            stats = self.exchange.stats() if self.exchange.started else {}
+        else:
+            stats = {} if self.net is None or self.nst is None else _net_stats(self.nst)
         if self.fl.relay is not None:
             stats.update(self.fl.relay.stats())
         return stats

@@ -7,7 +7,8 @@ autopilots (:func:`shoal.models.autopilots.vehicle_commands`).  The numpy loop c
 vehicle; :func:`_k_guidance` and :func:`_k_commands` call the same functions, compiled from the same source, for the
 whole fleet on arrays.  The gains travel as rows of floats (:func:`pack_los`, :func:`pack_autopilot` of
 ``LosGains.params``, ``AutopilotGains.params``), rebuilt as their named tuples inside the kernel.  Between the two
-calls the exchange over the network and the coordination stay numpy.
+calls the exchange over the network is compiled too (:mod:`shoal.sim.engines.remus_network`); the coordination
+stays numpy.
 
 Like the fleet plant (:mod:`shoal.sim.engines.remus_plant`) the model modules are compiled apart
 (:func:`shoal.models.compiled.separately_compiled`); the two kernels compile in a few seconds.

@@ -914,15 +914,7 @@ def _compile_kernel() -> Callable[..., Any]:
     jit = numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)
     inline = numba.njit(cache=True, error_model="numpy", fastmath=False, inline="always")
     force = numba.njit(cache=True, error_model="numpy", fastmath=False, forceinline=True)
-    # the network's functions without NRT (_nrt=False, an option numba's type stubs do not list): they allocate
-    # nothing, and every array they take out of the network tuple was otherwise an atomic reference-count
-    # increment and decrement per call (as in the SIMD kernel's lane functions)
-    no_nrt: Any = numba.njit
-    jit_net = no_nrt(cache=True, error_model="numpy", fastmath=False, nogil=True, _nrt=False)
-    gn = vars(scalar_network)
-    for name in scalar_network.JITTED:
-        if not isinstance(gn[name], numba.core.dispatcher.Dispatcher):
-            gn[name] = jit_net(gn[name])
+    scalar_network.compile_functions()  # the network's functions, compiled without NRT
     go = vars(scalar_onboard)
     for name in scalar_onboard.JITTED:
         if not isinstance(go[name], numba.core.dispatcher.Dispatcher):

@@ -47,8 +47,11 @@ from shoal.blocks.contract import KernelRecord, kernel_record_of
 from shoal.errors import SimulationError
 from shoal.graphs.graph import CommGraph
 from shoal.models import consensus, fossen3, link
+from shoal.models.compiled import register_models
 from shoal.models.draws import STREAM_BURST, STREAM_JITTER, STREAM_LOSS, link_prefix
 from shoal.models.link_tables import LinkTables, first_send, link_statistics, link_tables, send_interval
+from shoal.sim.engines.build_once import BuildOnce
+from shoal.sim.engines.kernel_cache import drop_if_models_changed
 from shoal.sim.engines.kernel_tables import (
     _F_SMOOTH,
     _F_XI1,
@@ -254,7 +257,13 @@ def held(tables: NetworkTables, channel: int = 0) -> tuple[IntArray, IntArray, F
 
 
 def _n_dist(pos: Any, s: Any, r: Any) -> Any:
-    """Distance from sender s to receiver r (link.distance on the position rows)."""
+    """Distance from sender s to receiver r: horizontal (link.distance) on (x, y) position rows, 3-D on (x, y, z)
+    rows (the depth of 6-DOF vehicles counts; Network._distance)."""
+    if pos.shape[1] >= 3:
+        dx = pos[s, 0] - pos[r, 0]
+        dy = pos[s, 1] - pos[r, 1]
+        dz = pos[s, 2] - pos[r, 2]
+        return np.sqrt(dx * dx + dy * dy + dz * dz)
     return link.distance(pos[s, 0], pos[s, 1], pos[r, 0], pos[r, 1])
 
 
@@ -598,6 +607,7 @@ def _n_exchange(Xc: Any, X: Any, tau: Any, at_step: Any, lp: Any, lv: Any, law: 
         _n_deliver(net, c, tau, at_step)
 
 
+#: The kernel functions, compiled in place by :func:`compile_functions`.
 JITTED = (
     "_n_dist",
     "_n_hist_at",
@@ -609,3 +619,28 @@ JITTED = (
     "_n_block_channel",
     "_n_exchange",
 )
+
+
+def _compile() -> bool:
+    import numba
+
+    register_models()
+    drop_if_models_changed(_n_dist)  # the module's cached functions: numba's cache does not see the models they inline
+    # without NRT (_nrt=False, an option numba's type stubs do not list): they allocate nothing, and every array they
+    # take out of the network tuple was otherwise an atomic reference-count increment and decrement per call
+    no_nrt: Any = numba.njit
+    jit = no_nrt(cache=True, error_model="numpy", fastmath=False, nogil=True, _nrt=False)
+    g = globals()
+    for name in JITTED:
+        g[name] = jit(g[name])
+    return True
+
+
+_COMPILED: BuildOnce[bool] = BuildOnce(_compile)
+
+
+def compile_functions() -> None:
+    """Replace the kernel functions (:data:`JITTED`) in this module by their numba functions (compiled, or loaded
+    from numba's disk cache), once per process, whichever kernel asks first: the scalar kernel
+    (:mod:`shoal.sim.engines.scalar_kernel`) and the path-following exchange (:mod:`shoal.sim.engines.remus_network`)."""
+    _COMPILED.get()
