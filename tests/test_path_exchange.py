@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from shoal.models.link_tables import packet_totals
 from shoal.network.channel import build_network
 from shoal.network.params import LinkParams, NetworkParams
 from shoal.scenarios.path_section import load_path_scenario
@@ -84,7 +85,7 @@ def test_the_compiled_exchange_is_the_numpy_network_to_the_bit(name: str) -> Non
     assert nst is not None
     for x, y in zip(ex.held(), net.held(nst), strict=True):
         np.testing.assert_array_equal(x, y)
-    stats = pf._net_stats(nst)
+    stats = packet_totals(nst.sent, nst.lost)
     assert ex.stats() == stats
     assert params.is_continuous == name.startswith(("continuous", "ideal"))
     if not params.is_continuous:  # packets: some lost (drawn, or beyond the range)

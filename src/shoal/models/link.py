@@ -59,6 +59,15 @@ def distance(x0: Any, y0: Any, x1: Any, y1: Any) -> Any:
     return sqrt(dx * dx + dy * dy)
 
 
+def distance_3d(x0: Any, y0: Any, z0: Any, x1: Any, y1: Any, z1: Any) -> Any:
+    """Distance between the sender at (x0, y0, z0) and the receiver at (x1, y1, z1) (m): the range of 6-DOF vehicles,
+    whose depth counts."""
+    dx = x0 - x1
+    dy = y0 - y1
+    dz = z0 - z1
+    return sqrt(dx * dx + dy * dy + dz * dz)
+
+
 def travel_time(dist: Any, sound_speed: Any) -> Any:
     """``dist / sound_speed``, 0 where the sound speed is 0 (no range-dependent delay)."""
     off = sound_speed <= 0.0

@@ -287,3 +287,10 @@ def link_statistics(
         "network_link_mean_data_age_s": [float(s / c) if c else math.nan for s, c in zip(a_sum, a_n, strict=True)],
         "network_link_max_data_age_s": [float(x) if c else math.nan for x, c in zip(a_max, a_n, strict=True)],
     }
+
+
+def packet_totals(sent: Any, lost: Any) -> dict[str, float]:
+    """Packets sent and lost over the links (their per-link counts, either engine's) and the loss fraction (0 when
+    nothing was sent): what a path-following run reports of a channel."""
+    n_sent, n_lost = float(np.sum(sent)), float(np.sum(lost))
+    return {"packets_sent": n_sent, "packets_lost": n_lost, "loss_fraction": n_lost / n_sent if n_sent else 0.0}

@@ -240,8 +240,7 @@ class Network(LinkTables):
         """Sender-receiver distance per link: horizontal for (x, y) positions, 3-D for (x, y, z)."""
         s, r = positions[self.sender], positions[self.receiver]
         if positions.shape[1] >= 3:  # 6-DOF vehicles: the depth difference counts too
-            d = s[:, :3] - r[:, :3]
-            return np.sqrt(np.sum(d * d, axis=1))
+            return link.distance_3d(s[:, 0], s[:, 1], s[:, 2], r[:, 0], r[:, 1], r[:, 2])
         return link.distance(s[:, 0], s[:, 1], r[:, 0], r[:, 1])
 
     def _quantize(self, v: FloatArray) -> FloatArray:

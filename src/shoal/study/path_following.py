@@ -50,6 +50,7 @@ from shoal.models import autopilots as ap
 from shoal.models import fossen6 as f6
 from shoal.models import guidance as gd
 from shoal.models.autopilots import AutopilotState
+from shoal.models.link_tables import packet_totals
 from shoal.models.remus_fdi import FdiParams
 from shoal.network.channel import Network, NetworkState, build_network
 from shoal.scenarios.path_section import PathFollowingScenario
@@ -631,7 +632,7 @@ class PathStepper:
         if self.exchange is not None:
             stats = self.exchange.stats() if self.exchange.started else {}
         else:
-            stats = {} if self.net is None or self.nst is None else _net_stats(self.nst)
+            stats = {} if self.net is None or self.nst is None else packet_totals(self.nst.sent, self.nst.lost)
         if self.fl.relay is not None:
             stats.update(self.fl.relay.stats())
         return stats
@@ -718,15 +719,6 @@ def _slow_down(sc: PathFollowingScenario, fl: _Fleet, t: float) -> None:
     if want < fl.nominal:  # only ever lowered; the timetable goes on from where it is
         fl.s_nom += fl.nominal * (t - fl.t_nom)
         fl.t_nom, fl.nominal = t, want
-
-
-def _net_stats(nst: NetworkState) -> dict[str, float]:
-    sent = float(np.sum(nst.sent))
-    return {
-        "packets_sent": sent,
-        "packets_lost": float(np.sum(nst.lost)),
-        "loss_fraction": float(np.sum(nst.lost)) / sent if sent else 0.0,
-    }
 
 
 class _Recorder:

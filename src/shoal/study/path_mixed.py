@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 
 from shoal.errors import SimulationError
 from shoal.models import guidance as gd
+from shoal.models.link_tables import packet_totals
 from shoal.network.channel import Network, NetworkState, build_network
 from shoal.network.params import NetworkParams
 from shoal.scenarios.path_section import PathFollowingScenario, RelaySpec, SurfaceLeader
@@ -223,8 +224,7 @@ class Relay:
         """Packets sent and lost on both hops."""
         out: dict[str, float] = {}
         for name, st in (("uplink", self.st_up), ("downlink", self.st_down)):
-            sent = float(np.sum(st.sent)) if st is not None else 0.0
-            lost = float(np.sum(st.lost)) if st is not None else 0.0
-            out[f"relay_{name}_sent"], out[f"relay_{name}_lost"] = sent, lost
-            out[f"relay_{name}_loss_fraction"] = lost / sent if sent else 0.0
+            tot = packet_totals(st.sent, st.lost) if st is not None else packet_totals(0, 0)
+            out[f"relay_{name}_sent"], out[f"relay_{name}_lost"] = tot["packets_sent"], tot["packets_lost"]
+            out[f"relay_{name}_loss_fraction"] = tot["loss_fraction"]
         return out

@@ -29,7 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.blocks.contract import kernel_record_of
-from shoal.models.link_tables import LinkTables
+from shoal.models.compiled import compile_kernels
+from shoal.models.link_tables import LinkTables, packet_totals
 from shoal.sim.engines import scalar_network as sn
 from shoal.sim.engines.build_once import BuildOnce
 from shoal.sim.engines.kernel_cache import drop_if_models_changed, on_disk
@@ -66,12 +67,10 @@ def _k_exchange(net: Any, vals: Any, pos: Any, t: Any, start: Any) -> None:
 
 
 def _build() -> Callable[..., Any]:
-    import numba
-
     sn.compile_functions()
     drop_if_models_changed(_k_exchange)
     g = globals()
-    g["_k_exchange"] = numba.njit(cache=True, error_model="numpy", fastmath=False, nogil=True)(g["_k_exchange"])
+    compile_kernels(g, {}, (), ("_k_exchange",))
     kernel: Callable[..., Any] = g["_k_exchange"]
     return kernel
 
@@ -131,11 +130,10 @@ class CompiledExchange:
         """What every receiver holds, per link, as :meth:`shoal.network.channel.Network.held` gives it:
         ``(sender, receiver, value (E, 2), sent_at (E,), has (E,))``."""
         s, r, v, t, has = sn.held(self.tables)
-        return s, r, v[:, :2].copy(), t, has
+        return s, r, v[:, :2], t, has
 
     def stats(self) -> dict[str, float]:
         """Packets sent and lost over the run so far, and the loss fraction (as the numpy engine reports them)."""
         e = int(self.tables.arrays[sn._A_CI][0, 0])
         s_i = self.tables.arrays[sn._A_SI][0, :e]
-        sent, lost = float(np.sum(s_i[:, sn._SI_SENT])), float(np.sum(s_i[:, sn._SI_LOST]))
-        return {"packets_sent": sent, "packets_lost": lost, "loss_fraction": lost / sent if sent else 0.0}
+        return packet_totals(s_i[:, sn._SI_SENT], s_i[:, sn._SI_LOST])

@@ -257,13 +257,10 @@ def held(tables: NetworkTables, channel: int = 0) -> tuple[IntArray, IntArray, F
 
 
 def _n_dist(pos: Any, s: Any, r: Any) -> Any:
-    """Distance from sender s to receiver r: horizontal (link.distance) on (x, y) position rows, 3-D on (x, y, z)
-    rows (the depth of 6-DOF vehicles counts; Network._distance)."""
+    """Distance from sender s to receiver r: horizontal (link.distance) on (x, y) position rows, 3-D
+    (link.distance_3d) on (x, y, z) rows, as Network._distance."""
     if pos.shape[1] >= 3:
-        dx = pos[s, 0] - pos[r, 0]
-        dy = pos[s, 1] - pos[r, 1]
-        dz = pos[s, 2] - pos[r, 2]
-        return np.sqrt(dx * dx + dy * dy + dz * dz)
+        return link.distance_3d(pos[s, 0], pos[s, 1], pos[s, 2], pos[r, 0], pos[r, 1], pos[r, 2])
     return link.distance(pos[s, 0], pos[s, 1], pos[r, 0], pos[r, 1])
 
 
