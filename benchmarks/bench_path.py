@@ -3,7 +3,9 @@
 What users run, per ``path_following.engine`` (``numpy``: the reference loop; ``numba``: the fleet's guidance,
 exchange over the network, autopilots, plant and FDI compiled, :mod:`shoal.sim.engines.remus_control`,
 :mod:`~shoal.sim.engines.remus_network` and :mod:`~shoal.sim.engines.remus_plant`, what ``auto`` takes), on the
-bundled ``remus/survey`` (five vehicles, 860 s at 0.05 s, the acoustic network, a stuck rudder and its computed FDI):
+bundled ``remus/survey`` (five vehicles, 860 s at 0.05 s, the acoustic network, a stuck rudder and its computed FDI)
+or another bundled REMUS scenario (``--scenario survey-navigation``: every vehicle on its own sensors, the 16-state
+filter's step compiled too, :mod:`~shoal.sim.engines.remus_navigation`):
 
 - ``shoal run`` of the scenario, the whole command in a fresh process (the kernel loaded from numba's disk cache,
   which the warm-up run fills), best of ``--rounds``;
@@ -13,6 +15,7 @@ bundled ``remus/survey`` (five vehicles, 860 s at 0.05 s, the acoustic network, 
 Rounds alternate the engines so that the host's drift falls on both alike.  Prints the CPU's name and the ratios::
 
     python benchmarks/bench_path.py --rounds 3
+    python benchmarks/bench_path.py --scenario survey-navigation --t-final 200 --no-env
 """
 
 from __future__ import annotations
@@ -34,9 +37,9 @@ from bench_common import cpu_model
 ENGINES = ("numpy", "numba")
 
 
-def _scenario_files(folder: Path, t_final: float | None) -> dict[str, Path]:
-    """The bundled survey with ``engine`` set to each of :data:`ENGINES` (and ``t_final``, if given)."""
-    text = resources.files("shoal.scenarios.path_data").joinpath("remus", "survey.toml").read_text(encoding="utf-8")
+def _scenario_files(folder: Path, t_final: float | None, name: str = "survey") -> dict[str, Path]:
+    """The bundled ``remus/<name>`` with ``engine`` set to each of :data:`ENGINES` (and ``t_final``, if given)."""
+    text = resources.files("shoal.scenarios.path_data").joinpath("remus", f"{name}.toml").read_text(encoding="utf-8")
     out = {}
     for engine in (*ENGINES, "baseline"):  # the baseline tree's file has no engine key (it did not know one)
         extra = (f'engine = "{engine}"\n' if engine != "baseline" else "") + (
@@ -45,7 +48,7 @@ def _scenario_files(folder: Path, t_final: float | None) -> dict[str, Path]:
         body = text.replace("[path_following]\n", f"[path_following]\n{extra}", 1).replace(
             "t_final = 860.0\n", "", 1 if t_final else 0
         )
-        path = folder / f"survey-{engine}.toml"
+        path = folder / f"{name}-{engine}.toml"
         path.write_text(body, encoding="utf-8")
         out[engine] = path
     return out
@@ -81,13 +84,15 @@ def main() -> None:
     ap.add_argument("--env-steps", type=int, default=200)
     ap.add_argument("--t-final", type=float, default=None, help="shorten the survey (s); default: the bundled 860 s")
     ap.add_argument("--baseline", default=None, help="a source tree (its src/) whose shoal run of the survey is timed too")
+    ap.add_argument("--scenario", default="survey", help="the bundled remus/<scenario> (survey-navigation: on sensors)")
+    ap.add_argument("--no-env", action="store_true", help="leave out the learning environment's step")
     args = ap.parse_args()
     from shoal.scenarios.path_section import load_path_scenario
     from shoal.study.path_following import run_path_following
 
     print(f"CPU: {cpu_model()}; python {sys.version.split()[0]}")
     with tempfile.TemporaryDirectory() as tmp:
-        files = _scenario_files(Path(tmp), args.t_final)
+        files = _scenario_files(Path(tmp), args.t_final, args.scenario)
         scs = {e: load_path_scenario(str(files[e])) for e in ENGINES}
         steps = round(scs["numpy"].t_final / scs["numpy"].dt) * scs["numpy"].n
         ref = {e: run_path_following(sc) for e, sc in scs.items()}  # warm-up: compiles or loads the kernel
@@ -106,8 +111,9 @@ def main() -> None:
                 t = time.perf_counter()
                 run_path_following(scs[e])
                 run[e].append(time.perf_counter() - t)
-                env[e].append(_env_rate(files[e], args.batch, args.env_steps))
-    print(f"remus/survey: {scs['numpy'].n} vehicles, {scs['numpy'].t_final:g} s at {scs['numpy'].dt:g} s "
+                if not args.no_env:
+                    env[e].append(_env_rate(files[e], args.batch, args.env_steps))
+    print(f"remus/{args.scenario}: {scs['numpy'].n} vehicles, {scs['numpy'].t_final:g} s at {scs['numpy'].dt:g} s "
           f"({steps:,} agent-steps); largest |eta| difference numpy - numba over the run: {diff:.1e} m")  # fmt: skip
     print(f"{'':34s} {'numpy':>10s} {'numba':>10s} {'numpy / numba':>14s}")
     for label, data in (("shoal run (whole command, s)", cli), ("run_path_following (s)", run)):
@@ -116,8 +122,9 @@ def main() -> None:
     if base:
         ratio = min(base) / min(cli["numba"])
         print(f"{'shoal run, the baseline tree (s)':34s} {min(base):10.2f} {'':10s} {ratio:14.2f} (baseline / numba)")
-    a, b = max(env["numpy"]), max(env["numba"])
-    print(f"{'env step, agent-steps/s (B=' + str(args.batch) + ')':34s} {a:10.0f} {b:10.0f} {b / a:14.2f} (numba / numpy)")
+    if env["numpy"]:
+        a, b = max(env["numpy"]), max(env["numba"])
+        print(f"{'env step, agent-steps/s (B=' + str(args.batch) + ')':34s} {a:10.0f} {b:10.0f} {b / a:14.2f} (numba / numpy)")
     print(f"run_path_following agent-steps/s: numpy {steps / min(run['numpy']):,.0f}, numba {steps / min(run['numba']):,.0f}")
 
 

@@ -100,11 +100,14 @@ def _engine_imports(module: str) -> set[str]:
 
 
 @pytest.mark.parametrize(
-    "module",
-    ["shoal.sim.engines.scalar_kernel", "shoal.sim.engines.simd", "shoal.sim.engines.scalar_network",
-     "shoal.sim.engines.remus_network"],
+    ("module", "reads"),
+    [("shoal.sim.engines.scalar_kernel", "shoal.sim.engines.kernel_tables"),
+     ("shoal.sim.engines.simd", "shoal.sim.engines.kernel_tables"),
+     ("shoal.sim.engines.scalar_network", "shoal.sim.engines.kernel_tables"),
+     ("shoal.sim.engines.remus_network", "shoal.sim.engines.kernel_tables"),
+     ("shoal.sim.engines.remus_navigation", "shoal.sim.engines.remus_plant")],
 )  # fmt: skip
-def test_kernel_cache_fingerprint_covers_every_kernel_module_read(module: str) -> None:
+def test_kernel_cache_fingerprint_covers_every_kernel_module_read(module: str, reads: str) -> None:
     # numba's cache sees a kernel's own file only: the constants and functions it reads from other kernel
     # modules (layout, kernel_tables, scalar_network, scalar_onboard), directly or through them, must be hashed
     from shoal.sim.engines.kernel_cache import CALLED_MODULES
@@ -115,5 +118,5 @@ def test_kernel_cache_fingerprint_covers_every_kernel_module_read(module: str) -
             seen.add(m)
             todo.append(m)
     seen.discard(module)
-    assert "shoal.sim.engines.kernel_tables" in seen
+    assert reads in seen  # the walk finds what the module is known to read
     assert seen <= set(CALLED_MODULES[module]), sorted(seen - set(CALLED_MODULES[module]))

@@ -78,7 +78,7 @@ def run_path_scenario(
     :func:`shoal.rl.replay_path`)."""
     from shoal.errors import ShoalError
     from shoal.io.outputs import OutputDirError, claim_output_dir
-    from shoal.sim.engines import remus_control, remus_network, remus_plant
+    from shoal.sim.engines import remus_control, remus_navigation, remus_network, remus_plant
     from shoal.study.path_following import run_path_following
     from shoal.study.path_outputs import summary, write_path_outputs
 
@@ -88,7 +88,7 @@ def run_path_scenario(
         bar = progress(_console(), mode != "rich")
         with bar:
             what = f"{sc.name} ({sc.scheme}, {sc.n} vehicles{', a recorded episode' if actions is not None else ''})"
-            kernels = (remus_plant, remus_control, remus_network)
+            kernels = (remus_plant, remus_control, remus_network) + ((remus_navigation,) if sc.navigation is not None else ())
             if sc.resolved_engine == "numba" and not all(m.is_cached() for m in kernels):
                 what += "; compiling the fleet's kernels first (once, about 30 s)"
             task = bar.add_task(esc(what), total=round(sc.t_final / sc.dt))

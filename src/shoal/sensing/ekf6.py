@@ -165,6 +165,24 @@ class Ekf6Params:
         return float(chi2.ppf(self.gate_probability, 2)), float(chi2.ppf(self.gate_probability, 1))
 
 
+#: Where the filter's values and arrival flags are in the measurement vector (:mod:`shoal.sensing.sensors6`), in
+#: the order of the compiled filter's ``L_*`` offsets (:mod:`shoal.models.navigation6`).
+FILTER_LAYOUT = np.array(
+    [s6.M6_X, s6.M6_Y, s6.M6_RANGE, s6.M6_Z, s6.M6_ROLL, s6.M6_PITCH, s6.M6_YAW, s6.M6_U, s6.M6_P,
+     s6.M6_FIX_OK, s6.M6_RANGE_OK, s6.M6_Z_OK, s6.M6_ATT_OK, s6.M6_VEL_OK, s6.M6_RATE_OK],
+    dtype=np.int64,
+)  # fmt: skip
+
+
+def filter_numbers(p: Ekf6Params, gates: tuple[float, float]) -> FloatArray:
+    """The filter's numbers as the compiled filter reads them (the ``F_*`` row of :mod:`shoal.models.navigation6`):
+    the measurement standard deviations, the beacon (a flag and its position) and the gates."""
+    b = p.beacon if p.beacon is not None else (0.0, 0.0, 0.0)
+    row = [p.position_sigma, p.range_sigma, p.depth_sigma, p.roll_pitch_sigma, p.heading_sigma, p.dvl_sigma,
+           p.rate_sigma, 0.0 if p.beacon is None else 1.0, *b, *gates]  # fmt: skip
+    return np.array([float(v) for v in row], dtype=np.float64)
+
+
 def _rotations(phi: float, theta: float, psi: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """``R`` and its derivatives by ``phi``, ``theta``, ``psi`` (zyx, body -> NED)."""
     cf, sf, ct, st, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)

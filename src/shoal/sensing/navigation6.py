@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +34,32 @@ from shoal.sensing.sensor_fdi import SensorFdiParams
 from shoal.sensing.sensor_fdi6 import Fdi6State, fdi6_init, fdi6_step
 
 FloatArray = NDArray[np.float64]
+
+
+class FilterKernel(Protocol):
+    """A compiled step of the filter (:class:`shoal.sim.engines.remus_navigation.CompiledFilter6`): what
+    :meth:`Navigation6.start` is given, through its factory, in place of the numpy filter.  After a :meth:`step`,
+    per sensor of :data:`~shoal.sensing.ekf6.SENSORS6`: ``arrived``, ``inno`` (6, 3), ``nis`` (6), ``used``."""
+
+    inno: FloatArray
+    nis: FloatArray
+    used: NDArray[np.bool_]
+    arrived: NDArray[np.bool_]
+
+    def step(self, x: FloatArray, P: FloatArray, q: FloatArray, dt: float, predict: bool, m: FloatArray,
+             act_prev: tuple[float, ...] | None, excluded: NDArray[np.bool_]) -> int:  # fmt: skip
+        """Predict (with ``predict``) and update ``x``, ``P`` in place; 0, or 1 for a singular innovation covariance."""
+        ...
+
+    def nees_std(self, x: FloatArray, P: FloatArray, truth: FloatArray) -> tuple[float, FloatArray]:
+        """The NEES of ``x`` against ``truth`` (NaN for a singular ``P``) and the standard deviations."""
+        ...
+
+
+#: What builds a :class:`FilterKernel` for a vehicle: from the filter's numbers
+#: (:func:`~shoal.sensing.ekf6.filter_numbers`), the measurement layout (:data:`~shoal.sensing.ekf6.FILTER_LAYOUT`)
+#: and the model of its prediction.
+FilterKernelFactory = Callable[[FloatArray, NDArray[np.int64], "f6.Remus6 | None"], FilterKernel]
 
 
 @dataclass
@@ -55,6 +82,8 @@ class Nav6Run:
     #: the last steps' (k, measurement, actuators of k - 1, posterior x, P), for the re-run after an exclusion
     history: deque[tuple[int, FloatArray, tuple[float, ...] | None, FloatArray, FloatArray]] = field(default_factory=deque)
     rows: list[tuple[FloatArray, FloatArray, FloatArray, float, FloatArray, FloatArray]] = field(default_factory=list)
+    #: the compiled filter step (``None``: the numpy filter of :mod:`shoal.sensing.ekf6`)
+    kernel: FilterKernel | None = None
 
 
 @dataclass(frozen=True)
@@ -141,8 +170,11 @@ class Navigation6:
         """The filter's tuning."""
         return self.filter if self.filter is not None else ekf6.Ekf6Params.matching(self.suite)
 
-    def start(self, eta: Any, nu: Any, dt: float, n_steps: int) -> Nav6Run:
-        """The navigation of a run of ``n_steps + 1`` samples of step ``dt`` from the true ``(eta, nu)``."""
+    def start(self, eta: Any, nu: Any, dt: float, n_steps: int, kernel: FilterKernelFactory | None = None) -> Nav6Run:
+        """The navigation of a run of ``n_steps + 1`` samples of step ``dt`` from the true ``(eta, nu)``.
+
+        ``kernel``: what builds the compiled filter step the run then calls in place of the numpy filter
+        (:class:`shoal.sim.engines.remus_navigation.CompiledFilter6`; the same filter, to rounding)."""
         if not (math.isfinite(dt) and dt > 0):
             raise ScenarioError(f"must be a step > 0 s, got {dt!r}", key="navigation6.dt")
         p = self.params()
@@ -150,7 +182,10 @@ class Navigation6:
         st = sensors6.sensor6_init(self.suite)
         x, P = ekf6.ekf6_init(ekf6.truth16(eta, nu, st), p, dr.initial)
         fdi = fdi6_init(self.fdi, dt) if self.fdi is not None else None
-        run = Nav6Run(dt, dr, st, fault_table6(self.suite.faults), x, P, p.process_psd(), fdi, self._model(), p, p.gates())
+        model, gates = self._model(), p.gates()
+        run = Nav6Run(dt, dr, st, fault_table6(self.suite.faults), x, P, p.process_psd(), fdi, model, p, gates)
+        if kernel is not None:
+            run.kernel = kernel(ekf6.filter_numbers(p, gates), ekf6.FILTER_LAYOUT, model)
         if self.fdi is not None:  # keep the steps of the longest window (the fixes', without dropouts) and some
             longest = max(self.fdi.window_s, self.fdi.position_fixes / min(self.suite.position.rate_hz, self.suite.range.rate_hz))
             run.history = deque(maxlen=round(1.5 * longest / dt) + 2)
@@ -179,11 +214,21 @@ class Navigation6:
         return np.asarray(nu_dot, dtype=float), jac
 
     def _filter_step(self, run: Nav6Run, k: int, m: FloatArray, act_prev: tuple[float, ...] | None) -> Any:
+        if run.kernel is not None:
+            return self._kernel_step(run.kernel, run, k, m, act_prev)
         if k > 0:
             accel, jac = self._accel(run, act_prev)
             run.x, run.P = ekf6.ekf6_predict(run.x, run.P, run.dt, run.q, accel, jac)
         run.x, run.P, updates = ekf6.ekf6_update(run.x, run.P, m, run.params, frozenset(run.excluded), run.gates)
         return updates
+
+    @staticmethod
+    def _kernel_step(kf: FilterKernel, run: Nav6Run, k: int, m: FloatArray, act_prev: tuple[float, ...] | None) -> Any:
+        excluded = np.array([name in run.excluded for name in ekf6.SENSORS6])
+        if kf.step(run.x, run.P, run.q, run.dt, k > 0, m, act_prev, excluded) != 0:
+            raise np.linalg.LinAlgError("singular innovation covariance")  # as numpy's solve: step() reports it
+        return {name: ekf6.Update(kf.inno[s].copy(), float(kf.nis[s]), bool(kf.used[s]))
+                for s, name in enumerate(ekf6.SENSORS6) if kf.arrived[s]}  # fmt: skip
 
     def _rerun(self, run: Nav6Run, k0: int, fired: list[str]) -> dict[str, FloatArray]:
         """Run the filter again from step ``k0`` (the start of the window that fired) without the excluded sensors;
@@ -247,9 +292,15 @@ class Navigation6:
             if name in updates:
                 inno[s] = updates[name].innovation
                 nis[s] = updates[name].nis
-        with np.errstate(invalid="ignore"):  # a negative variance is a divergence, reported by step()
-            std = np.sqrt(np.diagonal(run.P))
-        run.rows.append((run.x.copy(), std, truth, ekf6.nees16(run.x, run.P, truth), inno, nis))
+        if run.kernel is not None:
+            nees, std = run.kernel.nees_std(run.x, run.P, truth)
+            if math.isnan(nees) and np.all(np.isfinite(run.x)):
+                raise np.linalg.LinAlgError("singular covariance")  # as nees16's solve: step() reports it
+        else:
+            with np.errstate(invalid="ignore"):  # a negative variance is a divergence, reported by step()
+                std = np.sqrt(np.diagonal(run.P))
+            nees = ekf6.nees16(run.x, run.P, truth)
+        run.rows.append((run.x.copy(), std, truth, nees, inno, nis))
         return tuple(float(v) for v in run.x[0:6]), tuple(float(v) for v in run.x[6:12])
 
     def finish(self, run: Nav6Run) -> Navigation6Record:
@@ -264,14 +315,17 @@ class Navigation6:
         return Navigation6Record(x, std, truth, nees, inno, nis, alarms, excluded)
 
 
-def navigate_trajectory(nav: Navigation6, eta: Any, nu: Any, dt: float, act: Any = None) -> Navigation6Record:
+def navigate_trajectory(
+    nav: Navigation6, eta: Any, nu: Any, dt: float, act: Any = None, kernel: FilterKernelFactory | None = None
+) -> Navigation6Record:
     """The navigation of a given trajectory (an open-loop run: nothing flies on the estimate).
 
     ``eta``, ``nu`` (K, 6) the true samples at step ``dt``; ``act`` (K, 3) the REMUS actuators
-    (for the model-aided prediction) or ``None``.
+    (for the model-aided prediction) or ``None``; ``kernel``: the compiled filter step's factory
+    (:meth:`Navigation6.start`).
     """
     eta, nu = np.asarray(eta, dtype=float), np.asarray(nu, dtype=float)
-    run = nav.start(tuple(eta[0]), tuple(nu[0]), dt, eta.shape[0] - 1)
+    run = nav.start(tuple(eta[0]), tuple(nu[0]), dt, eta.shape[0] - 1, kernel)
     for k in range(eta.shape[0]):
         nav.step(run, k, tuple(eta[k]), tuple(nu[k]), None if act is None else tuple(act[k]))
     return nav.finish(run)

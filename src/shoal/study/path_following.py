@@ -58,6 +58,7 @@ from shoal.sensing.navigation6 import Nav6Run, Navigation6, Navigation6Record
 from shoal.sim.engines import remus_control as rc
 from shoal.sim.engines import remus_network as rn
 from shoal.sim.engines import remus_plant as rp
+from shoal.sim.engines.remus_navigation import CompiledFilter6
 from shoal.sim.engines.remus_network import CompiledExchange
 from shoal.sim.engines.remus_plant import FleetPlant
 from shoal.study.path_mixed import Relay, SurfaceRun, current_vector, relayed_adjacency
@@ -237,7 +238,8 @@ def _start(sc: PathFollowingScenario, eta0: FloatArray | None = None) -> tuple[_
     fleet.navs = sc.navigators()
     if fleet.navs is not None:
         steps = round(sc.t_final / sc.dt)
-        fleet.nav_runs = [nav.start(fleet.eta[i], fleet.nu[i], sc.dt, steps) for i, nav in enumerate(fleet.navs)]
+        kernel = CompiledFilter6 if sc.resolved_engine == "numba" else None  # the filter's step compiled, or numpy
+        fleet.nav_runs = [nav.start(fleet.eta[i], fleet.nu[i], sc.dt, steps, kernel) for i, nav in enumerate(fleet.navs)]
         fleet.seen_eta, fleet.seen_nu = list(fleet.eta), list(fleet.nu)
     return fleet, net, a_sch, a0_sch
 

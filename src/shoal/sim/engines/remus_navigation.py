@@ -1,0 +1,154 @@
+"""The compiled step of a 6-DOF vehicle's navigation filter: its model-aided prediction and its six updates in one call.
+
+What :class:`shoal.sensing.navigation6.Navigation6` runs at every step of a REMUS 100 on its own sensors, in the
+compiled path-following engine: the vehicle model's body acceleration at the prior estimate under the measured
+actuators (:func:`shoal.models.fossen6.remus_rates`, and the restoring moments' derivative by roll and pitch), the
+prediction and the updates of :mod:`shoal.models.navigation6`, and the NEES and standard deviations of the record.
+The numpy filter (:mod:`shoal.sensing.ekf6`) stays the reference; the two agree to rounding
+(``tests/test_navigation6_compiled.py``).  The sensors, the sensor faults and the sensor FDI stay numpy, as does the
+filter's re-run after an exclusion (it calls the same step).
+
+The models are compiled apart (:func:`shoal.models.compiled.separately_compiled`), as the other REMUS 100 kernels'.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shoal.models import fossen6 as f6
+from shoal.models import navigation6 as n6
+from shoal.models.compiled import compile_kernels, register_modules
+from shoal.sim.engines import remus_plant as rp
+from shoal.sim.engines.build_once import BuildOnce
+from shoal.sim.engines.kernel_cache import drop_if_models_changed, on_disk
+
+FloatArray = NDArray[np.float64]
+
+#: The step of the restoring moments' finite difference (rad), as :class:`~shoal.sensing.navigation6.Navigation6`'s.
+EPS = 1e-6
+
+
+def _k_accel(pp: Any, x: Any, act: Any, accel: Any, jac: Any) -> None:
+    """The model's body acceleration at ``x`` under the actuators ``act`` (still water) into ``accel`` (6), and its
+    derivative by roll and pitch (``-M^-1 dg/d(phi, theta)``, a forward difference) into ``jac`` (6, 16)."""
+    p = rp._k_remus(pp)
+    eta = (x[0], x[1], x[2], x[3], x[4], x[5])
+    nu = (x[6], x[7], x[8], x[9], x[10], x[11])
+    a = (act[0], act[1], act[2])
+    _, nu_dot, _ = f6.remus_rates(p, eta, nu, a, a)
+    h = p.hull
+    g0 = f6.restoring(h, x[3], x[4])
+    g1 = f6.restoring(h, x[3] + EPS, x[4])
+    g2 = f6.restoring(h, x[3], x[4] + EPS)
+    d1 = ((g1[0] - g0[0]) / EPS, (g1[1] - g0[1]) / EPS, (g1[2] - g0[2]) / EPS, (g1[3] - g0[3]) / EPS,
+          (g1[4] - g0[4]) / EPS, (g1[5] - g0[5]) / EPS)  # fmt: skip
+    d2 = ((g2[0] - g0[0]) / EPS, (g2[1] - g0[1]) / EPS, (g2[2] - g0[2]) / EPS, (g2[3] - g0[3]) / EPS,
+          (g2[4] - g0[4]) / EPS, (g2[5] - g0[5]) / EPS)  # fmt: skip
+    m1 = f6.mat6_times(h.Minv, d1)
+    m2 = f6.mat6_times(h.Minv, d2)
+    for i in range(6):
+        accel[i] = nu_dot[i]
+        for j in range(n6.NX6):
+            jac[i, j] = 0.0
+        jac[i, 3], jac[i, 4] = -m1[i], -m2[i]
+
+
+def _k_step(x: Any, P: Any, q: Any, dt: Any, with_prediction: Any, aided: Any, pp: Any, act: Any, m: Any, lay: Any,
+            fp: Any, excluded: Any, inno: Any, nis: Any, used: Any, arrived: Any, accel: Any, jac: Any, F: Any,
+            w: Any, wk: Any) -> Any:  # fmt: skip
+    """One step of the filter in place: the prediction (``with_prediction``; model-aided with ``aided``) and the
+    updates; :data:`~shoal.models.navigation6.OK` or :data:`~shoal.models.navigation6.SINGULAR`."""
+    if with_prediction:
+        if aided:
+            _k_accel(pp, x, act, accel, jac)
+        n6.predict(x, P, dt, q, accel, jac, aided, F, wk[1], w)
+    return n6.filter_update(x, P, m, lay, fp, excluded, inno, nis, used, arrived, wk)
+
+
+def _k_nees(x: Any, P: Any, truth: Any, std: Any, A: Any, e: Any) -> Any:
+    """:func:`shoal.models.navigation6.nees_std` (a kernel of its own: the record's numbers)."""
+    return n6.nees_std(x, P, truth, std, A, e)
+
+
+def _build() -> tuple[Callable[..., Any], Callable[..., Any]]:
+    drop_if_models_changed(_k_step)
+    rp.build()  # the plant's helpers (its model row's rebuild, the fossen6 copy) compiled first: _k_accel calls them
+    register_modules(("shoal.models.navigation",))  # wrap, called by the filter
+    g = globals()
+    compile_kernels(g, {"f6": "shoal.models.fossen6", "n6": "shoal.models.navigation6"}, ("_k_accel",),
+                    ("_k_step", "_k_nees"))  # fmt: skip
+    return g["_k_step"], g["_k_nees"]
+
+
+_KERNELS: BuildOnce[tuple[Callable[..., Any], Callable[..., Any]]] = BuildOnce(_build)
+
+
+def build() -> tuple[Callable[..., Any], Callable[..., Any]]:
+    """Compile (or load from numba's disk cache) :func:`_k_step` and :func:`_k_nees`, once per process."""
+    return _KERNELS.get()
+
+
+def is_cached() -> bool:
+    """Whether numba's disk cache holds the kernels for this source and these model sources (reads the cache's
+    index, compiles nothing)."""
+    return _KERNELS.built or (on_disk(_k_step) and on_disk(_k_nees))
+
+
+class CompiledFilter6:
+    """The compiled step of one vehicle's filter (:class:`shoal.sensing.navigation6.FilterKernel`), which
+    :meth:`Navigation6.start` builds with ``kernel=CompiledFilter6``.
+
+    Parameters
+    ----------
+    numbers
+        The filter's numbers (:func:`shoal.sensing.ekf6.filter_numbers`: the ``F_*`` row of
+        :mod:`shoal.models.navigation6`).
+    layout
+        Where the filter's values are in the measurement vector (:data:`shoal.sensing.ekf6.FILTER_LAYOUT`).
+    model
+        The model of a model-aided prediction (``None``: constant velocity).
+
+    After each :meth:`step`, per sensor of the filter: ``arrived``, ``inno`` (6, 3), ``nis`` (6), ``used``.
+    """
+
+    def __init__(self, numbers: FloatArray, layout: NDArray[np.int64], model: f6.Remus6 | None) -> None:
+        self._step, self._nees = build()
+        if numbers.shape != (n6.N_FILTER,) or layout.shape != (n6.N_LAYOUT,):
+            raise AssertionError("the filter's numbers or layout are out of step with shoal.models.navigation6")
+        self.fp = np.ascontiguousarray(numbers, dtype=np.float64)
+        self.layout = np.ascontiguousarray(layout, dtype=np.int64)
+        self.pp = rp.pack_remus(model) if model is not None else np.zeros(rp.N_REMUS)
+        self.model = model is not None
+        self.inno = np.zeros((n6.N_SENSORS6, 3))
+        self.nis = np.zeros(n6.N_SENSORS6)
+        self.used = np.zeros(n6.N_SENSORS6, dtype=np.bool_)
+        self.arrived = np.zeros(n6.N_SENSORS6, dtype=np.bool_)
+        self.act = np.zeros(3)
+        self.accel = np.zeros(6)
+        self.jac = np.zeros((6, n6.NX6))
+        self.F = np.zeros((n6.NX6, n6.NX6))
+        self.w = np.zeros((12, 3, 3))
+        self.wk = np.zeros((8, n6.NX6, n6.NX6))
+        self.e = np.zeros(n6.NX6)
+
+    def step(self, x: FloatArray, P: FloatArray, q: FloatArray, dt: float, predict: bool, m: FloatArray,
+             act_prev: tuple[float, ...] | None, excluded: NDArray[np.bool_]) -> int:  # fmt: skip
+        """Predict (with ``predict``; model-aided on the actuators ``act_prev`` where given) and update ``x``, ``P``
+        in place, except the ``excluded`` sensors (6); :data:`~shoal.models.navigation6.OK`, or
+        :data:`~shoal.models.navigation6.SINGULAR` for a singular innovation covariance."""
+        aided = self.model and act_prev is not None
+        if aided and act_prev is not None:
+            self.act[:] = act_prev
+        return int(self._step(x, P, q, dt, predict, aided, self.pp, self.act, m, self.layout, self.fp, excluded,
+                              self.inno, self.nis, self.used, self.arrived, self.accel, self.jac, self.F, self.w,
+                              self.wk))  # fmt: skip
+
+    def nees_std(self, x: FloatArray, P: FloatArray, truth: FloatArray) -> tuple[float, FloatArray]:
+        """The NEES of ``x`` against ``truth`` (NaN for a singular ``P``) and the standard deviations (NaN for a
+        negative variance)."""
+        std = np.empty(n6.NX6)
+        return float(self._nees(x, P, truth, std, self.wk[0], self.e)), std
