@@ -1,7 +1,8 @@
-"""The compiled 6-DOF navigation filter (``shoal.models.navigation6``, ``shoal.sim.engines.remus_navigation``) is the
-numpy filter of ``shoal.sensing.ekf6``: step by step on random states (prediction, each sensor's update, the gates,
-an excluded sensor, the NEES), model-aided, over a whole trajectory with a sensor fault found and excluded, and in
-the path-following engines; a singular innovation covariance is refused as numpy refuses it."""
+"""The compiled 6-DOF navigation (``shoal.models.navigation6``, ``shoal.models.sensors6``,
+``shoal.sim.engines.remus_navigation``) is the numpy one of ``shoal.sensing``: the filter step by step on random
+states (prediction, each sensor's update, the gates, an excluded sensor, the NEES), model-aided, whole trajectories
+with every sensor fault kind and the FDI's exclusion, and in the path-following engines; a singular innovation
+covariance or a state that is not finite is a divergence on both."""
 
 from __future__ import annotations
 
@@ -146,6 +147,54 @@ def test_a_trajectory_navigated_compiled_is_navigated_by_numpy(trajectory: Any) 
     np.testing.assert_array_equal(np.isnan(b.nis), np.isnan(a.nis))  # the same sensors arrived
     ok = ~np.isnan(a.nis)
     np.testing.assert_allclose(b.nis[ok], a.nis[ok], rtol=1e-7, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "faults",
+    [
+        (SensorFault6(1, "attitude", "stuck", 40.0, end=80.0), SensorFault6(1, "dvl", "dropout", 60.0, end=70.0)),
+        (SensorFault6(1, "position", "outlier", 30.0, magnitude=5.0), SensorFault6(1, "gyro", "drift", 50.0,
+                                                                                  magnitude=1e-4)),
+        (SensorFault6(1, "yaw", "bias", 45.0, magnitude=3.1), SensorFault6(1, "range", "bias", 20.0, magnitude=2.0),
+         SensorFault6(2, "depth", "bias", 10.0, magnitude=1.0)),  # another vehicle's: not applied
+    ],
+    ids=["stuck attitude, dvl dropout", "fix outliers, gyro drift", "yaw wrapped, range bias"],
+)  # fmt: skip
+def test_every_fault_kind_is_sensed_and_tested_as_numpy_does(trajectory: Any, faults: tuple[SensorFault6, ...]) -> None:
+    """The whole compiled step (sensors, faults, filter, FDI tests) against the numpy one, beacon ranges on: the
+    same arrivals, the same estimates, the same alarms at the same steps."""
+    suite = s6.SensorSuite6(range=s6.RangeParams(beacon=BEACON), faults=faults)
+    nav = Navigation6(suite, seed=6, fdi=SensorFdiParams(), agent=1)
+    r = trajectory
+    a = navigate_trajectory(nav, r.eta, r.nu, 0.05, r.actual)
+    b = navigate_trajectory(nav, r.eta, r.nu, 0.05, r.actual, kernel=rn.CompiledFilter6)
+    assert a.alarms.keys() == b.alarms.keys() and a.excluded == b.excluded
+    for name, (t, _) in a.alarms.items():
+        assert b.alarms[name][0] == t, name
+    np.testing.assert_array_equal(b.truth, a.truth)  # the sensors' walks and the truth of the states: to the bit
+    np.testing.assert_array_equal(np.isnan(b.nis), np.isnan(a.nis))
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-9)
+    ok = ~np.isnan(a.nis)
+    np.testing.assert_allclose(b.innovation[ok], a.innovation[ok], rtol=0, atol=1e-9)
+
+
+def test_the_fault_slots_are_the_sensors_slots() -> None:
+    from shoal.sensing.faults6 import FAULT_SLOTS, SLOTS
+
+    for i, (slots, ok, _) in enumerate(SLOTS.values()):
+        row = FAULT_SLOTS[i]
+        assert int(row[0]) == len(slots) and tuple(int(v) for v in row[1 : 1 + len(slots)]) == slots and row[4] == ok
+
+
+def test_a_state_that_is_not_finite_is_a_divergence_on_both() -> None:
+    nav = Navigation6(agent=3)
+    eta, nu = (0.0, 0.0, 5.0, 0.0, 0.0, 0.2), (1.5, 0.0, 0.0, 0.0, 0.0, 0.0)
+    for kernel in (None, rn.CompiledFilter6):
+        run = nav.start(eta, nu, 0.05, 4, kernel)
+        nav.step(run, 0, eta, nu)
+        run.x[7] = math.nan
+        with pytest.raises(SimulationError, match=r"vehicle 3's navigation filter diverged at t = 0\.05 s"):
+            nav.step(run, 1, eta, nu)
 
 
 def test_a_singular_innovation_covariance_is_refused_as_numpy_refuses_it() -> None:

@@ -25,8 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal.errors import ScenarioError
-from shoal.models import sensors as sensor_model
-from shoal.models.navigation import wrap
+from shoal.models import sensors6 as ms6
 from shoal.sensing import sensors6 as s6
 from shoal.sensing.faults import KINDS, SensorFault
 
@@ -102,10 +101,11 @@ def check_sensor_present(fault: SensorFault6, sensors: Sequence[str], key: str =
                             key=f"{key}.sensor")  # fmt: skip
 
 
-#: Columns of the fault table: agent (0-based), sensor (index in :data:`SLOTS`), kind, onset, end, magnitude, held
-#: values of a stuck sensor (3) and whether they are set.
-F6_AGENT, F6_SENSOR, F6_KIND, F6_ONSET, F6_END, F6_MAG, F6_HELD, F6_HAS = 0, 1, 2, 3, 4, 5, 6, 9
-N6_FAULT_COLUMNS = 10
+#: Columns of the fault table (:mod:`shoal.models.sensors6`'s, where the faults' arithmetic is written once).
+F6_AGENT, F6_SENSOR, F6_KIND, F6_ONSET, F6_END, F6_MAG, F6_HELD, F6_HAS = (
+    ms6.F6_AGENT, ms6.F6_SENSOR, ms6.F6_KIND, ms6.F6_ONSET, ms6.F6_END, ms6.F6_MAG, ms6.F6_HELD, ms6.F6_HAS,
+)  # fmt: skip
+N6_FAULT_COLUMNS = ms6.N6_FAULT_COLUMNS
 _NAMES = tuple(SLOTS)
 
 
@@ -117,31 +117,29 @@ def fault_table6(faults: Sequence[SensorFault6]) -> FloatArray:
     return table
 
 
+def fault_slots() -> FloatArray:
+    """Each fault sensor's row (in the order of the table's ``F6_SENSOR`` codes) as
+    :func:`shoal.models.sensors6.apply_faults` reads it: how many value slots, the slots, the arrival flag."""
+    out = np.full((len(_NAMES), ms6.N_SLOT_COLUMNS), -1.0)
+    for i, name in enumerate(_NAMES):
+        slots, ok, _ = SLOTS[name]
+        out[i, ms6.SL_COUNT] = len(slots)
+        out[i, ms6.SL_SLOT : ms6.SL_SLOT + len(slots)] = slots
+        out[i, ms6.SL_OK] = ok
+    return out
+
+
+#: :func:`fault_slots` (read-only).
+FAULT_SLOTS = fault_slots()
+FAULT_SLOTS.flags.writeable = False
+
+
 def apply_faults6(table: FloatArray, agent: int, t: float, m: FloatArray, n: FloatArray) -> None:
     """Apply the rows of ``table`` of vehicle ``agent`` (0-based) at time ``t`` to the measurement ``m`` in place.
 
     ``n``: this step's normal draws (:data:`~shoal.sensing.sensors6.N6_NORMAL`), for outlier
     bursts (the component's own white-noise draw).  Before its onset a stuck fault records
-    the sensor's last reading that arrived.
+    the sensor's last reading that arrived (:func:`shoal.models.sensors6.apply_faults`).
     """
-    for row in table:
-        if row[F6_AGENT] != agent:
-            continue
-        slots, ok, _ = SLOTS[_NAMES[int(row[F6_SENSOR])]]
-        kind = row[F6_KIND]
-        if not sensor_model.fault_active(t, row[F6_ONSET], row[F6_END]):
-            if kind == sensor_model.K_STUCK and t < row[F6_ONSET] and m[ok] != 0.0:
-                row[F6_HELD : F6_HELD + len(slots)] = m[list(slots)]
-                row[F6_HAS] = 1.0
-            continue
-        if kind == sensor_model.K_DROPOUT:
-            m[ok] = 0.0
-            continue
-        if kind == sensor_model.K_STUCK and row[F6_HAS] == 0.0:
-            row[F6_HELD : F6_HELD + len(slots)] = m[list(slots)]
-            row[F6_HAS] = 1.0
-        elapsed = t - row[F6_ONSET]
-        for c, slot in enumerate(slots):
-            m[slot] = sensor_model.faulted(m[slot], kind, elapsed, row[F6_MAG], row[F6_HELD + c], n[s6.SLOT_NOISE[slot]])
-        if s6.M6_YAW in slots:
-            m[s6.M6_YAW] = wrap(m[s6.M6_YAW])
+    if table.shape[0]:
+        ms6.apply_faults(table, FAULT_SLOTS, agent, t, m, n)

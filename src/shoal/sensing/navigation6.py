@@ -29,7 +29,7 @@ from shoal.errors import ScenarioError, SimulationError
 from shoal.models import fossen6 as f6
 from shoal.models.navigation import wrap
 from shoal.sensing import ekf6, sensors6
-from shoal.sensing.faults6 import apply_faults6, fault_table6
+from shoal.sensing.faults6 import FAULT_SLOTS, apply_faults6, fault_table6
 from shoal.sensing.sensor_fdi import SensorFdiParams
 from shoal.sensing.sensor_fdi6 import Fdi6State, fdi6_init, fdi6_step
 
@@ -53,6 +53,20 @@ class FilterKernel(Protocol):
 
     def nees_std(self, x: FloatArray, P: FloatArray, truth: FloatArray) -> tuple[float, FloatArray]:
         """The NEES of ``x`` against ``truth`` (NaN for a singular ``P``) and the standard deviations."""
+        ...
+
+    m: FloatArray
+    truth: FloatArray
+    std: FloatArray
+    fired: NDArray[np.bool_]
+
+    def navigate(self, k: int, dt: float, eta: tuple[float, ...], nu: tuple[float, ...], act_prev: tuple[float, ...] | None,
+                 sensors: FloatArray, suite: FloatArray, n: FloatArray, u: FloatArray, faults: FloatArray,
+                 slots: FloatArray, agent: int, x: FloatArray, P: FloatArray, q: FloatArray,
+                 excluded: NDArray[np.bool_], fdi: tuple[FloatArray, ...] | None) -> tuple[int, float, int]:  # fmt: skip
+        """A whole step of the navigation: the sensors, their faults, the filter, the sensor FDI's tests, the
+        record's NEES; ``(status, nees, how many tests fired)`` (status 0: done; else the filter diverged), the
+        step's ``m``, ``truth``, ``std``, ``fired`` (and ``inno``, ``nis``: NaN where a sensor did not arrive)."""
         ...
 
 
@@ -82,8 +96,15 @@ class Nav6Run:
     #: the last steps' (k, measurement, actuators of k - 1, posterior x, P), for the re-run after an exclusion
     history: deque[tuple[int, FloatArray, tuple[float, ...] | None, FloatArray, FloatArray]] = field(default_factory=deque)
     rows: list[tuple[FloatArray, FloatArray, FloatArray, float, FloatArray, FloatArray]] = field(default_factory=list)
-    #: the compiled filter step (``None``: the numpy filter of :mod:`shoal.sensing.ekf6`)
+    #: the suite's numbers on this run's grid (:meth:`~shoal.sensing.sensors6.SensorSuite6.numbers`)
+    sensor_numbers: tuple[float, ...] = ()
+    #: the compiled step (``None``: the numpy sensors and filter of :mod:`shoal.sensing.ekf6`)
     kernel: FilterKernel | None = None
+    #: with a kernel: the sensors' state as its five numbers, the suite's numbers and the FDI's arrays as it reads them
+    kernel_sensors: FloatArray | None = None
+    kernel_suite: FloatArray | None = None
+    kernel_fdi: tuple[FloatArray, ...] | None = None
+    kernel_excluded: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(len(ekf6.SENSORS6), dtype=bool))
 
 
 @dataclass(frozen=True)
@@ -183,9 +204,16 @@ class Navigation6:
         x, P = ekf6.ekf6_init(ekf6.truth16(eta, nu, st), p, dr.initial)
         fdi = fdi6_init(self.fdi, dt) if self.fdi is not None else None
         model, gates = self._model(), p.gates()
-        run = Nav6Run(dt, dr, st, fault_table6(self.suite.faults), x, P, p.process_psd(), fdi, model, p, gates)
+        run = Nav6Run(dt, dr, st, fault_table6(self.suite.faults), x, P, p.process_psd(), fdi, model, p, gates,
+                      sensor_numbers=self.suite.numbers(dt))  # fmt: skip
         if kernel is not None:
             run.kernel = kernel(ekf6.filter_numbers(p, gates), ekf6.FILTER_LAYOUT, model)
+            b = st.rate_bias
+            run.kernel_sensors = np.array([st.heading_bias, b[0], b[1], b[2], 1.0 if st.dvl_lock else 0.0])
+            run.kernel_suite = np.array(run.sensor_numbers)
+            if fdi is not None:
+                run.kernel_fdi = (fdi.nis_sum, fdi.count, fdi.y_sum, fdi.fired_at, fdi.estimate, fdi.window_start,
+                                  np.array(fdi.samples, dtype=float), np.array(fdi.threshold, dtype=float))  # fmt: skip
         if self.fdi is not None:  # keep the steps of the longest window (the fixes', without dropouts) and some
             longest = max(self.fdi.window_s, self.fdi.position_fixes / min(self.suite.position.rate_hz, self.suite.range.rate_hz))
             run.history = deque(maxlen=round(1.5 * longest / dt) + 2)
@@ -261,7 +289,7 @@ class Navigation6:
             out = self._step(run, k, eta, nu, act)
         except np.linalg.LinAlgError:
             out = None
-        if out is None or not (np.all(np.isfinite(run.x)) and np.all(np.diagonal(run.P) >= 0.0)):
+        if out is None or (run.kernel is None and not (np.all(np.isfinite(run.x)) and np.all(np.diagonal(run.P) >= 0.0))):
             excluded = ", ".join(sorted(run.excluded)) or "none"
             raise SimulationError(
                 f"vehicle {self.agent}'s navigation filter diverged at t = {k * run.dt:g} s (sensors it had excluded: "
@@ -271,37 +299,68 @@ class Navigation6:
         return out
 
     def _step(self, run: Nav6Run, k: int, eta: Any, nu: Any, act: Any) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        if run.kernel is not None:
+            return self._step_compiled(run, run.kernel, k, eta, nu, act)
         truth = ekf6.truth16(eta, nu, run.sensor_state)
         n, u = run.draws.normal[k], run.draws.uniform[k]
-        run.sensor_state, m = sensors6.sense6(self.suite, run.sensor_state, eta, nu, k, run.dt, n, u)
+        run.sensor_state, m = sensors6.sense6(self.suite, run.sensor_state, eta, nu, k, run.dt, n, u, run.sensor_numbers)
         apply_faults6(run.faults, self.agent - 1, k * run.dt, m, n)
         act_prev = run.act
         run.act = tuple(float(a) for a in act) if act is not None else None
         updates = self._filter_step(run, k, m, act_prev)
-        run.history.append((k, m, act_prev, run.x.copy(), run.P.copy()))
         if run.fdi is not None and self.fdi is not None:
-            fired = fdi6_step(run.fdi, self.fdi, updates, k * run.dt)
-            if fired and self.fdi.exclude:
-                run.excluded.update(fired)
-                starts = [run.fdi.window_start[ekf6.SENSORS6.index(name)] for name in fired]
-                for name, est in self._rerun(run, round(min(starts) / run.dt), fired).items():
-                    run.fdi.estimate[ekf6.SENSORS6.index(name)] = est
+            run.history.append((k, m, act_prev, run.x.copy(), run.P.copy()))
+            self._exclude(run, fdi6_step(run.fdi, self.fdi, updates, k * run.dt))
         inno = np.full((len(ekf6.SENSORS6), 3), np.nan)
         nis = np.full(len(ekf6.SENSORS6), np.nan)
         for s, name in enumerate(ekf6.SENSORS6):
             if name in updates:
                 inno[s] = updates[name].innovation
                 nis[s] = updates[name].nis
-        if run.kernel is not None:
-            nees, std = run.kernel.nees_std(run.x, run.P, truth)
-            if math.isnan(nees) and np.all(np.isfinite(run.x)):
-                raise np.linalg.LinAlgError("singular covariance")  # as nees16's solve: step() reports it
-        else:
-            with np.errstate(invalid="ignore"):  # a negative variance is a divergence, reported by step()
-                std = np.sqrt(np.diagonal(run.P))
-            nees = ekf6.nees16(run.x, run.P, truth)
-        run.rows.append((run.x.copy(), std, truth, nees, inno, nis))
+        with np.errstate(invalid="ignore"):  # a negative variance is a divergence, reported by step()
+            std = np.sqrt(np.diagonal(run.P))
+        run.rows.append((run.x.copy(), std, truth, ekf6.nees16(run.x, run.P, truth), inno, nis))
         return tuple(float(v) for v in run.x[0:6]), tuple(float(v) for v in run.x[6:12])
+
+    def _exclude(self, run: Nav6Run, fired: list[str]) -> None:
+        """The sensors whose tests ``fired`` left out of the filter (with ``exclude``), and the filter re-run from the
+        start of their windows: the mean innovation against it is each fault's estimate."""
+        if not fired or run.fdi is None or self.fdi is None or not self.fdi.exclude:
+            return
+        run.excluded.update(fired)
+        run.kernel_excluded[:] = [name in run.excluded for name in ekf6.SENSORS6]
+        starts = [run.fdi.window_start[ekf6.SENSORS6.index(name)] for name in fired]
+        for name, est in self._rerun(run, round(min(starts) / run.dt), fired).items():
+            run.fdi.estimate[ekf6.SENSORS6.index(name)] = est
+
+    def _step_compiled(
+        self, run: Nav6Run, kf: FilterKernel, k: int, eta: Any, nu: Any, act: Any
+    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """:meth:`_step` as one compiled call (the sensors, their faults, the filter, the FDI's tests, the NEES); the
+        exclusion's re-run, if a test fired, steps the compiled filter from Python."""
+        assert run.kernel_sensors is not None and run.kernel_suite is not None
+        act_prev = run.act
+        run.act = tuple(float(a) for a in act) if act is not None else None
+        fdi = run.kernel_fdi if self.fdi is not None and k * run.dt >= self.fdi.warmup_s else None
+        status, nees, n_fired = kf.navigate(
+            k, run.dt, tuple(map(float, eta)), tuple(map(float, nu)), act_prev, run.kernel_sensors, run.kernel_suite,
+            run.draws.normal[k], run.draws.uniform[k], run.faults, FAULT_SLOTS, self.agent - 1, run.x, run.P, run.q,
+            run.kernel_excluded, fdi,
+        )  # fmt: skip
+        if status != 0:
+            raise np.linalg.LinAlgError("the filter diverged")  # as numpy's solve or step()'s checks: step() reports it
+        inno, nis, truth, std = kf.inno.copy(), kf.nis.copy(), kf.truth.copy(), kf.std.copy()
+        if run.fdi is not None:
+            run.history.append((k, kf.m.copy(), act_prev, run.x.copy(), run.P.copy()))
+            if n_fired:
+                self._exclude(run, [name for s, name in enumerate(ekf6.SENSORS6) if kf.fired[s]])
+                nees, std = kf.nees_std(run.x, run.P, truth)  # after the re-run, as the numpy step's
+                if not (np.all(np.isfinite(run.x)) and np.all(np.diagonal(run.P) >= 0.0)):
+                    raise np.linalg.LinAlgError("the filter diverged in its re-run")  # step() reports it
+        if math.isnan(nees):  # a singular P (its state is finite: the kernel checked)
+            raise np.linalg.LinAlgError("singular covariance")  # as nees16's solve: step() reports it
+        run.rows.append((run.x.copy(), std, truth, nees, inno, nis))
+        return tuple(run.x[0:6].tolist()), tuple(run.x[6:12].tolist())
 
     def finish(self, run: Nav6Run) -> Navigation6Record:
         """The run's :class:`Navigation6Record`."""

@@ -20,12 +20,12 @@ rejected by the filter's gate before the test.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from shoal.models import sensors6 as ms6
 from shoal.sensing.ekf6 import DIMS6, SENSORS6, Update
 from shoal.sensing.sensor_fdi import SensorFdiParams
 
@@ -73,22 +73,20 @@ def fdi6_step(state: Fdi6State, params: SensorFdiParams, updates: dict[str, Upda
     """Add this step's used measurements to their tests (in place); the sensors whose test fired this step."""
     if t < params.warmup_s:
         return []
-    fired = []
+    used = np.zeros(len(SENSORS6), dtype=bool)
+    nis, inno = np.zeros(len(SENSORS6)), np.zeros((len(SENSORS6), 3))
     for s, name in enumerate(SENSORS6):
         up = updates.get(name)
-        if up is None or not up.used or not math.isnan(state.fired_at[s]):
-            continue
-        if state.count[s] == 0.0:
-            state.window_start[s] = t
-        state.nis_sum[s] += up.nis
-        state.count[s] += 1.0
-        state.y_sum[s] += up.innovation
-        if state.count[s] < state.samples[s]:
-            continue
-        if state.nis_sum[s] > state.threshold[s]:
-            state.fired_at[s] = t
-            state.estimate[s] = state.y_sum[s] / state.count[s]
-            fired.append(name)
-        state.nis_sum[s] = state.count[s] = 0.0
-        state.y_sum[s] = 0.0
-    return fired
+        if up is not None:
+            used[s], nis[s], inno[s] = up.used, up.nis, up.innovation
+    return fdi6_arrays(state, t, used, nis, inno)
+
+
+def fdi6_arrays(state: Fdi6State, t: float, used: NDArray[np.bool_], nis: FloatArray, inno: FloatArray) -> list[str]:
+    """:func:`fdi6_step` on the step's updates as arrays (``used``, ``nis`` (6), ``inno`` (6, 3) per sensor of
+    :data:`~shoal.sensing.ekf6.SENSORS6`), from the warm-up on: :func:`shoal.models.sensors6.fdi_window`."""
+    fired = np.zeros(len(SENSORS6), dtype=bool)
+    if ms6.fdi_window(state.nis_sum, state.count, state.y_sum, state.fired_at, state.estimate, state.window_start,
+                      state.samples, state.threshold, t, used, nis, inno, fired) == 0:  # fmt: skip
+        return []
+    return [name for s, name in enumerate(SENSORS6) if fired[s]]

@@ -66,30 +66,64 @@ from numpy.typing import NDArray
 
 from shoal.errors import ScenarioError
 from shoal.models import draws
-from shoal.models.navigation import wrap
+from shoal.models import sensors6 as ms6
 from shoal.models.sensors import fix_period
+
+# the layout, defined with the arithmetic in shoal.models.sensors6, re-exported here where the sensing code reads it
+from shoal.models.sensors6 import M6_ATT_OK as M6_ATT_OK
+from shoal.models.sensors6 import M6_FIX_OK as M6_FIX_OK
+from shoal.models.sensors6 import M6_P as M6_P
+from shoal.models.sensors6 import M6_PITCH as M6_PITCH
+from shoal.models.sensors6 import M6_Q as M6_Q
+from shoal.models.sensors6 import M6_R as M6_R
+from shoal.models.sensors6 import M6_RANGE as M6_RANGE
+from shoal.models.sensors6 import M6_RANGE_OK as M6_RANGE_OK
+from shoal.models.sensors6 import M6_RATE_OK as M6_RATE_OK
+from shoal.models.sensors6 import M6_ROLL as M6_ROLL
+from shoal.models.sensors6 import M6_U as M6_U
+from shoal.models.sensors6 import M6_V as M6_V
+from shoal.models.sensors6 import M6_VEL_OK as M6_VEL_OK
+from shoal.models.sensors6 import M6_W as M6_W
+from shoal.models.sensors6 import M6_X as M6_X
+from shoal.models.sensors6 import M6_Y as M6_Y
+from shoal.models.sensors6 import M6_YAW as M6_YAW
+from shoal.models.sensors6 import M6_Z as M6_Z
+from shoal.models.sensors6 import M6_Z_OK as M6_Z_OK
+from shoal.models.sensors6 import N6_BP as N6_BP
+from shoal.models.sensors6 import N6_BQ as N6_BQ
+from shoal.models.sensors6 import N6_BR as N6_BR
+from shoal.models.sensors6 import N6_DEPTH as N6_DEPTH
+from shoal.models.sensors6 import N6_DVL_U as N6_DVL_U
+from shoal.models.sensors6 import N6_DVL_V as N6_DVL_V
+from shoal.models.sensors6 import N6_DVL_W as N6_DVL_W
+from shoal.models.sensors6 import N6_FIX_X as N6_FIX_X
+from shoal.models.sensors6 import N6_FIX_Y as N6_FIX_Y
+from shoal.models.sensors6 import N6_NORMAL as N6_NORMAL
+from shoal.models.sensors6 import N6_OUT_X as N6_OUT_X
+from shoal.models.sensors6 import N6_OUT_Y as N6_OUT_Y
+from shoal.models.sensors6 import N6_P as N6_P
+from shoal.models.sensors6 import N6_PITCH as N6_PITCH
+from shoal.models.sensors6 import N6_Q as N6_Q
+from shoal.models.sensors6 import N6_R as N6_R
+from shoal.models.sensors6 import N6_RANGE as N6_RANGE
+from shoal.models.sensors6 import N6_ROLL as N6_ROLL
+from shoal.models.sensors6 import N6_SLOTS as N6_SLOTS
+from shoal.models.sensors6 import N6_UNIFORM as N6_UNIFORM
+from shoal.models.sensors6 import N6_YAW as N6_YAW
+from shoal.models.sensors6 import N6_YAW_BIAS as N6_YAW_BIAS
+from shoal.models.sensors6 import SLOT_NOISE as SLOT_NOISE
+from shoal.models.sensors6 import U6_FIX_DROPOUT as U6_FIX_DROPOUT
+from shoal.models.sensors6 import U6_FIX_OUTLIER as U6_FIX_OUTLIER
+from shoal.models.sensors6 import U6_LOCK as U6_LOCK
+from shoal.models.sensors6 import U6_RANGE_DROPOUT as U6_RANGE_DROPOUT
 from shoal.sensing.params import DvlParams, PositionFixParams
 
 FloatArray = NDArray[np.float64]
 
-#: Normal draws of one step (columns of :attr:`Draws6.normal`).
-(N6_DEPTH, N6_ROLL, N6_PITCH, N6_YAW, N6_YAW_BIAS, N6_P, N6_Q, N6_R, N6_BP, N6_BQ, N6_BR,
- N6_DVL_U, N6_DVL_V, N6_DVL_W, N6_FIX_X, N6_FIX_Y, N6_OUT_X, N6_OUT_Y, N6_RANGE) = range(19)  # fmt: skip
-N6_NORMAL = 19
-#: Uniform draws of one step (columns of :attr:`Draws6.uniform`).
-U6_FIX_DROPOUT, U6_FIX_OUTLIER, U6_LOCK, U6_RANGE_DROPOUT = range(4)
-N6_UNIFORM = 4
+#: The draws' columns and the measurement vector's slots are :mod:`shoal.models.sensors6`'s (the arithmetic of
+#: :func:`sense6` is written there once, for the numpy path and the compiled one).
 _UNIFORM_COLUMN = 40
 _INITIAL_COLUMN = 44
-
-#: Slots of the measurement vector (:class:`Measurement6`): depth, roll, pitch, yaw, gyro p q r, DVL u v w, fix x y,
-#: range, and the flags (1.0 / 0.0) of each sensor's arrival.
-(M6_Z, M6_ROLL, M6_PITCH, M6_YAW, M6_P, M6_Q, M6_R, M6_U, M6_V, M6_W, M6_X, M6_Y, M6_RANGE,
- M6_Z_OK, M6_ATT_OK, M6_RATE_OK, M6_VEL_OK, M6_FIX_OK, M6_RANGE_OK) = range(19)  # fmt: skip
-N6_SLOTS = 19
-#: The white-noise draw of each value slot (for outlier bursts of :mod:`shoal.sensing.faults6`), -1 for flags.
-SLOT_NOISE = (N6_DEPTH, N6_ROLL, N6_PITCH, N6_YAW, N6_P, N6_Q, N6_R, N6_DVL_U, N6_DVL_V, N6_DVL_W, N6_FIX_X,
-              N6_FIX_Y, N6_RANGE) + (-1,) * 6  # fmt: skip
 
 
 def _check(value: float, key: str, *, lower: float = 0.0, upper: float = math.inf, open_lower: bool = False) -> None:
@@ -194,6 +228,21 @@ class SensorSuite6:
         base = ("depth", "attitude", "gyro", "dvl", "position")
         return base + (("range",) if self.range.beacon is not None else ())
 
+    def numbers(self, dt: float) -> tuple[float, ...]:
+        """The suite as :func:`shoal.models.sensors6.measure` reads it on a grid of step ``dt`` (the ``S_*`` row; the
+        fixes' and ranges' periods in steps)."""
+        a, d, pf, rg = self.ahrs, self.dvl, self.position, self.range
+        b = rg.beacon if rg.beacon is not None else (0.0, 0.0, 0.0)
+        row = (self.depth.bias_m, self.depth.sigma_m, a.roll_pitch_sigma_rad, a.heading_sigma_rad, a.rate_sigma_rad_s,
+               a.rate_bias_walk_rad_s_per_sqrt_s, a.heading_bias_walk_rad_per_sqrt_s, d.sigma_mps, d.loss_rate_per_s,
+               d.mean_loss_duration_s, int(fix_period(pf.rate_hz, dt)), pf.dropout_probability,
+               pf.outlier_probability, pf.sigma_m, pf.outlier_sigma_m, 0.0 if rg.beacon is None else 1.0,
+               int(fix_period(rg.rate_hz, dt)), rg.dropout_probability, rg.sigma_m, *b)  # fmt: skip
+        out = tuple(float(v) for v in row)
+        if len(out) != ms6.N_SUITE:
+            raise AssertionError("SensorSuite6.numbers is out of step with shoal.models.sensors6")
+        return out
+
 
 _GROUPS: dict[str, type] = {"depth": DepthParams, "ahrs": AhrsParams, "dvl": DvlParams, "position": PositionFixParams,
                             "range": RangeParams}  # fmt: skip
@@ -274,42 +323,17 @@ def sensor6_init(suite: SensorSuite6) -> SensorState6:
     return SensorState6(a.initial_heading_bias_rad, (float(b[0]), float(b[1]), float(b[2])), True)
 
 
-def _due(rate_hz: float, dt: float, k: int) -> bool:
-    return k % int(fix_period(rate_hz, dt)) == 0
-
-
 def sense6(
-    suite: SensorSuite6, state: SensorState6, eta: Any, nu: Any, k: int, dt: float, n: FloatArray, u: FloatArray
-) -> tuple[SensorState6, FloatArray]:
+    suite: SensorSuite6, state: SensorState6, eta: Any, nu: Any, k: int, dt: float, n: FloatArray, u: FloatArray,
+    numbers: tuple[float, ...] | None = None,
+) -> tuple[SensorState6, FloatArray]:  # fmt: skip
     """``(state, measurement)`` at step ``k`` from the truth ``eta``, ``nu`` and this step's draws ``n`` (19,), ``u`` (4,).
 
     The measurement is the fault-free :data:`N6_SLOTS` vector (:data:`M6_Z` ...); the biases'
-    walks then advance by one step for the next.
+    walks then advance by one step for the next (:func:`shoal.models.sensors6.measure`).
+    ``numbers``: ``suite.numbers(dt)``, computed once per run by the caller (or here).
     """
-    a, d, pf, rg = suite.ahrs, suite.dvl, suite.position, suite.range
     m = np.zeros(N6_SLOTS)
-    m[M6_Z] = eta[2] + suite.depth.bias_m + suite.depth.sigma_m * n[N6_DEPTH]
-    m[M6_ROLL] = eta[3] + a.roll_pitch_sigma_rad * n[N6_ROLL]
-    m[M6_PITCH] = eta[4] + a.roll_pitch_sigma_rad * n[N6_PITCH]
-    m[M6_YAW] = wrap(eta[5] + state.heading_bias + a.heading_sigma_rad * n[N6_YAW])
-    for i in range(3):
-        m[M6_P + i] = nu[3 + i] + state.rate_bias[i] + a.rate_sigma_rad_s * n[N6_P + i]
-        m[M6_U + i] = nu[i] + d.sigma_mps * n[N6_DVL_U + i]
-    m[M6_Z_OK] = m[M6_ATT_OK] = m[M6_RATE_OK] = 1.0
-    lock = state.dvl_lock
-    m[M6_VEL_OK] = 1.0 if lock else 0.0
-    if _due(pf.rate_hz, dt, k) and u[U6_FIX_DROPOUT] >= pf.dropout_probability:
-        outlier = 1.0 if u[U6_FIX_OUTLIER] < pf.outlier_probability else 0.0
-        m[M6_X] = eta[0] + pf.sigma_m * n[N6_FIX_X] + outlier * pf.outlier_sigma_m * n[N6_OUT_X]
-        m[M6_Y] = eta[1] + pf.sigma_m * n[N6_FIX_Y] + outlier * pf.outlier_sigma_m * n[N6_OUT_Y]
-        m[M6_FIX_OK] = 1.0
-    if rg.beacon is not None and _due(rg.rate_hz, dt, k) and u[U6_RANGE_DROPOUT] >= rg.dropout_probability:
-        b = rg.beacon
-        m[M6_RANGE] = math.sqrt((eta[0] - b[0]) ** 2 + (eta[1] - b[1]) ** 2 + (eta[2] - b[2]) ** 2) + rg.sigma_m * n[N6_RANGE]
-        m[M6_RANGE_OK] = 1.0
-    lock = (u[U6_LOCK] >= d.loss_rate_per_s * dt) if lock else (u[U6_LOCK] < dt / d.mean_loss_duration_s)
-    sq = math.sqrt(dt)
-    walk_g = a.rate_bias_walk_rad_s_per_sqrt_s * sq
-    rate_bias = tuple(state.rate_bias[i] + walk_g * n[N6_BP + i] for i in range(3))
-    heading_bias = state.heading_bias + a.heading_bias_walk_rad_per_sqrt_s * sq * n[N6_YAW_BIAS]
-    return SensorState6(heading_bias, (rate_bias[0], rate_bias[1], rate_bias[2]), bool(lock)), m
+    st = [state.heading_bias, state.rate_bias[0], state.rate_bias[1], state.rate_bias[2], 1.0 if state.dvl_lock else 0.0]
+    ms6.measure(numbers if numbers is not None else suite.numbers(dt), st, eta, nu, k, dt, n, u, m)
+    return SensorState6(st[0], (st[1], st[2], st[3]), st[4] != 0.0), m

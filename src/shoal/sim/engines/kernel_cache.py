@@ -45,8 +45,12 @@ CALLED_MODULES: dict[str, tuple[str, ...]] = {
     # the path-following guidance and autopilots, compiled apart (not model modules: the guidance checks paths with numpy)
     "shoal.sim.engines.remus_control": ("shoal.models.guidance", "shoal.models.autopilots"),
     "shoal.sim.engines.remus_plant": ("shoal.models.remus_fdi",),
-    # the 6-DOF navigation filter (compiled apart) and the plant's model row, inlined into the filter's prediction
-    "shoal.sim.engines.remus_navigation": ("shoal.models.navigation6", "shoal.sim.engines.remus_plant"),
+    # the 6-DOF sensors and navigation filter (compiled apart), the plant's model row (inlined into the prediction)
+    "shoal.sim.engines.remus_navigation": (
+        "shoal.models.navigation6",
+        "shoal.models.sensors6",
+        "shoal.sim.engines.remus_plant",
+    ),
     # the network functions the scalar kernel and the path-following exchange call (compiled apart, cached apart)
     "shoal.sim.engines.scalar_network": ("shoal.sim.engines.layout", "shoal.sim.engines.kernel_tables"),
     "shoal.sim.engines.remus_network": (

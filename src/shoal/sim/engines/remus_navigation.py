@@ -13,6 +13,7 @@ The models are compiled apart (:func:`shoal.models.compiled.separately_compiled`
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -21,6 +22,7 @@ from numpy.typing import NDArray
 
 from shoal.models import fossen6 as f6
 from shoal.models import navigation6 as n6
+from shoal.models import sensors6 as ms6
 from shoal.models.compiled import compile_kernels, register_modules
 from shoal.sim.engines import remus_plant as rp
 from shoal.sim.engines.build_once import BuildOnce
@@ -28,6 +30,9 @@ from shoal.sim.engines.kernel_cache import drop_if_models_changed, on_disk
 
 FloatArray = NDArray[np.float64]
 
+#: :func:`_k_navigate`'s status for a state that is not finite or a negative variance (besides
+#: :data:`~shoal.models.navigation6.OK` and :data:`~shoal.models.navigation6.SINGULAR`).
+DIVERGED = 2
 #: The step of the restoring moments' finite difference (rad), as :class:`~shoal.sensing.navigation6.Navigation6`'s.
 EPS = 1e-6
 
@@ -69,33 +74,75 @@ def _k_step(x: Any, P: Any, q: Any, dt: Any, with_prediction: Any, aided: Any, p
     return n6.filter_update(x, P, m, lay, fp, excluded, inno, nis, used, arrived, wk)
 
 
+def _k_navigate(k: Any, dt: Any, eta: Any, nu: Any, aided: Any, act: Any, st: Any, sp: Any, n: Any, u: Any,
+                faults: Any, slots: Any, agent: Any, x: Any, P: Any, q: Any, pp: Any, lay: Any, fp: Any, excluded: Any,
+                fdi_on: Any, nis_sum: Any, count: Any, y_sum: Any, fired_at: Any, estimate: Any, window_start: Any,
+                samples: Any, threshold: Any, fired: Any, m: Any, truth: Any, inno: Any, nis: Any, used: Any,
+                arrived: Any, std: Any, accel: Any, jac: Any, F: Any, w: Any, wk: Any, e: Any) -> Any:  # fmt: skip
+    """One step ``k`` of a vehicle's navigation in place: the truth of the filter's states (``truth``), the sensors'
+    measurement ``m`` of the truth ``eta``, ``nu`` (:func:`shoal.models.sensors6.measure`, the sensors' state ``st``
+    advanced), its sensor faults (:func:`~shoal.models.sensors6.apply_faults`), the filter's step (:func:`_k_step`),
+    the sensor FDI's window tests (with ``fdi_on``: :func:`~shoal.models.sensors6.fdi_window`, ``fired``) and the
+    record's NEES and standard deviations.  Returns ``(status, nees, how many tests fired)``: the status
+    :data:`~shoal.models.navigation6.SINGULAR` for a singular innovation covariance, :data:`DIVERGED` for a state
+    that is not finite or a negative variance."""
+    for i in range(6):
+        truth[i], truth[6 + i] = eta[i], nu[i]
+    for i in range(3):
+        truth[12 + i] = st[1 + i]
+    truth[15] = st[0]
+    for i in range(m.shape[0]):
+        m[i] = 0.0
+    ms6.measure(sp, st, eta, nu, k, dt, n, u, m)
+    t = k * dt
+    if faults.shape[0] > 0:
+        ms6.apply_faults(faults, slots, agent, t, m, n)
+    status = _k_step(x, P, q, dt, k > 0, aided, pp, act, m, lay, fp, excluded, inno, nis, used, arrived, accel, jac,
+                     F, w, wk)  # fmt: skip
+    if status != n6.OK:
+        return status, math.nan, 0
+    n_fired = 0
+    if fdi_on:
+        n_fired = ms6.fdi_window(nis_sum, count, y_sum, fired_at, estimate, window_start, samples, threshold, t,
+                                 used, nis, inno, fired)  # fmt: skip
+    for i in range(n6.NX6):
+        if not (math.isfinite(x[i]) and P[i, i] >= 0.0):
+            return DIVERGED, math.nan, n_fired
+    return status, n6.nees_std(x, P, truth, std, wk[0], e), n_fired
+
+
 def _k_nees(x: Any, P: Any, truth: Any, std: Any, A: Any, e: Any) -> Any:
     """:func:`shoal.models.navigation6.nees_std` (a kernel of its own: the record's numbers)."""
     return n6.nees_std(x, P, truth, std, A, e)
 
 
-def _build() -> tuple[Callable[..., Any], Callable[..., Any]]:
+#: The filter step, the NEES and the whole navigation step, compiled.
+_Kernels = tuple[Callable[..., Any], Callable[..., Any], Callable[..., Any]]
+
+
+def _build() -> _Kernels:
     drop_if_models_changed(_k_step)
     rp.build()  # the plant's helpers (its model row's rebuild, the fossen6 copy) compiled first: _k_accel calls them
-    register_modules(("shoal.models.navigation",))  # wrap, called by the filter
+    register_modules(("shoal.models.navigation", "shoal.models.sensors"))  # wrap; the sensor faults' arithmetic
     g = globals()
-    compile_kernels(g, {"f6": "shoal.models.fossen6", "n6": "shoal.models.navigation6"}, ("_k_accel",),
-                    ("_k_step", "_k_nees"))  # fmt: skip
-    return g["_k_step"], g["_k_nees"]
+    compile_kernels(g, {"f6": "shoal.models.fossen6", "n6": "shoal.models.navigation6", "ms6": "shoal.models.sensors6"},
+                    ("_k_accel",), ("_k_step", "_k_nees", "_k_navigate"))  # fmt: skip
+    return g["_k_step"], g["_k_nees"], g["_k_navigate"]
 
 
-_KERNELS: BuildOnce[tuple[Callable[..., Any], Callable[..., Any]]] = BuildOnce(_build)
+_KERNELS: BuildOnce[_Kernels] = BuildOnce(_build)
 
 
-def build() -> tuple[Callable[..., Any], Callable[..., Any]]:
-    """Compile (or load from numba's disk cache) :func:`_k_step` and :func:`_k_nees`, once per process."""
+def build() -> _Kernels:
+    """Compile (or load from numba's disk cache) :func:`_k_step`, :func:`_k_nees` and :func:`_k_navigate`, once per
+    process."""
     return _KERNELS.get()
 
 
 def is_cached() -> bool:
     """Whether numba's disk cache holds the kernels for this source and these model sources (reads the cache's
     index, compiles nothing)."""
-    return _KERNELS.built or (on_disk(_k_step) and on_disk(_k_nees))
+    return _KERNELS.built or all(on_disk(k) for k in (_k_step, _k_nees, _k_navigate))
 
 
 class CompiledFilter6:
@@ -116,7 +163,7 @@ class CompiledFilter6:
     """
 
     def __init__(self, numbers: FloatArray, layout: NDArray[np.int64], model: f6.Remus6 | None) -> None:
-        self._step, self._nees = build()
+        self._step, self._nees, self._navigate = build()
         if numbers.shape != (n6.N_FILTER,) or layout.shape != (n6.N_LAYOUT,):
             raise AssertionError("the filter's numbers or layout are out of step with shoal.models.navigation6")
         self.fp = np.ascontiguousarray(numbers, dtype=np.float64)
@@ -134,6 +181,12 @@ class CompiledFilter6:
         self.w = np.zeros((12, 3, 3))
         self.wk = np.zeros((8, n6.NX6, n6.NX6))
         self.e = np.zeros(n6.NX6)
+        self.m = np.zeros(ms6.N6_SLOTS)
+        self.truth = np.zeros(n6.NX6)
+        self.std = np.zeros(n6.NX6)
+        self.fired = np.zeros(n6.N_SENSORS6, dtype=np.bool_)
+        self._no_fdi = (np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros(0),
+                        np.zeros(0), np.zeros(0))  # fmt: skip
 
     def step(self, x: FloatArray, P: FloatArray, q: FloatArray, dt: float, predict: bool, m: FloatArray,
              act_prev: tuple[float, ...] | None, excluded: NDArray[np.bool_]) -> int:  # fmt: skip
@@ -146,6 +199,31 @@ class CompiledFilter6:
         return int(self._step(x, P, q, dt, predict, aided, self.pp, self.act, m, self.layout, self.fp, excluded,
                               self.inno, self.nis, self.used, self.arrived, self.accel, self.jac, self.F, self.w,
                               self.wk))  # fmt: skip
+
+    def navigate(self, k: int, dt: float, eta: tuple[float, ...], nu: tuple[float, ...], act_prev: tuple[float, ...] | None,
+                 sensors: FloatArray, suite: FloatArray, n: FloatArray, u: FloatArray, faults: FloatArray,
+                 slots: FloatArray, agent: int, x: FloatArray, P: FloatArray, q: FloatArray,
+                 excluded: NDArray[np.bool_], fdi: tuple[FloatArray, ...] | None) -> tuple[int, float, int]:  # fmt: skip
+        """A whole step ``k`` of the vehicle's navigation (:func:`_k_navigate`): the truth ``eta``, ``nu`` measured
+        by the sensors (their state ``sensors`` (5) advanced, the suite's numbers ``suite``, the step's draws ``n``,
+        ``u``), its sensor faults (``faults``: the run's fault table, ``slots``: :func:`shoal.sensing.faults6.fault_slots`),
+        the filter predicted (on the actuators ``act_prev``) and updated in place, and the sensor FDI's window tests
+        (``fdi``: its state's ``nis_sum``, ``count``, ``y_sum``, ``fired_at``, ``estimate``, ``window_start``,
+        ``samples``, ``threshold`` arrays, updated in place; ``None``: none, or before its warm-up).  Returns
+        ``(status, nees, how many tests fired)`` (status 0: done, else :data:`~shoal.models.navigation6.SINGULAR`
+        or :data:`DIVERGED`); then ``m``, ``truth``, ``inno``, ``nis`` (NaN where a sensor did not arrive),
+        ``used``, ``arrived``, ``std`` and ``fired`` hold the step's."""
+        aided = self.model and act_prev is not None
+        if aided and act_prev is not None:
+            self.act[:] = act_prev
+        f = fdi if fdi is not None else self._no_fdi
+        status, nees, n_fired = self._navigate(
+            k, dt, eta, nu, aided, self.act, sensors, suite, n, u, faults, slots, agent, x, P, q, self.pp, self.layout,
+            self.fp, excluded, fdi is not None, f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], self.fired, self.m,
+            self.truth, self.inno, self.nis, self.used, self.arrived, self.std, self.accel, self.jac, self.F, self.w,
+            self.wk, self.e,
+        )  # fmt: skip
+        return int(status), float(nees), int(n_fired)
 
     def nees_std(self, x: FloatArray, P: FloatArray, truth: FloatArray) -> tuple[float, FloatArray]:
         """The NEES of ``x`` against ``truth`` (NaN for a singular ``P``) and the standard deviations (NaN for a
