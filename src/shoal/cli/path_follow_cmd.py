@@ -88,9 +88,11 @@ def run_path_scenario(
         bar = progress(_console(), mode != "rich")
         with bar:
             what = f"{sc.name} ({sc.scheme}, {sc.n} vehicles{', a recorded episode' if actions is not None else ''})"
-            kernels = (remus_plant, remus_control, remus_network) + ((remus_navigation,) if sc.navigation is not None else ())
+            navigating = sc.navigation is not None
+            kernels = (remus_plant, remus_control, remus_network) + ((remus_navigation,) if navigating else ())
             if sc.resolved_engine == "numba" and not all(m.is_cached() for m in kernels):
-                what += "; compiling the fleet's kernels first (once, about 30 s)"
+                # measured cold on 2 cores (AMD EPYC): 36 s for remus/survey, 52 s with the navigation's kernels
+                what += f"; compiling the fleet's kernels first (once, about {50 if navigating else 35} s)"
             task = bar.add_task(esc(what), total=round(sc.t_final / sc.dt))
 
             def step(k: int, steps: int) -> None:
