@@ -111,6 +111,34 @@ def test_the_acoustic_network_is_observed_as_received_with_its_age() -> None:
     assert ages_arr.max() > 0.0 and np.all(ages_arr >= 0.0)
 
 
+def test_the_links_kept_per_run_give_what_the_links_of_the_step_give() -> None:
+    """The path environment keeps each run's in-neighbour links (:func:`shoal.rl.fleets.neighbour_links`) from its
+    first step instead of building them at every step: a run's links do not change, so the messages, ages and flags
+    are those of the step's own links, also after a vehicle dropped out (the stuck rudder at 360 s is isolated
+    at 368.25 s)."""
+    from shoal import sim
+    from shoal.rl.fleets import held_messages, neighbour_links
+
+    venv = shoal.rl.vector_env(SURVEY, 1, observation=["neighbours"], episode_length=375.0)
+    venv.reset(seed=0)
+    nb = venv.task.neighbours
+    venv.step(np.zeros((1, 5, 3)))
+    run = venv.fleets.runs[0]
+    held = run.held()
+    assert held is not None
+    first = neighbour_links(held[0], held[1], nb)
+    for _ in range(int(370.0 / 0.05)):
+        venv.step(np.zeros((1, 5, 3)))
+    assert venv.fleets.runs[0] is run and not run.fl.active.all()
+    held = run.held()
+    assert held is not None
+    fresh = held_messages(sim.Received(*held), run.t, nb, 1)
+    kept = held_messages(sim.Received(*held), run.t, nb, 1, first)
+    assert fresh is not None and kept is not None and fresh[2].any()
+    for a, b in zip(fresh, kept, strict=True):
+        assert np.array_equal(a, b)
+
+
 #: Both kinds of numpy-loop environment: a scenario, what its episodes draw, a collision radius every vehicle is
 #: inside (m).
 STEPPED = [

@@ -26,7 +26,7 @@ from shoal.sim.stepping import _reseeded
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["Episode", "Fleets", "draw_values", "held_messages"]
+__all__ = ["Episode", "Fleets", "draw_values", "held_messages", "neighbour_links"]
 
 
 @dataclass
@@ -320,18 +320,28 @@ class Fleets:
         return out.reshape(self.B, self.n, k * (self.d + 1))
 
 
+def neighbour_links(sender: NDArray[np.int64], receiver: NDArray[np.int64], nb: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The link carrying each receiver's messages from each of its in-neighbours ``nb`` (N, K; -1 for none), given
+    the network's links by ``sender`` and ``receiver``: the same for every step of a run (what
+    :func:`held_messages` takes as ``links`` to skip building it each step)."""
+    n = nb.shape[0]
+    table = np.full((n + 1, n), -1, dtype=np.int64)  # (sender, receiver) -> link
+    table[sender, receiver] = np.arange(sender.size)
+    out: NDArray[np.int64] = np.where(nb >= 0, table[np.where(nb >= 0, nb, 0), np.arange(n)[:, None]], -1)
+    return out
+
+
 def held_messages(
-    held: sim.Received, t: float, nb: NDArray[np.int64], d: int
+    held: sim.Received, t: float, nb: NDArray[np.int64], d: int, links: NDArray[np.int64] | None = None
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]] | None:
     """What each receiver holds from each in-neighbour on the network's first channel (``held`` at time
     ``t``): the first ``d`` numbers of the message (N, K, d), its age (N, K) and whether anything was
-    received (N, K) (message and age 0 where not); None where the channel carries fewer than ``d``."""
+    received (N, K) (message and age 0 where not); None where the channel carries fewer than ``d``.
+    ``links``: :func:`neighbour_links` of ``held``'s links, if the caller keeps it."""
     if held.value.shape[1] < d:
         return None
-    n = nb.shape[0]
-    table = np.full((n + 1, n), -1, dtype=np.int64)  # (sender, receiver) -> link
-    table[held.sender, held.receiver] = np.arange(held.sender.size)
-    links = np.where(nb >= 0, table[np.where(nb >= 0, nb, 0), np.arange(n)[:, None]], -1)  # (N, K)
+    if links is None:
+        links = neighbour_links(held.sender, held.receiver, nb)
     ok = links >= 0
     ok[ok] = held.has[links[ok]]
     safe = np.where(ok, links, 0)

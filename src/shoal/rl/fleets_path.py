@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shoal import sim
-from shoal.rl.fleets import held_messages
+from shoal.rl.fleets import held_messages, neighbour_links
 from shoal.rl.shared import between, range_draws, start_draw, wrap, wrapped6
 from shoal.rl.stepper_fleets import StepperFleets
 from shoal.rl.task_path import TaskPath
@@ -63,6 +63,15 @@ def episode_scenario(task: TaskPath, values: dict[str, Any], seed: int) -> PathF
     return with_values(sc, dotted)
 
 
+#: Columns of a guidance output row (:class:`shoal.models.guidance.GuidanceOutput`'s fields).
+_PSI_D, _Z_D, _CROSS = 0, 2, 4
+
+
+def _rows(outs: list[Any]) -> FloatArray:
+    """Guidance outputs as rows of their fields (the numpy engine's, as the compiled one's rows)."""
+    return np.array([tuple(o) for o in outs], dtype=float)
+
+
 class PathFleets(StepperFleets[PathStepper]):
     """``num_envs`` episodes of a path-following fleet's ``task``, advanced one env step at a time (module docstring)."""
 
@@ -77,6 +86,8 @@ class PathFleets(StepperFleets[PathStepper]):
                                                            "true_depth", "true_progress")}  # fmt: skip
         self.sig["leader"] = np.zeros(B)
         self.sig["command"] = np.zeros((B, n, 3))
+        #: per environment, its run and the links of its in-neighbours' messages (a run's network keeps its links)
+        self._links: list[tuple[PathStepper, NDArray[np.int64]] | None] = [None] * B
 
     def _draw(self, rng: np.random.Generator) -> dict[str, Any]:
         return draw_values_path(self.task, rng)
@@ -106,16 +117,22 @@ class PathFleets(StepperFleets[PathStepper]):
         st = run.begin(record=True)
         self.now[b] = st
         fl, sig, smp = run.fl, self.sig, st.smp
-        sig["eta"][b], sig["nu"][b] = np.array(fl.eta), np.array(fl.nu)
-        sig["eta_seen"][b], sig["nu_seen"][b] = np.array(fl.seen_eta), np.array(fl.seen_nu)
+        sig["eta"][b], sig["nu"][b] = fl.eta, fl.nu
+        if smp.rows.shape[0]:  # the compiled guidance's rows (psi_d, theta_d, z_d, along, cross, ...) and what it read
+            sig["eta_seen"][b], sig["nu_seen"][b] = smp.seen_eta, smp.seen_nu
+            out = smp.rows
+        else:
+            sig["eta_seen"][b], sig["nu_seen"][b] = fl.seen_eta, fl.seen_nu
+            out = _rows(smp.out)
+        true = out if smp.true_out is smp.out else _rows(smp.true_out)
         seen = sig["eta_seen"][b]
-        sig["cross"][b] = [o.cross for o in smp.out]
-        sig["depth"][b] = seen[:, 2] - np.array([o.z_d for o in smp.out])
-        sig["heading"][b] = wrap(seen[:, 5] - np.array([o.psi_d for o in smp.out]))
+        sig["cross"][b] = out[:, _CROSS]
+        sig["depth"][b] = seen[:, 2] - out[:, _Z_D]
+        sig["heading"][b] = wrap(seen[:, 5] - out[:, _PSI_D])
         sig["surge"][b] = sig["nu_seen"][b][:, 0] - st.u_d
         sig["progress"][b] = smp.s - st.s0
-        sig["true_cross"][b] = [o.cross for o in smp.true_out]
-        sig["true_depth"][b] = sig["eta"][b][:, 2] - np.array([o.z_d for o in smp.true_out])
+        sig["true_cross"][b] = true[:, _CROSS]
+        sig["true_depth"][b] = sig["eta"][b][:, 2] - true[:, _Z_D]
         sig["true_progress"][b] = smp.true_s - st.s0
         sig["leader"][b] = st.s0
         return st
@@ -154,7 +171,12 @@ class PathFleets(StepperFleets[PathStepper]):
                 continue
             own = now.smp.s
             held = run.held()
-            got = None if held is None else held_messages(sim.Received(*held), run.t, nb, 1)
+            got = None
+            if held is not None:
+                cached = self._links[b]
+                if cached is None or cached[0] is not run:
+                    cached = self._links[b] = (run, neighbour_links(held[0], held[1], nb))
+                got = held_messages(sim.Received(*held), run.t, nb, 1, cached[1])
             if got is None:  # no network: the neighbours' progress now
                 out[b, :, :, 0] = np.where(valid, own[np.where(valid, nb, 0)] - own[:, None], 0.0)
                 continue
