@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
+from shoal.models.navigation import wrap
+
 __all__ = [
     "AutopilotParams",
     "AutopilotState",
@@ -91,9 +93,9 @@ class AutopilotState(NamedTuple):
     a_ref: float = 0.0
 
 
-def ssa(a: Any) -> Any:
-    """The smallest signed angle: ``a`` wrapped to ``[-pi, pi)``."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+#: The smallest signed angle (Fossen's ``ssa``): an angle wrapped to ``[-pi, pi)``, :func:`shoal.models.navigation.wrap`
+#: (a compiled kernel calling this module registers ``shoal.models.navigation`` for it).
+ssa = wrap
 
 
 def _heading_pid(h: HeadingParams, e_psi: Any, r: Any, e_int: Any, dt: Any) -> tuple[Any, Any]:

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from shoal.models import autopilots as ap
 from shoal.models import fossen6 as f6
 from shoal.models import guidance as gd
-from shoal.models.compiled import compile_kernels, flat_row
+from shoal.models.compiled import compile_kernels, flat_row, register_modules
 from shoal.sim.engines.build_once import BuildOnce
 from shoal.sim.engines.kernel_cache import drop_if_models_changed, on_disk
 
@@ -99,6 +99,7 @@ def _k_commands(packed: Any, ast: Any, eta: Any, nu: Any, psi_d: Any, theta_d: A
 
 def _build() -> tuple[Callable[..., Any], Callable[..., Any]]:
     drop_if_models_changed(_k_guidance)  # the module's cached kernels, both
+    register_modules(("shoal.models.navigation",))  # the autopilots' ssa is its wrap
     g = globals()
     compile_kernels(g, {"gd": "shoal.models.guidance", "ap": "shoal.models.autopilots", "f6": "shoal.models.fossen6"},
                     ("_k_los", "_k_autopilot"), ("_k_guidance", "_k_commands"))  # fmt: skip
