@@ -9,6 +9,11 @@ guidance and autopilots in place of the truth.  Step ``k``: the filter predicts 
 to ``k`` (at ``k = 0`` it starts from the truth plus a keyed draw of its initial standard
 deviations: a GPS fix at the surface), then takes the measurements of step ``k``.
 
+Two paths give the same step: numpy (the modules above; the reference) and a compiled
+:class:`FilterKernel` that :meth:`Navigation6.start` is given a factory for
+(:class:`shoal.sim.engines.remus_navigation.CompiledFilter6`, what the compiled path-following
+engine passes): the whole step in one call, agreeing with numpy to rounding.
+
 :meth:`Navigation6.finish` returns a :class:`Navigation6Record`: the estimate, its standard
 deviations, the truth of the same 16 states, the NEES per step, the innovations, and the
 FDI's alarms.

@@ -1,12 +1,13 @@
-"""The compiled step of a 6-DOF vehicle's navigation filter: its model-aided prediction and its six updates in one call.
+"""The compiled step of a 6-DOF vehicle's navigation: its sensors, sensor faults, filter and sensor FDI in one call.
 
 What :class:`shoal.sensing.navigation6.Navigation6` runs at every step of a REMUS 100 on its own sensors, in the
-compiled path-following engine: the vehicle model's body acceleration at the prior estimate under the measured
-actuators (:func:`shoal.models.fossen6.remus_rates`, and the restoring moments' derivative by roll and pitch), the
-prediction and the updates of :mod:`shoal.models.navigation6`, and the NEES and standard deviations of the record.
-The numpy filter (:mod:`shoal.sensing.ekf6`) stays the reference; the two agree to rounding
-(``tests/test_navigation6_compiled.py``).  The sensors, the sensor faults and the sensor FDI stay numpy, as does the
-filter's re-run after an exclusion (it calls the same step).
+compiled path-following engine (:func:`_k_navigate`): the truth of the filter's states, the sensors' measurement and
+their faults (:mod:`shoal.models.sensors6`, the functions the numpy path calls too), the vehicle model's body
+acceleration at the prior estimate under the measured actuators (:func:`shoal.models.fossen6.remus_rates`, and the
+restoring moments' derivative by roll and pitch), the prediction and the updates of :mod:`shoal.models.navigation6`,
+the sensor FDI's window tests, and the NEES and standard deviations of the record.  The numpy filter
+(:mod:`shoal.sensing.ekf6`) stays the reference; the two agree to rounding (``tests/test_navigation6_compiled.py``).
+After a test fires, the exclusion's re-run of the filter is Python calling the filter's step (:func:`_k_step`).
 
 The models are compiled apart (:func:`shoal.models.compiled.separately_compiled`), as the other REMUS 100 kernels'.
 """
