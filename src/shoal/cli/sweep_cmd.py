@@ -296,7 +296,7 @@ def _path_sweep(console: Any, scenario: str, out: Path, what: tuple[list[str], i
         raise fail(str(exc)) from None
     writable_dir(out)
     if plan.keys:
-        engine = "numpy" if plan.scenario.resolved_engine == "numpy" else "compiled but for the network and coordination"
+        engine = "numpy" if plan.scenario.resolved_engine == "numpy" else "compiled but for the coordination"
         console.print(f"[dim]note: each draw sets {esc(', '.join(plan.keys))}; runs are {engine}, one after the other "
                       "(--workers N: N at once)[/]")  # fmt: skip
     progress = run_progress(console, quiet)

@@ -5,11 +5,12 @@ vehicles' sensors' (noise, dropouts, DVL lock): each draw gives every random pro
 scenario its own seed (``network.seed`` where the network is acoustic,
 ``path_following.sensing_seed`` where the vehicles navigate on their sensors), drawn as the
 formation sweeps draw theirs (:func:`shoal.study.sweep.run_seeds`, :func:`~shoal.study.sweep.draw_seeds`),
-and runs the whole scenario with them (:func:`shoal.study.path_following.run_path_following`,
-numpy, one draw per process).  The draws go to the sweep's resumable Parquet store
-(:class:`shoal.io.store.SweepStore`): one part per finished draw, so a crash or Ctrl-C keeps every
-finished draw and the same command resumes; ``shoal sweep --summary STORE`` prints the statistics
-over the draws of every metric of ``metrics.csv`` (``fleet`` rows stored as ``team``).  A scenario
+and runs the whole scenario with them (:func:`shoal.study.path_following.run_path_following`, on the
+scenario's ``path_following.engine``: ``auto`` takes the compiled fleet calls; one draw per process).
+The draws go to the sweep's resumable Parquet store (:class:`shoal.io.store.SweepStore`): one part per
+finished draw, so a crash or Ctrl-C keeps every finished draw and the same command resumes;
+``shoal sweep --summary STORE`` prints the statistics over the draws of every metric of ``metrics.csv``
+(``fleet`` rows stored as ``team``).  A scenario
 with neither an acoustic network nor sensors has nothing to draw and is refused.
 
 ``--grid key=v1,v2`` (dotted keys of the file, as ``--set``) runs every point of the cartesian product;
