@@ -476,6 +476,31 @@ def remus_rates(p: Remus6, eta: Any, nu: Any, act: Any, cmd: Any) -> tuple[Vec6,
     return eta_dot, nu_dot, remus_actuator_rates(p, act, cmd)
 
 
+#: The step (rad) of the forward differences of :func:`restoring_slopes`.
+RESTORING_SLOPE_STEP = 1e-6
+
+
+def _slope6(a: Any, b: Any, eps: Any) -> Vec6:
+    return (
+        (a[0] - b[0]) / eps,
+        (a[1] - b[1]) / eps,
+        (a[2] - b[2]) / eps,
+        (a[3] - b[3]) / eps,
+        (a[4] - b[4]) / eps,
+        (a[5] - b[5]) / eps,
+    )
+
+
+def restoring_slopes(h: Hull6, phi: Any, theta: Any, eps: Any = RESTORING_SLOPE_STEP) -> tuple[Vec6, Vec6]:
+    """The restoring moments' part of the body acceleration's derivative by roll and by pitch,
+    ``-M^-1 dg/dphi`` and ``-M^-1 dg/dtheta`` at ``(phi, theta)``, by forward differences of step ``eps`` (what a
+    model-aided navigation filter puts in its transition matrix: :class:`shoal.sensing.navigation6.Navigation6`)."""
+    g0 = restoring(h, phi, theta)
+    m1 = mat6_times(h.Minv, _slope6(restoring(h, phi + eps, theta), g0, eps))
+    m2 = mat6_times(h.Minv, _slope6(restoring(h, phi, theta + eps), g0, eps))
+    return (-m1[0], -m1[1], -m1[2], -m1[3], -m1[4], -m1[5]), (-m2[0], -m2[1], -m2[2], -m2[3], -m2[4], -m2[5])
+
+
 def remus_euler_step(p: Remus6, h: Any, eta: Any, nu: Any, act: Any, cmd: Any) -> tuple[Vec6, Vec6, Vec3]:
     """One step ``h`` of Fossen's own scheme for a REMUS-type vehicle: forward Euler on the velocity and the
     actuator states (from the held, saturated actuators), then the pose from the new velocity (his ``remus100.py``

@@ -197,6 +197,16 @@ def measurement(s: Any, x: Any, m: Any, lay: Any, fp: Any, H: Any, y: Any, r: An
     return 3
 
 
+def _pivot(A: Any, c: Any, n: Any) -> Any:
+    """The row (from ``c`` on, of the first ``n``) of the largest ``|A[i, c]|``: partial pivoting's choice; -1 where
+    that is zero or not finite (a singular matrix)."""
+    piv, best = c, abs(A[c, c])
+    for i in range(c + 1, n):
+        if abs(A[i, c]) > best:
+            piv, best = i, abs(A[i, c])
+    return -1 if best == 0.0 or not math.isfinite(best) else piv
+
+
 def invert(A: Any, n: Any, inv: Any, work: Any) -> Any:
     """``inv = A^-1`` of the leading ``n x n`` block by Gauss-Jordan elimination with partial pivoting (``work``
     (n, n) scratch, ``A`` unchanged); :data:`SINGULAR` at a zero pivot, else :data:`OK`."""
@@ -205,11 +215,8 @@ def invert(A: Any, n: Any, inv: Any, work: Any) -> Any:
             work[i, j] = A[i, j]
             inv[i, j] = 1.0 if i == j else 0.0
     for c in range(n):
-        piv, best = c, abs(work[c, c])
-        for i in range(c + 1, n):
-            if abs(work[i, c]) > best:
-                piv, best = i, abs(work[i, c])
-        if best == 0.0 or not math.isfinite(best):
+        piv = _pivot(work, c, n)
+        if piv < 0:
             return SINGULAR
         if piv != c:
             for j in range(n):
@@ -315,11 +322,8 @@ def nees_std(x: Any, P: Any, truth: Any, std: Any, A: Any, e: Any) -> Any:
     e[5] = wrap(e[5])
     b = e.copy()
     for c in range(n):  # solve A z = e by elimination with partial pivoting (A and e overwritten)
-        piv, best = c, abs(A[c, c])
-        for i in range(c + 1, n):
-            if abs(A[i, c]) > best:
-                piv, best = i, abs(A[i, c])
-        if best == 0.0 or not math.isfinite(best):
+        piv = _pivot(A, c, n)
+        if piv < 0:
             return math.nan
         if piv != c:
             for j in range(n):

@@ -101,24 +101,19 @@ def check_sensor_present(fault: SensorFault6, sensors: Sequence[str], key: str =
                             key=f"{key}.sensor")  # fmt: skip
 
 
-#: Columns of the fault table (:mod:`shoal.models.sensors6`'s, where the faults' arithmetic is written once).
-F6_AGENT, F6_SENSOR, F6_KIND, F6_ONSET, F6_END, F6_MAG, F6_HELD, F6_HAS = (
-    ms6.F6_AGENT, ms6.F6_SENSOR, ms6.F6_KIND, ms6.F6_ONSET, ms6.F6_END, ms6.F6_MAG, ms6.F6_HELD, ms6.F6_HAS,
-)  # fmt: skip
-N6_FAULT_COLUMNS = ms6.N6_FAULT_COLUMNS
 _NAMES = tuple(SLOTS)
 
 
 def fault_table6(faults: Sequence[SensorFault6]) -> FloatArray:
     """The (n_faults, 10) table of :func:`apply_faults6` (a fresh copy per run: a stuck fault's held values live in it)."""
-    table = np.zeros((len(faults), N6_FAULT_COLUMNS))
+    table = np.zeros((len(faults), ms6.N6_FAULT_COLUMNS))  # the columns of shoal.models.sensors6, which applies it
     for k, f in enumerate(faults):
-        table[k, :F6_HELD] = (f.agent - 1, _NAMES.index(f.sensor), KINDS[f.kind], f.onset, f.end, f.magnitude)
+        table[k, : ms6.F6_HELD] = (f.agent - 1, _NAMES.index(f.sensor), KINDS[f.kind], f.onset, f.end, f.magnitude)
     return table
 
 
 def fault_slots() -> FloatArray:
-    """Each fault sensor's row (in the order of the table's ``F6_SENSOR`` codes) as
+    """Each fault sensor's row (in the order of the table's sensor codes) as
     :func:`shoal.models.sensors6.apply_faults` reads it: how many value slots, the slots, the arrival flag."""
     out = np.full((len(_NAMES), ms6.N_SLOT_COLUMNS), -1.0)
     for i, name in enumerate(_NAMES):

@@ -109,6 +109,7 @@ class Nav6Run:
     kernel_sensors: FloatArray | None = None
     kernel_suite: FloatArray | None = None
     kernel_fdi: tuple[FloatArray, ...] | None = None
+    #: ``excluded`` as the kernel reads it (a flag per sensor of :data:`~shoal.sensing.ekf6.SENSORS6`; set by ``_exclude``)
     kernel_excluded: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(len(ekf6.SENSORS6), dtype=bool))
 
 
@@ -235,15 +236,11 @@ class Navigation6:
     def _accel(run: Nav6Run, act: tuple[float, ...] | None) -> tuple[FloatArray | None, FloatArray | None]:
         if run.model is None or act is None:
             return None, None
-        x, h = run.x, run.model.hull
+        x = run.x
         _, nu_dot, _ = f6.remus_rates(run.model, tuple(x[0:6]), tuple(x[6:12]), act, act)
         # the restoring moments' dependence on roll and pitch: d(nu_dot)/d(phi, theta) = -M^-1 dg/d(phi, theta)
         jac = np.zeros((6, ekf6.NX6))
-        minv = np.array(h.Minv, dtype=float)
-        g0 = np.array(f6.restoring(h, x[3], x[4]))
-        eps = 1e-6
-        jac[:, 3] = -minv @ ((np.array(f6.restoring(h, x[3] + eps, x[4])) - g0) / eps)
-        jac[:, 4] = -minv @ ((np.array(f6.restoring(h, x[3], x[4] + eps)) - g0) / eps)
+        jac[:, 3], jac[:, 4] = f6.restoring_slopes(run.model.hull, x[3], x[4])
         return np.asarray(nu_dot, dtype=float), jac
 
     def _filter_step(self, run: Nav6Run, k: int, m: FloatArray, act_prev: tuple[float, ...] | None) -> Any:
@@ -257,8 +254,7 @@ class Navigation6:
 
     @staticmethod
     def _kernel_step(kf: FilterKernel, run: Nav6Run, k: int, m: FloatArray, act_prev: tuple[float, ...] | None) -> Any:
-        excluded = np.array([name in run.excluded for name in ekf6.SENSORS6])
-        if kf.step(run.x, run.P, run.q, run.dt, k > 0, m, act_prev, excluded) != 0:
+        if kf.step(run.x, run.P, run.q, run.dt, k > 0, m, act_prev, run.kernel_excluded) != 0:
             raise np.linalg.LinAlgError("singular innovation covariance")  # as numpy's solve: step() reports it
         return {name: ekf6.Update(kf.inno[s].copy(), float(kf.nis[s]), bool(kf.used[s]))
                 for s, name in enumerate(ekf6.SENSORS6) if kf.arrived[s]}  # fmt: skip

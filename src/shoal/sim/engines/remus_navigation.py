@@ -34,33 +34,22 @@ FloatArray = NDArray[np.float64]
 #: :func:`_k_navigate`'s status for a state that is not finite or a negative variance (besides
 #: :data:`~shoal.models.navigation6.OK` and :data:`~shoal.models.navigation6.SINGULAR`).
 DIVERGED = 2
-#: The step of the restoring moments' finite difference (rad), as :class:`~shoal.sensing.navigation6.Navigation6`'s.
-EPS = 1e-6
 
 
 def _k_accel(pp: Any, x: Any, act: Any, accel: Any, jac: Any) -> None:
     """The model's body acceleration at ``x`` under the actuators ``act`` (still water) into ``accel`` (6), and its
-    derivative by roll and pitch (``-M^-1 dg/d(phi, theta)``, a forward difference) into ``jac`` (6, 16)."""
+    derivative by roll and pitch (:func:`shoal.models.fossen6.restoring_slopes`) into ``jac`` (6, 16)."""
     p = rp._k_remus(pp)
     eta = (x[0], x[1], x[2], x[3], x[4], x[5])
     nu = (x[6], x[7], x[8], x[9], x[10], x[11])
     a = (act[0], act[1], act[2])
     _, nu_dot, _ = f6.remus_rates(p, eta, nu, a, a)
-    h = p.hull
-    g0 = f6.restoring(h, x[3], x[4])
-    g1 = f6.restoring(h, x[3] + EPS, x[4])
-    g2 = f6.restoring(h, x[3], x[4] + EPS)
-    d1 = ((g1[0] - g0[0]) / EPS, (g1[1] - g0[1]) / EPS, (g1[2] - g0[2]) / EPS, (g1[3] - g0[3]) / EPS,
-          (g1[4] - g0[4]) / EPS, (g1[5] - g0[5]) / EPS)  # fmt: skip
-    d2 = ((g2[0] - g0[0]) / EPS, (g2[1] - g0[1]) / EPS, (g2[2] - g0[2]) / EPS, (g2[3] - g0[3]) / EPS,
-          (g2[4] - g0[4]) / EPS, (g2[5] - g0[5]) / EPS)  # fmt: skip
-    m1 = f6.mat6_times(h.Minv, d1)
-    m2 = f6.mat6_times(h.Minv, d2)
+    d_phi, d_theta = f6.restoring_slopes(p.hull, x[3], x[4])
     for i in range(6):
         accel[i] = nu_dot[i]
         for j in range(n6.NX6):
             jac[i, j] = 0.0
-        jac[i, 3], jac[i, 4] = -m1[i], -m2[i]
+        jac[i, 3], jac[i, 4] = d_phi[i], d_theta[i]
 
 
 def _k_step(x: Any, P: Any, q: Any, dt: Any, with_prediction: Any, aided: Any, pp: Any, act: Any, m: Any, lay: Any,
@@ -189,14 +178,20 @@ class CompiledFilter6:
         self._no_fdi = (np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros(0),
                         np.zeros(0), np.zeros(0))  # fmt: skip
 
+    def _actuators(self, act_prev: tuple[float, ...] | None) -> bool:
+        """Whether the prediction is model-aided (a model, and the actuators of the step before), those actuators
+        put where the kernel reads them."""
+        if not self.model or act_prev is None:
+            return False
+        self.act[:] = act_prev
+        return True
+
     def step(self, x: FloatArray, P: FloatArray, q: FloatArray, dt: float, predict: bool, m: FloatArray,
              act_prev: tuple[float, ...] | None, excluded: NDArray[np.bool_]) -> int:  # fmt: skip
         """Predict (with ``predict``; model-aided on the actuators ``act_prev`` where given) and update ``x``, ``P``
         in place, except the ``excluded`` sensors (6); :data:`~shoal.models.navigation6.OK`, or
         :data:`~shoal.models.navigation6.SINGULAR` for a singular innovation covariance."""
-        aided = self.model and act_prev is not None
-        if aided and act_prev is not None:
-            self.act[:] = act_prev
+        aided = self._actuators(act_prev)
         return int(self._step(x, P, q, dt, predict, aided, self.pp, self.act, m, self.layout, self.fp, excluded,
                               self.inno, self.nis, self.used, self.arrived, self.accel, self.jac, self.F, self.w,
                               self.wk))  # fmt: skip
@@ -214,9 +209,7 @@ class CompiledFilter6:
         ``(status, nees, how many tests fired)`` (status 0: done, else :data:`~shoal.models.navigation6.SINGULAR`
         or :data:`DIVERGED`); then ``m``, ``truth``, ``inno``, ``nis`` (NaN where a sensor did not arrive),
         ``used``, ``arrived``, ``std`` and ``fired`` hold the step's."""
-        aided = self.model and act_prev is not None
-        if aided and act_prev is not None:
-            self.act[:] = act_prev
+        aided = self._actuators(act_prev)
         f = fdi if fdi is not None else self._no_fdi
         status, nees, n_fired = self._navigate(
             k, dt, eta, nu, aided, self.act, sensors, suite, n, u, faults, slots, agent, x, P, q, self.pp, self.layout,
